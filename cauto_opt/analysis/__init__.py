@@ -1,0 +1,1 @@
+"""Analyses built on the model: workspace, inverse kinematics, wrench feasibility, trajectories."""

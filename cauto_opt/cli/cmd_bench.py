@@ -1,0 +1,27 @@
+"""``cauto-opt bench``: side-by-side speed measurements."""
+
+from __future__ import annotations
+
+import argparse
+
+from cauto_opt.cli.common import add_common_arguments, emit
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("bench", help="measure hot paths against the baseline a user would write")
+    add_common_arguments(p)
+    p.add_argument("--quick", action="store_true", help="smaller problem sizes")
+    p.add_argument("--select", default=None, help="run only benchmarks whose name contains this text")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from cauto_opt.bench import run_benchmarks
+
+    results = run_benchmarks(quick=args.quick, select=args.select)
+    rows = [
+        (name, f"ours {r['ours_us']:.3g} us  baseline {r['baseline_us']:.3g} us  x{r['speedup']:.3g}  agree={r['agree']}")
+        for name, r in results.items()
+    ]
+    emit(args, results, rows)
+    return 0

@@ -1,0 +1,95 @@
+"""Shared pieces of the CLI: ``--design``/``--json`` options, parsing helpers and output."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import numpy as np
+
+from cauto_opt.errors import InputError
+from cauto_opt.model.design import Design, load_design
+
+__all__ = ["add_common_arguments", "design_from_args", "emit", "parse_floats", "to_jsonable"]
+
+
+def add_common_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--design NAME|FILE`` and ``--json`` to a subcommand parser."""
+    parser.add_argument("--design", default="larmbot", help="preset name (larmbot) or design file (.json/.toml)")
+    parser.add_argument("--json", action="store_true", help="print machine-readable JSON")
+
+
+def design_from_args(args: argparse.Namespace) -> Design:
+    """The design named by ``--design``."""
+    return load_design(args.design)
+
+
+def parse_floats(text: str, count: int, option: str, unit: str) -> tuple[float, ...]:
+    """Parse ``"a,b,c"`` into ``count`` finite floats, or raise :class:`InputError` naming ``option``."""
+    parts = [p.strip() for p in str(text).split(",")]
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        raise InputError(option, text, f"{count} comma-separated numbers ({unit})") from None
+    if len(values) != count or not all(math.isfinite(v) for v in values):
+        raise InputError(option, text, f"{count} comma-separated finite numbers ({unit})")
+    return values
+
+
+def finite_float(option: str) -> Any:
+    """argparse ``type=`` that accepts finite floats only, with a message naming the option."""
+
+    def conv(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{option} = {text!r}: expected a number") from None
+        if not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"{option} = {text!r}: expected a finite number")
+        return v
+
+    return conv
+
+
+def to_jsonable(obj: Any) -> Any:
+    """Convert numpy scalars/arrays, tuples and enums into JSON-ready values."""
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, (np.bool_,)):
+        return bool(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if hasattr(obj, "value") and hasattr(obj, "name"):  # Enum
+        return obj.value
+    return obj
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    if isinstance(v, (float, np.floating)):
+        return f"{float(v):.6g}"
+    return str(v)
+
+
+def emit(args: argparse.Namespace, data: dict[str, Any], rows: Iterable[tuple[str, Any]] | None = None) -> None:
+    """Print ``data`` as JSON with ``--json``, else a short two-column table of ``rows`` (default: data)."""
+    if getattr(args, "json", False):
+        json.dump(to_jsonable(data), sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        return
+    items: Sequence[tuple[str, Any]] = list(rows) if rows is not None else list(data.items())
+    width = max((len(k) for k, _ in items), default=0)
+    for k, v in items:
+        print(f"{k:<{width}}  {_fmt(v)}")

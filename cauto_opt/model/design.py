@@ -1,0 +1,425 @@
+"""The torso design: one immutable object holding every geometric, elastic and actuator parameter.
+
+All quantities are SI unless the field name says otherwise (``*_deg``, ``*_us``). The field names are
+the keys of the design file format (JSON or TOML), so a design printed with
+``cauto-opt design --json`` is itself a valid design file.
+
+Presets
+-------
+``larmbot``
+    The paper's prototype (Applied Sciences 11(6) 2607, 2021, Table 2). Values the paper does not
+    give are assumptions from ``shared/notes/paper-notes.md``; :attr:`Design.sources` records which
+    is which.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cauto_opt.errors import InputError
+
+__all__ = [
+    "Design",
+    "PRESETS",
+    "STANDARD_GRAVITY_M_S2",
+    "check_design",
+    "design_from_dict",
+    "design_from_file",
+    "design_to_dict",
+    "load_design",
+]
+
+#: Standard gravity [m/s^2] (ISO 80000-3).
+STANDARD_GRAVITY_M_S2 = 9.80665
+
+_PAPER = "paper Table 2"
+_INFERRED = "inferred from paper Table 2 (garbled cell), see paper-notes.md"
+_ASSUMED = "assumed (paper gives none), paper-notes.md"
+
+
+@dataclass(frozen=True)
+class Design:
+    """A tendon-driven compliant torso design.
+
+    Attributes
+    ----------
+    name : str
+        Label used in reports.
+    backbone_length_m : float
+        Neutral backbone length ell [m].
+    tendon_radius_m : float
+        Distance r of every tendon from the backbone axis [m].
+    tendon_angles_deg : tuple of float, shape (n,)
+        Angle alpha_i of tendon i from x0 about z0 [deg]; default (0, 90, 180, 270).
+    tendon_length_min_m, tendon_length_max_m : float
+        Admissible tendon length range [m].
+    bending_angle_max_deg : float
+        Largest admissible bending angle theta [deg].
+    bending_stiffness_Nm_per_rad : float
+        k_b in M_theta = k_b theta [N m/rad].
+    axial_stiffness_N_per_m : float
+        k_c in F_z = k_c dl [N/m].
+    torsional_stiffness_Nm_per_rad : float
+        k_t in M_z = k_t dphi [N m/rad].
+    tension_min_N, tension_max_N : float
+        Admissible tendon tension range [N]; ``tension_min_N`` keeps tendons taut.
+    spool_radius_m : float
+        Servo spool (pulley) radius [m]: one radian of servo winds ``spool_radius_m`` of tendon.
+    servo_zero_offsets_deg : tuple of float, shape (n,)
+        Servo angle at which tendon i has the neutral length ``backbone_length_m`` [deg].
+    servo_directions : tuple of int, shape (n,)
+        +1 if increasing the servo angle shortens (winds) the tendon, -1 otherwise.
+    servo_range_deg : float
+        Servo angle range [0, servo_range_deg] [deg].
+    servo_max_velocity_rad_s, servo_max_acceleration_rad_s2, servo_max_jerk_rad_s3 : float
+        Servo kinematic limits [rad/s, rad/s^2, rad/s^3].
+    servo_pulse_min_us, servo_pulse_max_us : float
+        PWM pulse widths at servo angle 0 and ``servo_range_deg`` [microseconds].
+    servo_pulse_resolution_us : float
+        Command resolution of the servo controller [microseconds].
+    carried_mass_kg : float
+        Mass carried above {S} (upper torso, arms, head) [kg]; 0 means no gravity load.
+    carried_com_m : tuple of float, shape (3,)
+        Centre of mass of the carried mass, in {S} [m].
+    sources : dict
+        Key -> where its value comes from (paper table, assumption). Informational.
+    """
+
+    name: str
+    backbone_length_m: float
+    tendon_radius_m: float
+    tendon_angles_deg: tuple[float, ...]
+    tendon_length_min_m: float
+    tendon_length_max_m: float
+    bending_angle_max_deg: float
+    bending_stiffness_Nm_per_rad: float
+    axial_stiffness_N_per_m: float
+    torsional_stiffness_Nm_per_rad: float
+    tension_min_N: float
+    tension_max_N: float
+    spool_radius_m: float
+    servo_zero_offsets_deg: tuple[float, ...]
+    servo_directions: tuple[int, ...]
+    servo_range_deg: float
+    servo_max_velocity_rad_s: float
+    servo_max_acceleration_rad_s2: float
+    servo_max_jerk_rad_s3: float
+    servo_pulse_min_us: float
+    servo_pulse_max_us: float
+    servo_pulse_resolution_us: float
+    carried_mass_kg: float
+    carried_com_m: tuple[float, float, float]
+    sources: Mapping[str, str] = field(default_factory=dict, compare=False, hash=False)
+
+    def __post_init__(self) -> None:
+        check_design(self)
+
+    # Derived quantities -------------------------------------------------------------------
+    @property
+    def n_tendons(self) -> int:
+        """Number of tendons n."""
+        return len(self.tendon_angles_deg)
+
+    @property
+    def tendon_angles_rad(self) -> np.ndarray:
+        """Tendon angles alpha_i [rad], shape (n,)."""
+        return np.deg2rad(np.asarray(self.tendon_angles_deg, dtype=float))
+
+    @property
+    def bending_angle_max_rad(self) -> float:
+        """Largest admissible bending angle [rad]."""
+        return math.radians(self.bending_angle_max_deg)
+
+    @property
+    def stiffness_diagonal(self) -> np.ndarray:
+        """Diagonal of the stiffness matrix in bending-vector coordinates (ux, uy, dl, dphi), shape (4,)."""
+        kb = self.bending_stiffness_Nm_per_rad
+        return np.array([kb, kb, self.axial_stiffness_N_per_m, self.torsional_stiffness_Nm_per_rad])
+
+    def geometry_vector(self) -> np.ndarray:
+        """Kinematic parameters ``[ell, r, alpha_1..alpha_n]`` (SI), shape (2 + n,)."""
+        return np.concatenate([[self.backbone_length_m, self.tendon_radius_m], self.tendon_angles_rad])
+
+    def statics_vector(self) -> np.ndarray:
+        """Geometry then stiffness ``[ell, r, alpha_1..n, k_b, k_c, k_t]`` (SI), shape (5 + n,)."""
+        return np.concatenate([self.geometry_vector(), self.stiffness_diagonal[[0, 2, 3]]])
+
+    def replace(self, **changes: Any) -> Design:
+        """Return a copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+
+# Field specification: used by the validator and by the file reader ---------------------------------
+_POSITIVE = "a finite number > 0"
+_NONNEG = "a finite number >= 0"
+
+_SCALAR_POSITIVE = (
+    "backbone_length_m",
+    "tendon_radius_m",
+    "tendon_length_min_m",
+    "tendon_length_max_m",
+    "bending_angle_max_deg",
+    "bending_stiffness_Nm_per_rad",
+    "axial_stiffness_N_per_m",
+    "torsional_stiffness_Nm_per_rad",
+    "tension_max_N",
+    "spool_radius_m",
+    "servo_range_deg",
+    "servo_max_velocity_rad_s",
+    "servo_max_acceleration_rad_s2",
+    "servo_max_jerk_rad_s3",
+    "servo_pulse_max_us",
+    "servo_pulse_resolution_us",
+)
+_SCALAR_NONNEG = ("tension_min_N", "servo_pulse_min_us", "carried_mass_kg")
+_VECTOR_KEYS = ("tendon_angles_deg", "servo_zero_offsets_deg", "servo_directions", "carried_com_m")
+_FIELD_NAMES = tuple(f.name for f in dataclasses.fields(Design))
+_OPTIONAL = ("sources",)
+_MIN_TENDONS = 3
+
+
+def _finite(key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise InputError(key, value, "a number")
+    v = float(value)
+    if not math.isfinite(v):
+        raise InputError(key, value, "a finite number (not NaN or infinity)")
+    return v
+
+
+def check_design(d: Design) -> None:
+    """Validate a design; raise :class:`InputError` naming the key, the value and what is allowed.
+
+    Checks sign and finiteness of every number, and the geometry: at least three tendons whose
+    angles positively span the plane (largest gap < 180 deg), a straight pose inside the tendon
+    length range, tendons of positive length at the largest bending angle, and a servo stroke that
+    covers the tendon length range.
+    """
+    if not isinstance(d.name, str) or not d.name:
+        raise InputError("name", d.name, "a non-empty string")
+    for key in _SCALAR_POSITIVE:
+        v = _finite(key, getattr(d, key))
+        if v <= 0.0:
+            raise InputError(key, getattr(d, key), _POSITIVE)
+    for key in _SCALAR_NONNEG:
+        v = _finite(key, getattr(d, key))
+        if v < 0.0:
+            raise InputError(key, getattr(d, key), _NONNEG)
+    n = len(d.tendon_angles_deg)
+    if n < _MIN_TENDONS:
+        raise InputError("tendon_angles_deg", list(d.tendon_angles_deg), f"at least {_MIN_TENDONS} angles")
+    for key in _VECTOR_KEYS:
+        for v in getattr(d, key):
+            _finite(key, v)
+    for key in ("servo_zero_offsets_deg", "servo_directions"):
+        if len(getattr(d, key)) != n:
+            raise InputError(key, list(getattr(d, key)), f"{n} values, one per tendon (as tendon_angles_deg)")
+    if len(d.carried_com_m) != 3:
+        raise InputError("carried_com_m", list(d.carried_com_m), "3 values (x, y, z in {S}, m)")
+    if any(s not in (1, -1) for s in d.servo_directions):
+        raise InputError("servo_directions", list(d.servo_directions), "each +1 or -1")
+    ang = np.sort(np.mod(np.asarray(d.tendon_angles_deg, float), 360.0))
+    gaps = np.diff(np.concatenate([ang, [ang[0] + 360.0]]))
+    if np.min(gaps) <= 0.0:
+        raise InputError("tendon_angles_deg", list(d.tendon_angles_deg), "distinct angles (mod 360)")
+    if np.max(gaps) >= 180.0:
+        raise InputError(
+            "tendon_angles_deg",
+            list(d.tendon_angles_deg),
+            "angles that positively span the plane (every gap between neighbours < 180 deg)",
+        )
+    if d.bending_angle_max_deg > 180.0:
+        raise InputError("bending_angle_max_deg", d.bending_angle_max_deg, "a value in (0, 180]")
+    if d.tension_min_N >= d.tension_max_N:
+        raise InputError("tension_min_N", d.tension_min_N, f"< tension_max_N = {d.tension_max_N}")
+    if d.tendon_length_min_m >= d.tendon_length_max_m:
+        raise InputError(
+            "tendon_length_min_m", d.tendon_length_min_m, f"< tendon_length_max_m = {d.tendon_length_max_m}"
+        )
+    ell = d.backbone_length_m
+    if not d.tendon_length_min_m <= ell <= d.tendon_length_max_m:
+        raise InputError(
+            "backbone_length_m",
+            ell,
+            f"within [tendon_length_min_m, tendon_length_max_m] = [{d.tendon_length_min_m}, "
+            f"{d.tendon_length_max_m}] so the straight pose is reachable",
+        )
+    shortest = ell - math.radians(d.bending_angle_max_deg) * d.tendon_radius_m
+    if shortest <= 0.0:
+        raise InputError(
+            "tendon_radius_m",
+            d.tendon_radius_m,
+            f"< backbone_length_m / bending_angle_max = {ell / math.radians(d.bending_angle_max_deg):.6g} m "
+            "(tendons would have non-positive length)",
+        )
+    if d.servo_pulse_min_us >= d.servo_pulse_max_us:
+        raise InputError("servo_pulse_min_us", d.servo_pulse_min_us, f"< servo_pulse_max_us = {d.servo_pulse_max_us}")
+    for i, z in enumerate(d.servo_zero_offsets_deg):
+        if not 0.0 <= z <= d.servo_range_deg:
+            raise InputError(f"servo_zero_offsets_deg[{i}]", z, f"within [0, servo_range_deg = {d.servo_range_deg}]")
+
+
+# Serialisation ----------------------------------------------------------------------------------
+def design_to_dict(d: Design) -> dict[str, Any]:
+    """Design as a JSON/TOML-ready dict whose keys are the design-file keys (SI)."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(d):
+        v = getattr(d, f.name)
+        if isinstance(v, tuple):
+            v = list(v)
+        elif isinstance(v, Mapping):
+            v = dict(v)
+        out[f.name] = v
+    return out
+
+
+def design_from_dict(data: Mapping[str, Any], source: str | None = None) -> Design:
+    """Build a design from a mapping of design-file keys.
+
+    A key ``preset`` (e.g. ``"larmbot"``) takes every key not given from that preset; without it,
+    every key except ``sources`` is required. Unknown keys are refused.
+
+    Raises
+    ------
+    InputError
+        Unknown key, missing key, wrong type or value, impossible geometry.
+    """
+    if not isinstance(data, Mapping):
+        raise InputError("design", type(data).__name__, "a table/object of design keys", source)
+    data = dict(data)
+    base: dict[str, Any] = {}
+    if "preset" in data:
+        preset = data.pop("preset")
+        if preset not in PRESETS:
+            raise InputError("preset", preset, f"one of {sorted(PRESETS)}", source)
+        base = design_to_dict(PRESETS[preset])
+        base["sources"] = {}
+    unknown = sorted(set(data) - set(_FIELD_NAMES))
+    if unknown:
+        raise InputError(unknown[0], data[unknown[0]], f"a known design key: {', '.join(_FIELD_NAMES)}, preset", source)
+    merged = {**base, **data}
+    missing = [k for k in _FIELD_NAMES if k not in merged and k not in _OPTIONAL]
+    if missing:
+        raise InputError(missing[0], None, "a value (the key is missing; or give preset = \"larmbot\")", source)
+    kwargs: dict[str, Any] = {}
+    for k in _FIELD_NAMES:
+        if k not in merged:
+            continue
+        v = merged[k]
+        if k in _VECTOR_KEYS:
+            if not isinstance(v, (list, tuple)):
+                raise InputError(k, v, "a list of numbers", source)
+            for x in v:
+                _finite(k, x)
+            v = tuple(int(x) for x in v) if k == "servo_directions" else tuple(float(x) for x in v)
+        elif k == "name":
+            if not isinstance(v, str):
+                raise InputError(k, v, "a string", source)
+        elif k == "sources":
+            if not isinstance(v, Mapping):
+                raise InputError(k, v, "a table of key -> text", source)
+            v = {str(a): str(b) for a, b in v.items()}
+        else:
+            v = _finite(k, v)
+        kwargs[k] = v
+    try:
+        return Design(**kwargs)
+    except InputError as e:
+        raise InputError(e.field, e.value, e.allowed, source) from None
+
+
+def design_from_file(path: str | Path) -> Design:
+    """Read a design from a ``.json`` or ``.toml`` file (keys as :func:`design_to_dict`)."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("--design", str(path), f"a preset name ({', '.join(sorted(PRESETS))}) or an existing file")
+    text = p.read_text(encoding="utf-8")
+    try:
+        if p.suffix.lower() == ".toml":
+            data = tomllib.loads(text)
+        elif p.suffix.lower() == ".json":
+            data = json.loads(text)
+        else:
+            raise InputError("--design", str(path), "a file ending in .json or .toml")
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as e:
+        raise InputError("--design", str(path), f"a well-formed {p.suffix[1:].upper()} file ({e})") from None
+    return design_from_dict(data, source=str(p))
+
+
+def load_design(name_or_path: str | Path | Design | None = None) -> Design:
+    """Resolve a preset name, a file path or a design; ``None`` gives the ``larmbot`` preset."""
+    if isinstance(name_or_path, Design):
+        return name_or_path
+    if name_or_path is None:
+        return PRESETS["larmbot"]
+    if str(name_or_path) in PRESETS:
+        return PRESETS[str(name_or_path)]
+    return design_from_file(name_or_path)
+
+
+def _larmbot() -> Design:
+    n_tendons = 4
+    return Design(
+        name="larmbot",
+        backbone_length_m=0.129,
+        tendon_radius_m=0.034,
+        tendon_angles_deg=tuple(90.0 * i for i in range(n_tendons)),
+        tendon_length_min_m=0.1200,
+        tendon_length_max_m=0.1380,
+        bending_angle_max_deg=15.0,
+        bending_stiffness_Nm_per_rad=0.6,
+        axial_stiffness_N_per_m=5.0e4,
+        torsional_stiffness_Nm_per_rad=2.0,
+        tension_min_N=0.5,
+        tension_max_N=50.0,
+        spool_radius_m=0.010,
+        servo_zero_offsets_deg=(90.0,) * n_tendons,
+        servo_directions=(1,) * n_tendons,
+        servo_range_deg=180.0,
+        servo_max_velocity_rad_s=6.0,
+        servo_max_acceleration_rad_s2=120.0,
+        servo_max_jerk_rad_s3=4000.0,
+        servo_pulse_min_us=500.0,
+        servo_pulse_max_us=2500.0,
+        servo_pulse_resolution_us=1.0,
+        carried_mass_kg=0.8,
+        carried_com_m=(0.0, 0.0, 0.080),
+        sources={
+            "backbone_length_m": _INFERRED,
+            "tendon_radius_m": _PAPER,
+            "tendon_angles_deg": "paper Fig. 3b (two antagonistic pairs at 90 deg)",
+            "tendon_length_min_m": _PAPER,
+            "tendon_length_max_m": _PAPER,
+            "bending_angle_max_deg": _INFERRED,
+            "bending_stiffness_Nm_per_rad": _ASSUMED,
+            "axial_stiffness_N_per_m": _ASSUMED,
+            "torsional_stiffness_Nm_per_rad": _ASSUMED,
+            "tension_min_N": _ASSUMED,
+            "tension_max_N": _ASSUMED,
+            "spool_radius_m": _ASSUMED,
+            "servo_zero_offsets_deg": "assumed: mid-range at the neutral length",
+            "servo_directions": "assumed",
+            "servo_range_deg": _ASSUMED,
+            "servo_max_velocity_rad_s": _ASSUMED,
+            "servo_max_acceleration_rad_s2": _ASSUMED,
+            "servo_max_jerk_rad_s3": _ASSUMED,
+            "servo_pulse_min_us": _ASSUMED,
+            "servo_pulse_max_us": _ASSUMED,
+            "servo_pulse_resolution_us": "assumed (1 us PWM timer)",
+            "carried_mass_kg": _ASSUMED,
+            "carried_com_m": _ASSUMED,
+        },
+    )
+
+
+#: Named designs. ``larmbot`` is the paper's prototype.
+PRESETS: dict[str, Design] = {"larmbot": _larmbot()}
