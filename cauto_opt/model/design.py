@@ -35,6 +35,7 @@ __all__ = [
     "design_from_dict",
     "design_from_file",
     "design_to_dict",
+    "design_to_toml",
     "load_design",
 ]
 
@@ -280,6 +281,19 @@ def design_to_dict(d: Design) -> dict[str, Any]:
             v = dict(v)
         out[f.name] = v
     return out
+
+
+def design_to_toml(d: Design) -> str:
+    """Design as TOML text with the same keys as :func:`design_to_dict` (round-trips through the reader)."""
+    lines = []
+    tables = []
+    for k, v in design_to_dict(d).items():
+        if isinstance(v, dict):
+            tables.append(f"\n[{k}]")
+            tables.extend(f"{json.dumps(a)} = {json.dumps(b)}" for a, b in v.items())
+        else:
+            lines.append(f"{k} = {json.dumps(v)}")
+    return "\n".join(lines + tables) + "\n"
 
 
 def design_from_dict(data: Mapping[str, Any], source: str | None = None) -> Design:

@@ -1,0 +1,31 @@
+# Two entry points for a fresh machine (see README.md): `make run` and `make test`.
+# Each creates the local virtual environment .venv if it is missing.
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed-stamp
+
+.PHONY: run test lint bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+# Main job: the paper reproduction into results/.
+run: $(STAMP)
+	mkdir -p results/larmbot_workspace
+	$(BIN)/cauto-opt workspace --plot results/larmbot_workspace/fig5_workspace.png --json > results/larmbot_workspace/workspace.json
+	@cat results/larmbot_workspace/workspace.json
+
+# Lint and the whole test suite (what CI runs).
+test: $(STAMP)
+	$(BIN)/ruff check cauto_opt tests
+	MPLBACKEND=Agg $(BIN)/python -m pytest -n 2 --durations=15
+
+bench: $(STAMP)
+	$(BIN)/cauto-opt bench --json
+
+clean:
+	rm -rf $(VENV) .pytest_cache build *.egg-info

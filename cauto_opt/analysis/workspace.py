@@ -1,0 +1,193 @@
+"""Geometric workspace of the torso (paper section 3.1, Fig. 5).
+
+The reachable set of the upper endpoint of the backbone centreline (origin of {S}) for bending
+angles within ``design.bending_angle_max_deg`` and tendon lengths within
+``[tendon_length_min_m, tendon_length_max_m]``, at a given elongation (the paper assumes negligible
+compression, ``dl = 0``) and zero torsion.
+
+At fixed direction phi the tendon lengths are affine in theta (``l_i = ell + dl + theta g_i(phi)``),
+so the largest admissible theta per direction is a closed-form minimum over the tendons; the slopes
+``g_i`` are read off the model itself (no second copy of Eq. 4).
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+
+from cauto_opt.errors import InputError
+from cauto_opt.model.design import Design
+from cauto_opt.model.kinematics import position_from_configuration, rotation_from_configuration, tendon_lengths_from_configuration
+
+__all__ = ["Limit", "Workspace", "geometric_workspace", "theta_max_per_direction"]
+
+#: Default grid of the workspace surface.
+DEFAULT_N_THETA = 61
+DEFAULT_N_PHI = 361
+_MIN_GRID = 2
+
+
+class Limit(enum.Enum):
+    """Which constraint sets the largest bending angle in a direction."""
+
+    BENDING_ANGLE = "bending_angle_max"
+    TENDON_MIN = "tendon_length_min"
+    TENDON_MAX = "tendon_length_max"
+
+
+def _limits_per_direction(design: Design, phi: np.ndarray, dl: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    phi = np.asarray(phi, dtype=float)
+    zeros = np.zeros_like(phi)
+    base = tendon_lengths_from_configuration(design, np.stack([zeros, phi, zeros + dl, zeros], -1))
+    slope = tendon_lengths_from_configuration(design, np.stack([zeros + 1.0, phi, zeros + dl, zeros], -1)) - base
+    with np.errstate(divide="ignore", invalid="ignore"):
+        up = np.where(slope > 0, (design.tendon_length_max_m - base) / slope, np.inf)
+        down = np.where(slope < 0, (design.tendon_length_min_m - base) / slope, np.inf)
+    up_min, down_min = np.min(up, axis=-1), np.min(down, axis=-1)
+    theta = np.minimum(np.minimum(up_min, down_min), design.bending_angle_max_rad)
+    theta = np.maximum(theta, 0.0)
+    kind = np.where(
+        theta >= design.bending_angle_max_rad,
+        0,
+        np.where(down_min <= up_min, 1, 2),
+    )
+    return theta, kind, base
+
+
+def theta_max_per_direction(design: Design, phi: np.ndarray, dl: float = 0.0) -> np.ndarray:
+    """Largest admissible bending angle in each direction.
+
+    Parameters
+    ----------
+    design : Design
+    phi : array_like, shape (...)
+        Bending directions [rad].
+    dl : float
+        Elongation of the backbone [m] (0: negligible compression, as in the paper).
+
+    Returns
+    -------
+    theta_max : ndarray, shape (...)
+        [rad]; 0 where even the straight pose violates a tendon limit.
+    """
+    return _limits_per_direction(design, np.asarray(phi, float), dl)[0]
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """Geometric workspace and its metrics.
+
+    Attributes
+    ----------
+    phi : ndarray, shape (n_phi,)
+        Bending directions [rad], covering [0, 2 pi] (first = last).
+    theta_max : ndarray, shape (n_phi,)
+        Largest admissible bending angle per direction [rad].
+    limit : tuple of Limit, length n_phi
+        Constraint that sets ``theta_max`` per direction.
+    theta : ndarray, shape (n_theta, n_phi)
+        Bending angles of the surface grid, ``theta_max * linspace(0, 1)`` [rad].
+    positions : ndarray, shape (n_theta, n_phi, 3)
+        Endpoint positions on the grid [m].
+    tendon_length_range_m : (float, float)
+        Smallest and largest tendon length over the workspace [m].
+    reach_radius_m : float
+        Largest horizontal distance of the endpoint from the z0 axis [m].
+    height_range_m : (float, float)
+        Lowest and highest endpoint z [m].
+    surface_area_m2 : float
+        Area of the reachable endpoint surface [m^2] (triangulated grid).
+    orientation_cone_deg : (float, float)
+        Smallest and largest tilt of z_S from z0 at the workspace border [deg].
+    dl_m : float
+        Elongation used [m].
+    """
+
+    phi: np.ndarray
+    theta_max: np.ndarray
+    limit: tuple[Limit, ...]
+    theta: np.ndarray
+    positions: np.ndarray
+    tendon_length_range_m: tuple[float, float]
+    reach_radius_m: float
+    height_range_m: tuple[float, float]
+    surface_area_m2: float
+    orientation_cone_deg: tuple[float, float]
+    dl_m: float
+
+    @property
+    def theta_max_deg(self) -> float:
+        """Largest bending angle over all directions [deg]."""
+        return float(np.degrees(np.max(self.theta_max)))
+
+    @property
+    def theta_max_all_directions_deg(self) -> float:
+        """Largest bending angle reachable in every direction [deg]."""
+        return float(np.degrees(np.min(self.theta_max)))
+
+    def metrics(self) -> dict[str, object]:
+        """Scalar metrics with unit-suffixed names (mm, deg) for reports and the CLI."""
+        return {
+            "theta_max_deg": self.theta_max_deg,
+            "theta_max_all_directions_deg": self.theta_max_all_directions_deg,
+            "tendon_length_range_mm": [1e3 * self.tendon_length_range_m[0], 1e3 * self.tendon_length_range_m[1]],
+            "reach_radius_mm": 1e3 * self.reach_radius_m,
+            "height_range_mm": [1e3 * self.height_range_m[0], 1e3 * self.height_range_m[1]],
+            "surface_area_mm2": 1e6 * self.surface_area_m2,
+            "orientation_cone_deg": list(self.orientation_cone_deg),
+            "dl_mm": 1e3 * self.dl_m,
+        }
+
+
+def _triangulated_area(p: np.ndarray) -> float:
+    a, b, c, d = p[:-1, :-1], p[1:, :-1], p[1:, 1:], p[:-1, 1:]
+    t1 = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=-1)
+    t2 = 0.5 * np.linalg.norm(np.cross(c - a, d - a), axis=-1)
+    return float(np.sum(t1) + np.sum(t2))
+
+
+def geometric_workspace(
+    design: Design, n_theta: int = DEFAULT_N_THETA, n_phi: int = DEFAULT_N_PHI, dl: float = 0.0
+) -> Workspace:
+    """Reachable workspace of the endpoint within the bending and tendon-length limits.
+
+    Parameters
+    ----------
+    design : Design
+    n_theta, n_phi : int
+        Grid size in the radial and angular directions (>= 2).
+    dl : float
+        Elongation [m].
+
+    Returns
+    -------
+    Workspace
+    """
+    for name, v in (("n_theta", n_theta), ("n_phi", n_phi)):
+        if int(v) != v or v < _MIN_GRID:
+            raise InputError(name, v, f"an integer >= {_MIN_GRID}")
+    phi = np.linspace(0.0, 2.0 * np.pi, int(n_phi))
+    theta_max, kind, _ = _limits_per_direction(design, phi, dl)
+    frac = np.linspace(0.0, 1.0, int(n_theta))[:, None]
+    theta = frac * theta_max[None, :]
+    q = np.stack([theta, np.broadcast_to(phi, theta.shape), np.full(theta.shape, dl), np.zeros(theta.shape)], -1)
+    pos = position_from_configuration(design, q)
+    lengths = tendon_lengths_from_configuration(design, q)
+    border_rot = rotation_from_configuration(design, q[-1])
+    tilt = np.degrees(np.arccos(np.clip(border_rot[:, 2, 2], -1.0, 1.0)))
+    kinds = (Limit.BENDING_ANGLE, Limit.TENDON_MIN, Limit.TENDON_MAX)
+    return Workspace(
+        phi=phi,
+        theta_max=theta_max,
+        limit=tuple(kinds[k] for k in kind),
+        theta=theta,
+        positions=pos,
+        tendon_length_range_m=(float(lengths.min()), float(lengths.max())),
+        reach_radius_m=float(np.max(np.hypot(pos[..., 0], pos[..., 1]))),
+        height_range_m=(float(pos[..., 2].min()), float(pos[..., 2].max())),
+        surface_area_m2=_triangulated_area(pos),
+        orientation_cone_deg=(float(tilt.min()), float(tilt.max())),
+        dl_m=float(dl),
+    )

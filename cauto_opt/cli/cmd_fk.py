@@ -1,0 +1,43 @@
+"""``cauto-opt fk``: forward kinematics of one configuration (degrees and mm on the command line)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+
+from cauto_opt.cli.common import add_common_arguments, design_from_args, emit, finite_float
+from cauto_opt.model.kinematics import tendon_lengths_from_configuration, transform_from_configuration
+
+_MM = 1e3
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("fk", help="forward kinematics: configuration -> pose and tendon lengths")
+    add_common_arguments(p)
+    p.add_argument("--theta", type=finite_float("--theta"), required=True, help="bending angle [deg]")
+    p.add_argument("--phi", type=finite_float("--phi"), required=True, help="bending direction [deg]")
+    p.add_argument("--dl", type=finite_float("--dl"), default=0.0, help="backbone elongation [mm]")
+    p.add_argument("--dphi", type=finite_float("--dphi"), default=0.0, help="torsion [deg]")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    design = design_from_args(args)
+    q = np.array([math.radians(args.theta), math.radians(args.phi), args.dl / _MM, math.radians(args.dphi)])
+    t = transform_from_configuration(design, q)
+    lengths = tendon_lengths_from_configuration(design, q)
+    data = {
+        "configuration": {"theta_deg": args.theta, "phi_deg": args.phi, "dl_mm": args.dl, "dphi_deg": args.dphi},
+        "tendon_lengths_mm": _MM * lengths,
+        "position_mm": _MM * t[:3, 3],
+        "rotation": t[:3, :3],
+    }
+    rows = [
+        ("tendon_lengths_mm", _MM * lengths),
+        ("position_mm", _MM * t[:3, 3]),
+        *[(f"rotation[{i}]", t[i, :3]) for i in range(3)],
+    ]
+    emit(args, data, rows)
+    return 0

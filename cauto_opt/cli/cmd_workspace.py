@@ -1,0 +1,36 @@
+"""``cauto-opt workspace``: geometric workspace metrics and the paper's Fig. 5."""
+
+from __future__ import annotations
+
+import argparse
+
+from cauto_opt.analysis.workspace import DEFAULT_N_PHI, DEFAULT_N_THETA, geometric_workspace
+from cauto_opt.cli.common import add_common_arguments, design_from_args, emit, finite_float
+
+_MM = 1e3
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("workspace", help="reachable workspace of the endpoint (paper Fig. 5)")
+    add_common_arguments(p)
+    p.add_argument("--plot", default=None, help="write Fig. 5 (3D surface and top view) to FILE.png or FILE.svg")
+    p.add_argument("--n-theta", type=int, default=DEFAULT_N_THETA, help="radial grid size")
+    p.add_argument("--n-phi", type=int, default=DEFAULT_N_PHI, help="angular grid size")
+    p.add_argument("--dl", type=finite_float("--dl"), default=0.0, help="backbone elongation [mm]")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    design = design_from_args(args)
+    if args.plot:
+        from cauto_opt.analysis.workspace_plot import check_figure_path
+
+        check_figure_path(args.plot)
+    ws = geometric_workspace(design, n_theta=args.n_theta, n_phi=args.n_phi, dl=args.dl / _MM)
+    data = ws.metrics()
+    if args.plot:
+        from cauto_opt.analysis.workspace_plot import plot_workspace
+
+        data["plot"] = str(plot_workspace(ws, args.plot, title=f"Workspace of '{design.name}'"))
+    emit(args, data)
+    return 0

@@ -1,0 +1,82 @@
+"""Statics: virtual work reproduces paper Eq. 6 (in the project convention); forward statics agrees
+with an independent minimisation of the total potential energy; loads and wrench through J_pose."""
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from cauto_opt.errors import InputError
+from cauto_opt.model.kinematics import tendon_lengths_from_bending_coordinates, transform_from_bending_coordinates
+from cauto_opt.model.statics import Load, equilibrium_residual, forward_statics
+
+
+def test_virtual_work_reproduces_eq6_at_straight_pose(design):
+    # tendon generalised force -J_l^T F at b = 0: r (F1 - F3) about the u_x direction, r (F2 - F4) about u_y,
+    # and -sum F on dl (compression). Paper Eq. 6 has M_y = (F3 - F1) r, M_x = (F2 - F4) r: its M_y is the
+    # backbone's reaction (opposite sign), and M_x maps onto the u_y row (rotation vector (-u_y, u_x)).
+    F = np.array([3.0, 1.0, 0.5, 2.0])
+    r = design.tendon_radius_m
+    res = equilibrium_residual(design, np.zeros(4), F)  # = K*0 + J_l^T F = -(tendon generalised force)
+    np.testing.assert_allclose(-res, [r * (F[0] - F[2]), r * (F[1] - F[3]), -F.sum(), 0.0], atol=1e-15)
+
+
+def test_single_tendon_closed_form(design):
+    # F1 alone: k_b theta = r F1 (exact here: J_l rows are constant in u at dphi = 0), dl = -F1/k_c
+    F = np.array([4.0, 0, 0, 0])
+    s = forward_statics(design, F)
+    th, ph, dl, dp = s.configuration
+    assert th == pytest.approx(design.tendon_radius_m * 4.0 / design.bending_stiffness_Nm_per_rad, rel=1e-12)
+    assert ph == pytest.approx(0.0, abs=1e-12)
+    assert dl == pytest.approx(-4.0 / design.axial_stiffness_N_per_m, rel=1e-12)
+    assert dp == pytest.approx(0.0, abs=1e-14)
+
+
+def _energy(design, b, F, P, mass=0.0, com=(0, 0, 0), g=(0, 0, -9.80665)):
+    """Total potential written independently from the model's statics code."""
+    k = design.stiffness_diagonal
+    T = transform_from_bending_coordinates(design, b)
+    l = tendon_lengths_from_bending_coordinates(design, b)
+    weight = mass * np.asarray(g)
+    return 0.5 * np.sum(k * b * b) + F @ l - (np.asarray(P) + weight) @ T[:3, 3] - weight @ (T[:3, :3] @ np.asarray(com))
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_forward_statics_matches_energy_minimum(design, seed):
+    rng = np.random.default_rng(seed)
+    F = rng.uniform(0.5, 8.0, 4)
+    P = rng.uniform(-2, 2, 3)
+    # small mass keeps the equilibrium a minimum (stable) so that minimisation finds it
+    mass, com = 0.05, (0.0, 0.0, 0.05)
+    load = Load(mass_kg=mass, com_m=com, wrench=(*P, 0.0, 0.0, 0.0))
+    s = forward_statics(design, F, load)
+    assert s.converged
+    scale = np.array([1.0, 1.0, 1e-4, 1.0])  # dl is ~1e-4 m: rescale for the optimiser
+    res = minimize(lambda z: _energy(design, z * scale, F, P, mass, com), np.zeros(4), method="BFGS", options={"gtol": 1e-12})
+    # BFGS with finite-difference gradients resolves the minimiser to ~1e-7; the energy test is sharper:
+    # the Newton equilibrium must be at least as low as the optimiser's minimum.
+    np.testing.assert_allclose(res.x * scale, s.bending_coordinates, atol=1e-6, err_msg=f"seed={seed} F={F} P={P}")
+    assert _energy(design, s.bending_coordinates, F, P, mass, com) <= res.fun + 1e-14
+
+
+def test_external_moment_twists_backbone(design):
+    # a pure moment W_z at the straight pose: k_t dphi = W_z (Eq. 5), tendons balanced
+    s = forward_statics(design, np.full(4, 1.0), Load(wrench=(0, 0, 0, 0, 0, 0.1)))
+    assert s.configuration[3] == pytest.approx(0.1 / design.torsional_stiffness_Nm_per_rad, rel=1e-9)
+    assert s.configuration[0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_batch_matches_scalar(design, rng):
+    F = rng.uniform(0.5, 5, (6, 4))
+    batch = forward_statics(design, F, Load.from_design(design, payload_kg=0.1))
+    for i in range(6):
+        single = forward_statics(design, F[i], Load.from_design(design, payload_kg=0.1))
+        np.testing.assert_allclose(batch.bending_coordinates[i], single.bending_coordinates, atol=1e-14)
+
+
+def test_bad_tensions(design):
+    with pytest.raises(InputError, match="tensions"):
+        forward_statics(design, [1.0, 2.0])
+    with pytest.raises(InputError, match="finite"):
+        forward_statics(design, [1.0, np.nan, 1.0, 1.0])
+    with pytest.raises(InputError, match="payload_kg"):
+        Load(mass_kg=-1.0)
