@@ -231,3 +231,13 @@ def test_inverse_at_straight_pose_gives_phi_zero(design):
 def test_bad_shape_raises(design):
     with pytest.raises(ValueError, match=r"\(\.\.\., 4\)"):
         tendon_lengths_from_configuration(design, [0.1, 0.2])
+
+
+def test_forward_kinematics_matches_separate_functions(design, rng):
+    q = np.stack([rng.uniform(0, 0.3, 20000), rng.uniform(0, 6.3, 20000), rng.uniform(-1e-3, 1e-3, 20000), rng.uniform(-0.1, 0.1, 20000)], -1)
+    q[:5, 0] = 0.0  # include the straight pose and the series branch
+    out = (np.empty((20000, 4, 4)), np.empty((20000, 4)))
+    T, l = km.forward_kinematics_from_configuration(design, q, out=out)
+    assert T is not None and np.shares_memory(T, out[0])
+    np.testing.assert_allclose(T, transform_from_configuration(design, q), atol=1e-15)
+    np.testing.assert_allclose(l, tendon_lengths_from_configuration(design, q), atol=1e-15)

@@ -25,7 +25,23 @@ class Ops:
     cos: Callable[[Any], Any]
     sqrt: Callable[[Any], Any]
     where: Callable[[Any, Any, Any], Any]
+    #: ``piecewise(mask, series, x, exact)``: ``series(x)`` where ``mask``, else ``exact``. numpy
+    #: evaluates ``series`` only on the masked entries; CasADi builds an ``if_else``.
+    piecewise: Callable[[Any, Callable[[Any], Any], Any, Any], Any]
 
 
-NUMPY = Ops(name="numpy", sin=np.sin, cos=np.cos, sqrt=np.sqrt, where=np.where)
-CASADI = Ops(name="casadi", sin=ca.sin, cos=ca.cos, sqrt=ca.sqrt, where=ca.if_else)
+def _numpy_piecewise(mask: Any, series: Callable[[Any], Any], x: Any, exact: Any) -> Any:
+    mask = np.asarray(mask)
+    if not mask.any():
+        return exact
+    out = np.array(np.broadcast_to(exact, mask.shape), dtype=float)
+    out[mask] = series(np.broadcast_to(x, mask.shape)[mask])
+    return out
+
+
+def _casadi_piecewise(mask: Any, series: Callable[[Any], Any], x: Any, exact: Any) -> Any:
+    return ca.if_else(mask, series(x), exact)
+
+
+NUMPY = Ops(name="numpy", sin=np.sin, cos=np.cos, sqrt=np.sqrt, where=np.where, piecewise=_numpy_piecewise)
+CASADI = Ops(name="casadi", sin=ca.sin, cos=ca.cos, sqrt=ca.sqrt, where=ca.if_else, piecewise=_casadi_piecewise)

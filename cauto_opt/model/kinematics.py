@@ -51,6 +51,8 @@ __all__ = [
     "casadi_model",
     "configuration_from_bending_coordinates",
     "configuration_from_tendon_lengths",
+    "fk_components",
+    "forward_kinematics_from_configuration",
     "pose_components",
     "pose_jacobian",
     "position_from_configuration",
@@ -63,31 +65,33 @@ __all__ = [
     "transform_from_configuration",
 ]
 
-#: theta^2 [rad^2] below which A(s) uses its Taylor series (theta < 0.1 rad). With terms up to s^4
-#: the truncation error is below s^5/11! < 3e-18 there, and the exact branch is free of cancellation
-#: (relative error of its derivative below ~1e-13) above it.
+#: theta^2 [rad^2] below which A and B use their Taylor series (theta < 0.1 rad). With terms up to s^4
+#: the truncation error is below s^5/11! < 3e-18 there; above it the half-angle forms are free of
+#: cancellation.
 _SERIES_THETA_SQ = 1.0e-2
-#: Taylor coefficients of sin(sqrt(s))/sqrt(s) = sum_k (-1)^k s^k / (2k+1)!
+#: Taylor coefficients of A = sin(sqrt(s))/sqrt(s) = sum_k (-1)^k s^k / (2k+1)!
 _SINC_COEFFS = (1.0, -1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0, 1.0 / 362880.0)
+#: Taylor coefficients of B = (1 - cos(sqrt(s)))/s = sum_k (-1)^k s^k / (2k+2)!
+_VERSINE_COEFFS = (0.5, -1.0 / 24.0, 1.0 / 720.0, -1.0 / 40320.0, 1.0 / 3628800.0)
 
 
 # --------------------------------------------------------------------------------------------------
 # The single definition of the model (backend-generic, component level)
 # --------------------------------------------------------------------------------------------------
-def _sinc_of_square(s: Any, ops: Ops) -> Any:
-    """sin(sqrt(s)) / sqrt(s), analytic in s >= 0."""
-    small = s < _SERIES_THETA_SQ
-    safe = ops.where(small, 1.0, s)
-    root = ops.sqrt(safe)
-    exact = ops.sin(root) / root
-    series = _SINC_COEFFS[-1]
-    for c in reversed(_SINC_COEFFS[:-1]):
-        series = series * s + c
-    return ops.where(small, series, exact)
+def _series(s: Any, coeffs: tuple[float, ...]) -> Any:
+    out = coeffs[-1]
+    for c in reversed(coeffs[:-1]):
+        out = out * s + c
+    return out
 
 
 def bending_functions(s: Any, ops: Ops = NUMPY) -> tuple[Any, Any]:
     """``A = sin(theta)/theta`` and ``B = (1 - cos theta)/theta^2`` as functions of ``s = theta^2``.
+
+    Both are even, analytic functions of theta, hence of s. Away from zero they are computed from the
+    half angle ``h = theta/2`` without cancellation (``A = 2 sin(h) cos(h)/theta``,
+    ``B = 2 sin(h)^2/theta^2``); below :data:`_SERIES_THETA_SQ` from their Taylor series in s, so
+    nothing divides by zero and every derivative exists at s = 0.
 
     Parameters
     ----------
@@ -96,9 +100,13 @@ def bending_functions(s: Any, ops: Ops = NUMPY) -> tuple[Any, Any]:
     ops : Ops
         Backend.
     """
-    a = _sinc_of_square(s, ops)
-    half = _sinc_of_square(0.25 * s, ops)
-    return a, 0.5 * half * half
+    small = s < _SERIES_THETA_SQ
+    safe = ops.where(small, 1.0, s)
+    root = ops.sqrt(safe)
+    sh, ch = ops.sin(0.5 * root), ops.cos(0.5 * root)
+    a = ops.piecewise(small, lambda x: _series(x, _SINC_COEFFS), s, 2.0 * sh * ch / root)
+    b = ops.piecewise(small, lambda x: _series(x, _VERSINE_COEFFS), s, 2.0 * sh * sh / safe)
+    return a, b
 
 
 def pose_components(ux: Any, uy: Any, dl: Any, dphi: Any, ell: Any, ops: Ops = NUMPY) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
@@ -115,22 +123,34 @@ def pose_components(ux: Any, uy: Any, dl: Any, dphi: Any, ell: Any, ops: Ops = N
     ell : float or array_like
         Neutral backbone length [m].
     """
+    return _pose(ux, uy, dl, ops.cos(dphi), ops.sin(dphi), ell, ops)
+
+
+def _pose(ux: Any, uy: Any, dl: Any, c: Any, sn: Any, ell: Any, ops: Ops) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
     s = ux * ux + uy * uy
     a, b = bending_functions(s, ops)
-    # Rodrigues' formula for the bending rotation Rb = Rz(phi) Ry(theta) Rz(-phi).
+    # Rodrigues' formula for the bending rotation Rb = Rz(phi) Ry(theta) Rz(-phi), then Rz(dphi).
+    bxy = b * ux * uy
     rb = (
-        1.0 - b * ux * ux, -b * ux * uy, a * ux,
-        -b * ux * uy, 1.0 - b * uy * uy, a * uy,
+        1.0 - b * ux * ux, -bxy, a * ux,
+        -bxy, 1.0 - b * uy * uy, a * uy,
         -a * ux, -a * uy, 1.0 - b * s,
     )  # fmt: skip
-    c, sn = ops.cos(dphi), ops.sin(dphi)
     rot = []
     for row in range(3):
         r0, r1, r2 = rb[3 * row : 3 * row + 3]
-        rot.extend((c * r0 + sn * r1, -sn * r0 + c * r1, r2))
+        rot.extend((c * r0 + sn * r1, c * r1 - sn * r0, r2))
     length = ell + dl
-    trans = (length * b * ux, length * b * uy, length * a)
+    lb = length * b
+    trans = (lb * ux, lb * uy, length * a)
     return tuple(rot), trans
+
+
+def _tendons(ux: Any, uy: Any, dl: Any, c: Any, sn: Any, ell: Any, radius: Any, angles: Any, ops: Ops) -> tuple[Any, ...]:
+    length = ell + dl
+    # u . (cos(alpha + dphi), sin(alpha + dphi)), with the bending vector rotated by -dphi once
+    vx, vy = radius * (ux * c + uy * sn), radius * (uy * c - ux * sn)
+    return tuple(length - (vx * ops.cos(alpha) + vy * ops.sin(alpha)) for alpha in angles)
 
 
 def tendon_length_components(
@@ -147,10 +167,16 @@ def tendon_length_components(
     angles : sequence of float or casadi expressions, length n
         Tendon angles alpha_i [rad].
     """
-    length = ell + dl
-    return tuple(
-        length - radius * (ux * ops.cos(alpha + dphi) + uy * ops.sin(alpha + dphi)) for alpha in angles
-    )
+    return _tendons(ux, uy, dl, ops.cos(dphi), ops.sin(dphi), ell, radius, angles, ops)
+
+
+def fk_components(
+    ux: Any, uy: Any, dl: Any, dphi: Any, ell: Any, radius: Any, angles: Any, ops: Ops = NUMPY
+) -> tuple[tuple[Any, ...], tuple[Any, ...], tuple[Any, ...]]:
+    """:func:`pose_components` and :func:`tendon_length_components` together, sharing work."""
+    c, sn = ops.cos(dphi), ops.sin(dphi)
+    rot, trans = _pose(ux, uy, dl, c, sn, ell, ops)
+    return rot, trans, _tendons(ux, uy, dl, c, sn, ell, radius, angles, ops)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -224,6 +250,62 @@ def transform_from_bending_coordinates(design: Design, b: Any) -> np.ndarray:
         out[..., k, 3] = trans[k]
     out[..., 3, 3] = 1.0
     return out
+
+
+#: Configurations per block in batch evaluation: keeps the temporaries in the CPU cache.
+_CHUNK = 8192
+
+
+def forward_kinematics_from_configuration(
+    design: Design, q: Any, out: tuple[np.ndarray, np.ndarray] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Transforms and tendon lengths together (shared work, cache-blocked): the batch hot path.
+
+    Parameters
+    ----------
+    design : Design
+    q : array_like, shape (..., 4)
+        Configurations (theta, phi, dl, dphi) [rad, rad, m, rad].
+
+    Returns
+    -------
+    T : ndarray, shape (..., 4, 4)
+        Pose of {S} in {S0} [m].
+    l : ndarray, shape (..., n)
+        Tendon lengths [m].
+    out : (ndarray, ndarray), optional
+        Preallocated C-contiguous ``T`` (..., 4, 4) and ``l`` (..., n) to write into (repeated
+        evaluation without allocating).
+    """
+    q = np.asarray(q, dtype=float)
+    _check_last(q, 4, "configuration")
+    lead = q.shape[:-1]
+    flat = q.reshape(-1, 4)
+    m = flat.shape[0]
+    n = design.n_tendons
+    ell, radius, angles = design.backbone_length_m, design.tendon_radius_m, design.tendon_angles_rad
+    if out is None:
+        t_out, l_out = np.empty((m, 4, 4)), np.empty((m, n))
+    else:
+        if out[0].shape != lead + (4, 4) or out[1].shape != lead + (n,):
+            raise ValueError(f"out must have shapes {lead + (4, 4)} and {lead + (n,)}")
+        t_out, l_out = out[0].reshape(m, 4, 4), out[1].reshape(m, n)
+    t_out[:, 3, :3] = 0.0
+    t_out[:, 3, 3] = 1.0
+    for start in range(0, m, _CHUNK):
+        blk = flat[start : start + _CHUNK]
+        th, ph = blk[:, 0], blk[:, 1]
+        ux, uy, dl, dphi = th * np.cos(ph), th * np.sin(ph), blk[:, 2], blk[:, 3]
+        rot, trans, lengths = fk_components(ux, uy, dl, dphi, ell, radius, angles)
+        tb = t_out[start : start + _CHUNK]
+        for k in range(9):
+            tb[:, k // 3, k % 3] = rot[k]
+        for k in range(3):
+            tb[:, k, 3] = trans[k]
+        lb = l_out[start : start + _CHUNK]
+        for i, li in enumerate(lengths):
+            lb[:, i] = li
+    return t_out.reshape(lead + (4, 4)), l_out.reshape(lead + (n,))
 
 
 def transform_from_configuration(design: Design, q: Any) -> np.ndarray:

@@ -1,0 +1,72 @@
+"""Benchmarks of the model: batch forward kinematics and batch forward statics."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cauto_opt.bench import BenchResult, time_per_item
+from cauto_opt.model.design import PRESETS
+from cauto_opt.model.kinematics import (
+    forward_kinematics_from_configuration,
+    tendon_lengths_from_configuration,
+    transform_from_configuration,
+)
+from cauto_opt.model.statics import Load, forward_statics
+
+_SEED = 7
+_FK_N, _FK_N_QUICK = 200_000, 50_000
+_LOOP_N, _LOOP_N_QUICK = 2_000, 300
+_STATICS_N, _STATICS_N_QUICK = 2_000, 200
+_AGREE_TOL = 1e-12
+
+
+def _workspace_configurations(n: int, theta_max: float) -> np.ndarray:
+    rng = np.random.default_rng(_SEED)
+    return np.stack(
+        [theta_max * np.sqrt(rng.uniform(0, 1, n)), rng.uniform(0, 2 * np.pi, n), rng.uniform(-1e-3, 1e-3, n), rng.uniform(-0.05, 0.05, n)],
+        axis=-1,
+    )
+
+
+def bench_fk_batch(quick: bool) -> BenchResult:
+    """Batch FK + tendon lengths (one core) vs a per-pose Python loop over the same formulas."""
+    design = PRESETS["larmbot"]
+    q = _workspace_configurations(_FK_N_QUICK if quick else _FK_N, design.bending_angle_max_rad)
+    loop_q = q[: _LOOP_N_QUICK if quick else _LOOP_N]
+    out = (np.empty((len(q), 4, 4)), np.empty((len(q), design.n_tendons)))
+    ours = time_per_item(lambda: forward_kinematics_from_configuration(design, q, out=out), len(q), repeat=5 if quick else 15)
+
+    def loop() -> list:
+        return [(transform_from_configuration(design, x), tendon_lengths_from_configuration(design, x)) for x in loop_q]
+
+    base = time_per_item(loop, len(loop_q), repeat=3)
+    t_b, l_b = forward_kinematics_from_configuration(design, loop_q)
+    ref = loop()
+    agree = all(
+        np.allclose(t_b[i], ref[i][0], atol=_AGREE_TOL) and np.allclose(l_b[i], ref[i][1], atol=_AGREE_TOL) for i in range(len(loop_q))
+    )
+    return BenchResult(
+        ours,
+        base,
+        bool(agree),
+        len(q),
+        "per-pose Python loop of transform_ + tendon_lengths_from_configuration; ours writes into preallocated arrays, 1 core",
+    )
+
+
+def bench_statics_batch(quick: bool) -> BenchResult:
+    """Batched Newton forward statics vs a per-pose loop of the same solver."""
+    design = PRESETS["larmbot"]
+    n = _STATICS_N_QUICK if quick else _STATICS_N
+    rng = np.random.default_rng(_SEED)
+    tensions = rng.uniform(design.tension_min_N, 10.0, (n, design.n_tendons))
+    load = Load.from_design(design, payload_kg=0.2)
+    loop_f = tensions[: max(20, n // 20)]
+    ours = time_per_item(lambda: forward_statics(design, tensions, load), n, repeat=3)
+    base = time_per_item(lambda: [forward_statics(design, f, load) for f in loop_f], len(loop_f), repeat=3)
+    batch = forward_statics(design, loop_f, load).bending_coordinates
+    single = np.array([forward_statics(design, f, load).bending_coordinates for f in loop_f])
+    return BenchResult(ours, base, bool(np.allclose(batch, single, atol=1e-12)), n, "per-pose loop of forward_statics")
+
+
+BENCHMARKS = {"model_fk_batch": bench_fk_batch, "model_statics_batch": bench_statics_batch}
