@@ -6,7 +6,14 @@ import math
 import pytest
 
 from cauto_opt.errors import InputError
-from cauto_opt.model.design import PRESETS, design_from_dict, design_from_file, design_to_dict, design_to_toml, load_design
+from cauto_opt.model.design import (
+    PRESETS,
+    design_from_dict,
+    design_from_file,
+    design_to_dict,
+    design_to_toml,
+    load_design,
+)
 
 
 def test_preset_values_from_paper_table2(design):

@@ -19,7 +19,11 @@ import numpy as np
 
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import Design
-from cauto_opt.model.kinematics import position_from_configuration, rotation_from_configuration, tendon_lengths_from_configuration
+from cauto_opt.model.kinematics import (
+    position_from_configuration,
+    rotation_from_configuration,
+    tendon_lengths_from_configuration,
+)
 
 __all__ = ["Limit", "Workspace", "geometric_workspace", "theta_max_per_direction"]
 

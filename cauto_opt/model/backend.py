@@ -7,8 +7,9 @@ interface. :data:`NUMPY` evaluates them on broadcastable float arrays (batch eva
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import casadi as ca
 import numpy as np

@@ -29,8 +29,8 @@ from cauto_opt.model.design import STANDARD_GRAVITY_M_S2, Design
 from cauto_opt.model.kinematics import (
     CasadiModel,
     configuration_from_bending_coordinates,
-    transform_from_bending_coordinates,
     tendon_lengths_from_bending_coordinates,
+    transform_from_bending_coordinates,
 )
 
 __all__ = [
@@ -274,8 +274,9 @@ def forward_statics(design: Design, tensions: Any, load: Load | None = None) -> 
     scale = design.stiffness_diagonal
     b = np.zeros((m, 4))
     res_norm = np.full(m, np.inf)
-    it = 0
-    for it in range(1, _NEWTON_MAX_ITER + 1):
+    iterations = 0
+    while iterations < _NEWTON_MAX_ITER:
+        iterations += 1
         r, jac, _ = fun(b.T, params, f.T, lv)
         r = np.asarray(r).T  # (m, 4)
         jac = np.asarray(jac).T.reshape(m, 4, 4).transpose(0, 2, 1)
@@ -296,5 +297,5 @@ def forward_statics(design: Design, tensions: Any, load: Load | None = None) -> 
         tendon_lengths=tendon_lengths_from_bending_coordinates(design, b),
         residual_norm=res_norm.reshape(lead),
         converged=converged.reshape(lead),
-        iterations=it,
+        iterations=iterations,
     )
