@@ -241,3 +241,20 @@ def test_forward_kinematics_matches_separate_functions(design, rng):
     assert T is not None and np.shares_memory(T, out[0])
     np.testing.assert_allclose(T, transform_from_configuration(design, q), atol=1e-15)
     np.testing.assert_allclose(l, tendon_lengths_from_configuration(design, q), atol=1e-15)
+
+
+def test_compiled_and_numpy_evaluators_agree(design, rng):
+    from cauto_opt.model.compiled import compiler_available
+
+    if compiler_available() is None:
+        pytest.skip("no C compiler")
+    q = np.stack([rng.uniform(0, 0.4, 5000), rng.uniform(0, 6.3, 5000), rng.uniform(-1e-3, 1e-3, 5000), rng.uniform(-0.2, 0.2, 5000)], -1)
+    q[:10, 0] = rng.uniform(0, 1e-3, 10)  # series branch
+    q[10, 0] = 0.0
+    tc, lc = km.forward_kinematics_from_configuration(design, q, evaluator=km.Evaluator.COMPILED)
+    tn, ln = km.forward_kinematics_from_configuration(design, q, evaluator=km.Evaluator.NUMPY)
+    np.testing.assert_allclose(tc, tn, atol=1e-15)
+    np.testing.assert_allclose(lc, ln, atol=1e-15)
+    other = design.replace(tendon_radius_m=0.02, backbone_length_m=0.125)  # geometry is a runtime input
+    tc2, _ = km.forward_kinematics_from_configuration(other, q[:100], evaluator=km.Evaluator.COMPILED)
+    np.testing.assert_allclose(tc2, transform_from_configuration(other, q[:100]), atol=1e-15)

@@ -7,6 +7,7 @@ import numpy as np
 from cauto_opt.bench import BenchResult, time_per_item
 from cauto_opt.model.design import PRESETS
 from cauto_opt.model.kinematics import (
+    Evaluator,
     forward_kinematics_from_configuration,
     tendon_lengths_from_configuration,
     transform_from_configuration,
@@ -54,6 +55,19 @@ def bench_fk_batch(quick: bool) -> BenchResult:
     )
 
 
+def bench_fk_compiled_vs_numpy(quick: bool) -> BenchResult:
+    """Compiled CasADi C code vs the cache-blocked numpy evaluation of the same formulas."""
+    design = PRESETS["larmbot"]
+    q = _workspace_configurations(_FK_N_QUICK if quick else _FK_N, design.bending_angle_max_rad)
+    out = (np.empty((len(q), 4, 4)), np.empty((len(q), design.n_tendons)))
+    out_np = (np.empty((len(q), 4, 4)), np.empty((len(q), design.n_tendons)))
+    repeat = 5 if quick else 15
+    ours = time_per_item(lambda: forward_kinematics_from_configuration(design, q, out, Evaluator.COMPILED), len(q), repeat)
+    base = time_per_item(lambda: forward_kinematics_from_configuration(design, q, out_np, Evaluator.NUMPY), len(q), repeat)
+    agree = np.allclose(out[0], out_np[0], atol=_AGREE_TOL) and np.allclose(out[1], out_np[1], atol=_AGREE_TOL)
+    return BenchResult(ours, base, bool(agree), len(q), "numpy batch evaluation (cache-blocked) of the same formulas, 1 core")
+
+
 def bench_statics_batch(quick: bool) -> BenchResult:
     """Batched Newton forward statics vs a per-pose loop of the same solver."""
     design = PRESETS["larmbot"]
@@ -69,4 +83,8 @@ def bench_statics_batch(quick: bool) -> BenchResult:
     return BenchResult(ours, base, bool(np.allclose(batch, single, atol=1e-12)), n, "per-pose loop of forward_statics")
 
 
-BENCHMARKS = {"model_fk_batch": bench_fk_batch, "model_statics_batch": bench_statics_batch}
+BENCHMARKS = {
+    "model_fk_batch": bench_fk_batch,
+    "model_fk_compiled_vs_numpy": bench_fk_compiled_vs_numpy,
+    "model_statics_batch": bench_statics_batch,
+}

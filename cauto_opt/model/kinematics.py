@@ -33,6 +33,7 @@ values (batch evaluation) and CasADi expressions (Jacobians by AD, IK, code gene
 
 from __future__ import annotations
 
+import enum
 import functools
 from dataclasses import dataclass
 from typing import Any
@@ -45,6 +46,7 @@ from cauto_opt.model.design import Design
 
 __all__ = [
     "CasadiModel",
+    "Evaluator",
     "TendonInverse",
     "bending_coordinates_from_configuration",
     "bending_functions",
@@ -256,8 +258,22 @@ def transform_from_bending_coordinates(design: Design, b: Any) -> np.ndarray:
 _CHUNK = 8192
 
 
+class Evaluator(enum.Enum):
+    """How :func:`forward_kinematics_from_configuration` evaluates the model."""
+
+    #: Compiled CasADi C code of the model when a C compiler is available, else numpy.
+    AUTO = "auto"
+    #: Cache-blocked numpy evaluation of the backend-generic formulas.
+    NUMPY = "numpy"
+    #: Compiled CasADi C code (raises if no C compiler is available).
+    COMPILED = "compiled"
+
+
 def forward_kinematics_from_configuration(
-    design: Design, q: Any, out: tuple[np.ndarray, np.ndarray] | None = None
+    design: Design,
+    q: Any,
+    out: tuple[np.ndarray, np.ndarray] | None = None,
+    evaluator: Evaluator = Evaluator.AUTO,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Transforms and tendon lengths together (shared work, cache-blocked): the batch hot path.
 
@@ -276,6 +292,8 @@ def forward_kinematics_from_configuration(
     out : (ndarray, ndarray), optional
         Preallocated C-contiguous ``T`` (..., 4, 4) and ``l`` (..., n) to write into (repeated
         evaluation without allocating).
+    evaluator : Evaluator
+        Compiled C code of the same CasADi expressions (:mod:`cauto_opt.model.compiled`) or numpy.
     """
     q = np.asarray(q, dtype=float)
     _check_last(q, 4, "configuration")
@@ -290,6 +308,15 @@ def forward_kinematics_from_configuration(
         if out[0].shape != lead + (4, 4) or out[1].shape != lead + (n,):
             raise ValueError(f"out must have shapes {lead + (4, 4)} and {lead + (n,)}")
         t_out, l_out = out[0].reshape(m, 4, 4), out[1].reshape(m, n)
+    if evaluator is not Evaluator.NUMPY:
+        from cauto_opt.model.compiled import compiled_fk  # lazy: builds the library on first use
+
+        fast = compiled_fk(n)
+        if fast is None and evaluator is Evaluator.COMPILED:
+            raise RuntimeError("no C compiler found for Evaluator.COMPILED (set $CC)")
+        if fast is not None:
+            fast(np.ascontiguousarray(flat), design.geometry_vector(), t_out, l_out)
+            return t_out.reshape(lead + (4, 4)), l_out.reshape(lead + (n,))
     t_out[:, 3, :3] = 0.0
     t_out[:, 3, 3] = 1.0
     for start in range(0, m, _CHUNK):
