@@ -31,6 +31,8 @@ __all__ = ["Limit", "Workspace", "geometric_workspace", "theta_max_per_direction
 DEFAULT_N_THETA = 61
 DEFAULT_N_PHI = 361
 _MIN_GRID = 2
+#: Stride of the per-direction table in :meth:`Workspace.metrics` (every 10 deg on the default grid).
+_REPORT_EVERY = 10
 
 
 class Limit(enum.Enum):
@@ -142,6 +144,8 @@ class Workspace:
             "surface_area_mm2": 1e6 * self.surface_area_m2,
             "orientation_cone_deg": list(self.orientation_cone_deg),
             "dl_mm": 1e3 * self.dl_m,
+            "directions_deg": [float(x) for x in np.degrees(self.phi[::_REPORT_EVERY])],
+            "theta_max_per_direction_deg": [float(x) for x in np.degrees(self.theta_max[::_REPORT_EVERY])],
         }
 
 

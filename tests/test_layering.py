@@ -1,0 +1,39 @@
+"""Architecture: lower layers never import higher ones (static scan of every import)."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PKG = Path(__file__).resolve().parents[1] / "cauto_opt"
+LAYERS = {"errors": 0, "model": 0, "analysis": 1, "drive": 2, "study": 3, "report": 3, "cli": 4, "bench": 4, "__main__": 5, "__init__": 5}
+
+
+def layer_of(module: str) -> int | None:
+    parts = module.split(".")
+    if parts[0] != "cauto_opt":
+        return None
+    if len(parts) == 1:
+        return LAYERS["__init__"]
+    return LAYERS.get(parts[1])
+
+
+def imports(path: Path):
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            yield from (a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            yield node.module
+
+
+FILES = sorted(p for p in PKG.rglob("*.py"))
+
+
+@pytest.mark.parametrize("path", FILES, ids=[str(p.relative_to(PKG)) for p in FILES])
+def test_no_upward_imports(path):
+    rel = path.relative_to(PKG)
+    own = LAYERS.get(rel.parts[0].removesuffix(".py")) if len(rel.parts) > 1 or rel.stem != "__init__" else LAYERS["__init__"]
+    assert own is not None, f"{rel}: not assigned to a layer"
+    bad = [m for m in imports(path) if (lay := layer_of(m)) is not None and lay > own]
+    assert not bad, f"{rel} (layer {own}) imports higher layers: {bad}"
