@@ -1,0 +1,140 @@
+"""Post-sampling checks of a trajectory: servo limits by finite differences, workspace, tensions.
+
+Every planned or streamed trajectory passes through :func:`check_trajectory` after sampling; the
+checks do not trust the planner. Divided differences of the sampled servo angles are, by the
+mean-value theorem (integral form for the third difference of a C^2 function with bounded jerk),
+values of the velocity, acceleration and jerk at intermediate instants, so a difference quotient
+above a limit proves a violation, independently of how the samples were produced.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+
+import numpy as np
+
+from cauto_opt.analysis.trajectory.results import SampledTrajectory, TensionCheck, TrajectoryChecks, TrajectoryStatus
+from cauto_opt.model.kinematics import pose_jacobian
+from cauto_opt.model.servo import servo_angle_limits_rad
+
+__all__ = ["REL_TOL", "check_trajectory"]
+
+#: Relative tolerance on the kinematic limits (floating-point noise of the difference quotients).
+REL_TOL = 1e-6
+#: Absolute tolerance on positions: tendon lengths [m] and bending angle [rad].
+_ABS_TOL_M = 1e-9
+_ABS_TOL_RAD = 1e-8  # Ruckig reaches its targets to ~1e-9 rad
+_WRENCH_MODULE = "cauto_opt.analysis.wrench"
+
+
+def _max_abs(a: np.ndarray, n: int) -> np.ndarray:
+    return np.max(np.abs(a), axis=0) if a.shape[0] else np.zeros(n)
+
+
+def _angular_acceleration(tr: SampledTrajectory) -> float:
+    """Largest |d omega / dt| of {S} [rad/s^2]: omega = J_omega(b) db/dt from the model's Jacobian."""
+    if tr.time_s.size < 2:
+        return 0.0
+    jac = pose_jacobian(tr.space.design, tr.bending_coordinates)  # (N, 6, 4)
+    omega = np.einsum("kij,kj->ki", jac[:, 3:, :2], tr.velocity)
+    return float(np.max(np.linalg.norm(np.diff(omega, axis=0), axis=1)) * tr.rate_hz)
+
+
+def _tension_check(tr: SampledTrajectory) -> tuple[TensionCheck, str]:
+    """Quasi-static tension feasibility at every sampled pose (design's carried mass, no external
+    wrench; inertial loads neglected), when the wrench-feasibility module is installed.
+
+    The import is guarded: :mod:`cauto_opt.analysis.wrench` is developed separately, and without it
+    the check reports NOT_AVAILABLE instead of failing.
+    """
+    try:
+        wrench = importlib.import_module(_WRENCH_MODULE)
+        batch = wrench.wrench_feasibility_batch
+    except (ImportError, AttributeError):
+        return TensionCheck.NOT_AVAILABLE, f"{_WRENCH_MODULE}.wrench_feasibility_batch not available: not checked"
+    res = batch(tr.space.design, tr.theta_rad, tr.phi_rad)
+    feasible = np.asarray(res.feasible, dtype=bool)
+    if np.all(feasible):
+        return TensionCheck.FEASIBLE, f"{int(feasible.size)} sampled poses quasi-statically feasible ({_WRENCH_MODULE})"
+    bad = int(np.argmin(feasible))
+    return (
+        TensionCheck.INFEASIBLE,
+        f"{int(np.sum(~feasible))} of {feasible.size} sampled poses infeasible; first at t = {tr.time_s[bad]:.3f} s "
+        f"(theta = {math.degrees(tr.theta_rad[bad]):.3f} deg, phi = {math.degrees(tr.phi_rad[bad]):.3f} deg)",
+    )
+
+
+def check_trajectory(tr: SampledTrajectory, check_tensions: bool = True) -> TrajectoryChecks:
+    """Check a sampled trajectory against the design's servo, tendon and bending limits.
+
+    Parameters
+    ----------
+    tr : SampledTrajectory
+    check_tensions : bool
+        Also check tension feasibility (needs ``cauto_opt.analysis.wrench``).
+
+    Returns
+    -------
+    TrajectoryChecks
+    """
+    space = tr.space
+    d = space.design
+    n = d.n_tendons
+    h = 1.0 / tr.rate_hz
+    ang = tr.servo_angles_rad
+    fd = [_max_abs(np.diff(ang, k, axis=0) / h**k, n) for k in (1, 2, 3)]
+    acc = tr.servo_accelerations_rad_s2
+    maxima = [
+        _max_abs(tr.servo_velocities_rad_s, n),
+        _max_abs(acc, n),
+        _max_abs(np.diff(acc, axis=0) / h, n),
+    ]
+    limits = (d.servo_max_velocity_rad_s, d.servo_max_acceleration_rad_s2, d.servo_max_jerk_rad_s3)
+    names = ("velocity", "acceleration", "jerk")
+    units = ("rad/s", "rad/s^2", "rad/s^3")
+    violations: list[str] = []
+    finite = bool(np.all(np.isfinite(tr.position)) and np.all(np.isfinite(tr.velocity)) and np.all(np.isfinite(tr.acceleration)))
+    if not finite:
+        violations.append("non-finite samples (NaN or infinity)")
+    for name, unit, lim, fdk, mk in zip(names, units, limits, fd, maxima, strict=True):
+        for i in range(n):
+            worst = max(fdk[i], mk[i])
+            if not worst <= lim * (1.0 + REL_TOL):
+                violations.append(f"servo{i + 1} {name} {worst:.6g} {unit} > limit {lim:.6g} {unit}")
+    lengths = tr.tendon_lengths_m
+    lmin, lmax = float(np.min(lengths)), float(np.max(lengths))
+    if lmin < d.tendon_length_min_m - _ABS_TOL_M or lmax > d.tendon_length_max_m + _ABS_TOL_M:
+        violations.append(
+            f"tendon length range [{1e3 * lmin:.4f}, {1e3 * lmax:.4f}] mm outside "
+            f"[{1e3 * d.tendon_length_min_m:.4f}, {1e3 * d.tendon_length_max_m:.4f}] mm"
+        )
+    theta_max = float(np.max(tr.theta_rad)) if tr.time_s.size else 0.0
+    if theta_max > d.bending_angle_max_rad + _ABS_TOL_RAD:
+        violations.append(f"bending angle {math.degrees(theta_max):.6g} deg > {d.bending_angle_max_deg:.6g} deg")
+    smin, smax = servo_angle_limits_rad(d)
+    amin, amax = float(np.min(ang)), float(np.max(ang))
+    if amin < smin - _ABS_TOL_RAD or amax > smax + _ABS_TOL_RAD:
+        violations.append(f"servo angles [{math.degrees(amin):.4f}, {math.degrees(amax):.4f}] deg outside the servo range")
+    if check_tensions and finite:
+        tension, note = _tension_check(tr)
+    else:
+        tension, note = TensionCheck.NOT_AVAILABLE, "not requested"
+    if tension is TensionCheck.INFEASIBLE:
+        violations.append(f"tension infeasible: {note}")
+    return TrajectoryChecks(
+        status=TrajectoryStatus.OK if not violations else TrajectoryStatus.LIMITS_VIOLATED,
+        violations=tuple(violations),
+        max_servo_velocity_rad_s=maxima[0],
+        max_servo_acceleration_rad_s2=maxima[1],
+        max_servo_jerk_rad_s3=maxima[2],
+        fd_servo_velocity_rad_s=fd[0],
+        fd_servo_acceleration_rad_s2=fd[1],
+        fd_servo_jerk_rad_s3=fd[2],
+        max_bending_angle_deg=math.degrees(theta_max),
+        tendon_length_range_m=(lmin, lmax),
+        servo_angle_range_deg=(math.degrees(amin), math.degrees(amax)),
+        max_bending_angular_acceleration_rad_s2=_angular_acceleration(tr) if finite else float("nan"),
+        tension=tension,
+        tension_note=note,
+    )

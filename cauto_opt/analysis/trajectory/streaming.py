@@ -1,0 +1,267 @@
+"""Online streaming: one Ruckig update per control cycle toward a moving target (joystick).
+
+Each cycle :meth:`StreamingPlanner.step` takes the latest target (e.g. from
+:class:`~cauto_opt.analysis.trajectory.joystick.JoystickMapping`), and, when it changed, computes a
+new Ruckig trajectory from the current commanded state (position, velocity, acceleration) to the
+target at rest; then it advances one period along the current trajectory.
+
+Position limits (not enforced by the community Ruckig) are kept by an invariant: *the commanded
+state always lies on a trajectory whose every future command sample is admissible*. A candidate
+trajectory is accepted only if its remaining command samples (the cycle grid) are inside the
+admissible set -- first tested cheaply with the per-axis position extrema (the box is inside the
+convex set iff its corners are), else sample by sample. A rejected candidate leaves the previous,
+already verified, trajectory in force, unless a target pulled 3 % toward the centre passes the
+same test (the real target is retried every cycle). Targets outside the
+workspace are projected radially onto its border. Everything in the cycle is plain Python floats
+(no numpy) to stay far below the 100 us budget.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import ruckig
+
+from cauto_opt.analysis.trajectory.checks import check_trajectory
+from cauto_opt.analysis.trajectory.planning import DEFAULT_RATE_HZ, RATE_RANGE_HZ
+from cauto_opt.analysis.trajectory.results import SampledTrajectory, TrajectoryResult
+from cauto_opt.analysis.trajectory.space import PLANNING_DOFS, PlanningSpace
+from cauto_opt.errors import InputError
+
+__all__ = ["StreamingPlanner", "StreamingStats", "stream_targets"]
+
+#: Radial projection lands this fraction inside the border (keeps targets strictly admissible).
+_PROJECTION_FRACTION = 1.0 - 1e-9
+#: Fallback re-target when the direct one would leave the workspace: this fraction of the target.
+_RETARGET_SHRINK = 0.97
+_OK_RESULTS = (ruckig.Result.Working, ruckig.Result.Finished)
+#: Tolerance of the admissibility test of future samples [rad].
+_TOL_RAD = 1e-8  # Ruckig reaches its targets to ~1e-9 rad
+
+
+@dataclass(frozen=True)
+class StreamingStats:
+    """Counters of a streaming run.
+
+    Attributes
+    ----------
+    cycles : int
+    replans : int
+        Accepted re-targets.
+    rejected : int
+        Direct re-targets refused because a future sample would leave the workspace (or Ruckig
+        failed); then a target 3 % closer to the centre was tried, else the previous verified
+        trajectory was kept.
+    projected : int
+        Targets outside the workspace projected onto its border.
+    """
+
+    cycles: int
+    replans: int
+    rejected: int
+    projected: int
+
+
+class StreamingPlanner:
+    """Jerk-limited online re-targeting in the bending-vector space.
+
+    Parameters
+    ----------
+    space : PlanningSpace
+    rate_hz : float
+        Control rate [Hz].
+    speed_fraction : float
+        Fraction in (0, 1] of the servo limits.
+    start : (float, float)
+        Initial bending vector at rest [rad]; must be admissible.
+    """
+
+    def __init__(
+        self,
+        space: PlanningSpace,
+        rate_hz: float = DEFAULT_RATE_HZ,
+        speed_fraction: float = 1.0,
+        start: tuple[float, float] = (0.0, 0.0),
+    ) -> None:
+        lo, hi = RATE_RANGE_HZ
+        if not (math.isfinite(rate_hz) and lo <= rate_hz <= hi):
+            raise InputError("rate_hz", rate_hz, f"a rate in [{lo:g}, {hi:g}] Hz")
+        if not (math.isfinite(speed_fraction) and 0.0 < speed_fraction <= 1.0):
+            raise InputError("speed_fraction", speed_fraction, "a fraction in (0, 1] of the servo limits")
+        self.space = space
+        self.dt = 1.0 / rate_hz
+        self.rate_hz = float(rate_hz)
+        self._check = space.fast_checker(_TOL_RAD)
+        if not self._check.inside(float(start[0]), float(start[1])):
+            raise InputError("start", tuple(start), "an admissible bending vector (inside the workspace)")
+        self._inp = ruckig.InputParameter(PLANNING_DOFS)
+        self._inp.max_velocity = (speed_fraction * space.max_velocity).tolist()
+        self._inp.max_acceleration = (speed_fraction * space.max_acceleration).tolist()
+        self._inp.max_jerk = (speed_fraction * space.max_jerk).tolist()
+        self._inp.target_velocity = [0.0, 0.0]
+        self._inp.target_acceleration = [0.0, 0.0]
+        # Phase synchronisation (a straight line) whenever the state allows it, e.g. from rest;
+        # Ruckig falls back to time synchronisation otherwise.
+        self._inp.synchronization = ruckig.Synchronization.Phase
+        self._otg = ruckig.Ruckig(PLANNING_DOFS)
+        self._traj = ruckig.Trajectory(PLANNING_DOFS)
+        self._cand = ruckig.Trajectory(PLANNING_DOFS)
+        self._has_traj = False
+        self._t = 0.0
+        self.position = [float(start[0]), float(start[1])]
+        self.velocity = [0.0, 0.0]
+        self.acceleration = [0.0, 0.0]
+        self._target = (float(start[0]), float(start[1]))
+        self._servo_rows = [(float(o), float(r[0]), float(r[1])) for o, r in zip(space.servo_offset_rad, space.servo_matrix, strict=True)]
+        self._cycles = self._replans = self._rejected = self._projected = 0
+
+    @property
+    def target(self) -> tuple[float, float]:
+        """Target of the trajectory in force [rad]."""
+        return self._target
+
+    @property
+    def finished(self) -> bool:
+        """Whether the trajectory in force has ended (the state is at rest at :attr:`target`)."""
+        return not self._has_traj or self._t >= self._traj.duration
+
+    def stats(self) -> StreamingStats:
+        """Counters since construction."""
+        return StreamingStats(self._cycles, self._replans, self._rejected, self._projected)
+
+    def _future_inside(self, traj: ruckig.Trajectory) -> bool:
+        ext = traj.position_extrema
+        x0, x1, y0, y1 = ext[0].min, ext[0].max, ext[1].min, ext[1].max
+        ins = self._check.inside
+        if ins(x0, y0) and ins(x0, y1) and ins(x1, y0) and ins(x1, y1):
+            return True
+        dt, dur = self.dt, traj.duration
+        k = 1
+        while True:
+            t = k * dt
+            p = traj.at_time(t if t < dur else dur)[0]
+            if not ins(p[0], p[1]):
+                return False
+            if t >= dur:
+                return True
+            k += 1
+
+    def _accept(self, target: tuple[float, float]) -> None:
+        self._traj, self._cand = self._cand, self._traj
+        self._has_traj = True
+        self._t = 0.0
+        self._target = target
+        self._replans += 1
+
+    def step(self, tx: float, ty: float) -> list[float]:
+        """One control cycle toward target ``(tx, ty)`` [rad]; returns the new bending vector [rad].
+
+        The velocity and acceleration of the returned state are in :attr:`velocity` and
+        :attr:`acceleration`; servo angles in :meth:`servo_angles`.
+        """
+        self._cycles += 1
+        if not (math.isfinite(tx) and math.isfinite(ty)):
+            tx, ty = self._target
+        if not self._check.inside(tx, ty):
+            m = math.hypot(tx, ty)
+            lim = self._check.radial_limit(tx / m, ty / m) * _PROJECTION_FRACTION
+            tx, ty = lim * tx / m, lim * ty / m
+            self._projected += 1
+        if (tx, ty) != self._target:
+            inp = self._inp
+            inp.current_position = self.position
+            inp.current_velocity = self.velocity
+            inp.current_acceleration = self.acceleration
+            inp.target_position = [tx, ty]
+            res = self._otg.calculate(inp, self._cand)
+            if res in _OK_RESULTS and self._future_inside(self._cand):
+                self._accept((tx, ty))
+            else:
+                # A curved re-target near the border may bulge out: try once a target pulled
+                # slightly inward (the real target is retried next cycle).
+                sx, sy = _RETARGET_SHRINK * tx, _RETARGET_SHRINK * ty
+                inp.target_position = [sx, sy]
+                res = self._otg.calculate(inp, self._cand)
+                if res in _OK_RESULTS and self._future_inside(self._cand):
+                    self._accept((sx, sy))
+                self._rejected += 1
+        if self._has_traj:
+            self._t += self.dt
+            if self._t < self._traj.duration:
+                self.position, self.velocity, self.acceleration = self._traj.at_time(self._t)
+            else:
+                # At the end the state is at rest by construction; drop the float residue
+                # (~1e-15) so that the next move from rest is phase-synchronised (a straight line).
+                self.position = self._traj.at_time(self._traj.duration)[0]
+                self.velocity, self.acceleration = [0.0, 0.0], [0.0, 0.0]
+        return self.position
+
+    def servo_angles(self) -> list[float]:
+        """Servo angles of the current state [rad], length n."""
+        x, y = self.position
+        return [o + sx * x + sy * y for o, sx, sy in self._servo_rows]
+
+
+def stream_targets(
+    space: PlanningSpace,
+    targets: np.ndarray,
+    rate_hz: float = DEFAULT_RATE_HZ,
+    speed_fraction: float = 1.0,
+    settle: bool = True,
+    check_tensions: bool = True,
+) -> tuple[TrajectoryResult, StreamingStats]:
+    """Run the streaming planner over a target sequence (one target per cycle) and check the result.
+
+    Parameters
+    ----------
+    targets : ndarray, shape (N, 2)
+        Bending-vector targets, one per control cycle [rad].
+    settle : bool
+        Keep cycling on the last target until the motion is at rest.
+
+    Returns
+    -------
+    (TrajectoryResult, StreamingStats)
+    """
+    targets = np.asarray(targets, dtype=float)
+    if targets.ndim != 2 or targets.shape[1] != PLANNING_DOFS or targets.shape[0] < 1:
+        raise InputError("targets", f"array of shape {targets.shape}", "shape (N, 2), N >= 1")
+    planner = StreamingPlanner(space, rate_hz, speed_fraction)
+    pos, vel, acc, accepted = [list(planner.position)], [list(planner.velocity)], [list(planner.acceleration)], []
+    rows = targets.tolist()
+    last = rows[-1]
+    k = 0
+    max_settle = int(10.0 * rate_hz)  # generous: the longest rest-to-rest move takes well under 1 s
+    last_target = (float(last[0]), float(last[1]))
+    while k < len(rows) or (
+        settle and k < len(rows) + max_settle and not (planner.finished and planner.target == last_target)
+    ):
+        tx, ty = rows[k] if k < len(rows) else last
+        before = planner.target
+        planner.step(tx, ty)
+        if planner.target != before:
+            accepted.append(planner.target)
+        pos.append(list(planner.position))
+        vel.append(list(planner.velocity))
+        acc.append(list(planner.acceleration))
+        k += 1
+    n = len(pos)
+    sampled = SampledTrajectory(
+        space=space,
+        time_s=np.arange(n) / rate_hz,
+        position=np.array(pos),
+        velocity=np.array(vel),
+        acceleration=np.array(acc),
+        rate_hz=float(rate_hz),
+    )
+    wp = np.array(accepted) if accepted else np.zeros((0, PLANNING_DOFS))
+    result = TrajectoryResult(
+        trajectory=sampled,
+        checks=check_trajectory(sampled, check_tensions),
+        waypoints=wp,
+        pass_velocities=np.zeros_like(wp),
+        notes=(f"streamed: {planner.stats()}",),
+    )
+    return result, planner.stats()

@@ -1,0 +1,344 @@
+"""Serial transport of servo commands (pyserial), following :mod:`cauto_opt.drive.protocol`.
+
+:class:`ServoLink` performs the handshake, sends the per-channel limits, then streams pulse
+widths with stop-and-wait acknowledgements. Before a ``P`` line is written, every pulse is checked
+against :class:`CommandLimits` (range and largest step per frame); a command outside them is never
+sent: the link sends ``S`` and raises :class:`CommandRejected`. An ``E`` reply raises
+:class:`PeerError`, a missing acknowledgement :class:`LinkLost` (nothing more is written then); in
+every case the port is closed.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import serial
+
+from cauto_opt.analysis.trajectory.space import PlanningSpace
+from cauto_opt.drive.protocol import (
+    SEQ_MODULUS,
+    ProtocolError,
+    Reply,
+    encode_handshake,
+    encode_limits,
+    encode_pulses,
+    encode_stop,
+    parse_reply,
+)
+from cauto_opt.errors import CautoOptError, InputError
+from cauto_opt.model.servo import pulse_widths_from_servo_angles, servo_angles_from_tendon_lengths
+
+__all__ = [
+    "CommandLimits",
+    "CommandRejected",
+    "LinkError",
+    "LinkLost",
+    "LinkSettings",
+    "LinkStatus",
+    "PeerError",
+    "ServoLink",
+    "StreamReport",
+    "stream_commands",
+]
+
+DEFAULT_BAUDRATE = 115200
+DEFAULT_PWM_HZ = 50
+#: Acknowledgement timeout [s]: 20 control periods at 100 Hz.
+DEFAULT_ACK_TIMEOUT_S = 0.2
+DEFAULT_HANDSHAKE_TIMEOUT_S = 2.0
+#: Extra allowance of the step check, in pulse quanta (rounding of both ends).
+_STEP_QUANTA = 2
+
+
+class LinkError(CautoOptError):
+    """Base class of serial-link failures."""
+
+
+class PeerError(LinkError):
+    """The controller answered ``E``."""
+
+    def __init__(self, reply: Reply) -> None:
+        self.reply = reply
+        super().__init__(f"controller error for line {reply.seq}: {' '.join(reply.payload)}")
+
+
+class LinkLost(LinkError):
+    """No (valid) acknowledgement within the timeout, or the port failed."""
+
+
+class CommandRejected(LinkError):
+    """A command outside the limits was refused before sending."""
+
+
+class LinkStatus(enum.Enum):
+    """How a stream ended."""
+
+    COMPLETED = "completed"
+    PEER_ERROR = "peer_error"
+    LOST = "lost"
+    REJECTED = "rejected"
+
+
+@dataclass(frozen=True)
+class LinkSettings:
+    """Serial parameters.
+
+    Attributes
+    ----------
+    baudrate : int
+    pwm_hz : int
+        PWM frame rate announced in the handshake [Hz].
+    ack_timeout_s : float
+        Longest wait for an acknowledgement [s].
+    handshake_timeout_s : float
+        Longest wait for the handshake acknowledgement [s] (an Arduino resets when the port opens).
+    """
+
+    baudrate: int = DEFAULT_BAUDRATE
+    pwm_hz: int = DEFAULT_PWM_HZ
+    ack_timeout_s: float = DEFAULT_ACK_TIMEOUT_S
+    handshake_timeout_s: float = DEFAULT_HANDSHAKE_TIMEOUT_S
+
+    def __post_init__(self) -> None:
+        for name in ("ack_timeout_s", "handshake_timeout_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise InputError(name, v, "a positive time [s]")
+        if self.baudrate <= 0 or self.pwm_hz <= 0:
+            raise InputError("baudrate/pwm_hz", (self.baudrate, self.pwm_hz), "positive integers")
+
+
+@dataclass(frozen=True)
+class CommandLimits:
+    """Admissible pulse widths per channel and the largest change between consecutive commands.
+
+    Attributes
+    ----------
+    min_us, max_us : tuple of int, shape (n,)
+        Inclusive pulse range per channel [us].
+    max_step_us : float
+        Largest |change| of a pulse between consecutive ``P`` lines [us].
+    """
+
+    min_us: tuple[int, ...]
+    max_us: tuple[int, ...]
+    max_step_us: float
+
+    @classmethod
+    def from_space(cls, space: PlanningSpace, period_s: float) -> CommandLimits:
+        """Limits implied by the design: tendon-length range within the servo range, and the servo
+        velocity limit over one command period (plus two pulse quanta for rounding)."""
+        d = space.design
+        ends = servo_angles_from_tendon_lengths(d, np.array([[d.tendon_length_min_m] * d.n_tendons, [d.tendon_length_max_m] * d.n_tendons]))
+        lo = np.clip(np.min(ends, axis=0), 0.0, math.radians(d.servo_range_deg))
+        hi = np.clip(np.max(ends, axis=0), 0.0, math.radians(d.servo_range_deg))
+        q = d.servo_pulse_resolution_us
+        lo_us = np.ceil(pulse_widths_from_servo_angles(d, lo, quantise=False) / q) * q
+        hi_us = np.floor(pulse_widths_from_servo_angles(d, hi, quantise=False) / q) * q
+        us_per_rad = (d.servo_pulse_max_us - d.servo_pulse_min_us) / math.radians(d.servo_range_deg)
+        step = d.servo_max_velocity_rad_s * period_s * us_per_rad + _STEP_QUANTA * q
+        return cls(tuple(int(math.ceil(x)) for x in lo_us), tuple(int(math.floor(x)) for x in hi_us), float(step))
+
+    def violation(self, pulses: Sequence[int], previous: Sequence[int] | None) -> str | None:
+        """Why ``pulses`` may not be sent (None if they may)."""
+        if len(pulses) != len(self.min_us):
+            return f"{len(pulses)} pulses for {len(self.min_us)} channels"
+        for i, p in enumerate(pulses):
+            if not self.min_us[i] <= p <= self.max_us[i]:
+                return f"servo{i + 1} pulse {p} us outside [{self.min_us[i]}, {self.max_us[i]}] us"
+            if previous is not None and abs(p - previous[i]) > self.max_step_us:
+                return f"servo{i + 1} step {p - previous[i]} us exceeds {self.max_step_us:.1f} us per command"
+        return None
+
+
+class ServoLink:
+    """A servo controller on a serial port.
+
+    Parameters
+    ----------
+    port : serial.Serial
+        An open pyserial port (or any object with ``write``, ``readline``, ``timeout``,
+        ``reset_input_buffer``, ``close``).
+    limits : CommandLimits
+    settings : LinkSettings
+    """
+
+    def __init__(self, port: Any, limits: CommandLimits, settings: LinkSettings | None = None) -> None:
+        self.port = port
+        self.limits = limits
+        self.settings = settings or LinkSettings()
+        self._seq = 0
+        self._last: tuple[int, ...] | None = None
+        self._ready = False
+        self.closed = False
+        self.sent_lines: list[bytes] = []
+
+    @classmethod
+    def open(cls, device: str, limits: CommandLimits, settings: LinkSettings | None = None) -> ServoLink:
+        """Open ``device`` with pyserial; :class:`InputError` if it cannot be opened."""
+        settings = settings or LinkSettings()
+        try:
+            port = serial.Serial(device, baudrate=settings.baudrate, timeout=settings.ack_timeout_s, write_timeout=settings.ack_timeout_s)
+        except (serial.SerialException, OSError, ValueError) as e:
+            raise InputError("--port", device, f"a serial device that can be opened ({e})") from None
+        return cls(port, limits, settings)
+
+    # ------------------------------------------------------------------ low level
+    def _transact(self, line: bytes, timeout_s: float) -> Reply:
+        if self.closed:
+            raise LinkLost("link is closed")
+        seq = self._seq
+        try:
+            self.port.write(line)
+            self.sent_lines.append(line)
+            self._seq = (self._seq + 1) % SEQ_MODULUS
+            deadline = time.monotonic() + timeout_s
+            while True:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    raise LinkLost(f"no acknowledgement of line {seq} within {timeout_s:g} s")
+                self.port.timeout = remaining
+                raw = self.port.readline()
+                if not raw:
+                    continue
+                if not raw.endswith(b"\n"):
+                    raise LinkLost(f"incomplete reply {raw!r} (peer gone?)")
+                reply = parse_reply(raw)
+                if reply.kind == "E":
+                    raise PeerError(reply)
+                if reply.seq == seq:
+                    return reply
+                # A stale acknowledgement (of an earlier line) is skipped.
+        except (serial.SerialException, OSError) as e:
+            raise LinkLost(f"serial port failed: {e}") from None
+        except ProtocolError as e:
+            raise LinkLost(f"protocol violation by the peer: {e}") from None
+
+    def _fail(self, exc: LinkError) -> None:
+        """Best-effort stop, then close; re-raise."""
+        if not isinstance(exc, LinkLost):
+            try:
+                self.port.write(encode_stop(self._seq))
+                self.sent_lines.append(encode_stop(self._seq))
+            except (serial.SerialException, OSError):
+                pass
+        self.close()
+        raise exc
+
+    # ------------------------------------------------------------------ API
+    def handshake(self) -> None:
+        """``H`` then one ``L`` per channel."""
+        n = len(self.limits.min_us)
+        try:
+            self.port.reset_input_buffer()
+            reply = self._transact(encode_handshake(self._seq, n, self.settings.pwm_hz), self.settings.handshake_timeout_s)
+            if reply.payload[:2] != (str(1), str(n)):
+                raise LinkLost(f"handshake answered {reply.payload}, expected version 1 and {n} channels")
+            for ch in range(n):
+                self._transact(encode_limits(self._seq, ch + 1, self.limits.min_us[ch], self.limits.max_us[ch]), self.settings.ack_timeout_s)
+        except LinkError as e:
+            self._fail(e)
+        self._ready = True
+
+    def send_pulses(self, pulses_us: Iterable[float]) -> None:
+        """Check then send one ``P`` line and wait for its acknowledgement.
+
+        Raises
+        ------
+        CommandRejected, PeerError, LinkLost
+            The link is closed afterwards.
+        """
+        if not self._ready:
+            raise LinkLost("send_pulses before a successful handshake")
+        pulses = tuple(int(round(p)) if math.isfinite(p) else -1 for p in pulses_us)
+        why = self.limits.violation(pulses, self._last)
+        if why is not None:
+            self._fail(CommandRejected(why))
+        try:
+            self._transact(encode_pulses(self._seq, pulses), self.settings.ack_timeout_s)
+        except LinkError as e:
+            self._fail(e)
+        self._last = pulses
+
+    def stop(self) -> None:
+        """Send ``S`` (wait for its acknowledgement) and close."""
+        try:
+            if self._ready and not self.closed:
+                self._transact(encode_stop(self._seq), self.settings.ack_timeout_s)
+        except LinkError as e:
+            self._fail(e)
+        self.close()
+
+    def close(self) -> None:
+        """Close the port (idempotent)."""
+        if not self.closed:
+            self.closed = True
+            self._ready = False
+            try:
+                self.port.close()
+            except (serial.SerialException, OSError):
+                pass
+
+    def __enter__(self) -> ServoLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+@dataclass(frozen=True)
+class StreamReport:
+    """Outcome of :func:`stream_commands`.
+
+    Attributes
+    ----------
+    status : LinkStatus
+    frames_acknowledged : int
+        ``P`` lines sent and acknowledged.
+    message : str
+    """
+
+    status: LinkStatus
+    frames_acknowledged: int
+    message: str = ""
+
+
+def stream_commands(
+    link: ServoLink,
+    commands: Iterable[Sequence[float]],
+    period_s: float,
+    realtime: bool = True,
+    clock: Callable[[], float] = time.monotonic,
+) -> StreamReport:
+    """Handshake, send each command (pulse widths [us], one per channel) every ``period_s``, stop.
+
+    Never raises a :class:`LinkError`: the outcome is in the report, and the port is closed.
+    """
+    count = 0
+    try:
+        link.handshake()
+        t_next = clock()
+        for cmd in commands:
+            if realtime:
+                delay = t_next - clock()
+                if delay > 0:
+                    time.sleep(delay)
+                t_next += period_s
+            link.send_pulses(cmd)
+            count += 1
+        link.stop()
+    except CommandRejected as e:
+        return StreamReport(LinkStatus.REJECTED, count, str(e))
+    except PeerError as e:
+        return StreamReport(LinkStatus.PEER_ERROR, count, str(e))
+    except LinkLost as e:
+        return StreamReport(LinkStatus.LOST, count, str(e))
+    finally:
+        link.close()
+    return StreamReport(LinkStatus.COMPLETED, count, "")

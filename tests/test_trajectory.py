@@ -1,0 +1,281 @@
+"""Trajectory planning: invariants over seeded random cases, waypoints, experiment, errors.
+
+Limits are verified in the tests themselves from the sampled stream, through the model's own
+servo and kinematics functions (not through cauto_opt.analysis.trajectory.checks), by divided
+differences: each is the derivative at an intermediate instant, so it can only be below the limit
+if the trajectory is.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cauto_opt.analysis.trajectory import (
+    PassThrough,
+    PlannerSettings,
+    TrajectoryStatus,
+    WaypointPath,
+    check_trajectory,
+    experiment_path,
+    plan_point_to_point,
+    plan_waypoints,
+    planning_space,
+)
+from cauto_opt.analysis.trajectory.results import SampledTrajectory
+from cauto_opt.analysis.workspace import theta_max_per_direction
+from cauto_opt.errors import InputError
+from cauto_opt.model.design import PRESETS
+from cauto_opt.model.kinematics import tendon_lengths_from_configuration
+from cauto_opt.model.servo import servo_angles_from_tendon_lengths
+
+DESIGN = PRESETS["larmbot"]
+SPACE = planning_space(DESIGN)
+NO_TENSION = PlannerSettings(check_tensions=False)
+REL = 1e-6
+N_RANDOM_PAIRS = 2000
+
+
+def _random_points(rng: np.random.Generator, k: int) -> np.ndarray:
+    phi = rng.uniform(0.0, 2.0 * np.pi, k)
+    th = theta_max_per_direction(DESIGN, phi) * np.sqrt(rng.uniform(0.0, 1.0, k))
+    # a few points exactly on the border and at the centre
+    th[rng.uniform(size=k) < 0.1] = 0.0
+    on = rng.uniform(size=k) < 0.1
+    th[on] = theta_max_per_direction(DESIGN, phi[on])
+    return np.stack([th * np.cos(phi), th * np.sin(phi)], -1)
+
+
+def _independent_limit_check(tr: SampledTrajectory) -> list[str]:
+    """Servo angles via the model (configuration -> tendon lengths -> servo angles), then differences."""
+    q = np.stack([tr.theta_rad, tr.phi_rad, np.zeros(tr.time_s.size), np.zeros(tr.time_s.size)], -1)
+    lengths = tendon_lengths_from_configuration(DESIGN, q)
+    ang = servo_angles_from_tendon_lengths(DESIGN, lengths)
+    h = np.diff(tr.time_s)
+    out = []
+    assert np.allclose(h, 1.0 / tr.rate_hz, rtol=0, atol=1e-12), "non-uniform grid"
+    dt = 1.0 / tr.rate_hz
+    for k, lim in ((1, DESIGN.servo_max_velocity_rad_s), (2, DESIGN.servo_max_acceleration_rad_s2), (3, DESIGN.servo_max_jerk_rad_s3)):
+        worst = np.max(np.abs(np.diff(ang, k, axis=0))) / dt**k if ang.shape[0] > k else 0.0
+        if worst > lim * (1 + REL):
+            out.append(f"order {k}: {worst} > {lim}")
+    if lengths.min() < DESIGN.tendon_length_min_m - 1e-9 or lengths.max() > DESIGN.tendon_length_max_m + 1e-9:
+        out.append(f"tendon lengths {lengths.min()}..{lengths.max()}")
+    if tr.theta_rad.max() > DESIGN.bending_angle_max_rad + 1e-8:
+        out.append(f"theta {tr.theta_rad.max()}")
+    return out
+
+
+# ------------------------------------------------------------------------------------------ space
+def test_space_maps_agree_with_model_batch_and_scalar():
+    rng = np.random.default_rng(1)
+    u = _random_points(rng, 50)
+    q = np.stack([np.hypot(u[:, 0], u[:, 1]), np.arctan2(u[:, 1], u[:, 0]), np.zeros(50), np.zeros(50)], -1)
+    ref = servo_angles_from_tendon_lengths(DESIGN, tendon_lengths_from_configuration(DESIGN, q))
+    np.testing.assert_allclose(SPACE.servo_angles(u), ref, atol=1e-12)
+    for k in range(5):
+        np.testing.assert_allclose(SPACE.servo_angles(u[k]), ref[k], atol=1e-12)
+    np.testing.assert_allclose(SPACE.tendon_lengths(u), tendon_lengths_from_configuration(DESIGN, q), atol=1e-15)
+
+
+def test_servo_limits_map_exactly_for_the_90_degree_pattern():
+    # Closed form: servo i angle = z_i + s_i r (u . e_i) / rho, so |d angle/d u_x| = r / rho.
+    expected = DESIGN.servo_max_velocity_rad_s * DESIGN.spool_radius_m / DESIGN.tendon_radius_m
+    np.testing.assert_allclose(SPACE.max_velocity, [expected, expected], rtol=1e-12)
+
+
+def test_radial_limit_matches_workspace_module():
+    phi = np.linspace(0.0, 2.0 * np.pi, 721)
+    np.testing.assert_allclose(SPACE.radial_limit(phi), theta_max_per_direction(DESIGN, phi), atol=1e-12)
+
+
+def test_fast_checker_matches_vectorised_violation():
+    rng = np.random.default_rng(2)
+    u = rng.uniform(-0.3, 0.3, (5000, 2))
+    chk = SPACE.fast_checker(tol=0.0)
+    fast = np.array([chk.inside(float(x), float(y)) for x, y in u])
+    np.testing.assert_array_equal(fast, SPACE.violation(u) <= 0.0)
+
+
+# ------------------------------------------------------------------------------ point to point
+def test_random_point_to_point_invariants():
+    rng = np.random.default_rng(20260512)
+    starts, targets = _random_points(rng, N_RANDOM_PAIRS), _random_points(rng, N_RANDOM_PAIRS)
+    for i in range(N_RANDOM_PAIRS):
+        s, t = starts[i], targets[i]
+        res = plan_point_to_point(SPACE, s, t, NO_TENSION)
+        tr = res.trajectory
+        ctx = f"failing input #{i}: start={s.tolist()} target={t.tolist()}"
+        assert np.all(np.isfinite(tr.position)) and np.all(np.isfinite(tr.velocity)), ctx
+        assert res.checks.status is TrajectoryStatus.OK, (ctx, res.checks.violations)
+        assert _independent_limit_check(tr) == [], ctx
+        np.testing.assert_allclose(tr.position[0], s, atol=1e-12, err_msg=ctx)
+        np.testing.assert_allclose(tr.position[-1], t, atol=1e-8, err_msg=ctx)
+        np.testing.assert_allclose(tr.velocity[-1], 0.0, atol=1e-8, err_msg=ctx)
+        # phase synchronisation: a straight line (this is what makes convexity enough)
+        d = t - s
+        if np.linalg.norm(d) > 1e-9:
+            rel = tr.position - s
+            cross = np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0]) / np.linalg.norm(d)
+            assert cross.max() < 1e-9, ctx
+
+
+def test_point_to_point_duration_is_time_optimal_for_an_axis_move():
+    """Rest-to-rest over a distance D on one axis with v, a, j limits: reference duration from the
+    closed-form 7-phase profile (Biagiotti & Melchiorri 2008, Sec. 3.4) when all limits are reached."""
+    v, a, j = SPACE.max_velocity[0], SPACE.max_acceleration[0], SPACE.max_jerk[0]
+    dist = 0.5  # beyond the span of the workspace only in u-space terms; fine for the profile
+    wide = planning_space(DESIGN.replace(bending_angle_max_deg=30.0, tendon_length_min_m=0.1, tendon_length_max_m=0.158))
+    res = plan_point_to_point(wide, [-dist / 2, 0.0], [dist / 2, 0.0], PlannerSettings(rate_hz=1000, check_tensions=False))
+    t_ref = dist / v + v / a + a / j  # valid when v*j >= a^2 and dist >= v (v/a + a/j)
+    assert v * j >= a * a and dist >= v * (v / a + a / j)
+    assert abs(res.trajectory.duration_s - t_ref) <= 1.0 / 1000 + 1e-9
+
+
+# ------------------------------------------------------------------------------------ waypoints
+@pytest.mark.parametrize("mode", [PassThrough.BLEND, PassThrough.STOP])
+def test_random_waypoint_paths(mode):
+    rng = np.random.default_rng(7 if mode is PassThrough.BLEND else 8)
+    settings = PlannerSettings(pass_through=mode, check_tensions=False)
+    for i in range(150):
+        pts = _random_points(rng, int(rng.integers(3, 7)))
+        res = plan_waypoints(SPACE, WaypointPath(pts), settings)
+        tr = res.trajectory
+        ctx = f"failing input #{i}: waypoints={pts.tolist()}"
+        assert res.checks.ok, (ctx, res.checks.violations)
+        assert _independent_limit_check(tr) == [], ctx
+        np.testing.assert_allclose(tr.position[-1], pts[-1], atol=1e-8, err_msg=ctx)
+        # every waypoint is visited: within one sample step of the sampled stream
+        step = float(np.max(np.linalg.norm(np.diff(tr.position, axis=0), axis=1))) if tr.time_s.size > 1 else 0.0
+        for p in pts:
+            assert np.min(np.linalg.norm(tr.position - p, axis=1)) <= step + 1e-9, ctx
+
+
+def test_blend_does_not_stop_on_a_straight_path_and_is_faster():
+    pts = np.array([[0.0, 0.0], [0.05, 0.0], [0.10, 0.0], [0.15, 0.0]])
+    blend = plan_waypoints(SPACE, WaypointPath(pts), NO_TENSION)
+    stop = plan_waypoints(SPACE, WaypointPath(pts), PlannerSettings(pass_through=PassThrough.STOP, check_tensions=False))
+    assert np.all(np.linalg.norm(blend.pass_velocities[1:-1], axis=1) > 0.0)
+    speed = np.linalg.norm(blend.trajectory.velocity, axis=1)
+    assert speed[1:-1].min() > 0.0  # never at rest in between
+    assert blend.trajectory.duration_s < stop.trajectory.duration_s
+    # a reversal must stop
+    rev = plan_waypoints(SPACE, WaypointPath(np.array([[0.0, 0.0], [0.1, 0.0], [0.0, 0.0]])), NO_TENSION)
+    np.testing.assert_array_equal(rev.pass_velocities[1], [0.0, 0.0])
+
+
+def test_experiment_path_returns_to_start_and_reaches_the_border():
+    path = experiment_path(SPACE)
+    res = plan_waypoints(SPACE, path, NO_TENSION)
+    tr = res.trajectory
+    assert res.checks.ok, res.checks.violations
+    assert _independent_limit_check(tr) == []
+    np.testing.assert_allclose(tr.position[0], [0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(tr.position[-1], [0.0, 0.0], atol=1e-8)
+    np.testing.assert_allclose(tr.velocity[-1], [0.0, 0.0], atol=1e-8)
+    # four loops: the path leaves and comes back to the centre four times
+    # (near the centre: within the distance covered in one sample period at the acceleration limit)
+    near = math.sqrt(2.0) * SPACE.max_acceleration[0] / tr.rate_hz**2
+    returns, out = 0, False
+    for th in tr.theta_rad:
+        if th > 0.5 * DESIGN.bending_angle_max_rad:
+            out = True
+        elif th < near and out:
+            returns, out = returns + 1, False
+    assert returns == 4
+    # each loop goes once around: the unwrapped direction far from the centre spans 2 pi per loop
+    far = tr.theta_rad > 0.9 * DESIGN.bending_angle_max_rad
+    assert tr.theta_rad.max() >= 0.97 * DESIGN.bending_angle_max_rad
+    turn = np.sum(np.abs(np.diff(np.unwrap(tr.phi_rad[far]))) * (np.diff(np.nonzero(far)[0]) == 1))
+    assert turn == pytest.approx(4 * 2 * np.pi, rel=0.05)
+    # Table 3 figure is reported
+    assert math.isfinite(res.checks.max_bending_angular_acceleration_rad_s2)
+
+
+# ------------------------------------------------------------------------------------ checks
+def test_checks_detect_violations():
+    """A hand-made stream with a velocity jump and a bending angle beyond the limit must fail."""
+    n = 50
+    t = np.arange(n) / 100.0
+    pos = np.zeros((n, 2))
+    pos[25:, 0] = 0.3  # a jump of 0.3 rad in one step, beyond theta_max = 0.2618 rad
+    tr = SampledTrajectory(SPACE, t, pos, np.zeros_like(pos), np.zeros_like(pos), 100.0)
+    c = check_trajectory(tr, check_tensions=False)
+    assert c.status is TrajectoryStatus.LIMITS_VIOLATED
+    text = " ".join(c.violations)
+    assert "velocity" in text and "bending angle" in text and "tendon length" in text
+    nan = SampledTrajectory(SPACE, t, np.full_like(pos, np.nan), pos, pos, 100.0)
+    assert not check_trajectory(nan, check_tensions=False).ok
+
+
+# ------------------------------------------------------------------------------------ errors
+def test_waypoint_outside_workspace_is_a_clear_error():
+    path = WaypointPath.from_configurations_deg([0.0, 16.0], [0.0, 45.0])
+    with pytest.raises(InputError, match=r"waypoint\[1\].*theta <= 15"):
+        plan_waypoints(SPACE, path, NO_TENSION)
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [{"rate_hz": 0.0}, {"rate_hz": float("nan")}, {"speed_fraction": 0.0}, {"speed_fraction": 1.5}],
+)
+def test_impossible_settings(kwargs):
+    with pytest.raises(InputError):
+        PlannerSettings(**kwargs)
+
+
+def test_impossible_limits_of_the_design():
+    # Tendon-length range that excludes the straight pose at the requested elongation.
+    with pytest.raises(InputError, match="dl_m"):
+        planning_space(DESIGN, dl_m=0.012)
+    with pytest.raises(InputError):
+        WaypointPath(np.zeros((1, 2)))
+    with pytest.raises(InputError):
+        WaypointPath(np.array([[0.0, 0.0], [np.nan, 0.0]]))
+
+
+def test_tension_feasibility_check_when_available():
+    pytest.importorskip("cauto_opt.analysis.wrench")
+    from cauto_opt.analysis.trajectory import TensionCheck
+
+    path = WaypointPath.from_configurations_deg([0.0, 12.0, 0.0], [0.0, 30.0, 0.0])
+    ok = plan_waypoints(SPACE, path)
+    assert ok.checks.tension is TensionCheck.FEASIBLE, ok.checks.tension_note
+    # A design whose tendons may carry at most 0.6 N cannot hold 0.8 kg at 80 mm away from upright.
+    weak = DESIGN.replace(tension_max_N=0.6)
+    bad = plan_waypoints(planning_space(weak), path)
+    assert bad.checks.tension is TensionCheck.INFEASIBLE
+    assert bad.checks.status is TrajectoryStatus.LIMITS_VIOLATED
+    assert any("tension" in v for v in bad.checks.violations)
+
+
+def test_three_tendon_design_limits_hold_with_the_conservative_bound():
+    """For a 120-degree pattern each servo sees both axes; the per-axis bound is conservative but
+    the servo limits must still hold (checked independently of the planner)."""
+    d3 = DESIGN.replace(tendon_angles_deg=(0.0, 120.0, 240.0), servo_zero_offsets_deg=(90.0,) * 3, servo_directions=(1, 1, 1))
+    sp3 = planning_space(d3)
+    rng = np.random.default_rng(3)
+    for i in range(100):
+        phi = rng.uniform(0, 2 * np.pi, 2)
+        th = sp3.radial_limit(phi) * rng.uniform(0, 1, 2)
+        s, t = th[0] * np.array([np.cos(phi[0]), np.sin(phi[0])]), th[1] * np.array([np.cos(phi[1]), np.sin(phi[1])])
+        res = plan_point_to_point(sp3, s, t, NO_TENSION)
+        assert res.checks.ok, (f"failing input #{i}: start={s.tolist()} target={t.tolist()}", res.checks.violations)
+        ang = servo_angles_from_tendon_lengths(d3, tendon_lengths_from_configuration(
+            d3, np.stack([res.trajectory.theta_rad, res.trajectory.phi_rad, 0 * res.trajectory.theta_rad, 0 * res.trajectory.theta_rad], -1)))
+        assert np.max(np.abs(np.diff(ang, axis=0))) * 100.0 <= d3.servo_max_velocity_rad_s * (1 + REL)
+
+
+@pytest.mark.parametrize(
+    ("theta", "phi"),
+    [([0, 0, 5], [0, 0, 0]), ([3, 3], [10, 10]), ([15, 15], [0, 180]), ([0, 10, 10, 0], [0, 0, 0, 0])],
+)
+def test_degenerate_paths(theta, phi):
+    """Repeated waypoints, a path that does not move, and a diameter of the border."""
+    path = WaypointPath.from_configurations_deg(theta, phi)
+    res = plan_waypoints(SPACE, path, NO_TENSION)
+    assert res.checks.ok, res.checks.violations
+    np.testing.assert_allclose(res.trajectory.position[-1], path.points[-1], atol=1e-8)
+    assert np.all(np.isfinite(res.trajectory.position))

@@ -1,0 +1,108 @@
+"""Online streaming and the joystick mapping."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cauto_opt.analysis.trajectory import JoystickMapping, StreamingPlanner, planning_space, stream_targets
+from cauto_opt.analysis.trajectory.joystick import experiment_stick_script
+from cauto_opt.analysis.workspace import theta_max_per_direction
+from cauto_opt.errors import InputError
+from cauto_opt.model.design import PRESETS
+from tests.test_trajectory import _independent_limit_check
+
+DESIGN = PRESETS["larmbot"]
+SPACE = planning_space(DESIGN)
+RATE = 100.0
+
+
+def test_joystick_mapping_linear_dead_zone_and_border():
+    jm = JoystickMapping(SPACE, dead_zone=0.1)
+    assert jm.target(0.0, 0.0) == (0.0, 0.0)
+    assert jm.target(0.05, -0.05) == (0.0, 0.0)  # inside the dead zone
+    assert jm.target(float("nan"), 0.3) == (0.0, 0.0)
+    for phi in np.linspace(0.0, 2 * np.pi, 13):
+        border = float(theta_max_per_direction(DESIGN, np.array(phi)))
+        ux, uy = jm.target(math.cos(phi), math.sin(phi))
+        assert math.hypot(ux, uy) == pytest.approx(border, rel=1e-12)
+        assert ux * math.sin(phi) - uy * math.cos(phi) == pytest.approx(0.0, abs=1e-12)  # same direction
+        assert ux * math.cos(phi) + uy * math.sin(phi) > 0.0
+        # linear in the magnitude past the dead zone: half-way (0.55) gives half the border
+        ux, uy = jm.target(0.55 * math.cos(phi), 0.55 * math.sin(phi))
+        assert math.hypot(ux, uy) == pytest.approx(0.5 * border, rel=1e-12)
+        ux, uy = jm.target(2.0 * math.cos(phi), 2.0 * math.sin(phi))  # saturates
+        assert math.hypot(ux, uy) == pytest.approx(border, rel=1e-12)
+    with pytest.raises(InputError):
+        JoystickMapping(SPACE, dead_zone=0.95)
+
+
+def _random_stick(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Random walk with occasional jumps and releases, like a hand on a stick."""
+    out = np.zeros((n, 2))
+    p = np.zeros(2)
+    for k in range(n):
+        r = rng.uniform()
+        if r < 0.02:
+            p = rng.uniform(-1.2, 1.2, 2)
+        elif r < 0.03:
+            p = np.zeros(2)  # released: spring-centred
+        else:
+            p = p + rng.normal(0, 0.08, 2)
+        out[k] = p
+    return out
+
+
+def test_streaming_random_sticks_hold_limits_and_settle():
+    rng = np.random.default_rng(99)
+    jm = JoystickMapping(SPACE)
+    for i in range(30):
+        sticks = _random_stick(rng, 300)
+        targets = jm.targets(sticks)
+        res, stats = stream_targets(SPACE, targets, RATE, check_tensions=False)
+        ctx = f"failing input: seed 99 case {i}, first sticks {sticks[:3].tolist()}"
+        assert res.checks.ok, (ctx, res.checks.violations)
+        assert _independent_limit_check(res.trajectory) == [], ctx
+        np.testing.assert_allclose(res.trajectory.position[-1], targets[-1], atol=1e-8, err_msg=ctx)
+        assert stats.cycles >= targets.shape[0]
+
+
+def test_streaming_projects_outside_targets_and_rejects_unsafe_retargets():
+    planner = StreamingPlanner(SPACE, RATE)
+    far = (1.0, 1.0)  # far outside the workspace
+    for _ in range(200):
+        planner.step(*far)
+    st = planner.stats()
+    assert st.projected == 200
+    th = math.hypot(*planner.position)
+    assert th == pytest.approx(float(SPACE.radial_limit(np.array(math.pi / 4))), rel=1e-6)
+
+
+def test_release_returns_to_centre_smoothly():
+    """Spring-centred stick: full deflection then release -> the torso comes back to the centre at rest."""
+    jm = JoystickMapping(SPACE)
+    sticks = np.concatenate([np.tile([[0.0, 1.0]], (60, 1)), np.zeros((80, 2))])
+    res, _ = stream_targets(SPACE, jm.targets(sticks), RATE, check_tensions=False)
+    assert res.checks.ok
+    np.testing.assert_allclose(res.trajectory.position[-1], [0.0, 0.0], atol=1e-8)
+    np.testing.assert_allclose(res.trajectory.velocity[-1], [0.0, 0.0], atol=1e-8)
+
+
+def test_streamed_experiment_script_goes_around_the_border():
+    jm = JoystickMapping(SPACE)
+    sticks = experiment_stick_script(RATE, repetitions=2)
+    res, stats = stream_targets(SPACE, jm.targets(sticks), RATE, check_tensions=False)
+    assert res.checks.ok, res.checks.violations
+    assert res.checks.max_bending_angle_deg == pytest.approx(DESIGN.bending_angle_max_deg, abs=0.05)
+    np.testing.assert_allclose(res.trajectory.position[-1], [0.0, 0.0], atol=1e-8)
+
+
+def test_streaming_rejects_bad_setup():
+    with pytest.raises(InputError):
+        StreamingPlanner(SPACE, rate_hz=0.0)
+    with pytest.raises(InputError):
+        StreamingPlanner(SPACE, start=(0.5, 0.0))
+    with pytest.raises(InputError):
+        stream_targets(SPACE, np.zeros((3, 3)))
