@@ -1,0 +1,274 @@
+"""C code generation of the IK solver, a small C driver, compilation and a ctypes binding.
+
+:func:`generate_c_code` writes the CasADi-generated C source of the whole solve function of
+:func:`cauto_opt.analysis.ik.method.solve_function` (SQP with qrqp, model, derivatives, KKT
+measures), plus a batch loop. :func:`driver_source` is a stand-alone ``main`` for the servo
+controller: it reads the solver inputs from stdin and prints the outputs. :class:`CompiledIK`
+compiles the code once into a shared library (cached on disk by a hash of the source) and calls it
+through ctypes, which removes CasADi's per-call overhead.
+
+Input order of the generated function: ``x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0``; outputs:
+``x, g, lam_x, lam_g, stationarity, violation`` (see ``solve_function``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from cauto_opt.analysis.ik.method import Method, function_name, solve_function
+from cauto_opt.analysis.ik.problem import NlpLayout, Objective, TargetKind, layout
+from cauto_opt.errors import CautoOptError
+
+__all__ = ["CompiledIK", "c_compiler", "compile_shared", "driver_source", "generate_c_code"]
+
+#: Environment variable naming the cache directory of compiled solvers.
+CACHE_ENV = "CAUTO_OPT_CACHE"
+_DEFAULT_CACHE = Path.home() / ".cache" / "cauto_opt" / "ik"
+_CFLAGS = ("-O2", "-fPIC")
+_N_IN = 8
+_N_OUT = 6
+_COMPILE_TIMEOUT_S = 300
+
+_BATCH_TEMPLATE = """
+/* Batch loop: item k reads input i at arg0[i] + k * sin[i] (stride 0 = shared) and writes
+   output j at res0[j] + k * sout[j]. Returns the OR of the per-item return flags. */
+#include "{name}.h"
+CASADI_SYMBOL_EXPORT int {name}_batch(casadi_int m, const casadi_real** arg0, const casadi_int* sin,
+    casadi_real** res0, const casadi_int* sout, const casadi_real** arg, casadi_real** res,
+    casadi_int* iw, casadi_real* w, int mem) {{
+  casadi_int k, i;
+  int flag = 0;
+  for (k = 0; k < m; ++k) {{
+    for (i = 0; i < {n_in}; ++i) arg[i] = arg0[i] ? arg0[i] + k * sin[i] : 0;
+    for (i = 0; i < {n_out}; ++i) res[i] = res0[i] ? res0[i] + k * sout[i] : 0;
+    flag |= {name}(arg, res, iw, w, mem);
+  }}
+  return flag;
+}}
+"""
+
+_DRIVER_TEMPLATE = """/* Stand-alone driver of the generated IK solver {name}.
+   Reads, from stdin, whitespace-separated numbers: x0 ({nx}), p ({np}), lbx ({nx}), ubx ({nx}),
+   lbg ({ng}), ubg ({ng}), lam_x0 ({nx}), lam_g0 ({ng}) ("inf" and "-inf" accepted), solves, and
+   prints the outputs x, g, lam_x, lam_g, stationarity, violation, one per line, as %.17g. */
+#include <stdio.h>
+#include <stdlib.h>
+#include "{name}.h"
+
+static const int SIZES_IN[{n_in}] = {{{nx}, {np}, {nx}, {nx}, {ng}, {ng}, {nx}, {ng}}};
+static const int SIZES_OUT[{n_out}] = {{{nx}, {ng}, {nx}, {ng}, 1, 1}};
+
+int main(void) {{
+  casadi_int sz_arg, sz_res, sz_iw, sz_w;
+  int i, j, flag, mem;
+  char token[64];
+  double *in[{n_in}], *out[{n_out}];
+  const casadi_real** arg;
+  casadi_real** res;
+  casadi_int* iw;
+  casadi_real* w;
+  if ({name}_work(&sz_arg, &sz_res, &sz_iw, &sz_w)) return 3;
+  arg = (const casadi_real**)calloc(sz_arg > {n_in} ? sz_arg : {n_in}, sizeof(*arg));
+  res = (casadi_real**)calloc(sz_res > {n_out} ? sz_res : {n_out}, sizeof(*res));
+  iw = (casadi_int*)calloc(sz_iw + 1, sizeof(*iw));
+  w = (casadi_real*)calloc(sz_w + 1, sizeof(*w));
+  for (i = 0; i < {n_in}; ++i) {{
+    in[i] = (double*)calloc(SIZES_IN[i], sizeof(double));
+    for (j = 0; j < SIZES_IN[i]; ++j) {{
+      if (scanf("%63s", token) != 1) {{ fprintf(stderr, "input %d: expected %d numbers\\n", i, SIZES_IN[i]); return 2; }}
+      in[i][j] = strtod(token, NULL);
+    }}
+    arg[i] = in[i];
+  }}
+  for (i = 0; i < {n_out}; ++i) {{ out[i] = (double*)calloc(SIZES_OUT[i], sizeof(double)); res[i] = out[i]; }}
+  {name}_incref();
+  mem = {name}_checkout();
+  flag = {name}(arg, res, iw, w, mem);
+  {name}_release(mem);
+  {name}_decref();
+  for (i = 0; i < {n_out}; ++i) {{
+    for (j = 0; j < SIZES_OUT[i]; ++j) printf(j ? " %.17g" : "%.17g", out[i][j]);
+    printf("\\n");
+  }}
+  return flag ? 1 : 0;
+}}
+"""
+
+
+def generate_c_code(kind: TargetKind, objective: Objective, n: int, directory: str | Path) -> tuple[Path, Path]:
+    """Write ``<name>.c`` (solver + batch loop) and ``<name>.h`` into ``directory``.
+
+    Returns
+    -------
+    (source, header) : tuple of Path
+    """
+    name = function_name(kind, objective, n)
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    fn = solve_function(kind, objective, n, Method.SQP)
+    cwd = os.getcwd()
+    try:
+        os.chdir(directory)  # CodeGenerator writes into the working directory
+        cg = ca.CodeGenerator(f"{name}.c", {"with_header": True})
+        cg.add(fn)
+        cg.generate()
+    finally:
+        os.chdir(cwd)
+    source = directory / f"{name}.c"
+    with source.open("a", encoding="utf-8") as fh:
+        fh.write(_BATCH_TEMPLATE.format(name=name, n_in=_N_IN, n_out=_N_OUT))
+    return source, directory / f"{name}.h"
+
+
+def driver_source(kind: TargetKind, objective: Objective, n: int) -> str:
+    """C source of a stand-alone ``main`` that runs the generated solver once on stdin input."""
+    lay = layout(kind, objective, n)
+    return _DRIVER_TEMPLATE.format(
+        name=function_name(kind, objective, n), nx=lay.nx, np=lay.np, ng=lay.ng, n_in=_N_IN, n_out=_N_OUT
+    )
+
+
+def c_compiler() -> str | None:
+    """Path of the system C compiler (``$CC``, ``cc`` or ``gcc``), or None."""
+    for cand in (os.environ.get("CC"), "cc", "gcc"):
+        if cand and shutil.which(cand):
+            return shutil.which(cand)
+    return None
+
+
+def _cache_dir() -> Path:
+    return Path(os.environ.get(CACHE_ENV, _DEFAULT_CACHE))
+
+
+def compile_shared(kind: TargetKind, objective: Objective, n: int) -> Path:
+    """Generate, compile (once; cached by source hash) and return the shared library path."""
+    cc = c_compiler()
+    if cc is None:
+        raise CautoOptError("Method.COMPILED needs a C compiler (cc/gcc, or $CC); use Method.SQP instead")
+    name = function_name(kind, objective, n)
+    with tempfile.TemporaryDirectory() as tmp:
+        source, header = generate_c_code(kind, objective, n, tmp)
+        text = source.read_bytes() + header.read_bytes()
+        digest = hashlib.sha256(text + " ".join(_CFLAGS).encode()).hexdigest()[:16]
+        cache = _cache_dir()
+        lib = cache / f"{name}_{digest}.so"
+        if lib.is_file():
+            return lib
+        cache.mkdir(parents=True, exist_ok=True)
+        partial = cache / f"{name}_{digest}.{os.getpid()}.tmp.so"
+        cmd = [cc, *_CFLAGS, "-shared", str(source), "-o", str(partial), "-lm"]
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=_COMPILE_TIMEOUT_S)
+        if proc.returncode != 0:
+            raise CautoOptError(f"compiling the IK solver failed: {proc.stderr[-2000:]}")
+        os.replace(partial, lib)  # atomic: concurrent builders never see a partial library
+    return lib
+
+
+_DOUBLE_P = ctypes.POINTER(ctypes.c_double)
+
+
+class CompiledIK:
+    """The generated IK solve function in a shared library, called through ctypes.
+
+    Parameters
+    ----------
+    kind, objective, n
+        As :func:`cauto_opt.analysis.ik.method.solve_function`.
+    """
+
+    def __init__(self, kind: TargetKind, objective: Objective, n: int) -> None:
+        self.layout: NlpLayout = layout(kind, objective, n)
+        self.path = compile_shared(kind, objective, n)
+        name = function_name(kind, objective, n)
+        self._lib = ctypes.CDLL(str(self.path))
+        self._fn = getattr(self._lib, name)
+        self._batch = getattr(self._lib, f"{name}_batch")
+        int_t = ctypes.c_longlong
+        sizes = (int_t * 4)()
+        getattr(self._lib, f"{name}_work")(*(ctypes.byref(sizes, 8 * i) for i in range(4)))
+        sz_arg, sz_res, sz_iw, sz_w = (int(s) for s in sizes)
+        self._arg = (_DOUBLE_P * max(sz_arg, _N_IN))()
+        self._res = (_DOUBLE_P * max(sz_res, _N_OUT))()
+        self._iw = np.zeros(sz_iw + 1, dtype=np.int64)
+        self._w = np.zeros(sz_w + 1, dtype=np.float64)
+        getattr(self._lib, f"{name}_incref")()
+        self._mem = getattr(self._lib, f"{name}_checkout")()
+        lay = self.layout
+        self._in_sizes = (lay.nx, lay.np, lay.nx, lay.nx, lay.ng, lay.ng, lay.nx, lay.ng)
+        self._out_sizes = (lay.nx, lay.ng, lay.nx, lay.ng, 1, 1)
+        self._inputs = [np.zeros(s) for s in self._in_sizes]
+        self._outputs = [np.zeros(s) for s in self._out_sizes]
+        for i, a in enumerate(self._inputs):
+            self._arg[i] = a.ctypes.data_as(_DOUBLE_P)
+        for i, a in enumerate(self._outputs):
+            self._res[i] = a.ctypes.data_as(_DOUBLE_P)
+        self._iw_p = self._iw.ctypes.data_as(ctypes.POINTER(int_t))
+        self._w_p = self._w.ctypes.data_as(_DOUBLE_P)
+        self._mem_c = ctypes.c_int(self._mem)
+        self._fn.restype = ctypes.c_int
+        self._batch.restype = ctypes.c_int
+
+    def __call__(self, *inputs: np.ndarray) -> list[np.ndarray]:
+        """Solve once; inputs and outputs as :func:`solve_function` (copies of the outputs)."""
+        for buf, value in zip(self._inputs, inputs, strict=True):
+            buf[:] = value
+        self._fn(self._arg, self._res, self._iw_p, self._w_p, self._mem_c)
+        return [o.copy() for o in self._outputs]
+
+    def set_bounds(self, lbx: np.ndarray, ubx: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> None:
+        """Store the bounds once for :meth:`solve_fixed_bounds`."""
+        for i, v in zip((2, 3, 4, 5), (lbx, ubx, lbg, ubg), strict=True):
+            self._inputs[i][:] = v
+
+    def solve_fixed_bounds(self, x0: np.ndarray, p: np.ndarray, lam_x0: np.ndarray, lam_g0: np.ndarray) -> list[np.ndarray]:
+        """Solve once with the bounds of :meth:`set_bounds` (the servo-loop fast path)."""
+        inp = self._inputs
+        inp[0][:] = x0
+        inp[1][:] = p
+        inp[6][:] = lam_x0
+        inp[7][:] = lam_g0
+        self._fn(self._arg, self._res, self._iw_p, self._w_p, self._mem_c)
+        return [o.copy() for o in self._outputs]
+
+    def batch(self, *inputs: np.ndarray) -> list[np.ndarray]:
+        """Solve m problems in one C loop.
+
+        Parameters
+        ----------
+        inputs : ndarray
+            Eight arrays, each of shape (size,) (shared by all items) or (m, size).
+
+        Returns
+        -------
+        outputs : list of ndarray
+            Six arrays of shape (m, size).
+        """
+        arrays = [np.ascontiguousarray(a, dtype=np.float64) for a in inputs]
+        m = max((a.shape[0] for a in arrays if a.ndim == 2), default=1)
+        int_t = ctypes.c_longlong
+        arg0 = (_DOUBLE_P * _N_IN)()
+        sin = (int_t * _N_IN)()
+        for i, (a, size) in enumerate(zip(arrays, self._in_sizes, strict=True)):
+            if a.shape[-1] != size or (a.ndim == 2 and a.shape[0] != m):
+                raise ValueError(f"input {i} must have shape ({size},) or ({m}, {size}), got {a.shape}")
+            arg0[i] = a.ctypes.data_as(_DOUBLE_P)
+            sin[i] = size if a.ndim == 2 else 0
+        outs = [np.zeros((m, s)) for s in self._out_sizes]
+        res0 = (_DOUBLE_P * _N_OUT)()
+        sout = (int_t * _N_OUT)()
+        for j, (o, size) in enumerate(zip(outs, self._out_sizes, strict=True)):
+            res0[j] = o.ctypes.data_as(_DOUBLE_P)
+            sout[j] = size
+        work_arg = (_DOUBLE_P * len(self._arg))()
+        work_res = (_DOUBLE_P * len(self._res))()
+        self._batch(int_t(m), arg0, sin, res0, sout, work_arg, work_res, self._iw_p, self._w_p, self._mem_c)
+        return outs

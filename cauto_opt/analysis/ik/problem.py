@@ -1,0 +1,354 @@
+"""What the inverse statics problem is: targets, objectives and the CasADi NLP (rockit-style "problem").
+
+Unknowns are the bending coordinates ``b = (u_x, u_y, dl, dphi)`` of :mod:`cauto_opt.model.kinematics`
+and the tendon tensions ``F`` (n,); the objective :attr:`Objective.MIN_MAX_TENSION` adds a bound
+``t`` on the largest tension. Decision vector ``x = [b (4), F (n), (t)]``.
+
+Constraints, in the order of the constraint vector ``g``:
+
+1. static equilibrium ``K b + J_l^T F - J_pose^T w(b) = 0`` (4 rows, from
+   :func:`cauto_opt.model.statics.statics_expressions`), each row divided by its stiffness so that
+   it is measured in units of ``b``;
+2. the target (2 or 3 rows, see :class:`TargetKind`);
+3. tendon lengths ``l_min <= l_i(b) <= l_max`` (n rows);
+4. bending angle ``theta^2 <= theta_max^2`` (1 row);
+5. only for MIN_MAX_TENSION: ``F_i - t <= 0`` (n rows).
+
+Tension limits ``F_min <= F_i <= F_max`` are simple bounds on ``x``.
+
+The NLP parameter vector is ``p = [design.statics_vector() (5 + n), Load.vector() (13), target
+(3), pretension (1)]``, so one NLP (and one compiled solver) serves every design with n tendons,
+every load and every target of a kind.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from cauto_opt.errors import InputError
+from cauto_opt.model.design import Design
+from cauto_opt.model.kinematics import (
+    bending_coordinates_from_configuration,
+    transform_from_bending_coordinates,
+)
+from cauto_opt.model.statics import LOAD_SIZE, Load, base_rotation_from_roll_pitch, statics_expressions
+
+__all__ = [
+    "BendingTarget",
+    "ImuTiltTarget",
+    "NlpLayout",
+    "Objective",
+    "OrientationTarget",
+    "PositionTarget",
+    "Target",
+    "TargetKind",
+    "constraint_names",
+    "ik_nlp",
+    "parameter_vector",
+]
+
+#: Entries of the target parameter block (padded with zeros for kinds that need fewer).
+TARGET_SIZE = 3
+#: Weight of 1/2 sum F^2 added to MIN_MAX_TENSION so that its solution is unique [1/N].
+MIN_MAX_REGULARIZATION = 1.0e-4
+#: Tolerance on the orthonormality of a target rotation matrix.
+ROTATION_TOL = 1.0e-9
+#: Largest target bending angle accepted as input at all [rad]; larger is malformed, not infeasible.
+THETA_INPUT_MAX_RAD = math.pi / 2
+
+
+class Objective(enum.Enum):
+    """How the tension distribution is chosen among the admissible ones."""
+
+    #: Minimise 1/2 sum F_i^2 (default): the least total tendon load.
+    MIN_SUM_SQUARES = "min_sum_squares"
+    #: Minimise the largest tension (plus ``MIN_MAX_REGULARIZATION`` 1/2 sum F^2 for uniqueness).
+    MIN_MAX_TENSION = "min_max_tension"
+    #: Minimise 1/2 sum (F_i - F_pre)^2 for a given pretension F_pre.
+    PRETENSION = "pretension"
+
+
+class TargetKind(enum.Enum):
+    """What the target prescribes."""
+
+    #: Bending angle and direction (theta, phi); elongation and torsion follow from statics.
+    BENDING = "bending"
+    #: Full orientation of {S} in {S0} (fixes u_x, u_y and dphi); elongation follows from statics.
+    ORIENTATION = "orientation"
+    #: Roll and pitch of {S} as an IMU on the upper torso reports them (gravity direction in {S}).
+    IMU_TILT = "imu_tilt"
+    #: Position of the origin of {S} in {S0} (fixes u_x, u_y, dl); torsion follows from statics.
+    POSITION = "position"
+
+
+_TARGET_ROWS = {TargetKind.BENDING: 2, TargetKind.ORIENTATION: 3, TargetKind.IMU_TILT: 2, TargetKind.POSITION: 3}
+
+
+def _finite_vector(field: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+    a = np.asarray(value, dtype=float)
+    if a.shape != shape or not np.all(np.isfinite(a)):
+        raise InputError(field, np.asarray(value).tolist(), f"finite numbers of shape {shape}")
+    return a
+
+
+@dataclass(frozen=True)
+class BendingTarget:
+    """Bending angle and direction of the torso.
+
+    Attributes
+    ----------
+    theta_rad : float
+        Bending angle theta [rad], in [0, pi/2] (limits of the design are checked by the solver).
+    phi_rad : float
+        Bending direction phi from x0 about z0 [rad].
+    """
+
+    theta_rad: float
+    phi_rad: float
+    kind = TargetKind.BENDING
+
+    def __post_init__(self) -> None:
+        if not math.isfinite(self.theta_rad) or not 0.0 <= self.theta_rad <= THETA_INPUT_MAX_RAD:
+            raise InputError("theta", self.theta_rad, f"a finite angle in [0, {THETA_INPUT_MAX_RAD:.6g}] rad")
+        if not math.isfinite(self.phi_rad):
+            raise InputError("phi", self.phi_rad, "a finite angle")
+
+    def vector(self, design: Design, load: Load) -> np.ndarray:
+        """Target parameters ``(u_x, u_y, 0)``, shape (3,)."""
+        return np.array([self.theta_rad * math.cos(self.phi_rad), self.theta_rad * math.sin(self.phi_rad), 0.0])
+
+
+@dataclass(frozen=True)
+class OrientationTarget:
+    """Orientation of {S} in {S0}.
+
+    Attributes
+    ----------
+    rotation : ndarray, shape (3, 3)
+        Rotation matrix of {S} in {S0}.
+    """
+
+    rotation: np.ndarray
+    kind = TargetKind.ORIENTATION
+
+    def __post_init__(self) -> None:
+        r = _finite_vector("rotation", self.rotation, (3, 3))
+        if np.max(np.abs(r.T @ r - np.eye(3))) > ROTATION_TOL or np.linalg.det(r) <= 0.0:
+            raise InputError("rotation", r.tolist(), "a proper rotation matrix (R^T R = I, det R = +1)")
+        object.__setattr__(self, "rotation", r)
+
+    def vector(self, design: Design, load: Load) -> np.ndarray:
+        """Target parameters ``(u_x, u_y, dphi)`` recovered from the rotation, shape (3,)."""
+        r = self.rotation
+        theta = math.acos(min(1.0, max(-1.0, r[2, 2])))
+        if theta > THETA_INPUT_MAX_RAD:
+            raise InputError("rotation", r.tolist(), f"a bending angle <= {THETA_INPUT_MAX_RAD:.6g} rad")
+        phi = math.atan2(r[1, 2], r[0, 2]) if theta > 0.0 else 0.0
+        b = bending_coordinates_from_configuration([theta, phi, 0.0, 0.0])
+        rb = transform_from_bending_coordinates(design, b)[:3, :3]  # the bending part, dphi = 0
+        twist = rb.T @ r  # = Rz(dphi)
+        dphi = math.atan2(twist[1, 0], twist[0, 0])
+        return np.array([b[0], b[1], dphi])
+
+
+@dataclass(frozen=True)
+class ImuTiltTarget:
+    """Roll and pitch of {S} in the world, as an IMU on the upper torso reports them.
+
+    The convention is that of :func:`cauto_opt.model.statics.base_rotation_from_roll_pitch`: the
+    world orientation of {S} is ``Rz(yaw) Rx(roll) Ry(pitch)`` for some yaw, so the target fixes the
+    direction of gravity seen in {S}. Gravity in {S0} is taken from the load (base tilt).
+
+    Attributes
+    ----------
+    roll_rad, pitch_rad : float
+        [rad].
+    """
+
+    roll_rad: float
+    pitch_rad: float
+    kind = TargetKind.IMU_TILT
+
+    def __post_init__(self) -> None:
+        for name, v in (("roll", self.roll_rad), ("pitch", self.pitch_rad)):
+            if not math.isfinite(v) or abs(v) > THETA_INPUT_MAX_RAD:
+                raise InputError(name, v, f"a finite angle in [-{THETA_INPUT_MAX_RAD:.6g}, {THETA_INPUT_MAX_RAD:.6g}] rad")
+
+    def vector(self, design: Design, load: Load) -> np.ndarray:
+        """Gravity direction in {S}, shape (3,) (the solver constrains its x and y components)."""
+        if not np.any(np.asarray(load.gravity_m_s2, dtype=float)):
+            raise InputError("gravity_m_s2", list(load.gravity_m_s2), "a nonzero gravity vector (an IMU target needs one)")
+        return base_rotation_from_roll_pitch(self.roll_rad, self.pitch_rad).T @ np.array([0.0, 0.0, -1.0])
+
+
+@dataclass(frozen=True)
+class PositionTarget:
+    """Position of the origin of {S} (upper end of the backbone centreline) in {S0}.
+
+    Attributes
+    ----------
+    position_m : ndarray, shape (3,)
+        [m].
+    """
+
+    position_m: np.ndarray
+    kind = TargetKind.POSITION
+
+    def __post_init__(self) -> None:
+        p = _finite_vector("position", self.position_m, (3,))
+        if p[2] <= 0.0:
+            raise InputError("position", p.tolist(), "a point above the base (z > 0), m")
+        object.__setattr__(self, "position_m", p)
+
+    def vector(self, design: Design, load: Load) -> np.ndarray:
+        """The position, shape (3,) [m]."""
+        return self.position_m.copy()
+
+
+Target = BendingTarget | OrientationTarget | ImuTiltTarget | PositionTarget
+
+
+def parameter_vector(design: Design, load: Load, target_vector: Any, pretension_N: float = 0.0) -> np.ndarray:
+    """NLP parameters ``[statics (5 + n), load (13), target (3), pretension (1)]``, shape (22 + n,)."""
+    return np.concatenate([design.statics_vector(), load.vector(), np.asarray(target_vector, float), [pretension_N]])
+
+
+@dataclass(frozen=True)
+class NlpLayout:
+    """Sizes and index ranges of the NLP for a (kind, objective, n).
+
+    Attributes
+    ----------
+    n : int
+        Number of tendons.
+    nx, ng, np : int
+        Sizes of x, g and p.
+    target_rows : int
+        Rows of the target block.
+    """
+
+    n: int
+    kind: TargetKind
+    objective: Objective
+    nx: int
+    ng: int
+    np: int
+    target_rows: int
+
+    @property
+    def tension_slice(self) -> slice:
+        return slice(4, 4 + self.n)
+
+    @property
+    def length_slice(self) -> slice:
+        start = 4 + self.target_rows
+        return slice(start, start + self.n)
+
+    @property
+    def bending_row(self) -> int:
+        return 4 + self.target_rows + self.n
+
+    @property
+    def equality_rows(self) -> int:
+        return 4 + self.target_rows
+
+
+def layout(kind: TargetKind, objective: Objective, n: int) -> NlpLayout:
+    """The :class:`NlpLayout` of the NLP built by :func:`ik_nlp`."""
+    k = _TARGET_ROWS[kind]
+    extra = 1 if objective is Objective.MIN_MAX_TENSION else 0
+    nx = 4 + n + extra
+    ng = 4 + k + n + 1 + (n if extra else 0)
+    return NlpLayout(n=n, kind=kind, objective=objective, nx=nx, ng=ng, np=5 + n + LOAD_SIZE + TARGET_SIZE + 1, target_rows=k)
+
+
+def constraint_names(n: int) -> dict[str, tuple[str, ...]]:
+    """Names of the inequality constraints reported as binding/active, by group."""
+    return {
+        "tension_min": tuple(f"tension_min[{i}]" for i in range(n)),
+        "tension_max": tuple(f"tension_max[{i}]" for i in range(n)),
+        "tendon_length_min": tuple(f"tendon_length_min[{i}]" for i in range(n)),
+        "tendon_length_max": tuple(f"tendon_length_max[{i}]" for i in range(n)),
+        "bending_angle_max": ("bending_angle_max",),
+    }
+
+
+def _target_residual(kind: TargetKind, b: Any, e: dict[str, Any], tp: Any, load: Any, ell: Any) -> Any:
+    if kind is TargetKind.BENDING:
+        return b[0:2] - tp[0:2]
+    if kind is TargetKind.ORIENTATION:
+        return ca.vertcat(b[0] - tp[0], b[1] - tp[1], b[3] - tp[2])
+    if kind is TargetKind.IMU_TILT:
+        grav = load[4:7]
+        g_hat = grav / ca.norm_2(grav)
+        seen = e["R"].T @ g_hat
+        return seen[0:2] - tp[0:2]
+    if kind is TargetKind.POSITION:
+        return (e["t"] - tp) / ell  # dimensionless, like the angles
+    raise AssertionError(kind)  # pragma: no cover
+
+
+def ik_nlp(kind: TargetKind, objective: Objective, n: int) -> tuple[dict[str, Any], NlpLayout]:
+    """The NLP ``{x, p, f, g}`` (CasADi SX) of the inverse statics problem and its layout.
+
+    Parameters
+    ----------
+    kind : TargetKind
+    objective : Objective
+    n : int
+        Number of tendons.
+
+    Returns
+    -------
+    nlp : dict
+        ``x`` (nx,), ``p`` (np,), ``f`` scalar, ``g`` (ng,), plus ``target`` (the target residual
+        expression, used by the nearest-feasible problem).
+    layout : NlpLayout
+    """
+    lay = layout(kind, objective, n)
+    x = ca.SX.sym("x", lay.nx)
+    p = ca.SX.sym("p", lay.np)
+    b, f_t = x[0:4], x[4 : 4 + n]
+    params = p[0 : 5 + n]
+    load = p[5 + n : 5 + n + LOAD_SIZE]
+    tp = p[5 + n + LOAD_SIZE : 5 + n + LOAD_SIZE + TARGET_SIZE]
+    pretension = p[lay.np - 1]
+    e = statics_expressions(b, params, f_t, load, n)
+    stiffness = ca.vertcat(params[2 + n], params[2 + n], params[3 + n], params[4 + n])
+    target = _target_residual(kind, b, e, tp, load, params[0])
+    rows = [e["residual"] / stiffness, target, e["l"], b[0] * b[0] + b[1] * b[1]]
+    if objective is Objective.MIN_SUM_SQUARES:
+        f = 0.5 * ca.sumsqr(f_t)
+    elif objective is Objective.PRETENSION:
+        f = 0.5 * ca.sumsqr(f_t - pretension)
+    else:
+        t = x[4 + n]
+        f = t + MIN_MAX_REGULARIZATION * 0.5 * ca.sumsqr(f_t)
+        rows.append(f_t - t)
+    g = ca.vertcat(*rows)
+    return {"x": x, "p": p, "f": f, "g": g, "target": target}, lay
+
+
+def bounds(design: Design, lay: NlpLayout) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(lbx, ubx, lbg, ubg)`` of the NLP for a design (inf where unbounded)."""
+    n = lay.n
+    lbx = np.full(lay.nx, -np.inf)
+    ubx = np.full(lay.nx, np.inf)
+    lbx[4 : 4 + n] = design.tension_min_N
+    ubx[4 : 4 + n] = design.tension_max_N
+    lbg = np.zeros(lay.ng)
+    ubg = np.zeros(lay.ng)
+    lbg[lay.length_slice] = design.tendon_length_min_m
+    ubg[lay.length_slice] = design.tendon_length_max_m
+    lbg[lay.bending_row] = -np.inf
+    ubg[lay.bending_row] = design.bending_angle_max_rad**2
+    if lay.objective is Objective.MIN_MAX_TENSION:
+        lbg[lay.bending_row + 1 :] = -np.inf
+        ubg[lay.bending_row + 1 :] = 0.0
+    return lbx, ubx, lbg, ubg

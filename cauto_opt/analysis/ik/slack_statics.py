@@ -1,0 +1,278 @@
+"""Forward statics with slack tendons: commanded tendon lengths (or servo angles) + load -> equilibrium.
+
+A servo holds tendon i at the length L_i it commands; the tendon can only pull, so its tension
+``F_i`` is the multiplier of the unilateral constraint ``l_i(b) <= L_i``::
+
+    K b + J_l(b)^T F - J_pose(b)^T w(b) = 0,
+    F_i >= 0,   L_i - l_i(b) >= 0,   F_i (L_i - l_i(b)) = 0.
+
+The complementarity pairs are written with the Fischer-Burmeister function
+``phi(a, c) = a + c - sqrt(a^2 + c^2)`` (zero iff ``a, c >= 0, a c = 0``) on ``a = F_i / F_ref``
+and ``c = k_c (L_i - l_i) / F_ref`` and the whole system is solved by a damped semismooth Newton
+method, batched over many commands. The equilibrium residual is the model's
+(:func:`cauto_opt.model.statics.statics_expressions`). ``stable`` reports whether the potential
+energy is a strict minimum on the directions that keep every taut tendon at its length (for loads
+without an external moment, where the energy exists).
+
+With every tendon taut the tensions are determined only up to the null space of ``J_l^T`` (the
+co-contraction of the antagonistic pairs, e.g. ``c (1, -1, 1, -1)`` for four tendons at 90 deg):
+inextensible tendons cannot tell it, while the configuration is unique. The solver returns one
+admissible distribution (the one its minimum-norm Newton steps reach); the inverse statics picks
+the distribution by its objective.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from cauto_opt.errors import InputError
+from cauto_opt.model.design import Design
+from cauto_opt.model.kinematics import (
+    bending_coordinates_from_configuration,
+    configuration_from_bending_coordinates,
+    configuration_from_tendon_lengths,
+)
+from cauto_opt.model.servo import tendon_lengths_from_servo_angles
+from cauto_opt.model.statics import LOAD_SIZE, Load, statics_expressions
+
+__all__ = ["SlackStaticsResult", "forward_statics_from_servo_angles", "forward_statics_slack"]
+
+_MAX_ITER = 100
+_MAX_HALVINGS = 40
+_ARMIJO = 1e-4
+#: Converged when the largest scaled residual (units of b; F / F_ref) is below this.
+_TOL = 1e-14
+#: Keeps the Fischer-Burmeister root differentiable at (0, 0) (changes phi by < 1e-20).
+_FB_SMOOTHING = 1e-40
+#: Tension [N] below which a tendon counts as slack.
+SLACK_TENSION_N = 1e-9
+_INITIAL_TENSION_FRACTION = 0.05
+_PINV_RCOND = 1e-12
+#: Bending angle of the restarts, as a fraction of the design's largest bending angle.
+_RESTART_THETA_FRACTION = 0.5
+
+
+@dataclass(frozen=True)
+class SlackStaticsResult:
+    """Equilibrium under commanded tendon lengths.
+
+    Attributes
+    ----------
+    configuration : ndarray, shape (..., 4)
+        (theta, phi, dl, dphi) [rad, rad, m, rad].
+    bending_coordinates : ndarray, shape (..., 4)
+    tensions_N : ndarray, shape (..., n)
+        Tendon tensions (>= 0) [N].
+    tendon_lengths_m : ndarray, shape (..., n)
+        Geometric tendon lengths l_i(b) at equilibrium (<= commanded) [m].
+    slack : ndarray of bool, shape (..., n)
+        Tendons carrying no tension.
+    residual_norm : ndarray, shape (...)
+        Largest scaled residual.
+    converged : ndarray of bool, shape (...)
+    stable : ndarray of bool, shape (...)
+        Strict energy minimum on the directions admitted by the taut tendons.
+    iterations : int
+    """
+
+    configuration: np.ndarray
+    bending_coordinates: np.ndarray
+    tensions_N: np.ndarray
+    tendon_lengths_m: np.ndarray
+    slack: np.ndarray
+    residual_norm: np.ndarray
+    converged: np.ndarray
+    stable: np.ndarray
+    iterations: int
+
+
+@functools.lru_cache(maxsize=8)
+def _system(n: int) -> ca.Function:
+    """``(z, params, load, L, F_ref) -> (phi (4+n), dphi/dz (4+n, 4+n), l (n), H_b (4, 4), J_l (n, 4))``."""
+    z = ca.SX.sym("z", 4 + n)
+    params = ca.SX.sym("params", 5 + n)
+    load = ca.SX.sym("load", LOAD_SIZE)
+    cmd = ca.SX.sym("L", n)
+    f_ref = ca.SX.sym("F_ref")
+    b, f_t = z[0:4], z[4:]
+    e = statics_expressions(b, params, f_t, load, n)
+    stiffness = ca.vertcat(params[2 + n], params[2 + n], params[3 + n], params[4 + n])
+    a = f_t / f_ref
+    c = params[3 + n] * (cmd - e["l"]) / f_ref
+    fb = a + c - ca.sqrt(a * a + c * c + _FB_SMOOTHING)
+    phi = ca.vertcat(e["residual"] / stiffness, fb)
+    hess_b = ca.jacobian(e["residual"], b)
+    return ca.Function(
+        "slack_statics",
+        [z, params, load, cmd, f_ref],
+        [phi, ca.jacobian(phi, z), e["l"], hess_b, e["J_l"]],
+        ["z", "params", "load", "L", "F_ref"],
+        ["phi", "jac", "l", "hess_b", "J_l"],
+    )
+
+
+def _evaluate(fun: ca.Function, z: np.ndarray, params: np.ndarray, lv: np.ndarray, cmd: np.ndarray, f_ref: float):
+    m, k = z.shape
+    phi, jac, lengths, hess, jl = fun(z.T, params, lv, cmd.T, f_ref)
+    n = cmd.shape[1]
+    phi = np.asarray(phi).T
+    jac = np.asarray(jac).T.reshape(m, k, k).transpose(0, 2, 1)
+    lengths = np.asarray(lengths).T
+    hess = np.asarray(hess).T.reshape(m, 4, 4).transpose(0, 2, 1)
+    jl = np.asarray(jl).T.reshape(m, 4, n).transpose(0, 2, 1)
+    return phi, jac, lengths, hess, jl
+
+
+def forward_statics_slack(
+    design: Design, lengths_m: Any, load: Load | None = None, initial_configuration: Any = None
+) -> SlackStaticsResult:
+    """Equilibrium of the torso when the servos hold the tendons at lengths ``lengths_m``.
+
+    Parameters
+    ----------
+    design : Design
+    lengths_m : array_like, shape (..., n)
+        Commanded tendon lengths L_i [m].
+    load : Load, optional
+        Default: the design's carried mass, upright base (:meth:`Load.from_design`).
+    initial_configuration : array_like, shape (..., 4), optional
+        Start of the Newton iteration (default: the all-taut least-squares configuration).
+
+    Returns
+    -------
+    SlackStaticsResult
+    """
+    n = design.n_tendons
+    cmd = np.asarray(lengths_m, dtype=float)
+    if cmd.ndim == 0 or cmd.shape[-1] != n or not np.all(np.isfinite(cmd)):
+        raise InputError("tendon_lengths", np.asarray(lengths_m).tolist(), f"finite lengths of shape (..., {n}), m")
+    if np.any(cmd <= 0.0):
+        raise InputError("tendon_lengths", cmd.tolist(), "positive lengths, m")
+    load = Load.from_design(design) if load is None else load
+    lead = cmd.shape[:-1]
+    flat = cmd.reshape(-1, n)
+    if initial_configuration is None:
+        b0 = bending_coordinates_from_configuration(configuration_from_tendon_lengths(design, flat).configuration)
+    else:
+        b0 = bending_coordinates_from_configuration(np.broadcast_to(np.asarray(initial_configuration, float), (*lead, 4)).reshape(-1, 4))
+    z, phi, lengths, hess, jl, it = _newton(design, b0, flat, load)
+    stable = _stability(z, hess, jl)
+    if initial_configuration is None:
+        # An unstable equilibrium (e.g. upright with every tendon slack under a destabilising load)
+        # is not where the torso stays: restart from poses bent between and toward the tendons.
+        for alpha in _restart_directions(design):
+            retry = np.flatnonzero((np.max(np.abs(phi), axis=1) <= 1e3 * _TOL) & ~stable | (np.max(np.abs(phi), axis=1) > 1e3 * _TOL))
+            if retry.size == 0:
+                break
+            theta0 = _RESTART_THETA_FRACTION * design.bending_angle_max_rad
+            b_start = b0[retry].copy()
+            b_start[:, 0:2] = theta0 * np.array([np.cos(alpha), np.sin(alpha)])
+            z_r, phi_r, l_r, h_r, jl_r, it_r = _newton(design, b_start, flat[retry], load)
+            st_r = _stability(z_r, h_r, jl_r)
+            good = (np.max(np.abs(phi_r), axis=1) <= 1e3 * _TOL) & st_r
+            sel = retry[good]
+            z[sel], phi[sel], lengths[sel], hess[sel], jl[sel], stable[sel] = (
+                z_r[good], phi_r[good], l_r[good], h_r[good], jl_r[good], True,
+            )  # fmt: skip
+            it = max(it, it_r)
+    res_norm = np.max(np.abs(phi), axis=1)
+    converged = res_norm <= 1e3 * _TOL
+    tensions = z[:, 4:]
+    taut = tensions > SLACK_TENSION_N
+    b = z[:, 0:4]
+    return SlackStaticsResult(
+        configuration=configuration_from_bending_coordinates(b).reshape(*lead, 4),
+        bending_coordinates=b.reshape(*lead, 4),
+        tensions_N=tensions.reshape(*lead, n),
+        tendon_lengths_m=lengths.reshape(*lead, n),
+        slack=~taut.reshape(*lead, n),
+        residual_norm=res_norm.reshape(lead),
+        converged=converged.reshape(lead),
+        stable=stable.reshape(lead),
+        iterations=it,
+    )
+
+
+def _restart_directions(design: Design) -> np.ndarray:
+    """Directions midway between neighbouring tendons, then the tendon directions [rad]."""
+    ang = np.sort(np.mod(design.tendon_angles_rad, 2.0 * np.pi))
+    gaps = np.diff(np.concatenate([ang, [ang[0] + 2.0 * np.pi]]))
+    return np.concatenate([ang + 0.5 * gaps, ang])
+
+
+def _stability(z: np.ndarray, hess: np.ndarray, jl: np.ndarray) -> np.ndarray:
+    taut = z[:, 4:] > SLACK_TENSION_N
+    return np.array([_reduced_hessian_pd(hess[k], jl[k][taut[k]]) for k in range(z.shape[0])], dtype=bool)
+
+
+def _newton(design: Design, b0: np.ndarray, flat: np.ndarray, load: Load):
+    n = design.n_tendons
+    m = flat.shape[0]
+    f_ref = design.tension_max_N
+    z = np.concatenate([b0, np.full((m, n), _INITIAL_TENSION_FRACTION * f_ref)], axis=1)
+    fun = _system(n)
+    params, lv = design.statics_vector(), load.vector()
+    phi, jac, lengths, hess, jl = _evaluate(fun, z, params, lv, flat, f_ref)
+    merit = 0.5 * np.sum(phi * phi, axis=1)
+    it = 0
+    while it < _MAX_ITER:
+        it += 1
+        active = np.max(np.abs(phi), axis=1) > _TOL
+        if not np.any(active):
+            break
+        idx = np.flatnonzero(active)
+        # Minimum-norm Newton step: with every tendon taut the Jacobian is singular along the
+        # co-contraction mode of the tensions (null space of J_l^T), which the lengths cannot fix.
+        step = np.einsum("kij,kj->ki", np.linalg.pinv(jac[idx], rcond=_PINV_RCOND), -phi[idx])
+        alpha = np.ones(idx.size)
+        pending = np.ones(idx.size, dtype=bool)
+        for _ in range(_MAX_HALVINGS):
+            trial = z[idx[pending]] + alpha[pending, None] * step[pending]
+            p_t, j_t, l_t, h_t, jl_t = _evaluate(fun, trial, params, lv, flat[idx[pending]], f_ref)
+            m_t = 0.5 * np.sum(p_t * p_t, axis=1)
+            accept = m_t <= (1.0 - 2.0 * _ARMIJO * alpha[pending]) * merit[idx[pending]]
+            sel = idx[pending][accept]
+            z[sel], phi[sel], jac[sel], lengths[sel], hess[sel], jl[sel], merit[sel] = (
+                trial[accept], p_t[accept], j_t[accept], l_t[accept], h_t[accept], jl_t[accept], m_t[accept],
+            )  # fmt: skip
+            still = np.flatnonzero(pending)[~accept]
+            pending[:] = False
+            pending[still] = True
+            alpha[still] *= 0.5
+            if not np.any(pending):
+                break
+        if np.any(pending):  # no decrease possible: take the full step to escape (rarely needed)
+            rest = idx[pending]
+            z[rest] += step[pending]
+            phi[rest], jac[rest], lengths[rest], hess[rest], jl[rest] = _evaluate(fun, z[rest], params, lv, flat[rest], f_ref)
+            merit[rest] = 0.5 * np.sum(phi[rest] ** 2, axis=1)
+    return z, phi, lengths, hess, jl, it
+
+
+def _reduced_hessian_pd(hess: np.ndarray, jl_taut: np.ndarray) -> bool:
+    """Whether the symmetric part of ``hess`` is positive definite on the null space of ``jl_taut``."""
+    sym = 0.5 * (hess + hess.T)
+    if jl_taut.shape[0] == 0:
+        basis = np.eye(4)
+    else:
+        _, s, vt = np.linalg.svd(jl_taut)
+        rank = int(np.sum(s > 1e-12 * max(1.0, s[0])))
+        basis = vt[rank:].T
+    if basis.shape[1] == 0:
+        return True
+    return bool(np.min(np.linalg.eigvalsh(basis.T @ sym @ basis)) > 0.0)
+
+
+def forward_statics_from_servo_angles(
+    design: Design, servo_angles_rad: Any, load: Load | None = None, initial_configuration: Any = None
+) -> SlackStaticsResult:
+    """:func:`forward_statics_slack` for servo angles [rad], shape (..., n) (via :mod:`cauto_opt.model.servo`)."""
+    angles = np.asarray(servo_angles_rad, dtype=float)
+    if angles.ndim == 0 or angles.shape[-1] != design.n_tendons or not np.all(np.isfinite(angles)):
+        raise InputError("servo_angles", np.asarray(servo_angles_rad).tolist(), f"finite angles of shape (..., {design.n_tendons}), rad")
+    return forward_statics_slack(design, tendon_lengths_from_servo_angles(design, angles), load, initial_configuration)

@@ -1,0 +1,180 @@
+"""Benchmarks of the inverse statics (issue 3): ours against what a user would write first.
+
+All entries solve the same seeded bending targets under the design's carried mass (upright base),
+objective min sum F^2. ``agree`` means the same tensions [N] and tendon lengths [m] within 1e-6 on
+every target.
+
+``ik_single_vs_fresh_ipopt``
+    Ours: one :meth:`IKSolver.solve` per target with the compiled SQP (generated C; the in-process
+    SQP when no C compiler exists), cold start each time; ``ours_us`` is the median per solve.
+    Baseline: a fresh CasADi NLP + IPOPT built and solved per target.
+``ik_single_vs_slsqp``
+    Same ours; baseline: scipy SLSQP on the same NLP with the model's public numpy-facing functions
+    and finite-difference derivatives.
+``ik_batch_vs_ipopt``
+    Ours: :meth:`IKSolver.solve_batch` (one C loop); baseline: a prebuilt IPOPT solver called per target.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from scipy.optimize import minimize
+
+from cauto_opt.analysis.ik import BendingTarget, Method, Objective, TargetKind, ik_solver
+from cauto_opt.analysis.ik.codegen import c_compiler
+from cauto_opt.analysis.ik.method import IPOPT_OPTIONS
+from cauto_opt.analysis.ik.problem import bounds, ik_nlp
+from cauto_opt.bench import BenchResult, time_per_item
+from cauto_opt.model.design import PRESETS, Design
+from cauto_opt.model.kinematics import tendon_lengths_from_bending_coordinates
+from cauto_opt.model.statics import Load, equilibrium_residual
+
+__all__ = ["BENCHMARKS"]
+
+_SEED = 20261212
+_AGREE_TOL = 1e-6
+_THETA_MAX_FRACTION = 0.8  # targets within 80 % of the bending limit
+_N_QUICK, _N_FULL = 20, 200
+_N_BATCH_QUICK, _N_BATCH_FULL = 200, 2000
+_N_BASELINE_QUICK, _N_BASELINE_FULL = 5, 20
+_SLSQP_FTOL = 1e-14
+_SLSQP_MAXITER = 200
+
+
+def _design() -> Design:
+    return PRESETS["larmbot"]
+
+
+def _targets(design: Design, count: int) -> list[BendingTarget]:
+    rng = np.random.default_rng(_SEED)
+    th = rng.uniform(0.0, _THETA_MAX_FRACTION * design.bending_angle_max_rad, count)
+    ph = rng.uniform(0.0, 2.0 * math.pi, count)
+    return [BendingTarget(float(a), float(b)) for a, b in zip(th, ph, strict=True)]
+
+
+def _fast_method() -> Method:
+    return Method.COMPILED if c_compiler() is not None else Method.SQP
+
+
+def _median_per_call(fn: Callable[[Any], Any], items: list[Any]) -> tuple[float, list[Any]]:
+    times, outs = [], []
+    for it in items:
+        t0 = time.perf_counter()
+        outs.append(fn(it))
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)) * 1e6, outs
+
+
+def _agree(ours: list[tuple[np.ndarray, np.ndarray]], base: list[tuple[np.ndarray, np.ndarray]]) -> bool:
+    return all(
+        np.max(np.abs(a[0] - b[0])) <= _AGREE_TOL and np.max(np.abs(a[1] - b[1])) <= _AGREE_TOL
+        for a, b in zip(ours, base, strict=True)
+    )
+
+
+def _ours_single(quick: bool) -> tuple[float, list[BendingTarget], Load, list[tuple[np.ndarray, np.ndarray]]]:
+    design = _design()
+    load = Load.from_design(design)
+    targets = _targets(design, _N_QUICK if quick else _N_FULL)
+    solver = ik_solver(design, TargetKind.BENDING, Objective.MIN_SUM_SQUARES, _fast_method())
+    solver.solve(targets[0], load)  # build/load once, outside the timing
+    us, res = _median_per_call(lambda t: solver.solve(t, load), targets)
+    return us, targets, load, [(r.tensions_N, r.tendon_lengths_m) for r in res]
+
+
+def _fresh_ipopt(design: Design, target: BendingTarget, load: Load) -> tuple[np.ndarray, np.ndarray]:
+    """What a user writes first: build the NLP and an IPOPT solver for this target, solve."""
+    nlp, lay = ik_nlp(TargetKind.BENDING, Objective.MIN_SUM_SQUARES, design.n_tendons)
+    solver = ca.nlpsol("fresh", "ipopt", {k: nlp[k] for k in ("x", "p", "f", "g")}, IPOPT_OPTIONS)
+    lbx, ubx, lbg, ubg = bounds(design, lay)
+    sv = ik_solver(design)
+    p = sv.parameters(target, load)
+    sol = solver(x0=sv.initial_guess(p), p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    x, g = np.asarray(sol["x"]).ravel(), np.asarray(sol["g"]).ravel()
+    return x[4 : 4 + design.n_tendons], g[lay.length_slice]
+
+
+def _slsqp(design: Design, target: BendingTarget, load: Load) -> tuple[np.ndarray, np.ndarray]:
+    """scipy SLSQP on the same problem with the model's functions and finite differences."""
+    n = design.n_tendons
+    scale = design.stiffness_diagonal
+    tv = target.vector(design, load)
+    lmin, lmax = design.tendon_length_min_m, design.tendon_length_max_m
+
+    def eq(x: np.ndarray) -> np.ndarray:
+        return np.concatenate([equilibrium_residual(design, x[:4], x[4:], load) / scale, x[:2] - tv[:2]])
+
+    def ineq(x: np.ndarray) -> np.ndarray:
+        lengths = tendon_lengths_from_bending_coordinates(design, x[:4])
+        return np.concatenate([lengths - lmin, lmax - lengths, [design.bending_angle_max_rad**2 - x[0] ** 2 - x[1] ** 2]])
+
+    x0 = np.concatenate([tv[:2], [0.0, 0.0], np.full(n, design.tension_min_N)])
+    bnds = [(None, None)] * 4 + [(design.tension_min_N, design.tension_max_N)] * n
+    res = minimize(
+        lambda x: 0.5 * float(np.dot(x[4:], x[4:])), x0, jac=lambda x: np.concatenate([np.zeros(4), x[4:]]),
+        method="SLSQP", bounds=bnds, constraints=[{"type": "eq", "fun": eq}, {"type": "ineq", "fun": ineq}],
+        options={"ftol": _SLSQP_FTOL, "maxiter": _SLSQP_MAXITER},
+    )  # fmt: skip
+    return res.x[4:], tendon_lengths_from_bending_coordinates(design, res.x[:4])
+
+
+def _vs_baseline(quick: bool, baseline: Callable[[Design, BendingTarget, Load], Any], label: str) -> BenchResult:
+    ours_us, targets, load, ours = _ours_single(quick)
+    design = _design()
+    k = _N_BASELINE_QUICK if quick else _N_BASELINE_FULL
+    base_us, base = _median_per_call(lambda t: baseline(design, t, load), targets[:k])
+    return BenchResult(ours_us=ours_us, baseline_us=base_us, agree=_agree(ours[:k], base), n=len(targets), baseline=label)
+
+
+def bench_single_vs_fresh_ipopt(quick: bool) -> BenchResult:
+    return _vs_baseline(
+        quick, _fresh_ipopt,
+        f"fresh CasADi NLP + IPOPT per target (median per target); ours: {_fast_method().value} SQP, cold start; "
+        f"agree: tensions and lengths within {_AGREE_TOL:g}",
+    )  # fmt: skip
+
+
+def bench_single_vs_slsqp(quick: bool) -> BenchResult:
+    return _vs_baseline(
+        quick, _slsqp,
+        f"scipy SLSQP with finite differences on the model (median per target); ours: {_fast_method().value} SQP; "
+        f"agree: tensions and lengths within {_AGREE_TOL:g}",
+    )  # fmt: skip
+
+
+def bench_batch_vs_ipopt(quick: bool) -> BenchResult:
+    design = _design()
+    load = Load.from_design(design)
+    targets = _targets(design, _N_BATCH_QUICK if quick else _N_BATCH_FULL)
+    solver = ik_solver(design, TargetKind.BENDING, Objective.MIN_SUM_SQUARES, _fast_method())
+    solver.solve_batch(targets[:2], load)
+    holder: dict[str, Any] = {}
+
+    def run() -> None:
+        holder["r"] = solver.solve_batch(targets, load)
+
+    ours_us = time_per_item(run, len(targets), repeat=3)
+    ref = ik_solver(design, method=Method.IPOPT)
+    k = _N_BASELINE_QUICK * 4 if quick else _N_BASELINE_FULL * 5
+    ref.solve(targets[0], load)
+    base_us, base = _median_per_call(lambda t: ref.solve(t, load), targets[:k])
+    r = holder["r"]
+    ours = [(r.tensions_N[i], r.tendon_lengths_m[i]) for i in range(k)]
+    agree = _agree(ours, [(b.tensions_N, b.tendon_lengths_m) for b in base]) and bool(np.all(r.ok))
+    return BenchResult(
+        ours_us=ours_us, baseline_us=base_us, agree=agree, n=len(targets),
+        baseline=f"prebuilt IPOPT per target (median); ours: solve_batch ({_fast_method().value}), time per target",
+    )  # fmt: skip
+
+
+BENCHMARKS = {
+    "ik_single_vs_fresh_ipopt": bench_single_vs_fresh_ipopt,
+    "ik_single_vs_slsqp": bench_single_vs_slsqp,
+    "ik_batch_vs_ipopt": bench_batch_vs_ipopt,
+}

@@ -1,0 +1,163 @@
+"""``cauto-opt ik``: inverse kinematics and statics of one target (tendon lengths, tensions, servo angles).
+
+An infeasible target is an answer (exit 0, ``status: infeasible`` with the binding constraints);
+a malformed request is an error (exit 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from typing import Any
+
+import numpy as np
+
+from cauto_opt.cli.common import add_common_arguments, design_from_args, emit, finite_float, parse_floats
+from cauto_opt.errors import InputError
+
+_MM = 1e3
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "ik",
+        help="inverse statics: target pose -> tendon lengths, tensions and servo angles under a load",
+        description="Tendon lengths, tensions and servo angles that hold the torso at a target under a load. "
+        "Give --theta/--phi, --imu-deg or --position-mm; or --forward-servo-deg / --forward-lengths-mm for "
+        "the forward question (where does the torso go with the servos here?).",
+    )
+    add_common_arguments(p)
+    p.add_argument("--theta", type=finite_float("--theta"), help="bending angle [deg]")
+    p.add_argument("--phi", type=finite_float("--phi"), help="bending direction [deg]")
+    p.add_argument("--imu-deg", default=None, help="target ROLL,PITCH of the upper torso as an IMU reports it [deg]")
+    p.add_argument("--position-mm", default=None, help="target X,Y,Z of the origin of {S} in {S0} [mm]")
+    p.add_argument("--forward-servo-deg", default=None,
+                   help="instead of a target: forward statics with the servos at A1,..,An [deg] (tendons may go slack)")
+    p.add_argument("--forward-lengths-mm", default=None,
+                   help="instead of a target: forward statics with commanded tendon lengths L1,..,Ln [mm]")
+    p.add_argument("--payload-kg", type=finite_float("--payload-kg"), default=None,
+                   help="mass carried above {S} [kg] (default: the design's carried_mass_kg; 0 = no gravity load)")  # fmt: skip
+    p.add_argument("--base-tilt-deg", default="0,0", help="ROLL,PITCH of the base in the world [deg]")
+    p.add_argument("--wrench", default=None, help="external wrench Px,Py,Pz,Wx,Wy,Wz at {S}, in {S0} [N, N m]")
+    p.add_argument("--objective", default="min_sum_squares", help="min_sum_squares (default), min_max_tension or pretension")
+    p.add_argument("--pretension", type=finite_float("--pretension"), default=None, help="pretension for --objective pretension [N]")
+    p.add_argument("--method", default="sqp", help="sqp (default), compiled (generated C, needs cc) or ipopt (reference)")
+    p.add_argument("--nearest", action="store_true", help="for an infeasible target, print the nearest feasible solution")
+    p.set_defaults(func=run)
+
+
+def _enum(enum_cls: Any, text: str, option: str) -> Any:
+    for member in enum_cls:
+        if member.value == text:
+            return member
+    raise InputError(option, text, ", ".join(m.value for m in enum_cls))
+
+
+def _target(args: argparse.Namespace) -> Any:
+    from cauto_opt.analysis.ik import BendingTarget, ImuTiltTarget, PositionTarget
+
+    given = [name for name, v in (("--theta/--phi", args.theta if args.theta is not None else args.phi),
+                                  ("--imu-deg", args.imu_deg), ("--position-mm", args.position_mm)) if v is not None]  # fmt: skip
+    if len(given) != 1:
+        raise InputError("target", given or None, "exactly one of --theta/--phi, --imu-deg, --position-mm")
+    if args.imu_deg is not None:
+        roll, pitch = parse_floats(args.imu_deg, 2, "--imu-deg", "deg")
+        return ImuTiltTarget(math.radians(roll), math.radians(pitch))
+    if args.position_mm is not None:
+        return PositionTarget(np.array(parse_floats(args.position_mm, 3, "--position-mm", "mm")) / _MM)
+    if args.theta is None or args.phi is None:
+        raise InputError("--theta/--phi", [args.theta, args.phi], "both --theta and --phi (deg)")
+    if not 0.0 <= args.theta <= 90.0:
+        raise InputError("--theta", args.theta, "a bending angle in [0, 90] deg")
+    return BendingTarget(math.radians(args.theta), math.radians(args.phi))
+
+
+def result_to_dict(result: Any) -> dict[str, Any]:
+    """The JSON document of an :class:`~cauto_opt.analysis.ik.IKResult` (mm and deg where named)."""
+    q = result.configuration
+    return {
+        "configuration": {
+            "theta_deg": math.degrees(q[0]),
+            "phi_deg": math.degrees(q[1]),
+            "dl_mm": q[2] * _MM,
+            "dphi_deg": math.degrees(q[3]),
+        },
+        "tensions_N": result.tensions_N,
+        "tendon_lengths_mm": result.tendon_lengths_m * _MM,
+        "servo_angles_deg": np.degrees(result.servo_angles_rad),
+        "status": result.status.value,
+        "binding": list(result.binding),
+        "active": list(result.active),
+        "nearest": result.nearest,
+        "method": result.method.value,
+    }
+
+
+def _run_forward(args: argparse.Namespace, design: Any, load: Any) -> int:
+    from cauto_opt.analysis.ik.slack_statics import forward_statics_from_servo_angles, forward_statics_slack
+
+    n = design.n_tendons
+    if args.forward_servo_deg is not None and args.forward_lengths_mm is not None:
+        raise InputError("--forward-servo-deg/--forward-lengths-mm", None, "only one of them")
+    if any(v is not None for v in (args.theta, args.phi, args.imu_deg, args.position_mm)):
+        raise InputError("target", "given with a forward command", "either a target or a forward command, not both")
+    if args.forward_servo_deg is not None:
+        angles = np.radians(parse_floats(args.forward_servo_deg, n, "--forward-servo-deg", "deg"))
+        res = forward_statics_from_servo_angles(design, angles, load)
+    else:
+        res = forward_statics_slack(design, np.array(parse_floats(args.forward_lengths_mm, n, "--forward-lengths-mm", "mm")) / _MM, load)
+    q = res.configuration
+    data = {
+        "configuration": {"theta_deg": math.degrees(q[0]), "phi_deg": math.degrees(q[1]), "dl_mm": q[2] * _MM,
+                          "dphi_deg": math.degrees(q[3])},
+        "tensions_N": res.tensions_N,
+        "tendon_lengths_mm": res.tendon_lengths_m * _MM,
+        "slack": res.slack,
+        "status": "ok" if bool(res.converged) else "not_converged",
+        "stable": bool(res.stable),
+    }  # fmt: skip
+    conf = data["configuration"]
+    rows = [
+        ("status", data["status"]),
+        ("stable", data["stable"]),
+        ("theta_deg, phi_deg", [conf["theta_deg"], conf["phi_deg"]]),
+        ("dl_mm, dphi_deg", [conf["dl_mm"], conf["dphi_deg"]]),
+        ("tensions_N", data["tensions_N"]),
+        ("tendon_lengths_mm", data["tendon_lengths_mm"]),
+        ("slack", [bool(v) for v in res.slack]),
+    ]
+    emit(args, data, rows)
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    from cauto_opt.analysis.ik import Method, Objective, ik_solver
+    from cauto_opt.model.statics import Load
+
+    design = design_from_args(args)
+    objective = _enum(Objective, args.objective, "--objective")
+    method = _enum(Method, args.method, "--method")
+    roll, pitch = parse_floats(args.base_tilt_deg, 2, "--base-tilt-deg", "deg")
+    wrench = None if args.wrench is None else parse_floats(args.wrench, 6, "--wrench", "N, N m")
+    if args.payload_kg is not None and args.payload_kg < 0.0:
+        raise InputError("--payload-kg", args.payload_kg, "a mass >= 0 kg")
+    load = Load.from_design(design, args.payload_kg, (math.radians(roll), math.radians(pitch)), wrench)
+    if args.forward_servo_deg is not None or args.forward_lengths_mm is not None:
+        return _run_forward(args, design, load)
+    target = _target(args)
+    solver = ik_solver(design, target.kind, objective, method)
+    result = solver.solve(target, load, pretension_N=args.pretension, nearest=args.nearest)
+    data = result_to_dict(result)
+    conf = data["configuration"]
+    rows = [
+        ("status", data["status"]),
+        ("binding", ", ".join(data["binding"]) or "-"),
+        ("theta_deg, phi_deg", [conf["theta_deg"], conf["phi_deg"]]),
+        ("dl_mm, dphi_deg", [conf["dl_mm"], conf["dphi_deg"]]),
+        ("tensions_N", data["tensions_N"]),
+        ("tendon_lengths_mm", data["tendon_lengths_mm"]),
+        ("servo_angles_deg", data["servo_angles_deg"]),
+        ("active", ", ".join(data["active"]) or "-"),
+    ]
+    emit(args, data, rows)
+    return 0

@@ -1,0 +1,112 @@
+"""``cauto-opt ik`` (issue 3): JSON keys, infeasible answers, malformed requests."""
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from cauto_opt.analysis.ik import BendingTarget, inverse_statics
+from cauto_opt.cli.main import main
+from cauto_opt.model.statics import Load
+
+KEYS = {"configuration", "tensions_N", "tendon_lengths_mm", "servo_angles_deg", "status", "binding"}
+
+
+def run_json(capsys, *argv):
+    rc = main(["ik", *argv, "--json"])
+    out = capsys.readouterr().out
+    return rc, json.loads(out)
+
+
+def test_json_document_matches_the_library(design, capsys):
+    rc, doc = run_json(capsys, "--theta", "8", "--phi", "45", "--payload-kg", "0.5", "--base-tilt-deg", "2,-1",
+                       "--wrench", "0.1,0,-1,0,0.01,0")  # fmt: skip
+    assert rc == 0
+    assert KEYS <= set(doc)
+    assert set(doc["configuration"]) == {"theta_deg", "phi_deg", "dl_mm", "dphi_deg"}
+    assert doc["status"] == "ok" and doc["binding"] == []
+    for key in ("tensions_N", "tendon_lengths_mm", "servo_angles_deg"):
+        assert len(doc[key]) == 4
+    load = Load.from_design(design, 0.5, (math.radians(2), math.radians(-1)), [0.1, 0, -1, 0, 0.01, 0])
+    r = inverse_statics(design, BendingTarget(math.radians(8), math.radians(45)), load)
+    assert np.allclose(doc["tensions_N"], r.tensions_N, atol=1e-12)
+    assert np.allclose(doc["tendon_lengths_mm"], r.tendon_lengths_m * 1e3, atol=1e-12)
+    assert np.allclose(doc["servo_angles_deg"], np.degrees(r.servo_angles_rad), atol=1e-12)
+    assert doc["configuration"]["theta_deg"] == pytest.approx(8.0, abs=1e-9)
+    assert doc["configuration"]["dl_mm"] == pytest.approx(r.configuration[2] * 1e3, abs=1e-12)
+
+
+def test_zero_payload_means_no_gravity_load(capsys):
+    _, with_mass = run_json(capsys, "--theta", "10", "--phi", "0")
+    _, without = run_json(capsys, "--theta", "10", "--phi", "0", "--payload-kg", "0")
+    # without gravity the pulled tendon is tendon 1 (index 0); with the default 0.8 kg it is tendon 3
+    assert int(np.argmax(without["tensions_N"])) == 0
+    assert int(np.argmax(with_mass["tensions_N"])) == 2
+
+
+def test_infeasible_target_is_an_answer(capsys):
+    rc, doc = run_json(capsys, "--theta", "20", "--phi", "10")
+    assert rc == 0
+    assert doc["status"] == "infeasible"
+    assert "bending_angle_max" in doc["binding"]
+    assert doc["tensions_N"] == [None] * 4  # nothing is clamped silently
+    rc, near = run_json(capsys, "--theta", "20", "--phi", "10", "--nearest")
+    assert rc == 0 and near["status"] == "infeasible" and near["nearest"] is True
+    assert near["configuration"]["theta_deg"] <= 15.0 + 1e-6
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--theta", "abc", "--phi", "0"],
+        ["--theta", "5"],
+        ["--theta", "5", "--phi", "0", "--objective", "nope"],
+        ["--theta", "5", "--phi", "0", "--payload-kg", "-1"],
+        ["--theta", "5", "--phi", "0", "--wrench", "1,2,3"],
+        ["--theta", "5", "--phi", "0", "--base-tilt-deg", "x,1"],
+        ["--theta", "5", "--phi", "0", "--objective", "pretension"],
+        ["--theta", "5", "--phi", "0", "--imu-deg", "1,2"],
+    ],
+)
+def test_malformed_request_exits_2(argv, capsys):
+    try:
+        rc = main(["ik", *argv, "--json"])
+    except SystemExit as e:  # argparse's own usage errors
+        rc = e.code
+    captured = capsys.readouterr()
+    assert rc == 2, captured.err
+    assert captured.out == ""
+    assert "error" in captured.err
+
+
+def test_malformed_request_prints_no_traceback():
+    proc = subprocess.run(
+        [sys.executable, "-m", "cauto_opt", "ik", "--theta", "5", "--phi", "0", "--wrench", "1,2", "--json"],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr and proc.stdout == ""
+
+
+def test_other_targets_and_objectives(capsys):
+    rc, doc = run_json(capsys, "--imu-deg", "3,-2")
+    assert rc == 0 and doc["status"] == "ok"
+    rc, doc = run_json(capsys, "--theta", "6", "--phi", "100", "--objective", "pretension", "--pretension", "5")
+    assert rc == 0 and doc["status"] == "ok"
+    rc, doc = run_json(capsys, "--theta", "6", "--phi", "100", "--objective", "min_max_tension")
+    assert rc == 0 and doc["status"] == "ok"
+
+
+def test_forward_servo_command_returns_the_ik_target(capsys):
+    """IK servo angles fed back through ``--forward-servo-deg`` give the target (round trip via the CLI)."""
+    _, ik = run_json(capsys, "--theta", "7", "--phi", "200")
+    angles = ",".join(repr(a) for a in ik["servo_angles_deg"])
+    rc, fw = run_json(capsys, "--forward-servo-deg", angles)
+    assert rc == 0 and fw["status"] == "ok" and fw["stable"] is True
+    assert fw["configuration"]["theta_deg"] == pytest.approx(7.0, abs=1e-7)
+    assert fw["configuration"]["phi_deg"] == pytest.approx(200.0, abs=1e-7)
+    assert np.allclose(fw["tendon_lengths_mm"], ik["tendon_lengths_mm"], atol=1e-9)
+    assert main(["ik", "--forward-servo-deg", angles, "--theta", "3", "--phi", "0"]) == 2
+    capsys.readouterr()
