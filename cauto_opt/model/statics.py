@@ -34,6 +34,7 @@ from cauto_opt.model.kinematics import (
 )
 
 __all__ = [
+    "LOAD_SIZE",
     "Load",
     "StaticsResult",
     "base_rotation_from_roll_pitch",

@@ -1,0 +1,352 @@
+"""Tension-feasibility maps over the workspace and the wrench-feasible workspace metrics.
+
+The map is a polar grid in (theta, phi): theta from 0 to the largest geometric bending angle
+(:func:`cauto_opt.analysis.workspace.theta_max_per_direction`, at ``dl = 0`` as the geometric
+workspace is defined), phi over a full turn. Every grid pose is analysed for every load case
+(:func:`~cauto_opt.analysis.wrench.feasibility.wrench_feasibility_batch`); a pose is feasible
+if it is feasible for all of them, and its margins are the smallest over them.
+
+Metrics
+-------
+feasible_fraction
+    Area fraction of the geometric workspace, in the plane of the bending vector
+    ``(u_x, u_y) = theta (cos phi, sin phi)``, that is wrench feasible: each grid pose stands for its
+    polar cell ``[theta - dtheta/2, theta + dtheta/2] x [phi - dphi/2, phi + dphi/2]`` clipped to the
+    geometric boundary, weighted by its area.
+theta_feasible_per_direction_rad
+    In each direction, the largest theta such that every pose from the straight one out to it is
+    feasible, capped at the geometric boundary (which is analysed too). Between the last feasible
+    and the first infeasible grid angle the crossing is found by linear interpolation of the
+    capacity margin (continuous in theta). 0 if the straight pose is infeasible.
+theta_max_all_directions_rad
+    The smallest of those over the directions: the largest bending angle feasible in every direction.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cauto_opt.analysis.workspace import theta_max_per_direction
+from cauto_opt.analysis.wrench.feasibility import wrench_feasibility_batch
+from cauto_opt.analysis.wrench.problem import FeasibilitySettings, LoadCase
+from cauto_opt.errors import InputError
+from cauto_opt.model.design import Design
+
+__all__ = [
+    "DEFAULT_PHI_STEP_RAD",
+    "DEFAULT_THETA_STEP_RAD",
+    "WrenchMap",
+    "WrenchWorkspace",
+    "wrench_feasibility_map",
+    "wrench_feasible_workspace",
+    "write_map_csv",
+]
+
+#: Default grid steps: theta 0.5 deg, phi 2 deg.
+DEFAULT_THETA_STEP_RAD = math.radians(0.5)
+DEFAULT_PHI_STEP_RAD = math.radians(2.0)
+_FULL_TURN = 2.0 * math.pi
+
+
+@dataclass(frozen=True)
+class WrenchMap:
+    """Feasibility data on a polar grid (all load cases combined).
+
+    Attributes
+    ----------
+    theta_rad : ndarray, shape (n_theta,)
+        Bending angles of the grid [rad], from 0.
+    phi_rad : ndarray, shape (n_phi,)
+        Bending directions [rad], in [0, 2 pi).
+    geometric_theta_max_rad : ndarray, shape (n_phi,)
+        Geometric-workspace boundary per direction [rad].
+    in_workspace : ndarray of bool, shape (n_theta, n_phi)
+        Grid pose inside the geometric workspace.
+    feasible, wrench_closure : ndarray of bool, shape (n_theta, n_phi)
+    capacity_margin : ndarray, shape (n_theta, n_phi)
+        [N m] (smallest over load cases).
+    tension_margin_N : ndarray, shape (n_theta, n_phi)
+        [N].
+    tension_max_N, tension_min_N : ndarray, shape (n_theta, n_phi)
+        Largest and smallest tension of the optimal nominal distribution over tendons and load
+        cases [N] (NaN where a nominal load cannot be held).
+    boundary_capacity_margin : ndarray, shape (n_phi,)
+        Capacity margin at the geometric boundary of each direction [N m].
+    load_cases : tuple of LoadCase
+    """
+
+    theta_rad: np.ndarray
+    phi_rad: np.ndarray
+    geometric_theta_max_rad: np.ndarray
+    in_workspace: np.ndarray
+    feasible: np.ndarray
+    wrench_closure: np.ndarray
+    capacity_margin: np.ndarray
+    tension_margin_N: np.ndarray
+    tension_max_N: np.ndarray
+    tension_min_N: np.ndarray
+    boundary_capacity_margin: np.ndarray
+    load_cases: tuple[LoadCase, ...]
+
+    @property
+    def n_poses(self) -> int:
+        """Number of grid poses analysed (per load case)."""
+        return int(self.feasible.size)
+
+
+@dataclass(frozen=True)
+class WrenchWorkspace:
+    """The wrench-feasible workspace as a set (the map) and as metrics (module docstring).
+
+    Attributes
+    ----------
+    feasible_fraction : float
+        Area fraction of the geometric workspace that is wrench feasible, in [0, 1].
+    theta_max_all_directions_rad : float
+        Largest bending angle feasible in every direction [rad].
+    theta_feasible_per_direction_rad : ndarray, shape (n_phi,)
+        Per direction, on ``map.phi_rad`` [rad].
+    center_feasible : bool
+        Whether the straight pose is feasible.
+    map : WrenchMap
+    """
+
+    feasible_fraction: float
+    theta_max_all_directions_rad: float
+    theta_feasible_per_direction_rad: np.ndarray
+    center_feasible: bool
+    map: WrenchMap
+
+    @property
+    def phi_rad(self) -> np.ndarray:
+        """Directions of :attr:`theta_feasible_per_direction_rad` [rad], shape (n_phi,)."""
+        return self.map.phi_rad
+
+    def metrics(self) -> dict[str, object]:
+        """Scalar metrics with unit-suffixed names for reports and the CLI."""
+        m = self.map
+        return {
+            "feasible_fraction": self.feasible_fraction,
+            "theta_max_all_directions_deg": math.degrees(self.theta_max_all_directions_rad),
+            "geometric_theta_max_all_directions_deg": math.degrees(float(np.min(m.geometric_theta_max_rad))),
+            "center_feasible": self.center_feasible,
+            "min_capacity_margin_Nm": float(np.min(np.where(m.in_workspace, m.capacity_margin, np.inf))),
+            "max_tension_N": float(np.nanmax(np.where(m.in_workspace, m.tension_max_N, np.nan))) if np.any(np.isfinite(m.tension_max_N[m.in_workspace])) else float("nan"),
+            "n_poses": m.n_poses,
+            "n_theta": int(m.theta_rad.size),
+            "n_phi": int(m.phi_rad.size),
+            "load_cases": [lc.name for lc in m.load_cases],
+        }
+
+
+def _as_load_cases(loads: LoadCase | Sequence[LoadCase] | None) -> tuple[LoadCase, ...]:
+    if loads is None:
+        return (LoadCase(),)
+    if isinstance(loads, LoadCase):
+        return (loads,)
+    cases = tuple(loads)
+    if not cases or not all(isinstance(c, LoadCase) for c in cases):
+        raise InputError("loads", loads, "a LoadCase or a non-empty sequence of LoadCase")
+    return cases
+
+
+def _check_step(name: str, value: float, largest: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) or not math.isfinite(value):
+        raise InputError(name, value, "a finite angle step in rad")
+    if not 0.0 < value <= largest:
+        raise InputError(name, value, f"a step in (0, {largest:.6g}] rad")
+    return float(value)
+
+
+def _grid(design: Design, theta_step: float, phi_step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    n_phi = max(1, math.ceil(_FULL_TURN / phi_step - 1e-12))
+    phi = np.arange(n_phi) * (_FULL_TURN / n_phi)
+    geo = np.asarray(theta_max_per_direction(design, phi), dtype=float)
+    extent = float(np.max(geo))
+    n_theta = max(2, math.ceil(extent / theta_step - 1e-12) + 1)
+    theta = np.linspace(0.0, extent, n_theta)
+    return theta, phi, geo
+
+
+def _combine(design: Design, th: np.ndarray, ph: np.ndarray, cases: tuple[LoadCase, ...], settings: FeasibilitySettings) -> dict[str, np.ndarray]:
+    out: dict[str, np.ndarray] = {}
+    for c in cases:
+        r = wrench_feasibility_batch(design, th, ph, c, settings)
+        with np.errstate(invalid="ignore"):
+            tmax = np.max(r.tensions_N, axis=1)
+            tmin = np.min(r.tensions_N, axis=1)
+        cur = {
+            "feasible": r.feasible,
+            "wrench_closure": r.wrench_closure,
+            "capacity_margin": r.capacity_margin,
+            "tension_margin_N": r.tension_margin_N,
+            "tension_max_N": tmax,
+            "tension_min_N": tmin,
+        }
+        if not out:
+            out = cur
+            continue
+        out["feasible"] = out["feasible"] & cur["feasible"]
+        out["wrench_closure"] = out["wrench_closure"] & cur["wrench_closure"]
+        out["capacity_margin"] = np.minimum(out["capacity_margin"], cur["capacity_margin"])
+        out["tension_margin_N"] = np.minimum(out["tension_margin_N"], cur["tension_margin_N"])
+        out["tension_max_N"] = np.maximum(out["tension_max_N"], cur["tension_max_N"])
+        out["tension_min_N"] = np.minimum(out["tension_min_N"], cur["tension_min_N"])
+    return out
+
+
+def wrench_feasibility_map(
+    design: Design,
+    loads: LoadCase | Sequence[LoadCase] | None = None,
+    theta_step_rad: float = DEFAULT_THETA_STEP_RAD,
+    phi_step_rad: float = DEFAULT_PHI_STEP_RAD,
+    settings: FeasibilitySettings | None = None,
+) -> WrenchMap:
+    """Feasibility, margins and tensions on a polar grid over the geometric workspace.
+
+    Parameters
+    ----------
+    design : Design
+    loads : LoadCase or sequence of LoadCase, optional
+        Load cases (all must be held); default the design's carried mass.
+    theta_step_rad, phi_step_rad : float
+        Largest grid steps [rad]; the grid uses the largest step not above them that divides the
+        range evenly.
+    settings : FeasibilitySettings, optional
+
+    Returns
+    -------
+    WrenchMap
+    """
+    cases = _as_load_cases(loads)
+    settings = FeasibilitySettings() if settings is None else settings
+    theta_step = _check_step("theta_step_rad", theta_step_rad, design.bending_angle_max_rad)
+    phi_step = _check_step("phi_step_rad", phi_step_rad, math.pi / 2.0)
+    theta, phi, geo = _grid(design, theta_step, phi_step)
+    n_t, n_p = theta.size, phi.size
+    tt, pp = np.meshgrid(theta, phi, indexing="ij")
+    # Grid poses and, appended, one pose on the geometric boundary of every direction.
+    th_all = np.concatenate([tt.ravel(), geo])
+    ph_all = np.concatenate([pp.ravel(), phi])
+    res = _combine(design, th_all, ph_all, cases, settings)
+    grid = {k: v[: n_t * n_p].reshape(n_t, n_p) for k, v in res.items()}
+    return WrenchMap(
+        theta_rad=theta,
+        phi_rad=phi,
+        geometric_theta_max_rad=geo,
+        in_workspace=tt <= geo[None, :] * (1.0 + 1e-12),
+        feasible=grid["feasible"],
+        wrench_closure=grid["wrench_closure"],
+        capacity_margin=grid["capacity_margin"],
+        tension_margin_N=grid["tension_margin_N"],
+        tension_max_N=grid["tension_max_N"],
+        tension_min_N=grid["tension_min_N"],
+        boundary_capacity_margin=res["capacity_margin"][n_t * n_p :],
+        load_cases=cases,
+    )
+
+
+def _cell_areas(theta: np.ndarray, phi_step: float, geo: np.ndarray) -> np.ndarray:
+    """Area weights (n_theta, n_phi) of the polar cells clipped to the geometric boundary [rad^2]."""
+    dth = theta[1] - theta[0]
+    inner = np.clip(theta - 0.5 * dth, 0.0, None)[:, None]
+    outer = (theta + 0.5 * dth)[:, None]
+    inner = np.minimum(inner, geo[None, :])
+    outer = np.minimum(outer, geo[None, :])
+    return 0.5 * phi_step * (outer**2 - inner**2)
+
+
+def _per_direction(m: WrenchMap) -> np.ndarray:
+    theta = m.theta_rad
+    out = np.zeros(m.phi_rad.size)
+    for j, geo in enumerate(m.geometric_theta_max_rad):
+        inside = theta <= geo * (1.0 + 1e-12)
+        th = np.concatenate([theta[inside], [geo]])
+        rho = np.concatenate([m.capacity_margin[inside, j], [m.boundary_capacity_margin[j]]])
+        ok = rho >= 0.0
+        if ok.all():
+            out[j] = geo
+            continue
+        i = int(np.argmin(ok))  # first infeasible
+        if i == 0:
+            out[j] = 0.0
+            continue
+        r0, r1 = rho[i - 1], rho[i]
+        frac = r0 / (r0 - r1) if np.isfinite(r1) and r0 > r1 else 0.0
+        out[j] = th[i - 1] + frac * (th[i] - th[i - 1])
+    return out
+
+
+def wrench_feasible_workspace(
+    design: Design,
+    loads: LoadCase | Sequence[LoadCase] | None = None,
+    theta_step_rad: float = DEFAULT_THETA_STEP_RAD,
+    phi_step_rad: float = DEFAULT_PHI_STEP_RAD,
+    settings: FeasibilitySettings | None = None,
+) -> WrenchWorkspace:
+    """The wrench-feasible workspace of a design under one or more load cases, with its metrics.
+
+    Parameters
+    ----------
+    design : Design
+    loads : LoadCase or sequence of LoadCase, optional
+        Required wrench sets (all must be held); default the design's carried mass only.
+    theta_step_rad, phi_step_rad : float
+        Largest grid steps [rad] (defaults 0.5 deg and 2 deg).
+    settings : FeasibilitySettings, optional
+        Tension limits (default: the design's), tension objective, method.
+
+    Returns
+    -------
+    WrenchWorkspace
+    """
+    m = wrench_feasibility_map(design, loads, theta_step_rad, phi_step_rad, settings)
+    weights = _cell_areas(m.theta_rad, float(m.phi_rad[1] - m.phi_rad[0]) if m.phi_rad.size > 1 else _FULL_TURN, m.geometric_theta_max_rad)
+    total = float(np.sum(weights))
+    fraction = float(np.sum(weights * m.feasible) / total) if total > 0.0 else 0.0
+    per_dir = _per_direction(m)
+    return WrenchWorkspace(
+        feasible_fraction=fraction,
+        theta_max_all_directions_rad=float(np.min(per_dir)),
+        theta_feasible_per_direction_rad=per_dir,
+        center_feasible=bool(m.feasible[0].all()),
+        map=m,
+    )
+
+
+def write_map_csv(ws: WrenchWorkspace, directory: str | Path) -> tuple[Path, Path]:
+    """Write the map (one row per grid pose) and the boundaries (one row per direction) as CSV.
+
+    Returns
+    -------
+    (map_csv, boundary_csv) : tuple of Path
+        ``wrench_map.csv`` columns: theta_deg, phi_deg, in_geometric_workspace, feasible,
+        wrench_closure, capacity_margin_Nm, tension_margin_N, tension_min_N, tension_max_N.
+        ``wrench_boundary.csv`` columns: phi_deg, geometric_theta_max_deg, feasible_theta_max_deg.
+    """
+    out = Path(directory)
+    m = ws.map
+    map_path = out / "wrench_map.csv"
+    with map_path.open("w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(["theta_deg", "phi_deg", "in_geometric_workspace", "feasible", "wrench_closure",
+                    "capacity_margin_Nm", "tension_margin_N", "tension_min_N", "tension_max_N"])
+        for i, th in enumerate(m.theta_rad):
+            for j, ph in enumerate(m.phi_rad):
+                w.writerow([f"{math.degrees(th):.6g}", f"{math.degrees(ph):.6g}", int(m.in_workspace[i, j]),
+                            int(m.feasible[i, j]), int(m.wrench_closure[i, j]), f"{m.capacity_margin[i, j]:.9g}",
+                            f"{m.tension_margin_N[i, j]:.9g}", f"{m.tension_min_N[i, j]:.9g}", f"{m.tension_max_N[i, j]:.9g}"])
+    b_path = out / "wrench_boundary.csv"
+    with b_path.open("w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(["phi_deg", "geometric_theta_max_deg", "feasible_theta_max_deg"])
+        for j, ph in enumerate(m.phi_rad):
+            w.writerow([f"{math.degrees(ph):.6g}", f"{math.degrees(m.geometric_theta_max_rad[j]):.9g}",
+                        f"{math.degrees(ws.theta_feasible_per_direction_rad[j]):.9g}"])
+    return map_path, b_path

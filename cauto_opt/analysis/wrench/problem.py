@@ -1,0 +1,244 @@
+"""What is asked (problem) and how it is solved (settings): input parameter objects and options.
+
+A :class:`LoadCase` is the *required wrench set* at a pose: the weight of the carried mass at its
+centre of mass (pose dependent), plus a set of external wrenches ``w = (P, W)`` at the origin of
+{S}, components in {S0} [N, N m] -- a symmetric box of half-widths, or a polytope given by its
+vertices. :class:`FeasibilitySettings` holds the tension limits, the tension-distribution objective
+and the method.
+"""
+
+from __future__ import annotations
+
+import enum
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from cauto_opt.errors import InputError
+from cauto_opt.model.design import Design
+from cauto_opt.model.statics import Load
+
+__all__ = [
+    "FeasibilityMethod",
+    "FeasibilitySettings",
+    "FeasibilityStatus",
+    "LoadCase",
+    "TensionSource",
+    "VertexModel",
+    "WRENCH_SIZE",
+    "check_angles",
+]
+
+#: Components of a wrench (P_x, P_y, P_z, W_x, W_y, W_z).
+WRENCH_SIZE = 6
+_BOX_OPTION = "--wrench-box"
+_BOX_ALLOWED = "6 finite half-widths >= 0 (Px,Py,Pz in N, Wx,Wy,Wz in N m)"
+
+
+class FeasibilityMethod(enum.Enum):
+    """How verdicts and the tension margin are computed.
+
+    ``CLOSED_FORM``: exact support-function test against the facets of the available bending-force
+    zonotope (vectorised numpy). ``CLARABEL``: the tension-margin linear program, a cvxpy DPP
+    problem compiled once per batch size and solved by Clarabel for many poses at once.
+    """
+
+    CLOSED_FORM = "closed_form"
+    CLARABEL = "clarabel"
+
+
+class VertexModel(enum.Enum):
+    """How the external wrench set enters the equilibrium.
+
+    ``LINEARISED``: the structure is evaluated once, at the nominal equilibrium, and the set enters
+    linearly (``m = m_0 + B w``): exact containment test, neglects the change of ``(dl, dphi)``
+    across the set (first order in ``|w|/k_c`` and ``|W_z|/k_t``). Fast; used for maps.
+    ``EXACT``: every vertex of the set is held at its own equilibrium ``(dl_v, dphi_v)`` reached with
+    its own optimal tension distribution (the model's full nonlinear statics); v times the work.
+    """
+
+    LINEARISED = "linearised"
+    EXACT = "exact"
+
+
+class FeasibilityStatus(enum.Enum):
+    """Verdict at one pose."""
+
+    FEASIBLE = "feasible"
+    INFEASIBLE = "infeasible"
+    NO_WRENCH_CLOSURE = "no_wrench_closure"
+
+
+class TensionSource(enum.Enum):
+    """Where the reported (nominal) tension distribution comes from."""
+
+    CLOSED_FORM = "closed_form"
+    CLARABEL = "clarabel"
+    NONE = "none"  # the nominal load itself cannot be held: no distribution reported
+
+
+def _finite_vector(name: str, values: Sequence[float], size: int, allowed: str) -> tuple[float, ...]:
+    try:
+        arr = np.asarray(values, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise InputError(name, values, allowed) from None
+    if arr.size != size or not np.all(np.isfinite(arr)):
+        raise InputError(name, list(np.asarray(values).reshape(-1)), allowed)
+    return tuple(float(x) for x in arr)
+
+
+@dataclass(frozen=True)
+class LoadCase:
+    """The required wrench set at every pose.
+
+    Attributes
+    ----------
+    payload_kg : float or None
+        Carried mass above {S} [kg] at the design's centre of mass ``carried_com_m``; ``None`` uses
+        ``design.carried_mass_kg``; 0 means no gravity load.
+    wrench_box : tuple of float, shape (6,)
+        Half-widths of a symmetric box of external wrenches at the origin of {S}, components in
+        {S0} (P_x, P_y, P_z [N], W_x, W_y, W_z [N m]). Every wrench in the box must be held.
+    wrench_vertices : tuple of tuple of float, shape (v, 6), optional
+        Vertices of a polytope of external wrenches (instead of the box). Every wrench in their
+        convex hull must be held.
+    base_roll_pitch_rad : tuple of float, shape (2,)
+        Tilt of the base {S0} in the world (sets the gravity direction) [rad].
+    name : str
+        Label for reports and maps.
+    """
+
+    payload_kg: float | None = None
+    wrench_box: tuple[float, ...] = (0.0,) * WRENCH_SIZE
+    wrench_vertices: tuple[tuple[float, ...], ...] | None = None
+    base_roll_pitch_rad: tuple[float, float] = (0.0, 0.0)
+    name: str = "load"
+    _deviations: np.ndarray = field(init=False, repr=False, compare=False, hash=False)
+    _centre: np.ndarray = field(init=False, repr=False, compare=False, hash=False)
+
+    def __post_init__(self) -> None:
+        if self.payload_kg is not None:
+            p = self.payload_kg
+            if isinstance(p, bool) or not isinstance(p, (int, float, np.floating, np.integer)) or not math.isfinite(p) or p < 0:
+                raise InputError("--payload-kg", p, "a finite mass >= 0 kg")
+        box = _finite_vector(_BOX_OPTION, self.wrench_box, WRENCH_SIZE, _BOX_ALLOWED)
+        if any(x < 0.0 for x in box):
+            raise InputError(_BOX_OPTION, list(box), _BOX_ALLOWED + " (a symmetric box has non-negative half-widths)")
+        object.__setattr__(self, "wrench_box", box)
+        _finite_vector("base_roll_pitch_rad", self.base_roll_pitch_rad, 2, "2 finite angles (roll, pitch) in rad")
+        if self.wrench_vertices is not None:
+            try:
+                verts = np.asarray(self.wrench_vertices, dtype=float)
+            except (TypeError, ValueError):
+                raise InputError("wrench_vertices", self.wrench_vertices, "a (v, 6) array of finite wrenches") from None
+            if verts.ndim != 2 or verts.shape[1] != WRENCH_SIZE or verts.shape[0] < 1 or not np.all(np.isfinite(verts)):
+                raise InputError("wrench_vertices", np.asarray(self.wrench_vertices).tolist(), "a (v, 6) array of finite wrenches, v >= 1")
+            if any(box):
+                raise InputError(_BOX_OPTION, list(box), "all zero when wrench_vertices is given (one set, not both)")
+            centre = verts.mean(axis=0)
+            object.__setattr__(self, "wrench_vertices", tuple(tuple(float(x) for x in row) for row in verts))
+            dev = verts - centre
+        else:
+            centre = np.zeros(WRENCH_SIZE)
+            active = [i for i, h in enumerate(box) if h > 0.0]
+            rows = []
+            for signs in itertools.product((-1.0, 1.0), repeat=len(active)):
+                w = np.zeros(WRENCH_SIZE)
+                for i, s in zip(active, signs, strict=True):
+                    w[i] = s * box[i]
+                rows.append(w)
+            dev = np.array(rows)
+        object.__setattr__(self, "_deviations", dev)
+        object.__setattr__(self, "_centre", centre)
+
+    @property
+    def centre_wrench(self) -> np.ndarray:
+        """Centre of the external wrench set (zero for a box) [N, N m], shape (6,)."""
+        return self._centre.copy()
+
+    @property
+    def box_generators(self) -> np.ndarray | None:
+        """Generators of the box (half-width times unit wrench, non-zero ones only), shape (p, 6); None for a polytope."""
+        if self.wrench_vertices is not None:
+            return None
+        rows = [h * np.eye(WRENCH_SIZE)[i] for i, h in enumerate(self.wrench_box) if h > 0.0]
+        return np.array(rows).reshape(-1, WRENCH_SIZE)
+
+    @property
+    def deviations(self) -> np.ndarray:
+        """Vertices of the external wrench set minus its centre [N, N m], shape (v, 6)."""
+        return self._deviations.copy()
+
+    def nominal_load(self, design: Design) -> Load:
+        """Gravity of the carried mass plus the centre of the external wrench set, as a model :class:`Load`."""
+        return Load.from_design(design, self.payload_kg, tuple(self.base_roll_pitch_rad), self.centre_wrench)
+
+    def mass_kg(self, design: Design) -> float:
+        """The carried mass used [kg]."""
+        return design.carried_mass_kg if self.payload_kg is None else float(self.payload_kg)
+
+
+@dataclass(frozen=True)
+class FeasibilitySettings:
+    """Tension limits, tension-distribution objective and method.
+
+    Attributes
+    ----------
+    tension_min_N, tension_max_N : float or None
+        Admissible tensions [N]; ``None`` takes the design's ``tension_min_N`` / ``tension_max_N``.
+    reference_tension_N : float or None
+        The reported tension distribution minimises ``||F - F_ref||^2`` (all entries ``F_ref``)
+        subject to equilibrium and the limits; ``None`` is the middle of the range, which keeps
+        the tensions farthest from both limits (Pott 2013, "improved closed-form" distribution).
+    method : FeasibilityMethod
+        How verdicts and the tension margin are computed.
+    vertex_model : VertexModel
+        How the external wrench set enters the equilibrium.
+    """
+
+    tension_min_N: float | None = None
+    tension_max_N: float | None = None
+    reference_tension_N: float | None = None
+    method: FeasibilityMethod = FeasibilityMethod.CLOSED_FORM
+    vertex_model: VertexModel = VertexModel.LINEARISED
+
+    def __post_init__(self) -> None:
+        for name in ("tension_min_N", "tension_max_N", "reference_tension_N"):
+            v = getattr(self, name)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(v)):
+                raise InputError(name, v, "a finite number of newtons (or None for the design value)")
+        if self.tension_min_N is not None and self.tension_min_N < 0.0:
+            raise InputError("tension_min_N", self.tension_min_N, "a tension >= 0 N (tendons only pull)")
+        if not isinstance(self.method, FeasibilityMethod):
+            raise InputError("method", self.method, f"one of {[m.value for m in FeasibilityMethod]}")
+        if not isinstance(self.vertex_model, VertexModel):
+            raise InputError("vertex_model", self.vertex_model, f"one of {[m.value for m in VertexModel]}")
+
+    def limits(self, design: Design) -> tuple[float, float, float]:
+        """``(F_min, F_max, F_ref)`` [N] for ``design``, validated."""
+        lo = design.tension_min_N if self.tension_min_N is None else float(self.tension_min_N)
+        hi = design.tension_max_N if self.tension_max_N is None else float(self.tension_max_N)
+        if not lo < hi:
+            raise InputError("tension_min_N", lo, f"< tension_max_N = {hi} (F_min must be below F_max)")
+        ref = 0.5 * (lo + hi) if self.reference_tension_N is None else float(self.reference_tension_N)
+        if not lo <= ref <= hi:
+            raise InputError("reference_tension_N", ref, f"within [F_min, F_max] = [{lo}, {hi}] N")
+        return lo, hi, ref
+
+
+def check_angles(theta_rad: np.ndarray, phi_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Broadcast and validate bending angles and directions [rad]; NaN or infinity -> InputError."""
+    try:
+        th, ph = np.broadcast_arrays(np.asarray(theta_rad, dtype=float), np.asarray(phi_rad, dtype=float))
+    except (TypeError, ValueError):
+        raise InputError("theta/phi", (theta_rad, phi_rad), "broadcastable arrays of finite angles (rad)") from None
+    if not np.all(np.isfinite(th)):
+        raise InputError("theta_rad", th.tolist(), "finite bending angles in rad (not NaN or infinity)")
+    if not np.all(np.isfinite(ph)):
+        raise InputError("phi_rad", ph.tolist(), "finite bending directions in rad (not NaN or infinity)")
+    if np.any(th < 0.0):
+        raise InputError("theta_rad", th.tolist(), "bending angles >= 0 rad")
+    return th, ph

@@ -1,0 +1,185 @@
+"""cvxpy problems solved by Clarabel: parametrised (DPP), compiled once per batch size, batched.
+
+Two problems, each over a batch of ``K`` poses stacked in one solve (the poses are independent, so
+the batch is block separable and one interior-point solve handles them all):
+
+tension distribution (QP)
+    minimise ``sum_k ||F_k - F_ref||^2`` s.t. ``A_k F_k = m_k``, ``lo <= F_k <= hi``.
+tension margin (LP)
+    maximise ``sum_k t_k`` s.t. ``A_k F_kv = m_kv`` for every vertex v of the required set,
+    ``F_min + t_k <= F_kv <= F_max - t_k``; ``t_k`` is the tension margin of
+    :mod:`.certificate` (always feasible when ``A_k`` has rank 2; bounded by ``(F_max - F_min)/2``).
+
+Problems are cached by shape; a batch smaller than the compiled size is padded with copies of its
+first pose. Bad solver status raises :class:`~cauto_opt.errors.CautoOptError`.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+
+from cauto_opt.errors import CautoOptError
+
+__all__ = ["solve_tension_distribution", "solve_tension_margin"]
+
+#: Compiled batch sizes (powers of two); larger batches are split into chunks of the largest.
+BATCH_SIZES = (8, 32, 128, 512, 1024)
+#: Largest number of LP rows (poses x vertices) per compiled tension-margin problem.
+LP_MAX_ROWS = 2048
+_OK = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
+
+
+def _bucket(k: int, limit: int = BATCH_SIZES[-1]) -> int:
+    for size in BATCH_SIZES:
+        if size >= k and size <= limit:
+            return size
+    return min(limit, BATCH_SIZES[-1])
+
+
+@dataclass(frozen=True)
+class _QP:
+    problem: cp.Problem
+    ax: cp.Parameter
+    ay: cp.Parameter
+    mx: cp.Parameter
+    my: cp.Parameter
+    ref: cp.Parameter
+    lo: cp.Parameter
+    hi: cp.Parameter
+    f: cp.Variable
+
+
+@functools.lru_cache(maxsize=16)
+def _tension_qp(n: int, k: int) -> _QP:
+    ax, ay = cp.Parameter((k, n)), cp.Parameter((k, n))
+    mx, my = cp.Parameter(k), cp.Parameter(k)
+    ref, lo, hi = cp.Parameter((k, n)), cp.Parameter((k, n)), cp.Parameter((k, n))
+    f = cp.Variable((k, n))
+    cons = [
+        cp.sum(cp.multiply(ax, f), axis=1) == mx,
+        cp.sum(cp.multiply(ay, f), axis=1) == my,
+        f >= lo,
+        f <= hi,
+    ]
+    prob = cp.Problem(cp.Minimize(cp.sum_squares(f - ref)), cons)
+    return _QP(prob, ax, ay, mx, my, ref, lo, hi, f)
+
+
+def _pad(x: np.ndarray, size: int) -> np.ndarray:
+    if x.shape[0] == size:
+        return x
+    reps = np.repeat(x[:1], size - x.shape[0], axis=0)
+    return np.concatenate([x, reps], axis=0)
+
+
+def _check(prob: cp.Problem, what: str) -> None:
+    if prob.status not in _OK:
+        raise CautoOptError(f"Clarabel could not solve the {what} problem (status {prob.status})")
+
+
+def solve_tension_distribution(
+    a: np.ndarray, m: np.ndarray, f_ref: float, lo: float, hi: float
+) -> np.ndarray:
+    """Optimal tension distribution at k poses (one Clarabel solve per chunk).
+
+    Parameters
+    ----------
+    a : ndarray, shape (k, 2, n)
+        Structure matrices [N m / N].
+    m : ndarray, shape (k, 2)
+        Required bending forces [N m]; each must be inside the available set.
+    f_ref, lo, hi : float
+        Reference tension and limits [N].
+
+    Returns
+    -------
+    tensions : ndarray, shape (k, n)
+        [N].
+    """
+    k, _, n = a.shape
+    out = np.empty((k, n))
+    size = _bucket(k)
+    for start in range(0, k, size):
+        sl = slice(start, min(k, start + size))
+        chunk = sl.stop - sl.start
+        kk = _bucket(chunk)
+        qp = _tension_qp(n, kk)
+        qp.ax.value = _pad(a[sl, 0, :], kk)
+        qp.ay.value = _pad(a[sl, 1, :], kk)
+        qp.mx.value = _pad(m[sl, 0], kk)
+        qp.my.value = _pad(m[sl, 1], kk)
+        qp.ref.value = np.full((kk, n), f_ref)
+        qp.lo.value = np.full((kk, n), lo)
+        qp.hi.value = np.full((kk, n), hi)
+        qp.problem.solve(solver=cp.CLARABEL)
+        _check(qp.problem, "tension-distribution")
+        out[sl] = qp.f.value[:chunk]
+    return out
+
+
+@dataclass(frozen=True)
+class _LP:
+    problem: cp.Problem
+    ax: cp.Parameter
+    ay: cp.Parameter
+    mx: cp.Parameter
+    my: cp.Parameter
+    t: cp.Variable
+    f: cp.Variable
+
+
+@functools.lru_cache(maxsize=16)
+def _tension_lp(n: int, k: int, v: int, f_min: float, f_max: float) -> _LP:
+    ax, ay = cp.Parameter((k, n)), cp.Parameter((k, n))
+    mx, my = cp.Parameter((k, v)), cp.Parameter((k, v))
+    f = cp.Variable((k, v * n))  # row: one pose; columns: the n tensions of vertex 0, 1, ...
+    t = cp.Variable((k, 1))
+    cons = [f >= f_min + t, f <= f_max - t]
+    for j in range(v):
+        fj = f[:, j * n : (j + 1) * n]
+        cons += [cp.sum(cp.multiply(ax, fj), axis=1) == mx[:, j], cp.sum(cp.multiply(ay, fj), axis=1) == my[:, j]]
+    prob = cp.Problem(cp.Maximize(cp.sum(t)), cons)
+    return _LP(prob, ax, ay, mx, my, t, f)
+
+
+def solve_tension_margin(a: np.ndarray, m0: np.ndarray, dev: np.ndarray, f_min: float, f_max: float) -> np.ndarray:
+    """Tension margin at k poses by linear programming (Clarabel, batched).
+
+    Parameters
+    ----------
+    a : ndarray, shape (k, 2, n)
+        Structure matrices (rank 2) [N m / N].
+    m0 : ndarray, shape (k, 2)
+        Nominal required bending forces [N m].
+    dev : ndarray, shape (k, 2, v)
+        Deviations of the required-set vertices [N m].
+    f_min, f_max : float
+        Tension limits [N].
+
+    Returns
+    -------
+    t : ndarray, shape (k,)
+        Tension margin [N]: >= 0 iff every required wrench can be held.
+    """
+    k, _, n = a.shape
+    v = dev.shape[2]
+    limit = max(1, LP_MAX_ROWS // v)
+    out = np.empty(k)
+    size = _bucket(k, limit) if k > 1 else 1
+    for start in range(0, k, size):
+        sl = slice(start, min(k, start + size))
+        chunk = sl.stop - sl.start
+        kk = _bucket(chunk, limit) if chunk > 1 else 1
+        lp = _tension_lp(n, kk, v, float(f_min), float(f_max))
+        aa = _pad(a[sl], kk)
+        mm = _pad(m0[sl][:, :, None] + dev[sl], kk)  # (kk, 2, v)
+        lp.ax.value, lp.ay.value = aa[:, 0, :], aa[:, 1, :]
+        lp.mx.value, lp.my.value = mm[:, 0, :], mm[:, 1, :]
+        lp.problem.solve(solver=cp.CLARABEL)
+        _check(lp.problem, "tension-margin")
+        out[sl] = lp.t.value[:chunk, 0]
+    return out

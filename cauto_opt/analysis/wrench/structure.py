@@ -1,0 +1,234 @@
+"""Tendon structure matrix, load map and wrench closure at given bending poses (batched).
+
+Everything here is read off the model's single definition
+(:func:`cauto_opt.model.statics.statics_expressions`); no formula is repeated. At bending
+coordinates ``b = (u_x, u_y, dl, dphi)`` the equilibrium is::
+
+    K b + J_l(b)^T F - J_pose(b)^T w(b) = 0.
+
+Rows 1-2 (the bending directions ``u_x, u_y``) are the *actuated* directions: they read
+``A(b) F = m(b, w)`` with the structure matrix ``A = -(J_l^T)[:2]`` (2 x n, generalised bending
+force per newton of tension, [N m / N]) and the required bending force
+``m = (K b)[:2] - (J_pose^T w)[:2]``, affine in the external wrench: ``m = m_0 + B w_ext`` with
+``B = -(J_pose^T)[:2]`` (2 x 6). Rows 3-4 (axial, torsion) are not controlled by the tendons: the
+backbone closes them by deflecting (``dl``, ``dphi``), which is how ``dl`` and ``dphi`` follow from
+equilibrium (:func:`axial_torsional_equilibrium`).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from cauto_opt.model.design import Design
+from cauto_opt.model.statics import LOAD_SIZE, Load, casadi_statics, statics_expressions
+
+__all__ = [
+    "PoseStructure",
+    "axial_torsional_equilibrium",
+    "load_vectors",
+    "pose_structure",
+    "structure_function",
+    "wrench_closure",
+]
+
+#: Number of bending (actuated) directions (u_x, u_y).
+N_BENDING = 2
+#: Generators shorter than this [N m / N] count as zero (tendon without bending leverage).
+GENERATOR_EPS = 1e-12
+#: Largest angular gap [rad] between generator directions that still counts as positive spanning
+#: is pi minus this tolerance.
+SPAN_GAP_TOL_RAD = 1e-9
+#: Newton iterations / tolerance for the axial-torsional equilibrium (residual scaled by stiffness).
+_NEWTON_MAX_ITER = 30
+_NEWTON_TOL = 1e-13
+
+
+@functools.lru_cache(maxsize=8)
+def structure_function(n: int = 4) -> ca.Function:
+    """CasADi function ``(b, params, load) -> (A_full (4, n), J_pose (6, 4), elastic (4), load_force (4))``.
+
+    ``A_full = d(-J_l^T F)/dF`` is the generalised force of unit tensions in all four coordinates;
+    ``elastic = K b``; ``load_force = J_pose^T w(b)`` for the load vector (:meth:`Load.vector`).
+    Built from :func:`statics_expressions`, cached per tendon count.
+    """
+    b = ca.SX.sym("b", 4)
+    p = ca.SX.sym("params", 5 + n)
+    f = ca.SX.sym("tensions", n)
+    w = ca.SX.sym("load", LOAD_SIZE)
+    e = statics_expressions(b, p, f, w, n)
+    a_full = ca.jacobian(e["tendon_force"], f)
+    return ca.Function(
+        "wrench_structure",
+        [b, p, w],
+        [ca.vec(a_full), ca.vec(e["J_pose"]), e["elastic_force"], e["load_force"]],
+        ["b", "params", "load"],
+        ["A_full", "J_pose", "elastic", "load_force"],
+    )
+
+
+@dataclass(frozen=True)
+class PoseStructure:
+    """Linear statics of the actuated (bending) directions at a batch of poses.
+
+    Attributes
+    ----------
+    bending_coordinates : ndarray, shape (k, 4)
+        Poses ``b`` at which everything is evaluated [rad, rad, m, rad].
+    structure_matrix : ndarray, shape (k, 2, n)
+        ``A``: generalised bending force per unit tension [N m / N].
+    required_nominal : ndarray, shape (k, 2)
+        ``m_0``: bending force the tendons must supply under the nominal load [N m].
+    load_map : ndarray, shape (k, 2, 6)
+        ``B``: change of the required bending force per unit external wrench at {S}, components
+        in {S0} [m per N for forces, 1 for moments].
+    full_structure : ndarray, shape (k, 4, n)
+        Generalised force of unit tensions in all coordinates (rows 3-4: axial [N/N], torsion [N m/N]).
+    """
+
+    bending_coordinates: np.ndarray
+    structure_matrix: np.ndarray
+    required_nominal: np.ndarray
+    load_map: np.ndarray
+    full_structure: np.ndarray
+
+
+def load_vectors(load: Load | np.ndarray, k: int) -> np.ndarray:
+    """Model load parameter(s) as CasADi columns: one :meth:`Load.vector` (13,) or one per pose (k, 13) -> (13, 1 or k)."""
+    if isinstance(load, Load):
+        return load.vector()[:, None]
+    lv = np.asarray(load, dtype=float)
+    if lv.shape != (k, LOAD_SIZE):
+        raise ValueError(f"per-pose load vectors must have shape ({k}, {LOAD_SIZE}), got {lv.shape}")
+    return lv.T
+
+
+def pose_structure(design: Design, b: np.ndarray, load: Load | np.ndarray) -> PoseStructure:
+    """Structure matrix, nominal required bending force and load map at poses ``b``.
+
+    Parameters
+    ----------
+    design : Design
+    b : array_like, shape (k, 4)
+        Bending coordinates [rad, rad, m, rad].
+    load : Load or ndarray, shape (k, 13)
+        Nominal load (gravity of the carried mass plus the centre of the external wrench set), or
+        one :meth:`Load.vector` per pose.
+
+    Returns
+    -------
+    PoseStructure
+    """
+    b = np.atleast_2d(np.asarray(b, dtype=float))
+    n = design.n_tendons
+    k = b.shape[0]
+    a_full, j_pose, elastic, load_force = structure_function(n)(b.T, design.statics_vector(), load_vectors(load, k))
+    a_full = np.asarray(a_full).T.reshape(k, n, 4).transpose(0, 2, 1)
+    j_pose = np.asarray(j_pose).T.reshape(k, 4, 6).transpose(0, 2, 1)
+    elastic = np.asarray(elastic).T.reshape(k, 4)
+    load_force = np.asarray(load_force).T.reshape(k, 4)
+    return PoseStructure(
+        bending_coordinates=b,
+        structure_matrix=a_full[:, :N_BENDING, :],
+        required_nominal=(elastic - load_force)[:, :N_BENDING],
+        load_map=-j_pose.transpose(0, 2, 1)[:, :N_BENDING, :],
+        full_structure=a_full,
+    )
+
+
+def axial_torsional_equilibrium(
+    design: Design, bending: np.ndarray, tensions: np.ndarray, load: Load | np.ndarray, start: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Solve the axial and torsion rows of the equilibrium for ``(dl, dphi)`` at fixed bending.
+
+    Newton's method on rows 3-4 of :func:`cauto_opt.model.statics.casadi_statics` with its
+    Jacobian block (the backbone's tangent stiffness in ``dl, dphi``), batched.
+
+    Parameters
+    ----------
+    bending : ndarray, shape (k, 2)
+        Bending vector ``(u_x, u_y)`` [rad].
+    tensions : ndarray, shape (k, n)
+        Tendon tensions [N].
+    load : Load or ndarray, shape (k, 13)
+        One load, or one :meth:`Load.vector` per pose.
+    start : ndarray, shape (k, 2), optional
+        Initial ``(dl, dphi)`` [m, rad].
+
+    Returns
+    -------
+    dl_dphi : ndarray, shape (k, 2)
+        [m, rad].
+    residual : ndarray, shape (k,)
+        Largest stiffness-scaled residual of rows 3-4 at the solution.
+    backbone_stiffness : ndarray, shape (k, 2, 2)
+        ``d residual[2:4] / d (dl, dphi)`` at the solution [N/m, N, N m, N m/rad]: the backbone's
+        tangent stiffness in the non-actuated directions.
+    """
+    fun = casadi_statics(design.n_tendons)
+    k = bending.shape[0]
+    b = np.zeros((k, 4))
+    b[:, :2] = bending
+    if start is not None:
+        b[:, 2:] = start
+    scale = design.stiffness_diagonal[2:]
+    params, lv = design.statics_vector(), load_vectors(load, k)
+    res = np.full(k, np.inf)
+    jac = np.zeros((k, 2, 2))
+    for _ in range(_NEWTON_MAX_ITER + 1):
+        r, jac_full, _ = fun(b.T, params, tensions.T, lv)
+        r = np.asarray(r).T[:, 2:]
+        jac = np.asarray(jac_full).T.reshape(k, 4, 4).transpose(0, 2, 1)[:, 2:, 2:]
+        res = np.max(np.abs(r) / scale, axis=1)
+        active = res > _NEWTON_TOL
+        if not np.any(active):
+            break
+        b[active, 2:] -= np.linalg.solve(jac[active], r[active][..., None])[..., 0]
+    return b[:, 2:], res, jac
+
+
+def wrench_closure(structure: PoseStructure, backbone_stiffness: np.ndarray) -> np.ndarray:
+    """Wrench closure at each pose.
+
+    True iff (i) the n generators ``a_i`` (columns of the 2 x n structure matrix ``A``: the bending
+    force of tendon i per newton) *positively span* R^2 -- every angular gap between consecutive
+    non-zero generator directions is below 180 deg -- so non-negative tensions produce any bending
+    force, and (ii) the backbone closes the two non-actuated directions: the 2 x 2 block
+    ``d residual / d (dl, dphi)`` of the equilibrium (the axial and torsional tangent stiffness at
+    the pose, with the applied tensions and load) has a positive-definite symmetric part, so the
+    backbone deflects stably to balance any axial force and torsion moment (the tendons cannot
+    produce a torsion moment at the straight pose; the backbone balances it).
+
+    Parameters
+    ----------
+    structure : PoseStructure
+        For k poses.
+    backbone_stiffness : ndarray, shape (k, 2, 2)
+        From :func:`axial_torsional_equilibrium`.
+
+    Returns
+    -------
+    closure : ndarray of bool, shape (k,)
+    """
+    a = structure.structure_matrix
+    norms = np.linalg.norm(a, axis=1)  # (k, n)
+    ang = np.arctan2(a[:, 1, :], a[:, 0, :])
+    ang = np.where(norms > GENERATOR_EPS, ang, np.nan)
+    ang = np.sort(ang, axis=1)  # NaN last
+    valid = np.sum(norms > GENERATOR_EPS, axis=1)
+    k, n = ang.shape
+    gaps = np.full(k, np.inf)
+    for m in range(N_BENDING + 1, n + 1):  # positive spanning of R^2 needs >= 3 generators
+        sel = valid == m
+        if not np.any(sel):
+            continue
+        s = ang[sel, :m]
+        wrap = s[:, :1] + 2.0 * np.pi
+        gaps[sel] = np.max(np.diff(np.concatenate([s, wrap], axis=1), axis=1), axis=1)
+    spans = gaps < np.pi - SPAN_GAP_TOL_RAD
+    sym = 0.5 * (backbone_stiffness + backbone_stiffness.transpose(0, 2, 1))
+    backbone = np.all(np.linalg.eigvalsh(sym) > 0.0, axis=1)
+    return spans & backbone

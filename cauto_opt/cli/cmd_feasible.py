@@ -1,0 +1,137 @@
+"""``cauto-opt feasible``: wrench closure and wrench feasibility at one pose.
+
+Example: ``cauto-opt feasible --theta 10 --phi 30 --payload-kg 0.8 --wrench-box 2,2,2,0.1,0.1,0.05 --json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Sequence
+
+from cauto_opt.analysis.wrench import (
+    FeasibilityMethod,
+    FeasibilitySettings,
+    LoadCase,
+    VertexModel,
+    wrench_feasibility,
+)
+from cauto_opt.cli.common import add_common_arguments, design_from_args, emit, parse_floats
+from cauto_opt.errors import InputError
+
+__all__ = ["add_load_arguments", "load_cases_from_args", "parse_finite", "register", "settings_from_args"]
+
+_MM = 1e3
+_BOX_HELP = "half-widths of a symmetric box of external wrenches at {S}, in {S0}: Px,Py,Pz [N],Wx,Wy,Wz [N m]"
+
+
+def parse_finite(text: str | float | None, option: str, unit: str) -> float | None:
+    """A finite float from a CLI value, or :class:`InputError` naming the option (None passes)."""
+    if text is None:
+        return None
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        raise InputError(option, text, f"a number ({unit})") from None
+    if not math.isfinite(v):
+        raise InputError(option, text, f"a finite number ({unit}), not NaN or infinity")
+    return v
+
+
+def add_load_arguments(p: argparse.ArgumentParser, multiple_payloads: bool = False) -> None:
+    """``--payload-kg``, ``--wrench-box``, tension limits and ``--method`` (shared with ``map``)."""
+    if multiple_payloads:
+        p.add_argument("--payload-kg", nargs="+", default=None,
+                       help="carried mass(es) at the design's centre of mass [kg], one load case each; 0: no gravity load; default the design's")  # fmt: skip
+    else:
+        p.add_argument("--payload-kg", default=None, help="carried mass at the design's centre of mass [kg]; 0: no gravity load; default the design's")
+    p.add_argument("--wrench-box", default=None, help=_BOX_HELP)
+    p.add_argument("--tension-min", default=None, help="smallest admissible tension [N] (default: the design's)")
+    p.add_argument("--tension-max", default=None, help="largest admissible tension [N] (default: the design's)")
+    p.add_argument("--method", default=FeasibilityMethod.CLOSED_FORM.value, choices=[m.value for m in FeasibilityMethod],
+                   help="closed-form zonotope certificate (default) or the Clarabel LP")  # fmt: skip
+    p.add_argument("--exact-vertices", action="store_true",
+                   help="hold every vertex of the wrench box at its own equilibrium (dl, dphi) instead of linearising about the nominal one")  # fmt: skip
+
+
+def _box(args: argparse.Namespace) -> tuple[float, ...]:
+    if args.wrench_box is None:
+        return (0.0,) * 6
+    box = parse_floats(args.wrench_box, 6, "--wrench-box", "N and N m")
+    if any(x < 0 for x in box):
+        raise InputError("--wrench-box", args.wrench_box, "6 half-widths >= 0 (a symmetric box)")
+    return box
+
+
+def load_cases_from_args(args: argparse.Namespace) -> list[LoadCase]:
+    """Load cases from ``--payload-kg`` (one or several) and ``--wrench-box``."""
+    box = _box(args)
+    raw = args.payload_kg
+    payloads: Sequence[str | None] = [None] if raw is None else ([raw] if isinstance(raw, str) else list(raw))
+    cases = []
+    for text in payloads:
+        m = parse_finite(text, "--payload-kg", "kg")
+        name = "design mass" if m is None else f"{m:g} kg"
+        cases.append(LoadCase(payload_kg=m, wrench_box=box, name=name))
+    return cases
+
+
+def settings_from_args(args: argparse.Namespace) -> FeasibilitySettings:
+    """Tension limits and method from the CLI options."""
+    return FeasibilitySettings(
+        tension_min_N=parse_finite(args.tension_min, "--tension-min", "N"),
+        tension_max_N=parse_finite(args.tension_max, "--tension-max", "N"),
+        method=FeasibilityMethod(args.method),
+        vertex_model=VertexModel.EXACT if args.exact_vertices else VertexModel.LINEARISED,
+    )
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("feasible", help="wrench closure and wrench feasibility at one pose (tensions within limits)")
+    add_common_arguments(p)
+    p.add_argument("--theta", required=True, help="bending angle [deg]")
+    p.add_argument("--phi", required=True, help="bending direction [deg]")
+    add_load_arguments(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    design = design_from_args(args)
+    theta = parse_finite(args.theta, "--theta", "deg")
+    phi = parse_finite(args.phi, "--phi", "deg")
+    if theta is None or theta < 0:
+        raise InputError("--theta", args.theta, "a bending angle >= 0 deg")
+    (case,) = load_cases_from_args(args)
+    settings = settings_from_args(args)
+    r = wrench_feasibility(design, math.radians(theta), math.radians(phi or 0.0), case, settings)
+    lo, hi, _ = settings.limits(design)
+    data = {
+        "feasible": r.feasible,
+        "wrench_closure": r.wrench_closure,
+        "capacity_margin": r.capacity_margin,
+        "tensions_N": list(r.tensions_N),
+        "binding": list(r.binding),
+        "status": r.status.value,
+        "tension_margin_N": r.tension_margin_N,
+        "tension_source": r.tension_source.value,
+        "configuration": {
+            "theta_deg": theta,
+            "phi_deg": phi,
+            "dl_mm": _MM * r.configuration[2],
+            "dphi_deg": math.degrees(r.configuration[3]),
+        },
+        "load": {"payload_kg": case.mass_kg(design), "wrench_box": list(case.wrench_box), "tension_limits_N": [lo, hi],
+                 "vertex_model": settings.vertex_model.value, "method": settings.method.value},
+        "units": {"capacity_margin": "N m (bending moment)", "tension_margin_N": "N", "tensions_N": "N"},
+    }
+    rows = [
+        ("feasible", r.feasible),
+        ("wrench_closure", r.wrench_closure),
+        ("capacity_margin [N m]", r.capacity_margin),
+        ("tension_margin [N]", r.tension_margin_N),
+        ("tensions [N]", list(r.tensions_N)),
+        ("binding", ", ".join(r.binding) or "-"),
+        ("dl [mm], dphi [deg]", [data["configuration"]["dl_mm"], data["configuration"]["dphi_deg"]]),
+    ]
+    emit(args, data, rows)
+    return 0

@@ -1,0 +1,64 @@
+"""``cauto-opt map``: tension-feasibility maps over the workspace (CSV, polar heat maps PNG + SVG).
+
+Example: ``cauto-opt map --payload-kg 0.8 3 --wrench-box 2,2,2,0.1,0.1,0.05 --out results/wrench``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+from cauto_opt.analysis.wrench import (
+    DEFAULT_PHI_STEP_RAD,
+    DEFAULT_THETA_STEP_RAD,
+    wrench_feasible_workspace,
+    write_map_csv,
+)
+from cauto_opt.cli.cmd_feasible import add_load_arguments, load_cases_from_args, parse_finite, settings_from_args
+from cauto_opt.cli.common import add_common_arguments, design_from_args, emit, to_jsonable
+from cauto_opt.errors import InputError
+
+__all__ = ["register"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("map", help="tension-feasibility maps and wrench-feasible workspace metrics")
+    add_common_arguments(p)
+    add_load_arguments(p, multiple_payloads=True)
+    p.add_argument("--theta-step", default=str(math.degrees(DEFAULT_THETA_STEP_RAD)), help="largest theta step [deg] (default 0.5)")
+    p.add_argument("--phi-step", default=str(math.degrees(DEFAULT_PHI_STEP_RAD)), help="largest phi step [deg] (default 2)")
+    p.add_argument("--out", required=True, help="output directory (created): wrench_map.csv, wrench_boundary.csv, wrench_*.png/.svg, wrench_summary.json")
+    p.add_argument("--no-plots", action="store_true", help="write the CSV and summary only")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    design = design_from_args(args)
+    cases = load_cases_from_args(args)
+    settings = settings_from_args(args)
+    settings.limits(design)  # validate before any work
+    theta_step = parse_finite(args.theta_step, "--theta-step", "deg")
+    phi_step = parse_finite(args.phi_step, "--phi-step", "deg")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError("--out", str(out), "a directory (it exists as a file)")
+    t0 = time.perf_counter()
+    ws = wrench_feasible_workspace(design, cases, math.radians(theta_step), math.radians(phi_step), settings)
+    elapsed = time.perf_counter() - t0
+    out.mkdir(parents=True, exist_ok=True)
+    files = [str(p) for p in write_map_csv(ws, out)]
+    if not args.no_plots:
+        from cauto_opt.analysis.wrench.plots import plot_wrench_maps
+
+        title = f"{design.name}, {' + '.join(c.name for c in cases)}: "
+        files += [str(p) for p in plot_wrench_maps(ws, out, title=title)]
+    data = {**ws.metrics(), "analysis_time_s": elapsed, "files": files}
+    summary = out / "wrench_summary.json"
+    summary.write_text(json.dumps(to_jsonable(data), indent=2) + "\n", encoding="utf-8")
+    data["files"].append(str(summary))
+    rows = [(k, v) for k, v in data.items() if k != "files"] + [("files", f"{len(data['files'])} in {out}")]
+    emit(args, data, rows)
+    return 0

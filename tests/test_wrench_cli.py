@@ -1,0 +1,88 @@
+"""``cauto-opt feasible`` and ``cauto-opt map``: JSON keys, files written, bad input exits 2."""
+
+import csv
+import json
+import math
+
+import pytest
+
+from cauto_opt.analysis.wrench import LoadCase, wrench_feasibility
+from cauto_opt.cli.main import main
+
+
+def run_json(capsys, argv):
+    rc = main(argv + ["--json"])
+    out = capsys.readouterr().out
+    return rc, json.loads(out)
+
+
+def test_feasible_json_keys_and_values(capsys, design):
+    rc, data = run_json(capsys, ["feasible", "--theta", "12", "--phi", "40", "--payload-kg", "2", "--wrench-box", "1,1,1,0.1,0.1,0.05"])
+    assert rc == 0
+    assert isinstance(data["feasible"], bool) and isinstance(data["wrench_closure"], bool)
+    assert isinstance(data["capacity_margin"], float)
+    assert len(data["tensions_N"]) == 4 and isinstance(data["binding"], list)
+    ref = wrench_feasibility(design, math.radians(12), math.radians(40), LoadCase(payload_kg=2.0, wrench_box=(1, 1, 1, 0.1, 0.1, 0.05)))
+    assert data["capacity_margin"] == pytest.approx(ref.capacity_margin, rel=1e-12)
+    assert data["tensions_N"] == pytest.approx(list(ref.tensions_N), rel=1e-12)
+    assert data["binding"] == list(ref.binding)
+
+
+def test_feasible_zero_payload_and_infeasible_exit_status(capsys, design):
+    rc, data = run_json(capsys, ["feasible", "--theta", "0", "--phi", "0", "--payload-kg", "0"])
+    assert rc == 0 and data["feasible"]
+    assert data["capacity_margin"] == pytest.approx(design.tendon_radius_m * (design.tension_max_N - design.tension_min_N))
+    rc, data = run_json(capsys, ["feasible", "--theta", "15", "--phi", "0", "--payload-kg", "9"])
+    assert rc == 0 and data["feasible"] is False and data["capacity_margin"] < 0
+    assert data["tensions_N"] == [None] * 4  # NaN -> null: the nominal load cannot be held
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["feasible", "--theta", "nan", "--phi", "0"],
+        ["feasible", "--theta", "5", "--phi", "inf"],
+        ["feasible", "--theta", "5", "--phi", "0", "--wrench-box", "1,1,1,-0.1,0,0"],
+        ["feasible", "--theta", "5", "--phi", "0", "--wrench-box", "1,1,1"],
+        ["feasible", "--theta", "5", "--phi", "0", "--tension-min", "40", "--tension-max", "30"],
+        ["feasible", "--theta", "5", "--phi", "0", "--payload-kg", "nan"],
+        ["feasible", "--theta", "-5", "--phi", "0"],
+        ["map", "--out", "OUT", "--theta-step", "0"],
+        ["map", "--out", "OUT", "--payload-kg", "1", "-2"],
+    ],
+)
+def test_bad_input_exits_2_with_message(capsys, tmp_path, argv):
+    argv = [str(tmp_path / "m") if a == "OUT" else a for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "error:" in err and "allowed" in err and "Traceback" not in err
+
+
+def test_map_writes_csv_plots_and_summary(capsys, tmp_path):
+    out = tmp_path / "maps"
+    rc, data = run_json(capsys, ["map", "--payload-kg", "0.8", "5", "--wrench-box", "2,2,2,0.2,0.2,0.1", "--out", str(out)])
+    assert rc == 0
+    for key in ("feasible_fraction", "theta_max_all_directions_deg", "n_poses", "analysis_time_s"):
+        assert key in data
+    assert data["n_poses"] >= 5000 and 0 < data["feasible_fraction"] < 1
+    for name in ("wrench_map.csv", "wrench_boundary.csv", "wrench_summary.json", "wrench_feasible.png",
+                 "wrench_feasible.svg", "wrench_capacity_margin.png", "wrench_tension_max.svg", "wrench_tension_min.png"):  # fmt: skip
+        assert (out / name).is_file(), name
+    with (out / "wrench_map.csv").open() as fh:
+        assert sum(1 for _ in csv.DictReader(fh)) == data["n_poses"]
+    assert json.loads((out / "wrench_summary.json").read_text())["feasible_fraction"] == data["feasible_fraction"]
+
+
+def test_map_no_plots_coarse(capsys, tmp_path):
+    rc, data = run_json(capsys, ["map", "--theta-step", "1", "--phi-step", "10", "--no-plots", "--out", str(tmp_path)])
+    assert rc == 0 and data["n_phi"] == 36 and data["n_theta"] == 16
+    assert not list(tmp_path.glob("*.png"))
+
+
+def test_feasible_exact_vertices_flag(capsys):
+    argv = ["feasible", "--theta", "12", "--phi", "40", "--payload-kg", "3", "--wrench-box", "2,0,1,0,0.2,0.1"]
+    _, lin = run_json(capsys, argv)
+    _, exact = run_json(capsys, argv + ["--exact-vertices"])
+    assert lin["load"]["vertex_model"] == "linearised" and exact["load"]["vertex_model"] == "exact"
+    assert exact["capacity_margin"] != lin["capacity_margin"]
+    assert exact["capacity_margin"] == pytest.approx(lin["capacity_margin"], abs=0.1)

@@ -1,0 +1,122 @@
+"""Tension-feasibility maps and wrench-feasible workspace metrics.
+
+Independent checks: the feasible area fraction against a seeded Monte Carlo estimate from the
+per-pose analysis at uniformly random points of the workspace disc; the per-direction boundary
+against the per-pose verdict just inside and just outside it.
+"""
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from cauto_opt.analysis.workspace import theta_max_per_direction
+from cauto_opt.analysis.wrench import (
+    LoadCase,
+    wrench_feasibility,
+    wrench_feasibility_batch,
+    wrench_feasible_workspace,
+    write_map_csv,
+)
+from cauto_opt.errors import InputError
+
+HEAVY = LoadCase(payload_kg=5.0, wrench_box=(2.0, 2.0, 2.0, 0.2, 0.2, 0.1), name="heavy")
+
+
+@pytest.fixture(scope="module")
+def heavy_ws():
+    from cauto_opt.model.design import PRESETS
+
+    return wrench_feasible_workspace(PRESETS["larmbot"], HEAVY)
+
+
+def test_grid_resolution_and_size(heavy_ws):
+    m = heavy_ws.map
+    assert np.degrees(np.diff(m.theta_rad)).max() <= 0.5 + 1e-12
+    assert np.degrees(np.diff(m.phi_rad)).max() <= 2.0 + 1e-12
+    assert m.theta_rad[0] == 0.0 and m.phi_rad[0] == 0.0
+    assert m.n_poses >= 5000
+    assert m.feasible.shape == (m.theta_rad.size, m.phi_rad.size)
+
+
+def test_light_load_is_feasible_everywhere(design):
+    ws = wrench_feasible_workspace(design, LoadCase(), math.radians(0.5), math.radians(2.0))
+    assert ws.feasible_fraction == 1.0 and ws.center_feasible
+    geo = theta_max_per_direction(design, ws.phi_rad)
+    assert np.allclose(ws.theta_feasible_per_direction_rad, geo)
+    assert ws.theta_max_all_directions_rad == pytest.approx(np.min(geo))
+
+
+def test_heavy_load_metrics_are_consistent(heavy_ws):
+    ws = heavy_ws
+    m = ws.map
+    assert 0.0 < ws.feasible_fraction < 1.0
+    assert 0.0 < ws.theta_max_all_directions_rad < np.min(m.geometric_theta_max_rad)
+    assert ws.theta_max_all_directions_rad == pytest.approx(np.min(ws.theta_feasible_per_direction_rad))
+    assert np.all(ws.theta_feasible_per_direction_rad <= m.geometric_theta_max_rad + 1e-15)
+    assert np.array_equal(m.feasible, m.capacity_margin >= 0)
+    assert np.all(m.tension_max_N[m.feasible] <= 50.0 + 1e-9) and np.all(m.tension_min_N[m.feasible] >= 0.5 - 1e-9)
+
+
+def test_per_direction_boundary_matches_point_verdicts(design, heavy_ws):
+    ws = heavy_ws
+    inner = ws.theta_feasible_per_direction_rad < ws.map.geometric_theta_max_rad - 1e-9
+    idx = np.flatnonzero(inner)[::7]
+    assert idx.size >= 3
+    delta = math.radians(0.05)
+    for j in idx:
+        th, ph = ws.theta_feasible_per_direction_rad[j], ws.phi_rad[j]
+        assert wrench_feasibility(design, th - delta, ph, HEAVY).feasible, (th, ph)
+        assert not wrench_feasibility(design, th + delta, ph, HEAVY).feasible, (th, ph)
+
+
+def test_feasible_fraction_matches_monte_carlo(design, heavy_ws, rng):
+    """Uniform area samples in the (u_x, u_y) workspace disc, per-pose verdicts (independent of the grid)."""
+    n = 4000
+    phi = rng.uniform(0, 2 * np.pi, n)
+    theta = theta_max_per_direction(design, phi) * np.sqrt(rng.uniform(0, 1, n))
+    frac = float(np.mean(wrench_feasibility_batch(design, theta, phi, HEAVY).feasible))
+    sigma = math.sqrt(frac * (1 - frac) / n)
+    assert heavy_ws.feasible_fraction == pytest.approx(frac, abs=4 * sigma + 0.005), (frac, heavy_ws.feasible_fraction)
+
+
+def test_two_load_cases_are_the_intersection(design):
+    a, b = LoadCase(payload_kg=5.5, name="a"), LoadCase(payload_kg=0.0, wrench_box=(0, 0, 0, 1.3, 0, 0), name="b")
+    step_t, step_p = math.radians(1.0), math.radians(6.0)
+    wa = wrench_feasible_workspace(design, a, step_t, step_p)
+    wb = wrench_feasible_workspace(design, b, step_t, step_p)
+    wab = wrench_feasible_workspace(design, [a, b], step_t, step_p)
+    assert np.array_equal(wab.map.feasible, wa.map.feasible & wb.map.feasible)
+    assert np.allclose(wab.map.capacity_margin, np.minimum(wa.map.capacity_margin, wb.map.capacity_margin))
+    assert wab.feasible_fraction <= min(wa.feasible_fraction, wb.feasible_fraction) + 1e-12
+
+
+def test_csv_output(heavy_ws, tmp_path):
+    map_csv, boundary_csv = write_map_csv(heavy_ws, tmp_path)
+    with map_csv.open() as fh:
+        rows = list(csv.DictReader(fh))
+    m = heavy_ws.map
+    assert len(rows) == m.n_poses
+    feas = np.array([int(r["feasible"]) for r in rows]).reshape(m.feasible.shape)
+    assert np.array_equal(feas.astype(bool), m.feasible)
+    with boundary_csv.open() as fh:
+        b = list(csv.DictReader(fh))
+    assert len(b) == m.phi_rad.size
+    assert float(b[0]["feasible_theta_max_deg"]) == pytest.approx(math.degrees(heavy_ws.theta_feasible_per_direction_rad[0]), rel=1e-8)
+
+
+def test_plots_png_and_svg(heavy_ws, tmp_path):
+    from cauto_opt.analysis.wrench.plots import MapQuantity, plot_wrench_maps
+
+    paths = plot_wrench_maps(heavy_ws, tmp_path, title="test: ")
+    assert len(paths) == 2 * len(MapQuantity)
+    for p in paths:
+        assert p.stat().st_size > 1000
+    assert (tmp_path / "wrench_capacity_margin.svg").read_text().lstrip().startswith("<?xml")
+
+
+@pytest.mark.parametrize("kw", [{"theta_step_rad": 0.0}, {"theta_step_rad": float("nan")}, {"phi_step_rad": -0.1}, {"loads": []}])
+def test_bad_grid_input(design, kw):
+    with pytest.raises(InputError):
+        wrench_feasible_workspace(design, **kw)
