@@ -29,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--ack-timeout", type=finite_float("--ack-timeout"), default=0.2, help="acknowledgement timeout [s]")
     p.add_argument("--baud", type=int, default=115200, help="baud rate (default 115200)")
     p.add_argument("--no-realtime", action="store_true", help="send as fast as acknowledgements allow (testing)")
-    p.add_argument("--report-json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--json", "--report-json", dest="report_json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
 
 
