@@ -2,9 +2,11 @@
 
 Planning happens in the bending-vector space ``u = theta (cos phi, sin phi)`` at constant
 elongation; :mod:`~cauto_opt.analysis.trajectory.space` explains why. Offline paths:
-:func:`plan_waypoints` / :func:`plan_point_to_point` / :func:`experiment_path`; online:
-:class:`StreamingPlanner` (one Ruckig update per control cycle). Every result is checked after
-sampling by :func:`check_trajectory`.
+:func:`plan_waypoints` / :func:`plan_point_to_point` / :func:`experiment_path`, planned as a smooth
+geometric path through the waypoints (:mod:`~cauto_opt.analysis.trajectory.geometry`) timed by
+one-DoF Ruckig profiles of the path parameter (:mod:`~cauto_opt.analysis.trajectory.timescale`);
+online: :class:`StreamingPlanner` (one Ruckig update per control cycle). Every result is checked
+after sampling by :func:`check_trajectory`.
 """
 
 from cauto_opt.analysis.trajectory.checks import check_trajectory

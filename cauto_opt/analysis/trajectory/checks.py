@@ -18,7 +18,7 @@ from cauto_opt.analysis.trajectory.results import SampledTrajectory, TensionChec
 from cauto_opt.model.kinematics import pose_jacobian
 from cauto_opt.model.servo import servo_angle_limits_rad
 
-__all__ = ["REL_TOL", "check_trajectory"]
+__all__ = ["JERK_DEADBAND_FRACTION", "REL_TOL", "check_trajectory", "jerk_sign_reversals_per_s"]
 
 #: Relative tolerance on the kinematic limits (floating-point noise of the difference quotients).
 REL_TOL = 1e-6
@@ -26,6 +26,8 @@ REL_TOL = 1e-6
 _ABS_TOL_M = 1e-9
 _ABS_TOL_RAD = 1e-8  # Ruckig reaches its targets to ~1e-9 rad
 _WRENCH_MODULE = "cauto_opt.analysis.wrench"
+#: Jerk samples below this fraction of the servo jerk limit count as zero when counting reversals.
+JERK_DEADBAND_FRACTION = 0.01
 
 
 def _max_abs(a: np.ndarray, n: int) -> np.ndarray:
@@ -39,6 +41,31 @@ def _angular_acceleration(tr: SampledTrajectory) -> float:
     jac = pose_jacobian(tr.space.design, tr.bending_coordinates)  # (N, 6, 4)
     omega = np.einsum("kij,kj->ki", jac[:, 3:, :2], tr.velocity)
     return float(np.max(np.linalg.norm(np.diff(omega, axis=0), axis=1)) * tr.rate_hz)
+
+
+def jerk_sign_reversals_per_s(tr: SampledTrajectory, deadband_fraction: float = JERK_DEADBAND_FRACTION) -> np.ndarray:
+    """Smoothness: sign reversals per second of each servo's jerk (difference quotient of the
+    sampled acceleration), ignoring values below ``deadband_fraction`` of the jerk limit.
+
+    A bang-bang chain of short time-optimal segments reverses the jerk several times per segment;
+    a smooth path reverses it about twice per oscillation of the servo angle.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Reversals per second [1/s] (zero for fewer than three samples).
+    """
+    acc = tr.servo_accelerations_rad_s2
+    n = acc.shape[1]
+    if acc.shape[0] < 3:
+        return np.zeros(n)
+    jerk = np.diff(acc, axis=0) * tr.rate_hz
+    dead = deadband_fraction * tr.space.design.servo_max_jerk_rad_s3
+    out = np.empty(n)
+    for i in range(n):
+        sg = np.sign(jerk[:, i][np.abs(jerk[:, i]) > dead])
+        out[i] = np.count_nonzero(sg[1:] != sg[:-1]) / (tr.duration_s if tr.duration_s > 0 else 1.0)
+    return out
 
 
 def _tension_check(tr: SampledTrajectory) -> tuple[TensionCheck, str]:
@@ -137,4 +164,5 @@ def check_trajectory(tr: SampledTrajectory, check_tensions: bool = True) -> Traj
         max_bending_angular_acceleration_rad_s2=_angular_acceleration(tr) if finite else float("nan"),
         tension=tension,
         tension_note=note,
+        jerk_sign_reversals_per_s=jerk_sign_reversals_per_s(tr) if finite else np.full(n, np.nan),
     )

@@ -6,17 +6,25 @@ centre -> workspace border -> once around the border -> centre, four times). Met
 :class:`PlannerSettings` and :func:`plan_waypoints`; online streaming in
 :mod:`cauto_opt.analysis.trajectory.streaming`.
 
+Method: geometric path + time scaling. The waypoints are joined by a C^2 piecewise quintic
+Bezier path ``u(s)`` in the bending-vector space (:mod:`~cauto_opt.analysis.trajectory.geometry`:
+through every waypoint, with the tangent and curvature of the circle through each pass-through
+waypoint and its neighbours; straight chords between stops), and each stretch between stops is
+timed by one rest-to-rest, one-DoF Ruckig profile of ``s`` whose speed, acceleration and jerk
+limits imply every servo limit, curvature (centripetal) terms included
+(:mod:`~cauto_opt.analysis.trajectory.timescale`). Servo velocity and acceleration are then
+continuous along the whole path and the jerk changes sign only a few times per stretch, instead
+of the bang-bang chatter of a chain of short time-optimal point-to-point segments.
+
 The community Ruckig wheel has two gaps, handled here:
 
-* **Intermediate waypoints** would call a cloud API. Instead the path is a chain of Ruckig
-  state-to-state segments with *pass-through velocities* chosen here (the bisector of the incoming
-  and outgoing directions, scaled by ``(1 + cos turn) / 2`` and by what the per-axis velocity and
-  acceleration limits allow over the shorter neighbouring segment).
-* **Position limits** are not enforced. Each segment is sampled (every ``CHECK_STEP_S``) and
-  checked against the admissible set; if it leaves it, the pass-through speed at its end is halved
-  (then set to zero), backtracking to the previous segment when even a stop does not help. A
-  rest-to-rest segment is phase-synchronised, i.e. a straight line, and the admissible set is
-  convex, so the fallback always succeeds: every waypoint path inside the workspace is plannable.
+* **Intermediate waypoints** would call a cloud API: each Ruckig call plans one DoF (``s``)
+  from rest to rest, with no intermediate waypoint.
+* **Position limits** are not enforced: the path is kept inside the (convex) admissible set by the
+  convex-hull property of its Bezier pieces (checked on the control points; pass-through
+  derivatives are halved, then the waypoint becomes a stop, where a piece would leave it). A
+  straight chord between admissible waypoints is admissible, so every waypoint path inside the
+  workspace is plannable. Rest-to-rest point to point is the straight, time-optimal Ruckig move.
 """
 
 from __future__ import annotations
@@ -30,12 +38,13 @@ import numpy as np
 import ruckig
 
 from cauto_opt.analysis.trajectory.checks import check_trajectory
+from cauto_opt.analysis.trajectory.geometry import PlanningError, build_path
 from cauto_opt.analysis.trajectory.results import SampledTrajectory, TrajectoryResult
 from cauto_opt.analysis.trajectory.space import PLANNING_DOFS, PlanningSpace
-from cauto_opt.errors import CautoOptError, InputError
+from cauto_opt.analysis.trajectory.timescale import node_velocities, sample_path, time_scale
+from cauto_opt.errors import InputError
 
 __all__ = [
-    "CHECK_STEP_S",
     "DEFAULT_RATE_HZ",
     "PassThrough",
     "PlannerSettings",
@@ -49,25 +58,17 @@ __all__ = [
 
 #: Default control / sampling rate [Hz] (the issue's 100 Hz).
 DEFAULT_RATE_HZ = 100.0
-#: Step of the admissibility check inside a segment [s]. Between checks a curve with per-axis
-#: acceleration <= a deviates from its chord by at most sqrt(2) a h^2 / 8 (6e-6 rad for the preset).
-CHECK_STEP_S = 1e-3
 #: Allowed sampling rates [Hz].
 RATE_RANGE_HZ = (1.0, 10000.0)
-#: Halvings of a pass-through speed before it is set to zero.
-_MAX_HALVINGS = 3
 #: Paper's experiment: repetitions and default border resolution.
 EXPERIMENT_REPETITIONS = 4
 EXPERIMENT_BORDER_POINTS = 36
-#: The border waypoints sit this fraction inside the workspace border, leaving room for the small
-#: outward bulge of a blended curve between neighbouring border points (checked, not assumed).
+#: The border waypoints sit this fraction inside the workspace border: the loop is then a circle of
+#: radius 0.98 theta_max (the preset's border is the bending limit in every direction), and the
+#: control points of the smooth path through them (about 2e-4 rad outside that circle) stay
+#: admissible (checked by the convex-hull test, not assumed).
 EXPERIMENT_BORDER_FRACTION = 0.98
-_OK_RESULTS = (ruckig.Result.Working, ruckig.Result.Finished)
 _TOL_RAD = 1e-8  # Ruckig reaches its targets to ~1e-9 rad
-
-
-class PlanningError(CautoOptError):
-    """Ruckig could not compute a segment (message says which)."""
 
 
 class PassThrough(enum.Enum):
@@ -186,70 +187,6 @@ def experiment_path(
     return WaypointPath(np.concatenate([*loops, centre]))
 
 
-# ------------------------------------------------------------------------------------------------
-# Ruckig segments
-# ------------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class _Limits:
-    v: list[float]
-    a: list[float]
-    j: list[float]
-
-
-def _limits(space: PlanningSpace, fraction: float) -> _Limits:
-    return _Limits(
-        v=(fraction * space.max_velocity).tolist(),
-        a=(fraction * space.max_acceleration).tolist(),
-        j=(fraction * space.max_jerk).tolist(),
-    )
-
-
-def _segment(lim: _Limits, p0: np.ndarray, v0: np.ndarray, p1: np.ndarray, v1: np.ndarray) -> ruckig.Trajectory:
-    inp = ruckig.InputParameter(PLANNING_DOFS)
-    inp.current_position = p0.tolist()
-    inp.current_velocity = v0.tolist()
-    inp.current_acceleration = [0.0] * PLANNING_DOFS
-    inp.target_position = p1.tolist()
-    inp.target_velocity = v1.tolist()
-    inp.target_acceleration = [0.0] * PLANNING_DOFS
-    inp.max_velocity, inp.max_acceleration, inp.max_jerk = lim.v, lim.a, lim.j
-    rest = not np.any(v0) and not np.any(v1)
-    inp.synchronization = ruckig.Synchronization.Phase if rest else ruckig.Synchronization.Time
-    traj = ruckig.Trajectory(PLANNING_DOFS)
-    res = ruckig.Ruckig(PLANNING_DOFS).calculate(inp, traj)
-    if res not in _OK_RESULTS:
-        raise PlanningError(f"Ruckig returned {res.name} from {p0.tolist()} to {p1.tolist()}")
-    return traj
-
-
-def _segment_inside(space: PlanningSpace, traj: ruckig.Trajectory) -> bool:
-    n = max(2, int(math.ceil(traj.duration / CHECK_STEP_S)) + 1)
-    pts = np.array([traj.at_time(t)[0] for t in np.linspace(0.0, traj.duration, n)])
-    return bool(np.all(space.violation(pts) <= _TOL_RAD))
-
-
-def _pass_velocities(space: PlanningSpace, pts: np.ndarray, lim: _Limits) -> np.ndarray:
-    v = np.zeros_like(pts)
-    vmax, amax = np.asarray(lim.v), np.asarray(lim.a)
-    for i in range(1, pts.shape[0] - 1):
-        d_in, d_out = pts[i] - pts[i - 1], pts[i + 1] - pts[i]
-        n_in, n_out = float(np.linalg.norm(d_in)), float(np.linalg.norm(d_out))
-        if n_in <= _TOL_RAD or n_out <= _TOL_RAD:
-            continue
-        t_in, t_out = d_in / n_in, d_out / n_out
-        blend = 0.5 * (1.0 + float(t_in @ t_out))
-        direction = t_in + t_out
-        norm = float(np.linalg.norm(direction))
-        if blend <= 0.0 or norm <= _TOL_RAD:
-            continue
-        direction /= norm
-        comp = np.abs(direction)
-        speed_v = float(np.min(vmax[comp > 0] / comp[comp > 0]))
-        speed_a = math.sqrt(float(np.min(amax)) * min(n_in, n_out))
-        v[i] = blend * min(speed_v, speed_a) * direction
-    return v
-
-
 def plan_waypoints(space: PlanningSpace, path: WaypointPath, settings: PlannerSettings | None = None) -> TrajectoryResult:
     """Plan a jerk-limited trajectory through waypoints, sample it and check it.
 
@@ -268,38 +205,17 @@ def plan_waypoints(space: PlanningSpace, path: WaypointPath, settings: PlannerSe
     settings = settings or PlannerSettings()
     path.check_inside(space)
     pts = path.points
-    lim = _limits(space, settings.speed_fraction)
-    if settings.pass_through is PassThrough.BLEND:
-        vel = _pass_velocities(space, pts, lim)
-    else:
-        vel = np.zeros_like(pts)
-    halvings = np.zeros(pts.shape[0], dtype=int)
-    segs: list[ruckig.Trajectory | None] = [None] * (pts.shape[0] - 1)
+    geom = build_path(space, pts, settings.pass_through is PassThrough.BLEND)
+    runs = time_scale(space, geom, settings.speed_fraction)
     notes: list[str] = []
-    i = 0
-    while i < len(segs):
-        traj = _segment(lim, pts[i], vel[i], pts[i + 1], vel[i + 1])
-        if _segment_inside(space, traj):
-            segs[i] = traj
-            i += 1
-            continue
-        # Leaves the workspace: slow down at the end of the segment, else at its start (backtrack).
-        k = i + 1 if np.any(vel[i + 1]) else i
-        if not np.any(vel[k]):
-            raise PlanningError(f"rest-to-rest segment {i} leaves the workspace (non-convex limits?)")
-        halvings[k] += 1
-        vel[k] = 0.0 if halvings[k] > _MAX_HALVINGS else 0.5 * vel[k]
-        i = k - 1 if k == i else i
-        i = max(i, 0)
-    reduced = int(np.sum(halvings > 0))
-    if reduced:
-        notes.append(f"pass-through speed reduced at {reduced} waypoint(s) to stay inside the workspace")
-    sampled = sample_segments(space, [s for s in segs if s is not None], settings.rate_hz)
+    if geom.halved:
+        notes.append(f"pass-through derivatives reduced at {geom.halved} waypoint(s) to stay inside the workspace")
+    sampled = sample_path(space, geom, runs, settings.rate_hz)
     return TrajectoryResult(
         trajectory=sampled,
         checks=check_trajectory(sampled, settings.check_tensions),
         waypoints=pts,
-        pass_velocities=vel,
+        pass_velocities=node_velocities(geom, runs)[geom.node_index],
         notes=tuple(notes),
     )
 

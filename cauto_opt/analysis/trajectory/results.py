@@ -120,6 +120,9 @@ class TrajectoryChecks:
         the angular velocity J_omega(b) db/dt); paper Table 3 reports alpha_theta = 35.75 rad/s^2.
     tension : TensionCheck
     tension_note : str
+    jerk_sign_reversals_per_s : ndarray, shape (n,)
+        Smoothness figure per servo (see
+        :func:`~cauto_opt.analysis.trajectory.checks.jerk_sign_reversals_per_s`) [1/s].
     """
 
     status: TrajectoryStatus
@@ -136,6 +139,7 @@ class TrajectoryChecks:
     max_bending_angular_acceleration_rad_s2: float
     tension: TensionCheck
     tension_note: str = ""
+    jerk_sign_reversals_per_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def ok(self) -> bool:
@@ -189,6 +193,7 @@ class TrajectoryResult:
                 tr.space.design.servo_max_jerk_rad_s3,
             ],
             "max_bending_angular_acceleration_rad_s2": c.max_bending_angular_acceleration_rad_s2,
+            "jerk_sign_reversals_per_s": c.jerk_sign_reversals_per_s.tolist(),
             "paper_table3_alpha_theta_rad_s2": PAPER_ALPHA_THETA_RAD_S2,
             "tension_check": c.tension.value,
             "tension_note": c.tension_note,
