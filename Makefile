@@ -13,11 +13,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
-# Main job: the paper reproduction into results/.
+# Main job: the paper reproduction study into results/larmbot_paper/ (report.html, figures, tables).
 run: $(STAMP)
-	mkdir -p results/larmbot_workspace
-	$(BIN)/cauto-opt workspace --plot results/larmbot_workspace/fig5_workspace.png --json > results/larmbot_workspace/workspace.json
-	@cat results/larmbot_workspace/workspace.json
+	$(BIN)/cauto-opt study run studies/larmbot_paper.toml
 
 # Lint and the whole test suite (what CI runs).
 test: $(STAMP)

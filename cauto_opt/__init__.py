@@ -57,6 +57,11 @@ _EXPORTS: dict[str, str] = {
     "experiment_path": "cauto_opt.analysis.trajectory",
     "plan_point_to_point": "cauto_opt.analysis.trajectory",
     "plan_waypoints": "cauto_opt.analysis.trajectory",
+    # studies and reports
+    "RunOptions": "cauto_opt.study",
+    "load_study": "cauto_opt.study",
+    "run_study": "cauto_opt.study",
+    "build_report": "cauto_opt.report",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -1,0 +1,122 @@
+"""``cauto-opt study``: run a design study (``run FILE``), rebuild its report (``report NAME``), check a file."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from cauto_opt.cli.common import emit
+from cauto_opt.errors import InputError
+
+_STUDY_SUFFIX = ".toml"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("study", help="design studies: optimise tendon radius and lengths against workspace size")
+    ss = p.add_subparsers(dest="study_command", required=True, metavar="ACTION")
+
+    r = ss.add_parser("run", help="run a study file; results go to RESULTS/NAME/ (resumes by default)")
+    r.add_argument("file", metavar="FILE", help="study file, e.g. studies/larmbot_paper.toml")
+    r.add_argument("--results", default="results", help="parent directory of NAME/ (default: results)")
+    group = r.add_mutually_exclusive_group()
+    group.add_argument("--resume", dest="fresh", action="store_false", help="compute only what is missing (default)")
+    group.add_argument("--fresh", dest="fresh", action="store_true", help="delete stored results and recompute all")
+    r.add_argument("--scheduler", default=None, metavar="ADDRESS", help="address of a running Dask scheduler, e.g. tcp://127.0.0.1:8786")
+    r.add_argument("--scheduler-timeout", type=float, default=20.0, metavar="SECONDS",
+                   help="how long to wait for the Dask scheduler (default: 20 s)")  # fmt: skip
+    r.add_argument("--workers", type=int, default=None, help="local worker processes (default: CPU count; 1 = in process)")
+    r.add_argument("--progress", choices=["auto", "always", "never"], default="auto",
+                   help="progress bar with ETA (auto: on a terminal, not when CI is set)")  # fmt: skip
+    r.add_argument("--no-report", action="store_true", help="do not build the report after the run")
+    r.add_argument("--json", action="store_true", help="print machine-readable JSON")
+    r.set_defaults(func=run_cmd, fresh=False)
+
+    rp = ss.add_parser("report", help="rebuild RESULTS/NAME/report.html from stored results (no recomputation)")
+    rp.add_argument("name", metavar="NAME", help="study name (or a study file, or a results directory)")
+    rp.add_argument("--results", default="results", help="parent directory of NAME/ (default: results)")
+    rp.add_argument("--json", action="store_true", help="print machine-readable JSON")
+    rp.set_defaults(func=report_cmd)
+
+    c = ss.add_parser("check", help="validate a study file and list its designs, without running it")
+    c.add_argument("file", metavar="FILE")
+    c.add_argument("--json", action="store_true", help="print machine-readable JSON")
+    c.set_defaults(func=check_cmd)
+
+
+def run_cmd(args: argparse.Namespace) -> int:
+    from cauto_opt.study.runner import ProgressMode, RunOptions, run_study
+    from cauto_opt.study.schema import load_study
+
+    study = load_study(args.file)
+    if args.workers is not None and args.workers < 1:
+        raise InputError("--workers", args.workers, "an integer >= 1")
+    if not args.scheduler_timeout > 0.0:
+        raise InputError("--scheduler-timeout", args.scheduler_timeout, "a number of seconds > 0")
+    options = RunOptions(
+        results_dir=Path(args.results),
+        scheduler=args.scheduler,
+        workers=args.workers,
+        fresh=args.fresh,
+        progress=ProgressMode(args.progress),
+        report=not args.no_report,
+        scheduler_timeout_s=args.scheduler_timeout,
+    )
+    s = run_study(study, options, stream=sys.stderr)
+    data = {
+        "study": study.name,
+        "directory": str(s.directory),
+        "tasks": s.n_tasks,
+        "stored_before": s.n_stored_before,
+        "computed": s.n_computed,
+        "elapsed_s": s.elapsed_s,
+        "executor": s.executor,
+        "report": None if args.no_report else str(s.directory / "report.html"),
+    }
+    emit(args, data)
+    return 0
+
+
+def _resolve_directory(name: str, results: str) -> Path:
+    p = Path(name)
+    if p.suffix == _STUDY_SUFFIX and p.is_file():
+        from cauto_opt.study.schema import load_study
+
+        return Path(results) / load_study(p).name
+    if p.is_dir():
+        return p
+    return Path(results) / name
+
+
+def report_cmd(args: argparse.Namespace) -> int:
+    import json
+
+    from cauto_opt.report.build import SUMMARY_NAME, build_report
+
+    directory = _resolve_directory(args.name, args.results)
+    out = build_report(directory)
+    summary = json.loads((directory / SUMMARY_NAME).read_text(encoding="utf-8"))
+    best = summary.get("best") or {}
+    emit(args, {"report": str(out), "evaluations": summary["n_evaluations"], "feasible": summary["n_feasible"],
+                "best": best.get("values")})  # fmt: skip
+    return 0
+
+
+def check_cmd(args: argparse.Namespace) -> int:
+    from cauto_opt.study.methods import tasks_for
+    from cauto_opt.study.schema import load_study
+
+    study = load_study(args.file)
+    tasks = tasks_for(study)
+    emit(
+        args,
+        {
+            "study": study.name,
+            "method": study.method.value,
+            "variables": [v.field for v in study.variables],
+            "tasks": len(tasks),
+            "poses_per_design": study.evaluation.n_poses,
+            "objectives": [o.metric.value for o in study.objectives],
+        },
+    )
+    return 0

@@ -1,0 +1,5 @@
+"""Study reports: self-contained HTML, PNG/SVG figures, CSV tables and summary.json."""
+
+from cauto_opt.report.build import build_report
+
+__all__ = ["build_report"]

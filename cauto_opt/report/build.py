@@ -1,0 +1,234 @@
+"""Build ``results/NAME/``: report.html (self-contained), figures (PNG, SVG), CSV tables, summary.json.
+
+Everything is made from the study database alone (:class:`~cauto_opt.study.storage.StudyStore`):
+``cauto-opt study report NAME`` rebuilds it without evaluating any design.
+"""
+
+from __future__ import annotations
+
+import csv
+import datetime as _dt
+import json
+import math
+import platform
+import shutil
+import subprocess
+import tomllib
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from cauto_opt.report.figures import (
+    plot_grid_heatmap,
+    plot_pareto,
+    plot_sensitivity,
+    plot_workspace_maps,
+)
+from cauto_opt.report.html import render_html
+from cauto_opt.study.evaluate import Evaluation
+from cauto_opt.study.methods import StudyResults, analyse
+from cauto_opt.study.metrics import METRICS, Metric
+from cauto_opt.study.schema import Study, study_from_dict
+from cauto_opt.study.storage import DATABASE_NAME, StudyStore
+
+__all__ = ["FIGURES_DIR", "REPORT_NAME", "SUMMARY_NAME", "TABLES_DIR", "build_report", "provenance"]
+
+REPORT_NAME = "report.html"
+SUMMARY_NAME = "summary.json"
+FIGURES_DIR = "figures"
+TABLES_DIR = "tables"
+_PACKAGES = ("cauto-opt", "numpy", "scipy", "casadi", "matplotlib", "dask", "distributed")
+_GIT_TIMEOUT_S = 5.0
+
+
+def _git_commit() -> str:
+    here = Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=_GIT_TIMEOUT_S, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=here, capture_output=True, text=True, timeout=_GIT_TIMEOUT_S, check=True,
+        ).stdout.strip()  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return "unknown (not a git checkout)"
+    return out + (" (with uncommitted changes)" if dirty else "")
+
+
+def provenance(store: StudyStore, study: Study) -> dict[str, Any]:
+    """Package versions, git commit, study-file hash, Python, and the timings of every run."""
+    versions = {}
+    for p in _PACKAGES:
+        try:
+            versions[p] = metadata.version(p)
+        except metadata.PackageNotFoundError:
+            versions[p] = "not installed"
+    evs = store.evaluations()
+    runs = [
+        {
+            "started_utc": _dt.datetime.fromtimestamp(r.started_at, _dt.UTC).isoformat(timespec="seconds"),
+            "wall_s": None if r.finished_at is None else r.finished_at - r.started_at,
+            "completed": r.finished_at is not None,
+            "executor": r.executor,
+            "n_tasks": r.n_tasks,
+            "n_stored_before": r.n_stored_before,
+            "n_computed": r.n_computed,
+        }
+        for r in store.runs()
+    ]
+    return {
+        "packages": versions,
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "git_commit": _git_commit(),
+        "study_file_sha256": study.source_hash,
+        "runs": runs,
+        "evaluation_cpu_s_total": sum(e.elapsed_s for e in evs),
+        "report_built_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+    }
+
+
+def _finite_json(obj: Any) -> Any:
+    """JSON-ready copy: non-finite floats become None, other non-JSON values their ``str``."""
+    if isinstance(obj, dict):
+        return {str(k): _finite_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite_json(v) for v in obj]
+    if isinstance(obj, bool) or obj is None or isinstance(obj, (int, str)):
+        return obj
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    return str(obj)
+
+
+def _display_metrics(ev: Evaluation | None) -> dict[str, Any]:
+    if ev is None:
+        return {}
+    out = {}
+    for name, v in ev.result.metrics.items():
+        try:
+            info = METRICS[Metric(name)]
+        except ValueError:
+            continue
+        out[name] = {"value": v, "display": info.display(v), "unit": info.display_unit, "label": info.label}
+    return out
+
+
+def _design_record(ev: Evaluation | None) -> dict[str, Any] | None:
+    if ev is None:
+        return None
+    return {
+        "key": ev.task.key,
+        "kind": ev.task.kind.value,
+        "values": dict(ev.values),
+        "status": ev.result.status.value,
+        "message": ev.result.message,
+        "metrics": dict(ev.result.metrics),
+        "metrics_display": _display_metrics(ev),
+    }
+
+
+def _gains(study: Study, res: StudyResults) -> dict[str, Any]:
+    if res.best is None or res.baseline is None:
+        return {}
+    out = {}
+    for o in study.objectives:
+        b = float(res.best.result.metrics.get(o.metric.value, math.nan))
+        a = float(res.baseline.result.metrics.get(o.metric.value, math.nan))
+        rel = (b - a) / abs(a) if a not in (0.0,) and math.isfinite(a) else None
+        out[o.metric.value] = {"baseline": a, "best": b, "difference": b - a, "relative": rel, "sense": o.sense.value}
+    return out
+
+
+def _write_tables(study: Study, res: StudyResults, directory: Path) -> list[Path]:
+    directory.mkdir(parents=True, exist_ok=True)
+    metric_names = sorted({k for e in res.evaluations for k in e.result.metrics})
+    fields = [v.field for v in study.variables]
+    header = ["index", "key", "kind", "status", "feasible", "violation", *fields, *metric_names, "message"]
+    paths = []
+
+    def rows(evs: list[tuple[Evaluation, bool, float]]) -> list[list[Any]]:
+        out = []
+        for e, f, v in evs:
+            out.append(
+                [e.task.index, e.task.key, e.task.kind.value, e.result.status.value, f, v if math.isfinite(v) else "inf"]
+                + [e.values.get(k, "") for k in fields]
+                + [e.result.metrics.get(k, "") for k in metric_names]
+                + [e.result.message]
+            )
+        return out
+
+    everything = list(zip(res.evaluations, res.feasible, res.violations, strict=True))
+    front_keys = {e.task.key for e in res.pareto}
+    for name, subset in (("designs.csv", everything), ("pareto.csv", [t for t in everything if t[0].task.key in front_keys])):
+        p = directory / name
+        with p.open("w", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh)
+            w.writerow(header)
+            w.writerows(rows(subset))
+        paths.append(p)
+    p = directory / "best_vs_baseline.csv"
+    with p.open("w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(["quantity", "unit", "baseline", "best"])
+        for k in fields:
+            w.writerow([k, "as named", res.baseline.values.get(k, "") if res.baseline else "", res.best.values.get(k, "") if res.best else ""])
+        for k in metric_names:
+            w.writerow([k, "SI (as named)", res.baseline.result.metrics.get(k, "") if res.baseline else "", res.best.result.metrics.get(k, "") if res.best else ""])
+    paths.append(p)
+    return paths
+
+
+def build_report(directory: str | Path) -> Path:
+    """(Re)build the report of the study stored in ``directory``; returns the path of report.html."""
+    directory = Path(directory)
+    with StudyStore.open_existing(directory / DATABASE_NAME) as store:
+        text = store.get_meta("study_text") or ""
+        study = study_from_dict(tomllib.loads(text), source_text=text, src=str(directory / DATABASE_NAME))
+        evs = store.evaluations()
+        res = analyse(study, evs)
+        prov = provenance(store, study)
+        artifacts = store.artifacts()
+    fig_dir = directory / FIGURES_DIR
+    if fig_dir.is_dir():  # the report owns this directory: no stale figures of an earlier build
+        shutil.rmtree(fig_dir)
+    figures: list[tuple[str, Path]] = []
+    if res.evaluations:
+        figures.append(("Sensitivity to each design variable", plot_sensitivity(study, res, fig_dir)))
+        if len(study.objectives) >= 2:
+            figures.append(("Pareto front", plot_pareto(study, res, fig_dir)))
+        heat = plot_grid_heatmap(study, res, fig_dir)
+        if heat is not None:
+            figures.append(("Objective over the design grid", heat))
+        figures.append(("Workspace maps of the baseline and the best design", plot_workspace_maps(res, fig_dir)))
+    figures.extend(_extra_figures(study, res, artifacts, fig_dir))
+    tables = _write_tables(study, res, directory / TABLES_DIR)
+    summary = {
+        "study": study.name,
+        "title": study.title,
+        "method": study.method.value,
+        "objectives": [{"metric": o.metric.value, "sense": o.sense.value} for o in study.objectives],
+        "constraints": [{"metric": c.metric.value, "min": c.min, "max": c.max} for c in study.constraints],
+        "n_evaluations": len(evs),
+        "n_feasible": int(sum(res.feasible)),
+        "best": _design_record(res.best),
+        "baseline": _design_record(res.baseline),
+        "gain_over_baseline": _gains(study, res),
+        "pareto_size": len(res.pareto),
+        "figures": [str(p.relative_to(directory)) for _, p in figures],
+        "tables": [str(p.relative_to(directory)) for p in tables],
+        "extras": sorted(artifacts),
+        "provenance": prov,
+    }
+    (directory / SUMMARY_NAME).write_text(json.dumps(_finite_json(summary), indent=2, allow_nan=False), encoding="utf-8")
+    html = render_html(study, res, summary, figures, tables, artifacts, directory)
+    out = directory / REPORT_NAME
+    out.write_text(html, encoding="utf-8")
+    return out
+
+
+def _extra_figures(study: Study, res: StudyResults, artifacts: dict[str, Any], fig_dir: Path) -> list[tuple[str, Path]]:
+    from cauto_opt.report.extra_figures import extra_figures
+
+    return extra_figures(study, res, artifacts, fig_dir)

@@ -1,0 +1,118 @@
+"""Report sections of the study extras (tendon range of the baseline, experiment trajectory)."""
+
+from __future__ import annotations
+
+import html
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from cauto_opt.study.methods import StudyResults
+from cauto_opt.study.schema import Extra, Study
+
+__all__ = ["extra_figures", "extras_html"]
+
+
+def _e(x: Any) -> str:
+    return html.escape(str(x))
+
+
+def _cell(c: Any) -> str:
+    if isinstance(c, float):
+        return f"{c:.2f}"
+    if isinstance(c, list):
+        return "[" + ", ".join(f"{x:.4g}" if isinstance(x, float) else str(x) for x in c) + "]"
+    return str(c)
+
+
+def _rows_html(header: list[str], rows: list[list[Any]]) -> str:
+    th = "".join(f"<th>{_e(h)}</th>" for h in header)
+    body = "".join("<tr>" + "".join(f"<td>{_e(_cell(c))}</td>" for c in r) + "</tr>" for r in rows)
+    return f"<table><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def _tendon_range_html(tr: Mapping[str, Any]) -> str:
+    ws = tr["workspace"]
+    lo, hi = ws["tendon_length_range_mm"]
+    plo, phi = tr["paper_tendon_range_mm"]
+    parts = [
+        "<h2>Workspace and tendon range of the baseline (paper section 3.1)</h2>",
+        _rows_html(
+            ["quantity", "model", "paper"],
+            [
+                ["largest bending angle [deg]", ws["theta_max_deg"], "15 (Table 2, inferred: garbled cell)"],
+                ["bending angle in every direction [deg]", ws["theta_max_all_directions_deg"], "-"],
+                ["tendon length range [mm]", f"{lo:.2f} .. {hi:.2f}", f"{plo:.1f} .. {phi:.1f} ({tr['paper_source']})"],
+                ["reach radius [mm]", ws["reach_radius_mm"], "-"],
+                ["height range [mm]", f"{ws['height_range_mm'][0]:.2f} .. {ws['height_range_mm'][1]:.2f}", "-"],
+                ["workspace surface area [mm^2]", ws["surface_area_mm2"], "-"],
+            ],
+        ),
+        _rows_html(
+            ["tendon", "length min [mm]", "length max [mm]", "servo min [deg]", "servo max [deg]"],
+            [[t["tendon"], t["length_min_mm"], t["length_max_mm"], t["servo_min_deg"], t["servo_max_deg"]] for t in tr["per_tendon"]],
+        ),
+    ]
+    return "\n".join(parts)
+
+
+def extras_html(artifacts: Mapping[str, Any]) -> str:
+    """HTML sections of the stored extras (empty string if none)."""
+    parts = []
+    if Extra.TENDON_RANGE.value in artifacts:
+        parts.append(_tendon_range_html(artifacts[Extra.TENDON_RANGE.value]))
+    traj = artifacts.get(Extra.EXPERIMENT_TRAJECTORY.value)
+    if traj is not None:
+        parts.append("<h2>Experiment trajectory (paper section 3.2)</h2>")
+        parts.append(_rows_html(["quantity", "value"], [[k, v] for k, v in traj.get("summary", {}).items()]))
+    return "\n".join(parts)
+
+
+def extra_figures(study: Study, res: StudyResults, artifacts: Mapping[str, Any], fig_dir: Path) -> list[tuple[str, Path]]:
+    """Figures of the extras, drawn from stored data: (caption, PNG path) pairs."""
+    out: list[tuple[str, Path]] = []
+    tr = artifacts.get(Extra.TENDON_RANGE.value)
+    if tr is not None and "surface" in tr:
+        from cauto_opt.analysis.workspace_plot import plot_workspace
+        from cauto_opt.study.extras import workspace_from_dict
+
+        ws = workspace_from_dict(tr["surface"])
+        fig_dir.mkdir(parents=True, exist_ok=True)
+        png = fig_dir / "baseline_workspace.png"
+        for path in (png, png.with_suffix(".svg")):
+            plot_workspace(ws, path, title=f"Workspace of the baseline ({tr['design']}), cf. paper Fig. 5")
+        out.append(("Workspace of the baseline endpoint (paper Fig. 5)", png))
+    out.extend(_wrench_map_figures(study, artifacts, fig_dir))
+    traj = artifacts.get(Extra.EXPERIMENT_TRAJECTORY.value)
+    if traj is not None and "samples" in traj:
+        from cauto_opt.report.trajectory_figure import plot_trajectory
+
+        out.append(("Experiment trajectory of the baseline (paper section 3.2)", plot_trajectory(traj, fig_dir)))
+    return out
+
+
+#: Which of the analysis' map quantities the HTML report embeds (all are written as files).
+_EMBEDDED_MAPS = ("capacity_margin", "tension_max")
+
+
+def _wrench_map_figures(study: Study, artifacts: Mapping[str, Any], fig_dir: Path) -> list[tuple[str, Path]]:
+    """The analysis' polar tension-feasibility maps of the baseline and the best design."""
+    from cauto_opt.study.extras import WRENCH_MAP_ARTIFACTS, wrench_workspace_from_dict
+
+    out: list[tuple[str, Path]] = []
+    for label, name in WRENCH_MAP_ARTIFACTS.items():
+        art = artifacts.get(name)
+        if art is None:
+            continue
+        from cauto_opt.analysis.wrench.plots import plot_wrench_maps
+
+        ws = wrench_workspace_from_dict(art["workspace"], study)
+        sub = fig_dir / f"wrench_{label}"
+        sub.mkdir(parents=True, exist_ok=True)
+        values = ", ".join(f"{k} = {v:.4g}" for k, v in art["values"].items())
+        paths = plot_wrench_maps(ws, sub, title=f"{label} ({values}): ")
+        for q in _EMBEDDED_MAPS:
+            png = next((p for p in paths if p.name == f"wrench_{q}.png"), None)
+            if png is not None:
+                out.append((f"Tension-feasibility map of the {label} design: {q.replace('_', ' ')} ({values})", png))
+    return out

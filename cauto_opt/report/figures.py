@@ -1,0 +1,165 @@
+"""Figures of a study report, drawn from stored results only (headless Agg backend).
+
+Every function writes one figure as PNG and SVG (same stem) and returns the PNG path.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from cauto_opt.study.evaluate import Evaluation, Status, TaskKind  # noqa: E402
+from cauto_opt.study.methods import StudyResults  # noqa: E402
+from cauto_opt.study.metrics import METRICS, Metric  # noqa: E402
+from cauto_opt.study.schema import Study  # noqa: E402
+
+__all__ = [
+    "FIGURE_SUFFIXES",
+    "plot_grid_heatmap",
+    "plot_pareto",
+    "plot_sensitivity",
+    "plot_workspace_maps",
+    "save_figure",
+]
+
+#: Every figure is written in these formats.
+FIGURE_SUFFIXES = (".png", ".svg")
+_DPI = 120
+_BASELINE_STYLE = {"marker": "*", "s": 180, "color": "tab:orange", "edgecolor": "k", "zorder": 5, "label": "baseline"}
+_BEST_STYLE = {"marker": "o", "s": 90, "facecolor": "none", "edgecolor": "tab:red", "linewidth": 2.0, "zorder": 6, "label": "best"}
+_GRID_VARIABLES = 2
+
+
+def save_figure(fig: Any, directory: Path, stem: str) -> Path:
+    """Save ``fig`` as ``directory/stem.png`` and ``.svg``; close it; return the PNG path."""
+    directory.mkdir(parents=True, exist_ok=True)
+    for suffix in FIGURE_SUFFIXES:
+        fig.savefig(directory / f"{stem}{suffix}", dpi=_DPI, bbox_inches="tight")
+    plt.close(fig)
+    return directory / f"{stem}.png"
+
+
+def _metric_values(evs: Sequence[Evaluation], metric: Metric) -> np.ndarray:
+    info = METRICS[metric]
+    return np.array([info.display(float(e.result.metrics.get(metric.value, math.nan))) for e in evs])
+
+
+def _axis_label(metric: Metric) -> str:
+    info = METRICS[metric]
+    return f"{metric.value}\n[{info.display_unit}]"
+
+
+def _variable_label(field: str) -> str:
+    return field
+
+
+def plot_sensitivity(study: Study, res: StudyResults, directory: Path) -> Path:
+    """First objective against each variable: feasible designs filled, infeasible hollow."""
+    metric = study.objectives[0].metric
+    evs = [e for e in res.evaluations if e.result.status is Status.OK]
+    feas = np.array([f for e, f in zip(res.evaluations, res.feasible, strict=True) if e.result.status is Status.OK], bool)
+    y = _metric_values(evs, metric)
+    nvar = len(study.variables)
+    fig, axes = plt.subplots(1, nvar, figsize=(4.2 * nvar, 3.6), squeeze=False)
+    for ax, var in zip(axes[0], study.variables, strict=True):
+        x = np.array([float(e.values.get(var.field, math.nan)) for e in evs])
+        if feas.any():
+            ax.scatter(x[feas], y[feas], s=18, color="tab:blue", label="feasible")
+        if (~feas).any():
+            ax.scatter(x[~feas], y[~feas], s=18, facecolor="none", edgecolor="tab:gray", label="violates a constraint")
+        if res.baseline is not None and res.baseline.result.status is Status.OK:
+            ax.scatter([res.baseline.values[var.field]], _metric_values([res.baseline], metric), **_BASELINE_STYLE)
+        if res.best is not None:
+            ax.scatter([res.best.values[var.field]], _metric_values([res.best], metric), **_BEST_STYLE)
+        ax.set_xlabel(_variable_label(var.field))
+        ax.set_ylabel(_axis_label(metric))
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7, loc="best")
+    fig.suptitle(f"Sensitivity of {metric.value} to each design variable")
+    fig.tight_layout()
+    return save_figure(fig, directory, "sensitivity")
+
+
+def plot_pareto(study: Study, res: StudyResults, directory: Path) -> Path:
+    """The first two objectives of every feasible design, with the Pareto front."""
+    m1, m2 = study.objectives[0].metric, study.objectives[1].metric
+    feas = [e for e, f in zip(res.evaluations, res.feasible, strict=True) if f and e.task.kind is not TaskKind.BASELINE]
+    fig, ax = plt.subplots(figsize=(6.0, 4.5))
+    if feas:
+        ax.scatter(_metric_values(feas, m1), _metric_values(feas, m2), s=16, color="tab:gray", label="feasible designs")
+    if res.pareto:
+        front = sorted(res.pareto, key=lambda e: float(e.result.metrics[m1.value]))
+        ax.plot(_metric_values(front, m1), _metric_values(front, m2), "o-", color="tab:red", label="Pareto front")
+    if res.baseline is not None and res.baseline.result.status is Status.OK:
+        ax.scatter(_metric_values([res.baseline], m1), _metric_values([res.baseline], m2), **_BASELINE_STYLE)
+    ax.set_xlabel(_axis_label(m1))
+    ax.set_ylabel(_axis_label(m2))
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"Pareto front ({study.objectives[0].sense.value} / {study.objectives[1].sense.value})")
+    fig.tight_layout()
+    return save_figure(fig, directory, "pareto")
+
+
+def plot_workspace_maps(res: StudyResults, directory: Path) -> Path:
+    """Polar map of the largest bending angle per direction: baseline and best design.
+
+    Geometric limit (tendon lengths, bending limit) solid; the wrench-feasible limit dashed when the
+    study computed it.
+    """
+    fig = plt.figure(figsize=(6.0, 5.5))
+    ax = fig.add_subplot(projection="polar")
+    for ev, label, color in ((res.baseline, "baseline", "tab:orange"), (res.best, "best", "tab:red")):
+        if ev is None or ev.result.status is not Status.OK:
+            continue
+        prof = ev.result.profiles
+        phi = np.asarray(prof.get("phi_rad", []), float)
+        if phi.size:
+            ax.plot(phi, np.degrees(np.asarray(prof["theta_max_rad"], float)), "-", color=color, label=f"{label}: geometric")
+        if "wrench_theta_rad" in prof:
+            wphi = np.asarray(prof.get("wrench_phi_rad", phi), float)
+            ax.plot(wphi, np.degrees(np.asarray(prof["wrench_theta_rad"], float)), "--", color=color, label=f"{label}: wrench-feasible")
+    ax.set_title("Largest bending angle per direction [deg]")
+    ax.legend(fontsize=7, loc="lower left", bbox_to_anchor=(-0.15, -0.15))
+    fig.tight_layout()
+    return save_figure(fig, directory, "workspace_map")
+
+
+def plot_grid_heatmap(study: Study, res: StudyResults, directory: Path) -> Path | None:
+    """First objective over a two-variable grid (grid and Pareto methods); None otherwise."""
+    if len(study.variables) != _GRID_VARIABLES or study.method.value == "gradient":
+        return None
+    va, vb = study.variables
+    xa, xb = np.array(va.grid()), np.array(vb.grid())
+    metric = study.objectives[0].metric
+    z = np.full((xb.size, xa.size), np.nan)
+    mask = np.zeros_like(z, dtype=bool)
+    for e, f in zip(res.evaluations, res.feasible, strict=True):
+        if e.task.kind is not TaskKind.SAMPLE or e.result.status is not Status.OK:
+            continue
+        ia = int(np.argmin(np.abs(xa - e.values[va.field])))
+        ib = int(np.argmin(np.abs(xb - e.values[vb.field])))
+        z[ib, ia] = METRICS[metric].display(float(e.result.metrics[metric.value]))
+        mask[ib, ia] = f
+    fig, ax = plt.subplots(figsize=(6.0, 4.6))
+    mesh = ax.pcolormesh(xa, xb, z, shading="nearest", cmap="viridis")
+    ib, ia = np.nonzero(~mask & np.isfinite(z))
+    ax.scatter(xa[ia], xb[ib], marker="x", color="w", s=14, label="violates a constraint")
+    if res.best is not None:
+        ax.scatter([res.best.values[va.field]], [res.best.values[vb.field]], **_BEST_STYLE)
+    fig.colorbar(mesh, ax=ax, label=_axis_label(metric).replace("\n", " "))
+    ax.set_xlabel(va.field)
+    ax.set_ylabel(vb.field)
+    ax.legend(fontsize=7, loc="best")
+    ax.set_title(f"{metric.value} over the design grid")
+    fig.tight_layout()
+    return save_figure(fig, directory, "grid_heatmap")
+

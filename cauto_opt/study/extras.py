@@ -1,0 +1,189 @@
+"""Report extras computed once per study for its baseline design and stored as artifacts.
+
+``tendon_range``
+    The paper's section 3.1 numbers for the baseline: bending limit, tendon length range (paper
+    Table 2 prints [120.0; 138.0] mm for the prototype), reach, height, servo angles.
+``experiment_trajectory``
+    The paper's section 3.2 experiment (centre -> border -> once around -> centre), planned with
+    :mod:`cauto_opt.analysis.trajectory` when that package is installed.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from cauto_opt.model.kinematics import tendon_lengths_from_configuration
+from cauto_opt.model.servo import servo_angles_from_tendon_lengths
+from cauto_opt.study.schema import Extra, Study
+
+__all__ = [
+    "PAPER_TENDON_RANGE_MM",
+    "WRENCH_MAP_ARTIFACTS",
+    "compute_extras",
+    "tendon_range",
+    "workspace_from_dict",
+    "workspace_to_dict",
+    "wrench_maps",
+    "wrench_workspace_from_dict",
+    "wrench_workspace_to_dict",
+]
+
+#: Tendon length range of the prototype, paper Table 2 [mm].
+PAPER_TENDON_RANGE_MM = (120.0, 138.0)
+_TRAJECTORY_MODULE = "cauto_opt.analysis.trajectory"
+#: Grid of the stored workspace surface (paper Fig. 5) of the baseline.
+_SURFACE_N_THETA = 21
+_SURFACE_N_PHI = 73
+
+
+def workspace_to_dict(ws: Any) -> dict[str, Any]:
+    """A :class:`~cauto_opt.analysis.workspace.Workspace` as JSON-ready data (inverse: :func:`workspace_from_dict`)."""
+    return {
+        "phi": ws.phi.tolist(),
+        "theta_max": ws.theta_max.tolist(),
+        "limit": [lim.value for lim in ws.limit],
+        "theta": ws.theta.tolist(),
+        "positions": ws.positions.tolist(),
+        "tendon_length_range_m": list(ws.tendon_length_range_m),
+        "reach_radius_m": ws.reach_radius_m,
+        "height_range_m": list(ws.height_range_m),
+        "surface_area_m2": ws.surface_area_m2,
+        "orientation_cone_deg": list(ws.orientation_cone_deg),
+        "dl_m": ws.dl_m,
+    }
+
+
+def workspace_from_dict(data: Mapping[str, Any]) -> Any:
+    """Rebuild the stored :class:`~cauto_opt.analysis.workspace.Workspace` (no recomputation)."""
+    from cauto_opt.analysis.workspace import Limit, Workspace
+
+    return Workspace(
+        phi=np.asarray(data["phi"], float),
+        theta_max=np.asarray(data["theta_max"], float),
+        limit=tuple(Limit(v) for v in data["limit"]),
+        theta=np.asarray(data["theta"], float),
+        positions=np.asarray(data["positions"], float),
+        tendon_length_range_m=tuple(data["tendon_length_range_m"]),
+        reach_radius_m=float(data["reach_radius_m"]),
+        height_range_m=tuple(data["height_range_m"]),
+        surface_area_m2=float(data["surface_area_m2"]),
+        orientation_cone_deg=tuple(data["orientation_cone_deg"]),
+        dl_m=float(data["dl_m"]),
+    )
+
+
+def tendon_range(study: Study) -> dict[str, Any]:
+    """Workspace and tendon range of the baseline design (JSON-ready, mm and deg as named)."""
+    from cauto_opt.analysis.workspace import geometric_workspace
+
+    design = study.base
+    ws = geometric_workspace(design, n_theta=study.evaluation.n_theta, n_phi=study.evaluation.n_phi + 1)
+    q = np.stack([ws.theta, np.broadcast_to(ws.phi, ws.theta.shape), np.zeros(ws.theta.shape), np.zeros(ws.theta.shape)], -1)
+    lengths = tendon_lengths_from_configuration(design, q).reshape(-1, design.n_tendons)
+    servo = np.degrees(servo_angles_from_tendon_lengths(design, lengths))
+    per_tendon = [
+        {
+            "tendon": i + 1,
+            "length_min_mm": float(1e3 * lengths[:, i].min()),
+            "length_max_mm": float(1e3 * lengths[:, i].max()),
+            "servo_min_deg": float(servo[:, i].min()),
+            "servo_max_deg": float(servo[:, i].max()),
+        }
+        for i in range(design.n_tendons)
+    ]
+    surf = geometric_workspace(design, n_theta=_SURFACE_N_THETA, n_phi=_SURFACE_N_PHI)
+    return {
+        "design": design.name,
+        "workspace": ws.metrics(),
+        "surface": workspace_to_dict(surf),
+        "per_tendon": per_tendon,
+        "paper_tendon_range_mm": list(PAPER_TENDON_RANGE_MM),
+        "paper_source": "paper Table 2 (tendon length l_i)",
+    }
+
+
+def trajectory_available() -> bool:
+    """Whether the trajectory package is installed."""
+    try:
+        return importlib.util.find_spec(_TRAJECTORY_MODULE) is not None
+    except ModuleNotFoundError:
+        return False
+
+
+#: Artifact names of the stored tension-feasibility maps.
+WRENCH_MAP_ARTIFACTS = {"baseline": "wrench_map_baseline", "best": "wrench_map_best"}
+_MAP_ARRAYS = ("theta_rad", "phi_rad", "geometric_theta_max_rad", "in_workspace", "feasible", "wrench_closure",
+               "capacity_margin", "tension_margin_N", "tension_max_N", "tension_min_N", "boundary_capacity_margin")  # fmt: skip
+
+
+def wrench_workspace_to_dict(ws: Any) -> dict[str, Any]:
+    """A :class:`~cauto_opt.analysis.wrench.WrenchWorkspace` as JSON-ready data (load cases omitted)."""
+    m = ws.map
+    return {
+        "feasible_fraction": ws.feasible_fraction,
+        "theta_max_all_directions_rad": ws.theta_max_all_directions_rad,
+        "theta_feasible_per_direction_rad": np.asarray(ws.theta_feasible_per_direction_rad).tolist(),
+        "center_feasible": bool(ws.center_feasible),
+        "map": {k: np.asarray(getattr(m, k)).tolist() for k in _MAP_ARRAYS},
+    }
+
+
+def wrench_workspace_from_dict(data: Mapping[str, Any], study: Study) -> Any:
+    """Rebuild a stored :class:`~cauto_opt.analysis.wrench.WrenchWorkspace` (no recomputation)."""
+    from cauto_opt.analysis.wrench import WrenchMap, WrenchWorkspace
+    from cauto_opt.study.wrench_metrics import wrench_load_case
+
+    arrays = {k: np.asarray(v, dtype=bool if k in ("in_workspace", "feasible", "wrench_closure") else float)
+              for k, v in data["map"].items()}  # fmt: skip
+    wmap = WrenchMap(**arrays, load_cases=tuple(wrench_load_case(lc) for lc in study.load_cases))
+    return WrenchWorkspace(
+        feasible_fraction=float(data["feasible_fraction"]),
+        theta_max_all_directions_rad=float(data["theta_max_all_directions_rad"]),
+        theta_feasible_per_direction_rad=np.asarray(data["theta_feasible_per_direction_rad"], float),
+        center_feasible=bool(data["center_feasible"]),
+        map=wmap,
+    )
+
+
+def wrench_maps(study: Study, chosen: Mapping[str, Any], have: Mapping[str, Any]) -> dict[str, Any]:
+    """Tension-feasibility maps of the baseline and the best design (label -> evaluation), as artifacts.
+
+    Computed with :func:`cauto_opt.study.wrench_metrics.wrench_workspace` on the study's pose grid,
+    only for designs whose stored map is missing or belongs to another design.
+    """
+    from cauto_opt.study.metrics import METRICS, Provider, provider_available
+
+    if not study.load_cases or not provider_available(Provider.WRENCH):
+        return {}
+    if not any(METRICS[m].provider is Provider.WRENCH for m in study.metrics_needed):
+        return {}
+    from cauto_opt.study.wrench_metrics import wrench_workspace
+
+    out: dict[str, Any] = {}
+    for label, ev in chosen.items():
+        name = WRENCH_MAP_ARTIFACTS[label]
+        if ev is None or ev.result.status.value != "ok":
+            continue
+        if have.get(name, {}).get("key") == ev.task.key:
+            continue
+        design = study.base.replace(**dict(ev.values))
+        ws = wrench_workspace(design, study.load_cases, study.evaluation.n_theta, study.evaluation.n_phi)
+        out[name] = {"key": ev.task.key, "values": dict(ev.values), "workspace": wrench_workspace_to_dict(ws)}
+    return out
+
+
+def compute_extras(study: Study, have: Mapping[str, Any]) -> dict[str, Any]:
+    """Extras of ``study`` not yet in ``have`` (name -> JSON-ready value)."""
+    out: dict[str, Any] = {}
+    if Extra.TENDON_RANGE in study.extras and Extra.TENDON_RANGE.value not in have:
+        out[Extra.TENDON_RANGE.value] = tendon_range(study)
+    if Extra.EXPERIMENT_TRAJECTORY in study.extras and Extra.EXPERIMENT_TRAJECTORY.value not in have:
+        if trajectory_available():
+            from cauto_opt.study.trajectory_extra import experiment_trajectory
+
+            out[Extra.EXPERIMENT_TRAJECTORY.value] = experiment_trajectory(study)
+    return out

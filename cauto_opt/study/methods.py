@@ -1,0 +1,142 @@
+"""The methods' task lists (what to compute) and the analysis of their results (which design is best).
+
+Every method starts with the baseline design, so each report can compare against it:
+
+- ``grid``: the Cartesian product of the variables' grids; best = best first objective among the
+  designs that satisfy every constraint (ties broken by the next objectives).
+- ``pareto``: the same samples; the result is the set of feasible designs that no other feasible
+  design dominates in all objectives.
+- ``gradient``: start points (the baseline plus a Halton sequence over the bounds); each task runs a
+  CasADi NLP from its start (:mod:`cauto_opt.study.gradient`) and stores the local optimum.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import qmc
+
+from cauto_opt.study.evaluate import Evaluation, Status, Task, TaskKind
+from cauto_opt.study.schema import Method, Study
+
+__all__ = ["StudyResults", "analyse", "pareto_mask", "task_key", "tasks_for"]
+
+
+def task_key(kind: TaskKind, inputs: dict[str, float]) -> str:
+    """Stable key of a task: hash of its kind and its inputs (floats by ``repr``)."""
+    text = json.dumps([kind.value, sorted((k, repr(float(v))) for k, v in inputs.items())])
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:20]
+
+
+def _clip_to_bounds(study: Study, values: dict[str, float]) -> dict[str, float]:
+    return {v.field: min(max(values[v.field], v.lower), v.upper) for v in study.variables}
+
+
+def tasks_for(study: Study) -> list[Task]:
+    """Every task of the study, baseline first, in a deterministic order."""
+    base = study.base_values()
+    tasks = [Task(task_key(TaskKind.BASELINE, base), 0, TaskKind.BASELINE, base)]
+    fields = [v.field for v in study.variables]
+    if study.method in (Method.GRID, Method.PARETO):
+        for combo in itertools.product(*(v.grid() for v in study.variables)):
+            inputs = dict(zip(fields, combo, strict=True))
+            tasks.append(Task(task_key(TaskKind.SAMPLE, inputs), len(tasks), TaskKind.SAMPLE, inputs))
+    else:
+        starts = [_clip_to_bounds(study, base)]
+        n_more = study.gradient.starts - 1
+        if n_more > 0:
+            lo = np.array([v.lower for v in study.variables])
+            hi = np.array([v.upper for v in study.variables])
+            unit = qmc.Halton(d=len(fields), scramble=False).random(n_more + 1)[1:]  # skip the corner 0
+            for row in lo + unit * (hi - lo):
+                starts.append(dict(zip(fields, (float(x) for x in row), strict=True)))
+        for s in starts:
+            tasks.append(Task(task_key(TaskKind.START, s), len(tasks), TaskKind.START, s))
+    return tasks
+
+
+def pareto_mask(scores: np.ndarray) -> np.ndarray:
+    """Which rows are not dominated (all objectives maximised).
+
+    Parameters
+    ----------
+    scores : ndarray, shape (m, k)
+        Objective scores to maximise.
+
+    Returns
+    -------
+    mask : ndarray of bool, shape (m,)
+        True for rows that no other row dominates (>= in every column, > in one).
+    """
+    scores = np.asarray(scores, dtype=float)
+    m = scores.shape[0]
+    mask = np.ones(m, dtype=bool)
+    for i in range(m):
+        ge = np.all(scores >= scores[i], axis=1)
+        gt = np.any(scores > scores[i], axis=1)
+        if np.any(ge & gt):
+            mask[i] = False
+    return mask
+
+
+@dataclass(frozen=True)
+class StudyResults:
+    """What the stored evaluations say.
+
+    Attributes
+    ----------
+    evaluations : tuple of Evaluation
+        All stored evaluations, in task order.
+    baseline : Evaluation or None
+    feasible : tuple of bool
+        Per evaluation: status OK and every constraint satisfied.
+    violations : tuple of float
+        Per evaluation: largest constraint violation (0 when feasible, inf when not OK).
+    best : Evaluation or None
+        Best feasible design (first objective, ties by the next ones).
+    pareto : tuple of Evaluation
+        Non-dominated feasible designs (all objectives), best first objective first.
+    """
+
+    evaluations: tuple[Evaluation, ...]
+    baseline: Evaluation | None
+    feasible: tuple[bool, ...]
+    violations: tuple[float, ...]
+    best: Evaluation | None
+    pareto: tuple[Evaluation, ...]
+
+
+def _scores(study: Study, ev: Evaluation) -> tuple[float, ...]:
+    return tuple(o.score(float(ev.result.metrics.get(o.metric.value, -math.inf))) for o in study.objectives)
+
+
+def _violation(study: Study, ev: Evaluation) -> float:
+    if ev.result.status is not Status.OK:
+        return math.inf
+    viol = [c.violation(float(ev.result.metrics.get(c.metric.value, math.nan))) for c in study.constraints]
+    return max(viol, default=0.0)
+
+
+def analyse(study: Study, evaluations: Sequence[Evaluation]) -> StudyResults:
+    """Feasibility, best design and Pareto front of the stored evaluations."""
+    evs = tuple(evaluations)
+    violations = tuple(_violation(study, e) for e in evs)
+    feasible = tuple(v == 0.0 for v in violations)
+    baseline = next((e for e in evs if e.task.kind is TaskKind.BASELINE), None)
+    # The baseline competes only if it is one of the method's designs; for the gradient method the
+    # start-point optima are the candidates.
+    candidates = [e for e, f in zip(evs, feasible, strict=True) if f and e.task.kind is not TaskKind.BASELINE]
+    best = max(candidates, key=lambda e: _scores(study, e), default=None)
+    pareto: tuple[Evaluation, ...] = ()
+    if candidates:
+        sc = np.array([_scores(study, e) for e in candidates])
+        mask = pareto_mask(sc)
+        front = [e for e, keep in zip(candidates, mask, strict=True) if keep]
+        pareto = tuple(sorted(front, key=lambda e: _scores(study, e), reverse=True))
+    return StudyResults(evs, baseline, feasible, violations, best, pareto)

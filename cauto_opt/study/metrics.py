@@ -1,0 +1,124 @@
+"""The metrics a study can optimise or constrain, with their units and which analysis provides them.
+
+Metric values are SI (the name ends in the unit); reports display them in mm and deg via
+:attr:`MetricInfo.display_scale`. The set is pluggable: each metric names a *provider* (geometric
+workspace, wrench feasibility); a provider whose analysis package is not installed makes its metrics
+unavailable, and a study that names one is refused with a clear error.
+"""
+
+from __future__ import annotations
+
+import enum
+import importlib.util
+import math
+from dataclasses import dataclass
+
+from cauto_opt.errors import InputError
+
+__all__ = ["METRICS", "Metric", "MetricInfo", "Provider", "check_metric_available", "provider_available"]
+
+_DEG_PER_RAD = 180.0 / math.pi
+_MM_PER_M = 1e3
+_MM2_PER_M2 = 1e6
+
+
+class Provider(enum.Enum):
+    """Which analysis computes a metric."""
+
+    GEOMETRIC = "geometric"  # cauto_opt.analysis.workspace + the servo model
+    WRENCH = "wrench"  # cauto_opt.analysis.wrench
+
+
+#: Module that must be importable for each provider.
+PROVIDER_MODULES = {Provider.GEOMETRIC: "cauto_opt.analysis.workspace", Provider.WRENCH: "cauto_opt.analysis.wrench"}
+
+
+class Metric(enum.Enum):
+    """Scalar result of one design evaluation (SI units, in the name)."""
+
+    THETA_ALL_DIRECTIONS = "theta_all_directions_rad"
+    THETA_MAX = "theta_max_rad"
+    WORKSPACE_AREA = "workspace_area_m2"
+    REACH_RADIUS = "reach_radius_m"
+    TENDON_STROKE = "tendon_stroke_m"
+    SERVO_STROKE_USE = "servo_stroke_use"
+    SERVO_RANGE_EXCESS = "servo_range_excess_rad"
+    WRENCH_FEASIBLE_FRACTION = "wrench_feasible_fraction"
+    WRENCH_THETA_ALL_DIRECTIONS = "wrench_theta_all_directions_rad"
+    WRENCH_FEASIBLE_AREA = "wrench_feasible_area_rad2"
+    PEAK_TENSION = "peak_tension_N"
+    PEAK_SERVO_TORQUE = "peak_servo_torque_Nm"
+
+
+@dataclass(frozen=True)
+class MetricInfo:
+    """Description of a metric.
+
+    Attributes
+    ----------
+    label : str
+        Human-readable name.
+    provider : Provider
+    needs_load : bool
+        Whether the metric depends on the load cases (worst case over them).
+    display_scale : float
+        Factor from the SI value to the displayed value.
+    display_unit : str
+    """
+
+    label: str
+    provider: Provider
+    needs_load: bool
+    display_scale: float
+    display_unit: str
+
+    def display(self, value: float) -> float:
+        """The value in display units."""
+        return value * self.display_scale
+
+
+METRICS: dict[Metric, MetricInfo] = {
+    Metric.THETA_ALL_DIRECTIONS: MetricInfo(
+        "largest bending angle in every direction (geometric)", Provider.GEOMETRIC, False, _DEG_PER_RAD, "deg"
+    ),
+    Metric.THETA_MAX: MetricInfo("largest bending angle (geometric)", Provider.GEOMETRIC, False, _DEG_PER_RAD, "deg"),
+    Metric.WORKSPACE_AREA: MetricInfo("workspace surface area (geometric)", Provider.GEOMETRIC, False, _MM2_PER_M2, "mm^2"),
+    Metric.REACH_RADIUS: MetricInfo("horizontal reach of the endpoint", Provider.GEOMETRIC, False, _MM_PER_M, "mm"),
+    Metric.TENDON_STROKE: MetricInfo("tendon stroke over the workspace", Provider.GEOMETRIC, False, _MM_PER_M, "mm"),
+    Metric.SERVO_STROKE_USE: MetricInfo("fraction of the servo range used", Provider.GEOMETRIC, False, 1.0, "-"),
+    Metric.SERVO_RANGE_EXCESS: MetricInfo(
+        "servo angle needed beyond the servo range", Provider.GEOMETRIC, False, _DEG_PER_RAD, "deg"
+    ),
+    Metric.WRENCH_FEASIBLE_FRACTION: MetricInfo(
+        "wrench-feasible fraction of the workspace (worst load case)", Provider.WRENCH, True, 1.0, "-"
+    ),
+    Metric.WRENCH_THETA_ALL_DIRECTIONS: MetricInfo(
+        "largest wrench-feasible bending angle in every direction", Provider.WRENCH, True, _DEG_PER_RAD, "deg"
+    ),
+    Metric.WRENCH_FEASIBLE_AREA: MetricInfo(
+        "wrench-feasible workspace area (bending plane)", Provider.WRENCH, True, _DEG_PER_RAD**2, "deg^2"
+    ),
+    Metric.PEAK_TENSION: MetricInfo("peak tendon tension (worst load case)", Provider.WRENCH, True, 1.0, "N"),
+    Metric.PEAK_SERVO_TORQUE: MetricInfo("peak servo torque (worst load case)", Provider.WRENCH, True, 1.0, "N m"),
+}
+
+
+def provider_available(provider: Provider) -> bool:
+    """Whether the analysis package of ``provider`` is installed."""
+    try:
+        return importlib.util.find_spec(PROVIDER_MODULES[provider]) is not None
+    except ModuleNotFoundError:
+        return False
+
+
+def check_metric_available(metric: Metric, where: str, src: str | None = None) -> None:
+    """Raise :class:`InputError` if the analysis providing ``metric`` is not installed."""
+    info = METRICS[metric]
+    if not provider_available(info.provider):
+        available = [m.value for m, i in METRICS.items() if provider_available(i.provider)]
+        raise InputError(
+            where,
+            metric.value,
+            f"an available metric ({PROVIDER_MODULES[info.provider]} is not installed): {', '.join(available)}",
+            src,
+        )

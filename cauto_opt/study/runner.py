@@ -1,0 +1,235 @@
+"""Run a study: compute the missing tasks (local processes or a Dask cluster), store each as it finishes.
+
+The runner is resumable by construction: the task list is deterministic, every finished task is
+committed to the study database at once (:class:`~cauto_opt.study.storage.StudyStore`), and a run
+starts by skipping the tasks already stored. Killing a run at any moment loses at most the tasks in
+flight; the next run computes exactly the rest.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import enum
+import multiprocessing
+import os
+import sys
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TextIO
+
+from cauto_opt.errors import InputError
+from cauto_opt.study.evaluate import Evaluation, Task, run_task
+from cauto_opt.study.extras import compute_extras, wrench_maps
+from cauto_opt.study.methods import analyse, tasks_for
+from cauto_opt.study.schema import Study
+from cauto_opt.study.storage import DATABASE_NAME, StudyStore
+
+__all__ = ["DEFAULT_RESULTS_DIR", "ProgressMode", "RunOptions", "RunSummary", "run_study", "study_directory"]
+
+#: Where ``results/NAME/`` directories go by default (relative to the working directory).
+DEFAULT_RESULTS_DIR = Path("results")
+#: Default wait for a Dask scheduler to answer [s].
+DASK_CONNECT_TIMEOUT_S = 20.0
+_BAR_WIDTH = 30
+_MIN_REDRAW_S = 0.2
+_SECONDS_PER_MINUTE = 60
+
+
+class ProgressMode(enum.Enum):
+    """When to draw the progress bar."""
+
+    AUTO = "auto"  # on a terminal, not in CI (environment variable CI set)
+    ALWAYS = "always"
+    NEVER = "never"
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How to run a study.
+
+    Attributes
+    ----------
+    results_dir : Path
+        Parent of ``NAME/``.
+    scheduler : str or None
+        Address of an existing Dask scheduler (``tcp://host:port``); None runs local processes.
+    workers : int or None
+        Local worker processes (default: CPU count); 1 runs in this process.
+    fresh : bool
+        Delete stored results first instead of resuming.
+    progress : ProgressMode
+    report : bool
+        Build the report after the run.
+    scheduler_timeout_s : float
+        How long to wait for the Dask scheduler to answer [s].
+    """
+
+    results_dir: Path = DEFAULT_RESULTS_DIR
+    scheduler: str | None = None
+    workers: int | None = None
+    fresh: bool = False
+    progress: ProgressMode = ProgressMode.AUTO
+    report: bool = True
+    scheduler_timeout_s: float = DASK_CONNECT_TIMEOUT_S
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """What a run did.
+
+    Attributes
+    ----------
+    directory : Path
+        ``results/NAME/``.
+    n_tasks : int
+        Tasks of the study.
+    n_stored_before : int
+        Tasks already stored when the run started (not recomputed).
+    n_computed : int
+        Tasks computed by this run.
+    elapsed_s : float
+        Wall time of the computation [s].
+    executor : str
+    """
+
+    directory: Path
+    n_tasks: int
+    n_stored_before: int
+    n_computed: int
+    elapsed_s: float
+    executor: str
+
+
+def study_directory(name: str, results_dir: Path = DEFAULT_RESULTS_DIR) -> Path:
+    """``results_dir / name``."""
+    return Path(results_dir) / name
+
+
+class _Progress:
+    """A one-line progress bar with ETA on ``stream`` (drawn only when enabled)."""
+
+    def __init__(self, total: int, label: str, mode: ProgressMode, stream: TextIO = sys.stderr) -> None:
+        self.total = total
+        self.label = label
+        self.stream = stream
+        is_tty = hasattr(stream, "isatty") and stream.isatty()
+        self.enabled = mode is ProgressMode.ALWAYS or (mode is ProgressMode.AUTO and is_tty and not os.environ.get("CI"))
+        self.t0 = time.perf_counter()
+        self.last = 0.0
+        self.done = 0
+
+    @staticmethod
+    def _fmt(seconds: float) -> str:
+        m, s = divmod(int(round(seconds)), _SECONDS_PER_MINUTE)
+        return f"{m}:{s:02d}"
+
+    def step(self) -> None:
+        self.done += 1
+        now = time.perf_counter()
+        if not self.enabled or (now - self.last < _MIN_REDRAW_S and self.done < self.total):
+            return
+        self.last = now
+        elapsed = now - self.t0
+        frac = self.done / self.total if self.total else 1.0
+        eta = elapsed / self.done * (self.total - self.done) if self.done else 0.0
+        filled = int(round(_BAR_WIDTH * frac))
+        bar = "#" * filled + "-" * (_BAR_WIDTH - filled)
+        self.stream.write(
+            f"\r{self.label} [{bar}] {self.done}/{self.total} {100 * frac:5.1f}%  "
+            f"elapsed {self._fmt(elapsed)}  ETA {self._fmt(eta)} "
+        )
+        if self.done >= self.total:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def _run_in_process(study: Study, tasks: Sequence[Task]) -> Iterator[Evaluation]:
+    for t in tasks:
+        yield run_task(study, t)
+
+
+def _run_local_pool(study: Study, tasks: Sequence[Task], workers: int) -> Iterator[Evaluation]:
+    ctx = multiprocessing.get_context("spawn")
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        futures = [pool.submit(run_task, study, t) for t in tasks]
+        try:
+            for fut in cf.as_completed(futures):
+                yield fut.result()
+        finally:
+            for fut in futures:
+                fut.cancel()
+
+
+def _run_dask(study: Study, tasks: Sequence[Task], address: str, timeout_s: float) -> Iterator[Evaluation]:
+    from distributed import Client, as_completed
+
+    try:
+        client = Client(address, timeout=timeout_s, set_as_default=False)
+    except (OSError, TimeoutError) as e:
+        raise InputError("--scheduler", address, f"the address of a running Dask scheduler ({e})") from None
+    try:
+        [shared] = client.scatter([study], broadcast=True)
+        futures = [client.submit(run_task, shared, t, key=f"cauto-opt-{study.name}-{t.key}", pure=False) for t in tasks]
+        for fut in as_completed(futures, loop=client.loop):
+            yield fut.result()
+    finally:
+        client.close()
+
+
+def _evaluations(study: Study, tasks: Sequence[Task], options: RunOptions) -> tuple[str, Iterator[Evaluation]]:
+    if options.scheduler:
+        return f"dask {options.scheduler}", _run_dask(study, tasks, options.scheduler, options.scheduler_timeout_s)
+    workers = options.workers or os.cpu_count() or 1
+    if workers < 1:
+        raise InputError("--workers", workers, "an integer >= 1")
+    workers = min(workers, max(1, len(tasks)))
+    if workers == 1:
+        return "local (in process)", _run_in_process(study, tasks)
+    return f"local ({workers} processes)", _run_local_pool(study, tasks, workers)
+
+
+def run_study(study: Study, options: RunOptions = RunOptions(), stream: TextIO = sys.stderr) -> RunSummary:
+    """Compute every task of ``study`` not yet stored in ``results_dir/NAME/``, then build the report.
+
+    Parameters
+    ----------
+    study : Study
+    options : RunOptions
+    stream : text stream
+        Where the progress bar goes.
+
+    Returns
+    -------
+    RunSummary
+    """
+    directory = study_directory(study.name, options.results_dir)
+    with StudyStore(directory / DATABASE_NAME) as store:
+        store.bind_study(study.source_hash, study.source_text, options.fresh)
+        tasks = tasks_for(study)
+        done = store.stored_keys()
+        todo = [t for t in tasks if t.key not in done]
+        n_before = len(tasks) - len(todo)
+        executor, stream_of_evals = _evaluations(study, todo, options)
+        run_id = store.start_run(executor, len(tasks), n_before)
+        progress = _Progress(len(todo), f"study {study.name}", options.progress, stream)
+        t0 = time.perf_counter()
+        n_computed = 0
+        for ev in stream_of_evals:
+            n_computed += store.put(ev)
+            progress.step()
+        elapsed = time.perf_counter() - t0
+        have = store.artifacts()
+        for name, value in compute_extras(study, have).items():
+            store.put_artifact(name, value)
+        res = analyse(study, store.evaluations())
+        for name, value in wrench_maps(study, {"baseline": res.baseline, "best": res.best}, have).items():
+            store.put_artifact(name, value)
+        store.finish_run(run_id, n_computed)
+    if options.report:
+        from cauto_opt.report.build import build_report
+
+        build_report(directory)
+    return RunSummary(directory, len(tasks), n_before, n_computed, elapsed, executor)
+

@@ -1,0 +1,502 @@
+"""The study file (TOML): what to vary, against which loads, to optimise what, by which method.
+
+A study file has these tables (every key is checked; an unknown key is refused with the list of the
+allowed ones)::
+
+    [study]                      name (-> results/NAME/), title, description, method = "grid" | "pareto" | "gradient"
+    [base]                       the baseline design: preset = "larmbot" plus any design key as an override
+    [[variables]]                field (a scalar design key), lower, upper, points (grid resolution)
+    [[load_cases]]               name, payload_kg, base_roll_deg, base_pitch_deg, wrench or wrench_box (6 values, N, N m)
+    [[objectives]]               metric, sense = "maximize" | "minimize"
+    [[constraints]]              metric, min and/or max
+    [evaluation]                 n_theta, n_phi (pose grid per design)
+    [gradient]                   starts, directions, max_iter (method = "gradient")
+    [report]                     extras = ["tendon_range", "experiment_trajectory"]
+
+The problem (variables, objectives, constraints) is separate from the method and its options, as in
+rockit: the same problem can be swept on a grid, filtered to its Pareto front, or optimised by
+gradients.
+"""
+
+from __future__ import annotations
+
+import enum
+import hashlib
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from cauto_opt.errors import InputError
+from cauto_opt.model.design import Design, design_from_dict
+from cauto_opt.study.metrics import METRICS, Metric, check_metric_available
+
+__all__ = [
+    "Constraint",
+    "EvaluationSettings",
+    "Extra",
+    "GradientOptions",
+    "LoadCase",
+    "Method",
+    "Objective",
+    "Sense",
+    "Study",
+    "Variable",
+    "load_study",
+    "study_from_dict",
+]
+
+#: Largest number of grid points per variable (a typo like 1000 would otherwise run for hours).
+MAX_POINTS_PER_VARIABLE = 200
+#: Largest number of designs a study may define.
+MAX_DESIGNS = 20000
+#: Defaults of the pose grid of one design evaluation.
+DEFAULT_N_THETA = 41
+DEFAULT_N_PHI = 72
+DEFAULT_POINTS = 5
+#: Defaults of the gradient method.
+DEFAULT_STARTS = 3
+DEFAULT_DIRECTIONS = 24
+DEFAULT_MAX_ITER = 300
+_MIN_GRID = 2
+_WRENCH_SIZE = 6
+_STUDY_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyz0123456789_-")
+
+# Design fields that a study may vary: the scalar float fields of Design.
+VARIABLE_FIELDS = (
+    "backbone_length_m",
+    "tendon_radius_m",
+    "tendon_length_min_m",
+    "tendon_length_max_m",
+    "bending_angle_max_deg",
+    "bending_stiffness_Nm_per_rad",
+    "axial_stiffness_N_per_m",
+    "torsional_stiffness_Nm_per_rad",
+    "tension_min_N",
+    "tension_max_N",
+    "spool_radius_m",
+    "servo_range_deg",
+    "carried_mass_kg",
+)
+
+
+class Method(enum.Enum):
+    """How the design space is explored."""
+
+    GRID = "grid"
+    PARETO = "pareto"
+    GRADIENT = "gradient"
+
+
+class Sense(enum.Enum):
+    """Direction of an objective."""
+
+    MAXIMIZE = "maximize"
+    MINIMIZE = "minimize"
+
+
+class Extra(enum.Enum):
+    """Optional report sections computed for the baseline design."""
+
+    TENDON_RANGE = "tendon_range"
+    EXPERIMENT_TRAJECTORY = "experiment_trajectory"
+
+
+@dataclass(frozen=True)
+class Variable:
+    """A design variable: one scalar design field between bounds.
+
+    Attributes
+    ----------
+    field : str
+        Design key (SI unless the key says otherwise, e.g. ``bending_angle_max_deg``).
+    lower, upper : float
+        Bounds, in the unit of the key.
+    points : int
+        Grid points between the bounds (inclusive) for the grid and Pareto methods.
+    """
+
+    field: str
+    lower: float
+    upper: float
+    points: int = DEFAULT_POINTS
+
+    def grid(self) -> tuple[float, ...]:
+        """The grid values, ``points`` equally spaced from ``lower`` to ``upper``."""
+        if self.points == 1:
+            return (self.lower,)
+        step = (self.upper - self.lower) / (self.points - 1)
+        return tuple(self.lower + k * step for k in range(self.points - 1)) + (self.upper,)
+
+
+@dataclass(frozen=True)
+class LoadCase:
+    """A static load on the upper torso.
+
+    Attributes
+    ----------
+    name : str
+    payload_kg : float or None
+        Carried mass [kg]; ``None`` uses the design's ``carried_mass_kg``.
+    base_roll_pitch_rad : (float, float)
+        Tilt of the base [rad] (file keys ``base_roll_deg``, ``base_pitch_deg``).
+    wrench : tuple of float, shape (6,)
+        Fixed external wrench at {S}, components in {S0} [N, N m].
+    wrench_box : tuple of float, shape (6,)
+        Half-widths of a box of external wrenches that must all be held [N, N m] (instead of a
+        fixed wrench).
+    """
+
+    name: str
+    payload_kg: float | None = None
+    base_roll_pitch_rad: tuple[float, float] = (0.0, 0.0)
+    wrench: tuple[float, ...] = (0.0,) * _WRENCH_SIZE
+    wrench_box: tuple[float, ...] = (0.0,) * _WRENCH_SIZE
+
+
+@dataclass(frozen=True)
+class Objective:
+    """An objective: a metric and whether to maximise or minimise it."""
+
+    metric: Metric
+    sense: Sense = Sense.MAXIMIZE
+
+    def score(self, value: float) -> float:
+        """Value to *maximise* (the metric, or its negative for a minimised objective)."""
+        return value if self.sense is Sense.MAXIMIZE else -value
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """A bound on a metric: ``min <= metric <= max`` (either side optional)."""
+
+    metric: Metric
+    min: float | None = None
+    max: float | None = None
+
+    def violation(self, value: float) -> float:
+        """How far ``value`` is outside the bounds (0 when satisfied, inf for NaN)."""
+        if not math.isfinite(value):
+            return math.inf
+        v = 0.0
+        if self.min is not None and value < self.min:
+            v = max(v, self.min - value)
+        if self.max is not None and value > self.max:
+            v = max(v, value - self.max)
+        return v
+
+
+@dataclass(frozen=True)
+class EvaluationSettings:
+    """Pose grid of one design evaluation: ``n_theta`` bending angles x ``n_phi`` directions."""
+
+    n_theta: int = DEFAULT_N_THETA
+    n_phi: int = DEFAULT_N_PHI
+
+    @property
+    def n_poses(self) -> int:
+        """Poses evaluated per design."""
+        return self.n_theta * self.n_phi
+
+
+@dataclass(frozen=True)
+class GradientOptions:
+    """Options of the gradient method: multi-start count, discretised workspace border, iterations."""
+
+    starts: int = DEFAULT_STARTS
+    directions: int = DEFAULT_DIRECTIONS
+    max_iter: int = DEFAULT_MAX_ITER
+
+
+@dataclass(frozen=True)
+class Study:
+    """A parsed, validated study.
+
+    Attributes
+    ----------
+    name : str
+        Results go to ``results/NAME/``.
+    title, description : str
+    method : Method
+    base : Design
+        Baseline design (preset plus overrides).
+    variables : tuple of Variable
+    load_cases : tuple of LoadCase
+    objectives : tuple of Objective
+    constraints : tuple of Constraint
+    evaluation : EvaluationSettings
+    gradient : GradientOptions
+    extras : tuple of Extra
+    source_text : str
+        The study file text (stored with the results; its hash identifies the study).
+    """
+
+    name: str
+    title: str
+    description: str
+    method: Method
+    base: Design
+    variables: tuple[Variable, ...]
+    load_cases: tuple[LoadCase, ...]
+    objectives: tuple[Objective, ...]
+    constraints: tuple[Constraint, ...] = ()
+    evaluation: EvaluationSettings = EvaluationSettings()
+    gradient: GradientOptions = GradientOptions()
+    extras: tuple[Extra, ...] = ()
+    source_text: str = field(default="", compare=False)
+
+    @property
+    def source_hash(self) -> str:
+        """SHA-256 of the study file text."""
+        return hashlib.sha256(self.source_text.encode("utf-8")).hexdigest()
+
+    @property
+    def metrics_needed(self) -> tuple[Metric, ...]:
+        """Metrics named by objectives and constraints, in order, without repeats."""
+        seen: dict[Metric, None] = {}
+        for m in [o.metric for o in self.objectives] + [c.metric for c in self.constraints]:
+            seen[m] = None
+        return tuple(seen)
+
+    def base_values(self) -> dict[str, float]:
+        """The baseline's value of every variable."""
+        return {v.field: float(getattr(self.base, v.field)) for v in self.variables}
+
+
+# ------------------------------------------------------------------------------------------------
+# Parsing
+# ------------------------------------------------------------------------------------------------
+_TOP_KEYS = ("study", "base", "variables", "load_cases", "objectives", "constraints", "evaluation", "gradient", "report")
+_STUDY_KEYS = ("name", "title", "description", "method")
+_VARIABLE_KEYS = ("field", "lower", "upper", "points")
+_LOAD_KEYS = ("name", "payload_kg", "base_roll_deg", "base_pitch_deg", "wrench", "wrench_box")
+_OBJECTIVE_KEYS = ("metric", "sense")
+_CONSTRAINT_KEYS = ("metric", "min", "max")
+_EVALUATION_KEYS = ("n_theta", "n_phi")
+_GRADIENT_KEYS = ("starts", "directions", "max_iter")
+_REPORT_KEYS = ("extras",)
+
+
+def _table(data: Any, where: str, allowed: tuple[str, ...], src: str | None) -> dict[str, Any]:
+    if not isinstance(data, Mapping):
+        raise InputError(where, data, f"a table with keys {', '.join(allowed)}", src)
+    unknown = [k for k in data if k not in allowed]
+    if unknown:
+        raise InputError(f"{where}.{unknown[0]}", data[unknown[0]], f"one of the keys {', '.join(allowed)}", src)
+    return dict(data)
+
+
+def _array_of_tables(data: Any, where: str, src: str | None) -> list[Any]:
+    if not isinstance(data, list):
+        raise InputError(where, data, f"an array of tables ([[{where}]])", src)
+    return data
+
+
+def _number(value: Any, where: str, src: str | None) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(float(value)):
+        raise InputError(where, value, "a finite number", src)
+    return float(value)
+
+
+def _integer(value: Any, where: str, lo: int, hi: int, src: str | None) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise InputError(where, value, f"an integer in [{lo}, {hi}]", src)
+    return int(value)
+
+
+def _text(value: Any, where: str, src: str | None) -> str:
+    if not isinstance(value, str):
+        raise InputError(where, value, "a string", src)
+    return value
+
+
+def _enum(cls: type[enum.Enum], value: Any, where: str, src: str | None) -> Any:
+    allowed = [m.value for m in cls]
+    if value not in allowed:
+        raise InputError(where, value, f"one of {', '.join(map(str, allowed))}", src)
+    return cls(value)
+
+
+def _metric(value: Any, where: str, src: str | None) -> Metric:
+    m = _enum(Metric, value, where, src)
+    check_metric_available(m, where, src)
+    return m
+
+
+def _parse_variable(i: int, data: Any, src: str | None) -> Variable:
+    where = f"variables[{i}]"
+    t = _table(data, where, _VARIABLE_KEYS, src)
+    for k in ("field", "lower", "upper"):
+        if k not in t:
+            raise InputError(f"{where}.{k}", None, "a value (the key is missing)", src)
+    fld = t["field"]
+    if fld not in VARIABLE_FIELDS:
+        raise InputError(f"{where}.field", fld, f"one of the scalar design keys {', '.join(VARIABLE_FIELDS)}", src)
+    lo = _number(t["lower"], f"{where}.lower", src)
+    hi = _number(t["upper"], f"{where}.upper", src)
+    if not lo < hi:
+        raise InputError(f"{where}.upper", t["upper"], f"> lower = {lo}", src)
+    if lo < 0.0:
+        raise InputError(f"{where}.lower", t["lower"], ">= 0 (design values are non-negative)", src)
+    points = _integer(t.get("points", DEFAULT_POINTS), f"{where}.points", 1, MAX_POINTS_PER_VARIABLE, src)
+    return Variable(field=fld, lower=lo, upper=hi, points=points)
+
+
+def _parse_load(i: int, data: Any, src: str | None) -> LoadCase:
+    where = f"load_cases[{i}]"
+    t = _table(data, where, _LOAD_KEYS, src)
+    name = _text(t.get("name", f"load case {i + 1}"), f"{where}.name", src)
+    payload = t.get("payload_kg")
+    if payload is not None:
+        payload = _number(payload, f"{where}.payload_kg", src)
+        if payload < 0.0:
+            raise InputError(f"{where}.payload_kg", payload, ">= 0 kg", src)
+    roll = math.radians(_number(t.get("base_roll_deg", 0.0), f"{where}.base_roll_deg", src))
+    pitch = math.radians(_number(t.get("base_pitch_deg", 0.0), f"{where}.base_pitch_deg", src))
+    wrench = t.get("wrench", [0.0] * _WRENCH_SIZE)
+    if not isinstance(wrench, list) or len(wrench) != _WRENCH_SIZE:
+        raise InputError(f"{where}.wrench", wrench, "6 numbers (Px, Py, Pz [N], Wx, Wy, Wz [N m])", src)
+    w = tuple(_number(x, f"{where}.wrench", src) for x in wrench)
+    box = t.get("wrench_box", [0.0] * _WRENCH_SIZE)
+    if not isinstance(box, list) or len(box) != _WRENCH_SIZE:
+        raise InputError(f"{where}.wrench_box", box, "6 half-widths >= 0 (Px, Py, Pz [N], Wx, Wy, Wz [N m])", src)
+    wb = tuple(_number(x, f"{where}.wrench_box", src) for x in box)
+    if any(x < 0.0 for x in wb):
+        raise InputError(f"{where}.wrench_box", box, "half-widths >= 0", src)
+    if any(w) and any(wb):
+        raise InputError(f"{where}.wrench_box", box, "all zero when a fixed wrench is given (one or the other)", src)
+    return LoadCase(name=name, payload_kg=payload, base_roll_pitch_rad=(roll, pitch), wrench=w, wrench_box=wb)
+
+
+def _parse_objective(i: int, data: Any, src: str | None) -> Objective:
+    where = f"objectives[{i}]"
+    t = _table(data, where, _OBJECTIVE_KEYS, src)
+    if "metric" not in t:
+        raise InputError(f"{where}.metric", None, f"a value: one of {', '.join(m.value for m in Metric)}", src)
+    return Objective(
+        metric=_metric(t["metric"], f"{where}.metric", src),
+        sense=_enum(Sense, t.get("sense", Sense.MAXIMIZE.value), f"{where}.sense", src),
+    )
+
+
+def _parse_constraint(i: int, data: Any, src: str | None) -> Constraint:
+    where = f"constraints[{i}]"
+    t = _table(data, where, _CONSTRAINT_KEYS, src)
+    if "metric" not in t:
+        raise InputError(f"{where}.metric", None, f"a value: one of {', '.join(m.value for m in Metric)}", src)
+    lo = None if "min" not in t else _number(t["min"], f"{where}.min", src)
+    hi = None if "max" not in t else _number(t["max"], f"{where}.max", src)
+    if lo is None and hi is None:
+        raise InputError(where, t, "a min and/or a max", src)
+    if lo is not None and hi is not None and lo > hi:
+        raise InputError(f"{where}.max", hi, f">= min = {lo}", src)
+    return Constraint(metric=_metric(t["metric"], f"{where}.metric", src), min=lo, max=hi)
+
+
+def study_from_dict(data: Mapping[str, Any], source_text: str = "", src: str | None = None) -> Study:
+    """Build and validate a :class:`Study` from the parsed TOML tables.
+
+    Raises
+    ------
+    InputError
+        Unknown key (naming it and the allowed keys), missing key, bad bound, unknown metric, a
+        method that cannot handle the problem.
+    """
+    top = _table(data, "study file", _TOP_KEYS, src)
+    for k in ("study", "base", "variables", "objectives"):
+        if k not in top:
+            raise InputError(k, None, f"a [{k}] table (the key is missing)", src)
+    st = _table(top["study"], "study", _STUDY_KEYS, src)
+    if "name" not in st:
+        raise InputError("study.name", None, "a name (the results go to results/NAME/)", src)
+    name = _text(st["name"], "study.name", src)
+    if not name or set(name) - _STUDY_NAME_CHARS:
+        raise InputError("study.name", name, "a non-empty name of lowercase letters, digits, '_' and '-'", src)
+    method = _enum(Method, st.get("method", Method.GRID.value), "study.method", src)
+    base_table = top["base"]
+    if not isinstance(base_table, Mapping):
+        raise InputError("base", base_table, "a table: preset = \"larmbot\" plus design keys", src)
+    base = design_from_dict(base_table, source=src)
+
+    variables = tuple(_parse_variable(i, v, src) for i, v in enumerate(_array_of_tables(top["variables"], "variables", src)))
+    if not variables:
+        raise InputError("variables", [], "at least one [[variables]] table", src)
+    fields = [v.field for v in variables]
+    dup = [f for f in fields if fields.count(f) > 1]
+    if dup:
+        raise InputError("variables.field", dup[0], "each design key at most once", src)
+    loads = tuple(_parse_load(i, v, src) for i, v in enumerate(_array_of_tables(top.get("load_cases", []), "load_cases", src)))
+    objectives = tuple(_parse_objective(i, v, src) for i, v in enumerate(_array_of_tables(top["objectives"], "objectives", src)))
+    if not objectives:
+        raise InputError("objectives", [], "at least one [[objectives]] table", src)
+    constraints = tuple(
+        _parse_constraint(i, v, src) for i, v in enumerate(_array_of_tables(top.get("constraints", []), "constraints", src))
+    )
+    ev = _table(top.get("evaluation", {}), "evaluation", _EVALUATION_KEYS, src)
+    evaluation = EvaluationSettings(
+        n_theta=_integer(ev.get("n_theta", DEFAULT_N_THETA), "evaluation.n_theta", _MIN_GRID, 1000, src),
+        n_phi=_integer(ev.get("n_phi", DEFAULT_N_PHI), "evaluation.n_phi", _MIN_GRID + 2, 3600, src),
+    )
+    gr = _table(top.get("gradient", {}), "gradient", _GRADIENT_KEYS, src)
+    gradient = GradientOptions(
+        starts=_integer(gr.get("starts", DEFAULT_STARTS), "gradient.starts", 1, 100, src),
+        directions=_integer(gr.get("directions", DEFAULT_DIRECTIONS), "gradient.directions", 4, 360, src),
+        max_iter=_integer(gr.get("max_iter", DEFAULT_MAX_ITER), "gradient.max_iter", 1, 10000, src),
+    )
+    rep = _table(top.get("report", {}), "report", _REPORT_KEYS, src)
+    extras_raw = rep.get("extras", [])
+    if not isinstance(extras_raw, list):
+        raise InputError("report.extras", extras_raw, f"a list of {', '.join(e.value for e in Extra)}", src)
+    extras = tuple(_enum(Extra, e, "report.extras", src) for e in extras_raw)
+
+    study = Study(
+        name=name,
+        title=_text(st.get("title", name), "study.title", src),
+        description=_text(st.get("description", ""), "study.description", src),
+        method=method,
+        base=base,
+        variables=variables,
+        load_cases=loads,
+        objectives=objectives,
+        constraints=constraints,
+        evaluation=evaluation,
+        gradient=gradient,
+        extras=extras,
+        source_text=source_text,
+    )
+    _check_method(study, src)
+    return study
+
+
+def _check_method(study: Study, src: str | None) -> None:
+    if study.method is Method.PARETO and len(study.objectives) < 2:
+        raise InputError("study.method", "pareto", "a study with at least two [[objectives]] (or method = \"grid\")", src)
+    n = math.prod(v.points for v in study.variables)
+    if study.method is not Method.GRADIENT and n > MAX_DESIGNS:
+        raise InputError("variables.points", n, f"a grid of at most {MAX_DESIGNS} designs (product of points)", src)
+    needs_loads = [m for m in study.metrics_needed if METRICS[m].needs_load]
+    if needs_loads and not study.load_cases:
+        raise InputError(
+            "load_cases", [], f"at least one [[load_cases]] table (metric {needs_loads[0].value} needs a load)", src
+        )
+    if study.method is Method.GRADIENT:
+        from cauto_opt.study.gradient import check_gradient_problem
+
+        check_gradient_problem(study, src)
+
+
+def load_study(path: str | Path) -> Study:
+    """Read and validate a study file (``.toml``)."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("STUDY", str(path), "an existing study file (.toml), e.g. studies/radius_sweep.toml")
+    if p.suffix.lower() != ".toml":
+        raise InputError("STUDY", str(path), "a file ending in .toml")
+    text = p.read_text(encoding="utf-8")
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise InputError("STUDY", str(path), f"a well-formed TOML file ({e})") from None
+    return study_from_dict(data, source_text=text, src=str(p))

@@ -1,0 +1,230 @@
+"""Durable storage of a study's evaluations: one SQLite database per study, ``results/NAME/study.sqlite``.
+
+Each finished task is written and committed in its own transaction the moment it arrives, with the
+task key as primary key, so a run killed at any point (even by SIGKILL) leaves a consistent
+database holding exactly the tasks that finished; the next run computes only the missing ones.
+SQLite's write-ahead log makes each commit atomic and durable (``synchronous = FULL``).
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from cauto_opt.errors import InputError
+from cauto_opt.study.evaluate import DesignResult, Evaluation, Status, Task, TaskKind
+
+__all__ = ["DATABASE_NAME", "RunRecord", "StudyStore"]
+
+DATABASE_NAME = "study.sqlite"
+_SCHEMA_VERSION = "1"
+_BUSY_TIMEOUT_S = 30.0
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS evaluations (
+    key TEXT PRIMARY KEY,
+    idx INTEGER NOT NULL,
+    kind TEXT NOT NULL,
+    inputs TEXT NOT NULL,
+    design_values TEXT NOT NULL,
+    status TEXT NOT NULL,
+    metrics TEXT NOT NULL,
+    profiles TEXT NOT NULL,
+    message TEXT NOT NULL,
+    elapsed_s REAL NOT NULL,
+    worker TEXT NOT NULL,
+    finished_at REAL NOT NULL
+);
+CREATE TABLE IF NOT EXISTS runs (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    started_at REAL NOT NULL,
+    finished_at REAL,
+    executor TEXT NOT NULL,
+    n_tasks INTEGER NOT NULL,
+    n_stored_before INTEGER NOT NULL,
+    n_computed INTEGER NOT NULL DEFAULT 0
+);
+CREATE TABLE IF NOT EXISTS artifacts (name TEXT PRIMARY KEY, value TEXT NOT NULL);
+"""
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """One invocation of the runner (provenance and timings).
+
+    Attributes
+    ----------
+    started_at, finished_at : float
+        Unix times [s]; ``finished_at`` is None for a run that was killed.
+    executor : str
+    n_tasks, n_stored_before, n_computed : int
+    """
+
+    started_at: float
+    finished_at: float | None
+    executor: str
+    n_tasks: int
+    n_stored_before: int
+    n_computed: int
+
+
+class StudyStore:
+    """The SQLite database of one study.
+
+    Parameters
+    ----------
+    path : Path
+        Database file (created with its directory if missing).
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._con = sqlite3.connect(str(self.path), timeout=_BUSY_TIMEOUT_S, isolation_level=None)
+        self._con.execute("PRAGMA journal_mode = WAL")
+        self._con.execute("PRAGMA synchronous = FULL")
+        self._con.executescript(_SCHEMA)
+
+    @classmethod
+    def open_existing(cls, path: str | Path) -> StudyStore:
+        """Open a database that must exist (for ``study report``)."""
+        if not Path(path).is_file():
+            raise InputError("NAME", str(path), "a study with stored results (run `cauto-opt study run` first)")
+        return cls(path)
+
+    def close(self) -> None:
+        """Close the connection."""
+        self._con.close()
+
+    def __enter__(self) -> StudyStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # meta ---------------------------------------------------------------------------------------
+    def get_meta(self, key: str) -> str | None:
+        """A stored metadata value, or None."""
+        row = self._con.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
+        return None if row is None else row[0]
+
+    def set_meta(self, key: str, value: str) -> None:
+        """Store a metadata value (committed)."""
+        self._con.execute("INSERT OR REPLACE INTO meta (key, value) VALUES (?, ?)", (key, value))
+
+    def bind_study(self, source_hash: str, source_text: str, fresh: bool) -> None:
+        """Tie the database to one study definition.
+
+        With ``fresh`` every stored evaluation is deleted. Otherwise a database made by a different
+        study file is refused (resuming it would mix designs of two studies).
+        """
+        stored = self.get_meta("study_hash")
+        if fresh:
+            with self._transaction():
+                self._con.execute("DELETE FROM evaluations")
+                self._con.execute("DELETE FROM artifacts")
+                self._con.execute("DELETE FROM runs")
+        elif stored is not None and stored != source_hash:
+            raise InputError(
+                "--resume",
+                str(self.path),
+                "results of the same study file; the file changed since they were stored (use --fresh to recompute)",
+            )
+        self.set_meta("schema_version", _SCHEMA_VERSION)
+        self.set_meta("study_hash", source_hash)
+        self.set_meta("study_text", source_text)
+
+    def _transaction(self) -> Any:
+        con = self._con
+
+        class _Tx:
+            def __enter__(self) -> None:
+                con.execute("BEGIN IMMEDIATE")
+
+            def __exit__(self, exc_type: object, *rest: object) -> None:
+                con.execute("ROLLBACK" if exc_type else "COMMIT")
+
+        return _Tx()
+
+    # evaluations --------------------------------------------------------------------------------
+    def stored_keys(self) -> set[str]:
+        """Keys of every stored task."""
+        return {r[0] for r in self._con.execute("SELECT key FROM evaluations")}
+
+    def count(self) -> int:
+        """Number of stored evaluations."""
+        return int(self._con.execute("SELECT COUNT(*) FROM evaluations").fetchone()[0])
+
+    def put(self, ev: Evaluation) -> bool:
+        """Store one evaluation and commit; returns False if its key was already stored (kept as is)."""
+        r = ev.result
+        cur = self._con.execute(
+            "INSERT OR IGNORE INTO evaluations (key, idx, kind, inputs, design_values, status, metrics, profiles, "
+            "message, elapsed_s, worker, finished_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (
+                ev.task.key,
+                ev.task.index,
+                ev.task.kind.value,
+                json.dumps(dict(ev.task.inputs), sort_keys=True),
+                json.dumps(dict(ev.values), sort_keys=True),
+                r.status.value,
+                json.dumps(dict(r.metrics), sort_keys=True),
+                json.dumps(dict(r.profiles), sort_keys=True),
+                r.message,
+                ev.elapsed_s,
+                ev.worker,
+                time.time(),
+            ),
+        )
+        return cur.rowcount == 1
+
+    def evaluations(self) -> list[Evaluation]:
+        """Every stored evaluation, in task order."""
+        rows = self._con.execute(
+            "SELECT key, idx, kind, inputs, design_values, status, metrics, profiles, message, elapsed_s, worker "
+            "FROM evaluations ORDER BY idx"
+        ).fetchall()
+        out = []
+        for key, idx, kind, inputs, values, status, metrics, profiles, message, elapsed, worker in rows:
+            task = Task(key=key, index=idx, kind=TaskKind(kind), inputs=json.loads(inputs))
+            res = DesignResult(Status(status), json.loads(metrics), json.loads(profiles), message)
+            out.append(Evaluation(task=task, values=json.loads(values), result=res, elapsed_s=elapsed, worker=worker))
+        return out
+
+    # runs and artifacts -------------------------------------------------------------------------
+    def start_run(self, executor: str, n_tasks: int, n_stored_before: int) -> int:
+        """Record the start of a run; returns its id."""
+        cur = self._con.execute(
+            "INSERT INTO runs (started_at, executor, n_tasks, n_stored_before) VALUES (?, ?, ?, ?)",
+            (time.time(), executor, n_tasks, n_stored_before),
+        )
+        return int(cur.lastrowid)
+
+    def finish_run(self, run_id: int, n_computed: int) -> None:
+        """Record the end of a run."""
+        self._con.execute("UPDATE runs SET finished_at = ?, n_computed = ? WHERE id = ?", (time.time(), n_computed, run_id))
+
+    def runs(self) -> list[RunRecord]:
+        """Every recorded run, oldest first."""
+        rows = self._con.execute(
+            "SELECT started_at, finished_at, executor, n_tasks, n_stored_before, n_computed FROM runs ORDER BY id"
+        ).fetchall()
+        return [RunRecord(*r) for r in rows]
+
+    def put_artifact(self, name: str, value: Any) -> None:
+        """Store a JSON-ready value computed once per study (e.g. the baseline's tendon range)."""
+        self._con.execute("INSERT OR REPLACE INTO artifacts (name, value) VALUES (?, ?)", (name, json.dumps(value)))
+
+    def artifacts(self) -> dict[str, Any]:
+        """Every stored artifact."""
+        return {n: json.loads(v) for n, v in self._con.execute("SELECT name, value FROM artifacts")}
+
+    def put_many(self, evs: Iterable[Evaluation]) -> int:
+        """Store several evaluations (each committed on its own); returns how many were new."""
+        return sum(self.put(ev) for ev in evs)

@@ -1,0 +1,179 @@
+"""Wrench-feasibility metrics of one design, from :mod:`cauto_opt.analysis.wrench` (not reimplemented).
+
+The definitions are the analysis' own (:func:`~cauto_opt.analysis.wrench.wrench_feasible_workspace`,
+every load case must be held; the study's pose grid sets its theta and phi steps):
+
+``wrench_feasible_fraction``
+    Feasible area fraction of the geometric workspace in the bending plane (u_x, u_y).
+``wrench_theta_all_directions_rad``
+    Largest bending angle such that, in every direction, every pose from the straight one out to
+    it is feasible (crossing interpolated between grid angles by the analysis).
+``wrench_feasible_area_rad2``
+    The fraction times the bending-plane area of the geometric workspace,
+    ``sum_phi 1/2 theta_max(phi)^2 dphi`` [rad^2] (displayed in deg^2).
+
+Computed here, on top of the analysis' public functions:
+
+``peak_tension_N``
+    Smallest tension limit F_max that makes every pose of the geometric workspace feasible (with
+    the design's F_min): the tension the servos must be able to hold. Found by bisection on the
+    analysis' closed-form certificate (:func:`~cauto_opt.analysis.wrench.certificate.zonotope_certificate`)
+    at the structure of the nominal equilibrium (that of the design's own tension limits). The
+    shift of that equilibrium with a different F_max (the compression changes by about n dF / k_c)
+    is neglected: a first-order quantity, 0.3 % in F for the prototype's numbers. Needs a second
+    batch pass (the workspace result does not expose the structure matrices), so it is computed
+    only when a study names it.
+``peak_servo_torque_Nm``
+    ``peak_tension_N`` times the spool radius.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from cauto_opt.analysis.workspace import theta_max_per_direction
+from cauto_opt.analysis.wrench import wrench_feasible_workspace
+from cauto_opt.analysis.wrench.certificate import zonotope_certificate
+from cauto_opt.analysis.wrench.feasibility import wrench_feasibility_batch
+from cauto_opt.analysis.wrench.problem import LoadCase as WrenchLoadCase
+from cauto_opt.model.design import Design
+from cauto_opt.study.metrics import Metric
+
+__all__ = [
+    "PEAK_METRICS",
+    "PEAK_TENSION_REL_TOL",
+    "grid_steps",
+    "wrench_load_case",
+    "wrench_metrics",
+    "wrench_workspace",
+]
+
+#: Relative tolerance of the bisection for the peak tension.
+PEAK_TENSION_REL_TOL = 1e-3
+#: The bracket for the peak tension grows up to this multiple of the design's F_max.
+_PEAK_BRACKET_FACTOR = 64.0
+_BISECTION_MAX_ITER = 60
+_FULL_TURN = 2.0 * math.pi
+#: Metrics that need the second (structure) pass.
+PEAK_METRICS = (Metric.PEAK_TENSION, Metric.PEAK_SERVO_TORQUE)
+
+
+def wrench_load_case(lc: Any) -> WrenchLoadCase:
+    """The analysis' load case for a study load case (fixed wrench as a one-vertex set, or a box)."""
+    fixed = tuple(float(x) for x in lc.wrench)
+    vertices = (fixed,) if any(fixed) else None
+    return WrenchLoadCase(
+        payload_kg=lc.payload_kg,
+        wrench_box=tuple(lc.wrench_box),
+        wrench_vertices=vertices,
+        base_roll_pitch_rad=tuple(lc.base_roll_pitch_rad),
+        name=lc.name,
+    )
+
+
+def _infeasible(a: np.ndarray, m0: np.ndarray, dev: np.ndarray, f_min: float, f_max: float) -> np.ndarray:
+    """Indices of the poses that the closed-form certificate rejects with tension limits [f_min, f_max]."""
+    return np.flatnonzero(~(zonotope_certificate(a, m0, dev, f_min, f_max).capacity_margin >= 0.0))
+
+
+def _peak_tension(design: Design, structure: Any, deviations: np.ndarray) -> float:
+    """Smallest F_max (bisection) with every pose feasible; only poses still infeasible are re-tested."""
+    a, m0, dev = structure.structure_matrix, structure.required_nominal, deviations
+    if not np.all(np.isfinite(a)):
+        return float("inf")
+    lo_limit = design.tension_min_N
+    hi = design.tension_max_N
+    idx = _infeasible(a, m0, dev, lo_limit, hi)
+    low = lo_limit
+    while idx.size:  # grow the bracket until every pose is feasible
+        low = hi
+        hi *= 2.0
+        if hi > _PEAK_BRACKET_FACTOR * design.tension_max_N:
+            return float("inf")
+        idx = idx[_infeasible(a[idx], m0[idx], dev[idx], lo_limit, hi)]
+    # Invariant: every pose feasible at hi; the poses in `cand` may be infeasible at low.
+    cand = _infeasible(a, m0, dev, lo_limit, low) if low > lo_limit else np.arange(a.shape[0])
+    for _ in range(_BISECTION_MAX_ITER):
+        if hi - low <= PEAK_TENSION_REL_TOL * hi or cand.size == 0:
+            break
+        mid = 0.5 * (low + hi)
+        bad = _infeasible(a[cand], m0[cand], dev[cand], lo_limit, mid)
+        if bad.size:
+            low, cand = mid, cand[bad]
+        else:
+            hi = mid
+    return hi
+
+
+def grid_steps(design: Design, n_theta: int, n_phi: int) -> tuple[float, float]:
+    """Theta and phi steps [rad] of the analysis' map for a study pose grid of n_theta x n_phi."""
+    phi = np.linspace(0.0, _FULL_TURN, n_phi, endpoint=False)
+    extent = float(np.max(theta_max_per_direction(design, phi)))
+    theta_step = min(max(extent, 1e-9) / max(n_theta - 1, 1), design.bending_angle_max_rad)
+    return theta_step, _FULL_TURN / n_phi
+
+
+def wrench_workspace(design: Design, load_cases: Sequence[Any], n_theta: int, n_phi: int) -> Any:
+    """The analysis' :class:`~cauto_opt.analysis.wrench.WrenchWorkspace` on the study's pose grid."""
+    theta_step, phi_step = grid_steps(design, n_theta, n_phi)
+    return wrench_feasible_workspace(design, [wrench_load_case(lc) for lc in load_cases], theta_step, phi_step)
+
+
+def _peak_over_workspace(design: Design, load_cases: Sequence[Any], ws: Any) -> float:
+    m = ws.map
+    tt, pp = np.meshgrid(m.theta_rad, m.phi_rad, indexing="ij")
+    inside = m.in_workspace
+    theta = np.concatenate([tt[inside], m.geometric_theta_max_rad])
+    phi = np.concatenate([pp[inside], m.phi_rad])
+    peak = 0.0
+    for lc in load_cases:
+        r = wrench_feasibility_batch(design, theta, phi, wrench_load_case(lc))
+        peak = max(peak, _peak_tension(design, r.structure, r.deviations))
+    return peak
+
+
+def wrench_metrics(
+    design: Design, load_cases: Sequence[Any], n_theta: int, n_phi: int, with_peak: bool = True
+) -> tuple[dict[str, float], dict[str, list[float]]]:
+    """Worst-case wrench metrics over ``load_cases`` on the study's pose grid.
+
+    Parameters
+    ----------
+    design : Design
+    load_cases : sequence of study LoadCase
+    n_theta, n_phi : int
+        Pose grid: about ``n_theta`` bending angles up to the largest geometric limit, ``n_phi``
+        directions over [0, 2 pi).
+    with_peak : bool
+        Also compute ``peak_tension_N`` and ``peak_servo_torque_Nm`` (a second batch pass).
+
+    Returns
+    -------
+    metrics : dict
+    profiles : dict
+        ``wrench_phi_rad`` (n_phi + 1,) and ``wrench_theta_rad`` (n_phi + 1,): the wrench-feasible
+        boundary per direction, closed curve.
+    """
+    ws = wrench_workspace(design, load_cases, n_theta, n_phi)
+    m = ws.map
+    dphi = float(m.phi_rad[1] - m.phi_rad[0]) if m.phi_rad.size > 1 else _FULL_TURN
+    geometric_area = float(np.sum(0.5 * dphi * m.geometric_theta_max_rad**2))
+    metrics = {
+        Metric.WRENCH_FEASIBLE_FRACTION.value: float(ws.feasible_fraction),
+        Metric.WRENCH_FEASIBLE_AREA.value: float(ws.feasible_fraction) * geometric_area,
+        Metric.WRENCH_THETA_ALL_DIRECTIONS.value: float(ws.theta_max_all_directions_rad),
+    }
+    if with_peak:
+        peak = _peak_over_workspace(design, load_cases, ws)
+        metrics[Metric.PEAK_TENSION.value] = peak
+        metrics[Metric.PEAK_SERVO_TORQUE.value] = peak * design.spool_radius_m
+    per_dir = np.asarray(ws.theta_feasible_per_direction_rad, float)
+    profiles = {
+        "wrench_phi_rad": np.append(m.phi_rad, _FULL_TURN).tolist(),
+        "wrench_theta_rad": np.append(per_dir, per_dir[0]).tolist(),
+    }
+    return metrics, profiles
