@@ -80,3 +80,14 @@ def test_bad_tensions(design):
         forward_statics(design, [1.0, np.nan, 1.0, 1.0])
     with pytest.raises(InputError, match="payload_kg"):
         Load(mass_kg=-1.0)
+
+
+def test_base_rotation_matches_zyx_euler():
+    # independent: scipy's intrinsic Z-Y-X Euler angles (yaw, pitch, roll) with yaw = 0
+    from scipy.spatial.transform import Rotation
+
+    from cauto_opt.model.statics import base_rotation_from_roll_pitch
+
+    for roll, pitch in [(0.1, 0.0), (0.0, 0.2), (0.17, 0.17), (-0.3, 0.25)]:
+        ref = Rotation.from_euler("ZYX", [0.0, pitch, roll]).as_matrix()
+        np.testing.assert_allclose(base_rotation_from_roll_pitch(roll, pitch), ref, atol=1e-15)

@@ -32,7 +32,7 @@ from cauto_opt.drive.protocol import (
     parse_reply,
 )
 from cauto_opt.errors import CautoOptError, InputError
-from cauto_opt.model.servo import pulse_widths_from_servo_angles, servo_angles_from_tendon_lengths
+from cauto_opt.model.servo import pulse_us_per_rad, pulse_widths_from_servo_angles, servo_angles_from_tendon_lengths
 
 __all__ = [
     "CommandLimits",
@@ -141,7 +141,7 @@ class CommandLimits:
         q = d.servo_pulse_resolution_us
         lo_us = np.ceil(pulse_widths_from_servo_angles(d, lo, quantise=False) / q) * q
         hi_us = np.floor(pulse_widths_from_servo_angles(d, hi, quantise=False) / q) * q
-        us_per_rad = (d.servo_pulse_max_us - d.servo_pulse_min_us) / math.radians(d.servo_range_deg)
+        us_per_rad = pulse_us_per_rad(d)
         step = d.servo_max_velocity_rad_s * period_s * us_per_rad + _STEP_QUANTA * q
         return cls(tuple(int(math.ceil(x)) for x in lo_us), tuple(int(math.floor(x)) for x in hi_us), float(step))
 

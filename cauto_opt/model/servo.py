@@ -19,6 +19,7 @@ import numpy as np
 from cauto_opt.model.design import Design
 
 __all__ = [
+    "pulse_us_per_rad",
     "pulse_widths_from_servo_angles",
     "servo_angle_limits_rad",
     "servo_angles_from_pulse_widths",
@@ -59,14 +60,18 @@ def servo_angle_limits_rad(design: Design) -> tuple[float, float]:
     return 0.0, float(np.deg2rad(design.servo_range_deg))
 
 
+def pulse_us_per_rad(design: Design) -> float:
+    """Slope of the PWM map [microseconds per radian of servo angle]."""
+    return (design.servo_pulse_max_us - design.servo_pulse_min_us) / float(np.deg2rad(design.servo_range_deg))
+
+
 def pulse_widths_from_servo_angles(design: Design, angles: Any, quantise: bool = True) -> np.ndarray:
     """PWM pulse widths [microseconds] for servo angles [rad], shape (..., n) -> (..., n).
 
     With ``quantise`` the pulse is rounded to ``servo_pulse_resolution_us``. Values outside the
     servo range map outside [pulse_min, pulse_max]; callers must check limits before sending.
     """
-    span = design.servo_pulse_max_us - design.servo_pulse_min_us
-    pulse = design.servo_pulse_min_us + np.asarray(angles, float) / np.deg2rad(design.servo_range_deg) * span
+    pulse = design.servo_pulse_min_us + np.asarray(angles, float) * pulse_us_per_rad(design)
     if quantise:
         q = design.servo_pulse_resolution_us
         pulse = np.round(pulse / q) * q
@@ -75,5 +80,4 @@ def pulse_widths_from_servo_angles(design: Design, angles: Any, quantise: bool =
 
 def servo_angles_from_pulse_widths(design: Design, pulses: Any) -> np.ndarray:
     """Inverse of :func:`pulse_widths_from_servo_angles` (without quantisation): us -> rad."""
-    span = design.servo_pulse_max_us - design.servo_pulse_min_us
-    return (np.asarray(pulses, float) - design.servo_pulse_min_us) / span * np.deg2rad(design.servo_range_deg)
+    return (np.asarray(pulses, float) - design.servo_pulse_min_us) / pulse_us_per_rad(design)

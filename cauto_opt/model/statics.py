@@ -52,7 +52,10 @@ _NEWTON_TOL = 1e-13  # on the residual scaled by the stiffness
 
 
 def base_rotation_from_roll_pitch(roll_rad: float, pitch_rad: float) -> np.ndarray:
-    """Orientation of {S0} in the world, ``Rx(roll) Ry(pitch)``, as an IMU reports roll and pitch.
+    """Orientation from roll and pitch as an IMU reports them: ``Ry(pitch) Rx(roll)``.
+
+    The convention is the Z-Y-X (yaw-pitch-roll) Tait-Bryan sequence of aerospace and of most IMUs,
+    ``R = Rz(yaw) Ry(pitch) Rx(roll)``, with yaw = 0 (yaw does not change the gravity direction).
 
     Returns
     -------
@@ -61,7 +64,7 @@ def base_rotation_from_roll_pitch(roll_rad: float, pitch_rad: float) -> np.ndarr
     cr, sr, cp, sp = math.cos(roll_rad), math.sin(roll_rad), math.cos(pitch_rad), math.sin(pitch_rad)
     rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
     ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    return rx @ ry
+    return ry @ rx
 
 
 @dataclass(frozen=True)
