@@ -40,13 +40,23 @@ def test_fk_json():
 
 
 def test_statics_json():
-    out = cli("statics", "--tensions", "4,0,0,0", "--json")
+    out = cli("statics", "--tensions", "4,0,0,0", "--payload-kg", "0", "--json")
     assert out.returncode == 0, out.stderr
     data = json.loads(out.stdout)
     # closed form k_b theta = r F1 (see test_statics)
     assert data["configuration"]["theta_deg"] == pytest.approx(np.degrees(0.034 * 4 / 0.6), rel=1e-9)
     assert set(data["configuration"]) == {"theta_deg", "phi_deg", "dl_mm", "dphi_deg"}
     assert len(data["position_mm"]) == 3
+    assert data["stable"] is True and data["violations"] == ["tension_min[2]", "tension_min[3]", "tension_min[4]"]
+    # default load = the design's carried mass: unstable upright under fixed tensions (see test_statics)
+    loaded = json.loads(cli("statics", "--tensions", "2,2,2,2", "--json").stdout)
+    assert loaded["payload_kg"] == pytest.approx(0.8) and loaded["stable"] is False
+
+
+def test_fk_flags_limit_violations():
+    data = json.loads(cli("fk", "--theta", "20", "--phi", "0", "--json").stdout)
+    assert data["violations"] == ["bending_angle_max", "tendon_length_min[1]", "tendon_length_max[3]"]
+    assert json.loads(cli("fk", "--theta", "10", "--phi", "0", "--json").stdout)["violations"] == []
 
 
 def test_workspace_json_and_plot(tmp_path):
@@ -72,6 +82,9 @@ def test_human_readable_table():
         (("statics", "--tensions", "1,2,3,4", "--wrench", "1,2"), "--wrench"),
         (("fk", "--theta", "abc", "--phi", "0"), "--theta"),
         (("workspace", "--plot", "x.pdf"), "--plot"),
+        (("fk", "--theta", "500", "--phi", "0"), "--theta"),
+        (("statics", "--tensions=-1,2,3,4"), "--tensions"),
+        (("bench", "--design", "nope", "--select", "nothing"), "--design"),
     ],
 )
 def test_bad_input_exit_2_without_traceback(args, needle):
@@ -79,6 +92,13 @@ def test_bad_input_exit_2_without_traceback(args, needle):
     assert out.returncode == 2
     assert "Traceback" not in out.stderr
     assert needle in out.stderr
+
+
+def test_non_utf8_design_file_exit_2(tmp_path):
+    p = tmp_path / "bad.json"
+    p.write_bytes(b"\xff\xfe\x00garbage")
+    out = cli("design", "--design", str(p))
+    assert out.returncode == 2 and "UTF-8" in out.stderr and "Traceback" not in out.stderr
 
 
 def test_bad_design_file_exit_2(tmp_path):

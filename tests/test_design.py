@@ -74,6 +74,8 @@ def _bad(**changes):
         ("servo_directions", [1, 1, 0, 1], "+1 or -1"),
         ("carried_mass_kg", -1.0, ">= 0"),
         ("servo_max_jerk_rad_s3", "fast", "number"),
+        ("servo_directions", [1.5, 1, 1, 1], "+1 or -1"),
+        ("spool_radius_m", 0.001, "covers the tendon stroke"),
     ],
 )
 def test_invalid_values_are_refused_naming_key(key, value, needle):
@@ -93,6 +95,11 @@ def test_invalid_values_are_refused_naming_key(key, value, needle):
 def test_unknown_key_refused():
     with pytest.raises(InputError, match="tendon_raduis_m"):
         design_from_dict(_bad(tendon_raduis_m=0.03))
+
+
+def test_preset_must_be_a_name():
+    with pytest.raises(InputError, match="preset"):
+        design_from_dict({"preset": ["larmbot"]})
 
 
 def test_missing_key_refused():

@@ -91,3 +91,18 @@ def test_base_rotation_matches_zyx_euler():
     for roll, pitch in [(0.1, 0.0), (0.0, 0.2), (0.17, 0.17), (-0.3, 0.25)]:
         ref = Rotation.from_euler("ZYX", [0.0, pitch, roll]).as_matrix()
         np.testing.assert_allclose(base_rotation_from_roll_pitch(roll, pitch), ref, atol=1e-15)
+
+
+def test_relative_stiffness_closed_form(design):
+    # straight pose, equal tensions: the carried mass m at height h above {S} lowers the bending
+    # stiffness by m g (h + ell/3) (small-angle expansion of the potential of Eq. 1-2 by hand), so
+    # relative stiffness = 1 - m g (h + ell/3) / k_b; for the preset (0.8 kg at 80 mm) it is negative.
+    g, ell, kb = 9.80665, design.backbone_length_m, design.bending_stiffness_Nm_per_rad
+    for mass in (0.0, 0.1, 0.8):
+        s = forward_statics(design, np.full(4, 1.0), Load.from_design(design, payload_kg=mass))
+        h = design.carried_com_m[2]
+        dl = s.configuration[2]
+        expected = 1.0 - mass * g * (h + (ell + dl) / 3.0) / kb
+        assert s.relative_stiffness == pytest.approx(expected, rel=1e-6, abs=1e-9), mass
+        assert bool(s.stable) == (expected > 0)
+    assert not forward_statics(design, np.full(4, 1.0), Load.from_design(design)).stable

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import argparse
 
-from cauto_opt.cli.common import add_common_arguments, emit
+from cauto_opt.cli.common import add_common_arguments, design_from_args, emit
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("bench", help="measure hot paths against the baseline a user would write")
+    p = sub.add_parser(
+        "bench", help="measure hot paths against the baseline a user would write (on the larmbot preset)"
+    )
     add_common_arguments(p)
     p.add_argument("--quick", action="store_true", help="smaller problem sizes")
     p.add_argument("--select", default=None, help="run only benchmarks whose name contains this text")
@@ -17,6 +19,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from cauto_opt.bench import run_benchmarks
+
+    design_from_args(args)  # validated; the benchmarks themselves measure the larmbot preset
 
     results = run_benchmarks(quick=args.quick, select=args.select)
     rows = [

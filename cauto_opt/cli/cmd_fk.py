@@ -7,10 +7,13 @@ import math
 
 import numpy as np
 
-from cauto_opt.cli.common import add_common_arguments, design_from_args, emit, finite_float
+from cauto_opt.cli.common import add_common_arguments, design_from_args, emit, finite_float, limit_violations
+from cauto_opt.errors import InputError
 from cauto_opt.model.kinematics import tendon_lengths_from_configuration, transform_from_configuration
 
 _MM = 1e3
+#: The model covers bending angles in [0, 180] deg (theta < 0 is the same pose as phi + 180 deg).
+_THETA_RANGE_DEG = (0.0, 180.0)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -25,6 +28,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     design = design_from_args(args)
+    if not _THETA_RANGE_DEG[0] <= args.theta <= _THETA_RANGE_DEG[1]:
+        raise InputError("--theta", args.theta, f"a bending angle in [{_THETA_RANGE_DEG[0]:g}, {_THETA_RANGE_DEG[1]:g}] deg")
     q = np.array([math.radians(args.theta), math.radians(args.phi), args.dl / _MM, math.radians(args.dphi)])
     t = transform_from_configuration(design, q)
     lengths = tendon_lengths_from_configuration(design, q)
@@ -33,11 +38,13 @@ def run(args: argparse.Namespace) -> int:
         "tendon_lengths_mm": _MM * lengths,
         "position_mm": _MM * t[:3, 3],
         "rotation": t[:3, :3],
+        "violations": limit_violations(design, q[0], lengths),
     }
     rows = [
         ("tendon_lengths_mm", _MM * lengths),
         ("position_mm", _MM * t[:3, 3]),
         *[(f"rotation[{i}]", t[i, :3]) for i in range(3)],
+        ("violations", data["violations"] or "none"),
     ]
     emit(args, data, rows)
     return 0

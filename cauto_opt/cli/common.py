@@ -14,7 +14,7 @@ import numpy as np
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import Design, load_design
 
-__all__ = ["add_common_arguments", "design_from_args", "emit", "parse_floats", "to_jsonable"]
+__all__ = ["add_common_arguments", "design_from_args", "emit", "limit_violations", "parse_floats", "to_jsonable"]
 
 
 def add_common_arguments(parser: argparse.ArgumentParser) -> None:
@@ -26,6 +26,26 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
 def design_from_args(args: argparse.Namespace) -> Design:
     """The design named by ``--design``."""
     return load_design(args.design)
+
+
+def limit_violations(
+    design: Design, theta_rad: float, lengths_m: Sequence[float], tensions_n: Sequence[float] | None = None
+) -> list[str]:
+    """Names of the design limits a pose violates (1-based tendon numbers), e.g. ``tendon_length_min[1]``."""
+    out = []
+    if theta_rad > design.bending_angle_max_rad * (1 + 1e-12):
+        out.append("bending_angle_max")
+    for i, length in enumerate(lengths_m, start=1):
+        if length < design.tendon_length_min_m:
+            out.append(f"tendon_length_min[{i}]")
+        if length > design.tendon_length_max_m:
+            out.append(f"tendon_length_max[{i}]")
+    for i, f in enumerate(tensions_n if tensions_n is not None else (), start=1):
+        if f < design.tension_min_N:
+            out.append(f"tension_min[{i}]")
+        if f > design.tension_max_N:
+            out.append(f"tension_max[{i}]")
+    return out
 
 
 def parse_floats(text: str, count: int, option: str, unit: str) -> tuple[float, ...]:

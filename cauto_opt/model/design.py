@@ -266,7 +266,20 @@ def check_design(d: Design) -> None:
         raise InputError("servo_pulse_min_us", d.servo_pulse_min_us, f"< servo_pulse_max_us = {d.servo_pulse_max_us}")
     for i, z in enumerate(d.servo_zero_offsets_deg):
         if not 0.0 <= z <= d.servo_range_deg:
-            raise InputError(f"servo_zero_offsets_deg[{i}]", z, f"within [0, servo_range_deg = {d.servo_range_deg}]")
+            raise InputError(f"servo_zero_offsets_deg[{i + 1}]", z, f"within [0, servo_range_deg = {d.servo_range_deg}]")
+    # the servo angles over the tendon stroke must stay within the servo range (servo model: servo.py)
+    from cauto_opt.model.servo import servo_angles_from_tendon_lengths  # lazy: servo.py imports this module
+
+    ends = np.degrees(servo_angles_from_tendon_lengths(d, np.array([[d.tendon_length_min_m] * n, [d.tendon_length_max_m] * n])))
+    for i in range(n):
+        lo, hi = float(ends[:, i].min()), float(ends[:, i].max())
+        if lo < 0.0 or hi > d.servo_range_deg:
+            raise InputError(
+                "spool_radius_m",
+                d.spool_radius_m,
+                f"a radius for which servo {i + 1} covers the tendon stroke within [0, {d.servo_range_deg}] deg "
+                f"(needs [{lo:.1f}, {hi:.1f}] deg; check servo_zero_offsets_deg too)",
+            )
 
 
 # Serialisation ----------------------------------------------------------------------------------
@@ -313,7 +326,7 @@ def design_from_dict(data: Mapping[str, Any], source: str | None = None) -> Desi
     base: dict[str, Any] = {}
     if "preset" in data:
         preset = data.pop("preset")
-        if preset not in PRESETS:
+        if not isinstance(preset, str) or preset not in PRESETS:
             raise InputError("preset", preset, f"one of {sorted(PRESETS)}", source)
         base = design_to_dict(PRESETS[preset])
         base["sources"] = {}
@@ -334,7 +347,12 @@ def design_from_dict(data: Mapping[str, Any], source: str | None = None) -> Desi
                 raise InputError(k, v, "a list of numbers", source)
             for x in v:
                 _finite(k, x)
-            v = tuple(int(x) for x in v) if k == "servo_directions" else tuple(float(x) for x in v)
+            if k == "servo_directions":
+                if any(float(x) not in (1.0, -1.0) for x in v):
+                    raise InputError(k, list(v), "each +1 or -1", source)
+                v = tuple(int(x) for x in v)
+            else:
+                v = tuple(float(x) for x in v)
         elif k == "name":
             if not isinstance(v, str):
                 raise InputError(k, v, "a string", source)
@@ -356,7 +374,10 @@ def design_from_file(path: str | Path) -> Design:
     p = Path(path)
     if not p.is_file():
         raise InputError("--design", str(path), f"a preset name ({', '.join(sorted(PRESETS))}) or an existing file")
-    text = p.read_text(encoding="utf-8")
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError("--design", str(path), f"a readable UTF-8 .json or .toml file ({e.__class__.__name__})") from None
     try:
         if p.suffix.lower() == ".toml":
             data = tomllib.loads(text)

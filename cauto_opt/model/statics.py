@@ -231,6 +231,11 @@ class StaticsResult:
         Largest stiffness-scaled residual at the returned point.
     converged : ndarray of bool, shape (...)
     iterations : int
+    relative_stiffness : ndarray, shape (...)
+        Smallest eigenvalue of the symmetric part of ``d residual / d b`` scaled by the backbone
+        stiffness, ``K^-1/2 J K^-1/2``: 1 for the bare backbone, lowered by a destabilising load
+        (the weight of a carried mass), negative where the equilibrium is unstable under the given
+        (fixed) tensions. With zero external moment J is the Hessian of the potential energy.
     """
 
     configuration: np.ndarray
@@ -240,6 +245,12 @@ class StaticsResult:
     residual_norm: np.ndarray
     converged: np.ndarray
     iterations: int
+    relative_stiffness: np.ndarray
+
+    @property
+    def stable(self) -> np.ndarray:
+        """Whether the equilibrium is stable under fixed tensions (``relative_stiffness > 0``)."""
+        return self.relative_stiffness > 0.0
 
     @property
     def position(self) -> np.ndarray:
@@ -290,9 +301,13 @@ def forward_statics(design: Design, tensions: Any, load: Load | None = None) -> 
             break
         step = np.linalg.solve(jac[active], -r[active][..., None])[..., 0]
         b[active] += step
-    r, _, _ = fun(b.T, params, f.T, lv)
+    r, jac, _ = fun(b.T, params, f.T, lv)
     res_norm = np.max(np.abs(np.asarray(r).T) / scale, axis=1)
     converged = res_norm <= 1e3 * _NEWTON_TOL
+    jac = np.asarray(jac).T.reshape(m, 4, 4).transpose(0, 2, 1)
+    inv_sqrt = 1.0 / np.sqrt(scale)
+    scaled = inv_sqrt[:, None] * jac * inv_sqrt[None, :]
+    rel_stiffness = np.linalg.eigvalsh(0.5 * (scaled + scaled.transpose(0, 2, 1)))[:, 0]
     b = b.reshape(lead + (4,))
     return StaticsResult(
         configuration=configuration_from_bending_coordinates(b),
@@ -302,4 +317,5 @@ def forward_statics(design: Design, tensions: Any, load: Load | None = None) -> 
         residual_norm=res_norm.reshape(lead),
         converged=converged.reshape(lead),
         iterations=iterations,
+        relative_stiffness=rel_stiffness.reshape(lead),
     )
