@@ -134,7 +134,8 @@ def test_smooth_through_zero(design):
     Jl = tendon_length_jacobian(design, b)
     for arr in (T, J, Jl):
         assert np.all(np.isfinite(arr))
-        assert np.max(np.abs(np.diff(arr, axis=0))) < 1e-3 * max(1.0, np.max(np.abs(arr)))
+        # smooth: second differences ~ f'' du^2 ~ 1e-10; a jump or kink of 1e-9 would exceed the bound
+        assert np.max(np.abs(np.diff(arr, n=2, axis=0))) < 1e-9
     J0 = pose_jacobian(design, np.zeros(4))
     # closed form at the straight pose: dt/du = ell/2 (tip moves half the length per rad), domega = (-duy, dux)
     ell = design.backbone_length_m

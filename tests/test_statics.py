@@ -54,7 +54,8 @@ def test_forward_statics_matches_energy_minimum(design, seed):
     res = minimize(lambda z: _energy(design, z * scale, F, P, mass, com), np.zeros(4), method="BFGS", options={"gtol": 1e-12})
     # BFGS with finite-difference gradients resolves the minimiser to ~1e-7; the energy test is sharper:
     # the Newton equilibrium must be at least as low as the optimiser's minimum.
-    np.testing.assert_allclose(res.x * scale, s.bending_coordinates, atol=1e-6, err_msg=f"seed={seed} F={F} P={P}")
+    err = np.abs(res.x * scale - s.bending_coordinates)
+    assert np.all(err < [1e-6, 1e-6, 1e-8, 1e-6]), f"seed={seed} F={F} P={P} err={err}"  # dl ~ 4e-4 m
     assert _energy(design, s.bending_coordinates, F, P, mass, com) <= res.fun + 1e-14
 
 
