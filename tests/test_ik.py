@@ -127,6 +127,7 @@ def test_straight_unloaded_pose_has_four_equal_tensions(design, objective):
 
 
 def test_bending_toward_each_tendon_loads_that_tendon(design):
+    """Without a load (the claim is false under the default load: see the next two tests)."""
     for i, alpha in enumerate(design.tendon_angles_rad):
         r = inverse_statics(design, BendingTarget(math.radians(8.0), float(alpha)), NO_LOAD)
         assert r.ok
@@ -134,6 +135,51 @@ def test_bending_toward_each_tendon_loads_that_tendon(design):
         assert r.tensions_N[i] > design.tension_min_N + 1.0
         # the tendon pulled is the shortest one (inner side of the bend)
         assert int(np.argmin(r.tendon_lengths_m)) == i
+
+
+def effective_bending_stiffness(design, load, h=1e-6):
+    """d(residual_ux)/d(u_x) of the model's equilibrium at the upright pose, no tension (central FD)."""
+    zero = np.zeros(design.n_tendons)
+    plus = equilibrium_residual(design, [h, 0.0, 0.0, 0.0], zero, load)[0]
+    minus = equilibrium_residual(design, [-h, 0.0, 0.0, 0.0], zero, load)[0]
+    return (plus - minus) / (2 * h)
+
+
+def test_gravity_makes_the_preset_softer_than_neutral(design):
+    """Closed form for a constant-curvature backbone: the CoM at height h above the tip of a bent
+    backbone of length ell sits at z = ell sin(theta)/theta + h cos(theta) = ell + h - (ell/3 + h)
+    theta^2/2 + ..., so gravity adds -m g (h + ell/3) to the bending stiffness. With the assumed
+    k_b = 0.6 N m/rad and 0.8 kg at 80 mm above a 129 mm backbone this is negative (paper-notes.md)."""
+    load = Load.from_design(design)
+    g = float(np.linalg.norm(load.gravity_m_s2))
+    h = design.carried_com_m[2]
+    closed = design.bending_stiffness_Nm_per_rad - load.mass_kg * g * (h + design.backbone_length_m / 3)
+    k_eff = effective_bending_stiffness(design, load)
+    assert k_eff == pytest.approx(closed, rel=1e-6), (k_eff, closed)
+    assert k_eff < 0.0, k_eff
+    assert effective_bending_stiffness(design, NO_LOAD) == pytest.approx(design.bending_stiffness_Nm_per_rad, rel=1e-9)
+
+
+def test_under_the_default_load_bending_toward_a_tendon_loads_the_opposite_one(design):
+    """With k_b - m g (h + ell/3) < 0 (test above) the load's moment exceeds the backbone's restoring
+    moment at every bend, so the tendon on the far side holds the torso back and the tendon bent
+    toward stays at F_min. Moment balance about the bending axis (virtual work on theta, CoM height
+    z_c = (ell + dl) sin(theta)/theta + h cos(theta), dl_i/dtheta = -r, dl_opp/dtheta = +r):
+    F_opp - F_i = -(k_b theta + m g dz_c/dtheta) / r."""
+    load = Load.from_design(design)
+    assert effective_bending_stiffness(design, load) < 0.0
+    g = float(np.linalg.norm(load.gravity_m_s2))
+    h, r_t, theta = design.carried_com_m[2], design.tendon_radius_m, math.radians(8.0)
+    for i, alpha in enumerate(design.tendon_angles_rad):
+        opp = (i + 2) % 4
+        r = inverse_statics(design, BendingTarget(theta, float(alpha)), load)
+        assert r.ok, (i, r.binding)
+        assert int(np.argmax(r.tensions_N)) == opp, (i, r.tensions_N)
+        assert f"tension_min[{i + 1}]" in r.active, (i, r.active)  # 1-based tendon number
+        length = design.backbone_length_m + r.configuration[2]
+        dz = length * (theta * math.cos(theta) - math.sin(theta)) / theta**2 - h * math.sin(theta)
+        expected = -(design.bending_stiffness_Nm_per_rad * theta + load.mass_kg * g * dz) / r_t
+        assert r.tensions_N[opp] - r.tensions_N[i] == pytest.approx(expected, abs=1e-9), (i, r.tensions_N, expected)
 
 
 def test_targets_just_inside_and_outside_tendon_stroke(design):
@@ -152,13 +198,34 @@ def test_targets_just_inside_and_outside_tendon_stroke(design):
     assert inside.ok and inside.binding == ()
     assert inside.tendon_lengths_m[0] >= d.tendon_length_min_m
     assert outside.status is IKStatus.INFEASIBLE
-    assert "tendon_length_min[0]" in outside.binding
+    assert "tendon_length_min[1]" in outside.binding  # tendon 1 (1-based, like the paper)
     assert np.all(np.isnan(outside.tensions_N))  # no silent clamping: nothing returned unless asked
     nearest = solver.solve(BendingTarget(theta + 1e-3, 0.0), NO_LOAD, nearest=True)
     assert nearest.status is IKStatus.INFEASIBLE and nearest.nearest
     assert nearest.tendon_lengths_m[0] == pytest.approx(d.tendon_length_min_m, abs=1e-9)
     assert nearest.configuration[0] < theta + 1e-3
-    assert "tendon_length_min[0]" in nearest.active
+    assert "tendon_length_min[1]" in nearest.active
+
+
+def test_constraint_labels_number_the_tendons_from_one(design):
+    """Bending past the stroke toward tendon k (1..4) names ``tendon_length_min[k]``, as in the paper.
+
+    The edge angle is the closed form of the previous test (the same for every tendon by symmetry).
+    """
+    from cauto_opt.analysis.ik.problem import constraint_names, tendon_label
+
+    assert tendon_label("tension_min", 0) == "tension_min[1]"
+    assert constraint_names(4)["tension_max"] == tuple(f"tension_max[{k}]" for k in (1, 2, 3, 4))
+    d = design.replace(bending_angle_max_deg=25.0)
+    kb, kc, r_t = d.bending_stiffness_Nm_per_rad, d.axial_stiffness_N_per_m, d.tendon_radius_m
+    edge = (d.backbone_length_m - d.tendon_length_min_m - 4 * d.tension_min_N / kc) / (r_t + kb / (r_t * kc))
+    solver = ik_solver(d)
+    for k, alpha in enumerate(d.tendon_angles_rad, start=1):
+        r = solver.solve(BendingTarget(edge + 1e-4, float(alpha)), NO_LOAD)
+        assert r.status is IKStatus.INFEASIBLE, k
+        assert r.binding == (f"tendon_length_min[{k}]",), (k, r.binding)
+        near = solver.solve(BendingTarget(edge + 1e-4, float(alpha)), NO_LOAD, nearest=True)
+        assert f"tendon_length_min[{k}]" in near.active, (k, near.active)
 
 
 def test_payload_just_below_and_above_what_tension_max_can_hold(design):
@@ -166,9 +233,12 @@ def test_payload_just_below_and_above_what_tension_max_can_hold(design):
 
     Under gravity (k_b < m g h) the opposite tendon 3 holds the load: F_3 = F_max, F_1 = F_min.
     Tendons 2 and 4 add no moment, but their tension compresses the backbone and shortens the
-    gravity lever, so the IK raises them until the inner tendon 1 reaches its minimum length
-    (found while writing this test; the limit with F_2 = F_4 = F_min is about 1 % lower). Hence at
-    the limit dl = l_min - ell + theta r, and the ux and dl equilibrium rows give (m, F_2 = F_4).
+    gravity lever, so near the limit the IK raises them until the inner tendon 1 reaches its
+    minimum length (found while writing this test; the limit with F_2 = F_4 = F_min is about
+    0.1 % lower). Hence at the limit dl = l_min - ell + theta r, and the ux and dl equilibrium rows
+    give (m, F_2 = F_4). Just below the limit the active set is {F_1 = F_min, F_3 = F_max}; a second
+    2x2 root solve of the model's equilibrium in (F_2 = F_4, dl) at that mass is the reference for
+    the IK tensions and elongation, to the accuracy the solver reaches (1e-9 N, 1e-12 m).
     """
     theta = math.radians(10.0)
     fmin, fmax = design.tension_min_N, design.tension_max_N
@@ -184,14 +254,28 @@ def test_payload_just_below_and_above_what_tension_max_can_hold(design):
     resid = equilibrium_residual(design, [theta, 0.0, dl, 0.0], [fmin, f24, fmax, f24], Load.from_design(design, payload_kg=m_lim))
     assert np.max(np.abs(resid)) < 1e-9  # by symmetry the other two rows vanish too
     assert fmin < f24 < fmax
+    m_below = m_lim * (1 - 1e-6)
+    load_below = Load.from_design(design, payload_kg=m_below)
+
+    def rows_below(v):
+        f, d = v
+        r = equilibrium_residual(design, [theta, 0.0, d, 0.0], [fmin, f, fmax, f], load_below)
+        return [r[0], r[2] * 1e-2]
+
+    f24_below, dl_below = fsolve(rows_below, [f24, dl], xtol=1e-14)
     solver = ik_solver(design)
     target = BendingTarget(theta, 0.0)
-    below = solver.solve(target, Load.from_design(design, payload_kg=m_lim * (1 - 1e-6)))
+    below = solver.solve(target, load_below)
     above = solver.solve(target, Load.from_design(design, payload_kg=m_lim * (1 + 1e-6)))
     assert below.ok
-    assert below.tensions_N[2] <= fmax and below.tensions_N[2] == pytest.approx(fmax, abs=1e-2)
+    assert {"tension_min[1]", "tension_max[3]"} <= set(below.active), below.active
+    assert abs(below.tensions_N[2] - fmax) < 1e-9, below.tensions_N  # tendon 3 at F_max
+    assert abs(below.tensions_N[0] - fmin) < 1e-9, below.tensions_N
+    expected = np.array([fmin, f24_below, fmax, f24_below])
+    assert np.max(np.abs(below.tensions_N - expected)) < 1e-9, (below.tensions_N, expected)
+    assert abs(below.configuration[2] - dl_below) < 1e-12, (below.configuration, dl_below)
     assert above.status is IKStatus.INFEASIBLE
-    assert "tension_max[2]" in above.binding, above.binding
+    assert "tension_max[3]" in above.binding, above.binding  # tendon 3 (1-based)
 
 
 def test_beyond_bending_limit_is_reported(design):
@@ -236,27 +320,56 @@ def test_servo_angles_follow_the_servo_model(design, rng):
 
 
 def test_orientation_and_position_targets_reproduce_a_bending_solution(design, rng):
-    """The pose of a bending solution (model FK) as an orientation or position target gives it back."""
-    for target, load in random_cases(design, rng, 4):
-        ref = inverse_statics(design, target, load)
+    """The pose of a bending solution (model FK) as an orientation or position target gives it back.
+
+    The reference uses the pretension objective so that every tension is strictly inside its
+    bounds. (With min sum F^2 the bending solution typically has two tensions at F_min; fixing in
+    addition dphi (orientation) or dl (position) leaves a one-parameter family of tensions for four
+    equilibrium rows, and that family can touch the bounds only at the reference point itself:
+    a feasible set of one point, where the multipliers are unbounded and the solver reports the
+    marginal bounds as binding. That happened for a seeded case once the base-tilt convention
+    changed.)
+    """
+    pre = 10.0
+    for target, load in random_cases(design, rng, 6):
+        ref = inverse_statics(design, target, load, objective=Objective.PRETENSION, pretension_N=pre)
+        assert ref.ok, (target, load, ref.binding)
+        assert np.all(ref.tensions_N > design.tension_min_N + 0.1), (target, load, ref.tensions_N)  # interior
+        assert np.all(ref.tensions_N < design.tension_max_N - 0.1), (target, load, ref.tensions_N)
         tf = transform_from_bending_coordinates(design, ref.bending_coordinates)
         for tgt in (OrientationTarget(tf[:3, :3]), PositionTarget(tf[:3, 3])):
-            r = inverse_statics(design, tgt, load)
-            assert r.ok, (tgt, r.binding)
-            assert np.max(np.abs(r.bending_coordinates - ref.bending_coordinates)) < 1e-9, (tgt, target)
-            assert np.max(np.abs(r.tensions_N - ref.tensions_N)) < 1e-6
+            r = inverse_statics(design, tgt, load, objective=Objective.PRETENSION, pretension_N=pre)
+            assert r.ok, (tgt, target, load, r.binding)
+            assert np.max(np.abs(r.bending_coordinates - ref.bending_coordinates)) < 1e-9, (tgt, target, load)
+            assert np.max(np.abs(r.tensions_N - ref.tensions_N)) < 1e-6, (tgt, target, load)
 
 
 def test_imu_tilt_target_gives_the_measured_gravity_direction(design):
-    load = Load.from_design(design, base_roll_pitch_rad=(0.05, -0.03))
-    roll, pitch = math.radians(4.0), math.radians(-6.0)
-    r = inverse_statics(design, ImuTiltTarget(roll, pitch), load)
-    assert r.ok
-    rot = transform_from_bending_coordinates(design, r.bending_coordinates)[:3, :3]
-    g0 = np.asarray(load.gravity_m_s2) / np.linalg.norm(load.gravity_m_s2)
-    v = rot.T @ g0  # = Ry(p)^T Rx(r)^T (0, 0, -1) = (sin p cos r, -sin r, -cos p cos r)
-    assert -math.asin(v[1]) == pytest.approx(roll, abs=1e-9)
-    assert math.atan2(v[0], -v[2]) == pytest.approx(pitch, abs=1e-9)
+    """The IK pose, seen from the world, has the target roll and pitch in the Z-Y-X (IMU) convention.
+
+    Independent reference: scipy's intrinsic Z-Y-X Euler angles (yaw, pitch, roll). The world
+    orientation of {S} is R_base R_S0_S (R_base from the model's base tilt, itself tested against
+    scipy in test_statics.py); its yaw is free, its pitch and roll are the target. Roll and pitch
+    are both nonzero, where the Z-Y-X and X-Y orders differ at first order in roll * pitch.
+    """
+    from scipy.spatial.transform import Rotation
+
+    base = (0.05, -0.03)
+    load = Load.from_design(design, base_roll_pitch_rad=base)
+    r_base = Rotation.from_euler("ZYX", [0.0, base[1], base[0]]).as_matrix()
+    for roll_deg, pitch_deg in [(4.0, -6.0), (-7.0, 5.0), (0.0, 3.0), (8.0, 8.0)]:
+        roll, pitch = math.radians(roll_deg), math.radians(pitch_deg)
+        r = inverse_statics(design, ImuTiltTarget(roll, pitch), load)
+        assert r.ok, (roll_deg, pitch_deg, r.binding)
+        rot = transform_from_bending_coordinates(design, r.bending_coordinates)[:3, :3]
+        world = r_base @ rot
+        _yaw, pitch_got, roll_got = Rotation.from_matrix(world).as_euler("ZYX")
+        assert roll_got == pytest.approx(roll, abs=1e-9), (roll_deg, pitch_deg, roll_got, pitch_got)
+        assert pitch_got == pytest.approx(pitch, abs=1e-9), (roll_deg, pitch_deg, roll_got, pitch_got)
+        # the same statement on the gravity direction seen in {S}
+        g0 = np.asarray(load.gravity_m_s2) / np.linalg.norm(load.gravity_m_s2)
+        expected = Rotation.from_euler("ZYX", [0.0, pitch, roll]).as_matrix().T @ np.array([0.0, 0.0, -1.0])
+        assert np.max(np.abs(rot.T @ g0 - expected)) < 1e-9, (roll_deg, pitch_deg, rot.T @ g0, expected)
 
 
 def test_batch_matches_scalar_solves(design, rng):

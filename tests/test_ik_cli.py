@@ -42,7 +42,8 @@ def test_json_document_matches_the_library(design, capsys):
 def test_zero_payload_means_no_gravity_load(capsys):
     _, with_mass = run_json(capsys, "--theta", "10", "--phi", "0")
     _, without = run_json(capsys, "--theta", "10", "--phi", "0", "--payload-kg", "0")
-    # without gravity the pulled tendon is tendon 1 (index 0); with the default 0.8 kg it is tendon 3
+    # without gravity the pulled tendon is tendon 1 (JSON index 0); with the default 0.8 kg it is
+    # tendon 3, the opposite one (gravity is destabilising for the preset, see test_ik.py)
     assert int(np.argmax(without["tensions_N"])) == 0
     assert int(np.argmax(with_mass["tensions_N"])) == 2
 
@@ -69,6 +70,10 @@ def test_infeasible_target_is_an_answer(capsys):
         ["--theta", "5", "--phi", "0", "--base-tilt-deg", "x,1"],
         ["--theta", "5", "--phi", "0", "--objective", "pretension"],
         ["--theta", "5", "--phi", "0", "--imu-deg", "1,2"],
+        ["--forward-servo-deg", "250,90,90,-60"],
+        ["--forward-servo-deg", "90,90,90,nan"],
+        ["--forward-lengths-mm", "101,129,129,129"],
+        ["--forward-lengths-mm", "129,129,nan,129"],
     ],
 )
 def test_malformed_request_exits_2(argv, capsys):
@@ -104,9 +109,39 @@ def test_forward_servo_command_returns_the_ik_target(capsys):
     _, ik = run_json(capsys, "--theta", "7", "--phi", "200")
     angles = ",".join(repr(a) for a in ik["servo_angles_deg"])
     rc, fw = run_json(capsys, "--forward-servo-deg", angles)
-    assert rc == 0 and fw["status"] == "ok" and fw["stable"] is True
+    assert rc == 0 and fw["status"] == "ok" and fw["stable"] is True and fw["binding"] == []
     assert fw["configuration"]["theta_deg"] == pytest.approx(7.0, abs=1e-7)
     assert fw["configuration"]["phi_deg"] == pytest.approx(200.0, abs=1e-7)
     assert np.allclose(fw["tendon_lengths_mm"], ik["tendon_lengths_mm"], atol=1e-9)
     assert main(["ik", "--forward-servo-deg", angles, "--theta", "3", "--phi", "0"]) == 2
     capsys.readouterr()
+
+
+@pytest.mark.parametrize(
+    ("option", "value", "allowed"),
+    [
+        ("--forward-servo-deg", "250,90,90,-60", "[0, 180] deg"),
+        ("--forward-servo-deg", "90,90,180.001,90", "[0, 180] deg"),
+        ("--forward-lengths-mm", "101,129,129,129", "L1 in [113.2920, 144.7080]"),
+    ],
+)
+def test_forward_command_outside_the_servo_range_names_option_value_and_range(option, value, allowed, capsys):
+    """Review: ``--forward-servo-deg 250,90,90,-60`` printed status ok with 342 N; now exit 2."""
+    rc = main(["ik", option, value, "--json"])
+    captured = capsys.readouterr()
+    assert rc == 2 and captured.out == "", (option, value, captured)
+    assert option in captured.err and value in captured.err and allowed in captured.err, captured.err
+
+
+def test_forward_command_beyond_the_design_limits_is_limits_violated(design, capsys):
+    """Servos 1 and 4 wound by 90 deg (tendons 15.7 mm shorter, l_min is 9 mm below neutral)."""
+    rc, doc = run_json(capsys, "--forward-servo-deg", "180,90,90,0")
+    assert rc == 0
+    assert doc["status"] == "limits_violated", doc
+    assert "tendon_length_min[1]" in doc["binding"] and "tendon_length_min[4]" in doc["binding"], doc["binding"]
+    assert max(doc["tensions_N"]) > design.tension_max_N
+    assert any(f"tension_max[{i + 1}]" in doc["binding"] for i, f in enumerate(doc["tensions_N"]) if f > design.tension_max_N)
+    if doc["configuration"]["theta_deg"] > design.bending_angle_max_deg:
+        assert "bending_angle_max" in doc["binding"]
+    rc, ok = run_json(capsys, "--forward-servo-deg", "90,90,90,90")
+    assert rc == 0 and ok["status"] == "ok" and ok["binding"] == [] and ok["stable"] is True

@@ -6,10 +6,19 @@ import numpy as np
 import pytest
 
 from cauto_opt.analysis.ik import BendingTarget, ik_solver
-from cauto_opt.analysis.ik.slack_statics import forward_statics_from_servo_angles, forward_statics_slack
+from cauto_opt.analysis.ik.slack_statics import (
+    ForwardStatus,
+    commanded_length_limits_m,
+    forward_statics_from_servo_angles,
+    forward_statics_slack,
+)
 from cauto_opt.errors import InputError
 from cauto_opt.model.kinematics import tendon_length_jacobian, tendon_lengths_from_bending_coordinates
-from cauto_opt.model.servo import servo_angles_from_tendon_lengths
+from cauto_opt.model.servo import (
+    servo_angle_limits_rad,
+    servo_angles_from_tendon_lengths,
+    tendon_lengths_from_servo_angles,
+)
 from cauto_opt.model.statics import Load, equilibrium_residual
 from tests.test_ik import random_cases
 
@@ -22,6 +31,7 @@ def test_round_trip_returns_the_target(design, rng):
         assert ik.ok, (target, load, ik.binding)
         fs = forward_statics_slack(design, ik.tendon_lengths_m, load)
         assert fs.converged and fs.stable, (target, load)
+        assert fs.status[()] is ForwardStatus.OK and fs.binding_at() == (), (target, load, fs.binding_at())
         assert abs(fs.configuration[0] - target.theta_rad) < 1e-9, (target, load, fs.configuration)
         if target.theta_rad > 1e-6:
             dphi = math.remainder(fs.configuration[1] - target.phi_rad, 2 * math.pi)
@@ -77,6 +87,8 @@ def test_loose_tendons_under_gravity_settle_in_a_stable_pose(design):
         design, np.full(4, design.backbone_length_m + 1e-3), Load.from_design(design), initial_configuration=np.zeros(4)
     )
     assert upright.converged and not upright.stable and np.all(upright.slack)
+    assert upright.status[()] is ForwardStatus.UNSTABLE  # flagged, not reported as ok
+    assert fs.status[()] is ForwardStatus.OK
 
 
 def test_servo_angle_input_matches_length_input(design):
@@ -93,3 +105,55 @@ def test_bad_commands_are_input_errors(design):
         forward_statics_slack(design, [0.129, np.nan, 0.129, 0.129])
     with pytest.raises(InputError):
         forward_statics_from_servo_angles(design, [1.0, 1.0])
+
+
+def expected_violations(design, fs, k):
+    """Design limits broken by equilibrium k, computed here from the result's own fields (1-based)."""
+    out = [f"tension_max[{i + 1}]" for i in range(4) if fs.tensions_N[k, i] > design.tension_max_N * (1 + 1e-9)]
+    out += [f"tendon_length_min[{i + 1}]" for i in range(4) if fs.tendon_lengths_m[k, i] < design.tendon_length_min_m * (1 - 1e-9)]
+    out += [f"tendon_length_max[{i + 1}]" for i in range(4) if fs.tendon_lengths_m[k, i] > design.tendon_length_max_m * (1 + 1e-9)]
+    if fs.configuration[k, 0] > design.bending_angle_max_rad * (1 + 1e-9):
+        out.append("bending_angle_max")
+    return tuple(out)
+
+
+def test_servo_commands_beyond_the_design_limits_are_flagged(design, rng):
+    """Seeded servo commands over the whole servo range: the status says limits_violated exactly when
+    a tension exceeds F_max, a tendon length leaves [l_min, l_max] or theta > theta_max (review:
+    ``--forward-servo-deg 250,90,90,-60`` used to print status ok with 342 N)."""
+    lo, hi = servo_angle_limits_rad(design)
+    angles = rng.uniform(lo, hi, size=(24, 4))
+    angles[0] = np.radians([180.0, 90.0, 90.0, 0.0])  # two tendons wound by 90 deg: 15.7 mm shorter
+    fs = forward_statics_from_servo_angles(design, angles)
+    assert fs.status.shape == (24,)
+    n_violated = 0
+    for k in range(angles.shape[0]):
+        assert fs.converged[k], np.degrees(angles[k])
+        names = expected_violations(design, fs, k)
+        assert fs.binding_at((k,)) == names, (np.degrees(angles[k]), fs.binding_at((k,)), names)
+        if names:
+            n_violated += 1
+            assert fs.status[k] is ForwardStatus.LIMITS_VIOLATED, (np.degrees(angles[k]), names)
+        else:
+            assert fs.status[k] in (ForwardStatus.OK, ForwardStatus.UNSTABLE), np.degrees(angles[k])
+            assert (fs.status[k] is ForwardStatus.OK) == bool(fs.stable[k]), np.degrees(angles[k])
+    assert "tendon_length_min[1]" in fs.binding_at((0,)) and "tendon_length_min[4]" in fs.binding_at((0,))
+    assert n_violated >= 1
+    assert np.max(fs.tensions_N[0]) > design.tension_max_N  # the reviewer's kind of case
+
+
+def test_commands_the_servos_cannot_give_are_input_errors(design):
+    lo, hi = servo_angle_limits_rad(design)
+    for bad in ([hi + 1e-6, 1.0, 1.0, 1.0], [1.0, 1.0, 1.0, lo - 1e-6], np.radians([250.0, 90.0, 90.0, -60.0])):
+        with pytest.raises(InputError, match="servo range"):
+            forward_statics_from_servo_angles(design, bad)
+    forward_statics_from_servo_angles(design, [lo, hi, lo, hi])  # the ends of the range are commands
+    l_lo, l_hi = commanded_length_limits_m(design)
+    assert np.allclose(l_lo, tendon_lengths_from_servo_angles(design, np.full(4, hi)), atol=1e-15)
+    assert np.allclose(l_hi, tendon_lengths_from_servo_angles(design, np.full(4, lo)), atol=1e-15)
+    for bad in ([0.101, 0.129, 0.129, 0.129], [0.129, 0.129, 0.129, l_hi[3] + 1e-6]):
+        with pytest.raises(InputError, match="servos can command"):
+            forward_statics_slack(design, bad)
+    with pytest.raises(InputError, match="positive"):
+        forward_statics_slack(design, [0.129, -0.1, 0.129, 0.129])
+    forward_statics_slack(design, np.concatenate([l_lo[:2], l_hi[2:]]))  # the ends are commands

@@ -13,6 +13,12 @@ every target.
     and finite-difference derivatives.
 ``ik_batch_vs_ipopt``
     Ours: :meth:`IKSolver.solve_batch` (one C loop); baseline: a prebuilt IPOPT solver called per target.
+``ik_compiled_vs_sqp``
+    Per-solve cost of the methods themselves: ours :attr:`Method.COMPILED` (generated C, compiled
+    once, outside the timing), baseline the default :attr:`Method.SQP` (same algorithm in CasADi's
+    virtual machine); both prebuilt, cold start per target. ``agree``: same solution within 1e-9.
+``ik_sqp_vs_ipopt``
+    Ours: the default :attr:`Method.SQP`; baseline: the prebuilt :attr:`Method.IPOPT` reference.
 """
 
 from __future__ import annotations
@@ -43,6 +49,7 @@ _THETA_MAX_FRACTION = 0.8  # targets within 80 % of the bending limit
 _N_QUICK, _N_FULL = 20, 200
 _N_BATCH_QUICK, _N_BATCH_FULL = 200, 2000
 _N_BASELINE_QUICK, _N_BASELINE_FULL = 5, 20
+_SAME_SOLUTION_TOL = 1e-9  # two runs of the same SQP algorithm
 _SLSQP_FTOL = 1e-14
 _SLSQP_MAXITER = 200
 
@@ -173,8 +180,50 @@ def bench_batch_vs_ipopt(quick: bool) -> BenchResult:
     )  # fmt: skip
 
 
+def _per_solve(method: Method, targets: list[BendingTarget], load: Load) -> tuple[float, list[Any]]:
+    solver = ik_solver(_design(), TargetKind.BENDING, Objective.MIN_SUM_SQUARES, method)
+    solver.solve(targets[0], load)  # build (and for COMPILED compile or load) once, outside the timing
+    us, res = _median_per_call(lambda t: solver.solve(t, load), targets)
+    return us, res
+
+
+def _methods(quick: bool, ours: Method, base: Method, tol: float, label: str) -> BenchResult:
+    design = _design()
+    load = Load.from_design(design)
+    targets = _targets(design, _N_QUICK if quick else _N_FULL)
+    ours_us, a = _per_solve(ours, targets, load)
+    base_us, b = _per_solve(base, targets, load)
+    agree = all(
+        x.ok and y.ok and x.method is ours and y.method is base
+        and np.max(np.abs(x.tensions_N - y.tensions_N)) <= tol
+        and np.max(np.abs(x.tendon_lengths_m - y.tendon_lengths_m)) <= tol
+        for x, y in zip(a, b, strict=True)
+    )  # fmt: skip
+    return BenchResult(ours_us=ours_us, baseline_us=base_us, agree=agree, n=len(targets), baseline=label)
+
+
+def bench_compiled_vs_sqp(quick: bool) -> BenchResult:
+    ours = _fast_method()
+    return _methods(
+        quick, ours, Method.SQP, _SAME_SOLUTION_TOL,
+        f"default Method.SQP per solve (median, cold start); ours: Method.{ours.name} "
+        f"({'generated C via ctypes, compiled once outside the timing' if ours is Method.COMPILED else 'no C compiler found'}); "
+        f"agree: tensions and lengths within {_SAME_SOLUTION_TOL:g}, no fallback",
+    )  # fmt: skip
+
+
+def bench_sqp_vs_ipopt(quick: bool) -> BenchResult:
+    return _methods(
+        quick, Method.SQP, Method.IPOPT, _AGREE_TOL,
+        f"prebuilt Method.IPOPT reference per solve (median); ours: default Method.SQP; "
+        f"agree: tensions and lengths within {_AGREE_TOL:g}, no fallback",
+    )  # fmt: skip
+
+
 BENCHMARKS = {
     "ik_single_vs_fresh_ipopt": bench_single_vs_fresh_ipopt,
     "ik_single_vs_slsqp": bench_single_vs_slsqp,
     "ik_batch_vs_ipopt": bench_batch_vs_ipopt,
+    "ik_compiled_vs_sqp": bench_compiled_vs_sqp,
+    "ik_sqp_vs_ipopt": bench_sqp_vs_ipopt,
 }

@@ -1,7 +1,11 @@
 """``cauto-opt ik``: inverse kinematics and statics of one target (tendon lengths, tensions, servo angles).
 
 An infeasible target is an answer (exit 0, ``status: infeasible`` with the binding constraints);
-a malformed request is an error (exit 2).
+a malformed request is an error (exit 2). The forward question (``--forward-servo-deg``,
+``--forward-lengths-mm``) accepts only commands the servos can give (angles in [0, servo range],
+the lengths those reach); an equilibrium beyond a design limit is an answer with
+``status: limits_violated`` and the violated limits in ``binding``; ``unstable`` flags an
+equilibrium that is not an energy minimum. Constraint names number the tendons 1..n.
 """
 
 from __future__ import annotations
@@ -16,6 +20,16 @@ from cauto_opt.cli.common import add_common_arguments, design_from_args, emit, f
 from cauto_opt.errors import InputError
 
 _MM = 1e3
+#: Help of --method; per-solve medians from ``cauto-opt bench --select ik_`` (larmbot, 0.8 kg, 200
+#: seeded bending targets, 2-core development machine): ik_compiled_vs_sqp, ik_sqp_vs_ipopt.
+METHOD_HELP = (
+    "sqp (default): CasADi SQP in process, about 0.3 ms per solve, nothing to compile; "
+    "compiled: the same SQP as generated C, about 0.05 ms per solve (6x faster) but the first use "
+    "compiles it with the system C compiler (cc/gcc or $CC; about 4 s, then cached in "
+    "~/.cache/cauto_opt/ik or $CAUTO_OPT_CACHE), worth it for many solves, not for one CLI call; "
+    "ipopt: interior-point reference, about 3 ms per solve. All give the same answer "
+    "(measure on your machine: cauto-opt bench --select ik_)"
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -29,19 +43,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_common_arguments(p)
     p.add_argument("--theta", type=finite_float("--theta"), help="bending angle [deg]")
     p.add_argument("--phi", type=finite_float("--phi"), help="bending direction [deg]")
-    p.add_argument("--imu-deg", default=None, help="target ROLL,PITCH of the upper torso as an IMU reports it [deg]")
+    p.add_argument("--imu-deg", default=None, help="target ROLL,PITCH of the upper torso as an IMU reports it, Z-Y-X convention "
+                   "(R = Rz(yaw) Ry(pitch) Rx(roll)) [deg]")
     p.add_argument("--position-mm", default=None, help="target X,Y,Z of the origin of {S} in {S0} [mm]")
     p.add_argument("--forward-servo-deg", default=None,
-                   help="instead of a target: forward statics with the servos at A1,..,An [deg] (tendons may go slack)")
+                   help="instead of a target: forward statics with the servos at A1,..,An [deg], each within the servo "
+                   "range [0, servo_range_deg] (tendons may go slack; status limits_violated names broken limits)")
     p.add_argument("--forward-lengths-mm", default=None,
-                   help="instead of a target: forward statics with commanded tendon lengths L1,..,Ln [mm]")
+                   help="instead of a target: forward statics with commanded tendon lengths L1,..,Ln [mm], each within "
+                   "what its servo reaches")
     p.add_argument("--payload-kg", type=finite_float("--payload-kg"), default=None,
                    help="mass carried above {S} [kg] (default: the design's carried_mass_kg; 0 = no gravity load)")  # fmt: skip
     p.add_argument("--base-tilt-deg", default="0,0", help="ROLL,PITCH of the base in the world [deg]")
     p.add_argument("--wrench", default=None, help="external wrench Px,Py,Pz,Wx,Wy,Wz at {S}, in {S0} [N, N m]")
     p.add_argument("--objective", default="min_sum_squares", help="min_sum_squares (default), min_max_tension or pretension")
     p.add_argument("--pretension", type=finite_float("--pretension"), default=None, help="pretension for --objective pretension [N]")
-    p.add_argument("--method", default="sqp", help="sqp (default), compiled (generated C, needs cc) or ipopt (reference)")
+    p.add_argument("--method", default="sqp", help=METHOD_HELP)
     p.add_argument("--nearest", action="store_true", help="for an infeasible target, print the nearest feasible solution")
     p.set_defaults(func=run)
 
@@ -93,19 +110,42 @@ def result_to_dict(result: Any) -> dict[str, Any]:
     }
 
 
+def _check_forward_command(args: argparse.Namespace, design: Any) -> tuple[str, np.ndarray]:
+    """The commanded servo angles [rad] or tendon lengths [m], checked against what the servos reach."""
+    from cauto_opt.analysis.ik.slack_statics import COMMAND_TOL_RAD, commanded_length_limits_m
+    from cauto_opt.model.servo import servo_angle_limits_rad
+
+    n = design.n_tendons
+    if args.forward_servo_deg is not None:
+        option = "--forward-servo-deg"
+        values = np.array(parse_floats(args.forward_servo_deg, n, option, "deg"))
+        lo, hi = (math.degrees(a) for a in servo_angle_limits_rad(design))
+        tol = math.degrees(COMMAND_TOL_RAD)
+        if np.any(values < lo - tol) or np.any(values > hi + tol):
+            raise InputError(option, args.forward_servo_deg, f"{n} servo angles in the servo range [{lo:g}, {hi:g}] deg")
+        return "servo", np.radians(values)
+    option = "--forward-lengths-mm"
+    values = np.array(parse_floats(args.forward_lengths_mm, n, option, "mm"))
+    lo_m, hi_m = commanded_length_limits_m(design)
+    tol = COMMAND_TOL_RAD * design.spool_radius_m * _MM
+    if np.any(values < lo_m * _MM - tol) or np.any(values > hi_m * _MM + tol):
+        ranges = ", ".join(f"L{i + 1} in [{lo_m[i] * _MM:.4f}, {hi_m[i] * _MM:.4f}]" for i in range(n))
+        raise InputError(option, args.forward_lengths_mm, f"tendon lengths the servos can command: {ranges} mm")
+    return "lengths", values / _MM
+
+
 def _run_forward(args: argparse.Namespace, design: Any, load: Any) -> int:
     from cauto_opt.analysis.ik.slack_statics import forward_statics_from_servo_angles, forward_statics_slack
 
-    n = design.n_tendons
     if args.forward_servo_deg is not None and args.forward_lengths_mm is not None:
         raise InputError("--forward-servo-deg/--forward-lengths-mm", None, "only one of them")
     if any(v is not None for v in (args.theta, args.phi, args.imu_deg, args.position_mm)):
         raise InputError("target", "given with a forward command", "either a target or a forward command, not both")
-    if args.forward_servo_deg is not None:
-        angles = np.radians(parse_floats(args.forward_servo_deg, n, "--forward-servo-deg", "deg"))
-        res = forward_statics_from_servo_angles(design, angles, load)
+    kind, command = _check_forward_command(args, design)
+    if kind == "servo":
+        res = forward_statics_from_servo_angles(design, command, load)
     else:
-        res = forward_statics_slack(design, np.array(parse_floats(args.forward_lengths_mm, n, "--forward-lengths-mm", "mm")) / _MM, load)
+        res = forward_statics_slack(design, command, load)
     q = res.configuration
     data = {
         "configuration": {"theta_deg": math.degrees(q[0]), "phi_deg": math.degrees(q[1]), "dl_mm": q[2] * _MM,
@@ -113,12 +153,14 @@ def _run_forward(args: argparse.Namespace, design: Any, load: Any) -> int:
         "tensions_N": res.tensions_N,
         "tendon_lengths_mm": res.tendon_lengths_m * _MM,
         "slack": res.slack,
-        "status": "ok" if bool(res.converged) else "not_converged",
+        "status": res.status[()].value,
+        "binding": list(res.binding_at()),
         "stable": bool(res.stable),
     }  # fmt: skip
     conf = data["configuration"]
     rows = [
         ("status", data["status"]),
+        ("binding", ", ".join(data["binding"]) or "-"),
         ("stable", data["stable"]),
         ("theta_deg, phi_deg", [conf["theta_deg"], conf["phi_deg"]]),
         ("dl_mm, dphi_deg", [conf["dl_mm"], conf["dphi_deg"]]),

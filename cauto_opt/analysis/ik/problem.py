@@ -51,6 +51,7 @@ __all__ = [
     "constraint_names",
     "ik_nlp",
     "parameter_vector",
+    "tendon_label",
 ]
 
 #: Entries of the target parameter block (padded with zeros for kinds that need fewer).
@@ -161,9 +162,12 @@ class OrientationTarget:
 class ImuTiltTarget:
     """Roll and pitch of {S} in the world, as an IMU on the upper torso reports them.
 
-    The convention is that of :func:`cauto_opt.model.statics.base_rotation_from_roll_pitch`: the
-    world orientation of {S} is ``Rz(yaw) Rx(roll) Ry(pitch)`` for some yaw, so the target fixes the
-    direction of gravity seen in {S}. Gravity in {S0} is taken from the load (base tilt).
+    The convention is that of :func:`cauto_opt.model.statics.base_rotation_from_roll_pitch`, the
+    Z-Y-X (yaw-pitch-roll) Tait-Bryan sequence that IMUs report: the world orientation of {S} is
+    ``Rz(yaw) Ry(pitch) Rx(roll)`` for some yaw (scipy ``Rotation.from_euler("ZYX", [yaw, pitch,
+    roll])``), so the target fixes the direction of gravity seen in {S},
+    ``(Ry(pitch) Rx(roll))^T (0, 0, -1) = (sin p, -cos p sin r, -cos p cos r)``. Gravity in {S0} is
+    taken from the load (base tilt).
 
     Attributes
     ----------
@@ -268,15 +272,21 @@ def layout(kind: TargetKind, objective: Objective, n: int) -> NlpLayout:
     return NlpLayout(n=n, kind=kind, objective=objective, nx=nx, ng=ng, np=5 + n + LOAD_SIZE + TARGET_SIZE + 1, target_rows=k)
 
 
+def tendon_label(group: str, index: int) -> str:
+    """User-facing name of a per-tendon constraint: ``group[i + 1]`` for the 0-based array index ``i``.
+
+    Tendons are numbered 1..n in every label, like the paper, the CSV columns (``servo1``..) and
+    the wrench analysis: ``tendon_label("tension_min", 0) == "tension_min[1]"`` is tendon 1.
+    """
+    return f"{group}[{index + 1}]"
+
+
 def constraint_names(n: int) -> dict[str, tuple[str, ...]]:
-    """Names of the inequality constraints reported as binding/active, by group."""
-    return {
-        "tension_min": tuple(f"tension_min[{i}]" for i in range(n)),
-        "tension_max": tuple(f"tension_max[{i}]" for i in range(n)),
-        "tendon_length_min": tuple(f"tendon_length_min[{i}]" for i in range(n)),
-        "tendon_length_max": tuple(f"tendon_length_max[{i}]" for i in range(n)),
-        "bending_angle_max": ("bending_angle_max",),
-    }
+    """Names of the inequality constraints reported as binding/active, by group (tendons 1..n)."""
+    groups = ("tension_min", "tension_max", "tendon_length_min", "tendon_length_max")
+    names: dict[str, tuple[str, ...]] = {g: tuple(tendon_label(g, i) for i in range(n)) for g in groups}
+    names["bending_angle_max"] = ("bending_angle_max",)
+    return names
 
 
 def _target_residual(kind: TargetKind, b: Any, e: dict[str, Any], tp: Any, load: Any, ell: Any) -> Any:

@@ -19,10 +19,19 @@ co-contraction of the antagonistic pairs, e.g. ``c (1, -1, 1, -1)`` for four ten
 inextensible tendons cannot tell it, while the configuration is unique. The solver returns one
 admissible distribution (the one its minimum-norm Newton steps reach); the inverse statics picks
 the distribution by its objective.
+
+Inputs are what the servos can command: servo angles in ``[0, servo range]``, tendon lengths in
+the range those angles reach (:func:`commanded_length_limits_m`); anything else is an
+:class:`~cauto_opt.errors.InputError`. An equilibrium that breaks a design limit (a tension above
+``F_max``, a tendon length outside ``[l_min, l_max]``, a bending angle above ``theta_max``) is an
+answer, reported with :attr:`ForwardStatus.LIMITS_VIOLATED` and the names of the violated limits
+(tendons numbered 1..n); slack tendons (tension 0 < ``F_min``) are reported in ``slack``, not as
+violations.
 """
 
 from __future__ import annotations
 
+import enum
 import functools
 from dataclasses import dataclass
 from typing import Any
@@ -30,6 +39,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from cauto_opt.analysis.ik.problem import tendon_label
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import Design
 from cauto_opt.model.kinematics import (
@@ -37,10 +47,16 @@ from cauto_opt.model.kinematics import (
     configuration_from_bending_coordinates,
     configuration_from_tendon_lengths,
 )
-from cauto_opt.model.servo import tendon_lengths_from_servo_angles
+from cauto_opt.model.servo import servo_angle_limits_rad, tendon_lengths_from_servo_angles
 from cauto_opt.model.statics import LOAD_SIZE, Load, statics_expressions
 
-__all__ = ["SlackStaticsResult", "forward_statics_from_servo_angles", "forward_statics_slack"]
+__all__ = [
+    "ForwardStatus",
+    "SlackStaticsResult",
+    "commanded_length_limits_m",
+    "forward_statics_from_servo_angles",
+    "forward_statics_slack",
+]
 
 _MAX_ITER = 100
 _MAX_HALVINGS = 40
@@ -55,6 +71,23 @@ _INITIAL_TENSION_FRACTION = 0.05
 _PINV_RCOND = 1e-12
 #: Bending angle of the restarts, as a fraction of the design's largest bending angle.
 _RESTART_THETA_FRACTION = 0.5
+#: Tolerance on commanded inputs at the ends of the servo range (round-off of unit conversions).
+COMMAND_TOL_RAD = 1e-12
+#: A limit counts as violated beyond this fraction of its value (F_max, l_min, l_max, theta_max).
+LIMIT_REL_TOL = 1e-9
+
+
+class ForwardStatus(enum.Enum):
+    """Outcome of a forward statics solve (worst first: NOT_CONVERGED > LIMITS_VIOLATED > UNSTABLE > OK)."""
+
+    #: Stable equilibrium within every design limit.
+    OK = "ok"
+    #: Equilibrium found, but a tension exceeds F_max, a tendon length leaves [l_min, l_max] or theta > theta_max.
+    LIMITS_VIOLATED = "limits_violated"
+    #: Equilibrium within the limits, but not a strict energy minimum (the torso would not stay there).
+    UNSTABLE = "unstable"
+    #: The Newton iteration found no equilibrium.
+    NOT_CONVERGED = "not_converged"
 
 
 @dataclass(frozen=True)
@@ -78,6 +111,14 @@ class SlackStaticsResult:
     stable : ndarray of bool, shape (...)
         Strict energy minimum on the directions admitted by the taut tendons.
     iterations : int
+    status : ndarray of ForwardStatus, shape (...)
+        Per command (object array; ``status[()]`` for a single command).
+    tension_max_violated : ndarray of bool, shape (..., n)
+        Tension above F_max.
+    tendon_length_min_violated, tendon_length_max_violated : ndarray of bool, shape (..., n)
+        Geometric tendon length below l_min / above l_max.
+    bending_angle_violated : ndarray of bool, shape (...)
+        Bending angle above theta_max.
     """
 
     configuration: np.ndarray
@@ -89,6 +130,28 @@ class SlackStaticsResult:
     converged: np.ndarray
     stable: np.ndarray
     iterations: int
+    status: np.ndarray
+    tension_max_violated: np.ndarray
+    tendon_length_min_violated: np.ndarray
+    tendon_length_max_violated: np.ndarray
+    bending_angle_violated: np.ndarray
+
+    def binding_at(self, index: tuple[int, ...] = ()) -> tuple[str, ...]:
+        """Names of the design limits the equilibrium of command ``index`` violates (tendons 1..n).
+
+        E.g. ``("tension_max[1]", "tendon_length_min[1]", "bending_angle_max")``; empty when within limits.
+        """
+        out: list[str] = []
+        groups = (
+            ("tension_max", self.tension_max_violated),
+            ("tendon_length_min", self.tendon_length_min_violated),
+            ("tendon_length_max", self.tendon_length_max_violated),
+        )
+        for group, flags in groups:
+            out.extend(tendon_label(group, i) for i in np.flatnonzero(flags[index]))
+        if bool(self.bending_angle_violated[index]):
+            out.append("bending_angle_max")
+        return tuple(out)
 
 
 @functools.lru_cache(maxsize=8)
@@ -137,7 +200,8 @@ def forward_statics_slack(
     ----------
     design : Design
     lengths_m : array_like, shape (..., n)
-        Commanded tendon lengths L_i [m].
+        Commanded tendon lengths L_i [m], within what the servos reach
+        (:func:`commanded_length_limits_m`; otherwise :class:`~cauto_opt.errors.InputError`).
     load : Load, optional
         Default: the design's carried mass, upright base (:meth:`Load.from_design`).
     initial_configuration : array_like, shape (..., 4), optional
@@ -153,6 +217,11 @@ def forward_statics_slack(
         raise InputError("tendon_lengths", np.asarray(lengths_m).tolist(), f"finite lengths of shape (..., {n}), m")
     if np.any(cmd <= 0.0):
         raise InputError("tendon_lengths", cmd.tolist(), "positive lengths, m")
+    lo, hi = commanded_length_limits_m(design)
+    tol = COMMAND_TOL_RAD * design.spool_radius_m
+    if np.any(cmd < lo - tol) or np.any(cmd > hi + tol):
+        ranges = ", ".join(f"tendon {i + 1}: [{lo[i]:.6g}, {hi[i]:.6g}]" for i in range(n))
+        raise InputError("tendon_lengths", cmd.tolist(), f"lengths the servos can command ({ranges}) m")
     load = Load.from_design(design) if load is None else load
     lead = cmd.shape[:-1]
     flat = cmd.reshape(-1, n)
@@ -185,7 +254,22 @@ def forward_statics_slack(
     tensions = z[:, 4:]
     taut = tensions > SLACK_TENSION_N
     b = z[:, 0:4]
+    f_hi = tensions > design.tension_max_N * (1.0 + LIMIT_REL_TOL)
+    l_lo = lengths < design.tendon_length_min_m * (1.0 - LIMIT_REL_TOL)
+    l_hi = lengths > design.tendon_length_max_m * (1.0 + LIMIT_REL_TOL)
+    th_hi = np.hypot(b[:, 0], b[:, 1]) > design.bending_angle_max_rad * (1.0 + LIMIT_REL_TOL)
+    violated = np.any(f_hi | l_lo | l_hi, axis=1) | th_hi
+    status = np.empty(flat.shape[0], dtype=object)
+    status[:] = ForwardStatus.OK
+    status[~stable] = ForwardStatus.UNSTABLE
+    status[violated] = ForwardStatus.LIMITS_VIOLATED
+    status[~converged] = ForwardStatus.NOT_CONVERGED
     return SlackStaticsResult(
+        status=status.reshape(lead),
+        tension_max_violated=f_hi.reshape(*lead, n),
+        tendon_length_min_violated=l_lo.reshape(*lead, n),
+        tendon_length_max_violated=l_hi.reshape(*lead, n),
+        bending_angle_violated=th_hi.reshape(lead),
         configuration=configuration_from_bending_coordinates(b).reshape(*lead, 4),
         bending_coordinates=b.reshape(*lead, 4),
         tensions_N=tensions.reshape(*lead, n),
@@ -268,11 +352,31 @@ def _reduced_hessian_pd(hess: np.ndarray, jl_taut: np.ndarray) -> bool:
     return bool(np.min(np.linalg.eigvalsh(basis.T @ sym @ basis)) > 0.0)
 
 
+def commanded_length_limits_m(design: Design) -> tuple[np.ndarray, np.ndarray]:
+    """Shortest and longest tendon length each servo can command (its angle in [0, servo range]).
+
+    Returns
+    -------
+    lo, hi : ndarray, shape (n,)
+        [m] (from :func:`cauto_opt.model.servo.tendon_lengths_from_servo_angles` at both ends).
+    """
+    a_lo, a_hi = servo_angle_limits_rad(design)
+    n = design.n_tendons
+    ends = tendon_lengths_from_servo_angles(design, np.array([np.full(n, a_lo), np.full(n, a_hi)]))
+    return np.min(ends, axis=0), np.max(ends, axis=0)
+
+
 def forward_statics_from_servo_angles(
     design: Design, servo_angles_rad: Any, load: Load | None = None, initial_configuration: Any = None
 ) -> SlackStaticsResult:
-    """:func:`forward_statics_slack` for servo angles [rad], shape (..., n) (via :mod:`cauto_opt.model.servo`)."""
+    """:func:`forward_statics_slack` for servo angles [rad], shape (..., n) (via :mod:`cauto_opt.model.servo`).
+
+    Angles outside the servo range ``[0, servo_range]`` are an :class:`~cauto_opt.errors.InputError`.
+    """
     angles = np.asarray(servo_angles_rad, dtype=float)
     if angles.ndim == 0 or angles.shape[-1] != design.n_tendons or not np.all(np.isfinite(angles)):
         raise InputError("servo_angles", np.asarray(servo_angles_rad).tolist(), f"finite angles of shape (..., {design.n_tendons}), rad")
+    lo, hi = servo_angle_limits_rad(design)
+    if np.any(angles < lo - COMMAND_TOL_RAD) or np.any(angles > hi + COMMAND_TOL_RAD):
+        raise InputError("servo_angles", angles.tolist(), f"angles in the servo range [{lo:.6g}, {hi:.6g}] rad")
     return forward_statics_slack(design, tendon_lengths_from_servo_angles(design, angles), load, initial_configuration)

@@ -34,6 +34,7 @@ from cauto_opt.analysis.ik.problem import (
     constraint_names,
     layout,
     parameter_vector,
+    tendon_label,
 )
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import Design
@@ -76,9 +77,10 @@ class IKResult:
     servo_angles_rad : ndarray, shape (n,)
         Servo angles that command these tendon lengths (:mod:`cauto_opt.model.servo`).
     binding : tuple of str
-        Constraints that prevent the target (empty when ``status`` is OK).
+        Constraints that prevent the target (empty when ``status`` is OK), tendons numbered 1..n.
     active : tuple of str
-        Inequalities at their limit in the returned solution (e.g. ``"tension_min[2]"``).
+        Inequalities at their limit in the returned solution, tendons numbered 1..n (e.g.
+        ``"tension_min[2]"`` is tendon 2, array index 1).
     nearest : bool
         Whether the solution fields hold the nearest feasible solution of an infeasible target.
     method : Method
@@ -144,8 +146,12 @@ class IKSolver:
     kind : TargetKind
     objective : Objective
     method : Method
-        :attr:`Method.SQP` (default), :attr:`Method.COMPILED` (needs a C compiler) or the
-        :attr:`Method.IPOPT` reference.
+        :attr:`Method.SQP` (default: in-process, nothing to compile), :attr:`Method.COMPILED` (the
+        same SQP as generated C; needs a C compiler and compiles once on first use, a few seconds,
+        then cached on disk) or the :attr:`Method.IPOPT` reference. Measured per solve (median,
+        larmbot preset, ``cauto-opt bench --select ik_``): SQP about 0.3 ms, COMPILED about
+        0.05 ms, IPOPT about 3 ms. SQP stays the default even where a compiler exists, so that no
+        call compiles C code by surprise; choose COMPILED for servo loops and large batches.
     """
 
     def __init__(
@@ -289,8 +295,8 @@ class IKSolver:
         active = self._active(tensions, lengths, theta)
         binding = tuple(binding)
         lo, hi = self._servo_limits
-        servo_out = [f"servo_angle_min[{i}]" for i in range(n) if servo[i] < lo] + [
-            f"servo_angle_max[{i}]" for i in range(n) if servo[i] > hi
+        servo_out = [tendon_label("servo_angle_min", i) for i in range(n) if servo[i] < lo] + [
+            tendon_label("servo_angle_max", i) for i in range(n) if servo[i] > hi
         ]
         if servo_out:  # never command a servo outside its range silently
             status = IKStatus.INFEASIBLE
