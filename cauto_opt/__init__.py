@@ -43,6 +43,7 @@ _EXPORTS: dict[str, str] = {
     "BendingTarget": "cauto_opt.analysis.ik",
     "IKResult": "cauto_opt.analysis.ik",
     "IKStatus": "cauto_opt.analysis.ik",
+    "ForwardStatus": "cauto_opt.analysis.ik",
     "Method": "cauto_opt.analysis.ik",
     "Objective": "cauto_opt.analysis.ik",
     "forward_statics_slack": "cauto_opt.analysis.ik",
