@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import hashlib
+import json
 import sys
 from pathlib import Path
+from typing import Any
 
 from cauto_opt.cli.common import emit
 from cauto_opt.errors import InputError
+from cauto_opt.model.design import design_to_dict, load_design
 
 _STUDY_SUFFIX = ".toml"
 
@@ -30,25 +35,54 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="progress bar with ETA (auto: on a terminal, not when CI is set)")  # fmt: skip
     r.add_argument("--no-report", action="store_true", help="do not build the report after the run")
     r.add_argument("--json", action="store_true", help="print machine-readable JSON")
+    r.add_argument("--design", default=None, help=_DESIGN_HELP)
     r.set_defaults(func=run_cmd, fresh=False)
 
     rp = ss.add_parser("report", help="rebuild RESULTS/NAME/report.html from stored results (no recomputation)")
     rp.add_argument("name", metavar="NAME", help="study name (or a study file, or a results directory)")
     rp.add_argument("--results", default="results", help="parent directory of NAME/ (default: results)")
     rp.add_argument("--json", action="store_true", help="print machine-readable JSON")
+    rp.add_argument("--design", default=None, help="the --design the study was run with (selects NAME__DESIGN/)")
     rp.set_defaults(func=report_cmd)
 
     c = ss.add_parser("check", help="validate a study file and list its designs, without running it")
     c.add_argument("file", metavar="FILE")
     c.add_argument("--json", action="store_true", help="print machine-readable JSON")
+    c.add_argument("--design", default=None, help=_DESIGN_HELP)
     c.set_defaults(func=check_cmd)
+
+
+_DESIGN_HELP = (
+    "replace the study's [base] design by this preset or design file; results then go to RESULTS/NAME__DESIGN-HASH/ "
+    "and the design is part of the stored study definition (resume stays safe)"
+)
+
+
+def _override_name(study_name: str, design_name: str) -> str:
+    data = json.dumps(design_to_dict(load_design(design_name)), sort_keys=True)
+    return f"{study_name}__{load_design(design_name).name}-{hashlib.sha256(data.encode()).hexdigest()[:8]}"
+
+
+def _load(file: str, design: str | None) -> Any:
+    from cauto_opt.study.schema import load_study
+
+    study = load_study(file)
+    if design is None:
+        return study
+    base = load_design(design)
+    text = json.dumps(design_to_dict(base), sort_keys=True)
+    return dataclasses.replace(
+        study,
+        name=_override_name(study.name, design),
+        base=base,
+        source_text=study.source_text + f"\n# [base] replaced by --design {design}:\n# {text}\n",
+    )
 
 
 def run_cmd(args: argparse.Namespace) -> int:
     from cauto_opt.study.runner import ProgressMode, RunOptions, run_study
-    from cauto_opt.study.schema import load_study
 
-    study = load_study(args.file)
+    study = _load(args.file, args.design)
     if args.workers is not None and args.workers < 1:
         raise InputError("--workers", args.workers, "an integer >= 1")
     if not args.scheduler_timeout > 0.0:
@@ -77,23 +111,19 @@ def run_cmd(args: argparse.Namespace) -> int:
     return 0
 
 
-def _resolve_directory(name: str, results: str) -> Path:
+def _resolve_directory(name: str, results: str, design: str | None) -> Path:
     p = Path(name)
     if p.suffix == _STUDY_SUFFIX and p.is_file():
-        from cauto_opt.study.schema import load_study
-
-        return Path(results) / load_study(p).name
+        return Path(results) / _load(str(p), design).name
     if p.is_dir():
         return p
-    return Path(results) / name
+    return Path(results) / (name if design is None else _override_name(name, design))
 
 
 def report_cmd(args: argparse.Namespace) -> int:
-    import json
-
     from cauto_opt.report.build import SUMMARY_NAME, build_report
 
-    directory = _resolve_directory(args.name, args.results)
+    directory = _resolve_directory(args.name, args.results, args.design)
     out = build_report(directory)
     summary = json.loads((directory / SUMMARY_NAME).read_text(encoding="utf-8"))
     best = summary.get("best") or {}
@@ -104,9 +134,8 @@ def report_cmd(args: argparse.Namespace) -> int:
 
 def check_cmd(args: argparse.Namespace) -> int:
     from cauto_opt.study.methods import tasks_for
-    from cauto_opt.study.schema import load_study
 
-    study = load_study(args.file)
+    study = _load(args.file, args.design)
     tasks = tasks_for(study)
     emit(
         args,
