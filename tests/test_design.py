@@ -75,7 +75,6 @@ def _bad(**changes):
         ("carried_mass_kg", -1.0, ">= 0"),
         ("servo_max_jerk_rad_s3", "fast", "number"),
         ("servo_directions", [1.5, 1, 1, 1], "+1 or -1"),
-        ("spool_radius_m", 0.001, "covers the tendon stroke"),
     ],
 )
 def test_invalid_values_are_refused_naming_key(key, value, needle):

@@ -16,11 +16,14 @@ import time
 import numpy as np
 import pytest
 
+from cauto_opt.analysis.ik import Method, Objective, inverse_statics
+from cauto_opt.analysis.ik.problem import BendingTarget
 from cauto_opt.analysis.trajectory import planning_space
 from cauto_opt.analysis.trajectory.planning import PlannerSettings, WaypointPath, plan_waypoints
 from cauto_opt.drive.formats import servo_pulse_widths_us
 from cauto_opt.drive.serial_link import CommandLimits, LinkSettings, LinkStatus, ServoLink, stream_commands
 from cauto_opt.model.design import PRESETS
+from cauto_opt.model.servo import pulse_widths_from_servo_angles
 
 LINE = re.compile(r"^([HLPS]) (\d+)((?: -?\d+)*)\*([0-9A-F]{2})$")
 RATE_HZ = 100.0
@@ -176,8 +179,9 @@ def test_limits_sent_match_design(space, pty_pair):
     us_per_deg = (d.servo_pulse_max_us - d.servo_pulse_min_us) / d.servo_range_deg
     half_deg = np.degrees((d.tendon_length_max_m - d.backbone_length_m) / d.spool_radius_m)
     centre = d.servo_pulse_min_us + 90.0 * us_per_deg
-    assert limits.max_us[0] == int(np.floor(centre + half_deg * us_per_deg))
-    assert limits.min_us[0] == int(np.ceil(centre - half_deg * us_per_deg))
+    # rounded to the nearest quantum (1 us): what quantising an admissible angle can produce
+    assert limits.max_us[0] == int(np.round(centre + half_deg * us_per_deg))
+    assert limits.min_us[0] == int(np.round(centre - half_deg * us_per_deg))
 
 
 def test_peer_error_stops_cleanly(space, commands, pty_pair):
@@ -271,4 +275,9 @@ def test_cli_stream_over_pty(space, pty_pair, tmp_path, capsys):
     assert out["link_status"] == "completed" and out["trajectory_status"] == "ok"
     assert peer.problems == []
     assert len(peer.pulses) == out["frames_acknowledged"] > 100
-    assert peer.pulses[-1] == [1500, 1500, 1500, 1500]  # released stick: back to the centre
+    # released stick: back to the centre, held against the load (backbone compressed by the
+    # tensions: ~20 us above the unloaded 1500 us), pulses from one inverse_statics call
+    cm = space.commands
+    ref = inverse_statics(space.design, BendingTarget(0.0, 0.0), cm.load, Objective.PRETENSION, Method.SQP, cm.pretension_N)
+    assert peer.pulses[-1] == pulse_widths_from_servo_angles(space.design, ref.servo_angles_rad).astype(int).tolist()
+    assert peer.pulses[-1] != [1500] * 4

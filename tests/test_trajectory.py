@@ -8,11 +8,14 @@ if the trajectory is.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
+from cauto_opt.analysis.ik import Method, Objective, inverse_statics
+from cauto_opt.analysis.ik.problem import BendingTarget
 from cauto_opt.analysis.trajectory import (
     PassThrough,
     PlannerSettings,
@@ -24,12 +27,13 @@ from cauto_opt.analysis.trajectory import (
     plan_waypoints,
     planning_space,
 )
+from cauto_opt.analysis.trajectory.planning import inscribed_radius
 from cauto_opt.analysis.trajectory.results import SampledTrajectory
-from cauto_opt.analysis.workspace import theta_max_per_direction
-from cauto_opt.errors import InputError
+from cauto_opt.analysis.trajectory.space import KINEMATIC_MARGIN
+from cauto_opt.errors import CautoOptError, InputError
 from cauto_opt.model.design import PRESETS
 from cauto_opt.model.kinematics import tendon_lengths_from_configuration
-from cauto_opt.model.servo import servo_angles_from_tendon_lengths
+from cauto_opt.model.servo import tendon_lengths_from_servo_angles
 
 DESIGN = PRESETS["larmbot"]
 SPACE = planning_space(DESIGN)
@@ -40,19 +44,18 @@ N_RANDOM_PAIRS = 2000
 
 def _random_points(rng: np.random.Generator, k: int) -> np.ndarray:
     phi = rng.uniform(0.0, 2.0 * np.pi, k)
-    th = theta_max_per_direction(DESIGN, phi) * np.sqrt(rng.uniform(0.0, 1.0, k))
+    th = SPACE.radial_limit(phi) * np.sqrt(rng.uniform(0.0, 1.0, k))
     # a few points exactly on the border and at the centre
     th[rng.uniform(size=k) < 0.1] = 0.0
     on = rng.uniform(size=k) < 0.1
-    th[on] = theta_max_per_direction(DESIGN, phi[on])
+    th[on] = SPACE.radial_limit(phi[on])
     return np.stack([th * np.cos(phi), th * np.sin(phi)], -1)
 
 
 def _independent_limit_check(tr: SampledTrajectory) -> list[str]:
-    """Servo angles via the model (configuration -> tendon lengths -> servo angles), then differences."""
-    q = np.stack([tr.theta_rad, tr.phi_rad, np.zeros(tr.time_s.size), np.zeros(tr.time_s.size)], -1)
-    lengths = tendon_lengths_from_configuration(DESIGN, q)
-    ang = servo_angles_from_tendon_lengths(DESIGN, lengths)
+    """Commanded servo angles (inverse statics), their tendon lengths via the model, then differences."""
+    ang = tr.servo_angles_rad
+    lengths = tendon_lengths_from_servo_angles(DESIGN, ang)
     h = np.diff(tr.time_s)
     out = []
     assert np.allclose(h, 1.0 / tr.rate_hz, rtol=0, atol=1e-12), "non-uniform grid"
@@ -69,26 +72,50 @@ def _independent_limit_check(tr: SampledTrajectory) -> list[str]:
 
 
 # ------------------------------------------------------------------------------------------ space
-def test_space_maps_agree_with_model_batch_and_scalar():
+def test_space_maps_agree_with_inverse_statics_batch_and_scalar():
+    """Commanded angles = one inverse_statics call per point (SQP, a second method and code path)."""
     rng = np.random.default_rng(1)
-    u = _random_points(rng, 50)
-    q = np.stack([np.hypot(u[:, 0], u[:, 1]), np.arctan2(u[:, 1], u[:, 0]), np.zeros(50), np.zeros(50)], -1)
-    ref = servo_angles_from_tendon_lengths(DESIGN, tendon_lengths_from_configuration(DESIGN, q))
-    np.testing.assert_allclose(SPACE.servo_angles(u), ref, atol=1e-12)
-    for k in range(5):
-        np.testing.assert_allclose(SPACE.servo_angles(u[k]), ref[k], atol=1e-12)
+    u = _random_points(rng, 40)
+    cm = SPACE.commands
+    got = SPACE.servo_angles(u)
+    for k in range(u.shape[0]):
+        th, ph = float(np.hypot(*u[k])), float(np.arctan2(u[k, 1], u[k, 0]))
+        ref = inverse_statics(DESIGN, BendingTarget(th, ph), cm.load, Objective.PRETENSION, Method.SQP, cm.pretension_N)
+        assert ref.ok, f"failing input #{k}: u={u[k].tolist()}"
+        np.testing.assert_allclose(got[k], ref.servo_angles_rad, atol=1e-9, err_msg=f"u={u[k].tolist()}")
+        np.testing.assert_allclose(SPACE.servo_angles(u[k]), got[k], atol=1e-15)
+    q = np.stack([np.hypot(u[:, 0], u[:, 1]), np.arctan2(u[:, 1], u[:, 0]), np.full(40, SPACE.dl_m), np.zeros(40)], -1)
     np.testing.assert_allclose(SPACE.tendon_lengths(u), tendon_lengths_from_configuration(DESIGN, q), atol=1e-15)
 
 
 def test_servo_limits_map_exactly_for_the_90_degree_pattern():
     # Closed form: servo i angle = z_i + s_i r (u . e_i) / rho, so |d angle/d u_x| = r / rho.
     expected = DESIGN.servo_max_velocity_rad_s * DESIGN.spool_radius_m / DESIGN.tendon_radius_m
-    np.testing.assert_allclose(SPACE.max_velocity, [expected, expected], rtol=1e-12)
+    np.testing.assert_allclose(SPACE.max_velocity, [(1.0 - KINEMATIC_MARGIN) * expected] * 2, rtol=1e-12)
 
 
-def test_radial_limit_matches_workspace_module():
+def _closed_form_radial_limit(phi: np.ndarray) -> np.ndarray:
+    """90-degree pattern: l_i = ell + dl - theta r cos(phi - alpha_i) (paper Eq. 4), shortest and
+    longest tendon at the planning space's border elongations, and the bending limit."""
+    lo, hi = SPACE.dl_border_m
+    ell, r = DESIGN.backbone_length_m, DESIGN.tendon_radius_m
+    out = np.full(phi.shape, DESIGN.bending_angle_max_rad)
+    for a in np.radians(DESIGN.tendon_angles_deg):
+        c = np.cos(phi - a)
+        with np.errstate(divide="ignore"):
+            out = np.minimum(out, np.where(c > 0, (ell + lo - DESIGN.tendon_length_min_m) / (r * c), np.inf))
+            out = np.minimum(out, np.where(c < 0, (ell + hi - DESIGN.tendon_length_max_m) / (r * c), np.inf))
+    return out
+
+
+def test_radial_limit_matches_closed_form_and_fast_checker():
     phi = np.linspace(0.0, 2.0 * np.pi, 721)
-    np.testing.assert_allclose(SPACE.radial_limit(phi), theta_max_per_direction(DESIGN, phi), atol=1e-12)
+    np.testing.assert_allclose(SPACE.radial_limit(phi), _closed_form_radial_limit(phi), atol=1e-12)
+    chk = SPACE.fast_checker(tol=0.0)
+    fast = np.array([chk.radial_limit(math.cos(p), math.sin(p)) for p in phi])
+    np.testing.assert_allclose(fast, SPACE.radial_limit(phi), atol=1e-12)
+    # compression under load: the inner tendon binds before 15 deg toward a tendon
+    assert math.degrees(SPACE.radial_limit(0.0)) < 14.8
 
 
 def test_fast_checker_matches_vectorised_violation():
@@ -125,9 +152,11 @@ def test_random_point_to_point_invariants():
 def test_point_to_point_duration_is_time_optimal_for_an_axis_move():
     """Rest-to-rest over a distance D on one axis with v, a, j limits: reference duration from the
     closed-form 7-phase profile (Biagiotti & Melchiorri 2008, Sec. 3.4) when all limits are reached."""
-    v, a, j = SPACE.max_velocity[0], SPACE.max_acceleration[0], SPACE.max_jerk[0]
     dist = 0.5  # beyond the span of the workspace only in u-space terms; fine for the profile
-    wide = planning_space(DESIGN.replace(bending_angle_max_deg=30.0, tendon_length_min_m=0.1, tendon_length_max_m=0.158))
+    wide = planning_space(
+        DESIGN.replace(bending_angle_max_deg=30.0, tendon_length_min_m=0.1, tendon_length_max_m=0.158, spool_radius_m=0.02)
+    )
+    v, a, j = wide.max_velocity[0], wide.max_acceleration[0], wide.max_jerk[0]
     res = plan_point_to_point(wide, [-dist / 2, 0.0], [dist / 2, 0.0], PlannerSettings(rate_hz=1000, check_tensions=False))
     t_ref = dist / v + v / a + a / j  # valid when v*j >= a^2 and dist >= v (v/a + a/j)
     assert v * j >= a * a and dist >= v * (v / a + a / j)
@@ -186,8 +215,11 @@ def test_experiment_path_returns_to_start_and_reaches_the_border():
             returns, out = returns + 1, False
     assert returns == 4
     # each loop goes once around: the unwrapped direction far from the centre spans 2 pi per loop
-    far = tr.theta_rad > 0.9 * DESIGN.bending_angle_max_rad
-    assert tr.theta_rad.max() >= 0.97 * DESIGN.bending_angle_max_rad
+    # the loop circle sits at 0.98 of the largest circle inside the statically achievable border
+    border = inscribed_radius(SPACE)
+    assert border == pytest.approx(float(SPACE.radial_limit(0.0)), rel=1e-9)  # binds toward tendon 1
+    far = tr.theta_rad > 0.9 * border
+    assert tr.theta_rad.max() >= 0.97 * border
     turn = np.sum(np.abs(np.diff(np.unwrap(tr.phi_rad[far]))) * (np.diff(np.nonzero(far)[0]) == 1))
     assert turn == pytest.approx(4 * 2 * np.pi, rel=0.05)
     # Table 3 figure is reported
@@ -215,6 +247,10 @@ def test_waypoint_outside_workspace_is_a_clear_error():
     path = WaypointPath.from_configurations_deg([0.0, 16.0], [0.0, 45.0])
     with pytest.raises(InputError, match=r"waypoint\[1\].*theta <= 15"):
         plan_waypoints(SPACE, path, NO_TENSION)
+    # 14.9 deg toward tendon 1 is within the bending limit but not statically achievable
+    path = WaypointPath.from_configurations_deg([0.0, 14.9], [0.0, 0.0])
+    with pytest.raises(InputError, match=r"waypoint\[1\].*theta <= 14\.6"):
+        plan_waypoints(SPACE, path, NO_TENSION)
 
 
 @pytest.mark.parametrize(
@@ -227,25 +263,31 @@ def test_impossible_settings(kwargs):
 
 
 def test_impossible_limits_of_the_design():
-    # Tendon-length range that excludes the straight pose at the requested elongation.
-    with pytest.raises(InputError, match="dl_m"):
-        planning_space(DESIGN, dl_m=0.012)
+    # The loaded straight pose (compressed by ~0.32 mm) is below a 128.9 mm minimum tendon length.
+    with pytest.raises(InputError, match="statically achievable"):
+        planning_space(DESIGN.replace(tendon_length_min_m=0.1289))
     with pytest.raises(InputError):
         WaypointPath(np.zeros((1, 2)))
     with pytest.raises(InputError):
         WaypointPath(np.array([[0.0, 0.0], [np.nan, 0.0]]))
 
 
-def test_tension_feasibility_check_when_available():
-    pytest.importorskip("cauto_opt.analysis.wrench")
+def test_tension_feasibility_check():
     from cauto_opt.analysis.trajectory import TensionCheck
 
     path = WaypointPath.from_configurations_deg([0.0, 12.0, 0.0], [0.0, 30.0, 0.0])
     ok = plan_waypoints(SPACE, path)
     assert ok.checks.tension is TensionCheck.FEASIBLE, ok.checks.tension_note
-    # A design whose tendons may carry at most 0.6 N cannot hold 0.8 kg at 80 mm away from upright.
+    assert ok.checks.ok, ok.checks.violations
+    # A design whose tendons may carry at most 0.6 N cannot hold 0.8 kg at 80 mm away from upright:
+    # no planning space exists (its border is not statically achievable) ...
     weak = DESIGN.replace(tension_max_N=0.6)
-    bad = plan_waypoints(planning_space(weak), path)
+    with pytest.raises(CautoOptError):
+        planning_space(weak)
+    # ... and the check flags the trajectory when the same commands are checked against it.
+    weak_space = dataclasses.replace(SPACE, design=weak)
+    tr = dataclasses.replace(ok.trajectory, space=weak_space)
+    bad = dataclasses.replace(ok, checks=check_trajectory(tr))
     assert bad.checks.tension is TensionCheck.INFEASIBLE
     assert bad.checks.status is TrajectoryStatus.LIMITS_VIOLATED
     assert any("tension" in v for v in bad.checks.violations)
@@ -263,14 +305,13 @@ def test_three_tendon_design_limits_hold_with_the_conservative_bound():
         s, t = th[0] * np.array([np.cos(phi[0]), np.sin(phi[0])]), th[1] * np.array([np.cos(phi[1]), np.sin(phi[1])])
         res = plan_point_to_point(sp3, s, t, NO_TENSION)
         assert res.checks.ok, (f"failing input #{i}: start={s.tolist()} target={t.tolist()}", res.checks.violations)
-        ang = servo_angles_from_tendon_lengths(d3, tendon_lengths_from_configuration(
-            d3, np.stack([res.trajectory.theta_rad, res.trajectory.phi_rad, 0 * res.trajectory.theta_rad, 0 * res.trajectory.theta_rad], -1)))
+        ang = res.trajectory.servo_angles_rad
         assert np.max(np.abs(np.diff(ang, axis=0))) * 100.0 <= d3.servo_max_velocity_rad_s * (1 + REL)
 
 
 @pytest.mark.parametrize(
     ("theta", "phi"),
-    [([0, 0, 5], [0, 0, 0]), ([3, 3], [10, 10]), ([15, 15], [0, 180]), ([0, 10, 10, 0], [0, 0, 0, 0])],
+    [([0, 0, 5], [0, 0, 0]), ([3, 3], [10, 10]), ([15, 15], [45, 225]), ([0, 10, 10, 0], [0, 0, 0, 0])],
 )
 def test_degenerate_paths(theta, phi):
     """Repeated waypoints, a path that does not move, and a diameter of the border."""

@@ -132,3 +132,59 @@ def test_cli_trajectory_errors(tmp_path, capsys):
     assert "waypoint[1]" in err and "Traceback" not in err
     assert main(["trajectory", "--path", "experiment", "--rate", "0"]) == 2
     assert main(["trajectory", "--path", "experiment", "--speed-fraction", "2"]) == 2
+
+
+@pytest.mark.parametrize("name", ["w.csv", "w.json"])
+def test_non_utf8_waypoint_and_joystick_files_are_input_errors(tmp_path, name):
+    p = tmp_path / name
+    p.write_bytes(b"theta_deg,phi_deg\n0,0\n\xff\xfe,1\n" if name.endswith(".csv") else b'{"waypoints": [\xff]}')
+    with pytest.raises(InputError, match="UTF-8"):
+        read_waypoint_file(p)
+    j = tmp_path / "stick.csv"
+    j.write_bytes(b"time_s,x,y\n0,\xff,0\n")
+    with pytest.raises(InputError, match="UTF-8"):
+        read_joystick_file(j, 100.0)
+
+
+@pytest.mark.parametrize(
+    ("option", "value", "match"),
+    [
+        ("--csv", "/proc/x.csv", "writable"),
+        ("--json", "/nonexistdir/a.json", "writable"),
+        ("--plot", "/nonexistdir/x.png", "writable"),
+        ("--plot", "PLOTDIR/x.txt", ".png or .svg"),
+        ("--csv", "PLOTDIR", "not a directory"),
+    ],
+)
+def test_cli_trajectory_bad_outputs_fail_up_front(tmp_path, capsys, monkeypatch, option, value, match):
+    value = value.replace("PLOTDIR", str(tmp_path))
+    import cauto_opt.analysis.trajectory as traj
+
+    def must_not_plan(*args, **kwargs):  # checked before any computation
+        raise AssertionError("planned before checking the outputs")
+
+    monkeypatch.setattr(traj, "plan_waypoints", must_not_plan)
+    ok_csv = tmp_path / "ok.csv"
+    rc = main(["trajectory", "--path", "experiment", "--csv", str(ok_csv), option, value])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert option in err and match in err and "Traceback" not in err
+    assert not ok_csv.exists() and not (tmp_path / "x.txt").exists()  # nothing left behind
+
+
+def test_cli_trajectory_non_utf8_waypoints(tmp_path, capsys):
+    p = tmp_path / "w.csv"
+    p.write_bytes(b"theta_deg,phi_deg\n\xff,0\n")
+    assert main(["trajectory", "--path", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert "UTF-8" in err and "Traceback" not in err
+
+
+def test_cli_trajectory_payload_and_closed_loop_report(tmp_path, capsys):
+    path = _write(tmp_path, "w.csv", "theta_deg,phi_deg\n0,0\n10,30\n0,0\n")
+    rc = main(["trajectory", "--path", str(path), "--payload-kg", "0.5", "--report-json"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0, out["violations"]
+    assert out["statics"]["payload_kg"] == 0.5 and out["closed_loop"]["status"] == "ok"
+    assert out["closed_loop"]["min_tension_N"] >= DESIGN.tension_min_N
+    assert main(["trajectory", "--path", str(path), "--payload-kg", "-1"]) == 2

@@ -22,7 +22,7 @@ from cauto_opt.analysis.trajectory import (
     planning_space,
 )
 from cauto_opt.analysis.trajectory.geometry import NodeMotion, build_path
-from cauto_opt.analysis.trajectory.planning import EXPERIMENT_BORDER_FRACTION
+from cauto_opt.analysis.trajectory.planning import EXPERIMENT_BORDER_FRACTION, inscribed_radius
 from cauto_opt.analysis.trajectory.timescale import path_limits
 from cauto_opt.model.design import PRESETS
 from tests.test_trajectory import _independent_limit_check
@@ -66,8 +66,9 @@ def experiment():
 
 def test_experiment_loop_is_smooth_and_on_the_circle(experiment):
     tr = experiment.trajectory
-    radius = EXPERIMENT_BORDER_FRACTION * DESIGN.bending_angle_max_rad
-    assert np.allclose(SPACE.radial_limit(np.linspace(0, 2 * np.pi, 73)), DESIGN.bending_angle_max_rad)
+    # the loop is a circle inside the statically achievable border (14.63 deg toward the tendons)
+    radius = EXPERIMENT_BORDER_FRACTION * inscribed_radius(SPACE)
+    assert radius == pytest.approx(EXPERIMENT_BORDER_FRACTION * float(SPACE.radial_limit(0.0)), rel=1e-9)
     loops = _loops(tr, radius)
     assert len(loops) == 4
     v_u = DESIGN.servo_max_velocity_rad_s * DESIGN.spool_radius_m / DESIGN.tendon_radius_m

@@ -9,7 +9,6 @@ import pytest
 
 from cauto_opt.analysis.trajectory import JoystickMapping, StreamingPlanner, planning_space, stream_targets
 from cauto_opt.analysis.trajectory.joystick import experiment_stick_script
-from cauto_opt.analysis.workspace import theta_max_per_direction
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import PRESETS
 from tests.test_trajectory import _independent_limit_check
@@ -25,7 +24,7 @@ def test_joystick_mapping_linear_dead_zone_and_border():
     assert jm.target(0.05, -0.05) == (0.0, 0.0)  # inside the dead zone
     assert jm.target(float("nan"), 0.3) == (0.0, 0.0)
     for phi in np.linspace(0.0, 2 * np.pi, 13):
-        border = float(theta_max_per_direction(DESIGN, np.array(phi)))
+        border = float(SPACE.radial_limit(phi))  # statically achievable border
         ux, uy = jm.target(math.cos(phi), math.sin(phi))
         assert math.hypot(ux, uy) == pytest.approx(border, rel=1e-12)
         assert ux * math.sin(phi) - uy * math.cos(phi) == pytest.approx(0.0, abs=1e-12)  # same direction

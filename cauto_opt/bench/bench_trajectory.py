@@ -3,12 +3,14 @@
 Ours: :class:`~cauto_opt.analysis.trajectory.joystick.JoystickMapping` (plain floats) +
 :class:`~cauto_opt.analysis.trajectory.streaming.StreamingPlanner` (one Ruckig calculation per
 changed target in the 2-DoF bending space, plus the admissibility proof of the new trajectory) +
-pulse widths. Baseline (what a user would write): per cycle, the numpy model calls
-(``theta_max_per_direction`` for the mapping, ``tendon_lengths_from_configuration``,
-``servo_angles_from_tendon_lengths``) and ``Ruckig.update`` on the four servo angles, then pulse
-widths. Both are fed the same scripted stick (the paper's experiment, one loop). The reported
-figure is the *median per-cycle* wall time; ``agree`` means both end at the same servo angles
-(within 1e-6 rad) after the stick is released.
+the commanded servo angles of the inverse statics through the fitted map (plain floats) + pulse
+widths. Baseline (what a user would write): per cycle, the numpy radial border for the mapping,
+one inverse statics solve of the target (the compiled IK when a C compiler is available, the same
+load and pretension) and ``Ruckig.update`` on the four servo angles, then pulse widths. Both are
+fed the same scripted stick (the paper's experiment, one loop). The reported figure is the
+*median per-cycle* wall time, mapping and statics included; ``agree`` means both end at the same
+servo angles (within 1e-6 rad) after the stick is released. Building and verifying the fitted map
+(start-up, once) is not in the per-cycle figure.
 """
 
 from __future__ import annotations
@@ -19,14 +21,14 @@ import time
 import numpy as np
 import ruckig
 
+from cauto_opt.analysis.ik import Objective, ik_solver
+from cauto_opt.analysis.ik.problem import BendingTarget, TargetKind
 from cauto_opt.analysis.trajectory.joystick import JoystickMapping, experiment_stick_script
 from cauto_opt.analysis.trajectory.space import planning_space
 from cauto_opt.analysis.trajectory.streaming import StreamingPlanner
-from cauto_opt.analysis.workspace import theta_max_per_direction
 from cauto_opt.bench import BenchResult
 from cauto_opt.model.design import PRESETS
-from cauto_opt.model.kinematics import tendon_lengths_from_configuration
-from cauto_opt.model.servo import pulse_widths_from_servo_angles, servo_angles_from_tendon_lengths
+from cauto_opt.model.servo import pulse_widths_from_servo_angles
 
 __all__ = ["BENCHMARKS"]
 
@@ -60,11 +62,14 @@ def _ours(sticks: np.ndarray) -> tuple[list[float], np.ndarray]:
 
 def _baseline(sticks: np.ndarray) -> tuple[list[float], np.ndarray]:
     design = PRESETS["larmbot"]
+    space = planning_space(design)
+    cm = space.commands
+    solver = ik_solver(design, TargetKind.BENDING, Objective.PRETENSION, cm.method)
     n = design.n_tendons
     otg = ruckig.Ruckig(n, 1.0 / RATE_HZ)
     inp = ruckig.InputParameter(n)
     out = ruckig.OutputParameter(n)
-    start = servo_angles_from_tendon_lengths(design, tendon_lengths_from_configuration(design, np.zeros(4))).tolist()
+    start = solver.solve(BendingTarget(0.0, 0.0), cm.load, cm.pretension_N).servo_angles_rad.tolist()
     inp.current_position = start
     inp.current_velocity = [0.0] * n
     inp.current_acceleration = [0.0] * n
@@ -78,9 +83,9 @@ def _baseline(sticks: np.ndarray) -> tuple[list[float], np.ndarray]:
         t0 = clock()
         m = math.hypot(x, y)
         phi = math.atan2(y, x)
-        theta = 0.0 if m <= dead else (min(m, 1.0) - dead) / (1.0 - dead) * float(theta_max_per_direction(design, np.array(phi)))
-        lengths = tendon_lengths_from_configuration(design, np.array([theta, phi, 0.0, 0.0]))
-        inp.target_position = servo_angles_from_tendon_lengths(design, lengths).tolist()
+        theta = 0.0 if m <= dead else (min(m, 1.0) - dead) / (1.0 - dead) * float(space.radial_limit(phi))
+        res = solver.solve(BendingTarget(theta, phi % (2.0 * math.pi)), cm.load, cm.pretension_N)
+        inp.target_position = res.servo_angles_rad.tolist()
         otg.update(inp, out)
         out.pass_to_input(inp)
         pulse_widths_from_servo_angles(design, np.asarray(out.new_position))
@@ -99,14 +104,15 @@ def bench_stream_cycle(quick: bool) -> BenchResult:
     base_t, base_end = _baseline(sticks)
     agree = bool(np.max(np.abs(ours_end - base_end)) < _AGREE_RAD)
     p99 = float(np.percentile(ours_t, 99)) * 1e6
+    cm = planning_space(PRESETS["larmbot"]).commands
     return BenchResult(
         ours_us=_median_us(ours_t),
         baseline_us=_median_us(base_t),
         agree=agree,
         n=len(ours_t),
         baseline=(
-            "per cycle: numpy model calls (theta_max_per_direction, tendon_lengths_from_configuration, "
-            "servo_angles_from_tendon_lengths) + Ruckig.update on 4 servo angles (no workspace guarantee); "
+            f"per cycle: numpy radial border + one inverse statics solve ({cm.method.value}) + Ruckig.update on "
+            "4 servo angles (no workspace guarantee); "
             f"median per-cycle times; ours p99 {p99:.1f} us, budget {BUDGET_US:g} us"
         ),
     )

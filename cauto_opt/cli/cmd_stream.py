@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 
+from cauto_opt.cli.cmd_trajectory import add_statics_arguments, statics_from_args
 from cauto_opt.cli.common import emit, finite_float, to_jsonable
 from cauto_opt.model.design import load_design
 
@@ -29,6 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--ack-timeout", type=finite_float("--ack-timeout"), default=0.2, help="acknowledgement timeout [s]")
     p.add_argument("--baud", type=int, default=115200, help="baud rate (default 115200)")
     p.add_argument("--no-realtime", action="store_true", help="send as fast as acknowledgements allow (testing)")
+    add_statics_arguments(p)
     p.add_argument("--json", "--report-json", dest="report_json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
 
@@ -43,15 +45,15 @@ def run(args: argparse.Namespace) -> int:
 
     design = load_design(args.design)
     settings = PlannerSettings(rate_hz=args.rate, speed_fraction=args.speed_fraction)  # validates both
-    space = planning_space(design)
-    mapping = JoystickMapping(space, dead_zone=args.dead_zone)
     sticks = experiment_stick_script(args.rate) if args.joystick == EXPERIMENT else read_joystick_file(args.joystick, args.rate)
+    space = planning_space(design, statics_from_args(args))  # fits and verifies the statics map (start-up)
+    mapping = JoystickMapping(space, dead_zone=args.dead_zone)
     link_settings = LinkSettings(baudrate=args.baud, ack_timeout_s=args.ack_timeout)
     period = 1.0 / settings.rate_hz
     link = ServoLink.open(args.port, CommandLimits.from_space(space, period), link_settings)
     source = JoystickStream(mapping, sticks, settings.rate_hz, settings.speed_fraction)
     report = stream_commands(link, source, period, realtime=not args.no_realtime)
-    checks = check_trajectory(source.sampled(), check_tensions=False)
+    checks = check_trajectory(source.sampled(), check_tensions=True)  # incl. the closed loop of what was sent
     summary = {
         "link_status": report.status.value,
         "frames_acknowledged": report.frames_acknowledged,
@@ -64,6 +66,8 @@ def run(args: argparse.Namespace) -> int:
         "max_servo_jerk_rad_s3": checks.max_servo_jerk_rad_s3.tolist(),
         "max_bending_angular_acceleration_rad_s2": checks.max_bending_angular_acceleration_rad_s2,
         "planner": str(source.planner.stats()),
+        "closed_loop": checks.closed_loop.summary() if checks.closed_loop is not None else None,
+        "statics": space.commands.summary(),
     }
     if args.report_json:
         json.dump(to_jsonable(summary), sys.stdout, indent=2)

@@ -6,18 +6,38 @@ import argparse
 import json
 import sys
 
+import numpy as np
+
 from cauto_opt.cli.common import emit, finite_float, to_jsonable
+from cauto_opt.errors import InputError
 from cauto_opt.model.design import load_design
 
 EXPERIMENT = "experiment"
+
+
+def add_statics_arguments(p: argparse.ArgumentParser) -> None:
+    """``--payload-kg`` and ``--pretension-n``: the load and tension level of the commanded servo angles."""
+    p.add_argument("--payload-kg", type=finite_float("--payload-kg"), default=None,
+                   help="carried mass the servo commands hold [kg] (default: the design's carried_mass_kg)")
+    p.add_argument("--pretension-n", type=finite_float("--pretension-n"), default=None,
+                   help="tendon pretension of the inverse statics [N] (default: 4 x tension_min_N, raised if needed)")
+
+
+def statics_from_args(args: argparse.Namespace):  # -> StaticsSettings (lazy import)
+    """:class:`~cauto_opt.analysis.trajectory.commands.StaticsSettings` from the CLI options."""
+    from cauto_opt.analysis.trajectory.commands import StaticsSettings
+
+    return StaticsSettings(payload_kg=args.payload_kg, pretension_N=args.pretension_n)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "trajectory",
         help="jerk-limited trajectory (Ruckig) through waypoints or the paper's experiment; servo CSV/JSON",
-        description="Plan in the bending-vector space, check servo/tendon/bending limits after sampling, "
-        "and write servo commands. A waypoint file is CSV with header theta_deg,phi_deg (or JSON).",
+        description="Plan in the bending-vector space, command the servo angles of the inverse statics under "
+        "the load (all tendons taut), check servo/tendon/bending limits and the closed loop (forward statics of "
+        "the commands) after sampling, and write servo commands. A waypoint file is CSV with header "
+        "theta_deg,phi_deg (or JSON).",
     )
     p.add_argument("--design", default="larmbot", help="preset name (larmbot) or design file (.json/.toml)")
     p.add_argument("--path", required=True, help="'experiment' (paper Sec. 3.2, four loops) or a waypoint file")
@@ -25,9 +45,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--speed-fraction", type=finite_float("--speed-fraction"), default=1.0,
                    help="fraction of the servo velocity/acceleration/jerk limits (default 1)")
     p.add_argument("--stop-at-waypoints", action="store_true", help="rest at every waypoint instead of passing through")
+    add_statics_arguments(p)
     p.add_argument("--csv", default=None, metavar="FILE", help="write time_s, servoN_deg, servoN_us on the uniform grid")
     p.add_argument("--json", default=None, metavar="FILE", help="write a ROS 2 trajectory_msgs/JointTrajectory JSON")
-    p.add_argument("--plot", default=None, metavar="FILE", help="plot theta, phi, servo angles, velocity, acceleration, jerk")
+    p.add_argument("--plot", default=None, metavar="FILE",
+                   help="plot theta, phi, servo angles, velocity, acceleration, jerk (.png or .svg)")
     p.add_argument("--report-json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
 
@@ -41,27 +63,45 @@ def run(args: argparse.Namespace) -> int:
         planning_space,
     )
     from cauto_opt.analysis.trajectory.files import read_waypoint_file
-    from cauto_opt.drive.formats import write_joint_trajectory_json, write_servo_csv
+    from cauto_opt.drive.formats import (
+        check_output_file,
+        write_joint_trajectory_json,
+        write_servo_csv,
+    )
 
+    # every input and output is checked before the (longer) planning and statics checks
+    outputs = {"--csv": (args.csv, None), "--json": (args.json, None)}
+    if args.plot:
+        from cauto_opt.analysis.trajectory.plot import PLOT_SUFFIXES, plot_trajectory
+
+        outputs["--plot"] = (args.plot, PLOT_SUFFIXES)
+    for option, (value, suffixes) in outputs.items():
+        if value:
+            check_output_file(option, value, suffixes)
     design = load_design(args.design)
-    space = planning_space(design)
     settings = PlannerSettings(
         rate_hz=args.rate,
         pass_through=PassThrough.STOP if args.stop_at_waypoints else PassThrough.BLEND,
         speed_fraction=args.speed_fraction,
     )
-    path = experiment_path(space) if args.path == EXPERIMENT else read_waypoint_file(args.path)
+    path = None if args.path == EXPERIMENT else read_waypoint_file(args.path)
+    space = planning_space(design, statics_from_args(args))
+    path = experiment_path(space) if path is None else path
     result = plan_waypoints(space, path, settings)
     summary = result.summary()
-    if args.csv:
-        summary["csv"] = str(write_servo_csv(args.csv, result.trajectory))
-    if args.json:
-        summary["json"] = str(write_joint_trajectory_json(args.json, result.trajectory))
-    if args.plot:
-        from cauto_opt.analysis.trajectory.plot import plot_trajectory
-
-        title = f"{design.name}: {args.path} ({summary['status']})"
-        summary["plot"] = str(plot_trajectory(result.trajectory, args.plot, title))
+    if not np.all(np.isfinite(result.trajectory.servo_angles_rad)):
+        summary["not_written"] = "commands undefined at some samples (inverse statics failed): no command files written"
+        args.csv = args.json = None
+    try:
+        if args.csv:
+            summary["csv"] = str(write_servo_csv(args.csv, result.trajectory))
+        if args.json:
+            summary["json"] = str(write_joint_trajectory_json(args.json, result.trajectory))
+        if args.plot:
+            title = f"{design.name}: {args.path} ({summary['status']})"
+            summary["plot"] = str(plot_trajectory(result.trajectory, args.plot, title))
+    except OSError as e:
+        raise InputError("output", e.filename, f"a writable file ({e.strerror or e})") from None
     if args.report_json:
         json.dump(to_jsonable(summary), sys.stdout, indent=2)
         sys.stdout.write("\n")

@@ -20,9 +20,13 @@ from typing import Any
 import numpy as np
 
 from cauto_opt.analysis.trajectory.results import SampledTrajectory
+from cauto_opt.errors import InputError
 from cauto_opt.model.servo import pulse_widths_from_servo_angles
 
 __all__ = [
+    "CSV_SUFFIXES",
+    "JSON_SUFFIXES",
+    "check_output_file",
     "csv_header",
     "joint_names",
     "joint_trajectory_dict",
@@ -32,10 +36,49 @@ __all__ = [
 ]
 
 _NS_PER_S = 1_000_000_000
+#: Accepted extensions of the output files.
+CSV_SUFFIXES = (".csv",)
+JSON_SUFFIXES = (".json",)
 #: Decimal places in the CSV: time [s], angles [deg], pulses [us].
 _TIME_DECIMALS = 6
 _ANGLE_DECIMALS = 6
 _PULSE_DECIMALS = 3
+
+
+def check_output_file(option: str, path: str | Path, suffixes: tuple[str, ...] | None = None) -> Path:
+    """Check, before any computation, that an output file can be written; returns its path.
+
+    The file is opened for appending (created if missing, then removed again), so a missing
+    directory, a directory given as the file, a read-only place or a pseudo file system is found
+    up front instead of after minutes of work.
+
+    Parameters
+    ----------
+    option : str
+        CLI option name for the message, e.g. ``"--csv"``.
+    path : str or Path
+    suffixes : tuple of str, optional
+        Accepted extensions (lower case, with the dot), e.g. ``(".png", ".svg")``.
+
+    Raises
+    ------
+    InputError
+        Wrong extension, or the file cannot be opened for writing (the OS reason is in the message).
+    """
+    p = Path(path)
+    if suffixes is not None and p.suffix.lower() not in suffixes:
+        raise InputError(option, str(p), f"a file name ending in {' or '.join(suffixes)}")
+    existed = p.exists()
+    if p.is_dir():
+        raise InputError(option, str(p), "a file path, not a directory")
+    try:
+        with p.open("a", encoding="utf-8"):
+            pass
+    except OSError as e:
+        raise InputError(option, str(p), f"a writable file path ({e.strerror or e})") from None
+    if not existed:
+        p.unlink(missing_ok=True)
+    return p
 
 
 def joint_names(n: int) -> list[str]:

@@ -132,18 +132,20 @@ class CommandLimits:
 
     @classmethod
     def from_space(cls, space: PlanningSpace, period_s: float) -> CommandLimits:
-        """Limits implied by the design: tendon-length range within the servo range, and the servo
-        velocity limit over one command period (plus two pulse quanta for rounding)."""
+        """Limits implied by the design: the pulses of the tendon-length range within the servo range,
+        rounded to the nearest pulse quantum (what round-to-nearest quantisation of an admissible
+        angle produces: at most half a quantum beyond the exact end), and the servo velocity limit
+        over one command period (plus two pulse quanta for rounding)."""
         d = space.design
         ends = servo_angles_from_tendon_lengths(d, np.array([[d.tendon_length_min_m] * d.n_tendons, [d.tendon_length_max_m] * d.n_tendons]))
         lo = np.clip(np.min(ends, axis=0), 0.0, math.radians(d.servo_range_deg))
         hi = np.clip(np.max(ends, axis=0), 0.0, math.radians(d.servo_range_deg))
+        lo_us = pulse_widths_from_servo_angles(d, lo, quantise=True)
+        hi_us = pulse_widths_from_servo_angles(d, hi, quantise=True)
         q = d.servo_pulse_resolution_us
-        lo_us = np.ceil(pulse_widths_from_servo_angles(d, lo, quantise=False) / q) * q
-        hi_us = np.floor(pulse_widths_from_servo_angles(d, hi, quantise=False) / q) * q
         us_per_rad = pulse_us_per_rad(d)
         step = d.servo_max_velocity_rad_s * period_s * us_per_rad + _STEP_QUANTA * q
-        return cls(tuple(int(math.ceil(x)) for x in lo_us), tuple(int(math.floor(x)) for x in hi_us), float(step))
+        return cls(tuple(int(math.floor(x)) for x in lo_us), tuple(int(math.ceil(x)) for x in hi_us), float(step))
 
     def violation(self, pulses: Sequence[int], previous: Sequence[int] | None) -> str | None:
         """Why ``pulses`` may not be sent (None if they may)."""

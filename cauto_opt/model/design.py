@@ -202,8 +202,9 @@ def check_design(d: Design) -> None:
 
     Checks sign and finiteness of every number, and the geometry: at least three tendons whose
     angles positively span the plane (largest gap < 180 deg), a straight pose inside the tendon
-    length range, tendons of positive length at the largest bending angle, and a servo stroke that
-    covers the tendon length range.
+    length range and tendons of positive length at the largest bending angle. A servo range that
+    does not cover the whole tendon stroke is allowed (it then limits the stroke: the IK reports
+    ``servo_angle_min[i]``/``servo_angle_max[i]``, studies constrain ``servo_range_excess_rad``).
     """
     if not isinstance(d.name, str) or not d.name:
         raise InputError("name", d.name, "a non-empty string")
@@ -267,19 +268,6 @@ def check_design(d: Design) -> None:
     for i, z in enumerate(d.servo_zero_offsets_deg):
         if not 0.0 <= z <= d.servo_range_deg:
             raise InputError(f"servo_zero_offsets_deg[{i + 1}]", z, f"within [0, servo_range_deg = {d.servo_range_deg}]")
-    # the servo angles over the tendon stroke must stay within the servo range (servo model: servo.py)
-    from cauto_opt.model.servo import servo_angles_from_tendon_lengths  # lazy: servo.py imports this module
-
-    ends = np.degrees(servo_angles_from_tendon_lengths(d, np.array([[d.tendon_length_min_m] * n, [d.tendon_length_max_m] * n])))
-    for i in range(n):
-        lo, hi = float(ends[:, i].min()), float(ends[:, i].max())
-        if lo < 0.0 or hi > d.servo_range_deg:
-            raise InputError(
-                "spool_radius_m",
-                d.spool_radius_m,
-                f"a radius for which servo {i + 1} covers the tendon stroke within [0, {d.servo_range_deg}] deg "
-                f"(needs [{lo:.1f}, {hi:.1f}] deg; check servo_zero_offsets_deg too)",
-            )
 
 
 # Serialisation ----------------------------------------------------------------------------------

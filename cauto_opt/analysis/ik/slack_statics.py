@@ -63,6 +63,9 @@ _MAX_HALVINGS = 40
 _ARMIJO = 1e-4
 #: Converged when the largest scaled residual (units of b; F / F_ref) is below this.
 _TOL = 1e-14
+#: A point whose line search can no longer decrease the residual stops once it is this small (the
+#: convergence criterion of the result): round-off, not a failure.
+_STALL_TOL = 1e3 * _TOL
 #: Keeps the Fischer-Burmeister root differentiable at (0, 0) (changes phi by < 1e-20).
 _FB_SMOOTHING = 1e-40
 #: Tension [N] below which a tendon counts as slack.
@@ -225,6 +228,8 @@ def forward_statics_slack(
     load = Load.from_design(design) if load is None else load
     lead = cmd.shape[:-1]
     flat = cmd.reshape(-1, n)
+    if flat.shape[0] == 0:
+        raise InputError("commanded lengths", list(cmd.shape), f"at least one command of {n} lengths")
     if initial_configuration is None:
         b0 = bending_coordinates_from_configuration(configuration_from_tendon_lengths(design, flat).configuration)
     else:
@@ -303,10 +308,11 @@ def _newton(design: Design, b0: np.ndarray, flat: np.ndarray, load: Load):
     params, lv = design.statics_vector(), load.vector()
     phi, jac, lengths, hess, jl = _evaluate(fun, z, params, lv, flat, f_ref)
     merit = 0.5 * np.sum(phi * phi, axis=1)
+    done = np.zeros(m, dtype=bool)  # stalled at round-off, already within the convergence tolerance
     it = 0
     while it < _MAX_ITER:
         it += 1
-        active = np.max(np.abs(phi), axis=1) > _TOL
+        active = (np.max(np.abs(phi), axis=1) > _TOL) & ~done
         if not np.any(active):
             break
         idx = np.flatnonzero(active)
@@ -332,7 +338,13 @@ def _newton(design: Design, b0: np.ndarray, flat: np.ndarray, load: Load):
                 break
         if np.any(pending):  # no decrease possible: take the full step to escape (rarely needed)
             rest = idx[pending]
-            z[rest] += step[pending]
+            stalled = np.max(np.abs(phi[rest]), axis=1) <= _STALL_TOL
+            done[rest[stalled]] = True
+            keep = ~stalled
+            rest = rest[keep]
+            if rest.size == 0:
+                continue
+            z[rest] += step[pending][keep]
             phi[rest], jac[rest], lengths[rest], hess[rest], jl[rest] = _evaluate(fun, z[rest], params, lv, flat[rest], f_ref)
             merit[rest] = 0.5 * np.sum(phi[rest] ** 2, axis=1)
     return z, phi, lengths, hess, jl, it

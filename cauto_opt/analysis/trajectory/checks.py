@@ -1,4 +1,4 @@
-"""Post-sampling checks of a trajectory: servo limits by finite differences, workspace, tensions.
+"""Post-sampling checks of a trajectory: servo limits by finite differences, workspace, statics.
 
 Every planned or streamed trajectory passes through :func:`check_trajectory` after sampling; the
 checks do not trust the planner. Divided differences of the sampled servo angles are, by the
@@ -9,12 +9,13 @@ above a limit proves a violation, independently of how the samples were produced
 
 from __future__ import annotations
 
-import importlib
 import math
 
 import numpy as np
 
+from cauto_opt.analysis.trajectory.closed_loop import ClosedLoopCheck, ClosedLoopStatus, closed_loop_check
 from cauto_opt.analysis.trajectory.results import SampledTrajectory, TensionCheck, TrajectoryChecks, TrajectoryStatus
+from cauto_opt.analysis.wrench import LoadCase, wrench_feasibility_batch
 from cauto_opt.model.kinematics import pose_jacobian
 from cauto_opt.model.servo import servo_angle_limits_rad
 
@@ -25,7 +26,6 @@ REL_TOL = 1e-6
 #: Absolute tolerance on positions: tendon lengths [m] and bending angle [rad].
 _ABS_TOL_M = 1e-9
 _ABS_TOL_RAD = 1e-8  # Ruckig reaches its targets to ~1e-9 rad
-_WRENCH_MODULE = "cauto_opt.analysis.wrench"
 #: Jerk samples below this fraction of the servo jerk limit count as zero when counting reversals.
 JERK_DEADBAND_FRACTION = 0.01
 
@@ -69,21 +69,13 @@ def jerk_sign_reversals_per_s(tr: SampledTrajectory, deadband_fraction: float = 
 
 
 def _tension_check(tr: SampledTrajectory) -> tuple[TensionCheck, str]:
-    """Quasi-static tension feasibility at every sampled pose (design's carried mass, no external
-    wrench; inertial loads neglected), when the wrench-feasibility module is installed.
-
-    The import is guarded: :mod:`cauto_opt.analysis.wrench` is developed separately, and without it
-    the check reports NOT_AVAILABLE instead of failing.
-    """
-    try:
-        wrench = importlib.import_module(_WRENCH_MODULE)
-        batch = wrench.wrench_feasibility_batch
-    except (ImportError, AttributeError):
-        return TensionCheck.NOT_AVAILABLE, f"{_WRENCH_MODULE}.wrench_feasibility_batch not available: not checked"
-    res = batch(tr.space.design, tr.theta_rad, tr.phi_rad)
+    """Quasi-static tension feasibility at every sampled pose (:mod:`cauto_opt.analysis.wrench`,
+    the planning space's payload, no external wrench; inertial loads neglected)."""
+    payload = float(tr.space.commands.load.mass_kg)
+    res = wrench_feasibility_batch(tr.space.design, tr.theta_rad, tr.phi_rad, LoadCase(payload_kg=payload))
     feasible = np.asarray(res.feasible, dtype=bool)
     if np.all(feasible):
-        return TensionCheck.FEASIBLE, f"{int(feasible.size)} sampled poses quasi-statically feasible ({_WRENCH_MODULE})"
+        return TensionCheck.FEASIBLE, f"{int(feasible.size)} sampled poses quasi-statically feasible at {payload:g} kg"
     bad = int(np.argmin(feasible))
     return (
         TensionCheck.INFEASIBLE,
@@ -99,7 +91,9 @@ def check_trajectory(tr: SampledTrajectory, check_tensions: bool = True) -> Traj
     ----------
     tr : SampledTrajectory
     check_tensions : bool
-        Also check tension feasibility (needs ``cauto_opt.analysis.wrench``).
+        Also run the statics checks: tension feasibility (:mod:`cauto_opt.analysis.wrench`) and the
+        closed loop of the commanded servo angles
+        (:func:`~cauto_opt.analysis.trajectory.closed_loop.closed_loop_check`).
 
     Returns
     -------
@@ -124,6 +118,14 @@ def check_trajectory(tr: SampledTrajectory, check_tensions: bool = True) -> Traj
     finite = bool(np.all(np.isfinite(tr.position)) and np.all(np.isfinite(tr.velocity)) and np.all(np.isfinite(tr.acceleration)))
     if not finite:
         violations.append("non-finite samples (NaN or infinity)")
+    cmd_ok = np.all(np.isfinite(ang), axis=-1)
+    if not np.all(cmd_ok):
+        k = int(np.argmin(cmd_ok))
+        violations.append(
+            f"commanded servo angles undefined at {int(np.sum(~cmd_ok))} samples (inverse statics failed); first at "
+            f"t = {tr.time_s[k]:.3f} s (theta = {math.degrees(tr.theta_rad[k]):.4f} deg, phi = {math.degrees(tr.phi_rad[k]):.2f} deg)"
+        )
+        finite = False
     for name, unit, lim, fdk, mk in zip(names, units, limits, fd, maxima, strict=True):
         for i in range(n):
             worst = max(fdk[i], mk[i])
@@ -140,15 +142,18 @@ def check_trajectory(tr: SampledTrajectory, check_tensions: bool = True) -> Traj
     if theta_max > d.bending_angle_max_rad + _ABS_TOL_RAD:
         violations.append(f"bending angle {math.degrees(theta_max):.6g} deg > {d.bending_angle_max_deg:.6g} deg")
     smin, smax = servo_angle_limits_rad(d)
-    amin, amax = float(np.min(ang)), float(np.max(ang))
+    amin, amax = (float(np.nanmin(ang)), float(np.nanmax(ang))) if np.any(cmd_ok) else (math.nan, math.nan)
     if amin < smin - _ABS_TOL_RAD or amax > smax + _ABS_TOL_RAD:
         violations.append(f"servo angles [{math.degrees(amin):.4f}, {math.degrees(amax):.4f}] deg outside the servo range")
     if check_tensions and finite:
         tension, note = _tension_check(tr)
+        loop = closed_loop_check(tr)
     else:
         tension, note = TensionCheck.NOT_AVAILABLE, "not requested"
+        loop = ClosedLoopCheck(ClosedLoopStatus.NOT_RUN)
     if tension is TensionCheck.INFEASIBLE:
         violations.append(f"tension infeasible: {note}")
+    violations.extend(loop.violations)
     return TrajectoryChecks(
         status=TrajectoryStatus.OK if not violations else TrajectoryStatus.LIMITS_VIOLATED,
         violations=tuple(violations),
@@ -165,4 +170,5 @@ def check_trajectory(tr: SampledTrajectory, check_tensions: bool = True) -> Traj
         tension=tension,
         tension_note=note,
         jerk_sign_reversals_per_s=jerk_sign_reversals_per_s(tr) if finite else np.full(n, np.nan),
+        closed_loop=loop,
     )

@@ -35,11 +35,22 @@ _MIN_WAYPOINTS = 2
 _MAX_DEFLECTION = math.sqrt(2.0) + 1e-9
 
 
-def _rows(path: Path, columns: tuple[str, ...], what: str) -> list[list[float]]:
+def _read_text(path: Path, what: str) -> str:
+    """The file's text; :class:`InputError` for a missing, unreadable or non-UTF-8 file."""
     src = str(path)
     if not path.is_file():
         raise InputError(what, src, "an existing file")
-    lines = [ln for ln in path.read_text(encoding="utf-8").splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise InputError(what, src, f"a UTF-8 text file (undecodable byte at offset {e.start})") from None
+    except OSError as e:
+        raise InputError(what, src, f"a readable file ({e.strerror or e})") from None
+
+
+def _rows(path: Path, columns: tuple[str, ...], what: str) -> list[list[float]]:
+    src = str(path)
+    lines = [ln for ln in _read_text(path, what).splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
     if not lines:
         raise InputError(what, src, f"a CSV file with a header {','.join(columns)} and data rows")
     reader = csv.reader(lines)
@@ -76,7 +87,7 @@ def read_waypoint_file(path: str | Path) -> WaypointPath:
         if not p.is_file():
             raise InputError("--path", src, "an existing file or 'experiment'")
         try:
-            data = json.loads(p.read_text(encoding="utf-8"))
+            data = json.loads(_read_text(p, "--path"))
         except json.JSONDecodeError as e:
             raise InputError("--path", src, f"well-formed JSON ({e})") from None
         items = data.get("waypoints") if isinstance(data, dict) else None

@@ -54,8 +54,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import make_interp_spline
 
+from cauto_opt.analysis.trajectory.errors import PlanningError
 from cauto_opt.analysis.trajectory.space import PLANNING_DOFS, PlanningSpace
-from cauto_opt.errors import CautoOptError
 
 __all__ = ["MAX_HALVINGS", "MAX_PASS_TURN_DEG", "BezierPath", "NodeMotion", "PlanningError", "build_path"]
 
@@ -84,10 +84,6 @@ SPLINE_DEGREE = 5
 _SPLINE_ENDS = ([(3, 0.0), (4, 0.0)], [(3, 0.0), (4, 0.0)])
 #: Binomial coefficients of the Bernstein bases of degree 0..DEGREE.
 _BINOMIAL = tuple(np.array([math.comb(n, i) for i in range(n + 1)], dtype=float) for n in range(DEGREE + 1))
-
-
-class PlanningError(CautoOptError):
-    """A trajectory could not be planned (message says which part)."""
 
 
 class NodeMotion(enum.Enum):

@@ -29,6 +29,7 @@ The community Ruckig wheel has two gaps, handled here:
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from dataclasses import dataclass
@@ -43,6 +44,7 @@ from cauto_opt.analysis.trajectory.results import SampledTrajectory, TrajectoryR
 from cauto_opt.analysis.trajectory.space import PLANNING_DOFS, PlanningSpace
 from cauto_opt.analysis.trajectory.timescale import node_velocities, sample_path, time_scale
 from cauto_opt.errors import InputError
+from cauto_opt.model.kinematics import bending_coordinates_from_configuration
 
 __all__ = [
     "DEFAULT_RATE_HZ",
@@ -51,9 +53,11 @@ __all__ = [
     "PlanningError",
     "WaypointPath",
     "experiment_path",
+    "inscribed_radius",
     "plan_point_to_point",
     "plan_waypoints",
     "sample_segments",
+    "with_exact_commands",
 ]
 
 #: Default control / sampling rate [Hz] (the issue's 100 Hz).
@@ -63,11 +67,14 @@ RATE_RANGE_HZ = (1.0, 10000.0)
 #: Paper's experiment: repetitions and default border resolution.
 EXPERIMENT_REPETITIONS = 4
 EXPERIMENT_BORDER_POINTS = 36
-#: The border waypoints sit this fraction inside the workspace border: the loop is then a circle of
-#: radius 0.98 theta_max (the preset's border is the bending limit in every direction), and the
-#: control points of the smooth path through them (about 2e-4 rad outside that circle) stay
-#: admissible (checked by the convex-hull test, not assumed).
+#: The border waypoints sit this fraction inside the border of the (statically achievable) planning
+#: space, so that the control points of the smooth path through them (about 2e-4 rad outside the
+#: waypoint loop) stay admissible (checked by the convex-hull test, not assumed). For the preset at
+#: 0.8 kg the border is the bending limit except near the tendon directions, where the shortest
+#: tendon binds (14.63 deg at phi = 0).
 EXPERIMENT_BORDER_FRACTION = 0.98
+#: Directions sampled for the inscribed circle of the planning space.
+_INSCRIBED_DIRECTIONS = 3600
 _TOL_RAD = 1e-8  # Ruckig reaches its targets to ~1e-9 rad
 
 
@@ -90,7 +97,8 @@ class PlannerSettings:
     speed_fraction : float
         Fraction in (0, 1] of the servo velocity, acceleration and jerk limits to plan with.
     check_tensions : bool
-        Run the tension-feasibility check after sampling (when available).
+        Run the statics checks after sampling: tension feasibility and the closed loop of the
+        commanded servo angles through the forward statics.
     """
 
     rate_hz: float = DEFAULT_RATE_HZ
@@ -134,7 +142,8 @@ class WaypointPath:
         """Path from bending angles and directions [deg], each shape (k,)."""
         th = np.radians(np.asarray(theta_deg, dtype=float))
         ph = np.radians(np.asarray(phi_deg, dtype=float))
-        return cls(np.stack([th * np.cos(ph), th * np.sin(ph)], axis=-1))
+        zeros = np.zeros_like(th)
+        return cls(bending_coordinates_from_configuration(np.stack([th, ph, zeros, zeros], axis=-1))[..., 0:2])
 
     def check_inside(self, space: PlanningSpace) -> None:
         """Raise :class:`InputError` naming the first waypoint outside the workspace."""
@@ -152,6 +161,13 @@ class WaypointPath:
             )
 
 
+def inscribed_radius(space: PlanningSpace) -> float:
+    """Radius of the largest circle about the straight pose inside the planning space [rad]
+    (smallest radial limit over :data:`_INSCRIBED_DIRECTIONS` directions)."""
+    phi = np.linspace(0.0, 2.0 * np.pi, _INSCRIBED_DIRECTIONS, endpoint=False)
+    return float(np.min(space.radial_limit(phi)))
+
+
 def experiment_path(
     space: PlanningSpace,
     repetitions: int = EXPERIMENT_REPETITIONS,
@@ -161,6 +177,10 @@ def experiment_path(
 ) -> WaypointPath:
     """The paper's experiment: centre -> border -> once around the border -> centre, repeated.
 
+    The loop is the circle of radius ``border_fraction`` times :func:`inscribed_radius`: the
+    statically achievable border is not round under load (preset: 14.63 deg toward the tendons,
+    15 deg between them), and a circle keeps the servo signals sinusoidal.
+
     Parameters
     ----------
     space : PlanningSpace
@@ -169,7 +189,7 @@ def experiment_path(
     border_points : int
         Waypoints per loop around the border (>= 3).
     border_fraction : float
-        Waypoints at ``border_fraction * theta_max(phi)``, in (0, 1].
+        Waypoints at ``border_fraction`` times the inscribed radius, in (0, 1].
     phi_start_rad : float
         Direction of the first border point [rad].
     """
@@ -180,8 +200,9 @@ def experiment_path(
     if not 0.0 < border_fraction <= 1.0:
         raise InputError("border_fraction", border_fraction, "a fraction in (0, 1]")
     phi = phi_start_rad + np.linspace(0.0, 2.0 * np.pi, int(border_points) + 1)
-    rad = border_fraction * space.radial_limit(phi)
-    border = np.stack([rad * np.cos(phi), rad * np.sin(phi)], axis=-1)
+    rad = np.full_like(phi, border_fraction * inscribed_radius(space))
+    zeros = np.zeros_like(phi)
+    border = bending_coordinates_from_configuration(np.stack([rad, phi, zeros, zeros], axis=-1))[:, 0:2]
     centre = np.zeros((1, PLANNING_DOFS))
     loops = [np.concatenate([centre, border]) for _ in range(int(repetitions))]
     return WaypointPath(np.concatenate([*loops, centre]))
@@ -211,6 +232,9 @@ def plan_waypoints(space: PlanningSpace, path: WaypointPath, settings: PlannerSe
     if geom.halved:
         notes.append(f"pass-through derivatives reduced at {geom.halved} waypoint(s) to stay inside the workspace")
     sampled = sample_path(space, geom, runs, settings.rate_hz)
+    sampled, failed = with_exact_commands(sampled)
+    if failed:
+        notes.append(f"inverse statics failed at {failed} sample(s): commands undefined there")
     return TrajectoryResult(
         trajectory=sampled,
         checks=check_trajectory(sampled, settings.check_tensions),
@@ -218,6 +242,19 @@ def plan_waypoints(space: PlanningSpace, path: WaypointPath, settings: PlannerSe
         pass_velocities=node_velocities(geom, runs)[geom.node_index],
         notes=tuple(notes),
     )
+
+
+def with_exact_commands(tr: SampledTrajectory) -> tuple[SampledTrajectory, int]:
+    """The trajectory with its commanded servo angles from the exact inverse statics at every sample.
+
+    Returns
+    -------
+    (SampledTrajectory, int)
+        Commands NaN where the IK fails, and the number of such samples.
+    """
+    exact = tr.space.commands.exact(tr.position)
+    ang = np.where(exact.ok[:, None], exact.servo_angles_rad, np.nan)
+    return dataclasses.replace(tr, commanded_servo_angles_rad=ang), int(np.sum(~exact.ok))
 
 
 def plan_point_to_point(

@@ -13,14 +13,17 @@ import numpy as np  # noqa: E402
 
 from cauto_opt.analysis.trajectory.results import SampledTrajectory  # noqa: E402
 
-__all__ = ["plot_trajectory"]
+__all__ = ["PLOT_SUFFIXES", "plot_trajectory"]
+
+#: File types of :func:`plot_trajectory` (by extension).
+PLOT_SUFFIXES = (".png", ".svg")
 
 _FIG_SIZE_IN = (9.0, 11.0)
 _DPI = 110
 
 
 def plot_trajectory(tr: SampledTrajectory, path: str | Path, title: str = "") -> Path:
-    """Save a six-panel figure (PNG/PDF/SVG by extension); returns the path."""
+    """Save a six-panel figure (PNG or SVG by extension, :data:`PLOT_SUFFIXES`); returns the path."""
     d = tr.space.design
     t = tr.time_s
     jerk = np.vstack([np.diff(tr.servo_accelerations_rad_s2, axis=0) * tr.rate_hz, np.full((1, d.n_tendons), np.nan)])

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from cauto_opt.analysis.trajectory.space import PlanningSpace
+from cauto_opt.model.servo import tendon_lengths_from_servo_angles
 
 __all__ = ["SampledTrajectory", "TensionCheck", "TrajectoryChecks", "TrajectoryResult", "TrajectoryStatus"]
 
@@ -23,7 +24,7 @@ class TrajectoryStatus(enum.Enum):
 class TensionCheck(enum.Enum):
     """Outcome of the tension-feasibility check along the path."""
 
-    NOT_AVAILABLE = "not_available"  # cauto_opt.analysis.wrench is not installed (yet)
+    NOT_AVAILABLE = "not_available"  # not requested (or samples not finite)
     FEASIBLE = "feasible"
     INFEASIBLE = "infeasible"
 
@@ -46,6 +47,9 @@ class SampledTrajectory:
         d2u/dt2 [rad/s^2].
     rate_hz : float
         Sampling rate [Hz].
+    commanded_servo_angles_rad : ndarray, shape (N, n), optional
+        Servo angles from the exact inverse statics at every sample (offline plans); None: the
+        fitted statics map (streaming, what the streaming planner sends).
     """
 
     space: PlanningSpace
@@ -54,6 +58,7 @@ class SampledTrajectory:
     velocity: np.ndarray
     acceleration: np.ndarray
     rate_hz: float
+    commanded_servo_angles_rad: np.ndarray | None = None
 
     @property
     def duration_s(self) -> float:
@@ -72,23 +77,28 @@ class SampledTrajectory:
 
     @property
     def servo_angles_rad(self) -> np.ndarray:
-        """Servo angles [rad], shape (N, n)."""
+        """Commanded servo angles [rad], shape (N, n) (inverse statics under the load)."""
+        if self.commanded_servo_angles_rad is not None:
+            return self.commanded_servo_angles_rad
         return self.space.servo_angles(self.position)
 
     @property
     def servo_velocities_rad_s(self) -> np.ndarray:
-        """Servo velocities [rad/s], shape (N, n)."""
-        return self.space.servo_rates(self.velocity)
+        """Servo velocities [rad/s], shape (N, n): chain rule through the fitted statics map."""
+        return np.einsum("kij,kj->ki", self.space.commands.jacobian(self.position), self.velocity)
 
     @property
     def servo_accelerations_rad_s2(self) -> np.ndarray:
-        """Servo accelerations [rad/s^2], shape (N, n)."""
-        return self.space.servo_rates(self.acceleration)
+        """Servo accelerations [rad/s^2], shape (N, n): chain rule through the fitted statics map."""
+        cm = self.space.commands
+        return np.einsum("kij,kj->ki", cm.jacobian(self.position), self.acceleration) + cm.hessian_contraction(
+            self.position, self.velocity
+        )
 
     @property
     def tendon_lengths_m(self) -> np.ndarray:
-        """Tendon lengths [m], shape (N, n)."""
-        return self.space.tendon_lengths(self.position)
+        """Commanded tendon lengths (held by the servos) [m], shape (N, n)."""
+        return tendon_lengths_from_servo_angles(self.space.design, self.servo_angles_rad)
 
     @property
     def bending_coordinates(self) -> np.ndarray:
@@ -123,6 +133,9 @@ class TrajectoryChecks:
     jerk_sign_reversals_per_s : ndarray, shape (n,)
         Smoothness figure per servo (see
         :func:`~cauto_opt.analysis.trajectory.checks.jerk_sign_reversals_per_s`) [1/s].
+    closed_loop : ClosedLoopCheck or None
+        Forward statics of the commanded angles
+        (:func:`~cauto_opt.analysis.trajectory.closed_loop.closed_loop_check`); None: not run.
     """
 
     status: TrajectoryStatus
@@ -140,6 +153,7 @@ class TrajectoryChecks:
     tension: TensionCheck
     tension_note: str = ""
     jerk_sign_reversals_per_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    closed_loop: Any = None
 
     @property
     def ok(self) -> bool:
@@ -197,6 +211,8 @@ class TrajectoryResult:
             "paper_table3_alpha_theta_rad_s2": PAPER_ALPHA_THETA_RAD_S2,
             "tension_check": c.tension.value,
             "tension_note": c.tension_note,
+            "closed_loop": c.closed_loop.summary() if c.closed_loop is not None else None,
+            "statics": tr.space.commands.summary(),
             "notes": list(self.notes),
         }
 

@@ -11,35 +11,57 @@ Three candidate spaces were considered.
   DoF (theta, phi, dl), so a 4-DoF plan over-parametrises the motion.
 * **(theta, phi).** The paper's joystick variables, but phi is undefined at the straight pose and
   wraps at 360 degrees: a straight move through the centre becomes a jump in phi.
-* **Bending vector u = theta (cos phi, sin phi)** (chosen), at constant elongation ``dl`` and zero
-  torsion (torsion is not tendon-controlled; the paper measures it negligible). It is the model's
-  own singularity-free coordinate. Tendon lengths, hence servo angles, are *affine* in ``u``
+* **Bending vector u = theta (cos phi, sin phi)** (chosen), with zero torsion (torsion is not
+  tendon-controlled; the paper measures it negligible). It is the model's own singularity-free
+  coordinate. At constant elongation, tendon lengths, hence servo angles, are *affine* in ``u``
   (``angle = a0 + S u``, read off :mod:`cauto_opt.model`), so servo velocity, acceleration and jerk
-  are exactly ``S`` times those of ``u``: with per-axis limits ``L = servo_limit / max_i sum_j
-  |S_ij|`` every servo limit holds by construction, and for the 90-degree four-tendon pattern
-  (each servo sees one axis) the bound is exact, not conservative. The admissible set (bending
-  angle <= theta_max, tendon lengths and servo angles within range) is convex in ``u`` (a disc cut
-  by half-planes), so a straight rest-to-rest move between admissible points stays admissible.
+  are ``S`` times those of ``u``: with per-axis limits ``L = servo_limit / max_i sum_j |S_ij|`` every
+  servo limit holds, and for the 90-degree four-tendon pattern (each servo sees one axis) the bound
+  is exact, not conservative. The admissible set (bending angle <= theta_max, tendon lengths within
+  range) is convex in ``u`` (a disc cut by half-planes), so a straight rest-to-rest move between
+  admissible points stays admissible.
 
-Everything here is a thin layer over the model's public functions: the affine maps are obtained by
-evaluating :func:`~cauto_opt.model.kinematics.tendon_lengths_from_bending_coordinates` and
-:func:`~cauto_opt.model.servo.servo_angles_from_tendon_lengths` at the origin and the unit vectors.
+Statics: what is commanded, and what is admissible
+--------------------------------------------------
+The commanded servo angles are *not* the kinematic ones at ``dl = 0``: they come from the inverse
+statics under the design's load with every tendon taut
+(:mod:`~cauto_opt.analysis.trajectory.commands`). The backbone is then compressed (preset at
+0.8 kg and 2 N pretension: ``dl = -0.317 mm``, varying by < 2 um over the workspace), which
+shortens every tendon: the inner tendon reaches ``tendon_length_min`` before ``theta_max`` near the
+tendon directions (14.63 deg instead of 15 deg at phi = 0 for the preset). The planning space is
+therefore built at the loaded elongation, with the tendon-length half-planes moved inward by the
+measured deviation of the IK lengths from that affine model plus :data:`LENGTH_MARGIN_M`; its
+border is verified by the IK in :data:`BORDER_CHECK_DIRECTIONS` directions (every border point
+statically achievable with the commanded tension distribution, else the margin is doubled). The
+border is that of the commanded distribution (every tension above ``tension_min_N``): an IK free
+to drop the inner tensions to ``tension_min_N`` (less compression) reaches ~0.14 deg further toward
+the tendons (~14.77 deg for the preset), at the price of a kinked command map and no tension margin. The commanded map is the affine one plus a
+small smooth correction, so the planner uses a fraction :data:`KINEMATIC_MARGIN` below the servo
+velocity, acceleration and jerk limits, and the post-sampling checks re-verify them on the
+commanded angles by finite differences.
+
+The radial border in each direction is
+:func:`cauto_opt.analysis.workspace.theta_max_per_direction` at the shifted elongations.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from cauto_opt.analysis.trajectory.commands import ServoCommandMap, StaticsSettings, servo_command_map
+from cauto_opt.analysis.trajectory.errors import PlanningError
+from cauto_opt.analysis.workspace import theta_max_per_direction
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import Design
-from cauto_opt.model.kinematics import tendon_lengths_from_bending_coordinates
-from cauto_opt.model.servo import servo_angle_limits_rad, servo_angles_from_tendon_lengths
+from cauto_opt.model.kinematics import bending_coordinates_from_configuration, tendon_lengths_from_bending_coordinates
+from cauto_opt.model.servo import servo_angle_limits_rad
 
-__all__ = ["PLANNING_DOFS", "PlanningSpace", "planning_space"]
+__all__ = ["KINEMATIC_MARGIN", "LENGTH_MARGIN_M", "PLANNING_DOFS", "PlanningSpace", "planning_space"]
 
 #: Planned coordinates: the bending vector (u_x, u_y).
 PLANNING_DOFS = 2
@@ -47,36 +69,54 @@ PLANNING_DOFS = 2
 _ZERO_COEFF = 1e-12
 #: Default tolerance of admissibility checks on u [rad] (far below any physical resolution).
 DEFAULT_TOL_RAD = 1e-8
+#: The planner uses this fraction below the servo velocity/acceleration/jerk limits: the commanded
+#: map deviates from the affine one by ~1e-4 relative in its slope (preset), checked after sampling.
+KINEMATIC_MARGIN = 0.01
+#: Extra inward margin of the tendon-length limits beyond the measured statics deviation [m].
+LENGTH_MARGIN_M = 2e-6
+#: Directions in which the border of the planning space is verified by the inverse statics.
+BORDER_CHECK_DIRECTIONS = 360
+#: Doublings of the length margin tried when a border point is not statically achievable.
+_MARGIN_DOUBLINGS = 4
 
 
 @dataclass(frozen=True, eq=False)
 class PlanningSpace:
-    """Affine maps and limits of the bending-vector planning space of one design.
+    """Maps and limits of the bending-vector planning space of one design under its load.
 
     Attributes
     ----------
     design : Design
+    commands : ServoCommandMap
+        Servo angles from the inverse statics (fitted; exact IK via ``commands.exact``).
     dl_m : float
-        Elongation held constant during the motion [m].
+        Elongation of the loaded straight pose [m] (the affine maps below are taken there).
     servo_offset_rad : ndarray, shape (n,)
-        Servo angles at ``u = 0`` [rad].
+        Commanded servo angles at ``u = 0`` [rad].
     servo_matrix : ndarray, shape (n, 2)
-        ``d angle / d u`` [rad/rad].
+        Kinematic ``d angle / d u`` at constant elongation [rad/rad] (the planner's servo model).
     tendon_offset_m : ndarray, shape (n,)
         Tendon lengths at ``u = 0`` [m].
     tendon_matrix : ndarray, shape (n, 2)
         ``d l / d u`` [m/rad].
     max_velocity, max_acceleration, max_jerk : ndarray, shape (2,)
-        Per-axis limits of ``u`` that imply every servo limit [rad/s, rad/s^2, rad/s^3].
+        Per-axis limits of ``u`` that imply ``1 - KINEMATIC_MARGIN`` of every servo limit
+        [rad/s, rad/s^2, rad/s^3].
+    limit_fraction : float
+        ``1 - KINEMATIC_MARGIN``: fraction of the servo limits the planner uses.
     constraint_matrix : ndarray, shape (m, 2)
-        ``G`` of the linear constraints ``G u <= h`` (tendon length and servo angle ranges).
+        ``G`` of the linear constraints ``G u <= h`` (tendon-length ranges with margins).
     constraint_bound : ndarray, shape (m,)
         ``h``.
     theta_max_rad : float
         Largest bending angle (design.bending_angle_max_deg) [rad].
+    dl_border_m : (float, float)
+        Elongations at which the shortest and the longest tendon limit are taken [m]
+        (:attr:`dl_m` moved outward by the statics deviation and the margin).
     """
 
     design: Design
+    commands: ServoCommandMap
     dl_m: float
     servo_offset_rad: np.ndarray
     servo_matrix: np.ndarray
@@ -85,21 +125,23 @@ class PlanningSpace:
     max_velocity: np.ndarray
     max_acceleration: np.ndarray
     max_jerk: np.ndarray
+    limit_fraction: float
     constraint_matrix: np.ndarray
     constraint_bound: np.ndarray
     theta_max_rad: float
+    dl_border_m: tuple[float, float]
 
     # ---------------------------------------------------------------- maps (batched)
     def tendon_lengths(self, u: Any) -> np.ndarray:
-        """Tendon lengths [m], shape (..., 2) -> (..., n)."""
+        """Affine tendon lengths at :attr:`dl_m` [m], shape (..., 2) -> (..., n)."""
         return self.tendon_offset_m + np.asarray(u, float) @ self.tendon_matrix.T
 
     def servo_angles(self, u: Any) -> np.ndarray:
-        """Servo angles [rad], shape (..., 2) -> (..., n)."""
-        return self.servo_offset_rad + np.asarray(u, float) @ self.servo_matrix.T
+        """Commanded servo angles (fitted statics map) [rad], shape (..., 2) -> (..., n)."""
+        return self.commands.servo_angles(u)
 
     def servo_rates(self, du: Any) -> np.ndarray:
-        """Servo velocity/acceleration/jerk from the same derivative of u, shape (..., 2) -> (..., n)."""
+        """Servo rates of the planner's affine model ``S du``, shape (..., 2) -> (..., n)."""
         return np.asarray(du, float) @ self.servo_matrix.T
 
     def bending_coordinates(self, u: Any) -> np.ndarray:
@@ -134,15 +176,13 @@ class PlanningSpace:
     def radial_limit(self, phi: Any) -> np.ndarray:
         """Largest admissible bending angle in each direction [rad], shape (...) -> (...).
 
-        Computed on this space's constraints; cross-checked in the tests against
-        :func:`cauto_opt.analysis.workspace.theta_max_per_direction` (a second method).
+        :func:`cauto_opt.analysis.workspace.theta_max_per_direction` with the shortest-tendon limit
+        at ``dl_border_m[0]`` and the longest-tendon limit at ``dl_border_m[1]`` (the minimum of
+        the two calls, since shifting ``dl`` moves every tendon length equally).
         """
         phi = np.asarray(phi, float)
-        d = np.stack([np.cos(phi), np.sin(phi)], axis=-1)
-        gd = d @ self.constraint_matrix.T  # (..., m)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(gd > _ZERO_COEFF, self.constraint_bound / gd, np.inf)
-        return np.maximum(np.minimum(np.min(t, axis=-1), self.theta_max_rad), 0.0)
+        lo, hi = self.dl_border_m
+        return np.minimum(theta_max_per_direction(self.design, phi, lo), theta_max_per_direction(self.design, phi, hi))
 
     def fast_checker(self, tol: float = DEFAULT_TOL_RAD) -> FastChecker:
         """Scalar, allocation-free admissibility test for the streaming hot path."""
@@ -152,8 +192,9 @@ class PlanningSpace:
 class FastChecker:
     """Pure-Python admissibility test and radial projection (no numpy overhead per call).
 
-    Used once per control cycle by the streaming planner. Same constraints as
-    :meth:`PlanningSpace.violation` (tested against it).
+    Used once per control cycle by the streaming planner (a numpy call costs more than the whole
+    cycle budget). Same constraints as :meth:`PlanningSpace.violation`; its radial limit is tested
+    against :meth:`PlanningSpace.radial_limit` (the workspace module).
     """
 
     __slots__ = ("_rows", "_theta_sq", "_theta")
@@ -186,50 +227,96 @@ class FastChecker:
         return max(t, 0.0)
 
 
-def planning_space(design: Design, dl_m: float = 0.0) -> PlanningSpace:
-    """Build the bending-vector planning space of a design at elongation ``dl_m``.
-
-    Raises
-    ------
-    InputError
-        If the straight pose at ``dl_m`` is not admissible (no motion possible).
-    """
-    if not math.isfinite(dl_m):
-        raise InputError("dl_m", dl_m, "a finite elongation [m]")
-    base_b = np.array([[0.0, 0.0, dl_m, 0.0], [1.0, 0.0, dl_m, 0.0], [0.0, 1.0, dl_m, 0.0]])
+def _build(design: Design, cmap: ServoCommandMap, margin_m: float) -> PlanningSpace:
+    dl = cmap.dl_m
+    dev_lo, dev_hi = cmap.length_deviation_m
+    dl_lo = dl + min(dev_lo, 0.0) - margin_m
+    dl_hi = dl + max(dev_hi, 0.0) + margin_m
+    base_b = np.array([[0.0, 0.0, dl, 0.0], [1.0, 0.0, dl, 0.0], [0.0, 1.0, dl, 0.0]])
     lengths = tendon_lengths_from_bending_coordinates(design, base_b)  # (3, n)
-    angles = servo_angles_from_tendon_lengths(design, lengths)
-    l0, a0 = lengths[0], angles[0]
+    l0 = lengths[0]
     lmat = np.stack([lengths[1] - l0, lengths[2] - l0], axis=-1)
-    smat = np.stack([angles[1] - a0, angles[2] - a0], axis=-1)
     lmat[np.abs(lmat) < _ZERO_COEFF * design.tendon_radius_m] = 0.0
+    smat = cmap.matrix.copy()
     smat[np.abs(smat) < _ZERO_COEFF] = 0.0
     row_sum = np.max(np.sum(np.abs(smat), axis=1))
+    frac = 1.0 - KINEMATIC_MARGIN
     limits = [
-        np.full(PLANNING_DOFS, lim / row_sum)
+        np.full(PLANNING_DOFS, frac * lim / row_sum)
         for lim in (design.servo_max_velocity_rad_s, design.servo_max_acceleration_rad_s2, design.servo_max_jerk_rad_s3)
     ]
-    smin, smax = servo_angle_limits_rad(design)
-    g = np.concatenate([lmat, -lmat, smat, -smat], axis=0)
-    h = np.concatenate([design.tendon_length_max_m - l0, l0 - design.tendon_length_min_m, smax - a0, a0 - smin])
-    keep = np.linalg.norm(g, axis=1) > 0.0
+    g = np.concatenate([lmat, -lmat], axis=0)
+    h = np.concatenate([design.tendon_length_max_m - (l0 + dl_hi - dl), (l0 + dl_lo - dl) - design.tendon_length_min_m])
     if np.any(h < 0.0):
         raise InputError(
-            "dl_m",
-            dl_m,
-            "an elongation at which the straight pose keeps every tendon length and servo angle within range",
+            "design",
+            design.name,
+            "a design whose loaded straight pose keeps every tendon length within range",
         )
+    keep = np.linalg.norm(g, axis=1) > 0.0
     return PlanningSpace(
         design=design,
-        dl_m=float(dl_m),
-        servo_offset_rad=a0,
+        commands=cmap,
+        dl_m=float(dl),
+        servo_offset_rad=cmap.offset_rad,
         servo_matrix=smat,
         tendon_offset_m=l0,
         tendon_matrix=lmat,
         max_velocity=limits[0],
         max_acceleration=limits[1],
         max_jerk=limits[2],
+        limit_fraction=frac,
         constraint_matrix=g[keep],
         constraint_bound=h[keep],
         theta_max_rad=design.bending_angle_max_rad,
+        dl_border_m=(float(dl_lo), float(dl_hi)),
+    )
+
+
+def border_points(space: PlanningSpace, n: int = BORDER_CHECK_DIRECTIONS) -> np.ndarray:
+    """Bending vectors on the border of the planning space in ``n`` directions [rad], shape (n, 2)."""
+    phi = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    rad = space.radial_limit(phi)
+    q = np.stack([rad, phi, np.zeros_like(phi), np.zeros_like(phi)], axis=-1)
+    return bending_coordinates_from_configuration(q)[:, 0:2]
+
+
+@functools.lru_cache(maxsize=16)
+def planning_space(design: Design, statics: StaticsSettings | None = None) -> PlanningSpace:
+    """Build the bending-vector planning space of a design under a load (cached).
+
+    Parameters
+    ----------
+    design : Design
+    statics : StaticsSettings, optional
+        Payload, pretension and IK method of the commanded servo angles (default: the design's
+        carried mass, ``DEFAULT_PRETENSION_PER_MIN * tension_min_N``).
+
+    Raises
+    ------
+    InputError
+        If the loaded straight pose is not admissible, or the servo range cuts into the workspace.
+    PlanningError
+        If the statics map cannot be fitted, or the border is not statically achievable even with
+        the largest margin.
+    """
+    cmap = servo_command_map(design, statics)
+    smin, smax = servo_angle_limits_rad(design)
+    margin = LENGTH_MARGIN_M
+    for _ in range(_MARGIN_DOUBLINGS + 1):
+        space = _build(design, cmap, margin)
+        border = border_points(space)
+        exact = cmap.exact(border)
+        if np.all(exact.ok):
+            ang = exact.servo_angles_rad
+            if np.min(ang) < smin or np.max(ang) > smax:
+                raise InputError("design", design.name, "a servo range that covers every commanded angle of the workspace")
+            return space
+        margin *= 2.0
+    bad = int(np.argmin(exact.ok))
+    th = math.degrees(math.hypot(*border[bad]))
+    ph = math.degrees(math.atan2(border[bad, 1], border[bad, 0])) % 360.0
+    raise PlanningError(
+        f"workspace border not statically achievable at theta = {th:.4f} deg, phi = {ph:.2f} deg "
+        f"even with a {1e6 * margin / 2.0:g} um length margin"
     )

@@ -12,8 +12,11 @@ admissible set -- first tested cheaply with the per-axis position extrema (the b
 convex set iff its corners are), else sample by sample. A rejected candidate leaves the previous,
 already verified, trajectory in force, unless a target pulled 3 % toward the centre passes the
 same test (the real target is retried every cycle). Targets outside the
-workspace are projected radially onto its border. Everything in the cycle is plain Python floats
-(no numpy) to stay far below the 100 us budget.
+workspace are projected radially onto its border. The commanded servo angles are those of the
+inverse statics under the load, through the fitted map of
+:class:`~cauto_opt.analysis.trajectory.commands.ServoCommandMap` (built and verified against the IK
+once, at start-up). Everything in the cycle is plain Python floats (no numpy) to stay far below the
+100 us budget.
 """
 
 from __future__ import annotations
@@ -114,7 +117,7 @@ class StreamingPlanner:
         self.velocity = [0.0, 0.0]
         self.acceleration = [0.0, 0.0]
         self._target = (float(start[0]), float(start[1]))
-        self._servo_rows = [(float(o), float(r[0]), float(r[1])) for o, r in zip(space.servo_offset_rad, space.servo_matrix, strict=True)]
+        self._servo_map = space.commands.fast()
         self._cycles = self._replans = self._rejected = self._projected = 0
 
     @property
@@ -199,9 +202,10 @@ class StreamingPlanner:
         return self.position
 
     def servo_angles(self) -> list[float]:
-        """Servo angles of the current state [rad], length n."""
+        """Commanded servo angles of the current state [rad], length n: the inverse statics under
+        the planning space's load, through its fitted map (verified against the IK at start-up)."""
         x, y = self.position
-        return [o + sx * x + sy * y for o, sx, sy in self._servo_rows]
+        return self._servo_map.servo_angles(x, y)
 
 
 def stream_targets(

@@ -236,6 +236,7 @@ def time_scale(space: PlanningSpace, path: BezierPath, fraction: float) -> list[
         Sections, consecutive in time.
     """
     d = space.design
+    fraction = fraction * space.limit_fraction  # KINEMATIC_MARGIN below the servo limits
     servo = (fraction * d.servo_max_velocity_rad_s, fraction * d.servo_max_acceleration_rad_s2,
              fraction * d.servo_max_jerk_rad_s3)
     bounds = path.derivative_bounds(space.servo_matrix)  # (3, m, n)
