@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from cauto_opt.analysis.workspace import theta_max_per_direction
+from cauto_opt.analysis.wrench import FeasibilitySettings, StrokeCheck
 from cauto_opt.analysis.wrench.feasibility import wrench_feasibility_batch
 from cauto_opt.errors import InputError
 from cauto_opt.study.evaluate import NLP_OBJECTIVE_PROFILE, TaskKind
@@ -57,17 +58,24 @@ _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
 
 
 def _theta_every_direction(study, radius):
-    """Largest theta held at the border in each of the NLP's directions, by bisection on the analysis."""
+    """Largest theta held at the border in each of the NLP's directions, by bisection on the analysis.
+
+    The NLP (cauto_opt.study.gradient) checks the tendon lengths at dl = 0 (geometric border) and
+    the tensions at the equilibrium; so does this brute force (geometric bound ``hi``, analysis with
+    ``StrokeCheck.IGNORE``). The analysis' default also checks the lengths at the equilibrium
+    elongation (stricter), which the stored metric uses (last assertion of the test).
+    """
     d = study.base.replace(tendon_radius_m=float(radius))
     phi = 2.0 * np.pi * np.arange(DIRECTIONS) / DIRECTIONS
     hi = theta_max_per_direction(d, phi)
     lo = np.zeros_like(hi)
     lc = wrench_load_case(study.load_cases[0])
-    ok_hi = wrench_feasibility_batch(d, hi, phi, lc).feasible
+    settings = FeasibilitySettings(stroke=StrokeCheck.IGNORE)
+    ok_hi = wrench_feasibility_batch(d, hi, phi, lc, settings).feasible
     lo = np.where(ok_hi, hi, lo)
     for _ in range(_BISECT):
         mid = 0.5 * (lo + hi)
-        ok = wrench_feasibility_batch(d, mid, phi, lc).feasible
+        ok = wrench_feasibility_batch(d, mid, phi, lc, settings).feasible
         lo = np.where(ok | ok_hi, np.where(ok_hi, lo, mid), lo)
         hi = np.where(ok | ok_hi, hi, mid)
     return float(np.min(lo))

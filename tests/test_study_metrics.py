@@ -127,9 +127,11 @@ def test_load_case_mapping():
 
 
 def test_feasible_area_of_a_fully_feasible_circular_workspace():
-    """Prototype upright: every pose holdable, workspace = disc of 15 deg: area = pi theta^2 (closed form)."""
+    """Prototype upright with a long stroke (l_min = 110 mm, so the tendon lengths at the equilibrium
+    elongation never bind): every pose holdable, workspace = disc of 15 deg: area = pi theta^2 (closed form)."""
     study = _study()
-    study = study.__class__(**{**study.__dict__, "load_cases": study.load_cases[:1]})
+    long_stroke = study.base.replace(tendon_length_min_m=0.110, spool_radius_m=0.020)
+    study = study.__class__(**{**study.__dict__, "base": long_stroke, "load_cases": study.load_cases[:1]})
     m, _ = wrench_metrics(study.base, study.load_cases, 11, 36)
     assert m["wrench_feasible_fraction"] == pytest.approx(1.0, rel=1e-12)
     assert m["wrench_feasible_area_rad2"] == pytest.approx(math.pi * math.radians(15.0) ** 2, rel=1e-12)

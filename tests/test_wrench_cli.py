@@ -21,11 +21,24 @@ def test_feasible_json_keys_and_values(capsys, design):
     assert rc == 0
     assert isinstance(data["feasible"], bool) and isinstance(data["wrench_closure"], bool)
     assert isinstance(data["capacity_margin"], float)
-    assert len(data["tensions_N"]) == 4 and isinstance(data["binding"], list)
+    assert len(data["tensions_N"]) == 4 and isinstance(data["active"], list) and isinstance(data["limiting_facet"], list)
     ref = wrench_feasibility(design, math.radians(12), math.radians(40), LoadCase(payload_kg=2.0, wrench_box=(1, 1, 1, 0.1, 0.1, 0.05)))
     assert data["capacity_margin"] == pytest.approx(ref.capacity_margin, rel=1e-12)
     assert data["tensions_N"] == pytest.approx(list(ref.tensions_N), rel=1e-12)
-    assert data["binding"] == list(ref.binding)
+    assert data["active"] == list(ref.active) and data["limiting_facet"] == list(ref.limiting_facet)
+    assert data["tendon_lengths_mm"] == pytest.approx([1e3 * x for x in ref.tendon_lengths_m], rel=1e-12)
+
+
+def test_feasible_checks_the_stroke_and_the_bending_limit(capsys):
+    """Review findings: 15 deg toward tendon 1 overshortens tendon 1 (< 120 mm) at the equilibrium
+    elongation; 100 deg is outside the workspace (an answer, exit 0); 180 deg is malformed (exit 2)."""
+    rc, data = run_json(capsys, ["feasible", "--theta", "15", "--phi", "0"])
+    assert rc == 0 and data["feasible"] is False and data["status"] == "infeasible" and data["stroke_limited"], data
+    rc, data = run_json(capsys, ["feasible", "--theta", "100", "--phi", "0"])
+    assert rc == 0 and data["feasible"] is False and data["status"] == "outside_workspace", data
+    rc, data = run_json(capsys, ["feasible", "--theta", "14", "--phi", "0"])
+    assert rc == 0 and data["feasible"] and min(data["tendon_lengths_mm"]) >= 120.0, data
+    assert "tension_min[1]" in data["active"], data  # low tensions: the IK's minimum sum of squares
 
 
 def test_feasible_zero_payload_and_infeasible_exit_status(capsys, design):
@@ -47,12 +60,17 @@ def test_feasible_zero_payload_and_infeasible_exit_status(capsys, design):
         ["feasible", "--theta", "5", "--phi", "0", "--tension-min", "40", "--tension-max", "30"],
         ["feasible", "--theta", "5", "--phi", "0", "--payload-kg", "nan"],
         ["feasible", "--theta", "-5", "--phi", "0"],
+        ["feasible", "--theta", "180", "--phi", "0"],
+        ["map", "--out", "/proc/cauto_opt_cannot_write_here", "--theta-step", "5", "--phi-step", "30"],
+        ["map", "--out", "", "--theta-step", "5", "--phi-step", "30"],
+        ["map", "--out", "FILE", "--theta-step", "5", "--phi-step", "30"],
         ["map", "--out", "OUT", "--theta-step", "0"],
         ["map", "--out", "OUT", "--payload-kg", "1", "-2"],
     ],
 )
 def test_bad_input_exits_2_with_message(capsys, tmp_path, argv):
-    argv = [str(tmp_path / "m") if a == "OUT" else a for a in argv]
+    (tmp_path / "f").write_text("x")
+    argv = [str(tmp_path / "m") if a == "OUT" else str(tmp_path / "f") if a == "FILE" else a for a in argv]
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert "error:" in err and "allowed" in err and "Traceback" not in err

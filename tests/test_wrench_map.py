@@ -20,6 +20,7 @@ from cauto_opt.analysis.wrench import (
     write_map_csv,
 )
 from cauto_opt.errors import InputError
+from cauto_opt.model.design import STANDARD_GRAVITY_M_S2
 
 HEAVY = LoadCase(payload_kg=5.0, wrench_box=(2.0, 2.0, 2.0, 0.2, 0.2, 0.1), name="heavy")
 
@@ -40,12 +41,33 @@ def test_grid_resolution_and_size(heavy_ws):
     assert m.feasible.shape == (m.theta_rad.size, m.phi_rad.size)
 
 
-def test_light_load_is_feasible_everywhere(design):
-    ws = wrench_feasible_workspace(design, LoadCase(), math.radians(0.5), math.radians(2.0))
+def test_light_load_is_feasible_everywhere_with_a_long_stroke(design):
+    """l_min = 110 mm: the stroke cannot bind, the geometric workspace is the bending-angle disc."""
+    long = design.replace(tendon_length_min_m=0.110, spool_radius_m=0.020)
+    ws = wrench_feasible_workspace(long, LoadCase(), math.radians(0.5), math.radians(2.0))
     assert ws.feasible_fraction == 1.0 and ws.center_feasible
-    geo = theta_max_per_direction(design, ws.phi_rad)
+    geo = theta_max_per_direction(long, ws.phi_rad)
     assert np.allclose(ws.theta_feasible_per_direction_rad, geo)
     assert ws.theta_max_all_directions_rad == pytest.approx(np.min(geo))
+
+
+def test_light_load_boundary_is_set_by_the_stroke_at_the_equilibrium_elongation(design):
+    """Review finding: the preset's geometric boundary (tendon at l_min at dl = 0) is not reachable
+    once the backbone is compressed. Bounds by hand: every pose whose geometric limit at the largest
+    possible compression dl_worst = -(n F_max + m g)/k_c is not exceeded is feasible; poses on the
+    dl = 0 boundary in a tendon's direction are not (any compression overshortens that tendon)."""
+    step = math.radians(0.5)
+    ws = wrench_feasible_workspace(design, LoadCase(), step, math.radians(2.0))
+    geo = ws.map.geometric_theta_max_rad
+    weight = design.carried_mass_kg * STANDARD_GRAVITY_M_S2
+    dl_worst = -(design.n_tendons * design.tension_max_N + weight) / design.axial_stiffness_N_per_m
+    inner = theta_max_per_direction(design, ws.phi_rad, dl=dl_worst)
+    per_dir = ws.theta_feasible_per_direction_rad
+    assert np.all(per_dir >= inner - step - 1e-12), np.degrees(np.min(per_dir - inner))
+    assert np.all(per_dir <= geo + 1e-15)
+    toward_tendon = np.isin(np.round(np.degrees(ws.phi_rad), 9), [0.0, 90.0, 180.0, 270.0])
+    assert toward_tendon.sum() == 4 and np.all(per_dir[toward_tendon] < geo[toward_tendon])
+    assert 0.9 < ws.feasible_fraction < 1.0
 
 
 def test_heavy_load_metrics_are_consistent(heavy_ws):
@@ -55,7 +77,8 @@ def test_heavy_load_metrics_are_consistent(heavy_ws):
     assert 0.0 < ws.theta_max_all_directions_rad < np.min(m.geometric_theta_max_rad)
     assert ws.theta_max_all_directions_rad == pytest.approx(np.min(ws.theta_feasible_per_direction_rad))
     assert np.all(ws.theta_feasible_per_direction_rad <= m.geometric_theta_max_rad + 1e-15)
-    assert np.array_equal(m.feasible, m.capacity_margin >= 0)
+    assert np.array_equal(m.feasible, m.tension_margin_N >= 0)
+    assert np.all(m.capacity_margin[~m.feasible & (m.capacity_margin >= 0)] >= 0)  # stroke-limited poses
     assert np.all(m.tension_max_N[m.feasible] <= 50.0 + 1e-9) and np.all(m.tension_min_N[m.feasible] >= 0.5 - 1e-9)
 
 

@@ -2,8 +2,10 @@
 
 Baseline (what a user writes first): for every pose, build a new cvxpy problem -- the
 tension-margin LP (one tension vector per vertex of the required wrench set, maximise the common
-margin t) -- and solve it with Clarabel; the verdict is ``t >= 0``. The baseline is given the
-structure matrices of our own analysis, so it is timed for the optimisation only (conservative).
+margin t on the tension and the tendon-length limits) -- and solve it with Clarabel; the verdict is
+``t >= 0``. The baseline is given the structure matrices and length rows of our own analysis, so it
+is timed for the optimisation only (conservative). Margins are compared where ours are exact
+(``tension_margin_exact``); where ours is a certified lower bound it must not exceed the baseline's.
 """
 
 from __future__ import annotations
@@ -39,7 +41,9 @@ _MARGIN_TOL_N = 1e-5  # agreement of tension margins [N]
 _AMBIGUOUS_N = 1e-7  # verdicts closer than this to the boundary are not compared
 
 
-def per_pose_cvxpy_margin(a: np.ndarray, m: np.ndarray, f_min: float, f_max: float) -> float:
+def per_pose_cvxpy_margin(
+    a: np.ndarray, m: np.ndarray, f_min: float, f_max: float, rows: np.ndarray, low: np.ndarray, high: np.ndarray
+) -> float:
     """Tension margin at one pose by a freshly built cvxpy LP (the baseline).
 
     Parameters
@@ -50,11 +54,17 @@ def per_pose_cvxpy_margin(a: np.ndarray, m: np.ndarray, f_min: float, f_max: flo
         Required bending forces, one column per vertex of the required set [N m].
     f_min, f_max : float
         Tension limits [N].
+    rows : ndarray, shape (n, n)
+        Tendon-length rows (:class:`~cauto_opt.analysis.wrench.solver.LengthRows`) [1].
+    low, high : ndarray, shape (n,)
+        Their limits [N].
     """
     n, v = a.shape[1], m.shape[1]
     f = cp.Variable((n, v))
     t = cp.Variable()
-    prob = cp.Problem(cp.Maximize(t), [a @ f == m, f >= f_min + t, f <= f_max - t])
+    lengths = rows @ f
+    cons = [a @ f == m, f >= f_min + t, f <= f_max - t, lengths >= low[:, None] + t, lengths <= high[:, None] - t]
+    prob = cp.Problem(cp.Maximize(t), cons)
     prob.solve(solver=cp.CLARABEL)
     return float(t.value)
 
@@ -69,12 +79,14 @@ def _grid_poses(design: Design) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _baseline(r: WrenchFeasibilityBatch, idx: np.ndarray) -> Callable[[], np.ndarray]:
-    s = r.structure
+    s, lr = r.structure, r.length_rows
     lo, hi = r.tension_limits_N
 
     def loop() -> np.ndarray:
         return np.array([
-            per_pose_cvxpy_margin(s.structure_matrix[k], s.required_nominal[k][:, None] + r.deviations[k], lo, hi) for k in idx
+            per_pose_cvxpy_margin(s.structure_matrix[k], s.required_nominal[k][:, None] + r.deviations[k], lo, hi,
+                                  lr.rows[k], lr.low[k], lr.high[k])
+            for k in idx
         ])  # fmt: skip
 
     return loop
@@ -88,10 +100,15 @@ def _stratified(feasible: np.ndarray, n: int) -> np.ndarray:
     return np.concatenate([rng.choice(bad, n_bad, replace=False), rng.choice(good, n - n_bad, replace=False)])
 
 
-def _agree(t_ours: np.ndarray, t_base: np.ndarray) -> bool:
+def _agree(t_ours: np.ndarray, t_base: np.ndarray, exact: np.ndarray | None = None) -> bool:
+    """Same verdicts away from ties; equal margins where ours are exact, ours <= baseline where a lower bound."""
+    exact = np.ones(t_ours.shape, dtype=bool) if exact is None else exact
     clear = np.abs(t_base) > _AMBIGUOUS_N
     same_verdict = np.array_equal((t_ours >= 0)[clear], (t_base >= 0)[clear])
-    return bool(same_verdict and np.allclose(t_ours, t_base, atol=_MARGIN_TOL_N))
+    equal = np.allclose(t_ours[exact], t_base[exact], atol=_MARGIN_TOL_N)
+    feasible_bound = ~exact & (t_ours >= 0)
+    bound = np.all(t_ours[feasible_bound] <= t_base[feasible_bound] + _MARGIN_TOL_N)
+    return bool(same_verdict and equal and bound)
 
 
 def bench_feas_map(quick: bool) -> BenchResult:
@@ -104,12 +121,13 @@ def bench_feas_map(quick: bool) -> BenchResult:
     idx = _stratified(r.feasible, _LOOP_N_QUICK if quick else _LOOP_N)
     loop = _baseline(r, idx)
     base = time_per_item(loop, idx.size, repeat=1)
-    agree = _agree(r.tension_margin_N[idx], loop())
+    agree = _agree(r.tension_margin_N[idx], loop(), r.tension_margin_exact[idx])
     return BenchResult(
         ours, base, agree, int(th.size),
         f"new cvxpy LP per pose (64 wrench vertices) solved by Clarabel, {idx.size} sampled poses "
-        f"({int(np.sum(~r.feasible[idx]))} infeasible), verdicts + "
-        f"tension margins within {_MARGIN_TOL_N} N; ours: full map incl. equilibrium (dl, dphi) and tensions",
+        f"({int(np.sum(~r.feasible[idx]))} infeasible, {int(np.sum(r.stroke_limited[idx]))} by the stroke), verdicts + "
+        f"exact tension margins within {_MARGIN_TOL_N} N (lower bounds below); ours: full map incl. equilibrium (dl, dphi), "
+        f"stroke limits and tensions",
     )  # fmt: skip
 
 
@@ -125,17 +143,18 @@ def bench_feas_dpp_batched(quick: bool) -> BenchResult:
     ref = wrench_feasibility_batch(design, th, ph, load)  # structure for both
     s = ref.structure
     lo, hi = ref.tension_limits_N
-    solve_tension_margin(s.structure_matrix, s.required_nominal, ref.deviations, lo, hi)  # compile once
-    ours = time_per_item(lambda: solve_tension_margin(s.structure_matrix, s.required_nominal, ref.deviations, lo, hi), k, repeat=3)
+    rows = ref.length_rows
+    solve_tension_margin(s.structure_matrix, s.required_nominal, ref.deviations, lo, hi, rows)  # compile once
+    ours = time_per_item(lambda: solve_tension_margin(s.structure_matrix, s.required_nominal, ref.deviations, lo, hi, rows), k, repeat=3)
     t_ours = wrench_feasibility_batch(design, th, ph, load, settings).tension_margin_N
     idx = np.arange(_LOOP_N_QUICK if quick else _LOOP_N)
     loop = _baseline(ref, idx)
     base = time_per_item(loop, idx.size, repeat=1)
-    agree = _agree(t_ours[idx], loop()) and _agree(ref.tension_margin_N, t_ours)
+    agree = _agree(t_ours[idx], loop()) and _agree(ref.tension_margin_N, t_ours, ref.tension_margin_exact)
     return BenchResult(
         ours, base, agree, k,
-        "same LP built anew per pose (cvxpy + Clarabel); ours: DPP problem compiled once, batches of poses per solve "
-        "(also checked against the closed-form tension margin)",
+        "same LP (tension + stroke limits) built anew per pose (cvxpy + Clarabel); ours: DPP problem compiled once, "
+        "batches of poses per solve (also checked against the closed-form margins)",
     )  # fmt: skip
 
 

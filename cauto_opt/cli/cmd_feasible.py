@@ -16,12 +16,15 @@ from cauto_opt.analysis.wrench import (
     VertexModel,
     wrench_feasibility,
 )
+from cauto_opt.analysis.wrench.problem import THETA_INPUT_LIMIT_RAD
 from cauto_opt.cli.common import add_common_arguments, design_from_args, emit, parse_floats
 from cauto_opt.errors import InputError
 
 __all__ = ["add_load_arguments", "load_cases_from_args", "parse_finite", "register", "settings_from_args"]
 
 _MM = 1e3
+#: Largest --theta accepted as input [deg] (beyond the design's limit the status is outside_workspace).
+THETA_INPUT_LIMIT_DEG = math.degrees(THETA_INPUT_LIMIT_RAD)
 _BOX_HELP = "half-widths of a symmetric box of external wrenches at {S}, in {S0}: Px,Py,Pz [N],Wx,Wy,Wz [N m]"
 
 
@@ -99,8 +102,8 @@ def run(args: argparse.Namespace) -> int:
     design = design_from_args(args)
     theta = parse_finite(args.theta, "--theta", "deg")
     phi = parse_finite(args.phi, "--phi", "deg")
-    if theta is None or theta < 0:
-        raise InputError("--theta", args.theta, "a bending angle >= 0 deg")
+    if theta is None or not 0.0 <= theta < THETA_INPUT_LIMIT_DEG:
+        raise InputError("--theta", args.theta, f"a bending angle in [0, {THETA_INPUT_LIMIT_DEG:g}) deg")
     (case,) = load_cases_from_args(args)
     settings = settings_from_args(args)
     r = wrench_feasibility(design, math.radians(theta), math.radians(phi or 0.0), case, settings)
@@ -110,7 +113,10 @@ def run(args: argparse.Namespace) -> int:
         "wrench_closure": r.wrench_closure,
         "capacity_margin": r.capacity_margin,
         "tensions_N": list(r.tensions_N),
-        "binding": list(r.binding),
+        "tendon_lengths_mm": [_MM * x for x in r.tendon_lengths_m],
+        "active": list(r.active),
+        "limiting_facet": list(r.limiting_facet),
+        "stroke_limited": r.stroke_limited,
         "status": r.status.value,
         "tension_margin_N": r.tension_margin_N,
         "tension_source": r.tension_source.value,
@@ -121,16 +127,24 @@ def run(args: argparse.Namespace) -> int:
             "dphi_deg": math.degrees(r.configuration[3]),
         },
         "load": {"payload_kg": case.mass_kg(design), "wrench_box": list(case.wrench_box), "tension_limits_N": [lo, hi],
+                 "tendon_length_limits_mm": [_MM * design.tendon_length_min_m, _MM * design.tendon_length_max_m],
+                 "bending_angle_max_deg": design.bending_angle_max_deg,
                  "vertex_model": settings.vertex_model.value, "method": settings.method.value},
-        "units": {"capacity_margin": "N m (bending moment)", "tension_margin_N": "N", "tensions_N": "N"},
+        "units": {"capacity_margin": "N m (bending moment; tension limits only)", "tension_margin_N": "N", "tensions_N": "N",
+                  "tendon_lengths_mm": "mm"},
+        "meaning": {"active": "limits active at the reported (minimum sum of squares) tensions",
+                    "limiting_facet": "tension limits of the available-set facet that sets the capacity margin"},
     }
     rows = [
+        ("status", r.status.value),
         ("feasible", r.feasible),
         ("wrench_closure", r.wrench_closure),
         ("capacity_margin [N m]", r.capacity_margin),
         ("tension_margin [N]", r.tension_margin_N),
         ("tensions [N]", list(r.tensions_N)),
-        ("binding", ", ".join(r.binding) or "-"),
+        ("tendon lengths [mm]", data["tendon_lengths_mm"]),
+        ("active at these tensions", ", ".join(r.active) or "-"),
+        ("limiting facet", ", ".join(r.limiting_facet) or "-"),
         ("dl [mm], dphi [deg]", [data["configuration"]["dl_mm"], data["configuration"]["dphi_deg"]]),
     ]
     emit(args, data, rows)

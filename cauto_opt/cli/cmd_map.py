@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import tempfile
 import time
 from pathlib import Path
 
@@ -35,6 +36,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+_OUT_ALLOWED = "a writable directory (created if missing)"
+
+
+def _writable_directory(text: str) -> Path:
+    """Create ``--out`` now and check that a file can be written in it (before any computation)."""
+    if not text or not str(text).strip():
+        raise InputError("--out", text, _OUT_ALLOWED + ", not empty")
+    out = Path(text)
+    if out.exists() and not out.is_dir():
+        raise InputError("--out", str(out), _OUT_ALLOWED + " (it exists as a file)")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out, prefix=".write_test_"):
+            pass
+    except OSError as e:
+        raise InputError("--out", str(out), f"{_OUT_ALLOWED} ({e.strerror or e})") from None
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     design = design_from_args(args)
     cases = load_cases_from_args(args)
@@ -42,13 +62,10 @@ def run(args: argparse.Namespace) -> int:
     settings.limits(design)  # validate before any work
     theta_step = parse_finite(args.theta_step, "--theta-step", "deg")
     phi_step = parse_finite(args.phi_step, "--phi-step", "deg")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise InputError("--out", str(out), "a directory (it exists as a file)")
+    out = _writable_directory(args.out)
     t0 = time.perf_counter()
     ws = wrench_feasible_workspace(design, cases, math.radians(theta_step), math.radians(phi_step), settings)
     elapsed = time.perf_counter() - t0
-    out.mkdir(parents=True, exist_ok=True)
     files = [str(p) for p in write_map_csv(ws, out)]
     if not args.no_plots:
         from cauto_opt.analysis.wrench.plots import plot_wrench_maps

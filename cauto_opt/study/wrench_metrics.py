@@ -15,8 +15,9 @@ every load case must be held; the study's pose grid sets its theta and phi steps
 Computed here, on top of the analysis' public functions:
 
 ``peak_tension_N``
-    Smallest tension limit F_max that makes every pose of the geometric workspace feasible (with
-    the design's F_min): the tension the servos must be able to hold. Found by bisection on the
+    Smallest tension limit F_max that makes every pose of the geometric workspace feasible as far
+    as the tension limits go (with the design's F_min; the tendon-length limits, which a larger
+    F_max cannot relax, are not part of it): the tension the servos must be able to hold. Found by bisection on the
     analysis' closed-form certificate (:func:`~cauto_opt.analysis.wrench.certificate.zonotope_certificate`)
     at the structure of the nominal equilibrium (that of the design's own tension limits). The
     shift of that equilibrium with a different F_max (the compression changes by about n dF / k_c)

@@ -1,5 +1,9 @@
 """Wrench closure, wrench feasibility and tension-feasibility maps of the tendon-driven torso.
 
+A pose is feasible when tensions within the limits hold every required wrench *and* keep every
+tendon within its length limits at the equilibrium elongation, with theta within the design's
+bending limit (precise statement: :mod:`.feasibility`).
+
 Per pose: :func:`wrench_feasibility` (one pose) and :func:`wrench_feasibility_batch` (many);
 over the workspace: :func:`wrench_feasibility_map` and :func:`wrench_feasible_workspace` (the
 metrics the design study optimises). Definitions of closure, feasibility and the margins are in
@@ -10,7 +14,7 @@ Plots are in :mod:`cauto_opt.analysis.wrench.plots` (not imported here: it loads
 from cauto_opt.analysis.wrench.feasibility import (
     WrenchFeasibility,
     WrenchFeasibilityBatch,
-    binding_labels,
+    constraint_labels,
     wrench_feasibility,
     wrench_feasibility_batch,
 )
@@ -28,6 +32,7 @@ from cauto_opt.analysis.wrench.problem import (
     FeasibilitySettings,
     FeasibilityStatus,
     LoadCase,
+    StrokeCheck,
     TensionSource,
     VertexModel,
 )
@@ -39,13 +44,14 @@ __all__ = [
     "FeasibilitySettings",
     "FeasibilityStatus",
     "LoadCase",
+    "StrokeCheck",
     "TensionSource",
     "VertexModel",
     "WrenchFeasibility",
     "WrenchFeasibilityBatch",
     "WrenchMap",
     "WrenchWorkspace",
-    "binding_labels",
+    "constraint_labels",
     "wrench_feasibility",
     "wrench_feasibility_batch",
     "wrench_feasibility_map",

@@ -1,7 +1,8 @@
 """Closed-form (vectorised numpy) feasibility certificate in the two actuated directions.
 
 With the tensions in the box ``[F_min, F_max]^n`` the tendons can produce exactly the bending
-forces in the *available set*, the zonotope ``Z = {A F}`` with centre ``c = A F_mid 1`` and
+forces in the *available set* (``A``: the linearised structure matrix of
+:class:`~.structure.PoseStructure`), the zonotope ``Z = {A F}`` with centre ``c = A F_mid 1`` and
 generators ``a_i (F_max - F_min) / 2`` (``a_i``: column i of the 2 x n structure matrix). In the
 plane its facets are parallel to the generators, so with unit normals ``n_j = +-rot90(a_i)/|a_i|``
 (2n of them) it is ``Z = {m : n_j . m <= d_j}``, ``d_j = n_j . c + (F_max - F_min)/2 g_j``,
@@ -32,10 +33,27 @@ import numpy as np
 
 from cauto_opt.analysis.wrench.structure import GENERATOR_EPS
 
-__all__ = ["ZonotopeCertificate", "closed_form_tensions", "zonotope_certificate", "zonotope_vertices"]
+__all__ = [
+    "ZonotopeCertificate",
+    "box_qp_tensions",
+    "closed_form_tensions",
+    "length_range_over_box",
+    "zonotope_certificate",
+    "zonotope_vertices",
+]
 
 #: Relative singular-value threshold below which the structure matrix counts as rank deficient.
 RANK_RTOL = 1e-10
+#: Semismooth-Newton iterations of :func:`box_qp_tensions`, backtracking halvings per iteration,
+#: Armijo constant, and the tolerance on the bending-force residual relative to ``|A| F_max``.
+SSN_MAX_ITER = 30
+SSN_MAX_HALVINGS = 30
+SSN_ARMIJO = 1e-4
+SSN_REL_TOL = 1e-13
+#: Free-set Jacobian counts as singular below this fraction of trace(A A^T); it is then regularised
+#: by this fraction of A A^T.
+SSN_WEAK_RTOL = 1e-9
+SSN_REGULARISATION = 1e-3
 #: |n_j . a_i| below this fraction of |a_i| means tendon i is parallel to facet j (free on it).
 PARALLEL_RTOL = 1e-9
 
@@ -52,15 +70,17 @@ class ZonotopeCertificate:
         ``t`` [N].
     nominal_tension_margin : ndarray, shape (k,)
         ``t`` for the nominal wrench alone (no external set) [N].
-    binding : ndarray of int, shape (k, n)
-        Tendon limits that define the facet nearest the required set: +1 at ``F_max``, -1 at
-        ``F_min``, 0 free along the facet.
+    limiting_facet : ndarray of int, shape (k, n)
+        Tendon limits that define the facet of the available set nearest the required set (the
+        facet that sets ``rho``): +1 at ``F_max``, -1 at ``F_min``, 0 free along the facet. These
+        are the limits the tensions reach first when the required set grows, not necessarily
+        active at any reported tension distribution.
     """
 
     capacity_margin: np.ndarray
     tension_margin: np.ndarray
     nominal_tension_margin: np.ndarray
-    binding: np.ndarray
+    limiting_facet: np.ndarray
 
 
 def zonotope_certificate(
@@ -113,9 +133,9 @@ def zonotope_certificate(
     t0 = np.where(full_rank, np.min(t0_j, axis=1), -np.inf)
     p = proj[np.arange(k), jstar, :]  # (k, n)
     tol = PARALLEL_RTOL * safe
-    binding = np.where(p > tol, 1, np.where(p < -tol, -1, 0)).astype(int)
-    binding[~full_rank] = 0
-    return ZonotopeCertificate(capacity_margin=rho, tension_margin=t, nominal_tension_margin=t0, binding=binding)
+    facet = np.where(p > tol, 1, np.where(p < -tol, -1, 0)).astype(int)
+    facet[~full_rank] = 0
+    return ZonotopeCertificate(capacity_margin=rho, tension_margin=t, nominal_tension_margin=t0, limiting_facet=facet)
 
 
 def closed_form_tensions(
@@ -178,3 +198,99 @@ def zonotope_vertices(generators: np.ndarray) -> np.ndarray:
     start = -np.sum(g, axis=2, keepdims=True)
     steps = np.concatenate([2.0 * g, -2.0 * g], axis=2)
     return start + np.concatenate([np.zeros_like(start), np.cumsum(steps, axis=2)[:, :, :-1]], axis=2)
+
+
+def _dual_value(a: np.ndarray, m: np.ndarray, mu: np.ndarray, ref: float, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
+    """Dual function ``g(mu) = min_{lo <= F <= hi} 1/2 |F - ref|^2 - mu . (A F - m)`` and its minimiser."""
+    f = np.clip(ref + np.einsum("kdi,kd->ki", a, mu), lo, hi)
+    val = 0.5 * np.sum((f - ref) ** 2, axis=1) - np.einsum("kd,kd->k", mu, np.einsum("kdi,ki->kd", a, f) - m)
+    return val, f
+
+
+def box_qp_tensions(
+    a: np.ndarray, m: np.ndarray, f_ref: float, f_min: float, f_max: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Exact minimiser of ``||F - F_ref 1||^2`` s.t. ``A F = m``, ``F_min <= F <= F_max`` (vectorised).
+
+    Semismooth Newton on the dual: the KKT conditions are ``F = clip(F_ref + A^T mu, F_min, F_max)``
+    with ``A F = m``, a piecewise-linear equation in ``mu`` (2,). Newton steps on the free set with
+    Armijo backtracking on the concave dual function; once the active set is right one step solves
+    the equation exactly (finite termination). ``F`` satisfies the bounds by construction, so a
+    pose with a small residual ``|A F - m|`` is certified optimal (KKT); the others (nominal load
+    not holdable, or no convergence) are reported as not converged.
+
+    Parameters
+    ----------
+    a : ndarray, shape (k, 2, n)
+        [N m / N].
+    m : ndarray, shape (k, 2)
+        [N m].
+    f_ref, f_min, f_max : float
+        [N].
+
+    Returns
+    -------
+    tensions : ndarray, shape (k, n)
+        [N], within the limits.
+    converged : ndarray of bool, shape (k,)
+    """
+    k, _, n = a.shape
+    gram = np.einsum("kdi,kei->kde", a, a)
+    scale = np.maximum(np.sqrt(np.trace(gram, axis1=1, axis2=2)), GENERATOR_EPS)
+    eye = np.eye(2)
+    reg = (GENERATOR_EPS * scale) ** 2
+    mu = np.linalg.solve(gram + reg[:, None, None] * eye, (m - f_ref * np.sum(a, axis=2))[..., None])[..., 0]
+    tol = SSN_REL_TOL * scale * max(abs(f_max), 1.0)
+    val, f = _dual_value(a, m, mu, f_ref, f_min, f_max)
+    converged = np.zeros(k, dtype=bool)
+    for _ in range(SSN_MAX_ITER):
+        resid = m - np.einsum("kdi,ki->kd", a, f)
+        converged = np.max(np.abs(resid), axis=1) <= tol
+        act = np.flatnonzero(~converged)
+        if act.size == 0:
+            break
+        z = f_ref + np.einsum("kdi,kd->ki", a[act], mu[act])
+        free = ((z > f_min) & (z < f_max)).astype(float)
+        jac = np.einsum("kdi,ki,kei->kde", a[act], free, a[act])
+        # Too few free tendons for a Newton step (e.g. all at a bound): regularise with the full Gram
+        # matrix so the step moves the multipliers toward freeing some.
+        weak = np.linalg.eigvalsh(jac)[:, 0] < SSN_WEAK_RTOL * np.trace(gram[act], axis1=1, axis2=2)
+        jac = jac + np.where(weak, SSN_REGULARISATION, 0.0)[:, None, None] * gram[act] + reg[act, None, None] * eye
+        step = np.linalg.solve(jac, resid[act][..., None])[..., 0]
+        slope = np.einsum("kd,kd->k", resid[act], step)
+        s = np.ones(act.size)
+        new_mu, new_val, new_f = mu[act].copy(), val[act].copy(), f[act].copy()
+        pending = np.ones(act.size, dtype=bool)
+        for _ in range(SSN_MAX_HALVINGS):
+            idx = np.flatnonzero(pending)
+            if idx.size == 0:
+                break
+            trial = mu[act][idx] + s[idx, None] * step[idx]
+            tv, tf = _dual_value(a[act][idx], m[act][idx], trial, f_ref, f_min, f_max)
+            ok = tv >= val[act][idx] + SSN_ARMIJO * s[idx] * slope[idx]
+            good = idx[ok]
+            new_mu[good], new_val[good], new_f[good] = trial[ok], tv[ok], tf[ok]
+            pending[good] = False
+            s[idx[~ok]] *= 0.5
+        mu[act], val[act], f[act] = new_mu, new_val, new_f
+    return f, converged
+
+
+def length_range_over_box(s_f: np.ndarray, f_min: float | np.ndarray, f_max: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Range of ``S_F F`` over the tension box ``[F_min, F_max]^n`` (exact, interval arithmetic).
+
+    Parameters
+    ----------
+    s_f : ndarray, shape (k, n, n)
+        Tendon-length sensitivities [m/N] (or length rows in any unit per newton).
+    f_min, f_max : float or ndarray, shape (k,)
+        Tension limits [N], one pair or one per pose.
+
+    Returns
+    -------
+    low, high : ndarray, shape (k, n)
+        [m].
+    """
+    lo_t = s_f * np.reshape(f_min, (-1, 1, 1))
+    hi_t = s_f * np.reshape(f_max, (-1, 1, 1))
+    return np.sum(np.minimum(lo_t, hi_t), axis=2), np.sum(np.maximum(lo_t, hi_t), axis=2)

@@ -1,57 +1,158 @@
 """Wrench closure and wrench feasibility at given poses (batched), the per-pose analysis.
 
-At a pose set by ``(theta, phi)`` the axial and torsional deflections ``(dl, dphi)`` follow from
-equilibrium, which depends on the tensions actually applied. They are found by a fixed point:
-structure at ``b = (u_x, u_y, dl, dphi)`` -> optimal nominal tensions -> ``(dl, dphi)`` from rows 3-4
-of the equilibrium (Newton) -> repeat (converges in a few iterations: the backbone is stiff in
-``dl, dphi``). The structure matrix ``A``, nominal required bending force ``m_0`` and load map ``B``
-are then taken at that nominal equilibrium and, with :attr:`VertexModel.LINEARISED` (default),
-the external wrench set enters linearly (``m = m_0 + B w``), which neglects the change of
-``(dl, dphi)`` across the set (first order in ``|w| / k_c`` and ``|W_z| / k_t``; for the larmbot
-preset and a box of 2 N / 0.2 N m / W_z 0.1 N m about 4 % of the straight-pose margin). With
-:attr:`VertexModel.EXACT` every vertex of the set runs its own fixed point (its own equilibrium and
-optimal tensions) and the margins are the smallest over the vertices.
+What "feasible" means
+---------------------
+A pose ``(theta, phi)`` is *feasible* for a load case iff
 
-Verdict and margins come from the exact closed-form certificate (:mod:`.certificate`) or, with
-:attr:`FeasibilityMethod.CLARABEL`, from the tension-margin LP (:mod:`.solver`). The reported
-tension distribution is closed-form where certified, Clarabel (one batched QP) elsewhere.
+1. ``0 <= theta <= design.bending_angle_max_deg`` (beyond it: status ``OUTSIDE_WORKSPACE``;
+   ``theta`` outside ``[0, 180)`` deg or NaN is an input error), and
+2. for every wrench ``w`` of the required set (gravity of the carried mass plus the external box or
+   polytope) there are tensions ``F_w`` in ``[F_min, F_max]^n`` that hold it -- the model's
+   equilibrium ``K b + J_l^T F - J_pose^T w(b) = 0`` with ``(dl, dphi)`` following from its axial
+   and torsion rows -- AND keep every tendon length ``l_i = ell + dl - theta r cos(phi - alpha_i -
+   dphi)`` (the model's ``tendon_lengths``) within ``[tendon_length_min_m, tendon_length_max_m]``
+   at that equilibrium elongation ``dl`` and torsion ``dphi``.
+
+Tensions compress the backbone (``dl ~ -(sum F + load_z) / k_c``), so the stroke limits are linear
+constraints on the tensions: the tendon on the inside of the bend is shortened by both the bending
+and the compression, and high tensions can make a geometrically reachable pose infeasible.
+
+How it is evaluated (first order at the nominal equilibrium)
+------------------------------------------------------------
+A fixed point finds the nominal equilibrium: ``(dl, dphi)`` from rows 3-4 (Newton) at the current
+tensions -> structure linearised there (:func:`~.structure.pose_structure`: rows 3-4 eliminated,
+so ``A``, ``m_0``, ``B`` describe the bending rows with the deflections following the tensions and
+the wrench, and ``S_F``, ``S_w`` the tendon lengths) -> optimal tensions -> repeat until the tensions
+change by less than ``FIXED_POINT_TOL_N``. At convergence the tensions are the exact KKT point of
+"minimise ``||F - F_ref||^2`` subject to the full equilibrium, the tension and the length limits" at
+this bending target: with the default ``F_ref = 0`` (minimum sum of squares) they are the tensions
+the inverse statics (:func:`cauto_opt.analysis.ik.inverse_statics`, default objective) commands.
+They come from an exact semismooth-Newton solver (:func:`~.certificate.box_qp_tensions`) where no
+length limit binds, else from a Clarabel QP with the length rows.
+
+The required set then enters linearly about that equilibrium (:attr:`VertexModel.LINEARISED`,
+default): bending rows ``A F_w = m_0 + B w`` and lengths ``l = l_0 + S_F (F_w - F_0) + S_w w``; the
+direct effect ``S_w w`` of the external wrench on the lengths is taken at its worst over the set
+for every tendon independently of the tensions (conservative by at most ``max |S_w w|``; 0.04 mm
+for a 2 N axial force on the preset). For the larmbot preset, 0.8 kg and the box (2, 2, 2 N, 0.2,
+0.2, 0.1 N m), the linearised capacity margin is within 3 % of the straight-pose margin of
+:attr:`VertexModel.EXACT` (measured: at most 2.8 % over 40 seeded poses,
+``tests/test_wrench.py::test_linearised_vertex_model_error_as_stated_in_the_docstring``). With
+``EXACT`` every vertex of the set runs its own fixed point (its own equilibrium and optimal
+tensions, so its stroke check is exact too) and the margins are the smallest over the vertices.
+
+Verdict and margins (:attr:`FeasibilityMethod.CLOSED_FORM`, default): the zonotope certificate
+(:mod:`.certificate`, tension limits only, exact) rejects; where it accepts, the stroke cannot bind
+if every tension in the box keeps the lengths inside (interval bound) -- then the verdict and the
+margin are the certificate's; elsewhere explicit tension distributions certify feasibility (margin:
+a certified lower bound, ``tension_margin_exact`` False), a length row out of reach of every
+admissible tension certifies infeasibility, and the Clarabel LP (:mod:`.solver`) decides the rest.
+:attr:`FeasibilityMethod.CLARABEL` solves the LP everywhere (exact margins). The *tension margin*
+``t`` [N] is the largest ``t`` with tensions in ``[F_min + t, F_max - t]`` and lengths in
+``[l_min + t / k_c, l_max - t / k_c]`` (one newton of margin = one newton of backbone compression);
+``t >= 0`` iff feasible. The *capacity margin* [N m] is the zonotope's (tension limits only).
+:class:`StrokeCheck` ``IGNORE`` drops the length limits (tension limits only).
+
+Reported constraint names number the tendons from 1, as the IK: ``active`` are the limits active at
+the reported tensions (``"tension_min[1]"``, ``"tendon_length_min[1]"``, ...); ``limiting_facet``
+the tension limits of the facet of the available set nearest the required set (what the capacity
+margin measures against), which need not be active at the reported tensions.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
 
-from cauto_opt.analysis.wrench.certificate import closed_form_tensions, zonotope_certificate, zonotope_vertices
+from cauto_opt.analysis.wrench.certificate import (
+    box_qp_tensions,
+    length_range_over_box,
+    zonotope_certificate,
+    zonotope_vertices,
+)
 from cauto_opt.analysis.wrench.problem import (
+    THETA_LIMIT_TOL_RAD,
     FeasibilityMethod,
     FeasibilitySettings,
     FeasibilityStatus,
     LoadCase,
+    StrokeCheck,
     TensionSource,
     VertexModel,
     check_angles,
 )
-from cauto_opt.analysis.wrench.solver import solve_tension_distribution, solve_tension_margin
+from cauto_opt.analysis.wrench.solver import LengthRows, solve_tension_distribution, solve_tension_margin
 from cauto_opt.analysis.wrench.structure import (
+    GENERATOR_EPS,
     PoseStructure,
     axial_torsional_equilibrium,
     pose_structure,
     wrench_closure,
 )
 from cauto_opt.model.design import Design
+from cauto_opt.model.kinematics import bending_coordinates_from_configuration
 from cauto_opt.model.statics import Load
 
-__all__ = ["WrenchFeasibility", "WrenchFeasibilityBatch", "binding_labels", "wrench_feasibility", "wrench_feasibility_batch"]
+__all__ = [
+    "WrenchFeasibility",
+    "WrenchFeasibilityBatch",
+    "constraint_labels",
+    "wrench_feasibility",
+    "wrench_feasibility_batch",
+]
 
-#: Outer fixed-point iterations (structure -> tensions -> dl, dphi) and their tolerance on the
-#: change of (dl [m], dphi [rad]).
+#: Outer fixed-point iterations (deflections -> linearised structure -> optimal tensions) and the
+#: tolerance on the change of the tensions [N] between iterations.
 FIXED_POINT_MAX_ITER = 25
-FIXED_POINT_TOL = 1e-10
+FIXED_POINT_TOL_N = 1e-10
+#: Where the nominal load cannot be held the tensions are clipped to the limits and the deflections
+#: follow them; those poses stop after this many iterations.
+NOT_HOLDABLE_ITER = 3
 #: The tension QP is solved with the limits widened by this much [N] (robust at the boundary);
-#: its solution is then clipped into the limits.
+#: its solution is then clipped into the limits. Same relaxation of the length rows [N of compression].
 QP_BOUND_RELAX_N = 1e-7
+#: A tension within this much of a limit [N], a tendon length within this much of a limit [m],
+#: is reported as active.
+ACTIVE_TOL_N = 1e-7
+ACTIVE_TOL_M = 1e-9
+#: Tolerance of the closed-form tendon-length checks [m].
+LENGTH_TOL_M = 1e-12
+#: A length-row shortfall must exceed this [N of compression] to certify infeasibility; vertex
+#: tensions may exceed the limits by this much (round-off of the 2 x 2 solves).
+SHORTFALL_TOL_N = 1e-9
+
+
+@dataclass(frozen=True)
+class _Limits:
+    lo: float
+    hi: float
+    ref: float
+    l_min: float
+    l_max: float
+    scale: float  # [N/m]: length rows in newtons of backbone compression
+    check_lengths: bool = True
+
+
+def constraint_labels(tension_row: np.ndarray, length_row: np.ndarray | None = None) -> tuple[str, ...]:
+    """Constraint names (tendons numbered from 1, as the IK) of one row of limit codes.
+
+    ``tension_row`` (n,): +1 at ``F_max`` -> ``"tension_max[i]"``, -1 at ``F_min`` ->
+    ``"tension_min[i]"``; ``length_row`` (n,): +1 -> ``"tendon_length_max[i]"``, -1 ->
+    ``"tendon_length_min[i]"``; 0 -> nothing.
+    """
+    out = []
+    for name, row in (("tension", tension_row), ("tendon_length", length_row)):
+        if row is None:
+            continue
+        for i, code in enumerate(row):
+            if code > 0:
+                out.append(f"{name}_max[{i + 1}]")
+            elif code < 0:
+                out.append(f"{name}_min[{i + 1}]")
+    return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -63,50 +164,77 @@ class WrenchFeasibilityBatch:
     theta_rad, phi_rad : ndarray, shape (k,)
         Poses asked for [rad].
     feasible : ndarray of bool, shape (k,)
-        Every wrench of the required set can be held with tensions in [F_min, F_max].
+        ``theta <= theta_max`` and tensions in [F_min, F_max] exist that hold every wrench of the
+        required set with every tendon length in [l_min, l_max] (module docstring).
+    in_workspace : ndarray of bool, shape (k,)
+        ``theta <= design.bending_angle_max_deg``.
     wrench_closure : ndarray of bool, shape (k,)
         See :func:`~cauto_opt.analysis.wrench.structure.wrench_closure`.
     capacity_margin : ndarray, shape (k,)
-        [N m], see :mod:`~cauto_opt.analysis.wrench.certificate`; >= 0 iff feasible.
+        [N m], see :mod:`~cauto_opt.analysis.wrench.certificate`: the tension limits only (the
+        stroke limits are not in it); ``< 0`` implies infeasible.
     tension_margin_N : ndarray, shape (k,)
-        [N]; >= 0 iff feasible.
+        [N]; >= 0 iff feasible (apart from ``in_workspace``). The largest ``t`` such that every
+        required wrench is held with tensions in ``[F_min + t, F_max - t]`` and tendon lengths in
+        ``[l_min + t/k_c, l_max - t/k_c]`` (module docstring); where
+        ``tension_margin_exact`` is False, a certified lower bound (>= 0) on it.
+    tension_margin_exact : ndarray of bool, shape (k,)
+        Whether ``tension_margin_N`` is the exact margin (see above) rather than a lower bound.
+    stroke_limited : ndarray of bool, shape (k,)
+        The tension limits alone would hold the required set; the tendon-length limits do not.
     tensions_N : ndarray, shape (k, n)
         Optimal tension distribution for the nominal load (NaN where it cannot be held) [N].
-    binding : ndarray of int, shape (k, n)
-        Tendon limits on the facet nearest the required set (+1 F_max, -1 F_min, 0 free).
+    tendon_lengths_m : ndarray, shape (k, n)
+        Tendon lengths at the nominal equilibrium with those tensions [m] (NaN likewise).
+    tension_active, length_active : ndarray of int, shape (k, n)
+        Limits active at the reported tensions: +1 at the upper limit, -1 at the lower, 0 free.
+    limiting_facet : ndarray of int, shape (k, n)
+        Tension limits of the facet of the available set nearest the required set (+1 F_max,
+        -1 F_min, 0 free): what limits the capacity margin, not a property of the reported tensions.
     bending_coordinates : ndarray, shape (k, 4)
         Nominal equilibrium ``(u_x, u_y, dl, dphi)`` [rad, rad, m, rad].
     tension_source : ndarray of object, shape (k,)
         :class:`TensionSource` per pose.
     fixed_point_converged : ndarray of bool, shape (k,)
     structure : PoseStructure
-        Structure at the nominal equilibrium (for cross-checks; also with ``VertexModel.EXACT``).
+        Linearised structure at the nominal equilibrium (also with ``VertexModel.EXACT``).
     deviations : ndarray, shape (k, 2, v)
         Linearised required bending-force deviations ``B w_v`` of the external set [N m].
     tension_limits_N : tuple of float
         ``(F_min, F_max)`` used.
+    length_rows : LengthRows
+        The tendon-length limits as linear constraints on the tensions used for the verdict
+        (with the wrench set's direct effect on the lengths, see module docstring).
     """
 
     theta_rad: np.ndarray
     phi_rad: np.ndarray
     feasible: np.ndarray
+    in_workspace: np.ndarray
     wrench_closure: np.ndarray
     capacity_margin: np.ndarray
     tension_margin_N: np.ndarray
+    tension_margin_exact: np.ndarray
+    stroke_limited: np.ndarray
     tensions_N: np.ndarray
-    binding: np.ndarray
+    tendon_lengths_m: np.ndarray
+    tension_active: np.ndarray
+    length_active: np.ndarray
+    limiting_facet: np.ndarray
     bending_coordinates: np.ndarray
     tension_source: np.ndarray
     fixed_point_converged: np.ndarray
     structure: PoseStructure
     deviations: np.ndarray
     tension_limits_N: tuple[float, float]
+    length_rows: LengthRows
 
     @property
     def status(self) -> np.ndarray:
         """:class:`FeasibilityStatus` per pose, shape (k,)."""
         out = np.where(self.feasible, FeasibilityStatus.FEASIBLE, FeasibilityStatus.INFEASIBLE)
-        return np.where(self.wrench_closure, out, FeasibilityStatus.NO_WRENCH_CLOSURE)
+        out = np.where(self.wrench_closure, out, FeasibilityStatus.NO_WRENCH_CLOSURE)
+        return np.where(self.in_workspace, out, FeasibilityStatus.OUTSIDE_WORKSPACE)
 
 
 @dataclass(frozen=True)
@@ -115,15 +243,19 @@ class WrenchFeasibility:
 
     Attributes
     ----------
-    feasible, wrench_closure : bool
+    feasible, wrench_closure, stroke_limited, tension_margin_exact : bool
     capacity_margin : float
         [N m].
     tension_margin_N : float
         [N].
     tensions_N : tuple of float, shape (n,)
         [N] (NaN if the nominal load cannot be held).
-    binding : tuple of str
-        E.g. ``("tendon 3 at F_max", "tendon 1 at F_min")``.
+    tendon_lengths_m : tuple of float, shape (n,)
+        [m] (NaN likewise).
+    active : tuple of str
+        Limits active at the reported tensions, e.g. ``("tension_min[3]", "tendon_length_min[1]")``.
+    limiting_facet : tuple of str
+        Tension limits of the facet that sets the capacity margin, e.g. ``("tension_max[1]", "tension_min[3]")``.
     status : FeasibilityStatus
     tension_source : TensionSource
     bending_coordinates : tuple of float, shape (4,)
@@ -134,46 +266,70 @@ class WrenchFeasibility:
 
     feasible: bool
     wrench_closure: bool
+    stroke_limited: bool
     capacity_margin: float
     tension_margin_N: float
+    tension_margin_exact: bool
     tensions_N: tuple[float, ...]
-    binding: tuple[str, ...]
+    tendon_lengths_m: tuple[float, ...]
+    active: tuple[str, ...]
+    limiting_facet: tuple[str, ...]
     status: FeasibilityStatus
     tension_source: TensionSource
     bending_coordinates: tuple[float, ...]
     configuration: tuple[float, ...]
 
 
-def binding_labels(binding_row: np.ndarray) -> tuple[str, ...]:
-    """Readable labels of one row of :attr:`WrenchFeasibilityBatch.binding` (tendons numbered from 1)."""
-    out = []
-    for i, s in enumerate(binding_row):
-        if s > 0:
-            out.append(f"tendon {i + 1} at F_max")
-        elif s < 0:
-            out.append(f"tendon {i + 1} at F_min")
-    return tuple(out)
+def _length_rows(s: PoseStructure, lim: _Limits, wrench_low: np.ndarray | None = None, wrench_high: np.ndarray | None = None) -> LengthRows:
+    """``l_min <= l_0 + S_F (F - F_0) + S_w dw <= l_max`` as rows on F, for the worst ``S_w dw`` of the set.
+
+    ``wrench_low``/``wrench_high`` (k, n): smallest/largest direct length change over the wrench
+    set [m] (None: nominal load only).
+    """
+    if not lim.check_lengths:
+        k, n = s.tendon_lengths.shape
+        return LengthRows(np.zeros((k, n, n)), np.full((k, n), -np.inf), np.full((k, n), np.inf))
+    base = s.tendon_lengths - np.einsum("kij,kj->ki", s.length_sensitivity, s.linearisation_tensions)
+    low = lim.l_min - base - (0.0 if wrench_low is None else wrench_low)
+    high = lim.l_max - base - (0.0 if wrench_high is None else wrench_high)
+    return LengthRows(lim.scale * s.length_sensitivity, lim.scale * low, lim.scale * high)
 
 
-def _tensions(
-    s: PoseStructure, f_ref: float, lo: float, hi: float, t0: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Nominal tensions: closed form where certified, Clarabel where the nominal load is holdable.
+def _rows_or_none(rows: LengthRows, idx: np.ndarray, lim: _Limits) -> LengthRows | None:
+    return rows.take(idx) if lim.check_lengths else None
 
-    Returns tensions (k, n) used for the deflections, the reported tensions (NaN where not
-    holdable) and the source per pose.
+
+def _rank2(a: np.ndarray) -> np.ndarray:
+    return np.linalg.svd(a, compute_uv=False)[:, -1] > 0.0
+
+
+def _nominal_tensions(s: PoseStructure, lim: _Limits, rows: LengthRows) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Optimal nominal tensions: semismooth Newton (exact) where the lengths do not bind, Clarabel QP
+    with the length rows where they do and the nominal load is holdable.
+
+    Returns tensions (k, n) used for the deflections (within the tension limits), the reported
+    tensions (NaN where not holdable) and the source per pose.
     """
     a, m0 = s.structure_matrix, s.required_nominal
-    f, cert = closed_form_tensions(a, m0, f_ref, lo, hi)
-    holdable = t0 >= -0.5 * QP_BOUND_RELAX_N
-    hard = holdable & ~cert
+    f, conv = box_qp_tensions(a, m0, lim.ref, lim.lo, lim.hi)
+    sf = np.einsum("kij,kj->ki", rows.rows, f)
+    tol = lim.scale * LENGTH_TOL_M
+    cert = conv & np.all((sf >= rows.low - tol) & (sf <= rows.high + tol), axis=1)
     source = np.where(cert, TensionSource.CLOSED_FORM, TensionSource.NONE).astype(object)
-    if np.any(hard):
-        idx = np.flatnonzero(hard)
-        f[idx] = solve_tension_distribution(a[idx], m0[idx], f_ref, lo - QP_BOUND_RELAX_N, hi + QP_BOUND_RELAX_N)
-        source[idx] = TensionSource.CLARABEL
-    used = np.clip(f, lo, hi)
-    reported = np.where((cert | hard)[:, None], used, np.nan)
+    holdable = cert.copy()
+    t_zon = zonotope_certificate(a, m0, np.zeros((a.shape[0], 2, 1)), lim.lo, lim.hi).tension_margin
+    rest = np.flatnonzero(~cert & _rank2(a) & (t_zon >= -0.5 * QP_BOUND_RELAX_N))
+    if rest.size:
+        t0 = solve_tension_margin(a[rest], m0[rest], np.zeros((rest.size, 2, 1)), lim.lo, lim.hi, _rows_or_none(rows, rest, lim))
+        idx = rest[t0 >= -0.5 * QP_BOUND_RELAX_N]
+        if idx.size:
+            r = rows.take(idx)
+            relaxed = LengthRows(r.rows, r.low - QP_BOUND_RELAX_N, r.high + QP_BOUND_RELAX_N) if lim.check_lengths else None
+            f[idx] = solve_tension_distribution(a[idx], m0[idx], lim.ref, lim.lo - QP_BOUND_RELAX_N, lim.hi + QP_BOUND_RELAX_N, relaxed)
+            source[idx] = TensionSource.CLARABEL
+            holdable[idx] = True
+    used = np.clip(f, lim.lo, lim.hi)
+    reported = np.where(holdable[:, None], used, np.nan)
     return used, reported, source
 
 
@@ -187,51 +343,174 @@ class _Equilibrium:
     converged: np.ndarray
 
 
-def _fixed_point(
-    design: Design, bending: np.ndarray, start: np.ndarray, load: Load | np.ndarray, f_ref: float, lo: float, hi: float
-) -> _Equilibrium:
-    """Structure -> optimal tensions -> (dl, dphi) from rows 3-4 -> repeat, for the poses not yet converged.
+def _fixed_point(design: Design, bending: np.ndarray, start: np.ndarray, load: Load | np.ndarray, lim: _Limits) -> _Equilibrium:
+    """Deflections from rows 3-4 -> structure linearised there -> optimal tensions -> repeat.
 
     ``bending`` (k, 2) [rad], ``start`` (k, 2) initial (dl, dphi), ``load`` one Load or (k, 13) vectors.
+    At convergence the tensions are optimal for the linearisation at themselves: the KKT point of
+    the full problem (the one the inverse statics solves at this bending target).
     """
     k, n = bending.shape[0], design.n_tendons
     per_pose = not isinstance(load, Load)
-    b = np.concatenate([bending, start], axis=1)
-    a_all, m0_all = np.zeros((k, 2, n)), np.zeros((k, 2))
-    bmap_all, full_all = np.zeros((k, 2, 6)), np.zeros((k, 4, n))
-    used_all, reported_all = np.zeros((k, n)), np.full((k, n), np.nan)
+    q = np.array(start, dtype=float)
+    f = np.full((k, n), float(np.clip(lim.ref, lim.lo, lim.hi)))
+    parts: dict[str, np.ndarray] = {}
+    reported_all = np.full((k, n), np.nan)
     source_all = np.full(k, TensionSource.NONE, dtype=object)
     kblock = np.zeros((k, 2, 2))
     converged = np.zeros(k, dtype=bool)
     active = np.arange(k)
-    for _ in range(FIXED_POINT_MAX_ITER):
+    for it in range(FIXED_POINT_MAX_ITER):
         ld = load[active] if per_pose else load
-        sub = pose_structure(design, b[active], ld)
-        t0 = zonotope_certificate(sub.structure_matrix, sub.required_nominal, np.zeros((active.size, 2, 1)), lo, hi).tension_margin
-        used, reported, source = _tensions(sub, f_ref, lo, hi, t0)
-        new, _, kb = axial_torsional_equilibrium(design, b[active, :2], used, ld, start=b[active, 2:])
-        change = np.max(np.abs(new - b[active, 2:]), axis=1)
-        a_all[active], m0_all[active] = sub.structure_matrix, sub.required_nominal
-        bmap_all[active], full_all[active] = sub.load_map, sub.full_structure
-        used_all[active], reported_all[active], source_all[active], kblock[active] = used, reported, source, kb
-        b[active, 2:] = new
-        done = change <= FIXED_POINT_TOL
+        q_new, _, kb = axial_torsional_equilibrium(design, bending[active], f[active], ld, start=q[active])
+        q[active] = q_new
+        sub = pose_structure(design, np.concatenate([bending[active], q_new], axis=1), f[active], ld)
+        used, reported, source = _nominal_tensions(sub, lim, _length_rows(sub, lim))
+        for fld in dataclasses.fields(PoseStructure):
+            val = getattr(sub, fld.name)
+            if fld.name not in parts:
+                parts[fld.name] = np.zeros((k,) + val.shape[1:])
+            parts[fld.name][active] = val
+        reported_all[active], source_all[active], kblock[active] = reported, source, kb
+        change = np.max(np.abs(used - f[active]), axis=1)
+        f[active] = used
+        done = change <= FIXED_POINT_TOL_N
         converged[active[done]] = True
+        done |= (source == TensionSource.NONE) & (it + 1 >= NOT_HOLDABLE_ITER)
         active = active[~done]
         if active.size == 0:
             break
-    # Structure and tensions of each pose's last pass were computed at b before its (converged) update.
-    return _Equilibrium(PoseStructure(b, a_all, m0_all, bmap_all, full_all), used_all, reported_all, source_all, kblock, converged)
+    # Each pose's structure is linearised at the tensions of its last pass, its reported tensions
+    # are the optimum of that linearisation (equal to within FIXED_POINT_TOL_N when converged).
+    return _Equilibrium(PoseStructure(**parts), f, reported_all, source_all, kblock, converged)
 
 
-def _lp_margin(a: np.ndarray, m0: np.ndarray, dev: np.ndarray, lo: float, hi: float) -> np.ndarray:
-    """Tension margin by the Clarabel LP where the structure has rank 2 (else -inf)."""
-    t = np.full(a.shape[0], -np.inf)
-    sv = np.linalg.svd(a, compute_uv=False)
-    idx = np.flatnonzero(sv[:, -1] > 0.0)
+@dataclass(frozen=True)
+class _Verdict:
+    capacity_margin: np.ndarray
+    tension_margin: np.ndarray
+    margin_exact: np.ndarray
+    feasible: np.ndarray
+    stroke_limited: np.ndarray
+    limiting_facet: np.ndarray
+
+
+def _slack(f: np.ndarray, rows: LengthRows, lim: _Limits) -> np.ndarray:
+    """Smallest slack [N] of tensions ``f`` (k, n) to the tension limits and of their length rows."""
+    rf = np.einsum("kij,kj->ki", rows.rows, f)
+    return np.minimum(np.min(np.minimum(f - lim.lo, lim.hi - f), axis=1), np.min(np.minimum(rf - rows.low, rows.high - rf), axis=1))
+
+
+def _candidate_margin(s: PoseStructure, lp_dev: np.ndarray, rows: LengthRows, lim: _Limits) -> np.ndarray:
+    """Certified lower bound on the combined tension margin from explicit tension distributions.
+
+    For every vertex of the required set two exact distributions (:func:`box_qp_tensions`, low
+    tensions ``F_ref = F_min`` -- least compression -- and mid-range ``F_ref = (F_min + F_max)/2``)
+    hold the wrench within the tension limits; the larger of their slacks to all limits is a
+    feasible margin for that vertex, the smallest over the vertices one for the set (>= 0
+    certifies feasibility). Shape (k,); -inf where no candidate exists.
+    """
+    k, _, n = s.structure_matrix.shape
+    v = lp_dev.shape[2]
+    a = np.repeat(s.structure_matrix, v, axis=0)
+    m = (s.required_nominal[:, :, None] + lp_dev).transpose(0, 2, 1).reshape(k * v, 2)
+    r = rows.take(np.repeat(np.arange(k), v))
+    best = np.full(k * v, -np.inf)
+    for ref in (lim.lo, 0.5 * (lim.lo + lim.hi)):
+        f, conv = box_qp_tensions(a, m, ref, lim.lo, lim.hi)
+        best = np.maximum(best, np.where(conv, _slack(f, r, lim), -np.inf))
+    return np.min(best.reshape(k, v), axis=1)
+
+
+def _length_shortfall(s: PoseStructure, lp_dev: np.ndarray, rows: LengthRows, lim: _Limits) -> np.ndarray:
+    """Largest violation [N] of a single length row over all tensions that hold a vertex wrench.
+
+    For each vertex ``v`` the tensions that hold it within the tension limits form the polytope
+    ``P_v = {F in [F_min, F_max]^n : A F = m_v}``; a linear function is extreme at its vertices,
+    which have ``n - 2`` tensions at a limit and the other two solving ``A F = m_v`` (enumerated).
+    If some row ``i`` has ``max_{P_v} R_i F < low_i`` (or ``min > high_i``) no admissible tension
+    holds that wrench within the length limits: a shortfall > 0 certifies infeasibility. Shape (k,).
+    """
+    k, _, n = s.structure_matrix.shape
+    v = lp_dev.shape[2]
+    a = np.repeat(s.structure_matrix, v, axis=0)  # (M, 2, n)
+    m = (s.required_nominal[:, :, None] + lp_dev).transpose(0, 2, 1).reshape(k * v, 2)
+    r = rows.take(np.repeat(np.arange(k), v))
+    lo_row = np.full((k * v, n), np.inf)
+    hi_row = np.full((k * v, n), -np.inf)
+    tol = SHORTFALL_TOL_N
+    for fixed in itertools.combinations(range(n), n - 2):
+        free = [i for i in range(n) if i not in fixed]
+        af = a[:, :, free]  # (M, 2, 2)
+        det = af[:, 0, 0] * af[:, 1, 1] - af[:, 0, 1] * af[:, 1, 0]
+        ok_det = np.abs(det) > GENERATOR_EPS**2
+        safe = np.where(ok_det[:, None, None], af, np.eye(2))
+        for values in itertools.product((lim.lo, lim.hi), repeat=n - 2):
+            f = np.empty((k * v, n))
+            f[:, list(fixed)] = values
+            rhs = m - np.einsum("kdi,ki->kd", a[:, :, list(fixed)], f[:, list(fixed)])
+            f[:, free] = np.linalg.solve(safe, rhs[..., None])[..., 0]
+            valid = ok_det & np.all((f[:, free] >= lim.lo - tol) & (f[:, free] <= lim.hi + tol), axis=1)
+            rf = np.einsum("kij,kj->ki", r.rows, f)
+            lo_row = np.where(valid[:, None], np.minimum(lo_row, rf), lo_row)
+            hi_row = np.where(valid[:, None], np.maximum(hi_row, rf), hi_row)
+    short = np.max(np.maximum(r.low - hi_row, lo_row - r.high), axis=1)
+    return np.max(short.reshape(k, v), axis=1)
+
+
+def _verdict(s: PoseStructure, dev: np.ndarray, lp_dev: np.ndarray, rows: LengthRows, lim: _Limits, method: FeasibilityMethod) -> _Verdict:
+    """Zonotope certificate (tension limits, exact), explicit distributions, and the LP where needed.
+
+    The zonotope test is a relaxation (it ignores the length limits): where it rejects the set the
+    verdict is final and the margin reported is its tension-only margin (an upper bound on the
+    combined one, same sign). Where it accepts, the combined margin equals the zonotope's ``t``
+    when every tension in the box keeps every length at least ``t`` (in newtons of compression)
+    inside its limits (interval bound, :func:`length_range_over_box`). Elsewhere explicit tension
+    distributions (:func:`_candidate_margin`) certify feasibility with a lower bound on the margin,
+    a single length row out of reach (:func:`_length_shortfall`) certifies infeasibility (margin
+    reported: minus the shortfall); the LP decides the rest (exact margin).
+    """
+    cert = zonotope_certificate(s.structure_matrix, s.required_nominal, dev, lim.lo, lim.hi)
+    rho, t = cert.capacity_margin, cert.tension_margin.copy()
+    low, high = length_range_over_box(rows.rows, lim.lo, lim.hi)
+    slack = np.min(np.minimum(low - rows.low, rows.high - high), axis=1)
+    zonotope_ok = rho >= 0.0
+    # Rejected by the zonotope: t (< 0) is also the combined margin iff the lengths stay within
+    # |t| of their limits over the widened box [F_min + t, F_max - t].
+    with np.errstate(invalid="ignore"):
+        t_fin = np.where(np.isfinite(t), np.minimum(t, 0.0), 0.0)
+        low_w, high_w = length_range_over_box(rows.rows, lim.lo + t_fin, lim.hi - t_fin)
+        exact = zonotope_ok | (np.min(np.minimum(low_w - rows.low, rows.high - high_w), axis=1) >= t)
+    if method is FeasibilityMethod.CLARABEL:
+        need = _rank2(s.structure_matrix)
+    else:
+        need = zonotope_ok & ~(slack >= t)
+        idx = np.flatnonzero(need)
+        if idx.size:
+            sub, sub_rows = _take_structure(s, idx), rows.take(idx)
+            t_lb = _candidate_margin(sub, lp_dev[idx], sub_rows, lim)
+            ok = t_lb >= 0.0
+            t[idx[ok]], exact[idx[ok]], need[idx[ok]] = t_lb[ok], False, False
+            rest = np.flatnonzero(~ok)
+            if rest.size:
+                short = _length_shortfall(_take_structure(sub, rest), lp_dev[idx[rest]], sub_rows.take(rest), lim)
+                bad = idx[rest[short > SHORTFALL_TOL_N]]
+                t[bad], exact[bad], need[bad] = -short[short > SHORTFALL_TOL_N], False, False
+    idx = np.flatnonzero(need)
+    exact[idx] = True
     if idx.size:
-        t[idx] = solve_tension_margin(a[idx], m0[idx], dev[idx], lo, hi)
-    return t
+        t[idx] = solve_tension_margin(s.structure_matrix[idx], s.required_nominal[idx], lp_dev[idx], lim.lo, lim.hi, _rows_or_none(rows, idx, lim))
+    if method is FeasibilityMethod.CLARABEL:
+        t[~need] = -np.inf
+        exact[:] = True
+        feasible = t >= 0.0
+    else:
+        feasible = zonotope_ok & (t >= 0.0)
+    return _Verdict(rho, t, exact, feasible, zonotope_ok & ~feasible, cert.limiting_facet)
+
+
+def _take_structure(s: PoseStructure, idx: np.ndarray) -> PoseStructure:
+    return PoseStructure(**{f.name: getattr(s, f.name)[idx] for f in dataclasses.fields(PoseStructure)})
 
 
 def _lp_vertices(s: PoseStructure, loads: LoadCase, dev: np.ndarray) -> np.ndarray:
@@ -241,6 +520,11 @@ def _lp_vertices(s: PoseStructure, loads: LoadCase, dev: np.ndarray) -> np.ndarr
     if gens is None or gens.shape[0] == 0 or 2 * gens.shape[0] >= dev.shape[2]:
         return dev
     return zonotope_vertices(np.einsum("kdw,pw->kdp", s.load_map, gens))
+
+
+def _active(values: np.ndarray, low: float, high: float, tol: float) -> np.ndarray:
+    with np.errstate(invalid="ignore"):
+        return np.where(values >= high - tol, 1, np.where(values <= low + tol, -1, 0)).astype(int)
 
 
 def wrench_feasibility_batch(
@@ -256,7 +540,8 @@ def wrench_feasibility_batch(
     ----------
     design : Design
     theta_rad, phi_rad : array_like, shape (k,) (broadcast)
-        Bending angle and direction [rad].
+        Bending angle in [0, pi) and direction [rad]; beyond ``design.bending_angle_max_deg``
+        the status is ``OUTSIDE_WORKSPACE`` (and ``feasible`` False).
     loads : LoadCase, optional
         Required wrench set; default: the design's carried mass, no external wrench.
     settings : FeasibilitySettings, optional
@@ -268,62 +553,73 @@ def wrench_feasibility_batch(
     loads = LoadCase() if loads is None else loads
     settings = FeasibilitySettings() if settings is None else settings
     lo, hi, f_ref = settings.limits(design)
+    lim = _Limits(lo, hi, f_ref, design.tendon_length_min_m, design.tendon_length_max_m, design.axial_stiffness_N_per_m,
+                  settings.stroke is StrokeCheck.EQUILIBRIUM)  # fmt: skip
     th, ph = check_angles(theta_rad, phi_rad)
     th, ph = th.reshape(-1), ph.reshape(-1)
     k = th.size
-    bending = np.stack([th * np.cos(ph), th * np.sin(ph)], axis=-1)
-    eq = _fixed_point(design, bending, np.zeros((k, 2)), loads.nominal_load(design), f_ref, lo, hi)
+    zeros = np.zeros(k)
+    bending = bending_coordinates_from_configuration(np.stack([th, ph, zeros, zeros], axis=-1))[:, :2]
+    eq = _fixed_point(design, bending, np.zeros((k, 2)), loads.nominal_load(design), lim)
     s, b = eq.structure, eq.structure.bending_coordinates
     dev_w = loads.deviations  # (v, 6)
     dev = np.einsum("kdw,vw->kdv", s.load_map, dev_w)
     closure = wrench_closure(s, eq.backbone_stiffness)
     converged = eq.converged
-    exact = settings.vertex_model is VertexModel.EXACT and bool(np.any(dev_w))
-    if exact:
+    if settings.vertex_model is VertexModel.EXACT and bool(np.any(dev_w)):
         # Every vertex wrench at its own equilibrium (dl_v, dphi_v) with its own optimal tensions.
         v = dev_w.shape[0]
         centre = loads.centre_wrench
         per_vertex = np.stack([
             Load.from_design(design, loads.payload_kg, tuple(loads.base_roll_pitch_rad), centre + w).vector() for w in dev_w
         ])  # fmt: skip
-        eqv = _fixed_point(design, np.repeat(bending, v, axis=0), np.repeat(b[:, 2:], v, axis=0),
-                           np.tile(per_vertex, (k, 1)), f_ref, lo, hi)  # fmt: skip
-        sv_ = eqv.structure
-        cv = zonotope_certificate(sv_.structure_matrix, sv_.required_nominal, np.zeros((k * v, 2, 1)), lo, hi)
-        rho_v = cv.capacity_margin.reshape(k, v)
+        eqv = _fixed_point(design, np.repeat(bending, v, axis=0), np.repeat(b[:, 2:], v, axis=0), np.tile(per_vertex, (k, 1)), lim)
+        sv = eqv.structure
+        none = np.zeros((k * v, 2, 1))
+        rows_v = _length_rows(sv, lim)
+        vv = _verdict(sv, none, none, rows_v, lim, settings.method)
+        rho_v = vv.capacity_margin.reshape(k, v)
         worst = np.argmin(rho_v, axis=1)
-        rho = rho_v[np.arange(k), worst]
-        t = np.min(cv.tension_margin.reshape(k, v), axis=1)
-        binding = cv.binding.reshape(k, v, -1)[np.arange(k), worst]
-        closure = closure & np.all(wrench_closure(sv_, eqv.backbone_stiffness).reshape(k, v), axis=1)
+        verdict = _Verdict(
+            rho_v[np.arange(k), worst],
+            np.min(vv.tension_margin.reshape(k, v), axis=1),
+            np.all(vv.margin_exact.reshape(k, v), axis=1),
+            np.all(vv.feasible.reshape(k, v), axis=1),
+            np.any(vv.stroke_limited.reshape(k, v), axis=1),
+            vv.limiting_facet.reshape(k, v, -1)[np.arange(k), worst],
+        )
+        closure = closure & np.all(wrench_closure(sv, eqv.backbone_stiffness).reshape(k, v), axis=1)
         converged = converged & np.all(eqv.converged.reshape(k, v), axis=1)
+        rows = rows_v.take(np.arange(k) * v + worst)
     else:
-        cert = zonotope_certificate(s.structure_matrix, s.required_nominal, dev, lo, hi)
-        rho, t, binding = cert.capacity_margin, cert.tension_margin, cert.binding
-    if settings.method is FeasibilityMethod.CLARABEL:
-        if exact:
-            t = np.min(_lp_margin(sv_.structure_matrix, sv_.required_nominal, np.zeros((k * v, 2, 1)), lo, hi).reshape(k, v), axis=1)
-        else:
-            t = _lp_margin(s.structure_matrix, s.required_nominal, _lp_vertices(s, loads, dev), lo, hi)
-        feasible = t >= 0.0
-    else:
-        feasible = rho >= 0.0
-    source, reported = eq.source, eq.reported
+        direct = np.einsum("kiw,vw->kiv", s.length_load_map, dev_w)  # (k, n, v) [m]
+        rows = _length_rows(s, lim, np.min(direct, axis=2), np.max(direct, axis=2))
+        verdict = _verdict(s, dev, _lp_vertices(s, loads, dev), rows, lim, settings.method)
+    in_ws = th <= design.bending_angle_max_rad + THETA_LIMIT_TOL_RAD
+    reported = eq.reported
+    lengths = s.tendon_lengths + np.einsum("kij,kj->ki", s.length_sensitivity, reported - s.linearisation_tensions)
     return WrenchFeasibilityBatch(
         theta_rad=th,
         phi_rad=ph,
-        feasible=feasible,
+        feasible=verdict.feasible & in_ws,
+        in_workspace=in_ws,
         wrench_closure=closure,
-        capacity_margin=rho,
-        tension_margin_N=t,
+        capacity_margin=verdict.capacity_margin,
+        tension_margin_N=verdict.tension_margin,
+        tension_margin_exact=verdict.margin_exact,
+        stroke_limited=verdict.stroke_limited,
         tensions_N=reported,
-        binding=binding,
+        tendon_lengths_m=lengths,
+        tension_active=_active(reported, lo, hi, ACTIVE_TOL_N),
+        length_active=_active(lengths, lim.l_min, lim.l_max, ACTIVE_TOL_M),
+        limiting_facet=verdict.limiting_facet,
         bending_coordinates=b,
-        tension_source=source,
+        tension_source=eq.source,
         fixed_point_converged=converged,
         structure=s,
         deviations=dev,
         tension_limits_N=(lo, hi),
+        length_rows=rows,
     )
 
 
@@ -340,7 +636,7 @@ def wrench_feasibility(
     ----------
     design : Design
     theta_rad, phi_rad : float
-        Bending angle and direction [rad].
+        Bending angle in [0, pi) and direction [rad].
     loads : LoadCase, optional
     settings : FeasibilitySettings, optional
 
@@ -353,10 +649,14 @@ def wrench_feasibility(
     return WrenchFeasibility(
         feasible=bool(r.feasible[0]),
         wrench_closure=bool(r.wrench_closure[0]),
+        stroke_limited=bool(r.stroke_limited[0]),
         capacity_margin=float(r.capacity_margin[0]),
         tension_margin_N=float(r.tension_margin_N[0]),
+        tension_margin_exact=bool(r.tension_margin_exact[0]),
         tensions_N=tuple(float(x) for x in r.tensions_N[0]),
-        binding=binding_labels(r.binding[0]),
+        tendon_lengths_m=tuple(float(x) for x in r.tendon_lengths_m[0]),
+        active=constraint_labels(r.tension_active[0], r.length_active[0]),
+        limiting_facet=constraint_labels(r.limiting_facet[0]),
         status=r.status[0],
         tension_source=r.tension_source[0],
         bending_coordinates=tuple(float(x) for x in b),

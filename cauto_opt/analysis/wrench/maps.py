@@ -2,7 +2,10 @@
 
 The map is a polar grid in (theta, phi): theta from 0 to the largest geometric bending angle
 (:func:`cauto_opt.analysis.workspace.theta_max_per_direction`, at ``dl = 0`` as the geometric
-workspace is defined), phi over a full turn. Every grid pose is analysed for every load case
+workspace is defined), phi over a full turn. Feasibility includes the tendon-length (stroke)
+limits at the equilibrium elongation, so poses near the geometric boundary, where the tendon on
+the inside of the bend is within the backbone's compression of ``l_min``, can be infeasible even
+for light loads. Every grid pose is analysed for every load case
 (:func:`~cauto_opt.analysis.wrench.feasibility.wrench_feasibility_batch`); a pose is feasible
 if it is feasible for all of them, and its margins are the smallest over them.
 
@@ -16,8 +19,9 @@ feasible_fraction
 theta_feasible_per_direction_rad
     In each direction, the largest theta such that every pose from the straight one out to it is
     feasible, capped at the geometric boundary (which is analysed too). Between the last feasible
-    and the first infeasible grid angle the crossing is found by linear interpolation of the
-    capacity margin (continuous in theta). 0 if the straight pose is infeasible.
+    and the first infeasible grid angle the crossing is located by bisection of the per-pose
+    verdict (``BOUNDARY_BISECTIONS`` steps, i.e. to 1/64 of the grid step; the value returned is
+    the last angle found feasible). 0 if the straight pose is infeasible.
 theta_max_all_directions_rad
     The smallest of those over the directions: the largest bending angle feasible in every direction.
 """
@@ -48,6 +52,8 @@ __all__ = [
     "write_map_csv",
 ]
 
+#: Bisection steps that locate the feasible boundary inside its grid step (to 1/2^n of it).
+BOUNDARY_BISECTIONS = 6
 #: Default grid steps: theta 0.5 deg, phi 2 deg.
 DEFAULT_THETA_STEP_RAD = math.radians(0.5)
 DEFAULT_PHI_STEP_RAD = math.radians(2.0)
@@ -79,6 +85,9 @@ class WrenchMap:
     boundary_capacity_margin : ndarray, shape (n_phi,)
         Capacity margin at the geometric boundary of each direction [N m].
     load_cases : tuple of LoadCase
+    boundary_tension_margin_N : ndarray, shape (n_phi,), optional
+        Tension margin at the geometric boundary of each direction [N] (None in maps stored
+        before it existed; the boundary then falls back to the capacity margin).
     """
 
     theta_rad: np.ndarray
@@ -93,6 +102,7 @@ class WrenchMap:
     tension_min_N: np.ndarray
     boundary_capacity_margin: np.ndarray
     load_cases: tuple[LoadCase, ...]
+    boundary_tension_margin_N: np.ndarray | None = None
 
     @property
     def n_poses(self) -> int:
@@ -249,6 +259,7 @@ def wrench_feasibility_map(
         tension_min_N=grid["tension_min_N"],
         boundary_capacity_margin=res["capacity_margin"][n_t * n_p :],
         load_cases=cases,
+        boundary_tension_margin_N=res["tension_margin_N"][n_t * n_p :],
     )
 
 
@@ -262,25 +273,40 @@ def _cell_areas(theta: np.ndarray, phi_step: float, geo: np.ndarray) -> np.ndarr
     return 0.5 * phi_step * (outer**2 - inner**2)
 
 
-def _per_direction(m: WrenchMap) -> np.ndarray:
+def _brackets(m: WrenchMap) -> tuple[np.ndarray, np.ndarray]:
+    """Per direction: the last angle of the feasible run from theta = 0 and the next analysed angle
+    (equal where the run reaches the geometric boundary; both 0 if the straight pose is infeasible)."""
     theta = m.theta_rad
-    out = np.zeros(m.phi_rad.size)
+    last = np.zeros(m.phi_rad.size)
+    nxt = np.zeros(m.phi_rad.size)
     for j, geo in enumerate(m.geometric_theta_max_rad):
         inside = theta <= geo * (1.0 + 1e-12)
         th = np.concatenate([theta[inside], [geo]])
-        rho = np.concatenate([m.capacity_margin[inside, j], [m.boundary_capacity_margin[j]]])
-        ok = rho >= 0.0
+        end = m.boundary_capacity_margin[j] if m.boundary_tension_margin_N is None else m.boundary_tension_margin_N[j]
+        ok = np.concatenate([m.feasible[inside, j], [end >= 0.0]])
         if ok.all():
-            out[j] = geo
+            last[j] = nxt[j] = geo
             continue
         i = int(np.argmin(ok))  # first infeasible
         if i == 0:
-            out[j] = 0.0
             continue
-        r0, r1 = rho[i - 1], rho[i]
-        frac = r0 / (r0 - r1) if np.isfinite(r1) and r0 > r1 else 0.0
-        out[j] = th[i - 1] + frac * (th[i] - th[i - 1])
-    return out
+        last[j], nxt[j] = th[i - 1], th[i]
+    return last, nxt
+
+
+def _refine(design: Design, cases: tuple[LoadCase, ...], settings: FeasibilitySettings, m: WrenchMap) -> np.ndarray:
+    """Feasible boundary per direction by bisection of the per-pose verdict inside its grid bracket."""
+    low, high = _brackets(m)
+    todo = np.flatnonzero(high > low)
+    for _ in range(BOUNDARY_BISECTIONS):
+        if todo.size == 0:
+            break
+        mid = 0.5 * (low[todo] + high[todo])
+        res = _combine(design, mid, m.phi_rad[todo], cases, settings)
+        ok = res["feasible"]
+        low[todo[ok]] = mid[ok]
+        high[todo[~ok]] = mid[~ok]
+    return low
 
 
 def wrench_feasible_workspace(
@@ -310,7 +336,7 @@ def wrench_feasible_workspace(
     weights = _cell_areas(m.theta_rad, float(m.phi_rad[1] - m.phi_rad[0]) if m.phi_rad.size > 1 else _FULL_TURN, m.geometric_theta_max_rad)
     total = float(np.sum(weights))
     fraction = float(np.sum(weights * m.feasible) / total) if total > 0.0 else 0.0
-    per_dir = _per_direction(m)
+    per_dir = _refine(design, _as_load_cases(loads), FeasibilitySettings() if settings is None else settings, m)
     return WrenchWorkspace(
         feasible_fraction=fraction,
         theta_max_all_directions_rad=float(np.min(per_dir)),

@@ -26,12 +26,22 @@ __all__ = [
     "FeasibilitySettings",
     "FeasibilityStatus",
     "LoadCase",
+    "StrokeCheck",
     "TensionSource",
     "VertexModel",
+    "MIN_SUM_SQUARES_REFERENCE_N",
+    "THETA_INPUT_LIMIT_RAD",
     "WRENCH_SIZE",
     "check_angles",
 ]
 
+#: Reference tension of the default distribution: minimise sum F_i^2 [N].
+MIN_SUM_SQUARES_REFERENCE_N = 0.0
+#: Largest bending angle accepted as input at all [rad]; beyond the design's limit (but below this)
+#: the answer is ``FeasibilityStatus.OUTSIDE_WORKSPACE``.
+THETA_INPUT_LIMIT_RAD = math.pi
+#: Bending angles up to this much [rad] above the design's limit count as on it (round-off).
+THETA_LIMIT_TOL_RAD = 1e-12
 #: Components of a wrench (P_x, P_y, P_z, W_x, W_y, W_z).
 WRENCH_SIZE = 6
 _BOX_OPTION = "--wrench-box"
@@ -54,8 +64,8 @@ class VertexModel(enum.Enum):
     """How the external wrench set enters the equilibrium.
 
     ``LINEARISED``: the structure is evaluated once, at the nominal equilibrium, and the set enters
-    linearly (``m = m_0 + B w``): exact containment test, neglects the change of ``(dl, dphi)``
-    across the set (first order in ``|w|/k_c`` and ``|W_z|/k_t``). Fast; used for maps.
+    linearly (``m = m_0 + B w``, the deflections following the wrench to first order): exact
+    containment test of the linearised statics. Fast; used for maps.
     ``EXACT``: every vertex of the set is held at its own equilibrium ``(dl_v, dphi_v)`` reached with
     its own optimal tension distribution (the model's full nonlinear statics); v times the work.
     """
@@ -64,12 +74,27 @@ class VertexModel(enum.Enum):
     EXACT = "exact"
 
 
+class StrokeCheck(enum.Enum):
+    """Whether the tendon-length (stroke) limits enter the verdict.
+
+    ``EQUILIBRIUM`` (default): every tendon length at the equilibrium elongation and torsion must
+    be within ``[tendon_length_min_m, tendon_length_max_m]``. ``IGNORE``: tension limits only (the
+    caller bounds theta otherwise, e.g. by the geometric workspace at ``dl = 0``); for comparison
+    with formulations that check the lengths at the neutral elongation.
+    """
+
+    EQUILIBRIUM = "equilibrium"
+    IGNORE = "ignore"
+
+
 class FeasibilityStatus(enum.Enum):
     """Verdict at one pose."""
 
     FEASIBLE = "feasible"
     INFEASIBLE = "infeasible"
     NO_WRENCH_CLOSURE = "no_wrench_closure"
+    #: The bending angle exceeds the design's ``bending_angle_max_deg`` (an answer, not an input error).
+    OUTSIDE_WORKSPACE = "outside_workspace"
 
 
 class TensionSource(enum.Enum):
@@ -191,12 +216,17 @@ class FeasibilitySettings:
         Admissible tensions [N]; ``None`` takes the design's ``tension_min_N`` / ``tension_max_N``.
     reference_tension_N : float or None
         The reported tension distribution minimises ``||F - F_ref||^2`` (all entries ``F_ref``)
-        subject to equilibrium and the limits; ``None`` is the middle of the range, which keeps
-        the tensions farthest from both limits (Pott 2013, "improved closed-form" distribution).
+        subject to equilibrium, the tension limits and the tendon-length limits; ``None`` is
+        ``F_ref = 0``, the minimum sum of squares (the least total tendon load), which is what the
+        inverse statics (:mod:`cauto_opt.analysis.ik`, ``Objective.MIN_SUM_SQUARES``) commands.
+        A finite value >= 0 [N], e.g. the middle of the range, keeps the tensions away from both
+        limits (Pott 2013, "improved closed-form" distribution).
     method : FeasibilityMethod
         How verdicts and the tension margin are computed.
     vertex_model : VertexModel
         How the external wrench set enters the equilibrium.
+    stroke : StrokeCheck
+        Whether the tendon-length limits enter the verdict (default: at the equilibrium).
     """
 
     tension_min_N: float | None = None
@@ -204,6 +234,7 @@ class FeasibilitySettings:
     reference_tension_N: float | None = None
     method: FeasibilityMethod = FeasibilityMethod.CLOSED_FORM
     vertex_model: VertexModel = VertexModel.LINEARISED
+    stroke: StrokeCheck = StrokeCheck.EQUILIBRIUM
 
     def __post_init__(self) -> None:
         for name in ("tension_min_N", "tension_max_N", "reference_tension_N"):
@@ -214,6 +245,8 @@ class FeasibilitySettings:
             raise InputError("tension_min_N", self.tension_min_N, "a tension >= 0 N (tendons only pull)")
         if not isinstance(self.method, FeasibilityMethod):
             raise InputError("method", self.method, f"one of {[m.value for m in FeasibilityMethod]}")
+        if not isinstance(self.stroke, StrokeCheck):
+            raise InputError("stroke", self.stroke, f"one of {[m.value for m in StrokeCheck]}")
         if not isinstance(self.vertex_model, VertexModel):
             raise InputError("vertex_model", self.vertex_model, f"one of {[m.value for m in VertexModel]}")
 
@@ -223,14 +256,18 @@ class FeasibilitySettings:
         hi = design.tension_max_N if self.tension_max_N is None else float(self.tension_max_N)
         if not lo < hi:
             raise InputError("tension_min_N", lo, f"< tension_max_N = {hi} (F_min must be below F_max)")
-        ref = 0.5 * (lo + hi) if self.reference_tension_N is None else float(self.reference_tension_N)
-        if not lo <= ref <= hi:
-            raise InputError("reference_tension_N", ref, f"within [F_min, F_max] = [{lo}, {hi}] N")
+        ref = MIN_SUM_SQUARES_REFERENCE_N if self.reference_tension_N is None else float(self.reference_tension_N)
+        if not 0.0 <= ref <= hi:
+            raise InputError("reference_tension_N", ref, f"within [0, F_max] = [0, {hi}] N")
         return lo, hi, ref
 
 
 def check_angles(theta_rad: np.ndarray, phi_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Broadcast and validate bending angles and directions [rad]; NaN or infinity -> InputError."""
+    """Broadcast and validate bending angles and directions [rad].
+
+    NaN, infinity or theta outside [0, pi) -> InputError (malformed input). A theta beyond the
+    design's ``bending_angle_max_deg`` is valid input: its answer is ``OUTSIDE_WORKSPACE``.
+    """
     try:
         th, ph = np.broadcast_arrays(np.asarray(theta_rad, dtype=float), np.asarray(phi_rad, dtype=float))
     except (TypeError, ValueError):
@@ -239,6 +276,6 @@ def check_angles(theta_rad: np.ndarray, phi_rad: np.ndarray) -> tuple[np.ndarray
         raise InputError("theta_rad", th.tolist(), "finite bending angles in rad (not NaN or infinity)")
     if not np.all(np.isfinite(ph)):
         raise InputError("phi_rad", ph.tolist(), "finite bending directions in rad (not NaN or infinity)")
-    if np.any(th < 0.0):
-        raise InputError("theta_rad", th.tolist(), "bending angles >= 0 rad")
+    if np.any(th < 0.0) or np.any(th >= THETA_INPUT_LIMIT_RAD):
+        raise InputError("theta_rad", th.tolist(), f"bending angles in [0, {THETA_INPUT_LIMIT_RAD:.6g}) rad")
     return th, ph

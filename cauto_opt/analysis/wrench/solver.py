@@ -4,11 +4,15 @@ Two problems, each over a batch of ``K`` poses stacked in one solve (the poses a
 the batch is block separable and one interior-point solve handles them all):
 
 tension distribution (QP)
-    minimise ``sum_k ||F_k - F_ref||^2`` s.t. ``A_k F_k = m_k``, ``lo <= F_k <= hi``.
+    minimise ``sum_k ||F_k - F_ref||^2`` s.t. ``A_k F_k = m_k``, ``lo <= F_k <= hi`` and the
+    tendon-length rows ``low_k <= R_k F_k <= high_k`` (:class:`LengthRows`).
 tension margin (LP)
     maximise ``sum_k t_k`` s.t. ``A_k F_kv = m_kv`` for every vertex v of the required set,
-    ``F_min + t_k <= F_kv <= F_max - t_k``; ``t_k`` is the tension margin of
-    :mod:`.certificate` (always feasible when ``A_k`` has rank 2; bounded by ``(F_max - F_min)/2``).
+    ``F_min + t_k <= F_kv <= F_max - t_k`` and ``low_k + t_k <= R_k F_kv <= high_k - t_k``: the
+    same margin on the tensions [N] and on the lengths (in newtons of backbone compression), so the
+    LP is always feasible when ``A_k`` has rank 2 (``t_k`` -> -inf relaxes everything), bounded by
+    ``(F_max - F_min)/2``, and ``t_k >= 0`` iff every required wrench can be held within both kinds
+    of limit. Without length rows ``t_k`` is the tension margin of :mod:`.certificate`.
 
 Problems are cached by shape; a batch smaller than the compiled size is padded with copies of its
 first pose. Bad solver status raises :class:`~cauto_opt.errors.CautoOptError`.
@@ -24,13 +28,15 @@ import numpy as np
 
 from cauto_opt.errors import CautoOptError
 
-__all__ = ["solve_tension_distribution", "solve_tension_margin"]
+__all__ = ["LengthRows", "solve_tension_distribution", "solve_tension_margin"]
 
 #: Compiled batch sizes (powers of two); larger batches are split into chunks of the largest.
 BATCH_SIZES = (8, 32, 128, 512, 1024)
 #: Largest number of LP rows (poses x vertices) per compiled tension-margin problem.
 LP_MAX_ROWS = 2048
 _OK = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
+#: Stand-in for "no length limit" in the (then unused) length-row parameters [N].
+UNBOUNDED_N = 1.0e9
 
 
 def _bucket(k: int, limit: int = BATCH_SIZES[-1]) -> int:
@@ -38,6 +44,31 @@ def _bucket(k: int, limit: int = BATCH_SIZES[-1]) -> int:
         if size >= k and size <= limit:
             return size
     return min(limit, BATCH_SIZES[-1])
+
+
+@dataclass(frozen=True)
+class LengthRows:
+    """Tendon-length limits as linear constraints on the tensions, in newtons.
+
+    ``low <= rows F <= high`` per pose, with ``rows = s S_F`` (n, n) and the bounds scaled by the
+    same ``s`` [N/m] (:attr:`PoseStructure.length_sensitivity`; ``s`` is the design's axial
+    stiffness, so one unit is the compression of the backbone by one newton).
+
+    Attributes
+    ----------
+    rows : ndarray, shape (k, n, n)
+        [1].
+    low, high : ndarray, shape (k, n)
+        [N].
+    """
+
+    rows: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+
+    def take(self, idx: np.ndarray | slice) -> LengthRows:
+        """The rows of some poses."""
+        return LengthRows(self.rows[idx], self.low[idx], self.high[idx])
 
 
 @dataclass(frozen=True)
@@ -50,14 +81,19 @@ class _QP:
     ref: cp.Parameter
     lo: cp.Parameter
     hi: cp.Parameter
+    rows: tuple[cp.Parameter, ...]
+    llo: cp.Parameter
+    lhi: cp.Parameter
     f: cp.Variable
 
 
 @functools.lru_cache(maxsize=16)
-def _tension_qp(n: int, k: int) -> _QP:
+def _tension_qp(n: int, k: int, with_lengths: bool = True) -> _QP:
     ax, ay = cp.Parameter((k, n)), cp.Parameter((k, n))
     mx, my = cp.Parameter(k), cp.Parameter(k)
     ref, lo, hi = cp.Parameter((k, n)), cp.Parameter((k, n)), cp.Parameter((k, n))
+    rows = tuple(cp.Parameter((k, n)) for _ in range(n))
+    llo, lhi = cp.Parameter((k, n)), cp.Parameter((k, n))
     f = cp.Variable((k, n))
     cons = [
         cp.sum(cp.multiply(ax, f), axis=1) == mx,
@@ -65,8 +101,11 @@ def _tension_qp(n: int, k: int) -> _QP:
         f >= lo,
         f <= hi,
     ]
+    for i, row in enumerate(rows if with_lengths else ()):
+        li = cp.sum(cp.multiply(row, f), axis=1)
+        cons += [li >= llo[:, i], li <= lhi[:, i]]
     prob = cp.Problem(cp.Minimize(cp.sum_squares(f - ref)), cons)
-    return _QP(prob, ax, ay, mx, my, ref, lo, hi, f)
+    return _QP(prob, ax, ay, mx, my, ref, lo, hi, rows, llo, lhi, f)
 
 
 def _pad(x: np.ndarray, size: int) -> np.ndarray:
@@ -81,8 +120,12 @@ def _check(prob: cp.Problem, what: str) -> None:
         raise CautoOptError(f"Clarabel could not solve the {what} problem (status {prob.status})")
 
 
+def _no_length_rows(k: int, n: int) -> LengthRows:
+    return LengthRows(np.zeros((k, n, n)), np.full((k, n), -UNBOUNDED_N), np.full((k, n), UNBOUNDED_N))
+
+
 def solve_tension_distribution(
-    a: np.ndarray, m: np.ndarray, f_ref: float, lo: float, hi: float
+    a: np.ndarray, m: np.ndarray, f_ref: float, lo: float, hi: float, lengths: LengthRows | None = None
 ) -> np.ndarray:
     """Optimal tension distribution at k poses (one Clarabel solve per chunk).
 
@@ -91,9 +134,11 @@ def solve_tension_distribution(
     a : ndarray, shape (k, 2, n)
         Structure matrices [N m / N].
     m : ndarray, shape (k, 2)
-        Required bending forces [N m]; each must be inside the available set.
+        Required bending forces [N m]; each must be holdable (within the limits).
     f_ref, lo, hi : float
         Reference tension and limits [N].
+    lengths : LengthRows, optional
+        Tendon-length limits; none by default.
 
     Returns
     -------
@@ -101,13 +146,15 @@ def solve_tension_distribution(
         [N].
     """
     k, _, n = a.shape
+    with_lengths = lengths is not None
+    lengths = _no_length_rows(k, n) if lengths is None else lengths
     out = np.empty((k, n))
     size = _bucket(k)
     for start in range(0, k, size):
         sl = slice(start, min(k, start + size))
         chunk = sl.stop - sl.start
         kk = _bucket(chunk)
-        qp = _tension_qp(n, kk)
+        qp = _tension_qp(n, kk, with_lengths)
         qp.ax.value = _pad(a[sl, 0, :], kk)
         qp.ay.value = _pad(a[sl, 1, :], kk)
         qp.mx.value = _pad(m[sl, 0], kk)
@@ -115,6 +162,10 @@ def solve_tension_distribution(
         qp.ref.value = np.full((kk, n), f_ref)
         qp.lo.value = np.full((kk, n), lo)
         qp.hi.value = np.full((kk, n), hi)
+        rows = _pad(lengths.rows[sl], kk)
+        for i, par in enumerate(qp.rows):
+            par.value = rows[:, i, :]  # unused parameters when without lengths
+        qp.llo.value, qp.lhi.value = _pad(lengths.low[sl], kk), _pad(lengths.high[sl], kk)
         qp.problem.solve(solver=cp.CLARABEL)
         _check(qp.problem, "tension-distribution")
         out[sl] = qp.f.value[:chunk]
@@ -128,25 +179,35 @@ class _LP:
     ay: cp.Parameter
     mx: cp.Parameter
     my: cp.Parameter
+    rows: tuple[cp.Parameter, ...]
+    llo: cp.Parameter
+    lhi: cp.Parameter
     t: cp.Variable
     f: cp.Variable
 
 
 @functools.lru_cache(maxsize=16)
-def _tension_lp(n: int, k: int, v: int, f_min: float, f_max: float) -> _LP:
+def _tension_lp(n: int, k: int, v: int, f_min: float, f_max: float, with_lengths: bool = True) -> _LP:
     ax, ay = cp.Parameter((k, n)), cp.Parameter((k, n))
     mx, my = cp.Parameter((k, v)), cp.Parameter((k, v))
+    rows = tuple(cp.Parameter((k, n)) for _ in range(n))
+    llo, lhi = cp.Parameter((k, n)), cp.Parameter((k, n))
     f = cp.Variable((k, v * n))  # row: one pose; columns: the n tensions of vertex 0, 1, ...
     t = cp.Variable((k, 1))
     cons = [f >= f_min + t, f <= f_max - t]
     for j in range(v):
         fj = f[:, j * n : (j + 1) * n]
         cons += [cp.sum(cp.multiply(ax, fj), axis=1) == mx[:, j], cp.sum(cp.multiply(ay, fj), axis=1) == my[:, j]]
+        for i, row in enumerate(rows if with_lengths else ()):
+            li = cp.sum(cp.multiply(row, fj), axis=1)
+            cons += [li >= llo[:, i] + t[:, 0], li <= lhi[:, i] - t[:, 0]]
     prob = cp.Problem(cp.Maximize(cp.sum(t)), cons)
-    return _LP(prob, ax, ay, mx, my, t, f)
+    return _LP(prob, ax, ay, mx, my, rows, llo, lhi, t, f)
 
 
-def solve_tension_margin(a: np.ndarray, m0: np.ndarray, dev: np.ndarray, f_min: float, f_max: float) -> np.ndarray:
+def solve_tension_margin(
+    a: np.ndarray, m0: np.ndarray, dev: np.ndarray, f_min: float, f_max: float, lengths: LengthRows | None = None
+) -> np.ndarray:
     """Tension margin at k poses by linear programming (Clarabel, batched).
 
     Parameters
@@ -159,13 +220,19 @@ def solve_tension_margin(a: np.ndarray, m0: np.ndarray, dev: np.ndarray, f_min: 
         Deviations of the required-set vertices [N m].
     f_min, f_max : float
         Tension limits [N].
+    lengths : LengthRows, optional
+        Tendon-length limits, the same for every vertex; none by default.
 
     Returns
     -------
     t : ndarray, shape (k,)
-        Tension margin [N]: >= 0 iff every required wrench can be held.
+        Tension margin [N]: the largest ``t`` such that every required wrench is held with the
+        tensions in ``[F_min + t, F_max - t]`` and the length rows in ``[low + t, high - t]``;
+        >= 0 iff every required wrench can be held within both kinds of limit.
     """
     k, _, n = a.shape
+    with_lengths = lengths is not None
+    lengths = _no_length_rows(k, n) if lengths is None else lengths
     v = dev.shape[2]
     limit = max(1, LP_MAX_ROWS // v)
     out = np.empty(k)
@@ -174,11 +241,15 @@ def solve_tension_margin(a: np.ndarray, m0: np.ndarray, dev: np.ndarray, f_min: 
         sl = slice(start, min(k, start + size))
         chunk = sl.stop - sl.start
         kk = _bucket(chunk, limit) if chunk > 1 else 1
-        lp = _tension_lp(n, kk, v, float(f_min), float(f_max))
+        lp = _tension_lp(n, kk, v, float(f_min), float(f_max), with_lengths)
         aa = _pad(a[sl], kk)
         mm = _pad(m0[sl][:, :, None] + dev[sl], kk)  # (kk, 2, v)
         lp.ax.value, lp.ay.value = aa[:, 0, :], aa[:, 1, :]
         lp.mx.value, lp.my.value = mm[:, 0, :], mm[:, 1, :]
+        rows = _pad(lengths.rows[sl], kk)
+        for i, par in enumerate(lp.rows):
+            par.value = rows[:, i, :]
+        lp.llo.value, lp.lhi.value = _pad(lengths.low[sl], kk), _pad(lengths.high[sl], kk)
         lp.problem.solve(solver=cp.CLARABEL)
         _check(lp.problem, "tension-margin")
         out[sl] = lp.t.value[:chunk, 0]

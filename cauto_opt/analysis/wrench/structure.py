@@ -6,13 +6,15 @@ coordinates ``b = (u_x, u_y, dl, dphi)`` the equilibrium is::
 
     K b + J_l(b)^T F - J_pose(b)^T w(b) = 0.
 
-Rows 1-2 (the bending directions ``u_x, u_y``) are the *actuated* directions: they read
-``A(b) F = m(b, w)`` with the structure matrix ``A = -(J_l^T)[:2]`` (2 x n, generalised bending
-force per newton of tension, [N m / N]) and the required bending force
-``m = (K b)[:2] - (J_pose^T w)[:2]``, affine in the external wrench: ``m = m_0 + B w_ext`` with
-``B = -(J_pose^T)[:2]`` (2 x 6). Rows 3-4 (axial, torsion) are not controlled by the tendons: the
-backbone closes them by deflecting (``dl``, ``dphi``), which is how ``dl`` and ``dphi`` follow from
-equilibrium (:func:`axial_torsional_equilibrium`).
+Rows 1-2 (the bending directions ``u_x, u_y``) are the *actuated* directions: at fixed ``b`` they
+read ``A_b F = (K b)[:2] - (J_pose^T w)[:2]`` with ``A_b = -(J_l^T)[:2]`` (2 x n, generalised
+bending force per newton of tension, [N m / N]). Rows 3-4 (axial, torsion) are not controlled by
+the tendons: the backbone closes them by deflecting (``dl``, ``dphi``), which is how ``dl`` and
+``dphi`` follow from equilibrium (:func:`axial_torsional_equilibrium`). :func:`pose_structure`
+eliminates them to first order at a linearisation point (an equilibrium with tensions ``F_0``):
+the reduced structure matrix ``A``, right-hand side ``m_0`` and load map ``B`` of
+:class:`PoseStructure` describe how the bending rows respond to the tensions and the external
+wrench *with the deflections following*, and ``S_F``, ``S_w`` how the tendon lengths do.
 """
 
 from __future__ import annotations
@@ -49,11 +51,12 @@ _NEWTON_TOL = 1e-13
 
 @functools.lru_cache(maxsize=8)
 def structure_function(n: int = 4) -> ca.Function:
-    """CasADi function ``(b, params, load) -> (A_full (4, n), J_pose (6, 4), elastic (4), load_force (4))``.
+    """CasADi function ``(b, params, tensions, load) -> (A_full, J_pose, elastic, load_force, jacobian, lengths)``.
 
-    ``A_full = d(-J_l^T F)/dF`` is the generalised force of unit tensions in all four coordinates;
-    ``elastic = K b``; ``load_force = J_pose^T w(b)`` for the load vector (:meth:`Load.vector`).
-    Built from :func:`statics_expressions`, cached per tendon count.
+    ``A_full = d(-J_l^T F)/dF`` (4, n) is the generalised force of unit tensions in all four
+    coordinates; ``J_pose`` (6, 4); ``elastic = K b``; ``load_force = J_pose^T w(b)`` for the load
+    vector (:meth:`Load.vector`); ``jacobian = d residual / d b`` (4, 4) at the given tensions;
+    ``lengths`` (n,) the tendon lengths. Built from :func:`statics_expressions`, cached per tendon count.
     """
     b = ca.SX.sym("b", 4)
     p = ca.SX.sym("params", 5 + n)
@@ -63,30 +66,50 @@ def structure_function(n: int = 4) -> ca.Function:
     a_full = ca.jacobian(e["tendon_force"], f)
     return ca.Function(
         "wrench_structure",
-        [b, p, w],
-        [ca.vec(a_full), ca.vec(e["J_pose"]), e["elastic_force"], e["load_force"]],
-        ["b", "params", "load"],
-        ["A_full", "J_pose", "elastic", "load_force"],
+        [b, p, f, w],
+        [ca.vec(a_full), ca.vec(e["J_pose"]), e["elastic_force"], e["load_force"], ca.vec(ca.jacobian(e["residual"], b)), e["l"]],
+        ["b", "params", "tensions", "load"],
+        ["A_full", "J_pose", "elastic", "load_force", "jacobian", "lengths"],
     )
 
 
 @dataclass(frozen=True)
 class PoseStructure:
-    """Linear statics of the actuated (bending) directions at a batch of poses.
+    """Statics of the actuated (bending) directions at a batch of poses, linearised at given tensions.
+
+    The axial and torsion rows of the equilibrium are eliminated: at the linearisation point
+    ``(b_0, F_0)`` (an equilibrium of rows 3-4), the deflections respond to the tensions and to the
+    external wrench as ``dq/dF = K_q^-1 A_q`` and ``dq/dw = K_q^-1 (J_pose^T)_q`` (implicit
+    function theorem on rows 3-4, ``q = (dl, dphi)``, ``K_q = d r_q / d q``, ``A_q`` rows 3-4 of
+    ``A_full``), so the bending rows read, to first order, ``A F = m_0 + B (w - w_0)`` with the
+    *reduced* (Schur complement) matrices below, and the tendon lengths are
+    ``l = l_0 + S_F (F - F_0) + S_w (w - w_0)``.
 
     Attributes
     ----------
     bending_coordinates : ndarray, shape (k, 4)
-        Poses ``b`` at which everything is evaluated [rad, rad, m, rad].
+        Poses ``b_0`` at which everything is evaluated [rad, rad, m, rad].
     structure_matrix : ndarray, shape (k, 2, n)
-        ``A``: generalised bending force per unit tension [N m / N].
+        ``A = A_b - C K_q^-1 A_q``: generalised bending force per unit tension, with the
+        deflections following the tensions [N m / N] (``A_b`` rows 1-2 of ``A_full``,
+        ``C = d r_b / d q``).
     required_nominal : ndarray, shape (k, 2)
-        ``m_0``: bending force the tendons must supply under the nominal load [N m].
+        ``m_0 = (K b - J_pose^T w)_b - C K_q^-1 A_q F_0``: the affine equation's right-hand side
+        [N m]; ``A F_0 = m_0`` at an equilibrium.
     load_map : ndarray, shape (k, 2, 6)
-        ``B``: change of the required bending force per unit external wrench at {S}, components
-        in {S0} [m per N for forces, 1 for moments].
+        ``B = -(J_pose^T)_b + C K_q^-1 (J_pose^T)_q``: change of the required bending force per
+        unit external wrench at {S}, components in {S0} [m per N for forces, 1 for moments].
     full_structure : ndarray, shape (k, 4, n)
-        Generalised force of unit tensions in all coordinates (rows 3-4: axial [N/N], torsion [N m/N]).
+        ``A_full``: generalised force of unit tensions in all coordinates at fixed ``b``
+        (rows 3-4: axial [N/N], torsion [N m/N]).
+    linearisation_tensions : ndarray, shape (k, n)
+        ``F_0`` [N].
+    tendon_lengths : ndarray, shape (k, n)
+        ``l_0`` at ``(b_0, F_0)`` [m].
+    length_sensitivity : ndarray, shape (k, n, n)
+        ``S_F = dl/dF = J_l,q K_q^-1 A_q`` [m/N] (negative: tension compresses the backbone).
+    length_load_map : ndarray, shape (k, n, 6)
+        ``S_w = dl/dw = J_l,q K_q^-1 (J_pose^T)_q`` [m/N, m/(N m)].
     """
 
     bending_coordinates: np.ndarray
@@ -94,6 +117,10 @@ class PoseStructure:
     required_nominal: np.ndarray
     load_map: np.ndarray
     full_structure: np.ndarray
+    linearisation_tensions: np.ndarray
+    tendon_lengths: np.ndarray
+    length_sensitivity: np.ndarray
+    length_load_map: np.ndarray
 
 
 def load_vectors(load: Load | np.ndarray, k: int) -> np.ndarray:
@@ -106,14 +133,17 @@ def load_vectors(load: Load | np.ndarray, k: int) -> np.ndarray:
     return lv.T
 
 
-def pose_structure(design: Design, b: np.ndarray, load: Load | np.ndarray) -> PoseStructure:
-    """Structure matrix, nominal required bending force and load map at poses ``b``.
+def pose_structure(design: Design, b: np.ndarray, tensions: np.ndarray, load: Load | np.ndarray) -> PoseStructure:
+    """Reduced structure matrix, required bending force, load map and tendon-length sensitivities.
 
     Parameters
     ----------
     design : Design
     b : array_like, shape (k, 4)
-        Bending coordinates [rad, rad, m, rad].
+        Bending coordinates [rad, rad, m, rad]; ``(dl, dphi)`` should balance rows 3-4 at ``tensions``
+        (:func:`axial_torsional_equilibrium`).
+    tensions : array_like, shape (k, n)
+        Tensions ``F_0`` of the linearisation [N].
     load : Load or ndarray, shape (k, 13)
         Nominal load (gravity of the carried mass plus the centre of the external wrench set), or
         one :meth:`Load.vector` per pose.
@@ -125,17 +155,31 @@ def pose_structure(design: Design, b: np.ndarray, load: Load | np.ndarray) -> Po
     b = np.atleast_2d(np.asarray(b, dtype=float))
     n = design.n_tendons
     k = b.shape[0]
-    a_full, j_pose, elastic, load_force = structure_function(n)(b.T, design.statics_vector(), load_vectors(load, k))
-    a_full = np.asarray(a_full).T.reshape(k, n, 4).transpose(0, 2, 1)
-    j_pose = np.asarray(j_pose).T.reshape(k, 4, 6).transpose(0, 2, 1)
-    elastic = np.asarray(elastic).T.reshape(k, 4)
-    load_force = np.asarray(load_force).T.reshape(k, 4)
+    f0 = np.broadcast_to(np.asarray(tensions, dtype=float), (k, n))
+    out = structure_function(n)(b.T, design.statics_vector(), f0.T, load_vectors(load, k))
+    a_full = np.asarray(out[0]).T.reshape(k, n, 4).transpose(0, 2, 1)
+    jt = np.asarray(out[1]).T.reshape(k, 4, 6)  # J_pose^T, (k, 4, 6)
+    elastic = np.asarray(out[2]).T.reshape(k, 4)
+    load_force = np.asarray(out[3]).T.reshape(k, 4)
+    jac = np.asarray(out[4]).T.reshape(k, 4, 4).transpose(0, 2, 1)
+    lengths = np.asarray(out[5]).T.reshape(k, n)
+    c, kq = jac[:, :N_BENDING, N_BENDING:], jac[:, N_BENDING:, N_BENDING:]
+    a_q = a_full[:, N_BENDING:, :]
+    dq_df = np.linalg.solve(kq, a_q)  # (k, 2, n)
+    dq_dw = np.linalg.solve(kq, jt[:, N_BENDING:, :])  # (k, 2, 6)
+    j_lq = -a_q.transpose(0, 2, 1)  # d l / d q, (k, n, 2)
+    a_red = a_full[:, :N_BENDING, :] - c @ dq_df
+    m_red = (elastic - load_force)[:, :N_BENDING] - np.einsum("kdi,ki->kd", c @ dq_df, f0)
     return PoseStructure(
         bending_coordinates=b,
-        structure_matrix=a_full[:, :N_BENDING, :],
-        required_nominal=(elastic - load_force)[:, :N_BENDING],
-        load_map=-j_pose.transpose(0, 2, 1)[:, :N_BENDING, :],
+        structure_matrix=a_red,
+        required_nominal=m_red,
+        load_map=-jt[:, :N_BENDING, :] + c @ dq_dw,
         full_structure=a_full,
+        linearisation_tensions=np.array(f0),
+        tendon_lengths=lengths,
+        length_sensitivity=j_lq @ dq_df,
+        length_load_map=j_lq @ dq_dw,
     )
 
 
