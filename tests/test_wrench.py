@@ -439,6 +439,52 @@ def test_closed_form_certificate_equals_clarabel_where_certified(design, rng):
             assert np.allclose(f_ssn[k], active_set_qp(a[k], m[k], ref, 0.5, 50.0), atol=1e-9), (ref, k, m[k])
 
 
+def test_stroke_limited_fixed_point_converges_to_solver_accuracy(design):
+    """Where a length limit binds the tensions come from Clarabel, accurate to ~1e-9..1e-7 N, so the
+    old 1e-10 N stopping rule never fired there: those poses ran all FIXED_POINT_MAX_ITER passes and
+    were reported not converged. They now stop at the solver's accuracy, and the tensions still
+    equal the exact active-set QP (independent method) at their linearisation."""
+    from cauto_opt.analysis.workspace import theta_max_per_direction
+
+    # The bench study's design with the shortest tendon stroke (cauto_opt/bench/bench_study.py).
+    d = design.replace(bending_angle_max_deg=30.0, tendon_radius_m=0.0247, tendon_length_max_m=0.136)
+    phi = np.linspace(0.0, 2.0 * np.pi, 72, endpoint=False)
+    geo = np.asarray(theta_max_per_direction(d, phi))
+    th, ph = np.concatenate([geo, 1.02 * geo, 1.05 * geo]), np.tile(phi, 3)
+    r = wrench_feasibility_batch(d, th, ph)
+    clarabel = np.flatnonzero(r.tension_source == TensionSource.CLARABEL)
+    assert clarabel.size >= 20, clarabel.size
+    bad = clarabel[~r.fixed_point_converged[clarabel]]
+    assert bad.size == 0, [(math.degrees(th[k]), math.degrees(ph[k])) for k in bad]
+    lo, hi, f_ref = FeasibilitySettings().limits(d)
+    lr = r.length_rows  # no wrench set: the nominal rows
+    for k in clarabel[::7]:
+        a, m = r.structure.structure_matrix[k], r.structure.required_nominal[k]
+        ref = active_set_qp(a, m, f_ref, lo, hi, lr.rows[k], lr.low[k], lr.high[k])
+        assert np.allclose(r.tensions_N[k], ref, atol=1e-6), (th[k], ph[k], r.tensions_N[k], ref)
+
+
+def test_box_qp_with_unholdable_poses_in_the_batch(design, rng):
+    """Poses whose load is outside the available set make the line search backtrack many times
+    (all halvings are tried at once); they must stay within the bounds and be reported not
+    converged, and the holdable poses of the same batch still equal the active-set QP."""
+    k = 30
+    a = np.zeros((k, 2, 4))
+    ang = design.tendon_angles_rad[None, :] + rng.uniform(-0.05, 0.05, (k, 1))
+    a[:, 0, :], a[:, 1, :] = design.tendon_radius_m * np.cos(ang), design.tendon_radius_m * np.sin(ang)
+    m = rng.uniform(-0.5, 0.5, (k, 2))
+    m[::3] *= 40.0  # far outside the zonotope of [0.5, 50] N
+    lo, hi = 0.5, 50.0
+    holdable = zonotope_certificate(a, m, np.zeros((k, 2, 1)), lo, hi).capacity_margin >= 0.0
+    assert 0 < holdable.sum() < k, holdable
+    f, conv = box_qp_tensions(a, m, 0.0, lo, hi)
+    assert np.all((f >= lo) & (f <= hi)), f
+    assert not np.any(conv[~holdable]), np.flatnonzero(conv & ~holdable)
+    assert np.all(conv[holdable]), np.flatnonzero(~conv & holdable)
+    for i in np.flatnonzero(holdable):
+        assert np.allclose(f[i], active_set_qp(a[i], m[i], 0.0, lo, hi), atol=1e-9), (i, m[i])
+
+
 def test_dpp_problem_is_compiled_once(design):
     mid = FeasibilitySettings(reference_tension_N=25.0)  # mid-range tensions would overshorten tendon 1
     r1 = wrench_feasibility(design, math.radians(14.5), 0.0, settings=mid)

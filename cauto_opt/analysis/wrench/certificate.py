@@ -207,6 +207,13 @@ def _dual_value(a: np.ndarray, m: np.ndarray, mu: np.ndarray, ref: float, lo: fl
     return val, f
 
 
+def _dual_value_steps(a: np.ndarray, m: np.ndarray, mu: np.ndarray, ref: float, lo: float, hi: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_dual_value` at h trial multipliers per pose, ``mu`` (k, h, 2) -> values (k, h), tensions (k, h, n)."""
+    f = np.clip(ref + np.einsum("kdi,khd->khi", a, mu), lo, hi)
+    val = 0.5 * np.sum((f - ref) ** 2, axis=2) - np.einsum("khd,khd->kh", mu, np.einsum("kdi,khi->khd", a, f) - m[:, None, :])
+    return val, f
+
+
 def box_qp_tensions(
     a: np.ndarray, m: np.ndarray, f_ref: float, f_min: float, f_max: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -258,20 +265,25 @@ def box_qp_tensions(
         jac = jac + np.where(weak, SSN_REGULARISATION, 0.0)[:, None, None] * gram[act] + reg[act, None, None] * eye
         step = np.linalg.solve(jac, resid[act][..., None])[..., 0]
         slope = np.einsum("kd,kd->k", resid[act], step)
-        s = np.ones(act.size)
-        new_mu, new_val, new_f = mu[act].copy(), val[act].copy(), f[act].copy()
-        pending = np.ones(act.size, dtype=bool)
-        for _ in range(SSN_MAX_HALVINGS):
-            idx = np.flatnonzero(pending)
-            if idx.size == 0:
-                break
-            trial = mu[act][idx] + s[idx, None] * step[idx]
-            tv, tf = _dual_value(a[act][idx], m[act][idx], trial, f_ref, f_min, f_max)
-            ok = tv >= val[act][idx] + SSN_ARMIJO * s[idx] * slope[idx]
-            good = idx[ok]
-            new_mu[good], new_val[good], new_f[good] = trial[ok], tv[ok], tf[ok]
-            pending[good] = False
-            s[idx[~ok]] *= 0.5
+        # Armijo backtracking s = 1, 1/2, 1/4, ...: the full step for all, then every remaining
+        # halving at once for the poses it fails for (the first that passes is taken, as in a loop).
+        a_act, m_act, mu_act, val_act = a[act], m[act], mu[act], val[act]
+        new_mu, new_val, new_f = mu_act.copy(), val_act.copy(), f[act].copy()
+        trial = mu_act + step
+        tv, tf = _dual_value(a_act, m_act, trial, f_ref, f_min, f_max)
+        ok = tv >= val_act + SSN_ARMIJO * slope
+        new_mu[ok], new_val[ok], new_f[ok] = trial[ok], tv[ok], tf[ok]
+        idx = np.flatnonzero(~ok)
+        if idx.size and SSN_MAX_HALVINGS > 1:
+            s = 0.5 ** np.arange(1, SSN_MAX_HALVINGS)  # (h,)
+            trials = mu_act[idx, None, :] + s[None, :, None] * step[idx, None, :]  # (p, h, 2)
+            tvh, tfh = _dual_value_steps(a_act[idx], m_act[idx], trials, f_ref, f_min, f_max)
+            okh = tvh >= val_act[idx, None] + SSN_ARMIJO * s[None, :] * slope[idx, None]
+            found = np.any(okh, axis=1)
+            first = np.argmax(okh, axis=1)
+            sel, h = idx[found], first[found]
+            rows = np.flatnonzero(found)
+            new_mu[sel], new_val[sel], new_f[sel] = trials[rows, h], tvh[rows, h], tfh[rows, h]
         mu[act], val[act], f[act] = new_mu, new_val, new_f
     return f, converged
 

@@ -28,7 +28,8 @@ change by less than ``FIXED_POINT_TOL_N``. At convergence the tensions are the e
 this bending target: with the default ``F_ref = 0`` (minimum sum of squares) they are the tensions
 the inverse statics (:func:`cauto_opt.analysis.ik.inverse_statics`, default objective) commands.
 They come from an exact semismooth-Newton solver (:func:`~.certificate.box_qp_tensions`) where no
-length limit binds, else from a Clarabel QP with the length rows.
+length limit binds, else from a Clarabel QP with the length rows (then converged to the solver's
+accuracy, ``CLARABEL_FIXED_POINT_TOL_N``).
 
 The required set then enters linearly about that equilibrium (:attr:`VertexModel.LINEARISED`,
 default): bending rows ``A F_w = m_0 + B w`` and lengths ``l = l_0 + S_F (F_w - F_0) + S_w w``; the
@@ -108,6 +109,11 @@ __all__ = [
 #: tolerance on the change of the tensions [N] between iterations.
 FIXED_POINT_MAX_ITER = 25
 FIXED_POINT_TOL_N = 1e-10
+#: Where the tensions come from the Clarabel QP (a length limit binds) they are only accurate to the
+#: interior-point tolerance (changes of 1e-9 to 1e-7 N from one solve to the next at the same
+#: pose, measured on the larmbot preset), so FIXED_POINT_TOL_N is never reached: those poses stop
+#: when the change is below this solver-accuracy level [N] instead of running FIXED_POINT_MAX_ITER.
+CLARABEL_FIXED_POINT_TOL_N = 1e-6
 #: Where the nominal load cannot be held the tensions are clipped to the limits and the deflections
 #: follow them; those poses stop after this many iterations.
 NOT_HOLDABLE_ITER = 3
@@ -374,7 +380,7 @@ def _fixed_point(design: Design, bending: np.ndarray, start: np.ndarray, load: L
         reported_all[active], source_all[active], kblock[active] = reported, source, kb
         change = np.max(np.abs(used - f[active]), axis=1)
         f[active] = used
-        done = change <= FIXED_POINT_TOL_N
+        done = change <= np.where(source == TensionSource.CLARABEL, CLARABEL_FIXED_POINT_TOL_N, FIXED_POINT_TOL_N)
         converged[active[done]] = True
         done |= (source == TensionSource.NONE) & (it + 1 >= NOT_HOLDABLE_ITER)
         active = active[~done]

@@ -30,8 +30,9 @@ from cauto_opt.errors import CautoOptError
 
 __all__ = ["LengthRows", "solve_tension_distribution", "solve_tension_margin"]
 
-#: Compiled batch sizes (powers of two); larger batches are split into chunks of the largest.
-BATCH_SIZES = (8, 32, 128, 512, 1024)
+#: Compiled batch sizes (powers of two); larger batches are split into chunks of the largest
+#: (padding e.g. 366 poses to 512 cost more interior-point work than a second solve of 256).
+BATCH_SIZES = (8, 32, 128, 256)
 #: Largest number of LP rows (poses x vertices) per compiled tension-margin problem.
 LP_MAX_ROWS = 2048
 _OK = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
