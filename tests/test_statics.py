@@ -107,3 +107,25 @@ def test_relative_stiffness_closed_form(design):
         assert s.relative_stiffness == pytest.approx(expected, rel=1e-6, abs=1e-9), mass
         assert bool(s.stable) == (expected > 0)
     assert not forward_statics(design, np.full(4, 1.0), Load.from_design(design)).stable
+
+
+def test_paper_equation_mappings_stated_in_readme(design, rng):
+    """README "Conventions": Eq. 4 with phi_p = pi - phi equals our tendon lengths; Eq. 6's M_theta,
+    with the paper's moments read as the backbone's reaction, equals our bending moment only for
+    phi_p = -phi - pi/2 (so Eqs. 4 and 6 need different mappings)."""
+    from cauto_opt.model.kinematics import tendon_lengths_from_configuration
+
+    r, ell = design.tendon_radius_m, design.backbone_length_m
+    for _ in range(50):
+        th, ph, dl, dp = rng.uniform(0, 0.3), rng.uniform(0, 2 * np.pi), rng.uniform(-1e-3, 1e-3), rng.uniform(-0.1, 0.1)
+        ph_p = np.pi - ph
+        paper_eq4 = [ell + dl + th * r * np.cos(ph_p + dp + i * np.pi / 2) for i in range(4)]
+        np.testing.assert_allclose(tendon_lengths_from_configuration(design, [th, ph, dl, dp]), paper_eq4, atol=1e-15)
+
+        F = rng.uniform(0, 10, 4)
+        # our bending moment: tendon generalised force along (cos phi, sin phi) in (u_x, u_y) at b = 0
+        ours = -equilibrium_residual(design, np.zeros(4), F)[:2] @ [np.cos(ph), np.sin(ph)]
+        mx_p, my_p = (F[1] - F[3]) * r, (F[2] - F[0]) * r  # paper Eq. 6 (backbone reaction)
+        for ph_p, expect_equal in ((-ph - np.pi / 2, True), (np.pi - ph, False)):
+            m_theta_p = my_p * np.sin(ph_p) - mx_p * np.cos(ph_p)
+            assert np.isclose(m_theta_p, ours, atol=1e-12) == expect_equal or abs(ours) < 1e-9
