@@ -1,0 +1,6 @@
+"""MuJoCo digital twin of a torso design (issue 10): MJCF export, statics, modes and servo replay.
+
+The twin is the ``vertebrae`` backbone geometry (rigid disks, spring joints, tendons as chords
+between disk holes) built in an independent physics engine, with the servos as force-limited,
+pull-only position actuators on the tendon lengths. See :mod:`cauto_opt.twin.mjcf`.
+"""

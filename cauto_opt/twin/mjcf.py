@@ -1,0 +1,292 @@
+"""MJCF (MuJoCo XML) of a torso design: the digital twin's physics model.
+
+Geometry (the ``vertebrae`` backbone of issue 9, built by the physics engine instead of by hand)
+---------------------------------------------------------------------------------------------
+* N = ``design.vertebra_count`` vertebra disks above the base. Disk 0 is the base frame {S0}
+  (body ``disk0``, fixed to the world); disk N is {S} (body ``disk{N}``). On the straight backbone
+  disk k sits at height ``k h``, ``h = ell / N``.
+* Joint k (between disks k-1 and k) sits midway, ``h/2`` below disk k, and is four MuJoCo joints in
+  this order: hinge ``j{k}_bx`` about local x, hinge ``j{k}_by`` about local y, hinge ``j{k}_tw``
+  about local z, slide ``j{k}_ax`` along local z. MuJoCo applies them one after the other, so the
+  relative pose of disk k is ``Tz(h/2) Rx(a) Ry(b) Rz(c) Tz(s + h/2)``. Their stiffnesses are
+  ``N k_b, N k_b, N k_t, N k_c``: N springs in series give the continuum values of the design.
+  (A ball joint cannot be used: its stiffness is isotropic.)
+* Tendon i (spatial tendon ``tendon{i}``, 1-based) passes through site ``t{i}_d{k}`` on every
+  disk k at radius r and angle alpha_i; its length is the sum of the straight chords.
+* Disk masses ``vertebra_mass_kg`` (uniform thin disks of radius :data:`DISK_RADIUS_FACTOR` r and
+  thickness :data:`DISK_THICKNESS_M`: an assumption, the design has no vertebra inertia). With a zero
+  vertebra mass the disks get :data:`MASSLESS_DISK_KG` and full gravity compensation (MuJoCo needs a
+  positive mass on moving bodies), so they carry no weight.
+* The carried mass is body ``carried``, welded to disk N at ``carried_com_m`` with the principal
+  inertia ``carried_inertia_kg_m2`` (axes of {S}).
+* Servo i is the position actuator ``servo{i}`` on the length of tendon i: ``force = kp (ctrl -
+  length) - kv d(length)/dt`` clamped to ``[-tension_max_N, 0]`` (pull only; tension = -force).
+  ``ctrl`` is the commanded tendon length [m] (:func:`cauto_opt.model.servo.tendon_lengths_from_servo_angles`).
+  ``kp`` is the servo loop (``servo_stiffness_Nm_per_rad / spool_radius_m^2`` at the tendon) in
+  series with the tendon and spool (``tendon_stiffness_N_per_m``, ``inf`` = rigid).
+* Damping is stiffness-proportional (Rayleigh ``C = beta K``) on every joint and on the servo
+  springs (``kv = beta kp``), with beta chosen so that the first bending mode of the upright torso
+  (bare backbone plus the gravity of its masses, tendons slack) has damping ratio
+  ``structural_damping_ratio``. High modes are then over-damped, which keeps 1 ms steps stable with
+  the ``implicitfast`` integrator.
+* IMU: site ``imu`` at the origin of {S} (on disk N) with sensors ``imu_quat`` (framequat, world =
+  {S0}), ``imu_gyro`` (rad/s, site axes) and ``imu_acc`` (m/s^2, site axes, reads +g at rest);
+  plus ``top_pos`` (framepos of {S}).
+
+The world frame is {S0}; gravity is ``(0, 0, -g)`` unless given (a tilted base).
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from cauto_opt.errors import InputError
+from cauto_opt.model.design import STANDARD_GRAVITY_M_S2, Design
+from cauto_opt.model.servo import servo_angle_limits_rad, tendon_lengths_from_servo_angles
+
+__all__ = [
+    "DISK_RADIUS_FACTOR",
+    "DISK_THICKNESS_M",
+    "JOINT_KINDS",
+    "MASSLESS_DISK_KG",
+    "TIMESTEP_S",
+    "TwinSpec",
+    "build_mjcf",
+    "compile_model",
+    "servo_linear_stiffness_N_per_m",
+    "tendon_servo_stiffness_N_per_m",
+    "twin_spec",
+]
+
+#: Simulation time step [s].
+TIMESTEP_S = 1e-3
+#: Visual/inertial disk radius as a multiple of the tendon radius (assumed).
+DISK_RADIUS_FACTOR = 1.25
+#: Vertebra disk thickness [m] (assumed; inertia only).
+DISK_THICKNESS_M = 0.004
+#: Mass given to disks of a design with ``vertebra_mass_kg = 0`` [kg] (gravity-compensated).
+MASSLESS_DISK_KG = 1e-5
+#: Joint kinds in the order MuJoCo applies them in every vertebra joint.
+JOINT_KINDS = ("bx", "by", "tw", "ax")
+_MIN_INERTIA = 1e-12
+
+
+def servo_linear_stiffness_N_per_m(design: Design) -> float:
+    """Servo position-loop stiffness seen at the tendon: ``k_servo / rho^2`` [N/m]."""
+    return design.servo_stiffness_Nm_per_rad / design.spool_radius_m**2
+
+
+def tendon_servo_stiffness_N_per_m(design: Design) -> float:
+    """Servo loop in series with tendon + spool elasticity [N/m] (the actuators' ``kp``)."""
+    ks = servo_linear_stiffness_N_per_m(design)
+    kt = design.tendon_stiffness_N_per_m
+    return ks if math.isinf(kt) else 1.0 / (1.0 / ks + 1.0 / kt)
+
+
+@dataclass(frozen=True)
+class TwinSpec:
+    """Everything the MJCF needs besides the design (loads and options of one twin).
+
+    Attributes
+    ----------
+    payload_kg : float
+        Carried mass [kg] (default in :func:`twin_spec`: the design's).
+    gravity_m_s2 : tuple of float, shape (3,)
+        Gravity in {S0} [m/s^2].
+    damping_beta_s : float
+        Stiffness-proportional damping coefficient beta [s] (``C = beta K``).
+    """
+
+    payload_kg: float
+    gravity_m_s2: tuple[float, float, float]
+    damping_beta_s: float
+
+
+def _fmt(v: Any) -> str:
+    arr = np.atleast_1d(np.asarray(v, float))
+    return " ".join(f"{x:.17g}" for x in arr)
+
+
+def _disk_inertia(mass: float, radius: float) -> tuple[float, float, float]:
+    t = DISK_THICKNESS_M
+    ixx = mass * (3 * radius**2 + t**2) / 12.0
+    return (ixx, ixx, mass * radius**2 / 2.0)
+
+
+def build_mjcf(design: Design, spec: TwinSpec | None = None) -> str:
+    """MJCF text of the twin of ``design`` (see the module docstring for what it contains).
+
+    Parameters
+    ----------
+    design : Design
+    spec : TwinSpec, optional
+        Payload, gravity and damping; default :func:`twin_spec` of the design.
+    """
+    spec = spec or twin_spec(design)
+    n_v = design.vertebra_count
+    h = design.backbone_length_m / n_v
+    r = design.tendon_radius_m
+    alphas = design.tendon_angles_rad
+    beta = spec.damping_beta_s
+    stiff = {
+        "bx": n_v * design.bending_stiffness_Nm_per_rad,
+        "by": n_v * design.bending_stiffness_Nm_per_rad,
+        "tw": n_v * design.torsional_stiffness_Nm_per_rad,
+        "ax": n_v * design.axial_stiffness_N_per_m,
+    }
+    disk_r = DISK_RADIUS_FACTOR * r
+    massless = design.vertebra_mass_kg <= 0.0
+    m_disk = MASSLESS_DISK_KG if massless else design.vertebra_mass_kg
+
+    root = ET.Element("mujoco", model=f"cauto_twin_{design.name}")
+    ET.SubElement(root, "compiler", angle="radian", autolimits="true")
+    opt = ET.SubElement(root, "option", timestep=_fmt(TIMESTEP_S), integrator="implicitfast", gravity=_fmt(spec.gravity_m_s2))
+    ET.SubElement(opt, "flag", contact="disable")
+    ET.SubElement(root, "size", memory="2M")
+    vis = ET.SubElement(root, "visual")
+    ET.SubElement(vis, "global", offwidth="640", offheight="480")
+    asset = ET.SubElement(root, "asset")
+    ET.SubElement(asset, "material", name="disk", rgba="0.75 0.75 0.8 0.6")
+    ET.SubElement(asset, "material", name="tendon", rgba="0.85 0.2 0.15 1")
+    ET.SubElement(asset, "material", name="payload", rgba="0.3 0.5 0.8 0.35")
+    world = ET.SubElement(root, "worldbody")
+    ET.SubElement(world, "light", pos="0 -0.4 0.6", dir="0 0.6 -0.8", directional="true")
+    ET.SubElement(world, "camera", name="side", pos="0 -0.45 0.12", xyaxes="1 0 0 0 0 1")
+
+    def add_disk(body: ET.Element, k: int) -> None:
+        ET.SubElement(body, "geom", name=f"disk{k}_geom", type="cylinder", size=_fmt([disk_r, DISK_THICKNESS_M / 2]),
+                      material="disk", contype="0", conaffinity="0", mass="0")  # fmt: skip
+        for i, a in enumerate(alphas, start=1):
+            ET.SubElement(body, "site", name=f"t{i}_d{k}", pos=_fmt([r * math.cos(a), r * math.sin(a), 0.0]), size="0.002")
+
+    base = ET.SubElement(world, "body", name="disk0", pos="0 0 0")
+    add_disk(base, 0)
+    parent = base
+    for k in range(1, n_v + 1):
+        body = ET.SubElement(parent, "body", name=f"disk{k}", pos=_fmt([0.0, 0.0, h]))
+        if massless:
+            body.set("gravcomp", "1")
+        ET.SubElement(body, "inertial", pos="0 0 0", mass=_fmt(m_disk), diaginertia=_fmt(_disk_inertia(m_disk, disk_r)))
+        for kind, axis in zip(JOINT_KINDS, ("1 0 0", "0 1 0", "0 0 1", "0 0 1"), strict=True):
+            ET.SubElement(body, "joint", name=f"j{k}_{kind}", type="slide" if kind == "ax" else "hinge",
+                          pos=_fmt([0.0, 0.0, -h / 2]), axis=axis, stiffness=_fmt(stiff[kind]),
+                          damping=_fmt(beta * stiff[kind]), springref="0", limited="false")  # fmt: skip
+        ET.SubElement(body, "geom", name=f"link{k}_geom", type="capsule", fromto=_fmt([0, 0, -h, 0, 0, 0]), size="0.003",
+                      rgba="0.2 0.2 0.2 1", contype="0", conaffinity="0", mass="0")  # fmt: skip
+        add_disk(body, k)
+        parent = body
+    top = parent
+    ET.SubElement(top, "site", name="imu", pos="0 0 0", size="0.006", rgba="0 0.8 0 1")
+    if spec.payload_kg > 0.0:
+        carried = ET.SubElement(top, "body", name="carried", pos=_fmt(design.carried_com_m))
+        inertia = [max(v, _MIN_INERTIA) for v in design.carried_inertia_kg_m2]
+        if spec.payload_kg != design.carried_mass_kg and design.carried_mass_kg > 0.0:
+            inertia = [v * spec.payload_kg / design.carried_mass_kg for v in inertia]
+        ET.SubElement(carried, "inertial", pos="0 0 0", mass=_fmt(spec.payload_kg), diaginertia=_fmt(inertia))
+        ET.SubElement(carried, "geom", name="carried_geom", type="sphere", size="0.03", material="payload",
+                      contype="0", conaffinity="0", mass="0")  # fmt: skip
+
+    tendon = ET.SubElement(root, "tendon")
+    for i in range(1, design.n_tendons + 1):
+        sp = ET.SubElement(tendon, "spatial", name=f"tendon{i}", width="0.001", material="tendon")
+        for k in range(n_v + 1):
+            ET.SubElement(sp, "site", site=f"t{i}_d{k}")
+
+    kp = tendon_servo_stiffness_N_per_m(design)
+    lo, hi = commanded_length_range_m(design)
+    act = ET.SubElement(root, "actuator")
+    for i in range(1, design.n_tendons + 1):
+        ET.SubElement(act, "position", name=f"servo{i}", tendon=f"tendon{i}", kp=_fmt(kp), kv=_fmt(beta * kp),
+                      ctrlrange=_fmt([lo[i - 1], hi[i - 1]]), forcerange=_fmt([-design.tension_max_N, 0.0]))  # fmt: skip
+
+    sensor = ET.SubElement(root, "sensor")
+    ET.SubElement(sensor, "framequat", name="imu_quat", objtype="site", objname="imu")
+    ET.SubElement(sensor, "gyro", name="imu_gyro", site="imu")
+    ET.SubElement(sensor, "accelerometer", name="imu_acc", site="imu")
+    ET.SubElement(sensor, "framepos", name="top_pos", objtype="site", objname="imu")
+    ET.indent(root)
+    return ET.tostring(root, encoding="unicode") + "\n"
+
+
+def commanded_length_range_m(design: Design) -> tuple[np.ndarray, np.ndarray]:
+    """Tendon lengths the servos can command over their range [m], each shape (n,)."""
+    a_lo, a_hi = servo_angle_limits_rad(design)
+    n = design.n_tendons
+    ends = tendon_lengths_from_servo_angles(design, np.array([np.full(n, a_lo), np.full(n, a_hi)]))
+    return np.min(ends, axis=0), np.max(ends, axis=0)
+
+
+def compile_model(xml: str) -> Any:
+    """``mujoco.MjModel`` from MJCF text (an :class:`InputError` if MuJoCo refuses it)."""
+    import mujoco
+
+    try:
+        return mujoco.MjModel.from_xml_string(xml)
+    except ValueError as e:
+        raise InputError("design", "twin MJCF", f"a design MuJoCo accepts ({str(e).splitlines()[0]})") from None
+
+
+def _gravity_of(gravity_m_s2: Any) -> tuple[float, float, float]:
+    g = (0.0, 0.0, -STANDARD_GRAVITY_M_S2) if gravity_m_s2 is None else tuple(float(x) for x in np.asarray(gravity_m_s2, float).reshape(3))
+    if not all(math.isfinite(x) for x in g):
+        raise InputError("gravity_m_s2", list(g), "3 finite numbers, m/s^2")
+    return g  # type: ignore[return-value]
+
+
+def twin_spec(
+    design: Design, payload_kg: float | None = None, gravity_m_s2: Any = None, damping_beta_s: float | None = None
+) -> TwinSpec:
+    """Loads and damping of a twin; beta from the first bending mode unless given.
+
+    beta is computed once for the design's own load (carried mass, standard upright gravity), so
+    twins of one design with other payloads share the same damping matrix (a physical property of
+    the backbone, not of the load).
+    """
+    payload = design.carried_mass_kg if payload_kg is None else float(payload_kg)
+    if not (math.isfinite(payload) and payload >= 0.0):
+        raise InputError("payload_kg", payload_kg, "a finite mass >= 0 kg")
+    g = _gravity_of(gravity_m_s2)
+    if damping_beta_s is None:
+        damping_beta_s = damping_beta(design)
+    return TwinSpec(payload_kg=payload, gravity_m_s2=g, damping_beta_s=float(damping_beta_s))
+
+
+def damping_beta(design: Design) -> float:
+    """beta [s] that gives the first bending mode of the upright torso ``structural_damping_ratio``.
+
+    With the undamped mode phi (M-normalised, ``phi^T K phi = omega^2``) of ``K = K_joints +
+    K_gravity`` and ``C = beta K_joints``, the modal damping ratio is ``beta phi^T K_joints phi / (2
+    omega)``. If gravity makes the upright pose unstable, ``K_joints`` alone defines the mode.
+    """
+    zeta = design.structural_damping_ratio
+    if zeta == 0.0:
+        return 0.0
+    spec = TwinSpec(payload_kg=design.carried_mass_kg, gravity_m_s2=(0.0, 0.0, -STANDARD_GRAVITY_M_S2), damping_beta_s=0.0)
+    from cauto_opt.twin.engine import Twin
+
+    twin = Twin(design, spec)
+    m_mat = twin.mass_matrix(np.zeros(twin.nq))
+    k_tot = twin.stiffness(np.zeros(twin.nq), actuators=False)
+    k_j = np.diag(twin.joint_stiffness)
+    omega2, phi = _generalised_eig(k_tot, m_mat)
+    if omega2[0] <= 0.0:
+        omega2, phi = _generalised_eig(k_j, m_mat)
+    # the lowest bending mode (x and y are degenerate; both have the same ratio)
+    bend = np.array([np.sum(np.abs(phi[twin.index(("bx", "by")), j])) > 0.5 * np.sum(np.abs(phi[:, j])) for j in range(phi.shape[1])])
+    j = int(np.flatnonzero(bend)[0]) if np.any(bend) else 0
+    omega = math.sqrt(omega2[j])
+    return float(2.0 * zeta * omega / float(phi[:, j] @ k_j @ phi[:, j]))
+
+
+def _generalised_eig(k: np.ndarray, m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenpairs of ``K phi = omega^2 M phi`` (ascending), M-normalised."""
+    from scipy.linalg import eigh
+
+    ks = 0.5 * (k + k.T)
+    w, v = eigh(ks, 0.5 * (m + m.T))
+    return w, v
