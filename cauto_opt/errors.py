@@ -8,11 +8,29 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["CautoOptError", "InputError"]
+__all__ = ["CautoOptError", "CompileError", "InputError"]
 
 
 class CautoOptError(Exception):
     """Base class of every error raised on purpose by cauto_opt."""
+
+
+class CompileError(CautoOptError):
+    """Generated C code could not be built: no C compiler, the compiler failed, timed out, or the
+    library did not load (see :mod:`cauto_opt.model.compile_cache`).
+
+    Parameters
+    ----------
+    reason : str
+        What went wrong, with the tail of the compiler's output when there is one.
+    command : tuple of str, optional
+        The compiler command that was run.
+    """
+
+    def __init__(self, reason: str, command: tuple[str, ...] | None = None) -> None:
+        self.reason = reason
+        self.command = command
+        super().__init__(reason)
 
 
 class InputError(CautoOptError, ValueError):

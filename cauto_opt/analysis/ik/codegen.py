@@ -4,8 +4,11 @@
 :func:`cauto_opt.analysis.ik.method.solve_function` (SQP with qrqp, model, derivatives, KKT
 measures), plus a batch loop. :func:`driver_source` is a stand-alone ``main`` for the servo
 controller: it reads the solver inputs from stdin and prints the outputs. :class:`CompiledIK`
-compiles the code once into a shared library (cached on disk by a hash of the source) and calls it
-through ctypes, which removes CasADi's per-call overhead.
+compiles the code once into a shared library (through :mod:`cauto_opt.model.compile_cache`, the one
+compile-and-cache helper: cached on disk by content hash, same compiler, flags and failure
+behaviour as the compiled FK) and calls it through ctypes, which removes CasADi's per-call overhead.
+When the library cannot be built, :class:`cauto_opt.errors.CompileError` is raised:
+``Method.COMPILED`` is an explicit request, so it has no silent fallback.
 
 Input order of the generated function: ``x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0``; outputs:
 ``x, g, lam_x, lam_g, stationarity, violation`` (see ``solve_function``).
@@ -14,34 +17,28 @@ Input order of the generated function: ``x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import shutil
-import subprocess
-import tempfile
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
 
 from cauto_opt.analysis.ik.method import Method, function_name, solve_function
 from cauto_opt.analysis.ik.problem import NlpLayout, Objective, TargetKind, layout
-from cauto_opt.errors import CautoOptError
+from cauto_opt.errors import CompileError
+from cauto_opt.model.compile_cache import CACHE_ENV, CompiledLibrary, compile_functions, find_compiler, write_c_code
 
-__all__ = ["CompiledIK", "c_compiler", "compile_shared", "driver_source", "generate_c_code"]
+__all__ = ["CACHE_ENV", "CompiledIK", "c_compiler", "compile_shared", "driver_source", "generate_c_code"]
 
-#: Environment variable naming the cache directory of compiled solvers.
-CACHE_ENV = "CAUTO_OPT_CACHE"
-_DEFAULT_CACHE = Path.home() / ".cache" / "cauto_opt" / "ik"
-_CFLAGS = ("-O2", "-fPIC")
 _N_IN = 8
 _N_OUT = 6
-_COMPILE_TIMEOUT_S = 300
+
+#: Path of the system C compiler (``$CC``, ``cc`` or ``gcc``), or None: the one finder of
+#: :mod:`cauto_opt.model.compile_cache`.
+c_compiler = find_compiler
 
 _BATCH_TEMPLATE = """
 /* Batch loop: item k reads input i at arg0[i] + k * sin[i] (stride 0 = shared) and writes
-   output j at res0[j] + k * sout[j]. Returns the OR of the per-item return flags. */
-#include "{name}.h"
+   output j at res0[j] + k * sout[j]. Returns the OR of the per-item return flags.
+   Appended to the generated source, so it needs no header. */
 CASADI_SYMBOL_EXPORT int {name}_batch(casadi_int m, const casadi_real** arg0, const casadi_int* sin,
     casadi_real** res0, const casadi_int* sout, const casadi_real** arg, casadi_real** res,
     casadi_int* iw, casadi_real* w, int mem) {{
@@ -112,21 +109,11 @@ def generate_c_code(kind: TargetKind, objective: Objective, n: int, directory: s
     (source, header) : tuple of Path
     """
     name = function_name(kind, objective, n)
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
     fn = solve_function(kind, objective, n, Method.SQP)
-    cwd = os.getcwd()
-    try:
-        os.chdir(directory)  # CodeGenerator writes into the working directory
-        cg = ca.CodeGenerator(f"{name}.c", {"with_header": True})
-        cg.add(fn)
-        cg.generate()
-    finally:
-        os.chdir(cwd)
-    source = directory / f"{name}.c"
+    source = write_c_code([fn], name, directory, header=True)
     with source.open("a", encoding="utf-8") as fh:
         fh.write(_BATCH_TEMPLATE.format(name=name, n_in=_N_IN, n_out=_N_OUT))
-    return source, directory / f"{name}.h"
+    return source, source.with_suffix(".h")
 
 
 def driver_source(kind: TargetKind, objective: Objective, n: int) -> str:
@@ -137,40 +124,25 @@ def driver_source(kind: TargetKind, objective: Objective, n: int) -> str:
     )
 
 
-def c_compiler() -> str | None:
-    """Path of the system C compiler (``$CC``, ``cc`` or ``gcc``), or None."""
-    for cand in (os.environ.get("CC"), "cc", "gcc"):
-        if cand and shutil.which(cand):
-            return shutil.which(cand)
-    return None
-
-
-def _cache_dir() -> Path:
-    return Path(os.environ.get(CACHE_ENV, _DEFAULT_CACHE))
+def _library(kind: TargetKind, objective: Objective, n: int) -> CompiledLibrary:
+    """The compiled, cached and loaded solver library (raises :class:`CompileError`)."""
+    name = function_name(kind, objective, n)
+    fn = solve_function(kind, objective, n, Method.SQP)
+    try:
+        return compile_functions([fn], _BATCH_TEMPLATE.format(name=name, n_in=_N_IN, n_out=_N_OUT), name)
+    except CompileError as exc:
+        raise CompileError(f"Method.COMPILED: {exc.reason}; use Method.SQP instead", exc.command) from exc
 
 
 def compile_shared(kind: TargetKind, objective: Objective, n: int) -> Path:
-    """Generate, compile (once; cached by source hash) and return the shared library path."""
-    cc = c_compiler()
-    if cc is None:
-        raise CautoOptError("Method.COMPILED needs a C compiler (cc/gcc, or $CC); use Method.SQP instead")
-    name = function_name(kind, objective, n)
-    with tempfile.TemporaryDirectory() as tmp:
-        source, header = generate_c_code(kind, objective, n, tmp)
-        text = source.read_bytes() + header.read_bytes()
-        digest = hashlib.sha256(text + " ".join(_CFLAGS).encode()).hexdigest()[:16]
-        cache = _cache_dir()
-        lib = cache / f"{name}_{digest}.so"
-        if lib.is_file():
-            return lib
-        cache.mkdir(parents=True, exist_ok=True)
-        partial = cache / f"{name}_{digest}.{os.getpid()}.tmp.so"
-        cmd = [cc, *_CFLAGS, "-shared", str(source), "-o", str(partial), "-lm"]
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=_COMPILE_TIMEOUT_S)
-        if proc.returncode != 0:
-            raise CautoOptError(f"compiling the IK solver failed: {proc.stderr[-2000:]}")
-        os.replace(partial, lib)  # atomic: concurrent builders never see a partial library
-    return lib
+    """Generate, compile (once; cached by content hash) and return the shared library path.
+
+    Raises
+    ------
+    CompileError
+        No C compiler, or the build failed (a :class:`cauto_opt.errors.CautoOptError`).
+    """
+    return _library(kind, objective, n).path
 
 
 _DOUBLE_P = ctypes.POINTER(ctypes.c_double)
@@ -187,9 +159,10 @@ class CompiledIK:
 
     def __init__(self, kind: TargetKind, objective: Objective, n: int) -> None:
         self.layout: NlpLayout = layout(kind, objective, n)
-        self.path = compile_shared(kind, objective, n)
+        library = _library(kind, objective, n)
+        self.path = library.path
         name = function_name(kind, objective, n)
-        self._lib = ctypes.CDLL(str(self.path))
+        self._lib = library.library
         self._fn = getattr(self._lib, name)
         self._batch = getattr(self._lib, f"{name}_batch")
         int_t = ctypes.c_longlong

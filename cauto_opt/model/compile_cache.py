@@ -1,0 +1,384 @@
+"""Compile CasADi-generated C code once, cache the shared library on disk, load it with ctypes.
+
+Every compiled path of cauto_opt (the batch forward kinematics of :mod:`cauto_opt.model.compiled`,
+the IK solver of :mod:`cauto_opt.analysis.ik.codegen`) goes through :func:`compile_functions`:
+
+- **one compiler finder** (:func:`find_compiler`): ``$CC``, then ``cc``, then ``gcc``;
+- **one cache directory** (:func:`cache_dir`): ``$CAUTO_OPT_CACHE``, else
+  ``$XDG_CACHE_HOME/cauto_opt``, else ``~/.cache/cauto_opt``;
+- **content-hash names**: the library is ``<name>_<hash>.so`` where the hash covers the C source,
+  the flags and the compiler path, so a changed model, flag or compiler never reuses a stale library
+  and an unchanged one is never rebuilt (not even across processes);
+- **atomic install**: the compiler writes a uniquely named temporary file in the cache directory,
+  which is then renamed over the final name (``os.replace``), so concurrent builders, parallel test
+  workers or an interrupted build never leave a partial library under the final name;
+- **one flag set** (:data:`CFLAGS`) and **one timeout** (:data:`COMPILE_TIMEOUT_S`);
+- **one failure behaviour**: :class:`cauto_opt.errors.CompileError` with the reason (no compiler,
+  compiler failed with its output, timeout, library did not load). Callers that have a fallback
+  catch it (``Evaluator.AUTO`` falls back to numpy); callers that asked for compiled code explicitly
+  (``Evaluator.COMPILED``, ``Method.COMPILED``) let it propagate. A failed build is remembered for
+  the rest of the process (per library hash), so a fallback path does not retry the compiler on
+  every call; :func:`clear_memo` forgets it.
+
+:func:`compiled_batch` builds on it: a C loop that evaluates a function ``f(x (nx,), p (np,)) ->
+(y_0, y_1, ...)`` on m rows of x with one shared p, the batch evaluator of any model whose
+coordinate vector has any size.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import logging
+import os
+import shutil
+import subprocess
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from cauto_opt.errors import CompileError
+
+__all__ = [
+    "CACHE_ENV",
+    "CFLAGS",
+    "COMPILE_TIMEOUT_S",
+    "CompiledBatch",
+    "CompiledLibrary",
+    "cache_dir",
+    "c_source",
+    "clear_memo",
+    "compile_functions",
+    "compile_source",
+    "compiled_batch",
+    "find_compiler",
+    "register_memo",
+    "write_c_code",
+]
+
+_LOG = logging.getLogger(__name__)
+
+#: Environment variable naming the cache directory of compiled libraries.
+CACHE_ENV = "CAUTO_OPT_CACHE"
+#: Environment variable naming the C compiler (tried before ``cc`` and ``gcc``).
+COMPILER_ENV = "CC"
+#: Flags of every build: optimised, position independent, shared; ``-fno-math-errno`` lets the
+#: compiler inline sqrt without changing any result (no ``-ffast-math``: results stay IEEE exact).
+CFLAGS: tuple[str, ...] = ("-O3", "-fPIC", "-shared", "-fno-math-errno")
+#: Seconds a single build may take (the IK solver, the largest generated source, takes a few).
+COMPILE_TIMEOUT_S = 300
+_OUTPUT_TAIL = 2000
+
+
+def find_compiler() -> str | None:
+    """Path of the C compiler: ``$CC``, else ``cc``, else ``gcc`` (the first found on PATH), or None."""
+    for name in (os.environ.get(COMPILER_ENV), "cc", "gcc"):
+        if name:
+            path = shutil.which(name)
+            if path:
+                return path
+    return None
+
+
+def cache_dir() -> Path:
+    """The cache directory (not created): ``$CAUTO_OPT_CACHE``, ``$XDG_CACHE_HOME/cauto_opt`` or ``~/.cache/cauto_opt``."""
+    explicit = os.environ.get(CACHE_ENV)
+    if explicit:
+        return Path(explicit)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return Path(xdg if xdg else Path.home() / ".cache") / "cauto_opt"
+
+
+def write_c_code(functions: Sequence[ca.Function], name: str, directory: str | Path, *, header: bool = False) -> Path:
+    """Write the CasADi C code of ``functions`` as ``<directory>/<name>.c`` (and ``<name>.h`` if ``header``).
+
+    ``name`` must be a C identifier: CasADi prefixes its internal symbols with it.
+    """
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    cg = ca.CodeGenerator(f"{name}.c", {"with_header": header})
+    for fn in functions:
+        cg.add(fn)
+    cg.generate(str(directory) + os.sep)
+    return directory / f"{name}.c"
+
+
+def c_source(functions: Sequence[ca.Function], name: str) -> str:
+    """The CasADi C code of ``functions`` as one string (see :func:`write_c_code`)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        return write_c_code(functions, name, tmp).read_text(encoding="utf-8")
+
+
+@dataclass(frozen=True, eq=False)
+class CompiledLibrary:
+    """A compiled, cached and loaded shared library.
+
+    Attributes
+    ----------
+    name : str
+        Base name (the library file is ``<name>_<hash>.so``).
+    path : Path
+        The library in the cache directory.
+    library : ctypes.CDLL
+        The loaded library; look symbols up with ``getattr(library, symbol)``.
+    """
+
+    name: str
+    path: Path
+    library: ctypes.CDLL = field(repr=False)
+
+    def symbol(self, symbol: str) -> Any:
+        """The ctypes function ``symbol`` of the library."""
+        return getattr(self.library, symbol)
+
+
+#: Libraries loaded (or builds failed) in this process, by library path (which encodes the hash).
+_MEMO: dict[Path, CompiledLibrary | CompileError] = {}
+#: Callers' own in-process memos (e.g. the compiled FK per tendon count), emptied by clear_memo.
+_CALLER_MEMOS: list[dict[Any, Any]] = []
+
+
+def register_memo(memo: dict[Any, Any]) -> dict[Any, Any]:
+    """Register a caller's in-process memo of compiled objects so that :func:`clear_memo` empties it too."""
+    _CALLER_MEMOS.append(memo)
+    return memo
+
+
+def clear_memo() -> None:
+    """Forget the libraries loaded and the builds failed in this process (the disk cache stays).
+
+    The compiler and the cache directory are looked up when a library is first requested; call
+    this after changing ``$CC`` or ``$CAUTO_OPT_CACHE`` within a process (tests do).
+    """
+    _MEMO.clear()
+    for memo in _CALLER_MEMOS:
+        memo.clear()
+
+
+def _digest(source: str, compiler: str) -> str:
+    h = hashlib.sha256()
+    for part in (source, "\0".join(CFLAGS), compiler):
+        h.update(part.encode())
+        h.update(b"\0\0")
+    return h.hexdigest()[:20]
+
+
+def _build(compiler: str, source: str, lib: Path) -> None:
+    """Compile ``source`` into ``lib`` atomically (temporary names in the same directory, then rename)."""
+    lib.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_c = tempfile.mkstemp(dir=lib.parent, prefix=f".{lib.stem}.", suffix=".c")
+    with os.fdopen(fd, "w", encoding="utf-8") as fh:
+        fh.write(source)
+    fd, tmp_so = tempfile.mkstemp(dir=lib.parent, prefix=f".{lib.stem}.", suffix=".so")
+    os.close(fd)
+    cmd = (compiler, *CFLAGS, tmp_c, "-o", tmp_so, "-lm")
+    try:
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=COMPILE_TIMEOUT_S)
+        except subprocess.TimeoutExpired as exc:
+            raise CompileError(f"compiling {lib.name} timed out after {COMPILE_TIMEOUT_S} s", cmd) from exc
+        except OSError as exc:
+            raise CompileError(f"running the C compiler {compiler} failed: {exc}", cmd) from exc
+        if proc.returncode != 0:
+            output = (proc.stderr or proc.stdout or "").strip()[-_OUTPUT_TAIL:]
+            raise CompileError(f"compiling {lib.name} with {compiler} failed (exit status {proc.returncode}): {output or 'no output'}", cmd)
+        os.chmod(tmp_so, 0o755)  # mkstemp made them private; a cache entry is an ordinary file
+        os.chmod(tmp_c, 0o644)
+        os.replace(tmp_so, lib)  # atomic: nobody ever sees a partial library under the final name
+        os.replace(tmp_c, lib.with_suffix(".c"))  # kept next to the library for inspection
+    finally:
+        for tmp in (tmp_so, tmp_c):
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+
+
+def compile_source(source: str, name: str) -> CompiledLibrary:
+    """Compile a complete C translation unit once (cached on disk by content hash) and load it.
+
+    Parameters
+    ----------
+    source : str
+        The C code (CasADi-generated code plus any driver code).
+    name : str
+        Base name of the library file.
+
+    Raises
+    ------
+    CompileError
+        No C compiler, the build failed or timed out, or the library does not load. A failure is
+        remembered for this process (see :func:`clear_memo`).
+    """
+    compiler = find_compiler()
+    if compiler is None:
+        raise CompileError(f"no C compiler found (set ${COMPILER_ENV}, or install cc or gcc)")
+    lib = cache_dir() / f"{name}_{_digest(source, compiler)}.so"
+    known = _MEMO.get(lib)
+    if isinstance(known, CompileError):
+        raise CompileError(known.reason, known.command)  # a fresh exception: no traceback pile-up
+    if known is not None:
+        return known
+    try:
+        if not lib.is_file():
+            _LOG.info("compiling %s with %s", lib, compiler)
+            _build(compiler, source, lib)
+        try:
+            handle = ctypes.CDLL(str(lib))
+        except OSError as exc:
+            raise CompileError(f"loading {lib} failed: {exc}") from exc
+    except CompileError as exc:
+        _MEMO[lib] = exc
+        raise
+    except OSError as exc:  # cache directory not writable, disk full, ...
+        err = CompileError(f"building {lib} failed: {exc}")
+        _MEMO[lib] = err
+        raise err from exc
+    result = CompiledLibrary(name, lib, handle)
+    _MEMO[lib] = result
+    return result
+
+
+def compile_functions(functions: Sequence[ca.Function], extra_code: str = "", name: str | None = None) -> CompiledLibrary:
+    """Generate the C code of CasADi ``functions``, append ``extra_code`` (a C driver), compile, cache, load.
+
+    Each function ``f`` is the symbol ``f.name()`` in the library with CasADi's calling convention
+    ``int f(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem)``
+    plus ``f_work``, ``f_incref``, ``f_checkout`` etc.; ``extra_code`` is compiled in the same
+    translation unit and may call them directly.
+
+    Parameters
+    ----------
+    functions : sequence of casadi.Function
+    extra_code : str
+        C code appended to the generated code.
+    name : str, optional
+        Base name of the library and prefix of CasADi's internal symbols (a C identifier); defaults
+        to the name of the first function.
+
+    Raises
+    ------
+    CompileError
+        See :func:`compile_source`.
+    """
+    if not functions:
+        raise ValueError("compile_functions needs at least one casadi.Function")
+    name = name or functions[0].name()
+    return compile_source(c_source(functions, name) + extra_code, name)
+
+
+_BATCH_DRIVER = r"""
+/* Batch loop: row i of x (stride %(nx)d) with the shared p; output j of row i at out[j] + i * sz_out[j]. */
+CASADI_SYMBOL_EXPORT int %(name)s_batch(const casadi_real* x, const casadi_real* p, casadi_real** out, long m) {
+  static const long sz_out[%(n_out)d] = {%(sz_out)s};
+  const casadi_real* arg[%(n_arg)d];
+  casadi_real* res[%(n_res)d];
+  casadi_int iw[%(n_iw)d + 1];
+  casadi_real w[%(n_w)d + 1];
+  long i;
+  int j;
+  for (j = 0; j < %(n_arg)d; ++j) arg[j] = 0;
+  for (j = 0; j < %(n_res)d; ++j) res[j] = 0;
+  for (i = 0; i < m; ++i) {
+    arg[0] = x + %(nx)d * i;
+    arg[1] = p;
+    for (j = 0; j < %(n_out)d; ++j) res[j] = out[j] + sz_out[j] * i;
+    if (%(name)s(arg, res, iw, w, 0)) return 1;
+  }
+  return 0;
+}
+"""
+
+
+def _dense_vector_size(sp: ca.Sparsity, what: str) -> int:
+    if not sp.is_dense() or not (sp.size2() == 1 or sp.size1() == 1):
+        raise ValueError(f"{what} must be a dense vector, got sparsity {sp.size1()}x{sp.size2()} with {sp.nnz()} nonzeros")
+    return int(sp.numel())
+
+
+@dataclass(frozen=True, eq=False)
+class CompiledBatch:
+    """Compiled batch evaluation of ``f(x (nx,), p (np,)) -> (y_0 (s_0,), y_1 (s_1,), ...)``.
+
+    Call it as ``batch(x, p, y_0, y_1, ...)`` with ``x`` of shape (m, nx), ``p`` of size np and
+    preallocated outputs ``y_j`` holding ``m * s_j`` doubles each (any shape, e.g. (m, 4, 4) for a
+    row-major 4x4 transform of 16 entries); all float64 and C-contiguous. The loop runs in C, so
+    one call costs one ctypes transition however large m is.
+
+    Attributes
+    ----------
+    library : CompiledLibrary
+    name : str
+        The CasADi function's name (the symbol ``<name>_batch`` is the loop).
+    x_size, p_size : int
+        Sizes of the batched and the shared input.
+    out_sizes : tuple of int
+        Entries of each output per row.
+    """
+
+    library: CompiledLibrary
+    name: str
+    x_size: int
+    p_size: int
+    out_sizes: tuple[int, ...]
+    _fn: Any = field(repr=False)
+
+    def __call__(self, x: np.ndarray, p: np.ndarray, *outputs: np.ndarray) -> None:
+        """Evaluate every row of ``x`` with the shared ``p`` into ``outputs`` (see the class docstring)."""
+        if x.ndim != 2 or x.shape[1] != self.x_size or x.dtype != np.float64 or not x.flags.c_contiguous:
+            raise ValueError(f"x must be a C-contiguous float64 array of shape (m, {self.x_size}), got {x.dtype} {x.shape}")
+        p = np.ascontiguousarray(p, dtype=np.float64)
+        if p.size != self.p_size:
+            raise ValueError(f"p must have {self.p_size} entries, got {p.size}")
+        if len(outputs) != len(self.out_sizes):
+            raise ValueError(f"expected {len(self.out_sizes)} output arrays, got {len(outputs)}")
+        m = x.shape[0]
+        ptrs = (ctypes.c_void_p * len(outputs))()
+        for j, (y, size) in enumerate(zip(outputs, self.out_sizes, strict=True)):
+            if y.size != m * size or y.dtype != np.float64 or not y.flags.c_contiguous:
+                raise ValueError(f"output {j} must be a C-contiguous float64 array of {m} x {size} entries, got {y.dtype} {y.shape}")
+            ptrs[j] = y.ctypes.data
+        if self._fn(x.ctypes.data, p.ctypes.data, ptrs, m):
+            raise RuntimeError(f"compiled batch evaluation of {self.name} failed")
+
+
+def compiled_batch(function: ca.Function) -> CompiledBatch:
+    """Compile the C batch loop of ``function(x (nx,), p (np,)) -> (y_0, ...)`` (see :class:`CompiledBatch`).
+
+    The function must have exactly two dense vector inputs, at least one dense vector output and
+    need no memory object (an SX function, or an MX function without solver calls). Any sizes
+    work, so each backbone model passes its own ``fk(q, params) -> (T (16,) row-major, l (n,))``.
+    Build it once and keep it: code generation costs milliseconds (the compiled library itself is
+    cached on disk and in memory).
+
+    Raises
+    ------
+    CompileError
+        The library cannot be built (see :func:`compile_source`).
+    ValueError
+        ``function`` does not have that form.
+    """
+    name = function.name()
+    if function.n_in() != 2 or function.n_out() < 1:
+        raise ValueError(f"{name} must map (x, p) to one or more outputs, got {function.n_in()} inputs and {function.n_out()} outputs")
+    nx = _dense_vector_size(function.sparsity_in(0), f"input 0 of {name}")
+    n_p = _dense_vector_size(function.sparsity_in(1), f"input 1 of {name}")
+    out_sizes = tuple(_dense_vector_size(function.sparsity_out(j), f"output {j} of {name}") for j in range(function.n_out()))
+    driver = _BATCH_DRIVER % {
+        "name": name,
+        "nx": nx,
+        "n_out": len(out_sizes),
+        "sz_out": ", ".join(str(s) for s in out_sizes),
+        "n_arg": function.sz_arg(),
+        "n_res": function.sz_res(),
+        "n_iw": function.sz_iw(),
+        "n_w": function.sz_w(),
+    }
+    library = compile_functions([function], driver, name)
+    fn = library.symbol(f"{name}_batch")
+    fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.POINTER(ctypes.c_void_p), ctypes.c_long]
+    fn.restype = ctypes.c_int
+    return CompiledBatch(library, name, nx, n_p, out_sizes, fn)

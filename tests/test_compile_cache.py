@@ -1,0 +1,155 @@
+"""The one compile-and-cache helper (issue 9 item 8): cache hits, a broken compiler, the generic batch driver."""
+
+import os
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import cauto_opt.model.kinematics as km
+from cauto_opt.errors import CautoOptError, CompileError
+from cauto_opt.model import compile_cache as cc
+from cauto_opt.model.compiled import compiled_fk, fk_function
+
+needs_compiler = pytest.mark.skipif(cc.find_compiler() is None, reason="no C compiler on this machine")
+
+
+@pytest.fixture
+def fresh_cache(tmp_path, monkeypatch):
+    """An empty cache directory and empty in-process memos (restored afterwards)."""
+    monkeypatch.setenv(cc.CACHE_ENV, str(tmp_path / "cache"))
+    cc.clear_memo()
+    yield tmp_path / "cache"
+    cc.clear_memo()
+
+
+def _toy_function(nx: int, n_p: int, name: str = "toy") -> ca.Function:
+    """A nonlinear map of any input size: x (nx,), p (n_p,) -> (y0 (16,), y1 (nx // 2,)); a stand-in
+    for a backbone model's fk with a 4N coordinate vector."""
+    x, p = ca.SX.sym("x", nx), ca.SX.sym("p", n_p)
+    y0 = ca.vertcat(*[ca.sin(x[i % nx] * p[i % n_p]) + ca.cos(x[(3 * i + 1) % nx]) * p[(i + 1) % n_p] for i in range(16)])
+    y1 = ca.vertcat(*[ca.sqrt(1 + x[2 * i] ** 2) * ca.atan2(x[2 * i + 1], p[0] + 2) for i in range(nx // 2)])
+    return ca.Function(name, [x, p], [y0, y1])
+
+
+def test_cache_dir_and_compiler_lookup(monkeypatch, tmp_path):
+    monkeypatch.setenv(cc.CACHE_ENV, str(tmp_path / "a"))
+    assert cc.cache_dir() == tmp_path / "a"
+    monkeypatch.delenv(cc.CACHE_ENV)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cc.cache_dir() == tmp_path / "xdg" / "cauto_opt"
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert cc.cache_dir() == tmp_path / "home" / ".cache" / "cauto_opt"
+    monkeypatch.setenv("CC", "false")
+    assert cc.find_compiler() is not None and os.path.basename(cc.find_compiler()) == "false"
+
+
+@needs_compiler
+def test_second_build_is_a_cache_hit(fresh_cache, monkeypatch):
+    """Same source, flags and compiler: the second call (new process memo) loads the cached .so."""
+    fn = _toy_function(6, 3, "toy_hit")
+    first = cc.compiled_batch(fn)
+    assert first.library.path.parent == fresh_cache and first.library.path.name.startswith("toy_hit_")
+    assert first.library.path.with_suffix(".c").is_file()  # source kept next to the library
+    mtime = first.library.path.stat().st_mtime_ns
+    assert not [p for p in fresh_cache.iterdir() if p.name.startswith(".")]  # no temporary left behind
+    cc.clear_memo()  # as in a new process: only the disk cache remains
+
+    def no_compile(*args, **kwargs):
+        raise AssertionError("the compiler ran on a cache hit")
+
+    monkeypatch.setattr(cc.subprocess, "run", no_compile)
+    second = cc.compiled_batch(fn)
+    assert second.library.path == first.library.path
+    assert second.library.path.stat().st_mtime_ns == mtime
+    # a different source is a different file (content hash), and would need the compiler
+    with pytest.raises(AssertionError, match="compiler ran"):
+        cc.compiled_batch(_toy_function(8, 3, "toy_hit"))
+
+
+@needs_compiler
+def test_broken_compiler(fresh_cache, monkeypatch, design, rng):
+    """$CC=false: CompileError with the reason; AUTO falls back to numpy, COMPILED raises, IK COMPILED raises."""
+    monkeypatch.setenv("CC", "false")
+    with pytest.raises(CompileError, match="failed") as info:
+        cc.compiled_batch(_toy_function(4, 2, "toy_broken"))
+    assert info.value.command is not None and os.path.basename(info.value.command[0]) == "false"
+    assert not list(fresh_cache.glob("*.so")) and not [p for p in fresh_cache.iterdir() if p.name.startswith(".")]
+    calls = []
+    real_run = cc.subprocess.run
+    monkeypatch.setattr(cc.subprocess, "run", lambda *a, **k: calls.append(a) or real_run(*a, **k))
+    with pytest.raises(CompileError):  # the failure is remembered: no second compiler run
+        cc.compiled_batch(_toy_function(4, 2, "toy_broken"))
+    assert calls == []
+
+    assert compiled_fk(design.n_tendons) is None
+    with pytest.raises(CompileError, match="exit status"):
+        compiled_fk(design.n_tendons, required=True)
+    q = np.stack([rng.uniform(0, 0.4, 50), rng.uniform(0, 6.3, 50), rng.uniform(-1e-3, 1e-3, 50), rng.uniform(-0.2, 0.2, 50)], -1)
+    t_auto, l_auto = km.forward_kinematics_from_configuration(design, q, evaluator=km.Evaluator.AUTO)
+    t_np, l_np = km.forward_kinematics_from_configuration(design, q, evaluator=km.Evaluator.NUMPY)
+    np.testing.assert_array_equal(t_auto, t_np)
+    np.testing.assert_array_equal(l_auto, l_np)
+    with pytest.raises(RuntimeError):
+        km.forward_kinematics_from_configuration(design, q, evaluator=km.Evaluator.COMPILED)
+
+    from cauto_opt.analysis.ik import Method, ik_solver
+
+    with pytest.raises(CautoOptError, match="Method.COMPILED.*Method.SQP"):
+        ik_solver(design, method=Method.COMPILED)
+
+
+def test_no_compiler(fresh_cache, monkeypatch, design):
+    monkeypatch.setattr(cc, "find_compiler", lambda: None)
+    with pytest.raises(CompileError, match="no C compiler"):
+        cc.compiled_batch(_toy_function(4, 2, "toy_none"))
+    assert compiled_fk(design.n_tendons) is None
+
+
+@needs_compiler
+@pytest.mark.parametrize("nx", [4, 12, 32])
+def test_generic_batch_driver_matches_casadi(fresh_cache, nx):
+    """Any coordinate size (4N entries for N = 1, 3, 8): the C loop equals the CasADi Function row by row."""
+    seed = 9008 + nx
+    print(f"seed = {seed}")
+    rng = np.random.default_rng(seed)
+    fn = _toy_function(nx, 5, f"toy_{nx}")
+    batch = cc.compiled_batch(fn)
+    assert (batch.x_size, batch.p_size, batch.out_sizes) == (nx, 5, (16, nx // 2))
+    m = 257
+    x = rng.normal(size=(m, nx))
+    p = rng.normal(size=5)
+    y0, y1 = np.full((m, 4, 4), np.nan), np.full((m, nx // 2), np.nan)
+    batch(x, p, y0, y1)
+    ref0, ref1 = fn.map(m)(x.T, np.tile(p[:, None], (1, m)))
+    np.testing.assert_allclose(y0.reshape(m, 16), np.asarray(ref0).T, rtol=1e-14, atol=1e-14)
+    np.testing.assert_allclose(y1, np.asarray(ref1).T, rtol=1e-14, atol=1e-14)
+    with pytest.raises(ValueError, match="shape"):
+        batch(np.asfortranarray(x), p, y0, y1)
+    with pytest.raises(ValueError, match="output 1"):
+        batch(x, p, y0, y1[:-1])
+
+
+@needs_compiler
+def test_fk_function_through_the_generic_driver(fresh_cache, design, rng):
+    """compiled_batch(fk_function(n)) is the compiled_fk(n) evaluator; both match the numpy model."""
+    n = design.n_tendons
+    q = np.stack([rng.uniform(0, 0.4, 300), rng.uniform(0, 6.3, 300), rng.uniform(-1e-3, 1e-3, 300), rng.uniform(-0.2, 0.2, 300)], -1)
+    t, ell = np.empty((300, 4, 4)), np.empty((300, n))
+    cc.compiled_batch(fk_function(n))(q, design.geometry_vector(), t, ell)
+    t_np, l_np = km.forward_kinematics_from_configuration(design, q, evaluator=km.Evaluator.NUMPY)
+    np.testing.assert_allclose(t, t_np, atol=1e-15)
+    np.testing.assert_allclose(ell, l_np, atol=1e-15)
+    fast = compiled_fk(n)
+    assert fast is not None and fast.library.path == cc.compiled_batch(fk_function(n)).library.path
+    assert compiled_fk(n) is fast  # memoised
+
+
+def test_compiled_batch_rejects_other_signatures():
+    x = ca.SX.sym("x", 3)
+    with pytest.raises(ValueError, match="inputs"):
+        cc.compiled_batch(ca.Function("one_in", [x], [x]))
+    m = ca.SX.sym("m", 2, 2)
+    with pytest.raises(ValueError, match="dense vector"):
+        cc.compiled_batch(ca.Function("matrix_in", [m, x], [x]))
