@@ -1,5 +1,7 @@
 """Shared fixtures; matplotlib is forced headless."""
 
+import math
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -12,7 +14,17 @@ from cauto_opt.model.design import PRESETS  # noqa: E402
 
 @pytest.fixture
 def design():
-    """The paper's prototype preset."""
+    """The paper's prototype preset with weightless vertebra disks and rigid tendons.
+
+    The closed forms these tests check (paper Eq. 5-7, hand margins) neglect the disks' weight and
+    the tendons' stretch; both have their own tests (``preset`` fixture, ``test_backbone_models.py``).
+    """
+    return PRESETS["larmbot"].replace(vertebra_mass_kg=0.0, tendon_stiffness_N_per_m=math.inf)
+
+
+@pytest.fixture
+def preset():
+    """The paper's prototype preset as shipped (vertebra disks with weight)."""
     return PRESETS["larmbot"]
 
 

@@ -25,6 +25,7 @@ from cauto_opt.analysis.ik import (
 )
 from cauto_opt.analysis.ik.problem import bounds, layout
 from cauto_opt.errors import InputError
+from cauto_opt.model.backbone import backbone_model_for
 from cauto_opt.model.kinematics import tendon_lengths_from_bending_coordinates, transform_from_bending_coordinates
 from cauto_opt.model.servo import servo_angles_from_tendon_lengths
 from cauto_opt.model.statics import Load, equilibrium_residual
@@ -62,7 +63,7 @@ def numeric_constraints(design, kind, x, target_vec, load):
 def test_kkt_conditions_hold(design, rng, objective):
     """Stationarity (finite differences of the model), primal feasibility, dual signs, complementarity."""
     solver = ik_solver(design, TargetKind.BENDING, objective)
-    lay = layout(TargetKind.BENDING, objective, design.n_tendons)
+    lay = layout(TargetKind.BENDING, objective, backbone_model_for(design))
     lbx, ubx, lbg, ubg = bounds(design, lay)
     n = design.n_tendons
     pre = 3.0

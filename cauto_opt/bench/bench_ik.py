@@ -39,7 +39,7 @@ from cauto_opt.analysis.ik.problem import bounds, ik_nlp
 from cauto_opt.bench import BenchResult, time_per_item
 from cauto_opt.model.design import PRESETS, Design
 from cauto_opt.model.kinematics import tendon_lengths_from_bending_coordinates
-from cauto_opt.model.statics import Load, equilibrium_residual
+from cauto_opt.model.statics import Load, equilibrium_residual, stiffness_scale
 
 __all__ = ["BENCHMARKS"]
 
@@ -110,7 +110,7 @@ def _fresh_ipopt(design: Design, target: BendingTarget, load: Load) -> tuple[np.
 def _slsqp(design: Design, target: BendingTarget, load: Load) -> tuple[np.ndarray, np.ndarray]:
     """scipy SLSQP on the same problem with the model's functions and finite differences."""
     n = design.n_tendons
-    scale = design.stiffness_diagonal
+    scale = stiffness_scale(design)
     tv = target.vector(design, load)
     lmin, lmax = design.tendon_length_min_m, design.tendon_length_max_m
 

@@ -43,8 +43,8 @@ __all__ = [
 STANDARD_GRAVITY_M_S2 = 9.80665
 
 _PAPER = "paper Table 2"
-_INFERRED = "inferred from paper Table 2 (garbled cell), see paper-notes.md"
-_ASSUMED = "assumed (paper gives none), paper-notes.md"
+_INFERRED = "inferred from paper Table 2 (garbled cell), see docs/assumptions.md"
+_ASSUMED = "assumed (paper gives none), see docs/assumptions.md"
 
 
 @dataclass(frozen=True)
@@ -91,6 +91,23 @@ class Design:
         Mass carried above {S} (upper torso, arms, head) [kg]; 0 means no gravity load.
     carried_com_m : tuple of float, shape (3,)
         Centre of mass of the carried mass, in {S} [m].
+    backbone_model : str
+        Which backbone model the analyses use: ``"constant_curvature"`` (single arc) or
+        ``"vertebrae"`` (rigid disks joined by spring joints); see :mod:`cauto_opt.model.backbone`.
+    vertebra_count : int
+        Number N of vertebra disks above the base disk (``vertebrae`` model; also the twin).
+    vertebra_mass_kg : float
+        Mass of each vertebra disk [kg]; its weight is counted by the ``vertebrae`` model when > 0.
+    tendon_stiffness_N_per_m : float
+        Axial stiffness of one tendon together with its spool [N/m]; ``inf`` means rigid. Servo-held
+        statics use the commanded length plus ``F / k``.
+    servo_stiffness_Nm_per_rad : float
+        Stiffness of the servo position loop at the shaft [N m/rad] (the twin's actuators).
+    structural_damping_ratio : float
+        Damping ratio of the backbone on its first bending mode (stiffness-proportional; the twin).
+    carried_inertia_kg_m2 : tuple of float, shape (3,)
+        Principal moments of inertia of the carried mass about its centre of mass, axes of {S}
+        [kg m^2] (the twin).
     sources : dict
         Key -> where its value comes from (paper table, assumption). Informational.
     """
@@ -119,6 +136,13 @@ class Design:
     servo_pulse_resolution_us: float
     carried_mass_kg: float
     carried_com_m: tuple[float, float, float]
+    backbone_model: str = "constant_curvature"
+    vertebra_count: int = 8
+    vertebra_mass_kg: float = 0.0
+    tendon_stiffness_N_per_m: float = math.inf
+    servo_stiffness_Nm_per_rad: float = 10.0
+    structural_damping_ratio: float = 0.05
+    carried_inertia_kg_m2: tuple[float, float, float] = (0.0, 0.0, 0.0)
     sources: Mapping[str, str] = field(default_factory=dict, compare=False, hash=False)
 
     def __post_init__(self) -> None:
@@ -150,10 +174,6 @@ class Design:
         """Kinematic parameters ``[ell, r, alpha_1..alpha_n]`` (SI), shape (2 + n,)."""
         return np.concatenate([[self.backbone_length_m, self.tendon_radius_m], self.tendon_angles_rad])
 
-    def statics_vector(self) -> np.ndarray:
-        """Geometry then stiffness ``[ell, r, alpha_1..n, k_b, k_c, k_t]`` (SI), shape (5 + n,)."""
-        return np.concatenate([self.geometry_vector(), self.stiffness_diagonal[[0, 2, 3]]])
-
     def replace(self, **changes: Any) -> Design:
         """Return a copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
@@ -181,10 +201,18 @@ _SCALAR_POSITIVE = (
     "servo_pulse_max_us",
     "servo_pulse_resolution_us",
 )
-_SCALAR_NONNEG = ("tension_min_N", "servo_pulse_min_us", "carried_mass_kg")
-_VECTOR_KEYS = ("tendon_angles_deg", "servo_zero_offsets_deg", "servo_directions", "carried_com_m")
+_SCALAR_NONNEG = ("tension_min_N", "servo_pulse_min_us", "carried_mass_kg", "vertebra_mass_kg", "structural_damping_ratio")
+_VECTOR_KEYS = ("tendon_angles_deg", "servo_zero_offsets_deg", "servo_directions", "carried_com_m", "carried_inertia_kg_m2")
+#: Backbone model names accepted by ``backbone_model`` (the registry in :mod:`cauto_opt.model.backbone`
+#: must hold the same names; a test checks it).
+BACKBONE_MODEL_NAMES = ("constant_curvature", "vertebrae")
+#: Largest vertebra count accepted (the CasADi expressions grow linearly with it).
+VERTEBRA_COUNT_MAX = 200
 _FIELD_NAMES = tuple(f.name for f in dataclasses.fields(Design))
-_OPTIONAL = ("sources",)
+#: Keys a design file may leave out: they take the dataclass default (rigid tendons, single arc).
+_OPTIONAL = ("sources",) + tuple(
+    f.name for f in dataclasses.fields(Design) if f.default is not dataclasses.MISSING and f.name != "sources"
+)
 _MIN_TENDONS = 3
 
 
@@ -227,6 +255,18 @@ def check_design(d: Design) -> None:
             raise InputError(key, list(getattr(d, key)), f"{n} values, one per tendon (as tendon_angles_deg)")
     if len(d.carried_com_m) != 3:
         raise InputError("carried_com_m", list(d.carried_com_m), "3 values (x, y, z in {S}, m)")
+    if len(d.carried_inertia_kg_m2) != 3 or any(v < 0.0 for v in d.carried_inertia_kg_m2):
+        raise InputError("carried_inertia_kg_m2", list(d.carried_inertia_kg_m2), "3 finite values >= 0 (kg m^2)")
+    if d.backbone_model not in BACKBONE_MODEL_NAMES:
+        raise InputError("backbone_model", d.backbone_model, f"one of {', '.join(BACKBONE_MODEL_NAMES)}")
+    if isinstance(d.vertebra_count, bool) or not isinstance(d.vertebra_count, int) or not 1 <= d.vertebra_count <= VERTEBRA_COUNT_MAX:
+        raise InputError("vertebra_count", d.vertebra_count, f"an integer in [1, {VERTEBRA_COUNT_MAX}]")
+    ks = d.tendon_stiffness_N_per_m
+    if isinstance(ks, bool) or not isinstance(ks, (int, float, np.floating, np.integer)) or math.isnan(ks) or ks <= 0.0:
+        raise InputError("tendon_stiffness_N_per_m", ks, "a number > 0 N/m, or inf for rigid tendons")
+    v = _finite("servo_stiffness_Nm_per_rad", d.servo_stiffness_Nm_per_rad)
+    if v <= 0.0:
+        raise InputError("servo_stiffness_Nm_per_rad", v, _POSITIVE)
     if any(s not in (1, -1) for s in d.servo_directions):
         raise InputError("servo_directions", list(d.servo_directions), "each +1 or -1")
     ang = np.sort(np.mod(np.asarray(d.tendon_angles_deg, float), 360.0))
@@ -278,6 +318,8 @@ def design_to_dict(d: Design) -> dict[str, Any]:
         v = getattr(d, f.name)
         if isinstance(v, tuple):
             v = list(v)
+        elif isinstance(v, float) and math.isinf(v):
+            v = "inf"  # strict JSON and TOML both lack a portable infinity literal
         elif isinstance(v, Mapping):
             v = dict(v)
         out[f.name] = v
@@ -341,9 +383,19 @@ def design_from_dict(data: Mapping[str, Any], source: str | None = None) -> Desi
                 v = tuple(int(x) for x in v)
             else:
                 v = tuple(float(x) for x in v)
-        elif k == "name":
+        elif k in ("name", "backbone_model"):
             if not isinstance(v, str):
                 raise InputError(k, v, "a string", source)
+        elif k == "vertebra_count":
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)) or float(v) != int(v):
+                raise InputError(k, v, f"an integer in [1, {VERTEBRA_COUNT_MAX}]", source)
+            v = int(v)
+        elif k == "tendon_stiffness_N_per_m":
+            if isinstance(v, str) and v.strip().lower() in ("inf", "infinity", "rigid"):
+                v = math.inf
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise InputError(k, v, "a number > 0 N/m, or \"inf\" for rigid tendons", source)
+            v = float(v)
         elif k == "sources":
             if not isinstance(v, Mapping):
                 raise InputError(k, v, "a table of key -> text", source)
@@ -389,6 +441,12 @@ def load_design(name_or_path: str | Path | Design | None = None) -> Design:
     return design_from_file(name_or_path)
 
 
+def _box_inertia(mass_kg: float, size_m: tuple[float, float, float]) -> tuple[float, float, float]:
+    """Principal moments of inertia of a uniform box [kg m^2] about its centre."""
+    a, b, c = size_m
+    return (mass_kg * (b * b + c * c) / 12.0, mass_kg * (a * a + c * c) / 12.0, mass_kg * (a * a + b * b) / 12.0)
+
+
 def _larmbot() -> Design:
     n_tendons = 4
     return Design(
@@ -399,9 +457,9 @@ def _larmbot() -> Design:
         tendon_length_min_m=0.1200,
         tendon_length_max_m=0.1380,
         bending_angle_max_deg=15.0,
-        bending_stiffness_Nm_per_rad=0.6,
+        bending_stiffness_Nm_per_rad=2.5,
         axial_stiffness_N_per_m=5.0e4,
-        torsional_stiffness_Nm_per_rad=2.0,
+        torsional_stiffness_Nm_per_rad=10.0,
         tension_min_N=0.5,
         tension_max_N=50.0,
         spool_radius_m=0.010,
@@ -416,6 +474,13 @@ def _larmbot() -> Design:
         servo_pulse_resolution_us=1.0,
         carried_mass_kg=0.8,
         carried_com_m=(0.0, 0.0, 0.080),
+        backbone_model="constant_curvature",
+        vertebra_count=8,
+        vertebra_mass_kg=0.02,
+        tendon_stiffness_N_per_m=2.0e4,
+        servo_stiffness_Nm_per_rad=10.0,
+        structural_damping_ratio=0.05,
+        carried_inertia_kg_m2=_box_inertia(0.8, (0.200, 0.150, 0.160)),
         sources={
             "backbone_length_m": _INFERRED,
             "tendon_radius_m": _PAPER,
@@ -440,6 +505,13 @@ def _larmbot() -> Design:
             "servo_pulse_resolution_us": "assumed (1 us PWM timer)",
             "carried_mass_kg": _ASSUMED,
             "carried_com_m": _ASSUMED,
+            "backbone_model": "default: the single-arc model of the paper (Eq. 1-4)",
+            "vertebra_count": "assumed (paper Fig. 2 shows the disks, gives no count), see docs/assumptions.md",
+            "vertebra_mass_kg": _ASSUMED,
+            "tendon_stiffness_N_per_m": _ASSUMED,
+            "servo_stiffness_Nm_per_rad": _ASSUMED,
+            "structural_damping_ratio": _ASSUMED,
+            "carried_inertia_kg_m2": "assumed: uniform box of the carried mass, 200 x 150 x 160 mm (paper Table 1 envelope)",
         },
     )
 

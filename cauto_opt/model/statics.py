@@ -1,17 +1,20 @@
-"""Linear-stiffness statics of the torso (paper Eq. 5-7), derived from the kinematics by virtual work.
+"""Linear-stiffness statics of any backbone model (paper Eq. 5-7), derived by virtual work.
 
-Generalised coordinates are the bending coordinates ``b = (u_x, u_y, dl, dphi)`` of
-:mod:`cauto_opt.model.kinematics`. The backbone stores ``U(b) = 1/2 k_b (u_x^2 + u_y^2) + 1/2 k_c dl^2
-+ 1/2 k_t dphi^2`` (Eq. 5: ``M_theta = k_b theta``, ``F_z = k_c dl``, ``M_z = k_t dphi``). A tendon of
-tension ``F_i >= 0`` does virtual work ``-F_i dl_i``; a wrench ``w = (P, W)`` at the origin of {S},
-components in {S0}, does ``P . dt + W . domega``. Equilibrium is therefore::
+Generalised coordinates ``q`` are those of the design's backbone model
+(:mod:`cauto_opt.model.backbone`; for the constant-curvature model the bending coordinates
+``b = (u_x, u_y, dl, dphi)``). The backbone stores the model's elastic energy ``U(q)`` (for the
+arc ``1/2 k_b (u_x^2 + u_y^2) + 1/2 k_c dl^2 + 1/2 k_t dphi^2``, paper Eq. 5). A tendon of tension
+``F_i >= 0`` does virtual work ``-F_i dl_i``; a wrench ``w = (P, W)`` at the origin of {S},
+components in {S0}, does ``P . dt + W . domega``; the weight of each vertebra disk does
+``m_v g . dp_k``. Equilibrium is therefore::
 
-    K b + J_l(b)^T F - J_pose(b)^T w(b) = 0,
+    dU/dq + J_l(q)^T F - J_pose(q)^T w(q) - sum_k J_k(q)^T m_v g = 0,
 
-with ``w(b)`` the external wrench plus the weight of the carried mass (its moment about the origin
-of {S} depends on the pose). In this convention the tendon moments on the upper torso are
-``M_x = r (F_4 - F_2)``, ``M_y = r (F_1 - F_3)``: paper Eq. 6 with the opposite sign (the paper writes
-the backbone's reaction), and ``F_z = -sum F_i`` compresses the backbone (``dl = -sum F_i / k_c``).
+with ``w(q)`` the external wrench plus the weight of the carried mass (its moment about the origin
+of {S} depends on the pose). Written once for every model: kinematics and statics cannot
+disagree. In this convention the tendon moments on the upper torso are ``M_x = r (F_4 - F_2)``,
+``M_y = r (F_1 - F_3)``: paper Eq. 6 with the opposite sign (the paper writes the backbone's
+reaction), and ``F_z = -sum F_i`` compresses the backbone (``dl = -sum F_i / k_c``).
 """
 
 from __future__ import annotations
@@ -25,19 +28,26 @@ import casadi as ca
 import numpy as np
 
 from cauto_opt.errors import InputError
-from cauto_opt.model.design import STANDARD_GRAVITY_M_S2, Design
-from cauto_opt.model.kinematics import (
-    CasadiModel,
-    configuration_from_bending_coordinates,
-    tendon_lengths_from_bending_coordinates,
-    transform_from_bending_coordinates,
+from cauto_opt.model.backbone import (
+    BackboneModel,
+    backbone_model_for,
+    evaluate_numpy,
+    moment_generalised_force,
+    symbolic_kinematics,
 )
+from cauto_opt.model.backend import CASADI
+from cauto_opt.model.design import STANDARD_GRAVITY_M_S2, Design
+from cauto_opt.model.kinematics import configuration_from_bending_coordinates
 
 __all__ = [
     "LOAD_SIZE",
     "Load",
     "StaticsResult",
     "base_rotation_from_roll_pitch",
+    "backbone_stiffness_matrix",
+    "batch_forward_kinematics",
+    "relative_stiffness",
+    "stiffness_scale",
     "casadi_statics",
     "equilibrium_residual",
     "forward_statics",
@@ -125,41 +135,51 @@ class Load:
         return np.concatenate([[self.mass_kg], self.com_m, self.gravity_m_s2, self.wrench])
 
 
-def statics_expressions(b: Any, params: Any, tensions: Any, load: Any, n: int) -> dict[str, Any]:
-    """Symbolic statics for CasADi symbols.
+def statics_expressions(
+    model: BackboneModel, q: Any, params: Any, tensions: Any, load: Any, jacobians: bool = False
+) -> dict[str, Any]:
+    """Symbolic statics of a backbone model for CasADi symbols, derived by virtual work.
 
     Parameters
     ----------
-    b : casadi SX/MX, shape (4,)
-        Bending coordinates.
-    params : casadi SX/MX, shape (5 + n,)
-        ``[ell, r, alpha_1..n, k_b, k_c, k_t]`` (:meth:`Design.statics_vector`).
+    model : BackboneModel
+    q : casadi SX/MX, shape (nq,)
+        Generalised coordinates of the model.
+    params : casadi SX/MX, shape (n_params,)
+        :meth:`BackboneModel.parameter_vector`.
     tensions : casadi SX/MX, shape (n,)
         Tendon tensions [N].
     load : casadi SX/MX, shape (13,)
         :meth:`Load.vector`.
+    jacobians : bool
+        Also form ``J_pose`` and ``J_l`` (costly for many coordinates; the residual never needs them).
 
     Returns
     -------
     dict
-        ``residual`` (4,) generalised force balance (zero at equilibrium), ``tendon_force`` (4,)
-        ``-J_l^T F``, ``load_force`` (4,) ``J_pose^T w(b)``, ``elastic_force`` (4,) ``K b``, ``energy``
-        (potential, valid when the external moment is zero), plus the kinematic expressions.
+        ``residual`` (nq,) generalised force balance (zero at equilibrium), ``tendon_force`` (nq,)
+        ``-J_l^T F``, ``load_force`` (nq,) ``J_pose^T w(q)`` plus the disks' weights,
+        ``elastic_force`` (nq,) ``dU/dq``, ``energy`` (potential, valid when the external moment is
+        zero), ``scale`` (nq,) the stiffness scale of each row, plus the kinematic expressions of
+        :func:`~cauto_opt.model.backbone.symbolic_kinematics`.
     """
-    geom = params[: 2 + n]
-    kb, kc, kt = params[2 + n], params[3 + n], params[4 + n]
-    e = CasadiModel.expressions(b, geom, n)
+    e = symbolic_kinematics(model, q, params, jacobians=jacobians)
     mass, com, grav, wrench = load[0], load[1:4], load[4:7], load[7:13]
+    vertebra_mass = params[model.n_params - 1]
     weight = mass * grav
     lever = e["R"] @ com
     force = wrench[0:3] + weight
     moment = wrench[3:6] + ca.cross(lever, weight)
     w_total = ca.vertcat(force, moment)
-    k_diag = ca.vertcat(kb, kb, kc, kt)
-    elastic = k_diag * b
-    tendon = -(e["J_l"].T @ tensions)
-    load_force = e["J_pose"].T @ w_total
-    energy = 0.5 * ca.dot(k_diag * b, b) + ca.dot(tensions, e["l"]) - ca.dot(force, e["t"]) - ca.dot(weight, lever)
+    u_elastic = model.elastic_energy([q[i] for i in range(model.nq)], [params[i] for i in range(model.n_params)], CASADI)
+    elastic = ca.gradient(u_elastic, q)
+    # generalised forces by reverse-mode products (J^T v): no Jacobian matrix is formed
+    tendon = -ca.jtimes(e["l"], q, tensions, True)
+    disk_weight = vertebra_mass * grav
+    u_disks = -sum(ca.dot(disk_weight, d) for d in e["disks"])
+    load_force = ca.jtimes(e["t"], q, force, True) + moment_generalised_force(e["R"], q, moment) - ca.gradient(u_disks, q)
+    energy = u_elastic + ca.dot(tensions, e["l"]) - ca.dot(force, e["t"]) - ca.dot(weight, lever) + u_disks
+    scale = ca.vertcat(*model.stiffness_scale([params[i] for i in range(model.n_params)]))
     return {
         **e,
         "residual": elastic - tendon - load_force,
@@ -168,50 +188,93 @@ def statics_expressions(b: Any, params: Any, tensions: Any, load: Any, n: int) -
         "elastic_force": elastic,
         "wrench_total": w_total,
         "energy": energy,
+        "scale": scale,
     }
 
 
-@functools.lru_cache(maxsize=8)
-def casadi_statics(n: int = 4) -> ca.Function:
-    """``(b, params, tensions, load) -> (residual (4,), d residual / d b (4, 4), energy)`` for n tendons."""
-    b = ca.SX.sym("b", 4)
-    p = ca.SX.sym("params", 5 + n)
-    f = ca.SX.sym("tensions", n)
+@functools.lru_cache(maxsize=32)
+def casadi_statics(model: BackboneModel) -> ca.Function:
+    """``(q, params, tensions, load) -> (residual (nq,), d residual / d q (nq, nq), energy)`` of a model."""
+    q = ca.SX.sym("q", model.nq)
+    p = ca.SX.sym("params", model.n_params)
+    f = ca.SX.sym("tensions", model.n_tendons)
     w = ca.SX.sym("load", LOAD_SIZE)
-    e = statics_expressions(b, p, f, w, n)
+    e = statics_expressions(model, q, p, f, w)
     return ca.Function(
         "torso_statics",
-        [b, p, f, w],
-        [e["residual"], ca.jacobian(e["residual"], b), e["energy"]],
-        ["b", "params", "tensions", "load"],
+        [q, p, f, w],
+        [e["residual"], ca.jacobian(e["residual"], q), e["energy"]],
+        ["q", "params", "tensions", "load"],
         ["residual", "jacobian", "energy"],
     )
 
 
-def equilibrium_residual(design: Design, b: Any, tensions: Any, load: Load | None = None) -> np.ndarray:
-    """Generalised force balance ``K b + J_l^T F - J_pose^T w`` at bending coordinates ``b``.
+def equilibrium_residual(design: Design, q: Any, tensions: Any, load: Load | None = None) -> np.ndarray:
+    """Generalised force balance ``dU/dq + J_l^T F - J_pose^T w - (disk weights)`` at coordinates ``q``.
 
     Parameters
     ----------
-    b : array_like, shape (4,)
+    q : array_like, shape (nq,)
+        Coordinates of the design's backbone model.
     tensions : array_like, shape (n,)
         [N].
 
     Returns
     -------
-    residual : ndarray, shape (4,)
-        [N m/rad, N m/rad, N, N m/rad]; zero at equilibrium.
+    residual : ndarray, shape (nq,)
+        In the units of the generalised forces (N m/rad for angles, N for lengths); zero at equilibrium.
     """
     load = load or Load()
-    r, _, _ = casadi_statics(design.n_tendons)(np.asarray(b, float), design.statics_vector(), np.asarray(tensions, float), load.vector())
+    model = backbone_model_for(design)
+    r, _, _ = casadi_statics(model)(np.asarray(q, float), model.parameter_vector(design), np.asarray(tensions, float), load.vector())
     return np.asarray(r).ravel()
 
 
-def potential_energy(design: Design, b: Any, tensions: Any, load: Load | None = None) -> float:
+def potential_energy(design: Design, q: Any, tensions: Any, load: Load | None = None) -> float:
     """Total potential energy [J] of backbone, tendons (dead loads) and load (zero external moment)."""
     load = load or Load()
-    _, _, e = casadi_statics(design.n_tendons)(np.asarray(b, float), design.statics_vector(), np.asarray(tensions, float), load.vector())
+    model = backbone_model_for(design)
+    _, _, e = casadi_statics(model)(np.asarray(q, float), model.parameter_vector(design), np.asarray(tensions, float), load.vector())
     return float(e)
+
+
+@functools.lru_cache(maxsize=32)
+def _elastic_hessian_function(model: BackboneModel) -> ca.Function:
+    q = ca.SX.sym("q", model.nq)
+    p = ca.SX.sym("p", model.n_params)
+    u = model.elastic_energy([q[i] for i in range(model.nq)], [p[i] for i in range(model.n_params)], CASADI)
+    return ca.Function("elastic_hessian", [q, p], [ca.hessian(u, q)[0]])
+
+
+def backbone_stiffness_matrix(design: Design) -> np.ndarray:
+    """Stiffness matrix ``K_0 = d^2 U / dq^2`` of the bare backbone at the straight pose, shape (nq, nq)."""
+    model = backbone_model_for(design)
+    return np.asarray(_elastic_hessian_function(model)(np.zeros(model.nq), model.parameter_vector(design)))
+
+
+def relative_stiffness(design: Design, jacobian: np.ndarray) -> np.ndarray:
+    """Smallest generalised eigenvalue of ``(sym(J), K_0)``: the stiffness left relative to the bare backbone.
+
+    Parameters
+    ----------
+    jacobian : ndarray, shape (..., nq, nq)
+        ``d residual / d q`` of the equilibrium.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        1 for the bare backbone, lowered by destabilising loads, negative where unstable.
+    """
+    k0 = backbone_stiffness_matrix(design)
+    l_inv = np.linalg.inv(np.linalg.cholesky(k0))
+    sym = 0.5 * (jacobian + np.swapaxes(jacobian, -1, -2))
+    return np.linalg.eigvalsh(l_inv @ sym @ l_inv.T)[..., 0]
+
+
+def stiffness_scale(design: Design) -> np.ndarray:
+    """Stiffness scale of each coordinate of the design's model at the straight pose, shape (nq,)."""
+    model = backbone_model_for(design)
+    return np.asarray(model.stiffness_scale(list(model.parameter_vector(design))), dtype=float)
 
 
 @dataclass(frozen=True)
@@ -221,8 +284,11 @@ class StaticsResult:
     Attributes
     ----------
     configuration : ndarray, shape (..., 4)
-        (theta, phi, dl, dphi) [rad, rad, m, rad].
+        (theta, phi, dl, dphi) [rad, rad, m, rad] of the total bending coordinates.
     bending_coordinates : ndarray, shape (..., 4)
+        (u_x, u_y, dl, dphi), the first four model coordinates.
+    coordinates : ndarray, shape (..., nq)
+        All coordinates of the backbone model.
     transform : ndarray, shape (..., 4, 4)
         Pose of {S} in {S0} [m].
     tendon_lengths : ndarray, shape (..., n)
@@ -232,20 +298,27 @@ class StaticsResult:
     converged : ndarray of bool, shape (...)
     iterations : int
     relative_stiffness : ndarray, shape (...)
-        Smallest eigenvalue of the symmetric part of ``d residual / d b`` scaled by the backbone
-        stiffness, ``K^-1/2 J K^-1/2``: 1 for the bare backbone, lowered by a destabilising load
+        Smallest generalised eigenvalue of the symmetric part of ``d residual / d q`` relative to
+        the bare backbone's stiffness matrix (:func:`relative_stiffness`): 1 for the bare backbone, lowered by a destabilising load
         (the weight of a carried mass), negative where the equilibrium is unstable under the given
         (fixed) tensions. With zero external moment J is the Hessian of the potential energy.
+    joint_profile : ndarray, shape (..., N, 4)
+        Per-joint deflection (:meth:`BackboneModel.joint_profile`).
+    model : str
+        The backbone model (``--model`` spelling).
     """
 
     configuration: np.ndarray
     bending_coordinates: np.ndarray
+    coordinates: np.ndarray
     transform: np.ndarray
     tendon_lengths: np.ndarray
     residual_norm: np.ndarray
     converged: np.ndarray
     iterations: int
     relative_stiffness: np.ndarray
+    joint_profile: np.ndarray
+    model: str
 
     @property
     def stable(self) -> np.ndarray:
@@ -258,12 +331,39 @@ class StaticsResult:
         return self.transform[..., :3, 3]
 
 
+def batch_forward_kinematics(design: Design, q: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Pose of {S} and tendon lengths of the design's model at coordinates q.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., nq)
+
+    Returns
+    -------
+    T : ndarray, shape (..., 4, 4)
+    l : ndarray, shape (..., n)
+    """
+    model = backbone_model_for(design)
+    q = np.asarray(q, dtype=float)
+    kin = evaluate_numpy(model, q, model.parameter_vector(design))
+    lead = q.shape[:-1]
+    t = np.zeros(lead + (4, 4))
+    for k in range(9):
+        t[..., k // 3, k % 3] = kin.rotation[k]
+    for k in range(3):
+        t[..., k, 3] = kin.translation[k]
+    t[..., 3, 3] = 1.0
+    lengths = np.stack([np.broadcast_to(x, lead) for x in kin.tendon_lengths], axis=-1)
+    return t, lengths
+
+
 def forward_statics(design: Design, tensions: Any, load: Load | None = None) -> StaticsResult:
     """Equilibrium configuration for given tendon tensions and load (Newton's method, batched).
 
     Parameters
     ----------
     design : Design
+        Its ``backbone_model`` selects the model.
     tensions : array_like, shape (..., n)
         Tendon tensions [N] (any sign is accepted; physically F_i >= 0).
     load : Load, optional
@@ -280,42 +380,47 @@ def forward_statics(design: Design, tensions: Any, load: Load | None = None) -> 
     if not np.all(np.isfinite(tensions)):
         raise InputError("tensions", tensions.tolist(), "finite numbers, N")
     load = load or Load()
+    model = backbone_model_for(design)
+    nq = model.nq
     lead = tensions.shape[:-1]
     f = tensions.reshape(-1, n)
     m = f.shape[0]
-    fun = casadi_statics(n)
-    params = design.statics_vector()
+    fun = casadi_statics(model)
+    params = model.parameter_vector(design)
     lv = load.vector()
-    scale = design.stiffness_diagonal
-    b = np.zeros((m, 4))
+    scale = stiffness_scale(design)
+    q = np.zeros((m, nq))
     res_norm = np.full(m, np.inf)
     iterations = 0
     while iterations < _NEWTON_MAX_ITER:
         iterations += 1
-        r, jac, _ = fun(b.T, params, f.T, lv)
-        r = np.asarray(r).T  # (m, 4)
-        jac = np.asarray(jac).T.reshape(m, 4, 4).transpose(0, 2, 1)
+        r, jac, _ = fun(q.T, params, f.T, lv)
+        r = np.asarray(r).T.reshape(m, nq)
+        jac = np.asarray(jac).T.reshape(m, nq, nq).transpose(0, 2, 1)
         res_norm = np.max(np.abs(r) / scale, axis=1)
         active = res_norm > _NEWTON_TOL
         if not np.any(active):
             break
         step = np.linalg.solve(jac[active], -r[active][..., None])[..., 0]
-        b[active] += step
-    r, jac, _ = fun(b.T, params, f.T, lv)
-    res_norm = np.max(np.abs(np.asarray(r).T) / scale, axis=1)
+        q[active] += step
+    r, jac, _ = fun(q.T, params, f.T, lv)
+    res_norm = np.max(np.abs(np.asarray(r).T.reshape(m, nq)) / scale, axis=1)
     converged = res_norm <= 1e3 * _NEWTON_TOL
-    jac = np.asarray(jac).T.reshape(m, 4, 4).transpose(0, 2, 1)
-    inv_sqrt = 1.0 / np.sqrt(scale)
-    scaled = inv_sqrt[:, None] * jac * inv_sqrt[None, :]
-    rel_stiffness = np.linalg.eigvalsh(0.5 * (scaled + scaled.transpose(0, 2, 1)))[:, 0]
-    b = b.reshape(lead + (4,))
+    jac = np.asarray(jac).T.reshape(m, nq, nq).transpose(0, 2, 1)
+    rel_stiffness = relative_stiffness(design, jac)
+    q = q.reshape(lead + (nq,))
+    b = model.bending_coordinates_from_coordinates(q)
+    transform, lengths = batch_forward_kinematics(design, q)
     return StaticsResult(
         configuration=configuration_from_bending_coordinates(b),
         bending_coordinates=b,
-        transform=transform_from_bending_coordinates(design, b),
-        tendon_lengths=tendon_lengths_from_bending_coordinates(design, b),
+        coordinates=q,
+        transform=transform,
+        tendon_lengths=lengths,
         residual_norm=res_norm.reshape(lead),
         converged=converged.reshape(lead),
         iterations=iterations,
         relative_stiffness=rel_stiffness.reshape(lead),
+        joint_profile=model.joint_profile(q),
+        model=model.spec,
     )

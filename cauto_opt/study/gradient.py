@@ -11,7 +11,7 @@ Problem (for the objective ``theta_all_directions_rad``)::
 plus the design validator's own conditions (straight pose within the tendon range, positive
 tendon lengths) and, when the study constrains ``servo_range_excess_rad <= 0``, servo angles within
 the servo range at every border pose. The tendon lengths are the model's symbolic expressions
-(``casadi_model(n).fk``, built from :meth:`CasadiModel.expressions`, called with a symbolic geometry vector
+(``model_functions(model).fk`` of the design's backbone model, called with a symbolic parameter vector
 ``[ell, r, alphas]``); the servo map is
 read off :mod:`cauto_opt.model.servo` (it is affine in the tendon length and in ell).
 
@@ -35,10 +35,10 @@ import casadi as ca
 import numpy as np
 
 from cauto_opt.errors import InputError
+from cauto_opt.model.backbone import backbone_model_for, model_functions
 from cauto_opt.model.design import Design
-from cauto_opt.model.kinematics import casadi_model
 from cauto_opt.model.servo import servo_angle_limits_rad, servo_angles_from_tendon_lengths
-from cauto_opt.model.statics import Load, casadi_statics
+from cauto_opt.model.statics import Load, casadi_statics, stiffness_scale
 from cauto_opt.study.metrics import Metric
 
 __all__ = ["GRADIENT_OBJECTIVES", "check_gradient_problem", "optimise_from"]
@@ -59,7 +59,6 @@ GRADIENT_FIELDS = (
 )
 _LENGTH_SCALE_M = 1e-2  # constraint scaling: 10 mm
 _TENSION_SCALE_N = 10.0  # variable scaling of the tensions
-_DL_SCALE_M = 1e-3  # ... of the elongation
 _MIN_GAP_M = 1e-6  # tendon_length_min < tendon_length_max by at least this
 _ACCEPTED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 _PROBE_M = 1e-3
@@ -112,22 +111,29 @@ def _servo_affine(design: Design) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return c0, cl, ce
 
 
+def _model_parameters(base: Design, value: Any, geom: Any) -> Any:
+    """The model's parameter vector with the study's symbolic variables substituted (CasADi)."""
+    return ca.vertcat(geom, value("bending_stiffness_Nm_per_rad"), value("axial_stiffness_N_per_m"),
+                      value("torsional_stiffness_Nm_per_rad"), value("vertebra_mass_kg"))  # fmt: skip
+
+
 def _add_statics(opti: Any, study: Any, value: Any, geom: Any, theta: Any, phis: list[float]) -> None:
     """Per border direction and load case: tensions within limits and deflections in equilibrium."""
     base: Design = study.base
     n = base.n_tendons
-    params = ca.vertcat(geom, value("bending_stiffness_Nm_per_rad"), base.axial_stiffness_N_per_m,
-                        base.torsional_stiffness_Nm_per_rad)  # fmt: skip
-    statics = casadi_statics(n)
+    model = backbone_model_for(base)
+    params = _model_parameters(base, value, geom)
+    statics = casadi_statics(model)
     f_min, f_max = value("tension_min_N"), value("tension_max_N")
-    scale = ca.DM(base.stiffness_diagonal)
+    scale = ca.DM(stiffness_scale(base))
+    passive = model.nq - 2
     for lc in study.load_cases:
         load = Load.from_design(base, lc.payload_kg, tuple(lc.base_roll_pitch_rad), lc.wrench).vector()
         for phi in phis:
             f = _TENSION_SCALE_N * opti.variable(n)
-            dl = _DL_SCALE_M * opti.variable()
-            dphi = opti.variable()
-            b = ca.vertcat(theta * math.cos(phi), theta * math.sin(phi), dl, dphi)
+            # passive coordinates (dl, dphi, shape), each scaled by its stiffness to order 1
+            rest = opti.variable(passive) / ca.sqrt(scale[2:] / scale[0])
+            b = ca.vertcat(theta * math.cos(phi), theta * math.sin(phi), rest)
             residual = statics(b, params, f, load)[0]
             opti.subject_to(residual / scale == 0)
             opti.subject_to(opti.bounded(f_min, f, f_max))
@@ -175,14 +181,16 @@ def optimise_from(study: Any, start: Mapping[str, float]) -> tuple[dict[str, flo
     servo_constrained = any(c.metric is Metric.SERVO_RANGE_EXCESS for c in study.constraints)
     c0, cl, ce = _servo_affine(base) if servo_constrained else (None, None, None)
     lo_servo, hi_servo = servo_angle_limits_rad(base)
-    fk = casadi_model(n).fk  # built from CasadiModel.expressions; geometry is an input, so it can be symbolic
+    model = backbone_model_for(base)
+    fk = model_functions(model).fk  # parameters are an input, so geometry can be symbolic
+    params = _model_parameters(base, value, geom)
     k_dirs = study.gradient.directions
     phis = [2.0 * math.pi * k / k_dirs for k in range(k_dirs)]
     if study.objectives[0].metric is Metric.WRENCH_THETA_ALL_DIRECTIONS:
         _add_statics(opti, study, value, geom, theta, phis)
     for phi in phis:
-        b = ca.vertcat(theta * math.cos(phi), theta * math.sin(phi), 0.0, 0.0)
-        lengths = fk(b, geom)[2]
+        b = ca.vertcat(theta * math.cos(phi), theta * math.sin(phi), ca.DM.zeros(model.nq - 2))
+        lengths = fk(b, params)[2]
         opti.subject_to((lengths - lmin) / _LENGTH_SCALE_M >= 0)
         opti.subject_to((lmax - lengths) / _LENGTH_SCALE_M >= 0)
         if servo_constrained:

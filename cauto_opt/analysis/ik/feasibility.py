@@ -21,6 +21,7 @@ import numpy as np
 
 from cauto_opt.analysis.ik.method import IPOPT_OPTIONS
 from cauto_opt.analysis.ik.problem import NlpLayout, Objective, TargetKind, constraint_names, ik_nlp
+from cauto_opt.model.backbone import BackboneModel, backbone_model_for
 from cauto_opt.model.design import Design
 
 __all__ = ["Diagnosis", "REACHABLE_SET", "diagnose", "nearest_feasible"]
@@ -68,13 +69,14 @@ def _names_in_order(n: int) -> tuple[str, ...]:
 
 
 @functools.lru_cache(maxsize=16)
-def _elastic_solver(kind: TargetKind, n: int) -> tuple[ca.Function, NlpLayout]:
-    nlp, lay = ik_nlp(kind, Objective.MIN_SUM_SQUARES, n)
+def _elastic_solver(kind: TargetKind, model: BackboneModel) -> tuple[ca.Function, NlpLayout]:
+    nlp, lay = ik_nlp(kind, Objective.MIN_SUM_SQUARES, model)
+    n = model.n_tendons
     x, p, g = nlp["x"], nlp["p"], nlp["g"]
     m = 4 * n + 1
     s = ca.SX.sym("s", m)
     scales = ca.SX.sym("scales", 3)  # tension range, tendon-length range, theta_max^2
-    f_t = x[4 : 4 + n]
+    f_t = x[lay.tension_slice]
     lengths = g[lay.length_slice]
     bend = g[lay.bending_row]
     rows = [
@@ -98,11 +100,11 @@ def diagnose(design: Design, kind: TargetKind, p: np.ndarray, x0: np.ndarray) ->
     Parameters
     ----------
     p : ndarray, shape (np,)
-    x0 : ndarray, shape (>= 4 + n,)
-        Initial guess of ``[b, F]``.
+    x0 : ndarray, shape (>= nq + n,)
+        Initial guess of ``[q, F]``.
     """
     n = design.n_tendons
-    solver, lay = _elastic_solver(kind, n)
+    solver, lay = _elastic_solver(kind, backbone_model_for(design))
     m = 4 * n + 1
     inf = np.inf
     eq = lay.equality_rows
@@ -111,7 +113,7 @@ def diagnose(design: Design, kind: TargetKind, p: np.ndarray, x0: np.ndarray) ->
     th2 = design.bending_angle_max_rad**2
     lbg = np.concatenate([np.zeros(eq), np.full(n, fmin), np.full(n, -inf), np.full(n, lmin), np.full(n, -inf), [-inf]])
     ubg = np.concatenate([np.zeros(eq), np.full(n, inf), np.full(n, fmax), np.full(n, inf), np.full(n, lmax), [th2]])
-    nx = 4 + n
+    nx = lay.nq + n
     lbx = np.concatenate([np.full(nx, -inf), np.zeros(m)])
     ubx = np.full(nx + m, inf)
     scales = np.array([fmax - fmin, lmax - lmin, th2])
@@ -127,10 +129,10 @@ def diagnose(design: Design, kind: TargetKind, p: np.ndarray, x0: np.ndarray) ->
 
 
 @functools.lru_cache(maxsize=16)
-def _nearest_solver(kind: TargetKind, objective: Objective, n: int) -> tuple[ca.Function, NlpLayout]:
-    nlp, lay = ik_nlp(kind, objective, n)
+def _nearest_solver(kind: TargetKind, objective: Objective, model: BackboneModel) -> tuple[ca.Function, NlpLayout]:
+    nlp, lay = ik_nlp(kind, objective, model)
     g = nlp["g"]
-    keep = list(range(4)) + list(range(lay.equality_rows, lay.ng))
+    keep = list(range(lay.nq)) + list(range(lay.equality_rows, lay.ng))
     f_scale = ca.SX.sym("f_scale")
     f = 0.5 * ca.sumsqr(nlp["target"]) + TIE_BREAK_WEIGHT * nlp["f"] / (f_scale * f_scale)
     solver = ca.nlpsol(
@@ -156,8 +158,8 @@ def nearest_feasible(
     ok : bool
         Whether IPOPT converged.
     """
-    solver, lay = _nearest_solver(kind, objective, design.n_tendons)
+    solver, lay = _nearest_solver(kind, objective, backbone_model_for(design))
     lbx, ubx, lbg, ubg = bounds
-    keep = list(range(4)) + list(range(lay.equality_rows, lay.ng))
+    keep = list(range(lay.nq)) + list(range(lay.equality_rows, lay.ng))
     sol = solver(x0=x0, p=np.concatenate([p, [design.tension_max_N]]), lbx=lbx, ubx=ubx, lbg=lbg[keep], ubg=ubg[keep])
     return np.asarray(sol["x"]).ravel(), solver.stats()["return_status"] in _SUCCESS

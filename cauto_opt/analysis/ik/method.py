@@ -20,6 +20,7 @@ from typing import Any
 import casadi as ca
 
 from cauto_opt.analysis.ik.problem import NlpLayout, Objective, TargetKind, ik_nlp, layout
+from cauto_opt.model.backbone import BackboneModel
 
 __all__ = ["IPOPT_OPTIONS", "Method", "SQP_OPTIONS", "function_name", "kkt_function", "nlp_solver", "solve_function"]
 
@@ -72,9 +73,9 @@ IPOPT_OPTIONS: dict[str, Any] = {
 
 
 @functools.lru_cache(maxsize=64)
-def nlp_solver(kind: TargetKind, objective: Objective, n: int, method: Method) -> ca.Function:
+def nlp_solver(kind: TargetKind, objective: Objective, model: BackboneModel, method: Method) -> ca.Function:
     """The CasADi ``nlpsol`` of the IK NLP (built once per arguments)."""
-    nlp, _ = ik_nlp(kind, objective, n)
+    nlp, _ = ik_nlp(kind, objective, model)
     problem = {k: nlp[k] for k in ("x", "p", "f", "g")}
     if method is Method.IPOPT:
         return ca.nlpsol("ik_ipopt", "ipopt", problem, IPOPT_OPTIONS)
@@ -82,9 +83,9 @@ def nlp_solver(kind: TargetKind, objective: Objective, n: int, method: Method) -
 
 
 @functools.lru_cache(maxsize=64)
-def kkt_function(kind: TargetKind, objective: Objective, n: int) -> ca.Function:
+def kkt_function(kind: TargetKind, objective: Objective, model: BackboneModel) -> ca.Function:
     """``(x, p, lam_g, lam_x) -> (stationarity (nx,), g (ng,))``: gradient of the Lagrangian and constraints."""
-    nlp, _ = ik_nlp(kind, objective, n)
+    nlp, _ = ik_nlp(kind, objective, model)
     x, p, f, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
     lam_g = ca.SX.sym("lam_g", g.numel())
     lam_x = ca.SX.sym("lam_x", x.numel())
@@ -93,16 +94,16 @@ def kkt_function(kind: TargetKind, objective: Objective, n: int) -> ca.Function:
 
 
 @functools.lru_cache(maxsize=64)
-def solve_function(kind: TargetKind, objective: Objective, n: int, method: Method = Method.SQP) -> ca.Function:
+def solve_function(kind: TargetKind, objective: Objective, model: BackboneModel, method: Method = Method.SQP) -> ca.Function:
     """The NLP solver with KKT measures appended (MX function; code-generatable for SQP).
 
     Signature ``(x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0) -> (x, g, lam_x, lam_g, stationarity,
     violation)`` where ``stationarity`` is the infinity norm of the Lagrangian gradient and
     ``violation`` the largest violation of a bound on x or g.
     """
-    lay = layout(kind, objective, n)
-    solver = nlp_solver(kind, objective, n, Method.IPOPT if method is Method.IPOPT else Method.SQP)
-    kkt = kkt_function(kind, objective, n)
+    lay = layout(kind, objective, model)
+    solver = nlp_solver(kind, objective, model, Method.IPOPT if method is Method.IPOPT else Method.SQP)
+    kkt = kkt_function(kind, objective, model)
     ins = [ca.MX.sym(name, size) for name, size in _input_sizes(lay)]
     x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0 = ins
     sol = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, lam_x0=lam_x0, lam_g0=lam_g0)
@@ -115,7 +116,7 @@ def solve_function(kind: TargetKind, objective: Objective, n: int, method: Metho
     )
     names_in = [name for name, _ in _input_sizes(lay)]
     return ca.Function(
-        function_name(kind, objective, n),
+        function_name(kind, objective, model),
         ins,
         [x, g, lam_x, lam_g, stationarity, violation],
         names_in,
@@ -123,9 +124,9 @@ def solve_function(kind: TargetKind, objective: Objective, n: int, method: Metho
     )
 
 
-def function_name(kind: TargetKind, objective: Objective, n: int) -> str:
+def function_name(kind: TargetKind, objective: Objective, model: BackboneModel) -> str:
     """Name (and C symbol) of the solve function."""
-    return f"cauto_ik_{kind.value}_{objective.value}_{n}"
+    return f"cauto_ik_{kind.value}_{objective.value}_{model.key}"
 
 
 def _input_sizes(lay: NlpLayout) -> list[tuple[str, int]]:

@@ -1,24 +1,26 @@
 """What the inverse statics problem is: targets, objectives and the CasADi NLP (rockit-style "problem").
 
-Unknowns are the bending coordinates ``b = (u_x, u_y, dl, dphi)`` of :mod:`cauto_opt.model.kinematics`
-and the tendon tensions ``F`` (n,); the objective :attr:`Objective.MIN_MAX_TENSION` adds a bound
-``t`` on the largest tension. Decision vector ``x = [b (4), F (n), (t)]``.
+The problem is built from whichever backbone model the design selects
+(:mod:`cauto_opt.model.backbone`). Unknowns are the model's coordinates ``q`` (nq,; the first four
+are the bending coordinates ``(u_x, u_y, dl, dphi)`` of every model) and the tendon tensions ``F``
+(n,); the objective :attr:`Objective.MIN_MAX_TENSION` adds a bound ``t`` on the largest tension.
+Decision vector ``x = [q (nq), F (n), (t)]``.
 
 Constraints, in the order of the constraint vector ``g``:
 
-1. static equilibrium ``K b + J_l^T F - J_pose^T w(b) = 0`` (4 rows, from
-   :func:`cauto_opt.model.statics.statics_expressions`), each row divided by its stiffness so that
-   it is measured in units of ``b``;
+1. static equilibrium ``dU/dq + J_l^T F - (load) = 0`` (nq rows, from
+   :func:`cauto_opt.model.statics.statics_expressions`), each row divided by its stiffness scale
+   so that it is measured in units of ``q``;
 2. the target (2 or 3 rows, see :class:`TargetKind`);
-3. tendon lengths ``l_min <= l_i(b) <= l_max`` (n rows);
-4. bending angle ``theta^2 <= theta_max^2`` (1 row);
+3. tendon lengths ``l_min <= l_i(q) <= l_max`` (n rows);
+4. bending angle ``theta^2 <= theta_max^2`` of the total bending vector (1 row);
 5. only for MIN_MAX_TENSION: ``F_i - t <= 0`` (n rows).
 
 Tension limits ``F_min <= F_i <= F_max`` are simple bounds on ``x``.
 
-The NLP parameter vector is ``p = [design.statics_vector() (5 + n), Load.vector() (13), target
-(3), pretension (1)]``, so one NLP (and one compiled solver) serves every design with n tendons,
-every load and every target of a kind.
+The NLP parameter vector is ``p = [model parameters (6 + n), Load.vector() (13), target (3),
+pretension (1)]``, so one NLP (and one compiled solver) serves every design with the same model
+and tendon count, every load and every target of a kind.
 """
 
 from __future__ import annotations
@@ -32,9 +34,12 @@ import casadi as ca
 import numpy as np
 
 from cauto_opt.errors import InputError
+from cauto_opt.model.backbone import BackboneModel, backbone_model_for
+from cauto_opt.model.backend import CASADI
 from cauto_opt.model.design import Design
 from cauto_opt.model.kinematics import (
     bending_coordinates_from_configuration,
+    pose_components,
     transform_from_bending_coordinates,
 )
 from cauto_opt.model.statics import LOAD_SIZE, Load, base_rotation_from_roll_pitch, statics_expressions
@@ -219,8 +224,9 @@ Target = BendingTarget | OrientationTarget | ImuTiltTarget | PositionTarget
 
 
 def parameter_vector(design: Design, load: Load, target_vector: Any, pretension_N: float = 0.0) -> np.ndarray:
-    """NLP parameters ``[statics (5 + n), load (13), target (3), pretension (1)]``, shape (22 + n,)."""
-    return np.concatenate([design.statics_vector(), load.vector(), np.asarray(target_vector, float), [pretension_N]])
+    """NLP parameters ``[model (6 + n), load (13), target (3), pretension (1)]``, shape (23 + n,)."""
+    model = backbone_model_for(design)
+    return np.concatenate([model.parameter_vector(design), load.vector(), np.asarray(target_vector, float), [pretension_N]])
 
 
 @dataclass(frozen=True)
@@ -231,6 +237,8 @@ class NlpLayout:
     ----------
     n : int
         Number of tendons.
+    nq : int
+        Number of model coordinates.
     nx, ng, np : int
         Sizes of x, g and p.
     target_rows : int
@@ -238,6 +246,7 @@ class NlpLayout:
     """
 
     n: int
+    nq: int
     kind: TargetKind
     objective: Objective
     nx: int
@@ -246,30 +255,41 @@ class NlpLayout:
     target_rows: int
 
     @property
+    def coordinate_slice(self) -> slice:
+        return slice(0, self.nq)
+
+    @property
     def tension_slice(self) -> slice:
-        return slice(4, 4 + self.n)
+        return slice(self.nq, self.nq + self.n)
+
+    @property
+    def bound_slice(self) -> slice:
+        """The MIN_MAX_TENSION bound ``t`` (empty for the other objectives)."""
+        return slice(self.nq + self.n, self.nx)
 
     @property
     def length_slice(self) -> slice:
-        start = 4 + self.target_rows
+        start = self.nq + self.target_rows
         return slice(start, start + self.n)
 
     @property
     def bending_row(self) -> int:
-        return 4 + self.target_rows + self.n
+        return self.nq + self.target_rows + self.n
 
     @property
     def equality_rows(self) -> int:
-        return 4 + self.target_rows
+        return self.nq + self.target_rows
 
 
-def layout(kind: TargetKind, objective: Objective, n: int) -> NlpLayout:
-    """The :class:`NlpLayout` of the NLP built by :func:`ik_nlp`."""
+def layout(kind: TargetKind, objective: Objective, model: BackboneModel) -> NlpLayout:
+    """The :class:`NlpLayout` of the NLP built by :func:`ik_nlp` for a backbone model."""
+    n, nq = model.n_tendons, model.nq
     k = _TARGET_ROWS[kind]
     extra = 1 if objective is Objective.MIN_MAX_TENSION else 0
-    nx = 4 + n + extra
-    ng = 4 + k + n + 1 + (n if extra else 0)
-    return NlpLayout(n=n, kind=kind, objective=objective, nx=nx, ng=ng, np=5 + n + LOAD_SIZE + TARGET_SIZE + 1, target_rows=k)
+    nx = nq + n + extra
+    ng = nq + k + n + 1 + (n if extra else 0)
+    np_ = model.n_params + LOAD_SIZE + TARGET_SIZE + 1
+    return NlpLayout(n=n, nq=nq, kind=kind, objective=objective, nx=nx, ng=ng, np=np_, target_rows=k)
 
 
 def tendon_label(group: str, index: int) -> str:
@@ -293,7 +313,12 @@ def _target_residual(kind: TargetKind, b: Any, e: dict[str, Any], tp: Any, load:
     if kind is TargetKind.BENDING:
         return b[0:2] - tp[0:2]
     if kind is TargetKind.ORIENTATION:
-        return ca.vertcat(b[0] - tp[0], b[1] - tp[1], b[3] - tp[2])
+        # the rotation error vee(R_t^T R - R^T R_t) / 2 (zero iff R = R_t for errors below pi), with
+        # R_t rebuilt from the target parameters (u_x, u_y, dphi) as the arc's rotation
+        rot, _ = pose_components(tp[0], tp[1], 0.0, tp[2], 0.0, CASADI)
+        r_t = ca.vertcat(*[ca.horzcat(*rot[3 * i : 3 * i + 3]) for i in range(3)])
+        d = r_t.T @ e["R"]
+        return 0.5 * ca.vertcat(d[2, 1] - d[1, 2], d[0, 2] - d[2, 0], d[1, 0] - d[0, 1])
     if kind is TargetKind.IMU_TILT:
         grav = load[4:7]
         g_hat = grav / ca.norm_2(grav)
@@ -304,15 +329,15 @@ def _target_residual(kind: TargetKind, b: Any, e: dict[str, Any], tp: Any, load:
     raise AssertionError(kind)  # pragma: no cover
 
 
-def ik_nlp(kind: TargetKind, objective: Objective, n: int) -> tuple[dict[str, Any], NlpLayout]:
+def ik_nlp(kind: TargetKind, objective: Objective, model: BackboneModel) -> tuple[dict[str, Any], NlpLayout]:
     """The NLP ``{x, p, f, g}`` (CasADi SX) of the inverse statics problem and its layout.
 
     Parameters
     ----------
     kind : TargetKind
     objective : Objective
-    n : int
-        Number of tendons.
+    model : BackboneModel
+        The backbone model (its coordinates and tendon count).
 
     Returns
     -------
@@ -321,24 +346,25 @@ def ik_nlp(kind: TargetKind, objective: Objective, n: int) -> tuple[dict[str, An
         expression, used by the nearest-feasible problem).
     layout : NlpLayout
     """
-    lay = layout(kind, objective, n)
+    lay = layout(kind, objective, model)
+    n, npar = model.n_tendons, model.n_params
     x = ca.SX.sym("x", lay.nx)
     p = ca.SX.sym("p", lay.np)
-    b, f_t = x[0:4], x[4 : 4 + n]
-    params = p[0 : 5 + n]
-    load = p[5 + n : 5 + n + LOAD_SIZE]
-    tp = p[5 + n + LOAD_SIZE : 5 + n + LOAD_SIZE + TARGET_SIZE]
+    q, f_t = x[lay.coordinate_slice], x[lay.tension_slice]
+    params = p[0:npar]
+    load = p[npar : npar + LOAD_SIZE]
+    tp = p[npar + LOAD_SIZE : npar + LOAD_SIZE + TARGET_SIZE]
     pretension = p[lay.np - 1]
-    e = statics_expressions(b, params, f_t, load, n)
-    stiffness = ca.vertcat(params[2 + n], params[2 + n], params[3 + n], params[4 + n])
-    target = _target_residual(kind, b, e, tp, load, params[0])
-    rows = [e["residual"] / stiffness, target, e["l"], b[0] * b[0] + b[1] * b[1]]
+    e = statics_expressions(model, q, params, f_t, load)
+    bend = q[model.layout.bending]
+    target = _target_residual(kind, bend, e, tp, load, params[0])
+    rows = [e["residual"] / e["scale"], target, e["l"], ca.sumsqr(bend)]
     if objective is Objective.MIN_SUM_SQUARES:
         f = 0.5 * ca.sumsqr(f_t)
     elif objective is Objective.PRETENSION:
         f = 0.5 * ca.sumsqr(f_t - pretension)
     else:
-        t = x[4 + n]
+        t = x[lay.nq + n]
         f = t + MIN_MAX_REGULARIZATION * 0.5 * ca.sumsqr(f_t)
         rows.append(f_t - t)
     g = ca.vertcat(*rows)
@@ -347,11 +373,10 @@ def ik_nlp(kind: TargetKind, objective: Objective, n: int) -> tuple[dict[str, An
 
 def bounds(design: Design, lay: NlpLayout) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(lbx, ubx, lbg, ubg)`` of the NLP for a design (inf where unbounded)."""
-    n = lay.n
     lbx = np.full(lay.nx, -np.inf)
     ubx = np.full(lay.nx, np.inf)
-    lbx[4 : 4 + n] = design.tension_min_N
-    ubx[4 : 4 + n] = design.tension_max_N
+    lbx[lay.tension_slice] = design.tension_min_N
+    ubx[lay.tension_slice] = design.tension_max_N
     lbg = np.zeros(lay.ng)
     ubg = np.zeros(lay.ng)
     lbg[lay.length_slice] = design.tendon_length_min_m

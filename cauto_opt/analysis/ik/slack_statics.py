@@ -1,22 +1,25 @@
 """Forward statics with slack tendons: commanded tendon lengths (or servo angles) + load -> equilibrium.
 
-A servo holds tendon i at the length L_i it commands; the tendon can only pull, so its tension
-``F_i`` is the multiplier of the unilateral constraint ``l_i(b) <= L_i``::
+A servo holds tendon i at the length L_i it commands; the tendon (with its spool, stiffness
+``k_s = tendon_stiffness_N_per_m``, ``inf`` for rigid) can only pull, so its tension is
+``F_i = k_s max(0, l_i(q) - L_i)``, i.e. the complementarity::
 
-    K b + J_l(b)^T F - J_pose(b)^T w(b) = 0,
-    F_i >= 0,   L_i - l_i(b) >= 0,   F_i (L_i - l_i(b)) = 0.
+    dU/dq + J_l(q)^T F - (load) = 0,
+    F_i >= 0,   L_i + F_i / k_s - l_i(q) >= 0,   F_i (L_i + F_i / k_s - l_i(q)) = 0,
 
-The complementarity pairs are written with the Fischer-Burmeister function
-``phi(a, c) = a + c - sqrt(a^2 + c^2)`` (zero iff ``a, c >= 0, a c = 0``) on ``a = F_i / F_ref``
-and ``c = k_c (L_i - l_i) / F_ref`` and the whole system is solved by a damped semismooth Newton
+in the coordinates q of the design's backbone model. The complementarity pairs are written with
+the Fischer-Burmeister function ``phi(a, c) = a + c - sqrt(a^2 + c^2)`` (zero iff ``a, c >= 0,
+a c = 0``) on ``a = F_i / F_ref`` and ``c = k_c (L_i + F_i / k_s - l_i) / F_ref`` and the whole system is solved by a damped semismooth Newton
 method, batched over many commands. The equilibrium residual is the model's
 (:func:`cauto_opt.model.statics.statics_expressions`). ``stable`` reports whether the potential
-energy is a strict minimum on the directions that keep every taut tendon at its length (for loads
-without an external moment, where the energy exists).
+energy is a strict minimum: with rigid tendons on the directions that keep every taut tendon at
+its length, with elastic tendons of the Hessian plus ``k_s J_i^T J_i`` of every taut tendon (for
+loads without an external moment, where the energy exists).
 
-With every tendon taut the tensions are determined only up to the null space of ``J_l^T`` (the
-co-contraction of the antagonistic pairs, e.g. ``c (1, -1, 1, -1)`` for four tendons at 90 deg):
-inextensible tendons cannot tell it, while the configuration is unique. The solver returns one
+With rigid tendons all taut the tensions are determined only up to the null space of ``J_l^T``
+(the co-contraction of the antagonistic pairs, e.g. ``c (1, -1, 1, -1)`` for four tendons at 90
+deg): inextensible tendons cannot tell it, while the configuration is unique. Elastic tendons
+determine it (the tension a held pose keeps follows from the stretch). The solver returns one
 admissible distribution (the one its minimum-norm Newton steps reach); the inverse statics picks
 the distribution by its objective.
 
@@ -41,6 +44,7 @@ import numpy as np
 
 from cauto_opt.analysis.ik.problem import tendon_label
 from cauto_opt.errors import InputError
+from cauto_opt.model.backbone import BackboneModel, backbone_model_for
 from cauto_opt.model.design import Design
 from cauto_opt.model.kinematics import (
     bending_coordinates_from_configuration,
@@ -102,6 +106,11 @@ class SlackStaticsResult:
     configuration : ndarray, shape (..., 4)
         (theta, phi, dl, dphi) [rad, rad, m, rad].
     bending_coordinates : ndarray, shape (..., 4)
+        (u_x, u_y, dl, dphi), the first four model coordinates.
+    coordinates : ndarray, shape (..., nq)
+        All coordinates of the design's backbone model.
+    joint_profile : ndarray, shape (..., N, 4)
+        Per-joint deflection (:meth:`~cauto_opt.model.backbone.BackboneModel.joint_profile`).
     tensions_N : ndarray, shape (..., n)
         Tendon tensions (>= 0) [N].
     tendon_lengths_m : ndarray, shape (..., n)
@@ -126,6 +135,8 @@ class SlackStaticsResult:
 
     configuration: np.ndarray
     bending_coordinates: np.ndarray
+    coordinates: np.ndarray
+    joint_profile: np.ndarray
     tensions_N: np.ndarray
     tendon_lengths_m: np.ndarray
     slack: np.ndarray
@@ -157,28 +168,33 @@ class SlackStaticsResult:
         return tuple(out)
 
 
-@functools.lru_cache(maxsize=8)
-def _system(n: int) -> ca.Function:
-    """``(z, params, load, L, F_ref) -> (phi (4+n), dphi/dz (4+n, 4+n), l (n), H_b (4, 4), J_l (n, 4))``."""
-    z = ca.SX.sym("z", 4 + n)
-    params = ca.SX.sym("params", 5 + n)
+@functools.lru_cache(maxsize=16)
+def _system(model: BackboneModel) -> ca.Function:
+    """``(z, params, load, L, F_ref) -> (phi (nq+n), dphi/dz, l (n), H_q (nq, nq), J_l (n, nq))``.
+
+    ``params`` is the model's parameter vector followed by ``1 / k_s`` (0 for rigid tendons).
+    """
+    n, nq = model.n_tendons, model.nq
+    z = ca.SX.sym("z", nq + n)
+    params = ca.SX.sym("params", model.n_params + 1)
     load = ca.SX.sym("load", LOAD_SIZE)
     cmd = ca.SX.sym("L", n)
     f_ref = ca.SX.sym("F_ref")
-    b, f_t = z[0:4], z[4:]
-    e = statics_expressions(b, params, f_t, load, n)
-    stiffness = ca.vertcat(params[2 + n], params[2 + n], params[3 + n], params[4 + n])
+    q, f_t = z[0:nq], z[nq:]
+    mp = params[: model.n_params]
+    compliance = params[model.n_params]
+    e = statics_expressions(model, q, mp, f_t, load)
     a = f_t / f_ref
-    c = params[3 + n] * (cmd - e["l"]) / f_ref
+    c = e["scale"][2] * (cmd + compliance * f_t - e["l"]) / f_ref
     fb = a + c - ca.sqrt(a * a + c * c + _FB_SMOOTHING)
-    phi = ca.vertcat(e["residual"] / stiffness, fb)
-    hess_b = ca.jacobian(e["residual"], b)
+    phi = ca.vertcat(e["residual"] / e["scale"], fb)
+    hess_q = ca.jacobian(e["residual"], q)
     return ca.Function(
         "slack_statics",
         [z, params, load, cmd, f_ref],
-        [phi, ca.jacobian(phi, z), e["l"], hess_b, e["J_l"]],
+        [phi, ca.jacobian(phi, z), e["l"], hess_q, ca.jacobian(e["l"], q)],
         ["z", "params", "load", "L", "F_ref"],
-        ["phi", "jac", "l", "hess_b", "J_l"],
+        ["phi", "jac", "l", "hess_q", "J_l"],
     )
 
 
@@ -186,12 +202,18 @@ def _evaluate(fun: ca.Function, z: np.ndarray, params: np.ndarray, lv: np.ndarra
     m, k = z.shape
     phi, jac, lengths, hess, jl = fun(z.T, params, lv, cmd.T, f_ref)
     n = cmd.shape[1]
-    phi = np.asarray(phi).T
+    nq = k - n
+    phi = np.asarray(phi).T.reshape(m, k)
     jac = np.asarray(jac).T.reshape(m, k, k).transpose(0, 2, 1)
-    lengths = np.asarray(lengths).T
-    hess = np.asarray(hess).T.reshape(m, 4, 4).transpose(0, 2, 1)
-    jl = np.asarray(jl).T.reshape(m, 4, n).transpose(0, 2, 1)
+    lengths = np.asarray(lengths).T.reshape(m, n)
+    hess = np.asarray(hess).T.reshape(m, nq, nq).transpose(0, 2, 1)
+    jl = np.asarray(jl).T.reshape(m, nq, n).transpose(0, 2, 1)
     return phi, jac, lengths, hess, jl
+
+
+def _compliance(design: Design) -> float:
+    """``1 / k_s`` [m/N]; 0 for rigid tendons."""
+    return 0.0 if np.isinf(design.tendon_stiffness_N_per_m) else 1.0 / design.tendon_stiffness_N_per_m
 
 
 def forward_statics_slack(
@@ -208,7 +230,8 @@ def forward_statics_slack(
     load : Load, optional
         Default: the design's carried mass, upright base (:meth:`Load.from_design`).
     initial_configuration : array_like, shape (..., 4), optional
-        Start of the Newton iteration (default: the all-taut least-squares configuration).
+        Start of the Newton iteration as (theta, phi, dl, dphi), uniform shape (default: the
+        all-taut least-squares configuration).
 
     Returns
     -------
@@ -230,12 +253,15 @@ def forward_statics_slack(
     flat = cmd.reshape(-1, n)
     if flat.shape[0] == 0:
         raise InputError("commanded lengths", list(cmd.shape), f"at least one command of {n} lengths")
+    model = backbone_model_for(design)
+    nq = model.nq
     if initial_configuration is None:
         b0 = bending_coordinates_from_configuration(configuration_from_tendon_lengths(design, flat).configuration)
     else:
         b0 = bending_coordinates_from_configuration(np.broadcast_to(np.asarray(initial_configuration, float), (*lead, 4)).reshape(-1, 4))
+    b0 = model.coordinates_from_bending_coordinates(b0)
     z, phi, lengths, hess, jl, it = _newton(design, b0, flat, load)
-    stable = _stability(z, hess, jl)
+    stable = _stability(design, z, hess, jl)
     if initial_configuration is None:
         # An unstable equilibrium (e.g. upright with every tendon slack under a destabilising load)
         # is not where the torso stays: restart from poses bent between and toward the tendons.
@@ -245,9 +271,9 @@ def forward_statics_slack(
                 break
             theta0 = _RESTART_THETA_FRACTION * design.bending_angle_max_rad
             b_start = b0[retry].copy()
-            b_start[:, 0:2] = theta0 * np.array([np.cos(alpha), np.sin(alpha)])
+            b_start[:, model.layout.bending] = theta0 * np.array([np.cos(alpha), np.sin(alpha)])
             z_r, phi_r, l_r, h_r, jl_r, it_r = _newton(design, b_start, flat[retry], load)
-            st_r = _stability(z_r, h_r, jl_r)
+            st_r = _stability(design, z_r, h_r, jl_r)
             good = (np.max(np.abs(phi_r), axis=1) <= 1e3 * _TOL) & st_r
             sel = retry[good]
             z[sel], phi[sel], lengths[sel], hess[sel], jl[sel], stable[sel] = (
@@ -256,9 +282,10 @@ def forward_statics_slack(
             it = max(it, it_r)
     res_norm = np.max(np.abs(phi), axis=1)
     converged = res_norm <= 1e3 * _TOL
-    tensions = z[:, 4:]
+    tensions = z[:, nq:]
     taut = tensions > SLACK_TENSION_N
-    b = z[:, 0:4]
+    coords = z[:, :nq]
+    b = model.bending_coordinates_from_coordinates(coords)
     f_hi = tensions > design.tension_max_N * (1.0 + LIMIT_REL_TOL)
     l_lo = lengths < design.tendon_length_min_m * (1.0 - LIMIT_REL_TOL)
     l_hi = lengths > design.tendon_length_max_m * (1.0 + LIMIT_REL_TOL)
@@ -277,6 +304,8 @@ def forward_statics_slack(
         bending_angle_violated=th_hi.reshape(lead),
         configuration=configuration_from_bending_coordinates(b).reshape(*lead, 4),
         bending_coordinates=b.reshape(*lead, 4),
+        coordinates=coords.reshape(*lead, nq),
+        joint_profile=model.joint_profile(coords).reshape(*lead, model.vertebra_count, 4),
         tensions_N=tensions.reshape(*lead, n),
         tendon_lengths_m=lengths.reshape(*lead, n),
         slack=~taut.reshape(*lead, n),
@@ -294,9 +323,17 @@ def _restart_directions(design: Design) -> np.ndarray:
     return np.concatenate([ang + 0.5 * gaps, ang])
 
 
-def _stability(z: np.ndarray, hess: np.ndarray, jl: np.ndarray) -> np.ndarray:
-    taut = z[:, 4:] > SLACK_TENSION_N
-    return np.array([_reduced_hessian_pd(hess[k], jl[k][taut[k]]) for k in range(z.shape[0])], dtype=bool)
+def _stability(design: Design, z: np.ndarray, hess: np.ndarray, jl: np.ndarray) -> np.ndarray:
+    n = design.n_tendons
+    taut = z[:, -n:] > SLACK_TENSION_N
+    ks = design.tendon_stiffness_N_per_m
+    if np.isinf(ks):
+        return np.array([_reduced_hessian_pd(hess[k], jl[k][taut[k]]) for k in range(z.shape[0])], dtype=bool)
+    out = np.empty(z.shape[0], dtype=bool)
+    for k in range(z.shape[0]):
+        jt = jl[k][taut[k]]
+        out[k] = _reduced_hessian_pd(hess[k] + ks * jt.T @ jt, jt[:0])
+    return out
 
 
 def _newton(design: Design, b0: np.ndarray, flat: np.ndarray, load: Load):
@@ -304,8 +341,10 @@ def _newton(design: Design, b0: np.ndarray, flat: np.ndarray, load: Load):
     m = flat.shape[0]
     f_ref = design.tension_max_N
     z = np.concatenate([b0, np.full((m, n), _INITIAL_TENSION_FRACTION * f_ref)], axis=1)
-    fun = _system(n)
-    params, lv = design.statics_vector(), load.vector()
+    model = backbone_model_for(design)
+    fun = _system(model)
+    params = np.concatenate([model.parameter_vector(design), [_compliance(design)]])
+    lv = load.vector()
     phi, jac, lengths, hess, jl = _evaluate(fun, z, params, lv, flat, f_ref)
     merit = 0.5 * np.sum(phi * phi, axis=1)
     done = np.zeros(m, dtype=bool)  # stalled at round-off, already within the convergence tolerance
@@ -354,7 +393,7 @@ def _reduced_hessian_pd(hess: np.ndarray, jl_taut: np.ndarray) -> bool:
     """Whether the symmetric part of ``hess`` is positive definite on the null space of ``jl_taut``."""
     sym = 0.5 * (hess + hess.T)
     if jl_taut.shape[0] == 0:
-        basis = np.eye(4)
+        basis = np.eye(hess.shape[0])
     else:
         _, s, vt = np.linalg.svd(jl_taut)
         rank = int(np.sum(s > 1e-12 * max(1.0, s[0])))

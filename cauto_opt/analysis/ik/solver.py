@@ -37,6 +37,7 @@ from cauto_opt.analysis.ik.problem import (
     tendon_label,
 )
 from cauto_opt.errors import InputError
+from cauto_opt.model.backbone import backbone_model_for
 from cauto_opt.model.design import Design
 from cauto_opt.model.servo import servo_angle_limits_rad, servo_angles_from_tendon_lengths
 from cauto_opt.model.statics import LOAD_SIZE, Load
@@ -69,9 +70,12 @@ class IKResult:
     ----------
     status : IKStatus
     configuration : ndarray, shape (4,)
-        (theta, phi, dl, dphi) [rad, rad, m, rad]; NaN when infeasible and no nearest solution was asked.
+        (theta, phi, dl, dphi) [rad, rad, m, rad] of the total bending coordinates; NaN when
+        infeasible and no nearest solution was asked.
     bending_coordinates : ndarray, shape (4,)
         (u_x, u_y, dl, dphi) [rad, rad, m, rad].
+    coordinates : ndarray, shape (nq,)
+        All coordinates of the design's backbone model (the first four are the bending coordinates).
     tensions_N : ndarray, shape (n,)
     tendon_lengths_m : ndarray, shape (n,)
     servo_angles_rad : ndarray, shape (n,)
@@ -94,6 +98,7 @@ class IKResult:
     status: IKStatus
     configuration: np.ndarray
     bending_coordinates: np.ndarray
+    coordinates: np.ndarray
     tensions_N: np.ndarray
     tendon_lengths_m: np.ndarray
     servo_angles_rad: np.ndarray
@@ -172,17 +177,18 @@ class IKSolver:
         self.objective = objective
         self.method = method
         n = design.n_tendons
-        self.layout = layout(kind, objective, n)
+        self.model = model = backbone_model_for(design)
+        self.layout = layout(kind, objective, model)
         self.bounds = bounds(design, self.layout)
         if method is Method.COMPILED:
             from cauto_opt.analysis.ik.codegen import CompiledIK
 
-            self._compiled = CompiledIK(kind, objective, n)
+            self._compiled = CompiledIK(kind, objective, model)
             self._compiled.set_bounds(*self.bounds)
             compiled = self._compiled
             self._fn = lambda x0, p, lbx, ubx, lbg, ubg, lx0, lg0: compiled.solve_fixed_bounds(x0, p, lx0, lg0)
         else:
-            fn = solve_function(kind, objective, n, method)
+            fn = solve_function(kind, objective, model, method)
             self._compiled = None
             self._fn = lambda *a: [np.asarray(v).ravel() for v in fn(*a)]
             self._casadi_fn = fn
@@ -208,9 +214,9 @@ class IKSolver:
                 self._load_vectors.clear()
             lv = self._load_vectors[load] = load.vector()
         p = self._p_template.copy()
-        n = self.design.n_tendons
-        p[5 + n : 5 + n + LOAD_SIZE] = lv
-        p[5 + n + LOAD_SIZE : 5 + n + LOAD_SIZE + TARGET_SIZE] = target.vector(self.design, load)
+        npar = self.model.n_params
+        p[npar : npar + LOAD_SIZE] = lv
+        p[npar + LOAD_SIZE : npar + LOAD_SIZE + TARGET_SIZE] = target.vector(self.design, load)
         p[-1] = self._pretension(pretension_N)
         return p
 
@@ -226,14 +232,14 @@ class IKSolver:
 
     def initial_guess(self, p: np.ndarray) -> np.ndarray:
         """Straight pose (or the target's bending vector) with every tension at its minimum."""
-        n = self.design.n_tendons
-        x0 = np.zeros(self.layout.nx)
-        x0[4 : 4 + n] = self.design.tension_min_N
+        lay = self.layout
+        npar = self.model.n_params
+        x0 = np.zeros(lay.nx)
+        x0[lay.tension_slice] = self.design.tension_min_N
         if self.kind in (TargetKind.BENDING, TargetKind.ORIENTATION):
-            tp = p[5 + n + LOAD_SIZE : 5 + n + LOAD_SIZE + TARGET_SIZE]
-            x0[0:2] = tp[0:2]
-        if self.objective is Objective.MIN_MAX_TENSION:
-            x0[4 + n] = self.design.tension_min_N
+            tp = p[npar + LOAD_SIZE : npar + LOAD_SIZE + TARGET_SIZE]
+            x0[self.model.layout.bending] = tp[0:2]
+        x0[lay.bound_slice] = self.design.tension_min_N
         return x0
 
     def solve(
@@ -286,8 +292,9 @@ class IKSolver:
         d = self.design
         lay = self.layout
         n = d.n_tendons
-        b = x[0:4].copy()
-        tensions = x[4 : 4 + n].copy()
+        coords = x[lay.coordinate_slice].copy()
+        b = self.model.bending_coordinates_from_coordinates(coords).copy()
+        tensions = x[lay.tension_slice].copy()
         lengths = g[lay.length_slice].copy()
         theta = math.hypot(b[0], b[1])
         phi = math.atan2(b[1], b[0]) % (2.0 * math.pi) if theta > 0.0 else 0.0
@@ -305,6 +312,7 @@ class IKSolver:
             status=status,
             configuration=np.array([theta, phi, b[2], b[3]]),
             bending_coordinates=b,
+            coordinates=coords,
             tensions_N=tensions,
             tendon_lengths_m=lengths,
             servo_angles_rad=servo,
@@ -338,7 +346,7 @@ class IKSolver:
         return tuple(out)
 
     def _evaluate_reference(self, p: np.ndarray, x0: np.ndarray) -> tuple[list[np.ndarray], float, float]:
-        fn = solve_function(self.kind, self.objective, self.design.n_tendons, Method.IPOPT)
+        fn = solve_function(self.kind, self.objective, self.model, Method.IPOPT)
         lbx, ubx, lbg, ubg = self.bounds
         out = [np.asarray(v).ravel() for v in fn(x0, p, lbx, ubx, lbg, ubg, self._zeros_x, self._zeros_g)]
         return out, float(out[4][0]), float(out[5][0])
@@ -346,7 +354,7 @@ class IKSolver:
     def _kkt_of(self, x: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, float]:
         from cauto_opt.analysis.ik.method import kkt_function
 
-        _, g = kkt_function(self.kind, self.objective, self.design.n_tendons)(x, p, self._zeros_g, self._zeros_x)
+        _, g = kkt_function(self.kind, self.objective, self.model)(x, p, self._zeros_g, self._zeros_x)
         g = np.asarray(g).ravel()
         lbx, ubx, lbg, ubg = self.bounds
         viol = max(0.0, float(np.max(np.maximum(lbg - g, g - ubg))), float(np.max(np.maximum(lbx - x, x - ubx))))
@@ -356,7 +364,8 @@ class IKSolver:
         n = self.design.n_tendons
         nan4, nann = np.full(4, np.nan), np.full(n, np.nan)
         return IKResult(
-            status=IKStatus.INFEASIBLE, configuration=nan4, bending_coordinates=nan4.copy(), tensions_N=nann,
+            status=IKStatus.INFEASIBLE, configuration=nan4, bending_coordinates=nan4.copy(),
+            coordinates=np.full(self.layout.nq, np.nan), tensions_N=nann,
             tendon_lengths_m=nann.copy(), servo_angles_rad=nann.copy(), binding=tuple(binding), active=(),
             nearest=False, method=self.method, stationarity=math.nan, violation=math.nan,
             x=np.full(self.layout.nx, np.nan), lam_x=np.full(self.layout.nx, np.nan), lam_g=np.full(self.layout.ng, np.nan),
@@ -407,7 +416,6 @@ class IKSolver:
         ps = np.atleast_2d(np.asarray(ps, dtype=float))
         m = ps.shape[0]
         lay = self.layout
-        n = self.design.n_tendons
         x0 = np.stack([self.initial_guess(p) for p in ps])
         lbx, ubx, lbg, ubg = self.bounds
         if self._compiled is not None:
@@ -417,11 +425,11 @@ class IKSolver:
             outs = fn(x0.T, ps.T, lbx, ubx, lbg, ubg, self._zeros_x, self._zeros_g)
             x, g, _lx, _lg, stat, viol = (np.asarray(o).T.reshape(m, -1) for o in outs)
         ok = (stat[:, 0] <= STATIONARITY_TOL) & (viol[:, 0] <= VIOLATION_TOL)
-        b = x[:, 0:4]
+        b = self.model.bending_coordinates_from_coordinates(x[:, lay.coordinate_slice])
         theta = np.hypot(b[:, 0], b[:, 1])
         phi = np.where(theta > 0.0, np.mod(np.arctan2(b[:, 1], b[:, 0]), 2.0 * np.pi), 0.0)
         conf = np.stack([theta, phi, b[:, 2], b[:, 3]], axis=-1)
-        tensions = x[:, 4 : 4 + n].copy()
+        tensions = x[:, lay.tension_slice].copy()
         lengths = g[:, lay.length_slice].copy()
         servo = servo_angles_from_tendon_lengths(self.design, lengths)
         lo, hi = self._servo_limits

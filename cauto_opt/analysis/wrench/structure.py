@@ -25,8 +25,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from cauto_opt.model.backbone import BackboneModel, backbone_model_for
 from cauto_opt.model.design import Design
-from cauto_opt.model.statics import LOAD_SIZE, Load, casadi_statics, statics_expressions
+from cauto_opt.model.statics import LOAD_SIZE, Load, casadi_statics, statics_expressions, stiffness_scale
 
 __all__ = [
     "PoseStructure",
@@ -49,8 +50,8 @@ _NEWTON_MAX_ITER = 30
 _NEWTON_TOL = 1e-13
 
 
-@functools.lru_cache(maxsize=8)
-def structure_function(n: int = 4) -> ca.Function:
+@functools.lru_cache(maxsize=16)
+def structure_function(model: BackboneModel) -> ca.Function:
     """CasADi function ``(b, params, tensions, load) -> (A_full, J_pose, elastic, load_force, jacobian, lengths)``.
 
     ``A_full = d(-J_l^T F)/dF`` (4, n) is the generalised force of unit tensions in all four
@@ -58,11 +59,11 @@ def structure_function(n: int = 4) -> ca.Function:
     vector (:meth:`Load.vector`); ``jacobian = d residual / d b`` (4, 4) at the given tensions;
     ``lengths`` (n,) the tendon lengths. Built from :func:`statics_expressions`, cached per tendon count.
     """
-    b = ca.SX.sym("b", 4)
-    p = ca.SX.sym("params", 5 + n)
-    f = ca.SX.sym("tensions", n)
+    b = ca.SX.sym("q", model.nq)
+    p = ca.SX.sym("params", model.n_params)
+    f = ca.SX.sym("tensions", model.n_tendons)
     w = ca.SX.sym("load", LOAD_SIZE)
-    e = statics_expressions(b, p, f, w, n)
+    e = statics_expressions(model, b, p, f, w, jacobians=True)
     a_full = ca.jacobian(e["tendon_force"], f)
     return ca.Function(
         "wrench_structure",
@@ -154,14 +155,16 @@ def pose_structure(design: Design, b: np.ndarray, tensions: np.ndarray, load: Lo
     """
     b = np.atleast_2d(np.asarray(b, dtype=float))
     n = design.n_tendons
+    model = backbone_model_for(design)
+    nq = model.nq
     k = b.shape[0]
     f0 = np.broadcast_to(np.asarray(tensions, dtype=float), (k, n))
-    out = structure_function(n)(b.T, design.statics_vector(), f0.T, load_vectors(load, k))
-    a_full = np.asarray(out[0]).T.reshape(k, n, 4).transpose(0, 2, 1)
-    jt = np.asarray(out[1]).T.reshape(k, 4, 6)  # J_pose^T, (k, 4, 6)
-    elastic = np.asarray(out[2]).T.reshape(k, 4)
-    load_force = np.asarray(out[3]).T.reshape(k, 4)
-    jac = np.asarray(out[4]).T.reshape(k, 4, 4).transpose(0, 2, 1)
+    out = structure_function(model)(b.T, model.parameter_vector(design), f0.T, load_vectors(load, k))
+    a_full = np.asarray(out[0]).T.reshape(k, n, nq).transpose(0, 2, 1)
+    jt = np.asarray(out[1]).T.reshape(k, nq, 6)  # J_pose^T, (k, nq, 6)
+    elastic = np.asarray(out[2]).T.reshape(k, nq)
+    load_force = np.asarray(out[3]).T.reshape(k, nq)
+    jac = np.asarray(out[4]).T.reshape(k, nq, nq).transpose(0, 2, 1)
     lengths = np.asarray(out[5]).T.reshape(k, n)
     c, kq = jac[:, :N_BENDING, N_BENDING:], jac[:, N_BENDING:, N_BENDING:]
     a_q = a_full[:, N_BENDING:, :]
@@ -212,26 +215,28 @@ def axial_torsional_equilibrium(
         ``d residual[2:4] / d (dl, dphi)`` at the solution [N/m, N, N m, N m/rad]: the backbone's
         tangent stiffness in the non-actuated directions.
     """
-    fun = casadi_statics(design.n_tendons)
+    model = backbone_model_for(design)
+    nq = model.nq
+    fun = casadi_statics(model)
     k = bending.shape[0]
-    b = np.zeros((k, 4))
-    b[:, :2] = bending
+    b = np.zeros((k, nq))
+    b[:, :N_BENDING] = bending
     if start is not None:
-        b[:, 2:] = start
-    scale = design.stiffness_diagonal[2:]
-    params, lv = design.statics_vector(), load_vectors(load, k)
+        b[:, N_BENDING:] = start
+    scale = stiffness_scale(design)[N_BENDING:]
+    params, lv = model.parameter_vector(design), load_vectors(load, k)
     res = np.full(k, np.inf)
-    jac = np.zeros((k, 2, 2))
+    jac = np.zeros((k, nq - N_BENDING, nq - N_BENDING))
     for _ in range(_NEWTON_MAX_ITER + 1):
         r, jac_full, _ = fun(b.T, params, tensions.T, lv)
-        r = np.asarray(r).T[:, 2:]
-        jac = np.asarray(jac_full).T.reshape(k, 4, 4).transpose(0, 2, 1)[:, 2:, 2:]
+        r = np.asarray(r).T.reshape(k, nq)[:, N_BENDING:]
+        jac = np.asarray(jac_full).T.reshape(k, nq, nq).transpose(0, 2, 1)[:, N_BENDING:, N_BENDING:]
         res = np.max(np.abs(r) / scale, axis=1)
         active = res > _NEWTON_TOL
         if not np.any(active):
             break
         b[active, 2:] -= np.linalg.solve(jac[active], r[active][..., None])[..., 0]
-    return b[:, 2:], res, jac
+    return b[:, N_BENDING:], res, jac
 
 
 def wrench_closure(structure: PoseStructure, backbone_stiffness: np.ndarray) -> np.ndarray:
