@@ -7,8 +7,7 @@ import json
 import sys
 
 from cauto_opt.cli.cmd_trajectory import add_statics_arguments, statics_from_args
-from cauto_opt.cli.common import emit, finite_float, to_jsonable
-from cauto_opt.model.design import load_design
+from cauto_opt.cli.common import add_model_argument, design_from_args, emit, finite_float, to_jsonable
 
 EXPERIMENT = "experiment"
 
@@ -21,6 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "sent with the line protocol of cauto_opt.drive.protocol. A joystick file is CSV time_s,x,y.",
     )
     p.add_argument("--design", default="larmbot", help="preset name (larmbot) or design file (.json/.toml)")
+    add_model_argument(p)
     p.add_argument("--port", required=True, help="serial device, e.g. /dev/ttyACM0")
     p.add_argument("--joystick", default=EXPERIMENT,
                    help="'experiment' (scripted stick: push, one loop around the rim, release; x4) or a CSV file time_s,x,y")
@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     from cauto_opt.drive.live import JoystickStream
     from cauto_opt.drive.serial_link import CommandLimits, LinkSettings, LinkStatus, ServoLink, stream_commands
 
-    design = load_design(args.design)
+    design = design_from_args(args)
     settings = PlannerSettings(rate_hz=args.rate, speed_fraction=args.speed_fraction)  # validates both
     sticks = experiment_stick_script(args.rate) if args.joystick == EXPERIMENT else read_joystick_file(args.joystick, args.rate)
     space = planning_space(design, statics_from_args(args))  # fits and verifies the statics map (start-up)

@@ -8,9 +8,8 @@ import sys
 
 import numpy as np
 
-from cauto_opt.cli.common import emit, finite_float, to_jsonable
+from cauto_opt.cli.common import add_model_argument, design_from_args, emit, finite_float, to_jsonable
 from cauto_opt.errors import InputError
-from cauto_opt.model.design import load_design
 
 EXPERIMENT = "experiment"
 
@@ -40,6 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "theta_deg,phi_deg (or JSON).",
     )
     p.add_argument("--design", default="larmbot", help="preset name (larmbot) or design file (.json/.toml)")
+    add_model_argument(p)
     p.add_argument("--path", required=True, help="'experiment' (paper Sec. 3.2, four loops) or a waypoint file")
     p.add_argument("--rate", type=finite_float("--rate"), default=100.0, help="sampling rate [Hz] (default 100)")
     p.add_argument("--speed-fraction", type=finite_float("--speed-fraction"), default=1.0,
@@ -78,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
     for option, (value, suffixes) in outputs.items():
         if value:
             check_output_file(option, value, suffixes)
-    design = load_design(args.design)
+    design = design_from_args(args)
     settings = PlannerSettings(
         rate_hz=args.rate,
         pass_through=PassThrough.STOP if args.stop_at_waypoints else PassThrough.BLEND,

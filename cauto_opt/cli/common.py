@@ -12,20 +12,43 @@ from typing import Any
 import numpy as np
 
 from cauto_opt.errors import InputError
+from cauto_opt.model.backbone import parse_model_spec
 from cauto_opt.model.design import Design, load_design
 
-__all__ = ["add_common_arguments", "design_from_args", "emit", "limit_violations", "parse_floats", "to_jsonable"]
+__all__ = ["add_common_arguments", "add_model_argument", "apply_model_option", "design_from_args", "emit", "limit_violations", "parse_floats", "to_jsonable"]
 
 
 def add_common_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add ``--design NAME|FILE`` and ``--json`` to a subcommand parser."""
+    """Add ``--design NAME|FILE``, ``--model MODEL[:N]`` and ``--json`` to a subcommand parser."""
     parser.add_argument("--design", default="larmbot", help="preset name (larmbot) or design file (.json/.toml)")
+    add_model_argument(parser)
     parser.add_argument("--json", action="store_true", help="print machine-readable JSON")
 
 
+def add_model_argument(parser: argparse.ArgumentParser) -> None:
+    """Add ``--model MODEL[:N]`` (the backbone model; default: the design's ``backbone_model``)."""
+    parser.add_argument(
+        "--model",
+        default=None,
+        metavar="MODEL[:N]",
+        help="backbone model: constant_curvature or vertebrae[:N] (N vertebrae); default: the design's backbone_model",
+    )
+
+
+def apply_model_option(design: Design, spec: str | None) -> Design:
+    """The design with the backbone model of a ``--model`` value (``None``: unchanged)."""
+    if spec is None:
+        return design
+    name, count = parse_model_spec(spec, "--model")
+    changes: dict[str, Any] = {"backbone_model": name}
+    if count is not None:
+        changes["vertebra_count"] = count
+    return design.replace(**changes)
+
+
 def design_from_args(args: argparse.Namespace) -> Design:
-    """The design named by ``--design``."""
-    return load_design(args.design)
+    """The design named by ``--design``, with the backbone model of ``--model`` when given."""
+    return apply_model_option(load_design(args.design), getattr(args, "model", None))
 
 
 def limit_violations(

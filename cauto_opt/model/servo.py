@@ -12,6 +12,7 @@ pulse_min)``, quantised to the controller's resolution.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -19,6 +20,7 @@ import numpy as np
 from cauto_opt.model.design import Design
 
 __all__ = [
+    "commanded_lengths_from_tensions",
     "pulse_us_per_rad",
     "pulse_widths_from_servo_angles",
     "servo_angle_limits_rad",
@@ -81,3 +83,28 @@ def pulse_widths_from_servo_angles(design: Design, angles: Any, quantise: bool =
 def servo_angles_from_pulse_widths(design: Design, pulses: Any) -> np.ndarray:
     """Inverse of :func:`pulse_widths_from_servo_angles` (without quantisation): us -> rad."""
     return (np.asarray(pulses, float) - design.servo_pulse_min_us) / pulse_us_per_rad(design)
+
+
+def commanded_lengths_from_tensions(design: Design, lengths: Any, tensions: Any) -> np.ndarray:
+    """Lengths the servos must command so that elastic tendons reach ``lengths`` under ``tensions``.
+
+    A tendon with its spool (stiffness ``tendon_stiffness_N_per_m``) stretches by ``F / k`` under
+    tension F, so the servo winds it to ``l - F / k``; rigid tendons (``inf``) command ``l``.
+
+    Parameters
+    ----------
+    lengths : array_like, shape (..., n)
+        Geometric tendon lengths at the pose [m].
+    tensions : array_like, shape (..., n)
+        Tendon tensions [N].
+
+    Returns
+    -------
+    ndarray, shape (..., n)
+        [m].
+    """
+    lengths = np.asarray(lengths, dtype=float)
+    k = design.tendon_stiffness_N_per_m
+    if math.isinf(k):
+        return lengths.copy()
+    return lengths - np.asarray(tensions, dtype=float) / k

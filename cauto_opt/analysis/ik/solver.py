@@ -39,7 +39,11 @@ from cauto_opt.analysis.ik.problem import (
 from cauto_opt.errors import InputError
 from cauto_opt.model.backbone import backbone_model_for
 from cauto_opt.model.design import Design
-from cauto_opt.model.servo import servo_angle_limits_rad, servo_angles_from_tendon_lengths
+from cauto_opt.model.servo import (
+    commanded_lengths_from_tensions,
+    servo_angle_limits_rad,
+    servo_angles_from_tendon_lengths,
+)
 from cauto_opt.model.statics import LOAD_SIZE, Load
 
 __all__ = ["IKBatchResult", "IKResult", "IKSolver", "IKStatus", "ik_solver", "inverse_statics"]
@@ -79,7 +83,8 @@ class IKResult:
     tensions_N : ndarray, shape (n,)
     tendon_lengths_m : ndarray, shape (n,)
     servo_angles_rad : ndarray, shape (n,)
-        Servo angles that command these tendon lengths (:mod:`cauto_opt.model.servo`).
+        Servo angles that hold the pose: they command the tendon lengths minus the stretch of
+        elastic tendons under the tensions (:func:`~cauto_opt.model.servo.commanded_lengths_from_tensions`).
     binding : tuple of str
         Constraints that prevent the target (empty when ``status`` is OK), tendons numbered 1..n.
     active : tuple of str
@@ -298,7 +303,7 @@ class IKSolver:
         lengths = g[lay.length_slice].copy()
         theta = math.hypot(b[0], b[1])
         phi = math.atan2(b[1], b[0]) % (2.0 * math.pi) if theta > 0.0 else 0.0
-        servo = servo_angles_from_tendon_lengths(d, lengths)
+        servo = servo_angles_from_tendon_lengths(d, commanded_lengths_from_tensions(d, lengths, tensions))
         active = self._active(tensions, lengths, theta)
         binding = tuple(binding)
         lo, hi = self._servo_limits
@@ -431,7 +436,7 @@ class IKSolver:
         conf = np.stack([theta, phi, b[:, 2], b[:, 3]], axis=-1)
         tensions = x[:, lay.tension_slice].copy()
         lengths = g[:, lay.length_slice].copy()
-        servo = servo_angles_from_tendon_lengths(self.design, lengths)
+        servo = servo_angles_from_tendon_lengths(self.design, commanded_lengths_from_tensions(self.design, lengths, tensions))
         lo, hi = self._servo_limits
         ok &= np.all((servo >= lo) & (servo <= hi), axis=-1) & (theta <= self.design.bending_angle_max_rad)
         failed = tuple(int(i) for i in np.flatnonzero(~ok))
