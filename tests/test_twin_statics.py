@@ -15,6 +15,14 @@ from cauto_opt.twin.statics import servo_held_angles, twin_statics
 NO_G = (0.0, 0.0, 0.0)
 
 
+@pytest.fixture
+def design():
+    """The preset as shipped (disk weights, elastic tendons): the twin models both."""
+    from cauto_opt.model.design import PRESETS
+
+    return PRESETS["larmbot"]
+
+
 def _names(model, obj, count):
     import mujoco
 
@@ -31,7 +39,7 @@ def test_export_counts_and_names(design, tmp_path):
     assert m.njnt == 4 * 5 and m.nq == 20
     assert _names(m, mujoco.mjtObj.mjOBJ_TENDON, m.ntendon) == ["tendon1", "tendon2", "tendon3", "tendon4"]
     assert _names(m, mujoco.mjtObj.mjOBJ_ACTUATOR, m.nu) == ["servo1", "servo2", "servo3", "servo4"]
-    assert _names(m, mujoco.mjtObj.mjOBJ_SENSOR, m.nsensor) == ["imu_quat", "imu_gyro", "imu_acc", "top_pos"]
+    assert _names(m, mujoco.mjtObj.mjOBJ_SENSOR, m.nsensor) == ["imu_quat", "imu_gyro", "imu_acc", "top_pos", *(f"servo{i}_force" for i in range(1, 5))]
     assert _names(m, mujoco.mjtObj.mjOBJ_JOINT, 4)[:4] == ["j1_bx", "j1_by", "j1_tw", "j1_ax"]
     # stiffness N k per joint, carried mass and inertia as in the design, disk masses
     np.testing.assert_allclose(m.jnt_stiffness[:4], 5 * np.array([design.bending_stiffness_Nm_per_rad] * 2

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +55,24 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--wrench", default=None, help="external wrench Px,Py,Pz,Wx,Wy,Wz at {S}, in {S0} [N, N m]")
     s.add_argument("--no-gravity", action="store_true", help="no gravity (tendon loads and --wrench only)")
     s.set_defaults(func=run_statics)
+
+    mo = tsub.add_parser("modes", help="linearised modes at an equilibrium: frequency, damping ratio, shape")
+    _add_twin_options(mo)
+    mo.add_argument("--servo-deg", default=None, help="servo angles A1,...,An [deg] the servos hold")
+    mo.add_argument("--tensions", default=None, help="fixed tensions F1,...,Fn [N] instead (servos off)")
+    mo.add_argument("--pretension-n", type=finite_float("--pretension-n"), default=None,
+                    help="default pose: servos hold the straight torso at this tension per tendon [N] (4 x tension_min_N)")  # fmt: skip
+    mo.add_argument("--count", type=int, default=8, help="number of modes listed (default 8)")
+    mo.set_defaults(func=run_modes)
+
+    r = tsub.add_parser("replay", help="play a servo CSV (cauto-opt trajectory --csv) in the twin; log CSV, summary JSON, plots")
+    _add_twin_options(r)
+    r.add_argument("servo_csv", metavar="SERVO.csv", help="servo command CSV: time_s, servoN_deg[, servoN_us]")
+    r.add_argument("--out", required=True, metavar="DIR", help="output directory (created): log.csv, summary.json, sway.png, tensions.png")
+    r.add_argument("--settle-s", type=finite_float("--settle-s"), default=None, help="simulated time after the last command [s] (default 2)")
+    r.add_argument("--log-every", type=int, default=1, help="log every K-th 1 ms step (default 1)")
+    r.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    r.set_defaults(func=run_replay)
 
 
 def run_export(args: argparse.Namespace) -> int:
@@ -120,3 +139,95 @@ def run_statics(args: argparse.Namespace) -> int:
             rows.append((f"{name}_orientation_error_deg", m["orientation_error_deg"]))
     emit(args, to_jsonable(data), rows)
     return 0 if st.converged else 1
+
+
+def run_modes(args: argparse.Namespace) -> int:
+    from cauto_opt.twin.modes import twin_modes
+
+    design = _design(args)
+    n = design.n_tendons
+    if args.servo_deg is not None and args.tensions is not None:
+        raise InputError("--servo-deg", args.servo_deg, "either --servo-deg or --tensions, not both")
+    if args.count < 1:
+        raise InputError("--count", args.count, "an integer >= 1")
+    servo = tensions = None
+    if args.servo_deg is not None:
+        servo = np.radians(parse_floats(args.servo_deg, n, "--servo-deg", "deg"))
+        if np.any(servo < 0.0) or np.any(servo > math.radians(design.servo_range_deg)):
+            raise InputError("--servo-deg", args.servo_deg, f"angles in [0, {design.servo_range_deg:g}] deg")
+    if args.tensions is not None:
+        tensions = np.array(parse_floats(args.tensions, n, "--tensions", "N"))
+        if np.any(tensions < 0.0):
+            raise InputError("--tensions", args.tensions, "tensions >= 0 N")
+    if args.pretension_n is not None and not 0.0 <= args.pretension_n <= design.tension_max_N:
+        raise InputError("--pretension-n", args.pretension_n, f"a tension in [0, tension_max_N = {design.tension_max_N:g}] N")
+    res = twin_modes(design, servo_angles_rad=servo, tensions=tensions, pretension_N=args.pretension_n, payload_kg=args.payload_kg)
+    st = res.equilibrium
+    modes = [{"frequency_Hz": md.frequency_Hz, "damped_frequency_Hz": md.damped_frequency_Hz, "damping_ratio": md.damping_ratio,
+              "kind": md.kind, "nodes": md.nodes, "energy_share": md.energy_share,
+              "joint_bending": md.joint_bending, "tip_direction": md.tip_direction} for md in res.modes[: args.count]]  # fmt: skip
+    data = {
+        "vertebrae": design.vertebra_count,
+        "servo_deg": None if res.servo_angles_rad is None else np.degrees(res.servo_angles_rad),
+        "tensions_N": st.tensions,
+        "position_mm": _MM * st.position,
+        "stable": st.stable,
+        "modes": modes,
+        "overdamped_modes": res.overdamped,
+    }
+    if args.json:
+        emit(args, to_jsonable(data))
+    else:
+        print(f"equilibrium: tensions {np.round(st.tensions, 3).tolist()} N, stable {st.stable}; "
+              f"{res.overdamped} over-damped eigenvalues not listed")  # fmt: skip
+        print(f"{'#':>2}  {'f [Hz]':>8}  {'zeta':>6}  {'nodes':>5}  kind")
+        for i, md in enumerate(modes, start=1):
+            print(f"{i:>2}  {md['frequency_Hz']:8.3f}  {md['damping_ratio']:6.3f}  {md['nodes']:>5}  {md['kind']}")
+    return 0 if st.converged else 1
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    import json
+
+    from cauto_opt.twin.engine import SimulationError
+    from cauto_opt.twin.replay import SETTLE_S, plot_replay, read_servo_csv, replay, write_log_csv
+
+    design = _design(args)
+    if args.log_every < 1:
+        raise InputError("--log-every", args.log_every, "an integer >= 1")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError("--out", str(out), "a directory (created if missing), not a file")
+    commands = read_servo_csv(design, args.servo_csv)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise InputError("--out", str(out), f"a directory that can be created ({e.strerror or e})") from None
+    settle = SETTLE_S if args.settle_s is None else args.settle_s
+    try:
+        result = replay(design, commands, payload_kg=args.payload_kg, settle_s=settle, log_every=args.log_every)
+    except SimulationError as e:
+        print(f"cauto-opt twin replay: {e}", file=sys.stderr)
+        return 1
+    files = {"log": str(write_log_csv(out / "log.csv", result))}
+    if not args.no_plots:
+        for p in plot_replay(result, design, out):
+            files[p.stem] = str(p)
+    summary = {**result.summary, "files": {**files, "summary": str(out / "summary.json")}}
+    (out / "summary.json").write_text(json.dumps(to_jsonable(summary), indent=2) + "\n", encoding="utf-8")
+    if args.json:
+        emit(args, to_jsonable(summary))
+    else:
+        tr = summary["tracking_error_mm"]
+        rows = [("tracking_error_max_mm", tr["max"]), ("tracking_error_rms_mm", tr["rms"]),
+                ("static_offset_mm", summary["static_offset_mm"])]  # fmt: skip
+        for i, s in enumerate(summary["stops"], start=1):
+            rows.append((f"stop{i}_at_s", s["start_s"]))
+            rows.append((f"stop{i}_sway_mm", s["amplitude_mm"]))
+            rows.append((f"stop{i}_sway_after_0.5s_mm", s["amplitude_after_0p5s_mm"]))
+            rows.append((f"stop{i}_sway_Hz", s["frequency_Hz"]))
+        rows += [("slack_fraction", summary["slack_fraction"]), ("tension_peak_N", summary["tension_peak_N"]),
+                 ("servo_power_peak_W", summary["servo_power_peak_W"]), ("realtime_factor", summary["realtime_factor"]),
+                 ("out", str(out))]  # fmt: skip
+        emit(args, summary, rows)
+    return 0

@@ -31,7 +31,7 @@ Geometry (the ``vertebrae`` backbone of issue 9, built by the physics engine ins
   the ``implicitfast`` integrator.
 * IMU: site ``imu`` at the origin of {S} (on disk N) with sensors ``imu_quat`` (framequat, world =
   {S0}), ``imu_gyro`` (rad/s, site axes) and ``imu_acc`` (m/s^2, site axes, reads +g at rest);
-  plus ``top_pos`` (framepos of {S}).
+  plus ``top_pos`` (framepos of {S}) and ``servo{i}_force`` (actuator force = -tension [N]).
 
 The world frame is {S0}; gravity is ``(0, 0, -g)`` unless given (a tilted base).
 """
@@ -209,6 +209,8 @@ def build_mjcf(design: Design, spec: TwinSpec | None = None) -> str:
     ET.SubElement(sensor, "gyro", name="imu_gyro", site="imu")
     ET.SubElement(sensor, "accelerometer", name="imu_acc", site="imu")
     ET.SubElement(sensor, "framepos", name="top_pos", objtype="site", objname="imu")
+    for i in range(1, design.n_tendons + 1):
+        ET.SubElement(sensor, "actuatorfrc", name=f"servo{i}_force", actuator=f"servo{i}")
     ET.indent(root)
     return ET.tostring(root, encoding="unicode") + "\n"
 
