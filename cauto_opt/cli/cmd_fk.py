@@ -1,4 +1,9 @@
-"""``cauto-opt fk``: forward kinematics of one configuration (degrees and mm on the command line)."""
+"""``cauto-opt fk``: forward kinematics of one configuration (degrees and mm on the command line).
+
+The configuration (theta, phi, dl, dphi) sets the bending coordinates of the design's backbone model
+with a uniform shape (every vertebra joint takes 1/N of each), so both models print the same kind of
+answer; ``tip`` is the tilt of {S} read off its rotation.
+"""
 
 from __future__ import annotations
 
@@ -7,9 +12,20 @@ import math
 
 import numpy as np
 
-from cauto_opt.cli.common import add_common_arguments, design_from_args, emit, finite_float, limit_violations
+from cauto_opt.cli.common import (
+    add_common_arguments,
+    design_from_args,
+    emit,
+    finite_float,
+    joint_profile_table,
+    limit_violations,
+    profile_rows,
+    tip_tilt_deg,
+)
 from cauto_opt.errors import InputError
-from cauto_opt.model.kinematics import tendon_lengths_from_configuration, transform_from_configuration
+from cauto_opt.model.backbone import backbone_model_for
+from cauto_opt.model.kinematics import bending_coordinates_from_configuration
+from cauto_opt.model.statics import batch_forward_kinematics
 
 _MM = 1e3
 #: The model covers bending angles in [0, 180] deg (theta < 0 is the same pose as phi + 180 deg).
@@ -31,16 +47,21 @@ def run(args: argparse.Namespace) -> int:
     if not _THETA_RANGE_DEG[0] <= args.theta <= _THETA_RANGE_DEG[1]:
         raise InputError("--theta", args.theta, f"a bending angle in [{_THETA_RANGE_DEG[0]:g}, {_THETA_RANGE_DEG[1]:g}] deg")
     q = np.array([math.radians(args.theta), math.radians(args.phi), args.dl / _MM, math.radians(args.dphi)])
-    t = transform_from_configuration(design, q)
-    lengths = tendon_lengths_from_configuration(design, q)
+    model = backbone_model_for(design)
+    coords = model.coordinates_from_bending_coordinates(bending_coordinates_from_configuration(q))  # uniform shape
+    t, lengths = batch_forward_kinematics(design, coords)
     data = {
+        "model": model.spec,
         "configuration": {"theta_deg": args.theta, "phi_deg": args.phi, "dl_mm": args.dl, "dphi_deg": args.dphi},
+        "tip": tip_tilt_deg(t[:3, :3]),
+        "joint_profile": joint_profile_table(model.joint_profile(coords)),
         "tendon_lengths_mm": _MM * lengths,
         "position_mm": _MM * t[:3, 3],
         "rotation": t[:3, :3],
         "violations": limit_violations(design, q[0], lengths),
     }
     rows = [
+        *profile_rows(model.spec, model.joint_profile(coords)),
         ("tendon_lengths_mm", _MM * lengths),
         ("position_mm", _MM * t[:3, 3]),
         *[(f"rotation[{i}]", t[i, :3]) for i in range(3)],

@@ -16,7 +16,15 @@ from typing import Any
 
 import numpy as np
 
-from cauto_opt.cli.common import add_common_arguments, design_from_args, emit, finite_float, parse_floats
+from cauto_opt.cli.common import (
+    add_common_arguments,
+    design_from_args,
+    emit,
+    finite_float,
+    joint_profile_table,
+    parse_floats,
+    profile_rows,
+)
 from cauto_opt.errors import InputError
 
 _MM = 1e3
@@ -110,6 +118,13 @@ def result_to_dict(result: Any) -> dict[str, Any]:
     }
 
 
+def _profile(design: Any, coordinates: np.ndarray) -> tuple[str, np.ndarray]:
+    from cauto_opt.model.backbone import backbone_model_for
+
+    model = backbone_model_for(design)
+    return model.spec, model.joint_profile(coordinates)
+
+
 def _check_forward_command(args: argparse.Namespace, design: Any) -> tuple[str, np.ndarray]:
     """The commanded servo angles [rad] or tendon lengths [m], checked against what the servos reach."""
     from cauto_opt.analysis.ik.slack_statics import COMMAND_TOL_RAD, commanded_length_limits_m
@@ -157,8 +172,12 @@ def _run_forward(args: argparse.Namespace, design: Any, load: Any) -> int:
         "binding": list(res.binding_at()),
         "stable": bool(res.stable),
     }  # fmt: skip
+    spec, profile = _profile(design, res.coordinates)
+    data["model"] = spec
+    data["joint_profile"] = joint_profile_table(profile)
     conf = data["configuration"]
     rows = [
+        *profile_rows(spec, profile),
         ("status", data["status"]),
         ("binding", ", ".join(data["binding"]) or "-"),
         ("stable", data["stable"]),
@@ -190,8 +209,12 @@ def run(args: argparse.Namespace) -> int:
     solver = ik_solver(design, target.kind, objective, method)
     result = solver.solve(target, load, pretension_N=args.pretension, nearest=args.nearest)
     data = result_to_dict(result)
+    spec, profile = _profile(design, result.coordinates)
+    data["model"] = spec
+    data["joint_profile"] = joint_profile_table(profile)
     conf = data["configuration"]
     rows = [
+        *profile_rows(spec, profile),
         ("status", data["status"]),
         ("binding", ", ".join(data["binding"]) or "-"),
         ("theta_deg, phi_deg", [conf["theta_deg"], conf["phi_deg"]]),

@@ -1,4 +1,8 @@
-"""``cauto-opt statics``: equilibrium under given tendon tensions and an optional external wrench."""
+"""``cauto-opt statics``: equilibrium under given tendon tensions and an optional external wrench.
+
+``--compare-models`` solves the same load with both backbone models (the arc and the vertebra
+chain with the design's, or ``--model``'s, vertebra count) and prints where their tips differ.
+"""
 
 from __future__ import annotations
 
@@ -11,11 +15,15 @@ from cauto_opt.cli.common import (
     design_from_args,
     emit,
     finite_float,
+    joint_profile_table,
     limit_violations,
     parse_floats,
+    profile_rows,
+    tip_tilt_deg,
 )
 from cauto_opt.errors import InputError
-from cauto_opt.model.statics import Load, forward_statics
+from cauto_opt.model.backbone import MODEL_REGISTRY
+from cauto_opt.model.statics import Load, StaticsResult, forward_statics
 
 _MM = 1e3
 
@@ -32,6 +40,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="mass carried above {S} at the design's centre of mass [kg]; default: the design's carried_mass_kg; "
         "0 = no gravity load",
     )
+    p.add_argument(
+        "--compare-models",
+        action="store_true",
+        help="solve with every backbone model and print the tip position and orientation differences",
+    )
     p.set_defaults(func=run)
 
 
@@ -42,9 +55,12 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--tensions", args.tensions, "tensions >= 0 N (tendons can only pull)")
     wrench = parse_floats(args.wrench, 6, "--wrench", "N and N m") if args.wrench else None
     load = Load.from_design(design, payload_kg=args.payload_kg, wrench=wrench)
+    if args.compare_models:
+        return _compare(args, design, np.array(tensions), load)
     res = forward_statics(design, np.array(tensions), load)
     q = res.configuration
     data = {
+        "model": res.model,
         "configuration": {
             "theta_deg": float(np.degrees(q[0])),
             "phi_deg": float(np.degrees(q[1])),
@@ -59,9 +75,53 @@ def run(args: argparse.Namespace) -> int:
         "relative_stiffness": float(res.relative_stiffness),
         "payload_kg": load.mass_kg,
         "violations": limit_violations(design, float(q[0]), res.tendon_lengths, tensions),
+        "tip": tip_tilt_deg(res.transform[:3, :3]),
+        "joint_profile": joint_profile_table(res.joint_profile),
     }
-    rows = [*data["configuration"].items(), ("position_mm", data["position_mm"]),
+    rows = [*profile_rows(res.model, res.joint_profile), *data["configuration"].items(), ("position_mm", data["position_mm"]),
             ("tendon_lengths_mm", data["tendon_lengths_mm"]), ("converged", data["converged"]),
             ("stable", data["stable"]), ("payload_kg", load.mass_kg), ("violations", data["violations"] or "none")]  # fmt: skip
     emit(args, data, rows)
     return 0 if res.converged else 1
+
+
+def _rotation_angle_deg(r_a: np.ndarray, r_b: np.ndarray) -> float:
+    """Angle of the rotation taking one orientation to the other [deg]."""
+    c = 0.5 * (float(np.trace(r_a.T @ r_b)) - 1.0)
+    return float(np.degrees(np.arccos(min(1.0, max(-1.0, c)))))
+
+
+def _compare(args: argparse.Namespace, design: object, tensions: np.ndarray, load: Load) -> int:
+    results: dict[str, StaticsResult] = {}
+    for name in MODEL_REGISTRY:
+        results[name] = forward_statics(design.replace(backbone_model=name), tensions, load)  # type: ignore[attr-defined]
+    names = list(results)
+    ref = results[names[0]]
+    models = {}
+    for r in results.values():
+        models[r.model] = {
+            "position_mm": _MM * r.position,
+            "tip": tip_tilt_deg(r.transform[:3, :3]),
+            "converged": bool(r.converged),
+            "stable": bool(r.stable),
+            "relative_stiffness": float(r.relative_stiffness),
+            "joint_bending_deg": [j["bending_deg"] for j in joint_profile_table(r.joint_profile)],
+        }
+    diffs = {}
+    for name in names[1:]:
+        r = results[name]
+        key = f"{r.model} - {ref.model}"
+        d = _MM * (r.position - ref.position)
+        diffs[key] = {
+            "position_mm": d,
+            "distance_mm": float(np.linalg.norm(d)),
+            "orientation_deg": _rotation_angle_deg(ref.transform[:3, :3], r.transform[:3, :3]),
+        }
+    data = {"payload_kg": load.mass_kg, "tensions_N": tensions, "models": models, "differences": diffs}
+    rows = [("payload_kg", load.mass_kg)]
+    for spec, m in models.items():
+        rows += [(f"{spec}: position_mm", m["position_mm"]), (f"{spec}: tilt_deg", m["tip"]["tilt_deg"])]
+    for key, d in diffs.items():
+        rows += [(f"{key}: distance_mm", d["distance_mm"]), (f"{key}: orientation_deg", d["orientation_deg"])]
+    emit(args, data, rows)
+    return 0 if all(r.converged for r in results.values()) else 1

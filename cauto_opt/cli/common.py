@@ -15,7 +15,13 @@ from cauto_opt.errors import InputError
 from cauto_opt.model.backbone import parse_model_spec
 from cauto_opt.model.design import Design, load_design
 
-__all__ = ["add_common_arguments", "add_model_argument", "apply_model_option", "design_from_args", "emit", "limit_violations", "parse_floats", "to_jsonable"]
+__all__ = [
+    "add_common_arguments",
+    "add_model_argument",
+    "apply_model_option",
+    "joint_profile_table",
+    "profile_rows",
+    "tip_tilt_deg", "design_from_args", "emit", "limit_violations", "parse_floats", "to_jsonable"]
 
 
 def add_common_arguments(parser: argparse.ArgumentParser) -> None:
@@ -49,6 +55,37 @@ def apply_model_option(design: Design, spec: str | None) -> Design:
 def design_from_args(args: argparse.Namespace) -> Design:
     """The design named by ``--design``, with the backbone model of ``--model`` when given."""
     return apply_model_option(load_design(args.design), getattr(args, "model", None))
+
+
+def tip_tilt_deg(rotation: Any) -> dict[str, float]:
+    """Tilt of {S}: angle of its z axis from z0 and the direction it leans toward, from x0 [deg]."""
+    r = np.asarray(rotation, dtype=float)
+    tilt = math.degrees(math.acos(min(1.0, max(-1.0, float(r[2, 2])))))
+    direction = math.degrees(math.atan2(float(r[1, 2]), float(r[0, 2]))) % 360.0 if tilt > 0.0 else 0.0
+    return {"tilt_deg": tilt, "direction_deg": direction}
+
+
+def joint_profile_table(profile: Any) -> list[dict[str, float]]:
+    """Per-joint deflection (``(N, 4)``: bending vector x, y [rad], slide [m], twist [rad]) in deg/mm."""
+    out = []
+    for k, (vx, vy, s, tau) in enumerate(np.asarray(profile, dtype=float), start=1):
+        bend = math.hypot(vx, vy)
+        out.append(
+            {
+                "joint": k,
+                "bending_deg": math.degrees(bend),
+                "direction_deg": math.degrees(math.atan2(vy, vx)) % 360.0 if bend > 0.0 else 0.0,
+                "slide_mm": 1e3 * s,
+                "twist_deg": math.degrees(tau),
+            }
+        )
+    return out
+
+
+def profile_rows(model_spec: str, profile: Any) -> list[tuple[str, Any]]:
+    """Table rows: the model and the per-joint bending angles [deg]."""
+    table = joint_profile_table(profile)
+    return [("model", model_spec), ("joint_bending_deg", [j["bending_deg"] for j in table])]
 
 
 def limit_violations(
