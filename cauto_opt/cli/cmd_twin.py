@@ -72,6 +72,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--settle-s", type=finite_float("--settle-s"), default=None, help="simulated time after the last command [s] (default 2)")
     r.add_argument("--log-every", type=int, default=1, help="log every K-th 1 ms step (default 1)")
     r.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    r.add_argument("--no-slew", action="store_true",
+                   help="servo set points jump at every command (pure zero-order hold) instead of moving at the servo's velocity limit")  # fmt: skip
     r.set_defaults(func=run_replay)
 
 
@@ -205,7 +207,7 @@ def run_replay(args: argparse.Namespace) -> int:
         raise InputError("--out", str(out), f"a directory that can be created ({e.strerror or e})") from None
     settle = SETTLE_S if args.settle_s is None else args.settle_s
     try:
-        result = replay(design, commands, payload_kg=args.payload_kg, settle_s=settle, log_every=args.log_every)
+        result = replay(design, commands, payload_kg=args.payload_kg, settle_s=settle, log_every=args.log_every, slew=not args.no_slew)
     except SimulationError as e:
         print(f"cauto-opt twin replay: {e}", file=sys.stderr)
         return 1

@@ -4,7 +4,8 @@ Input: the servo CSV that ``cauto-opt trajectory --csv`` writes (:mod:`cauto_opt
 header ``time_s, servo1_deg..servoN_deg[, servo1_us..servoN_us]``, one row per command, time
 strictly increasing. The servos get what the controller sends: the pulse widths (``servoN_us``;
 without them the angles quantised to ``servo_pulse_resolution_us``), held constant until the next
-row (zero-order hold at the command rate). Each servo is a pull-only, force-limited position
+row (zero-order hold at the command rate); each servo moves toward its command at most at its
+velocity limit ``servo_max_velocity_rad_s`` (``slew=False``: jumps). Each servo is a pull-only, force-limited position
 actuator on its tendon length (:mod:`cauto_opt.twin.mjcf`); MuJoCo steps at 1 ms
 (``implicitfast``). The run starts at the twin's static equilibrium under the first command and
 continues ``settle_s`` after the last one.
@@ -16,8 +17,9 @@ column                             meaning
 =================================  =======================================================================
 ``time_s``                         simulated time [s] (0 = first command)
 ``cmd1_deg`` .. ``cmdN_deg``       servo angle the servo is commanded (after pulse quantisation) [deg]
-``servo1_deg`` .. ``servoN_deg``   simulated shaft angle: command minus the position-loop deflection
-                                   ``tension * spool_radius / servo_stiffness`` [deg]
+``servo1_deg`` .. ``servoN_deg``   simulated shaft angle: the set point (the command, approached at
+                                   most at ``servo_max_velocity_rad_s``) minus the position-loop
+                                   deflection ``tension * spool_radius / servo_stiffness`` [deg]
 ``roll_deg, pitch_deg, yaw_deg``   IMU orientation of {S} in {S0}, Z-Y-X (``R = Rz(yaw) Ry(pitch) Rx(roll)``) [deg]
 ``gyro_x/y/z_rad_s``               IMU angular velocity, IMU (= {S}) axes [rad/s]
 ``acc_x/y/z_m_s2``                 IMU specific force (accelerometer, reads +g up at rest), IMU axes [m/s^2]
@@ -213,6 +215,16 @@ def _stops(t: np.ndarray, angles: np.ndarray, t_end: float, min_stop_s: float) -
     return out
 
 
+def _slew_limited(target: np.ndarray, start: np.ndarray, max_step: float) -> np.ndarray:
+    """Per-step commands that follow ``target`` (steps, n) from ``start`` by at most ``max_step`` per step."""
+    out = np.empty_like(target)
+    cur = np.array(start, float)
+    for k in range(target.shape[0]):
+        cur = cur + np.clip(target[k] - cur, -max_step, max_step)
+        out[k] = cur
+    return out
+
+
 def _frequency(t: np.ndarray, dev: np.ndarray) -> float | None:
     comp = dev[:, int(np.argmax(np.var(dev, axis=0)))]
     x = comp - np.mean(comp)
@@ -233,8 +245,14 @@ def replay(
     min_stop_s: float = MIN_STOP_S,
     log_every: int = 1,
     twin: Twin | None = None,
+    slew: bool = True,
 ) -> ReplayResult:
     """Play ``commands`` in the twin (see the module docstring).
+
+    With ``slew`` (default) each servo moves toward its held command at most at
+    ``servo_max_velocity_rad_s`` (a position servo slews to a new set point, it does not jump);
+    without it the commanded tendon length jumps at every command (pure zero-order hold), which at
+    100 Hz and full servo speed kicks the tendons with steps of about 10 N.
 
     Raises
     ------
@@ -269,17 +287,26 @@ def replay(
     # the command in force during step s (from t_(s-1) to t_s) is the last one with time <= t_(s-1)
     step_cmd = np.searchsorted(t_cmd, np.arange(n_steps + 1) * dt + _TIME_TOL_S, side="right") - 1
     cmd_index = np.concatenate([[0], step_cmd[:-1]])
+    step_ctrl = ctrl_all[step_cmd[:-1]]
+    if slew and n_steps:
+        step_ctrl = _slew_limited(step_ctrl, ctrl_all[0], design.servo_max_velocity_rad_s * design.spool_radius_m * dt)
     warn_ids = [int(getattr(mujoco.mjtWarning, w)) for w in ("mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC")]
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     state0 = np.empty(mujoco.mj_stateSize(m, spec))
     mujoco.mj_getState(m, d, state0, spec)
     sens0 = np.array(d.sensordata)
+    messages: list[str] = []
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(messages.append)  # MuJoCo would write MUJOCO_LOG.TXT into the cwd
     wall0 = time.perf_counter()
-    if n_steps:
-        states, sens_run = rollout.rollout(m, d, state0[None, :], ctrl_all[step_cmd[:-1]][None, :, :])
-        states, sens_run = states[0], sens_run[0]
-    else:
-        states, sens_run = np.empty((0, state0.size)), np.empty((0, sens0.size))
+    try:
+        if n_steps:
+            states, sens_run = rollout.rollout(m, d, state0[None, :], step_ctrl[None, :, :])
+            states, sens_run = states[0], sens_run[0]
+        else:
+            states, sens_run = np.empty((0, state0.size)), np.empty((0, sens0.size))
+    finally:
+        mujoco.set_mju_user_warning(previous)
     wall = time.perf_counter() - wall0
     # MuJoCo resets the state on a blow-up and only warns: the warnings, non-finite values and the
     # clock (which restarts at 0 after a reset) all reveal it
@@ -288,7 +315,8 @@ def replay(
     if any(d.warning[w].number for w in warn_ids) or not np.all(np.isfinite(sens_run)) or not np.allclose(times, expected, atol=1e-9):
         bad = np.flatnonzero(~np.isclose(times, expected, atol=1e-9) | ~np.all(np.isfinite(sens_run), axis=1))
         at = f"t = {expected[bad[0]]:.4f} s" if bad.size else "some step"
-        raise SimulationError(f"MuJoCo blew up at {at} of the replay (it warns and resets the state); smaller steps or more damping needed")
+        why = f" ({messages[0].strip()})" if messages else ""
+        raise SimulationError(f"MuJoCo blew up at {at} of the replay{why}; it resets the state, so nothing after it is valid")
     sens = np.vstack([sens0[None, :], sens_run])
     force = sens[:, adr["servo1_force"] : adr["servo1_force"] + n]
 
@@ -296,14 +324,16 @@ def replay(
     rows = np.arange(0, n_steps + 1, log_every)
     quat = sens[rows, adr["imu_quat"] : adr["imu_quat"] + 4]
     rot = _rotations_from_quaternions(quat)
-    shaft = servo_angles_from_tendon_lengths(design, ctrl_all[cmd_index[rows]] + tension_steps[rows] / k_lin)
+    setpoint = np.vstack([ctrl_all[:1], step_ctrl])  # tendon length the servo holds during each step
+    shaft = servo_angles_from_tendon_lengths(design, setpoint[rows] + tension_steps[rows] / k_lin)
     log = np.column_stack([
         rows * dt, np.degrees(ang[cmd_index[rows]]), np.degrees(shaft), np.degrees(euler_zyx_from_matrix(rot)),
         sens[rows, adr["imu_gyro"] : adr["imu_gyro"] + 3], sens[rows, adr["imu_acc"] : adr["imu_acc"] + 3],
         tension_steps[rows], 1e3 * sens[rows, adr["top_pos"] : adr["top_pos"] + 3],
     ])  # fmt: skip
 
-    summary = _summary(design, twin, commands, log, tension_steps, cmd_index, dt, log_every, t_end, min_stop_s, payload_kg, st0)
+    summary = _summary(design, twin, commands, log, tension_steps, setpoint, dt, log_every, t_end, min_stop_s, payload_kg, st0)
+    summary["servo_slew"] = bool(slew)
     summary["wall_s"] = wall
     summary["realtime_factor"] = t_end / wall if wall > 0 else None
     return ReplayResult(log=log, summary=summary, n_tendons=n)
@@ -321,7 +351,7 @@ def _plan_positions(design: Design, angles: np.ndarray, payload_kg: float | None
     return transform_from_bending_coordinates(cc, b)[..., :3, 3], np.asarray(res.converged)
 
 
-def _summary(design, twin, commands, log, tension_steps, cmd_index, dt, log_every, t_end, min_stop_s, payload_kg, st0) -> dict[str, Any]:
+def _summary(design, twin, commands, log, tension_steps, setpoint, dt, log_every, t_end, min_stop_s, payload_kg, st0) -> dict[str, Any]:
     n = design.n_tendons
     hdr = log_header(n)
     t_log = log[:, 0]
@@ -365,8 +395,7 @@ def _summary(design, twin, commands, log, tension_steps, cmd_index, dt, log_ever
     peak_step = np.argmax(tension_steps, axis=0)
     # mechanical power at the spools: F times the winding speed of the paid-out length l_cmd + F/k
     k_lin = servo_linear_stiffness_N_per_m(design)
-    ctrl = tendon_lengths_from_servo_angles(design, ang[cmd_index])
-    spool = ctrl + tension_steps / k_lin
+    spool = setpoint + tension_steps / k_lin
     power = np.sum(tension_steps[1:] * -(np.diff(spool, axis=0) / dt), axis=1)
     intervals = np.diff(t_cmd)
     return {
