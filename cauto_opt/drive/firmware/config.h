@@ -1,0 +1,37 @@
+/* Board configuration of the servo firmware (ATmega328P at 16 MHz: Arduino Uno / Nano).
+ * Every value can be overridden on the compiler command line (-DNAME=VALUE), e.g.
+ *   make LINK_TIMEOUT_MS=1000
+ */
+#ifndef CONFIG_H
+#define CONFIG_H
+
+#ifndef F_CPU
+#define F_CPU 16000000UL
+#endif
+
+/* Number of servo outputs. Servo i (1-based) is on PORTD bit SERVO_FIRST_BIT + i - 1:
+ * servo 1..4 = PD4..PD7 = Arduino pins D4..D7 (D2/D3, the external interrupt pins, stay free). */
+#define N_CHANNELS 4
+#define SERVO_FIRST_BIT 4
+
+/* Status LED: PB5 = Arduino D13 (the on-board LED). On while a session runs (handshake done),
+ * off when idle or stopped by S, blinking (toggles every 200 ms, off first) after the link watchdog fired. */
+#define LED_BIT 5
+
+/* Absolute pulse range the board accepts in an L line [us] (the usual hobby-servo range). */
+#define PULSE_ABS_MIN_US 500
+#define PULSE_ABS_MAX_US 2500
+
+/* Link watchdog: a session (after H) with no valid line for this long [ms] is stopped as if the
+ * host had sent S: the last pulses are held (the torso keeps its pose under load) and every P is
+ * refused (E <seq> STATE) until a new handshake. Checked at each 20 ms PWM frame: it fires between
+ * LINK_TIMEOUT_MS and LINK_TIMEOUT_MS + 20 ms after the last valid line. */
+#ifndef LINK_TIMEOUT_MS
+#define LINK_TIMEOUT_MS 500
+#endif
+
+/* Timer1 with prescaler 8: 0.5 us per tick. */
+#define TIMER1_PRESCALER 8UL
+#define TICKS_PER_US (F_CPU / TIMER1_PRESCALER / 1000000UL)
+
+#endif
