@@ -149,38 +149,45 @@ def effective_bending_stiffness(design, load, h=1e-6):
 def test_gravity_makes_the_preset_softer_than_neutral(design):
     """Closed form for a constant-curvature backbone: the CoM at height h above the tip of a bent
     backbone of length ell sits at z = ell sin(theta)/theta + h cos(theta) = ell + h - (ell/3 + h)
-    theta^2/2 + ..., so gravity adds -m g (h + ell/3) to the bending stiffness. With the assumed
-    k_b = 0.6 N m/rad and 0.8 kg at 80 mm above a 129 mm backbone this is negative (paper-notes.md)."""
-    load = Load.from_design(design)
-    g = float(np.linalg.norm(load.gravity_m_s2))
-    h = design.carried_com_m[2]
-    closed = design.bending_stiffness_Nm_per_rad - load.mass_kg * g * (h + design.backbone_length_m / 3)
-    k_eff = effective_bending_stiffness(design, load)
-    assert k_eff == pytest.approx(closed, rel=1e-6), (k_eff, closed)
-    assert k_eff < 0.0, k_eff
-    assert effective_bending_stiffness(design, NO_LOAD) == pytest.approx(design.bending_stiffness_Nm_per_rad, rel=1e-9)
+    theta^2/2 + ..., so gravity adds -m g (h + ell/3) to the bending stiffness. With the revised
+    k_b = 2.5 N m/rad and 0.8 kg at 80 mm above a 129 mm backbone it stays positive, with at least
+    half of k_b left (docs/assumptions.md); 2.5 kg makes it negative."""
+    g = float(np.linalg.norm(Load.from_design(design).gravity_m_s2))
+    h, kb = design.carried_com_m[2], design.bending_stiffness_Nm_per_rad
+    for mass in (design.carried_mass_kg, 2.5):
+        load = Load.from_design(design, payload_kg=mass)
+        closed = kb - mass * g * (h + design.backbone_length_m / 3)
+        k_eff = effective_bending_stiffness(design, load)
+        assert k_eff == pytest.approx(closed, rel=1e-6), (mass, k_eff, closed)
+    assert 0.5 * kb <= effective_bending_stiffness(design, Load.from_design(design)) < kb
+    assert effective_bending_stiffness(design, Load.from_design(design, payload_kg=2.5)) < 0.0
+    assert effective_bending_stiffness(design, NO_LOAD) == pytest.approx(kb, rel=1e-9)
 
 
-def test_under_the_default_load_bending_toward_a_tendon_loads_the_opposite_one(design):
-    """With k_b - m g (h + ell/3) < 0 (test above) the load's moment exceeds the backbone's restoring
-    moment at every bend, so the tendon on the far side holds the torso back and the tendon bent
-    toward stays at F_min. Moment balance about the bending axis (virtual work on theta, CoM height
+@pytest.mark.parametrize("payload_kg", [0.8, 2.5])
+def test_bending_toward_a_tendon_loads_it_unless_gravity_wins(design, payload_kg):
+    """Moment balance about the bending axis (virtual work on theta, CoM height
     z_c = (ell + dl) sin(theta)/theta + h cos(theta), dl_i/dtheta = -r, dl_opp/dtheta = +r):
-    F_opp - F_i = -(k_b theta + m g dz_c/dtheta) / r."""
-    load = Load.from_design(design)
-    assert effective_bending_stiffness(design, load) < 0.0
+    F_i - F_opp = (k_b theta + m g dz_c/dtheta) / r. Under the preset's 0.8 kg the backbone's
+    restoring moment exceeds the load's (k_b - m g (h + ell/3) > 0, test above): the tendon bent
+    toward pulls and the opposite one stays at F_min. Under 2.5 kg the effective stiffness is
+    negative: the load's moment wins at every bend and the far tendon holds the torso back."""
+    load = Load.from_design(design, payload_kg=payload_kg)
+    gravity_wins = effective_bending_stiffness(design, load) < 0.0
+    assert gravity_wins == (payload_kg > 2.0)
     g = float(np.linalg.norm(load.gravity_m_s2))
     h, r_t, theta = design.carried_com_m[2], design.tendon_radius_m, math.radians(8.0)
     for i, alpha in enumerate(design.tendon_angles_rad):
         opp = (i + 2) % 4
         r = inverse_statics(design, BendingTarget(theta, float(alpha)), load)
         assert r.ok, (i, r.binding)
-        assert int(np.argmax(r.tensions_N)) == opp, (i, r.tensions_N)
-        assert f"tension_min[{i + 1}]" in r.active, (i, r.active)  # 1-based tendon number
+        puller, idle = (opp, i) if gravity_wins else (i, opp)
+        assert int(np.argmax(r.tensions_N)) == puller, (i, r.tensions_N)
+        assert f"tension_min[{idle + 1}]" in r.active, (i, r.active)  # 1-based tendon number
         length = design.backbone_length_m + r.configuration[2]
         dz = length * (theta * math.cos(theta) - math.sin(theta)) / theta**2 - h * math.sin(theta)
-        expected = -(design.bending_stiffness_Nm_per_rad * theta + load.mass_kg * g * dz) / r_t
-        assert r.tensions_N[opp] - r.tensions_N[i] == pytest.approx(expected, abs=1e-9), (i, r.tensions_N, expected)
+        expected = (design.bending_stiffness_Nm_per_rad * theta + load.mass_kg * g * dz) / r_t
+        assert r.tensions_N[i] - r.tensions_N[opp] == pytest.approx(expected, abs=1e-9), (i, r.tensions_N, expected)
 
 
 def test_targets_just_inside_and_outside_tendon_stroke(design):
@@ -407,7 +414,12 @@ def test_bad_input_is_an_input_error(design):
         ik_solver(design).solve(PositionTarget([0.0, 0.0, 0.129]))  # wrong kind for this solver
 
 
-def known_bending_case(design, theta, i, objective, pretension=3.0):
+#: Pretension of the known-answer cases: F_pre - k_b theta / (2 r) stays above F_min at 7 deg
+#: (6 - 4.49 N for the preset), so no tension bound is active and the closed form holds.
+KNOWN_PRETENSION_N = 6.0
+
+
+def known_bending_case(design, theta, i, objective, pretension=KNOWN_PRETENSION_N):
     """Problem factory with a closed-form answer: no load, bending theta toward tendon i.
 
     Equilibrium rows (model convention l_i = ell + dl - theta r cos(phi - alpha_i - dphi)):
@@ -422,6 +434,7 @@ def known_bending_case(design, theta, i, objective, pretension=3.0):
     f = np.zeros(4)
     if objective is Objective.PRETENSION:
         f[i], f[opp], f[left], f[right] = pretension + c / 2, pretension - c / 2, pretension, pretension
+        assert f[opp] > fmin, "no tension bound may be active for this closed form"
     else:
         f[i], f[opp], f[left], f[right] = fmin + c, fmin, fmin, fmin
     dl = -np.sum(f) / design.axial_stiffness_N_per_m
@@ -438,8 +451,8 @@ def test_known_answers_for_every_method(design, method, objective):
     solver = ik_solver(design, objective=objective, method=method)
     tol = 1e-7 if method is Method.IPOPT else 1e-9
     for i in range(4):
-        target, f_expected, dl_expected = known_bending_case(design, math.radians(7.0), i, objective)
-        r = solver.solve(target, NO_LOAD, pretension_N=3.0)
+        target, f_expected, dl_expected = known_bending_case(design, math.radians(7.0), i, objective, KNOWN_PRETENSION_N)
+        r = solver.solve(target, NO_LOAD, pretension_N=KNOWN_PRETENSION_N)
         assert r.ok, (method, objective, i)
         tol_f = tol
         assert np.max(np.abs(r.tensions_N - f_expected)) < tol_f, (method, objective, i, r.tensions_N, f_expected)

@@ -21,7 +21,7 @@ def run_json(capsys, *argv):
     return rc, json.loads(out)
 
 
-def test_json_document_matches_the_library(design, capsys):
+def test_json_document_matches_the_library(preset, capsys):
     rc, doc = run_json(capsys, "--theta", "8", "--phi", "45", "--payload-kg", "0.5", "--base-tilt-deg", "2,-1",
                        "--wrench", "0.1,0,-1,0,0.01,0")  # fmt: skip
     assert rc == 0
@@ -30,8 +30,8 @@ def test_json_document_matches_the_library(design, capsys):
     assert doc["status"] == "ok" and doc["binding"] == []
     for key in ("tensions_N", "tendon_lengths_mm", "servo_angles_deg"):
         assert len(doc[key]) == 4
-    load = Load.from_design(design, 0.5, (math.radians(2), math.radians(-1)), [0.1, 0, -1, 0, 0.01, 0])
-    r = inverse_statics(design, BendingTarget(math.radians(8), math.radians(45)), load)
+    load = Load.from_design(preset, 0.5, (math.radians(2), math.radians(-1)), [0.1, 0, -1, 0, 0.01, 0])
+    r = inverse_statics(preset, BendingTarget(math.radians(8), math.radians(45)), load)
     assert np.allclose(doc["tensions_N"], r.tensions_N, atol=1e-12)
     assert np.allclose(doc["tendon_lengths_mm"], r.tendon_lengths_m * 1e3, atol=1e-12)
     assert np.allclose(doc["servo_angles_deg"], np.degrees(r.servo_angles_rad), atol=1e-12)
@@ -39,13 +39,34 @@ def test_json_document_matches_the_library(design, capsys):
     assert doc["configuration"]["dl_mm"] == pytest.approx(r.configuration[2] * 1e3, abs=1e-12)
 
 
-def test_zero_payload_means_no_gravity_load(capsys):
+def disk_weight_moment(design, theta, dl):
+    """m_v g sum_k dz_k/dtheta of the vertebra disks on the arc (disk k at s = k/N: arc of length
+    s (ell + dl) bent by s theta, z_k = s (ell + dl) sin(s theta) / (s theta))."""
+    n, length, out = design.vertebra_count, design.backbone_length_m + dl, 0.0
+    for k in range(1, n + 1):
+        s, t = k / n, k / n * theta
+        out += s * s * length * (t * math.cos(t) - math.sin(t)) / t**2
+    return design.vertebra_mass_kg * 9.80665 * out
+
+
+def test_zero_payload_means_no_gravity_load(preset, capsys):
+    """Bending toward tendon 1 (phi = 0): moment balance F_1 - F_3 = (k_b theta + m g dz_c/dtheta +
+    disks) / r, z_c = (ell + dl) sin(theta)/theta + h cos(theta) (see test_ik.py). With
+    ``--payload-kg 0`` the carried mass drops out (the disks keep their weight); with the default
+    0.8 kg its moment lowers the pull. The revised preset is stiff enough that tendon 1 pulls in
+    both cases."""
     _, with_mass = run_json(capsys, "--theta", "10", "--phi", "0")
     _, without = run_json(capsys, "--theta", "10", "--phi", "0", "--payload-kg", "0")
-    # without gravity the pulled tendon is tendon 1 (JSON index 0); with the default 0.8 kg it is
-    # tendon 3, the opposite one (gravity is destabilising for the preset, see test_ik.py)
-    assert int(np.argmax(without["tensions_N"])) == 0
-    assert int(np.argmax(with_mass["tensions_N"])) == 2
+    theta, r_t, h = math.radians(10.0), preset.tendon_radius_m, preset.carried_com_m[2]
+    for doc, mass in ((without, 0.0), (with_mass, preset.carried_mass_kg)):
+        assert int(np.argmax(doc["tensions_N"])) == 0
+        f = doc["tensions_N"]
+        dl = doc["configuration"]["dl_mm"] * 1e-3
+        length = preset.backbone_length_m + dl
+        dz = length * (theta * math.cos(theta) - math.sin(theta)) / theta**2 - h * math.sin(theta)
+        moment = preset.bending_stiffness_Nm_per_rad * theta + mass * 9.80665 * dz + disk_weight_moment(preset, theta, dl)
+        assert f[0] - f[2] == pytest.approx(moment / r_t, abs=1e-9), (mass, f)
+    assert with_mass["tensions_N"][0] - with_mass["tensions_N"][2] < without["tensions_N"][0] - without["tensions_N"][2]
 
 
 def test_infeasible_target_is_an_answer(capsys):
@@ -133,15 +154,27 @@ def test_forward_command_outside_the_servo_range_names_option_value_and_range(op
     assert option in captured.err and value in captured.err and allowed in captured.err, captured.err
 
 
-def test_forward_command_beyond_the_design_limits_is_limits_violated(design, capsys):
-    """Servos 1 and 4 wound by 90 deg (tendons 15.7 mm shorter, l_min is 9 mm below neutral)."""
+def test_forward_command_beyond_the_design_limits_is_limits_violated(preset, capsys):
+    """Servo 1 wound and servo 4 unwound by 90 deg (tendon 1 15.7 mm shorter than neutral, l_min is
+    9 mm below; tendon 4 15.7 mm longer, slack). The shipped tendons are elastic: every taut tendon
+    is stretched by F / k_s beyond its commanded length."""
+    from cauto_opt.model.servo import tendon_lengths_from_servo_angles
+
     rc, doc = run_json(capsys, "--forward-servo-deg", "180,90,90,0")
     assert rc == 0
     assert doc["status"] == "limits_violated", doc
-    assert "tendon_length_min[1]" in doc["binding"] and "tendon_length_min[4]" in doc["binding"], doc["binding"]
-    assert max(doc["tensions_N"]) > design.tension_max_N
-    assert any(f"tension_max[{i + 1}]" in doc["binding"] for i, f in enumerate(doc["tensions_N"]) if f > design.tension_max_N)
-    if doc["configuration"]["theta_deg"] > design.bending_angle_max_deg:
+    assert "tendon_length_min[1]" in doc["binding"], doc["binding"]
+    assert doc["slack"][3] is True and doc["slack"][0] is False
+    cmd = tendon_lengths_from_servo_angles(preset, np.radians([180.0, 90.0, 90.0, 0.0]))
+    for i in range(4):
+        stretch = doc["tendon_lengths_mm"][i] * 1e-3 - cmd[i]
+        if doc["slack"][i]:
+            assert stretch <= 1e-12
+        else:
+            assert stretch == pytest.approx(doc["tensions_N"][i] / preset.tendon_stiffness_N_per_m, rel=1e-9, abs=1e-13)
+    assert max(doc["tensions_N"]) > preset.tension_max_N
+    assert any(f"tension_max[{i + 1}]" in doc["binding"] for i, f in enumerate(doc["tensions_N"]) if f > preset.tension_max_N)
+    if doc["configuration"]["theta_deg"] > preset.bending_angle_max_deg:
         assert "bending_angle_max" in doc["binding"]
     rc, ok = run_json(capsys, "--forward-servo-deg", "90,90,90,90")
     assert rc == 0 and ok["status"] == "ok" and ok["binding"] == [] and ok["stable"] is True

@@ -9,6 +9,7 @@ import pytest
 from cauto_opt.analysis.ik import BendingTarget, Method, Objective, TargetKind, ik_solver
 from cauto_opt.analysis.ik.codegen import c_compiler, driver_source, generate_c_code
 from cauto_opt.analysis.ik.method import function_name
+from cauto_opt.model.backbone import backbone_model_for
 from tests.test_ik import random_cases
 
 pytestmark = pytest.mark.skipif(c_compiler() is None, reason="no C compiler on this machine")
@@ -21,10 +22,10 @@ def _fmt(values):
 def test_generated_c_driver_matches_python(design, rng, tmp_path):
     """Compile generated solver + driver with the system compiler; outputs match CasADi within 1e-9."""
     kind, objective = TargetKind.BENDING, Objective.MIN_SUM_SQUARES
-    n = design.n_tendons
-    source, _ = generate_c_code(kind, objective, n, tmp_path)
+    model = backbone_model_for(design)
+    source, _ = generate_c_code(kind, objective, model, tmp_path)
     driver = tmp_path / "driver.c"
-    driver.write_text(driver_source(kind, objective, n))
+    driver.write_text(driver_source(kind, objective, model))
     exe = tmp_path / "ik_driver"
     subprocess.run([c_compiler(), "-O2", "-I", str(tmp_path), str(driver), str(source), "-o", str(exe), "-lm"], check=True)
     solver = ik_solver(design, kind, objective, Method.SQP)
@@ -43,14 +44,14 @@ def test_generated_c_driver_matches_python(design, rng, tmp_path):
         assert np.max(np.abs(c_g - py_g)) < 1e-9, (target, c_g, py_g)
         r = solver.solve(target, load)
         if r.ok:  # the C solution is the IK solution
-            assert np.max(np.abs(c_x[4:] - r.tensions_N)) < 1e-9
+            assert np.max(np.abs(c_x[solver.layout.tension_slice] - r.tensions_N)) < 1e-9
             assert float(out[4]) < 1e-7 and float(out[5]) < 1e-10
 
 
 def test_compiled_method_matches_in_process_sqp(design, rng):
     compiled = ik_solver(design, method=Method.COMPILED)
     sqp = ik_solver(design, method=Method.SQP)
-    assert compiled._compiled.path.name.startswith(function_name(TargetKind.BENDING, Objective.MIN_SUM_SQUARES, 4))
+    assert compiled._compiled.path.name.startswith(function_name(TargetKind.BENDING, Objective.MIN_SUM_SQUARES, backbone_model_for(design)))
     cases = random_cases(design, rng, 6)
     for target, load in cases:
         a, b = compiled.solve(target, load), sqp.solve(target, load)

@@ -77,14 +77,29 @@ def test_uniform_shortening_compresses_the_straight_backbone(design):
     assert np.sum(fs.tensions_N) == pytest.approx(design.axial_stiffness_N_per_m * d_short, rel=1e-9)
 
 
-def test_loose_tendons_under_gravity_settle_in_a_stable_pose(design):
-    """Every command longer than the loaded straight pose: upright is an unstable equilibrium."""
-    fs = forward_statics_slack(design, np.full(4, design.backbone_length_m + 1e-3), Load.from_design(design))
+def test_loose_tendons_leave_the_preset_upright(design):
+    """Every command longer than the loaded straight pose: the revised preset (k_b > m g (h + ell/3))
+    stands upright on its backbone alone, every tendon slack, compressed by its weight only:
+    k_c dl = -m g (the weight's generalised force on dl at theta = 0)."""
+    load = Load.from_design(design)
+    fs = forward_statics_slack(design, np.full(4, design.backbone_length_m + 1e-3), load)
+    assert fs.converged and fs.stable and np.all(fs.slack)
+    assert fs.status[()] is ForwardStatus.OK
+    assert fs.configuration[0] < 1e-12
+    g = float(np.linalg.norm(load.gravity_m_s2))
+    assert fs.configuration[2] == pytest.approx(-load.mass_kg * g / design.axial_stiffness_N_per_m, rel=1e-12)
+
+
+def test_loose_tendons_under_a_heavy_load_settle_in_a_stable_pose(design):
+    """2.5 kg exceeds k_b / (g (h + ell/3)) (~2.07 kg): upright is an unstable equilibrium, and the
+    torso leans until tendons catch it."""
+    load = Load.from_design(design, payload_kg=2.5)
+    fs = forward_statics_slack(design, np.full(4, design.backbone_length_m + 1e-3), load)
     assert fs.converged and fs.stable
     assert fs.configuration[0] > 0.0  # it leans until tendons catch it
     assert 1 <= np.count_nonzero(~fs.slack) <= 3
     upright = forward_statics_slack(
-        design, np.full(4, design.backbone_length_m + 1e-3), Load.from_design(design), initial_configuration=np.zeros(4)
+        design, np.full(4, design.backbone_length_m + 1e-3), load, initial_configuration=np.zeros(4)
     )
     assert upright.converged and not upright.stable and np.all(upright.slack)
     assert upright.status[()] is ForwardStatus.UNSTABLE  # flagged, not reported as ok
@@ -137,7 +152,21 @@ def test_servo_commands_beyond_the_design_limits_are_flagged(design, rng):
         else:
             assert fs.status[k] in (ForwardStatus.OK, ForwardStatus.UNSTABLE), np.degrees(angles[k])
             assert (fs.status[k] is ForwardStatus.OK) == bool(fs.stable[k]), np.degrees(angles[k])
-    assert "tendon_length_min[1]" in fs.binding_at((0,)) and "tendon_length_min[4]" in fs.binding_at((0,))
+    # Command 0: servo 1 wound and servo 4 unwound by 90 deg (tendon 1 15.7 mm shorter than neutral,
+    # tendon 4 15.7 mm longer, l_min is 9 mm below neutral). Tendons 2 and 4 go slack, 1 and 3
+    # hold the arc in the plane phi = 0 (symmetry): l_1 = ell + dl - theta r = L_1,
+    # l_3 = ell + dl + theta r = L_3, and the dl row gives k_c dl + F_1 + F_3 + m g sin(theta)/theta = 0.
+    cmd = tendon_lengths_from_servo_angles(design, angles[0])
+    r_t, ell = design.tendon_radius_m, design.backbone_length_m
+    theta = (cmd[2] - cmd[0]) / (2 * r_t)
+    dl = 0.5 * (cmd[0] + cmd[2]) - ell
+    assert fs.configuration[0, 0] == pytest.approx(theta, abs=1e-12)
+    assert math.remainder(fs.configuration[0, 1], 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
+    assert fs.configuration[0, 2] == pytest.approx(dl, abs=1e-14)
+    assert list(fs.slack[0]) == [False, True, False, True]
+    weight = design.carried_mass_kg * 9.80665 * math.sin(theta) / theta
+    assert fs.tensions_N[0, 0] + fs.tensions_N[0, 2] == pytest.approx(-design.axial_stiffness_N_per_m * dl - weight, rel=1e-9)
+    assert fs.binding_at((0,))[:3] == ("tension_max[1]", "tension_max[3]", "tendon_length_min[1]")
     assert n_violated >= 1
     assert np.max(fs.tensions_N[0]) > design.tension_max_N  # the reviewer's kind of case
 

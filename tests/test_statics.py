@@ -97,16 +97,19 @@ def test_base_rotation_matches_zyx_euler():
 def test_relative_stiffness_closed_form(design):
     # straight pose, equal tensions: the carried mass m at height h above {S} lowers the bending
     # stiffness by m g (h + ell/3) (small-angle expansion of the potential of Eq. 1-2 by hand), so
-    # relative stiffness = 1 - m g (h + ell/3) / k_b; for the preset (0.8 kg at 80 mm) it is negative.
+    # relative stiffness = 1 - m g (h + ell/3) / k_b. The revised preset (k_b = 2.5 N m/rad, 0.8 kg
+    # at 80 mm) stands up with margin (>= 0.5, issue 9); a mass above k_b / (g (h + ell/3)) does not.
     g, ell, kb = 9.80665, design.backbone_length_m, design.bending_stiffness_Nm_per_rad
-    for mass in (0.0, 0.1, 0.8):
+    h = design.carried_com_m[2]
+    falls_over = kb / (g * (h + ell / 3.0))  # [kg], ~2.07 kg for the preset
+    for mass in (0.0, 0.1, 0.8, 0.9 * falls_over, 1.1 * falls_over, 3.0):
         s = forward_statics(design, np.full(4, 1.0), Load.from_design(design, payload_kg=mass))
-        h = design.carried_com_m[2]
         dl = s.configuration[2]
         expected = 1.0 - mass * g * (h + (ell + dl) / 3.0) / kb
         assert s.relative_stiffness == pytest.approx(expected, rel=1e-6, abs=1e-9), mass
-        assert bool(s.stable) == (expected > 0)
-    assert not forward_statics(design, np.full(4, 1.0), Load.from_design(design)).stable
+        assert bool(s.stable) == (expected > 0), mass
+    shipped = forward_statics(design, np.full(4, 1.0), Load.from_design(design))
+    assert shipped.stable and shipped.relative_stiffness >= 0.5
 
 
 def test_paper_equation_mappings_stated_in_readme(design, rng):
