@@ -14,12 +14,12 @@ from cauto_opt.model.design import PRESETS  # noqa: E402
 
 @pytest.fixture
 def design():
-    """The paper's prototype preset with weightless vertebra disks and rigid tendons.
+    """The paper's prototype preset with weightless vertebra disks, rigid tendons and rigid servos.
 
     The closed forms these tests check (paper Eq. 5-7, hand margins) neglect the disks' weight and
     the tendons' stretch; both have their own tests (``preset`` fixture, ``test_backbone_models.py``).
     """
-    return PRESETS["larmbot"].replace(vertebra_mass_kg=0.0, tendon_stiffness_N_per_m=math.inf)
+    return PRESETS["larmbot"].replace(vertebra_mass_kg=0.0, tendon_stiffness_N_per_m=math.inf, servo_stiffness_Nm_per_rad=math.inf)
 
 
 @pytest.fixture

@@ -19,7 +19,7 @@ from cauto_opt.model.backbone import MODEL_REGISTRY, backbone_model_for, evaluat
 from cauto_opt.model.design import BACKBONE_MODEL_NAMES, PRESETS, design_from_dict, design_to_dict
 from cauto_opt.model.statics import Load, equilibrium_residual, forward_statics, potential_energy
 
-BARE = PRESETS["larmbot"].replace(vertebra_mass_kg=0.0, tendon_stiffness_N_per_m=math.inf)
+BARE = PRESETS["larmbot"].replace(vertebra_mass_kg=0.0, tendon_stiffness_N_per_m=math.inf, servo_stiffness_Nm_per_rad=math.inf)
 
 
 def chain(n: int, **changes):
@@ -184,8 +184,9 @@ def test_design_file_round_trip_with_model_keys(tmp_path):
     old = {k: v for k, v in design_to_dict(PRESETS["larmbot"]).items() if k not in (
         "backbone_model", "vertebra_count", "vertebra_mass_kg", "tendon_stiffness_N_per_m", "servo_stiffness_Nm_per_rad",
         "structural_damping_ratio", "carried_inertia_kg_m2")}  # fmt: skip
-    legacy = design_from_dict(old)  # files written before these keys existed: rigid tendons, single arc
+    legacy = design_from_dict(old)  # files written before these keys existed: rigid tendons and servos, single arc
     assert legacy.backbone_model == "constant_curvature" and math.isinf(legacy.tendon_stiffness_N_per_m)
+    assert math.isinf(legacy.servo_stiffness_Nm_per_rad) and legacy.vertebra_mass_kg == 0.0
 
 
 @pytest.mark.parametrize(

@@ -102,7 +102,8 @@ class Design:
         Axial stiffness of one tendon together with its spool [N/m]; ``inf`` means rigid. Servo-held
         statics use the commanded length plus ``F / k``.
     servo_stiffness_Nm_per_rad : float
-        Stiffness of the servo position loop at the shaft [N m/rad] (the twin's actuators).
+        Stiffness of the servo position loop at the shaft [N m/rad]; in series with the tendon it
+        adds ``spool_radius_m^2 / k`` to the compliance of a servo-held tendon. ``inf``: a rigid servo.
     structural_damping_ratio : float
         Damping ratio of the backbone on its first bending mode (stiffness-proportional; the twin).
     carried_inertia_kg_m2 : tuple of float, shape (3,)
@@ -140,7 +141,7 @@ class Design:
     vertebra_count: int = 8
     vertebra_mass_kg: float = 0.0
     tendon_stiffness_N_per_m: float = math.inf
-    servo_stiffness_Nm_per_rad: float = 10.0
+    servo_stiffness_Nm_per_rad: float = math.inf
     structural_damping_ratio: float = 0.05
     carried_inertia_kg_m2: tuple[float, float, float] = (0.0, 0.0, 0.0)
     sources: Mapping[str, str] = field(default_factory=dict, compare=False, hash=False)
@@ -261,12 +262,10 @@ def check_design(d: Design) -> None:
         raise InputError("backbone_model", d.backbone_model, f"one of {', '.join(BACKBONE_MODEL_NAMES)}")
     if isinstance(d.vertebra_count, bool) or not isinstance(d.vertebra_count, int) or not 1 <= d.vertebra_count <= VERTEBRA_COUNT_MAX:
         raise InputError("vertebra_count", d.vertebra_count, f"an integer in [1, {VERTEBRA_COUNT_MAX}]")
-    ks = d.tendon_stiffness_N_per_m
-    if isinstance(ks, bool) or not isinstance(ks, (int, float, np.floating, np.integer)) or math.isnan(ks) or ks <= 0.0:
-        raise InputError("tendon_stiffness_N_per_m", ks, "a number > 0 N/m, or inf for rigid tendons")
-    v = _finite("servo_stiffness_Nm_per_rad", d.servo_stiffness_Nm_per_rad)
-    if v <= 0.0:
-        raise InputError("servo_stiffness_Nm_per_rad", v, _POSITIVE)
+    for key, unit in (("tendon_stiffness_N_per_m", "N/m"), ("servo_stiffness_Nm_per_rad", "N m/rad")):
+        ks = getattr(d, key)
+        if isinstance(ks, bool) or not isinstance(ks, (int, float, np.floating, np.integer)) or math.isnan(ks) or ks <= 0.0:
+            raise InputError(key, ks, f"a number > 0 {unit}, or inf for rigid")
     if any(s not in (1, -1) for s in d.servo_directions):
         raise InputError("servo_directions", list(d.servo_directions), "each +1 or -1")
     ang = np.sort(np.mod(np.asarray(d.tendon_angles_deg, float), 360.0))
@@ -390,11 +389,11 @@ def design_from_dict(data: Mapping[str, Any], source: str | None = None) -> Desi
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)) or float(v) != int(v):
                 raise InputError(k, v, f"an integer in [1, {VERTEBRA_COUNT_MAX}]", source)
             v = int(v)
-        elif k == "tendon_stiffness_N_per_m":
+        elif k in ("tendon_stiffness_N_per_m", "servo_stiffness_Nm_per_rad"):
             if isinstance(v, str) and v.strip().lower() in ("inf", "infinity", "rigid"):
                 v = math.inf
             if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise InputError(k, v, "a number > 0 N/m, or \"inf\" for rigid tendons", source)
+                raise InputError(k, v, "a number > 0, or \"inf\" for rigid", source)
             v = float(v)
         elif k == "sources":
             if not isinstance(v, Mapping):

@@ -21,6 +21,7 @@ from cauto_opt.model.design import Design
 
 __all__ = [
     "commanded_lengths_from_tensions",
+    "held_tendon_compliance_m_per_N",
     "pulse_us_per_rad",
     "pulse_widths_from_servo_angles",
     "servo_angle_limits_rad",
@@ -85,11 +86,23 @@ def servo_angles_from_pulse_widths(design: Design, pulses: Any) -> np.ndarray:
     return (np.asarray(pulses, float) - design.servo_pulse_min_us) / pulse_us_per_rad(design)
 
 
+def held_tendon_compliance_m_per_N(design: Design) -> float:
+    """Compliance of a servo-held tendon [m/N]: tendon and spool ``1 / k_s`` in series with the servo
+    loop ``r_spool^2 / k_servo``; 0 when both are rigid (``inf``)."""
+    c = 0.0
+    if not math.isinf(design.tendon_stiffness_N_per_m):
+        c += 1.0 / design.tendon_stiffness_N_per_m
+    if not math.isinf(design.servo_stiffness_Nm_per_rad):
+        c += design.spool_radius_m**2 / design.servo_stiffness_Nm_per_rad
+    return c
+
+
 def commanded_lengths_from_tensions(design: Design, lengths: Any, tensions: Any) -> np.ndarray:
     """Lengths the servos must command so that elastic tendons reach ``lengths`` under ``tensions``.
 
-    A tendon with its spool (stiffness ``tendon_stiffness_N_per_m``) stretches by ``F / k`` under
-    tension F, so the servo winds it to ``l - F / k``; rigid tendons (``inf``) command ``l``.
+    A servo-held tendon stretches by ``c F`` under tension F (``c`` from
+    :func:`held_tendon_compliance_m_per_N`: tendon, spool and servo loop in series), so the servo
+    winds it to ``l - c F``; rigid tendons and servos command ``l``.
 
     Parameters
     ----------
@@ -104,7 +117,4 @@ def commanded_lengths_from_tensions(design: Design, lengths: Any, tensions: Any)
         [m].
     """
     lengths = np.asarray(lengths, dtype=float)
-    k = design.tendon_stiffness_N_per_m
-    if math.isinf(k):
-        return lengths.copy()
-    return lengths - np.asarray(tensions, dtype=float) / k
+    return lengths - held_tendon_compliance_m_per_N(design) * np.asarray(tensions, dtype=float)

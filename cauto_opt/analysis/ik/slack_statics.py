@@ -1,8 +1,9 @@
 """Forward statics with slack tendons: commanded tendon lengths (or servo angles) + load -> equilibrium.
 
-A servo holds tendon i at the length L_i it commands; the tendon (with its spool, stiffness
-``k_s = tendon_stiffness_N_per_m``, ``inf`` for rigid) can only pull, so its tension is
-``F_i = k_s max(0, l_i(q) - L_i)``, i.e. the complementarity::
+A servo holds tendon i at the length L_i it commands; the tendon (with its spool and the servo's
+position loop in series, stiffness ``k_s``: :func:`~cauto_opt.model.servo.held_tendon_compliance_m_per_N`,
+``inf`` for rigid) can only pull, so its tension is ``F_i = k_s max(0, l_i(q) - L_i)``, i.e. the
+complementarity::
 
     dU/dq + J_l(q)^T F - (load) = 0,
     F_i >= 0,   L_i + F_i / k_s - l_i(q) >= 0,   F_i (L_i + F_i / k_s - l_i(q)) = 0,
@@ -51,7 +52,11 @@ from cauto_opt.model.kinematics import (
     configuration_from_bending_coordinates,
     configuration_from_tendon_lengths,
 )
-from cauto_opt.model.servo import servo_angle_limits_rad, tendon_lengths_from_servo_angles
+from cauto_opt.model.servo import (
+    held_tendon_compliance_m_per_N,
+    servo_angle_limits_rad,
+    tendon_lengths_from_servo_angles,
+)
 from cauto_opt.model.statics import LOAD_SIZE, Load, statics_expressions
 
 __all__ = [
@@ -212,8 +217,8 @@ def _evaluate(fun: ca.Function, z: np.ndarray, params: np.ndarray, lv: np.ndarra
 
 
 def _compliance(design: Design) -> float:
-    """``1 / k_s`` [m/N]; 0 for rigid tendons."""
-    return 0.0 if np.isinf(design.tendon_stiffness_N_per_m) else 1.0 / design.tendon_stiffness_N_per_m
+    """Compliance of a servo-held tendon [m/N] (tendon, spool and servo loop in series); 0 when rigid."""
+    return held_tendon_compliance_m_per_N(design)
 
 
 def forward_statics_slack(
@@ -326,13 +331,13 @@ def _restart_directions(design: Design) -> np.ndarray:
 def _stability(design: Design, z: np.ndarray, hess: np.ndarray, jl: np.ndarray) -> np.ndarray:
     n = design.n_tendons
     taut = z[:, -n:] > SLACK_TENSION_N
-    ks = design.tendon_stiffness_N_per_m
-    if np.isinf(ks):
+    c = _compliance(design)
+    if c == 0.0:
         return np.array([_reduced_hessian_pd(hess[k], jl[k][taut[k]]) for k in range(z.shape[0])], dtype=bool)
     out = np.empty(z.shape[0], dtype=bool)
     for k in range(z.shape[0]):
         jt = jl[k][taut[k]]
-        out[k] = _reduced_hessian_pd(hess[k] + ks * jt.T @ jt, jt[:0])
+        out[k] = _reduced_hessian_pd(hess[k] + jt.T @ jt / c, jt[:0])
     return out
 
 
