@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from cauto_opt.bench import BenchResult, time_per_item
+from cauto_opt.model.backbone import backbone_model_for
 from cauto_opt.model.design import PRESETS
 from cauto_opt.model.kinematics import (
     Evaluator,
@@ -12,7 +13,7 @@ from cauto_opt.model.kinematics import (
     tendon_lengths_from_configuration,
     transform_from_configuration,
 )
-from cauto_opt.model.statics import Load, forward_statics
+from cauto_opt.model.statics import Load, batch_forward_kinematics, forward_statics
 
 _SEED = 7
 _FK_N, _FK_N_QUICK = 200_000, 50_000
@@ -83,7 +84,47 @@ def bench_statics_batch(quick: bool) -> BenchResult:
     return BenchResult(ours, base, bool(np.allclose(batch, single, atol=1e-12)), n, "per-pose loop of forward_statics")
 
 
+def _vertebrae_design():
+    return PRESETS["larmbot"].replace(backbone_model="vertebrae", vertebra_count=8)
+
+
+def bench_vertebrae_fk_compiled_vs_numpy(quick: bool) -> BenchResult:
+    """Vertebra chain (N = 8, 32 coordinates): compiled batch FK vs numpy evaluation of the same formulas."""
+    design = _vertebrae_design()
+    model = backbone_model_for(design)
+    n = _FK_N_QUICK if quick else _FK_N
+    rng = np.random.default_rng(_SEED)
+    q = model.coordinates_from_bending_coordinates(_workspace_configurations(n, design.bending_angle_max_rad)[:, :4] * [1, 0, 1, 1])
+    q[:, :2] = _workspace_configurations(n, design.bending_angle_max_rad)[:, :1] * np.stack([np.cos(q[:, 1]), np.sin(q[:, 1])], -1)
+    q[:, 4:] = rng.normal(0.0, 1e-3, (n, model.nq - 4))
+    repeat = 3 if quick else 7
+    ours = time_per_item(lambda: batch_forward_kinematics(design, q, Evaluator.COMPILED), n, repeat)
+    base = time_per_item(lambda: batch_forward_kinematics(design, q, Evaluator.NUMPY), n, repeat)
+    t_c, l_c = batch_forward_kinematics(design, q, Evaluator.COMPILED)
+    t_n, l_n = batch_forward_kinematics(design, q, Evaluator.NUMPY)
+    agree = np.allclose(t_c, t_n, atol=_AGREE_TOL) and np.allclose(l_c, l_n, atol=_AGREE_TOL)
+    return BenchResult(ours, base, bool(agree), n, "numpy batch evaluation of the chain's formulas, 1 core")
+
+
+def bench_vertebrae_statics(quick: bool) -> BenchResult:
+    """Forward statics of the vertebra chain (N = 8), batched Newton vs a per-pose loop of the same solver."""
+    design = _vertebrae_design()
+    n = 100 if quick else 400
+    rng = np.random.default_rng(_SEED)
+    tensions = rng.uniform(design.tension_min_N, 10.0, (n, design.n_tendons))
+    load = Load.from_design(design)
+    loop_f = tensions[:20]
+    forward_statics(design, tensions[:1], load)  # build the CasADi functions outside the timing
+    ours = time_per_item(lambda: forward_statics(design, tensions, load), n, repeat=3)
+    base = time_per_item(lambda: [forward_statics(design, f, load) for f in loop_f], len(loop_f), repeat=3)
+    batch = forward_statics(design, loop_f, load).coordinates
+    single = np.array([forward_statics(design, f, load).coordinates for f in loop_f])
+    return BenchResult(ours, base, bool(np.allclose(batch, single, atol=1e-12)), n, "per-pose loop of forward_statics (vertebrae:8)")
+
+
 BENCHMARKS = {
+    "model_vertebrae_fk_compiled_vs_numpy": bench_vertebrae_fk_compiled_vs_numpy,
+    "model_vertebrae_statics": bench_vertebrae_statics,
     "model_fk_batch": bench_fk_batch,
     "model_fk_compiled_vs_numpy": bench_fk_compiled_vs_numpy,
     "model_statics_batch": bench_statics_batch,

@@ -27,17 +27,19 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from cauto_opt.errors import InputError
+from cauto_opt.errors import CompileError, InputError
 from cauto_opt.model.backbone import (
     BackboneModel,
     backbone_model_for,
     evaluate_numpy,
+    model_functions,
     moment_generalised_force,
     symbolic_kinematics,
 )
 from cauto_opt.model.backend import CASADI
+from cauto_opt.model.compile_cache import compiled_batch
 from cauto_opt.model.design import STANDARD_GRAVITY_M_S2, Design
-from cauto_opt.model.kinematics import configuration_from_bending_coordinates
+from cauto_opt.model.kinematics import Evaluator, configuration_from_bending_coordinates
 
 __all__ = [
     "LOAD_SIZE",
@@ -331,12 +333,25 @@ class StaticsResult:
         return self.transform[..., :3, 3]
 
 
-def batch_forward_kinematics(design: Design, q: Any) -> tuple[np.ndarray, np.ndarray]:
-    """Pose of {S} and tendon lengths of the design's model at coordinates q.
+@functools.lru_cache(maxsize=32)
+def _compiled_fk(model: BackboneModel) -> Any:
+    """The compiled batch FK of a model, or None when no library can be built (logged by the cache)."""
+    try:
+        return compiled_batch(model_functions(model).fk_flat)
+    except CompileError:
+        return None
+
+
+def batch_forward_kinematics(design: Design, q: Any, evaluator: Evaluator = Evaluator.AUTO) -> tuple[np.ndarray, np.ndarray]:
+    """Pose of {S} and tendon lengths of the design's backbone model at coordinates q.
 
     Parameters
     ----------
     q : array_like, shape (..., nq)
+        Coordinates of the design's model.
+    evaluator : Evaluator
+        ``AUTO``: compiled C code of the model's CasADi expressions when a compiler works, else
+        numpy; ``COMPILED`` raises :class:`~cauto_opt.errors.CompileError` without one; ``NUMPY``.
 
     Returns
     -------
@@ -345,8 +360,19 @@ def batch_forward_kinematics(design: Design, q: Any) -> tuple[np.ndarray, np.nda
     """
     model = backbone_model_for(design)
     q = np.asarray(q, dtype=float)
-    kin = evaluate_numpy(model, q, model.parameter_vector(design))
+    if q.ndim == 0 or q.shape[-1] != model.nq:
+        raise ValueError(f"coordinates must have shape (..., {model.nq}), got {q.shape}")
     lead = q.shape[:-1]
+    p = model.parameter_vector(design)
+    if evaluator is not Evaluator.NUMPY:
+        fast = compiled_batch(model_functions(model).fk_flat) if evaluator is Evaluator.COMPILED else _compiled_fk(model)
+        if fast is not None:
+            flat = np.ascontiguousarray(q.reshape(-1, model.nq))
+            t = np.empty((flat.shape[0], 4, 4))
+            lengths = np.empty((flat.shape[0], model.n_tendons))
+            fast(flat, p, t, lengths)
+            return t.reshape(lead + (4, 4)), lengths.reshape(lead + (model.n_tendons,))
+    kin = evaluate_numpy(model, q, p)
     t = np.zeros(lead + (4, 4))
     for k in range(9):
         t[..., k // 3, k % 3] = kin.rotation[k]
@@ -410,7 +436,7 @@ def forward_statics(design: Design, tensions: Any, load: Load | None = None) -> 
     rel_stiffness = relative_stiffness(design, jac)
     q = q.reshape(lead + (nq,))
     b = model.bending_coordinates_from_coordinates(q)
-    transform, lengths = batch_forward_kinematics(design, q)
+    transform, lengths = batch_forward_kinematics(design, q, Evaluator.NUMPY)  # one pose per solve: no compile
     return StaticsResult(
         configuration=configuration_from_bending_coordinates(b),
         bending_coordinates=b,
