@@ -26,7 +26,9 @@ method = "gradient"
 
 [base]
 preset = "larmbot"
-bending_angle_max_deg = 45.0
+# high enough that the optimum is where the statics and the stroke borders cross (with 45 deg
+# the stiff preset backbone reaches the angle limit over a range of radii: no unique optimum)
+bending_angle_max_deg = 60.0
 tendon_length_min_m = 0.1133
 tendon_length_max_m = 0.1447
 

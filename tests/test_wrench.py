@@ -447,10 +447,16 @@ def test_stroke_limited_fixed_point_converges_to_solver_accuracy(design):
     from cauto_opt.analysis.workspace import theta_max_per_direction
 
     # The bench study's design with the shortest tendon stroke (cauto_opt/bench/bench_study.py).
+    # Its geometric border (dl = 0) is set by tendon_length_max on the outer tendon; beyond it the
+    # backbone's compression under the tensions can bring that tendon back inside, and where the
+    # minimum-norm tensions do not compress it enough the length row binds (Clarabel). With the stiff
+    # preset backbone the holding tensions already compress by ~0.5 mm, so that band lies up to
+    # ~14 % beyond the border (the inner tendon's l_min caps it): scan it finely.
     d = design.replace(bending_angle_max_deg=30.0, tendon_radius_m=0.0247, tendon_length_max_m=0.136)
-    phi = np.linspace(0.0, 2.0 * np.pi, 72, endpoint=False)
+    phi = np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False)
     geo = np.asarray(theta_max_per_direction(d, phi))
-    th, ph = np.concatenate([geo, 1.02 * geo, 1.05 * geo]), np.tile(phi, 3)
+    factors = np.linspace(1.0, 1.15, 16)
+    th, ph = np.outer(factors, geo).ravel(), np.tile(phi, factors.size)
     r = wrench_feasibility_batch(d, th, ph)
     clarabel = np.flatnonzero(r.tension_source == TensionSource.CLARABEL)
     assert clarabel.size >= 20, clarabel.size
@@ -486,11 +492,14 @@ def test_box_qp_with_unholdable_poses_in_the_batch(design, rng):
 
 
 def test_dpp_problem_is_compiled_once(design):
-    mid = FeasibilitySettings(reference_tension_N=25.0)  # mid-range tensions would overshorten tendon 1
-    r1 = wrench_feasibility(design, math.radians(14.5), 0.0, settings=mid)
+    # At 14 deg toward tendon 1 the minimum-norm tensions (~12 N on tendon 1) leave it at
+    # ell - r theta - (F + m g) / k_c = 129 - 8.31 - 0.39 = 120.3 mm (l_min 120 mm); mid-range
+    # tensions (~100 N in all, 2 mm of compression) would overshorten it, so the length row binds.
+    mid = FeasibilitySettings(reference_tension_N=25.0)
+    r1 = wrench_feasibility(design, math.radians(14.0), 0.0, settings=mid)
     assert r1.tension_source is TensionSource.CLARABEL and "tendon_length_min[1]" in r1.active, r1
     before = _tension_qp.cache_info()
-    wrench_feasibility(design, math.radians(14.4), 0.0, settings=mid)
+    wrench_feasibility(design, math.radians(13.9), 0.0, settings=mid)
     after = _tension_qp.cache_info()
     assert after.misses == before.misses and after.hits > before.hits
     assert _tension_qp(4, 8).problem.is_dpp()

@@ -4,6 +4,7 @@ import csv
 import json
 import math
 
+import numpy as np
 import pytest
 
 from cauto_opt.analysis.wrench import LoadCase, wrench_feasibility
@@ -16,20 +17,46 @@ def run_json(capsys, argv):
     return rc, json.loads(out)
 
 
-def test_feasible_json_keys_and_values(capsys, design):
+def test_feasible_json_keys_and_values(capsys, preset):
     rc, data = run_json(capsys, ["feasible", "--theta", "12", "--phi", "40", "--payload-kg", "2", "--wrench-box", "1,1,1,0.1,0.1,0.05"])
     assert rc == 0
     assert isinstance(data["feasible"], bool) and isinstance(data["wrench_closure"], bool)
     assert isinstance(data["capacity_margin"], float)
     assert len(data["tensions_N"]) == 4 and isinstance(data["active"], list) and isinstance(data["limiting_facet"], list)
-    ref = wrench_feasibility(design, math.radians(12), math.radians(40), LoadCase(payload_kg=2.0, wrench_box=(1, 1, 1, 0.1, 0.1, 0.05)))
+    # the CLI's default design is the preset as shipped (disks with weight)
+    ref = wrench_feasibility(preset, math.radians(12), math.radians(40), LoadCase(payload_kg=2.0, wrench_box=(1, 1, 1, 0.1, 0.1, 0.05)))
     assert data["capacity_margin"] == pytest.approx(ref.capacity_margin, rel=1e-12)
     assert data["tensions_N"] == pytest.approx(list(ref.tensions_N), rel=1e-12)
     assert data["active"] == list(ref.active) and data["limiting_facet"] == list(ref.limiting_facet)
     assert data["tendon_lengths_mm"] == pytest.approx([1e3 * x for x in ref.tendon_lengths_m], rel=1e-12)
 
 
-def test_feasible_checks_the_stroke_and_the_bending_limit(capsys):
+def planar_tendon_1_tension(d, theta):
+    """Closed form (constant curvature, bend toward tendon 1, tendons 2-4 at F_min): tendon 1's tension.
+
+    Tendon lengths ``l_i = ell + dl - r theta cos(alpha_i)``; potential of the carried mass
+    ``m g ((ell + dl) sin(theta)/theta + c_z cos(theta))`` and of disk k at arc fraction s_k = k/N
+    ``m_v g (ell + dl) sin(s_k theta)/theta``. Rows theta and dl of the equilibrium::
+
+        k_b theta - r (F_1 - F_3) + dV/dtheta = 0,     k_c dl + sum F + dV/d(dl) = 0,
+
+    solved by a fixed point on dl (a contraction: dl changes the lever by 0.3 %).
+    """
+    g, r, f0 = 9.80665, d.tendon_radius_m, d.tension_min_N
+    m, cz, mv, n = d.carried_mass_kg, d.carried_com_m[2], d.vertebra_mass_kg, d.vertebra_count
+    s = np.arange(1, n + 1) / n
+    dl = 0.0
+    for _ in range(50):
+        length = d.backbone_length_m + dl
+        dv_dtheta = m * g * (length * (theta * math.cos(theta) - math.sin(theta)) / theta**2 - cz * math.sin(theta))
+        dv_dtheta += mv * g * length * float(np.sum((s * theta * np.cos(s * theta) - np.sin(s * theta)) / theta**2))
+        dv_ddl = m * g * math.sin(theta) / theta + mv * g * float(np.sum(np.sin(s * theta))) / theta
+        f1 = f0 + (d.bending_stiffness_Nm_per_rad * theta + dv_dtheta) / r
+        dl = -(f1 + 3 * f0 + dv_ddl) / d.axial_stiffness_N_per_m
+    return f1
+
+
+def test_feasible_checks_the_stroke_and_the_bending_limit(capsys, preset):
     """Review findings: 15 deg toward tendon 1 overshortens tendon 1 (< 120 mm) at the equilibrium
     elongation; 100 deg is outside the workspace (an answer, exit 0); 180 deg is malformed (exit 2)."""
     rc, data = run_json(capsys, ["feasible", "--theta", "15", "--phi", "0"])
@@ -38,7 +65,10 @@ def test_feasible_checks_the_stroke_and_the_bending_limit(capsys):
     assert rc == 0 and data["feasible"] is False and data["status"] == "outside_workspace", data
     rc, data = run_json(capsys, ["feasible", "--theta", "14", "--phi", "0"])
     assert rc == 0 and data["feasible"] and min(data["tendon_lengths_mm"]) >= 120.0, data
-    assert "tension_min[1]" in data["active"], data  # low tensions: the IK's minimum sum of squares
+    # low tensions (the IK's minimum sum of squares): the stiff backbone needs tendon 1 to pull, the
+    # others stay at F_min
+    assert data["active"] == ["tension_min[2]", "tension_min[3]", "tension_min[4]"], data
+    assert data["tensions_N"][0] == pytest.approx(planar_tendon_1_tension(preset, math.radians(14.0)), rel=1e-9)
 
 
 def test_feasible_zero_payload_and_infeasible_exit_status(capsys, design):
