@@ -107,7 +107,8 @@ static void led(uint8_t on)
 
 static void show_state(void)
 {
-    led(link_session_open(&link_state));
+    if (link_state.state != LINK_LOST) /* blinking: done by the main loop */
+        led(link_session_open(&link_state));
 }
 
 static uint16_t silent_frames;
@@ -178,8 +179,7 @@ int main(void)
                 link_timeout(&link_state);
                 led(0);
                 blink = 0;
-            }
-            if (link_state.state == LINK_LOST) {
+            } else if (link_state.state == LINK_LOST) {
                 blink = (uint8_t)(blink + d);
                 if (blink >= LED_BLINK_FRAMES) {
                     blink = 0;

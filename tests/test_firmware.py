@@ -1,0 +1,175 @@
+"""Servo board firmware without the simulator: the protocol header is the one protocol.py
+generates, the golden transcript agrees with protocol.py, the sources are package data, and the
+``cauto-opt firmware`` commands (build with avr-gcc when it is installed; flash through avrdude)."""
+
+from __future__ import annotations
+
+import fnmatch
+import re
+import stat
+import tomllib
+import warnings
+from pathlib import Path
+
+import pytest
+
+from cauto_opt.cli.main import main
+from cauto_opt.drive import firmware, protocol
+from tests.firmware_harness.transcript import read_transcript
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _defines(text: str) -> dict[str, str]:
+    return dict(re.findall(r"^#define (\w+) (.+)$", text, re.M))
+
+
+def test_shipped_header_is_generated_from_protocol_py():
+    shipped = (firmware.FIRMWARE_DIR / firmware.HEADER_NAME).read_text()
+    assert shipped == firmware.generate_header(), "run `cauto-opt firmware header --write`"
+    assert main(["firmware", "header", "--check"]) == 0
+
+
+def test_header_values_match_protocol_module():
+    """Independent of the generator: every constant the C code uses, read back from the header."""
+    from cauto_opt.drive.serial_link import DEFAULT_BAUDRATE, DEFAULT_PWM_HZ
+
+    d = _defines((firmware.FIRMWARE_DIR / firmware.HEADER_NAME).read_text())
+    assert int(d["PROTO_VERSION"]) == protocol.PROTOCOL_VERSION
+    assert int(d["PROTO_MAX_LINE_BYTES"]) == protocol.MAX_LINE_BYTES
+    assert int(d["PROTO_SEQ_MODULUS"].rstrip("UL")) == protocol.SEQ_MODULUS
+    assert int(d["PROTO_BAUDRATE"].rstrip("UL")) == DEFAULT_BAUDRATE
+    assert int(d["PROTO_PWM_HZ"]) == DEFAULT_PWM_HZ
+    codes = {k.removeprefix("PROTO_ERR_"): v.strip('"') for k, v in d.items() if k.startswith("PROTO_ERR_")}
+    assert codes == {c.name: c.value for c in protocol.ErrorCode}
+    kinds = {k.removeprefix("PROTO_KIND_"): v.strip("'") for k, v in d.items() if k.startswith("PROTO_KIND_")}
+    assert kinds["HANDSHAKE"] == protocol.encode_handshake(0, 4, 50)[:1].decode()
+    assert kinds["LIMITS"] == protocol.encode_limits(1, 1, 1000, 2000)[:1].decode()
+    assert kinds["PULSES"] == protocol.encode_pulses(1, [1500])[:1].decode()
+    assert kinds["STOP"] == protocol.encode_stop(1)[:1].decode()
+    assert protocol.parse_reply(f"{kinds['ACK']} 3\n".encode()).kind == "A"
+    assert protocol.parse_reply(f"{kinds['ERROR']} 3 RANGE x\n".encode()).error_code is protocol.ErrorCode.RANGE
+
+
+def test_c_sources_use_no_literal_protocol_constants():
+    """The C code takes the protocol from the generated header, not from its own literals."""
+    for name in ("link.c", "main.c", "pwm.c"):
+        text = (firmware.FIRMWARE_DIR / name).read_text()
+        code = re.sub(r"/\*.*?\*/", "", text, flags=re.S)
+        for code_name in protocol.ErrorCode:
+            assert f'"{code_name.value}"' not in code, f"{name}: literal error code {code_name.value}"
+        for literal in ("115200", "96", "65536", "50"):
+            assert not re.search(rf"\b{literal}\b", code), f"{name}: literal {literal}"
+
+
+def test_golden_transcript_agrees_with_protocol_py():
+    """Acknowledged lines carry protocol.py's checksum (and valid lines are what its encoders
+    write), CHECKSUM-refused ones do not; the docstring example of protocol.py is in it verbatim."""
+    steps = read_transcript()
+    assert len(steps) >= 30
+    for host, reply in steps:
+        text = host.decode("latin-1").rstrip("\n").rstrip("\r")
+        body, star, cs = text.rpartition("*")
+        valid = bool(star) and len(cs) == 2 and protocol.checksum(body) == cs
+        if reply.startswith("A ") or reply.split()[2:3] in (["SEQ"], ["STATE"], ["RANGE"], ["VERSION"]):
+            assert valid, f"{text!r} should carry a valid checksum"
+        if reply.split()[2:3] == ["CHECKSUM"]:
+            assert not valid, f"{text!r} is refused for its checksum but has a valid one"
+        if valid and reply.startswith("A ") and text[0] == "P":
+            seq, *pulses = (int(x) for x in body.split()[1:])
+            assert protocol.encode_pulses(seq, pulses).decode().rstrip("\n") == text
+    doc = protocol.__doc__.split("Example::", 1)[1]
+    example = re.findall(r"^\s+(\S.*?\*[0-9A-F]{2})\s+->\s+(.+)$", doc, re.M)
+    assert len(example) == 4
+    pairs = {(h.decode("latin-1").rstrip("\n"), r) for h, r in steps}
+    for host, reply in example:
+        assert (host, reply.strip()) in pairs, f"docstring example {host} -> {reply} missing from the transcript"
+
+
+def test_firmware_sources_are_package_data():
+    """Every non-Python file of the firmware directory matches the package-data patterns, so the
+    wheel (and a pip-installed user) has the sources and the Makefile."""
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    patterns = cfg["tool"]["setuptools"]["package-data"]["cauto_opt.drive.firmware"]
+    files = [p.name for p in firmware.FIRMWARE_DIR.iterdir() if p.is_file() and p.suffix not in (".py", ".pyc")]
+    assert {"Makefile", "main.c", "link.c", "pwm.c", "config.h", "protocol_consts.h"} <= set(files)
+    for f in files:
+        assert any(fnmatch.fnmatch(f, pat) for pat in patterns), f"{f} is not package data"
+
+
+def _fake_tool(dirpath: Path, name: str, body: str) -> Path:
+    p = dirpath / name
+    p.write_text("#!/bin/sh\n" + body)
+    p.chmod(p.stat().st_mode | stat.S_IXUSR)
+    return p
+
+
+def test_flash_without_avrdude_exits_2(tmp_path, monkeypatch, capsys):
+    hexf = tmp_path / "x.hex"
+    hexf.write_text(":00000001FF\n")
+    monkeypatch.setenv("PATH", str(tmp_path))
+    assert main(["firmware", "flash", "--port", "/dev/ttyACM0", "--hex", str(hexf)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "avrdude" in err
+
+
+def test_flash_calls_avrdude_with_the_bootloader_command_line(tmp_path, monkeypatch, capsys):
+    hexf = tmp_path / "board.hex"
+    hexf.write_text(":00000001FF\n")
+    record = tmp_path / "args"
+    _fake_tool(tmp_path, "avrdude", f'printf "%s\\n" "$@" > {record}\nexit 0\n')
+    monkeypatch.setenv("PATH", f"{tmp_path}:/usr/bin:/bin")
+    assert main(["firmware", "flash", "--port", "/dev/ttyUSB7", "--hex", str(hexf)]) == 0
+    args = record.read_text().split("\n")
+    assert args[:9] == ["-p", "atmega328p", "-c", "arduino", "-P", "/dev/ttyUSB7", "-b", "115200", "-D"]
+    assert args[9:11] == ["-U", f"flash:w:{hexf}:i"]
+    # a failing avrdude is a failing flash; other bootloader speed (old Nano)
+    _fake_tool(tmp_path, "avrdude", f'printf "%s\\n" "$@" > {record}\nexit 3\n')
+    assert main(["firmware", "flash", "--port", "/dev/ttyUSB7", "--hex", str(hexf), "--baud", "57600"]) == 3
+    assert "57600" in record.read_text().split("\n")
+    assert main(["firmware", "flash", "--port", "/dev/ttyUSB7", "--hex", str(tmp_path / "missing.hex")]) == 2
+
+
+def test_build_refuses_bad_link_timeout(capsys):
+    assert main(["firmware", "build", "--link-timeout-ms", "5"]) == 2
+    assert "--link-timeout-ms" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def avr_toolchain():
+    missing = firmware.toolchain_missing()
+    if missing:
+        msg = f"firmware build tests SKIPPED: {', '.join(missing)} not installed (apt-get install gcc-avr avr-libc)"
+        warnings.warn(msg, stacklevel=1)
+        pytest.skip(msg)
+
+
+def test_cli_build_prints_flash_and_ram(avr_toolchain, tmp_path, capsys):
+    assert main(["firmware", "build", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"^flash\s+\d+ bytes", out, re.M) and re.search(r"^ram\s+\d+ bytes", out, re.M)
+    assert main(["firmware", "build", "--out", str(tmp_path), "--json"]) == 0
+    import json
+
+    s = json.loads(capsys.readouterr().out)
+    hexf = Path(s["hex"])
+    assert hexf.read_text().startswith(":") and hexf.parent == tmp_path
+    assert 1000 < s["flash_bytes"] < firmware.FLASH_BYTES_WITH_BOOTLOADER
+    assert 0 < s["ram_bytes"] < firmware.RAM_BYTES // 2  # leaves room for the stack
+    assert s["link_timeout_ms"] == firmware.DEFAULT_LINK_TIMEOUT_MS
+
+
+def test_link_timeout_is_compiled_in(avr_toolchain, tmp_path):
+    a = firmware.build(tmp_path / "a", link_timeout_ms=500)
+    b = firmware.build(tmp_path / "b", link_timeout_ms=1000)
+    assert a.hex_path.read_text() != b.hex_path.read_text()
+
+
+def test_standalone_makefile_builds(avr_toolchain, tmp_path):
+    """The shipped Makefile on its own (what a user without Python would run)."""
+    import subprocess
+
+    res = subprocess.run(["make", "-C", str(firmware.FIRMWARE_DIR), f"OUT={tmp_path}"], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "servo_board.hex").is_file()
+    assert ".text" in res.stdout  # avr-size output
