@@ -39,18 +39,23 @@ def test_fk_json():
     assert np.array(data["rotation"]).shape == (3, 3)
 
 
-def test_statics_json():
-    out = cli("statics", "--tensions", "4,0,0,0", "--payload-kg", "0", "--json")
+def test_statics_json(tmp_path):
+    bare = tmp_path / "bare.json"  # weightless disks: the closed form below has no gravity term
+    bare.write_text(json.dumps({"preset": "larmbot", "vertebra_mass_kg": 0.0}))
+    out = cli("statics", "--design", str(bare), "--tensions", "4,0,0,0", "--payload-kg", "0", "--json")
     assert out.returncode == 0, out.stderr
     data = json.loads(out.stdout)
-    # closed form k_b theta = r F1 (see test_statics)
-    assert data["configuration"]["theta_deg"] == pytest.approx(np.degrees(0.034 * 4 / 0.6), rel=1e-9)
+    # closed form k_b theta = r F1 (see test_statics), k_b = 2.5 N m/rad (docs/assumptions.md)
+    assert data["configuration"]["theta_deg"] == pytest.approx(np.degrees(0.034 * 4 / 2.5), rel=1e-9)
     assert set(data["configuration"]) == {"theta_deg", "phi_deg", "dl_mm", "dphi_deg"}
     assert len(data["position_mm"]) == 3
     assert data["stable"] is True and data["violations"] == ["tension_min[2]", "tension_min[3]", "tension_min[4]"]
-    # default load = the design's carried mass: unstable upright under fixed tensions (see test_statics)
+    # default load = the design's carried mass: the revised preset stays upright and stable, with
+    # less stiffness left than unloaded (gravity and the tendons' compression destabilise)
     loaded = json.loads(cli("statics", "--tensions", "2,2,2,2", "--json").stdout)
-    assert loaded["payload_kg"] == pytest.approx(0.8) and loaded["stable"] is False
+    assert loaded["payload_kg"] == pytest.approx(0.8) and loaded["stable"] is True
+    assert 0.0 < loaded["relative_stiffness"] < 1.0 and loaded["configuration"]["theta_deg"] < 1e-6
+    assert loaded["model"] == "constant_curvature" and len(loaded["joint_profile"]) == 8
 
 
 def test_fk_flags_limit_violations():
