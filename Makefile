@@ -5,7 +5,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: run test lint bench clean
+.PHONY: run test lint bench firmware clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,10 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/cauto-opt bench --json
+
+# Servo board firmware (gcc-avr, avr-libc): build/firmware/servo_board.hex, prints flash/RAM use.
+firmware: $(STAMP)
+	$(BIN)/cauto-opt firmware build --out build/firmware
 
 clean:
 	rm -rf $(VENV) .pytest_cache build *.egg-info
