@@ -33,7 +33,7 @@ from cauto_opt.analysis.trajectory.space import KINEMATIC_MARGIN
 from cauto_opt.errors import CautoOptError, InputError
 from cauto_opt.model.design import PRESETS
 from cauto_opt.model.kinematics import tendon_lengths_from_configuration
-from cauto_opt.model.servo import tendon_lengths_from_servo_angles
+from cauto_opt.model.servo import held_tendon_compliance_m_per_N, tendon_lengths_from_servo_angles
 
 DESIGN = PRESETS["larmbot"]
 SPACE = planning_space(DESIGN)
@@ -55,7 +55,12 @@ def _random_points(rng: np.random.Generator, k: int) -> np.ndarray:
 def _independent_limit_check(tr: SampledTrajectory) -> list[str]:
     """Commanded servo angles (inverse statics), their tendon lengths via the model, then differences."""
     ang = tr.servo_angles_rad
-    lengths = tendon_lengths_from_servo_angles(DESIGN, ang)
+    d = tr.space.design
+    if held_tendon_compliance_m_per_N(d) == 0.0:
+        lengths = tendon_lengths_from_servo_angles(d, ang)
+    else:  # elastic: the servos command l - c F; geometric lengths of the planned arc (paper Eq. 4)
+        q = np.stack([tr.theta_rad, tr.phi_rad, np.full(tr.time_s.size, tr.space.dl_m), np.zeros(tr.time_s.size)], -1)
+        lengths = tendon_lengths_from_configuration(d, q)
     h = np.diff(tr.time_s)
     out = []
     assert np.allclose(h, 1.0 / tr.rate_hz, rtol=0, atol=1e-12), "non-uniform grid"
@@ -89,9 +94,27 @@ def test_space_maps_agree_with_inverse_statics_batch_and_scalar():
 
 
 def test_servo_limits_map_exactly_for_the_90_degree_pattern():
-    # Closed form: servo i angle = z_i + s_i r (u . e_i) / rho, so |d angle/d u_x| = r / rho.
-    expected = DESIGN.servo_max_velocity_rad_s * DESIGN.spool_radius_m / DESIGN.tendon_radius_m
-    np.testing.assert_allclose(SPACE.max_velocity, [(1.0 - KINEMATIC_MARGIN) * expected] * 2, rtol=1e-12)
+    """Closed form: servo i commands l_i - c F_i (c: tendon, spool and servo loop in series) with
+    l_i = ell + dl - r (u . e_i) and, for the pretension objective, F_i = F_pre + k_eff (u . e_i) / (2 r)
+    (test_ik.py: the moment k_eff theta split evenly between tendon i and the opposite one), where
+    k_eff = k_b - m g (h + L/3) - m_v g L sum_k (k/N)^3 / 3 is the bending stiffness left under the
+    carried mass and the disks' weight (L = ell + dl). Hence |d angle / d u_x| = (r + c k_eff / (2 r)) / rho,
+    one axis per servo; with rigid tendons r / rho."""
+    g, r, rho = 9.80665, DESIGN.tendon_radius_m, DESIGN.spool_radius_m
+    length, n = DESIGN.backbone_length_m + SPACE.dl_m, DESIGN.vertebra_count
+    k_eff = (
+        DESIGN.bending_stiffness_Nm_per_rad
+        - DESIGN.carried_mass_kg * g * (DESIGN.carried_com_m[2] + length / 3)
+        - DESIGN.vertebra_mass_kg * g * length * sum((k / n) ** 3 for k in range(1, n + 1)) / 3
+    )
+    slope = (r + held_tendon_compliance_m_per_N(DESIGN) * k_eff / (2 * r)) / rho
+    np.testing.assert_allclose(np.abs(SPACE.servo_matrix[[0, 2], 0]), slope, rtol=1e-4)
+    np.testing.assert_allclose(np.abs(SPACE.servo_matrix[[1, 3], 1]), slope, rtol=1e-4)
+    assert np.all(SPACE.servo_matrix[[0, 2], 1] == 0.0) and np.all(SPACE.servo_matrix[[1, 3], 0] == 0.0)
+    # the planner uses KINEMATIC_MARGIN less the measured drift of the slope over the workspace
+    assert 1.0 - KINEMATIC_MARGIN - 0.01 < SPACE.limit_fraction <= 1.0 - KINEMATIC_MARGIN
+    expected = SPACE.limit_fraction * DESIGN.servo_max_velocity_rad_s / slope
+    np.testing.assert_allclose(SPACE.max_velocity, [expected] * 2, rtol=1e-4)
 
 
 def _closed_form_radial_limit(phi: np.ndarray) -> np.ndarray:
@@ -153,8 +176,13 @@ def test_point_to_point_duration_is_time_optimal_for_an_axis_move():
     """Rest-to-rest over a distance D on one axis with v, a, j limits: reference duration from the
     closed-form 7-phase profile (Biagiotti & Melchiorri 2008, Sec. 3.4) when all limits are reached."""
     dist = 0.5  # beyond the span of the workspace only in u-space terms; fine for the profile
+    # rigid tendons and servos: this test is about the time profile; over 30 deg the stretch of
+    # elastic tendons makes the degree-4 servo map miss FIT_TOL_RAD (1.02e-6 rad), a refused plan
     wide = planning_space(
-        DESIGN.replace(bending_angle_max_deg=30.0, tendon_length_min_m=0.1, tendon_length_max_m=0.158, spool_radius_m=0.02)
+        DESIGN.replace(
+            bending_angle_max_deg=30.0, tendon_length_min_m=0.1, tendon_length_max_m=0.158, spool_radius_m=0.02,
+            tendon_stiffness_N_per_m=math.inf, servo_stiffness_Nm_per_rad=math.inf,
+        )
     )
     v, a, j = wide.max_velocity[0], wide.max_acceleration[0], wide.max_jerk[0]
     res = plan_point_to_point(wide, [-dist / 2, 0.0], [dist / 2, 0.0], PlannerSettings(rate_hz=1000, check_tensions=False))
@@ -247,10 +275,19 @@ def test_waypoint_outside_workspace_is_a_clear_error():
     path = WaypointPath.from_configurations_deg([0.0, 16.0], [0.0, 45.0])
     with pytest.raises(InputError, match=r"waypoint\[1\].*theta <= 15"):
         plan_waypoints(SPACE, path, NO_TENSION)
-    # 14.9 deg toward tendon 1 is within the bending limit but not statically achievable
+    # 14.9 deg toward tendon 1 is within the bending limit but not statically achievable: tendon 1
+    # reaches l_min first, at theta = (ell + dl - l_min) / r with the straight pose compressed by the
+    # pretension and the weights, k_c dl = -(n F_pre + g (m + m_v sum_k k/N)) (a few um of margin less)
+    g, n = 9.80665, DESIGN.vertebra_count
+    weight = g * (DESIGN.carried_mass_kg + DESIGN.vertebra_mass_kg * sum(k / n for k in range(1, n + 1)))
+    dl = -(4 * SPACE.commands.pretension_N + weight) / DESIGN.axial_stiffness_N_per_m
+    border_deg = math.degrees((DESIGN.backbone_length_m + dl - DESIGN.tendon_length_min_m) / DESIGN.tendon_radius_m)
+    assert border_deg < 14.9
     path = WaypointPath.from_configurations_deg([0.0, 14.9], [0.0, 0.0])
-    with pytest.raises(InputError, match=r"waypoint\[1\].*theta <= 14\.6"):
+    with pytest.raises(InputError, match=r"waypoint\[1\].*theta <= ") as err:
         plan_waypoints(SPACE, path, NO_TENSION)
+    stated = float(str(err.value).split("theta <= ")[1].split(" deg")[0])
+    assert border_deg - 0.02 <= stated <= border_deg + 0.005, (stated, border_deg)
 
 
 @pytest.mark.parametrize(

@@ -14,10 +14,12 @@ import math
 import numpy as np
 
 from cauto_opt.analysis.trajectory.closed_loop import ClosedLoopCheck, ClosedLoopStatus, closed_loop_check
+from cauto_opt.analysis.trajectory.model_maps import jacobians
 from cauto_opt.analysis.trajectory.results import SampledTrajectory, TensionCheck, TrajectoryChecks, TrajectoryStatus
 from cauto_opt.analysis.wrench import LoadCase, wrench_feasibility_batch
-from cauto_opt.model.kinematics import pose_jacobian
-from cauto_opt.model.servo import servo_angle_limits_rad
+from cauto_opt.model.backbone import backbone_model_for
+from cauto_opt.model.servo import held_tendon_compliance_m_per_N, servo_angle_limits_rad
+from cauto_opt.model.statics import batch_forward_kinematics
 
 __all__ = ["JERK_DEADBAND_FRACTION", "REL_TOL", "check_trajectory", "jerk_sign_reversals_per_s"]
 
@@ -30,6 +32,21 @@ _ABS_TOL_RAD = 1e-8  # Ruckig reaches its targets to ~1e-9 rad
 JERK_DEADBAND_FRACTION = 0.01
 
 
+def _planned_tendon_lengths(tr: SampledTrajectory) -> np.ndarray:
+    """Geometric tendon lengths of the plan [m], shape (N, n).
+
+    Rigid tendons: the commanded lengths (the inverse statics' lengths). Elastic tendons: the servos
+    command the length minus the stretch ``c F`` (tendon, spool and servo loop,
+    :func:`~cauto_opt.model.servo.held_tendon_compliance_m_per_N`), so the commanded lengths are not the geometric
+    ones; the design's model at the planned coordinates (uniform shape, loaded elongation) gives
+    them here, and the closed-loop check verifies the lengths of the actual equilibria.
+    """
+    if held_tendon_compliance_m_per_N(tr.space.design) == 0.0:
+        return tr.tendon_lengths_m
+    _, lengths = batch_forward_kinematics(tr.space.design, tr.space.coordinates(tr.position))
+    return lengths
+
+
 def _max_abs(a: np.ndarray, n: int) -> np.ndarray:
     return np.max(np.abs(a), axis=0) if a.shape[0] else np.zeros(n)
 
@@ -38,8 +55,9 @@ def _angular_acceleration(tr: SampledTrajectory) -> float:
     """Largest |d omega / dt| of {S} [rad/s^2]: omega = J_omega(b) db/dt from the model's Jacobian."""
     if tr.time_s.size < 2:
         return 0.0
-    jac = pose_jacobian(tr.space.design, tr.bending_coordinates)  # (N, 6, 4)
-    omega = np.einsum("kij,kj->ki", jac[:, 3:, :2], tr.velocity)
+    jac, _ = jacobians(tr.space.design, tr.space.coordinates(tr.position))  # (N, 6, nq)
+    bending = backbone_model_for(tr.space.design).layout.bending
+    omega = np.einsum("kij,kj->ki", jac[:, 3:, bending], tr.velocity)
     return float(np.max(np.linalg.norm(np.diff(omega, axis=0), axis=1)) * tr.rate_hz)
 
 
@@ -131,7 +149,7 @@ def check_trajectory(tr: SampledTrajectory, check_tensions: bool = True) -> Traj
             worst = max(fdk[i], mk[i])
             if not worst <= lim * (1.0 + REL_TOL):
                 violations.append(f"servo{i + 1} {name} {worst:.6g} {unit} > limit {lim:.6g} {unit}")
-    lengths = tr.tendon_lengths_m
+    lengths = _planned_tendon_lengths(tr)
     lmin, lmax = float(np.min(lengths)), float(np.max(lengths))
     if lmin < d.tendon_length_min_m - _ABS_TOL_M or lmax > d.tendon_length_max_m + _ABS_TOL_M:
         violations.append(

@@ -30,8 +30,10 @@ import numpy as np
 from scipy.optimize import linprog
 
 from cauto_opt.analysis.ik import forward_statics_from_servo_angles
+from cauto_opt.analysis.trajectory.model_maps import jacobians, rotations
 from cauto_opt.analysis.trajectory.results import SampledTrajectory
-from cauto_opt.model.kinematics import tendon_length_jacobian, transform_from_bending_coordinates
+from cauto_opt.model.backbone import backbone_model_for
+from cauto_opt.model.servo import held_tendon_compliance_m_per_N
 
 __all__ = [
     "CLOSED_LOOP_MAX_SAMPLES",
@@ -57,7 +59,7 @@ _THETA_TOL_RAD = 1e-8
 _LENGTH_TOL_M = 1e-9
 _RANK_RTOL = 1e-9
 _PER_SAMPLE_FIELDS = (
-    "configuration", "bending_coordinates", "tensions_N", "tendon_lengths_m", "slack", "residual_norm", "converged", "stable",
+    "configuration", "bending_coordinates", "coordinates", "tensions_N", "tendon_lengths_m", "slack", "residual_norm", "converged", "stable",
 )
 
 
@@ -161,16 +163,16 @@ def max_min_tension(tensions: np.ndarray, null: np.ndarray) -> np.ndarray:
 
 
 def _null_spaces(jl: np.ndarray) -> np.ndarray:
-    """Null-space bases of ``J_l^T`` (4 x n) per sample, shape (N, n, 4) -> (N, n, k)."""
+    """Null-space bases of ``J_l^T`` (nq x n) per sample, shape (N, n, nq) -> (N, n, k)."""
     _, sv, vt = np.linalg.svd(np.swapaxes(jl, -1, -2))  # (N, 4, n): vt (N, n, n)
     n = jl.shape[-2]
     rank = int(np.max(np.sum(sv > _RANK_RTOL * sv[:, :1], axis=-1)))
     return np.swapaxes(vt[:, rank:n, :], -1, -2)
 
 
-def _rotation_error_rad(design, b_plan: np.ndarray, b_eq: np.ndarray) -> np.ndarray:
-    r1 = transform_from_bending_coordinates(design, b_plan)[..., :3, :3]
-    r2 = transform_from_bending_coordinates(design, b_eq)[..., :3, :3]
+def _rotation_error_rad(design, q_plan: np.ndarray, q_eq: np.ndarray) -> np.ndarray:
+    r1 = rotations(design, q_plan)
+    r2 = rotations(design, q_eq)
     frob = np.linalg.norm(r1 - r2, axis=(-2, -1))
     return 2.0 * np.arcsin(np.clip(frob / (2.0 * math.sqrt(2.0)), 0.0, 1.0))
 
@@ -205,12 +207,23 @@ def closed_loop_check(tr: SampledTrajectory, max_samples: int = CLOSED_LOOP_MAX_
     fs = dataclasses.replace(
         fu, **{f: getattr(fu, f)[inverse] for f in _PER_SAMPLE_FIELDS}
     )
-    gap = commanded - fs.tendon_lengths_m
-    jl = tendon_length_jacobian(d, fs.bending_coordinates)
-    best = max_min_tension(fs.tensions_N, _null_spaces(jl))
-    b_plan = space.bending_coordinates(tr.position[idx])
-    b_plan[:, 2] = fs.bending_coordinates[:, 2]  # orientation does not depend on dl
-    err = np.degrees(_rotation_error_rad(d, b_plan, fs.bending_coordinates))
+    # complementarity gap of the held tendons: commanded length + stretch c F - geometric length
+    # (0 for a taut tendon, > 0 for a slack one; rigid tendons have no stretch)
+    compliance = held_tendon_compliance_m_per_N(d)
+    gap = commanded + compliance * fs.tensions_N - fs.tendon_lengths_m
+    if compliance == 0.0:
+        # inextensible tendons cannot tell the co-contraction: best distribution along J_l^T's null space
+        _, jl = jacobians(d, fs.coordinates)
+        best = max_min_tension(fs.tensions_N, _null_spaces(jl))
+    else:
+        best = np.min(fs.tensions_N, axis=-1)  # elastic tendons: the stretch fixes every tension
+    # planned: the equilibrium's shape with the planned bending vector and zero torsion (the
+    # elongation and the internal shape are not planned: they are whatever the statics gives)
+    lay = backbone_model_for(d).layout
+    q_plan = np.array(fs.coordinates, dtype=float, copy=True)
+    q_plan[:, lay.bending] = tr.position[idx]
+    q_plan[:, lay.twist] = 0.0
+    err = np.degrees(_rotation_error_rad(d, q_plan, fs.coordinates))
     theta = fs.configuration[:, 0]
     lengths = fs.tendon_lengths_m
     bad_stable = ~(fs.converged & fs.stable)

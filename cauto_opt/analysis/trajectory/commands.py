@@ -39,11 +39,9 @@ from cauto_opt.analysis.ik import Method, Objective, ik_solver
 from cauto_opt.analysis.ik.codegen import c_compiler
 from cauto_opt.analysis.ik.problem import BendingTarget, TargetKind
 from cauto_opt.analysis.trajectory.errors import PlanningError
-from cauto_opt.analysis.workspace import theta_max_per_direction
+from cauto_opt.analysis.trajectory.model_maps import affine_tendon_model, bending_vector, radial_limit_affine
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import Design
-from cauto_opt.model.kinematics import bending_coordinates_from_configuration, tendon_lengths_from_bending_coordinates
-from cauto_opt.model.servo import servo_angles_from_tendon_lengths, tendon_lengths_from_servo_angles
 from cauto_opt.model.statics import Load
 
 __all__ = [
@@ -133,12 +131,16 @@ class ExactCommands:
     tensions_N : ndarray, shape (N, n)
     configuration : ndarray, shape (N, 4)
         (theta, phi, dl, dphi) of the IK equilibrium.
+    tendon_lengths_m : ndarray, shape (N, n)
+        Geometric tendon lengths of the IK equilibrium [m] (the servos command these minus the
+        stretch ``F / k_s`` of elastic tendons).
     """
 
     ok: np.ndarray
     servo_angles_rad: np.ndarray
     tensions_N: np.ndarray
     configuration: np.ndarray
+    tendon_lengths_m: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -284,17 +286,21 @@ def _solve(design: Design, load: Load, pretension: float, method: Method, u: np.
     targets = [BendingTarget(float(t), float(p)) for t, p in zip(theta, phi, strict=True)]
     r = solver.solve_batch(targets, load, pretension)
     ok = np.asarray(r.ok, bool) & np.all(np.isfinite(r.servo_angles_rad), axis=-1)
-    return ExactCommands(ok=ok, servo_angles_rad=r.servo_angles_rad, tensions_N=r.tensions_N, configuration=r.configuration)
+    return ExactCommands(
+        ok=ok, servo_angles_rad=r.servo_angles_rad, tensions_N=r.tensions_N, configuration=r.configuration,
+        tendon_lengths_m=r.tendon_lengths_m,
+    )  # fmt: skip
 
 
 def _polar(design: Design, dl: float, n_dir: int, fractions: tuple[float, ...], offset: float) -> np.ndarray:
+    """Bending vectors on a polar grid: ``fractions`` of the affine border at elongation ``dl``."""
     phi = offset + np.linspace(0.0, 2.0 * np.pi, n_dir, endpoint=False)
-    rad = theta_max_per_direction(design, phi, dl)
+    l0, l_u, _ = affine_tendon_model(design, dl)
+    rad = radial_limit_affine(design, l0, l_u, phi)
     pts = [np.zeros((1, 2))] if 0.0 in fractions else []
     for f in fractions:
         if f > 0.0:
-            q = np.stack([f * rad, phi, np.full_like(phi, dl), np.zeros_like(phi)], axis=-1)
-            pts.append(bending_coordinates_from_configuration(q)[:, 0:2])
+            pts.append(bending_vector(f * rad, phi))
     return np.concatenate(pts)
 
 
@@ -341,10 +347,9 @@ def _fit_map(design: Design, load: Load, pre: float, method: Method) -> ServoCom
             "design", design.name, f"a design whose straight pose is statically achievable under the load (pretension {pre:g} N)"
         )
     dl = float(zero.configuration[0, 2])
-    base_b = np.array([[0.0, 0.0, dl, 0.0], [1.0, 0.0, dl, 0.0], [0.0, 1.0, dl, 0.0]])
-    lengths = tendon_lengths_from_bending_coordinates(design, base_b)
-    angles = servo_angles_from_tendon_lengths(design, lengths)
-    matrix = np.stack([angles[1] - angles[0], angles[2] - angles[0]], axis=-1)
+    l0, l_u, _ = affine_tendon_model(design, dl)
+    # servo angle = z + s (ell - l) / rho (cauto_opt.model.servo): d angle / d u = -s / rho d l / d u
+    matrix = -np.asarray(design.servo_directions, float)[:, None] * l_u / design.spool_radius_m
     offset = zero.servo_angles_rad[0]
     scale = design.bending_angle_max_rad
     exps = _exponents(FIT_DEGREE)
@@ -369,11 +374,9 @@ def _fit_map(design: Design, load: Load, pre: float, method: Method) -> ServoCom
             f"(pretension {pre:g} N too low for a smooth tension distribution? raise it)"
         )
     all_u = np.concatenate([fu, chk_u[chk.ok]])
-    all_ok_angles = np.concatenate([fit.servo_angles_rad[fit.ok], chk.servo_angles_rad[chk.ok]])
     all_t = np.concatenate([fit.tensions_N[fit.ok], chk.tensions_N[chk.ok]])
-    ik_len = tendon_lengths_from_servo_angles(design, all_ok_angles)
-    aff_b = np.concatenate([all_u, np.full((all_u.shape[0], 1), dl), np.zeros((all_u.shape[0], 1))], axis=-1)
-    dev = ik_len - tendon_lengths_from_bending_coordinates(design, aff_b)
+    ik_len = np.concatenate([fit.tendon_lengths_m[fit.ok], chk.tendon_lengths_m[chk.ok]])
+    dev = ik_len - (l0 + all_u @ l_u.T)
     return ServoCommandMap(
         design=design, load=load, pretension_N=pre, method=method, dl_m=dl, offset_rad=offset, matrix=matrix,
         coefficients=coeffs, exponents=exps, scale_rad=scale, fit_error_rad=err,

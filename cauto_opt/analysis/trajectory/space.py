@@ -55,10 +55,14 @@ import numpy as np
 
 from cauto_opt.analysis.trajectory.commands import ServoCommandMap, StaticsSettings, servo_command_map
 from cauto_opt.analysis.trajectory.errors import PlanningError
-from cauto_opt.analysis.workspace import theta_max_per_direction
+from cauto_opt.analysis.trajectory.model_maps import (
+    affine_tendon_model,
+    bending_vector,
+    coordinates,
+    radial_limit_affine,
+)
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import Design
-from cauto_opt.model.kinematics import bending_coordinates_from_configuration, tendon_lengths_from_bending_coordinates
 from cauto_opt.model.servo import servo_angle_limits_rad
 
 __all__ = ["KINEMATIC_MARGIN", "LENGTH_MARGIN_M", "PLANNING_DOFS", "PlanningSpace", "planning_space"]
@@ -94,11 +98,16 @@ class PlanningSpace:
     servo_offset_rad : ndarray, shape (n,)
         Commanded servo angles at ``u = 0`` [rad].
     servo_matrix : ndarray, shape (n, 2)
-        Kinematic ``d angle / d u`` at constant elongation [rad/rad] (the planner's servo model).
+        ``d angle / d u`` of the commanded (fitted statics) map at ``u = 0`` [rad/rad] (the
+        planner's servo model; with rigid tendons and constant curvature the kinematic slope at
+        constant elongation, with elastic tendons it includes the change of stretch ``F / k_s``).
     tendon_offset_m : ndarray, shape (n,)
         Tendon lengths at ``u = 0`` [m].
     tendon_matrix : ndarray, shape (n, 2)
-        ``d l / d u`` [m/rad].
+        ``d l / d u`` [m/rad] (the affine tendon model, exact for constant curvature; see
+        :mod:`~cauto_opt.analysis.trajectory.model_maps`).
+    tendon_dl : ndarray, shape (n,)
+        ``d l / d dl`` [m/m].
     max_velocity, max_acceleration, max_jerk : ndarray, shape (2,)
         Per-axis limits of ``u`` that imply ``1 - KINEMATIC_MARGIN`` of every servo limit
         [rad/s, rad/s^2, rad/s^3].
@@ -122,6 +131,7 @@ class PlanningSpace:
     servo_matrix: np.ndarray
     tendon_offset_m: np.ndarray
     tendon_matrix: np.ndarray
+    tendon_dl: np.ndarray
     max_velocity: np.ndarray
     max_acceleration: np.ndarray
     max_jerk: np.ndarray
@@ -146,9 +156,20 @@ class PlanningSpace:
 
     def bending_coordinates(self, u: Any) -> np.ndarray:
         """Model bending coordinates (u_x, u_y, dl, 0), shape (..., 2) -> (..., 4)."""
-        u = np.asarray(u, float)
-        lead = u.shape[:-1]
-        return np.concatenate([u, np.full(lead + (1,), self.dl_m), np.zeros(lead + (1,))], axis=-1)
+        q = self.coordinates(u)
+        return self.model.bending_coordinates_from_coordinates(q)
+
+    def coordinates(self, u: Any) -> np.ndarray:
+        """Coordinates of the design's model at ``u``, elongation :attr:`dl_m`, zero torsion and a
+        uniform shape, shape (..., 2) -> (..., nq)."""
+        return coordinates(self.design, u, self.dl_m)
+
+    @property
+    def model(self):
+        """The design's backbone model."""
+        from cauto_opt.model.backbone import backbone_model_for
+
+        return backbone_model_for(self.design)
 
     # ---------------------------------------------------------------- admissible set
     def violation(self, u: Any) -> np.ndarray:
@@ -176,13 +197,16 @@ class PlanningSpace:
     def radial_limit(self, phi: Any) -> np.ndarray:
         """Largest admissible bending angle in each direction [rad], shape (...) -> (...).
 
-        :func:`cauto_opt.analysis.workspace.theta_max_per_direction` with the shortest-tendon limit
-        at ``dl_border_m[0]`` and the longest-tendon limit at ``dl_border_m[1]`` (the minimum of
-        the two calls, since shifting ``dl`` moves every tendon length equally).
+        The affine tendon model with the shortest-tendon limit at ``dl_border_m[0]`` and the
+        longest-tendon limit at ``dl_border_m[1]``
+        (:func:`~cauto_opt.analysis.trajectory.model_maps.radial_limit_affine`; for constant
+        curvature :func:`cauto_opt.analysis.workspace.theta_max_per_direction` at those elongations).
         """
-        phi = np.asarray(phi, float)
         lo, hi = self.dl_border_m
-        return np.minimum(theta_max_per_direction(self.design, phi, lo), theta_max_per_direction(self.design, phi, hi))
+        return radial_limit_affine(
+            self.design, self.tendon_offset_m, self.tendon_matrix, phi,
+            self.tendon_dl * (lo - self.dl_m), self.tendon_dl * (hi - self.dl_m),
+        )  # fmt: skip
 
     def fast_checker(self, tol: float = DEFAULT_TOL_RAD) -> FastChecker:
         """Scalar, allocation-free admissibility test for the streaming hot path."""
@@ -232,21 +256,17 @@ def _build(design: Design, cmap: ServoCommandMap, margin_m: float) -> PlanningSp
     dev_lo, dev_hi = cmap.length_deviation_m
     dl_lo = dl + min(dev_lo, 0.0) - margin_m
     dl_hi = dl + max(dev_hi, 0.0) + margin_m
-    base_b = np.array([[0.0, 0.0, dl, 0.0], [1.0, 0.0, dl, 0.0], [0.0, 1.0, dl, 0.0]])
-    lengths = tendon_lengths_from_bending_coordinates(design, base_b)  # (3, n)
-    l0 = lengths[0]
-    lmat = np.stack([lengths[1] - l0, lengths[2] - l0], axis=-1)
+    l0, lmat, l_dl = affine_tendon_model(design, dl)
+    lmat = lmat.copy()
     lmat[np.abs(lmat) < _ZERO_COEFF * design.tendon_radius_m] = 0.0
-    smat = cmap.matrix.copy()
-    smat[np.abs(smat) < _ZERO_COEFF] = 0.0
+    smat, frac = _servo_model(design, cmap, dl)
     row_sum = np.max(np.sum(np.abs(smat), axis=1))
-    frac = 1.0 - KINEMATIC_MARGIN
     limits = [
         np.full(PLANNING_DOFS, frac * lim / row_sum)
         for lim in (design.servo_max_velocity_rad_s, design.servo_max_acceleration_rad_s2, design.servo_max_jerk_rad_s3)
     ]
     g = np.concatenate([lmat, -lmat], axis=0)
-    h = np.concatenate([design.tendon_length_max_m - (l0 + dl_hi - dl), (l0 + dl_lo - dl) - design.tendon_length_min_m])
+    h = np.concatenate([design.tendon_length_max_m - (l0 + l_dl * (dl_hi - dl)), (l0 + l_dl * (dl_lo - dl)) - design.tendon_length_min_m])
     if np.any(h < 0.0):
         raise InputError(
             "design",
@@ -262,6 +282,7 @@ def _build(design: Design, cmap: ServoCommandMap, margin_m: float) -> PlanningSp
         servo_matrix=smat,
         tendon_offset_m=l0,
         tendon_matrix=lmat,
+        tendon_dl=l_dl,
         max_velocity=limits[0],
         max_acceleration=limits[1],
         max_jerk=limits[2],
@@ -273,12 +294,31 @@ def _build(design: Design, cmap: ServoCommandMap, margin_m: float) -> PlanningSp
     )
 
 
+def _servo_model(design: Design, cmap: ServoCommandMap, dl: float) -> tuple[np.ndarray, float]:
+    """The planner's affine servo model ``S`` and the fraction of the servo limits it may use.
+
+    ``S`` is the slope of the commanded map at ``u = 0``. The commanded map is affine only for
+    constant curvature with rigid tendons at fixed elongation; otherwise its slope varies over the
+    workspace (elastic tendons: the stretch ``F / k_s`` follows the tensions; vertebra chain: the
+    chord lengths are not affine). The fraction is ``1 - KINEMATIC_MARGIN`` less the largest
+    relative change of a servo's slope row over the fitting grid (measured, not assumed), so the
+    planned servo rates stay below the limits; every limit is checked again after sampling.
+    """
+    smat = np.asarray(cmap.jacobian(np.zeros(PLANNING_DOFS)), float)
+    smat[np.abs(smat) < _ZERO_COEFF] = 0.0
+    from cauto_opt.analysis.trajectory.commands import _FIT_DIRECTIONS, _FIT_FRACTIONS, _polar
+
+    grid = _polar(design, dl, _FIT_DIRECTIONS, _FIT_FRACTIONS, 0.0)
+    jac = np.asarray(cmap.jacobian(grid), float)  # (m, n, 2)
+    rows = np.sum(np.abs(smat), axis=1)
+    drift = float(np.max(np.sum(np.abs(jac - smat), axis=-1) / rows))
+    return smat, 1.0 - KINEMATIC_MARGIN - drift
+
+
 def border_points(space: PlanningSpace, n: int = BORDER_CHECK_DIRECTIONS) -> np.ndarray:
     """Bending vectors on the border of the planning space in ``n`` directions [rad], shape (n, 2)."""
     phi = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
-    rad = space.radial_limit(phi)
-    q = np.stack([rad, phi, np.zeros_like(phi), np.zeros_like(phi)], axis=-1)
-    return bending_coordinates_from_configuration(q)[:, 0:2]
+    return bending_vector(space.radial_limit(phi), phi)
 
 
 @functools.lru_cache(maxsize=16)
