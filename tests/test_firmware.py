@@ -173,3 +173,33 @@ def test_standalone_makefile_builds(avr_toolchain, tmp_path):
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "servo_board.hex").is_file()
     assert ".text" in res.stdout  # avr-size output
+
+
+def _synthetic_log(widths_us: list[tuple[float, ...]], commanded: list[tuple[int, ...]]):
+    """A harness log: each command acknowledged, then one frame per command with these widths."""
+    from tests.firmware_harness.hil import CYCLES_PER_US, FRAME_CYCLES, SERVO_PINS, Line, Log
+
+    log = Log()
+    t = 1000
+    for k, (w, p) in enumerate(zip(widths_us, commanded, strict=True)):
+        log.rx.append(Line(t, t - 500, protocol.encode_pulses(k, p).decode().rstrip("\n")))
+        log.tx.append(Line(t + 200, t + 100, f"A {k}"))
+        start = t + 1000
+        for pin, width in zip(SERVO_PINS, w, strict=True):
+            log.edges[pin] += [(start, 1), (start + round(width * CYCLES_PER_US), 0)]
+            start += round(width * CYCLES_PER_US)
+        t += FRAME_CYCLES
+    return log
+
+
+def test_pulse_checker_catches_wrong_widths():
+    """The HIL pulse check is not vacuous: 1.5 us off, or channels from different commands, fail."""
+    from tests.firmware_harness.hil import check_pulses
+
+    cmds = [(1500, 1400, 1600, 1700), (1510, 1410, 1610, 1710)]
+    assert check_pulses(_synthetic_log([tuple(float(x) for x in c) for c in cmds], cmds))["max_error_us"] == 0.0
+    assert check_pulses(_synthetic_log([(1500.5, 1400, 1600, 1700), cmds[1]], cmds))["max_error_us"] == 0.5
+    with pytest.raises(AssertionError, match="error 1.5"):
+        check_pulses(_synthetic_log([(1501.5, 1400, 1600, 1700), cmds[1]], cmds))
+    with pytest.raises(AssertionError):  # servo 4 from the other command
+        check_pulses(_synthetic_log([(1500, 1400, 1600, 1710), cmds[1]], cmds))
