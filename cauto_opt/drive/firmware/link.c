@@ -151,7 +151,7 @@ void link_init(struct link *k)
 
 void link_too_long(char *reply)
 {
-    error(reply, PROTO_SEQ_UNREADABLE, PSTR(PROTO_ERR_PARSE), PSTR("line too long"));
+    error(reply, PROTO_SEQ_UNREADABLE, PSTR(PROTO_ERR_PARSE), PSTR("line too long or bytes lost"));
 }
 
 uint8_t link_timeout(struct link *k)
