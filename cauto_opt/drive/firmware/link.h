@@ -38,7 +38,7 @@ void link_init(struct link *k);
  * newline, NUL terminated) to reply and, for an accepted P, the pulses [us]. */
 uint8_t link_line(struct link *k, const char *line, uint8_t len, char *reply, uint16_t pulses[N_CHANNELS]);
 
-/* Reply to a line longer than PROTO_MAX_LINE_BYTES (it was not stored). */
+/* Reply to a line longer than PROTO_MAX_LINE_BYTES, or one that lost bytes (it was not stored). */
 void link_too_long(char *reply);
 
 /* The link watchdog fired: a running session stops. Returns 1 if the state changed. */
