@@ -172,16 +172,20 @@ def test_stream_completes_and_peer_sees_every_frame(space, commands, pty_pair):
 
 
 def test_limits_sent_match_design(space, pty_pair):
-    """The L lines carry the pulse range of the tendon-length range (servo model, independent
-    closed form: 90 deg +- (ell - l)/rho, 2000 us over 180 deg from 500 us)."""
+    """The L lines carry the pulse range of the commanded tendon-length range (servo model,
+    independent closed form: 90 deg + (ell - l)/rho, 2000 us over 180 deg from 500 us). A held
+    tendon stretches by c F (c = 1/k_s + rho^2/k_servo in series), so the servo winds down to
+    l_min - c F_max at the short end; the long end is l_max (a slack tendon carries nothing)."""
     d = space.design
     limits = CommandLimits.from_space(space, 1.0 / RATE_HZ)
     us_per_deg = (d.servo_pulse_max_us - d.servo_pulse_min_us) / d.servo_range_deg
-    half_deg = np.degrees((d.tendon_length_max_m - d.backbone_length_m) / d.spool_radius_m)
+    c = 1.0 / d.tendon_stiffness_N_per_m + d.spool_radius_m**2 / d.servo_stiffness_Nm_per_rad
+    wind_deg = np.degrees((d.backbone_length_m - (d.tendon_length_min_m - c * d.tension_max_N)) / d.spool_radius_m)
+    unwind_deg = np.degrees((d.tendon_length_max_m - d.backbone_length_m) / d.spool_radius_m)
     centre = d.servo_pulse_min_us + 90.0 * us_per_deg
     # rounded to the nearest quantum (1 us): what quantising an admissible angle can produce
-    assert limits.max_us[0] == int(np.round(centre + half_deg * us_per_deg))
-    assert limits.min_us[0] == int(np.round(centre - half_deg * us_per_deg))
+    assert limits.max_us[0] == int(np.round(centre + wind_deg * us_per_deg))
+    assert limits.min_us[0] == int(np.round(centre - unwind_deg * us_per_deg))
 
 
 def test_peer_error_stops_cleanly(space, commands, pty_pair):

@@ -72,7 +72,7 @@ def test_joystick_file_sample_and_hold(tmp_path):
 
 @pytest.fixture(scope="module")
 def result():
-    path = WaypointPath.from_configurations_deg([0, 10, 14, 0], [0, 45, 270, 0])
+    path = WaypointPath.from_configurations_deg([0, 10, 13, 0], [0, 45, 270, 0])  # 13 deg: inside the loaded border
     res = plan_waypoints(SPACE, path, PlannerSettings(check_tensions=False))
     assert res.checks.ok
     return res

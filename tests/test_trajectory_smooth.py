@@ -66,7 +66,7 @@ def experiment():
 
 def test_experiment_loop_is_smooth_and_on_the_circle(experiment):
     tr = experiment.trajectory
-    # the loop is a circle inside the statically achievable border (14.63 deg toward the tendons)
+    # the loop is a circle inside the statically achievable border (below 15 deg toward the tendons)
     radius = EXPERIMENT_BORDER_FRACTION * inscribed_radius(SPACE)
     assert radius == pytest.approx(EXPERIMENT_BORDER_FRACTION * float(SPACE.radial_limit(0.0)), rel=1e-9)
     loops = _loops(tr, radius)
@@ -120,7 +120,9 @@ def _random_curve_points(rng: np.random.Generator) -> np.ndarray:
     """Points along a random ellipse arc (or full ellipse) inside the workspace."""
     k = int(rng.integers(6, 30))
     centre = rng.uniform(-0.08, 0.08, 2)
-    room = SPACE.theta_max_rad - float(np.hypot(*centre))
+    # inside the inscribed circle of the planning space (the border toward the tendons is below
+    # theta_max: the inner tendon reaches l_min first under the compression)
+    room = float(np.min(SPACE.radial_limit(np.linspace(0.0, 2.0 * np.pi, 3600)))) - float(np.hypot(*centre))
     a, b = rng.uniform(0.2, 1.0, 2) * room
     rot = rng.uniform(0, np.pi)
     span = rng.uniform(0.5, 2.0) * np.pi

@@ -110,7 +110,9 @@ def test_commands_hold_only_the_payload_they_were_computed_for(experiment):
     tr = dataclasses.replace(experiment.trajectory, space=dataclasses.replace(SPACE, commands=heavy_cmds))
     loop = closed_loop_check(tr)
     assert loop.status is ClosedLoopStatus.VIOLATED
-    assert "tension below" in " ".join(loop.violations) or "slack" in " ".join(loop.violations), loop.violations
+    text = " ".join(loop.violations)
+    # rigid tendons go slack; elastic (shipped) ones lose tension and the torso leaves the planned pose
+    assert any(w in text for w in ("tension below", "slack", "orientation error")), loop.violations
     # planned for 2 kg, the same path closes the loop under 2 kg
     space2 = planning_space(DESIGN, StaticsSettings(payload_kg=2.0))
     res = plan_waypoints(space2, experiment_path(space2, repetitions=1), PlannerSettings(rate_hz=RATE))
@@ -147,8 +149,11 @@ def test_fitted_map_matches_exact_ik_and_its_derivatives():
         e[j] = h
         fd = (cm.exact(inner + e).servo_angles_rad - cm.exact(inner - e).servo_angles_rad) / (2 * h)
         np.testing.assert_allclose(jac[..., j], fd, atol=1e-6)
+    # second differences with h2 = 1e-3 rad: the commands include the stretch c F of the held tendons,
+    # and the IK tensions' round-off (~1e-9 N, c/rho ~ 6e-3 rad/N) over h^2 = 1e-8 would swamp them
     du = rng.normal(size=inner.shape)
-    fd2 = (cm.exact(inner + h * du).servo_angles_rad - 2 * cm.exact(inner).servo_angles_rad + cm.exact(inner - h * du).servo_angles_rad) / h**2
+    h2 = 1e-3
+    fd2 = (cm.exact(inner + h2 * du).servo_angles_rad - 2 * cm.exact(inner).servo_angles_rad + cm.exact(inner - h2 * du).servo_angles_rad) / h2**2
     np.testing.assert_allclose(cm.hessian_contraction(inner, du), fd2, atol=1e-4)
 
 
@@ -164,10 +169,40 @@ def test_border_is_statically_achievable_and_tight():
         r = inverse_statics(DESIGN, BendingTarget(th, ph), cm.load, Objective.PRETENSION, Method.SQP, cm.pretension_N)
         ctx = f"border point #{k}: theta={math.degrees(th):.5f} deg phi={math.degrees(ph):.2f} deg {r.binding}"
         assert r.ok and np.min(r.tensions_N) > DESIGN.tension_min_N, ctx
+    edge = _stroke_edge_toward_a_tendon(cm.load)
+    assert float(np.max(SPACE.radial_limit(np.radians(DESIGN.tendon_angles_deg)))) <= edge
     for ph in np.radians(DESIGN.tendon_angles_deg):
-        th = 1.02 * float(SPACE.radial_limit(ph))
-        r = inverse_statics(DESIGN, BendingTarget(th, float(ph)), cm.load, Objective.PRETENSION, Method.SQP, cm.pretension_N)
+        r = inverse_statics(DESIGN, BendingTarget(1.002 * edge, float(ph)), cm.load, Objective.PRETENSION, Method.SQP, cm.pretension_N)
         assert not r.ok and any(b.startswith("tendon_length_min") for b in r.binding), (math.degrees(ph), r.binding)
+        r = inverse_statics(DESIGN, BendingTarget(0.998 * edge, float(ph)), cm.load)
+        assert r.ok, (math.degrees(ph), r.binding)
+
+
+def _stroke_edge_toward_a_tendon(load):
+    """Largest bend toward a tendon that any tensions reach (constant curvature, by hand): the least
+    compression has the three other tendons at F_min and tendon i at F_min + M / r, with the bending
+    moment M = k_b theta + m g dz_c/dtheta + m_v g sum_k dz_k/dtheta (test_ik.py, test_ik_cli.py);
+    k_c dl = -(4 F_min + M / r) - m g sin(theta)/theta - m_v g sum_k s_k sin(s_k theta)/(s_k theta);
+    the edge is l_i = ell + dl - theta r = l_min (root in theta)."""
+    from scipy.optimize import brentq
+
+    d, g = DESIGN, 9.80665
+    m, h, mv, n = load.mass_kg, d.carried_com_m[2], d.vertebra_mass_kg, d.vertebra_count
+    s = np.arange(1, n + 1) / n
+
+    def gap(theta):
+        dl = 0.0
+        for _ in range(50):  # fixed point in dl (the moment arm depends on the length)
+            length = d.backbone_length_m + dl
+            dz = length * (theta * math.cos(theta) - math.sin(theta)) / theta**2 - h * math.sin(theta)
+            t = s * theta
+            dz_disks = float(np.sum(s * s * length * (t * np.cos(t) - np.sin(t)) / t**2))
+            moment = d.bending_stiffness_Nm_per_rad * theta + m * g * dz + mv * g * dz_disks
+            axial = m * g * math.sin(theta) / theta + mv * g * float(np.sum(s * np.sin(t) / t))
+            dl = -(4 * d.tension_min_N + moment / d.tendon_radius_m + axial) / d.axial_stiffness_N_per_m
+        return d.backbone_length_m + dl - theta * d.tendon_radius_m - d.tendon_length_min_m
+
+    return brentq(gap, 0.01, d.bending_angle_max_rad, xtol=1e-14)
 
 
 def test_max_min_tension_against_linear_programming():

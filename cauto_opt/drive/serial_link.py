@@ -32,7 +32,12 @@ from cauto_opt.drive.protocol import (
     parse_reply,
 )
 from cauto_opt.errors import CautoOptError, InputError
-from cauto_opt.model.servo import pulse_us_per_rad, pulse_widths_from_servo_angles, servo_angles_from_tendon_lengths
+from cauto_opt.model.servo import (
+    held_tendon_compliance_m_per_N,
+    pulse_us_per_rad,
+    pulse_widths_from_servo_angles,
+    servo_angles_from_tendon_lengths,
+)
 
 __all__ = [
     "CommandLimits",
@@ -132,12 +137,15 @@ class CommandLimits:
 
     @classmethod
     def from_space(cls, space: PlanningSpace, period_s: float) -> CommandLimits:
-        """Limits implied by the design: the pulses of the tendon-length range within the servo range,
+        """Limits implied by the design: the pulses of the commanded tendon-length range within the servo range,
         rounded to the nearest pulse quantum (what round-to-nearest quantisation of an admissible
         angle produces: at most half a quantum beyond the exact end), and the servo velocity limit
         over one command period (plus two pulse quanta for rounding)."""
         d = space.design
-        ends = servo_angles_from_tendon_lengths(d, np.array([[d.tendon_length_min_m] * d.n_tendons, [d.tendon_length_max_m] * d.n_tendons]))
+        # a held tendon stretches by c F (tendon, spool and servo loop): the servo winds it to l - c F,
+        # so the commanded length reaches below l_min by up to c F_max (0 for rigid tendons and servos)
+        short = d.tendon_length_min_m - held_tendon_compliance_m_per_N(d) * d.tension_max_N
+        ends = servo_angles_from_tendon_lengths(d, np.array([[short] * d.n_tendons, [d.tendon_length_max_m] * d.n_tendons]))
         lo = np.clip(np.min(ends, axis=0), 0.0, math.radians(d.servo_range_deg))
         hi = np.clip(np.max(ends, axis=0), 0.0, math.radians(d.servo_range_deg))
         lo_us = pulse_widths_from_servo_angles(d, lo, quantise=True)
