@@ -527,8 +527,11 @@ def test_wrench_closure_definition():
     def structure(cols):
         a = np.asarray(cols, float).T[None]
         n = a.shape[2]
-        return PoseStructure(np.zeros((1, 4)), a, np.zeros((1, 2)), np.zeros((1, 2, 6)), np.zeros((1, 4, n)),
-                             np.zeros((1, n)), np.zeros((1, n)), np.zeros((1, n, n)), np.zeros((1, n, 6)))
+        return PoseStructure(coordinates=np.zeros((1, 4)), bending_coordinates=np.zeros((1, 4)), structure_matrix=a,
+                             required_nominal=np.zeros((1, 2)), load_map=np.zeros((1, 2, 6)), full_structure=np.zeros((1, 4, n)),
+                             linearisation_tensions=np.zeros((1, n)), tendon_lengths=np.zeros((1, n)),
+                             length_sensitivity=np.zeros((1, n, n)), length_load_map=np.zeros((1, n, 6)),
+                             passive_stiffness=np.eye(2)[None])
 
     stiff = np.eye(2)[None]
     assert wrench_closure(structure([[1, 0], [0, 1], [-1, 0], [0, -1]]), stiff)[0]

@@ -90,9 +90,11 @@ from cauto_opt.analysis.wrench.structure import (
     GENERATOR_EPS,
     PoseStructure,
     axial_torsional_equilibrium,
+    elastic_passive_stiffness,
     pose_structure,
     wrench_closure,
 )
+from cauto_opt.model.backbone import backbone_model_for
 from cauto_opt.model.design import Design
 from cauto_opt.model.kinematics import bending_coordinates_from_configuration
 from cauto_opt.model.statics import Load
@@ -199,6 +201,9 @@ class WrenchFeasibilityBatch:
         -1 F_min, 0 free): what limits the capacity margin, not a property of the reported tensions.
     bending_coordinates : ndarray, shape (k, 4)
         Nominal equilibrium ``(u_x, u_y, dl, dphi)`` [rad, rad, m, rad].
+    coordinates : ndarray, shape (k, nq)
+        All coordinates of the design's backbone model at the nominal equilibrium (the bending
+        coordinates, then any shape coordinates).
     tension_source : ndarray of object, shape (k,)
         :class:`TensionSource` per pose.
     fixed_point_converged : ndarray of bool, shape (k,)
@@ -228,6 +233,7 @@ class WrenchFeasibilityBatch:
     length_active: np.ndarray
     limiting_facet: np.ndarray
     bending_coordinates: np.ndarray
+    coordinates: np.ndarray
     tension_source: np.ndarray
     fixed_point_converged: np.ndarray
     structure: PoseStructure
@@ -301,6 +307,14 @@ def _length_rows(s: PoseStructure, lim: _Limits, wrench_low: np.ndarray | None =
     return LengthRows(lim.scale * s.length_sensitivity, lim.scale * low, lim.scale * high)
 
 
+def _coordinates(design: Design, bending: np.ndarray, passive: np.ndarray) -> np.ndarray:
+    """Model coordinates (k, nq) from the bending vector (k, 2) and the passive coordinates (k, p)."""
+    layout = backbone_model_for(design).layout
+    q = np.empty((bending.shape[0], layout.nq))
+    q[:, layout.bending], q[:, layout.passive] = bending, passive
+    return q
+
+
 def _rows_or_none(rows: LengthRows, idx: np.ndarray, lim: _Limits) -> LengthRows | None:
     return rows.take(idx) if lim.check_lengths else None
 
@@ -352,25 +366,34 @@ class _Equilibrium:
 def _fixed_point(design: Design, bending: np.ndarray, start: np.ndarray, load: Load | np.ndarray, lim: _Limits) -> _Equilibrium:
     """Deflections from rows 3-4 -> structure linearised there -> optimal tensions -> repeat.
 
-    ``bending`` (k, 2) [rad], ``start`` (k, 2) initial (dl, dphi), ``load`` one Load or (k, 13) vectors.
+    ``bending`` (k, 2) [rad], ``start`` (k, p) initial passive coordinates (``layout.passive``:
+    dl, dphi and any shape coordinates), ``load`` one Load or (k, 13) vectors.
     At convergence the tensions are optimal for the linearisation at themselves: the KKT point of
     the full problem (the one the inverse statics solves at this bending target).
     """
     k, n = bending.shape[0], design.n_tendons
+    n_passive = start.shape[1]
     per_pose = not isinstance(load, Load)
     q = np.array(start, dtype=float)
     f = np.full((k, n), float(np.clip(lim.ref, lim.lo, lim.hi)))
     parts: dict[str, np.ndarray] = {}
     reported_all = np.full((k, n), np.nan)
     source_all = np.full(k, TensionSource.NONE, dtype=object)
-    kblock = np.zeros((k, 2, 2))
+    kblock = np.zeros((k, n_passive, n_passive))
     converged = np.zeros(k, dtype=bool)
     active = np.arange(k)
+    # The passive equilibrium runs residual-only (chord) iterations with the tangent stiffness of
+    # the previous linearisation (first pass: the bare backbone's), one Jacobian per pass.
+    guess = np.broadcast_to(elastic_passive_stiffness(design), (k, n_passive, n_passive))
     for it in range(FIXED_POINT_MAX_ITER):
         ld = load[active] if per_pose else load
-        q_new, _, kb = axial_torsional_equilibrium(design, bending[active], f[active], ld, start=q[active])
+        q_new, _, _ = axial_torsional_equilibrium(design, bending[active], f[active], ld, start=q[active], stiffness_guess=guess[active])
         q[active] = q_new
-        sub = pose_structure(design, np.concatenate([bending[active], q_new], axis=1), f[active], ld)
+        sub = pose_structure(design, _coordinates(design, bending[active], q_new), f[active], ld)
+        kb = sub.passive_stiffness
+        if it == 0:
+            guess = np.array(guess)
+        guess[active] = kb
         used, reported, source = _nominal_tensions(sub, lim, _length_rows(sub, lim))
         for fld in dataclasses.fields(PoseStructure):
             val = getattr(sub, fld.name)
@@ -565,8 +588,12 @@ def wrench_feasibility_batch(
     th, ph = th.reshape(-1), ph.reshape(-1)
     k = th.size
     zeros = np.zeros(k)
-    bending = bending_coordinates_from_configuration(np.stack([th, ph, zeros, zeros], axis=-1))[:, :2]
-    eq = _fixed_point(design, bending, np.zeros((k, 2)), loads.nominal_load(design), lim)
+    model = backbone_model_for(design)
+    bend, passive = model.layout.bending, model.layout.passive
+    # the uniform straight shape of the model at these bending vectors: its passive part starts the fixed point
+    q_start = model.coordinates_from_bending_coordinates(bending_coordinates_from_configuration(np.stack([th, ph, zeros, zeros], axis=-1)))
+    bending = q_start[:, bend]
+    eq = _fixed_point(design, bending, q_start[:, passive], loads.nominal_load(design), lim)
     s, b = eq.structure, eq.structure.bending_coordinates
     dev_w = loads.deviations  # (v, 6)
     dev = np.einsum("kdw,vw->kdv", s.load_map, dev_w)
@@ -579,7 +606,7 @@ def wrench_feasibility_batch(
         per_vertex = np.stack([
             Load.from_design(design, loads.payload_kg, tuple(loads.base_roll_pitch_rad), centre + w).vector() for w in dev_w
         ])  # fmt: skip
-        eqv = _fixed_point(design, np.repeat(bending, v, axis=0), np.repeat(b[:, 2:], v, axis=0), np.tile(per_vertex, (k, 1)), lim)
+        eqv = _fixed_point(design, np.repeat(bending, v, axis=0), np.repeat(s.coordinates[:, passive], v, axis=0), np.tile(per_vertex, (k, 1)), lim)
         sv = eqv.structure
         none = np.zeros((k * v, 2, 1))
         rows_v = _length_rows(sv, lim)
@@ -620,6 +647,7 @@ def wrench_feasibility_batch(
         length_active=_active(lengths, lim.l_min, lim.l_max, ACTIVE_TOL_M),
         limiting_facet=verdict.limiting_facet,
         bending_coordinates=b,
+        coordinates=s.coordinates,
         tension_source=eq.source,
         fixed_point_converged=converged,
         structure=s,

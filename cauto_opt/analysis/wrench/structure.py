@@ -1,16 +1,19 @@
 """Tendon structure matrix, load map and wrench closure at given bending poses (batched).
 
 Everything here is read off the model's single definition
-(:func:`cauto_opt.model.statics.statics_expressions`); no formula is repeated. At bending
-coordinates ``b = (u_x, u_y, dl, dphi)`` the equilibrium is::
+(:func:`cauto_opt.model.statics.statics_expressions`); no formula is repeated, and nothing depends
+on which backbone model the design selects. At the model's coordinates ``q`` (for the
+constant-curvature model the bending coordinates ``b = (u_x, u_y, dl, dphi)``; the vertebra chain
+appends its shape coordinates) the equilibrium is::
 
-    K b + J_l(b)^T F - J_pose(b)^T w(b) = 0.
+    dU/dq + J_l(q)^T F - J_pose(q)^T w(q) = 0.
 
-Rows 1-2 (the bending directions ``u_x, u_y``) are the *actuated* directions: at fixed ``b`` they
-read ``A_b F = (K b)[:2] - (J_pose^T w)[:2]`` with ``A_b = -(J_l^T)[:2]`` (2 x n, generalised
-bending force per newton of tension, [N m / N]). Rows 3-4 (axial, torsion) are not controlled by
-the tendons: the backbone closes them by deflecting (``dl``, ``dphi``), which is how ``dl`` and
-``dphi`` follow from equilibrium (:func:`axial_torsional_equilibrium`). :func:`pose_structure`
+The rows of the bending vector (``layout.bending``: ``u_x, u_y``) are the *actuated* directions: at
+fixed ``q`` they read ``A_b F = (dU/dq)_b - (J_pose^T w)_b`` with ``A_b = -(J_l^T)_b`` (2 x n,
+generalised bending force per newton of tension, [N m / N]). The other rows (``layout.passive``:
+axial, torsion and any shape coordinates) are not controlled by the tendons: the backbone closes
+them by deflecting, which is how ``dl``, ``dphi`` and the shape follow from equilibrium
+(:func:`axial_torsional_equilibrium`). :func:`pose_structure`
 eliminates them to first order at a linearisation point (an equilibrium with tensions ``F_0``):
 the reduced structure matrix ``A``, right-hand side ``m_0`` and load map ``B`` of
 :class:`PoseStructure` describe how the bending rows respond to the tensions and the external
@@ -25,13 +28,23 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from cauto_opt.model.backbone import BackboneModel, backbone_model_for
+from cauto_opt.errors import CompileError
+from cauto_opt.model.backbone import BackboneModel, backbone_model_for, moment_generalised_force
+from cauto_opt.model.compile_cache import compiled_batch
 from cauto_opt.model.design import Design
-from cauto_opt.model.statics import LOAD_SIZE, Load, casadi_statics, statics_expressions, stiffness_scale
+from cauto_opt.model.statics import (
+    LOAD_SIZE,
+    Load,
+    backbone_stiffness_matrix,
+    casadi_statics,
+    statics_expressions,
+    stiffness_scale,
+)
 
 __all__ = [
     "PoseStructure",
     "axial_torsional_equilibrium",
+    "elastic_passive_stiffness",
     "load_vectors",
     "pose_structure",
     "structure_function",
@@ -48,16 +61,19 @@ SPAN_GAP_TOL_RAD = 1e-9
 #: Newton iterations / tolerance for the axial-torsional equilibrium (residual scaled by stiffness).
 _NEWTON_MAX_ITER = 30
 _NEWTON_TOL = 1e-13
+#: Residual-only (chord) iterations with a stiffness guess before Newton's method takes over.
+_CHORD_MAX_ITER = 12
 
 
 @functools.lru_cache(maxsize=16)
 def structure_function(model: BackboneModel) -> ca.Function:
-    """CasADi function ``(b, params, tensions, load) -> (A_full, J_pose, elastic, load_force, jacobian, lengths)``.
+    """CasADi function ``(q, params, tensions, load) -> (A_full, J_pose, elastic, load_force, jacobian, lengths)``.
 
-    ``A_full = d(-J_l^T F)/dF`` (4, n) is the generalised force of unit tensions in all four
-    coordinates; ``J_pose`` (6, 4); ``elastic = K b``; ``load_force = J_pose^T w(b)`` for the load
-    vector (:meth:`Load.vector`); ``jacobian = d residual / d b`` (4, 4) at the given tensions;
-    ``lengths`` (n,) the tendon lengths. Built from :func:`statics_expressions`, cached per tendon count.
+    ``A_full = d(-J_l^T F)/dF`` (nq, n) is the generalised force of unit tensions in all
+    coordinates; ``J_pose`` (6, nq); ``elastic = dU/dq``; ``load_force = J_pose^T w(q)`` (plus the
+    disks' weights) for the load vector (:meth:`Load.vector`); ``jacobian = d residual / d q``
+    (nq, nq) at the given tensions; ``lengths`` (n,) the tendon lengths. Built from
+    :func:`statics_expressions`, cached per model.
     """
     b = ca.SX.sym("q", model.nq)
     p = ca.SX.sym("params", model.n_params)
@@ -65,12 +81,81 @@ def structure_function(model: BackboneModel) -> ca.Function:
     w = ca.SX.sym("load", LOAD_SIZE)
     e = statics_expressions(model, b, p, f, w, jacobians=True)
     a_full = ca.jacobian(e["tendon_force"], f)
+    # d residual / dq as the Hessian of the potential energy (exact for every conservative load:
+    # tensions, forces, the carried mass's and the disks' weights) minus the derivative of the
+    # external moment's generalised force, the one non-conservative term: the same matrix as
+    # ca.jacobian(residual, q), at 60 % of its instructions (symmetry is exploited).
+    hess = ca.hessian(e["energy"], b)[0] - ca.jacobian(moment_generalised_force(e["R"], b, w[LOAD_SIZE - 3 :]), b)
     return ca.Function(
         "wrench_structure",
         [b, p, f, w],
-        [ca.vec(a_full), ca.vec(e["J_pose"]), e["elastic_force"], e["load_force"], ca.vec(ca.jacobian(e["residual"], b)), e["l"]],
+        [ca.vec(a_full), ca.vec(e["J_pose"]), e["elastic_force"], e["load_force"], ca.vec(hess), e["l"]],
         ["b", "params", "tensions", "load"],
         ["A_full", "J_pose", "elastic", "load_force", "jacobian", "lengths"],
+    )
+
+
+def _packed(function: ca.Function, model: BackboneModel, name: str) -> ca.Function:
+    """``function(q, params, tensions, load)`` as ``f(x = [q, tensions, load], params)`` with dense
+    outputs: the two-input form that :func:`~cauto_opt.model.compile_cache.compiled_batch` loops over."""
+    x = ca.SX.sym("x", model.nq + model.n_tendons + LOAD_SIZE)
+    p = ca.SX.sym("params", model.n_params)
+    q, f, w = x[: model.nq], x[model.nq : model.nq + model.n_tendons], x[model.nq + model.n_tendons :]
+    outs = function(q, p, f, w)
+    outs = outs if isinstance(outs, (list, tuple)) else [outs]
+    return ca.Function(f"{name}_{model.key}", [x, p], [ca.densify(ca.vec(o)) for o in outs])
+
+
+class _BatchEvaluator:
+    """One CasADi function of a model evaluated on k rows: compiled C loop when a compiler works
+    (:func:`~cauto_opt.model.compile_cache.compiled_batch`, the project's one compile-and-cache
+    helper), else CasADi's own evaluation. Outputs are returned as (k, size) arrays."""
+
+    def __init__(self, function: ca.Function, model: BackboneModel, name: str, compile_it: bool) -> None:
+        self.function = function
+        self.model = model
+        self.sizes = [function.sparsity_out(j).numel() for j in range(function.n_out())]
+        self.compiled = None
+        if compile_it:
+            try:
+                self.compiled = compiled_batch(_packed(function, model, name))
+            except CompileError:  # logged by the cache; CasADi evaluation is the fallback
+                self.compiled = None
+
+    def __call__(self, q: np.ndarray, params: np.ndarray, tensions: np.ndarray, load: np.ndarray, n_out: int | None = None) -> list[np.ndarray]:
+        """``q`` (k, nq), ``tensions`` (k, n), ``load`` (13,) or (k, 13) -> list of (k, size_j)."""
+        k = q.shape[0]
+        lv = np.broadcast_to(np.asarray(load, dtype=float), (k, LOAD_SIZE))
+        if self.compiled is not None:
+            x = np.ascontiguousarray(np.concatenate([q, tensions, lv], axis=1))
+            outs = [np.empty((k, s)) for s in self.sizes]
+            self.compiled(x, params, *outs)
+            return outs
+        lv_cols = lv[:1].T if np.all(lv == lv[:1]) else lv.T
+        res = self.function(q.T, params, tensions.T, lv_cols)
+        res = res if isinstance(res, (list, tuple)) else [res]
+        return [np.asarray(r).T.reshape(k, s) for r, s in zip(res, self.sizes, strict=True)]
+
+
+#: Compile the statics of models with at least this many coordinates (the vertebra chain: its
+#: residual and Jacobian cost ~300k instructions per pose in CasADi's virtual machine); the
+#: constant-curvature model's few thousand instructions are cheaper than a compile.
+COMPILE_MIN_COORDINATES = 8
+
+
+@functools.lru_cache(maxsize=16)
+def _evaluators(model: BackboneModel) -> tuple[_BatchEvaluator, _BatchEvaluator, _BatchEvaluator]:
+    """(statics: residual, jacobian; structure; residual only) evaluators of a model, built once."""
+    compile_it = model.nq >= COMPILE_MIN_COORDINATES
+    statics = casadi_statics(model)
+    args = statics.sx_in()
+    names = ["q", "params", "tensions", "load"]
+    residual_jacobian = ca.Function("wrench_statics", args, statics.call(args)[:2], names, ["residual", "jacobian"])
+    residual = ca.Function("wrench_residual", args, statics.call(args)[:1], names, ["residual"])
+    return (
+        _BatchEvaluator(residual_jacobian, model, "wrench_statics", compile_it),
+        _BatchEvaluator(structure_function(model), model, "wrench_structure", compile_it),
+        _BatchEvaluator(residual, model, "wrench_residual", compile_it),
     )
 
 
@@ -78,41 +163,48 @@ def structure_function(model: BackboneModel) -> ca.Function:
 class PoseStructure:
     """Statics of the actuated (bending) directions at a batch of poses, linearised at given tensions.
 
-    The axial and torsion rows of the equilibrium are eliminated: at the linearisation point
-    ``(b_0, F_0)`` (an equilibrium of rows 3-4), the deflections respond to the tensions and to the
+    The passive rows of the equilibrium (axial, torsion and any shape coordinates of the model;
+    ``layout.passive``, size ``p = nq - 2``) are eliminated: at the linearisation point ``(q_0, F_0)``
+    (an equilibrium of the passive rows), the passive coordinates respond to the tensions and to the
     external wrench as ``dq/dF = K_q^-1 A_q`` and ``dq/dw = K_q^-1 (J_pose^T)_q`` (implicit
-    function theorem on rows 3-4, ``q = (dl, dphi)``, ``K_q = d r_q / d q``, ``A_q`` rows 3-4 of
+    function theorem on the passive rows, ``K_q = d r_q / d q``, ``A_q`` the passive rows of
     ``A_full``), so the bending rows read, to first order, ``A F = m_0 + B (w - w_0)`` with the
     *reduced* (Schur complement) matrices below, and the tendon lengths are
     ``l = l_0 + S_F (F - F_0) + S_w (w - w_0)``.
 
     Attributes
     ----------
+    coordinates : ndarray, shape (k, nq)
+        Model coordinates ``q_0`` at which everything is evaluated.
     bending_coordinates : ndarray, shape (k, 4)
-        Poses ``b_0`` at which everything is evaluated [rad, rad, m, rad].
+        Their bending coordinates ``(u_x, u_y, dl, dphi)`` [rad, rad, m, rad].
     structure_matrix : ndarray, shape (k, 2, n)
         ``A = A_b - C K_q^-1 A_q``: generalised bending force per unit tension, with the
-        deflections following the tensions [N m / N] (``A_b`` rows 1-2 of ``A_full``,
+        deflections following the tensions [N m / N] (``A_b`` the bending rows of ``A_full``,
         ``C = d r_b / d q``).
     required_nominal : ndarray, shape (k, 2)
-        ``m_0 = (K b - J_pose^T w)_b - C K_q^-1 A_q F_0``: the affine equation's right-hand side
+        ``m_0 = (dU/dq - J_pose^T w)_b - C K_q^-1 A_q F_0``: the affine equation's right-hand side
         [N m]; ``A F_0 = m_0`` at an equilibrium.
     load_map : ndarray, shape (k, 2, 6)
         ``B = -(J_pose^T)_b + C K_q^-1 (J_pose^T)_q``: change of the required bending force per
         unit external wrench at {S}, components in {S0} [m per N for forces, 1 for moments].
-    full_structure : ndarray, shape (k, 4, n)
-        ``A_full``: generalised force of unit tensions in all coordinates at fixed ``b``
+    full_structure : ndarray, shape (k, nq, n)
+        ``A_full``: generalised force of unit tensions in all coordinates at fixed ``q``
         (rows 3-4: axial [N/N], torsion [N m/N]).
     linearisation_tensions : ndarray, shape (k, n)
         ``F_0`` [N].
     tendon_lengths : ndarray, shape (k, n)
-        ``l_0`` at ``(b_0, F_0)`` [m].
+        ``l_0`` at ``(q_0, F_0)`` [m].
     length_sensitivity : ndarray, shape (k, n, n)
         ``S_F = dl/dF = J_l,q K_q^-1 A_q`` [m/N] (negative: tension compresses the backbone).
     length_load_map : ndarray, shape (k, n, 6)
         ``S_w = dl/dw = J_l,q K_q^-1 (J_pose^T)_q`` [m/N, m/(N m)].
+    passive_stiffness : ndarray, shape (k, p, p)
+        ``K_q = d r_q / d q`` on the passive rows at ``(q_0, F_0)``: the backbone's tangent
+        stiffness in the non-actuated directions (wrench closure needs it positive definite).
     """
 
+    coordinates: np.ndarray
     bending_coordinates: np.ndarray
     structure_matrix: np.ndarray
     required_nominal: np.ndarray
@@ -122,6 +214,7 @@ class PoseStructure:
     tendon_lengths: np.ndarray
     length_sensitivity: np.ndarray
     length_load_map: np.ndarray
+    passive_stiffness: np.ndarray
 
 
 def load_vectors(load: Load | np.ndarray, k: int) -> np.ndarray:
@@ -134,14 +227,15 @@ def load_vectors(load: Load | np.ndarray, k: int) -> np.ndarray:
     return lv.T
 
 
-def pose_structure(design: Design, b: np.ndarray, tensions: np.ndarray, load: Load | np.ndarray) -> PoseStructure:
+def pose_structure(design: Design, q: np.ndarray, tensions: np.ndarray, load: Load | np.ndarray) -> PoseStructure:
     """Reduced structure matrix, required bending force, load map and tendon-length sensitivities.
 
     Parameters
     ----------
     design : Design
-    b : array_like, shape (k, 4)
-        Bending coordinates [rad, rad, m, rad]; ``(dl, dphi)`` should balance rows 3-4 at ``tensions``
+    q : array_like, shape (k, nq)
+        Coordinates of the design's backbone model (for the constant-curvature model the bending
+        coordinates); the passive ones should balance the passive rows at ``tensions``
         (:func:`axial_torsional_equilibrium`).
     tensions : array_like, shape (k, n)
         Tensions ``F_0`` of the linearisation [N].
@@ -153,46 +247,62 @@ def pose_structure(design: Design, b: np.ndarray, tensions: np.ndarray, load: Lo
     -------
     PoseStructure
     """
-    b = np.atleast_2d(np.asarray(b, dtype=float))
-    n = design.n_tendons
     model = backbone_model_for(design)
-    nq = model.nq
-    k = b.shape[0]
-    f0 = np.broadcast_to(np.asarray(tensions, dtype=float), (k, n))
-    out = structure_function(model)(b.T, model.parameter_vector(design), f0.T, load_vectors(load, k))
-    a_full = np.asarray(out[0]).T.reshape(k, n, nq).transpose(0, 2, 1)
-    jt = np.asarray(out[1]).T.reshape(k, nq, 6)  # J_pose^T, (k, nq, 6)
-    elastic = np.asarray(out[2]).T.reshape(k, nq)
-    load_force = np.asarray(out[3]).T.reshape(k, nq)
-    jac = np.asarray(out[4]).T.reshape(k, nq, nq).transpose(0, 2, 1)
-    lengths = np.asarray(out[5]).T.reshape(k, n)
-    c, kq = jac[:, :N_BENDING, N_BENDING:], jac[:, N_BENDING:, N_BENDING:]
-    a_q = a_full[:, N_BENDING:, :]
-    dq_df = np.linalg.solve(kq, a_q)  # (k, 2, n)
-    dq_dw = np.linalg.solve(kq, jt[:, N_BENDING:, :])  # (k, 2, 6)
-    j_lq = -a_q.transpose(0, 2, 1)  # d l / d q, (k, n, 2)
-    a_red = a_full[:, :N_BENDING, :] - c @ dq_df
-    m_red = (elastic - load_force)[:, :N_BENDING] - np.einsum("kdi,ki->kd", c @ dq_df, f0)
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    n, nq = design.n_tendons, model.nq
+    if q.shape[1] != nq:
+        raise ValueError(f"coordinates must have shape (k, {nq}) for the {model.spec} model, got {q.shape}")
+    bend, passive = model.layout.bending, model.layout.passive
+    k = q.shape[0]
+    f0 = np.ascontiguousarray(np.broadcast_to(np.asarray(tensions, dtype=float), (k, n)))
+    out = _evaluators(model)[1](q, model.parameter_vector(design), f0, load_vectors(load, k).T)
+    a_full = out[0].reshape(k, n, nq).transpose(0, 2, 1)
+    jt = out[1].reshape(k, nq, 6)  # J_pose^T, (k, nq, 6)
+    elastic, load_force = out[2], out[3]
+    jac = out[4].reshape(k, nq, nq).transpose(0, 2, 1)
+    lengths = out[5]
+    c, kq = jac[:, bend, passive], jac[:, passive, passive]
+    a_q = a_full[:, passive, :]
+    dq_df = np.linalg.solve(kq, a_q)  # (k, p, n)
+    dq_dw = np.linalg.solve(kq, jt[:, passive, :])  # (k, p, 6)
+    j_lq = -a_q.transpose(0, 2, 1)  # d l / d q, (k, n, p)
+    a_red = a_full[:, bend, :] - c @ dq_df
+    m_red = (elastic - load_force)[:, bend] - np.einsum("kdi,ki->kd", c @ dq_df, f0)
     return PoseStructure(
-        bending_coordinates=b,
+        coordinates=q,
+        bending_coordinates=model.bending_coordinates_from_coordinates(q),
         structure_matrix=a_red,
         required_nominal=m_red,
-        load_map=-jt[:, :N_BENDING, :] + c @ dq_dw,
+        load_map=-jt[:, bend, :] + c @ dq_dw,
         full_structure=a_full,
         linearisation_tensions=np.array(f0),
         tendon_lengths=lengths,
         length_sensitivity=j_lq @ dq_df,
         length_load_map=j_lq @ dq_dw,
+        passive_stiffness=kq,
     )
 
 
-def axial_torsional_equilibrium(
-    design: Design, bending: np.ndarray, tensions: np.ndarray, load: Load | np.ndarray, start: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Solve the axial and torsion rows of the equilibrium for ``(dl, dphi)`` at fixed bending.
+def elastic_passive_stiffness(design: Design) -> np.ndarray:
+    """The bare backbone's stiffness on the passive coordinates at the straight pose, shape (p, p)."""
+    passive = backbone_model_for(design).layout.passive
+    return backbone_stiffness_matrix(design)[passive, passive]
 
-    Newton's method on rows 3-4 of :func:`cauto_opt.model.statics.casadi_statics` with its
-    Jacobian block (the backbone's tangent stiffness in ``dl, dphi``), batched.
+
+def axial_torsional_equilibrium(
+    design: Design,
+    bending: np.ndarray,
+    tensions: np.ndarray,
+    load: Load | np.ndarray,
+    start: np.ndarray | None = None,
+    stiffness_guess: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Solve the passive rows of the equilibrium for the passive coordinates at fixed bending.
+
+    The passive coordinates (``layout.passive``) are ``(dl, dphi)`` for the constant-curvature
+    model and ``(dl, dphi, shape...)`` for the vertebra chain. Newton's method on the passive rows
+    of :func:`cauto_opt.model.statics.casadi_statics` with its Jacobian block (the backbone's
+    tangent stiffness in those coordinates), batched.
 
     Parameters
     ----------
@@ -202,41 +312,74 @@ def axial_torsional_equilibrium(
         Tendon tensions [N].
     load : Load or ndarray, shape (k, 13)
         One load, or one :meth:`Load.vector` per pose.
-    start : ndarray, shape (k, 2), optional
-        Initial ``(dl, dphi)`` [m, rad].
+    start : ndarray, shape (k, p), optional
+        Initial passive coordinates (default: those of the uniform straight shape, zeros).
+    stiffness_guess : ndarray, shape (k, p, p) or (p, p), optional
+        An approximation of the passive tangent stiffness (e.g. that of the previous linearisation,
+        or :func:`elastic_passive_stiffness`): the iteration then evaluates the residual only
+        (chord method, linear convergence at the rate of the guess's relative error) and falls
+        back to Newton's method for poses it does not bring within the tolerance in
+        ``_CHORD_MAX_ITER`` steps. The converged point is the same (same residual tolerance).
 
     Returns
     -------
-    dl_dphi : ndarray, shape (k, 2)
-        [m, rad].
+    passive : ndarray, shape (k, p)
+        The passive coordinates [m, rad], ``p = nq - 2``.
     residual : ndarray, shape (k,)
-        Largest stiffness-scaled residual of rows 3-4 at the solution.
-    backbone_stiffness : ndarray, shape (k, 2, 2)
-        ``d residual[2:4] / d (dl, dphi)`` at the solution [N/m, N, N m, N m/rad]: the backbone's
-        tangent stiffness in the non-actuated directions.
+        Largest stiffness-scaled residual of the passive rows at the solution.
+    backbone_stiffness : ndarray, shape (k, p, p) or None
+        ``d residual_q / d q`` on the passive rows at the solution [N/m, N, N m, N m/rad]: the
+        backbone's tangent stiffness in the non-actuated directions; None with a
+        ``stiffness_guess`` (the residual-only iteration does not form it;
+        :attr:`PoseStructure.passive_stiffness` at the solution has it).
     """
     model = backbone_model_for(design)
     nq = model.nq
-    fun = casadi_statics(model)
+    bend, passive = model.layout.bending, model.layout.passive
+    statics = _evaluators(model)[0]
     k = bending.shape[0]
-    b = np.zeros((k, nq))
-    b[:, :N_BENDING] = bending
+    q = np.zeros((k, nq))
+    q[:, bend] = bending
     if start is not None:
-        b[:, N_BENDING:] = start
-    scale = stiffness_scale(design)[N_BENDING:]
-    params, lv = model.parameter_vector(design), load_vectors(load, k)
+        q[:, passive] = start
+    scale = stiffness_scale(design)[passive]
+    params, lv = model.parameter_vector(design), load_vectors(load, k).T
+    f = np.ascontiguousarray(np.broadcast_to(np.asarray(tensions, dtype=float), (k, design.n_tendons)))
+    per_pose = lv.shape[0] == k and k > 1
     res = np.full(k, np.inf)
-    jac = np.zeros((k, nq - N_BENDING, nq - N_BENDING))
+    n_p = nq - passive.start
+    rows = np.arange(k)
+    if stiffness_guess is not None:
+        guess = np.broadcast_to(stiffness_guess, (k, n_p, n_p))
+        residual = _evaluators(model)[2]
+        for _ in range(_CHORD_MAX_ITER):
+            ld = lv[rows] if per_pose else lv
+            (r,) = residual(np.ascontiguousarray(q[rows]), params, f[rows], ld)
+            r = r[:, passive]
+            res[rows] = np.max(np.abs(r) / scale, axis=1)
+            active = res[rows] > _NEWTON_TOL
+            if not np.any(active):
+                return q[:, passive], res, None
+            rows, r = rows[active], r[active]
+            q[rows, passive] -= np.linalg.solve(guess[rows], r[..., None])[..., 0]
+        # the rest by Newton's method from where the chord left them
+        sub_q, sub_res, _ = axial_torsional_equilibrium(design, bending[rows], f[rows], lv[rows] if per_pose else load, q[rows, passive])
+        q[rows, passive], res[rows] = sub_q, sub_res
+        return q[:, passive], res, None
+    jac = np.zeros((k, n_p, n_p))
     for _ in range(_NEWTON_MAX_ITER + 1):
-        r, jac_full, _ = fun(b.T, params, tensions.T, lv)
-        r = np.asarray(r).T.reshape(k, nq)[:, N_BENDING:]
-        jac = np.asarray(jac_full).T.reshape(k, nq, nq).transpose(0, 2, 1)[:, N_BENDING:, N_BENDING:]
-        res = np.max(np.abs(r) / scale, axis=1)
-        active = res > _NEWTON_TOL
+        ld = lv[rows] if per_pose else lv
+        r, jac_full = statics(np.ascontiguousarray(q[rows]), params, f[rows], ld)
+        r = r[:, passive]
+        j = jac_full.reshape(rows.size, nq, nq).transpose(0, 2, 1)[:, passive, passive]
+        jac[rows] = j
+        res[rows] = np.max(np.abs(r) / scale, axis=1)
+        active = res[rows] > _NEWTON_TOL
         if not np.any(active):
             break
-        b[active, 2:] -= np.linalg.solve(jac[active], r[active][..., None])[..., 0]
-    return b[:, N_BENDING:], res, jac
+        q[rows[active], passive] -= np.linalg.solve(j[active], r[active][..., None])[..., 0]
+        rows = rows[active]
+    return q[:, passive], res, jac
 
 
 def wrench_closure(structure: PoseStructure, backbone_stiffness: np.ndarray) -> np.ndarray:
