@@ -1,0 +1,296 @@
+"""Static calibration of a design from logs: the pipeline and its result.
+
+1. Read and validate the logs (:mod:`.log`), find the held poses (:mod:`.holds`).
+2. Build the problem over the holds for the design's backbone model (:mod:`.problem`).
+3. Exploratory fit with every candidate free and a weak prior (least squares, then soft-L1 with
+   the residuals' robust scale); identifiability test at that optimum on the data alone
+   (:func:`.method.identifiability`): undetermined parameters are fixed at their prior value.
+4. Final robust fit of the determined parameters without the prior; standard errors and
+   correlations from the Jacobian at the optimum; residual RMS before (prior design) and after.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cauto_opt.calibration.holds import Hold, HoldSettings, find_holds
+from cauto_opt.calibration.log import CalibrationLog, read_log
+from cauto_opt.calibration.method import covariance, fit, identifiability, irls_weights, robust_scale
+from cauto_opt.calibration.problem import CalibrationProblem, NoiseModel
+from cauto_opt.errors import CautoOptError, InputError
+from cauto_opt.model.design import Design
+
+__all__ = ["CalibrationError", "CalibrationResult", "calibrate", "calibrate_logs", "expected_errors"]
+
+#: Weight of the prior in the exploratory fit (1 = the prior spreads as Gaussian standard deviations).
+EXPLORATORY_PRIOR_WEIGHT = 1.0
+
+#: Why a parameter tends to be undetermined, shown next to the numerical verdict.
+_HINTS = {
+    "axial_stiffness_N_per_m": "backbone compression shortens every tendon path alike and does not tilt the IMU; "
+    "without load cells only its tiny effect on the pretension is seen",
+    "torsional_stiffness_Nm_per_rad": "tendons on a symmetric pattern apply almost no torsion, so the logged yaw barely depends on it",
+    "carried_mass_kg": "on an upright base the carried mass enters the statics almost only through the gravity softening "
+    "m g (h + ...) of the bending stiffness, which k_b sets as well",
+    "carried_com_m[3]": "on an upright base its height enters almost only through the gravity softening m g (h + ...), "
+    "which k_b and the carried mass set as well",
+    "tendon_stiffness_N_per_m": "without load cells its effect on the pose against the command is the same as a small change "
+    "of the spool radius",
+}
+
+
+class CalibrationError(CautoOptError):
+    """The fit failed (the solver did not converge)."""
+
+
+@dataclass
+class CalibrationResult:
+    """Outcome of a calibration.
+
+    Attributes
+    ----------
+    design : Design
+        The calibrated design (undetermined parameters at their prior values; sources labelled).
+    report : dict
+        JSON-ready: parameters (value, SE, prior, determined, why not), correlations, identifiability
+        (singular values, rank, dropped), residual RMS before/after, holds, solver status.
+    problem : CalibrationProblem
+    d : ndarray
+        Final scaled parameters.
+    residual_before, residual_after : ndarray, shape (ne, H)
+        Raw residuals (rad, N) at the prior and the calibrated design.
+    """
+
+    design: Design
+    report: dict[str, Any]
+    problem: CalibrationProblem
+    d: np.ndarray
+    residual_before: np.ndarray
+    residual_after: np.ndarray
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(x)))) if x.size else float("nan")
+
+
+def _residual_summary(problem: CalibrationProblem, e: np.ndarray) -> dict[str, Any]:
+    out = {"imu_deg": _rms(np.degrees(e[:3])), "imu_deg_per_axis": [_rms(np.degrees(e[k])) for k in range(3)]}
+    if problem.use_tensions:
+        out["tension_N"] = _rms(e[3:])
+    return out
+
+
+def calibrate(
+    design: Design,
+    holds: list[Hold],
+    sources: list[str],
+    noise: NoiseModel | None = None,
+    use_tensions: bool | None = None,
+    fix: tuple[str, ...] = (),
+) -> CalibrationResult:
+    """Fit the design to held poses (see the module docstring).
+
+    Parameters
+    ----------
+    fix : tuple of str
+        Parameter names held at the prior value regardless of the data.
+
+    Raises
+    ------
+    InputError
+        Too few holds, or an unknown name in ``fix``.
+    CalibrationError
+        The solver failed.
+    """
+    problem = CalibrationProblem(design, holds, noise, use_tensions)
+    ps = problem.pset
+    names = ps.names
+    for f in fix:
+        if f not in names:
+            raise InputError("--fix", f, f"one of {', '.join(names)}")
+    if problem.n_holds < 3:
+        raise InputError("LOG", ", ".join(sources), f"logs with at least 3 held poses (found {problem.n_holds}); hold each pose "
+                         "for >= 1 s with the gyro quiet, or flag the samples with a hold column")  # fmt: skip
+    P = len(ps)
+    candidates = np.array([n not in fix for n in names])
+    d0 = np.zeros(P)
+    y0 = problem.initial_equilibria()
+    before = problem.evaluate(d0, y0)
+    # exploratory fits: all candidates free, weak prior
+    r1 = fit(problem, candidates, d0, y0, prior_weight=EXPLORATORY_PRIOR_WEIGHT, robust=False)
+    ev1 = problem.evaluate(r1.d, r1.y)
+    scale = robust_scale(ev1["z"], problem.residual_kinds())
+    r2 = fit(problem, candidates, r1.d, r1.y, scale=scale, prior_weight=EXPLORATORY_PRIOR_WEIGHT, robust=True)
+    ev2 = problem.evaluate(r2.d, r2.y)
+    scale = robust_scale(ev2["z"], problem.residual_kinds())
+    w2 = irls_weights(ev2["z"], scale).T.ravel()
+    ident = identifiability(ev2["J"], ev2["z"].T.ravel(), w2, names, ps.prior_sd, candidates)
+    free = ident.determined
+    d_start = np.where(free, r2.d, 0.0)
+    y_start = problem.initial_equilibria(d_start) if not np.allclose(d_start, r2.d) else r2.y
+    r3 = fit(problem, free, d_start, y_start, scale=scale, prior_weight=0.0, robust=True)
+    if not r3.success and r3.status not in ("Solved_To_Acceptable_Level",):
+        raise CalibrationError(f"the calibration fit did not converge: IPOPT {r3.status}")
+    ev3 = problem.evaluate(r3.d, r3.y)
+    scale3 = robust_scale(ev3["z"], problem.residual_kinds())
+    z3 = ev3["z"].T.ravel()
+    w3 = irls_weights(ev3["z"], scale3).T.ravel()
+    cov, phi = covariance(ev3["J"], z3, w3, free)
+    se_d = np.full(P, np.nan)
+    se_d[free] = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    sd = np.sqrt(np.maximum(np.diag(cov), 1e-300))
+    corr = cov / np.outer(sd, sd)
+    dropped = {x["name"]: x for x in ident.dropped}
+    params = []
+    for k, p in enumerate(ps.parameters):
+        entry: dict[str, Any] = {"name": p.name, "prior": p.prior, "determined": bool(free[k])}
+        if free[k]:
+            entry["value"] = float(p.value(r3.d[k]))
+            entry["standard_error"] = p.standard_error(r3.d[k], se_d[k])
+        else:
+            entry["value"] = None
+            entry["standard_error"] = None
+            if p.name in fix:
+                entry["why_not"] = "fixed by the user (--fix); prior value kept"
+            else:
+                info = dropped.get(p.name, {})
+                why = ("the log does not determine it: "
+                       + ("the Jacobian is rank deficient in its direction" if info.get("reason") == "rank"
+                          else f"its standard error from the data alone would be {info.get('relative_error', math.nan):.3g} "
+                          "of its prior spread"))  # fmt: skip
+                if info.get("confounded_with"):
+                    why += f"; confounded with {', '.join(info['confounded_with'])}"
+                if p.name in _HINTS:
+                    why += f" ({_HINTS[p.name]})"
+                entry["why_not"] = why + "; prior value kept"
+        params.append(entry)
+    free_names = [names[k] for k in np.flatnonzero(free)]
+    calibrated = _calibrated_design(problem, r3.d, free, se_d, sources)
+    report = {
+        "sources": sources,
+        "model": problem.model.spec,
+        "holds": problem.n_holds,
+        "tensions_used": problem.use_tensions,
+        "noise": {"imu_deg": problem.noise.imu_deg, "tension_N": problem.noise.tension_N},
+        "variance_factor": phi,
+        "parameters": params,
+        "correlations": {"names": free_names, "matrix": corr.tolist()},
+        "identifiability": {
+            "singular_values_prior_scaled": ident.singular_values.tolist(),
+            "rank": ident.rank,
+            "candidates": int(candidates.sum()),
+            "condition_number": ident.condition_number,
+            "undetermined": [x["name"] for x in ident.dropped],
+            "dropped": ident.dropped,
+            "criterion": "data-only standard error <= 0.2 of the prior spread, singular values > 1e-7 of the largest",
+        },
+        "residual_rms_before": _residual_summary(problem, before["e"]),
+        "residual_rms_after": _residual_summary(problem, ev3["e"]),
+        "imu_mount_deg": {a: (float(r3.d[ps.index(f"imu_mount_{a}_deg")]) if free[ps.index(f"imu_mount_{a}_deg")] else None)
+                          for a in ("roll", "pitch", "yaw")},  # fmt: skip
+        "outlier_holds": [int(h) for h in np.flatnonzero(np.min(irls_weights(ev3["z"], scale3), axis=0) < 0.3)],
+        "solver": {"status": r3.status, "iterations": r3.iterations},
+    }
+    return CalibrationResult(design=calibrated, report=report, problem=problem, d=r3.d,
+                             residual_before=before["e"], residual_after=ev3["e"])  # fmt: skip
+
+
+def _fmt_se(v: float) -> str:
+    return f"{v:.3g}"
+
+
+def _calibrated_design(problem: CalibrationProblem, d: np.ndarray, free: np.ndarray, se_d: np.ndarray, sources: list[str]) -> Design:
+    ps = problem.pset
+    design = problem.design_for(d, free)
+    src = dict(problem.design.sources)
+    files = ", ".join(Path(s).name for s in sources)
+    zero_vals, zero_kept = [], []
+    for k, p in enumerate(ps.parameters):
+        if not p.in_design:
+            continue
+        if p.name.startswith("servo_zero_offsets_deg["):
+            i = p.name[len("servo_zero_offsets_deg[") : -1]
+            if free[k]:
+                zero_vals.append(f"[{i}] {p.value(d[k]):.4g} (± {_fmt_se(p.standard_error(d[k], se_d[k]))}) deg")
+            else:
+                zero_kept.append(i)
+            continue
+        key = "carried_com_m" if p.name == "carried_com_m[3]" else p.name
+        if free[k]:
+            extra = " (z component)" if key == "carried_com_m" else ""
+            src[key] = f"calibrated from {files}{extra} (± {_fmt_se(p.standard_error(d[k], se_d[k]))})"
+    if zero_vals:
+        txt = f"calibrated from {files}: " + ", ".join(zero_vals)
+        if zero_kept:
+            txt += f"; entries {', '.join(zero_kept)} not determined by the log, prior kept"
+        src["servo_zero_offsets_deg"] = txt
+    return design.replace(sources=src, name=f"{problem.design.name}-calibrated")
+
+
+def calibrate_logs(
+    design: Design,
+    paths: list[str | Path],
+    noise: NoiseModel | None = None,
+    hold_settings: HoldSettings | None = None,
+    use_tensions: bool | None = None,
+    fix: tuple[str, ...] = (),
+) -> CalibrationResult:
+    """Read logs, find their holds and :func:`calibrate`."""
+    logs: list[CalibrationLog] = [read_log(design, p) for p in paths]
+    holds: list[Hold] = []
+    for lg in logs:
+        holds.extend(find_holds(lg, hold_settings))
+    res = calibrate(design, holds, [str(p) for p in paths], noise, use_tensions, fix)
+    res.extras["logs"] = logs
+    return res
+
+
+def expected_errors(design: Design, hold_commands_rad: np.ndarray, samples_per_hold: int, noise: NoiseModel,
+                    with_tensions: bool) -> dict[str, Any]:  # fmt: skip
+    """Standard errors the plan's holds would give at the prior design for the stated noise (no model error).
+
+    The synthetic measurements are the prior's own predictions, so the residuals vanish and the
+    variance factor is 1: these are the errors of the noise alone.
+    """
+    from cauto_opt.calibration.holds import rotation_zyx  # noqa: F401
+    from cauto_opt.twin.engine import euler_zyx_from_matrix
+
+    n = design.n_tendons
+    dummy = [Hold(source="plan", start_s=0.0, end_s=0.0, first_line=0, commands_rad=c, imu_rad=np.zeros(3),
+                  imu_sd_rad=np.zeros(3), tensions_N=np.zeros(n) if with_tensions else None,
+                  tensions_sd_N=None, samples=samples_per_hold) for c in hold_commands_rad]  # fmt: skip
+    problem = CalibrationProblem(design, dummy, noise, with_tensions)
+    y = problem.initial_equilibria()
+    rots = [problem.model for _ in range(0)]  # noqa: F841
+    from cauto_opt.model.backbone import model_functions
+
+    fk = model_functions(problem.model).fk
+    p = problem.model.parameter_vector(design)
+    holds = []
+    for h, hold in enumerate(dummy):
+        r, _, _ = fk(y[: problem.model.nq, h], p)
+        imu = euler_zyx_from_matrix(np.asarray(r))
+        holds.append(Hold(source="plan", start_s=0.0, end_s=0.0, first_line=0, commands_rad=hold.commands_rad, imu_rad=imu,
+                          imu_sd_rad=np.zeros(3), tensions_N=y[problem.model.nq :, h] if with_tensions else None,
+                          tensions_sd_N=None, samples=samples_per_hold))  # fmt: skip
+    problem = CalibrationProblem(design, holds, noise, with_tensions)
+    ev = problem.evaluate(np.zeros(len(problem.pset)), y)
+    z = ev["z"].T.ravel()
+    w = np.ones_like(z)
+    ps = problem.pset
+    cand = np.ones(len(ps), bool)
+    ident = identifiability(ev["J"], z, w, ps.names, ps.prior_sd, cand)
+    cov, _ = covariance(ev["J"], z, w, ident.determined)
+    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    out = {}
+    for k, prm in enumerate(ps.parameters):
+        out[prm.name] = prm.standard_error(0.0, se[k]) if ident.determined[k] else None
+    return {"standard_errors": out, "undetermined": [x["name"] for x in ident.dropped], "dropped": ident.dropped,
+            "holds": len(holds), "samples_per_hold": samples_per_hold,
+            "noise": {"imu_deg": noise.imu_deg, "tension_N": noise.tension_N if with_tensions else None}}  # fmt: skip

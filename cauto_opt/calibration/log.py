@@ -1,0 +1,197 @@
+"""Reading calibration logs: the CSV that ``cauto-opt twin replay`` writes (and a robot can log).
+
+Format (one header line, then one row per sample; time strictly increasing; lines starting with
+``#`` are comments and are skipped):
+
+=================================  ========================================================  ========
+column                             meaning                                                   required
+=================================  ========================================================  ========
+``time_s``                         time [s]                                                  yes
+``cmd1_deg`` .. ``cmdN_deg``       commanded servo angle (what was sent, after pulse          yes
+                                   quantisation) [deg]; or ``cmd1_us`` .. ``cmdN_us`` pulse
+                                   widths [us] instead
+``roll_deg, pitch_deg, yaw_deg``   IMU orientation, Z-Y-X (``R = Rz(yaw) Ry(pitch) Rx(roll)``)  yes
+                                   of the IMU in the base frame [deg]
+``gyro_x/y/z_rad_s``               IMU angular velocity [rad/s] (hold detection, dynamics)    yes
+``tension1_N`` .. ``tensionN_N``   tendon tensions from load cells [N]                        no
+``hold``                           1 on samples of a held pose, 0 otherwise (overrides the    no
+                                   automatic hold detection)
+=================================  ========================================================  ========
+
+Any other column (``servoI_deg``, ``acc_*``, ``tip_*`` of the twin) is ignored. A column whose name
+is a required one with other units (``roll_rad``, ``cmd1_rad``, ``gyro_x_deg_s``) is refused, as is
+a header without the required columns, a non-numeric value, a commanded angle outside the servo
+range and a time that does not increase; every error names the file and the line.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cauto_opt.errors import InputError
+from cauto_opt.model.design import Design
+from cauto_opt.model.servo import servo_angles_from_pulse_widths
+
+__all__ = ["CalibrationLog", "read_log"]
+
+_TIME_TOL_S = 1e-9
+_IMU = ("roll_deg", "pitch_deg", "yaw_deg")
+_GYRO = ("gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s")
+#: Unit suffixes that mean "the right quantity in the wrong unit".
+_WRONG_UNITS = {
+    "deg": ("rad", "mrad", "us", "pwm"),
+    "rad_s": ("deg_s", "dps", "rpm"),
+    "N": ("kN", "kgf", "g", "lbf", "n"),
+}
+
+
+@dataclass(frozen=True)
+class CalibrationLog:
+    """A validated log.
+
+    Attributes
+    ----------
+    source : str
+    time_s : ndarray, shape (K,)
+    commands_rad : ndarray, shape (K, n)
+        Commanded servo angles [rad].
+    imu_rad : ndarray, shape (K, 3)
+        Roll, pitch, yaw [rad] (Z-Y-X).
+    gyro_rad_s : ndarray, shape (K, 3)
+    tensions_N : ndarray, shape (K, n), or None
+    hold : ndarray of bool, shape (K,), or None
+        Samples the log flags as held poses.
+    lines : ndarray of int, shape (K,)
+        File line of each sample (1-based).
+    """
+
+    source: str
+    time_s: np.ndarray
+    commands_rad: np.ndarray
+    imu_rad: np.ndarray
+    gyro_rad_s: np.ndarray
+    tensions_N: np.ndarray | None
+    hold: np.ndarray | None
+    lines: np.ndarray
+
+    @property
+    def has_tensions(self) -> bool:
+        return self.tensions_N is not None
+
+
+def _unit_error(src: str, lineno: int, header: list[str], wanted: str) -> InputError | None:
+    """An error when the header has the quantity of ``wanted`` in another unit (e.g. roll_rad for roll_deg)."""
+    for unit, wrong in _WRONG_UNITS.items():
+        if not wanted.endswith("_" + unit):
+            continue
+        stem = wanted[: -len(unit) - 1]
+        for w in wrong:
+            if f"{stem}_{w}" in header:
+                return InputError(f"{src}: line {lineno} (header)", f"{stem}_{w}", f"column {wanted} (unit {unit.replace('_', '/')})")
+    return None
+
+
+def read_log(design: Design, path: str | Path) -> CalibrationLog:
+    """Read and validate a calibration log (see the module docstring).
+
+    Raises
+    ------
+    InputError
+        Unreadable file, wrong header or units, bad values, time not strictly increasing; the
+        message names the file and the line.
+    """
+    p = Path(path)
+    src = str(p)
+    n = design.n_tendons
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError("LOG", src, f"a readable UTF-8 CSV file ({e.__class__.__name__})") from None
+    numbered = [(i + 1, line) for i, line in enumerate(text.splitlines()) if line.strip() and not line.lstrip().startswith("#")]
+    if not numbered:
+        raise InputError("LOG", src, "a CSV with a header line")
+    hline, htext = numbered[0]
+    header = [h.strip() for h in next(csv.reader([htext]))]
+    cmd_deg = [f"cmd{i + 1}_deg" for i in range(n)]
+    cmd_us = [f"cmd{i + 1}_us" for i in range(n)]
+    tension_cols = [f"tension{i + 1}_N" for i in range(n)]
+    if not header or header[0] != "time_s":
+        bad = header[0] if header else ""
+        allowed = "first column time_s (seconds)" if re.fullmatch(r"time(_\w+)?|t", bad) else "a header starting with time_s"
+        raise InputError(f"{src}: line {hline} (header)", bad, allowed)
+    use_us = set(cmd_us) <= set(header) and not set(cmd_deg) <= set(header)
+    cmd_cols = cmd_us if use_us else cmd_deg
+    for c in [*cmd_cols, *_IMU, *_GYRO]:
+        if c not in header:
+            err = _unit_error(src, hline, header, c)
+            if err is not None:
+                raise err
+            raise InputError(f"{src}: line {hline} (header)", c, f"a header with time_s, {', '.join(cmd_deg)} (or cmdI_us), "
+                             f"{', '.join(_IMU)}, {', '.join(_GYRO)}[, tensionI_N][, hold]")  # fmt: skip
+    for c in tension_cols:
+        if c not in header:
+            err = _unit_error(src, hline, header, c)
+            if err is not None:
+                raise err
+    has_t = set(tension_cols) <= set(header)
+    if any(c in header for c in tension_cols) and not has_t:
+        missing = next(c for c in tension_cols if c not in header)
+        raise InputError(f"{src}: line {hline} (header)", missing, f"all of {', '.join(tension_cols)} or none")
+    has_hold = "hold" in header
+    idx = {c: header.index(c) for c in header}
+    want = ["time_s", *cmd_cols, *_IMU, *_GYRO, *(tension_cols if has_t else []), *(["hold"] if has_hold else [])]
+    cols = [idx[c] for c in want]
+    values, lines = [], []
+    range_deg = design.servo_range_deg
+    for lineno, line in numbered[1:]:
+        row = next(csv.reader([line]))
+        if len(row) != len(header):
+            raise InputError(f"{src}: line {lineno}", line.strip()[:60], f"{len(header)} values as the header")
+        try:
+            vals = [float(row[c]) for c in cols]
+        except ValueError:
+            raise InputError(f"{src}: line {lineno}", line.strip()[:60], "numbers") from None
+        if not all(math.isfinite(v) for v in vals):
+            raise InputError(f"{src}: line {lineno}", line.strip()[:60], "finite numbers")
+        if values and vals[0] <= values[-1][0] + _TIME_TOL_S:
+            raise InputError(f"{src}: line {lineno}", row[cols[0]], f"a time_s > {values[-1][0]:.9g} (strictly increasing)")
+        cmds = vals[1 : 1 + n]
+        if use_us:
+            lo, hi = design.servo_pulse_min_us, design.servo_pulse_max_us
+            bad = [v for v in cmds if not lo - 1e-9 <= v <= hi + 1e-9]
+            if bad:
+                raise InputError(f"{src}: line {lineno}", bad[0], f"a pulse width in [{lo:g}, {hi:g}] us")
+        else:
+            bad = [v for v in cmds if not -1e-9 <= v <= range_deg + 1e-9]
+            if bad:
+                raise InputError(f"{src}: line {lineno}", bad[0], f"a commanded servo angle in [0, {range_deg:g}] deg")
+        imu = vals[1 + n : 4 + n]
+        if any(abs(v) > 180.0 + 1e-9 for v in imu):
+            raise InputError(f"{src}: line {lineno}", max(imu, key=abs), "an IMU angle in [-180, 180] deg")
+        if has_t and any(v < -1e-9 for v in vals[7 + n : 7 + 2 * n]):
+            raise InputError(f"{src}: line {lineno}", min(vals[7 + n : 7 + 2 * n]), "a tension >= 0 N")
+        if has_hold and vals[-1] not in (0.0, 1.0):
+            raise InputError(f"{src}: line {lineno}", vals[-1], "hold = 0 or 1")
+        values.append(vals)
+        lines.append(lineno)
+    if len(values) < 2:
+        raise InputError("LOG", src, "at least two sample rows")
+    a = np.array(values)
+    cmd = a[:, 1 : 1 + n]
+    cmd_rad = servo_angles_from_pulse_widths(design, cmd) if use_us else np.radians(cmd)
+    return CalibrationLog(
+        source=src,
+        time_s=a[:, 0],
+        commands_rad=cmd_rad,
+        imu_rad=np.radians(a[:, 1 + n : 4 + n]),
+        gyro_rad_s=a[:, 4 + n : 7 + n],
+        tensions_N=a[:, 7 + n : 7 + 2 * n] if has_t else None,
+        hold=(a[:, -1] > 0.5) if has_hold else None,
+        lines=np.array(lines),
+    )
