@@ -156,8 +156,8 @@ def test_forward_command_outside_the_servo_range_names_option_value_and_range(op
 
 def test_forward_command_beyond_the_design_limits_is_limits_violated(preset, capsys):
     """Servo 1 wound and servo 4 unwound by 90 deg (tendon 1 15.7 mm shorter than neutral, l_min is
-    9 mm below; tendon 4 15.7 mm longer, slack). The shipped tendons are elastic: every taut tendon
-    is stretched by F / k_s beyond its commanded length."""
+    9 mm below; tendon 4 15.7 mm longer, slack). The shipped tendons and servos are elastic: every
+    taut tendon is stretched by c F beyond its commanded length."""
     from cauto_opt.model.servo import tendon_lengths_from_servo_angles
 
     rc, doc = run_json(capsys, "--forward-servo-deg", "180,90,90,0")
@@ -166,12 +166,14 @@ def test_forward_command_beyond_the_design_limits_is_limits_violated(preset, cap
     assert "tendon_length_min[1]" in doc["binding"], doc["binding"]
     assert doc["slack"][3] is True and doc["slack"][0] is False
     cmd = tendon_lengths_from_servo_angles(preset, np.radians([180.0, 90.0, 90.0, 0.0]))
+    # tendon with spool and the servo loop in series: c = 1/k_s + rho^2/k_servo
+    compliance = 1.0 / preset.tendon_stiffness_N_per_m + preset.spool_radius_m**2 / preset.servo_stiffness_Nm_per_rad
     for i in range(4):
         stretch = doc["tendon_lengths_mm"][i] * 1e-3 - cmd[i]
         if doc["slack"][i]:
             assert stretch <= 1e-12
         else:
-            assert stretch == pytest.approx(doc["tensions_N"][i] / preset.tendon_stiffness_N_per_m, rel=1e-9, abs=1e-13)
+            assert stretch == pytest.approx(doc["tensions_N"][i] * compliance, rel=1e-9, abs=1e-13)
     assert max(doc["tensions_N"]) > preset.tension_max_N
     assert any(f"tension_max[{i + 1}]" in doc["binding"] for i, f in enumerate(doc["tensions_N"]) if f > preset.tension_max_N)
     if doc["configuration"]["theta_deg"] > preset.bending_angle_max_deg:

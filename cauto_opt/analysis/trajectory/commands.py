@@ -39,7 +39,7 @@ from cauto_opt.analysis.ik import Method, Objective, ik_solver
 from cauto_opt.analysis.ik.codegen import c_compiler
 from cauto_opt.analysis.ik.problem import BendingTarget, TargetKind
 from cauto_opt.analysis.trajectory.errors import PlanningError
-from cauto_opt.analysis.trajectory.model_maps import affine_tendon_model, bending_vector, radial_limit_affine
+from cauto_opt.analysis.trajectory.model_maps import affine_tendon_model, bending_vector, is_affine, radial_limit_affine
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import Design
 from cauto_opt.model.statics import Load
@@ -82,7 +82,8 @@ class StaticsSettings:
     pretension_N : float or None
         Pretension of :attr:`Objective.PRETENSION` [N]; None: ``DEFAULT_PRETENSION_PER_MIN * tension_min_N``.
     method : Method or None
-        IK method; None: COMPILED when a C compiler is available, else SQP.
+        IK method; None: COMPILED when a C compiler is available and the model has affine tendon
+        lengths (constant curvature), else SQP.
     """
 
     payload_kg: float | None = None
@@ -109,8 +110,12 @@ class StaticsSettings:
             raise InputError("pretension_N", pre, f"a tension in [{design.tension_min_N:g}, {design.tension_max_N:g}] N")
         if self.method is not None:
             method = self.method
+        elif c_compiler() is not None and is_affine(design):
+            method = Method.COMPILED
         else:
-            method = Method.COMPILED if c_compiler() is not None else Method.SQP
+            # the generated C of a model with internal shape (vertebrae: 4 N coordinates) takes
+            # minutes to compile (> 300 s for N = 8 measured): the in-process SQP is the default there
+            method = Method.SQP
         return load, pre, method
 
 
