@@ -65,3 +65,22 @@ def test_plot_formats(design, tmp_path, ext):
 def test_bad_grid(design):
     with pytest.raises(InputError, match="n_phi"):
         geometric_workspace(design, n_phi=1)
+
+
+def test_vertebra_border_matches_chord_closed_form(design):
+    """Vertebra chain with equal joints bent by beta = theta/N toward tendon 1 (phi = 0): each chord
+    between successive holes is ``h cos(beta/2) - 2 r sin(beta/2)`` (h = ell/N; holes h/2 either
+    side of the joint), so l_1 = N (h cos(beta/2) - 2 r sin(beta/2)) = l_min gives the border in
+    closed form: ``beta/2 = acos(l_min / (N rho)) - atan2(2 r, h)`` with ``rho = hypot(h, 2 r)``.
+    The analysis bisects on the model's own FK (no closed form for this model)."""
+    n = 8
+    d = design.replace(backbone_model="vertebrae", vertebra_count=n, bending_angle_max_deg=40.0)
+    h, r = d.backbone_length_m / n, d.tendon_radius_m
+    half_beta = np.arccos(d.tendon_length_min_m / (n * np.hypot(h, 2 * r))) - np.arctan2(2 * r, h)
+    theta = float(theta_max_per_direction(d, np.array([0.0]))[0])
+    assert theta == pytest.approx(2 * n * half_beta, abs=1e-12)
+    ws = geometric_workspace(d, n_theta=5, n_phi=9)
+    assert ws.limit[0] is Limit.TENDON_MIN
+    # the chain's chords are shorter than the arc: its border lies inside the arc's, by O(1/N^2)
+    arc = float(theta_max_per_direction(d.replace(backbone_model="constant_curvature"), np.array([0.0]))[0])
+    assert theta < arc and arc - theta < 0.01 * arc

@@ -631,3 +631,58 @@ def test_linearised_vertex_model_error_as_stated_in_the_docstring(design):
     straight = design.tendon_radius_m * (design.tension_max_N - design.tension_min_N)
     err = np.abs(lin.capacity_margin - exact.capacity_margin) / straight
     assert np.max(err) < 0.03, (np.max(err), th[np.argmax(err)], ph[np.argmax(err)])
+
+
+# --------------------------------------------------------------------------------------------------
+# Either backbone model
+# --------------------------------------------------------------------------------------------------
+VERTEBRAE = {"backbone_model": "vertebrae", "vertebra_count": 8}
+
+
+def test_vertebra_verdicts_hold_at_an_independent_equilibrium(preset):
+    """Vertebra chain (N = 8, the preset's disks with weight, 0.8 kg carried): the reported tensions,
+    fed to the generic forward statics (Newton on all 32 coordinates from the straight pose, an
+    independent solver), give back the pose asked for, the reported shape and tendon lengths;
+    and a feasible verdict's tensions are within the limits with the lengths in the stroke."""
+    from cauto_opt.model.statics import forward_statics
+
+    d = preset.replace(**VERTEBRAE)
+    th = np.radians([3.0, 8.0, 12.0, 14.0, 14.0])
+    ph = np.radians([20.0, 100.0, 225.0, 0.0, 45.0])
+    r = wrench_feasibility_batch(d, th, ph)
+    assert r.coordinates.shape == (5, 32) and np.all(r.fixed_point_converged)
+    for k in np.flatnonzero(r.feasible):
+        fs = forward_statics(d, r.tensions_N[k], LoadCase().nominal_load(d))
+        assert fs.converged and fs.stable
+        assert np.allclose(fs.bending_coordinates[:2], [th[k] * math.cos(ph[k]), th[k] * math.sin(ph[k])], atol=1e-9), k
+        assert np.allclose(fs.coordinates, r.coordinates[k], atol=1e-9), k
+        assert np.allclose(fs.tendon_lengths, r.tendon_lengths_m[k], atol=1e-10), k
+        assert np.all(r.tensions_N[k] >= d.tension_min_N - 1e-9) and np.all(r.tensions_N[k] <= d.tension_max_N + 1e-9)
+        assert np.all(fs.tendon_lengths >= d.tendon_length_min_m - 1e-12)
+    assert r.feasible[:3].all()  # well inside the stroke
+
+
+@pytest.mark.parametrize("model", ["constant_curvature", "vertebrae"])
+def test_either_model_matches_the_inverse_statics(preset, model):
+    """Wrench feasibility's minimum-norm tensions equal the IK's inverse statics for either model."""
+    from cauto_opt.analysis.ik import BendingTarget, inverse_statics
+
+    d = preset.replace(backbone_model=model, vertebra_count=8)
+    r = wrench_feasibility(d, math.radians(10.0), math.radians(30.0))
+    ik = inverse_statics(d, BendingTarget(math.radians(10.0), math.radians(30.0)), LoadCase().nominal_load(d))
+    assert np.allclose(r.tensions_N, ik.tensions_N, atol=1e-6), (r.tensions_N, ik.tensions_N)
+
+
+def test_models_agree_under_tendon_dominated_loads(design):
+    """No carried mass and a small wrench box: the load is (nearly) pure tendon moments, under which
+    the chain bends uniformly like the arc (issue 9: O(1/N^2), 0.09 mm at N = 8), so the verdicts
+    agree and the capacity margins (A's columns, r-scaled) agree within 2.5 % up to 16 deg (the
+    chain's chords and levers differ from the arc's at O(theta^2); 1.5 % at 13 deg)."""
+    load = LoadCase(payload_kg=0.0, wrench_box=(0.2, 0.2, 0.2, 0.01, 0.01, 0.005))
+    th = np.radians([0.0, 4.0, 8.0, 11.0, 13.0, 16.0])
+    ph = np.radians([0.0, 30.0, 75.0, 190.0, 300.0, 45.0])
+    cc = wrench_feasibility_batch(design, th, ph, load)
+    vt = wrench_feasibility_batch(design.replace(**VERTEBRAE), th, ph, load)
+    assert np.array_equal(cc.status, vt.status), (cc.status, vt.status)
+    assert np.allclose(vt.capacity_margin, cc.capacity_margin, rtol=0.025), (cc.capacity_margin, vt.capacity_margin)
+    assert np.allclose(vt.tensions_N[:-1], cc.tensions_N[:-1], rtol=0.05, atol=0.05)

@@ -5,9 +5,18 @@ angles within ``design.bending_angle_max_deg`` and tendon lengths within
 ``[tendon_length_min_m, tendon_length_max_m]``, at a given elongation (the paper assumes negligible
 compression, ``dl = 0``) and zero torsion.
 
-At fixed direction phi the tendon lengths are affine in theta (``l_i = ell + dl + theta g_i(phi)``),
-so the largest admissible theta per direction is a closed-form minimum over the tendons; the slopes
-``g_i`` are read off the model itself (no second copy of Eq. 4).
+The backbone has the uniform shape of the design's model for the bending coordinates
+``(theta cos phi, theta sin phi, dl, 0)`` (:meth:`~cauto_opt.model.backbone.BackboneModel.coordinates_from_bending_coordinates`):
+a single arc for the constant-curvature model, equal joints for the vertebra chain. Every quantity
+is read off the model's own forward kinematics (no second copy of Eq. 1-4).
+
+Where the model declares :attr:`~cauto_opt.model.backbone.Capability.AFFINE_TENDON_LENGTHS`
+(constant curvature) the tendon lengths are affine in theta at fixed direction phi
+(``l_i = ell + dl + theta g_i(phi)``), so the largest admissible theta per direction is a
+closed-form minimum over the tendons, with the slopes ``g_i`` read off the model. Otherwise (the
+vertebra chain: sums of chords) it is found by bisection on theta with the model's FK
+(``_BISECTION_ITER`` halvings of [0, bending_angle_max], resolution below 1e-15 rad); the tendon
+lengths are monotone in theta along a ray there (each chord shortens or lengthens with the bend).
 """
 
 from __future__ import annotations
@@ -18,14 +27,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from cauto_opt.errors import InputError
+from cauto_opt.model.backbone import Capability, backbone_model_for
 from cauto_opt.model.design import Design
-from cauto_opt.model.kinematics import (
-    position_from_configuration,
-    rotation_from_configuration,
-    tendon_lengths_from_configuration,
-)
+from cauto_opt.model.kinematics import bending_coordinates_from_configuration
+from cauto_opt.model.statics import batch_forward_kinematics
 
-__all__ = ["Limit", "Workspace", "geometric_workspace", "theta_max_per_direction"]
+__all__ = ["Limit", "Workspace", "geometric_workspace", "theta_max_per_direction", "uniform_forward_kinematics"]
 
 #: Default grid of the workspace surface.
 DEFAULT_N_THETA = 61
@@ -43,11 +50,58 @@ class Limit(enum.Enum):
     TENDON_MAX = "tendon_length_max"
 
 
+#: Bisection steps on theta for models without affine tendon lengths.
+_BISECTION_ITER = 52
+
+
+def uniform_forward_kinematics(design: Design, configuration: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pose of {S} and tendon lengths at configurations ``(theta, phi, dl, dphi)`` (..., 4) with the
+    model's uniform shape: ``T`` (..., 4, 4), ``l`` (..., n)."""
+    model = backbone_model_for(design)
+    q = model.coordinates_from_bending_coordinates(bending_coordinates_from_configuration(np.asarray(configuration, dtype=float)))
+    return batch_forward_kinematics(design, q)
+
+
+def _tendon_lengths(design: Design, configuration: np.ndarray) -> np.ndarray:
+    return uniform_forward_kinematics(design, configuration)[1]
+
+
+def _limits_by_bisection(design: Design, phi: np.ndarray, dl: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Largest theta per direction with every tendon length within its limits (monotone along a ray)."""
+    zeros = np.zeros_like(phi)
+    lmin, lmax = design.tendon_length_min_m, design.tendon_length_max_m
+
+    def lengths(theta: np.ndarray) -> np.ndarray:
+        return _tendon_lengths(design, np.stack([theta, phi, zeros + dl, zeros], -1))
+
+    base = lengths(zeros)
+    straight_ok = np.all((base >= lmin) & (base <= lmax), axis=-1)
+    top = np.full(phi.shape, design.bending_angle_max_rad)
+    l_top = lengths(top)
+    top_ok = np.all((l_top >= lmin) & (l_top <= lmax), axis=-1)
+    lo, hi = np.zeros_like(phi), top.copy()
+    for _ in range(_BISECTION_ITER):
+        mid = 0.5 * (lo + hi)
+        lm = lengths(mid)
+        ok = np.all((lm >= lmin) & (lm <= lmax), axis=-1)
+        lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+    theta = np.where(top_ok, top, lo)
+    theta = np.where(straight_ok, theta, 0.0)
+    # which limit is crossed just beyond the border
+    l_hi = lengths(np.where(top_ok, top, hi))
+    below = np.max(lmin - l_hi, axis=-1)
+    above = np.max(l_hi - lmax, axis=-1)
+    kind = np.where(top_ok & straight_ok, 0, np.where(below >= above, 1, 2))
+    return theta, kind, base
+
+
 def _limits_per_direction(design: Design, phi: np.ndarray, dl: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     phi = np.asarray(phi, dtype=float)
+    if not backbone_model_for(design).has(Capability.AFFINE_TENDON_LENGTHS):
+        return _limits_by_bisection(design, phi, dl)
     zeros = np.zeros_like(phi)
-    base = tendon_lengths_from_configuration(design, np.stack([zeros, phi, zeros + dl, zeros], -1))
-    slope = tendon_lengths_from_configuration(design, np.stack([zeros + 1.0, phi, zeros + dl, zeros], -1)) - base
+    base = _tendon_lengths(design, np.stack([zeros, phi, zeros + dl, zeros], -1))
+    slope = _tendon_lengths(design, np.stack([zeros + 1.0, phi, zeros + dl, zeros], -1)) - base
     with np.errstate(divide="ignore", invalid="ignore"):
         up = np.where(slope > 0, (design.tendon_length_max_m - base) / slope, np.inf)
         down = np.where(slope < 0, (design.tendon_length_min_m - base) / slope, np.inf)
@@ -181,9 +235,9 @@ def geometric_workspace(
     frac = np.linspace(0.0, 1.0, int(n_theta))[:, None]
     theta = frac * theta_max[None, :]
     q = np.stack([theta, np.broadcast_to(phi, theta.shape), np.full(theta.shape, dl), np.zeros(theta.shape)], -1)
-    pos = position_from_configuration(design, q)
-    lengths = tendon_lengths_from_configuration(design, q)
-    border_rot = rotation_from_configuration(design, q[-1])
+    transform, lengths = uniform_forward_kinematics(design, q)
+    pos = transform[..., :3, 3]
+    border_rot = transform[-1, :, :3, :3]
     tilt = np.degrees(np.arccos(np.clip(border_rot[:, 2, 2], -1.0, 1.0)))
     kinds = (Limit.BENDING_ANGLE, Limit.TENDON_MIN, Limit.TENDON_MAX)
     return Workspace(

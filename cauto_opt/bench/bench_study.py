@@ -35,6 +35,8 @@ method = "pareto"
 [base]
 preset = "larmbot"
 bending_angle_max_deg = 30.0
+backbone_model = "{model}"
+vertebra_count = 8
 
 [[variables]]
 field = "tendon_radius_m"
@@ -107,7 +109,7 @@ def bench_study_200_designs(quick: bool) -> BenchResult:
     radii, lengths = (_QUICK_RADII, _QUICK_LENGTHS) if quick else (_N_RADII, _N_LENGTHS)
     with tempfile.TemporaryDirectory() as tmp:
         f = Path(tmp) / "bench_study.toml"
-        f.write_text(textwrap.dedent(_STUDY.format(radii=radii, lengths=lengths, n_theta=_N_THETA, n_phi=_N_PHI)))
+        f.write_text(textwrap.dedent(_STUDY.format(radii=radii, lengths=lengths, n_theta=_N_THETA, n_phi=_N_PHI, model="constant_curvature")))
         study = load_study(f)
         t0 = time.perf_counter()
         summary = run_study(study, RunOptions(results_dir=Path(tmp) / "results", progress=ProgressMode.NEVER, report=False))
@@ -136,4 +138,51 @@ def bench_study_200_designs(quick: bool) -> BenchResult:
     )
 
 
-BENCHMARKS = {"study_200_designs_x_2016_poses": bench_study_200_designs}
+_MODEL_RADII, _MODEL_LENGTHS = 10, 5  # 50 designs
+_QUICK_MODEL_RADII = 2  # 10 designs
+
+
+def _run_models(quick: bool) -> dict[str, tuple[float, int]]:
+    """The same 50-design study with each backbone model: wall time [s] and designs computed."""
+    from cauto_opt.study.runner import ProgressMode, RunOptions, run_study
+    from cauto_opt.study.schema import load_study
+
+    radii = _QUICK_MODEL_RADII if quick else _MODEL_RADII
+    out = {}
+    for model in ("constant_curvature", "vertebrae"):
+        with tempfile.TemporaryDirectory() as tmp:
+            f = Path(tmp) / "bench_models.toml"
+            f.write_text(textwrap.dedent(_STUDY.format(radii=radii, lengths=_MODEL_LENGTHS, n_theta=_N_THETA, n_phi=_N_PHI, model=model)))
+            study = load_study(f)
+            # one pose first: the vertebra statics are compiled (and cached on disk) outside the timing
+            from cauto_opt.analysis.wrench import wrench_feasibility
+
+            wrench_feasibility(study.base, 0.1, 0.0)
+            t0 = time.perf_counter()
+            summary = run_study(study, RunOptions(results_dir=Path(tmp) / "results", progress=ProgressMode.NEVER, report=False))
+            out[model] = (time.perf_counter() - t0, summary.n_computed)
+    return out
+
+
+def bench_study_50_designs_vertebrae(quick: bool) -> BenchResult:
+    """50 designs x 2,016 poses with the vertebra chain (N = 8) side by side with constant curvature
+    (the baseline column): issue 9 asks <= 60 s on 2 cores for the vertebra chain."""
+    runs = _run_models(quick)
+    (cc_wall, cc_n), (vt_wall, vt_n) = runs["constant_curvature"], runs["vertebrae"]
+    return BenchResult(
+        ours_us=vt_wall / vt_n * 1e6,
+        baseline_us=cc_wall / cc_n * 1e6,
+        agree=vt_n == cc_n,
+        n=vt_n,
+        baseline=(
+            f"the same study with the constant-curvature model: {cc_n} designs x {_N_THETA * _N_PHI} poses in {cc_wall:.1f} s; "
+            f"ours: vertebra chain (N = 8) {vt_n} designs in {vt_wall:.1f} s wall (run_study, local processes, "
+            "compiled statics, compile excluded)"
+        ),
+    )
+
+
+BENCHMARKS = {
+    "study_200_designs_x_2016_poses": bench_study_200_designs,
+    "study_50_designs_x_2016_poses_vertebrae_vs_cc": bench_study_50_designs_vertebrae,
+}

@@ -10,8 +10,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from cauto_opt.cli.common import emit
+from cauto_opt.cli.common import add_model_argument, apply_model_option, emit
 from cauto_opt.errors import InputError
+from cauto_opt.model.backbone import backbone_model_for, parse_model_spec
 from cauto_opt.model.design import design_to_dict, load_design
 
 _STUDY_SUFFIX = ".toml"
@@ -36,6 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--no-report", action="store_true", help="do not build the report after the run")
     r.add_argument("--json", action="store_true", help="print machine-readable JSON")
     r.add_argument("--design", default=None, help=_DESIGN_HELP)
+    add_model_argument(r)
     r.set_defaults(func=run_cmd, fresh=False)
 
     rp = ss.add_parser("report", help="rebuild RESULTS/NAME/report.html from stored results (no recomputation)")
@@ -43,12 +45,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     rp.add_argument("--results", default="results", help="parent directory of NAME/ (default: results)")
     rp.add_argument("--json", action="store_true", help="print machine-readable JSON")
     rp.add_argument("--design", default=None, help="the --design the study was run with (selects NAME__DESIGN/)")
+    add_model_argument(rp)
     rp.set_defaults(func=report_cmd)
 
     c = ss.add_parser("check", help="validate a study file and list its designs, without running it")
     c.add_argument("file", metavar="FILE")
     c.add_argument("--json", action="store_true", help="print machine-readable JSON")
     c.add_argument("--design", default=None, help=_DESIGN_HELP)
+    add_model_argument(c)
     c.set_defaults(func=check_cmd)
 
 
@@ -63,26 +67,39 @@ def _override_name(study_name: str, design_name: str) -> str:
     return f"{study_name}__{load_design(design_name).name}-{hashlib.sha256(data.encode()).hexdigest()[:8]}"
 
 
-def _load(file: str, design: str | None) -> Any:
+def _model_suffix(model: str) -> str:
+    """``vertebrae:8`` -> ``__vertebrae-8`` (validated; a study name keeps to [a-z0-9_-])."""
+    name, count = parse_model_spec(model, "--model")
+    return f"__{name}" + ("" if count is None else f"-{count}")
+
+
+def _load(file: str, design: str | None, model: str | None = None) -> Any:
     from cauto_opt.study.schema import load_study
 
     study = load_study(file)
-    if design is None:
-        return study
-    base = load_design(design)
-    text = json.dumps(design_to_dict(base), sort_keys=True)
-    return dataclasses.replace(
-        study,
-        name=_override_name(study.name, design),
-        base=base,
-        source_text=study.source_text + f"\n# [base] replaced by --design {design}:\n# {text}\n",
-    )
+    if design is not None:
+        base = load_design(design)
+        text = json.dumps(design_to_dict(base), sort_keys=True)
+        study = dataclasses.replace(
+            study,
+            name=_override_name(study.name, design),
+            base=base,
+            source_text=study.source_text + f"\n# [base] replaced by --design {design}:\n# {text}\n",
+        )
+    if model is not None:
+        study = dataclasses.replace(
+            study,
+            name=study.name + _model_suffix(model),
+            base=apply_model_option(study.base, model),
+            source_text=study.source_text + f"\n# backbone model of [base] set by --model {model}\n",
+        )
+    return study
 
 
 def run_cmd(args: argparse.Namespace) -> int:
     from cauto_opt.study.runner import ProgressMode, RunOptions, run_study
 
-    study = _load(args.file, args.design)
+    study = _load(args.file, args.design, args.model)
     if args.workers is not None and args.workers < 1:
         raise InputError("--workers", args.workers, "an integer >= 1")
     if not args.scheduler_timeout > 0.0:
@@ -111,19 +128,20 @@ def run_cmd(args: argparse.Namespace) -> int:
     return 0
 
 
-def _resolve_directory(name: str, results: str, design: str | None) -> Path:
+def _resolve_directory(name: str, results: str, design: str | None, model: str | None = None) -> Path:
     p = Path(name)
     if p.suffix == _STUDY_SUFFIX and p.is_file():
-        return Path(results) / _load(str(p), design).name
+        return Path(results) / _load(str(p), design, model).name
     if p.is_dir():
         return p
-    return Path(results) / (name if design is None else _override_name(name, design))
+    base = name if design is None else _override_name(name, design)
+    return Path(results) / (base if model is None else base + _model_suffix(model))
 
 
 def report_cmd(args: argparse.Namespace) -> int:
     from cauto_opt.report.build import SUMMARY_NAME, build_report
 
-    directory = _resolve_directory(args.name, args.results, args.design)
+    directory = _resolve_directory(args.name, args.results, args.design, args.model)
     out = build_report(directory)
     summary = json.loads((directory / SUMMARY_NAME).read_text(encoding="utf-8"))
     best = summary.get("best") or {}
@@ -135,7 +153,7 @@ def report_cmd(args: argparse.Namespace) -> int:
 def check_cmd(args: argparse.Namespace) -> int:
     from cauto_opt.study.methods import tasks_for
 
-    study = _load(args.file, args.design)
+    study = _load(args.file, args.design, args.model)
     tasks = tasks_for(study)
     emit(
         args,
@@ -146,6 +164,7 @@ def check_cmd(args: argparse.Namespace) -> int:
             "tasks": len(tasks),
             "poses_per_design": study.evaluation.n_poses,
             "objectives": [o.metric.value for o in study.objectives],
+            "backbone_model": backbone_model_for(study.base).spec,
         },
     )
     return 0

@@ -19,7 +19,6 @@ import numpy as np
 
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import Design
-from cauto_opt.model.kinematics import tendon_lengths_from_configuration
 from cauto_opt.model.servo import servo_angle_limits_rad, servo_angles_from_tendon_lengths
 from cauto_opt.study.metrics import METRICS, Metric, Provider, provider_available
 
@@ -123,8 +122,10 @@ class Evaluation:
 
 
 def _servo_metrics(design: Design, theta: np.ndarray, phi: np.ndarray) -> dict[str, float]:
+    from cauto_opt.analysis.workspace import uniform_forward_kinematics
+
     q = np.stack([theta, np.broadcast_to(phi, theta.shape), np.zeros(theta.shape), np.zeros(theta.shape)], -1)
-    lengths = tendon_lengths_from_configuration(design, q)
+    lengths = uniform_forward_kinematics(design, q)[1]
     angles = servo_angles_from_tendon_lengths(design, lengths).reshape(-1, design.n_tendons)
     lo, hi = servo_angle_limits_rad(design)
     used = float(np.max(np.max(angles, axis=0) - np.min(angles, axis=0)))

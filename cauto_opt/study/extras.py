@@ -16,7 +16,6 @@ from typing import Any
 
 import numpy as np
 
-from cauto_opt.model.kinematics import tendon_lengths_from_configuration
 from cauto_opt.model.servo import servo_angles_from_tendon_lengths
 from cauto_opt.study.schema import Extra, Study
 
@@ -78,12 +77,12 @@ def workspace_from_dict(data: Mapping[str, Any]) -> Any:
 
 def tendon_range(study: Study) -> dict[str, Any]:
     """Workspace and tendon range of the baseline design (JSON-ready, mm and deg as named)."""
-    from cauto_opt.analysis.workspace import geometric_workspace
+    from cauto_opt.analysis.workspace import geometric_workspace, uniform_forward_kinematics
 
     design = study.base
     ws = geometric_workspace(design, n_theta=study.evaluation.n_theta, n_phi=study.evaluation.n_phi + 1)
     q = np.stack([ws.theta, np.broadcast_to(ws.phi, ws.theta.shape), np.zeros(ws.theta.shape), np.zeros(ws.theta.shape)], -1)
-    lengths = tendon_lengths_from_configuration(design, q).reshape(-1, design.n_tendons)
+    lengths = uniform_forward_kinematics(design, q)[1].reshape(-1, design.n_tendons)
     servo = np.degrees(servo_angles_from_tendon_lengths(design, lengths))
     per_tendon = [
         {

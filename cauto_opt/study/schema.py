@@ -20,6 +20,7 @@ gradients.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import hashlib
 import math
@@ -64,22 +65,9 @@ _MIN_GRID = 2
 _WRENCH_SIZE = 6
 _STUDY_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyz0123456789_-")
 
-# Design fields that a study may vary: the scalar float fields of Design.
-VARIABLE_FIELDS = (
-    "backbone_length_m",
-    "tendon_radius_m",
-    "tendon_length_min_m",
-    "tendon_length_max_m",
-    "bending_angle_max_deg",
-    "bending_stiffness_Nm_per_rad",
-    "axial_stiffness_N_per_m",
-    "torsional_stiffness_Nm_per_rad",
-    "tension_min_N",
-    "tension_max_N",
-    "spool_radius_m",
-    "servo_range_deg",
-    "carried_mass_kg",
-)
+# Design fields that a study may vary: the scalar float fields of Design, read off the dataclass
+# (one list of design fields, the dataclass's; a new float key is a study variable at once).
+VARIABLE_FIELDS = tuple(f.name for f in dataclasses.fields(Design) if f.type in ("float", float))
 
 
 class Method(enum.Enum):
