@@ -1,8 +1,12 @@
-"""The torso design: one immutable object holding every geometric, elastic and actuator parameter.
+"""The torso design: one immutable object of four parts holding every parameter.
 
-All quantities are SI unless the field name says otherwise (``*_deg``, ``*_us``). The field names are
-the keys of the design file format (JSON or TOML), so a design printed with
-``cauto-opt design --json`` is itself a valid design file.
+The parts are :class:`TendonRouting` (where the tendons run, their tension range and stiffness),
+:class:`Backbone` (length, bending limit, stiffness and the backbone model), :class:`Servos`
+(spools, ranges, limits, PWM, servo stiffness) and :class:`Payload` (the carried mass). The design
+file is flat: its keys are the parts' field names (:func:`design_keys`, derived from the
+dataclasses, never retyped), each readable directly on the design. All quantities are SI unless the
+key says otherwise (``*_deg``, ``*_us``), so a design printed with ``cauto-opt design --json`` is
+itself a valid design file.
 
 Presets
 -------
@@ -28,7 +32,14 @@ import numpy as np
 from cauto_opt.errors import InputError
 
 __all__ = [
+    "DESIGN_PARTS",
+    "Backbone",
     "Design",
+    "Payload",
+    "Servos",
+    "TendonRouting",
+    "design_key_fields",
+    "design_keys",
     "PRESETS",
     "STANDARD_GRAVITY_M_S2",
     "check_design",
@@ -47,22 +58,54 @@ _INFERRED = "inferred from paper Table 2 (garbled cell), see docs/assumptions.md
 _ASSUMED = "assumed (paper gives none), see docs/assumptions.md"
 
 
+_POSITIVE = "a finite number > 0"
+_NONNEG = "a finite number >= 0"
+
+
+def _key(kind: str, default: Any = dataclasses.MISSING) -> Any:
+    """A design key of a part: ``kind`` says how the validator and the file reader treat it.
+
+    Kinds: ``positive`` and ``nonneg`` (finite numbers), ``vector`` (list of finite numbers),
+    ``text``, ``count`` (integer), ``stiffness`` (a number > 0 or ``inf`` for rigid).
+    """
+    return field(default=default, metadata={"kind": kind})
+
+
 @dataclass(frozen=True)
-class Design:
-    """A tendon-driven compliant torso design.
+class TendonRouting:
+    """Where the tendons run and what they may carry.
 
     Attributes
     ----------
-    name : str
-        Label used in reports.
-    backbone_length_m : float
-        Neutral backbone length ell [m].
     tendon_radius_m : float
         Distance r of every tendon from the backbone axis [m].
     tendon_angles_deg : tuple of float, shape (n,)
         Angle alpha_i of tendon i from x0 about z0 [deg]; default (0, 90, 180, 270).
     tendon_length_min_m, tendon_length_max_m : float
         Admissible tendon length range [m].
+    tension_min_N, tension_max_N : float
+        Admissible tendon tension range [N]; ``tension_min_N`` keeps tendons taut.
+    tendon_stiffness_N_per_m : float
+        Axial stiffness of one tendon together with its spool [N/m]; ``inf`` means rigid.
+    """
+
+    tendon_radius_m: float = _key("positive")
+    tendon_angles_deg: tuple[float, ...] = _key("vector")
+    tendon_length_min_m: float = _key("positive")
+    tendon_length_max_m: float = _key("positive")
+    tension_min_N: float = _key("nonneg")
+    tension_max_N: float = _key("positive")
+    tendon_stiffness_N_per_m: float = _key("stiffness", math.inf)
+
+
+@dataclass(frozen=True)
+class Backbone:
+    """The flexible backbone and the model that describes it.
+
+    Attributes
+    ----------
+    backbone_length_m : float
+        Neutral backbone length ell [m].
     bending_angle_max_deg : float
         Largest admissible bending angle theta [deg].
     bending_stiffness_Nm_per_rad : float
@@ -71,8 +114,35 @@ class Design:
         k_c in F_z = k_c dl [N/m].
     torsional_stiffness_Nm_per_rad : float
         k_t in M_z = k_t dphi [N m/rad].
-    tension_min_N, tension_max_N : float
-        Admissible tendon tension range [N]; ``tension_min_N`` keeps tendons taut.
+    backbone_model : str
+        Which backbone model the analyses use: ``"constant_curvature"`` (single arc) or
+        ``"vertebrae"`` (rigid disks joined by spring joints); see :mod:`cauto_opt.model.backbone`.
+    vertebra_count : int
+        Number N of vertebra disks above the base disk (the chain's bodies; where the disks'
+        weights act; the twin).
+    vertebra_mass_kg : float
+        Mass of each vertebra disk [kg]; its weight is counted when > 0.
+    structural_damping_ratio : float
+        Damping ratio of the backbone on its first bending mode (stiffness-proportional; the twin).
+    """
+
+    backbone_length_m: float = _key("positive")
+    bending_angle_max_deg: float = _key("positive")
+    bending_stiffness_Nm_per_rad: float = _key("positive")
+    axial_stiffness_N_per_m: float = _key("positive")
+    torsional_stiffness_Nm_per_rad: float = _key("positive")
+    backbone_model: str = _key("text", "constant_curvature")
+    vertebra_count: int = _key("count", 8)
+    vertebra_mass_kg: float = _key("nonneg", 0.0)
+    structural_damping_ratio: float = _key("nonneg", 0.05)
+
+
+@dataclass(frozen=True)
+class Servos:
+    """The actuators: spools, servo ranges and limits, PWM commands.
+
+    Attributes
+    ----------
     spool_radius_m : float
         Servo spool (pulley) radius [m]: one radian of servo winds ``spool_radius_m`` of tendon.
     servo_zero_offsets_deg : tuple of float, shape (n,)
@@ -87,67 +157,101 @@ class Design:
         PWM pulse widths at servo angle 0 and ``servo_range_deg`` [microseconds].
     servo_pulse_resolution_us : float
         Command resolution of the servo controller [microseconds].
+    servo_stiffness_Nm_per_rad : float
+        Stiffness of the servo position loop at the shaft [N m/rad]; in series with the tendon it
+        adds ``spool_radius_m^2 / k`` to the compliance of a servo-held tendon. ``inf``: rigid.
+    """
+
+    spool_radius_m: float = _key("positive")
+    servo_zero_offsets_deg: tuple[float, ...] = _key("vector")
+    servo_directions: tuple[int, ...] = _key("vector")
+    servo_range_deg: float = _key("positive")
+    servo_max_velocity_rad_s: float = _key("positive")
+    servo_max_acceleration_rad_s2: float = _key("positive")
+    servo_max_jerk_rad_s3: float = _key("positive")
+    servo_pulse_min_us: float = _key("nonneg")
+    servo_pulse_max_us: float = _key("positive")
+    servo_pulse_resolution_us: float = _key("positive")
+    servo_stiffness_Nm_per_rad: float = _key("stiffness", math.inf)
+
+
+@dataclass(frozen=True)
+class Payload:
+    """What the torso carries above {S}.
+
+    Attributes
+    ----------
     carried_mass_kg : float
         Mass carried above {S} (upper torso, arms, head) [kg]; 0 means no gravity load.
     carried_com_m : tuple of float, shape (3,)
         Centre of mass of the carried mass, in {S} [m].
-    backbone_model : str
-        Which backbone model the analyses use: ``"constant_curvature"`` (single arc) or
-        ``"vertebrae"`` (rigid disks joined by spring joints); see :mod:`cauto_opt.model.backbone`.
-    vertebra_count : int
-        Number N of vertebra disks above the base disk (``vertebrae`` model; also the twin).
-    vertebra_mass_kg : float
-        Mass of each vertebra disk [kg]; its weight is counted by the ``vertebrae`` model when > 0.
-    tendon_stiffness_N_per_m : float
-        Axial stiffness of one tendon together with its spool [N/m]; ``inf`` means rigid. Servo-held
-        statics use the commanded length plus ``F / k``.
-    servo_stiffness_Nm_per_rad : float
-        Stiffness of the servo position loop at the shaft [N m/rad]; in series with the tendon it
-        adds ``spool_radius_m^2 / k`` to the compliance of a servo-held tendon. ``inf``: a rigid servo.
-    structural_damping_ratio : float
-        Damping ratio of the backbone on its first bending mode (stiffness-proportional; the twin).
     carried_inertia_kg_m2 : tuple of float, shape (3,)
         Principal moments of inertia of the carried mass about its centre of mass, axes of {S}
         [kg m^2] (the twin).
+    """
+
+    carried_mass_kg: float = _key("nonneg")
+    carried_com_m: tuple[float, float, float] = _key("vector")
+    carried_inertia_kg_m2: tuple[float, float, float] = _key("vector", (0.0, 0.0, 0.0))
+
+
+#: The parts of a design, in file order: attribute name -> part class.
+DESIGN_PARTS: dict[str, type] = {"routing": TendonRouting, "backbone": Backbone, "servos": Servos, "payload": Payload}
+#: Design-file key -> the part that holds it (derived from the part dataclasses, never retyped).
+_KEY_PART: dict[str, str] = {f.name: part for part, cls in DESIGN_PARTS.items() for f in dataclasses.fields(cls)}
+
+
+@dataclass(frozen=True)
+class Design:
+    """A tendon-driven compliant torso design: a name, its four parts and the sources of its values.
+
+    Every design-file key is readable directly (``design.tendon_radius_m`` is
+    ``design.routing.tendon_radius_m``); :func:`design_keys` lists them, derived from the parts.
+    Build one from flat keys with :meth:`from_keys`; change keys with :meth:`replace`.
+
+    Attributes
+    ----------
+    name : str
+        Label used in reports.
+    routing : TendonRouting
+    backbone : Backbone
+    servos : Servos
+    payload : Payload
     sources : dict
-        Key -> where its value comes from (paper table, assumption). Informational.
+        Key -> where its value comes from (paper table, assumption, calibration). Informational.
     """
 
     name: str
-    backbone_length_m: float
-    tendon_radius_m: float
-    tendon_angles_deg: tuple[float, ...]
-    tendon_length_min_m: float
-    tendon_length_max_m: float
-    bending_angle_max_deg: float
-    bending_stiffness_Nm_per_rad: float
-    axial_stiffness_N_per_m: float
-    torsional_stiffness_Nm_per_rad: float
-    tension_min_N: float
-    tension_max_N: float
-    spool_radius_m: float
-    servo_zero_offsets_deg: tuple[float, ...]
-    servo_directions: tuple[int, ...]
-    servo_range_deg: float
-    servo_max_velocity_rad_s: float
-    servo_max_acceleration_rad_s2: float
-    servo_max_jerk_rad_s3: float
-    servo_pulse_min_us: float
-    servo_pulse_max_us: float
-    servo_pulse_resolution_us: float
-    carried_mass_kg: float
-    carried_com_m: tuple[float, float, float]
-    backbone_model: str = "constant_curvature"
-    vertebra_count: int = 8
-    vertebra_mass_kg: float = 0.0
-    tendon_stiffness_N_per_m: float = math.inf
-    servo_stiffness_Nm_per_rad: float = math.inf
-    structural_damping_ratio: float = 0.05
-    carried_inertia_kg_m2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    routing: TendonRouting
+    backbone: Backbone
+    servos: Servos
+    payload: Payload
     sources: Mapping[str, str] = field(default_factory=dict, compare=False, hash=False)
 
     def __post_init__(self) -> None:
         check_design(self)
+
+    def __getattr__(self, name: str) -> Any:
+        part = _KEY_PART.get(name)
+        if part is None:
+            raise AttributeError(f"{type(self).__name__!r} has no attribute {name!r}")
+        return getattr(object.__getattribute__(self, part), name)
+
+    @classmethod
+    def from_keys(cls, name: str, sources: Mapping[str, str] | None = None, **keys: Any) -> Design:
+        """Build a design from design-file keys (each part's keys; defaults where a part has them)."""
+        unknown = sorted(set(keys) - set(_KEY_PART))
+        if unknown:
+            raise InputError(unknown[0], keys[unknown[0]], f"a known design key: {', '.join(design_keys())}")
+        parts: dict[str, Any] = {}
+        for part, part_cls in DESIGN_PARTS.items():
+            own = {k: v for k, v in keys.items() if _KEY_PART[k] == part}
+            try:
+                parts[part] = part_cls(**own)
+            except TypeError:
+                missing = [f.name for f in dataclasses.fields(part_cls) if f.name not in own and f.default is dataclasses.MISSING]
+                raise InputError(missing[0] if missing else part, None, "a value (the key is missing)") from None
+        return cls(name=name, sources=dict(sources or {}), **parts)
 
     # Derived quantities -------------------------------------------------------------------
     @property
@@ -176,45 +280,45 @@ class Design:
         return np.concatenate([[self.backbone_length_m, self.tendon_radius_m], self.tendon_angles_rad])
 
     def replace(self, **changes: Any) -> Design:
-        """Return a copy with some fields changed (validated again)."""
-        return dataclasses.replace(self, **changes)
+        """Return a copy with some design keys (or ``name``, ``sources``, whole parts) changed, validated again."""
+        top = {k: changes.pop(k) for k in list(changes) if k in ("name", "sources", *DESIGN_PARTS)}
+        unknown = sorted(set(changes) - set(_KEY_PART))
+        if unknown:
+            raise InputError(unknown[0], changes[unknown[0]], f"a known design key: {', '.join(design_keys())}")
+        for part in DESIGN_PARTS:
+            own = {k: v for k, v in changes.items() if _KEY_PART[k] == part}
+            if own:
+                top[part] = dataclasses.replace(top.get(part, getattr(self, part)), **own)
+        return dataclasses.replace(self, **top)
 
 
-# Field specification: used by the validator and by the file reader ---------------------------------
-_POSITIVE = "a finite number > 0"
-_NONNEG = "a finite number >= 0"
+def design_key_fields() -> tuple[dataclasses.Field, ...]:
+    """The dataclass fields of every design key, part by part (name, type and ``metadata["kind"]``)."""
+    return tuple(f for cls in DESIGN_PARTS.values() for f in dataclasses.fields(cls))
 
-_SCALAR_POSITIVE = (
-    "backbone_length_m",
-    "tendon_radius_m",
-    "tendon_length_min_m",
-    "tendon_length_max_m",
-    "bending_angle_max_deg",
-    "bending_stiffness_Nm_per_rad",
-    "axial_stiffness_N_per_m",
-    "torsional_stiffness_Nm_per_rad",
-    "tension_max_N",
-    "spool_radius_m",
-    "servo_range_deg",
-    "servo_max_velocity_rad_s",
-    "servo_max_acceleration_rad_s2",
-    "servo_max_jerk_rad_s3",
-    "servo_pulse_max_us",
-    "servo_pulse_resolution_us",
-)
-_SCALAR_NONNEG = ("tension_min_N", "servo_pulse_min_us", "carried_mass_kg", "vertebra_mass_kg", "structural_damping_ratio")
-_VECTOR_KEYS = ("tendon_angles_deg", "servo_zero_offsets_deg", "servo_directions", "carried_com_m", "carried_inertia_kg_m2")
+
+def design_keys() -> tuple[str, ...]:
+    """Every design-file key, in file order: ``name``, the parts' keys, ``sources``."""
+    return ("name", *(f.name for f in design_key_fields()), "sources")
+
+
+def _keys_of_kind(*kinds: str) -> tuple[str, ...]:
+    return tuple(f.name for f in design_key_fields() if f.metadata["kind"] in kinds)
+
+
+# Field specification: derived from the parts, used by the validator and by the file reader ----------
+_SCALAR_POSITIVE = _keys_of_kind("positive")
+_SCALAR_NONNEG = _keys_of_kind("nonneg")
+_VECTOR_KEYS = _keys_of_kind("vector")
 #: Backbone model names accepted by ``backbone_model`` (the registry in :mod:`cauto_opt.model.backbone`
 #: must hold the same names; a test checks it).
 BACKBONE_MODEL_NAMES = ("constant_curvature", "vertebrae")
 #: Largest vertebra count accepted (the CasADi expressions grow linearly with it).
 VERTEBRA_COUNT_MAX = 200
-_FIELD_NAMES = tuple(f.name for f in dataclasses.fields(Design))
-#: Keys a design file may leave out: they take the dataclass default (rigid tendons, single arc).
-_OPTIONAL = ("sources",) + tuple(
-    f.name for f in dataclasses.fields(Design) if f.default is not dataclasses.MISSING and f.name != "sources"
-)
 _MIN_TENDONS = 3
+_FIELD_NAMES = design_keys()
+#: Keys a design file may leave out: they take the part's default (rigid tendons, single arc).
+_OPTIONAL = ("sources",) + tuple(f.name for f in design_key_fields() if f.default is not dataclasses.MISSING)
 
 
 def _finite(key: str, value: Any) -> float:
@@ -311,17 +415,17 @@ def check_design(d: Design) -> None:
 
 # Serialisation ----------------------------------------------------------------------------------
 def design_to_dict(d: Design) -> dict[str, Any]:
-    """Design as a JSON/TOML-ready dict whose keys are the design-file keys (SI)."""
+    """Design as a JSON/TOML-ready dict whose keys are the design-file keys (SI), in :func:`design_keys` order."""
     out: dict[str, Any] = {}
-    for f in dataclasses.fields(d):
-        v = getattr(d, f.name)
+    for key in design_keys():
+        v = getattr(d, key)
         if isinstance(v, tuple):
             v = list(v)
         elif isinstance(v, float) and math.isinf(v):
             v = "inf"  # strict JSON and TOML both lack a portable infinity literal
         elif isinstance(v, Mapping):
             v = dict(v)
-        out[f.name] = v
+        out[key] = v
     return out
 
 
@@ -403,7 +507,7 @@ def design_from_dict(data: Mapping[str, Any], source: str | None = None) -> Desi
             v = _finite(k, v)
         kwargs[k] = v
     try:
-        return Design(**kwargs)
+        return Design.from_keys(**kwargs)
     except InputError as e:
         raise InputError(e.field, e.value, e.allowed, source) from None
 
@@ -448,7 +552,7 @@ def _box_inertia(mass_kg: float, size_m: tuple[float, float, float]) -> tuple[fl
 
 def _larmbot() -> Design:
     n_tendons = 4
-    return Design(
+    return Design.from_keys(
         name="larmbot",
         backbone_length_m=0.129,
         tendon_radius_m=0.034,

@@ -20,7 +20,6 @@ gradients.
 
 from __future__ import annotations
 
-import dataclasses
 import enum
 import hashlib
 import math
@@ -31,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from cauto_opt.errors import InputError
-from cauto_opt.model.design import Design, design_from_dict
+from cauto_opt.model.design import Design, design_from_dict, design_key_fields
 from cauto_opt.study.metrics import METRICS, Metric, check_metric_available
 
 __all__ = [
@@ -65,9 +64,9 @@ _MIN_GRID = 2
 _WRENCH_SIZE = 6
 _STUDY_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyz0123456789_-")
 
-# Design fields that a study may vary: the scalar float fields of Design, read off the dataclass
-# (one list of design fields, the dataclass's; a new float key is a study variable at once).
-VARIABLE_FIELDS = tuple(f.name for f in dataclasses.fields(Design) if f.type in ("float", float))
+# Design keys that a study may vary: the scalar float keys of the design's parts, read off the
+# dataclasses (one list of design fields, the parts'; a new float key is a study variable at once).
+VARIABLE_FIELDS = tuple(f.name for f in design_key_fields() if f.type in ("float", float))
 
 
 class Method(enum.Enum):
