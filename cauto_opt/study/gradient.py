@@ -36,7 +36,7 @@ import numpy as np
 
 from cauto_opt.errors import InputError
 from cauto_opt.model.backbone import backbone_model_for, model_functions
-from cauto_opt.model.design import Design
+from cauto_opt.model.design import Design, design_keys
 from cauto_opt.model.servo import servo_angle_limits_rad, servo_angles_from_tendon_lengths
 from cauto_opt.model.statics import Load, casadi_statics, stiffness_scale
 from cauto_opt.study.metrics import Metric
@@ -111,10 +111,17 @@ def _servo_affine(design: Design) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return c0, cl, ce
 
 
-def _model_parameters(base: Design, value: Any, geom: Any) -> Any:
-    """The model's parameter vector with the study's symbolic variables substituted (CasADi)."""
-    return ca.vertcat(geom, value("bending_stiffness_Nm_per_rad"), value("axial_stiffness_N_per_m"),
-                      value("torsional_stiffness_Nm_per_rad"), value("vertebra_mass_kg"))  # fmt: skip
+def _model_parameters(base: Design, value: Any) -> Any:
+    """The model's parameter vector with the study's symbolic variables substituted (CasADi).
+
+    The layout is the model's own (:meth:`BackboneModel.parameter_names`): entries named by a design
+    key take ``value(key)`` (symbolic when the key is a study variable), the tendon angles come from
+    the base design (they are not study variables).
+    """
+    model = backbone_model_for(base)
+    numeric = model.parameter_vector(base)
+    keys = set(design_keys())
+    return ca.vertcat(*[value(name) if name in keys else float(numeric[i]) for i, name in enumerate(model.parameter_names())])
 
 
 def _add_statics(opti: Any, study: Any, value: Any, geom: Any, theta: Any, phis: list[float]) -> None:
@@ -122,7 +129,7 @@ def _add_statics(opti: Any, study: Any, value: Any, geom: Any, theta: Any, phis:
     base: Design = study.base
     n = base.n_tendons
     model = backbone_model_for(base)
-    params = _model_parameters(base, value, geom)
+    params = _model_parameters(base, value)
     statics = casadi_statics(model)
     f_min, f_max = value("tension_min_N"), value("tension_max_N")
     scale = ca.DM(stiffness_scale(base))
@@ -183,7 +190,7 @@ def optimise_from(study: Any, start: Mapping[str, float]) -> tuple[dict[str, flo
     lo_servo, hi_servo = servo_angle_limits_rad(base)
     model = backbone_model_for(base)
     fk = model_functions(model).fk  # parameters are an input, so geometry can be symbolic
-    params = _model_parameters(base, value, geom)
+    params = _model_parameters(base, value)
     k_dirs = study.gradient.directions
     phis = [2.0 * math.pi * k / k_dirs for k in range(k_dirs)]
     if study.objectives[0].metric is Metric.WRENCH_THETA_ALL_DIRECTIONS:
