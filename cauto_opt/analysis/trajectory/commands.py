@@ -32,6 +32,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -295,6 +296,13 @@ def _solve(design: Design, load: Load, pretension: float, method: Method, u: np.
         ok=ok, servo_angles_rad=r.servo_angles_rad, tensions_N=r.tensions_N, configuration=r.configuration,
         tendon_lengths_m=r.tendon_lengths_m,
     )  # fmt: skip
+
+
+def exact_commands(design: Design, statics: StaticsSettings, u: Any) -> ExactCommands:
+    """IK servo commands of bending vectors ``u`` (N, 2) [rad] under ``statics`` (its pretension as
+    given, or the default level; no doubling)."""
+    load, pre, method = statics.resolved(design)
+    return _solve(design, load, pre, method, np.asarray(u, float).reshape(-1, 2))
 
 
 def _polar(design: Design, dl: float, n_dir: int, fractions: tuple[float, ...], offset: float) -> np.ndarray:
