@@ -141,7 +141,8 @@ def calibrate(
     scale3 = robust_scale(ev3["z"], problem.residual_kinds())
     z3 = ev3["z"].T.ravel()
     w3 = irls_weights(ev3["z"], scale3).T.ravel()
-    cov, phi = covariance(ev3["J"], z3, w3, free)
+    consider = candidates & ~free  # held at the prior because the log does not determine them (not --fix)
+    cov, phi = covariance(ev3["J"], z3, w3, free, consider, ps.prior_sd)
     se_d = np.full(P, np.nan)
     se_d[free] = np.sqrt(np.maximum(np.diag(cov), 0.0))
     sd = np.sqrt(np.maximum(np.diag(cov), 1e-300))
@@ -160,10 +161,15 @@ def calibrate(
                 entry["why_not"] = "fixed by the user (--fix); prior value kept"
             else:
                 info = dropped.get(p.name, {})
-                why = ("the log does not determine it: "
-                       + ("the Jacobian is rank deficient in its direction" if info.get("reason") == "rank"
-                          else f"its standard error from the data alone would be {info.get('relative_error', math.nan):.3g} "
-                          "of its prior spread"))  # fmt: skip
+                reason = info.get("reason")
+                rel = info.get("relative_error", math.nan)
+                if reason == "rank":
+                    why = "the log does not determine it: the Jacobian is rank deficient in its direction"
+                elif reason == "consider":
+                    why = (f"the log determines it only through the prior of parameters it does not determine: its standard "
+                           f"error with their prior spread would be {rel:.3g} of its own prior spread")  # fmt: skip
+                else:
+                    why = f"the log does not determine it: its standard error from the data would be {rel:.3g} of its prior spread"
                 if info.get("confounded_with"):
                     why += f"; confounded with {', '.join(info['confounded_with'])}"
                 if p.name in _HINTS:
@@ -179,6 +185,8 @@ def calibrate(
         "tensions_used": problem.use_tensions,
         "noise": {"imu_deg": problem.noise.imu_deg, "tension_N": problem.noise.tension_N},
         "variance_factor": phi,
+        "standard_errors_include": "noise scaled by the variance factor, plus the prior spread of every undetermined "
+        "parameter held at its prior value (consider covariance)",
         "parameters": params,
         "correlations": {"names": free_names, "matrix": corr.tolist()},
         "identifiability": {
@@ -188,7 +196,8 @@ def calibrate(
             "condition_number": ident.condition_number,
             "undetermined": [x["name"] for x in ident.dropped],
             "dropped": ident.dropped,
-            "criterion": "data-only standard error <= 0.2 of the prior spread, singular values > 1e-7 of the largest",
+            "criterion": "singular values > 1e-7 of the largest; standard error from the data <= 0.2 of the prior spread; "
+            "with the prior spread of the undetermined parameters propagated <= 0.5 of it",
         },
         "residual_rms_before": _residual_summary(problem, before["e"]),
         "residual_rms_after": _residual_summary(problem, ev3["e"]),
@@ -286,7 +295,7 @@ def expected_errors(design: Design, hold_commands_rad: np.ndarray, samples_per_h
     ps = problem.pset
     cand = np.ones(len(ps), bool)
     ident = identifiability(ev["J"], z, w, ps.names, ps.prior_sd, cand)
-    cov, _ = covariance(ev["J"], z, w, ident.determined)
+    cov, _ = covariance(ev["J"], z, w, ident.determined, ~ident.determined, ps.prior_sd)
     se = np.sqrt(np.maximum(np.diag(cov), 0.0))
     out = {}
     for k, prm in enumerate(ps.parameters):

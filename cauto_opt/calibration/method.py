@@ -15,9 +15,13 @@ stated noise widens the standard errors instead of being ignored).
 
 Identifiability: the columns of ``sqrt(W) J`` scaled by each parameter's prior spread; while the
 smallest singular value is below :data:`RANK_RTOL` of the largest, or some parameter's standard
-error from the data alone exceeds :data:`DETERMINED_FRACTION` of its prior spread, the worst
-parameter is fixed at its prior value (the one with the largest share of the weakest singular
-vector, or the largest relative error) and named, with the parameters it is confounded with.
+error exceeds :data:`DETERMINED_FRACTION` of its prior spread, the worst parameter is fixed at its
+prior value (the one with the largest share of the weakest singular vector, or the largest
+relative error) and named, with the parameters it is confounded with. Then, with the consider
+covariance of the parameters fixed so far (their prior spread propagated through the fit), any
+parameter whose error exceeds :data:`CONSIDER_FRACTION` of its prior spread is fixed too: it is
+known only through the prior of a parameter the data do not determine. The reported standard
+errors include that consider covariance.
 """
 
 from __future__ import annotations
@@ -38,6 +42,9 @@ SOFT_L1_C = 2.0
 RANK_RTOL = 1e-7
 #: A parameter is determined when its standard error from the data alone is below this fraction of its prior spread.
 DETERMINED_FRACTION = 0.2
+#: A determined parameter whose error, with the prior spread of the fixed ones propagated, exceeds
+#: this fraction of its own prior spread is not determined either (it is known only through a prior).
+CONSIDER_FRACTION = 0.5
 #: Singular-vector share above which a parameter is named as part of a confounded direction.
 _SHARE = 0.25
 
@@ -100,7 +107,7 @@ def fit(
         psd = ps.prior_sd[free]
         obj = obj + prior_weight * ca.sumsqr(dfree / ca.DM(psd))
     nlp = {"x": x, "f": 0.5 * obj, "g": ca.vec(g)}
-    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10, "ipopt.max_iter": max_iter,
+    opts = {"expand": True, "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10, "ipopt.max_iter": max_iter,
             "ipopt.acceptable_tol": 1e-7}  # fmt: skip
     solver = ca.nlpsol("calibration", "ipopt", nlp, opts)
     lbx = np.concatenate([ps.lower[free], np.full(ny * H, -np.inf)])
@@ -123,13 +130,28 @@ def irls_weights(z: np.ndarray, scale: np.ndarray, robust: bool = True) -> np.nd
     return 1.0 / np.sqrt(1.0 + (z / (scale * SOFT_L1_C)) ** 2)
 
 
-def covariance(jac: np.ndarray, z: np.ndarray, w: np.ndarray, cols: np.ndarray) -> tuple[np.ndarray, float]:
-    """``(Cov (p, p), phi)`` of the parameters ``cols`` from Jacobian rows (N, P), residuals (N,), weights (N,)."""
-    j = jac[:, cols] * np.sqrt(w)[:, None]
+def covariance(jac: np.ndarray, z: np.ndarray, w: np.ndarray, cols: np.ndarray, consider: np.ndarray | None = None,
+               consider_sd: np.ndarray | None = None) -> tuple[np.ndarray, float]:  # fmt: skip
+    """``(Cov (p, p), phi)`` of the parameters ``cols`` from Jacobian rows (N, P), residuals (N,), weights (N,).
+
+    With ``consider`` (mask of parameters held at their prior value) and their prior spreads
+    ``consider_sd`` (P,), the covariance adds what those spreads do to the estimate (consider
+    covariance): ``A J_c diag(sd_c^2) J_c^T A^T`` with ``A = (J^T W J)^-1 J^T W``, so a parameter that
+    only seems determined because a confounded one was fixed gets the error it really has.
+    """
+    cols = np.asarray(cols, bool)
+    sw = np.sqrt(w)[:, None]
+    j = jac[:, cols] * sw
     p = int(np.count_nonzero(cols))
     dof = max(z.size - p, 1)
     phi = max(1.0, float(np.sum(w * z**2)) / dof)
-    return phi * np.linalg.pinv(j.T @ j, rcond=1e-14), phi
+    inv = np.linalg.pinv(j.T @ j, rcond=1e-14)
+    cov = phi * inv
+    if consider is not None and np.any(consider):
+        jc = jac[:, consider] * sw * np.asarray(consider_sd)[consider][None, :]
+        s = inv @ (j.T @ jc)
+        cov = cov + s @ s.T
+    return cov, phi
 
 
 @dataclass
@@ -164,8 +186,6 @@ def identifiability(jac: np.ndarray, z: np.ndarray, w: np.ndarray, names: tuple[
     rank = int(np.sum(sv_all > RANK_RTOL * sv_all[0])) if sv_all.size else 0
     cond = float(sv_all[0] / sv_all[-1]) if sv_all.size and sv_all[-1] > 0 else math.inf
     out = Identifiability(determined=active.copy(), singular_values=sv_all, rank=rank, condition_number=cond)
-    dof = max(z.size - int(active.sum()), 1)
-    phi = max(1.0, float(np.sum(w * z**2)) / dof)
     while active.any():
         idx = np.flatnonzero(active)
         _, sv, vt = np.linalg.svd(js[:, idx], full_matrices=False)
@@ -176,7 +196,7 @@ def identifiability(jac: np.ndarray, z: np.ndarray, w: np.ndarray, names: tuple[
             out.dropped.append({"name": names[idx[k]], "reason": "rank", "relative_error": math.inf, "confounded_with": partners})
             active[idx[k]] = False
             continue
-        cov = phi * np.linalg.inv(js[:, idx].T @ js[:, idx])
+        cov, _ = covariance(js, z, w, active)
         rel = np.sqrt(np.diag(cov))
         k = int(np.argmax(rel))
         if rel[k] <= DETERMINED_FRACTION:
@@ -185,6 +205,21 @@ def identifiability(jac: np.ndarray, z: np.ndarray, w: np.ndarray, names: tuple[
         corr = cov[k] / (sd[k] * sd)
         partners = [names[idx[j]] for j in np.argsort(-np.abs(corr)) if j != k and abs(corr[j]) > 0.9][:4]
         out.dropped.append({"name": names[idx[k]], "reason": "weak", "relative_error": float(rel[k]), "confounded_with": partners})
+        active[idx[k]] = False
+    # second stage: the error including the prior spread of what was fixed (consider covariance)
+    while active.any():
+        idx = np.flatnonzero(active)
+        cov, _ = covariance(js, z, w, active, ~active & np.asarray(candidates, bool), np.ones(js.shape[1]))
+        rel = np.sqrt(np.diag(cov))
+        k = int(np.argmax(rel))
+        if rel[k] <= CONSIDER_FRACTION:
+            break
+        fixed = [names[j] for j in np.flatnonzero(~active & np.asarray(candidates, bool))]
+        jc = js[:, ~active & np.asarray(candidates, bool)]
+        jk = js[:, idx[k]]
+        share = np.abs(jc.T @ jk) / (np.linalg.norm(jc, axis=0) * np.linalg.norm(jk) + 1e-300)
+        partners = [fixed[j] for j in np.argsort(-share)[:3] if share[j] > 0.1]
+        out.dropped.append({"name": names[idx[k]], "reason": "consider", "relative_error": float(rel[k]), "confounded_with": partners})
         active[idx[k]] = False
     out.determined = active
     return out
