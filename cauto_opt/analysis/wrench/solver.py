@@ -251,7 +251,18 @@ def solve_tension_margin(
         for i, par in enumerate(lp.rows):
             par.value = rows[:, i, :]
         lp.llo.value, lp.lhi.value = _pad(lengths.low[sl], kk), _pad(lengths.high[sl], kk)
-        lp.problem.solve(solver=cp.CLARABEL)
+        try:
+            lp.problem.solve(solver=cp.CLARABEL)
+        except cp.error.SolverError:
+            # A badly scaled pose can make Clarabel fail on the whole padded batch: re-solve the
+            # chunk pose by pose; a pose it still cannot solve gets NaN (never counted feasible).
+            if chunk == 1 and kk == 1:
+                out[sl] = np.nan
+                continue
+            for i in range(sl.start, sl.stop):
+                one = slice(i, i + 1)
+                out[i] = solve_tension_margin(a[one], m0[one], dev[one], f_min, f_max, lengths.take(np.arange(i, i + 1)) if with_lengths else None)[0]
+            continue
         _check(lp.problem, "tension-margin")
         out[sl] = lp.t.value[:chunk, 0]
     return out
