@@ -20,7 +20,7 @@ import numpy as np
 
 from cauto_opt.calibration.holds import Hold, HoldSettings, find_holds
 from cauto_opt.calibration.log import CalibrationLog, read_log
-from cauto_opt.calibration.method import covariance, fit, identifiability, irls_weights, robust_scale
+from cauto_opt.calibration.method import CONSIDER_FRACTION, covariance, fit, identifiability, irls_weights, robust_scale
 from cauto_opt.calibration.problem import CalibrationProblem, NoiseModel
 from cauto_opt.errors import CautoOptError, InputError
 from cauto_opt.model.design import Design
@@ -134,17 +134,31 @@ def calibrate(
     free = ident.determined
     d_start = np.where(free, r2.d, 0.0)
     y_start = problem.initial_equilibria(d_start) if not np.allclose(d_start, r2.d) else r2.y
-    r3 = fit(problem, free, d_start, y_start, scale=scale, prior_weight=0.0, robust=True)
-    if not r3.success and r3.status not in ("Solved_To_Acceptable_Level",):
-        raise CalibrationError(f"the calibration fit did not converge: IPOPT {r3.status}")
-    ev3 = problem.evaluate(r3.d, r3.y)
-    scale3 = robust_scale(ev3["z"], problem.residual_kinds())
-    z3 = ev3["z"].T.ravel()
-    w3 = irls_weights(ev3["z"], scale3).T.ravel()
-    consider = candidates & ~free  # held at the prior because the log does not determine them (not --fix)
-    cov, phi = covariance(ev3["J"], z3, w3, free, consider, ps.prior_sd)
-    se_d = np.full(P, np.nan)
-    se_d[free] = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    consider_sd = ps.prior_sd
+    for _ in range(4):
+        r3 = fit(problem, free, d_start, y_start, scale=scale, prior_weight=0.0, robust=True)
+        if not r3.success and r3.status not in ("Solved_To_Acceptable_Level",):
+            raise CalibrationError(f"the calibration fit did not converge: IPOPT {r3.status}")
+        ev3 = problem.evaluate(r3.d, r3.y)
+        scale3 = robust_scale(ev3["z"], problem.residual_kinds())
+        z3 = ev3["z"].T.ravel()
+        w3 = irls_weights(ev3["z"], scale3).T.ravel()
+        consider = candidates & ~free  # held at the prior because the log does not determine them (not --fix)
+        cov, phi = covariance(ev3["J"], z3, w3, free, consider, consider_sd)
+        se_d = np.full(P, np.nan)
+        se_d[free] = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        # re-check at the final optimum: no better than the prior, or stopped at a bound
+        span = ps.upper - ps.lower
+        at_bound = (np.abs(r3.d - ps.lower) < 1e-6 * span) | (np.abs(r3.d - ps.upper) < 1e-6 * span)
+        bad = free & ((se_d / consider_sd > CONSIDER_FRACTION) | at_bound)
+        if not bad.any():
+            break
+        for k in np.flatnonzero(bad):
+            ident.dropped.append({"name": names[k], "reason": "bound" if at_bound[k] else "consider",
+                                  "relative_error": float(se_d[k] / consider_sd[k]), "confounded_with": []})  # fmt: skip
+        free = free & ~bad
+        d_start = np.where(free, r3.d, 0.0)
+        y_start = problem.initial_equilibria(d_start)
     sd = np.sqrt(np.maximum(np.diag(cov), 1e-300))
     corr = cov / np.outer(sd, sd)
     dropped = {x["name"]: x for x in ident.dropped}
@@ -165,6 +179,9 @@ def calibrate(
                 rel = info.get("relative_error", math.nan)
                 if reason == "rank":
                     why = "the log does not determine it: the Jacobian is rank deficient in its direction"
+                elif reason == "bound":
+                    why = (f"the fit ran to its bound (standard error {rel:.3g} of its prior spread): the log does not "
+                           "determine it")  # fmt: skip
                 elif reason == "consider":
                     why = (f"the log determines it only through the prior of parameters it does not determine: its standard "
                            f"error with their prior spread would be {rel:.3g} of its own prior spread")  # fmt: skip
@@ -267,7 +284,6 @@ def expected_errors(design: Design, hold_commands_rad: np.ndarray, samples_per_h
     The synthetic measurements are the prior's own predictions, so the residuals vanish and the
     variance factor is 1: these are the errors of the noise alone.
     """
-    from cauto_opt.calibration.holds import rotation_zyx  # noqa: F401
     from cauto_opt.twin.engine import euler_zyx_from_matrix
 
     n = design.n_tendons
@@ -276,7 +292,6 @@ def expected_errors(design: Design, hold_commands_rad: np.ndarray, samples_per_h
                   tensions_sd_N=None, samples=samples_per_hold) for c in hold_commands_rad]  # fmt: skip
     problem = CalibrationProblem(design, dummy, noise, with_tensions)
     y = problem.initial_equilibria()
-    rots = [problem.model for _ in range(0)]  # noqa: F841
     from cauto_opt.model.backbone import model_functions
 
     fk = model_functions(problem.model).fk
@@ -296,7 +311,8 @@ def expected_errors(design: Design, hold_commands_rad: np.ndarray, samples_per_h
     cand = np.ones(len(ps), bool)
     ident = identifiability(ev["J"], z, w, ps.names, ps.prior_sd, cand)
     cov, _ = covariance(ev["J"], z, w, ident.determined, ~ident.determined, ps.prior_sd)
-    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    se = np.full(len(ps), np.nan)
+    se[ident.determined] = np.sqrt(np.maximum(np.diag(cov), 0.0))
     out = {}
     for k, prm in enumerate(ps.parameters):
         out[prm.name] = prm.standard_error(0.0, se[k]) if ident.determined[k] else None
