@@ -43,11 +43,11 @@ def _median_us(times: list[float]) -> float:
     return float(np.median(times)) * 1e6
 
 
-def _ours(sticks: np.ndarray) -> tuple[list[float], np.ndarray]:
+def _ours(sticks: np.ndarray, shaper=None) -> tuple[list[float], np.ndarray]:
     design = PRESETS["larmbot"]
     space = planning_space(design)
     mapping = JoystickMapping(space)
-    planner = StreamingPlanner(space, RATE_HZ)
+    planner = StreamingPlanner(space, RATE_HZ, shaper=shaper)
     times = []
     pulses = None
     clock = time.perf_counter
@@ -118,4 +118,32 @@ def bench_stream_cycle(quick: bool) -> BenchResult:
     )
 
 
-BENCHMARKS = {"trajectory_stream_cycle": bench_stream_cycle}
+def bench_shaped_stream_cycle(quick: bool) -> BenchResult:
+    """Median per-cycle time of the streaming loop with the ``auto`` input shaper (ZVD FIR at the
+    model's first bending mode) vs the same loop unshaped, in the same run."""
+    from cauto_opt.analysis.trajectory.shaping import shaper_for
+
+    sticks = experiment_stick_script(RATE_HZ, repetitions=1)
+    if quick:
+        sticks = np.concatenate([sticks[: sticks.shape[0] // 2], np.zeros((1, 2))])
+    sticks = np.concatenate([sticks, np.zeros((_SETTLE_CYCLES, 2))])
+    space = planning_space(PRESETS["larmbot"])
+    shaper = shaper_for(space, "auto", (0.0, 0.0), rate_hz=RATE_HZ)
+    shaped_t, shaped_end = _ours(sticks, shaper)
+    plain_t, plain_end = _ours(sticks)
+    agree = bool(np.max(np.abs(shaped_end - plain_end)) < _AGREE_RAD)  # both at rest at the same end
+    p99 = float(np.percentile(shaped_t, 99)) * 1e6
+    return BenchResult(
+        ours_us=_median_us(shaped_t),
+        baseline_us=_median_us(plain_t),
+        agree=agree,
+        n=len(shaped_t),
+        baseline=(
+            f"the same streaming loop without shaping; ours: ZVD FIR of {len(shaper.fir_taps(1.0 / RATE_HZ))} taps, "
+            f"+{shaper.duration_s:.3g} s latency (mode {shaper.mode_Hz:.3g} Hz); median per-cycle times; "
+            f"shaped p99 {p99:.1f} us, budget {BUDGET_US:g} us"
+        ),
+    )
+
+
+BENCHMARKS = {"trajectory_stream_cycle": bench_stream_cycle, "trajectory_shaped_stream_cycle": bench_shaped_stream_cycle}

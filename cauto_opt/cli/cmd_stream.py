@@ -6,7 +6,12 @@ import argparse
 import json
 import sys
 
-from cauto_opt.cli.cmd_trajectory import add_statics_arguments, statics_from_args
+from cauto_opt.cli.cmd_trajectory import (
+    add_shaping_arguments,
+    add_statics_arguments,
+    shaper_from_args,
+    statics_from_args,
+)
 from cauto_opt.cli.common import add_model_argument, design_from_args, emit, finite_float, to_jsonable
 
 EXPERIMENT = "experiment"
@@ -31,6 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--baud", type=int, default=115200, help="baud rate (default 115200)")
     p.add_argument("--no-realtime", action="store_true", help="send as fast as acknowledgements allow (testing)")
     add_statics_arguments(p)
+    add_shaping_arguments(p)
     p.add_argument("--json", "--report-json", dest="report_json", action="store_true", help="print the summary as JSON")
     p.set_defaults(func=run)
 
@@ -52,6 +58,9 @@ def run(args: argparse.Namespace) -> int:
     period = 1.0 / settings.rate_hz
     link = ServoLink.open(args.port, CommandLimits.from_space(space, period), link_settings)
     source = JoystickStream(mapping, sticks, settings.rate_hz, settings.speed_fraction)
+    # joystick targets move anywhere: the shaper is designed at the straight pose
+    shaper = shaper_from_args(args, space, (0.0, 0.0), settings.rate_hz)
+    source.planner.set_shaper(shaper)
     report = stream_commands(link, source, period, realtime=not args.no_realtime)
     checks = check_trajectory(source.sampled(), check_tensions=True)  # incl. the closed loop of what was sent
     summary = {
@@ -68,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
         "planner": str(source.planner.stats()),
         "closed_loop": checks.closed_loop.summary() if checks.closed_loop is not None else None,
         "statics": space.commands.summary(),
+        "shaping": shaper.summary(),
     }
     if args.report_json:
         json.dump(to_jsonable(summary), sys.stdout, indent=2)

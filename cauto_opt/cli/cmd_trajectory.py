@@ -29,6 +29,29 @@ def statics_from_args(args: argparse.Namespace):  # -> StaticsSettings (lazy imp
     return StaticsSettings(payload_kg=args.payload_kg, pretension_N=args.pretension_n)
 
 
+SHAPINGS = ("none", "zv", "zvd", "ei", "auto")
+
+
+def add_shaping_arguments(p: argparse.ArgumentParser) -> None:
+    """``--shaping``, ``--mode-hz`` and ``--mode-damping``: the input shaper of the commands."""
+    p.add_argument("--shaping", choices=SHAPINGS, default="auto",
+                   help="input shaper against the first bending mode (default auto: ZVD at the model's mode where the "
+                   "plan stops, period rounded down to the sample grid); none: the plain Ruckig plan")
+    p.add_argument("--mode-hz", type=finite_float("--mode-hz"), default=None,
+                   help="mode frequency the shaper cancels [Hz] (default: the vertebra-chain model's first bending mode)")
+    p.add_argument("--mode-damping", type=finite_float("--mode-damping"), default=None,
+                   help="damping ratio of that mode (default: the model's)")
+
+
+def shaper_from_args(args: argparse.Namespace, space, pose, rate_hz: float):  # -> Shaper (lazy import)
+    """The shaper the options ask for, designed at ``pose`` (bending vector where the plan stops)."""
+    from cauto_opt.analysis.trajectory.shaping import shaper_for
+
+    if args.mode_hz is not None and not args.mode_hz > 0.0:
+        raise InputError("--mode-hz", args.mode_hz, "a frequency > 0 Hz")
+    return shaper_for(space, args.shaping, pose, args.mode_hz, args.mode_damping, rate_hz)
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "trajectory",
@@ -46,6 +69,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="fraction of the servo velocity/acceleration/jerk limits (default 1)")
     p.add_argument("--stop-at-waypoints", action="store_true", help="rest at every waypoint instead of passing through")
     add_statics_arguments(p)
+    add_shaping_arguments(p)
     p.add_argument("--csv", default=None, metavar="FILE", help="write time_s, servoN_deg, servoN_us on the uniform grid")
     p.add_argument("--json", default=None, metavar="FILE", help="write a ROS 2 trajectory_msgs/JointTrajectory JSON")
     p.add_argument("--plot", default=None, metavar="FILE",
@@ -87,7 +111,9 @@ def run(args: argparse.Namespace) -> int:
     path = None if args.path == EXPERIMENT else read_waypoint_file(args.path)
     space = planning_space(design, statics_from_args(args))
     path = experiment_path(space) if path is None else path
-    result = plan_waypoints(space, path, settings)
+    path.check_inside(space)  # names a bad waypoint before the shaper's mode is computed there
+    shaper = shaper_from_args(args, space, path.points[-1], settings.rate_hz)
+    result = plan_waypoints(space, path, settings, shaper)
     summary = result.summary()
     if not np.all(np.isfinite(result.trajectory.servo_angles_rad)):
         summary["not_written"] = "commands undefined at some samples (inverse statics failed): no command files written"

@@ -208,7 +208,9 @@ def experiment_path(
     return WaypointPath(np.concatenate([*loops, centre]))
 
 
-def plan_waypoints(space: PlanningSpace, path: WaypointPath, settings: PlannerSettings | None = None) -> TrajectoryResult:
+def plan_waypoints(
+    space: PlanningSpace, path: WaypointPath, settings: PlannerSettings | None = None, shaper: Any = None
+) -> TrajectoryResult:
     """Plan a jerk-limited trajectory through waypoints, sample it and check it.
 
     Parameters
@@ -217,6 +219,9 @@ def plan_waypoints(space: PlanningSpace, path: WaypointPath, settings: PlannerSe
     path : WaypointPath
         Every waypoint must be admissible (checked; :class:`InputError` names the first that is not).
     settings : PlannerSettings, optional
+    shaper : Shaper, optional
+        Input shaper (:mod:`~cauto_opt.analysis.trajectory.shaping`) convolved with the whole plan;
+        the result lasts ``shaper.duration_s`` longer and is checked like any plan.
 
     Returns
     -------
@@ -231,7 +236,12 @@ def plan_waypoints(space: PlanningSpace, path: WaypointPath, settings: PlannerSe
     notes: list[str] = []
     if geom.halved:
         notes.append(f"pass-through derivatives reduced at {geom.halved} waypoint(s) to stay inside the workspace")
-    sampled = sample_path(space, geom, runs, settings.rate_hz)
+    sampled = sample_path(space, geom, runs, settings.rate_hz, shaper)
+    if shaper is not None and not shaper.is_identity:
+        notes.append(
+            f"shaped: {shaper.kind.upper()} at {shaper.frequency_Hz:.4g} Hz, damping {shaper.damping_ratio:.3g}: "
+            f"+{shaper.duration_s:.4g} s"
+        )
     sampled, failed = with_exact_commands(sampled)
     if failed:
         notes.append(f"inverse statics failed at {failed} sample(s): commands undefined there")
@@ -241,6 +251,8 @@ def plan_waypoints(space: PlanningSpace, path: WaypointPath, settings: PlannerSe
         waypoints=pts,
         pass_velocities=node_velocities(geom, runs)[geom.node_index],
         notes=tuple(notes),
+        shaper=shaper,
+        unshaped_duration_s=float(runs[-1].t_start + runs[-1].duration) if runs else 0.0,
     )
 
 
@@ -258,10 +270,11 @@ def with_exact_commands(tr: SampledTrajectory) -> tuple[SampledTrajectory, int]:
 
 
 def plan_point_to_point(
-    space: PlanningSpace, start: Any, target: Any, settings: PlannerSettings | None = None
+    space: PlanningSpace, start: Any, target: Any, settings: PlannerSettings | None = None, shaper: Any = None
 ) -> TrajectoryResult:
     """Rest-to-rest, phase-synchronised (straight-line) move between two bending vectors [rad], each (2,)."""
-    return plan_waypoints(space, WaypointPath(np.stack([np.asarray(start, float), np.asarray(target, float)])), settings)
+    path = WaypointPath(np.stack([np.asarray(start, float), np.asarray(target, float)]))
+    return plan_waypoints(space, path, settings, shaper)
 
 
 def sample_segments(space: PlanningSpace, segments: list[ruckig.Trajectory], rate_hz: float) -> SampledTrajectory:

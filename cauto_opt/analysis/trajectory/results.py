@@ -175,6 +175,10 @@ class TrajectoryResult:
         Velocity planned at each waypoint [rad/s] (zero: the motion stops there).
     notes : tuple of str
         What the planner had to do (reduced pass-through speeds, rejected re-targets...).
+    shaper : Shaper or None
+        Input shaper convolved with the plan (:mod:`~cauto_opt.analysis.trajectory.shaping`).
+    unshaped_duration_s : float or None
+        Duration of the plan before shaping [s].
     """
 
     trajectory: SampledTrajectory
@@ -182,6 +186,8 @@ class TrajectoryResult:
     waypoints: np.ndarray
     pass_velocities: np.ndarray
     notes: tuple[str, ...] = field(default_factory=tuple)
+    shaper: Any = None
+    unshaped_duration_s: float | None = None
 
     def summary(self) -> dict[str, Any]:
         """Scalar and per-servo figures with unit-suffixed names for the CLI and reports."""
@@ -214,7 +220,17 @@ class TrajectoryResult:
             "closed_loop": c.closed_loop.summary() if c.closed_loop is not None else None,
             "statics": tr.space.commands.summary(),
             "notes": list(self.notes),
+            "shaping": self._shaping_summary(),
         }
+
+    def _shaping_summary(self) -> dict[str, Any] | None:
+        if self.shaper is None:
+            return None
+        out = self.shaper.summary()
+        if self.unshaped_duration_s is not None:
+            out["unshaped_duration_s"] = self.unshaped_duration_s
+            out["shaped_duration_s"] = self.unshaped_duration_s + self.shaper.duration_s
+        return out
 
 
 #: Paper Table 3: largest measured angular acceleration about the bending axis [rad/s^2].

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import ruckig
@@ -87,6 +88,7 @@ class StreamingPlanner:
         rate_hz: float = DEFAULT_RATE_HZ,
         speed_fraction: float = 1.0,
         start: tuple[float, float] = (0.0, 0.0),
+        shaper: Any = None,
     ) -> None:
         lo, hi = RATE_RANGE_HZ
         if not (math.isfinite(rate_hz) and lo <= rate_hz <= hi):
@@ -119,6 +121,27 @@ class StreamingPlanner:
         self._target = (float(start[0]), float(start[1]))
         self._servo_map = space.commands.fast()
         self._cycles = self._replans = self._rejected = self._projected = 0
+        self.set_shaper(shaper)
+
+    def set_shaper(self, shaper: Any) -> None:
+        """Shape the commanded state with a :class:`~cauto_opt.analysis.trajectory.shaping.Shaper`
+        (None: no shaping): a short FIR of the Ruckig state over the last cycles, each impulse split
+        between its two neighbouring cycles (positive weights summing to one, so the shaped state is a
+        convex combination of verified states). Only at rest (before streaming or between moves)."""
+        if getattr(self, "_hist", None) is not None and not self.finished:
+            raise InputError("shaper", "set while moving", "a planner at rest")
+        raw = (list(self._raw[0]), list(self._raw[1]), list(self._raw[2])) if hasattr(self, "_raw") else (
+            list(self.position), list(self.velocity), list(self.acceleration))
+        self._raw = raw
+        self.shaper = shaper
+        taps = [(0, 1.0)] if shaper is None or shaper.is_identity else shaper.fir_taps(self.dt)
+        self._taps = [(k, float(w)) for k, w in taps]
+        depth = self._taps[-1][0] + 1
+        px, py = raw[0]
+        self._hist = [(px, py, 0.0, 0.0, 0.0, 0.0)] * depth  # ring buffer of raw states (x, y, vx, vy, ax, ay)
+        self._head = 0
+        self._rest_cycles = depth  # cycles the raw state has been at rest (the FIR is settled at >= depth)
+        self.position, self.velocity, self.acceleration = [px, py], [0.0, 0.0], [0.0, 0.0]
 
     @property
     def target(self) -> tuple[float, float]:
@@ -128,7 +151,8 @@ class StreamingPlanner:
     @property
     def finished(self) -> bool:
         """Whether the trajectory in force has ended (the state is at rest at :attr:`target`)."""
-        return not self._has_traj or self._t >= self._traj.duration
+        raw_done = not self._has_traj or self._t >= self._traj.duration
+        return raw_done and (len(self._taps) == 1 or self._rest_cycles >= len(self._hist))
 
     def stats(self) -> StreamingStats:
         """Counters since construction."""
@@ -174,9 +198,7 @@ class StreamingPlanner:
             self._projected += 1
         if (tx, ty) != self._target:
             inp = self._inp
-            inp.current_position = self.position
-            inp.current_velocity = self.velocity
-            inp.current_acceleration = self.acceleration
+            inp.current_position, inp.current_velocity, inp.current_acceleration = self._raw
             inp.target_position = [tx, ty]
             res = self._otg.calculate(inp, self._cand)
             if res in _OK_RESULTS and self._future_inside(self._cand):
@@ -193,12 +215,33 @@ class StreamingPlanner:
         if self._has_traj:
             self._t += self.dt
             if self._t < self._traj.duration:
-                self.position, self.velocity, self.acceleration = self._traj.at_time(self._t)
+                self._raw = self._traj.at_time(self._t)
+                self._rest_cycles = 0
             else:
                 # At the end the state is at rest by construction; drop the float residue
                 # (~1e-15) so that the next move from rest is phase-synchronised (a straight line).
-                self.position = self._traj.at_time(self._traj.duration)[0]
-                self.velocity, self.acceleration = [0.0, 0.0], [0.0, 0.0]
+                self._raw = (self._traj.at_time(self._traj.duration)[0], [0.0, 0.0], [0.0, 0.0])
+                self._rest_cycles += 1
+        taps = self._taps
+        if len(taps) == 1:
+            self.position, self.velocity, self.acceleration = (list(x) for x in self._raw)
+            return self.position
+        (px, py), (vx, vy), (ax, ay) = self._raw
+        hist = self._hist
+        depth = len(hist)
+        head = (self._head + 1) % depth
+        hist[head] = (px, py, vx, vy, ax, ay)
+        self._head = head
+        sx = sy = svx = svy = sax = say = 0.0
+        for k, w in taps:
+            h = hist[head - k]  # negative index wraps around the ring
+            sx += w * h[0]
+            sy += w * h[1]
+            svx += w * h[2]
+            svy += w * h[3]
+            sax += w * h[4]
+            say += w * h[5]
+        self.position, self.velocity, self.acceleration = [sx, sy], [svx, svy], [sax, say]
         return self.position
 
     def servo_angles(self) -> list[float]:
@@ -215,6 +258,7 @@ def stream_targets(
     speed_fraction: float = 1.0,
     settle: bool = True,
     check_tensions: bool = True,
+    shaper: Any = None,
 ) -> tuple[TrajectoryResult, StreamingStats]:
     """Run the streaming planner over a target sequence (one target per cycle) and check the result.
 
@@ -232,7 +276,7 @@ def stream_targets(
     targets = np.asarray(targets, dtype=float)
     if targets.ndim != 2 or targets.shape[1] != PLANNING_DOFS or targets.shape[0] < 1:
         raise InputError("targets", f"array of shape {targets.shape}", "shape (N, 2), N >= 1")
-    planner = StreamingPlanner(space, rate_hz, speed_fraction)
+    planner = StreamingPlanner(space, rate_hz, speed_fraction, shaper=shaper)
     pos, vel, acc, accepted = [list(planner.position)], [list(planner.velocity)], [list(planner.acceleration)], []
     rows = targets.tolist()
     last = rows[-1]

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import ruckig
@@ -45,7 +46,7 @@ from cauto_opt.analysis.trajectory.geometry import BezierPath, PlanningError
 from cauto_opt.analysis.trajectory.results import SampledTrajectory
 from cauto_opt.analysis.trajectory.space import PLANNING_DOFS, PlanningSpace
 
-__all__ = ["CENTRIPETAL_SHARE", "JERK_TERM_SHARE", "PathLimits", "TimedRun", "path_limits", "sample_path", "time_scale"]
+__all__ = ["CENTRIPETAL_SHARE", "JERK_TERM_SHARE", "PathLimits", "TimedRun", "evaluate_path", "path_limits", "sample_path", "time_scale"]
 
 #: Largest share of a servo's acceleration limit used by the curvature term at full path speed.
 CENTRIPETAL_SHARE = 0.5
@@ -275,20 +276,37 @@ def time_scale(space: PlanningSpace, path: BezierPath, fraction: float) -> list[
     return out
 
 
-def sample_path(space: PlanningSpace, path: BezierPath, runs: list[TimedRun], rate_hz: float) -> SampledTrajectory:
+def sample_path(
+    space: PlanningSpace, path: BezierPath, runs: list[TimedRun], rate_hz: float, shaper: Any = None
+) -> SampledTrajectory:
     """Sample ``u(s(t))`` and its time derivatives on the uniform grid ``k / rate_hz``.
 
     The grid runs to the first instant at or after the end; the last sample is the final state.
+    With a :class:`~cauto_opt.analysis.trajectory.shaping.Shaper` the samples are its convolution
+    of the plan (evaluated exactly at the shifted times), and the end is ``shaper.duration_s`` later.
     """
     if not runs:
         p = path.node_points[-1:].copy()
         z = np.zeros_like(p)
         return SampledTrajectory(space=space, time_s=np.zeros(1), position=p, velocity=z, acceleration=z.copy(),
                                  rate_hz=float(rate_hz))
-    t_starts = np.array([r.t_start for r in runs])
     total = runs[-1].t_start + runs[-1].duration
-    n = int(math.ceil(total * rate_hz - 1e-9)) + 1
+    extra = 0.0 if shaper is None else shaper.duration_s
+    n = int(math.ceil((total + extra) * rate_hz - 1e-9)) + 1
     t = np.arange(n) / rate_hz
+    if shaper is None or shaper.is_identity:
+        u, vel, acc = evaluate_path(path, runs, t)
+    else:
+        u, vel, acc = shaper.apply(lambda tt: evaluate_path(path, runs, tt), t)
+    return SampledTrajectory(space=space, time_s=t, position=u, velocity=vel, acceleration=acc, rate_hz=float(rate_hz))
+
+
+def evaluate_path(path: BezierPath, runs: list[TimedRun], t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``u``, ``du/dt``, ``d2u/dt2`` at times ``t`` [s], shape (N,) -> 3 x (N, 2) (at rest at the start
+    before 0 and at the end after the last run)."""
+    t = np.asarray(t, float)
+    n = t.size
+    t_starts = np.array([r.t_start for r in runs])
     ridx = np.clip(np.searchsorted(t_starts, t, side="right") - 1, 0, len(runs) - 1)
     s = np.empty(n)
     sd = np.empty(n)
@@ -305,7 +323,7 @@ def sample_path(space: PlanningSpace, path: BezierPath, runs: list[TimedRun], ra
     u, u_s, u_ss = path.evaluate(piece, sigma)
     vel = u_s * sd[:, None]
     acc = u_ss * (sd * sd)[:, None] + u_s * sdd[:, None]
-    return SampledTrajectory(space=space, time_s=t, position=u, velocity=vel, acceleration=acc, rate_hz=float(rate_hz))
+    return u, vel, acc
 
 
 def node_velocities(path: BezierPath, runs: list[TimedRun]) -> np.ndarray:
