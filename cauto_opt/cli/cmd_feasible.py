@@ -20,11 +20,14 @@ from cauto_opt.analysis.wrench.problem import THETA_INPUT_LIMIT_RAD
 from cauto_opt.cli.common import add_common_arguments, design_from_args, emit, parse_floats
 from cauto_opt.errors import InputError
 
-__all__ = ["add_load_arguments", "load_cases_from_args", "parse_finite", "register", "settings_from_args"]
+__all__ = ["APPROXIMATION_NOTE", "add_load_arguments", "load_cases_from_args", "parse_finite", "register", "settings_from_args"]
 
 _MM = 1e3
 #: Largest --theta accepted as input [deg] (beyond the design's limit the status is outside_workspace).
 THETA_INPUT_LIMIT_DEG = math.degrees(THETA_INPUT_LIMIT_RAD)
+#: How an approximate answer is labelled in every output.
+APPROXIMATION_NOTE = ("linearised: the wrench box enters linearly about the nominal equilibrium (one linearisation, "
+                      "not each vertex at its own equilibrium); error against the exact default in the README")
 _BOX_HELP = "half-widths of a symmetric box of external wrenches at {S}, in {S0}: Px,Py,Pz [N],Wx,Wy,Wz [N m]"
 
 
@@ -52,9 +55,13 @@ def add_load_arguments(p: argparse.ArgumentParser, multiple_payloads: bool = Fal
     p.add_argument("--tension-min", default=None, help="smallest admissible tension [N] (default: the design's)")
     p.add_argument("--tension-max", default=None, help="largest admissible tension [N] (default: the design's)")
     p.add_argument("--method", default=FeasibilityMethod.CLOSED_FORM.value, choices=[m.value for m in FeasibilityMethod],
-                   help="closed-form zonotope certificate (default) or the Clarabel LP")  # fmt: skip
-    p.add_argument("--exact-vertices", action="store_true",
-                   help="hold every vertex of the wrench box at its own equilibrium (dl, dphi) instead of linearising about the nominal one")  # fmt: skip
+                   help="closed_form (default): zonotope certificate + exact enumeration LP; clarabel: the conic LP (reference)")  # fmt: skip
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--approximate", action="store_true",
+                      help="APPROXIMATION: linearise the wrench box about the nominal equilibrium (faster; error in the README); "
+                           "outputs are labelled approximate")  # fmt: skip
+    mode.add_argument("--exact-vertices", action="store_true",
+                      help="every vertex of the wrench box at its own equilibrium (the default; kept for compatibility)")
 
 
 def _box(args: argparse.Namespace) -> tuple[float, ...]:
@@ -85,7 +92,7 @@ def settings_from_args(args: argparse.Namespace) -> FeasibilitySettings:
         tension_min_N=parse_finite(args.tension_min, "--tension-min", "N"),
         tension_max_N=parse_finite(args.tension_max, "--tension-max", "N"),
         method=FeasibilityMethod(args.method),
-        vertex_model=VertexModel.EXACT if args.exact_vertices else VertexModel.LINEARISED,
+        vertex_model=VertexModel.LINEARISED if getattr(args, "approximate", False) else VertexModel.EXACT,
     )
 
 
@@ -108,18 +115,24 @@ def run(args: argparse.Namespace) -> int:
     settings = settings_from_args(args)
     r = wrench_feasibility(design, math.radians(theta), math.radians(phi or 0.0), case, settings)
     lo, hi, _ = settings.limits(design)
+    approx = settings.vertex_model is not VertexModel.EXACT
+    # An approximation never prints under the names the README defines (tension_margin_N, capacity_margin).
+    suffix = "_approximate" if approx else ""
     data = {
-        "feasible": r.feasible,
+        "feasible" + suffix: r.feasible,
+        "approximation": APPROXIMATION_NOTE if approx else None,
         "wrench_closure": r.wrench_closure,
-        "capacity_margin": r.capacity_margin,
+        "capacity_margin" + suffix: r.capacity_margin,
+        "tension_margin_N" + suffix: r.tension_margin_N,
+        "binding": list(r.binding),
         "tensions_N": list(r.tensions_N),
         "tendon_lengths_mm": [_MM * x for x in r.tendon_lengths_m],
         "active": list(r.active),
         "limiting_facet": list(r.limiting_facet),
         "stroke_limited": r.stroke_limited,
         "status": r.status.value,
-        "tension_margin_N": r.tension_margin_N,
         "tension_source": r.tension_source.value,
+        "worst_wrench": None if approx else list(r.worst_wrench),
         "configuration": {
             "theta_deg": theta,
             "phi_deg": phi,
@@ -130,17 +143,21 @@ def run(args: argparse.Namespace) -> int:
                  "tendon_length_limits_mm": [_MM * design.tendon_length_min_m, _MM * design.tendon_length_max_m],
                  "bending_angle_max_deg": design.bending_angle_max_deg,
                  "vertex_model": settings.vertex_model.value, "method": settings.method.value},
-        "units": {"capacity_margin": "N m (bending moment; tension limits only)", "tension_margin_N": "N", "tensions_N": "N",
-                  "tendon_lengths_mm": "mm"},
+        "units": {"capacity_margin" + suffix: "N m (bending moment; tension limits only)", "tension_margin_N" + suffix: "N",
+                  "tensions_N": "N", "tendon_lengths_mm": "mm", "worst_wrench": "N, N m (Px,Py,Pz,Wx,Wy,Wz)"},
         "meaning": {"active": "limits active at the reported (minimum sum of squares) tensions",
+                    "binding": "limits that set the tension margin (at the worst vertex of the wrench set)",
+                    "worst_wrench": "the external wrench of the box vertex with the smallest tension margin",
                     "limiting_facet": "tension limits of the available-set facet that sets the capacity margin"},
     }
+    tag = " (APPROXIMATE: linearised)" if approx else ""
     rows = [
-        ("status", r.status.value),
-        ("feasible", r.feasible),
+        ("status" + tag, r.status.value),
+        ("feasible" + tag, r.feasible),
         ("wrench_closure", r.wrench_closure),
-        ("capacity_margin [N m]", r.capacity_margin),
-        ("tension_margin [N]", r.tension_margin_N),
+        ("capacity_margin [N m]" + tag, r.capacity_margin),
+        ("tension_margin [N]" + tag, r.tension_margin_N),
+        ("binding (sets the margin)", ", ".join(r.binding) or "-"),
         ("tensions [N]", list(r.tensions_N)),
         ("tendon lengths [mm]", data["tendon_lengths_mm"]),
         ("active at these tensions", ", ".join(r.active) or "-"),

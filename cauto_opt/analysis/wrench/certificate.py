@@ -75,12 +75,16 @@ class ZonotopeCertificate:
         facet that sets ``rho``): +1 at ``F_max``, -1 at ``F_min``, 0 free along the facet. These
         are the limits the tensions reach first when the required set grows, not necessarily
         active at any reported tension distribution.
+    tension_facet : ndarray of int, shape (k, n), optional
+        The same for the facet that sets the tension margin ``t`` (the argmin of ``slack_j / g_j``,
+        which need not be the facet of ``rho``): the tension limits that bind the margin.
     """
 
     capacity_margin: np.ndarray
     tension_margin: np.ndarray
     nominal_tension_margin: np.ndarray
     limiting_facet: np.ndarray
+    tension_facet: np.ndarray | None = None
 
 
 def zonotope_certificate(
@@ -135,7 +139,11 @@ def zonotope_certificate(
     tol = PARALLEL_RTOL * safe
     facet = np.where(p > tol, 1, np.where(p < -tol, -1, 0)).astype(int)
     facet[~full_rank] = 0
-    return ZonotopeCertificate(capacity_margin=rho, tension_margin=t, nominal_tension_margin=t0, limiting_facet=facet)
+    jt = np.argmin(t_j, axis=1)
+    pt = proj[np.arange(k), jt, :]
+    tfacet = np.where(pt > tol, 1, np.where(pt < -tol, -1, 0)).astype(int)
+    tfacet[~full_rank] = 0
+    return ZonotopeCertificate(capacity_margin=rho, tension_margin=t, nominal_tension_margin=t0, limiting_facet=facet, tension_facet=tfacet)
 
 
 def closed_form_tensions(

@@ -63,7 +63,6 @@ margin measures against), which need not be active at the reported tensions.
 from __future__ import annotations
 
 import dataclasses
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,6 +73,7 @@ from cauto_opt.analysis.wrench.certificate import (
     zonotope_certificate,
     zonotope_vertices,
 )
+from cauto_opt.analysis.wrench.exact_lp import MAX_TENDONS, constraint_names, margin_lp, min_norm_qp
 from cauto_opt.analysis.wrench.problem import (
     THETA_LIMIT_TOL_RAD,
     FeasibilityMethod,
@@ -87,7 +87,6 @@ from cauto_opt.analysis.wrench.problem import (
 )
 from cauto_opt.analysis.wrench.solver import LengthRows, solve_tension_distribution, solve_tension_margin
 from cauto_opt.analysis.wrench.structure import (
-    GENERATOR_EPS,
     PoseStructure,
     axial_torsional_equilibrium,
     elastic_passive_stiffness,
@@ -110,12 +109,15 @@ __all__ = [
 #: Outer fixed-point iterations (deflections -> linearised structure -> optimal tensions) and the
 #: tolerance on the change of the tensions [N] between iterations.
 FIXED_POINT_MAX_ITER = 25
-FIXED_POINT_TOL_N = 1e-10
+FIXED_POINT_TOL_N = 1e-9
 #: Where the tensions come from the Clarabel QP (a length limit binds) they are only accurate to the
 #: interior-point tolerance (changes of 1e-9 to 1e-7 N from one solve to the next at the same
 #: pose, measured on the larmbot preset), so FIXED_POINT_TOL_N is never reached: those poses stop
 #: when the change is below this solver-accuracy level [N] instead of running FIXED_POINT_MAX_ITER.
 CLARABEL_FIXED_POINT_TOL_N = 1e-6
+#: The same for the exact enumeration QP (:mod:`.exact_lp`): its bounds are relaxed by
+#: QP_BOUND_RELAX_N, so successive passes move by round-off of that order [N].
+EXACT_QP_FIXED_POINT_TOL_N = 1e-8
 #: Where the nominal load cannot be held the tensions are clipped to the limits and the deflections
 #: follow them; those poses stop after this many iterations.
 NOT_HOLDABLE_ITER = 3
@@ -215,7 +217,19 @@ class WrenchFeasibilityBatch:
         ``(F_min, F_max)`` used.
     length_rows : LengthRows
         The tendon-length limits as linear constraints on the tensions used for the verdict
-        (with the wrench set's direct effect on the lengths, see module docstring).
+        (with the wrench set's direct effect on the lengths, see module docstring); with
+        ``VertexModel.EXACT`` those of the worst vertex's equilibrium.
+    binding : ndarray of bool, shape (k, 4n)
+        The limits that set the tension margin (rows of :func:`~.exact_lp.constraint_names`:
+        tension max, tension min, tendon length max, tendon length min of tendons 1..n), at the
+        worst vertex; see :meth:`binding_labels`.
+    vertex_model : VertexModel
+        ``EXACT`` (each vertex its own equilibrium) or ``LINEARISED`` (an approximation).
+    worst_wrench : ndarray, shape (k, 6)
+        The external wrench of the vertex with the smallest tension margin (NaN when linearised).
+    vertex_structure_matrix, vertex_required : ndarray, shape (k, v, 2, n), (k, v, 2)
+        Structure matrix and required bending force of every vertex problem (per vertex at its own
+        equilibrium when exact; the linearised set's planar vertices otherwise).
     """
 
     theta_rad: np.ndarray
@@ -240,6 +254,23 @@ class WrenchFeasibilityBatch:
     deviations: np.ndarray
     tension_limits_N: tuple[float, float]
     length_rows: LengthRows
+    binding: np.ndarray
+    vertex_model: VertexModel
+    worst_wrench: np.ndarray
+    vertex_structure_matrix: np.ndarray
+    vertex_required: np.ndarray
+
+    @property
+    def approximate(self) -> bool:
+        """Whether verdicts and margins come from an approximation (:attr:`VertexModel.LINEARISED`)."""
+        return self.vertex_model is not VertexModel.EXACT
+
+    def binding_labels(self, i: int) -> tuple[str, ...]:
+        """Limits that set the tension margin at pose ``i`` (``"tension_max[1]"``, ``"tendon_length_min[3]"``,
+        ...; ``"bending_limit"`` beyond the design's bending angle)."""
+        names = constraint_names(self.tensions_N.shape[1])
+        out = tuple(nm for nm, b in zip(names, self.binding[i], strict=True) if b)
+        return out if self.in_workspace[i] else ("bending_limit",) + out
 
     @property
     def status(self) -> np.ndarray:
@@ -274,6 +305,13 @@ class WrenchFeasibility:
         [rad, rad, m, rad].
     configuration : tuple of float, shape (4,)
         ``(theta, phi, dl, dphi)`` [rad, rad, m, rad].
+    binding : tuple of str
+        Limits that set the tension margin, e.g. ``("tension_max[1]", "tendon_length_min[3]")``
+        (``"bending_limit"`` first beyond the design's bending angle).
+    approximate : bool
+        True with ``VertexModel.LINEARISED``.
+    worst_wrench : tuple of float, shape (6,)
+        External wrench of the vertex with the smallest margin (NaN when linearised).
     """
 
     feasible: bool
@@ -290,6 +328,9 @@ class WrenchFeasibility:
     tension_source: TensionSource
     bending_coordinates: tuple[float, ...]
     configuration: tuple[float, ...]
+    binding: tuple[str, ...] = ()
+    approximate: bool = False
+    worst_wrench: tuple[float, ...] = ()
 
 
 def _length_rows(s: PoseStructure, lim: _Limits, wrench_low: np.ndarray | None = None, wrench_high: np.ndarray | None = None) -> LengthRows:
@@ -323,6 +364,23 @@ def _rank2(a: np.ndarray) -> np.ndarray:
     return np.linalg.svd(a, compute_uv=False)[:, -1] > 0.0
 
 
+def _margin(a: np.ndarray, m: np.ndarray, lim: _Limits, rows: LengthRows | None, upper: np.ndarray | None = None,
+            with_binding: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Exact tension margin of one required bending force per problem (:func:`~.exact_lp.margin_lp`;
+    the Clarabel LP for more than ``MAX_TENDONS`` tendons or where the enumeration finds no basis).
+    With ``with_binding`` also the binding rows (k, 4n) (``exact_lp.constraint_names`` order)."""
+    k, _, n = a.shape
+    if n <= MAX_TENDONS:
+        t, bind = margin_lp(a, m, lim.lo, lim.hi, *((rows.rows, rows.low, rows.high) if rows is not None else ()), upper=upper)
+    else:
+        t, bind = np.full(k, np.nan), np.zeros((k, 4 * n), dtype=bool)
+    redo = np.flatnonzero(np.isnan(t))
+    if redo.size:
+        t[redo] = solve_tension_margin(a[redo], m[redo], np.zeros((redo.size, 2, 1)), lim.lo, lim.hi,
+                                       rows.take(redo) if rows is not None else None)  # fmt: skip
+    return (t, bind) if with_binding else t
+
+
 def _nominal_tensions(s: PoseStructure, lim: _Limits, rows: LengthRows) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Optimal nominal tensions: semismooth Newton (exact) where the lengths do not bind, Clarabel QP
     with the length rows where they do and the nominal load is holdable.
@@ -333,20 +391,32 @@ def _nominal_tensions(s: PoseStructure, lim: _Limits, rows: LengthRows) -> tuple
     a, m0 = s.structure_matrix, s.required_nominal
     f, conv = box_qp_tensions(a, m0, lim.ref, lim.lo, lim.hi)
     sf = np.einsum("kij,kj->ki", rows.rows, f)
-    tol = lim.scale * LENGTH_TOL_M
+    tol = max(lim.scale * LENGTH_TOL_M, QP_BOUND_RELAX_N)  # the QP below relaxes the rows by as much
     cert = conv & np.all((sf >= rows.low - tol) & (sf <= rows.high + tol), axis=1)
     source = np.where(cert, TensionSource.CLOSED_FORM, TensionSource.NONE).astype(object)
     holdable = cert.copy()
-    t_zon = zonotope_certificate(a, m0, np.zeros((a.shape[0], 2, 1)), lim.lo, lim.hi).tension_margin
-    rest = np.flatnonzero(~cert & _rank2(a) & (t_zon >= -0.5 * QP_BOUND_RELAX_N))
+    rest = np.flatnonzero(~cert)
     if rest.size:
-        t0 = solve_tension_margin(a[rest], m0[rest], np.zeros((rest.size, 2, 1)), lim.lo, lim.hi, _rows_or_none(rows, rest, lim))
+        t_zon = zonotope_certificate(a[rest], m0[rest], np.zeros((rest.size, 2, 1)), lim.lo, lim.hi).tension_margin
+        keep = _rank2(a[rest]) & (t_zon >= -0.5 * QP_BOUND_RELAX_N)
+        rest, t_zon = rest[keep], t_zon[keep]
+    if rest.size:
+        sub_rows = _rows_or_none(rows, rest, lim)
+        t0 = _margin(a[rest], m0[rest], lim, sub_rows, t_zon)
         idx = rest[t0 >= -0.5 * QP_BOUND_RELAX_N]
         if idx.size:
             r = rows.take(idx)
             relaxed = LengthRows(r.rows, r.low - QP_BOUND_RELAX_N, r.high + QP_BOUND_RELAX_N) if lim.check_lengths else None
-            f[idx] = solve_tension_distribution(a[idx], m0[idx], lim.ref, lim.lo - QP_BOUND_RELAX_N, lim.hi + QP_BOUND_RELAX_N, relaxed)
-            source[idx] = TensionSource.CLARABEL
+            lo_r, hi_r = lim.lo - QP_BOUND_RELAX_N, lim.hi + QP_BOUND_RELAX_N
+            if a.shape[2] <= MAX_TENDONS:
+                fq, ok = min_norm_qp(a[idx], m0[idx], lim.ref, lo_r, hi_r, *((relaxed.rows, relaxed.low, relaxed.high) if relaxed else ()))
+                if not np.all(ok):  # round-off at the very edge: the interior-point QP decides
+                    bad = np.flatnonzero(~ok)
+                    fq[bad] = solve_tension_distribution(a[idx[bad]], m0[idx[bad]], lim.ref, lo_r, hi_r, relaxed.take(bad) if relaxed else None)
+                f[idx] = fq
+            else:
+                f[idx] = solve_tension_distribution(a[idx], m0[idx], lim.ref, lo_r, hi_r, relaxed)
+            source[idx] = TensionSource.EXACT_QP if a.shape[2] <= MAX_TENDONS else TensionSource.CLARABEL
             holdable[idx] = True
     used = np.clip(f, lim.lo, lim.hi)
     reported = np.where(holdable[:, None], used, np.nan)
@@ -363,19 +433,20 @@ class _Equilibrium:
     converged: np.ndarray
 
 
-def _fixed_point(design: Design, bending: np.ndarray, start: np.ndarray, load: Load | np.ndarray, lim: _Limits) -> _Equilibrium:
+def _fixed_point(design: Design, bending: np.ndarray, start: np.ndarray, load: Load | np.ndarray, lim: _Limits,
+                 f_start: np.ndarray | None = None) -> _Equilibrium:  # fmt: skip
     """Deflections from rows 3-4 -> structure linearised there -> optimal tensions -> repeat.
 
     ``bending`` (k, 2) [rad], ``start`` (k, p) initial passive coordinates (``layout.passive``:
-    dl, dphi and any shape coordinates), ``load`` one Load or (k, 13) vectors.
-    At convergence the tensions are optimal for the linearisation at themselves: the KKT point of
+    dl, dphi and any shape coordinates), ``load`` one Load or (k, 13) vectors, ``f_start`` (k, n)
+    initial tensions (default ``F_ref`` clipped to the limits). At convergence the tensions are optimal for the linearisation at themselves: the KKT point of
     the full problem (the one the inverse statics solves at this bending target).
     """
     k, n = bending.shape[0], design.n_tendons
     n_passive = start.shape[1]
     per_pose = not isinstance(load, Load)
     q = np.array(start, dtype=float)
-    f = np.full((k, n), float(np.clip(lim.ref, lim.lo, lim.hi)))
+    f = np.full((k, n), float(np.clip(lim.ref, lim.lo, lim.hi))) if f_start is None else np.clip(f_start, lim.lo, lim.hi)
     parts: dict[str, np.ndarray] = {}
     reported_all = np.full((k, n), np.nan)
     source_all = np.full(k, TensionSource.NONE, dtype=object)
@@ -403,7 +474,8 @@ def _fixed_point(design: Design, bending: np.ndarray, start: np.ndarray, load: L
         reported_all[active], source_all[active], kblock[active] = reported, source, kb
         change = np.max(np.abs(used - f[active]), axis=1)
         f[active] = used
-        done = change <= np.where(source == TensionSource.CLARABEL, CLARABEL_FIXED_POINT_TOL_N, FIXED_POINT_TOL_N)
+        done = change <= np.where(source == TensionSource.CLARABEL, CLARABEL_FIXED_POINT_TOL_N,
+                                  np.where(source == TensionSource.EXACT_QP, EXACT_QP_FIXED_POINT_TOL_N, FIXED_POINT_TOL_N))  # fmt: skip
         converged[active[done]] = True
         done |= (source == TensionSource.NONE) & (it + 1 >= NOT_HOLDABLE_ITER)
         active = active[~done]
@@ -422,120 +494,92 @@ class _Verdict:
     feasible: np.ndarray
     stroke_limited: np.ndarray
     limiting_facet: np.ndarray
+    binding: np.ndarray  # (k, 4n) rows that set the tension margin (exact_lp.constraint_names)
 
 
-def _slack(f: np.ndarray, rows: LengthRows, lim: _Limits) -> np.ndarray:
-    """Smallest slack [N] of tensions ``f`` (k, n) to the tension limits and of their length rows."""
-    rf = np.einsum("kij,kj->ki", rows.rows, f)
-    return np.minimum(np.min(np.minimum(f - lim.lo, lim.hi - f), axis=1), np.min(np.minimum(rf - rows.low, rows.high - rf), axis=1))
+def _facet_rows(facet: np.ndarray) -> np.ndarray:
+    """Tension limit codes (k, n) (+1 F_max, -1 F_min) as binding rows (k, 4n)."""
+    k, n = facet.shape
+    out = np.zeros((k, 4 * n), dtype=bool)
+    out[:, :n], out[:, n : 2 * n] = facet > 0, facet < 0
+    return out
 
 
-def _candidate_margin(s: PoseStructure, lp_dev: np.ndarray, rows: LengthRows, lim: _Limits) -> np.ndarray:
-    """Certified lower bound on the combined tension margin from explicit tension distributions.
+def _single_wrench_verdict(s: PoseStructure, rows: LengthRows, lim: _Limits, method: FeasibilityMethod) -> _Verdict:
+    """Exact verdict and margins of one required bending force per problem (each vertex at its own equilibrium).
 
-    For every vertex of the required set two exact distributions (:func:`box_qp_tensions`, low
-    tensions ``F_ref = F_min`` -- least compression -- and mid-range ``F_ref = (F_min + F_max)/2``)
-    hold the wrench within the tension limits; the larger of their slacks to all limits is a
-    feasible margin for that vertex, the smallest over the vertices one for the set (>= 0
-    certifies feasibility). Shape (k,); -inf where no candidate exists.
+    The zonotope certificate gives the capacity margin and the tension-only margin ``t_z`` (exact).
+    Where every tension in the (widened) box keeps every length at least ``t_z`` inside its
+    limits, ``t_z`` is the combined margin; elsewhere the exact LP (:func:`_margin`) decides.
     """
-    k, _, n = s.structure_matrix.shape
-    v = lp_dev.shape[2]
-    a = np.repeat(s.structure_matrix, v, axis=0)
-    m = (s.required_nominal[:, :, None] + lp_dev).transpose(0, 2, 1).reshape(k * v, 2)
-    r = rows.take(np.repeat(np.arange(k), v))
-    best = np.full(k * v, -np.inf)
-    for ref in (lim.lo, 0.5 * (lim.lo + lim.hi)):
-        f, conv = box_qp_tensions(a, m, ref, lim.lo, lim.hi)
-        best = np.maximum(best, np.where(conv, _slack(f, r, lim), -np.inf))
-    return np.min(best.reshape(k, v), axis=1)
-
-
-def _length_shortfall(s: PoseStructure, lp_dev: np.ndarray, rows: LengthRows, lim: _Limits) -> np.ndarray:
-    """Largest violation [N] of a single length row over all tensions that hold a vertex wrench.
-
-    For each vertex ``v`` the tensions that hold it within the tension limits form the polytope
-    ``P_v = {F in [F_min, F_max]^n : A F = m_v}``; a linear function is extreme at its vertices,
-    which have ``n - 2`` tensions at a limit and the other two solving ``A F = m_v`` (enumerated).
-    If some row ``i`` has ``max_{P_v} R_i F < low_i`` (or ``min > high_i``) no admissible tension
-    holds that wrench within the length limits: a shortfall > 0 certifies infeasibility. Shape (k,).
-    """
-    k, _, n = s.structure_matrix.shape
-    v = lp_dev.shape[2]
-    a = np.repeat(s.structure_matrix, v, axis=0)  # (M, 2, n)
-    m = (s.required_nominal[:, :, None] + lp_dev).transpose(0, 2, 1).reshape(k * v, 2)
-    r = rows.take(np.repeat(np.arange(k), v))
-    lo_row = np.full((k * v, n), np.inf)
-    hi_row = np.full((k * v, n), -np.inf)
-    tol = SHORTFALL_TOL_N
-    for fixed in itertools.combinations(range(n), n - 2):
-        free = [i for i in range(n) if i not in fixed]
-        af = a[:, :, free]  # (M, 2, 2)
-        det = af[:, 0, 0] * af[:, 1, 1] - af[:, 0, 1] * af[:, 1, 0]
-        ok_det = np.abs(det) > GENERATOR_EPS**2
-        safe = np.where(ok_det[:, None, None], af, np.eye(2))
-        for values in itertools.product((lim.lo, lim.hi), repeat=n - 2):
-            f = np.empty((k * v, n))
-            f[:, list(fixed)] = values
-            rhs = m - np.einsum("kdi,ki->kd", a[:, :, list(fixed)], f[:, list(fixed)])
-            f[:, free] = np.linalg.solve(safe, rhs[..., None])[..., 0]
-            valid = ok_det & np.all((f[:, free] >= lim.lo - tol) & (f[:, free] <= lim.hi + tol), axis=1)
-            rf = np.einsum("kij,kj->ki", r.rows, f)
-            lo_row = np.where(valid[:, None], np.minimum(lo_row, rf), lo_row)
-            hi_row = np.where(valid[:, None], np.maximum(hi_row, rf), hi_row)
-    short = np.max(np.maximum(r.low - hi_row, lo_row - r.high), axis=1)
-    return np.max(short.reshape(k, v), axis=1)
+    a, m0 = s.structure_matrix, s.required_nominal
+    k, _, n = a.shape
+    cert = zonotope_certificate(a, m0, np.zeros((k, 2, 1)), lim.lo, lim.hi)
+    rho, t = cert.capacity_margin, cert.tension_margin.copy()
+    binding = _facet_rows(cert.tension_facet)
+    rank = _rank2(a)
+    if method is FeasibilityMethod.CLARABEL:
+        need = rank
+    elif lim.check_lengths:
+        with np.errstate(invalid="ignore"):
+            t_fin = np.where(np.isfinite(t), np.minimum(t, 0.0), 0.0)
+            low_w, high_w = length_range_over_box(rows.rows, lim.lo + t_fin, lim.hi - t_fin)
+            need = rank & ~(np.min(np.minimum(low_w - rows.low, rows.high - high_w), axis=1) >= t)
+    else:
+        need = np.zeros(k, dtype=bool)
+    idx = np.flatnonzero(need)
+    if idx.size:
+        sub_rows = _rows_or_none(rows, idx, lim)
+        if method is FeasibilityMethod.CLARABEL:
+            t[idx] = solve_tension_margin(a[idx], m0[idx], np.zeros((idx.size, 2, 1)), lim.lo, lim.hi, sub_rows)
+            _, bind = _margin(a[idx], m0[idx], lim, sub_rows, t[idx], with_binding=True)
+        else:
+            t[idx], bind = _margin(a[idx], m0[idx], lim, sub_rows, t[idx], with_binding=True)
+        binding[idx] = bind
+    feasible = t >= 0.0
+    return _Verdict(rho, t, np.ones(k, dtype=bool), feasible, (rho >= 0.0) & ~feasible, cert.limiting_facet, binding)
 
 
 def _verdict(s: PoseStructure, dev: np.ndarray, lp_dev: np.ndarray, rows: LengthRows, lim: _Limits, method: FeasibilityMethod) -> _Verdict:
-    """Zonotope certificate (tension limits, exact), explicit distributions, and the LP where needed.
+    """Verdict and margins of the linearised required set (:attr:`VertexModel.LINEARISED`, an approximation).
 
-    The zonotope test is a relaxation (it ignores the length limits): where it rejects the set the
-    verdict is final and the margin reported is its tension-only margin (an upper bound on the
-    combined one, same sign). Where it accepts, the combined margin equals the zonotope's ``t``
-    when every tension in the box keeps every length at least ``t`` (in newtons of compression)
-    inside its limits (interval bound, :func:`length_range_over_box`). Elsewhere explicit tension
-    distributions (:func:`_candidate_margin`) certify feasibility with a lower bound on the margin,
-    a single length row out of reach (:func:`_length_shortfall`) certifies infeasibility (margin
-    reported: minus the shortfall); the LP decides the rest (exact margin).
+    The zonotope certificate (tension limits) and, where a length row may bind, the exact LP of the
+    *linearised* problem: one tension vector per vertex of the set's planar image ``lp_dev``, the
+    length rows common (worst direct effect of the set, module docstring). The margins are exact
+    for that linearised problem; its error against :attr:`VertexModel.EXACT` is documented in the
+    README.
     """
+    k, _, n = s.structure_matrix.shape
     cert = zonotope_certificate(s.structure_matrix, s.required_nominal, dev, lim.lo, lim.hi)
     rho, t = cert.capacity_margin, cert.tension_margin.copy()
-    low, high = length_range_over_box(rows.rows, lim.lo, lim.hi)
-    slack = np.min(np.minimum(low - rows.low, rows.high - high), axis=1)
-    zonotope_ok = rho >= 0.0
-    # Rejected by the zonotope: t (< 0) is also the combined margin iff the lengths stay within
-    # |t| of their limits over the widened box [F_min + t, F_max - t].
-    with np.errstate(invalid="ignore"):
-        t_fin = np.where(np.isfinite(t), np.minimum(t, 0.0), 0.0)
-        low_w, high_w = length_range_over_box(rows.rows, lim.lo + t_fin, lim.hi - t_fin)
-        exact = zonotope_ok | (np.min(np.minimum(low_w - rows.low, rows.high - high_w), axis=1) >= t)
+    binding = _facet_rows(cert.tension_facet)
+    rank = _rank2(s.structure_matrix)
     if method is FeasibilityMethod.CLARABEL:
-        need = _rank2(s.structure_matrix)
+        need = rank
+    elif lim.check_lengths:
+        with np.errstate(invalid="ignore"):
+            t_fin = np.where(np.isfinite(t), np.minimum(t, 0.0), 0.0)
+            low_w, high_w = length_range_over_box(rows.rows, lim.lo + t_fin, lim.hi - t_fin)
+            need = rank & ~(np.min(np.minimum(low_w - rows.low, rows.high - high_w), axis=1) >= t)
     else:
-        need = zonotope_ok & ~(slack >= t)
-        idx = np.flatnonzero(need)
-        if idx.size:
-            sub, sub_rows = _take_structure(s, idx), rows.take(idx)
-            t_lb = _candidate_margin(sub, lp_dev[idx], sub_rows, lim)
-            ok = t_lb >= 0.0
-            t[idx[ok]], exact[idx[ok]], need[idx[ok]] = t_lb[ok], False, False
-            rest = np.flatnonzero(~ok)
-            if rest.size:
-                short = _length_shortfall(_take_structure(sub, rest), lp_dev[idx[rest]], sub_rows.take(rest), lim)
-                bad = idx[rest[short > SHORTFALL_TOL_N]]
-                t[bad], exact[bad], need[bad] = -short[short > SHORTFALL_TOL_N], False, False
+        need = np.zeros(k, dtype=bool)
     idx = np.flatnonzero(need)
-    exact[idx] = True
     if idx.size:
-        t[idx] = solve_tension_margin(s.structure_matrix[idx], s.required_nominal[idx], lp_dev[idx], lim.lo, lim.hi, _rows_or_none(rows, idx, lim))
-    if method is FeasibilityMethod.CLARABEL:
-        t[~need] = -np.inf
-        exact[:] = True
-        feasible = t >= 0.0
-    else:
-        feasible = zonotope_ok & (t >= 0.0)
-    return _Verdict(rho, t, exact, feasible, zonotope_ok & ~feasible, cert.limiting_facet)
+        v = lp_dev.shape[2]
+        sub_rows = _rows_or_none(rows, idx, lim)
+        if method is FeasibilityMethod.CLARABEL:
+            t[idx] = solve_tension_margin(s.structure_matrix[idx], s.required_nominal[idx], lp_dev[idx], lim.lo, lim.hi, sub_rows)
+        rep = np.repeat(np.arange(idx.size), v)
+        a = s.structure_matrix[idx][rep]
+        m = (s.required_nominal[idx][:, :, None] + lp_dev[idx]).transpose(0, 2, 1).reshape(-1, 2)
+        tv, bind = _margin(a, m, lim, sub_rows.take(rep) if sub_rows is not None else None, np.repeat(t[idx], v), with_binding=True)
+        tv = tv.reshape(idx.size, v)
+        worst = np.argmin(tv, axis=1)
+        if method is not FeasibilityMethod.CLARABEL:
+            t[idx] = tv[np.arange(idx.size), worst]
+        binding[idx] = bind.reshape(idx.size, v, -1)[np.arange(idx.size), worst]
+    feasible = (rho >= 0.0) & (t >= 0.0)
+    return _Verdict(rho, t, np.ones(k, dtype=bool), feasible, (rho >= 0.0) & ~feasible, cert.limiting_facet, binding)
 
 
 def _take_structure(s: PoseStructure, idx: np.ndarray) -> PoseStructure:
@@ -599,35 +643,53 @@ def wrench_feasibility_batch(
     dev = np.einsum("kdw,vw->kdv", s.load_map, dev_w)
     closure = wrench_closure(s, eq.backbone_stiffness)
     converged = eq.converged
-    if settings.vertex_model is VertexModel.EXACT and bool(np.any(dev_w)):
-        # Every vertex wrench at its own equilibrium (dl_v, dphi_v) with its own optimal tensions.
+    n = design.n_tendons
+    exact = settings.vertex_model is VertexModel.EXACT
+    if exact and bool(np.any(dev_w)):
+        # Every vertex wrench at its own equilibrium (dl_v, dphi_v, shape) with its own optimal tensions.
         v = dev_w.shape[0]
         centre = loads.centre_wrench
         per_vertex = np.stack([
             Load.from_design(design, loads.payload_kg, tuple(loads.base_roll_pitch_rad), centre + w).vector() for w in dev_w
         ])  # fmt: skip
-        eqv = _fixed_point(design, np.repeat(bending, v, axis=0), np.repeat(s.coordinates[:, passive], v, axis=0), np.tile(per_vertex, (k, 1)), lim)
+        eqv = _fixed_point(design, np.repeat(bending, v, axis=0), np.repeat(s.coordinates[:, passive], v, axis=0), np.tile(per_vertex, (k, 1)), lim,
+                           f_start=np.repeat(eq.used, v, axis=0))  # fmt: skip
         sv = eqv.structure
-        none = np.zeros((k * v, 2, 1))
         rows_v = _length_rows(sv, lim)
-        vv = _verdict(sv, none, none, rows_v, lim, settings.method)
+        vv = _single_wrench_verdict(sv, rows_v, lim, settings.method)
         rho_v = vv.capacity_margin.reshape(k, v)
-        worst = np.argmin(rho_v, axis=1)
+        t_v = vv.tension_margin.reshape(k, v)
+        worst_rho = np.argmin(rho_v, axis=1)
+        worst = np.argmin(np.where(np.isnan(t_v), -np.inf, t_v), axis=1)
+        ar = np.arange(k)
         verdict = _Verdict(
-            rho_v[np.arange(k), worst],
-            np.min(vv.tension_margin.reshape(k, v), axis=1),
-            np.all(vv.margin_exact.reshape(k, v), axis=1),
+            rho_v[ar, worst_rho],
+            t_v[ar, worst],
+            np.ones(k, dtype=bool),
             np.all(vv.feasible.reshape(k, v), axis=1),
             np.any(vv.stroke_limited.reshape(k, v), axis=1),
-            vv.limiting_facet.reshape(k, v, -1)[np.arange(k), worst],
+            vv.limiting_facet.reshape(k, v, -1)[ar, worst_rho],
+            vv.binding.reshape(k, v, -1)[ar, worst],
         )
         closure = closure & np.all(wrench_closure(sv, eqv.backbone_stiffness).reshape(k, v), axis=1)
         converged = converged & np.all(eqv.converged.reshape(k, v), axis=1)
-        rows = rows_v.take(np.arange(k) * v + worst)
+        rows = rows_v.take(ar * v + worst)
+        worst_wrench = centre + dev_w[worst]
+        vertex_a = sv.structure_matrix.reshape(k, v, 2, n)
+        vertex_m = sv.required_nominal.reshape(k, v, 2)
+    elif exact:
+        rows = _length_rows(s, lim)
+        verdict = _single_wrench_verdict(s, rows, lim, settings.method)
+        worst_wrench = np.broadcast_to(loads.centre_wrench + dev_w[0], (k, dev_w.shape[1])).copy()
+        vertex_a, vertex_m = s.structure_matrix[:, None], s.required_nominal[:, None]
     else:
         direct = np.einsum("kiw,vw->kiv", s.length_load_map, dev_w)  # (k, n, v) [m]
         rows = _length_rows(s, lim, np.min(direct, axis=2), np.max(direct, axis=2))
-        verdict = _verdict(s, dev, _lp_vertices(s, loads, dev), rows, lim, settings.method)
+        lp_dev = _lp_vertices(s, loads, dev)
+        verdict = _verdict(s, dev, lp_dev, rows, lim, settings.method)
+        worst_wrench = np.full((k, dev_w.shape[1]), np.nan)  # the linearised set has no single worst wrench
+        vertex_a = np.broadcast_to(s.structure_matrix[:, None], (k, lp_dev.shape[2], 2, n))
+        vertex_m = (s.required_nominal[:, :, None] + lp_dev).transpose(0, 2, 1)
     in_ws = th <= design.bending_angle_max_rad + THETA_LIMIT_TOL_RAD
     reported = eq.reported
     lengths = s.tendon_lengths + np.einsum("kij,kj->ki", s.length_sensitivity, reported - s.linearisation_tensions)
@@ -654,6 +716,11 @@ def wrench_feasibility_batch(
         deviations=dev,
         tension_limits_N=(lo, hi),
         length_rows=rows,
+        binding=verdict.binding,
+        vertex_model=settings.vertex_model,
+        worst_wrench=worst_wrench,
+        vertex_structure_matrix=vertex_a,
+        vertex_required=vertex_m,
     )
 
 
@@ -695,4 +762,7 @@ def wrench_feasibility(
         tension_source=r.tension_source[0],
         bending_coordinates=tuple(float(x) for x in b),
         configuration=(float(r.theta_rad[0]), float(r.phi_rad[0]), float(b[2]), float(b[3])),
+        binding=r.binding_labels(0),
+        approximate=r.approximate,
+        worst_wrench=tuple(float(x) for x in r.worst_wrench[0]),
     )

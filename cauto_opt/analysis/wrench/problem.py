@@ -102,6 +102,8 @@ class TensionSource(enum.Enum):
 
     CLOSED_FORM = "closed_form"
     CLARABEL = "clarabel"
+    #: The exact enumeration QP of :mod:`.exact_lp` (a tendon-length limit binds).
+    EXACT_QP = "exact_qp"
     NONE = "none"  # the nominal load itself cannot be held: no distribution reported
 
 
@@ -233,7 +235,7 @@ class FeasibilitySettings:
     tension_max_N: float | None = None
     reference_tension_N: float | None = None
     method: FeasibilityMethod = FeasibilityMethod.CLOSED_FORM
-    vertex_model: VertexModel = VertexModel.LINEARISED
+    vertex_model: VertexModel = VertexModel.EXACT
     stroke: StrokeCheck = StrokeCheck.EQUILIBRIUM
 
     def __post_init__(self) -> None:

@@ -140,7 +140,7 @@ class _BatchEvaluator:
 #: Compile the statics of models with at least this many coordinates (the vertebra chain: its
 #: residual and Jacobian cost ~300k instructions per pose in CasADi's virtual machine); the
 #: constant-curvature model's few thousand instructions are cheaper than a compile.
-COMPILE_MIN_COORDINATES = 8
+COMPILE_MIN_COORDINATES = 1
 
 
 @functools.lru_cache(maxsize=16)
