@@ -217,7 +217,11 @@ def test_reset_mid_stream_is_recovered(hil, tmp_path):
     second_h = next(r for r in log.rx if r.first > reset and r.text.startswith("H "))
     between = [t.text for t in log.tx if reset < t.first < second_h.cycle]
     if first["link_status"] == "peer_error":
-        assert len(between) == 1 and between[0].startswith("E ") and " STATE " in between[0], between
+        assert between and between[0].startswith("E ") and " STATE " in between[0], between
+        # after the error the host sends its best-effort stop (protocol.py: ``S`` after any error);
+        # the fresh board may acknowledge it before the next handshake, depending on timing
+        stops = {r.text.split()[1].split("*")[0] for r in log.rx if reset < r.first < second_h.cycle and r.text.startswith("S ")}
+        assert all(t.startswith("A ") and t.split()[1] in stops for t in between[1:]) and len(between) <= 2, between
     else:
         assert between == [], between
     # nothing on the servo pins from the reset until the second session's first P
