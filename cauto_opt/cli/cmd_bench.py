@@ -9,7 +9,10 @@ from cauto_opt.cli.common import add_common_arguments, design_from_args, emit
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "bench", help="measure hot paths against the baseline a user would write (on the larmbot preset)"
+        "bench",
+        help="measure hot paths against the baseline a user would write (on the larmbot preset)",
+        description="Side-by-side speed of the package's hot paths against a plain baseline, with agreement "
+        "checks. Example: cauto-opt bench --quick --select ik_",
     )
     add_common_arguments(p)
     p.add_argument("--quick", action="store_true", help="smaller problem sizes")

@@ -9,7 +9,12 @@ from cauto_opt.model.design import design_to_dict
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("design", help="print the resolved design in SI units (JSON is a valid design file)")
+    p = sub.add_parser(
+        "design",
+        help="print the resolved design in SI units (JSON is a valid design file)",
+        description="Print a preset or a design file resolved to every key, in SI units; the JSON output is itself "
+        "a valid design file. Example: cauto-opt design --json > my_design.json",
+    )
     add_common_arguments(p)
     p.set_defaults(func=run)
 

@@ -14,6 +14,7 @@ import numpy as np
 
 from cauto_opt.cli.common import (
     add_common_arguments,
+    check_elongation_mm,
     design_from_args,
     emit,
     finite_float,
@@ -33,7 +34,12 @@ _THETA_RANGE_DEG = (0.0, 180.0)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("fk", help="forward kinematics: configuration -> pose and tendon lengths")
+    p = sub.add_parser(
+        "fk",
+        help="forward kinematics: configuration -> pose and tendon lengths",
+        description="Pose of {S} and tendon lengths of one configuration (bending angle and direction, "
+        "elongation, torsion), with the design limits it violates. Example: cauto-opt fk --theta 15 --phi 0 --json",
+    )
     add_common_arguments(p)
     p.add_argument("--theta", type=finite_float("--theta"), required=True, help="bending angle [deg]")
     p.add_argument("--phi", type=finite_float("--phi"), required=True, help="bending direction [deg]")
@@ -46,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
     design = design_from_args(args)
     if not _THETA_RANGE_DEG[0] <= args.theta <= _THETA_RANGE_DEG[1]:
         raise InputError("--theta", args.theta, f"a bending angle in [{_THETA_RANGE_DEG[0]:g}, {_THETA_RANGE_DEG[1]:g}] deg")
+    check_elongation_mm(design, "--dl", args.dl)
     q = np.array([math.radians(args.theta), math.radians(args.phi), args.dl / _MM, math.radians(args.dphi)])
     model = backbone_model_for(design)
     coords = model.coordinates_from_bending_coordinates(bending_coordinates_from_configuration(q))  # uniform shape

@@ -18,6 +18,7 @@ import numpy as np
 
 from cauto_opt.cli.common import (
     add_common_arguments,
+    check_load_bounds,
     design_from_args,
     emit,
     finite_float,
@@ -64,9 +65,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="mass carried above {S} [kg] (default: the design's carried_mass_kg; 0 = no gravity load)")  # fmt: skip
     p.add_argument("--base-tilt-deg", default="0,0", help="ROLL,PITCH of the base in the world [deg]")
     p.add_argument("--wrench", default=None, help="external wrench Px,Py,Pz,Wx,Wy,Wz at {S}, in {S0} [N, N m]")
-    p.add_argument("--objective", default="min_sum_squares", help="min_sum_squares (default), min_max_tension or pretension")
+    p.add_argument("--objective", default="min_sum_squares", choices=["min_sum_squares", "min_max_tension", "pretension"],
+                   help="min_sum_squares (default), min_max_tension or pretension")
     p.add_argument("--pretension", type=finite_float("--pretension"), default=None, help="pretension for --objective pretension [N]")
-    p.add_argument("--method", default="sqp", help=METHOD_HELP)
+    p.add_argument("--method", default="sqp", choices=["sqp", "compiled", "ipopt"], help=METHOD_HELP)
     p.add_argument("--nearest", action="store_true", help="for an infeasible target, print the nearest feasible solution")
     p.set_defaults(func=run)
 
@@ -202,6 +204,12 @@ def run(args: argparse.Namespace) -> int:
     wrench = None if args.wrench is None else parse_floats(args.wrench, 6, "--wrench", "N, N m")
     if args.payload_kg is not None and args.payload_kg < 0.0:
         raise InputError("--payload-kg", args.payload_kg, "a mass >= 0 kg")
+    if wrench is not None:
+        check_load_bounds(design, "--wrench", args.wrench, wrench[:3], wrench[3:])
+    payload = design.carried_mass_kg if args.payload_kg is None else args.payload_kg
+    check_load_bounds(design, "--payload-kg", payload, [payload * 9.80665])
+    if args.pretension is not None:
+        check_load_bounds(design, "--pretension", args.pretension, [design.n_tendons * args.pretension])
     load = Load.from_design(design, args.payload_kg, (math.radians(roll), math.radians(pitch)), wrench)
     if args.forward_servo_deg is not None or args.forward_lengths_mm is not None:
         return _run_forward(args, design, load)

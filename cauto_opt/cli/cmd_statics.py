@@ -12,6 +12,7 @@ import numpy as np
 
 from cauto_opt.cli.common import (
     add_common_arguments,
+    check_load_bounds,
     design_from_args,
     emit,
     finite_float,
@@ -29,7 +30,13 @@ _MM = 1e3
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("statics", help="forward statics: tensions (+ wrench) -> equilibrium configuration")
+    p = sub.add_parser(
+        "statics",
+        help="forward statics: tensions (+ wrench) -> equilibrium configuration",
+        description="Equilibrium of the backbone under given tendon tensions, the carried mass and an optional "
+        "external wrench. Loads the model cannot represent (an equilibrium bent 180 deg or more, negative lengths) "
+        "are refused with exit 2. Example: cauto-opt statics --tensions 4,0.5,0.5,0.5 --json",
+    )
     add_common_arguments(p)
     p.add_argument("--tensions", required=True, help="tendon tensions F1,...,Fn [N], each >= 0")
     p.add_argument("--wrench", default=None, help="external wrench Px,Py,Pz,Wx,Wy,Wz at {S}, in {S0} [N, N m]")
@@ -40,6 +47,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="mass carried above {S} at the design's centre of mass [kg]; default: the design's carried_mass_kg; "
         "0 = no gravity load",
     )
+    p.add_argument("--base-tilt-deg", default="0,0", help="ROLL,PITCH of the base in the world [deg] (as for ik)")
     p.add_argument(
         "--compare-models",
         action="store_true",
@@ -53,12 +61,22 @@ def run(args: argparse.Namespace) -> int:
     tensions = parse_floats(args.tensions, design.n_tendons, "--tensions", "N")
     if min(tensions) < 0.0:
         raise InputError("--tensions", args.tensions, "tensions >= 0 N (tendons can only pull)")
-    wrench = parse_floats(args.wrench, 6, "--wrench", "N and N m") if args.wrench else None
-    load = Load.from_design(design, payload_kg=args.payload_kg, wrench=wrench)
+    wrench = parse_floats(args.wrench, 6, "--wrench", "N and N m") if args.wrench is not None else None
+    if args.payload_kg is not None and args.payload_kg < 0.0:
+        raise InputError("--payload-kg", args.payload_kg, "a mass >= 0 kg")
+    roll, pitch = parse_floats(args.base_tilt_deg, 2, "--base-tilt-deg", "deg")
+    check_load_bounds(design, "--tensions", args.tensions, tensions)
+    if wrench is not None:
+        check_load_bounds(design, "--wrench", args.wrench, wrench[:3], wrench[3:])
+    payload = design.carried_mass_kg if args.payload_kg is None else args.payload_kg
+    check_load_bounds(design, "--payload-kg", payload, [payload * 9.80665])
+    load = Load.from_design(design, payload_kg=args.payload_kg, base_roll_pitch_rad=(np.radians(roll), np.radians(pitch)),
+                            wrench=wrench)  # fmt: skip
     if args.compare_models:
         return _compare(args, design, np.array(tensions), load)
     res = forward_statics(design, np.array(tensions), load)
     q = res.configuration
+    _check_model_validity(args, res)
     data = {
         "model": res.model,
         "configuration": {
@@ -85,6 +103,27 @@ def run(args: argparse.Namespace) -> int:
     return 0 if res.converged else 1
 
 
+#: The backbone models cover bending angles below 180 deg (see ``cauto-opt fk``).
+_THETA_VALID_MAX_DEG = 180.0
+
+
+def _check_model_validity(args: argparse.Namespace, res: StaticsResult) -> None:
+    """Refuse an equilibrium the model does not represent: a bending angle of 180 deg or more, a
+    tendon or backbone of length <= 0, or non-finite numbers. Such a load is outside the model's
+    validity; printing the numbers with ``converged: true`` would be a wrong answer."""
+    q = np.asarray(res.configuration, dtype=float)
+    theta_deg = float(np.degrees(abs(q[0])))
+    reasons = []
+    if not np.all(np.isfinite(q)) or not np.all(np.isfinite(res.tendon_lengths)):
+        reasons.append("the equilibrium is not finite")
+    elif theta_deg >= _THETA_VALID_MAX_DEG:
+        reasons.append(f"the equilibrium would bend the backbone {theta_deg:.4g} deg (the model covers < 180 deg)")
+    elif float(np.min(res.tendon_lengths)) <= 0.0:
+        reasons.append(f"a tendon would be {1e3 * float(np.min(res.tendon_lengths)):.4g} mm long")
+    if reasons:
+        raise InputError("--tensions", args.tensions, f"loads within the model's validity: {reasons[0]}")
+
+
 def _rotation_angle_deg(r_a: np.ndarray, r_b: np.ndarray) -> float:
     """Angle of the rotation taking one orientation to the other [deg]."""
     c = 0.5 * (float(np.trace(r_a.T @ r_b)) - 1.0)
@@ -95,6 +134,7 @@ def _compare(args: argparse.Namespace, design: object, tensions: np.ndarray, loa
     results: dict[str, StaticsResult] = {}
     for name in MODEL_REGISTRY:
         results[name] = forward_statics(design.replace(backbone_model=name), tensions, load)  # type: ignore[attr-defined]
+        _check_model_validity(args, results[name])
     names = list(results)
     ref = results[names[0]]
     models = {}

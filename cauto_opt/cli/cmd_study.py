@@ -6,6 +6,7 @@ import argparse
 import dataclasses
 import hashlib
 import json
+import re
 import sys
 from pathlib import Path
 from typing import Any
@@ -62,9 +63,23 @@ _DESIGN_HELP = (
 )
 
 
+#: Longest part of a results directory name taken from a design's ``name``.
+_DESIGN_SLUG_MAX = 40
+
+
+def design_slug(name: str) -> str:
+    """A design name as a results-directory part: lowercase letters, digits, '_', '-' only.
+
+    A design ``name`` is free text (``x/../../outside``, ``a$b``); it never becomes a path as is.
+    """
+    slug = re.sub(r"[^a-z0-9_-]+", "-", str(name).lower()).strip("-_")[:_DESIGN_SLUG_MAX].strip("-_")
+    return slug or "design"
+
+
 def _override_name(study_name: str, design_name: str) -> str:
-    data = json.dumps(design_to_dict(load_design(design_name)), sort_keys=True)
-    return f"{study_name}__{load_design(design_name).name}-{hashlib.sha256(data.encode()).hexdigest()[:8]}"
+    design = load_design(design_name)
+    data = json.dumps(design_to_dict(design), sort_keys=True)
+    return f"{study_name}__{design_slug(design.name)}-{hashlib.sha256(data.encode()).hexdigest()[:8]}"
 
 
 def _model_suffix(model: str) -> str:
@@ -104,6 +119,8 @@ def run_cmd(args: argparse.Namespace) -> int:
         raise InputError("--workers", args.workers, "an integer >= 1")
     if not args.scheduler_timeout > 0.0:
         raise InputError("--scheduler-timeout", args.scheduler_timeout, "a number of seconds > 0")
+    if args.scheduler is not None:
+        check_scheduler_address(args.scheduler)
     options = RunOptions(
         results_dir=Path(args.results),
         scheduler=args.scheduler,
@@ -128,8 +145,27 @@ def run_cmd(args: argparse.Namespace) -> int:
     return 0
 
 
+_SCHEDULER_PROTOCOLS = ("tcp", "tls")
+
+
+def check_scheduler_address(address: str) -> str:
+    """A Dask scheduler address ``tcp://HOST:PORT`` or ``tls://HOST:PORT`` (checked before any work)."""
+    allowed = "a Dask scheduler address tcp://HOST:PORT or tls://HOST:PORT, e.g. tcp://127.0.0.1:8786"
+    m = re.fullmatch(r"(?:([a-z]+)://)?(\[[0-9a-fA-F:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})", address.strip())
+    if m is None or len(address) > 300:
+        raise InputError("--scheduler", address, allowed)
+    protocol, _host, port = m.groups()
+    if protocol is not None and protocol not in _SCHEDULER_PROTOCOLS:
+        raise InputError("--scheduler", address, allowed + f" (protocol {protocol!r} is not supported here)")
+    if not 1 <= int(port) <= 65535:
+        raise InputError("--scheduler", address, allowed + " (port in 1..65535)")
+    return address
+
+
 def _resolve_directory(name: str, results: str, design: str | None, model: str | None = None) -> Path:
-    p = Path(name)
+    from cauto_opt.cli.common import check_path_text
+
+    p = check_path_text("NAME", name)
     if p.suffix == _STUDY_SUFFIX and p.is_file():
         return Path(results) / _load(str(p), design, model).name
     if p.is_dir():

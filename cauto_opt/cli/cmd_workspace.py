@@ -5,13 +5,26 @@ from __future__ import annotations
 import argparse
 
 from cauto_opt.analysis.workspace import DEFAULT_N_PHI, DEFAULT_N_THETA, geometric_workspace
-from cauto_opt.cli.common import add_common_arguments, design_from_args, emit, finite_float
+from cauto_opt.cli.common import (
+    add_common_arguments,
+    check_elongation_mm,
+    design_from_args,
+    emit,
+    finite_float,
+    mathtext_safe,
+)
 
 _MM = 1e3
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("workspace", help="reachable workspace of the endpoint (paper Fig. 5)")
+    p = sub.add_parser(
+        "workspace",
+        help="reachable workspace of the endpoint (paper Fig. 5)",
+        description="Reachable workspace of the endpoint over the bending angle and direction at one backbone "
+        "elongation: area, extent, tendon length range; --plot draws Fig. 5. "
+        "Example: cauto-opt workspace --json --plot fig5.png",
+    )
     add_common_arguments(p)
     p.add_argument("--plot", default=None, help="write Fig. 5 (3D surface and top view) to FILE.png or FILE.svg")
     p.add_argument("--n-theta", type=int, default=DEFAULT_N_THETA, help="radial grid size")
@@ -22,6 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     design = design_from_args(args)
+    check_elongation_mm(design, "--dl", args.dl)
     if args.plot:
         from cauto_opt.analysis.workspace_plot import check_figure_path
 
@@ -31,6 +45,6 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         from cauto_opt.analysis.workspace_plot import plot_workspace
 
-        data["plot"] = str(plot_workspace(ws, args.plot, title=f"Workspace of '{design.name}'"))
+        data["plot"] = str(plot_workspace(ws, args.plot, title=f"Workspace of '{mathtext_safe(design.name)}'"))
     emit(args, data)
     return 0

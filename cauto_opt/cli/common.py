@@ -7,6 +7,7 @@ import json
 import math
 import sys
 from collections.abc import Iterable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -173,3 +174,196 @@ def emit(args: argparse.Namespace, data: dict[str, Any], rows: Iterable[tuple[st
     width = max((len(k) for k, _ in items), default=0)
     for k, v in items:
         print(f"{k:<{width}}  {_fmt(v)}")
+
+
+# --------------------------------------------------------------------------------------------------
+# Hardening (issue 15): output paths checked before computing, bounded sizes, empty values refused.
+
+#: Longest path the CLI accepts for an output or input file (Linux PATH_MAX is 4096, a name 255).
+PATH_LENGTH_MAX = 4096
+NAME_LENGTH_MAX = 255
+
+#: Output options of each command: (command, dest) -> "file" or "dir". ``--json`` is an output file
+#: only where it takes a value (``trajectory --json FILE``).
+OUTPUT_OPTIONS: dict[tuple[str, str], str] = {
+    ("workspace", "plot"): "file",
+    ("map", "out"): "dir",
+    ("study", "results"): "dir",
+    ("trajectory", "csv"): "file",
+    ("trajectory", "json"): "file",
+    ("trajectory", "plot"): "file",
+    ("twin", "out"): "file",  # export (file) or replay (dir): see _output_kind
+}
+
+#: Sizes and rates that would make a computation degenerate: (command, dest) -> (low, high, unit, why).
+SIZE_BOUNDS: dict[tuple[str, str], tuple[float, float, str, str]] = {
+    ("map", "theta_step"): (0.01, 15.0, "deg", "a theta step in [0.01, 15] deg (finer grids exceed memory)"),
+    ("map", "phi_step"): (0.05, 90.0, "deg", "a phi step in [0.05, 90] deg (finer grids exceed memory)"),
+    ("trajectory", "speed_fraction"): (1e-3, 1.0, "", "a fraction of the servo limits in [0.001, 1]"),
+    ("stream", "speed_fraction"): (1e-3, 1.0, "", "a fraction of the servo limits in [0.001, 1]"),
+    ("trajectory", "rate"): (1.0, 10000.0, "Hz", "a sampling rate in [1, 10000] Hz"),
+    ("stream", "rate"): (1.0, 1000.0, "Hz", "a control rate in [1, 1000] Hz"),
+    ("stream", "ack_timeout"): (1e-3, 60.0, "s", "an acknowledgement timeout in [0.001, 60] s"),
+    ("study", "scheduler_timeout"): (0.1, 600.0, "s", "a number of seconds in [0.1, 600]"),
+    ("workspace", "n_theta"): (2, 2000, "", "an integer in [2, 2000]"),
+    ("workspace", "n_phi"): (3, 2000, "", "an integer in [3, 2000]"),
+}
+
+#: Physical-quantity options bounded for every command (the model represents nothing beyond).
+VALUE_BOUNDS: dict[str, tuple[float, float, str]] = {
+    "payload_kg": (0.0, 1e4, "a carried mass in [0, 10000] kg"),
+}
+
+
+def option_name(dest: str) -> str:
+    """``speed_fraction`` -> ``--speed-fraction``."""
+    return "--" + dest.replace("_", "-")
+
+
+def _output_kind(command: str, args: argparse.Namespace, dest: str) -> str | None:
+    if command == "twin" and dest == "out":
+        return "dir" if getattr(args, "twin_command", None) == "replay" else "file"
+    if command == "trajectory" and dest == "json" and not isinstance(getattr(args, dest, None), str):
+        return None
+    return OUTPUT_OPTIONS.get((command, dest))
+
+
+def check_path_text(option: str, text: Any) -> Path:
+    """A non-empty path of sane length; raise :class:`InputError` naming ``option`` otherwise."""
+    s = str(text)
+    if not s.strip():
+        raise InputError(option, s, "a non-empty path")
+    if "\x00" in s:
+        raise InputError(option, s, "a path without NUL characters")
+    if len(s) > PATH_LENGTH_MAX or any(len(part) > NAME_LENGTH_MAX for part in Path(s).parts):
+        raise InputError(
+            option, s[:40] + "..." if len(s) > 40 else s,
+            f"a path of at most {PATH_LENGTH_MAX} characters with file names of at most {NAME_LENGTH_MAX}",
+        )  # fmt: skip
+    return Path(s)
+
+
+def check_output_path(option: str, text: Any, kind: str = "file") -> Path:
+    """Check, before any computation, that ``text`` can be written as a ``kind`` ("file"/"dir").
+
+    A file: its parent directory exists and is writable, the path is not a directory, and the file
+    can be opened for appending (created and removed again if it did not exist; a pseudo file
+    system such as ``/sys`` or ``/dev/null`` as a directory is found here). A directory: it is a
+    directory or can be created, and a file can be created in it. Symlinks are refused.
+    """
+    import os
+    import tempfile
+
+    p = check_path_text(option, text)
+    if kind == "dir":
+        if p.is_symlink():
+            raise InputError(option, str(p), "a directory path that is not a symbolic link")
+        if p.exists() and not p.is_dir():
+            raise InputError(option, str(p), "a directory (created if missing), not an existing file")
+        try:
+            p.mkdir(parents=True, exist_ok=True)
+            with tempfile.NamedTemporaryFile(dir=p, prefix=".write_test_"):
+                pass
+        except OSError as e:
+            raise InputError(option, str(p), f"a writable directory ({e.strerror or e})") from None
+        return p
+    if p.is_dir():
+        raise InputError(option, str(p), "a file path, not a directory")
+    if p.is_symlink():
+        raise InputError(option, str(p), "a file path that is not a symbolic link")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise InputError(option, str(p), f"a file in an existing directory ({str(parent)!r} does not exist)")
+    existed = p.exists()
+    if existed and not p.is_file():
+        raise InputError(option, str(p), "a regular file path (not a device or pipe)")
+    if not os.access(parent, os.W_OK | os.X_OK) and not existed:
+        raise InputError(option, str(p), f"a file in a writable directory ({str(parent)!r} is not writable)")
+    try:
+        with p.open("a", encoding="utf-8"):
+            pass
+    except OSError as e:
+        raise InputError(option, str(p), f"a writable file path ({e.strerror or e})") from None
+    if not existed:
+        p.unlink(missing_ok=True)
+    return p
+
+
+def _as_float(option: str, value: Any, allowed: str) -> float | None:
+    try:
+        v = float(value)
+    except (TypeError, ValueError, OverflowError):
+        return None
+    if not math.isfinite(v):
+        raise InputError(option, value, allowed)
+    return v
+
+
+def precheck_args(args: argparse.Namespace) -> None:
+    """Checks of a parsed command line run before the command computes anything.
+
+    Refuses empty option values (``--wrench=``), unwritable output paths (see
+    :func:`check_output_path`), sizes and rates that make a computation degenerate
+    (:data:`SIZE_BOUNDS`) and physical values beyond what the model represents (:data:`VALUE_BOUNDS`).
+    """
+    command = getattr(args, "command", "")
+    for dest, value in sorted(vars(args).items()):
+        if dest in ("func", "command") or value is None:
+            continue
+        option = option_name(dest)
+        if isinstance(value, str) and not value.strip():
+            raise InputError(option, value, "a value (an empty value is not a default; leave the option out instead)")
+        kind = _output_kind(command, args, dest)
+        if kind is not None and isinstance(value, (str, Path)):
+            check_output_path(option, value, kind)
+            continue
+        bound = SIZE_BOUNDS.get((command, dest))
+        if bound is not None and not isinstance(value, bool):
+            lo, hi, _unit, allowed = bound
+            v = _as_float(option, value, allowed)
+            if v is not None and not lo <= v <= hi:
+                raise InputError(option, value, allowed)
+            continue
+        vb = VALUE_BOUNDS.get(dest)
+        if vb is not None and not isinstance(value, bool):
+            _lo, hi, allowed = vb  # below the low end: each command's own message
+            for v in value if isinstance(value, list) else [value]:
+                fv = _as_float(option, v, allowed)
+                if fv is not None and fv > hi:
+                    raise InputError(option, v, allowed)
+
+
+def check_load_bounds(design: Design, option: str, text: Any, forces_n: Sequence[float] = (),
+                      moments_nm: Sequence[float] = ()) -> None:  # fmt: skip
+    """Refuse forces and moments the backbone model cannot represent.
+
+    The bound is the axial force that would compress the backbone to zero length,
+    ``axial_stiffness * backbone_length`` (larmbot: 6450 N), and that force times the backbone
+    length for moments: a load beyond makes every equilibrium meaningless (negative lengths).
+    """
+    f_max = float(design.axial_stiffness_N_per_m) * float(design.backbone_length_m)
+    m_max = f_max * float(design.backbone_length_m)
+    total = float(sum(abs(float(f)) for f in forces_n))
+    if not math.isfinite(total) or total >= f_max:
+        raise InputError(
+            option, text,
+            f"loads the model represents: total force below {f_max:.4g} N (axial stiffness x backbone length, "
+            "which would compress the backbone to zero length)",
+        )  # fmt: skip
+    if any(not math.isfinite(float(m)) or abs(float(m)) >= m_max for m in moments_nm):
+        raise InputError(option, text, f"moments below {m_max:.4g} N m in magnitude (what the model represents)")
+
+
+def mathtext_safe(text: Any) -> str:
+    """``text`` safe for matplotlib (see :func:`cauto_opt.report.text.mpl_text`)."""
+    from cauto_opt.report.text import mpl_text
+
+    return mpl_text(text)
+
+
+def check_elongation_mm(design: Design, option: str, dl_mm: float) -> None:
+    """Refuse a backbone elongation outside (-L, +L): a backbone of length <= 0 (or doubled) is
+    outside what the model represents (larmbot: L = 129 mm)."""
+    length_mm = 1e3 * float(design.backbone_length_m)
+    if not -length_mm < float(dl_mm) < length_mm:
+        raise InputError(option, dl_mm, f"an elongation in (-{length_mm:g}, {length_mm:g}) mm (the backbone length L)")

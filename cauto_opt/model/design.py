@@ -321,10 +321,21 @@ _FIELD_NAMES = design_keys()
 _OPTIONAL = ("sources",) + tuple(f.name for f in design_key_fields() if f.default is not dataclasses.MISSING)
 
 
+def _short_number(value: Any) -> Any:
+    """A huge integer as ``'1000...000 (401 digits)'`` for messages; anything else unchanged."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 10**30:
+        digits = len(str(abs(value))) if abs(value) < 10**4000 else "4000+"
+        return f"an integer of {digits} digits"
+    return value
+
+
 def _finite(key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
         raise InputError(key, value, "a number")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:
+        raise InputError(key, _short_number(value), "a finite number (this integer is too large for a float)") from None
     if not math.isfinite(v):
         raise InputError(key, value, "a finite number (not NaN or infinity)")
     return v
@@ -490,8 +501,9 @@ def design_from_dict(data: Mapping[str, Any], source: str | None = None) -> Desi
             if not isinstance(v, str):
                 raise InputError(k, v, "a string", source)
         elif k == "vertebra_count":
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)) or float(v) != int(v):
-                raise InputError(k, v, f"an integer in [1, {VERTEBRA_COUNT_MAX}]", source)
+            if (isinstance(v, bool) or not isinstance(v, (int, float)) or not -1e9 < v < 1e9
+                    or not math.isfinite(float(v)) or float(v) != int(v)):  # fmt: skip
+                raise InputError(k, _short_number(v), f"an integer in [1, {VERTEBRA_COUNT_MAX}]", source)
             v = int(v)
         elif k in ("tendon_stiffness_N_per_m", "servo_stiffness_Nm_per_rad"):
             if isinstance(v, str) and v.strip().lower() in ("inf", "infinity", "rigid"):
@@ -512,25 +524,98 @@ def design_from_dict(data: Mapping[str, Any], source: str | None = None) -> Desi
         raise InputError(e.field, e.value, e.allowed, source) from None
 
 
-def design_from_file(path: str | Path) -> Design:
-    """Read a design from a ``.json`` or ``.toml`` file (keys as :func:`design_to_dict`)."""
-    p = Path(path)
-    if not p.is_file():
-        raise InputError("--design", str(path), f"a preset name ({', '.join(sorted(PRESETS))}) or an existing file")
+#: Largest design file read [bytes]: a design is a few kB.
+DESIGN_FILE_BYTES_MAX = 1 << 20
+#: Deepest nesting accepted in a design file (a design needs 2 levels: the table and a list).
+DESIGN_NESTING_MAX = 32
+
+
+def _short_path(path: Any) -> str:
+    s = str(path)
+    return s if len(s) <= 80 else f"{s[:24]}...{s[-40:]} ({len(s)} characters)"
+
+
+def _nesting_depth_exceeds(text: str, limit: int) -> bool:
+    """Whether brackets/braces nest deeper than ``limit`` (strings ignored roughly: a cheap guard)."""
+    depth = 0
+    in_string: str | None = None
+    escaped = False
+    for ch in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == in_string:
+                in_string = None
+            continue
+        if ch in "\"'":
+            in_string = ch
+        elif ch in "[{":
+            depth += 1
+            if depth > limit:
+                return True
+        elif ch in "]}":
+            depth -= 1
+    return False
+
+
+def _refuse_duplicate_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in pairs:
+        if k in out:
+            raise InputError(k, v, "each key once (this key is given twice; JSON would keep the last silently)")
+        out[k] = v
+    return out
+
+
+def parse_json_or_toml(text: str, suffix: str, field: str, path: str, nesting_max: int = DESIGN_NESTING_MAX) -> Any:
+    """Parse ``text`` as JSON or TOML for a file option, refusing duplicate JSON keys, nesting
+    deeper than ``nesting_max`` and integers beyond Python's digit limit, with :class:`InputError`
+    naming ``field`` (e.g. ``--design``)."""
+    if _nesting_depth_exceeds(text, nesting_max):
+        raise InputError(field, _short_path(path), f"a file nested at most {nesting_max} levels deep")
     try:
+        if suffix == ".toml":
+            return tomllib.loads(text)
+        return json.loads(text, object_pairs_hook=_refuse_duplicate_keys)
+    except InputError as e:
+        raise InputError(e.field, _short_number(e.value), e.allowed, _short_path(path)) from None
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as e:
+        raise InputError(field, _short_path(path), f"a well-formed {suffix[1:].upper()} file ({e})") from None
+    except RecursionError:
+        raise InputError(field, _short_path(path), f"a file nested at most {nesting_max} levels deep") from None
+    except ValueError as e:  # int-string digit limit, out-of-range numbers
+        reason = str(e).split(":")[0]
+        raise InputError(field, _short_path(path), f"a file whose numbers fit a float ({reason})") from None
+
+
+def design_from_file(path: str | Path) -> Design:
+    """Read a design from a ``.json`` or ``.toml`` file (keys as :func:`design_to_dict`).
+
+    Errors name ``--design``: a missing, unreadable or over-long path, a file that is not UTF-8,
+    malformed, nested too deeply, with duplicate keys or with numbers too large for a float.
+    """
+    p = Path(path)
+    allowed_file = f"a preset name ({', '.join(sorted(PRESETS))}) or an existing .json/.toml file"
+    try:
+        is_file = p.is_file()
+    except (OSError, ValueError) as e:  # name too long, NUL byte
+        reason = getattr(e, "strerror", None) or str(e)
+        raise InputError("--design", _short_path(path), f"{allowed_file} ({reason})") from None
+    if not is_file:
+        raise InputError("--design", _short_path(path), allowed_file)
+    if p.suffix.lower() not in (".toml", ".json"):
+        raise InputError("--design", _short_path(path), "a file ending in .json or .toml")
+    try:
+        if p.stat().st_size > DESIGN_FILE_BYTES_MAX:
+            raise InputError("--design", _short_path(path), f"a design file of at most {DESIGN_FILE_BYTES_MAX} bytes")
         text = p.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as e:
-        raise InputError("--design", str(path), f"a readable UTF-8 .json or .toml file ({e.__class__.__name__})") from None
-    try:
-        if p.suffix.lower() == ".toml":
-            data = tomllib.loads(text)
-        elif p.suffix.lower() == ".json":
-            data = json.loads(text)
-        else:
-            raise InputError("--design", str(path), "a file ending in .json or .toml")
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as e:
-        raise InputError("--design", str(path), f"a well-formed {p.suffix[1:].upper()} file ({e})") from None
-    return design_from_dict(data, source=str(p))
+        reason = getattr(e, "strerror", None) or e.__class__.__name__
+        raise InputError("--design", _short_path(path), f"a readable UTF-8 .json or .toml file ({reason})") from None
+    data = parse_json_or_toml(text, p.suffix.lower(), "--design", str(p))
+    return design_from_dict(data, source=_short_path(p))
 
 
 def load_design(name_or_path: str | Path | Design | None = None) -> Design:

@@ -10,6 +10,7 @@ import csv
 import datetime as _dt
 import json
 import math
+import os
 import platform
 import shutil
 import subprocess
@@ -18,6 +19,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from cauto_opt.errors import InputError
 from cauto_opt.report.figures import (
     plot_grid_heatmap,
     plot_pareto,
@@ -37,7 +39,7 @@ REPORT_NAME = "report.html"
 SUMMARY_NAME = "summary.json"
 FIGURES_DIR = "figures"
 TABLES_DIR = "tables"
-_PACKAGES = ("cauto-opt", "numpy", "scipy", "casadi", "matplotlib", "dask", "distributed")
+_PACKAGES = ("cauto-opt", "numpy", "scipy", "casadi", "cvxpy", "clarabel", "ruckig", "matplotlib", "dask", "distributed")
 _GIT_TIMEOUT_S = 5.0
 
 
@@ -182,7 +184,11 @@ def _write_tables(study: Study, res: StudyResults, directory: Path) -> list[Path
 
 def build_report(directory: str | Path) -> Path:
     """(Re)build the report of the study stored in ``directory``; returns the path of report.html."""
+    from cauto_opt.report.text import plain_matplotlib_text
+
     directory = Path(directory)
+    _refuse_symlinks(directory)
+    plain_matplotlib_text()  # design and load-case names in figures shown as typed ($ is not mathtext)
     with StudyStore.open_existing(directory / DATABASE_NAME) as store:
         text = store.get_meta("study_text") or ""
         study = study_from_dict(tomllib.loads(text), source_text=text, src=str(directory / DATABASE_NAME))
@@ -221,11 +227,37 @@ def build_report(directory: str | Path) -> Path:
         "extras": sorted(artifacts),
         "provenance": prov,
     }
-    (directory / SUMMARY_NAME).write_text(json.dumps(_finite_json(summary), indent=2, allow_nan=False), encoding="utf-8")
+    _write_atomic(directory / SUMMARY_NAME, json.dumps(_finite_json(summary), indent=2, allow_nan=False))
     html = render_html(study, res, summary, figures, tables, artifacts, directory)
     out = directory / REPORT_NAME
-    out.write_text(html, encoding="utf-8")
+    _write_atomic(out, html)
     return out
+
+
+def _refuse_symlinks(directory: Path) -> None:
+    """Refuse a study directory whose report outputs are symbolic links: the report would overwrite
+    (or delete, for ``figures/``) whatever they point to."""
+    for name in (REPORT_NAME, SUMMARY_NAME, FIGURES_DIR, TABLES_DIR, DATABASE_NAME):
+        p = directory / name
+        if p.is_symlink():
+            raise InputError("NAME", str(directory), f"a study directory without symbolic links ({name} is a link to "
+                             f"{os.readlink(p)!r}; remove it)")  # fmt: skip
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to a temporary file beside ``path``, then rename it over ``path`` (a reader
+    never sees half a file, and a symbolic link at ``path`` is replaced, never followed)."""
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 def _extra_figures(study: Study, res: StudyResults, artifacts: dict[str, Any], fig_dir: Path) -> list[tuple[str, Path]]:

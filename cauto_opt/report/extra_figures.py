@@ -7,6 +7,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from cauto_opt.report.text import mpl_text
 from cauto_opt.study.methods import StudyResults
 from cauto_opt.study.schema import Extra, Study
 
@@ -80,7 +81,7 @@ def extra_figures(study: Study, res: StudyResults, artifacts: Mapping[str, Any],
         fig_dir.mkdir(parents=True, exist_ok=True)
         png = fig_dir / "baseline_workspace.png"
         for path in (png, png.with_suffix(".svg")):
-            plot_workspace(ws, path, title=f"Workspace of the baseline ({tr['design']}), cf. paper Fig. 5")
+            plot_workspace(ws, path, title=f"Workspace of the baseline ({mpl_text(tr['design'])}), cf. paper Fig. 5")
         out.append(("Workspace of the baseline endpoint (paper Fig. 5)", png))
     out.extend(_wrench_map_figures(study, artifacts, fig_dir))
     traj = artifacts.get(Extra.EXPERIMENT_TRAJECTORY.value)

@@ -24,7 +24,7 @@ from cauto_opt.study.evaluate import Evaluation, Task, run_task
 from cauto_opt.study.extras import compute_extras, wrench_maps
 from cauto_opt.study.methods import analyse, tasks_for
 from cauto_opt.study.schema import Study
-from cauto_opt.study.storage import DATABASE_NAME, StudyStore
+from cauto_opt.study.storage import DATABASE_NAME, RunLock, StudyStore
 
 __all__ = ["DEFAULT_RESULTS_DIR", "ProgressMode", "RunOptions", "RunSummary", "run_study", "study_directory"]
 
@@ -103,8 +103,28 @@ class RunSummary:
 
 
 def study_directory(name: str, results_dir: Path = DEFAULT_RESULTS_DIR) -> Path:
-    """``results_dir / name``."""
-    return Path(results_dir) / name
+    """``results_dir / name``, refused unless it is a direct child of ``results_dir`` (no ``..``,
+    no separators, no symbolic link): results never land outside ``--results``."""
+    allowed = "a study name that is one directory name inside --results (no '/', '..' or symbolic link)"
+    if not name or name in (".", "..") or "/" in name or "\\" in name or "\x00" in name or len(name) > 255:
+        raise InputError("study.name", name, allowed)
+    directory = Path(results_dir) / name
+    if directory.is_symlink():
+        raise InputError("study.name", name, allowed + f" ({directory} is a symbolic link)")
+    return directory
+
+
+def _die_with_parent() -> None:
+    """Worker initialiser: on Linux, ask for SIGKILL when the parent dies (``kill -9`` of the run)."""
+    import ctypes
+    import signal
+
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        pr_set_pdeathsig = 1
+        libc.prctl(pr_set_pdeathsig, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):  # not Linux: the pool's own shutdown applies
+        pass
 
 
 class _Progress:
@@ -152,7 +172,7 @@ def _run_in_process(study: Study, tasks: Sequence[Task]) -> Iterator[Evaluation]
 
 def _run_local_pool(study: Study, tasks: Sequence[Task], workers: int) -> Iterator[Evaluation]:
     ctx = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_die_with_parent) as pool:
         futures = [pool.submit(run_task, study, t) for t in tasks]
         try:
             for fut in cf.as_completed(futures):
@@ -160,6 +180,25 @@ def _run_local_pool(study: Study, tasks: Sequence[Task], workers: int) -> Iterat
         finally:
             for fut in futures:
                 fut.cancel()
+
+
+#: Longest wait for the TCP connection to the scheduler before Dask is asked at all [s].
+SCHEDULER_PROBE_TIMEOUT_S = 3.0
+
+
+def _probe_scheduler(address: str, timeout_s: float) -> None:
+    """Open (and close) a TCP connection to ``HOST:PORT`` within a few seconds, or refuse the address."""
+    import socket
+
+    rest = address.split("://", 1)[-1]
+    host, _, port = rest.rpartition(":")
+    host = host.strip("[]")
+    try:
+        with socket.create_connection((host, int(port)), timeout=min(timeout_s, SCHEDULER_PROBE_TIMEOUT_S)):
+            pass
+    except (OSError, ValueError) as e:
+        reason = getattr(e, "strerror", None) or str(e) or e.__class__.__name__
+        raise InputError("--scheduler", address, f"the address of a running Dask scheduler (no answer: {reason})") from None
 
 
 def _run_dask(study: Study, tasks: Sequence[Task], address: str, timeout_s: float) -> Iterator[Evaluation]:
@@ -205,6 +244,13 @@ def run_study(study: Study, options: RunOptions = RunOptions(), stream: TextIO =
     RunSummary
     """
     directory = study_directory(study.name, options.results_dir)
+    if options.scheduler:  # before anything is stored or deleted
+        _probe_scheduler(options.scheduler, options.scheduler_timeout_s)
+    with RunLock(directory):
+        return _run_locked(study, options, stream, directory)
+
+
+def _run_locked(study: Study, options: RunOptions, stream: TextIO, directory: Path) -> RunSummary:
     with StudyStore(directory / DATABASE_NAME) as store:
         store.bind_study(study.source_hash, study.source_text, options.fresh)
         tasks = tasks_for(study)

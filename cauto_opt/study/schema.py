@@ -23,7 +23,6 @@ from __future__ import annotations
 import enum
 import hashlib
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -256,6 +255,12 @@ class Study:
 # Parsing
 # ------------------------------------------------------------------------------------------------
 _TOP_KEYS = ("study", "base", "variables", "load_cases", "objectives", "constraints", "evaluation", "gradient", "report")
+#: Longest study name: RESULTS/NAME__DESIGN-HASH__MODEL/ must stay below the 255-character file-name limit.
+STUDY_NAME_LENGTH_MAX = 100
+#: Largest study file read [bytes] and deepest nesting of its tables and arrays.
+STUDY_FILE_BYTES_MAX = 4 << 20
+STUDY_NESTING_MAX = 32
+
 _STUDY_KEYS = ("name", "title", "description", "method")
 _VARIABLE_KEYS = ("field", "lower", "upper", "points")
 _LOAD_KEYS = ("name", "payload_kg", "base_roll_deg", "base_pitch_deg", "wrench", "wrench_box")
@@ -399,8 +404,10 @@ def study_from_dict(data: Mapping[str, Any], source_text: str = "", src: str | N
     if "name" not in st:
         raise InputError("study.name", None, "a name (the results go to results/NAME/)", src)
     name = _text(st["name"], "study.name", src)
-    if not name or set(name) - _STUDY_NAME_CHARS:
-        raise InputError("study.name", name, "a non-empty name of lowercase letters, digits, '_' and '-'", src)
+    if not name or set(name) - _STUDY_NAME_CHARS or len(name) > STUDY_NAME_LENGTH_MAX or name.startswith("-"):
+        shown = name if len(name) <= 60 else name[:40] + f"... ({len(name)} characters)"
+        raise InputError("study.name", shown, f"a non-empty name of at most {STUDY_NAME_LENGTH_MAX} lowercase letters, "
+                         "digits, '_' and '-' (not starting with '-')", src)  # fmt: skip
     method = _enum(Method, st.get("method", Method.GRID.value), "study.method", src)
     base_table = top["base"]
     if not isinstance(base_table, Mapping):
@@ -476,14 +483,27 @@ def _check_method(study: Study, src: str | None) -> None:
 
 def load_study(path: str | Path) -> Study:
     """Read and validate a study file (``.toml``)."""
+    from cauto_opt.model.design import parse_json_or_toml
+
     p = Path(path)
-    if not p.is_file():
-        raise InputError("STUDY", str(path), "an existing study file (.toml), e.g. studies/radius_sweep.toml")
-    if p.suffix.lower() != ".toml":
-        raise InputError("STUDY", str(path), "a file ending in .toml")
-    text = p.read_text(encoding="utf-8")
+    s = str(path)
+    shown = s if len(s) <= 80 else f"{s[:24]}...{s[-40:]} ({len(s)} characters)"
+    allowed = "an existing study file (.toml), e.g. studies/radius_sweep.toml"
     try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise InputError("STUDY", str(path), f"a well-formed TOML file ({e})") from None
-    return study_from_dict(data, source_text=text, src=str(p))
+        is_file = p.is_file()
+    except (OSError, ValueError) as e:  # name too long, NUL byte
+        raise InputError("STUDY", shown, f"{allowed} ({getattr(e, 'strerror', None) or e})") from None
+    if not is_file:
+        raise InputError("STUDY", shown, allowed)
+    if p.suffix.lower() != ".toml":
+        raise InputError("STUDY", shown, "a file ending in .toml")
+    try:
+        if p.stat().st_size > STUDY_FILE_BYTES_MAX:
+            raise InputError("STUDY", shown, f"a study file of at most {STUDY_FILE_BYTES_MAX} bytes")
+        text = p.read_text(encoding="utf-8")
+    except OSError as e:
+        raise InputError("STUDY", shown, f"a readable study file ({e.strerror or e})") from None
+    except UnicodeDecodeError as e:
+        raise InputError("STUDY", shown, f"a UTF-8 encoded TOML file (byte {e.start} is not UTF-8)") from None
+    data = parse_json_or_toml(text, ".toml", "STUDY", str(p), nesting_max=STUDY_NESTING_MAX)
+    return study_from_dict(data, source_text=text, src=shown)

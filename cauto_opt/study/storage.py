@@ -19,7 +19,7 @@ from typing import Any
 from cauto_opt.errors import InputError
 from cauto_opt.study.evaluate import DesignResult, Evaluation, Status, Task, TaskKind
 
-__all__ = ["DATABASE_NAME", "RunRecord", "StudyStore"]
+__all__ = ["DATABASE_NAME", "LOCK_NAME", "RunLock", "RunRecord", "StudyStore"]
 
 DATABASE_NAME = "study.sqlite"
 _SCHEMA_VERSION = "1"
@@ -228,3 +228,56 @@ class StudyStore:
     def put_many(self, evs: Iterable[Evaluation]) -> int:
         """Store several evaluations (each committed on its own); returns how many were new."""
         return sum(self.put(ev) for ev in evs)
+
+
+#: Name of the run lock file in a study directory.
+LOCK_NAME = ".run.lock"
+
+
+class RunLock:
+    """An exclusive lock on a study directory, held for a whole ``study run`` (``fcntl.flock``).
+
+    A second run of the same study on the same results directory (resume or ``--fresh``) is refused
+    at once with the process that holds the lock, instead of mixing two runs in one database. The
+    lock dies with its process (``kill -9`` included), so a stale lock file never blocks a rerun.
+    """
+
+    def __init__(self, directory: str | Path) -> None:
+        self.path = Path(directory) / LOCK_NAME
+        self._fd: int | None = None
+
+    def acquire(self) -> RunLock:
+        import fcntl
+        import os
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.path.is_symlink():
+            raise InputError("--results", str(self.path), "a study directory whose lock file is not a symbolic link")
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 64, 0).decode("ascii", "replace").strip() or "another process"
+            os.close(fd)
+            raise InputError(
+                "--results", str(self.path.parent),
+                f"a study directory no other run is using (it is locked by {holder}; wait for that run to end, "
+                "or use another --results)",
+            ) from None  # fmt: skip
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()}".encode("ascii"), 0)
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        import os
+
+        if self._fd is not None:
+            os.close(self._fd)  # closing drops the flock
+            self._fd = None
+
+    def __enter__(self) -> RunLock:
+        return self.acquire()
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
