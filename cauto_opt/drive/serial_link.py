@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import enum
 import math
+import re
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -22,6 +23,7 @@ import serial
 
 from cauto_opt.analysis.trajectory.space import PlanningSpace
 from cauto_opt.drive.protocol import (
+    MAX_LINE_BYTES,
     SEQ_MODULUS,
     ProtocolError,
     Reply,
@@ -119,6 +121,29 @@ class LinkSettings:
             raise InputError("baudrate/pwm_hz", (self.baudrate, self.pwm_hz), "positive integers")
 
 
+def inward_pulse_range_us(min_us: float, max_us: float, resolution_us: float) -> tuple[int, int]:
+    """``[min_us, max_us]`` rounded inward to whole microseconds on the ``resolution_us`` grid."""
+    q = float(resolution_us) if resolution_us and resolution_us > 0 else 1.0
+    lo = math.ceil(min_us / q - 1e-9) * q
+    hi = math.floor(max_us / q + 1e-9) * q
+    return int(math.ceil(lo - 1e-9)), int(math.floor(hi + 1e-9))
+
+
+#: A controller reply: kind, a decimal sequence number without sign, underscores or leading zeros
+#: (``-1`` for an unreadable line in ``E``), then printable ASCII fields separated by single spaces.
+_REPLY_RE = re.compile(rb"^(A|E) (0|[1-9][0-9]{0,4}|-1)((?: [!-~]+)*)\r?\n$")
+
+
+def check_reply(raw: bytes) -> Reply:
+    """Parse a reply line strictly (see :data:`_REPLY_RE`); :class:`ProtocolError` otherwise."""
+    if _REPLY_RE.match(raw) is None:
+        raise ProtocolError(f"malformed reply {raw[:40]!r}")
+    reply = parse_reply(raw)
+    if not 0 <= reply.seq < SEQ_MODULUS and not (reply.kind == "E" and reply.seq == -1):
+        raise ProtocolError(f"sequence number out of range in reply {raw[:40]!r}")
+    return reply
+
+
 @dataclass(frozen=True)
 class CommandLimits:
     """Admissible pulse widths per channel and the largest change between consecutive commands.
@@ -151,9 +176,14 @@ class CommandLimits:
         lo_us = pulse_widths_from_servo_angles(d, lo, quantise=True)
         hi_us = pulse_widths_from_servo_angles(d, hi, quantise=True)
         q = d.servo_pulse_resolution_us
+        # the servo's configured pulse range rounded inward to the resolution: never announce or
+        # accept a pulse beyond it (505-2495 us at 10 us -> 510-2490 us, not 500-2500 us)
+        servo_lo, servo_hi = inward_pulse_range_us(d.servo_pulse_min_us, d.servo_pulse_max_us, q)
+        lo_int = [max(int(math.floor(x)), servo_lo) for x in lo_us]
+        hi_int = [min(int(math.ceil(x)), servo_hi) for x in hi_us]
         us_per_rad = pulse_us_per_rad(d)
         step = d.servo_max_velocity_rad_s * period_s * us_per_rad + _STEP_QUANTA * q
-        return cls(tuple(int(math.floor(x)) for x in lo_us), tuple(int(math.ceil(x)) for x in hi_us), float(step))
+        return cls(tuple(lo_int), tuple(hi_int), float(step))
 
     def violation(self, pulses: Sequence[int], previous: Sequence[int] | None) -> str | None:
         """Why ``pulses`` may not be sent (None if they may)."""
@@ -173,8 +203,9 @@ class ServoLink:
     Parameters
     ----------
     port : serial.Serial
-        An open pyserial port (or any object with ``write``, ``readline``, ``timeout``,
-        ``reset_input_buffer``, ``close``).
+        An open pyserial port (or any object with ``write``, ``read`` (or ``readline``), ``timeout``,
+        ``reset_input_buffer``, ``close``). Replies are read against a hard deadline per
+        acknowledgement and checked strictly (see :func:`check_reply`).
     limits : CommandLimits
     settings : LinkSettings
     """
@@ -188,6 +219,7 @@ class ServoLink:
         self._ready = False
         self.closed = False
         self.sent_lines: list[bytes] = []
+        self._buffer = bytearray()
 
     @classmethod
     def open(cls, device: str, limits: CommandLimits, settings: LinkSettings | None = None) -> ServoLink:
@@ -210,25 +242,65 @@ class ServoLink:
             self._seq = (self._seq + 1) % SEQ_MODULUS
             deadline = time.monotonic() + timeout_s
             while True:
-                remaining = deadline - time.monotonic()
-                if remaining <= 0:
+                raw = self._read_line(deadline)
+                if raw is None:
                     raise LinkLost(f"no acknowledgement of line {seq} within {timeout_s:g} s")
-                self.port.timeout = remaining
-                raw = self.port.readline()
-                if not raw:
-                    continue
-                if not raw.endswith(b"\n"):
-                    raise LinkLost(f"incomplete reply {raw!r} (peer gone?)")
-                reply = parse_reply(raw)
+                reply = check_reply(raw)
                 if reply.kind == "E":
                     raise PeerError(reply)
                 if reply.seq == seq:
+                    self._check_payload(line, reply)
                     return reply
                 # A stale acknowledgement (of an earlier line) is skipped.
         except (serial.SerialException, OSError) as e:
             raise LinkLost(f"serial port failed: {e}") from None
         except ProtocolError as e:
             raise LinkLost(f"protocol violation by the peer: {e}") from None
+
+    def _read_line(self, deadline: float) -> bytes | None:
+        """One reply line by ``deadline`` (a hard deadline: a peer trickling bytes without a newline
+        cannot hold the host), or None. A line longer than the protocol allows is a violation."""
+        read = getattr(self.port, "read", None)
+        while True:
+            nl = self._buffer.find(b"\n")
+            if nl >= 0:
+                line = bytes(self._buffer[: nl + 1])
+                del self._buffer[: nl + 1]
+                if len(line) > MAX_LINE_BYTES:
+                    raise ProtocolError(f"reply longer than {MAX_LINE_BYTES} bytes")
+                return line
+            if len(self._buffer) > MAX_LINE_BYTES:
+                raise ProtocolError(f"reply longer than {MAX_LINE_BYTES} bytes without a newline")
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return None
+            self.port.timeout = remaining
+            if read is None:  # a port object with readline only
+                chunk = self.port.readline()
+            else:
+                waiting = getattr(self.port, "in_waiting", 0) or 0
+                chunk = read(max(1, min(int(waiting), MAX_LINE_BYTES + 1 - len(self._buffer))))
+            if chunk:
+                self._buffer += chunk
+
+    @staticmethod
+    def _check_payload(line: bytes, reply: Reply) -> None:
+        """An acknowledgement carries a payload only for the handshake (``<version> <channels>``)."""
+        if line[:1] == b"H":
+            if len(reply.payload) != 2:
+                raise ProtocolError(f"handshake acknowledgement with payload {reply.payload}, expected 2 fields")
+        elif reply.payload:
+            raise ProtocolError(f"acknowledgement of {line[:1].decode()} {reply.seq} with unexpected payload {reply.payload}")
+
+    def _check_encodable(self) -> None:
+        """Refuse, before anything is written, limits whose ``P`` lines exceed the protocol's line length."""
+        widest = tuple(max(abs(a), abs(b), 9999) for a, b in zip(self.limits.min_us, self.limits.max_us, strict=True))
+        try:
+            encode_pulses(SEQ_MODULUS - 1, widest)
+        except ProtocolError:
+            n = len(widest)
+            raise CommandRejected(f"{n} channels do not fit a P line of at most {MAX_LINE_BYTES} bytes "
+                                  "(the protocol carries at most 15 servos)") from None  # fmt: skip
 
     def _fail(self, exc: LinkError) -> None:
         """Best-effort stop, then close; re-raise."""
@@ -246,7 +318,13 @@ class ServoLink:
         """``H`` then one ``L`` per channel."""
         n = len(self.limits.min_us)
         try:
+            self._check_encodable()
+        except CommandRejected:
+            self.close()  # nothing was sent: no stop line is owed
+            raise
+        try:
             self.port.reset_input_buffer()
+            self._buffer.clear()
             reply = self._transact(encode_handshake(self._seq, n, self.settings.pwm_hz), self.settings.handshake_timeout_s)
             if reply.payload[:2] != (str(1), str(n)):
                 raise LinkLost(f"handshake answered {reply.payload}, expected version 1 and {n} channels")
@@ -271,7 +349,11 @@ class ServoLink:
         if why is not None:
             self._fail(CommandRejected(why))
         try:
-            self._transact(encode_pulses(self._seq, pulses), self.settings.ack_timeout_s)
+            line = encode_pulses(self._seq, pulses)
+        except ProtocolError as e:
+            self._fail(CommandRejected(str(e)))
+        try:
+            self._transact(line, self.settings.ack_timeout_s)
         except LinkError as e:
             self._fail(e)
         self._last = pulses
