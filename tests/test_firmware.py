@@ -95,6 +95,12 @@ def test_firmware_sources_are_package_data():
     assert {"Makefile", "main.c", "link.c", "pwm.c", "config.h", "protocol_consts.h"} <= set(files)
     for f in files:
         assert any(fnmatch.fnmatch(f, pat) for pat in patterns), f"{f} is not package data"
+    # the simavr harness (cauto-opt stream --port sim, and the HIL tests: one copy)
+    sim = [p.relative_to(firmware.FIRMWARE_DIR).as_posix() for p in (firmware.FIRMWARE_DIR / "sim").iterdir() if p.is_file()]
+    assert "sim/sim_board.c" in sim
+    for f in sim:
+        assert any(fnmatch.fnmatch(f, pat) for pat in patterns), f"{f} is not package data"
+    assert not (ROOT / "tests" / "firmware_harness" / "sim_board.c").exists(), "one harness: the package's"
 
 
 def _fake_tool(dirpath: Path, name: str, body: str) -> Path:

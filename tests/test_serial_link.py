@@ -1,16 +1,16 @@
-"""End-to-end tests of the serial transport against a pseudo-terminal peer that checks every line.
+"""End-to-end tests of the serial transport against the board emulator on a pseudo-terminal.
 
-The peer below is an independent implementation of the controller side of the protocol
-documented in cauto_opt.drive.protocol (its own parser and checksum), so an encoder bug cannot be
-hidden by a matching decoder bug.
+The peer is :class:`cauto_opt.drive.emulator.BoardEmulator`: a port of the firmware's parser
+written independently of the host side (its own parser and checksum, nothing from
+cauto_opt.drive.protocol), so an encoder bug cannot be hidden by a matching decoder bug. It
+replays the golden transcript exactly as the firmware under simavr does (test below and
+tests/test_firmware_hil.py), so "the emulator refused nothing" means "the board would refuse
+nothing". Faults (an error reply, silence, a closed port) are injected by the subclass below.
 """
 
 from __future__ import annotations
 
 import os
-import re
-import select
-import threading
 import time
 
 import numpy as np
@@ -20,121 +20,69 @@ from cauto_opt.analysis.ik import Method, Objective, inverse_statics
 from cauto_opt.analysis.ik.problem import BendingTarget
 from cauto_opt.analysis.trajectory import planning_space
 from cauto_opt.analysis.trajectory.planning import PlannerSettings, WaypointPath, plan_waypoints
+from cauto_opt.drive import protocol
+from cauto_opt.drive.emulator import BoardEmulator, BoardLogic
 from cauto_opt.drive.formats import servo_pulse_widths_us
 from cauto_opt.drive.serial_link import CommandLimits, LinkSettings, LinkStatus, ServoLink, stream_commands
 from cauto_opt.model.design import PRESETS
 from cauto_opt.model.servo import pulse_widths_from_servo_angles
+from tests.firmware_harness.transcript import read_transcript
 
-LINE = re.compile(r"^([HLPS]) (\d+)((?: -?\d+)*)\*([0-9A-F]{2})$")
 RATE_HZ = 100.0
 
 
-def _xor(body: str) -> str:
-    x = 0
-    for ch in body:
-        x ^= ord(ch)
-    return f"{x:02X}"
+class Peer(BoardEmulator):
+    """The board emulator with injected faults, counted from the k-th P line received (1-based):
+    ``error_at`` answers it with an E, ``silent_after`` answers nothing after it, ``close_after``
+    closes the port after it."""
 
-
-class Peer(threading.Thread):
-    """Controller emulator on the master side of a pty; records every check failure."""
-
-    def __init__(self, fd: int, channels: int, error_at: int | None = None, silent_after: int | None = None,
+    def __init__(self, channels: int, error_at: int | None = None, silent_after: int | None = None,
                  close_after: int | None = None) -> None:
-        super().__init__(daemon=True)
-        self.fd, self.channels = fd, channels
+        super().__init__(link_timeout_ms=None, channels=channels)
         self.error_at, self.silent_after, self.close_after = error_at, silent_after, close_after
-        self.lines: list[str] = []
-        self.problems: list[str] = []
-        self.pulses: list[list[int]] = []
-        self.limits: dict[int, tuple[int, int]] = {}
-        self.state = "idle"
-        self.expect_seq = 0
-        self.stop_flag = threading.Event()
+        self.injected: list[str] = []
         self.closed = False
 
-    def reply(self, text: str) -> None:
-        os.write(self.fd, (text + "\n").encode())
+    @property
+    def received_pulses(self) -> list[bytes]:
+        return [line for line in self.lines if line.startswith(b"P")]
 
-    def handle(self, line: str) -> None:
-        self.lines.append(line)
-        m = LINE.match(line)
-        if not m:
-            self.problems.append(f"unparsable line {line!r}")
-            self.reply("E -1 PARSE bad line")
-            return
-        kind, seq, rest, cs = m.group(1), int(m.group(2)), m.group(3), m.group(4)
-        if _xor(line[: line.rindex("*")]) != cs:
-            self.problems.append(f"bad checksum {line!r}")
-            self.reply(f"E {seq} CHECKSUM bad")
-            return
-        if seq != self.expect_seq and kind != "H":
-            self.problems.append(f"sequence {seq}, expected {self.expect_seq}: {line!r}")
-        self.expect_seq = seq + 1
-        fields = [int(x) for x in rest.split()]
-        if kind == "H":
-            if fields != [1, self.channels, 50]:
-                self.problems.append(f"bad handshake {line!r}")
-            self.state = "limits"
-            self.reply(f"A {seq} 1 {self.channels}")
-        elif kind == "L":
-            ch, lo, hi = fields
-            if self.state != "limits" or not 1 <= ch <= self.channels or not 500 <= lo < hi <= 2500:
-                self.problems.append(f"bad limits {line!r}")
-            self.limits[ch] = (lo, hi)
-            if len(self.limits) == self.channels:
-                self.state = "run"
-            self.reply(f"A {seq}")
-        elif kind == "P":
-            if self.state != "run" or len(fields) != self.channels:
-                self.problems.append(f"P in state {self.state} or wrong length: {line!r}")
-            for ch, p in enumerate(fields, start=1):
-                lo, hi = self.limits.get(ch, (500, 2500))
-                if not lo <= p <= hi:
-                    self.problems.append(f"pulse {p} outside [{lo}, {hi}] on channel {ch}")
-            self.pulses.append(fields)
-            k = len(self.pulses)
-            if self.close_after is not None and k > self.close_after:
-                os.close(self.fd)
-                self.closed = True
-                return
-            if self.silent_after is not None and k > self.silent_after:
-                return
-            if self.error_at is not None and k == self.error_at:
-                self.reply(f"E {seq} RANGE refused by test")
-                return
-            self.reply(f"A {seq}")
-        elif kind == "S":
-            self.state = "stopped"
-            self.reply(f"A {seq}")
+    @property
+    def problems(self) -> list[str]:
+        """Error replies of the board itself (not injected): what a real board would have refused."""
+        return [r for r in self.replies if r.startswith("E") and r not in self.injected]
 
-    def run(self) -> None:
-        buf = b""
-        while not self.stop_flag.is_set() and not self.closed:
-            r, _, _ = select.select([self.fd], [], [], 0.05)
-            if not r:
-                continue
-            try:
-                chunk = os.read(self.fd, 4096)
-            except OSError:
-                return
-            buf += chunk
-            while b"\n" in buf:
-                raw, buf = buf.split(b"\n", 1)
-                self.handle(raw.decode("ascii", "replace"))
-                if self.closed:
-                    return
+    def override_reply(self, line: bytes, reply: str, accepted: bool) -> str | None:
+        if not line.startswith(b"P"):
+            return None
+        k = len(self.received_pulses)
+        if self.close_after is not None and k > self.close_after:
+            os.close(self._master)
+            self._master = -1
+            self.closed = True
+            return ""
+        if self.silent_after is not None and k > self.silent_after:
+            return ""
+        if self.error_at is not None and k == self.error_at:
+            text = f"E {line.split()[1].decode()} RANGE refused by test"
+            self.injected.append(text)
+            return text
+        return None
 
 
 @pytest.fixture()
-def pty_pair():
-    master, slave = os.openpty()
-    yield master, os.ttyname(slave)
-    os.close(slave)
-    try:
-        os.close(master)
-    except OSError:
-        pass
+def peer_factory():
+    made: list[Peer] = []
+
+    def make(channels: int, **kw) -> Peer:
+        p = Peer(channels, **kw)
+        p.start()
+        made.append(p)
+        return p
+
+    yield make
+    for p in made:
+        p.close()
 
 
 @pytest.fixture(scope="module")
@@ -155,23 +103,24 @@ def _link(space, device, **kw):
     return ServoLink.open(device, limits, LinkSettings(ack_timeout_s=kw.pop("ack", 0.5), handshake_timeout_s=1.0))
 
 
-def test_stream_completes_and_peer_sees_every_frame(space, commands, pty_pair):
-    master, dev = pty_pair
-    peer = Peer(master, space.design.n_tendons)
-    peer.start()
-    rep = stream_commands(_link(space, dev), commands.tolist(), 1.0 / RATE_HZ, realtime=False)
-    time.sleep(0.05)
-    peer.stop_flag.set()
-    peer.join(1.0)
+def _finish(peer: Peer) -> None:
+    time.sleep(0.05)  # the last reply's effects (S) are recorded
+    peer.close()
+
+
+def test_stream_completes_and_peer_sees_every_frame(space, commands, peer_factory):
+    peer = peer_factory(space.design.n_tendons)
+    rep = stream_commands(_link(space, peer.device), commands.tolist(), 1.0 / RATE_HZ, realtime=False)
+    _finish(peer)
     assert rep.status is LinkStatus.COMPLETED, rep
     assert rep.frames_acknowledged == commands.shape[0]
     assert peer.problems == []
-    np.testing.assert_array_equal(np.array(peer.pulses), np.rint(commands).astype(int))
-    assert peer.lines[0].startswith("H 0 ") and peer.lines[-1].startswith("S ")
-    assert peer.state == "stopped"
+    np.testing.assert_array_equal(np.array(peer.outputs), np.rint(commands).astype(int))
+    assert peer.lines[0].startswith(b"H 0 ") and peer.lines[-1].startswith(b"S ")
+    assert peer.board.state == "stopped"
 
 
-def test_limits_sent_match_design(space, pty_pair):
+def test_limits_sent_match_design(space):
     """The L lines carry the pulse range of the commanded tendon-length range (servo model,
     independent closed form: 90 deg + (ell - l)/rho, 2000 us over 180 deg from 500 us). A held
     tendon stretches by c F (c = 1/k_s + rho^2/k_servo in series), so the servo winds down to
@@ -188,52 +137,41 @@ def test_limits_sent_match_design(space, pty_pair):
     assert limits.min_us[0] == int(np.round(centre - unwind_deg * us_per_deg))
 
 
-def test_peer_error_stops_cleanly(space, commands, pty_pair):
-    master, dev = pty_pair
-    peer = Peer(master, space.design.n_tendons, error_at=10)
-    peer.start()
-    rep = stream_commands(_link(space, dev), commands.tolist(), 1.0 / RATE_HZ, realtime=False)
-    time.sleep(0.05)
-    peer.stop_flag.set()
-    peer.join(1.0)
+def test_peer_error_stops_cleanly(space, commands, peer_factory):
+    peer = peer_factory(space.design.n_tendons, error_at=10)
+    rep = stream_commands(_link(space, peer.device), commands.tolist(), 1.0 / RATE_HZ, realtime=False)
+    _finish(peer)
     assert rep.status is LinkStatus.PEER_ERROR, rep
     assert rep.frames_acknowledged == 9
-    assert len(peer.pulses) == 10  # nothing after the refused frame
-    assert peer.lines[-1].startswith("S ")  # best-effort stop
+    assert len(peer.received_pulses) == 10  # nothing after the refused frame
+    assert peer.lines[-1].startswith(b"S ")  # best-effort stop
     assert peer.problems == []
 
 
-def test_silent_peer_is_detected_as_lost(space, commands, pty_pair):
-    master, dev = pty_pair
-    peer = Peer(master, space.design.n_tendons, silent_after=5)
-    peer.start()
+def test_silent_peer_is_detected_as_lost(space, commands, peer_factory):
+    peer = peer_factory(space.design.n_tendons, silent_after=5)
     t0 = time.monotonic()
-    rep = stream_commands(_link(space, dev, ack=0.1), commands.tolist(), 1.0 / RATE_HZ, realtime=False)
+    rep = stream_commands(_link(space, peer.device, ack=0.1), commands.tolist(), 1.0 / RATE_HZ, realtime=False)
     elapsed = time.monotonic() - t0
-    time.sleep(0.05)
-    peer.stop_flag.set()
-    peer.join(1.0)
+    _finish(peer)
     assert rep.status is LinkStatus.LOST, rep
     assert rep.frames_acknowledged == 5
-    assert len(peer.pulses) == 6  # one unacknowledged frame, then nothing
+    assert len(peer.received_pulses) == 6  # one unacknowledged frame, then nothing
     assert elapsed < 5.0  # it gave up instead of hanging (generous; not a timing benchmark)
 
 
-def test_closed_peer_is_detected_as_lost(space, commands, pty_pair):
-    master, dev = pty_pair
-    peer = Peer(master, space.design.n_tendons, close_after=3)
-    peer.start()
-    rep = stream_commands(_link(space, dev, ack=0.2), commands.tolist(), 1.0 / RATE_HZ, realtime=False)
-    peer.join(1.0)
+def test_closed_peer_is_detected_as_lost(space, commands, peer_factory):
+    peer = peer_factory(space.design.n_tendons, close_after=3)
+    rep = stream_commands(_link(space, peer.device, ack=0.2), commands.tolist(), 1.0 / RATE_HZ, realtime=False)
+    _finish(peer)
+    assert peer.closed
     assert rep.status is LinkStatus.LOST, rep
     assert rep.frames_acknowledged == 3
 
 
 @pytest.mark.parametrize("bad", ["range", "step", "nan"])
-def test_out_of_limit_command_is_never_sent(space, commands, pty_pair, bad):
-    master, dev = pty_pair
-    peer = Peer(master, space.design.n_tendons)
-    peer.start()
+def test_out_of_limit_command_is_never_sent(space, commands, peer_factory, bad):
+    peer = peer_factory(space.design.n_tendons)
     cmds = commands[:20].tolist()
     if bad == "range":
         cmds[12] = [2500.0, 1500.0, 1500.0, 1500.0]
@@ -242,15 +180,12 @@ def test_out_of_limit_command_is_never_sent(space, commands, pty_pair, bad):
         cmds[12] = [c + 200.0 for c in cmds[11]]
     else:
         cmds[12] = [float("nan")] * 4
-    rep = stream_commands(_link(space, dev), cmds, 1.0 / RATE_HZ, realtime=False)
-    time.sleep(0.05)
-    peer.stop_flag.set()
-    peer.join(1.0)
+    rep = stream_commands(_link(space, peer.device), cmds, 1.0 / RATE_HZ, realtime=False)
+    _finish(peer)
     assert rep.status is LinkStatus.REJECTED, rep
     assert peer.problems == []  # the peer never saw an out-of-range pulse
-    sent = np.array(peer.pulses)
-    assert sent.shape[0] == rep.frames_acknowledged
-    assert peer.lines[-1].startswith("S ")
+    assert len(peer.received_pulses) == len(peer.outputs) == rep.frames_acknowledged
+    assert peer.lines[-1].startswith(b"S ")
 
 
 def test_open_missing_device_is_input_error(space):
@@ -260,28 +195,96 @@ def test_open_missing_device_is_input_error(space):
         _link(space, "/dev/does-not-exist-cauto")
 
 
-def test_cli_stream_over_pty(space, pty_pair, tmp_path, capsys):
+def test_cli_stream_over_pty(space, peer_factory, tmp_path, capsys):
     import json
 
     from cauto_opt.cli.main import main
 
-    master, dev = pty_pair
-    peer = Peer(master, space.design.n_tendons)
-    peer.start()
+    peer = peer_factory(space.design.n_tendons)
+    dev = peer.device
     stick = tmp_path / "stick.csv"
     stick.write_text("time_s,x,y\n0,0,0\n0.1,1,0\n0.6,0,1\n1.0,0,0\n1.2,0,0\n")
     rc = main(["stream", "--port", dev, "--joystick", str(stick), "--no-realtime", "--report-json"])
     out = json.loads(capsys.readouterr().out)
-    time.sleep(0.05)
-    peer.stop_flag.set()
-    peer.join(1.0)
+    _finish(peer)
     assert rc == 0, out
     assert out["link_status"] == "completed" and out["trajectory_status"] == "ok"
     assert peer.problems == []
-    assert len(peer.pulses) == out["frames_acknowledged"] > 100
+    assert len(peer.outputs) == out["frames_acknowledged"] > 100
     # released stick: back to the centre, held against the load (backbone compressed by the
     # tensions: ~20 us above the unloaded 1500 us), pulses from one inverse_statics call
     cm = space.commands
     ref = inverse_statics(space.design, BendingTarget(0.0, 0.0), cm.load, Objective.PRETENSION, Method.SQP, cm.pretension_N)
-    assert peer.pulses[-1] == pulse_widths_from_servo_angles(space.design, ref.servo_angles_rad).astype(int).tolist()
-    assert peer.pulses[-1] != [1500] * 4
+    assert list(peer.outputs[-1]) == pulse_widths_from_servo_angles(space.design, ref.servo_angles_rad).astype(int).tolist()
+    assert list(peer.outputs[-1]) != [1500] * 4
+
+
+def _check_reply(line: bytes, reply: str, expect: str) -> None:
+    assert len(reply) + 1 <= protocol.MAX_LINE_BYTES
+    r = protocol.parse_reply((reply + "\n").encode())
+    if expect.startswith("A"):
+        assert reply == expect, f"{line!r}: {reply!r}, expected {expect!r}"
+    else:
+        assert reply.split(" ")[:3] == expect.split(" ") and len(reply.split(" ")) > 3, f"{line!r}: {reply!r}"
+        assert r.error_code is not None
+
+
+def test_emulator_replays_the_golden_transcript(peer_factory):
+    """The golden transcript (the firmware's replies under simavr, tests/test_firmware_hil.py),
+    over the pty byte by byte: every reply as written there; refused pulses are never output."""
+    import serial
+
+    steps = read_transcript()
+    peer = peer_factory(4)
+    port = serial.Serial(peer.device, 115200, timeout=2.0)
+    try:
+        for line, expect in steps:
+            port.write(line)
+            raw = port.readline()
+            assert raw.endswith(b"\n"), f"no reply to {line!r}"
+            _check_reply(line, raw.decode("ascii").rstrip("\n"), expect)
+    finally:
+        port.close()
+    accepted = [line for line, e in steps if line.startswith(b"P") and e.startswith("A")]
+    assert [tuple(int(x) for x in line.split(b"*")[0].split()[2:]) for line in accepted] == peer.outputs
+
+
+def test_emulator_logic_is_not_lenient():
+    """The transcript check can fail: a board that acknowledged everything would not match it."""
+    steps = read_transcript()
+    board = BoardLogic()
+    replies = [board.line(line.rstrip(b"\n"))[0] for line, _ in steps]
+    assert sum(r.startswith("E") for r in replies) == sum(e.startswith("E") for _, e in steps) > 20
+    with pytest.raises(AssertionError):
+        _check_reply(b"P 3 1500 1500 1500 1500*43", "A 3", "E 3 STATE")
+
+
+def test_emulator_link_watchdog_holds_and_refuses():
+    """No accepted line for the link timeout: the session is stopped (last pulses held), P
+    refused with STATE until a new handshake, as the firmware does."""
+    import serial
+
+    with BoardEmulator(link_timeout_ms=100) as emu:
+        port = serial.Serial(emu.device, 115200, timeout=2.0)
+        seq = 0
+
+        def send(line: bytes) -> str:
+            port.write(line)
+            return port.readline().decode().rstrip("\n")
+
+        assert send(protocol.encode_handshake(0, 4, 50)) == "A 0 1 4"
+        for ch in range(1, 5):
+            assert send(protocol.encode_limits(ch, ch, 900, 2100)) == f"A {ch}"
+        seq = 5
+        for k in range(5):
+            assert send(protocol.encode_pulses(seq, [1500 + k] * 4)) == f"A {seq}"
+            seq += 1
+            time.sleep(0.02)  # well inside the timeout
+        assert emu.watchdog_fired == 0
+        time.sleep(0.3)
+        assert emu.watchdog_fired == 1
+        refused = send(protocol.encode_pulses(seq, [1600] * 4))
+        assert refused.startswith(f"E {seq} STATE") and "link lost" in refused
+        assert emu.board.pulses == (1504,) * 4  # held
+        assert send(protocol.encode_handshake(0, 4, 50)) == "A 0 1 4"
+        port.close()

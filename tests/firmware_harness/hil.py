@@ -1,4 +1,6 @@
-"""Hardware in the loop without hardware: the servo firmware under simavr (see sim_board.c).
+"""Hardware in the loop without hardware: the servo firmware under simavr (the harness is the
+package's ``cauto_opt/drive/firmware/sim/sim_board.c``, run by
+:mod:`cauto_opt.drive.firmware.simulator`; the same one ``cauto-opt stream --port sim`` uses).
 
 :func:`toolchain_problem` says why the tests cannot run (None if they can); :func:`build_harness`
 compiles the C harness against libsimavr; :class:`SimBoard` runs a ``.hex`` with its UART on a pty
@@ -12,50 +14,30 @@ from __future__ import annotations
 import bisect
 import os
 import re
-import shutil
-import signal
 import subprocess
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
+from cauto_opt.drive.firmware.simulator import SimulatedBoard, simulator_problem
+from cauto_opt.drive.firmware.simulator import build_harness as _build_harness
+
 CPU_HZ = 16_000_000
 CYCLES_PER_US = CPU_HZ // 1_000_000
 FRAME_CYCLES = CPU_HZ // 50
 SERVO_PINS = ("D4", "D5", "D6", "D7")
 LED_PIN = "D13"
-SIMAVR_HEADER = Path("/usr/include/simavr/sim_avr.h")
-APT_HINT = "apt-get install gcc-avr avr-libc simavr libsimavr-dev libsimavrparts1 libelf-dev pkg-config"
 
 
 def toolchain_problem() -> str | None:
     """Why the firmware cannot be built and simulated here (None when it can)."""
-    from cauto_opt.drive.firmware import toolchain_missing
-
-    missing = toolchain_missing()
-    if shutil.which("cc") is None and shutil.which("gcc") is None:
-        missing.append("cc")
-    if not SIMAVR_HEADER.exists():
-        missing.append("libsimavr-dev")
-    if missing:
-        return f"firmware HIL tests SKIPPED: missing {', '.join(missing)} (Debian: {APT_HINT}; .ci/run installs them)"
-    return None
+    why = simulator_problem()
+    return None if why is None else f"firmware HIL tests SKIPPED: {why}; .ci/run installs them"
 
 
 def build_harness(out_dir: Path) -> Path:
-    """Compile sim_board.c against libsimavr into ``out_dir``."""
-    cc = shutil.which("cc") or shutil.which("gcc")
-    try:
-        flags = subprocess.run(["pkg-config", "--cflags", "--libs", "simavr"], capture_output=True, text=True, check=True).stdout.split()
-    except (OSError, subprocess.CalledProcessError):
-        flags = ["-I/usr/include/simavr", "-lsimavr"]
-    exe = out_dir / "sim_board"
-    cmd = [cc, "-O2", "-Wall", "-Wextra", "-Werror", "-o", str(exe), str(HERE / "sim_board.c"), *flags, "-lelf"]
-    res = subprocess.run(cmd, capture_output=True, text=True)
-    if res.returncode != 0:
-        raise RuntimeError(f"harness build failed: {' '.join(cmd)}\n{res.stderr}")
-    return exe
+    """Compile the package's sim_board.c (cauto_opt/drive/firmware/sim/) against libsimavr into ``out_dir``."""
+    return _build_harness(out_dir)
 
 
 @dataclass
@@ -133,22 +115,8 @@ def parse_log(path: Path) -> Log:
     return log
 
 
-class SimBoard:
-    """The firmware on a simulated board; ``pty`` is its serial port."""
-
-    def __init__(self, harness: Path, hex_path: Path, log_path: Path, speed: float = 1.0) -> None:
-        self.log_path = log_path
-        self.proc = subprocess.Popen([str(harness), str(hex_path), str(log_path), "--speed", str(speed)],
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        line = self.proc.stdout.readline()
-        if not line.startswith("PTY "):
-            self.proc.kill()
-            raise RuntimeError(f"harness did not start: {line!r} {self.proc.stderr.read()}")
-        self.pty = line.split()[1]
-
-    def reset(self) -> None:
-        """Reset the AVR (reset button)."""
-        self.proc.send_signal(signal.SIGUSR1)
+class SimBoard(SimulatedBoard):
+    """The firmware on a simulated board (the package's :class:`SimulatedBoard`); ``pty`` is its serial port."""
 
     def sim_lines(self) -> Log:
         """The log so far (flushed every 0.2 s by the harness)."""
@@ -164,26 +132,10 @@ class SimBoard:
         raise AssertionError("simulated board: condition not reached in time")
 
     def stop(self) -> Log:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        self.terminate()
         log = parse_log(self.log_path)
         assert log.end is not None, f"harness ended abnormally (rc {self.proc.returncode}): {self.proc.stderr.read()}"
         return log
-
-    def __enter__(self) -> SimBoard:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait()
-        for f in (self.proc.stdout, self.proc.stderr):
-            f.close()
 
 
 _P = re.compile(r"^P (\d+)((?: -?\d+)+)\*[0-9A-F]{2}$")

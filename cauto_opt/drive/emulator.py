@@ -1,0 +1,309 @@
+"""Python emulator of the servo board: the controller side of :mod:`cauto_opt.drive.protocol`
+without hardware and without simavr.
+
+It is a line-by-line port of the firmware's parser (``cauto_opt/drive/firmware/link.c`` and the
+line handling of ``main.c``), written independently of the host side: its own parser and XOR
+checksum, none of :mod:`cauto_opt.drive.protocol`'s encoders or its reply parser, so an encoder
+bug cannot be hidden by a matching decoder bug. The tests replay the golden transcript
+(``tests/firmware_harness/golden_transcript.txt``) against it and against the firmware under
+simavr, so the two boards answer alike.
+
+What it does not emulate: the PWM timer (it records the pulses a frame would output, at the
+moment a ``P`` line is accepted, not the pin waveform), the status LED, the AVR watchdog reset and
+serial timing. The link watchdog is emulated (wall clock): a session with no accepted line for
+``link_timeout_ms`` is stopped as the firmware does (last pulses held, ``P`` refused with
+``STATE`` until a new handshake).
+
+:class:`BoardLogic` is the pure state machine (one host line in, one reply out);
+:class:`BoardEmulator` runs it in a thread on the master side of a pseudo-terminal whose slave
+device (:attr:`BoardEmulator.device`) a host opens like a serial port.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import threading
+import time
+from dataclasses import dataclass, field
+
+__all__ = ["BoardEmulator", "BoardLogic", "EMULATOR_NAME"]
+
+#: Name under which ``cauto-opt stream --port sim`` reports this board.
+EMULATOR_NAME = "sim (python emulator)"
+
+# The board's constants (firmware config.h / protocol_consts.h; the tests compare them with protocol.py).
+VERSION = 1
+CHANNELS = 4
+PWM_HZ = 50
+MAX_LINE_BYTES = 96
+SEQ_MODULUS = 65536
+PULSE_ABS_MIN_US = 500
+PULSE_ABS_MAX_US = 2500
+DEFAULT_LINK_TIMEOUT_MS = 500
+_MAX_FIELDS = 8
+
+IDLE, LIMITS, RUN, STOPPED, LOST = "idle", "limits", "run", "stopped", "lost"
+
+
+def _xor(data: bytes) -> int:
+    x = 0
+    for b in data:
+        x ^= b
+    return x
+
+
+def _hex_digit(c: int) -> int:
+    if 0x30 <= c <= 0x39:
+        return c - 0x30
+    if 0x41 <= c <= 0x46:  # upper case only
+        return c - 0x41 + 10
+    return -1
+
+
+def _parse_seq(s: bytes) -> int:
+    """Unsigned decimal without leading zeros, < 65536; -1 otherwise (link.c parse_seq)."""
+    if not s or len(s) > 5 or (s[:1] == b"0" and len(s) > 1) or not all(0x30 <= c <= 0x39 for c in s):
+        return -1
+    v = int(s)
+    return v if v < SEQ_MODULUS else -1
+
+
+def _parse_int(s: bytes) -> int | None:
+    """Optional '-', then 1..6 decimal digits (link.c parse_int)."""
+    digits = s[1:] if s[:1] == b"-" else s
+    if not digits or len(digits) > 6 or not all(0x30 <= c <= 0x39 for c in digits):
+        return None
+    return -int(digits) if s[:1] == b"-" else int(digits)
+
+
+def _readable_seq(line: bytes) -> int:
+    if len(line) < 3 or line[1:2] != b" ":
+        return -1
+    rest = line[2:]
+    end = next((i for i, c in enumerate(rest) if c in b" *"), None)
+    if end is None:
+        return -1
+    return _parse_seq(rest[:end])
+
+
+@dataclass
+class BoardLogic:
+    """The board's protocol state machine (firmware ``link.c``).
+
+    Attributes
+    ----------
+    state : str
+        ``idle``, ``limits`` (handshake done, limits missing), ``run``, ``stopped`` or ``lost``.
+    pulses : tuple of int or None
+        The pulses the board outputs (None: no pulse since power-up; servos limp).
+    """
+
+    channels_available: int = CHANNELS
+    state: str = IDLE
+    channels: int = 0
+    expect_seq: int = 0
+    min_us: list[int] = field(default_factory=lambda: [0] * CHANNELS)
+    max_us: list[int] = field(default_factory=lambda: [0] * CHANNELS)
+    have_limits: int = 0
+    pulsed: bool = False
+    pulses: tuple[int, ...] | None = None
+
+    @property
+    def session_open(self) -> bool:
+        return self.state in (LIMITS, RUN)
+
+    def reset(self) -> None:
+        """Power-up / reset: idle, no pulses."""
+        self.__init__(self.channels_available)  # type: ignore[misc]
+
+    def timeout(self) -> bool:
+        """The link watchdog fired: an open session is stopped (pulses held). True if it was open."""
+        if not self.session_open:
+            return False
+        self.state = LOST
+        return True
+
+    def too_long(self) -> tuple[str, bool]:
+        return "E -1 PARSE line too long or bytes lost", False
+
+    def _refuse_state(self, seq: int) -> tuple[str, bool]:
+        why = {IDLE: "no handshake", LIMITS: "limits missing", STOPPED: "stopped, handshake first",
+               LOST: "link lost, handshake first"}.get(self.state, "not now")
+        return f"E {seq} STATE {why}", False
+
+    def line(self, raw: bytes) -> tuple[str, bool]:
+        """Handle one host line (without its newline): (reply without newline, accepted)."""
+        line = raw[:-1] if raw.endswith(b"\r") else raw
+        rseq = _readable_seq(line)
+        framed = len(line) >= 5 and line[-3:-2] == b"*"
+        if framed:
+            hi, lo = _hex_digit(line[-2]), _hex_digit(line[-1])
+            framed = hi >= 0 and lo >= 0 and (hi << 4 | lo) == _xor(line[:-3])
+        if not framed:
+            if rseq >= 0 and rseq == self.expect_seq:
+                self.expect_seq = (rseq + 1) % SEQ_MODULUS
+            return f"E {rseq} CHECKSUM bad checksum", False
+        if rseq < 0:
+            return "E -1 PARSE bad sequence number", False
+        seq, kind, body = rseq, line[:1], line[:-3]
+        expected, self.expect_seq = self.expect_seq, (seq + 1) % SEQ_MODULUS
+        if kind == b"H":
+            if seq != 0:
+                return f"E {seq} SEQ handshake must carry 0", False
+        elif self.state != IDLE and seq != expected:
+            return f"E {seq} SEQ expected {expected}", False
+        fields: list[int] = []
+        words = body[2:].split(b" ")[1:]  # past the sequence number: single spaces only
+        for w in words:
+            v = _parse_int(w)
+            if len(fields) == _MAX_FIELDS or v is None:
+                return f"E {seq} PARSE bad field", False
+            fields.append(v)
+        if kind in (b"H", b"L"):
+            want = 3
+        elif kind == b"P":
+            want = self.channels if self.state == RUN else len(fields)
+        elif kind == b"S":
+            want = 0
+        else:
+            return f"E {seq} PARSE unknown line kind", False
+        if len(fields) != want:
+            return f"E {seq} PARSE wrong number of fields", False
+
+        if kind == b"H":
+            version, channels, pwm_hz = fields
+            if version != VERSION:
+                return f"E {seq} VERSION board speaks version {VERSION}", False
+            if not 1 <= channels <= self.channels_available:
+                return f"E {seq} RANGE board has {self.channels_available} channels", False
+            if pwm_hz != PWM_HZ:
+                return f"E {seq} RANGE board runs {PWM_HZ} Hz PWM only", False
+            self.state, self.channels, self.have_limits, self.pulsed = LIMITS, channels, 0, False
+            return f"A {seq} {VERSION} {channels}", True
+        if kind == b"L":
+            if not (self.state == LIMITS or (self.state == RUN and not self.pulsed)):
+                return (f"E {seq} STATE limits after pulses", False) if self.state == RUN else self._refuse_state(seq)
+            ch, lo, hi = fields
+            if not 1 <= ch <= self.channels:
+                return f"E {seq} RANGE no such channel", False
+            if lo < PULSE_ABS_MIN_US or hi > PULSE_ABS_MAX_US or lo > hi:
+                return f"E {seq} RANGE limits outside {PULSE_ABS_MIN_US}..{PULSE_ABS_MAX_US} us", False
+            self.min_us[ch - 1], self.max_us[ch - 1] = lo, hi
+            self.have_limits |= 1 << (ch - 1)
+            if self.have_limits == (1 << self.channels) - 1:
+                self.state = RUN
+            return f"A {seq}", True
+        if kind == b"P":
+            if self.state != RUN:
+                return self._refuse_state(seq)
+            for i, p in enumerate(fields):
+                if not self.min_us[i] <= p <= self.max_us[i]:
+                    return f"E {seq} RANGE servo{i + 1} {p} us outside {self.min_us[i]} {self.max_us[i]}", False
+            self.pulses = tuple(fields)
+            self.pulsed = True
+            return f"A {seq}", True
+        if self.state != IDLE:  # S
+            self.state = STOPPED
+        return f"A {seq}", True
+
+
+class BoardEmulator(threading.Thread):
+    """:class:`BoardLogic` on a pseudo-terminal, in a daemon thread.
+
+    Parameters
+    ----------
+    link_timeout_ms : int or None
+        Link watchdog (None: off).
+
+    Attributes
+    ----------
+    device : str
+        The slave side of the pty: open it as the serial port.
+    lines : list of bytes
+        Every host line received (without the newline).
+    replies : list of str
+        Every reply sent.
+    outputs : list of tuple of int
+        The pulses of every accepted ``P`` line, in order (what the board would output).
+    """
+
+    def __init__(self, link_timeout_ms: int | None = DEFAULT_LINK_TIMEOUT_MS, channels: int = CHANNELS) -> None:
+        super().__init__(daemon=True, name="servo-board-emulator")
+        import tty
+
+        self.board = BoardLogic(channels)
+        self.link_timeout_s = None if link_timeout_ms is None else link_timeout_ms / 1000.0
+        self.lines: list[bytes] = []
+        self.replies: list[str] = []
+        self.outputs: list[tuple[int, ...]] = []
+        self.watchdog_fired = 0
+        self._master, self._slave = os.openpty()
+        tty.setraw(self._slave)  # no echo, no newline translation: a serial line
+        self.device = os.ttyname(self._slave)
+        self._halt = threading.Event()
+        self._lock = threading.Lock()
+
+    # hooks for fault injection (tests): return None to reply normally, "" to stay silent
+    def override_reply(self, line: bytes, reply: str, accepted: bool) -> str | None:
+        return None
+
+    def send(self, text: str) -> None:
+        self.replies.append(text)
+        os.write(self._master, (text + "\n").encode("ascii"))
+
+    def handle(self, line: bytes, overflow: bool = False) -> None:
+        with self._lock:
+            self.lines.append(line)
+            reply, accepted = self.board.too_long() if overflow else self.board.line(line)
+            if accepted:
+                self._last_valid = time.monotonic()
+                if line.startswith(b"P"):
+                    self.outputs.append(self.board.pulses)  # type: ignore[arg-type]
+        override = self.override_reply(line, reply, accepted)
+        if override == "":
+            return
+        self.send(override if override is not None else reply)
+
+    def run(self) -> None:
+        buf = b""
+        overflow = False
+        self._last_valid = time.monotonic()
+        while not self._halt.is_set():
+            try:
+                r, _, _ = select.select([self._master], [], [], 0.02)
+                chunk = os.read(self._master, 4096) if r else b""
+            except (OSError, ValueError):  # closed (a fault injected by a test, or close())
+                return
+            for c in chunk:
+                if c == 0x0A:
+                    self.handle(buf, overflow)
+                    buf, overflow = b"", False
+                elif len(buf) < MAX_LINE_BYTES - 1:  # the newline counts towards the limit
+                    buf += bytes((c,))
+                else:
+                    overflow = True
+            if self.link_timeout_s is not None and time.monotonic() - self._last_valid > self.link_timeout_s:
+                with self._lock:
+                    if self.board.timeout():
+                        self.watchdog_fired += 1
+
+    def close(self) -> None:
+        """Stop the thread and close both ends of the pty (idempotent)."""
+        self._halt.set()
+        if self.is_alive() and threading.current_thread() is not self:
+            self.join(1.0)
+        for fd in (self._slave, self._master):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        self._slave = self._master = -1
+
+    def __enter__(self) -> BoardEmulator:
+        if not self.is_alive():
+            self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

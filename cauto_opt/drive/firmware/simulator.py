@@ -1,0 +1,200 @@
+"""The servo firmware on a simulated ATmega328P (simavr), its UART on a pseudo-terminal.
+
+``sim/sim_board.c`` (package data) is a small C program on libsimavr: it loads the firmware's
+``.hex``, bridges UART 0 to a pty and logs every servo-pin edge with its CPU cycle (format at the
+top of the C file). It is what the hardware-in-the-loop tests run (``tests/firmware_harness``)
+and what ``cauto-opt stream --port sim`` streams to.
+
+:func:`simulator_problem` says why it cannot run here (None when it can); :func:`ensure_built`
+compiles the harness (host C compiler, libsimavr) and the firmware (avr-gcc) on demand into a
+directory keyed by a hash of the sources, under :func:`cauto_opt.model.compile_cache.cache_dir`
+(a temporary directory when that is not writable); :class:`SimulatedBoard` runs it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import signal
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from cauto_opt.drive import firmware
+
+__all__ = [
+    "APT_HINT",
+    "HARNESS_SOURCE",
+    "SimBuild",
+    "SimulatedBoard",
+    "build_harness",
+    "ensure_built",
+    "simulator_problem",
+]
+
+HARNESS_SOURCE = firmware.FIRMWARE_DIR / "sim" / "sim_board.c"
+SIMAVR_HEADER = Path("/usr/include/simavr/sim_avr.h")
+APT_HINT = "apt-get install gcc-avr avr-libc simavr libsimavr-dev libsimavrparts1 libelf-dev pkg-config"
+HARNESS_NAME = "sim_board"
+
+
+def simulator_problem() -> str | None:
+    """Why the firmware cannot be built and simulated here (None when it can)."""
+    missing = firmware.toolchain_missing()
+    if shutil.which("cc") is None and shutil.which("gcc") is None:
+        missing.append("cc")
+    if not SIMAVR_HEADER.exists():
+        missing.append("libsimavr-dev")
+    if missing:
+        return f"missing {', '.join(missing)} (Debian: {APT_HINT})"
+    return None
+
+
+def build_harness(out_dir: Path) -> Path:
+    """Compile ``sim/sim_board.c`` against libsimavr into ``out_dir``; the executable's path."""
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        raise firmware.BuildError("no host C compiler (cc) for the simavr harness")
+    try:
+        flags = subprocess.run(["pkg-config", "--cflags", "--libs", "simavr"], capture_output=True, text=True,
+                               check=True).stdout.split()
+    except (OSError, subprocess.CalledProcessError):
+        flags = ["-I/usr/include/simavr", "-lsimavr"]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    exe = out_dir / HARNESS_NAME
+    cmd = [cc, "-O2", "-Wall", "-Wextra", "-Werror", "-o", str(exe), str(HARNESS_SOURCE), *flags, "-lelf"]
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    if res.returncode != 0:
+        raise firmware.BuildError(f"simavr harness build failed: {' '.join(cmd)}\n{res.stderr[-2000:]}")
+    return exe
+
+
+@dataclass(frozen=True)
+class SimBuild:
+    """A built harness and firmware (``cached``: reused from an earlier build)."""
+
+    harness: Path
+    hex_path: Path
+    link_timeout_ms: int
+    cached: bool
+
+
+def _source_key(link_timeout_ms: int) -> str:
+    h = hashlib.sha256(f"link_timeout_ms={link_timeout_ms}\n".encode())
+    files = sorted(p for p in firmware.FIRMWARE_DIR.iterdir() if p.is_file() and p.suffix in (".c", ".h", ""))
+    for p in [*files, HARNESS_SOURCE]:
+        h.update(p.name.encode() + b"\0" + p.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
+def _writable(d: Path) -> bool:
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=d):
+            pass
+        return True
+    except OSError:
+        return False
+
+
+def ensure_built(link_timeout_ms: int = firmware.DEFAULT_LINK_TIMEOUT_MS, base: Path | None = None) -> SimBuild:
+    """The harness and the ``.hex`` for this source tree, built on first use.
+
+    ``base`` defaults to ``cache_dir()/firmware-sim`` (a fresh temporary directory if that is not
+    writable). A build goes to a private directory renamed into place, so concurrent callers do
+    not see half-written files.
+
+    Raises
+    ------
+    InputError
+        A tool is missing (see :func:`simulator_problem`).
+    BuildError
+        A compiler failed.
+    """
+    from cauto_opt.errors import InputError
+    from cauto_opt.model.compile_cache import cache_dir
+
+    why = simulator_problem()
+    if why:
+        raise InputError("--port sim", "simavr", f"an installed simulator toolchain ({why})")
+    if base is None:
+        base = cache_dir() / "firmware-sim"
+        if not _writable(base):
+            base = Path(tempfile.mkdtemp(prefix="cauto_opt_sim_"))
+    key = _source_key(link_timeout_ms)
+    final = base / key
+    harness, hexf = final / HARNESS_NAME, final / firmware.HEX_NAME
+    if harness.is_file() and hexf.is_file():
+        return SimBuild(harness, hexf, link_timeout_ms, cached=True)
+    base.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{key}-", dir=base))
+    try:
+        firmware.build(tmp, link_timeout_ms=link_timeout_ms)
+        build_harness(tmp)
+        try:
+            os.replace(tmp, final)
+        except OSError:  # another process got there first (non-empty target)
+            if not (harness.is_file() and hexf.is_file()):
+                raise
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return SimBuild(harness, hexf, link_timeout_ms, cached=False)
+
+
+class SimulatedBoard:
+    """The harness running ``hex_path``; :attr:`pty` is the board's serial port.
+
+    Parameters
+    ----------
+    harness, hex_path : Path
+    log_path : Path
+        Event log of the harness (pin edges, UART lines).
+    speed : float
+        Simulated time per wall-clock time (1: real time, as a host's timeouts expect).
+    """
+
+    def __init__(self, harness: Path, hex_path: Path, log_path: Path, speed: float = 1.0) -> None:
+        self.log_path = Path(log_path)
+        self.proc = subprocess.Popen([str(harness), str(hex_path), str(log_path), "--speed", str(speed)],
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert self.proc.stdout is not None
+        line = self.proc.stdout.readline()
+        if not line.startswith("PTY "):
+            self.proc.kill()
+            err = self.proc.stderr.read() if self.proc.stderr else ""
+            self.proc.wait()
+            raise firmware.BuildError(f"simavr harness did not start: {line!r} {err[-1000:]}")
+        self.pty = line.split()[1]
+
+    def reset(self) -> None:
+        """Reset the AVR (the reset button / the DTR pulse of an Arduino)."""
+        self.proc.send_signal(signal.SIGUSR1)
+
+    def terminate(self, timeout_s: float = 10.0) -> int:
+        """End the simulation (SIGTERM; the harness writes END to the log); its exit status."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        return self.proc.returncode
+
+    def close(self) -> None:
+        """Kill the harness if it still runs, close its pipes (idempotent)."""
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        for f in (self.proc.stdout, self.proc.stderr):
+            if f is not None:
+                f.close()
+
+    def __enter__(self) -> SimulatedBoard:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
