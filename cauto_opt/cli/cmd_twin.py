@@ -76,6 +76,33 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="servo set points jump at every command (pure zero-order hold) instead of moving at the servo's velocity limit")  # fmt: skip
     r.set_defaults(func=run_replay)
 
+    er = tsub.add_parser("errors", help="error maps: tip position and orientation error of each project model against the twin "
+                         "over bending angle, direction and payload (CSV, PNG, SVG)")  # fmt: skip
+    add_common_arguments(er)
+    er.add_argument("--vertebrae", type=int, default=None, metavar="N",
+                    help="number of vertebra disks of the twin and of the vertebrae model (default: the design's vertebra_count)")  # fmt: skip
+    er.add_argument("--out", dest="out_dir", required=True, metavar="DIR", type=_dir_text("--out"),
+                    help="output directory (created): error_map.csv, summary.json, tip_error.png/.svg, orientation_error.png/.svg")  # fmt: skip
+    er.add_argument("--payload-kg", dest="payloads_kg", nargs="+", type=finite_float("--payload-kg"), default=None, metavar="M",
+                    help="carried masses above {S} [kg] (default: 0 and the design's carried_mass_kg)")  # fmt: skip
+    er.add_argument("--theta-step", type=finite_float("--theta-step"), default=None,
+                    help="bending angle step [deg]; the grid runs from one step to bending_angle_max_deg (default 2.5)")  # fmt: skip
+    er.add_argument("--phi-step", type=finite_float("--phi-step"), default=None, help="bending direction step [deg] (default 30)")
+    er.add_argument("--no-gravity", action="store_true", help="no gravity: tendon loads alone (payloads then weigh nothing)")
+    er.add_argument("--no-plots", action="store_true", help="skip the PNG/SVG maps")
+    er.set_defaults(func=run_errors)
+
+
+def _dir_text(option: str):
+    """argparse ``type=`` of an output directory: a non-empty path (checked and created before computing)."""
+
+    def conv(text: str) -> str:
+        if not text.strip():
+            raise argparse.ArgumentTypeError(f"{option} = {text!r}: expected a directory path")
+        return text
+
+    return conv
+
 
 def run_export(args: argparse.Namespace) -> int:
     from cauto_opt.drive.formats import check_output_file
@@ -233,3 +260,55 @@ def run_replay(args: argparse.Namespace) -> int:
                  ("out", str(out))]  # fmt: skip
         emit(args, summary, rows)
     return 0
+
+
+def run_errors(args: argparse.Namespace) -> int:
+    import json
+
+    from cauto_opt.cli.common import check_output_path
+    from cauto_opt.twin.error_maps import (
+        DEFAULT_PHI_STEP_DEG,
+        DEFAULT_THETA_STEP_DEG,
+        error_map,
+        plot_error_map,
+        write_error_map_csv,
+    )
+
+    design = load_design(args.design)
+    if args.vertebrae is not None:
+        if not 1 <= args.vertebrae <= 200:
+            raise InputError("--vertebrae", args.vertebrae, "an integer in [1, 200]")
+        design = design.replace(vertebra_count=int(args.vertebrae))
+    if args.payloads_kg is not None:
+        bad = [m for m in args.payloads_kg if not 0.0 <= m <= 1e4]
+        if bad:
+            raise InputError("--payload-kg", bad[0], "carried masses in [0, 10000] kg")
+    theta_step = DEFAULT_THETA_STEP_DEG if args.theta_step is None else args.theta_step
+    phi_step = DEFAULT_PHI_STEP_DEG if args.phi_step is None else args.phi_step
+    theta_max = design.bending_angle_max_deg
+    if not 0.0 < theta_step <= theta_max:
+        raise InputError("--theta-step", theta_step, f"a step in (0, bending_angle_max_deg = {theta_max:g}] deg")
+    if not 0.0 < phi_step <= 360.0:
+        raise InputError("--phi-step", phi_step, "a step in (0, 360] deg")
+    out = check_output_path("--out", args.out_dir, "dir")
+    emap = error_map(design, payloads_kg=args.payloads_kg, theta_step_deg=theta_step, phi_step_deg=phi_step, gravity_m_s2=_gravity(args))
+    files = {"csv": str(write_error_map_csv(out / "error_map.csv", emap))}
+    if not args.no_plots:
+        for p in plot_error_map(emap, out):
+            files[f"{p.stem}_{p.suffix.lstrip('.')}"] = str(p)
+    summary = {**emap.summary(), "files": {**files, "summary": str(out / "summary.json")}}
+    (out / "summary.json").write_text(json.dumps(to_jsonable(summary), indent=2) + "\n", encoding="utf-8")
+    if args.json:
+        emit(args, to_jsonable(summary))
+    else:
+        rows: list[tuple[str, object]] = [("vertebrae", emap.vertebra_count), ("held_points", f"{summary['held_points']} of {summary['points']}")]
+        for entry in summary["payloads"]:
+            for name, m in entry["models"].items():
+                if m is None:
+                    continue
+                key = f"{name}@{entry['payload_kg']:g}kg"
+                rows.append((f"{key}_tip_error_max_mm", m["tip_error_max_mm"]))
+                rows.append((f"{key}_orientation_error_max_deg", m["orientation_error_max_deg"]))
+        rows.append(("out", str(out)))
+        emit(args, summary, rows)
+    return 0 if summary["twin_all_converged"] else 1

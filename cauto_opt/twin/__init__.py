@@ -4,3 +4,7 @@ The twin is the ``vertebrae`` backbone geometry (rigid disks, spring joints, ten
 between disk holes) built in an independent physics engine, with the servos as force-limited,
 pull-only position actuators on the tendon lengths. See :mod:`cauto_opt.twin.mjcf`.
 """
+
+from cauto_opt.twin.error_maps import ErrorMap, error_map, error_map_columns, plot_error_map, write_error_map_csv
+
+__all__ = ["ErrorMap", "error_map", "error_map_columns", "plot_error_map", "write_error_map_csv"]
