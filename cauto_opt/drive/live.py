@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 
 import numpy as np
 
@@ -23,15 +23,17 @@ class JoystickStream:
     Parameters
     ----------
     mapping : JoystickMapping
-    sticks : ndarray, shape (N, 2)
-        Deflections per control cycle.
+    sticks : ndarray, shape (N, 2), or an iterable of (x, y)
+        Deflections per control cycle (an iterable: a live device, pulled once per cycle; after its
+        last sample the planner comes to rest at that sample's target).
     rate_hz : float
     speed_fraction : float
     """
 
-    def __init__(self, mapping: JoystickMapping, sticks: np.ndarray, rate_hz: float, speed_fraction: float = 1.0) -> None:
+    def __init__(self, mapping: JoystickMapping, sticks: np.ndarray | Iterable[tuple[float, float]], rate_hz: float,
+                 speed_fraction: float = 1.0) -> None:
         self.mapping = mapping
-        self.sticks = np.asarray(sticks, dtype=float)
+        self.sticks = np.asarray(sticks, dtype=float) if isinstance(sticks, np.ndarray | list) else sticks
         self.planner = StreamingPlanner(mapping.space, rate_hz, speed_fraction)
         self.rate_hz = rate_hz
         self._pos: list[list[float]] = []
@@ -42,18 +44,21 @@ class JoystickStream:
         p = self.planner
         design = self.mapping.space.design
         last = (0.0, 0.0)
-        n_settle = int(SETTLE_MAX_S * self.rate_hz)
-        k = 0
-        n = self.sticks.shape[0]
-        while k < n or (k < n + n_settle and not (p.finished and p.target == last)):
-            if k < n:
-                last = self.mapping.target(float(self.sticks[k, 0]), float(self.sticks[k, 1]))
+
+        def cycle() -> list[float]:
             p.step(*last)
             self._pos.append(list(p.position))
             self._vel.append(list(p.velocity))
             self._acc.append(list(p.acceleration))
-            yield pulse_widths_from_servo_angles(design, p.servo_angles(), quantise=True).tolist()
-            k += 1
+            return pulse_widths_from_servo_angles(design, p.servo_angles(), quantise=True).tolist()
+
+        for x, y in self.sticks:
+            last = self.mapping.target(float(x), float(y))
+            yield cycle()
+        for _ in range(int(SETTLE_MAX_S * self.rate_hz)):
+            if p.finished and p.target == last:
+                break
+            yield cycle()
 
     def sampled(self) -> SampledTrajectory:
         """States commanded so far (after the initial rest state)."""

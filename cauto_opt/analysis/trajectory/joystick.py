@@ -9,6 +9,9 @@ deflection reaches the border in every direction. Inside the dead zone the targe
 pose: a released, spring-centred stick returns the torso to the centre, smoothly, because the
 target change goes through the jerk-limited planner.
 
+:class:`StickFilter` is an optional first-order low-pass on the deflection (a noisy or twitchy
+analog stick); it runs before the mapping, so the dead zone applies to the filtered deflection.
+
 The mapping is written in plain Python floats: it runs once per control cycle.
 """
 
@@ -22,7 +25,7 @@ import numpy as np
 from cauto_opt.analysis.trajectory.space import FastChecker, PlanningSpace
 from cauto_opt.errors import InputError
 
-__all__ = ["DEFAULT_DEAD_ZONE", "JoystickMapping", "experiment_stick_script"]
+__all__ = ["DEFAULT_DEAD_ZONE", "JoystickMapping", "StickFilter", "experiment_stick_script"]
 
 #: Default dead zone radius (fraction of full deflection); typical of spring-centred hobby sticks.
 DEFAULT_DEAD_ZONE = 0.05
@@ -71,6 +74,55 @@ class JoystickMapping:
     def targets(self, sticks: np.ndarray) -> np.ndarray:
         """Targets of a sequence of deflections, shape (N, 2) -> (N, 2) [rad]."""
         return np.array([self.target(float(x), float(y)) for x, y in np.asarray(sticks, float)]).reshape(-1, 2)
+
+
+class StickFilter:
+    """First-order low-pass of the stick deflection, one step per control cycle.
+
+    ``y_k = y_{k-1} + a (x_k - y_{k-1})`` with ``a = 1 - exp(-2 pi f_c / rate)``: the discrete
+    equivalent of ``1 / (1 + s / (2 pi f_c))`` sampled at ``rate``. ``cutoff_hz = 0`` passes the
+    deflection through unchanged. Non-finite samples are treated as the centre.
+
+    Parameters
+    ----------
+    cutoff_hz : float
+        Corner frequency [Hz], 0 (off) or in (0, rate / 2].
+    rate_hz : float
+        Control rate [Hz].
+    """
+
+    def __init__(self, cutoff_hz: float, rate_hz: float) -> None:
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise InputError("rate_hz", rate_hz, "a positive rate [Hz]")
+        if not (math.isfinite(cutoff_hz) and 0.0 <= cutoff_hz <= 0.5 * rate_hz):
+            raise InputError("--joystick-filter-hz", cutoff_hz, f"0 (off) or a corner frequency in (0, {0.5 * rate_hz:g}] Hz")
+        self.cutoff_hz = float(cutoff_hz)
+        self.alpha = 1.0 if cutoff_hz == 0 else 1.0 - math.exp(-2.0 * math.pi * cutoff_hz / rate_hz)
+        self._y = (0.0, 0.0)
+
+    def step(self, x: float, y: float) -> tuple[float, float]:
+        if not (math.isfinite(x) and math.isfinite(y)):
+            x, y = 0.0, 0.0
+        a, (px, py) = self.alpha, self._y
+        self._y = (px + a * (x - px), py + a * (y - py))
+        return self._y
+
+    def apply(self, sticks):
+        """Filter an iterable of ``(x, y)``; a generator of the filtered samples.
+
+        After the last input the output keeps converging to the last input (at most ten time
+        constants, then exactly it), so a released stick still ends at the centre."""
+        last = (0.0, 0.0)
+        for x, y in sticks:
+            last = (float(x), float(y)) if math.isfinite(x) and math.isfinite(y) else (0.0, 0.0)
+            yield self.step(*last)
+        if self.alpha < 1.0:
+            for _ in range(int(math.ceil(10.0 / self.alpha))):
+                if max(abs(a - b) for a, b in zip(self._y, last, strict=True)) < 1e-4:
+                    break
+                yield self.step(*last)
+        self._y = last
+        yield last
 
 
 #: Default timing of the synthesised experiment stick script [s]: push to the rim, one loop, release, wait.
