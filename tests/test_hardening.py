@@ -164,3 +164,11 @@ def test_subprocess_no_traceback() -> None:
                        capture_output=True, text=True, timeout=60, env={**os.environ, "CI": "1"})  # fmt: skip
     assert r.returncode == 2, r.stderr
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_stream_port_checked_before_planning(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    import cauto_opt.cli.cmd_stream as cs
+
+    monkeypatch.setattr(cs, "run", lambda args: (_ for _ in ()).throw(AssertionError("planned before the port check")))
+    code, _out, err = run_cli(["stream", "--port", "/dev/cauto-opt-no-such-port"], capsys)
+    assert_refused(code, err, "--port", "/dev/cauto-opt-no-such-port", "existing serial device")

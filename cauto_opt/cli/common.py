@@ -223,6 +223,8 @@ def option_name(dest: str) -> str:
 def _output_kind(command: str, args: argparse.Namespace, dest: str) -> str | None:
     if command == "twin" and dest == "out":
         return "dir" if getattr(args, "twin_command", None) == "replay" else "file"
+    if command == "study" and getattr(args, "study_command", None) != "run":
+        return None  # report/check read the results directory; they never create it
     if command == "trajectory" and dest == "json" and not isinstance(getattr(args, dest, None), str):
         return None
     return OUTPUT_OPTIONS.get((command, dest))
@@ -289,6 +291,22 @@ def check_output_path(option: str, text: Any, kind: str = "file") -> Path:
     return p
 
 
+#: Serial-device options checked before any planning: (command, dest).
+DEVICE_OPTIONS = frozenset({("stream", "port")})
+
+
+def check_device_path(option: str, text: str) -> str:
+    """A serial device that exists (a path such as ``/dev/ttyACM0``; pyserial URLs pass unchecked)."""
+    if "://" in text:
+        return text
+    p = check_path_text(option, text)
+    if not p.exists():
+        raise InputError(option, text, "an existing serial device, e.g. /dev/ttyACM0 (checked before planning)")
+    if p.is_dir():
+        raise InputError(option, text, "a serial device, not a directory")
+    return text
+
+
 def _as_float(option: str, value: Any, allowed: str) -> float | None:
     try:
         v = float(value)
@@ -316,6 +334,9 @@ def precheck_args(args: argparse.Namespace) -> None:
         kind = _output_kind(command, args, dest)
         if kind is not None and isinstance(value, (str, Path)):
             check_output_path(option, value, kind)
+            continue
+        if (command, dest) in DEVICE_OPTIONS and isinstance(value, str):
+            check_device_path(option, value)
             continue
         bound = SIZE_BOUNDS.get((command, dest))
         if bound is not None and not isinstance(value, bool):

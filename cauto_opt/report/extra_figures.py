@@ -18,12 +18,23 @@ def _e(x: Any) -> str:
     return html.escape(str(x))
 
 
+def _short(x: Any) -> str:
+    """A nested value with 4 significant digits (no 17-digit floats, no raw dict reprs)."""
+    if isinstance(x, bool) or x is None:
+        return str(x)
+    if isinstance(x, float):
+        return f"{x:.4g}"
+    if isinstance(x, Mapping):
+        return "; ".join(f"{str(k).replace('_', ' ')}: {_short(v)}" for k, v in x.items())
+    if isinstance(x, (list, tuple)):
+        return "[" + ", ".join(_short(v) for v in x) + "]"
+    return str(x)
+
+
 def _cell(c: Any) -> str:
     if isinstance(c, float):
         return f"{c:.2f}"
-    if isinstance(c, list):
-        return "[" + ", ".join(f"{x:.4g}" if isinstance(x, float) else str(x) for x in c) + "]"
-    return str(c)
+    return _short(c)
 
 
 def _rows_html(header: list[str], rows: list[list[Any]]) -> str:
