@@ -68,8 +68,8 @@ def test_vertebrae_model_equals_twin(emap):
     """Same mechanics: <= 0.01 mm up to 12.5 deg; in the tendon planes exact at every grid point.
 
     Out of the tendon planes the twin's joint is a pair of hinges Rx(a) Ry(b), the model's a bending
-    vector: the hinge order adds a twist a b / 2 per joint, a third-order tip offset that reaches
-    0.017 mm at 15 deg with 0.8 kg (N = 8) and halves with N (next test).
+    vector (consistent with the hinge order twisting each disk by about a b / 2): a third-order tip
+    offset that reaches 0.017 mm at 15 deg with 0.8 kg (N = 8) and halves with N (next test).
     """
     v = emap.tip_error_mm["vertebrae"]
     h = emap.held
