@@ -209,3 +209,22 @@ def test_pulse_checker_catches_wrong_widths():
         check_pulses(_synthetic_log([(1501.5, 1400, 1600, 1700), cmds[1]], cmds))
     with pytest.raises(AssertionError):  # servo 4 from the other command
         check_pulses(_synthetic_log([(1500, 1400, 1600, 1710), cmds[1]], cmds))
+
+
+def test_protocol_doc_matches_the_code():
+    """docs/protocol.md: the avrdude line is what `firmware flash` runs, every error code is listed,
+    the transcript excerpt is in the golden transcript, the example is protocol.py's."""
+    doc = (ROOT / "docs" / "protocol.md").read_text()
+    assert " ".join(firmware.flash_command(Path("servo_board.hex"), "/dev/ttyACM0")) in doc
+    for code in protocol.ErrorCode:
+        assert f"| `{code.value}` |" in doc, code
+    steps = {(h.decode("latin-1").rstrip("\n"), r) for h, r in read_transcript()}
+    lines = [line for line in doc.splitlines() if line.startswith(("> ", "< "))]
+    pairs = list(zip(lines[::2], lines[1::2], strict=True))
+    assert len(pairs) >= 5
+    for host, reply in pairs:
+        assert (host[2:], reply[2:]) in steps, (host, reply)
+    example = protocol.__doc__.split("Example::", 1)[1].strip().splitlines()
+    for line in example:
+        assert line.strip() in doc, line
+    assert str(protocol.MAX_LINE_BYTES) in doc and f"{protocol.MAX_LINE_BYTES} bytes" in doc

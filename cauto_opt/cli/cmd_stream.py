@@ -216,21 +216,21 @@ def run(args: argparse.Namespace) -> int:
     from cauto_opt.analysis.trajectory.joystick import StickFilter
 
     stick_filter = StickFilter(args.joystick_filter_hz, settings.rate_hz)  # validates before opening anything
+    from cauto_opt.drive.joystick_device import LiveJoystick
+
     with contextlib.ExitStack() as stack:
-        # 1. the port (and a simulated board behind it), before any planning
+        # 1. the joystick (a device is opened now: quick checks first)
+        sticks, joystick = _open_joystick(args)
+        live = sticks if isinstance(sticks, LiveJoystick) else None
+        if live is not None:
+            stack.callback(live.close)
+        # 2. the port (and a simulated board behind it), before any planning
         if isinstance(args.port, SimPort):
             device, described = _start_sim(args.sim, stack)
         else:
             device, described = args.port, {"port": args.port}
         port = _open_serial(device, args.baud, args.ack_timeout)
         stack.callback(port.close)
-        # 2. the joystick (a device is opened now, too)
-        sticks, joystick = _open_joystick(args)
-        from cauto_opt.drive.joystick_device import LiveJoystick
-
-        live = sticks if isinstance(sticks, LiveJoystick) else None
-        if live is not None:
-            stack.callback(live.close)
         joystick["filter_hz"] = stick_filter.cutoff_hz
         return _plan_and_stream(args, design, settings, port, sticks, live, stick_filter,
                                 {**described, "joystick": joystick})
