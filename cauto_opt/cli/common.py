@@ -275,7 +275,7 @@ def check_output_path(option: str, text: Any, kind: str = "file") -> Path:
         raise InputError(option, str(p), "a file path that is not a symbolic link")
     parent = p.parent if str(p.parent) else Path(".")
     if not parent.is_dir():
-        raise InputError(option, str(p), f"a file in an existing directory ({str(parent)!r} does not exist)")
+        raise InputError(option, str(p), f"a writable file in an existing directory ({str(parent)!r} does not exist)")
     existed = p.exists()
     if existed and not p.is_file():
         raise InputError(option, str(p), "a regular file path (not a device or pipe)")
