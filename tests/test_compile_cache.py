@@ -153,3 +153,22 @@ def test_compiled_batch_rejects_other_signatures():
     m = ca.SX.sym("m", 2, 2)
     with pytest.raises(ValueError, match="dense vector"):
         cc.compiled_batch(ca.Function("matrix_in", [m, x], [x]))
+
+
+@needs_compiler
+def test_untrusted_cache_entries_are_not_loaded(fresh_cache):
+    """A library (or cache directory) writable by group/others could hold anyone's code: refused, not loaded."""
+    fn = _toy_function(4, 2, "toy_trust")
+    lib = cc.compiled_batch(fn).library.path
+    cc.clear_memo()
+    os.chmod(lib, 0o777)
+    with pytest.raises(CompileError, match="refusing the compile cache entry"):
+        cc.compiled_batch(fn)
+    os.chmod(lib, 0o755)
+    cc.clear_memo()
+    os.chmod(fresh_cache, 0o777)
+    with pytest.raises(CompileError, match="not writable by group or others"):
+        cc.compiled_batch(fn)
+    os.chmod(fresh_cache, 0o700)
+    cc.clear_memo()
+    assert cc.compiled_batch(fn).library.path == lib  # trusted again: loaded from the cache

@@ -13,6 +13,9 @@ the IK solver of :mod:`cauto_opt.analysis.ik.codegen`) goes through :func:`compi
   which is then renamed over the final name (``os.replace``), so concurrent builders, parallel test
   workers or an interrupted build never leave a partial library under the final name;
 - **one flag set** (:data:`CFLAGS`) and **one timeout** (:data:`COMPILE_TIMEOUT_S`);
+- **only trusted files are loaded** (:func:`check_trusted`): the cache directory and each library
+  must belong to the user and not be writable by group or others, else a :class:`CompileError`
+  (a library there would run as the user's code);
 - **one failure behaviour**: :class:`cauto_opt.errors.CompileError` with the reason (no compiler,
   compiler failed with its output, timeout, library did not load). Callers that have a fallback
   catch it (``Evaluator.AUTO`` falls back to numpy); callers that asked for compiled code explicitly
@@ -51,6 +54,7 @@ __all__ = [
     "CompiledBatch",
     "CompiledLibrary",
     "cache_dir",
+    "check_trusted",
     "c_source",
     "clear_memo",
     "compile_functions",
@@ -170,7 +174,8 @@ def _digest(source: str, compiler: str) -> str:
 
 def _build(compiler: str, source: str, lib: Path) -> None:
     """Compile ``source`` into ``lib`` atomically (temporary names in the same directory, then rename)."""
-    lib.parent.mkdir(parents=True, exist_ok=True)
+    lib.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+    check_trusted(lib.parent)
     fd, tmp_c = tempfile.mkstemp(dir=lib.parent, prefix=f".{lib.stem}.", suffix=".c")
     with os.fdopen(fd, "w", encoding="utf-8") as fh:
         fh.write(source)
@@ -195,6 +200,31 @@ def _build(compiler: str, source: str, lib: Path) -> None:
         for tmp in (tmp_so, tmp_c):
             if os.path.exists(tmp):
                 os.unlink(tmp)
+
+
+def check_trusted(path: Path) -> None:
+    """Refuse a cache file or directory that someone else could have written (code would run from it).
+
+    Trusted: owned by the current user (or root running as root) and not writable by group or others.
+    On platforms without ownership (no ``os.getuid``) every path is trusted.
+
+    Raises
+    ------
+    CompileError
+        Naming the path, its owner and mode, and what to do.
+    """
+    getuid = getattr(os, "getuid", None)
+    if getuid is None:
+        return
+    st = path.lstat()
+    if path.is_symlink():
+        raise CompileError(f"refusing the compile cache entry {path}: it is a symbolic link (remove it)")
+    if st.st_uid != getuid() or st.st_mode & 0o022:
+        raise CompileError(
+            f"refusing the compile cache entry {path}: owner uid {st.st_uid}, mode {st.st_mode & 0o777:o}; "
+            f"only files of uid {getuid()} not writable by group or others are loaded "
+            f"(remove it, or point ${CACHE_ENV} at a private directory)"
+        )
 
 
 def compile_source(source: str, name: str) -> CompiledLibrary:
@@ -226,6 +256,8 @@ def compile_source(source: str, name: str) -> CompiledLibrary:
         if not lib.is_file():
             _LOG.info("compiling %s with %s", lib, compiler)
             _build(compiler, source, lib)
+        check_trusted(lib.parent)
+        check_trusted(lib)
         try:
             handle = ctypes.CDLL(str(lib))
         except OSError as exc:
