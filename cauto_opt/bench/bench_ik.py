@@ -37,6 +37,7 @@ from cauto_opt.analysis.ik.codegen import c_compiler
 from cauto_opt.analysis.ik.method import IPOPT_OPTIONS
 from cauto_opt.analysis.ik.problem import bounds, ik_nlp
 from cauto_opt.bench import BenchResult, time_per_item
+from cauto_opt.model.backbone import backbone_model_for
 from cauto_opt.model.design import PRESETS, Design
 from cauto_opt.model.kinematics import tendon_lengths_from_bending_coordinates
 from cauto_opt.model.statics import Load, equilibrium_residual, stiffness_scale
@@ -97,14 +98,14 @@ def _ours_single(quick: bool) -> tuple[float, list[BendingTarget], Load, list[tu
 
 def _fresh_ipopt(design: Design, target: BendingTarget, load: Load) -> tuple[np.ndarray, np.ndarray]:
     """What a user writes first: build the NLP and an IPOPT solver for this target, solve."""
-    nlp, lay = ik_nlp(TargetKind.BENDING, Objective.MIN_SUM_SQUARES, design.n_tendons)
+    nlp, lay = ik_nlp(TargetKind.BENDING, Objective.MIN_SUM_SQUARES, backbone_model_for(design))
     solver = ca.nlpsol("fresh", "ipopt", {k: nlp[k] for k in ("x", "p", "f", "g")}, IPOPT_OPTIONS)
     lbx, ubx, lbg, ubg = bounds(design, lay)
     sv = ik_solver(design)
     p = sv.parameters(target, load)
     sol = solver(x0=sv.initial_guess(p), p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
     x, g = np.asarray(sol["x"]).ravel(), np.asarray(sol["g"]).ravel()
-    return x[4 : 4 + design.n_tendons], g[lay.length_slice]
+    return x[lay.tension_slice], g[lay.length_slice]
 
 
 def _slsqp(design: Design, target: BendingTarget, load: Load) -> tuple[np.ndarray, np.ndarray]:
@@ -180,8 +181,8 @@ def bench_batch_vs_ipopt(quick: bool) -> BenchResult:
     )  # fmt: skip
 
 
-def _per_solve(method: Method, targets: list[BendingTarget], load: Load) -> tuple[float, list[Any]]:
-    solver = ik_solver(_design(), TargetKind.BENDING, Objective.MIN_SUM_SQUARES, method)
+def _per_solve(method: Method, targets: list[BendingTarget], load: Load, design: Design | None = None) -> tuple[float, list[Any]]:
+    solver = ik_solver(design or _design(), TargetKind.BENDING, Objective.MIN_SUM_SQUARES, method)
     solver.solve(targets[0], load)  # build (and for COMPILED compile or load) once, outside the timing
     us, res = _median_per_call(lambda t: solver.solve(t, load), targets)
     return us, res
@@ -220,7 +221,25 @@ def bench_sqp_vs_ipopt(quick: bool) -> BenchResult:
     )  # fmt: skip
 
 
+def bench_vertebrae_sqp_vs_ipopt(quick: bool) -> BenchResult:
+    """The vertebra chain (N = 8, 32 coordinates): default SQP against the prebuilt IPOPT reference."""
+    design = _design().replace(backbone_model="vertebrae", vertebra_count=8)
+    load = Load.from_design(design)
+    targets = _targets(design, 5 if quick else 20)
+    ours_us, a = _per_solve(Method.SQP, targets, load, design)
+    base_us, b = _per_solve(Method.IPOPT, targets, load, design)
+    agree = all(
+        x.ok and y.ok and np.max(np.abs(x.tensions_N - y.tensions_N)) <= _AGREE_TOL
+        and np.max(np.abs(x.tendon_lengths_m - y.tendon_lengths_m)) <= _AGREE_TOL
+        for x, y in zip(a, b, strict=True)
+    )  # fmt: skip
+    label = (f"vertebrae:8 prebuilt Method.IPOPT per solve (median); ours: Method.SQP on the same model (ik_sqp_vs_ipopt "
+             f"is the constant-curvature figure of the same run); agree: tensions and lengths within {_AGREE_TOL:g}")  # fmt: skip
+    return BenchResult(ours_us=ours_us, baseline_us=base_us, agree=agree, n=len(targets), baseline=label)
+
+
 BENCHMARKS = {
+    "ik_vertebrae_sqp_vs_ipopt": bench_vertebrae_sqp_vs_ipopt,
     "ik_single_vs_fresh_ipopt": bench_single_vs_fresh_ipopt,
     "ik_single_vs_slsqp": bench_single_vs_slsqp,
     "ik_batch_vs_ipopt": bench_batch_vs_ipopt,
