@@ -10,7 +10,8 @@ are refused), one configuration per row, ``#`` starts a comment line::
 
 or ``.json``: ``{"waypoints": [{"theta_deg": 0, "phi_deg": 0}, ...]}``.
 
-Joystick file (``.csv``): header ``time_s,x,y``; deflections in [-1, 1], times increasing from 0.
+Joystick file (``.csv``): header ``time_s,x,y``; deflections in [-1, 1], times increasing from 0 and at
+most :data:`MAX_JOYSTICK_DURATION_S` (one hour).
 It is resampled (sample and hold) onto the control grid.
 """
 
@@ -26,13 +27,16 @@ import numpy as np
 from cauto_opt.analysis.trajectory.planning import WaypointPath
 from cauto_opt.errors import InputError
 
-__all__ = ["WAYPOINT_COLUMNS", "read_joystick_file", "read_waypoint_file"]
+__all__ = ["MAX_JOYSTICK_DURATION_S", "WAYPOINT_COLUMNS", "read_joystick_file", "read_waypoint_file"]
 
 WAYPOINT_COLUMNS = ("theta_deg", "phi_deg")
 JOYSTICK_COLUMNS = ("time_s", "x", "y")
 _MIN_WAYPOINTS = 2
 #: Largest accepted stick deflection magnitude (a square gate reaches sqrt(2)).
 _MAX_DEFLECTION = math.sqrt(2.0) + 1e-9
+#: Longest joystick recording accepted [s]: the file is resampled onto one row per control cycle,
+#: so its last time sizes the result (one hour at the highest stream rate, 1 kHz, is 58 MB).
+MAX_JOYSTICK_DURATION_S = 3600.0
 
 
 def _read_text(path: Path, what: str) -> str:
@@ -48,18 +52,22 @@ def _read_text(path: Path, what: str) -> str:
         raise InputError(what, src, f"a readable file ({e.strerror or e})") from None
 
 
-def _rows(path: Path, columns: tuple[str, ...], what: str) -> list[list[float]]:
+def _numbered_rows(path: Path, columns: tuple[str, ...], what: str) -> list[tuple[int, list[float]]]:
+    """``(line number in the file, values in the order of columns)`` per data row."""
     src = str(path)
-    lines = [ln for ln in _read_text(path, what).splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-    if not lines:
+    numbered = [
+        (n, ln) for n, ln in enumerate(_read_text(path, what).splitlines(), start=1)
+        if ln.strip() and not ln.lstrip().startswith("#")
+    ]
+    if not numbered:
         raise InputError(what, src, f"a CSV file with a header {','.join(columns)} and data rows")
-    reader = csv.reader(lines)
-    header = [h.strip() for h in next(reader)]
+    header = [h.strip() for h in next(csv.reader([numbered[0][1]]))]
     if sorted(header) != sorted(columns):
         raise InputError("header", ",".join(header), f"exactly the columns {','.join(columns)}", src)
     order = [header.index(c) for c in columns]
     out = []
-    for lineno, row in enumerate(reader, start=2):
+    for lineno, line in numbered[1:]:
+        row = next(csv.reader([line]), [])
         if len(row) != len(header):
             raise InputError(f"row {lineno}", ",".join(row), f"{len(header)} comma-separated numbers", src)
         try:
@@ -68,8 +76,12 @@ def _rows(path: Path, columns: tuple[str, ...], what: str) -> list[list[float]]:
             raise InputError(f"row {lineno}", ",".join(row), "numbers only", src) from None
         if not all(math.isfinite(v) for v in vals):
             raise InputError(f"row {lineno}", ",".join(row), "finite numbers (no NaN or infinity)", src)
-        out.append(vals)
+        out.append((lineno, vals))
     return out
+
+
+def _rows(path: Path, columns: tuple[str, ...], what: str) -> list[list[float]]:
+    return [vals for _n, vals in _numbered_rows(path, columns, what)]
 
 
 def read_waypoint_file(path: str | Path) -> WaypointPath:
@@ -123,17 +135,30 @@ def read_joystick_file(path: str | Path, rate_hz: float) -> np.ndarray:
         ``(x, y)`` per control cycle, N = floor(last time * rate) + 1.
     """
     p = Path(path)
-    rows = np.array(_rows(p, JOYSTICK_COLUMNS, "--joystick"))
     src = str(p)
-    if rows.shape[0] < 1:
+    if not (math.isfinite(rate_hz) and rate_hz > 0):
+        raise InputError("--rate", rate_hz, "a positive control rate [Hz]")
+    numbered = _numbered_rows(p, JOYSTICK_COLUMNS, "--joystick")
+    if not numbered:
         raise InputError("--joystick", src, "at least one data row")
+    lines = [n for n, _vals in numbered]
+    rows = np.array([vals for _n, vals in numbered])
     t = rows[:, 0]
-    if t[0] < 0.0 or np.any(np.diff(t) <= 0.0):
-        raise InputError("time_s", src, "times >= 0, strictly increasing")
+    # before anything is sized by the times: one sample per control cycle up to the last time
+    beyond = np.nonzero((t < 0.0) | (t > MAX_JOYSTICK_DURATION_S))[0]
+    if beyond.size:
+        i = int(beyond[0])
+        raise InputError(f"line {lines[i]} time_s", float(t[i]),
+                         f"a time in [0, {MAX_JOYSTICK_DURATION_S:g}] s (a recording of at most one hour)", src)
+    back = np.nonzero(np.diff(t) <= 0.0)[0]
+    if back.size:
+        i = int(back[0]) + 1
+        raise InputError(f"line {lines[i]} time_s", float(t[i]),
+                         f"times strictly increasing (the previous row has {float(t[i - 1])!r})", src)
     mag = np.hypot(rows[:, 1], rows[:, 2])
     bad = np.nonzero(mag > _MAX_DEFLECTION)[0]
     if bad.size:
-        raise InputError(f"row {int(bad[0]) + 2}", rows[bad[0], 1:].tolist(), "deflections x, y in [-1, 1]", src)
+        raise InputError(f"row {lines[int(bad[0])]}", rows[bad[0], 1:].tolist(), "deflections x, y in [-1, 1]", src)
     grid = np.arange(int(math.floor(t[-1] * rate_hz)) + 1) / rate_hz
     idx = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, t.size - 1)
     out = rows[idx, 1:].copy()
