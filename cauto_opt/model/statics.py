@@ -202,10 +202,16 @@ def casadi_statics(model: BackboneModel) -> ca.Function:
     f = ca.SX.sym("tensions", model.n_tendons)
     w = ca.SX.sym("load", LOAD_SIZE)
     e = statics_expressions(model, q, p, f, w)
+    # d residual / dq as the Hessian of the potential energy (exact for every conservative load:
+    # tensions, forces, the carried mass's and the disks' weights) minus the derivative of the
+    # external moment's generalised force, the one non-conservative term: the same matrix as
+    # ca.jacobian(residual, q) with fewer instructions (the Hessian's symmetry is exploited)
+    external_moment = w[LOAD_SIZE - 3 :]
+    jac = ca.hessian(e["energy"], q)[0] - ca.jacobian(moment_generalised_force(e["R"], q, external_moment), q)
     return ca.Function(
         "torso_statics",
         [q, p, f, w],
-        [e["residual"], ca.jacobian(e["residual"], q), e["energy"]],
+        [e["residual"], jac, e["energy"]],
         ["q", "params", "tensions", "load"],
         ["residual", "jacobian", "energy"],
     )
@@ -436,7 +442,9 @@ def forward_statics(design: Design, tensions: Any, load: Load | None = None) -> 
     rel_stiffness = relative_stiffness(design, jac)
     q = q.reshape(lead + (nq,))
     b = model.bending_coordinates_from_coordinates(q)
-    transform, lengths = batch_forward_kinematics(design, q, Evaluator.NUMPY)  # one pose per solve: no compile
+    t_flat, l_flat = model_functions(model).fk_flat(q.reshape(-1, nq).T, params)  # CasADi VM: no compile, no disks
+    transform = np.asarray(t_flat).T.reshape(lead + (4, 4))
+    lengths = np.asarray(l_flat).T.reshape(lead + (n,))
     return StaticsResult(
         configuration=configuration_from_bending_coordinates(b),
         bending_coordinates=b,
