@@ -209,6 +209,7 @@ def build_report(directory: str | Path) -> Path:
             figures.append(("Objective over the design grid", heat))
         figures.append(("Workspace maps of the baseline and the best design", plot_workspace_maps(res, fig_dir)))
     figures.extend(_extra_figures(study, res, artifacts, fig_dir))
+    sections = _section_figures(artifacts, fig_dir)  # drawn inside their own report sections
     tables = _write_tables(study, res, directory / TABLES_DIR)
     summary = {
         "study": study.name,
@@ -222,13 +223,13 @@ def build_report(directory: str | Path) -> Path:
         "baseline": _design_record(res.baseline),
         "gain_over_baseline": _gains(study, res),
         "pareto_size": len(res.pareto),
-        "figures": [str(p.relative_to(directory)) for _, p in figures],
+        "figures": [str(p.relative_to(directory)) for _, p in figures + [f for fs in sections.values() for f in fs]],
         "tables": [str(p.relative_to(directory)) for p in tables],
         "extras": sorted(artifacts),
         "provenance": prov,
     }
     _write_atomic(directory / SUMMARY_NAME, json.dumps(_finite_json(summary), indent=2, allow_nan=False))
-    html = render_html(study, res, summary, figures, tables, artifacts, directory)
+    html = render_html(study, res, summary, figures, tables, artifacts, directory, section_figures=sections)
     out = directory / REPORT_NAME
     _write_atomic(out, html)
     return out
@@ -264,3 +265,9 @@ def _extra_figures(study: Study, res: StudyResults, artifacts: dict[str, Any], f
     from cauto_opt.report.extra_figures import extra_figures
 
     return extra_figures(study, res, artifacts, fig_dir)
+
+
+def _section_figures(artifacts: dict[str, Any], fig_dir: Path) -> dict[str, list[tuple[str, Path]]]:
+    from cauto_opt.report.twin_sections import section_figures
+
+    return section_figures(artifacts, fig_dir)

@@ -104,10 +104,11 @@ def _pareto_table(study: Study, res: StudyResults) -> str:
     return "<h2>Pareto front</h2>" + note + ".</p>" + _table(header, rows, left_cols=0)
 
 
-def _extras_html(artifacts: Mapping[str, Any]) -> str:
+def _extras_html(artifacts: Mapping[str, Any], section_figures: Mapping[str, Sequence[tuple[str, Path]]], directory: Path) -> str:
     from cauto_opt.report.extra_figures import extras_html
+    from cauto_opt.report.twin_sections import sections_html
 
-    return extras_html(artifacts)
+    return extras_html(artifacts) + "\n" + sections_html(artifacts, section_figures, lambda c, p: _figure(c, p, directory))
 
 
 def render_html(
@@ -118,8 +119,9 @@ def render_html(
     tables: Sequence[Path],
     artifacts: Mapping[str, Any],
     directory: Path,
+    section_figures: Mapping[str, Sequence[tuple[str, Path]]] | None = None,
 ) -> str:
-    """The report as one HTML string."""
+    """The report as one HTML string (``section_figures``: figures shown inside the extras' sections)."""
     parts = [f"<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>{_e(study.title)}</title>",
              f"<style>{_CSS}</style></head><body>", f"<h1>{_e(study.title)}</h1>"]  # fmt: skip
     if study.description:
@@ -155,7 +157,7 @@ def render_html(
     parts.append("<h2>Figures</h2>")
     parts.extend(_figure(c, p, directory) for c, p in figures)
     parts.append(_pareto_table(study, res))
-    parts.append(_extras_html(artifacts))
+    parts.append(_extras_html(artifacts, section_figures or {}, directory))
     parts.append("<h2>Tables</h2><ul>")
     parts.extend(f'<li><a href="{_e(p.relative_to(directory).as_posix())}">{_e(p.name)}</a></li>' for p in tables)
     parts.append('<li><a href="summary.json">summary.json</a></li></ul>')

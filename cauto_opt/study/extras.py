@@ -6,6 +6,11 @@
 ``experiment_trajectory``
     The paper's section 3.2 experiment (centre -> border -> once around -> centre), planned with
     :mod:`cauto_opt.analysis.trajectory` when that package is installed.
+``twin``, ``shaped_trajectories``
+    The experiment path replayed in the MuJoCo twin, its modes and error maps; shaped vs unshaped
+    (:mod:`cauto_opt.study.twin_extra`).
+``calibration``
+    A calibrated baseline against the assumed design (:mod:`cauto_opt.study.calibration_extra`).
 """
 
 from __future__ import annotations
@@ -185,4 +190,19 @@ def compute_extras(study: Study, have: Mapping[str, Any]) -> dict[str, Any]:
             from cauto_opt.study.trajectory_extra import experiment_trajectory
 
             out[Extra.EXPERIMENT_TRAJECTORY.value] = experiment_trajectory(study)
+    want_twin = Extra.TWIN in study.extras and Extra.TWIN.value not in have
+    want_shaped = Extra.SHAPED_TRAJECTORIES in study.extras and Extra.SHAPED_TRAJECTORIES.value not in have
+    if (want_twin or want_shaped) and trajectory_available() and twin_available():
+        from cauto_opt.study.twin_extra import twin_extras
+
+        out.update(twin_extras(study, want_twin, want_shaped))
+    if Extra.CALIBRATION in study.extras and Extra.CALIBRATION.value not in have:
+        from cauto_opt.study.calibration_extra import calibration_comparison
+
+        out[Extra.CALIBRATION.value] = calibration_comparison(study)
     return out
+
+
+def twin_available() -> bool:
+    """Whether MuJoCo (the twin's engine) is installed."""
+    return importlib.util.find_spec("mujoco") is not None

@@ -11,7 +11,7 @@ allowed ones)::
     [[constraints]]              metric, min and/or max
     [evaluation]                 n_theta, n_phi (pose grid per design)
     [gradient]                   starts, directions, max_iter (method = "gradient")
-    [report]                     extras = ["tendon_range", "experiment_trajectory"]
+    [report]                     extras = ["tendon_range", "experiment_trajectory", "twin", "shaped_trajectories", "calibration"]
 
 The problem (variables, objectives, constraints) is separate from the method and its options, as in
 rockit: the same problem can be swept on a grid, filtered to its Pareto front, or optimised by
@@ -88,6 +88,9 @@ class Extra(enum.Enum):
 
     TENDON_RANGE = "tendon_range"
     EXPERIMENT_TRAJECTORY = "experiment_trajectory"
+    TWIN = "twin"
+    SHAPED_TRAJECTORIES = "shaped_trajectories"
+    CALIBRATION = "calibration"
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,264 @@
+"""Report extras of the MuJoCo twin (issues 10 and 11), computed once per study for its baseline.
+
+``twin``
+    The paper's experiment path (the plan of the ``experiment_trajectory`` extra: unshaped, 100 Hz)
+    replayed in the twin (:func:`cauto_opt.twin.shaping.replay_plan`, servo slew on, 1.5 s settle):
+    the replay summary, planned vs simulated bending, tensions and the distance of {S} from the
+    plan and from the twin's equilibrium under the final command, stored at
+    :data:`TWIN_STORED_RATE_HZ`; the twin's first modes at the servo-held straight pose
+    (:func:`cauto_opt.twin.modes.twin_modes`); the error maps of the project models against the
+    twin on the default grid of ``cauto-opt twin errors`` (:func:`cauto_opt.twin.error_maps.error_map`);
+    optionally an animation of the replay (``animation``, :mod:`cauto_opt.study.twin_render`).
+``shaped_trajectories``
+    The same path planned with ``--shaping auto`` (ZVD at the model's first bending mode where the
+    plan stops) replayed beside the unshaped plan: stop time, residual sway, smallest tension and
+    slack fraction while moving (:class:`cauto_opt.twin.shaping.PlanReplay`), and sway and smallest
+    tension over time for the plot.
+
+Everything is JSON-ready and stored as study artifacts: ``cauto-opt study report`` redraws it
+without running the twin.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "TWIN_STORED_RATE_HZ",
+    "error_map_from_dict",
+    "error_map_to_dict",
+    "twin_extras",
+]
+
+#: Rate at which the replay samples are stored for the report figures [Hz].
+TWIN_STORED_RATE_HZ = 50.0
+#: Modes listed in the report.
+TWIN_MODES_SHOWN = 6
+#: Time after the last command the replays continue [s] (as :func:`replay_plan`).
+SETTLE_S = 1.5
+#: The sway plots start this long before the final stop [s].
+SWAY_WINDOW_BEFORE_S = 0.3
+
+
+def _rotation_zyx(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+    """``R = Rz(yaw) Ry(pitch) Rx(roll)``, shape (..., 3, 3) (the replay log's IMU convention)."""
+    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
+    return np.stack([
+        np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
+        np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
+        np.stack([-sp, cp * sr, cp * cr], -1),
+    ], -2)  # fmt: skip
+
+
+def _bending_vector_from_log(res: Any) -> np.ndarray:
+    """Bending vector u = theta (cos phi, sin phi) of {S} from the logged IMU orientation [rad], (S, 2)."""
+    rot = _rotation_zyx(*(np.radians(res.column(c)) for c in ("roll_deg", "pitch_deg", "yaw_deg")))
+    z = rot[..., :, 2]
+    theta = np.arccos(np.clip(z[:, 2], -1.0, 1.0))
+    phi = np.arctan2(z[:, 1], z[:, 0])
+    return np.stack([theta * np.cos(phi), theta * np.sin(phi)], -1)
+
+
+def _plan_at(tr: Any, t: np.ndarray) -> np.ndarray:
+    """Planned bending vector at times ``t`` (zero-order hold of the samples, last sample after the end)."""
+    k = np.clip(np.searchsorted(tr.time_s, t + 1e-9, side="right") - 1, 0, tr.time_s.size - 1)
+    return tr.position[k]
+
+
+def _stored_rows(res: Any) -> np.ndarray:
+    t = res.column("time_s")
+    dt = float(t[1] - t[0]) if t.size > 1 else 1.0
+    step = max(1, int(round(1.0 / (TWIN_STORED_RATE_HZ * dt))))
+    return np.arange(0, t.size, step)
+
+
+def _tip_m(res: Any) -> np.ndarray:
+    return 1e-3 * np.column_stack([res.column(c) for c in ("tip_x_mm", "tip_y_mm", "tip_z_mm")])
+
+
+def _final_equilibrium_m(design: Any, commands: Any) -> np.ndarray:
+    from cauto_opt.twin.statics import twin_statics
+
+    return np.asarray(twin_statics(design, servo_angles_rad=commands.angles_rad[-1]).position, float)
+
+
+def _replay(design: Any, tr: Any) -> tuple[Any, Any, np.ndarray]:
+    from cauto_opt.twin.shaping import commands_of, replay_plan
+
+    cmds = commands_of(design, tr.time_s, tr.servo_angles_rad, source="experiment path")
+    pr = replay_plan(design, cmds, settle_s=SETTLE_S)
+    return pr, cmds, _final_equilibrium_m(design, cmds)
+
+
+def _twin_section(design: Any, space: Any, tr: Any, pr: Any, eq: np.ndarray) -> dict[str, Any]:
+    from cauto_opt.model.kinematics import transform_from_bending_coordinates
+
+    res = pr.result
+    n = design.n_tendons
+    rows = _stored_rows(res)
+    t = res.column("time_s")[rows]
+    u_twin = _bending_vector_from_log(res)[rows]
+    u_plan = _plan_at(tr, t)
+    plan_tip = transform_from_bending_coordinates(design, space.bending_coordinates(u_plan))[..., :3, 3]
+    tip = _tip_m(res)[rows]
+    tensions = np.column_stack([res.column(f"tension{i + 1}_N")[rows] for i in range(n)])
+    return {
+        "design": design.name,
+        "vertebrae": design.vertebra_count,
+        "settle_s": SETTLE_S,
+        "summary": res.summary,
+        "plan_replay": pr.row(),
+        "samples": {
+            "time_s": t.tolist(),
+            "plan_ux_rad": u_plan[:, 0].tolist(),
+            "plan_uy_rad": u_plan[:, 1].tolist(),
+            "twin_ux_rad": u_twin[:, 0].tolist(),
+            "twin_uy_rad": u_twin[:, 1].tolist(),
+            "tensions_N": tensions.tolist(),
+            "distance_from_plan_mm": (1e3 * np.linalg.norm(tip - plan_tip, axis=1)).tolist(),
+            "distance_from_final_equilibrium_mm": (1e3 * np.linalg.norm(tip - eq, axis=1)).tolist(),
+        },
+        "tension_min_N": design.tension_min_N,
+        "tension_max_N": design.tension_max_N,
+    }
+
+
+def _sway_series(pr: Any, eq: np.ndarray) -> dict[str, Any]:
+    res = pr.result
+    rows = _stored_rows(res)
+    t = res.column("time_s")
+    keep = rows[t[rows] >= pr.stop_s - SWAY_WINDOW_BEFORE_S]
+    ten = np.column_stack([res.column(f"tension{i + 1}_N") for i in range(res.n_tendons)])
+    return {
+        "sway_time_s": t[keep].tolist(),
+        "sway_mm": (1e3 * np.linalg.norm(_tip_m(res)[keep] - eq, axis=1)).tolist(),
+        "time_s": t[rows].tolist(),
+        "min_tension_N": np.min(ten[rows], axis=1).tolist(),
+    }
+
+
+def _modes(design: Any) -> dict[str, Any]:
+    from cauto_opt.twin.modes import twin_modes
+
+    mr = twin_modes(design)
+    return {
+        "pose": "servo-held straight torso, every tendon at 4 x tension_min_N (cauto-opt twin modes default)",
+        "overdamped": int(mr.overdamped),
+        "modes": [
+            {"kind": m.kind, "frequency_Hz": float(m.frequency_Hz), "damped_frequency_Hz": float(m.damped_frequency_Hz),
+             "damping_ratio": float(m.damping_ratio), "nodes": int(m.nodes),
+             "energy_share": {k: float(v) for k, v in m.energy_share.items()}}  # fmt: skip
+            for m in mr.modes[:TWIN_MODES_SHOWN]
+        ],
+    }
+
+
+_EMAP_BOOL = ("held", "twin_stable", "twin_converged")
+_EMAP_FLOAT = ("payloads_kg", "theta_deg", "phi_deg", "tensions_N", "twin_position_mm", "twin_configuration_deg")
+
+
+def error_map_to_dict(emap: Any) -> dict[str, Any]:
+    """An :class:`~cauto_opt.twin.error_maps.ErrorMap` as JSON-ready data (NaN as None)."""
+
+    def fl(a: Any) -> Any:
+        a = np.asarray(a, float)
+        return np.where(np.isfinite(a), a, None).tolist()
+
+    out: dict[str, Any] = {k: fl(getattr(emap, k)) for k in _EMAP_FLOAT}
+    out.update({k: np.asarray(getattr(emap, k), bool).tolist() for k in _EMAP_BOOL})
+    out["binding"] = np.asarray(emap.binding).astype(str).tolist()
+    for k in ("tip_error_mm", "orientation_error_deg"):
+        out[k] = {m: fl(v) for m, v in getattr(emap, k).items()}
+    out["model_converged"] = {m: np.asarray(v, bool).tolist() for m, v in emap.model_converged.items()}
+    out["vertebra_count"] = int(emap.vertebra_count)
+    out["gravity"] = bool(emap.gravity)
+    return out
+
+
+def error_map_from_dict(data: Mapping[str, Any]) -> Any:
+    """Rebuild the stored error map (no recomputation)."""
+    from cauto_opt.twin.error_maps import ErrorMap
+
+    def fa(v: Any) -> np.ndarray:
+        return np.array(v, dtype=float)  # None -> nan
+
+    return ErrorMap(
+        **{k: fa(data[k]) for k in _EMAP_FLOAT},
+        **{k: np.asarray(data[k], bool) for k in _EMAP_BOOL},
+        binding=np.asarray(data["binding"], dtype=str),
+        tip_error_mm={m: fa(v) for m, v in data["tip_error_mm"].items()},
+        orientation_error_deg={m: fa(v) for m, v in data["orientation_error_deg"].items()},
+        model_converged={m: np.asarray(v, bool) for m, v in data["model_converged"].items()},
+        vertebra_count=int(data["vertebra_count"]),
+        gravity=bool(data["gravity"]),
+    )
+
+
+def _error_maps(design: Any) -> dict[str, Any]:
+    from cauto_opt.twin.error_maps import DEFAULT_PHI_STEP_DEG, DEFAULT_THETA_STEP_DEG, error_map
+
+    emap = error_map(design)
+    return {
+        "grid": {"theta_step_deg": DEFAULT_THETA_STEP_DEG, "phi_step_deg": DEFAULT_PHI_STEP_DEG,
+                 "payloads_kg": np.asarray(emap.payloads_kg, float).tolist()},  # fmt: skip
+        "summary": emap.summary(),
+        "map": error_map_to_dict(emap),
+    }
+
+
+def twin_extras(study: Any, want_twin: bool, want_shaped: bool, animate: bool = True) -> dict[str, Any]:
+    """The ``twin`` and/or ``shaped_trajectories`` extras of ``study.base`` (name -> JSON-ready value).
+
+    The unshaped experiment plan and its replay are computed once and shared by both.
+    """
+    from cauto_opt.analysis.trajectory import PlannerSettings, experiment_path, plan_waypoints, planning_space
+
+    design = study.base
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    space = planning_space(design)
+    path = experiment_path(space)
+    plain = plan_waypoints(space, path, PlannerSettings())
+    pr0, cmds0, eq0 = _replay(design, plain.trajectory)
+    timings["plan_and_replay_s"] = time.perf_counter() - t0
+    out: dict[str, Any] = {}
+    if want_twin:
+        t1 = time.perf_counter()
+        twin = _twin_section(design, space, plain.trajectory, pr0, eq0)
+        twin["modes"] = _modes(design)
+        twin["error_maps"] = _error_maps(design)
+        timings["modes_and_error_maps_s"] = time.perf_counter() - t1
+        if animate:
+            from cauto_opt.study.twin_render import render_replay_gif
+
+            t2 = time.perf_counter()
+            twin["animation"] = render_replay_gif(design, cmds0)
+            timings["animation_s"] = time.perf_counter() - t2
+        twin["timings"] = timings
+        out["twin"] = twin
+    if want_shaped:
+        from cauto_opt.analysis.trajectory.shaping import shaper_for
+
+        t3 = time.perf_counter()
+        rate = plain.trajectory.rate_hz
+        sh = shaper_for(space, "auto", path.points[-1], rate_hz=rate)
+        shaped = plan_waypoints(space, path, PlannerSettings(rate_hz=rate), shaper=sh)
+        pr1, _, eq1 = _replay(design, shaped.trajectory)
+        period = 1.0 / (sh.mode_Hz * math.sqrt(1.0 - sh.damping_ratio**2))
+        out["shaped_trajectories"] = {
+            "design": design.name,
+            "shaper": {"kind": sh.kind, "mode_Hz": float(sh.mode_Hz), "design_frequency_Hz": float(sh.frequency_Hz),
+                       "damping_ratio": float(sh.damping_ratio), "duration_s": float(sh.duration_s),
+                       "mode_period_s": period},  # fmt: skip
+            "plans_ok": {"none": bool(plain.checks.ok), "auto": bool(shaped.checks.ok)},
+            "rows": {"none": pr0.row(), "auto": pr1.row()},
+            "series": {"none": _sway_series(pr0, eq0), "auto": _sway_series(pr1, eq1)},
+            "tension_min_N": design.tension_min_N,
+            "elapsed_s": time.perf_counter() - t3 + (0.0 if want_twin else timings["plan_and_replay_s"]),
+        }
+    return out
