@@ -7,6 +7,7 @@ the model's numpy ``equilibrium_residual`` solved with scipy ``fsolve`` (structu
 inverse statics of :mod:`cauto_opt.analysis.ik` (tension distribution and status).
 """
 
+import dataclasses
 import itertools
 import math
 import warnings
@@ -22,6 +23,7 @@ from cauto_opt.analysis.wrench import (
     FeasibilityStatus,
     LoadCase,
     TensionSource,
+    VertexModel,
     wrench_feasibility,
     wrench_feasibility_batch,
 )
@@ -36,6 +38,9 @@ from cauto_opt.model.statics import Load, equilibrium_residual
 NO_LOAD = LoadCase(payload_kg=0.0)
 REL = 1e-9
 
+
+#: The approximation, named where a test checks the linearised formulation itself.
+LINEARISED = FeasibilitySettings(vertex_model=VertexModel.LINEARISED)
 
 def limits(design):
     return design.tension_min_N, design.tension_max_N
@@ -65,7 +70,7 @@ def test_straight_pose_wrench_box(design):
     so the box adds |W_y| + (ell+dl)/2 |P_x| to the u_x demand and |W_x| + (ell+dl)/2 |P_y| to u_y."""
     lo, hi = limits(design)
     box = (3.0, 1.0, 7.0, 0.05, 0.2, 0.3)  # P_z, W_z do not load the bending directions here
-    r = wrench_feasibility(design, 0.0, 0.0, LoadCase(payload_kg=0.0, wrench_box=box))
+    r = wrench_feasibility(design, 0.0, 0.0, LoadCase(payload_kg=0.0, wrench_box=box), LINEARISED)
     lever = 0.5 * (design.backbone_length_m + r.configuration[2])
     demand = max(box[4] + lever * box[0], box[3] + lever * box[1])
     assert r.capacity_margin == pytest.approx(design.tendon_radius_m * (hi - lo) - demand, rel=REL)
@@ -243,8 +248,9 @@ def test_verdicts_and_margins_agree_with_independent_methods(design, rng):
     for load, settings in random_cases(design, rng, 6):
         th = design.bending_angle_max_rad * np.sqrt(rng.uniform(0, 1, n_poses))
         ph = rng.uniform(0, 2 * np.pi, n_poses)
+        settings = dataclasses.replace(settings, vertex_model=VertexModel.LINEARISED)
         r = wrench_feasibility_batch(design, th, ph, load, settings)
-        rc = wrench_feasibility_batch(design, th, ph, load, FeasibilitySettings(settings.tension_min_N, settings.tension_max_N, method=FeasibilityMethod.CLARABEL))
+        rc = wrench_feasibility_batch(design, th, ph, load, dataclasses.replace(settings, method=FeasibilityMethod.CLARABEL))
         lo, hi = r.tension_limits_N
         s, lr = r.structure, r.length_rows
         for k in range(n_poses):
@@ -359,7 +365,7 @@ def test_tension_distribution_matches_an_independent_qp(design, rng):
     settings = FeasibilitySettings(reference_tension_N=mid)  # high reference: the length rows become active
     r = wrench_feasibility_batch(design, th, ph, load, settings)
     sources = set(r.tension_source)
-    assert TensionSource.CLARABEL in sources and TensionSource.CLOSED_FORM in sources, sources
+    assert TensionSource.EXACT_QP in sources and TensionSource.CLOSED_FORM in sources, sources
     assert np.any(r.length_active != 0) and np.any(r.tension_active != 0)
     lo, hi = r.tension_limits_N
     lr = r.length_rows  # no wrench box: the nominal rows
@@ -458,7 +464,7 @@ def test_stroke_limited_fixed_point_converges_to_solver_accuracy(design):
     factors = np.linspace(1.0, 1.15, 16)
     th, ph = np.outer(factors, geo).ravel(), np.tile(phi, factors.size)
     r = wrench_feasibility_batch(d, th, ph)
-    clarabel = np.flatnonzero(r.tension_source == TensionSource.CLARABEL)
+    clarabel = np.flatnonzero(r.tension_source == TensionSource.EXACT_QP)
     assert clarabel.size >= 20, clarabel.size
     bad = clarabel[~r.fixed_point_converged[clarabel]]
     assert bad.size == 0, [(math.degrees(th[k]), math.degrees(ph[k])) for k in bad]
@@ -497,9 +503,14 @@ def test_dpp_problem_is_compiled_once(design):
     # tensions (~100 N in all, 2 mm of compression) would overshorten it, so the length row binds.
     mid = FeasibilitySettings(reference_tension_N=25.0)
     r1 = wrench_feasibility(design, math.radians(14.0), 0.0, settings=mid)
-    assert r1.tension_source is TensionSource.CLARABEL and "tendon_length_min[1]" in r1.active, r1
+    assert r1.tension_source is TensionSource.EXACT_QP and "tendon_length_min[1]" in r1.active, r1
+    # the conic reference path (more than exact_lp.MAX_TENDONS tendons, or as a fallback) compiles once
+    from cauto_opt.analysis.wrench.solver import solve_tension_distribution
+
+    a = np.array([[[0.0, 0.03, 0.0, -0.03], [0.03, 0.0, -0.03, 0.0]]])
+    solve_tension_distribution(a, np.array([[0.1, 0.2]]), 25.0, 0.5, 50.0)
     before = _tension_qp.cache_info()
-    wrench_feasibility(design, math.radians(13.9), 0.0, settings=mid)
+    solve_tension_distribution(a, np.array([[0.2, 0.1]]), 25.0, 0.5, 50.0)
     after = _tension_qp.cache_info()
     assert after.misses == before.misses and after.hits > before.hits
     assert _tension_qp(4, 8).problem.is_dpp()
@@ -600,18 +611,15 @@ def test_exact_vertex_model_is_the_worst_single_wrench(design):
     load = LoadCase(payload_kg=3.0, wrench_box=box)
     th, ph = math.radians(12.0), 0.7
     exact = wrench_feasibility(design, th, ph, load, FeasibilitySettings(vertex_model=VertexModel.EXACT))
-    lin = wrench_feasibility(design, th, ph, load)
+    lin = wrench_feasibility(design, th, ph, load, LINEARISED)
     singles = [
         wrench_feasibility(design, th, ph, LoadCase(payload_kg=3.0, wrench_vertices=(tuple(w),))).capacity_margin
         for w in load.deviations
     ]
     assert exact.capacity_margin == pytest.approx(min(singles), abs=1e-12)
     lp = wrench_feasibility(design, th, ph, load, FeasibilitySettings(vertex_model=VertexModel.EXACT, method=FeasibilityMethod.CLARABEL))
-    assert lp.feasible == exact.feasible
-    if exact.tension_margin_exact:
-        assert lp.tension_margin_N == pytest.approx(exact.tension_margin_N, abs=1e-5)
-    else:  # a certified lower bound
-        assert 0.0 <= exact.tension_margin_N <= lp.tension_margin_N + 1e-5
+    assert lp.feasible == exact.feasible and exact.tension_margin_exact
+    assert lp.tension_margin_N == pytest.approx(exact.tension_margin_N, abs=1e-5)
     assert abs(exact.capacity_margin - lin.capacity_margin) > 1e-6  # and it is really a different model
     del lin
 
@@ -626,7 +634,7 @@ def test_linearised_vertex_model_error_as_stated_in_the_docstring(design):
     th = design.bending_angle_max_rad * np.sqrt(rng.uniform(0, 1, 40))
     ph = rng.uniform(0, 2 * np.pi, 40)
     load = LoadCase(payload_kg=0.8, wrench_box=(2.0, 2.0, 2.0, 0.2, 0.2, 0.1))
-    lin = wrench_feasibility_batch(design, th, ph, load)
+    lin = wrench_feasibility_batch(design, th, ph, load, LINEARISED)
     exact = wrench_feasibility_batch(design, th, ph, load, FeasibilitySettings(vertex_model=VertexModel.EXACT))
     straight = design.tendon_radius_m * (design.tension_max_N - design.tension_min_N)
     err = np.abs(lin.capacity_margin - exact.capacity_margin) / straight

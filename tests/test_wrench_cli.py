@@ -129,8 +129,13 @@ def test_map_no_plots_coarse(capsys, tmp_path):
 
 def test_feasible_exact_vertices_flag(capsys):
     argv = ["feasible", "--theta", "12", "--phi", "40", "--payload-kg", "3", "--wrench-box", "2,0,1,0,0.2,0.1"]
-    _, lin = run_json(capsys, argv)
+    _, lin = run_json(capsys, argv + ["--approximate"])
     _, exact = run_json(capsys, argv + ["--exact-vertices"])
+    _, default = run_json(capsys, argv)
     assert lin["load"]["vertex_model"] == "linearised" and exact["load"]["vertex_model"] == "exact"
-    assert exact["capacity_margin"] != lin["capacity_margin"]
-    assert exact["capacity_margin"] == pytest.approx(lin["capacity_margin"], abs=0.1)
+    assert default == exact  # exact is the default
+    # the approximation never prints under the README's names, and says what it is
+    assert "tension_margin_N" not in lin and "capacity_margin" not in lin and "feasible" not in lin
+    assert lin["approximation"].startswith("linearised") and exact["approximation"] is None
+    assert exact["capacity_margin"] != lin["capacity_margin_approximate"]
+    assert exact["capacity_margin"] == pytest.approx(lin["capacity_margin_approximate"], abs=0.1)

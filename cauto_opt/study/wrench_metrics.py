@@ -7,10 +7,17 @@ every load case must be held; the study's pose grid sets its theta and phi steps
     Feasible area fraction of the geometric workspace in the bending plane (u_x, u_y).
 ``wrench_theta_all_directions_rad``
     Largest bending angle such that, in every direction, every pose from the straight one out to
-    it is feasible (crossing interpolated between grid angles by the analysis).
+    it is feasible (crossing located by bisection of the same per-pose verdict as ``cauto-opt
+    feasible``: every wrench-set vertex at its own equilibrium, tendon lengths at that
+    equilibrium's compression, capped only by the design's bending limit -- not by the geometric
+    boundary at ``dl = 0``).
 ``wrench_feasible_area_rad2``
-    The fraction times the bending-plane area of the geometric workspace,
-    ``sum_phi 1/2 theta_max(phi)^2 dphi`` [rad^2] (displayed in deg^2).
+    The fraction times the area of the bending-limit disc, ``pi theta_max^2`` on the grid
+    [rad^2] (displayed in deg^2).
+
+Profiles (per direction, closed curves): ``wrench_theta_rad`` and ``wrench_binding`` (what stops
+each direction: ``bending_limit`` or the limits that set the tension margin just beyond the
+boundary, e.g. ``tension_max[1]``, ``tendon_length_min[3]``).
 
 Computed here, on top of the analysis' public functions:
 
@@ -19,8 +26,8 @@ Computed here, on top of the analysis' public functions:
     as the tension limits go (with the design's F_min; the tendon-length limits, which a larger
     F_max cannot relax, are not part of it): the tension the servos must be able to hold. Found by bisection on the
     analysis' closed-form certificate (:func:`~cauto_opt.analysis.wrench.certificate.zonotope_certificate`)
-    at the structure of the nominal equilibrium (that of the design's own tension limits). The
-    shift of that equilibrium with a different F_max (the compression changes by about n dF / k_c)
+    over the geometric workspace (``dl = 0``), every wrench-set vertex at its own equilibrium
+    (that of the design's own tension limits). The shift of that equilibrium with a different F_max (the compression changes by about n dF / k_c)
     is neglected: a first-order quantity, 0.3 % in F for the prototype's numbers. Needs a second
     batch pass (the workspace result does not expose the structure matrices), so it is computed
     only when a study names it.
@@ -36,7 +43,6 @@ from typing import Any
 
 import numpy as np
 
-from cauto_opt.analysis.workspace import theta_max_per_direction
 from cauto_opt.analysis.wrench import wrench_feasible_workspace
 from cauto_opt.analysis.wrench.certificate import zonotope_certificate
 from cauto_opt.analysis.wrench.feasibility import wrench_feasibility_batch
@@ -81,9 +87,10 @@ def _infeasible(a: np.ndarray, m0: np.ndarray, dev: np.ndarray, f_min: float, f_
     return np.flatnonzero(~(zonotope_certificate(a, m0, dev, f_min, f_max).capacity_margin >= 0.0))
 
 
-def _peak_tension(design: Design, structure: Any, deviations: np.ndarray) -> float:
-    """Smallest F_max (bisection) with every pose feasible; only poses still infeasible are re-tested."""
-    a, m0, dev = structure.structure_matrix, structure.required_nominal, deviations
+def _peak_tension(design: Design, a: np.ndarray, m0: np.ndarray) -> float:
+    """Smallest F_max (bisection) with every vertex problem ``A F = m0`` (one row each) feasible;
+    only problems still infeasible are re-tested."""
+    dev = np.zeros((a.shape[0], 2, 1))
     if not np.all(np.isfinite(a)):
         return float("inf")
     lo_limit = design.tension_min_N
@@ -111,9 +118,9 @@ def _peak_tension(design: Design, structure: Any, deviations: np.ndarray) -> flo
 
 
 def grid_steps(design: Design, n_theta: int, n_phi: int) -> tuple[float, float]:
-    """Theta and phi steps [rad] of the analysis' map for a study pose grid of n_theta x n_phi."""
-    phi = np.linspace(0.0, _FULL_TURN, n_phi, endpoint=False)
-    extent = float(np.max(theta_max_per_direction(design, phi)))
+    """Theta and phi steps [rad] of the analysis' map for a study pose grid of n_theta x n_phi
+    (theta from 0 to the bending limit, as the map)."""
+    extent = design.bending_angle_max_rad
     theta_step = min(max(extent, 1e-9) / max(n_theta - 1, 1), design.bending_angle_max_rad)
     return theta_step, _FULL_TURN / n_phi
 
@@ -127,13 +134,14 @@ def wrench_workspace(design: Design, load_cases: Sequence[Any], n_theta: int, n_
 def _peak_over_workspace(design: Design, load_cases: Sequence[Any], ws: Any) -> float:
     m = ws.map
     tt, pp = np.meshgrid(m.theta_rad, m.phi_rad, indexing="ij")
-    inside = m.in_workspace
+    inside = tt <= m.geometric_theta_max_rad[None, :] * (1.0 + 1e-12)
     theta = np.concatenate([tt[inside], m.geometric_theta_max_rad])
     phi = np.concatenate([pp[inside], m.phi_rad])
     peak = 0.0
     for lc in load_cases:
         r = wrench_feasibility_batch(design, theta, phi, wrench_load_case(lc))
-        peak = max(peak, _peak_tension(design, r.structure, r.deviations))
+        n = design.n_tendons
+        peak = max(peak, _peak_tension(design, r.vertex_structure_matrix.reshape(-1, 2, n), r.vertex_required.reshape(-1, 2)))
     return peak
 
 
@@ -157,15 +165,16 @@ def wrench_metrics(
     metrics : dict
     profiles : dict
         ``wrench_phi_rad`` (n_phi + 1,) and ``wrench_theta_rad`` (n_phi + 1,): the wrench-feasible
-        boundary per direction, closed curve.
+        boundary per direction, closed curve; ``wrench_binding`` (n_phi + 1,) of str: what stops
+        each direction.
     """
     ws = wrench_workspace(design, load_cases, n_theta, n_phi)
     m = ws.map
     dphi = float(m.phi_rad[1] - m.phi_rad[0]) if m.phi_rad.size > 1 else _FULL_TURN
-    geometric_area = float(np.sum(0.5 * dphi * m.geometric_theta_max_rad**2))
+    disc_area = float(np.sum(0.5 * dphi * np.full(m.phi_rad.size, float(m.theta_rad[-1])) ** 2))
     metrics = {
         Metric.WRENCH_FEASIBLE_FRACTION.value: float(ws.feasible_fraction),
-        Metric.WRENCH_FEASIBLE_AREA.value: float(ws.feasible_fraction) * geometric_area,
+        Metric.WRENCH_FEASIBLE_AREA.value: float(ws.feasible_fraction) * disc_area,
         Metric.WRENCH_THETA_ALL_DIRECTIONS.value: float(ws.theta_max_all_directions_rad),
     }
     if with_peak:
@@ -177,4 +186,7 @@ def wrench_metrics(
         "wrench_phi_rad": np.append(m.phi_rad, _FULL_TURN).tolist(),
         "wrench_theta_rad": np.append(per_dir, per_dir[0]).tolist(),
     }
+    if ws.binding_per_direction:
+        stops = list(ws.binding_per_direction)
+        profiles["wrench_binding"] = stops + stops[:1]
     return metrics, profiles

@@ -1,29 +1,35 @@
 """Tension-feasibility maps over the workspace and the wrench-feasible workspace metrics.
 
-The map is a polar grid in (theta, phi): theta from 0 to the largest geometric bending angle
-(:func:`cauto_opt.analysis.workspace.theta_max_per_direction`, at ``dl = 0`` as the geometric
-workspace is defined), phi over a full turn. Feasibility includes the tendon-length (stroke)
-limits at the equilibrium elongation, so poses near the geometric boundary, where the tendon on
-the inside of the bend is within the backbone's compression of ``l_min``, can be infeasible even
-for light loads. Every grid pose is analysed for every load case
+The map is a polar grid in (theta, phi): theta from 0 to the design's bending limit
+(``bending_angle_max_deg``), phi over a full turn. There is no other cap: the tendon-length
+(stroke) limits enter through the verdict, at the equilibrium compression of every vertex (the one
+feasibility definition of :mod:`.feasibility`). The geometric boundary at ``dl = 0``
+(:func:`cauto_opt.analysis.workspace.theta_max_per_direction`, the paper's) is kept as a reference
+curve only: compression shortens every tendon, so poses beyond it can be feasible (the outer tendon
+reaches ``l_max`` later) and poses inside it infeasible (the inner tendon reaches ``l_min`` earlier). Every grid pose is analysed for every load case
 (:func:`~cauto_opt.analysis.wrench.feasibility.wrench_feasibility_batch`); a pose is feasible
 if it is feasible for all of them, and its margins are the smallest over them.
 
 Metrics
 -------
 feasible_fraction
-    Area fraction of the geometric workspace, in the plane of the bending vector
+    Area fraction of the disc ``theta <= bending limit``, in the plane of the bending vector
     ``(u_x, u_y) = theta (cos phi, sin phi)``, that is wrench feasible: each grid pose stands for its
     polar cell ``[theta - dtheta/2, theta + dtheta/2] x [phi - dphi/2, phi + dphi/2]`` clipped to the
-    geometric boundary, weighted by its area.
+    bending limit, weighted by its area.
 theta_feasible_per_direction_rad
     In each direction, the largest theta such that every pose from the straight one out to it is
-    feasible, capped at the geometric boundary (which is analysed too). Between the last feasible
+    feasible, capped at the bending limit (which is analysed too). Between the last feasible
     and the first infeasible grid angle the crossing is located by bisection of the per-pose
     verdict (``BOUNDARY_BISECTIONS`` steps, i.e. to 1/64 of the grid step; the value returned is
     the last angle found feasible). 0 if the straight pose is infeasible.
 theta_max_all_directions_rad
     The smallest of those over the directions: the largest bending angle feasible in every direction.
+binding_per_direction
+    What stops each direction: ``"bending_limit"`` where the feasible run reaches it, else the
+    limits that set the tension margin at the first infeasible angle found by the bisection
+    (``"tension_max[1]"``, ``"tendon_length_min[3]"``, ... joined by ``+``; the load case with the
+    smallest margin there).
 """
 
 from __future__ import annotations
@@ -38,7 +44,7 @@ import numpy as np
 
 from cauto_opt.analysis.workspace import theta_max_per_direction
 from cauto_opt.analysis.wrench.feasibility import wrench_feasibility_batch
-from cauto_opt.analysis.wrench.problem import FeasibilitySettings, LoadCase
+from cauto_opt.analysis.wrench.problem import FeasibilitySettings, LoadCase, VertexModel
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import Design
 
@@ -71,9 +77,9 @@ class WrenchMap:
     phi_rad : ndarray, shape (n_phi,)
         Bending directions [rad], in [0, 2 pi).
     geometric_theta_max_rad : ndarray, shape (n_phi,)
-        Geometric-workspace boundary per direction [rad].
+        Geometric-workspace boundary per direction at ``dl = 0`` [rad] (reference curve only).
     in_workspace : ndarray of bool, shape (n_theta, n_phi)
-        Grid pose inside the geometric workspace.
+        Grid pose within the bending limit (the analysed region).
     feasible, wrench_closure : ndarray of bool, shape (n_theta, n_phi)
     capacity_margin : ndarray, shape (n_theta, n_phi)
         [N m] (smallest over load cases).
@@ -83,11 +89,16 @@ class WrenchMap:
         Largest and smallest tension of the optimal nominal distribution over tendons and load
         cases [N] (NaN where a nominal load cannot be held).
     boundary_capacity_margin : ndarray, shape (n_phi,)
-        Capacity margin at the geometric boundary of each direction [N m].
+        Capacity margin at the bending limit of each direction [N m].
     load_cases : tuple of LoadCase
     boundary_tension_margin_N : ndarray, shape (n_phi,), optional
-        Tension margin at the geometric boundary of each direction [N] (None in maps stored
+        Tension margin at the bending limit of each direction [N] (None in maps stored
         before it existed; the boundary then falls back to the capacity margin).
+    binding : ndarray of str, shape (n_theta, n_phi), optional
+        Limits that set the tension margin per pose (:meth:`WrenchFeasibilityBatch.binding_labels`,
+        joined by ``+``; the load case with the smallest margin).
+    approximate : bool
+        Computed with ``VertexModel.LINEARISED`` (an approximation; outputs are labelled).
     """
 
     theta_rad: np.ndarray
@@ -103,6 +114,8 @@ class WrenchMap:
     boundary_capacity_margin: np.ndarray
     load_cases: tuple[LoadCase, ...]
     boundary_tension_margin_N: np.ndarray | None = None
+    binding: np.ndarray | None = None
+    approximate: bool = False
 
     @property
     def n_poses(self) -> int:
@@ -125,6 +138,8 @@ class WrenchWorkspace:
     center_feasible : bool
         Whether the straight pose is feasible.
     map : WrenchMap
+    binding_per_direction : tuple of str, shape (n_phi,)
+        What stops each direction (module docstring).
     """
 
     feasible_fraction: float
@@ -132,6 +147,7 @@ class WrenchWorkspace:
     theta_feasible_per_direction_rad: np.ndarray
     center_feasible: bool
     map: WrenchMap
+    binding_per_direction: tuple[str, ...] = ()
 
     @property
     def phi_rad(self) -> np.ndarray:
@@ -152,7 +168,16 @@ class WrenchWorkspace:
             "n_theta": int(m.theta_rad.size),
             "n_phi": int(m.phi_rad.size),
             "load_cases": [lc.name for lc in m.load_cases],
+            "approximation": "linearised (VertexModel.LINEARISED)" if m.approximate else None,
+            "binding_directions": _count(self.binding_per_direction),
         }
+
+
+def _count(labels: Sequence[str]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for lab in labels:
+        out[lab] = out.get(lab, 0) + 1
+    return dict(sorted(out.items(), key=lambda kv: -kv[1]))
 
 
 def _as_load_cases(loads: LoadCase | Sequence[LoadCase] | None) -> tuple[LoadCase, ...]:
@@ -178,7 +203,7 @@ def _grid(design: Design, theta_step: float, phi_step: float) -> tuple[np.ndarra
     n_phi = max(1, math.ceil(_FULL_TURN / phi_step - 1e-12))
     phi = np.arange(n_phi) * (_FULL_TURN / n_phi)
     geo = np.asarray(theta_max_per_direction(design, phi), dtype=float)
-    extent = float(np.max(geo))
+    extent = design.bending_angle_max_rad
     n_theta = max(2, math.ceil(extent / theta_step - 1e-12) + 1)
     theta = np.linspace(0.0, extent, n_theta)
     return theta, phi, geo
@@ -191,7 +216,9 @@ def _combine(design: Design, th: np.ndarray, ph: np.ndarray, cases: tuple[LoadCa
         with np.errstate(invalid="ignore"):
             tmax = np.max(r.tensions_N, axis=1)
             tmin = np.min(r.tensions_N, axis=1)
+        labels = np.array(["+".join(r.binding_labels(i)) for i in range(th.size)], dtype=object)
         cur = {
+            "binding": labels,
             "feasible": r.feasible,
             "wrench_closure": r.wrench_closure,
             "capacity_margin": r.capacity_margin,
@@ -202,6 +229,7 @@ def _combine(design: Design, th: np.ndarray, ph: np.ndarray, cases: tuple[LoadCa
         if not out:
             out = cur
             continue
+        out["binding"] = np.where(cur["tension_margin_N"] < out["tension_margin_N"], cur["binding"], out["binding"])
         out["feasible"] = out["feasible"] & cur["feasible"]
         out["wrench_closure"] = out["wrench_closure"] & cur["wrench_closure"]
         out["capacity_margin"] = np.minimum(out["capacity_margin"], cur["capacity_margin"])
@@ -241,8 +269,9 @@ def wrench_feasibility_map(
     theta, phi, geo = _grid(design, theta_step, phi_step)
     n_t, n_p = theta.size, phi.size
     tt, pp = np.meshgrid(theta, phi, indexing="ij")
-    # Grid poses and, appended, one pose on the geometric boundary of every direction.
-    th_all = np.concatenate([tt.ravel(), geo])
+    limit = np.full(n_p, design.bending_angle_max_rad)
+    # Grid poses and, appended, one pose on the bending limit of every direction.
+    th_all = np.concatenate([tt.ravel(), limit])
     ph_all = np.concatenate([pp.ravel(), phi])
     res = _combine(design, th_all, ph_all, cases, settings)
     grid = {k: v[: n_t * n_p].reshape(n_t, n_p) for k, v in res.items()}
@@ -250,7 +279,7 @@ def wrench_feasibility_map(
         theta_rad=theta,
         phi_rad=phi,
         geometric_theta_max_rad=geo,
-        in_workspace=tt <= geo[None, :] * (1.0 + 1e-12),
+        in_workspace=tt <= limit[None, :] * (1.0 + 1e-12),
         feasible=grid["feasible"],
         wrench_closure=grid["wrench_closure"],
         capacity_margin=grid["capacity_margin"],
@@ -260,6 +289,8 @@ def wrench_feasibility_map(
         boundary_capacity_margin=res["capacity_margin"][n_t * n_p :],
         load_cases=cases,
         boundary_tension_margin_N=res["tension_margin_N"][n_t * n_p :],
+        binding=grid["binding"],
+        approximate=settings.vertex_model is not VertexModel.EXACT,
     )
 
 
@@ -279,7 +310,8 @@ def _brackets(m: WrenchMap) -> tuple[np.ndarray, np.ndarray]:
     theta = m.theta_rad
     last = np.zeros(m.phi_rad.size)
     nxt = np.zeros(m.phi_rad.size)
-    for j, geo in enumerate(m.geometric_theta_max_rad):
+    for j in range(m.phi_rad.size):
+        geo = float(theta[-1])  # the bending limit (last grid angle)
         inside = theta <= geo * (1.0 + 1e-12)
         th = np.concatenate([theta[inside], [geo]])
         end = m.boundary_capacity_margin[j] if m.boundary_tension_margin_N is None else m.boundary_tension_margin_N[j]
@@ -294,9 +326,18 @@ def _brackets(m: WrenchMap) -> tuple[np.ndarray, np.ndarray]:
     return last, nxt
 
 
-def _refine(design: Design, cases: tuple[LoadCase, ...], settings: FeasibilitySettings, m: WrenchMap) -> np.ndarray:
-    """Feasible boundary per direction by bisection of the per-pose verdict inside its grid bracket."""
+def _refine(design: Design, cases: tuple[LoadCase, ...], settings: FeasibilitySettings, m: WrenchMap) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Feasible boundary per direction by bisection of the per-pose verdict inside its grid bracket,
+    and what stops each direction (the binding limits at the first infeasible angle found)."""
     low, high = _brackets(m)
+    stop = np.array(["bending_limit"] * m.phi_rad.size, dtype=object)
+    if m.binding is not None:
+        theta = m.theta_rad
+        for j in np.flatnonzero(high > low):
+            i = int(np.argmin(np.abs(theta - high[j])))
+            stop[j] = m.binding[i, j] if abs(theta[i] - high[j]) <= 1e-12 * max(1.0, theta[-1]) else stop[j]
+    for j in np.flatnonzero((high == low) & (low == 0.0)):
+        stop[j] = m.binding[0, j] if m.binding is not None else "straight pose infeasible"
     todo = np.flatnonzero(high > low)
     for _ in range(BOUNDARY_BISECTIONS):
         if todo.size == 0:
@@ -306,7 +347,8 @@ def _refine(design: Design, cases: tuple[LoadCase, ...], settings: FeasibilitySe
         ok = res["feasible"]
         low[todo[ok]] = mid[ok]
         high[todo[~ok]] = mid[~ok]
-    return low
+        stop[todo[~ok]] = res["binding"][~ok]
+    return low, tuple(str(x) for x in stop)
 
 
 def wrench_feasible_workspace(
@@ -333,16 +375,18 @@ def wrench_feasible_workspace(
     WrenchWorkspace
     """
     m = wrench_feasibility_map(design, loads, theta_step_rad, phi_step_rad, settings)
-    weights = _cell_areas(m.theta_rad, float(m.phi_rad[1] - m.phi_rad[0]) if m.phi_rad.size > 1 else _FULL_TURN, m.geometric_theta_max_rad)
+    limit = np.full(m.phi_rad.size, float(m.theta_rad[-1]))
+    weights = _cell_areas(m.theta_rad, float(m.phi_rad[1] - m.phi_rad[0]) if m.phi_rad.size > 1 else _FULL_TURN, limit)
     total = float(np.sum(weights))
     fraction = float(np.sum(weights * m.feasible) / total) if total > 0.0 else 0.0
-    per_dir = _refine(design, _as_load_cases(loads), FeasibilitySettings() if settings is None else settings, m)
+    per_dir, stops = _refine(design, _as_load_cases(loads), FeasibilitySettings() if settings is None else settings, m)
     return WrenchWorkspace(
         feasible_fraction=fraction,
         theta_max_all_directions_rad=float(np.min(per_dir)),
         theta_feasible_per_direction_rad=per_dir,
         center_feasible=bool(m.feasible[0].all()),
         map=m,
+        binding_per_direction=stops,
     )
 
 
@@ -352,27 +396,33 @@ def write_map_csv(ws: WrenchWorkspace, directory: str | Path) -> tuple[Path, Pat
     Returns
     -------
     (map_csv, boundary_csv) : tuple of Path
-        ``wrench_map.csv`` columns: theta_deg, phi_deg, in_geometric_workspace, feasible,
-        wrench_closure, capacity_margin_Nm, tension_margin_N, tension_min_N, tension_max_N.
-        ``wrench_boundary.csv`` columns: phi_deg, geometric_theta_max_deg, feasible_theta_max_deg.
+        ``wrench_map.csv`` columns: theta_deg, phi_deg, in_geometric_workspace (dl = 0 reference),
+        feasible, wrench_closure, capacity_margin_Nm, tension_margin_N, tension_min_N,
+        tension_max_N, binding. ``wrench_boundary.csv`` columns: phi_deg, geometric_theta_max_deg,
+        feasible_theta_max_deg, binding (what stops the direction). A map computed with the
+        approximation names its verdict and margin columns ``*_approximate``.
     """
     out = Path(directory)
     m = ws.map
+    sfx = "_approximate" if m.approximate else ""
+    geo_in = m.theta_rad[:, None] <= m.geometric_theta_max_rad[None, :] * (1.0 + 1e-12)
     map_path = out / "wrench_map.csv"
     with map_path.open("w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
-        w.writerow(["theta_deg", "phi_deg", "in_geometric_workspace", "feasible", "wrench_closure",
-                    "capacity_margin_Nm", "tension_margin_N", "tension_min_N", "tension_max_N"])
+        w.writerow(["theta_deg", "phi_deg", "in_geometric_workspace", "feasible" + sfx, "wrench_closure",
+                    "capacity_margin_Nm" + sfx, "tension_margin_N" + sfx, "tension_min_N", "tension_max_N", "binding"])
         for i, th in enumerate(m.theta_rad):
             for j, ph in enumerate(m.phi_rad):
-                w.writerow([f"{math.degrees(th):.6g}", f"{math.degrees(ph):.6g}", int(m.in_workspace[i, j]),
+                w.writerow([f"{math.degrees(th):.6g}", f"{math.degrees(ph):.6g}", int(geo_in[i, j]),
                             int(m.feasible[i, j]), int(m.wrench_closure[i, j]), f"{m.capacity_margin[i, j]:.9g}",
-                            f"{m.tension_margin_N[i, j]:.9g}", f"{m.tension_min_N[i, j]:.9g}", f"{m.tension_max_N[i, j]:.9g}"])
+                            f"{m.tension_margin_N[i, j]:.9g}", f"{m.tension_min_N[i, j]:.9g}", f"{m.tension_max_N[i, j]:.9g}",
+                            "" if m.binding is None else m.binding[i, j]])
     b_path = out / "wrench_boundary.csv"
+    stops = ws.binding_per_direction or ("",) * m.phi_rad.size
     with b_path.open("w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
-        w.writerow(["phi_deg", "geometric_theta_max_deg", "feasible_theta_max_deg"])
+        w.writerow(["phi_deg", "geometric_theta_max_deg", "feasible_theta_max_deg" + sfx, "binding"])
         for j, ph in enumerate(m.phi_rad):
             w.writerow([f"{math.degrees(ph):.6g}", f"{math.degrees(m.geometric_theta_max_rad[j]):.9g}",
-                        f"{math.degrees(ws.theta_feasible_per_direction_rad[j]):.9g}"])
+                        f"{math.degrees(ws.theta_feasible_per_direction_rad[j]):.9g}", stops[j]])
     return map_path, b_path
