@@ -97,11 +97,13 @@ def _plot_shaped(sh: Mapping[str, Any], fig_dir: Path) -> Path:
     for k, color in (("none", "tab:red"), ("auto", "tab:blue")):
         se, row = sh["series"][k], sh["rows"][k]
         t = np.asarray(se["sway_time_s"]) - row["stop_s"]
-        axes[0].plot(t, se["sway_mm"], color=color, lw=1.0, label=labels[k])
+        axes[0].plot(t, np.maximum(se["sway_mm"], 1e-3), color=color, lw=1.0, label=labels[k])
         axes[1].plot(se["time_s"], se["min_tension_N"], color=color, lw=0.8, label=labels[k])
     axes[0].set_xlabel("time after the final stop [s]")
     axes[0].set_ylabel("distance of {S} from the final equilibrium [mm]")
-    axes[0].set_title("residual sway", fontsize=10)
+    axes[0].set_yscale("log")
+    axes[0].axvline(0.0, color="0.6", lw=0.7, ls="--")
+    axes[0].set_title("residual sway (log scale; dashed: the commands stop)", fontsize=10)
     axes[1].axhline(sh["tension_min_N"], color="k", ls=":", lw=0.8, label="tension_min")
     axes[1].set_xlabel("time [s]")
     axes[1].set_ylabel("smallest twin tension [N]")
@@ -190,10 +192,10 @@ def _twin_html(tw: Mapping[str, Any], figs: Figures, figure: Callable[[str, Path
         ["of which the twin's own statics vs the plan (model offset), max [mm]", _num(s["model_offset_mm"]["max"])],
         ["residual sway after the final stop / from 0.5 s after it [mm]", f"{_num(pr['sway_mm'])} / {_num(pr['sway_after_0p5s_mm'])}"],
         ["sway frequency after the final stop [Hz]", _num(last.get("frequency_Hz"))],
-        ["slack fraction per tendon (tension < tension_min)", _num(s["slack_fraction"], ".2f")],
+        ["slack fraction per tendon over the whole run (tension < tension_min)", _num(s["slack_fraction"], ".2f")],
         ["peak tension per tendon [N] (limit)", f"{_num(ten)} ({_num(s['tension_limit_N'])})"],
         ["estimated servo power, peak / mean [W]", f"{_num(s['servo_power_peak_W'])} / {_num(s['servo_power_mean_W'])}"],
-        ["replay wall time [s] (simulated s per wall s)", f"{_num(s['wall_s'])} ({_num(s['realtime_factor'])}x)"],
+        ["MuJoCo stepping wall time [s] (simulated s per wall s; without the summary's statics)", f"{_num(s['wall_s'])} ({_num(s['realtime_factor'])}x)"],
     ]
     parts.append(_table(["replay", "value"], rows))
     parts.extend(figure(c, p) for c, p in figs[:1])
