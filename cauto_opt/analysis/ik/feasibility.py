@@ -20,7 +20,14 @@ import casadi as ca
 import numpy as np
 
 from cauto_opt.analysis.ik.method import IPOPT_OPTIONS
-from cauto_opt.analysis.ik.problem import NlpLayout, Objective, TargetKind, constraint_names, ik_nlp
+from cauto_opt.analysis.ik.problem import (
+    BENDING_LIMIT_TOL_RAD,
+    NlpLayout,
+    Objective,
+    TargetKind,
+    constraint_names,
+    ik_nlp,
+)
 from cauto_opt.model.backbone import BackboneModel, backbone_model_for
 from cauto_opt.model.design import Design
 
@@ -110,7 +117,7 @@ def diagnose(design: Design, kind: TargetKind, p: np.ndarray, x0: np.ndarray) ->
     eq = lay.equality_rows
     fmin, fmax = design.tension_min_N, design.tension_max_N
     lmin, lmax = design.tendon_length_min_m, design.tendon_length_max_m
-    th2 = design.bending_angle_max_rad**2
+    th2 = (design.bending_angle_max_rad + BENDING_LIMIT_TOL_RAD) ** 2  # the solve's own bound
     lbg = np.concatenate([np.zeros(eq), np.full(n, fmin), np.full(n, -inf), np.full(n, lmin), np.full(n, -inf), [-inf]])
     ubg = np.concatenate([np.zeros(eq), np.full(n, inf), np.full(n, fmax), np.full(n, inf), np.full(n, lmax), [th2]])
     nx = lay.nq + n

@@ -45,6 +45,7 @@ from cauto_opt.model.kinematics import (
 from cauto_opt.model.statics import LOAD_SIZE, Load, base_rotation_from_roll_pitch, statics_expressions
 
 __all__ = [
+    "BENDING_LIMIT_TOL_RAD",
     "BendingTarget",
     "ImuTiltTarget",
     "NlpLayout",
@@ -67,6 +68,11 @@ MIN_MAX_REGULARIZATION = 1.0e-4
 ROTATION_TOL = 1.0e-9
 #: Largest target bending angle accepted as input at all [rad]; larger is malformed, not infeasible.
 THETA_INPUT_MAX_RAD = math.pi / 2
+#: The one tolerance of the bending limit shared by the trajectory planner and the inverse statics
+#: [rad]: a bending angle up to ``theta_max + BENDING_LIMIT_TOL_RAD`` is admissible to both (the
+#: planner's waypoint, sample and streaming checks, the NLP's bending row and the batch re-check).
+#: Ruckig reaches its targets to ~1e-9 rad; 1e-8 rad is 0.6 micro-degree, far below any servo pulse.
+BENDING_LIMIT_TOL_RAD = 1.0e-8
 
 
 class Objective(enum.Enum):
@@ -371,8 +377,15 @@ def ik_nlp(kind: TargetKind, objective: Objective, model: BackboneModel) -> tupl
     return {"x": x, "p": p, "f": f, "g": g, "target": target}, lay
 
 
-def bounds(design: Design, lay: NlpLayout) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``(lbx, ubx, lbg, ubg)`` of the NLP for a design (inf where unbounded)."""
+def bounds(
+    design: Design, lay: NlpLayout, bending_tol_rad: float = BENDING_LIMIT_TOL_RAD
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(lbx, ubx, lbg, ubg)`` of the NLP for a design (inf where unbounded).
+
+    The bending row admits ``theta <= theta_max + bending_tol_rad`` (default: the tolerance the
+    trajectory planner admits, :data:`BENDING_LIMIT_TOL_RAD`); 0 gives the exact limit (used for
+    the nearest feasible pose, which then lies on the limit, not beyond it).
+    """
     lbx = np.full(lay.nx, -np.inf)
     ubx = np.full(lay.nx, np.inf)
     lbx[lay.tension_slice] = design.tension_min_N
@@ -382,7 +395,7 @@ def bounds(design: Design, lay: NlpLayout) -> tuple[np.ndarray, np.ndarray, np.n
     lbg[lay.length_slice] = design.tendon_length_min_m
     ubg[lay.length_slice] = design.tendon_length_max_m
     lbg[lay.bending_row] = -np.inf
-    ubg[lay.bending_row] = design.bending_angle_max_rad**2
+    ubg[lay.bending_row] = (design.bending_angle_max_rad + bending_tol_rad) ** 2
     if lay.objective is Objective.MIN_MAX_TENSION:
         lbg[lay.bending_row + 1 :] = -np.inf
         ubg[lay.bending_row + 1 :] = 0.0

@@ -26,6 +26,7 @@ import numpy as np
 from cauto_opt.analysis.ik import feasibility
 from cauto_opt.analysis.ik.method import Method, solve_function
 from cauto_opt.analysis.ik.problem import (
+    BENDING_LIMIT_TOL_RAD,
     TARGET_SIZE,
     Objective,
     Target,
@@ -387,7 +388,8 @@ class IKSolver:
             binding = diag.marginal() or (feasibility.REACHABLE_SET,)
         if not nearest:
             return self._nan_result(binding)
-        x, ok = feasibility.nearest_feasible(self.design, self.kind, self.objective, p, x0, self.bounds)
+        exact = bounds(self.design, self.layout, bending_tol_rad=0.0)  # nearest: on the limit, not beyond
+        x, ok = feasibility.nearest_feasible(self.design, self.kind, self.objective, p, x0, exact)
         if not ok:
             return self._nan_result(binding)
         g, viol = self._kkt_of(x, p)
@@ -438,7 +440,7 @@ class IKSolver:
         lengths = g[:, lay.length_slice].copy()
         servo = servo_angles_from_tendon_lengths(self.design, commanded_lengths_from_tensions(self.design, lengths, tensions))
         lo, hi = self._servo_limits
-        ok &= np.all((servo >= lo) & (servo <= hi), axis=-1) & (theta <= self.design.bending_angle_max_rad)
+        ok &= np.all((servo >= lo) & (servo <= hi), axis=-1) & (theta <= self.design.bending_angle_max_rad + BENDING_LIMIT_TOL_RAD)
         failed = tuple(int(i) for i in np.flatnonzero(~ok))
         results = []
         for i in failed:

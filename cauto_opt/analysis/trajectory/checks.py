@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from cauto_opt.analysis.ik.problem import BENDING_LIMIT_TOL_RAD
 from cauto_opt.analysis.trajectory.closed_loop import ClosedLoopCheck, ClosedLoopStatus, closed_loop_check
 from cauto_opt.analysis.trajectory.model_maps import jacobians
 from cauto_opt.analysis.trajectory.results import SampledTrajectory, TensionCheck, TrajectoryChecks, TrajectoryStatus
@@ -27,7 +28,7 @@ __all__ = ["JERK_DEADBAND_FRACTION", "REL_TOL", "check_trajectory", "jerk_sign_r
 REL_TOL = 1e-6
 #: Absolute tolerance on positions: tendon lengths [m] and bending angle [rad].
 _ABS_TOL_M = 1e-9
-_ABS_TOL_RAD = 1e-8  # Ruckig reaches its targets to ~1e-9 rad
+_ABS_TOL_RAD = BENDING_LIMIT_TOL_RAD  # shared with the planner and the inverse statics
 #: Jerk samples below this fraction of the servo jerk limit count as zero when counting reversals.
 JERK_DEADBAND_FRACTION = 0.01
 

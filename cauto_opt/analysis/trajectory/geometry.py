@@ -55,7 +55,7 @@ import numpy as np
 from scipy.interpolate import make_interp_spline
 
 from cauto_opt.analysis.trajectory.errors import PlanningError
-from cauto_opt.analysis.trajectory.space import PLANNING_DOFS, PlanningSpace
+from cauto_opt.analysis.trajectory.space import DEFAULT_TOL_RAD, PLANNING_DOFS, PlanningSpace
 
 __all__ = ["MAX_HALVINGS", "MAX_PASS_TURN_DEG", "BezierPath", "NodeMotion", "PlanningError", "build_path"]
 
@@ -65,7 +65,7 @@ DEGREE = 7
 MAX_PASS_TURN_DEG = 90.0
 #: Halvings of a pass-through waypoint's derivatives before it becomes a stop.
 MAX_HALVINGS = 4
-#: Waypoints closer than this are repeated waypoints [rad]; also the admissibility tolerance.
+#: Waypoints closer than this are repeated waypoints [rad] (admissibility: the space's DEFAULT_TOL_RAD).
 _TOL_RAD = 1e-8
 #: Each piece's hodographs are split into this many equal parameter intervals (de Casteljau) before
 #: taking the control-point maximum: the bound converges to the true maximum as O(1/splits^2).
@@ -389,7 +389,7 @@ def build_path(space: PlanningSpace, points: np.ndarray, pass_through: bool) -> 
             else:
                 ends.append((chord, np.zeros(PLANNING_DOFS), np.zeros(PLANNING_DOFS)))
         cps[p] = _control_points(nodes[p], ends[0], nodes[p + 1], ends[1], lengths[p])
-        if np.all(space.violation(cps[p]) <= _TOL_RAD):
+        if np.all(space.violation(cps[p]) <= DEFAULT_TOL_RAD):
             continue
         if np.any(use_stop_data[p]):
             use_stop_data[p] = False

@@ -41,7 +41,7 @@ import ruckig
 from cauto_opt.analysis.trajectory.checks import check_trajectory
 from cauto_opt.analysis.trajectory.geometry import PlanningError, build_path
 from cauto_opt.analysis.trajectory.results import SampledTrajectory, TrajectoryResult
-from cauto_opt.analysis.trajectory.space import PLANNING_DOFS, PlanningSpace
+from cauto_opt.analysis.trajectory.space import DEFAULT_TOL_RAD, PLANNING_DOFS, PlanningSpace
 from cauto_opt.analysis.trajectory.timescale import node_velocities, sample_path, time_scale
 from cauto_opt.errors import InputError
 from cauto_opt.model.kinematics import bending_coordinates_from_configuration
@@ -75,7 +75,8 @@ EXPERIMENT_BORDER_POINTS = 36
 EXPERIMENT_BORDER_FRACTION = 0.98
 #: Directions sampled for the inscribed circle of the planning space.
 _INSCRIBED_DIRECTIONS = 3600
-_TOL_RAD = 1e-8  # Ruckig reaches its targets to ~1e-9 rad
+#: Waypoints beyond the border by more than this are refused: the inverse statics' tolerance.
+_TOL_RAD = DEFAULT_TOL_RAD
 
 
 class PassThrough(enum.Enum):

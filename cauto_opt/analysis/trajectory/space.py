@@ -53,6 +53,7 @@ from typing import Any
 
 import numpy as np
 
+from cauto_opt.analysis.ik.problem import BENDING_LIMIT_TOL_RAD
 from cauto_opt.analysis.trajectory.commands import ServoCommandMap, StaticsSettings, servo_command_map
 from cauto_opt.analysis.trajectory.errors import PlanningError
 from cauto_opt.analysis.trajectory.model_maps import (
@@ -71,8 +72,9 @@ __all__ = ["KINEMATIC_MARGIN", "LENGTH_MARGIN_M", "PLANNING_DOFS", "PlanningSpac
 PLANNING_DOFS = 2
 #: Coefficients below this magnitude [rad/rad] are treated as exactly zero (cos(90 deg) ~ 6e-17).
 _ZERO_COEFF = 1e-12
-#: Default tolerance of admissibility checks on u [rad] (far below any physical resolution).
-DEFAULT_TOL_RAD = 1e-8
+#: Default tolerance of admissibility checks on u [rad]: the bending limit's tolerance shared with
+#: the inverse statics (a point the planner admits is one the statics solves).
+DEFAULT_TOL_RAD = BENDING_LIMIT_TOL_RAD
 #: The planner uses this fraction below the servo velocity/acceleration/jerk limits: the commanded
 #: map deviates from the affine one by ~1e-4 relative in its slope (preset), checked after sampling.
 KINEMATIC_MARGIN = 0.01

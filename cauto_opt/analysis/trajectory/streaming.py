@@ -31,7 +31,7 @@ import ruckig
 from cauto_opt.analysis.trajectory.checks import check_trajectory
 from cauto_opt.analysis.trajectory.planning import DEFAULT_RATE_HZ, RATE_RANGE_HZ
 from cauto_opt.analysis.trajectory.results import SampledTrajectory, TrajectoryResult
-from cauto_opt.analysis.trajectory.space import PLANNING_DOFS, PlanningSpace
+from cauto_opt.analysis.trajectory.space import DEFAULT_TOL_RAD, PLANNING_DOFS, PlanningSpace
 from cauto_opt.errors import InputError
 
 __all__ = ["StreamingPlanner", "StreamingStats", "stream_targets"]
@@ -42,7 +42,7 @@ _PROJECTION_FRACTION = 1.0 - 1e-9
 _RETARGET_SHRINK = 0.97
 _OK_RESULTS = (ruckig.Result.Working, ruckig.Result.Finished)
 #: Tolerance of the admissibility test of future samples [rad].
-_TOL_RAD = 1e-8  # Ruckig reaches its targets to ~1e-9 rad
+_TOL_RAD = DEFAULT_TOL_RAD  # the inverse statics' bending tolerance; Ruckig reaches its targets to ~1e-9 rad
 
 
 @dataclass(frozen=True)
