@@ -109,8 +109,10 @@ def test_missing_key_refused():
 
 
 def test_unknown_design_name():
-    with pytest.raises(InputError, match="--design"):
+    """Below the CLI the error names the parameter (``design``); the CLI shows it as ``--design``."""
+    with pytest.raises(InputError, match="^design = 'no_such_design'") as exc:
         load_design("no_such_design")
+    assert exc.value.field == "design"
 
 
 def test_replace_validates(design):

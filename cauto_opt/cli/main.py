@@ -124,6 +124,18 @@ def _error(args: argparse.Namespace, text: str) -> None:
     print(f"{prefix}: error: {' '.join(str(text).split())}", file=sys.stderr)
 
 
+#: Parameter names that the layers below the CLI put in their errors -> the option that carries the
+#: value on the command line (the message names the option when the command has it).
+_OPTION_OF_PARAMETER = {"design": "--design", "payload_kg": "--payload-kg"}
+
+
+def _as_option(e: InputError, args: argparse.Namespace) -> InputError:
+    option = _OPTION_OF_PARAMETER.get(e.field)
+    if option is None or not hasattr(args, option[2:].replace("-", "_")):
+        return e
+    return InputError(option, e.value, e.allowed, e.source)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the process exit status."""
     parser = build_parser()
@@ -139,7 +151,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             plain_matplotlib_text()  # user names (design, load case) in figures are shown as typed
         return int(args.func(args) or 0)
     except InputError as e:
-        _error(args, str(e))
+        _error(args, str(_as_option(e, args)))
         return EXIT_USAGE
     except BrokenPipeError:  # output piped into e.g. `head`
         sys.stderr.close()

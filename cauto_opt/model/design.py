@@ -572,7 +572,7 @@ def _refuse_duplicate_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
 def parse_json_or_toml(text: str, suffix: str, field: str, path: str, nesting_max: int = DESIGN_NESTING_MAX) -> Any:
     """Parse ``text`` as JSON or TOML for a file option, refusing duplicate JSON keys, nesting
     deeper than ``nesting_max`` and integers beyond Python's digit limit, with :class:`InputError`
-    naming ``field`` (e.g. ``--design``)."""
+    naming ``field`` (e.g. ``design``)."""
     if _nesting_depth_exceeds(text, nesting_max):
         raise InputError(field, _short_path(path), f"a file nested at most {nesting_max} levels deep")
     try:
@@ -602,19 +602,19 @@ def design_from_file(path: str | Path) -> Design:
         is_file = p.is_file()
     except (OSError, ValueError) as e:  # name too long, NUL byte
         reason = getattr(e, "strerror", None) or str(e)
-        raise InputError("--design", _short_path(path), f"{allowed_file} ({reason})") from None
+        raise InputError("design", _short_path(path), f"{allowed_file} ({reason})") from None
     if not is_file:
-        raise InputError("--design", _short_path(path), allowed_file)
+        raise InputError("design", _short_path(path), allowed_file)
     if p.suffix.lower() not in (".toml", ".json"):
-        raise InputError("--design", _short_path(path), "a file ending in .json or .toml")
+        raise InputError("design", _short_path(path), "a file ending in .json or .toml")
     try:
         if p.stat().st_size > DESIGN_FILE_BYTES_MAX:
-            raise InputError("--design", _short_path(path), f"a design file of at most {DESIGN_FILE_BYTES_MAX} bytes")
+            raise InputError("design", _short_path(path), f"a design file of at most {DESIGN_FILE_BYTES_MAX} bytes")
         text = p.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as e:
         reason = getattr(e, "strerror", None) or e.__class__.__name__
-        raise InputError("--design", _short_path(path), f"a readable UTF-8 .json or .toml file ({reason})") from None
-    data = parse_json_or_toml(text, p.suffix.lower(), "--design", str(p))
+        raise InputError("design", _short_path(path), f"a readable UTF-8 .json or .toml file ({reason})") from None
+    data = parse_json_or_toml(text, p.suffix.lower(), "design", str(p))
     return design_from_dict(data, source=_short_path(p))
 
 
