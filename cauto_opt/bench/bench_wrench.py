@@ -20,6 +20,7 @@ from cauto_opt.analysis.wrench import (
     FeasibilityMethod,
     FeasibilitySettings,
     LoadCase,
+    VertexModel,
     WrenchFeasibilityBatch,
     wrench_feasibility_batch,
 )
@@ -31,6 +32,9 @@ from cauto_opt.model.design import PRESETS, Design
 __all__ = ["BENCHMARKS", "per_pose_cvxpy_margin"]
 
 _SEED = 11
+#: These two entries time the linearised approximation (the old default), whose LP the baseline
+#: rebuilds from our structure; the exact default is not yet benchmarked side by side (issue 14).
+_APPROX = FeasibilitySettings(vertex_model=VertexModel.LINEARISED)
 #: A heavy load case whose map mixes feasible and infeasible poses: 5 kg plus a box of wrenches.
 _PAYLOAD_KG = 5.0
 _BOX = (2.0, 2.0, 2.0, 0.2, 0.2, 0.1)
@@ -116,8 +120,8 @@ def bench_feas_map(quick: bool) -> BenchResult:
     design = PRESETS["larmbot"]
     load = LoadCase(payload_kg=_PAYLOAD_KG, wrench_box=_BOX)
     th, ph = _grid_poses(design)
-    ours = time_per_item(lambda: wrench_feasibility_batch(design, th, ph, load), th.size, repeat=3 if quick else 5)
-    r = wrench_feasibility_batch(design, th, ph, load)
+    ours = time_per_item(lambda: wrench_feasibility_batch(design, th, ph, load, _APPROX), th.size, repeat=3 if quick else 5)
+    r = wrench_feasibility_batch(design, th, ph, load, _APPROX)
     idx = _stratified(r.feasible, _LOOP_N_QUICK if quick else _LOOP_N)
     loop = _baseline(r, idx)
     base = time_per_item(loop, idx.size, repeat=1)
@@ -126,7 +130,7 @@ def bench_feas_map(quick: bool) -> BenchResult:
         ours, base, agree, int(th.size),
         f"new cvxpy LP per pose (64 wrench vertices) solved by Clarabel, {idx.size} sampled poses "
         f"({int(np.sum(~r.feasible[idx]))} infeasible, {int(np.sum(r.stroke_limited[idx]))} by the stroke), verdicts + "
-        f"exact tension margins within {_MARGIN_TOL_N} N (lower bounds below); ours: full map incl. equilibrium (dl, dphi), "
+        f"exact tension margins within {_MARGIN_TOL_N} N; ours: APPROXIMATE (linearised) full map incl. equilibrium (dl, dphi), "
         f"stroke limits and tensions",
     )  # fmt: skip
 
@@ -139,8 +143,8 @@ def bench_feas_dpp_batched(quick: bool) -> BenchResult:
     k = _BATCH_N_QUICK if quick else _BATCH_N
     th = design.bending_angle_max_rad * np.sqrt(rng.uniform(0.0, 1.0, k))
     ph = rng.uniform(0.0, 2 * np.pi, k)
-    settings = FeasibilitySettings(method=FeasibilityMethod.CLARABEL)
-    ref = wrench_feasibility_batch(design, th, ph, load)  # structure for both
+    settings = FeasibilitySettings(method=FeasibilityMethod.CLARABEL, vertex_model=VertexModel.LINEARISED)
+    ref = wrench_feasibility_batch(design, th, ph, load, _APPROX)  # structure for both
     s = ref.structure
     lo, hi = ref.tension_limits_N
     rows = ref.length_rows
