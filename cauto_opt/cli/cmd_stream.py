@@ -236,6 +236,32 @@ def run(args: argparse.Namespace) -> int:
                                 {**described, "joystick": joystick})
 
 
+def print_summary(summary: dict, planner: str | None = None) -> None:
+    """The stream summary as text: one ``key  value`` line each, nested tables as ``table.key``
+    lines, numbers with 6 significant digits (no Python reprs)."""
+    rows: list[tuple[str, object]] = []
+
+    def add(prefix: str, value: object) -> None:
+        if isinstance(value, dict):
+            if not value:
+                rows.append((prefix, "-"))
+            for k, v in value.items():
+                add(f"{prefix}.{k}" if prefix else str(k), v)
+        elif value is None or value == "":
+            rows.append((prefix, "-"))
+        else:
+            rows.append((prefix, value))
+
+    for key, value in summary.items():
+        if key == "planner" and planner is not None:
+            rows.append((key, planner))
+        elif key == "violations":
+            rows.append((key, "; ".join(value) if value else "none"))
+        else:
+            add(key, value)
+    emit(argparse.Namespace(json=False), {}, rows)
+
+
 def _plan_and_stream(args, design, settings, port, sticks, live, stick_filter, described) -> int:
     from cauto_opt.analysis.trajectory import JoystickMapping, check_trajectory, planning_space
     from cauto_opt.drive.live import JoystickStream
@@ -268,7 +294,7 @@ def _plan_and_stream(args, design, settings, port, sticks, live, stick_filter, d
         "max_servo_acceleration_rad_s2": checks.max_servo_acceleration_rad_s2.tolist(),
         "max_servo_jerk_rad_s3": checks.max_servo_jerk_rad_s3.tolist(),
         "max_bending_angular_acceleration_rad_s2": checks.max_bending_angular_acceleration_rad_s2,
-        "planner": str(source.planner.stats()),
+        "planner": source.planner.stats().summary(),
         "closed_loop": checks.closed_loop.summary() if checks.closed_loop is not None else None,
         "statics": space.commands.summary(),
         "shaping": shaper.summary(),
@@ -277,5 +303,5 @@ def _plan_and_stream(args, design, settings, port, sticks, live, stick_filter, d
         json.dump(to_jsonable(summary), sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
-        emit(argparse.Namespace(json=False), summary)
+        print_summary(summary, planner=source.planner.stats().describe())
     return 0 if report.status is LinkStatus.COMPLETED and checks.ok else 1

@@ -67,6 +67,15 @@ class StreamingStats:
     rejected: int
     projected: int
 
+    def summary(self) -> dict[str, int]:
+        """The counters as a plain dict (JSON)."""
+        return {"cycles": self.cycles, "replans": self.replans, "rejected": self.rejected, "projected": self.projected}
+
+    def describe(self) -> str:
+        """One line for people, e.g. ``1200 cycles, 35 re-targets accepted, 2 refused, 0 projected onto the border``."""
+        return (f"{self.cycles} cycles, {self.replans} re-targets accepted, {self.rejected} refused "
+                f"(would leave the workspace), {self.projected} targets projected onto the border")  # fmt: skip
+
 
 class StreamingPlanner:
     """Jerk-limited online re-targeting in the bending-vector space.
