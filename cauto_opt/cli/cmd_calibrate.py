@@ -28,7 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--imu-noise-deg", type=finite_float("--imu-noise-deg"), default=0.1, help="IMU noise per sample, RMS per axis [deg] (default 0.1)")
     p.add_argument("--tension-noise-n", type=finite_float("--tension-noise-n"), default=0.05, help="load-cell noise per sample, RMS [N] (default 0.05)")
     p.add_argument("--no-tensions", action="store_true", help="ignore logged tensions (fit the IMU only)")
-    p.add_argument("--fix", default="", help="comma-separated parameter names held at the design's value")
+    p.add_argument("--fix", default=None, help="comma-separated parameter names held at the design's value")
     p.add_argument("--min-hold-s", type=finite_float("--min-hold-s"), default=1.0, help="shortest hold that counts [s] (default 1)")
     p.add_argument("--settle-s", type=finite_float("--settle-s"), default=0.3, help="samples skipped after a command change [s] (default 0.3)")
     p.add_argument("--gyro-quiet", type=finite_float("--gyro-quiet"), default=0.05, help="gyro magnitude below which a hold is quiet [rad/s]")
@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
     for f in args.inputs:
         if not Path(f).is_file():
             raise InputError("LOG", f, "an existing log CSV file")
-    fix = tuple(x.strip() for x in args.fix.split(",") if x.strip())
+    fix = tuple(x.strip() for x in (args.fix or "").split(",") if x.strip())
     res = calibrate_logs(design, list(args.inputs), NoiseModel(args.imu_noise_deg, args.tension_noise_n),
                          HoldSettings(args.min_hold_s, args.settle_s, args.gyro_quiet), use_tensions=None if not args.no_tensions else False,
                          fix=fix)  # fmt: skip
