@@ -9,14 +9,13 @@ import argparse
 import math
 from collections.abc import Sequence
 
-from cauto_opt.analysis.wrench import (
+from cauto_opt.analysis.wrench.problem import (
+    THETA_INPUT_LIMIT_RAD,
     FeasibilityMethod,
     FeasibilitySettings,
     LoadCase,
     VertexModel,
-    wrench_feasibility,
 )
-from cauto_opt.analysis.wrench.problem import THETA_INPUT_LIMIT_RAD
 from cauto_opt.cli.common import add_common_arguments, design_from_args, emit, parse_floats
 from cauto_opt.errors import InputError
 
@@ -106,6 +105,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from cauto_opt.analysis.wrench.feasibility import wrench_feasibility  # loads the solvers
+
     design = design_from_args(args)
     theta = parse_finite(args.theta, "--theta", "deg")
     phi = parse_finite(args.phi, "--phi", "deg")

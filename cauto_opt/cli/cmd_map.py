@@ -12,12 +12,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from cauto_opt.analysis.wrench import (
-    DEFAULT_PHI_STEP_RAD,
-    DEFAULT_THETA_STEP_RAD,
-    wrench_feasible_workspace,
-    write_map_csv,
-)
+from cauto_opt.analysis.wrench.problem import DEFAULT_PHI_STEP_RAD, DEFAULT_THETA_STEP_RAD
 from cauto_opt.cli.cmd_feasible import add_load_arguments, load_cases_from_args, parse_finite, settings_from_args
 from cauto_opt.cli.common import add_common_arguments, design_from_args, emit, to_jsonable
 from cauto_opt.errors import InputError
@@ -56,6 +51,8 @@ def _writable_directory(text: str) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
+    from cauto_opt.analysis.wrench.maps import wrench_feasible_workspace, write_map_csv  # loads the solvers
+
     design = design_from_args(args)
     cases = load_cases_from_args(args)
     settings = settings_from_args(args)

@@ -11,31 +11,48 @@ metrics the design study optimises). Definitions of closure, feasibility and the
 Plots are in :mod:`cauto_opt.analysis.wrench.plots` (not imported here: it loads matplotlib).
 """
 
-from cauto_opt.analysis.wrench.feasibility import (
-    WrenchFeasibility,
-    WrenchFeasibilityBatch,
-    constraint_labels,
-    wrench_feasibility,
-    wrench_feasibility_batch,
-)
-from cauto_opt.analysis.wrench.maps import (
-    DEFAULT_PHI_STEP_RAD,
-    DEFAULT_THETA_STEP_RAD,
-    WrenchMap,
-    WrenchWorkspace,
-    wrench_feasibility_map,
-    wrench_feasible_workspace,
-    write_map_csv,
-)
-from cauto_opt.analysis.wrench.problem import (
-    FeasibilityMethod,
-    FeasibilitySettings,
-    FeasibilityStatus,
-    LoadCase,
-    StrokeCheck,
-    TensionSource,
-    VertexModel,
-)
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+#: Public name -> submodule. Imported on first use (PEP 562): the solver module loads cvxpy, about a
+#: second of start-up that commands which never solve a conic problem should not pay.
+_EXPORTS = {
+    "WrenchFeasibility": "feasibility",
+    "WrenchFeasibilityBatch": "feasibility",
+    "constraint_labels": "feasibility",
+    "wrench_feasibility": "feasibility",
+    "wrench_feasibility_batch": "feasibility",
+    "DEFAULT_PHI_STEP_RAD": "problem",
+    "DEFAULT_THETA_STEP_RAD": "problem",
+    "WrenchMap": "maps",
+    "WrenchWorkspace": "maps",
+    "wrench_feasibility_map": "maps",
+    "wrench_feasible_workspace": "maps",
+    "write_map_csv": "maps",
+    "FeasibilityMethod": "problem",
+    "FeasibilitySettings": "problem",
+    "FeasibilityStatus": "problem",
+    "LoadCase": "problem",
+    "StrokeCheck": "problem",
+    "TensionSource": "problem",
+    "VertexModel": "problem",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
+
 
 __all__ = [
     "DEFAULT_PHI_STEP_RAD",

@@ -44,7 +44,13 @@ import numpy as np
 
 from cauto_opt.analysis.workspace import theta_max_per_direction
 from cauto_opt.analysis.wrench.feasibility import wrench_feasibility_batch
-from cauto_opt.analysis.wrench.problem import FeasibilitySettings, LoadCase, VertexModel
+from cauto_opt.analysis.wrench.problem import (
+    DEFAULT_PHI_STEP_RAD,
+    DEFAULT_THETA_STEP_RAD,
+    FeasibilitySettings,
+    LoadCase,
+    VertexModel,
+)
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import Design
 
@@ -61,8 +67,6 @@ __all__ = [
 #: Bisection steps that locate the feasible boundary inside its grid step (to 1/2^n of it).
 BOUNDARY_BISECTIONS = 6
 #: Default grid steps: theta 0.5 deg, phi 2 deg.
-DEFAULT_THETA_STEP_RAD = math.radians(0.5)
-DEFAULT_PHI_STEP_RAD = math.radians(2.0)
 _FULL_TURN = 2.0 * math.pi
 
 

@@ -21,6 +21,11 @@ from cauto_opt.errors import InputError
 from cauto_opt.model.design import Design
 from cauto_opt.model.statics import Load
 
+#: Default grid steps of the feasibility maps [rad] (here, not in :mod:`.maps`, so that the CLI can
+#: show them without loading the solvers).
+DEFAULT_THETA_STEP_RAD = math.radians(0.5)
+DEFAULT_PHI_STEP_RAD = math.radians(2.0)
+
 __all__ = [
     "FeasibilityMethod",
     "FeasibilitySettings",
