@@ -152,10 +152,14 @@ class BackboneModel(abc.ABC):
     vertebra_count : int
         Number N of vertebra disks above the base: the chain's bodies (``vertebrae``) or the points
         at which the disks' weights act (``constant_curvature``).
+    disk_weights : bool
+        Whether the statics count the disks' weights (designs with ``vertebra_mass_kg > 0``); without,
+        the expressions carry no disk terms at all (cheaper for weightless disks).
     """
 
     n_tendons: int = 4
     vertebra_count: int = 8
+    disk_weights: bool = True
 
     name: ClassVar[str] = ""
     capabilities: ClassVar[frozenset[Capability]] = frozenset()
@@ -179,7 +183,7 @@ class BackboneModel(abc.ABC):
     @property
     def key(self) -> str:
         """A C-identifier-safe key of the model and its sizes (cache and symbol names)."""
-        return f"{self.name}_{self.n_tendons}t_{self.vertebra_count}v"
+        return f"{self.name}_{self.n_tendons}t_{self.vertebra_count}v{'' if self.disk_weights else '0'}"
 
     def has(self, capability: Capability) -> bool:
         """Whether the model declares a closed form."""
@@ -319,13 +323,13 @@ def parse_model_spec(spec: str, field: str = "--model") -> tuple[str, int | None
 
 
 @functools.lru_cache(maxsize=64)
-def _instantiate(name: str, n_tendons: int, vertebra_count: int) -> BackboneModel:
-    return _load_class(name)(n_tendons=n_tendons, vertebra_count=vertebra_count)
+def _instantiate(name: str, n_tendons: int, vertebra_count: int, disk_weights: bool = True) -> BackboneModel:
+    return _load_class(name)(n_tendons=n_tendons, vertebra_count=vertebra_count, disk_weights=disk_weights)
 
 
 def backbone_model_for(design: Any) -> BackboneModel:
     """The backbone model a design selects (``backbone_model``, ``vertebra_count``, its tendons)."""
-    return _instantiate(design.backbone_model, design.n_tendons, design.vertebra_count)
+    return _instantiate(design.backbone_model, design.n_tendons, design.vertebra_count, design.vertebra_mass_kg > 0.0)
 
 
 # --------------------------------------------------------------------------------------------------

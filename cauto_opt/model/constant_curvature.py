@@ -45,7 +45,7 @@ class ConstantCurvature(BackboneModel):
         ell = par["ell"]
         rot, trans = pose_components(ux, uy, dl, dphi, ell, ops)
         lengths = tendon_length_components(ux, uy, dl, dphi, ell, par["radius"], par["angles"], ops)
-        n_disks = self.vertebra_count
+        n_disks = self.vertebra_count if self.disk_weights else 1  # weightless disks: no need to place them
         disks = []
         for k in range(1, n_disks):
             s = k / n_disks

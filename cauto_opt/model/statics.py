@@ -178,7 +178,7 @@ def statics_expressions(
     # generalised forces by reverse-mode products (J^T v): no Jacobian matrix is formed
     tendon = -ca.jtimes(e["l"], q, tensions, True)
     disk_weight = vertebra_mass * grav
-    u_disks = -sum(ca.dot(disk_weight, d) for d in e["disks"])
+    u_disks = -sum(ca.dot(disk_weight, d) for d in e["disks"]) if model.disk_weights else ca.SX(0.0) * vertebra_mass
     load_force = ca.jtimes(e["t"], q, force, True) + moment_generalised_force(e["R"], q, moment) - ca.gradient(u_disks, q)
     energy = u_elastic + ca.dot(tensions, e["l"]) - ca.dot(force, e["t"]) - ca.dot(weight, lever) + u_disks
     scale = ca.vertcat(*model.stiffness_scale([params[i] for i in range(model.n_params)]))
