@@ -29,14 +29,13 @@ from cauto_opt.cli.common import (
 from cauto_opt.errors import InputError
 
 _MM = 1e3
-#: Help of --method; per-solve medians from ``cauto-opt bench --select ik_`` (larmbot, 0.8 kg, 200
-#: seeded bending targets, 2-core development machine): ik_compiled_vs_sqp, ik_sqp_vs_ipopt.
+#: Help of --method (the per-solve costs are measured by ``cauto-opt bench --select ik_``).
 METHOD_HELP = (
-    "sqp (default): CasADi SQP in process, about 0.3 ms per solve, nothing to compile; "
-    "compiled: the same SQP as generated C, about 0.05 ms per solve (6x faster) but the first use "
-    "compiles it with the system C compiler (cc/gcc or $CC; about 4 s, then cached in "
-    "~/.cache/cauto_opt/ik or $CAUTO_OPT_CACHE), worth it for many solves, not for one CLI call; "
-    "ipopt: interior-point reference, about 3 ms per solve. All give the same answer "
+    "sqp (default): CasADi SQP in process, nothing to compile; "
+    "compiled: the same SQP as generated C, several times faster per solve, but the first use "
+    "compiles it with the system C compiler (cc/gcc or $CC; seconds for the constant-curvature model, "
+    "then cached in the compile cache, ~/.cache/cauto_opt or $CAUTO_OPT_CACHE): worth it for many solves, "
+    "not for one CLI call; ipopt: interior-point reference, slower. All give the same answer "
     "(measure on your machine: cauto-opt bench --select ik_)"
 )
 

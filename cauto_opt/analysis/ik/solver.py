@@ -159,9 +159,8 @@ class IKSolver:
     method : Method
         :attr:`Method.SQP` (default: in-process, nothing to compile), :attr:`Method.COMPILED` (the
         same SQP as generated C; needs a C compiler and compiles once on first use, a few seconds,
-        then cached on disk) or the :attr:`Method.IPOPT` reference. Measured per solve (median,
-        larmbot preset, ``cauto-opt bench --select ik_``): SQP about 0.3 ms, COMPILED about
-        0.05 ms, IPOPT about 3 ms. SQP stays the default even where a compiler exists, so that no
+        then cached on disk) or the :attr:`Method.IPOPT` reference; ``cauto-opt bench --select ik_``
+        measures them side by side. SQP stays the default even where a compiler exists, so that no
         call compiles C code by surprise; choose COMPILED for servo loops and large batches.
     """
 
