@@ -231,3 +231,15 @@ def test_compare_models_cli_reports_the_difference():
     pa, pb = (np.array(m["position_mm"]) for m in doc["models"].values())
     assert diff["distance_mm"] == pytest.approx(float(np.linalg.norm(pa - pb)), rel=1e-9)
     assert len(doc["models"]["vertebrae:8"]["joint_bending_deg"]) == 8
+
+
+def test_twin_takes_the_vertebra_count_from_model_and_refuses_the_arc(tmp_path):
+    """The twin is a vertebra chain: ``--model vertebrae:N`` sets its disks, the arc is refused."""
+    base = [sys.executable, "-m", "cauto_opt.cli.main", "twin", "export", "--out", str(tmp_path / "t.xml"), "--json"]
+    out = subprocess.run([*base, "--model", "vertebrae:3"], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    import json
+
+    assert json.loads(out.stdout)["vertebrae"] == 3
+    bad = subprocess.run([*base, "--model", "constant_curvature"], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "--model" in bad.stderr and "Traceback" not in bad.stderr

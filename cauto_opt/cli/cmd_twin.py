@@ -11,6 +11,7 @@ import numpy as np
 
 from cauto_opt.cli.common import add_common_arguments, emit, finite_float, parse_floats, to_jsonable
 from cauto_opt.errors import InputError
+from cauto_opt.model.backbone import parse_model_spec
 from cauto_opt.model.design import Design, load_design
 
 _MM = 1e3
@@ -24,8 +25,19 @@ def _add_twin_options(p: argparse.ArgumentParser) -> None:
                    help="carried mass above {S} [kg] (default: the design's carried_mass_kg; 0 = none)")  # fmt: skip
 
 
+def _with_model(design: Design, args: argparse.Namespace) -> Design:
+    """``--model vertebrae[:N]`` sets the twin's vertebra count; the twin is always a vertebra chain."""
+    spec = getattr(args, "model", None)
+    if spec is None:
+        return design
+    name, count = parse_model_spec(spec, "--model")
+    if name != "vertebrae":
+        raise InputError("--model", spec, "vertebrae[:N]: the twin is a vertebra chain (its N sets the twin's disks)")
+    return design if count is None else design.replace(vertebra_count=count)
+
+
 def _design(args: argparse.Namespace) -> Design:
-    design = load_design(args.design)
+    design = _with_model(load_design(args.design), args)
     if args.vertebrae is not None:
         if args.vertebrae < 1:
             raise InputError("--vertebrae", args.vertebrae, "an integer >= 1")
@@ -274,7 +286,7 @@ def run_errors(args: argparse.Namespace) -> int:
         write_error_map_csv,
     )
 
-    design = load_design(args.design)
+    design = _with_model(load_design(args.design), args)
     if args.vertebrae is not None:
         if not 1 <= args.vertebrae <= 200:
             raise InputError("--vertebrae", args.vertebrae, "an integer in [1, 200]")
