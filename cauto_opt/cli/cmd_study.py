@@ -56,6 +56,24 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_model_argument(c)
     c.set_defaults(func=check_cmd)
 
+    ls = ss.add_parser("list", help="every study in a results directory: name, method, designs, best, date")
+    ls.add_argument("--results", default="results", help="directory holding the studies' NAME/ folders (default: results)")
+    ls.add_argument("--json", action="store_true", help="print machine-readable JSON")
+    ls.set_defaults(func=list_cmd)
+
+    cp = ss.add_parser(
+        "compare",
+        help="two studies side by side: best (and baseline) designs and their metrics, one figure",
+        description="Compare the stored results of two studies, e.g. the same study on two backbone models: "
+        "cauto-opt study compare larmbot_paper larmbot_paper__vertebrae-8 --out compare.png",
+    )
+    cp.add_argument("a", metavar="A", help="study name under --results, or a results directory")
+    cp.add_argument("b", metavar="B", help="study name under --results, or a results directory")
+    cp.add_argument("--results", default="results", help="parent directory of the studies (default: results)")
+    cp.add_argument("--out", default=None, help="figure of the relative differences B vs A (.png or .svg)")
+    cp.add_argument("--json", action="store_true", help="print machine-readable JSON")
+    cp.set_defaults(func=compare_cmd)
+
 
 _DESIGN_HELP = (
     "replace the study's [base] design by this preset or design file; results then go to RESULTS/NAME__DESIGN-HASH/ "
@@ -204,3 +222,131 @@ def check_cmd(args: argparse.Namespace) -> int:
         },
     )
     return 0
+
+
+#: Name of the stored summary of a study (as written by the report builder).
+_SUMMARY = "summary.json"
+
+
+def _summary_of(directory: Path, what: str) -> dict[str, Any]:
+    path = directory / _SUMMARY
+    if not path.is_file():
+        raise InputError(what, str(directory), f"a study results directory holding {_SUMMARY} (run the study, or `study report NAME`)")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise InputError(what, str(path), f"a readable {_SUMMARY} ({e.__class__.__name__})") from None
+    if not isinstance(data, dict) or "study" not in data:
+        raise InputError(what, str(path), f"a {_SUMMARY} written by cauto-opt study")
+    return data
+
+
+def _study_dir(name: str, results: str, what: str) -> Path:
+    direct = Path(name)
+    if (direct / _SUMMARY).is_file():
+        return direct
+    if "/" in name or "\\" in name or name in ("", ".", ".."):
+        raise InputError(what, name, f"a study name under --results or a results directory holding {_SUMMARY}")
+    return Path(results) / name
+
+
+def list_cmd(args: argparse.Namespace) -> int:
+    root = Path(args.results)
+    if not root.is_dir():
+        raise InputError("--results", args.results, "an existing directory")
+    rows = []
+    for sub in sorted(p for p in root.iterdir() if p.is_dir() and (p / _SUMMARY).is_file()):
+        try:
+            s = _summary_of(sub, "--results")
+        except InputError:
+            continue  # a damaged summary is not a study to list
+        best = s.get("best") or {}
+        rows.append({
+            "name": sub.name,
+            "study": s.get("study"),
+            "method": s.get("method"),
+            "designs": s.get("n_evaluations"),
+            "feasible": s.get("n_feasible"),
+            "best": best.get("values"),
+            "date_utc": (s.get("provenance") or {}).get("report_built_utc"),
+        })  # fmt: skip
+    if args.json:
+        emit(args, {"results": str(root), "studies": rows})
+        return 0
+    if not rows:
+        print(f"no studies in {root}")
+        return 0
+    for r in rows:
+        best = ", ".join(f"{k}={v:.6g}" for k, v in (r["best"] or {}).items()) or "-"
+        print(f"{r['name']:<40}  {r['method'] or '-':<8}  {r['designs']!s:>5} designs  best: {best}  {r['date_utc'] or ''}")
+    return 0
+
+
+def _metrics(entry: dict[str, Any] | None) -> dict[str, dict[str, Any]]:
+    if not entry:
+        return {}
+    shown = entry.get("metrics_display") or {}
+    out = {}
+    for key, value in (entry.get("metrics") or {}).items():
+        d = shown.get(key) or {}
+        out[key] = {"value": value, "display": d.get("display", value), "unit": d.get("unit", ""), "label": d.get("label", key)}
+    return out
+
+
+def compare_cmd(args: argparse.Namespace) -> int:
+    if args.out and Path(args.out).suffix.lower() not in (".png", ".svg"):
+        raise InputError("--out", args.out, "a .png or .svg file")
+    da, db = _study_dir(args.a, args.results, "A"), _study_dir(args.b, args.results, "B")
+    sa, sb = _summary_of(da, "A"), _summary_of(db, "B")
+    table = []
+    for role in ("best", "baseline"):
+        ma, mb = _metrics(sa.get(role)), _metrics(sb.get(role))
+        for key in sorted(set(ma) | set(mb)):
+            a, b = ma.get(key), mb.get(key)
+            va = a["value"] if a else None
+            vb = b["value"] if b else None
+            rel = (vb - va) / abs(va) if isinstance(va, (int, float)) and isinstance(vb, (int, float)) and va != 0 else None
+            table.append({"design": role, "metric": key, "unit": (a or b)["unit"], "a": (a or {}).get("display"),
+                          "b": (b or {}).get("display"), "relative_difference": rel})  # fmt: skip
+    data = {
+        "a": {"name": da.name, "study": sa.get("study"), "best": (sa.get("best") or {}).get("values")},
+        "b": {"name": db.name, "study": sb.get("study"), "best": (sb.get("best") or {}).get("values")},
+        "metrics": table,
+    }
+    if args.out:
+        data["figure"] = str(_compare_figure(table, da.name, db.name, Path(args.out)))
+    if args.json:
+        emit(args, data)
+        return 0
+    print(f"A = {da.name}   B = {db.name}")
+    print(f"best A: {data['a']['best']}   best B: {data['b']['best']}")
+    width = max((len(r["metric"]) for r in table), default=6)
+    for r in table:
+        rel = "-" if r["relative_difference"] is None else f"{100 * r['relative_difference']:+.2f} %"
+        fa = "-" if r["a"] is None else f"{r['a']:.6g}"
+        fb = "-" if r["b"] is None else f"{r['b']:.6g}"
+        print(f"{r['design']:<8}  {r['metric']:<{width}}  {fa:>12}  {fb:>12}  {r['unit']:<8}  {rel}")
+    if args.out:
+        print(f"figure: {data['figure']}")
+    return 0
+
+
+def _compare_figure(table: list[dict[str, Any]], name_a: str, name_b: str, out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from cauto_opt.report.text import mpl_text, plain_matplotlib_text
+
+    plain_matplotlib_text()
+    rows = [r for r in table if r["design"] == "best" and r["relative_difference"] is not None]
+    fig, ax = plt.subplots(figsize=(8, 0.35 * max(len(rows), 3) + 1.5))
+    ax.barh([mpl_text(r["metric"]) for r in rows], [100 * r["relative_difference"] for r in rows], color="tab:blue")
+    ax.axvline(0.0, color="k", lw=0.8)
+    ax.set_xlabel(mpl_text(f"best design: {name_b} relative to {name_a} [%]"))
+    ax.set_title(mpl_text(f"{name_b} vs {name_a}"))
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+    return out
