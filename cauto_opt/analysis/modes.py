@@ -223,17 +223,27 @@ def _matrices(design: Design, q: np.ndarray, tensions: np.ndarray, load: Load) -
     return m_mat, hess, jl, k_bb
 
 
-def _modes(m_mat: np.ndarray, k_mat: np.ndarray, c_mat: np.ndarray, design: Design) -> tuple[list[ModelMode], int]:
-    model = backbone_model_for(design)
+def damped_modes(m_mat: np.ndarray, k_mat: np.ndarray, c_mat: np.ndarray) -> tuple[list[tuple[complex, np.ndarray]], int]:
+    """Under-damped modes of ``M x'' + C x' + K x = 0`` from the first-order eigenproblem.
+
+    Parameters
+    ----------
+    m_mat, k_mat, c_mat : ndarray, shape (n, n)
+        Mass, stiffness and damping matrices in the same generalised coordinates.
+
+    Returns
+    -------
+    modes : list of (complex, ndarray of shape (n,))
+        Eigenvalue ``lambda`` (imaginary part > 0) and the real mode shape scaled to its largest
+        entry, slowest first (by ``|lambda|``, the natural angular frequency).
+    overdamped : int
+        Number of real eigenvalues (over-damped or rigid motions), not returned as modes.
+    """
     n = m_mat.shape[0]
     minv = np.linalg.inv(m_mat)
     a = np.block([[np.zeros((n, n)), np.eye(n)], [-minv @ k_mat, -minv @ c_mat]])
     lam, vec = np.linalg.eig(a)
-    # joint values are linear in q: joint_profile of the unit vectors gives the map
-    basis = model.joint_profile(np.eye(n))  # (nq, N, 4): joint k, component c of unit coordinate j
-    nv = model.vertebra_count
-    kj = np.array([nv * design.bending_stiffness_Nm_per_rad] * 2 + [nv * design.axial_stiffness_N_per_m, nv * design.torsional_stiffness_Nm_per_rad])
-    modes: list[ModelMode] = []
+    out: list[tuple[complex, np.ndarray]] = []
     over = 0
     for j in np.argsort(np.abs(lam)):
         lj = lam[j]
@@ -243,7 +253,20 @@ def _modes(m_mat: np.ndarray, k_mat: np.ndarray, c_mat: np.ndarray, design: Desi
         if lj.imag < 0:
             continue
         x = vec[:n, j]
-        x = np.real(x / x[np.argmax(np.abs(x))])
+        out.append((complex(lj), np.real(x / x[np.argmax(np.abs(x))])))
+    return out, over
+
+
+def _modes(m_mat: np.ndarray, k_mat: np.ndarray, c_mat: np.ndarray, design: Design) -> tuple[list[ModelMode], int]:
+    model = backbone_model_for(design)
+    n = m_mat.shape[0]
+    found, over = damped_modes(m_mat, k_mat, c_mat)
+    # joint values are linear in q: joint_profile of the unit vectors gives the map
+    basis = model.joint_profile(np.eye(n))  # (nq, N, 4): joint k, component c of unit coordinate j
+    nv = model.vertebra_count
+    kj = np.array([nv * design.bending_stiffness_Nm_per_rad] * 2 + [nv * design.axial_stiffness_N_per_m, nv * design.torsional_stiffness_Nm_per_rad])
+    modes: list[ModelMode] = []
+    for lj, x in found:
         joints = np.einsum("jkc,j->kc", basis, x)  # (N, 4): vx, vy, s, tau
         energy = kj * joints**2
         tot = float(np.sum(energy)) or 1.0

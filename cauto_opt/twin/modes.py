@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
+from cauto_opt.analysis.modes import damped_modes
 from cauto_opt.model.design import Design
 from cauto_opt.twin.engine import Twin
 from cauto_opt.twin.mjcf import twin_spec
@@ -124,22 +125,9 @@ def twin_modes(
     twin.forward(q, **kwargs)
     jp = np.zeros((3, twin.nq))
     mujoco.mj_jac(twin.model, twin.data, jp, None, twin.data.xpos[twin.top_body], twin.top_body)
-    n = twin.nq
-    minv = np.linalg.inv(m_mat)
-    a = np.block([[np.zeros((n, n)), np.eye(n)], [-minv @ k_mat, -minv @ c_mat]])
-    lam, vec = np.linalg.eig(a)
+    found, over = damped_modes(m_mat, k_mat, c_mat)
     modes: list[Mode] = []
-    over = 0
-    for j in np.argsort(np.abs(lam)):
-        lj = lam[j]
-        if abs(lj.imag) <= 1e-9 * max(abs(lj), 1.0):
-            over += 1
-            continue
-        if lj.imag < 0:
-            continue
-        x = vec[:n, j]
-        x = x / x[np.argmax(np.abs(x))]
-        shape = np.real(x)
+    for lj, shape in found:
         kind, share, nodes, joint, tip = _describe(twin, shape, jp)
         wn = abs(lj)
         modes.append(Mode(frequency_Hz=wn / (2 * math.pi), damped_frequency_Hz=abs(lj.imag) / (2 * math.pi),
