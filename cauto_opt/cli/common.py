@@ -281,14 +281,9 @@ def check_output_path(option: str, text: Any, kind: str = "file") -> Path:
         raise InputError(option, str(p), "a regular file path (not a device or pipe)")
     if not os.access(parent, os.W_OK | os.X_OK) and not existed:
         raise InputError(option, str(p), f"a file in a writable directory ({str(parent)!r} is not writable)")
-    try:
-        with p.open("a", encoding="utf-8"):
-            pass
-    except OSError as e:
-        raise InputError(option, str(p), f"a writable file path ({e.strerror or e})") from None
-    if not existed:
-        p.unlink(missing_ok=True)
-    return p
+    from cauto_opt.drive.formats import check_output_file  # the one open-for-append probe
+
+    return check_output_file(option, p)
 
 
 #: Serial-device options checked before any planning: (command, dest).
