@@ -55,26 +55,18 @@ def _setup(settle_s: float) -> dict[str, Any]:
     """Twin, initial state and per-step set points exactly as :func:`replay` builds them."""
     import mujoco
 
-    from cauto_opt.model.servo import tendon_lengths_from_servo_angles
     from cauto_opt.twin.engine import Twin
-    from cauto_opt.twin.replay import _TIME_TOL_S, _slew_limited
-    from cauto_opt.twin.statics import twin_statics
+    from cauto_opt.twin.replay import _TIME_TOL_S, slew_limited, start_at_rest
 
     design = PRESETS["larmbot"].replace(vertebra_count=VERTEBRAE)
     cmd = _commands()
     twin = Twin(design)
     m, d = twin.model, twin.data
-    ctrl_all = tendon_lengths_from_servo_angles(design, cmd.angles_rad)
-    st0 = twin_statics(design, servo_angles_rad=cmd.angles_rad[0], twin=twin)
-    mujoco.mj_resetData(m, d)
-    twin.set_actuation(True)
-    d.qpos[:] = st0.q
-    d.ctrl[:] = ctrl_all[0]
-    mujoco.mj_forward(m, d)
+    ctrl_all, _ = start_at_rest(design, twin, cmd.angles_rad)
     dt = float(m.opt.timestep)
     n_steps = int(math.floor((float(cmd.time_s[-1]) + settle_s) / dt + 1e-9))
     step_cmd = np.searchsorted(cmd.time_s, np.arange(n_steps + 1) * dt + _TIME_TOL_S, side="right") - 1
-    step_ctrl = _slew_limited(ctrl_all[step_cmd[:-1]], ctrl_all[0], design.servo_max_velocity_rad_s * design.spool_radius_m * dt)
+    step_ctrl = slew_limited(ctrl_all[step_cmd[:-1]], ctrl_all[0], design.servo_max_velocity_rad_s * design.spool_radius_m * dt)
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     state0 = np.empty(mujoco.mj_stateSize(m, spec))
     mujoco.mj_getState(m, d, state0, spec)

@@ -63,28 +63,20 @@ def _render(directory: Path) -> dict[str, Any]:  # runs in the child process
     from PIL import Image
 
     from cauto_opt.model.design import design_from_dict
-    from cauto_opt.model.servo import tendon_lengths_from_servo_angles
     from cauto_opt.twin.engine import Twin
     from cauto_opt.twin.mjcf import twin_spec
-    from cauto_opt.twin.replay import _slew_limited
-    from cauto_opt.twin.statics import twin_statics
+    from cauto_opt.twin.replay import slew_limited, start_at_rest
 
     design = design_from_dict(json.loads((directory / "design.json").read_text()))
     cmd = np.load(directory / "commands.npz")
     t_cmd, ang = cmd["time_s"], cmd["angles_rad"]
     twin = Twin(design, twin_spec(design))
     m, d = twin.model, twin.data
-    ctrl_all = tendon_lengths_from_servo_angles(design, ang)
-    st0 = twin_statics(design, servo_angles_rad=ang[0], twin=twin)
-    mujoco.mj_resetData(m, d)
-    twin.set_actuation(True)
-    d.qpos[:] = st0.q
-    d.ctrl[:] = ctrl_all[0]
-    mujoco.mj_forward(m, d)
+    ctrl_all, _ = start_at_rest(design, twin, ang)
     dt = float(m.opt.timestep)
     n_steps = int(math.floor((float(t_cmd[-1]) + SETTLE_S) / dt + 1e-9))
     step_cmd = np.searchsorted(t_cmd, np.arange(n_steps) * dt + 1e-9, side="right") - 1
-    step_ctrl = _slew_limited(ctrl_all[step_cmd], ctrl_all[0], design.servo_max_velocity_rad_s * design.spool_radius_m * dt)
+    step_ctrl = slew_limited(ctrl_all[step_cmd], ctrl_all[0], design.servo_max_velocity_rad_s * design.spool_radius_m * dt)
     every = max(1, int(round(1.0 / (FPS * dt))))
     m.vis.quality.offsamples = 0  # software OpenGL (llvmpipe) here: no multisampling, shadows or reflections
     m.vis.quality.shadowsize = 0

@@ -64,7 +64,7 @@ from cauto_opt.twin.engine import SimulationError, Twin, euler_zyx_from_matrix
 from cauto_opt.twin.mjcf import servo_linear_stiffness_N_per_m, twin_spec
 from cauto_opt.twin.statics import twin_statics
 
-__all__ = ["ReplayResult", "ServoCommands", "log_header", "read_servo_csv", "replay", "write_log_csv"]
+__all__ = ["ReplayResult", "ServoCommands", "log_header", "read_servo_csv", "replay", "slew_limited", "start_at_rest", "write_log_csv"]
 
 #: Time after the last command that the run continues [s].
 SETTLE_S = 2.0
@@ -215,7 +215,7 @@ def _stops(t: np.ndarray, angles: np.ndarray, t_end: float, min_stop_s: float) -
     return out
 
 
-def _slew_limited(target: np.ndarray, start: np.ndarray, max_step: float) -> np.ndarray:
+def slew_limited(target: np.ndarray, start: np.ndarray, max_step: float) -> np.ndarray:
     """Per-step commands that follow ``target`` (steps, n) from ``start`` by at most ``max_step`` per step."""
     out = np.empty_like(target)
     cur = np.array(start, float)
@@ -235,6 +235,34 @@ def _frequency(t: np.ndarray, dev: np.ndarray) -> float | None:
     # linear interpolation of the crossing instants
     tc = t[idx] - x[idx] * (t[idx + 1] - t[idx]) / (x[idx + 1] - x[idx])
     return float((idx.size - 1) / (2.0 * (tc[-1] - tc[0])))
+
+
+def start_at_rest(design: Design, twin: Any, angles_rad: np.ndarray) -> tuple[np.ndarray, Any]:
+    """Put the twin at its static equilibrium under the first servo command, servos on.
+
+    Parameters
+    ----------
+    angles_rad : ndarray, shape (k, n)
+        The servo commands [rad]; the first row holds the start.
+
+    Returns
+    -------
+    ctrl : ndarray, shape (k, n)
+        The commanded tendon lengths of every row [m] (the actuators' ``ctrl``).
+    equilibrium
+        The twin's statics result at the start (:func:`~cauto_opt.twin.statics.twin_statics`).
+    """
+    import mujoco
+
+    m, d = twin.model, twin.data
+    ctrl_all = tendon_lengths_from_servo_angles(design, angles_rad)
+    st0 = twin_statics(design, servo_angles_rad=angles_rad[0], twin=twin)
+    mujoco.mj_resetData(m, d)
+    twin.set_actuation(True)
+    d.qpos[:] = st0.q
+    d.ctrl[:] = ctrl_all[0]
+    mujoco.mj_forward(m, d)
+    return ctrl_all, st0
 
 
 def replay(
@@ -270,15 +298,8 @@ def replay(
     m, d = twin.model, twin.data
     n = design.n_tendons
     t_cmd, ang = commands.time_s, commands.angles_rad
-    ctrl_all = tendon_lengths_from_servo_angles(design, ang)
     k_lin = servo_linear_stiffness_N_per_m(design)
-
-    st0 = twin_statics(design, servo_angles_rad=ang[0], twin=twin)
-    mujoco.mj_resetData(m, d)
-    twin.set_actuation(True)
-    d.qpos[:] = st0.q
-    d.ctrl[:] = ctrl_all[0]
-    mujoco.mj_forward(m, d)
+    ctrl_all, st0 = start_at_rest(design, twin, ang)
 
     dt = float(m.opt.timestep)
     t_end = float(t_cmd[-1]) + float(settle_s)
@@ -289,7 +310,7 @@ def replay(
     cmd_index = np.concatenate([[0], step_cmd[:-1]])
     step_ctrl = ctrl_all[step_cmd[:-1]]
     if slew and n_steps:
-        step_ctrl = _slew_limited(step_ctrl, ctrl_all[0], design.servo_max_velocity_rad_s * design.spool_radius_m * dt)
+        step_ctrl = slew_limited(step_ctrl, ctrl_all[0], design.servo_max_velocity_rad_s * design.spool_radius_m * dt)
     warn_ids = [int(getattr(mujoco.mjtWarning, w)) for w in ("mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC")]
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     state0 = np.empty(mujoco.mj_stateSize(m, spec))
