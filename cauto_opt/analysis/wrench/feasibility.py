@@ -517,17 +517,7 @@ def _single_wrench_verdict(s: PoseStructure, rows: LengthRows, lim: _Limits, met
     cert = zonotope_certificate(a, m0, np.zeros((k, 2, 1)), lim.lo, lim.hi)
     rho, t = cert.capacity_margin, cert.tension_margin.copy()
     binding = _facet_rows(cert.tension_facet)
-    rank = _rank2(a)
-    if method is FeasibilityMethod.CLARABEL:
-        need = rank
-    elif lim.check_lengths:
-        with np.errstate(invalid="ignore"):
-            t_fin = np.where(np.isfinite(t), np.minimum(t, 0.0), 0.0)
-            low_w, high_w = length_range_over_box(rows.rows, lim.lo + t_fin, lim.hi - t_fin)
-            need = rank & ~(np.min(np.minimum(low_w - rows.low, rows.high - high_w), axis=1) >= t)
-    else:
-        need = np.zeros(k, dtype=bool)
-    idx = np.flatnonzero(need)
+    idx = np.flatnonzero(_needs_length_lp(_rank2(a), t, rows, lim, method))
     if idx.size:
         sub_rows = _rows_or_none(rows, idx, lim)
         if method is FeasibilityMethod.CLARABEL:
@@ -538,6 +528,22 @@ def _single_wrench_verdict(s: PoseStructure, rows: LengthRows, lim: _Limits, met
         binding[idx] = bind
     feasible = t >= 0.0
     return _Verdict(rho, t, np.ones(k, dtype=bool), feasible, (rho >= 0.0) & ~feasible, cert.limiting_facet, binding)
+
+
+def _needs_length_lp(rank: np.ndarray, t: np.ndarray, rows: LengthRows, lim: _Limits, method: FeasibilityMethod) -> np.ndarray:
+    """Poses whose margin the tension certificate cannot settle: a length row may bind below ``t``.
+
+    Every full-rank pose with :attr:`FeasibilityMethod.CLARABEL`; otherwise those where the tendon
+    lengths over the tension box (shrunk by a negative margin) can reach a length limit.
+    """
+    if method is FeasibilityMethod.CLARABEL:
+        return rank
+    if not lim.check_lengths:
+        return np.zeros(t.shape, dtype=bool)
+    with np.errstate(invalid="ignore"):
+        t_fin = np.where(np.isfinite(t), np.minimum(t, 0.0), 0.0)
+        low_w, high_w = length_range_over_box(rows.rows, lim.lo + t_fin, lim.hi - t_fin)
+        return rank & ~(np.min(np.minimum(low_w - rows.low, rows.high - high_w), axis=1) >= t)
 
 
 def _verdict(s: PoseStructure, dev: np.ndarray, lp_dev: np.ndarray, rows: LengthRows, lim: _Limits, method: FeasibilityMethod) -> _Verdict:
@@ -553,17 +559,7 @@ def _verdict(s: PoseStructure, dev: np.ndarray, lp_dev: np.ndarray, rows: Length
     cert = zonotope_certificate(s.structure_matrix, s.required_nominal, dev, lim.lo, lim.hi)
     rho, t = cert.capacity_margin, cert.tension_margin.copy()
     binding = _facet_rows(cert.tension_facet)
-    rank = _rank2(s.structure_matrix)
-    if method is FeasibilityMethod.CLARABEL:
-        need = rank
-    elif lim.check_lengths:
-        with np.errstate(invalid="ignore"):
-            t_fin = np.where(np.isfinite(t), np.minimum(t, 0.0), 0.0)
-            low_w, high_w = length_range_over_box(rows.rows, lim.lo + t_fin, lim.hi - t_fin)
-            need = rank & ~(np.min(np.minimum(low_w - rows.low, rows.high - high_w), axis=1) >= t)
-    else:
-        need = np.zeros(k, dtype=bool)
-    idx = np.flatnonzero(need)
+    idx = np.flatnonzero(_needs_length_lp(_rank2(s.structure_matrix), t, rows, lim, method))
     if idx.size:
         v = lp_dev.shape[2]
         sub_rows = _rows_or_none(rows, idx, lim)
