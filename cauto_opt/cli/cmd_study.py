@@ -306,8 +306,9 @@ def compare_cmd(args: argparse.Namespace) -> int:
             va = a["value"] if a else None
             vb = b["value"] if b else None
             rel = (vb - va) / abs(va) if isinstance(va, (int, float)) and isinstance(vb, (int, float)) and va != 0 else None
-            table.append({"design": role, "metric": key, "unit": (a or b)["unit"], "a": (a or {}).get("display"),
+            table.append({"design": role, "metric": key, "label": (a or b)["label"], "unit": (a or b)["unit"], "a": (a or {}).get("display"),
                           "b": (b or {}).get("display"), "relative_difference": rel})  # fmt: skip
+    # text and figure show each metric's display label and unit (the key's own unit may differ: *_rad shown in deg)
     data = {
         "a": {"name": da.name, "study": sa.get("study"), "best": (sa.get("best") or {}).get("values")},
         "b": {"name": db.name, "study": sb.get("study"), "best": (sb.get("best") or {}).get("values")},
@@ -320,12 +321,12 @@ def compare_cmd(args: argparse.Namespace) -> int:
         return 0
     print(f"A = {da.name}   B = {db.name}")
     print(f"best A: {data['a']['best']}   best B: {data['b']['best']}")
-    width = max((len(r["metric"]) for r in table), default=6)
+    width = max((len(r["label"]) for r in table), default=6)
     for r in table:
         rel = "-" if r["relative_difference"] is None else f"{100 * r['relative_difference']:+.2f} %"
         fa = "-" if r["a"] is None else f"{r['a']:.6g}"
         fb = "-" if r["b"] is None else f"{r['b']:.6g}"
-        print(f"{r['design']:<8}  {r['metric']:<{width}}  {fa:>12}  {fb:>12}  {r['unit']:<8}  {rel}")
+        print(f"{r['design']:<8}  {r['label']:<{width}}  {fa:>12}  {fb:>12}  {r['unit']:<8}  {rel}")
     if args.out:
         print(f"figure: {data['figure']}")
     return 0
@@ -341,10 +342,10 @@ def _compare_figure(table: list[dict[str, Any]], name_a: str, name_b: str, out: 
 
     plain_matplotlib_text()
     rows = [r for r in table if r["design"] == "best" and r["relative_difference"] is not None]
-    fig, ax = plt.subplots(figsize=(8, 0.35 * max(len(rows), 3) + 1.5))
-    ax.barh([mpl_text(r["metric"]) for r in rows], [100 * r["relative_difference"] for r in rows], color="tab:blue")
+    fig, ax = plt.subplots(figsize=(11, 0.35 * max(len(rows), 3) + 1.5))
+    ax.barh([mpl_text(r["label"]) for r in rows], [100 * r["relative_difference"] for r in rows], color="tab:blue")
     ax.axvline(0.0, color="k", lw=0.8)
-    ax.set_xlabel(mpl_text(f"best design: {name_b} relative to {name_a} [%]"))
+    ax.set_xlabel(mpl_text(f"best design: B relative to A [%]   (A = {name_a}, B = {name_b})"))
     ax.set_title(mpl_text(f"{name_b} vs {name_a}"))
     fig.tight_layout()
     fig.savefig(out)
