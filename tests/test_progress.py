@@ -43,3 +43,25 @@ def test_disabled_writes_nothing_and_env_switch(monkeypatch):
     assert progress_enabled(io.StringIO())
     monkeypatch.delenv("CAUTO_OPT_PROGRESS")
     assert progress_enabled(_Tty()) and not progress_enabled(io.StringIO())
+
+
+def test_bench_counts_selected_benchmarks_and_refuses_empty_selection(monkeypatch):
+    import pytest
+
+    import cauto_opt.bench as bench
+    from cauto_opt.errors import InputError
+
+    calls = []
+
+    def fake(quick):
+        calls.append(quick)
+        return bench.BenchResult(1.0, 2.0, True, 1, "fake")
+
+    monkeypatch.setattr(bench, "discover", lambda: {"a_one": fake, "a_two": fake, "b": fake})
+    out = io.StringIO()
+    p = Progress("bench", 0, enabled=True, stream=out, interval_s=0)
+    res = bench.run_benchmarks(quick=True, select="a_", progress=p)
+    assert list(res) == ["a_one", "a_two"] and calls == [True, True] and res["a_one"]["speedup"] == 2.0
+    assert "bench: 2/2 (100 %)" in out.getvalue() and "[a_two]" in out.getvalue()
+    with pytest.raises(InputError, match="a_one, a_two, b"):
+        bench.run_benchmarks(select="zzz")

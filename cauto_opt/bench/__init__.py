@@ -14,6 +14,9 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from cauto_opt.errors import InputError
+from cauto_opt.progress import SILENT, Progress
+
 __all__ = ["BenchResult", "discover", "run_benchmarks", "time_per_item"]
 
 
@@ -72,6 +75,20 @@ def discover() -> dict[str, Callable[[bool], BenchResult]]:
     return out
 
 
-def run_benchmarks(quick: bool = False, select: str | None = None) -> dict[str, dict[str, Any]]:
-    """Run every benchmark (or those whose name contains ``select``); name -> result dict."""
-    return {name: fn(quick).to_dict() for name, fn in discover().items() if select is None or select in name}
+def run_benchmarks(quick: bool = False, select: str | None = None, progress: Progress = SILENT) -> dict[str, dict[str, Any]]:
+    """Run every benchmark (or those whose name contains ``select``); name -> result dict.
+
+    ``progress`` is told the number of selected benchmarks and advanced after each, with its name.
+    An empty selection is an :class:`~cauto_opt.errors.InputError` naming the known benchmarks.
+    """
+    chosen = {name: fn for name, fn in discover().items() if select is None or select in name}
+    if not chosen:
+        raise InputError("select", select, "text contained in a benchmark name: " + ", ".join(discover()))
+    if progress is not SILENT:
+        progress.total = len(chosen)
+    out = {}
+    for name, fn in chosen.items():
+        out[name] = fn(quick).to_dict()
+        progress.advance(note=name)
+    progress.close()
+    return out

@@ -25,7 +25,9 @@ def run(args: argparse.Namespace) -> int:
 
     design_from_args(args)  # validated; the benchmarks themselves measure the larmbot preset
 
-    results = run_benchmarks(quick=args.quick, select=args.select)
+    from cauto_opt.progress import Progress
+
+    results = run_benchmarks(quick=args.quick, select=args.select, progress=Progress("bench", 0))
     rows = [
         (name, f"ours {r['ours_us']:.3g} us  baseline {r['baseline_us']:.3g} us  x{r['speedup']:.3g}  agree={r['agree']}")
         for name, r in results.items()
