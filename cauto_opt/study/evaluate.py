@@ -176,7 +176,8 @@ def evaluate_design(study: Any, values: Mapping[str, float]) -> DesignResult:
     """Build the design ``study.base`` with ``values`` and compute its metrics.
 
     Geometric metrics are always computed (the report maps need them); wrench metrics when an
-    objective or constraint needs them and the wrench package is installed.
+    objective or constraint needs them and the wrench package is installed; twin metrics
+    (:mod:`cauto_opt.study.twin_metrics`, MuJoCo) likewise, with the study's ``[twin]`` excitation.
 
     Parameters
     ----------
@@ -203,6 +204,10 @@ def evaluate_design(study: Any, values: Mapping[str, float]) -> DesignResult:
             wm, wp = wrench_metrics(design, study.load_cases, ev.n_theta, ev.n_phi, with_peak=with_peak)
             metrics.update(wm)
             profiles.update(wp)
+        if Provider.TWIN in _providers_needed(study.metrics_needed) and provider_available(Provider.TWIN):
+            from cauto_opt.study.twin_metrics import twin_metrics
+
+            metrics.update(twin_metrics(design, study.twin, study.metrics_needed))
     except (InputError, ArithmeticError, np.linalg.LinAlgError, RuntimeError) as e:
         return DesignResult(status=Status.FAILED, message=f"{type(e).__name__}: {e}")
     bad = [k for k, v in metrics.items() if not math.isfinite(v)]

@@ -2,8 +2,10 @@
 
 Metric values are SI (the name ends in the unit); reports display them in mm and deg via
 :attr:`MetricInfo.display_scale`. The set is pluggable: each metric names a *provider* (geometric
-workspace, wrench feasibility); a provider whose analysis package is not installed makes its metrics
-unavailable, and a study that names one is refused with a clear error.
+workspace, wrench feasibility, the MuJoCo twin); a provider whose analysis package (or a package it
+needs, e.g. ``mujoco`` for the twin) is not installed makes its metrics unavailable, and a study that
+names one is refused with a clear error. A provider's metrics are computed only for a study that
+names one of them (the geometric ones always: the report maps need them).
 """
 
 from __future__ import annotations
@@ -15,7 +17,16 @@ from dataclasses import dataclass
 
 from cauto_opt.errors import InputError
 
-__all__ = ["METRICS", "Metric", "MetricInfo", "Provider", "check_metric_available", "provider_available"]
+__all__ = [
+    "METRICS",
+    "PROVIDER_MODULES",
+    "PROVIDER_REQUIRES",
+    "Metric",
+    "MetricInfo",
+    "Provider",
+    "check_metric_available",
+    "provider_available",
+]
 
 _DEG_PER_RAD = 180.0 / math.pi
 _MM_PER_M = 1e3
@@ -27,10 +38,17 @@ class Provider(enum.Enum):
 
     GEOMETRIC = "geometric"  # cauto_opt.analysis.workspace + the servo model
     WRENCH = "wrench"  # cauto_opt.analysis.wrench
+    TWIN = "twin"  # cauto_opt.twin (MuJoCo), evaluated by cauto_opt.study.twin_metrics
 
 
 #: Module that must be importable for each provider.
-PROVIDER_MODULES = {Provider.GEOMETRIC: "cauto_opt.analysis.workspace", Provider.WRENCH: "cauto_opt.analysis.wrench"}
+PROVIDER_MODULES = {
+    Provider.GEOMETRIC: "cauto_opt.analysis.workspace",
+    Provider.WRENCH: "cauto_opt.analysis.wrench",
+    Provider.TWIN: "cauto_opt.twin",
+}
+#: Further modules a provider needs at run time (besides its own).
+PROVIDER_REQUIRES: dict[Provider, tuple[str, ...]] = {Provider.TWIN: ("mujoco",)}
 
 
 class Metric(enum.Enum):
@@ -48,6 +66,11 @@ class Metric(enum.Enum):
     WRENCH_FEASIBLE_AREA = "wrench_feasible_area_rad2"
     PEAK_TENSION = "peak_tension_N"
     PEAK_SERVO_TORQUE = "peak_servo_torque_Nm"
+    TWIN_RESIDUAL_SWAY = "twin_residual_sway_m"
+    TWIN_SLACK_FRACTION = "twin_slack_fraction"
+    TWIN_PEAK_TENSION = "twin_peak_tension_N"
+    TWIN_TRACKING_ERROR = "twin_tracking_error_m"
+    TWIN_MODEL_ERROR = "twin_model_error_m"
 
 
 @dataclass(frozen=True)
@@ -100,15 +123,35 @@ METRICS: dict[Metric, MetricInfo] = {
     ),
     Metric.PEAK_TENSION: MetricInfo("peak tendon tension (worst load case)", Provider.WRENCH, True, 1.0, "N"),
     Metric.PEAK_SERVO_TORQUE: MetricInfo("peak servo torque (worst load case)", Provider.WRENCH, True, 1.0, "N m"),
+    # the twin metrics use the study's [twin] excitation and payload, not the load cases
+    Metric.TWIN_RESIDUAL_SWAY: MetricInfo("residual sway after the twin move (MuJoCo)", Provider.TWIN, False, _MM_PER_M, "mm"),
+    Metric.TWIN_SLACK_FRACTION: MetricInfo(
+        "fraction of the twin move with a slack tendon (MuJoCo)", Provider.TWIN, False, 1.0, "-"
+    ),
+    Metric.TWIN_PEAK_TENSION: MetricInfo("peak tendon tension in the twin move (MuJoCo)", Provider.TWIN, False, 1.0, "N"),
+    Metric.TWIN_TRACKING_ERROR: MetricInfo(
+        "tracking error of the twin move against the plan (MuJoCo)", Provider.TWIN, False, _MM_PER_M, "mm"
+    ),
+    Metric.TWIN_MODEL_ERROR: MetricInfo(
+        "tip error of the backbone model against the twin statics (MuJoCo)", Provider.TWIN, False, _MM_PER_M, "mm"
+    ),
 }
 
 
+def _missing_module(provider: Provider) -> str | None:
+    """The first module ``provider`` needs that cannot be found, or None."""
+    for name in (PROVIDER_MODULES[provider], *PROVIDER_REQUIRES.get(provider, ())):
+        try:
+            if importlib.util.find_spec(name) is None:
+                return name
+        except (ModuleNotFoundError, ValueError):
+            return name
+    return None
+
+
 def provider_available(provider: Provider) -> bool:
-    """Whether the analysis package of ``provider`` is installed."""
-    try:
-        return importlib.util.find_spec(PROVIDER_MODULES[provider]) is not None
-    except ModuleNotFoundError:
-        return False
+    """Whether the analysis package of ``provider`` (and every module it needs) is installed."""
+    return _missing_module(provider) is None
 
 
 def check_metric_available(metric: Metric, where: str, src: str | None = None) -> None:
@@ -119,6 +162,6 @@ def check_metric_available(metric: Metric, where: str, src: str | None = None) -
         raise InputError(
             where,
             metric.value,
-            f"an available metric ({PROVIDER_MODULES[info.provider]} is not installed): {', '.join(available)}",
+            f"an available metric ({_missing_module(info.provider)} is not installed): {', '.join(available)}",
             src,
         )

@@ -11,6 +11,8 @@ allowed ones)::
     [[constraints]]              metric, min and/or max
     [evaluation]                 n_theta, n_phi (pose grid per design)
     [gradient]                   starts, directions, max_iter (method = "gradient")
+    [twin]                       the standard excitation of the twin_* metrics: theta_deg, phi_deg,
+                                 speed_fraction, shaping, rate_hz, settle_s, payload_kg, model_error_poses_deg
     [report]                     extras = ["tendon_range", "experiment_trajectory", "twin", "shaped_trajectories", "calibration"]
 
 The problem (variables, objectives, constraints) is separate from the method and its options, as in
@@ -42,6 +44,7 @@ __all__ = [
     "Objective",
     "Sense",
     "Study",
+    "TwinSettings",
     "Variable",
     "load_study",
     "study_from_dict",
@@ -62,6 +65,19 @@ DEFAULT_MAX_ITER = 300
 _MIN_GRID = 2
 _WRENCH_SIZE = 6
 _STUDY_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyz0123456789_-")
+#: Defaults of the twin excitation ([twin] table): the 0 -> 12 deg move toward tendon 1 of issue 10.
+DEFAULT_TWIN_THETA_DEG = 12.0
+DEFAULT_TWIN_PHI_DEG = 0.0
+DEFAULT_TWIN_SETTLE_S = 1.0
+DEFAULT_TWIN_RATE_HZ = 100.0
+DEFAULT_TWIN_SHAPING = "auto"  # the default of ``cauto-opt trajectory --shaping``
+DEFAULT_TWIN_MODEL_ERROR_POSES_DEG = ((6.0, 0.0), (12.0, 0.0), (12.0, 45.0))
+#: Shortest settle time: the replay counts a stop from 0.2 s unchanged commands on
+#: (:data:`cauto_opt.twin.replay.MIN_STOP_S`).
+TWIN_SETTLE_RANGE_S = (0.2, 10.0)
+#: Command rates of the twin excitation (the twin steps at 1 ms) [Hz].
+TWIN_RATE_RANGE_HZ = (1.0, 1000.0)
+TWIN_MODEL_ERROR_POSES_MAX = 20
 
 # Design keys that a study may vary: the scalar float keys of the design's parts, read off the
 # dataclasses (one list of design fields, the parts'; a new float key is a study variable at once).
@@ -200,6 +216,42 @@ class GradientOptions:
 
 
 @dataclass(frozen=True)
+class TwinSettings:
+    """The standard excitation of the twin metrics (:mod:`cauto_opt.study.twin_metrics`).
+
+    Attributes
+    ----------
+    theta_rad, phi_rad : float
+        Target of the point-to-point move from the straight torso [rad] (file keys ``theta_deg``,
+        ``phi_deg``).
+    speed_fraction : float
+        Fraction in (0, 1] of the servo velocity, acceleration and jerk limits the move is planned with.
+    shaping : str
+        Input shaper of the plan, as ``cauto-opt trajectory --shaping`` (a
+        :class:`~cauto_opt.analysis.trajectory.shaping.ShaperKind` value).
+    rate_hz : float
+        Command rate [Hz].
+    settle_s : float
+        Time replayed after the last command [s].
+    payload_kg : float or None
+        Carried mass of the plan's statics and of the twin [kg]; None: each design's ``carried_mass_kg``.
+    model_error_poses_rad : tuple of (float, float)
+        (theta, phi) [rad] of the poses of ``twin_model_error_m`` (file key ``model_error_poses_deg``).
+    """
+
+    theta_rad: float = math.radians(DEFAULT_TWIN_THETA_DEG)
+    phi_rad: float = math.radians(DEFAULT_TWIN_PHI_DEG)
+    speed_fraction: float = 1.0
+    shaping: str = DEFAULT_TWIN_SHAPING
+    rate_hz: float = DEFAULT_TWIN_RATE_HZ
+    settle_s: float = DEFAULT_TWIN_SETTLE_S
+    payload_kg: float | None = None
+    model_error_poses_rad: tuple[tuple[float, float], ...] = tuple(
+        (math.radians(t), math.radians(p)) for t, p in DEFAULT_TWIN_MODEL_ERROR_POSES_DEG
+    )
+
+
+@dataclass(frozen=True)
 class Study:
     """A parsed, validated study.
 
@@ -218,6 +270,8 @@ class Study:
     evaluation : EvaluationSettings
     gradient : GradientOptions
     extras : tuple of Extra
+    twin : TwinSettings
+        Excitation of the twin metrics.
     source_text : str
         The study file text (stored with the results; its hash identifies the study).
     """
@@ -234,6 +288,7 @@ class Study:
     evaluation: EvaluationSettings = EvaluationSettings()
     gradient: GradientOptions = GradientOptions()
     extras: tuple[Extra, ...] = ()
+    twin: TwinSettings = TwinSettings()
     source_text: str = field(default="", compare=False)
 
     @property
@@ -257,7 +312,7 @@ class Study:
 # ------------------------------------------------------------------------------------------------
 # Parsing
 # ------------------------------------------------------------------------------------------------
-_TOP_KEYS = ("study", "base", "variables", "load_cases", "objectives", "constraints", "evaluation", "gradient", "report")
+_TOP_KEYS = ("study", "base", "variables", "load_cases", "objectives", "constraints", "evaluation", "gradient", "report", "twin")
 #: Longest study name: RESULTS/NAME__DESIGN-HASH__MODEL/ must stay below the 255-character file-name limit.
 STUDY_NAME_LENGTH_MAX = 100
 #: Largest study file read [bytes] and deepest nesting of its tables and arrays.
@@ -272,6 +327,7 @@ _CONSTRAINT_KEYS = ("metric", "min", "max")
 _EVALUATION_KEYS = ("n_theta", "n_phi")
 _GRADIENT_KEYS = ("starts", "directions", "max_iter")
 _REPORT_KEYS = ("extras",)
+_TWIN_KEYS = ("theta_deg", "phi_deg", "speed_fraction", "shaping", "rate_hz", "settle_s", "payload_kg", "model_error_poses_deg")
 
 
 def _table(data: Any, where: str, allowed: tuple[str, ...], src: str | None) -> dict[str, Any]:
@@ -390,6 +446,65 @@ def _parse_constraint(i: int, data: Any, src: str | None) -> Constraint:
     return Constraint(metric=_metric(t["metric"], f"{where}.metric", src), min=lo, max=hi)
 
 
+def _twin_angle(value: Any, where: str, src: str | None) -> float:
+    theta = _number(value, where, src)
+    if not 0.0 < theta <= 90.0:
+        raise InputError(where, value, "a bending angle in (0, 90] deg", src)
+    return theta
+
+
+def _parse_twin(data: Any, base: Design, variables: tuple[Variable, ...], src: str | None) -> TwinSettings:
+    t = _table(data, "twin", _TWIN_KEYS, src)
+    theta = _twin_angle(t.get("theta_deg", DEFAULT_TWIN_THETA_DEG), "twin.theta_deg", src)
+    # the largest bending angle any design of the study may have: the base's, or the variable's upper bound
+    limit = max([float(base.bending_angle_max_deg)] + [v.upper for v in variables if v.field == "bending_angle_max_deg"])
+    if theta > limit:
+        raise InputError("twin.theta_deg", theta, f"a bending angle in (0, {limit:g}] deg (bending_angle_max_deg)", src)
+    phi = _number(t.get("phi_deg", DEFAULT_TWIN_PHI_DEG), "twin.phi_deg", src)
+    speed = _number(t.get("speed_fraction", 1.0), "twin.speed_fraction", src)
+    if not 0.0 < speed <= 1.0:
+        raise InputError("twin.speed_fraction", speed, "a fraction in (0, 1] of the servo limits", src)
+    shaping = DEFAULT_TWIN_SHAPING
+    if "shaping" in t:  # the shaper names are the planner's (imported only when a study sets one)
+        from cauto_opt.analysis.trajectory.shaping import ShaperKind
+
+        shaping = _enum(ShaperKind, t["shaping"], "twin.shaping", src).value
+    rate = _number(t.get("rate_hz", DEFAULT_TWIN_RATE_HZ), "twin.rate_hz", src)
+    lo, hi = TWIN_RATE_RANGE_HZ
+    if not lo <= rate <= hi:
+        raise InputError("twin.rate_hz", rate, f"a command rate in [{lo:g}, {hi:g}] Hz", src)
+    settle = _number(t.get("settle_s", DEFAULT_TWIN_SETTLE_S), "twin.settle_s", src)
+    lo, hi = TWIN_SETTLE_RANGE_S
+    if not lo <= settle <= hi:
+        raise InputError("twin.settle_s", settle, f"a time in [{lo:g}, {hi:g}] s", src)
+    payload = t.get("payload_kg")
+    if payload is not None:
+        payload = _number(payload, "twin.payload_kg", src)
+        if payload < 0.0:
+            raise InputError("twin.payload_kg", payload, ">= 0 kg", src)
+    poses_raw = t.get("model_error_poses_deg", [list(p) for p in DEFAULT_TWIN_MODEL_ERROR_POSES_DEG])
+    shape = f"a list of 1 to {TWIN_MODEL_ERROR_POSES_MAX} [theta_deg, phi_deg] pairs"
+    if not isinstance(poses_raw, list) or not 1 <= len(poses_raw) <= TWIN_MODEL_ERROR_POSES_MAX:
+        raise InputError("twin.model_error_poses_deg", poses_raw, shape, src)
+    poses = []
+    for i, pose in enumerate(poses_raw):
+        where = f"twin.model_error_poses_deg[{i}]"
+        if not isinstance(pose, list) or len(pose) != 2:
+            raise InputError(where, pose, "a pair [theta_deg, phi_deg]", src)
+        th = _twin_angle(pose[0], where, src)
+        poses.append((math.radians(th), math.radians(_number(pose[1], where, src))))
+    return TwinSettings(
+        theta_rad=math.radians(theta),
+        phi_rad=math.radians(phi),
+        speed_fraction=speed,
+        shaping=shaping,
+        rate_hz=rate,
+        settle_s=settle,
+        payload_kg=payload,
+        model_error_poses_rad=tuple(poses),
+    )
+
+
 def study_from_dict(data: Mapping[str, Any], source_text: str = "", src: str | None = None) -> Study:
     """Build and validate a :class:`Study` from the parsed TOML tables.
 
@@ -447,6 +562,7 @@ def study_from_dict(data: Mapping[str, Any], source_text: str = "", src: str | N
     if not isinstance(extras_raw, list):
         raise InputError("report.extras", extras_raw, f"a list of {', '.join(e.value for e in Extra)}", src)
     extras = tuple(_enum(Extra, e, "report.extras", src) for e in extras_raw)
+    twin = _parse_twin(top.get("twin", {}), base, variables, src)
 
     study = Study(
         name=name,
@@ -461,6 +577,7 @@ def study_from_dict(data: Mapping[str, Any], source_text: str = "", src: str | N
         evaluation=evaluation,
         gradient=gradient,
         extras=extras,
+        twin=twin,
         source_text=source_text,
     )
     _check_method(study, src)
