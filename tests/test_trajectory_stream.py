@@ -105,3 +105,76 @@ def test_streaming_rejects_bad_setup():
         StreamingPlanner(SPACE, start=(0.5, 0.0))
     with pytest.raises(InputError):
         stream_targets(SPACE, np.zeros((3, 3)))
+
+
+def test_plain_float_pulse_widths_equal_the_numpy_conversion():
+    """StreamingPlanner.pulse_widths (the hot path) against cauto_opt.model.servo.pulse_widths_from_servo_angles
+    (the reference conversion, numpy), bit for bit, along a random stick run."""
+    from cauto_opt.model.servo import pulse_widths_from_servo_angles
+
+    rng = np.random.default_rng(7)
+    jm = JoystickMapping(SPACE)
+    planner = StreamingPlanner(SPACE, RATE)
+    for k, (x, y) in enumerate(_random_stick(rng, 400).tolist()):
+        planner.step(*jm.target(x, y))
+        ref = pulse_widths_from_servo_angles(DESIGN, planner.servo_angles()).tolist()
+        assert planner.pulse_widths() == ref, f"failing input: seed 7, cycle {k}, position {planner.position}"
+
+
+def test_future_check_with_margin_skips_agrees_with_dense_sampling():
+    """The admissibility test of a candidate (samples skipped by the distance to the border) against
+    testing every cycle sample of the same Ruckig trajectory (independent, dense)."""
+    import ruckig
+
+    rng = np.random.default_rng(11)
+    planner = StreamingPlanner(SPACE, RATE)
+    check = SPACE.fast_checker()
+    otg, traj = ruckig.Ruckig(2), ruckig.Trajectory(2)
+    inp = ruckig.InputParameter(2)
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = (SPACE.max_velocity.tolist(), SPACE.max_acceleration.tolist(),
+                                                            SPACE.max_jerk.tolist())  # fmt: skip
+    lim = SPACE.theta_max_rad
+    outside = 0
+    for i in range(400):
+        p0 = rng.uniform(-lim, lim, 2)
+        while not check.inside(*p0):
+            p0 = rng.uniform(-lim, lim, 2)
+        v0 = rng.uniform(-1, 1, 2) * SPACE.max_velocity
+        tgt = rng.uniform(-lim, lim, 2)
+        inp.current_position, inp.current_velocity, inp.current_acceleration = p0.tolist(), v0.tolist(), [0.0, 0.0]
+        inp.target_position = tgt.tolist()
+        if otg.calculate(inp, traj) not in (ruckig.Result.Working, ruckig.Result.Finished):
+            continue
+        n = int(math.ceil(traj.duration * RATE))
+        dense = all(check.inside(*traj.at_time(min(k / RATE, traj.duration))[0]) for k in range(1, n + 1))
+        outside += not dense
+        ctx = f"failing input: seed 11 case {i}, p0 {p0.tolist()}, v0 {v0.tolist()}, target {tgt.tolist()}"
+        assert planner._future_inside(traj) == dense, ctx
+    assert outside > 20  # both verdicts occur
+
+
+def test_warm_up_leaves_the_planner_at_rest_where_it_started():
+    start = (0.05, -0.03)
+    planner = StreamingPlanner(SPACE, RATE, start=start)
+    assert planner.position == list(start) and planner.velocity == [0.0, 0.0] and planner.finished
+    assert planner.stats().summary() == {"cycles": 0, "replans": 0, "rejected": 0, "projected": 0}
+    planner.step(*start)
+    assert planner.position == list(start)
+
+
+def test_future_check_does_not_trust_ruckig_position_extrema():
+    """Regression (found by the test above, seed 11 case 149): the community Ruckig's position_extrema
+    reports x max 0.2382 rad for this trajectory, whose samples reach 0.2438 rad, outside the workspace
+    (pantor/ruckig#215); a box test on those extrema accepted it."""
+    import ruckig
+
+    otg, traj, inp = ruckig.Ruckig(2), ruckig.Trajectory(2), ruckig.InputParameter(2)
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = (SPACE.max_velocity.tolist(), SPACE.max_acceleration.tolist(),
+                                                            SPACE.max_jerk.tolist())  # fmt: skip
+    inp.current_position, inp.current_velocity = [0.2096388983149436, -0.03374964530903676], [1.1199936520491705, -1.5995551958928307]
+    inp.current_acceleration, inp.target_position = [0.0, 0.0], [-0.23116638466224065, 0.04265446286206198]
+    assert otg.calculate(inp, traj) in (ruckig.Result.Working, ruckig.Result.Finished)
+    check = SPACE.fast_checker()
+    samples = [traj.at_time(min(k / RATE, traj.duration))[0] for k in range(1, int(math.ceil(traj.duration * RATE)) + 1)]
+    assert not all(check.inside(*p) for p in samples)  # premise: the trajectory does leave the workspace
+    assert StreamingPlanner(SPACE, RATE)._future_inside(traj) is False

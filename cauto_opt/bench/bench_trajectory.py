@@ -3,13 +3,17 @@
 Ours: :class:`~cauto_opt.analysis.trajectory.joystick.JoystickMapping` (plain floats) +
 :class:`~cauto_opt.analysis.trajectory.streaming.StreamingPlanner` (one Ruckig calculation per
 changed target in the 2-DoF bending space, plus the admissibility proof of the new trajectory) +
-the commanded servo angles of the inverse statics through the fitted map (plain floats) + pulse
-widths. Baseline (what a user would write): per cycle, the numpy radial border for the mapping,
+the commanded servo angles of the inverse statics through the fitted map + pulse widths
+(:meth:`~cauto_opt.analysis.trajectory.streaming.StreamingPlanner.pulse_widths`, plain floats, checked
+equal to the numpy conversion at the end). Baseline (what a user would write): per cycle, the numpy radial border for the mapping,
 one inverse statics solve of the target (the compiled IK when a C compiler is available, the same
 load and pretension) and ``Ruckig.update`` on the four servo angles, then pulse widths. Both are
 fed the same scripted stick (the paper's experiment, one loop). The reported figure is the
 *median per-cycle* wall time, mapping and statics included; ``agree`` means both end at the same
-servo angles (within 1e-6 rad) after the stick is released. Building and verifying the fitted map
+servo angles (within 1e-6 rad) after the stick is released. The description also gives median,
+p99 and max per cycle, of the wall clock and of the thread's CPU time (the loop's own work: on a
+shared machine the wall clock's tail is other processes preempting the loop), next to the
+:data:`BUDGET_US` budget. Building and verifying the fitted map
 (start-up, once) is not in the per-cycle figure.
 """
 
@@ -17,6 +21,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import ruckig
@@ -35,7 +40,7 @@ __all__ = ["BENCHMARKS"]
 RATE_HZ = 100.0
 _AGREE_RAD = 1e-6
 _SETTLE_CYCLES = 200
-#: Budget of the issue: per-cycle compute <= 100 us (median).
+#: Budget of the issue: per-cycle compute <= 100 us.
 BUDGET_US = 100.0
 
 
@@ -43,21 +48,52 @@ def _median_us(times: list[float]) -> float:
     return float(np.median(times)) * 1e6
 
 
-def _ours(sticks: np.ndarray, shaper=None) -> tuple[list[float], np.ndarray]:
+@dataclass(frozen=True)
+class CycleTimes:
+    """Per-cycle times of one streaming run [s]: wall clock and the thread's own CPU time.
+
+    The wall clock includes whatever the operating system does meanwhile (other processes on a
+    shared machine preempt the loop for milliseconds); the thread CPU time counts only the loop's
+    own work, cache misses included. Both are reported; the budget is about the code.
+    """
+
+    wall_s: list[float]
+    cpu_s: list[float]
+
+    def figures_us(self, which: str) -> tuple[float, float, float]:
+        """``(median, p99, max)`` [us] of ``"wall"`` or ``"cpu"``."""
+        t = np.asarray(self.wall_s if which == "wall" else self.cpu_s) * 1e6
+        return float(np.median(t)), float(np.percentile(t, 99)), float(np.max(t))
+
+    def describe(self, label: str) -> str:
+        """``label wall median/p99/max a/b/c us, CPU d/e/f us`` against :data:`BUDGET_US`."""
+        w, c = self.figures_us("wall"), self.figures_us("cpu")
+        over = sum(1 for t in self.cpu_s if t * 1e6 > BUDGET_US)
+        return (f"{label} per cycle, median / p99 / max: wall {w[0]:.1f} / {w[1]:.1f} / {w[2]:.1f} us, "
+                f"thread CPU {c[0]:.1f} / {c[1]:.1f} / {c[2]:.1f} us ({over} of {len(self.cpu_s)} cycles over), "
+                f"budget {BUDGET_US:g} us")  # fmt: skip
+
+
+def _ours(sticks: np.ndarray, shaper=None) -> tuple[CycleTimes, np.ndarray]:
+    """The streaming loop as ``stream`` runs it: mapping, planner step, pulse widths (plain floats)."""
     design = PRESETS["larmbot"]
     space = planning_space(design)
     mapping = JoystickMapping(space)
     planner = StreamingPlanner(space, RATE_HZ, shaper=shaper)
-    times = []
+    wall, cpu = [], []
     pulses = None
-    clock = time.perf_counter
+    clock, cpu_clock = time.perf_counter, time.thread_time
     for x, y in sticks.tolist():
-        t0 = clock()
+        t0, c0 = clock(), cpu_clock()
         planner.step(*mapping.target(x, y))
-        pulses = pulse_widths_from_servo_angles(design, planner.servo_angles())
-        times.append(clock() - t0)
+        pulses = planner.pulse_widths()
+        c1, t1 = cpu_clock(), clock()
+        wall.append(t1 - t0)
+        cpu.append(c1 - c0)
     assert pulses is not None
-    return times, np.asarray(planner.servo_angles())
+    if pulses != pulse_widths_from_servo_angles(design, planner.servo_angles()).tolist():
+        raise AssertionError("plain-float pulse widths differ from pulse_widths_from_servo_angles")
+    return CycleTimes(wall, cpu), np.asarray(planner.servo_angles())
 
 
 def _baseline(sticks: np.ndarray) -> tuple[list[float], np.ndarray]:
@@ -103,17 +139,15 @@ def bench_stream_cycle(quick: bool) -> BenchResult:
     ours_t, ours_end = _ours(sticks)
     base_t, base_end = _baseline(sticks)
     agree = bool(np.max(np.abs(ours_end - base_end)) < _AGREE_RAD)
-    p99 = float(np.percentile(ours_t, 99)) * 1e6
     cm = planning_space(PRESETS["larmbot"]).commands
     return BenchResult(
-        ours_us=_median_us(ours_t),
+        ours_us=_median_us(ours_t.wall_s),
         baseline_us=_median_us(base_t),
         agree=agree,
-        n=len(ours_t),
+        n=len(ours_t.wall_s),
         baseline=(
             f"per cycle: numpy radial border + one inverse statics solve ({cm.method.value}) + Ruckig.update on "
-            "4 servo angles (no workspace guarantee); "
-            f"median per-cycle times; ours p99 {p99:.1f} us, budget {BUDGET_US:g} us"
+            "4 servo angles (no workspace guarantee); median wall times; " + ours_t.describe("ours")
         ),
     )
 
@@ -132,16 +166,15 @@ def bench_shaped_stream_cycle(quick: bool) -> BenchResult:
     shaped_t, shaped_end = _ours(sticks, shaper)
     plain_t, plain_end = _ours(sticks)
     agree = bool(np.max(np.abs(shaped_end - plain_end)) < _AGREE_RAD)  # both at rest at the same end
-    p99 = float(np.percentile(shaped_t, 99)) * 1e6
     return BenchResult(
-        ours_us=_median_us(shaped_t),
-        baseline_us=_median_us(plain_t),
+        ours_us=_median_us(shaped_t.wall_s),
+        baseline_us=_median_us(plain_t.wall_s),
         agree=agree,
-        n=len(shaped_t),
+        n=len(shaped_t.wall_s),
         baseline=(
             f"the same streaming loop without shaping; ours: ZVD FIR of {len(shaper.fir_taps(1.0 / RATE_HZ))} taps, "
-            f"+{shaper.duration_s:.3g} s latency (mode {shaper.mode_Hz:.3g} Hz); median per-cycle times; "
-            f"shaped p99 {p99:.1f} us, budget {BUDGET_US:g} us"
+            f"+{shaper.duration_s:.3g} s latency (mode {shaper.mode_Hz:.3g} Hz); median wall times; "
+            + shaped_t.describe("shaped") + "; " + plain_t.describe("unshaped")
         ),
     )
 

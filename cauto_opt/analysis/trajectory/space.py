@@ -243,6 +243,18 @@ class FastChecker:
                 return False
         return True
 
+    def margin(self, x: float, y: float) -> float:
+        """Euclidean distance [rad] from an admissible ``(x, y)`` to the border of the (tolerance-widened)
+        admissible set, or a negative number outside: the smallest distance to the bending-limit circle
+        and to each tendon-length line (the set is their intersection, so no point closer than this
+        to ``(x, y)`` is outside)."""
+        m = self._theta - math.sqrt(x * x + y * y)
+        for gx, gy, h in self._rows:
+            d = h - gx * x - gy * y
+            if d < m:
+                m = d
+        return m
+
     def radial_limit(self, c: float, s: float) -> float:
         """Largest admissible t with ``t (c, s)`` inside, for a unit direction (c, s) [rad]."""
         t = self._theta

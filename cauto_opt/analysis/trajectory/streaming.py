@@ -8,8 +8,8 @@ target at rest; then it advances one period along the current trajectory.
 Position limits (not enforced by the community Ruckig) are kept by an invariant: *the commanded
 state always lies on a trajectory whose every future command sample is admissible*. A candidate
 trajectory is accepted only if its remaining command samples (the cycle grid) are inside the
-admissible set -- first tested cheaply with the per-axis position extrema (the box is inside the
-convex set iff its corners are), else sample by sample. A rejected candidate leaves the previous,
+admissible set, tested sample by sample, skipping samples that are closer to an already tested one
+than its distance to the border allows to move. A rejected candidate leaves the previous,
 already verified, trajectory in force, unless a target pulled 3 % toward the centre passes the
 same test (the real target is retried every cycle). Targets outside the
 workspace are projected radially onto its border. The commanded servo angles are those of the
@@ -33,6 +33,7 @@ from cauto_opt.analysis.trajectory.planning import DEFAULT_RATE_HZ, RATE_RANGE_H
 from cauto_opt.analysis.trajectory.results import SampledTrajectory, TrajectoryResult
 from cauto_opt.analysis.trajectory.space import DEFAULT_TOL_RAD, PLANNING_DOFS, PlanningSpace
 from cauto_opt.errors import InputError
+from cauto_opt.model.servo import pulse_us_per_rad
 
 __all__ = ["StreamingPlanner", "StreamingStats", "stream_targets"]
 
@@ -129,8 +130,27 @@ class StreamingPlanner:
         self.acceleration = [0.0, 0.0]
         self._target = (float(start[0]), float(start[1]))
         self._servo_map = space.commands.fast()
+        # farthest the bending vector moves in one cycle at the velocity limits [rad] (a hair more)
+        self._cycle_step = self.dt * math.hypot(*self._inp.max_velocity) * (1.0 + 1e-9) + 1e-15
+        design = space.design
+        self._pulse = (float(design.servo_pulse_min_us), float(pulse_us_per_rad(design)), float(design.servo_pulse_resolution_us))
         self._cycles = self._replans = self._rejected = self._projected = 0
         self.set_shaper(shaper)
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Run the cycle's code paths once (a Ruckig calculation, sampling, the checks, the maps) on a
+        scratch trajectory, so that the first real cycle does not pay for first-call set-up (measured
+        several times the median cycle); the planner's state is left untouched."""
+        inp = self._inp
+        x, y = self._raw[0]
+        inp.current_position, inp.current_velocity, inp.current_acceleration = [x, y], [0.0, 0.0], [0.0, 0.0]
+        inp.target_position = [0.5 * x, 0.5 * y] if (x, y) != (0.0, 0.0) else [self._check.radial_limit(1.0, 0.0) * 0.5, 0.0]
+        if self._otg.calculate(inp, self._cand) in _OK_RESULTS:
+            self._future_inside(self._cand)
+            self._cand.at_time(0.5 * self._cand.duration)
+        self._check.margin(x, y)
+        self.pulse_widths()
 
     def set_shaper(self, shaper: Any) -> None:
         """Shape the commanded state with a :class:`~cauto_opt.analysis.trajectory.shaping.Shaper`
@@ -168,21 +188,31 @@ class StreamingPlanner:
         return StreamingStats(self._cycles, self._replans, self._rejected, self._projected)
 
     def _future_inside(self, traj: ruckig.Trajectory) -> bool:
-        ext = traj.position_extrema
-        x0, x1, y0, y1 = ext[0].min, ext[0].max, ext[1].min, ext[1].max
-        ins = self._check.inside
-        if ins(x0, y0) and ins(x0, y1) and ins(x1, y0) and ins(x1, y1):
-            return True
+        """Whether every future cycle sample of ``traj`` is admissible (module docstring).
+
+        The samples are tested, skipping those that cannot be outside: a sample at distance ``m``
+        from the border (:meth:`FastChecker.margin`) keeps the next ``floor(m / step)`` samples
+        inside, ``step`` being the farthest the bending vector moves in one cycle at the velocity
+        limits. A move through the interior is then proved with a few samples; one along the border
+        needs them all. (The community Ruckig's ``position_extrema`` is not used: it can miss the
+        extremum of a profile that starts moving, pantor/ruckig#215, e.g. x max 0.2382 reported for
+        a trajectory reaching 0.2439 rad, tests/test_trajectory_stream.py.)"""
+        check = self._check
         dt, dur = self.dt, traj.duration
+        step = self._cycle_step
         k = 1
         while True:
             t = k * dt
             p = traj.at_time(t if t < dur else dur)[0]
-            if not ins(p[0], p[1]):
+            m = check.margin(p[0], p[1])
+            if m < 0.0:
                 return False
             if t >= dur:
                 return True
-            k += 1
+            skip = int(m / step)  # samples k+1 .. k+skip are inside
+            if (k + skip) * dt >= dur:
+                return True  # so is every remaining one, the clamped end included
+            k += skip + 1
 
     def _accept(self, target: tuple[float, float]) -> None:
         self._traj, self._cand = self._cand, self._traj
@@ -252,6 +282,16 @@ class StreamingPlanner:
             say += w * h[5]
         self.position, self.velocity, self.acceleration = [sx, sy], [svx, svy], [sax, say]
         return self.position
+
+    def pulse_widths(self) -> list[float]:
+        """Quantised PWM pulse widths of :meth:`servo_angles` [us], length n, in plain floats: the
+        values of :func:`cauto_opt.model.servo.pulse_widths_from_servo_angles` (same rounding, half
+        to even) without its numpy overhead, which would be the largest item of the cycle."""
+        lo, slope, q = self._pulse
+        x, y = self.position
+        if q > 0.0:
+            return [round((lo + a * slope) / q) * q for a in self._servo_map.servo_angles(x, y)]
+        return [lo + a * slope for a in self._servo_map.servo_angles(x, y)]
 
     def servo_angles(self) -> list[float]:
         """Commanded servo angles of the current state [rad], length n: the inverse statics under
