@@ -62,6 +62,40 @@ def test_plot_formats(design, tmp_path, ext):
     assert out.stat().st_size > 1000
 
 
+def test_plot_3d_view_keeps_xy_to_scale_and_states_the_z_stretch(design, tmp_path, monkeypatch):
+    """Fig. 5 (issue 15 item 9): the cap is ~1.5 mm high over ~34 mm, so an autoscaled 3-D box
+    (matplotlib's default aspect 4:4:3) shows a tall dome. The box must be x:y:z = span_x : span_y
+    : stretch * span_z with the round stretch factor printed in the title."""
+    import matplotlib.pyplot as plt
+
+    from cauto_opt.analysis.workspace_plot import z_stretch
+
+    figs = []
+    monkeypatch.setattr(plt, "close", lambda fig=None: figs.append(fig))
+    ws = geometric_workspace(design, n_theta=11, n_phi=37)
+    plot_workspace(ws, tmp_path / "fig5.png")
+    ax3d = next(a for a in figs[0].axes if a.name == "3d")
+    span = np.ptp(1e3 * ws.positions.reshape(-1, 3), axis=0)
+    stretch = z_stretch(max(span[0], span[1]), span[2])
+    assert stretch in (2, 5, 10)  # 0.3 * 34 mm / 1.5 mm = 6.8 -> 5 for the preset; never 1 for so flat a cap
+    want = np.array([span[0], span[1], stretch * span[2]])
+    got = np.asarray(ax3d.get_box_aspect(), float)
+    assert got / got[0] == pytest.approx(want / want[0], rel=1e-6)
+    assert f"z stretched {stretch}x" in ax3d.get_title()
+
+
+def test_z_stretch_round_factors():
+    assert z_stretch_of(10.0, 10.0) == 1  # tall enough: to scale
+    assert z_stretch_of(100.0, 1.0) == 20  # 0.3 * 100 / 1 = 30 -> largest of 1, 2, 5, 10, 20, 50 not above it
+    assert z_stretch_of(100.0, 0.0) == 1  # flat: nothing to stretch
+
+
+def z_stretch_of(width, height):
+    from cauto_opt.analysis.workspace_plot import z_stretch
+
+    return z_stretch(width, height)
+
+
 def test_bad_grid(design):
     with pytest.raises(InputError, match="n_phi"):
         geometric_workspace(design, n_phi=1)
