@@ -5,6 +5,8 @@ generates, the golden transcript agrees with protocol.py, the sources are packag
 from __future__ import annotations
 
 import fnmatch
+import functools
+import operator
 import re
 import stat
 import tomllib
@@ -24,6 +26,11 @@ def _defines(text: str) -> dict[str, str]:
     return dict(re.findall(r"^#define (\w+) (.+)$", text, re.M))
 
 
+def _xor_hex(body: str) -> str:
+    """NMEA checksum written out independently of protocol.checksum."""
+    return f"{functools.reduce(operator.xor, body.encode('ascii'), 0):02X}"
+
+
 def test_shipped_header_is_generated_from_protocol_py():
     shipped = (firmware.FIRMWARE_DIR / firmware.HEADER_NAME).read_text()
     assert shipped == firmware.generate_header(), "run `cauto-opt firmware header --write`"
@@ -40,6 +47,8 @@ def test_header_values_match_protocol_module():
     assert int(d["PROTO_SEQ_MODULUS"].rstrip("UL")) == protocol.SEQ_MODULUS
     assert int(d["PROTO_BAUDRATE"].rstrip("UL")) == DEFAULT_BAUDRATE
     assert int(d["PROTO_PWM_HZ"]) == DEFAULT_PWM_HZ
+    assert d["PROTO_CHECKSUM_MARK"] == f"'{protocol.CHECKSUM_MARK}'"
+    assert int(d["PROTO_CHECKSUM_DIGITS"]) == len(protocol.checksum("A 1"))
     codes = {k.removeprefix("PROTO_ERR_"): v.strip('"') for k, v in d.items() if k.startswith("PROTO_ERR_")}
     assert codes == {c.name: c.value for c in protocol.ErrorCode}
     kinds = {k.removeprefix("PROTO_KIND_"): v.strip("'") for k, v in d.items() if k.startswith("PROTO_KIND_")}
@@ -47,8 +56,9 @@ def test_header_values_match_protocol_module():
     assert kinds["LIMITS"] == protocol.encode_limits(1, 1, 1000, 2000)[:1].decode()
     assert kinds["PULSES"] == protocol.encode_pulses(1, [1500])[:1].decode()
     assert kinds["STOP"] == protocol.encode_stop(1)[:1].decode()
-    assert protocol.parse_reply(f"{kinds['ACK']} 3\n".encode()).kind == "A"
-    assert protocol.parse_reply(f"{kinds['ERROR']} 3 RANGE x\n".encode()).error_code is protocol.ErrorCode.RANGE
+    ack, err = f"{kinds['ACK']} 3", f"{kinds['ERROR']} 3 RANGE x"
+    assert protocol.parse_reply(f"{ack}*{_xor_hex(ack)}\n".encode()).kind == "A"
+    assert protocol.parse_reply(f"{err}*{_xor_hex(err)}\n".encode()).error_code is protocol.ErrorCode.RANGE
 
 
 def test_c_sources_use_no_literal_protocol_constants():
@@ -64,13 +74,22 @@ def test_c_sources_use_no_literal_protocol_constants():
 
 def test_golden_transcript_agrees_with_protocol_py():
     """Acknowledged lines carry protocol.py's checksum (and valid lines are what its encoders
-    write), CHECKSUM-refused ones do not; the docstring example of protocol.py is in it verbatim."""
+    write), CHECKSUM-refused ones do not; every reply (the firmware's, written by
+    tests/firmware_harness/regenerate.py) carries its own checksum, is accepted by the host's parser
+    and answers the host line's number; the docstring example of protocol.py is in it verbatim."""
     steps = read_transcript()
     assert len(steps) >= 30
     for host, reply in steps:
         text = host.decode("latin-1").rstrip("\n").rstrip("\r")
         body, star, cs = text.rpartition("*")
         valid = bool(star) and len(cs) == 2 and protocol.checksum(body) == cs
+        rbody, rstar, rcs = reply.rpartition("*")
+        assert rstar and rcs == _xor_hex(rbody), f"reply {reply!r} without its checksum"
+        r = protocol.parse_reply(f"{reply}\n".encode())
+        host_seq = text.split(" ")[1].split("*")[0] if text[1:2] == " " else ""
+        if r.seq >= 0 and valid:
+            assert str(r.seq) == host_seq, (text, reply)
+        assert (r.kind == "A") == (r.error_code is None)
         if reply.startswith("A ") or reply.split()[2:3] in (["SEQ"], ["STATE"], ["RANGE"], ["VERSION"]):
             assert valid, f"{text!r} should carry a valid checksum"
         if reply.split()[2:3] == ["CHECKSUM"]:
@@ -189,7 +208,7 @@ def _synthetic_log(widths_us: list[tuple[float, ...]], commanded: list[tuple[int
     t = 1000
     for k, (w, p) in enumerate(zip(widths_us, commanded, strict=True)):
         log.rx.append(Line(t, t - 500, protocol.encode_pulses(k, p).decode().rstrip("\n")))
-        log.tx.append(Line(t + 200, t + 100, f"A {k}"))
+        log.tx.append(Line(t + 200, t + 100, f"A {k}*{_xor_hex(f'A {k}')}"))
         start = t + 1000
         for pin, width in zip(SERVO_PINS, w, strict=True):
             log.edges[pin] += [(start, 1), (start + round(width * CYCLES_PER_US), 0)]
@@ -211,11 +230,26 @@ def test_pulse_checker_catches_wrong_widths():
         check_pulses(_synthetic_log([(1500, 1400, 1600, 1710), cmds[1]], cmds))
 
 
+def test_hil_counts_only_acknowledgements_the_host_accepts():
+    """The HIL checks count an acknowledgement only with its right checksum (the host's parser)."""
+    from tests.firmware_harness.hil import Line, acknowledged_seq
+
+    assert acknowledged_seq(Line(0, 0, f"A 5*{_xor_hex('A 5')}")) == 5
+    for text in ("A 5", "A 5*00", f"A 5*{_xor_hex('A 5').lower()}x", f"E 5 RANGE x*{_xor_hex('E 5 RANGE x')}"):
+        assert acknowledged_seq(Line(0, 0, text)) is None, text
+
+
 def test_protocol_doc_matches_the_code():
     """docs/protocol.md: the avrdude line is what `firmware flash` runs, every error code is listed,
     the transcript excerpt is in the golden transcript, the example is protocol.py's."""
     doc = (ROOT / "docs" / "protocol.md").read_text()
     assert " ".join(firmware.flash_command(Path("servo_board.hex"), "/dev/ttyACM0")) in doc
+    # every framed line quoted in the page carries its right checksum (replies and host lines),
+    # except the ones the page shows as refused for it
+    framed = re.findall(r"`([AEHLPS] [^`*]*)\*([0-9A-F]{2})`", doc)
+    assert len(framed) >= 8
+    for body, cs in framed:
+        assert cs == _xor_hex(body) or f"`{body}*{cs}` (wrong" in doc, (body, cs)
     for code in protocol.ErrorCode:
         assert f"| `{code.value}` |" in doc, code
     steps = {(h.decode("latin-1").rstrip("\n"), r) for h, r in read_transcript()}
@@ -224,6 +258,7 @@ def test_protocol_doc_matches_the_code():
     assert len(pairs) >= 5
     for host, reply in pairs:
         assert (host[2:], reply[2:]) in steps, (host, reply)
+    assert f"version {protocol.PROTOCOL_VERSION}" in doc
     example = protocol.__doc__.split("Example::", 1)[1].strip().splitlines()
     for line in example:
         assert line.strip() in doc, line

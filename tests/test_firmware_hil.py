@@ -29,6 +29,7 @@ from tests.firmware_harness.hil import (
     Host,
     SimBoard,
     accepted_pulses,
+    acknowledged_seq,
     build_harness,
     check_pulses,
     frame_periods_us,
@@ -89,7 +90,7 @@ def test_stream_experiment_every_pulse_as_commanded(hil, tmp_path):
     frames = _assert_frame_rate(log, acc[0][1], log.end)
     assert frames >= 50 * session_s
     # after S (last line): LED off, last pulses held until the end of the run
-    s_ack = next(t for t in reversed(log.tx) if t.text == f"A {summary['frames_acknowledged'] + 5}")
+    s_ack = next(t for t in reversed(log.tx) if acknowledged_seq(t) == summary["frames_acknowledged"] + 5)
     led = [e for e in log.edges[LED_PIN] if e[0] > acc[0][1]]
     assert led == [(led[0][0], 0)] and led[0][0] >= s_ack.first - MS
     held = [w for start, w in log.frames() if start > s_ack.cycle + FRAME_CYCLES]
@@ -150,8 +151,9 @@ def test_watchdog_on_a_silent_link_holds_the_pose(hil, tmp_path, timeout_ms):
 
 def test_golden_transcript_and_refused_frames_never_output(hil, tmp_path):
     """Replay tests/firmware_harness/golden_transcript.txt (handshake refusals, limits, range,
-    corrupt and malformed lines, sequence errors, stop): every reply as written there, parseable
-    by protocol.py; refused pulses never reach a pin, accepted ones do."""
+    corrupt and malformed lines, sequence errors, stop): every reply exactly as written there
+    (checksum included), accepted by the host's strict parser; refused pulses never reach a pin,
+    accepted ones do."""
     steps = read_transcript()
     with _board(hil, tmp_path) as sim:
         host = Host(sim.pty)
@@ -159,11 +161,8 @@ def test_golden_transcript_and_refused_frames_never_output(hil, tmp_path):
             reply = host.send(line)
             assert len(reply) + 1 <= protocol.MAX_LINE_BYTES
             r = protocol.parse_reply((reply + "\n").encode())
-            if expect.startswith("A"):
-                assert reply == expect, f"{line!r}: {reply!r}, expected {expect!r}"
-            else:
-                assert reply.split(" ")[:3] == expect.split(" ") and len(reply.split(" ")) > 3, f"{line!r}: {reply!r}"
-                assert r.error_code is not None
+            assert reply == expect, f"{line!r}: {reply!r}, expected {expect!r}"
+            assert (r.kind == "E") == (r.error_code is not None)
             if reply.startswith("A") and line.startswith(b"P"):
                 time.sleep(0.08)  # let it reach the pins (at most two frame starts + its pulses)
         host.close()
@@ -221,7 +220,7 @@ def test_reset_mid_stream_is_recovered(hil, tmp_path):
         # after the error the host sends its best-effort stop (protocol.py: ``S`` after any error);
         # the fresh board may acknowledge it before the next handshake, depending on timing
         stops = {r.text.split()[1].split("*")[0] for r in log.rx if reset < r.first < second_h.cycle and r.text.startswith("S ")}
-        assert all(t.startswith("A ") and t.split()[1] in stops for t in between[1:]) and len(between) <= 2, between
+        assert all(t.startswith("A ") and t.split("*")[0].split()[1] in stops for t in between[1:]) and len(between) <= 2, between
     else:
         assert between == [], between
     # nothing on the servo pins from the reset until the second session's first P

@@ -6,10 +6,12 @@
 * real runs of cheap commands (``fk`` values, ``design --design FILE`` with random file text);
 * the design loader (:func:`design_from_dict`): a Design or :class:`InputError`, nothing else;
 * the study loader (:func:`study_from_dict`, :func:`load_study`): a Study or :class:`InputError`;
-* the serial parser (:func:`parse_reply`, :func:`check_reply`): a Reply or :class:`ProtocolError`;
-  valid replies round trip; every host line the encoders make is accepted by the board emulator.
+* the serial parser (:func:`parse_reply`): a Reply or :class:`ProtocolError`; it accepts only
+  canonical, checksummed text; valid replies round trip; any one damaged byte of a valid reply is
+  refused; every host line the encoders make is accepted by the board emulator, whose replies the
+  parser accepts.
 
-About 2,900 generated cases in the default run (``max_examples`` below, ~30 s on one core).
+About 3,600 generated cases in the default run (the ``max_examples`` below; 21 s here, 2026-12-16).
 ``CAUTO_OPT_FUZZ_SCALE=10`` multiplies every budget for a deeper run.
 """
 
@@ -35,6 +37,7 @@ from cauto_opt.drive.emulator import BoardLogic
 from cauto_opt.drive.protocol import (
     MAX_LINE_BYTES,
     SEQ_MODULUS,
+    ErrorCode,
     ProtocolError,
     Reply,
     checksum,
@@ -42,9 +45,9 @@ from cauto_opt.drive.protocol import (
     encode_limits,
     encode_pulses,
     encode_stop,
+    frame,
     parse_reply,
 )
-from cauto_opt.drive.serial_link import check_reply
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import PRESETS, Design, design_from_dict, design_to_dict
 from cauto_opt.study.schema import Study, load_study, study_from_dict
@@ -273,36 +276,65 @@ def test_study_file_bytes_never_crash(cut, flip, byte, pick, tmp_path_factory) -
 
 
 # ------------------------------------------------------------------------------- serial parser
+def _sealed(text: str) -> bytes:
+    """``text*HH\n`` with the XOR computed here (the fuzzer reaches the grammar past the checksum)."""
+    x = 0
+    for b in text.encode("latin-1"):
+        x ^= b
+    return text.encode("latin-1") + b"*%02X\n" % x
+
+
 @budget(400)
 @given(raw=st.one_of(st.binary(max_size=2 * MAX_LINE_BYTES),
-                     st.text(alphabet="AE -0123456789*_ \r\nxX", max_size=40).map(str.encode)))  # fmt: skip
-def test_reply_parsers_return_a_reply_or_protocol_error(raw) -> None:
-    for parse in (parse_reply, check_reply):
-        try:
-            r = parse(raw)
-        except ProtocolError:
-            continue
-        assert isinstance(r, Reply) and r.kind in ("A", "E")
+                     st.text(alphabet="AE -0123456789*_ \r\nxX", max_size=40).map(str.encode),
+                     st.text(alphabet="AE -0123456789*_ \r\nxXRANGESTATE\x01\xe9", max_size=40).map(_sealed)))  # fmt: skip
+def test_reply_parser_returns_a_reply_or_protocol_error(raw) -> None:
     try:
-        r = check_reply(raw)
-    except ProtocolError:
+        r = parse_reply(raw)
+    except ProtocolError as e:
+        assert str(e).startswith("reply b"), e  # names the line
         return
-    # the strict parser accepts only the canonical text of what it returns
-    canon = " ".join([r.kind, str(r.seq), *r.payload]).encode()
-    assert raw.rstrip(b"\r\n") == canon and raw.endswith(b"\n"), raw
+    assert isinstance(r, Reply) and r.kind in ("A", "E")
+    # the parser accepts only the canonical, checksummed text of what it returns
+    canon = " ".join([r.kind, str(r.seq), *r.payload])
+    assert raw.rstrip(b"\r\n") == f"{canon}*{checksum(canon)}".encode() == r.line.encode(), raw
+    assert raw in (frame(canon), frame(canon)[:-1] + b"\r\n")
     assert 0 <= r.seq < SEQ_MODULUS or (r.kind == "E" and r.seq == -1)
+    assert r.kind == "A" or r.error_code is not None
 
 
-WORD = st.text(alphabet=st.characters(min_codepoint=33, max_codepoint=126), min_size=1, max_size=8)
+WORD = st.text(alphabet=st.characters(min_codepoint=33, max_codepoint=126, exclude_characters="*"), min_size=1, max_size=8)
+REPLY = st.one_of(
+    st.tuples(st.just("A"), st.integers(0, SEQ_MODULUS - 1), st.lists(WORD, max_size=4)),
+    st.tuples(st.just("E"), st.integers(-1, SEQ_MODULUS - 1),
+              st.tuples(st.sampled_from([c.value for c in ErrorCode]), st.lists(WORD, min_size=1, max_size=4))
+              .map(lambda t: [t[0], *t[1]])),
+)  # fmt: skip
 
 
 @budget(300)
-@given(kind=st.sampled_from("AE"), seq=st.integers(0, SEQ_MODULUS - 1), payload=st.lists(WORD, max_size=4),
-       cr=st.booleans())  # fmt: skip
-def test_valid_replies_round_trip(kind, seq, payload, cr) -> None:
-    raw = " ".join([kind, str(seq), *payload]).encode() + (b"\r\n" if cr else b"\n")
-    r = check_reply(raw)
+@given(reply=REPLY, cr=st.booleans())
+def test_valid_replies_round_trip(reply, cr) -> None:
+    kind, seq, payload = reply
+    raw = frame(" ".join([kind, str(seq), *payload]))
+    raw = raw[:-1] + b"\r\n" if cr else raw
+    r = parse_reply(raw)
     assert (r.kind, r.seq, r.payload) == (kind, seq, tuple(payload))
+
+
+@budget(300)
+@given(reply=REPLY, data=st.data())
+def test_any_damaged_byte_of_a_reply_is_refused(reply, data) -> None:
+    """One byte of a valid reply replaced by any other byte: always refused (the XOR checksum sees
+    every single-byte change of the body; a changed checksum digit no longer matches; a changed
+    line end is no line end)."""
+    kind, seq, payload = reply
+    raw = bytearray(frame(" ".join([kind, str(seq), *payload])))
+    i = data.draw(st.integers(0, len(raw) - 1), label="position")
+    b = data.draw(st.integers(0, 255).filter(lambda v: v != raw[i]), label="byte")
+    raw[i] = b
+    with pytest.raises(ProtocolError):
+        parse_reply(bytes(raw))
 
 
 @budget(300)
@@ -323,3 +355,5 @@ def test_encoded_host_lines_are_framed_and_checksummed(seq, pulses, channel, lo,
     for line in ok_lines:
         reply, _accepted = board.line(line.rstrip(b"\n"))
         assert reply.startswith("A "), (line, reply)
+        r = parse_reply(reply.encode() + b"\n")  # the host accepts the board's reply, checksum included
+        assert r.kind == "A" and r.seq == int(line.split(b" ")[1].split(b"*")[0])

@@ -1,13 +1,19 @@
 """Issue 15: a strict serial link against a misbehaving board.
 
 The acknowledgement timeout is a hard deadline (a board trickling bytes without a newline, or one
-sending a 100 kB line, cannot hold the host); replies are parsed strictly; a design whose ``P``
-lines do not fit the protocol is refused before anything is written; the announced and checked
-pulse limits are the configured servo range rounded inward to the pulse resolution.
+sending a 100 kB line, cannot hold the host); replies are parsed strictly and carry the ``*HH``
+checksum (protocol version 2; a missing or wrong one is refused, from a fake board on a pty and
+from a scripted port); a board of another version is a clear version mismatch; a design whose
+``P`` lines do not fit the protocol is refused before anything is written; the announced and
+checked pulse limits are the configured servo range rounded inward to the pulse resolution.
+
+The fake boards here seal their replies with their own XOR (:func:`_seal`), not protocol.py's.
 """
 
 from __future__ import annotations
 
+import functools
+import operator
 import os
 import select
 import threading
@@ -16,19 +22,36 @@ from types import SimpleNamespace
 
 import pytest
 
-from cauto_opt.drive.protocol import ProtocolError
+from cauto_opt.drive.protocol import PROTOCOL_VERSION, ProtocolError, parse_reply
 from cauto_opt.drive.serial_link import (
     CommandLimits,
     CommandRejected,
     LinkLost,
     LinkSettings,
+    ReplyRefused,
     ServoLink,
-    check_reply,
+    VersionMismatch,
     inward_pulse_range_us,
 )
 from cauto_opt.model.design import PRESETS
 
 LIMITS4 = CommandLimits((900,) * 4, (2100,) * 4, 400.0)
+
+
+def _seal(body: bytes) -> bytes:
+    """``body*HH\n`` with the NMEA XOR written out here (not protocol.checksum)."""
+    return body + b"*%02X\n" % functools.reduce(operator.xor, body, 0)
+
+
+#: What a fake board on a pty answers the handshake with, and how the host must end.
+HANDSHAKE_REPLIES = {
+    "no-checksum": (b"A 0 2 4\n", ReplyRefused, "no checksum"),
+    "wrong-checksum": (b"A 0 2 4*56\n", ReplyRefused, "wrong checksum 56"),
+    "lower-case": (_seal(b"E 0 STATE stopped, handshake first").lower().replace(b"e 0 state", b"E 0 STATE"),
+                   ReplyRefused, "malformed checksum"),
+    "version-1": (b"E 0 VERSION board speaks version 1\n", VersionMismatch, "board speaks version 1, this host version 2"),
+    "version-3": (_seal(b"E 0 VERSION board speaks version 3"), VersionMismatch, "board speaks version 3"),
+}  # fmt: skip
 
 
 class BadBoard(threading.Thread):
@@ -65,6 +88,8 @@ class BadBoard(threading.Thread):
                 time.sleep(0.1)
         elif self.behaviour == "long":
             self._write(b"A 0 " + b"x" * 100_000 + b"\n")
+        else:
+            self._write(HANDSHAKE_REPLIES[self.behaviour][0])
 
 
 @pytest.fixture()
@@ -124,11 +149,33 @@ class ScriptedPort:
         self.closed = True
 
 
-def _ack(line: bytes, extra: bytes = b"") -> bytes:
+@pytest.mark.parametrize("behaviour", list(HANDSHAKE_REPLIES))
+def test_fake_board_on_a_pty_bad_checksum_or_version(pty_pair, behaviour: str) -> None:
+    """A board on a pty answering the handshake without a checksum, with a wrong or lower-case
+    one, or in another protocol version: refused with a message naming the reply."""
+    raw, error, why = HANDSHAKE_REPLIES[behaviour]
+    master, dev = pty_pair
+    board = BadBoard(master, behaviour)
+    board.start()
+    link = ServoLink.open(dev, LIMITS4, LinkSettings(ack_timeout_s=0.2, handshake_timeout_s=1.0))
+    with pytest.raises(error, match=why) as info:
+        link.handshake()
+    board.stop.set()
+    board.join(2)
+    assert raw.rstrip(b"\n").decode() in str(info.value), str(info.value)
+    if error is ReplyRefused:
+        assert isinstance(info.value, ProtocolError) and isinstance(info.value, LinkLost)
+        assert "answering 'H 0 2 4 50*7B'" in str(info.value)
+    else:
+        assert "cauto-opt firmware flash" in str(info.value)
+    assert link.closed
+
+
+def _ack(line: bytes, extra: bytes = b"", seal=_seal) -> bytes:
     seq = line.split(b" ")[1].split(b"*")[0]
     if line.startswith(b"H"):
-        return b"A " + seq + b" 1 4\n"
-    return b"A " + seq + extra + b"\n"
+        return seal(b"A " + seq + b" %d 4" % PROTOCOL_VERSION)
+    return seal(b"A " + seq + extra)
 
 
 def test_good_board_is_accepted() -> None:
@@ -140,29 +187,83 @@ def test_good_board_is_accepted() -> None:
     assert port.written[-1].startswith(b"S ")
 
 
-@pytest.mark.parametrize("bad", [b" *00", b"_0", b"  ", b" extra", b"\x01"])
-def test_malformed_acknowledgements_are_refused(bad: bytes) -> None:
+def _unsealed(body: bytes) -> bytes:
+    return body + b"\n"
+
+
+def _wrong(body: bytes) -> bytes:
+    good = _seal(body)
+    return good[:-3] + b"%02X\n" % (int(good[-3:-1], 16) ^ 0x80)
+
+
+# (extra after "A <seq>", how the reply is sealed, what the refusal says)
+BAD_ACKS = [
+    (b" *00", _unsealed, "wrong checksum"),  # issue 15: 'A 5 *00' was accepted
+    (b"_0", _unsealed, "no checksum"),  # issue 15: 'A 1_0' was accepted
+    (b"", _unsealed, "no checksum"),  # a version-1 acknowledgement
+    (b"", _wrong, "wrong checksum"),
+    (b" ", _seal, "malformed"),  # checksum right, grammar off
+    (b"_0", _seal, "malformed"),
+    (b"  ", _seal, "malformed"),
+    (b" extra", _seal, "carries no payload"),
+    (b"\x01", _seal, "malformed"),
+    (b"*00", _seal, "malformed"),  # a second '*'
+]
+
+
+@pytest.mark.parametrize(("bad", "seal", "why"), BAD_ACKS)
+def test_malformed_acknowledgements_are_refused(bad: bytes, seal, why: str) -> None:
     def reply(line: bytes) -> bytes:
-        return _ack(line, bad) if line.startswith(b"P") else _ack(line)
+        return _ack(line, bad, seal) if line.startswith(b"P") else _ack(line)
 
     port = ScriptedPort(reply)
     link = ServoLink(port, LIMITS4, LinkSettings(ack_timeout_s=0.2))
     link.handshake()
-    with pytest.raises(LinkLost, match="protocol violation"):
+    with pytest.raises(ReplyRefused, match=f"protocol violation by the peer, answering 'P 5 1500 1500 1500 1500\\*45': .*{why}"):
         link.send_pulses([1500] * 4)
     assert link.closed
+    assert port.written[-1].startswith(b"S ")  # best-effort stop after the refused reply
 
 
-@pytest.mark.parametrize("raw", [b"A 1_0\n", b"A 5 *00 \n", b"A +5\n", b"A 05\n", b"A 70000\n", b"X 1\n", b"A 1\r\r\n"])
-def test_check_reply_is_strict(raw: bytes) -> None:
-    with pytest.raises(ProtocolError):
-        check_reply(raw)
+@pytest.mark.parametrize(
+    ("raw", "why"),
+    [(b"A 1_0\n", "no checksum"), (b"A 5 *00 \n", "no checksum"), (b"A 5 *00\n", "wrong checksum 00"),
+     (b"A 5\n", "no checksum"), (b"A 5*5\n", "no checksum"), (b"A 5*054\n", "no checksum"),
+     (b"A 5*54 \n", "no checksum"), (b"A 1*50", "no line end"), (b"A 1*50\r\r\n", "line end inside"),
+     (b"A 1*50\n\n", "line end inside"), (b"E 7 STATE stopped, handshake first*4d\n", "malformed checksum"),
+     (_seal(b"A 1_0"), "malformed"), (_seal(b"A 5 "), "malformed"), (_seal(b"A +5"), "malformed"),
+     (_seal(b"A 05"), "malformed"), (_seal(b"X 1"), "malformed"), (_seal(b"A  5"), "malformed"),
+     (_seal(b"A 5\t1"), "malformed"), (_seal(b"A 5 caf\xe9"), "malformed"), (_seal(b"A 5 a*b"), "malformed"),
+     (_seal(b"A 70000"), "outside 0..65535"), (_seal(b"A 65536"), "outside 0..65535"), (_seal(b"A -1"), "outside"),
+     (_seal(b"E 3 STATE"), "a code .* and a text"), (_seal(b"E 3 NOPE x"), "a code .* and a text"),
+     (_seal(b"A 0 2 4") + b" " * 100, "longer than 96 bytes")],
+)  # fmt: skip
+def test_parse_reply_is_strict(raw: bytes, why: str) -> None:
+    with pytest.raises(ProtocolError, match=f"^reply b.*: .*{why}"):
+        parse_reply(raw)
 
 
-def test_check_reply_accepts_protocol_lines() -> None:
-    assert check_reply(b"A 5\n").seq == 5
-    assert check_reply(b"E -1 PARSE line too long or bytes lost\r\n").kind == "E"
-    assert check_reply(b"A 0 1 4\n").payload == ("1", "4")
+def test_parse_reply_accepts_protocol_lines() -> None:
+    """Checksums from docs/protocol.md (worked by hand there) and the golden transcript."""
+    assert parse_reply(b"A 5*54\n").seq == 5
+    assert parse_reply(b"E -1 PARSE line too long or bytes lost*1C\r\n").kind == "E"
+    r = parse_reply(b"A 0 2 4*57\n")
+    assert r.payload == ("2", "4") and r.line == "A 0 2 4*57"
+    assert parse_reply(b"E 7 STATE stopped, handshake first*4D\n").payload[0] == "STATE"
+
+
+def test_unchecksummed_acknowledgement_is_not_read_as_a_version() -> None:
+    """Only a version-1 board's refusal is recognised without a checksum; an unchecksummed
+    acknowledgement of the handshake stays a refused reply."""
+    port = ScriptedPort(lambda line: b"A 0 1 4\n")
+    with pytest.raises(ReplyRefused, match="no checksum"):
+        ServoLink(port, LIMITS4, LinkSettings(ack_timeout_s=0.2)).handshake()
+
+
+def test_handshake_acknowledging_other_channels_is_refused() -> None:
+    port = ScriptedPort(lambda line: _seal(b"A 0 2 3"))
+    with pytest.raises(ReplyRefused, match="3 channels, 4 announced"):
+        ServoLink(port, LIMITS4, LinkSettings(ack_timeout_s=0.2)).handshake()
 
 
 def test_twenty_channels_refused_before_anything_is_sent() -> None:

@@ -21,9 +21,17 @@ from cauto_opt.analysis.ik.problem import BendingTarget
 from cauto_opt.analysis.trajectory import planning_space
 from cauto_opt.analysis.trajectory.planning import PlannerSettings, WaypointPath, plan_waypoints
 from cauto_opt.drive import protocol
-from cauto_opt.drive.emulator import BoardEmulator, BoardLogic
+from cauto_opt.drive.emulator import BoardEmulator, BoardLogic, seal
 from cauto_opt.drive.formats import servo_pulse_widths_us
-from cauto_opt.drive.serial_link import CommandLimits, LinkSettings, LinkStatus, ServoLink, stream_commands
+from cauto_opt.drive.serial_link import (
+    CommandLimits,
+    LinkSettings,
+    LinkStatus,
+    ReplyRefused,
+    ServoLink,
+    VersionMismatch,
+    stream_commands,
+)
 from cauto_opt.model.design import PRESETS
 from cauto_opt.model.servo import pulse_widths_from_servo_angles
 from tests.firmware_harness.transcript import read_transcript
@@ -34,12 +42,15 @@ RATE_HZ = 100.0
 class Peer(BoardEmulator):
     """The board emulator with injected faults, counted from the k-th P line received (1-based):
     ``error_at`` answers it with an E, ``silent_after`` answers nothing after it, ``close_after``
-    closes the port after it."""
+    closes the port after it, ``garble_at`` answers it with ``garble(reply)`` instead of its
+    reply (a damaged or malformed line); ``handshake_reply`` replaces the reply to ``H``."""
 
     def __init__(self, channels: int, error_at: int | None = None, silent_after: int | None = None,
-                 close_after: int | None = None) -> None:
+                 close_after: int | None = None, garble_at: int | None = None, garble=None,
+                 handshake_reply: str | None = None) -> None:  # fmt: skip
         super().__init__(link_timeout_ms=None, channels=channels)
         self.error_at, self.silent_after, self.close_after = error_at, silent_after, close_after
+        self.garble_at, self.garble, self.handshake_reply = garble_at, garble, handshake_reply
         self.injected: list[str] = []
         self.closed = False
 
@@ -53,6 +64,9 @@ class Peer(BoardEmulator):
         return [r for r in self.replies if r.startswith("E") and r not in self.injected]
 
     def override_reply(self, line: bytes, reply: str, accepted: bool) -> str | None:
+        if line.startswith(b"H") and self.handshake_reply is not None:
+            self.injected.append(self.handshake_reply)
+            return self.handshake_reply
         if not line.startswith(b"P"):
             return None
         k = len(self.received_pulses)
@@ -64,7 +78,11 @@ class Peer(BoardEmulator):
         if self.silent_after is not None and k > self.silent_after:
             return ""
         if self.error_at is not None and k == self.error_at:
-            text = f"E {line.split()[1].decode()} RANGE refused by test"
+            text = seal(f"E {line.split()[1].decode()} RANGE refused by test")
+            self.injected.append(text)
+            return text
+        if self.garble_at is not None and k == self.garble_at:
+            text = self.garble(reply)
             self.injected.append(text)
             return text
         return None
@@ -207,7 +225,7 @@ def test_cli_stream_over_pty(space, peer_factory, tmp_path, capsys):
     rc = main(["stream", "--port", dev, "--joystick", str(stick), "--no-realtime", "--report-json"])
     out = json.loads(capsys.readouterr().out)
     _finish(peer)
-    assert rc == 0, out
+    assert rc == 0, (out["message"], out)
     assert out["link_status"] == "completed" and out["trajectory_status"] == "ok"
     assert peer.problems == []
     assert len(peer.outputs) == out["frames_acknowledged"] > 100
@@ -221,17 +239,16 @@ def test_cli_stream_over_pty(space, peer_factory, tmp_path, capsys):
 
 def _check_reply(line: bytes, reply: str, expect: str) -> None:
     assert len(reply) + 1 <= protocol.MAX_LINE_BYTES
-    r = protocol.parse_reply((reply + "\n").encode())
-    if expect.startswith("A"):
-        assert reply == expect, f"{line!r}: {reply!r}, expected {expect!r}"
-    else:
-        assert reply.split(" ")[:3] == expect.split(" ") and len(reply.split(" ")) > 3, f"{line!r}: {reply!r}"
-        assert r.error_code is not None
+    r = protocol.parse_reply((reply + "\n").encode())  # the host's strict parser, checksum included
+    assert reply == expect, f"{line!r}: {reply!r}, expected {expect!r}"
+    assert (r.kind == "E") == (r.error_code is not None)
 
 
 def test_emulator_replays_the_golden_transcript(peer_factory):
-    """The golden transcript (the firmware's replies under simavr, tests/test_firmware_hil.py),
-    over the pty byte by byte: every reply as written there; refused pulses are never output."""
+    """The golden transcript (the firmware's replies under simavr, written by
+    tests/firmware_harness/regenerate.py and replayed by tests/test_firmware_hil.py), over the pty
+    byte by byte: every reply exactly as written there, checksum included; refused pulses are never
+    output."""
     import serial
 
     steps = read_transcript()
@@ -256,7 +273,10 @@ def test_emulator_logic_is_not_lenient():
     replies = [board.line(line.rstrip(b"\n"))[0] for line, _ in steps]
     assert sum(r.startswith("E") for r in replies) == sum(e.startswith("E") for _, e in steps) > 20
     with pytest.raises(AssertionError):
-        _check_reply(b"P 3 1500 1500 1500 1500*43", "A 3", "E 3 STATE")
+        _check_reply(b"P 3 1500 1500 1500 1500*43", seal("A 3"), seal("E 3 STATE no handshake"))
+    # and a reply without its checksum fails the host's parser before any comparison
+    with pytest.raises(protocol.ProtocolError, match="no checksum"):
+        _check_reply(b"S 4*47", "A 4", "A 4")
 
 
 def test_emulator_link_watchdog_holds_and_refuses():
@@ -272,12 +292,12 @@ def test_emulator_link_watchdog_holds_and_refuses():
             port.write(line)
             return port.readline().decode().rstrip("\n")
 
-        assert send(protocol.encode_handshake(0, 4, 50)) == "A 0 1 4"
+        assert send(protocol.encode_handshake(0, 4, 50)) == "A 0 2 4*57"  # checksum: protocol.md
         for ch in range(1, 5):
-            assert send(protocol.encode_limits(ch, ch, 900, 2100)) == f"A {ch}"
+            assert send(protocol.encode_limits(ch, ch, 900, 2100)) == seal(f"A {ch}")
         seq = 5
         for k in range(5):
-            assert send(protocol.encode_pulses(seq, [1500 + k] * 4)) == f"A {seq}"
+            assert send(protocol.encode_pulses(seq, [1500 + k] * 4)) == seal(f"A {seq}")
             seq += 1
             time.sleep(0.02)  # well inside the timeout
         assert emu.watchdog_fired == 0
@@ -285,6 +305,82 @@ def test_emulator_link_watchdog_holds_and_refuses():
         assert emu.watchdog_fired == 1
         refused = send(protocol.encode_pulses(seq, [1600] * 4))
         assert refused.startswith(f"E {seq} STATE") and "link lost" in refused
+        assert protocol.parse_reply((refused + "\n").encode()).error_code is protocol.ErrorCode.STATE
         assert emu.board.pulses == (1504,) * 4  # held
-        assert send(protocol.encode_handshake(0, 4, 50)) == "A 0 1 4"
+        assert send(protocol.encode_handshake(0, 4, 50)) == "A 0 2 4*57"
         port.close()
+
+
+def test_emulator_seals_replies_with_the_nmea_checksum():
+    """Reference values computed by hand in docs/protocol.md (0x41 ^ 0x20 ^ 0x35 = 0x54)."""
+    assert seal("A 5") == "A 5*54"
+    assert seal("A 0 2 4") == "A 0 2 4*57"
+    assert BoardLogic().too_long()[0] == "E -1 PARSE line too long or bytes lost*1C"
+
+
+def _bad_checksum(reply: str) -> str:
+    body, _, cs = reply.rpartition("*")
+    return f"{body}*{int(cs, 16) ^ 0x01:02X}"
+
+
+@pytest.mark.parametrize(
+    ("garble", "why"),
+    [
+        (lambda r: r.rpartition("*")[0], "no checksum"),
+        (_bad_checksum, "wrong checksum"),
+        (lambda r: r[:-2] + "zz", "malformed checksum"),
+        (lambda r: seal(r.rpartition("*")[0] + " "), "malformed"),  # checksum right, grammar off
+        (lambda r: seal(r.rpartition("*")[0].replace("A ", "A 0")), "malformed"),  # leading zero
+        (lambda r: seal(r.rpartition("*")[0] + " 7"), "carries no payload"),
+    ],
+    ids=["missing", "wrong", "not-hex", "trailing-space", "leading-zero", "payload"],
+)
+def test_damaged_or_malformed_reply_from_the_board_is_refused(space, commands, peer_factory, garble, why):
+    """The emulator answers the 7th P line with a damaged or malformed version of its reply: the
+    host refuses it (ProtocolError naming the reply and the line it answered), writes its
+    best-effort S and ends the stream as lost, after the 6 frames acknowledged before."""
+    peer = peer_factory(space.design.n_tendons, garble_at=7, garble=garble)
+    link = _link(space, peer.device)
+    link.handshake()
+    for cmd in commands[:6].tolist():
+        link.send_pulses(cmd)
+    with pytest.raises(ReplyRefused, match=why) as info:
+        link.send_pulses(commands[6].tolist())
+    _finish(peer)
+    assert isinstance(info.value, protocol.ProtocolError)
+    (bad,) = peer.injected
+    assert repr(bad.encode())[2:-1] in str(info.value)  # names the reply ...
+    assert peer.lines[-2].decode() in str(info.value)  # ... and the P line it answered
+    assert peer.lines[-1].startswith(b"S ")
+    assert link.closed and len(peer.outputs) == 7
+
+
+def test_damaged_reply_ends_the_stream_as_lost(space, commands, peer_factory):
+    peer = peer_factory(space.design.n_tendons, garble_at=10, garble=_bad_checksum)
+    rep = stream_commands(_link(space, peer.device), commands.tolist(), 1.0 / RATE_HZ, realtime=False)
+    _finish(peer)
+    assert rep.status is LinkStatus.LOST and rep.frames_acknowledged == 9
+    assert "wrong checksum" in rep.message and "protocol violation" in rep.message
+
+
+@pytest.mark.parametrize(
+    ("reply", "version"),
+    [("E 0 VERSION board speaks version 1", 1),  # a version-1 board: no checksum
+     (seal("E 0 VERSION board speaks version 3"), 3),
+     (seal("A 0 3 4"), 3)],  # fmt: skip
+    ids=["v1-refusal", "v3-refusal", "v3-ack"],
+)
+def test_version_mismatch_is_a_clear_error(space, commands, peer_factory, reply, version):
+    peer = peer_factory(space.design.n_tendons, handshake_reply=reply)
+    link = _link(space, peer.device)
+    with pytest.raises(VersionMismatch) as info:
+        link.handshake()
+    _finish(peer)
+    msg = str(info.value)
+    assert info.value.board_version == version
+    assert f"board speaks version {version}, this host version {protocol.PROTOCOL_VERSION}" in msg
+    assert reply in msg and "cauto-opt firmware flash" in msg
+    assert link.closed and peer.lines[-1].startswith(b"S ")
+    rep = stream_commands(_link(space, peer_factory(4, handshake_reply=reply).device), commands.tolist(), 0.01, realtime=False)
+    assert rep.status is LinkStatus.PEER_ERROR and "protocol version mismatch" in rep.message
+

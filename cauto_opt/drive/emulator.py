@@ -3,8 +3,9 @@ without hardware and without simavr.
 
 It is a line-by-line port of the firmware's parser (``cauto_opt/drive/firmware/link.c`` and the
 line handling of ``main.c``), written independently of the host side: its own parser and XOR
-checksum, none of :mod:`cauto_opt.drive.protocol`'s encoders or its reply parser, so an encoder
-bug cannot be hidden by a matching decoder bug. The tests replay the golden transcript
+checksum (host lines checked, replies sealed with ``*HH``), none of
+:mod:`cauto_opt.drive.protocol`'s encoders or its reply parser, so an encoder bug cannot be hidden
+by a matching decoder bug. The tests replay the golden transcript
 (``tests/firmware_harness/golden_transcript.txt``) against it and against the firmware under
 simavr, so the two boards answer alike.
 
@@ -27,13 +28,13 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-__all__ = ["BoardEmulator", "BoardLogic", "EMULATOR_NAME"]
+__all__ = ["BoardEmulator", "BoardLogic", "EMULATOR_NAME", "seal"]
 
 #: Name under which ``cauto-opt stream --port sim`` reports this board.
 EMULATOR_NAME = "sim (python emulator)"
 
 # The board's constants (firmware config.h / protocol_consts.h; the tests compare them with protocol.py).
-VERSION = 1
+VERSION = 2
 CHANNELS = 4
 PWM_HZ = 50
 MAX_LINE_BYTES = 96
@@ -51,6 +52,11 @@ def _xor(data: bytes) -> int:
     for b in data:
         x ^= b
     return x
+
+
+def seal(body: str) -> str:
+    """A reply body with its checksum: ``<body>*HH`` (link.c seal; the newline is added on sending)."""
+    return f"{body}*{_xor(body.encode('ascii')):02X}"
 
 
 def _hex_digit(c: int) -> int:
@@ -125,7 +131,7 @@ class BoardLogic:
         return True
 
     def too_long(self) -> tuple[str, bool]:
-        return "E -1 PARSE line too long or bytes lost", False
+        return seal("E -1 PARSE line too long or bytes lost"), False
 
     def _refuse_state(self, seq: int) -> tuple[str, bool]:
         why = {IDLE: "no handshake", LIMITS: "limits missing", STOPPED: "stopped, handshake first",
@@ -133,7 +139,11 @@ class BoardLogic:
         return f"E {seq} STATE {why}", False
 
     def line(self, raw: bytes) -> tuple[str, bool]:
-        """Handle one host line (without its newline): (reply without newline, accepted)."""
+        """Handle one host line (without its newline): (reply with its checksum, without newline; accepted)."""
+        body, accepted = self._line(raw)
+        return seal(body), accepted
+
+    def _line(self, raw: bytes) -> tuple[str, bool]:
         line = raw[:-1] if raw.endswith(b"\r") else raw
         rseq = _readable_seq(line)
         framed = len(line) >= 5 and line[-3:-2] == b"*"
@@ -244,7 +254,8 @@ class BoardEmulator(threading.Thread):
         self._halt = threading.Event()
         self._lock = threading.Lock()
 
-    # hooks for fault injection (tests): return None to reply normally, "" to stay silent
+    # hook for fault injection (tests): return None to reply normally, "" to stay silent, else the
+    # exact text to send (seal(body) for a well-formed reply; anything else tests the host's parser)
     def override_reply(self, line: bytes, reply: str, accepted: bool) -> str | None:
         return None
 

@@ -4,8 +4,15 @@
 widths with stop-and-wait acknowledgements. Before a ``P`` line is written, every pulse is checked
 against :class:`CommandLimits` (range and largest step per frame); a command outside them is never
 sent: the link sends ``S`` and raises :class:`CommandRejected`. An ``E`` reply raises
-:class:`PeerError`, a missing acknowledgement :class:`LinkLost` (nothing more is written then); in
-every case the port is closed.
+:class:`PeerError` (:class:`VersionMismatch` for a board of another protocol version), a missing
+acknowledgement :class:`LinkLost` (nothing more is written then), a reply that breaks the protocol
+(:func:`cauto_opt.drive.protocol.parse_reply`: no or a wrong checksum, bad grammar, an unexpected
+payload) :class:`ReplyRefused`, which is both a :class:`LinkLost` and a
+:class:`~cauto_opt.drive.protocol.ProtocolError`. After an error reply or a refused one the link
+writes a best-effort ``S``; in every case the port is closed.
+
+Every reply is read against a hard deadline: a peer trickling bytes without a newline, or sending
+more than a line's worth, cannot hold the host beyond the acknowledgement timeout.
 """
 
 from __future__ import annotations
@@ -24,7 +31,9 @@ import serial
 from cauto_opt.analysis.trajectory.space import PlanningSpace
 from cauto_opt.drive.protocol import (
     MAX_LINE_BYTES,
+    PROTOCOL_VERSION,
     SEQ_MODULUS,
+    ErrorCode,
     ProtocolError,
     Reply,
     encode_handshake,
@@ -49,8 +58,10 @@ __all__ = [
     "LinkSettings",
     "LinkStatus",
     "PeerError",
+    "ReplyRefused",
     "ServoLink",
     "StreamReport",
+    "VersionMismatch",
     "stream_commands",
 ]
 
@@ -77,6 +88,35 @@ class PeerError(LinkError):
 
 class LinkLost(LinkError):
     """No (valid) acknowledgement within the timeout, or the port failed."""
+
+
+class ReplyRefused(LinkLost, ProtocolError):
+    """The peer's reply breaks the protocol (checksum, grammar, length, payload); the message names
+    the reply and the host line it answers. ``raw`` is the reply as read (None if it had no end)."""
+
+    def __init__(self, message: str, raw: bytes | None = None) -> None:
+        self.raw = raw
+        super().__init__(message)
+
+
+class VersionMismatch(PeerError):
+    """The board speaks another protocol version than the host (:data:`PROTOCOL_VERSION`).
+
+    Attributes
+    ----------
+    board_version : int or None
+        The board's version as it states it (None if it does not say).
+    reply : Reply or None
+        The parsed reply (None for a version-1 board, whose replies carry no checksum).
+    """
+
+    def __init__(self, board_version: int | None, reply_text: str, reply: Reply | None = None) -> None:
+        self.reply = reply  # type: ignore[assignment]
+        self.board_version = board_version
+        which = f"version {board_version}" if board_version is not None else "another version"
+        LinkError.__init__(self, f"protocol version mismatch: the board speaks {which}, this host version "
+                           f"{PROTOCOL_VERSION} (handshake answered {reply_text!r}); flash the firmware shipped "
+                           "with this cauto_opt (cauto-opt firmware flash --port PORT)")  # fmt: skip
 
 
 class CommandRejected(LinkError):
@@ -129,19 +169,13 @@ def inward_pulse_range_us(min_us: float, max_us: float, resolution_us: float) ->
     return int(math.ceil(lo - 1e-9)), int(math.floor(hi + 1e-9))
 
 
-#: A controller reply: kind, a decimal sequence number without sign, underscores or leading zeros
-#: (``-1`` for an unreadable line in ``E``), then printable ASCII fields separated by single spaces.
-_REPLY_RE = re.compile(rb"^(A|E) (0|[1-9][0-9]{0,4}|-1)((?: [!-~]+)*)\r?\n$")
+#: A version-1 board's refusal of a handshake: no checksum, the text ends in its version.
+_V1_VERSION_REFUSAL = re.compile(rb"E 0 VERSION [ -~]*?([0-9]{1,5})\r?\n")
 
 
-def check_reply(raw: bytes) -> Reply:
-    """Parse a reply line strictly (see :data:`_REPLY_RE`); :class:`ProtocolError` otherwise."""
-    if _REPLY_RE.match(raw) is None:
-        raise ProtocolError(f"malformed reply {raw[:40]!r}")
-    reply = parse_reply(raw)
-    if not 0 <= reply.seq < SEQ_MODULUS and not (reply.kind == "E" and reply.seq == -1):
-        raise ProtocolError(f"sequence number out of range in reply {raw[:40]!r}")
-    return reply
+def _stated_version(words: Sequence[str]) -> int | None:
+    """The version a VERSION refusal names (its last word), None if it names none."""
+    return int(words[-1]) if words and words[-1].isdigit() and len(words[-1]) <= 5 else None
 
 
 @dataclass(frozen=True)
@@ -205,7 +239,7 @@ class ServoLink:
     port : serial.Serial
         An open pyserial port (or any object with ``write``, ``read`` (or ``readline``), ``timeout``,
         ``reset_input_buffer``, ``close``). Replies are read against a hard deadline per
-        acknowledgement and checked strictly (see :func:`check_reply`).
+        acknowledgement and checked strictly (:func:`cauto_opt.drive.protocol.parse_reply`).
     limits : CommandLimits
     settings : LinkSettings
     """
@@ -236,26 +270,29 @@ class ServoLink:
         if self.closed:
             raise LinkLost("link is closed")
         seq = self._seq
+        raw: bytes | None = None
         try:
             self.port.write(line)
             self.sent_lines.append(line)
             self._seq = (self._seq + 1) % SEQ_MODULUS
             deadline = time.monotonic() + timeout_s
             while True:
+                raw = None
                 raw = self._read_line(deadline)
                 if raw is None:
                     raise LinkLost(f"no acknowledgement of line {seq} within {timeout_s:g} s")
-                reply = check_reply(raw)
+                reply = parse_reply(raw)
                 if reply.kind == "E":
                     raise PeerError(reply)
                 if reply.seq == seq:
-                    self._check_payload(line, reply)
+                    self._check_payload(line, reply, raw)
                     return reply
                 # A stale acknowledgement (of an earlier line) is skipped.
         except (serial.SerialException, OSError) as e:
             raise LinkLost(f"serial port failed: {e}") from None
         except ProtocolError as e:
-            raise LinkLost(f"protocol violation by the peer: {e}") from None
+            sent = line.decode("ascii", "replace").rstrip("\n")
+            raise ReplyRefused(f"protocol violation by the peer, answering {sent!r}: {e}", raw) from e
 
     def _read_line(self, deadline: float) -> bytes | None:
         """One reply line by ``deadline`` (a hard deadline: a peer trickling bytes without a newline
@@ -284,13 +321,13 @@ class ServoLink:
                 self._buffer += chunk
 
     @staticmethod
-    def _check_payload(line: bytes, reply: Reply) -> None:
+    def _check_payload(line: bytes, reply: Reply, raw: bytes) -> None:
         """An acknowledgement carries a payload only for the handshake (``<version> <channels>``)."""
         if line[:1] == b"H":
             if len(reply.payload) != 2:
-                raise ProtocolError(f"handshake acknowledgement with payload {reply.payload}, expected 2 fields")
+                raise ProtocolError(f"reply {raw!r}: a handshake acknowledgement carries 2 fields (version, channels)")
         elif reply.payload:
-            raise ProtocolError(f"acknowledgement of {line[:1].decode()} {reply.seq} with unexpected payload {reply.payload}")
+            raise ProtocolError(f"reply {raw!r}: an acknowledgement of {line[:1].decode()} carries no payload")
 
     def _check_encodable(self) -> None:
         """Refuse, before anything is written, limits whose ``P`` lines exceed the protocol's line length."""
@@ -303,8 +340,8 @@ class ServoLink:
                                   "(the protocol carries at most 15 servos)") from None  # fmt: skip
 
     def _fail(self, exc: LinkError) -> None:
-        """Best-effort stop, then close; re-raise."""
-        if not isinstance(exc, LinkLost):
+        """Best-effort stop (unless the peer is silent or the port failed), then close; re-raise."""
+        if not isinstance(exc, LinkLost) or isinstance(exc, ReplyRefused):
             try:
                 self.port.write(encode_stop(self._seq))
                 self.sent_lines.append(encode_stop(self._seq))
@@ -325,14 +362,31 @@ class ServoLink:
         try:
             self.port.reset_input_buffer()
             self._buffer.clear()
-            reply = self._transact(encode_handshake(self._seq, n, self.settings.pwm_hz), self.settings.handshake_timeout_s)
-            if reply.payload[:2] != (str(1), str(n)):
-                raise LinkLost(f"handshake answered {reply.payload}, expected version 1 and {n} channels")
+            self._handshake_reply(n)
             for ch in range(n):
                 self._transact(encode_limits(self._seq, ch + 1, self.limits.min_us[ch], self.limits.max_us[ch]), self.settings.ack_timeout_s)
         except LinkError as e:
             self._fail(e)
         self._ready = True
+
+    def _handshake_reply(self, n: int) -> Reply:
+        """``H`` and its acknowledgement; :class:`VersionMismatch` if the board speaks another version."""
+        try:
+            reply = self._transact(encode_handshake(self._seq, n, self.settings.pwm_hz), self.settings.handshake_timeout_s)
+        except PeerError as e:
+            if e.reply.error_code is ErrorCode.VERSION:
+                raise VersionMismatch(_stated_version(e.reply.payload), e.reply.line, e.reply) from None
+            raise
+        except ReplyRefused as e:  # a version-1 board refuses without a checksum
+            m = None if e.raw is None else _V1_VERSION_REFUSAL.fullmatch(e.raw)
+            if m is not None:
+                raise VersionMismatch(int(m.group(1)), e.raw.decode("ascii").rstrip("\r\n")) from None
+            raise
+        if reply.payload[0] != str(PROTOCOL_VERSION):
+            raise VersionMismatch(_stated_version(reply.payload[:1]), reply.line, reply)
+        if reply.payload[1] != str(n):
+            raise ReplyRefused(f"handshake answered {reply.line!r}: {reply.payload[1]} channels, {n} announced")
+        return reply
 
     def send_pulses(self, pulses_us: Iterable[float]) -> None:
         """Check then send one ``P`` line and wait for its acknowledgement.

@@ -152,6 +152,18 @@ def replies(log: Log) -> list[tuple[Line, Line | None]]:
     return out
 
 
+def acknowledged_seq(tx: Line) -> int | None:
+    """The sequence number of a firmware line that is an acknowledgement the host's parser accepts
+    (checksum included), else None."""
+    from cauto_opt.drive import protocol
+
+    try:
+        r = protocol.parse_reply((tx.text + "\n").encode("latin-1"))
+    except protocol.ProtocolError:
+        return None
+    return r.seq if r.kind == "A" else None
+
+
 def accepted_pulses(log: Log) -> list[tuple[int, int, tuple[int, ...]]]:
     """(RX newline cycle, acknowledgement cycle, pulses) of every P line the firmware acknowledged,
     in order. The acknowledgement cycle is that of its first byte (the firmware publishes the
@@ -159,7 +171,7 @@ def accepted_pulses(log: Log) -> list[tuple[int, int, tuple[int, ...]]]:
     out = []
     for r, reply in replies(log):
         m = _P.match(r.text.rstrip("\r"))
-        if m and reply is not None and reply.text == f"A {m.group(1)}":
+        if m and reply is not None and acknowledged_seq(reply) == int(m.group(1)):
             out.append((r.cycle, reply.first, tuple(int(x) for x in m.group(2).split())))
     return out
 
@@ -229,13 +241,17 @@ class Host:
         return seq
 
     def handshake(self, limits: list[tuple[int, int]]) -> None:
+        """``H`` and one ``L`` per channel; every reply must be an acknowledgement that the host's
+        parser accepts (checksum included)."""
         from cauto_opt.drive import protocol
 
         self.seq = 0
-        assert self.send(protocol.encode_handshake(self._next(), len(limits), 50)) == f"A 0 1 {len(limits)}"
+        r = protocol.parse_reply((self.send(protocol.encode_handshake(self._next(), len(limits), 50)) + "\n").encode())
+        assert (r.kind, r.seq, r.payload) == ("A", 0, (str(protocol.PROTOCOL_VERSION), str(len(limits)))), r
         for ch, (lo, hi) in enumerate(limits, start=1):
             seq = self._next()
-            assert self.send(protocol.encode_limits(seq, ch, lo, hi)) == f"A {seq}"
+            r = protocol.parse_reply((self.send(protocol.encode_limits(seq, ch, lo, hi)) + "\n").encode())
+            assert (r.kind, r.seq, r.payload) == ("A", seq, ()), r
 
     def pulses(self, us: list[int]) -> str:
         from cauto_opt.drive import protocol

@@ -99,14 +99,15 @@ def _kinds() -> dict[str, str]:
         "STOP": protocol.encode_stop(3),
     }
     out = {name: chr(line[0]) for name, line in kinds.items()}
+    mark = protocol.CHECKSUM_MARK
     for name, line in kinds.items():  # the framing the C parser relies on: "K <seq> ...*HH\n"
         text = line.decode("ascii")
-        body, _, tail = text.rstrip("\n").rpartition("*")
+        body, _, tail = text.rstrip("\n").rpartition(mark)
         if text[1] != " " or len(tail) != 2 or protocol.checksum(body) != tail or not text.endswith("\n"):
             raise AssertionError(f"protocol.py framing changed ({name}: {line!r}); update the firmware parser")
-    for letter in "ABCDEFGHIJKLMNOPQRSTUVWXYZ":
+    for letter in "ABCDEFGHIJKLMNOPQRSTUVWXYZ":  # replies are framed alike (link.c seal)
         try:
-            r = protocol.parse_reply(f"{letter} 0 RANGE\n".encode())
+            r = protocol.parse_reply(protocol.frame(f"{letter} 0 RANGE text"))
         except protocol.ProtocolError:
             continue
         out["ERROR" if r.error_code is not None else "ACK"] = letter
@@ -131,6 +132,8 @@ def generate_header() -> str:
         f"#define PROTO_MAX_LINE_BYTES {protocol.MAX_LINE_BYTES}",
         f"#define PROTO_SEQ_MODULUS {protocol.SEQ_MODULUS}UL",
         f"#define PROTO_CHECKSUM_DIGITS {protocol._CHECKSUM_DIGITS}",
+        "/* every line, host's and board's, ends in <mark><hex digits> before its newline */",
+        f"#define PROTO_CHECKSUM_MARK '{protocol.CHECKSUM_MARK}'",
         "/* sequence number of an E reply to an unreadable line */",
         "#define PROTO_SEQ_UNREADABLE (-1)",
         f"#define PROTO_BAUDRATE {DEFAULT_BAUDRATE}UL",

@@ -6,7 +6,8 @@
  * every line with a valid checksum consumes its number (the next line must carry it + 1, as the
  * host counts), and so does a damaged line that still carries the expected number (so the host's
  * S after the error is accepted). The error reply carries the line's sequence number as far as it
- * can be read, or -1.
+ * can be read, or -1. Every reply is sealed like a host line: "<body>*HH", the XOR of the body's
+ * bytes in two upper-case hex digits (seal).
  */
 #include "link.h"
 
@@ -84,6 +85,24 @@ static uint8_t ack(char *reply, uint16_t seq)
     return LINK_ACCEPTED;
 }
 
+static char hex_char(uint8_t v)
+{
+    return (char)(v < 10u ? '0' + v : 'A' - 10 + v);
+}
+
+/* Append "*HH" (the XOR of every byte before it) to the NUL-terminated reply. */
+static void seal(char *reply)
+{
+    uint8_t x = 0;
+    char *p = reply;
+    while (*p)
+        x ^= (uint8_t)*p++;
+    *p++ = PROTO_CHECKSUM_MARK;
+    *p++ = hex_char((uint8_t)(x >> 4));
+    *p++ = hex_char((uint8_t)(x & 0x0Fu));
+    *p = 0;
+}
+
 static int8_t hex_digit(char c)
 {
     if (c >= '0' && c <= '9')
@@ -133,7 +152,7 @@ static int32_t readable_seq(const char *line, uint8_t len)
     if (len < 3 || line[1] != ' ')
         return PROTO_SEQ_UNREADABLE;
     const char *s = line + 2, *e = s, *end = line + len;
-    while (e < end && *e != ' ' && *e != '*')
+    while (e < end && *e != ' ' && *e != PROTO_CHECKSUM_MARK)
         e++;
     if (e >= end)
         return PROTO_SEQ_UNREADABLE;
@@ -152,6 +171,7 @@ void link_init(struct link *k)
 void link_too_long(char *reply)
 {
     error(reply, PROTO_SEQ_UNREADABLE, PSTR(PROTO_ERR_PARSE), PSTR("line too long or bytes lost"));
+    seal(reply);
 }
 
 uint8_t link_timeout(struct link *k)
@@ -185,14 +205,15 @@ static uint8_t refuse_state(struct link *k, char *reply, uint16_t seq)
     return error(reply, seq, PSTR(PROTO_ERR_STATE), why);
 }
 
-uint8_t link_line(struct link *k, const char *line, uint8_t len, char *reply, uint16_t pulses[N_CHANNELS])
+/* link_line without the seal on the reply */
+static uint8_t answer(struct link *k, const char *line, uint8_t len, char *reply, uint16_t pulses[N_CHANNELS])
 {
     if (len && line[len - 1] == '\r')
         len--;
     int32_t rseq = readable_seq(line, len);
 
     /* framing "<body>*HH" and the XOR checksum of the body */
-    uint8_t framed = len >= 3 + PROTO_CHECKSUM_DIGITS && line[len - 1 - PROTO_CHECKSUM_DIGITS] == '*';
+    uint8_t framed = len >= 3 + PROTO_CHECKSUM_DIGITS && line[len - 1 - PROTO_CHECKSUM_DIGITS] == PROTO_CHECKSUM_MARK;
     uint8_t body = framed ? (uint8_t)(len - 1 - PROTO_CHECKSUM_DIGITS) : 0;
     if (framed) {
         uint8_t x = 0;
@@ -323,4 +344,11 @@ uint8_t link_line(struct link *k, const char *line, uint8_t len, char *reply, ui
             k->state = LINK_STOPPED;
         return ack(reply, seq);
     }
+}
+
+uint8_t link_line(struct link *k, const char *line, uint8_t len, char *reply, uint16_t pulses[N_CHANNELS])
+{
+    uint8_t r = answer(k, line, len, reply, pulses);
+    seal(reply);
+    return r;
 }

@@ -25,7 +25,8 @@ struct link {
     uint16_t max_us[N_CHANNELS];
 };
 
-/* Reply buffer size: the longest reply the firmware writes, without the newline. */
+/* Reply buffer size: the longest reply the firmware writes, its "*HH" and the NUL, without the
+ * newline (the longest body, "E 65535 RANGE servo4 -65535 us outside 2500 2500", has 48 bytes). */
 #define LINK_REPLY_MAX 72
 
 /* Result flags of link_line. */
@@ -34,8 +35,8 @@ struct link {
 
 void link_init(struct link *k);
 
-/* One host line without its newline (a trailing CR is ignored). Writes the reply line (without
- * newline, NUL terminated) to reply and, for an accepted P, the pulses [us]. */
+/* One host line without its newline (a trailing CR is ignored). Writes the reply line (with its
+ * checksum "*HH", without newline, NUL terminated) to reply and, for an accepted P, the pulses [us]. */
 uint8_t link_line(struct link *k, const char *line, uint8_t len, char *reply, uint16_t pulses[N_CHANNELS]);
 
 /* Reply to a line longer than PROTO_MAX_LINE_BYTES, or one that lost bytes (it was not stored). */

@@ -3,10 +3,12 @@
 #ifndef PROTOCOL_CONSTS_H
 #define PROTOCOL_CONSTS_H
 
-#define PROTO_VERSION 1
+#define PROTO_VERSION 2
 #define PROTO_MAX_LINE_BYTES 96
 #define PROTO_SEQ_MODULUS 65536UL
 #define PROTO_CHECKSUM_DIGITS 2
+/* every line, host's and board's, ends in <mark><hex digits> before its newline */
+#define PROTO_CHECKSUM_MARK '*'
 /* sequence number of an E reply to an unreadable line */
 #define PROTO_SEQ_UNREADABLE (-1)
 #define PROTO_BAUDRATE 115200UL
