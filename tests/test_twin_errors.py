@@ -65,22 +65,21 @@ def test_csv_columns_and_rows(emap, tmp_path):
 
 
 def test_vertebrae_model_equals_twin(emap):
-    """Same mechanics: <= 0.01 mm up to 12.5 deg; in the tendon planes exact at every grid point.
+    """Same mechanics: <= 0.01 mm at every grid point; in the tendon planes exact.
 
-    Out of the tendon planes the twin's joint is a pair of hinges Rx(a) Ry(b), the model's a bending
-    vector (consistent with the hinge order twisting each disk by about a b / 2): a third-order tip
-    offset that reaches 0.017 mm at 15 deg with 0.8 kg (N = 8) and halves with N (next test).
+    Out of the tendon planes the twin's joint is a pair of hinges, the model's a bending vector; the
+    hinge order alternates along the chain so the second-order twist ``+-a b / 2`` of each pair
+    cancels (mjcf docstring). What is left is third order in theta (the 15 deg error is 2^3 times the
+    7.5 deg one): 0.0069 mm at 15 deg with 0.8 kg, N = 8 (before the alternation 0.017 mm).
     """
     v = emap.tip_error_mm["vertebrae"]
     h = emap.held
     assert np.all(np.isfinite(v[h])) and np.all(emap.model_converged["vertebrae"][h])
     in_plane = np.isclose(np.mod(emap.phi_deg, 90.0), 0.0)
     assert np.all(v[:, :, in_plane][h[:, :, in_plane]] < 1e-6)
-    upto = emap.theta_deg <= 12.5
-    assert np.nanmax(v[:, upto]) <= 0.01
     worst = float(np.nanmax(v))
-    assert 0.01 < worst < 0.02
-    # third order in theta: the 15 deg error is 2^3 times the 7.5 deg one
+    print(f"worst twin vs vertebrae on the default grid: {worst:.3g} mm")
+    assert worst <= 0.01
     i75, i15 = list(emap.theta_deg).index(7.5), list(emap.theta_deg).index(15.0)
     ratio = np.nanmax(v[:, i15], axis=1) / np.nanmax(v[:, i75], axis=1)
     np.testing.assert_allclose(ratio, 8.0, rtol=0.1)

@@ -118,7 +118,7 @@ def test_tendon_loads_approach_constant_curvature_as_one_over_n_squared(design):
     [
         ([5.0, 0.5, 0.5, 0.5], 0.0, NO_G, 1e-9),  # planar: the same mechanics exactly
         ([3.0, 0.5, 1.5, 0.5], None, None, 1e-6),  # with the carried mass and disk weights
-        ([5.0, 3.0, 0.5, 0.5], None, None, 0.01),  # out of plane: Rx Ry hinges vs the bending vector, O(theta^3)
+        ([5.0, 3.0, 0.5, 0.5], None, None, 0.01),  # out of plane: hinge pairs vs the bending vector (mjcf docstring)
     ],
 )
 def test_twin_equals_vertebrae_model(design, tensions, payload, gravity, tol_mm):
@@ -129,6 +129,50 @@ def test_twin_equals_vertebrae_model(design, tensions, payload, gravity, tol_mm)
     assert st.converged and bool(vt.converged)
     assert 1e3 * np.linalg.norm(st.position - vt.position) < tol_mm
     assert st.relative_stiffness == pytest.approx(float(vt.relative_stiffness), abs=1e-3)
+
+
+def test_twin_equals_vertebrae_model_over_the_bending_grid(design):
+    """Issue 10: the twin equals the ``vertebrae`` model (same mechanics) to <= 0.01 mm.
+
+    Grid: theta 2.5..15 deg every 2.5 deg, phi every 15 deg (off the tendon planes too), payload 0
+    and 0.8 kg with gravity; at each pose the project's inverse statics gives the tensions, the twin
+    (MuJoCo, fixed tensions) and the vertebra model (``forward_statics``, an independent solver of the
+    chain) are solved with them (:func:`cauto_opt.twin.error_maps.error_map`). Before the hinge
+    order alternated the worst case was 0.017 mm (0.8 kg, 15 deg, off the tendon planes).
+    """
+    pytest.importorskip("cauto_opt.model.vertebrae")
+    from cauto_opt.twin.error_maps import error_map
+
+    emap = error_map(design, payloads_kg=[0.0, 0.8], theta_step_deg=2.5, phi_step_deg=15.0, models=("vertebrae",))
+    assert emap.theta_deg[-1] == pytest.approx(15.0) and emap.phi_deg.size == 24
+    held = emap.held
+    assert np.sum(held) >= 0.9 * held.size
+    assert np.all(emap.twin_converged[held]) and np.all(emap.model_converged["vertebrae"][held])
+    tip = np.where(held, emap.tip_error_mm["vertebrae"], -np.inf)
+    p, t, f = np.unravel_index(int(np.argmax(tip)), tip.shape)
+    ori = float(np.nanmax(emap.orientation_error_deg["vertebrae"]))
+    print(f"worst twin vs vertebrae: {tip[p, t, f]:.3g} mm at payload {emap.payloads_kg[p]:g} kg, theta {emap.theta_deg[t]:g} deg, "
+          f"phi {emap.phi_deg[f]:g} deg (tensions {emap.tensions_N[p, t, f].round(3).tolist()} N); orientation {ori:.3g} deg at most")
+    assert tip[p, t, f] <= 0.01
+
+
+@pytest.mark.parametrize("phi_deg", [30.0, 45.0, 60.0, 135.0])
+def test_servo_held_twin_equals_vertebrae_model_off_the_tendon_planes(design, phi_deg):
+    """Servo-held equilibria at 15 deg (the servos hold the fixed-tension pose, 0.8 kg): vertebrae model within 0.01 mm."""
+    pytest.importorskip("cauto_opt.model.vertebrae")
+    from cauto_opt.analysis.ik import BendingTarget, ik_solver
+    from cauto_opt.twin.compare import compare_with_models, project_load
+
+    load = Load.from_design(design, payload_kg=0.8)
+    sol = ik_solver(design).solve(BendingTarget(math.radians(15.0), math.radians(phi_deg)), load)
+    assert sol.ok
+    twin = Twin(design, twin_spec(design, payload_kg=0.8))
+    angles, _ = servo_held_angles(design, np.asarray(sol.tensions_N, float), twin)
+    held = twin_statics(design, servo_angles_rad=angles, twin=twin)
+    assert held.converged and held.stable
+    err = compare_with_models(design, held, project_load(design, 0.8, None, None), models=("vertebrae",))["vertebrae"]
+    print(f"servo-held phi {phi_deg:g} deg: tensions {held.tensions.round(3).tolist()} N, twin vs vertebrae {err['tip_error_mm']:.3g} mm")
+    assert err["converged"] and err["tip_error_mm"] <= 0.01
 
 
 def test_unstable_upright_is_found_and_flagged(design):

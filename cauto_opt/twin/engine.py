@@ -1,8 +1,10 @@
 """The twin: a compiled MuJoCo model of a design with the evaluations statics, modes and replay share.
 
 Generalised coordinates ``q`` are MuJoCo's ``qpos`` (= ``qvel`` layout, 4 N entries): for joint k =
-1..N the entries ``4(k-1) + (0, 1, 2, 3)`` are the x-bending hinge, y-bending hinge, twist hinge
-[rad] and axial slide [m] (:data:`cauto_opt.twin.mjcf.JOINT_KINDS`).
+1..N the entries ``4(k-1) + (0, 1, 2, 3)`` are the two bending hinges in the order MuJoCo applies
+them (x then y for odd k, y then x for even k: :func:`cauto_opt.twin.mjcf.joint_kinds`), the twist
+hinge [rad] and the axial slide [m]. Use :meth:`Twin.index` (or :attr:`Twin.kinds`) rather than
+fixed offsets.
 
 The generalised force ``f(q, qd)`` is everything MuJoCo applies except inertia, ``qfrc_passive +
 qfrc_actuator + qfrc_applied - qfrc_bias`` (springs, damping, servos, fixed tendon tensions and
@@ -20,7 +22,7 @@ import numpy as np
 
 from cauto_opt.errors import CautoOptError, InputError
 from cauto_opt.model.design import Design
-from cauto_opt.twin.mjcf import JOINT_KINDS, TwinSpec, build_mjcf, compile_model, twin_spec
+from cauto_opt.twin.mjcf import TwinSpec, build_mjcf, compile_model, twin_spec
 
 __all__ = ["SimulationError", "Twin", "euler_zyx_from_matrix"]
 
@@ -67,7 +69,9 @@ class Twin:
         self.joint_stiffness = np.array(self.model.jnt_stiffness, float)
         self.top_body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, f"disk{self.n_vertebrae}")
         self.disk_bodies = [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, f"disk{k}") for k in range(self.n_vertebrae + 1)]
-        self._fd_steps = np.array([_FD_STEP_SLIDE if JOINT_KINDS[j % 4] == "ax" else _FD_STEP_HINGE for j in range(self.nq)])
+        #: Kind (``"bx"``, ``"by"``, ``"tw"``, ``"ax"``) of every entry of ``q``, (nq,), from the joint names.
+        self.kinds = tuple(mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_JOINT, j).rsplit("_", 1)[1] for j in range(self.model.njnt))
+        self._fd_steps = np.array([_FD_STEP_SLIDE if kind == "ax" else _FD_STEP_HINGE for kind in self.kinds])
         self._sensor = {
             name: (int(self.model.sensor_adr[i]), int(self.model.sensor_dim[i]))
             for i in range(self.model.nsensor)
@@ -78,7 +82,7 @@ class Twin:
     def index(self, kinds: str | Sequence[str]) -> np.ndarray:
         """Indices into ``q`` of the joints of the given kinds (``"bx"``, ``"by"``, ``"tw"``, ``"ax"``)."""
         kinds = (kinds,) if isinstance(kinds, str) else tuple(kinds)
-        return np.array([j for j in range(self.nq) if JOINT_KINDS[j % 4] in kinds], dtype=int)
+        return np.array([j for j in range(self.nq) if self.kinds[j] in kinds], dtype=int)
 
     # ------------------------------------------------------------------ evaluation
     def set_actuation(self, enabled: bool) -> None:

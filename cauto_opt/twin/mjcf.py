@@ -5,12 +5,21 @@ Geometry (the ``vertebrae`` backbone of issue 9, built by the physics engine ins
 * N = ``design.vertebra_count`` vertebra disks above the base. Disk 0 is the base frame {S0}
   (body ``disk0``, fixed to the world); disk N is {S} (body ``disk{N}``). On the straight backbone
   disk k sits at height ``k h``, ``h = ell / N``.
-* Joint k (between disks k-1 and k) sits midway, ``h/2`` below disk k, and is four MuJoCo joints in
-  this order: hinge ``j{k}_bx`` about local x, hinge ``j{k}_by`` about local y, hinge ``j{k}_tw``
-  about local z, slide ``j{k}_ax`` along local z. MuJoCo applies them one after the other, so the
-  relative pose of disk k is ``Tz(h/2) Rx(a) Ry(b) Rz(c) Tz(s + h/2)``. Their stiffnesses are
-  ``N k_b, N k_b, N k_t, N k_c``: N springs in series give the continuum values of the design.
-  (A ball joint cannot be used: its stiffness is isotropic.)
+* Joint k (between disks k-1 and k) sits midway, ``h/2`` below disk k, and is four MuJoCo joints:
+  hinge ``j{k}_bx`` about local x, hinge ``j{k}_by`` about local y, hinge ``j{k}_tw`` about local z,
+  slide ``j{k}_ax`` along local z. MuJoCo applies them one after the other in the order they are
+  listed, :func:`joint_kinds`: x then y on odd joints, **y then x on even joints**, so the relative
+  pose of disk k is ``Tz(h/2) Rx(a) Ry(b) Rz(c) Tz(s + h/2)`` (k odd) or ``Tz(h/2) Ry(b) Rx(a) Rz(c)
+  Tz(s + h/2)`` (k even). Their stiffnesses are ``N k_b, N k_b, N k_t, N k_c``: N springs in series
+  give the continuum values of the design. (A ball joint cannot be used: its stiffness is isotropic.)
+* Why the alternation: the vertebra model (:mod:`cauto_opt.model.vertebrae`) rotates each joint by
+  its bending vector ``v`` (the rotation by ``|v|`` about ``(-v_y, v_x, 0)``, energy ``N k_b |v|^2 /
+  2``). A hinge pair is a different chart of the same rotations: ``Rx(a) Ry(b) = exp(a, b, +a b / 2)
+  + O(3)`` (Baker-Campbell-Hausdorff), a twist ``a b / 2`` that the twist spring does not see;
+  ``Ry(b) Rx(a)`` has ``-a b / 2``. Alternating the order cancels it pair by pair, so the chain
+  agrees with the model's mechanics to third order in the joint angles instead of second (the
+  kinematics, tendons and gravity are MuJoCo's own either way). The map to the model's joint
+  values: ``v_x = b``, ``v_y = -a``, ``tau = c`` up to that order (exactly in a tendon plane).
 * Tendon i (spatial tendon ``tendon{i}``, 1-based) passes through site ``t{i}_d{k}`` on every
   disk k at radius r and angle alpha_i; its length is the sum of the straight chords.
 * Disk masses ``vertebra_mass_kg`` (uniform thin disks of radius :data:`DISK_RADIUS_FACTOR` r and
@@ -58,6 +67,7 @@ __all__ = [
     "TwinSpec",
     "build_mjcf",
     "compile_model",
+    "joint_kinds",
     "servo_linear_stiffness_N_per_m",
     "tendon_servo_stiffness_N_per_m",
     "twin_spec",
@@ -71,9 +81,19 @@ DISK_RADIUS_FACTOR = 1.25
 DISK_THICKNESS_M = 0.004
 #: Mass given to disks of a design with ``vertebra_mass_kg = 0`` [kg] (gravity-compensated).
 MASSLESS_DISK_KG = 1e-5
-#: Joint kinds in the order MuJoCo applies them in every vertebra joint.
+#: Joint kinds of every vertebra joint (the order MuJoCo applies them in on odd joints; see :func:`joint_kinds`).
 JOINT_KINDS = ("bx", "by", "tw", "ax")
+
+
+def joint_kinds(k: int) -> tuple[str, str, str, str]:
+    """Kinds of joint ``k`` (1-based) in the order MuJoCo applies them (and ``qpos`` holds them).
+
+    Odd joints bend about x then y, even joints about y then x (see the module docstring).
+    """
+    return JOINT_KINDS if k % 2 else (JOINT_KINDS[1], JOINT_KINDS[0], *JOINT_KINDS[2:])
+
 _MIN_INERTIA = 1e-12
+_AXES = {"bx": "1 0 0", "by": "0 1 0", "tw": "0 0 1", "ax": "0 0 1"}
 
 
 def servo_linear_stiffness_N_per_m(design: Design) -> float:
@@ -172,9 +192,9 @@ def build_mjcf(design: Design, spec: TwinSpec | None = None) -> str:
         if massless:
             body.set("gravcomp", "1")
         ET.SubElement(body, "inertial", pos="0 0 0", mass=_fmt(m_disk), diaginertia=_fmt(_disk_inertia(m_disk, disk_r)))
-        for kind, axis in zip(JOINT_KINDS, ("1 0 0", "0 1 0", "0 0 1", "0 0 1"), strict=True):
+        for kind in joint_kinds(k):
             ET.SubElement(body, "joint", name=f"j{k}_{kind}", type="slide" if kind == "ax" else "hinge",
-                          pos=_fmt([0.0, 0.0, -h / 2]), axis=axis, stiffness=_fmt(stiff[kind]),
+                          pos=_fmt([0.0, 0.0, -h / 2]), axis=_AXES[kind], stiffness=_fmt(stiff[kind]),
                           damping=_fmt(beta * stiff[kind]), springref="0", limited="false")  # fmt: skip
         ET.SubElement(body, "geom", name=f"link{k}_geom", type="capsule", fromto=_fmt([0, 0, -h, 0, 0, 0]), size="0.003",
                       rgba="0.2 0.2 0.2 1", contype="0", conaffinity="0", mass="0")  # fmt: skip
