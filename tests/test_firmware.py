@@ -259,6 +259,18 @@ def test_protocol_doc_matches_the_code():
     for host, reply in pairs:
         assert (host[2:], reply[2:]) in steps, (host, reply)
     assert f"version {protocol.PROTOCOL_VERSION}" in doc
+    # the page's examples of refused replies are refused by the host's parser, its accepted ones accepted
+    refused = doc.split("Examples of\nrefused replies:", 1)[1].split("Error codes", 1)[0]
+    rows = re.findall(r"^\| `([^`]+)`", refused, re.M)
+    assert len(rows) >= 8
+    for row in rows:
+        with pytest.raises(protocol.ProtocolError):
+            protocol.parse_reply(row.encode() + b"\n")
+    for ok in ("A 5*54", "A 0 2 4*57", "E 7 STATE stopped, handshake first*4D", "E 0 VERSION board speaks version 2*02"):
+        assert f"`{ok}`" in doc and protocol.parse_reply(ok.encode() + b"\n")
+    from cauto_opt.drive.serial_link import VersionMismatch
+
+    assert str(VersionMismatch(1, "E 0 VERSION board speaks version 1")) in doc  # the message shown
     example = protocol.__doc__.split("Example::", 1)[1].strip().splitlines()
     for line in example:
         assert line.strip() in doc, line

@@ -277,7 +277,7 @@ class ServoLink:
             self._seq = (self._seq + 1) % SEQ_MODULUS
             deadline = time.monotonic() + timeout_s
             while True:
-                raw = None
+                raw = None  # a line too long to read names no stale reply
                 raw = self._read_line(deadline)
                 if raw is None:
                     raise LinkLost(f"no acknowledgement of line {seq} within {timeout_s:g} s")
