@@ -55,6 +55,7 @@ __all__ = [
     "forward_statics",
     "potential_energy",
     "statics_expressions",
+    "statics_jacobian",
 ]
 
 #: Number of load parameters: mass, centre of mass (3), gravity vector (3), wrench (6).
@@ -181,6 +182,8 @@ def statics_expressions(
     u_disks = -sum(ca.dot(disk_weight, d) for d in e["disks"]) if model.disk_weights else ca.SX(0.0) * vertebra_mass
     load_force = ca.jtimes(e["t"], q, force, True) + moment_generalised_force(e["R"], q, moment) - ca.gradient(u_disks, q)
     energy = u_elastic + ca.dot(tensions, e["l"]) - ca.dot(force, e["t"]) - ca.dot(weight, lever) + u_disks
+    # the energy without the carried mass's lever term -<weight com^T, R>: see statics_jacobian
+    energy_rest = u_elastic + ca.dot(tensions, e["l"]) - ca.dot(force, e["t"]) + u_disks
     scale = ca.vertcat(*model.stiffness_scale([params[i] for i in range(model.n_params)]))
     return {
         **e,
@@ -190,8 +193,38 @@ def statics_expressions(
         "elastic_force": elastic,
         "wrench_total": w_total,
         "energy": energy,
+        "energy_rest": energy_rest,
         "scale": scale,
     }
+
+
+def statics_jacobian(q: Any, load: Any, e: dict[str, Any]) -> Any:
+    """``d residual / d q`` (nq, nq) from :func:`statics_expressions` ``e`` of symbols ``q`` and ``load``.
+
+    The residual is ``grad E - m`` with ``E`` the potential energy of every conservative load and
+    ``m_k = <M R, dR/dq_k>`` the generalised force of the external moment W (``M`` holds W where
+    ``vee`` reads it, see :func:`~cauto_opt.model.backbone.moment_generalised_force`). Both the
+    carried mass's lever term of E, ``-<w c^T, R>``, and ``m`` are linear in R, so with a constant
+    matrix ``C``::
+
+        d residual / d q = hess(E_rest - <C, R>) |_(C = w c^T + M R)  -  J_R^T (I (x) M) J_R,
+
+    ``E_rest`` the energy without the lever term and ``J_R = d vec(R) / d q`` (column-major vec).
+    This is the same matrix as ``hess(E) - jacobian(m, q)`` (an exact identity), without
+    differentiating the moment's reverse-mode sweep a second time: the Hessian sweeps see the
+    rotation once, through ``<C, R>``.
+    """
+    mass, com, grav, moment = load[0], load[1:4], load[4:7], load[LOAD_SIZE - 3 :]
+    rot = e["R"]
+    c = ca.SX.sym("c", 3, 3)
+    hess = ca.hessian(e["energy_rest"] - ca.dot(ca.vec(c), ca.vec(rot)), q)[0]
+    m = ca.SX.zeros(3, 3)
+    m[2, 1] = moment[0]
+    m[0, 2] = moment[1]
+    m[1, 0] = moment[2]
+    hess = ca.substitute(hess, c, (mass * grav) @ com.T + m @ rot)
+    j_r = ca.jacobian(ca.vec(rot), q)
+    return hess - j_r.T @ (ca.kron(ca.SX.eye(3), m) @ j_r)
 
 
 @functools.lru_cache(maxsize=32)
@@ -202,12 +235,11 @@ def casadi_statics(model: BackboneModel) -> ca.Function:
     f = ca.SX.sym("tensions", model.n_tendons)
     w = ca.SX.sym("load", LOAD_SIZE)
     e = statics_expressions(model, q, p, f, w)
-    # d residual / dq as the Hessian of the potential energy (exact for every conservative load:
+    # d residual / dq: the Hessian of the potential energy (exact for every conservative load:
     # tensions, forces, the carried mass's and the disks' weights) minus the derivative of the
-    # external moment's generalised force, the one non-conservative term: the same matrix as
-    # ca.jacobian(residual, q) with fewer instructions (the Hessian's symmetry is exploited)
-    external_moment = w[LOAD_SIZE - 3 :]
-    jac = ca.hessian(e["energy"], q)[0] - ca.jacobian(moment_generalised_force(e["R"], q, external_moment), q)
+    # external moment's generalised force, the one non-conservative term (statics_jacobian): the
+    # same matrix as ca.jacobian(residual, q) with fewer instructions
+    jac = statics_jacobian(q, w, e)
     return ca.Function(
         "torso_statics",
         [q, p, f, w],
@@ -389,7 +421,48 @@ def batch_forward_kinematics(design: Design, q: Any, evaluator: Evaluator = Eval
     return t, lengths
 
 
-def forward_statics(design: Design, tensions: Any, load: Load | None = None) -> StaticsResult:
+@functools.lru_cache(maxsize=32)
+def _packed_statics(model: BackboneModel) -> ca.Function:
+    """``(x = [q, tensions, load], params) -> (residual (nq,), jacobian (nq * nq,) column-major)``:
+    :func:`casadi_statics` in the two-input form that :func:`compiled_batch` loops over."""
+    x = ca.SX.sym("x", model.nq + model.n_tendons + LOAD_SIZE)
+    p = ca.SX.sym("params", model.n_params)
+    q, f, w = x[: model.nq], x[model.nq : model.nq + model.n_tendons], x[model.nq + model.n_tendons :]
+    r, jac, _ = casadi_statics(model)(q, p, f, w)
+    return ca.Function(f"statics_{model.key}", [x, p], [ca.densify(r), ca.densify(ca.vec(jac))])
+
+
+def _statics_evaluator(model: BackboneModel, evaluator: Evaluator) -> Any:
+    """``(q (k, nq), params, tensions (k, n), load (13,)) -> (residual (k, nq), jacobian (k, nq, nq))``."""
+    nq = model.nq
+    if evaluator is Evaluator.COMPILED:
+        fast = compiled_batch(_packed_statics(model))
+
+        def compiled(q: np.ndarray, params: np.ndarray, f: np.ndarray, lv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            k = q.shape[0]
+            x = np.ascontiguousarray(np.concatenate([q, f, np.broadcast_to(lv, (k, LOAD_SIZE))], axis=1))
+            r, jac = np.empty((k, nq)), np.empty((k, nq, nq))
+            fast(x, params, r, jac)
+            return r, jac.transpose(0, 2, 1)  # column-major vec -> (nq, nq)
+
+        return compiled
+    fun = casadi_statics(model)
+
+    def vm(q: np.ndarray, params: np.ndarray, f: np.ndarray, lv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        k = q.shape[0]
+        r, jac, _ = fun(q.T, params, f.T, lv)
+        return np.asarray(r).T.reshape(k, nq), np.asarray(jac).T.reshape(k, nq, nq).transpose(0, 2, 1)
+
+    return vm
+
+
+def forward_statics(
+    design: Design,
+    tensions: Any,
+    load: Load | None = None,
+    evaluator: Evaluator = Evaluator.NUMPY,
+    initial: Any = None,
+) -> StaticsResult:
     """Equilibrium configuration for given tendon tensions and load (Newton's method, batched).
 
     Parameters
@@ -400,6 +473,15 @@ def forward_statics(design: Design, tensions: Any, load: Load | None = None) -> 
         Tendon tensions [N] (any sign is accepted; physically F_i >= 0).
     load : Load, optional
         Gravity of a carried mass and an external wrench; default none.
+    evaluator : Evaluator
+        How the residual and its Jacobian are evaluated: ``NUMPY`` (default) in CasADi's virtual
+        machine (nothing to compile); ``COMPILED`` as C code of the same expressions, compiled once
+        and cached on disk (:mod:`cauto_opt.model.compile_cache`; raises
+        :class:`~cauto_opt.errors.CompileError` without a working compiler): worth it for the
+        vertebra chain's large batches; ``AUTO`` is ``NUMPY`` (no call compiles by surprise).
+    initial : array_like, shape (..., nq), optional
+        Starting coordinates of Newton's method (default: the straight pose). The same equilibrium
+        is found from any start in its basin; a close start saves iterations.
 
     Returns
     -------
@@ -411,34 +493,41 @@ def forward_statics(design: Design, tensions: Any, load: Load | None = None) -> 
         raise InputError("tensions", tensions.tolist(), f"{n} values (one per tendon), N")
     if not np.all(np.isfinite(tensions)):
         raise InputError("tensions", tensions.tolist(), "finite numbers, N")
+    if not isinstance(evaluator, Evaluator):
+        raise InputError("evaluator", evaluator, f"an Evaluator: {[e.name for e in Evaluator]}")
     load = load or Load()
     model = backbone_model_for(design)
     nq = model.nq
     lead = tensions.shape[:-1]
     f = tensions.reshape(-1, n)
     m = f.shape[0]
-    fun = casadi_statics(model)
+    evaluate = _statics_evaluator(model, evaluator)
     params = model.parameter_vector(design)
     lv = load.vector()
     scale = stiffness_scale(design)
-    q = np.zeros((m, nq))
+    if initial is None:
+        q = np.zeros((m, nq))
+    else:
+        q = np.array(np.broadcast_to(np.asarray(initial, dtype=float), lead + (nq,)), dtype=float).reshape(m, nq)
+        if not np.all(np.isfinite(q)):
+            raise InputError("initial", q.tolist(), f"finite coordinates, shape (..., {nq})")
     res_norm = np.full(m, np.inf)
-    iterations = 0
-    while iterations < _NEWTON_MAX_ITER:
-        iterations += 1
-        r, jac, _ = fun(q.T, params, f.T, lv)
-        r = np.asarray(r).T.reshape(m, nq)
-        jac = np.asarray(jac).T.reshape(m, nq, nq).transpose(0, 2, 1)
-        res_norm = np.max(np.abs(r) / scale, axis=1)
-        active = res_norm > _NEWTON_TOL
-        if not np.any(active):
+    jac = np.empty((m, nq, nq))
+    active = np.arange(m)
+    evaluations = 0
+    while active.size:  # at most _NEWTON_MAX_ITER steps, each point evaluated after its last one
+        evaluations += 1
+        r, j = evaluate(q[active], params, f[active], lv)
+        res_norm[active] = np.max(np.abs(r) / scale, axis=1)
+        jac[active] = j  # the Jacobian at the returned point: kept for the stability measure
+        if evaluations > _NEWTON_MAX_ITER:
             break
-        step = np.linalg.solve(jac[active], -r[active][..., None])[..., 0]
-        q[active] += step
-    r, jac, _ = fun(q.T, params, f.T, lv)
-    res_norm = np.max(np.abs(np.asarray(r).T.reshape(m, nq)) / scale, axis=1)
+        more = res_norm[active] > _NEWTON_TOL
+        r, j, active = r[more], j[more], active[more]
+        if active.size:
+            q[active] += np.linalg.solve(j, -r[..., None])[..., 0]
+    iterations = min(evaluations, _NEWTON_MAX_ITER)
     converged = res_norm <= 1e3 * _NEWTON_TOL
-    jac = np.asarray(jac).T.reshape(m, nq, nq).transpose(0, 2, 1)
     rel_stiffness = relative_stiffness(design, jac)
     q = q.reshape(lead + (nq,))
     b = model.bending_coordinates_from_coordinates(q)

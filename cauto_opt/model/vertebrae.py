@@ -101,23 +101,23 @@ class Vertebrae(BackboneModel):
         hole_offsets = [(r * ops.cos(a), r * ops.sin(a), 0.0 * r) for a in par["angles"]]
         rot: tuple[Any, ...] = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
         pos: tuple[Any, Any, Any] = (0.0, 0.0, 0.0)
-        holes = list(hole_offsets)
         lengths: list[Any] = [0.0] * n_t
         disks = []
         for vx, vy, s, tau in self.joints(q):
             up = _apply(rot, (0.0, 0.0, 0.5 * h))
             pos = tuple(pos[i] + up[i] for i in range(3))
             joint_rot, _ = pose_components(vx, vy, 0.0 * vx, tau, 0.0, ops)
+            # chord of each tendon in the frame of the lower disk: a function of this joint only
+            # (the rigid motion of the lower disk does not change its length), which keeps the
+            # derivatives of the tendon lengths local to each joint
+            for i, off in enumerate(hole_offsets):
+                w = _apply(joint_rot, (off[0], off[1], 0.5 * h + s))
+                d = (w[0] - off[0], w[1] - off[1], w[2] + 0.5 * h)
+                lengths[i] = lengths[i] + ops.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
             rot = _matmul(rot, joint_rot)
             up = _apply(rot, (0.0, 0.0, 0.5 * h + s))
             pos = tuple(pos[i] + up[i] for i in range(3))
             disks.append(pos)
-            for i, off in enumerate(hole_offsets):
-                w = _apply(rot, off)
-                hole = tuple(pos[j] + w[j] for j in range(3))
-                d = [hole[j] - holes[i][j] for j in range(3)]
-                lengths[i] = lengths[i] + ops.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-                holes[i] = hole
         return Kinematics(rotation=rot, translation=pos, tendon_lengths=tuple(lengths), disk_positions=tuple(disks))
 
     def elastic_energy(self, q: Sequence[Any], p: Any, ops: Ops = NUMPY) -> Any:
