@@ -200,3 +200,51 @@ def test_cli_replay_and_modes(plans, tmp_path, capsys):
     assert main(["twin", "modes", "--json", "--count", "3"]) == 0
     modes = json.loads(capsys.readouterr().out)["modes"]
     assert len(modes) == 3 and modes[0]["frequency_Hz"] <= modes[1]["frequency_Hz"]
+
+
+def test_servo_held_equilibria_equal_twin_statics_along_a_plan(design, plans):
+    """The replay summary's path solver (carried Broyden stiffness, MuJoCo's inverse-dynamics
+    differences) against :func:`twin_statics` (central differences, Newton from the previous point)."""
+    from cauto_opt.twin.statics import servo_held_equilibria
+
+    cmds = read_servo_csv(design, plans["fast"])
+    twin = Twin(design)
+    idx = np.unique(np.linspace(0, cmds.time_s.size - 1, 12).round().astype(int))
+    start = twin_statics(design, servo_angles_rad=cmds.angles_rad[0], twin=twin)
+    path = servo_held_equilibria(design, cmds.angles_rad[idx], twin, q0=start.q)
+    assert np.all(path.converged)
+    q = start.q
+    for j, k in enumerate(idx):
+        ref = twin_statics(design, servo_angles_rad=cmds.angles_rad[k], twin=twin, q0=q)
+        q = ref.q
+        assert np.linalg.norm(path.positions[j] - ref.position) < 1e-10, f"command {k}"
+    # far fewer MuJoCo evaluations than a central-difference Newton solve per point (>= 65 each)
+    assert path.evaluations < 65 * idx.size
+
+
+def test_slew_limited_equals_the_per_step_rate_limiter(rng):
+    from cauto_opt.twin.replay import slew_limited
+
+    for case in range(50):
+        holds = rng.integers(1, 15, size=int(rng.integers(1, 40)))
+        target = np.repeat(rng.uniform(0.1, 0.2, size=(holds.size, 4)), holds, axis=0)
+        start, step = rng.uniform(0.1, 0.2, 4), float(rng.uniform(1e-4, 2e-2))
+        expect, cur = np.empty_like(target), start.copy()
+        for k in range(target.shape[0]):
+            cur = cur + np.clip(target[k] - cur, -step, step)
+            expect[k] = cur
+        got = slew_limited(target, start, step)
+        assert np.max(np.abs(got - expect)) < 1e-12, f"case {case}: holds {holds.tolist()}, start {start.tolist()}, step {step}"
+
+
+def test_cli_replay_plan_samples(plans, tmp_path, capsys):
+    """``--plan-samples K`` caps the plan's command instants (uniform stride plus the last); below 2 exits 2."""
+    out = tmp_path / "rep"
+    args = ["twin", "replay", str(plans["fast"]), "--out", str(out), "--settle-s", "0.2", "--log-every", "10", "--no-plots", "--json"]
+    assert main([*args, "--plan-samples", "5"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    commands = s["commands"]
+    stride = math.ceil(commands / 5)
+    assert s["tracking_error_mm"]["samples"] == len(set(range(0, commands, stride)) | {commands - 1})
+    assert main([*args, "--plan-samples", "1"]) == 2
+    assert "--plan-samples" in capsys.readouterr().err

@@ -13,6 +13,12 @@ steps, servo slew on, exactly as :func:`cauto_opt.twin.replay.replay` plays it.
   stepping, log, summary with its quasi-static plan and twin equilibria) per simulated 1 ms step,
   against the real-time budget of 1000 us per simulated ms; the speedup is the real-time factor.
   ``agree``: the replay's logged tip position and tensions equal the Python loop's (1e-9 mm, 1e-9 N).
+* ``twin_replay_experiment``: the whole replay (stepping, log, summary) of the experiment path
+  (``cauto-opt trajectory --path experiment``, the README's command, 2 s settle) per simulated
+  1 ms step against the real-time budget, and in the note the same with the plan solved at
+  ``--plan-samples 40``; times are process CPU time of this (single-threaded) process, i.e. one
+  core, so that the load of a shared machine does not count. ``agree``: every figure of the
+  summary is finite and the last sample rests within 0.1 mm of the twin's own equilibrium.
 """
 
 from __future__ import annotations
@@ -141,7 +147,64 @@ def bench_replay_realtime(quick: bool) -> BenchResult:
     )  # fmt: skip
 
 
+@functools.lru_cache(maxsize=1)
+def _experiment_commands() -> Any:
+    """The experiment path's servo CSV exactly as the CLI writes it (default shaping), read as the replay reads it."""
+    import contextlib
+    import io
+    import tempfile
+    from pathlib import Path
+
+    from cauto_opt.cli.main import main
+    from cauto_opt.twin.replay import read_servo_csv
+
+    with tempfile.TemporaryDirectory() as tmp:
+        csv_path = Path(tmp) / "exp.csv"
+        with contextlib.redirect_stdout(io.StringIO()):
+            if main(["trajectory", "--path", "experiment", "--csv", str(csv_path)]) != 0:
+                raise RuntimeError("cauto-opt trajectory --path experiment failed")
+        return read_servo_csv(PRESETS["larmbot"], csv_path)
+
+
+def _cpu_per_step(fn: Any, steps: int, repeat: int) -> tuple[float, Any]:
+    import time
+
+    best, out = math.inf, None
+    for _ in range(repeat):
+        t0 = time.process_time()
+        out = fn()
+        best = min(best, time.process_time() - t0)
+    return 1e6 * best / steps, out
+
+
+def bench_replay_experiment(quick: bool) -> BenchResult:
+    """The whole replay of the experiment path (log and summary) per simulated ms vs the real-time budget."""
+    from cauto_opt.twin.engine import Twin
+    from cauto_opt.twin.replay import SETTLE_S, replay
+
+    design = PRESETS["larmbot"]
+    cmd = _experiment_commands()
+    twin = Twin(design)
+    steps = int(math.floor((float(cmd.time_s[-1]) + SETTLE_S) / 1e-3 + 1e-9))
+    repeat = 1 if quick else 3
+    ours, res = _cpu_per_step(lambda: replay(design, cmd, twin=twin), steps, repeat)
+    fast, res40 = _cpu_per_step(lambda: replay(design, cmd, twin=twin, plan_max_samples=40), steps, repeat)
+    s = res.summary
+    stop = s["stops"][-1] if s["stops"] else {}
+    figures = [s["tracking_error_mm"]["max"], s["tracking_error_mm"]["rms"], s["dynamic_error_mm"]["max"], s["servo_power_peak_W"]]
+    agree = bool(np.all(np.isfinite(figures)) and stop.get("amplitude_after_0p5s_mm") is not None and stop["amplitude_after_0p5s_mm"] < 0.1)
+    tr, tr40 = s["tracking_error_mm"], res40.summary["tracking_error_mm"]
+    return BenchResult(
+        ours, REALTIME_BUDGET_US, agree, steps,
+        f"real-time budget ({REALTIME_BUDGET_US:g} us of one core per simulated 1 ms step): speedup = real-time factor of the whole "
+        f"replay (stepping, log, summary) of the experiment path, {steps / 1000:g} s simulated, N = {design.vertebra_count}, CPU time; "
+        f"plan at every command ({tr['samples']}): tracking {tr['max']:.3f} mm max / {tr['rms']:.3f} mm RMS; with --plan-samples 40 "
+        f"({tr40['samples']}): {fast:.1f} us/step = {REALTIME_BUDGET_US / fast:.1f}x real time, tracking {tr40['max']:.3f} / {tr40['rms']:.3f} mm",
+    )  # fmt: skip
+
+
 BENCHMARKS = {
     "twin_replay_steps": bench_replay_steps,
     "twin_replay_realtime": bench_replay_realtime,
+    "twin_replay_experiment": bench_replay_experiment,
 }

@@ -84,6 +84,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--settle-s", type=finite_float("--settle-s"), default=None, help="simulated time after the last command [s] (default 2)")
     r.add_argument("--log-every", type=int, default=1, help="log every K-th 1 ms step (default 1)")
     r.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    r.add_argument("--plan-samples", type=int, default=None, metavar="K",
+                   help="solve the quasi-static plan of the tracking error at K command instants at most (uniform stride; "
+                        "default 2000, i.e. every command of a stream up to 20 s at 100 Hz); the plan dominates the run time")  # fmt: skip
     r.add_argument("--no-slew", action="store_true",
                    help="servo set points jump at every command (pure zero-order hold) instead of moving at the servo's velocity limit")  # fmt: skip
     r.set_defaults(func=run_replay)
@@ -231,11 +234,14 @@ def run_replay(args: argparse.Namespace) -> int:
     import json
 
     from cauto_opt.twin.engine import SimulationError
-    from cauto_opt.twin.replay import SETTLE_S, plot_replay, read_servo_csv, replay, write_log_csv
+    from cauto_opt.twin.replay import PLAN_MAX_SAMPLES, SETTLE_S, plot_replay, read_servo_csv, replay, write_log_csv
 
     design = _design(args)
     if args.log_every < 1:
         raise InputError("--log-every", args.log_every, "an integer >= 1")
+    plan_samples = PLAN_MAX_SAMPLES if args.plan_samples is None else args.plan_samples
+    if plan_samples < 2:
+        raise InputError("--plan-samples", plan_samples, "an integer >= 2")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError("--out", str(out), "a directory (created if missing), not a file")
@@ -246,7 +252,8 @@ def run_replay(args: argparse.Namespace) -> int:
         raise InputError("--out", str(out), f"a directory that can be created ({e.strerror or e})") from None
     settle = SETTLE_S if args.settle_s is None else args.settle_s
     try:
-        result = replay(design, commands, payload_kg=args.payload_kg, settle_s=settle, log_every=args.log_every, slew=not args.no_slew)
+        result = replay(design, commands, payload_kg=args.payload_kg, settle_s=settle, log_every=args.log_every,
+                        slew=not args.no_slew, plan_max_samples=plan_samples)  # fmt: skip
     except SimulationError as e:
         print(f"cauto-opt twin replay: {e}", file=sys.stderr)
         return 1

@@ -62,7 +62,7 @@ from cauto_opt.model.servo import (
 )
 from cauto_opt.twin.engine import SimulationError, Twin, euler_zyx_from_matrix
 from cauto_opt.twin.mjcf import servo_linear_stiffness_N_per_m, twin_spec
-from cauto_opt.twin.statics import twin_statics
+from cauto_opt.twin.statics import servo_held_equilibria, twin_statics
 
 __all__ = ["ReplayResult", "ServoCommands", "log_header", "read_servo_csv", "replay", "slew_limited", "start_at_rest", "write_log_csv"]
 
@@ -193,11 +193,11 @@ class ReplayResult:
 def write_log_csv(path: str | Path, result: ReplayResult) -> Path:
     """Write the log (header + rows, fixed decimals) to ``path``."""
     p = Path(path)
+    # one %-format per row (as csv.writer would write it: no quoting needed, CRLF line ends)
+    fmt = "%.6f" + ",%.9g" * (result.log.shape[1] - 1)
     with p.open("w", newline="", encoding="utf-8") as f:
-        w = csv.writer(f)
-        w.writerow(log_header(result.n_tendons))
-        for row in result.log:
-            w.writerow([f"{row[0]:.6f}"] + [f"{x:.9g}" for x in row[1:]])
+        f.write(",".join(log_header(result.n_tendons)) + "\r\n")
+        f.write("".join(fmt % tuple(row) + "\r\n" for row in result.log.tolist()))
     return p
 
 
@@ -216,12 +216,27 @@ def _stops(t: np.ndarray, angles: np.ndarray, t_end: float, min_stop_s: float) -
 
 
 def slew_limited(target: np.ndarray, start: np.ndarray, max_step: float) -> np.ndarray:
-    """Per-step commands that follow ``target`` (steps, n) from ``start`` by at most ``max_step`` per step."""
+    """Per-step commands that follow ``target`` (steps, n) from ``start`` by at most ``max_step`` per step.
+
+    Step k moves by ``clip(target_k - current, -max_step, max_step)``. The target is piecewise
+    constant (held commands), so each run of equal rows is done at once: ``j`` steps into a run the
+    command has moved ``min(j max_step, |target - start of run|)`` toward it.
+    """
+    target = np.asarray(target, float)
     out = np.empty_like(target)
     cur = np.array(start, float)
-    for k in range(target.shape[0]):
-        cur = cur + np.clip(target[k] - cur, -max_step, max_step)
-        out[k] = cur
+    if target.shape[0] == 0:
+        return out
+    change = np.flatnonzero(np.any(target[1:] != target[:-1], axis=1)) + 1
+    bounds = np.concatenate([[0], change, [target.shape[0]]])
+    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+        goal = target[a]
+        gap = goal - cur
+        moved = np.minimum(np.arange(1, b - a + 1)[:, None] * max_step, np.abs(gap)[None, :])
+        seg = cur + np.sign(gap) * moved
+        seg = np.where(moved >= np.abs(gap), goal, seg)  # arrived: exactly on the command
+        out[a:b] = seg
+        cur = seg[-1]
     return out
 
 
@@ -274,6 +289,7 @@ def replay(
     log_every: int = 1,
     twin: Twin | None = None,
     slew: bool = True,
+    plan_max_samples: int = PLAN_MAX_SAMPLES,
 ) -> ReplayResult:
     """Play ``commands`` in the twin (see the module docstring).
 
@@ -281,6 +297,11 @@ def replay(
     ``servo_max_velocity_rad_s`` (a position servo slews to a new set point, it does not jump);
     without it the commanded tendon length jumps at every command (pure zero-order hold), which at
     100 Hz and full servo speed kicks the tendons with steps of about 10 N.
+
+    ``plan_max_samples`` caps the command instants at which the quasi-static plan is solved (a
+    uniform stride above it; ``tracking_error_mm.samples`` reports the count). The plan's slack
+    statics cost a few ms per distinct command and dominate the replay of a long stream; a small cap
+    trades the tracking error's sampling for speed (the rest of the summary does not depend on it).
 
     Raises
     ------
@@ -294,6 +315,8 @@ def replay(
         raise InputError("--settle-s", settle_s, "a time >= 0 s")
     if int(log_every) != log_every or log_every < 1:
         raise InputError("--log-every", log_every, "an integer >= 1")
+    if int(plan_max_samples) != plan_max_samples or plan_max_samples < 2:
+        raise InputError("--plan-samples", plan_max_samples, "an integer >= 2")
     twin = twin or Twin(design, twin_spec(design, payload_kg=payload_kg))
     m, d = twin.model, twin.data
     n = design.n_tendons
@@ -353,7 +376,7 @@ def replay(
         tension_steps[rows], 1e3 * sens[rows, adr["top_pos"] : adr["top_pos"] + 3],
     ])  # fmt: skip
 
-    summary = _summary(design, twin, commands, log, tension_steps, setpoint, dt, log_every, t_end, min_stop_s, payload_kg, st0)
+    summary = _summary(design, twin, commands, log, tension_steps, setpoint, dt, log_every, t_end, min_stop_s, payload_kg, st0, int(plan_max_samples))
     summary["servo_slew"] = bool(slew)
     summary["wall_s"] = wall
     summary["realtime_factor"] = t_end / wall if wall > 0 else None
@@ -367,12 +390,16 @@ def _plan_positions(design: Design, angles: np.ndarray, payload_kg: float | None
     from cauto_opt.model.statics import Load
 
     cc = design.replace(backbone_model="constant_curvature")
-    res = forward_statics_from_servo_angles(cc, angles, Load.from_design(cc, payload_kg=payload_kg))
+    # each distinct command once (a held command repeats its row): the same equilibria, fewer solves
+    distinct, inverse = np.unique(np.asarray(angles, float), axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    res = forward_statics_from_servo_angles(cc, distinct, Load.from_design(cc, payload_kg=payload_kg))
     b = np.asarray(res.bending_coordinates)[..., :4]
-    return transform_from_bending_coordinates(cc, b)[..., :3, 3], np.asarray(res.converged)
+    return transform_from_bending_coordinates(cc, b)[..., :3, 3][inverse], np.asarray(res.converged)[inverse]
 
 
-def _summary(design, twin, commands, log, tension_steps, setpoint, dt, log_every, t_end, min_stop_s, payload_kg, st0) -> dict[str, Any]:
+def _summary(design, twin, commands, log, tension_steps, setpoint, dt, log_every, t_end, min_stop_s, payload_kg, st0,
+             plan_max_samples: int = PLAN_MAX_SAMPLES) -> dict[str, Any]:  # fmt: skip
     n = design.n_tendons
     hdr = log_header(n)
     t_log = log[:, 0]
@@ -380,26 +407,32 @@ def _summary(design, twin, commands, log, tension_steps, setpoint, dt, log_every
     t_cmd, ang = commands.time_s, commands.angles_rad
 
     # tracking against the quasi-static plan at the command instants
-    stride = max(1, int(math.ceil(t_cmd.size / PLAN_MAX_SAMPLES)))
+    stride = max(1, int(math.ceil(t_cmd.size / plan_max_samples)))
     sel = np.unique(np.concatenate([np.arange(0, t_cmd.size, stride), [t_cmd.size - 1]]))
     plan, plan_ok = _plan_positions(design, ang[sel], payload_kg)
     rows = np.clip(np.round(t_cmd[sel] / (dt * log_every)).astype(int), 0, t_log.size - 1)
     err = np.linalg.norm(tip[rows] - plan, axis=1)
-    final_static = twin_statics(design, servo_angles_rad=ang[-1], twin=twin)
-    # the twin's own quasi-static response at a subset: separates dynamics from model differences
+    # the twin's own quasi-static response at a subset: separates dynamics from model differences.
+    # All the twin equilibria the summary needs (the subset, every stop, the last command) are one
+    # path in time order, each solve started from the previous equilibrium with the stiffness carried
+    # along (servo_held_equilibria); stability (stops, last command) is added where it is reported.
     sub = np.unique(np.linspace(0, sel.size - 1, min(sel.size, TWIN_STATIC_SAMPLES)).round().astype(int))
-    q_prev = st0.q
-    dyn, model_off = [], []
-    for j in sub:
-        eq = twin_statics(design, servo_angles_rad=ang[sel[j]], twin=twin, q0=q_prev)
-        q_prev = eq.q
-        dyn.append(np.linalg.norm(tip[rows[j]] - eq.position))
-        model_off.append(np.linalg.norm(eq.position - plan[j]))
-    dyn_arr, off_arr = np.array(dyn), np.array(model_off)
+    stop_list = _stops(t_cmd, ang, t_end, min_stop_s)
+    need = np.unique(np.concatenate([sel[sub], [k for k, _, _ in stop_list], [t_cmd.size - 1]]).astype(int))
+    path = servo_held_equilibria(design, ang[need], twin, q0=st0.q)
+    at = {int(k): i for i, k in enumerate(need)}
+    eq_pos = {int(k): path.positions[i] for i, k in enumerate(need)}
+
+    def stable_equilibrium(k: int) -> Any:
+        return twin_statics(design, servo_angles_rad=ang[k], twin=twin, q0=path.q[at[k]])
+
+    final_static = stable_equilibrium(t_cmd.size - 1)
+    dyn_arr = np.array([np.linalg.norm(tip[rows[j]] - eq_pos[int(sel[j])]) for j in sub])
+    off_arr = np.array([np.linalg.norm(eq_pos[int(sel[j])] - plan[j]) for j in sub])
 
     stops = []
-    for k, t0, t1 in _stops(t_cmd, ang, t_end, min_stop_s):
-        eq = final_static if k == t_cmd.size - 1 else twin_statics(design, servo_angles_rad=ang[k], twin=twin)
+    for k, t0, t1 in stop_list:
+        eq = final_static if k == t_cmd.size - 1 else stable_equilibrium(k)
         w = (t_log >= t0 - 1e-12) & (t_log < t1 - 1e-12)
         dev = tip[w] - eq.position
         dist = np.linalg.norm(dev, axis=1)

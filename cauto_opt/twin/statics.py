@@ -24,7 +24,7 @@ from cauto_opt.model.servo import servo_angle_limits_rad, tendon_lengths_from_se
 from cauto_opt.twin.engine import Twin, check_tensions, configuration_from_transform
 from cauto_opt.twin.mjcf import twin_spec
 
-__all__ = ["TwinStatics", "servo_held_angles", "twin_statics"]
+__all__ = ["EquilibriumPath", "TwinStatics", "servo_held_angles", "servo_held_equilibria", "twin_statics"]
 
 _MAX_ITER = 60
 #: Convergence: largest |f_j| / k_j (rad or m).
@@ -175,6 +175,117 @@ def twin_statics(
         residual=res,
         iterations=it,
     )
+
+
+@dataclass(frozen=True)
+class EquilibriumPath:
+    """Servo-held equilibria of the twin at a sequence of commands (:func:`servo_held_equilibria`).
+
+    Attributes
+    ----------
+    q : ndarray, shape (K, 4N)
+        Joint coordinates of each equilibrium.
+    positions : ndarray, shape (K, 3)
+        Origin of {S} in {S0} [m].
+    converged : ndarray of bool, shape (K,)
+        Same criterion as :attr:`TwinStatics.converged`.
+    residual : ndarray, shape (K,)
+        Largest ``|f_j| / k_j`` [rad or m].
+    evaluations : int
+        MuJoCo force evaluations used (stiffness columns count two each).
+    """
+
+    q: np.ndarray
+    positions: np.ndarray
+    converged: np.ndarray
+    residual: np.ndarray
+    evaluations: int
+
+
+#: A Broyden-updated stiffness is replaced by central differences when an iteration shrinks the residual less than this.
+_SECANT_RATE = 0.5
+
+
+def _servo_stiffness(twin: Twin, q: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
+    """``K = -df/dq`` of the servo-held twin at rest, by MuJoCo's own forward differences of the inverse dynamics.
+
+    ``mjd_inverseFD`` differentiates ``qfrc_inverse = M qacc + bias - passive - actuator`` (= ``-f`` at
+    ``qacc = qd = 0``) in C; it agrees with :meth:`Twin.stiffness` (central differences in Python,
+    five times slower) to about 1e-8 relative, which only affects the iteration, not the solution.
+    """
+    twin.forward(q, ctrl=ctrl, actuators=True)
+    twin.data.qacc[:] = 0.0
+    out = np.zeros((twin.nq, twin.nq))
+    twin._mj.mjd_inverseFD(twin.model, twin.data, 1e-6, 1, out, None, None, None, None, None, None)
+    return out.T
+
+
+def servo_held_equilibria(design: Design, servo_angles_rad: Any, twin: Twin, q0: Any = None) -> EquilibriumPath:
+    """Servo-held equilibria at each row of commands, each Newton solve started from the previous one.
+
+    The same equations and tolerance as :func:`twin_statics` (servo commands, the twin's load), for a
+    path of nearby commands: quasi-Newton iterations whose stiffness is carried from command to
+    command and corrected by Broyden's rank-one update after every step; it is recomputed by central
+    differences (as :func:`twin_statics` does every iteration) only when an iteration shrinks the
+    residual by less than :data:`_SECANT_RATE` or needs a line search. A command's equilibrium is
+    the start of the next one. Stability is not evaluated (it needs the stiffness at the solution:
+    :func:`twin_statics` with ``q0`` from here converges at once and adds it).
+
+    Parameters
+    ----------
+    servo_angles_rad : array_like, shape (K, n)
+        Servo angles [rad] in the servo range.
+    twin : Twin
+    q0 : array_like, shape (4N,), optional
+        Start of the first solve (default straight).
+    """
+    angles = np.atleast_2d(np.asarray(servo_angles_rad, float))
+    lo, hi = servo_angle_limits_rad(design)
+    if angles.shape[-1] != design.n_tendons or not np.all(np.isfinite(angles)) or np.any(angles < lo - _COMMAND_TOL_RAD) or np.any(angles > hi + _COMMAND_TOL_RAD):
+        raise InputError("servo_angles", angles.tolist(), f"rows of {design.n_tendons} angles in the servo range [{lo:.6g}, {hi:.6g}] rad")
+    ctrl = tendon_lengths_from_servo_angles(design, angles)
+    kj = twin.joint_stiffness
+    q = np.zeros(twin.nq) if q0 is None else np.array(q0, float)
+    k = None
+    evals = 0
+    out_q = np.empty((angles.shape[0], twin.nq))
+    pos = np.empty((angles.shape[0], 3))
+    res_out = np.empty(angles.shape[0])
+    for i, c in enumerate(ctrl):
+        kwargs: dict[str, Any] = {"ctrl": c, "actuators": True}
+        f = twin.forward(q, **kwargs)
+        evals += 1
+        res = float(np.max(np.abs(f) / kj))
+        it = 0
+        while res > _TOL and it < _MAX_ITER:
+            it += 1
+            if k is None:
+                k = _servo_stiffness(twin, q, c)
+                evals += twin.nq
+            try:
+                dq = np.linalg.solve(k, f)
+            except np.linalg.LinAlgError:
+                dq = np.linalg.lstsq(k, f, rcond=None)[0]
+            merit = float(np.sum(f * f / kj))
+            step = 1.0
+            while True:
+                q_new = q + step * dq
+                f_new = twin.forward(q_new, **kwargs)
+                evals += 1
+                if float(np.sum(f_new * f_new / kj)) < merit or step < 1e-6:
+                    break
+                step *= 0.5
+            res_new = float(np.max(np.abs(f_new) / kj))
+            if step < 1.0 or res_new > _SECANT_RATE * res:
+                k = None  # recompute by central differences at the next iteration
+            else:
+                s_q = q_new - q
+                k = k + np.outer(-(f_new - f) - k @ s_q, s_q) / float(s_q @ s_q)  # K = -df/dq
+            q, f, res = q_new, f_new, res_new
+        out_q[i] = q  # the last evaluation was at q
+        pos[i] = twin.data.xpos[twin.top_body]
+        res_out[i] = res
+    return EquilibriumPath(q=out_q, positions=pos, converged=res_out <= 1e3 * _TOL, residual=res_out, evaluations=evals)
 
 
 def servo_held_angles(design: Design, tensions: Any, twin: Twin, wrench: Any = None) -> tuple[np.ndarray, TwinStatics]:
