@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from cauto_opt.errors import InputError
+from cauto_opt.progress import SILENT, Progress
 from cauto_opt.report.figures import (
     plot_grid_heatmap,
     plot_pareto,
@@ -39,7 +40,8 @@ REPORT_NAME = "report.html"
 SUMMARY_NAME = "summary.json"
 FIGURES_DIR = "figures"
 TABLES_DIR = "tables"
-_PACKAGES = ("cauto-opt", "numpy", "scipy", "casadi", "cvxpy", "clarabel", "ruckig", "matplotlib", "dask", "distributed")
+_PACKAGES = ("cauto-opt", "numpy", "scipy", "casadi", "cvxpy", "clarabel", "ruckig", "mujoco", "matplotlib", "dask",
+             "distributed")  # fmt: skip
 _GIT_TIMEOUT_S = 5.0
 
 
@@ -143,7 +145,7 @@ def _gains(study: Study, res: StudyResults) -> dict[str, Any]:
     return out
 
 
-def _write_tables(study: Study, res: StudyResults, directory: Path) -> list[Path]:
+def _write_tables(study: Study, res: StudyResults, directory: Path, binding: list[Any] | None = None) -> list[Path]:
     directory.mkdir(parents=True, exist_ok=True)
     metric_names = sorted({k for e in res.evaluations for k in e.result.metrics})
     fields = [v.field for v in study.variables]
@@ -179,11 +181,24 @@ def _write_tables(study: Study, res: StudyResults, directory: Path) -> list[Path
         for k in metric_names:
             w.writerow([k, "SI (as named)", res.baseline.result.metrics.get(k, "") if res.baseline else "", res.best.result.metrics.get(k, "") if res.best else ""])
     paths.append(p)
+    if binding:
+        from cauto_opt.report.binding import binding_csv_rows
+
+        p = directory / "binding_limits.csv"
+        with p.open("w", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh)
+            w.writerow(["design", "phi_deg", "theta_feasible_deg", "binding", "binding_readable"])
+            w.writerows(binding_csv_rows(binding))
+        paths.append(p)
     return paths
 
 
-def build_report(directory: str | Path) -> Path:
-    """(Re)build the report of the study stored in ``directory``; returns the path of report.html."""
+def build_report(directory: str | Path, progress: Progress = SILENT) -> Path:
+    """(Re)build the report of the study stored in ``directory``; returns the path of report.html.
+
+    ``progress`` is told the number of build steps (figures, sections, tables, the HTML) and
+    advanced after each, with its name; it is closed at the end.
+    """
     from cauto_opt.report.text import plain_matplotlib_text
 
     directory = Path(directory)
@@ -200,17 +215,39 @@ def build_report(directory: str | Path) -> Path:
     if fig_dir.is_dir():  # the report owns this directory: no stale figures of an earlier build
         shutil.rmtree(fig_dir)
     figures: list[tuple[str, Path]] = []
+    binding = _binding_data(study, res)
+    binding_fig: list[tuple[str, Path]] = []
+    sections: dict[str, list[tuple[str, Path]]] = {}
+
+    def add(fig: tuple[str, Path] | None) -> None:
+        if fig is not None:
+            figures.append(fig)
+
+    steps: list[tuple[str, Any]] = []
     if res.evaluations:
-        figures.append(("Sensitivity to each design variable", plot_sensitivity(study, res, fig_dir)))
+        steps.append(("sensitivity", lambda: add(("Sensitivity to each design variable", plot_sensitivity(study, res, fig_dir)))))
         if len(study.objectives) >= 2:
-            figures.append(("Pareto front", plot_pareto(study, res, fig_dir)))
-        heat = plot_grid_heatmap(study, res, fig_dir)
-        if heat is not None:
-            figures.append(("Objective over the design grid", heat))
-        figures.append(("Workspace maps of the baseline and the best design", plot_workspace_maps(res, fig_dir)))
-    figures.extend(_extra_figures(study, res, artifacts, fig_dir))
-    sections = _section_figures(artifacts, fig_dir)  # drawn inside their own report sections
-    tables = _write_tables(study, res, directory / TABLES_DIR)
+            steps.append(("Pareto front", lambda: add(("Pareto front", plot_pareto(study, res, fig_dir)))))
+        steps.append(("design grid", lambda: add(_heatmap(study, res, fig_dir))))
+        if binding:
+            steps.append(("binding limits", lambda: binding_fig.append(_binding_figure(study, binding, fig_dir))))
+        else:
+            steps.append(("workspace maps", lambda: add(("Workspace maps of the baseline and the best design",
+                                                         plot_workspace_maps(res, fig_dir)))))  # fmt: skip
+    from cauto_opt.report.extra_figures import extra_figure_steps
+    from cauto_opt.report.twin_sections import section_figure_steps
+
+    for note, draw in extra_figure_steps(study, res, artifacts, fig_dir):
+        steps.append((note, lambda draw=draw: figures.extend(draw())))
+    for note, draw in section_figure_steps(artifacts, fig_dir):
+        steps.append((note, lambda draw=draw: sections.__setitem__(*draw())))
+    if progress is not SILENT:
+        progress.total = len(steps) + 2  # + tables, + HTML
+    for note, step in steps:
+        step()
+        progress.advance(note=note)
+    tables = _write_tables(study, res, directory / TABLES_DIR, binding)
+    progress.advance(note="tables")
     summary = {
         "study": study.name,
         "title": study.title,
@@ -223,16 +260,61 @@ def build_report(directory: str | Path) -> Path:
         "baseline": _design_record(res.baseline),
         "gain_over_baseline": _gains(study, res),
         "pareto_size": len(res.pareto),
-        "figures": [str(p.relative_to(directory)) for _, p in figures + [f for fs in sections.values() for f in fs]],
+        "figures": [str(p.relative_to(directory)) for _, p in binding_fig + figures + [f for fs in sections.values() for f in fs]],
         "tables": [str(p.relative_to(directory)) for p in tables],
         "extras": sorted(artifacts),
         "provenance": prov,
     }
     _write_atomic(directory / SUMMARY_NAME, json.dumps(_finite_json(summary), indent=2, allow_nan=False))
-    html = render_html(study, res, summary, figures, tables, artifacts, directory, section_figures=sections)
+    binding_section = _binding_html(study, res, binding, binding_fig, directory)
+    html = render_html(study, res, summary, figures, tables, artifacts, directory, section_figures=sections,
+                       binding_html=binding_section)  # fmt: skip
     out = directory / REPORT_NAME
     _write_atomic(out, html)
+    progress.advance(note="report.html")
+    progress.close()
     return out
+
+
+def _heatmap(study: Study, res: StudyResults, fig_dir: Path) -> tuple[str, Path] | None:
+    heat = plot_grid_heatmap(study, res, fig_dir)
+    return None if heat is None else ("Objective over the design grid", heat)
+
+
+def _binding_data(study: Study, res: StudyResults) -> list[Any]:
+    """Binding limits per direction of the baseline and the best design (empty without wrench profiles)."""
+    if not any("wrench_binding" in e.result.profiles for e in (res.baseline, res.best) if e is not None):
+        return []
+    from cauto_opt.report.binding import binding_data
+
+    return binding_data(study, res)
+
+
+_BINDING_CAPTION = "Binding limit per direction of the baseline and the best design (which limit stops each direction)"
+
+
+def _binding_figure(study: Study, data: list[Any], fig_dir: Path) -> tuple[str, Path]:
+    from cauto_opt.report.binding import plot_binding
+
+    return (_BINDING_CAPTION, plot_binding(study, data, fig_dir))
+
+
+def _binding_html(study: Study, res: StudyResults, data: list[Any], fig: list[tuple[str, Path]], directory: Path) -> str:
+    if not data:
+        return ""
+    from cauto_opt.report.binding import binding_html
+    from cauto_opt.report.html import figure_html
+    from cauto_opt.report.labels import metric_label, metric_value_text
+
+    m = Metric.SERVO_RANGE_EXCESS
+    values = [(role, ev.result.metrics.get(m.value)) for role, ev in (("baseline", res.baseline), ("best", res.best))
+              if ev is not None and m.value in ev.result.metrics]  # fmt: skip
+    note = ""
+    if values:
+        note = ("The servo range is not a separate limit of the wrench verdict (the tendon-length limits stand for the "
+                f"stroke); the study checks it as the {metric_label(m)}: "
+                + ", ".join(f"{r} {metric_value_text(m, v)}" for r, v in values) + ".")  # fmt: skip
+    return binding_html(study, data, "".join(figure_html(c, p, directory) for c, p in fig), servo_note=note)
 
 
 def _refuse_symlinks(directory: Path) -> None:
@@ -259,15 +341,3 @@ def _write_atomic(path: Path, text: str) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-
-
-def _extra_figures(study: Study, res: StudyResults, artifacts: dict[str, Any], fig_dir: Path) -> list[tuple[str, Path]]:
-    from cauto_opt.report.extra_figures import extra_figures
-
-    return extra_figures(study, res, artifacts, fig_dir)
-
-
-def _section_figures(artifacts: dict[str, Any], fig_dir: Path) -> dict[str, list[tuple[str, Path]]]:
-    from cauto_opt.report.twin_sections import section_figures
-
-    return section_figures(artifacts, fig_dir)

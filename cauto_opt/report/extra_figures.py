@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import html
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from cauto_opt.report.labels import key_label, values_text
 from cauto_opt.report.text import mpl_text
 from cauto_opt.study.methods import StudyResults
 from cauto_opt.study.schema import Extra, Study
@@ -19,15 +20,22 @@ def _e(x: Any) -> str:
 
 
 def _short(x: Any) -> str:
-    """A nested value with 4 significant digits (no 17-digit floats, no raw dict reprs)."""
-    if isinstance(x, bool) or x is None:
-        return str(x)
+    """A nested value with 4 significant digits (no 17-digit floats, no raw dict reprs); keys of
+    nested tables as names with their unit after the value (``max pose error: 5.4e-14 deg``)."""
+    if x is None:
+        return "none"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
     if isinstance(x, float):
         return f"{x:.4g}"
     if isinstance(x, Mapping):
-        return "; ".join(f"{str(k).replace('_', ' ')}: {_short(v)}" for k, v in x.items())
+        parts = []
+        for k, v in x.items():
+            name, unit = key_label(str(k))
+            parts.append(f"{name}: {_short(v)}{' ' + unit if unit else ''}")
+        return "; ".join(parts) or "none"
     if isinstance(x, (list, tuple)):
-        return "[" + ", ".join(_short(v) for v in x) + "]"
+        return "[" + ", ".join(_short(v) for v in x) + "]" if x else "none"
     return str(x)
 
 
@@ -57,7 +65,7 @@ def _tendon_range_html(tr: Mapping[str, Any]) -> str:
                 ["tendon length range [mm]", f"{lo:.2f} .. {hi:.2f}", f"{plo:.1f} .. {phi:.1f} ({tr['paper_source']})"],
                 ["reach radius [mm]", ws["reach_radius_mm"], "-"],
                 ["height range [mm]", f"{ws['height_range_mm'][0]:.2f} .. {ws['height_range_mm'][1]:.2f}", "-"],
-                ["workspace surface area [mm^2]", ws["surface_area_mm2"], "-"],
+                ["workspace surface area [mm²]", ws["surface_area_mm2"], "-"],
             ],
         ),
         _rows_html(
@@ -76,55 +84,72 @@ def extras_html(artifacts: Mapping[str, Any]) -> str:
     traj = artifacts.get(Extra.EXPERIMENT_TRAJECTORY.value)
     if traj is not None:
         parts.append("<h2>Experiment trajectory (paper section 3.2)</h2>")
-        parts.append(_rows_html(["quantity", "value"], [[k, v] for k, v in traj.get("summary", {}).items()]))
+        rows = []
+        for k, v in traj.get("summary", {}).items():
+            name, unit = key_label(k)
+            rows.append([name, unit or "-", v])
+        parts.append(_rows_html(["quantity", "unit", "value"], rows))
     return "\n".join(parts)
 
 
-def extra_figures(study: Study, res: StudyResults, artifacts: Mapping[str, Any], fig_dir: Path) -> list[tuple[str, Path]]:
-    """Figures of the extras, drawn from stored data: (caption, PNG path) pairs."""
-    out: list[tuple[str, Path]] = []
+Figures = list[tuple[str, Path]]
+
+
+def extra_figure_steps(study: Study, res: StudyResults, artifacts: Mapping[str, Any], fig_dir: Path) -> list[tuple[str, Callable[[], Figures]]]:
+    """The extras' figures as separate steps (name, draw): each draw returns (caption, PNG path) pairs."""
+    steps: list[tuple[str, Callable[[], Figures]]] = []
     tr = artifacts.get(Extra.TENDON_RANGE.value)
     if tr is not None and "surface" in tr:
-        from cauto_opt.analysis.workspace_plot import plot_workspace
-        from cauto_opt.study.extras import workspace_from_dict
+        steps.append(("workspace (Fig. 5)", lambda: _workspace_figure(tr, fig_dir)))
+    from cauto_opt.study.extras import WRENCH_MAP_ARTIFACTS
 
-        ws = workspace_from_dict(tr["surface"])
-        fig_dir.mkdir(parents=True, exist_ok=True)
-        png = fig_dir / "baseline_workspace.png"
-        for path in (png, png.with_suffix(".svg")):
-            plot_workspace(ws, path, title=f"Workspace of the baseline ({mpl_text(tr['design'])}), cf. paper Fig. 5")
-        out.append(("Workspace of the baseline endpoint (paper Fig. 5)", png))
-    out.extend(_wrench_map_figures(study, artifacts, fig_dir))
+    for label, name in WRENCH_MAP_ARTIFACTS.items():
+        if artifacts.get(name) is not None:
+            steps.append((f"wrench maps, {label}", lambda label=label, name=name: _wrench_map_figures(study, label, artifacts[name], fig_dir)))
     traj = artifacts.get(Extra.EXPERIMENT_TRAJECTORY.value)
     if traj is not None and "samples" in traj:
         from cauto_opt.report.trajectory_figure import plot_trajectory
 
-        out.append(("Experiment trajectory of the baseline (paper section 3.2)", plot_trajectory(traj, fig_dir)))
-    return out
+        steps.append(("experiment trajectory",
+                      lambda: [("Experiment trajectory of the baseline (paper section 3.2)", plot_trajectory(traj, fig_dir))]))  # fmt: skip
+    return steps
+
+
+def extra_figures(study: Study, res: StudyResults, artifacts: Mapping[str, Any], fig_dir: Path) -> Figures:
+    """Figures of the extras, drawn from stored data: (caption, PNG path) pairs."""
+    return [f for _, draw in extra_figure_steps(study, res, artifacts, fig_dir) for f in draw()]
+
+
+def _workspace_figure(tr: Mapping[str, Any], fig_dir: Path) -> Figures:
+    from cauto_opt.analysis.workspace_plot import plot_workspace
+    from cauto_opt.study.extras import workspace_from_dict
+
+    ws = workspace_from_dict(tr["surface"])
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    png = fig_dir / "baseline_workspace.png"
+    for path in (png, png.with_suffix(".svg")):
+        plot_workspace(ws, path, title=f"Workspace of the baseline ({mpl_text(tr['design'])}), cf. paper Fig. 5")
+    return [("Workspace of the baseline endpoint (paper Fig. 5)", png)]
 
 
 #: Which of the analysis' map quantities the HTML report embeds (all are written as files).
 _EMBEDDED_MAPS = ("capacity_margin", "tension_max")
 
 
-def _wrench_map_figures(study: Study, artifacts: Mapping[str, Any], fig_dir: Path) -> list[tuple[str, Path]]:
-    """The analysis' polar tension-feasibility maps of the baseline and the best design."""
-    from cauto_opt.study.extras import WRENCH_MAP_ARTIFACTS, wrench_workspace_from_dict
+def _wrench_map_figures(study: Study, label: str, art: Mapping[str, Any], fig_dir: Path) -> Figures:
+    """The analysis' polar tension-feasibility maps of the ``label`` design (baseline or best)."""
+    from cauto_opt.analysis.wrench.plots import load_case_text, plot_wrench_maps
+    from cauto_opt.study.extras import wrench_workspace_from_dict
 
-    out: list[tuple[str, Path]] = []
-    for label, name in WRENCH_MAP_ARTIFACTS.items():
-        art = artifacts.get(name)
-        if art is None:
-            continue
-        from cauto_opt.analysis.wrench.plots import plot_wrench_maps
-
-        ws = wrench_workspace_from_dict(art["workspace"], study)
-        sub = fig_dir / f"wrench_{label}"
-        sub.mkdir(parents=True, exist_ok=True)
-        values = ", ".join(f"{k} = {v:.4g}" for k, v in art["values"].items())
-        paths = plot_wrench_maps(ws, sub, title=f"{label} ({values}): ")
-        for q in _EMBEDDED_MAPS:
-            png = next((p for p in paths if p.name == f"wrench_{q}.png"), None)
-            if png is not None:
-                out.append((f"Tension-feasibility map of the {label} design: {q.replace('_', ' ')} ({values})", png))
+    out: Figures = []
+    ws = wrench_workspace_from_dict(art["workspace"], study)
+    sub = fig_dir / f"wrench_{label}"
+    sub.mkdir(parents=True, exist_ok=True)
+    values = values_text(art["values"])
+    paths = plot_wrench_maps(ws, sub, title=mpl_text(f"{label} ({values}): "))
+    loads = load_case_text([lc.name for lc in study.load_cases])
+    for q in _EMBEDDED_MAPS:
+        png = next((p for p in paths if p.name == f"wrench_{q}.png"), None)
+        if png is not None:
+            out.append((f"Tension-feasibility map of the {label} design ({values}): {q.replace('_', ' ')}; {loads}", png))
     return out

@@ -6,6 +6,7 @@ Every function writes one figure as PNG and SVG (same stem) and returns the PNG 
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -16,6 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from cauto_opt.report.labels import key_label, metric_label, metric_unit  # noqa: E402
 from cauto_opt.study.evaluate import Evaluation, Status, TaskKind  # noqa: E402
 from cauto_opt.study.methods import StudyResults  # noqa: E402
 from cauto_opt.study.metrics import METRICS, Metric  # noqa: E402
@@ -36,6 +38,8 @@ _DPI = 120
 _BASELINE_STYLE = {"marker": "*", "s": 180, "color": "tab:orange", "edgecolor": "k", "zorder": 5, "label": "baseline"}
 _BEST_STYLE = {"marker": "o", "s": 90, "facecolor": "none", "edgecolor": "tab:red", "linewidth": 2.0, "zorder": 6, "label": "best"}
 _GRID_VARIABLES = 2
+#: Characters per line of a wrapped axis label.
+_LABEL_WIDTH = 34
 
 
 def save_figure(fig: Any, directory: Path, stem: str) -> Path:
@@ -53,12 +57,14 @@ def _metric_values(evs: Sequence[Evaluation], metric: Metric) -> np.ndarray:
 
 
 def _axis_label(metric: Metric) -> str:
-    info = METRICS[metric]
-    return f"{metric.value}\n[{info.display_unit}]"
+    """Display label and unit of the metric (:data:`METRICS`), wrapped for an axis."""
+    unit = metric_unit(metric)
+    return textwrap.fill(metric_label(metric) + (f" [{unit}]" if unit else ""), _LABEL_WIDTH)
 
 
 def _variable_label(field: str) -> str:
-    return field
+    name, unit = key_label(field)
+    return f"{name} [{unit}]" if unit else name
 
 
 def plot_sensitivity(study: Study, res: StudyResults, directory: Path) -> Path:
@@ -68,7 +74,7 @@ def plot_sensitivity(study: Study, res: StudyResults, directory: Path) -> Path:
     feas = np.array([f for e, f in zip(res.evaluations, res.feasible, strict=True) if e.result.status is Status.OK], bool)
     y = _metric_values(evs, metric)
     nvar = len(study.variables)
-    fig, axes = plt.subplots(1, nvar, figsize=(4.2 * nvar, 3.6), squeeze=False)
+    fig, axes = plt.subplots(1, nvar, figsize=(max(4.2 * nvar, 5.0), 3.8), squeeze=False)
     for ax, var in zip(axes[0], study.variables, strict=True):
         x = np.array([float(e.values.get(var.field, math.nan)) for e in evs])
         if feas.any():
@@ -83,7 +89,7 @@ def plot_sensitivity(study: Study, res: StudyResults, directory: Path) -> Path:
         ax.set_ylabel(_axis_label(metric))
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7, loc="best")
-    fig.suptitle(f"Sensitivity of {metric.value} to each design variable")
+    fig.suptitle(textwrap.fill(f"Sensitivity of the {METRICS[metric].label} to each design variable", 12 * nvar + 36), fontsize=10)
     fig.tight_layout()
     return save_figure(fig, directory, "sensitivity")
 
@@ -113,7 +119,8 @@ def plot_workspace_maps(res: StudyResults, directory: Path) -> Path:
     """Polar map of the largest bending angle per direction: baseline and best design.
 
     Geometric limit (tendon lengths, bending limit) solid; the wrench-feasible limit dashed when the
-    study computed it.
+    study computed it. The report draws it only for studies without the binding limits per
+    direction (:mod:`cauto_opt.report.binding`), which show the same border and why it is there.
     """
     fig = plt.figure(figsize=(6.0, 5.5))
     ax = fig.add_subplot(projection="polar")
@@ -127,7 +134,7 @@ def plot_workspace_maps(res: StudyResults, directory: Path) -> Path:
         if "wrench_theta_rad" in prof:
             wphi = np.asarray(prof.get("wrench_phi_rad", phi), float)
             ax.plot(wphi, np.degrees(np.asarray(prof["wrench_theta_rad"], float)), "--", color=color, label=f"{label}: wrench-feasible")
-    ax.set_title("Largest bending angle per direction [deg]")
+    ax.set_title("Largest bending angle θ per direction [deg] (angle: direction φ)")
     ax.legend(fontsize=7, loc="lower left", bbox_to_anchor=(-0.15, -0.15))
     fig.tight_layout()
     return save_figure(fig, directory, "workspace_map")
@@ -155,11 +162,11 @@ def plot_grid_heatmap(study: Study, res: StudyResults, directory: Path) -> Path 
     ax.scatter(xa[ia], xb[ib], marker="x", color="w", s=14, label="violates a constraint")
     if res.best is not None:
         ax.scatter([res.best.values[va.field]], [res.best.values[vb.field]], **_BEST_STYLE)
-    fig.colorbar(mesh, ax=ax, label=_axis_label(metric).replace("\n", " "))
-    ax.set_xlabel(va.field)
-    ax.set_ylabel(vb.field)
+    fig.colorbar(mesh, ax=ax, label=_axis_label(metric))
+    ax.set_xlabel(_variable_label(va.field))
+    ax.set_ylabel(_variable_label(vb.field))
     ax.legend(fontsize=7, loc="best")
-    ax.set_title(f"{metric.value} over the design grid")
+    ax.set_title(f"{METRICS[metric].label} over the design grid", fontsize=10)
     fig.tight_layout()
     return save_figure(fig, directory, "grid_heatmap")
 

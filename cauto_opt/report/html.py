@@ -13,12 +13,13 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from cauto_opt.study.evaluate import Evaluation
+from cauto_opt.report.labels import key_label, metric_heading, metric_label, metric_unit, metric_value_text, values_text
+from cauto_opt.study.evaluate import Evaluation, TaskKind
 from cauto_opt.study.methods import StudyResults
 from cauto_opt.study.metrics import METRICS, Metric
-from cauto_opt.study.schema import Study
+from cauto_opt.study.schema import Sense, Study
 
-__all__ = ["render_html"]
+__all__ = ["figure_html", "render_html"]
 
 _MAX_PARETO_ROWS = 50
 _CSS = """
@@ -44,11 +45,17 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def _table(header: Sequence[str], rows: Sequence[Sequence[Any]], left_cols: int = 1) -> str:
-    th = "".join(f'<th class="{"l" if i < left_cols else ""}">{_e(h)}</th>' for i, h in enumerate(header))
+def _table(header: Sequence[str], rows: Sequence[Sequence[Any]], left_cols: int = 1, left_last: bool = False) -> str:
+    """An HTML table; the first ``left_cols`` columns (and the last with ``left_last``) left-aligned."""
+    n = len(header)
+
+    def cls(i: int) -> str:
+        return "l" if i < left_cols or (left_last and i == n - 1) else ""
+
+    th = "".join(f'<th class="{cls(i)}">{_e(h)}</th>' for i, h in enumerate(header))
     body = []
     for r in rows:
-        body.append("<tr>" + "".join(f'<td class="{"l" if i < left_cols else ""}">{_e(_fmt(c))}</td>' for i, c in enumerate(r)) + "</tr>")
+        body.append("<tr>" + "".join(f'<td class="{cls(i)}">{_e(_fmt(c))}</td>' for i, c in enumerate(r)) + "</tr>")
     return f"<table><thead><tr>{th}</tr></thead><tbody>{''.join(body)}</tbody></table>"
 
 
@@ -58,16 +65,104 @@ def _metric_cell(ev: Evaluation | None, metric: Metric) -> Any:
     return METRICS[metric].display(float(ev.result.metrics[metric.value]))
 
 
+def _shown_metrics(study: Study) -> list[Metric]:
+    return list(dict.fromkeys([o.metric for o in study.objectives] + [c.metric for c in study.constraints] + list(Metric)))
+
+
 def _best_vs_baseline(study: Study, res: StudyResults) -> str:
+    """Design variables and metrics: display label, display unit and value from one place
+    (:mod:`cauto_opt.report.labels`); the last column names the SI column of the CSV tables."""
     rows: list[list[Any]] = []
     for v in study.variables:
-        rows.append([v.field, "as named", res.baseline.values.get(v.field, "-") if res.baseline else "-",
-                     res.best.values.get(v.field, "-") if res.best else "-"])  # fmt: skip
-    shown = list(dict.fromkeys([o.metric for o in study.objectives] + [c.metric for c in study.constraints] + list(Metric)))
-    for m in shown:
+        name, unit = key_label(v.field)
+        rows.append([name, unit or "-", res.baseline.values.get(v.field, "-") if res.baseline else "-",
+                     res.best.values.get(v.field, "-") if res.best else "-", v.field])  # fmt: skip
+    for m in _shown_metrics(study):
         if (res.baseline and m.value in res.baseline.result.metrics) or (res.best and m.value in res.best.result.metrics):
-            rows.append([m.value, METRICS[m].display_unit, _metric_cell(res.baseline, m), _metric_cell(res.best, m)])
-    return _table(["quantity", "unit", "baseline (prototype)", "best"], rows, left_cols=2)
+            rows.append([metric_label(m), metric_unit(m) or "-", _metric_cell(res.baseline, m), _metric_cell(res.best, m), m.value])
+    return _table(["quantity", "unit", "baseline (prototype)", "best", "CSV column (SI units)"], rows, left_cols=2)
+
+
+def _sense_word(sense: Sense) -> str:
+    return "largest" if sense is Sense.MAXIMIZE else "smallest"
+
+
+def _objective_text(o: Any) -> str:
+    return f"{'maximise' if o.sense is Sense.MAXIMIZE else 'minimise'} {metric_heading(o.metric)}"
+
+
+def _scores(study: Study, ev: Evaluation) -> tuple[float, ...]:
+    # the ranking of cauto_opt.study.methods.analyse: objectives in order, each as a value to maximise
+    return tuple(o.score(float(ev.result.metrics.get(o.metric.value, -math.inf))) for o in study.objectives)
+
+
+def _values_text(ev: Evaluation) -> str:
+    return values_text(ev.values) or ev.task.key
+
+
+_RANKED_ROWS = 5
+#: Metrics that are sums over the cells of the pose grid (exact ties between designs are common).
+_CELL_SUMS = (Metric.WRENCH_FEASIBLE_FRACTION, Metric.WRENCH_FEASIBLE_AREA)
+
+
+def _selection_html(study: Study, res: StudyResults) -> str:
+    """How the best design is chosen (from the study file), the ranking of the first candidates and,
+    where the first objective ties, which objective decided."""
+    objs = study.objectives
+    first = objs[0]
+    candidates = [e for e, f in zip(res.evaluations, res.feasible, strict=True) if f and e.task.kind is not TaskKind.BASELINE]
+    pool = {"gradient": "the local optima found from the start points"}.get(study.method.value, "the sampled designs")
+    cons = "every constraint" if study.constraints else "every constraint (the study has none)"
+    text = (f"Selection criterion (study file, method {study.method.value}): among {pool} that satisfy {cons}, "
+            f"the best design has the {_sense_word(first.sense)} {metric_label(first.metric)}")  # fmt: skip
+    if len(objs) > 1:
+        text += "; designs equal in it (exactly: no tolerance) are ranked by " + ", then ".join(
+            f"the {_sense_word(o.sense)} {metric_label(o.metric)}" for o in objs[1:])
+    text += ". The baseline is not a candidate; it is shown for comparison."
+    if study.method.value == "pareto":
+        text += " The Pareto front below lists every candidate no other candidate beats in all objectives."
+    parts = ["<h2>How the best design is chosen</h2>", f"<p>{_e(text)}</p>"]
+    if not candidates:
+        return "\n".join(parts)
+    ranked = sorted(candidates, key=lambda e: _scores(study, e), reverse=True)
+    best_sc = _scores(study, ranked[0])
+    rows = []
+    for i, e in enumerate(ranked[:_RANKED_ROWS]):
+        sc = _scores(study, e)
+        if i == 0:
+            why = "best"
+        else:
+            k = next((j for j in range(len(sc)) if sc[j] != best_sc[j]), None)
+            if k is None:
+                why = "equal in every objective (the first in task order is kept)"
+            elif k == 0:
+                why = f"worse in the {metric_label(objs[0].metric)}"
+            else:
+                why = f"ties with the best in the {', '.join(metric_label(o.metric) for o in objs[:k])}; worse in the {metric_label(objs[k].metric)}"
+        rows.append([i + 1, _values_text(e)] + [_metric_cell(e, o.metric) for o in objs] + [why])
+    header = ["rank", "design"] + [metric_heading(o.metric) for o in objs] + ["why not the best" if len(ranked) > 1 else "note"]
+    parts.append(f'<p class="note">The first {min(len(ranked), _RANKED_ROWS)} of {len(ranked)} candidates in that order:</p>')
+    parts.append(_table(header, rows, left_cols=2, left_last=True))
+    ties = [e for e in ranked[1:] if _scores(study, e)[0] == best_sc[0]]
+    if ties and len(objs) > 1:
+        second = objs[1]
+        m1, m2 = first.metric, second.metric
+        others = "; ".join(f"{_values_text(e)}: {metric_value_text(m2, e.result.metrics.get(m2.value))}" for e in ties)
+        best = ranked[0]
+        tie = (f"{len(ties) + 1} candidates tie exactly in the {metric_label(m1)} "
+               f"({metric_value_text(m1, best.result.metrics.get(m1.value))}); the {_sense_word(second.sense)} "
+               f"{metric_label(m2)} decides: {_values_text(best)}: {metric_value_text(m2, best.result.metrics.get(m2.value))} "
+               f"against {others}.")  # fmt: skip
+        if m1 in _CELL_SUMS:
+            tie += (f" The {metric_label(m1)} sums the areas of the feasible cells of the pose grid, so designs with "
+                    "the same feasible cells tie exactly.")  # fmt: skip
+        parts.append(f"<p>{_e(tie)}</p>")
+    return "\n".join(parts)
+
+
+def figure_html(caption: str, png: Path, directory: Path) -> str:
+    """One figure embedded as base64 PNG, with links to its PNG and SVG files."""
+    return _figure(caption, png, directory)
 
 
 def _figure(caption: str, png: Path, directory: Path) -> str:
@@ -85,16 +180,49 @@ def _constraints_text(study: Study) -> str:
         return "none"
     parts = []
     for c in study.constraints:
-        lo = "" if c.min is None else f"{c.min:g} <= "
-        hi = "" if c.max is None else f" <= {c.max:g}"
-        parts.append(f"{lo}{c.metric.value}{hi}")
+        info = METRICS[c.metric]
+        unit = metric_unit(c.metric)
+        u = f" {unit}" if unit else ""
+        lo = "" if c.min is None else f"{info.display(c.min):g}{u} <= "
+        hi = "" if c.max is None else f" <= {info.display(c.max):g}{u}"
+        parts.append(f"{lo}{metric_label(c.metric)}{hi}")
     return "; ".join(parts)
+
+
+def _load_case_text(lc: Any) -> str:
+    """One load case in words: carried mass, base tilt, external wrench."""
+    bits = ["the design's carried mass" if lc.payload_kg is None else f"carried mass {lc.payload_kg:g} kg"]
+    roll, pitch = (math.degrees(a) for a in lc.base_roll_pitch_rad)
+    if roll or pitch:
+        bits.append("base " + " and ".join(t for t in (f"rolled {roll:g}°" if roll else "", f"pitched {pitch:g}°" if pitch else "") if t))
+    else:
+        bits.append("base upright")
+    if any(lc.wrench):
+        bits.append("fixed wrench (" + ", ".join(f"{w:g}" for w in lc.wrench) + ") N, N m")
+    if any(lc.wrench_box):
+        bits.append("every wrench in the box ±(" + ", ".join(f"{w:g}" for w in lc.wrench_box) + ") N, N m")
+    return f"{lc.name}: " + ", ".join(bits)
+
+
+def _load_cases_html(study: Study) -> str:
+    if not study.load_cases:
+        return "none"
+    cases = "; ".join(_load_case_text(lc) for lc in study.load_cases)
+    if len(study.load_cases) == 1:
+        return cases
+    return (f"{cases}. Every load case must hold: a pose is wrench feasible only if the tendons hold it under "
+            "each of them, and every wrench metric and map is the worst over them")  # fmt: skip
+
+
+def _variable_heading(field: str) -> str:
+    name, unit = key_label(field)
+    return f"{name} [{unit}]" if unit else name
 
 
 def _pareto_table(study: Study, res: StudyResults) -> str:
     if len(study.objectives) < 2 or not res.pareto:
         return ""
-    header = [v.field for v in study.variables] + [f"{o.metric.value} [{METRICS[o.metric].display_unit}]" for o in study.objectives]
+    header = [_variable_heading(v.field) for v in study.variables] + [metric_heading(o.metric) for o in study.objectives]
     rows = [
         [e.values.get(v.field, "-") for v in study.variables] + [_metric_cell(e, o.metric) for o in study.objectives]
         for e in res.pareto[:_MAX_PARETO_ROWS]
@@ -120,8 +248,10 @@ def render_html(
     artifacts: Mapping[str, Any],
     directory: Path,
     section_figures: Mapping[str, Sequence[tuple[str, Path]]] | None = None,
+    binding_html: str = "",
 ) -> str:
-    """The report as one HTML string (``section_figures``: figures shown inside the extras' sections)."""
+    """The report as one HTML string (``section_figures``: figures shown inside the extras' sections;
+    ``binding_html``: the binding-limit section, figure embedded)."""
     parts = [f"<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>{_e(study.title)}</title>",
              f"<style>{_CSS}</style></head><body>", f"<h1>{_e(study.title)}</h1>"]  # fmt: skip
     if study.description:
@@ -132,12 +262,12 @@ def render_html(
             [
                 ["study", study.name],
                 ["method", study.method.value],
-                ["objectives", "; ".join(f"{o.sense.value} {o.metric.value}" for o in study.objectives)],
+                ["objectives", "; ".join(_objective_text(o) for o in study.objectives)],
                 ["constraints", _constraints_text(study)],
-                ["load cases", "; ".join(lc.name for lc in study.load_cases) or "none"],
+                ["load cases", _load_cases_html(study)],
                 ["designs evaluated", summary["n_evaluations"]],
-                ["feasible", summary["n_feasible"]],
-                ["pose grid per design (theta x phi)", f"{study.evaluation.n_theta} x {study.evaluation.n_phi}"],
+                ["feasible (satisfy every constraint)", summary["n_feasible"]],
+                ["pose grid per design (θ × φ)", f"{study.evaluation.n_theta} × {study.evaluation.n_phi}"],
             ],
             left_cols=2,
         )
@@ -149,11 +279,10 @@ def render_html(
     gains = summary.get("gain_over_baseline") or {}
     for name, g in gains.items():
         rel = "" if g.get("relative") is None else f" ({100 * g['relative']:+.1f} %)"
-        info = METRICS[Metric(name)]
-        parts.append(
-            f'<p>{_e(name)}: baseline {info.display(g["baseline"]):.4g} {_e(info.display_unit)}, best '
-            f'{info.display(g["best"]):.4g} {_e(info.display_unit)}{_e(rel)}.</p>'
-        )
+        parts.append(f"<p>{_e(metric_label(name))}: baseline {_e(metric_value_text(name, g['baseline']))}, best "
+                     f"{_e(metric_value_text(name, g['best']))}{_e(rel)}.</p>")  # fmt: skip
+    parts.append(_selection_html(study, res))
+    parts.append(binding_html or "")
     parts.append("<h2>Figures</h2>")
     parts.extend(_figure(c, p, directory) for c, p in figures)
     parts.append(_pareto_table(study, res))

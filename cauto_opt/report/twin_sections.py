@@ -23,7 +23,7 @@ from cauto_opt.report.figures import save_figure  # noqa: E402
 from cauto_opt.report.text import mpl_text  # noqa: E402
 from cauto_opt.study.schema import Extra  # noqa: E402
 
-__all__ = ["SECTIONS", "section_figures", "sections_html"]
+__all__ = ["SECTIONS", "section_figure_steps", "section_figures", "sections_html"]
 
 SECTIONS = (Extra.TWIN.value, Extra.SHAPED_TRAJECTORIES.value, Extra.CALIBRATION.value)
 Figures = list[tuple[str, Path]]
@@ -139,39 +139,52 @@ def _plot_calibration_border(cal: Mapping[str, Any], fig_dir: Path) -> Path | No
     return save_figure(fig, fig_dir, "calibration_border")
 
 
-def section_figures(artifacts: Mapping[str, Any], fig_dir: Path) -> dict[str, Figures]:
-    """Figures of the sections, drawn from the stored artifacts: section -> (caption, PNG path) pairs."""
-    out: dict[str, Figures] = {}
+def _twin_figures(tw: Mapping[str, Any], fig_dir: Path) -> Figures:
+    figs: Figures = [("Experiment path replayed in the MuJoCo twin: planned vs simulated bending, twin tensions, "
+                      "distance from the plan and residual sway", _plot_twin_replay(tw, fig_dir))]  # fmt: skip
+    em = tw.get("error_maps")
+    if em is not None:
+        from cauto_opt.study.twin_extra import error_map_from_dict
+        from cauto_opt.twin.error_maps import plot_error_map
+
+        sub = fig_dir / "twin_errors"
+        sub.mkdir(parents=True, exist_ok=True)
+        paths = plot_error_map(error_map_from_dict(em["map"]), sub)
+        for stem, what in (("tip_error", "tip position"), ("orientation_error", "orientation")):
+            png = next((p for p in paths if p.name == f"{stem}.png"), None)
+            if png is not None:
+                figs.append((f"Error map: {what} error of the project models against the twin (cauto-opt twin errors grid)", png))
+    anim = tw.get("animation") or {}
+    if anim.get("rendered") and anim.get("gif_base64"):
+        fig_dir.mkdir(parents=True, exist_ok=True)
+        (fig_dir / "twin_replay.gif").write_bytes(base64.b64decode(anim["gif_base64"]))
+    return figs
+
+
+def section_figure_steps(artifacts: Mapping[str, Any], fig_dir: Path) -> list[tuple[str, Callable[[], tuple[str, Figures]]]]:
+    """The sections' figures as separate steps (name, draw); each draw returns (section, figures)."""
+    steps: list[tuple[str, Callable[[], tuple[str, Figures]]]] = []
     tw = artifacts.get(Extra.TWIN.value)
     if tw is not None:
-        figs: Figures = [("Experiment path replayed in the MuJoCo twin: planned vs simulated bending, twin tensions, "
-                          "distance from the plan and residual sway", _plot_twin_replay(tw, fig_dir))]  # fmt: skip
-        em = tw.get("error_maps")
-        if em is not None:
-            from cauto_opt.study.twin_extra import error_map_from_dict
-            from cauto_opt.twin.error_maps import plot_error_map
-
-            sub = fig_dir / "twin_errors"
-            sub.mkdir(parents=True, exist_ok=True)
-            paths = plot_error_map(error_map_from_dict(em["map"]), sub)
-            for stem, what in (("tip_error", "tip position"), ("orientation_error", "orientation")):
-                png = next((p for p in paths if p.name == f"{stem}.png"), None)
-                if png is not None:
-                    figs.append((f"Error map: {what} error of the project models against the twin (cauto-opt twin errors grid)", png))
-        anim = tw.get("animation") or {}
-        if anim.get("rendered") and anim.get("gif_base64"):
-            fig_dir.mkdir(parents=True, exist_ok=True)
-            (fig_dir / "twin_replay.gif").write_bytes(base64.b64decode(anim["gif_base64"]))
-        out[Extra.TWIN.value] = figs
+        steps.append(("twin", lambda: (Extra.TWIN.value, _twin_figures(tw, fig_dir))))
     sh = artifacts.get(Extra.SHAPED_TRAJECTORIES.value)
     if sh is not None:
-        out[Extra.SHAPED_TRAJECTORIES.value] = [("Shaped vs unshaped experiment path in the twin: residual sway after the "
-                                                 "final stop, smallest tendon tension", _plot_shaped(sh, fig_dir))]  # fmt: skip
+        steps.append(("shaped trajectories", lambda: (Extra.SHAPED_TRAJECTORIES.value, [(
+            "Shaped vs unshaped experiment path in the twin: residual sway after the final stop, smallest tendon tension",
+            _plot_shaped(sh, fig_dir))])))  # fmt: skip
     cal = artifacts.get(Extra.CALIBRATION.value)
     if cal is not None and cal.get("rows") is not None:
-        png = _plot_calibration_border(cal, fig_dir)
-        out[Extra.CALIBRATION.value] = [] if png is None else [("Wrench-feasible border of the assumed and the calibrated design", png)]
-    return out
+        def _cal() -> tuple[str, Figures]:
+            png = _plot_calibration_border(cal, fig_dir)
+            return Extra.CALIBRATION.value, [] if png is None else [("Wrench-feasible border of the assumed and the calibrated design", png)]
+
+        steps.append(("calibration", _cal))
+    return steps
+
+
+def section_figures(artifacts: Mapping[str, Any], fig_dir: Path) -> dict[str, Figures]:
+    """Figures of the sections, drawn from the stored artifacts: section -> (caption, PNG path) pairs."""
+    return dict(draw() for _, draw in section_figure_steps(artifacts, fig_dir))
 
 
 # ---------------------------------------------------------------------------------------- HTML
