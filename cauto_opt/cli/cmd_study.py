@@ -145,10 +145,18 @@ def run_cmd(args: argparse.Namespace) -> int:
         workers=args.workers,
         fresh=args.fresh,
         progress=ProgressMode(args.progress),
-        report=not args.no_report,
+        report=False,  # built below, with its progress shown
         scheduler_timeout_s=args.scheduler_timeout,
     )
     s = run_study(study, options, stream=sys.stderr)
+    if not args.no_report:  # under the run lock, as run_study would build it
+        from cauto_opt.progress import Progress
+        from cauto_opt.report.build import build_report
+        from cauto_opt.study.storage import RunLock
+
+        shown = {"always": True, "never": False}.get(args.progress)  # auto: on a terminal (cauto_opt.progress)
+        with RunLock(s.directory):
+            build_report(s.directory, progress=Progress("study report", 0, enabled=shown))
     data = {
         "study": study.name,
         "directory": str(s.directory),
@@ -193,10 +201,11 @@ def _resolve_directory(name: str, results: str, design: str | None, model: str |
 
 
 def report_cmd(args: argparse.Namespace) -> int:
+    from cauto_opt.progress import Progress
     from cauto_opt.report.build import SUMMARY_NAME, build_report
 
     directory = _resolve_directory(args.name, args.results, args.design, args.model)
-    out = build_report(directory)
+    out = build_report(directory, progress=Progress("study report", 0))
     summary = json.loads((directory / SUMMARY_NAME).read_text(encoding="utf-8"))
     best = summary.get("best") or {}
     emit(args, {"report": str(out), "evaluations": summary["n_evaluations"], "feasible": summary["n_feasible"],
