@@ -14,12 +14,16 @@ Geometry (the ``vertebrae`` backbone of issue 9, built by the physics engine ins
   give the continuum values of the design. (A ball joint cannot be used: its stiffness is isotropic.)
 * Why the alternation: the vertebra model (:mod:`cauto_opt.model.vertebrae`) rotates each joint by
   its bending vector ``v`` (the rotation by ``|v|`` about ``(-v_y, v_x, 0)``, energy ``N k_b |v|^2 /
-  2``). A hinge pair is a different chart of the same rotations: ``Rx(a) Ry(b) = exp(a, b, +a b / 2)
-  + O(3)`` (Baker-Campbell-Hausdorff), a twist ``a b / 2`` that the twist spring does not see;
-  ``Ry(b) Rx(a)`` has ``-a b / 2``. Alternating the order cancels it pair by pair, so the chain
-  agrees with the model's mechanics to third order in the joint angles instead of second (the
-  kinematics, tendons and gravity are MuJoCo's own either way). The map to the model's joint
-  values: ``v_x = b``, ``v_y = -a``, ``tau = c`` up to that order (exactly in a tendon plane).
+  2``) and then twists it by ``tau``. A hinge pair is another chart of the same rotations:
+  ``Rx(a) Ry(b) = exp(a, b, +a b / 2) + O(3)`` (Baker-Campbell-Hausdorff), a twist ``a b / 2`` that
+  the twist spring does not see, and ``Ry(b) Rx(a)`` has ``-a b / 2``. With one order everywhere
+  these twists add up along the chain; alternating the order makes each even joint undo the twist
+  of the odd one below it, so what is left of the chart difference is the twist of single disks and
+  the higher-order terms (the kinematics, tendons and gravity are MuJoCo's own either way). Joint
+  values in the model's terms: ``v = (b, -a)`` and ``tau = c + a b / 2`` (odd k) or ``c - a b / 2``
+  (even k) up to third-order terms; exactly ``v = (b, -a)``, ``tau = c`` when ``a b = 0`` (bending
+  in a plane of the axes). :func:`cauto_opt.twin.engine.configuration_from_transform` reads poses
+  of {S} without any chart.
 * Tendon i (spatial tendon ``tendon{i}``, 1-based) passes through site ``t{i}_d{k}`` on every
   disk k at radius r and angle alpha_i; its length is the sum of the straight chords.
 * Disk masses ``vertebra_mass_kg`` (uniform thin disks of radius :data:`DISK_RADIUS_FACTOR` r and
