@@ -18,6 +18,12 @@ the servos, small motions obey ``M dq'' + C dq' + K dq = 0`` with
   ``beta`` chosen, as in the twin, so that the first bending mode of the upright torso with slack
   tendons (backbone and gravity only) has ``structural_damping_ratio``.
 
+The same matrices give the tensions while moving (:func:`tendon_dynamics`): a servo-held tendon pulls
+``F = k_h (l(q) - l_c) + beta k_h dl/dt`` (spring and its damper, as in the twin), so commanded
+lengths ``l_c(t)`` drive ``M dq'' + C dq' + K dq = k_h J_l^T dl_c``. Its quasi-static response
+``dq_s = K^-1 k_h J_l^T dl_c`` is what the inverse statics already accounts for; the rest, ``e = dq -
+dq_s``, is what the motion adds: ``dF = k_h J_l e + beta k_h J_l dq'``.
+
 The modes are the eigenvalues of the first-order system: natural frequency ``|lambda| / 2 pi``,
 damping ratio ``-Re(lambda) / |lambda|``. A mode is *bending* or *torsion* by the share of its strain
 energy in the joints' bending or twist springs. This module is independent of the twin (it is in the
@@ -49,11 +55,13 @@ __all__ = [
     "DISK_THICKNESS_M",
     "ModelMode",
     "ModelModes",
+    "TendonDynamics",
     "chain_design",
     "damping_beta",
     "first_bending_mode",
     "modes_at_pose",
     "modes_at_servo_angles",
+    "tendon_dynamics",
 ]
 
 #: Inertial disk radius as a multiple of the tendon radius (assumption shared with the twin's MJCF).
@@ -311,6 +319,20 @@ def damping_beta(design: Design) -> float:
     return _beta_cached((design,))
 
 
+def _scaled_chain(design: Design, stiffness_scale: float) -> Design:
+    """The vertebra-chain design with every stiffness (backbone, tendons, servo loop) times ``stiffness_scale``."""
+    d = chain_design(design)
+    if stiffness_scale == 1.0:
+        return d
+    return d.replace(
+        bending_stiffness_Nm_per_rad=stiffness_scale * d.bending_stiffness_Nm_per_rad,
+        torsional_stiffness_Nm_per_rad=stiffness_scale * d.torsional_stiffness_Nm_per_rad,
+        axial_stiffness_N_per_m=stiffness_scale * d.axial_stiffness_N_per_m,
+        tendon_stiffness_N_per_m=stiffness_scale * d.tendon_stiffness_N_per_m,
+        servo_stiffness_Nm_per_rad=stiffness_scale * d.servo_stiffness_Nm_per_rad,
+    )  # fmt: skip
+
+
 def modes_at_servo_angles(
     design: Design, servo_angles_rad: Any, load: Load | None = None, damping_scale: float = 1.0, stiffness_scale: float = 1.0
 ) -> ModelModes:
@@ -321,15 +343,7 @@ def modes_at_servo_angles(
     """
     from cauto_opt.analysis.ik import forward_statics_from_servo_angles
 
-    d = chain_design(design)
-    if stiffness_scale != 1.0:
-        d = d.replace(
-            bending_stiffness_Nm_per_rad=stiffness_scale * d.bending_stiffness_Nm_per_rad,
-            torsional_stiffness_Nm_per_rad=stiffness_scale * d.torsional_stiffness_Nm_per_rad,
-            axial_stiffness_N_per_m=stiffness_scale * d.axial_stiffness_N_per_m,
-            tendon_stiffness_N_per_m=stiffness_scale * d.tendon_stiffness_N_per_m,
-            servo_stiffness_Nm_per_rad=stiffness_scale * d.servo_stiffness_Nm_per_rad,
-        )  # fmt: skip
+    d = _scaled_chain(design, stiffness_scale)
     load = load or Load.from_design(d)
     angles = np.asarray(servo_angles_rad, float).reshape(d.n_tendons)
     st = forward_statics_from_servo_angles(d, angles, load)
@@ -375,3 +389,143 @@ def first_bending_mode(design: Design, bending_vector: Any = (0.0, 0.0), payload
                        pretension_N: float | None = None) -> ModelMode:  # fmt: skip
     """The lowest bending mode at a pose (see :func:`modes_at_pose`)."""
     return modes_at_pose(design, bending_vector, payload_kg, pretension_N).first("bending")
+
+
+@dataclass(frozen=True, eq=False)
+class TendonDynamics:
+    """Linearised response of the tendon tensions to the servo commands at one equilibrium.
+
+    Attributes
+    ----------
+    modes : ModelModes
+        The equilibrium, its matrices ``M, K, C`` (``nq x nq``) and modes.
+    length_jacobian : ndarray, shape (n, nq)
+        ``d l / d q`` of the tendons at the equilibrium [m per coordinate unit].
+    held_stiffness_N_per_m : float
+        ``k_h``: tendon and spool in series with the servo loop.
+    beta_s : float
+        Stiffness-proportional damping coefficient [s].
+    commanded_lengths_m : ndarray, shape (n,)
+        ``l_c`` of the equilibrium's servo angles [m].
+    design : Design
+        The vertebra-chain design of the model.
+    """
+
+    modes: ModelModes
+    length_jacobian: np.ndarray
+    held_stiffness_N_per_m: float
+    beta_s: float
+    commanded_lengths_m: np.ndarray
+    design: Design
+
+    def static_tensions(self, servo_angles_rad: Any) -> np.ndarray:
+        """Quasi-static tensions of the linear model under commands [N], shape (K, n) -> (K, n):
+        ``F* + k_h (J_l dq_s - dl_c)`` (exact at the equilibrium, first order around it)."""
+        ang = np.asarray(servo_angles_rad, float)
+        kh, j = self.held_stiffness_N_per_m, self.length_jacobian
+        dl = tendon_lengths_from_servo_angles(self.design, ang) - self.commanded_lengths_m
+        static_map = np.linalg.solve(self.modes.stiffness, kh * j.T)
+        return self.modes.tensions_N + kh * (dl @ static_map.T @ j.T - dl)
+
+    def dynamic_tensions(self, servo_angles_rad: Any, dt_s: float, substeps: int = 1, slew: bool = False) -> np.ndarray:
+        """What the motion adds to the quasi-static tensions, for commands sampled every ``dt_s``.
+
+        The chain starts at rest at the first command. Without ``slew`` the commands are taken as
+        linear between samples; with it each command is held until the next and the servo moves
+        toward it at most at ``servo_max_velocity_rad_s`` (a position servo under a command stream:
+        fast ramps then holds, which adds a ripple at the command rate). ``substeps`` > 1 resolves
+        each period into that many steps.
+
+        Parameters
+        ----------
+        servo_angles_rad : array_like, shape (K, n)
+            Commanded servo angles at ``k dt_s`` [rad].
+        dt_s : float
+            Sample period [s] (> 0).
+        substeps : int
+            Steps per period (>= 1).
+        slew : bool
+
+        Returns
+        -------
+        ndarray, shape ((K - 1) substeps + 1, n)
+            ``dF`` of each tendon at ``j dt_s / substeps`` [N] (see the module docstring).
+        """
+        ang = np.asarray(servo_angles_rad, float)
+        if ang.ndim != 2 or ang.shape[1] != self.design.n_tendons or not np.all(np.isfinite(ang)):
+            raise InputError("servo_angles", f"array of shape {ang.shape}", f"finite angles of shape (K, {self.design.n_tendons}) [rad]")
+        if not (math.isfinite(dt_s) and dt_s > 0.0):
+            raise InputError("dt_s", dt_s, "a sample period > 0 s")
+        if int(substeps) != substeps or substeps < 1:
+            raise InputError("substeps", substeps, "an integer >= 1")
+        s_n = int(substeps)
+        h = dt_s / s_n
+        lc = tendon_lengths_from_servo_angles(self.design, ang)
+        if slew:
+            step = self.design.servo_max_velocity_rad_s * self.design.spool_radius_m * h
+            cmd = np.repeat(lc[:-1], s_n, axis=0)  # command in force over each sub-step
+            u = np.empty((cmd.shape[0] + 1, lc.shape[1]))
+            u[0] = lc[0]
+            for j in range(cmd.shape[0]):
+                u[j + 1] = u[j] + np.clip(cmd[j] - u[j], -step, step)
+        else:
+            frac = np.arange(s_n) / s_n
+            u = np.concatenate([(lc[:-1, None, :] + frac[None, :, None] * np.diff(lc, axis=0)[:, None, :]).reshape(-1, lc.shape[1]),
+                                lc[-1:]])  # fmt: skip
+        dl = u - self.commanded_lengths_m
+        mm = self.modes
+        m_mat, k_mat, c_mat = mm.mass, mm.stiffness, mm.damping
+        nq = k_mat.shape[0]
+        j = self.length_jacobian
+        kh = self.held_stiffness_N_per_m
+        nb = dl.shape[1]
+        minv = np.linalg.inv(m_mat)
+        a = np.block([[np.zeros((nq, nq)), np.eye(nq)], [-minv @ k_mat, -minv @ c_mat]])
+        b = np.vstack([np.zeros((nq, nb)), minv @ (kh * j.T)])
+        # exact discretisation for an input linear over each step (first-order hold)
+        big = np.zeros((2 * nq + 2 * nb, 2 * nq + 2 * nb))
+        big[: 2 * nq, : 2 * nq] = a * h
+        big[: 2 * nq, 2 * nq : 2 * nq + nb] = b * h
+        big[2 * nq : 2 * nq + nb, 2 * nq + nb :] = np.eye(nb)
+        e = scipy.linalg.expm(big)
+        phi, g0, g1 = e[: 2 * nq, : 2 * nq], e[: 2 * nq, 2 * nq : 2 * nq + nb], e[: 2 * nq, 2 * nq + nb :]
+        static_map = np.linalg.solve(k_mat, kh * j.T)  # (nq, n): quasi-static coordinates per length
+        state = np.concatenate([static_map @ dl[0], np.zeros(nq)])  # at rest at the first command
+        states = np.empty((dl.shape[0], 2 * nq))
+        du = np.diff(dl, axis=0)
+        for k in range(dl.shape[0]):
+            states[k] = state
+            if k + 1 < dl.shape[0]:
+                state = phi @ state + g0 @ dl[k] + g1 @ du[k]
+        # quasi-static part of the held commands' own samples (the statics gives the tensions there)
+        lc_samples = np.repeat(lc, s_n, axis=0)[: dl.shape[0]] if slew else u
+        q_static = (lc_samples - self.commanded_lengths_m) @ static_map.T
+        spring = kh * (states[:, :nq] - q_static) @ j.T
+        # what the servo's lag adds to the stretch: setpoint u behind the command
+        lag = -kh * (dl - (lc_samples - self.commanded_lengths_m)) if slew else 0.0
+        return spring + lag + self.beta_s * kh * states[:, nq:] @ j.T
+
+
+def tendon_dynamics(
+    design: Design, servo_angles_rad: Any, load: Load | None = None, stiffness_scale: float = 1.0, damping_scale: float = 1.0
+) -> TendonDynamics:
+    """:class:`TendonDynamics` of the chain held by the servos at ``servo_angles_rad`` under ``load``
+    (``stiffness_scale`` and ``damping_scale`` as in :func:`modes_at_servo_angles`: a torso stiffer or
+    more damped than assumed, under the same commands).
+
+    Raises
+    ------
+    InputError
+        A tendon is slack at that equilibrium (the linear model needs every tendon taut).
+    """
+    d = _scaled_chain(design, stiffness_scale)
+    load = load or Load.from_design(d)
+    mm = modes_at_servo_angles(design, servo_angles_rad, load, damping_scale=damping_scale, stiffness_scale=stiffness_scale)
+    if not bool(np.all(mm.taut)):
+        raise InputError("servo_angles", np.asarray(servo_angles_rad).tolist(), "servo angles that hold every tendon taut")
+    _, _, jl, _ = _matrices(d, mm.coordinates, mm.tensions_N, load)
+    return TendonDynamics(
+        modes=mm, length_jacobian=np.asarray(jl, float), held_stiffness_N_per_m=1.0 / held_tendon_compliance_m_per_N(d),
+        beta_s=damping_beta(design) * damping_scale, commanded_lengths_m=tendon_lengths_from_servo_angles(d, mm.servo_angles_rad),
+        design=d,
+    )  # fmt: skip

@@ -19,7 +19,9 @@ def add_statics_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--payload-kg", type=finite_float("--payload-kg"), default=None,
                    help="carried mass the servo commands hold [kg] (default: the design's carried_mass_kg)")
     p.add_argument("--pretension-n", type=finite_float("--pretension-n"), default=None,
-                   help="tendon pretension of the inverse statics [N] (default: 4 x tension_min_N, raised if needed)")
+                   help="tendon pretension of the inverse statics [N] (stream default: 4 x tension_min_N, raised if "
+                   "needed; trajectory default: chosen per plan so that the forecast tensions while moving stay above "
+                   "tension_min_N, with +-20 %% stiffness and damping error)")
 
 
 def statics_from_args(args: argparse.Namespace):  # -> StaticsSettings (lazy import)
@@ -108,13 +110,31 @@ def run(args: argparse.Namespace) -> int:
         pass_through=PassThrough.STOP if args.stop_at_waypoints else PassThrough.BLEND,
         speed_fraction=args.speed_fraction,
     )
-    path = None if args.path == EXPERIMENT else read_waypoint_file(args.path)
-    space = planning_space(design, statics_from_args(args))
-    path = experiment_path(space) if path is None else path
-    path.check_inside(space)  # names a bad waypoint before the shaper's mode is computed there
-    shaper = shaper_from_args(args, space, path.points[-1], settings.rate_hz)
-    result = plan_waypoints(space, path, settings, shaper)
+    from cauto_opt.analysis.trajectory.tensions import forecast_tensions, plan_taut
+
+    waypoints = None if args.path == EXPERIMENT else read_waypoint_file(args.path)
+    statics = statics_from_args(args)
+
+    def make_plan(space):
+        path = experiment_path(space) if waypoints is None else waypoints
+        path.check_inside(space)  # names a bad waypoint before the shaper's mode is computed there
+        return plan_waypoints(space, path, settings, shaper_from_args(args, space, path.points[-1], settings.rate_hz))
+
+    if args.pretension_n is None:
+        # the pretension is chosen per plan: the smallest (from the default on) whose forecast tensions
+        # while moving stay above the floor (cauto_opt.analysis.trajectory.tensions)
+        taut = plan_taut(design, make_plan, statics)
+        result, forecast = taut.result, taut.summary()
+    else:
+        result = make_plan(planning_space(design, statics))
+        fc = forecast_tensions(result.trajectory) if np.all(np.isfinite(result.trajectory.servo_angles_rad)) else None
+        forecast = fc.summary(design) if fc is not None else {}
+        forecast["pretension_choice"] = "given (--pretension-n)"
+        if fc is not None and fc.min_N < fc.floor_N(design):
+            forecast["warning"] = (f"forecast tension {fc.min_N:.3g} N below the floor {fc.floor_N(design):.3g} N while moving: "
+                                   "tendons may go slack (omit --pretension-n to choose it per plan)")  # fmt: skip
     summary = result.summary()
+    summary["tension_forecast"] = forecast
     if not np.all(np.isfinite(result.trajectory.servo_angles_rad)):
         summary["not_written"] = "commands undefined at some samples (inverse statics failed): no command files written"
         args.csv = args.json = None
