@@ -238,7 +238,33 @@ def bench_vertebrae_sqp_vs_ipopt(quick: bool) -> BenchResult:
     return BenchResult(ours_us=ours_us, baseline_us=base_us, agree=agree, n=len(targets), baseline=label)
 
 
+def bench_vertebrae_compiled_vs_sqp(quick: bool) -> BenchResult:
+    """The vertebra chain (N = 8): Method.COMPILED (Newton on the KKT conditions with compiled
+    statics, the SQP as fallback) against the default in-process SQP, cold start per target."""
+    design = _design().replace(backbone_model="vertebrae", vertebra_count=8)
+    load = Load.from_design(design)
+    targets = _targets(design, _N_QUICK if quick else _N_FULL)
+    ours = _fast_method()
+    solver = ik_solver(design, TargetKind.BENDING, Objective.MIN_SUM_SQUARES, ours)
+    solver.solve(targets[0], load)  # compile or load the statics once, outside the timing
+    before = getattr(solver._compiled, "fallbacks", 0)
+    ours_us, a = _median_per_call(lambda t: solver.solve(t, load), targets)
+    fallbacks = getattr(solver._compiled, "fallbacks", 0) - before
+    k = _N_BASELINE_QUICK if quick else _N_BASELINE_FULL
+    base_us, b = _per_solve(Method.SQP, targets[:k], load, design)
+    agree = all(
+        x.ok and y.ok and np.max(np.abs(x.tensions_N - y.tensions_N)) <= _AGREE_TOL
+        and np.max(np.abs(x.tendon_lengths_m - y.tendon_lengths_m)) <= _AGREE_TOL
+        for x, y in zip(a[:k], b, strict=True)
+    )  # fmt: skip
+    label = (f"vertebrae:8 default Method.SQP per solve (median over {k}, cold start); ours: Method.{ours.name} "
+             f"(Newton on the KKT conditions, compiled statics), median over {len(targets)} targets, "
+             f"{fallbacks} handed to the SQP; agree: tensions and lengths within {_AGREE_TOL:g}")  # fmt: skip
+    return BenchResult(ours_us=ours_us, baseline_us=base_us, agree=agree, n=len(targets), baseline=label)
+
+
 BENCHMARKS = {
+    "ik_vertebrae_compiled_vs_sqp": bench_vertebrae_compiled_vs_sqp,
     "ik_vertebrae_sqp_vs_ipopt": bench_vertebrae_sqp_vs_ipopt,
     "ik_single_vs_fresh_ipopt": bench_single_vs_fresh_ipopt,
     "ik_single_vs_slsqp": bench_single_vs_slsqp,

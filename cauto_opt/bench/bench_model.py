@@ -122,7 +122,33 @@ def bench_vertebrae_statics(quick: bool) -> BenchResult:
     return BenchResult(ours, base, bool(np.allclose(batch, single, atol=1e-12)), n, "per-pose loop of forward_statics (vertebrae:8)")
 
 
+def bench_vertebrae_statics_compiled(quick: bool) -> BenchResult:
+    """Forward statics of the vertebra chain (N = 8): the compiled residual and Jacobian
+    (``Evaluator.COMPILED``, compiled once outside the timing) vs CasADi's virtual machine (default)."""
+    design = _vertebrae_design()
+    n = 100 if quick else 400
+    rng = np.random.default_rng(_SEED)
+    tensions = rng.uniform(design.tension_min_N, 10.0, (n, design.n_tendons))
+    load = Load.from_design(design)
+    forward_statics(design, tensions[:1], load, Evaluator.COMPILED)
+    forward_statics(design, tensions[:1], load)
+    holder = {}
+
+    def ours_run() -> None:
+        holder["c"] = forward_statics(design, tensions, load, Evaluator.COMPILED)
+
+    def base_run() -> None:
+        holder["v"] = forward_statics(design, tensions, load)
+
+    ours = time_per_item(ours_run, n, repeat=3)
+    base = time_per_item(base_run, n, repeat=3)
+    c, v = holder["c"], holder["v"]
+    agree = bool(np.all(c.converged) and np.allclose(c.coordinates, v.coordinates, atol=1e-12, rtol=0.0))
+    return BenchResult(ours, base, agree, n, "forward_statics in CasADi's virtual machine (default), vertebrae:8; ours: Evaluator.COMPILED")
+
+
 BENCHMARKS = {
+    "model_vertebrae_statics_compiled": bench_vertebrae_statics_compiled,
     "model_vertebrae_fk_compiled_vs_numpy": bench_vertebrae_fk_compiled_vs_numpy,
     "model_vertebrae_statics": bench_vertebrae_statics,
     "model_fk_batch": bench_fk_batch,

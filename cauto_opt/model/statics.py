@@ -37,7 +37,7 @@ from cauto_opt.model.backbone import (
     symbolic_kinematics,
 )
 from cauto_opt.model.backend import CASADI
-from cauto_opt.model.compile_cache import compiled_batch
+from cauto_opt.model.compile_cache import compiled_batch, register_memo
 from cauto_opt.model.design import STANDARD_GRAVITY_M_S2, Design
 from cauto_opt.model.kinematics import Evaluator, configuration_from_bending_coordinates
 
@@ -51,6 +51,7 @@ __all__ = [
     "relative_stiffness",
     "stiffness_scale",
     "casadi_statics",
+    "compiled_statics",
     "equilibrium_residual",
     "forward_statics",
     "potential_energy",
@@ -423,26 +424,57 @@ def batch_forward_kinematics(design: Design, q: Any, evaluator: Evaluator = Eval
 
 @functools.lru_cache(maxsize=32)
 def _packed_statics(model: BackboneModel) -> ca.Function:
-    """``(x = [q, tensions, load], params) -> (residual (nq,), jacobian (nq * nq,) column-major)``:
-    :func:`casadi_statics` in the two-input form that :func:`compiled_batch` loops over."""
+    """``(x = [q, tensions, load], params) -> (residual (nq,), jacobian (nq * nq,), J_l (n * nq,), l (n,))``
+    (matrices column-major): the statics of :func:`casadi_statics` plus the tendon lengths and their
+    Jacobian, in the two-input form that :func:`compiled_batch` loops over."""
     x = ca.SX.sym("x", model.nq + model.n_tendons + LOAD_SIZE)
     p = ca.SX.sym("params", model.n_params)
     q, f, w = x[: model.nq], x[model.nq : model.nq + model.n_tendons], x[model.nq + model.n_tendons :]
-    r, jac, _ = casadi_statics(model)(q, p, f, w)
-    return ca.Function(f"statics_{model.key}", [x, p], [ca.densify(r), ca.densify(ca.vec(jac))])
+    e = statics_expressions(model, q, p, f, w)
+    outs = [e["residual"], ca.vec(statics_jacobian(q, w, e)), ca.vec(ca.jacobian(e["l"], q)), e["l"]]
+    return ca.Function(f"statics_{model.key}", [x, p], [ca.densify(o) for o in outs], ["x", "params"], ["residual", "jacobian", "J_l", "l"])
+
+
+#: Per model: the compiled statics or the reason it cannot be built (emptied by compile_cache.clear_memo).
+_STATICS_MEMO: dict[BackboneModel, Any] = register_memo({})
+
+
+def compiled_statics(model: BackboneModel) -> Any:
+    """The compiled batch statics of a model (built on first use, cached on disk).
+
+    Call it as ``fn(x, params, residual, jacobian, J_l, l)`` with ``x`` (k, nq + n + 13) rows
+    ``[q, tensions, Load.vector()]`` and preallocated outputs of k x (nq, nq * nq, n * nq, n)
+    doubles (matrices column-major): see :class:`~cauto_opt.model.compile_cache.CompiledBatch`.
+    The residual and its Jacobian are those of :func:`casadi_statics`.
+
+    Raises
+    ------
+    CompileError
+        The library cannot be built (remembered for the process).
+    """
+    known = _STATICS_MEMO.get(model)
+    if known is None:
+        try:
+            known = compiled_batch(_packed_statics(model))
+        except CompileError as exc:
+            known = exc
+        _STATICS_MEMO[model] = known
+    if isinstance(known, CompileError):
+        raise CompileError(known.reason, known.command)
+    return known
 
 
 def _statics_evaluator(model: BackboneModel, evaluator: Evaluator) -> Any:
     """``(q (k, nq), params, tensions (k, n), load (13,)) -> (residual (k, nq), jacobian (k, nq, nq))``."""
-    nq = model.nq
+    nq, n = model.nq, model.n_tendons
     if evaluator is Evaluator.COMPILED:
-        fast = compiled_batch(_packed_statics(model))
+        fast = compiled_statics(model)
 
         def compiled(q: np.ndarray, params: np.ndarray, f: np.ndarray, lv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             k = q.shape[0]
             x = np.ascontiguousarray(np.concatenate([q, f, np.broadcast_to(lv, (k, LOAD_SIZE))], axis=1))
             r, jac = np.empty((k, nq)), np.empty((k, nq, nq))
-            fast(x, params, r, jac)
+            fast(x, params, r, jac, np.empty((k, n * nq)), np.empty((k, n)))
             return r, jac.transpose(0, 2, 1)  # column-major vec -> (nq, nq)
 
         return compiled

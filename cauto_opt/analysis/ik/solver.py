@@ -186,9 +186,13 @@ class IKSolver:
         self.layout = layout(kind, objective, model)
         self.bounds = bounds(design, self.layout)
         if method is Method.COMPILED:
+            from cauto_opt.analysis.ik import structured
             from cauto_opt.analysis.ik.codegen import CompiledIK
 
-            self._compiled = CompiledIK(kind, objective, model)
+            # a model with shape coordinates: the SQP's C code is too large to compile; Newton on
+            # the KKT conditions with compiled statics, the SQP as its fallback
+            use_structured = structured.supports(kind, objective, model)
+            self._compiled = structured.StructuredIK(design, kind, objective, model) if use_structured else CompiledIK(kind, objective, model)
             self._compiled.set_bounds(*self.bounds)
             compiled = self._compiled
             self._fn = lambda x0, p, lbx, ubx, lbg, ubg, lx0, lg0: compiled.solve_fixed_bounds(x0, p, lx0, lg0)
