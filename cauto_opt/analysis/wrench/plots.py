@@ -31,6 +31,7 @@ from matplotlib.patches import Patch  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from cauto_opt.analysis.wrench.maps import WrenchWorkspace  # noqa: E402
+from cauto_opt.errors import InputError  # noqa: E402
 
 __all__ = [
     "BindingRun",
@@ -385,7 +386,7 @@ def binding_summary(phi_rad: np.ndarray, theta_rad: np.ndarray, binding: Sequenc
     labels = [binding_label(b) for b in binding]
     n = len(labels)
     if not (phi.size == th.size == n):
-        raise ValueError(f"phi_rad, theta_rad and binding differ in length: {phi.size}, {th.size}, {n}")
+        raise InputError("binding", n, f"one label per direction ({phi.size} directions, {th.size} angles)")
     out = []
     for lab in dict.fromkeys(labels):
         idx = [i for i in range(n) if labels[i] == lab]
