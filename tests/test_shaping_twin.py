@@ -4,11 +4,11 @@ physics engine; the unshaped replay of the same plan in the same twin is the bas
 
 Targets of issue 11 checked here: residual sway after the stop <= 10 % of the unshaped plan's and
 <= 1 mm; duration <= unshaped + one mode period (damped period of the model's mode); no tendon below
-tension_min_N while moving on the point-to-point moves; with +-20 % error in stiffness and damping
-(the twin's, the shaper keeps the nominal design) the sway stays <= 25 % of the unshaped plan's in
-the same twin. Not met, and asserted as measured: the experiment path still has tendons below
-tension_min_N for about 2 % of its moving time (passing the centre between loops), against 19 %
-unshaped.
+tension_min_N while moving, on the experiment path and on the point-to-point set, with the
+pretension chosen per plan from the tension forecast (cauto_opt.analysis.trajectory.tensions), also
+with +-20 % error in the twin's stiffness and damping (the plan keeps the nominal design); with
+those errors the sway stays <= 25 % of the unshaped plan's in the same twin. The forecast itself is
+compared with the twin's tensions.
 """
 
 import math
@@ -18,25 +18,32 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from cauto_opt.analysis.trajectory import experiment_path, plan_point_to_point, plan_waypoints, planning_space  # noqa: E402
+from cauto_opt.analysis.trajectory import experiment_path, plan_point_to_point, plan_waypoints  # noqa: E402
 from cauto_opt.analysis.trajectory.shaping import shaper_for  # noqa: E402
+from cauto_opt.analysis.trajectory.tensions import plan_taut  # noqa: E402
 from cauto_opt.model.design import PRESETS  # noqa: E402
 from cauto_opt.twin.shaping import commands_of, perturbed_twin_design, replay_plan  # noqa: E402
 
 DESIGN = PRESETS["larmbot"]
 RATE = 100.0
+#: (stiffness scale, damping scale) of the twin: nominal and the four +-20 % corners.
+ERRORS = ((1.0, 1.0), (0.8, 0.8), (1.2, 0.8), (0.8, 1.2), (1.2, 1.2))
 
 
 def _u(theta_deg, phi_deg):
     return math.radians(theta_deg) * np.array([math.cos(math.radians(phi_deg)), math.sin(math.radians(phi_deg))])
 
 
-MOVES = {"0->12@0": (_u(0, 0), _u(12, 0)), "12@0->12@180": (_u(12, 0), _u(12, 180)), "10@90->0": (_u(10, 90), _u(0, 0))}
-
-
-@pytest.fixture(scope="module")
-def space():
-    return planning_space(DESIGN)
+#: Point-to-point moves at the full servo limits: out of the centre, into it, through it, along and
+#: across the tendon directions.
+MOVES = {
+    "0->12@0": (_u(0, 0), _u(12, 0)),
+    "12@0->12@180": (_u(12, 0), _u(12, 180)),
+    "10@90->0": (_u(10, 90), _u(0, 0)),
+    "0->12@45": (_u(0, 0), _u(12, 45)),
+    "12@225->12@45": (_u(12, 225), _u(12, 45)),
+    "12@300->12@120": (_u(12, 300), _u(12, 120)),
+}
 
 
 def _replay(design, res):
@@ -44,36 +51,56 @@ def _replay(design, res):
     return replay_plan(design, commands_of(DESIGN, tr.time_s, tr.servo_angles_rad))
 
 
+def _period(sh):
+    return 1.0 / (sh.mode_Hz * math.sqrt(1 - sh.damping_ratio**2))
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("move", list(MOVES))
-def test_point_to_point_shaped_in_twin(space, move):
+def test_point_to_point_shaped_in_twin(move):
     a, b = MOVES[move]
-    sh = shaper_for(space, "auto", b, rate_hz=RATE)
+    taut = plan_taut(DESIGN, lambda sp: plan_point_to_point(sp, a, b, shaper=shaper_for(sp, "auto", b, rate_hz=RATE)))
+    space, shaped = taut.space, taut.result
+    sh = shaped.shaper
     plain = plan_point_to_point(space, a, b)
-    shaped = plan_point_to_point(space, a, b, shaper=sh)
     assert plain.checks.ok and shaped.checks.ok, shaped.checks.violations
     r0, r1 = _replay(DESIGN, plain), _replay(DESIGN, shaped)
-    assert r0.sway_mm > 2.0  # the unshaped move does excite the mode (measured 4.3-6.7 mm)
-    assert r1.sway_mm <= 0.10 * r0.sway_mm and r1.sway_mm <= 1.0
-    assert r1.stop_s <= r0.stop_s + 1.0 / (sh.mode_Hz * math.sqrt(1 - sh.damping_ratio**2)) + 1e-9
-    assert r1.min_tension_moving_N >= DESIGN.tension_min_N
-    assert r0.min_tension_moving_N < DESIGN.tension_min_N  # unshaped: tendons go slack
+    ctx = (move, taut.summary())
+    assert r0.sway_mm > 2.0, ctx  # the unshaped move does excite the mode
+    assert r1.sway_mm <= 0.10 * r0.sway_mm and r1.sway_mm <= 1.0, ctx
+    assert r1.stop_s <= r0.stop_s + _period(sh) + 1e-9, ctx
+    for stiff, damp in ERRORS:
+        r = r1 if (stiff, damp) == (1.0, 1.0) else _replay(perturbed_twin_design(DESIGN, stiff, damp), shaped)
+        assert r.slack_fraction_moving == 0.0 and r.min_tension_moving_N >= DESIGN.tension_min_N, (ctx, stiff, damp, r.row())
 
 
 @pytest.mark.slow
-def test_experiment_shaped_in_twin_and_robust(space):
-    path = experiment_path(space)
-    sh = shaper_for(space, "auto", path.points[-1], rate_hz=RATE)
-    plain, shaped = plan_waypoints(space, path), plan_waypoints(space, path, shaper=sh)
+def test_experiment_shaped_in_twin_no_slack_and_robust():
+    def make(sp):
+        path = experiment_path(sp)
+        return plan_waypoints(sp, path, shaper=shaper_for(sp, "auto", path.points[-1], rate_hz=RATE))
+
+    taut = plan_taut(DESIGN, make)
+    shaped = taut.result
+    plain = plan_waypoints(taut.space, experiment_path(taut.space))
     assert plain.checks.ok and shaped.checks.ok, shaped.checks.violations
-    period = 1.0 / (sh.mode_Hz * math.sqrt(1 - sh.damping_ratio**2))
-    for stiff, damp in ((1.0, 1.0), (0.8, 0.8), (1.2, 0.8), (0.8, 1.2)):
+    period = _period(shaped.shaper)
+    ctx = taut.summary()
+    for stiff, damp in ERRORS:
         d = perturbed_twin_design(DESIGN, stiff, damp)
         r0, r1 = _replay(d, plain), _replay(d, shaped)
-        limit = 0.10 if (stiff, damp) == (1.0, 1.0) else 0.25
-        assert r1.sway_mm <= limit * r0.sway_mm, (stiff, damp, r1.sway_mm, r0.sway_mm)
-        if (stiff, damp) == (1.0, 1.0):
+        nominal = (stiff, damp) == (1.0, 1.0)
+        assert r1.sway_mm <= (0.10 if nominal else 0.25) * r0.sway_mm, (stiff, damp, r1.sway_mm, r0.sway_mm)
+        assert r1.slack_fraction_moving == 0.0 and r1.min_tension_moving_N >= DESIGN.tension_min_N, (ctx, stiff, damp, r1.row())
+        if nominal:
             assert r1.sway_mm <= 1.0
             assert r1.stop_s <= r0.stop_s + period + 1e-9
-            # not met (documented): slack while moving is reduced, not removed
-            assert r1.slack_fraction_moving < 0.25 * r0.slack_fraction_moving
+            assert r0.slack_fraction_moving > 0.0  # unshaped at the same pretension: tendons go slack
+            # the forecast of the assumed model against the twin's tensions, on the forecast's grid
+            fc = taut.forecast
+            t_fc = np.arange(fc.tensions_N.shape[0]) * fc.step_s
+            res = r1.result
+            tw = np.stack([np.interp(t_fc, res.column("time_s"), res.column(f"tension{i + 1}_N")) for i in range(DESIGN.n_tendons)], 1)
+            err = fc.tensions_N - tw
+            assert float(np.sqrt(np.mean(err**2))) <= 0.3, ctx  # measured 0.11 N
+            assert abs(float(np.min(fc.tensions_N)) - float(np.min(tw))) <= 0.5, ctx
