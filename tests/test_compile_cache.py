@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import cauto_opt.model.kinematics as km
-from cauto_opt.errors import CautoOptError, CompileError
+from cauto_opt.errors import CautoOptError, CompileError, InputError
 from cauto_opt.model import compile_cache as cc
 from cauto_opt.model.compiled import compiled_fk, fk_function
 
@@ -172,3 +172,23 @@ def test_untrusted_cache_entries_are_not_loaded(fresh_cache):
     os.chmod(fresh_cache, 0o700)
     cc.clear_memo()
     assert cc.compiled_batch(fn).library.path == lib  # trusted again: loaded from the cache
+
+
+@needs_compiler
+def test_opt_level_is_part_of_the_cache_key(fresh_cache):
+    """-O1 builds its own library (the flags are in the content hash) with the same results as the
+    default -O3 (no -ffast-math: IEEE arithmetic at every level); the default is CFLAGS."""
+    fn = _toy_function(6, 3, "toy_opt")
+    default, o3, o1 = cc.compiled_batch(fn), cc.compiled_batch(fn, opt_level=3), cc.compiled_batch(fn, opt_level=1)
+    assert cc.cflags() == cc.CFLAGS and cc.cflags(1)[0] == "-O1"
+    assert o3.library.path == default.library.path != o1.library.path
+    rng = np.random.default_rng(9101)
+    x, p = rng.normal(size=(64, 6)), rng.normal(size=3)
+    outs = [(np.empty((64, 16)), np.empty((64, 3))) for _ in range(2)]
+    default(x, p, *outs[0])
+    o1(x, p, *outs[1])
+    for a, b in zip(*outs, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-15)
+    for bad in (4, -1, True, "3"):
+        with pytest.raises(InputError, match="opt_level"):
+            cc.compiled_batch(fn, opt_level=bad)

@@ -12,7 +12,9 @@ the IK solver of :mod:`cauto_opt.analysis.ik.codegen`) goes through :func:`compi
 - **atomic install**: the compiler writes a uniquely named temporary file in the cache directory,
   which is then renamed over the final name (``os.replace``), so concurrent builders, parallel test
   workers or an interrupted build never leave a partial library under the final name;
-- **one flag set** (:data:`CFLAGS`) and **one timeout** (:data:`COMPILE_TIMEOUT_S`);
+- **one flag set** (:data:`CFLAGS`) and **one timeout** (:data:`COMPILE_TIMEOUT_S`); the only
+  choice a caller has is the optimisation level (``opt_level``, default 3): a lower level compiles
+  a very large generated source several times faster, and runs it somewhat slower;
 - **only trusted files are loaded** (:func:`check_trusted`): the cache directory and each library
   must belong to the user and not be writable by group or others, else a :class:`CompileError`
   (a library there would run as the user's code);
@@ -45,11 +47,14 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from cauto_opt.errors import CompileError
+from cauto_opt.errors import CompileError, InputError
 
 __all__ = [
     "CACHE_ENV",
     "CFLAGS",
+    "DEFAULT_OPT_LEVEL",
+    "OPT_LEVELS",
+    "cflags",
     "COMPILE_TIMEOUT_S",
     "CompiledBatch",
     "CompiledLibrary",
@@ -74,6 +79,9 @@ COMPILER_ENV = "CC"
 #: Flags of every build: optimised, position independent, shared; ``-fno-math-errno`` lets the
 #: compiler inline sqrt without changing any result (no ``-ffast-math``: results stay IEEE exact).
 CFLAGS: tuple[str, ...] = ("-O3", "-fPIC", "-shared", "-fno-math-errno")
+#: Optimisation levels a caller may ask for (``-O<level>``; 3 is :data:`CFLAGS`).
+OPT_LEVELS: tuple[int, ...] = (0, 1, 2, 3)
+DEFAULT_OPT_LEVEL = 3
 #: Seconds a single build may take (the IK solver, the largest generated source, takes a few).
 COMPILE_TIMEOUT_S = 300
 _OUTPUT_TAIL = 2000
@@ -164,15 +172,28 @@ def clear_memo() -> None:
         memo.clear()
 
 
-def _digest(source: str, compiler: str) -> str:
+def cflags(opt_level: int = DEFAULT_OPT_LEVEL) -> tuple[str, ...]:
+    """The flags of a build at an optimisation level: :data:`CFLAGS` with ``-O<opt_level>``.
+
+    Raises
+    ------
+    InputError
+        ``opt_level`` not one of :data:`OPT_LEVELS`.
+    """
+    if isinstance(opt_level, bool) or opt_level not in OPT_LEVELS:
+        raise InputError("opt_level", opt_level, f"one of {', '.join(str(k) for k in OPT_LEVELS)}")
+    return (f"-O{opt_level}",) + CFLAGS[1:]
+
+
+def _digest(source: str, compiler: str, flags: Sequence[str] = CFLAGS) -> str:
     h = hashlib.sha256()
-    for part in (source, "\0".join(CFLAGS), compiler):
+    for part in (source, "\0".join(flags), compiler):
         h.update(part.encode())
         h.update(b"\0\0")
     return h.hexdigest()[:20]
 
 
-def _build(compiler: str, source: str, lib: Path) -> None:
+def _build(compiler: str, source: str, lib: Path, flags: Sequence[str] = CFLAGS) -> None:
     """Compile ``source`` into ``lib`` atomically (temporary names in the same directory, then rename)."""
     lib.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
     check_trusted(lib.parent)
@@ -181,7 +202,7 @@ def _build(compiler: str, source: str, lib: Path) -> None:
         fh.write(source)
     fd, tmp_so = tempfile.mkstemp(dir=lib.parent, prefix=f".{lib.stem}.", suffix=".so")
     os.close(fd)
-    cmd = (compiler, *CFLAGS, tmp_c, "-o", tmp_so, "-lm")
+    cmd = (compiler, *flags, tmp_c, "-o", tmp_so, "-lm")
     try:
         try:
             proc = subprocess.run(cmd, capture_output=True, text=True, timeout=COMPILE_TIMEOUT_S)
@@ -227,7 +248,7 @@ def check_trusted(path: Path) -> None:
         )
 
 
-def compile_source(source: str, name: str) -> CompiledLibrary:
+def compile_source(source: str, name: str, *, opt_level: int = DEFAULT_OPT_LEVEL) -> CompiledLibrary:
     """Compile a complete C translation unit once (cached on disk by content hash) and load it.
 
     Parameters
@@ -236,6 +257,8 @@ def compile_source(source: str, name: str) -> CompiledLibrary:
         The C code (CasADi-generated code plus any driver code).
     name : str
         Base name of the library file.
+    opt_level : int
+        Optimisation level (one of :data:`OPT_LEVELS`; part of the cache key).
 
     Raises
     ------
@@ -243,10 +266,11 @@ def compile_source(source: str, name: str) -> CompiledLibrary:
         No C compiler, the build failed or timed out, or the library does not load. A failure is
         remembered for this process (see :func:`clear_memo`).
     """
+    flags = cflags(opt_level)
     compiler = find_compiler()
     if compiler is None:
         raise CompileError(f"no C compiler found (set ${COMPILER_ENV}, or install cc or gcc)")
-    lib = cache_dir() / f"{name}_{_digest(source, compiler)}.so"
+    lib = cache_dir() / f"{name}_{_digest(source, compiler, flags)}.so"
     known = _MEMO.get(lib)
     if isinstance(known, CompileError):
         raise CompileError(known.reason, known.command)  # a fresh exception: no traceback pile-up
@@ -255,7 +279,7 @@ def compile_source(source: str, name: str) -> CompiledLibrary:
     try:
         if not lib.is_file():
             _LOG.info("compiling %s with %s", lib, compiler)
-            _build(compiler, source, lib)
+            _build(compiler, source, lib, flags)
         check_trusted(lib.parent)
         check_trusted(lib)
         try:
@@ -274,7 +298,9 @@ def compile_source(source: str, name: str) -> CompiledLibrary:
     return result
 
 
-def compile_functions(functions: Sequence[ca.Function], extra_code: str = "", name: str | None = None) -> CompiledLibrary:
+def compile_functions(
+    functions: Sequence[ca.Function], extra_code: str = "", name: str | None = None, *, opt_level: int = DEFAULT_OPT_LEVEL
+) -> CompiledLibrary:
     """Generate the C code of CasADi ``functions``, append ``extra_code`` (a C driver), compile, cache, load.
 
     Each function ``f`` is the symbol ``f.name()`` in the library with CasADi's calling convention
@@ -290,6 +316,8 @@ def compile_functions(functions: Sequence[ca.Function], extra_code: str = "", na
     name : str, optional
         Base name of the library and prefix of CasADi's internal symbols (a C identifier); defaults
         to the name of the first function.
+    opt_level : int
+        Optimisation level (see :func:`compile_source`).
 
     Raises
     ------
@@ -298,8 +326,9 @@ def compile_functions(functions: Sequence[ca.Function], extra_code: str = "", na
     """
     if not functions:
         raise ValueError("compile_functions needs at least one casadi.Function")
+    cflags(opt_level)  # refuse a bad level before generating any code
     name = name or functions[0].name()
-    return compile_source(c_source(functions, name) + extra_code, name)
+    return compile_source(c_source(functions, name) + extra_code, name, opt_level=opt_level)
 
 
 _BATCH_DRIVER = r"""
@@ -377,14 +406,14 @@ class CompiledBatch:
             raise RuntimeError(f"compiled batch evaluation of {self.name} failed")
 
 
-def compiled_batch(function: ca.Function) -> CompiledBatch:
+def compiled_batch(function: ca.Function, *, opt_level: int = DEFAULT_OPT_LEVEL) -> CompiledBatch:
     """Compile the C batch loop of ``function(x (nx,), p (np,)) -> (y_0, ...)`` (see :class:`CompiledBatch`).
 
     The function must have exactly two dense vector inputs, at least one dense vector output and
     need no memory object (an SX function, or an MX function without solver calls). Any sizes
     work, so each backbone model passes its own ``fk(q, params) -> (T (16,) row-major, l (n,))``.
     Build it once and keep it: code generation costs milliseconds (the compiled library itself is
-    cached on disk and in memory).
+    cached on disk and in memory). ``opt_level`` as :func:`compile_source`.
 
     Raises
     ------
@@ -409,7 +438,7 @@ def compiled_batch(function: ca.Function) -> CompiledBatch:
         "n_iw": function.sz_iw(),
         "n_w": function.sz_w(),
     }
-    library = compile_functions([function], driver, name)
+    library = compile_functions([function], driver, name, opt_level=opt_level)
     fn = library.symbol(f"{name}_batch")
     fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.POINTER(ctypes.c_void_p), ctypes.c_long]
     fn.restype = ctypes.c_int

@@ -32,6 +32,7 @@ import numpy as np
 
 from cauto_opt.analysis.ik.method import Method, solve_function
 from cauto_opt.analysis.ik.problem import TARGET_SIZE, Objective, TargetKind, layout
+from cauto_opt.errors import CompileError
 from cauto_opt.model.backbone import BackboneModel
 from cauto_opt.model.design import Design
 from cauto_opt.model.statics import LOAD_SIZE, compiled_statics, stiffness_scale
@@ -78,7 +79,10 @@ class StructuredIK:
         self.model = model
         self.objective = objective
         self.layout = lay = layout(kind, objective, model)
-        self._statics = compiled_statics(model)
+        try:
+            self._statics = compiled_statics(model)
+        except CompileError as exc:  # an explicit request for compiled code: no silent fallback
+            raise CompileError(f"Method.COMPILED: {exc.reason}; use Method.SQP instead", exc.command) from exc
         self._sqp = solve_function(kind, objective, model, Method.SQP)
         # the reference for the active set and the starting pose; compiled when a compiler works
         # (it does: the statics above were compiled)
