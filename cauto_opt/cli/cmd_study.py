@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from cauto_opt.cli.common import add_model_argument, apply_model_option, emit
+from cauto_opt.cli.common import add_model_argument, apply_model_option, emit, format_value
 from cauto_opt.errors import InputError
 from cauto_opt.model.backbone import backbone_model_for, parse_model_spec
 from cauto_opt.model.design import design_to_dict, load_design
@@ -286,7 +286,7 @@ def list_cmd(args: argparse.Namespace) -> int:
         print(f"no studies in {root}")
         return 0
     for r in rows:
-        best = ", ".join(f"{k}={v:.6g}" for k, v in (r["best"] or {}).items()) or "-"
+        best = format_value(r["best"] or {})
         print(f"{r['name']:<40}  {r['method'] or '-':<8}  {r['designs']!s:>5} designs  best: {best}  {r['date_utc'] or ''}")
     return 0
 

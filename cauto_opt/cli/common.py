@@ -22,7 +22,7 @@ __all__ = [
     "apply_model_option",
     "joint_profile_table",
     "profile_rows",
-    "tip_tilt_deg", "design_from_args", "emit", "limit_violations", "parse_floats", "to_jsonable"]
+    "tip_tilt_deg", "design_from_args", "emit", "format_value", "limit_violations", "parse_floats", "to_jsonable"]
 
 
 def add_common_arguments(parser: argparse.ArgumentParser) -> None:
@@ -156,9 +156,12 @@ def to_jsonable(obj: Any) -> Any:
     return obj
 
 
-def _fmt(v: Any) -> str:
+def format_value(v: Any) -> str:
+    """A value as the text tables print: floats to 6 significant digits, dicts as k=v, lists bracketed."""
+    if isinstance(v, dict):
+        return ", ".join(f"{k}={format_value(x)}" for k, x in v.items()) or "-"
     if isinstance(v, (list, tuple, np.ndarray)):
-        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+        return "[" + ", ".join(format_value(x) for x in v) + "]"
     if isinstance(v, (float, np.floating)):
         return f"{float(v):.6g}"
     return str(v)
@@ -173,7 +176,7 @@ def emit(args: argparse.Namespace, data: dict[str, Any], rows: Iterable[tuple[st
     items: Sequence[tuple[str, Any]] = list(rows) if rows is not None else list(data.items())
     width = max((len(k) for k, _ in items), default=0)
     for k, v in items:
-        print(f"{k:<{width}}  {_fmt(v)}")
+        print(f"{k:<{width}}  {format_value(v)}")
 
 
 # --------------------------------------------------------------------------------------------------

@@ -21,7 +21,7 @@ from cauto_opt.report.labels import key_label, metric_label, metric_unit  # noqa
 from cauto_opt.study.evaluate import Evaluation, Status, TaskKind  # noqa: E402
 from cauto_opt.study.methods import StudyResults  # noqa: E402
 from cauto_opt.study.metrics import METRICS, Metric  # noqa: E402
-from cauto_opt.study.schema import Study  # noqa: E402
+from cauto_opt.study.schema import Study, Variable  # noqa: E402
 
 __all__ = [
     "FIGURE_SUFFIXES",
@@ -67,6 +67,19 @@ def _variable_label(field: str) -> str:
     return f"{name} [{unit}]" if unit else name
 
 
+def _axis_value(var: Variable, value: Any) -> float:
+    """Where a variable's value sits on its axis: the value, or a choice's position in the list."""
+    if var.categorical:
+        return float(var.choices.index(value)) if value in var.choices else math.nan
+    return float(value)
+
+
+def _choice_ticks(ax: Any, var: Variable, axis: str = "x") -> None:
+    """Label a choice variable's axis with its choices (no-op for a range variable)."""
+    if var.categorical:
+        getattr(ax, f"set_{axis}ticks")(range(len(var.choices)), [str(c) for c in var.choices], fontsize=8)
+
+
 def plot_sensitivity(study: Study, res: StudyResults, directory: Path) -> Path:
     """First objective against each variable: feasible designs filled, infeasible hollow."""
     metric = study.objectives[0].metric
@@ -76,15 +89,16 @@ def plot_sensitivity(study: Study, res: StudyResults, directory: Path) -> Path:
     nvar = len(study.variables)
     fig, axes = plt.subplots(1, nvar, figsize=(max(4.2 * nvar, 5.0), 3.8), squeeze=False)
     for ax, var in zip(axes[0], study.variables, strict=True):
-        x = np.array([float(e.values.get(var.field, math.nan)) for e in evs])
+        x = np.array([_axis_value(var, e.values.get(var.field, math.nan)) for e in evs])
         if feas.any():
             ax.scatter(x[feas], y[feas], s=18, color="tab:blue", label="feasible")
         if (~feas).any():
             ax.scatter(x[~feas], y[~feas], s=18, facecolor="none", edgecolor="tab:gray", label="violates a constraint")
         if res.baseline is not None and res.baseline.result.status is Status.OK:
-            ax.scatter([res.baseline.values[var.field]], _metric_values([res.baseline], metric), **_BASELINE_STYLE)
+            ax.scatter([_axis_value(var, res.baseline.values[var.field])], _metric_values([res.baseline], metric), **_BASELINE_STYLE)
         if res.best is not None:
-            ax.scatter([res.best.values[var.field]], _metric_values([res.best], metric), **_BEST_STYLE)
+            ax.scatter([_axis_value(var, res.best.values[var.field])], _metric_values([res.best], metric), **_BEST_STYLE)
+        _choice_ticks(ax, var)
         ax.set_xlabel(_variable_label(var.field))
         ax.set_ylabel(_axis_label(metric))
         ax.grid(alpha=0.3)
@@ -145,15 +159,16 @@ def plot_grid_heatmap(study: Study, res: StudyResults, directory: Path) -> Path 
     if len(study.variables) != _GRID_VARIABLES or study.method.value == "gradient":
         return None
     va, vb = study.variables
-    xa, xb = np.array(va.grid()), np.array(vb.grid())
+    xa = np.array([_axis_value(va, x) for x in va.grid()])
+    xb = np.array([_axis_value(vb, x) for x in vb.grid()])
     metric = study.objectives[0].metric
     z = np.full((xb.size, xa.size), np.nan)
     mask = np.zeros_like(z, dtype=bool)
     for e, f in zip(res.evaluations, res.feasible, strict=True):
         if e.task.kind is not TaskKind.SAMPLE or e.result.status is not Status.OK:
             continue
-        ia = int(np.argmin(np.abs(xa - e.values[va.field])))
-        ib = int(np.argmin(np.abs(xb - e.values[vb.field])))
+        ia = int(np.argmin(np.abs(xa - _axis_value(va, e.values[va.field]))))
+        ib = int(np.argmin(np.abs(xb - _axis_value(vb, e.values[vb.field]))))
         z[ib, ia] = METRICS[metric].display(float(e.result.metrics[metric.value]))
         mask[ib, ia] = f
     fig, ax = plt.subplots(figsize=(6.0, 4.6))
@@ -161,8 +176,10 @@ def plot_grid_heatmap(study: Study, res: StudyResults, directory: Path) -> Path 
     ib, ia = np.nonzero(~mask & np.isfinite(z))
     ax.scatter(xa[ia], xb[ib], marker="x", color="w", s=14, label="violates a constraint")
     if res.best is not None:
-        ax.scatter([res.best.values[va.field]], [res.best.values[vb.field]], **_BEST_STYLE)
+        ax.scatter([_axis_value(va, res.best.values[va.field])], [_axis_value(vb, res.best.values[vb.field])], **_BEST_STYLE)
     fig.colorbar(mesh, ax=ax, label=_axis_label(metric))
+    _choice_ticks(ax, va, "x")
+    _choice_ticks(ax, vb, "y")
     ax.set_xlabel(_variable_label(va.field))
     ax.set_ylabel(_variable_label(vb.field))
     ax.legend(fontsize=7, loc="best")

@@ -18,6 +18,7 @@ import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.stats import qmc
@@ -28,9 +29,9 @@ from cauto_opt.study.schema import Method, Study
 __all__ = ["StudyResults", "analyse", "pareto_mask", "task_key", "tasks_for"]
 
 
-def task_key(kind: TaskKind, inputs: dict[str, float]) -> str:
-    """Stable key of a task: hash of its kind and its inputs (floats by ``repr``)."""
-    text = json.dumps([kind.value, sorted((k, repr(float(v))) for k, v in inputs.items())])
+def task_key(kind: TaskKind, inputs: dict[str, Any]) -> str:
+    """Stable key of a task: hash of its kind and its inputs (numbers by ``repr`` of the float, text as is)."""
+    text = json.dumps([kind.value, sorted((k, v if isinstance(v, str) else repr(float(v))) for k, v in inputs.items())])
     return hashlib.sha256(text.encode("utf-8")).hexdigest()[:20]
 
 

@@ -5,7 +5,9 @@ allowed ones)::
 
     [study]                      name (-> results/NAME/), title, description, method = "grid" | "pareto" | "gradient"
     [base]                       the baseline design: preset = "larmbot" plus any design key as an override
-    [[variables]]                field (a scalar design key), lower, upper, points (grid resolution)
+    [[variables]]                field (a scalar design key), lower, upper, points (grid resolution);
+                                 or field and values = [...] (a list of choices, any design key, e.g.
+                                 field = "backbone_model", values = ["constant_curvature", "vertebrae"])
     [[load_cases]]               name, payload_kg, base_roll_deg, base_pitch_deg, wrench or wrench_box (6 values, N, N m)
     [[objectives]]               metric, sense = "maximize" | "minimize"
     [[constraints]]              metric, min and/or max
@@ -82,6 +84,8 @@ TWIN_MODEL_ERROR_POSES_MAX = 20
 # Design keys that a study may vary: the scalar float keys of the design's parts, read off the
 # dataclasses (one list of design fields, the parts'; a new float key is a study variable at once).
 VARIABLE_FIELDS = tuple(f.name for f in design_key_fields() if f.type in ("float", float))
+# Design keys a study may vary over a list of choices (``values = [...]``): every design key.
+CHOICE_FIELDS = tuple(f.name for f in design_key_fields())
 
 
 class Method(enum.Enum):
@@ -121,15 +125,27 @@ class Variable:
         Bounds, in the unit of the key.
     points : int
         Grid points between the bounds (inclusive) for the grid and Pareto methods.
+    choices : tuple
+        For a variable given by ``values = [...]``: the choices (strings or numbers, in the key's
+        unit), in file order; ``lower``/``upper`` are then the smallest and largest numeric choice
+        (NaN for text) and ``points`` the number of choices. Grid and Pareto methods only.
     """
 
     field: str
     lower: float
     upper: float
     points: int = DEFAULT_POINTS
+    choices: tuple[Any, ...] = ()
 
-    def grid(self) -> tuple[float, ...]:
-        """The grid values, ``points`` equally spaced from ``lower`` to ``upper``."""
+    @property
+    def categorical(self) -> bool:
+        """Whether the variable takes a list of choices (``values = [...]``) instead of a range."""
+        return bool(self.choices)
+
+    def grid(self) -> tuple[Any, ...]:
+        """The grid values: the choices in file order, or ``points`` equally spaced from ``lower`` to ``upper``."""
+        if self.choices:
+            return self.choices
         if self.points == 1:
             return (self.lower,)
         step = (self.upper - self.lower) / (self.points - 1)
@@ -306,7 +322,8 @@ class Study:
 
     def base_values(self) -> dict[str, float]:
         """The baseline's value of every variable."""
-        return {v.field: float(getattr(self.base, v.field)) for v in self.variables}
+        return {v.field: getattr(self.base, v.field) if v.categorical else float(getattr(self.base, v.field))
+                for v in self.variables}
 
 
 # ------------------------------------------------------------------------------------------------
@@ -320,7 +337,7 @@ STUDY_FILE_BYTES_MAX = 4 << 20
 STUDY_NESTING_MAX = 32
 
 _STUDY_KEYS = ("name", "title", "description", "method")
-_VARIABLE_KEYS = ("field", "lower", "upper", "points")
+_VARIABLE_KEYS = ("field", "lower", "upper", "points", "values")
 _LOAD_KEYS = ("name", "payload_kg", "base_roll_deg", "base_pitch_deg", "wrench", "wrench_box")
 _OBJECTIVE_KEYS = ("metric", "sense")
 _CONSTRAINT_KEYS = ("metric", "min", "max")
@@ -379,6 +396,8 @@ def _metric(value: Any, where: str, src: str | None) -> Metric:
 def _parse_variable(i: int, data: Any, src: str | None) -> Variable:
     where = f"variables[{i}]"
     t = _table(data, where, _VARIABLE_KEYS, src)
+    if "values" in t:
+        return _parse_choice_variable(where, t, src)
     for k in ("field", "lower", "upper"):
         if k not in t:
             raise InputError(f"{where}.{k}", None, "a value (the key is missing)", src)
@@ -393,6 +412,37 @@ def _parse_variable(i: int, data: Any, src: str | None) -> Variable:
         raise InputError(f"{where}.lower", t["lower"], ">= 0 (design values are non-negative)", src)
     points = _integer(t.get("points", DEFAULT_POINTS), f"{where}.points", 1, MAX_POINTS_PER_VARIABLE, src)
     return Variable(field=fld, lower=lo, upper=hi, points=points)
+
+
+def _parse_choice_variable(where: str, t: Mapping[str, Any], src: str | None) -> Variable:
+    mixed = [k for k in ("lower", "upper", "points") if k in t]
+    if mixed:
+        raise InputError(f"{where}.{mixed[0]}", t[mixed[0]], "absent when values = [...] lists the choices", src)
+    fld = t.get("field")
+    if fld not in CHOICE_FIELDS:
+        raise InputError(f"{where}.field", fld, f"one of the design keys {', '.join(CHOICE_FIELDS)}", src)
+    values = t["values"]
+    if not isinstance(values, list) or not values or len(values) > MAX_POINTS_PER_VARIABLE:
+        raise InputError(f"{where}.values", values, f"a list of 1 to {MAX_POINTS_PER_VARIABLE} choices", src)
+    for j, x in enumerate(values):
+        if isinstance(x, bool) or not isinstance(x, (int, float, str)) or (isinstance(x, float) and not math.isfinite(x)):
+            raise InputError(f"{where}.values[{j}]", x, "a string or a finite number", src)
+    if len(set(values)) != len(values):
+        dup = next(x for x in values if values.count(x) > 1)
+        raise InputError(f"{where}.values", dup, "each choice at most once", src)
+    numbers = [float(x) for x in values if not isinstance(x, str)]
+    lo, hi = (min(numbers), max(numbers)) if len(numbers) == len(values) else (math.nan, math.nan)
+    return Variable(field=fld, lower=lo, upper=hi, points=len(values), choices=tuple(values))
+
+
+def _check_choices(variables: tuple[Variable, ...], base: Design, src: str | None) -> None:
+    """Every choice makes a valid design with the base (named by its position in the file)."""
+    for i, v in enumerate(variables):
+        for j, x in enumerate(v.choices):
+            try:
+                base.replace(**{v.field: x})
+            except InputError as e:
+                raise InputError(f"variables[{i}].values[{j}]", x, f"a valid {v.field} ({e.allowed})", src) from None
 
 
 def _parse_load(i: int, data: Any, src: str | None) -> LoadCase:
@@ -539,6 +589,7 @@ def study_from_dict(data: Mapping[str, Any], source_text: str = "", src: str | N
     dup = [f for f in fields if fields.count(f) > 1]
     if dup:
         raise InputError("variables.field", dup[0], "each design key at most once", src)
+    _check_choices(variables, base, src)
     loads = tuple(_parse_load(i, v, src) for i, v in enumerate(_array_of_tables(top.get("load_cases", []), "load_cases", src)))
     objectives = tuple(_parse_objective(i, v, src) for i, v in enumerate(_array_of_tables(top["objectives"], "objectives", src)))
     if not objectives:
@@ -587,7 +638,10 @@ def study_from_dict(data: Mapping[str, Any], source_text: str = "", src: str | N
 def _check_method(study: Study, src: str | None) -> None:
     if study.method is Method.PARETO and len(study.objectives) < 2:
         raise InputError("study.method", "pareto", "a study with at least two [[objectives]] (or method = \"grid\")", src)
-    n = math.prod(v.points for v in study.variables)
+    n = math.prod(len(v.grid()) for v in study.variables)
+    choice = next((v for v in study.variables if v.categorical), None)
+    if choice is not None and study.method is Method.GRADIENT:
+        raise InputError("study.method", "gradient", f"grid or pareto for a variable with values = [...] ({choice.field})", src)
     if study.method is not Method.GRADIENT and n > MAX_DESIGNS:
         raise InputError("variables.points", n, f"a grid of at most {MAX_DESIGNS} designs (product of points)", src)
     needs_loads = [m for m in study.metrics_needed if METRICS[m].needs_load]
