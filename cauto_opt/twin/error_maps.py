@@ -327,7 +327,7 @@ def plot_error_map(emap: ErrorMap, out_dir: str | Path, formats: tuple[str, ...]
                 ax.tick_params(labelsize=7)
             if sc is not None:
                 fig.colorbar(sc, ax=list(axes[r]), shrink=0.8, label=f"{stem.replace('_', ' ')} [{unit}]")
-        fig.suptitle(f"Project models vs the MuJoCo twin: {stem.replace('_', ' ')} (radius: theta [deg], angle: phi)", fontsize=10)
+        fig.suptitle(f"Project models vs the MuJoCo twin: {stem.replace('_', ' ')} (radius: bending θ [deg], angle: direction φ)", fontsize=10)
         for fmt in formats:
             paths.append(out / f"{stem}.{fmt}")
             fig.savefig(paths[-1], dpi=110)
