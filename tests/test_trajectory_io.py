@@ -123,6 +123,11 @@ def test_cli_trajectory_experiment(tmp_path, capsys):
     assert csv_p.stat().st_size > 0 and json_p.stat().st_size > 0 and png.stat().st_size > 0
     assert out["max_bending_angle_deg"] <= DESIGN.bending_angle_max_deg + 1e-6
     assert len(out["max_servo_velocity_rad_s"]) == 4
+    # the pretension is chosen per plan: the forecast holds its floor, from the default on
+    fc = out["tension_forecast"]
+    assert fc["pretension_choice"].startswith("per plan") and fc["tried_pretensions_N"][0] == planning_space(DESIGN).commands.pretension_N
+    assert fc["forecast_min_N"] >= fc["floor_N"] > DESIGN.tension_min_N and fc["forecast_max_N"] <= DESIGN.tension_max_N
+    assert out["statics"]["pretension_N"] == pytest.approx(fc["pretension_N"])
 
 
 def test_cli_trajectory_errors(tmp_path, capsys):
@@ -188,3 +193,15 @@ def test_cli_trajectory_payload_and_closed_loop_report(tmp_path, capsys):
     assert out["statics"]["payload_kg"] == 0.5 and out["closed_loop"]["status"] == "ok"
     assert out["closed_loop"]["min_tension_N"] >= DESIGN.tension_min_N
     assert main(["trajectory", "--path", str(path), "--payload-kg", "-1"]) == 2
+
+
+def test_cli_trajectory_given_pretension_is_kept_and_warned_about(tmp_path, capsys):
+    path = _write(tmp_path, "w.csv", "theta_deg,phi_deg\n0,0\n10,30\n0,0\n")
+    rc = main(["trajectory", "--path", str(path), "--shaping", "none", "--pretension-n", "8", "--report-json"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0, out["violations"]
+    fc = out["tension_forecast"]
+    assert fc["pretension_choice"].startswith("given") and fc["pretension_N"] == 8.0
+    assert out["statics"]["pretension_N"] == 8.0
+    # unshaped at the full limits the forecast swing takes the tendons below the floor at 8 N
+    assert fc["forecast_min_N"] < fc["floor_N"] and "may go slack" in fc["warning"]
