@@ -58,6 +58,7 @@ def test_compiled_matches_sqp_on_seeded_targets(chain, rng):
         assert a.method is Method.COMPILED and a.stationarity <= 1e-9 and a.violation <= 1e-12
         # the multipliers are the NLP's: the same as the SQP's
         assert float(np.max(np.abs(a.lam_g - b.lam_g))) <= 1e-6 * max(1.0, float(np.max(np.abs(b.lam_g)))), target
+        assert float(np.max(np.abs(a.lam_x - b.lam_x))) <= 1e-6 * max(1.0, float(np.max(np.abs(b.lam_x)))), target
     # the Newton path solved most targets itself (the rest went to the SQP, still correct)
     assert compiled._compiled.fallbacks - before <= len(cases) // 4, compiled._compiled.fallbacks - before
 

@@ -132,3 +132,55 @@ def test_paper_equation_mappings_stated_in_readme(design, rng):
         for ph_p, expect_equal in ((-ph - np.pi / 2, True), (np.pi - ph, False)):
             m_theta_p = my_p * np.sin(ph_p) - mx_p * np.cos(ph_p)
             assert np.isclose(m_theta_p, ours, atol=1e-12) == expect_equal or abs(ours) < 1e-9
+
+
+def _chain_cases(seed):
+    """A short vertebra chain with disk weights, seeded tensions and a load with a moment (printed)."""
+    from cauto_opt.model.design import PRESETS
+
+    chain = PRESETS["larmbot"].replace(backbone_model="vertebrae", vertebra_count=3)
+    rng = np.random.default_rng(seed)
+    tensions = rng.uniform(chain.tension_min_N, 8.0, (6, 4))
+    load = Load.from_design(chain, payload_kg=0.4, base_roll_pitch_rad=(0.05, -0.08), wrench=[0.3, -0.2, 0.1, 0.01, -0.02, 0.015])
+    print(f"seed = {seed}, tensions = {tensions.tolist()}")
+    return chain, tensions, load
+
+
+def test_chain_statics_jacobian_is_the_residuals_derivative():
+    """d residual / d q of casadi_statics (the Hessian identity of statics_jacobian) against central
+    differences of the residual alone, with an external moment (the non-conservative term)."""
+    from cauto_opt.model.backbone import backbone_model_for
+    from cauto_opt.model.statics import casadi_statics
+
+    chain, tensions, load = _chain_cases(9301)
+    model = backbone_model_for(chain)
+    fun = casadi_statics(model)
+    p, lv = model.parameter_vector(chain), load.vector()
+    q = np.random.default_rng(9302).normal(0.0, 0.05, model.nq)
+    _, jac, _ = fun(q, p, tensions[0], lv)
+    h = 1e-6
+    fd = np.stack([(np.asarray(fun(q + h * e, p, tensions[0], lv)[0]) - np.asarray(fun(q - h * e, p, tensions[0], lv)[0])).ravel() / (2 * h)
+                   for e in np.eye(model.nq)], axis=1)  # fmt: skip
+    np.testing.assert_allclose(np.asarray(jac), fd, rtol=1e-6, atol=1e-6 * np.max(np.abs(fd)))
+
+
+def test_chain_forward_statics_start_and_compiled_evaluator():
+    """The same equilibrium from the straight pose, from a start near it (fewer Newton steps) and
+    with the compiled residual and Jacobian."""
+    from cauto_opt.model.compile_cache import find_compiler
+    from cauto_opt.model.kinematics import Evaluator
+
+    chain, tensions, load = _chain_cases(9303)
+    ref = forward_statics(chain, tensions, load)
+    assert np.all(ref.converged)
+    near = forward_statics(chain, tensions, load, initial=ref.coordinates + 1e-7)
+    assert near.iterations < ref.iterations
+    np.testing.assert_allclose(near.coordinates, ref.coordinates, rtol=0.0, atol=1e-12)
+    with pytest.raises(InputError, match="initial"):
+        forward_statics(chain, tensions, load, initial=np.full(ref.coordinates.shape, np.nan))
+    if find_compiler() is None:
+        pytest.skip("no C compiler on this machine")
+    comp = forward_statics(chain, tensions, load, Evaluator.COMPILED)
+    assert comp.iterations == ref.iterations
+    np.testing.assert_allclose(comp.coordinates, ref.coordinates, rtol=0.0, atol=1e-13)
+    np.testing.assert_allclose(comp.relative_stiffness, ref.relative_stiffness, rtol=1e-12)

@@ -110,9 +110,13 @@ class Vertebrae(BackboneModel):
             # chord of each tendon in the frame of the lower disk: a function of this joint only
             # (the rigid motion of the lower disk does not change its length), which keeps the
             # derivatives of the tendon lengths local to each joint
-            for i, off in enumerate(hole_offsets):
-                w = _apply(joint_rot, (off[0], off[1], 0.5 * h + s))
-                d = (w[0] - off[0], w[1] - off[1], w[2] + 0.5 * h)
+            # upper hole - lower hole = Tz(h/2) Rj (hole offset + (0, 0, h/2 + s)) - hole offset,
+            # the offsets in the disk planes: the axial part is shared by every tendon
+            ax = 0.5 * h + s
+            axial = (joint_rot[2] * ax, joint_rot[5] * ax, joint_rot[8] * ax + 0.5 * h)
+            for i, (ox, oy, _) in enumerate(hole_offsets):
+                d = tuple(joint_rot[3 * j] * ox + joint_rot[3 * j + 1] * oy + axial[j] for j in range(3))
+                d = (d[0] - ox, d[1] - oy, d[2])
                 lengths[i] = lengths[i] + ops.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
             rot = _matmul(rot, joint_rot)
             up = _apply(rot, (0.0, 0.0, 0.5 * h + s))

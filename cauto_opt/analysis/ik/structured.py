@@ -35,7 +35,7 @@ from cauto_opt.analysis.ik.problem import TARGET_SIZE, Objective, TargetKind, la
 from cauto_opt.errors import CompileError
 from cauto_opt.model.backbone import BackboneModel
 from cauto_opt.model.design import Design
-from cauto_opt.model.statics import LOAD_SIZE, compiled_statics, stiffness_scale
+from cauto_opt.model.statics import LOAD_SIZE, compiled_statics
 
 __all__ = ["NEWTON_MAX_ITER", "NEWTON_TOL", "StructuredIK", "supports"]
 
@@ -87,7 +87,6 @@ class StructuredIK:
         # the reference for the active set and the starting pose; compiled when a compiler works
         # (it does: the statics above were compiled)
         self._arc = ik_solver(design.replace(backbone_model="constant_curvature"), kind, objective, Method.COMPILED)
-        self._scale = stiffness_scale(design)
         self._violation_tol = VIOLATION_TOL
         nq, n = lay.nq, lay.n
         self._npar = model.n_params
@@ -154,7 +153,8 @@ class StructuredIK:
             return None
         bend = self.model.layout.bending
         tp = p[self._npar + LOAD_SIZE : self._npar + LOAD_SIZE + TARGET_SIZE][0:2]
-        scale = self._scale
+        # the NLP's row scaling at this parameter vector (the design's unless raw parameters say otherwise)
+        scale = np.asarray(self.model.stiffness_scale(list(p[: self._npar])), dtype=float)
         newton = np.zeros((nq + k, nq + k))
         newton[nq + np.arange(k), np.arange(bend.start, bend.stop)] = 1.0
         rhs = np.empty(nq + k)
