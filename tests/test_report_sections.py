@@ -97,6 +97,11 @@ def test_shaped_rows_are_the_stored_replays(twin_report):
         sh = st.artifacts()["shaped_trajectories"]
     assert sh["rows"]["auto"]["sway_mm"] < sh["rows"]["none"]["sway_mm"]
     assert sh["rows"]["auto"]["stop_s"] <= sh["rows"]["none"]["stop_s"] + sh["shaper"]["mode_period_s"] + 1e-9
+    # the shaped plan is what `cauto-opt trajectory` plans by default: the pretension chosen per plan,
+    # not below the static default, and the twin keeps every tendon taut while moving (issue 11)
+    assert sh["pretension_N"] >= sh["default_pretension_N"] > 0
+    assert sh["rows"]["auto"]["slack_fraction_moving"] == 0.0
+    assert sh["rows"]["auto"]["min_tension_moving_N"] >= sh["tension_min_N"]
 
 
 def test_rebuild_does_not_run_the_twin(twin_report, monkeypatch):

@@ -257,8 +257,11 @@ def _shaped_html(sh: Mapping[str, Any], figs: Figures, figure: Callable[[str, Pa
              f'<p class="note">The experiment path planned without shaping and with <code>--shaping auto</code> '
              f'({_e(shp["kind"])}: model mode {shp["mode_Hz"]:.3g} Hz, designed for {shp["design_frequency_Hz"]:.3g} Hz, '
              f'damping ratio {shp["damping_ratio"]:.3g}, adds {shp["duration_s"]:.3g} s; one damped mode period '
-             f'{shp["mode_period_s"]:.3g} s), both replayed in the twin. Sway: largest distance of {{S}} from the twin\'s '
-             'equilibrium under the final command after the commands stop.</p>']  # fmt: skip
+             f'{shp["mode_period_s"]:.3g} s), both replayed in the twin. '
+             + (f'Both at the pretension <code>cauto-opt trajectory</code> chooses for the shaped plan by default '
+                f'(tension forecast while moving): {sh["pretension_N"]:.3g} N, against the static default '
+                f'{sh["default_pretension_N"]:.3g} N. ' if "pretension_N" in sh else "")
+             + 'Sway: largest distance of {S} from the twin\'s equilibrium under the final command after the commands stop.</p>']  # fmt: skip
     n, a = sh["rows"]["none"], sh["rows"]["auto"]
     ratio = a["sway_mm"] / n["sway_mm"] if n["sway_mm"] else None
     rows = [

@@ -242,20 +242,35 @@ def twin_extras(study: Any, want_twin: bool, want_shaped: bool, animate: bool = 
         twin["timings"] = timings
         out["twin"] = twin
     if want_shaped:
+        from cauto_opt.analysis.trajectory import StaticsSettings
         from cauto_opt.analysis.trajectory.shaping import shaper_for
+        from cauto_opt.analysis.trajectory.tensions import plan_taut
 
         t3 = time.perf_counter()
         rate = plain.trajectory.rate_hz
-        sh = shaper_for(space, "auto", path.points[-1], rate_hz=rate)
-        shaped = plan_waypoints(space, path, PlannerSettings(rate_hz=rate), shaper=sh)
+        shapers: dict[int, Any] = {}
+
+        def make_shaped(sp: Any) -> Any:  # what `cauto-opt trajectory` plans by default: auto shaping ...
+            pth = experiment_path(sp)
+            shapers[id(sp)] = sh = shaper_for(sp, "auto", pth.points[-1], rate_hz=rate)
+            return plan_waypoints(sp, pth, PlannerSettings(rate_hz=rate), shaper=sh)
+
+        taut = plan_taut(design, make_shaped)  # ... with the pretension chosen per plan (tension forecast)
+        shaped, sh = taut.result, shapers[id(taut.space)]
         pr1, _, eq1 = _replay(design, shaped.trajectory)
+        # the unshaped plan at the same pretension, so the comparison isolates the shaping
+        space_t = planning_space(design, StaticsSettings(pretension_N=taut.pretension_N))
+        plain_t = plan_waypoints(space_t, experiment_path(space_t), PlannerSettings(rate_hz=rate))
+        pr0, _, eq0 = _replay(design, plain_t.trajectory)
         period = 1.0 / (sh.mode_Hz * math.sqrt(1.0 - sh.damping_ratio**2))
         out["shaped_trajectories"] = {
             "design": design.name,
             "shaper": {"kind": sh.kind, "mode_Hz": float(sh.mode_Hz), "design_frequency_Hz": float(sh.frequency_Hz),
                        "damping_ratio": float(sh.damping_ratio), "duration_s": float(sh.duration_s),
                        "mode_period_s": period},  # fmt: skip
-            "plans_ok": {"none": bool(plain.checks.ok), "auto": bool(shaped.checks.ok)},
+            "pretension_N": float(taut.pretension_N),
+            "default_pretension_N": float(StaticsSettings().resolved(design)[1]),
+            "plans_ok": {"none": bool(plain_t.checks.ok), "auto": bool(shaped.checks.ok)},
             "rows": {"none": pr0.row(), "auto": pr1.row()},
             "series": {"none": _sway_series(pr0, eq0), "auto": _sway_series(pr1, eq1)},
             "tension_min_N": design.tension_min_N,
