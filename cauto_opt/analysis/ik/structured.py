@@ -88,12 +88,18 @@ class StructuredIK:
         # (it does: the statics above were compiled)
         self._arc = ik_solver(design.replace(backbone_model="constant_curvature"), kind, objective, Method.COMPILED)
         self._violation_tol = VIOLATION_TOL
+        self._bend = model.layout.bending  # (a model's layout is rebuilt on each access)
+        self._design_params = model.parameter_vector(design)
+        self._design_scale = self._row_scale(self._design_params)
         nq, n = lay.nq, lay.n
         self._npar = model.n_params
         self._x = np.zeros((1, nq + n + LOAD_SIZE))
         self._out = (np.empty((1, nq)), np.empty((1, nq, nq)), np.empty((1, nq, n)), np.empty((1, n)))
         self._bounds: tuple[np.ndarray, ...] = ()
         self.fallbacks = 0
+
+    def _row_scale(self, params: np.ndarray) -> np.ndarray:
+        return np.asarray(self.model.stiffness_scale([float(v) for v in params]), dtype=float)
 
     def set_bounds(self, lbx: np.ndarray, ubx: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> None:
         """The NLP's bounds (:func:`~cauto_opt.analysis.ik.problem.bounds`)."""
@@ -129,7 +135,7 @@ class StructuredIK:
             side = np.where(f - lbx <= _ACTIVE_TOL_N, -1, np.where(ubx - f <= _ACTIVE_TOL_N, 1, 0))
         f = np.where(side < 0, lbx, np.where(side > 0, ubx, f))
         tp = p[self._npar + LOAD_SIZE : self._npar + LOAD_SIZE + TARGET_SIZE]
-        q[self.model.layout.bending] = tp[0:2]
+        q[self._bend] = tp[0:2]
         return q, f, side
 
     def solve_fixed_bounds(self, x0: np.ndarray, p: np.ndarray, lam_x0: np.ndarray, lam_g0: np.ndarray) -> list[np.ndarray]:
@@ -151,10 +157,11 @@ class StructuredIK:
         free = np.flatnonzero(side == 0)
         if free.size != k:  # not a square system: another active set (the SQP decides)
             return None
-        bend = self.model.layout.bending
+        bend = self._bend
         tp = p[self._npar + LOAD_SIZE : self._npar + LOAD_SIZE + TARGET_SIZE][0:2]
         # the NLP's row scaling at this parameter vector (the design's unless raw parameters say otherwise)
-        scale = np.asarray(self.model.stiffness_scale(list(p[: self._npar])), dtype=float)
+        par = p[: self._npar]
+        scale = self._design_scale if np.array_equal(par, self._design_params) else self._row_scale(par)
         newton = np.zeros((nq + k, nq + k))
         newton[nq + np.arange(k), np.arange(bend.start, bend.stop)] = 1.0
         rhs = np.empty(nq + k)
