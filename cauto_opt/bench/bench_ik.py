@@ -19,6 +19,12 @@ every target.
     virtual machine); both prebuilt, cold start per target. ``agree``: same solution within 1e-9.
 ``ik_sqp_vs_ipopt``
     Ours: the default :attr:`Method.SQP`; baseline: the prebuilt :attr:`Method.IPOPT` reference.
+``ik_vertebrae_compiled_vs_sqp``
+    The vertebra chain (N = 8): ours :attr:`Method.COMPILED` (Newton on the KKT conditions with
+    compiled statics), baseline the default :attr:`Method.SQP` on the same model; the label counts
+    the targets handed to the SQP.
+``ik_vertebrae_sqp_vs_ipopt``
+    The vertebra chain: the default SQP against the IPOPT reference.
 """
 
 from __future__ import annotations

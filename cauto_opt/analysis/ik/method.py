@@ -3,6 +3,10 @@
 :attr:`Method.SQP` and :attr:`Method.COMPILED` run the same algorithm (CasADi ``sqpmethod`` with the
 exact Hessian and the active-set QP solver ``qrqp``), once inside CasADi's virtual machine and once
 as generated C code compiled with the system C compiler (see :mod:`cauto_opt.analysis.ik.codegen`).
+For a model with shape coordinates (the vertebra chain) the SQP's C code is too large to compile
+(its Hessian of the Lagrangian holds third derivatives of the chain's energy): there
+:attr:`Method.COMPILED` solves bending targets by Newton's method on the KKT conditions with
+compiled statics (:mod:`cauto_opt.analysis.ik.structured`), the in-process SQP as its fallback.
 :attr:`Method.IPOPT` is the interior-point reference. Every solver is built once per (target kind,
 objective, tendon count) and cached; designs, loads and targets are parameters.
 
@@ -30,7 +34,8 @@ class Method(enum.Enum):
 
     #: CasADi sqpmethod + qrqp (exact Hessian), in CasADi's virtual machine.
     SQP = "sqp"
-    #: The same SQP as generated C code, compiled once with the system C compiler, called via ctypes.
+    #: The same SQP as generated C code, compiled once with the system C compiler, called via ctypes
+    #: (models with shape coordinates: Newton on the KKT conditions with compiled statics).
     COMPILED = "compiled"
     #: IPOPT interior point (reference).
     IPOPT = "ipopt"

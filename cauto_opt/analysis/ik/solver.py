@@ -158,8 +158,9 @@ class IKSolver:
     objective : Objective
     method : Method
         :attr:`Method.SQP` (default: in-process, nothing to compile), :attr:`Method.COMPILED` (the
-        same SQP as generated C; needs a C compiler and compiles once on first use, a few seconds,
-        then cached on disk) or the :attr:`Method.IPOPT` reference; ``cauto-opt bench --select ik_``
+        same SQP as generated C; needs a C compiler and compiles once on first use, then cached on
+        disk; for a model with shape coordinates, Newton on the KKT conditions with compiled statics,
+        :mod:`cauto_opt.analysis.ik.structured`, minutes to compile once) or the :attr:`Method.IPOPT` reference; ``cauto-opt bench --select ik_``
         measures them side by side. SQP stays the default even where a compiler exists, so that no
         call compiles C code by surprise; choose COMPILED for servo loops and large batches.
     """
