@@ -73,7 +73,7 @@ class StructuredIK:
     def __init__(self, design: Design, kind: TargetKind, objective: Objective, model: BackboneModel) -> None:
         if not supports(kind, objective, model):
             raise ValueError(f"StructuredIK does not handle {kind.name} / {objective.name} for {model.spec}")
-        from cauto_opt.analysis.ik.solver import VIOLATION_TOL, ik_solver
+        from cauto_opt.analysis.ik.solver import STATIONARITY_TOL, VIOLATION_TOL, ik_solver
 
         self.design = design
         self.model = model
@@ -88,6 +88,7 @@ class StructuredIK:
         # (it does: the statics above were compiled)
         self._arc = ik_solver(design.replace(backbone_model="constant_curvature"), kind, objective, Method.COMPILED)
         self._violation_tol = VIOLATION_TOL
+        self._stationarity_tol = STATIONARITY_TOL
         self._bend = model.layout.bending  # (a model's layout is rebuilt on each access)
         self._design_params = model.parameter_vector(design)
         self._design_scale = self._row_scale(self._design_params)
@@ -127,11 +128,12 @@ class StructuredIK:
             f = x0[lay.tension_slice].copy()
             side = np.where((lam_f < 0.0) & (f - lbx <= _ACTIVE_TOL_N), -1, np.where((lam_f > 0.0) & (ubx - f <= _ACTIVE_TOL_N), 1, 0))
         else:
-            arc = self._arc.solve_parameters(p)
-            if not arc.ok:
+            arc = self._arc  # its raw solve function: only the solution is needed here
+            xa, _, _, _, stat, viol = arc._fn(arc.initial_guess(p), p, *arc.bounds, arc._zeros_x, arc._zeros_g)
+            if not (float(stat[0]) <= self._stationarity_tol and float(viol[0]) <= self._violation_tol):
                 return None
-            q = self.model.coordinates_from_bending_coordinates(arc.bending_coordinates)
-            f = arc.tensions_N.copy()
+            q = self.model.coordinates_from_bending_coordinates(xa[arc.layout.coordinate_slice])
+            f = xa[arc.layout.tension_slice].copy()
             side = np.where(f - lbx <= _ACTIVE_TOL_N, -1, np.where(ubx - f <= _ACTIVE_TOL_N, 1, 0))
         f = np.where(side < 0, lbx, np.where(side > 0, ubx, f))
         tp = p[self._npar + LOAD_SIZE : self._npar + LOAD_SIZE + TARGET_SIZE]
