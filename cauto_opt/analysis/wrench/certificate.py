@@ -50,12 +50,64 @@ SSN_MAX_ITER = 30
 SSN_MAX_HALVINGS = 30
 SSN_ARMIJO = 1e-4
 SSN_REL_TOL = 1e-13
+#: A full Newton step is also accepted when it shrinks the residual by this factor (near the
+#: solution, e.g. from a warm start, the Armijo test on the dual function is lost in round-off).
+SSN_RESIDUAL_DECREASE = 0.5
 #: Free-set Jacobian counts as singular below this fraction of trace(A A^T); it is then regularised
 #: by this fraction of A A^T.
 SSN_WEAK_RTOL = 1e-9
 SSN_REGULARISATION = 1e-3
 #: |n_j . a_i| below this fraction of |a_i| means tendon i is parallel to facet j (free on it).
 PARALLEL_RTOL = 1e-9
+
+
+def gram2(a: np.ndarray) -> np.ndarray:
+    """``A A^T`` (k, 2, 2) of k matrices (k, 2, n), by explicit sums (faster than a batched einsum)."""
+    g = np.empty(a.shape[:1] + (2, 2))
+    a0, a1 = a[:, 0, :], a[:, 1, :]
+    g[:, 0, 0] = np.sum(a0 * a0, axis=1)
+    g[:, 1, 1] = np.sum(a1 * a1, axis=1)
+    g[:, 0, 1] = g[:, 1, 0] = np.sum(a0 * a1, axis=1)
+    return g
+
+
+def singular_values2(a: np.ndarray) -> np.ndarray:
+    """Singular values (k, 2), largest first, of k matrices (k, 2, n) in closed form.
+
+    ``s_0^2`` is the larger eigenvalue of ``A A^T``; ``s_1^2 = det(A A^T) / s_0^2`` with the
+    determinant as the sum of the squared 2 x 2 minors (Cauchy-Binet: no cancellation, exactly 0
+    for rank-deficient input).
+    """
+    n = a.shape[2]
+    g = gram2(a)
+    det = np.zeros(a.shape[0])
+    for i in range(n):
+        for j in range(i + 1, n):
+            det += (a[:, 0, i] * a[:, 1, j] - a[:, 1, i] * a[:, 0, j]) ** 2
+    half = 0.5 * (g[:, 0, 0] - g[:, 1, 1])
+    lam0 = 0.5 * (g[:, 0, 0] + g[:, 1, 1]) + np.sqrt(half * half + g[:, 0, 1] ** 2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        lam1 = np.where(lam0 > 0.0, det / lam0, 0.0)
+    return np.sqrt(np.stack([lam0, np.minimum(lam1, lam0)], axis=1))
+
+
+def solve2(g: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Solutions of k 2 x 2 systems ``g x = r`` (Cramer's rule): g (k, 2, 2), r (k, 2) or (k, 2, m)."""
+    det = g[:, 0, 0] * g[:, 1, 1] - g[:, 0, 1] * g[:, 1, 0]
+    if r.ndim == 2:
+        x0 = (g[:, 1, 1] * r[:, 0] - g[:, 0, 1] * r[:, 1]) / det
+        x1 = (g[:, 0, 0] * r[:, 1] - g[:, 1, 0] * r[:, 0]) / det
+        return np.stack([x0, x1], axis=1)
+    d = det[:, None]
+    x0 = (g[:, 1, 1, None] * r[:, 0] - g[:, 0, 1, None] * r[:, 1]) / d
+    x1 = (g[:, 0, 0, None] * r[:, 1] - g[:, 1, 0, None] * r[:, 0]) / d
+    return np.stack([x0, x1], axis=1)
+
+
+def min_eigenvalue2(g: np.ndarray) -> np.ndarray:
+    """Smaller eigenvalue (k,) of k symmetric 2 x 2 matrices (closed form)."""
+    half = 0.5 * (g[:, 0, 0] - g[:, 1, 1])
+    return 0.5 * (g[:, 0, 0] + g[:, 1, 1]) - np.sqrt(half * half + g[:, 0, 1] ** 2)
 
 
 @dataclass(frozen=True)
@@ -129,7 +181,7 @@ def zonotope_certificate(
     g_safe = np.where(valid & (g > 0.0), g, 1.0)
     t_j = np.where(valid, slack / g_safe, big)
     t0_j = np.where(valid, slack0 / g_safe, big)
-    sv = np.linalg.svd(a, compute_uv=False)  # (k, 2)
+    sv = singular_values2(a)  # (k, 2)
     full_rank = sv[:, -1] > RANK_RTOL * np.maximum(sv[:, 0], GENERATOR_EPS)
     jstar = np.argmin(rho_j, axis=1)
     rho = np.where(full_rank, rho_j[np.arange(k), jstar], -np.inf)
@@ -223,8 +275,9 @@ def _dual_value_steps(a: np.ndarray, m: np.ndarray, mu: np.ndarray, ref: float, 
 
 
 def box_qp_tensions(
-    a: np.ndarray, m: np.ndarray, f_ref: float, f_min: float, f_max: float
-) -> tuple[np.ndarray, np.ndarray]:
+    a: np.ndarray, m: np.ndarray, f_ref: float, f_min: float, f_max: float, mu_start: np.ndarray | None = None,
+    return_multipliers: bool = False,
+) -> tuple[np.ndarray, np.ndarray] | tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Exact minimiser of ``||F - F_ref 1||^2`` s.t. ``A F = m``, ``F_min <= F <= F_max`` (vectorised).
 
     Semismooth Newton on the dual: the KKT conditions are ``F = clip(F_ref + A^T mu, F_min, F_max)``
@@ -242,19 +295,31 @@ def box_qp_tensions(
         [N m].
     f_ref, f_min, f_max : float
         [N].
+    mu_start : ndarray, shape (k, 2), optional
+        Initial multipliers (a warm start, e.g. those of a nearby problem; NaN rows take the
+        default start, the multipliers of the problem without bounds). The solution is the same
+        (the problem is strictly convex), only the iterations to reach it change.
+    return_multipliers : bool
+        Also return the multipliers ``mu`` (k, 2) at the solution (for a later warm start).
 
     Returns
     -------
     tensions : ndarray, shape (k, n)
         [N], within the limits.
     converged : ndarray of bool, shape (k,)
+    mu : ndarray, shape (k, 2)
+        Only with ``return_multipliers``.
     """
     k, _, n = a.shape
-    gram = np.einsum("kdi,kei->kde", a, a)
-    scale = np.maximum(np.sqrt(np.trace(gram, axis1=1, axis2=2)), GENERATOR_EPS)
+    gram = gram2(a)
+    trace = gram[:, 0, 0] + gram[:, 1, 1]
+    scale = np.maximum(np.sqrt(trace), GENERATOR_EPS)
     eye = np.eye(2)
     reg = (GENERATOR_EPS * scale) ** 2
-    mu = np.linalg.solve(gram + reg[:, None, None] * eye, (m - f_ref * np.sum(a, axis=2))[..., None])[..., 0]
+    mu = solve2(gram + reg[:, None, None] * eye, m - f_ref * np.sum(a, axis=2))
+    if mu_start is not None:
+        warm = np.all(np.isfinite(mu_start), axis=1)
+        mu[warm] = mu_start[warm]
     tol = SSN_REL_TOL * scale * max(abs(f_max), 1.0)
     val, f = _dual_value(a, m, mu, f_ref, f_min, f_max)
     converged = np.zeros(k, dtype=bool)
@@ -266,20 +331,25 @@ def box_qp_tensions(
             break
         z = f_ref + np.einsum("kdi,kd->ki", a[act], mu[act])
         free = ((z > f_min) & (z < f_max)).astype(float)
-        jac = np.einsum("kdi,ki,kei->kde", a[act], free, a[act])
+        a_act = a[act]
+        jac = gram2(a_act * np.sqrt(free)[:, None, :])
         # Too few free tendons for a Newton step (e.g. all at a bound): regularise with the full Gram
         # matrix so the step moves the multipliers toward freeing some.
-        weak = np.linalg.eigvalsh(jac)[:, 0] < SSN_WEAK_RTOL * np.trace(gram[act], axis1=1, axis2=2)
+        weak = min_eigenvalue2(jac) < SSN_WEAK_RTOL * trace[act]
         jac = jac + np.where(weak, SSN_REGULARISATION, 0.0)[:, None, None] * gram[act] + reg[act, None, None] * eye
-        step = np.linalg.solve(jac, resid[act][..., None])[..., 0]
+        step = solve2(jac, resid[act])
         slope = np.einsum("kd,kd->k", resid[act], step)
         # Armijo backtracking s = 1, 1/2, 1/4, ...: the full step for all, then every remaining
         # halving at once for the poses it fails for (the first that passes is taken, as in a loop).
-        a_act, m_act, mu_act, val_act = a[act], m[act], mu[act], val[act]
+        m_act, mu_act, val_act = m[act], mu[act], val[act]
         new_mu, new_val, new_f = mu_act.copy(), val_act.copy(), f[act].copy()
         trial = mu_act + step
         tv, tf = _dual_value(a_act, m_act, trial, f_ref, f_min, f_max)
-        ok = tv >= val_act + SSN_ARMIJO * slope
+        # Armijo on the dual, or (close to the solution, where the dual's change is round-off) a
+        # full step that halves the residual: the semismooth Newton's local, quadratic regime.
+        r_old = np.max(np.abs(resid[act]), axis=1)
+        r_new = np.max(np.abs(m_act - np.einsum("kdi,ki->kd", a_act, tf)), axis=1)
+        ok = (tv >= val_act + SSN_ARMIJO * slope) | (r_new <= SSN_RESIDUAL_DECREASE * r_old)
         new_mu[ok], new_val[ok], new_f[ok] = trial[ok], tv[ok], tf[ok]
         idx = np.flatnonzero(~ok)
         if idx.size and SSN_MAX_HALVINGS > 1:
@@ -293,7 +363,7 @@ def box_qp_tensions(
             rows = np.flatnonzero(found)
             new_mu[sel], new_val[sel], new_f[sel] = trials[rows, h], tvh[rows, h], tfh[rows, h]
         mu[act], val[act], f[act] = new_mu, new_val, new_f
-    return f, converged
+    return (f, converged, mu) if return_multipliers else (f, converged)
 
 
 def length_range_over_box(s_f: np.ndarray, f_min: float | np.ndarray, f_max: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:

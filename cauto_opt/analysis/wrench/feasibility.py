@@ -69,7 +69,10 @@ import numpy as np
 
 from cauto_opt.analysis.wrench.certificate import (
     box_qp_tensions,
+    gram2,
     length_range_over_box,
+    singular_values2,
+    solve2,
     zonotope_certificate,
     zonotope_vertices,
 )
@@ -118,6 +121,9 @@ CLARABEL_FIXED_POINT_TOL_N = 1e-6
 #: The same for the exact enumeration QP (:mod:`.exact_lp`): its bounds are relaxed by
 #: QP_BOUND_RELAX_N, so successive passes move by round-off of that order [N].
 EXACT_QP_FIXED_POINT_TOL_N = 1e-8
+#: Tensions that alternate between the closed form and the enumeration QP (an optimum within the
+#: QP's bound relaxation of a length limit) are converged when they move by less than this [N].
+SOURCE_SWITCH_FIXED_POINT_TOL_N = 1e-6
 #: Where the nominal load cannot be held the tensions are clipped to the limits and the deflections
 #: follow them; those poses stop after this many iterations.
 NOT_HOLDABLE_ITER = 3
@@ -230,6 +236,9 @@ class WrenchFeasibilityBatch:
     vertex_structure_matrix, vertex_required : ndarray, shape (k, v, 2, n), (k, v, 2)
         Structure matrix and required bending force of every vertex problem (per vertex at its own
         equilibrium when exact; the linearised set's planar vertices otherwise).
+    vertex_length_rows : LengthRows or None
+        Tendon-length rows of every vertex problem, ``k v`` of them, vertex index fastest (exact);
+        None when linearised (the rows are common, :attr:`length_rows`).
     """
 
     theta_rad: np.ndarray
@@ -259,6 +268,7 @@ class WrenchFeasibilityBatch:
     worst_wrench: np.ndarray
     vertex_structure_matrix: np.ndarray
     vertex_required: np.ndarray
+    vertex_length_rows: LengthRows | None = None
 
     @property
     def approximate(self) -> bool:
@@ -361,7 +371,7 @@ def _rows_or_none(rows: LengthRows, idx: np.ndarray, lim: _Limits) -> LengthRows
 
 
 def _rank2(a: np.ndarray) -> np.ndarray:
-    return np.linalg.svd(a, compute_uv=False)[:, -1] > 0.0
+    return singular_values2(a)[:, -1] > 0.0
 
 
 def _margin(a: np.ndarray, m: np.ndarray, lim: _Limits, rows: LengthRows | None, upper: np.ndarray | None = None,
@@ -381,15 +391,17 @@ def _margin(a: np.ndarray, m: np.ndarray, lim: _Limits, rows: LengthRows | None,
     return (t, bind) if with_binding else t
 
 
-def _nominal_tensions(s: PoseStructure, lim: _Limits, rows: LengthRows) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _nominal_tensions(s: PoseStructure, lim: _Limits, rows: LengthRows, mu_start: np.ndarray | None = None
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     """Optimal nominal tensions: semismooth Newton (exact) where the lengths do not bind, Clarabel QP
     with the length rows where they do and the nominal load is holdable.
 
-    Returns tensions (k, n) used for the deflections (within the tension limits), the reported
-    tensions (NaN where not holdable) and the source per pose.
+    ``mu_start`` (k, 2): warm start of the semismooth Newton's multipliers (e.g. the previous
+    pass's). Returns tensions (k, n) used for the deflections (within the tension limits), the
+    reported tensions (NaN where not holdable), the source per pose and the multipliers (k, 2).
     """
     a, m0 = s.structure_matrix, s.required_nominal
-    f, conv = box_qp_tensions(a, m0, lim.ref, lim.lo, lim.hi)
+    f, conv, mu = box_qp_tensions(a, m0, lim.ref, lim.lo, lim.hi, mu_start=mu_start, return_multipliers=True)
     sf = np.einsum("kij,kj->ki", rows.rows, f)
     tol = max(lim.scale * LENGTH_TOL_M, QP_BOUND_RELAX_N)  # the QP below relaxes the rows by as much
     cert = conv & np.all((sf >= rows.low - tol) & (sf <= rows.high + tol), axis=1)
@@ -420,7 +432,7 @@ def _nominal_tensions(s: PoseStructure, lim: _Limits, rows: LengthRows) -> tuple
             holdable[idx] = True
     used = np.clip(f, lim.lo, lim.hi)
     reported = np.where(holdable[:, None], used, np.nan)
-    return used, reported, source
+    return used, reported, source, mu
 
 
 @dataclass(frozen=True)
@@ -431,16 +443,21 @@ class _Equilibrium:
     source: np.ndarray
     backbone_stiffness: np.ndarray
     converged: np.ndarray
+    multipliers: np.ndarray  # (k, 2) of the last tension QP (warm starts)
 
 
 def _fixed_point(design: Design, bending: np.ndarray, start: np.ndarray, load: Load | np.ndarray, lim: _Limits,
-                 f_start: np.ndarray | None = None) -> _Equilibrium:  # fmt: skip
+                 f_start: np.ndarray | None = None, mu_start: np.ndarray | None = None,
+                 stiffness_start: np.ndarray | None = None) -> _Equilibrium:  # fmt: skip
     """Deflections from rows 3-4 -> structure linearised there -> optimal tensions -> repeat.
 
     ``bending`` (k, 2) [rad], ``start`` (k, p) initial passive coordinates (``layout.passive``:
     dl, dphi and any shape coordinates), ``load`` one Load or (k, 13) vectors, ``f_start`` (k, n)
-    initial tensions (default ``F_ref`` clipped to the limits). At convergence the tensions are optimal for the linearisation at themselves: the KKT point of
-    the full problem (the one the inverse statics solves at this bending target).
+    initial tensions (default ``F_ref`` clipped to the limits), ``mu_start`` (k, 2) initial
+    multipliers of the tension QP (a warm start only; NaN: none), ``stiffness_start`` (k, p, p)
+    the passive tangent stiffness the first pass's chord iterations use (default: the bare
+    backbone's). At convergence the tensions are optimal for the linearisation at themselves: the
+    KKT point of the full problem (the one the inverse statics solves at this bending target).
     """
     k, n = bending.shape[0], design.n_tendons
     n_passive = start.shape[1]
@@ -452,10 +469,12 @@ def _fixed_point(design: Design, bending: np.ndarray, start: np.ndarray, load: L
     source_all = np.full(k, TensionSource.NONE, dtype=object)
     kblock = np.zeros((k, n_passive, n_passive))
     converged = np.zeros(k, dtype=bool)
+    mu = np.full((k, 2), np.nan) if mu_start is None else np.array(mu_start, dtype=float)
     active = np.arange(k)
     # The passive equilibrium runs residual-only (chord) iterations with the tangent stiffness of
     # the previous linearisation (first pass: the bare backbone's), one Jacobian per pass.
-    guess = np.broadcast_to(elastic_passive_stiffness(design), (k, n_passive, n_passive))
+    guess = np.broadcast_to(elastic_passive_stiffness(design) if stiffness_start is None else stiffness_start, (k, n_passive, n_passive))
+    prev_source = np.full(k, TensionSource.NONE, dtype=object)
     for it in range(FIXED_POINT_MAX_ITER):
         ld = load[active] if per_pose else load
         q_new, _, _ = axial_torsional_equilibrium(design, bending[active], f[active], ld, start=q[active], stiffness_guess=guess[active])
@@ -465,17 +484,26 @@ def _fixed_point(design: Design, bending: np.ndarray, start: np.ndarray, load: L
         if it == 0:
             guess = np.array(guess)
         guess[active] = kb
-        used, reported, source = _nominal_tensions(sub, lim, _length_rows(sub, lim))
+        used, reported, source, mu[active] = _nominal_tensions(sub, lim, _length_rows(sub, lim), mu[active])
         for fld in dataclasses.fields(PoseStructure):
             val = getattr(sub, fld.name)
+            if val is None:
+                continue
             if fld.name not in parts:
                 parts[fld.name] = np.zeros((k,) + val.shape[1:])
             parts[fld.name][active] = val
         reported_all[active], source_all[active], kblock[active] = reported, source, kb
         change = np.max(np.abs(used - f[active]), axis=1)
         f[active] = used
-        done = change <= np.where(source == TensionSource.CLARABEL, CLARABEL_FIXED_POINT_TOL_N,
-                                  np.where(source == TensionSource.EXACT_QP, EXACT_QP_FIXED_POINT_TOL_N, FIXED_POINT_TOL_N))  # fmt: skip
+        tol = np.where(source == TensionSource.CLARABEL, CLARABEL_FIXED_POINT_TOL_N,
+                       np.where(source == TensionSource.EXACT_QP, EXACT_QP_FIXED_POINT_TOL_N, FIXED_POINT_TOL_N))  # fmt: skip
+        # An optimum within the QP's relaxation of a length limit can alternate between the two
+        # sources (the closed form accepts it, the QP clips it to the relaxed row).
+        exact_pair = np.isin(source, (TensionSource.CLOSED_FORM, TensionSource.EXACT_QP)) & np.isin(
+            prev_source[active], (TensionSource.CLOSED_FORM, TensionSource.EXACT_QP))
+        tol = np.where(exact_pair & (source != prev_source[active]), SOURCE_SWITCH_FIXED_POINT_TOL_N, tol)
+        done = change <= tol
+        prev_source[active] = source
         converged[active[done]] = True
         done |= (source == TensionSource.NONE) & (it + 1 >= NOT_HOLDABLE_ITER)
         active = active[~done]
@@ -483,7 +511,7 @@ def _fixed_point(design: Design, bending: np.ndarray, start: np.ndarray, load: L
             break
     # Each pose's structure is linearised at the tensions of its last pass, its reported tensions
     # are the optimum of that linearisation (equal to within FIXED_POINT_TOL_N when converged).
-    return _Equilibrium(PoseStructure(**parts), f, reported_all, source_all, kblock, converged)
+    return _Equilibrium(PoseStructure(**parts), f, reported_all, source_all, kblock, converged, mu)
 
 
 @dataclass(frozen=True)
@@ -578,8 +606,44 @@ def _verdict(s: PoseStructure, dev: np.ndarray, lp_dev: np.ndarray, rows: Length
     return _Verdict(rho, t, np.ones(k, dtype=bool), feasible, (rho >= 0.0) & ~feasible, cert.limiting_facet, binding)
 
 
+def _vertex_predictor(s: PoseStructure, eq: _Equilibrium, dev: np.ndarray, dev_w: np.ndarray, passive: slice,
+                      lim: _Limits) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """Start of every vertex's fixed point: the nominal equilibrium's first-order prediction.
+
+    Tensions: the optimum (tension limits only) of the linearised bending rows
+    ``A F = m_0 + B (w_v - w_0)`` by the semismooth Newton, started from one Newton step of the
+    nominal problem's KKT equations with its active set,
+    ``mu_v = mu_0 + (A_free A_free^T)^-1 B (w_v - w_0)``, the tensions ``clip(F_ref + A^T mu_v)``; passive
+    coordinates ``q_0 + dq/dF (F_v - F_0) + dq/dw (w_v - w_0)``. Only a starting point: each vertex
+    then converges to its own equilibrium (its QP warm-started from ``mu_v``).
+
+    Returns tensions (k v, n), passive coordinates (k v, p) and QP multipliers (k v, 2), vertex
+    index fastest.
+    """
+    a_nom = s.structure_matrix
+    k, _, n = a_nom.shape
+    v = dev.shape[2]
+    mu0 = eq.multipliers
+    z0 = lim.ref + np.einsum("kdi,kd->ki", a_nom, np.nan_to_num(mu0))
+    free = (z0 > lim.lo) & (z0 < lim.hi)
+    jac = gram2(a_nom * free[:, None, :])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dmu = solve2(np.repeat(jac, v, axis=0), dev.transpose(0, 2, 1).reshape(-1, 2)).reshape(k, v, 2)
+    mu = (mu0[:, None, :] + dmu).reshape(k * v, 2)
+    mu[~np.all(np.isfinite(mu), axis=1)] = np.nan
+    # that start, polished by the semismooth Newton into the optimum of the linearised rows
+    m = (s.required_nominal[:, :, None] + dev).transpose(0, 2, 1).reshape(-1, 2)
+    f, ok, mu = box_qp_tensions(np.repeat(a_nom, v, axis=0), m, lim.ref, lim.lo, lim.hi, mu_start=mu, return_multipliers=True)
+    f = np.where(ok[:, None], f, np.repeat(eq.used, v, axis=0))
+    mu[~ok] = np.nan
+    df = (f - np.repeat(s.linearisation_tensions, v, axis=0)).reshape(k, v, n)
+    dq = np.einsum("kpn,kvn->kvp", s.passive_tension_sensitivity, df) + np.einsum("kpw,vw->kvp", s.passive_load_sensitivity, dev_w)
+    q = s.coordinates[:, None, passive] + dq
+    return f, q.reshape(k * v, -1), mu
+
+
 def _take_structure(s: PoseStructure, idx: np.ndarray) -> PoseStructure:
-    return PoseStructure(**{f.name: getattr(s, f.name)[idx] for f in dataclasses.fields(PoseStructure)})
+    return PoseStructure(**{f.name: getattr(s, f.name)[idx] for f in dataclasses.fields(PoseStructure) if getattr(s, f.name) is not None})
 
 
 def _lp_vertices(s: PoseStructure, loads: LoadCase, dev: np.ndarray) -> np.ndarray:
@@ -648,8 +712,9 @@ def wrench_feasibility_batch(
         per_vertex = np.stack([
             Load.from_design(design, loads.payload_kg, tuple(loads.base_roll_pitch_rad), centre + w).vector() for w in dev_w
         ])  # fmt: skip
-        eqv = _fixed_point(design, np.repeat(bending, v, axis=0), np.repeat(s.coordinates[:, passive], v, axis=0), np.tile(per_vertex, (k, 1)), lim,
-                           f_start=np.repeat(eq.used, v, axis=0))  # fmt: skip
+        f_pred, q_pred, mu_pred = _vertex_predictor(s, eq, dev, dev_w, passive, lim)
+        eqv = _fixed_point(design, np.repeat(bending, v, axis=0), q_pred, np.tile(per_vertex, (k, 1)), lim,
+                           f_start=f_pred, mu_start=mu_pred, stiffness_start=np.repeat(eq.backbone_stiffness, v, axis=0))  # fmt: skip
         sv = eqv.structure
         rows_v = _length_rows(sv, lim)
         vv = _single_wrench_verdict(sv, rows_v, lim, settings.method)
@@ -673,11 +738,13 @@ def wrench_feasibility_batch(
         worst_wrench = centre + dev_w[worst]
         vertex_a = sv.structure_matrix.reshape(k, v, 2, n)
         vertex_m = sv.required_nominal.reshape(k, v, 2)
+        vertex_rows = rows_v
     elif exact:
         rows = _length_rows(s, lim)
         verdict = _single_wrench_verdict(s, rows, lim, settings.method)
         worst_wrench = np.broadcast_to(loads.centre_wrench + dev_w[0], (k, dev_w.shape[1])).copy()
         vertex_a, vertex_m = s.structure_matrix[:, None], s.required_nominal[:, None]
+        vertex_rows = rows
     else:
         direct = np.einsum("kiw,vw->kiv", s.length_load_map, dev_w)  # (k, n, v) [m]
         rows = _length_rows(s, lim, np.min(direct, axis=2), np.max(direct, axis=2))
@@ -686,6 +753,7 @@ def wrench_feasibility_batch(
         worst_wrench = np.full((k, dev_w.shape[1]), np.nan)  # the linearised set has no single worst wrench
         vertex_a = np.broadcast_to(s.structure_matrix[:, None], (k, lp_dev.shape[2], 2, n))
         vertex_m = (s.required_nominal[:, :, None] + lp_dev).transpose(0, 2, 1)
+        vertex_rows = None
     in_ws = th <= design.bending_angle_max_rad + THETA_LIMIT_TOL_RAD
     reported = eq.reported
     lengths = s.tendon_lengths + np.einsum("kij,kj->ki", s.length_sensitivity, reported - s.linearisation_tensions)
@@ -717,6 +785,7 @@ def wrench_feasibility_batch(
         worst_wrench=worst_wrench,
         vertex_structure_matrix=vertex_a,
         vertex_required=vertex_m,
+        vertex_length_rows=vertex_rows,
     )
 
 

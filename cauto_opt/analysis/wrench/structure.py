@@ -202,6 +202,11 @@ class PoseStructure:
     passive_stiffness : ndarray, shape (k, p, p)
         ``K_q = d r_q / d q`` on the passive rows at ``(q_0, F_0)``: the backbone's tangent
         stiffness in the non-actuated directions (wrench closure needs it positive definite).
+    passive_tension_sensitivity : ndarray, shape (k, p, n), optional
+        ``dq/dF = K_q^-1 A_q``: response of the passive coordinates to the tensions [m/N, rad/N].
+    passive_load_sensitivity : ndarray, shape (k, p, 6), optional
+        ``dq/dw = K_q^-1 (J_pose^T)_q``: their response to the external wrench (predictors of
+        nearby equilibria; None where not computed).
     """
 
     coordinates: np.ndarray
@@ -215,6 +220,8 @@ class PoseStructure:
     length_sensitivity: np.ndarray
     length_load_map: np.ndarray
     passive_stiffness: np.ndarray
+    passive_tension_sensitivity: np.ndarray | None = None
+    passive_load_sensitivity: np.ndarray | None = None
 
 
 def load_vectors(load: Load | np.ndarray, k: int) -> np.ndarray:
@@ -225,6 +232,18 @@ def load_vectors(load: Load | np.ndarray, k: int) -> np.ndarray:
     if lv.shape != (k, LOAD_SIZE):
         raise ValueError(f"per-pose load vectors must have shape ({k}, {LOAD_SIZE}), got {lv.shape}")
     return lv.T
+
+
+def _solve_small(k: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """``k^-1 r`` for k (m, p, p), r (m, p, c): Cramer's rule for p = 2 (the constant-curvature
+    model's axial and torsion rows; a batched LAPACK solve costs several times more), else LAPACK."""
+    if k.shape[1] != 2:
+        return np.linalg.solve(k, r)
+    det = (k[:, 0, 0] * k[:, 1, 1] - k[:, 0, 1] * k[:, 1, 0])[:, None]
+    out = np.empty(r.shape)
+    out[:, 0] = (k[:, 1, 1, None] * r[:, 0] - k[:, 0, 1, None] * r[:, 1]) / det
+    out[:, 1] = (k[:, 0, 0, None] * r[:, 1] - k[:, 1, 0, None] * r[:, 0]) / det
+    return out
 
 
 def pose_structure(design: Design, q: np.ndarray, tensions: np.ndarray, load: Load | np.ndarray) -> PoseStructure:
@@ -263,8 +282,8 @@ def pose_structure(design: Design, q: np.ndarray, tensions: np.ndarray, load: Lo
     lengths = out[5]
     c, kq = jac[:, bend, passive], jac[:, passive, passive]
     a_q = a_full[:, passive, :]
-    dq_df = np.linalg.solve(kq, a_q)  # (k, p, n)
-    dq_dw = np.linalg.solve(kq, jt[:, passive, :])  # (k, p, 6)
+    dq_df = _solve_small(kq, a_q)  # (k, p, n)
+    dq_dw = _solve_small(kq, jt[:, passive, :])  # (k, p, 6)
     j_lq = -a_q.transpose(0, 2, 1)  # d l / d q, (k, n, p)
     a_red = a_full[:, bend, :] - c @ dq_df
     m_red = (elastic - load_force)[:, bend] - np.einsum("kdi,ki->kd", c @ dq_df, f0)
@@ -280,6 +299,8 @@ def pose_structure(design: Design, q: np.ndarray, tensions: np.ndarray, load: Lo
         length_sensitivity=j_lq @ dq_df,
         length_load_map=j_lq @ dq_dw,
         passive_stiffness=kq,
+        passive_tension_sensitivity=dq_df,
+        passive_load_sensitivity=dq_dw,
     )
 
 
@@ -361,7 +382,7 @@ def axial_torsional_equilibrium(
             if not np.any(active):
                 return q[:, passive], res, None
             rows, r = rows[active], r[active]
-            q[rows, passive] -= np.linalg.solve(guess[rows], r[..., None])[..., 0]
+            q[rows, passive] -= _solve_small(guess[rows], r[..., None])[..., 0]
         # the rest by Newton's method from where the chord left them
         sub_q, sub_res, _ = axial_torsional_equilibrium(design, bending[rows], f[rows], lv[rows] if per_pose else load, q[rows, passive])
         q[rows, passive], res[rows] = sub_q, sub_res
@@ -377,7 +398,7 @@ def axial_torsional_equilibrium(
         active = res[rows] > _NEWTON_TOL
         if not np.any(active):
             break
-        q[rows[active], passive] -= np.linalg.solve(j[active], r[active][..., None])[..., 0]
+        q[rows[active], passive] -= _solve_small(j[active], r[active][..., None])[..., 0]
         rows = rows[active]
     return q[:, passive], res, jac
 
