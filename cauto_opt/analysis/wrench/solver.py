@@ -16,6 +16,15 @@ tension margin (LP)
 
 Problems are cached by shape; a batch smaller than the compiled size is padded with copies of its
 first pose. Bad solver status raises :class:`~cauto_opt.errors.CautoOptError`.
+
+The tension-margin LP is also built for Clarabel directly (:func:`solve_tension_margin`, the
+default): its sparsity pattern -- one block per pose, ``v`` tension vectors sharing the pose's
+margin ``t`` -- depends only on ``(K, v, n)`` and whether there are length rows, so it is built
+once per shape (row and column indices, the permutation into compressed-column order, and a
+Clarabel solver whose data are then replaced by ``update``); per call only the numbers (the
+structure matrices, length rows and right-hand sides) are written into it. Same problem, same
+solver as the cvxpy form (:func:`solve_tension_margin_cvxpy`, kept as the reference), without
+cvxpy's per-solve canonicalisation.
 """
 
 from __future__ import annotations
@@ -23,12 +32,14 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 
+import clarabel
 import cvxpy as cp
 import numpy as np
+import scipy.sparse as sps
 
 from cauto_opt.errors import CautoOptError
 
-__all__ = ["LengthRows", "solve_tension_distribution", "solve_tension_margin"]
+__all__ = ["LengthRows", "solve_tension_distribution", "solve_tension_margin", "solve_tension_margin_cvxpy"]
 
 #: Compiled batch sizes (powers of two); larger batches are split into chunks of the largest
 #: (padding e.g. 366 poses to 512 cost more interior-point work than a second solve of 256).
@@ -206,10 +217,12 @@ def _tension_lp(n: int, k: int, v: int, f_min: float, f_max: float, with_lengths
     return _LP(prob, ax, ay, mx, my, rows, llo, lhi, t, f)
 
 
-def solve_tension_margin(
+def solve_tension_margin_cvxpy(
     a: np.ndarray, m0: np.ndarray, dev: np.ndarray, f_min: float, f_max: float, lengths: LengthRows | None = None
 ) -> np.ndarray:
-    """Tension margin at k poses by linear programming (Clarabel, batched).
+    """Tension margin at k poses by linear programming (cvxpy DPP problem solved by Clarabel, batched).
+
+    The reference form of :func:`solve_tension_margin` (same arguments, same result).
 
     Parameters
     ----------
@@ -261,8 +274,148 @@ def solve_tension_margin(
                 continue
             for i in range(sl.start, sl.stop):
                 one = slice(i, i + 1)
-                out[i] = solve_tension_margin(a[one], m0[one], dev[one], f_min, f_max, lengths.take(np.arange(i, i + 1)) if with_lengths else None)[0]
+                out[i] = solve_tension_margin_cvxpy(a[one], m0[one], dev[one], f_min, f_max, lengths.take(np.arange(i, i + 1)) if with_lengths else None)[0]
             continue
         _check(lp.problem, "tension-margin")
         out[sl] = lp.t.value[:chunk, 0]
+    return out
+
+
+#: Poses per direct Clarabel tension-margin problem; larger batches are chunked. One interior-point
+#: solve runs until its slowest block has converged, so beyond a few dozen poses a bigger batch costs
+#: more per pose, not less (16 was the cheapest per pose on the larmbot preset's LPs).
+DIRECT_BATCH_SIZES = (1, 4, 16)
+_DIRECT_OK = (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved)
+
+
+@dataclass(frozen=True, eq=False)
+class _DirectLP:
+    """The tension-margin LP of K poses x v vertices for Clarabel, in the equilibrium's null space.
+
+    Per pose the tensions holding vertex j are ``F = F_p,j + N z_j`` (``N`` a basis of the null
+    space of ``A``, ``d = n - 2`` columns; :func:`~.exact_lp._reduce`), so the LP is
+    ``min -sum_k t_k`` s.t. ``g_r . z_j + t <= h_jr`` for every limit row r (tension max/min, length
+    max/min): ``d + 1`` unknowns per vertex and no equality rows. ``x`` per pose: ``z`` of the v
+    vertices, then ``t``.
+    """
+
+    k: int
+    v: int
+    d: int
+    n_rows_per_vertex: int
+    indices: np.ndarray  # CSC row indices
+    indptr: np.ndarray
+    position: np.ndarray  # COO entry -> CSC position
+    shape: tuple[int, int]
+    solver: list  # [clarabel.DefaultSolver | None], created on first solve, then updated
+
+
+@functools.lru_cache(maxsize=16)
+def _direct_lp(k: int, v: int, d: int, nr: int) -> _DirectLP:
+    nx = v * d + 1
+    pose = np.arange(k)[:, None, None]
+    vert = np.arange(v)[None, :, None]
+    lim = np.arange(nr)[None, None, :]
+    row = (pose * v + vert) * nr + lim  # (k, v, nr)
+    col_z = (pose * nx + vert * d)[..., None] + np.arange(d)  # (k, v, 1, d)
+    rows = [np.broadcast_to(row[..., None], (k, v, nr, d)).ravel(), row.ravel()]
+    cols = [np.broadcast_to(col_z, (k, v, nr, d)).ravel(), np.broadcast_to((np.arange(k) * nx + v * d)[:, None, None], (k, v, nr)).ravel()]
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    order = np.lexsort((r, c))
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(c, minlength=k * nx))]).astype(np.int64)
+    position = np.empty_like(order)
+    position[order] = np.arange(order.size)
+    return _DirectLP(k, v, d, nr, r[order].astype(np.int64), indptr, position, (k * v * nr, k * nx), [None])
+
+
+def _direct_solve(lp: _DirectLP, g: np.ndarray, h: np.ndarray) -> tuple[bool, np.ndarray]:
+    """Solve the batch: ``g`` (K, nr, d) limit rows in z, ``h`` (K, v, nr) their right-hand sides."""
+    k, v, nr = lp.k, lp.v, lp.n_rows_per_vertex
+    data = np.empty(lp.position.size)
+    data[lp.position] = np.concatenate([np.broadcast_to(g[:, None], (k, v, nr, lp.d)).ravel(), np.ones(k * v * nr)])
+    b = np.minimum(h.ravel(), UNBOUNDED_N)
+    nx = v * lp.d + 1
+    if lp.solver[0] is None:
+        q = np.zeros(lp.shape[1])
+        q[nx - 1 :: nx] = -1.0
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        settings.presolve_enable = False  # keeps the pattern, so later calls only update the data
+        # Batches skip the iterative refinement of the KKT solves (margins within ~1e-10 N of it
+        # on the preset, a quarter of the time); a pose solved alone (the fallback) keeps it.
+        settings.iterative_refinement_enable = k == 1
+        a_mat = sps.csc_matrix((data, lp.indices, lp.indptr), shape=lp.shape)
+        lp.solver[0] = clarabel.DefaultSolver(sps.csc_matrix((lp.shape[1], lp.shape[1])), q, a_mat, b,
+                                              [clarabel.NonnegativeConeT(lp.shape[0])], settings)  # fmt: skip
+    else:
+        lp.solver[0].update(A=data, b=b)
+    sol = lp.solver[0].solve()
+    return sol.status in _DIRECT_OK, np.asarray(sol.x)[nx - 1 :: nx]
+
+
+def _direct_bucket(k: int) -> int:
+    for size in DIRECT_BATCH_SIZES:
+        if size >= k:
+            return size
+    return DIRECT_BATCH_SIZES[-1]
+
+
+def solve_tension_margin(
+    a: np.ndarray, m0: np.ndarray, dev: np.ndarray, f_min: float, f_max: float, lengths: LengthRows | None = None
+) -> np.ndarray:
+    """Tension margin at k poses by linear programming (Clarabel called directly, batched).
+
+    Parameters
+    ----------
+    a : ndarray, shape (k, 2, n)
+        Structure matrices (rank 2) [N m / N].
+    m0 : ndarray, shape (k, 2)
+        Nominal required bending forces [N m].
+    dev : ndarray, shape (k, 2, v)
+        Deviations of the required-set vertices [N m].
+    f_min, f_max : float
+        Tension limits [N].
+    lengths : LengthRows, optional
+        Tendon-length limits, the same for every vertex; none by default.
+
+    Returns
+    -------
+    t : ndarray, shape (k,)
+        Tension margin [N]: the largest ``t`` such that every required wrench is held with the
+        tensions in ``[F_min + t, F_max - t]`` and the length rows in ``[low + t, high - t]``;
+        >= 0 iff every required wrench can be held within both kinds of limit. NaN where Clarabel
+        cannot solve a pose on its own (never counted feasible).
+    """
+    from cauto_opt.analysis.wrench.exact_lp import _reduce  # the null-space reduction of the enumeration LP
+
+    k, _, n = a.shape
+    v = dev.shape[2]
+    with_lengths = lengths is not None
+    rep = np.repeat(np.arange(k), v)
+    m_all = (m0[:, :, None] + dev).transpose(0, 2, 1).reshape(-1, 2)
+    if with_lengths:
+        low, high = np.maximum(lengths.low, -UNBOUNDED_N), np.minimum(lengths.high, UNBOUNDED_N)
+        _, _, _, g_all, h_all, rank2 = _reduce(a[rep], m_all, f_min, f_max, lengths.rows[rep], low[rep], high[rep])
+    else:
+        _, _, _, g_all, h_all, rank2 = _reduce(a[rep], m_all, f_min, f_max, None, None, None)
+    nr = g_all.shape[1]
+    g_pose = g_all.reshape(k, v, nr, n - 2)[:, 0]  # the same null space for every vertex of a pose
+    h_pose = h_all.reshape(k, v, nr)
+    full_rank = np.all(rank2.reshape(k, v), axis=1)
+    out = np.full(k, np.nan)
+    size = _direct_bucket(k)
+    for start in range(0, k, size):
+        sl = slice(start, min(k, start + size))
+        chunk = sl.stop - sl.start
+        kk = _direct_bucket(chunk)
+        lp = _direct_lp(kk, v, n - 2, nr)
+        ok, t = _direct_solve(lp, _pad(g_pose[sl], kk), _pad(h_pose[sl], kk))
+        if ok:
+            out[sl] = np.where(full_rank[sl], t[:chunk], np.nan)
+        elif chunk == 1 and kk == 1:
+            out[sl] = np.nan
+        else:  # a badly scaled pose can fail the whole batch: pose by pose
+            for i in range(sl.start, sl.stop):
+                one = np.arange(i, i + 1)
+                out[i] = solve_tension_margin(a[one], m0[one], dev[one], f_min, f_max, lengths.take(one) if with_lengths else None)[0]
     return out
