@@ -143,3 +143,25 @@ def test_plots_png_and_svg(heavy_ws, tmp_path):
 def test_bad_grid_input(design, kw):
     with pytest.raises(InputError):
         wrench_feasible_workspace(design, **kw)
+
+
+def test_map_progress_counts_every_load_case_chunk_and_bisection(design):
+    """Issue 15 item 8: `cauto-opt map` shows progress per load case and chunk of the grid, then the
+    boundary bisection; the counter reaches its total (cases x chunks + bisection steps)."""
+    import io
+
+    from cauto_opt.analysis.wrench import maps
+    from cauto_opt.progress import Progress
+
+    stream = io.StringIO()
+    prog = Progress("map", 0, enabled=True, stream=stream, interval_s=0.0)
+    cases = [LoadCase(payload_kg=0.8, name="light"), LoadCase(payload_kg=3.0, wrench_box=(1.0, 1.0, 0.0, 0.0, 0.0, 0.0), name="heavy")]
+    ws = wrench_feasible_workspace(design, cases, math.radians(1.0), math.radians(6.0), progress=prog)
+    k = ws.map.n_poses + ws.map.phi_rad.size
+    chunks = math.ceil(k / maps.MAP_CHUNK_POSES)
+    assert prog.total == 2 * chunks + maps.BOUNDARY_BISECTIONS
+    text = stream.getvalue()
+    assert "light: poses 1-" in text and "heavy: poses 1-" in text, text
+    assert f"poses {k - (k - 1) % maps.MAP_CHUNK_POSES}-{k} of {k}" in text, text
+    assert text.rstrip().splitlines()[-1].startswith("map: ")
+    assert prog.done >= 2 * chunks  # the grid is all counted; bisection steps stop early once settled

@@ -16,6 +16,7 @@ from cauto_opt.analysis.wrench.problem import DEFAULT_PHI_STEP_RAD, DEFAULT_THET
 from cauto_opt.cli.cmd_feasible import add_load_arguments, load_cases_from_args, parse_finite, settings_from_args
 from cauto_opt.cli.common import add_common_arguments, design_from_args, emit, to_jsonable
 from cauto_opt.errors import InputError
+from cauto_opt.progress import Progress
 
 __all__ = ["register"]
 
@@ -61,7 +62,8 @@ def run(args: argparse.Namespace) -> int:
     phi_step = parse_finite(args.phi_step, "--phi-step", "deg")
     out = _writable_directory(args.out)
     t0 = time.perf_counter()
-    ws = wrench_feasible_workspace(design, cases, math.radians(theta_step), math.radians(phi_step), settings)
+    ws = wrench_feasible_workspace(design, cases, math.radians(theta_step), math.radians(phi_step), settings,
+                                   progress=Progress("map", 0))  # fmt: skip
     elapsed = time.perf_counter() - t0
     files = [str(p) for p in write_map_csv(ws, out)]
     if not args.no_plots:

@@ -41,6 +41,10 @@ for a 2 N axial force on the preset). For the larmbot preset, 0.8 kg and the box
 ``tests/test_wrench.py::test_linearised_vertex_model_error_as_stated_in_the_docstring``). With
 ``EXACT`` every vertex of the set runs its own fixed point (its own equilibrium and optimal
 tensions, so its stroke check is exact too) and the margins are the smallest over the vertices.
+All poses x vertices run as one batch; each vertex starts from the nominal equilibrium's
+first-order prediction of its tensions and deflections (:func:`_vertex_predictor`), which only
+saves passes: the fixed point it converges to is the vertex's own (checked against each vertex
+analysed alone in ``tests/test_wrench_fast.py``).
 
 Verdict and margins (:attr:`FeasibilityMethod.CLOSED_FORM`, default): the zonotope certificate
 (:mod:`.certificate`, tension limits only, exact) rejects; where it accepts, the stroke cannot bind

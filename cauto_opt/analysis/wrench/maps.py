@@ -53,6 +53,7 @@ from cauto_opt.analysis.wrench.problem import (
 )
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import Design
+from cauto_opt.progress import SILENT, Progress
 
 __all__ = [
     "DEFAULT_PHI_STEP_RAD",
@@ -66,6 +67,9 @@ __all__ = [
 
 #: Bisection steps that locate the feasible boundary inside its grid step (to 1/2^n of it).
 BOUNDARY_BISECTIONS = 6
+#: Grid poses analysed per call of the per-pose analysis (one progress step per load case and chunk;
+#: also bounds the memory of the exact path's poses x vertices arrays).
+MAP_CHUNK_POSES = 1024
 #: Default grid steps: theta 0.5 deg, phi 2 deg.
 _FULL_TURN = 2.0 * math.pi
 
@@ -213,23 +217,41 @@ def _grid(design: Design, theta_step: float, phi_step: float) -> tuple[np.ndarra
     return theta, phi, geo
 
 
-def _combine(design: Design, th: np.ndarray, ph: np.ndarray, cases: tuple[LoadCase, ...], settings: FeasibilitySettings) -> dict[str, np.ndarray]:
+def _one_case(design: Design, th: np.ndarray, ph: np.ndarray, case: LoadCase, settings: FeasibilitySettings) -> dict[str, np.ndarray]:
+    r = wrench_feasibility_batch(design, th, ph, case, settings)
+    with np.errstate(invalid="ignore"):
+        tmax = np.max(r.tensions_N, axis=1)
+        tmin = np.min(r.tensions_N, axis=1)
+    return {
+        "binding": np.array(["+".join(r.binding_labels(i)) for i in range(th.size)], dtype=object),
+        "feasible": r.feasible,
+        "wrench_closure": r.wrench_closure,
+        "capacity_margin": r.capacity_margin,
+        "tension_margin_N": r.tension_margin_N,
+        "tension_max_N": tmax,
+        "tension_min_N": tmin,
+    }
+
+
+def _n_chunks(k: int) -> int:
+    return max(1, math.ceil(k / MAP_CHUNK_POSES))
+
+
+def _combine(design: Design, th: np.ndarray, ph: np.ndarray, cases: tuple[LoadCase, ...], settings: FeasibilitySettings,
+             progress: Progress = SILENT, chunked: bool = False) -> dict[str, np.ndarray]:  # fmt: skip
+    """Per pose: feasible for every case, the smallest margins over them. With ``chunked`` the poses
+    go in chunks of MAP_CHUNK_POSES, each advancing ``progress`` by one."""
     out: dict[str, np.ndarray] = {}
     for c in cases:
-        r = wrench_feasibility_batch(design, th, ph, c, settings)
-        with np.errstate(invalid="ignore"):
-            tmax = np.max(r.tensions_N, axis=1)
-            tmin = np.min(r.tensions_N, axis=1)
-        labels = np.array(["+".join(r.binding_labels(i)) for i in range(th.size)], dtype=object)
-        cur = {
-            "binding": labels,
-            "feasible": r.feasible,
-            "wrench_closure": r.wrench_closure,
-            "capacity_margin": r.capacity_margin,
-            "tension_margin_N": r.tension_margin_N,
-            "tension_max_N": tmax,
-            "tension_min_N": tmin,
-        }
+        if chunked:
+            parts = []
+            for start in range(0, th.size, MAP_CHUNK_POSES):
+                sl = slice(start, min(th.size, start + MAP_CHUNK_POSES))
+                parts.append(_one_case(design, th[sl], ph[sl], c, settings))
+                progress.advance(note=f"{c.name}: poses {sl.start + 1}-{sl.stop} of {th.size}")
+            cur = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+        else:
+            cur = _one_case(design, th, ph, c, settings)
         if not out:
             out = cur
             continue
@@ -249,6 +271,7 @@ def wrench_feasibility_map(
     theta_step_rad: float = DEFAULT_THETA_STEP_RAD,
     phi_step_rad: float = DEFAULT_PHI_STEP_RAD,
     settings: FeasibilitySettings | None = None,
+    progress: Progress = SILENT,
 ) -> WrenchMap:
     """Feasibility, margins and tensions on a polar grid over the geometric workspace.
 
@@ -261,6 +284,9 @@ def wrench_feasibility_map(
         Largest grid steps [rad]; the grid uses the largest step not above them that divides the
         range evenly.
     settings : FeasibilitySettings, optional
+    progress : Progress, optional
+        Advanced once per load case and chunk of ``MAP_CHUNK_POSES`` poses (its total is set here
+        unless the caller counts more steps, as :func:`wrench_feasible_workspace` does).
 
     Returns
     -------
@@ -277,7 +303,9 @@ def wrench_feasibility_map(
     # Grid poses and, appended, one pose on the bending limit of every direction.
     th_all = np.concatenate([tt.ravel(), limit])
     ph_all = np.concatenate([pp.ravel(), phi])
-    res = _combine(design, th_all, ph_all, cases, settings)
+    if progress is not SILENT and not progress.total:
+        progress.total = len(cases) * _n_chunks(th_all.size)
+    res = _combine(design, th_all, ph_all, cases, settings, progress, chunked=True)
     grid = {k: v[: n_t * n_p].reshape(n_t, n_p) for k, v in res.items()}
     return WrenchMap(
         theta_rad=theta,
@@ -330,7 +358,8 @@ def _brackets(m: WrenchMap) -> tuple[np.ndarray, np.ndarray]:
     return last, nxt
 
 
-def _refine(design: Design, cases: tuple[LoadCase, ...], settings: FeasibilitySettings, m: WrenchMap) -> tuple[np.ndarray, tuple[str, ...]]:
+def _refine(design: Design, cases: tuple[LoadCase, ...], settings: FeasibilitySettings, m: WrenchMap,
+            progress: Progress = SILENT) -> tuple[np.ndarray, tuple[str, ...]]:  # fmt: skip
     """Feasible boundary per direction by bisection of the per-pose verdict inside its grid bracket,
     and what stops each direction (the binding limits at the first infeasible angle found)."""
     low, high = _brackets(m)
@@ -343,11 +372,12 @@ def _refine(design: Design, cases: tuple[LoadCase, ...], settings: FeasibilitySe
     for j in np.flatnonzero((high == low) & (low == 0.0)):
         stop[j] = m.binding[0, j] if m.binding is not None else "straight pose infeasible"
     todo = np.flatnonzero(high > low)
-    for _ in range(BOUNDARY_BISECTIONS):
+    for step in range(BOUNDARY_BISECTIONS):
         if todo.size == 0:
             break
         mid = 0.5 * (low[todo] + high[todo])
         res = _combine(design, mid, m.phi_rad[todo], cases, settings)
+        progress.advance(note=f"boundary bisection {step + 1}/{BOUNDARY_BISECTIONS}")
         ok = res["feasible"]
         low[todo[ok]] = mid[ok]
         high[todo[~ok]] = mid[~ok]
@@ -361,6 +391,7 @@ def wrench_feasible_workspace(
     theta_step_rad: float = DEFAULT_THETA_STEP_RAD,
     phi_step_rad: float = DEFAULT_PHI_STEP_RAD,
     settings: FeasibilitySettings | None = None,
+    progress: Progress = SILENT,
 ) -> WrenchWorkspace:
     """The wrench-feasible workspace of a design under one or more load cases, with its metrics.
 
@@ -373,17 +404,26 @@ def wrench_feasible_workspace(
         Largest grid steps [rad] (defaults 0.5 deg and 2 deg).
     settings : FeasibilitySettings, optional
         Tension limits (default: the design's), tension objective, method.
+    progress : Progress, optional
+        Advanced once per load case and chunk of the grid, then once per boundary bisection step;
+        its total is set here.
 
     Returns
     -------
     WrenchWorkspace
     """
-    m = wrench_feasibility_map(design, loads, theta_step_rad, phi_step_rad, settings)
+    if progress is not SILENT:
+        theta_step = _check_step("theta_step_rad", theta_step_rad, design.bending_angle_max_rad)
+        phi_step = _check_step("phi_step_rad", phi_step_rad, math.pi / 2.0)
+        theta, phi, _ = _grid(design, theta_step, phi_step)
+        progress.total = len(_as_load_cases(loads)) * _n_chunks(theta.size * phi.size + phi.size) + BOUNDARY_BISECTIONS
+    m = wrench_feasibility_map(design, loads, theta_step_rad, phi_step_rad, settings, progress)
     limit = np.full(m.phi_rad.size, float(m.theta_rad[-1]))
     weights = _cell_areas(m.theta_rad, float(m.phi_rad[1] - m.phi_rad[0]) if m.phi_rad.size > 1 else _FULL_TURN, limit)
     total = float(np.sum(weights))
     fraction = float(np.sum(weights * m.feasible) / total) if total > 0.0 else 0.0
-    per_dir, stops = _refine(design, _as_load_cases(loads), FeasibilitySettings() if settings is None else settings, m)
+    per_dir, stops = _refine(design, _as_load_cases(loads), FeasibilitySettings() if settings is None else settings, m, progress)
+    progress.close()
     return WrenchWorkspace(
         feasible_fraction=fraction,
         theta_max_all_directions_rad=float(np.min(per_dir)),

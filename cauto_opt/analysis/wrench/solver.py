@@ -18,13 +18,15 @@ Problems are cached by shape; a batch smaller than the compiled size is padded w
 first pose. Bad solver status raises :class:`~cauto_opt.errors.CautoOptError`.
 
 The tension-margin LP is also built for Clarabel directly (:func:`solve_tension_margin`, the
-default): its sparsity pattern -- one block per pose, ``v`` tension vectors sharing the pose's
-margin ``t`` -- depends only on ``(K, v, n)`` and whether there are length rows, so it is built
-once per shape (row and column indices, the permutation into compressed-column order, and a
-Clarabel solver whose data are then replaced by ``update``); per call only the numbers (the
-structure matrices, length rows and right-hand sides) are written into it. Same problem, same
-solver as the cvxpy form (:func:`solve_tension_margin_cvxpy`, kept as the reference), without
-cvxpy's per-solve canonicalisation.
+default), in the null space of the equilibrium rows: per pose and vertex the tensions that hold
+the vertex are ``F_p + N z`` (:func:`~.exact_lp._reduce`), so the LP has ``d + 1`` unknowns per
+vertex (``d = n - 2``) and inequality rows only. Its sparsity pattern -- one block per pose, ``v``
+vertices sharing the pose's margin ``t`` -- depends only on ``(K, v, d)`` and the number of limit
+rows, so it is built once per shape (row indices, column pointers, the permutation into
+compressed-column order, and a Clarabel solver whose data are then replaced by ``update``); per
+call only the numbers are written into it. The same optimum as the cvxpy form
+(:func:`solve_tension_margin_cvxpy`, kept as the reference), without cvxpy's per-solve
+canonicalisation.
 """
 
 from __future__ import annotations
