@@ -16,6 +16,7 @@ import math
 
 import numpy as np
 import pytest
+import scipy.sparse as sps
 from scipy.optimize import fsolve, linprog
 from scipy.spatial.transform import Rotation
 
@@ -198,3 +199,241 @@ def test_issue_poses_equal_an_independent_nonlinear_margin(theta, phi, mass, box
     approx = wrench_feasibility(d, math.radians(theta), math.radians(phi), LoadCase(payload_kg=mass, wrench_box=box),
                                 FeasibilitySettings(vertex_model=VertexModel.LINEARISED))  # fmt: skip
     assert approx.approximate and abs(approx.tension_margin_N - ref) > 1e-2  # the defect the issue reports
+
+
+# --------------------------------------------------------------------------------------------------
+# Thousands of poses near the feasible border: an independent vectorised statics + one HiGHS LP per
+# pose over all 64 vertices of the wrench box
+# --------------------------------------------------------------------------------------------------
+G_STD = 9.80665  # standard gravity [m/s^2] (the physical constant; the design's gravity is along -z)
+#: Verdicts are compared where the independent margin is farther than this from 0 [N]: closer, the
+#: two methods' tolerances (1e-7 N bound relaxations, 1e-9 N fixed points) decide the sign.
+BORDER_BAND_N = 1e-5
+
+
+def _rz(a):
+    c, s = np.cos(a), np.sin(a)
+    out = np.zeros(a.shape + (3, 3))
+    out[..., 0, 0], out[..., 0, 1], out[..., 1, 0], out[..., 1, 1], out[..., 2, 2] = c, -s, s, c, 1.0
+    return out
+
+
+def _ry(a):
+    c, s = np.cos(a), np.sin(a)
+    out = np.zeros(a.shape + (3, 3))
+    out[..., 0, 0], out[..., 0, 2], out[..., 2, 0], out[..., 2, 2], out[..., 1, 1] = c, s, -s, c, 1.0
+    return out
+
+
+class _ArcVec:
+    """Constant-curvature statics (paper Eq. 1-5) in plain numpy, vectorised over rows: q (m, 4) =
+    (u_x, u_y, dl, dphi); pose of {S} (position, rotation R = Rz(phi) Ry(theta) Rz(dphi - phi));
+    tendon lengths l_i = ell + dl - r (u_x cos b_i + u_y sin b_i), b_i = alpha_i + dphi; residual
+    dU/dq + J_l^T F - J^T w + m g d z_com / dq, the wrench and weight terms by central differences."""
+
+    def __init__(self, d):
+        self.ell, self.r = d.backbone_length_m, d.tendon_radius_m
+        self.alpha = np.radians(d.tendon_angles_deg)
+        self.k = np.array([d.bending_stiffness_Nm_per_rad, d.bending_stiffness_Nm_per_rad, d.axial_stiffness_N_per_m,
+                           d.torsional_stiffness_Nm_per_rad])  # fmt: skip
+        self.com = np.asarray(d.carried_com_m)
+
+    def pose(self, q):
+        th = np.hypot(q[:, 0], q[:, 1])
+        ph = np.arctan2(q[:, 1], q[:, 0])
+        big_l = self.ell + q[:, 2]
+        small = th < 1e-9
+        ts = np.where(small, 1.0, th)
+        s = big_l * np.where(small, 1.0 - th**2 / 6.0, np.sin(ts) / ts)
+        c = big_l * np.where(small, th / 2.0, (1.0 - np.cos(ts)) / ts)
+        return np.stack([c * np.cos(ph), c * np.sin(ph), s], -1), _rz(ph) @ _ry(th) @ _rz(q[:, 3] - ph)
+
+    def length_jacobian(self, q):
+        """d l / d q, shape (m, n, 4), and the lengths (m, n)."""
+        b = self.alpha[None, :] + q[:, 3:4]
+        cb, sb = np.cos(b), np.sin(b)
+        ux, uy = q[:, :1], q[:, 1:2]
+        lengths = self.ell + q[:, 2:3] - self.r * (ux * cb + uy * sb)
+        jac = np.stack([-self.r * cb, -self.r * sb, np.ones_like(cb), self.r * (ux * sb - uy * cb)], -1)
+        return jac, lengths
+
+    def load_force(self, q, w, mass):
+        """Generalised force of the wrench w (m, 6) at {S} (components in {S0}) and of the carried mass's weight, (m, 4)."""
+        out = np.zeros((q.shape[0], 4))
+        _, r0 = self.pose(q)
+        for j in range(4):
+            h = 1e-6 if j != 2 else 1e-8
+            e = np.zeros(4)
+            e[j] = h
+            tp, rp = self.pose(q + e)
+            tm, rm = self.pose(q - e)
+            dt = (tp - tm) / (2 * h)
+            dr = (rp - rm) / (2 * h) @ np.swapaxes(r0, 1, 2)  # skew(omega) = dR R^T
+            omega = np.stack([dr[:, 2, 1] - dr[:, 1, 2], dr[:, 0, 2] - dr[:, 2, 0], dr[:, 1, 0] - dr[:, 0, 1]], -1) / 2.0
+            dcom_z = dt[:, 2] + ((rp - rm) / (2 * h) @ self.com)[:, 2]
+            out[:, j] = np.sum(w[:, :3] * dt, 1) + np.sum(w[:, 3:] * omega, 1) - mass * G_STD * dcom_z
+        return out
+
+    def residual(self, q, f, w, mass):
+        jac, _ = self.length_jacobian(q)
+        return self.k * q + np.einsum("mni,mn->mi", jac, f) - self.load_force(q, w, mass)
+
+
+def _passive_newton(arc, q, f, w, mass):
+    """The passive rows (dl, dphi) of every row of q at tensions f, Newton with a finite-difference Jacobian (in place)."""
+    kc, kt = arc.k[2], arc.k[3]
+    for _ in range(5):  # quadratic from dl = 0 (measured: 4e-4 m -> 6e-10 -> the floor); a sixth never helped
+        r = arc.residual(q, f, w, mass)[:, 2:]
+        # the finite differences leave a floor of ~3e-13 m, 3e-12 rad
+        if np.max(np.abs(r[:, 0]) / kc) < 1e-12 and np.max(np.abs(r[:, 1]) / kt) < 1e-11:  # m, rad
+            return
+        jp = np.zeros((q.shape[0], 2, 2))
+        for c, h in ((0, 1e-7), (1, 1e-5)):
+            e = np.zeros(4)
+            e[2 + c] = h
+            jp[:, :, c] = (arc.residual(q + e, f, w, mass)[:, 2:] - arc.residual(q - e, f, w, mass)[:, 2:]) / (2 * h)
+        q[:, 2:] -= np.linalg.solve(jp, r[..., None])[..., 0]
+
+
+def _lp_over_vertices(d, jl, l0, r0, dq, n):
+    """One HiGHS LP of a pose over its v vertices: variables per vertex F (n), d(dl, dphi) (2), then t."""
+    v = jl.shape[0]
+    nv = n + 2
+    nx = nv * v + 1
+    lo, hi, kc = d.tension_min_N, d.tension_max_N, d.axial_stiffness_N_per_m
+    # equalities: per vertex the 4 rows jl^T F + dq d(dl, dphi) = -r0
+    blk = np.concatenate([np.swapaxes(jl, 1, 2), dq], axis=2)  # (v, 4, nv)
+    er, ec = np.meshgrid(np.arange(4), np.arange(nv), indexing="ij")
+    rows = (np.arange(v)[:, None, None] * 4 + er).ravel()
+    cols = (np.arange(v)[:, None, None] * nv + ec).ravel()
+    a_eq = sps.csc_matrix((blk.ravel(), (rows, cols)), shape=(4 * v, nx))
+    # inequalities per vertex j and tendon i (4 rows): F_i + t <= hi; -F_i + t <= -lo;
+    # dl_i/d(dl, dphi) . d + t/kc <= l_max - l0; -(...) + t/kc <= l0 - l_min
+    j_idx, i_idx = np.meshgrid(np.arange(v), np.arange(n), indexing="ij")
+    base = (j_idx * n + i_idx) * 4
+    r_list = [base, base + 1, base + 2, base + 2, base + 3, base + 3]
+    c_list = [j_idx * nv + i_idx, j_idx * nv + i_idx, j_idx * nv + n, j_idx * nv + n + 1, j_idx * nv + n, j_idx * nv + n + 1]
+    jp = jl[:, :, 2:]
+    v_list = [np.ones((v, n)), -np.ones((v, n)), jp[..., 0], jp[..., 1], -jp[..., 0], -jp[..., 1]]
+    r_list += [base, base + 1, base + 2, base + 3]
+    c_list += [np.full((v, n), nx - 1)] * 4
+    v_list += [np.ones((v, n)), np.ones((v, n)), np.full((v, n), 1.0 / kc), np.full((v, n), 1.0 / kc)]
+    a_ub = sps.csc_matrix((np.concatenate([x.ravel() for x in v_list]), (np.concatenate([x.ravel() for x in r_list]),
+                           np.concatenate([x.ravel() for x in c_list]))), shape=(4 * n * v, nx))  # fmt: skip
+    b_ub = np.stack([np.full((v, n), hi), np.full((v, n), -lo), d.tendon_length_max_m - l0, l0 - d.tendon_length_min_m], axis=2).ravel()
+    c_obj = np.zeros(nx)
+    c_obj[-1] = -1.0
+    res = linprog(c_obj, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=-r0.reshape(-1), bounds=[(None, None)] * nx, method="highs")
+    assert res.status == 0, res.message
+    return -res.fun, res.x[:-1].reshape(v, nv)
+
+
+def _independent_margins(arc, d, u, mass, vertices, max_iter=10):
+    """Per pose (rows of u (P, 2)): the largest t with every vertex wrench held (full nonlinear
+    equilibrium, the passive rows by their own coordinates) with tensions in [F_min + t, F_max - t]
+    and lengths in [l_min + t/k_c, l_max - t/k_c]. Sequential HiGHS LPs, each over all vertices of
+    a pose at once, linearised at the previous LP's tensions and coordinates, until t settles
+    (to 1e-9 N, or to 1 % of |t| when it is far from 0: only its sign is compared)."""
+    p, v, n = u.shape[0], vertices.shape[0], arc.alpha.size
+    lo = d.tension_min_N
+    q = np.zeros((p * v, 4))
+    q[:, :2] = np.repeat(u, v, axis=0)
+    w = np.tile(vertices, (p, 1))
+    # start: the least-norm tensions of the bending rows at dl = dphi = 0 (clipped): a linearisation
+    # point near the optimum saves an LP
+    jl0, _ = arc.length_jacobian(q)
+    rb = arc.residual(q, np.zeros((p * v, n)), w, mass)[:, :2]
+    f = np.clip(np.einsum("mni,mi->mn", np.linalg.pinv(np.swapaxes(jl0[:, :, :2], 1, 2)), -rb), lo, d.tension_max_N)
+    t = np.full(p, np.nan)
+    t_prev = np.full(p, np.inf)
+    todo = np.arange(p)
+    for _ in range(max_iter):
+        rows = (todo[:, None] * v + np.arange(v)).ravel()
+        qs, fs, ws = q[rows], f[rows], w[rows]
+        _passive_newton(arc, qs, fs, ws, mass)
+        jl, l0 = arc.length_jacobian(qs)
+        r0 = arc.residual(qs, np.zeros_like(fs), ws, mass)
+        dq = np.zeros((rows.size, 4, 2))
+        for c, h in ((0, 1e-7), (1, 1e-5)):
+            e = np.zeros(4)
+            e[2 + c] = h
+            dq[:, :, c] = (arc.residual(qs + e, fs, ws, mass) - arc.residual(qs - e, fs, ws, mass)) / (2 * h)
+        for a, i in enumerate(todo):
+            sl = slice(a * v, (a + 1) * v)
+            t[i], step = _lp_over_vertices(d, jl[sl], l0[sl], r0[sl], dq[sl], n)
+            fs[sl] = np.clip(step[:, :n], lo, d.tension_max_N)
+            qs[sl, 2:] += step[:, n:]
+        q[rows], f[rows] = qs, fs
+        settled = np.abs(t[todo] - t_prev[todo]) <= np.maximum(1e-9, 1e-2 * np.abs(t[todo]))
+        t_prev[todo] = t[todo]
+        todo = todo[~settled]
+        if todo.size == 0:
+            break
+    assert todo.size == 0, ("not settled", todo)
+    return t
+
+
+def _border_poses(d, load, n_dir, seed, spread_deg=0.25):
+    """Seeded poses within +-spread of the feasible border (by bisection of our verdict per direction;
+    only a way to find the border: the verdicts compared are the independent LP's)."""
+    rng = np.random.default_rng(seed)
+    phi = rng.uniform(0.0, 2 * np.pi, n_dir)
+    low, high = np.zeros(n_dir), np.full(n_dir, math.radians(16.0))
+    from cauto_opt.analysis.wrench import wrench_feasibility_batch
+
+    # bracket by the (cheap) linearised verdict, then narrow it with the exact one
+    for i in range(12):
+        if i == 8:
+            low, high = np.clip(low - math.radians(1.0), 0.0, None), high + math.radians(1.0)
+        mid = 0.5 * (low + high)
+        settings = FeasibilitySettings(vertex_model=VertexModel.LINEARISED) if i < 8 else None
+        ok = wrench_feasibility_batch(d, mid, phi, load, settings).tension_margin_N >= 0.0
+        low, high = np.where(ok, mid, low), np.where(ok, high, mid)
+    theta = np.clip(0.5 * (low + high) + np.radians(rng.uniform(-spread_deg, spread_deg, n_dir)), 0.0, math.radians(16.0))
+    return theta, phi
+
+
+BORDER_CASES = [
+    (0.0, (5.0, 5.0, 5.0, 0.3, 0.3, 0.1)),  # issue 14's example set
+    (0.8, (2.0, 2.0, 2.0, 0.2, 0.2, 0.1)),  # the README's box
+    (3.0, (2.0, 2.0, 2.0, 0.2, 0.2, 0.1)),
+]
+
+
+def _check_border(n_per_case, seed):
+    from cauto_opt.analysis.wrench import wrench_feasibility_batch
+
+    d = PRESETS["larmbot"].replace(**OLD)
+    arc = _ArcVec(d)
+    compared = skipped = 0
+    for c, (mass, box) in enumerate(BORDER_CASES):
+        load = LoadCase(payload_kg=mass, wrench_box=box)
+        theta, phi = _border_poses(d, load, n_per_case, seed + c)
+        ours = wrench_feasibility_batch(d, theta, phi, load)
+        vertices = load.centre_wrench + load.deviations
+        refs = _independent_margins(arc, d, theta[:, None] * np.c_[np.cos(phi), np.sin(phi)], mass, vertices)
+        for i in range(theta.size):
+            ref = refs[i]
+            if abs(ref) <= BORDER_BAND_N:
+                skipped += 1
+                continue
+            compared += 1
+            info = (f"seed {seed + c} pose {i}: theta {math.degrees(theta[i]):.6f} deg, phi {math.degrees(phi[i]):.6f} deg, "
+                    f"payload {mass} kg, box {box}: ours {ours.tension_margin_N[i]:.9f} N, independent {ref:.9f} N")  # fmt: skip
+            assert bool(ours.tension_margin_N[i] >= 0.0) == (ref >= 0.0), info
+            assert ours.tension_margin_exact[i] and not ours.approximate, info
+    assert compared >= 0.95 * n_per_case * len(BORDER_CASES), (compared, skipped)  # the band holds almost none
+    return compared
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_exact_verdicts_equal_an_independent_lp_near_the_border():
+    """Zero disagreements on 510 seeded poses within 0.25 deg of the border (3 load cases)."""
+    assert _check_border(170, seed=140) >= 480
+
+
+@pytest.mark.slow
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_exact_verdicts_equal_an_independent_lp_near_the_border_thousands():
+    """Zero disagreements on 3,000 seeded poses near the border (another seed)."""
+    assert _check_border(1000, seed=1400) >= 2850
