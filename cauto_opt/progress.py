@@ -3,8 +3,8 @@
 A :class:`Progress` counts steps of a known total and shows ``label: 12/40 (30 %), 3.1 s, ~7 s
 left``. On a terminal the line is redrawn in place; elsewhere (CI logs, pipes) a line is written at
 most every ``interval_s`` and once at the end, so logs stay short. Standard output is never touched:
-``--json`` output stays machine-readable. ``CAUTO_OPT_PROGRESS=0`` turns it off; ``=1`` forces it on
-a non-terminal.
+``--json`` output stays machine-readable. It is off when the environment variable ``CI`` is set;
+``CAUTO_OPT_PROGRESS=0`` turns it off, ``=1`` forces it on (also on a non-terminal and in CI).
 
 Lower layers take an optional ``progress`` argument (anything with :meth:`Progress.advance`) and
 never print themselves; the CLI decides whether to show it. :data:`SILENT` is the do-nothing one.
@@ -21,12 +21,14 @@ __all__ = ["SILENT", "Progress", "progress_enabled"]
 
 
 def progress_enabled(stream: TextIO | None = None) -> bool:
-    """Whether progress is shown on ``stream`` (default stderr): a terminal, or ``CAUTO_OPT_PROGRESS=1``."""
+    """Whether progress is shown on ``stream`` (default stderr): a terminal outside CI, or ``CAUTO_OPT_PROGRESS=1``."""
     env = os.environ.get("CAUTO_OPT_PROGRESS", "").strip()
     if env in {"0", "false", "no", "off"}:
         return False
     if env in {"1", "true", "yes", "on"}:
         return True
+    if os.environ.get("CI"):
+        return False
     stream = sys.stderr if stream is None else stream
     try:
         return bool(stream.isatty())
@@ -110,8 +112,16 @@ class Progress:
 
 
 class _Silent(Progress):
+    """Shows and counts nothing; shared, so it keeps no state."""
+
     def __init__(self) -> None:
         super().__init__("", 0, enabled=False)
+
+    def advance(self, n: int = 1, note: str = "") -> None:
+        return None
+
+    def close(self) -> None:
+        return None
 
 
 #: A progress that shows nothing (the default of every lower-layer ``progress`` argument).

@@ -37,12 +37,19 @@ def test_disabled_writes_nothing_and_env_switch(monkeypatch):
         p.advance(3)
     assert out.getvalue() == "" and p.done == 3
     SILENT.advance()
+    SILENT.close()
     monkeypatch.setenv("CAUTO_OPT_PROGRESS", "0")
     assert not progress_enabled(_Tty())
     monkeypatch.setenv("CAUTO_OPT_PROGRESS", "1")
     assert progress_enabled(io.StringIO())
     monkeypatch.delenv("CAUTO_OPT_PROGRESS")
+    monkeypatch.delenv("CI", raising=False)
     assert progress_enabled(_Tty()) and not progress_enabled(io.StringIO())
+    monkeypatch.setenv("CI", "true")
+    assert not progress_enabled(_Tty())
+    monkeypatch.setenv("CAUTO_OPT_PROGRESS", "1")
+    assert progress_enabled(_Tty())
+    assert SILENT.done == 0 and not SILENT._closed  # shared: it keeps no state
 
 
 def test_bench_counts_selected_benchmarks_and_refuses_empty_selection(monkeypatch):

@@ -354,3 +354,18 @@ def test_report_build_advances_a_progress_per_step(built):
     notes = [re.search(r"\[(.*)\]$", ln).group(1) for ln in lines[:-1]]
     assert notes[0] == "sensitivity" and "binding limits" in notes and notes[-1] == "report.html"
     assert lines[-1].startswith(f"study report: {p.total}/{p.total} (100 %)")
+
+
+def test_every_design_key_label_shows_its_whole_unit():
+    """Each design key's displayed unit is its whole unit suffix (no unit fragment left in the name)."""
+    from cauto_opt.model.design import design_key_fields
+    from cauto_opt.report.labels import key_label
+
+    expected = {"_Nm_per_rad": "N m/rad", "_N_per_m": "N/m", "_kg_m2": "kg m²", "_us": "µs", "_rad_s2": "rad/s²",
+                "_rad_s3": "rad/s³", "_rad_s": "rad/s", "_deg": "deg", "_kg": "kg", "_m": "m", "_N": "N"}
+    for f in design_key_fields():
+        name, unit = key_label(f.name)
+        suffix = next((s for s in sorted(expected, key=len, reverse=True) if f.name.endswith(s)), None)
+        assert unit == (expected[suffix] if suffix else ""), (f.name, name, unit)
+        for fragment in (" N per", " Nm per", " us", " kg"):
+            assert not name.endswith(fragment), (f.name, name)

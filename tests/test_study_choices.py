@@ -82,3 +82,22 @@ def test_gradient_method_refuses_a_choice_variable():
     with pytest.raises(InputError, match="grid or pareto") as e:
         _study([{"field": "tendon_radius_m", "values": [0.026, 0.03]}], method="gradient")
     assert e.value.field == "study.method"
+
+
+def test_a_worker_without_a_metric_provider_fails_the_design_and_missing_metrics_rank_last(monkeypatch):
+    import cauto_opt.study.evaluate as evaluate_module
+    from cauto_opt.study.evaluate import DesignResult, Evaluation, Task
+    from cauto_opt.study.methods import scores
+    from cauto_opt.study.metrics import Provider
+
+    st = _study([{"field": "tendon_radius_m", "lower": 0.026, "upper": 0.03, "points": 2}])
+    monkeypatch.setattr(evaluate_module, "provider_available", lambda p: p is not Provider.GEOMETRIC)
+    res = evaluate_design(st, {"tendon_radius_m": 0.03})
+    assert res.status is Status.FAILED and "geometric metrics unavailable on worker" in res.message
+    # a stored evaluation without its objective's metric ranks below any with it, whatever the sense
+    task = Task("k", 1, TaskKind.SAMPLE, {"tendon_radius_m": 0.03})
+    empty = Evaluation(task, {"tendon_radius_m": 0.03}, DesignResult(Status.OK, {}, {}), 0.0, "w")
+    full = Evaluation(task, {"tendon_radius_m": 0.03},
+                      DesignResult(Status.OK, {"theta_all_directions_rad": 0.1, "tendon_stroke_m": 1e3}, {}), 0.0, "w")
+    assert scores(st, empty) == (float("-inf"), float("-inf"))
+    assert scores(st, full) > scores(st, empty)

@@ -272,25 +272,30 @@ class _FakeTTY:
 
 
 def test_progress_bar_on_a_terminal_quiet_in_ci(tmp_path, monkeypatch):
-    from cauto_opt.study.runner import _Progress
+    from cauto_opt.study.runner import _progress
 
     monkeypatch.delenv("CI", raising=False)
+    monkeypatch.delenv("CAUTO_OPT_PROGRESS", raising=False)
     tty = _FakeTTY()
-    bar = _Progress(3, "study x", ProgressMode.AUTO, tty)
-    for _ in range(3):
-        bar.step()
-    assert "3/3" in tty.text and "ETA" in tty.text and "100.0%" in tty.text
+    with _progress(3, "study x", ProgressMode.AUTO, tty) as bar:
+        for _ in range(3):
+            bar.advance()
+    assert "study x: 3/3 (100 %)" in tty.text and "left" in tty.text  # the ETA while running
     monkeypatch.setenv("CI", "true")
     quiet = _FakeTTY()
-    bar = _Progress(3, "study x", ProgressMode.AUTO, quiet)
-    for _ in range(3):
-        bar.step()
+    with _progress(3, "study x", ProgressMode.AUTO, quiet) as bar:
+        for _ in range(3):
+            bar.advance()
     assert quiet.text == ""
+    forced = _FakeTTY()
+    with _progress(1, "study x", ProgressMode.ALWAYS, forced) as bar:
+        bar.advance()
+    assert "1/1" in forced.text
     import io
 
     pipe = io.StringIO()  # not a terminal
     monkeypatch.delenv("CI", raising=False)
-    bar = _Progress(2, "study x", ProgressMode.AUTO, pipe)
-    bar.step()
-    bar.step()
+    with _progress(2, "study x", ProgressMode.AUTO, pipe) as bar:
+        bar.advance()
+        bar.advance()
     assert pipe.getvalue() == ""

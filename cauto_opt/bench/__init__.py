@@ -83,7 +83,7 @@ def run_benchmarks(quick: bool = False, select: str | None = None, progress: Pro
     """
     chosen = {name: fn for name, fn in discover().items() if select is None or select in name}
     if not chosen:
-        raise InputError("select", select, "text contained in a benchmark name: " + ", ".join(discover()))
+        raise InputError("--select", select, "text contained in a benchmark name: " + ", ".join(discover()))
     if progress is not SILENT:
         progress.total = len(chosen)
     out = {}

@@ -106,6 +106,10 @@ def _model_suffix(model: str) -> str:
     return f"__{name}" + ("" if count is None else f"-{count}")
 
 
+#: Design keys that make up the backbone model (what ``--model`` sets).
+_MODEL_KEYS = ("backbone_model", "vertebra_count")
+
+
 def _load(file: str, design: str | None, model: str | None = None) -> Any:
     from cauto_opt.study.schema import load_study
 
@@ -120,6 +124,9 @@ def _load(file: str, design: str | None, model: str | None = None) -> Any:
             source_text=study.source_text + f"\n# [base] replaced by --design {design}:\n# {text}\n",
         )
     if model is not None:
+        varied = [v.field for v in study.variables if v.field in _MODEL_KEYS]
+        if varied:
+            raise InputError("--model", model, f"absent: the study varies {varied[0]} (its [[variables]] choose the model)")
         study = dataclasses.replace(
             study,
             name=study.name + _model_suffix(model),
@@ -145,18 +152,10 @@ def run_cmd(args: argparse.Namespace) -> int:
         workers=args.workers,
         fresh=args.fresh,
         progress=ProgressMode(args.progress),
-        report=False,  # built below, with its progress shown
+        report=not args.no_report,
         scheduler_timeout_s=args.scheduler_timeout,
     )
     s = run_study(study, options, stream=sys.stderr)
-    if not args.no_report:  # under the run lock, as run_study would build it
-        from cauto_opt.progress import Progress
-        from cauto_opt.report.build import build_report
-        from cauto_opt.study.storage import RunLock
-
-        shown = {"always": True, "never": False}.get(args.progress)  # auto: on a terminal (cauto_opt.progress)
-        with RunLock(s.directory):
-            build_report(s.directory, progress=Progress("study report", 0, enabled=shown))
     data = {
         "study": study.name,
         "directory": str(s.directory),
@@ -227,7 +226,8 @@ def check_cmd(args: argparse.Namespace) -> int:
             "tasks": len(tasks),
             "poses_per_design": study.evaluation.n_poses,
             "objectives": [o.metric.value for o in study.objectives],
-            "backbone_model": backbone_model_for(study.base).spec,
+            "backbone_model": ("varied by the study's variables (baseline " + backbone_model_for(study.base).spec + ")"
+                               if any(v.field in _MODEL_KEYS for v in study.variables) else backbone_model_for(study.base).spec),
         },
     )
     return 0

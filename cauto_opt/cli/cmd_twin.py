@@ -12,7 +12,7 @@ import numpy as np
 from cauto_opt.cli.common import add_common_arguments, emit, finite_float, parse_floats, to_jsonable
 from cauto_opt.errors import InputError
 from cauto_opt.model.backbone import parse_model_spec
-from cauto_opt.model.design import Design, load_design
+from cauto_opt.model.design import PAYLOAD_KG_MAX, Design, load_design
 
 _MM = 1e3
 
@@ -299,9 +299,9 @@ def run_errors(args: argparse.Namespace) -> int:
             raise InputError("--vertebrae", args.vertebrae, "an integer in [1, 200]")
         design = design.replace(vertebra_count=int(args.vertebrae))
     if args.payloads_kg is not None:
-        bad = [m for m in args.payloads_kg if not 0.0 <= m <= 1e4]
+        bad = [m for m in args.payloads_kg if not 0.0 <= m <= PAYLOAD_KG_MAX]
         if bad:
-            raise InputError("--payload-kg", bad[0], "carried masses in [0, 10000] kg")
+            raise InputError("--payload-kg", bad[0], f"carried masses in [0, {PAYLOAD_KG_MAX:g}] kg")
     theta_step = DEFAULT_THETA_STEP_DEG if args.theta_step is None else args.theta_step
     phi_step = DEFAULT_PHI_STEP_DEG if args.phi_step is None else args.phi_step
     theta_max = design.bending_angle_max_deg

@@ -14,7 +14,7 @@ import numpy as np
 
 from cauto_opt.errors import InputError
 from cauto_opt.model.backbone import parse_model_spec
-from cauto_opt.model.design import Design, load_design
+from cauto_opt.model.design import PAYLOAD_KG_MAX, Design, load_design
 
 __all__ = [
     "add_common_arguments",
@@ -214,7 +214,7 @@ SIZE_BOUNDS: dict[tuple[str, str], tuple[float, float, str, str]] = {
 
 #: Physical-quantity options bounded for every command (the model represents nothing beyond).
 VALUE_BOUNDS: dict[str, tuple[float, float, str]] = {
-    "payload_kg": (0.0, 1e4, "a carried mass in [0, 10000] kg"),
+    "payload_kg": (0.0, PAYLOAD_KG_MAX, f"a carried mass in [0, {PAYLOAD_KG_MAX:g}] kg"),
 }
 
 

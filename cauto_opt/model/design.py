@@ -341,6 +341,11 @@ def _finite(key: str, value: Any) -> float:
     return v
 
 
+#: Largest carried mass any input may give [kg] (designs, loads, CLI options): the model represents
+#: nothing beyond, and larger values only reach the solvers as overflow.
+PAYLOAD_KG_MAX = 1e4
+
+
 def check_design(d: Design) -> None:
     """Validate a design; raise :class:`InputError` naming the key, the value and what is allowed.
 
@@ -369,6 +374,8 @@ def check_design(d: Design) -> None:
     for key in ("servo_zero_offsets_deg", "servo_directions"):
         if len(getattr(d, key)) != n:
             raise InputError(key, list(getattr(d, key)), f"{n} values, one per tendon (as tendon_angles_deg)")
+    if d.carried_mass_kg > PAYLOAD_KG_MAX:
+        raise InputError("carried_mass_kg", d.carried_mass_kg, f"a carried mass in [0, {PAYLOAD_KG_MAX:g}] kg")
     if len(d.carried_com_m) != 3:
         raise InputError("carried_com_m", list(d.carried_com_m), "3 values (x, y, z in {S}, m)")
     if len(d.carried_inertia_kg_m2) != 3 or any(v < 0.0 for v in d.carried_inertia_kg_m2):

@@ -17,7 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from cauto_opt.report.labels import key_label, metric_label, metric_unit  # noqa: E402
+from cauto_opt.report.labels import key_heading, metric_label, metric_unit  # noqa: E402
 from cauto_opt.study.evaluate import Evaluation, Status, TaskKind  # noqa: E402
 from cauto_opt.study.methods import StudyResults  # noqa: E402
 from cauto_opt.study.metrics import METRICS, Metric  # noqa: E402
@@ -62,21 +62,16 @@ def _axis_label(metric: Metric) -> str:
     return textwrap.fill(metric_label(metric) + (f" [{unit}]" if unit else ""), _LABEL_WIDTH)
 
 
-def _variable_label(field: str) -> str:
-    name, unit = key_label(field)
-    return f"{name} [{unit}]" if unit else name
-
-
 def _axis_value(var: Variable, value: Any) -> float:
-    """Where a variable's value sits on its axis: the value, or a choice's position in the list."""
-    if var.categorical:
+    """Where a variable's value sits on its axis: the value (numbers), or a text choice's position in the list."""
+    if var.categorical and isinstance(var.choices[0], str):
         return float(var.choices.index(value)) if value in var.choices else math.nan
     return float(value)
 
 
 def _choice_ticks(ax: Any, var: Variable, axis: str = "x") -> None:
-    """Label a choice variable's axis with its choices (no-op for a range variable)."""
-    if var.categorical:
+    """Label a text choice variable's axis with its choices (no-op for numbers)."""
+    if var.categorical and isinstance(var.choices[0], str):
         getattr(ax, f"set_{axis}ticks")(range(len(var.choices)), [str(c) for c in var.choices], fontsize=8)
 
 
@@ -99,7 +94,7 @@ def plot_sensitivity(study: Study, res: StudyResults, directory: Path) -> Path:
         if res.best is not None:
             ax.scatter([_axis_value(var, res.best.values[var.field])], _metric_values([res.best], metric), **_BEST_STYLE)
         _choice_ticks(ax, var)
-        ax.set_xlabel(_variable_label(var.field))
+        ax.set_xlabel(key_heading(var.field))
         ax.set_ylabel(_axis_label(metric))
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=7, loc="best")
@@ -180,8 +175,8 @@ def plot_grid_heatmap(study: Study, res: StudyResults, directory: Path) -> Path 
     fig.colorbar(mesh, ax=ax, label=_axis_label(metric))
     _choice_ticks(ax, va, "x")
     _choice_ticks(ax, vb, "y")
-    ax.set_xlabel(_variable_label(va.field))
-    ax.set_ylabel(_variable_label(vb.field))
+    ax.set_xlabel(key_heading(va.field))
+    ax.set_ylabel(key_heading(vb.field))
     ax.legend(fontsize=7, loc="best")
     ax.set_title(f"{METRICS[metric].label} over the design grid", fontsize=10)
     fig.tight_layout()

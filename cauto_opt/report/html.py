@@ -13,9 +13,17 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from cauto_opt.report.labels import key_label, metric_heading, metric_label, metric_unit, metric_value_text, values_text
+from cauto_opt.report.labels import (
+    key_heading,
+    key_label,
+    metric_heading,
+    metric_label,
+    metric_unit,
+    metric_value_text,
+    values_text,
+)
 from cauto_opt.study.evaluate import Evaluation, TaskKind
-from cauto_opt.study.methods import StudyResults
+from cauto_opt.study.methods import StudyResults, scores
 from cauto_opt.study.metrics import METRICS, Metric
 from cauto_opt.study.schema import Sense, Study
 
@@ -91,11 +99,6 @@ def _objective_text(o: Any) -> str:
     return f"{'maximise' if o.sense is Sense.MAXIMIZE else 'minimise'} {metric_heading(o.metric)}"
 
 
-def _scores(study: Study, ev: Evaluation) -> tuple[float, ...]:
-    # the ranking of cauto_opt.study.methods.analyse: objectives in order, each as a value to maximise
-    return tuple(o.score(float(ev.result.metrics.get(o.metric.value, -math.inf))) for o in study.objectives)
-
-
 def _values_text(ev: Evaluation) -> str:
     return values_text(ev.values) or ev.task.key
 
@@ -124,11 +127,11 @@ def _selection_html(study: Study, res: StudyResults) -> str:
     parts = ["<h2>How the best design is chosen</h2>", f"<p>{_e(text)}</p>"]
     if not candidates:
         return "\n".join(parts)
-    ranked = sorted(candidates, key=lambda e: _scores(study, e), reverse=True)
-    best_sc = _scores(study, ranked[0])
+    ranked = sorted(candidates, key=lambda e: scores(study, e), reverse=True)
+    best_sc = scores(study, ranked[0])
     rows = []
     for i, e in enumerate(ranked[:_RANKED_ROWS]):
-        sc = _scores(study, e)
+        sc = scores(study, e)
         if i == 0:
             why = "best"
         else:
@@ -143,7 +146,7 @@ def _selection_html(study: Study, res: StudyResults) -> str:
     header = ["rank", "design"] + [metric_heading(o.metric) for o in objs] + ["why not the best" if len(ranked) > 1 else "note"]
     parts.append(f'<p class="note">The first {min(len(ranked), _RANKED_ROWS)} of {len(ranked)} candidates in that order:</p>')
     parts.append(_table(header, rows, left_cols=2, left_last=True))
-    ties = [e for e in ranked[1:] if _scores(study, e)[0] == best_sc[0]]
+    ties = [e for e in ranked[1:] if scores(study, e)[0] == best_sc[0]]
     if ties and len(objs) > 1:
         second = objs[1]
         m1, m2 = first.metric, second.metric
@@ -214,15 +217,10 @@ def _load_cases_html(study: Study) -> str:
             "each of them, and every wrench metric and map is the worst over them")  # fmt: skip
 
 
-def _variable_heading(field: str) -> str:
-    name, unit = key_label(field)
-    return f"{name} [{unit}]" if unit else name
-
-
 def _pareto_table(study: Study, res: StudyResults) -> str:
     if len(study.objectives) < 2 or not res.pareto:
         return ""
-    header = [_variable_heading(v.field) for v in study.variables] + [metric_heading(o.metric) for o in study.objectives]
+    header = [key_heading(v.field) for v in study.variables] + [metric_heading(o.metric) for o in study.objectives]
     rows = [
         [e.values.get(v.field, "-") for v in study.variables] + [_metric_cell(e, o.metric) for o in study.objectives]
         for e in res.pareto[:_MAX_PARETO_ROWS]

@@ -16,11 +16,15 @@ from typing import Any
 
 from cauto_opt.study.metrics import METRICS, Metric
 
-__all__ = ["key_label", "metric_heading", "metric_label", "metric_unit", "metric_value_text", "symbols", "value_text", "values_text"]
+__all__ = ["key_heading", "key_label", "metric_heading", "metric_label", "metric_unit", "metric_value_text", "symbols", "value_text", "values_text"]
 
 #: Unit suffixes of keys, longest first (suffix -> unit as written).
 _SUFFIXES = (
     ("_rad_s_s2_s3", "rad/s, rad/s², rad/s³"),
+    ("_Nm_per_rad", "N m/rad"),
+    ("_N_per_m", "N/m"),
+    ("_kg_m2", "kg m²"),
+    ("_us", "µs"),
     ("_rad_s2", "rad/s²"),
     ("_rad_s3", "rad/s³"),
     ("_rad_s", "rad/s"),
@@ -69,6 +73,12 @@ def key_label(key: str) -> tuple[str, str]:
             stem = key[: -len(suffix)]
             return _NAMES.get(stem) or symbols(stem.replace("_", " ")), unit
     return _NAMES.get(key) or symbols(key.replace("_", " ")), ""
+
+
+def key_heading(key: str) -> str:
+    """A unit-suffixed key as a heading or axis label: ``"carried mass [kg]"`` (no brackets without a unit)."""
+    name, unit = key_label(key)
+    return f"{name} [{unit}]" if unit else name
 
 
 def metric_label(metric: Metric | str) -> str:

@@ -20,7 +20,7 @@ import numpy as np
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import Design
 from cauto_opt.model.servo import servo_angle_limits_rad, servo_angles_from_tendon_lengths
-from cauto_opt.study.metrics import METRICS, Metric, Provider, provider_available
+from cauto_opt.study.metrics import METRICS, PROVIDER_MODULES, Metric, Provider, provider_available
 
 __all__ = [
     "NLP_OBJECTIVE_PROFILE",
@@ -195,16 +195,20 @@ def evaluate_design(study: Any, values: Mapping[str, float]) -> DesignResult:
     except InputError as e:
         return DesignResult(status=Status.INVALID, message=str(e))
     ev = study.evaluation
+    missing = sorted(p.value for p in _providers_needed(study.metrics_needed) if not provider_available(p))
+    if missing:  # checked on the client too; a worker without the package must not store a design without its metrics
+        return DesignResult(status=Status.FAILED, message=f"{', '.join(missing)} metrics unavailable on worker {_worker_name()} "
+                            f"(module {', '.join(PROVIDER_MODULES[Provider(m)] for m in missing)} cannot be imported)")  # fmt: skip
     try:
         metrics, profiles = geometric_metrics(design, ev.n_theta, ev.n_phi)
-        if Provider.WRENCH in _providers_needed(study.metrics_needed) and provider_available(Provider.WRENCH):
+        if Provider.WRENCH in _providers_needed(study.metrics_needed):
             from cauto_opt.study.wrench_metrics import PEAK_METRICS, wrench_metrics
 
             with_peak = any(m in PEAK_METRICS for m in study.metrics_needed)
             wm, wp = wrench_metrics(design, study.load_cases, ev.n_theta, ev.n_phi, with_peak=with_peak)
             metrics.update(wm)
             profiles.update(wp)
-        if Provider.TWIN in _providers_needed(study.metrics_needed) and provider_available(Provider.TWIN):
+        if Provider.TWIN in _providers_needed(study.metrics_needed):
             from cauto_opt.study.twin_metrics import twin_metrics
 
             metrics.update(twin_metrics(design, study.twin, study.metrics_needed))

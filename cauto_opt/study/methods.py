@@ -26,7 +26,7 @@ from scipy.stats import qmc
 from cauto_opt.study.evaluate import Evaluation, Status, Task, TaskKind
 from cauto_opt.study.schema import Method, Study
 
-__all__ = ["StudyResults", "analyse", "pareto_mask", "task_key", "tasks_for"]
+__all__ = ["StudyResults", "analyse", "pareto_mask", "scores", "task_key", "tasks_for"]
 
 
 def task_key(kind: TaskKind, inputs: dict[str, Any]) -> str:
@@ -113,8 +113,10 @@ class StudyResults:
     pareto: tuple[Evaluation, ...]
 
 
-def _scores(study: Study, ev: Evaluation) -> tuple[float, ...]:
-    return tuple(o.score(float(ev.result.metrics.get(o.metric.value, -math.inf))) for o in study.objectives)
+def scores(study: Study, ev: Evaluation) -> tuple[float, ...]:
+    """The objectives of an evaluation as values to maximise, in order; a missing metric ranks last."""
+    return tuple(o.score(float(ev.result.metrics[o.metric.value])) if o.metric.value in ev.result.metrics else -math.inf
+                 for o in study.objectives)
 
 
 def _violation(study: Study, ev: Evaluation) -> float:
@@ -133,11 +135,11 @@ def analyse(study: Study, evaluations: Sequence[Evaluation]) -> StudyResults:
     # The baseline competes only if it is one of the method's designs; for the gradient method the
     # start-point optima are the candidates.
     candidates = [e for e, f in zip(evs, feasible, strict=True) if f and e.task.kind is not TaskKind.BASELINE]
-    best = max(candidates, key=lambda e: _scores(study, e), default=None)
+    best = max(candidates, key=lambda e: scores(study, e), default=None)
     pareto: tuple[Evaluation, ...] = ()
     if candidates:
-        sc = np.array([_scores(study, e) for e in candidates])
+        sc = np.array([scores(study, e) for e in candidates])
         mask = pareto_mask(sc)
         front = [e for e, keep in zip(candidates, mask, strict=True) if keep]
-        pareto = tuple(sorted(front, key=lambda e: _scores(study, e), reverse=True))
+        pareto = tuple(sorted(front, key=lambda e: scores(study, e), reverse=True))
     return StudyResults(evs, baseline, feasible, violations, best, pareto)

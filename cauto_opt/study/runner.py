@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import TextIO
 
 from cauto_opt.errors import InputError
+from cauto_opt.progress import Progress
 from cauto_opt.study.evaluate import Evaluation, Task, run_task
 from cauto_opt.study.extras import compute_extras, wrench_maps
 from cauto_opt.study.methods import analyse, tasks_for
@@ -32,9 +33,8 @@ __all__ = ["DEFAULT_RESULTS_DIR", "ProgressMode", "RunOptions", "RunSummary", "r
 DEFAULT_RESULTS_DIR = Path("results")
 #: Default wait for a Dask scheduler to answer [s].
 DASK_CONNECT_TIMEOUT_S = 20.0
-_BAR_WIDTH = 30
-_MIN_REDRAW_S = 0.2
-_SECONDS_PER_MINUTE = 60
+#: Least time between two progress lines when stderr is not a terminal (ProgressMode.ALWAYS) [s].
+_NON_TTY_INTERVAL_S = 10.0
 
 
 class ProgressMode(enum.Enum):
@@ -127,42 +127,10 @@ def _die_with_parent() -> None:
         pass
 
 
-class _Progress:
-    """A one-line progress bar with ETA on ``stream`` (drawn only when enabled)."""
-
-    def __init__(self, total: int, label: str, mode: ProgressMode, stream: TextIO = sys.stderr) -> None:
-        self.total = total
-        self.label = label
-        self.stream = stream
-        is_tty = hasattr(stream, "isatty") and stream.isatty()
-        self.enabled = mode is ProgressMode.ALWAYS or (mode is ProgressMode.AUTO and is_tty and not os.environ.get("CI"))
-        self.t0 = time.perf_counter()
-        self.last = 0.0
-        self.done = 0
-
-    @staticmethod
-    def _fmt(seconds: float) -> str:
-        m, s = divmod(int(round(seconds)), _SECONDS_PER_MINUTE)
-        return f"{m}:{s:02d}"
-
-    def step(self) -> None:
-        self.done += 1
-        now = time.perf_counter()
-        if not self.enabled or (now - self.last < _MIN_REDRAW_S and self.done < self.total):
-            return
-        self.last = now
-        elapsed = now - self.t0
-        frac = self.done / self.total if self.total else 1.0
-        eta = elapsed / self.done * (self.total - self.done) if self.done else 0.0
-        filled = int(round(_BAR_WIDTH * frac))
-        bar = "#" * filled + "-" * (_BAR_WIDTH - filled)
-        self.stream.write(
-            f"\r{self.label} [{bar}] {self.done}/{self.total} {100 * frac:5.1f}%  "
-            f"elapsed {self._fmt(elapsed)}  ETA {self._fmt(eta)} "
-        )
-        if self.done >= self.total:
-            self.stream.write("\n")
-        self.stream.flush()
+def _progress(total: int, label: str, mode: ProgressMode, stream: TextIO) -> Progress:
+    """The one progress counter (:mod:`cauto_opt.progress`) shown as ``mode`` says."""
+    shown = {ProgressMode.ALWAYS: True, ProgressMode.NEVER: False}.get(mode)  # AUTO: a terminal, not in CI
+    return Progress(label, total, enabled=shown, stream=stream, interval_s=_NON_TTY_INTERVAL_S)
 
 
 def _run_in_process(study: Study, tasks: Sequence[Task]) -> Iterator[Evaluation]:
@@ -259,12 +227,13 @@ def _run_locked(study: Study, options: RunOptions, stream: TextIO, directory: Pa
         n_before = len(tasks) - len(todo)
         executor, stream_of_evals = _evaluations(study, todo, options)
         run_id = store.start_run(executor, len(tasks), n_before)
-        progress = _Progress(len(todo), f"study {study.name}", options.progress, stream)
+        progress = _progress(len(todo), f"study {study.name}", options.progress, stream)
         t0 = time.perf_counter()
         n_computed = 0
         for ev in stream_of_evals:
             n_computed += store.put(ev)
-            progress.step()
+            progress.advance()
+        progress.close()
         elapsed = time.perf_counter() - t0
         have = store.artifacts()
         for name, value in compute_extras(study, have).items():
@@ -276,6 +245,6 @@ def _run_locked(study: Study, options: RunOptions, stream: TextIO, directory: Pa
     if options.report:
         from cauto_opt.report.build import build_report
 
-        build_report(directory)
+        build_report(directory, progress=_progress(0, "study report", options.progress, stream))
     return RunSummary(directory, len(tasks), n_before, n_computed, elapsed, executor)
 

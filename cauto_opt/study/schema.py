@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from cauto_opt.errors import InputError
-from cauto_opt.model.design import Design, design_from_dict, design_key_fields
+from cauto_opt.model.design import PAYLOAD_KG_MAX, Design, design_from_dict, design_key_fields
 from cauto_opt.study.metrics import METRICS, Metric, check_metric_available
 
 __all__ = [
@@ -84,8 +84,9 @@ TWIN_MODEL_ERROR_POSES_MAX = 20
 # Design keys that a study may vary: the scalar float keys of the design's parts, read off the
 # dataclasses (one list of design fields, the parts'; a new float key is a study variable at once).
 VARIABLE_FIELDS = tuple(f.name for f in design_key_fields() if f.type in ("float", float))
-# Design keys a study may vary over a list of choices (``values = [...]``): every design key.
-CHOICE_FIELDS = tuple(f.name for f in design_key_fields())
+# Design keys a study may vary over a list of choices (``values = [...]``): every scalar design key
+# (numbers, integers and names such as ``backbone_model``; not the per-tendon or 3-vector keys).
+CHOICE_FIELDS = tuple(f.name for f in design_key_fields() if not str(f.type).startswith("tuple"))
 
 
 class Method(enum.Enum):
@@ -443,6 +444,8 @@ def _check_choices(variables: tuple[Variable, ...], base: Design, src: str | Non
                 base.replace(**{v.field: x})
             except InputError as e:
                 raise InputError(f"variables[{i}].values[{j}]", x, f"a valid {v.field} ({e.allowed})", src) from None
+            except (TypeError, ValueError) as e:
+                raise InputError(f"variables[{i}].values[{j}]", x, f"a valid {v.field} ({e})", src) from None
 
 
 def _parse_load(i: int, data: Any, src: str | None) -> LoadCase:
@@ -452,8 +455,8 @@ def _parse_load(i: int, data: Any, src: str | None) -> LoadCase:
     payload = t.get("payload_kg")
     if payload is not None:
         payload = _number(payload, f"{where}.payload_kg", src)
-        if payload < 0.0:
-            raise InputError(f"{where}.payload_kg", payload, ">= 0 kg", src)
+        if not 0.0 <= payload <= PAYLOAD_KG_MAX:
+            raise InputError(f"{where}.payload_kg", payload, f"a carried mass in [0, {PAYLOAD_KG_MAX:g}] kg", src)
     roll = math.radians(_number(t.get("base_roll_deg", 0.0), f"{where}.base_roll_deg", src))
     pitch = math.radians(_number(t.get("base_pitch_deg", 0.0), f"{where}.base_pitch_deg", src))
     wrench = t.get("wrench", [0.0] * _WRENCH_SIZE)
@@ -530,8 +533,8 @@ def _parse_twin(data: Any, base: Design, variables: tuple[Variable, ...], src: s
     payload = t.get("payload_kg")
     if payload is not None:
         payload = _number(payload, "twin.payload_kg", src)
-        if payload < 0.0:
-            raise InputError("twin.payload_kg", payload, ">= 0 kg", src)
+        if not 0.0 <= payload <= PAYLOAD_KG_MAX:
+            raise InputError("twin.payload_kg", payload, f"a carried mass in [0, {PAYLOAD_KG_MAX:g}] kg", src)
     poses_raw = t.get("model_error_poses_deg", [list(p) for p in DEFAULT_TWIN_MODEL_ERROR_POSES_DEG])
     shape = f"a list of 1 to {TWIN_MODEL_ERROR_POSES_MAX} [theta_deg, phi_deg] pairs"
     if not isinstance(poses_raw, list) or not 1 <= len(poses_raw) <= TWIN_MODEL_ERROR_POSES_MAX:
