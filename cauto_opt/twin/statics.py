@@ -29,6 +29,8 @@ __all__ = ["EquilibriumPath", "TwinStatics", "servo_held_angles", "servo_held_eq
 _MAX_ITER = 60
 #: Convergence: largest |f_j| / k_j (rad or m).
 _TOL = 1e-12
+#: Shortest line-search step before a Newton step is taken as it is.
+_MIN_STEP = 1e-6
 _COMMAND_TOL_RAD = 1e-9
 
 
@@ -83,6 +85,29 @@ class TwinStatics:
         return self.transform[:3, 3]
 
 
+def _damped_newton_step(twin: Twin, q: np.ndarray, f: np.ndarray, k: np.ndarray, kwargs: dict[str, Any]
+                        ) -> tuple[np.ndarray, np.ndarray, float, int]:
+    """One Newton step ``K dq = f`` halved until the scaled merit ``sum f^2 / k_j`` decreases.
+
+    Returns ``(q_new, f_new, step, evaluations)``: the accepted point, its forces, the step length
+    taken (1 = a full step) and the MuJoCo force evaluations used.
+    """
+    kj = twin.joint_stiffness
+    try:
+        dq = np.linalg.solve(k, f)
+    except np.linalg.LinAlgError:
+        dq = np.linalg.lstsq(k, f, rcond=None)[0]
+    merit = float(np.sum(f * f / kj))
+    step, evals = 1.0, 0
+    while True:
+        q_new = q + step * dq
+        f_new = twin.forward(q_new, **kwargs)
+        evals += 1
+        if float(np.sum(f_new * f_new / kj)) < merit or step < _MIN_STEP:
+            return q_new, f_new, step, evals
+        step *= 0.5
+
+
 def _solve(twin: Twin, q0: np.ndarray, kwargs: dict[str, Any]) -> tuple[np.ndarray, float, int, np.ndarray]:
     kj = twin.joint_stiffness
     q = np.array(q0, float)
@@ -93,19 +118,7 @@ def _solve(twin: Twin, q0: np.ndarray, kwargs: dict[str, Any]) -> tuple[np.ndarr
     while it < _MAX_ITER and res > _TOL:
         it += 1
         k = twin.stiffness(q, **kwargs)
-        try:
-            dq = np.linalg.solve(k, f)
-        except np.linalg.LinAlgError:
-            dq = np.linalg.lstsq(k, f, rcond=None)[0]
-        merit = float(np.sum(f * f / kj))
-        step = 1.0
-        while True:
-            q_new = q + step * dq
-            f_new = twin.forward(q_new, **kwargs)
-            if float(np.sum(f_new * f_new / kj)) < merit or step < 1e-6:
-                break
-            step *= 0.5
-        q, f = q_new, f_new
+        q, f, _, _ = _damped_newton_step(twin, q, f, k, kwargs)
         res = float(np.max(np.abs(f) / kj))
     k = twin.stiffness(q, **kwargs)
     return q, res, it, k
@@ -192,7 +205,7 @@ class EquilibriumPath:
     residual : ndarray, shape (K,)
         Largest ``|f_j| / k_j`` [rad or m].
     evaluations : int
-        MuJoCo force evaluations used (stiffness columns count two each).
+        MuJoCo force evaluations used (a stiffness from ``mjd_inverseFD`` counts ``nq``, one per column).
     """
 
     q: np.ndarray
@@ -202,7 +215,7 @@ class EquilibriumPath:
     evaluations: int
 
 
-#: A Broyden-updated stiffness is replaced by central differences when an iteration shrinks the residual less than this.
+#: A Broyden-updated stiffness is recomputed (MuJoCo's finite differences) when an iteration shrinks the residual less than this.
 _SECANT_RATE = 0.5
 
 
@@ -225,8 +238,9 @@ def servo_held_equilibria(design: Design, servo_angles_rad: Any, twin: Twin, q0:
 
     The same equations and tolerance as :func:`twin_statics` (servo commands, the twin's load), for a
     path of nearby commands: quasi-Newton iterations whose stiffness is carried from command to
-    command and corrected by Broyden's rank-one update after every step; it is recomputed by central
-    differences (as :func:`twin_statics` does every iteration) only when an iteration shrinks the
+    command and corrected by Broyden's rank-one update after every step; it is recomputed by MuJoCo's
+    forward differences of the inverse dynamics (:func:`_servo_stiffness`; :func:`twin_statics` takes
+    central differences every iteration) only when an iteration shrinks the
     residual by less than :data:`_SECANT_RATE` or needs a line search. A command's equilibrium is
     the start of the next one. Stability is not evaluated (it needs the stiffness at the solution:
     :func:`twin_statics` with ``q0`` from here converges at once and adds it).
@@ -262,22 +276,11 @@ def servo_held_equilibria(design: Design, servo_angles_rad: Any, twin: Twin, q0:
             if k is None:
                 k = _servo_stiffness(twin, q, c)
                 evals += twin.nq
-            try:
-                dq = np.linalg.solve(k, f)
-            except np.linalg.LinAlgError:
-                dq = np.linalg.lstsq(k, f, rcond=None)[0]
-            merit = float(np.sum(f * f / kj))
-            step = 1.0
-            while True:
-                q_new = q + step * dq
-                f_new = twin.forward(q_new, **kwargs)
-                evals += 1
-                if float(np.sum(f_new * f_new / kj)) < merit or step < 1e-6:
-                    break
-                step *= 0.5
+            q_new, f_new, step, n_f = _damped_newton_step(twin, q, f, k, kwargs)
+            evals += n_f
             res_new = float(np.max(np.abs(f_new) / kj))
             if step < 1.0 or res_new > _SECANT_RATE * res:
-                k = None  # recompute by central differences at the next iteration
+                k = None  # recompute (MuJoCo's finite differences) at the next iteration
             else:
                 s_q = q_new - q
                 k = k + np.outer(-(f_new - f) - k @ s_q, s_q) / float(s_q @ s_q)  # K = -df/dq
