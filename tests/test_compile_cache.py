@@ -96,8 +96,10 @@ def test_broken_compiler(fresh_cache, monkeypatch, design, rng):
 
     from cauto_opt.analysis.ik import Method, ik_solver
 
+    ik_solver.cache_clear()  # a solver built by an earlier test would be returned without compiling
     with pytest.raises(CautoOptError, match="Method.COMPILED.*Method.SQP"):
         ik_solver(design, method=Method.COMPILED)
+    ik_solver.cache_clear()  # and none built with the broken compiler stays for later tests
 
 
 def test_no_compiler(fresh_cache, monkeypatch, design):
