@@ -550,6 +550,9 @@ def _single_wrench_verdict(s: PoseStructure, rows: LengthRows, lim: _Limits, met
     rho, t = cert.capacity_margin, cert.tension_margin.copy()
     binding = _facet_rows(cert.tension_facet)
     idx = np.flatnonzero(_needs_length_lp(_rank2(a), t, rows, lim, method))
+    if idx.size and method is not FeasibilityMethod.CLARABEL:
+        # where the tension-only optimum (on its facet) keeps every length row, t_z is the margin
+        idx = idx[~_facet_point_keeps_lengths(a[idx], m0[idx], cert.tension_facet[idx], t[idx], rows.take(idx), lim)]
     if idx.size:
         sub_rows = _rows_or_none(rows, idx, lim)
         if method is FeasibilityMethod.CLARABEL:
@@ -560,6 +563,38 @@ def _single_wrench_verdict(s: PoseStructure, rows: LengthRows, lim: _Limits, met
         binding[idx] = bind
     feasible = t >= 0.0
     return _Verdict(rho, t, np.ones(k, dtype=bool), feasible, (rho >= 0.0) & ~feasible, cert.limiting_facet, binding)
+
+
+def _facet_point_keeps_lengths(a: np.ndarray, m: np.ndarray, facet: np.ndarray, t: np.ndarray, rows: LengthRows, lim: _Limits) -> np.ndarray:
+    """Whether the tensions on the zonotope's tension facet at margin ``t`` satisfy every length row
+    with margin ``t``: then ``t`` (an upper bound of the margin with the length rows, the optimum
+    without them) is attained, so it is the margin with them (no enumeration needed).
+
+    On the facet the tendons with a non-zero code sit at ``F_max - t`` / ``F_min + t``; with exactly
+    one free tendon (code 0) its tension follows from ``A F = m``. Other cases (several free
+    tendons: the optimal tensions are not unique) answer False, as do rows violated by any amount.
+    """
+    k, _, n = a.shape
+    ar = np.arange(k)
+    tt = t[:, None]
+    free = facet == 0
+    one = np.sum(free, axis=1) == 1
+    i = np.argmax(free, axis=1)
+    f = np.where(facet > 0, lim.hi - tt, lim.lo + tt)
+    f[ar, i] = 0.0
+    ai = a[ar, :, i]  # (k, 2)
+    rest = m - np.einsum("kdi,ki->kd", a, f)
+    norm2 = np.sum(ai * ai, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        fi = np.sum(ai * rest, axis=1) / norm2
+    f[ar, i] = fi
+    resid = np.max(np.abs(m - np.einsum("kdi,ki->kd", a, f)), axis=1)
+    scale = np.sqrt(norm2) * max(abs(lim.hi), 1.0)
+    lengths = np.einsum("kij,kj->ki", rows.rows, f)
+    with np.errstate(invalid="ignore"):
+        ok = one & np.isfinite(fi) & (fi >= lim.lo + t) & (fi <= lim.hi - t) & (resid <= 1e-12 * scale)
+        ok &= np.all((lengths - rows.low >= t[:, None]) & (rows.high - lengths >= t[:, None]), axis=1)
+    return ok
 
 
 def _needs_length_lp(rank: np.ndarray, t: np.ndarray, rows: LengthRows, lim: _Limits, method: FeasibilityMethod) -> np.ndarray:
