@@ -199,7 +199,7 @@ def statics_expressions(
     }
 
 
-def statics_jacobian(q: Any, load: Any, e: dict[str, Any]) -> Any:
+def statics_jacobian(q: Any, load: Any, e: dict[str, Any], model: BackboneModel | None = None, params: Any = None, tensions: Any = None) -> Any:
     """``d residual / d q`` (nq, nq) from :func:`statics_expressions` ``e`` of symbols ``q`` and ``load``.
 
     The residual is ``grad E - m`` with ``E`` the potential energy of every conservative load and
@@ -214,8 +214,17 @@ def statics_jacobian(q: Any, load: Any, e: dict[str, Any]) -> Any:
     This is the same matrix as ``hess(E) - jacobian(m, q)`` (an exact identity), without
     differentiating the moment's reverse-mode sweep a second time: the Hessian sweeps see the
     rotation once, through ``<C, R>``.
+
+    A model whose joint values are linear in its coordinates (``joint_matrix()`` ``T`` and
+    ``kinematics_of_joints``, the vertebra chain; pass ``model``, ``params`` and ``tensions``) has
+    the load terms differentiated in the joint values ``theta = T q`` instead: each tendon chord
+    depends on one joint there, so its second derivatives are a block diagonal that the Hessian
+    sweeps find for free, and ``d residual / d q = T^T (d residual / d theta) T`` (chain rule of a
+    linear map, exact) plus the elastic energy's Hessian.
     """
     mass, com, grav, moment = load[0], load[1:4], load[4:7], load[LOAD_SIZE - 3 :]
+    if model is not None and hasattr(model, "joint_matrix") and params is not None and tensions is not None:
+        return _joint_space_jacobian(model, q, params, tensions, load)
     rot = e["R"]
     c = ca.SX.sym("c", 3, 3)
     hess = ca.hessian(e["energy_rest"] - ca.dot(ca.vec(c), ca.vec(rot)), q)[0]
@@ -226,6 +235,34 @@ def statics_jacobian(q: Any, load: Any, e: dict[str, Any]) -> Any:
     hess = ca.substitute(hess, c, (mass * grav) @ com.T + m @ rot)
     j_r = ca.jacobian(ca.vec(rot), q)
     return hess - j_r.T @ (ca.kron(ca.SX.eye(3), m) @ j_r)
+
+
+def _joint_space_jacobian(model: Any, q: Any, params: Any, tensions: Any, load: Any) -> Any:
+    """:func:`statics_jacobian` of a model with joint values ``theta = T q`` (see there)."""
+    mass, com, grav, wrench = load[0], load[1:4], load[4:7], load[7:13]
+    moment = wrench[3:6]
+    t_map = model.joint_matrix()
+    n_theta = t_map.shape[0]
+    theta = ca.SX.sym("theta", n_theta)
+    par = [params[i] for i in range(model.n_params)]
+    kin = model.kinematics_of_joints([tuple(theta[4 * k + c] for c in range(4)) for k in range(n_theta // 4)], par, CASADI)
+    rot = ca.vertcat(*[ca.horzcat(*kin.rotation[3 * i : 3 * i + 3]) for i in range(3)])
+    weight = mass * grav
+    force = wrench[0:3] + weight
+    u_disks = -sum(ca.dot(params[model.n_params - 1] * grav, ca.vertcat(*d)) for d in kin.disk_positions) if model.disk_weights else 0.0
+    c = ca.SX.sym("c", 3, 3)
+    load_energy = ca.dot(tensions, ca.vertcat(*kin.tendon_lengths)) - ca.dot(force, ca.vertcat(*kin.translation)) + u_disks
+    hess = ca.hessian(load_energy - ca.dot(ca.vec(c), ca.vec(rot)), theta)[0]
+    m = ca.SX.zeros(3, 3)
+    m[2, 1] = moment[0]
+    m[0, 2] = moment[1]
+    m[1, 0] = moment[2]
+    j_r = ca.jacobian(ca.vec(rot), theta)
+    jac_theta = ca.substitute(hess, c, weight @ com.T + m @ rot) - j_r.T @ (ca.kron(ca.SX.eye(3), m) @ j_r)
+    t_sx = ca.SX(ca.DM(ca.sparsify(ca.DM(t_map))))
+    jac_theta = ca.substitute(jac_theta, theta, t_sx @ q)
+    u_elastic = model.elastic_energy([q[i] for i in range(model.nq)], par, CASADI)
+    return t_sx.T @ jac_theta @ t_sx + ca.hessian(u_elastic, q)[0]
 
 
 @functools.lru_cache(maxsize=32)
@@ -240,7 +277,7 @@ def casadi_statics(model: BackboneModel) -> ca.Function:
     # tensions, forces, the carried mass's and the disks' weights) minus the derivative of the
     # external moment's generalised force, the one non-conservative term (statics_jacobian): the
     # same matrix as ca.jacobian(residual, q) with fewer instructions
-    jac = statics_jacobian(q, w, e)
+    jac = statics_jacobian(q, w, e, model, p, f)
     return ca.Function(
         "torso_statics",
         [q, p, f, w],
@@ -431,7 +468,7 @@ def _packed_statics(model: BackboneModel) -> ca.Function:
     p = ca.SX.sym("params", model.n_params)
     q, f, w = x[: model.nq], x[model.nq : model.nq + model.n_tendons], x[model.nq + model.n_tendons :]
     e = statics_expressions(model, q, p, f, w)
-    outs = [e["residual"], ca.vec(statics_jacobian(q, w, e)), ca.vec(ca.jacobian(e["l"], q)), e["l"]]
+    outs = [e["residual"], ca.vec(statics_jacobian(q, w, e, model, p, f)), ca.vec(ca.jacobian(e["l"], q)), e["l"]]
     return ca.Function(f"statics_{model.key}", [x, p], [ca.densify(o) for o in outs], ["x", "params"], ["residual", "jacobian", "J_l", "l"])
 
 

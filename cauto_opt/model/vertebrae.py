@@ -93,7 +93,28 @@ class Vertebrae(BackboneModel):
         out.append(tuple(last))
         return out
 
+    def joint_matrix(self) -> np.ndarray:
+        """``T`` of shape (4 N, nq) with ``vec(joints) = T q``: the joint values are linear in the coordinates.
+
+        Row ``4 (k - 1) + c`` is component c of joint k (:meth:`joints`). Statics use it to take
+        derivatives in the joint values, where each tendon chord depends on one joint only.
+        """
+        n = self.vertebra_count
+        t = np.zeros((4 * n, self.nq))
+        for k in range(n):
+            for c in range(N_BENDING_COORDINATES):
+                t[4 * k + c, c] = 1.0 / n
+                if k < n - 1:
+                    t[4 * k + c, N_BENDING_COORDINATES + 4 * k + c] = 1.0
+                else:
+                    t[4 * k + c, N_BENDING_COORDINATES + c :: 4] = -1.0
+        return t
+
     def kinematics(self, q: Sequence[Any], p: Any, ops: Ops = NUMPY) -> Kinematics:
+        return self.kinematics_of_joints(self.joints(q), p, ops)
+
+    def kinematics_of_joints(self, joints: Sequence[tuple[Any, Any, Any, Any]], p: Any, ops: Ops = NUMPY) -> Kinematics:
+        """:meth:`kinematics` from the joint values ``(v_x, v_y, s, tau)`` of joints 1..N."""
         n_t = self.n_tendons
         par = self.split_parameters(p, n_t)
         h = par["ell"] / self.vertebra_count
@@ -103,7 +124,7 @@ class Vertebrae(BackboneModel):
         pos: tuple[Any, Any, Any] = (0.0, 0.0, 0.0)
         lengths: list[Any] = [0.0] * n_t
         disks = []
-        for vx, vy, s, tau in self.joints(q):
+        for vx, vy, s, tau in joints:
             up = _apply(rot, (0.0, 0.0, 0.5 * h))
             pos = tuple(pos[i] + up[i] for i in range(3))
             joint_rot, _ = pose_components(vx, vy, 0.0 * vx, tau, 0.0, ops)
