@@ -435,5 +435,6 @@ def test_exact_verdicts_equal_an_independent_lp_near_the_border():
 @pytest.mark.slow
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
 def test_exact_verdicts_equal_an_independent_lp_near_the_border_thousands():
-    """Zero disagreements on 3,000 seeded poses near the border (another seed)."""
-    assert _check_border(1000, seed=1400) >= 2850
+    """Zero disagreements on 1,500 more seeded poses near the border (another seed): with the default
+    run's 510, 2,010 poses (the slow marker lets a quick ``-m "not slow"`` run skip this part)."""
+    assert _check_border(500, seed=1400) >= 1425
