@@ -105,3 +105,12 @@ def test_batch_matches_single_solves(chain, rng):
         single = compiled.solve(t, load)
         assert batch.ok[i] == single.ok
         assert float(np.max(np.abs(batch.tensions_N[i] - single.tensions_N))) <= SAME_POINT_TOL, t
+
+
+def test_compiled_refuses_a_chain_problem_it_cannot_build(capsys):
+    """An orientation target on the chain has no compiled path: a clear exit 2, not a compile of the SQP's C code."""
+    from cauto_opt.cli.main import main
+
+    assert main(["ik", "--imu-deg", "3,2", "--model", "vertebrae:4", "--method", "compiled"]) == 2
+    err = capsys.readouterr().err
+    assert "--method = 'compiled'" in err and "sqp or ipopt" in err and "Traceback" not in err

@@ -126,7 +126,7 @@ def _error(args: argparse.Namespace, text: str) -> None:
 
 #: Parameter names that the layers below the CLI put in their errors -> the option that carries the
 #: value on the command line (the message names the option when the command has it).
-_OPTION_OF_PARAMETER = {"design": "--design", "payload_kg": "--payload-kg"}
+_OPTION_OF_PARAMETER = {"design": "--design", "payload_kg": "--payload-kg", "method": "--method"}
 
 
 def _as_option(e: InputError, args: argparse.Namespace) -> InputError:

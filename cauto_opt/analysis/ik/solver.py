@@ -193,6 +193,11 @@ class IKSolver:
             # a model with shape coordinates: the SQP's C code is too large to compile; Newton on
             # the KKT conditions with compiled statics, the SQP as its fallback
             use_structured = structured.supports(kind, objective, model)
+            if not use_structured and model.nq > model.layout.shape.start:
+                # the SQP's C code for a chain does not compile in reasonable time or memory (> 11 min, 9 GB)
+                raise InputError("method", method.value, "sqp or ipopt for this target and objective on a model with shape "
+                                 f"coordinates ({model.name}); compiled covers bending targets with the "
+                                 "min_sum_squares or pretension objective")  # fmt: skip
             self._compiled = structured.StructuredIK(design, kind, objective, model) if use_structured else CompiledIK(kind, objective, model)
             self._compiled.set_bounds(*self.bounds)
             compiled = self._compiled
