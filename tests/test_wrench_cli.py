@@ -114,7 +114,7 @@ def test_map_writes_csv_plots_and_summary(capsys, tmp_path):
         assert key in data
     assert data["n_poses"] >= 5000 and 0 < data["feasible_fraction"] < 1
     for name in ("wrench_map.csv", "wrench_boundary.csv", "wrench_summary.json", "wrench_feasible.png",
-                 "wrench_feasible.svg", "wrench_capacity_margin.png", "wrench_tension_max.svg", "wrench_tension_min.png"):  # fmt: skip
+                 "wrench_feasible.svg", "wrench_capacity_margin.png", "wrench_tension_max.svg", "wrench_tension_min.png", "wrench_binding.png", "wrench_binding.svg"):  # fmt: skip
         assert (out / name).is_file(), name
     with (out / "wrench_map.csv").open() as fh:
         assert sum(1 for _ in csv.DictReader(fh)) == data["n_poses"]

@@ -67,10 +67,11 @@ def run(args: argparse.Namespace) -> int:
     elapsed = time.perf_counter() - t0
     files = [str(p) for p in write_map_csv(ws, out)]
     if not args.no_plots:
-        from cauto_opt.analysis.wrench.plots import plot_wrench_maps
+        from cauto_opt.analysis.wrench.plots import plot_binding_limits, plot_wrench_maps
 
         title = f"{design.name}, {' + '.join(c.name for c in cases)}: "
         files += [str(p) for p in plot_wrench_maps(ws, out, title=title)]
+        files += [str(p) for p in plot_binding_limits(ws, out, title=f"{design.name}: ")]  # why each direction stops
     data = {**ws.metrics(), "analysis_time_s": elapsed, "files": files}
     summary = out / "wrench_summary.json"
     summary.write_text(json.dumps(to_jsonable(data), indent=2) + "\n", encoding="utf-8")
