@@ -172,3 +172,18 @@ def test_stream_port_checked_before_planning(capsys: pytest.CaptureFixture[str],
     monkeypatch.setattr(cs, "run", lambda args: (_ for _ in ()).throw(AssertionError("planned before the port check")))
     code, _out, err = run_cli(["stream", "--port", "/dev/cauto-opt-no-such-port"], capsys)
     assert_refused(code, err, "--port", "/dev/cauto-opt-no-such-port", "existing serial device")
+
+
+def test_every_subcommand_has_a_description_and_an_example():
+    """Issue 15 item 8: `cauto-opt COMMAND --help` describes the command and shows an example."""
+    import argparse
+
+    from cauto_opt.cli.main import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    assert len(sub.choices) >= 14
+    for name, p in sub.choices.items():
+        text = p.format_help()
+        assert p.description, name
+        assert "Example" in text, name

@@ -19,7 +19,8 @@ from cauto_opt.errors import InputError
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("calibrate", help="calibrate a design from logs (servo commands, IMU, tensions); 'calibrate plan' writes an excitation trajectory",
-                       description="cauto-opt calibrate LOG.csv [LOG.csv ...] --out calibrated.json | cauto-opt calibrate plan --out excitation.csv")  # fmt: skip
+                       description="cauto-opt calibrate LOG.csv [LOG.csv ...] --out calibrated.json | cauto-opt calibrate plan --out excitation.csv",
+                       epilog="Example: cauto-opt calibrate plan --out excitation.csv; (replay or run it, log) cauto-opt calibrate log.csv --out calibrated.json")  # fmt: skip
     add_common_arguments(p)
     p.add_argument("inputs", nargs="+", metavar="LOG.csv", help="log CSVs (the twin replay's log.csv format), or 'plan'")
     p.add_argument("--out", required=True, help="calibrated design (.json) or, for 'plan', the servo CSV (.csv)")

@@ -96,7 +96,14 @@ def settings_from_args(args: argparse.Namespace) -> FeasibilitySettings:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("feasible", help="wrench closure and wrench feasibility at one pose (tensions within limits)")
+    p = sub.add_parser(
+        "feasible",
+        help="wrench closure and wrench feasibility at one pose (tensions within limits)",
+        description="Whether the tendons can hold a pose under the carried mass and a set of external wrenches "
+        "(every vertex of the --wrench-box at its own equilibrium, exact by default; --approximate linearises): "
+        "verdict, tension and capacity margins, and the limits that bind.",
+        epilog="Example: cauto-opt feasible --theta 10 --phi 30 --payload-kg 0.8 --wrench-box 2,2,2,0.1,0.1,0.05 --json",
+    )
     add_common_arguments(p)
     p.add_argument("--theta", required=True, help="bending angle [deg]")
     p.add_argument("--phi", required=True, help="bending direction [deg]")

@@ -31,7 +31,8 @@ def _add_build_options(p: argparse.ArgumentParser) -> None:
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("firmware", help="build / flash the servo board firmware (ATmega328P, Arduino Uno/Nano)",
                        description="Firmware of the servo board speaking the protocol of cauto_opt.drive.protocol: "
-                       "servos 1-4 on D4-D7, status LED on D13, 115200 baud.")
+                       "servos 1-4 on D4-D7, status LED on D13, 115200 baud.",
+                       epilog="Example: cauto-opt firmware build --out build/firmware && cauto-opt firmware flash --port /dev/ttyACM0")
     fsub = p.add_subparsers(dest="firmware_command", required=True, metavar="ACTION")
 
     b = fsub.add_parser("build", help="compile with avr-gcc into a .hex; prints flash and RAM use")

@@ -47,6 +47,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Tendon lengths, tensions and servo angles that hold the torso at a target under a load. "
         "Give --theta/--phi, --imu-deg or --position-mm; or --forward-servo-deg / --forward-lengths-mm for "
         "the forward question (where does the torso go with the servos here?).",
+        epilog="Example: cauto-opt ik --theta 10 --phi 30 --payload-kg 0.8 --json",
     )
     add_common_arguments(p)
     p.add_argument("--theta", type=finite_float("--theta"), help="bending angle [deg]")

@@ -22,7 +22,14 @@ __all__ = ["register"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("map", help="tension-feasibility maps and wrench-feasible workspace metrics")
+    p = sub.add_parser(
+        "map",
+        help="tension-feasibility maps and wrench-feasible workspace metrics",
+        description="Feasibility over the whole workspace for one or more carried masses (every one must hold): "
+        "CSV of every pose, the feasible border per direction, polar maps of the verdict, margins and tensions, "
+        "and the limit that binds in each direction.",
+        epilog="Example: cauto-opt map --payload-kg 0.8 5 --wrench-box 2,2,2,0.2,0.2,0.1 --out results/maps",
+    )
     add_common_arguments(p)
     add_load_arguments(p, multiple_payloads=True)
     p.add_argument("--theta-step", default=str(math.degrees(DEFAULT_THETA_STEP_RAD)), help="largest theta step [deg] (default 0.5)")

@@ -76,6 +76,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Joystick samples -> (phi, theta) mapping -> one Ruckig update per cycle -> PWM pulse widths "
         "sent with the line protocol of cauto_opt.drive.protocol (docs/protocol.md). The port is opened before "
         "planning. --port sim: the servo firmware on a simulated board (simavr, else the Python emulator).",
+        epilog="Example: cauto-opt stream --port sim --joystick experiment   (no hardware: the firmware under simavr)",
     )
     p.add_argument("--design", default="larmbot", help="preset name (larmbot) or design file (.json/.toml)")
     add_model_argument(p)

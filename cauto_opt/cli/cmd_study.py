@@ -20,7 +20,10 @@ _STUDY_SUFFIX = ".toml"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("study", help="design studies: optimise tendon radius and lengths against workspace size")
+    p = sub.add_parser("study", help="design studies: optimise tendon radius and lengths against workspace size",
+                       description="Design studies from a TOML file: variables, load cases, objectives, constraints and "
+                       "a method; results in SQLite (resumable) and an HTML report.",
+                       epilog="Example: cauto-opt study run studies/larmbot_paper.toml && cauto-opt study list")
     ss = p.add_subparsers(dest="study_command", required=True, metavar="ACTION")
 
     r = ss.add_parser("run", help="run a study file; results go to RESULTS/NAME/ (resumes by default)")

@@ -62,6 +62,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "the load (all tendons taut), check servo/tendon/bending limits and the closed loop (forward statics of "
         "the commands) after sampling, and write servo commands. A waypoint file is CSV with header "
         "theta_deg,phi_deg (or JSON).",
+        epilog="Example: cauto-opt trajectory --path experiment --csv results/experiment.csv --plot results/experiment.png",
     )
     p.add_argument("--design", default="larmbot", help="preset name (larmbot) or design file (.json/.toml)")
     add_model_argument(p)

@@ -52,7 +52,10 @@ def _gravity(args: argparse.Namespace) -> tuple[float, float, float] | None:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("twin", help="MuJoCo digital twin: export MJCF, statics, modes, replay of servo CSVs")
+    p = sub.add_parser("twin", help="MuJoCo digital twin: export MJCF, statics, modes, replay of servo CSVs",
+                       description="An independent physics check of any design in MuJoCo: the vertebra chain with "
+                       "spatial tendons and servo actuators.",
+                       epilog="Example: cauto-opt trajectory --path experiment --csv exp.csv && cauto-opt twin replay exp.csv --out results/replay")
     tsub = p.add_subparsers(dest="twin_command", required=True, metavar="TWIN_COMMAND")
 
     e = tsub.add_parser("export", help="write the twin's MJCF (opens in MuJoCo's viewer: python -m mujoco.viewer --mjcf FILE)")
