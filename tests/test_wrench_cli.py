@@ -139,3 +139,12 @@ def test_feasible_exact_vertices_flag(capsys):
     assert lin["approximation"].startswith("linearised") and exact["approximation"] is None
     assert exact["capacity_margin"] != lin["capacity_margin_approximate"]
     assert exact["capacity_margin"] == pytest.approx(lin["capacity_margin_approximate"], abs=0.1)
+
+
+def test_feasible_says_why_in_words(capsys):
+    """Issue 15 item 8: the README's infeasible example names the tendon and its limit in words."""
+    rc, data = run_json(capsys, ["feasible", "--theta", "15", "--phi", "0"])
+    assert rc == 0 and data["feasible"] is False
+    assert "tendon length min, tendon 1 (120 mm)" in data["why"] and "short by" in data["why"]
+    rc, data = run_json(capsys, ["feasible", "--theta", "10", "--phi", "30"])
+    assert data["feasible"] is True and data["why"].startswith("held")

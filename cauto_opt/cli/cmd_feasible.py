@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Sequence
+from typing import Any
 
 from cauto_opt.analysis.wrench.problem import (
     THETA_INPUT_LIMIT_RAD,
@@ -95,6 +96,34 @@ def settings_from_args(args: argparse.Namespace) -> FeasibilitySettings:
     )
 
 
+def _limit_value(design: Any, kind: str) -> str:
+    return {"tension min": f"{design.tension_min_N:g} N", "tension max": f"{design.tension_max_N:g} N",
+            "tendon length min": f"{_MM * design.tendon_length_min_m:g} mm",
+            "tendon length max": f"{_MM * design.tendon_length_max_m:g} mm",
+            "bending limit": f"{design.bending_angle_max_deg:g} deg"}.get(kind, "")  # fmt: skip
+
+
+def reason(design: Any, r: Any) -> str:
+    """One sentence on the verdict: for an infeasible pose, which limits cannot all hold and by how much."""
+    from cauto_opt.analysis.wrench.labels import binding_label
+    from cauto_opt.analysis.wrench.problem import FeasibilityStatus
+
+    if r.status is FeasibilityStatus.OUTSIDE_WORKSPACE:
+        return f"theta beyond the bending limit ({design.bending_angle_max_deg:g} deg)"
+    if r.status is FeasibilityStatus.NO_WRENCH_CLOSURE:
+        return "no wrench closure: the tendons cannot pull in every direction the load needs"
+    named = []
+    for part in binding_label("+".join(r.binding)).split(" + ") if r.binding else []:
+        kind = part.split(",")[0]
+        value = _limit_value(design, kind)
+        named.append(f"{part} ({value})" if value else part)
+    limits = "; ".join(named) or "the limits"
+    margin = float(r.tension_margin_N)
+    if r.feasible:
+        return f"held; the closest limits: {limits}, {margin:.3g} N of tension margin"
+    return f"no tensions hold every wrench of the set within: {limits} (short by {-margin:.3g} N of tension margin)"
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "feasible",
@@ -158,6 +187,7 @@ def run(args: argparse.Namespace) -> int:
                     "worst_wrench": "the external wrench of the box vertex with the smallest tension margin",
                     "limiting_facet": "tension limits of the available-set facet that sets the capacity margin"},
     }
+    data["why"] = reason(design, r)
     tag = " (APPROXIMATE: linearised)" if approx else ""
     rows = [
         ("status" + tag, r.status.value),
@@ -165,6 +195,7 @@ def run(args: argparse.Namespace) -> int:
         ("wrench_closure", r.wrench_closure),
         ("capacity_margin [N m]" + tag, r.capacity_margin),
         ("tension_margin [N]" + tag, r.tension_margin_N),
+        ("why", data["why"]),
         ("binding (sets the margin)", ", ".join(r.binding) or "-"),
         ("tensions [N]", list(r.tensions_N)),
         ("tendon lengths [mm]", data["tendon_lengths_mm"]),

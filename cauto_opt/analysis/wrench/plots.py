@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import enum
 import math
-import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +29,7 @@ from matplotlib.colors import BoundaryNorm, ListedColormap, TwoSlopeNorm  # noqa
 from matplotlib.patches import Patch  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
+from cauto_opt.analysis.wrench.labels import binding_label  # noqa: E402
 from cauto_opt.analysis.wrench.maps import WrenchWorkspace  # noqa: E402
 from cauto_opt.errors import InputError  # noqa: E402
 
@@ -179,41 +179,10 @@ def plot_wrench_maps(ws: WrenchWorkspace, directory: str | Path, title: str = ""
 
 # ------------------------------------------------------------------------------ binding limits
 
-_TOKEN = re.compile(r"^(tension_max|tension_min|tendon_length_max|tendon_length_min)\[(\d+)\]$")
-#: Readable kind of each limit, in the order a combined label lists them.
-_KINDS = {"tension_max": "tension max", "tension_min": "tension min",
-          "tendon_length_max": "tendon length max", "tendon_length_min": "tendon length min"}  # fmt: skip
-_OTHER = {"bending_limit": "bending limit", "": "limit not identified"}
 #: Marker of a label by the kind of its first limit.
 #: Index of grey in tab10 (kept for the bending limit).
 _GREY = 7
 _MARKERS = {"bending limit": "o", "tension max": "^", "tension min": "v", "tendon length max": "s", "tendon length min": "D"}
-
-
-def binding_label(raw: str) -> str:
-    """Readable name of a binding-limit label of the analysis.
-
-    ``"tension_max[1]"`` -> ``"tension max, tendon 1"``; ``"tension_min[3]+tension_min[4]+
-    tendon_length_min[1]"`` -> ``"tension min, tendons 3, 4 + tendon length min, tendon 1"``;
-    ``"bending_limit"`` -> ``"bending limit"``; other labels are returned as given.
-    """
-    raw = str(raw).strip()
-    if raw in _OTHER:
-        return _OTHER[raw]
-    tendons: dict[str, list[int]] = {}
-    others: list[str] = []
-    for tok in raw.split("+"):
-        m = _TOKEN.match(tok.strip())
-        if m is None:
-            others.append(_OTHER.get(tok.strip(), tok.strip().replace("_", " ")))
-            continue
-        tendons.setdefault(m.group(1), []).append(int(m.group(2)))
-    parts = []
-    for kind, name in _KINDS.items():
-        if kind in tendons:
-            ids = sorted(set(tendons[kind]))
-            parts.append(f"{name}, tendon{'s' if len(ids) > 1 else ''} {', '.join(str(i) for i in ids)}")
-    return " + ".join(parts + others)
 
 
 def _marker(label: str) -> str:
