@@ -200,6 +200,7 @@ def _system(model: BackboneModel) -> ca.Function:
         [phi, ca.jacobian(phi, z), e["l"], hess_q, ca.jacobian(e["l"], q)],
         ["z", "params", "load", "L", "F_ref"],
         ["phi", "jac", "l", "hess_q", "J_l"],
+        {"cse": True},  # the residual, its Jacobian and J_l share most subexpressions
     )
 
 
@@ -363,6 +364,26 @@ def _newton(design: Design, b0: np.ndarray, flat: np.ndarray, load: Load):
         # Minimum-norm Newton step: with every tendon taut the Jacobian is singular along the
         # co-contraction mode of the tensions (null space of J_l^T), which the lengths cannot fix.
         step = np.einsum("kij,kj->ki", np.linalg.pinv(jac[idx], rcond=_PINV_RCOND), -phi[idx])
+        # A command already within the convergence criterion (residual <= _STALL_TOL) is at the
+        # end of its quadratic convergence: one full Newton step reaches round-off. Halving that step
+        # only trades round-off for round-off, so such a command takes the full step (when it
+        # decreases the merit) and stops as soon as the step no longer halves the residual.
+        res = np.max(np.abs(phi[idx]), axis=1)
+        near = res <= _STALL_TOL
+        if np.any(near):
+            ni = idx[near]
+            trial = z[ni] + step[near]
+            p_t, j_t, l_t, h_t, jl_t = _evaluate(fun, trial, params, lv, flat[ni], f_ref)
+            m_t = 0.5 * np.sum(p_t * p_t, axis=1)
+            accept = m_t <= (1.0 - 2.0 * _ARMIJO) * merit[ni]
+            sel = ni[accept]
+            z[sel], phi[sel], jac[sel], lengths[sel], hess[sel], jl[sel], merit[sel] = (
+                trial[accept], p_t[accept], j_t[accept], l_t[accept], h_t[accept], jl_t[accept], m_t[accept],
+            )  # fmt: skip
+            done[ni[~accept | (np.max(np.abs(p_t), axis=1) > 0.5 * res[near])]] = True
+            idx, step = idx[~near], step[~near]
+            if idx.size == 0:
+                continue
         alpha = np.ones(idx.size)
         pending = np.ones(idx.size, dtype=bool)
         for _ in range(_MAX_HALVINGS):
