@@ -2,8 +2,10 @@
 
 1. Read and validate the logs (:mod:`.log`), find the held poses (:mod:`.holds`).
 2. Build the problem over the holds for the design's backbone model (:mod:`.problem`).
-3. Exploratory fit with every candidate free and a weak prior (least squares, then soft-L1 with
-   the residuals' robust scale); identifiability test at that optimum on the data alone
+3. Exploratory fit with every candidate free and a weak prior (soft-L1 with the robust scale of
+   the residuals at the prior, then again with that of the first optimum; a plain least-squares
+   start let one knocked hold pull IPOPT far off the prior, so whether it converged hung on
+   round-off); identifiability test at that optimum on the data alone
    (:func:`.method.identifiability`): undetermined parameters are fixed at their prior value.
 4. Final robust fit of the determined parameters without the prior; standard errors and
    correlations from the Jacobian at the optimum; residual RMS before (prior design) and after.
@@ -20,7 +22,15 @@ import numpy as np
 
 from cauto_opt.calibration.holds import Hold, HoldSettings, find_holds
 from cauto_opt.calibration.log import CalibrationLog, read_log
-from cauto_opt.calibration.method import CONSIDER_FRACTION, covariance, fit, identifiability, irls_weights, robust_scale
+from cauto_opt.calibration.method import (
+    CONSIDER_FRACTION,
+    FitResult,
+    covariance,
+    fit,
+    identifiability,
+    irls_weights,
+    robust_scale,
+)
 from cauto_opt.calibration.problem import CalibrationProblem, NoiseModel
 from cauto_opt.errors import CautoOptError, InputError
 from cauto_opt.model.design import Design
@@ -123,10 +133,13 @@ def calibrate(
     y0 = problem.initial_equilibria()
     before = problem.evaluate(d0, y0)
     # exploratory fits: all candidates free, weak prior
-    r1 = fit(problem, candidates, d0, y0, prior_weight=EXPLORATORY_PRIOR_WEIGHT, robust=False)
+    scale = robust_scale(before["z"], problem.residual_kinds())
+    r1 = fit(problem, candidates, d0, y0, scale=scale, prior_weight=EXPLORATORY_PRIOR_WEIGHT, robust=True)
+    _check_converged(r1, "exploratory")
     ev1 = problem.evaluate(r1.d, r1.y)
     scale = robust_scale(ev1["z"], problem.residual_kinds())
     r2 = fit(problem, candidates, r1.d, r1.y, scale=scale, prior_weight=EXPLORATORY_PRIOR_WEIGHT, robust=True)
+    _check_converged(r2, "exploratory")
     ev2 = problem.evaluate(r2.d, r2.y)
     scale = robust_scale(ev2["z"], problem.residual_kinds())
     w2 = irls_weights(ev2["z"], scale).T.ravel()
@@ -137,8 +150,7 @@ def calibrate(
     consider_sd = ps.prior_sd
     for _ in range(4):
         r3 = fit(problem, free, d_start, y_start, scale=scale, prior_weight=0.0, robust=True)
-        if not r3.success and r3.status not in ("Solved_To_Acceptable_Level",):
-            raise CalibrationError(f"the calibration fit did not converge: IPOPT {r3.status}")
+        _check_converged(r3, "calibration")
         ev3 = problem.evaluate(r3.d, r3.y)
         scale3 = robust_scale(ev3["z"], problem.residual_kinds())
         z3 = ev3["z"].T.ravel()
@@ -225,6 +237,12 @@ def calibrate(
     }
     return CalibrationResult(design=calibrated, report=report, problem=problem, d=r3.d,
                              residual_before=before["e"], residual_after=ev3["e"])  # fmt: skip
+
+
+def _check_converged(r: FitResult, which: str) -> None:
+    """Raise CalibrationError unless IPOPT solved the fit (to its tolerance or the acceptable one)."""
+    if not r.success and r.status != "Solved_To_Acceptable_Level":
+        raise CalibrationError(f"the {which} fit did not converge: IPOPT {r.status}")
 
 
 def _fmt_se(v: float) -> str:
