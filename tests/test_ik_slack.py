@@ -186,3 +186,19 @@ def test_commands_the_servos_cannot_give_are_input_errors(design):
     with pytest.raises(InputError, match="positive"):
         forward_statics_slack(design, [0.129, -0.1, 0.129, 0.129])
     forward_statics_slack(design, np.concatenate([l_lo[:2], l_hi[2:]]))  # the ends are commands
+
+
+def test_commands_at_round_off_stop_instead_of_halving(preset, rng):
+    """A batch of commands stops once every residual is at round-off (no line search at 1e-14).
+
+    Newton converges quadratically, so from the upright start a few iterations reach the
+    convergence criterion and one more full step reaches round-off; before the stop rule, commands
+    whose residual sat between 1e-14 and 1e-11 kept halving steps for tens of iterations
+    (83 on the replay's experiment plan, 25 on this batch; 13 with the stop rule).
+    """
+    design = preset.replace(backbone_model="constant_curvature")  # elastic tendons, as the replay's plan
+    base = ik_solver(design).solve(BendingTarget(math.radians(10.0), 2.0), Load.from_design(design))
+    cmd = base.tendon_lengths_m + rng.uniform(-2e-3, 2e-3, size=(60, 4))
+    fs = forward_statics_slack(design, cmd, Load.from_design(design, payload_kg=0.8))
+    assert np.all(fs.converged) and np.max(fs.residual_norm) <= 1e-11, cmd[~fs.converged]
+    assert fs.iterations <= 15, (fs.iterations, cmd)
