@@ -44,7 +44,7 @@ import scipy.linalg
 from cauto_opt.errors import InputError
 from cauto_opt.model.backbone import backbone_model_for, symbolic_kinematics
 from cauto_opt.model.backend import CASADI
-from cauto_opt.model.design import STANDARD_GRAVITY_M_S2, Design
+from cauto_opt.model.design import STANDARD_GRAVITY_M_S2, Design, design_with_scaled_stiffness
 from cauto_opt.model.kinematics import pose_components
 from cauto_opt.model.servo import held_tendon_compliance_m_per_N, tendon_lengths_from_servo_angles
 from cauto_opt.model.statics import LOAD_SIZE, Load
@@ -321,16 +321,7 @@ def damping_beta(design: Design) -> float:
 
 def _scaled_chain(design: Design, stiffness_scale: float) -> Design:
     """The vertebra-chain design with every stiffness (backbone, tendons, servo loop) times ``stiffness_scale``."""
-    d = chain_design(design)
-    if stiffness_scale == 1.0:
-        return d
-    return d.replace(
-        bending_stiffness_Nm_per_rad=stiffness_scale * d.bending_stiffness_Nm_per_rad,
-        torsional_stiffness_Nm_per_rad=stiffness_scale * d.torsional_stiffness_Nm_per_rad,
-        axial_stiffness_N_per_m=stiffness_scale * d.axial_stiffness_N_per_m,
-        tendon_stiffness_N_per_m=stiffness_scale * d.tendon_stiffness_N_per_m,
-        servo_stiffness_Nm_per_rad=stiffness_scale * d.servo_stiffness_Nm_per_rad,
-    )  # fmt: skip
+    return design_with_scaled_stiffness(chain_design(design), stiffness_scale)
 
 
 def modes_at_servo_angles(

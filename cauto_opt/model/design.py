@@ -341,6 +341,21 @@ def _finite(key: str, value: Any) -> float:
     return v
 
 
+#: The design's stiffness keys: backbone (bending, torsion, axial), tendon plus spool, servo loop.
+STIFFNESS_KEYS = ("bending_stiffness_Nm_per_rad", "torsional_stiffness_Nm_per_rad", "axial_stiffness_N_per_m",
+                  "tendon_stiffness_N_per_m", "servo_stiffness_Nm_per_rad")
+
+
+def design_with_scaled_stiffness(design: Design, stiffness_scale: float = 1.0, damping_scale: float = 1.0) -> Design:
+    """The design with every stiffness (:data:`STIFFNESS_KEYS`) times ``stiffness_scale`` and the
+    structural damping ratio times ``damping_scale`` (model-error studies: ±20 % cases)."""
+    if stiffness_scale == 1.0 and damping_scale == 1.0:
+        return design
+    s = float(stiffness_scale)
+    return design.replace(**{k: s * getattr(design, k) for k in STIFFNESS_KEYS},
+                          structural_damping_ratio=float(damping_scale) * design.structural_damping_ratio)
+
+
 #: Largest carried mass any input may give [kg] (designs, loads, CLI options): the model represents
 #: nothing beyond, and larger values only reach the solvers as overflow.
 PAYLOAD_KG_MAX = 1e4

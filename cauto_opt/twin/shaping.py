@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from cauto_opt.model.design import Design
+from cauto_opt.model.design import Design, design_with_scaled_stiffness
 from cauto_opt.model.servo import pulse_widths_from_servo_angles, servo_angles_from_pulse_widths
 from cauto_opt.twin.replay import ReplayResult, ServoCommands, log_header, replay
 
@@ -56,15 +56,7 @@ def commands_of(design: Design, time_s: np.ndarray, servo_angles_rad: np.ndarray
 
 def perturbed_twin_design(design: Design, stiffness_scale: float = 1.0, damping_scale: float = 1.0) -> Design:
     """The design with every stiffness times ``stiffness_scale`` and the damping ratio times ``damping_scale``."""
-    s = float(stiffness_scale)
-    return design.replace(
-        bending_stiffness_Nm_per_rad=s * design.bending_stiffness_Nm_per_rad,
-        torsional_stiffness_Nm_per_rad=s * design.torsional_stiffness_Nm_per_rad,
-        axial_stiffness_N_per_m=s * design.axial_stiffness_N_per_m,
-        tendon_stiffness_N_per_m=s * design.tendon_stiffness_N_per_m,
-        servo_stiffness_Nm_per_rad=s * design.servo_stiffness_Nm_per_rad,
-        structural_damping_ratio=float(damping_scale) * design.structural_damping_ratio,
-    )
+    return design_with_scaled_stiffness(design, stiffness_scale, damping_scale)
 
 
 def replay_plan(design: Design, commands: ServoCommands, payload_kg: float | None = None, settle_s: float = 1.5) -> PlanReplay:
