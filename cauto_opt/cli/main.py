@@ -41,6 +41,14 @@ def _version() -> str:
         return "unknown (not installed)"
 
 
+class _VersionAction(argparse.Action):
+    """``--version``: the installed version, looked up only when asked (importlib.metadata is slow to import)."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any, option_string: str | None = None) -> None:
+        print(f"cauto-opt {_version()}")
+        parser.exit()
+
+
 class CliParser(argparse.ArgumentParser):
     """argparse with one-line errors, ``--opt=--`` refused and negative numbers in comma lists.
 
@@ -72,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
         "trajectories, studies and the servo link. Every subcommand has --help with an example.",
         epilog="Example: cauto-opt fk --theta 15 --phi 0 --json",
     )
-    parser.add_argument("--version", action="version", version=f"cauto-opt {_version()}")
+    parser.add_argument("--version", action=_VersionAction, nargs=0, help="print the version and exit")
     parser.add_argument("--debug", action="store_true", help="show the Python traceback of an unexpected error")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     import cauto_opt.cli as pkg
