@@ -204,8 +204,65 @@ def _system(model: BackboneModel) -> ca.Function:
     )
 
 
-def _evaluate(fun: ca.Function, z: np.ndarray, params: np.ndarray, lv: np.ndarray, cmd: np.ndarray, f_ref: float):
+class _CompiledSystem:
+    """:func:`_system` as one compiled C loop over commands (the same expressions, generated C).
+
+    Per row ``x = (z, L)``; shared ``p = (params, load, F_ref)``. Outputs are dense, column-major
+    vectors, so they are read back exactly as the CasADi evaluation's.
+    """
+
+    def __init__(self, model: BackboneModel) -> None:
+        from cauto_opt.model.compile_cache import compiled_batch
+
+        n, nq = model.n_tendons, model.nq
+        fun = _system(model)
+        x = ca.SX.sym("x", nq + n + n)
+        p = ca.SX.sym("p", model.n_params + 1 + LOAD_SIZE + 1)
+        z, cmd = x[: nq + n], x[nq + n :]
+        params, load, f_ref = p[: model.n_params + 1], p[model.n_params + 1 : -1], p[-1]
+        outs = fun(z, params, load, cmd, f_ref)
+        flat = [ca.vec(ca.densify(o)) for o in outs]
+        self.sizes = [int(o.numel()) for o in flat]
+        self.batch = compiled_batch(ca.Function("slack_statics_rows", [x, p], flat, {"cse": True}))
+
+    def __call__(self, z: np.ndarray, params: np.ndarray, lv: np.ndarray, cmd: np.ndarray, f_ref: float) -> list[np.ndarray]:
+        m = z.shape[0]
+        x = np.ascontiguousarray(np.concatenate([z, cmd], axis=1), dtype=float)
+        p = np.concatenate([params, lv, [f_ref]]).astype(float)
+        outs = [np.empty((m, s)) for s in self.sizes]
+        self.batch(x, p, *outs)
+        return outs
+
+
+@functools.lru_cache(maxsize=16)
+def _compiled_system(model: BackboneModel) -> _CompiledSystem | None:
+    """The compiled evaluator for a model with affine tendon lengths (small C, compiled in seconds);
+    None without a C compiler or for other models (their Hessian's C code is large: CasADi then)."""
+    from cauto_opt.errors import CompileError
+    from cauto_opt.model.backbone import Capability
+    from cauto_opt.model.compile_cache import find_compiler
+
+    if not model.has(Capability.AFFINE_TENDON_LENGTHS) or find_compiler() is None:
+        return None
+    try:
+        return _CompiledSystem(model)
+    except CompileError:
+        return None
+
+
+#: Fewest commands for which the compiled evaluator is used (below, CasADi's call overhead is small).
+_COMPILED_MIN_ROWS = 8
+
+
+def _evaluate(fun: ca.Function, z: np.ndarray, params: np.ndarray, lv: np.ndarray, cmd: np.ndarray, f_ref: float,
+              compiled: _CompiledSystem | None = None):
     m, k = z.shape
+    if compiled is not None and m >= _COMPILED_MIN_ROWS:
+        n = cmd.shape[1]
+        nq = k - n
+        phi, jac, lengths, hess, jl = compiled(z, params, lv, cmd, f_ref)
+        return (phi.reshape(m, k), jac.reshape(m, k, k).transpose(0, 2, 1), lengths.reshape(m, n),
+                hess.reshape(m, nq, nq).transpose(0, 2, 1), jl.reshape(m, nq, n).transpose(0, 2, 1))
     phi, jac, lengths, hess, jl = fun(z.T, params, lv, cmd.T, f_ref)
     n = cmd.shape[1]
     nq = k - n
@@ -349,9 +406,10 @@ def _newton(design: Design, b0: np.ndarray, flat: np.ndarray, load: Load):
     z = np.concatenate([b0, np.full((m, n), _INITIAL_TENSION_FRACTION * f_ref)], axis=1)
     model = backbone_model_for(design)
     fun = _system(model)
+    comp = _compiled_system(model)
     params = np.concatenate([model.parameter_vector(design), [_compliance(design)]])
     lv = load.vector()
-    phi, jac, lengths, hess, jl = _evaluate(fun, z, params, lv, flat, f_ref)
+    phi, jac, lengths, hess, jl = _evaluate(fun, z, params, lv, flat, f_ref, comp)
     merit = 0.5 * np.sum(phi * phi, axis=1)
     done = np.zeros(m, dtype=bool)  # stalled at round-off, already within the convergence tolerance
     it = 0
@@ -373,7 +431,7 @@ def _newton(design: Design, b0: np.ndarray, flat: np.ndarray, load: Load):
         if np.any(near):
             ni = idx[near]
             trial = z[ni] + step[near]
-            p_t, j_t, l_t, h_t, jl_t = _evaluate(fun, trial, params, lv, flat[ni], f_ref)
+            p_t, j_t, l_t, h_t, jl_t = _evaluate(fun, trial, params, lv, flat[ni], f_ref, comp)
             m_t = 0.5 * np.sum(p_t * p_t, axis=1)
             accept = m_t <= (1.0 - 2.0 * _ARMIJO) * merit[ni]
             sel = ni[accept]
@@ -388,7 +446,7 @@ def _newton(design: Design, b0: np.ndarray, flat: np.ndarray, load: Load):
         pending = np.ones(idx.size, dtype=bool)
         for _ in range(_MAX_HALVINGS):
             trial = z[idx[pending]] + alpha[pending, None] * step[pending]
-            p_t, j_t, l_t, h_t, jl_t = _evaluate(fun, trial, params, lv, flat[idx[pending]], f_ref)
+            p_t, j_t, l_t, h_t, jl_t = _evaluate(fun, trial, params, lv, flat[idx[pending]], f_ref, comp)
             m_t = 0.5 * np.sum(p_t * p_t, axis=1)
             accept = m_t <= (1.0 - 2.0 * _ARMIJO * alpha[pending]) * merit[idx[pending]]
             sel = idx[pending][accept]
@@ -410,7 +468,7 @@ def _newton(design: Design, b0: np.ndarray, flat: np.ndarray, load: Load):
             if rest.size == 0:
                 continue
             z[rest] += step[pending][keep]
-            phi[rest], jac[rest], lengths[rest], hess[rest], jl[rest] = _evaluate(fun, z[rest], params, lv, flat[rest], f_ref)
+            phi[rest], jac[rest], lengths[rest], hess[rest], jl[rest] = _evaluate(fun, z[rest], params, lv, flat[rest], f_ref, comp)
             merit[rest] = 0.5 * np.sum(phi[rest] ** 2, axis=1)
     return z, phi, lengths, hess, jl, it
 
