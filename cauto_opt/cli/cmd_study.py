@@ -332,7 +332,7 @@ def compare_cmd(args: argparse.Namespace) -> int:
         emit(args, data)
         return 0
     print(f"A = {da.name}   B = {db.name}")
-    print(f"best A: {data['a']['best']}   best B: {data['b']['best']}")
+    print(f"best A: {format_value(data['a']['best'] or {})}   best B: {format_value(data['b']['best'] or {})}")
     width = max((len(r["label"]) for r in table), default=6)
     for r in table:
         rel = "-" if r["relative_difference"] is None else f"{100 * r['relative_difference']:+.2f} %"
