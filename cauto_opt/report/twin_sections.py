@@ -259,8 +259,8 @@ def _shaped_html(sh: Mapping[str, Any], figs: Figures, figure: Callable[[str, Pa
              f'damping ratio {shp["damping_ratio"]:.3g}, adds {shp["duration_s"]:.3g} s; one damped mode period '
              f'{shp["mode_period_s"]:.3g} s), both replayed in the twin. '
              + (f'Both at the pretension <code>cauto-opt trajectory</code> chooses for the shaped plan by default '
-                f'(tension forecast while moving): {sh["pretension_N"]:.3g} N, against the static default '
-                f'{sh["default_pretension_N"]:.3g} N. ' if "pretension_N" in sh else "")
+                f'(tension forecast while moving): {sh["pretension_N"]:.3g} N, against the static default of '
+                f'{sh["default_pretension_N"]:.3g} N (what <code>stream</code> plans with). ' if "pretension_N" in sh else "")
              + 'Sway: largest distance of {S} from the twin\'s equilibrium under the final command after the commands stop.</p>']  # fmt: skip
     n, a = sh["rows"]["none"], sh["rows"]["auto"]
     ratio = a["sway_mm"] / n["sway_mm"] if n["sway_mm"] else None

@@ -269,7 +269,7 @@ def twin_extras(study: Any, want_twin: bool, want_shaped: bool, animate: bool = 
                        "damping_ratio": float(sh.damping_ratio), "duration_s": float(sh.duration_s),
                        "mode_period_s": period},  # fmt: skip
             "pretension_N": float(taut.pretension_N),
-            "default_pretension_N": float(StaticsSettings().resolved(design)[1]),
+            "default_pretension_N": float(space.commands.pretension_N),  # the static default as planned (seed doubled)
             "plans_ok": {"none": bool(plain_t.checks.ok), "auto": bool(shaped.checks.ok)},
             "rows": {"none": pr0.row(), "auto": pr1.row()},
             "series": {"none": _sway_series(pr0, eq0), "auto": _sway_series(pr1, eq1)},
