@@ -2,7 +2,11 @@
 
 :func:`generate_c_code` writes the CasADi-generated C source of the whole solve function of
 :func:`cauto_opt.analysis.ik.method.solve_function` (SQP with qrqp, model, derivatives, KKT
-measures), plus a batch loop. :func:`driver_source` is a stand-alone ``main`` for the servo
+measures), plus a batch loop. Where :func:`cauto_opt.analysis.ik.kkt_c.supports` the problem (the
+constant-curvature model, objective min sum F^2 or a pretension) the same source also holds
+``<name>_fast``: Newton on the KKT conditions with the active set of the tension bounds, in C, the
+generated SQP its fallback inside the same call (:mod:`cauto_opt.analysis.ik.kkt_c`); the compiled
+solver, the batch loop and the driver call it. :func:`driver_source` is a stand-alone ``main`` for the servo
 controller: it reads the solver inputs from stdin and prints the outputs. :class:`CompiledIK`
 compiles the code once into a shared library (through :mod:`cauto_opt.model.compile_cache`, the one
 compile-and-cache helper: cached on disk by content hash, same compiler, flags and failure
@@ -19,11 +23,14 @@ from __future__ import annotations
 import ctypes
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 
+from cauto_opt.analysis.ik import kkt_c
 from cauto_opt.analysis.ik.method import Method, function_name, solve_function
 from cauto_opt.analysis.ik.problem import NlpLayout, Objective, TargetKind, layout
 from cauto_opt.errors import CompileError
+from cauto_opt.model.backbone import BackboneModel
 from cauto_opt.model.compile_cache import CACHE_ENV, CompiledLibrary, compile_functions, find_compiler, write_c_code
 
 __all__ = ["CACHE_ENV", "CompiledIK", "c_compiler", "compile_shared", "driver_source", "generate_c_code"]
@@ -47,7 +54,7 @@ CASADI_SYMBOL_EXPORT int {name}_batch(casadi_int m, const casadi_real** arg0, co
   for (k = 0; k < m; ++k) {{
     for (i = 0; i < {n_in}; ++i) arg[i] = arg0[i] ? arg0[i] + k * sin[i] : 0;
     for (i = 0; i < {n_out}; ++i) res[i] = res0[i] ? res0[i] + k * sout[i] : 0;
-    flag |= {name}(arg, res, iw, w, mem);
+    flag |= {call}(arg, res, iw, w, mem);
   }}
   return flag;
 }}
@@ -60,7 +67,7 @@ _DRIVER_TEMPLATE = """/* Stand-alone driver of the generated IK solver {name}.
 #include <stdio.h>
 #include <stdlib.h>
 #include "{name}.h"
-
+{prototype}
 static const int SIZES_IN[{n_in}] = {{{nx}, {np}, {nx}, {nx}, {ng}, {ng}, {nx}, {ng}}};
 static const int SIZES_OUT[{n_out}] = {{{nx}, {ng}, {nx}, {ng}, 1, 1}};
 
@@ -89,52 +96,76 @@ int main(void) {{
   for (i = 0; i < {n_out}; ++i) {{ out[i] = (double*)calloc(SIZES_OUT[i], sizeof(double)); res[i] = out[i]; }}
   {name}_incref();
   mem = {name}_checkout();
-  flag = {name}(arg, res, iw, w, mem);
+  flag = {call}(arg, res, iw, w, mem);
   {name}_release(mem);
   {name}_decref();
   for (i = 0; i < {n_out}; ++i) {{
     for (j = 0; j < SIZES_OUT[i]; ++j) printf(j ? " %.17g" : "%.17g", out[i][j]);
     printf("\\n");
   }}
-  return flag ? 1 : 0;
+  return {failed} ? 1 : 0;
 }}
 """
 
 
-def generate_c_code(kind: TargetKind, objective: Objective, n: int, directory: str | Path) -> tuple[Path, Path]:
-    """Write ``<name>.c`` (solver + batch loop) and ``<name>.h`` into ``directory``.
+def _newton(kind: TargetKind, objective: Objective, model: BackboneModel) -> bool:
+    return kkt_c.supports(kind, objective, model)
+
+
+def _sources(kind: TargetKind, objective: Objective, model: BackboneModel) -> tuple[list[ca.Function], str, str]:
+    """The CasADi functions, the appended C code and the C symbol that solves (``_fast`` or the SQP)."""
+    from cauto_opt.analysis.ik.solver import STATIONARITY_TOL, VIOLATION_TOL
+
+    name = function_name(kind, objective, model)
+    functions = [solve_function(kind, objective, model, Method.SQP)]
+    extra = ""
+    call = name
+    if _newton(kind, objective, model):
+        functions.append(kkt_c.parts_function(kind, objective, model))
+        extra = kkt_c.driver_code(kind, objective, model, STATIONARITY_TOL, VIOLATION_TOL)
+        call = f"{name}_fast"
+    return functions, extra + _BATCH_TEMPLATE.format(name=name, call=call, n_in=_N_IN, n_out=_N_OUT), call
+
+
+def generate_c_code(kind: TargetKind, objective: Objective, model: BackboneModel, directory: str | Path) -> tuple[Path, Path]:
+    """Write ``<name>.c`` (solver, the Newton path where supported, batch loop) and ``<name>.h`` into ``directory``.
 
     Returns
     -------
     (source, header) : tuple of Path
     """
-    name = function_name(kind, objective, n)
-    fn = solve_function(kind, objective, n, Method.SQP)
-    source = write_c_code([fn], name, directory, header=True)
+    name = function_name(kind, objective, model)
+    functions, extra, _ = _sources(kind, objective, model)
+    source = write_c_code(functions, name, directory, header=True)
     with source.open("a", encoding="utf-8") as fh:
-        fh.write(_BATCH_TEMPLATE.format(name=name, n_in=_N_IN, n_out=_N_OUT))
+        fh.write(extra)
     return source, source.with_suffix(".h")
 
 
-def driver_source(kind: TargetKind, objective: Objective, n: int) -> str:
+def driver_source(kind: TargetKind, objective: Objective, model: BackboneModel) -> str:
     """C source of a stand-alone ``main`` that runs the generated solver once on stdin input."""
-    lay = layout(kind, objective, n)
+    lay = layout(kind, objective, model)
+    name = function_name(kind, objective, model)
+    _, _, call = _sources(kind, objective, model)
+    prototype = (
+        f"int {call}(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);\n" if call != name else ""
+    )
     return _DRIVER_TEMPLATE.format(
-        name=function_name(kind, objective, n), nx=lay.nx, np=lay.np, ng=lay.ng, n_in=_N_IN, n_out=_N_OUT
+        name=name, call=call, prototype=prototype, failed="(flag & ~255)" if call != name else "flag", nx=lay.nx, np=lay.np, ng=lay.ng, n_in=_N_IN, n_out=_N_OUT
     )
 
 
-def _library(kind: TargetKind, objective: Objective, n: int) -> CompiledLibrary:
+def _library(kind: TargetKind, objective: Objective, model: BackboneModel) -> CompiledLibrary:
     """The compiled, cached and loaded solver library (raises :class:`CompileError`)."""
-    name = function_name(kind, objective, n)
-    fn = solve_function(kind, objective, n, Method.SQP)
+    name = function_name(kind, objective, model)
+    functions, extra, _ = _sources(kind, objective, model)
     try:
-        return compile_functions([fn], _BATCH_TEMPLATE.format(name=name, n_in=_N_IN, n_out=_N_OUT), name)
+        return compile_functions(functions, extra, name)
     except CompileError as exc:
         raise CompileError(f"Method.COMPILED: {exc.reason}; use Method.SQP instead", exc.command) from exc
 
 
-def compile_shared(kind: TargetKind, objective: Objective, n: int) -> Path:
+def compile_shared(kind: TargetKind, objective: Objective, model: BackboneModel) -> Path:
     """Generate, compile (once; cached by content hash) and return the shared library path.
 
     Raises
@@ -142,7 +173,7 @@ def compile_shared(kind: TargetKind, objective: Objective, n: int) -> Path:
     CompileError
         No C compiler, or the build failed (a :class:`cauto_opt.errors.CautoOptError`).
     """
-    return _library(kind, objective, n).path
+    return _library(kind, objective, model).path
 
 
 _DOUBLE_P = ctypes.POINTER(ctypes.c_double)
@@ -153,17 +184,30 @@ class CompiledIK:
 
     Parameters
     ----------
-    kind, objective, n
+    kind, objective, model
         As :func:`cauto_opt.analysis.ik.method.solve_function`.
+
+    Attributes
+    ----------
+    newton : bool
+        Whether the Newton path of :mod:`cauto_opt.analysis.ik.kkt_c` answers first.
+    fallbacks : int
+        Single solves (:meth:`solve_fixed_bounds`, calls) the Newton path handed to the SQP.
+    last_reason : int
+        Return value of the last single solve (0: Newton answered; see ``kkt_c.REASONS``).
     """
 
-    def __init__(self, kind: TargetKind, objective: Objective, n: int) -> None:
-        self.layout: NlpLayout = layout(kind, objective, n)
-        library = _library(kind, objective, n)
+    def __init__(self, kind: TargetKind, objective: Objective, model: BackboneModel) -> None:
+        self.layout: NlpLayout = layout(kind, objective, model)
+        library = _library(kind, objective, model)
         self.path = library.path
-        name = function_name(kind, objective, n)
+        name = function_name(kind, objective, model)
+        _, _, call = _sources(kind, objective, model)
+        self.newton = call != name
+        self.fallbacks = 0
+        self.last_reason = 0
         self._lib = library.library
-        self._fn = getattr(self._lib, name)
+        self._fn = getattr(self._lib, call)
         self._batch = getattr(self._lib, f"{name}_batch")
         int_t = ctypes.c_longlong
         sizes = (int_t * 4)()
@@ -194,8 +238,15 @@ class CompiledIK:
         """Solve once; inputs and outputs as :func:`solve_function` (copies of the outputs)."""
         for buf, value in zip(self._inputs, inputs, strict=True):
             buf[:] = value
-        self._fn(self._arg, self._res, self._iw_p, self._w_p, self._mem_c)
+        self._call()
         return [o.copy() for o in self._outputs]
+
+    def _call(self) -> None:
+        reason = self._fn(self._arg, self._res, self._iw_p, self._w_p, self._mem_c)
+        if self.newton:
+            self.last_reason = reason
+            if reason:
+                self.fallbacks += 1
 
     def set_bounds(self, lbx: np.ndarray, ubx: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> None:
         """Store the bounds once for :meth:`solve_fixed_bounds`."""
@@ -209,7 +260,7 @@ class CompiledIK:
         inp[1][:] = p
         inp[6][:] = lam_x0
         inp[7][:] = lam_g0
-        self._fn(self._arg, self._res, self._iw_p, self._w_p, self._mem_c)
+        self._call()
         return [o.copy() for o in self._outputs]
 
     def batch(self, *inputs: np.ndarray) -> list[np.ndarray]:

@@ -14,6 +14,7 @@ solution is returned only when asked for (``nearest=True``); otherwise the solut
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import functools
 import math
@@ -42,6 +43,7 @@ from cauto_opt.model.backbone import backbone_model_for
 from cauto_opt.model.design import Design
 from cauto_opt.model.servo import (
     commanded_lengths_from_tensions,
+    held_tendon_compliance_m_per_N,
     servo_angle_limits_rad,
     servo_angles_from_tendon_lengths,
 )
@@ -122,6 +124,18 @@ class IKResult:
     def ok(self) -> bool:
         """Whether the target was reached."""
         return self.status is IKStatus.OK
+
+
+_RESULT_FIELDS = frozenset(f.name for f in dataclasses.fields(IKResult))
+
+
+def _ik_result(**fields: Any) -> IKResult:
+    """An :class:`IKResult` from all its fields, without the frozen dataclass's per-field
+    ``object.__setattr__`` (the result is built once per solve, in the servo loop)."""
+    assert fields.keys() == _RESULT_FIELDS
+    result = object.__new__(IKResult)
+    result.__dict__.update(fields)
+    return result
 
 
 @dataclass(frozen=True)
@@ -216,6 +230,39 @@ class IKSolver:
         self._load_vectors: dict[Load, np.ndarray] = {}
         self._p_template = parameter_vector(design, Load(), np.zeros(TARGET_SIZE), 0.0)
         self._zeros_x = np.zeros(self.layout.nx)
+        self._cache_constants()
+
+    def _cache_constants(self) -> None:
+        """Plain-float copies of what every result needs (a Design looks attributes up slowly)."""
+        d, lay = self.design, self.layout
+        self._n = d.n_tendons
+        self._f_lim = (float(d.tension_min_N), float(d.tension_max_N))
+        self._l_lim = (float(d.tendon_length_min_m), float(d.tendon_length_max_m))
+        self._theta_max = float(d.bending_angle_max_rad)
+        self._f_tol = ACTIVE_TOL * (self._f_lim[1] - self._f_lim[0])
+        self._l_tol = ACTIVE_TOL * (self._l_lim[1] - self._l_lim[0])
+        self._names = (self._tension_names[0], self._tension_names[1], self._length_names[0], self._length_names[1])
+        self._servo_out_names = tuple(
+            (tendon_label("servo_angle_min", i), tendon_label("servo_angle_max", i)) for i in range(self._n)
+        )
+        # servo map of :mod:`cauto_opt.model.servo`, same operations in the same order
+        self._servo_zero = np.deg2rad(np.asarray(d.servo_zero_offsets_deg, float))
+        self._servo_dir = np.asarray(d.servo_directions, float)
+        self._servo_ell = d.backbone_length_m
+        self._servo_rho = d.spool_radius_m
+        self._compliance = held_tendon_compliance_m_per_N(d)
+        self._servo_zero_list = self._servo_zero.tolist()
+        self._servo_dir_list = self._servo_dir.tolist()
+        self._sl_coord, self._sl_tension, self._sl_length = lay.coordinate_slice, lay.tension_slice, lay.length_slice
+        npar = self.model.n_params
+        self._sl_target = slice(npar + LOAD_SIZE, npar + LOAD_SIZE + TARGET_SIZE)
+        self._sl_load = slice(npar, npar + LOAD_SIZE)
+        x0 = np.zeros(lay.nx)
+        x0[lay.tension_slice] = d.tension_min_N
+        x0[lay.bound_slice] = d.tension_min_N
+        self._x0_template = x0
+        self._guess_bending = self.kind in (TargetKind.BENDING, TargetKind.ORIENTATION)
+        self._bending_slice = self.model.layout.bending
 
     # ------------------------------------------------------------------------------------------
     def parameters(self, target: Target, load: Load | None = None, pretension_N: float | None = None) -> np.ndarray:
@@ -229,9 +276,8 @@ class IKSolver:
                 self._load_vectors.clear()
             lv = self._load_vectors[load] = load.vector()
         p = self._p_template.copy()
-        npar = self.model.n_params
-        p[npar : npar + LOAD_SIZE] = lv
-        p[npar + LOAD_SIZE : npar + LOAD_SIZE + TARGET_SIZE] = target.vector(self.design, load)
+        p[self._sl_load] = lv
+        p[self._sl_target] = target.vector(self.design, load)
         p[-1] = self._pretension(pretension_N)
         return p
 
@@ -247,14 +293,9 @@ class IKSolver:
 
     def initial_guess(self, p: np.ndarray) -> np.ndarray:
         """Straight pose (or the target's bending vector) with every tension at its minimum."""
-        lay = self.layout
-        npar = self.model.n_params
-        x0 = np.zeros(lay.nx)
-        x0[lay.tension_slice] = self.design.tension_min_N
-        if self.kind in (TargetKind.BENDING, TargetKind.ORIENTATION):
-            tp = p[npar + LOAD_SIZE : npar + LOAD_SIZE + TARGET_SIZE]
-            x0[self.model.layout.bending] = tp[0:2]
-        x0[lay.bound_slice] = self.design.tension_min_N
+        x0 = self._x0_template.copy()
+        if self._guess_bending:
+            x0[self._bending_slice] = p[self._sl_target][0:2]
         return x0
 
     def solve(
@@ -304,33 +345,38 @@ class IKSolver:
         self, status: IKStatus, x: np.ndarray, g: np.ndarray, lam_x: np.ndarray, lam_g: np.ndarray,
         stat: float, viol: float, method: Method, binding: Sequence[str] = (), nearest: bool = False,
     ) -> IKResult:  # fmt: skip
-        d = self.design
-        lay = self.layout
-        n = d.n_tendons
-        coords = x[lay.coordinate_slice].copy()
-        b = self.model.bending_coordinates_from_coordinates(coords).copy()
-        tensions = x[lay.tension_slice].copy()
-        lengths = g[lay.length_slice].copy()
-        theta = math.hypot(b[0], b[1])
-        phi = math.atan2(b[1], b[0]) % (2.0 * math.pi) if theta > 0.0 else 0.0
-        servo = servo_angles_from_tendon_lengths(d, commanded_lengths_from_tensions(d, lengths, tensions))
-        active = self._active(tensions, lengths, theta)
+        # plain-float arithmetic: a handful of numbers, where each numpy call costs more than its work
+        coords = x[self._sl_coord].copy()
+        tensions = x[self._sl_tension].copy()
+        lengths = g[self._sl_length].copy()
+        bx, by, dl, dphi = coords[:4].tolist()  # the bending coordinates lead every model's coordinates
+        theta = math.hypot(bx, by)
+        phi = math.atan2(by, bx) % (2.0 * math.pi) if theta > 0.0 else 0.0
+        f_list, l_list = tensions.tolist(), lengths.tolist()
+        # servo_angles_from_tendon_lengths(commanded_lengths_from_tensions(...)): the same operations
+        # in the same order on the same doubles, so the same angles to the last bit
+        ell, rho, c = self._servo_ell, self._servo_rho, self._compliance
+        zero, sign = self._servo_zero_list, self._servo_dir_list
+        servo_list = [zero[i] + sign[i] * (ell - (l_list[i] - c * f_list[i])) / rho for i in range(self._n)]
+        active = self._active(f_list, l_list, theta)
         binding = tuple(binding)
         lo, hi = self._servo_limits
-        servo_out = [tendon_label("servo_angle_min", i) for i in range(n) if servo[i] < lo] + [
-            tendon_label("servo_angle_max", i) for i in range(n) if servo[i] > hi
-        ]
-        if servo_out:  # never command a servo outside its range silently
-            status = IKStatus.INFEASIBLE
-            binding = binding + tuple(s for s in servo_out if s not in binding)
-        return IKResult(
+        if not all(lo <= a <= hi for a in servo_list):
+            names = self._servo_out_names
+            servo_out = [names[i][0] for i, a in enumerate(servo_list) if a < lo] + [
+                names[i][1] for i, a in enumerate(servo_list) if a > hi
+            ]
+            if servo_out:  # never command a servo outside its range silently
+                status = IKStatus.INFEASIBLE
+                binding = binding + tuple(s for s in servo_out if s not in binding)
+        return _ik_result(
             status=status,
-            configuration=np.array([theta, phi, b[2], b[3]]),
-            bending_coordinates=b,
+            configuration=np.array([theta, phi, dl, dphi]),
+            bending_coordinates=np.array([bx, by, dl, dphi]),
             coordinates=coords,
             tensions_N=tensions,
             tendon_lengths_m=lengths,
-            servo_angles_rad=servo,
+            servo_angles_rad=np.array(servo_list),
             binding=binding,
             active=active,
             nearest=nearest,
@@ -342,21 +388,23 @@ class IKSolver:
             lam_g=lam_g,
         )
 
-    def _active(self, tensions: np.ndarray, lengths: np.ndarray, theta: float) -> tuple[str, ...]:
-        d = self.design
-        f_tol = ACTIVE_TOL * (d.tension_max_N - d.tension_min_N)
-        l_tol = ACTIVE_TOL * (d.tendon_length_max_m - d.tendon_length_min_m)
+    def _active(self, tensions: Sequence[float], lengths: Sequence[float], theta: float) -> tuple[str, ...]:
+        f_min, f_max = self._f_lim
+        l_min, l_max = self._l_lim
+        f_tol, l_tol = self._f_tol, self._l_tol
+        f_lo, f_hi, l_lo, l_hi = self._names
         out: list[str] = []
-        for i in range(d.n_tendons):
-            if tensions[i] - d.tension_min_N <= f_tol:
-                out.append(self._tension_names[0][i])
-            if d.tension_max_N - tensions[i] <= f_tol:
-                out.append(self._tension_names[1][i])
-            if lengths[i] - d.tendon_length_min_m <= l_tol:
-                out.append(self._length_names[0][i])
-            if d.tendon_length_max_m - lengths[i] <= l_tol:
-                out.append(self._length_names[1][i])
-        if d.bending_angle_max_rad - theta <= ACTIVE_TOL * d.bending_angle_max_rad:
+        for i in range(self._n):
+            f, ln = tensions[i], lengths[i]
+            if f - f_min <= f_tol:
+                out.append(f_lo[i])
+            if f_max - f <= f_tol:
+                out.append(f_hi[i])
+            if ln - l_min <= l_tol:
+                out.append(l_lo[i])
+            if l_max - ln <= l_tol:
+                out.append(l_hi[i])
+        if self._theta_max - theta <= ACTIVE_TOL * self._theta_max:
             out.append("bending_angle_max")
         return tuple(out)
 
