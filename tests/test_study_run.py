@@ -250,6 +250,23 @@ def test_dask_cluster_equals_local(tmp_path):
             assert b[k].result.metrics[m] == pytest.approx(v, rel=1e-12, abs=1e-15) or (math.isinf(v) and v == b[k].result.metrics[m])
 
 
+def test_local_processes_store_what_one_process_stores(tmp_path):
+    """The local pool (the study sent once to each worker, tasks one by one) stores exactly the
+    metrics and profiles of the same study evaluated in this process."""
+    study = load_study(_study_file(tmp_path, WRENCH, name="pool", points=4))
+    one = run_study(study, RunOptions(results_dir=tmp_path / "one", workers=1, progress=ProgressMode.NEVER, report=False))
+    two = run_study(study, RunOptions(results_dir=tmp_path / "two", workers=2, progress=ProgressMode.NEVER, report=False))
+    assert (one.executor, two.executor) == ("local (in process)", "local (2 processes)")
+    a, b = _stored(one.directory), _stored(two.directory)
+    assert set(a) == set(b) and len(a) == 5
+    assert all(e.worker.split(":")[-1] != str(os.getpid()) for e in b.values())  # computed by the workers
+    for k in a:
+        got, want = b[k], a[k]
+        assert (got.values, got.result.status, got.result.message) == (want.values, want.result.status, want.result.message), k
+        assert got.result.metrics == want.result.metrics, k
+        assert got.result.profiles == want.result.profiles, k
+
+
 def test_bad_scheduler_address_is_an_input_error(tmp_path):
     f = _study_file(tmp_path, GEOMETRIC, name="nosched", method="grid", points=2, extra="")
     code = main(["study", "run", str(f), "--results", str(tmp_path / "r"), "--scheduler", "tcp://127.0.0.1:9",

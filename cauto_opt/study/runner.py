@@ -4,6 +4,11 @@ The runner is resumable by construction: the task list is deterministic, every f
 committed to the study database at once (:class:`~cauto_opt.study.storage.StudyStore`), and a run
 starts by skipping the tasks already stored. Killing a run at any moment loses at most the tasks in
 flight; the next run computes exactly the rest.
+
+Local worker processes are started fresh (``spawn``) and import the ``cauto_opt.study`` package,
+hence this module: it imports the methods (scipy's quasi-random samplers) and the report extras
+only where they are used, so that a worker takes from the study layer only what evaluating a design
+needs. The study is sent to each worker once, when it starts, rather than with every task.
 """
 
 from __future__ import annotations
@@ -17,15 +22,15 @@ import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 from cauto_opt.errors import InputError
 from cauto_opt.progress import Progress
 from cauto_opt.study.evaluate import Evaluation, Task, run_task
-from cauto_opt.study.extras import compute_extras, wrench_maps
-from cauto_opt.study.methods import analyse, tasks_for
-from cauto_opt.study.schema import Study
 from cauto_opt.study.storage import DATABASE_NAME, RunLock, StudyStore
+
+if TYPE_CHECKING:
+    from cauto_opt.study.schema import Study
 
 __all__ = ["DEFAULT_RESULTS_DIR", "ProgressMode", "RunOptions", "RunSummary", "run_study", "study_directory"]
 
@@ -133,6 +138,24 @@ def _progress(total: int, label: str, mode: ProgressMode, stream: TextIO) -> Pro
     return Progress(label, total, enabled=shown, stream=stream, interval_s=_NON_TTY_INTERVAL_S)
 
 
+#: The study of a local worker process, set once by :func:`_init_worker`.
+_WORKER_STUDY: Study | None = None
+
+
+def _init_worker(study: Study) -> None:
+    """Local worker initialiser: die with the parent, keep the study for every task of the run."""
+    global _WORKER_STUDY
+    _die_with_parent()
+    _WORKER_STUDY = study
+
+
+def _run_worker_task(task: Task) -> Evaluation:
+    """Evaluate ``task`` with the study the worker was started with."""
+    if _WORKER_STUDY is None:  # pragma: no cover - only reachable if the initialiser did not run
+        raise RuntimeError("study worker started without its study")
+    return run_task(_WORKER_STUDY, task)
+
+
 def _run_in_process(study: Study, tasks: Sequence[Task]) -> Iterator[Evaluation]:
     for t in tasks:
         yield run_task(study, t)
@@ -140,8 +163,8 @@ def _run_in_process(study: Study, tasks: Sequence[Task]) -> Iterator[Evaluation]
 
 def _run_local_pool(study: Study, tasks: Sequence[Task], workers: int) -> Iterator[Evaluation]:
     ctx = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_die_with_parent) as pool:
-        futures = [pool.submit(run_task, study, t) for t in tasks]
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(study,)) as pool:
+        futures = [pool.submit(_run_worker_task, t) for t in tasks]
         try:
             for fut in cf.as_completed(futures):
                 yield fut.result()
@@ -219,6 +242,9 @@ def run_study(study: Study, options: RunOptions = RunOptions(), stream: TextIO =
 
 
 def _run_locked(study: Study, options: RunOptions, stream: TextIO, directory: Path) -> RunSummary:
+    from cauto_opt.study.extras import compute_extras, wrench_maps
+    from cauto_opt.study.methods import analyse, tasks_for
+
     with StudyStore(directory / DATABASE_NAME) as store:
         store.bind_study(study.source_hash, study.source_text, options.fresh)
         tasks = tasks_for(study)
