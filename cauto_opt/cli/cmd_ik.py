@@ -31,12 +31,12 @@ from cauto_opt.errors import InputError
 _MM = 1e3
 #: Help of --method (the per-solve costs are measured by ``cauto-opt bench --select ik_``).
 METHOD_HELP = (
-    "sqp (default): CasADi SQP in process, nothing to compile; "
-    "compiled: the same SQP as generated C, several times faster per solve, but the first use "
-    "compiles it with the system C compiler (cc/gcc or $CC; seconds for the constant-curvature model, "
-    "then cached in the compile cache, ~/.cache/cauto_opt or $CAUTO_OPT_CACHE): worth it for many solves, "
-    "not for one CLI call; ipopt: interior-point reference, slower. All give the same answer "
-    "(measure on your machine: cauto-opt bench --select ik_)"
+    "default: compiled where a C compiler (cc/gcc or $CC) exists, else sqp. "
+    "compiled: generated C (Newton on the KKT conditions, the generated SQP as its fallback); the "
+    "first use compiles it once (seconds for the constant-curvature model, then cached in the compile "
+    "cache, ~/.cache/cauto_opt or $CAUTO_OPT_CACHE; the vertebra chain's statics take minutes, so its "
+    "default stays sqp); sqp: CasADi SQP in process, nothing to compile; ipopt: interior-point "
+    "reference, slower. All give the same answer (measure on your machine: cauto-opt bench --select ik_)"
 )
 
 
@@ -68,7 +68,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--objective", default="min_sum_squares", choices=["min_sum_squares", "min_max_tension", "pretension"],
                    help="min_sum_squares (default), min_max_tension or pretension")
     p.add_argument("--pretension", type=finite_float("--pretension"), default=None, help="pretension for --objective pretension [N]")
-    p.add_argument("--method", default="sqp", choices=["sqp", "compiled", "ipopt"], help=METHOD_HELP)
+    p.add_argument("--method", default=None, choices=["sqp", "compiled", "ipopt"], help=METHOD_HELP)
     p.add_argument("--nearest", action="store_true", help="for an infeasible target, print the nearest feasible solution")
     p.set_defaults(func=run)
 
@@ -199,7 +199,7 @@ def run(args: argparse.Namespace) -> int:
 
     design = design_from_args(args)
     objective = _enum(Objective, args.objective, "--objective")
-    method = _enum(Method, args.method, "--method")
+    method = None if args.method is None else _enum(Method, args.method, "--method")  # None: default_method
     roll, pitch = parse_floats(args.base_tilt_deg, 2, "--base-tilt-deg", "deg")
     wrench = None if args.wrench is None else parse_floats(args.wrench, 6, "--wrench", "N, N m")
     if args.payload_kg is not None and args.payload_kg < 0.0:

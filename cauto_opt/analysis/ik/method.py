@@ -10,6 +10,18 @@ compiled statics (:mod:`cauto_opt.analysis.ik.structured`), the in-process SQP a
 :attr:`Method.IPOPT` is the interior-point reference. Every solver is built once per (target kind,
 objective, tendon count) and cached; designs, loads and targets are parameters.
 
+For the constant-curvature model with the objective min sum F^2 or a pretension,
+:attr:`Method.COMPILED` first runs Newton's method on the KKT conditions in C
+(:mod:`cauto_opt.analysis.ik.kkt_c`) and the generated SQP only when that declines.
+
+The default method (:func:`default_method`, used when no method is given) is
+:attr:`Method.COMPILED` wherever a C compiler exists and the model has no shape coordinates (the
+constant-curvature model: its C code compiles in seconds, once, then it is cached on disk), else
+:attr:`Method.SQP` (no compiler; or the vertebra chain, whose compiled statics take minutes to
+build the first time; ask for ``Method.COMPILED`` explicitly there). A default that cannot be
+compiled (a broken compiler) falls back to the SQP with a warning; an explicit
+``Method.COMPILED`` raises instead.
+
 The solve function wraps the NLP solver and appends the KKT measures computed at its output
 (stationarity of the Lagrangian and the largest bound violation) so that success is judged in the
 same way for every method, including the generated C code.
@@ -26,7 +38,16 @@ import casadi as ca
 from cauto_opt.analysis.ik.problem import NlpLayout, Objective, TargetKind, ik_nlp, layout
 from cauto_opt.model.backbone import BackboneModel
 
-__all__ = ["IPOPT_OPTIONS", "Method", "SQP_OPTIONS", "function_name", "kkt_function", "nlp_solver", "solve_function"]
+__all__ = [
+    "IPOPT_OPTIONS",
+    "Method",
+    "SQP_OPTIONS",
+    "default_method",
+    "function_name",
+    "kkt_function",
+    "nlp_solver",
+    "solve_function",
+]
 
 
 class Method(enum.Enum):
@@ -75,6 +96,15 @@ IPOPT_OPTIONS: dict[str, Any] = {
     "ipopt.bound_relax_factor": 0.0,
     "ipopt.max_iter": 500,
 }
+
+
+def default_method(model: BackboneModel) -> Method:
+    """The method used when none is given: :attr:`Method.COMPILED` where a C compiler exists and the
+    model has no shape coordinates, else :attr:`Method.SQP` (see the module docstring)."""
+    from cauto_opt.model.compile_cache import find_compiler
+
+    has_shape = model.nq > model.layout.shape.start
+    return Method.COMPILED if find_compiler() is not None and not has_shape else Method.SQP
 
 
 @functools.lru_cache(maxsize=64)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import functools
+import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -25,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from cauto_opt.analysis.ik import feasibility
-from cauto_opt.analysis.ik.method import Method, solve_function
+from cauto_opt.analysis.ik.method import Method, default_method, solve_function
 from cauto_opt.analysis.ik.problem import (
     BENDING_LIMIT_TOL_RAD,
     TARGET_SIZE,
@@ -38,8 +39,8 @@ from cauto_opt.analysis.ik.problem import (
     parameter_vector,
     tendon_label,
 )
-from cauto_opt.errors import InputError
-from cauto_opt.model.backbone import backbone_model_for
+from cauto_opt.errors import CompileError, InputError
+from cauto_opt.model.backbone import BackboneModel, backbone_model_for
 from cauto_opt.model.design import Design
 from cauto_opt.model.servo import (
     commanded_lengths_from_tensions,
@@ -51,6 +52,7 @@ from cauto_opt.model.statics import LOAD_SIZE, Load
 
 __all__ = ["IKBatchResult", "IKResult", "IKSolver", "IKStatus", "ik_solver", "inverse_statics"]
 
+_LOG = logging.getLogger(__name__)
 _LOAD_CACHE_SIZE = 64
 #: Largest Lagrangian-gradient norm accepted as a KKT point [N] (objective gradients are in N).
 STATIONARITY_TOL = 1e-7
@@ -170,13 +172,18 @@ class IKSolver:
     design : Design
     kind : TargetKind
     objective : Objective
-    method : Method
-        :attr:`Method.SQP` (default: in-process, nothing to compile), :attr:`Method.COMPILED` (the
-        same SQP as generated C; needs a C compiler and compiles once on first use, then cached on
-        disk; for a model with shape coordinates, Newton on the KKT conditions with compiled statics,
-        :mod:`cauto_opt.analysis.ik.structured`, minutes to compile once) or the :attr:`Method.IPOPT` reference; ``cauto-opt bench --select ik_``
-        measures them side by side. SQP stays the default even where a compiler exists, so that no
-        call compiles C code by surprise; choose COMPILED for servo loops and large batches.
+    method : Method, optional
+        :attr:`Method.SQP` (in-process, nothing to compile), :attr:`Method.COMPILED` (generated C;
+        needs a C compiler and compiles once on first use, seconds for the constant-curvature
+        model, then cached on disk; there Newton on the KKT conditions in C answers first,
+        :mod:`cauto_opt.analysis.ik.kkt_c`, the generated SQP its fallback; for a model with shape
+        coordinates, Newton on the KKT conditions with compiled statics,
+        :mod:`cauto_opt.analysis.ik.structured`, minutes to compile once) or the
+        :attr:`Method.IPOPT` reference; ``cauto-opt bench --select ik_`` measures them side by
+        side. Default (None): :func:`~cauto_opt.analysis.ik.method.default_method`, COMPILED where
+        a C compiler exists and the model has no shape coordinates, else SQP; a default that fails
+        to compile falls back to SQP with a warning (an explicit COMPILED raises
+        :class:`~cauto_opt.errors.CompileError`). ``self.method`` is the method chosen.
     """
 
     def __init__(
@@ -184,39 +191,34 @@ class IKSolver:
         design: Design,
         kind: TargetKind = TargetKind.BENDING,
         objective: Objective = Objective.MIN_SUM_SQUARES,
-        method: Method = Method.SQP,
+        method: Method | None = None,
     ) -> None:
         if not isinstance(kind, TargetKind):
             raise InputError("kind", kind, f"a TargetKind: {[k.name for k in TargetKind]}")
         if not isinstance(objective, Objective):
             raise InputError("objective", objective, f"an Objective: {[o.name for o in Objective]}")
-        if not isinstance(method, Method):
-            raise InputError("method", method, f"a Method: {[m.name for m in Method]}")
+        if method is not None and not isinstance(method, Method):
+            raise InputError("method", method, f"a Method: {[m.name for m in Method]} (or None: the default)")
         self.design = design
         self.kind = kind
         self.objective = objective
-        self.method = method
         n = design.n_tendons
         self.model = model = backbone_model_for(design)
         self.layout = layout(kind, objective, model)
         self.bounds = bounds(design, self.layout)
+        explicit = method is not None
+        if method is None:
+            method = default_method(model)
         if method is Method.COMPILED:
-            from cauto_opt.analysis.ik import structured
-            from cauto_opt.analysis.ik.codegen import CompiledIK
-
-            # a model with shape coordinates: the SQP's C code is too large to compile; Newton on
-            # the KKT conditions with compiled statics, the SQP as its fallback
-            use_structured = structured.supports(kind, objective, model)
-            if not use_structured and model.nq > model.layout.shape.start:
-                # the SQP's C code for a chain does not compile in reasonable time or memory (> 11 min, 9 GB)
-                raise InputError("method", method.value, "sqp or ipopt for this target and objective on a model with shape "
-                                 f"coordinates ({model.name}); compiled covers bending targets with the "
-                                 "min_sum_squares or pretension objective")  # fmt: skip
-            self._compiled = structured.StructuredIK(design, kind, objective, model) if use_structured else CompiledIK(kind, objective, model)
-            self._compiled.set_bounds(*self.bounds)
-            compiled = self._compiled
-            self._fn = lambda x0, p, lbx, ubx, lbg, ubg, lx0, lg0: compiled.solve_fixed_bounds(x0, p, lx0, lg0)
-        else:
+            try:
+                self._build_compiled(design, kind, objective, model)
+            except CompileError as exc:
+                if explicit:
+                    raise
+                _LOG.warning("IK: the compiled solver cannot be built (%s); using Method.SQP", exc.reason)
+                method = Method.SQP
+        self.method = method
+        if method is not Method.COMPILED:
             fn = solve_function(kind, objective, model, method)
             self._compiled = None
             self._fn = lambda *a: [np.asarray(v).ravel() for v in fn(*a)]
@@ -231,6 +233,24 @@ class IKSolver:
         self._p_template = parameter_vector(design, Load(), np.zeros(TARGET_SIZE), 0.0)
         self._zeros_x = np.zeros(self.layout.nx)
         self._cache_constants()
+
+    def _build_compiled(self, design: Design, kind: TargetKind, objective: Objective, model: BackboneModel) -> None:
+        """Set up :attr:`Method.COMPILED` (raises :class:`CompileError` when it cannot be built)."""
+        from cauto_opt.analysis.ik import structured
+        from cauto_opt.analysis.ik.codegen import CompiledIK
+
+        # a model with shape coordinates: the SQP's C code is too large to compile; Newton on
+        # the KKT conditions with compiled statics, the SQP as its fallback
+        use_structured = structured.supports(kind, objective, model)
+        if not use_structured and model.nq > model.layout.shape.start:
+            # the SQP's C code for a chain does not compile in reasonable time or memory (> 11 min, 9 GB)
+            raise InputError("method", Method.COMPILED.value, "sqp or ipopt for this target and objective on a model with shape "
+                             f"coordinates ({model.name}); compiled covers bending targets with the "
+                             "min_sum_squares or pretension objective")  # fmt: skip
+        self._compiled = structured.StructuredIK(design, kind, objective, model) if use_structured else CompiledIK(kind, objective, model)
+        self._compiled.set_bounds(*self.bounds)
+        compiled = self._compiled
+        self._fn = lambda x0, p, lbx, ubx, lbg, ubg, lx0, lg0: compiled.solve_fixed_bounds(x0, p, lx0, lg0)
 
     def _cache_constants(self) -> None:
         """Plain-float copies of what every result needs (a Design looks attributes up slowly)."""
@@ -518,9 +538,10 @@ def ik_solver(
     design: Design,
     kind: TargetKind = TargetKind.BENDING,
     objective: Objective = Objective.MIN_SUM_SQUARES,
-    method: Method = Method.SQP,
+    method: Method | None = None,
 ) -> IKSolver:
-    """Cached :class:`IKSolver` (one per design, kind, objective and method)."""
+    """Cached :class:`IKSolver` (one per design, kind, objective and method; None: the default
+    method, :func:`~cauto_opt.analysis.ik.method.default_method`)."""
     return IKSolver(design, kind, objective, method)
 
 
@@ -529,7 +550,7 @@ def inverse_statics(
     target: Target,
     load: Load | None = None,
     objective: Objective = Objective.MIN_SUM_SQUARES,
-    method: Method = Method.SQP,
+    method: Method | None = None,
     pretension_N: float | None = None,
     nearest: bool = False,
 ) -> IKResult:
