@@ -135,3 +135,20 @@ def test_feasible_area_of_a_fully_feasible_circular_workspace():
     m, _ = wrench_metrics(study.base, study.load_cases, 11, 36)
     assert m["wrench_feasible_fraction"] == pytest.approx(1.0, rel=1e-12)
     assert m["wrench_feasible_area_rad2"] == pytest.approx(math.pi * math.radians(15.0) ** 2, rel=1e-12)
+
+
+def test_timings_split_the_evaluation_without_changing_it():
+    """``evaluate_design(..., timings)`` reports the CPU time of each part it computed, parts within
+    the total, and stores the same result as without it."""
+    study = _study()
+    values = {"tendon_radius_m": 0.02}
+    timings: dict[str, float] = {}
+    timed = evaluate_design(study, values, timings)
+    plain = evaluate_design(study, values)
+    assert timed == plain and timed.status is Status.OK
+    assert set(timings) == {"geometric", "wrench", "total"}
+    assert all(v >= 0.0 for v in timings.values())
+    assert timings["geometric"] + timings["wrench"] <= timings["total"] + 1e-9, timings
+    geo_only: dict[str, float] = {}
+    evaluate_design(_study(loads=False, metric="theta_all_directions_rad"), values, geo_only)
+    assert set(geo_only) == {"geometric", "total"}

@@ -172,7 +172,7 @@ def _providers_needed(metrics: tuple[Metric, ...]) -> set[Provider]:
     return {METRICS[m].provider for m in metrics}
 
 
-def evaluate_design(study: Any, values: Mapping[str, float]) -> DesignResult:
+def evaluate_design(study: Any, values: Mapping[str, float], timings: dict[str, float] | None = None) -> DesignResult:
     """Build the design ``study.base`` with ``values`` and compute its metrics.
 
     Geometric metrics are always computed (the report maps need them); wrench metrics when an
@@ -184,34 +184,58 @@ def evaluate_design(study: Any, values: Mapping[str, float]) -> DesignResult:
     study : Study
     values : dict
         Design key -> value (units of the key).
+    timings : dict, optional
+        If given, filled with the CPU time [s] of this process spent on each part of the
+        evaluation: ``geometric`` (workspace and servo metrics), ``wrench``, ``twin`` (those
+        computed) and ``total`` (the whole call), for profiling a study's cost per design.
 
     Returns
     -------
     DesignResult
         ``INVALID`` if the validator refuses the design, ``FAILED`` if an analysis raised.
     """
+    clock = time.process_time
+    t_start = clock()
+    parts: dict[str, float] = {}
+    try:
+        return _evaluate(study, values, parts, clock)
+    finally:
+        if timings is not None:
+            timings.update(parts)
+            timings["total"] = clock() - t_start
+
+
+def _evaluate(study: Any, values: Mapping[str, float], parts: dict[str, float], clock: Any) -> DesignResult:
+    """:func:`evaluate_design`, adding the CPU time [s] of each computed part to ``parts``."""
     try:
         design = study.base.replace(**dict(values))
     except InputError as e:
         return DesignResult(status=Status.INVALID, message=str(e))
     ev = study.evaluation
-    missing = sorted(p.value for p in _providers_needed(study.metrics_needed) if not provider_available(p))
+    needed = _providers_needed(study.metrics_needed)
+    missing = sorted(p.value for p in needed if not provider_available(p))
     if missing:  # checked on the client too; a worker without the package must not store a design without its metrics
         return DesignResult(status=Status.FAILED, message=f"{', '.join(missing)} metrics unavailable on worker {_worker_name()} "
                             f"(module {', '.join(PROVIDER_MODULES[Provider(m)] for m in missing)} cannot be imported)")  # fmt: skip
     try:
+        t0 = clock()
         metrics, profiles = geometric_metrics(design, ev.n_theta, ev.n_phi)
-        if Provider.WRENCH in _providers_needed(study.metrics_needed):
+        parts["geometric"] = clock() - t0
+        if Provider.WRENCH in needed:
             from cauto_opt.study.wrench_metrics import PEAK_METRICS, wrench_metrics
 
+            t0 = clock()
             with_peak = any(m in PEAK_METRICS for m in study.metrics_needed)
             wm, wp = wrench_metrics(design, study.load_cases, ev.n_theta, ev.n_phi, with_peak=with_peak)
             metrics.update(wm)
             profiles.update(wp)
-        if Provider.TWIN in _providers_needed(study.metrics_needed):
+            parts["wrench"] = clock() - t0
+        if Provider.TWIN in needed:
             from cauto_opt.study.twin_metrics import twin_metrics
 
+            t0 = clock()
             metrics.update(twin_metrics(design, study.twin, study.metrics_needed))
+            parts["twin"] = clock() - t0
     except (InputError, ArithmeticError, np.linalg.LinAlgError, RuntimeError) as e:
         return DesignResult(status=Status.FAILED, message=f"{type(e).__name__}: {e}")
     bad = [k for k, v in metrics.items() if not math.isfinite(v)]
