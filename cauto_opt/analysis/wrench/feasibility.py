@@ -81,6 +81,15 @@ from cauto_opt.analysis.wrench.certificate import (
     zonotope_vertices,
 )
 from cauto_opt.analysis.wrench.exact_lp import MAX_TENDONS, constraint_names, margin_lp, min_norm_qp
+from cauto_opt.analysis.wrench.kernel import (
+    FLAG_CLOSURE,
+    FLAG_CONVERGED,
+    FLAG_FALLBACK,
+    FLAG_NEEDS_LP,
+    SOURCES,
+    Kernel,
+    kernel_for,
+)
 from cauto_opt.analysis.wrench.problem import (
     THETA_LIMIT_TOL_RAD,
     FeasibilityMethod,
@@ -103,7 +112,7 @@ from cauto_opt.analysis.wrench.structure import (
 from cauto_opt.model.backbone import backbone_model_for
 from cauto_opt.model.design import Design
 from cauto_opt.model.kinematics import bending_coordinates_from_configuration
-from cauto_opt.model.statics import Load
+from cauto_opt.model.statics import Load, stiffness_scale
 
 __all__ = [
     "WrenchFeasibility",
@@ -699,6 +708,101 @@ def _active(values: np.ndarray, low: float, high: float, tol: float) -> np.ndarr
         return np.where(values >= high - tol, 1, np.where(values <= low + tol, -1, 0)).astype(int)
 
 
+#: Whether the compiled loops (:mod:`.kernel`) run the exact analysis where they can (tests compare
+#: them with the numpy path by turning this off).
+USE_KERNEL = True
+
+
+def _kernel_of(design: Design, settings: FeasibilitySettings) -> Kernel | None:
+    if not USE_KERNEL or settings.method is FeasibilityMethod.CLARABEL:
+        return None
+    return kernel_for(backbone_model_for(design))
+
+
+def _kernel_limits(lim: _Limits) -> np.ndarray:
+    return np.array([lim.lo, lim.hi, lim.ref, lim.l_min, lim.l_max, lim.scale, float(lim.check_lengths)])
+
+
+def _kernel_fixed_point(kern: Kernel, design: Design, bending: np.ndarray, start: np.ndarray, load: Load, lim: _Limits) -> _Equilibrium:
+    """:func:`_fixed_point` of the nominal problems by the compiled loop; flagged problems by :func:`_fixed_point`."""
+    model = kern.model
+    k, n = bending.shape[0], design.n_tendons
+    passive = model.layout.passive
+    f0 = np.full((k, n), float(np.clip(lim.ref, lim.lo, lim.hi)))
+    outs, flags, codes = kern.nominal(bending, start, load.vector(), f0, np.full((k, 2), np.nan), elastic_passive_stiffness(design),
+                               model.parameter_vector(design), _kernel_limits(lim), stiffness_scale(design)[passive])  # fmt: skip
+    q = outs["q"]
+    parts = {
+        "coordinates": q, "structure_matrix": outs["a"], "required_nominal": outs["m0"], "load_map": outs["b"],
+        "full_structure": outs["afull"], "linearisation_tensions": outs["flin"], "tendon_lengths": outs["l0"],
+        "length_sensitivity": outs["sf"], "length_load_map": outs["sw"], "passive_stiffness": outs["kq"],
+        "passive_tension_sensitivity": outs["dqdf"], "passive_load_sensitivity": outs["dqdw"],
+    }  # fmt: skip
+    used, mu, kblock, reported = outs["used"], outs["mu"], outs["kq"], outs["reported"]
+    source = np.array([TensionSource(name) for name in SOURCES], dtype=object)[np.minimum(codes, len(SOURCES) - 1)]
+    converged = (flags & FLAG_CONVERGED) != 0
+    fb = np.flatnonzero(flags & FLAG_FALLBACK)
+    if fb.size:
+        sub = _fixed_point(design, bending[fb], start[fb], load, lim)
+        for name in parts:
+            parts[name][fb] = getattr(sub.structure, name)
+        used[fb], reported[fb], source[fb], kblock[fb], converged[fb], mu[fb] = (
+            sub.used, sub.reported, sub.source, sub.backbone_stiffness, sub.converged, sub.multipliers)
+    bc = model.bending_coordinates_from_coordinates(q)
+    return _Equilibrium(PoseStructure(bending_coordinates=bc, **parts), used, reported, source, kblock, converged, mu)
+
+
+def _kernel_single_verdict(kern: Kernel, a: np.ndarray, m0: np.ndarray, rows: LengthRows, lim: _Limits) -> _Verdict:
+    """:func:`_single_wrench_verdict` (closed-form method) by the compiled loop; the enumeration LP where it is flagged."""
+    rho, t, _, lfacet, flags, binding = kern.verdict(a, m0, rows.rows, rows.low, rows.high, _kernel_limits(lim))
+    idx = np.flatnonzero(flags & FLAG_NEEDS_LP)
+    if idx.size:
+        t[idx], binding[idx] = _margin(a[idx], m0[idx], lim, _rows_or_none(rows, idx, lim), t[idx], with_binding=True)
+    feasible = t >= 0.0
+    return _Verdict(rho, t, np.ones(t.shape, dtype=bool), feasible, (rho >= 0.0) & ~feasible, lfacet, binding)
+
+
+def _kernel_vertices(kern: Kernel, design: Design, s: PoseStructure, eq: _Equilibrium, bending: np.ndarray, dev_w: np.ndarray,
+                     per_vertex: np.ndarray, lim: _Limits, settings: FeasibilitySettings
+                     ) -> tuple[_Verdict, LengthRows, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """The vertex branch of :func:`wrench_feasibility_batch` by the compiled loop (predictor, fixed
+    point, verdict, closure per vertex); flagged vertices by the numpy path from the same start.
+
+    Returns the per-vertex verdict, length rows, structure matrices (k v, 2, n), required forces
+    (k v, 2), closure and convergence (k v,), rows ``pose * v + vertex``.
+    """
+    model = kern.model
+    k, v = bending.shape[0], dev_w.shape[0]
+    passive = model.layout.passive
+    nominal = {"a": s.structure_matrix, "m0": s.required_nominal, "b": s.load_map, "q": s.coordinates, "flin": s.linearisation_tensions,
+               "used": eq.used, "mu": eq.multipliers, "kq": eq.backbone_stiffness, "dqdf": s.passive_tension_sensitivity,
+               "dqdw": s.passive_load_sensitivity}  # fmt: skip
+    outs, flags, _, lfacet, binding = kern.vertices(dev_w, per_vertex, nominal, model.parameter_vector(design), _kernel_limits(lim),
+                                                stiffness_scale(design)[passive])  # fmt: skip
+    a, m0, rho, t = outs["a"], outs["m0"], outs["rho"], outs["t"]
+    rows = LengthRows(outs["rows"], outs["low"], outs["high"])
+    closure = (flags & FLAG_CLOSURE) != 0
+    converged = (flags & FLAG_CONVERGED) != 0
+    lp = np.flatnonzero(((flags & FLAG_NEEDS_LP) != 0) & ((flags & FLAG_FALLBACK) == 0))
+    if lp.size:
+        t[lp], binding[lp] = _margin(a[lp], m0[lp], lim, _rows_or_none(rows, lp, lim), t[lp], with_binding=True)
+    fb = np.flatnonzero(flags & FLAG_FALLBACK)
+    if fb.size:
+        pose = fb // v
+        eqv = _fixed_point(design, bending[pose], outs["qpred"][fb], per_vertex[fb % v], lim, f_start=outs["fpred"][fb],
+                           mu_start=outs["mupred"][fb], stiffness_start=eq.backbone_stiffness[pose])  # fmt: skip
+        sv = eqv.structure
+        rows_fb = _length_rows(sv, lim)
+        vf = _single_wrench_verdict(sv, rows_fb, lim, settings.method)
+        a[fb], m0[fb] = sv.structure_matrix, sv.required_nominal
+        rows.rows[fb], rows.low[fb], rows.high[fb] = rows_fb.rows, rows_fb.low, rows_fb.high
+        rho[fb], t[fb], binding[fb], lfacet[fb] = vf.capacity_margin, vf.tension_margin, vf.binding, vf.limiting_facet
+        closure[fb], converged[fb] = wrench_closure(sv, eqv.backbone_stiffness), eqv.converged
+    feasible = t >= 0.0
+    verdict = _Verdict(rho, t, np.ones(k * v, dtype=bool), feasible, (rho >= 0.0) & ~feasible, lfacet, binding)
+    return verdict, rows, a, m0, closure, converged
+
+
 def wrench_feasibility_batch(
     design: Design,
     theta_rad: np.ndarray,
@@ -736,7 +840,12 @@ def wrench_feasibility_batch(
     # the uniform straight shape of the model at these bending vectors: its passive part starts the fixed point
     q_start = model.coordinates_from_bending_coordinates(bending_coordinates_from_configuration(np.stack([th, ph, zeros, zeros], axis=-1)))
     bending = q_start[:, bend]
-    eq = _fixed_point(design, bending, q_start[:, passive], loads.nominal_load(design), lim)
+    kern = _kernel_of(design, settings)
+    nominal = loads.nominal_load(design)
+    if kern is not None:
+        eq = _kernel_fixed_point(kern, design, bending, q_start[:, passive], nominal, lim)
+    else:
+        eq = _fixed_point(design, bending, q_start[:, passive], nominal, lim)
     s, b = eq.structure, eq.structure.bending_coordinates
     dev_w = loads.deviations  # (v, 6)
     dev = np.einsum("kdw,vw->kdv", s.load_map, dev_w)
@@ -751,12 +860,17 @@ def wrench_feasibility_batch(
         per_vertex = np.stack([
             Load.from_design(design, loads.payload_kg, tuple(loads.base_roll_pitch_rad), centre + w).vector() for w in dev_w
         ])  # fmt: skip
-        f_pred, q_pred, mu_pred = _vertex_predictor(s, eq, dev, dev_w, passive, lim)
-        eqv = _fixed_point(design, np.repeat(bending, v, axis=0), q_pred, np.tile(per_vertex, (k, 1)), lim,
-                           f_start=f_pred, mu_start=mu_pred, stiffness_start=np.repeat(eq.backbone_stiffness, v, axis=0))  # fmt: skip
-        sv = eqv.structure
-        rows_v = _length_rows(sv, lim)
-        vv = _single_wrench_verdict(sv, rows_v, lim, settings.method)
+        if kern is not None:
+            vv, rows_v, a_v, m_v, closure_v, converged_v = _kernel_vertices(kern, design, s, eq, bending, dev_w, per_vertex, lim, settings)
+        else:
+            f_pred, q_pred, mu_pred = _vertex_predictor(s, eq, dev, dev_w, passive, lim)
+            eqv = _fixed_point(design, np.repeat(bending, v, axis=0), q_pred, np.tile(per_vertex, (k, 1)), lim,
+                               f_start=f_pred, mu_start=mu_pred, stiffness_start=np.repeat(eq.backbone_stiffness, v, axis=0))  # fmt: skip
+            sv = eqv.structure
+            rows_v = _length_rows(sv, lim)
+            vv = _single_wrench_verdict(sv, rows_v, lim, settings.method)
+            a_v, m_v = sv.structure_matrix, sv.required_nominal
+            closure_v, converged_v = wrench_closure(sv, eqv.backbone_stiffness), eqv.converged
         rho_v = vv.capacity_margin.reshape(k, v)
         t_v = vv.tension_margin.reshape(k, v)
         worst_rho = np.argmin(rho_v, axis=1)
@@ -771,16 +885,19 @@ def wrench_feasibility_batch(
             vv.limiting_facet.reshape(k, v, -1)[ar, worst_rho],
             vv.binding.reshape(k, v, -1)[ar, worst],
         )
-        closure = closure & np.all(wrench_closure(sv, eqv.backbone_stiffness).reshape(k, v), axis=1)
-        converged = converged & np.all(eqv.converged.reshape(k, v), axis=1)
+        closure = closure & np.all(closure_v.reshape(k, v), axis=1)
+        converged = converged & np.all(converged_v.reshape(k, v), axis=1)
         rows = rows_v.take(ar * v + worst)
         worst_wrench = centre + dev_w[worst]
-        vertex_a = sv.structure_matrix.reshape(k, v, 2, n)
-        vertex_m = sv.required_nominal.reshape(k, v, 2)
+        vertex_a = a_v.reshape(k, v, 2, n)
+        vertex_m = m_v.reshape(k, v, 2)
         vertex_rows = rows_v
     elif exact:
         rows = _length_rows(s, lim)
-        verdict = _single_wrench_verdict(s, rows, lim, settings.method)
+        if kern is not None:
+            verdict = _kernel_single_verdict(kern, s.structure_matrix, s.required_nominal, rows, lim)
+        else:
+            verdict = _single_wrench_verdict(s, rows, lim, settings.method)
         worst_wrench = np.broadcast_to(loads.centre_wrench + dev_w[0], (k, dev_w.shape[1])).copy()
         vertex_a, vertex_m = s.structure_matrix[:, None], s.required_nominal[:, None]
         vertex_rows = rows

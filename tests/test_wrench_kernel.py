@@ -1,0 +1,129 @@
+"""The compiled loops of the exact analysis (analysis/wrench/kernel.py) against the numpy path.
+
+Both run the same algorithm (one in C, one problem at a time; one as whole-array numpy), so on
+seeded poses near the feasible border the verdicts, binding limits, closure and convergence are
+identical and the margins, tensions and lengths equal to round-off. The independent check of
+the exact answers themselves (numpy statics + HiGHS LPs over all vertices) is
+``test_wrench_exact.py``'s border test, which runs the default (compiled) path.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import cauto_opt.analysis.wrench.feasibility as feas
+from cauto_opt.analysis.wrench import FeasibilitySettings, LoadCase, StrokeCheck, wrench_feasibility_batch
+from cauto_opt.analysis.wrench.kernel import kernel_for, thread_count
+from cauto_opt.errors import InputError
+from cauto_opt.model.backbone import backbone_model_for
+from cauto_opt.model.design import PRESETS
+
+pytestmark = pytest.mark.skipif(kernel_for(backbone_model_for(PRESETS["larmbot"])) is None, reason="no C compiler")
+
+_CASES = {
+    "5 kg + box": LoadCase(payload_kg=5.0, wrench_box=(2.0, 2.0, 2.0, 0.2, 0.2, 0.1)),
+    "0 kg + big box": LoadCase(payload_kg=0.0, wrench_box=(5.0, 5.0, 5.0, 0.3, 0.3, 0.1)),
+    "0.8 kg": LoadCase(payload_kg=0.8),
+    "2 kg tilted": LoadCase(payload_kg=2.0, base_roll_pitch_rad=(0.17, -0.09)),
+}
+_MARGIN_TOL_N = 1e-9
+_TENSION_TOL_N = 1e-8
+
+
+def _both(design, th, ph, load, settings=None):
+    old = feas.USE_KERNEL
+    try:
+        feas.USE_KERNEL = False
+        ref = wrench_feasibility_batch(design, th, ph, load, settings)
+        feas.USE_KERNEL = True
+        ours = wrench_feasibility_batch(design, th, ph, load, settings)
+    finally:
+        feas.USE_KERNEL = old
+    return ref, ours
+
+
+def _poses(design, seed: int, k: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    lim = design.bending_angle_max_rad
+    th = lim * np.sqrt(rng.uniform(0.0, 1.0, k))
+    th[: k // 2] = rng.uniform(0.6 * lim, lim, k // 2)  # half of them in the outer band (stroke, border)
+    return th, rng.uniform(0.0, 2.0 * np.pi, k)
+
+
+def _assert_same(ref, ours, what: str) -> None:
+    assert np.array_equal(ref.feasible, ours.feasible), what
+    assert np.array_equal(ref.wrench_closure, ours.wrench_closure), what
+    assert np.array_equal(ref.fixed_point_converged, ours.fixed_point_converged), what
+    assert np.array_equal(ref.stroke_limited, ours.stroke_limited), what
+    for name, tol in (("tension_margin_N", _MARGIN_TOL_N), ("capacity_margin", _MARGIN_TOL_N), ("tensions_N", _TENSION_TOL_N)):
+        x, y = getattr(ref, name), getattr(ours, name)
+        assert np.array_equal(np.isnan(x), np.isnan(y)), f"{what}: {name} NaN pattern"
+        fin = np.isfinite(x)
+        assert np.array_equal(x[~fin & ~np.isnan(x)], y[~fin & ~np.isnan(y)]), f"{what}: {name} infinities"
+        err = np.max(np.abs(x[fin] - y[fin]), initial=0.0)
+        assert err <= tol, f"{what}: {name} differs by {err:.3g}"
+    # binding limits: the same wherever the optimum is not a tie between vertices (margins equal)
+    clear = np.abs(ref.tension_margin_N - ours.tension_margin_N) <= _MARGIN_TOL_N
+    assert np.array_equal(ref.binding[clear], ours.binding[clear]), what
+
+
+@pytest.mark.parametrize("case", sorted(_CASES))
+def test_kernel_equals_numpy_path(case: str) -> None:
+    design = PRESETS["larmbot"]
+    th, ph = _poses(design, seed=7, k=240)
+    ref, ours = _both(design, th, ph, _CASES[case])
+    print(f"case {case!r}: seed 7, 240 poses; {int(np.sum(ref.feasible))} feasible, {int(np.sum(ref.stroke_limited))} stroke-limited")
+    assert 0 < np.sum(ref.feasible) < th.size  # both verdicts occur
+    _assert_same(ref, ours, case)
+
+
+def test_kernel_equals_numpy_path_other_designs() -> None:
+    """Designs where the stroke binds often (short tendon range), soft axial stiffness and no stroke check."""
+    base = PRESETS["larmbot"]
+    designs = {
+        "short stroke": base.replace(tendon_length_max_m=0.139),
+        "soft axial": base.replace(axial_stiffness_N_per_m=1.5e4),
+        "wide radius": base.replace(tendon_radius_m=0.04),
+    }
+    load = _CASES["5 kg + box"]
+    for name, design in designs.items():
+        th, ph = _poses(design, seed=3, k=120)
+        ref, ours = _both(design, th, ph, load)
+        print(f"design {name!r}: seed 3, 120 poses, {int(np.sum(ref.feasible))} feasible")
+        _assert_same(ref, ours, name)
+    th, ph = _poses(base, seed=5, k=120)
+    ref, ours = _both(base, th, ph, load, FeasibilitySettings(stroke=StrokeCheck.IGNORE))
+    _assert_same(ref, ours, "stroke ignored")
+
+
+@pytest.mark.parametrize("n", [3, 5])
+def test_kernel_other_tendon_counts(n: int) -> None:
+    """Without the four-tendon enumeration in C the flagged problems take the numpy path: same answers."""
+    base = PRESETS["larmbot"]
+    design = base.replace(tendon_angles_deg=tuple(360.0 / n * i for i in range(n)), servo_zero_offsets_deg=(90.0,) * n,
+                          servo_directions=(1,) * n)  # fmt: skip
+    th, ph = _poses(design, seed=13, k=80)
+    ref, ours = _both(design, th, ph, LoadCase(payload_kg=1.0, wrench_box=(1.0, 1.0, 1.0, 0.1, 0.1, 0.05)))
+    print(f"{n} tendons: seed 13, 80 poses, {int(np.sum(ref.feasible))} feasible")
+    _assert_same(ref, ours, f"{n} tendons")
+
+
+def test_thread_count_env(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CAUTO_OPT_THREADS", "3")
+    assert thread_count() == 3
+    monkeypatch.setenv("CAUTO_OPT_THREADS", "0")
+    with pytest.raises(InputError, match="CAUTO_OPT_THREADS"):
+        thread_count()
+
+
+def test_threads_give_the_same_answers(monkeypatch: pytest.MonkeyPatch) -> None:
+    design = PRESETS["larmbot"]
+    th, ph = _poses(design, seed=11, k=64)
+    load = _CASES["5 kg + box"]
+    monkeypatch.setenv("CAUTO_OPT_THREADS", "1")
+    one = wrench_feasibility_batch(design, th, ph, load)
+    monkeypatch.setenv("CAUTO_OPT_THREADS", "4")
+    four = wrench_feasibility_batch(design, th, ph, load)
+    assert np.array_equal(one.tension_margin_N, four.tension_margin_N)
+    assert np.array_equal(one.binding, four.binding)
