@@ -14,11 +14,14 @@ every target.
 ``ik_batch_vs_ipopt``
     Ours: :meth:`IKSolver.solve_batch` (one C loop); baseline: a prebuilt IPOPT solver called per target.
 ``ik_compiled_vs_sqp``
-    Per-solve cost of the methods themselves: ours :attr:`Method.COMPILED` (generated C, compiled
-    once, outside the timing), baseline the default :attr:`Method.SQP` (same algorithm in CasADi's
-    virtual machine); both prebuilt, cold start per target. ``agree``: same solution within 1e-9.
+    Per-solve cost of the methods themselves: ours :attr:`Method.COMPILED`, the default where a C
+    compiler exists (Newton on the KKT conditions in C, :mod:`cauto_opt.analysis.ik.kkt_c`, the
+    generated SQP its fallback; compiled once, outside the timing), baseline the in-process
+    :attr:`Method.SQP` (CasADi sqpmethod + qrqp); both prebuilt, cold start per target, the whole
+    :meth:`IKSolver.solve` timed. ``agree``: same solution within 1e-9; the label counts the
+    targets the Newton path handed to the SQP.
 ``ik_sqp_vs_ipopt``
-    Ours: the default :attr:`Method.SQP`; baseline: the prebuilt :attr:`Method.IPOPT` reference.
+    Ours: the in-process :attr:`Method.SQP`; baseline: the prebuilt :attr:`Method.IPOPT` reference.
 ``ik_vertebrae_compiled_vs_sqp``
     The vertebra chain (N = 8): ours :attr:`Method.COMPILED` (Newton on the KKT conditions with
     compiled statics), baseline the default :attr:`Method.SQP` on the same model; the label counts
@@ -29,6 +32,7 @@ every target.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -211,18 +215,28 @@ def _methods(quick: bool, ours: Method, base: Method, tol: float, label: str) ->
 
 def bench_compiled_vs_sqp(quick: bool) -> BenchResult:
     ours = _fast_method()
-    return _methods(
-        quick, ours, Method.SQP, _SAME_SOLUTION_TOL,
-        f"default Method.SQP per solve (median, cold start); ours: Method.{ours.name} "
-        f"({'generated C via ctypes, compiled once outside the timing' if ours is Method.COMPILED else 'no C compiler found'}); "
-        f"agree: tensions and lengths within {_SAME_SOLUTION_TOL:g}, no fallback",
-    )  # fmt: skip
+    result = _methods(quick, ours, Method.SQP, _SAME_SOLUTION_TOL, "")
+    solver = ik_solver(_design(), TargetKind.BENDING, Objective.MIN_SUM_SQUARES, ours)
+    compiled = solver._compiled
+    if getattr(compiled, "newton", False):  # which targets the Newton path handed to the SQP (untimed re-run)
+        design = _design()
+        load = Load.from_design(design)
+        handed = 0
+        for t in _targets(design, result.n):
+            solver.solve(t, load)
+            handed += compiled.last_reason != 0
+        how = f"Newton on the KKT conditions in C, {handed} of {result.n} handed to the generated SQP; compiled once outside the timing"
+    else:
+        how = "no C compiler found" if ours is Method.SQP else "generated SQP in C"
+    label = (f"in-process Method.SQP per solve (median, cold start); ours: Method.{ours.name}, the default ({how}); "
+             f"agree: tensions and lengths within {_SAME_SOLUTION_TOL:g}, no fallback to the slow path")  # fmt: skip
+    return dataclasses.replace(result, baseline=label)
 
 
 def bench_sqp_vs_ipopt(quick: bool) -> BenchResult:
     return _methods(
         quick, Method.SQP, Method.IPOPT, _AGREE_TOL,
-        f"prebuilt Method.IPOPT reference per solve (median); ours: default Method.SQP; "
+        f"prebuilt Method.IPOPT reference per solve (median); ours: in-process Method.SQP; "
         f"agree: tensions and lengths within {_AGREE_TOL:g}, no fallback",
     )  # fmt: skip
 

@@ -46,7 +46,7 @@ import casadi as ca
 from cauto_opt.analysis.ik.problem import Objective, TargetKind, ik_nlp, layout
 from cauto_opt.model.backbone import BackboneModel
 
-__all__ = ["MAX_SWAPS", "NEWTON_MAX_ITER", "NEWTON_TOL", "REASONS", "driver_code", "parts_function", "supports"]
+__all__ = ["MAX_SWAPS", "NEWTON_KINDS", "NEWTON_MAX_ITER", "NEWTON_TOL", "REASONS", "driver_code", "parts_function", "supports"]
 
 #: Newton iterations per active set before the target is handed to the SQP.
 NEWTON_MAX_ITER = 12
@@ -70,11 +70,18 @@ REASONS = {
 }
 
 
+#: Target kinds with the Newton path: two target rows on the bending. An orientation target also
+#: fixes the twist, which the tendons hold only through a nearly singular torsion row (Newton stalls
+#: there), and a position target fixes the elongation, so every tendon is usually taut (more free
+#: tensions than target rows): both go to the SQP directly.
+NEWTON_KINDS = (TargetKind.BENDING, TargetKind.IMU_TILT)
+
+
 def supports(kind: TargetKind, objective: Objective, model: BackboneModel) -> bool:
-    """Whether ``<name>_fast`` handles this problem (a model without shape coordinates, objective
-    min sum F^2 or a pretension; every target kind)."""
+    """Whether ``<name>_fast`` handles this problem (a model without shape coordinates, a target of
+    :data:`NEWTON_KINDS`, objective min sum F^2 or a pretension)."""
     has_shape = model.nq > model.layout.shape.start
-    return not has_shape and objective in (Objective.MIN_SUM_SQUARES, Objective.PRETENSION) and isinstance(kind, TargetKind)
+    return not has_shape and kind in NEWTON_KINDS and objective in (Objective.MIN_SUM_SQUARES, Objective.PRETENSION)
 
 
 @functools.lru_cache(maxsize=32)
