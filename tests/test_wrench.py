@@ -641,6 +641,27 @@ def test_linearised_vertex_model_error_as_stated_in_the_docstring(design):
     assert np.max(err) < 0.03, (np.max(err), th[np.argmax(err)], ph[np.argmax(err)])
 
 
+def test_approximate_tension_margin_error_as_documented(design):
+    """README (Approximation): on the map grid the linearised tension margin is within
+    [-1.6, +0.05] N of the exact one (measured over 5,580 poses x 3 load cases: -1.522 to +0.035 N),
+    so a verdict it flips is always "infeasible where exact is feasible". Checked here on 400 seeded
+    poses of the outer band (where the errors are) for the largest measured case."""
+    from cauto_opt.analysis.wrench import VertexModel
+
+    rng = np.random.default_rng(23)
+    th = rng.uniform(0.5, 1.0, 400) * design.bending_angle_max_rad
+    ph = rng.uniform(0.0, 2.0 * np.pi, 400)
+    load = LoadCase(payload_kg=0.0, wrench_box=(5.0, 5.0, 5.0, 0.3, 0.3, 0.1))
+    lin = wrench_feasibility_batch(design, th, ph, load, LINEARISED)
+    exact = wrench_feasibility_batch(design, th, ph, load, FeasibilitySettings(vertex_model=VertexModel.EXACT))
+    dt = lin.tension_margin_N - exact.tension_margin_N
+    fin = np.isfinite(dt)
+    worst = int(np.argmax(np.where(fin, np.abs(dt), -1.0)))
+    print(f"seed 23, 400 poses: error {np.min(dt[fin]):.4f} .. {np.max(dt[fin]):.4f} N, worst at theta {th[worst]:.6f} rad, phi {ph[worst]:.6f} rad")
+    assert np.all(dt[fin] >= -1.6) and np.all(dt[fin] <= 0.05)
+    assert not np.any(lin.feasible & ~exact.feasible)  # never optimistic in verdict
+
+
 # --------------------------------------------------------------------------------------------------
 # Either backbone model
 # --------------------------------------------------------------------------------------------------
