@@ -67,6 +67,7 @@ margin measures against), which need not be active at the reported tensions.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -719,6 +720,14 @@ def _kernel_of(design: Design, settings: FeasibilitySettings) -> Kernel | None:
     return kernel_for(backbone_model_for(design))
 
 
+@functools.lru_cache(maxsize=64)
+def _kernel_constants(design: Design) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per design (cached: studies call the analysis many times per design): the model's parameter
+    vector, the bare backbone's passive stiffness and the residual scale of the passive rows."""
+    model = backbone_model_for(design)
+    return model.parameter_vector(design), elastic_passive_stiffness(design), stiffness_scale(design)[model.layout.passive]
+
+
 def _kernel_limits(lim: _Limits) -> np.ndarray:
     return np.array([lim.lo, lim.hi, lim.ref, lim.l_min, lim.l_max, lim.scale, float(lim.check_lengths)])
 
@@ -727,10 +736,9 @@ def _kernel_fixed_point(kern: Kernel, design: Design, bending: np.ndarray, start
     """:func:`_fixed_point` of the nominal problems by the compiled loop; flagged problems by :func:`_fixed_point`."""
     model = kern.model
     k, n = bending.shape[0], design.n_tendons
-    passive = model.layout.passive
     f0 = np.full((k, n), float(np.clip(lim.ref, lim.lo, lim.hi)))
-    outs, flags, codes = kern.nominal(bending, start, load.vector(), f0, np.full((k, 2), np.nan), elastic_passive_stiffness(design),
-                               model.parameter_vector(design), _kernel_limits(lim), stiffness_scale(design)[passive])  # fmt: skip
+    params, guess, scale = _kernel_constants(design)
+    outs, flags, codes = kern.nominal(bending, start, load.vector(), f0, np.full((k, 2), np.nan), guess, params, _kernel_limits(lim), scale)
     q = outs["q"]
     parts = {
         "coordinates": q, "structure_matrix": outs["a"], "required_nominal": outs["m0"], "load_map": outs["b"],
@@ -771,14 +779,12 @@ def _kernel_vertices(kern: Kernel, design: Design, s: PoseStructure, eq: _Equili
     Returns the per-vertex verdict, length rows, structure matrices (k v, 2, n), required forces
     (k v, 2), closure and convergence (k v,), rows ``pose * v + vertex``.
     """
-    model = kern.model
     k, v = bending.shape[0], dev_w.shape[0]
-    passive = model.layout.passive
+    params, _, scale = _kernel_constants(design)
     nominal = {"a": s.structure_matrix, "m0": s.required_nominal, "b": s.load_map, "q": s.coordinates, "flin": s.linearisation_tensions,
                "used": eq.used, "mu": eq.multipliers, "kq": eq.backbone_stiffness, "dqdf": s.passive_tension_sensitivity,
                "dqdw": s.passive_load_sensitivity}  # fmt: skip
-    outs, flags, _, lfacet, binding = kern.vertices(dev_w, per_vertex, nominal, model.parameter_vector(design), _kernel_limits(lim),
-                                                stiffness_scale(design)[passive])  # fmt: skip
+    outs, flags, _, lfacet, binding = kern.vertices(dev_w, per_vertex, nominal, params, _kernel_limits(lim), scale)
     a, m0, rho, t = outs["a"], outs["m0"], outs["rho"], outs["t"]
     rows = LengthRows(outs["rows"], outs["low"], outs["high"])
     closure = (flags & FLAG_CLOSURE) != 0

@@ -60,8 +60,11 @@ MIN_ROWS_PER_THREAD = 256
 _NOMINAL_OUT = ("q", "a", "m0", "b", "afull", "flin", "l0", "sf", "sw", "kq", "dqdf", "dqdw", "used", "mu", "rows", "low", "high",
                 "reported")
 _VERTEX_OUT = ("a", "m0", "rows", "low", "high", "rho", "t", "fpred", "qpred", "mupred")
-_DOUBLE_P = ctypes.POINTER(ctypes.c_double)
-_INT_P = ctypes.POINTER(ctypes.c_int)
+
+
+def _ptr(a: np.ndarray) -> ctypes.c_void_p:
+    """The address of a C-contiguous array's data (``ndarray.ctypes.data_as`` costs ~10 us a call)."""
+    return ctypes.c_void_p(a.ctypes.data)
 
 
 def thread_count() -> int:
@@ -170,12 +173,12 @@ class Kernel:
         lv = self._c(load_vectors)
         stride = LOAD_SIZE if lv.ndim == 2 else 0
         ins = [self._c(x) for x in (bending, q_passive)] + [lv] + [self._c(x) for x in (f_start, mu_start, guess, params, lim, scale)]
-        ptrs = (_DOUBLE_P * len(_NOMINAL_OUT))(*(outs[name].ctypes.data_as(_DOUBLE_P) for name in _NOMINAL_OUT))
-        fp = [x.ctypes.data_as(_DOUBLE_P) for x in ins]
+        ptrs = (ctypes.c_void_p * len(_NOMINAL_OUT))(*(outs[name].ctypes.data for name in _NOMINAL_OUT))
+        fp = [_ptr(x) for x in ins]
 
         def call(i0: int, i1: int) -> None:
             self.nominal_fn(ctypes.c_long(i0), ctypes.c_long(i1), fp[0], fp[1], fp[2], ctypes.c_long(stride), *fp[3:], ptrs,
-                            flags.ctypes.data_as(_INT_P), source.ctypes.data_as(_INT_P))  # fmt: skip
+                            _ptr(flags), _ptr(source))  # fmt: skip
 
         self._run(k, call)
         return outs, flags, source
@@ -191,8 +194,8 @@ class Kernel:
         tf, lf = np.zeros((k, n), dtype=np.intc), np.zeros((k, n), dtype=np.intc)
         flags = np.zeros(k, dtype=np.intc)
         binding = np.zeros((k, 4 * n), dtype=np.intc)
-        args = [x.ctypes.data_as(_DOUBLE_P) for x in ins] + [x.ctypes.data_as(_DOUBLE_P) for x in (rho, t)]
-        iargs = [x.ctypes.data_as(_INT_P) for x in (tf, lf, flags, binding)]
+        args = [_ptr(x) for x in ins] + [_ptr(x) for x in (rho, t)]
+        iargs = [_ptr(x) for x in (tf, lf, flags, binding)]
 
         def call(i0: int, i1: int) -> None:
             self.verdict_fn(ctypes.c_long(i0), ctypes.c_long(i1), *args, *iargs)
@@ -220,9 +223,9 @@ class Kernel:
         binding = np.zeros((kv, 4 * n), dtype=np.intc)
         nom = [self._c(nominal[name]) for name in ("a", "m0", "b", "q", "flin", "used", "mu", "kq", "dqdf", "dqdw")]
         ins = [self._c(dev_w), self._c(load_vectors)] + nom + [self._c(x) for x in (params, lim, scale)]
-        fp = [x.ctypes.data_as(_DOUBLE_P) for x in ins]
-        ptrs = (_DOUBLE_P * len(_VERTEX_OUT))(*(outs[name].ctypes.data_as(_DOUBLE_P) for name in _VERTEX_OUT))
-        iargs = [x.ctypes.data_as(_INT_P) for x in (flags, tf, lf, binding)]
+        fp = [_ptr(x) for x in ins]
+        ptrs = (ctypes.c_void_p * len(_VERTEX_OUT))(*(outs[name].ctypes.data for name in _VERTEX_OUT))
+        iargs = [_ptr(x) for x in (flags, tf, lf, binding)]
 
         def call(i0: int, i1: int) -> None:
             self.vertex_fn(ctypes.c_long(i0), ctypes.c_long(i1), ctypes.c_long(v), *fp, ptrs, *iargs)
