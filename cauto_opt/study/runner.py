@@ -8,7 +8,9 @@ flight; the next run computes exactly the rest.
 Local worker processes are started fresh (``spawn``) and import the ``cauto_opt.study`` package,
 hence this module: it imports the methods (scipy's quasi-random samplers) and the report extras
 only where they are used, so that a worker takes from the study layer only what evaluating a design
-needs. The study is sent to each worker once, when it starts, rather than with every task.
+needs. The study is sent to each worker once, when it starts, rather than with every task, and the
+workers share the CPUs for the compiled analysis loops (``CAUTO_OPT_THREADS``, unless set): the
+parallelism is over designs, and threads beyond the cores only compete for them.
 """
 
 from __future__ import annotations
@@ -142,11 +144,27 @@ def _progress(total: int, label: str, mode: ProgressMode, stream: TextIO) -> Pro
 _WORKER_STUDY: Study | None = None
 
 
-def _init_worker(study: Study) -> None:
-    """Local worker initialiser: die with the parent, keep the study for every task of the run."""
+#: Environment variable of the compiled wrench loops' thread count (:mod:`cauto_opt.analysis.wrench.kernel`).
+_KERNEL_THREADS_ENV = "CAUTO_OPT_THREADS"
+
+
+def _init_worker(study: Study, kernel_threads: int) -> None:
+    """Local worker initialiser: die with the parent, keep the study for every task of the run, and
+    give the compiled analysis loops ``kernel_threads`` threads unless the user chose a number."""
     global _WORKER_STUDY
     _die_with_parent()
+    os.environ.setdefault(_KERNEL_THREADS_ENV, str(kernel_threads))
     _WORKER_STUDY = study
+
+
+def _kernel_threads_per_worker(workers: int) -> int:
+    """The CPUs this process may use shared among ``workers`` processes (at least one each): the
+    workers already run designs in parallel, so threads beyond that only compete for the cores."""
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cpus = os.cpu_count() or 1
+    return max(1, cpus // workers)
 
 
 def _run_worker_task(task: Task) -> Evaluation:
@@ -163,7 +181,8 @@ def _run_in_process(study: Study, tasks: Sequence[Task]) -> Iterator[Evaluation]
 
 def _run_local_pool(study: Study, tasks: Sequence[Task], workers: int) -> Iterator[Evaluation]:
     ctx = multiprocessing.get_context("spawn")
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(study,)) as pool:
+    init = (study, _kernel_threads_per_worker(workers))
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=init) as pool:
         futures = [pool.submit(_run_worker_task, t) for t in tasks]
         try:
             for fut in cf.as_completed(futures):
