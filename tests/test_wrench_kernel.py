@@ -127,3 +127,43 @@ def test_threads_give_the_same_answers(monkeypatch: pytest.MonkeyPatch) -> None:
     four = wrench_feasibility_batch(design, th, ph, load)
     assert np.array_equal(one.tension_margin_N, four.tension_margin_N)
     assert np.array_equal(one.binding, four.binding)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5])
+def test_c_enumeration_lp_and_qp_equal_numpy_on_random_cases(seed: int) -> None:
+    """The C enumeration LP and QP (four tendons) against exact_lp.py, itself checked against scipy
+    HiGHS in test_wrench_exact.py: 2,000 seeded random problems per seed, with length rows that bind
+    (the case the preset's maps rarely reach for the QP), with and without the pruning bound."""
+    from cauto_opt.analysis.wrench.exact_lp import margin_lp, min_norm_qp
+
+    kern = kernel_for(backbone_model_for(PRESETS["larmbot"]))
+    rng = np.random.default_rng(seed)
+    k, n = 2000, 4
+    a = rng.normal(size=(k, 2, n)) * 0.03
+    m = rng.normal(size=(k, 2)) * 0.3
+    rows = -np.ones((k, n, n)) + 0.05 * rng.normal(size=(k, n, n))
+    low = rng.uniform(-80, -5, size=(k, n))
+    high = low + rng.uniform(0, 80, size=(k, n))
+    lo, hi, ref = 0.5, 20.0, 2.0
+    lim = np.array([lo, hi, ref, 0.0, 0.0, 1.0, 1.0])
+    no_bound = np.full(k, np.nan)
+    t_np, bind_np = margin_lp(a, m, lo, hi, rows, low, high)
+    t_c, bind_c = kern.margin_lp(a, m, rows, low, high, no_bound, lim)
+    upper = margin_lp(a, m, lo, hi)[0]
+    t_np_up, _ = margin_lp(a, m, lo, hi, rows, low, high, upper=upper)
+    t_c_up, _ = kern.margin_lp(a, m, rows, low, high, upper, lim)
+    f_np, found_np = min_norm_qp(a, m, ref, lo, hi, rows, low, high)
+    f_c, found_c = kern.min_norm_qp(a, m, ref, lo, hi, rows, low, high)
+    fin = np.isfinite(t_np)
+    bad = np.flatnonzero(~np.isclose(t_c, t_np, rtol=0.0, atol=1e-9) & fin)
+    assert bad.size == 0, f"seed {seed}, problem {bad[0]}: a={a[bad[0]].tolist()} m={m[bad[0]].tolist()} C {t_c[bad[0]]} numpy {t_np[bad[0]]}"
+    assert np.array_equal(np.isfinite(t_c), fin)
+    assert np.allclose(t_c_up[fin], t_np_up[fin], rtol=0.0, atol=1e-9)
+    unique = fin & (np.sum(bind_np, axis=1) == 3)  # a non-degenerate optimal basis: the same rows bind
+    assert np.array_equal(bind_c[unique], bind_np[unique]), f"seed {seed}"
+    assert np.array_equal(found_c, found_np), f"seed {seed}: {np.flatnonzero(found_c != found_np)[:5]}"
+    assert np.allclose(f_c[found_np], f_np[found_np], rtol=0.0, atol=1e-8)
+    binds = rows[found_np] @ f_np[found_np][..., None]
+    at_length_limit = np.any(np.isclose(binds[..., 0], low[found_np], atol=1e-7) | np.isclose(binds[..., 0], high[found_np], atol=1e-7), axis=1)
+    print(f"seed {seed}: {int(fin.sum())} margins, {int(found_np.sum())} QP solutions, {int(at_length_limit.sum())} at a length limit")
+    assert at_length_limit.sum() > 20  # the length rows really bind in many of them

@@ -1025,3 +1025,27 @@ CASADI_SYMBOL_EXPORT int wfp_vertex(long i0, long i1, long nv, const double *dev
   }
   return 0;
 }
+
+#if HAVE_ENUMERATION
+/* The enumeration LP and QP on their own (tests compare them with exact_lp.py on random problems).
+   lim_in as wfp_verdict; upper (k) NaN: none. */
+CASADI_SYMBOL_EXPORT int wfp_margin_lp(long k, const double *a, const double *m, const double *rows, const double *low,
+                                       const double *high, const double *upper, const double *lim_in, double *t,
+                                       int *binding) {
+  Limits lim = limits_of(lim_in);
+  long r;
+  for (r = 0; r < k; ++r)
+    t[r] = margin_lp(a + 2 * NT * r, m + 2 * r, &lim, rows + NT * NT * r, low + NT * r, high + NT * r, upper[r],
+                     binding + NR * r);
+  return 0;
+}
+
+CASADI_SYMBOL_EXPORT int wfp_min_norm_qp(long k, const double *a, const double *m, double ref, double lo, double hi,
+                                         const double *rows, const double *low, const double *high, double *f,
+                                         int *found) {
+  long r;
+  for (r = 0; r < k; ++r) found[r] = min_norm_qp(a + 2 * NT * r, m + 2 * r, ref, lo, hi, rows + NT * NT * r, low + NT * r,
+                                                 high + NT * r, f + NT * r);
+  return 0;
+}
+#endif

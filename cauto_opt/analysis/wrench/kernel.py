@@ -36,7 +36,7 @@ import numpy as np
 from cauto_opt.analysis.wrench import certificate, exact_lp, structure
 from cauto_opt.errors import CompileError, InputError
 from cauto_opt.model.backbone import BackboneModel
-from cauto_opt.model.compile_cache import compile_functions
+from cauto_opt.model.compile_cache import CompiledLibrary, compile_functions
 from cauto_opt.model.statics import LOAD_SIZE, casadi_statics
 
 __all__ = ["FLAG_CLOSURE", "FLAG_CONVERGED", "FLAG_FALLBACK", "FLAG_NEEDS_LP", "SOURCES", "Kernel", "kernel_for", "thread_count"]
@@ -136,6 +136,7 @@ class Kernel:
     """The compiled loops of one backbone model (build with :func:`kernel_for`)."""
 
     model: BackboneModel
+    library: CompiledLibrary
     nominal_fn: object
     vertex_fn: object
     verdict_fn: object
@@ -234,6 +235,27 @@ class Kernel:
         return outs, flags, tf.astype(int), lf.astype(int), binding.astype(bool)
 
 
+    # ------------------------------------------------------------------------------------------
+    def margin_lp(self, a: np.ndarray, m: np.ndarray, rows: np.ndarray, low: np.ndarray, high: np.ndarray, upper: np.ndarray,
+                  lim: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """The C enumeration LP alone (:func:`~.exact_lp.margin_lp`'s contract; four tendons only)."""
+        k, n = a.shape[0], self.model.n_tendons
+        t, binding = np.empty(k), np.zeros((k, 4 * n), dtype=np.intc)
+        ins = [self._c(x) for x in (a, m, rows, low, high, upper, lim)]
+        self.library.symbol("wfp_margin_lp")(ctypes.c_long(k), *(_ptr(x) for x in ins), _ptr(t), _ptr(binding))
+        return t, binding.astype(bool)
+
+    def min_norm_qp(self, a: np.ndarray, m: np.ndarray, ref: float, lo: float, hi: float, rows: np.ndarray, low: np.ndarray,
+                    high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """The C enumeration QP alone (:func:`~.exact_lp.min_norm_qp`'s contract; four tendons only)."""
+        k, n = a.shape[0], self.model.n_tendons
+        f, found = np.full((k, n), np.nan), np.zeros(k, dtype=np.intc)
+        ins = [self._c(x) for x in (a, m, rows, low, high)]
+        self.library.symbol("wfp_min_norm_qp")(ctypes.c_long(k), _ptr(ins[0]), _ptr(ins[1]), ctypes.c_double(ref), ctypes.c_double(lo),
+                                               ctypes.c_double(hi), *(_ptr(x) for x in ins[2:]), _ptr(f), _ptr(found))  # fmt: skip
+        return f, found.astype(bool)
+
+
 @functools.lru_cache(maxsize=16)
 def kernel_for(model: BackboneModel) -> Kernel | None:
     """The compiled loops of ``model``, or None (not two passive coordinates, or no working compiler)."""
@@ -258,4 +280,4 @@ def kernel_for(model: BackboneModel) -> Kernel | None:
     nominal_fn, vertex_fn, verdict_fn = (lib.symbol(s) for s in ("wfp_nominal", "wfp_vertex", "wfp_verdict"))
     for f in (nominal_fn, vertex_fn, verdict_fn):
         f.restype = ctypes.c_int
-    return Kernel(model, nominal_fn, vertex_fn, verdict_fn)
+    return Kernel(model, lib, nominal_fn, vertex_fn, verdict_fn)
