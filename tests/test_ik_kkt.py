@@ -83,9 +83,12 @@ def _run(design, objective, count, theta_max_deg, seed, pretension=None):
 
 
 @needs_compiler
-def test_newton_equals_the_sqp_on_1200_seeded_targets(design):
+@pytest.mark.parametrize("which", ["design", "preset"])
+def test_newton_equals_the_sqp_on_1200_seeded_targets(request, which):
     """1,200 seeded bending targets under random payloads, base tilts and wrenches, a fifth beyond
-    the workspace (bending or tendon-length limit): same status, binding, active set and solution."""
+    the workspace (bending or tendon-length limit): same status, binding, active set and solution;
+    for the idealised design and the preset as shipped (vertebra weights, elastic tendons)."""
+    design = request.getfixturevalue(which)
     failures, reasons, statuses = _run(design, Objective.MIN_SUM_SQUARES, 1200, 16.5, SEED)
     assert not failures, f"{len(failures)} disagreements, first: " + "\n".join(failures[:5])
     ok = statuses.get(("ok", False), 0) + statuses.get(("ok", True), 0)
@@ -127,11 +130,12 @@ def test_newton_at_the_upper_tension_bound_and_beyond(design):
 
 @needs_compiler
 def test_newton_pretension_objective_equals_the_sqp(design):
-    """Objective.PRETENSION: wherever Newton answers (a tendon at a bound) or declines (every
-    tendon taut: the SQP answers), the result equals the SQP's."""
-    failures, reasons, _ = _run(design, Objective.PRETENSION, 200, 15.5, SEED + 2, pretension=3.0)
+    """Objective.PRETENSION (every tendon taut, or the slack side at F_min: Newton with the Hessian
+    or the square system) on 400 seeded loaded targets: the result equals the SQP's."""
+    failures, reasons, statuses = _run(design, Objective.PRETENSION, 400, 15.5, SEED + 2, pretension=3.0)
     assert not failures, f"{len(failures)} disagreements, first: " + "\n".join(failures[:5])
-    assert reasons.get(0, 0) > 0 and sum(v for k, v in reasons.items() if k) > 0, reasons  # both paths used
+    ok = statuses.get(("ok", False), 0) + statuses.get(("ok", True), 0)
+    assert ok >= 250 and reasons.get(0, 0) >= 0.98 * ok, (reasons, statuses)
 
 
 @needs_compiler
@@ -198,6 +202,32 @@ def test_warm_start_keeps_the_newton_path(design):
         assert fast._compiled.last_reason == 0, (k, REASONS.get(fast._compiled.last_reason))
         assert not _compare(a, ref.solve(t, load)), k
         prev = a
+
+
+@needs_compiler
+@pytest.mark.parametrize("objective", [Objective.MIN_SUM_SQUARES, Objective.PRETENSION])
+def test_wrong_warm_start_active_sets_are_corrected(design, objective):
+    """Warm starts from the solution of another, random target: its active set is usually wrong
+    for this one, so the bound multipliers change sign and the active-set steps must correct it
+    (or hand the target to the SQP); the answer equals the SQP's cold solve."""
+    seed = SEED + 6
+    rng = np.random.default_rng(seed)
+    fast = ik_solver(design, TargetKind.BENDING, objective, Method.COMPILED)
+    ref = ik_solver(design, TargetKind.BENDING, objective, Method.SQP)
+    pre = 3.0 if objective is Objective.PRETENSION else None
+    corrected = 0
+    for k in range(300):
+        start, _, _ = _case(design, rng, 14.0)
+        target, load, inputs = _case(design, rng, 14.0)
+        warm = fast.solve(start, load, pretension_N=pre)
+        if not warm.ok:
+            continue
+        a = fast.solve(target, load, pretension_N=pre, warm_start=warm)
+        b = ref.solve(target, load, pretension_N=pre)
+        why = _compare(a, b)
+        assert not why, (f"seed {seed} case {k}: start {start}, target {inputs}", why)
+        corrected += a.ok and fast._compiled.last_reason == 0 and a.active != warm.active
+    assert corrected >= 50, corrected  # Newton itself corrected that many active sets
 
 
 @needs_compiler

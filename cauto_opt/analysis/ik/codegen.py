@@ -121,7 +121,7 @@ def _sources(kind: TargetKind, objective: Objective, model: BackboneModel) -> tu
     extra = ""
     call = name
     if _newton(kind, objective, model):
-        functions.append(kkt_c.parts_function(kind, objective, model))
+        functions += [kkt_c.parts_function(kind, objective, model), kkt_c.hessian_function(kind, objective, model)]
         extra = kkt_c.driver_code(kind, objective, model, STATIONARITY_TOL, VIOLATION_TOL)
         call = f"{name}_fast"
     return functions, extra + _BATCH_TEMPLATE.format(name=name, call=call, n_in=_N_IN, n_out=_N_OUT), call
