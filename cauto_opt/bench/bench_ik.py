@@ -5,8 +5,9 @@ objective min sum F^2. ``agree`` means the same tensions [N] and tendon lengths 
 every target.
 
 ``ik_single_vs_fresh_ipopt``
-    Ours: one :meth:`IKSolver.solve` per target with the compiled SQP (generated C; the in-process
-    SQP when no C compiler exists), cold start each time; ``ours_us`` is the median per solve.
+    Ours: one :meth:`IKSolver.solve` per target with the default method (:attr:`Method.COMPILED`:
+    Newton on the KKT conditions in C, the generated SQP its fallback; the in-process SQP when no
+    C compiler exists), cold start each time; ``ours_us`` is the median per solve.
     Baseline: a fresh CasADi NLP + IPOPT built and solved per target.
 ``ik_single_vs_slsqp``
     Same ours; baseline: scipy SLSQP on the same NLP with the model's public numpy-facing functions
@@ -153,7 +154,7 @@ def _vs_baseline(quick: bool, baseline: Callable[[Design, BendingTarget, Load], 
 def bench_single_vs_fresh_ipopt(quick: bool) -> BenchResult:
     return _vs_baseline(
         quick, _fresh_ipopt,
-        f"fresh CasADi NLP + IPOPT per target (median per target); ours: {_fast_method().value} SQP, cold start; "
+        f"fresh CasADi NLP + IPOPT per target (median per target); ours: Method.{_fast_method().name} (the default), cold start; "
         f"agree: tensions and lengths within {_AGREE_TOL:g}",
     )  # fmt: skip
 
@@ -161,7 +162,7 @@ def bench_single_vs_fresh_ipopt(quick: bool) -> BenchResult:
 def bench_single_vs_slsqp(quick: bool) -> BenchResult:
     return _vs_baseline(
         quick, _slsqp,
-        f"scipy SLSQP with finite differences on the model (median per target); ours: {_fast_method().value} SQP; "
+        f"scipy SLSQP with finite differences on the model (median per target); ours: Method.{_fast_method().name} (the default); "
         f"agree: tensions and lengths within {_AGREE_TOL:g}",
     )  # fmt: skip
 
