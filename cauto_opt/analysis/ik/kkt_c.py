@@ -100,24 +100,29 @@ def supports(kind: TargetKind, objective: Objective, model: BackboneModel) -> bo
     return not has_shape and kind in NEWTON_KINDS and objective in (Objective.MIN_SUM_SQUARES, Objective.PRETENSION)
 
 
-@functools.lru_cache(maxsize=32)
 def parts_function(kind: TargetKind, objective: Objective, model: BackboneModel) -> ca.Function:
     """``(x, p) -> (g (ng,), dg/dx (ng, nx) dense, column-major in C)``: what the Newton solve needs."""
-    nlp, lay = ik_nlp(kind, objective, model)
-    x, p, g = nlp["x"], nlp["p"], nlp["g"]
-    jac = ca.densify(ca.jacobian(g, x))
-    return ca.Function(f"{_base(kind, objective, model)}_parts", [x, p], [g, jac], ["x", "p"], ["g", "jac"], {"cse": True})
+    return _derivatives(kind, objective, model)[0]
 
 
-@functools.lru_cache(maxsize=32)
 def hessian_function(kind: TargetKind, objective: Objective, model: BackboneModel) -> ca.Function:
     """``(x, p, lam_g) -> d^2 (f + lam_g^T g) / dx^2 (nx, nx) dense``: Newton with more free tensions
     than target rows."""
+    return _derivatives(kind, objective, model)[1]
+
+
+@functools.lru_cache(maxsize=32)
+def _derivatives(kind: TargetKind, objective: Objective, model: BackboneModel) -> tuple[ca.Function, ca.Function]:
+    # one NLP for both; no CasADi CSE pass (it costs a tenth of a second per process, on every CLI
+    # call, and the C compiler eliminates the common subexpressions itself)
     nlp, _ = ik_nlp(kind, objective, model)
     x, p, f, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
+    base = _base(kind, objective, model)
+    jac = ca.densify(ca.jacobian(g, x))
+    parts = ca.Function(f"{base}_parts", [x, p], [g, jac], ["x", "p"], ["g", "jac"])
     lam = ca.SX.sym("lam_g", g.numel())
     hess = ca.densify(ca.hessian(f + ca.dot(lam, g), x)[0])
-    return ca.Function(f"{_base(kind, objective, model)}_hess", [x, p, lam], [hess], ["x", "p", "lam_g"], ["hess"], {"cse": True})
+    return parts, ca.Function(f"{base}_hess", [x, p, lam], [hess], ["x", "p", "lam_g"], ["hess"])
 
 
 def _base(kind: TargetKind, objective: Objective, model: BackboneModel) -> str:
