@@ -299,7 +299,7 @@ def test_methods_agree_with_ipopt_reference(design, rng, objective):
     methods = [Method.SQP]
     from cauto_opt.analysis.ik.codegen import c_compiler
 
-    if c_compiler() is not None and objective is Objective.MIN_SUM_SQUARES:
+    if c_compiler() is not None and objective in (Objective.MIN_SUM_SQUARES, Objective.PRETENSION):
         methods.append(Method.COMPILED)
     ref = ik_solver(design, objective=objective, method=Method.IPOPT)
     for target, load in random_cases(design, rng, 5):
@@ -446,8 +446,8 @@ def known_bending_case(design, theta, i, objective, pretension=KNOWN_PRETENSION_
 def test_known_answers_for_every_method(design, method, objective):
     from cauto_opt.analysis.ik.codegen import c_compiler
 
-    if method is Method.COMPILED and (c_compiler() is None or objective is not Objective.MIN_SUM_SQUARES):
-        pytest.skip("compiled variant tested for the default objective only (compile time)")
+    if method is Method.COMPILED and (c_compiler() is None or objective is Objective.MIN_MAX_TENSION):
+        pytest.skip("compiled variant tested for the Newton path's objectives only (compile time)")
     solver = ik_solver(design, objective=objective, method=method)
     tol = 1e-7 if method is Method.IPOPT else 1e-9
     for i in range(4):
