@@ -167,3 +167,13 @@ def test_c_enumeration_lp_and_qp_equal_numpy_on_random_cases(seed: int) -> None:
     at_length_limit = np.any(np.isclose(binds[..., 0], low[found_np], atol=1e-7) | np.isclose(binds[..., 0], high[found_np], atol=1e-7), axis=1)
     print(f"seed {seed}: {int(fin.sum())} margins, {int(found_np.sum())} QP solutions, {int(at_length_limit.sum())} at a length limit")
     assert at_length_limit.sum() > 20  # the length rows really bind in many of them
+
+
+def test_binding_label_array_equals_the_per_pose_labels() -> None:
+    design = PRESETS["larmbot"]
+    th, ph = _poses(design, seed=17, k=300)
+    th[:10] = design.bending_angle_max_rad * 1.05  # beyond the bending limit: "bending_limit" first
+    r = wrench_feasibility_batch(design, th, ph, _CASES["5 kg + box"])
+    labels = r.binding_label_array()
+    assert list(labels) == ["+".join(r.binding_labels(i)) for i in range(th.size)]
+    assert len(set(labels)) > 3

@@ -296,6 +296,16 @@ class WrenchFeasibilityBatch:
         out = tuple(nm for nm, b in zip(names, self.binding[i], strict=True) if b)
         return out if self.in_workspace[i] else ("bending_limit",) + out
 
+    def binding_label_array(self) -> np.ndarray:
+        """``"+".join(binding_labels(i))`` for every pose, object array (k,): one label per distinct
+        pattern of binding rows (a map has a few dozen), not one per pose."""
+        k = self.binding.shape[0]
+        codes = self.binding.astype(np.int64) @ (np.int64(1) << np.arange(self.binding.shape[1], dtype=np.int64))
+        codes = codes * 2 + ~self.in_workspace
+        uniq, first, inverse = np.unique(codes, return_index=True, return_inverse=True)
+        labels = np.array(["+".join(self.binding_labels(int(i))) for i in first], dtype=object)
+        return labels[inverse.reshape(k)] if k else np.array([], dtype=object)
+
     @property
     def status(self) -> np.ndarray:
         """:class:`FeasibilityStatus` per pose, shape (k,)."""

@@ -223,7 +223,7 @@ def _one_case(design: Design, th: np.ndarray, ph: np.ndarray, case: LoadCase, se
         tmax = np.max(r.tensions_N, axis=1)
         tmin = np.min(r.tensions_N, axis=1)
     return {
-        "binding": np.array(["+".join(r.binding_labels(i)) for i in range(th.size)], dtype=object),
+        "binding": r.binding_label_array(),
         "feasible": r.feasible,
         "wrench_closure": r.wrench_closure,
         "capacity_margin": r.capacity_margin,

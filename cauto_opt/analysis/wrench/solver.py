@@ -32,14 +32,18 @@ canonicalisation.
 from __future__ import annotations
 
 import functools
+import importlib
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import clarabel
-import cvxpy as cp
 import numpy as np
 import scipy.sparse as sps
 
 from cauto_opt.errors import CautoOptError
+
+if TYPE_CHECKING:
+    import cvxpy as cp
 
 __all__ = ["LengthRows", "solve_tension_distribution", "solve_tension_margin", "solve_tension_margin_cvxpy"]
 
@@ -48,7 +52,12 @@ __all__ = ["LengthRows", "solve_tension_distribution", "solve_tension_margin", "
 BATCH_SIZES = (8, 32, 128, 256)
 #: Largest number of LP rows (poses x vertices) per compiled tension-margin problem.
 LP_MAX_ROWS = 2048
-_OK = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
+_OK = ("optimal", "optimal_inaccurate")  # cvxpy's OPTIMAL, OPTIMAL_INACCURATE
+
+
+def _cvxpy():  # noqa: ANN202 - the cvxpy module
+    """cvxpy, imported on first use (about 0.7 s; the default exact path never needs it)."""
+    return importlib.import_module("cvxpy")
 #: Stand-in for "no length limit" in the (then unused) length-row parameters [N].
 UNBOUNDED_N = 1.0e9
 
@@ -103,6 +112,7 @@ class _QP:
 
 @functools.lru_cache(maxsize=16)
 def _tension_qp(n: int, k: int, with_lengths: bool = True) -> _QP:
+    cp = _cvxpy()
     ax, ay = cp.Parameter((k, n)), cp.Parameter((k, n))
     mx, my = cp.Parameter(k), cp.Parameter(k)
     ref, lo, hi = cp.Parameter((k, n)), cp.Parameter((k, n)), cp.Parameter((k, n))
@@ -159,6 +169,7 @@ def solve_tension_distribution(
     tensions : ndarray, shape (k, n)
         [N].
     """
+    cp = _cvxpy()
     k, _, n = a.shape
     with_lengths = lengths is not None
     lengths = _no_length_rows(k, n) if lengths is None else lengths
@@ -202,6 +213,7 @@ class _LP:
 
 @functools.lru_cache(maxsize=16)
 def _tension_lp(n: int, k: int, v: int, f_min: float, f_max: float, with_lengths: bool = True) -> _LP:
+    cp = _cvxpy()
     ax, ay = cp.Parameter((k, n)), cp.Parameter((k, n))
     mx, my = cp.Parameter((k, v)), cp.Parameter((k, v))
     rows = tuple(cp.Parameter((k, n)) for _ in range(n))
@@ -246,6 +258,7 @@ def solve_tension_margin_cvxpy(
         tensions in ``[F_min + t, F_max - t]`` and the length rows in ``[low + t, high - t]``;
         >= 0 iff every required wrench can be held within both kinds of limit.
     """
+    cp = _cvxpy()
     k, _, n = a.shape
     with_lengths = lengths is not None
     lengths = _no_length_rows(k, n) if lengths is None else lengths
