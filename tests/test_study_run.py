@@ -227,6 +227,25 @@ def test_second_run_computes_nothing_and_changed_file_is_refused(tmp_path):
     assert len(_stored(tmp_path / "results" / "again")) == 1 + 9
 
 
+def test_comment_title_and_description_edits_keep_the_stored_results(tmp_path):
+    """The store is bound to the study's definition, not its text: a new comment, title or
+    description resumes with nothing to compute; a changed base design is refused; a store bound to
+    the old text hash (before definition hashes) still resumes."""
+    from cauto_opt.study.storage import StudyStore
+
+    f = _study_file(tmp_path, GEOMETRIC, name="edits", method="grid", points=2, extra="")
+    first = run_study(load_study(f), _options(tmp_path, workers=1))
+    text = f.read_text()
+    f.write_text("# a note\n" + text.replace('name = "edits"', 'name = "edits"\ntitle = "T"\ndescription = "D"'))
+    again = run_study(load_study(f), _options(tmp_path, workers=1))
+    assert (first.n_computed, again.n_computed, again.n_stored_before) == (5, 0, 5)
+    with StudyStore(first.directory / DATABASE_NAME) as s:  # as a store written before definition hashes
+        s.set_meta("study_hash", load_study(f).source_hash)
+    assert run_study(load_study(f), _options(tmp_path, workers=1)).n_computed == 0
+    f.write_text(f.read_text().replace("bending_angle_max_deg = 40.0", "bending_angle_max_deg = 41.0"))
+    assert main(["study", "run", str(f), "--results", str(tmp_path / "results"), "--no-report"]) == 2
+
+
 def test_dask_cluster_equals_local(tmp_path):
     distributed = pytest.importorskip("distributed")
     f = _study_file(tmp_path, WRENCH, name="dasky", points=6)

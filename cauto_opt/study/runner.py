@@ -265,7 +265,7 @@ def _run_locked(study: Study, options: RunOptions, stream: TextIO, directory: Pa
     from cauto_opt.study.methods import analyse, tasks_for
 
     with StudyStore(directory / DATABASE_NAME) as store:
-        store.bind_study(study.source_hash, study.source_text, options.fresh)
+        store.bind_study(study.definition_hash, study.source_text, options.fresh, legacy_hash=study.source_hash)
         tasks = tasks_for(study)
         done = store.stored_keys()
         todo = [t for t in tasks if t.key not in done]

@@ -26,7 +26,9 @@ from __future__ import annotations
 
 import enum
 import hashlib
+import json
 import math
+import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -268,6 +270,10 @@ class TwinSettings:
     )
 
 
+#: ``[study]`` keys that only describe a study: editing them keeps its stored results valid.
+DESCRIPTIVE_KEYS = ("title", "description")
+
+
 @dataclass(frozen=True)
 class Study:
     """A parsed, validated study.
@@ -310,8 +316,23 @@ class Study:
 
     @property
     def source_hash(self) -> str:
-        """SHA-256 of the study file text."""
+        """SHA-256 of the study file text (provenance; stores made before :attr:`definition_hash`
+        existed are bound to it)."""
         return hashlib.sha256(self.source_text.encode("utf-8")).hexdigest()
+
+    @property
+    def definition_hash(self) -> str:
+        """SHA-256 of what the stored results depend on: the study file's data without its comments
+        and the ``[study]`` keys that only describe it (:data:`DESCRIPTIVE_KEYS`), plus the base
+        design as used (``--design`` and ``--model`` replace it). Editing a comment, the title or the
+        description keeps a study's stored results valid; any other change does not."""
+        try:
+            data = tomllib.loads(self.source_text)
+        except tomllib.TOMLDecodeError:  # not from a file (built in code): the text is all there is
+            data = {"text": self.source_text}
+        data["study"] = {k: v for k, v in dict(data.get("study", {})).items() if k not in DESCRIPTIVE_KEYS}
+        canonical = json.dumps(data, sort_keys=True, default=str) + "\n" + repr(self.base)
+        return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
 
     @property
     def metrics_needed(self) -> tuple[Metric, ...]:

@@ -118,13 +118,18 @@ class StudyStore:
         """Store a metadata value (committed)."""
         self._con.execute("INSERT OR REPLACE INTO meta (key, value) VALUES (?, ?)", (key, value))
 
-    def bind_study(self, source_hash: str, source_text: str, fresh: bool) -> None:
+    def bind_study(self, source_hash: str, source_text: str, fresh: bool, legacy_hash: str | None = None) -> None:
         """Tie the database to one study definition.
 
         With ``fresh`` every stored evaluation is deleted. Otherwise a database made by a different
-        study file is refused (resuming it would mix designs of two studies).
+        study definition is refused (resuming it would mix designs of two studies). ``source_hash``
+        is the definition's hash (:attr:`~cauto_opt.study.schema.Study.definition_hash`);
+        ``legacy_hash`` (the file text's hash, what stores recorded before) is accepted too and
+        rebound to it.
         """
         stored = self.get_meta("study_hash")
+        if stored is not None and legacy_hash is not None and stored == legacy_hash:
+            stored = source_hash
         if fresh:
             with self._transaction():
                 self._con.execute("DELETE FROM evaluations")
@@ -134,7 +139,8 @@ class StudyStore:
             raise InputError(
                 "--resume",
                 str(self.path),
-                "results of the same study file; the file changed since they were stored (use --fresh to recompute)",
+                "results of the same study definition; it changed since they were stored (comments, title and "
+                "description do not count; use --fresh to recompute)",
             )
         self.set_meta("schema_version", _SCHEMA_VERSION)
         self.set_meta("study_hash", source_hash)
