@@ -10,6 +10,7 @@ nothing". Faults (an error reply, silence, a closed port) are injected by the su
 
 from __future__ import annotations
 
+import math
 import os
 import time
 
@@ -47,12 +48,22 @@ class Peer(BoardEmulator):
 
     def __init__(self, channels: int, error_at: int | None = None, silent_after: int | None = None,
                  close_after: int | None = None, garble_at: int | None = None, garble=None,
-                 handshake_reply: str | None = None) -> None:  # fmt: skip
+                 handshake_reply: str | None = None, boot_s: float = 0.0, first_handshake_reply: str | None = None,
+                 never_answer_handshake: bool = False) -> None:  # fmt: skip
         super().__init__(link_timeout_ms=None, channels=channels)
         self.error_at, self.silent_after, self.close_after = error_at, silent_after, close_after
         self.garble_at, self.garble, self.handshake_reply = garble_at, garble, handshake_reply
+        # ``boot_s``: like an Arduino's bootloader after the port opens, every line in the first
+        # boot_s seconds goes unanswered; ``first_handshake_reply`` replaces the reply to the first
+        # H answered (a refused fragment); ``never_answer_handshake``: H is never answered.
+        self.boot_s, self.first_handshake_reply, self.never_answer_handshake = boot_s, first_handshake_reply, never_answer_handshake
+        self.booted_at = math.inf
         self.injected: list[str] = []
         self.closed = False
+
+    def start(self) -> None:
+        self.booted_at = time.monotonic() + self.boot_s
+        super().start()
 
     @property
     def received_pulses(self) -> list[bytes]:
@@ -64,6 +75,12 @@ class Peer(BoardEmulator):
         return [r for r in self.replies if r.startswith("E") and r not in self.injected]
 
     def override_reply(self, line: bytes, reply: str, accepted: bool) -> str | None:
+        if time.monotonic() < self.booted_at or (line.startswith(b"H") and self.never_answer_handshake):
+            return ""
+        if line.startswith(b"H") and self.first_handshake_reply is not None:
+            text, self.first_handshake_reply = self.first_handshake_reply, None
+            self.injected.append(text)
+            return text
         if line.startswith(b"H") and self.handshake_reply is not None:
             self.injected.append(self.handshake_reply)
             return self.handshake_reply
@@ -384,3 +401,44 @@ def test_version_mismatch_is_a_clear_error(space, commands, peer_factory, reply,
     rep = stream_commands(_link(space, peer_factory(4, handshake_reply=reply).device), commands.tolist(), 0.01, realtime=False)
     assert rep.status is LinkStatus.PEER_ERROR and "protocol version mismatch" in rep.message
 
+
+
+def _boot_link(space, device, timeout_s: float = 3.0):
+    limits = CommandLimits.from_space(space, 1.0 / RATE_HZ)
+    return ServoLink.open(device, limits, LinkSettings(ack_timeout_s=0.5, handshake_timeout_s=timeout_s, handshake_retry_s=0.25))
+
+
+def test_handshake_waits_for_a_booting_board(space, commands, peer_factory):
+    """An Arduino resets when its port opens; its bootloader swallows the first second of lines.
+    The host repeats H (seq 0 every time) until the firmware answers, then streams as usual."""
+    peer = peer_factory(space.design.n_tendons, boot_s=1.0)
+    t0 = time.monotonic()
+    rep = stream_commands(_boot_link(space, peer.device), commands.tolist(), 1.0 / RATE_HZ, realtime=False)
+    elapsed = time.monotonic() - t0
+    _finish(peer)
+    handshakes = [ln for ln in peer.lines if ln.startswith(b"H")]
+    assert rep.status is LinkStatus.COMPLETED, rep.message
+    assert len(handshakes) >= 4 and all(ln.split()[1] == b"0" for ln in handshakes)
+    assert elapsed >= 1.0 and peer.problems == []
+
+
+def test_refused_fragment_during_boot_is_retried(space, commands, peer_factory):
+    """The firmware refusing a line the bootloader cut (CHECKSUM) is boot noise: H is sent again."""
+    peer = peer_factory(space.design.n_tendons, first_handshake_reply=seal("E 0 CHECKSUM bad checksum"))
+    rep = stream_commands(_boot_link(space, peer.device), commands.tolist(), 1.0 / RATE_HZ, realtime=False)
+    _finish(peer)
+    assert rep.status is LinkStatus.COMPLETED, rep.message
+    assert sum(ln.startswith(b"H") for ln in peer.lines) == 2
+
+
+def test_silent_board_fails_the_handshake_after_the_timeout(space, peer_factory):
+    from cauto_opt.drive.serial_link import AckTimeout
+
+    peer = peer_factory(space.design.n_tendons, never_answer_handshake=True)
+    link = _boot_link(space, peer.device, timeout_s=1.0)
+    t0 = time.monotonic()
+    with pytest.raises(AckTimeout, match=r"within 1 s \(4 attempts, one every 0.25 s\)"):
+        link.handshake()
+    elapsed = time.monotonic() - t0
+    _finish(peer)
+    assert 0.9 <= elapsed <= 2.0 and link.closed

@@ -51,6 +51,7 @@ from cauto_opt.model.servo import (
 )
 
 __all__ = [
+    "AckTimeout",
     "CommandLimits",
     "CommandRejected",
     "LinkError",
@@ -69,7 +70,11 @@ DEFAULT_BAUDRATE = 115200
 DEFAULT_PWM_HZ = 50
 #: Acknowledgement timeout [s]: 20 control periods at 100 Hz.
 DEFAULT_ACK_TIMEOUT_S = 0.2
-DEFAULT_HANDSHAKE_TIMEOUT_S = 2.0
+#: Longest wait for the handshake [s]: an Arduino resets when its port opens and its bootloader
+#: (Optiboot: about 1 s; older ones up to 2 s) swallows what arrives meanwhile, so the host repeats
+#: ``H`` every ``DEFAULT_HANDSHAKE_RETRY_S`` until the firmware answers or this much time has passed.
+DEFAULT_HANDSHAKE_TIMEOUT_S = 3.0
+DEFAULT_HANDSHAKE_RETRY_S = 0.25
 #: Extra allowance of the step check, in pulse quanta (rounding of both ends).
 _STEP_QUANTA = 2
 
@@ -88,6 +93,10 @@ class PeerError(LinkError):
 
 class LinkLost(LinkError):
     """No (valid) acknowledgement within the timeout, or the port failed."""
+
+
+class AckTimeout(LinkLost):
+    """No acknowledgement within the timeout (the port itself works)."""
 
 
 class ReplyRefused(LinkLost, ProtocolError):
@@ -145,15 +154,19 @@ class LinkSettings:
         Longest wait for an acknowledgement [s].
     handshake_timeout_s : float
         Longest wait for the handshake acknowledgement [s] (an Arduino resets when the port opens).
+    handshake_retry_s : float
+        ``H`` is sent again after this long without an answer, or after an answer that is boot-time
+        noise (an unreadable line, or the firmware refusing a fragment: CHECKSUM, PARSE, SEQ) [s].
     """
 
     baudrate: int = DEFAULT_BAUDRATE
     pwm_hz: int = DEFAULT_PWM_HZ
     ack_timeout_s: float = DEFAULT_ACK_TIMEOUT_S
     handshake_timeout_s: float = DEFAULT_HANDSHAKE_TIMEOUT_S
+    handshake_retry_s: float = DEFAULT_HANDSHAKE_RETRY_S
 
     def __post_init__(self) -> None:
-        for name in ("ack_timeout_s", "handshake_timeout_s"):
+        for name in ("ack_timeout_s", "handshake_timeout_s", "handshake_retry_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise InputError(name, v, "a positive time [s]")
@@ -169,6 +182,8 @@ def inward_pulse_range_us(min_us: float, max_us: float, resolution_us: float) ->
     return int(math.ceil(lo - 1e-9)), int(math.floor(hi + 1e-9))
 
 
+#: Refusals of the handshake that a booting board gives to a line its bootloader cut: retried.
+_BOOT_NOISE = (ErrorCode.CHECKSUM, ErrorCode.PARSE, ErrorCode.SEQ)
 #: A version-1 board's refusal of a handshake: no checksum, the text ends in its version.
 _V1_VERSION_REFUSAL = re.compile(rb"E 0 VERSION [ -~]*?([0-9]{1,5})\r?\n")
 
@@ -280,7 +295,7 @@ class ServoLink:
                 raw = None  # a line too long to read names no stale reply
                 raw = self._read_line(deadline)
                 if raw is None:
-                    raise LinkLost(f"no acknowledgement of line {seq} within {timeout_s:g} s")
+                    raise AckTimeout(f"no acknowledgement of line {seq} within {timeout_s:g} s")
                 reply = parse_reply(raw)
                 if reply.kind == "E":
                     raise PeerError(reply)
@@ -370,18 +385,48 @@ class ServoLink:
         self._ready = True
 
     def _handshake_reply(self, n: int) -> Reply:
-        """``H`` and its acknowledgement; :class:`VersionMismatch` if the board speaks another version."""
-        try:
-            reply = self._transact(encode_handshake(self._seq, n, self.settings.pwm_hz), self.settings.handshake_timeout_s)
-        except PeerError as e:
-            if e.reply.error_code is ErrorCode.VERSION:
-                raise VersionMismatch(_stated_version(e.reply.payload), e.reply.line, e.reply) from None
-            raise
-        except ReplyRefused as e:  # a version-1 board refuses without a checksum
-            m = None if e.raw is None else _V1_VERSION_REFUSAL.fullmatch(e.raw)
-            if m is not None:
-                raise VersionMismatch(int(m.group(1)), e.raw.decode("ascii").rstrip("\r\n")) from None
-            raise
+        """``H`` and its acknowledgement, repeated while the board boots (:class:`LinkSettings`);
+        :class:`VersionMismatch` if the board speaks another version.
+
+        Final at once: a version refusal, a RANGE or STATE refusal, a port failure. Retried until
+        ``handshake_timeout_s``: silence, an unreadable line and the firmware refusing a fragment
+        of a line the bootloader cut (CHECKSUM, PARSE, SEQ); after the timeout the last of those
+        is raised (silence: :class:`AckTimeout` naming the attempts).
+        """
+        settings = self.settings
+        deadline = time.monotonic() + settings.handshake_timeout_s
+        attempts = 0
+        noise: LinkError | None = None  # the last refused answer (more telling than silence)
+        while True:
+            attempts += 1
+            started = time.monotonic()
+            self._seq = 0  # every H carries 0 (a stale acknowledgement of an earlier attempt is as good)
+            wait = max(min(settings.handshake_retry_s, deadline - started), 1e-3)
+            try:
+                reply = self._transact(encode_handshake(0, n, settings.pwm_hz), wait)
+                break
+            except PeerError as e:
+                if e.reply.error_code is ErrorCode.VERSION:
+                    raise VersionMismatch(_stated_version(e.reply.payload), e.reply.line, e.reply) from None
+                if e.reply.error_code not in _BOOT_NOISE:
+                    raise
+                noise = e
+            except ReplyRefused as e:  # a version-1 board refuses without a checksum
+                m = None if e.raw is None else _V1_VERSION_REFUSAL.fullmatch(e.raw)
+                if m is not None:
+                    raise VersionMismatch(int(m.group(1)), e.raw.decode("ascii").rstrip("\r\n")) from None
+                noise = e
+            except AckTimeout:
+                pass
+            now = time.monotonic()
+            if now >= deadline:
+                if noise is not None:
+                    raise noise
+                raise AckTimeout(f"no acknowledgement of the handshake within {settings.handshake_timeout_s:g} s "
+                                 f"({attempts} attempts, one every {settings.handshake_retry_s:g} s)")  # fmt: skip
+            time.sleep(max(0.0, min(started + settings.handshake_retry_s, deadline) - now))
+            self.port.reset_input_buffer()
+            self._buffer.clear()
         if reply.payload[0] != str(PROTOCOL_VERSION):
             raise VersionMismatch(_stated_version(reply.payload[:1]), reply.line, reply)
         if reply.payload[1] != str(n):
