@@ -283,3 +283,24 @@ def test_uinput_virtual_joystick_is_found_and_read(tmp_path):
             fcntl.ioctl(fd, UI_DEV_DESTROY)
         finally:
             os.close(fd)
+
+
+def test_live_stream_commands_equal_the_numpy_pulse_conversion():
+    """JoystickStream's commands (the planner's plain-float pulse widths) equal
+    pulse_widths_from_servo_angles (numpy, quantised) of the commanded state, every cycle."""
+    from cauto_opt.analysis.trajectory import planning_space
+    from cauto_opt.analysis.trajectory.joystick import JoystickMapping
+    from cauto_opt.drive.live import JoystickStream
+    from cauto_opt.model.design import PRESETS
+    from cauto_opt.model.servo import pulse_widths_from_servo_angles
+
+    space = planning_space(PRESETS["larmbot"])
+    rng = np.random.default_rng(5)
+    sticks = np.clip(np.cumsum(rng.normal(0.0, 0.08, (300, 2)), axis=0), -1.0, 1.0)
+    stream = JoystickStream(JoystickMapping(space), sticks, 100.0)
+    commands = list(stream)
+    assert len(commands) >= 300
+    servo_map = stream.planner._servo_map
+    for k, cmd in enumerate(commands):
+        ref = pulse_widths_from_servo_angles(space.design, servo_map.servo_angles(*stream._pos[k]), quantise=True).tolist()
+        assert cmd == ref, f"seed 5, cycle {k}, position {stream._pos[k]}"

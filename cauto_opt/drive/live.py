@@ -9,7 +9,6 @@ import numpy as np
 from cauto_opt.analysis.trajectory.joystick import JoystickMapping
 from cauto_opt.analysis.trajectory.results import SampledTrajectory
 from cauto_opt.analysis.trajectory.streaming import StreamingPlanner
-from cauto_opt.model.servo import pulse_widths_from_servo_angles
 
 __all__ = ["JoystickStream"]
 
@@ -42,7 +41,6 @@ class JoystickStream:
 
     def __iter__(self) -> Iterator[list[float]]:
         p = self.planner
-        design = self.mapping.space.design
         last = (0.0, 0.0)
 
         def cycle() -> list[float]:
@@ -50,7 +48,7 @@ class JoystickStream:
             self._pos.append(list(p.position))
             self._vel.append(list(p.velocity))
             self._acc.append(list(p.acceleration))
-            return pulse_widths_from_servo_angles(design, p.servo_angles(), quantise=True).tolist()
+            return p.pulse_widths()  # the plain-float values of pulse_widths_from_servo_angles (quantised)
 
         for x, y in self.sticks:
             last = self.mapping.target(float(x), float(y))
