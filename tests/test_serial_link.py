@@ -239,7 +239,9 @@ def test_cli_stream_over_pty(space, peer_factory, tmp_path, capsys):
     dev = peer.device
     stick = tmp_path / "stick.csv"
     stick.write_text("time_s,x,y\n0,0,0\n0.1,1,0\n0.6,0,1\n1.0,0,0\n1.2,0,0\n")
-    rc = main(["stream", "--port", dev, "--joystick", str(stick), "--no-realtime", "--report-json"])
+    # a generous acknowledgement timeout: this tests the CLI's plumbing, not the 0.2 s real-time
+    # default, which a loaded test machine (two workers, load average 6-7) occasionally missed
+    rc = main(["stream", "--port", dev, "--joystick", str(stick), "--no-realtime", "--report-json", "--ack-timeout", "2"])
     out = json.loads(capsys.readouterr().out)
     _finish(peer)
     assert rc == 0, (out["message"], out)
