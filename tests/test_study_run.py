@@ -244,6 +244,13 @@ def test_comment_title_and_description_edits_keep_the_stored_results(tmp_path):
     assert run_study(load_study(f), _options(tmp_path, workers=1)).n_computed == 0
     f.write_text(f.read_text().replace("bending_angle_max_deg = 40.0", "bending_angle_max_deg = 41.0"))
     assert main(["study", "run", str(f), "--results", str(tmp_path / "results"), "--no-report"]) == 2
+    # the base design enters by its values: its name and free-text sources do not count
+    import dataclasses
+
+    st = load_study(f)
+    noted = dataclasses.replace(st, base=st.base.replace(name="renamed", sources={"tendon_radius_m": "a note"}))
+    assert noted.definition_hash == st.definition_hash
+    assert dataclasses.replace(st, base=st.base.replace(tendon_radius_m=0.03)).definition_hash != st.definition_hash
 
 
 def test_dask_cluster_equals_local(tmp_path):

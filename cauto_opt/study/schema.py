@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from cauto_opt.errors import InputError
-from cauto_opt.model.design import PAYLOAD_KG_MAX, Design, design_from_dict, design_key_fields
+from cauto_opt.model.design import PAYLOAD_KG_MAX, Design, design_from_dict, design_key_fields, design_to_dict
 from cauto_opt.study.metrics import METRICS, Metric, check_metric_available
 
 __all__ = [
@@ -325,13 +325,16 @@ class Study:
         """SHA-256 of what the stored results depend on: the study file's data without its comments
         and the ``[study]`` keys that only describe it (:data:`DESCRIPTIVE_KEYS`), plus the base
         design as used (``--design`` and ``--model`` replace it). Editing a comment, the title or the
-        description keeps a study's stored results valid; any other change does not."""
+        description keeps a study's stored results valid; any other change does not. The base
+        design enters by its values (:func:`~cauto_opt.model.design.design_to_dict`), without its
+        name and free-text ``sources``."""
         try:
             data = tomllib.loads(self.source_text)
         except tomllib.TOMLDecodeError:  # not from a file (built in code): the text is all there is
             data = {"text": self.source_text}
         data["study"] = {k: v for k, v in dict(data.get("study", {})).items() if k not in DESCRIPTIVE_KEYS}
-        canonical = json.dumps(data, sort_keys=True, default=str) + "\n" + repr(self.base)
+        base = {k: v for k, v in design_to_dict(self.base).items() if k not in ("sources", "name")}
+        canonical = json.dumps({"file": data, "base": base}, sort_keys=True, default=str)
         return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
 
     @property
