@@ -145,6 +145,7 @@ def test_feasible_says_why_in_words(capsys):
     """Issue 15 item 8: the README's infeasible example names the tendon and its limit in words."""
     rc, data = run_json(capsys, ["feasible", "--theta", "15", "--phi", "0"])
     assert rc == 0 and data["feasible"] is False
-    assert "tendon length min, tendon 1 (120 mm)" in data["why"] and "short by" in data["why"]
+    assert "tendon length min, tendon 1 (120 mm)" in data["why"] and "short by about" in data["why"]
+    assert data["tension_margin_exact"] is False and "an estimate" in data["why"]  # an infeasible pose's margin
     rc, data = run_json(capsys, ["feasible", "--theta", "10", "--phi", "30"])
     assert data["feasible"] is True and data["why"].startswith("held")

@@ -328,12 +328,14 @@ def _lp_over_vertices(d, jl, l0, r0, dq, n):
     return -res.fun, res.x[:-1].reshape(v, nv)
 
 
-def _independent_margins(arc, d, u, mass, vertices, max_iter=10):
+def _independent_margins(arc, d, u, mass, vertices, max_iter=10, precise=False):
     """Per pose (rows of u (P, 2)): the largest t with every vertex wrench held (full nonlinear
     equilibrium, the passive rows by their own coordinates) with tensions in [F_min + t, F_max - t]
     and lengths in [l_min + t/k_c, l_max - t/k_c]. Sequential HiGHS LPs, each over all vertices of
     a pose at once, linearised at the previous LP's tensions and coordinates, until t settles
-    (to 1e-9 N, or to 1 % of |t| when it is far from 0: only its sign is compared)."""
+    (to 1e-9 N, or to 1 % of |t| when it is far from 0: only its sign is compared). With
+    ``precise`` every t settles to 1e-9 N and the LP's tensions are not clipped to [F_min, F_max]
+    (a negative margin's tensions lie outside them: the definition's equilibrium is at those)."""
     p, v, n = u.shape[0], vertices.shape[0], arc.alpha.size
     lo = d.tension_min_N
     q = np.zeros((p * v, 4))
@@ -361,10 +363,10 @@ def _independent_margins(arc, d, u, mass, vertices, max_iter=10):
         for a, i in enumerate(todo):
             sl = slice(a * v, (a + 1) * v)
             t[i], step = _lp_over_vertices(d, jl[sl], l0[sl], r0[sl], dq[sl], n)
-            fs[sl] = np.clip(step[:, :n], lo, d.tension_max_N)
+            fs[sl] = step[:, :n] if precise else np.clip(step[:, :n], lo, d.tension_max_N)
             qs[sl, 2:] += step[:, n:]
         q[rows], f[rows] = qs, fs
-        settled = np.abs(t[todo] - t_prev[todo]) <= np.maximum(1e-9, 1e-2 * np.abs(t[todo]))
+        settled = np.abs(t[todo] - t_prev[todo]) <= (1e-9 if precise else np.maximum(1e-9, 1e-2 * np.abs(t[todo])))
         t_prev[todo] = t[todo]
         todo = todo[~settled]
         if todo.size == 0:
@@ -421,7 +423,10 @@ def _check_border(n_per_case, seed):
             info = (f"seed {seed + c} pose {i}: theta {math.degrees(theta[i]):.6f} deg, phi {math.degrees(phi[i]):.6f} deg, "
                     f"payload {mass} kg, box {box}: ours {ours.tension_margin_N[i]:.9f} N, independent {ref:.9f} N")  # fmt: skip
             assert bool(ours.tension_margin_N[i] >= 0.0) == (ref >= 0.0), info
-            assert ours.tension_margin_exact[i] and not ours.approximate, info
+            assert not ours.approximate, info
+            # a feasible pose's margin is exact; an infeasible one's is flagged an estimate (its
+            # equilibrium at clipped tensions, as the reference's: only signs are compared)
+            assert ours.tension_margin_exact[i] or not ours.feasible[i], info
     assert compared >= 0.95 * n_per_case * len(BORDER_CASES), (compared, skipped)  # the band holds almost none
     return compared
 
@@ -438,3 +443,31 @@ def test_exact_verdicts_equal_an_independent_lp_near_the_border_thousands():
     """Zero disagreements on 1,500 more seeded poses near the border (another seed): with the default
     run's 510, 2,010 poses (the slow marker lets a quick ``-m "not slow"`` run skip this part)."""
     assert _check_border(500, seed=1400) >= 1425
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_margin_values_equal_the_independent_definition_near_the_border():
+    """Not only the sign: within 1 deg of the border the margin equals the independent nonlinear
+    computation of the README's definition (precise: settled to 1e-9 N, tensions unclipped) to
+    1e-5 N, feasible or not. An infeasible pose's margin is flagged an estimate (its equilibrium at
+    clipped tensions, the definition's at tensions just outside the limits); measured here, it is
+    within 1e-5 N of the definition (README: 4.1e-6 N over 115 such poses)."""
+    from cauto_opt.analysis.wrench import wrench_feasibility_batch
+
+    d = PRESETS["larmbot"].replace(**OLD)
+    arc = _ArcVec(d)
+    n_infeasible = 0
+    for c, (mass, box) in enumerate(BORDER_CASES):
+        load = LoadCase(payload_kg=mass, wrench_box=box)
+        theta, phi = _border_poses(d, load, 24, 700 + c, spread_deg=1.0)
+        ours = wrench_feasibility_batch(d, theta, phi, load)
+        ref = _independent_margins(arc, d, theta[:, None] * np.c_[np.cos(phi), np.sin(phi)], mass,
+                                   load.centre_wrench + load.deviations, max_iter=30, precise=True)  # fmt: skip
+        err = np.abs(ours.tension_margin_N - ref)
+        worst = int(np.argmax(err))
+        info = (f"seed {700 + c}: theta {math.degrees(theta[worst]):.6f} deg, phi {math.degrees(phi[worst]):.6f} deg, payload {mass} kg, "
+                f"box {box}: ours {ours.tension_margin_N[worst]:.9f} N, independent {ref[worst]:.9f} N")  # fmt: skip
+        assert err[worst] <= 1e-5, info
+        assert np.all(ours.tension_margin_exact == ours.feasible) or np.all(ours.tension_margin_exact[ours.feasible]), info
+        n_infeasible += int(np.sum(~ours.feasible))
+    assert n_infeasible >= 20  # the estimates were checked too

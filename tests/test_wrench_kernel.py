@@ -56,6 +56,7 @@ def _assert_same(ref, ours, what: str) -> None:
     assert np.array_equal(ref.wrench_closure, ours.wrench_closure), what
     assert np.array_equal(ref.fixed_point_converged, ours.fixed_point_converged), what
     assert np.array_equal(ref.stroke_limited, ours.stroke_limited), what
+    assert np.array_equal(ref.tension_margin_exact, ours.tension_margin_exact), what
     for name, tol in (("tension_margin_N", _MARGIN_TOL_N), ("capacity_margin", _MARGIN_TOL_N), ("tensions_N", _TENSION_TOL_N)):
         x, y = getattr(ref, name), getattr(ours, name)
         assert np.array_equal(np.isnan(x), np.isnan(y)), f"{what}: {name} NaN pattern"
@@ -63,9 +64,11 @@ def _assert_same(ref, ours, what: str) -> None:
         assert np.array_equal(x[~fin & ~np.isnan(x)], y[~fin & ~np.isnan(y)]), f"{what}: {name} infinities"
         err = np.max(np.abs(x[fin] - y[fin]), initial=0.0)
         assert err <= tol, f"{what}: {name} differs by {err:.3g}"
-    # binding limits: the same wherever the optimum is not a tie between vertices (margins equal)
-    clear = np.abs(ref.tension_margin_N - ours.tension_margin_N) <= _MARGIN_TOL_N
-    assert np.array_equal(ref.binding[clear], ours.binding[clear]), what
+    # binding limits and the worst vertex: ties (symmetric poses) are broken the same way by both
+    # (the first tied vertex, the union of the tied facets' and bases' limits)
+    diff = np.flatnonzero(np.any(ref.binding != ours.binding, axis=1))
+    assert diff.size == 0, f"{what}: binding differs at theta {ref.theta_rad[diff[0]]!r}, phi {ref.phi_rad[diff[0]]!r}"
+    assert np.array_equal(np.nan_to_num(ref.worst_wrench, nan=-1e300), np.nan_to_num(ours.worst_wrench, nan=-1e300)), what
 
 
 @pytest.mark.parametrize("case", sorted(_CASES))
@@ -177,3 +180,33 @@ def test_binding_label_array_equals_the_per_pose_labels() -> None:
     labels = r.binding_label_array()
     assert list(labels) == ["+".join(r.binding_labels(i)) for i in range(th.size)]
     assert len(set(labels)) > 3
+
+
+@pytest.mark.parametrize("case", ["5 kg + box", "0.8 kg"])
+def test_kernel_equals_numpy_path_at_symmetric_poses(case: str) -> None:
+    """Directions every 22.5 deg (mirror-symmetric for the four tendons at 90 deg): tied facets,
+    LP bases and vertices; both paths report the same binding limits (all tied ones) and worst
+    vertex (review input: theta 0.187, phi 0 differed before ties were broken by TIE_RTOL)."""
+    design = PRESETS["larmbot"]
+    tt, pp = np.meshgrid(np.linspace(0.0, design.bending_angle_max_rad, 9)[1:], np.arange(16) * np.pi / 8, indexing="ij")
+    ref, ours = _both(design, tt.ravel(), pp.ravel(), _CASES[case])
+    _assert_same(ref, ours, case)
+    # at phi = 45 deg the two mirror-image limits bind together (e.g. tendon_length_min[1] and [2])
+    labels = ours.binding_label_array().reshape(tt.shape)
+    print(case, sorted(set(labels[:, 2])))
+
+
+def test_margin_is_flagged_an_estimate_where_the_load_cannot_be_held() -> None:
+    """tension_margin_exact: False exactly where some vertex's load cannot be held (infeasible, the
+    margin taken at clipped tensions), True elsewhere; both paths agree."""
+    design = PRESETS["larmbot"]
+    th = np.radians([5.0, 10.0, 15.0, 15.0, 14.0])
+    ph = np.radians([0.0, 30.0, 0.0, 45.0, 0.0])
+    for load in (LoadCase(payload_kg=12.0), LoadCase(payload_kg=5.0, wrench_box=(2.0, 2.0, 2.0, 0.2, 0.2, 0.1))):
+        ref, ours = _both(design, th, ph, load)
+        _assert_same(ref, ours, "held?")
+        assert np.all(ours.feasible[ours.tension_margin_exact] | (ours.tension_margin_N[ours.tension_margin_exact] < 0))
+        assert not np.any(ours.feasible & ~ours.tension_margin_exact)  # a feasible pose's margin is always exact
+        assert np.any(~ours.tension_margin_exact), load  # the 15 deg poses cannot hold 12 kg / 5 kg + box
+    held = wrench_feasibility_batch(design, th[:2], ph[:2], LoadCase(payload_kg=0.8))
+    assert np.all(held.tension_margin_exact)

@@ -121,6 +121,9 @@ def reason(design: Any, r: Any) -> str:
     margin = float(r.tension_margin_N)
     if r.feasible:
         return f"held; the closest limits: {limits}, {margin:.3g} N of tension margin"
+    if not r.tension_margin_exact:
+        return (f"no tensions hold every wrench of the set within: {limits} (short by about {-margin:.3g} N of tension "
+                "margin: an estimate, its equilibrium taken at tensions clipped to their limits)")  # fmt: skip
     return f"no tensions hold every wrench of the set within: {limits} (short by {-margin:.3g} N of tension margin)"
 
 
@@ -161,6 +164,7 @@ def run(args: argparse.Namespace) -> int:
         "wrench_closure": r.wrench_closure,
         "capacity_margin" + suffix: r.capacity_margin,
         "tension_margin_N" + suffix: r.tension_margin_N,
+        "tension_margin_exact": r.tension_margin_exact,
         "binding": list(r.binding),
         "tensions_N": list(r.tensions_N),
         "tendon_lengths_mm": [_MM * x for x in r.tendon_lengths_m],
@@ -182,7 +186,10 @@ def run(args: argparse.Namespace) -> int:
                  "vertex_model": settings.vertex_model.value, "method": settings.method.value},
         "units": {"capacity_margin" + suffix: "N m (bending moment; tension limits only)", "tension_margin_N" + suffix: "N",
                   "tensions_N": "N", "tendon_lengths_mm": "mm", "worst_wrench": "N, N m (Px,Py,Pz,Wx,Wy,Wz)"},
-        "meaning": {"active": "limits active at the reported (minimum sum of squares) tensions",
+        "meaning": {"tension_margin_exact": "false where no tensions satisfy every limit for some vertex (an infeasible pose) "
+                                            "or its equilibrium did not converge: the margin is then an estimate, its "
+                                            "equilibrium taken at tensions clipped to their limits",
+                    "active": "limits active at the reported (minimum sum of squares) tensions",
                     "binding": "limits that set the tension margin (at the worst vertex of the wrench set)",
                     "worst_wrench": "the external wrench of the box vertex with the smallest tension margin",
                     "limiting_facet": "tension limits of the available-set facet that sets the capacity margin"},

@@ -34,9 +34,11 @@ import numpy as np
 from cauto_opt.analysis.wrench.structure import GENERATOR_EPS
 
 __all__ = [
+    "TIE_RTOL",
     "ZonotopeCertificate",
     "box_qp_tensions",
     "closed_form_tensions",
+    "first_tied",
     "length_range_over_box",
     "zonotope_certificate",
     "zonotope_vertices",
@@ -59,6 +61,23 @@ SSN_WEAK_RTOL = 1e-9
 SSN_REGULARISATION = 1e-3
 #: |n_j . a_i| below this fraction of |a_i| means tendon i is parallel to facet j (free on it).
 PARALLEL_RTOL = 1e-9
+#: Values within this much of the smallest (relative to max(1, |smallest|)) are tied: the first of
+#: them is taken as *the* argmin (facet, LP basis, worst vertex), and binding limits are the union
+#: over all of them (a symmetric pose is stopped by both mirror-image limits), so that the answer
+#: does not depend on round-off (e.g. on which implementation computed it).
+TIE_RTOL = 1e-9
+
+
+def first_tied(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Index of the first value tied with the smallest along the last axis, and the tied mask.
+
+    ``values`` (..., m) (+inf allowed; NaN never ties). Returns (...,) indices and (..., m) bools.
+    """
+    with np.errstate(invalid="ignore"):
+        low = np.min(np.where(np.isnan(values), np.inf, values), axis=-1, keepdims=True)
+        tied = values <= low + TIE_RTOL * np.maximum(1.0, np.where(np.isfinite(low), np.abs(low), 1.0))
+    tied &= np.isfinite(values) | (values == low)  # all +inf: every one ties (the first is taken)
+    return np.argmax(tied, axis=-1), tied
 
 
 def gram2(a: np.ndarray) -> np.ndarray:
@@ -130,6 +149,9 @@ class ZonotopeCertificate:
     tension_facet : ndarray of int, shape (k, n), optional
         The same for the facet that sets the tension margin ``t`` (the argmin of ``slack_j / g_j``,
         which need not be the facet of ``rho``): the tension limits that bind the margin.
+    tension_binding : ndarray of bool, shape (k, 2n), optional
+        The tension rows (``F_i <= F_max`` then ``F_i >= F_min``, :mod:`.exact_lp` order) of every
+        facet tied for the tension margin (:data:`TIE_RTOL`): what binds it.
     """
 
     capacity_margin: np.ndarray
@@ -137,6 +159,7 @@ class ZonotopeCertificate:
     nominal_tension_margin: np.ndarray
     limiting_facet: np.ndarray
     tension_facet: np.ndarray | None = None
+    tension_binding: np.ndarray | None = None
 
 
 def zonotope_certificate(
@@ -183,19 +206,23 @@ def zonotope_certificate(
     t0_j = np.where(valid, slack0 / g_safe, big)
     sv = singular_values2(a)  # (k, 2)
     full_rank = sv[:, -1] > RANK_RTOL * np.maximum(sv[:, 0], GENERATOR_EPS)
-    jstar = np.argmin(rho_j, axis=1)
-    rho = np.where(full_rank, rho_j[np.arange(k), jstar], -np.inf)
+    jstar, _ = first_tied(rho_j)
+    rho = np.where(full_rank, np.min(rho_j, axis=1), -np.inf)
     t = np.where(full_rank, np.min(t_j, axis=1), -np.inf)
     t0 = np.where(full_rank, np.min(t0_j, axis=1), -np.inf)
     p = proj[np.arange(k), jstar, :]  # (k, n)
     tol = PARALLEL_RTOL * safe
     facet = np.where(p > tol, 1, np.where(p < -tol, -1, 0)).astype(int)
     facet[~full_rank] = 0
-    jt = np.argmin(t_j, axis=1)
+    jt, tied = first_tied(t_j)
     pt = proj[np.arange(k), jt, :]
     tfacet = np.where(pt > tol, 1, np.where(pt < -tol, -1, 0)).astype(int)
     tfacet[~full_rank] = 0
-    return ZonotopeCertificate(capacity_margin=rho, tension_margin=t, nominal_tension_margin=t0, limiting_facet=facet, tension_facet=tfacet)
+    tied &= full_rank[:, None]
+    codes = np.where(proj > tol[:, None, :], 1, np.where(proj < -tol[:, None, :], -1, 0))  # (k, 2n, n)
+    binding = np.concatenate([np.any(tied[:, :, None] & (codes > 0), axis=1), np.any(tied[:, :, None] & (codes < 0), axis=1)], axis=1)
+    return ZonotopeCertificate(capacity_margin=rho, tension_margin=t, nominal_tension_margin=t0, limiting_facet=facet, tension_facet=tfacet,
+                               tension_binding=binding)  # fmt: skip
 
 
 def closed_form_tensions(

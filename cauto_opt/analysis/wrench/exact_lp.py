@@ -46,6 +46,8 @@ import itertools
 
 import numpy as np
 
+from cauto_opt.analysis.wrench.certificate import first_tied
+
 __all__ = ["MAX_TENDONS", "constraint_names", "margin_lp", "min_norm_qp"]
 
 #: Largest tendon count solved by enumeration (n = 5: C(20, 4) = 4,845 subsets per problem).
@@ -68,6 +70,16 @@ def constraint_names(n: int) -> tuple[str, ...]:
 @functools.lru_cache(maxsize=8)
 def _subsets(m: int, size: int) -> np.ndarray:
     return np.array(list(itertools.combinations(range(m), size)), dtype=np.intp).reshape(-1, size)
+
+
+@functools.lru_cache(maxsize=8)
+def _incidence(m: int, size: int) -> np.ndarray:
+    """(size, S, m) one-hot: slot j of subset s of :func:`_subsets` is row ``inc[j, s]``."""
+    subs = _subsets(m, size)
+    inc = np.zeros((size, subs.shape[0], m))
+    for j in range(size):
+        inc[j, np.arange(subs.shape[0]), subs[:, j]] = 1.0
+    return inc
 
 
 def _reduce(a: np.ndarray, m: np.ndarray, lo: float, hi: float, rows: np.ndarray | None, low: np.ndarray | None, high: np.ndarray | None):
@@ -127,9 +139,13 @@ def _margin_basis(g: np.ndarray, h: np.ndarray, d: int) -> tuple[np.ndarray, np.
         y = np.linalg.solve(mat, rhs[..., None])[..., 0]
     good &= np.all(y >= -WEIGHT_TOL, axis=2)
     val = np.where(good, np.einsum("psj,psj->ps", np.clip(y, 0.0, None), h_safe[:, subs]), np.inf)
-    best = np.argmin(val, axis=1)
+    best, tied = first_tied(val)
     p = np.arange(val.shape[0])
-    return val[p, best], subs[best], y[p, best]
+    # rows with positive weight in any tied optimal basis: a degenerate optimum (a symmetric pose)
+    # is bound by all of them, whichever basis round-off would have picked
+    weight = (y > WEIGHT_TOL) & (good & tied)[..., None]  # (P, S, d+1)
+    union = np.einsum("psj,jsr->pr", weight.astype(float), _incidence(nr, d + 1)) > 0.0
+    return np.min(val, axis=1), subs[best], y[p, best], union
 
 
 def margin_lp(
@@ -165,7 +181,8 @@ def margin_lp(
         basis (round-off; the caller solves those another way).
     binding : ndarray of bool, shape (k, 4n)
         Rows with positive dual weight at the optimum (:func:`constraint_names`): the limits that
-        set the margin (with a degenerate optimum, those of one optimal basis).
+        set the margin (with a degenerate optimum, the union over its optimal bases, ties within
+        :data:`~.certificate.TIE_RTOL`).
     """
     k, _, n = a.shape
     d = n - 2
@@ -192,11 +209,10 @@ def margin_lp(
             order = np.argsort(~live[idx], axis=1, kind="stable")[:, :count]  # live rows first
             gi = np.take_along_axis(g[idx], order[:, :, None], axis=1)
             hi_ = np.take_along_axis(h[idx], order, axis=1)
-            val, sel, y = _margin_basis(gi, hi_, d)
+            val, _, _, union = _margin_basis(gi, hi_, d)
             t[idx] = val
-            rows_sel = np.take_along_axis(order, sel, axis=1)
             b = np.zeros((idx.size, 4 * n), dtype=bool)
-            b[np.arange(idx.size)[:, None], rows_sel] = y > WEIGHT_TOL
+            b[np.arange(idx.size)[:, None], order] = union  # live-row order back to the rows
             bind[idx] = b
         found = np.isfinite(t) & rank2
         t_out[sl] = np.where(found, t, np.where(rank2, np.nan, -np.inf))

@@ -73,7 +73,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from cauto_opt.analysis.wrench.certificate import (
+    ZonotopeCertificate,
     box_qp_tensions,
+    first_tied,
     gram2,
     length_range_over_box,
     singular_values2,
@@ -87,6 +89,7 @@ from cauto_opt.analysis.wrench.kernel import (
     FLAG_CONVERGED,
     FLAG_FALLBACK,
     FLAG_NEEDS_LP,
+    FLAG_NOT_HELD,
     SOURCES,
     Kernel,
     kernel_for,
@@ -209,7 +212,10 @@ class WrenchFeasibilityBatch:
         ``[l_min + t/k_c, l_max - t/k_c]`` (module docstring); where
         ``tension_margin_exact`` is False, a certified lower bound (>= 0) on it.
     tension_margin_exact : ndarray of bool, shape (k,)
-        Whether ``tension_margin_N`` is the exact margin (see above) rather than a lower bound.
+        Whether ``tension_margin_N`` is the exact margin (see above). False where no tensions
+        satisfy every limit for some vertex (tension source ``NONE``: an infeasible pose) or its
+        fixed point did not converge: the negative margin is then an estimate, its equilibrium
+        taken at tensions clipped to the limits.
     stroke_limited : ndarray of bool, shape (k,)
         The tension limits alone would hold the required set; the tendon-length limits do not.
     tensions_N : ndarray, shape (k, n)
@@ -549,11 +555,11 @@ class _Verdict:
     binding: np.ndarray  # (k, 4n) rows that set the tension margin (exact_lp.constraint_names)
 
 
-def _facet_rows(facet: np.ndarray) -> np.ndarray:
-    """Tension limit codes (k, n) (+1 F_max, -1 F_min) as binding rows (k, 4n)."""
-    k, n = facet.shape
-    out = np.zeros((k, 4 * n), dtype=bool)
-    out[:, :n], out[:, n : 2 * n] = facet > 0, facet < 0
+def _facet_rows(cert: ZonotopeCertificate) -> np.ndarray:
+    """The tension rows binding the certificate's tension margin (every tied facet) as binding rows (k, 4n)."""
+    k, n2 = cert.tension_binding.shape
+    out = np.zeros((k, 2 * n2), dtype=bool)
+    out[:, :n2] = cert.tension_binding
     return out
 
 
@@ -568,7 +574,7 @@ def _single_wrench_verdict(s: PoseStructure, rows: LengthRows, lim: _Limits, met
     k, _, n = a.shape
     cert = zonotope_certificate(a, m0, np.zeros((k, 2, 1)), lim.lo, lim.hi)
     rho, t = cert.capacity_margin, cert.tension_margin.copy()
-    binding = _facet_rows(cert.tension_facet)
+    binding = _facet_rows(cert)
     idx = np.flatnonzero(_needs_length_lp(_rank2(a), t, rows, lim, method))
     if idx.size and method is not FeasibilityMethod.CLARABEL:
         # where the tension-only optimum (on its facet) keeps every length row, t_z is the margin
@@ -645,7 +651,7 @@ def _verdict(s: PoseStructure, dev: np.ndarray, lp_dev: np.ndarray, rows: Length
     k, _, n = s.structure_matrix.shape
     cert = zonotope_certificate(s.structure_matrix, s.required_nominal, dev, lim.lo, lim.hi)
     rho, t = cert.capacity_margin, cert.tension_margin.copy()
-    binding = _facet_rows(cert.tension_facet)
+    binding = _facet_rows(cert)
     idx = np.flatnonzero(_needs_length_lp(_rank2(s.structure_matrix), t, rows, lim, method))
     if idx.size:
         v = lp_dev.shape[2]
@@ -657,10 +663,10 @@ def _verdict(s: PoseStructure, dev: np.ndarray, lp_dev: np.ndarray, rows: Length
         m = (s.required_nominal[idx][:, :, None] + lp_dev[idx]).transpose(0, 2, 1).reshape(-1, 2)
         tv, bind = _margin(a, m, lim, sub_rows.take(rep) if sub_rows is not None else None, np.repeat(t[idx], v), with_binding=True)
         tv = tv.reshape(idx.size, v)
-        worst = np.argmin(tv, axis=1)
+        _, tied = first_tied(tv)
         if method is not FeasibilityMethod.CLARABEL:
-            t[idx] = tv[np.arange(idx.size), worst]
-        binding[idx] = bind.reshape(idx.size, v, -1)[np.arange(idx.size), worst]
+            t[idx] = np.min(tv, axis=1)
+        binding[idx] = np.any(bind.reshape(idx.size, v, -1) & tied[:, :, None], axis=1)  # every tied vertex's limits
     feasible = (rho >= 0.0) & (t >= 0.0)
     return _Verdict(rho, t, np.ones(k, dtype=bool), feasible, (rho >= 0.0) & ~feasible, cert.limiting_facet, binding)
 
@@ -782,12 +788,13 @@ def _kernel_single_verdict(kern: Kernel, a: np.ndarray, m0: np.ndarray, rows: Le
 
 def _kernel_vertices(kern: Kernel, design: Design, s: PoseStructure, eq: _Equilibrium, bending: np.ndarray, dev_w: np.ndarray,
                      per_vertex: np.ndarray, lim: _Limits, settings: FeasibilitySettings
-                     ) -> tuple[_Verdict, LengthRows, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+                     ) -> tuple[_Verdict, LengthRows, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     """The vertex branch of :func:`wrench_feasibility_batch` by the compiled loop (predictor, fixed
     point, verdict, closure per vertex); flagged vertices by the numpy path from the same start.
 
     Returns the per-vertex verdict, length rows, structure matrices (k v, 2, n), required forces
-    (k v, 2), closure and convergence (k v,), rows ``pose * v + vertex``.
+    (k v, 2), closure, convergence and whether the vertex's load can be held (k v,), rows
+    ``pose * v + vertex``.
     """
     k, v = bending.shape[0], dev_w.shape[0]
     params, _, scale = _kernel_constants(design)
@@ -799,6 +806,7 @@ def _kernel_vertices(kern: Kernel, design: Design, s: PoseStructure, eq: _Equili
     rows = LengthRows(outs["rows"], outs["low"], outs["high"])
     closure = (flags & FLAG_CLOSURE) != 0
     converged = (flags & FLAG_CONVERGED) != 0
+    held = (flags & FLAG_NOT_HELD) == 0
     lp = np.flatnonzero(((flags & FLAG_NEEDS_LP) != 0) & ((flags & FLAG_FALLBACK) == 0))
     if lp.size:
         t[lp], binding[lp] = _margin(a[lp], m0[lp], lim, _rows_or_none(rows, lp, lim), t[lp], with_binding=True)
@@ -814,9 +822,10 @@ def _kernel_vertices(kern: Kernel, design: Design, s: PoseStructure, eq: _Equili
         rows.rows[fb], rows.low[fb], rows.high[fb] = rows_fb.rows, rows_fb.low, rows_fb.high
         rho[fb], t[fb], binding[fb], lfacet[fb] = vf.capacity_margin, vf.tension_margin, vf.binding, vf.limiting_facet
         closure[fb], converged[fb] = wrench_closure(sv, eqv.backbone_stiffness), eqv.converged
+        held[fb] = eqv.source != TensionSource.NONE
     feasible = t >= 0.0
     verdict = _Verdict(rho, t, np.ones(k * v, dtype=bool), feasible, (rho >= 0.0) & ~feasible, lfacet, binding)
-    return verdict, rows, a, m0, closure, converged
+    return verdict, rows, a, m0, closure, converged, held
 
 
 def wrench_feasibility_batch(
@@ -867,6 +876,7 @@ def wrench_feasibility_batch(
     dev = np.einsum("kdw,vw->kdv", s.load_map, dev_w)
     closure = wrench_closure(s, eq.backbone_stiffness)
     converged = eq.converged
+    held = eq.source != TensionSource.NONE  # the nominal load can be held (then its margin is exact)
     n = design.n_tendons
     exact = settings.vertex_model is VertexModel.EXACT
     if exact and bool(np.any(dev_w)):
@@ -877,7 +887,8 @@ def wrench_feasibility_batch(
             Load.from_design(design, loads.payload_kg, tuple(loads.base_roll_pitch_rad), centre + w).vector() for w in dev_w
         ])  # fmt: skip
         if kern is not None:
-            vv, rows_v, a_v, m_v, closure_v, converged_v = _kernel_vertices(kern, design, s, eq, bending, dev_w, per_vertex, lim, settings)
+            vv, rows_v, a_v, m_v, closure_v, converged_v, held_v = _kernel_vertices(kern, design, s, eq, bending, dev_w, per_vertex, lim,
+                                                                                    settings)  # fmt: skip
         else:
             f_pred, q_pred, mu_pred = _vertex_predictor(s, eq, dev, dev_w, passive, lim)
             eqv = _fixed_point(design, np.repeat(bending, v, axis=0), q_pred, np.tile(per_vertex, (k, 1)), lim,
@@ -887,22 +898,24 @@ def wrench_feasibility_batch(
             vv = _single_wrench_verdict(sv, rows_v, lim, settings.method)
             a_v, m_v = sv.structure_matrix, sv.required_nominal
             closure_v, converged_v = wrench_closure(sv, eqv.backbone_stiffness), eqv.converged
+            held_v = eqv.source != TensionSource.NONE
         rho_v = vv.capacity_margin.reshape(k, v)
         t_v = vv.tension_margin.reshape(k, v)
-        worst_rho = np.argmin(rho_v, axis=1)
-        worst = np.argmin(np.where(np.isnan(t_v), -np.inf, t_v), axis=1)
+        worst_rho, _ = first_tied(rho_v)
+        worst, tied = first_tied(np.where(np.isnan(t_v), -np.inf, t_v))
         ar = np.arange(k)
         verdict = _Verdict(
-            rho_v[ar, worst_rho],
-            t_v[ar, worst],
+            np.min(rho_v, axis=1),
+            np.where(np.any(np.isnan(t_v), axis=1), np.nan, np.min(t_v, axis=1)),
             np.ones(k, dtype=bool),
             np.all(vv.feasible.reshape(k, v), axis=1),
             np.any(vv.stroke_limited.reshape(k, v), axis=1),
             vv.limiting_facet.reshape(k, v, -1)[ar, worst_rho],
-            vv.binding.reshape(k, v, -1)[ar, worst],
+            np.any(vv.binding.reshape(k, v, -1) & tied[:, :, None], axis=1),  # the limits of every tied vertex
         )
         closure = closure & np.all(closure_v.reshape(k, v), axis=1)
         converged = converged & np.all(converged_v.reshape(k, v), axis=1)
+        held = held & np.all(held_v.reshape(k, v), axis=1)
         rows = rows_v.take(ar * v + worst)
         worst_wrench = centre + dev_w[worst]
         vertex_a = a_v.reshape(k, v, 2, n)
@@ -937,7 +950,7 @@ def wrench_feasibility_batch(
         wrench_closure=closure,
         capacity_margin=verdict.capacity_margin,
         tension_margin_N=verdict.tension_margin,
-        tension_margin_exact=verdict.margin_exact,
+        tension_margin_exact=verdict.margin_exact & converged & held,
         stroke_limited=verdict.stroke_limited,
         tensions_N=reported,
         tendon_lengths_m=lengths,

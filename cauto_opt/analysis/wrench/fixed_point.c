@@ -40,6 +40,7 @@ typedef struct {
 #define FLAG_NEEDS_LP 2   /* the verdict needs the enumeration LP (numpy _margin) */
 #define FLAG_CONVERGED 4  /* fixed point converged */
 #define FLAG_CLOSURE 8    /* wrench closure */
+#define FLAG_NOT_HELD 16  /* the load cannot be held (tension source none): the margin is an estimate */
 
 static int call_fn(int (*fn)(const casadi_real **, casadi_real **, casadi_int *, casadi_real *, int),
                    const double *x, const double *p, double **outs, int n_out) {
@@ -386,14 +387,39 @@ static double singular_max2(const double *a) {
   return sqrt(0.5 * (g[0] + g[3]) + sqrt(half * half + g[1] * g[1]));
 }
 
-/* rho, t, facet codes of the tension facet and of the limiting facet; returns the smaller
-   singular value of A (rank screen of the callers) */
+/* Smallest of m values (NaN if any is NaN, as np.min) and the first index tied with the smallest
+   of the others (certificate.first_tied: within TIE_RTOL * max(1, |smallest|); all +inf: 0). */
+static double min_first_tied(const double *v, int m, int *first) {
+  double low = INFINITY, tol;
+  int i, any_nan = 0;
+  for (i = 0; i < m; ++i) {
+    if (v[i] != v[i]) any_nan = 1;
+    else if (v[i] < low) low = v[i];
+  }
+  tol = TIE_RTOL * (isfinite(low) ? (fabs(low) > 1.0 ? fabs(low) : 1.0) : 1.0);
+  *first = 0;
+  for (i = 0; i < m; ++i)
+    if (v[i] <= low + tol && (isfinite(v[i]) || v[i] == low)) {
+      *first = i;
+      break;
+    }
+  return any_nan ? NAN : low;
+}
+
+static int tied_with(double v, double low_finite_or_inf) {
+  double low = low_finite_or_inf, tol = TIE_RTOL * (isfinite(low) ? (fabs(low) > 1.0 ? fabs(low) : 1.0) : 1.0);
+  return v <= low + tol && (isfinite(v) || v == low);
+}
+
+/* rho, t, facet codes of the tension facet and of the limiting facet (the first tied facets), and
+   the tension rows (2 NT: F_max rows then F_min rows) of every facet tied for t; returns the
+   smaller singular value of A (rank screen of the callers) */
 static double zonotope(const double *a, const double *m0, const Limits *lim, double *rho_out, double *t_out, int *tfacet,
-                       int *lfacet) {
+                       int *lfacet, int *tbinding) {
   double half = 0.5 * (lim->hi - lim->lo), mid = 0.5 * (lim->hi + lim->lo);
   double norms[NT], safe[NT], rot[2 * NT], centre[2] = {0.0, 0.0};
-  double rho_best = INFINITY, t_best = INFINITY, proj_best_rho[NT], proj_best_t[NT], s1, s0;
-  int ok[NT], i, j, jr = -1, jt = -1, full_rank;
+  double rho_j[2 * NT], t_j[2 * NT], proj[2 * NT][NT], s1, s0, rho, t, t_low = INFINITY;
+  int ok[NT], i, j, jr, jt, full_rank;
   for (i = 0; i < NT; ++i) {
     norms[i] = sqrt(a[i] * a[i] + a[NT + i] * a[NT + i]);
     ok[i] = norms[i] > GENERATOR_EPS;
@@ -407,35 +433,35 @@ static double zonotope(const double *a, const double *m0, const Limits *lim, dou
   centre[1] *= mid;
   for (j = 0; j < 2 * NT; ++j) {
     int base = j % NT;
-    double sign = j < NT ? 1.0 : -1.0, n0 = sign * rot[base], n1 = sign * rot[NT + base], g = 0.0, proj[NT];
-    double slack, rho_j, t_j;
+    double sign = j < NT ? 1.0 : -1.0, n0 = sign * rot[base], n1 = sign * rot[NT + base], g = 0.0, slack;
     for (i = 0; i < NT; ++i) {
-      proj[i] = n0 * a[i] + n1 * a[NT + i];
-      g += fabs(proj[i]);
+      proj[j][i] = n0 * a[i] + n1 * a[NT + i];
+      g += fabs(proj[j][i]);
     }
     slack = (n0 * centre[0] + n1 * centre[1]) + half * g - (n0 * m0[0] + n1 * m0[1]) - 0.0;
-    rho_j = ok[base] ? slack : INFINITY;
-    t_j = ok[base] ? slack / ((g > 0.0) ? g : 1.0) : INFINITY;
-    if (jr < 0 || rho_j < rho_best) {
-      rho_best = rho_j;
-      jr = j;
-      memcpy(proj_best_rho, proj, sizeof proj);
-    }
-    if (jt < 0 || t_j < t_best) {
-      t_best = t_j;
-      jt = j;
-      memcpy(proj_best_t, proj, sizeof proj);
-    }
+    rho_j[j] = ok[base] ? slack : INFINITY;
+    t_j[j] = ok[base] ? slack / ((g > 0.0) ? g : 1.0) : INFINITY;
   }
+  rho = min_first_tied(rho_j, 2 * NT, &jr);
+  t = min_first_tied(t_j, 2 * NT, &jt);
+  for (j = 0; j < 2 * NT; ++j)
+    if (t_j[j] == t_j[j] && t_j[j] < t_low) t_low = t_j[j];
   s0 = singular_max2(a);
   s1 = singular_min2(a);
   full_rank = s1 > RANK_RTOL * (s0 > GENERATOR_EPS ? s0 : GENERATOR_EPS);
-  *rho_out = full_rank ? rho_best : -INFINITY;
-  *t_out = full_rank ? t_best : -INFINITY;
+  *rho_out = full_rank ? rho : -INFINITY;
+  *t_out = full_rank ? t : -INFINITY;
+  for (i = 0; i < 2 * NT; ++i) tbinding[i] = 0;
   for (i = 0; i < NT; ++i) {
     double tl = PARALLEL_RTOL * safe[i];
-    lfacet[i] = full_rank ? (proj_best_rho[i] > tl ? 1 : (proj_best_rho[i] < -tl ? -1 : 0)) : 0;
-    tfacet[i] = full_rank ? (proj_best_t[i] > tl ? 1 : (proj_best_t[i] < -tl ? -1 : 0)) : 0;
+    lfacet[i] = full_rank ? (proj[jr][i] > tl ? 1 : (proj[jr][i] < -tl ? -1 : 0)) : 0;
+    tfacet[i] = full_rank ? (proj[jt][i] > tl ? 1 : (proj[jt][i] < -tl ? -1 : 0)) : 0;
+    if (!full_rank) continue;
+    for (j = 0; j < 2 * NT; ++j)
+      if (tied_with(t_j[j], t_low)) {
+        if (proj[j][i] > tl) tbinding[i] = 1;
+        if (proj[j][i] < -tl) tbinding[NT + i] = 1;
+      }
   }
   return s1;
 }
@@ -539,7 +565,11 @@ static void reduce(const double *a, const double *m, double lo, double hi, const
 static double margin_lp(const double *a, const double *m, const Limits *lim, const double *rows, const double *low,
                         const double *high, double upper, int *binding) {
   Reduced r;
-  int live[NR], nl = 0, i, j, k, q, best[3] = {-1, -1, -1};
+  struct {
+    double val, w[3];
+    int row[3];
+  } cand[NR * (NR - 1) * (NR - 2) / 6];
+  int live[NR], nl = 0, nc = 0, c, i, j, k, q, best[3] = {-1, -1, -1};
   double scale = 0.0, x[NR][NR], best_val = INFINITY, best_y[3] = {0.0, 0.0, 0.0};
   reduce(a, m, lim->lo, lim->hi, rows, low, high, &r);
   if (lim->check_lengths && !isnan(upper)) {
@@ -572,20 +602,26 @@ static double margin_lp(const double *a, const double *m, const Limits *lim, con
         y2 /= det;
         if (!(y0 >= -WEIGHT_TOL && y1 >= -WEIGHT_TOL && y2 >= -WEIGHT_TOL)) continue;
         val = (y0 > 0.0 ? y0 : 0.0) * r.h[live[i]] + (y1 > 0.0 ? y1 : 0.0) * r.h[live[j]] + (y2 > 0.0 ? y2 : 0.0) * r.h[live[k]];
-        if (val < best_val) {
-          best_val = val;
-          best[0] = live[i];
-          best[1] = live[j];
-          best[2] = live[k];
-          best_y[0] = y0;
-          best_y[1] = y1;
-          best_y[2] = y2;
-        }
+        if (!(val < INFINITY)) continue; /* not a basis value (exact_lp: +inf) */
+        cand[nc].val = val;
+        cand[nc].row[0] = live[i];
+        cand[nc].row[1] = live[j];
+        cand[nc].row[2] = live[k];
+        cand[nc].w[0] = y0;
+        cand[nc].w[1] = y1;
+        cand[nc].w[2] = y2;
+        if (val < best_val || best_val != best_val) best_val = val;
+        ++nc;
       }
   for (i = 0; i < NR; ++i) binding[i] = 0;
   if (!(isfinite(best_val) && r.rank2)) return r.rank2 ? NAN : -INFINITY;
-  for (q = 0; q < 3; ++q)
-    if (best_y[q] > WEIGHT_TOL) binding[best[q]] = 1;
+  /* every basis tied with the optimum binds (a degenerate optimum: exact_lp's union) */
+  for (c = 0; c < nc; ++c)
+    if (tied_with(cand[c].val, best_val))
+      for (q = 0; q < 3; ++q)
+        if (cand[c].w[q] > WEIGHT_TOL) binding[cand[c].row[q]] = 1;
+  (void)best;
+  (void)best_y;
   return best_val;
 }
 
@@ -670,23 +706,14 @@ static int min_norm_qp(const double *a, const double *m, double ref, double lo, 
 /* ---------------------------------------------------------------------------------------- */
 /* Verdict of one required bending force (_single_wrench_verdict, closed-form method).           */
 
-static void facet_rows(const int *tfacet, int *binding) {
-  int i;
-  for (i = 0; i < NR; ++i) binding[i] = 0;
-  for (i = 0; i < NT; ++i) {
-    binding[i] = tfacet[i] > 0;
-    binding[NT + i] = tfacet[i] < 0;
-  }
-}
-
 /* returns FLAG_NEEDS_LP (the numpy margin decides) or 0; rho, t, facet codes, binding rows (NR) */
 static int verdict(const double *a, const double *m0, const double *rows, const double *low, const double *high,
                    const Limits *lim, double *rho_out, double *t_out, int *tfacet, int *lfacet, int *binding) {
   double t, s1;
-  int i, j;
-  s1 = zonotope(a, m0, lim, rho_out, t_out, tfacet, lfacet);
+  int i, j, tbind[2 * NT];
+  s1 = zonotope(a, m0, lim, rho_out, t_out, tfacet, lfacet, tbind);
   t = *t_out;
-  facet_rows(tfacet, binding);
+  for (i = 0; i < NR; ++i) binding[i] = i < 2 * NT ? tbind[i] : 0;
   if (!lim->check_lengths || !(s1 > 0.0)) return 0;
   {
     /* stroke screen (_needs_length_lp): lengths over the tension box shrunk by a negative margin */
@@ -780,8 +807,8 @@ static int nominal_tensions(const Structure *s, const double *rows, const double
 #if HAVE_ENUMERATION
   {
     double rho, t_zon, s1, t0, fq[NT], lowr[NT], highr[NT], relax = QP_BOUND_RELAX_N;
-    int tf[NT], lf[NT], bind[NR];
-    s1 = zonotope(s->a, s->m0, lim, &rho, &t_zon, tf, lf);
+    int tf[NT], lf[NT], bind[NR], tb[2 * NT];
+    s1 = zonotope(s->a, s->m0, lim, &rho, &t_zon, tf, lf, tb);
     if (!(s1 > 0.0 && t_zon >= -0.5 * relax)) return SRC_NONE;
     t0 = margin_lp(s->a, s->m0, lim, rows, low, high, t_zon, bind);
     if (isnan(t0)) return SRC_FALLBACK; /* the numpy path asks Clarabel */
@@ -1021,6 +1048,7 @@ CASADI_SYMBOL_EXPORT int wfp_vertex(long i0, long i1, long nv, const double *dev
                  lfacet + NT * r, binding + NR * r);
     if (fp.converged) fl |= FLAG_CONVERGED;
     if (closure(fp.s.a, fp.s.kq)) fl |= FLAG_CLOSURE;
+    if (fp.source == SRC_NONE) fl |= FLAG_NOT_HELD;
     flags[r] = fl;
   }
   return 0;

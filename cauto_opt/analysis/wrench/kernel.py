@@ -39,7 +39,7 @@ from cauto_opt.model.backbone import BackboneModel
 from cauto_opt.model.compile_cache import CompiledLibrary, compile_functions
 from cauto_opt.model.statics import LOAD_SIZE, casadi_statics
 
-__all__ = ["FLAG_CLOSURE", "FLAG_CONVERGED", "FLAG_FALLBACK", "FLAG_NEEDS_LP", "SOURCES", "Kernel", "kernel_for", "thread_count"]
+__all__ = ["FLAG_CLOSURE", "FLAG_CONVERGED", "FLAG_FALLBACK", "FLAG_NEEDS_LP", "FLAG_NOT_HELD", "SOURCES", "Kernel", "kernel_for", "thread_count"]
 
 _LOG = logging.getLogger(__name__)
 _SOURCE = Path(__file__).with_name("fixed_point.c")
@@ -48,6 +48,7 @@ FLAG_FALLBACK = 1
 FLAG_NEEDS_LP = 2
 FLAG_CONVERGED = 4
 FLAG_CLOSURE = 8
+FLAG_NOT_HELD = 16
 
 #: Tension sources of the nominal loop, by code (fixed_point.c: SRC_*).
 SOURCES = ("closed_form", "exact_qp", "none")
@@ -119,6 +120,7 @@ def _defines(model: BackboneModel, names: tuple[str, str, str], work: tuple[int,
         "GENERATOR_EPS": repr(structure.GENERATOR_EPS),
         "SPAN_GAP_TOL_RAD": repr(structure.SPAN_GAP_TOL_RAD),
         "RANK_RTOL": repr(certificate.RANK_RTOL),
+        "TIE_RTOL": repr(certificate.TIE_RTOL),
         "PARALLEL_RTOL": repr(certificate.PARALLEL_RTOL),
         "SSN_MAX_ITER": certificate.SSN_MAX_ITER,
         "SSN_MAX_HALVINGS": certificate.SSN_MAX_HALVINGS,
