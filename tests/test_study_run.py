@@ -342,3 +342,29 @@ def test_progress_bar_on_a_terminal_quiet_in_ci(tmp_path, monkeypatch):
         bar.advance()
         bar.advance()
     assert pipe.getvalue() == ""
+
+
+def test_report_rebuilt_from_the_store_uses_the_design_the_study_ran_with(tmp_path):
+    """--design / --model replace the base (and the name) of the study as run; the stored file text
+    keeps them as comments only, so the store records them and a rebuilt report uses them."""
+    import json
+
+    from cauto_opt.report.build import build_report
+    from cauto_opt.study.schema import study_as_stored
+    from cauto_opt.study.storage import StudyStore
+
+    f = _study_file(tmp_path, GEOMETRIC, name="asrun", method="grid", points=2, extra="")
+    d = tmp_path / "wide.json"
+    design = load_study(f).base.replace(name="wide", bending_angle_max_deg=35.0)
+    from cauto_opt.model.design import design_to_dict
+
+    d.write_text(json.dumps(design_to_dict(design)))
+    assert main(["study", "run", str(f), "--results", str(tmp_path / "results"), "--design", str(d), "--no-report",
+                 "--workers", "1", "--progress", "never"]) == 0  # fmt: skip
+    (directory,) = [p for p in (tmp_path / "results").iterdir() if p.name.startswith("asrun__")]
+    with StudyStore(directory / DATABASE_NAME) as s:
+        st = study_as_stored(s.get_meta("study_text"), s.get_meta("study_name"), s.get_meta("base_design"))
+    assert st.name == directory.name and st.base.bending_angle_max_deg == 35.0
+    assert load_study(f).base.bending_angle_max_deg == 40.0  # the file's own base differs
+    summary = json.loads((build_report(directory).parent / "summary.json").read_text())
+    assert summary["study"] == directory.name

@@ -14,7 +14,6 @@ import os
 import platform
 import shutil
 import subprocess
-import tomllib
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -31,7 +30,7 @@ from cauto_opt.report.html import render_html
 from cauto_opt.study.evaluate import Evaluation
 from cauto_opt.study.methods import StudyResults, analyse
 from cauto_opt.study.metrics import METRICS, Metric
-from cauto_opt.study.schema import Study, study_from_dict
+from cauto_opt.study.schema import Study, study_as_stored
 from cauto_opt.study.storage import DATABASE_NAME, StudyStore
 
 __all__ = ["FIGURES_DIR", "REPORT_NAME", "SUMMARY_NAME", "TABLES_DIR", "build_report", "provenance"]
@@ -206,7 +205,7 @@ def build_report(directory: str | Path, progress: Progress = SILENT) -> Path:
     plain_matplotlib_text()  # design and load-case names in figures shown as typed ($ is not mathtext)
     with StudyStore.open_existing(directory / DATABASE_NAME) as store:
         text = store.get_meta("study_text") or ""
-        study = study_from_dict(tomllib.loads(text), source_text=text, src=str(directory / DATABASE_NAME))
+        study = study_as_stored(text, store.get_meta("study_name"), store.get_meta("base_design"), src=str(directory / DATABASE_NAME))
         evs = store.evaluations()
         res = analyse(study, evs)
         prov = provenance(store, study)

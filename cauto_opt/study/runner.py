@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import enum
+import json
 import multiprocessing
 import os
 import sys
@@ -27,6 +28,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
 from cauto_opt.errors import InputError
+from cauto_opt.model.design import design_to_dict
 from cauto_opt.progress import Progress
 from cauto_opt.study.evaluate import Evaluation, Task, run_task
 from cauto_opt.study.storage import DATABASE_NAME, RunLock, StudyStore
@@ -266,6 +268,7 @@ def _run_locked(study: Study, options: RunOptions, stream: TextIO, directory: Pa
 
     with StudyStore(directory / DATABASE_NAME) as store:
         store.bind_study(study.definition_hash, study.source_text, options.fresh, legacy_hash=study.source_hash)
+        store.bind_run_study(study.name, json.dumps(design_to_dict(study.base), sort_keys=True))
         tasks = tasks_for(study)
         done = store.stored_keys()
         todo = [t for t in tasks if t.key not in done]

@@ -24,6 +24,7 @@ gradients.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import hashlib
 import json
@@ -680,6 +681,19 @@ def _check_method(study: Study, src: str | None) -> None:
         from cauto_opt.study.gradient import check_gradient_problem
 
         check_gradient_problem(study, src)
+
+
+def study_as_stored(text: str, name: str | None, base_json: str | None, src: str | None = None) -> Study:
+    """The study of a results store: its file text, with the name and base design it ran with
+    (recorded by :meth:`~cauto_opt.study.storage.StudyStore.bind_run_study`; absent in stores made
+    before: the file's own)."""
+    study = study_from_dict(tomllib.loads(text), source_text=text, src=src)
+    changes: dict[str, Any] = {}
+    if name:
+        changes["name"] = name
+    if base_json:
+        changes["base"] = design_from_dict(json.loads(base_json), source=f"{src or 'store'}: base design as run")
+    return dataclasses.replace(study, **changes) if changes else study
 
 
 def load_study(path: str | Path) -> Study:

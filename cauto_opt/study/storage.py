@@ -146,6 +146,13 @@ class StudyStore:
         self.set_meta("study_hash", source_hash)
         self.set_meta("study_text", source_text)
 
+    def bind_run_study(self, name: str, base_json: str) -> None:
+        """Record the study as run where it differs from its file: its name and base design
+        (``--design`` and ``--model`` replace them; the stored text keeps them as comments only),
+        so a report rebuilt from the store describes what was computed."""
+        self.set_meta("study_name", name)
+        self.set_meta("base_design", base_json)
+
     def _transaction(self) -> Any:
         con = self._con
 
