@@ -444,3 +444,16 @@ def test_silent_board_fails_the_handshake_after_the_timeout(space, peer_factory)
     elapsed = time.monotonic() - t0
     _finish(peer)
     assert 0.9 <= elapsed <= 2.0 and link.closed
+
+
+def test_well_formed_wrong_handshake_reply_fails_at_once(space, peer_factory):
+    """A checksummed acknowledgement with the wrong fields comes from the firmware, not from a
+    booting board: refused at once, not retried for the handshake timeout."""
+    peer = peer_factory(space.design.n_tendons, handshake_reply=seal("A 0 2"))
+    link = _boot_link(space, peer.device, timeout_s=3.0)
+    t0 = time.monotonic()
+    with pytest.raises(ReplyRefused, match="2 fields"):
+        link.handshake()
+    _finish(peer)
+    assert time.monotonic() - t0 < 1.0
+    assert sum(ln.startswith(b"H") for ln in peer.lines) == 1

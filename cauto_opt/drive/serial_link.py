@@ -182,6 +182,15 @@ def inward_pulse_range_us(min_us: float, max_us: float, resolution_us: float) ->
     return int(math.ceil(lo - 1e-9)), int(math.floor(hi + 1e-9))
 
 
+def _well_formed(raw: bytes) -> bool:
+    """Whether ``raw`` is a reply line of the protocol (grammar and checksum), whatever it says."""
+    try:
+        parse_reply(raw)
+    except ProtocolError:
+        return False
+    return True
+
+
 #: Refusals of the handshake that a booting board gives to a line its bootloader cut: retried.
 _BOOT_NOISE = (ErrorCode.CHECKSUM, ErrorCode.PARSE, ErrorCode.SEQ)
 #: A version-1 board's refusal of a handshake: no checksum, the text ends in its version.
@@ -415,6 +424,8 @@ class ServoLink:
                 m = None if e.raw is None else _V1_VERSION_REFUSAL.fullmatch(e.raw)
                 if m is not None:
                     raise VersionMismatch(int(m.group(1)), e.raw.decode("ascii").rstrip("\r\n")) from None
+                if e.raw is not None and _well_formed(e.raw):
+                    raise  # a checksummed reply with the wrong contents comes from the firmware: final
                 noise = e
             except AckTimeout:
                 pass
