@@ -17,46 +17,44 @@ Tensions compress the backbone (``dl ~ -(sum F + load_z) / k_c``), so the stroke
 constraints on the tensions: the tendon on the inside of the bend is shortened by both the bending
 and the compression, and high tensions can make a geometrically reachable pose infeasible.
 
-How it is evaluated (first order at the nominal equilibrium)
-------------------------------------------------------------
-A fixed point finds the nominal equilibrium: ``(dl, dphi)`` from rows 3-4 (Newton) at the current
-tensions -> structure linearised there (:func:`~.structure.pose_structure`: rows 3-4 eliminated,
-so ``A``, ``m_0``, ``B`` describe the bending rows with the deflections following the tensions and
-the wrench, and ``S_F``, ``S_w`` the tendon lengths) -> optimal tensions -> repeat until the tensions
-change by less than ``FIXED_POINT_TOL_N``. At convergence the tensions are the exact KKT point of
-"minimise ``||F - F_ref||^2`` subject to the full equilibrium, the tension and the length limits" at
-this bending target: with the default ``F_ref = 0`` (minimum sum of squares) they are the tensions
-the inverse statics (:func:`cauto_opt.analysis.ik.inverse_statics`, default objective) commands.
-They come from an exact semismooth-Newton solver (:func:`~.certificate.box_qp_tensions`) where no
-length limit binds, else from a Clarabel QP with the length rows (then converged to the solver's
-accuracy, ``CLARABEL_FIXED_POINT_TOL_N``).
+How it is evaluated
+-------------------
+A fixed point finds each equilibrium: the passive coordinates (``dl``, ``dphi`` and any shape
+coordinates) from their rows at the current tensions -> structure linearised there
+(:func:`~.structure.pose_structure`: the passive rows eliminated, so ``A``, ``m_0``, ``B`` describe
+the bending rows with the deflections following the tensions and the wrench, and ``S_F``, ``S_w``
+the tendon lengths) -> optimal tensions -> repeat until the tensions settle. At convergence the
+tensions are the exact KKT point of "minimise ``||F - F_ref||^2`` subject to the full equilibrium,
+the tension and the length limits" at this bending target (with the default ``F_ref = 0`` the
+tensions the inverse statics commands). They come from the semismooth Newton of
+:func:`~.certificate.box_qp_tensions` where no length limit binds, else from the enumeration QP of
+:mod:`.exact_lp` (Clarabel beyond ``exact_lp.MAX_TENDONS`` tendons).
 
-The required set then enters linearly about that equilibrium (:attr:`VertexModel.LINEARISED`,
-default): bending rows ``A F_w = m_0 + B w`` and lengths ``l = l_0 + S_F (F_w - F_0) + S_w w``; the
-direct effect ``S_w w`` of the external wrench on the lengths is taken at its worst over the set
-for every tendon independently of the tensions (conservative by at most ``max |S_w w|``; 0.04 mm
-for a 2 N axial force on the preset). For the larmbot preset, 0.8 kg and the box (2, 2, 2 N, 0.2,
-0.2, 0.1 N m), the linearised capacity margin is within 3 % of the straight-pose margin of
-:attr:`VertexModel.EXACT` (measured: at most 2.8 % over 40 seeded poses,
-``tests/test_wrench.py::test_linearised_vertex_model_error_as_stated_in_the_docstring``). With
-``EXACT`` every vertex of the set runs its own fixed point (its own equilibrium and optimal
-tensions, so its stroke check is exact too) and the margins are the smallest over the vertices.
-All poses x vertices run as one batch; each vertex starts from the nominal equilibrium's
-first-order prediction of its tensions and deflections (:func:`_vertex_predictor`), which only
-saves passes: the fixed point it converges to is the vertex's own (checked against each vertex
-analysed alone in ``tests/test_wrench_fast.py``).
+:attr:`VertexModel.EXACT` (the default): every vertex of the required set runs its own fixed point
+(its own equilibrium and optimal tensions, so its stroke check is exact too), started from the
+nominal equilibrium's first-order prediction (:func:`_vertex_predictor`, which only saves passes);
+the margins are the smallest over the vertices. :attr:`VertexModel.LINEARISED` (``--approximate``,
+labelled in every output): the set enters linearly about the nominal equilibrium, ``A F_w = m_0 +
+B w`` and ``l = l_0 + S_F (F_w - F_0) + S_w w`` (its error against exact: README and
+``tests/test_wrench.py``).
 
 Verdict and margins (:attr:`FeasibilityMethod.CLOSED_FORM`, default): the zonotope certificate
-(:mod:`.certificate`, tension limits only, exact) rejects; where it accepts, the stroke cannot bind
-if every tension in the box keeps the lengths inside (interval bound) -- then the verdict and the
-margin are the certificate's; elsewhere explicit tension distributions certify feasibility (margin:
-a certified lower bound, ``tension_margin_exact`` False), a length row out of reach of every
-admissible tension certifies infeasibility, and the Clarabel LP (:mod:`.solver`) decides the rest.
-:attr:`FeasibilityMethod.CLARABEL` solves the LP everywhere (exact margins). The *tension margin*
-``t`` [N] is the largest ``t`` with tensions in ``[F_min + t, F_max - t]`` and lengths in
-``[l_min + t / k_c, l_max - t / k_c]`` (one newton of margin = one newton of backbone compression);
-``t >= 0`` iff feasible. The *capacity margin* [N m] is the zonotope's (tension limits only).
-:class:`StrokeCheck` ``IGNORE`` drops the length limits (tension limits only).
+(:mod:`.certificate`, tension limits only, exact) gives the capacity margin and the tension-only
+margin; where a length row may bind (an interval bound over the tension box says whether) the exact
+enumeration LP of :mod:`.exact_lp` gives the margin. :attr:`FeasibilityMethod.CLARABEL` solves
+that LP by Clarabel (reference). The *tension margin* ``t`` [N] is the largest ``t`` with tensions in
+``[F_min + t, F_max - t]`` and lengths in ``[l_min + t / k_c, l_max - t / k_c]`` (one newton of
+margin = one newton of backbone compression); ``t >= 0`` iff feasible. Where no tensions satisfy
+every limit for some vertex (an infeasible pose) its equilibrium is taken at the tensions clipped to
+the limits, so the negative margin is an estimate (``tension_margin_exact`` False). The *capacity
+margin* [N m] is the zonotope's (tension limits only). :class:`StrokeCheck` ``IGNORE`` drops the
+length limits. Ties (values within ``certificate.TIE_RTOL``: mirror-symmetric poses) are broken by
+the first tied facet, basis or vertex, and the binding limits are the union over the tied ones.
+
+The per-problem loops of the exact path (fixed points, predictor, verdict, closure) run compiled
+for the constant-curvature model (:mod:`.kernel`), the same algorithm step for step; the numpy
+functions here are the reference, the fallback for the branches the compiled loop flags and the
+path for other models.
 
 Reported constraint names number the tendons from 1, as the IK: ``active`` are the limits active at
 the reported tensions (``"tension_min[1]"``, ``"tendon_length_min[1]"``, ...); ``limiting_facet``
