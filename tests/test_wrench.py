@@ -624,10 +624,10 @@ def test_exact_vertex_model_is_the_worst_single_wrench(design):
     del lin
 
 
-def test_linearised_vertex_model_error_as_stated_in_the_docstring(design):
-    """feasibility.py's docstring: for 0.8 kg and the box (2, 2, 2 N, 0.2, 0.2, 0.1 N m) the
-    linearised capacity margin is within 3 % of the straight-pose margin r (F_max - F_min) of the
-    EXACT vertex model, over these 40 seeded poses (measured: 2.8 %)."""
+def test_linearised_vertex_model_capacity_margin_error(design):
+    """README (Approximation): the linearised capacity margin is off by at most 0.006 N m on the map
+    grid; here, for 0.8 kg and the box (2, 2, 2 N, 0.2, 0.2, 0.1 N m), within 3 % of the
+    straight-pose margin r (F_max - F_min) of the EXACT vertex model over 40 seeded poses."""
     from cauto_opt.analysis.wrench import VertexModel
 
     rng = np.random.default_rng(3)
