@@ -210,3 +210,28 @@ def test_margin_is_flagged_an_estimate_where_the_load_cannot_be_held() -> None:
         assert np.any(~ours.tension_margin_exact), load  # the 15 deg poses cannot hold 12 kg / 5 kg + box
     held = wrench_feasibility_batch(design, th[:2], ph[:2], LoadCase(payload_kg=0.8))
     assert np.all(held.tension_margin_exact)
+
+
+def test_without_a_working_compiler_the_numpy_path_answers(monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
+    """A compiler that fails: no compiled loop (the build failure is logged, not raised), and the
+    analysis gives the numpy path's answers."""
+    from cauto_opt.analysis.wrench import kernel
+    from cauto_opt.model import compile_cache
+
+    design = PRESETS["larmbot"]
+    th, ph = _poses(design, seed=19, k=40)
+    load = _CASES["5 kg + box"]
+    ref = wrench_feasibility_batch(design, th, ph, load)
+    monkeypatch.setenv("CC", "false")
+    monkeypatch.setenv(compile_cache.CACHE_ENV, str(tmp_path / "cache"))
+    compile_cache.clear_memo()
+    kernel.kernel_for.cache_clear()
+    try:
+        assert kernel.kernel_for(backbone_model_for(design)) is None
+        # the numpy path's per-pose statics are compiled too where a compiler works; none here
+        got = wrench_feasibility_batch(design, th, ph, load)
+    finally:
+        monkeypatch.undo()
+        compile_cache.clear_memo()
+        kernel.kernel_for.cache_clear()
+    _assert_same(ref, got, "no compiler")
