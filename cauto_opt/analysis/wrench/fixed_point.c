@@ -569,8 +569,8 @@ static double margin_lp(const double *a, const double *m, const Limits *lim, con
     double val, w[3];
     int row[3];
   } cand[NR * (NR - 1) * (NR - 2) / 6];
-  int live[NR], nl = 0, nc = 0, c, i, j, k, q, best[3] = {-1, -1, -1};
-  double scale = 0.0, x[NR][NR], best_val = INFINITY, best_y[3] = {0.0, 0.0, 0.0};
+  int live[NR], nl = 0, nc = 0, c, i, j, k, q;
+  double scale = 0.0, x[NR][NR], best_val = INFINITY;
   reduce(a, m, lim->lo, lim->hi, rows, low, high, &r);
   if (lim->check_lengths && !isnan(upper)) {
     for (i = 0; i < NT; ++i) {
@@ -620,8 +620,6 @@ static double margin_lp(const double *a, const double *m, const Limits *lim, con
     if (tied_with(cand[c].val, best_val))
       for (q = 0; q < 3; ++q)
         if (cand[c].w[q] > WEIGHT_TOL) binding[cand[c].row[q]] = 1;
-  (void)best;
-  (void)best_y;
   return best_val;
 }
 
@@ -630,7 +628,7 @@ static int min_norm_qp(const double *a, const double *m, double ref, double lo, 
                        const double *low, const double *high, double *f) {
   Reduced r;
   double z0[2], best_dist = INFINITY, best_z[2] = {0.0, 0.0}, tol = QP_FEAS_TOL * (fabs(hi) > 1.0 ? fabs(hi) : 1.0);
-  int i, j, size;
+  int i, size;
   reduce(a, m, lo, hi, rows, low, high, &r);
   z0[0] = z0[1] = 0.0;
   for (i = 0; i < NT; ++i) {
@@ -696,7 +694,6 @@ static int min_norm_qp(const double *a, const double *m, double ref, double lo, 
   }
   if (!(isfinite(best_dist) && r.rank2)) return 0;
   for (i = 0; i < NT; ++i) f[i] = r.fp[i] + r.null[i][0] * best_z[0] + r.null[i][1] * best_z[1];
-  (void)j;
   return 1;
 }
 #else
