@@ -53,6 +53,7 @@ class TaskKind(enum.Enum):
     BASELINE = "baseline"  # the study's base design
     SAMPLE = "sample"  # a design of the grid / sample set
     START = "start"  # a start point of the gradient method; its design is the local optimum
+    PERTURBED = "perturbed"  # a design of the grid (or the baseline) with one uncertain parameter at its low or high value
 
 
 @dataclass(frozen=True)
@@ -261,4 +262,8 @@ def run_task(study: Any, task: Task) -> Evaluation:
     else:
         values = dict(task.inputs)
         result = evaluate_design(study, values)
+        if task.kind in (TaskKind.BASELINE, TaskKind.SAMPLE) and getattr(study, "worst_case", False):
+            from cauto_opt.study.uncertainty import worst_case_result
+
+            result = worst_case_result(study, values, result)
     return Evaluation(task=task, values=dict(values), result=result, elapsed_s=time.perf_counter() - t0, worker=_worker_name())

@@ -8,6 +8,13 @@ Every method starts with the baseline design, so each report can compare against
   design dominates in all objectives.
 - ``gradient``: start points (the baseline plus a Halton sequence over the bounds); each task runs a
   CasADi NLP from its start (:mod:`cauto_opt.study.gradient`) and stores the local optimum.
+
+A study with an ``[uncertainty]`` box ranks by the worst case over it with ``robust =
+"worst_case"`` (:func:`objective_value`, :func:`violation`), and, with ``sensitivity`` (the
+default), adds one *perturbed* task per design and single-parameter change (each uncertain
+parameter at its low and at its high value), after the method's own tasks; they are kept apart
+from the method's results (:attr:`StudyResults.perturbed`) and feed the report's sensitivity
+section (:mod:`cauto_opt.study.uncertainty`).
 """
 
 from __future__ import annotations
@@ -24,9 +31,9 @@ import numpy as np
 from scipy.stats import qmc
 
 from cauto_opt.study.evaluate import Evaluation, Status, Task, TaskKind
-from cauto_opt.study.schema import Method, Study
+from cauto_opt.study.schema import Method, Sense, Study, box_max_key, box_min_key
 
-__all__ = ["StudyResults", "analyse", "pareto_mask", "scores", "task_key", "tasks_for"]
+__all__ = ["StudyResults", "analyse", "objective_value", "pareto_mask", "scores", "task_key", "tasks_for", "violation"]
 
 
 def task_key(kind: TaskKind, inputs: dict[str, Any]) -> str:
@@ -59,6 +66,18 @@ def tasks_for(study: Study) -> list[Task]:
                 starts.append(dict(zip(fields, (float(x) for x in row), strict=True)))
         for s in starts:
             tasks.append(Task(task_key(TaskKind.START, s), len(tasks), TaskKind.START, s))
+    u = study.uncertainty
+    if u is not None and u.sensitivity:
+        main = list(tasks)
+        seen = {t.key for t in main}
+        for i, _side, x in u.one_at_a_time(study.base):
+            fld = u.parameters[i].field
+            for t in main:  # the baseline and every sample (one task where the baseline is a sample too)
+                inputs = {**t.inputs, fld: x}
+                key = task_key(TaskKind.PERTURBED, inputs)
+                if key not in seen:
+                    seen.add(key)
+                    tasks.append(Task(key, len(tasks), TaskKind.PERTURBED, inputs))
     return tasks
 
 
@@ -93,7 +112,7 @@ class StudyResults:
     Attributes
     ----------
     evaluations : tuple of Evaluation
-        All stored evaluations, in task order.
+        The stored evaluations of the method's tasks (baseline, samples, start points), in task order.
     baseline : Evaluation or None
     feasible : tuple of bool
         Per evaluation: status OK and every constraint satisfied.
@@ -103,6 +122,9 @@ class StudyResults:
         Best feasible design (first objective, ties by the next ones).
     pareto : tuple of Evaluation
         Non-dominated feasible designs (all objectives), best first objective first.
+    perturbed : tuple of Evaluation
+        The stored perturbed evaluations (an uncertain parameter at its low or high value), in task
+        order; not candidates.
     """
 
     evaluations: tuple[Evaluation, ...]
@@ -111,35 +133,64 @@ class StudyResults:
     violations: tuple[float, ...]
     best: Evaluation | None
     pareto: tuple[Evaluation, ...]
+    perturbed: tuple[Evaluation, ...] = ()
 
 
-def scores(study: Study, ev: Evaluation) -> tuple[float, ...]:
-    """The objectives of an evaluation as values to maximise, in order; a missing metric ranks last."""
-    return tuple(o.score(float(ev.result.metrics[o.metric.value])) if o.metric.value in ev.result.metrics else -math.inf
-                 for o in study.objectives)
+def objective_value(study: Study, ev: Evaluation, objective: Any, worst_case: bool | None = None) -> float:
+    """The value of ``objective`` that ranks ``ev`` (NaN when missing): the nominal metric, or with
+    ``worst_case`` (default: the study's ``robust = "worst_case"``) its worst over the uncertainty
+    box, the smallest value of a maximised objective and the largest of a minimised one."""
+    wc = study.worst_case if worst_case is None else worst_case
+    key = objective.metric.value
+    if wc:
+        key = box_min_key(objective.metric) if objective.sense is Sense.MAXIMIZE else box_max_key(objective.metric)
+    return float(ev.result.metrics[key]) if key in ev.result.metrics else math.nan
 
 
-def _violation(study: Study, ev: Evaluation) -> float:
+def scores(study: Study, ev: Evaluation, worst_case: bool | None = None) -> tuple[float, ...]:
+    """The objectives of an evaluation as values to maximise, in order (nominal, or their worst case
+    as :func:`objective_value`); a missing metric ranks last."""
+    out = []
+    for o in study.objectives:
+        v = objective_value(study, ev, o, worst_case)
+        out.append(-math.inf if math.isnan(v) else o.score(v))
+    return tuple(out)
+
+
+def violation(study: Study, ev: Evaluation, worst_case: bool | None = None) -> float:
+    """Largest constraint violation of ``ev`` (0 when feasible, inf when not OK or a metric is
+    missing); with ``worst_case`` (default: the study's) the largest over the uncertainty box, which
+    is that of the box's smallest or largest value of the metric (a violation grows away from the
+    bounds on either side)."""
     if ev.result.status is not Status.OK:
         return math.inf
-    viol = [c.violation(float(ev.result.metrics.get(c.metric.value, math.nan))) for c in study.constraints]
+    wc = study.worst_case if worst_case is None else worst_case
+    m = ev.result.metrics
+    viol = []
+    for c in study.constraints:
+        keys = (box_min_key(c.metric), box_max_key(c.metric)) if wc else (c.metric.value,)
+        viol += [c.violation(float(m.get(k, math.nan))) for k in keys]
     return max(viol, default=0.0)
 
 
-def analyse(study: Study, evaluations: Sequence[Evaluation]) -> StudyResults:
-    """Feasibility, best design and Pareto front of the stored evaluations."""
-    evs = tuple(evaluations)
-    violations = tuple(_violation(study, e) for e in evs)
+def analyse(study: Study, evaluations: Sequence[Evaluation], worst_case: bool | None = None) -> StudyResults:
+    """Feasibility, best design and Pareto front of the stored evaluations (ranked nominal, or by the
+    worst case over the uncertainty box: ``worst_case``, default the study's ``robust``); perturbed
+    evaluations are set apart."""
+    everything = tuple(evaluations)
+    evs = tuple(e for e in everything if e.task.kind is not TaskKind.PERTURBED)
+    perturbed = tuple(e for e in everything if e.task.kind is TaskKind.PERTURBED)
+    violations = tuple(violation(study, e, worst_case) for e in evs)
     feasible = tuple(v == 0.0 for v in violations)
     baseline = next((e for e in evs if e.task.kind is TaskKind.BASELINE), None)
     # The baseline competes only if it is one of the method's designs; for the gradient method the
     # start-point optima are the candidates.
     candidates = [e for e, f in zip(evs, feasible, strict=True) if f and e.task.kind is not TaskKind.BASELINE]
-    best = max(candidates, key=lambda e: scores(study, e), default=None)
+    best = max(candidates, key=lambda e: scores(study, e, worst_case), default=None)
     pareto: tuple[Evaluation, ...] = ()
     if candidates:
-        sc = np.array([scores(study, e) for e in candidates])
+        sc = np.array([scores(study, e, worst_case) for e in candidates])
         mask = pareto_mask(sc)
         front = [e for e, keep in zip(candidates, mask, strict=True) if keep]
-        pareto = tuple(sorted(front, key=lambda e: scores(study, e), reverse=True))
-    return StudyResults(evs, baseline, feasible, violations, best, pareto)
+        pareto = tuple(sorted(front, key=lambda e: scores(study, e, worst_case), reverse=True))
+    return StudyResults(evs, baseline, feasible, violations, best, pareto, perturbed)

@@ -289,6 +289,11 @@ def _run_locked(study: Study, options: RunOptions, stream: TextIO, directory: Pa
         res = analyse(study, store.evaluations())
         for name, value in wrench_maps(study, {"baseline": res.baseline, "best": res.best}, have).items():
             store.put_artifact(name, value)
+        if study.uncertainty is not None:
+            from cauto_opt.study.uncertainty import uncertainty_artifact
+
+            for name, value in uncertainty_artifact(study, res, have).items():
+                store.put_artifact(name, value)
         store.finish_run(run_id, n_computed)
     if options.report:
         from cauto_opt.report.build import build_report

@@ -16,6 +16,9 @@ allowed ones)::
     [twin]                       the standard excitation of the twin_* metrics: theta_deg, phi_deg,
                                  speed_fraction, shaping, rate_hz, settle_s, payload_kg, model_error_poses_deg
     [report]                     extras = ["tendon_range", "experiment_trajectory", "twin", "shaped_trajectories", "calibration"]
+    [uncertainty]                parameters = [{field, relative} or {field, lower, upper}, ...] (a box of uncertain
+                                 scalar design keys around the base's values), robust = "nominal" | "worst_case",
+                                 sensitivity = true | false (grid and Pareto methods)
 
 The problem (variables, objectives, constraints) is separate from the method and its options, as in
 rockit: the same problem can be swept on a grid, filtered to its Pareto front, or optimised by
@@ -47,9 +50,12 @@ __all__ = [
     "LoadCase",
     "Method",
     "Objective",
+    "Robust",
     "Sense",
     "Study",
     "TwinSettings",
+    "UncertainParameter",
+    "Uncertainty",
     "Variable",
     "load_study",
     "study_from_dict",
@@ -83,6 +89,13 @@ TWIN_SETTLE_RANGE_S = (0.2, 10.0)
 #: Command rates of the twin excitation (the twin steps at 1 ms) [Hz].
 TWIN_RATE_RANGE_HZ = (1.0, 1000.0)
 TWIN_MODEL_ERROR_POSES_MAX = 20
+#: Most uncertain parameters of an [uncertainty] box (2^k corners are evaluated per design with
+#: robust = "worst_case").
+MAX_UNCERTAIN_PARAMETERS = 6
+#: Metric-name prefixes of the smallest and largest value of a metric over the uncertainty box
+#: (the nominal and every corner), stored beside the nominal value with robust = "worst_case".
+BOX_MIN_PREFIX = "box_min:"
+BOX_MAX_PREFIX = "box_max:"
 
 # Design keys that a study may vary: the scalar float keys of the design's parts, read off the
 # dataclasses (one list of design fields, the parts'; a new float key is a study variable at once).
@@ -271,6 +284,102 @@ class TwinSettings:
     )
 
 
+class Robust(enum.Enum):
+    """What a study with an ``[uncertainty]`` box optimises.
+
+    ``nominal``: each design at the base's values of the uncertain parameters (the box only feeds
+    the report's sensitivity section). ``worst_case``: each design is also evaluated at every corner
+    of the box, and objectives and constraints are taken at their worst over the nominal and the
+    corners (the smallest value of a maximised objective, the largest of a minimised one, the
+    largest violation of a constraint). The corners are the exact worst case of a metric that is
+    monotone in each uncertain parameter over the box; for any other metric they are an
+    approximation (an interior worst case is missed), and reports say so.
+    """
+
+    NOMINAL = "nominal"
+    WORST_CASE = "worst_case"
+
+
+@dataclass(frozen=True)
+class UncertainParameter:
+    """One uncertain design parameter: a scalar design key and its range.
+
+    Attributes
+    ----------
+    field : str
+        Design key (not one of the study's variables).
+    relative : float or None
+        Half-width of the range relative to the nominal (the base design's value): the range is
+        ``nominal (1 - relative) .. nominal (1 + relative)``.
+    lower, upper : float or None
+        Absolute range in the unit of the key (instead of ``relative``).
+    """
+
+    field: str
+    relative: float | None = None
+    lower: float | None = None
+    upper: float | None = None
+
+    def bounds(self, base: Design) -> tuple[float, float]:
+        """The range ``(low, high)`` around ``base``'s value of :attr:`field`."""
+        if self.relative is not None:
+            nominal = float(getattr(base, self.field))
+            return nominal * (1.0 - self.relative), nominal * (1.0 + self.relative)
+        return float(self.lower), float(self.upper)  # type: ignore[arg-type]
+
+    def text(self, base: Design) -> str:
+        """The range in words, e.g. ``axial_stiffness_N_per_m 40000 .. 60000 (nominal 50000 +-20 %)``."""
+        lo, hi = self.bounds(base)
+        nominal = float(getattr(base, self.field))
+        spread = f" +-{100 * self.relative:g} %" if self.relative is not None else ""
+        return f"{self.field} {lo:g} .. {hi:g} (nominal {nominal:g}{spread})"
+
+
+@dataclass(frozen=True)
+class Uncertainty:
+    """A box of uncertain design parameters (the ``[uncertainty]`` table).
+
+    Attributes
+    ----------
+    parameters : tuple of UncertainParameter
+    robust : Robust
+        What the study optimises: nominal values, or the worst case over the box's corners.
+    sensitivity : bool
+        Re-evaluate every design with each parameter at its low and its high value (one at a time)
+        so that the report can show where the method's optimum goes (``2 k`` more evaluations per
+        design).
+    """
+
+    parameters: tuple[UncertainParameter, ...]
+    robust: Robust = Robust.NOMINAL
+    sensitivity: bool = True
+
+    def corners(self, base: Design) -> tuple[dict[str, float], ...]:
+        """The ``2^k`` corners of the box: corner ``j`` has parameter ``i`` at its high value iff bit
+        ``i`` of ``j`` is set (corner 0: every parameter low)."""
+        bounds = [p.bounds(base) for p in self.parameters]
+        return tuple({p.field: b[(j >> i) & 1] for i, (p, b) in enumerate(zip(self.parameters, bounds, strict=True))}
+                     for j in range(1 << len(self.parameters)))  # fmt: skip
+
+    def one_at_a_time(self, base: Design) -> tuple[tuple[int, str, float], ...]:
+        """``(parameter index, "low" | "high", value)`` of every single-parameter change, in order."""
+        out = []
+        for i, p in enumerate(self.parameters):
+            lo, hi = p.bounds(base)
+            out += [(i, "low", lo), (i, "high", hi)]
+        return tuple(out)
+
+
+def box_min_key(metric: Metric | str) -> str:
+    """Name of the smallest value of ``metric`` over the uncertainty box (nominal and corners)."""
+    return BOX_MIN_PREFIX + (metric.value if isinstance(metric, Metric) else metric)
+
+
+def box_max_key(metric: Metric | str) -> str:
+    """Name of the largest value of ``metric`` over the uncertainty box (nominal and corners)."""
+    return BOX_MAX_PREFIX + (metric.value if isinstance(metric, Metric) else metric)
+
+
 #: ``[study]`` keys that only describe a study: editing them keeps its stored results valid.
 DESCRIPTIVE_KEYS = ("title", "description")
 
@@ -296,6 +405,8 @@ class Study:
     extras : tuple of Extra
     twin : TwinSettings
         Excitation of the twin metrics.
+    uncertainty : Uncertainty or None
+        The box of uncertain parameters (``[uncertainty]``), if any.
     source_text : str
         The study file text (stored with the results; its hash identifies the study).
     """
@@ -313,7 +424,13 @@ class Study:
     gradient: GradientOptions = GradientOptions()
     extras: tuple[Extra, ...] = ()
     twin: TwinSettings = TwinSettings()
+    uncertainty: Uncertainty | None = None
     source_text: str = field(default="", compare=False)
+
+    @property
+    def worst_case(self) -> bool:
+        """Whether the study optimises the worst case over its uncertainty box."""
+        return self.uncertainty is not None and self.uncertainty.robust is Robust.WORST_CASE
 
     @property
     def source_hash(self) -> str:
@@ -355,7 +472,8 @@ class Study:
 # ------------------------------------------------------------------------------------------------
 # Parsing
 # ------------------------------------------------------------------------------------------------
-_TOP_KEYS = ("study", "base", "variables", "load_cases", "objectives", "constraints", "evaluation", "gradient", "report", "twin")
+_TOP_KEYS = ("study", "base", "variables", "load_cases", "objectives", "constraints", "evaluation", "gradient", "report", "twin",
+             "uncertainty")  # fmt: skip
 #: Longest study name: RESULTS/NAME__DESIGN-HASH__MODEL/ must stay below the 255-character file-name limit.
 STUDY_NAME_LENGTH_MAX = 100
 #: Largest study file read [bytes] and deepest nesting of its tables and arrays.
@@ -370,6 +488,8 @@ _CONSTRAINT_KEYS = ("metric", "min", "max")
 _EVALUATION_KEYS = ("n_theta", "n_phi")
 _GRADIENT_KEYS = ("starts", "directions", "max_iter")
 _REPORT_KEYS = ("extras",)
+_UNCERTAINTY_KEYS = ("parameters", "robust", "sensitivity")
+_PARAMETER_KEYS = ("field", "relative", "lower", "upper")
 _TWIN_KEYS = ("theta_deg", "phi_deg", "speed_fraction", "shaping", "rate_hz", "settle_s", "payload_kg", "model_error_poses_deg")
 
 
@@ -583,6 +703,70 @@ def _parse_twin(data: Any, base: Design, variables: tuple[Variable, ...], src: s
     )
 
 
+def _parse_parameter(i: int, data: Any, base: Design, variables: tuple[Variable, ...], src: str | None) -> UncertainParameter:
+    where = f"uncertainty.parameters[{i}]"
+    t = _table(data, where, _PARAMETER_KEYS, src)
+    fld = t.get("field")
+    if fld not in VARIABLE_FIELDS:
+        raise InputError(f"{where}.field", fld, f"one of the scalar design keys {', '.join(VARIABLE_FIELDS)}", src)
+    if fld in {v.field for v in variables}:
+        raise InputError(f"{where}.field", fld, "a design key that is not one of the study's [[variables]]", src)
+    nominal = float(getattr(base, fld))
+    if "relative" in t:
+        both = [k for k in ("lower", "upper") if k in t]
+        if both:
+            raise InputError(f"{where}.{both[0]}", t[both[0]], "absent when relative is given (one or the other)", src)
+        rel = _number(t["relative"], f"{where}.relative", src)
+        if not 0.0 < rel < 1.0:
+            raise InputError(f"{where}.relative", t["relative"], "a fraction in (0, 1) of the nominal value", src)
+        if nominal == 0.0:
+            raise InputError(f"{where}.relative", t["relative"], f"absent: the nominal {fld} is 0 (give lower and upper)", src)
+        return UncertainParameter(field=fld, relative=rel)
+    for k in ("lower", "upper"):
+        if k not in t:
+            raise InputError(f"{where}.{k}", None, "a value (give relative, or lower and upper)", src)
+    lo = _number(t["lower"], f"{where}.lower", src)
+    hi = _number(t["upper"], f"{where}.upper", src)
+    if not lo < hi:
+        raise InputError(f"{where}.upper", t["upper"], f"> lower = {lo}", src)
+    if lo < 0.0:
+        raise InputError(f"{where}.lower", t["lower"], ">= 0 (design values are non-negative)", src)
+    if not lo <= nominal <= hi:
+        raise InputError(f"{where}.lower", t["lower"], f"a range that holds the nominal {fld} = {nominal:g}", src)
+    return UncertainParameter(field=fld, lower=lo, upper=hi)
+
+
+def _parse_uncertainty(data: Any, base: Design, variables: tuple[Variable, ...], src: str | None) -> Uncertainty:
+    t = _table(data, "uncertainty", _UNCERTAINTY_KEYS, src)
+    raw = t.get("parameters")
+    if not isinstance(raw, list) or not 1 <= len(raw) <= MAX_UNCERTAIN_PARAMETERS:
+        raise InputError("uncertainty.parameters", raw, f"a list of 1 to {MAX_UNCERTAIN_PARAMETERS} tables "
+                         "{field = KEY, relative = FRACTION} or {field = KEY, lower = LOW, upper = HIGH}", src)  # fmt: skip
+    params = tuple(_parse_parameter(i, p, base, variables, src) for i, p in enumerate(raw))
+    fields = [p.field for p in params]
+    dup = [f for f in fields if fields.count(f) > 1]
+    if dup:
+        raise InputError("uncertainty.parameters.field", dup[0], "each design key at most once", src)
+    robust = _enum(Robust, t.get("robust", Robust.NOMINAL.value), "uncertainty.robust", src)
+    sensitivity = t.get("sensitivity", True)
+    if not isinstance(sensitivity, bool):
+        raise InputError("uncertainty.sensitivity", sensitivity, "true or false", src)
+    u = Uncertainty(parameters=params, robust=robust, sensitivity=sensitivity)
+    # every corner and every single-parameter change must make a valid design with the base
+    changes = [(f"corner {j + 1}", c) for j, c in enumerate(u.corners(base))]
+    changes += [(f"{params[i].field} {side}", {params[i].field: x}) for i, side, x in u.one_at_a_time(base)]
+    for what, change in changes:
+        try:
+            base.replace(**change)
+        except InputError as e:
+            raise InputError("uncertainty.parameters", change, f"a box whose every point is a valid design ({what}: {e.field} "
+                             f"{e.allowed})", src) from None  # fmt: skip
+        except (TypeError, ValueError) as e:
+            raise InputError("uncertainty.parameters", change, f"a box whose every point is a valid design ({what}: {e})",
+                             src) from None  # fmt: skip
+    return u
+
+
 def study_from_dict(data: Mapping[str, Any], source_text: str = "", src: str | None = None) -> Study:
     """Build and validate a :class:`Study` from the parsed TOML tables.
 
@@ -642,6 +826,7 @@ def study_from_dict(data: Mapping[str, Any], source_text: str = "", src: str | N
         raise InputError("report.extras", extras_raw, f"a list of {', '.join(e.value for e in Extra)}", src)
     extras = tuple(_enum(Extra, e, "report.extras", src) for e in extras_raw)
     twin = _parse_twin(top.get("twin", {}), base, variables, src)
+    uncertainty = None if "uncertainty" not in top else _parse_uncertainty(top["uncertainty"], base, variables, src)
 
     study = Study(
         name=name,
@@ -657,6 +842,7 @@ def study_from_dict(data: Mapping[str, Any], source_text: str = "", src: str | N
         gradient=gradient,
         extras=extras,
         twin=twin,
+        uncertainty=uncertainty,
         source_text=source_text,
     )
     _check_method(study, src)
@@ -668,6 +854,8 @@ def _check_method(study: Study, src: str | None) -> None:
         raise InputError("study.method", "pareto", "a study with at least two [[objectives]] (or method = \"grid\")", src)
     n = math.prod(len(v.grid()) for v in study.variables)
     choice = next((v for v in study.variables if v.categorical), None)
+    if study.uncertainty is not None and study.method is Method.GRADIENT:
+        raise InputError("study.method", "gradient", "grid or pareto for a study with an [uncertainty] table", src)
     if choice is not None and study.method is Method.GRADIENT:
         raise InputError("study.method", "gradient", f"grid or pareto for a variable with values = [...] ({choice.field})", src)
     if study.method is not Method.GRADIENT and n > MAX_DESIGNS:
