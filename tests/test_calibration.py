@@ -19,6 +19,7 @@ from cauto_opt.calibration.dynamics import fit_free_decay, identify_first_mode
 from cauto_opt.calibration.holds import rotation_zyx
 from cauto_opt.calibration.plan import PlanSettings, excitation_plan, write_plan_csv
 from cauto_opt.cli.main import main
+from cauto_opt.errors import InputError
 from cauto_opt.model.design import design_from_file, load_design
 
 pytest.importorskip("mujoco")
@@ -234,3 +235,52 @@ def test_cli_plan_reports_expected_errors(tmp_path, capsys):
     assert se["bending_stiffness_Nm_per_rad"] is not None and se["torsional_stiffness_Nm_per_rad"] is None
     assert "torsional_stiffness_Nm_per_rad" in data["expected"]["undetermined"]
     assert out.read_text().splitlines()[0].startswith("time_s,servo1_deg")
+
+
+def test_damping_is_mapped_stop_by_stop_at_each_pose(logs):
+    """The log's twin has structural_damping_ratio 0.05; the design handed in assumes 0.08.
+
+    Its stops hold bent, released and straight poses whose twin first modes differ (3.5-5.3 Hz), so
+    mapping every stop through the twin at the first stop's pose biased the value (+11 %). Mapped
+    stop by stop, the median must be within 3 of its standard errors and 4 % of the truth.
+    """
+    from cauto_opt.twin.modes import twin_modes
+
+    true = logs["true"]
+    lg = read_log(true, logs["log"])
+    dyn = identify_first_mode(true.replace(structural_damping_ratio=0.08), [lg])
+    truth = true.structural_damping_ratio
+    got, se = dyn.structural_damping_ratio, dyn.structural_damping_ratio_se
+    print("structural damping ratio", got, "+-", se, "truth", truth)
+    stops = dyn.report["per_stop"]
+    f_twin = [s["twin_mode"]["frequency_Hz"] for s in stops]
+    assert max(f_twin) > 1.2 * min(f_twin)  # the stops' poses differ in their first mode
+    assert all("structural_damping_ratio" in s and "excluded" in s for s in stops)
+    assert se is not None and 0.0 < se < 0.1 * truth
+    assert abs(got - truth) <= 3.0 * se and abs(got - truth) <= 0.04 * truth, (got, se, truth)
+    assert dyn.report["structural_damping_ratio_se"] == se
+    # the calibrated twin's damping at the upright pose is the true twin's there
+    up_true = twin_modes(true).modes[0].damping_ratio
+    assert dyn.report["twin_upright_damping_ratio"] == pytest.approx(up_true, rel=0.04)
+
+
+def test_combining_stops_excludes_outliers_and_takes_the_spread():
+    from cauto_opt.calibration.dynamics import combine_stops
+
+    vals = [0.050, 0.051, 0.049, 0.0505, 0.0495, 0.052, 0.048, 0.090, 0.050]
+    ratio = [1.0, 1.01, 0.99, 1.0, 1.0, 0.995, 1.005, 1.0, 0.85]
+    c = combine_stops(vals, ratio)
+    assert set(c.excluded) == {7, 8}
+    assert "robust" in c.excluded[7] and "frequency" in c.excluded[8]
+    kept = np.array(vals[:7])
+    med = np.median(kept)
+    assert c.value == pytest.approx(med)
+    # asymptotic SE of a normal sample's median, sqrt(pi/2) sigma / sqrt(n), sigma the kept values' sample SD
+    assert c.standard_error == pytest.approx(math.sqrt(math.pi / 2) * np.std(kept, ddof=1) / math.sqrt(7))
+    # the rule's SE against the closed form on a large normal sample (seed 3, N(0.05, 0.003), n = 400)
+    x = np.random.default_rng(3).normal(0.05, 0.003, 400)
+    big = combine_stops(x)
+    assert big.standard_error == pytest.approx(math.sqrt(math.pi / 2) * 0.003 / 20.0, rel=0.15)
+    assert combine_stops([0.05]).standard_error is None and combine_stops([0.05]).value == 0.05
+    with pytest.raises(InputError):
+        combine_stops([0.05, 0.06], [1.0])

@@ -87,8 +87,9 @@ def run(args: argparse.Namespace) -> int:
         if dyn.structural_damping_ratio is not None:
             files = ", ".join(Path(s).name for s in args.inputs)
             src = dict(calibrated.sources)
-            src["structural_damping_ratio"] = (f"calibrated from {files} (first mode {dyn.frequency_Hz:.3g} Hz, "
-                                               f"damping ratio {dyn.damping_ratio:.3g} ± {dyn.damping_ratio_se:.2g} at the holds)")  # fmt: skip
+            se = f"± {dyn.structural_damping_ratio_se:.2g}; " if dyn.structural_damping_ratio_se is not None else ""
+            src["structural_damping_ratio"] = (f"calibrated from {files} ({se}median over {dyn.report['structural_damping_ratio_stops']} "
+                                               "stops, each mapped through the twin at its own pose)")  # fmt: skip
             calibrated = calibrated.replace(structural_damping_ratio=dyn.structural_damping_ratio, sources=src)
     out.write_text(json.dumps(design_to_dict(calibrated), indent=2) + "\n", encoding="utf-8")
     report_path.write_text(json.dumps(to_jsonable(report), indent=2) + "\n", encoding="utf-8")
@@ -110,6 +111,10 @@ def run(args: argparse.Namespace) -> int:
     if "dynamics" in report and report["dynamics"].get("frequency_Hz") is not None:
         dyn_r = report["dynamics"]
         rows.append(("first mode", f"{dyn_r['frequency_Hz']:.4g} Hz, damping ratio {dyn_r['damping_ratio']:.3g}"))
+        if dyn_r.get("structural_damping_ratio") is not None:
+            se = dyn_r["structural_damping_ratio_se"]
+            rows.append(("structural_damping_ratio", f"{dyn_r['structural_damping_ratio']:.4g}" + (f" ± {se:.2g}" if se is not None else "")
+                         + f" ({dyn_r['structural_damping_ratio_stops']} stops, {len(dyn_r['excluded_stops'])} excluded)"))  # fmt: skip
     rows.append(("design written", str(out)))
     emit(args, data, rows)
     return 0
