@@ -194,3 +194,155 @@ def test_opt_level_is_part_of_the_cache_key(fresh_cache):
     for bad in (4, -1, True, "3"):
         with pytest.raises(InputError, match="opt_level"):
             cc.compiled_batch(fn, opt_level=bad)
+
+
+# --------------------------------------------------------------------------------------------------
+# Trusting the disk: manifest verified before loading, stale temporaries, concurrent builders.
+# Each load of a damaged library runs in a child process: loading it in the test process would crash
+# the whole run (a truncated library dies with SIGBUS inside dlopen).
+# --------------------------------------------------------------------------------------------------
+_ANSWER_SOURCE = "int cauto_answer(void) { return 42; }\n"
+_CHILD = """
+import sys
+from cauto_opt.model import compile_cache as cc
+lib = cc.compile_source(sys.argv[1], "toy_disk")
+print(lib.symbol("cauto_answer")(), lib.path)
+"""
+
+
+def _child(cache, source=_ANSWER_SOURCE, cc_path=None, **popen):
+    import subprocess
+    import sys
+
+    env = dict(os.environ, **{cc.CACHE_ENV: str(cache)})
+    if cc_path is not None:
+        env["CC"] = str(cc_path)
+    return subprocess.Popen([sys.executable, "-c", _CHILD, source], env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, **popen)  # fmt: skip
+
+
+def _run_child(cache, **kw):
+    proc = _child(cache, **kw)
+    out, err = proc.communicate(timeout=120)
+    return proc.returncode, out, err
+
+
+def _temporaries(cache):
+    return sorted(p.name for p in cache.iterdir() if p.name.startswith("."))
+
+
+@needs_compiler
+def test_manifest_records_the_library(fresh_cache):
+    """The manifest next to the library holds the sha256 and size of the file (recomputed here with
+    hashlib on the file itself) and the build record."""
+    import hashlib
+    import json
+
+    lib = cc.compile_source(_ANSWER_SOURCE, "toy_manifest")
+    record = json.loads(cc.manifest_path(lib.path).read_text())
+    data = lib.path.read_bytes()
+    assert record["library_sha256"] == hashlib.sha256(data).hexdigest() and record["library_bytes"] == len(data)
+    assert record["source_sha256"] == hashlib.sha256(_ANSWER_SOURCE.encode()).hexdigest()
+    assert record["flags"] == list(cc.CFLAGS) and record["compiler"] == cc.find_compiler()
+    assert cc.verify_library(lib.path, {k: record[k] for k in ("format", "source_sha256", "flags", "compiler")}) is None
+
+
+@needs_compiler
+def test_truncated_library_is_rebuilt_not_loaded(tmp_path):
+    """A cached library cut short (a full disk, a killed copy) is found by its hash and rebuilt with a
+    one-line notice; loading it would end the process with SIGBUS (exit -7, no message)."""
+    cache = tmp_path / "cache"
+    code, out, err = _run_child(cache)
+    assert code == 0 and out.split()[0] == "42", err
+    lib = next(cache.glob("toy_disk_*.so"))
+    size = lib.stat().st_size
+    with open(lib, "r+b") as fh:
+        fh.truncate(size // 3)
+    code, out, err = _run_child(cache)
+    print(f"truncated to {size // 3} of {size} bytes: exit {code}, stderr {err!r}")
+    assert code == 0 and out.split()[0] == "42", err
+    notices = [line for line in err.splitlines() if "rebuilding" in line]
+    assert len(notices) == 1 and lib.name in notices[0] and "truncated" in notices[0]
+    assert lib.stat().st_size == size
+    code, out, err = _run_child(cache)  # rebuilt once: a cache hit again, silently
+    assert code == 0 and out.split()[0] == "42" and "rebuilding" not in err
+
+
+@needs_compiler
+def test_replaced_library_is_not_loaded(tmp_path):
+    """A library replaced under its cached name (its constructor would run on load) is refused by
+    its hash before dlopen and rebuilt; the constructor never runs."""
+    import subprocess
+
+    cache = tmp_path / "cache"
+    assert _run_child(cache)[0] == 0
+    lib = next(cache.glob("toy_disk_*.so"))
+    marker = tmp_path / "constructor_ran"
+    evil_c = tmp_path / "evil.c"
+    evil_c.write_text('#include <stdio.h>\n__attribute__((constructor)) static void run(void) '
+                      f'{{ FILE* f = fopen("{marker}", "w"); if (f) fclose(f); }}\n'
+                      "int cauto_answer(void) { return 7; }\n")  # fmt: skip
+    evil_so = tmp_path / "evil.so"
+    subprocess.run([cc.find_compiler(), "-shared", "-fPIC", str(evil_c), "-o", str(evil_so)], check=True)
+    os.chmod(evil_so, 0o755)
+    os.replace(evil_so, lib)
+    code, out, err = _run_child(cache)
+    assert not marker.exists(), "the replaced library was loaded (its constructor ran)"
+    assert code == 0 and out.split()[0] == "42", err
+    assert "replaced" in err and "rebuilding" in err and len(err.strip().splitlines()) == 1
+
+
+@needs_compiler
+def test_leftovers_of_a_killed_compile_are_removed(tmp_path):
+    """A build killed mid-compile leaves its temporary source and library; the next compile in that
+    cache removes them (their process is gone), but keeps a running build's files and young files
+    of older versions."""
+    import signal
+    import time
+
+    cache = tmp_path / "cache"
+    slow_cc = tmp_path / "slow_cc"
+    started = tmp_path / "started"
+    slow_cc.write_text(f"#!/bin/sh\ntouch {started}\nexec sleep 60\n")
+    slow_cc.chmod(0o755)
+    proc = _child(cache, cc_path=slow_cc, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not started.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert started.exists(), "the slow compiler never ran"
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+    left = _temporaries(cache)
+    print("left by the killed build:", left)
+    assert any(n.endswith(".c") for n in left) and any(n.endswith(".so") for n in left)
+    live = cache / f".toy_live_0123.{cc._host_tag()}.{os.getpid()}.abcd1234.tmp.so"  # a build running now
+    live.write_bytes(b"")
+    old_legacy, young_legacy = cache / ".toy_old_0123.abcd1234.so", cache / ".toy_new_0123.abcd1234.so"
+    old_legacy.write_bytes(b"")
+    young_legacy.write_bytes(b"")
+    ancient = time.time() - cc.STALE_TEMP_AGE_S - 10
+    os.utime(old_legacy, (ancient, ancient))
+    cc.clear_memo()
+    code, out, err = _run_child(cache)  # the real compiler: any build in this cache sweeps it
+    assert code == 0, err
+    assert _temporaries(cache) == sorted([live.name, young_legacy.name])
+
+
+@needs_compiler
+def test_two_processes_compile_the_same_library_at_once(tmp_path):
+    """Two processes asking for the same library at the same moment both load it; the compiler runs
+    once (the second builder waits on the build lock, then finds the library built)."""
+    cache = tmp_path / "cache"
+    log = tmp_path / "compiler_runs"
+    slow_cc = tmp_path / "slow_cc"
+    slow_cc.write_text(f"#!/bin/sh\necho run >> {log}\nsleep 1\nexec {cc.find_compiler()} \"$@\"\n")
+    slow_cc.chmod(0o755)
+    procs = [_child(cache, cc_path=slow_cc) for _ in range(2)]
+    results = [(p.wait(timeout=120), *p.communicate()) for p in procs]
+    print(results)
+    for code, out, err in results:
+        assert code == 0 and out.split()[0] == "42" and "rebuilding" not in err, err
+    assert log.read_text().count("run") == 1
+    assert _temporaries(cache) == []

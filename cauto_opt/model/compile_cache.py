@@ -12,6 +12,19 @@ the IK solver of :mod:`cauto_opt.analysis.ik.codegen`) goes through :func:`compi
 - **atomic install**: the compiler writes a uniquely named temporary file in the cache directory,
   which is then renamed over the final name (``os.replace``), so concurrent builders, parallel test
   workers or an interrupted build never leave a partial library under the final name;
+- **a manifest per library** (``<name>_<hash>.manifest.json``, see :func:`verify_library`): what was
+  built (the full sha256 of the source, the flags, the compiler) and the sha256 and size of the
+  library itself. The library is hashed and compared with its manifest *before* it is loaded, so a
+  truncated library (which would crash the process with SIGBUS inside ``dlopen``) or a replaced one
+  (whose constructor would run on load) is never loaded: it is rebuilt, with a one-line notice on
+  stderr. A library without a manifest (from an older cauto_opt) is rebuilt the same way;
+- **one builder at a time per library**: a build holds an exclusive lock on ``<name>_<hash>.lock``
+  (``fcntl.flock``, released by the kernel if the process dies) and looks at the cache again once
+  it holds it, so two processes asking for the same library at once build it once and both load it;
+- **stale temporary files removed**: temporary names carry the host and the process id of their
+  builder (``.<name>_<hash>.<host>.<pid>.<random>.tmp.so``); before building, files of a builder
+  that no longer runs on this host, and any temporary older than :data:`STALE_TEMP_AGE_S` (a live
+  build is killed by its timeout well before), are deleted. A concurrent build's files are kept;
 - **one flag set** (:data:`CFLAGS`) and **one timeout** (:data:`COMPILE_TIMEOUT_S`); the only
   choice a caller has is the optimisation level (``opt_level``, default 3): a lower level compiles
   a very large generated source several times faster, and runs it somewhat slower;
@@ -32,14 +45,21 @@ coordinate vector has any size.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import hashlib
+import json
 import logging
 import os
+import re
 import shutil
+import socket
+import stat
 import subprocess
+import sys
 import tempfile
-from collections.abc import Sequence
+import time
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -58,6 +78,8 @@ __all__ = [
     "COMPILE_TIMEOUT_S",
     "CompiledBatch",
     "CompiledLibrary",
+    "MANIFEST_FORMAT",
+    "STALE_TEMP_AGE_S",
     "cache_dir",
     "check_trusted",
     "c_source",
@@ -66,7 +88,10 @@ __all__ = [
     "compile_source",
     "compiled_batch",
     "find_compiler",
+    "manifest_path",
     "register_memo",
+    "remove_stale_temporaries",
+    "verify_library",
     "write_c_code",
 ]
 
@@ -85,6 +110,16 @@ DEFAULT_OPT_LEVEL = 3
 #: Seconds a single build may take (the IK solver, the largest generated source, takes a few).
 COMPILE_TIMEOUT_S = 300
 _OUTPUT_TAIL = 2000
+#: Age [s] beyond which any temporary file in the cache directory is a leftover: a live build is
+#: stopped by :data:`COMPILE_TIMEOUT_S` long before its files get this old.
+STALE_TEMP_AGE_S = 2 * COMPILE_TIMEOUT_S + 60
+#: Version of the manifest layout (a manifest of another version does not match: rebuilt).
+MANIFEST_FORMAT = 1
+_TEMP_SUFFIX = ".tmp"
+#: Temporary names of this module: ``.<stem>.<host>.<pid>.<random>.tmp.<ext>``.
+_TEMP_RE = re.compile(r"^\.(?P<stem>.+)\.(?P<host>[A-Za-z0-9-]+)\.(?P<pid>\d+)\.[A-Za-z0-9_]+\.tmp\.(?:c|so|json)$")
+#: Temporary names of older versions (``tempfile.mkstemp``: ``.<stem>.<8 random>.<ext>``): by age only.
+_LEGACY_TEMP_RE = re.compile(r"^\.(?P<stem>.+)\.[a-z0-9_]{8}\.(?:c|so)$")
 
 
 def find_compiler() -> str | None:
@@ -151,6 +186,8 @@ class CompiledLibrary:
 
 #: Libraries loaded (or builds failed) in this process, by library path (which encodes the hash).
 _MEMO: dict[Path, CompiledLibrary | CompileError] = {}
+#: Cache directories swept of stale temporary files in this process.
+_SWEPT: set[Path] = set()
 #: Callers' own in-process memos (e.g. the compiled FK per tendon count), emptied by clear_memo.
 _CALLER_MEMOS: list[dict[Any, Any]] = []
 
@@ -168,6 +205,7 @@ def clear_memo() -> None:
     this after changing ``$CC`` or ``$CAUTO_OPT_CACHE`` within a process (tests do).
     """
     _MEMO.clear()
+    _SWEPT.clear()
     for memo in _CALLER_MEMOS:
         memo.clear()
 
@@ -193,14 +231,157 @@ def _digest(source: str, compiler: str, flags: Sequence[str] = CFLAGS) -> str:
     return h.hexdigest()[:20]
 
 
+def _host_tag() -> str:
+    """This host's name reduced to ``[A-Za-z0-9-]`` (part of temporary names: pids are per host)."""
+    return re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname() or "host")[:32] or "host"
+
+
+def _temp_prefix(lib: Path) -> str:
+    return f".{lib.stem}.{_host_tag()}.{os.getpid()}."
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OSError):
+        return True  # exists (another user's), or cannot tell: keep its files
+    return True
+
+
+def remove_stale_temporaries(directory: Path, *, now: float | None = None) -> list[Path]:
+    """Delete the temporary files that killed or crashed builds left in ``directory``; return them.
+
+    A temporary file of this module names its builder's host and process id: it is stale if that
+    host is this one and the process no longer exists, or (any host, and files of older versions
+    that name no process) if it is older than :data:`STALE_TEMP_AGE_S`. The files of a build
+    running concurrently (in another process or test worker) are never touched.
+    """
+    now = time.time() if now is None else now
+    host = _host_tag()
+    removed = []
+    try:
+        entries = list(os.scandir(directory))
+    except OSError:
+        return removed
+    for entry in entries:
+        name = entry.name
+        m = _TEMP_RE.match(name)
+        if m is None and _LEGACY_TEMP_RE.match(name) is None:
+            continue
+        try:
+            st = entry.stat(follow_symlinks=False)
+        except OSError:
+            continue
+        stale = now - st.st_mtime > STALE_TEMP_AGE_S
+        if not stale and m is not None and m["host"] == host:
+            stale = not _pid_alive(int(m["pid"]))
+        if stale:
+            with contextlib.suppress(FileNotFoundError):  # another process removed it first
+                os.unlink(entry.path)
+                removed.append(Path(entry.path))
+    return removed
+
+
+def manifest_path(lib: Path) -> Path:
+    """The manifest of a cached library: ``<name>_<hash>.manifest.json`` next to ``<name>_<hash>.so``."""
+    return lib.with_suffix(".manifest.json")
+
+
+def _sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _expected_record(source: str, compiler: str, flags: Sequence[str]) -> dict[str, Any]:
+    return {"format": MANIFEST_FORMAT, "source_sha256": hashlib.sha256(source.encode()).hexdigest(),
+            "flags": list(flags), "compiler": compiler}  # fmt: skip
+
+
+def verify_library(lib: Path, expected: dict[str, Any]) -> str | None:
+    """Why the cached ``lib`` must not be loaded, or None if it matches its manifest.
+
+    The manifest must exist, be one JSON object whose build record (format, source hash, flags,
+    compiler) equals ``expected``, and record the size and sha256 of the library file as it is now.
+    The library is hashed here, before anyone loads it: a truncated or replaced file is found
+    without mapping it.
+    """
+    try:
+        st = lib.lstat()
+    except FileNotFoundError:
+        return "missing"
+    except OSError as exc:
+        return f"it cannot be read ({exc.strerror or exc})"
+    if stat.S_ISLNK(st.st_mode):
+        return "it is a symbolic link"
+    if not stat.S_ISREG(st.st_mode):
+        return "it is not a regular file"
+    man = manifest_path(lib)
+    try:
+        record = json.loads(man.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return "it has no manifest (built by an older version, or the build was interrupted)"
+    except (OSError, UnicodeError, ValueError) as exc:
+        return f"its manifest is unreadable ({exc.__class__.__name__})"
+    if not isinstance(record, dict):
+        return "its manifest is not a JSON object"
+    for key, value in expected.items():
+        if record.get(key) != value:
+            return f"its manifest records another {key.replace('_', ' ')}"
+    try:
+        size = st.st_size
+        digest = _sha256_file(lib)
+    except OSError as exc:
+        return f"it cannot be read ({exc.strerror or exc})"
+    if size != record.get("library_bytes"):
+        return f"it is {size} bytes, its manifest records {record.get('library_bytes')} (truncated or replaced)"
+    if digest != record.get("library_sha256"):
+        return "its sha256 differs from the one its manifest records (replaced)"
+    return None
+
+
+@contextlib.contextmanager
+def _build_lock(lib: Path) -> Iterator[None]:
+    """Hold the exclusive build lock of ``lib`` (``<name>_<hash>.lock``; a no-op without fcntl)."""
+    try:
+        import fcntl
+    except ImportError:  # no POSIX locks: concurrent builders still never see partial files (rename)
+        yield
+        return
+    fd = os.open(lib.with_suffix(".lock"), os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o600)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _write_atomic(path: Path, text: str, mode: int) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=_temp_prefix(path), suffix=f"{_TEMP_SUFFIX}.json")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.chmod(tmp, mode)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
 def _build(compiler: str, source: str, lib: Path, flags: Sequence[str] = CFLAGS) -> None:
-    """Compile ``source`` into ``lib`` atomically (temporary names in the same directory, then rename)."""
+    """Compile ``source`` into ``lib`` atomically (temporary names in the same directory, then
+    rename) and record it in its manifest (written after the library, also by rename)."""
     lib.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
     check_trusted(lib.parent)
-    fd, tmp_c = tempfile.mkstemp(dir=lib.parent, prefix=f".{lib.stem}.", suffix=".c")
+    prefix = _temp_prefix(lib)
+    fd, tmp_c = tempfile.mkstemp(dir=lib.parent, prefix=prefix, suffix=f"{_TEMP_SUFFIX}.c")
     with os.fdopen(fd, "w", encoding="utf-8") as fh:
         fh.write(source)
-    fd, tmp_so = tempfile.mkstemp(dir=lib.parent, prefix=f".{lib.stem}.", suffix=".so")
+    fd, tmp_so = tempfile.mkstemp(dir=lib.parent, prefix=prefix, suffix=f"{_TEMP_SUFFIX}.so")
     os.close(fd)
     cmd = (compiler, *flags, tmp_c, "-o", tmp_so, "-lm")
     try:
@@ -215,12 +396,47 @@ def _build(compiler: str, source: str, lib: Path, flags: Sequence[str] = CFLAGS)
             raise CompileError(f"compiling {lib.name} with {compiler} failed (exit status {proc.returncode}): {output or 'no output'}", cmd)
         os.chmod(tmp_so, 0o755)  # mkstemp made them private; a cache entry is an ordinary file
         os.chmod(tmp_c, 0o644)
+        record = {**_expected_record(source, compiler, flags), "library_bytes": os.path.getsize(tmp_so),
+                  "library_sha256": _sha256_file(Path(tmp_so))}  # fmt: skip
         os.replace(tmp_so, lib)  # atomic: nobody ever sees a partial library under the final name
         os.replace(tmp_c, lib.with_suffix(".c"))  # kept next to the library for inspection
+        _write_atomic(manifest_path(lib), json.dumps(record, indent=1) + "\n", 0o644)
     finally:
         for tmp in (tmp_so, tmp_c):
             if os.path.exists(tmp):
                 os.unlink(tmp)
+
+
+def _notice(lib: Path, reason: str) -> None:
+    """The one line a rebuild of a mismatching cache entry prints on stderr."""
+    print(f"cauto-opt: compile cache: {lib.name}: {reason}; rebuilding it", file=sys.stderr, flush=True)
+
+
+def _ensure_built(compiler: str, source: str, lib: Path, flags: Sequence[str]) -> None:
+    """Make ``lib`` a library that matches its manifest: check, else build under the build lock."""
+    expected = _expected_record(source, compiler, flags)
+    if lib.parent.is_dir():
+        check_trusted(lib.parent)
+        if lib.parent not in _SWEPT:  # once per process and directory: what killed builds left
+            _SWEPT.add(lib.parent)
+            remove_stale_temporaries(lib.parent)
+        if verify_library(lib, expected) is None:
+            return
+    lib.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+    check_trusted(lib.parent)
+    with _build_lock(lib):
+        reason = verify_library(lib, expected)  # again: another process may have built it meanwhile
+        if reason is None:
+            return
+        remove_stale_temporaries(lib.parent)
+        if reason != "missing":
+            _notice(lib, reason)
+        else:
+            _LOG.info("compiling %s with %s", lib, compiler)
+        _build(compiler, source, lib, flags)
+        reason = verify_library(lib, expected)
+        if reason is not None:  # someone changed it between our rename and our check
+            raise CompileError(f"the freshly built {lib} does not match its manifest: {reason}")
 
 
 def check_trusted(path: Path) -> None:
@@ -277,11 +493,10 @@ def compile_source(source: str, name: str, *, opt_level: int = DEFAULT_OPT_LEVEL
     if known is not None:
         return known
     try:
-        if not lib.is_file():
-            _LOG.info("compiling %s with %s", lib, compiler)
-            _build(compiler, source, lib, flags)
+        _ensure_built(compiler, source, lib, flags)
         check_trusted(lib.parent)
         check_trusted(lib)
+        check_trusted(manifest_path(lib))
         try:
             handle = ctypes.CDLL(str(lib))
         except OSError as exc:
