@@ -217,6 +217,14 @@ def build_report(directory: str | Path, progress: Progress = SILENT) -> Path:
     binding = _binding_data(study, res)
     binding_fig: list[tuple[str, Path]] = []
     sections: dict[str, list[tuple[str, Path]]] = {}
+    from cauto_opt.report.uncertainty_section import uncertainty_summary
+    from cauto_opt.study.uncertainty import worst_case_view
+
+    uncertainty = uncertainty_summary(study, res, artifacts)
+    uncertainty_fig: list[tuple[str, Path]] = []
+    # with the worst case, the figures of the objectives show what the method ranks by
+    fig_res = worst_case_view(study, res)
+    wc = " (worst case over the uncertainty box)" if study.worst_case else ""
 
     def add(fig: tuple[str, Path] | None) -> None:
         if fig is not None:
@@ -224,10 +232,11 @@ def build_report(directory: str | Path, progress: Progress = SILENT) -> Path:
 
     steps: list[tuple[str, Any]] = []
     if res.evaluations:
-        steps.append(("sensitivity", lambda: add(("Sensitivity to each design variable", plot_sensitivity(study, res, fig_dir)))))
+        steps.append(("sensitivity", lambda: add(("Sensitivity to each design variable" + wc,
+                                                  plot_sensitivity(study, fig_res, fig_dir)))))  # fmt: skip
         if len(study.objectives) >= 2:
-            steps.append(("Pareto front", lambda: add(("Pareto front", plot_pareto(study, res, fig_dir)))))
-        steps.append(("design grid", lambda: add(_heatmap(study, res, fig_dir))))
+            steps.append(("Pareto front", lambda: add(("Pareto front" + wc, plot_pareto(study, fig_res, fig_dir)))))
+        steps.append(("design grid", lambda: add(_heatmap(study, fig_res, fig_dir, wc))))
         if binding:
             steps.append(("binding limits", lambda: binding_fig.append(_binding_figure(study, binding, fig_dir))))
         else:
@@ -236,6 +245,15 @@ def build_report(directory: str | Path, progress: Progress = SILENT) -> Path:
     from cauto_opt.report.extra_figures import extra_figure_steps
     from cauto_opt.report.twin_sections import section_figure_steps
 
+    if uncertainty:
+        from cauto_opt.report.uncertainty_section import plot_uncertainty
+
+        def _uncertainty_figure() -> None:
+            png = plot_uncertainty(study, uncertainty, fig_dir)
+            if png is not None:
+                uncertainty_fig.append(("How the first objective moves with the uncertain parameters", png))
+
+        steps.append(("uncertainty", _uncertainty_figure))
     for note, draw in extra_figure_steps(study, res, artifacts, fig_dir):
         steps.append((note, lambda draw=draw: figures.extend(draw())))
     for note, draw in section_figure_steps(artifacts, fig_dir):
@@ -253,21 +271,29 @@ def build_report(directory: str | Path, progress: Progress = SILENT) -> Path:
         "method": study.method.value,
         "objectives": [{"metric": o.metric.value, "sense": o.sense.value} for o in study.objectives],
         "constraints": [{"metric": c.metric.value, "min": c.min, "max": c.max} for c in study.constraints],
-        "n_evaluations": len(evs),
+        "n_evaluations": len(res.evaluations),
         "n_feasible": int(sum(res.feasible)),
         "best": _design_record(res.best),
         "baseline": _design_record(res.baseline),
         "gain_over_baseline": _gains(study, res),
         "pareto_size": len(res.pareto),
-        "figures": [str(p.relative_to(directory)) for _, p in binding_fig + figures + [f for fs in sections.values() for f in fs]],
+        "figures": [str(p.relative_to(directory))
+                    for _, p in binding_fig + uncertainty_fig + figures + [f for fs in sections.values() for f in fs]],
         "tables": [str(p.relative_to(directory)) for p in tables],
         "extras": sorted(artifacts),
         "provenance": prov,
     }
+    if uncertainty is not None:
+        summary["uncertainty"] = uncertainty
     _write_atomic(directory / SUMMARY_NAME, json.dumps(_finite_json(summary), indent=2, allow_nan=False))
     binding_section = _binding_html(study, res, binding, binding_fig, directory)
+    from cauto_opt.report.html import figure_html
+    from cauto_opt.report.uncertainty_section import uncertainty_html
+
+    uncertainty_section = uncertainty_html(study, uncertainty,
+                                           lambda: "".join(figure_html(c, p, directory) for c, p in uncertainty_fig))  # fmt: skip
     html = render_html(study, res, summary, figures, tables, artifacts, directory, section_figures=sections,
-                       binding_html=binding_section)  # fmt: skip
+                       binding_html=binding_section, uncertainty_html=uncertainty_section)  # fmt: skip
     out = directory / REPORT_NAME
     _write_atomic(out, html)
     progress.advance(note="report.html")
@@ -275,9 +301,9 @@ def build_report(directory: str | Path, progress: Progress = SILENT) -> Path:
     return out
 
 
-def _heatmap(study: Study, res: StudyResults, fig_dir: Path) -> tuple[str, Path] | None:
+def _heatmap(study: Study, res: StudyResults, fig_dir: Path, note: str = "") -> tuple[str, Path] | None:
     heat = plot_grid_heatmap(study, res, fig_dir)
-    return None if heat is None else ("Objective over the design grid", heat)
+    return None if heat is None else ("Objective over the design grid" + note, heat)
 
 
 def _binding_data(study: Study, res: StudyResults) -> list[Any]:

@@ -23,9 +23,9 @@ from cauto_opt.report.labels import (
     values_text,
 )
 from cauto_opt.study.evaluate import Evaluation, TaskKind
-from cauto_opt.study.methods import StudyResults, scores
+from cauto_opt.study.methods import StudyResults, objective_value, scores
 from cauto_opt.study.metrics import METRICS, Metric
-from cauto_opt.study.schema import Sense, Study
+from cauto_opt.study.schema import Sense, Study, box_max_key, box_min_key
 
 __all__ = ["figure_html", "render_html"]
 
@@ -73,6 +73,19 @@ def _metric_cell(ev: Evaluation | None, metric: Metric) -> Any:
     return METRICS[metric].display(float(ev.result.metrics[metric.value]))
 
 
+def _objective_cell(study: Study, ev: Evaluation | None, objective: Any) -> Any:
+    """What ranks ``ev`` in ``objective`` (display units): the nominal metric, or its worst case over
+    the uncertainty box for a study with ``robust = "worst_case"``."""
+    if not study.worst_case:
+        return _metric_cell(ev, objective.metric)
+    v = math.nan if ev is None else objective_value(study, ev, objective)
+    return "-" if math.isnan(v) else METRICS[objective.metric].display(v)
+
+
+def _objective_heading(study: Study, objective: Any) -> str:
+    return metric_heading(objective.metric) + (" (worst case)" if study.worst_case else "")
+
+
 def _shown_metrics(study: Study) -> list[Metric]:
     return list(dict.fromkeys([o.metric for o in study.objectives] + [c.metric for c in study.constraints] + list(Metric)))
 
@@ -88,6 +101,11 @@ def _best_vs_baseline(study: Study, res: StudyResults) -> str:
     for m in _shown_metrics(study):
         if (res.baseline and m.value in res.baseline.result.metrics) or (res.best and m.value in res.best.result.metrics):
             rows.append([metric_label(m), metric_unit(m) or "-", _metric_cell(res.baseline, m), _metric_cell(res.best, m), m.value])
+    if study.worst_case:  # the worst case over the uncertainty box of the objectives (what the method ranks by)
+        for o in study.objectives:
+            key = box_min_key(o.metric) if o.sense is Sense.MAXIMIZE else box_max_key(o.metric)
+            rows.append([metric_label(o.metric) + ", worst case over the uncertainty box", metric_unit(o.metric) or "-",
+                         _objective_cell(study, res.baseline, o), _objective_cell(study, res.best, o), key])  # fmt: skip
     return _table(["quantity", "unit", "baseline (prototype)", "best", "CSV column (SI units)"], rows, left_cols=2)
 
 
@@ -122,6 +140,9 @@ def _selection_html(study: Study, res: StudyResults) -> str:
         text += "; designs equal in it (exactly: no tolerance) are ranked by " + ", then ".join(
             f"the {_sense_word(o.sense)} {metric_label(o.metric)}" for o in objs[1:])
     text += ". The baseline is not a candidate; it is shown for comparison."
+    if study.worst_case:
+        text += (" Objectives and constraints are taken at their worst over the uncertainty box (the nominal and every "
+                 "corner; see the section on the uncertain parameters), and the objective columns below show that worst case.")  # fmt: skip
     if study.method.value == "pareto":
         text += " The Pareto front below lists every candidate no other candidate beats in all objectives."
     parts = ["<h2>How the best design is chosen</h2>", f"<p>{_e(text)}</p>"]
@@ -142,8 +163,8 @@ def _selection_html(study: Study, res: StudyResults) -> str:
                 why = f"worse in the {metric_label(objs[0].metric)}"
             else:
                 why = f"ties with the best in the {', '.join(metric_label(o.metric) for o in objs[:k])}; worse in the {metric_label(objs[k].metric)}"
-        rows.append([i + 1, _values_text(e)] + [_metric_cell(e, o.metric) for o in objs] + [why])
-    header = ["rank", "design"] + [metric_heading(o.metric) for o in objs] + ["why not the best" if len(ranked) > 1 else "note"]
+        rows.append([i + 1, _values_text(e)] + [_objective_cell(study, e, o) for o in objs] + [why])
+    header = ["rank", "design"] + [_objective_heading(study, o) for o in objs] + ["why not the best" if len(ranked) > 1 else "note"]
     parts.append(f'<p class="note">The first {min(len(ranked), _RANKED_ROWS)} of {len(ranked)} candidates in that order:</p>')
     parts.append(_table(header, rows, left_cols=2, left_last=True))
     ties = [e for e in ranked[1:] if scores(study, e)[0] == best_sc[0]]
@@ -220,9 +241,9 @@ def _load_cases_html(study: Study) -> str:
 def _pareto_table(study: Study, res: StudyResults) -> str:
     if len(study.objectives) < 2 or not res.pareto:
         return ""
-    header = [key_heading(v.field) for v in study.variables] + [metric_heading(o.metric) for o in study.objectives]
+    header = [key_heading(v.field) for v in study.variables] + [_objective_heading(study, o) for o in study.objectives]
     rows = [
-        [e.values.get(v.field, "-") for v in study.variables] + [_metric_cell(e, o.metric) for o in study.objectives]
+        [e.values.get(v.field, "-") for v in study.variables] + [_objective_cell(study, e, o) for o in study.objectives]
         for e in res.pareto[:_MAX_PARETO_ROWS]
     ]
     note = f'<p class="note">{len(res.pareto)} non-dominated designs'
@@ -247,9 +268,11 @@ def render_html(
     directory: Path,
     section_figures: Mapping[str, Sequence[tuple[str, Path]]] | None = None,
     binding_html: str = "",
+    uncertainty_html: str = "",
 ) -> str:
     """The report as one HTML string (``section_figures``: figures shown inside the extras' sections;
-    ``binding_html``: the binding-limit section, figure embedded)."""
+    ``binding_html``: the binding-limit section, figure embedded; ``uncertainty_html``: the section of
+    the uncertainty box)."""
     parts = [f"<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>{_e(study.title)}</title>",
              f"<style>{_CSS}</style></head><body>", f"<h1>{_e(study.title)}</h1>"]  # fmt: skip
     if study.description:
@@ -281,6 +304,7 @@ def render_html(
                      f"{_e(metric_value_text(name, g['best']))}{_e(rel)}.</p>")  # fmt: skip
     parts.append(_selection_html(study, res))
     parts.append(binding_html or "")
+    parts.append(uncertainty_html or "")
     parts.append("<h2>Figures</h2>")
     parts.extend(_figure(c, p, directory) for c, p in figures)
     parts.append(_pareto_table(study, res))
