@@ -140,3 +140,17 @@ def test_calibration_section_with_a_calibrated_design(tmp_path):
     assert cal["rows"][0]["assumed"] == pytest.approx(kb) and cal["rows"][0]["calibrated"] == pytest.approx(1.6 * kb)
     assert cal["border"]["assumed"]["feasible_fraction"] != cal["border"]["calibrated"]["feasible_fraction"] or \
         cal["border"]["assumed"]["theta_feasible_per_direction_rad"] != cal["border"]["calibrated"]["theta_feasible_per_direction_rad"]
+
+
+def test_twin_replay_rows_name_the_moving_and_settling_slack_apart():
+    """The twin section shows the replay's slack while moving and while settling, each named; a
+    summary stored before they were split shows its one figure as the whole run's, settling included."""
+    from cauto_opt.report.twin_sections import _slack_rows
+
+    rows = _slack_rows({"move_end_s": 0.37, "slack_fraction_moving": [0.248, 0.0, 0.361, 0.0],
+                        "slack_fraction_settling": [0.03, 0.0, 0.037, 0.0], "slack_fraction_whole_run": [0.065, 0.0, 0.087, 0.0]})  # fmt: skip
+    assert len(rows) == 2
+    assert "while moving" in rows[0][0] and "0.37 s" in rows[0][0] and rows[0][1] == "[0.248, 0.000, 0.361, 0.000]"
+    assert "while settling" in rows[1][0] and rows[1][1] == "[0.030, 0.000, 0.037, 0.000]"
+    old = _slack_rows({"slack_fraction": [0.065, 0.0, 0.087, 0.0]})
+    assert len(old) == 1 and "whole run, settling included" in old[0][0]

@@ -139,7 +139,7 @@ def test_replay_summary_figures(design, fast_result):
     held = twin_modes(design)
     assert last["amplitude_after_0p5s_mm"] < last["amplitude_mm"]
     assert last["frequency_Hz"] == pytest.approx(held.modes[0].damped_frequency_Hz, rel=0.1)
-    assert all(0.0 <= x <= 1.0 for x in s["slack_fraction"])
+    assert all(0.0 <= x <= 1.0 for x in s["slack_fraction_moving"] + s["slack_fraction_settling"] + s["slack_fraction_whole_run"])
     assert max(s["tension_peak_N"]) <= design.tension_max_N + 1e-9
     assert s["tracking_error_mm"]["plan_converged"]
     assert s["tracking_error_mm"]["max"] > 2.0  # full speed: dynamics matter
@@ -156,7 +156,36 @@ def test_slow_replay_is_quasi_static(design, plans, fast_result):
     assert s["dynamic_error_mm"]["max"] < 0.1 * fast_result.summary["dynamic_error_mm"]["max"]
     assert abs(s["tracking_error_mm"]["max"] - s["model_offset_mm"]["max"]) <= s["dynamic_error_mm"]["max"] + 0.02
     assert s["tracking_error_mm"]["max"] < 1.0
-    assert s["slack_fraction"] == [0.0] * 4
+    assert s["slack_fraction_moving"] == [0.0] * 4 and s["slack_fraction_whole_run"] == [0.0] * 4
+
+
+def test_replay_slack_while_moving_is_counted_apart_from_the_settling(design, plans, fast_result):
+    """At the full servo limits a tendon goes slack during the 0 -> 10 -> 0 move. The summary's
+    moving fraction equals a count over the log (every step) up to the end of the motion read off
+    the CSV itself (the last row whose pulse widths differ from the row before); the settle time
+    does not dilute it: a replay settling 0.3 s instead of 2 s has the same moving fraction (the same
+    simulation up to the end of the move) and a larger whole-run one."""
+    with open(plans["fast"], newline="") as f:
+        rows = list(csv.reader(f))
+    us = [i for i, h in enumerate(rows[0]) if h.endswith("_us")]
+    data = rows[1:]
+    changed = [k for k in range(1, len(data)) if [data[k][i] for i in us] != [data[k - 1][i] for i in us]]
+    move_end = float(data[changed[-1]][0])
+    hdr = log_header(4)
+    ten = fast_result.log[:, [hdr.index(f"tension{i + 1}_N") for i in range(4)]]
+    moving = fast_result.log[:, 0] <= move_end + 1e-9
+    expect_moving = np.mean(ten[moving] < design.tension_min_N, axis=0)
+    s = fast_result.summary
+    assert s["move_end_s"] == pytest.approx(move_end, abs=1e-12)
+    assert np.max(expect_moving) > 0.2, expect_moving  # the case this test needs: a tendon slack for much of the move
+    np.testing.assert_allclose(s["slack_fraction_moving"], expect_moving, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(s["slack_fraction_settling"], np.mean(ten[~moving] < design.tension_min_N, axis=0), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(s["slack_fraction_whole_run"], np.mean(ten < design.tension_min_N, axis=0), rtol=0, atol=1e-15)
+    worst = int(np.argmax(expect_moving))
+    assert s["slack_fraction_whole_run"][worst] < 0.5 * s["slack_fraction_moving"][worst]  # 2 s of settling dilute the whole run
+    short = replay(design, read_servo_csv(design, plans["fast"]), settle_s=0.3).summary
+    assert short["slack_fraction_moving"] == s["slack_fraction_moving"]
+    assert short["slack_fraction_whole_run"][worst] > s["slack_fraction_whole_run"][worst]
 
 
 def test_replay_is_deterministic(design, plans, fast_result):

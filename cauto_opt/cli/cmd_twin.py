@@ -277,7 +277,9 @@ def run_replay(args: argparse.Namespace) -> int:
             rows.append((f"stop{i}_sway_mm", s["amplitude_mm"]))
             rows.append((f"stop{i}_sway_after_0.5s_mm", s["amplitude_after_0p5s_mm"]))
             rows.append((f"stop{i}_sway_Hz", s["frequency_Hz"]))
-        rows += [("slack_fraction", summary["slack_fraction"]), ("tension_peak_N", summary["tension_peak_N"]),
+        rows += [("move_end_s", summary["move_end_s"]), ("slack_fraction_moving", summary["slack_fraction_moving"]),
+                 ("slack_fraction_settling", "-" if summary["slack_fraction_settling"] is None else summary["slack_fraction_settling"]),
+                 ("tension_peak_N", summary["tension_peak_N"]),
                  ("servo_power_peak_W", summary["servo_power_peak_W"]), ("realtime_factor", summary["realtime_factor"]),
                  ("out", str(out))]  # fmt: skip
         emit(args, summary, rows)

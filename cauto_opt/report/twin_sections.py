@@ -190,6 +190,18 @@ def section_figures(artifacts: Mapping[str, Any], fig_dir: Path) -> dict[str, Fi
 # ---------------------------------------------------------------------------------------- HTML
 
 
+def _slack_rows(s: Mapping[str, Any]) -> list[list[str]]:
+    """Slack fractions of the replay summary, the move and the settling apart (a summary stored
+    before they were split has only the whole-run figure, shown as such)."""
+    if "slack_fraction_moving" not in s:
+        return [["slack fraction per tendon over the whole run, settling included (tension < tension_min)", _num(s["slack_fraction"], ".3f")]]
+    return [
+        [f"slack fraction per tendon while moving (start to the end of the planned motion, {_num(s['move_end_s'])} s; tension < tension_min)",
+         _num(s["slack_fraction_moving"], ".3f")],
+        ["slack fraction per tendon while settling (after the end of the motion)", _num(s.get("slack_fraction_settling"), ".3f")],
+    ]  # fmt: skip
+
+
 def _twin_html(tw: Mapping[str, Any], figs: Figures, figure: Callable[[str, Path], str]) -> str:
     s = tw["summary"]
     pr = tw["plan_replay"]
@@ -205,7 +217,7 @@ def _twin_html(tw: Mapping[str, Any], figs: Figures, figure: Callable[[str, Path
         ["of which the twin's own statics vs the plan (model offset), max [mm]", _num(s["model_offset_mm"]["max"])],
         ["residual sway after the final stop / from 0.5 s after it [mm]", f"{_num(pr['sway_mm'])} / {_num(pr['sway_after_0p5s_mm'])}"],
         ["sway frequency after the final stop [Hz]", _num(last.get("frequency_Hz"))],
-        ["slack fraction per tendon over the whole run (tension < tension_min)", _num(s["slack_fraction"], ".2f")],
+        *_slack_rows(s),
         ["peak tension per tendon [N] (limit)", f"{_num(ten)} ({_num(s['tension_limit_N'])})"],
         ["estimated servo power, peak / mean [W]", f"{_num(s['servo_power_peak_W'])} / {_num(s['servo_power_mean_W'])}"],
         ["MuJoCo stepping wall time [s] (simulated s per wall s; without the summary's statics)", f"{_num(s['wall_s'])} ({_num(s['realtime_factor'])}x)"],

@@ -37,8 +37,13 @@ of that equilibrium from the plan (``model_offset_mm``: vertebra chain vs single
 compliance); residual sway after each stop (the commands unchanged for at least ``min_stop_s``):
 largest distance of {S} from the twin's static equilibrium under the held command, the same from
 0.5 s after the stop on, and the dominant frequency (zero crossings of the largest deviation
-component); fraction of steps each tendon is slack (tension < ``tension_min_N``); tension peaks;
-estimated mechanical servo power (``sum_i F_i`` times the winding speed at the spool).
+component); fraction of steps each tendon is slack (tension < ``tension_min_N``), for the move and
+the settling apart: ``move_end_s`` is the instant the commands stop changing (the end of the
+planned motion; intermediate stops belong to the move), ``slack_fraction_moving`` counts the steps
+from the start to it, ``slack_fraction_settling`` the steps after it (the held final command and
+``settle_s``; None when there are none) and ``slack_fraction_whole_run`` all of them, so a longer
+settle dilutes only the last; tension peaks; estimated mechanical servo power (``sum_i F_i`` times
+the winding speed at the spool).
 """
 
 from __future__ import annotations
@@ -64,7 +69,8 @@ from cauto_opt.twin.engine import SimulationError, Twin, euler_zyx_from_matrix
 from cauto_opt.twin.mjcf import servo_linear_stiffness_N_per_m, twin_spec
 from cauto_opt.twin.statics import servo_held_equilibria, twin_statics
 
-__all__ = ["ReplayResult", "ServoCommands", "log_header", "read_servo_csv", "replay", "slew_limited", "start_at_rest", "write_log_csv"]
+__all__ = ["ReplayResult", "ServoCommands", "log_header", "move_end_s", "read_servo_csv", "replay", "slew_limited", "start_at_rest",
+           "write_log_csv"]
 
 #: Time after the last command that the run continues [s].
 SETTLE_S = 2.0
@@ -383,6 +389,17 @@ def replay(
     return ReplayResult(log=log, summary=summary, n_tendons=n)
 
 
+def move_end_s(commands: ServoCommands) -> float:
+    """End of the planned motion: the instant the commands stop changing (0 if they never change) [s].
+
+    It is the time of the first row of the final run of equal commands; earlier stops (the
+    commands held for a while, then changing again) are part of the move.
+    """
+    ang = commands.angles_rad
+    change = np.flatnonzero(np.any(ang[1:] != ang[:-1], axis=1))
+    return float(commands.time_s[change[-1] + 1]) if change.size else 0.0
+
+
 def _plan_positions(design: Design, angles: np.ndarray, payload_kg: float | None) -> tuple[np.ndarray, np.ndarray]:
     """Quasi-static plan (project model) at the given commands: positions of {S} [m] and convergence."""
     from cauto_opt.analysis.ik import forward_statics_from_servo_angles
@@ -446,6 +463,8 @@ def _summary(design, twin, commands, log, tension_steps, setpoint, dt, log_every
         })  # fmt: skip
 
     slack = tension_steps < design.tension_min_N
+    move_end = move_end_s(commands)
+    moving = np.arange(tension_steps.shape[0]) * dt <= move_end + _TIME_TOL_S
     peak_step = np.argmax(tension_steps, axis=0)
     # mechanical power at the spools: F times the winding speed of the paid-out length l_cmd + F/k
     k_lin = servo_linear_stiffness_N_per_m(design)
@@ -470,7 +489,10 @@ def _summary(design, twin, commands, log, tension_steps, setpoint, dt, log_every
                              "samples": int(sub.size)},  # fmt: skip
         "model_offset_mm": {"max": float(1e3 * np.max(off_arr)), "rms": float(1e3 * np.sqrt(np.mean(off_arr**2)))},
         "stops": stops,
-        "slack_fraction": np.mean(slack, axis=0).tolist(),
+        "move_end_s": move_end,
+        "slack_fraction_moving": np.mean(slack[moving], axis=0).tolist(),
+        "slack_fraction_settling": np.mean(slack[~moving], axis=0).tolist() if np.any(~moving) else None,
+        "slack_fraction_whole_run": np.mean(slack, axis=0).tolist(),
         "tension_peak_N": np.max(tension_steps, axis=0).tolist(),
         "tension_peak_time_s": (peak_step * dt).tolist(),
         "tension_limit_N": design.tension_max_N,

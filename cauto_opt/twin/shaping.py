@@ -4,11 +4,13 @@ For each plan the servo commands (pulse widths quantised as the controller recei
 ``trajectory --csv`` writes them) are replayed (:func:`cauto_opt.twin.replay.replay`, servo slew
 on) and reduced to
 
-* ``stop_s``: the instant the commands stop changing (the end of the move);
+* ``stop_s``: the instant the commands stop changing (the end of the move, the replay summary's
+  ``move_end_s``);
 * ``sway_mm``: largest distance of {S} from the twin's static equilibrium under the final command
   after that instant (the replay's last stop, ``amplitude_mm``), and ``sway_after_0p5s_mm``;
 * ``min_tension_moving_N`` and ``slack_fraction_moving``: the smallest tendon tension and the
-  fraction of steps with some tendon below ``tension_min_N``, from the first command to ``stop_s``.
+  fraction of steps with some tendon below ``tension_min_N``, from the first command to ``stop_s``
+  (the summary's ``slack_fraction_moving`` is the same window per tendon).
 
 :func:`perturbed_twin_design` builds the twin of a design whose stiffnesses (backbone, tendons,
 servo loop) and damping ratio differ from the ones the plan and its shaper assumed.
@@ -62,9 +64,7 @@ def perturbed_twin_design(design: Design, stiffness_scale: float = 1.0, damping_
 def replay_plan(design: Design, commands: ServoCommands, payload_kg: float | None = None, settle_s: float = 1.5) -> PlanReplay:
     """Replay commands in the twin of ``design`` and reduce them (see the module docstring)."""
     res = replay(design, commands, payload_kg=payload_kg, settle_s=settle_s)
-    ang = commands.angles_rad
-    change = np.flatnonzero(np.any(ang[1:] != ang[:-1], axis=1))
-    stop = float(commands.time_s[change[-1] + 1]) if change.size else 0.0
+    stop = float(res.summary["move_end_s"])
     stops = [s for s in res.summary["stops"] if abs(s["start_s"] - stop) < 1e-9]
     last = stops[-1] if stops else res.summary["stops"][-1]
     hdr = log_header(design.n_tendons)
