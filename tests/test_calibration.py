@@ -155,6 +155,9 @@ def test_cli_writes_a_valid_calibrated_design(logs, tmp_path, capsys):
     assert (tmp_path / "cal.report.json").is_file() and (tmp_path / "cal.residuals.png").stat().st_size > 1000
     assert data["dynamics"]["stops"] >= 3
     assert "calibrated from" in d.sources["structural_damping_ratio"]
+    from cauto_opt.study.calibration_extra import standard_error_text
+
+    assert float(standard_error_text(d.sources["structural_damping_ratio"])) == pytest.approx(data["dynamics"]["structural_damping_ratio_se"], rel=0.01)
 
 
 def test_dynamics_frequency_matches_twin_modes(logs):
@@ -284,3 +287,53 @@ def test_combining_stops_excludes_outliers_and_takes_the_spread():
     assert combine_stops([0.05]).standard_error is None and combine_stops([0.05]).value == 0.05
     with pytest.raises(InputError):
         combine_stops([0.05, 0.06], [1.0])
+
+
+_STIFFNESSES = ("bending_stiffness_Nm_per_rad", "axial_stiffness_N_per_m", "tendon_stiffness_N_per_m")
+
+
+@pytest.mark.slow
+def test_plain_plan_names_what_would_determine_each_stiffness(tmp_path, capsys):
+    """The plain plan (IMU only) determines no stiffness; for each it names a plan that does, and that
+    plan, built, determines it by the tool's own analysis with the stated error."""
+    base = ["calibrate", "plan", "--design", "larmbot", "--json"]
+    assert main([*base, "--out", str(tmp_path / "plain.csv")]) == 0
+    data = json.loads(capsys.readouterr().out)
+    det = data["determination"]["parameters"]
+    built: dict[tuple[str, ...], dict] = {}
+    for name in _STIFFNESSES:
+        e = det[name]
+        assert data["expected"]["standard_errors"][name] is None and not e["determined"]
+        assert e["determined_by"], (name, e["message"])
+        best = e["determined_by"][0]
+        opts = tuple(best["options"])
+        assert " ".join(opts) in e["message"] and "not determined: " in e["message"]
+        if opts not in built:
+            assert main([*base, *opts, "--out", str(tmp_path / f"alt{len(built)}.csv")]) == 0
+            built[opts] = json.loads(capsys.readouterr().out)
+        se = built[opts]["expected"]["standard_errors"][name]
+        assert se is not None and se == pytest.approx(best["standard_error"], rel=1e-6), (name, opts)
+        assert built[opts]["determination"]["parameters"][name]["determined"]
+    # k_t: no plan the tool writes determines it, with the IMU or with load cells
+    kt = det["torsional_stiffness_Nm_per_rad"]
+    alts = data["determination"]["alternatives"]
+    assert {a["sensors"] for a in alts} == {"IMU only", "IMU + load cells"}
+    assert all("torsional_stiffness_Nm_per_rad" not in a["determines"] for a in alts)
+    assert not kt["determined"] and kt["determined_by"] == [] and "no plan this tool writes determines it" in kt["message"]
+    # the applied torque would: the closed form for a yaw read at two holds under +-tau (regression slope
+    # 1/k_t, SE sigma / (tau sqrt(2 S))) gives SE(k_t) = k_t^2 sigma / (tau sqrt(2 S))
+    test = data["determination"]["torsion_test"]
+    k_t = load_design("larmbot").torsional_stiffness_Nm_per_rad
+    closed = k_t**2 * math.radians(0.1) / (test["torque_Nm"] * math.sqrt(2 * test["samples_per_hold"]))
+    assert test["determined"] and test["standard_error"] == pytest.approx(closed, rel=0.05)
+    assert f"± {test['standard_error']:.3g}" in kt["message"] and f"±{test['torque_Nm']:.3g} N m" in kt["message"]
+
+
+def test_problem_rejects_wrenches_of_the_wrong_shape(prior):
+    from cauto_opt.calibration.holds import Hold
+    from cauto_opt.calibration.problem import CalibrationProblem
+
+    h = Hold(source="t", start_s=0.0, end_s=1.0, first_line=2, commands_rad=np.full(4, math.radians(90.0)), imu_rad=np.zeros(3),
+             imu_sd_rad=np.zeros(3), tensions_N=None, tensions_sd_N=None, samples=10)  # fmt: skip
+    with pytest.raises(InputError, match=r"wrenches.*shape \(6, 2\)"):
+        CalibrationProblem(prior, [h, h], wrenches=np.zeros((6, 3)))

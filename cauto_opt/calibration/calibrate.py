@@ -300,40 +300,11 @@ def expected_errors(design: Design, hold_commands_rad: np.ndarray, samples_per_h
     """Standard errors the plan's holds would give at the prior design for the stated noise (no model error).
 
     The synthetic measurements are the prior's own predictions, so the residuals vanish and the
-    variance factor is 1: these are the errors of the noise alone.
+    variance factor is 1: these are the errors of the noise alone (:mod:`.advice`).
     """
-    from cauto_opt.twin.engine import euler_zyx_from_matrix
+    from cauto_opt.calibration.advice import assess, plan_jacobian
 
-    n = design.n_tendons
-    dummy = [Hold(source="plan", start_s=0.0, end_s=0.0, first_line=0, commands_rad=c, imu_rad=np.zeros(3),
-                  imu_sd_rad=np.zeros(3), tensions_N=np.zeros(n) if with_tensions else None,
-                  tensions_sd_N=None, samples=samples_per_hold) for c in hold_commands_rad]  # fmt: skip
-    problem = CalibrationProblem(design, dummy, noise, with_tensions)
-    y = problem.initial_equilibria()
-    from cauto_opt.model.backbone import model_functions
-
-    fk = model_functions(problem.model).fk
-    p = problem.model.parameter_vector(design)
-    holds = []
-    for h, hold in enumerate(dummy):
-        r, _, _ = fk(y[: problem.model.nq, h], p)
-        imu = euler_zyx_from_matrix(np.asarray(r))
-        holds.append(Hold(source="plan", start_s=0.0, end_s=0.0, first_line=0, commands_rad=hold.commands_rad, imu_rad=imu,
-                          imu_sd_rad=np.zeros(3), tensions_N=y[problem.model.nq :, h] if with_tensions else None,
-                          tensions_sd_N=None, samples=samples_per_hold))  # fmt: skip
-    problem = CalibrationProblem(design, holds, noise, with_tensions)
-    ev = problem.evaluate(np.zeros(len(problem.pset)), y)
-    z = ev["z"].T.ravel()
-    w = np.ones_like(z)
-    ps = problem.pset
-    cand = np.ones(len(ps), bool)
-    ident = identifiability(ev["J"], z, w, ps.names, ps.prior_sd, cand)
-    cov, _ = covariance(ev["J"], z, w, ident.determined, ~ident.determined, ps.prior_sd)
-    se = np.full(len(ps), np.nan)
-    se[ident.determined] = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    out = {}
-    for k, prm in enumerate(ps.parameters):
-        out[prm.name] = prm.standard_error(0.0, se[k]) if ident.determined[k] else None
-    return {"standard_errors": out, "undetermined": [x["name"] for x in ident.dropped], "dropped": ident.dropped,
-            "holds": len(holds), "samples_per_hold": samples_per_hold,
+    a = assess(plan_jacobian(design, hold_commands_rad, noise), samples_per_hold, with_tensions)
+    return {"standard_errors": a.standard_errors, "undetermined": [x["name"] for x in a.identifiability.dropped],
+            "dropped": a.identifiability.dropped, "holds": len(hold_commands_rad), "samples_per_hold": samples_per_hold,
             "noise": {"imu_deg": noise.imu_deg, "tension_N": noise.tension_N if with_tensions else None}}  # fmt: skip

@@ -94,7 +94,7 @@ def fit(
     dfull = ca.DM(dfix) + ca.DM(sel) @ dfree
     ymat = ca.reshape(x[nf:], ny, H)
     dm = ca.repmat(dfull, 1, H)
-    g = problem.g_expr.map(H)(ymat, dm, ca.DM(problem.commands))
+    g = problem.g_expr.map(H)(ymat, dm, ca.DM(problem.commands), ca.DM(problem.wrenches))
     e = problem.e_expr.map(H)(ymat, dm, ca.DM(problem.r_meas), ca.DM(problem.f_meas))[:ne, :]
     s = np.ones((ne, 1)) if scale is None else scale
     r = e / ca.DM(problem.sigma * s)

@@ -29,6 +29,7 @@ import numpy as np
 
 from cauto_opt.calibration.holds import Hold
 from cauto_opt.calibration.parameters import ParameterSet, parameter_set
+from cauto_opt.errors import InputError
 from cauto_opt.model.backbone import BackboneModel, backbone_model_for
 from cauto_opt.model.design import STANDARD_GRAVITY_M_S2, Design
 from cauto_opt.model.servo import held_tendon_compliance_m_per_N
@@ -61,14 +62,15 @@ def rotation_zyx_casadi(roll, pitch, yaw):
 
 @functools.lru_cache(maxsize=8)
 def _hold_functions(design: Design, model: BackboneModel, pset: ParameterSet) -> tuple[ca.Function, ...]:
-    """``G(y, d, cmd) -> constraints (ny,)`` and ``E(y, d, Rm, Fm) -> (e_imu (3,), e_F (n,))``: with
-    their Jacobians (sensitivities) and without (the NLP)."""
+    """``G(y, d, cmd, w) -> constraints (ny,)`` (``w`` a known external wrench on the top, (6,)) and
+    ``E(y, d, Rm, Fm) -> (e_imu (3,), e_F (n,))``: with their Jacobians (sensitivities) and without (the NLP)."""
     n, nq = model.n_tendons, model.nq
     y = ca.SX.sym("y", nq + n)
     d = ca.SX.sym("d", len(pset))
     cmd = ca.SX.sym("cmd", n)
     rm = ca.SX.sym("Rm", 9)
     fm = ca.SX.sym("Fm", n)
+    wr = ca.SX.sym("w", 6)
     q, f = y[:nq], y[nq:]
     v = pset.values(d)
 
@@ -86,7 +88,7 @@ def _hold_functions(design: Design, model: BackboneModel, pset: ParameterSet) ->
     mount = [get(f"imu_mount_{a}_deg", 0.0) * (math.pi / 180) for a in ("roll", "pitch", "yaw")]
     geom = design.geometry_vector()
     params = ca.vertcat(*[float(x) for x in geom], kb, kc, kt, design.vertebra_mass_kg)
-    load = ca.vertcat(mass, design.carried_com_m[0], design.carried_com_m[1], h, 0.0, 0.0, -STANDARD_GRAVITY_M_S2, *([0.0] * 6))
+    load = ca.vertcat(mass, design.carried_com_m[0], design.carried_com_m[1], h, 0.0, 0.0, -STANDARD_GRAVITY_M_S2, wr)
     ex = statics_expressions(model, q, params, f, load)
     scale0 = np.asarray(model.stiffness_scale(list(model.parameter_vector(design))), float)
     res = ex["residual"] / ca.DM(scale0)
@@ -109,10 +111,10 @@ def _hold_functions(design: Design, model: BackboneModel, pset: ParameterSet) ->
     am = r_pred.T @ r_meas
     e_imu = 0.5 * ca.vertcat(am[2, 1] - am[1, 2], am[0, 2] - am[2, 0], am[1, 0] - am[0, 1])
     e_f = f - fm
-    gfun = ca.Function("calib_hold_g", [y, d, cmd], [g, ca.jacobian(g, y), ca.jacobian(g, d)], ["y", "d", "cmd"], ["g", "g_y", "g_d"])
+    gfun = ca.Function("calib_hold_g", [y, d, cmd, wr], [g, ca.jacobian(g, y), ca.jacobian(g, d)], ["y", "d", "cmd", "w"], ["g", "g_y", "g_d"])
     e = ca.vertcat(e_imu, e_f)
     efun = ca.Function("calib_hold_e", [y, d, rm, fm], [e, ca.jacobian(e, y), ca.jacobian(e, d)], ["y", "d", "Rm", "Fm"], ["e", "e_y", "e_d"])
-    g_only = ca.Function("calib_hold_g0", [y, d, cmd], [g])
+    g_only = ca.Function("calib_hold_g0", [y, d, cmd, wr], [g])
     e_only = ca.Function("calib_hold_e0", [y, d, rm, fm], [e])
     return gfun, efun, g_only, e_only
 
@@ -128,9 +130,14 @@ class CalibrationProblem:
     noise : NoiseModel
     use_tensions : bool
         Fit the logged tensions (all holds must have them).
+    wrenches : array_like, shape (6, H), optional
+        Known external wrench on the top at each hold (:class:`~cauto_opt.model.statics.Load`
+        ``wrench``) [N, N m]; zero by default (logs record none: the plan's advice uses it to
+        evaluate holds under an applied load).
     """
 
-    def __init__(self, design: Design, holds: list[Hold], noise: NoiseModel | None = None, use_tensions: bool | None = None) -> None:
+    def __init__(self, design: Design, holds: list[Hold], noise: NoiseModel | None = None, use_tensions: bool | None = None,
+                 wrenches: np.ndarray | None = None) -> None:  # fmt: skip
         self.design = design
         self.model = backbone_model_for(design)
         self.pset = parameter_set(design)
@@ -143,6 +150,12 @@ class CalibrationProblem:
         self.ny = self.model.nq + n
         self.ne = 3 + (n if self.use_tensions else 0)
         self.commands = np.array([h.commands_rad for h in self.holds]).T  # (n, H)
+        self.wrenches = np.zeros((6, len(self.holds)))
+        if wrenches is not None:
+            w = np.asarray(wrenches, float)
+            if w.shape != self.wrenches.shape or not np.all(np.isfinite(w)):
+                raise InputError("wrenches", w.tolist(), f"finite wrenches of shape (6, {len(self.holds)}) [N, N m]")
+            self.wrenches = w
         from cauto_opt.calibration.holds import rotation_zyx
 
         self.r_meas = np.array([rotation_zyx(*h.imu_rad).reshape(-1) for h in self.holds]).T  # (9, H)
@@ -167,9 +180,13 @@ class CalibrationProblem:
         from cauto_opt.model.statics import Load
 
         design = self.design if d is None else self.design_for(d, np.ones(len(self.pset), bool))
-        res = forward_statics_from_servo_angles(design, np.clip(self.commands.T, 0.0, math.radians(design.servo_range_deg)), Load.from_design(design))
-        y = np.hstack([np.asarray(res.coordinates).reshape(self.n_holds, -1), np.asarray(res.tensions_N).reshape(self.n_holds, -1)])
-        return y.T
+        cmds = np.clip(self.commands.T, 0.0, math.radians(design.servo_range_deg))
+        y = np.empty((self.ny, self.n_holds))
+        for w in np.unique(self.wrenches.T, axis=0):  # one batch per distinct applied wrench
+            cols = np.flatnonzero(np.all(self.wrenches.T == w, axis=1))
+            res = forward_statics_from_servo_angles(design, cmds[cols], Load.from_design(design, wrench=w))
+            y[:, cols] = np.hstack([np.asarray(res.coordinates).reshape(cols.size, -1), np.asarray(res.tensions_N).reshape(cols.size, -1)]).T
+        return y
 
     def design_for(self, d: np.ndarray, mask: np.ndarray) -> Design:
         """The prior design with the parameters in ``mask`` set from d (IMU mounting excluded)."""
@@ -202,7 +219,7 @@ class CalibrationProblem:
         """
         H, P = self.n_holds, len(self.pset)
         dm = np.repeat(np.asarray(d, float)[:, None], H, axis=1)
-        g, g_y, g_d = self.g_fun.map(H)(y, dm, self.commands)
+        g, g_y, g_d = self.g_fun.map(H)(y, dm, self.commands, self.wrenches)
         e, e_y, e_d = self.e_fun.map(H)(y, dm, self.r_meas, self.f_meas)
         g, e = np.asarray(g), np.asarray(e)[: self.ne]
         g_y = np.asarray(g_y).reshape(self.ny, H, self.ny)

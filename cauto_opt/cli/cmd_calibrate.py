@@ -87,9 +87,9 @@ def run(args: argparse.Namespace) -> int:
         if dyn.structural_damping_ratio is not None:
             files = ", ".join(Path(s).name for s in args.inputs)
             src = dict(calibrated.sources)
-            se = f"± {dyn.structural_damping_ratio_se:.2g}; " if dyn.structural_damping_ratio_se is not None else ""
-            src["structural_damping_ratio"] = (f"calibrated from {files} ({se}median over {dyn.report['structural_damping_ratio_stops']} "
-                                               "stops, each mapped through the twin at its own pose)")  # fmt: skip
+            se = f" (± {dyn.structural_damping_ratio_se:.2g})" if dyn.structural_damping_ratio_se is not None else ""
+            src["structural_damping_ratio"] = (f"calibrated from {files}{se}: median over {dyn.report['structural_damping_ratio_stops']} "
+                                               "stops, each mapped through the twin at its own pose")  # fmt: skip
             calibrated = calibrated.replace(structural_damping_ratio=dyn.structural_damping_ratio, sources=src)
     out.write_text(json.dumps(design_to_dict(calibrated), indent=2) + "\n", encoding="utf-8")
     report_path.write_text(json.dumps(to_jsonable(report), indent=2) + "\n", encoding="utf-8")
@@ -138,14 +138,19 @@ def run_plan(args: argparse.Namespace) -> int:
     plan = excitation_plan(design, settings)
     write_plan_csv(out, design, plan)
     samples = max(1, int(round((plan.hold_s - plan.settle_s) * args.imu_rate_hz)))
-    exp = expected_errors(design, plan.hold_commands_rad, samples, NoiseModel(args.imu_noise_deg, args.tension_noise_n), args.with_tensions)
+    noise = NoiseModel(args.imu_noise_deg, args.tension_noise_n)
+    exp = expected_errors(design, plan.hold_commands_rad, samples, noise, args.with_tensions)
+    from cauto_opt.calibration.advice import advise
+
+    det = advise(design, settings, plan, samples, args.imu_rate_hz, noise, args.with_tensions)
     data = {"file": str(out), "duration_s": float(plan.time_s[-1]), "holds": int(plan.hold_commands_rad.shape[0]),
-            "hold_s": plan.hold_s, "settle_s": plan.settle_s, "first_mode": plan.first_mode, "expected": exp}  # fmt: skip
+            "hold_s": plan.hold_s, "settle_s": plan.settle_s, "first_mode": plan.first_mode, "expected": exp,
+            "determination": det}  # fmt: skip
     rows = [("file", str(out)), ("duration [s]", f"{plan.time_s[-1]:.1f}"), ("holds", data["holds"]),
             ("hold / settle [s]", f"{plan.hold_s:.2f} / {plan.settle_s:.2f}"),
             ("expected SE for", f"IMU {args.imu_noise_deg:g} deg RMS at {args.imu_rate_hz:g} Hz"
              + (f", tensions {args.tension_noise_n:g} N" if args.with_tensions else ", no load cells"))]  # fmt: skip
-    for k, v in exp["standard_errors"].items():
-        rows.append((k, f"± {v:.3g}" if v is not None else "not determined by this plan"))
+    for k in exp["standard_errors"]:
+        rows.append((k, det["parameters"][k]["message"]))
     emit(args, data, rows)
     return 0
