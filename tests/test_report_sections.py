@@ -5,7 +5,9 @@ import base64
 import dataclasses
 import json
 import re
+import shlex
 import textwrap
+from html import escape as html_escape
 
 import pytest
 
@@ -60,7 +62,7 @@ def _run(tmp, extras, design=None):
 
 @pytest.fixture(scope="module")
 def twin_report(tmp_path_factory):
-    return _run(tmp_path_factory.mktemp("twin"), ["twin", "shaped_trajectories", "calibration"])
+    return _run(tmp_path_factory.mktemp("twin"), ["experiment_trajectory", "twin", "shaped_trajectories", "calibration"])
 
 
 def _embedded(html):
@@ -102,6 +104,41 @@ def test_shaped_rows_are_the_stored_replays(twin_report):
     assert sh["pretension_N"] >= sh["default_pretension_N"] > 0
     assert sh["rows"]["auto"]["slack_fraction_moving"] == 0.0
     assert sh["rows"]["auto"]["min_tension_moving_N"] >= sh["tension_min_N"]
+
+
+def _cli_plan(command, capsys):
+    """``--report-json`` of a ``cauto-opt trajectory`` command line."""
+    capsys.readouterr()
+    assert main([*shlex.split(command)[1:], "--report-json"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_report_shows_the_plans_the_command_makes(twin_report, capsys):
+    """One story: the report's experiment trajectory and its twin replays are exactly what
+    ``cauto-opt trajectory --path experiment`` plans by default, and the unshaped plan beside it is
+    what its label's command plans (the CLI, run here, is the independent computation)."""
+    from cauto_opt.study.storage import DATABASE_NAME, StudyStore
+
+    with StudyStore.open_existing(twin_report / DATABASE_NAME) as st:
+        art = st.artifacts()
+    et, tw, sh = art["experiment_trajectory"], art["twin"], art["shaped_trajectories"]
+    cli = _cli_plan("cauto-opt trajectory --path experiment", capsys)
+    pre = cli["tension_forecast"]["pretension_N"]
+    for k in ("duration_s", "max_bending_angle_deg", "samples", "max_bending_angular_acceleration_rad_s2"):
+        assert et["summary"][k] == pytest.approx(cli[k], rel=1e-9, abs=1e-12), k
+    assert et["command"] == tw["command"] == sh["commands"]["auto"] == "cauto-opt trajectory --path experiment"
+    assert et["summary"]["tension_forecast"]["forecast_max_N"] == pytest.approx(cli["tension_forecast"]["forecast_max_N"], rel=1e-9)
+    assert et["pretension_N"] == tw["pretension_N"] == sh["pretension_N"] == pytest.approx(pre, rel=1e-12)
+    assert tw["summary"]["command_duration_s"] == pytest.approx(cli["duration_s"], abs=1e-9)  # the twin replays that plan
+    un = et["unshaped"]
+    assert un["command"] == tw["unshaped"]["command"] == sh["commands"]["none"]
+    assert "--shaping none" in un["command"] and un["pretension_N"] == pytest.approx(pre, rel=1e-9)
+    cli_u = _cli_plan(un["command"], capsys)
+    for k in ("duration_s", "max_bending_angle_deg", "samples"):
+        assert un["summary"][k] == pytest.approx(cli_u[k], rel=1e-9, abs=1e-12), k
+    assert tw["unshaped"]["summary"]["command_duration_s"] == pytest.approx(cli_u["duration_s"], abs=1e-9)
+    html = (twin_report / "report.html").read_text()
+    assert html.count(html_escape(un["command"])) >= 3 and "unshaped, same pretension" in html
 
 
 def test_rebuild_does_not_run_the_twin(twin_report, monkeypatch):

@@ -8,6 +8,8 @@ import sys
 
 import numpy as np
 
+# the command's defaults: the default request, which the study report's experiment plans use too
+from cauto_opt.analysis.trajectory_request import DEFAULT_REQUEST, SHAPINGS
 from cauto_opt.cli.common import add_model_argument, design_from_args, emit, finite_float, to_jsonable
 from cauto_opt.errors import InputError
 
@@ -16,9 +18,9 @@ EXPERIMENT = "experiment"
 
 def add_statics_arguments(p: argparse.ArgumentParser) -> None:
     """``--payload-kg`` and ``--pretension-n``: the load and tension level of the commanded servo angles."""
-    p.add_argument("--payload-kg", type=finite_float("--payload-kg"), default=None,
+    p.add_argument("--payload-kg", type=finite_float("--payload-kg"), default=DEFAULT_REQUEST.payload_kg,
                    help="carried mass the servo commands hold [kg] (default: the design's carried_mass_kg)")
-    p.add_argument("--pretension-n", type=finite_float("--pretension-n"), default=None,
+    p.add_argument("--pretension-n", type=finite_float("--pretension-n"), default=DEFAULT_REQUEST.pretension_N,
                    help="tendon pretension of the inverse statics [N] (stream default: 4 x tension_min_N, raised if "
                    "needed; trajectory default: chosen per plan so that the forecast tensions while moving stay above "
                    "tension_min_N, with +-20 %% stiffness and damping error)")
@@ -31,17 +33,14 @@ def statics_from_args(args: argparse.Namespace):  # -> StaticsSettings (lazy imp
     return StaticsSettings(payload_kg=args.payload_kg, pretension_N=args.pretension_n)
 
 
-SHAPINGS = ("none", "zv", "zvd", "ei", "auto")
-
-
 def add_shaping_arguments(p: argparse.ArgumentParser) -> None:
     """``--shaping``, ``--mode-hz`` and ``--mode-damping``: the input shaper of the commands."""
-    p.add_argument("--shaping", choices=SHAPINGS, default="auto",
+    p.add_argument("--shaping", choices=SHAPINGS, default=DEFAULT_REQUEST.shaping,
                    help="input shaper against the first bending mode (default auto: ZVD at the model's mode where the "
                    "plan stops, period rounded down to the sample grid); none: the plain Ruckig plan")
-    p.add_argument("--mode-hz", type=finite_float("--mode-hz"), default=None,
+    p.add_argument("--mode-hz", type=finite_float("--mode-hz"), default=DEFAULT_REQUEST.mode_hz,
                    help="mode frequency the shaper cancels [Hz] (default: the vertebra-chain model's first bending mode)")
-    p.add_argument("--mode-damping", type=finite_float("--mode-damping"), default=None,
+    p.add_argument("--mode-damping", type=finite_float("--mode-damping"), default=DEFAULT_REQUEST.mode_damping,
                    help="damping ratio of that mode (default: the model's)")
 
 
@@ -67,9 +66,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--design", default="larmbot", help="preset name (larmbot) or design file (.json/.toml)")
     add_model_argument(p)
     p.add_argument("--path", required=True, help="'experiment' (paper Sec. 3.2, four loops) or a waypoint file")
-    p.add_argument("--rate", type=finite_float("--rate"), default=100.0, help="sampling rate [Hz] (default 100)")
-    p.add_argument("--speed-fraction", type=finite_float("--speed-fraction"), default=1.0,
-                   help="fraction of the servo velocity/acceleration/jerk limits (default 1)")
+    d = DEFAULT_REQUEST
+    p.add_argument("--rate", type=finite_float("--rate"), default=d.rate_hz, help=f"sampling rate [Hz] (default {d.rate_hz:g})")
+    p.add_argument("--speed-fraction", type=finite_float("--speed-fraction"), default=d.speed_fraction,
+                   help=f"fraction of the servo velocity/acceleration/jerk limits (default {d.speed_fraction:g})")
     p.add_argument("--stop-at-waypoints", action="store_true", help="rest at every waypoint instead of passing through")
     add_statics_arguments(p)
     add_shaping_arguments(p)
@@ -81,15 +81,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    from cauto_opt.analysis.trajectory import (
-        PassThrough,
-        PlannerSettings,
-        experiment_path,
-        plan_waypoints,
-        planning_space,
+def request_from_args(args: argparse.Namespace):  # -> TrajectoryRequest
+    """The :class:`~cauto_opt.analysis.trajectory_request.TrajectoryRequest` of the options."""
+    from cauto_opt.analysis.trajectory_request import TrajectoryRequest
+
+    if args.mode_hz is not None and not args.mode_hz > 0.0:
+        raise InputError("--mode-hz", args.mode_hz, "a frequency > 0 Hz")
+    return TrajectoryRequest(
+        rate_hz=args.rate, speed_fraction=args.speed_fraction, stop_at_waypoints=args.stop_at_waypoints,
+        shaping=args.shaping, mode_hz=args.mode_hz, mode_damping=args.mode_damping,
+        payload_kg=args.payload_kg, pretension_N=args.pretension_n,
     )
+
+
+def run(args: argparse.Namespace) -> int:
     from cauto_opt.analysis.trajectory.files import read_waypoint_file
+    from cauto_opt.analysis.trajectory_request import plan_request
     from cauto_opt.drive.formats import (
         check_output_file,
         write_joint_trajectory_json,
@@ -106,36 +113,13 @@ def run(args: argparse.Namespace) -> int:
         if value:
             check_output_file(option, value, suffixes)
     design = design_from_args(args)
-    settings = PlannerSettings(
-        rate_hz=args.rate,
-        pass_through=PassThrough.STOP if args.stop_at_waypoints else PassThrough.BLEND,
-        speed_fraction=args.speed_fraction,
-    )
-    from cauto_opt.analysis.trajectory.tensions import forecast_tensions, plan_taut
-
+    request = request_from_args(args)
     waypoints = None if args.path == EXPERIMENT else read_waypoint_file(args.path)
-    statics = statics_from_args(args)
-
-    def make_plan(space):
-        path = experiment_path(space) if waypoints is None else waypoints
-        path.check_inside(space)  # names a bad waypoint before the shaper's mode is computed there
-        return plan_waypoints(space, path, settings, shaper_from_args(args, space, path.points[-1], settings.rate_hz))
-
-    if args.pretension_n is None:
-        # the pretension is chosen per plan: the smallest (from the default on) whose forecast tensions
-        # while moving stay above the floor (cauto_opt.analysis.trajectory.tensions)
-        taut = plan_taut(design, make_plan, statics)
-        result, forecast = taut.result, taut.summary()
-    else:
-        result = make_plan(planning_space(design, statics))
-        fc = forecast_tensions(result.trajectory) if np.all(np.isfinite(result.trajectory.servo_angles_rad)) else None
-        forecast = fc.summary(design) if fc is not None else {}
-        forecast["pretension_choice"] = "given (--pretension-n)"
-        if fc is not None and fc.min_N < fc.floor_N(design):
-            forecast["warning"] = (f"forecast tension {fc.min_N:.3g} N below the floor {fc.floor_N(design):.3g} N while moving: "
-                                   "tendons may go slack (omit --pretension-n to choose it per plan)")  # fmt: skip
-    summary = result.summary()
-    summary["tension_forecast"] = forecast
+    # without --pretension-n the pretension is chosen per plan: the smallest (from the default on) whose
+    # forecast tensions while moving stay above the floor (cauto_opt.analysis.trajectory.tensions)
+    plan = plan_request(design, request, waypoints)
+    result = plan.result
+    summary = plan.summary()
     if not np.all(np.isfinite(result.trajectory.servo_angles_rad)):
         summary["not_written"] = "commands undefined at some samples (inverse statics failed): no command files written"
         args.csv = args.json = None

@@ -83,12 +83,33 @@ def extras_html(artifacts: Mapping[str, Any]) -> str:
         parts.append(_tendon_range_html(artifacts[Extra.TENDON_RANGE.value]))
     traj = artifacts.get(Extra.EXPERIMENT_TRAJECTORY.value)
     if traj is not None:
-        parts.append("<h2>Experiment trajectory (paper section 3.2)</h2>")
-        rows = []
-        for k, v in traj.get("summary", {}).items():
-            name, unit = key_label(k)
-            rows.append([name, unit or "-", v])
-        parts.append(_rows_html(["quantity", "unit", "value"], rows))
+        parts.append(_trajectory_html(traj))
+    return "\n".join(parts)
+
+
+def _trajectory_html(traj: Mapping[str, Any]) -> str:
+    """The stored experiment plans: the command's default and, labelled, the unshaped one beside it."""
+    parts = ["<h2>Experiment trajectory (paper section 3.2)</h2>"]
+    plans = [traj] + ([traj["unshaped"]] if traj.get("unshaped") else [])
+    if "command" not in traj:  # stored by an earlier version: one plan, options not recorded
+        header = ["quantity", "unit", "value"]
+    else:
+        if traj.get("default_error"):
+            parts.append(f'<p class="note">The command\'s default, <code>{_e(traj["default_command"])}</code>, fails for '
+                         f'this design: {_e(traj["default_error"])}. Shown instead: <code>{_e(traj["command"])}</code>.</p>')  # fmt: skip
+        else:
+            parts.append(f'<p class="note">First column: what <code>{_e(traj["command"])}</code> plans by default '
+                         f'(shaping {_e(traj["shaping"])}, pretension chosen per plan: {traj["pretension_N"]:.4g} N), the plan '
+                         'the twin sections replay. Second column: the same path unshaped at the same pretension, '
+                         'so the two differ by the shaping alone.</p>')  # fmt: skip
+        header = ["quantity", "unit"] + [f"{'default' if i == 0 and not traj.get('default_error') else 'unshaped'}: {p['command']}"
+                                         for i, p in enumerate(plans)]  # fmt: skip
+    keys = list(dict.fromkeys(k for p in plans for k in p.get("summary", {})))
+    rows = []
+    for k in keys:
+        name, unit = key_label(k)
+        rows.append([name, unit or "-", *(p.get("summary", {}).get(k, "-") for p in plans)])
+    parts.append(_rows_html(header, rows))
     return "\n".join(parts)
 
 
@@ -110,8 +131,11 @@ def extra_figure_steps(study: Study, res: StudyResults, artifacts: Mapping[str, 
     if traj is not None and "samples" in traj:
         from cauto_opt.report.trajectory_figure import plot_trajectory
 
+        what = f"{traj['command']} (solid)" if "command" in traj else "as stored"
+        if traj.get("unshaped"):
+            what += f" and {traj['unshaped']['command']} (dashed)"
         steps.append(("experiment trajectory",
-                      lambda: [("Experiment trajectory of the baseline (paper section 3.2)", plot_trajectory(traj, fig_dir))]))  # fmt: skip
+                      lambda: [(f"Experiment trajectory of the baseline (paper section 3.2): {what}", plot_trajectory(traj, fig_dir))]))  # fmt: skip
     return steps
 
 

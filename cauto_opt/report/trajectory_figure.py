@@ -1,5 +1,6 @@
 """Figure of the stored experiment trajectory: path in the bending plane with the workspace border,
-bending angle and direction against time, servo angles against time."""
+bending angle and direction against time, servo angles against time; the plan shown solid and,
+where stored, the unshaped plan beside it dashed."""
 
 from __future__ import annotations
 
@@ -18,36 +19,46 @@ from cauto_opt.report.figures import save_figure  # noqa: E402
 __all__ = ["plot_trajectory"]
 
 
+def _label(plan: Mapping[str, Any], fallback: str) -> str:
+    return f"{fallback} (shaping {plan['shaping']}, {plan['pretension_N']:.4g} N)" if "shaping" in plan else fallback
+
+
 def plot_trajectory(traj: Mapping[str, Any], directory: Path) -> Path:
     """Draw the stored trajectory (see :func:`cauto_opt.study.trajectory_extra.experiment_trajectory`)."""
-    s = traj["samples"]
-    t = np.asarray(s["time_s"])
+    shown = "unshaped" if traj.get("default_error") else ("default" if "command" in traj else "trajectory")
+    plans = [(traj, _label(traj, shown), "-")]
+    if traj.get("unshaped"):
+        plans.append((traj["unshaped"], _label(traj["unshaped"], "unshaped"), "--"))
     fig = plt.figure(figsize=(11.0, 4.8))
     ax = fig.add_subplot(1, 3, 1)
     b = traj["border"]
     ax.plot(np.degrees(b["ux_rad"]), np.degrees(b["uy_rad"]), "k-", lw=1.2, label="workspace border")
-    ax.plot(np.degrees(s["ux_rad"]), np.degrees(s["uy_rad"]), "-", color="tab:blue", lw=0.9, label="trajectory")
+    ax2 = fig.add_subplot(1, 3, 2)
+    ax3 = fig.add_subplot(1, 3, 3)
+    for k, (plan, label, ls) in enumerate(plans):
+        s = plan["samples"]
+        t = np.asarray(s["time_s"])
+        lw, alpha = (0.9, 1.0) if k == 0 else (0.8, 0.7)
+        ax.plot(np.degrees(s["ux_rad"]), np.degrees(s["uy_rad"]), ls, color="tab:blue" if k == 0 else "tab:red", lw=lw, alpha=alpha, label=label)
+        ax2.plot(t, np.degrees(s["theta_rad"]), ls, color="tab:blue", lw=lw, alpha=alpha, label="θ" + ("" if k == 0 else f", {label}"))
+        ax2.plot(t, np.degrees(s["phi_rad"]) / 10.0, ls, color="tab:orange", lw=lw, alpha=alpha, label="φ / 10" + ("" if k == 0 else f", {label}"))
+        servo = np.degrees(np.asarray(s["servo_angles_rad"]))
+        for i in range(servo.shape[1]):
+            ax3.plot(t, servo[:, i], ls, color=f"C{i}", lw=lw, alpha=alpha, label=f"servo {i + 1}" if k == 0 else None)
     ax.set_aspect("equal")
     ax.set_xlabel("θ cos φ [deg]")
     ax.set_ylabel("θ sin φ [deg]")
-    ax.legend(fontsize=7, loc="upper right")
+    ax.legend(fontsize=6, loc="upper right")
     ax.set_title("bending plane (cf. paper Fig. 10)")
-    ax2 = fig.add_subplot(1, 3, 2)
-    ax2.plot(t, np.degrees(s["theta_rad"]), label="θ")
-    ax2.plot(t, np.degrees(s["phi_rad"]) / 10.0, label="φ / 10")
     ax2.set_xlabel("time [s]")
     ax2.set_ylabel("θ, φ / 10 [deg]")
-    ax2.legend(fontsize=7)
+    ax2.legend(fontsize=6)
     ax2.grid(alpha=0.3)
     ax2.set_title("bending angle and direction (cf. Fig. 9)")
-    ax3 = fig.add_subplot(1, 3, 3)
-    servo = np.degrees(np.asarray(s["servo_angles_rad"]))
-    for i in range(servo.shape[1]):
-        ax3.plot(t, servo[:, i], lw=0.9, label=f"servo {i + 1}")
     ax3.set_xlabel("time [s]")
     ax3.set_ylabel("servo angle [deg]")
     ax3.legend(fontsize=7)
     ax3.grid(alpha=0.3)
-    ax3.set_title("servo commands")
+    ax3.set_title("servo commands" + (" (dashed: unshaped)" if len(plans) > 1 else ""))
     fig.tight_layout()
     return save_figure(fig, directory, "experiment_trajectory")

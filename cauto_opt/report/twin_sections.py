@@ -93,7 +93,7 @@ def _plot_twin_replay(tw: Mapping[str, Any], fig_dir: Path) -> Path:
 
 def _plot_shaped(sh: Mapping[str, Any], fig_dir: Path) -> Path:
     fig, axes = plt.subplots(1, 2, figsize=(11.0, 4.0))
-    labels = {"none": "unshaped (--shaping none)", "auto": f"shaped ({sh['shaper']['kind']})"}
+    labels = {"none": "unshaped (--shaping none, same pretension)", "auto": f"shaped ({sh['shaper']['kind']}, the default)"}
     for k, color in (("none", "tab:red"), ("auto", "tab:blue")):
         se, row = sh["series"][k], sh["rows"][k]
         t = np.asarray(se["sway_time_s"]) - row["stop_s"]
@@ -168,7 +168,7 @@ def section_figure_steps(artifacts: Mapping[str, Any], fig_dir: Path) -> list[tu
     if tw is not None:
         steps.append(("twin", lambda: (Extra.TWIN.value, _twin_figures(tw, fig_dir))))
     sh = artifacts.get(Extra.SHAPED_TRAJECTORIES.value)
-    if sh is not None:
+    if sh is not None and "series" in sh:
         steps.append(("shaped trajectories", lambda: (Extra.SHAPED_TRAJECTORIES.value, [(
             "Shaped vs unshaped experiment path in the twin: residual sway after the final stop, smallest tendon tension",
             _plot_shaped(sh, fig_dir))])))  # fmt: skip
@@ -202,14 +202,9 @@ def _slack_rows(s: Mapping[str, Any]) -> list[list[str]]:
     ]  # fmt: skip
 
 
-def _twin_html(tw: Mapping[str, Any], figs: Figures, figure: Callable[[str, Path], str]) -> str:
-    s = tw["summary"]
-    pr = tw["plan_replay"]
+def _replay_rows(s: Mapping[str, Any], pr: Mapping[str, Any]) -> list[list[str]]:
+    """Rows (quantity, value) of one stored replay: its summary ``s`` and its plan-replay row ``pr``."""
     last = s["stops"][-1] if s.get("stops") else {}
-    parts = ["<h2>Digital twin: the experiment path in MuJoCo (issue 10)</h2>",
-             f'<p class="note">The unshaped experiment plan of the section above (design {_e(tw["design"])}), replayed in the '
-             f'MuJoCo twin (N = {tw["vertebrae"]} vertebrae, 1 ms steps, servo slew, pulse-width quantised commands, '
-             f'{tw["settle_s"]:g} s settle after the last command).</p>']  # fmt: skip
     ten = s["tension_peak_N"]
     rows = [
         ["command duration [s]", _num(s["command_duration_s"])],
@@ -222,7 +217,30 @@ def _twin_html(tw: Mapping[str, Any], figs: Figures, figure: Callable[[str, Path
         ["estimated servo power, peak / mean [W]", f"{_num(s['servo_power_peak_W'])} / {_num(s['servo_power_mean_W'])}"],
         ["MuJoCo stepping wall time [s] (simulated s per wall s; without the summary's statics)", f"{_num(s['wall_s'])} ({_num(s['realtime_factor'])}x)"],
     ]
-    parts.append(_table(["replay", "value"], rows))
+    return rows
+
+
+def _twin_html(tw: Mapping[str, Any], figs: Figures, figure: Callable[[str, Path], str]) -> str:
+    s = tw["summary"]
+    pr = tw["plan_replay"]
+    if "command" in tw:
+        which = "the command's default" if not tw.get("default_error") else "the default fails: " + _e(tw["default_error"])
+        shown = (f'The experiment plan of <code>{_e(tw["command"])}</code> ({which}; pretension {tw["pretension_N"]:.4g} N; '
+                 f'design {_e(tw["design"])}), ')
+        if tw.get("unshaped"):
+            shown += f'and beside it the unshaped plan <code>{_e(tw["unshaped"]["command"])}</code>, '
+    else:  # stored by an earlier version
+        shown = f'The experiment plan of the section above (design {_e(tw["design"])}), '
+    parts = ["<h2>Digital twin: the experiment path in MuJoCo (issue 10)</h2>",
+             f'<p class="note">{shown}replayed in the '
+             f'MuJoCo twin (N = {tw["vertebrae"]} vertebrae, 1 ms steps, servo slew, pulse-width quantised commands, '
+             f'{tw["settle_s"]:g} s settle after the last command).</p>']  # fmt: skip
+    rows = _replay_rows(s, pr)
+    header = ["replay", "value"]
+    if tw.get("unshaped"):
+        header = ["replay", "default (shaped)", "unshaped, same pretension"]
+        rows = [[q, v, vu] for (q, v), (_, vu) in zip(rows, _replay_rows(tw["unshaped"]["summary"], tw["unshaped"]["plan_replay"]), strict=True)]
+    parts.append(_table(header, rows))
     parts.extend(figure(c, p) for c, p in figs[:1])
     modes = tw.get("modes")
     if modes:
@@ -264,7 +282,12 @@ def _twin_html(tw: Mapping[str, Any], figs: Figures, figure: Callable[[str, Path
 
 
 def _shaped_html(sh: Mapping[str, Any], figs: Figures, figure: Callable[[str, Path], str]) -> str:
+    if "shaper" not in sh:  # the default (shaped) plan failed for this design
+        return ("<h2>Shaped trajectories in the twin (issue 11)</h2>"
+                f'<p class="note"><code>{_e(sh["default_command"])}</code> fails for design {_e(sh["design"])}: '
+                f'{_e(sh["default_error"])}</p>')  # fmt: skip
     shp = sh["shaper"]
+    cmds = sh.get("commands")
     parts = ["<h2>Shaped trajectories in the twin (issue 11)</h2>",
              f'<p class="note">The experiment path planned without shaping and with <code>--shaping auto</code> '
              f'({_e(shp["kind"])}: model mode {shp["mode_Hz"]:.3g} Hz, designed for {shp["design_frequency_Hz"]:.3g} Hz, '
@@ -273,6 +296,7 @@ def _shaped_html(sh: Mapping[str, Any], figs: Figures, figure: Callable[[str, Pa
              + (f'Both at the pretension <code>cauto-opt trajectory</code> chooses for the shaped plan by default '
                 f'(tension forecast while moving): {sh["pretension_N"]:.3g} N, against the static default of '
                 f'{sh["default_pretension_N"]:.3g} N (what <code>stream</code> plans with). ' if "pretension_N" in sh else "")
+             + (f'Shaped: <code>{_e(cmds["auto"])}</code> (the default); unshaped: <code>{_e(cmds["none"])}</code>. ' if cmds else "")
              + 'Sway: largest distance of {S} from the twin\'s equilibrium under the final command after the commands stop.</p>']  # fmt: skip
     n, a = sh["rows"]["none"], sh["rows"]["auto"]
     ratio = a["sway_mm"] / n["sway_mm"] if n["sway_mm"] else None

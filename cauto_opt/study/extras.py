@@ -4,8 +4,9 @@
     The paper's section 3.1 numbers for the baseline: bending limit, tendon length range (paper
     Table 2 prints [120.0; 138.0] mm for the prototype), reach, height, servo angles.
 ``experiment_trajectory``
-    The paper's section 3.2 experiment (centre -> border -> once around -> centre), planned with
-    :mod:`cauto_opt.analysis.trajectory` when that package is installed.
+    The paper's section 3.2 experiment (centre -> border -> once around -> centre) as
+    ``cauto-opt trajectory --path experiment`` plans it by default, and unshaped beside it
+    (:mod:`cauto_opt.study.trajectory_extra`), when the trajectory package is installed.
 ``twin``, ``shaped_trajectories``
     The experiment path replayed in the MuJoCo twin, its modes and error maps; shaped vs unshaped
     (:mod:`cauto_opt.study.twin_extra`).
@@ -185,17 +186,22 @@ def compute_extras(study: Study, have: Mapping[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     if Extra.TENDON_RANGE in study.extras and Extra.TENDON_RANGE.value not in have:
         out[Extra.TENDON_RANGE.value] = tendon_range(study)
-    if Extra.EXPERIMENT_TRAJECTORY in study.extras and Extra.EXPERIMENT_TRAJECTORY.value not in have:
-        if trajectory_available():
-            from cauto_opt.study.trajectory_extra import experiment_trajectory
-
-            out[Extra.EXPERIMENT_TRAJECTORY.value] = experiment_trajectory(study)
+    want_trajectory = Extra.EXPERIMENT_TRAJECTORY in study.extras and Extra.EXPERIMENT_TRAJECTORY.value not in have
     want_twin = Extra.TWIN in study.extras and Extra.TWIN.value not in have
     want_shaped = Extra.SHAPED_TRAJECTORIES in study.extras and Extra.SHAPED_TRAJECTORIES.value not in have
-    if (want_twin or want_shaped) and trajectory_available() and twin_available():
-        from cauto_opt.study.twin_extra import twin_extras
+    want_twin_extras = (want_twin or want_shaped) and twin_available()
+    if trajectory_available() and (want_trajectory or want_twin_extras):
+        # the experiment as `cauto-opt trajectory` plans it by default (and unshaped beside it), planned
+        # once and shown by the trajectory section and replayed by the twin sections
+        from cauto_opt.study.trajectory_extra import experiment_plans, experiment_trajectory
 
-        out.update(twin_extras(study, want_twin, want_shaped))
+        plans = experiment_plans(study.base)
+        if want_trajectory:
+            out[Extra.EXPERIMENT_TRAJECTORY.value] = experiment_trajectory(study, plans)
+        if want_twin_extras:
+            from cauto_opt.study.twin_extra import twin_extras
+
+            out.update(twin_extras(study, want_twin, want_shaped, plans=plans))
     if Extra.CALIBRATION in study.extras and Extra.CALIBRATION.value not in have:
         from cauto_opt.study.calibration_extra import calibration_comparison
 

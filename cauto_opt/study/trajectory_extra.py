@@ -1,40 +1,90 @@
 """The paper's experiment trajectory (section 3.2) for the study's baseline, planned by
-:mod:`cauto_opt.analysis.trajectory` (centre -> border -> once around -> centre, four times)."""
+:mod:`cauto_opt.analysis.trajectory` (centre -> border -> once around -> centre, four times).
+
+The plan shown is exactly what ``cauto-opt trajectory --path experiment`` plans by default
+(:data:`~cauto_opt.analysis.trajectory_request.DEFAULT_REQUEST`: shaped, pretension chosen per plan);
+beside it, labelled with its options, the unshaped plan at the same pretension (``--shaping none
+--pretension-n P``), so that the two differ by the shaping alone. The twin extras replay the same two
+plans (:mod:`cauto_opt.study.twin_extra`).
+"""
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from cauto_opt.analysis.trajectory import PlannerSettings, experiment_path, plan_waypoints, planning_space
+from cauto_opt.analysis.trajectory import PlanningError
+from cauto_opt.analysis.trajectory_request import DEFAULT_REQUEST, RequestedPlan, plan_request
 
-__all__ = ["TRAJECTORY_STORED_RATE_HZ", "experiment_trajectory"]
+__all__ = ["TRAJECTORY_STORED_RATE_HZ", "ExperimentPlans", "experiment_plans", "experiment_trajectory"]
 
 #: Rate at which the planned samples are stored for the report figure [Hz].
 TRAJECTORY_STORED_RATE_HZ = 50.0
 _BORDER_SAMPLES = 361
+#: The ``--path`` of the experiment.
+EXPERIMENT_PATH = "experiment"
 
 
-def experiment_trajectory(study: Any) -> dict[str, Any]:
-    """Plan the experiment for ``study.base``; its summary plus samples for the report (JSON-ready).
+@dataclass(frozen=True)
+class ExperimentPlans:
+    """The experiment planned as ``cauto-opt trajectory`` does by default, and unshaped beside it.
 
-    Returns
-    -------
-    dict
-        ``summary`` (the planner's scalar results, paper Table 3 comparisons), ``samples``
-        (``time_s``, ``ux_rad``, ``uy_rad``, ``theta_rad``, ``phi_rad``, ``servo_angles_rad`` at
-        :data:`TRAJECTORY_STORED_RATE_HZ`), ``border`` (workspace border ``ux_rad``, ``uy_rad``).
+    Attributes
+    ----------
+    default : RequestedPlan or None
+        ``cauto-opt trajectory --path experiment``; None when that command fails (``error``).
+    unshaped : RequestedPlan
+        ``--shaping none`` at the default plan's pretension (at the static default pretension when
+        the default plan failed).
+    error : str or None
+        Why the default plan failed (the command's message).
     """
-    space = planning_space(study.base)
-    result = plan_waypoints(space, experiment_path(space), PlannerSettings())
-    tr = result.trajectory
+
+    default: RequestedPlan | None
+    unshaped: RequestedPlan
+    error: str | None = None
+
+    @property
+    def shown(self) -> RequestedPlan:
+        """The plan the report replays first: the default, else the unshaped one."""
+        return self.default if self.default is not None else self.unshaped
+
+
+def command_line(plan: RequestedPlan) -> str:
+    """The command that makes ``plan`` (its options beyond the defaults)."""
+    return plan.request.command_line(EXPERIMENT_PATH)
+
+
+def experiment_plans(design: Any) -> ExperimentPlans:
+    """Plan the experiment for ``design`` with the default request, and unshaped at its pretension."""
+    from cauto_opt.analysis.trajectory import StaticsSettings
+
+    try:
+        default, error = plan_request(design, DEFAULT_REQUEST), None
+    except PlanningError as e:
+        default, error = None, str(e)
+    if default is not None:
+        pretension = default.pretension_N
+    else:
+        pretension = StaticsSettings(payload_kg=DEFAULT_REQUEST.payload_kg).resolved(design)[1]
+    unshaped = plan_request(design, dataclasses.replace(DEFAULT_REQUEST, shaping="none", pretension_N=float(pretension)))
+    return ExperimentPlans(default=default, unshaped=unshaped, error=error)
+
+
+def _plan_dict(plan: RequestedPlan) -> dict[str, Any]:
+    tr = plan.result.trajectory
     step = max(1, int(round(tr.rate_hz / TRAJECTORY_STORED_RATE_HZ)))
     sl = slice(None, None, step)
     phi = np.linspace(0.0, 2.0 * np.pi, _BORDER_SAMPLES)
-    rad = np.asarray(space.radial_limit(phi), float)
+    rad = np.asarray(plan.space.radial_limit(phi), float)
     return {
-        "summary": result.summary(),
+        "command": command_line(plan),
+        "shaping": plan.request.shaping,
+        "pretension_N": plan.pretension_N,
+        "summary": plan.summary(),
         "samples": {
             "time_s": tr.time_s[sl].tolist(),
             "ux_rad": tr.position[sl, 0].tolist(),
@@ -45,3 +95,28 @@ def experiment_trajectory(study: Any) -> dict[str, Any]:
         },
         "border": {"ux_rad": (rad * np.cos(phi)).tolist(), "uy_rad": (rad * np.sin(phi)).tolist()},
     }
+
+
+def experiment_trajectory(study: Any, plans: ExperimentPlans | None = None) -> dict[str, Any]:
+    """The experiment for ``study.base`` as ``cauto-opt trajectory`` plans it, for the report (JSON-ready).
+
+    ``plans``: already made for ``study.base`` (shared with the twin extras), else planned here.
+
+    Returns
+    -------
+    dict
+        The plan shown (the default; the unshaped one if the default failed): ``command`` (what
+        makes it), ``shaping``, ``pretension_N``, ``summary`` (what ``--report-json`` prints: the
+        planner's scalar results, paper Table 3 comparisons, ``tension_forecast``), ``samples``
+        (``time_s``, ``ux_rad``, ``uy_rad``, ``theta_rad``, ``phi_rad``, ``servo_angles_rad`` at
+        :data:`TRAJECTORY_STORED_RATE_HZ`), ``border`` (workspace border ``ux_rad``, ``uy_rad`` at
+        that pretension); ``default_command`` and ``default_error`` (None when the default plan is
+        the one shown); ``unshaped``: the same keys for the unshaped plan, when the default is shown.
+    """
+    plans = plans if plans is not None else experiment_plans(study.base)
+    out = _plan_dict(plans.shown)
+    out["default_command"] = DEFAULT_REQUEST.command_line(EXPERIMENT_PATH)
+    out["default_error"] = plans.error
+    if plans.default is not None:
+        out["unshaped"] = _plan_dict(plans.unshaped)
+    return out

@@ -1,19 +1,22 @@
 """Report extras of the MuJoCo twin (issues 10 and 11), computed once per study for its baseline.
 
 ``twin``
-    The paper's experiment path (the plan of the ``experiment_trajectory`` extra: unshaped, 100 Hz)
+    The paper's experiment path as ``cauto-opt trajectory --path experiment`` plans it by default
+    (the plan of the ``experiment_trajectory`` extra, :func:`cauto_opt.study.trajectory_extra.experiment_plans`)
     replayed in the twin (:func:`cauto_opt.twin.shaping.replay_plan`, servo slew on, 1.5 s settle):
     the replay summary, planned vs simulated bending, tensions and the distance of {S} from the
     plan and from the twin's equilibrium under the final command, stored at
     :data:`TWIN_STORED_RATE_HZ`; the twin's first modes at the servo-held straight pose
     (:func:`cauto_opt.twin.modes.twin_modes`); the error maps of the project models against the
     twin on the default grid of ``cauto-opt twin errors`` (:func:`cauto_opt.twin.error_maps.error_map`);
-    optionally an animation of the replay (``animation``, :mod:`cauto_opt.study.twin_render`).
+    optionally an animation of the replay (``animation``, :mod:`cauto_opt.study.twin_render`); and
+    the replay summary of the unshaped plan beside it (``unshaped``: ``--shaping none`` at the same
+    pretension).
 ``shaped_trajectories``
-    The same path planned with ``--shaping auto`` (ZVD at the model's first bending mode where the
-    plan stops) replayed beside the unshaped plan: stop time, residual sway, smallest tension and
-    slack fraction while moving (:class:`cauto_opt.twin.shaping.PlanReplay`), and sway and smallest
-    tension over time for the plot.
+    The same two replays side by side: the default plan (``--shaping auto``: ZVD at the model's
+    first bending mode where the plan stops) against the unshaped one: stop time, residual sway,
+    smallest tension and slack fraction while moving (:class:`cauto_opt.twin.shaping.PlanReplay`),
+    and sway and smallest tension over time for the plot.
 
 Everything is JSON-ready and stored as study artifacts: ``cauto-opt study report`` redraws it
 without running the twin.
@@ -96,7 +99,7 @@ def _replay(design: Any, tr: Any) -> tuple[Any, Any, np.ndarray]:
 
 
 def _twin_section(design: Any, space: Any, tr: Any, pr: Any, eq: np.ndarray) -> dict[str, Any]:
-    from cauto_opt.model.kinematics import transform_from_bending_coordinates
+    from cauto_opt.model.statics import batch_forward_kinematics
 
     res = pr.result
     n = design.n_tendons
@@ -104,7 +107,7 @@ def _twin_section(design: Any, space: Any, tr: Any, pr: Any, eq: np.ndarray) -> 
     t = res.column("time_s")[rows]
     u_twin = _bending_vector_from_log(res)[rows]
     u_plan = _plan_at(tr, t)
-    plan_tip = transform_from_bending_coordinates(design, space.bending_coordinates(u_plan))[..., :3, 3]
+    plan_tip = batch_forward_kinematics(design, space.coordinates(u_plan))[0][..., :3, 3]  # the design's model, the plan's shape
     tip = _tip_m(res)[rows]
     tensions = np.column_stack([res.column(f"tension{i + 1}_N")[rows] for i in range(n)])
     return {
@@ -211,25 +214,36 @@ def _error_maps(design: Any) -> dict[str, Any]:
     }
 
 
-def twin_extras(study: Any, want_twin: bool, want_shaped: bool, animate: bool = True) -> dict[str, Any]:
+def twin_extras(study: Any, want_twin: bool, want_shaped: bool, animate: bool = True, plans: Any = None) -> dict[str, Any]:
     """The ``twin`` and/or ``shaped_trajectories`` extras of ``study.base`` (name -> JSON-ready value).
 
-    The unshaped experiment plan and its replay are computed once and shared by both.
+    ``plans`` (:class:`~cauto_opt.study.trajectory_extra.ExperimentPlans` of ``study.base``): the
+    default and the unshaped experiment plan, made here when not given; each is replayed once and
+    shared by both extras.
     """
-    from cauto_opt.analysis.trajectory import PlannerSettings, experiment_path, plan_waypoints, planning_space
+    from cauto_opt.study.trajectory_extra import command_line, experiment_plans
 
     design = study.base
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    space = planning_space(design)
-    path = experiment_path(space)
-    plain = plan_waypoints(space, path, PlannerSettings())
-    pr0, cmds0, eq0 = _replay(design, plain.trajectory)
+    plans = plans if plans is not None else experiment_plans(design)
+    replays = {"none": _replay(design, plans.unshaped.result.trajectory)}
+    if plans.default is not None:
+        replays["auto"] = _replay(design, plans.default.result.trajectory)
+    shown_key = "auto" if plans.default is not None else "none"
     timings["plan_and_replay_s"] = time.perf_counter() - t0
     out: dict[str, Any] = {}
     if want_twin:
         t1 = time.perf_counter()
-        twin = _twin_section(design, space, plain.trajectory, pr0, eq0)
+        pr, cmds, eq = replays[shown_key]
+        twin = _twin_section(design, plans.shown.space, plans.shown.result.trajectory, pr, eq)
+        twin["command"] = command_line(plans.shown)
+        twin["pretension_N"] = plans.shown.pretension_N
+        twin["default_error"] = plans.error
+        if plans.default is not None:
+            pr_u = replays["none"][0]
+            twin["unshaped"] = {"command": command_line(plans.unshaped), "pretension_N": plans.unshaped.pretension_N,
+                                "summary": pr_u.result.summary, "plan_replay": pr_u.row()}  # fmt: skip
         twin["modes"] = _modes(design)
         twin["error_maps"] = _error_maps(design)
         timings["modes_and_error_maps_s"] = time.perf_counter() - t1
@@ -237,43 +251,30 @@ def twin_extras(study: Any, want_twin: bool, want_shaped: bool, animate: bool = 
             from cauto_opt.study.twin_render import render_replay_gif
 
             t2 = time.perf_counter()
-            twin["animation"] = render_replay_gif(design, cmds0)
+            twin["animation"] = render_replay_gif(design, cmds)
             timings["animation_s"] = time.perf_counter() - t2
         twin["timings"] = timings
         out["twin"] = twin
-    if want_shaped:
-        from cauto_opt.analysis.trajectory import StaticsSettings
-        from cauto_opt.analysis.trajectory.shaping import shaper_for
-        from cauto_opt.analysis.trajectory.tensions import plan_taut
+    if want_shaped and plans.default is None:
+        from cauto_opt.analysis.trajectory_request import DEFAULT_REQUEST
 
-        t3 = time.perf_counter()
-        rate = plain.trajectory.rate_hz
-        shapers: dict[int, Any] = {}
-
-        def make_shaped(sp: Any) -> Any:  # what `cauto-opt trajectory` plans by default: auto shaping ...
-            pth = experiment_path(sp)
-            shapers[id(sp)] = sh = shaper_for(sp, "auto", pth.points[-1], rate_hz=rate)
-            return plan_waypoints(sp, pth, PlannerSettings(rate_hz=rate), shaper=sh)
-
-        taut = plan_taut(design, make_shaped)  # ... with the pretension chosen per plan (tension forecast)
-        shaped, sh = taut.result, shapers[id(taut.space)]
-        pr1, _, eq1 = _replay(design, shaped.trajectory)
-        # the unshaped plan at the same pretension, so the comparison isolates the shaping
-        space_t = planning_space(design, StaticsSettings(pretension_N=taut.pretension_N))
-        plain_t = plan_waypoints(space_t, experiment_path(space_t), PlannerSettings(rate_hz=rate))
-        pr0, _, eq0 = _replay(design, plain_t.trajectory)
+        out["shaped_trajectories"] = {"design": design.name, "default_command": DEFAULT_REQUEST.command_line("experiment"),
+                                      "default_error": plans.error}  # fmt: skip
+    elif want_shaped:
+        sh = plans.default.shaper
         period = 1.0 / (sh.mode_Hz * math.sqrt(1.0 - sh.damping_ratio**2))
         out["shaped_trajectories"] = {
             "design": design.name,
             "shaper": {"kind": sh.kind, "mode_Hz": float(sh.mode_Hz), "design_frequency_Hz": float(sh.frequency_Hz),
                        "damping_ratio": float(sh.damping_ratio), "duration_s": float(sh.duration_s),
                        "mode_period_s": period},  # fmt: skip
-            "pretension_N": float(taut.pretension_N),
-            "default_pretension_N": float(space.commands.pretension_N),  # the static default as planned (seed doubled)
-            "plans_ok": {"none": bool(plain_t.checks.ok), "auto": bool(shaped.checks.ok)},
-            "rows": {"none": pr0.row(), "auto": pr1.row()},
-            "series": {"none": _sway_series(pr0, eq0), "auto": _sway_series(pr1, eq1)},
+            "commands": {"none": command_line(plans.unshaped), "auto": command_line(plans.default)},
+            "pretension_N": plans.default.pretension_N,
+            "default_pretension_N": plans.default.static_default_pretension_N,  # the static default (what stream plans with)
+            "plans_ok": {"none": bool(plans.unshaped.result.checks.ok), "auto": bool(plans.default.result.checks.ok)},
+            "rows": {k: replays[k][0].row() for k in ("none", "auto")},
+            "series": {k: _sway_series(replays[k][0], replays[k][2]) for k in ("none", "auto")},
             "tension_min_N": design.tension_min_N,
-            "elapsed_s": time.perf_counter() - t3 + (0.0 if want_twin else timings["plan_and_replay_s"]),
+            "elapsed_s": timings["plan_and_replay_s"],
         }
     return out
