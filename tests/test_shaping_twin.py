@@ -104,3 +104,52 @@ def test_experiment_shaped_in_twin_no_slack_and_robust():
             err = fc.tensions_N - tw
             assert float(np.sqrt(np.mean(err**2))) <= 0.3, ctx  # measured 0.11 N
             assert abs(float(np.min(fc.tensions_N)) - float(np.min(tw))) <= 0.5, ctx
+
+
+#: Largest distance of the settled twin from a waypoint [deg]: the plan's own tolerance (the issue's
+#: 0.05 deg); the twin's equilibrium under the commands differs from the planning statics by about
+#: 0.02 deg at 12 deg (vertebra chain vs the planning model, servo compliance).
+TWIN_WAYPOINT_TOL_DEG = 0.05
+
+
+def _twin_bending_vector(res):
+    """Bending vector of {S} in the twin's log [rad], (N, 2): tilt theta and direction phi of its z axis."""
+    hdr = res.column
+    r, p, y = (np.radians(hdr(c)) for c in ("roll_deg", "pitch_deg", "yaw_deg"))
+    z = np.stack([np.cos(y) * np.sin(p) * np.cos(r) + np.sin(y) * np.sin(r),
+                  np.sin(y) * np.sin(p) * np.cos(r) - np.cos(y) * np.sin(r), np.cos(p) * np.cos(r)], 1)  # fmt: skip
+    theta = np.arccos(np.clip(z[:, 2], -1.0, 1.0))
+    phi = np.arctan2(z[:, 1], z[:, 0])
+    return theta[:, None] * np.stack([np.cos(phi), np.sin(phi)], 1)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("phi_deg", [0.0, 30.0])
+def test_shaped_reversal_settles_at_the_waypoint_in_twin(phi_deg):
+    """0 -> 12 deg -> 0 (the reversal a shaped plan used to cut to 9.66 deg at phi 0; at 30 deg the
+    direction is checked too), with a 1 s hold at the waypoint: once settled (the last 0.2 s of the hold, and after the end) the twin is within the
+    tolerance of each waypoint, and at the instant the shaped command reaches 12 deg already close."""
+    from cauto_opt.analysis.trajectory import PlannerSettings, WaypointPath, planning_space
+
+    space = planning_space(DESIGN)
+    path = WaypointPath.from_configurations_deg([0, 12, 0], [0, phi_deg, 0])
+    sh = shaper_for(space, "auto", path.points[-1], rate_hz=RATE)
+    hold = 1.0
+    res = plan_waypoints(space, path, PlannerSettings(rate_hz=RATE, dwell_s=hold), sh)
+    assert res.checks.ok, res.checks.violations
+    at = res.reach[1]
+    assert at.stop and at.error_deg <= 1e-9
+    rp = _replay(DESIGN, res)
+    t = rp.result.column("time_s")
+    u = _twin_bending_vector(rp.result)
+    settled = (t >= at.time_s + hold - 0.2) & (t <= at.time_s + hold)
+    err = np.degrees(np.hypot(*(u[settled] - path.points[1]).T))
+    print(f"phi {phi_deg} deg: settled at the waypoint within {np.max(err):.4g} deg")
+    assert np.max(err) <= TWIN_WAYPOINT_TOL_DEG, np.max(err)
+    k = int(np.searchsorted(t, at.time_s))
+    first = math.degrees(float(np.hypot(*(u[k] - path.points[1]))))
+    end = t >= res.trajectory.duration_s + 1.0
+    last = math.degrees(float(np.max(np.hypot(*u[end].T))))
+    print(f"when the command arrives {first:.4g} deg; settled at the end {last:.4g} deg")
+    assert first <= 2 * TWIN_WAYPOINT_TOL_DEG
+    assert last <= TWIN_WAYPOINT_TOL_DEG

@@ -332,7 +332,7 @@ def _run_derivatives(
     return node_data, stop_data, lengths
 
 
-def build_path(space: PlanningSpace, points: np.ndarray, pass_through: bool) -> BezierPath:
+def build_path(space: PlanningSpace, points: np.ndarray, pass_through: bool, stops: frozenset[int] = frozenset()) -> BezierPath:
     """Build the C^2 path through admissible waypoints (see the module docstring).
 
     Parameters
@@ -342,6 +342,8 @@ def build_path(space: PlanningSpace, points: np.ndarray, pass_through: bool) -> 
         Admissible waypoints [rad], k >= 2.
     pass_through : bool
         Pass through interior waypoints where possible (else stop at every waypoint).
+    stops : frozenset of int
+        Nodes (indices after merging repeated waypoints, as ``node_index``) that are stops anyway.
 
     Returns
     -------
@@ -367,7 +369,7 @@ def build_path(space: PlanningSpace, points: np.ndarray, pass_through: bool) -> 
         for k in range(1, m):
             d_in, d_out = nodes[k] - nodes[k - 1], nodes[k + 1] - nodes[k]
             cos_turn = float(d_in @ d_out) / float(np.hypot(*d_in) * np.hypot(*d_out))
-            if k in repeated or cos_turn <= cos_max_turn:
+            if k in repeated or k in stops or cos_turn <= cos_max_turn:
                 continue
             motion[k] = NodeMotion.PASS
     chords = np.hypot(*(np.diff(nodes, axis=0).T)) if m else np.zeros(0)

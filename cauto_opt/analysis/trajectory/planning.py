@@ -39,10 +39,11 @@ import numpy as np
 import ruckig
 
 from cauto_opt.analysis.trajectory.checks import check_trajectory
-from cauto_opt.analysis.trajectory.geometry import PlanningError, build_path
+from cauto_opt.analysis.trajectory.geometry import NodeMotion, PlanningError, build_path
+from cauto_opt.analysis.trajectory.reach import WAYPOINT_TOL_DEG, node_reach, waypoint_reach
 from cauto_opt.analysis.trajectory.results import SampledTrajectory, TrajectoryResult
 from cauto_opt.analysis.trajectory.space import DEFAULT_TOL_RAD, PLANNING_DOFS, PlanningSpace
-from cauto_opt.analysis.trajectory.timescale import node_velocities, sample_path, time_scale
+from cauto_opt.analysis.trajectory.timescale import node_velocities, sample_path, time_scale, with_dwells
 from cauto_opt.errors import InputError
 from cauto_opt.model.kinematics import bending_coordinates_from_configuration
 
@@ -51,6 +52,7 @@ __all__ = [
     "PassThrough",
     "PlannerSettings",
     "PlanningError",
+    "WaypointMiss",
     "WaypointPath",
     "experiment_path",
     "inscribed_radius",
@@ -77,6 +79,14 @@ EXPERIMENT_BORDER_FRACTION = 0.98
 _INSCRIBED_DIRECTIONS = 3600
 #: Waypoints beyond the border by more than this are refused: the inverse statics' tolerance.
 _TOL_RAD = DEFAULT_TOL_RAD
+#: Range of the waypoint tolerance [deg]: above the refinement's resolution, below a coarse miss.
+_MIN_WAYPOINT_TOL_DEG, _MAX_WAYPOINT_TOL_DEG = 1e-4, 5.0
+#: Longest rest at a stop [s].
+MAX_DWELL_S = 600.0
+#: Rounds of lowering the speed at missed pass-through waypoints before they become stops.
+MAX_SLOW_ROUNDS = 6
+#: A missed waypoint's speed is lowered for a cut of this fraction of the tolerance (cut ~ v^2).
+SLOW_TARGET_FRACTION = 0.8
 
 
 class PassThrough(enum.Enum):
@@ -84,6 +94,31 @@ class PassThrough(enum.Enum):
 
     STOP = "stop"  # rest at every waypoint (straight lines)
     BLEND = "blend"  # pass through with a planned velocity (no stop)
+
+
+class WaypointMiss(enum.Enum):
+    """What a shaped plan does where its command would pass a waypoint farther than the tolerance.
+
+    Stops are always reached: a shaped plan rests at each for the shaper's span
+    (:mod:`~cauto_opt.analysis.trajectory.reach`). At a pass-through waypoint the shaper cuts the
+    curve by about ``kappa v^2 sigma^2 / 2``; the waypoint is then reached by
+
+    * ``SLOW``: a lower path speed there, until the cut is within the tolerance (the waypoint
+      stays a pass-through, the motion smooth); one still missed after :data:`MAX_SLOW_ROUNDS`
+      becomes a stop;
+    * ``STOP``: a stop there, with the rest for the shaper's span;
+    * ``AUTO`` (default): whichever of the two plans is shorter (a sharp corner is quicker to stop
+      at; a gently curved path, such as the experiment's loop, quicker to slow down on);
+    * ``REFUSE``: nothing; :class:`PlanningError` names the first waypoint missed and the angle
+      reached (the plan's timing is kept, or there is no plan).
+
+    The notes say which waypoints were missed, by how much, and what was done.
+    """
+
+    AUTO = "auto"
+    SLOW = "slow"
+    STOP = "stop"
+    REFUSE = "refuse"
 
 
 @dataclass(frozen=True)
@@ -100,12 +135,22 @@ class PlannerSettings:
     check_tensions : bool
         Run the statics checks after sampling: tension feasibility and the closed loop of the
         commanded servo angles through the forward statics.
+    waypoint_miss : WaypointMiss
+        What a shaped plan does where it would miss a pass-through waypoint.
+    waypoint_tol_deg : float
+        Largest distance of the command from a waypoint that counts as reaching it [deg].
+    dwell_s : float
+        Rest at every interior stop after the (shaped) command has reached it [s] (a shaped plan
+        rests the shaper's span on top of this; an unshaped plan with 0 does not rest).
     """
 
     rate_hz: float = DEFAULT_RATE_HZ
     pass_through: PassThrough = PassThrough.BLEND
     speed_fraction: float = 1.0
     check_tensions: bool = True
+    waypoint_miss: WaypointMiss = WaypointMiss.AUTO
+    waypoint_tol_deg: float = WAYPOINT_TOL_DEG
+    dwell_s: float = 0.0
 
     def __post_init__(self) -> None:
         lo, hi = RATE_RANGE_HZ
@@ -116,6 +161,14 @@ class PlannerSettings:
         f = self.speed_fraction
         if not (isinstance(f, (int, float)) and math.isfinite(f) and 0.0 < f <= 1.0):
             raise InputError("speed_fraction", f, "a fraction in (0, 1] of the servo limits")
+        if not isinstance(self.waypoint_miss, WaypointMiss):
+            raise InputError("waypoint_miss", self.waypoint_miss, f"one of {[w.value for w in WaypointMiss]}")
+        tol = self.waypoint_tol_deg
+        if not (isinstance(tol, (int, float)) and math.isfinite(tol) and _MIN_WAYPOINT_TOL_DEG <= tol <= _MAX_WAYPOINT_TOL_DEG):
+            raise InputError("waypoint_tol_deg", tol, f"a distance in [{_MIN_WAYPOINT_TOL_DEG:g}, {_MAX_WAYPOINT_TOL_DEG:g}] deg")
+        d = self.dwell_s
+        if not (isinstance(d, (int, float)) and math.isfinite(d) and 0.0 <= d <= MAX_DWELL_S):
+            raise InputError("dwell_s", d, f"a rest in [0, {MAX_DWELL_S:g}] s")
 
 
 @dataclass(frozen=True, eq=False)
@@ -232,17 +285,50 @@ def plan_waypoints(
     settings = settings or PlannerSettings()
     path.check_inside(space)
     pts = path.points
-    geom = build_path(space, pts, settings.pass_through is PassThrough.BLEND)
-    runs = time_scale(space, geom, settings.speed_fraction)
+    shaped = shaper is not None and not shaper.is_identity
+    # a shaped plan rests at every interior stop for the shaper's span: its command reaches the stop
+    dwell = settings.dwell_s + (shaper.duration_s if shaped else 0.0)
+    mode = settings.waypoint_miss
+    if not shaped:
+        mode = WaypointMiss.SLOW  # nothing is cut: one round, whatever the setting
+    choice = ""
+    if mode is WaypointMiss.AUTO:
+        slow = _reaching_plan(space, pts, settings, shaper, dwell, WaypointMiss.SLOW)
+        plan = slow
+        if slow.first_miss:  # the faster of lowering the speed and stopping at the missed waypoints
+            stop = _reaching_plan(space, pts, settings, shaper, dwell, WaypointMiss.STOP)
+            plan = stop if stop.duration_s < slow.duration_s else slow
+            choice = (f" (the shorter plan: {plan.duration_s:.4g} s; slowing down there "
+                      f"{slow.duration_s:.4g} s, stopping there {stop.duration_s:.4g} s)")  # fmt: skip
+    else:
+        plan = _reaching_plan(space, pts, settings, shaper, dwell, mode)
+    geom, runs, sampled, reach, first_miss, stops = (
+        plan.geom, plan.runs, plan.sampled, plan.reach, plan.first_miss, plan.stops
+    )
     notes: list[str] = []
     if geom.halved:
         notes.append(f"pass-through derivatives reduced at {geom.halved} waypoint(s) to stay inside the workspace")
-    sampled = sample_path(space, geom, runs, settings.rate_hz, shaper)
-    if shaper is not None and not shaper.is_identity:
+    if shaped:
         notes.append(
             f"shaped: {shaper.kind.upper()} at {shaper.frequency_Hz:.4g} Hz, damping {shaper.damping_ratio:.3g}: "
             f"+{shaper.duration_s:.4g} s"
         )
+        rests = sum(1 for k in range(1, geom.node_points.shape[0] - 1) if geom.node_motion[k] is NodeMotion.STOP)
+        if rests:
+            notes.append(f"rests at least {dwell:.4g} s at each of {rests} interior stop(s) so that the shaped command "
+                         "reaches them (the shaper's span" + (f" + a {settings.dwell_s:.4g} s hold)" if settings.dwell_s else ")"))  # fmt: skip
+        if first_miss:
+            slowed = sorted(set(first_miss) - stops)
+            worst = math.degrees(max(first_miss.values()))
+            what = []
+            if slowed:
+                what.append(f"path speed lowered at {_waypoint_list(geom, slowed)}")
+            if stops:
+                what.append(f"stopped at {_waypoint_list(geom, sorted(stops))}")
+            notes.append(f"the shaped command would pass {len(first_miss)} waypoint(s) up to {worst:.3g} deg away "
+                         f"(tolerance {settings.waypoint_tol_deg:g} deg): " + "; ".join(what) + choice)  # fmt: skip
+    elif settings.dwell_s:
+        notes.append(f"rests at least {settings.dwell_s:.4g} s at each interior stop")
     sampled, failed = with_exact_commands(sampled)
     if failed:
         notes.append(f"inverse statics failed at {failed} sample(s): commands undefined there")
@@ -254,7 +340,99 @@ def plan_waypoints(
         notes=tuple(notes),
         shaper=shaper,
         unshaped_duration_s=float(runs[-1].t_start + runs[-1].duration) if runs else 0.0,
+        reach=waypoint_reach(geom, pts, reach),
+        waypoint_tol_deg=float(settings.waypoint_tol_deg),
     )
+
+
+#: Re-planning rounds at most (slowing and stopping at missed waypoints).
+_MAX_ROUNDS = 4 * MAX_SLOW_ROUNDS
+
+
+@dataclass(frozen=True, eq=False)
+class _ReachingPlan:
+    """A sampled plan whose command reaches its waypoints, and what it took."""
+
+    geom: Any
+    runs: list[Any]
+    sampled: SampledTrajectory
+    reach: tuple[np.ndarray, np.ndarray, np.ndarray]
+    first_miss: dict[int, float]  # node -> distance when first missed [rad]
+    stops: frozenset[int]  # nodes made stops
+
+    @property
+    def duration_s(self) -> float:
+        return self.sampled.duration_s
+
+
+def _reaching_plan(space: PlanningSpace, pts: np.ndarray, settings: PlannerSettings, shaper: Any, dwell: float,
+                   mode: WaypointMiss) -> _ReachingPlan:  # fmt: skip
+    """Plan, sample and measure the closest approach to every waypoint; where the shaped command
+    misses a pass-through waypoint, lower the speed there (``SLOW``; a stop after
+    :data:`MAX_SLOW_ROUNDS`), make it a stop (``STOP``) or raise (``REFUSE``), and plan again."""
+    shaped = shaper is not None and not shaper.is_identity
+    blend = settings.pass_through is PassThrough.BLEND
+    tol = math.radians(settings.waypoint_tol_deg)
+    stops: set[int] = set()
+    geom = build_path(space, pts, blend)
+    caps = np.full(geom.n_pieces, math.inf)  # largest |du/dt| on each piece [rad/s]
+    rounds: dict[int, int] = {}
+    first_miss: dict[int, float] = {}
+    for round_no in range(_MAX_ROUNDS + 1):
+        u_s_max = np.hypot(*geom.derivative_bounds(np.eye(PLANNING_DOFS))[0].T) if geom.n_pieces else np.zeros(0)
+        runs = with_dwells(time_scale(space, geom, settings.speed_fraction, caps / np.maximum(u_s_max, 1e-300)),
+                           geom, dwell, settings.rate_hz)  # fmt: skip
+        sampled = sample_path(space, geom, runs, settings.rate_hz, shaper)
+        reach = node_reach(geom, runs, shaper, sampled)
+        missed = [int(k) for k in np.flatnonzero(reach[2] > tol)]
+        if not missed or not shaped:
+            return _ReachingPlan(geom, runs, sampled, reach, first_miss, frozenset(stops))
+        for k in missed:
+            first_miss.setdefault(k, float(reach[2][k]))
+        if mode is WaypointMiss.REFUSE or any(geom.node_motion[k] is NodeMotion.STOP for k in missed):
+            raise _missed_error(geom, pts, reach, missed, shaper, settings, refused=mode is WaypointMiss.REFUSE)
+        if round_no == _MAX_ROUNDS:
+            break
+        speed = np.hypot(*node_velocities(geom, runs).T)
+        new_stops = set()
+        for k in missed:
+            rounds[k] = rounds.get(k, 0) + 1
+            if mode is WaypointMiss.STOP or rounds[k] > MAX_SLOW_ROUNDS or not speed[k] > 0.0:
+                new_stops.add(k)
+                continue
+            # the cut grows as the square of the speed there
+            v = float(speed[k]) * math.sqrt(SLOW_TARGET_FRACTION * tol / float(reach[2][k]))
+            caps[k - 1] = min(caps[k - 1], v)
+            caps[k] = min(caps[k], v)
+        if new_stops:
+            stops |= new_stops
+            geom = build_path(space, pts, blend, frozenset(stops))
+    raise _missed_error(geom, pts, reach, missed, shaper, settings, refused=False)
+
+
+def _waypoint_list(geom: Any, nodes: list[int], most: int = 8) -> str:
+    """``waypoint(s) 3, 5, 7`` (input rows of the nodes; the first ``most``)."""
+    rows = [int(np.flatnonzero(geom.node_index == k)[0]) for k in nodes]
+    more = f" and {len(rows) - most} more" if len(rows) > most else ""
+    return f"waypoint{'s' if len(rows) > 1 else ''} " + ", ".join(str(r) for r in rows[:most]) + more
+
+
+def _missed_error(geom: Any, pts: np.ndarray, reach: Any, missed: list[int], shaper: Any, settings: PlannerSettings,
+                  refused: bool) -> PlanningError:  # fmt: skip
+    """The error naming the first missed waypoint: requested and reached angle, and the ways out."""
+    k = missed[0]
+    row = int(np.flatnonzero(geom.node_index == k)[0])
+    (th, ph), (rth, rph) = (
+        (math.degrees(float(np.hypot(*u))), math.degrees(math.atan2(float(u[1]), float(u[0]))) % 360.0)
+        for u in (pts[row], reach[1][k])
+    )
+    msg = (f"waypoint[{row}] (theta={th:.4g} deg, phi={ph:.4g} deg): the {shaper.kind.upper()}-shaped command comes "
+           f"closest at theta={rth:.4g} deg, phi={rph:.4g} deg, {math.degrees(float(reach[2][k])):.3g} deg away "
+           f"(tolerance {settings.waypoint_tol_deg:g} deg; {len(missed)} waypoint(s) missed)")  # fmt: skip
+    if refused:
+        return PlanningError(msg + "; refused (waypoint_miss = refuse): plan slower (speed fraction), stop at the "
+                             "waypoints, or let the planner slow down there (waypoint_miss = slow)")  # fmt: skip
+    return PlanningError(msg + ": not reached after lowering the speed and stopping there")
 
 
 def with_exact_commands(tr: SampledTrajectory) -> tuple[SampledTrajectory, int]:

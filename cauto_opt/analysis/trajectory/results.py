@@ -179,6 +179,11 @@ class TrajectoryResult:
         Input shaper convolved with the plan (:mod:`~cauto_opt.analysis.trajectory.shaping`).
     unshaped_duration_s : float or None
         Duration of the plan before shaping [s].
+    reach : tuple of WaypointReach
+        For every waypoint: the closest approach of the command
+        (:mod:`~cauto_opt.analysis.trajectory.reach`); empty where not measured (streaming).
+    waypoint_tol_deg : float or None
+        Distance within which a waypoint counts as reached [deg].
     """
 
     trajectory: SampledTrajectory
@@ -188,6 +193,8 @@ class TrajectoryResult:
     notes: tuple[str, ...] = field(default_factory=tuple)
     shaper: Any = None
     unshaped_duration_s: float | None = None
+    reach: tuple[Any, ...] = ()
+    waypoint_tol_deg: float | None = None
 
     def summary(self) -> dict[str, Any]:
         """Scalar and per-servo figures with unit-suffixed names for the CLI and reports."""
@@ -221,6 +228,16 @@ class TrajectoryResult:
             "statics": tr.space.commands.summary(),
             "notes": list(self.notes),
             "shaping": self._shaping_summary(),
+            **self._reach_summary(),
+        }
+
+    def _reach_summary(self) -> dict[str, Any]:
+        if not self.reach:
+            return {}
+        return {
+            "waypoint_tol_deg": self.waypoint_tol_deg,
+            "max_waypoint_error_deg": max(r.error_deg for r in self.reach),
+            "waypoints_reached": [r.row() for r in self.reach],
         }
 
     def _shaping_summary(self) -> dict[str, Any] | None:

@@ -35,6 +35,7 @@ time-optimal straight-line Ruckig move (per-axis limits of a phase-synchronised 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -42,11 +43,14 @@ from typing import Any
 import numpy as np
 import ruckig
 
-from cauto_opt.analysis.trajectory.geometry import BezierPath, PlanningError
+from cauto_opt.analysis.trajectory.geometry import BezierPath, NodeMotion, PlanningError
 from cauto_opt.analysis.trajectory.results import SampledTrajectory
 from cauto_opt.analysis.trajectory.space import PLANNING_DOFS, PlanningSpace
 
-__all__ = ["CENTRIPETAL_SHARE", "JERK_TERM_SHARE", "PathLimits", "TimedRun", "evaluate_path", "path_limits", "sample_path", "time_scale"]
+__all__ = [
+    "CENTRIPETAL_SHARE", "JERK_TERM_SHARE", "PathLimits", "TimedRun", "evaluate_path", "node_times", "path_limits",
+    "sample_path", "time_scale", "with_dwells",
+]
 
 #: Largest share of a servo's acceleration limit used by the curvature term at full path speed.
 CENTRIPETAL_SHARE = 0.5
@@ -81,7 +85,7 @@ class PathLimits:
     jerk: float
 
 
-def path_limits(bounds: np.ndarray, velocity: float, acceleration: float, jerk: float) -> PathLimits:
+def path_limits(bounds: np.ndarray, velocity: float, acceleration: float, jerk: float, max_speed: float = math.inf) -> PathLimits:
     """Path limits implying the servo limits (see the module docstring).
 
     Parameters
@@ -90,6 +94,9 @@ def path_limits(bounds: np.ndarray, velocity: float, acceleration: float, jerk: 
         ``d_k,i``: bounds of ``|d^k angle_i / ds^k|`` over the run, k = 1, 2, 3 [rad/rad^k].
     velocity, acceleration, jerk : float
         Servo limits [rad/s, rad/s^2, rad/s^3].
+    max_speed : float
+        Further cap on ``|s'|`` [rad/s] (the shaped plans' speed at pass-through waypoints); the
+        acceleration and jerk left are computed for the capped speed.
 
     Returns
     -------
@@ -99,7 +106,7 @@ def path_limits(bounds: np.ndarray, velocity: float, acceleration: float, jerk: 
     servos = [(float(d1), float(d2), float(d3)) for d1, d2, d3 in np.asarray(bounds, float).T if d1 > 0.0]
     if not servos:
         raise PlanningError("path run does not move any servo (zero length)")
-    v = math.inf
+    v = float(max_speed)
     for d1, d2, d3 in servos:
         v = min(v, velocity / d1)
         if d2 > 0.0:
@@ -221,7 +228,7 @@ def _sections(piece_limits: list[PathLimits], first: int) -> list[tuple[int, int
     return out
 
 
-def time_scale(space: PlanningSpace, path: BezierPath, fraction: float) -> list[TimedRun]:
+def time_scale(space: PlanningSpace, path: BezierPath, fraction: float, speed_caps: Any = None) -> list[TimedRun]:
     """Time scaling of every run (see the module docstring), at ``fraction`` of the servo limits.
 
     Parameters
@@ -230,6 +237,9 @@ def time_scale(space: PlanningSpace, path: BezierPath, fraction: float) -> list[
     path : BezierPath
     fraction : float
         Fraction in (0, 1] of the servo velocity, acceleration and jerk limits.
+    speed_caps : array_like, shape (m,), optional
+        Largest path-parameter speed ``|s'|`` on each piece [rad/s] (default: none beyond the
+        servo limits).
 
     Returns
     -------
@@ -241,12 +251,15 @@ def time_scale(space: PlanningSpace, path: BezierPath, fraction: float) -> list[
     servo = (fraction * d.servo_max_velocity_rad_s, fraction * d.servo_max_acceleration_rad_s2,
              fraction * d.servo_max_jerk_rad_s3)
     bounds = path.derivative_bounds(space.servo_matrix)  # (3, m, n)
+    caps = np.full(path.n_pieces, math.inf) if speed_caps is None else np.asarray(speed_caps, float)
+    if caps.shape != (path.n_pieces,) or not np.all(caps > 0.0):
+        raise PlanningError(f"speed caps of shape {caps.shape}: one positive cap per piece ({path.n_pieces})")
     starts = path.starts
     out: list[TimedRun] = []
     t = 0.0
     for first, last in path.runs():
-        secs = _sections([path_limits(bounds[:, p, :], *servo) for p in range(first, last)], first)
-        lims = [path_limits(np.max(bounds[:, a:b, :], axis=1), *servo) for a, b in secs]
+        secs = _sections([path_limits(bounds[:, p, :], *servo, caps[p]) for p in range(first, last)], first)
+        lims = [path_limits(np.max(bounds[:, a:b, :], axis=1), *servo, float(np.min(caps[a:b]))) for a, b in secs]
         lengths = [float(starts[b] - starts[a]) for a, b in secs]
         # boundary speeds: forward and backward reachability passes, rest at both ends of the run
         w = [0.0] + [min(lims[i].velocity, lims[i + 1].velocity) for i in range(len(secs) - 1)] + [0.0]
@@ -274,6 +287,49 @@ def time_scale(space: PlanningSpace, path: BezierPath, fraction: float) -> list[
             out.append(run)
             t += run.duration
     return out
+
+
+def with_dwells(runs: list[TimedRun], path: BezierPath, dwell_s: float, rate_hz: float) -> list[TimedRun]:
+    """The sections with a rest of at least ``dwell_s`` at every interior stop waypoint [s].
+
+    Each rest is rounded up so that it ends on the sample grid ``k / rate_hz``. The motion arrives
+    at the stop at rest and leaves it when the rest ends; a shaper whose impulses span at most the
+    rest then has every impulse's copy of the plan at the stop at the rest's end, so the shaped
+    command is *exactly* the waypoint there, and that instant is a sample.
+    """
+    if not dwell_s > 0.0 or not runs:
+        return list(runs)
+    if not (math.isfinite(dwell_s) and math.isfinite(rate_hz) and rate_hz > 0.0):
+        raise PlanningError(f"dwell {dwell_s!r} s at rate {rate_hz!r} Hz: finite, positive values needed")
+    run_ends = {b for _, b in path.runs()}
+    out: list[TimedRun] = []
+    t = runs[0].t_start
+    for i, run in enumerate(runs):
+        out.append(dataclasses.replace(run, t_start=t))
+        t += run.duration  # as time_scale accumulates them
+        if run.pieces[1] in run_ends and i + 1 < len(runs):
+            k = math.ceil((t + dwell_s) * rate_hz)
+            while k / rate_hz < t + dwell_s:
+                k += 1
+            t = k / rate_hz  # the grid's own value of that instant
+    return out
+
+
+def node_times(path: BezierPath, runs: list[TimedRun]) -> tuple[np.ndarray, np.ndarray]:
+    """Times at which the plan arrives at and leaves each node [s], two arrays of shape (m + 1,)
+    (equal at pass-through waypoints; a stop's rest lies between them)."""
+    n_nodes = path.node_points.shape[0]
+    arrive, depart = np.zeros(n_nodes), np.zeros(n_nodes)
+    starts = path.starts
+    for run in runs:
+        a, b = run.pieces
+        depart[a] = run.t_start
+        arrive[b] = depart[b] = run.t_start + run.duration
+        for k in range(a + 1, b):
+            arrive[k] = depart[k] = run.t_start + run.time_at(float(starts[k]) - run.s_start)
+        if path.node_motion[a] is NodeMotion.PASS:
+            arrive[a] = depart[a]
+    return arrive, depart
 
 
 def sample_path(
