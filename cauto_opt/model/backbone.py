@@ -54,6 +54,7 @@ __all__ = [
     "ModelFunctions",
     "Kinematics",
     "backbone_model_for",
+    "model_class",
     "model_functions",
     "moment_generalised_force",
     "parse_model_spec",
@@ -77,6 +78,11 @@ class Capability(enum.Enum):
     #: (servo angles affine in the bending vector; the workspace border and tendon inverse in
     #: closed form).
     AFFINE_TENDON_LENGTHS = "affine_tendon_lengths"
+    #: The pose and the tendon lengths are the single-arc closed forms of
+    #: :mod:`cauto_opt.model.kinematics` in the bending coordinates, with no shape coordinates: the
+    #: design-level functions there evaluate them directly (their own compiled and numpy batch paths
+    #: and CasADi Jacobians) instead of going through the model's generic functions.
+    ARC_KINEMATICS = "arc_kinematics"
 
 
 @dataclass(frozen=True)
@@ -293,6 +299,12 @@ class BackboneModel(abc.ABC):
 def _load_class(name: str) -> type[BackboneModel]:
     module, cls = MODEL_REGISTRY[name].split(":")
     return getattr(importlib.import_module(module), cls)
+
+
+def model_class(name: str) -> type[BackboneModel]:
+    """The class of the registered model ``name`` (a key of :data:`MODEL_REGISTRY`): its name and
+    capabilities without building an instance."""
+    return _load_class(name)
 
 
 def parse_model_spec(spec: str, field: str = "--model") -> tuple[str, int | None]:

@@ -8,7 +8,9 @@ at the arc points ``k ell / N`` (k = 1..N), where the disks sit.
 
 Tendon lengths are affine in ``(u_x, u_y, dl)`` at fixed torsion
 (:attr:`~cauto_opt.model.backbone.Capability.AFFINE_TENDON_LENGTHS`), which the workspace border,
-the tendon-length inverse and the trajectory planner use in closed form.
+the tendon-length inverse and the trajectory planner use in closed form. The design-level
+functions of :mod:`cauto_opt.model.kinematics` evaluate the model directly
+(:attr:`~cauto_opt.model.backbone.Capability.ARC_KINEMATICS`).
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ class ConstantCurvature(BackboneModel):
     """Single circular arc with elongation and torsion (see the module docstring)."""
 
     name: ClassVar[str] = "constant_curvature"
-    capabilities: ClassVar[frozenset[Capability]] = frozenset({Capability.AFFINE_TENDON_LENGTHS})
+    capabilities: ClassVar[frozenset[Capability]] = frozenset({Capability.AFFINE_TENDON_LENGTHS, Capability.ARC_KINEMATICS})
 
     @property
     def layout(self) -> CoordinateLayout:

@@ -29,6 +29,24 @@ rotation vector (-u_y, u_x, 0), evaluated with Rodrigues' formula.
 
 The formulas below take an :class:`~cauto_opt.model.backend.Ops` so the same code produces numpy
 values (batch evaluation) and CasADi expressions (Jacobians by AD, IK, code generation).
+
+Backbone models
+---------------
+The component-level functions (:func:`pose_components`, :func:`tendon_length_components`,
+:func:`fk_components`, :class:`CasadiModel`) are the single-arc closed forms above. The functions
+that take a design answer for the design's backbone model (``backbone_model``): in closed form
+for a model that declares :attr:`~cauto_opt.model.backbone.Capability.ARC_KINEMATICS` (constant
+curvature), otherwise through the model's own functions at its *uniform shape*
+(:meth:`~cauto_opt.model.backbone.BackboneModel.coordinates_from_bending_coordinates`: every
+vertebra joint takes 1/N of each bending coordinate), the shape the CLI's ``fk``, the workspace and
+the trajectory planner use for a configuration. A configuration fixes the four bending coordinates
+only; the chain's shape coordinates are set by its equilibrium, and the uniform shape is an
+equilibrium when the tendons are the only load (identical joints, each tendon chord a function of
+one joint). The Jacobians are those of this uniform-shape map, i.e. the model's Jacobian columns of
+the bending coordinates (the uniform shape holds the shape coordinates at zero). For the model's
+coordinates in any shape use :func:`cauto_opt.model.statics.batch_forward_kinematics` and
+:func:`cauto_opt.model.backbone.model_functions`; for equilibria under load
+:func:`cauto_opt.model.statics.forward_statics`.
 """
 
 from __future__ import annotations
@@ -41,6 +59,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from cauto_opt.model.backbone import BackboneModel, Capability, backbone_model_for, model_class, model_functions
 from cauto_opt.model.backend import CASADI, NUMPY, Ops
 from cauto_opt.model.design import Design
 
@@ -240,10 +259,13 @@ def transform_from_bending_coordinates(design: Design, b: Any) -> np.ndarray:
     Returns
     -------
     T : ndarray, shape (..., 4, 4)
-        Translation in m.
+        Translation in m. For a model other than the arc, at its uniform shape (module docstring).
     """
     b = np.asarray(b, dtype=float)
     _check_last(b, 4, "bending coordinates")
+    model = _general_model(design)
+    if model is not None:
+        return _model_forward(design, model, b)[0]
     rot, trans = pose_components(b[..., 0], b[..., 1], b[..., 2], b[..., 3], design.backbone_length_m)
     out = np.zeros(b.shape[:-1] + (4, 4))
     for k in range(9):
@@ -269,6 +291,30 @@ class Evaluator(enum.Enum):
     COMPILED = "compiled"
 
 
+@functools.cache
+def _has_arc_kinematics(model_name: str) -> bool:
+    """Whether the registered model declares the arc closed forms (a class attribute: no instance needed)."""
+    return Capability.ARC_KINEMATICS in model_class(model_name).capabilities
+
+
+def _general_model(design: Design) -> BackboneModel | None:
+    """The design's backbone model, or None when its kinematics are this module's arc closed forms.
+
+    Asked on every call of the design-level functions, so the arc's answer costs one attribute read
+    and a cached capability lookup.
+    """
+    return None if _has_arc_kinematics(design.backbone_model) else backbone_model_for(design)
+
+
+def _model_forward(
+    design: Design, model: BackboneModel, b: np.ndarray, evaluator: Evaluator = Evaluator.NUMPY
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pose (..., 4, 4) and tendon lengths (..., n) of ``model`` at bending coordinates b (..., 4), uniform shape."""
+    from cauto_opt.model.statics import batch_forward_kinematics  # lazy: statics imports this module
+
+    return batch_forward_kinematics(design, model.coordinates_from_bending_coordinates(b), evaluator)
+
+
 def forward_kinematics_from_configuration(
     design: Design,
     q: Any,
@@ -280,6 +326,9 @@ def forward_kinematics_from_configuration(
     Parameters
     ----------
     design : Design
+        Its backbone model is evaluated: the arc in closed form, another model at its uniform shape
+        (module docstring; :func:`cauto_opt.model.statics.batch_forward_kinematics` takes the
+        model's coordinates in any shape).
     q : array_like, shape (..., 4)
         Configurations (theta, phi, dl, dphi) [rad, rad, m, rad].
 
@@ -293,7 +342,8 @@ def forward_kinematics_from_configuration(
         Preallocated C-contiguous ``T`` (..., 4, 4) and ``l`` (..., n) to write into (repeated
         evaluation without allocating).
     evaluator : Evaluator
-        Compiled C code of the same CasADi expressions (:mod:`cauto_opt.model.compiled`) or numpy.
+        Compiled C code of the same CasADi expressions (:mod:`cauto_opt.model.compiled`, or the
+        model's compiled batch FK) or numpy.
     """
     q = np.asarray(q, dtype=float)
     _check_last(q, 4, "configuration")
@@ -308,6 +358,10 @@ def forward_kinematics_from_configuration(
         if out[0].shape != lead + (4, 4) or out[1].shape != lead + (n,):
             raise ValueError(f"out must have shapes {lead + (4, 4)} and {lead + (n,)}")
         t_out, l_out = out[0].reshape(m, 4, 4), out[1].reshape(m, n)
+    model = _general_model(design)
+    if model is not None:
+        t_out[...], l_out[...] = _model_forward(design, model, bending_coordinates_from_configuration(flat), evaluator)
+        return t_out.reshape(lead + (4, 4)), l_out.reshape(lead + (n,))
     if evaluator is not Evaluator.NUMPY:
         from cauto_opt.model.compiled import compiled_fk  # lazy: builds the library on first use
 
@@ -358,14 +412,20 @@ def position_from_configuration(design: Design, q: Any) -> np.ndarray:
     p : ndarray, shape (..., 3)
     """
     b = bending_coordinates_from_configuration(q)
+    model = _general_model(design)
+    if model is not None:
+        return _model_forward(design, model, b)[0][..., :3, 3]
     _, trans = pose_components(b[..., 0], b[..., 1], b[..., 2], b[..., 3], design.backbone_length_m)
     return np.stack(trans, axis=-1)
 
 
 def tendon_lengths_from_bending_coordinates(design: Design, b: Any) -> np.ndarray:
-    """Tendon lengths [m] from bending coordinates, shape (..., 4) -> (..., n)."""
+    """Tendon lengths [m] from bending coordinates, shape (..., 4) -> (..., n) (the design's model, module docstring)."""
     b = np.asarray(b, dtype=float)
     _check_last(b, 4, "bending coordinates")
+    model = _general_model(design)
+    if model is not None:
+        return _model_forward(design, model, b)[1]
     comps = tendon_length_components(
         b[..., 0], b[..., 1], b[..., 2], b[..., 3], design.backbone_length_m, design.tendon_radius_m, design.tendon_angles_rad
     )
@@ -411,13 +471,18 @@ class TendonInverse:
 def configuration_from_tendon_lengths(
     design: Design, lengths: Any, dphi: Any = 0.0, tol_m: float = 1e-9
 ) -> TendonInverse:
-    """Invert the tendon-length map for (theta, phi, dl) at a given torsion.
+    """Invert the tendon-length map of the design's model for (theta, phi, dl) at a given torsion.
 
     Torsion is not observable from tendon lengths (it rotates the pattern and the bending vector
-    alike; it is set by the torsional stiffness and external moments), so it is an input. For fixed
-    ``dphi`` the model is affine in ``(dl, u_x, u_y)``; its matrix is read off the model itself and
-    the system is solved in the least-squares sense (exactly when the lengths are consistent,
-    e.g. ``l1 + l3 = l2 + l4`` for the default 4-tendon pattern).
+    alike; it is set by the torsional stiffness and external moments), so it is an input. For a
+    model with :attr:`~cauto_opt.model.backbone.Capability.AFFINE_TENDON_LENGTHS` (the arc) the
+    lengths are affine in ``(dl, u_x, u_y)`` at fixed ``dphi``; the matrix is read off the model
+    itself and the system is solved in the least-squares sense (exactly when the lengths are
+    consistent, e.g. ``l1 + l3 = l2 + l4`` for the default 4-tendon pattern). For another model
+    (the vertebra chain) the lengths of its uniform shape (module docstring: the shape without
+    loads besides the tendons) are inverted by Gauss-Newton from the straight pose, again in the
+    least-squares sense; under load, the equilibrium that commanded lengths reach is
+    :func:`cauto_opt.analysis.ik.forward_statics_slack`.
 
     Parameters
     ----------
@@ -431,6 +496,15 @@ def configuration_from_tendon_lengths(
     lengths = np.asarray(lengths, dtype=float)
     _check_last(lengths, design.n_tendons, "tendon lengths")
     dphi = np.broadcast_to(np.asarray(dphi, dtype=float), lengths.shape[:-1])
+    model = backbone_model_for(design)
+    if not model.has(Capability.AFFINE_TENDON_LENGTHS):
+        b = _gauss_newton_inverse(design, model, lengths, dphi)
+        residual = lengths - tendon_lengths_from_bending_coordinates(design, b)
+        return TendonInverse(
+            configuration=configuration_from_bending_coordinates(b),
+            residual_m=residual,
+            consistent=np.max(np.abs(residual), axis=-1) <= tol_m,
+        )
     zero = np.zeros_like(dphi)
     one = np.ones_like(dphi)
     base = tendon_lengths_from_bending_coordinates(design, np.stack([zero, zero, zero, dphi], -1))
@@ -449,12 +523,42 @@ def configuration_from_tendon_lengths(
     )
 
 
+#: Gauss-Newton iterations of the tendon-length inverse of a model without affine tendon lengths,
+#: and the largest step [rad or m] at which an entry stops iterating.
+_INVERSE_MAX_ITER = 50
+_INVERSE_STEP_TOL = 1e-14
+
+
+def _gauss_newton_inverse(design: Design, model: BackboneModel, lengths: np.ndarray, dphi: np.ndarray) -> np.ndarray:
+    """Bending coordinates (..., 4) whose uniform-shape tendon lengths fit ``lengths`` (..., n) best.
+
+    Gauss-Newton on ``(u_x, u_y, dl)`` at the given torsion from the straight pose, each entry until
+    its step falls below :data:`_INVERSE_STEP_TOL`: quadratic convergence on consistent lengths,
+    linear (small-residual) convergence to the least-squares point otherwise.
+    """
+    lead = lengths.shape[:-1]
+    target = lengths.reshape(-1, design.n_tendons)
+    b = np.zeros((target.shape[0], 4))
+    b[:, 3] = dphi.reshape(-1)
+    active = np.arange(target.shape[0])
+    for _ in range(_INVERSE_MAX_ITER):
+        if active.size == 0:
+            break
+        ba = b[active]
+        _, jl = _batched_jacobians(design, ba)
+        residual = target[active] - tendon_lengths_from_bending_coordinates(design, ba)
+        step = np.einsum("...ij,...j->...i", np.linalg.pinv(jl[..., :3]), residual)  # (u_x, u_y, dl)
+        b[active, :3] += step
+        active = active[np.max(np.abs(step), axis=-1) > _INVERSE_STEP_TOL]
+    return b.reshape(lead + (4,))
+
+
 # --------------------------------------------------------------------------------------------------
 # CasADi: symbolic model, Jacobians by AD (built once per tendon count)
 # --------------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class CasadiModel:
-    """CasADi functions of the model for designs with ``n`` tendons.
+    """CasADi functions of the constant-curvature model (the arc) for designs with ``n`` tendons.
 
     Every function takes ``b`` (4,) bending coordinates and ``geom`` (2 + n,) = ``[ell, r,
     alpha_1..alpha_n]`` (SI, see :meth:`Design.geometry_vector`), so one compiled function serves every
@@ -495,7 +599,7 @@ class CasadiModel:
 
 @functools.lru_cache(maxsize=8)
 def casadi_model(n: int = 4) -> CasadiModel:
-    """The CasADi functions of the model for ``n`` tendons (built once, cached)."""
+    """The CasADi functions of the arc for ``n`` tendons (built once, cached)."""
     b = ca.SX.sym("b", 4)
     geom = ca.SX.sym("geom", 2 + n)
     e = CasadiModel.expressions(b, geom, n)
@@ -512,6 +616,15 @@ def _batched_jacobians(design: Design, b: Any) -> tuple[np.ndarray, np.ndarray]:
     n = design.n_tendons
     lead = b.shape[:-1]
     flat = b.reshape(-1, 4)
+    model = _general_model(design)
+    if model is not None:
+        # the model's Jacobians at its uniform shape, columns of the bending coordinates
+        q = model.coordinates_from_bending_coordinates(flat)
+        nq, cols = model.nq, model.layout.bending_coordinates
+        jp, jl = model_functions(model).jacobians(q.T, model.parameter_vector(design))
+        jp = np.asarray(jp).T.reshape(-1, nq, 6).transpose(0, 2, 1)[..., cols]
+        jl = np.asarray(jl).T.reshape(-1, nq, n).transpose(0, 2, 1)[..., cols]
+        return jp.reshape(lead + (6, 4)), jl.reshape(lead + (n, 4))
     jp, jl = casadi_model(n).jacobians(flat.T, design.geometry_vector())
     jp = np.asarray(jp).T.reshape(-1, 4, 6).transpose(0, 2, 1)
     jl = np.asarray(jl).T.reshape(-1, 4, n).transpose(0, 2, 1)
@@ -530,11 +643,16 @@ def pose_jacobian(design: Design, b: Any) -> np.ndarray:
     -------
     J : ndarray, shape (..., 6, 4)
         Rows: velocity of the origin of {S} [m], angular velocity [rad], components in {S0}, per
-        unit change of (u_x, u_y, dl, dphi).
+        unit change of (u_x, u_y, dl, dphi); for a model other than the arc, of its uniform shape
+        (module docstring; the Jacobian in every coordinate is
+        :func:`cauto_opt.model.backbone.model_functions`).
     """
     return _batched_jacobians(design, b)[0]
 
 
 def tendon_length_jacobian(design: Design, b: Any) -> np.ndarray:
-    """Jacobian d l / d b of the tendon lengths, shape (..., 4) -> (..., n, 4) [m per coordinate unit]."""
+    """Jacobian d l / d b of the tendon lengths, shape (..., 4) -> (..., n, 4) [m per coordinate unit].
+
+    Of the design's model, as :func:`pose_jacobian`.
+    """
     return _batched_jacobians(design, b)[1]
