@@ -38,7 +38,7 @@ def test_export_counts_and_names(design, tmp_path):
     assert m.nbody == 1 + 6 + 1  # world, disks 0..5, carried
     assert m.njnt == 4 * 5 and m.nq == 20
     assert _names(m, mujoco.mjtObj.mjOBJ_TENDON, m.ntendon) == ["tendon1", "tendon2", "tendon3", "tendon4"]
-    assert _names(m, mujoco.mjtObj.mjOBJ_ACTUATOR, m.nu) == ["servo1", "servo2", "servo3", "servo4"]
+    assert _names(m, mujoco.mjtObj.mjOBJ_ACTUATOR, m.nu) == [f"servo{i}_angle_from_neutral_rad" for i in range(1, 5)]
     assert _names(m, mujoco.mjtObj.mjOBJ_SENSOR, m.nsensor) == ["imu_quat", "imu_gyro", "imu_acc", "top_pos", *(f"servo{i}_force" for i in range(1, 5))]
     assert _names(m, mujoco.mjtObj.mjOBJ_JOINT, 4)[:4] == ["j1_bx", "j1_by", "j1_tw", "j1_ax"]
     # stiffness N k per joint, carried mass and inertia as in the design, disk masses
@@ -49,12 +49,15 @@ def test_export_counts_and_names(design, tmp_path):
     np.testing.assert_allclose(m.body_inertia[carried], design.carried_inertia_kg_m2)
     np.testing.assert_allclose(m.body_pos[carried], design.carried_com_m)
     assert m.body_mass[2] == pytest.approx(design.vertebra_mass_kg)
-    # servos: kp in series with the tendon, pull only, force-limited
+    # servos: kp in series with the tendon (on the tendon length, -kp s rho per radian of servo angle),
+    # pull only, force-limited
     kp = 1.0 / (design.spool_radius_m**2 / design.servo_stiffness_Nm_per_rad + 1.0 / design.tendon_stiffness_N_per_m)
-    assert m.actuator_gainprm[0, 0] == pytest.approx(kp)
+    assert m.actuator_biasprm[0, 1] == pytest.approx(-kp)
+    assert m.actuator_gainprm[0, 0] == pytest.approx(-kp * design.servo_directions[0] * design.spool_radius_m)
     np.testing.assert_allclose(m.actuator_forcerange[0], [-design.tension_max_N, 0.0])
-    # straight tendons have the neutral length
+    # straight unloaded tendons (qpos = 0) have the neutral length
     d = mujoco.MjData(m)
+    d.qpos[:] = 0.0
     mujoco.mj_forward(m, d)
     np.testing.assert_allclose(d.ten_length, design.backbone_length_m, rtol=1e-12)
 

@@ -58,9 +58,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                        epilog="Example: cauto-opt trajectory --path experiment --csv exp.csv && cauto-opt twin replay exp.csv --out results/replay")
     tsub = p.add_subparsers(dest="twin_command", required=True, metavar="TWIN_COMMAND")
 
-    e = tsub.add_parser("export", help="write the twin's MJCF (opens in MuJoCo's viewer: python -m mujoco.viewer --mjcf FILE)")
+    e = tsub.add_parser("export", help="write the twin's MJCF (opens in MuJoCo's viewer: python -m mujoco.viewer --mjcf FILE)",
+                        description="The twin's MJCF, standing at its neutral pretensioned pose: qpos0 and the keyframe 'neutral' "
+                        "hold it, and the actuators servoN_angle_from_neutral_rad take the servo angle minus its neutral set "
+                        "point [rad], so ctrl = 0 holds the pretension.",
+                        epilog="Example: cauto-opt twin export --out torso.xml && python -m mujoco.viewer --mjcf torso.xml")  # fmt: skip
     _add_twin_options(e)
     e.add_argument("--out", required=True, help="output file (.xml)")
+    e.add_argument("--pretension-n", type=finite_float("--pretension-n"), default=None,
+                   help="tension per tendon of the neutral pose [N] (default 4 x tension_min_N)")  # fmt: skip
     e.set_defaults(func=run_export)
 
     s = tsub.add_parser("statics", help="static equilibrium in MuJoCo (Newton on generalised forces) vs the project's models")
@@ -124,15 +130,21 @@ def _dir_text(option: str):
 
 def run_export(args: argparse.Namespace) -> int:
     from cauto_opt.drive.formats import check_output_file
-    from cauto_opt.twin.mjcf import build_mjcf, compile_model, twin_spec
+    from cauto_opt.twin.export import export_mjcf
+    from cauto_opt.twin.mjcf import NEUTRAL_KEYFRAME, actuator_names, compile_model, twin_spec
 
     design = _design(args)
     out = check_output_file("--out", args.out, (".xml",))
-    xml = build_mjcf(design, twin_spec(design, payload_kg=args.payload_kg))
-    model = compile_model(xml)
-    Path(out).write_text(xml, encoding="utf-8")
+    exported = export_mjcf(design, twin_spec(design, payload_kg=args.payload_kg), pretension_N=args.pretension_n)
+    model = compile_model(exported.xml)
+    Path(out).write_text(exported.xml, encoding="utf-8")
+    nt = exported.neutral
     data = {"out": str(out), "vertebrae": design.vertebra_count, "bodies": int(model.nbody), "joints": int(model.njnt),
-            "tendons": int(model.ntendon), "actuators": int(model.nu), "sensors": int(model.nsensor)}  # fmt: skip
+            "tendons": int(model.ntendon), "actuators": int(model.nu), "sensors": int(model.nsensor),
+            "actuator_names": actuator_names(design, True), "keyframe": NEUTRAL_KEYFRAME,
+            "pretension_N": nt.pretension_N, "neutral_servo_deg": np.degrees(nt.servo_angles_rad).tolist(),
+            "neutral_set_point_lengths_mm": (1e3 * nt.set_point_lengths_m).tolist(), "neutral_tensions_N": nt.tensions_N.tolist(),
+            "neutral_position_mm": (1e3 * nt.position_m).tolist(), "qpos0_offset_from_keyframe_rad": exported.qpos0_offset_rad}  # fmt: skip
     emit(args, data)
     return 0
 

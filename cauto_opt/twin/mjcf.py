@@ -37,6 +37,23 @@ Geometry (the ``vertebrae`` backbone of issue 9, built by the physics engine ins
   ``ctrl`` is the commanded tendon length [m] (:func:`cauto_opt.model.servo.tendon_lengths_from_servo_angles`).
   ``kp`` is the servo loop (``servo_stiffness_Nm_per_rad / spool_radius_m^2`` at the tendon) in
   series with the tendon and spool (``tendon_stiffness_N_per_m``, ``inf`` = rigid).
+* Exported model (:func:`build_mjcf` with a :class:`NeutralPose`, what ``cauto-opt twin export``
+  writes, :mod:`cauto_opt.twin.export`): it opens standing. MuJoCo starts every simulation (and its
+  viewer) at ``qpos0`` with ``ctrl = 0``; a tendon-length actuator would clamp ``ctrl = 0`` to the
+  shortest commandable length and pull with ``tension_max_N``. So the exported actuators are
+  ``servo{i}_angle_from_neutral_rad``: ``ctrl`` is servo i's angle minus its neutral set point [rad]
+  (a ``general`` actuator ``force = -kp s_i rho ctrl + kp L_i - kp length - kv d(length)/dt``: the
+  same force as the position actuator at the commanded length ``L_i - s_i rho ctrl``), ``ctrlrange``
+  the servo range about that set point, so ``ctrl = 0`` holds the neutral pretensioned pose.
+  ``qpos0`` is moved there too: MJCF has no initial state, but a joint's ``ref`` is its ``qpos0``
+  and the joint moves the body by ``qpos - ref``. Each body is written where the neutral axial
+  slide puts it (``h + s_k`` above its parent, its joints' anchor ``h/2 + s_k`` below it) with
+  ``ref = s_k`` on its slide, which leaves the kinematics the same function of ``qpos`` (``qpos`` and
+  ``springref = 0`` keep their meaning) and starts the torso at the neutral compression. The bending
+  and twist hinges keep ``ref = 0`` (a shifted hinge reference would change the chart); they are 0
+  at the neutral pose of a design with equally spaced tendons and the carried mass on the axis, and
+  the keyframe ``neutral`` holds the exact pose in every case (``mj_resetDataKeyframe(m, d, 0)``,
+  the viewer's "Load key").
 * Damping is stiffness-proportional (Rayleigh ``C = beta K``) on every joint and on the servo
   springs (``kv = beta kp``), with beta chosen so that the first bending mode of the upright torso
   (bare backbone plus the gravity of its masses, tendons slack) has damping ratio
@@ -67,9 +84,13 @@ __all__ = [
     "DISK_THICKNESS_M",
     "JOINT_KINDS",
     "MASSLESS_DISK_KG",
+    "NEUTRAL_KEYFRAME",
+    "NeutralPose",
     "TIMESTEP_S",
     "TwinSpec",
+    "actuator_names",
     "build_mjcf",
+    "commanded_length_range_m",
     "compile_model",
     "joint_kinds",
     "servo_linear_stiffness_N_per_m",
@@ -131,6 +152,38 @@ class TwinSpec:
     damping_beta_s: float
 
 
+#: Name of the exported model's keyframe at the neutral pretensioned pose (keyframe 0).
+NEUTRAL_KEYFRAME = "neutral"
+
+
+@dataclass(frozen=True)
+class NeutralPose:
+    """The neutral pretensioned pose the exported model starts at (:func:`cauto_opt.twin.export.neutral_pose`).
+
+    Attributes
+    ----------
+    pretension_N : float
+        Tension every tendon is pretensioned with on the straight torso [N].
+    q : ndarray, shape (4N,)
+        The servo-held equilibrium (``qpos`` of the twin, see :mod:`cauto_opt.twin.engine`).
+    servo_angles_rad : ndarray, shape (n,)
+        Servo angles that hold it [rad] (the set points ``ctrl = 0`` stands for).
+    set_point_lengths_m : ndarray, shape (n,)
+        Tendon lengths those servo angles command [m].
+    tensions_N : ndarray, shape (n,)
+        Tendon tensions at the equilibrium [N].
+    position_m : ndarray, shape (3,)
+        Origin of {S} in {S0} [m].
+    """
+
+    pretension_N: float
+    q: np.ndarray
+    servo_angles_rad: np.ndarray
+    set_point_lengths_m: np.ndarray
+    tensions_N: np.ndarray
+    position_m: np.ndarray
+
+
 def _fmt(v: Any) -> str:
     arr = np.atleast_1d(np.asarray(v, float))
     return " ".join(f"{x:.17g}" for x in arr)
@@ -142,7 +195,7 @@ def _disk_inertia(mass: float, radius: float) -> tuple[float, float, float]:
     return (ixx, ixx, mass * radius**2 / 2.0)
 
 
-def build_mjcf(design: Design, spec: TwinSpec | None = None) -> str:
+def build_mjcf(design: Design, spec: TwinSpec | None = None, neutral: NeutralPose | None = None) -> str:
     """MJCF text of the twin of ``design`` (see the module docstring for what it contains).
 
     Parameters
@@ -150,9 +203,18 @@ def build_mjcf(design: Design, spec: TwinSpec | None = None) -> str:
     design : Design
     spec : TwinSpec, optional
         Payload, gravity and damping; default :func:`twin_spec` of the design.
+    neutral : NeutralPose, optional
+        The exported model's start (same physics): servo-angle actuators relative to its set
+        points, ``qpos0`` at its axial compression and the keyframe :data:`NEUTRAL_KEYFRAME`.
+        Without it, tendon-length actuators ``servo{i}`` (what the twin's own code commands).
     """
     spec = spec or twin_spec(design)
     n_v = design.vertebra_count
+    if neutral is not None and np.shape(neutral.q) != (4 * n_v,):
+        raise InputError("neutral.q", np.shape(neutral.q), f"{4 * n_v} joint values (4 per vertebra joint)")
+    # neutral axial slide of each joint k (0 without a neutral pose): body k moves up by it, its
+    # joints' anchor down by it and the slide's ref is it (see the module docstring)
+    slide = [0.0 if neutral is None else float(neutral.q[4 * (k - 1) + joint_kinds(k).index("ax")]) for k in range(1, n_v + 1)]
     h = design.backbone_length_m / n_v
     r = design.tendon_radius_m
     alphas = design.tendon_angles_rad
@@ -192,14 +254,17 @@ def build_mjcf(design: Design, spec: TwinSpec | None = None) -> str:
     add_disk(base, 0)
     parent = base
     for k in range(1, n_v + 1):
-        body = ET.SubElement(parent, "body", name=f"disk{k}", pos=_fmt([0.0, 0.0, h]))
+        s_k = slide[k - 1]
+        body = ET.SubElement(parent, "body", name=f"disk{k}", pos=_fmt([0.0, 0.0, h + s_k]))
         if massless:
             body.set("gravcomp", "1")
         ET.SubElement(body, "inertial", pos="0 0 0", mass=_fmt(m_disk), diaginertia=_fmt(_disk_inertia(m_disk, disk_r)))
         for kind in joint_kinds(k):
-            ET.SubElement(body, "joint", name=f"j{k}_{kind}", type="slide" if kind == "ax" else "hinge",
-                          pos=_fmt([0.0, 0.0, -h / 2]), axis=_AXES[kind], stiffness=_fmt(stiff[kind]),
-                          damping=_fmt(beta * stiff[kind]), springref="0", limited="false")  # fmt: skip
+            joint = ET.SubElement(body, "joint", name=f"j{k}_{kind}", type="slide" if kind == "ax" else "hinge",
+                                  pos=_fmt([0.0, 0.0, -h / 2 - s_k]), axis=_AXES[kind], stiffness=_fmt(stiff[kind]),
+                                  damping=_fmt(beta * stiff[kind]), springref="0", limited="false")  # fmt: skip
+            if kind == "ax" and neutral is not None:
+                joint.set("ref", _fmt(s_k))
         ET.SubElement(body, "geom", name=f"link{k}_geom", type="capsule", fromto=_fmt([0, 0, -h, 0, 0, 0]), size="0.003",
                       rgba="0.2 0.2 0.2 1", contype="0", conaffinity="0", mass="0")  # fmt: skip
         add_disk(body, k)
@@ -222,21 +287,44 @@ def build_mjcf(design: Design, spec: TwinSpec | None = None) -> str:
             ET.SubElement(sp, "site", site=f"t{i}_d{k}")
 
     kp = tendon_servo_stiffness_N_per_m(design)
-    lo, hi = commanded_length_range_m(design)
     act = ET.SubElement(root, "actuator")
-    for i in range(1, design.n_tendons + 1):
-        ET.SubElement(act, "position", name=f"servo{i}", tendon=f"tendon{i}", kp=_fmt(kp), kv=_fmt(beta * kp),
-                      ctrlrange=_fmt([lo[i - 1], hi[i - 1]]), forcerange=_fmt([-design.tension_max_N, 0.0]))  # fmt: skip
+    names = actuator_names(design, neutral is not None)
+    if neutral is None:
+        lo, hi = commanded_length_range_m(design)
+        for i, name in enumerate(names):
+            ET.SubElement(act, "position", name=name, tendon=f"tendon{i + 1}", kp=_fmt(kp), kv=_fmt(beta * kp),
+                          ctrlrange=_fmt([lo[i], hi[i]]), forcerange=_fmt([-design.tension_max_N, 0.0]))  # fmt: skip
+    else:
+        a_lo, a_hi = servo_angle_limits_rad(design)
+        rho = design.spool_radius_m
+        act.append(ET.Comment(f" ctrl of servoN_angle_from_neutral_rad: servo angle minus its neutral set point [rad]; ctrl = 0 "
+                              f"holds the neutral pose pretensioned with {neutral.pretension_N:g} N per tendon (qpos0; the exact "
+                              f"pose is keyframe '{NEUTRAL_KEYFRAME}', mj_resetDataKeyframe(m, d, 0)) "))  # fmt: skip
+        for i, name in enumerate(names):
+            a_n, l_n, s_i = float(neutral.servo_angles_rad[i]), float(neutral.set_point_lengths_m[i]), float(design.servo_directions[i])
+            ET.SubElement(act, "general", name=name, tendon=f"tendon{i + 1}", gaintype="fixed", gainprm=_fmt(-kp * s_i * rho),
+                          biastype="affine", biasprm=_fmt([kp * l_n, -kp, -beta * kp]), ctrlrange=_fmt([a_lo - a_n, a_hi - a_n]),
+                          forcerange=_fmt([-design.tension_max_N, 0.0]))  # fmt: skip
+        keyframe = ET.SubElement(root, "keyframe")
+        ET.SubElement(keyframe, "key", name=NEUTRAL_KEYFRAME, time="0", qpos=_fmt(neutral.q), qvel=_fmt(np.zeros(4 * n_v)),
+                      ctrl=_fmt(np.zeros(design.n_tendons)))  # fmt: skip
 
     sensor = ET.SubElement(root, "sensor")
     ET.SubElement(sensor, "framequat", name="imu_quat", objtype="site", objname="imu")
     ET.SubElement(sensor, "gyro", name="imu_gyro", site="imu")
     ET.SubElement(sensor, "accelerometer", name="imu_acc", site="imu")
     ET.SubElement(sensor, "framepos", name="top_pos", objtype="site", objname="imu")
-    for i in range(1, design.n_tendons + 1):
-        ET.SubElement(sensor, "actuatorfrc", name=f"servo{i}_force", actuator=f"servo{i}")
+    for i, name in enumerate(names, start=1):
+        ET.SubElement(sensor, "actuatorfrc", name=f"servo{i}_force", actuator=name)
     ET.indent(root)
     return ET.tostring(root, encoding="unicode") + "\n"
+
+
+def actuator_names(design: Design, servo_angles: bool) -> list[str]:
+    """Actuator names: ``servo{i}`` (``ctrl`` = commanded tendon length [m]) or, in the exported model,
+    ``servo{i}_angle_from_neutral_rad`` (``ctrl`` = servo angle minus its neutral set point [rad])."""
+    suffix = "_angle_from_neutral_rad" if servo_angles else ""
+    return [f"servo{i}{suffix}" for i in range(1, design.n_tendons + 1)]
 
 
 def commanded_length_range_m(design: Design) -> tuple[np.ndarray, np.ndarray]:
