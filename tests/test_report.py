@@ -44,7 +44,7 @@ name = "upright"
 metric = "wrench_theta_all_directions_rad"
 
 [[objectives]]
-metric = "peak_servo_torque_Nm"
+metric = "servo_torque_needed_Nm"
 sense = "minimize"
 
 [[constraints]]
@@ -102,7 +102,7 @@ def test_report_content(built):
     assert summary["baseline"]["values"] == {"tendon_radius_m": 0.034, "tendon_length_max_m": 0.138}
     with (built / "tables" / "designs.csv").open() as fh:
         rows = list(csv.DictReader(fh))
-    assert len(rows) == 13 and {"wrench_theta_all_directions_rad", "peak_tension_N", "feasible"} <= set(rows[0])
+    assert len(rows) == 13 and {"wrench_theta_all_directions_rad", "tension_limit_needed_N", "feasible"} <= set(rows[0])
     tr = [e for e in summary["extras"]]
     assert "tendon_range" in tr
 
@@ -182,8 +182,8 @@ def test_objectives_and_gains_use_display_names(built):
 
 
 def test_selection_criterion_explains_a_tie_broken_by_the_second_objective():
-    """The mass sweep's case: 0 kg and 0.5 kg tie exactly in the first objective; the smaller peak
-    tension (0.5 kg) wins, and the report says so with both values (synthetic evaluations)."""
+    """The mass sweep's case: 0 kg and 0.5 kg tie exactly in the first objective; the smaller tension
+    limit needed (0.5 kg) wins, and the report says so with both values (synthetic evaluations)."""
     import tomllib
 
     from cauto_opt.report.html import _selection_html
@@ -196,12 +196,12 @@ def test_selection_criterion_explains_a_tie_broken_by_the_second_objective():
     rows = [(TaskKind.BASELINE, 0.8, 0.974, 18.19), (TaskKind.SAMPLE, 0.0, 0.9768, 19.80),
             (TaskKind.SAMPLE, 0.5, 0.9768, 18.80), (TaskKind.SAMPLE, 1.0, 0.9688, 17.78)]  # fmt: skip
     evs = [Evaluation(Task(f"k{i}", i, kind, {"carried_mass_kg": m}), {"carried_mass_kg": m},
-                      DesignResult(Status.OK, {"wrench_feasible_fraction": f, "peak_tension_N": t}), 0.0, "test")
+                      DesignResult(Status.OK, {"wrench_feasible_fraction": f, "tension_limit_needed_N": t}), 0.0, "test")
            for i, (kind, m, f, t) in enumerate(rows)]  # fmt: skip
     res = analyse(study, evs)
     assert res.best.values == {"carried_mass_kg": 0.5}
     out = _selection_html(study, res)
-    assert "the largest wrench-feasible fraction" in out and "ranked by the smallest peak tendon tension" in out
+    assert "the largest wrench-feasible fraction" in out and "ranked by the smallest tension limit needed to hold the whole geometric workspace" in out
     assert "2 candidates tie exactly" in out
     assert "carried mass 0.5 kg: 18.8 N against carried mass 0 kg: 19.8 N" in out
     ranked = _table_after(out, "in that order")

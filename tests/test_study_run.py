@@ -78,7 +78,7 @@ wrench_box = [2.0, 2.0, 0.0, 0.2, 0.2, 0.0]
 metric = "wrench_theta_all_directions_rad"
 
 [[objectives]]
-metric = "peak_tension_N"
+metric = "tension_limit_needed_N"
 sense = "minimize"
 
 [evaluation]

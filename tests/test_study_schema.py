@@ -99,7 +99,7 @@ def test_method_requirements(tmp_path):
     with pytest.raises(InputError) as e:
         load_study(_write(tmp_path, GOOD.replace('method = "grid"', 'method = "pareto"')))
     assert e.value.field == "study.method"  # Pareto needs two objectives
-    text = GOOD + '\n[[objectives]]\nmetric = "peak_tension_N"\nsense = "minimize"\n'
+    text = GOOD + '\n[[objectives]]\nmetric = "tension_limit_needed_N"\nsense = "minimize"\n'
     with pytest.raises(InputError) as e:
         load_study(_write(tmp_path, text))
     assert e.value.field == "load_cases"  # a wrench metric needs a load case
@@ -171,3 +171,58 @@ def test_cli_refuses_a_typo_with_exit_2_and_no_traceback(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "variables[0].lowr" in err and "Traceback" not in err
     assert not (tmp_path / "r" / "t").exists()  # nothing was run
+
+
+def test_former_metric_names_load_with_a_note_and_old_stores_resume(tmp_path, capsys):
+    """``peak_tension_N`` and ``peak_servo_torque_Nm`` (what earlier versions called the tension limit
+    and servo torque needed to hold the workspace) still load, as the renamed metrics, with a note;
+    the definition hash is the one the earlier version computed for the file as written (so its
+    stores resume, from the old file or the renamed one), and metrics stored under the former names
+    are read under the current ones."""
+    import hashlib
+    import json
+    import tomllib
+
+    from cauto_opt.cli.main import main
+    from cauto_opt.model.design import design_to_dict
+    from cauto_opt.study.evaluate import DesignResult, Evaluation, Status, Task, TaskKind
+    from cauto_opt.study.schema import DESCRIPTIVE_KEYS, metric_alias_notes
+    from cauto_opt.study.storage import StudyStore
+
+    old_text = GOOD + textwrap.dedent("""
+        [[load_cases]]
+        name = "up"
+
+        [[objectives]]
+        metric = "peak_tension_N"
+        sense = "minimize"
+
+        [[constraints]]
+        metric = "peak_servo_torque_Nm"
+        max = 1.0
+        """)  # fmt: skip
+    new_text = old_text.replace("peak_tension_N", "tension_limit_needed_N").replace("peak_servo_torque_Nm", "servo_torque_needed_Nm")
+    old, new = load_study(_write(tmp_path, old_text, "old.toml")), load_study(_write(tmp_path, new_text, "new.toml"))
+    assert old.objectives[1].metric is Metric.TENSION_LIMIT_NEEDED and old.constraints[0].metric is Metric.SERVO_TORQUE_NEEDED
+    assert old.metrics_needed == new.metrics_needed and Metric("twin_slack_fraction") is Metric.TWIN_SLACK_FRACTION_MOVING
+    notes = metric_alias_notes(old)
+    assert len(notes) == 2 and notes[0].startswith("objectives[1].metric = 'peak_tension_N' is a former name, read as 'tension_limit_needed_N'")
+    assert notes[1].startswith("constraints[0].metric = 'peak_servo_torque_Nm' is a former name, read as 'servo_torque_needed_Nm'")
+    assert metric_alias_notes(new) == []
+    # the earlier version's definition hash: the file's data as written, descriptive keys dropped, plus the base design
+    data = tomllib.loads(old_text)
+    data["study"] = {k: v for k, v in data["study"].items() if k not in DESCRIPTIVE_KEYS}
+    base = {k: v for k, v in design_to_dict(old.base).items() if k not in ("sources", "name")}
+    earlier = hashlib.sha256(json.dumps({"file": data, "base": base}, sort_keys=True, default=str).encode()).hexdigest()
+    assert old.definition_hash == new.definition_hash == earlier
+    db = tmp_path / "study.sqlite"
+    with StudyStore(db) as st:  # a store of the earlier version: its hash, metrics under the former name
+        st.bind_study(earlier, old_text, fresh=False)
+        st.put(Evaluation(Task("k", 0, TaskKind.BASELINE, {}), {}, DesignResult(Status.OK, {"peak_tension_N": 20.0, "workspace_area_m2": 1e-3}), 0.1, "t"))
+    with StudyStore(db) as st:
+        st.bind_study(new.definition_hash, new_text, fresh=False, legacy_hash=new.source_hash)  # resumes: no InputError
+        assert st.evaluations()[0].result.metrics == {"tension_limit_needed_N": 20.0, "workspace_area_m2": 1e-3}
+    capsys.readouterr()
+    assert main(["study", "check", str(tmp_path / "old.toml")]) == 0
+    err = capsys.readouterr().err
+    assert "note: objectives[1].metric = 'peak_tension_N' is a former name" in err and "write 'tension_limit_needed_N'" in err

@@ -69,7 +69,7 @@ def _direct(design, shaping, settle_s):
     moving = res.log[:, 0] <= stop_s + 1e-9
     return {
         "twin_residual_sway_m": 1e-3 * stop["amplitude_mm"],
-        "twin_slack_fraction": float(np.mean(np.any(ten[moving] < design.tension_min_N, axis=1))),
+        "twin_slack_fraction_moving": float(np.mean(np.any(ten[moving] < design.tension_min_N, axis=1))),
         "twin_peak_tension_N": max(s["tension_peak_N"]),
         "twin_tracking_error_m": 1e-3 * s["tracking_error_mm"]["max"],
     }
@@ -209,7 +209,7 @@ metric = "twin_residual_sway_m"
 sense = "minimize"
 
 [[constraints]]
-metric = "twin_slack_fraction"
+metric = "twin_slack_fraction_moving"
 max = 0.6
 
 [twin]
@@ -252,7 +252,7 @@ def test_study_with_twin_metrics_runs_local_and_on_dask(tmp_path):
             assert b[k].result.metrics[m] == pytest.approx(v, rel=1e-12, abs=1e-15), (k, m)
     with StudyStore(local.directory / DATABASE_NAME) as s:
         res = analyse(study, s.evaluations())
-    ok = [e for e in a.values() if e.result.metrics["twin_slack_fraction"] <= 0.6]
+    ok = [e for e in a.values() if e.result.metrics["twin_slack_fraction_moving"] <= 0.6]
     assert res.best is not None and ok
     best = min(ok, key=lambda e: e.result.metrics["twin_residual_sway_m"])
     assert res.best.values == best.values
@@ -262,4 +262,4 @@ def test_example_study_file_parses_and_is_small():
     study = load_study(REPO / "studies" / "twin_sway.toml")
     assert math.prod(v.points for v in study.variables) <= 10
     assert any(METRICS[o.metric].provider is Provider.TWIN for o in study.objectives)
-    assert any(c.metric is Metric.TWIN_SLACK_FRACTION for c in study.constraints)
+    assert any(c.metric is Metric.TWIN_SLACK_FRACTION_MOVING for c in study.constraints)

@@ -114,9 +114,11 @@ _MODEL_KEYS = ("backbone_model", "vertebra_count")
 
 
 def _load(file: str, design: str | None, model: str | None = None) -> Any:
-    from cauto_opt.study.schema import load_study
+    from cauto_opt.study.schema import load_study, metric_alias_notes
 
     study = load_study(file)
+    for note in metric_alias_notes(study):
+        print(f"cauto-opt study: note: {note}", file=sys.stderr)
     if design is not None:
         base = load_design(design)
         text = json.dumps(design_to_dict(base), sort_keys=True)
@@ -297,11 +299,15 @@ def list_cmd(args: argparse.Namespace) -> int:
 def _metrics(entry: dict[str, Any] | None) -> dict[str, dict[str, Any]]:
     if not entry:
         return {}
-    shown = entry.get("metrics_display") or {}
+    from cauto_opt.study.metrics import METRIC_ALIASES, METRICS, Metric, canonical_metric_name, canonical_metrics
+
+    shown = {canonical_metric_name(k): v for k, v in (entry.get("metrics_display") or {}).items()}
+    renamed = {m.value for m in METRIC_ALIASES.values()}
     out = {}
-    for key, value in (entry.get("metrics") or {}).items():
+    for key, value in canonical_metrics(entry.get("metrics") or {}).items():  # a summary of an earlier version: former names
         d = shown.get(key) or {}
-        out[key] = {"value": value, "display": d.get("display", value), "unit": d.get("unit", ""), "label": d.get("label", key)}
+        label = METRICS[Metric(key)].label if key in renamed else d.get("label", key)  # not the former label
+        out[key] = {"value": value, "display": d.get("display", value), "unit": d.get("unit", ""), "label": label}
     return out
 
 

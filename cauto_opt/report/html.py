@@ -22,6 +22,7 @@ from cauto_opt.report.labels import (
     metric_value_text,
     values_text,
 )
+from cauto_opt.report.tension_need import tension_limit_flag, tension_need_html
 from cauto_opt.study.evaluate import Evaluation, TaskKind
 from cauto_opt.study.methods import StudyResults, objective_value, scores
 from cauto_opt.study.metrics import METRICS, Metric
@@ -70,7 +71,9 @@ def _table(header: Sequence[str], rows: Sequence[Sequence[Any]], left_cols: int 
 def _metric_cell(ev: Evaluation | None, metric: Metric) -> Any:
     if ev is None or metric.value not in ev.result.metrics:
         return "-"
-    return METRICS[metric].display(float(ev.result.metrics[metric.value]))
+    value = METRICS[metric].display(float(ev.result.metrics[metric.value]))
+    flag = tension_limit_flag(ev, metric)  # a tension limit needed above the design's own
+    return value if flag is None else f"{_fmt(value)} ({flag})"
 
 
 def _objective_cell(study: Study, ev: Evaluation | None, objective: Any) -> Any:
@@ -303,6 +306,7 @@ def render_html(
         parts.append(f"<p>{_e(metric_label(name))}: baseline {_e(metric_value_text(name, g['baseline']))}, best "
                      f"{_e(metric_value_text(name, g['best']))}{_e(rel)}.</p>")  # fmt: skip
     parts.append(_selection_html(study, res))
+    parts.append(tension_need_html(study, res))
     parts.append(binding_html or "")
     parts.append(uncertainty_html or "")
     parts.append("<h2>Figures</h2>")

@@ -223,10 +223,10 @@ def _evaluate(study: Any, values: Mapping[str, float], parts: dict[str, float], 
         metrics, profiles = geometric_metrics(design, ev.n_theta, ev.n_phi)
         parts["geometric"] = clock() - t0
         if Provider.WRENCH in needed:
-            from cauto_opt.study.wrench_metrics import PEAK_METRICS, wrench_metrics
+            from cauto_opt.study.wrench_metrics import TENSION_LIMIT_METRICS, wrench_metrics
 
             t0 = clock()
-            with_peak = any(m in PEAK_METRICS for m in study.metrics_needed)
+            with_peak = any(m in TENSION_LIMIT_METRICS for m in study.metrics_needed)
             wm, wp = wrench_metrics(design, study.load_cases, ev.n_theta, ev.n_phi, with_peak=with_peak)
             metrics.update(wm)
             profiles.update(wp)

@@ -40,7 +40,7 @@ from typing import Any
 
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import PAYLOAD_KG_MAX, Design, design_from_dict, design_key_fields, design_to_dict
-from cauto_opt.study.metrics import METRICS, Metric, check_metric_available
+from cauto_opt.study.metrics import METRIC_ALIASES, METRICS, Metric, check_metric_available, metric_alias_note
 
 __all__ = [
     "Constraint",
@@ -58,6 +58,7 @@ __all__ = [
     "Uncertainty",
     "Variable",
     "load_study",
+    "metric_alias_notes",
     "study_from_dict",
 ]
 
@@ -451,6 +452,7 @@ class Study:
         except tomllib.TOMLDecodeError:  # not from a file (built in code): the text is all there is
             data = {"text": self.source_text}
         data["study"] = {k: v for k, v in dict(data.get("study", {})).items() if k not in DESCRIPTIVE_KEYS}
+        _metrics_as_first_named(data)
         base = {k: v for k, v in design_to_dict(self.base).items() if k not in ("sources", "name")}
         canonical = json.dumps({"file": data, "base": base}, sort_keys=True, default=str)
         return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
@@ -534,9 +536,47 @@ def _enum(cls: type[enum.Enum], value: Any, where: str, src: str | None) -> Any:
 
 
 def _metric(value: Any, where: str, src: str | None) -> Metric:
-    m = _enum(Metric, value, where, src)
+    """The metric named ``value``; a former name (:data:`~cauto_opt.study.metrics.METRIC_ALIASES`)
+    is the metric it became (:func:`metric_alias_notes` says so)."""
+    m = METRIC_ALIASES[value] if isinstance(value, str) and value in METRIC_ALIASES else _enum(Metric, value, where, src)
     check_metric_available(m, where, src)
     return m
+
+
+#: The name each renamed metric had first: the definition hash spells metrics so, and a store made
+#: before a rename (or a study file still using the former name) resumes.
+_FIRST_NAMES = {m: old for old, m in METRIC_ALIASES.items()}
+
+
+def _metrics_as_first_named(data: dict[str, Any]) -> None:
+    """Spell the metrics of ``data``'s objectives and constraints by their first names (in place)."""
+    for key in ("objectives", "constraints"):
+        tables = data.get(key)
+        if not isinstance(tables, list):
+            continue
+        for t in tables:
+            if isinstance(t, dict) and isinstance(t.get("metric"), str):
+                try:
+                    t["metric"] = _FIRST_NAMES.get(Metric(t["metric"]), t["metric"])
+                except ValueError:
+                    pass
+
+
+def metric_alias_notes(study: Study) -> list[str]:
+    """One note per objective or constraint of ``study``'s file that names a metric by a former name."""
+    try:
+        data = tomllib.loads(study.source_text)
+    except tomllib.TOMLDecodeError:
+        return []
+    notes = []
+    for key in ("objectives", "constraints"):
+        tables = data.get(key)
+        for i, t in enumerate(tables if isinstance(tables, list) else []):
+            name = t.get("metric") if isinstance(t, dict) else None
+            note = metric_alias_note(name, f"{key}[{i}].metric") if isinstance(name, str) else None
+            if note:
+                notes.append(note)
+    return notes
 
 
 def _parse_variable(i: int, data: Any, src: str | None) -> Variable:

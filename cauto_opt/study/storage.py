@@ -18,6 +18,7 @@ from typing import Any
 
 from cauto_opt.errors import InputError
 from cauto_opt.study.evaluate import DesignResult, Evaluation, Status, Task, TaskKind
+from cauto_opt.study.metrics import canonical_metrics
 
 __all__ = ["DATABASE_NAME", "LOCK_NAME", "RunLock", "RunRecord", "StudyStore"]
 
@@ -198,7 +199,8 @@ class StudyStore:
         return cur.rowcount == 1
 
     def evaluations(self) -> list[Evaluation]:
-        """Every stored evaluation, in task order."""
+        """Every stored evaluation, in task order (metrics stored under a former name read under
+        the current one, :func:`~cauto_opt.study.metrics.canonical_metrics`)."""
         rows = self._con.execute(
             "SELECT key, idx, kind, inputs, design_values, status, metrics, profiles, message, elapsed_s, worker "
             "FROM evaluations ORDER BY idx"
@@ -206,7 +208,7 @@ class StudyStore:
         out = []
         for key, idx, kind, inputs, values, status, metrics, profiles, message, elapsed, worker in rows:
             task = Task(key=key, index=idx, kind=TaskKind(kind), inputs=json.loads(inputs))
-            res = DesignResult(Status(status), json.loads(metrics), json.loads(profiles), message)
+            res = DesignResult(Status(status), canonical_metrics(json.loads(metrics)), json.loads(profiles), message)
             out.append(Evaluation(task=task, values=json.loads(values), result=res, elapsed_s=elapsed, worker=worker))
         return out
 

@@ -16,9 +16,10 @@ From that replay (:class:`cauto_opt.twin.shaping.PlanReplay`, its summary
 ``twin_residual_sway_m``
     Largest distance of {S} from the twin's static equilibrium under the final command after the
     move has stopped (the summary's stop at the end of the move, ``amplitude_mm``).
-``twin_slack_fraction``
+``twin_slack_fraction_moving``
     Fraction of the 1 ms steps of the move (first command to the instant the commands stop
-    changing) during which at least one tendon is slack (tension below ``tension_min_N``).
+    changing, the replay summary's ``move_end_s``; the settle time is not counted) during which at
+    least one tendon is slack (tension below ``tension_min_N``). Former name: ``twin_slack_fraction``.
 ``twin_peak_tension_N``
     Largest tendon tension over the whole replay (the summary's ``tension_peak_N``, all tendons).
 ``twin_tracking_error_m``
@@ -52,7 +53,7 @@ __all__ = ["REPLAY_METRICS", "TWIN_METRICS", "TwinMetricError", "twin_excitation
 #: Every metric of the twin provider.
 TWIN_METRICS = tuple(m for m, info in METRICS.items() if info.provider is Provider.TWIN)
 #: The twin metrics read off the replay of the excitation (the others need no replay).
-REPLAY_METRICS = (Metric.TWIN_RESIDUAL_SWAY, Metric.TWIN_SLACK_FRACTION, Metric.TWIN_PEAK_TENSION, Metric.TWIN_TRACKING_ERROR)
+REPLAY_METRICS = (Metric.TWIN_RESIDUAL_SWAY, Metric.TWIN_SLACK_FRACTION_MOVING, Metric.TWIN_PEAK_TENSION, Metric.TWIN_TRACKING_ERROR)
 _MM = 1e-3
 
 
@@ -126,7 +127,7 @@ def _replay_metrics(design: Design, settings: Any, space: Any) -> dict[str, floa
         raise TwinMetricError(str(e)) from None
     return {
         Metric.TWIN_RESIDUAL_SWAY.value: _MM * pr.sway_mm,
-        Metric.TWIN_SLACK_FRACTION.value: pr.slack_fraction_moving,
+        Metric.TWIN_SLACK_FRACTION_MOVING.value: pr.slack_fraction_moving,
         Metric.TWIN_PEAK_TENSION.value: pr.peak_tension_N,
         Metric.TWIN_TRACKING_ERROR.value: _MM * float(pr.result.summary["tracking_error_mm"]["max"]),
     }
