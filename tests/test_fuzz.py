@@ -67,6 +67,7 @@ NUMBERS = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True).map(repr),
     st.integers(-(10**30), 10**30).map(str),
     st.sampled_from(["0", "-0", "1e308", "-1e308", "1e-300", "nan", "inf", "-inf", "1_0", "0x10", "1e999", "5"]),
+    st.sampled_from(["１２", "٣", "1e-400", "-1e-400", "5e-324", "1" * 400, "1." + "0" * 80, "+.5e-3", "5.", "1e-310"]),
 )
 HOSTILE = st.sampled_from(["", " ", "--", "-", "=", ",", ",,", "a" * 300, "\x00", "é", "$\\frac{$", "/dev/null",
                            "/sys/x.svg", "..", "../../x", "-5,0", "1,2,3,4,5,6", "1," * 50, "[", "{}", "garbage",
@@ -357,3 +358,111 @@ def test_encoded_host_lines_are_framed_and_checksummed(seq, pulses, channel, lo,
         assert reply.startswith("A "), (line, reply)
         r = parse_reply(reply.encode() + b"\n")  # the host accepts the board's reply, checksum included
         assert r.kind == "A" and r.seq == int(line.split(b" ")[1].split(b"*")[0])
+
+
+# ------------------------------------------------------------------------------ number grammar
+_FLOAT_ALPHABET = "0123456789+-.eE_ x\u0663\uff11\u00b2"  # plus Arabic-Indic 3, fullwidth 1, superscript 2
+
+
+def _grammar_oracle(text: str, integer: bool) -> bool:
+    """Independent statement of the number grammar: Python's own float/int syntax restricted to the
+    ASCII characters of a plain number, at most 64 characters, and (floats) a value the parsed
+    double represents: finite, and 0 only if the decimal literal is exactly 0 (:mod:`decimal`),
+    else at least the smallest normal double."""
+    import sys
+    from decimal import Decimal
+
+    t = text.strip(" \t")
+    if not t or len(t) > 64 or any(c not in ("0123456789+-" if integer else "0123456789+-.eE") for c in t):
+        return False
+    try:
+        v = int(t) if integer else float(t)
+    except ValueError:
+        return False
+    if integer:
+        return True
+    if math.isinf(v):
+        return False
+    return Decimal(t) == 0 or abs(v) >= sys.float_info.min
+
+
+@budget(600)
+@given(text=st.one_of(st.text(alphabet=_FLOAT_ALPHABET, max_size=12), st.floats().map(repr),
+                      st.integers(-(10**80), 10**80).map(str),
+                      st.builds(lambda m, e: f"{m}e{e}", st.integers(-999, 999), st.integers(-420, 420))),
+       integer=st.booleans())  # fmt: skip
+def test_number_grammar_matches_an_independent_oracle(text, integer) -> None:
+    from cauto_opt.inputs import number_problem, parse_number
+
+    expected = _grammar_oracle(text, integer)
+    problem = number_problem(text, integer=integer)
+    assert (problem is None) == expected, (text, integer, problem)
+    if expected:
+        v = parse_number("x", text, integer=integer)
+        assert v == (int(text) if integer else float(text))
+    else:
+        with pytest.raises(InputError, match="^x = "):
+            parse_number("x", text, integer=integer)
+
+
+def _numeric_options() -> list[tuple[tuple[str, ...], str, bool]]:
+    """(command, option, integer) of every option whose argparse type is a number."""
+    out = []
+    for leaf, p in LEAVES.items():
+        for a in p._actions:
+            if not a.option_strings or a.nargs == 0:
+                continue
+            integer = a.type is int
+            if a.type is int or a.type is float or getattr(a.type, "__qualname__", "").startswith("finite_float"):
+                out.append((leaf, a.option_strings[-1], integer))
+    return out
+
+
+NUMERIC_OPTIONS = _numeric_options()
+BAD_NUMBERS = st.one_of(
+    st.sampled_from(["１２", "٣", "1_0", "1e-400", "-1e-400", "1e400", "5e-324", "1" * 400, "nan", "inf", "0x10", "1,5", "²"]),
+    st.builds(lambda d: d * 80, st.sampled_from("123456789")),
+)
+
+
+@budget(200)
+@given(case=st.sampled_from(NUMERIC_OPTIONS), bad=BAD_NUMBERS)
+def test_every_numeric_option_refuses_what_is_not_a_number(case, bad, capsys, monkeypatch, tmp_path_factory) -> None:
+    """Every numeric option of every command (found from the parsers) refuses a value outside the
+    grammar -- other scripts' digits, underscores, a literal that underflows to 0 or overflows, a
+    number of hundreds of digits -- with exit 2 and one line naming the option."""
+    leaf, option, _integer = case
+    monkeypatch.chdir(tmp_path_factory.getbasetemp())
+    monkeypatch.setattr(cli_main, "build_parser", _stub_parser)
+    argv = [*leaf, f"{option}={bad}"]
+    code, err = run(argv, capsys)
+    assert_clean(argv, code, err)
+    assert code == 2 and option in err, (argv, err)
+    assert "Maximum allowed size" not in err
+
+
+def test_numeric_options_were_found() -> None:
+    """The discovery above sees the options of the issue (a test of the test)."""
+    found = {(leaf[0], opt) for leaf, opt, _ in NUMERIC_OPTIONS}
+    assert {("workspace", "--n-phi"), ("fk", "--theta"), ("study", "--scheduler-timeout"), ("calibrate", "--directions")} <= found
+    assert len(NUMERIC_OPTIONS) > 40
+
+
+@budget(200)
+@given(key=st.sampled_from(["bending_stiffness_Nm_per_rad", "axial_stiffness_N_per_m", "carried_com_m", "tension_max_N"]),
+       literal=st.sampled_from(["1e-400", "-1e-400", "1e400", "4e-320", "0." + "0" * 400 + "1"]),
+       toml=st.booleans())  # fmt: skip
+def test_design_file_numbers_that_do_not_fit_a_double_are_named(key, literal, toml, tmp_path_factory) -> None:
+    """A float literal in a design file that underflows, overflows or loses its digits is refused
+    naming its key (JSON and TOML), instead of entering the design as 0 or infinity."""
+    from cauto_opt.model.design import design_from_file
+
+    value = f"[0.0, {literal}, 0.08]" if key == "carried_com_m" else literal
+    d = tmp_path_factory.mktemp("n")
+    p = d / ("x.toml" if toml else "x.json")
+    p.write_text(f'preset = "larmbot"\n{key} = {value}\n' if toml else f'{{"preset": "larmbot", "{key}": {value}}}')
+    with pytest.raises(InputError) as info:
+        design_from_file(p)
+    print(p.read_text()[:120], "->", info.value)
+    assert info.value.field.startswith(key)
+    assert any(w in info.value.allowed for w in ("underflows", "overflows", "loses its digits", "characters")), info.value

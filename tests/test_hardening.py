@@ -95,7 +95,7 @@ CASES = [
     (["study", "run", STUDY, "--results", "/dev/null"], ["--results", "/dev/null", "directory"]),
     (["study", "run", STUDY, "--scheduler", "garbage"], ["--scheduler", "garbage", "tcp://HOST:PORT"]),
     (["study", "run", STUDY, "--scheduler", "ucx://x:1"], ["--scheduler", "ucx://x:1", "not supported"]),
-    (["study", "run", STUDY, "--scheduler-timeout", "inf"], ["--scheduler-timeout", "inf", "[0.1, 600]"]),
+    (["study", "run", STUDY, "--scheduler-timeout", "inf"], ["--scheduler-timeout", "inf", "ASCII digits"]),
     (["study", "run", STUDY, "--scheduler="], ["--scheduler", "''", "a value"]),
     (["statics", "--tensions", "4,0.5,0.5,0.5", "--wrench="], ["--wrench", "''", "a value"]),
 ]

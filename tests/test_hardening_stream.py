@@ -22,7 +22,7 @@ def test_print_summary_flattens_tables(capsys: pytest.CaptureFixture[str]) -> No
     out = capsys.readouterr().out
     lines = dict(line.split(None, 1) for line in out.splitlines())
     assert lines["planner"] == "10 cycles, 4 re-targets accepted, 1 refused (would leave the workspace), 2 targets projected onto the border"
-    assert lines["statics.payload_kg"] == "0.8" and lines["statics.tension_range_N"] == "[2.65287, 13.3424]"
+    assert lines["statics.payload_kg"] == "0.8" and lines["statics.tension_range_N"] == "[2.653, 13.342]"  # N to 1e-3 in tables
     assert lines["message"] == "-" and lines["violations"] == "none" and lines["closed_loop"] == "-"
     assert "{" not in out and "StreamingStats(" not in out
 

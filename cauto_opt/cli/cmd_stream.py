@@ -16,6 +16,7 @@ import argparse
 import contextlib
 import json
 import os
+import re
 import signal
 import stat
 import sys
@@ -49,9 +50,17 @@ def _port_arg(text: str) -> str | SimPort:
     return SimPort() if text == SIM else text
 
 
+def _ascii_int(text: str, base: int = 10) -> int:
+    """An integer of ASCII digits (``0x..`` too with ``base=0``); ValueError otherwise (int() takes any script's digits and ``1_0``)."""
+    s = text.strip()
+    if not (re.fullmatch(r"[+-]?[0-9]{1,18}", s, re.ASCII) or (base == 0 and re.fullmatch(r"0[xX][0-9a-fA-F]{1,16}", s, re.ASCII))):
+        raise ValueError(text)
+    return int(s, base)
+
+
 def _range_arg(text: str) -> tuple[int, int]:
     try:
-        lo, hi = (int(v) for v in text.split(","))
+        lo, hi = (_ascii_int(v) for v in text.split(","))
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r}: expected MIN,MAX (integers)") from None
     if not hi > lo:
@@ -61,7 +70,7 @@ def _range_arg(text: str) -> tuple[int, int]:
 
 def _axes_arg(text: str) -> tuple[int, int]:
     try:
-        x, y = (int(v, 0) for v in text.split(","))
+        x, y = (_ascii_int(v, 0) for v in text.split(","))
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r}: expected X,Y evdev ABS codes, e.g. 0,1 (left stick) or 3,4") from None
     if not (0 <= x < 0x40 and 0 <= y < 0x40 and x != y):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -17,12 +18,15 @@ from cauto_opt.model.backbone import parse_model_spec
 from cauto_opt.model.design import PAYLOAD_KG_MAX, Design, load_design
 
 __all__ = [
+    "PAYLOAD_ZERO_HELP",
     "add_common_arguments",
+    "add_gravity_argument",
+    "gravity_text",
     "add_model_argument",
     "apply_model_option",
     "joint_profile_table",
     "profile_rows",
-    "tip_tilt_deg", "design_from_args", "emit", "format_value", "limit_violations", "parse_floats", "to_jsonable"]
+    "tip_tilt_deg", "design_from_args", "emit", "format_value", "table_resolution", "limit_violations", "parse_floats", "to_jsonable"]
 
 
 def add_common_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,6 +34,29 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--design", default="larmbot", help="preset name (larmbot) or design file (.json/.toml)")
     add_model_argument(parser)
     parser.add_argument("--json", action="store_true", help="print machine-readable JSON")
+
+
+#: What ``--payload-kg 0`` means, in the help of every command that takes a payload.
+PAYLOAD_ZERO_HELP = "0 = no carried mass (the vertebra disks still weigh; --no-gravity removes all gravity)"
+
+
+def add_gravity_argument(parser: argparse.ArgumentParser) -> None:
+    """Add ``--no-gravity`` (the weightless case) to a command that takes a payload."""
+    parser.add_argument(
+        "--no-gravity",
+        action="store_true",
+        help="no gravity at all: neither the carried mass nor the vertebra disks weigh (--payload-kg 0 removes the "
+        "carried mass only)",
+    )
+
+
+def gravity_text(loads: dict[str, Any]) -> str:
+    """One line on the gravity loads applied (:meth:`cauto_opt.model.statics.Load.gravity_loads`)."""
+    if not loads["gravity"]:
+        return "off (--no-gravity): neither the carried mass nor the disks weigh"
+    g = math.sqrt(sum(x * x for x in loads["gravity_m_s2"]))
+    return (f"on (|g| = {g:.6g} m/s^2): carried mass {loads['carried_mass_kg']:g} kg ({loads['carried_weight_N']:.4g} N), "
+            f"{loads['disk_count']} disks x {loads['disk_mass_kg']:g} kg ({loads['disk_weight_N']:.4g} N)")  # fmt: skip
 
 
 def add_model_argument(parser: argparse.ArgumentParser) -> None:
@@ -111,27 +138,33 @@ def limit_violations(
 
 def parse_floats(text: str, count: int, option: str, unit: str) -> tuple[float, ...]:
     """Parse ``"a,b,c"`` into ``count`` finite floats, or raise :class:`InputError` naming ``option``."""
+    from cauto_opt.inputs import number_problem  # the one number grammar
+
     parts = [p.strip() for p in str(text).split(",")]
-    try:
-        values = tuple(float(p) for p in parts)
-    except ValueError:
-        raise InputError(option, text, f"{count} comma-separated numbers ({unit})") from None
-    if len(values) != count or not all(math.isfinite(v) for v in values):
+    for p in parts:
+        problem = number_problem(p)
+        if problem is not None:
+            shown = p if len(p) <= 40 else f"{p[:20]}... ({len(p)} characters)"
+            raise InputError(option, text if len(str(text)) <= 80 else f"{str(text)[:60]}...",
+                             f"{count} comma-separated numbers ({unit}); {shown!r} is not one: {problem}")  # fmt: skip
+    values = tuple(float(p) for p in parts)
+    if len(values) != count:
         raise InputError(option, text, f"{count} comma-separated finite numbers ({unit})")
     return values
 
 
 def finite_float(option: str) -> Any:
-    """argparse ``type=`` that accepts finite floats only, with a message naming the option."""
+    """argparse ``type=`` that accepts finite floats only (:func:`cauto_opt.inputs.number_problem`:
+    ASCII digits, no underscores, bounded length, no underflow to 0), with a message naming the option."""
 
     def conv(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{option} = {text!r}: expected a number") from None
-        if not math.isfinite(v):
-            raise argparse.ArgumentTypeError(f"{option} = {text!r}: expected a finite number")
-        return v
+        from cauto_opt.inputs import number_problem  # the one number grammar
+
+        problem = number_problem(text)
+        if problem is not None:
+            shown = text if len(text) <= 40 else f"{text[:20]}...{text[-8:]} ({len(text)} characters)"
+            raise argparse.ArgumentTypeError(f"{option} = {shown!r}: expected {problem}")
+        return float(text)
 
     return conv
 
@@ -156,27 +189,107 @@ def to_jsonable(obj: Any) -> Any:
     return obj
 
 
-def format_value(v: Any) -> str:
-    """A value as the text tables print: floats to 6 significant digits, dicts as k=v, lists bracketed."""
-    if isinstance(v, dict):
-        return ", ".join(f"{k}={format_value(x)}" for k, x in v.items()) or "-"
+#: Resolution of a text-table value per unit, the unit read from the row's name (``*_mm``,
+#: ``[N]``, ``dl [mm], dphi [deg]``; see :func:`table_resolution`). Finer digits are round-off, or
+#: far below what the torso's sensors and servos resolve; ``--json`` keeps every digit.
+TABLE_RESOLUTION: dict[str, float] = {
+    "mm": 1e-3, "m": 1e-6, "deg": 1e-3, "rad": 1e-5, "N": 1e-3, "N m": 1e-4, "Nm": 1e-4, "kg": 1e-6,
+}  # fmt: skip
+
+#: Noise floor of a text-table vector or matrix, relative to its largest entry: an entry smaller
+#: than this fraction of it is round-off of the computation (a unit vector's 1e-17) and printed 0.
+TABLE_NOISE_FLOOR = 1e-9
+
+#: Magnitude from which a value with a unit is printed in significant digits instead of decimals.
+_FIXED_POINT_MAX = 1e7
+
+
+def table_resolution(key: str | None) -> float | None:
+    """The print resolution of a row named ``key``: the finest of the units it names, or None.
+
+    A unit is a bracket (``tension_margin [N]``, ``capacity_margin [N m]``) or the last part of a
+    snake-case name (``position_mm``, ``theta_deg, phi_deg``); a rate (``*_per_m``, ``*_rad_s2``)
+    names no unit here, so its value keeps six significant digits.
+    """
+    if not key:
+        return None
+    units = re.findall(r"\[([^\]]+)\]", key)
+    for word in re.split(r"[^A-Za-z0-9_]+", re.sub(r"\[[^\]]*\]", " ", key)):
+        if "_" in word and "_per_" not in word:
+            units.append(word.rsplit("_", 1)[1])
+    found = [TABLE_RESOLUTION[u] for u in units if u in TABLE_RESOLUTION]
+    return min(found) if found else None
+
+
+def _largest(v: Any) -> float:
+    """Largest finite magnitude among the numbers of ``v`` (nested lists), 0 if none."""
     if isinstance(v, (list, tuple, np.ndarray)):
-        return "[" + ", ".join(format_value(x) for x in v) + "]"
+        return max((_largest(x) for x in v), default=0.0)
+    if isinstance(v, (float, np.floating)) and math.isfinite(float(v)):
+        return abs(float(v))
+    return 0.0
+
+
+def _format_float(x: float, resolution: float | None, scale: float) -> str:
+    if not math.isfinite(x):
+        return str(x)
+    if abs(x) < TABLE_NOISE_FLOOR * scale:
+        x = 0.0
+    if resolution is not None and abs(x) < _FIXED_POINT_MAX:
+        text = f"{x:.{max(0, round(-math.log10(resolution)))}f}"
+        if "." in text:
+            text = text.rstrip("0").rstrip(".")
+    else:
+        text = f"{x:.6g}"
+    return "0" if text == "-0" else text
+
+
+def _same_decimals(cells: list[str]) -> list[str]:
+    """Pad fixed-point numbers with zeros to the most decimals among them (others unchanged)."""
+    fixed = [c for c in cells if re.fullmatch(r"-?\d+(\.\d+)?", c)]
+    decimals = max((len(c.partition(".")[2]) for c in fixed), default=0)
+    if decimals == 0:
+        return cells
+    out = []
+    for c in cells:
+        if c in fixed:
+            whole, _dot, frac = c.partition(".")
+            c = f"{whole}.{frac.ljust(decimals, '0')}"
+        out.append(c)
+    return out
+
+
+def format_value(v: Any, key: str | None = None, _scale: float = 0.0) -> str:
+    """A value as the text tables print it; ``key`` is its row name, whose unit sets the precision.
+
+    One rule for every command: a number with a unit (:func:`table_resolution`) is rounded to that
+    unit's resolution (mm, deg and N to 1e-3), any other to six significant digits; in a vector
+    or matrix an entry below :data:`TABLE_NOISE_FLOOR` times its largest is 0, and -0 is 0. Dicts
+    print as ``k=v`` (each value by its own key's unit, else the row's), lists bracketed.
+    """
+    if isinstance(v, dict):
+        return ", ".join(f"{k}={format_value(x, k if table_resolution(str(k)) else key)}" for k, x in v.items()) or "-"
+    if isinstance(v, (list, tuple, np.ndarray)):
+        scale = max(_scale, _largest(v))
+        cells = [format_value(x, key, scale) for x in v]
+        if table_resolution(key) is not None and all(isinstance(x, (float, np.floating)) for x in v):
+            cells = _same_decimals(cells)  # a vector with a unit: its entries to one number of decimals
+        return "[" + ", ".join(cells) + "]"
     if isinstance(v, (float, np.floating)):
-        return f"{float(v):.6g}"
+        return _format_float(float(v), table_resolution(key), _scale)
     return str(v)
 
 
 def emit(args: argparse.Namespace, data: dict[str, Any], rows: Iterable[tuple[str, Any]] | None = None) -> None:
     """Print ``data`` as JSON with ``--json``, else a short two-column table of ``rows`` (default: data)."""
-    if getattr(args, "json", False):
-        json.dump(to_jsonable(data), sys.stdout, indent=2)
+    if getattr(args, "json", False):  # valid JSON: no NaN (to_jsonable writes null)
+        json.dump(to_jsonable(data), sys.stdout, indent=2, allow_nan=False)
         sys.stdout.write("\n")
         return
     items: Sequence[tuple[str, Any]] = list(rows) if rows is not None else list(data.items())
     width = max((len(k) for k, _ in items), default=0)
     for k, v in items:
-        print(f"{k:<{width}}  {format_value(v)}")
+        print(f"{k:<{width}}  {format_value(v, k)}")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -186,16 +299,24 @@ def emit(args: argparse.Namespace, data: dict[str, Any], rows: Iterable[tuple[st
 PATH_LENGTH_MAX = 4096
 NAME_LENGTH_MAX = 255
 
-#: Output options of each command: (command, dest) -> "file" or "dir". ``--json`` is an output file
-#: only where it takes a value (``trajectory --json FILE``).
+#: Output options of each command: (command, dest) -> "file" or "dir" (see :func:`check_output_path`;
+#: ``study run --results`` is a "parent"). ``--json`` is an output file only where it takes a value
+#: (``trajectory --json FILE``, the deprecated form of ``--ros-json FILE``). ``twin error-maps --out``
+#: is checked by the command itself.
 OUTPUT_OPTIONS: dict[tuple[str, str], str] = {
     ("workspace", "plot"): "file",
     ("map", "out"): "dir",
     ("study", "results"): "dir",
     ("trajectory", "csv"): "file",
     ("trajectory", "json"): "file",
+    ("trajectory", "ros_json"): "file",
     ("trajectory", "plot"): "file",
     ("twin", "out"): "file",  # export (file) or replay (dir): see _output_kind
+    ("calibrate", "out"): "file",
+    ("calibrate", "report"): "file",
+    ("calibrate", "plot"): "file",  # 'none': no plot (see _output_kind)
+    ("firmware", "out"): "dir",
+    ("study", "out"): "file",  # study compare --out FIGURE
 }
 
 #: Sizes and rates that would make a computation degenerate: (command, dest) -> (low, high, unit, why).
@@ -226,8 +347,12 @@ def option_name(dest: str) -> str:
 def _output_kind(command: str, args: argparse.Namespace, dest: str) -> str | None:
     if command == "twin" and dest == "out":
         return "dir" if getattr(args, "twin_command", None) == "replay" else "file"
-    if command == "study" and getattr(args, "study_command", None) != "run":
-        return None  # report/check read the results directory; they never create it
+    if command == "study" and dest == "results":
+        if getattr(args, "study_command", None) != "run":
+            return None  # report/check read the results directory; they never create it
+        return "parent"  # holds NAME/, which the run checks itself (study_directory, the store, the report)
+    if command == "calibrate" and dest == "plot" and str(getattr(args, dest, "")).lower() == "none":
+        return None
     if command == "trajectory" and dest == "json" and not isinstance(getattr(args, dest, None), str):
         return None
     return OUTPUT_OPTIONS.get((command, dest))
@@ -249,20 +374,24 @@ def check_path_text(option: str, text: Any) -> Path:
 
 
 def check_output_path(option: str, text: Any, kind: str = "file") -> Path:
-    """Check, before any computation, that ``text`` can be written as a ``kind`` ("file"/"dir").
+    """Check, before any computation, that ``text`` can be written as a ``kind`` ("file", "dir" or "parent").
 
     A file: its parent directory exists and is writable, the path is not a directory, and the file
     can be opened for appending (created and removed again if it did not exist; a pseudo file
-    system such as ``/sys`` or ``/dev/null`` as a directory is found here). A directory: it is a
-    directory or can be created, and a file can be created in it. Symlinks are refused.
+    system such as ``/sys`` or ``/dev/null`` as a directory is found here). A directory ("dir": the
+    command writes its own files into it; "parent": it holds the command's own directory): it is a
+    directory or can be created, and a file can be created in it. Symbolic links are refused by the
+    project's one rule, :func:`cauto_opt.inputs.check_output_path` (no link in any component, nor,
+    for "dir", among the directory's entries).
     """
     import os
     import tempfile
 
+    from cauto_opt.inputs import check_output_path as check_no_symlinks
+
     p = check_path_text(option, text)
-    if kind == "dir":
-        if p.is_symlink():
-            raise InputError(option, str(p), "a directory path that is not a symbolic link")
+    check_no_symlinks(option, p, owned_dir=kind == "dir")
+    if kind in ("dir", "parent"):
         if p.exists() and not p.is_dir():
             raise InputError(option, str(p), "a directory (created if missing), not an existing file")
         try:
@@ -274,8 +403,6 @@ def check_output_path(option: str, text: Any, kind: str = "file") -> Path:
         return p
     if p.is_dir():
         raise InputError(option, str(p), "a file path, not a directory")
-    if p.is_symlink():
-        raise InputError(option, str(p), "a file path that is not a symbolic link")
     parent = p.parent if str(p.parent) else Path(".")
     if not parent.is_dir():
         raise InputError(option, str(p), f"a writable file in an existing directory ({str(parent)!r} does not exist)")
@@ -354,23 +481,12 @@ def precheck_args(args: argparse.Namespace) -> None:
 
 def check_load_bounds(design: Design, option: str, text: Any, forces_n: Sequence[float] = (),
                       moments_nm: Sequence[float] = ()) -> None:  # fmt: skip
-    """Refuse forces and moments the backbone model cannot represent.
+    """Refuse forces and moments the backbone model cannot represent: the library's one rule,
+    :func:`cauto_opt.model.statics.check_representable_load` (axial stiffness x backbone length,
+    the force that would compress the backbone to zero length), naming ``option`` and ``text``."""
+    from cauto_opt.model.statics import check_representable_load
 
-    The bound is the axial force that would compress the backbone to zero length,
-    ``axial_stiffness * backbone_length`` (larmbot: 6450 N), and that force times the backbone
-    length for moments: a load beyond makes every equilibrium meaningless (negative lengths).
-    """
-    f_max = float(design.axial_stiffness_N_per_m) * float(design.backbone_length_m)
-    m_max = f_max * float(design.backbone_length_m)
-    total = float(sum(abs(float(f)) for f in forces_n))
-    if not math.isfinite(total) or total >= f_max:
-        raise InputError(
-            option, text,
-            f"loads the model represents: total force below {f_max:.4g} N (axial stiffness x backbone length, "
-            "which would compress the backbone to zero length)",
-        )  # fmt: skip
-    if any(not math.isfinite(float(m)) or abs(float(m)) >= m_max for m in moments_nm):
-        raise InputError(option, text, f"moments below {m_max:.4g} N m in magnitude (what the model represents)")
+    check_representable_load(design, option, text, forces_n, moments_nm)
 
 
 def mathtext_safe(text: Any) -> str:

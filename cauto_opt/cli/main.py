@@ -49,18 +49,43 @@ class _VersionAction(argparse.Action):
         parser.exit()
 
 
+def _strict(text: str, integer: bool) -> int | float:
+    from cauto_opt.inputs import number_problem
+
+    problem = number_problem(text, integer=integer)
+    if problem is not None:
+        shown = text if len(text) <= 40 else f"{text[:20]}...{text[-8:]} ({len(text)} characters)"
+        raise argparse.ArgumentTypeError(f"{shown!r} is invalid; allowed: {problem}")
+    return int(text) if integer else float(text)
+
+
+def _strict_int(text: str) -> int:
+    """``type=int`` of every option: :func:`cauto_opt.inputs.number_problem` (ASCII digits, bounded length)."""
+    return int(_strict(text, True))
+
+
+def _strict_float(text: str) -> float:
+    """``type=float`` of every option: the project's number grammar (:mod:`cauto_opt.inputs`)."""
+    return float(_strict(text, False))
+
+
 class CliParser(argparse.ArgumentParser):
     """argparse with one-line errors, ``--opt=--`` refused and negative numbers in comma lists.
 
     * An error prints ``PROG: error: MESSAGE (see PROG --help)`` on one line and exits 2.
     * ``--theta=--`` is refused (argparse 3.11 would silently turn it into an empty list).
     * ``--base-tilt-deg -5,0`` or ``--wrench -1,0,0,0,0,0`` are values, not unknown options.
+    * ``type=int`` and ``type=float`` options follow the strict number grammar of
+      :mod:`cauto_opt.inputs` (ASCII digits only, bounded length, no underflow to 0).
     """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         # a leading '-' followed by a number list: "-5", "-.5", "-5,0", "-1e-3,2"
         self._negative_number_matcher = re.compile(r"^-\.?\d[\d.eE+\-]*(,\s*[-+]?[\d.eE+\-]*)*$")
+        # every ``type=int`` / ``type=float`` option parses by the project's one number grammar
+        self.register("type", int, _strict_int)
+        self.register("type", float, _strict_float)
 
     def _get_values(self, action: argparse.Action, arg_strings: list[str]) -> Any:
         if action.nargs is None and arg_strings == ["--"]:

@@ -50,7 +50,8 @@ def check_output_file(option: str, path: str | Path, suffixes: tuple[str, ...] |
 
     The file is opened for appending (created if missing, then removed again), so a missing
     directory, a directory given as the file, a read-only place or a pseudo file system is found
-    up front instead of after minutes of work.
+    up front instead of after minutes of work. A symbolic link in any component of the path is
+    refused first (:func:`cauto_opt.inputs.check_output_path`): nothing is written through one.
 
     Parameters
     ----------
@@ -65,9 +66,12 @@ def check_output_file(option: str, path: str | Path, suffixes: tuple[str, ...] |
     InputError
         Wrong extension, or the file cannot be opened for writing (the OS reason is in the message).
     """
+    from cauto_opt.inputs import check_output_path  # no symbolic link in any component
+
     p = Path(path)
     if suffixes is not None and p.suffix.lower() not in suffixes:
         raise InputError(option, str(p), f"a file name ending in {' or '.join(suffixes)}")
+    check_output_path(option, p)
     existed = p.exists()
     if p.is_dir():
         raise InputError(option, str(p), "a file path, not a directory")

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from cauto_opt.errors import InputError
+from cauto_opt.inputs import number_problem
 
 __all__ = [
     "DESIGN_PARTS",
@@ -42,12 +43,15 @@ __all__ = [
     "design_keys",
     "PRESETS",
     "STANDARD_GRAVITY_M_S2",
+    "STIFFNESS_FACTOR_MAX",
+    "STIFFNESS_FACTOR_MIN",
     "check_design",
     "design_from_dict",
     "design_from_file",
     "design_to_dict",
     "design_to_toml",
     "load_design",
+    "stiffness_bounds",
 ]
 
 #: Standard gravity [m/s^2] (ISO 80000-3).
@@ -361,6 +365,64 @@ def design_with_scaled_stiffness(design: Design, stiffness_scale: float = 1.0, d
 PAYLOAD_KG_MAX = 1e4
 
 
+#: Sanity bounds of the design's stiffnesses, as factors of a reference stiffness that the design's
+#: own loads define (:func:`stiffness_bounds`): softer than ``STIFFNESS_FACTOR_MIN`` times the
+#: reference, the design's own full load would bend or compress it by a thousand radians or
+#: lengths (no model here represents that, and the solvers stop converging far before); stiffer
+#: than ``STIFFNESS_FACTOR_MAX`` times, that load deflects it by less than a billionth: rigid for
+#: every computation, and only the conditioning of the equations suffers (write ``inf`` where a
+#: tendon or servo is meant to be rigid).
+STIFFNESS_FACTOR_MIN = 1e-3
+STIFFNESS_FACTOR_MAX = 1e9
+
+
+def stiffness_bounds(d: Design) -> dict[str, tuple[float, float, str]]:
+    """Allowed range of each stiffness of ``d``: key -> (low, high, what the reference is).
+
+    The reference stiffness of each key, from the design's own loads (each one's deflection under
+    its reference load is one radian or one length):
+
+    - ``bending_stiffness_Nm_per_rad``, ``torsional_stiffness_Nm_per_rad``: the larger of the
+      moment of one tendon at full tension, ``tension_max_N * tendon_radius_m``, and the gravity
+      load of the carried mass at the straight pose, ``m g (L/3 + c_z)`` -- the destabilising
+      stiffness of the single arc (the straight torso stands on its own above it);
+    - ``axial_stiffness_N_per_m``: every tendon at full tension plus the carried weight, divided
+      by the backbone length;
+    - ``tendon_stiffness_N_per_m``: full tension over the shortest tendon length;
+    - ``servo_stiffness_Nm_per_rad``: the spool torque at full tension, ``tension_max_N *
+      spool_radius_m`` (``inf``, rigid, is allowed for the last two).
+
+    The bounds are :data:`STIFFNESS_FACTOR_MIN` and :data:`STIFFNESS_FACTOR_MAX` times the reference.
+    """
+    weight = float(d.carried_mass_kg) * STANDARD_GRAVITY_M_S2
+    lever = max(0.0, float(d.backbone_length_m) / 3.0 + float(d.carried_com_m[2]))
+    moment = max(float(d.tension_max_N) * float(d.tendon_radius_m), weight * lever)
+    refs = {
+        "bending_stiffness_Nm_per_rad": (moment, "N m/rad", "max(tension_max x tendon_radius, carried weight x (L/3 + com_z))"),
+        "torsional_stiffness_Nm_per_rad": (moment, "N m/rad", "max(tension_max x tendon_radius, carried weight x (L/3 + com_z))"),
+        "axial_stiffness_N_per_m": ((d.n_tendons * float(d.tension_max_N) + weight) / float(d.backbone_length_m), "N/m",
+                                    "(n_tendons x tension_max + carried weight) / backbone_length"),
+        "tendon_stiffness_N_per_m": (float(d.tension_max_N) / float(d.tendon_length_min_m), "N/m", "tension_max / tendon_length_min"),
+        "servo_stiffness_Nm_per_rad": (float(d.tension_max_N) * float(d.spool_radius_m), "N m/rad", "tension_max x spool_radius"),
+    }  # fmt: skip
+    out = {}
+    for key, (ref, unit, what) in refs.items():
+        lo, hi = STIFFNESS_FACTOR_MIN * ref, STIFFNESS_FACTOR_MAX * ref
+        out[key] = (lo, hi, f"a stiffness in [{lo:.3g}, {hi:.3g}] {unit} ({STIFFNESS_FACTOR_MIN:g} to {STIFFNESS_FACTOR_MAX:g} "
+                             f"times the design's own load scale {what} = {ref:.4g} {unit})")  # fmt: skip
+    return out
+
+
+def _check_stiffness_bounds(d: Design) -> None:
+    for key, (lo, hi, allowed) in stiffness_bounds(d).items():
+        v = float(getattr(d, key))
+        if math.isinf(v) and key in ("tendon_stiffness_N_per_m", "servo_stiffness_Nm_per_rad"):
+            continue  # rigid
+        if not lo <= v <= hi:
+            rigid = ", or inf for rigid" if key in ("tendon_stiffness_N_per_m", "servo_stiffness_Nm_per_rad") else ""
+            raise InputError(key, getattr(d, key), allowed + rigid)
+
+
 def check_design(d: Design) -> None:
     """Validate a design; raise :class:`InputError` naming the key, the value and what is allowed.
 
@@ -369,6 +431,7 @@ def check_design(d: Design) -> None:
     length range and tendons of positive length at the largest bending angle. A servo range that
     does not cover the whole tendon stroke is allowed (it then limits the stroke: the IK reports
     ``servo_angle_min[i]``/``servo_angle_max[i]``, studies constrain ``servo_range_excess_rad``).
+    Each stiffness lies within the sanity bounds of :func:`stiffness_bounds`.
     """
     if not isinstance(d.name, str) or not d.name:
         raise InputError("name", d.name, "a non-empty string")
@@ -444,6 +507,7 @@ def check_design(d: Design) -> None:
     for i, z in enumerate(d.servo_zero_offsets_deg):
         if not 0.0 <= z <= d.servo_range_deg:
             raise InputError(f"servo_zero_offsets_deg[{i + 1}]", z, f"within [0, servo_range_deg = {d.servo_range_deg}]")
+    _check_stiffness_bounds(d)
 
 
 # Serialisation ----------------------------------------------------------------------------------
@@ -591,16 +655,57 @@ def _refuse_duplicate_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     return out
 
 
+class _BadNumber:
+    """Placeholder of a number literal the number grammar refuses (found and named after parsing)."""
+
+    def __init__(self, text: str, problem: str) -> None:
+        self.text, self.problem = text, problem
+
+
+def _json_float(text: str) -> float | _BadNumber:
+    problem = number_problem(text)
+    return float(text) if problem is None else _BadNumber(text, problem)
+
+
+_TOML_SPECIAL = ("inf", "+inf", "-inf", "nan", "+nan", "-nan")
+
+
+def _toml_float(text: str) -> float | _BadNumber:
+    if text in _TOML_SPECIAL:  # TOML's own literals: the readers refuse them where a finite number is needed
+        return float(text)
+    problem = number_problem(text.replace("_", ""))  # TOML allows 1_000.5; the range rules still apply
+    return float(text) if problem is None else _BadNumber(text, problem)
+
+
+def _first_bad_number(obj: Any, where: str = "") -> tuple[str, _BadNumber] | None:
+    if isinstance(obj, _BadNumber):
+        return where, obj
+    items = obj.items() if isinstance(obj, dict) else enumerate(obj) if isinstance(obj, list) else ()
+    for k, v in items:
+        found = _first_bad_number(v, f"{where}[{k}]" if isinstance(k, int) else f"{where}.{k}" if where else str(k))
+        if found is not None:
+            return found
+    return None
+
+
 def parse_json_or_toml(text: str, suffix: str, field: str, path: str, nesting_max: int = DESIGN_NESTING_MAX) -> Any:
     """Parse ``text`` as JSON or TOML for a file option, refusing duplicate JSON keys, nesting
     deeper than ``nesting_max`` and integers beyond Python's digit limit, with :class:`InputError`
-    naming ``field`` (e.g. ``design``)."""
+    naming ``field`` (e.g. ``design``). Every float literal passes the project's number grammar
+    (:func:`cauto_opt.inputs.number_problem`: bounded length, no underflow to 0, no overflow to
+    infinity; TOML keeps its own ``_`` separators and ``inf``/``nan``); a refused one is named by
+    its key (``bending_stiffness_Nm_per_rad``, ``variables[0].lower``)."""
     if _nesting_depth_exceeds(text, nesting_max):
         raise InputError(field, _short_path(path), f"a file nested at most {nesting_max} levels deep")
     try:
         if suffix == ".toml":
-            return tomllib.loads(text)
-        return json.loads(text, object_pairs_hook=_refuse_duplicate_keys)
+            data = tomllib.loads(text, parse_float=_toml_float)
+        else:
+            data = json.loads(text, object_pairs_hook=_refuse_duplicate_keys, parse_float=_json_float)
+        bad = _first_bad_number(data)
+        if bad is not None:
+            raise InputError(bad[0], bad[1].text, bad[1].problem)
+        return data
     except InputError as e:
         raise InputError(e.field, _short_number(e.value), e.allowed, _short_path(path)) from None
     except (json.JSONDecodeError, tomllib.TOMLDecodeError) as e:
