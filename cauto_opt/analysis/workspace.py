@@ -17,6 +17,11 @@ closed-form minimum over the tendons, with the slopes ``g_i`` read off the model
 vertebra chain: sums of chords) it is found by bisection on theta with the model's FK
 (``_BISECTION_ITER`` halvings of [0, bending_angle_max], resolution below 1e-15 rad); the tendon
 lengths are monotone in theta along a ray there (each chord shortens or lengthens with the bend).
+
+The workspace is *empty* when the straight pose already breaks a tendon-length limit: the straight
+tendons are all ``ell + dl`` long, and a bend lengthens some tendon and shortens another, so no pose
+at that elongation is admissible. :attr:`Workspace.empty` says so with a reason; its metrics then
+report no reachable set (``None``) instead of the straight pose's figures.
 """
 
 from __future__ import annotations
@@ -32,7 +37,7 @@ from cauto_opt.model.design import Design
 from cauto_opt.model.kinematics import bending_coordinates_from_configuration
 from cauto_opt.model.statics import batch_forward_kinematics
 
-__all__ = ["Limit", "Workspace", "geometric_workspace", "theta_max_per_direction", "uniform_forward_kinematics"]
+__all__ = ["Limit", "Workspace", "empty_workspace_reason", "geometric_workspace", "theta_max_per_direction", "uniform_forward_kinematics"]
 
 #: Default grid of the workspace surface.
 DEFAULT_N_THETA = 61
@@ -163,6 +168,11 @@ class Workspace:
         Smallest and largest tilt of z_S from z0 at the workspace border [deg].
     dl_m : float
         Elongation used [m].
+    empty : bool
+        No pose is admissible at this elongation (the straight pose breaks a tendon-length limit);
+        the figures above then describe the straight pose only, not a reachable set.
+    empty_reason : str
+        Why the workspace is empty, in words with the numbers ("" when it is not).
     """
 
     phi: np.ndarray
@@ -176,6 +186,8 @@ class Workspace:
     surface_area_m2: float
     orientation_cone_deg: tuple[float, float]
     dl_m: float
+    empty: bool = False
+    empty_reason: str = ""
 
     @property
     def theta_max_deg(self) -> float:
@@ -188,7 +200,19 @@ class Workspace:
         return float(np.degrees(np.min(self.theta_max)))
 
     def metrics(self) -> dict[str, object]:
-        """Scalar metrics with unit-suffixed names (mm, deg) for reports and the CLI."""
+        """Scalar metrics with unit-suffixed names (mm, deg) for reports and the CLI.
+
+        ``empty`` and ``empty_reason`` say whether any pose is reachable; for an empty workspace
+        every figure of the reachable set is ``None`` (there is none to measure)."""
+        if self.empty:
+            return {
+                "empty": True,
+                "empty_reason": self.empty_reason,
+                "dl_mm": 1e3 * self.dl_m,
+                **dict.fromkeys(("theta_max_deg", "theta_max_all_directions_deg", "tendon_length_range_mm", "reach_radius_mm",
+                                 "height_range_mm", "surface_area_mm2", "orientation_cone_deg", "directions_deg",
+                                 "theta_max_per_direction_deg")),  # fmt: skip
+            }
         return {
             "theta_max_deg": self.theta_max_deg,
             "theta_max_all_directions_deg": self.theta_max_all_directions_deg,
@@ -200,6 +224,8 @@ class Workspace:
             "dl_mm": 1e3 * self.dl_m,
             "directions_deg": [float(x) for x in np.degrees(self.phi[::_REPORT_EVERY])],
             "theta_max_per_direction_deg": [float(x) for x in np.degrees(self.theta_max[::_REPORT_EVERY])],
+            "empty": False,
+            "empty_reason": None,
         }
 
 
@@ -208,6 +234,30 @@ def _triangulated_area(p: np.ndarray) -> float:
     t1 = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=-1)
     t2 = 0.5 * np.linalg.norm(np.cross(c - a, d - a), axis=-1)
     return float(np.sum(t1) + np.sum(t2))
+
+
+def empty_workspace_reason(design: Design, dl: float) -> str:
+    """Why no pose is admissible at elongation ``dl`` [m], or "" when the straight pose is.
+
+    The straight pose is the one every direction shares; when its tendons are outside
+    ``[tendon_length_min_m, tendon_length_max_m]`` the workspace is empty. The reason names the
+    straight length, the limit it breaks and the elongations whose straight tendons are within the
+    limits (straight tendons are ``l_0 + dl`` long, ``l_0`` their length at ``dl = 0``).
+    """
+    zero = np.zeros((1, 4))
+    straight = _tendon_lengths(design, zero + [0.0, 0.0, dl, 0.0])[0]
+    lmin, lmax = design.tendon_length_min_m, design.tendon_length_max_m
+    if np.all((straight >= lmin) & (straight <= lmax)):
+        return ""
+    l0 = _tendon_lengths(design, zero)[0]
+    dl_lo, dl_hi = 1e3 * (lmin - float(np.min(l0))), 1e3 * (lmax - float(np.max(l0)))
+    if np.any(straight > lmax):
+        what = f"{1e3 * float(np.max(straight)):g} mm long, above the design's tendon_length_max {1e3 * lmax:g} mm"
+    else:
+        what = f"{1e3 * float(np.min(straight)):g} mm long, below the design's tendon_length_min {1e3 * lmin:g} mm"
+    within = (f"the straight tendons are within [{1e3 * lmin:g}, {1e3 * lmax:g}] mm for dl in [{dl_lo:g}, {dl_hi:g}] mm"
+              if dl_lo <= dl_hi else f"no elongation brings the straight tendons within [{1e3 * lmin:g}, {1e3 * lmax:g}] mm")  # fmt: skip
+    return f"at dl = {1e3 * dl:g} mm the straight tendons are {what}: no pose is reachable ({within})"
 
 
 def geometric_workspace(
@@ -226,12 +276,14 @@ def geometric_workspace(
     Returns
     -------
     Workspace
+        ``empty`` (with ``empty_reason``) where the straight pose breaks a tendon-length limit.
     """
     for name, v in (("n_theta", n_theta), ("n_phi", n_phi)):
         if int(v) != v or v < _MIN_GRID:
             raise InputError(name, v, f"an integer >= {_MIN_GRID}")
     phi = np.linspace(0.0, 2.0 * np.pi, int(n_phi))
     theta_max, kind, _ = _limits_per_direction(design, phi, dl)
+    reason = empty_workspace_reason(design, dl)
     frac = np.linspace(0.0, 1.0, int(n_theta))[:, None]
     theta = frac * theta_max[None, :]
     q = np.stack([theta, np.broadcast_to(phi, theta.shape), np.full(theta.shape, dl), np.zeros(theta.shape)], -1)
@@ -252,4 +304,6 @@ def geometric_workspace(
         surface_area_m2=_triangulated_area(pos),
         orientation_cone_deg=(float(tilt.min()), float(tilt.max())),
         dl_m=float(dl),
+        empty=bool(reason),
+        empty_reason=reason,
     )

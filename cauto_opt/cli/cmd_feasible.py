@@ -17,7 +17,15 @@ from cauto_opt.analysis.wrench.problem import (
     LoadCase,
     VertexModel,
 )
-from cauto_opt.cli.common import add_common_arguments, design_from_args, emit, parse_floats
+from cauto_opt.cli.common import (
+    PAYLOAD_ZERO_HELP,
+    add_common_arguments,
+    add_gravity_argument,
+    design_from_args,
+    emit,
+    gravity_text,
+    parse_floats,
+)
 from cauto_opt.errors import InputError
 
 __all__ = ["APPROXIMATION_NOTE", "add_load_arguments", "load_cases_from_args", "parse_finite", "register", "settings_from_args"]
@@ -35,6 +43,13 @@ def parse_finite(text: str | float | None, option: str, unit: str) -> float | No
     """A finite float from a CLI value, or :class:`InputError` naming the option (None passes)."""
     if text is None:
         return None
+    if isinstance(text, str):  # the one number grammar: ASCII digits, bounded length, no underflow to 0
+        from cauto_opt.inputs import number_problem
+
+        problem = number_problem(text)
+        if problem is not None:
+            raise InputError(option, text if len(text) <= 40 else f"{text[:20]}... ({len(text)} characters)",
+                             f"{problem} ({unit})")  # fmt: skip
     try:
         v = float(text)
     except (TypeError, ValueError):
@@ -48,9 +63,12 @@ def add_load_arguments(p: argparse.ArgumentParser, multiple_payloads: bool = Fal
     """``--payload-kg``, ``--wrench-box``, tension limits and ``--method`` (shared with ``map``)."""
     if multiple_payloads:
         p.add_argument("--payload-kg", nargs="+", default=None,
-                       help="carried mass(es) at the design's centre of mass [kg], one load case each; 0: no gravity load; default the design's")  # fmt: skip
+                       help=f"carried mass(es) at the design's centre of mass [kg], one load case each; {PAYLOAD_ZERO_HELP}; "
+                       "default the design's")  # fmt: skip
     else:
-        p.add_argument("--payload-kg", default=None, help="carried mass at the design's centre of mass [kg]; 0: no gravity load; default the design's")
+        p.add_argument("--payload-kg", default=None,
+                       help=f"carried mass at the design's centre of mass [kg]; {PAYLOAD_ZERO_HELP}; default the design's")
+    add_gravity_argument(p)
     p.add_argument("--wrench-box", default=None, help=_BOX_HELP)
     p.add_argument("--tension-min", default=None, help="smallest admissible tension [N] (default: the design's)")
     p.add_argument("--tension-max", default=None, help="largest admissible tension [N] (default: the design's)")
@@ -78,11 +96,12 @@ def load_cases_from_args(args: argparse.Namespace) -> list[LoadCase]:
     box = _box(args)
     raw = args.payload_kg
     payloads: Sequence[str | None] = [None] if raw is None else ([raw] if isinstance(raw, str) else list(raw))
+    gravity = not getattr(args, "no_gravity", False)
     cases = []
     for text in payloads:
         m = parse_finite(text, "--payload-kg", "kg")
-        name = "design mass" if m is None else f"{m:g} kg"
-        cases.append(LoadCase(payload_kg=m, wrench_box=box, name=name))
+        name = ("design mass" if m is None else f"{m:g} kg") + ("" if gravity else ", no gravity")
+        cases.append(LoadCase(payload_kg=m, wrench_box=box, name=name, gravity=gravity))
     return cases
 
 
@@ -143,6 +162,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _tension_rows(tensions_N: Sequence[float], lengths_mm: Sequence[float], lo: float, hi: float) -> list[tuple[str, object]]:
+    """The table rows of the reported tensions and lengths; where no tensions hold the nominal load
+    (the JSON then has nulls) the table says so instead of printing NaN."""
+    if all(math.isfinite(float(t)) for t in tensions_N):
+        return [("tensions [N]", list(tensions_N)), ("tendon lengths [mm]", list(lengths_mm))]
+    return [("tensions [N]", f"none hold: no tensions within [{lo:g}, {hi:g}] N and the length limits hold "
+                             "the nominal load here (see why)"),
+            ("tendon lengths [mm]", "- (no tensions hold)")]  # fmt: skip
+
+
 def run(args: argparse.Namespace) -> int:
     from cauto_opt.analysis.wrench.feasibility import wrench_feasibility  # loads the solvers
 
@@ -180,7 +209,8 @@ def run(args: argparse.Namespace) -> int:
             "dl_mm": _MM * r.configuration[2],
             "dphi_deg": math.degrees(r.configuration[3]),
         },
-        "load": {"payload_kg": case.mass_kg(design), "wrench_box": list(case.wrench_box), "tension_limits_N": [lo, hi],
+        "load": {"payload_kg": case.mass_kg(design), "gravity": case.nominal_load(design).gravity_loads(design),
+                 "wrench_box": list(case.wrench_box), "tension_limits_N": [lo, hi],
                  "tendon_length_limits_mm": [_MM * design.tendon_length_min_m, _MM * design.tendon_length_max_m],
                  "bending_angle_max_deg": design.bending_angle_max_deg,
                  "vertex_model": settings.vertex_model.value, "method": settings.method.value},
@@ -204,11 +234,11 @@ def run(args: argparse.Namespace) -> int:
         ("tension_margin [N]" + tag, r.tension_margin_N),
         ("why", data["why"]),
         ("binding (sets the margin)", ", ".join(r.binding) or "-"),
-        ("tensions [N]", list(r.tensions_N)),
-        ("tendon lengths [mm]", data["tendon_lengths_mm"]),
+        *_tension_rows(r.tensions_N, data["tendon_lengths_mm"], lo, hi),
         ("active at these tensions", ", ".join(r.active) or "-"),
         ("limiting facet", ", ".join(r.limiting_facet) or "-"),
         ("dl [mm], dphi [deg]", [data["configuration"]["dl_mm"], data["configuration"]["dphi_deg"]]),
+        ("gravity", gravity_text(data["load"]["gravity"])),
     ]
     emit(args, data, rows)
     return 0

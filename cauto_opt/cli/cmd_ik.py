@@ -17,11 +17,14 @@ from typing import Any
 import numpy as np
 
 from cauto_opt.cli.common import (
+    PAYLOAD_ZERO_HELP,
     add_common_arguments,
+    add_gravity_argument,
     check_load_bounds,
     design_from_args,
     emit,
     finite_float,
+    gravity_text,
     joint_profile_table,
     parse_floats,
     profile_rows,
@@ -62,7 +65,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="instead of a target: forward statics with commanded tendon lengths L1,..,Ln [mm], each within "
                    "what its servo reaches")
     p.add_argument("--payload-kg", type=finite_float("--payload-kg"), default=None,
-                   help="mass carried above {S} [kg] (default: the design's carried_mass_kg; 0 = no gravity load)")  # fmt: skip
+                   help=f"mass carried above {{S}} [kg] (default: the design's carried_mass_kg; {PAYLOAD_ZERO_HELP})")  # fmt: skip
+    add_gravity_argument(p)
     p.add_argument("--base-tilt-deg", default="0,0", help="ROLL,PITCH of the base in the world [deg]")
     p.add_argument("--wrench", default=None, help="external wrench Px,Py,Pz,Wx,Wy,Wz at {S}, in {S0} [N, N m]")
     p.add_argument("--objective", default="min_sum_squares", choices=["min_sum_squares", "min_max_tension", "pretension"],
@@ -173,6 +177,7 @@ def _run_forward(args: argparse.Namespace, design: Any, load: Any) -> int:
         "status": res.status[()].value,
         "binding": list(res.binding_at()),
         "stable": bool(res.stable),
+        "gravity": load.gravity_loads(design),
     }  # fmt: skip
     spec, profile = _profile(design, res.coordinates)
     data["model"] = spec
@@ -188,6 +193,7 @@ def _run_forward(args: argparse.Namespace, design: Any, load: Any) -> int:
         ("tensions_N", data["tensions_N"]),
         ("tendon_lengths_mm", data["tendon_lengths_mm"]),
         ("slack", [bool(v) for v in res.slack]),
+        ("gravity", gravity_text(data["gravity"])),
     ]
     emit(args, data, rows)
     return 0
@@ -206,17 +212,19 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--payload-kg", args.payload_kg, "a mass >= 0 kg")
     if wrench is not None:
         check_load_bounds(design, "--wrench", args.wrench, wrench[:3], wrench[3:])
-    payload = design.carried_mass_kg if args.payload_kg is None else args.payload_kg
-    check_load_bounds(design, "--payload-kg", payload, [payload * 9.80665])
+    if args.no_gravity and args.imu_deg is not None:
+        raise InputError("--no-gravity", True, "gravity with an --imu-deg target (an IMU target is the direction of gravity in {S})")
+    load = Load.from_design(design, args.payload_kg, (math.radians(roll), math.radians(pitch)), wrench, gravity=not args.no_gravity)
+    load.check_representable(design)
     if args.pretension is not None:
         check_load_bounds(design, "--pretension", args.pretension, [design.n_tendons * args.pretension])
-    load = Load.from_design(design, args.payload_kg, (math.radians(roll), math.radians(pitch)), wrench)
     if args.forward_servo_deg is not None or args.forward_lengths_mm is not None:
         return _run_forward(args, design, load)
     target = _target(args)
     solver = ik_solver(design, target.kind, objective, method)
     result = solver.solve(target, load, pretension_N=args.pretension, nearest=args.nearest)
     data = result_to_dict(result)
+    data["gravity"] = load.gravity_loads(design)
     spec, profile = _profile(design, result.coordinates)
     data["model"] = spec
     data["joint_profile"] = joint_profile_table(profile)
@@ -231,6 +239,7 @@ def run(args: argparse.Namespace) -> int:
         ("tendon_lengths_mm", data["tendon_lengths_mm"]),
         ("servo_angles_deg", data["servo_angles_deg"]),
         ("active", ", ".join(data["active"]) or "-"),
+        ("gravity", gravity_text(data["gravity"])),
     ]
     emit(args, data, rows)
     return 0

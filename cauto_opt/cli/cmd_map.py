@@ -14,11 +14,11 @@ from pathlib import Path
 
 from cauto_opt.analysis.wrench.problem import DEFAULT_PHI_STEP_RAD, DEFAULT_THETA_STEP_RAD
 from cauto_opt.cli.cmd_feasible import add_load_arguments, load_cases_from_args, parse_finite, settings_from_args
-from cauto_opt.cli.common import add_common_arguments, design_from_args, emit, to_jsonable
+from cauto_opt.cli.common import add_common_arguments, design_from_args, emit, gravity_text, to_jsonable
 from cauto_opt.errors import InputError
 from cauto_opt.progress import Progress
 
-__all__ = ["register"]
+__all__ = ["binding_rows", "register"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -79,10 +79,64 @@ def run(args: argparse.Namespace) -> int:
         title = f"{design.name}, {' + '.join(c.name for c in cases)}: "
         files += [str(p) for p in plot_wrench_maps(ws, out, title=title)]
         files += [str(p) for p in plot_binding_limits(ws, out, title=f"{design.name}: ")]  # why each direction stops
-    data = {**ws.metrics(), "analysis_time_s": elapsed, "files": files}
+    gravity = [c.nominal_load(design).gravity_loads(design) for c in cases]
+    data = {**ws.metrics(), "gravity": gravity, "analysis_time_s": elapsed, "files": files}
     summary = out / "wrench_summary.json"
     summary.write_text(json.dumps(to_jsonable(data), indent=2) + "\n", encoding="utf-8")
     data["files"].append(str(summary))
-    rows = [(k, v) for k, v in data.items() if k != "files"] + [("files", f"{len(data['files'])} in {out}")]
+    rows = [(k, v) for k, v in data.items() if k not in ("files", "gravity", "binding_directions")]
+    rows += binding_rows(ws.binding_per_direction, [math.degrees(p) for p in ws.phi_rad])  # the full list: --json
+    rows += [(f"gravity ({c.name})", gravity_text(g)) for c, g in zip(cases, gravity, strict=True)]
+    rows += [("files", f"{len(data['files'])} in {out}")]
     emit(args, data, rows)
     return 0
+
+
+#: Most φ ranges listed per binding limit in the text table (the rest are counted).
+_RANGES_SHOWN = 4
+
+
+def _limit_family(label: str) -> tuple[str, int | None]:
+    """``"tension_min[3]"`` -> ``("tension_min", 3)``; ``"bending_limit"`` -> ``("bending_limit", None)``."""
+    name, _bracket, rest = label.partition("[")
+    index = rest.rstrip("]")
+    return name, int(index) if index.isdigit() else None
+
+
+def _phi_ranges(hits: list[bool], phi_deg: list[float]) -> list[str]:
+    """Contiguous runs of the directions where ``hits`` is true, as ``"a-b"`` [deg] (runs wrap at 360)."""
+    n = len(hits)
+    if all(hits):
+        return ["all"]
+    start = next(i for i in range(n) if not hits[i])  # begin after a miss: no run is split at index 0
+    runs: list[tuple[int, int]] = []
+    for k in range(1, n + 1):
+        i = (start + k) % n
+        if hits[i]:
+            if runs and runs[-1][1] == (i - 1) % n and hits[(i - 1) % n]:
+                runs[-1] = (runs[-1][0], i)
+            else:
+                runs.append((i, i))
+    return [f"{phi_deg[a]:.4g}" if a == b else f"{phi_deg[a]:.4g}-{phi_deg[b]:.4g}" for a, b in sorted(runs)]
+
+
+def binding_rows(labels: tuple[str, ...] | list[str], phi_deg: list[float]) -> list[tuple[str, str]]:
+    """Text summary of what stops each direction: per limit (tendon indices pooled), how many
+    directions it binds, for which tendons, and their φ ranges. A direction stopped by a tie counts
+    for every limit of the tie; the full per-direction list is the JSON's ``binding_directions``."""
+    n = len(labels)
+    families: dict[str, tuple[list[bool], set[int]]] = {}
+    for i, label in enumerate(labels):
+        for part in (label or "unknown").split("+"):
+            name, index = _limit_family(part)
+            hits, tendons = families.setdefault(name, ([False] * n, set()))
+            hits[i] = True
+            if index is not None:
+                tendons.add(index)
+    rows = []
+    for name, (hits, tendons) in sorted(families.items(), key=lambda kv: (-sum(kv[1][0]), kv[0])):
+        ranges = _phi_ranges(hits, phi_deg)
+        shown = ", ".join(ranges[:_RANGES_SHOWN]) + (f" and {len(ranges) - _RANGES_SHOWN} more" if len(ranges) > _RANGES_SHOWN else "")
+        who = f" (tendon{'s' if len(tendons) > 1 else ''} {', '.join(map(str, sorted(tendons)))})" if tendons else ""
+        rows.append((f"binding: {name}", f"{sum(hits)} of {n} directions{who}; phi [deg] {shown}"))
+    return rows or [("binding", "-")]

@@ -11,11 +11,14 @@ import argparse
 import numpy as np
 
 from cauto_opt.cli.common import (
+    PAYLOAD_ZERO_HELP,
     add_common_arguments,
+    add_gravity_argument,
     check_load_bounds,
     design_from_args,
     emit,
     finite_float,
+    gravity_text,
     joint_profile_table,
     limit_violations,
     parse_floats,
@@ -44,9 +47,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--payload-kg",
         type=finite_float("--payload-kg"),
         default=None,
-        help="mass carried above {S} at the design's centre of mass [kg]; default: the design's carried_mass_kg; "
-        "0 = no gravity load",
+        help=f"mass carried above {{S}} at the design's centre of mass [kg]; default: the design's carried_mass_kg; "
+        f"{PAYLOAD_ZERO_HELP}",
     )
+    add_gravity_argument(p)
     p.add_argument("--base-tilt-deg", default="0,0", help="ROLL,PITCH of the base in the world [deg] (as for ik)")
     p.add_argument(
         "--compare-models",
@@ -68,10 +72,9 @@ def run(args: argparse.Namespace) -> int:
     check_load_bounds(design, "--tensions", args.tensions, tensions)
     if wrench is not None:
         check_load_bounds(design, "--wrench", args.wrench, wrench[:3], wrench[3:])
-    payload = design.carried_mass_kg if args.payload_kg is None else args.payload_kg
-    check_load_bounds(design, "--payload-kg", payload, [payload * 9.80665])
     load = Load.from_design(design, payload_kg=args.payload_kg, base_roll_pitch_rad=(np.radians(roll), np.radians(pitch)),
-                            wrench=wrench)  # fmt: skip
+                            wrench=wrench, gravity=not args.no_gravity)  # fmt: skip
+    load.check_representable(design)
     if args.compare_models:
         return _compare(args, design, np.array(tensions), load)
     res = forward_statics(design, np.array(tensions), load)
@@ -92,13 +95,15 @@ def run(args: argparse.Namespace) -> int:
         "stable": bool(res.stable),
         "relative_stiffness": float(res.relative_stiffness),
         "payload_kg": load.mass_kg,
+        "gravity": load.gravity_loads(design),
         "violations": limit_violations(design, float(q[0]), res.tendon_lengths, tensions),
         "tip": tip_tilt_deg(res.transform[:3, :3]),
         "joint_profile": joint_profile_table(res.joint_profile),
     }
     rows = [*profile_rows(res.model, res.joint_profile), *data["configuration"].items(), ("position_mm", data["position_mm"]),
             ("tendon_lengths_mm", data["tendon_lengths_mm"]), ("converged", data["converged"]),
-            ("stable", data["stable"]), ("payload_kg", load.mass_kg), ("violations", data["violations"] or "none")]  # fmt: skip
+            ("stable", data["stable"]), ("payload_kg", load.mass_kg), ("gravity", gravity_text(data["gravity"])),
+            ("violations", data["violations"] or "none")]  # fmt: skip
     emit(args, data, rows)
     return 0 if res.converged else 1
 
@@ -157,8 +162,9 @@ def _compare(args: argparse.Namespace, design: object, tensions: np.ndarray, loa
             "distance_mm": float(np.linalg.norm(d)),
             "orientation_deg": _rotation_angle_deg(ref.transform[:3, :3], r.transform[:3, :3]),
         }
-    data = {"payload_kg": load.mass_kg, "tensions_N": tensions, "models": models, "differences": diffs}
-    rows = [("payload_kg", load.mass_kg)]
+    data = {"payload_kg": load.mass_kg, "gravity": load.gravity_loads(design), "tensions_N": tensions, "models": models,
+            "differences": diffs}  # fmt: skip
+    rows = [("payload_kg", load.mass_kg), ("gravity", gravity_text(data["gravity"]))]
     for spec, m in models.items():
         rows += [(f"{spec}: position_mm", m["position_mm"]), (f"{spec}: tilt_deg", m["tip"]["tilt_deg"])]
     for key, d in diffs.items():

@@ -22,7 +22,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "workspace",
         help="reachable workspace of the endpoint (paper Fig. 5)",
         description="Reachable workspace of the endpoint over the bending angle and direction at one backbone "
-        "elongation: area, extent, tendon length range; --plot draws Fig. 5. "
+        "elongation: area, extent, tendon length range; --plot draws Fig. 5. An elongation whose straight pose "
+        "already breaks a tendon-length limit has an empty workspace: the answer says so (empty: true, with the "
+        "reason and the elongations that are not empty) and exits 0. "
         "Example: cauto-opt workspace --json --plot fig5.png",
     )
     add_common_arguments(p)
@@ -42,9 +44,19 @@ def run(args: argparse.Namespace) -> int:
         check_figure_path(args.plot)
     ws = geometric_workspace(design, n_theta=args.n_theta, n_phi=args.n_phi, dl=args.dl / _MM)
     data = ws.metrics()
+    if ws.empty:
+        # an empty answer to a valid question (exit 0): said first, and no figure of the reachable set is
+        # printed as if there were one
+        if args.plot:
+            data["plot"] = None
+        rows = [("empty", f"yes: {ws.empty_reason}"), ("dl_mm", data["dl_mm"])]
+        if args.plot:
+            rows.append(("plot", f"not written ({args.plot}): the workspace is empty"))
+        emit(args, data, rows)
+        return 0
     if args.plot:
         from cauto_opt.analysis.workspace_plot import plot_workspace
 
         data["plot"] = str(plot_workspace(ws, args.plot, title=f"Workspace of '{mathtext_safe(design.name)}'"))
-    emit(args, data)
+    emit(args, data, [(k, v) for k, v in data.items() if k != "empty_reason"])
     return 0

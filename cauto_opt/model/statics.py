@@ -51,10 +51,12 @@ __all__ = [
     "relative_stiffness",
     "stiffness_scale",
     "casadi_statics",
+    "check_representable_load",
     "compiled_statics",
     "equilibrium_residual",
     "forward_statics",
     "potential_energy",
+    "representable_force_N",
     "statics_expressions",
     "statics_jacobian",
 ]
@@ -81,18 +83,64 @@ def base_rotation_from_roll_pitch(roll_rad: float, pitch_rad: float) -> np.ndarr
     return ry @ rx
 
 
+def representable_force_N(design: Design) -> float:
+    """Largest force the backbone model represents [N]: ``axial_stiffness * backbone_length``.
+
+    That force would compress the linear backbone to zero length, so every equilibrium under a
+    load at or beyond it is meaningless (negative lengths). Moments are bounded by this force times
+    the backbone length. :func:`check_representable_load` applies the bound.
+    """
+    return float(design.axial_stiffness_N_per_m) * float(design.backbone_length_m)
+
+
+def check_representable_load(
+    design: Design, field: str, value: Any, forces_n: Any = (), moments_nm: Any = (), note: str = ""
+) -> None:
+    """The one rule for loads the model represents: refuse forces and moments at or beyond its bound.
+
+    The sum of the magnitudes of ``forces_n`` must stay below :func:`representable_force_N` and
+    every moment of ``moments_nm`` below that force times the backbone length. Every entry point
+    that accepts a load (the statics, the inverse statics, the wrench analysis and their CLI
+    commands) applies this rule, so one load gets one answer everywhere.
+
+    Parameters
+    ----------
+    field, value : str, Any
+        Named in the :class:`InputError` (the field or option and the value as given).
+    forces_n, moments_nm : sequence of float
+        Forces [N] and moments [N m] the value stands for.
+    note : str
+        Appended to what is allowed (e.g. the bound converted to the unit of ``value``).
+    """
+    f_max = representable_force_N(design)
+    m_max = f_max * float(design.backbone_length_m)
+    total = float(sum(abs(float(f)) for f in forces_n))
+    if not math.isfinite(total) or total >= f_max:
+        raise InputError(
+            field, value,
+            f"loads the model represents: total force below {f_max:.4g} N (axial stiffness x backbone length, "
+            f"which would compress the backbone to zero length){note}",
+        )  # fmt: skip
+    if any(not math.isfinite(float(m)) or abs(float(m)) >= m_max for m in moments_nm):
+        raise InputError(field, value, f"moments below {m_max:.4g} N m in magnitude (what the model represents){note}")
+
+
 @dataclass(frozen=True)
 class Load:
     """External load on the upper torso.
 
+    Gravity acts on the carried mass and on every vertebra disk (``design.vertebra_mass_kg``
+    each), both along ``gravity_m_s2``: a carried mass of 0 removes the first only; a zero gravity
+    vector (:meth:`from_design` with ``gravity=False``) removes both, the weightless case.
+
     Attributes
     ----------
     mass_kg : float
-        Mass carried above {S} [kg]; 0 means no gravity load.
+        Mass carried above {S} [kg]; 0 means no carried mass (the disks still weigh).
     com_m : tuple of float, shape (3,)
         Its centre of mass in {S} [m].
     gravity_m_s2 : tuple of float, shape (3,)
-        Gravity vector in {S0} [m/s^2]; ``(0, 0, -g)`` for an upright base.
+        Gravity vector in {S0} [m/s^2]; ``(0, 0, -g)`` for an upright base, zero for no gravity.
     wrench : tuple of float, shape (6,)
         Extra wrench (P_x, P_y, P_z, W_x, W_y, W_z) at the origin of {S}, components in {S0} [N, N m].
     """
@@ -116,23 +164,56 @@ class Load:
         payload_kg: float | None = None,
         base_roll_pitch_rad: tuple[float, float] = (0.0, 0.0),
         wrench: Any = None,
+        gravity: bool = True,
     ) -> Load:
         """Gravity of the design's carried mass (or ``payload_kg``) at its centre of mass, plus a wrench.
 
         Parameters
         ----------
         payload_kg : float, optional
-            Overrides ``design.carried_mass_kg``; 0 means no gravity load.
+            Overrides ``design.carried_mass_kg``; 0 means no carried mass (the disks still weigh).
         base_roll_pitch_rad : (float, float)
             Tilt of the base {S0} in the world [rad] (see :func:`base_rotation_from_roll_pitch`).
         wrench : array_like, shape (6,), optional
             External wrench at the origin of {S}, components in {S0} [N, N m].
+        gravity : bool
+            False: no gravity at all (neither the carried mass nor the disks weigh).
         """
+        if not isinstance(gravity, (bool, np.bool_)):
+            raise InputError("gravity", gravity, "True or False (False: no gravity, nothing weighs)")
         mass = design.carried_mass_kg if payload_kg is None else float(payload_kg)
         r_base = base_rotation_from_roll_pitch(*base_roll_pitch_rad)
-        g0 = r_base.T @ np.array([0.0, 0.0, -STANDARD_GRAVITY_M_S2])
+        g0 = r_base.T @ np.array([0.0, 0.0, -STANDARD_GRAVITY_M_S2]) if gravity else np.zeros(3)
         w = (0.0,) * 6 if wrench is None else tuple(float(x) for x in np.asarray(wrench, float).reshape(6))
-        return cls(mass_kg=mass, com_m=tuple(design.carried_com_m), gravity_m_s2=tuple(g0), wrench=w)
+        return cls(mass_kg=mass, com_m=tuple(design.carried_com_m), gravity_m_s2=tuple(float(x) for x in g0), wrench=w)
+
+    @property
+    def gravity(self) -> bool:
+        """Whether gravity acts (a nonzero gravity vector): then the carried mass and the disks weigh."""
+        return any(float(x) != 0.0 for x in self.gravity_m_s2)
+
+    def gravity_loads(self, design: Design) -> dict[str, Any]:
+        """The gravity loads this load applies to ``design``, for reports: whether gravity acts, the
+        gravity vector in {S0} [m/s^2], the carried mass [kg] and its weight [N], the vertebra disks
+        (count, mass each [kg]) and their total weight [N]."""
+        g = float(np.linalg.norm(self.gravity_m_s2))
+        return {
+            "gravity": self.gravity,
+            "gravity_m_s2": [float(x) for x in self.gravity_m_s2],
+            "carried_mass_kg": float(self.mass_kg),
+            "carried_weight_N": float(self.mass_kg) * g,
+            "disk_count": int(design.vertebra_count),
+            "disk_mass_kg": float(design.vertebra_mass_kg),
+            "disk_weight_N": int(design.vertebra_count) * float(design.vertebra_mass_kg) * g,
+        }
+
+    def check_representable(self, design: Design) -> None:
+        """Refuse a load the model cannot represent (:func:`check_representable_load`): the weight of
+        the carried mass (field ``payload_kg``) and the wrench (field ``wrench``), each on its own."""
+        g = float(np.linalg.norm(self.gravity_m_s2))
+        note = f"; a carried mass below {representable_force_N(design) / g:.4g} kg at |g| = {g:.6g} m/s^2" if g > 0.0 else ""
+        check_representable_load(design, "payload_kg", float(self.mass_kg), [self.mass_kg * g], note=note)
+        check_representable_load(design, "wrench", [float(x) for x in self.wrench], self.wrench[:3], self.wrench[3:])
 
     def vector(self) -> np.ndarray:
         """``[m, com (3), g (3), wrench (6)]``, shape (13,), the load parameter of the CasADi functions."""

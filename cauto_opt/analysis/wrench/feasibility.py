@@ -850,6 +850,7 @@ def wrench_feasibility_batch(
     WrenchFeasibilityBatch
     """
     loads = LoadCase() if loads is None else loads
+    loads.check_representable(design)  # the model's one rule for loads, as in the statics
     settings = FeasibilitySettings() if settings is None else settings
     lo, hi, f_ref = settings.limits(design)
     lim = _Limits(lo, hi, f_ref, design.tendon_length_min_m, design.tendon_length_max_m, design.axial_stiffness_N_per_m,
@@ -881,9 +882,7 @@ def wrench_feasibility_batch(
         # Every vertex wrench at its own equilibrium (dl_v, dphi_v, shape) with its own optimal tensions.
         v = dev_w.shape[0]
         centre = loads.centre_wrench
-        per_vertex = np.stack([
-            Load.from_design(design, loads.payload_kg, tuple(loads.base_roll_pitch_rad), centre + w).vector() for w in dev_w
-        ])  # fmt: skip
+        per_vertex = np.stack([loads.load(design, centre + w).vector() for w in dev_w])
         if kern is not None:
             vv, rows_v, a_v, m_v, closure_v, converged_v, held_v = _kernel_vertices(kern, design, s, eq, bending, dev_w, per_vertex, lim,
                                                                                     settings)  # fmt: skip

@@ -293,6 +293,8 @@ def wrench_feasibility_map(
     WrenchMap
     """
     cases = _as_load_cases(loads)
+    for c in cases:  # every case before any work (the model's one rule for loads)
+        c.check_representable(design)
     settings = FeasibilitySettings() if settings is None else settings
     theta_step = _check_step("theta_step_rad", theta_step_rad, design.bending_angle_max_rad)
     phi_step = _check_step("phi_step_rad", phi_step_rad, math.pi / 2.0)

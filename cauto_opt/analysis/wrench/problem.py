@@ -19,7 +19,7 @@ import numpy as np
 
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import Design
-from cauto_opt.model.statics import Load
+from cauto_opt.model.statics import Load, check_representable_load
 
 #: Default grid steps of the feasibility maps [rad] (here, not in :mod:`.maps`, so that the CLI can
 #: show them without loading the solvers).
@@ -130,7 +130,7 @@ class LoadCase:
     ----------
     payload_kg : float or None
         Carried mass above {S} [kg] at the design's centre of mass ``carried_com_m``; ``None`` uses
-        ``design.carried_mass_kg``; 0 means no gravity load.
+        ``design.carried_mass_kg``; 0 means no carried mass (the vertebra disks still weigh).
     wrench_box : tuple of float, shape (6,)
         Half-widths of a symmetric box of external wrenches at the origin of {S}, components in
         {S0} (P_x, P_y, P_z [N], W_x, W_y, W_z [N m]). Every wrench in the box must be held.
@@ -141,6 +141,8 @@ class LoadCase:
         Tilt of the base {S0} in the world (sets the gravity direction) [rad].
     name : str
         Label for reports and maps.
+    gravity : bool
+        False: no gravity at all, the weightless case (neither the carried mass nor the disks weigh).
     """
 
     payload_kg: float | None = None
@@ -148,6 +150,7 @@ class LoadCase:
     wrench_vertices: tuple[tuple[float, ...], ...] | None = None
     base_roll_pitch_rad: tuple[float, float] = (0.0, 0.0)
     name: str = "load"
+    gravity: bool = True
     _deviations: np.ndarray = field(init=False, repr=False, compare=False, hash=False)
     _centre: np.ndarray = field(init=False, repr=False, compare=False, hash=False)
 
@@ -156,6 +159,8 @@ class LoadCase:
             p = self.payload_kg
             if isinstance(p, bool) or not isinstance(p, (int, float, np.floating, np.integer)) or not math.isfinite(p) or p < 0:
                 raise InputError("--payload-kg", p, "a finite mass >= 0 kg")
+        if not isinstance(self.gravity, (bool, np.bool_)):
+            raise InputError("gravity", self.gravity, "True or False (False: no gravity, nothing weighs)")
         box = _finite_vector(_BOX_OPTION, self.wrench_box, WRENCH_SIZE, _BOX_ALLOWED)
         if any(x < 0.0 for x in box):
             raise InputError(_BOX_OPTION, list(box), _BOX_ALLOWED + " (a symmetric box has non-negative half-widths)")
@@ -204,9 +209,23 @@ class LoadCase:
         """Vertices of the external wrench set minus its centre [N, N m], shape (v, 6)."""
         return self._deviations.copy()
 
+    def load(self, design: Design, wrench: np.ndarray) -> Load:
+        """Gravity of the carried mass (unless ``gravity`` is False) plus the external ``wrench``, as a model :class:`Load`."""
+        return Load.from_design(design, self.payload_kg, tuple(self.base_roll_pitch_rad), wrench, gravity=bool(self.gravity))
+
     def nominal_load(self, design: Design) -> Load:
         """Gravity of the carried mass plus the centre of the external wrench set, as a model :class:`Load`."""
-        return Load.from_design(design, self.payload_kg, tuple(self.base_roll_pitch_rad), self.centre_wrench)
+        return self.load(design, self.centre_wrench)
+
+    def check_representable(self, design: Design) -> None:
+        """Refuse a load case the model cannot represent, by the model's one rule
+        (:func:`~cauto_opt.model.statics.check_representable_load`, the same as the statics and the
+        inverse statics apply): the carried mass's weight (field ``payload_kg``) and every wrench
+        of the set (field ``--wrench-box`` or ``wrench_vertices``), each on its own."""
+        self.load(design, np.zeros(WRENCH_SIZE)).check_representable(design)
+        field_name, value = (_BOX_OPTION, list(self.wrench_box)) if self.wrench_vertices is None else ("wrench_vertices", [list(v) for v in self.wrench_vertices])
+        for w in self._centre + self._deviations:
+            check_representable_load(design, field_name, value, w[:3], w[3:])
 
     def mass_kg(self, design: Design) -> float:
         """The carried mass used [kg]."""
