@@ -98,7 +98,11 @@ def test_shaped_rows_are_the_stored_replays(twin_report):
     with StudyStore.open_existing(twin_report / DATABASE_NAME) as st:
         sh = st.artifacts()["shaped_trajectories"]
     assert sh["rows"]["auto"]["sway_mm"] < sh["rows"]["none"]["sway_mm"]
-    assert sh["rows"]["auto"]["stop_s"] <= sh["rows"]["none"]["stop_s"] + sh["shaper"]["mode_period_s"] + 1e-9
+    # the shaper adds one period to the plan it shapes (which rests and slows down so that the
+    # shaped command reaches every waypoint, hence longer than the unshaped plan)
+    before = sh["shaper"]["plan_before_shaping_s"]
+    assert sh["rows"]["none"]["stop_s"] <= before + 1e-9
+    assert sh["rows"]["auto"]["stop_s"] <= before + sh["shaper"]["mode_period_s"] + 1e-9
     # the shaped plan is what `cauto-opt trajectory` plans by default: the pretension chosen per plan,
     # not below the static default, and the twin keeps every tendon taut while moving (issue 11)
     assert sh["pretension_N"] >= sh["default_pretension_N"] > 0

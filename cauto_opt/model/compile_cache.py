@@ -18,6 +18,9 @@ the IK solver of :mod:`cauto_opt.analysis.ik.codegen`) goes through :func:`compi
   truncated library (which would crash the process with SIGBUS inside ``dlopen``) or a replaced one
   (whose constructor would run on load) is never loaded: it is rebuilt, with a one-line notice on
   stderr. A library without a manifest (from an older cauto_opt) is rebuilt the same way;
+- **no silent compile**: a build writes one line on stderr when it starts (``compiling X (once,
+  cached in DIR)``, also in CI logs; on a terminal the elapsed time counts after it), and so does a
+  process that waits for another one's build (:func:`cauto_opt.progress.notice`);
 - **one builder at a time per library**: a build holds an exclusive lock on ``<name>_<hash>.lock``
   (``fcntl.flock``, released by the kernel if the process dies) and looks at the cache again once
   it holds it, so two processes asking for the same library at once build it once and both load it;
@@ -56,7 +59,6 @@ import shutil
 import socket
 import stat
 import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Iterator, Sequence
@@ -68,6 +70,7 @@ import casadi as ca
 import numpy as np
 
 from cauto_opt.errors import CompileError, InputError
+from cauto_opt.progress import notice
 
 __all__ = [
     "CACHE_ENV",
@@ -354,7 +357,11 @@ def _build_lock(lib: Path) -> Iterator[None]:
         return
     fd = os.open(lib.with_suffix(".lock"), os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o600)
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:  # another process builds it: say so, then wait for it
+            with notice(f"cauto-opt: waiting for another process compiling {lib.name} (once, cached in {lib.parent})"):
+                fcntl.flock(fd, fcntl.LOCK_EX)
         yield
     finally:
         os.close(fd)  # releases the lock
@@ -407,9 +414,13 @@ def _build(compiler: str, source: str, lib: Path, flags: Sequence[str] = CFLAGS)
                 os.unlink(tmp)
 
 
-def _notice(lib: Path, reason: str) -> None:
-    """The one line a rebuild of a mismatching cache entry prints on stderr."""
-    print(f"cauto-opt: compile cache: {lib.name}: {reason}; rebuilding it", file=sys.stderr, flush=True)
+def _notice(lib: Path, reason: str) -> contextlib.AbstractContextManager[None]:
+    """What a build says on stderr while it runs (:func:`cauto_opt.progress.notice`: one line, on a
+    terminal the elapsed time after it): a first build that it happens once, a rebuild of a
+    mismatching cache entry why (that one even with ``CAUTO_OPT_PROGRESS=0``)."""
+    if reason == "missing":
+        return notice(f"cauto-opt: compiling {lib.name} (once, cached in {lib.parent})")
+    return notice(f"cauto-opt: compile cache: {lib.name}: {reason}; rebuilding it", always=True)
 
 
 def _ensure_built(compiler: str, source: str, lib: Path, flags: Sequence[str]) -> None:
@@ -429,11 +440,9 @@ def _ensure_built(compiler: str, source: str, lib: Path, flags: Sequence[str]) -
         if reason is None:
             return
         remove_stale_temporaries(lib.parent)
-        if reason != "missing":
-            _notice(lib, reason)
-        else:
-            _LOG.info("compiling %s with %s", lib, compiler)
-        _build(compiler, source, lib, flags)
+        _LOG.info("compiling %s with %s (%s)", lib, compiler, reason)
+        with _notice(lib, reason):
+            _build(compiler, source, lib, flags)
         reason = verify_library(lib, expected)
         if reason is not None:  # someone changed it between our rename and our check
             raise CompileError(f"the freshly built {lib} does not match its manifest: {reason}")

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from cauto_opt.errors import InputError
-from cauto_opt.progress import SILENT, Progress
+from cauto_opt.progress import SILENT, Phases, Progress, split_total_s
 from cauto_opt.report.figures import (
     plot_grid_heatmap,
     plot_pareto,
@@ -33,7 +33,7 @@ from cauto_opt.study.metrics import METRICS, Metric
 from cauto_opt.study.schema import Study, study_as_stored
 from cauto_opt.study.storage import DATABASE_NAME, StudyStore
 
-__all__ = ["FIGURES_DIR", "REPORT_NAME", "SUMMARY_NAME", "TABLES_DIR", "build_report", "provenance"]
+__all__ = ["FIGURES_DIR", "REPORT_NAME", "SUMMARY_NAME", "TABLES_DIR", "build_report", "provenance", "run_timing"]
 
 REPORT_NAME = "report.html"
 SUMMARY_NAME = "summary.json"
@@ -77,6 +77,7 @@ def provenance(store: StudyStore, study: Study) -> dict[str, Any]:
             "n_tasks": r.n_tasks,
             "n_stored_before": r.n_stored_before,
             "n_computed": r.n_computed,
+            "phases_s": r.phases_s,
         }
         for r in store.runs()
     ]
@@ -192,11 +193,25 @@ def _write_tables(study: Study, res: StudyResults, directory: Path, binding: lis
     return paths
 
 
-def build_report(directory: str | Path, progress: Progress = SILENT) -> Path:
+def run_timing(directory: str | Path) -> tuple[float | None, dict[str, Any] | None]:
+    """The last run's wall time [s] and its split by phase as the report's ``summary.json`` shows
+    them (None, None without a summary or a recorded split)."""
+    try:
+        runs = json.loads((Path(directory) / SUMMARY_NAME).read_text(encoding="utf-8"))["provenance"]["runs"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None, None
+    if not runs:
+        return None, None
+    return runs[-1].get("wall_s"), runs[-1].get("phases_s")
+
+
+def build_report(directory: str | Path, progress: Progress = SILENT, timing: tuple[int, Phases] | None = None) -> Path:
     """(Re)build the report of the study stored in ``directory``; returns the path of report.html.
 
     ``progress`` is told the number of build steps (figures, sections, tables, the HTML) and
-    advanced after each, with its name; it is closed at the end.
+    advanced after each, with its name; it is closed at the end. ``timing``: the run that builds
+    the report (its id in the store and its :class:`~cauto_opt.progress.Phases`): the provenance
+    then shows that run's wall time up to the summary, split by phase, report included.
     """
     from cauto_opt.report.text import plain_matplotlib_text
 
@@ -285,6 +300,9 @@ def build_report(directory: str | Path, progress: Progress = SILENT) -> Path:
     }
     if uncertainty is not None:
         summary["uncertainty"] = uncertainty
+    if timing is not None and prov["runs"]:  # this run's clock, up to now (the report included)
+        split = timing[1].split()
+        prov["runs"][-1].update(phases_s=split, wall_s=split_total_s(split), completed=True)
     _write_atomic(directory / SUMMARY_NAME, json.dumps(_finite_json(summary), indent=2, allow_nan=False))
     binding_section = _binding_html(study, res, binding, binding_fig, directory)
     from cauto_opt.report.html import figure_html

@@ -261,6 +261,24 @@ def _extras_html(artifacts: Mapping[str, Any], section_figures: Mapping[str, Seq
     return extras_html(artifacts) + "\n" + sections_html(artifacts, section_figures, lambda c, p: _figure(c, p, directory))
 
 
+def _phases_text(split: Any) -> str:
+    """A run's wall time split by phase, largest first, nested phases in brackets ("-" if unknown)."""
+    from cauto_opt.progress import split_total_s
+
+    if not isinstance(split, dict) or not split:
+        return "-"
+
+    def total(v: Any) -> float:
+        return split_total_s(v) if isinstance(v, dict) else float(v)
+
+    def text(d: dict) -> str:
+        items = sorted(d.items(), key=lambda kv: -total(kv[1]))
+        return ", ".join(f"{k} {total(v):.1f} s" + (f" ({text(v)})" if isinstance(v, dict) and len(v) > 1 else "")
+                         for k, v in items if total(v) >= 0.05)  # fmt: skip
+
+    return text(split) or "-"
+
+
 def render_html(
     study: Study,
     res: StudyResults,
@@ -327,9 +345,10 @@ def render_html(
     parts.append(_table(["item", "value"], prov_rows, left_cols=2))
     run_rows = [
         [r["started_utc"], r["executor"], r["n_tasks"], r["n_stored_before"], r["n_computed"],
-         "killed / interrupted" if not r["completed"] else f"{r['wall_s']:.2f} s"]  # fmt: skip
+         "killed / interrupted" if not r["completed"] else f"{r['wall_s']:.2f} s", _phases_text(r.get("phases_s"))]  # fmt: skip
         for r in prov["runs"]
     ]
-    parts.append(_table(["run started (UTC)", "executor", "tasks", "stored before", "computed", "wall time"], run_rows, left_cols=2))
+    parts.append(_table(["run started (UTC)", "executor", "tasks", "stored before", "computed", "wall time", "split by phase"],
+                        run_rows, left_cols=2))  # fmt: skip
     parts.append("</body></html>")
     return "\n".join(p for p in parts if p)

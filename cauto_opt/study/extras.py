@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from cauto_opt.model.servo import servo_angles_from_tendon_lengths
+from cauto_opt.progress import NO_PHASES, Phases
 from cauto_opt.study.schema import Extra, Study
 
 __all__ = [
@@ -154,11 +155,12 @@ def wrench_workspace_from_dict(data: Mapping[str, Any], study: Study) -> Any:
     )
 
 
-def wrench_maps(study: Study, chosen: Mapping[str, Any], have: Mapping[str, Any]) -> dict[str, Any]:
+def wrench_maps(study: Study, chosen: Mapping[str, Any], have: Mapping[str, Any], phases: Phases = NO_PHASES) -> dict[str, Any]:
     """Tension-feasibility maps of the baseline and the best design (label -> evaluation), as artifacts.
 
     Computed with :func:`cauto_opt.study.wrench_metrics.wrench_workspace` on the study's pose grid,
-    only for designs whose stored map is missing or belongs to another design.
+    only for designs whose stored map is missing or belongs to another design; each map is a phase
+    of ``phases`` named by its label.
     """
     from cauto_opt.study.metrics import METRICS, Provider, provider_available
 
@@ -176,16 +178,24 @@ def wrench_maps(study: Study, chosen: Mapping[str, Any], have: Mapping[str, Any]
         if have.get(name, {}).get("key") == ev.task.key:
             continue
         design = study.base.replace(**dict(ev.values))
-        ws = wrench_workspace(design, study.load_cases, study.evaluation.n_theta, study.evaluation.n_phi)
+        with phases.phase(label, f"{label} design"):
+            ws = wrench_workspace(design, study.load_cases, study.evaluation.n_theta, study.evaluation.n_phi)
         out[name] = {"key": ev.task.key, "values": dict(ev.values), "workspace": wrench_workspace_to_dict(ws)}
     return out
 
 
-def compute_extras(study: Study, have: Mapping[str, Any]) -> dict[str, Any]:
-    """Extras of ``study`` not yet in ``have`` (name -> JSON-ready value)."""
+def compute_extras(study: Study, have: Mapping[str, Any], phases: Phases = NO_PHASES) -> dict[str, Any]:
+    """Extras of ``study`` not yet in ``have`` (name -> JSON-ready value).
+
+    Each step is a phase of ``phases`` (timed, and shown while it runs): ``tendon_range``,
+    ``experiment_plans`` (the experiment path planned once for the trajectory and twin extras),
+    ``experiment_trajectory``, ``twin`` (with its own phases, :func:`cauto_opt.study.twin_extra.twin_extras`)
+    and ``calibration``.
+    """
     out: dict[str, Any] = {}
     if Extra.TENDON_RANGE in study.extras and Extra.TENDON_RANGE.value not in have:
-        out[Extra.TENDON_RANGE.value] = tendon_range(study)
+        with phases.phase("tendon_range", "tendon range and workspace of the baseline"):
+            out[Extra.TENDON_RANGE.value] = tendon_range(study)
     want_trajectory = Extra.EXPERIMENT_TRAJECTORY in study.extras and Extra.EXPERIMENT_TRAJECTORY.value not in have
     want_twin = Extra.TWIN in study.extras and Extra.TWIN.value not in have
     want_shaped = Extra.SHAPED_TRAJECTORIES in study.extras and Extra.SHAPED_TRAJECTORIES.value not in have
@@ -195,17 +205,21 @@ def compute_extras(study: Study, have: Mapping[str, Any]) -> dict[str, Any]:
         # once and shown by the trajectory section and replayed by the twin sections
         from cauto_opt.study.trajectory_extra import experiment_plans, experiment_trajectory
 
-        plans = experiment_plans(study.base)
+        with phases.phase("experiment_plans", "planning the experiment path (as cauto-opt trajectory --path experiment)"):
+            plans = experiment_plans(study.base)
         if want_trajectory:
-            out[Extra.EXPERIMENT_TRAJECTORY.value] = experiment_trajectory(study, plans)
+            with phases.phase("experiment_trajectory", "experiment trajectory section"):
+                out[Extra.EXPERIMENT_TRAJECTORY.value] = experiment_trajectory(study, plans)
         if want_twin_extras:
             from cauto_opt.study.twin_extra import twin_extras
 
-            out.update(twin_extras(study, want_twin, want_shaped, plans=plans))
+            with phases.phase("twin", "twin", show=False):
+                out.update(twin_extras(study, want_twin, want_shaped, plans=plans, phases=phases))
     if Extra.CALIBRATION in study.extras and Extra.CALIBRATION.value not in have:
         from cauto_opt.study.calibration_extra import calibration_comparison
 
-        out[Extra.CALIBRATION.value] = calibration_comparison(study)
+        with phases.phase("calibration", "calibrated baseline against the assumed design"):
+            out[Extra.CALIBRATION.value] = calibration_comparison(study)
     return out
 
 

@@ -21,15 +21,14 @@ import json
 import multiprocessing
 import os
 import sys
-import time
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import design_to_dict
-from cauto_opt.progress import Progress
+from cauto_opt.progress import Phases, Progress, split_total_s
 from cauto_opt.study.evaluate import Evaluation, Task, run_task
 from cauto_opt.study.storage import DATABASE_NAME, RunLock, StudyStore
 
@@ -99,8 +98,13 @@ class RunSummary:
     n_computed : int
         Tasks computed by this run.
     elapsed_s : float
-        Wall time of the computation [s].
+        Whole wall time of the run, from the call of :func:`run_study` to the report's summary
+        written (or to the last artifact stored without a report) [s]; the sum of ``phases_s``.
     executor : str
+    phases_s : dict
+        Its split by phase [s] (:meth:`cauto_opt.progress.Phases.split`): ``setup``,
+        ``evaluations``, ``extras`` (by extra), ``analysis``, ``maps`` (by design),
+        ``uncertainty``, ``report``, ``other``; the same numbers as the report's provenance.
     """
 
     directory: Path
@@ -109,6 +113,7 @@ class RunSummary:
     n_computed: int
     elapsed_s: float
     executor: str
+    phases_s: dict[str, Any] = field(default_factory=dict)
 
 
 def study_directory(name: str, results_dir: Path = DEFAULT_RESULTS_DIR) -> Path:
@@ -136,10 +141,14 @@ def _die_with_parent() -> None:
         pass
 
 
+def _shown(mode: ProgressMode) -> bool | None:
+    """``enabled`` of :mod:`cauto_opt.progress` for ``mode`` (None, AUTO: on a terminal, not in CI)."""
+    return {ProgressMode.ALWAYS: True, ProgressMode.NEVER: False}.get(mode)
+
+
 def _progress(total: int, label: str, mode: ProgressMode, stream: TextIO) -> Progress:
     """The one progress counter (:mod:`cauto_opt.progress`) shown as ``mode`` says."""
-    shown = {ProgressMode.ALWAYS: True, ProgressMode.NEVER: False}.get(mode)  # AUTO: a terminal, not in CI
-    return Progress(label, total, enabled=shown, stream=stream, interval_s=_NON_TTY_INTERVAL_S)
+    return Progress(label, total, enabled=_shown(mode), stream=stream, interval_s=_NON_TTY_INTERVAL_S)
 
 
 #: The study of a local worker process, set once by :func:`_init_worker`.
@@ -244,60 +253,74 @@ def _evaluations(study: Study, tasks: Sequence[Task], options: RunOptions) -> tu
 def run_study(study: Study, options: RunOptions = RunOptions(), stream: TextIO = sys.stderr) -> RunSummary:
     """Compute every task of ``study`` not yet stored in ``results_dir/NAME/``, then build the report.
 
+    Every phase of the run (the evaluations, each report extra, the analysis, the maps, the
+    uncertainty box, the report) is timed on one clock (:class:`cauto_opt.progress.Phases`) and
+    shown while it runs as ``options.progress`` says; the split is stored with the run and shown in
+    the report's provenance.
+
     Parameters
     ----------
     study : Study
     options : RunOptions
     stream : text stream
-        Where the progress bar goes.
+        Where the progress bar and the phases go.
 
     Returns
     -------
     RunSummary
     """
+    phases = Phases(enabled=_shown(options.progress), stream=stream, interval_s=_NON_TTY_INTERVAL_S)
     directory = study_directory(study.name, options.results_dir)
     if options.scheduler:  # before anything is stored or deleted
-        _probe_scheduler(options.scheduler, options.scheduler_timeout_s)
+        with phases.phase("setup", show=False):
+            _probe_scheduler(options.scheduler, options.scheduler_timeout_s)
     with RunLock(directory):
-        return _run_locked(study, options, stream, directory)
+        return _run_locked(study, options, directory, phases)
 
 
-def _run_locked(study: Study, options: RunOptions, stream: TextIO, directory: Path) -> RunSummary:
+def _run_locked(study: Study, options: RunOptions, directory: Path, phases: Phases) -> RunSummary:
     from cauto_opt.study.extras import compute_extras, wrench_maps
     from cauto_opt.study.methods import analyse, tasks_for
 
     with StudyStore(directory / DATABASE_NAME) as store:
-        store.bind_study(study.definition_hash, study.source_text, options.fresh, legacy_hash=study.source_hash)
-        store.bind_run_study(study.name, json.dumps(design_to_dict(study.base), sort_keys=True))
-        tasks = tasks_for(study)
-        done = store.stored_keys()
-        todo = [t for t in tasks if t.key not in done]
-        n_before = len(tasks) - len(todo)
-        executor, stream_of_evals = _evaluations(study, todo, options)
-        run_id = store.start_run(executor, len(tasks), n_before)
-        progress = _progress(len(todo), f"study {study.name}", options.progress, stream)
-        t0 = time.perf_counter()
+        with phases.phase("setup", show=False):
+            store.bind_study(study.definition_hash, study.source_text, options.fresh, legacy_hash=study.source_hash)
+            store.bind_run_study(study.name, json.dumps(design_to_dict(study.base), sort_keys=True))
+            tasks = tasks_for(study)
+            done = store.stored_keys()
+            todo = [t for t in tasks if t.key not in done]
+            n_before = len(tasks) - len(todo)
+            executor, stream_of_evals = _evaluations(study, todo, options)
+            run_id = store.start_run(executor, len(tasks), n_before)
         n_computed = 0
-        for ev in stream_of_evals:
-            n_computed += store.put(ev)
-            progress.advance()
-        progress.close()
-        elapsed = time.perf_counter() - t0
+        with phases.phase("evaluations", f"study {study.name}", total=len(todo)) as progress:
+            for ev in stream_of_evals:
+                n_computed += store.put(ev)
+                progress.advance()
         have = store.artifacts()
-        for name, value in compute_extras(study, have).items():
-            store.put_artifact(name, value)
-        res = analyse(study, store.evaluations())
-        for name, value in wrench_maps(study, {"baseline": res.baseline, "best": res.best}, have).items():
-            store.put_artifact(name, value)
+        with phases.phase("extras", "report extras", show=False):
+            for name, value in compute_extras(study, have, phases).items():
+                store.put_artifact(name, value)
+        with phases.phase("analysis", "analysing the designs"):
+            res = analyse(study, store.evaluations())
+        with phases.phase("maps", "tension-feasibility maps", show=False):
+            for name, value in wrench_maps(study, {"baseline": res.baseline, "best": res.best}, have, phases).items():
+                store.put_artifact(name, value)
         if study.uncertainty is not None:
             from cauto_opt.study.uncertainty import uncertainty_artifact
 
-            for name, value in uncertainty_artifact(study, res, have).items():
-                store.put_artifact(name, value)
-        store.finish_run(run_id, n_computed)
+            with phases.phase("uncertainty", "uncertainty box: the selection at every corner"):
+                for name, value in uncertainty_artifact(study, res, have).items():
+                    store.put_artifact(name, value)
+        split = phases.split()
+        store.finish_run(run_id, n_computed, phases_s=split)
     if options.report:
-        from cauto_opt.report.build import build_report
+        from cauto_opt.report.build import build_report, run_timing
 
-        build_report(directory, progress=_progress(0, "study report", options.progress, stream))
-    return RunSummary(directory, len(tasks), n_before, n_computed, elapsed, executor)
+        with phases.phase("report", "study report") as progress:
+            build_report(directory, progress=progress, timing=(run_id, phases))
+        split = run_timing(directory)[1]  # the split the report shows (taken when its summary was written)
+        with StudyStore(directory / DATABASE_NAME) as store:
+            store.finish_run(run_id, n_computed, phases_s=split)
+    return RunSummary(directory, len(tasks), n_before, n_computed, split_total_s(split), executor, split)
 

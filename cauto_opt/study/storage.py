@@ -49,7 +49,8 @@ CREATE TABLE IF NOT EXISTS runs (
     executor TEXT NOT NULL,
     n_tasks INTEGER NOT NULL,
     n_stored_before INTEGER NOT NULL,
-    n_computed INTEGER NOT NULL DEFAULT 0
+    n_computed INTEGER NOT NULL DEFAULT 0,
+    phases_s TEXT
 );
 CREATE TABLE IF NOT EXISTS artifacts (name TEXT PRIMARY KEY, value TEXT NOT NULL);
 """
@@ -65,6 +66,9 @@ class RunRecord:
         Unix times [s]; ``finished_at`` is None for a run that was killed.
     executor : str
     n_tasks, n_stored_before, n_computed : int
+    phases_s : dict or None
+        The run's wall time split by phase [s] (:meth:`cauto_opt.progress.Phases.split`); None for
+        a run that was killed or stored by an older cauto_opt.
     """
 
     started_at: float
@@ -73,6 +77,11 @@ class RunRecord:
     n_tasks: int
     n_stored_before: int
     n_computed: int
+    phases_s: dict[str, Any] | None = None
+
+
+#: Files SQLite keeps next to a database in WAL mode (and the rollback journal).
+_COMPANION_SUFFIXES = ("-wal", "-shm", "-journal")
 
 
 class StudyStore:
@@ -81,16 +90,25 @@ class StudyStore:
     Parameters
     ----------
     path : Path
-        Database file (created with its directory if missing).
+        Database file (created with its directory if missing). Neither it, nor a folder above it,
+        nor SQLite's companion files (``-wal``, ``-shm``, ``-journal``) may be a symbolic link
+        (:func:`cauto_opt.inputs.check_output_path`): SQLite would write through it.
     """
 
     def __init__(self, path: str | Path) -> None:
+        from cauto_opt.inputs import check_output_path
+
         self.path = Path(path)
+        for p in (self.path, *(self.path.with_name(self.path.name + s) for s in _COMPANION_SUFFIXES)):
+            check_output_path("--results", p)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._con = sqlite3.connect(str(self.path), timeout=_BUSY_TIMEOUT_S, isolation_level=None)
         self._con.execute("PRAGMA journal_mode = WAL")
         self._con.execute("PRAGMA synchronous = FULL")
         self._con.executescript(_SCHEMA)
+        columns = {row[1] for row in self._con.execute("PRAGMA table_info(runs)")}
+        if "phases_s" not in columns:  # a store of an older cauto_opt: its runs have no split
+            self._con.execute("ALTER TABLE runs ADD COLUMN phases_s TEXT")
 
     @classmethod
     def open_existing(cls, path: str | Path) -> StudyStore:
@@ -221,16 +239,18 @@ class StudyStore:
         )
         return int(cur.lastrowid)
 
-    def finish_run(self, run_id: int, n_computed: int) -> None:
-        """Record the end of a run."""
-        self._con.execute("UPDATE runs SET finished_at = ?, n_computed = ? WHERE id = ?", (time.time(), n_computed, run_id))
+    def finish_run(self, run_id: int, n_computed: int, phases_s: dict[str, Any] | None = None) -> None:
+        """Record the end of a run, with its wall time split by phase [s] when given."""
+        split = None if phases_s is None else json.dumps(phases_s)
+        self._con.execute("UPDATE runs SET finished_at = ?, n_computed = ?, phases_s = COALESCE(?, phases_s) WHERE id = ?",
+                          (time.time(), n_computed, split, run_id))  # fmt: skip
 
     def runs(self) -> list[RunRecord]:
         """Every recorded run, oldest first."""
         rows = self._con.execute(
-            "SELECT started_at, finished_at, executor, n_tasks, n_stored_before, n_computed FROM runs ORDER BY id"
+            "SELECT started_at, finished_at, executor, n_tasks, n_stored_before, n_computed, phases_s FROM runs ORDER BY id"
         ).fetchall()
-        return [RunRecord(*r) for r in rows]
+        return [RunRecord(*r[:6], None if r[6] is None else json.loads(r[6])) for r in rows]
 
     def put_artifact(self, name: str, value: Any) -> None:
         """Store a JSON-ready value computed once per study (e.g. the baseline's tendon range)."""

@@ -31,6 +31,8 @@ from typing import Any
 
 import numpy as np
 
+from cauto_opt.progress import NO_PHASES, Phases
+
 __all__ = [
     "TWIN_STORED_RATE_HZ",
     "error_map_from_dict",
@@ -214,22 +216,30 @@ def _error_maps(design: Any) -> dict[str, Any]:
     }
 
 
-def twin_extras(study: Any, want_twin: bool, want_shaped: bool, animate: bool = True, plans: Any = None) -> dict[str, Any]:
+def twin_extras(study: Any, want_twin: bool, want_shaped: bool, animate: bool = True, plans: Any = None,
+                phases: Phases = NO_PHASES) -> dict[str, Any]:  # fmt: skip
     """The ``twin`` and/or ``shaped_trajectories`` extras of ``study.base`` (name -> JSON-ready value).
 
     ``plans`` (:class:`~cauto_opt.study.trajectory_extra.ExperimentPlans` of ``study.base``): the
     default and the unshaped experiment plan, made here when not given; each is replayed once and
-    shared by both extras.
+    shared by both extras. The steps are phases of ``phases``: ``replays``, ``modes``,
+    ``error_maps`` and ``animation``.
     """
     from cauto_opt.study.trajectory_extra import command_line, experiment_plans
 
     design = study.base
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    plans = plans if plans is not None else experiment_plans(design)
-    replays = {"none": _replay(design, plans.unshaped.result.trajectory)}
-    if plans.default is not None:
-        replays["auto"] = _replay(design, plans.default.result.trajectory)
+    if plans is None:
+        with phases.phase("experiment_plans", "planning the experiment path"):
+            plans = experiment_plans(design)
+    n_replays = 1 + (plans.default is not None)
+    with phases.phase("replays", "replaying the experiment in the twin (shaped and unshaped)", total=n_replays) as progress:
+        replays = {"none": _replay(design, plans.unshaped.result.trajectory)}
+        progress.advance(note="unshaped")
+        if plans.default is not None:
+            replays["auto"] = _replay(design, plans.default.result.trajectory)
+            progress.advance(note="shaped")
     shown_key = "auto" if plans.default is not None else "none"
     timings["plan_and_replay_s"] = time.perf_counter() - t0
     out: dict[str, Any] = {}
@@ -244,14 +254,17 @@ def twin_extras(study: Any, want_twin: bool, want_shaped: bool, animate: bool = 
             pr_u = replays["none"][0]
             twin["unshaped"] = {"command": command_line(plans.unshaped), "pretension_N": plans.unshaped.pretension_N,
                                 "summary": pr_u.result.summary, "plan_replay": pr_u.row()}  # fmt: skip
-        twin["modes"] = _modes(design)
-        twin["error_maps"] = _error_maps(design)
+        with phases.phase("modes", "modes of the twin at the straight pose"):
+            twin["modes"] = _modes(design)
+        with phases.phase("error_maps", "error maps of the project models against the twin"):
+            twin["error_maps"] = _error_maps(design)
         timings["modes_and_error_maps_s"] = time.perf_counter() - t1
         if animate:
             from cauto_opt.study.twin_render import render_replay_gif
 
             t2 = time.perf_counter()
-            twin["animation"] = render_replay_gif(design, cmds)
+            with phases.phase("animation", "rendering the replay animation"):
+                twin["animation"] = render_replay_gif(design, cmds)
             timings["animation_s"] = time.perf_counter() - t2
         twin["timings"] = timings
         out["twin"] = twin
@@ -267,7 +280,10 @@ def twin_extras(study: Any, want_twin: bool, want_shaped: bool, animate: bool = 
             "design": design.name,
             "shaper": {"kind": sh.kind, "mode_Hz": float(sh.mode_Hz), "design_frequency_Hz": float(sh.frequency_Hz),
                        "damping_ratio": float(sh.damping_ratio), "duration_s": float(sh.duration_s),
-                       "mode_period_s": period},  # fmt: skip
+                       "mode_period_s": period,
+                       # the plan it shapes: it rests at the stops and slows down where the shaped
+                       # command would miss a waypoint, so it is longer than the unshaped plan
+                       "plan_before_shaping_s": plans.default.result.unshaped_duration_s},  # fmt: skip
             "commands": {"none": command_line(plans.unshaped), "auto": command_line(plans.default)},
             "pretension_N": plans.default.pretension_N,
             "default_pretension_N": plans.default.static_default_pretension_N,  # the static default (what stream plans with)
