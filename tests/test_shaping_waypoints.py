@@ -6,6 +6,7 @@ segment), computed here without the reach module, which refines the closest appr
 command instead; the polyline can be farther only by a chord's sagitta (SAGITTA_DEG). The tolerance is the issue's: 0.05 deg of the bending vector.
 """
 
+import json
 import math
 
 import numpy as np
@@ -179,3 +180,52 @@ def test_settings_are_checked():
         PlannerSettings(dwell_s=-1.0)
     with pytest.raises(InputError, match="waypoint_miss"):
         PlannerSettings(waypoint_miss="slow")
+
+
+#: Shaper options of the CLI tests: the preset's mode given (see ``mode``), the pretension given
+#: (no per-plan search): each run is one plan and its forecast.
+CLI_FAST = ["--mode-hz", "5.11", "--mode-damping", "0.123", "--pretension-n", "8"]
+
+
+def test_cli_lists_every_waypoint_reached(tmp_path, capsys):
+    from cauto_opt.cli.main import main
+
+    f = tmp_path / "wp.csv"
+    f.write_text("theta_deg,phi_deg\n0,0\n12,0\n0,0\n")
+    assert main(["trajectory", "--path", str(f), "--shaping", "zvd", *CLI_FAST, "--report-json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert abs(out["max_bending_angle_deg"] - 12.0) <= TOL_DEG  # 9.49 deg before
+    rows = out["waypoints_reached"]
+    assert np.allclose([(r["theta_deg"], r["phi_deg"]) for r in rows], [(0, 0), (12, 0), (0, 0)], atol=1e-9)
+    assert all(r["error_deg"] <= TOL_DEG for r in rows) and out["waypoint_tol_deg"] == TOL_DEG
+    assert main(["trajectory", "--path", str(f), "--shaping", "zvd", *CLI_FAST]) == 0
+    text = capsys.readouterr().out
+    head = text.index("reached_theta_deg")
+    lines = text[head:].splitlines()[1:4]
+    assert [ln.split()[:5] for ln in lines] == [["0", "0.0000", "0.0000", "0.0000", "0.0000"],
+                                               ["1", "12.0000", "0.0000", "12.0000", "0.0000"],
+                                               ["2", "0.0000", "0.0000", "0.0000", "0.0000"]]  # fmt: skip
+
+
+@pytest.mark.parametrize("shaping", ["none", "auto"])
+def test_cli_stop_at_waypoints_changes_the_commands(tmp_path, shaping):
+    from cauto_opt.cli.main import main
+
+    f = tmp_path / "arc.csv"
+    f.write_text("theta_deg,phi_deg\n" + "".join(f"10,{p}\n" for p in (0, 20, 40, 60, 80)))
+    a, b = tmp_path / "blend.csv", tmp_path / "stop.csv"
+    assert main(["trajectory", "--path", str(f), "--shaping", shaping, *CLI_FAST, "--csv", str(a)]) == 0
+    assert main(["trajectory", "--path", str(f), "--shaping", shaping, *CLI_FAST, "--stop-at-waypoints", "--csv", str(b)]) == 0
+    assert a.read_bytes() != b.read_bytes()
+
+
+def test_cli_refusal_names_the_waypoint(tmp_path, capsys):
+    from cauto_opt.cli.main import main
+
+    f = tmp_path / "corner.csv"
+    f.write_text("theta_deg,phi_deg\n0,0\n8,0\n11,35\n0,0\n")
+    assert main(["trajectory", "--path", str(f), "--shaping", "auto", *CLI_FAST, "--waypoint-miss", "refuse"]) == 1
+    err = capsys.readouterr().err
+    assert "waypoint[1] (theta=8 deg, phi=0 deg)" in err and "comes closest at theta=" in err and "Traceback" not in err
+    assert main(["trajectory", "--path", str(f), "--waypoint-tol-deg", "-1"]) == 2
+    assert "waypoint-tol-deg" in capsys.readouterr().err

@@ -31,10 +31,12 @@ if TYPE_CHECKING:  # the planner is imported where it is used: the CLI reads the
     from cauto_opt.analysis.trajectory.shaping import Shaper
     from cauto_opt.model.design import Design
 
-__all__ = ["DEFAULT_REQUEST", "SHAPINGS", "RequestedPlan", "TrajectoryRequest", "plan_request"]
+__all__ = ["DEFAULT_REQUEST", "SHAPINGS", "WAYPOINT_MISSES", "RequestedPlan", "TrajectoryRequest", "plan_request"]
 
 #: Values of ``shaping`` (those of :class:`~cauto_opt.analysis.trajectory.shaping.ShaperKind`).
 SHAPINGS = ("none", "zv", "zvd", "ei", "auto")
+#: Values of ``waypoint_miss`` (those of :class:`~cauto_opt.analysis.trajectory.planning.WaypointMiss`).
+WAYPOINT_MISSES = ("auto", "slow", "stop", "refuse")
 
 #: Command-line option of each request field (the options of ``cauto-opt trajectory``).
 _OPTIONS = {
@@ -46,6 +48,9 @@ _OPTIONS = {
     "mode_damping": "--mode-damping",
     "payload_kg": "--payload-kg",
     "pretension_N": "--pretension-n",
+    "waypoint_miss": "--waypoint-miss",
+    "waypoint_tol_deg": "--waypoint-tol-deg",
+    "dwell_s": "--dwell-s",
 }
 
 
@@ -70,6 +75,13 @@ class TrajectoryRequest:
         Carried mass the commands hold [kg]; None: the design's.
     pretension_N : float or None
         Pretension of the inverse statics [N]; None: chosen per plan from the tension forecast.
+    waypoint_miss : str
+        One of :data:`WAYPOINT_MISSES`: what a shaped plan does where its command would miss a
+        pass-through waypoint (:class:`~cauto_opt.analysis.trajectory.planning.WaypointMiss`).
+    waypoint_tol_deg : float
+        Distance within which the command counts as reaching a waypoint [deg].
+    dwell_s : float
+        Rest at every interior stop once the command is there [s].
     """
 
     rate_hz: float = 100.0
@@ -80,23 +92,32 @@ class TrajectoryRequest:
     mode_damping: float | None = None
     payload_kg: float | None = None
     pretension_N: float | None = None
+    waypoint_miss: str = "auto"
+    waypoint_tol_deg: float = 0.05
+    dwell_s: float = 0.0
 
     def __post_init__(self) -> None:
         # rate, speed fraction, payload and pretension are checked where they are used
         # (PlannerSettings, StaticsSettings), each naming its field
         if self.shaping not in SHAPINGS:
             raise InputError("shaping", self.shaping, f"one of {list(SHAPINGS)}")
+        if self.waypoint_miss not in WAYPOINT_MISSES:
+            raise InputError("waypoint_miss", self.waypoint_miss, f"one of {list(WAYPOINT_MISSES)}")
         if self.mode_hz is not None and not (isinstance(self.mode_hz, (int, float)) and math.isfinite(self.mode_hz) and self.mode_hz > 0.0):
             raise InputError("mode_hz", self.mode_hz, "a frequency > 0 Hz")
 
     def planner_settings(self) -> PlannerSettings:
         """The planner's settings of this request."""
         from cauto_opt.analysis.trajectory import PassThrough, PlannerSettings
+        from cauto_opt.analysis.trajectory.planning import WaypointMiss
 
         return PlannerSettings(
             rate_hz=self.rate_hz,
             pass_through=PassThrough.STOP if self.stop_at_waypoints else PassThrough.BLEND,
             speed_fraction=self.speed_fraction,
+            waypoint_miss=WaypointMiss(self.waypoint_miss),
+            waypoint_tol_deg=self.waypoint_tol_deg,
+            dwell_s=self.dwell_s,
         )
 
     def statics(self) -> StaticsSettings:

@@ -60,7 +60,7 @@ def command_line(plan: RequestedPlan) -> str:
 
 def experiment_plans(design: Any) -> ExperimentPlans:
     """Plan the experiment for ``design`` with the default request, and unshaped at its pretension."""
-    from cauto_opt.analysis.trajectory import StaticsSettings
+    from cauto_opt.analysis.trajectory import planning_space
 
     try:
         default, error = plan_request(design, DEFAULT_REQUEST), None
@@ -69,7 +69,7 @@ def experiment_plans(design: Any) -> ExperimentPlans:
     if default is not None:
         pretension = default.pretension_N
     else:
-        pretension = StaticsSettings(payload_kg=DEFAULT_REQUEST.payload_kg).resolved(design)[1]
+        pretension = planning_space(design, DEFAULT_REQUEST.statics()).commands.pretension_N  # the static default
     unshaped = plan_request(design, dataclasses.replace(DEFAULT_REQUEST, shaping="none", pretension_N=float(pretension)))
     return ExperimentPlans(default=default, unshaped=unshaped, error=error)
 

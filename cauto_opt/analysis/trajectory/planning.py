@@ -430,8 +430,8 @@ def _missed_error(geom: Any, pts: np.ndarray, reach: Any, missed: list[int], sha
            f"closest at theta={rth:.4g} deg, phi={rph:.4g} deg, {math.degrees(float(reach[2][k])):.3g} deg away "
            f"(tolerance {settings.waypoint_tol_deg:g} deg; {len(missed)} waypoint(s) missed)")  # fmt: skip
     if refused:
-        return PlanningError(msg + "; refused (waypoint_miss = refuse): plan slower (speed fraction), stop at the "
-                             "waypoints, or let the planner slow down there (waypoint_miss = slow)")  # fmt: skip
+        return PlanningError(msg + "; refused (waypoint miss: refuse): plan slower (speed fraction), stop at the "
+                             "waypoints, or let the planner slow down or stop there (waypoint miss: auto)")  # fmt: skip
     return PlanningError(msg + ": not reached after lowering the speed and stopping there")
 
 
