@@ -5,7 +5,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: run test lint bench firmware clean
+.PHONY: run test deps-system lint bench firmware clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -17,10 +17,43 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/cauto-opt study run studies/larmbot_paper.toml
 
-# Lint and the whole test suite (what CI runs).
-test: $(STAMP)
+# System packages of the firmware build and the hardware-in-the-loop tests (tests/test_firmware*.py,
+# tests/test_stream_sim.py): each CHECK:PACKAGE pair is a command on PATH or a file, and the Debian
+# package that provides it. Only what is missing is installed, and only as root with apt-get
+# (DEPS_SYSTEM_INSTALL=no: never install, only report); otherwise the missing pieces are printed
+# loudly and those tests are skipped (the test run ends with the list of skipped tests and why).
+SYSTEM_DEPS ?= avr-gcc:gcc-avr avr-objcopy:binutils-avr avr-size:binutils-avr /usr/lib/avr/include/avr/io.h:avr-libc \
+	simavr:simavr /usr/include/simavr/sim_avr.h:libsimavr-dev /usr/include/libelf.h:libelf-dev \
+	pkg-config:pkg-config make:make cc:gcc /usr/include/stdio.h:libc6-dev
+SYSTEM_DEPS_EXTRA ?= libsimavrparts1
+DEPS_SYSTEM_INSTALL ?= auto
+
+deps-system:
+	@missing=""; packages=""; \
+	for pair in $(SYSTEM_DEPS); do \
+		check=$${pair%%:*}; pkg=$${pair#*:}; \
+		case "$$check" in /*) [ -e "$$check" ] ;; *) command -v "$$check" >/dev/null 2>&1 ;; esac \
+			|| { missing="$$missing $$check"; case " $$packages " in *" $$pkg "*) ;; *) packages="$$packages $$pkg" ;; esac; }; \
+	done; \
+	if [ -z "$$missing" ]; then echo "deps-system: firmware toolchain and simavr present"; exit 0; fi; \
+	case " $$packages " in *" libsimavr-dev "*|*" simavr "*) packages="$$packages $(SYSTEM_DEPS_EXTRA)" ;; esac; \
+	if [ "$(DEPS_SYSTEM_INSTALL)" != no ] && [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+		echo "deps-system: missing$$missing; installing$$packages"; \
+		export DEBIAN_FRONTEND=noninteractive; \
+		apt-get update && apt-get install -y --no-install-recommends $$packages; \
+	else \
+		echo "" >&2; \
+		echo "******** deps-system: MISSING:$$missing" >&2; \
+		echo "******** the firmware and hardware-in-the-loop tests will be SKIPPED (listed at the end of the run)." >&2; \
+		echo "******** To run them, install (Debian/Ubuntu, as root): apt-get install$$packages" >&2; \
+		echo "" >&2; \
+	fi
+
+# Lint and the whole test suite (what CI runs); the system packages first where they can be
+# installed. The run ends with the list of skipped tests and the reason of each (-rs).
+test: $(STAMP) deps-system
 	$(BIN)/ruff check cauto_opt tests
-	MPLBACKEND=Agg $(BIN)/python -m pytest -n 2 --durations=15
+	MPLBACKEND=Agg $(BIN)/python -m pytest -n 2 --durations=15 -rs
 
 bench: $(STAMP)
 	$(BIN)/cauto-opt bench --json
