@@ -1,4 +1,4 @@
-"""Calibration from twin-made logs with known, non-preset parameters (issue 12).
+"""Calibration from twin-made logs with known, non-preset parameters.
 
 The logs are replays of an excitation plan in the MuJoCo twin of a 2-disk chain (the fit uses the
 matching ``vertebrae`` model, so the test measures the method, not the arc-vs-chain model error),

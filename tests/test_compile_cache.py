@@ -1,4 +1,4 @@
-"""The one compile-and-cache helper (issue 9 item 8): cache hits, a broken compiler, the generic batch driver."""
+"""The one compile-and-cache helper: cache hits, a broken compiler, the generic batch driver."""
 
 import os
 

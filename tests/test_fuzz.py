@@ -1,4 +1,4 @@
-"""Issue 15 item 7: property-based tests (hypothesis) of every input boundary.
+"""Property-based tests (hypothesis) of every input boundary.
 
 * the CLI's argument parsing and pre-checks (``cauto_opt.cli.main.main``): random command lines
   built from each subcommand's own options and hostile values; exit 0, 1 or 2, never a traceback,
@@ -11,7 +11,7 @@
   refused; every host line the encoders make is accepted by the board emulator, whose replies the
   parser accepts.
 
-About 3,600 generated cases in the default run (the ``max_examples`` below; 21 s here, 2026-12-16).
+About 3,600 generated cases in the default run (the ``max_examples`` below).
 ``CAUTO_OPT_FUZZ_SCALE=10`` multiplies every budget for a deeper run.
 """
 

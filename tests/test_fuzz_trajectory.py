@@ -1,4 +1,4 @@
-"""Issue 15 item 7: trajectory invariants over a fresh random seed on every run.
+"""Trajectory invariants over a fresh random seed on every run.
 
 The other trajectory tests use fixed seeds; this one draws a new seed each run (or takes
 ``CAUTO_OPT_SEED``), prints it, and names it in every failure message, so that a failure seen once

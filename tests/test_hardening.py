@@ -1,4 +1,4 @@
-"""Issue 15: no traceback on any input; output paths checked before computing; bounded sizes.
+"""Hardening: no traceback on any input; output paths checked before computing; bounded sizes.
 
 Every case runs the CLI in process (``cauto_opt.cli.main.main``) and asserts exit status 2, one
 line on stderr naming the option or key, the offending value and what is allowed, and no traceback.
@@ -175,7 +175,7 @@ def test_stream_port_checked_before_planning(capsys: pytest.CaptureFixture[str],
 
 
 def test_every_subcommand_has_a_description_and_an_example():
-    """Issue 15 item 8: `cauto-opt COMMAND --help` describes the command and shows an example."""
+    """`cauto-opt COMMAND --help` describes the command and shows an example."""
     import argparse
 
     from cauto_opt.cli.main import build_parser

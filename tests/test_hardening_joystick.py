@@ -1,4 +1,4 @@
-"""Issue 15 item 1: a joystick CSV's times size the resampled stick array; they are bounded.
+"""A joystick CSV's times size the resampled stick array; they are bounded.
 
 ``1e12,0,0`` once asked for a 728 TiB array; it must be refused with exit 2 naming the file's line.
 """

@@ -1,4 +1,4 @@
-"""Issue 15: a strict serial link against a misbehaving board.
+"""A strict serial link against a misbehaving board.
 
 The acknowledgement timeout is a hard deadline (a board trickling bytes without a newline, or one
 sending a 100 kB line, cannot hold the host); replies are parsed strictly and carry the ``*HH``
@@ -198,8 +198,8 @@ def _wrong(body: bytes) -> bytes:
 
 # (extra after "A <seq>", how the reply is sealed, what the refusal says)
 BAD_ACKS = [
-    (b" *00", _unsealed, "wrong checksum"),  # issue 15: 'A 5 *00' was accepted
-    (b"_0", _unsealed, "no checksum"),  # issue 15: 'A 1_0' was accepted
+    (b" *00", _unsealed, "wrong checksum"),  # 'A 5 *00' was once accepted
+    (b"_0", _unsealed, "no checksum"),  # 'A 1_0' was once accepted
     (b"", _unsealed, "no checksum"),  # a version-1 acknowledgement
     (b"", _wrong, "wrong checksum"),
     (b" ", _seal, "malformed"),  # checksum right, grammar off

@@ -1,4 +1,4 @@
-"""Issue 15 item 8: ``stream``'s summary is readable text (no dataclass or dict reprs); JSON keeps
+"""``stream``'s summary is readable text (no dataclass or dict reprs); JSON keeps
 the planner counters as numbers."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Issue 15: study stores are locked, result paths contained, report outputs never follow links,
+"""Hardening: study stores are locked, result paths contained, report outputs never follow links,
 and user names with matplotlib mathtext specials do not break figures."""
 
 from __future__ import annotations

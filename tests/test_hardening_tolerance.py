@@ -1,8 +1,8 @@
-"""Issue 15 item 6: one bending-limit tolerance for the planner and the inverse statics.
+"""One bending-limit tolerance for the planner and the inverse statics.
 
 Waypoints up to 1e-8 rad beyond the bending limit were accepted by the planner and then rejected
-by the inverse statics ("commands undefined", 206 of 300 in the issue, 297 of 300 here before the
-fix). Both now use :data:`cauto_opt.analysis.ik.problem.BENDING_LIMIT_TOL_RAD`.
+by the inverse statics ("commands undefined", 206 of 300 when it was found, 297 of 300 here before
+the fix). Both now use :data:`cauto_opt.analysis.ik.problem.BENDING_LIMIT_TOL_RAD`.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def test_one_named_constant() -> None:
 
 
 def test_waypoints_just_beyond_the_bending_limit_are_solved(preset_space) -> None:
-    """The issue's case: 300 points up to 1e-8 rad beyond the limit, admitted by the planner."""
+    """The case that found it: 300 points up to 1e-8 rad beyond the limit, admitted by the planner."""
     d, sp = preset_space
     rng = np.random.default_rng(15)
     phi = rng.choice(_bending_bound_directions(sp), 300)

@@ -1,4 +1,4 @@
-"""Inverse statics (issue 3): known answers, KKT, limits, objectives, targets, methods.
+"""Inverse statics: known answers, KKT, limits, objectives, targets, methods.
 
 Reference values come from independent computations: the model's numpy statics with finite
 differences (KKT), a 2x2 root solve of the model's equilibrium for the payload limit, the

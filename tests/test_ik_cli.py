@@ -1,4 +1,4 @@
-"""``cauto-opt ik`` (issue 3): JSON keys, infeasible answers, malformed requests."""
+"""``cauto-opt ik``: JSON keys, infeasible answers, malformed requests."""
 
 import json
 import math

@@ -1,4 +1,4 @@
-"""Generated C code of the IK solver, compiled with the system C compiler (issue 3)."""
+"""Generated C code of the IK solver, compiled with the system C compiler."""
 
 import math
 import subprocess

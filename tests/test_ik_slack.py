@@ -1,4 +1,4 @@
-"""Forward statics with slack tendons, and the IK -> forward statics round trip (issue 3)."""
+"""Forward statics with slack tendons, and the IK -> forward statics round trip."""
 
 import math
 

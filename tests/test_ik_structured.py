@@ -1,5 +1,5 @@
 """Method.COMPILED on a model with shape coordinates: Newton on the KKT conditions with compiled
-statics (cauto_opt.analysis.ik.structured) against the in-process SQP of the same NLP (issue 9 item 7).
+statics (cauto_opt.analysis.ik.structured) against the in-process SQP of the same NLP.
 
 Reference: Method.SQP (CasADi sqpmethod, exact Hessian) on the same NLP, an independent algorithm;
 both must reach the same KKT point (tensions, coordinates and multipliers within tolerance).

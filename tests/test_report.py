@@ -132,7 +132,7 @@ def test_report_of_unknown_study_is_an_input_error(tmp_path):
         build_report(Path(tmp_path) / "nope")
 
 
-# ------------------------------------------------------------------- display names and units (issue 15 item 9)
+# ------------------------------------------------------------------- display names and units
 
 
 def _table_after(html, heading):
@@ -210,7 +210,7 @@ def test_selection_criterion_explains_a_tie_broken_by_the_second_objective():
     assert ranked[3][-1].startswith("worse in the wrench-feasible fraction")
 
 
-# ------------------------------------------------------------------- binding limits (issue 14 item 1)
+# ------------------------------------------------------------------- binding limits
 
 
 def test_binding_limit_table_and_csv_name_the_stored_limits(built):
@@ -338,7 +338,7 @@ def test_feasibility_map_is_two_colours_and_margin_ticks_go_below_zero(small_ws,
     assert "both load cases must hold" in margin.axes[0].get_title() and "θ" in margin.axes[0].get_title()
 
 
-# ------------------------------------------------------------------- progress (issue 15 item 8)
+# ------------------------------------------------------------------- progress
 
 
 def test_report_build_advances_a_progress_per_step(built):

@@ -1,4 +1,4 @@
-"""Report sections of the twin (issue 10), shaped trajectories (issue 11) and calibration (issue 12):
+"""Report sections of the twin, shaped trajectories and calibration:
 present, figures embedded, rebuilt from storage without running the twin or any analysis."""
 
 import base64
@@ -104,7 +104,7 @@ def test_shaped_rows_are_the_stored_replays(twin_report):
     assert sh["rows"]["none"]["stop_s"] <= before + 1e-9
     assert sh["rows"]["auto"]["stop_s"] <= before + sh["shaper"]["mode_period_s"] + 1e-9
     # the shaped plan is what `cauto-opt trajectory` plans by default: the pretension chosen per plan,
-    # not below the static default, and the twin keeps every tendon taut while moving (issue 11)
+    # not below the static default, and the twin keeps every tendon taut while moving
     assert sh["pretension_N"] >= sh["default_pretension_N"] > 0
     assert sh["rows"]["auto"]["slack_fraction_moving"] == 0.0
     assert sh["rows"]["auto"]["min_tension_moving_N"] >= sh["tension_min_N"]

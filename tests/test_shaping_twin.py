@@ -2,7 +2,7 @@
 servo limits, replayed side by side (cauto_opt.twin.shaping). Reference: the twin, an independent
 physics engine; the unshaped replay of the same plan in the same twin is the baseline.
 
-Targets of issue 11 checked here: residual sway after the stop <= 10 % of the unshaped plan's and
+Targets checked here: residual sway after the stop <= 10 % of the unshaped plan's and
 <= 1 mm; duration <= unshaped + one mode period (damped period of the model's mode; on the
 experiment path, the plan before shaping, which rests and slows down so that the shaped command
 reaches every waypoint); no tendon below

@@ -98,7 +98,7 @@ def test_relative_stiffness_closed_form(design):
     # straight pose, equal tensions: the carried mass m at height h above {S} lowers the bending
     # stiffness by m g (h + ell/3) (small-angle expansion of the potential of Eq. 1-2 by hand), so
     # relative stiffness = 1 - m g (h + ell/3) / k_b. The revised preset (k_b = 2.5 N m/rad, 0.8 kg
-    # at 80 mm) stands up with margin (>= 0.5, issue 9); a mass above k_b / (g (h + ell/3)) does not.
+    # at 80 mm) stands up with margin (>= 0.5); a mass above k_b / (g (h + ell/3)) does not.
     g, ell, kb = 9.80665, design.backbone_length_m, design.bending_stiffness_Nm_per_rad
     h = design.carried_com_m[2]
     falls_over = kb / (g * (h + ell / 3.0))  # [kg], ~2.07 kg for the preset

@@ -1,4 +1,4 @@
-"""Twin metrics in studies (issue 10, item 7): values against a direct twin replay, local and Dask
+"""Twin metrics in studies: values against a direct twin replay, local and Dask
 executors, option errors naming the field, no MuJoCo for the other metrics."""
 
 import argparse

@@ -1,4 +1,4 @@
-"""MuJoCo twin: error maps of the project's models against the twin (issue 10)."""
+"""MuJoCo twin: error maps of the project's models against the twin."""
 
 import csv
 import json

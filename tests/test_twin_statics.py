@@ -104,7 +104,8 @@ def test_pulling_tendon_bends_toward_its_angle(design, i):
 
 
 def test_tendon_loads_approach_constant_curvature_as_one_over_n_squared(design):
-    """Measured (2026 preset, k_b 2.5 N m/rad): 0.0047 mm at N = 8, 0.00105 mm at N = 16."""
+    """Under tendon loads alone the chain tends to the arc as 1/N^2: the tip gap shrinks ~4x per doubling
+    of N (0.0047 mm at N = 8 with the preset's k_b of 2.5 N m/rad, the figure asserted below)."""
     f = [5.0, 0.5, 0.5, 0.5]
     err = {}
     for n in (4, 8, 16):
@@ -135,7 +136,7 @@ def test_twin_equals_vertebrae_model(design, tensions, payload, gravity, tol_mm)
 
 
 def test_twin_equals_vertebrae_model_over_the_bending_grid(design):
-    """Issue 10: the twin equals the ``vertebrae`` model (same mechanics) to <= 0.01 mm.
+    """The twin equals the ``vertebrae`` model (same mechanics) to <= 0.01 mm.
 
     Grid: theta 2.5..15 deg every 2.5 deg, phi every 15 deg (off the tendon planes too), payload 0
     and 0.8 kg with gravity; at each pose the project's inverse statics gives the tensions, the twin

@@ -63,7 +63,7 @@ def test_plot_formats(design, tmp_path, ext):
 
 
 def test_plot_3d_view_keeps_xy_to_scale_and_states_the_z_stretch(design, tmp_path, monkeypatch):
-    """Fig. 5 (issue 15 item 9): the cap is ~1.5 mm high over ~34 mm, so an autoscaled 3-D box
+    """Fig. 5: the cap is ~1.5 mm high over ~34 mm, so an autoscaled 3-D box
     (matplotlib's default aspect 4:4:3) shows a tall dome. The box must be x:y:z = span_x : span_y
     : stretch * span_z with the round stretch factor printed in the title."""
     import matplotlib.pyplot as plt

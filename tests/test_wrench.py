@@ -704,7 +704,7 @@ def test_either_model_matches_the_inverse_statics(preset, model):
 
 def test_models_agree_under_tendon_dominated_loads(design):
     """No carried mass and a small wrench box: the load is (nearly) pure tendon moments, under which
-    the chain bends uniformly like the arc (issue 9: O(1/N^2), 0.09 mm at N = 8), so the verdicts
+    the chain bends uniformly like the arc (O(1/N^2) under tendon loads alone, 0.09 mm at N = 8), so the verdicts
     agree and the capacity margins (A's columns, r-scaled) agree within 2.5 % up to 16 deg (the
     chain's chords and levers differ from the arc's at O(theta^2); 1.5 % at 13 deg)."""
     load = LoadCase(payload_kg=0.0, wrench_box=(0.2, 0.2, 0.2, 0.01, 0.01, 0.005))

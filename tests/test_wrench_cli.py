@@ -142,7 +142,7 @@ def test_feasible_exact_vertices_flag(capsys):
 
 
 def test_feasible_says_why_in_words(capsys):
-    """Issue 15 item 8: the README's infeasible example names the tendon and its limit in words."""
+    """The README's infeasible example names the tendon and its limit in words."""
     rc, data = run_json(capsys, ["feasible", "--theta", "15", "--phi", "0"])
     assert rc == 0 and data["feasible"] is False
     assert "tendon length min, tendon 1 (120 mm)" in data["why"] and "short by about" in data["why"]

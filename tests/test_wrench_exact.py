@@ -1,5 +1,5 @@
-"""Exact wrench verdicts (the default): the enumeration LP/QP against HiGHS, and the issue's example
-poses against an independent computation.
+"""Exact wrench verdicts (the default): the enumeration LP/QP against HiGHS, and the poses where the
+linearised approximation was wrong against an independent computation.
 
 The independent computation here shares no code with the analysis: its own constant-curvature
 statics in numpy (paper Eq. 1-4, energy of Eq. 5, the carried mass's weight, the external wrench at
@@ -85,7 +85,7 @@ def test_enumeration_lp_and_qp_equal_highs_on_random_cases(seed):
 
 
 # --------------------------------------------------------------------------------------------------
-# Independent statics (constant curvature, rigid tendons) and the issue's example poses
+# Independent statics (constant curvature, rigid tendons) and the poses the approximation got wrong
 # --------------------------------------------------------------------------------------------------
 OLD = dict(bending_stiffness_Nm_per_rad=0.6, axial_stiffness_N_per_m=5e4, torsional_stiffness_Nm_per_rad=2.0,
            tendon_stiffness_N_per_m=math.inf, servo_stiffness_Nm_per_rad=math.inf, vertebra_mass_kg=0.0,
@@ -184,11 +184,11 @@ def _independent_margin(d, theta_deg, phi_deg, mass, box, iterations=4):
 @pytest.mark.parametrize(
     ("theta", "phi", "mass", "box"),
     [
-        (13.4, 15.0, 0.0, (5, 5, 5, 0.3, 0.3, 0.1)),  # issue 14: the approximation said infeasible (-1.41 N)
-        (12.023, 81.075, 0.8, (2, 2, 2, 0.2, 0.2, 0.1)),  # issue 14: the approximation printed 0.0
+        (13.4, 15.0, 0.0, (5, 5, 5, 0.3, 0.3, 0.1)),  # the approximation said infeasible (-1.41 N)
+        (12.023, 81.075, 0.8, (2, 2, 2, 0.2, 0.2, 0.1)),  # the approximation printed 0.0
     ],
 )
-def test_issue_poses_equal_an_independent_nonlinear_margin(theta, phi, mass, box):
+def test_poses_the_approximation_got_wrong_equal_an_independent_nonlinear_margin(theta, phi, mass, box):
     d = PRESETS["larmbot"].replace(**OLD)
     ref = _independent_margin(d, theta, phi, mass, box)
     ours = wrench_feasibility(d, math.radians(theta), math.radians(phi), LoadCase(payload_kg=mass, wrench_box=box))
@@ -198,7 +198,7 @@ def test_issue_poses_equal_an_independent_nonlinear_margin(theta, phi, mass, box
     assert ours.feasible == (ref >= 0.0)
     approx = wrench_feasibility(d, math.radians(theta), math.radians(phi), LoadCase(payload_kg=mass, wrench_box=box),
                                 FeasibilitySettings(vertex_model=VertexModel.LINEARISED))  # fmt: skip
-    assert approx.approximate and abs(approx.tension_margin_N - ref) > 1e-2  # the defect the issue reports
+    assert approx.approximate and abs(approx.tension_margin_N - ref) > 1e-2  # the approximation's defect
 
 
 # --------------------------------------------------------------------------------------------------
@@ -396,7 +396,7 @@ def _border_poses(d, load, n_dir, seed, spread_deg=0.25):
 
 
 BORDER_CASES = [
-    (0.0, (5.0, 5.0, 5.0, 0.3, 0.3, 0.1)),  # issue 14's example set
+    (0.0, (5.0, 5.0, 5.0, 0.3, 0.3, 0.1)),  # the example set where the approximation was wrong
     (0.8, (2.0, 2.0, 2.0, 0.2, 0.2, 0.1)),  # the README's box
     (3.0, (2.0, 2.0, 2.0, 0.2, 0.2, 0.1)),
 ]

@@ -146,7 +146,7 @@ def test_bad_grid_input(design, kw):
 
 
 def test_map_progress_counts_every_load_case_chunk_and_bisection(design):
-    """Issue 15 item 8: `cauto-opt map` shows progress per load case and chunk of the grid, then the
+    """`cauto-opt map` shows progress per load case and chunk of the grid, then the
     boundary bisection; the counter reaches its total (cases x chunks + bisection steps)."""
     import io
 

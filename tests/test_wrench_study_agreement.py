@@ -1,4 +1,4 @@
-"""A study's wrench metrics equal the pointwise ``feasible`` verdicts they summarise (issue 14 item 3).
+"""A study's wrench metrics equal the pointwise ``feasible`` verdicts they summarise.
 
 The study metrics (:func:`cauto_opt.study.wrench_metrics.wrench_metrics`) are recomputed here from
 one scalar :func:`~cauto_opt.analysis.wrench.wrench_feasibility` call per grid pose and load case

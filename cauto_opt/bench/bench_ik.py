@@ -1,4 +1,4 @@
-"""Benchmarks of the inverse statics (issue 3): ours against what a user would write first.
+"""Benchmarks of the inverse statics: ours against what a user would write first.
 
 All entries solve the same seeded bending targets under the design's carried mass (upright base),
 objective min sum F^2. ``agree`` means the same tensions [N] and tendon lengths [m] within 1e-6 on

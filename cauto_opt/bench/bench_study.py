@@ -8,7 +8,7 @@ walking out along each ray, timed on a few designs and directions and scaled per
 grid. ``agree``: per direction, our wrench-feasible bending limit lies between the loop's last
 feasible grid angle and the next one (ours interpolates the crossing), and the map is exact.
 
-The 1,000-design entry is issue 14's target (<= 60 s on 2 cores); its description also gives one
+The 1,000-design entry has a target of <= 60 s on 2 cores; its description also gives one
 design's cost split, measured in this process on a few designs: the wrench analysis
 (:func:`~cauto_opt.study.wrench_metrics.wrench_metrics`), the geometric and servo metrics, and the
 rest of the evaluation.
@@ -32,7 +32,7 @@ _QUICK_RADII, _QUICK_LENGTHS = 4, 5  # 20 designs
 _N_THETA, _N_PHI = 28, 72  # 2,016 poses per design
 _BASELINE_DESIGNS = 2
 _QUICK_DIRECTIONS = 6
-# Issue 14's study: 1,000 designs x 3,000 poses.
+# The large study: 1,000 designs x 3,000 poses (target <= 60 s on 2 cores).
 _BIG_RADII, _BIG_LENGTHS = 200, 5  # 1,000 designs
 _BIG_QUICK_RADII = 8  # 40 designs
 _BIG_N_THETA, _BIG_N_PHI = 30, 100  # 3,000 poses per design
@@ -184,7 +184,7 @@ def _cost_split(study, n_designs: int) -> tuple[float, float, float]:
 
 
 def bench_study_1000_designs(quick: bool) -> BenchResult:
-    """Issue 14's study: 1,000 designs x 3,000 poses, exact verdicts, <= 60 s on 2 cores (``--quick``:
+    """The large study: 1,000 designs x 3,000 poses, exact verdicts, <= 60 s on 2 cores (``--quick``:
     40 designs). Baseline: the per-pose loop on a few spread directions of two designs, scaled."""
     from cauto_opt.study.runner import ProgressMode, RunOptions, run_study
     from cauto_opt.study.schema import load_study
@@ -216,7 +216,7 @@ def bench_study_1000_designs(quick: bool) -> BenchResult:
         baseline=(
             f"per-pose wrench_feasibility loop walking {directions} spread directions of {len(base_us)} designs, time per pose "
             f"scaled to {n_poses} poses; ours: run_study of {n_designs} designs x {n_poses} poses (exact verdicts) in "
-            f"{wall:.1f} s wall ({summary.executor}, SQLite storage, process start-up included; issue 14 target: 1000 designs "
+            f"{wall:.1f} s wall ({summary.executor}, SQLite storage, process start-up included; target: 1000 designs "
             f"<= {_BIG_TARGET_S:.0f} s on 2 cores); one design's CPU in process: wrench analysis {wrench_s * 1e3:.1f} ms, "
             f"geometric + servo metrics {geo_s * 1e3:.2f} ms, rest of the evaluation {rest_s * 1e3:.2f} ms"
         ),
@@ -251,7 +251,7 @@ def _run_models(quick: bool) -> dict[str, tuple[float, int]]:
 
 def bench_study_50_designs_vertebrae(quick: bool) -> BenchResult:
     """50 designs x 2,016 poses with the vertebra chain (N = 8) side by side with constant curvature
-    (the baseline column): issue 9 asks <= 60 s on 2 cores for the vertebra chain."""
+    (the baseline column): the target is <= 60 s on 2 cores for the vertebra chain."""
     runs = _run_models(quick)
     (cc_wall, cc_n), (vt_wall, vt_n) = runs["constant_curvature"], runs["vertebrae"]
     return BenchResult(

@@ -1,4 +1,4 @@
-"""Benchmarks of the MuJoCo twin's replay (issue 10: replay >= 20x real time for N = 8 on one core).
+"""Benchmarks of the MuJoCo twin's replay (target: >= 20x real time for N = 8 on one core).
 
 The stream: the project's planner, 0 -> 10 deg -> 0 toward tendon 1 at the full servo limits, 100 Hz
 commands (pulse-quantised as the servos get them), then ``settle`` seconds unchanged; N = 8, 1 ms

@@ -46,7 +46,7 @@ __all__ = ["BENCHMARKS", "per_pose_cvxpy_exact_margin", "per_pose_cvxpy_margin"]
 
 _SEED = 11
 #: These two entries time the linearised approximation (the old default), whose LP the baseline
-#: rebuilds from our structure; the exact default is not yet benchmarked side by side (issue 14).
+#: rebuilds from our structure; the exact default is not yet benchmarked side by side.
 _APPROX = FeasibilitySettings(vertex_model=VertexModel.LINEARISED)
 #: A heavy load case whose map mixes feasible and infeasible poses: 5 kg plus a box of wrenches.
 _PAYLOAD_KG = 5.0

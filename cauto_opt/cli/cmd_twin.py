@@ -1,4 +1,4 @@
-"""``cauto-opt twin``: the MuJoCo digital twin (export, statics, modes, replay)."""
+"""``cauto-opt twin``: the MuJoCo digital twin (export, statics, modes, replay, errors)."""
 
 from __future__ import annotations
 
@@ -69,7 +69,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="tension per tendon of the neutral pose [N] (default 4 x tension_min_N)")  # fmt: skip
     e.set_defaults(func=run_export)
 
-    s = tsub.add_parser("statics", help="static equilibrium in MuJoCo (Newton on generalised forces) vs the project's models")
+    s = tsub.add_parser("statics", help="static equilibrium in MuJoCo (Newton on generalised forces) vs the project's models",
+                        description="The twin's static equilibrium under fixed tendon tensions (--tensions, servos off) or "
+                        "held servo angles (--servo-deg), the carried mass and an optional wrench, solved by Newton on "
+                        "the generalised forces; prints the pose, tensions and stability, and the tip position and "
+                        "orientation error of each project model at the same load.",
+                        epilog="Example: cauto-opt twin statics --tensions 4,0.5,0.5,0.5 --payload-kg 0.5 --json")  # fmt: skip
     _add_twin_options(s)
     s.add_argument("--tensions", default=None, help="fixed tendon tensions F1,...,Fn [N] (servos off)")
     s.add_argument("--servo-deg", default=None, help="servo angles A1,...,An [deg]: the servos hold the commanded lengths")
@@ -77,7 +82,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--no-gravity", action="store_true", help="no gravity (tendon loads and --wrench only)")
     s.set_defaults(func=run_statics)
 
-    mo = tsub.add_parser("modes", help="linearised modes at an equilibrium: frequency, damping ratio, shape")
+    mo = tsub.add_parser("modes", help="linearised modes at an equilibrium: frequency, damping ratio, shape",
+                         description="The twin linearised at an equilibrium (default: the servos hold the straight torso at "
+                         "--pretension-n per tendon): natural frequency, damping ratio, node count and kind (bending, "
+                         "torsion, axial) of its lowest modes.",
+                         epilog="Example: cauto-opt twin modes --servo-deg 100,80,80,100 --count 4")  # fmt: skip
     _add_twin_options(mo)
     mo.add_argument("--servo-deg", default=None, help="servo angles A1,...,An [deg] the servos hold")
     mo.add_argument("--tensions", default=None, help="fixed tensions F1,...,Fn [N] instead (servos off)")
@@ -86,7 +95,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     mo.add_argument("--count", type=int, default=8, help="number of modes listed (default 8)")
     mo.set_defaults(func=run_modes)
 
-    r = tsub.add_parser("replay", help="play a servo CSV (cauto-opt trajectory --csv) in the twin; log CSV, summary JSON, plots")
+    r = tsub.add_parser("replay", help="play a servo CSV (cauto-opt trajectory --csv) in the twin; log CSV, summary JSON, plots",
+                        description="Play a servo command CSV (as written by cauto-opt trajectory --csv) in the twin, the "
+                        "servos moving at their velocity limit: writes the 1 ms log (log.csv), summary.json (tracking "
+                        "error, sway after each stop, slack, tension and servo power peaks) and the sway and tension plots.",
+                        epilog="Example: cauto-opt twin replay exp.csv --out results/replay --settle-s 3")  # fmt: skip
     _add_twin_options(r)
     r.add_argument("servo_csv", metavar="SERVO.csv", help="servo command CSV: time_s, servoN_deg[, servoN_us]")
     r.add_argument("--out", required=True, metavar="DIR", help="output directory (created): log.csv, summary.json, sway.png, tensions.png")
@@ -101,7 +114,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.set_defaults(func=run_replay)
 
     er = tsub.add_parser("errors", help="error maps: tip position and orientation error of each project model against the twin "
-                         "over bending angle, direction and payload (CSV, PNG, SVG)")  # fmt: skip
+                         "over bending angle, direction and payload (CSV, PNG, SVG)",
+                         description="Error maps of the project's backbone models against the twin: at every (bending "
+                         "angle, direction) of a grid and every carried mass, the inverse statics' tendon tensions are "
+                         "applied to the twin and to each model, and the distance and rotation between their {S} are "
+                         "mapped (error_map.csv, summary.json, PNG/SVG maps); poses no tension can hold are marked.",
+                         epilog="Example: cauto-opt twin errors --out results/errors --payload-kg 0 0.8 --theta-step 5 --phi-step 45")  # fmt: skip
     add_common_arguments(er)
     er.add_argument("--vertebrae", type=int, default=None, metavar="N",
                     help="number of vertebra disks of the twin and of the vertebrae model (default: the design's vertebra_count)")  # fmt: skip

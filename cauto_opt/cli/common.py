@@ -293,7 +293,7 @@ def emit(args: argparse.Namespace, data: dict[str, Any], rows: Iterable[tuple[st
 
 
 # --------------------------------------------------------------------------------------------------
-# Hardening (issue 15): output paths checked before computing, bounded sizes, empty values refused.
+# Hardening: output paths checked before computing, bounded sizes, empty values refused.
 
 #: Longest path the CLI accepts for an output or input file (Linux PATH_MAX is 4096, a name 255).
 PATH_LENGTH_MAX = 4096

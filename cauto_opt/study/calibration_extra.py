@@ -1,4 +1,4 @@
-"""Report extra ``calibration`` (issue 12): a calibrated baseline against the assumed design.
+"""Report extra ``calibration``: a calibrated baseline against the assumed design.
 
 A design is *calibrated* when its ``sources`` label keys ``calibrated ...`` (as ``cauto-opt
 calibrate`` writes them: ``calibrated from LOG.csv (± SE)``). The study's baseline is the calibrated

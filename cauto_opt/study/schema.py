@@ -77,7 +77,8 @@ DEFAULT_MAX_ITER = 300
 _MIN_GRID = 2
 _WRENCH_SIZE = 6
 _STUDY_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyz0123456789_-")
-#: Defaults of the twin excitation ([twin] table): the 0 -> 12 deg move toward tendon 1 of issue 10.
+#: Defaults of the twin excitation ([twin] table): the 0 -> 12 deg move toward tendon 1 at the
+#: full servo limits that first showed the residual sway.
 DEFAULT_TWIN_THETA_DEG = 12.0
 DEFAULT_TWIN_PHI_DEG = 0.0
 DEFAULT_TWIN_SETTLE_S = 1.0

@@ -1,4 +1,4 @@
-"""Report extras of the MuJoCo twin (issues 10 and 11), computed once per study for its baseline.
+"""Report extras of the MuJoCo twin (replay and shaped trajectories), computed once per study for its baseline.
 
 ``twin``
     The paper's experiment path as ``cauto-opt trajectory --path experiment`` plans it by default

@@ -1,4 +1,4 @@
-"""Twin metrics of one design: how it really moves, from the MuJoCo twin (issue 10, item 7).
+"""Twin metrics of one design: how it really moves, from the MuJoCo twin.
 
 Each design of a study that names a ``twin_*`` metric gets the same standard excitation (the
 study's ``[twin]`` table, :class:`~cauto_opt.study.schema.TwinSettings`): a rest-to-rest point-to-point

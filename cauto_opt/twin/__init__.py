@@ -1,4 +1,4 @@
-"""MuJoCo digital twin of a torso design (issue 10): MJCF export, statics, modes and servo replay.
+"""MuJoCo digital twin of a torso design: MJCF export, statics, modes and servo replay.
 
 The twin is the ``vertebrae`` backbone geometry (rigid disks, spring joints, tendons as chords
 between disk holes) built in an independent physics engine, with the servos as force-limited,

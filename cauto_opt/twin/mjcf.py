@@ -1,7 +1,7 @@
 """MJCF (MuJoCo XML) of a torso design: the digital twin's physics model.
 
-Geometry (the ``vertebrae`` backbone of issue 9, built by the physics engine instead of by hand)
----------------------------------------------------------------------------------------------
+Geometry (the ``vertebrae`` backbone model, built by the physics engine instead of by hand)
+-----------------------------------------------------------------------------------------
 * N = ``design.vertebra_count`` vertebra disks above the base. Disk 0 is the base frame {S0}
   (body ``disk0``, fixed to the world); disk N is {S} (body ``disk{N}``). On the straight backbone
   disk k sits at height ``k h``, ``h = ell / N``.

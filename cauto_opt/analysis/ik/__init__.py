@@ -1,4 +1,4 @@
-"""Inverse kinematics and statics of the torso in CasADi (issue 3).
+"""Inverse kinematics and statics of the torso in CasADi.
 
 Modules: :mod:`.problem` (targets, objectives, the NLP), :mod:`.method` (solvers and options),
 :mod:`.solver` (results, infeasibility reporting, batch), :mod:`.feasibility` (what binds, nearest

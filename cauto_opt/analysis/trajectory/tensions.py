@@ -57,7 +57,7 @@ from cauto_opt.model.design import Design
 
 __all__ = ["FORECAST_STEP_S", "MAX_PRETENSION_STEPS", "MODEL_ERROR", "TENSION_MARGIN_FRACTION", "TautPlan", "TensionForecast", "forecast_tensions", "plan_taut"]
 
-#: Relative error of the torso's stiffnesses and damping the forecast covers by default (issue 11's +-20 %).
+#: Relative error of the torso's stiffnesses and damping the forecast covers by default (+-20 %).
 MODEL_ERROR = 0.2
 #: The forecast minimum must exceed ``tension_min_N`` by this fraction of the forecast swing.
 TENSION_MARGIN_FRACTION = 0.1
