@@ -43,7 +43,12 @@ _LABEL_WIDTH = 34
 
 
 def save_figure(fig: Any, directory: Path, stem: str) -> Path:
-    """Save ``fig`` as ``directory/stem.png`` and ``.svg``; close it; return the PNG path."""
+    """Save ``fig`` as ``directory/stem.png`` and ``.svg``; close it; return the PNG path.
+
+    Log-axis tick labels are written as plain Unicode (``10¹``), readable with mathtext off."""
+    from cauto_opt.report.text import plain_tick_labels
+
+    plain_tick_labels(fig)
     directory.mkdir(parents=True, exist_ok=True)
     for suffix in FIGURE_SUFFIXES:
         fig.savefig(directory / f"{stem}{suffix}", dpi=_DPI, bbox_inches="tight")

@@ -20,7 +20,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from cauto_opt.report.figures import save_figure  # noqa: E402
-from cauto_opt.report.text import mpl_text  # noqa: E402
+from cauto_opt.report.text import UnicodeLogFormatter, mpl_text  # noqa: E402
 from cauto_opt.study.schema import Extra  # noqa: E402
 
 __all__ = ["SECTIONS", "section_figure_steps", "section_figures", "sections_html"]
@@ -102,6 +102,7 @@ def _plot_shaped(sh: Mapping[str, Any], fig_dir: Path) -> Path:
     axes[0].set_xlabel("time after the final stop [s]")
     axes[0].set_ylabel("distance of {S} from the final equilibrium [mm]")
     axes[0].set_yscale("log")
+    axes[0].yaxis.set_major_formatter(UnicodeLogFormatter())  # plain text: mathtext is off for user names
     axes[0].axvline(0.0, color="0.6", lw=0.7, ls="--")
     axes[0].set_title("residual sway (log scale; dashed: the commands stop)", fontsize=10)
     axes[1].axhline(sh["tension_min_N"], color="k", ls=":", lw=0.8, label="tension_min")
@@ -231,7 +232,7 @@ def _twin_html(tw: Mapping[str, Any], figs: Figures, figure: Callable[[str, Path
             shown += f'and beside it the unshaped plan <code>{_e(tw["unshaped"]["command"])}</code>, '
     else:  # stored by an earlier version
         shown = f'The experiment plan of the section above (design {_e(tw["design"])}), '
-    parts = ["<h2>Digital twin: the experiment path in MuJoCo (issue 10)</h2>",
+    parts = ["<h2>Digital twin: the experiment path in MuJoCo</h2>",
              f'<p class="note">{shown}replayed in the '
              f'MuJoCo twin (N = {tw["vertebrae"]} vertebrae, 1 ms steps, servo slew, pulse-width quantised commands, '
              f'{tw["settle_s"]:g} s settle after the last command).</p>']  # fmt: skip
@@ -283,12 +284,12 @@ def _twin_html(tw: Mapping[str, Any], figs: Figures, figure: Callable[[str, Path
 
 def _shaped_html(sh: Mapping[str, Any], figs: Figures, figure: Callable[[str, Path], str]) -> str:
     if "shaper" not in sh:  # the default (shaped) plan failed for this design
-        return ("<h2>Shaped trajectories in the twin (issue 11)</h2>"
+        return ("<h2>Shaped trajectories in the twin</h2>"
                 f'<p class="note"><code>{_e(sh["default_command"])}</code> fails for design {_e(sh["design"])}: '
                 f'{_e(sh["default_error"])}</p>')  # fmt: skip
     shp = sh["shaper"]
     cmds = sh.get("commands")
-    parts = ["<h2>Shaped trajectories in the twin (issue 11)</h2>",
+    parts = ["<h2>Shaped trajectories in the twin</h2>",
              f'<p class="note">The experiment path planned without shaping and with <code>--shaping auto</code> '
              f'({_e(shp["kind"])}: model mode {shp["mode_Hz"]:.3g} Hz, designed for {shp["design_frequency_Hz"]:.3g} Hz, '
              f'damping ratio {shp["damping_ratio"]:.3g}, adds {shp["duration_s"]:.3g} s; one damped mode period '
@@ -315,7 +316,7 @@ def _shaped_html(sh: Mapping[str, Any], figs: Figures, figure: Callable[[str, Pa
 
 
 def _calibration_html(cal: Mapping[str, Any], figs: Figures, figure: Callable[[str, Path], str]) -> str:
-    parts = ["<h2>Calibrated design against the assumed one (issue 12)</h2>"]
+    parts = ["<h2>Calibrated design against the assumed one</h2>"]
     if not cal.get("calibrated") or cal.get("rows") is None:
         parts.append(f'<p class="note">{_e(cal.get("note", "No calibrated design is involved."))}</p>')
         return "\n".join(parts)
