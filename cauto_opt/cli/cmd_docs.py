@@ -23,7 +23,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "docs/measured/bench.json && cauto-opt docs render",
     )
     s = p.add_subparsers(dest="docs_command", required=True)
-    m = s.add_parser("measure", help="run the measurements (studies, twin replays, CLI commands) into figures.json")
+    m = s.add_parser("measure", help="run the measurements (studies, twin replays, CLI commands) into figures.json",
+                     description="Run the measurements the README quotes (studies, twin replays, CLI commands) and "
+                     "store each result with its date, commit, machine and load in DIR/figures.json; --only reruns a few "
+                     "and keeps the others.",
+                     epilog="Example: cauto-opt docs measure --only radius_sweep startup --note 'idle machine'")  # fmt: skip
     m.add_argument("--only", nargs="+", default=None, metavar="NAME", help="run only these measurements (the others are kept)")
     m.add_argument("--dir", default=DEFAULT_DIR, help=f"directory of the measured files (default {DEFAULT_DIR})")
     m.add_argument("--studies", default="studies", help="directory of the study files (default studies)")
@@ -31,7 +35,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--list", action="store_true", help="list the measurements and exit")
     m.add_argument("--json", action="store_true", help="print machine-readable JSON")
     m.set_defaults(func=measure_cmd)
-    r = s.add_parser("render", help="rewrite the generated blocks of the README from the measured files")
+    r = s.add_parser("render", help="rewrite the generated blocks of the README from the measured files",
+                     description="Rewrite every generated block of the README (<!-- begin generated: NAME --> ... "
+                     "<!-- end generated -->) from the measured files; --check changes nothing and exits 1 when the "
+                     "README differs.",
+                     epilog="Example: cauto-opt docs render --check")  # fmt: skip
     r.add_argument("--readme", default="README.md", help="the file to render (default README.md)")
     r.add_argument("--dir", default=DEFAULT_DIR, help=f"directory of the measured files (default {DEFAULT_DIR})")
     r.add_argument("--check", action="store_true", help="change nothing; exit 1 if the README differs from the rendering")

@@ -35,12 +35,18 @@ def register(sub: argparse._SubParsersAction) -> None:
                        epilog="Example: cauto-opt firmware build --out build/firmware && cauto-opt firmware flash --port /dev/ttyACM0")
     fsub = p.add_subparsers(dest="firmware_command", required=True, metavar="ACTION")
 
-    b = fsub.add_parser("build", help="compile with avr-gcc into a .hex; prints flash and RAM use")
+    b = fsub.add_parser("build", help="compile with avr-gcc into a .hex; prints flash and RAM use",
+                        description="Compile the firmware shipped with the package (make, avr-gcc, avr-libc) into "
+                        "--out/servo_board.hex and print its flash and static RAM use against the ATmega328P's.",
+                        epilog="Example: cauto-opt firmware build --out build/firmware --link-timeout-ms 500 --json")  # fmt: skip
     _add_build_options(b)
     b.add_argument("--json", action="store_true", help="print machine-readable JSON")
     b.set_defaults(func=run_build)
 
-    f = fsub.add_parser("flash", help="build, then write the .hex to the board with avrdude")
+    f = fsub.add_parser("flash", help="build, then write the .hex to the board with avrdude",
+                        description="Build the firmware (or take --hex) and write it to the board with avrdude through "
+                        "its serial bootloader; --dry-run prints the avrdude command line instead of running it.",
+                        epilog="Example: cauto-opt firmware flash --port /dev/ttyACM0 --baud 57600")  # fmt: skip
     f.add_argument("--port", required=True, help="serial device of the board, e.g. /dev/ttyACM0")
     f.add_argument("--hex", type=Path, default=None, help="flash this .hex instead of building")
     f.add_argument("--programmer", default="arduino", help="avrdude programmer (default arduino: the serial bootloader)")
@@ -49,7 +55,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     _add_build_options(f)
     f.set_defaults(func=run_flash)
 
-    h = fsub.add_parser("header", help="the protocol header generated from cauto_opt.drive.protocol")
+    h = fsub.add_parser("header", help="the protocol header generated from cauto_opt.drive.protocol",
+                        description="Print the firmware's C header of the serial protocol, generated from "
+                        "cauto_opt.drive.protocol; --write puts it into the firmware sources, --check exits 1 when the "
+                        "shipped one differs.",
+                        epilog="Example: cauto-opt firmware header --check")  # fmt: skip
     g = h.add_mutually_exclusive_group()
     g.add_argument("--write", action="store_true", help="write it into the firmware sources")
     g.add_argument("--check", action="store_true", help="exit 1 if the shipped header differs")

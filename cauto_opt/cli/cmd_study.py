@@ -26,7 +26,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                        epilog="Example: cauto-opt study run studies/larmbot_paper.toml && cauto-opt study list")
     ss = p.add_subparsers(dest="study_command", required=True, metavar="ACTION")
 
-    r = ss.add_parser("run", help="run a study file; results go to RESULTS/NAME/ (resumes by default)")
+    r = ss.add_parser("run", help="run a study file; results go to RESULTS/NAME/ (resumes by default)",
+                      description="Run a study file: evaluate its designs (locally or on a Dask scheduler), store every "
+                      "result in RESULTS/NAME/study.sqlite as it is computed (an interrupted run resumes where it "
+                      "stopped) and build RESULTS/NAME/report.html.",
+                      epilog="Example: cauto-opt study run studies/radius_sweep.toml --workers 2")  # fmt: skip
     r.add_argument("file", metavar="FILE", help="study file, e.g. studies/larmbot_paper.toml")
     r.add_argument("--results", default="results", help="parent directory of NAME/ (default: results)")
     group = r.add_mutually_exclusive_group()
@@ -44,7 +48,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_model_argument(r)
     r.set_defaults(func=run_cmd, fresh=False)
 
-    rp = ss.add_parser("report", help="rebuild RESULTS/NAME/report.html from stored results (no recomputation)")
+    rp = ss.add_parser("report", help="rebuild RESULTS/NAME/report.html from stored results (no recomputation)",
+                       description="Rebuild the HTML report (and summary.json) of a study from its stored results, "
+                       "without evaluating any design, e.g. after a run with --no-report.",
+                       epilog="Example: cauto-opt study report radius_sweep --results results")  # fmt: skip
     rp.add_argument("name", metavar="NAME", help="study name (or a study file, or a results directory)")
     rp.add_argument("--results", default="results", help="parent directory of NAME/ (default: results)")
     rp.add_argument("--json", action="store_true", help="print machine-readable JSON")
@@ -52,14 +59,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_model_argument(rp)
     rp.set_defaults(func=report_cmd)
 
-    c = ss.add_parser("check", help="validate a study file and list its designs, without running it")
+    c = ss.add_parser("check", help="validate a study file and list its designs, without running it",
+                      description="Validate a study file (variables, load cases, objectives, constraints, method) "
+                      "and list the designs a run would evaluate, without evaluating any.",
+                      epilog="Example: cauto-opt study check studies/radius_sweep.toml --json")  # fmt: skip
     c.add_argument("file", metavar="FILE")
     c.add_argument("--json", action="store_true", help="print machine-readable JSON")
     c.add_argument("--design", default=None, help=_DESIGN_HELP)
     add_model_argument(c)
     c.set_defaults(func=check_cmd)
 
-    ls = ss.add_parser("list", help="every study in a results directory: name, method, designs, best, date")
+    ls = ss.add_parser("list", help="every study in a results directory: name, method, designs, best, date",
+                       description="List every study stored under a results directory: its name, method, number of "
+                       "designs, best design and date.",
+                       epilog="Example: cauto-opt study list --results results")  # fmt: skip
     ls.add_argument("--results", default="results", help="directory holding the studies' NAME/ folders (default: results)")
     ls.add_argument("--json", action="store_true", help="print machine-readable JSON")
     ls.set_defaults(func=list_cmd)
@@ -67,8 +80,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     cp = ss.add_parser(
         "compare",
         help="two studies side by side: best (and baseline) designs and their metrics, one figure",
-        description="Compare the stored results of two studies, e.g. the same study on two backbone models: "
-        "cauto-opt study compare larmbot_paper larmbot_paper__vertebrae-8 --out compare.png",
+        description="Compare the stored results of two studies, e.g. the same study on two backbone models: the "
+        "best (and baseline) design of each, their metrics and the relative differences B vs A.",
+        epilog="Example: cauto-opt study compare larmbot_paper larmbot_paper__vertebrae-8 --out compare.png",
     )
     cp.add_argument("a", metavar="A", help="study name under --results, or a results directory")
     cp.add_argument("b", metavar="B", help="study name under --results, or a results directory")

@@ -86,7 +86,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                          description="The twin linearised at an equilibrium (default: the servos hold the straight torso at "
                          "--pretension-n per tendon): natural frequency, damping ratio, node count and kind (bending, "
                          "torsion, axial) of its lowest modes.",
-                         epilog="Example: cauto-opt twin modes --servo-deg 100,80,80,100 --count 4")  # fmt: skip
+                         epilog="Example: cauto-opt twin modes --pretension-n 3 --count 4 --json")  # fmt: skip
     _add_twin_options(mo)
     mo.add_argument("--servo-deg", default=None, help="servo angles A1,...,An [deg] the servos hold")
     mo.add_argument("--tensions", default=None, help="fixed tensions F1,...,Fn [N] instead (servos off)")
