@@ -5,7 +5,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: run test deps-system lint bench firmware clean
+.PHONY: run test deps-system lint bench firmware clean docs
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -61,6 +61,11 @@ bench: $(STAMP)
 # Servo board firmware (gcc-avr, avr-libc): build/firmware/servo_board.hex, prints flash/RAM use.
 firmware: $(STAMP)
 	$(BIN)/cauto-opt firmware build --out build/firmware
+
+# API reference (from the docstrings) and CLI reference (from the parsers), built offline with
+# Sphinx into docs/site/_build/html (open docs/site/_build/html/index.html).
+docs: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/python -m sphinx -W --keep-going -j 1 -b html docs/site docs/site/_build/html
 
 clean:
 	rm -rf $(VENV) .pytest_cache build *.egg-info

@@ -39,7 +39,7 @@ Controller -> host
 
 :func:`parse_reply` accepts exactly this grammar: the kind, one space, the sequence number (no
 sign, no leading zeros, below 65536, or ``-1`` in ``E``), fields of printable ASCII other than
-``*`` separated by single spaces, the checksum, then ``\n`` or ``\r\n``. A reply whose checksum
+``*`` separated by single spaces, the checksum, then ``\\n`` or ``\\r\\n``. A reply whose checksum
 is missing, wrong or in lower case, or whose grammar is off, is refused with
 :class:`ProtocolError` naming the line; the host then treats the peer as lost.
 
@@ -153,7 +153,7 @@ def checksum(body: str) -> str:
 
 
 def frame(body: str) -> bytes:
-    """``body`` as a protocol line: ``<body>*HH\n``.
+    """``body`` as a protocol line: ``<body>*HH\\n``.
 
     Raises
     ------
@@ -194,7 +194,7 @@ _CHECKSUM_RE = re.compile(rb"[0-9A-F]{2}")
 
 def parse_reply(raw: bytes) -> Reply:
     """Parse one controller line strictly: ``A <seq>[ <payload>]*HH`` or ``E <seq> <code> <text>*HH``,
-    then ``\n`` (or ``\r\n``), at most ``MAX_LINE_BYTES`` bytes.
+    then ``\\n`` (or ``\\r\\n``), at most ``MAX_LINE_BYTES`` bytes.
 
     The checksum is checked before the grammar (as the controller checks host lines): a damaged
     line is reported as damaged.

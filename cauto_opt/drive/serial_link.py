@@ -211,7 +211,7 @@ class CommandLimits:
     min_us, max_us : tuple of int, shape (n,)
         Inclusive pulse range per channel [us].
     max_step_us : float
-        Largest |change| of a pulse between consecutive ``P`` lines [us].
+        Largest absolute change of a pulse between consecutive ``P`` lines [us].
     """
 
     min_us: tuple[int, ...]

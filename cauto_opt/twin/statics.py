@@ -58,7 +58,7 @@ class TwinStatics:
         All of them, ascending.
     converged : bool
     residual : float
-        Largest |f_j| / k_j at the returned point [rad or m].
+        Largest ``|f_j| / k_j`` at the returned point [rad or m].
     iterations : int
     """
 

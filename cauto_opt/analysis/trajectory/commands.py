@@ -171,7 +171,7 @@ class ServoCommandMap:
     scale_rad : float
         Normalisation of ``u`` in the polynomial (the design's bending-angle limit) [rad].
     fit_error_rad : float
-        Largest |fitted - IK| servo angle at the verification points [rad].
+        Largest ``|fitted - IK|`` servo angle at the verification points [rad].
     length_deviation_m : (float, float)
         Smallest and largest IK tendon length minus the affine length at :attr:`dl_m` over the fitting
         and verification points [m] (the planning space widens its margins by these).

@@ -116,7 +116,7 @@ class TrajectoryChecks:
     violations : tuple of str
         One human-readable line per violated limit (empty when ``status`` is OK).
     max_servo_velocity_rad_s, max_servo_acceleration_rad_s2, max_servo_jerk_rad_s3 : ndarray, shape (n,)
-        Largest |velocity|, |acceleration| (planner samples) and |jerk| (difference quotient of the
+        Largest ``|velocity|``, ``|acceleration|`` (planner samples) and ``|jerk|`` (difference quotient of the
         sampled acceleration, a mean of the jerk over one sample period) per servo.
     fd_servo_velocity_rad_s, fd_servo_acceleration_rad_s2, fd_servo_jerk_rad_s3 : ndarray, shape (n,)
         Largest first, second and third difference quotients of the sampled servo *angles*: each
