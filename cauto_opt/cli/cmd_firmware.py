@@ -2,7 +2,8 @@
 
 ``build`` compiles the sources shipped in :mod:`cauto_opt.drive.firmware` with ``avr-gcc`` into
 ``--out`` and prints flash and RAM use; ``flash`` builds (or takes ``--hex``) and writes it with
-``avrdude`` through the board's serial bootloader; ``header`` prints (or ``--write``s, ``--check``s)
+``avrdude`` through the board's serial bootloader (``--dry-run`` prints both command lines and runs
+neither); ``header`` prints (or ``--write``s, ``--check``s)
 the protocol header generated from :mod:`cauto_opt.drive.protocol`.
 """
 
@@ -45,13 +46,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     f = fsub.add_parser("flash", help="build, then write the .hex to the board with avrdude",
                         description="Build the firmware (or take --hex) and write it to the board with avrdude through "
-                        "its serial bootloader; --dry-run prints the avrdude command line instead of running it.",
+                        "its serial bootloader; --dry-run prints the build and avrdude command lines instead of running them, "
+                        "without the toolchain, avrdude or the board.",
                         epilog="Example: cauto-opt firmware flash --port /dev/ttyACM0 --baud 57600")  # fmt: skip
-    f.add_argument("--port", required=True, help="serial device of the board, e.g. /dev/ttyACM0")
+    f.add_argument("--port", default=None, help="serial device of the board, e.g. /dev/ttyACM0 (required unless --dry-run)")
     f.add_argument("--hex", type=Path, default=None, help="flash this .hex instead of building")
     f.add_argument("--programmer", default="arduino", help="avrdude programmer (default arduino: the serial bootloader)")
     f.add_argument("--baud", type=int, default=115200, help="bootloader baud rate (Uno 115200; old Nano bootloader 57600)")
-    f.add_argument("--dry-run", action="store_true", help="print the avrdude command instead of running it")
+    f.add_argument("--dry-run", action="store_true",
+                   help="print the build and avrdude command lines instead of running them (needs neither the toolchain nor the board)")  # fmt: skip
     _add_build_options(f)
     f.set_defaults(func=run_flash)
 
@@ -91,28 +94,73 @@ def run_build(args: argparse.Namespace) -> int:
     return 0
 
 
+#: Debian packages of the tools, for the messages.
+_TOOLCHAIN_PACKAGES = "apt-get install gcc-avr avr-libc binutils-avr make"
+
+
 def run_flash(args: argparse.Namespace) -> int:
     from cauto_opt.drive.firmware import flash_command
 
+    if args.dry_run:
+        return _dry_run_flash(args)
+    if args.port is None:
+        raise InputError("--port", None, "the serial device of the board, e.g. /dev/ttyACM0 (only --dry-run goes without)")
     avrdude = shutil.which("avrdude")
-    if avrdude is None and not args.dry_run:
+    if avrdude is None:
         raise InputError("avrdude", "not found on PATH", "avrdude installed (Debian: apt-get install avrdude)")
     if args.hex is not None:
-        if not args.hex.is_file():
-            raise InputError("--hex", str(args.hex), "an existing Intel HEX file")
-        hex_path = args.hex
+        hex_path = _existing_hex(args.hex)
     else:
         res = _build(args)
         if res is None:
             return 1
         hex_path = res.hex_path
-    if args.baud <= 0:
-        raise InputError("--baud", args.baud, "a positive baud rate")
-    cmd = flash_command(hex_path, args.port, programmer=args.programmer, baud=args.baud, avrdude=avrdude or "avrdude")
+    _check_baud(args.baud)
+    cmd = flash_command(hex_path, args.port, programmer=args.programmer, baud=args.baud, avrdude=avrdude)
     print(" ".join(cmd), flush=True)
-    if args.dry_run:
-        return 0
     return subprocess.run(cmd).returncode
+
+
+def _existing_hex(path: Path) -> Path:
+    if not path.is_file():
+        raise InputError("--hex", str(path), "an existing Intel HEX file")
+    return path
+
+
+def _check_baud(baud: int) -> None:
+    if baud <= 0:
+        raise InputError("--baud", baud, "a positive baud rate")
+
+
+def _dry_run_flash(args: argparse.Namespace) -> int:
+    """Print the build and avrdude command lines ``flash`` would run (shell-quoted, one a line; notes
+    start with '#'). Compiles and flashes nothing; needs neither the toolchain, avrdude nor the board."""
+    import shlex
+
+    from cauto_opt.drive.firmware import build_command, flash_command, header_is_current, toolchain_missing
+
+    _check_baud(args.baud)
+    hex_path = None if args.hex is None else _existing_hex(args.hex)
+    build = build_command(args.out, args.link_timeout_ms) if hex_path is None else None  # checks --link-timeout-ms
+    print("# dry run: the commands 'cauto-opt firmware flash' would run; nothing is compiled or flashed")
+    missing = []
+    if build is not None:
+        cmd, hex_path = build
+        print(shlex.join(cmd))
+        missing = [f"{', '.join(toolchain_missing())} (to build: {_TOOLCHAIN_PACKAGES})"] if toolchain_missing() else []
+        if not header_is_current():
+            print("# the build would stop: the shipped protocol header differs from protocol.py "
+                  "(cauto-opt firmware header --write)")  # fmt: skip
+    avrdude = shutil.which("avrdude")
+    if avrdude is None:
+        missing.append("avrdude (to flash: apt-get install avrdude)")
+    port = args.port if args.port is not None else "PORT"
+    print(shlex.join(flash_command(hex_path, port, programmer=args.programmer, baud=args.baud, avrdude=avrdude or "avrdude")))
+    if args.port is None:
+        print("# PORT: the board's serial device, e.g. --port /dev/ttyACM0")
+    if missing:
+        print(f"# not on PATH: {'; '.join(missing)}")
+    return 0
 
 
 def run_header(args: argparse.Namespace) -> int:

@@ -7,8 +7,8 @@ Python module by :func:`generate_header` (``cauto-opt firmware header --write``)
 drift apart.
 
 :func:`build` runs the directory's Makefile out of tree (``avr-gcc``/``avr-libc``; the package
-directory may be read-only) and reads flash and RAM use from ``avr-size``; :func:`flash_command`
-is the ``avrdude`` command line that writes the ``.hex`` through the board's serial bootloader.
+directory may be read-only; :func:`build_command` is that command line) and reads flash and RAM use
+from ``avr-size``; :func:`flash_command` is the ``avrdude`` command line that writes the ``.hex`` through the board's serial bootloader.
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ __all__ = [
     "BuildError",
     "BuildResult",
     "build",
+    "build_command",
     "default_build_dir",
     "flash_command",
     "generate_header",
@@ -182,6 +183,14 @@ def _sizes(elf: Path) -> tuple[int, int]:
     return flash, ram
 
 
+def build_command(out_dir: Path | None = None, link_timeout_ms: int = DEFAULT_LINK_TIMEOUT_MS) -> tuple[list[str], Path]:
+    """The ``make`` command line :func:`build` runs for ``out_dir`` (default :func:`default_build_dir`),
+    and the ``.hex`` it writes; runs nothing, creates nothing and needs no build tool."""
+    _check_timeout(link_timeout_ms)
+    out = (Path(out_dir) if out_dir is not None else default_build_dir()).resolve()
+    return ["make", "--no-print-directory", "-C", str(FIRMWARE_DIR), f"OUT={out}", f"LINK_TIMEOUT_MS={link_timeout_ms}"], out / HEX_NAME
+
+
 def build(out_dir: Path | None = None, link_timeout_ms: int = DEFAULT_LINK_TIMEOUT_MS, timeout_s: float = 120.0) -> BuildResult:
     """Compile the firmware into ``out_dir`` (default :func:`default_build_dir`).
 
@@ -200,7 +209,7 @@ def build(out_dir: Path | None = None, link_timeout_ms: int = DEFAULT_LINK_TIMEO
         raise BuildError(f"{FIRMWARE_DIR / HEADER_NAME} differs from protocol.py; regenerate it with `cauto-opt firmware header --write`")
     out = Path(out_dir) if out_dir is not None else default_build_dir()
     out.mkdir(parents=True, exist_ok=True)
-    cmd = ["make", "--no-print-directory", "-C", str(FIRMWARE_DIR), f"OUT={out.resolve()}", f"LINK_TIMEOUT_MS={link_timeout_ms}"]
+    cmd, _hex = build_command(out, link_timeout_ms)
     try:
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
     except subprocess.TimeoutExpired:
