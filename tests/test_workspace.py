@@ -66,15 +66,11 @@ def test_plot_3d_view_keeps_xy_to_scale_and_states_the_z_stretch(design, tmp_pat
     """Fig. 5: the cap is ~1.5 mm high over ~34 mm, so an autoscaled 3-D box
     (matplotlib's default aspect 4:4:3) shows a tall dome. The box must be x:y:z = span_x : span_y
     : stretch * span_z with the round stretch factor printed in the title."""
-    import matplotlib.pyplot as plt
+    from cauto_opt.analysis.workspace_plot import workspace_figure, z_stretch
 
-    from cauto_opt.analysis.workspace_plot import z_stretch
-
-    figs = []
-    monkeypatch.setattr(plt, "close", lambda fig=None: figs.append(fig))
     ws = geometric_workspace(design, n_theta=11, n_phi=37)
-    plot_workspace(ws, tmp_path / "fig5.png")
-    ax3d = next(a for a in figs[0].axes if a.name == "3d")
+    plot_workspace(ws, tmp_path / "fig5.png")  # writes the figure workspace_figure builds
+    ax3d = next(a for a in workspace_figure(ws).axes if a.name == "3d")
     span = np.ptp(1e3 * ws.positions.reshape(-1, 3), axis=0)
     stretch = z_stretch(max(span[0], span[1]), span[2])
     assert stretch in (2, 5, 10)  # 0.3 * 34 mm / 1.5 mm = 6.8 -> 5 for the preset; never 1 for so flat a cap

@@ -12,14 +12,14 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from cauto_opt.analysis.workspace import Workspace  # noqa: E402
 from cauto_opt.errors import InputError  # noqa: E402
 
-__all__ = ["FIGURE_FORMATS", "plot_workspace", "z_stretch"]
+__all__ = ["FIGURE_FORMATS", "plot_workspace", "workspace_figure", "z_stretch"]
 
 #: File extensions the figures can be written as.
 FIGURE_FORMATS = (".png", ".svg")
@@ -55,11 +55,25 @@ def plot_workspace(ws: Workspace, path: str | Path, title: str = "Workspace of t
     ws : Workspace
     path : str or Path
         Output file; the extension (.png or .svg) selects the format.
+    title : str
+        Title above both views.
+
+    Returns
+    -------
+    Path
+        The file written (the figure itself: :func:`workspace_figure`).
     """
     p = check_figure_path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
+    workspace_figure(ws, title).savefig(p, dpi=_DPI, bbox_inches="tight")
+    return p
+
+
+def workspace_figure(ws: Workspace, title: str = "Workspace of the torso endpoint") -> Figure:
+    """The figure of :func:`plot_workspace` (3-D surface and top view with the border), nothing
+    written; the figure is not registered with pyplot (display it, or ``fig.savefig``)."""
     mm = 1e3 * ws.positions
-    fig = plt.figure(figsize=(11, 5))
+    fig = Figure(figsize=(11, 5))
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     ax.plot_surface(mm[..., 0], mm[..., 1], mm[..., 2], cmap="viridis", linewidth=0, antialiased=True, alpha=0.9)
     ax.set_xlabel("x0 [mm]")
@@ -82,6 +96,4 @@ def plot_workspace(ws: Workspace, path: str | Path, title: str = "Workspace of t
     fig.colorbar(cs, ax=ax2, label="z0 [mm]")
     fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(p, dpi=_DPI, bbox_inches="tight")
-    plt.close(fig)
-    return p
+    return fig

@@ -6,18 +6,31 @@ from pathlib import Path
 
 import numpy as np
 
+__all__ = ["plot_residuals", "residuals_figure"]
+
 
 def plot_residuals(result, path: str | Path) -> Path:
-    """Write the plot (PNG or SVG); returns the path."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    """Write the plot of :func:`residuals_figure` (PNG or SVG); returns the path."""
     p = Path(path)
+    residuals_figure(result).savefig(p, dpi=110)
+    return p
+
+
+def residuals_figure(result):
+    """The residual per hold (IMU, and tensions when the problem uses them) before and after the
+    calibration, as a matplotlib Figure (nothing written; not registered with pyplot).
+
+    Parameters
+    ----------
+    result : CalibrationResult
+        What :func:`cauto_opt.calibration.calibrate` returns.
+    """
+    from matplotlib.figure import Figure
+
     prob = result.problem
     rows = 2 if prob.use_tensions else 1
-    fig, axes = plt.subplots(rows, 1, figsize=(9, 3.2 * rows), squeeze=False)
+    fig = Figure(figsize=(9, 3.2 * rows))
+    axes = fig.subplots(rows, 1, squeeze=False)
     h = np.arange(prob.n_holds)
     for e, lab, mk in ((result.residual_before, "prior design", "o"), (result.residual_after, "calibrated", "s")):
         axes[0, 0].semilogy(h, np.degrees(np.linalg.norm(e[:3], axis=0)) + 1e-6, mk, ms=4, label=lab)
@@ -32,6 +45,4 @@ def plot_residuals(result, path: str | Path) -> Path:
         axes[1, 0].set_title(f"tensions RMS {before['tension_N']:.3g} -> {after['tension_N']:.3g} N")
     axes[-1, 0].set_xlabel("hold")
     fig.tight_layout()
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    return p
+    return fig

@@ -69,8 +69,8 @@ from cauto_opt.twin.engine import SimulationError, Twin, euler_zyx_from_matrix
 from cauto_opt.twin.mjcf import servo_linear_stiffness_N_per_m, twin_spec
 from cauto_opt.twin.statics import servo_held_equilibria, twin_statics
 
-__all__ = ["ReplayResult", "ServoCommands", "log_header", "move_end_s", "read_servo_csv", "replay", "slew_limited", "start_at_rest",
-           "write_log_csv"]
+__all__ = ["ReplayResult", "ServoCommands", "log_header", "move_end_s", "read_servo_csv", "replay", "replay_figures",
+           "slew_limited", "start_at_rest", "write_log_csv"]
 
 #: Time after the last command that the run continues [s].
 SETTLE_S = 2.0
@@ -504,17 +504,26 @@ def _summary(design, twin, commands, log, tension_steps, setpoint, dt, log_every
 
 
 def plot_replay(result: ReplayResult, design: Design, out_dir: str | Path) -> list[Path]:
-    """``sway.png`` (tip position and IMU tilt over time) and ``tensions.png``; returns the paths."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    """``sway.png`` (tip position and IMU tilt over time) and ``tensions.png``, the figures of
+    :func:`replay_figures`; returns the paths."""
     out = Path(out_dir)
+    paths = []
+    for stem, fig in replay_figures(result, design).items():
+        paths.append(out / f"{stem}.png")
+        fig.savefig(paths[-1], dpi=110)
+    return paths
+
+
+def replay_figures(result: ReplayResult, design: Design) -> dict[str, Any]:
+    """The replay's figures, nothing written: ``{"sway": Figure, "tensions": Figure}`` (tip
+    position, IMU tilt and gyro over time with the stops dashed; tendon tensions with their
+    limits). The figures are not registered with pyplot (display them, or ``fig.savefig``)."""
+    from matplotlib.figure import Figure
+
     n = result.n_tendons
     t = result.column("time_s")
-    paths = []
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    fig = Figure(figsize=(8, 7))
+    axes = fig.subplots(3, 1, sharex=True)
     for c in ("tip_x_mm", "tip_y_mm"):
         axes[0].plot(t, result.column(c), label=c.removesuffix("_mm"))
     axes[0].set_ylabel("tip [mm]")
@@ -533,11 +542,10 @@ def plot_replay(result: ReplayResult, design: Design, out_dir: str | Path) -> li
             ax.axvline(s["start_s"], color="0.6", lw=0.8, ls="--")
     fig.suptitle(f"Twin replay: sway of {{S}} (N = {design.vertebra_count}); dashed: stops")
     fig.tight_layout()
-    paths.append(out / "sway.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    sway = fig
 
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig = Figure(figsize=(8, 4))
+    ax = fig.subplots()
     for i in range(n):
         ax.plot(t, result.column(f"tension{i + 1}_N"), label=f"tendon {i + 1}")
     ax.axhline(design.tension_min_N, color="k", lw=0.8, ls=":", label="tension_min")
@@ -547,8 +555,5 @@ def plot_replay(result: ReplayResult, design: Design, out_dir: str | Path) -> li
     ax.legend(loc="upper right", ncol=3)
     ax.set_title("Twin replay: tendon tensions")
     fig.tight_layout()
-    paths.append(out / "tensions.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
-    return paths
+    return {"sway": sway, "tensions": fig}
 

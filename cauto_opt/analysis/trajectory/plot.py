@@ -8,12 +8,12 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 
 from cauto_opt.analysis.trajectory.results import SampledTrajectory  # noqa: E402
 
-__all__ = ["PLOT_SUFFIXES", "plot_trajectory"]
+__all__ = ["PLOT_SUFFIXES", "plot_trajectory", "trajectory_figure"]
 
 #: File types of :func:`plot_trajectory` (by extension).
 PLOT_SUFFIXES = (".png", ".svg")
@@ -23,7 +23,18 @@ _DPI = 110
 
 
 def plot_trajectory(tr: SampledTrajectory, path: str | Path, title: str = "") -> Path:
-    """Save a six-panel figure (PNG or SVG by extension, :data:`PLOT_SUFFIXES`); returns the path."""
+    """Save the six-panel figure of :func:`trajectory_figure` (PNG or SVG by extension,
+    :data:`PLOT_SUFFIXES`); returns the path."""
+    fig = trajectory_figure(tr, title)
+    out = Path(path)
+    fig.savefig(out, dpi=_DPI)
+    return out
+
+
+def trajectory_figure(tr: SampledTrajectory, title: str = "") -> Figure:
+    """Six panels over time: theta, phi, servo angles, velocities, accelerations and jerks, with the
+    design's limits dashed. Nothing is written; the figure is not registered with pyplot (show it
+    in a notebook by displaying it, save it with ``fig.savefig``)."""
     d = tr.space.design
     t = tr.time_s
     jerk = np.vstack([np.diff(tr.servo_accelerations_rad_s2, axis=0) * tr.rate_hz, np.full((1, d.n_tendons), np.nan)])
@@ -35,7 +46,8 @@ def plot_trajectory(tr: SampledTrajectory, path: str | Path, title: str = "") ->
         ("servo acceleration [rad/s^2]", tr.servo_accelerations_rad_s2, d.servo_max_acceleration_rad_s2),
         ("servo jerk [rad/s^3]", jerk, d.servo_max_jerk_rad_s3),
     ]
-    fig, axes = plt.subplots(len(panels), 1, figsize=_FIG_SIZE_IN, sharex=True)
+    fig = Figure(figsize=_FIG_SIZE_IN)
+    axes = fig.subplots(len(panels), 1, sharex=True)
     for ax, (label, y, lim) in zip(axes, panels, strict=True):
         for i in range(y.shape[1]):
             ax.plot(t, y[:, i], lw=1.0, label=f"servo{i + 1}" if y.shape[1] > 1 else None)
@@ -50,7 +62,4 @@ def plot_trajectory(tr: SampledTrajectory, path: str | Path, title: str = "") ->
     if title:
         axes[0].set_title(title)
     fig.tight_layout()
-    out = Path(path)
-    fig.savefig(out, dpi=_DPI)
-    plt.close(fig)
-    return out
+    return fig
