@@ -7,6 +7,7 @@ from pathlib import Path
 
 import matplotlib
 import numpy as np
+import pytest
 
 matplotlib.use("Agg")
 
@@ -22,8 +23,17 @@ def _figures_drawn(monkeypatch):
     return figs
 
 
+def _renderer(fig):
+    """Draw a (possibly closed) figure on an Agg canvas; its renderer."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    return canvas.get_renderer()
+
+
 def _tick_texts(fig):
-    fig.canvas.draw()
+    _renderer(fig)
     out = []
     for ax in fig.get_axes():
         for axis in (ax.xaxis, ax.yaxis):
@@ -110,3 +120,126 @@ def test_section_titles_without_issue_numbers():
     assert "<h2>Shaped trajectories in the twin</h2>" in shaped
     assert "<h2>Calibrated design against the assumed one</h2>" in cal
     assert not _ISSUE.search(shaped + cal)
+
+
+# ------------------------------------------------------------------- binding-limit legend
+
+
+_RAW = ["bending_limit"] * 20 + ["tension_min[1]+tension_min[4]+tendon_length_min[3]"] * 6 \
+    + ["tension_min[3]+tension_min[4]+tendon_length_min[1]"] * 5 + ["tension_min[1]+tension_min[4]+tendon_length_min[2]"] * 4 \
+    + ["tension_max[1]"] * 3 + ["tension_max[2]"] * 2 + ["tendon_length_max[3]"] * 2 + ["tension_min[2]"]
+
+
+def _hue(rgb):
+    import colorsys
+
+    from matplotlib.colors import to_rgb
+
+    return colorsys.rgb_to_hls(*to_rgb(rgb))[0]
+
+
+def test_binding_styles_one_hue_per_family_and_distinct_members():
+    """The limits of one family (limit kind, or a tie of kinds) share one hue; families differ in
+    hue; within a family no two members share both marker and colour (the tendons tell apart)."""
+    from cauto_opt.analysis.wrench.plots import binding_family, binding_label, binding_styles
+
+    labels = [binding_label(r) for r in _RAW]
+    styles = binding_styles(labels)
+    fams: dict[str, list[str]] = {}
+    for lab in styles:
+        fams.setdefault(binding_family(lab), []).append(lab)
+    assert set(fams) == {"bending limit", "tension min + tendon length min", "tension max", "tendon length max", "tension min"}
+    assert len(fams["tension min + tendon length min"]) == 3 and len(fams["tension max"]) == 2
+    hues = {}
+    for fam, labs in fams.items():
+        if fam == "bending limit":
+            continue  # grey: no hue
+        hs = [_hue(styles[lab][0]) for lab in labs]
+        assert max(hs) - min(hs) < 0.02, (fam, hs)
+        hues[fam] = hs[0]
+        assert len({styles[lab] for lab in labs}) == len(labs), fam
+        assert len({styles[lab][1] for lab in labs}) == len(labs), fam  # a marker per member
+    hv = sorted(hues.values())
+    assert min(b - a for a, b in zip(hv, hv[1:], strict=False)) > 0.03, hues
+
+
+def test_binding_figure_legend_groups_by_family(monkeypatch, tmp_path):
+    """The drawn legend: one heading per family of several members, then its members, each in the
+    family's hue (read back from the legend handles)."""
+    from matplotlib.colors import to_rgb
+
+    from cauto_opt.analysis.wrench.plots import binding_family, binding_label, binding_legend_handles, binding_styles
+
+    labels = [binding_label(r) for r in _RAW]
+    styles = binding_styles(labels)
+    handles = binding_legend_handles(styles, labels)
+    texts = [h.get_label() for h in handles]
+    head = [t for t in texts if t.startswith("tension min + tendon length min, binding together")]
+    assert len(head) == 1
+    i = texts.index(head[0])
+    members = texts[i + 1 : i + 4]
+    assert all(binding_family(t.removeprefix("stops at: ")) == "tension min + tendon length min" for t in members), members
+    colours = [to_rgb(h.get_markerfacecolor()) for h in handles[i + 1 : i + 4]]
+    assert max(abs(_hue(c) - _hue(colours[0])) for c in colours) < 0.02
+    assert "stops at: tension max, tendon 1" in texts and "tension max (shade and marker: which tendons)" in texts
+
+
+# ------------------------------------------------------------------- polar maps
+
+
+@pytest.fixture(scope="module")
+def two_ws():
+    import math
+
+    from cauto_opt.analysis.wrench.maps import wrench_feasible_workspace
+    from cauto_opt.analysis.wrench.problem import LoadCase
+    from cauto_opt.model.design import PRESETS
+
+    def ws(kg):
+        return wrench_feasible_workspace(PRESETS["larmbot"], [LoadCase(payload_kg=kg, name=f"{kg:g} kg")], math.radians(3.0), math.radians(30.0))
+
+    return ws(0.8), ws(1.6)
+
+
+def test_polar_map_radial_labels_clear_of_border_and_colour_bar_clear_of_0deg(two_ws, monkeypatch, tmp_path):
+    """Radial tick labels sit between the 45° and 90° spokes, none in the outer fifth of the radius
+    (where the borders run); the colour bar leaves at least 0.1 inch beside the "0°" label (bounding
+    boxes; matplotlib's default colour-bar padding leaves about 0.01 inch)."""
+    from cauto_opt.analysis.wrench.plots import plot_wrench_maps
+
+    figs = _figures_drawn(monkeypatch)
+    plot_wrench_maps(two_ws[0], tmp_path, title="t: ")
+    margin = figs[1]
+    renderer = _renderer(margin)
+    ax, cbar = margin.axes[0], margin.axes[1]
+    rmax = ax.get_rmax()
+    rt = [float(t) for t in ax.get_yticks()]
+    assert rt and max(rt) <= 0.82 * rmax + 1e-9, (rt, rmax)
+    assert 45.0 < ax.get_rlabel_position() < 90.0
+    zero = next(t for t in ax.get_xticklabels() if t.get_text() == "0°")
+    gap = cbar.get_window_extent(renderer).x0 - zero.get_window_extent(renderer).x1
+    assert gap >= 0.1 * margin.dpi, gap
+
+
+def test_maps_of_two_designs_are_one_figure_with_shared_scale_and_difference(two_ws, monkeypatch, tmp_path):
+    """Small multiples: a row per quantity, a column per design and one for the difference; the two
+    designs of a row share one colour scale (same limits), the difference is the cell-wise
+    subtraction of the stored maps (the reference) on a scale centred on 0."""
+    from cauto_opt.analysis.wrench.plots import MapQuantity, _values, plot_wrench_map_comparison
+
+    figs = _figures_drawn(monkeypatch)
+    qs = [MapQuantity.CAPACITY_MARGIN, MapQuantity.TENSION_MAX]
+    paths = plot_wrench_map_comparison([("a\n(0.8 kg)", two_ws[0]), ("b\n(1.6 kg)", two_ws[1])], qs, tmp_path / "m.png")
+    assert [p.name for p in paths] == ["m.png", "m.svg"]
+    fig = figs[0]
+    polar = [a for a in fig.axes if a.name == "polar"]
+    assert len(polar) == 6
+    for r in range(2):
+        meshes = [polar[3 * r + c].collections[0] for c in range(3)]
+        assert meshes[0].norm.vmin == meshes[1].norm.vmin and meshes[0].norm.vmax == meshes[1].norm.vmax
+        d = np.asarray(meshes[2].get_array()).reshape(_values(two_ws[0], qs[r]).shape)
+        want = _values(two_ws[1], qs[r]) - _values(two_ws[0], qs[r])
+        np.testing.assert_allclose(d[np.isfinite(want)], want[np.isfinite(want)])
+        assert meshes[2].norm.vmin == -meshes[2].norm.vmax
+        assert polar[3 * r + 2].get_title().startswith("difference: b − a")
+    assert len([a for a in fig.axes if a.name != "polar"]) == 4  # a shared bar per row + a bar per difference

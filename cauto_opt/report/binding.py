@@ -96,7 +96,9 @@ def binding_data(study: Study, res: StudyResults) -> list[DesignBinding]:
     """Binding limits of the baseline and the best design (one entry when they are the same design;
     none for a study without wrench metrics)."""
     chosen: list[tuple[str, Evaluation]] = []
-    for role, ev in (("baseline", res.baseline), ("best", res.best)):
+    from cauto_opt.report.figures import role_name
+
+    for role, ev in (("baseline", res.baseline), (role_name(study, "best"), res.best)):
         if ev is None:
             continue
         same = next((i for i, (_, e) in enumerate(chosen) if e.task.key == ev.task.key), None)
@@ -113,7 +115,7 @@ def plot_binding(study: Study, data: Sequence[DesignBinding], directory: Path) -
     readable = [binding_label(b) for d in data for b in d.binding]
     styles = binding_styles(readable)
     n = len(data)
-    fig = plt.figure(figsize=(5.6 * n, 6.2))
+    fig = plt.figure(figsize=(5.6 * n, 6.2), layout="constrained")
     for i, d in enumerate(data):
         ax = fig.add_subplot(1, n, i + 1, projection="polar")
         draw_binding_polar(ax, d.phi_rad, d.theta_rad, d.binding, styles, bending_limit_rad=d.bending_limit_rad,
@@ -122,9 +124,7 @@ def plot_binding(study: Study, data: Sequence[DesignBinding], directory: Path) -
     loads = load_case_text([lc.name for lc in study.load_cases])
     fig.suptitle(mpl_text(f"Which limit stops each direction; {loads}\n"
                           "(radius: wrench-feasible bending angle θ [deg]; angle: direction φ)"), fontsize=9)  # fmt: skip
-    fig.legend(handles=binding_legend_handles(styles, readable), loc="lower center", ncol=2, fontsize=7,
-               bbox_to_anchor=(0.5, -0.02 - 0.022 * math.ceil(len(styles) / 2)))  # fmt: skip
-    fig.tight_layout()
+    fig.legend(handles=binding_legend_handles(styles, readable), loc="outside lower center", ncol=2, fontsize=7)
     return save_figure(fig, directory, "binding_limits")
 
 

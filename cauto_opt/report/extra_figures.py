@@ -124,9 +124,9 @@ def extra_figure_steps(study: Study, res: StudyResults, artifacts: Mapping[str, 
         steps.append(("workspace (Fig. 5)", lambda: _workspace_figure(tr, fig_dir)))
     from cauto_opt.study.extras import WRENCH_MAP_ARTIFACTS
 
-    for label, name in WRENCH_MAP_ARTIFACTS.items():
-        if artifacts.get(name) is not None:
-            steps.append((f"wrench maps, {label}", lambda label=label, name=name: _wrench_map_figures(study, label, artifacts[name], fig_dir)))
+    maps = {label: artifacts[name] for label, name in WRENCH_MAP_ARTIFACTS.items() if artifacts.get(name) is not None}
+    if maps:
+        steps.append(("wrench maps", lambda: _wrench_map_figures(study, maps, fig_dir)))
     traj = artifacts.get(Extra.EXPERIMENT_TRAJECTORY.value)
     if traj is not None and "samples" in traj:
         from cauto_opt.report.trajectory_figure import plot_trajectory
@@ -160,20 +160,41 @@ def _workspace_figure(tr: Mapping[str, Any], fig_dir: Path) -> Figures:
 _EMBEDDED_MAPS = ("capacity_margin", "tension_max")
 
 
-def _wrench_map_figures(study: Study, label: str, art: Mapping[str, Any], fig_dir: Path) -> Figures:
-    """The analysis' polar tension-feasibility maps of the ``label`` design (baseline or best)."""
-    from cauto_opt.analysis.wrench.plots import load_case_text, plot_wrench_maps
+def _wrench_map_figures(study: Study, maps: Mapping[str, Mapping[str, Any]], fig_dir: Path) -> Figures:
+    """The analysis' polar tension-feasibility maps of the baseline and the best design: every map
+    of each design as files (``wrench_<label>/``), and one embedded figure of small multiples (one
+    row per embedded quantity, one column per design, a shared colour bar per row, and the
+    difference of the two designs), since the maps of two designs are often near identical."""
+    from cauto_opt.analysis.wrench.plots import (
+        MapQuantity,
+        load_case_text,
+        plot_wrench_map_comparison,
+        plot_wrench_maps,
+    )
+    from cauto_opt.report.figures import role_name
     from cauto_opt.study.extras import wrench_workspace_from_dict
 
-    out: Figures = []
-    ws = wrench_workspace_from_dict(art["workspace"], study)
-    sub = fig_dir / f"wrench_{label}"
-    sub.mkdir(parents=True, exist_ok=True)
-    values = values_text(art["values"])
-    paths = plot_wrench_maps(ws, sub, title=mpl_text(f"{label} ({values}): "))
+    panels = []
+    seen: dict[str, int] = {}
+    for label, art in maps.items():
+        ws = wrench_workspace_from_dict(art["workspace"], study)
+        values = values_text(art["values"])
+        name = role_name(study, label)
+        sub = fig_dir / f"wrench_{label}"
+        sub.mkdir(parents=True, exist_ok=True)
+        plot_wrench_maps(ws, sub, title=mpl_text(f"{name} ({values}): "))
+        key = art.get("key")
+        if key is not None and key in seen:  # the same design in both roles: one column
+            i = seen[key]
+            panels[i] = (panels[i][0].replace("\n", f" = {name}\n", 1), panels[i][1])
+            continue
+        seen[str(key)] = len(panels)
+        panels.append((mpl_text(f"{name}\n({values})"), ws))
+    quantities = [MapQuantity(q) for q in _EMBEDDED_MAPS]
+    png = plot_wrench_map_comparison(panels, quantities, fig_dir / "wrench_maps.png", title="Tension-feasibility maps; ")[0]
     loads = load_case_text([lc.name for lc in study.load_cases])
-    for q in _EMBEDDED_MAPS:
-        png = next((p for p in paths if p.name == f"wrench_{q}.png"), None)
-        if png is not None:
-            out.append((f"Tension-feasibility map of the {label} design ({values}): {q.replace('_', ' ')}; {loads}", png))
-    return out
+    what = " and ".join(q.replace("_", " ") for q in _EMBEDDED_MAPS)
+    designs = "; ".join(t.replace("\n", " ") for t, _ in panels)
+    diff = ", and their difference" if len(panels) == 2 else ""
+    return [(f"Tension-feasibility maps ({what}) of {designs}, one shared colour scale per row{diff}; {loads} "
+             "(every map of each design is in figures/wrench_baseline/ and figures/wrench_best/)", png)]  # fmt: skip

@@ -17,6 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from cauto_opt.analysis.wrench.plots import tidy_polar_axis  # noqa: E402
 from cauto_opt.report.labels import key_heading, metric_label, metric_unit  # noqa: E402
 from cauto_opt.study.evaluate import Evaluation, Status, TaskKind  # noqa: E402
 from cauto_opt.study.methods import StudyResults  # noqa: E402
@@ -25,10 +26,17 @@ from cauto_opt.study.schema import Study, Variable  # noqa: E402
 
 __all__ = [
     "FIGURE_SUFFIXES",
+    "LOAD_FIELDS",
+    "best_phrase",
+    "is_load_sweep",
     "plot_grid_heatmap",
     "plot_pareto",
     "plot_sensitivity",
+    "plot_sweep",
     "plot_workspace_maps",
+    "role_name",
+    "sweep_curve",
+    "sweep_metrics",
     "save_figure",
 ]
 
@@ -40,6 +48,44 @@ _BEST_STYLE = {"marker": "o", "s": 90, "facecolor": "none", "edgecolor": "tab:re
 _GRID_VARIABLES = 2
 #: Characters per line of a wrapped axis label.
 _LABEL_WIDTH = 34
+
+
+def _load_fields() -> frozenset[str]:
+    import dataclasses
+
+    from cauto_opt.model.design import DESIGN_PARTS
+
+    return frozenset(f.name for f in dataclasses.fields(DESIGN_PARTS["payload"]))
+
+
+#: Design keys that are loads or operating conditions (what the torso carries), not design choices.
+LOAD_FIELDS = _load_fields()
+
+
+def is_load_sweep(study: Study) -> bool:
+    """True when every variable of ``study`` is a load or operating condition (:data:`LOAD_FIELDS`:
+    the carried mass, its centre of mass and inertia): the study sweeps what the torso must bear,
+    and no point of it is a "best design"."""
+    return bool(study.variables) and all(v.field.split("[")[0] in LOAD_FIELDS for v in study.variables)
+
+
+def sweep_curve(study: Study) -> bool:
+    """A load sweep of one numeric variable: drawn as curves of its metrics (:func:`plot_sweep`)."""
+    return is_load_sweep(study) and len(study.variables) == 1 and not study.variables[0].categorical
+
+
+def role_name(study: Study, role: str) -> str:
+    """What the report calls a chosen design: ``"baseline"`` or ``"best"``; in a load sweep
+    (:func:`is_load_sweep`) the point the objectives rank first is not a design choice and is
+    called ``"first-ranked sweep point"``."""
+    if role == "best" and is_load_sweep(study):
+        return "first-ranked sweep point"
+    return role
+
+
+def best_phrase(study: Study) -> str:
+    """``"best design"``, or in a load sweep ``"first-ranked sweep point"`` (:func:`role_name`)."""
+    return role_name(study, "best") if is_load_sweep(study) else "best design"
 
 
 def save_figure(fig: Any, directory: Path, stem: str) -> Path:
@@ -96,7 +142,7 @@ def plot_sensitivity(study: Study, res: StudyResults, directory: Path) -> Path:
             ax.scatter(x[~feas], y[~feas], s=18, facecolor="none", edgecolor="tab:gray", label="violates a constraint")
         if res.baseline is not None and res.baseline.result.status is Status.OK:
             ax.scatter([_axis_value(var, res.baseline.values[var.field])], _metric_values([res.baseline], metric), **_BASELINE_STYLE)
-        if res.best is not None:
+        if res.best is not None and not is_load_sweep(study):
             ax.scatter([_axis_value(var, res.best.values[var.field])], _metric_values([res.best], metric), **_BEST_STYLE)
         _choice_ticks(ax, var)
         ax.set_xlabel(key_heading(var.field))
@@ -106,6 +152,45 @@ def plot_sensitivity(study: Study, res: StudyResults, directory: Path) -> Path:
     fig.suptitle(textwrap.fill(f"Sensitivity of the {METRICS[metric].label} to each design variable", 12 * nvar + 36), fontsize=10)
     fig.tight_layout()
     return save_figure(fig, directory, "sensitivity")
+
+
+def sweep_metrics(study: Study) -> list[Metric]:
+    """The metrics a load sweep shows against its variable: objectives, then constraints."""
+    return list(dict.fromkeys([o.metric for o in study.objectives] + [c.metric for c in study.constraints]))
+
+
+def plot_sweep(study: Study, res: StudyResults, directory: Path) -> Path | None:
+    """A load sweep of one numeric variable: each objective and constraint metric against the swept
+    load (sweep points joined in order; hollow where a constraint is violated; the baseline as a
+    star), no "best" marked. None for any other study."""
+    if not sweep_curve(study):
+        return None
+    var = study.variables[0]
+    metrics = sweep_metrics(study)
+    rows = [(e, f) for e, f in zip(res.evaluations, res.feasible, strict=True)
+            if e.result.status is Status.OK and e.task.kind is not TaskKind.BASELINE and var.field in e.values]  # fmt: skip
+    rows.sort(key=lambda t: float(t[0].values[var.field]))
+    if not rows:
+        return None
+    x = np.array([float(e.values[var.field]) for e, _ in rows])
+    feas = np.array([f for _, f in rows], bool)
+    fig, axes = plt.subplots(1, len(metrics), figsize=(max(4.4 * len(metrics), 5.0), 3.8), squeeze=False)
+    for ax, m in zip(axes[0], metrics, strict=True):
+        y = _metric_values([e for e, _ in rows], m)
+        ax.plot(x, y, "-", color="tab:blue", lw=1.0)
+        if feas.any():
+            ax.scatter(x[feas], y[feas], s=20, color="tab:blue", zorder=3, label="sweep point")
+        if (~feas).any():
+            ax.scatter(x[~feas], y[~feas], s=20, facecolor="white", edgecolor="tab:blue", zorder=3, label="violates a constraint")
+        if res.baseline is not None and res.baseline.result.status is Status.OK and var.field in res.baseline.values:
+            ax.scatter([float(res.baseline.values[var.field])], _metric_values([res.baseline], m), **_BASELINE_STYLE)
+        ax.set_xlabel(key_heading(var.field))
+        ax.set_ylabel(_axis_label(m))
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=7, loc="best")
+    fig.suptitle(f"The study's metrics against the swept {key_heading(var.field)} (a load, not a design choice)", fontsize=10)
+    fig.tight_layout()
+    return save_figure(fig, directory, "sweep")
 
 
 def plot_pareto(study: Study, res: StudyResults, directory: Path) -> Path:
@@ -129,7 +214,7 @@ def plot_pareto(study: Study, res: StudyResults, directory: Path) -> Path:
     return save_figure(fig, directory, "pareto")
 
 
-def plot_workspace_maps(res: StudyResults, directory: Path) -> Path:
+def plot_workspace_maps(res: StudyResults, directory: Path, study: Study | None = None) -> Path:
     """Polar map of the largest bending angle per direction: baseline and best design.
 
     Geometric limit (tendon lengths, bending limit) solid; the wrench-feasible limit dashed when the
@@ -138,7 +223,8 @@ def plot_workspace_maps(res: StudyResults, directory: Path) -> Path:
     """
     fig = plt.figure(figsize=(6.0, 5.5))
     ax = fig.add_subplot(projection="polar")
-    for ev, label, color in ((res.baseline, "baseline", "tab:orange"), (res.best, "best", "tab:red")):
+    best = "best" if study is None else role_name(study, "best")
+    for ev, label, color in ((res.baseline, "baseline", "tab:orange"), (res.best, best, "tab:red")):
         if ev is None or ev.result.status is not Status.OK:
             continue
         prof = ev.result.profiles
@@ -149,6 +235,7 @@ def plot_workspace_maps(res: StudyResults, directory: Path) -> Path:
             wphi = np.asarray(prof.get("wrench_phi_rad", phi), float)
             ax.plot(wphi, np.degrees(np.asarray(prof["wrench_theta_rad"], float)), "--", color=color, label=f"{label}: wrench-feasible")
     ax.set_title("Largest bending angle θ per direction [deg] (angle: direction φ)")
+    tidy_polar_axis(ax, labelsize=8)
     ax.legend(fontsize=7, loc="lower left", bbox_to_anchor=(-0.15, -0.15))
     fig.tight_layout()
     return save_figure(fig, directory, "workspace_map")
@@ -175,7 +262,7 @@ def plot_grid_heatmap(study: Study, res: StudyResults, directory: Path) -> Path 
     mesh = ax.pcolormesh(xa, xb, z, shading="nearest", cmap="viridis")
     ib, ia = np.nonzero(~mask & np.isfinite(z))
     ax.scatter(xa[ia], xb[ib], marker="x", color="w", s=14, label="violates a constraint")
-    if res.best is not None:
+    if res.best is not None and not is_load_sweep(study):
         ax.scatter([_axis_value(va, res.best.values[va.field])], [_axis_value(vb, res.best.values[vb.field])], **_BEST_STYLE)
     fig.colorbar(mesh, ax=ax, label=_axis_label(metric))
     _choice_ticks(ax, va, "x")

@@ -19,6 +19,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from cauto_opt.analysis.wrench.plots import tidy_polar_axis  # noqa: E402
 from cauto_opt.report.figures import save_figure  # noqa: E402
 from cauto_opt.report.text import UnicodeLogFormatter, mpl_text  # noqa: E402
 from cauto_opt.study.schema import Extra  # noqa: E402
@@ -135,6 +136,7 @@ def _plot_calibration_border(cal: Mapping[str, Any], fig_dir: Path) -> Path | No
         name = cal["assumed_design"] if k == "assumed" else cal["design"]
         ax.plot(ph[c], th[c], color=color, ls=ls, lw=1.4, label=f"tension-feasible, {k} ({mpl_text(name)})")
     ax.set_title("Wrench-feasible border: assumed vs calibrated design\n(radius: bending angle θ [deg], angle: direction φ)", fontsize=9)
+    tidy_polar_axis(ax)
     ax.legend(fontsize=7, loc="lower left", bbox_to_anchor=(-0.1, -0.18))
     fig.tight_layout()
     return save_figure(fig, fig_dir, "calibration_border")

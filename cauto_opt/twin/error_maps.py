@@ -302,6 +302,8 @@ def plot_error_map(emap: ErrorMap, out_dir: str | Path, formats: tuple[str, ...]
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from cauto_opt.analysis.wrench.plots import tidy_polar_axis
+
     out = Path(out_dir)
     tt, ff = np.meshgrid(emap.theta_deg, emap.phi_deg, indexing="ij")
     paths: list[Path] = []
@@ -323,8 +325,7 @@ def plot_error_map(emap: ErrorMap, out_dir: str | Path, formats: tuple[str, ...]
                     ax.legend(loc="lower left", fontsize=7, bbox_to_anchor=(-0.15, -0.15))
                 ax.set_ylim(0.0, float(emap.theta_deg[-1]) * 1.08)
                 ax.set_title(f"{m} (N = {emap.vertebra_count}), payload {emap.payloads_kg[c]:g} kg", fontsize=9, pad=16)
-                ax.set_rlabel_position(100.0)
-                ax.tick_params(labelsize=7)
+                tidy_polar_axis(ax)  # radial labels between the spokes of grid points, clear of the border
             if sc is not None:
                 fig.colorbar(sc, ax=list(axes[r]), shrink=0.8, label=f"{stem.replace('_', ' ')} [{unit}]")
         fig.suptitle(f"Project models vs the MuJoCo twin: {stem.replace('_', ' ')} (radius: bending θ [deg], angle: direction φ)", fontsize=10)

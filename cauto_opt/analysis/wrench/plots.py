@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,14 +36,18 @@ from cauto_opt.errors import InputError  # noqa: E402
 __all__ = [
     "BindingRun",
     "MapQuantity",
+    "binding_family",
     "binding_label",
     "binding_legend_handles",
     "binding_styles",
     "binding_summary",
     "draw_binding_polar",
     "load_case_text",
+    "map_difference",
     "plot_binding_limits",
+    "plot_wrench_map_comparison",
     "plot_wrench_maps",
+    "tidy_polar_axis",
 ]
 
 _DPI = 150
@@ -55,6 +59,28 @@ _FEASIBLE_COLOUR = "tab:red"
 #: Colours of the yes/no feasibility map: (not feasible, feasible).
 _YES_NO_COLOURS = ("#d95f02", "#1b9e77")
 _POLAR_AXES = "(radius: bending angle θ [deg]; angle: direction φ)"
+
+
+#: Where the radial tick labels of a polar map sit: between the 45 and 90 deg spokes.
+_RLABEL_ANGLE_DEG = 67.5
+#: Radial ticks are labelled up to this fraction of the radius (clear of the border curves).
+_RLABEL_MAX = 0.82
+
+
+def tidy_polar_axis(ax: Any, labelsize: float = 7, n_ticks: int = 4, angle_deg: float = _RLABEL_ANGLE_DEG) -> None:
+    """Readable radial ticks on a polar axis (call after its radius is set): at most ``n_ticks``
+    round values, none near the outer border (where the workspace and feasibility borders run),
+    labelled between two spokes on a light box so that grid circles and heat maps do not hide them."""
+    r0, r1 = ax.get_ylim()
+    ticks = MaxNLocator(nbins=n_ticks, steps=[1, 2, 2.5, 5, 10]).tick_values(r0, r1)
+    ticks = [float(t) for t in ticks if r0 < t <= r0 + _RLABEL_MAX * (r1 - r0)]
+    if ticks:
+        ax.set_yticks(ticks)
+    ax.set_ylim(r0, r1)
+    ax.set_rlabel_position(angle_deg)
+    ax.tick_params(labelsize=labelsize)
+    for lab in ax.get_yticklabels():
+        lab.set_bbox({"boxstyle": "round,pad=0.15", "facecolor": "white", "edgecolor": "none", "alpha": 0.8})
 
 
 class MapQuantity(enum.Enum):
@@ -113,6 +139,60 @@ def _signed_ticks(vmin: float, vmax: float) -> np.ndarray:
     return ticks
 
 
+@dataclass(frozen=True)
+class _MapGeometry:
+    """Polar cell edges and the boundary curves of one map (degrees, closed over φ)."""
+
+    r_edges: np.ndarray
+    p_edges: np.ndarray
+    phi_closed: np.ndarray
+    geo: np.ndarray
+    feas: np.ndarray
+
+    @staticmethod
+    def of(ws: WrenchWorkspace) -> _MapGeometry:
+        m = ws.map
+        return _MapGeometry(
+            r_edges=_edges(np.degrees(m.theta_rad), low=0.0),
+            p_edges=_edges(m.phi_rad),
+            phi_closed=np.concatenate([m.phi_rad, m.phi_rad[:1] + 2.0 * np.pi]),
+            geo=np.degrees(np.concatenate([m.geometric_theta_max_rad, m.geometric_theta_max_rad[:1]])),
+            feas=np.degrees(np.concatenate([ws.theta_feasible_per_direction_rad, ws.theta_feasible_per_direction_rad[:1]])),
+        )
+
+    @property
+    def rmax(self) -> float:
+        return _RADIUS_PAD * float(max(self.r_edges[-1], np.nanmax(self.geo)))
+
+
+def _scale(q: MapQuantity, finite: np.ndarray) -> tuple[Any, dict[str, Any], np.ndarray | None]:
+    """Colour map, norm keywords and colour-bar ticks of ``q`` over the values ``finite``."""
+    cmap: Any = _LABELS[q][1]
+    if q is MapQuantity.FEASIBLE:  # yes/no: two colours and a legend, no continuous scale
+        return ListedColormap(list(_YES_NO_COLOURS)), {"norm": BoundaryNorm([-0.5, 0.5, 1.5], 2)}, None
+    if q is MapQuantity.CAPACITY_MARGIN and finite.size and finite.min() < 0.0 < finite.max():
+        vmin, vmax = float(finite.min()), float(finite.max())
+        return _DIVERGING, {"norm": TwoSlopeNorm(vcenter=0.0, vmin=vmin, vmax=vmax)}, _signed_ticks(vmin, vmax)
+    if finite.size:
+        return cmap, {"vmin": float(finite.min()), "vmax": float(finite.max())}, None
+    return cmap, {}, None
+
+
+def _draw_map(ax: Any, g: _MapGeometry, vals: np.ndarray, cmap: Any, kw: Mapping[str, Any], dark_lines: bool,
+              rmax: float | None = None) -> Any:  # fmt: skip
+    """One polar heat map with the geometric (solid) and wrench-feasible (dashed) borders."""
+    mesh = ax.pcolormesh(g.p_edges, g.r_edges, vals, cmap=cmap, shading="flat", rasterized=True, **kw)
+    ax.plot(g.phi_closed, g.geo, "k-", lw=1.8, label="geometric-workspace boundary")
+    ax.plot(g.phi_closed, g.feas, "--", color="k" if dark_lines else _FEASIBLE_COLOUR, lw=1.8, label="wrench-feasible boundary")
+    ax.set_rmax(g.rmax if rmax is None else rmax)
+    tidy_polar_axis(ax)
+    return mesh
+
+
+#: Room between a polar map and its colour bar (fraction of the axes), so the "0°" label stays clear.
+_COLORBAR_PAD = 0.12
+
+
 def plot_wrench_maps(ws: WrenchWorkspace, directory: str | Path, title: str = "") -> list[Path]:
     """Draw every :class:`MapQuantity` as a polar heat map; write ``wrench_<quantity>.png`` and ``.svg``.
 
@@ -130,42 +210,23 @@ def plot_wrench_maps(ws: WrenchWorkspace, directory: str | Path, title: str = ""
         The files written.
     """
     out = Path(directory)
-    m = ws.map
-    th_deg = np.degrees(m.theta_rad)
-    r_edges = _edges(th_deg, low=0.0)
-    p_edges = _edges(m.phi_rad)
-    phi_closed = np.concatenate([m.phi_rad, m.phi_rad[:1] + 2.0 * np.pi])
-    geo = np.degrees(np.concatenate([m.geometric_theta_max_rad, m.geometric_theta_max_rad[:1]]))
-    feas = np.degrees(np.concatenate([ws.theta_feasible_per_direction_rad, ws.theta_feasible_per_direction_rad[:1]]))
-    loads = load_case_text([lc.name for lc in m.load_cases])
+    g = _MapGeometry.of(ws)
+    loads = load_case_text([lc.name for lc in ws.map.load_cases])
     paths: list[Path] = []
     for q in MapQuantity:
-        label, cmap = _LABELS[q]
-        fig = plt.figure(figsize=(6.4, 5.8))
+        label = _LABELS[q][0]
+        fig = plt.figure(figsize=(6.8, 5.8))
         ax = fig.add_subplot(projection="polar")
         vals = _values(ws, q)
-        kw: dict[str, Any] = {}
-        ticks = None
-        finite = vals[np.isfinite(vals)]
-        if q is MapQuantity.FEASIBLE:  # yes/no: two colours and a legend, no continuous scale
-            cmap = ListedColormap(list(_YES_NO_COLOURS))
-            kw = {"norm": BoundaryNorm([-0.5, 0.5, 1.5], 2)}
-        elif q is MapQuantity.CAPACITY_MARGIN and finite.size and finite.min() < 0.0 < finite.max():
-            kw = {"norm": TwoSlopeNorm(vcenter=0.0, vmin=float(finite.min()), vmax=float(finite.max()))}
-            ticks = _signed_ticks(float(finite.min()), float(finite.max()))
-            cmap = _DIVERGING
-        mesh = ax.pcolormesh(p_edges, r_edges, vals, cmap=cmap, shading="flat", rasterized=True, **kw)
-        ax.plot(phi_closed, geo, "k-", lw=1.8, label="geometric-workspace boundary")
-        on_red = q is MapQuantity.FEASIBLE or cmap == _DIVERGING  # a red dashed line would vanish there
-        ax.plot(phi_closed, feas, "--", color="k" if on_red else _FEASIBLE_COLOUR, lw=1.8, label="wrench-feasible boundary")
-        ax.set_rmax(_RADIUS_PAD * float(max(r_edges[-1], np.max(geo))))
+        cmap, kw, ticks = _scale(q, vals[np.isfinite(vals)])
+        mesh = _draw_map(ax, g, vals, cmap, kw, dark_lines=q is MapQuantity.FEASIBLE or cmap == _DIVERGING)
         ax.set_title(f"{title}{label}\n{loads}\n{_POLAR_AXES}", fontsize=8)
         handles, _ = ax.get_legend_handles_labels()
         if q is MapQuantity.FEASIBLE:
             handles += [Patch(color=_YES_NO_COLOURS[1], label="feasible (every load case held)"),
                         Patch(color=_YES_NO_COLOURS[0], label="not feasible (some load case not held)")]  # fmt: skip
         else:
-            cb = fig.colorbar(mesh, ax=ax, shrink=0.8, label=label)
+            cb = fig.colorbar(mesh, ax=ax, shrink=0.8, pad=_COLORBAR_PAD, label=label)
             if ticks is not None:
                 cb.set_ticks(ticks)
         ax.legend(handles=handles, loc="lower left", bbox_to_anchor=(-0.15, -0.2), fontsize=7)
@@ -177,36 +238,154 @@ def plot_wrench_maps(ws: WrenchWorkspace, directory: str | Path, title: str = ""
     return paths
 
 
+#: Largest difference between two maps (fraction of the first map's value range) drawn as "near identical".
+NEAR_IDENTICAL = 0.02
+
+
+def map_difference(a: WrenchWorkspace, b: WrenchWorkspace, q: MapQuantity) -> np.ndarray | None:
+    """``q`` of ``b`` minus that of ``a`` per cell (NaN outside either workspace); None when the two
+    maps are not on the same pose grid."""
+    ma, mb = a.map, b.map
+    if ma.theta_rad.shape != mb.theta_rad.shape or ma.phi_rad.shape != mb.phi_rad.shape:
+        return None
+    if not (np.allclose(ma.theta_rad, mb.theta_rad) and np.allclose(ma.phi_rad, mb.phi_rad)):
+        return None
+    return _values(b, q) - _values(a, q)
+
+
+def plot_wrench_map_comparison(panels: Sequence[tuple[str, WrenchWorkspace]], quantities: Sequence[MapQuantity],
+                               path: str | Path, title: str = "", difference: bool = True) -> list[Path]:  # fmt: skip
+    """Small multiples: one row per quantity, one column per design in ``panels`` (title, map), one
+    colour bar per row shared by its designs; with ``difference`` and two designs on one pose grid,
+    a last column shows the second minus the first on a scale centred on 0. Writes ``path`` (.png)
+    and its .svg; returns both.
+    """
+    path = Path(path)
+    n = len(panels)
+    diff = difference and n == 2 and all(map_difference(panels[0][1], panels[1][1], q) is not None for q in quantities)
+    cols = n + (1 if diff else 0)
+    geos = [_MapGeometry.of(ws) for _, ws in panels]
+    rmax = max(g.rmax for g in geos)
+    fig, axes = plt.subplots(len(quantities), cols, figsize=(4.0 * cols + 1.6, 4.2 * len(quantities) + 0.9),
+                             subplot_kw={"projection": "polar"}, squeeze=False, layout="constrained")  # fmt: skip
+    loads = load_case_text([lc.name for lc in panels[0][1].map.load_cases])
+    short = [name.split("\n")[0] for name, _ in panels]
+    for r, q in enumerate(quantities):
+        label = _LABELS[q][0]
+        vals = [_values(ws, q) for _, ws in panels]
+        finite = np.concatenate([v[np.isfinite(v)] for v in vals])
+        cmap, kw, ticks = _scale(q, finite)
+        dark = q is MapQuantity.FEASIBLE or cmap == _DIVERGING
+        mesh = None
+        for c, ((name, _), g, v) in enumerate(zip(panels, geos, vals, strict=True)):
+            ax = axes[r][c]
+            mesh = _draw_map(ax, g, v, cmap, kw, dark, rmax=rmax)
+            ax.set_title(f"{name}\n{label}", fontsize=8)
+        if mesh is not None and q is not MapQuantity.FEASIBLE:
+            cb = fig.colorbar(mesh, ax=axes[r][:n], shrink=0.85, pad=0.04, label=label)
+            if ticks is not None:
+                cb.set_ticks(ticks)
+        if diff:
+            ax = axes[r][n]
+            d = map_difference(panels[0][1], panels[1][1], q)
+            span = float(np.nanmax(np.abs(d))) if np.isfinite(d).any() else 0.0
+            spread = float(finite.max() - finite.min()) if finite.size else 0.0
+            lim = span if span > 0.0 else 1.0
+            dmesh = _draw_map(ax, geos[1], d, "PuOr_r", {"vmin": -lim, "vmax": lim}, True, rmax=rmax)
+            same = span <= NEAR_IDENTICAL * spread
+            ax.set_title(f"difference: {short[1]} − {short[0]}\n"
+                         + ("near identical, " if same else "") + f"largest {span:.3g} ({label})", fontsize=8)  # fmt: skip
+            fig.colorbar(dmesh, ax=ax, shrink=0.85, pad=0.04, label=f"difference [{label.split('[')[-1]}" if "[" in label else "difference")
+    handles, _ = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles=handles, loc="outside lower center", ncol=2, fontsize=8)
+    fig.suptitle(f"{title}{loads}\n{_POLAR_AXES}", fontsize=9)
+    paths = []
+    for ext in _FORMATS:
+        p = path.with_suffix(ext)
+        fig.savefig(p, dpi=_DPI, bbox_inches="tight")
+        paths.append(p)
+    plt.close(fig)
+    return paths
+
+
 # ------------------------------------------------------------------------------ binding limits
 
-#: Marker of a label by the kind of its first limit.
-#: Index of grey in tab10 (kept for the bending limit).
-_GREY = 7
-_MARKERS = {"bending limit": "o", "tension max": "^", "tension min": "v", "tendon length max": "s", "tendon length min": "D"}
+#: Colour of each family of limits: one limit kind, or a tie of several kinds (joined with " + ").
+_FAMILY_COLOURS = {
+    "bending limit": "0.55",
+    "tension min": "#1f77b4",
+    "tension max": "#d62728",
+    "tendon length min": "#2ca02c",
+    "tendon length max": "#9467bd",
+    "tension min + tendon length min": "#ff7f0e",
+    "tension min + tendon length max": "#17becf",
+    "tension max + tendon length min": "#8c564b",
+    "tension max + tendon length max": "#e377c2",
+    "tension max + tension min": "#bcbd22",
+}
+#: Colours of the other ties and unknown labels, in order of appearance.
+_SPARE_COLOURS = ("#7f7f00", "#003f5c", "#a05195", "#665191", "#2f4b7c", "#ff6361")
+#: Markers of the members of one family (the tendons differ), in order of frequency; hollow after these.
+_VARIANT_MARKERS = ("o", "^", "s", "D", "v", "P", "X", "*", "h", "<", ">", "p")
 
 
-def _marker(label: str) -> str:
-    first = label.split(" + ")[0].split(",")[0]
-    return _MARKERS.get(first, "X")
+def binding_family(label: str) -> str:
+    """The family of a readable binding label: its limit kinds without the tendons, a tie joined
+    with ``" + "`` (``"tension min, tendons 1, 4 + tendon length min, tendon 3"`` -> ``"tension min
+    + tendon length min"``; ``"bending limit"`` stays)."""
+    kinds = [part.split(",")[0].strip() for part in str(label).split(" + ")]
+    return " + ".join(dict.fromkeys(kinds))
 
 
 def binding_styles(labels: Sequence[str]) -> dict[str, tuple[Any, str]]:
-    """A colour and a marker for each readable label (most frequent first; the same labels get the
-    same styles in every figure drawn with one call's result)."""
+    """A colour and a marker for each readable label: one hue per family (:func:`binding_family`:
+    the limit kind, or a tie of kinds), and per member of a family (which tendons) its own marker
+    and shade of that hue, dark to light; hollow (``marker + "_"``: drawn unfilled) past the list of
+    markers. Ordered by family (bending limit
+    first, then the families with most directions), members by frequency; the same labels get the
+    same styles in every figure drawn with one call's result."""
     counts: dict[str, int] = {}
     for lab in labels:
         counts[lab] = counts.get(lab, 0) + 1
-    order = sorted(counts, key=lambda k: (k != "bending limit", -counts[k], k))
-    palette = [c for i, c in enumerate(plt.get_cmap("tab10").colors) if i != _GREY] + list(plt.get_cmap("Dark2").colors)
+    families: dict[str, list[str]] = {}
+    for lab in counts:
+        families.setdefault(binding_family(lab), []).append(lab)
+    fam_order = sorted(families, key=lambda f: (f != "bending limit", -sum(counts[x] for x in families[f]), f))
     styles: dict[str, tuple[Any, str]] = {}
-    i = 0
-    for lab in order:
-        if lab == "bending limit":
-            styles[lab] = ("0.45", _marker(lab))
-            continue
-        styles[lab] = (palette[i % len(palette)], _marker(lab))
-        i += 1
+    spare = 0
+    for fam in fam_order:
+        colour = _FAMILY_COLOURS.get(fam)
+        if colour is None:
+            colour = _SPARE_COLOURS[spare % len(_SPARE_COLOURS)]
+            spare += 1
+        members = sorted(families[fam], key=lambda k: (-counts[k], k))
+        for i, lab in enumerate(members):
+            marker = _VARIANT_MARKERS[i % len(_VARIANT_MARKERS)]
+            styles[lab] = (_shade(colour, i, len(members)), marker if i < len(_VARIANT_MARKERS) else marker + "_")
     return styles
+
+
+#: Range of the shades of one family: from this much towards black to this much towards white.
+_SHADE_DARK, _SHADE_LIGHT = 0.35, 0.45
+
+
+def _shade(colour: Any, i: int, n: int) -> tuple[float, float, float]:
+    """The ``i``-th of ``n`` shades of ``colour`` (same hue, dark to light; the colour itself for one)."""
+    from matplotlib.colors import to_rgb
+
+    rgb = np.asarray(to_rgb(colour))
+    if n <= 1:
+        return tuple(float(c) for c in rgb)
+    t = -_SHADE_DARK + (_SHADE_DARK + _SHADE_LIGHT) * i / (n - 1)
+    out = rgb * (1.0 + t) if t < 0 else rgb + (1.0 - rgb) * t
+    return tuple(float(c) for c in np.clip(out, 0.0, 1.0))
+
+
+def _marker_kw(colour: Any, marker: str) -> dict[str, Any]:
+    """Scatter keywords of a binding style (a trailing ``_`` marks a hollow marker)."""
+    if marker.endswith("_"):
+        return {"marker": marker[:-1], "facecolor": "white", "edgecolor": colour, "linewidth": 1.2}
+    return {"marker": marker, "color": colour, "edgecolor": "k", "linewidth": 0.3}
 
 
 def draw_binding_polar(
@@ -252,11 +431,11 @@ def draw_binding_polar(
     for lab, (colour, marker) in styles.items():
         sel = labels == lab
         if sel.any():
-            ax.scatter(phi[sel], th[sel], s=22, color=colour, marker=marker, edgecolor="k", linewidth=0.3, zorder=3)
+            ax.scatter(phi[sel], th[sel], s=30, zorder=3, **_marker_kw(colour, marker))
     rmax = max([float(np.nanmax(th)) if th.size else 1.0]
                + ([math.degrees(bending_limit_rad)] if bending_limit_rad is not None else []))  # fmt: skip
     ax.set_rmax(_RADIUS_PAD * rmax)
-    ax.tick_params(labelsize=7)
+    tidy_polar_axis(ax, labelsize=7)
 
 
 def binding_legend_handles(styles: dict[str, tuple[Any, str]], present: Sequence[str], bending_limit: bool = True,
@@ -270,10 +449,22 @@ def binding_legend_handles(styles: dict[str, tuple[Any, str]], present: Sequence
         out.append(Line2D([], [], ls=":", color="0.3", lw=1.0, label="bending limit"))
     if geometric:
         out.append(Line2D([], [], color="0.65", lw=1.0, label="geometric boundary (dl = 0)"))
+    members: dict[str, int] = {}
+    for lab in styles:
+        if lab in shown:
+            members[binding_family(lab)] = members.get(binding_family(lab), 0) + 1
+    family = None
     for lab, (colour, marker) in styles.items():
         if lab in shown:
-            out.append(Line2D([], [], ls="", marker=marker, color=colour, markeredgecolor="k", markeredgewidth=0.3,
-                              label=f"stops at: {lab}"))  # fmt: skip
+            fam = binding_family(lab)
+            if fam != family and members[fam] > 1:  # a heading entry per family of several members
+                tie = ", binding together" if " + " in fam else ""
+                out.append(Patch(facecolor=styles[lab][0], edgecolor="none", label=f"{fam}{tie} (shade and marker: which tendons)"))
+            family = fam
+            hollow = marker.endswith("_")
+            out.append(Line2D([], [], ls="", marker=marker.rstrip("_"), markersize=6, color=colour,
+                              markerfacecolor="white" if hollow else colour, markeredgecolor=colour if hollow else "k",
+                              markeredgewidth=1.2 if hollow else 0.3, label=f"stops at: {lab}"))  # fmt: skip
     return out
 
 
@@ -300,14 +491,13 @@ def plot_binding_limits(ws: WrenchWorkspace, directory: str | Path, title: str =
     m = ws.map
     readable = [binding_label(b) for b in ws.binding_per_direction]
     styles = binding_styles(readable)
-    fig = plt.figure(figsize=(6.6, 6.6))
+    fig = plt.figure(figsize=(6.6, 6.6), layout="constrained")
     ax = fig.add_subplot(projection="polar")
     draw_binding_polar(ax, m.phi_rad, ws.theta_feasible_per_direction_rad, ws.binding_per_direction, styles,
                        bending_limit_rad=float(m.theta_rad[-1]), geometric_theta_rad=m.geometric_theta_max_rad)  # fmt: skip
     loads = load_case_text([lc.name for lc in m.load_cases])
     ax.set_title(f"{title}binding limit per direction\n{loads}\n{_POLAR_AXES}", fontsize=8)
-    fig.legend(handles=binding_legend_handles(styles, readable), loc="lower center", fontsize=7, ncol=2,
-               bbox_to_anchor=(0.5, -0.02 - 0.018 * math.ceil(len(styles) / 2)))  # fmt: skip
+    fig.legend(handles=binding_legend_handles(styles, readable), loc="outside lower center", fontsize=7, ncol=2)
     paths = []
     for ext in _FORMATS:
         p = out / f"wrench_binding{ext}"
