@@ -256,3 +256,75 @@ def test_a_first_compile_says_so_on_stderr(tmp_path, monkeypatch, capsys):
         assert "compiling" not in capsys.readouterr().err
     finally:
         cc.clear_memo()
+
+
+# ------------------------------------------------------------------------------------------ trajectory and stream
+
+#: What ``cauto-opt trajectory`` shows of its steps (without --pretension-n: inside the pretension search).
+_TRAJECTORY_PHASES = ("loading the planner", "pretension search: servo command map at",
+                      "pretension search: shaper design", "pretension search: planning the path",
+                      "pretension search: inverse statics at every sample",
+                      "pretension search: limit and closed-loop checks", "pretension search: tension forecast at",
+                      "writing ")  # fmt: skip
+
+
+@pytest.fixture
+def short_path(tmp_path):
+    p = tmp_path / "wp.csv"
+    p.write_text("theta_deg,phi_deg\n0,0\n2,0\n")
+    return p
+
+
+def test_trajectory_shows_its_phases_on_stderr_and_json_on_stdout(short_path, tmp_path, monkeypatch, capsys):
+    from cauto_opt.cli.main import main
+
+    monkeypatch.setenv("CAUTO_OPT_PROGRESS", "1")
+    out_csv = tmp_path / "out.csv"
+    rc = main(["trajectory", "--path", str(short_path), "--shaping", "none", "--csv", str(out_csv), "--json"])
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err
+    data = json.loads(captured.out)  # stdout is the summary alone
+    assert data["csv"] == str(out_csv) and out_csv.is_file()
+    lines = captured.err.splitlines()
+    for phase in _TRAJECTORY_PHASES:
+        assert any(ln.startswith(phase) for ln in lines), (phase, captured.err)
+    assert lines[-1].startswith("writing " + str(out_csv) + ": ")  # the last step
+    assert any(ln.startswith("pretension search: ") and ln.endswith(" s") and ln.count(":") == 1 for ln in lines)
+    # a given pretension: no search, the same steps
+    rc = main(["trajectory", "--path", str(short_path), "--shaping", "none", "--pretension-n", "8", "--json"])
+    captured = capsys.readouterr()
+    assert rc == 0 and json.loads(captured.out)["tension_forecast"]["pretension_choice"] == "given (--pretension-n)"
+    assert "pretension search" not in captured.err and "writing" not in captured.err  # no search, nothing written
+    for phase in ("servo command map at 8 N", "shaper design", "planning the path", "tension forecast while moving"):
+        assert any(ln.startswith(phase) for ln in captured.err.splitlines()), (phase, captured.err)
+
+
+def test_trajectory_is_quiet_off_a_terminal(short_path, monkeypatch, capsys):
+    from cauto_opt.cli.main import main
+
+    monkeypatch.delenv("CAUTO_OPT_PROGRESS", raising=False)
+    assert main(["trajectory", "--path", str(short_path), "--shaping", "none", "--pretension-n", "8", "--json"]) == 0
+    captured = capsys.readouterr()
+    json.loads(captured.out)
+    assert captured.err == ""
+
+
+def test_stream_shows_its_pre_planning_on_stderr(tmp_path, monkeypatch, capsys):
+    from cauto_opt.cli.main import main
+
+    monkeypatch.setenv("CAUTO_OPT_PROGRESS", "1")
+    stick = tmp_path / "stick.csv"
+    stick.write_text("time_s,x,y\n0,0,0\n0.3,0.5,0\n0.6,0,0\n")
+    rc = main(["stream", "--port", "sim", "--sim", "python", "--joystick", str(stick), "--no-realtime",
+               "--shaping", "none", "--json"])  # fmt: skip
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err
+    assert json.loads(captured.out)["link_status"] == "completed"
+    lines = captured.err.splitlines()
+    for phase in ("loading the planner", "starting the simulated board", "servo command map", "shaper design",
+                  "limit and closed-loop checks of what was sent"):
+        assert any(ln.startswith(phase + ": ") or ln.startswith(phase + " ") for ln in lines), (phase, captured.err)
+    # in the order they run, the checks after the stream
+    order = [next(i for i, ln in enumerate(lines) if ln.startswith(p)) for p in
+             ("loading the planner", "starting the simulated board", "servo command map", "shaper design", "limit and")]
+    assert order == sorted(order)

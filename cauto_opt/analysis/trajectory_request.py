@@ -19,6 +19,7 @@ from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING, Any
 
 from cauto_opt.errors import InputError
+from cauto_opt.progress import NO_PHASES, Phases
 
 if TYPE_CHECKING:  # the planner is imported where it is used: the CLI reads the defaults at start-up
     from cauto_opt.analysis.trajectory import (
@@ -197,8 +198,15 @@ class RequestedPlan:
         return out
 
 
-def plan_request(design: Design, request: TrajectoryRequest = DEFAULT_REQUEST, waypoints: WaypointPath | None = None) -> RequestedPlan:
+def plan_request(design: Design, request: TrajectoryRequest = DEFAULT_REQUEST, waypoints: WaypointPath | None = None,
+                 phases: Phases = NO_PHASES) -> RequestedPlan:
     """Plan ``waypoints`` (None: the paper's experiment path) as ``cauto-opt trajectory`` does.
+
+    ``phases`` times (and shows) the steps: with the pretension chosen per plan all of them inside
+    ``pretension_search``, once per pretension tried: ``commands`` (the servo command map),
+    ``shaping`` (the shaper, at the model's mode where the plan stops), ``planning``, ``statics``
+    and ``checks`` (:func:`~cauto_opt.analysis.trajectory.planning.plan_waypoints`) and
+    ``forecast`` (the tension forecast while moving).
 
     Raises
     ------
@@ -217,15 +225,21 @@ def plan_request(design: Design, request: TrajectoryRequest = DEFAULT_REQUEST, w
     def make_plan(space: PlanningSpace) -> TrajectoryResult:
         path = experiment_path(space) if waypoints is None else waypoints
         path.check_inside(space)  # names a bad waypoint before the shaper's mode is computed there
-        shapers[id(space)] = sh = request.shaper(space, path.points[-1])
-        return plan_waypoints(space, path, settings, sh)
+        with phases.phase("shaping", "shaper design (the mode where the plan stops)"):
+            shapers[id(space)] = sh = request.shaper(space, path.points[-1])
+        return plan_waypoints(space, path, settings, sh, phases=phases)
 
     if request.pretension_N is None:
-        taut = plan_taut(design, make_plan, request.statics())
+        with phases.phase("pretension_search", "pretension search"):
+            taut = plan_taut(design, make_plan, request.statics(), phases=phases)
         return RequestedPlan(request, taut.result, taut.space, shapers[id(taut.space)], taut.summary())
-    space = planning_space(design, request.statics())
+    with phases.phase("commands", f"servo command map at {request.pretension_N:.4g} N"):
+        space = planning_space(design, request.statics())
     result = make_plan(space)
-    fc = forecast_tensions(result.trajectory) if np.all(np.isfinite(result.trajectory.servo_angles_rad)) else None
+    fc = None
+    if np.all(np.isfinite(result.trajectory.servo_angles_rad)):
+        with phases.phase("forecast", "tension forecast while moving"):
+            fc = forecast_tensions(result.trajectory)
     forecast: dict[str, Any] = fc.summary(design) if fc is not None else {}
     forecast["pretension_choice"] = "given (--pretension-n)"
     if fc is not None and fc.min_N < fc.floor_N(design):

@@ -219,8 +219,13 @@ def _stop_on_sigint(live):
 
 
 def run(args: argparse.Namespace) -> int:
-    from cauto_opt.analysis.trajectory.planning import PlannerSettings
+    from cauto_opt.progress import Phases
 
+    # the steps before streaming are shown on stderr while they run (on a terminal, or
+    # CAUTO_OPT_PROGRESS=1); stdout stays the summary alone
+    phases = Phases()
+    with phases.phase("loading", "loading the planner"):
+        from cauto_opt.analysis.trajectory.planning import PlannerSettings
     design = design_from_args(args)
     settings = PlannerSettings(rate_hz=args.rate, speed_fraction=args.speed_fraction)  # validates both
     from cauto_opt.analysis.trajectory.joystick import StickFilter
@@ -236,14 +241,15 @@ def run(args: argparse.Namespace) -> int:
             stack.callback(live.close)
         # 2. the port (and a simulated board behind it), before any planning
         if isinstance(args.port, SimPort):
-            device, described = _start_sim(args.sim, stack)
+            with phases.phase("board", "starting the simulated board"):
+                device, described = _start_sim(args.sim, stack)
         else:
             device, described = args.port, {"port": args.port}
         port = _open_serial(device, args.baud, args.ack_timeout)
         stack.callback(port.close)
         joystick["filter_hz"] = stick_filter.cutoff_hz
         return _plan_and_stream(args, design, settings, port, sticks, live, stick_filter,
-                                {**described, "joystick": joystick})
+                                {**described, "joystick": joystick}, phases)
 
 
 def print_summary(summary: dict, planner: str | None = None) -> None:
@@ -272,12 +278,13 @@ def print_summary(summary: dict, planner: str | None = None) -> None:
     emit(argparse.Namespace(json=False), {}, rows)
 
 
-def _plan_and_stream(args, design, settings, port, sticks, live, stick_filter, described) -> int:
+def _plan_and_stream(args, design, settings, port, sticks, live, stick_filter, described, phases) -> int:
     from cauto_opt.analysis.trajectory import JoystickMapping, check_trajectory, planning_space
     from cauto_opt.drive.live import JoystickStream
     from cauto_opt.drive.serial_link import CommandLimits, LinkSettings, LinkStatus, ServoLink, stream_commands
 
-    space = planning_space(design, statics_from_args(args))  # fits and verifies the statics map (start-up)
+    with phases.phase("commands", "servo command map (inverse statics fit)"):
+        space = planning_space(design, statics_from_args(args))  # fits and verifies the statics map (start-up)
     mapping = JoystickMapping(space, dead_zone=args.dead_zone)
     link_settings = LinkSettings(baudrate=args.baud, ack_timeout_s=args.ack_timeout)
     period = 1.0 / settings.rate_hz
@@ -285,11 +292,14 @@ def _plan_and_stream(args, design, settings, port, sticks, live, stick_filter, d
     filtered = sticks if stick_filter.alpha == 1.0 else stick_filter.apply(sticks)
     source = JoystickStream(mapping, filtered, settings.rate_hz, settings.speed_fraction)
     # joystick targets move anywhere: the shaper is designed at the straight pose
-    shaper = shaper_from_args(args, space, (0.0, 0.0), settings.rate_hz)
+    with phases.phase("shaping", "shaper design (the mode at the straight pose)"):
+        shaper = shaper_from_args(args, space, (0.0, 0.0), settings.rate_hz)
     source.planner.set_shaper(shaper)
-    with _stop_on_sigint(live):
+    # not shown: no redrawing thread beside the real-time loop
+    with _stop_on_sigint(live), phases.phase("streaming", show=False):
         report = stream_commands(link, source, period, realtime=not args.no_realtime)
-    checks = check_trajectory(source.sampled(), check_tensions=True)  # incl. the closed loop of what was sent
+    with phases.phase("checks", "limit and closed-loop checks of what was sent"):
+        checks = check_trajectory(source.sampled(), check_tensions=True)  # incl. the closed loop of what was sent
     if live is not None:
         described["joystick"].update(end=live.end_reason, frames=live.decoder.frames, dropped=live.decoder.dropped)
     summary = {

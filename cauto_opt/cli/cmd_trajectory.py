@@ -133,20 +133,26 @@ def resolve_deprecated_json(args: argparse.Namespace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from cauto_opt.analysis.trajectory.files import read_waypoint_file
-    from cauto_opt.analysis.trajectory_request import plan_request
-    from cauto_opt.drive.formats import (
-        check_output_file,
-        write_joint_trajectory_json,
-        write_servo_csv,
-    )
+    from cauto_opt.progress import Phases
 
     resolve_deprecated_json(args)
+    # each step is shown on stderr while it runs (on a terminal, or CAUTO_OPT_PROGRESS=1); stdout
+    # stays the summary alone
+    phases = Phases()
+    with phases.phase("loading", "loading the planner"):
+        from cauto_opt.analysis.trajectory.files import read_waypoint_file
+        from cauto_opt.analysis.trajectory_request import plan_request
+        from cauto_opt.drive.formats import (
+            check_output_file,
+            write_joint_trajectory_json,
+            write_servo_csv,
+        )
+
+        if args.plot:
+            from cauto_opt.analysis.trajectory.plot import PLOT_SUFFIXES, plot_trajectory
     # every input and output is checked before the (longer) planning and statics checks
     outputs = {"--csv": (args.csv, None), "--ros-json": (args.ros_json, None)}
     if args.plot:
-        from cauto_opt.analysis.trajectory.plot import PLOT_SUFFIXES, plot_trajectory
-
         outputs["--plot"] = (args.plot, PLOT_SUFFIXES)
     for option, (value, suffixes) in outputs.items():
         if value:
@@ -156,20 +162,22 @@ def run(args: argparse.Namespace) -> int:
     waypoints = None if args.path == EXPERIMENT else read_waypoint_file(args.path)
     # without --pretension-n the pretension is chosen per plan: the smallest (from the default on) whose
     # forecast tensions while moving stay above the floor (cauto_opt.analysis.trajectory.tensions)
-    plan = plan_request(design, request, waypoints)
+    plan = plan_request(design, request, waypoints, phases=phases)
     result = plan.result
     summary = plan.summary()
     if not np.all(np.isfinite(result.trajectory.servo_angles_rad)):
         summary["not_written"] = "commands undefined at some samples (inverse statics failed): no command files written"
         args.csv = args.ros_json = None
+    written = [f for f in (args.csv, args.ros_json, args.plot) if f]
     try:
-        if args.csv:
-            summary["csv"] = str(write_servo_csv(args.csv, result.trajectory))
-        if args.ros_json:
-            summary["ros_json"] = str(write_joint_trajectory_json(args.ros_json, result.trajectory))
-        if args.plot:
-            title = f"{design.name}: {args.path} ({summary['status']})"
-            summary["plot"] = str(plot_trajectory(result.trajectory, args.plot, title))
+        with phases.phase("writing", "writing " + ", ".join(written), show=bool(written)):
+            if args.csv:
+                summary["csv"] = str(write_servo_csv(args.csv, result.trajectory))
+            if args.ros_json:
+                summary["ros_json"] = str(write_joint_trajectory_json(args.ros_json, result.trajectory))
+            if args.plot:
+                title = f"{design.name}: {args.path} ({summary['status']})"
+                summary["plot"] = str(plot_trajectory(result.trajectory, args.plot, title))
     except OSError as e:
         raise InputError("output", e.filename, f"a writable file ({e.strerror or e})") from None
     if args.json:

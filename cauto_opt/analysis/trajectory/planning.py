@@ -46,6 +46,7 @@ from cauto_opt.analysis.trajectory.space import DEFAULT_TOL_RAD, PLANNING_DOFS, 
 from cauto_opt.analysis.trajectory.timescale import node_velocities, sample_path, time_scale, with_dwells
 from cauto_opt.errors import InputError
 from cauto_opt.model.kinematics import bending_coordinates_from_configuration
+from cauto_opt.progress import NO_PHASES, Phases
 
 __all__ = [
     "DEFAULT_RATE_HZ",
@@ -263,7 +264,8 @@ def experiment_path(
 
 
 def plan_waypoints(
-    space: PlanningSpace, path: WaypointPath, settings: PlannerSettings | None = None, shaper: Any = None
+    space: PlanningSpace, path: WaypointPath, settings: PlannerSettings | None = None, shaper: Any = None,
+    phases: Phases = NO_PHASES,
 ) -> TrajectoryResult:
     """Plan a jerk-limited trajectory through waypoints, sample it and check it.
 
@@ -276,6 +278,10 @@ def plan_waypoints(
     shaper : Shaper, optional
         Input shaper (:mod:`~cauto_opt.analysis.trajectory.shaping`) convolved with the whole plan;
         the result lasts ``shaper.duration_s`` longer and is checked like any plan.
+    phases : Phases, optional
+        Times (and shows) the steps: ``planning`` (path, time scaling, shaping and the waypoint
+        reach), ``statics`` (the exact inverse statics at every sample), ``checks`` (limits and the
+        closed loop).
 
     Returns
     -------
@@ -292,16 +298,17 @@ def plan_waypoints(
     if not shaped:
         mode = WaypointMiss.SLOW  # nothing is cut: one round, whatever the setting
     choice = ""
-    if mode is WaypointMiss.AUTO:
-        slow = _reaching_plan(space, pts, settings, shaper, dwell, WaypointMiss.SLOW)
-        plan = slow
-        if slow.first_miss:  # the faster of lowering the speed and stopping at the missed waypoints
-            stop = _reaching_plan(space, pts, settings, shaper, dwell, WaypointMiss.STOP)
-            plan = stop if stop.duration_s < slow.duration_s else slow
-            choice = (f" (the shorter plan: {plan.duration_s:.4g} s; slowing down there "
-                      f"{slow.duration_s:.4g} s, stopping there {stop.duration_s:.4g} s)")  # fmt: skip
-    else:
-        plan = _reaching_plan(space, pts, settings, shaper, dwell, mode)
+    with phases.phase("planning", "planning the path"):
+        if mode is WaypointMiss.AUTO:
+            slow = _reaching_plan(space, pts, settings, shaper, dwell, WaypointMiss.SLOW)
+            plan = slow
+            if slow.first_miss:  # the faster of lowering the speed and stopping at the missed waypoints
+                stop = _reaching_plan(space, pts, settings, shaper, dwell, WaypointMiss.STOP)
+                plan = stop if stop.duration_s < slow.duration_s else slow
+                choice = (f" (the shorter plan: {plan.duration_s:.4g} s; slowing down there "
+                          f"{slow.duration_s:.4g} s, stopping there {stop.duration_s:.4g} s)")  # fmt: skip
+        else:
+            plan = _reaching_plan(space, pts, settings, shaper, dwell, mode)
     geom, runs, sampled, reach, first_miss, stops = (
         plan.geom, plan.runs, plan.sampled, plan.reach, plan.first_miss, plan.stops
     )
@@ -329,12 +336,15 @@ def plan_waypoints(
                          f"(tolerance {settings.waypoint_tol_deg:g} deg): " + "; ".join(what) + choice)  # fmt: skip
     elif settings.dwell_s:
         notes.append(f"rests at least {settings.dwell_s:.4g} s at each interior stop")
-    sampled, failed = with_exact_commands(sampled)
+    with phases.phase("statics", "inverse statics at every sample"):
+        sampled, failed = with_exact_commands(sampled)
     if failed:
         notes.append(f"inverse statics failed at {failed} sample(s): commands undefined there")
+    with phases.phase("checks", "limit and closed-loop checks"):
+        checks = check_trajectory(sampled, settings.check_tensions)
     return TrajectoryResult(
         trajectory=sampled,
-        checks=check_trajectory(sampled, settings.check_tensions),
+        checks=checks,
         waypoints=pts,
         pass_velocities=node_velocities(geom, runs)[geom.node_index],
         notes=tuple(notes),

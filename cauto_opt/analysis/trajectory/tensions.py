@@ -54,6 +54,7 @@ from cauto_opt.analysis.trajectory.results import SampledTrajectory, TrajectoryR
 from cauto_opt.analysis.trajectory.space import PlanningSpace, planning_space
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import Design
+from cauto_opt.progress import NO_PHASES, Phases
 
 __all__ = ["FORECAST_STEP_S", "MAX_PRETENSION_STEPS", "MODEL_ERROR", "TENSION_MARGIN_FRACTION", "TautPlan", "TensionForecast", "forecast_tensions", "plan_taut"]
 
@@ -208,12 +209,19 @@ class TautPlan:
         return out
 
 
+def _commands_label(pretension_N: float | None) -> str:
+    """What the ``commands`` phase shows: the servo command map of a pretension (None: the default)."""
+    at = "the default pretension" if pretension_N is None else f"{pretension_N:.4g} N"
+    return f"servo command map at {at}"
+
+
 def plan_taut(
     design: Design,
     make_plan: Callable[[PlanningSpace], TrajectoryResult],
     statics: StaticsSettings | None = None,
     margin_fraction: float = TENSION_MARGIN_FRACTION,
     model_error: float = MODEL_ERROR,
+    phases: Phases = NO_PHASES,
 ) -> TautPlan:
     """Plan with the smallest pretension (not below the default) whose forecast holds the floor.
 
@@ -229,6 +237,10 @@ def plan_taut(
         Floor ``tension_min_N + margin_fraction * swing``; in [0, 10].
     model_error : float
         Relative stiffness and damping error the forecast covers (:func:`forecast_tensions`).
+    phases : Phases, optional
+        Times (and shows) each pretension tried: ``commands`` (its servo command map) and
+        ``forecast`` (its tension forecast), labelled with the pretension; ``make_plan`` may time
+        its own steps on the same phases.
 
     Raises
     ------
@@ -239,7 +251,8 @@ def plan_taut(
     if not (isinstance(margin_fraction, (int, float)) and math.isfinite(margin_fraction) and 0.0 <= margin_fraction <= 10.0):
         raise InputError("margin_fraction", margin_fraction, "a fraction in [0, 10] of the tension swing")
     statics = statics or StaticsSettings()
-    space = planning_space(design, statics)
+    with phases.phase("commands", _commands_label(statics.pretension_N)):
+        space = planning_space(design, statics)
     history: list[tuple[float, float]] = []
     for _ in range(MAX_PRETENSION_STEPS + 1):
         try:
@@ -252,7 +265,8 @@ def plan_taut(
                 f"the pretension of {space.commands.pretension_N:.4g} N that the tension forecast asks for moves the "
                 f"workspace border inside the path ({e}); plan slower (speed fraction) or give the pretension"
             ) from None
-        fc = forecast_tensions(result.trajectory, model_error)
+        with phases.phase("forecast", f"tension forecast at {space.commands.pretension_N:.4g} N"):
+            fc = forecast_tensions(result.trajectory, model_error)
         history.append((fc.pretension_N, fc.min_N))
         floor = fc.floor_N(design, margin_fraction)
         if fc.max_N > design.tension_max_N:
@@ -270,7 +284,8 @@ def plan_taut(
         pre = fc.pretension_N + slope * (floor - fc.min_N) + _RAISE_EXTRA_N
         if pre > design.tension_max_N:
             break
-        space = planning_space(design, StaticsSettings(payload_kg=statics.payload_kg, pretension_N=pre, method=statics.method))
+        with phases.phase("commands", _commands_label(pre)):
+            space = planning_space(design, StaticsSettings(payload_kg=statics.payload_kg, pretension_N=pre, method=statics.method))
     raise PlanningError(
         f"no pretension up to tension_max_N {design.tension_max_N:g} N keeps the forecast tensions above the floor "
         f"(pretension, forecast minimum: {[(round(p, 4), round(m, 4)) for p, m in history]} N)"
