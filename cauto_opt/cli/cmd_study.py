@@ -254,27 +254,92 @@ def check_cmd(args: argparse.Namespace) -> int:
 
 #: Name of the stored summary of a study (as written by the report builder).
 _SUMMARY = "summary.json"
+#: Name of a study's store (:data:`cauto_opt.study.storage.DATABASE_NAME`; the import is deferred).
+_STORE = "study.sqlite"
+#: Design keys that are not values of the design (provenance text, the display name).
+_NOT_DESIGN_VALUES = ("sources", "name")
 
 
 def _summary_of(directory: Path, what: str) -> dict[str, Any]:
+    """The study's summary: its summary.json, or (no report built, e.g. a run with ``--no-report``)
+    the same parts read from its store (:func:`_store_summary`); ``"report"`` says which."""
     path = directory / _SUMMARY
     if not path.is_file():
-        raise InputError(what, str(directory), f"a study results directory holding {_SUMMARY} (run the study, or `study report NAME`)")
+        if (directory / _STORE).is_file():
+            return _store_summary(directory, what)
+        raise InputError(what, str(directory), f"a study results directory holding {_SUMMARY} or {_STORE} (run the study first)")
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise InputError(what, str(path), f"a readable {_SUMMARY} ({e.__class__.__name__})") from None
     if not isinstance(data, dict) or "study" not in data:
         raise InputError(what, str(path), f"a {_SUMMARY} written by cauto-opt study")
-    return data
+    return {**data, "report": True}
+
+
+def _open_store(directory: Path, what: str) -> tuple[Any, list[Any], list[Any]]:
+    """(study as run, its stored evaluations, its runs) from ``directory``'s store."""
+    import sqlite3
+
+    from cauto_opt.study.schema import study_as_stored
+    from cauto_opt.study.storage import StudyStore
+
+    path = directory / _STORE
+    try:
+        with StudyStore.open_existing(path) as store:
+            text = store.get_meta("study_text")
+            if not text:
+                raise InputError(what, str(path), f"a {_STORE} written by cauto-opt study run (it holds no study)")
+            study = study_as_stored(text, store.get_meta("study_name"), store.get_meta("base_design"), src=str(path))
+            return study, store.evaluations(), store.runs()
+    except sqlite3.DatabaseError as e:
+        raise InputError(what, str(path), f"a readable {_STORE} ({e})") from None
+
+
+def _evaluation_record(ev: Any) -> dict[str, Any] | None:
+    """A stored design as summary.json records it: its values and metrics (SI and as displayed)."""
+    if ev is None:
+        return None
+    from cauto_opt.study.metrics import METRICS, Metric
+
+    shown = {}
+    for name, v in ev.result.metrics.items():
+        try:
+            info = METRICS[Metric(name)]
+        except ValueError:
+            continue
+        shown[name] = {"value": v, "display": info.display(v), "unit": info.display_unit, "label": info.label}
+    return {"values": dict(ev.values), "status": ev.result.status.value, "metrics": dict(ev.result.metrics), "metrics_display": shown}
+
+
+def _store_summary(directory: Path, what: str) -> dict[str, Any]:
+    """What :func:`list_cmd` and :func:`compare_cmd` read of a summary, from the study's store: the
+    best and baseline designs by the method's own analysis (as the report builder finds them)."""
+    import datetime as dt
+
+    from cauto_opt.study.methods import analyse
+
+    study, evs, runs = _open_store(directory, what)
+    res = analyse(study, evs)
+    last = max((r.finished_at or r.started_at for r in runs), default=None)
+    return {
+        "study": study.name,
+        "method": study.method.value,
+        "n_evaluations": len(res.evaluations),
+        "n_feasible": int(sum(res.feasible)),
+        "best": _evaluation_record(res.best),
+        "baseline": _evaluation_record(res.baseline),
+        "provenance": {"last_run_utc": None if last is None else dt.datetime.fromtimestamp(last, dt.UTC).isoformat(timespec="seconds")},
+        "report": False,
+    }
 
 
 def _study_dir(name: str, results: str, what: str) -> Path:
     direct = Path(name)
-    if (direct / _SUMMARY).is_file():
+    if (direct / _SUMMARY).is_file() or (direct / _STORE).is_file():
         return direct
     if "/" in name or "\\" in name or name in ("", ".", ".."):
-        raise InputError(what, name, f"a study name under --results or a results directory holding {_SUMMARY}")
+        raise InputError(what, name, f"a study name under --results or a results directory holding {_SUMMARY} or {_STORE}")
     return Path(results) / name
 
 
@@ -283,12 +348,13 @@ def list_cmd(args: argparse.Namespace) -> int:
     if not root.is_dir():
         raise InputError("--results", args.results, "an existing directory")
     rows = []
-    for sub in sorted(p for p in root.iterdir() if p.is_dir() and (p / _SUMMARY).is_file()):
+    for sub in sorted(p for p in root.iterdir() if p.is_dir() and ((p / _SUMMARY).is_file() or (p / _STORE).is_file())):
         try:
             s = _summary_of(sub, "--results")
         except InputError:
-            continue  # a damaged summary is not a study to list
+            continue  # a damaged summary or store is not a study to list
         best = s.get("best") or {}
+        prov = s.get("provenance") or {}
         rows.append({
             "name": sub.name,
             "study": s.get("study"),
@@ -296,7 +362,8 @@ def list_cmd(args: argparse.Namespace) -> int:
             "designs": s.get("n_evaluations"),
             "feasible": s.get("n_feasible"),
             "best": best.get("values"),
-            "date_utc": (s.get("provenance") or {}).get("report_built_utc"),
+            "date_utc": prov.get("report_built_utc") or prov.get("last_run_utc"),
+            "report": s["report"],
         })  # fmt: skip
     if args.json:
         emit(args, {"results": str(root), "studies": rows})
@@ -306,7 +373,8 @@ def list_cmd(args: argparse.Namespace) -> int:
         return 0
     for r in rows:
         best = format_value(r["best"] or {})
-        print(f"{r['name']:<40}  {r['method'] or '-':<8}  {r['designs']!s:>5} designs  best: {best}  {r['date_utc'] or ''}")
+        report = "" if r["report"] else "  no report (cauto-opt study report NAME builds it)"
+        print(f"{r['name']:<40}  {r['method'] or '-':<8}  {r['designs']!s:>5} designs  best: {best}  {r['date_utc'] or ''}{report}")
     return 0
 
 
@@ -325,11 +393,59 @@ def _metrics(entry: dict[str, Any] | None) -> dict[str, dict[str, Any]]:
     return out
 
 
+def _relative(new: Any, ref: Any) -> float | None:
+    """(new - ref) / |ref|, or None when either is not a number or ref is 0 or not finite."""
+    import math
+
+    if not (isinstance(new, (int, float)) and isinstance(ref, (int, float))) or isinstance(new, bool) or isinstance(ref, bool):
+        return None
+    if ref == 0 or not (math.isfinite(ref) and math.isfinite(new)):
+        return None
+    return (new - ref) / abs(ref)
+
+
+def _base_design(directory: Path, what: str) -> dict[str, Any] | None:
+    """The base design a study ran with (from its store), as a design file's keys; None without a store."""
+    if not (directory / _STORE).is_file():
+        return None
+    study, _evs, _runs = _open_store(directory, what)
+    return design_to_dict(study.base)
+
+
+def _same(a: Any, b: Any) -> bool:
+    import math
+
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, float) and isinstance(b, float):
+        return math.isclose(a, b, rel_tol=1e-12, abs_tol=0.0) or (math.isnan(a) and math.isnan(b))
+    return a == b
+
+
+def base_differences(base_a: dict[str, Any], base_b: dict[str, Any]) -> list[dict[str, Any]]:
+    """The design fields whose base values differ: field, value in A, value in B, unit (from the
+    field's name: ``bending_angle_max_deg`` -> deg); provenance text and the design's name left out."""
+    from cauto_opt.report.labels import key_label
+
+    out = []
+    for key in sorted(set(base_a) | set(base_b)):
+        if key in _NOT_DESIGN_VALUES:
+            continue
+        a, b = base_a.get(key), base_b.get(key)
+        if not _same(a, b):
+            out.append({"field": key, "a": a, "b": b, "unit": key_label(key)[1]})
+    return out
+
+
 def compare_cmd(args: argparse.Namespace) -> int:
     if args.out and Path(args.out).suffix.lower() not in (".png", ".svg"):
         raise InputError("--out", args.out, "a .png or .svg file")
     da, db = _study_dir(args.a, args.results, "A"), _study_dir(args.b, args.results, "B")
     sa, sb = _summary_of(da, "A"), _summary_of(db, "B")
+    base_a, base_b = _base_design(da, "A"), _base_design(db, "B")
+    differences = None if base_a is None or base_b is None else base_differences(base_a, base_b)
+    own_baseline = bool(differences)  # different starting designs: each best against its own baseline
+    baselines = {"a": _metrics(sa.get("baseline")), "b": _metrics(sb.get("baseline"))}
     table = []
     for role in ("best", "baseline"):
         ma, mb = _metrics(sa.get(role)), _metrics(sb.get(role))
@@ -337,47 +453,89 @@ def compare_cmd(args: argparse.Namespace) -> int:
             a, b = ma.get(key), mb.get(key)
             va = a["value"] if a else None
             vb = b["value"] if b else None
-            rel = (vb - va) / abs(va) if isinstance(va, (int, float)) and isinstance(vb, (int, float)) and va != 0 else None
-            table.append({"design": role, "metric": key, "label": (a or b)["label"], "unit": (a or b)["unit"], "a": (a or {}).get("display"),
-                          "b": (b or {}).get("display"), "relative_difference": rel})  # fmt: skip
+            row = {"design": role, "metric": key, "label": (a or b)["label"], "unit": (a or b)["unit"], "a": (a or {}).get("display"),
+                   "b": (b or {}).get("display"), "relative_difference": _relative(vb, va)}  # fmt: skip
+            if role == "best":  # the gain of each study's best over its own baseline
+                for side, v in (("a", va), ("b", vb)):
+                    row[f"gain_{side}"] = _relative(v, (baselines[side].get(key) or {}).get("value"))
+            table.append(row)
     # text and figure show each metric's display label and unit (the key's own unit may differ: *_rad shown in deg)
     data = {
-        "a": {"name": da.name, "study": sa.get("study"), "best": (sa.get("best") or {}).get("values")},
-        "b": {"name": db.name, "study": sb.get("study"), "best": (sb.get("best") or {}).get("values")},
+        "a": {"name": da.name, "study": sa.get("study"), "best": (sa.get("best") or {}).get("values"), "report": sa["report"]},
+        "b": {"name": db.name, "study": sb.get("study"), "best": (sb.get("best") or {}).get("values"), "report": sb["report"]},
+        "base_differences": differences,
+        "gains": "each study's best against its own baseline (the base designs differ)" if own_baseline else "B relative to A",
         "metrics": table,
     }
     if args.out:
-        data["figure"] = str(_compare_figure(table, da.name, db.name, Path(args.out)))
+        data["figure"] = str(_compare_figure(table, da.name, db.name, Path(args.out), own_baseline))
     if args.json:
         emit(args, data)
         return 0
     print(f"A = {da.name}   B = {db.name}")
+    if differences is None:
+        missing = " and ".join(n for n, base in ((da.name, base_a), (db.name, base_b)) if base is None)
+        print(f"base designs: not compared ({missing}: no {_STORE})")
+    elif differences:
+        print(f"base designs differ in {len(differences)} field(s):")
+        fw = max(len(d["field"]) for d in differences)
+        for d in differences:
+            print(f"  {d['field']:<{fw}}  A: {format_value(d['a'], d['field'])}  B: {format_value(d['b'], d['field'])}  {d['unit']}".rstrip())
+        print("gains: each study's best against its own baseline (B's values are not relative to A's: the bases differ)")
+    else:
+        print("base designs: the same (B relative to A)")
     print(f"best A: {format_value(data['a']['best'] or {})}   best B: {format_value(data['b']['best'] or {})}")
     width = max((len(r["label"]) for r in table), default=6)
+
+    def pct(v: float | None) -> str:
+        return "-" if v is None else f"{100 * v:+.2f} %"
+
+    if own_baseline:
+        print(f"{'':<8}  {'':<{width}}  {'A':>12}  {'B':>12}  {'':<8}  {'A vs own baseline':>18}  {'B vs own baseline':>18}")
     for r in table:
-        rel = "-" if r["relative_difference"] is None else f"{100 * r['relative_difference']:+.2f} %"
         fa = "-" if r["a"] is None else f"{r['a']:.6g}"
         fb = "-" if r["b"] is None else f"{r['b']:.6g}"
-        print(f"{r['design']:<8}  {r['label']:<{width}}  {fa:>12}  {fb:>12}  {r['unit']:<8}  {rel}")
+        if own_baseline:
+            gains = f"{pct(r.get('gain_a')):>18}  {pct(r.get('gain_b')):>18}" if r["design"] == "best" else ""
+            print(f"{r['design']:<8}  {r['label']:<{width}}  {fa:>12}  {fb:>12}  {r['unit']:<8}  {gains}".rstrip())
+        else:
+            print(f"{r['design']:<8}  {r['label']:<{width}}  {fa:>12}  {fb:>12}  {r['unit']:<8}  {pct(r['relative_difference'])}")
     if args.out:
         print(f"figure: {data['figure']}")
     return 0
 
 
-def _compare_figure(table: list[dict[str, Any]], name_a: str, name_b: str, out: Path) -> Path:
+def _compare_figure(table: list[dict[str, Any]], name_a: str, name_b: str, out: Path, own_baseline: bool = False) -> Path:
+    """Bars of the best designs: B relative to A, or (``own_baseline``: the bases differ) each study's
+    gain over its own baseline, A's and B's side by side."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import numpy as np
 
     from cauto_opt.report.text import mpl_text, plain_matplotlib_text
 
     plain_matplotlib_text()
-    rows = [r for r in table if r["design"] == "best" and r["relative_difference"] is not None]
-    fig, ax = plt.subplots(figsize=(11, 0.35 * max(len(rows), 3) + 1.5))
-    ax.barh([mpl_text(r["label"]) for r in rows], [100 * r["relative_difference"] for r in rows], color="tab:blue")
+    best = [r for r in table if r["design"] == "best"]
+    if own_baseline:
+        rows = [r for r in best if r.get("gain_a") is not None or r.get("gain_b") is not None]
+    else:
+        rows = [r for r in best if r["relative_difference"] is not None]
+    fig, ax = plt.subplots(figsize=(11, 0.35 * max(len(rows), 3) * (2 if own_baseline else 1) + 1.5))
+    labels = [mpl_text(r["label"]) for r in rows]
+    if own_baseline:
+        y = np.arange(len(rows))
+        gain = lambda r, side: 100 * (r.get(f"gain_{side}") or 0.0)  # noqa: E731
+        ax.barh(y - 0.2, [gain(r, "a") for r in rows], height=0.4, color="tab:blue", label=mpl_text(f"A = {name_a}"))
+        ax.barh(y + 0.2, [gain(r, "b") for r in rows], height=0.4, color="tab:orange", label=mpl_text(f"B = {name_b}"))
+        ax.set_yticks(y, labels)
+        ax.legend(loc="best")
+        ax.set_xlabel(mpl_text("best design relative to its own study's baseline [%]   (the base designs differ)"))
+    else:
+        ax.barh(labels, [100 * r["relative_difference"] for r in rows], color="tab:blue")
+        ax.set_xlabel(mpl_text(f"best design: B relative to A [%]   (A = {name_a}, B = {name_b})"))
     ax.axvline(0.0, color="k", lw=0.8)
-    ax.set_xlabel(mpl_text(f"best design: B relative to A [%]   (A = {name_a}, B = {name_b})"))
     ax.set_title(mpl_text(f"{name_b} vs {name_a}"))
     fig.tight_layout()
     fig.savefig(out)
