@@ -442,7 +442,7 @@ def test_every_numeric_option_refuses_what_is_not_a_number(case, bad, capsys, mo
 
 
 def test_numeric_options_were_found() -> None:
-    """The discovery above sees the options of the issue (a test of the test)."""
+    """The discovery above sees the numeric options that once let bad numbers through (a test of the test)."""
     found = {(leaf[0], opt) for leaf, opt, _ in NUMERIC_OPTIONS}
     assert {("workspace", "--n-phi"), ("fk", "--theta"), ("study", "--scheduler-timeout"), ("calibrate", "--directions")} <= found
     assert len(NUMERIC_OPTIONS) > 40

@@ -3,7 +3,7 @@
 References: the waypoints the user gave (theta, phi); the sampled command itself (its largest
 bending angle; the distance of a waypoint from the polyline through the samples, point to
 segment), computed here without the reach module, which refines the closest approach on the exact
-command instead; the polyline can be farther only by a chord's sagitta (SAGITTA_DEG). The tolerance is the issue's: 0.05 deg of the bending vector.
+command instead; the polyline can be farther only by a chord's sagitta (SAGITTA_DEG). The tolerance is the planner's default: 0.05 deg of the bending vector.
 """
 
 import json
@@ -76,7 +76,7 @@ def _check_reached(res, path, tol_deg=TOL_DEG):
 
 @pytest.mark.parametrize("kind", ["auto", "zvd"])
 def test_shaped_reversal_reaches_the_waypoint(tmp_path, space, mode, kind):
-    """The issue's case: 0 -> 12 deg -> 0 at phi 0 reached only 9.66 deg (auto) / 9.49 deg (zvd)."""
+    """The case that showed the miss: 0 -> 12 deg -> 0 at phi 0 reached only 9.66 deg (auto) / 9.49 deg (zvd)."""
     f = tmp_path / "wp.csv"
     f.write_text("theta_deg,phi_deg\n0,0\n12,0\n0,0\n")
     path = read_waypoint_file(f)

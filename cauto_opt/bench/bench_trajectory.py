@@ -40,7 +40,7 @@ __all__ = ["BENCHMARKS"]
 RATE_HZ = 100.0
 _AGREE_RAD = 1e-6
 _SETTLE_CYCLES = 200
-#: Budget of the issue: per-cycle compute <= 100 us.
+#: Budget of the streaming loop: per-cycle compute <= 100 us.
 BUDGET_US = 100.0
 
 

@@ -63,7 +63,7 @@ __all__ = [
     "with_exact_commands",
 ]
 
-#: Default control / sampling rate [Hz] (the issue's 100 Hz).
+#: Default control / sampling rate [Hz].
 DEFAULT_RATE_HZ = 100.0
 #: Allowed sampling rates [Hz].
 RATE_RANGE_HZ = (1.0, 10000.0)
