@@ -8,6 +8,9 @@ Every method starts with the baseline design, so each report can compare against
   design dominates in all objectives.
 - ``gradient``: start points (the baseline plus a Halton sequence over the bounds); each task runs a
   CasADi NLP from its start (:mod:`cauto_opt.study.gradient`) and stores the local optimum.
+- ``optuna``: the baseline here; the samples are the trials an Optuna sampler asks for while the
+  study runs (:mod:`cauto_opt.study.optuna_method`), stored as samples like the grid's, so the
+  best design and the Pareto front are chosen from them as for ``grid`` and ``pareto``.
 
 A study with an ``[uncertainty]`` box ranks by the worst case over it with ``robust =
 "worst_case"`` (:func:`objective_value`, :func:`violation`), and, with ``sensitivity`` (the
@@ -33,7 +36,8 @@ from scipy.stats import qmc
 from cauto_opt.study.evaluate import Evaluation, Status, Task, TaskKind
 from cauto_opt.study.schema import Method, Sense, Study, box_max_key, box_min_key
 
-__all__ = ["StudyResults", "analyse", "objective_value", "pareto_mask", "scores", "task_key", "tasks_for", "violation"]
+__all__ = ["StudyResults", "analyse", "objective_value", "pareto_mask", "perturbed_tasks", "scores", "task_key", "tasks_for",
+           "violation"]  # fmt: skip
 
 
 def task_key(kind: TaskKind, inputs: dict[str, Any]) -> str:
@@ -47,7 +51,8 @@ def _clip_to_bounds(study: Study, values: dict[str, float]) -> dict[str, float]:
 
 
 def tasks_for(study: Study) -> list[Task]:
-    """Every task of the study, baseline first, in a deterministic order."""
+    """Every task of the study, baseline first, in a deterministic order (method optuna: the
+    baseline and its perturbed tasks; the trials' tasks are made as the sampler asks for them)."""
     base = study.base_values()
     tasks = [Task(task_key(TaskKind.BASELINE, base), 0, TaskKind.BASELINE, base)]
     fields = [v.field for v in study.variables]
@@ -55,7 +60,7 @@ def tasks_for(study: Study) -> list[Task]:
         for combo in itertools.product(*(v.grid() for v in study.variables)):
             inputs = dict(zip(fields, combo, strict=True))
             tasks.append(Task(task_key(TaskKind.SAMPLE, inputs), len(tasks), TaskKind.SAMPLE, inputs))
-    else:
+    elif study.method is Method.GRADIENT:
         starts = [_clip_to_bounds(study, base)]
         n_more = study.gradient.starts - 1
         if n_more > 0:
@@ -66,19 +71,26 @@ def tasks_for(study: Study) -> list[Task]:
                 starts.append(dict(zip(fields, (float(x) for x in row), strict=True)))
         for s in starts:
             tasks.append(Task(task_key(TaskKind.START, s), len(tasks), TaskKind.START, s))
+    return tasks + perturbed_tasks(study, tasks, len(tasks))
+
+
+def perturbed_tasks(study: Study, main: Sequence[Task], first_index: int) -> list[Task]:
+    """The perturbed tasks of the designs of ``main`` (each uncertain parameter alone at its low and
+    its high value), numbered from ``first_index``; none without an uncertainty box or its sensitivity."""
     u = study.uncertainty
-    if u is not None and u.sensitivity:
-        main = list(tasks)
-        seen = {t.key for t in main}
-        for i, _side, x in u.one_at_a_time(study.base):
-            fld = u.parameters[i].field
-            for t in main:  # the baseline and every sample (one task where the baseline is a sample too)
-                inputs = {**t.inputs, fld: x}
-                key = task_key(TaskKind.PERTURBED, inputs)
-                if key not in seen:
-                    seen.add(key)
-                    tasks.append(Task(key, len(tasks), TaskKind.PERTURBED, inputs))
-    return tasks
+    out: list[Task] = []
+    if u is None or not u.sensitivity:
+        return out
+    seen = {t.key for t in main}
+    for i, _side, x in u.one_at_a_time(study.base):
+        fld = u.parameters[i].field
+        for t in main:  # the baseline and every sample (one task where the baseline is a sample too)
+            inputs = {**t.inputs, fld: x}
+            key = task_key(TaskKind.PERTURBED, inputs)
+            if key not in seen:
+                seen.add(key)
+                out.append(Task(key, first_index + len(out), TaskKind.PERTURBED, inputs))
+    return out
 
 
 def pareto_mask(scores: np.ndarray) -> np.ndarray:

@@ -3,7 +3,8 @@
 The runner is resumable by construction: the task list is deterministic, every finished task is
 committed to the study database at once (:class:`~cauto_opt.study.storage.StudyStore`), and a run
 starts by skipping the tasks already stored. Killing a run at any moment loses at most the tasks in
-flight; the next run computes exactly the rest.
+flight; the next run computes exactly the rest. Method optuna asks for its designs while it runs
+(:mod:`cauto_opt.study.optuna_method`) with the same executors and store.
 
 Local worker processes are started fresh (``spawn``) and import the ``cauto_opt.study`` package,
 hence this module: it imports the methods (scipy's quasi-random samplers) and the report extras
@@ -92,7 +93,8 @@ class RunSummary:
     directory : Path
         ``results/NAME/``.
     n_tasks : int
-        Tasks of the study.
+        Tasks of the study (method optuna: those stored before plus those expected of the run,
+        counting every remaining trial as a new design).
     n_stored_before : int
         Tasks already stored when the run started (not recomputed).
     n_computed : int
@@ -286,15 +288,22 @@ def _run_locked(study: Study, options: RunOptions, directory: Path, phases: Phas
         with phases.phase("setup", show=False):
             store.bind_study(study.definition_hash, study.source_text, options.fresh, legacy_hash=study.source_hash)
             store.bind_run_study(study.name, json.dumps(design_to_dict(study.base), sort_keys=True))
-            tasks = tasks_for(study)
-            done = store.stored_keys()
-            todo = [t for t in tasks if t.key not in done]
-            n_before = len(tasks) - len(todo)
-            executor, stream_of_evals = _evaluations(study, todo, options)
-            run_id = store.start_run(executor, len(tasks), n_before)
+            plan = None
+            if study.method.value == "optuna":  # its trials are asked for while it runs
+                from cauto_opt.study.optuna_method import OptunaRun
+
+                plan = OptunaRun(study, store, directory, options)
+                n_tasks, n_before, n_todo, executor = plan.n_tasks, plan.n_stored_before, plan.n_todo, plan.executor
+            else:
+                tasks = tasks_for(study)
+                done = store.stored_keys()
+                todo = [t for t in tasks if t.key not in done]
+                n_tasks, n_before, n_todo = len(tasks), len(tasks) - len(todo), len(todo)
+                executor, stream_of_evals = _evaluations(study, todo, options)
+            run_id = store.start_run(executor, n_tasks, n_before)
         n_computed = 0
-        with phases.phase("evaluations", f"study {study.name}", total=len(todo)) as progress:
-            for ev in stream_of_evals:
+        with phases.phase("evaluations", f"study {study.name}", total=n_todo) as progress:
+            for ev in stream_of_evals if plan is None else plan.evaluations(progress):
                 n_computed += store.put(ev)
                 progress.advance()
         have = store.artifacts()
@@ -322,5 +331,5 @@ def _run_locked(study: Study, options: RunOptions, directory: Path, phases: Phas
         split = run_timing(directory)[1]  # the split the report shows (taken when its summary was written)
         with StudyStore(directory / DATABASE_NAME) as store:
             store.finish_run(run_id, n_computed, phases_s=split)
-    return RunSummary(directory, len(tasks), n_before, n_computed, split_total_s(split), executor, split)
+    return RunSummary(directory, n_tasks, n_before, n_computed, split_total_s(split), executor, split)
 

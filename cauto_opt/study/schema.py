@@ -3,7 +3,8 @@
 A study file has these tables (every key is checked; an unknown key is refused with the list of the
 allowed ones)::
 
-    [study]                      name (-> results/NAME/), title, description, method = "grid" | "pareto" | "gradient"
+    [study]                      name (-> results/NAME/), title, description,
+                                 method = "grid" | "pareto" | "gradient" | "optuna"
     [base]                       the baseline design: preset = "larmbot" plus any design key as an override
     [[variables]]                field (a scalar design key), lower, upper, points (grid resolution);
                                  or field and values = [...] (a list of choices, any design key, e.g.
@@ -13,6 +14,9 @@ allowed ones)::
     [[constraints]]              metric, min and/or max
     [evaluation]                 n_theta, n_phi (pose grid per design)
     [gradient]                   starts, directions, max_iter (method = "gradient")
+    [optuna]                     n_trials (required with method = "optuna"), sampler = "tpe" | "nsga2" | "cmaes"
+                                 (default: tpe for one objective, nsga2 for several), seed (default 0),
+                                 n_startup_trials (tpe, cmaes), population_size (nsga2)
     [twin]                       the standard excitation of the twin_* metrics: theta_deg, phi_deg,
                                  speed_fraction, shaping, rate_hz, settle_s, payload_kg, model_error_poses_deg
     [report]                     extras = ["tendon_range", "experiment_trajectory", "twin", "shaped_trajectories", "calibration"]
@@ -21,8 +25,9 @@ allowed ones)::
                                  sensitivity = true | false (grid and Pareto methods)
 
 The problem (variables, objectives, constraints) is separate from the method and its options, as in
-rockit: the same problem can be swept on a grid, filtered to its Pareto front, or optimised by
-gradients.
+rockit: the same problem can be swept on a grid, filtered to its Pareto front, optimised by
+gradients, or searched by an Optuna sampler (:mod:`cauto_opt.study.optuna_method`; a continuous
+variable's ``points`` is then not used: Optuna samples the whole range).
 """
 
 from __future__ import annotations
@@ -50,6 +55,8 @@ __all__ = [
     "LoadCase",
     "Method",
     "Objective",
+    "OptunaOptions",
+    "OptunaSampler",
     "Robust",
     "Sense",
     "Study",
@@ -74,6 +81,8 @@ DEFAULT_POINTS = 5
 DEFAULT_STARTS = 3
 DEFAULT_DIRECTIONS = 24
 DEFAULT_MAX_ITER = 300
+#: Largest number of trials of the Optuna method (the grid's design limit, :data:`MAX_DESIGNS`).
+MAX_TRIALS = 20000
 _MIN_GRID = 2
 _WRENCH_SIZE = 6
 _STUDY_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyz0123456789_-")
@@ -113,6 +122,7 @@ class Method(enum.Enum):
     GRID = "grid"
     PARETO = "pareto"
     GRADIENT = "gradient"
+    OPTUNA = "optuna"
 
 
 class Sense(enum.Enum):
@@ -250,6 +260,42 @@ class GradientOptions:
     max_iter: int = DEFAULT_MAX_ITER
 
 
+class OptunaSampler(enum.Enum):
+    """The Optuna sampler of ``method = "optuna"``: TPE (one or several objectives), NSGA-II
+    (several objectives), CMA-ES (one objective, continuous variables only)."""
+
+    TPE = "tpe"
+    NSGA2 = "nsga2"
+    CMAES = "cmaes"
+
+
+@dataclass(frozen=True)
+class OptunaOptions:
+    """Options of the Optuna method (the ``[optuna]`` table).
+
+    Attributes
+    ----------
+    n_trials : int or None
+        Trials of the whole study (a resumed run continues up to it); required with
+        ``method = "optuna"``. Editing it keeps the stored results (the definition hash leaves it
+        out), so a finished study can be continued to more trials.
+    sampler : OptunaSampler
+        Default: TPE for one objective, NSGA-II for several.
+    seed : int
+        Seed of the sampler: the same seed gives the same trials (local serial evaluation).
+    n_startup_trials : int or None
+        Random trials before TPE or CMA-ES model the results (None: Optuna's default).
+    population_size : int or None
+        NSGA-II's population (None: Optuna's default, 50).
+    """
+
+    n_trials: int | None = None
+    sampler: OptunaSampler = OptunaSampler.TPE
+    seed: int = 0
+    n_startup_trials: int | None = None
+    population_size: int | None = None
+
+
 @dataclass(frozen=True)
 class TwinSettings:
     """The standard excitation of the twin metrics (:mod:`cauto_opt.study.twin_metrics`).
@@ -384,6 +430,9 @@ def box_max_key(metric: Metric | str) -> str:
 
 #: ``[study]`` keys that only describe a study: editing them keeps its stored results valid.
 DESCRIPTIVE_KEYS = ("title", "description")
+#: Keys of method tables that say how far a method goes, not what it computes: editing them keeps a
+#: study's stored results valid (a study continues to more trials).
+RESUMABLE_KEYS = {"optuna": ("n_trials",)}
 
 
 @dataclass(frozen=True)
@@ -404,6 +453,8 @@ class Study:
     constraints : tuple of Constraint
     evaluation : EvaluationSettings
     gradient : GradientOptions
+    optuna : OptunaOptions
+        Options of ``method = "optuna"``.
     extras : tuple of Extra
     twin : TwinSettings
         Excitation of the twin metrics.
@@ -424,6 +475,7 @@ class Study:
     constraints: tuple[Constraint, ...] = ()
     evaluation: EvaluationSettings = EvaluationSettings()
     gradient: GradientOptions = GradientOptions()
+    optuna: OptunaOptions = OptunaOptions()
     extras: tuple[Extra, ...] = ()
     twin: TwinSettings = TwinSettings()
     uncertainty: Uncertainty | None = None
@@ -445,7 +497,8 @@ class Study:
         """SHA-256 of what the stored results depend on: the study file's data without its comments
         and the ``[study]`` keys that only describe it (:data:`DESCRIPTIVE_KEYS`), plus the base
         design as used (``--design`` and ``--model`` replace it). Editing a comment, the title or the
-        description keeps a study's stored results valid; any other change does not. The base
+        description keeps a study's stored results valid, and so does the Optuna method's
+        ``n_trials`` (:data:`RESUMABLE_KEYS`: a study continues to more trials); any other change does not. The base
         design enters by its values (:func:`~cauto_opt.model.design.design_to_dict`), without its
         name and free-text ``sources``."""
         try:
@@ -453,6 +506,9 @@ class Study:
         except tomllib.TOMLDecodeError:  # not from a file (built in code): the text is all there is
             data = {"text": self.source_text}
         data["study"] = {k: v for k, v in dict(data.get("study", {})).items() if k not in DESCRIPTIVE_KEYS}
+        for table, keys in RESUMABLE_KEYS.items():
+            if isinstance(data.get(table), dict):
+                data[table] = {k: v for k, v in data[table].items() if k not in keys}
         _metrics_as_first_named(data)
         base = {k: v for k, v in design_to_dict(self.base).items() if k not in ("sources", "name")}
         canonical = json.dumps({"file": data, "base": base}, sort_keys=True, default=str)
@@ -475,8 +531,8 @@ class Study:
 # ------------------------------------------------------------------------------------------------
 # Parsing
 # ------------------------------------------------------------------------------------------------
-_TOP_KEYS = ("study", "base", "variables", "load_cases", "objectives", "constraints", "evaluation", "gradient", "report", "twin",
-             "uncertainty")  # fmt: skip
+_TOP_KEYS = ("study", "base", "variables", "load_cases", "objectives", "constraints", "evaluation", "gradient", "optuna", "report",
+             "twin", "uncertainty")  # fmt: skip
 #: Longest study name: RESULTS/NAME__DESIGN-HASH__MODEL/ must stay below the 255-character file-name limit.
 STUDY_NAME_LENGTH_MAX = 100
 #: Largest study file read [bytes] and deepest nesting of its tables and arrays.
@@ -490,6 +546,9 @@ _OBJECTIVE_KEYS = ("metric", "sense")
 _CONSTRAINT_KEYS = ("metric", "min", "max")
 _EVALUATION_KEYS = ("n_theta", "n_phi")
 _GRADIENT_KEYS = ("starts", "directions", "max_iter")
+_OPTUNA_KEYS = ("n_trials", "sampler", "seed", "n_startup_trials", "population_size")
+#: Largest seed of the Optuna samplers (NumPy's 32-bit seeds).
+_SEED_MAX = 2**32 - 1
 _REPORT_KEYS = ("extras",)
 _UNCERTAINTY_KEYS = ("parameters", "robust", "sensitivity")
 _PARAMETER_KEYS = ("field", "relative", "lower", "upper")
@@ -861,6 +920,7 @@ def study_from_dict(data: Mapping[str, Any], source_text: str = "", src: str | N
         directions=_integer(gr.get("directions", DEFAULT_DIRECTIONS), "gradient.directions", 4, 360, src),
         max_iter=_integer(gr.get("max_iter", DEFAULT_MAX_ITER), "gradient.max_iter", 1, 10000, src),
     )
+    optuna = _parse_optuna(top.get("optuna", {}), method, len(objectives), src)
     rep = _table(top.get("report", {}), "report", _REPORT_KEYS, src)
     extras_raw = rep.get("extras", [])
     if not isinstance(extras_raw, list):
@@ -881,6 +941,7 @@ def study_from_dict(data: Mapping[str, Any], source_text: str = "", src: str | N
         constraints=constraints,
         evaluation=evaluation,
         gradient=gradient,
+        optuna=optuna,
         extras=extras,
         twin=twin,
         uncertainty=uncertainty,
@@ -888,6 +949,36 @@ def study_from_dict(data: Mapping[str, Any], source_text: str = "", src: str | N
     )
     _check_method(study, src)
     return study
+
+
+def _parse_optuna(data: Any, method: Method, n_objectives: int, src: str | None) -> OptunaOptions:
+    """The ``[optuna]`` table (checked whatever the method; ``n_trials`` required with method optuna)."""
+    t = _table(data, "optuna", _OPTUNA_KEYS, src)
+    n_trials = None
+    if "n_trials" in t:
+        n_trials = _integer(t["n_trials"], "optuna.n_trials", 1, MAX_TRIALS, src)
+    elif method is Method.OPTUNA:
+        raise InputError("optuna.n_trials", None, f"an integer in [1, {MAX_TRIALS}]: the number of trials of method = "
+                         "\"optuna\" (the key is missing; add an [optuna] table with n_trials = ...)", src)  # fmt: skip
+    default = OptunaSampler.TPE if n_objectives == 1 else OptunaSampler.NSGA2
+    sampler = _enum(OptunaSampler, t.get("sampler", default.value), "optuna.sampler", src)
+    if sampler is OptunaSampler.CMAES and n_objectives > 1:
+        raise InputError("optuna.sampler", sampler.value, f"tpe or nsga2 for a study with {n_objectives} [[objectives]] "
+                         "(CMA-ES optimises one objective)", src)  # fmt: skip
+    seed = _integer(t.get("seed", 0), "optuna.seed", 0, _SEED_MAX, src)
+    startup = None
+    if "n_startup_trials" in t:
+        if sampler is OptunaSampler.NSGA2:
+            raise InputError("optuna.n_startup_trials", t["n_startup_trials"], "absent with sampler = \"nsga2\" (its first "
+                             "generation is random: set population_size)", src)  # fmt: skip
+        startup = _integer(t["n_startup_trials"], "optuna.n_startup_trials", 0, MAX_TRIALS, src)
+    population = None
+    if "population_size" in t:
+        if sampler is not OptunaSampler.NSGA2:
+            raise InputError("optuna.population_size", t["population_size"], f"absent with sampler = \"{sampler.value}\" "
+                             "(the population of sampler = \"nsga2\")", src)  # fmt: skip
+        population = _integer(t["population_size"], "optuna.population_size", 2, MAX_TRIALS, src)
+    return OptunaOptions(n_trials=n_trials, sampler=sampler, seed=seed, n_startup_trials=startup, population_size=population)
 
 
 def _check_method(study: Study, src: str | None) -> None:
@@ -899,7 +990,10 @@ def _check_method(study: Study, src: str | None) -> None:
         raise InputError("study.method", "gradient", "grid or pareto for a study with an [uncertainty] table", src)
     if choice is not None and study.method is Method.GRADIENT:
         raise InputError("study.method", "gradient", f"grid or pareto for a variable with values = [...] ({choice.field})", src)
-    if study.method is not Method.GRADIENT and n > MAX_DESIGNS:
+    if choice is not None and study.method is Method.OPTUNA and study.optuna.sampler is OptunaSampler.CMAES:
+        raise InputError("optuna.sampler", "cmaes", f"tpe or nsga2 for a variable with values = [...] ({choice.field}; "
+                         "CMA-ES samples continuous variables only)", src)  # fmt: skip
+    if study.method in (Method.GRID, Method.PARETO) and n > MAX_DESIGNS:
         raise InputError("variables.points", n, f"a grid of at most {MAX_DESIGNS} designs (product of points)", src)
     needs_loads = [m for m in study.metrics_needed if METRICS[m].needs_load]
     if needs_loads and not study.load_cases:
