@@ -243,3 +243,108 @@ def test_maps_of_two_designs_are_one_figure_with_shared_scale_and_difference(two
         assert meshes[2].norm.vmin == -meshes[2].norm.vmax
         assert polar[3 * r + 2].get_title().startswith("difference: b − a")
     assert len([a for a in fig.axes if a.name != "polar"]) == 4  # a shared bar per row + a bar per difference
+
+
+# ------------------------------------------------------------------- a sweep over the carried mass
+
+SWEEP = """
+[study]
+name = "payload_sweep"
+title = "Payload sweep"
+method = "grid"
+
+[base]
+preset = "larmbot"
+
+[[variables]]
+field = "carried_mass_kg"
+lower = 0.0
+upper = 2.0
+points = 3
+
+[[load_cases]]
+name = "upright $x$"
+
+[[objectives]]
+metric = "wrench_feasible_fraction"
+sense = "maximize"
+
+[[objectives]]
+metric = "tension_limit_needed_N"
+sense = "minimize"
+
+[evaluation]
+n_theta = 6
+n_phi = 12
+"""
+
+
+@pytest.fixture(scope="module")
+def sweep_report(tmp_path_factory):
+    from cauto_opt.study.runner import ProgressMode, RunOptions, run_study
+    from cauto_opt.study.schema import load_study
+
+    tmp = tmp_path_factory.mktemp("sweep")
+    f = tmp / "s.toml"
+    f.write_text(SWEEP)
+    return run_study(load_study(f), RunOptions(results_dir=tmp / "results", workers=1, progress=ProgressMode.NEVER)).directory
+
+
+def test_is_load_sweep_only_when_every_variable_is_a_load():
+    from cauto_opt.report.figures import is_load_sweep
+    from cauto_opt.study.schema import study_from_dict
+
+    def study(*fields):
+        return study_from_dict({"study": {"name": "s", "method": "grid"}, "base": {"preset": "larmbot"},
+                                "variables": [{"field": f, "lower": 0.1, "upper": 0.2, "points": 2} for f in fields],
+                                "objectives": [{"metric": "theta_all_directions_rad"}]})  # fmt: skip
+
+    assert is_load_sweep(study("carried_mass_kg"))
+    assert not is_load_sweep(study("carried_mass_kg", "tendon_radius_m"))
+    assert not is_load_sweep(study("tendon_radius_m"))
+
+
+def test_payload_sweep_report_calls_no_point_the_best_design(sweep_report):
+    """A sweep over the carried mass: the report shows the metrics at every sweep point, in order of
+    the mass, says the sweep is over a load, and never names a best design (the stored metrics are
+    the reference for the table)."""
+    import json
+
+    html = (sweep_report / "report.html").read_text()
+    assert "best design" not in html.lower()
+    assert "Best design against the baseline" not in html and "How the best design is chosen" not in html
+    assert "The sweep: metrics against the swept load" in html and "not a design choice" in html
+    table = html.split("The sweep: metrics against the swept load", 1)[1].split("</table>", 1)[0]
+    masses = re.findall(r'<tr><td class="l">([0-9.]+)</td>', table)
+    assert masses == ["0", "1", "2"], masses
+    summary = json.loads((sweep_report / "summary.json").read_text())
+    assert "figures/sweep.png" in summary["figures"] and "figures/pareto.png" not in summary["figures"]
+    for role in ("baseline", "first-ranked sweep point"):
+        assert f"<h3>{role} (carried mass" in html, role
+    assert not _ISSUE.search(html)
+
+
+def test_payload_sweep_figure_is_metrics_against_the_mass(sweep_report, monkeypatch, tmp_path):
+    """The sweep figure: one panel per objective, x = the swept masses in order, y = the stored
+    metric (display units), no "best" in any legend; tick labels without '$'."""
+    from cauto_opt.report.figures import plot_sweep
+    from cauto_opt.study.methods import analyse
+    from cauto_opt.study.metrics import METRICS, Metric
+    from cauto_opt.study.schema import study_as_stored
+    from cauto_opt.study.storage import StudyStore
+
+    with StudyStore.open_existing(sweep_report / "study.sqlite") as store:
+        study = study_as_stored(store.get_meta("study_text") or "", store.get_meta("study_name"), store.get_meta("base_design"), src="t")
+        res = analyse(study, store.evaluations())
+    figs = _figures_drawn(monkeypatch)
+    plot_sweep(study, res, tmp_path)
+    fig = figs[0]
+    assert len(fig.axes) == 2
+    pts = sorted((e.values["carried_mass_kg"], e) for e in res.evaluations if e.task.kind.value != "baseline")
+    for ax, m in zip(fig.axes, (Metric.WRENCH_FEASIBLE_FRACTION, Metric.TENSION_LIMIT_NEEDED), strict=True):
+        x, y = ax.lines[0].get_data()
+        assert list(x) == [p for p, _ in pts]
+        np.testing.assert_allclose(y, [METRICS[m].display(e.result.metrics[m.value]) for _, e in pts])
+        legend = ax.get_legend()
+        assert legend is None or not [t for t in legend.get_texts() if "best" in t.get_text()]
+    assert not [s for s in _tick_texts(fig) if "$" in s]

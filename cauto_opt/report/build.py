@@ -21,10 +21,14 @@ from typing import Any
 from cauto_opt.errors import InputError
 from cauto_opt.progress import SILENT, Phases, Progress, split_total_s
 from cauto_opt.report.figures import (
+    best_phrase,
+    is_load_sweep,
     plot_grid_heatmap,
     plot_pareto,
     plot_sensitivity,
+    plot_sweep,
     plot_workspace_maps,
+    sweep_curve,
 )
 from cauto_opt.report.html import render_html
 from cauto_opt.study.evaluate import Evaluation
@@ -71,7 +75,8 @@ def provenance(store: StudyStore, study: Study) -> dict[str, Any]:
     runs = [
         {
             "started_utc": _dt.datetime.fromtimestamp(r.started_at, _dt.UTC).isoformat(timespec="seconds"),
-            "wall_s": None if r.finished_at is None else r.finished_at - r.started_at,
+            # the run's own clock where it stored its split (the store's record starts after setup)
+            "wall_s": None if r.finished_at is None else (split_total_s(r.phases_s) if r.phases_s else r.finished_at - r.started_at),
             "completed": r.finished_at is not None,
             "executor": r.executor,
             "n_tasks": r.n_tasks,
@@ -246,17 +251,21 @@ def build_report(directory: str | Path, progress: Progress = SILENT, timing: tup
             figures.append(fig)
 
     steps: list[tuple[str, Any]] = []
+    sweep = is_load_sweep(study)  # a sweep over loads: metrics against the load, no best design, no Pareto front
     if res.evaluations:
-        steps.append(("sensitivity", lambda: add(("Sensitivity to each design variable" + wc,
-                                                  plot_sensitivity(study, fig_res, fig_dir)))))  # fmt: skip
-        if len(study.objectives) >= 2:
+        if sweep_curve(study):
+            steps.append(("sweep", lambda: add(_sweep_figure(study, fig_res, fig_dir))))
+        else:
+            steps.append(("sensitivity", lambda: add(("Sensitivity to each " + ("swept load" if sweep else "design variable") + wc,
+                                                      plot_sensitivity(study, fig_res, fig_dir)))))  # fmt: skip
+        if len(study.objectives) >= 2 and not sweep:
             steps.append(("Pareto front", lambda: add(("Pareto front" + wc, plot_pareto(study, fig_res, fig_dir)))))
         steps.append(("design grid", lambda: add(_heatmap(study, fig_res, fig_dir, wc))))
         if binding:
             steps.append(("binding limits", lambda: binding_fig.append(_binding_figure(study, binding, fig_dir))))
         else:
-            steps.append(("workspace maps", lambda: add(("Workspace maps of the baseline and the best design",
-                                                         plot_workspace_maps(res, fig_dir)))))  # fmt: skip
+            steps.append(("workspace maps", lambda: add((f"Workspace maps of the baseline and the {best_phrase(study)}",
+                                                         plot_workspace_maps(res, fig_dir, study)))))  # fmt: skip
     from cauto_opt.report.extra_figures import extra_figure_steps
     from cauto_opt.report.twin_sections import section_figure_steps
 
@@ -319,6 +328,11 @@ def build_report(directory: str | Path, progress: Progress = SILENT, timing: tup
     return out
 
 
+def _sweep_figure(study: Study, res: StudyResults, fig_dir: Path) -> tuple[str, Path] | None:
+    png = plot_sweep(study, res, fig_dir)
+    return None if png is None else ("The study's metrics against the swept load (a load the torso carries, not a design choice)", png)
+
+
 def _heatmap(study: Study, res: StudyResults, fig_dir: Path, note: str = "") -> tuple[str, Path] | None:
     heat = plot_grid_heatmap(study, res, fig_dir)
     return None if heat is None else ("Objective over the design grid" + note, heat)
@@ -333,13 +347,11 @@ def _binding_data(study: Study, res: StudyResults) -> list[Any]:
     return binding_data(study, res)
 
 
-_BINDING_CAPTION = "Binding limit per direction of the baseline and the best design (which limit stops each direction)"
-
-
 def _binding_figure(study: Study, data: list[Any], fig_dir: Path) -> tuple[str, Path]:
     from cauto_opt.report.binding import plot_binding
 
-    return (_BINDING_CAPTION, plot_binding(study, data, fig_dir))
+    caption = f"Binding limit per direction of the baseline and the {best_phrase(study)} (which limit stops each direction)"
+    return (caption, plot_binding(study, data, fig_dir))
 
 
 def _binding_html(study: Study, res: StudyResults, data: list[Any], fig: list[tuple[str, Path]], directory: Path) -> str:

@@ -112,6 +112,41 @@ def _best_vs_baseline(study: Study, res: StudyResults) -> str:
     return _table(["quantity", "unit", "baseline (prototype)", "best", "CSV column (SI units)"], rows, left_cols=2)
 
 
+#: Metric columns of the sweep table (objectives and constraints first); every metric is in the CSV.
+_SWEEP_COLUMNS = 6
+
+
+def _sweep_html(study: Study, res: StudyResults) -> str:
+    """A load sweep (every variable a load or operating condition): the metrics at every sweep point,
+    in the order of the swept values, with the baseline; no point is called the best design."""
+    from cauto_opt.report.figures import sweep_metrics
+
+    names = ", ".join(key_label(v.field)[0] for v in study.variables)
+    points = [(e, f) for e, f in zip(res.evaluations, res.feasible, strict=True) if e.task.kind is not TaskKind.BASELINE]
+
+    def order(t: tuple[Evaluation, bool]) -> tuple[Any, ...]:
+        return tuple(str(t[0].values.get(v.field)) if v.categorical else float(t[0].values.get(v.field, math.nan)) for v in study.variables)
+
+    points.sort(key=order)
+    have = {k for e, _ in points for k in e.result.metrics}
+    metrics = list(dict.fromkeys(sweep_metrics(study) + [m for m in _shown_metrics(study) if m.value in have]))[:_SWEEP_COLUMNS]
+    header = [key_heading(v.field) for v in study.variables] + [metric_heading(m) for m in metrics] + ["constraints"]
+    rows = []
+    if res.baseline is not None:
+        rows.append([f"{res.baseline.values.get(v.field, '-')} (baseline)" for v in study.variables]
+                    + [_metric_cell(res.baseline, m) for m in metrics] + ["-"])  # fmt: skip
+    for e, f in points:
+        rows.append([e.values.get(v.field, "-") for v in study.variables] + [_metric_cell(e, m) for m in metrics]
+                    + ["satisfied" if f else "violated"])  # fmt: skip
+    text = (f"This study sweeps {names}: a load or operating condition the torso must bear, not a design choice. "
+            "No point of the sweep is picked as an optimum; the table (and the figure of the sweep below) shows the "
+            f"study's metrics against it, sweep points in order of {names}, the baseline first. Where the objectives of "
+            "the study file rank the points (for the figures of one chosen point, e.g. the binding limits and the maps), "
+            "the point they rank first is called the first-ranked sweep point.")  # fmt: skip
+    return "\n".join(["<h2>The sweep: metrics against the swept load</h2>", f"<p>{_e(text)}</p>",
+                      _table(header, rows, left_cols=len(study.variables), left_last=True)])  # fmt: skip
+
+
 def _sense_word(sense: Sense) -> str:
     return "largest" if sense is Sense.MAXIMIZE else "smallest"
 
@@ -314,22 +349,29 @@ def render_html(
             left_cols=2,
         )
     )
-    parts.append("<h2>Best design against the baseline</h2>")
-    if res.best is None:
-        parts.append('<p class="note">No evaluated design satisfies every constraint.</p>')
-    parts.append(_best_vs_baseline(study, res))
-    gains = summary.get("gain_over_baseline") or {}
-    for name, g in gains.items():
-        rel = "" if g.get("relative") is None else f" ({100 * g['relative']:+.1f} %)"
-        parts.append(f"<p>{_e(metric_label(name))}: baseline {_e(metric_value_text(name, g['baseline']))}, best "
-                     f"{_e(metric_value_text(name, g['best']))}{_e(rel)}.</p>")  # fmt: skip
-    parts.append(_selection_html(study, res))
+    from cauto_opt.report.figures import is_load_sweep
+
+    sweep = is_load_sweep(study)
+    if sweep:  # a sweep over what the torso carries: no point of it is a design choice
+        parts.append(_sweep_html(study, res))
+    else:
+        parts.append("<h2>Best design against the baseline</h2>")
+        if res.best is None:
+            parts.append('<p class="note">No evaluated design satisfies every constraint.</p>')
+        parts.append(_best_vs_baseline(study, res))
+        gains = summary.get("gain_over_baseline") or {}
+        for name, g in gains.items():
+            rel = "" if g.get("relative") is None else f" ({100 * g['relative']:+.1f} %)"
+            parts.append(f"<p>{_e(metric_label(name))}: baseline {_e(metric_value_text(name, g['baseline']))}, best "
+                         f"{_e(metric_value_text(name, g['best']))}{_e(rel)}.</p>")  # fmt: skip
+        parts.append(_selection_html(study, res))
     parts.append(tension_need_html(study, res))
     parts.append(binding_html or "")
     parts.append(uncertainty_html or "")
     parts.append("<h2>Figures</h2>")
     parts.extend(_figure(c, p, directory) for c, p in figures)
-    parts.append(_pareto_table(study, res))
+    if not sweep:
+        parts.append(_pareto_table(study, res))
     parts.append(_extras_html(artifacts, section_figures or {}, directory))
     parts.append("<h2>Tables</h2><ul>")
     parts.extend(f'<li><a href="{_e(p.relative_to(directory).as_posix())}">{_e(p.name)}</a></li>' for p in tables)
