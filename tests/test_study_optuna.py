@@ -292,3 +292,44 @@ def test_local_processes_run_batches_of_the_worker_count(tmp_path):
     for e in evs:  # the workers' results are the closed form
         ell = e.values["backbone_length_m"]
         assert e.result.metrics["theta_all_directions_rad"] == pytest.approx(min(ell - L_MIN, L_MAX - ell) / 0.020, rel=1e-9)
+
+
+def test_worst_case_box_ranks_trials_and_sensitivity_perturbs_every_design(tmp_path):
+    """robust = worst_case with the tendon radius +-10 %: the closed form's worst corner is the
+    largest radius, so every trial is told min(ell - l_min, l_max - ell) / (1.1 r) (the box_min:
+    metric); with sensitivity, each stored design is then evaluated at r low and r high."""
+    box = '[uncertainty]\nrobust = "worst_case"\nparameters = [{field = "tendon_radius_m", relative = 0.1}]\n'
+    text = _file(tmp_path, name="box", optuna_table="n_trials = 6").read_text() + "\n" + box
+    (tmp_path / "box.toml").write_text(text)
+    st = load_study(tmp_path / "box.toml")
+    s = _run(st, tmp_path)
+    evs = _stored(s)
+    stored = {e.task.key: e for e in evs}
+    trials = _trials(s, "box")
+    for t in trials:
+        ell = t.params["backbone_length_m"]
+        ev = stored[t.user_attrs["task_key"]]
+        assert t.values[0] == ev.result.metrics["box_min:theta_all_directions_rad"]
+        assert t.values[0] == pytest.approx(min(ell - L_MIN, L_MAX - ell) / (1.1 * 0.020), rel=1e-9)
+        assert t.values[0] < ev.result.metrics["theta_all_directions_rad"]
+    main_designs = [e for e in evs if e.task.kind in (TaskKind.BASELINE, TaskKind.SAMPLE)]
+    perturbed = [e for e in evs if e.task.kind is TaskKind.PERTURBED]
+    assert len(main_designs) == 7 and len(perturbed) == 2 * 7
+    assert sorted({round(e.values["tendon_radius_m"], 12) for e in perturbed}) == [0.018, 0.022]
+    from cauto_opt.study.uncertainty import sensitivity_table
+
+    rows = sensitivity_table(st, analyse(st, evs))
+    assert [r["side"] for r in rows] == ["nominal", "low", "high"] and all(r["optimum"] is not None for r in rows)
+
+
+def test_dask_cluster_runs_the_trials(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    st = load_study(_file(tmp_path, name="dasky", optuna_table="n_trials = 4"))
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster:  # fmt: skip
+        s = run_study(st, RunOptions(results_dir=tmp_path / "r", scheduler=cluster.scheduler_address,
+                                     progress=ProgressMode.NEVER, report=False))  # fmt: skip
+    assert s.executor.startswith("dask tcp://127.0.0.1:")
+    evs = _stored(s)
+    assert sum(e.task.kind is TaskKind.SAMPLE for e in evs) == 4 and len(_trials(s, "dasky")) == 4
+    assert all(e.worker.split(":")[-1] != str(os.getpid()) for e in evs)  # computed by the Dask workers
