@@ -9,15 +9,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
-matplotlib.use("Agg")
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.ticker import MaxNLocator  # noqa: E402
-
-from cauto_opt.analysis.workspace import Workspace  # noqa: E402
-from cauto_opt.errors import InputError  # noqa: E402
+from cauto_opt.analysis.workspace import Workspace
+from cauto_opt.errors import InputError
 
 __all__ = ["FIGURE_FORMATS", "plot_workspace", "workspace_figure", "z_stretch"]
 

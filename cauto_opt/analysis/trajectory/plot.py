@@ -4,14 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-
-from cauto_opt.analysis.trajectory.results import SampledTrajectory  # noqa: E402
+from cauto_opt.analysis.trajectory.results import SampledTrajectory
 
 __all__ = ["PLOT_SUFFIXES", "plot_trajectory", "trajectory_figure"]
 
