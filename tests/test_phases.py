@@ -214,8 +214,6 @@ def test_report_rebuild_keeps_the_stored_split(fast_run, capsys):
     assert last["phases_s"] == summary.phases_s
 
 
-@pytest.mark.xfail(strict=True, reason="a rebuilt report's wall_s is finished_at - started_at of the store's run "
-                   "record, which starts after the run's setup (imports, store binding): shorter than its split")
 def test_report_rebuild_keeps_the_runs_wall_time(fast_run, capsys):
     """After a rebuild the provenance's wall time of the run is still the sum of its split (what
     the first build showed and RunSummary.elapsed_s says)."""
