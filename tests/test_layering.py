@@ -37,3 +37,20 @@ def test_no_upward_imports(path):
     assert own is not None, f"{rel}: not assigned to a layer"
     bad = [m for m in imports(path) if (lay := layer_of(m)) is not None and lay > own]
     assert not bad, f"{rel} (layer {own}) imports higher layers: {bad}"
+
+
+#: Packages of one layer that must not import each other: (importer, imported). The bench measures
+#: the library, not the command line (a bench entry that ran the CLI would time argument parsing
+#: and printing too, and tie the two packages in a cycle).
+SIBLINGS_APART = [("bench", "cli")]
+
+
+@pytest.mark.parametrize("importer,imported", SIBLINGS_APART)
+def test_siblings_do_not_import_each_other(importer, imported):
+    bad = [
+        f"{p.relative_to(PKG)} imports {m}"
+        for p in sorted((PKG / importer).rglob("*.py"))
+        for m in imports(p)
+        if m == f"cauto_opt.{imported}" or m.startswith(f"cauto_opt.{imported}.")
+    ]
+    assert not bad, bad

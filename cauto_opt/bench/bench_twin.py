@@ -149,20 +149,18 @@ def bench_replay_realtime(quick: bool) -> BenchResult:
 
 @functools.lru_cache(maxsize=1)
 def _experiment_commands() -> Any:
-    """The experiment path's servo CSV exactly as the CLI writes it (default shaping), read as the replay reads it."""
-    import contextlib
-    import io
+    """The experiment path's servo CSV exactly as ``cauto-opt trajectory --path experiment --csv`` writes
+    it (the default request, the library call the command makes), read back as the replay reads it."""
     import tempfile
     from pathlib import Path
 
-    from cauto_opt.cli.main import main
+    from cauto_opt.analysis.trajectory_request import DEFAULT_REQUEST, plan_request
+    from cauto_opt.drive.formats import write_servo_csv
     from cauto_opt.twin.replay import read_servo_csv
 
+    plan = plan_request(PRESETS["larmbot"], DEFAULT_REQUEST)
     with tempfile.TemporaryDirectory() as tmp:
-        csv_path = Path(tmp) / "exp.csv"
-        with contextlib.redirect_stdout(io.StringIO()):
-            if main(["trajectory", "--path", "experiment", "--csv", str(csv_path)]) != 0:
-                raise RuntimeError("cauto-opt trajectory --path experiment failed")
+        csv_path = write_servo_csv(Path(tmp) / "exp.csv", plan.result.trajectory)
         return read_servo_csv(PRESETS["larmbot"], csv_path)
 
 
