@@ -348,3 +348,91 @@ def test_payload_sweep_figure_is_metrics_against_the_mass(sweep_report, monkeypa
         legend = ax.get_legend()
         assert legend is None or not [t for t in legend.get_texts() if "best" in t.get_text()]
     assert not [s for s in _tick_texts(fig) if "$" in s]
+
+
+# ------------------------------------------------------------------- twin animation
+
+
+def _short_commands():
+    from cauto_opt.analysis.trajectory import PlannerSettings, planning_space
+    from cauto_opt.analysis.trajectory.planning import PassThrough, WaypointPath, plan_waypoints
+    from cauto_opt.model.design import PRESETS
+    from cauto_opt.twin.shaping import commands_of
+
+    design = PRESETS["larmbot"]
+    path = WaypointPath(np.radians([[0.0, 0.0], [12.0, 0.0], [0.0, 0.0]]))
+    settings = PlannerSettings(rate_hz=100.0, pass_through=PassThrough.STOP, speed_fraction=1.0, check_tensions=False)
+    tr = plan_waypoints(planning_space(design), path, settings).trajectory
+    return design, commands_of(design, tr.time_s, tr.servo_angles_rad, source="test")
+
+
+def test_render_scene_rod_joins_the_carried_mass_to_the_top_disk():
+    """The drawn scene (twin MJCF plus visual elements): same coordinates as the twin, a floor below
+    the base, and a rod from the carried mass's centre to the top disk's frame origin (MuJoCo's own
+    forward kinematics, bent pose, is the reference)."""
+    mujoco = pytest.importorskip("mujoco")
+    from cauto_opt.model.design import PRESETS
+    from cauto_opt.study.twin_render import scene_xml
+    from cauto_opt.twin.engine import Twin
+    from cauto_opt.twin.mjcf import compile_model
+
+    design = PRESETS["larmbot"]
+    twin = Twin(design)
+    vm = compile_model(scene_xml(twin.xml, design))
+    assert vm.nq == twin.model.nq and vm.nbody == twin.model.nbody
+    vd = mujoco.MjData(vm)
+    vd.qpos[:] = np.linspace(-0.03, 0.03, vm.nq)
+    mujoco.mj_forward(vm, vd)
+    rod = mujoco.mj_name2id(vm, mujoco.mjtObj.mjOBJ_GEOM, "render_rod")
+    carried = mujoco.mj_name2id(vm, mujoco.mjtObj.mjOBJ_BODY, "carried")
+    top = mujoco.mj_name2id(vm, mujoco.mjtObj.mjOBJ_BODY, f"disk{design.vertebra_count}")
+    half = float(vm.geom_size[rod][1])
+    axis = vd.geom_xmat[rod].reshape(3, 3)[:, 2]
+    ends = [vd.geom_xpos[rod] + s * half * axis for s in (1.0, -1.0)]
+    dist = sorted(min(np.linalg.norm(e - vd.xpos[b]) for e in ends) for b in (carried, top))
+    assert dist[1] < 1e-9, dist
+    assert np.linalg.norm(vd.xpos[carried] - vd.xpos[top]) == pytest.approx(np.linalg.norm(design.carried_com_m), rel=1e-9)
+    floor = mujoco.mj_name2id(vm, mujoco.mjtObj.mjOBJ_GEOM, "render_floor")
+    assert vm.geom_type[floor] == mujoco.mjtGeom.mjGEOM_PLANE and vd.geom_xpos[floor][2] < 0.0
+    assert vm.geom_contype[floor] == 0 and vm.geom_conaffinity[floor] == 0
+
+
+def test_animation_frames_are_large_light_and_time_stamped():
+    """Frames of 640 x 480 on a light background, a GIF under 3 MB, and each frame's time stamp
+    equals the stamp drawn for its simulated time (k / FPS) on a blank frame and differs from the
+    neighbouring frame's (pixels of the stamp box)."""
+    pytest.importorskip("mujoco")
+    from PIL import Image
+
+    from cauto_opt.study.twin_render import FPS, HEIGHT, WIDTH, _stamp, render_replay_gif, stamp_box
+
+    design, cmds = _short_commands()
+    out = render_replay_gif(design, cmds)
+    if not out["rendered"]:
+        pytest.skip(out["note"])
+    import base64
+    import io
+
+    data = base64.b64decode(out["gif_base64"])
+    assert len(data) < 3_000_000
+    gif = Image.open(io.BytesIO(data))
+    assert gif.size == (WIDTH, HEIGHT) == (640, 480) and out["size_px"] == [640, 480]
+    assert gif.n_frames == out["frames"] >= 10
+    stop = float(cmds.time_s[-1])
+    x0, y0, x1, y1 = stamp_box(WIDTH, HEIGHT)
+    box = (x0 + 1, y0 + 1, x1, y1)  # inside the outline
+    for k in (0, 7, gif.n_frames - 1):
+        gif.seek(k)
+        frame = np.asarray(gif.convert("RGB"), float)
+        assert frame[:40].mean() > 200  # light sky, not black
+        region = frame[box[1] : box[3], box[0] : box[2]]
+
+        def stamp(t):
+            blank = Image.new("RGB", (WIDTH, HEIGHT), (128, 128, 128))
+            return np.asarray(_stamp(blank, t, stop), float)[box[1] : box[3], box[0] : box[2]]
+
+        def off(t):  # pixels unlike the stamp of time t (beyond the palette's rounding)
+            return int(np.sum(np.abs(region - stamp(t)).max(axis=2) > 80))
+
+        same, other = off(k / FPS), off((k + 3) / FPS)
+        assert same <= 3 and other >= 20, (k, same, other)
