@@ -122,7 +122,7 @@ def test_tpe_reaches_the_brute_force_optimum_within_tolerance(tmp_path):
     TPE (40 trials, seed 0) is within 0.5 deg of it, and beats the 4-point grid of the same file."""
     st = load_study(_file(tmp_path, optuna_table="n_trials = 40"))
     phi = np.linspace(0.0, 2.0 * np.pi, 721)
-    ells = np.linspace(0.1215, 0.1365, 1501)
+    ells = np.linspace(0.1215, 0.1365, 301)  # 0.05 mm steps, 129 mm among them
     brute = max(float(np.min(theta_max_per_direction(st.base.replace(backbone_length_m=float(x)), phi))) for x in ells)
     assert brute == pytest.approx((L_MAX - L_MIN) / 2 / 0.020, rel=1e-9)
     s = _run(st, tmp_path)

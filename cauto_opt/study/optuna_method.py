@@ -26,22 +26,24 @@ A study with ``method = "optuna"`` and an ``[optuna]`` table (``n_trials``, ``sa
   it as a failed trial (it samples anew).
 - The Optuna study lives in ``results/NAME/optuna.sqlite3`` (an Optuna RDB storage, study name
   NAME), so ``optuna-dashboard sqlite:///results/NAME/optuna.sqlite3`` shows the trials while the
-  study runs. ``study.sqlite`` is the record: when the Optuna study does not match it (another
-  study definition, a trial whose design is not stored, ``--fresh``, the file deleted), the Optuna
-  study is made anew from the stored samples (each told again, in task order).
-- Resume: a killed run leaves its trials in flight as RUNNING in the Optuna storage; the next run
-  finishes them first (their designs told from the store if they were stored, else evaluated),
-  then asks for more until the study has ``n_trials`` finished trials. Raising ``n_trials`` in the
-  file continues a finished study (the definition hash leaves it out).
+  study runs: the sampler works on an in-memory copy of it (Optuna's RDB storage commits every
+  trial attribute on its own), and each trial is copied to the file once it is told. ``study.sqlite``
+  is the record: when the Optuna study does not match it (another study definition, a trial whose
+  design is not stored, ``--fresh``, the file deleted), the Optuna study is made anew from the
+  stored samples (each told again, in task order).
+- Resume: the next run of a killed one starts from the trials in ``optuna.sqlite3`` and asks for
+  more until the study has ``n_trials``. A trial in flight at the kill is not in the file; the
+  sampler, seeded as before (below), asks for the same design again, and a design already stored
+  is told from the store, not evaluated again. Raising ``n_trials`` in the file continues a
+  finished study (the definition hash leaves it out).
 - Parallel: the runner's executors, local processes or a Dask cluster, kept for the whole run;
   trials are asked for in batches of the worker count (Dask: its threads), each batch evaluated in
   parallel and told when all of it is in. A batch's later trials are asked for without the results
   of its earlier ones (TPE treats them as bad, its constant liar), so a parallel run's sequence of
   trials differs from a serial one's; with the same seed and worker count it is the same again.
 - Determinism: the sampler is seeded anew before each batch from ``seed`` and the number of
-  trials finished (:func:`batch_seed`), and a batch of trials left in flight is finished alone, so
-  a run with the same seed and serial local evaluation (``--workers 1``) asks for the same trials,
-  also when it was killed and resumed.
+  trials finished (:func:`batch_seed`), so a run with the same seed and serial local evaluation
+  (``--workers 1``) asks for the same trials, also when it was killed and resumed.
 - Sensitivity (``[uncertainty]`` with ``sensitivity``): once the trials are done, each stored
   design (baseline and samples) is evaluated with each uncertain parameter at its low and high
   value (:func:`~cauto_opt.study.methods.perturbed_tasks`), as for the grid.
@@ -265,9 +267,10 @@ class OptunaRun:
     under its run lock, after the store is bound to the study).
 
     Opening it matches the Optuna study in ``optuna.sqlite3`` to the store (made anew from the
-    stored samples when they differ) and counts what is left; :meth:`evaluations` then evaluates
-    the baseline, the trials and the perturbed tasks, yielding every evaluation for the runner to
-    store (a trial is told to Optuna once its design is stored).
+    stored samples when they differ), copies it to memory and counts what is left;
+    :meth:`evaluations` then evaluates the baseline, the trials and the perturbed tasks, yielding
+    every evaluation for the runner to store (a trial is told to Optuna once its design is
+    stored, then copied to the file).
 
     Attributes
     ----------
@@ -300,16 +303,18 @@ class OptunaRun:
         self.n_stored_before = len(self._known)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)  # set_metric_names
-            self._ostudy = self._matching_study(options.fresh)
-        trials = self._ostudy.get_trials(deepcopy=False)
-        for t in trials:  # the worst values told so far (placeholders of designs without metrics)
+            self._rdb = self._matching_study(options.fresh)
+        # The sampler works on an in-memory copy (Optuna's RDB storage costs several commits per
+        # trial attribute); each finished trial is copied to the file, in order, as it is told.
+        self._ostudy = optuna.create_study(directions=self._directions())
+        trials = [t for t in self._rdb.get_trials(deepcopy=False) if t.state.is_finished()]
+        for t in trials:
+            self._ostudy.add_trial(t)
             if t.state is optuna.trial.TrialState.COMPLETE and t.user_attrs.get(_STATUS_ATTR) == Status.OK.value:
-                self._note_values(t.values)
-        self._pending = [t for t in trials if t.state is optuna.trial.TrialState.RUNNING]
-        n_finished = sum(t.state.is_finished() for t in trials)
+                self._note_values(t.values)  # the worst values told so far (placeholders of designs without metrics)
         n_trials = int(study.optuna.n_trials or 0)
-        self._n_new = max(0, n_trials - n_finished - len(self._pending))
-        remaining = self._n_new + len(self._pending)
+        self._n_new = max(0, n_trials - len(trials))
+        remaining = self._n_new
         base = [t for t in tasks_for(study) if t.key not in self._known]
         samples = [e.task for e in self._known.values() if e.task.kind is TaskKind.SAMPLE]
         k = 0 if study.uncertainty is None or not study.uncertainty.sensitivity else 2 * len(study.uncertainty.parameters)
@@ -332,7 +337,8 @@ class OptunaRun:
             directions = ["maximize" if d == optuna.study.StudyDirection.MAXIMIZE else "minimize" for d in old.directions]
             finished = [t for t in old.get_trials(deepcopy=False) if t.state.is_finished()]
             if (not fresh and old.user_attrs.get(_HASH_ATTR) == self.study.definition_hash and directions == self._directions()
-                    and all(t.user_attrs.get(_KEY_ATTR) in self._known for t in finished)):  # fmt: skip
+                    and all(t.user_attrs.get(_KEY_ATTR) in self._known for t in finished)
+                    and all(t.state.is_finished() for t in old.get_trials(deepcopy=False))):  # fmt: skip
                 return old
             optuna.delete_study(study_name=name, storage=self._storage)
         new = optuna.create_study(storage=self._storage, study_name=name, directions=self._directions())
@@ -384,7 +390,7 @@ class OptunaRun:
             trial.set_user_attr(k, v)
         for k, c in constraints.items():
             trial.set_constraint(k, c)
-        self._ostudy.tell(trial, values, state=state)
+        self._rdb.add_trial(self._ostudy.tell(trial, values, state=state))
 
     # the run ------------------------------------------------------------------------------------
     def evaluations(self, progress: Progress) -> Iterator[Evaluation]:
@@ -398,11 +404,6 @@ class OptunaRun:
                 warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
                 batch = executor.open()
                 yield from self._run_tasks(executor, [t for t in tasks_for(self.study) if t.kind is TaskKind.BASELINE])
-                while self._pending:  # the trials a killed run left in flight, alone (as their batch was)
-                    chunk, self._pending = self._pending[:batch], self._pending[batch:]
-                    self._reseed()
-                    trials = [self._suggest(optuna.trial.Trial(self._ostudy, t._trial_id)) for t in chunk]
-                    yield from self._batch(executor, trials, progress)
                 while self._n_new > 0:
                     n = min(batch, self._n_new)
                     self._reseed()
