@@ -107,3 +107,75 @@ def test_residuals_figure_draws_each_hold(use_tensions, tmp_path, monkeypatch):
         np.testing.assert_allclose(tension_after, np.sqrt(np.mean(result.residual_after[3:] ** 2, axis=0)) + 1e-6)
     out = plot_residuals(result, tmp_path / "r.png")
     assert out == tmp_path / "r.png" and out.stat().st_size > 1000
+
+
+@pytest.fixture(scope="module")
+def wrench_ws():
+    import math
+
+    from cauto_opt.analysis.wrench import LoadCase, wrench_feasible_workspace
+
+    cases = [LoadCase(payload_kg=0.8, name="0.8 kg"), LoadCase(payload_kg=5.0, name="5 kg")]
+    return wrench_feasible_workspace(load_design("larmbot"), cases, math.radians(3.0), math.radians(30.0))
+
+
+def test_wrench_map_figures_draw_the_map_values(wrench_ws, tmp_path, monkeypatch):
+    from cauto_opt.analysis.wrench.plots import MapQuantity, plot_wrench_maps, wrench_map_figures
+
+    monkeypatch.chdir(tmp_path)
+    m = wrench_ws.map
+    figs = wrench_map_figures(wrench_ws, title="t: ")
+    assert set(figs) == set(MapQuantity) and all(isinstance(f, Figure) for f in figs.values())
+    assert list(tmp_path.iterdir()) == []
+    expected = {MapQuantity.FEASIBLE: m.feasible.astype(float), MapQuantity.CAPACITY_MARGIN: m.capacity_margin,
+                MapQuantity.TENSION_MAX: m.tension_max_N, MapQuantity.TENSION_MIN: m.tension_min_N}  # fmt: skip
+    for q, fig in figs.items():
+        mesh = fig.axes[0].collections[0]
+        drawn = np.ma.filled(np.ma.asarray(mesh.get_array(), dtype=float), np.nan).reshape(m.feasible.shape)
+        want = np.where(m.in_workspace & np.isfinite(expected[q]), expected[q], np.nan)
+        np.testing.assert_array_equal(drawn, want, err_msg=q.value)
+        dashed = next(line for line in fig.axes[0].get_lines() if line.get_label() == "wrench-feasible boundary")
+        np.testing.assert_allclose(dashed.get_ydata()[:-1], np.degrees(wrench_ws.theta_feasible_per_direction_rad))
+    paths = plot_wrench_maps(wrench_ws, tmp_path)
+    assert sorted(p.name for p in paths) == sorted(f"wrench_{q.value}{e}" for q in MapQuantity for e in (".png", ".svg"))
+
+
+def test_binding_and_comparison_figures(wrench_ws, tmp_path, monkeypatch):
+    from cauto_opt.analysis.wrench.plots import (
+        MapQuantity,
+        binding_limits_figure,
+        plot_binding_limits,
+        plot_wrench_map_comparison,
+        wrench_map_comparison_figure,
+    )
+
+    monkeypatch.chdir(tmp_path)
+    fig = binding_limits_figure(wrench_ws)
+    assert isinstance(fig, Figure) and fig.axes and fig.axes[0].name == "polar"
+    drawn = np.concatenate([c.get_offsets()[:, 1] for c in fig.axes[0].collections])
+    assert set(np.round(drawn, 9)) <= set(np.round(np.degrees(wrench_ws.theta_feasible_per_direction_rad), 9))
+    assert drawn.size == len(wrench_ws.binding_per_direction)
+    comparison = wrench_map_comparison_figure([("a", wrench_ws), ("b", wrench_ws)], [MapQuantity.TENSION_MAX])
+    assert len([ax for ax in comparison.axes if ax.name == "polar"]) == 3  # a, b and their difference
+    diff = np.ma.filled(np.ma.asarray(comparison.axes[2].collections[0].get_array(), dtype=float), np.nan)
+    assert np.nanmax(np.abs(diff)) == 0.0  # a map minus itself
+    assert list(tmp_path.iterdir()) == []
+    assert [p.name for p in plot_binding_limits(wrench_ws, tmp_path)] == ["wrench_binding.png", "wrench_binding.svg"]
+    out = plot_wrench_map_comparison([("a", wrench_ws)], [MapQuantity.FEASIBLE], tmp_path / "cmp.png")
+    assert [p.name for p in out] == ["cmp.png", "cmp.svg"] and all(p.stat().st_size > 1000 for p in out)
+
+
+def test_error_map_figures_draw_each_model_and_payload(tmp_path, monkeypatch):
+    from cauto_opt.twin.error_maps import error_map, error_map_figures, plot_error_map
+
+    monkeypatch.chdir(tmp_path)
+    emap = error_map(load_design("larmbot"), payloads_kg=[0.0], theta_step_deg=7.5, phi_step_deg=90.0)
+    figs = error_map_figures(emap)
+    assert set(figs) == {"tip_error", "orientation_error"} and all(isinstance(f, Figure) for f in figs.values())
+    assert list(tmp_path.iterdir()) == []
+    for r, model in enumerate(emap.models):
+        ax = [a for a in figs["tip_error"].axes if a.name == "polar"][r]
+        held = emap.held[0]
+        np.testing.assert_allclose(ax.collections[0].get_array(), emap.tip_error_mm[model][0][held])
+    paths = plot_error_map(emap, tmp_path, formats=("png",))
+    assert [p.name for p in paths] == ["tip_error.png", "orientation_error.png"]

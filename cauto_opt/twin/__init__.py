@@ -5,6 +5,13 @@ between disk holes) built in an independent physics engine, with the servos as f
 pull-only position actuators on the tendon lengths. See :mod:`cauto_opt.twin.mjcf`.
 """
 
-from cauto_opt.twin.error_maps import ErrorMap, error_map, error_map_columns, plot_error_map, write_error_map_csv
+from cauto_opt.twin.error_maps import (
+    ErrorMap,
+    error_map,
+    error_map_columns,
+    error_map_figures,
+    plot_error_map,
+    write_error_map_csv,
+)
 
-__all__ = ["ErrorMap", "error_map", "error_map_columns", "plot_error_map", "write_error_map_csv"]
+__all__ = ["ErrorMap", "error_map", "error_map_columns", "error_map_figures", "plot_error_map", "write_error_map_csv"]

@@ -60,6 +60,7 @@ __all__ = [
     "ErrorMap",
     "error_map",
     "error_map_columns",
+    "error_map_figures",
     "plot_error_map",
     "write_error_map_csv",
 ]
@@ -295,21 +296,32 @@ def write_error_map_csv(path: str | Path, emap: ErrorMap) -> Path:
 
 def plot_error_map(emap: ErrorMap, out_dir: str | Path, formats: tuple[str, ...] = ("png", "svg")) -> list[Path]:
     """Polar maps (radius theta, angle phi; one row per model, one column per payload) of the tip and
-    orientation errors: ``tip_error.<fmt>`` and ``orientation_error.<fmt>``. Points the tendons cannot
-    hold are grey crosses. Returns the paths."""
-    import matplotlib
+    orientation errors: ``tip_error.<fmt>`` and ``orientation_error.<fmt>`` (the figures of
+    :func:`error_map_figures`). Points the tendons cannot hold are grey crosses. Returns the paths."""
+    out = Path(out_dir)
+    paths: list[Path] = []
+    for stem, fig in error_map_figures(emap).items():
+        for fmt in formats:
+            paths.append(out / f"{stem}.{fmt}")
+            fig.savefig(paths[-1], dpi=110)
+    return paths
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+
+def error_map_figures(emap: ErrorMap) -> dict[str, Any]:
+    """The error maps of :func:`plot_error_map`, nothing written: ``{"tip_error": Figure,
+    "orientation_error": Figure}`` (not managed by pyplot: display them, or ``fig.savefig``)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     from cauto_opt.analysis.wrench.plots import tidy_polar_axis
 
-    out = Path(out_dir)
     tt, ff = np.meshgrid(emap.theta_deg, emap.phi_deg, indexing="ij")
-    paths: list[Path] = []
+    figures: dict[str, Any] = {}
     for stem, values, unit in (("tip_error", emap.tip_error_mm, "mm"), ("orientation_error", emap.orientation_error_deg, "deg")):
         rows, cols = len(emap.models), emap.payloads_kg.size
-        fig, axes = plt.subplots(rows, cols, figsize=(3.8 * cols + 1.2, 4.3 * rows), subplot_kw={"projection": "polar"}, squeeze=False)
+        fig = Figure(figsize=(3.8 * cols + 1.2, 4.3 * rows))
+        FigureCanvasAgg(fig)
+        axes = fig.subplots(rows, cols, subplot_kw={"projection": "polar"}, squeeze=False)
         fig.subplots_adjust(hspace=0.45, wspace=0.35, top=0.88, bottom=0.08, left=0.05)
         for r, m in enumerate(emap.models):
             vals = values[m]
@@ -329,8 +341,5 @@ def plot_error_map(emap: ErrorMap, out_dir: str | Path, formats: tuple[str, ...]
             if sc is not None:
                 fig.colorbar(sc, ax=list(axes[r]), shrink=0.8, label=f"{stem.replace('_', ' ')} [{unit}]")
         fig.suptitle(f"Project models vs the MuJoCo twin: {stem.replace('_', ' ')} (radius: bending θ [deg], angle: direction φ)", fontsize=10)
-        for fmt in formats:
-            paths.append(out / f"{stem}.{fmt}")
-            fig.savefig(paths[-1], dpi=110)
-        plt.close(fig)
-    return paths
+        figures[stem] = fig
+    return figures

@@ -20,18 +20,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import BoundaryNorm, ListedColormap, TwoSlopeNorm
+from matplotlib.figure import Figure
+from matplotlib.patches import Patch
+from matplotlib.ticker import MaxNLocator
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.colors import BoundaryNorm, ListedColormap, TwoSlopeNorm  # noqa: E402
-from matplotlib.patches import Patch  # noqa: E402
-from matplotlib.ticker import MaxNLocator  # noqa: E402
-
-from cauto_opt.analysis.wrench.labels import binding_label  # noqa: E402
-from cauto_opt.analysis.wrench.maps import WrenchWorkspace  # noqa: E402
-from cauto_opt.errors import InputError  # noqa: E402
+from cauto_opt.analysis.wrench.labels import binding_label
+from cauto_opt.analysis.wrench.maps import WrenchWorkspace
+from cauto_opt.errors import InputError
 
 __all__ = [
     "BindingRun",
@@ -39,6 +38,7 @@ __all__ = [
     "binding_family",
     "binding_label",
     "binding_legend_handles",
+    "binding_limits_figure",
     "binding_styles",
     "binding_summary",
     "draw_binding_polar",
@@ -48,6 +48,8 @@ __all__ = [
     "plot_wrench_map_comparison",
     "plot_wrench_maps",
     "tidy_polar_axis",
+    "wrench_map_comparison_figure",
+    "wrench_map_figures",
 ]
 
 _DPI = 150
@@ -193,8 +195,22 @@ def _draw_map(ax: Any, g: _MapGeometry, vals: np.ndarray, cmap: Any, kw: Mapping
 _COLORBAR_PAD = 0.12
 
 
+def _figure(**kw: Any) -> Figure:
+    """A figure drawn by Agg that pyplot does not manage (nothing stays open; a notebook displays it)."""
+    fig = Figure(**kw)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _write(fig: Figure, paths: Sequence[Path]) -> None:
+    for p in paths:
+        fig.savefig(p, dpi=_DPI, bbox_inches="tight")
+    plt.close(fig)  # a no-op for a figure pyplot does not manage; callers hooking close see each figure
+
+
 def plot_wrench_maps(ws: WrenchWorkspace, directory: str | Path, title: str = "") -> list[Path]:
-    """Draw every :class:`MapQuantity` as a polar heat map; write ``wrench_<quantity>.png`` and ``.svg``.
+    """Draw every :class:`MapQuantity` as a polar heat map (:func:`wrench_map_figures`); write
+    ``wrench_<quantity>.png`` and ``.svg``.
 
     Parameters
     ----------
@@ -210,12 +226,36 @@ def plot_wrench_maps(ws: WrenchWorkspace, directory: str | Path, title: str = ""
         The files written.
     """
     out = Path(directory)
+    paths: list[Path] = []
+    for q, fig in wrench_map_figures(ws, title).items():
+        files = [out / f"wrench_{q.value}{ext}" for ext in _FORMATS]
+        _write(fig, files)
+        paths += files
+    return paths
+
+
+def wrench_map_figures(ws: WrenchWorkspace, title: str = "") -> dict[MapQuantity, Figure]:
+    """One polar heat map per :class:`MapQuantity` (the figures :func:`plot_wrench_maps` writes),
+    nothing written.
+
+    Parameters
+    ----------
+    ws : WrenchWorkspace
+    title : str
+        Prefix of the figure titles (e.g. the design); the load cases are added below it.
+
+    Returns
+    -------
+    dict
+        :class:`MapQuantity` -> matplotlib Figure (not managed by pyplot: display it, or save it
+        with ``fig.savefig``).
+    """
     g = _MapGeometry.of(ws)
     loads = load_case_text([lc.name for lc in ws.map.load_cases])
-    paths: list[Path] = []
+    figures: dict[MapQuantity, Figure] = {}
     for q in MapQuantity:
         label = _LABELS[q][0]
-        fig = plt.figure(figsize=(6.8, 5.8))
+        fig = _figure(figsize=(6.8, 5.8))
         ax = fig.add_subplot(projection="polar")
         vals = _values(ws, q)
         cmap, kw, ticks = _scale(q, vals[np.isfinite(vals)])
@@ -230,12 +270,8 @@ def plot_wrench_maps(ws: WrenchWorkspace, directory: str | Path, title: str = ""
             if ticks is not None:
                 cb.set_ticks(ticks)
         ax.legend(handles=handles, loc="lower left", bbox_to_anchor=(-0.15, -0.2), fontsize=7)
-        for ext in _FORMATS:
-            p = out / f"wrench_{q.value}{ext}"
-            fig.savefig(p, dpi=_DPI, bbox_inches="tight")
-            paths.append(p)
-        plt.close(fig)
-    return paths
+        figures[q] = fig
+    return figures
 
 
 #: Largest difference between two maps (fraction of the first map's value range) drawn as "near identical".
@@ -258,16 +294,25 @@ def plot_wrench_map_comparison(panels: Sequence[tuple[str, WrenchWorkspace]], qu
     """Small multiples: one row per quantity, one column per design in ``panels`` (title, map), one
     colour bar per row shared by its designs; with ``difference`` and two designs on one pose grid,
     a last column shows the second minus the first on a scale centred on 0. Writes ``path`` (.png)
-    and its .svg; returns both.
+    and its .svg; returns both (the figure: :func:`wrench_map_comparison_figure`).
     """
     path = Path(path)
+    paths = [path.with_suffix(ext) for ext in _FORMATS]
+    _write(wrench_map_comparison_figure(panels, quantities, title, difference), paths)
+    return paths
+
+
+def wrench_map_comparison_figure(panels: Sequence[tuple[str, WrenchWorkspace]], quantities: Sequence[MapQuantity],
+                                 title: str = "", difference: bool = True) -> Figure:  # fmt: skip
+    """The small multiples of :func:`plot_wrench_map_comparison` as a Figure, nothing written (not
+    managed by pyplot: display it, or ``fig.savefig``)."""
     n = len(panels)
     diff = difference and n == 2 and all(map_difference(panels[0][1], panels[1][1], q) is not None for q in quantities)
     cols = n + (1 if diff else 0)
     geos = [_MapGeometry.of(ws) for _, ws in panels]
     rmax = max(g.rmax for g in geos)
-    fig, axes = plt.subplots(len(quantities), cols, figsize=(4.0 * cols + 1.6, 4.2 * len(quantities) + 0.9),
-                             subplot_kw={"projection": "polar"}, squeeze=False, layout="constrained")  # fmt: skip
+    fig = _figure(figsize=(4.0 * cols + 1.6, 4.2 * len(quantities) + 0.9), layout="constrained")
+    axes = fig.subplots(len(quantities), cols, subplot_kw={"projection": "polar"}, squeeze=False)
     loads = load_case_text([lc.name for lc in panels[0][1].map.load_cases])
     short = [name.split("\n")[0] for name, _ in panels]
     for r, q in enumerate(quantities):
@@ -299,13 +344,7 @@ def plot_wrench_map_comparison(panels: Sequence[tuple[str, WrenchWorkspace]], qu
     handles, _ = axes[0][0].get_legend_handles_labels()
     fig.legend(handles=handles, loc="outside lower center", ncol=2, fontsize=8)
     fig.suptitle(f"{title}{loads}\n{_POLAR_AXES}", fontsize=9)
-    paths = []
-    for ext in _FORMATS:
-        p = path.with_suffix(ext)
-        fig.savefig(p, dpi=_DPI, bbox_inches="tight")
-        paths.append(p)
-    plt.close(fig)
-    return paths
+    return fig
 
 
 # ------------------------------------------------------------------------------ binding limits
@@ -483,28 +522,32 @@ def plot_binding_limits(ws: WrenchWorkspace, directory: str | Path, title: str =
     Returns
     -------
     paths : list of Path
-        The files written (empty without binding data).
+        The files written (empty without binding data); the figure: :func:`binding_limits_figure`.
     """
-    if not ws.binding_per_direction:
+    fig = binding_limits_figure(ws, title)
+    if fig is None:
         return []
-    out = Path(directory)
+    paths = [Path(directory) / f"wrench_binding{ext}" for ext in _FORMATS]
+    _write(fig, paths)
+    return paths
+
+
+def binding_limits_figure(ws: WrenchWorkspace, title: str = "") -> Figure | None:
+    """The binding-limit plot of :func:`plot_binding_limits` as a Figure, nothing written (not
+    managed by pyplot); None when ``ws`` has no binding data."""
+    if not ws.binding_per_direction:
+        return None
     m = ws.map
     readable = [binding_label(b) for b in ws.binding_per_direction]
     styles = binding_styles(readable)
-    fig = plt.figure(figsize=(6.6, 6.6), layout="constrained")
+    fig = _figure(figsize=(6.6, 6.6), layout="constrained")
     ax = fig.add_subplot(projection="polar")
     draw_binding_polar(ax, m.phi_rad, ws.theta_feasible_per_direction_rad, ws.binding_per_direction, styles,
                        bending_limit_rad=float(m.theta_rad[-1]), geometric_theta_rad=m.geometric_theta_max_rad)  # fmt: skip
     loads = load_case_text([lc.name for lc in m.load_cases])
     ax.set_title(f"{title}binding limit per direction\n{loads}\n{_POLAR_AXES}", fontsize=8)
     fig.legend(handles=binding_legend_handles(styles, readable), loc="outside lower center", fontsize=7, ncol=2)
-    paths = []
-    for ext in _FORMATS:
-        p = out / f"wrench_binding{ext}"
-        fig.savefig(p, dpi=_DPI, bbox_inches="tight")
-        paths.append(p)
-    plt.close(fig)
-    return paths
+    return fig
 
 
 @dataclass(frozen=True)
