@@ -333,3 +333,44 @@ def test_dask_cluster_runs_the_trials(tmp_path):
     evs = _stored(s)
     assert sum(e.task.kind is TaskKind.SAMPLE for e in evs) == 4 and len(_trials(s, "dasky")) == 4
     assert all(e.worker.split(":")[-1] != str(os.getpid()) for e in evs)  # computed by the Dask workers
+
+
+def test_sigkill_then_resume_asks_for_the_same_trials(tmp_path):
+    """A `study run` killed with SIGKILL while its trials run: the next run computes exactly the
+    designs not stored ((1 + n_trials) minus those stored at the kill) and the study has the trials
+    of an uninterrupted run (same seed, serial)."""
+    import signal
+    import sqlite3
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    f = _file(tmp_path, name="killed", optuna_table="n_trials = 30\nn_startup_trials = 5")
+    results = tmp_path / "results"
+    db = results / "killed" / DATABASE_NAME
+
+    def count():
+        try:
+            con = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=10)
+            try:
+                return con.execute("SELECT COUNT(*) FROM evaluations").fetchone()[0]
+            finally:
+                con.close()
+        except sqlite3.OperationalError:
+            return 0
+
+    cmd = [sys.executable, "-m", "cauto_opt", "study", "run", str(f), "--results", str(results), "--no-report", "--workers", "1"]
+    proc = subprocess.Popen(cmd, cwd=Path(__file__).resolve().parents[1], env={**os.environ, "CI": "1"},
+                            start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)  # fmt: skip
+    deadline = time.monotonic() + 120.0
+    while count() < 6 and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.communicate()
+    at_kill = count()
+    assert proc.returncode == -signal.SIGKILL and 6 <= at_kill < 31, "the run must be killed in the middle"
+    again = _run(load_study(f), tmp_path)
+    assert (again.n_stored_before, again.n_computed) == (at_kill, 31 - at_kill)
+    clean = _run(load_study(f), tmp_path, results="clean")
+    assert _params(_trials(again, "killed")) == _params(_trials(clean, "killed"))
