@@ -374,3 +374,36 @@ def test_sigkill_then_resume_asks_for_the_same_trials(tmp_path):
     assert (again.n_stored_before, again.n_computed) == (at_kill, 31 - at_kill)
     clean = _run(load_study(f), tmp_path, results="clean")
     assert _params(_trials(again, "killed")) == _params(_trials(clean, "killed"))
+
+
+def test_cmaes_tells_infeasible_designs_as_failed_trials(tmp_path):
+    """CMA-ES takes no constraints: a design violating one (or invalid) is a failed trial; every
+    trial's design is still stored, and the best is the closed-form best of the feasible ones."""
+    pytest.importorskip("cmaes")
+    cons = '\n[[constraints]]\nmetric = "theta_all_directions_rad"\nmax = 0.35\n'
+    st = load_study(_file(tmp_path, name="cma", objectives=cons, optuna_table='n_trials = 12\nsampler = "cmaes"'))
+    s = _run(st, tmp_path)
+    stored = {e.task.key: e for e in _stored(s)}
+    trials = _trials(s, "cma")
+    assert len(trials) == 12
+    states = {t.state for t in trials}
+    assert states == {optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.FAIL}, states
+    for t in trials:
+        ev = stored[t.user_attrs["task_key"]]
+        assert (t.state is optuna.trial.TrialState.FAIL) == (violation(st, ev) > 0.0) and not t.constraints
+    ells = [stored[t.user_attrs["task_key"]].values["backbone_length_m"] for t in trials]
+    closed = [min(x - L_MIN, L_MAX - x) / 0.020 for x in ells]
+    best = analyse(st, list(stored.values())).best
+    assert best.result.metrics["theta_all_directions_rad"] == pytest.approx(max(c for c in closed if c <= 0.35), rel=1e-9)
+
+
+def test_cmaes_without_its_package_is_refused_before_any_evaluation(tmp_path, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "cmaes", None)  # as if not installed
+    st = load_study(_file(tmp_path, name="nocma", optuna_table='n_trials = 4\nsampler = "cmaes"'))
+    with pytest.raises(InputError) as e:
+        _run(st, tmp_path)
+    assert e.value.field == "optuna.sampler" and "pip install cmaes" in str(e.value)
+    with StudyStore(tmp_path / "results" / "nocma" / DATABASE_NAME) as s:
+        assert s.count() == 0

@@ -289,6 +289,12 @@ class OptunaRun:
         from cauto_opt.inputs import check_output_path
 
         optuna = _optuna()
+        if study.optuna.sampler is OptunaSampler.CMAES:
+            try:
+                import cmaes  # noqa: F401  (Optuna's CMA-ES sampler imports it when it first samples)
+            except ImportError:
+                raise InputError("optuna.sampler", "cmaes", "tpe, or cmaes with the cmaes package Optuna's CMA-ES sampler "
+                                 "needs installed (pip install cmaes)", f"study {study.name}") from None  # fmt: skip
         path = Path(directory) / OPTUNA_DATABASE_NAME
         for p in (path, *(path.with_name(path.name + s) for s in _SQLITE_COMPANIONS)):
             check_output_path("--results", p)
