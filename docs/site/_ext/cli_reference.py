@@ -11,13 +11,17 @@ its own (``python docs/site/_ext/cli_reference.py`` prints the generated text).
 from __future__ import annotations
 
 import argparse
+import os
 import re
+import textwrap
 from typing import Any
 
 MARKER = ".. cli-reference-here"
 DOCNAME = "cli"
 _HEADINGS = "=-~^\"'"
 _RST_SPECIAL = re.compile(r"([\\*`|_\[\]])")
+#: Width at which argparse wraps the usage lines (its default follows the terminal).
+USAGE_COLUMNS = 78
 
 
 def _escape(text: str) -> str:
@@ -41,7 +45,8 @@ def _epilog(text: str | None) -> list[str]:
     for block in re.split(r"\n\s*\n", (text or "").strip()):
         head, _, rest = block.strip().partition(":")
         if head in ("Example", "Examples") and rest.strip():
-            out += [f"{head}::", ""] + ["   " + line.strip() for line in rest.strip().splitlines()] + [""]
+            out += [f"{head}:", "", ".. code-block:: text", ""]
+            out += ["   " + line.strip() for line in rest.strip().splitlines()] + [""]
         elif block.strip():
             out += [_escape(block), ""]
     return out
@@ -50,6 +55,21 @@ def _epilog(text: str | None) -> list[str]:
 def anchor(path: list[str]) -> str:
     """Label of the section of a command, e.g. ``cli-twin-replay`` (HTML id ``cli-twin-replay``)."""
     return "cli-" + "-".join(path)
+
+
+def _usage(parser: argparse.ArgumentParser) -> list[str]:
+    """The usage as argparse prints it (wrapped at :data:`USAGE_COLUMNS`), as a text block."""
+    saved = os.environ.get("COLUMNS")
+    os.environ["COLUMNS"] = str(USAGE_COLUMNS)
+    try:
+        usage = parser.format_usage().removeprefix("usage: ")
+    finally:
+        if saved is None:
+            del os.environ["COLUMNS"]
+        else:
+            os.environ["COLUMNS"] = saved
+    lines = textwrap.dedent(" " * 7 + usage).rstrip().splitlines()
+    return [".. code-block:: text", ""] + ["   " + line for line in lines] + [""]
 
 
 def _heading(title: str, level: int) -> list[str]:
@@ -94,8 +114,7 @@ def _command_rst(parser: argparse.ArgumentParser, path: list[str], level: int, s
     if summary:
         lines += [f"*{_escape(summary)}*", ""]
     lines += _paragraphs(parser.description)
-    usage = " ".join(parser.format_usage().split())
-    lines += ["::", "", "   " + usage.removeprefix("usage: "), ""]
+    lines += _usage(parser)
     options = [a for a in parser._actions if not isinstance(a, (argparse._HelpAction, argparse._SubParsersAction))]
     if options:
         lines += ["**Options**", ""]
@@ -137,7 +156,7 @@ def cli_reference_rst(parser: argparse.ArgumentParser | None = None) -> str:
 
         parser = build_parser()
     lines = _paragraphs(parser.description)
-    lines += ["::", "", "   " + " ".join(parser.format_usage().split()).removeprefix("usage: "), ""]
+    lines += _usage(parser)
     lines += ["**Global options**", ""]
     for action in parser._actions:
         if not isinstance(action, (argparse._HelpAction, argparse._SubParsersAction)):
