@@ -431,8 +431,20 @@ def test_animation_frames_are_large_light_and_time_stamped():
             blank = Image.new("RGB", (WIDTH, HEIGHT), (128, 128, 128))
             return np.asarray(_stamp(blank, t, stop), float)[box[1] : box[3], box[0] : box[2]]
 
-        def off(t):  # pixels unlike the stamp of time t (beyond the palette's rounding)
+        def off(t, region=region):  # pixels unlike the stamp of time t (beyond the palette's rounding)
             return int(np.sum(np.abs(region - stamp(t)).max(axis=2) > 80))
 
         same, other = off(k / FPS), off((k + 3) / FPS)
         assert same <= 3 and other >= 20, (k, same, other)
+
+
+def test_long_lists_of_records_are_shortened_in_a_table_cell():
+    """Every waypoint of a plan in one cell made the trajectory table pages long: the first three
+    and the count (the command's --json has them all); short lists stay whole."""
+    from cauto_opt.report.extra_figures import _short
+
+    rows = [{"index": i, "theta_deg": float(i)} for i in range(153)]
+    text = _short(rows)
+    assert text.count("index:") == 3 and "153 in all" in text
+    assert _short([1.0, 2.0]) == "[1, 2]"
+    assert _short(rows[:2]).count("index:") == 2

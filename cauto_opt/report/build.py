@@ -28,6 +28,7 @@ from cauto_opt.report.figures import (
     plot_sensitivity,
     plot_sweep,
     plot_workspace_maps,
+    role_name,
     sweep_curve,
 )
 from cauto_opt.report.html import render_html
@@ -362,7 +363,7 @@ def _binding_html(study: Study, res: StudyResults, data: list[Any], fig: list[tu
     from cauto_opt.report.labels import metric_label, metric_value_text
 
     m = Metric.SERVO_RANGE_EXCESS
-    values = [(role, ev.result.metrics.get(m.value)) for role, ev in (("baseline", res.baseline), ("best", res.best))
+    values = [(role, ev.result.metrics.get(m.value)) for role, ev in (("baseline", res.baseline), (role_name(study, "best"), res.best))
               if ev is not None and m.value in ev.result.metrics]  # fmt: skip
     note = ""
     if values:

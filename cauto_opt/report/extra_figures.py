@@ -19,6 +19,10 @@ def _e(x: Any) -> str:
     return html.escape(str(x))
 
 
+#: A list of records longer than this is shortened in a table cell to its first :data:`_LIST_SHOWN`.
+_LIST_ITEMS, _LIST_SHOWN = 6, 3
+
+
 def _short(x: Any) -> str:
     """A nested value with 4 significant digits (no 17-digit floats, no raw dict reprs); keys of
     nested tables as names with their unit after the value (``max pose error: 5.4e-14 deg``)."""
@@ -35,6 +39,8 @@ def _short(x: Any) -> str:
             parts.append(f"{name}: {_short(v)}{' ' + unit if unit else ''}")
         return "; ".join(parts) or "none"
     if isinstance(x, (list, tuple)):
+        if len(x) > _LIST_ITEMS and any(isinstance(v, Mapping) for v in x):  # e.g. every waypoint: the first ones
+            return "[" + "; ".join(_short(v) for v in x[:_LIST_SHOWN]) + f"; … ({len(x)} in all; the command with --json lists every one)]"
         return "[" + ", ".join(_short(v) for v in x) + "]" if x else "none"
     return str(x)
 
