@@ -407,3 +407,19 @@ def test_cmaes_without_its_package_is_refused_before_any_evaluation(tmp_path, mo
     assert e.value.field == "optuna.sampler" and "pip install cmaes" in str(e.value)
     with StudyStore(tmp_path / "results" / "nocma" / DATABASE_NAME) as s:
         assert s.count() == 0
+
+
+def test_bench_counts_the_trials_until_the_target_is_reached(tmp_path):
+    """The bench's count: the first feasible trial (in trial order) whose first objective reaches
+    the target, checked against the trials' closed-form values; None when none reaches it."""
+    from cauto_opt.bench.bench_optuna import _first_reaching
+
+    st = load_study(_file(tmp_path, name="reach", optuna_table="n_trials = 6"))
+    s = _run(st, tmp_path)
+    trials = sorted(_trials(s, "reach"), key=lambda t: t.number)
+    closed = [min(t.params["backbone_length_m"] - L_MIN, L_MAX - t.params["backbone_length_m"]) / 0.020 for t in trials]
+    target = sorted(closed)[-3]  # the third best: reached, but not necessarily by the first trial
+    count, seconds, best = _first_reaching(s.directory, st, target - 1e-12)
+    assert count == 1 + next(i for i, c in enumerate(closed) if c >= target - 1e-12)
+    assert seconds > 0.0 and best == pytest.approx(max(closed), rel=1e-9)
+    assert _first_reaching(s.directory, st, max(closed) + 1e-3)[:2] == (None, None)

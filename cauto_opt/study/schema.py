@@ -153,11 +153,12 @@ class Variable:
     lower, upper : float
         Bounds, in the unit of the key.
     points : int
-        Grid points between the bounds (inclusive) for the grid and Pareto methods.
+        Grid points between the bounds (inclusive) for the grid and Pareto methods (method optuna
+        samples the whole range and does not use them).
     choices : tuple
         For a variable given by ``values = [...]``: the choices (strings or numbers, in the key's
         unit), in file order; ``lower``/``upper`` are then the smallest and largest numeric choice
-        (NaN for text) and ``points`` the number of choices. Grid and Pareto methods only.
+        (NaN for text) and ``points`` the number of choices. Grid, Pareto and Optuna methods.
     """
 
     field: str
