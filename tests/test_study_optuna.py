@@ -423,3 +423,16 @@ def test_bench_counts_the_trials_until_the_target_is_reached(tmp_path):
     assert count == 1 + next(i for i, c in enumerate(closed) if c >= target - 1e-12)
     assert seconds > 0.0 and best == pytest.approx(max(closed), rel=1e-9)
     assert _first_reaching(s.directory, st, max(closed) + 1e-3)[:2] == (None, None)
+
+
+def test_study_check_counts_the_trials(capsys):
+    """``study check`` of an Optuna study names its trials (the fixed tasks come on top)."""
+    import json as _json
+    from pathlib import Path as _Path
+
+    from cauto_opt.cli.main import main
+
+    file = _Path(__file__).resolve().parents[1] / "studies" / "optimise_radius_lengths_optuna.toml"
+    assert main(["study", "check", str(file), "--json"]) == 0
+    out = _json.loads(capsys.readouterr().out)
+    assert out["method"] == "optuna" and out["trials"] == 120 and "tasks" not in out and out["fixed_tasks"] >= 1

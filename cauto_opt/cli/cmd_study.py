@@ -242,7 +242,9 @@ def check_cmd(args: argparse.Namespace) -> int:
             "study": study.name,
             "method": study.method.value,
             "variables": [v.field for v in study.variables],
-            "tasks": len(tasks),
+            # optuna: the trials come on top of the fixed tasks (baseline, perturbed designs)
+            **({"tasks": len(tasks)} if study.method.value != "optuna" else
+               {"trials": study.optuna.n_trials, "fixed_tasks": len(tasks), "sampler": study.optuna.sampler.value}),
             "poses_per_design": study.evaluation.n_poses,
             "objectives": [o.metric.value for o in study.objectives],
             "backbone_model": ("varied by the study's variables (baseline " + backbone_model_for(study.base).spec + ")"
