@@ -281,9 +281,9 @@ def run_study(study: Study, options: RunOptions = RunOptions(), stream: TextIO =
 
 
 def _run_locked(study: Study, options: RunOptions, directory: Path, phases: Phases) -> RunSummary:
-    from cauto_opt.study.extras import compute_extras, wrench_maps
-    from cauto_opt.study.methods import analyse, tasks_for
-
+    with phases.phase("setup", "loading the study's analyses"):  # the imports are part of the wall time
+        from cauto_opt.study.extras import compute_extras, wrench_maps
+        from cauto_opt.study.methods import analyse, tasks_for
     with StudyStore(directory / DATABASE_NAME) as store:
         with phases.phase("setup", show=False):
             store.bind_study(study.definition_hash, study.source_text, options.fresh, legacy_hash=study.source_hash)
@@ -324,9 +324,9 @@ def _run_locked(study: Study, options: RunOptions, directory: Path, phases: Phas
         split = phases.split()
         store.finish_run(run_id, n_computed, phases_s=split)
     if options.report:
-        from cauto_opt.report.build import build_report, run_timing
-
         with phases.phase("report", "study report") as progress:
+            from cauto_opt.report.build import build_report, run_timing
+
             build_report(directory, progress=progress, timing=(run_id, phases))
         split = run_timing(directory)[1]  # the split the report shows (taken when its summary was written)
         with StudyStore(directory / DATABASE_NAME) as store:
