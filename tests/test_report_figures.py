@@ -448,3 +448,20 @@ def test_long_lists_of_records_are_shortened_in_a_table_cell():
     assert text.count("index:") == 3 and "153 in all" in text
     assert _short([1.0, 2.0]) == "[1, 2]"
     assert _short(rows[:2]).count("index:") == 2
+
+
+def test_payload_sweep_is_no_best_design_on_the_command_line(sweep_report, capsys):
+    """summary.json marks the sweep; ``study report`` and ``study list`` then name its first-ranked
+    point, never a best design."""
+    import json
+
+    from cauto_opt.cli.main import main
+
+    assert json.loads((sweep_report / "summary.json").read_text())["load_sweep"] is True
+    results = sweep_report.parent
+    assert main(["study", "report", sweep_report.name, "--results", str(results), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert "best" not in out and "first_ranked_sweep_point" in out
+    assert main(["study", "list", "--results", str(results)]) == 0
+    text = capsys.readouterr().out
+    assert "load sweep, first-ranked point:" in text and " best:" not in text

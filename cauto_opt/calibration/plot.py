@@ -11,8 +11,12 @@ __all__ = ["plot_residuals", "residuals_figure"]
 
 def plot_residuals(result, path: str | Path) -> Path:
     """Write the plot of :func:`residuals_figure` (PNG or SVG); returns the path."""
+    from cauto_opt.report.text import plain_tick_labels
+
     p = Path(path)
-    residuals_figure(result).savefig(p, dpi=110)
+    fig = residuals_figure(result)
+    plain_tick_labels(fig)  # log ticks as 10⁻¹, not mathtext (design names stay as typed)
+    fig.savefig(p, dpi=110)
     return p
 
 

@@ -226,8 +226,10 @@ def report_cmd(args: argparse.Namespace) -> int:
     out = build_report(directory, progress=Progress("study report", 0))
     summary = json.loads((directory / SUMMARY_NAME).read_text(encoding="utf-8"))
     best = summary.get("best") or {}
+    # a sweep over a load (every variable a carried load) has no best design
+    key = "first_ranked_sweep_point" if summary.get("load_sweep") else "best"
     emit(args, {"report": str(out), "evaluations": summary["n_evaluations"], "feasible": summary["n_feasible"],
-                "best": best.get("values")})  # fmt: skip
+                key: best.get("values")})  # fmt: skip
     return 0
 
 
@@ -364,6 +366,7 @@ def list_cmd(args: argparse.Namespace) -> int:
             "designs": s.get("n_evaluations"),
             "feasible": s.get("n_feasible"),
             "best": best.get("values"),
+            "load_sweep": bool(s.get("load_sweep")),  # then "best" is the first-ranked sweep point, not a design
             "date_utc": prov.get("report_built_utc") or prov.get("last_run_utc"),
             "report": s["report"],
         })  # fmt: skip
@@ -376,7 +379,8 @@ def list_cmd(args: argparse.Namespace) -> int:
     for r in rows:
         best = format_value(r["best"] or {})
         report = "" if r["report"] else "  no report (cauto-opt study report NAME builds it)"
-        print(f"{r['name']:<40}  {r['method'] or '-':<8}  {r['designs']!s:>5} designs  best: {best}  {r['date_utc'] or ''}{report}")
+        what = "load sweep, first-ranked point" if r["load_sweep"] else "best"
+        print(f"{r['name']:<40}  {r['method'] or '-':<8}  {r['designs']!s:>5} designs  {what}: {best}  {r['date_utc'] or ''}{report}")
     return 0
 
 

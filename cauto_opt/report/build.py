@@ -298,6 +298,8 @@ def build_report(directory: str | Path, progress: Progress = SILENT, timing: tup
         "constraints": [{"metric": c.metric.value, "min": c.min, "max": c.max} for c in study.constraints],
         "n_evaluations": len(res.evaluations),
         "n_feasible": int(sum(res.feasible)),
+        # a sweep over a load has no best design: "best" is then the point the objectives rank first
+        "load_sweep": sweep,
         "best": _design_record(res.best),
         "baseline": _design_record(res.baseline),
         "gain_over_baseline": _gains(study, res),
