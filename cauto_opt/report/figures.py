@@ -242,8 +242,9 @@ def plot_workspace_maps(res: StudyResults, directory: Path, study: Study | None 
 
 
 def plot_grid_heatmap(study: Study, res: StudyResults, directory: Path) -> Path | None:
-    """First objective over a two-variable grid (grid and Pareto methods); None otherwise."""
-    if len(study.variables) != _GRID_VARIABLES or study.method.value == "gradient":
+    """First objective over a two-variable grid (grid and Pareto methods); None otherwise (the
+    gradient method and Optuna's sampler do not evaluate a grid: their designs lie anywhere)."""
+    if len(study.variables) != _GRID_VARIABLES or study.method.value in ("gradient", "optuna"):
         return None
     va, vb = study.variables
     xa = np.array([_axis_value(va, x) for x in va.grid()])

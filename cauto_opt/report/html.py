@@ -181,7 +181,7 @@ def _selection_html(study: Study, res: StudyResults) -> str:
     if study.worst_case:
         text += (" Objectives and constraints are taken at their worst over the uncertainty box (the nominal and every "
                  "corner; see the section on the uncertain parameters), and the objective columns below show that worst case.")  # fmt: skip
-    if study.method.value == "pareto":
+    if study.method.value == "pareto" or (study.method.value == "optuna" and len(objs) > 1):
         text += " The Pareto front below lists every candidate no other candidate beats in all objectives."
     parts = ["<h2>How the best design is chosen</h2>", f"<p>{_e(text)}</p>"]
     if not candidates:
