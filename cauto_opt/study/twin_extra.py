@@ -9,7 +9,9 @@
     :data:`TWIN_STORED_RATE_HZ`; the twin's first modes at the servo-held straight pose
     (:func:`cauto_opt.twin.modes.twin_modes`); the error maps of the project models against the
     twin on the default grid of ``cauto-opt twin errors`` (:func:`cauto_opt.twin.error_maps.error_map`);
-    optionally an animation of the replay (``animation``, :mod:`cauto_opt.study.twin_render`); and
+    optionally an animation of the replay (``animation``, :mod:`cauto_opt.study.twin_render`); the
+    positions of every vertebra disk at up to :data:`CHAIN_MAX_FRAMES` instants of the replay
+    (``chain``, :func:`chain_frames`: the report's 3D view; stores made before it have none); and
     the replay summary of the unshaped plan beside it (``unshaped``: ``--shaping none`` at the same
     pretension).
 ``shaped_trajectories``
@@ -34,7 +36,9 @@ import numpy as np
 from cauto_opt.progress import NO_PHASES, Phases
 
 __all__ = [
+    "CHAIN_MAX_FRAMES",
     "TWIN_STORED_RATE_HZ",
+    "chain_frames",
     "error_map_from_dict",
     "error_map_to_dict",
     "twin_extras",
@@ -48,6 +52,8 @@ TWIN_MODES_SHOWN = 6
 SETTLE_S = 1.5
 #: The sway plots start this long before the final stop [s].
 SWAY_WINDOW_BEFORE_S = 0.3
+#: At most this many instants of the replay's vertebra chain are stored (``chain``: the report's 3D view).
+CHAIN_MAX_FRAMES = 200
 
 
 def _rotation_zyx(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
@@ -131,6 +137,46 @@ def _twin_section(design: Any, space: Any, tr: Any, pr: Any, eq: np.ndarray) -> 
         "tension_min_N": design.tension_min_N,
         "tension_max_N": design.tension_max_N,
     }
+
+
+def chain_frames(design: Any, commands: Any, settle_s: float = SETTLE_S, max_frames: int = CHAIN_MAX_FRAMES) -> dict[str, Any]:
+    """Positions of every vertebra disk over the replay of ``commands`` (the twin as
+    :func:`cauto_opt.twin.replay.replay` runs it: at rest under the first command, servo slew, 1 ms
+    steps, ``settle_s`` after the last command), at ``max_frames`` instants at most, evenly spaced
+    from the start to the end: ``time_s`` (F,) and ``disks_mm`` (F, N + 1, 3), disk 0 the base, disk N
+    {S}, in {S0} [mm]."""
+    import mujoco
+    from mujoco import rollout
+
+    from cauto_opt.twin.engine import Twin
+    from cauto_opt.twin.mjcf import twin_spec
+    from cauto_opt.twin.replay import slew_limited, start_at_rest
+
+    twin = Twin(design, twin_spec(design))
+    m, d = twin.model, twin.data
+    t_cmd, ang = commands.time_s, commands.angles_rad
+    ctrl_all, _ = start_at_rest(design, twin, ang)
+    dt = float(m.opt.timestep)
+    n_steps = int(math.floor((float(t_cmd[-1]) + float(settle_s)) / dt + 1e-9))
+    step_cmd = np.searchsorted(t_cmd, np.arange(n_steps + 1) * dt + 1e-9, side="right") - 1
+    step_ctrl = slew_limited(ctrl_all[step_cmd[:-1]], ctrl_all[0], design.servo_max_velocity_rad_s * design.spool_radius_m * dt)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state0 = np.empty(mujoco.mj_stateSize(m, spec))
+    mujoco.mj_getState(m, d, state0, spec)
+    qpos0 = np.array(d.qpos)
+    if n_steps:
+        states = rollout.rollout(m, d, state0[None, :], step_ctrl[None, :, :])[0][0]
+        qpos = np.vstack([qpos0[None, :], states[:, 1 : 1 + m.nq]])  # the full-physics state: time, then qpos
+    else:
+        qpos = qpos0[None, :]
+    rows = np.unique(np.linspace(0, qpos.shape[0] - 1, min(int(max_frames), qpos.shape[0])).round().astype(int))
+    disks = np.empty((rows.size, len(twin.disk_bodies), 3))
+    for i, k in enumerate(rows):
+        d.qpos[:] = qpos[k]
+        mujoco.mj_kinematics(m, d)
+        disks[i] = d.xpos[twin.disk_bodies]
+    return {"time_s": (rows * dt).tolist(), "disks_mm": (1e3 * disks).tolist(),
+            "note": "vertebra disk positions of the replay (disk 0 the base, the last {S}), evenly spaced instants"}  # fmt: skip
 
 
 def _sway_series(pr: Any, eq: np.ndarray) -> dict[str, Any]:
@@ -222,7 +268,7 @@ def twin_extras(study: Any, want_twin: bool, want_shaped: bool, animate: bool = 
 
     ``plans`` (:class:`~cauto_opt.study.trajectory_extra.ExperimentPlans` of ``study.base``): the
     default and the unshaped experiment plan, made here when not given; each is replayed once and
-    shared by both extras. The steps are phases of ``phases``: ``replays``, ``modes``,
+    shared by both extras. The steps are phases of ``phases``: ``replays``, ``chain``, ``modes``,
     ``error_maps`` and ``animation``.
     """
     from cauto_opt.study.trajectory_extra import command_line, experiment_plans
@@ -249,6 +295,8 @@ def twin_extras(study: Any, want_twin: bool, want_shaped: bool, animate: bool = 
         twin = _twin_section(design, plans.shown.space, plans.shown.result.trajectory, pr, eq)
         twin["command"] = command_line(plans.shown)
         twin["pretension_N"] = plans.shown.pretension_N
+        with phases.phase("chain", "vertebra chain of the replay (for the report's 3D view)"):
+            twin["chain"] = chain_frames(design, cmds)
         twin["default_error"] = plans.error
         if plans.default is not None:
             pr_u = replays["none"][0]
