@@ -436,3 +436,15 @@ def test_study_check_counts_the_trials(capsys):
     assert main(["study", "check", str(file), "--json"]) == 0
     out = _json.loads(capsys.readouterr().out)
     assert out["method"] == "optuna" and out["trials"] == 120 and "tasks" not in out and out["fixed_tasks"] >= 1
+
+
+def test_report_draws_no_grid_heat_map_of_optuna_trials(tmp_path):
+    """Optuna's trials lie anywhere in the bounds: the report's heat map 'over the design grid'
+    would snap them onto the points grid, so there is none (the grid method keeps it)."""
+    from types import SimpleNamespace
+
+    from cauto_opt.report.figures import plot_grid_heatmap
+
+    two = [SimpleNamespace(field="tendon_radius_m"), SimpleNamespace(field="tendon_length_min_m")]
+    study = SimpleNamespace(variables=two, method=SimpleNamespace(value="optuna"))
+    assert plot_grid_heatmap(study, None, tmp_path) is None
