@@ -18,13 +18,13 @@ run: $(STAMP)
 	$(BIN)/cauto-opt study run studies/larmbot_paper.toml
 
 # System packages of the firmware build and the hardware-in-the-loop tests (tests/test_firmware*.py,
-# tests/test_stream_sim.py): each CHECK:PACKAGE pair is a command on PATH or a file, and the Debian
+# tests/test_stream_sim.py), and headless Chromium for the report's browser test: each CHECK:PACKAGE pair is a command on PATH or a file, and the Debian
 # package that provides it. Only what is missing is installed, and only as root with apt-get
 # (DEPS_SYSTEM_INSTALL=no: never install, only report); otherwise the missing pieces are printed
 # loudly and those tests are skipped (the test run ends with the list of skipped tests and why).
 SYSTEM_DEPS ?= avr-gcc:gcc-avr avr-objcopy:binutils-avr avr-size:binutils-avr /usr/lib/avr/include/avr/io.h:avr-libc \
 	simavr:simavr /usr/include/simavr/sim_avr.h:libsimavr-dev /usr/include/libelf.h:libelf-dev \
-	pkg-config:pkg-config make:make cc:gcc /usr/include/stdio.h:libc6-dev
+	pkg-config:pkg-config make:make cc:gcc /usr/include/stdio.h:libc6-dev chromium:chromium
 SYSTEM_DEPS_EXTRA ?= libsimavrparts1
 DEPS_SYSTEM_INSTALL ?= auto
 
@@ -44,7 +44,7 @@ deps-system:
 	else \
 		echo "" >&2; \
 		echo "******** deps-system: MISSING:$$missing" >&2; \
-		echo "******** the firmware and hardware-in-the-loop tests will be SKIPPED (listed at the end of the run)." >&2; \
+		echo "******** the tests that need them (firmware, hardware in the loop, the report in a browser) will be SKIPPED (listed at the end of the run)." >&2; \
 		echo "******** To run them, install (Debian/Ubuntu, as root): apt-get install$$packages" >&2; \
 		echo "" >&2; \
 	fi
