@@ -1,7 +1,8 @@
 """The self-contained HTML report: figures embedded as base64 PNG, no external resources.
 
 Links to the PNG/SVG/CSV files next to the report are relative (``figures/...``, ``tables/...``); the
-report itself opens offline without them.
+report itself opens offline without them. Interactive views (:mod:`cauto_opt.report.interactive`) sit
+above their static figure, with the plotly.js library inline once in the page.
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ figure { margin: 1em 0; } figure img { max-width: 100%; border: 1px solid #ddd; 
 figcaption { font-size: .9em; color: #555; }
 pre { background: #f7f7f7; padding: .8em; overflow-x: auto; font-size: .85em; }
 .note { color: #555; font-size: .9em; }
+details.interactive { margin: 1em 0; } details.interactive summary { cursor: pointer; color: #555; font-size: .9em; }
 """
 
 
@@ -289,11 +291,12 @@ def _pareto_table(study: Study, res: StudyResults) -> str:
     return "<h2>Pareto front</h2>" + note + ".</p>" + _table(header, rows, left_cols=0)
 
 
-def _extras_html(artifacts: Mapping[str, Any], section_figures: Mapping[str, Sequence[tuple[str, Path]]], directory: Path) -> str:
+def _extras_html(artifacts: Mapping[str, Any], section_figures: Mapping[str, Sequence[tuple[str, Path]]], directory: Path,
+                 figure: Any = None) -> str:  # fmt: skip
     from cauto_opt.report.extra_figures import extras_html
     from cauto_opt.report.twin_sections import sections_html
 
-    return extras_html(artifacts) + "\n" + sections_html(artifacts, section_figures, lambda c, p: _figure(c, p, directory))
+    return extras_html(artifacts) + "\n" + sections_html(artifacts, section_figures, figure or (lambda c, p: _figure(c, p, directory)))
 
 
 def _phases_text(split: Any) -> str:
@@ -325,12 +328,21 @@ def render_html(
     section_figures: Mapping[str, Sequence[tuple[str, Path]]] | None = None,
     binding_html: str = "",
     uncertainty_html: str = "",
+    interactive: Mapping[str, str] | None = None,
 ) -> str:
     """The report as one HTML string (``section_figures``: figures shown inside the extras' sections;
     ``binding_html``: the binding-limit section, figure embedded; ``uncertainty_html``: the section of
-    the uncertainty box)."""
+    the uncertainty box; ``interactive``: HTML of interactive views keyed by the figure each goes
+    above, ``figures/NAME.png``, :func:`cauto_opt.report.interactive.anchored_html`)."""
+    views = dict(interactive or {})
+
+    def fig(caption: str, png: Path) -> str:  # the static figure, its interactive view above it
+        return views.pop(png.relative_to(directory).as_posix(), "") + _figure(caption, png, directory)
+
+    from cauto_opt.report.interactive import plotly_script
+
     parts = [f"<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>{_e(study.title)}</title>",
-             f"<style>{_CSS}</style></head><body>", f"<h1>{_e(study.title)}</h1>"]  # fmt: skip
+             f"<style>{_CSS}</style>{plotly_script() if views else ''}</head><body>", f"<h1>{_e(study.title)}</h1>"]  # fmt: skip
     if study.description:
         parts.append(f"<p>{_e(study.description)}</p>")
     parts.append(
@@ -369,10 +381,12 @@ def render_html(
     parts.append(binding_html or "")
     parts.append(uncertainty_html or "")
     parts.append("<h2>Figures</h2>")
-    parts.extend(_figure(c, p, directory) for c, p in figures)
+    parts.extend(fig(c, p) for c, p in figures)
     if not sweep:
         parts.append(_pareto_table(study, res))
-    parts.append(_extras_html(artifacts, section_figures or {}, directory))
+    parts.append(_extras_html(artifacts, section_figures or {}, directory, fig))
+    if views:  # views whose static figure is not in the report
+        parts.append("<h2>Interactive views</h2>" + "".join(views.values()))
     parts.append("<h2>Tables</h2><ul>")
     parts.extend(f'<li><a href="{_e(p.relative_to(directory).as_posix())}">{_e(p.name)}</a></li>' for p in tables)
     parts.append('<li><a href="summary.json">summary.json</a></li></ul>')
