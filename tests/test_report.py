@@ -70,7 +70,8 @@ def built(tmp_path_factory):
 
 
 def _references(html):
-    return re.findall(r'(?:href|src)="([^"]+)"', html)
+    """href and src of the page's elements (not the strings inside the inline plotly.js library)."""
+    return re.findall(r'(?:href|src)="([^"]+)"', re.sub(r"<script\b[^>]*>.*?</script>", "", html, flags=re.S))
 
 
 def test_every_referenced_file_exists_and_html_is_self_contained(built):
@@ -87,7 +88,7 @@ def test_every_referenced_file_exists_and_html_is_self_contained(built):
     for fig in summary["figures"]:
         assert (built / fig).is_file() and (built / fig).with_suffix(".svg").is_file()
         assert fig in html  # each figure is linked from the report
-    assert "<script" not in html and "<link" not in html
+    assert not re.search(r"<script[^>]*\bsrc=", html) and "<link" not in html  # scripts inline (plotly views)
 
 
 def test_report_content(built):

@@ -3,6 +3,9 @@ report's page (the library once, inline, offline), and the page drawn by headles
 
 import json
 import math
+import re
+import shutil
+import subprocess
 import textwrap
 
 import numpy as np
@@ -207,3 +210,71 @@ def test_chain_frames_are_the_replays_disks():
     assert np.ptp(disks[:, -1, 0]) > 5.0  # it moved
     assert np.allclose(disks[0, -1], 1e3 * twin_statics(d, servo_angles_rad=cmds.angles_rad[0]).position, atol=1e-6)
     assert np.allclose(disks[:, 0], 0.0)  # the base stays put
+# --------------------------------------------------------------------------- the page
+
+
+def _plotly_head():
+    from plotly.offline import get_plotlyjs
+
+    return get_plotlyjs()[:400]
+
+
+def test_report_includes_plotly_once_inline_and_every_view(study_dir):
+    html = (study_dir / "report.html").read_text(encoding="utf-8")
+    assert html.count(_plotly_head()) == 1
+    assert not re.findall(r"<script[^>]+src=", html)  # no external script
+    page = re.sub(r"<script\b[^>]*>.*?</script>", "", html, flags=re.S)  # the page without the inline scripts
+    assert not re.findall(r'(?:src|href)="(?:https?:)?//', page)  # nothing fetched from the network
+    for key in ("workspace", "wrench_baseline", "wrench_best", "pareto"):
+        div = ia.DIV_PREFIX + key
+        assert f'id="{div}"' in html, key
+        call = re.search(r'Plotly\.newPlot\(\s*"' + re.escape(div) + r'",\s*(\[.{200,}?\])', html, re.S)
+        assert call, key
+    assert ia.DIV_PREFIX + "twin_chain" not in html  # no twin stored
+    # the interactive view sits just above its static figure
+    assert html.index(ia.DIV_PREFIX + "pareto") < html.index('src="data:image/png;base64,', html.index(ia.DIV_PREFIX + "pareto"))
+    assert html.index(ia.DIV_PREFIX + "workspace") < html.index("Workspace of the baseline endpoint")
+
+
+def _chromium():
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def _run_chromium(args, page, tmp_path):
+    exe = _chromium()
+    cmd = [exe, "--headless=new", "--disable-gpu", "--no-sandbox", "--enable-logging=stderr", "--v=0",
+           f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=10000", *args, page.as_uri()]  # fmt: skip
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    errors = [ln for ln in p.stderr.splitlines() if "Uncaught" in ln or "ERROR:CONSOLE" in ln]
+    return p, errors
+
+
+@pytest.mark.skipif(_chromium() is None, reason="headless Chromium not installed (Debian package: chromium)")
+def test_chromium_draws_every_view_without_a_javascript_error(study_dir, stored, tmp_path):
+    from PIL import Image
+
+    p, errors = _run_chromium(["--dump-dom"], study_dir / "report.html", tmp_path)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert not errors, errors
+    dom = p.stdout
+    for key in ("workspace", "wrench_baseline", "wrench_best", "pareto"):
+        start = dom.index(f'id="{ia.DIV_PREFIX}{key}"')
+        end = dom.find("</details>", start)
+        assert 'class="main-svg"' in dom[start:end], f"plotly did not draw {key}"
+    # a page of the views alone (the chain too): the screenshot shows what plotly drew, nothing else
+    study, res, arts = stored
+    views = ia.interactive_views(study, res, {**arts, "twin": _chain()})
+    page = tmp_path / "views.html"
+    page.write_text("<!DOCTYPE html><html><head><meta charset='utf-8'>" + ia.plotly_script() + "</head><body style='margin:0'>"
+                    + "".join(ia.view_html(v) for v in views) + "</body></html>", encoding="utf-8")  # fmt: skip
+    shot = tmp_path / "shot.png"  # kept in pytest's temporary directory to look at
+    p, errors = _run_chromium([f"--screenshot={shot}", "--window-size=1200,3600"], page, tmp_path)
+    assert not errors, errors
+    img = np.asarray(Image.open(shot).convert("L"), float)
+    # the views one under the other (a summary line, then the figure's height): each has drawing in it
+    top = 0
+    for v in views:
+        h = int(v.figure.layout.height)
+        band = img[top + 80 : top + h - 40]
+        assert band.std() > 10.0 and (band < 200).mean() > 0.002, f"{v.key} blank ({top} px down)"
+        top += h + 22

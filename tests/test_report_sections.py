@@ -75,7 +75,7 @@ def test_twin_and_shaping_sections_present_and_self_contained(twin_report):
                  "Animation of the replay", "Shaped trajectories in the twin", "residual sway after the stop",
                  "Calibrated design against the assumed one", "No calibrated design is involved"):  # fmt: skip
         assert text in html, text
-    refs = re.findall(r'(?:href|src)="([^"]+)"', html)
+    refs = re.findall(r'(?:href|src)="([^"]+)"', re.sub(r"<script\b[^>]*>.*?</script>", "", html, flags=re.S))  # not inside plotly.js
     assert not [r for r in refs if re.match(r"^[a-z]+://", r)], "external resources"
     for r in refs:
         if not r.startswith("data:"):

@@ -1,4 +1,4 @@
-"""Build ``results/NAME/``: report.html (self-contained), figures (PNG, SVG), CSV tables, summary.json.
+"""Build ``results/NAME/``: report.html (self-contained, with interactive plotly views inline), figures (PNG, SVG), CSV tables, summary.json.
 
 Everything is made from the study database alone (:class:`~cauto_opt.study.storage.StudyStore`):
 ``cauto-opt study report NAME`` rebuilds it without evaluating any design.
@@ -322,8 +322,11 @@ def build_report(directory: str | Path, progress: Progress = SILENT, timing: tup
 
     uncertainty_section = uncertainty_html(study, uncertainty,
                                            lambda: "".join(figure_html(c, p, directory) for c, p in uncertainty_fig))  # fmt: skip
+    from cauto_opt.report.interactive import anchored_html, interactive_html
+
+    views = anchored_html(interactive_html(study, fig_res, artifacts), FIGURES_DIR)  # plotly views, each above its figure
     html = render_html(study, res, summary, figures, tables, artifacts, directory, section_figures=sections,
-                       binding_html=binding_section, uncertainty_html=uncertainty_section)  # fmt: skip
+                       binding_html=binding_section, uncertainty_html=uncertainty_section, interactive=views)  # fmt: skip
     out = directory / REPORT_NAME
     _write_atomic(out, html)
     progress.advance(note="report.html")
