@@ -380,7 +380,7 @@ def measure_shaped_twin(ctx: Context) -> dict[str, Any]:
 
     design = PRESETS["larmbot"]
     rows = []
-    for name, (a, b) in [*SHAPED_MOVES.items(), ("experiment (4 loops)", None)]:
+    for name, (a, b) in [*SHAPED_MOVES.items(), ("experiment (4 loops)", (None, None))]:
         path = None if b is None else WaypointPath(np.stack([_u(*a), _u(*b)]))
         row: dict[str, Any] = {"plan": name}
         try:
