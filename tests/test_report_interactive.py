@@ -7,6 +7,7 @@ import re
 import shutil
 import subprocess
 import textwrap
+from html import unescape as html_unescape
 
 import numpy as np
 import pytest
@@ -236,6 +237,19 @@ def test_report_includes_plotly_once_inline_and_every_view(study_dir):
     assert html.index(ia.DIV_PREFIX + "workspace") < html.index("Workspace of the baseline endpoint")
 
 
+_HOVER_JS = """<script>
+window.addEventListener('load', function () {
+  var out = [];
+  [['wrench_baseline', 'polar'], ['pareto', 'xy']].forEach(function (v) {
+    var gd = document.getElementById('DIV_PREFIX' + v[0]);
+    Plotly.Fx.hover(gd, [{curveNumber: 0, pointNumber: 0}], v[1]);
+    out.push(v[0] + ' => ' + Array.from(gd.querySelectorAll('.hoverlayer .hovertext')).map(function (n) { return n.textContent; }).join(' '));
+  });
+  var pre = document.createElement('pre'); pre.id = 'hover-result'; pre.textContent = out.join('\\n'); document.body.appendChild(pre);
+});
+</script>""".replace("DIV_PREFIX", ia.DIV_PREFIX)
+
+
 def _chromium():
     return shutil.which("chromium") or shutil.which("chromium-browser")
 
@@ -267,6 +281,17 @@ def test_chromium_draws_every_view_without_a_javascript_error(study_dir, stored,
     page = tmp_path / "views.html"
     page.write_text("<!DOCTYPE html><html><head><meta charset='utf-8'>" + ia.plotly_script() + "</head><body style='margin:0'>"
                     + "".join(ia.view_html(v) for v in views) + "</body></html>", encoding="utf-8")  # fmt: skip
+    # plotly's own hover labels (Plotly.Fx.hover) of the first cell of a map and the first design
+    hover = page.with_name("hover.html")
+    hover.write_text(page.read_text(encoding="utf-8").replace("</body>", _HOVER_JS + "</body>"), encoding="utf-8")
+    p, errors = _run_chromium(["--dump-dom"], hover, tmp_path)
+    assert not errors, errors
+    result = html_unescape(re.search(r'<pre id="hover-result">(.*?)</pre>', p.stdout, re.S).group(1))
+    labels = dict(ln.split(" => ", 1) for ln in result.splitlines())
+    for word in ("capacity margin", "tension margin", "binding limit of this direction: "):
+        assert word in labels["wrench_baseline"], labels
+    for word in ("tendon radius: ", " m", "tendon length max: ", "(maximize)", "(minimize)", "status: ok"):
+        assert word in labels["pareto"], labels
     shot = tmp_path / "shot.png"  # kept in pytest's temporary directory to look at
     p, errors = _run_chromium([f"--screenshot={shot}", "--window-size=1200,3600"], page, tmp_path)
     assert not errors, errors

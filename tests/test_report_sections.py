@@ -65,8 +65,13 @@ def twin_report(tmp_path_factory):
     return _run(tmp_path_factory.mktemp("twin"), ["experiment_trajectory", "twin", "shaped_trajectories", "calibration"])
 
 
+def _page(html):
+    """The report without its inline scripts (the plotly.js library holds strings that look like references)."""
+    return re.sub(r"<script\b[^>]*>.*?</script>", "", html, flags=re.S)
+
+
 def _embedded(html):
-    return re.findall(r'src="(data:image/(?:png|gif);base64,[^"]+)"', html)
+    return re.findall(r'src="(data:image/(?:png|gif);base64,[^"]+)"', _page(html))
 
 
 def test_twin_and_shaping_sections_present_and_self_contained(twin_report):
@@ -75,7 +80,7 @@ def test_twin_and_shaping_sections_present_and_self_contained(twin_report):
                  "Animation of the replay", "Shaped trajectories in the twin", "residual sway after the stop",
                  "Calibrated design against the assumed one", "No calibrated design is involved"):  # fmt: skip
         assert text in html, text
-    refs = re.findall(r'(?:href|src)="([^"]+)"', re.sub(r"<script\b[^>]*>.*?</script>", "", html, flags=re.S))  # not inside plotly.js
+    refs = re.findall(r'(?:href|src)="([^"]+)"', _page(html))
     assert not [r for r in refs if re.match(r"^[a-z]+://", r)], "external resources"
     for r in refs:
         if not r.startswith("data:"):
