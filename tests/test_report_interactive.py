@@ -133,6 +133,14 @@ def test_wrench_map_with_per_pose_labels_shows_the_poses_own_binding(stored):
     assert {c[9] for t in cells for c in t["customdata"]} == {"tension max, tendon 2"}
 
 
+def test_one_design_in_both_roles_has_one_map(stored):
+    study, res, arts = stored
+    same = {**arts, "wrench_map_best": arts["wrench_map_baseline"]}
+    views = [v for v in ia.interactive_views(study, res, same) if v.key.startswith("wrench_")]
+    assert [v.key for v in views] == ["wrench_baseline"] and "baseline = best" in views[0].note
+    assert [v.key for v in ia.interactive_views(study, res, arts) if v.key.startswith("wrench_")] == ["wrench_baseline", "wrench_best"]
+
+
 def test_workspace_surface_is_the_stored_surface_and_the_best_design_follows_its_stored_border(stored):
     from cauto_opt.analysis.workspace import geometric_workspace
 

@@ -112,12 +112,15 @@ def interactive_views(study: Study, res: StudyResults, artifacts: Mapping[str, A
         views.append(InteractiveView("workspace", "drag to rotate the reachable positions of the top disk {S} [mm]; "
                                      "hover for the bending angle θ and direction φ", fig))  # fmt: skip
     evs = {e.task.key: e for e in res.evaluations}
-    for label, name in WRENCH_MAP_ARTIFACTS.items():
-        art = artifacts.get(name)
-        if art is None:
-            continue
-        fig = wrench_map_figure(study, art, evs.get(art.get("key")), role_name(study, label))
-        views.append(InteractiveView(f"wrench_{label}", f"tension-feasibility map of the {role_name(study, label)}: hover a cell "
+    maps = {label: artifacts[name] for label, name in WRENCH_MAP_ARTIFACTS.items() if artifacts.get(name) is not None}
+    for label, art in maps.items():
+        role = role_name(study, label)
+        if label == "best" and "baseline" in maps and maps["baseline"].get("key") == art.get("key"):
+            continue  # one design in both roles: one map
+        if label == "baseline" and "best" in maps and maps["best"].get("key") == art.get("key"):
+            role += " = " + role_name(study, "best")
+        fig = wrench_map_figure(study, art, evs.get(art.get("key")), role)
+        views.append(InteractiveView(f"wrench_{label}", f"tension-feasibility map of the {role}: hover a cell "
                                      "for its margins and the limit that stops its direction", fig))  # fmt: skip
     fig = chain_figure(artifacts.get("twin"))
     if fig is not None:
