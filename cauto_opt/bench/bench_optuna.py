@@ -161,7 +161,7 @@ def bench_study_optuna_vs_grid(quick: bool) -> BenchResult:
         ours_us=(to_reach_s if reached else opt_wall) * 1e6,  # type: ignore[operator]
         baseline_us=grid_wall * 1e6,
         agree=reached,
-        n=count if reached else cap,
+        n=1,  # one item = one whole search (the designs it took are in the text)
         baseline=(
             f"grid of the file's problem ({'coarse --quick points, ' if quick else ''}no uncertainty box): {n_grid} designs in "
             f"{grid_wall:.1f} s ({grid.executor}), optimum {math.degrees(target):.3f} deg ({metric}); ours: Optuna TPE seed "

@@ -300,12 +300,11 @@ def r_pretension_cost(m: Measured) -> str:
     fv = ex["forecast_vs_twin_N"]
     return (f"For the preset: {text}the shaped experiment needs {_g(fc['pretension_N'], 4)} N (tried {tried} N; "
             f"forecast swing {_g(fc['forecast_swing_N'], 3)} N). What that costs, measured against the static default "
-            f"{_g(ex['static_default_pretension_N'])} N (`{st['command']}`): the experiment loop shrinks from "
+            f"{_g(ex['static_default_pretension_N'])} N (`{st['command']}`, then the default): the largest bending angle of the plan goes from "
             f"{_f(st['summary']['max_bending_angle_deg'], 2)}° to {_f(df['summary']['max_bending_angle_deg'], 2)}°; the "
-            f"twin's peak tension rises from {_f(st['twin']['peak_tension_N'], 2)} N to {_f(df['twin']['peak_tension_N'], 2)} N "
-            f"and the fraction of the moving time with a slack tendon falls from {_pct(st['twin']['slack_fraction_moving'], 2)} "
-            f"to {_pct(df['twin']['slack_fraction_moving'], 2)} "
-            f"(limit {_g(fc.get('tension_max_N'))} N); the plan is {_g(df['summary']['duration_s'])} s instead of "
+            f"twin's peak tension from {_f(st['twin']['peak_tension_N'], 2)} N to {_f(df['twin']['peak_tension_N'], 2)} N "
+            f"(limit {_g(fc.get('tension_max_N'))} N) and the fraction of the moving time with a slack tendon from "
+            f"{_pct(st['twin']['slack_fraction_moving'], 2)} to {_pct(df['twin']['slack_fraction_moving'], 2)}; the plan is {_g(df['summary']['duration_s'])} s instead of "
             f"{_g(st['summary']['duration_s'])} s; `{df['command']}` took {_g(df['wall_s'])} s instead of "
             f"{_g(st['wall_s'])} s wall ({_g(df['cpu_s'])} s instead of {_g(st['cpu_s'])} s CPU). Against the twin, the "
             f"nominal forecast of the default plan is off by {_g(fv['rms'], 2)} N RMS (largest {_g(fv['max'], 2)} N) on a "
@@ -461,7 +460,7 @@ def r_twin_measured(m: Measured) -> str:
 def r_preset_stands_up(m: Measured) -> str:
     e = _entry(m, "models")
     v = e["slack_upright_relative_stiffness"]["values"]
-    return (f"the upright torso with slack tendons keeps a relative stiffness of {_f(v['constant_curvature'], 2)} (constant "
+    return (f"The upright torso with slack tendons keeps a relative stiffness of {_f(v['constant_curvature'], 2)} (constant "
             f"curvature) and {_f(v['vertebrae:8'], 2)} (8 vertebrae), disks' weight included (`{e['slack_upright_relative_stiffness']['command']}`, "
             f"`relative_stiffness`: the smallest generalised eigenvalue of the equilibrium's stiffness against the bare "
             f"backbone's; a test requires ≥ 0.5).\n{_provenance(e)}\n")  # fmt: skip
@@ -520,7 +519,7 @@ def r_startup(m: Measured) -> str:
 
 #: What one item of a benchmark is, by name prefix.
 _ITEMS = (("model_vertebrae_fk", "configuration"), ("model_fk", "configuration"), ("model_", "equilibrium"), ("ik_", "target"),
-          ("trajectory_", "control cycle"), ("twin_", "simulated 1 ms step"), ("feas_", "pose"), ("study_", "design"))  # fmt: skip
+          ("trajectory_", "control cycle"), ("twin_", "simulated 1 ms step"), ("feas_", "pose"), ("study_optuna", "search to the grid's optimum"), ("study_", "design"))  # fmt: skip
 
 
 def _item(name: str) -> str:
@@ -542,7 +541,7 @@ def r_performance(m: Measured) -> str:
             + details + "\n\n</details>\n")  # fmt: skip
 
 
-#: Speed targets of the issues, checked against the bench: (entry, what, quantity(result) in unit, limit, unit, sense).
+#: Speed targets the project set itself, checked against the bench: (entry, what, quantity(result) in unit, limit, unit, sense).
 TARGETS: tuple[tuple[str, str, Callable[[Mapping[str, Any]], float], float, str, str], ...] = (
     ("feas_map_exact", "5,000 poses of the exact map per load case", lambda r: r["ours_us"] * 5000 / 1e6, 2.0, "s", "max"),
     ("study_1000_designs_x_3000_poses", "1,001 designs × 3,000 poses, exact verdicts, wall",
@@ -564,7 +563,7 @@ def r_targets(m: Measured) -> str:
         met = v <= limit if sense == "max" else v >= limit
         items.append(f"{what} (`{name}`): {_g(v)} {unit} against the target {'≤' if sense == 'max' else '≥'} {limit:g} "
                      f"{unit}: {'met' if met else 'NOT met'}")  # fmt: skip
-    return "Targets of the issues, in this bench run:\n\n" + "\n".join(f"* {i}" for i in items) + "\n"
+    return "Speed targets, in this bench run:\n\n" + "\n".join(f"* {i}" for i in items) + "\n"
 
 
 #: Every generated block of README.md, by name.
