@@ -134,7 +134,11 @@ def wrench_workspace_to_dict(ws: Any) -> dict[str, Any]:
         "theta_max_all_directions_rad": ws.theta_max_all_directions_rad,
         "theta_feasible_per_direction_rad": np.asarray(ws.theta_feasible_per_direction_rad).tolist(),
         "center_feasible": bool(ws.center_feasible),
-        "map": {k: np.asarray(getattr(m, k)).tolist() for k in _MAP_ARRAYS},
+        "map": {
+            **{k: np.asarray(getattr(m, k)).tolist() for k in _MAP_ARRAYS},
+            # the limits that set each pose's tension margin (the report shows them on hover)
+            **({"binding": np.asarray(m.binding).astype(str).tolist()} if m.binding is not None else {}),
+        },
     }
 
 
@@ -144,8 +148,9 @@ def wrench_workspace_from_dict(data: Mapping[str, Any], study: Study) -> Any:
     from cauto_opt.study.wrench_metrics import wrench_load_case
 
     arrays = {k: np.asarray(v, dtype=bool if k in ("in_workspace", "feasible", "wrench_closure") else float)
-              for k, v in data["map"].items()}  # fmt: skip
-    wmap = WrenchMap(**arrays, load_cases=tuple(wrench_load_case(lc) for lc in study.load_cases))
+              for k, v in data["map"].items() if k != "binding"}  # fmt: skip
+    binding = np.asarray(data["map"]["binding"], dtype=str) if "binding" in data["map"] else None  # absent in older stores
+    wmap = WrenchMap(**arrays, load_cases=tuple(wrench_load_case(lc) for lc in study.load_cases), binding=binding)
     return WrenchWorkspace(
         feasible_fraction=float(data["feasible_fraction"]),
         theta_max_all_directions_rad=float(data["theta_max_all_directions_rad"]),
