@@ -299,6 +299,11 @@ def _extras_html(artifacts: Mapping[str, Any], section_figures: Mapping[str, Seq
     return extras_html(artifacts) + "\n" + sections_html(artifacts, section_figures, figure or (lambda c, p: _figure(c, p, directory)))
 
 
+def _seconds(x: float) -> str:
+    """A duration for the provenance: 0.1 s resolution, two significant digits below that."""
+    return f"{x:.1f} s" if x >= 0.1 else f"{x:.2g} s"
+
+
 def _phases_text(split: Any) -> str:
     """A run's wall time split by phase, largest first, nested phases in brackets ("-" if unknown)."""
     from cauto_opt.progress import split_total_s
@@ -311,8 +316,8 @@ def _phases_text(split: Any) -> str:
 
     def text(d: dict) -> str:
         items = sorted(d.items(), key=lambda kv: -total(kv[1]))
-        return ", ".join(f"{k} {total(v):.1f} s" + (f" ({text(v)})" if isinstance(v, dict) and len(v) > 1 else "")
-                         for k, v in items if total(v) >= 0.05)  # fmt: skip
+        return ", ".join(f"{k} {_seconds(total(v))}" + (f" ({text(v)})" if isinstance(v, dict) and len(v) > 1 else "")
+                         for k, v in items)  # fmt: skip
 
     return text(split) or "-"
 
