@@ -266,7 +266,8 @@ def test_protocol_doc_matches_the_code():
     for row in rows:
         with pytest.raises(protocol.ProtocolError):
             protocol.parse_reply(row.encode() + b"\n")
-    for ok in ("A 5*54", "A 0 2 4*57", "E 7 STATE stopped, handshake first*4D", "E 0 VERSION board speaks version 2*02"):
+    for ok in ("A 5*54", "A 0 3 4 none*7C", "A 0 3 4 imu+ina*4A", "E 7 STATE stopped, handshake first*4D",
+               "E 0 VERSION board speaks version 3*03", "E 0 VERSION board speaks version 2*02"):
         assert f"`{ok}`" in doc and protocol.parse_reply(ok.encode() + b"\n")
     from cauto_opt.drive.serial_link import VersionMismatch
 

@@ -229,25 +229,30 @@ class Host:
 
         self.port = serial.Serial(port, 115200, timeout=timeout_s)
         self.seq = 0
+        self.samples: list[bytes] = []
 
     def send(self, line: bytes) -> str:
+        """Write ``line``, return the reply (``D`` sample lines before it are kept in :attr:`samples`)."""
         self.port.write(line)
-        reply = self.port.readline()
-        assert reply.endswith(b"\n"), f"no reply to {line!r} (got {reply!r})"
-        return reply.decode("ascii").rstrip("\n")
+        while True:
+            reply = self.port.readline()
+            assert reply.endswith(b"\n"), f"no reply to {line!r} (got {reply!r})"
+            if not reply.startswith(b"D "):
+                return reply.decode("ascii").rstrip("\n")
+            self.samples.append(reply)
 
     def _next(self) -> int:
         seq, self.seq = self.seq, (self.seq + 1) % 65536
         return seq
 
-    def handshake(self, limits: list[tuple[int, int]]) -> None:
+    def handshake(self, limits: list[tuple[int, int]], sensors: str = "none") -> None:
         """``H`` and one ``L`` per channel; every reply must be an acknowledgement that the host's
-        parser accepts (checksum included)."""
+        parser accepts (checksum included), the handshake's naming ``sensors``."""
         from cauto_opt.drive import protocol
 
         self.seq = 0
         r = protocol.parse_reply((self.send(protocol.encode_handshake(self._next(), len(limits), 50)) + "\n").encode())
-        assert (r.kind, r.seq, r.payload) == ("A", 0, (str(protocol.PROTOCOL_VERSION), str(len(limits)))), r
+        assert (r.kind, r.seq, r.payload) == ("A", 0, (str(protocol.PROTOCOL_VERSION), str(len(limits)), sensors)), r
         for ch, (lo, hi) in enumerate(limits, start=1):
             seq = self._next()
             r = protocol.parse_reply((self.send(protocol.encode_limits(seq, ch, lo, hi)) + "\n").encode())

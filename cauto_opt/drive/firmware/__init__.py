@@ -146,7 +146,26 @@ def generate_header() -> str:
     lines.append("")
     for code in protocol.ErrorCode:
         lines.append(f'#define PROTO_ERR_{code.name} "{code.value}"')
-    lines += ["", "#endif", ""]
+    lines += [
+        "",
+        "/* version 3: sensors (D lines, the handshake's <sensors> field) */",
+        f"#define PROTO_KIND_SAMPLE '{protocol.SAMPLE_KIND}'",
+        f"#define PROTO_SAMPLE_HZ {protocol.SAMPLE_HZ}",
+        f"#define PROTO_LOADCELLS_MAX {protocol.LOADCELLS_MAX}",
+        f'#define PROTO_SENSORS_NONE "{protocol.SENSORS_NONE}"',
+        f"#define PROTO_MPU6050_ADDRESS 0x{protocol.MPU6050_ADDRESS:02X}",
+        f"#define PROTO_MPU6050_WHO_AM_I_REG 0x{protocol.MPU6050_WHO_AM_I_REG:02X}",
+        f"#define PROTO_MPU6050_WHO_AM_I 0x{protocol.MPU6050_WHO_AM_I:02X}",
+        f"#define PROTO_MPU6050_ACCEL_XOUT_H 0x{protocol.MPU6050_ACCEL_XOUT_H:02X}",
+        "/* register, value pairs written at boot (full scales: the host's conversions) */",
+        "#define PROTO_MPU6050_INIT { " + ", ".join(f"0x{r:02X}, 0x{v:02X}" for r, v in protocol.MPU6050_INIT.items()) + " }",
+        f"#define PROTO_INA219_ADDRESS 0x{protocol.INA219_ADDRESS:02X}",
+        f"#define PROTO_INA219_CONFIG 0x{protocol.INA219_CONFIG:04X}",
+        f"#define PROTO_INA219_CALIBRATION {protocol.INA219_CALIBRATION}",
+        "",
+        "#endif",
+        "",
+    ]
     return "\n".join(lines)
 
 

@@ -159,8 +159,9 @@ static int32_t readable_seq(const char *line, uint8_t len)
     return parse_seq(s, e);
 }
 
-void link_init(struct link *k)
+void link_init(struct link *k, const char *sensors)
 {
+    k->sensors = sensors;
     k->state = LINK_IDLE;
     k->channels = 0;
     k->have_limits = 0;
@@ -297,6 +298,13 @@ static uint8_t answer(struct link *k, const char *line, uint8_t len, char *reply
         q = put_uint(q, PROTO_VERSION);
         *q++ = ' ';
         q = put_uint(q, k->channels);
+        *q++ = ' ';
+        if (k->sensors) {
+            for (const char *s = k->sensors; *s;)
+                *q++ = *s++;
+        } else {
+            q = put_str(q, PSTR(PROTO_SENSORS_NONE));
+        }
         *q = 0;
         return LINK_ACCEPTED;
     }

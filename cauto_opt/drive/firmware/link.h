@@ -21,6 +21,7 @@ struct link {
     uint8_t have_limits; /* bit i: L received for servo i + 1 */
     uint8_t pulsed;      /* a P was accepted since the handshake */
     uint16_t expect_seq; /* of the next host line */
+    const char *sensors; /* the handshake's <sensors> field (RAM string), e.g. "imu+ina" */
     uint16_t min_us[N_CHANNELS];
     uint16_t max_us[N_CHANNELS];
 };
@@ -33,7 +34,8 @@ struct link {
 #define LINK_ACCEPTED 1u /* acknowledged (A): feeds the link watchdog */
 #define LINK_PULSES 2u   /* pulses[] holds a command for servos 1..channels */
 
-void link_init(struct link *k);
+/* sensors: the handshake's <sensors> field, kept by pointer (NULL: PROTO_SENSORS_NONE). */
+void link_init(struct link *k, const char *sensors);
 
 /* One host line without its newline (a trailing CR is ignored). Writes the reply line (with its
  * checksum "*HH", without newline, NUL terminated) to reply and, for an accepted P, the pulses [us]. */

@@ -150,7 +150,7 @@ int main(void)
 {
     DDRB |= (1 << LED_BIT);
     led(0);
-    link_init(&link_state);
+    link_init(&link_state, 0);
     uart_init();
     pwm_init();
     set_sleep_mode(SLEEP_MODE_IDLE);

@@ -3,7 +3,7 @@
 #ifndef PROTOCOL_CONSTS_H
 #define PROTOCOL_CONSTS_H
 
-#define PROTO_VERSION 2
+#define PROTO_VERSION 3
 #define PROTO_MAX_LINE_BYTES 96
 #define PROTO_SEQ_MODULUS 65536UL
 #define PROTO_CHECKSUM_DIGITS 2
@@ -27,5 +27,20 @@
 #define PROTO_ERR_RANGE "RANGE"
 #define PROTO_ERR_STATE "STATE"
 #define PROTO_ERR_VERSION "VERSION"
+
+/* version 3: sensors (D lines, the handshake's <sensors> field) */
+#define PROTO_KIND_SAMPLE 'D'
+#define PROTO_SAMPLE_HZ 100
+#define PROTO_LOADCELLS_MAX 4
+#define PROTO_SENSORS_NONE "none"
+#define PROTO_MPU6050_ADDRESS 0x68
+#define PROTO_MPU6050_WHO_AM_I_REG 0x75
+#define PROTO_MPU6050_WHO_AM_I 0x68
+#define PROTO_MPU6050_ACCEL_XOUT_H 0x3B
+/* register, value pairs written at boot (full scales: the host's conversions) */
+#define PROTO_MPU6050_INIT { 0x6B, 0x01, 0x19, 0x04, 0x1A, 0x03, 0x1B, 0x00, 0x1C, 0x00 }
+#define PROTO_INA219_ADDRESS 0x40
+#define PROTO_INA219_CONFIG 0x399F
+#define PROTO_INA219_CALIBRATION 4096
 
 #endif
