@@ -4,6 +4,7 @@ Jacobians vs finite differences, inverse round trips, batch vs scalar."""
 import numpy as np
 import pytest
 
+from cauto_opt.model import arc
 from cauto_opt.model import kinematics as km
 from cauto_opt.model.backend import CASADI, NUMPY
 from cauto_opt.model.kinematics import (
@@ -117,9 +118,9 @@ def test_vertebra_chords_with_torsion_match_half_twist(design):
 
 
 def test_series_branch_matches_exact_at_threshold():
-    s0 = km._SERIES_THETA_SQ
+    s0 = arc._SERIES_THETA_SQ
     for s in (s0 * (1 - 1e-12), s0 * (1 + 1e-12)):
-        a, b = km.bending_functions(np.array(s))
+        a, b = arc.bending_functions(np.array(s))
         th = np.sqrt(s)
         assert a == pytest.approx(np.sin(th) / th, rel=1e-15, abs=1e-16)
         assert b == pytest.approx((1 - np.cos(th)) / th**2, rel=1e-12)
@@ -147,9 +148,9 @@ def test_second_derivative_continuous_through_zero():
     import casadi as ca
 
     s = ca.SX.sym("s")
-    a, b = km.bending_functions(s, CASADI)
+    a, b = arc.bending_functions(s, CASADI)
     f = ca.Function("f", [s], [ca.jacobian(a, s), ca.hessian(a, s)[0], ca.jacobian(b, s)])
-    s0 = km._SERIES_THETA_SQ
+    s0 = arc._SERIES_THETA_SQ
     lo = np.array(f(s0 * (1 - 1e-9))).astype(float).ravel()
     hi = np.array(f(s0 * (1 + 1e-9))).astype(float).ravel()
     np.testing.assert_allclose(lo, hi, rtol=1e-8)
@@ -196,7 +197,7 @@ def test_batch_matches_scalar(design, rng):
 
 
 def test_numpy_and_casadi_backends_agree(design, rng):
-    m = km.casadi_model(4)
+    m = arc.casadi_model(4)
     for _ in range(20):
         b = np.concatenate([rng.uniform(-0.5, 0.5, 2), rng.uniform(-0.01, 0.01, 1), rng.uniform(-0.3, 0.3, 1)])
         R, t, l = m.fk(b, design.geometry_vector())

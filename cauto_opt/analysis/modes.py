@@ -42,10 +42,10 @@ import numpy as np
 import scipy.linalg
 
 from cauto_opt.errors import InputError
+from cauto_opt.model.arc import pose_components
 from cauto_opt.model.backbone import backbone_model_for, symbolic_kinematics
 from cauto_opt.model.backend import CASADI
 from cauto_opt.model.design import STANDARD_GRAVITY_M_S2, Design, design_with_scaled_stiffness
-from cauto_opt.model.kinematics import pose_components
 from cauto_opt.model.servo import held_tendon_compliance_m_per_N, tendon_lengths_from_servo_angles
 from cauto_opt.model.statics import LOAD_SIZE, Load
 from cauto_opt.model.vertebrae import Vertebrae

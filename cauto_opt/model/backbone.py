@@ -78,10 +78,11 @@ class Capability(enum.Enum):
     #: (servo angles affine in the bending vector; the workspace border and tendon inverse in
     #: closed form).
     AFFINE_TENDON_LENGTHS = "affine_tendon_lengths"
-    #: The pose and the tendon lengths are the single-arc closed forms of
-    #: :mod:`cauto_opt.model.kinematics` in the bending coordinates, with no shape coordinates: the
-    #: design-level functions there evaluate them directly (their own compiled and numpy batch paths
-    #: and CasADi Jacobians) instead of going through the model's generic functions.
+    #: The model has closed forms of its pose, tendon lengths and their Jacobians in the bending
+    #: coordinates, with no shape coordinates (the single arc of :mod:`cauto_opt.model.arc`): it
+    #: implements the ``closed_form_*`` methods and :meth:`BackboneModel.compiled_configuration_fk`,
+    #: which the design-level functions of :mod:`cauto_opt.model.kinematics` call instead of the
+    #: model's generic functions.
     ARC_KINEMATICS = "arc_kinematics"
 
 
@@ -294,6 +295,35 @@ class BackboneModel(abc.ABC):
             Per joint (or arc segment), in the order of the bending coordinates: bending vector
             x, y [rad], axial slide [m], twist [rad].
         """
+
+
+    # Closed forms (Capability.ARC_KINEMATICS) --------------------------------------------------
+    def closed_form_pose(self, ux: Any, uy: Any, dl: Any, dphi: Any, p: Any) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
+        """Rotation (row-major 9-tuple) and translation (3-tuple) of {S} at bending coordinates,
+        each entry of shape (...), numpy; only for a model with ``ARC_KINEMATICS``."""
+        raise NotImplementedError(f"the {self.name} model has no closed-form kinematics")
+
+    def closed_form_tendon_lengths(self, ux: Any, uy: Any, dl: Any, dphi: Any, p: Any) -> tuple[Any, ...]:
+        """Tendon lengths (n-tuple of shape (...)) [m] at bending coordinates; ``ARC_KINEMATICS`` only."""
+        raise NotImplementedError(f"the {self.name} model has no closed-form kinematics")
+
+    def closed_form_fk(self, ux: Any, uy: Any, dl: Any, dphi: Any, p: Any) -> tuple[tuple[Any, ...], tuple[Any, ...], tuple[Any, ...]]:
+        """:meth:`closed_form_pose` and :meth:`closed_form_tendon_lengths` together (shared work)."""
+        raise NotImplementedError(f"the {self.name} model has no closed-form kinematics")
+
+    def closed_form_jacobians(self, b: np.ndarray, p: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Pose Jacobian (m, 6, 4) and tendon-length Jacobian (m, n, 4) at bending coordinates
+        b (m, 4); ``ARC_KINEMATICS`` only."""
+        raise NotImplementedError(f"the {self.name} model has no closed-form kinematics")
+
+    def compiled_configuration_fk(self) -> Any:
+        """A compiled batch FK of configurations ``(q (m, 4), compiled_configuration_fk_parameters(p),
+        T (m, 4, 4), l (m, n))``, or None when it cannot be built; ``ARC_KINEMATICS`` only."""
+        raise NotImplementedError(f"the {self.name} model has no closed-form kinematics")
+
+    def compiled_configuration_fk_parameters(self, p: np.ndarray) -> np.ndarray:
+        """The parameters :meth:`compiled_configuration_fk` takes, from the parameter vector."""
+        raise NotImplementedError(f"the {self.name} model has no closed-form kinematics")
 
 
 def _load_class(name: str) -> type[BackboneModel]:

@@ -21,8 +21,8 @@ import logging
 import casadi as ca
 
 from cauto_opt.errors import CompileError
+from cauto_opt.model.arc import CasadiModel
 from cauto_opt.model.compile_cache import CompiledBatch, compiled_batch, find_compiler, register_memo
-from cauto_opt.model.kinematics import CasadiModel
 
 __all__ = ["CompiledBatch", "CompiledFK", "compiled_batch", "compiled_fk", "compiler_available", "fk_function"]
 

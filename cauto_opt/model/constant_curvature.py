@@ -2,15 +2,16 @@
 
 Coordinates are the four bending coordinates ``(u_x, u_y, dl, dphi)`` and nothing else: the
 backbone is one circular arc of length ``ell + dl``, twisted by ``dphi``. The formulas are those of
-:mod:`cauto_opt.model.kinematics` (singularity-free in the bending vector). The elastic energy is
+:mod:`cauto_opt.model.arc` (singularity-free in the bending vector). The elastic energy is
 ``1/2 k_b (u_x^2 + u_y^2) + 1/2 k_c dl^2 + 1/2 k_t dphi^2``. The weights of the vertebra disks act
 at the arc points ``k ell / N`` (k = 1..N), where the disks sit.
 
 Tendon lengths are affine in ``(u_x, u_y, dl)`` at fixed torsion
 (:attr:`~cauto_opt.model.backbone.Capability.AFFINE_TENDON_LENGTHS`), which the workspace border,
-the tendon-length inverse and the trajectory planner use in closed form. The design-level
-functions of :mod:`cauto_opt.model.kinematics` evaluate the model directly
-(:attr:`~cauto_opt.model.backbone.Capability.ARC_KINEMATICS`).
+the tendon-length inverse and the trajectory planner use in closed form. The model also offers its
+closed forms as batch evaluations (:attr:`~cauto_opt.model.backbone.Capability.ARC_KINEMATICS`:
+numpy, its own compiled FK of configurations and CasADi Jacobians), which the design-level
+functions of :mod:`cauto_opt.model.kinematics` call.
 """
 
 from __future__ import annotations
@@ -21,9 +22,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from cauto_opt.model.arc import casadi_model, fk_components, pose_components, tendon_length_components
 from cauto_opt.model.backbone import BackboneModel, Capability, CoordinateLayout, Kinematics
 from cauto_opt.model.backend import NUMPY, Ops
-from cauto_opt.model.kinematics import pose_components, tendon_length_components
 
 __all__ = ["ConstantCurvature"]
 
@@ -76,3 +77,33 @@ class ConstantCurvature(BackboneModel):
         q = np.asarray(q, dtype=float)
         n = self.vertebra_count
         return np.repeat(q[..., None, :] / n, n, axis=-2)
+
+    # Closed forms -------------------------------------------------------------------------------
+    def _geometry(self, p: Any) -> tuple[Any, Any, list[Any]]:
+        par = self.split_parameters(p, self.n_tendons)
+        return par["ell"], par["radius"], par["angles"]
+
+    def closed_form_pose(self, ux: Any, uy: Any, dl: Any, dphi: Any, p: Any) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
+        return pose_components(ux, uy, dl, dphi, p[0])
+
+    def closed_form_tendon_lengths(self, ux: Any, uy: Any, dl: Any, dphi: Any, p: Any) -> tuple[Any, ...]:
+        ell, radius, angles = self._geometry(p)
+        return tendon_length_components(ux, uy, dl, dphi, ell, radius, angles)
+
+    def closed_form_fk(self, ux: Any, uy: Any, dl: Any, dphi: Any, p: Any) -> tuple[tuple[Any, ...], tuple[Any, ...], tuple[Any, ...]]:
+        ell, radius, angles = self._geometry(p)
+        return fk_components(ux, uy, dl, dphi, ell, radius, angles)
+
+    def closed_form_jacobians(self, b: np.ndarray, p: Any) -> tuple[np.ndarray, np.ndarray]:
+        n = self.n_tendons
+        jp, jl = casadi_model(n).jacobians(np.asarray(b, dtype=float).T, self.compiled_configuration_fk_parameters(p))
+        return np.asarray(jp).T.reshape(-1, 4, 6).transpose(0, 2, 1), np.asarray(jl).T.reshape(-1, 4, n).transpose(0, 2, 1)
+
+    def compiled_configuration_fk(self) -> Any:
+        from cauto_opt.model.compiled import compiled_fk  # lazy: builds the library on first use
+
+        return compiled_fk(self.n_tendons)
+
+    def compiled_configuration_fk_parameters(self, p: np.ndarray) -> np.ndarray:
+        """The geometry ``[ell, r, alpha_1..n]`` (the first 2 + n parameters)."""
+        return np.ascontiguousarray(np.asarray(p, dtype=float)[: 2 + self.n_tendons])

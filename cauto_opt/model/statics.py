@@ -30,13 +30,13 @@ import numpy as np
 from cauto_opt.errors import CompileError, InputError
 from cauto_opt.model.backbone import (
     BackboneModel,
-    backbone_model_for,
     evaluate_numpy,
     model_functions,
     moment_generalised_force,
     symbolic_kinematics,
 )
 from cauto_opt.model.backend import CASADI
+from cauto_opt.model.bound import BoundModel, bind_model
 from cauto_opt.model.compile_cache import compiled_batch, register_memo
 from cauto_opt.model.design import STANDARD_GRAVITY_M_S2, Design
 from cauto_opt.model.kinematics import Evaluator, configuration_from_bending_coordinates
@@ -368,7 +368,7 @@ def casadi_statics(model: BackboneModel) -> ca.Function:
     )
 
 
-def equilibrium_residual(design: Design, q: Any, tensions: Any, load: Load | None = None) -> np.ndarray:
+def equilibrium_residual(design: Design | BoundModel, q: Any, tensions: Any, load: Load | None = None) -> np.ndarray:
     """Generalised force balance ``dU/dq + J_l^T F - J_pose^T w - (disk weights)`` at coordinates ``q``.
 
     Parameters
@@ -384,16 +384,16 @@ def equilibrium_residual(design: Design, q: Any, tensions: Any, load: Load | Non
         In the units of the generalised forces (N m/rad for angles, N for lengths); zero at equilibrium.
     """
     load = load or Load()
-    model = backbone_model_for(design)
-    r, _, _ = casadi_statics(model)(np.asarray(q, float), model.parameter_vector(design), np.asarray(tensions, float), load.vector())
+    bm = bind_model(design)
+    r, _, _ = casadi_statics(bm.model)(np.asarray(q, float), bm.params, np.asarray(tensions, float), load.vector())
     return np.asarray(r).ravel()
 
 
-def potential_energy(design: Design, q: Any, tensions: Any, load: Load | None = None) -> float:
+def potential_energy(design: Design | BoundModel, q: Any, tensions: Any, load: Load | None = None) -> float:
     """Total potential energy [J] of backbone, tendons (dead loads) and load (zero external moment)."""
     load = load or Load()
-    model = backbone_model_for(design)
-    _, _, e = casadi_statics(model)(np.asarray(q, float), model.parameter_vector(design), np.asarray(tensions, float), load.vector())
+    bm = bind_model(design)
+    _, _, e = casadi_statics(bm.model)(np.asarray(q, float), bm.params, np.asarray(tensions, float), load.vector())
     return float(e)
 
 
@@ -405,13 +405,13 @@ def _elastic_hessian_function(model: BackboneModel) -> ca.Function:
     return ca.Function("elastic_hessian", [q, p], [ca.hessian(u, q)[0]])
 
 
-def backbone_stiffness_matrix(design: Design) -> np.ndarray:
+def backbone_stiffness_matrix(design: Design | BoundModel) -> np.ndarray:
     """Stiffness matrix ``K_0 = d^2 U / dq^2`` of the bare backbone at the straight pose, shape (nq, nq)."""
-    model = backbone_model_for(design)
-    return np.asarray(_elastic_hessian_function(model)(np.zeros(model.nq), model.parameter_vector(design)))
+    bm = bind_model(design)
+    return np.asarray(_elastic_hessian_function(bm.model)(np.zeros(bm.nq), bm.params))
 
 
-def relative_stiffness(design: Design, jacobian: np.ndarray) -> np.ndarray:
+def relative_stiffness(design: Design | BoundModel, jacobian: np.ndarray) -> np.ndarray:
     """Smallest generalised eigenvalue of ``(sym(J), K_0)``: the stiffness left relative to the bare backbone.
 
     Parameters
@@ -430,10 +430,9 @@ def relative_stiffness(design: Design, jacobian: np.ndarray) -> np.ndarray:
     return np.linalg.eigvalsh(l_inv @ sym @ l_inv.T)[..., 0]
 
 
-def stiffness_scale(design: Design) -> np.ndarray:
+def stiffness_scale(design: Design | BoundModel) -> np.ndarray:
     """Stiffness scale of each coordinate of the design's model at the straight pose, shape (nq,)."""
-    model = backbone_model_for(design)
-    return np.asarray(model.stiffness_scale(list(model.parameter_vector(design))), dtype=float)
+    return np.array(bind_model(design).stiffness_scale)
 
 
 @dataclass(frozen=True)
@@ -499,7 +498,7 @@ def _compiled_fk(model: BackboneModel) -> Any:
         return None
 
 
-def batch_forward_kinematics(design: Design, q: Any, evaluator: Evaluator = Evaluator.AUTO) -> tuple[np.ndarray, np.ndarray]:
+def batch_forward_kinematics(design: Design | BoundModel, q: Any, evaluator: Evaluator = Evaluator.AUTO) -> tuple[np.ndarray, np.ndarray]:
     """Pose of {S} and tendon lengths of the design's backbone model at coordinates q.
 
     Parameters
@@ -515,12 +514,13 @@ def batch_forward_kinematics(design: Design, q: Any, evaluator: Evaluator = Eval
     T : ndarray, shape (..., 4, 4)
     l : ndarray, shape (..., n)
     """
-    model = backbone_model_for(design)
+    bm = bind_model(design)
+    model = bm.model
     q = np.asarray(q, dtype=float)
     if q.ndim == 0 or q.shape[-1] != model.nq:
         raise ValueError(f"coordinates must have shape (..., {model.nq}), got {q.shape}")
     lead = q.shape[:-1]
-    p = model.parameter_vector(design)
+    p = bm.params
     if evaluator is not Evaluator.NUMPY:
         fast = compiled_batch(model_functions(model).fk_flat) if evaluator is Evaluator.COMPILED else _compiled_fk(model)
         if fast is not None:
@@ -607,7 +607,7 @@ def _statics_evaluator(model: BackboneModel, evaluator: Evaluator) -> Any:
 
 
 def forward_statics(
-    design: Design,
+    design: Design | BoundModel,
     tensions: Any,
     load: Load | None = None,
     evaluator: Evaluator = Evaluator.NUMPY,
@@ -617,7 +617,7 @@ def forward_statics(
 
     Parameters
     ----------
-    design : Design
+    design : Design or BoundModel
         Its ``backbone_model`` selects the model.
     tensions : array_like, shape (..., n)
         Tendon tensions [N] (any sign is accepted; physically F_i >= 0).
@@ -638,7 +638,7 @@ def forward_statics(
     StaticsResult
     """
     tensions = np.asarray(tensions, dtype=float)
-    n = design.n_tendons
+    n = bind_model(design).n_tendons
     if tensions.ndim == 0 or tensions.shape[-1] != n:
         raise InputError("tensions", tensions.tolist(), f"{n} values (one per tendon), N")
     if not np.all(np.isfinite(tensions)):
@@ -646,15 +646,16 @@ def forward_statics(
     if not isinstance(evaluator, Evaluator):
         raise InputError("evaluator", evaluator, f"an Evaluator: {[e.name for e in Evaluator]}")
     load = load or Load()
-    model = backbone_model_for(design)
+    bm = bind_model(design)
+    design, model = bm.design, bm.model
     nq = model.nq
     lead = tensions.shape[:-1]
     f = tensions.reshape(-1, n)
     m = f.shape[0]
     evaluate = _statics_evaluator(model, evaluator)
-    params = model.parameter_vector(design)
+    params = bm.params
     lv = load.vector()
-    scale = stiffness_scale(design)
+    scale = bm.stiffness_scale
     if initial is None:
         q = np.zeros((m, nq))
     else:

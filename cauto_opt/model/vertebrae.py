@@ -38,9 +38,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from cauto_opt.model.arc import pose_components
 from cauto_opt.model.backbone import N_BENDING_COORDINATES, BackboneModel, Capability, CoordinateLayout, Kinematics
 from cauto_opt.model.backend import NUMPY, Ops
-from cauto_opt.model.kinematics import pose_components
 
 __all__ = ["Vertebrae"]
 

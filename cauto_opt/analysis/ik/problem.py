@@ -34,14 +34,11 @@ import casadi as ca
 import numpy as np
 
 from cauto_opt.errors import InputError
+from cauto_opt.model.arc import pose_components
 from cauto_opt.model.backbone import BackboneModel, backbone_model_for
 from cauto_opt.model.backend import CASADI
 from cauto_opt.model.design import Design
-from cauto_opt.model.kinematics import (
-    bending_coordinates_from_configuration,
-    pose_components,
-    transform_from_bending_coordinates,
-)
+from cauto_opt.model.kinematics import bending_coordinates_from_configuration, transform_from_bending_coordinates
 from cauto_opt.model.statics import LOAD_SIZE, Load, base_rotation_from_roll_pitch, statics_expressions
 
 __all__ = [

@@ -1,0 +1,187 @@
+"""The bound model: the one door from a design to its backbone model.
+
+A :class:`BoundModel` is a design's backbone model bound to that design, built once: the model
+object (coordinates, capabilities), its parameter vector ``p`` (SI, read-only), and the model's
+CasADi functions (built on first use, shared by every design of the same model and sizes). Every
+analysis, the twin, the studies and the command line get the model through it: they ask the bound
+model for the coordinates, the parameters and the evaluations instead of looking up the model from
+the design's fields and rebuilding its parameter vector at every call.
+
+:func:`bind_model` returns the same object for the same design instance (it is kept with the
+design), so a design passed down through several layers is bound once. The design-level functions
+of :mod:`cauto_opt.model.kinematics` and :mod:`cauto_opt.model.statics` accept a bound model
+wherever they accept a design.
+
+The bound model knows nothing of any one model's coordinates: the coordinate and parameter
+layouts come from the model (:class:`~cauto_opt.model.backbone.CoordinateLayout`,
+:meth:`~cauto_opt.model.backbone.BackboneModel.parameter_names`).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from cauto_opt.model.backbone import (
+    BackboneModel,
+    Capability,
+    CoordinateLayout,
+    ModelFunctions,
+    backbone_model_for,
+    model_functions,
+)
+
+if TYPE_CHECKING:
+    from cauto_opt.model.design import Design
+
+__all__ = ["BoundModel", "as_bound", "bind_model", "design_of"]
+
+#: Attribute under which a design instance keeps its bound model (not a dataclass field: it takes
+#: no part in equality, hashing, ``replace`` or the design's files).
+_CACHE_ATTRIBUTE = "_cauto_bound_model"
+
+
+@dataclass(frozen=True, eq=False)
+class BoundModel:
+    """A design's backbone model bound to the design (see the module docstring).
+
+    Attributes
+    ----------
+    design : Design
+    model : BackboneModel
+        The model the design selects (``backbone_model``, ``vertebra_count``, its tendons).
+    params : ndarray, shape (n_params,)
+        The model's parameter vector of the design (SI; read-only).
+    """
+
+    design: Design
+    model: BackboneModel
+    params: np.ndarray = field(repr=False)
+
+    @classmethod
+    def of(cls, design: Design) -> BoundModel:
+        """Bind a design's model (prefer :func:`bind_model`, which binds each design once)."""
+        model = backbone_model_for(design)
+        params = np.asarray(model.parameter_vector(design), dtype=float).copy()
+        params.setflags(write=False)
+        return cls(design=design, model=model, params=params)
+
+    # Description --------------------------------------------------------------------------------
+    @property
+    def layout(self) -> CoordinateLayout:
+        """The model's coordinate layout."""
+        return self.model.layout
+
+    @property
+    def nq(self) -> int:
+        """Number of generalised coordinates."""
+        return self.model.nq
+
+    @property
+    def n_tendons(self) -> int:
+        """Number of tendons."""
+        return self.model.n_tendons
+
+    @property
+    def n_params(self) -> int:
+        """Size of :attr:`params`."""
+        return self.model.n_params
+
+    @property
+    def spec(self) -> str:
+        """The ``--model`` text of the model."""
+        return self.model.spec
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        """Names of the :attr:`params` entries."""
+        return self.model.parameter_names()
+
+    def has(self, capability: Capability) -> bool:
+        """Whether the model declares a closed form."""
+        return self.model.has(capability)
+
+    @functools.cached_property
+    def functions(self) -> ModelFunctions:
+        """The model's CasADi functions (built on first use; shared by models of the same sizes)."""
+        return model_functions(self.model)
+
+    @functools.cached_property
+    def stiffness_scale(self) -> np.ndarray:
+        """Diagonal of the backbone's stiffness at the straight pose, shape (nq,) (SI)."""
+        out = np.asarray(self.model.stiffness_scale(list(self.params)), dtype=float)
+        out.setflags(write=False)
+        return out
+
+    # Coordinates ----------------------------------------------------------------------------------
+    def coordinates_from_bending_coordinates(self, b: Any) -> np.ndarray:
+        """The model's coordinates at its uniform shape, shape (..., 4) -> (..., nq)."""
+        return self.model.coordinates_from_bending_coordinates(b)
+
+    def bending_coordinates_from_coordinates(self, q: Any) -> np.ndarray:
+        """``(u_x, u_y, dl, dphi)`` of the model's coordinates, shape (..., nq) -> (..., 4)."""
+        return self.model.bending_coordinates_from_coordinates(q)
+
+    def coordinates_from_configuration(self, c: Any) -> np.ndarray:
+        """The model's coordinates at its uniform shape from configurations (theta, phi, dl, dphi),
+        shape (..., 4) -> (..., nq)."""
+        from cauto_opt.model.kinematics import bending_coordinates_from_configuration
+
+        return self.coordinates_from_bending_coordinates(bending_coordinates_from_configuration(c))
+
+    def configuration_from_coordinates(self, q: Any) -> np.ndarray:
+        """Configurations (theta, phi, dl, dphi) of the model's coordinates, shape (..., nq) -> (..., 4)."""
+        from cauto_opt.model.kinematics import configuration_from_bending_coordinates
+
+        return configuration_from_bending_coordinates(self.bending_coordinates_from_coordinates(q))
+
+    def bending_vector(self, q: Any) -> np.ndarray:
+        """Total bending vector ``(u_x, u_y)`` [rad] of coordinates q, shape (..., nq) -> (..., 2)."""
+        return np.asarray(q, dtype=float)[..., self.layout.bending]
+
+    def passive_coordinates(self, q: Any) -> np.ndarray:
+        """The coordinates the tendons do not set directly, shape (..., nq) -> (..., nq - 2)."""
+        return np.asarray(q, dtype=float)[..., self.layout.passive]
+
+    # Evaluations ----------------------------------------------------------------------------------
+    def forward_kinematics(self, q: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Pose of {S} (..., 4, 4) [m] and tendon lengths (..., n) [m] at the model's coordinates
+        q, shape (..., nq), in any shape (:func:`cauto_opt.model.statics.batch_forward_kinematics`)."""
+        from cauto_opt.model.statics import batch_forward_kinematics
+
+        return batch_forward_kinematics(self, q)
+
+    def elastic_energy(self, q: Any) -> np.ndarray:
+        """Elastic energy of the backbone [J] at coordinates q, shape (..., nq) -> (...)."""
+        from cauto_opt.model.backend import NUMPY
+
+        q = np.asarray(q, dtype=float)
+        return np.asarray(self.model.elastic_energy([q[..., i] for i in range(self.nq)], [float(x) for x in self.params], NUMPY))
+
+
+def bind_model(design: Design | BoundModel) -> BoundModel:
+    """The design's bound model, built on the first call for a design instance and kept with it.
+
+    A bound model passed in is returned as it is, so a function may take either.
+    """
+    if isinstance(design, BoundModel):
+        return design
+    cached = design.__dict__.get(_CACHE_ATTRIBUTE)
+    if cached is None:
+        cached = BoundModel.of(design)
+        # A frozen dataclass refuses setattr; the instance dictionary takes the cache the way
+        # functools.cached_property does. Not a field: equality, hashing and files ignore it.
+        design.__dict__[_CACHE_ATTRIBUTE] = cached
+    return cached
+
+
+#: Another name for :func:`bind_model`, for functions that accept a design or a bound model.
+as_bound = bind_model
+
+
+def design_of(design: Design | BoundModel) -> Design:
+    """The design of a design or a bound model."""
+    return design.design if isinstance(design, BoundModel) else design
