@@ -11,7 +11,7 @@ A *backbone model* maps generalised coordinates ``q`` (size ``nq``) and a parame
 written once against :mod:`cauto_opt.model.backend` so the same code gives numpy values (batch
 evaluation) and CasADi expressions (Jacobians by automatic differentiation, statics, IK, code
 generation). Statics, IK, wrench feasibility, workspaces, trajectories and studies are built from
-these four maps only, so a new model is one new module plus one entry in :data:`MODEL_REGISTRY`.
+these four maps only, so a new model is one new module plus one entry in :data:`cauto_opt.model.registry.MODEL_REGISTRY`.
 
 Coordinate layout shared by every model
 ---------------------------------------
@@ -45,6 +45,7 @@ import numpy as np
 
 from cauto_opt.errors import InputError
 from cauto_opt.model.backend import CASADI, NUMPY, Ops
+from cauto_opt.model.registry import MODEL_REGISTRY
 
 __all__ = [
     "BackboneModel",
@@ -61,11 +62,6 @@ __all__ = [
     "symbolic_kinematics",
 ]
 
-#: Name -> "module:class" of every backbone model; a new model is one module plus one line here.
-MODEL_REGISTRY: dict[str, str] = {
-    "constant_curvature": "cauto_opt.model.constant_curvature:ConstantCurvature",
-    "vertebrae": "cauto_opt.model.vertebrae:Vertebrae",
-}
 
 #: Number of bending coordinates shared by every model: (u_x, u_y, dl, dphi).
 N_BENDING_COORDINATES = 4

@@ -31,6 +31,7 @@ import numpy as np
 
 from cauto_opt.errors import InputError
 from cauto_opt.inputs import number_problem
+from cauto_opt.model.registry import model_names
 
 __all__ = [
     "DESIGN_PARTS",
@@ -314,9 +315,9 @@ def _keys_of_kind(*kinds: str) -> tuple[str, ...]:
 _SCALAR_POSITIVE = _keys_of_kind("positive")
 _SCALAR_NONNEG = _keys_of_kind("nonneg")
 _VECTOR_KEYS = _keys_of_kind("vector")
-#: Backbone model names accepted by ``backbone_model`` (the registry in :mod:`cauto_opt.model.backbone`
-#: must hold the same names; a test checks it).
-BACKBONE_MODEL_NAMES = ("constant_curvature", "vertebrae")
+#: Backbone model names accepted by ``backbone_model``: those of the registry
+#: (:mod:`cauto_opt.model.registry`), read from it.
+BACKBONE_MODEL_NAMES = model_names()
 #: Largest vertebra count accepted (the CasADi expressions grow linearly with it).
 VERTEBRA_COUNT_MAX = 200
 _MIN_TENDONS = 3

@@ -8,6 +8,7 @@ import numpy as np
 
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import Design
+from cauto_opt.model.registry import model_names
 from cauto_opt.model.statics import Load, forward_statics
 from cauto_opt.twin.engine import rotation_angle_between
 from cauto_opt.twin.statics import TwinStatics
@@ -15,7 +16,7 @@ from cauto_opt.twin.statics import TwinStatics
 __all__ = ["MODEL_NAMES", "compare_with_models", "project_load"]
 
 #: Backbone models of the project compared with the twin.
-MODEL_NAMES = ("constant_curvature", "vertebrae")
+MODEL_NAMES = model_names()
 
 
 def project_load(design: Design, payload_kg: float | None, gravity_m_s2: Any, wrench: Any) -> Load:
