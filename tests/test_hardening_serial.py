@@ -2,7 +2,7 @@
 
 The acknowledgement timeout is a hard deadline (a board trickling bytes without a newline, or one
 sending a 100 kB line, cannot hold the host); replies are parsed strictly and carry the ``*HH``
-checksum (protocol version 2; a missing or wrong one is refused, from a fake board on a pty and
+checksum (protocol version 2 and later; a missing or wrong one is refused, from a fake board on a pty and
 from a scripted port); a board of another version is a clear version mismatch; a design whose
 ``P`` lines do not fit the protocol is refused before anything is written; the announced and
 checked pulse limits are the configured servo range rounded inward to the pulse resolution.
@@ -49,8 +49,9 @@ HANDSHAKE_REPLIES = {
     "wrong-checksum": (b"A 0 2 4*56\n", ReplyRefused, "wrong checksum 56"),
     "lower-case": (_seal(b"E 0 STATE stopped, handshake first").lower().replace(b"e 0 state", b"E 0 STATE"),
                    ReplyRefused, "malformed checksum"),
-    "version-1": (b"E 0 VERSION board speaks version 1\n", VersionMismatch, "board speaks version 1, this host version 2"),
-    "version-3": (_seal(b"E 0 VERSION board speaks version 3"), VersionMismatch, "board speaks version 3"),
+    "version-1": (b"E 0 VERSION board speaks version 1\n", VersionMismatch, "board speaks version 1, this host version 3"),
+    "version-4": (_seal(b"E 0 VERSION board speaks version 4"), VersionMismatch, "board speaks version 4"),
+    "version-2-ack": (_seal(b"A 0 2 4"), VersionMismatch, "board speaks version 2, this host version 3"),
 }  # fmt: skip
 
 
@@ -165,7 +166,7 @@ def test_fake_board_on_a_pty_bad_checksum_or_version(pty_pair, behaviour: str) -
     assert raw.rstrip(b"\n").decode() in str(info.value), str(info.value)
     if error is ReplyRefused:
         assert isinstance(info.value, ProtocolError) and isinstance(info.value, LinkLost)
-        assert "answering 'H 0 2 4 50*7B'" in str(info.value)
+        assert "answering 'H 0 3 4 50*7A'" in str(info.value)
     else:
         assert "cauto-opt firmware flash" in str(info.value)
     assert link.closed
@@ -174,7 +175,7 @@ def test_fake_board_on_a_pty_bad_checksum_or_version(pty_pair, behaviour: str) -
 def _ack(line: bytes, extra: bytes = b"", seal=_seal) -> bytes:
     seq = line.split(b" ")[1].split(b"*")[0]
     if line.startswith(b"H"):
-        return seal(b"A " + seq + b" %d 4" % PROTOCOL_VERSION)
+        return seal(b"A " + seq + b" %d 4 none" % PROTOCOL_VERSION)
     return seal(b"A " + seq + extra)
 
 
@@ -261,7 +262,7 @@ def test_unchecksummed_acknowledgement_is_not_read_as_a_version() -> None:
 
 
 def test_handshake_acknowledging_other_channels_is_refused() -> None:
-    port = ScriptedPort(lambda line: _seal(b"A 0 2 3"))
+    port = ScriptedPort(lambda line: _seal(b"A 0 3 3 none"))
     with pytest.raises(ReplyRefused, match="3 channels, 4 announced"):
         ServoLink(port, LIMITS4, LinkSettings(ack_timeout_s=0.2)).handshake()
 

@@ -311,7 +311,7 @@ def test_emulator_link_watchdog_holds_and_refuses():
             port.write(line)
             return port.readline().decode().rstrip("\n")
 
-        assert send(protocol.encode_handshake(0, 4, 50)) == "A 0 2 4*57"  # checksum: protocol.md
+        assert send(protocol.encode_handshake(0, 4, 50)) == "A 0 3 4 none*7C"  # checksum: protocol.md
         for ch in range(1, 5):
             assert send(protocol.encode_limits(ch, ch, 900, 2100)) == seal(f"A {ch}")
         seq = 5
@@ -326,7 +326,7 @@ def test_emulator_link_watchdog_holds_and_refuses():
         assert refused.startswith(f"E {seq} STATE") and "link lost" in refused
         assert protocol.parse_reply((refused + "\n").encode()).error_code is protocol.ErrorCode.STATE
         assert emu.board.pulses == (1504,) * 4  # held
-        assert send(protocol.encode_handshake(0, 4, 50)) == "A 0 2 4*57"
+        assert send(protocol.encode_handshake(0, 4, 50)) == "A 0 3 4 none*7C"
         port.close()
 
 
@@ -385,9 +385,9 @@ def test_damaged_reply_ends_the_stream_as_lost(space, commands, peer_factory):
 @pytest.mark.parametrize(
     ("reply", "version"),
     [("E 0 VERSION board speaks version 1", 1),  # a version-1 board: no checksum
-     (seal("E 0 VERSION board speaks version 3"), 3),
-     (seal("A 0 3 4"), 3)],  # fmt: skip
-    ids=["v1-refusal", "v3-refusal", "v3-ack"],
+     (seal("E 0 VERSION board speaks version 4"), 4),
+     (seal("A 0 2 4"), 2)],  # fmt: skip  # a version-2 board acknowledges without sensors
+    ids=["v1-refusal", "v4-refusal", "v2-ack"],
 )
 def test_version_mismatch_is_a_clear_error(space, commands, peer_factory, reply, version):
     peer = peer_factory(space.design.n_tendons, handshake_reply=reply)
@@ -449,10 +449,10 @@ def test_silent_board_fails_the_handshake_after_the_timeout(space, peer_factory)
 def test_well_formed_wrong_handshake_reply_fails_at_once(space, peer_factory):
     """A checksummed acknowledgement with the wrong fields comes from the firmware, not from a
     booting board: refused at once, not retried for the handshake timeout."""
-    peer = peer_factory(space.design.n_tendons, handshake_reply=seal("A 0 2"))
+    peer = peer_factory(space.design.n_tendons, handshake_reply=seal("A 0 3 4"))
     link = _boot_link(space, peer.device, timeout_s=3.0)
     t0 = time.monotonic()
-    with pytest.raises(ReplyRefused, match="2 fields"):
+    with pytest.raises(ReplyRefused, match="3 fields"):
         link.handshake()
     _finish(peer)
     assert time.monotonic() - t0 < 1.0

@@ -15,6 +15,24 @@ serial timing. The link watchdog is emulated (wall clock): a session with no acc
 ``link_timeout_ms`` is stopped as the firmware does (last pulses held, ``P`` refused with
 ``STATE`` until a new handshake).
 
+Sensing (protocol version 3): with a :class:`cauto_opt.drive.sensors.SensorSuite` the board
+announces its devices in the handshake acknowledgement (``A 0 3 <channels> imu+ina+lc<k>``;
+``none`` without one) and, while a session is open, sends a ``D`` sample line every
+``1 / SAMPLE_HZ`` s of board time: it feeds the devices the plant's state at that instant and
+reads their registers as the firmware does (the MPU-6050's 14-byte burst from ACCEL_XOUT_H, the
+INA219's bus, current and power registers, each HX711's 24 bits), encoded by this module's own
+formatter (fixed-width upper-case hex, ``-`` for a device not fitted), not by
+:func:`cauto_opt.drive.protocol.encode_sample_line`. The plant is a callable ``plant(t_s,
+pulses_us) -> PlantState``: advance to board time ``t_s`` with the pulses the board has been
+outputting (None before the first) and return the physical state there. The board latches an
+accepted ``P`` at the next 50 Hz PWM frame (frames start at multiples of 20 ms of board time).
+
+Board time runs on one of two clocks: the wall clock (from the emulator's start), or, with
+``lockstep_period_s``, the co-simulation's clock: board time advances by exactly that period
+after each accepted ``P`` line (the plant stepped, the samples of that period sent), and only
+then is the line acknowledged, so the host and the plant advance in lockstep on simulated time
+whatever the wall clock does (deterministic: the same seed gives the same lines).
+
 :class:`BoardLogic` is the pure state machine (one host line in, one reply out);
 :class:`BoardEmulator` runs it in a thread on the master side of a pseudo-terminal whose slave
 device (:attr:`BoardEmulator.device`) a host opens like a serial port.
@@ -26,17 +44,22 @@ import os
 import select
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
-__all__ = ["BoardEmulator", "BoardLogic", "EMULATOR_NAME", "seal"]
+__all__ = ["BoardEmulator", "BoardLogic", "EMULATOR_NAME", "sample_body", "seal"]
 
 #: Name under which ``cauto-opt stream --port sim`` reports this board.
 EMULATOR_NAME = "sim (python emulator)"
 
 # The board's constants (firmware config.h / protocol_consts.h; the tests compare them with protocol.py).
-VERSION = 2
+VERSION = 3
 CHANNELS = 4
 PWM_HZ = 50
+SAMPLE_HZ = 100
+FRAME_US = 1_000_000 // PWM_HZ
+SAMPLE_US = 1_000_000 // SAMPLE_HZ
 MAX_LINE_BYTES = 96
 SEQ_MODULUS = 65536
 PULSE_ABS_MIN_US = 500
@@ -106,6 +129,7 @@ class BoardLogic:
     """
 
     channels_available: int = CHANNELS
+    sensors: str = "none"
     state: str = IDLE
     channels: int = 0
     expect_seq: int = 0
@@ -121,7 +145,7 @@ class BoardLogic:
 
     def reset(self) -> None:
         """Power-up / reset: idle, no pulses."""
-        self.__init__(self.channels_available)  # type: ignore[misc]
+        self.__init__(self.channels_available, self.sensors)  # type: ignore[misc]
 
     def timeout(self) -> bool:
         """The link watchdog fired: an open session is stopped (pulses held). True if it was open."""
@@ -190,7 +214,7 @@ class BoardLogic:
             if pwm_hz != PWM_HZ:
                 return f"E {seq} RANGE board runs {PWM_HZ} Hz PWM only", False
             self.state, self.channels, self.have_limits, self.pulsed = LIMITS, channels, 0, False
-            return f"A {seq} {VERSION} {channels}", True
+            return f"A {seq} {VERSION} {channels} {self.sensors}", True
         if kind == b"L":
             if not (self.state == LIMITS or (self.state == RUN and not self.pulsed)):
                 return (f"E {seq} STATE limits after pulses", False) if self.state == RUN else self._refuse_state(seq)
@@ -218,6 +242,21 @@ class BoardLogic:
         return f"A {seq}", True
 
 
+def _hex(v: int | None, digits: int) -> str:
+    """A field of a ``D`` line: ``digits`` upper-case hex digits of the value's low bits, ``-`` for None."""
+    return "-" if v is None else format(v & ((1 << (4 * digits)) - 1), f"0{digits}X")
+
+
+def sample_body(counter: int, t_us: int, raw: dict[str, Any]) -> str:
+    """The body of a ``D`` line (without ``*HH``) from the devices' raw values
+    (:meth:`cauto_opt.drive.sensors.SensorSuite.raw`): counter, board time, 6 IMU, 3 INA219, the load cells."""
+    imu = raw.get("imu") or (None,) * 6
+    ina = raw.get("ina") or (None,) * 3
+    fields = [_hex(counter, 4), _hex(t_us, 8), *(_hex(v, 4) for v in imu), *(_hex(v, 4) for v in ina)]
+    fields += [_hex(v, 6) for v in raw.get("lc") or ()]
+    return "D " + " ".join(fields)
+
+
 class BoardEmulator(threading.Thread):
     """:class:`BoardLogic` on a pseudo-terminal, in a daemon thread.
 
@@ -225,6 +264,12 @@ class BoardEmulator(threading.Thread):
     ----------
     link_timeout_ms : int or None
         Link watchdog (None: off).
+    sensors : SensorSuite, optional
+        The board's devices (:mod:`cauto_opt.drive.sensors`); None: a servo-only board (``none``).
+    plant : callable, optional
+        ``plant(t_s, pulses_us) -> PlantState`` (see the module docstring); default: at rest.
+    lockstep_period_s : float, optional
+        Board time advances by this much per accepted ``P`` line (co-simulation); None: wall clock.
 
     Attributes
     ----------
@@ -236,18 +281,38 @@ class BoardEmulator(threading.Thread):
         Every reply sent.
     outputs : list of tuple of int
         The pulses of every accepted ``P`` line, in order (what the board would output).
+    samples_sent : int
+        ``D`` lines sent.
     """
 
-    def __init__(self, link_timeout_ms: int | None = DEFAULT_LINK_TIMEOUT_MS, channels: int = CHANNELS) -> None:
+    def __init__(self, link_timeout_ms: int | None = DEFAULT_LINK_TIMEOUT_MS, channels: int = CHANNELS,
+                 sensors: Any = None, plant: Callable[[float, tuple[int, ...] | None], Any] | None = None,
+                 lockstep_period_s: float | None = None) -> None:  # fmt: skip
         super().__init__(daemon=True, name="servo-board-emulator")
         import tty
 
-        self.board = BoardLogic(channels)
+        token = "none"
+        if sensors is not None:
+            sensors.configure()  # the firmware's boot-time register writes
+            token = sensors.sensor_set.token()
+        self.board = BoardLogic(channels, token)
+        self.sensors = sensors if token != "none" else None
+        self.plant = plant
+        if lockstep_period_s is not None and not lockstep_period_s > 0:
+            raise ValueError(f"lockstep_period_s: {lockstep_period_s!r}; allowed a positive period [s]")
+        self.lockstep_us = None if lockstep_period_s is None else int(round(lockstep_period_s * 1e6))
         self.link_timeout_s = None if link_timeout_ms is None else link_timeout_ms / 1000.0
         self.lines: list[bytes] = []
         self.replies: list[str] = []
         self.outputs: list[tuple[int, ...]] = []
         self.watchdog_fired = 0
+        self.samples_sent = 0
+        self.clock_us = 0  # board time
+        self._next_frame_us = 0
+        self._next_sample_us = 0
+        self._counter = 0
+        self._frame_pulses: tuple[int, ...] | None = None  # what the PWM outputs in the current frame
+        self._wall0 = time.monotonic()
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)  # no echo, no newline translation: a serial line
         self.device = os.ttyname(self._slave)
@@ -259,9 +324,51 @@ class BoardEmulator(threading.Thread):
     def override_reply(self, line: bytes, reply: str, accepted: bool) -> str | None:
         return None
 
+    # hook for fault injection (tests): None sends the sample line as is, "" drops it, else the text sent
+    def override_sample(self, counter: int, text: str) -> str | None:
+        return None
+
     def send(self, text: str) -> None:
         self.replies.append(text)
         os.write(self._master, (text + "\n").encode("ascii"))
+
+    # ------------------------------------------------------------------ board time
+    def _state_at(self, t_us: int) -> Any:
+        if self.plant is None:
+            from cauto_opt.drive.sensors import PlantState
+
+            return PlantState.at_rest(self.board.channels_available)
+        return self.plant(t_us / 1e6, self._frame_pulses)
+
+    def advance(self, t_end_us: int) -> None:
+        """Run board time to ``t_end_us``: PWM frames latch the last accepted pulses, each sample instant
+        feeds the plant's state to the devices and (session open) sends a ``D`` line."""
+        while True:
+            t = min(self._next_frame_us, self._next_sample_us)
+            if t > t_end_us:
+                break
+            sample = t == self._next_sample_us
+            state = self._state_at(t) if (sample or self.plant is not None) else None  # the plant steps to t first
+            if t == self._next_frame_us:
+                self._frame_pulses = self.board.pulses
+                self._next_frame_us += FRAME_US
+            if sample:
+                self._next_sample_us += SAMPLE_US
+                if self.sensors is not None:
+                    self.sensors.update(state)
+                    if self.board.session_open:
+                        self._send_sample(t)
+        self.clock_us = t_end_us
+
+    def _send_sample(self, t_us: int) -> None:
+        counter = self._counter
+        self._counter = (self._counter + 1) % SEQ_MODULUS
+        text = seal(sample_body(counter, t_us, self.sensors.raw()))
+        override = self.override_sample(counter, text)
+        if override == "":
+            return
+        self.samples_sent += 1
+        self.send(override if override is not None else text)
 
     def handle(self, line: bytes, overflow: bool = False) -> None:
         with self._lock:
@@ -271,18 +378,21 @@ class BoardEmulator(threading.Thread):
                 self._last_valid = time.monotonic()
                 if line.startswith(b"P"):
                     self.outputs.append(self.board.pulses)  # type: ignore[arg-type]
-        override = self.override_reply(line, reply, accepted)
-        if override == "":
-            return
-        self.send(override if override is not None else reply)
+                    if self.lockstep_us is not None:
+                        self.advance(self.clock_us + self.lockstep_us)
+            override = self.override_reply(line, reply, accepted)
+            if override == "":
+                return
+            self.send(override if override is not None else reply)
 
     def run(self) -> None:
         buf = b""
         overflow = False
         self._last_valid = time.monotonic()
+        wall_sampling = self.sensors is not None and self.lockstep_us is None
         while not self._halt.is_set():
             try:
-                r, _, _ = select.select([self._master], [], [], 0.02)
+                r, _, _ = select.select([self._master], [], [], 0.005 if wall_sampling else 0.02)
                 chunk = os.read(self._master, 4096) if r else b""
             except (OSError, ValueError):  # closed (a fault injected by a test, or close())
                 return
@@ -294,6 +404,12 @@ class BoardEmulator(threading.Thread):
                     buf += bytes((c,))
                 else:
                     overflow = True
+            if wall_sampling:
+                try:
+                    with self._lock:
+                        self.advance(int((time.monotonic() - self._wall0) * 1e6))
+                except OSError:
+                    return
             if self.link_timeout_s is not None and time.monotonic() - self._last_valid > self.link_timeout_s:
                 with self._lock:
                     if self.board.timeout():

@@ -13,6 +13,13 @@ writes a best-effort ``S``; in every case the port is closed.
 
 Every reply is read against a hard deadline: a peer trickling bytes without a newline, or sending
 more than a line's worth, cannot hold the host beyond the acknowledgement timeout.
+
+Sensing (protocol version 3): the handshake acknowledgement names the board's sensors
+(:attr:`ServoLink.sensors`); ``D`` sample lines, which arrive between the replies, are set aside
+while the link waits for an acknowledgement and handed to :attr:`ServoLink.on_sample` with the
+host time of their receipt and the pulses last sent. A sample line that is garbled, wrongly
+checksummed or too long never ends the stream: it is counted in :attr:`ServoLink.sample_stats`,
+with the first few named, and skipped; gaps in the sample counter are counted there too.
 """
 
 from __future__ import annotations
@@ -22,7 +29,7 @@ import math
 import re
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -30,16 +37,22 @@ import serial
 
 from cauto_opt.analysis.trajectory.space import PlanningSpace
 from cauto_opt.drive.protocol import (
+    LOADCELL_N_PER_COUNT,
     MAX_LINE_BYTES,
     PROTOCOL_VERSION,
     SEQ_MODULUS,
+    BoardVersionError,
     ErrorCode,
     ProtocolError,
     Reply,
+    SensorSample,
+    SensorSet,
     encode_handshake,
     encode_limits,
     encode_pulses,
     encode_stop,
+    parse_board_line,
+    parse_handshake_ack,
     parse_reply,
 )
 from cauto_opt.errors import CautoOptError, InputError
@@ -60,6 +73,7 @@ __all__ = [
     "LinkStatus",
     "PeerError",
     "ReplyRefused",
+    "SampleStats",
     "ServoLink",
     "StreamReport",
     "VersionMismatch",
@@ -255,6 +269,48 @@ class CommandLimits:
         return None
 
 
+#: Garbled sample lines named in :class:`SampleStats` (the rest are only counted).
+SAMPLE_ERRORS_NAMED = 5
+
+
+@dataclass
+class SampleStats:
+    """What came of the board's ``D`` lines.
+
+    Attributes
+    ----------
+    received : int
+        Sample lines parsed.
+    garbled : int
+        Sample lines refused (checksum, grammar, length) and skipped.
+    gaps : int
+        Samples missing by the counter (the board counts every sample instant, sent or not; a
+        garbled line is also a gap).
+    errors : list of str
+        The first :data:`SAMPLE_ERRORS_NAMED` refusals, each naming the line.
+    """
+
+    received: int = 0
+    garbled: int = 0
+    gaps: int = 0
+    errors: list[str] = field(default_factory=list)
+    _last_counter: int | None = None
+
+    def count(self, sample: SensorSample) -> None:
+        if self._last_counter is not None:
+            self.gaps += (sample.counter - self._last_counter - 1) % SEQ_MODULUS
+        self._last_counter = sample.counter
+        self.received += 1
+
+    def refuse(self, message: str) -> None:
+        self.garbled += 1
+        if len(self.errors) < SAMPLE_ERRORS_NAMED:
+            self.errors.append(message)
+
+    def summary(self) -> dict[str, object]:
+        return {"received": self.received, "garbled": self.garbled, "gaps": self.gaps, "garbled_lines": list(self.errors)}
+
+
 class ServoLink:
     """A servo controller on a serial port.
 
@@ -266,9 +322,23 @@ class ServoLink:
         acknowledgement and checked strictly (:func:`cauto_opt.drive.protocol.parse_reply`).
     limits : CommandLimits
     settings : LinkSettings
+    on_sample : callable, optional
+        ``on_sample(sample, host_time_s, pulses_sent)`` for every parsed ``D`` line (host time:
+        ``time.monotonic()`` at its receipt; the pulses of the last ``P`` line written, None before).
+    loadcell_scale, loadcell_offset : float or sequence of float
+        HX711 counts -> N (:func:`cauto_opt.drive.protocol.tension_N`), one value or one per cell.
+
+    Attributes
+    ----------
+    sensors : SensorSet or None
+        What the handshake announced (None before it).
+    sample_stats : SampleStats
     """
 
-    def __init__(self, port: Any, limits: CommandLimits, settings: LinkSettings | None = None) -> None:
+    def __init__(self, port: Any, limits: CommandLimits, settings: LinkSettings | None = None,
+                 on_sample: Callable[[SensorSample, float, tuple[int, ...] | None], None] | None = None,
+                 loadcell_scale: float | Sequence[float] = LOADCELL_N_PER_COUNT,
+                 loadcell_offset: float | Sequence[float] = 0.0) -> None:  # fmt: skip
         self.port = port
         self.limits = limits
         self.settings = settings or LinkSettings()
@@ -278,6 +348,13 @@ class ServoLink:
         self.closed = False
         self.sent_lines: list[bytes] = []
         self._buffer = bytearray()
+        self._discarding = False  # dropping the rest of an overlong sample line
+        self.on_sample = on_sample
+        self.loadcell_scale = loadcell_scale
+        self.loadcell_offset = loadcell_offset
+        self.sensors: SensorSet | None = None
+        self.sample_stats = SampleStats()
+        self.pulses_sent: tuple[int, ...] | None = None
 
     @classmethod
     def open(cls, device: str, limits: CommandLimits, settings: LinkSettings | None = None) -> ServoLink:
@@ -305,6 +382,9 @@ class ServoLink:
                 raw = self._read_line(deadline)
                 if raw is None:
                     raise AckTimeout(f"no acknowledgement of line {seq} within {timeout_s:g} s")
+                if raw[:1] == b"D":
+                    self._sample(raw)
+                    continue
                 reply = parse_reply(raw)
                 if reply.kind == "E":
                     raise PeerError(reply)
@@ -318,19 +398,47 @@ class ServoLink:
             sent = line.decode("ascii", "replace").rstrip("\n")
             raise ReplyRefused(f"protocol violation by the peer, answering {sent!r}: {e}", raw) from e
 
+    def _sample(self, raw: bytes) -> None:
+        """A ``D`` line: parsed and handed on, or counted as garbled (never fatal)."""
+        try:
+            sample = parse_board_line(raw, sensors=self.sensors, loadcell_scale=self.loadcell_scale,
+                                      loadcell_offset=self.loadcell_offset)  # fmt: skip
+        except ProtocolError as e:
+            self.sample_stats.refuse(str(e))
+            return
+        if not isinstance(sample, SensorSample):  # pragma: no cover - a D line parses as a sample or fails
+            return
+        self.sample_stats.count(sample)
+        if self.on_sample is not None:
+            self.on_sample(sample, time.monotonic(), self.pulses_sent)
+
     def _read_line(self, deadline: float) -> bytes | None:
         """One reply line by ``deadline`` (a hard deadline: a peer trickling bytes without a newline
-        cannot hold the host), or None. A line longer than the protocol allows is a violation."""
+        cannot hold the host), or None. A reply longer than the protocol allows is a violation; a
+        sample line that long is counted as garbled and dropped up to its newline."""
         read = getattr(self.port, "read", None)
         while True:
-            nl = self._buffer.find(b"\n")
+            if self._discarding:
+                nl = self._buffer.find(b"\n")
+                if nl < 0:
+                    self._buffer.clear()
+                else:
+                    del self._buffer[: nl + 1]
+                    self._discarding = False
+            nl = -1 if self._discarding else self._buffer.find(b"\n")
             if nl >= 0:
                 line = bytes(self._buffer[: nl + 1])
                 del self._buffer[: nl + 1]
-                if len(line) > MAX_LINE_BYTES:
+                if len(line) > MAX_LINE_BYTES and line[:1] != b"D":
                     raise ProtocolError(f"reply longer than {MAX_LINE_BYTES} bytes")
                 return line
             if len(self._buffer) > MAX_LINE_BYTES:
+                if self._buffer[:1] == b"D":
+                    shown = bytes(self._buffer[:MAX_LINE_BYTES])
+                    self.sample_stats.refuse(f"sample line {shown!r}...: longer than {MAX_LINE_BYTES} bytes without a newline")
+                    self._buffer.clear()
+                    self._discarding = True
+                    continue
                 raise ProtocolError(f"reply longer than {MAX_LINE_BYTES} bytes without a newline")
             remaining = deadline - time.monotonic()
             if remaining <= 0:
@@ -348,8 +456,10 @@ class ServoLink:
     def _check_payload(line: bytes, reply: Reply, raw: bytes) -> None:
         """An acknowledgement carries a payload only for the handshake (``<version> <channels>``)."""
         if line[:1] == b"H":
-            if len(reply.payload) != 2:
-                raise ProtocolError(f"reply {raw!r}: a handshake acknowledgement carries 2 fields (version, channels)")
+            try:
+                parse_handshake_ack(reply)
+            except BoardVersionError as e:
+                raise VersionMismatch(e.board_version, reply.line, reply) from None
         elif reply.payload:
             raise ProtocolError(f"reply {raw!r}: an acknowledgement of {line[:1].decode()} carries no payload")
 
@@ -438,10 +548,10 @@ class ServoLink:
             time.sleep(max(0.0, min(started + settings.handshake_retry_s, deadline) - now))
             self.port.reset_input_buffer()
             self._buffer.clear()
-        if reply.payload[0] != str(PROTOCOL_VERSION):
-            raise VersionMismatch(_stated_version(reply.payload[:1]), reply.line, reply)
-        if reply.payload[1] != str(n):
+        ack = parse_handshake_ack(reply)  # checked in _check_payload
+        if ack.channels != n:
             raise ReplyRefused(f"handshake answered {reply.line!r}: {reply.payload[1]} channels, {n} announced")
+        self.sensors = ack.sensors
         return reply
 
     def send_pulses(self, pulses_us: Iterable[float]) -> None:
@@ -462,6 +572,7 @@ class ServoLink:
             line = encode_pulses(self._seq, pulses)
         except ProtocolError as e:
             self._fail(CommandRejected(str(e)))
+        self.pulses_sent = pulses
         try:
             self._transact(line, self.settings.ack_timeout_s)
         except LinkError as e:
