@@ -54,6 +54,7 @@ class Log:
     tx: list[Line] = field(default_factory=list)
     resets: list[int] = field(default_factory=list)
     end: int | None = None
+    faults: list[str] = field(default_factory=list)  # HX711 events (a clock held high too long)
 
     def pulses(self, pin: str) -> list[tuple[int, int]]:
         """(rise, fall) cycles of every complete high pulse on ``pin``."""
@@ -89,7 +90,7 @@ class Log:
         return out
 
 
-_EVENT = re.compile(r"^(\d+) (PIN|RX|TX|RESET|END|CRASHED)(?: (.*))?$")
+_EVENT = re.compile(r"^(\d+) (PIN|RX|TX|RESET|END|CRASHED|HX711)(?: (.*))?$")
 
 
 def parse_log(path: Path) -> Log:
@@ -110,6 +111,8 @@ def parse_log(path: Path) -> Log:
             log.resets.append(c)
         elif kind == "END":
             log.end = c
+        elif kind == "HX711":
+            log.faults.append(raw)
         else:
             raise AssertionError(f"simulated AVR crashed: {raw}")
     return log
@@ -142,13 +145,15 @@ _P = re.compile(r"^P (\d+)((?: -?\d+)+)\*[0-9A-F]{2}$")
 
 
 def replies(log: Log) -> list[tuple[Line, Line | None]]:
-    """Each host line with the firmware's reply: the first line the firmware started writing after
-    the host line reached the UART (the host waits for the reply before the next line)."""
-    starts = [t.first for t in log.tx]
+    """Each host line with the firmware's reply: the first line other than a ``D`` sample the
+    firmware started writing after the host line reached the UART (the host waits for the reply
+    before the next line)."""
+    answers = [t for t in log.tx if not t.text.startswith("D ")]  # sample lines answer nothing
+    starts = [t.first for t in answers]
     out = []
     for r in log.rx:
         i = bisect.bisect_right(starts, r.cycle)
-        out.append((r, log.tx[i] if i < len(log.tx) else None))
+        out.append((r, answers[i] if i < len(answers) else None))
     return out
 
 

@@ -22,8 +22,8 @@ SIZE = avr-size
 CFLAGS = -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DLINK_TIMEOUT_MS=$(LINK_TIMEOUT_MS) -Os -std=gnu11 \
          -Wall -Wextra -Werror -ffunction-sections -fdata-sections
 LDFLAGS = -mmcu=$(MCU) -Wl,--gc-sections
-SRC = main.c link.c pwm.c
-HDR = config.h link.h pwm.h protocol_consts.h
+SRC = main.c link.c pwm.c clock.c twi.c mpu6050.c ina219.c hx711.c sense.c
+HDR = config.h link.h pwm.h protocol_consts.h clock.h twi.h mpu6050.h ina219.h hx711.h sense.h
 
 .PHONY: all size flash clean FORCE
 

@@ -30,6 +30,33 @@
 #define LINK_TIMEOUT_MS 500
 #endif
 
+/* ---- Sensors (protocol version 3; see docs/protocol.md, "Sensor samples") ----
+ * I2C (TWI, polled, never from an interrupt): SDA = A4 (PC4), SCL = A5 (PC5), 400 kHz. MPU-6050 at
+ * 0x68, INA219 at 0x40 (addresses in protocol_consts.h). Every wait for the bus ends after
+ * TWI_TIMEOUT_US: a bus held low, or a device stretching the clock for ever, times out. */
+#ifndef TWI_HZ
+#define TWI_HZ 400000UL
+#endif
+#ifndef TWI_TIMEOUT_US
+#define TWI_TIMEOUT_US 1000u
+#endif
+
+/* HX711 load cells, one per tendon: cell i (1-based) has its PD_SCK on PORTB bit i - 1 (D8..D11)
+ * and its DOUT on PORTC bit i - 1 (A0..A3, internal pull-up: an absent cell reads high). A cell
+ * counts as fitted when its DOUT goes low (a conversion ready) within LOADCELL_DETECT_MS after
+ * reset; cells are announced as lc<k> for the first k consecutive fitted ones. LOADCELLS_PROBED = 0
+ * builds a board without load cells (no wait at boot). A cell with no conversion for
+ * LOADCELL_SILENT_MS sends '-'. */
+#ifndef LOADCELLS_PROBED
+#define LOADCELLS_PROBED 4
+#endif
+#ifndef LOADCELL_DETECT_MS
+#define LOADCELL_DETECT_MS 450u
+#endif
+#define LOADCELL_SILENT_MS 200u
+/* The MPU-6050 answers 100 ms after power-up at the latest (datasheet: start-up time). */
+#define IMU_STARTUP_MS 100u
+
 /* Timer1 with prescaler 8: 0.5 us per tick. */
 #define TIMER1_PRESCALER 8UL
 #define TICKS_PER_US (F_CPU / TIMER1_PRESCALER / 1000000UL)

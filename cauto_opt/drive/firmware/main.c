@@ -5,7 +5,8 @@
  * Interrupts: the PWM timer (pwm.c) and two short UART ones (received byte into a ring buffer,
  * next byte of a reply out); the PWM edges do not move with them (see pwm.c).
  * Main loop: assemble received bytes into lines, handle complete lines (link.c), queue the
- * replies, run the link watchdog at every PWM frame, kick the hardware watchdog (a stuck main
+ * replies, take a sensor sample at every sample tick of a session and queue its D line (sense.c;
+ * I2C polled, every wait bounded), run the link watchdog at every PWM frame, kick the hardware watchdog (a stuck main
  * loop resets the board: every output goes low, the servos go limp), and sleep until the next
  * interrupt.
  */
@@ -14,17 +15,19 @@
 #include <avr/sleep.h>
 #include <avr/wdt.h>
 
+#include "clock.h"
 #include "config.h"
 #include "link.h"
 #include "protocol_consts.h"
 #include "pwm.h"
+#include "sense.h"
 
 #define UBRR_VALUE ((F_CPU + 4UL * PROTO_BAUDRATE) / (8UL * PROTO_BAUDRATE) - 1UL) /* U2X */
 #define FRAME_MS (1000u / PROTO_PWM_HZ)
 /* frames counted after the last valid line before the watchdog fires (see config.h) */
 #define LINK_TIMEOUT_FRAMES ((LINK_TIMEOUT_MS + FRAME_MS - 1u) / FRAME_MS)
 #define LED_BLINK_FRAMES 10u
-#define TX_SIZE 128u /* power of two */
+#define TX_SIZE 256u /* power of two, at most 256 */
 #define RX_SIZE 128u /* power of two */
 
 static char line[PROTO_MAX_LINE_BYTES];
@@ -32,6 +35,7 @@ static uint8_t line_len;
 static uint8_t line_overflow;
 static char tx_buf[TX_SIZE];
 static volatile uint8_t tx_head, tx_tail;
+static char sample_line[SENSE_LINE_MAX];
 static volatile uint8_t rx_buf[RX_SIZE];
 static volatile uint8_t rx_head, rx_tail;
 static uint8_t rx_lost; /* bytes dropped on a full buffer: the line is refused */
@@ -97,6 +101,24 @@ static void tx_line(const char *s)
     UCSR0B |= (1 << UDRIE0);
 }
 
+/* Free bytes in the transmit queue. */
+static uint8_t tx_room(void)
+{
+    return (uint8_t)((uint8_t)(tx_tail - tx_head - 1u) & (TX_SIZE - 1u));
+}
+
+/* Queue a D line only if a reply still fits behind it: replies never wait for samples, and the
+ * main loop never waits for the UART because of a sample (a sample without room is dropped; its
+ * number is used up, the host sees the gap). */
+static void tx_sample(const char *s)
+{
+    uint8_t n = 0;
+    while (s[n])
+        n++;
+    if ((uint16_t)n + 1u + LINK_REPLY_MAX + 1u <= tx_room())
+        tx_line(s);
+}
+
 static void led(uint8_t on)
 {
     if (on)
@@ -126,8 +148,11 @@ static void handle_line(void)
     }
     if (r & LINK_PULSES)
         pwm_set(pulses, (uint8_t)((1u << link_state.channels) - 1u)); /* before the A goes out */
-    if (r & LINK_ACCEPTED)
+    if (r & LINK_ACCEPTED) {
         silent_frames = 0;
+        if (line[0] == PROTO_KIND_HANDSHAKE)
+            sense_restart();
+    }
     tx_line(reply);
     show_state();
 }
@@ -153,11 +178,15 @@ int main(void)
     link_init(&link_state, 0);
     uart_init();
     pwm_init();
+    clock_init();
     set_sleep_mode(SLEEP_MODE_IDLE);
     sei();
+    sense_init(); /* received bytes wait in the ring buffer meanwhile */
+    link_init(&link_state, sense_token());
     wdt_enable(WDTO_250MS);
 
     uint8_t seen = pwm_frames;
+    uint8_t seen_samples = clock_samples;
     uint8_t blink = 0;
     for (;;) {
         wdt_reset();
@@ -169,6 +198,16 @@ int main(void)
             char c = (char)rx_buf[rx_tail];
             rx_tail = (uint8_t)((rx_tail + 1u) & (RX_SIZE - 1u));
             on_byte(c);
+        }
+        uint8_t tick = clock_samples;
+        if (tick != seen_samples) {
+            uint8_t d = (uint8_t)(tick - seen_samples);
+            seen_samples = tick;
+            if (link_session_open(&link_state) && sense_any()) {
+                sense_skip((uint8_t)(d - 1u));
+                sense_sample(sample_line);
+                tx_sample(sample_line);
+            }
         }
         uint8_t now = pwm_frames;
         if (now != seen) {
@@ -191,7 +230,7 @@ int main(void)
         }
         /* sleep until the next interrupt (a received byte, a PWM edge); sei + sleep is atomic */
         cli();
-        if (rx_tail == rx_head && pwm_frames == seen) {
+        if (rx_tail == rx_head && pwm_frames == seen && clock_samples == seen_samples) {
             sleep_enable();
             sei();
             sleep_cpu();

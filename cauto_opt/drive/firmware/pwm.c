@@ -104,7 +104,7 @@ void pwm_init(void)
     edge = TCNT1 + 200 + MARGIN_TICKS;
     OCR1A = edge - MARGIN_TICKS;
     TIFR1 = (1 << OCF1A);
-    TIMSK1 = (1 << OCIE1A);
+    TIMSK1 |= (1 << OCIE1A);
 }
 
 void pwm_set(const uint16_t us[N_CHANNELS], uint8_t mask)

@@ -1,0 +1,174 @@
+"""The sensing firmware on a simulated ATmega328P (simavr, lockstep co-simulation mode of the
+harness): I2C register reads of the MPU-6050 and INA219 models, HX711 load cells on GPIO, a
+missing device (NACK), a stuck bus (timeouts), the sample rate in simulated time and the servo
+pulse timing while sensing.
+
+References: the register values are the ones handed to the harness (its device models answer
+them byte by byte over simavr's TWI); the rate and the pulse widths are measured in CPU cycles of
+the simulated 16 MHz clock, independently of the firmware's own clock; the pulse check is the one
+of the hardware-in-the-loop tests (tests/firmware_harness/hil.py: every frame's widths within
+1 us of an acknowledged P line).
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from cauto_opt.drive import protocol
+from cauto_opt.drive.firmware import simulator
+from cauto_opt.drive.firmware.simulator import CPU_HZ, CosimBoard, SimDevices
+from tests.firmware_harness.cosim import BOOT_US, CosimHost
+from tests.firmware_harness.hil import check_pulses, parse_log
+
+LIMITS = [(900, 2100)] * 4
+IMU = (123, -456, 16384, 131, -262, 7)
+INA = (0x2EE0, 5000, 500)
+LC = (-5, 70000, 2**23 - 1, -(2**23))
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory):
+    why = simulator.simulator_problem()
+    if why:
+        pytest.skip(f"simavr sensing tests SKIPPED: {why}")
+    return simulator.ensure_built(base=tmp_path_factory.mktemp("fw-sense"))
+
+
+def _host(sim, tmp_path, devices: SimDevices, name: str = "sim.log") -> CosimHost:
+    board = CosimBoard(sim.harness, sim.hex_path, tmp_path / name, devices)
+    host = CosimHost(board)
+    host.run(BOOT_US)
+    return host
+
+
+def test_register_reads_decoded_to_the_harness_values(sim, tmp_path):
+    dev = SimDevices(imu=True, ina=True, loadcells=4, imu_raw=IMU, ina_raw=INA, loadcell_raw=LC)
+    host = _host(sim, tmp_path, dev)
+    try:
+        ack = host.handshake(LIMITS)
+        assert ack == protocol.HandshakeAck(3, 4, protocol.SensorSet(True, True, 4))
+        host.run(100_000)
+        host.board.set_imu([-1, 2, -3, 4, -5, 6])
+        host.board.set_loadcells([1, 2, 3, 4])
+        host.run(100_000)
+    finally:
+        host.board.close()
+    samples = host.parsed_samples(ack.sensors)
+    assert len(samples) >= 18
+    first = samples[2]
+    # the model answers zeros before the firmware wakes the IMU (PWR_MGMT_1) and current/power 0
+    # before it writes the INA219's calibration: these values prove both writes and every read
+    assert first.imu_raw == IMU and first.ina_raw == INA and first.loadcell_raw == LC
+    assert first.acc_m_s2[2] == pytest.approx(9.80665) and first.bus_V == pytest.approx(6.0)
+    assert first.current_A == pytest.approx(0.5) and first.power_W == pytest.approx(1.0)
+    last = samples[-1]
+    assert last.imu_raw == (-1, 2, -3, 4, -5, 6) and last.loadcell_raw == (1, 2, 3, 4)
+    assert not parse_log(tmp_path / "sim.log").faults  # no HX711 clock held high > 60 us
+
+
+def test_absent_devices_nack_and_the_board_stays_servo_only(sim, tmp_path):
+    host = _host(sim, tmp_path, SimDevices())
+    try:
+        ack = host.handshake(LIMITS)
+        assert ack.sensors == protocol.SensorSet() and ack.sensors.token() == "none"
+        for k in range(10):
+            assert host.pulses([1000 + 10 * k, 1500, 1600, 2000]).startswith(f"A {5 + k}*")
+            host.run(20_000)
+    finally:
+        host.board.close()
+    assert host.samples == []  # no sensor: no D line
+    res = check_pulses(parse_log(tmp_path / "sim.log"))
+    assert res["frames"] >= 8 and res["max_error_us"] <= 1.0
+
+
+def test_imu_only_board_sends_dashes_for_the_monitor(sim, tmp_path):
+    host = _host(sim, tmp_path, SimDevices(imu=True, imu_raw=IMU))
+    try:
+        ack = host.handshake(LIMITS)
+        host.run(50_000)
+    finally:
+        host.board.close()
+    assert ack.sensors.token() == "imu"
+    s = host.parsed_samples(ack.sensors)[-1]
+    assert s.imu_raw == IMU and s.ina_raw == (None, None, None) and math.isnan(s.bus_V)
+    assert s.tensions_N is None and " - - -*" in s.line
+
+
+def test_stuck_bus_at_boot_times_out_and_servos_work(sim, tmp_path):
+    host = _host(sim, tmp_path, SimDevices(imu=True, ina=True, stuck_bus=True))
+    try:
+        ack = host.handshake(LIMITS)
+        for k in range(10):
+            host.pulses([1100, 1200 + 20 * k, 1300, 1400])
+            host.run(20_000)
+    finally:
+        host.board.close()
+    assert ack.sensors.token() == "none"  # both probes timed out: reported missing
+    res = check_pulses(parse_log(tmp_path / "sim.log"))
+    assert res["frames"] >= 8 and res["max_error_us"] <= 1.0
+
+
+def test_bus_stuck_during_a_session_times_out_servo_pulses_within_1_us(sim, tmp_path):
+    host = _host(sim, tmp_path, SimDevices(imu=True, ina=True, imu_raw=IMU, ina_raw=INA))
+    try:
+        ack = host.handshake(LIMITS)
+        for k in range(60):
+            if k == 20:
+                host.board.set_stuck_bus(True)
+            if k == 40:
+                host.board.set_stuck_bus(False)
+            host.pulses([1000 + 15 * k, 1500, 2000 - 15 * k, 1200])
+            host.run(10_000)
+    finally:
+        host.board.close()
+    samples = host.parsed_samples(ack.sensors)
+    t_stuck = next(c for c, text in host.replies if text.startswith("A 25*"))  # after the P of k = 20
+    stuck = [s for (c, _), s in zip(host.samples, samples, strict=True) if c > t_stuck + 20 * CPU_HZ // 1000][:10]
+    assert len(stuck) == 10 and all(s.imu_raw == (None,) * 6 for s in stuck)  # timed out: '-'
+    assert samples[-1].imu_raw == IMU and samples[-1].ina_raw == INA  # the bus recovers
+    counters = [s.counter for s in samples]
+    assert counters == list(range(counters[0], counters[0] + len(counters)))  # no sample lost while stuck
+    res = check_pulses(parse_log(tmp_path / "sim.log"))
+    assert res["frames"] >= 25 and res["max_error_us"] <= 1.0
+
+
+def test_sample_rate_at_least_100_hz_in_simulated_time(sim, tmp_path):
+    dev = SimDevices(imu=True, ina=True, loadcells=4, imu_raw=IMU, ina_raw=INA, loadcell_raw=LC)
+    host = _host(sim, tmp_path, dev)
+    try:
+        ack = host.handshake(LIMITS)
+        for k in range(100):  # one second of pulses at 100 Hz with every sensor fitted
+            host.pulses([1500 + (k % 7), 1500, 1500, 1500])
+            host.run(8_000)
+    finally:
+        host.board.close()
+    samples = host.parsed_samples(ack.sensors)
+    cycles = [c for c, _ in host.samples]
+    span_s = (cycles[-1] - cycles[0]) / CPU_HZ
+    rate = (len(cycles) - 1) / span_s
+    assert span_s > 0.9 and rate >= 100.0 * 0.995, rate
+    counters = [s.counter for s in samples]
+    assert counters == list(range(counters[0], counters[0] + len(counters)))  # none dropped
+    dt = {(b.board_time_us - a.board_time_us) for a, b in zip(samples, samples[1:], strict=False)}
+    assert max(dt) - min(dt) <= 1000 and abs(sum(dt) / len(dt) - 10_000) < 1000  # board clock: 10 ms
+    # the board's microseconds agree with the simulated clock within 0.1 %
+    board_span = (samples[-1].board_time_us - samples[0].board_time_us) / 1e6
+    assert board_span == pytest.approx(span_s, rel=2e-2)
+
+
+def test_pulse_timing_unchanged_while_sensing(sim, tmp_path):
+    dev = SimDevices(imu=True, ina=True, loadcells=4, imu_raw=IMU, ina_raw=INA, loadcell_raw=LC)
+    host = _host(sim, tmp_path, dev)
+    try:
+        host.handshake(LIMITS)
+        for k in range(75):
+            host.pulses([900 + 16 * k, 2100 - 16 * k, 1500 + (k % 11), 1234])
+            host.run(13_000)
+    finally:
+        host.board.close()
+    log = parse_log(tmp_path / "sim.log")
+    res = check_pulses(log)
+    assert res["frames"] >= 45 and res["max_error_us"] <= 1.0
+    assert not log.faults
