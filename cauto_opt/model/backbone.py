@@ -53,6 +53,9 @@ __all__ = [
     "CoordinateLayout",
     "MODEL_REGISTRY",
     "ModelFunctions",
+    "ParameterLayout",
+    "TENDON_BACKBONE_PARAMETERS",
+    "TendonBackboneParameters",
     "Kinematics",
     "backbone_model_for",
     "model_class",
@@ -144,6 +147,80 @@ class Kinematics:
     disk_positions: tuple[tuple[Any, Any, Any], ...]
 
 
+class ParameterLayout(abc.ABC):
+    """The parameter vector a model declares: its entries' names and how a design fills them.
+
+    Each model names its layout in its class attribute ``parameters``; a model that needs another
+    design quantity (a shear stiffness, a second section) declares a layout of its own. Every layout
+    has an entry ``vertebra_mass`` in :meth:`split` (the weight of each disk, 0 for weightless disks).
+    """
+
+    @abc.abstractmethod
+    def names(self, n_tendons: int) -> tuple[str, ...]:
+        """Names of the entries, with their units in the name."""
+
+    def size(self, n_tendons: int) -> int:
+        """Number of entries."""
+        return len(self.names(n_tendons))
+
+    @abc.abstractmethod
+    def vector(self, design: Any) -> np.ndarray:
+        """The entries of a design (SI), shape (size,)."""
+
+    @abc.abstractmethod
+    def split(self, p: Any, n_tendons: int) -> dict[str, Any]:
+        """Named views of a parameter vector (numpy values or CasADi entries)."""
+
+
+class TendonBackboneParameters(ParameterLayout):
+    """``[ell, r, alpha_1..n, k_b, k_c, k_t, m_v]``: the geometry of the backbone and its tendons, the
+    backbone's bending, axial and torsional stiffness for its whole length, and the disk mass (SI).
+    The layout of the constant-curvature, vertebra-chain and Cosserat-rod models."""
+
+    def names(self, n_tendons: int) -> tuple[str, ...]:
+        return (
+            "backbone_length_m",
+            "tendon_radius_m",
+            *(f"tendon_angle_rad[{i + 1}]" for i in range(n_tendons)),
+            "bending_stiffness_Nm_per_rad",
+            "axial_stiffness_N_per_m",
+            "torsional_stiffness_Nm_per_rad",
+            "vertebra_mass_kg",
+        )
+
+    def size(self, n_tendons: int) -> int:
+        return 6 + n_tendons
+
+    def vector(self, design: Any) -> np.ndarray:
+        return np.concatenate(
+            [
+                design.geometry_vector(),
+                [
+                    design.bending_stiffness_Nm_per_rad,
+                    design.axial_stiffness_N_per_m,
+                    design.torsional_stiffness_Nm_per_rad,
+                    design.vertebra_mass_kg,
+                ],
+            ]
+        )
+
+    def split(self, p: Any, n_tendons: int) -> dict[str, Any]:
+        n = n_tendons
+        return {
+            "ell": p[0],
+            "radius": p[1],
+            "angles": [p[2 + i] for i in range(n)],
+            "kb": p[2 + n],
+            "kc": p[3 + n],
+            "kt": p[4 + n],
+            "vertebra_mass": p[5 + n],
+        }
+
+
+#: The layout of the models whose parameters are the tendon backbone's (``TendonBackboneParameters``).
+TENDON_BACKBONE_PARAMETERS = TendonBackboneParameters()
+
+
 @dataclass(frozen=True)
 class BackboneModel(abc.ABC):
     """A model of the backbone (see the module docstring).
@@ -166,6 +243,8 @@ class BackboneModel(abc.ABC):
 
     name: ClassVar[str] = ""
     capabilities: ClassVar[frozenset[Capability]] = frozenset()
+    #: The model's parameter vector (every concrete model declares one).
+    parameters: ClassVar[ParameterLayout]
 
     # Description -------------------------------------------------------------------------------
     @property
@@ -192,51 +271,30 @@ class BackboneModel(abc.ABC):
         """Whether the model declares a closed form."""
         return capability in self.capabilities
 
-    # Parameters: one layout for every model -----------------------------------------------------
+    # Parameters: declared by each model (its ``parameters``) ------------------------------------
     def parameter_names(self) -> tuple[str, ...]:
         """Names of :meth:`parameter_vector` entries."""
-        n = self.n_tendons
-        return (
-            "backbone_length_m",
-            "tendon_radius_m",
-            *(f"tendon_angle_rad[{i + 1}]" for i in range(n)),
-            "bending_stiffness_Nm_per_rad",
-            "axial_stiffness_N_per_m",
-            "torsional_stiffness_Nm_per_rad",
-            "vertebra_mass_kg",
-        )
+        return self.parameters.names(self.n_tendons)
 
     @property
     def n_params(self) -> int:
         """Size of the parameter vector."""
-        return 6 + self.n_tendons
+        return self.parameters.size(self.n_tendons)
 
     def parameter_vector(self, design: Any) -> np.ndarray:
-        """``[ell, r, alpha_1..n, k_b, k_c, k_t, m_v]`` (SI) of a design, shape (6 + n,)."""
-        return np.concatenate(
-            [
-                design.geometry_vector(),
-                [
-                    design.bending_stiffness_Nm_per_rad,
-                    design.axial_stiffness_N_per_m,
-                    design.torsional_stiffness_Nm_per_rad,
-                    design.vertebra_mass_kg,
-                ],
-            ]
-        )
+        """The model's parameter vector of a design (SI), shape (n_params,)."""
+        return self.parameters.vector(design)
 
-    @staticmethod
-    def split_parameters(p: Any, n: int) -> dict[str, Any]:
-        """Named views of a parameter vector (numpy or CasADi)."""
-        return {
-            "ell": p[0],
-            "radius": p[1],
-            "angles": [p[2 + i] for i in range(n)],
-            "kb": p[2 + n],
-            "kc": p[3 + n],
-            "kt": p[4 + n],
-            "vertebra_mass": p[5 + n],
-        }
+    def split_parameters(self, p: Any, n: int | None = None) -> dict[str, Any]:
+        """Named views of a parameter vector (numpy or CasADi entries), by the model's layout."""
+        return self.parameters.split(p, self.n_tendons if n is None else n)
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        # ABCMeta fills __abstractmethods__ after this hook: ask the methods themselves
+        abstract = any(getattr(getattr(cls, name, None), "__isabstractmethod__", False) for name in dir(cls) if not name.startswith("__"))
+        if not abstract and not isinstance(getattr(cls, "parameters", None), ParameterLayout):
+            raise TypeError(f"backbone model {cls.__name__} must declare its parameters (a ParameterLayout class attribute)")
 
     # The model ---------------------------------------------------------------------------------
     @abc.abstractmethod

@@ -23,7 +23,14 @@ from typing import Any, ClassVar
 import numpy as np
 
 from cauto_opt.model.arc import casadi_model, fk_components, pose_components, tendon_length_components
-from cauto_opt.model.backbone import BackboneModel, Capability, CoordinateLayout, Kinematics
+from cauto_opt.model.backbone import (
+    TENDON_BACKBONE_PARAMETERS,
+    BackboneModel,
+    Capability,
+    CoordinateLayout,
+    Kinematics,
+    ParameterLayout,
+)
 from cauto_opt.model.backend import NUMPY, Ops
 
 __all__ = ["ConstantCurvature"]
@@ -36,6 +43,7 @@ class ConstantCurvature(BackboneModel):
     """Single circular arc with elongation and torsion (see the module docstring)."""
 
     name: ClassVar[str] = "constant_curvature"
+    parameters: ClassVar[ParameterLayout] = TENDON_BACKBONE_PARAMETERS
     capabilities: ClassVar[frozenset[Capability]] = frozenset({Capability.AFFINE_TENDON_LENGTHS, Capability.ARC_KINEMATICS})
 
     @property

@@ -39,7 +39,15 @@ from typing import Any, ClassVar
 import numpy as np
 
 from cauto_opt.model.arc import pose_components
-from cauto_opt.model.backbone import N_BENDING_COORDINATES, BackboneModel, Capability, CoordinateLayout, Kinematics
+from cauto_opt.model.backbone import (
+    N_BENDING_COORDINATES,
+    TENDON_BACKBONE_PARAMETERS,
+    BackboneModel,
+    Capability,
+    CoordinateLayout,
+    Kinematics,
+    ParameterLayout,
+)
 from cauto_opt.model.backend import NUMPY, Ops
 
 __all__ = ["Vertebrae"]
@@ -61,6 +69,7 @@ class Vertebrae(BackboneModel):
     """Chain of N rigid disks on spring joints (see the module docstring)."""
 
     name: ClassVar[str] = "vertebrae"
+    parameters: ClassVar[ParameterLayout] = TENDON_BACKBONE_PARAMETERS
     capabilities: ClassVar[frozenset[Capability]] = frozenset()
 
     @property
