@@ -112,7 +112,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_common_arguments(p)
     add_common_arguments(plan)
     p.add_argument("inputs", nargs="+", metavar="LOG.csv",
-                   help="log CSVs (the twin replay's log.csv format); 'plan' instead writes an excitation trajectory")  # fmt: skip
+                   help="log CSVs (the twin replay's log.csv format, or recordings of cauto-opt stream --record); 'plan' instead writes an excitation trajectory")  # fmt: skip
     p.add_argument("--out", required=True, help="calibrated design (.json)")
     plan.add_argument("--out", required=True, help="servo command CSV of the excitation trajectory (.csv)")
     both, fit_only, plan_only = [p, plan], [p], [p, plan]
@@ -192,6 +192,15 @@ def run(args: argparse.Namespace) -> int:
                          fix=fix)  # fmt: skip
     calibrated = res.design
     report = res.report
+    # where each log came from: the provenance header of a recording (design hash, firmware, port, start time)
+    report["inputs"] = [{"file": lg.source, "recording": lg.is_recording, "provenance": lg.provenance_dict()}
+                        for lg in res.extras["logs"]]  # fmt: skip
+    recorded = [lg for lg in res.extras["logs"] if lg.provenance]
+    if recorded:
+        src = dict(calibrated.sources)
+        src["calibration_inputs"] = "; ".join(
+            f"{Path(lg.source).name}: " + ", ".join(f"{k} {v}" for k, v in lg.provenance) for lg in recorded)
+        calibrated = calibrated.replace(sources=src)
     if not args.no_dynamics:
         from cauto_opt.calibration.dynamics import identify_first_mode
 

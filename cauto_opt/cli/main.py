@@ -27,7 +27,7 @@ __all__ = ["build_parser", "main"]
 EXIT_USAGE = 2
 EXIT_FAILURE = 1
 #: Commands that may draw figures (matplotlib's mathtext is turned off for them).
-_PLOTTING_COMMANDS = frozenset({"workspace", "map", "study", "trajectory", "twin", "calibrate"})
+_PLOTTING_COMMANDS = frozenset({"workspace", "map", "study", "trajectory", "twin", "calibrate", "experiment"})
 #: Longest offending value quoted in a message.
 _QUOTE_MAX = 60
 
