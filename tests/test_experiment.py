@@ -293,7 +293,10 @@ def twin_recording(design, tmp_path_factory):
     res = replay(design, ServoCommands(t, ang), settle_s=1.0, log_every=5, plan_max_samples=2)
     hdr = log_header(4)
     keep = [c for c in hdr if not c.startswith(("servo", "tip"))]
-    log = res.log
+    log = res.log.copy()
+    # each row carries the command in force at its instant (the last one sent at or before it)
+    in_force = np.searchsorted(t, log[:, 0] + 1e-9, side="right") - 1
+    log[:, [hdr.index(f"cmd{i + 1}_deg") for i in range(4)]] = np.degrees(ang[in_force])
     path = tmp_path_factory.mktemp("twinrec") / "rec.csv"
     with path.open("w") as f:
         f.write("\n".join(HEADER) + "\n" + ",".join([*keep, "power_W"]) + "\n")

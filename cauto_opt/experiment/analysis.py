@@ -12,8 +12,8 @@ computes, on a uniform clock at the recording's median sample interval:
 * the supply power (``power_W``, else ``bus_V * current_A``);
 
 and the same quantities for two predictions of the same commands (the commands as recorded, held
-between samples; a command first logged on a row acts from the previous row's time, the replay
-log's convention, see :func:`_command_times`):
+between samples; a command first logged on a row acts from that row's time, see
+:func:`_command_times`):
 
 * **model** (quasi-static): the project's slack-tendon statics of each command
   (:func:`cauto_opt.analysis.ik.forward_statics_from_servo_angles`, the design's backbone model and
@@ -333,12 +333,12 @@ def recording_series(design: Design, log: CalibrationLog, flt: DerivativeFilter,
 
 
 def _command_times(t_raw: np.ndarray) -> np.ndarray:
-    """When each row's command took effect: the previous row's time (the first row: its own).
+    """When each row's command takes effect: at the row's own time.
 
-    A row logs the command in force during the interval that ends at it (the twin replay's log
-    convention, which calibration reads); a recording's true send instant lies between the two
-    rows, so this is at most one sample interval early."""
-    return np.concatenate([t_raw[:1], t_raw[:-1]])
+    A row logs the command in force at its instant (as the twin replay's log does); a recording's
+    true send instant lies between the row that first shows a command and the row before, so this
+    is at most one sample interval late."""
+    return np.asarray(t_raw, float)
 
 
 def _commands_on(t_new: np.ndarray, log: CalibrationLog, t_raw: np.ndarray) -> np.ndarray:
