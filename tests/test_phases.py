@@ -162,6 +162,7 @@ n_phi = 72
 @pytest.fixture(scope="module")
 def fast_run(tmp_path_factory):
     """A small study run with its report: (summary, outside wall time [s], results directory)."""
+    from cauto_opt.report.build import report_run
     from cauto_opt.study.runner import ProgressMode, RunOptions, run_study
     from cauto_opt.study.schema import load_study
 
@@ -170,7 +171,7 @@ def fast_run(tmp_path_factory):
     f.write_text(textwrap.dedent(_FAST_STUDY))
     study = load_study(f)
     t0 = time.perf_counter()
-    summary = run_study(study, RunOptions(results_dir=tmp / "results", workers=1, progress=ProgressMode.NEVER, report=True))
+    summary = report_run(run_study(study, RunOptions(results_dir=tmp / "results", workers=1, progress=ProgressMode.NEVER)))
     outside = time.perf_counter() - t0
     return summary, outside, tmp / "results"
 

@@ -12,7 +12,7 @@ import cauto_opt.study.evaluate as evaluate_module
 import cauto_opt.study.wrench_metrics as wrench_module
 from cauto_opt.cli.main import main
 from cauto_opt.errors import InputError
-from cauto_opt.report.build import build_report
+from cauto_opt.report.build import build_report, report_run
 from cauto_opt.study.runner import ProgressMode, RunOptions, run_study
 from cauto_opt.study.schema import load_study
 
@@ -65,7 +65,7 @@ def built(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("report")
     f = tmp / "rep.toml"
     f.write_text(textwrap.dedent(STUDY))
-    s = run_study(load_study(f), RunOptions(results_dir=tmp / "results", workers=1, progress=ProgressMode.NEVER))
+    s = report_run(run_study(load_study(f), RunOptions(results_dir=tmp / "results", workers=1, progress=ProgressMode.NEVER)))
     return s.directory
 
 

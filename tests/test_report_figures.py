@@ -281,13 +281,14 @@ n_phi = 12
 
 @pytest.fixture(scope="module")
 def sweep_report(tmp_path_factory):
+    from cauto_opt.report.build import report_run
     from cauto_opt.study.runner import ProgressMode, RunOptions, run_study
     from cauto_opt.study.schema import load_study
 
     tmp = tmp_path_factory.mktemp("sweep")
     f = tmp / "s.toml"
     f.write_text(SWEEP)
-    return run_study(load_study(f), RunOptions(results_dir=tmp / "results", workers=1, progress=ProgressMode.NEVER)).directory
+    return report_run(run_study(load_study(f), RunOptions(results_dir=tmp / "results", workers=1, progress=ProgressMode.NEVER))).directory
 
 
 def test_is_load_sweep_only_when_every_variable_is_a_load():

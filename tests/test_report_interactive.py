@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from cauto_opt.report import interactive as ia
+from cauto_opt.report.build import report_run
 from cauto_opt.study.evaluate import Status
 from cauto_opt.study.methods import analyse
 from cauto_opt.study.runner import ProgressMode, RunOptions, run_study
@@ -68,7 +69,7 @@ def study_dir(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("interactive")
     f = tmp / "inter.toml"
     f.write_text(textwrap.dedent(STUDY))
-    return run_study(load_study(f), RunOptions(results_dir=tmp / "results", workers=1, progress=ProgressMode.NEVER)).directory
+    return report_run(run_study(load_study(f), RunOptions(results_dir=tmp / "results", workers=1, progress=ProgressMode.NEVER))).directory
 
 
 @pytest.fixture(scope="module")

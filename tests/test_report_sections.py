@@ -18,6 +18,7 @@ import cauto_opt.study.twin_extra as twin_module  # noqa: E402
 import cauto_opt.twin.replay as replay_module  # noqa: E402
 from cauto_opt.cli.main import main  # noqa: E402
 from cauto_opt.model.design import PRESETS, design_from_dict, design_to_dict  # noqa: E402
+from cauto_opt.report.build import report_run  # noqa: E402
 from cauto_opt.study.runner import ProgressMode, RunOptions, run_study  # noqa: E402
 from cauto_opt.study.schema import load_study  # noqa: E402
 
@@ -57,7 +58,7 @@ def _run(tmp, extras, design=None):
     study = load_study(f)
     if design is not None:
         study = dataclasses.replace(study, base=design, name=study.name + "_cal")
-    return run_study(study, RunOptions(results_dir=tmp / "results", workers=1, progress=ProgressMode.NEVER)).directory
+    return report_run(run_study(study, RunOptions(results_dir=tmp / "results", workers=1, progress=ProgressMode.NEVER))).directory
 
 
 @pytest.fixture(scope="module")

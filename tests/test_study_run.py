@@ -368,3 +368,33 @@ def test_report_rebuilt_from_the_store_uses_the_design_the_study_ran_with(tmp_pa
     assert load_study(f).base.bending_angle_max_deg == 40.0  # the file's own base differs
     summary = json.loads((build_report(directory).parent / "summary.json").read_text())
     assert summary["study"] == directory.name
+
+
+def test_the_cli_builds_the_report_after_the_run_on_the_runs_clock(tmp_path, capsys):
+    """The study computes and stores; ``cauto-opt study run`` builds the report after it as the
+    run's last phase (the study never imports the report). Reference: the run's record in the
+    store, the summary.json the report wrote and the CLI's own JSON are one split."""
+    f = _study_file(tmp_path, GEOMETRIC, name="after", method="grid", points=2, extra="")
+    alone = run_study(load_study(f), _options(tmp_path / "alone", workers=1))
+    assert alone.n_computed == 1 + 4 and "report" not in alone.phases_s
+    assert not (alone.directory / "report.html").exists()  # run_study builds no report
+
+    results = tmp_path / "cli"
+    assert main(["study", "run", str(f), "--results", str(results), "--workers", "1", "--progress", "never", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    directory = results / "after"
+    assert out["report"] == str(directory / "report.html") and (directory / "report.html").is_file()
+    last = json.loads((directory / "summary.json").read_text())["provenance"]["runs"][-1]
+    assert "report" in last["phases_s"] and last["completed"]
+    with StudyStore(directory / DATABASE_NAME) as s:
+        stored = s.runs()[-1]
+    assert stored.phases_s == last["phases_s"]  # the store got the split with the report in it
+    assert out["elapsed_s"] == pytest.approx(last["wall_s"])
+
+    # resumed with the report: nothing recomputed, the report rebuilt; --no-report leaves it alone
+    (directory / "report.html").unlink()
+    assert main(["study", "run", str(f), "--results", str(results), "--workers", "1", "--progress", "never", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["computed"] == 0 and (directory / "report.html").is_file()
+    (directory / "report.html").unlink()
+    assert main(["study", "run", str(f), "--results", str(results), "--no-report", "--progress", "never", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["report"] is None and not (directory / "report.html").exists()

@@ -175,6 +175,10 @@ def run_cmd(args: argparse.Namespace) -> int:
         scheduler_timeout_s=args.scheduler_timeout,
     )
     s = run_study(study, options, stream=sys.stderr)
+    if options.report:  # after the run, on its clock (the study layer never builds the report)
+        from cauto_opt.report.build import report_run
+
+        s = report_run(s)
     data = {
         "study": study.name,
         "directory": str(s.directory),

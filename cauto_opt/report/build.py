@@ -16,7 +16,7 @@ import shutil
 import subprocess
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from cauto_opt.errors import InputError
 from cauto_opt.progress import SILENT, Phases, Progress, split_total_s
@@ -38,7 +38,10 @@ from cauto_opt.study.metrics import METRICS, Metric
 from cauto_opt.study.schema import Study, study_as_stored
 from cauto_opt.study.storage import DATABASE_NAME, StudyStore
 
-__all__ = ["FIGURES_DIR", "REPORT_NAME", "SUMMARY_NAME", "TABLES_DIR", "build_report", "provenance", "run_timing"]
+if TYPE_CHECKING:
+    from cauto_opt.study.runner import RunSummary
+
+__all__ = ["FIGURES_DIR", "REPORT_NAME", "SUMMARY_NAME", "TABLES_DIR", "build_report", "provenance", "report_run", "run_timing"]
 
 REPORT_NAME = "report.html"
 SUMMARY_NAME = "summary.json"
@@ -209,6 +212,27 @@ def run_timing(directory: str | Path) -> tuple[float | None, dict[str, Any] | No
     if not runs:
         return None, None
     return runs[-1].get("wall_s"), runs[-1].get("phases_s")
+
+
+def report_run(summary: RunSummary) -> RunSummary:
+    """Build the report of the run that ``summary`` describes (:func:`cauto_opt.study.runner.run_study`)
+    as the last phase of that run, on its clock; returns the summary with the report's phase in.
+
+    The run's record in the store gets the whole split, report included, as the report's
+    provenance shows it. A summary without its clock (not from :func:`run_study`) gets the report
+    built without timing.
+    """
+    import dataclasses
+
+    if summary.clock is None or summary.run_id is None:
+        build_report(summary.directory)
+        return summary
+    with summary.clock.phase("report", "study report") as progress:
+        build_report(summary.directory, progress=progress, timing=(summary.run_id, summary.clock))
+    split = run_timing(summary.directory)[1]  # the split the report shows (taken when its summary was written)
+    with StudyStore(summary.directory / DATABASE_NAME) as store:
+        store.finish_run(summary.run_id, summary.n_computed, phases_s=split)
+    return dataclasses.replace(summary, elapsed_s=split_total_s(split or {}), phases_s=split or {})
 
 
 def build_report(directory: str | Path, progress: Progress = SILENT, timing: tuple[int, Phases] | None = None) -> Path:

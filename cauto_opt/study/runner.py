@@ -9,8 +9,10 @@ flight; the next run computes exactly the rest. Method optuna asks for its desig
 Local worker processes are started fresh (``spawn``) and import the ``cauto_opt.study`` package,
 hence this module: it imports the methods (scipy's quasi-random samplers) and the report extras
 only where they are used, so that a worker takes from the study layer only what evaluating a design
-needs. The study is sent to each worker once, when it starts, rather than with every task, and the
-workers share the CPUs for the compiled analysis loops (``CAUTO_OPT_THREADS``, unless set): the
+needs. The runner computes and stores; it does not build the report (the study layer never imports
+the report): the caller does that after the run, e.g. ``cauto-opt study run`` with
+:func:`cauto_opt.report.build.report_run`, on the same clock. The study is sent to each worker
+once, when it starts, rather than with every task, and the workers share the CPUs for the compiled analysis loops (``CAUTO_OPT_THREADS``, unless set): the
 parallelism is over designs, and threads beyond the cores only compete for them.
 """
 
@@ -70,7 +72,9 @@ class RunOptions:
         Delete stored results first instead of resuming.
     progress : ProgressMode
     report : bool
-        Build the report after the run.
+        Whether the caller builds the report after the run (``cauto-opt study run`` unless
+        ``--no-report``, :func:`cauto_opt.report.build.report_run`); :func:`run_study` itself
+        only computes and stores.
     scheduler_timeout_s : float
         How long to wait for the Dask scheduler to answer [s].
     """
@@ -100,13 +104,19 @@ class RunSummary:
     n_computed : int
         Tasks computed by this run.
     elapsed_s : float
-        Whole wall time of the run, from the call of :func:`run_study` to the report's summary
-        written (or to the last artifact stored without a report) [s]; the sum of ``phases_s``.
+        Whole wall time of the run, from the call of :func:`run_study` to the last artifact stored
+        (to the report's summary written once :func:`cauto_opt.report.build.report_run` has built
+        the report) [s]; the sum of ``phases_s``.
     executor : str
     phases_s : dict
         Its split by phase [s] (:meth:`cauto_opt.progress.Phases.split`): ``setup``,
         ``evaluations``, ``extras`` (by extra), ``analysis``, ``maps`` (by design),
-        ``uncertainty``, ``report``, ``other``; the same numbers as the report's provenance.
+        ``uncertainty``, ``report`` (once built), ``other``; the same numbers as the report's provenance.
+    run_id : int or None
+        The run's record in the store (None for a summary not made by :func:`run_study`).
+    clock : Phases or None
+        The run's clock, still running: the report built after the run is timed on it as one
+        more phase of the same run.
     """
 
     directory: Path
@@ -116,6 +126,8 @@ class RunSummary:
     elapsed_s: float
     executor: str
     phases_s: dict[str, Any] = field(default_factory=dict)
+    run_id: int | None = None
+    clock: Phases | None = field(default=None, repr=False, compare=False)
 
 
 def study_directory(name: str, results_dir: Path = DEFAULT_RESULTS_DIR) -> Path:
@@ -253,10 +265,12 @@ def _evaluations(study: Study, tasks: Sequence[Task], options: RunOptions) -> tu
 
 
 def run_study(study: Study, options: RunOptions = RunOptions(), stream: TextIO = sys.stderr) -> RunSummary:
-    """Compute every task of ``study`` not yet stored in ``results_dir/NAME/``, then build the report.
+    """Compute every task of ``study`` not yet stored in ``results_dir/NAME/`` and the report's extras.
 
-    Every phase of the run (the evaluations, each report extra, the analysis, the maps, the
-    uncertainty box, the report) is timed on one clock (:class:`cauto_opt.progress.Phases`) and
+    The report is not built here: the caller builds it after the run when ``options.report`` says
+    so (:func:`cauto_opt.report.build.report_run` takes the returned summary). Every phase of the
+    run (the evaluations, each report extra, the analysis, the maps, the uncertainty box, then the
+    report) is timed on one clock (:class:`cauto_opt.progress.Phases`) and
     shown while it runs as ``options.progress`` says; the split is stored with the run and shown in
     the report's provenance.
 
@@ -323,13 +337,5 @@ def _run_locked(study: Study, options: RunOptions, directory: Path, phases: Phas
                     store.put_artifact(name, value)
         split = phases.split()
         store.finish_run(run_id, n_computed, phases_s=split)
-    if options.report:
-        with phases.phase("report", "study report") as progress:
-            from cauto_opt.report.build import build_report, run_timing
-
-            build_report(directory, progress=progress, timing=(run_id, phases))
-        split = run_timing(directory)[1]  # the split the report shows (taken when its summary was written)
-        with StudyStore(directory / DATABASE_NAME) as store:
-            store.finish_run(run_id, n_computed, phases_s=split)
-    return RunSummary(directory, n_tasks, n_before, n_computed, split_total_s(split), executor, split)
+    return RunSummary(directory, n_tasks, n_before, n_computed, split_total_s(split), executor, split, run_id, phases)
 
