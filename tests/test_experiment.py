@@ -314,7 +314,12 @@ def test_twin_prediction_of_a_twin_recording_matches_it(design, twin_recording, 
     np.testing.assert_allclose(res.twin.theta_deg, res.recording.theta_deg, atol=1e-4)
     # the quasi-static model follows the slow circle within a degree (it lacks the sway)
     assert abs(row["theta_deg"].recording_minus_model) < 1.0
-    assert row["power_W"].twin is not None and "mechanical" in res.twin.power_kind
+    assert row["power_W"].twin is not None and "ServoPowerModel" in res.twin.power_kind
+    # at rest the model draws the four servos' quiescent current from the 6 V supply
+    from cauto_opt.drive.sensors import ServoPowerModel
+
+    pm = ServoPowerModel()
+    assert res.twin.power_W[0] == pytest.approx(pm.bus([0.0] * 4, [0.0] * 4)[2], rel=1e-6)
     sec = experiment_section(twin_recording, design, tmp_path / "section")
     assert [p.name for p, _ in sec.figures] == [f"{s}.png" for s in FIGURES]
     assert all(p.is_file() for p, _ in sec.figures) and len(sec.table_rows) == 5

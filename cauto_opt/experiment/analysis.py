@@ -21,7 +21,8 @@ between samples; a command first logged on a row acts from that row's time, see
   accelerations are those of the commands' own steps, and it predicts no electrical power.
 * **twin**: the MuJoCo replay of the commands (:func:`cauto_opt.twin.replay.replay`: servo slew,
   1 ms steps, from rest under the first command), analysed exactly as the recording. Its power is
-  the mechanical power at the spools (tension times winding speed), not the supply's electrical power.
+  the supply power that the co-simulation's servo power model
+  (:class:`cauto_opt.drive.sensors.ServoPowerModel`) gives for the twin's tensions and shaft speeds.
 
 Delta-phi is reported relative to its value at rest before the motion (the median over the first
 samples while the gyro stays below :data:`REST_GYRO_RAD_S`, at most :data:`DPHI_REFERENCE_S`; the
@@ -62,6 +63,8 @@ SENSITIVITY_WINDOWS_S = (0.02, 0.05, 0.1, 0.2)
 #: At most this many distinct commands are solved for the quasi-static model (a uniform stride
 #: above it; the bending coordinates are interpolated in time between them).
 MODEL_MAX_COMMANDS = 600
+#: What the twin's power is.
+TWIN_POWER_KIND = "supply power of the servo power model (drive.sensors.ServoPowerModel) from the twin's tensions and shaft speeds"
 #: Recordings with a sample interval above this cannot resolve the experiment's motion [s].
 MAX_SAMPLE_INTERVAL_S = 0.1
 #: Board clock period (``board_time_us`` is modulo 2^32 us).
@@ -388,19 +391,29 @@ def twin_series(design: Design, log: CalibrationLog, t: np.ndarray, t_raw: np.nd
     gyro_1ms = np.column_stack([res.column(c) for c in ("gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s")])
     gyro = _interp(tu, tt, gyro_1ms)
     power = _twin_power(design, res, tu)
-    return _series("twin", design, t, rot, gyro, flt, power, "mechanical power at the spools (tension x winding speed)")
+    return _series("twin", design, t, rot, gyro, flt, power, TWIN_POWER_KIND)
 
 
 def _twin_power(design: Design, res: Any, t: np.ndarray) -> np.ndarray:
-    """Mechanical power at the spools of the replay (sum of tension times winding speed) on the clock ``t`` [W]."""
+    """Supply power the servo power model predicts from the replay on the clock ``t`` [W].
+
+    :class:`cauto_opt.drive.sensors.ServoPowerModel` (the co-simulation's): output torque ``F rho``
+    and shaft speed ``-d l_paid / dt / rho`` (positive winding against the tension; ``l_paid`` the
+    tendon length the shaft pays out, set point plus the servo loop's deflection), the speed the
+    mean over each sample interval of ``t``, as the co-simulated monitor sees it."""
+    from cauto_opt.drive.sensors import ServoPowerModel
+    from cauto_opt.model.servo import tendon_lengths_from_servo_angles
+
     n = design.n_tendons
     tt = res.column("time_s")
     shaft = np.radians(np.column_stack([res.column(f"servo{i + 1}_deg") for i in range(n)]))
     tension = np.column_stack([res.column(f"tension{i + 1}_N") for i in range(n)])
-    speed = np.gradient(shaft, tt, axis=0) * design.spool_radius_m
-    # winding (shaft angle up shortens the tendon or lengthens it by the design's sign): |F v| counts either way
-    p = np.sum(np.abs(tension * speed), axis=1)
-    return np.interp(t, tt, p)
+    paid = _interp(t, tt, tendon_lengths_from_servo_angles(design, shaft))
+    speed = np.zeros_like(paid)
+    speed[1:] = -np.diff(paid, axis=0) / np.diff(t)[:, None] / design.spool_radius_m
+    torque = _interp(t, tt, tension) * design.spool_radius_m
+    model = ServoPowerModel()
+    return np.array([model.bus(torque[k], speed[k])[2] for k in range(t.size)])
 
 
 # ------------------------------------------------------------------------------------------ table
