@@ -63,7 +63,9 @@ def test_header_values_match_protocol_module():
 
 def test_c_sources_use_no_literal_protocol_constants():
     """The C code takes the protocol from the generated header, not from its own literals."""
-    for name in ("link.c", "main.c", "pwm.c"):
+    names = sorted(p.name for p in firmware.FIRMWARE_DIR.glob("*.c"))
+    assert {"link.c", "main.c", "pwm.c", "sense.c", "twi.c"} <= set(names)
+    for name in names:
         text = (firmware.FIRMWARE_DIR / name).read_text()
         code = re.sub(r"/\*.*?\*/", "", text, flags=re.S)
         for code_name in protocol.ErrorCode:
@@ -276,3 +278,15 @@ def test_protocol_doc_matches_the_code():
     for line in example:
         assert line.strip() in doc, line
     assert str(protocol.MAX_LINE_BYTES) in doc and f"{protocol.MAX_LINE_BYTES} bytes" in doc
+
+
+def test_protocol_doc_flash_and_ram_are_a_fresh_builds(avr_toolchain, tmp_path):
+    """docs/protocol.md's flash and RAM figures of the default build are what avr-size reports
+    for a build of this tree (firmware.build reads `avr-size -A`), and its percentages follow."""
+    doc = (ROOT / "docs" / "protocol.md").read_text()
+    m = re.search(r"^\| default \| (\d+) bytes \(([\d.]+) % of the (\d+) bytes left by Optiboot\) \| (\d+) bytes \(([\d.]+) % of (\d+)\) \|$", doc, re.M)
+    assert m, "default row of the 'Flash and RAM' table"
+    fw = firmware.build(tmp_path / "fw")
+    assert (fw.flash_bytes, fw.ram_bytes) == (int(m[1]), int(m[4])), "update docs/protocol.md, 'Flash and RAM'"
+    assert (int(m[3]), int(m[6])) == (firmware.FLASH_BYTES_WITH_BOOTLOADER, firmware.RAM_BYTES)
+    assert float(m[2]) == round(100 * fw.flash_bytes / int(m[3]), 1) and float(m[5]) == round(100 * fw.ram_bytes / int(m[6]), 1)

@@ -8,9 +8,9 @@ from dataclasses import dataclass, field
 from cauto_opt.drive import protocol
 from cauto_opt.drive.firmware.simulator import CPU_HZ, CosimBoard
 
-#: Simulated time after power-up before the host talks [us]: the load-cell search (450 ms) and
+#: Simulated time after power-up before the host talks [us]: the load-cell search (120 ms) and
 #: the I2C probes, with margin.
-BOOT_US = 600_000
+BOOT_US = 200_000
 
 
 @dataclass

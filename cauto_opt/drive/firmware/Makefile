@@ -3,6 +3,8 @@
 #
 #   make                          -> $(OUT)/servo_board.hex and .elf, prints flash/RAM use
 #   make OUT=/tmp/fw LINK_TIMEOUT_MS=1000
+#   make OUT=/tmp/fw LOADCELLS_PROBED=0   (no load cells: no 120 ms search for them at boot)
+#   make OUT=/tmp/fw LOADCELL_DETECT_MS=450   (load cells at 10 SPS: a longer search at boot)
 #   make flash PORT=/dev/ttyACM0  (Uno/Optiboot; old Nano bootloader: AVRDUDE_BAUD=57600)
 #
 # Out-of-tree builds leave this directory untouched (it may be read-only package data).
@@ -11,6 +13,8 @@
 MCU ?= atmega328p
 F_CPU ?= 16000000UL
 LINK_TIMEOUT_MS ?= 500
+LOADCELLS_PROBED ?= 4
+LOADCELL_DETECT_MS ?= 120
 OUT ?= build
 PORT ?= /dev/ttyACM0
 PROGRAMMER ?= arduino
@@ -19,7 +23,7 @@ AVRDUDE_BAUD ?= 115200
 CC = avr-gcc
 OBJCOPY = avr-objcopy
 SIZE = avr-size
-CFLAGS = -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DLINK_TIMEOUT_MS=$(LINK_TIMEOUT_MS) -Os -std=gnu11 \
+CFLAGS = -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DLINK_TIMEOUT_MS=$(LINK_TIMEOUT_MS) -DLOADCELLS_PROBED=$(LOADCELLS_PROBED) -DLOADCELL_DETECT_MS=$(LOADCELL_DETECT_MS)u -Os -std=gnu11 \
          -Wall -Wextra -Werror -ffunction-sections -fdata-sections
 LDFLAGS = -mmcu=$(MCU) -Wl,--gc-sections
 SRC = main.c link.c pwm.c clock.c twi.c mpu6050.c ina219.c hx711.c sense.c

@@ -44,14 +44,16 @@
 /* HX711 load cells, one per tendon: cell i (1-based) has its PD_SCK on PORTB bit i - 1 (D8..D11)
  * and its DOUT on PORTC bit i - 1 (A0..A3, internal pull-up: an absent cell reads high). A cell
  * counts as fitted when its DOUT goes low (a conversion ready) within LOADCELL_DETECT_MS after
- * reset; cells are announced as lc<k> for the first k consecutive fitted ones. LOADCELLS_PROBED = 0
+ * reset (120 ms: an HX711 at 80 SPS, RATE pin high, settles in 50 ms; for cells at 10 SPS, which
+ * settle in 400 ms, build with LOADCELL_DETECT_MS=450); cells are announced as lc<k> for the first
+ * k consecutive fitted ones. LOADCELLS_PROBED = 0
  * builds a board without load cells (no wait at boot). A cell with no conversion for
  * LOADCELL_SILENT_MS sends '-'. */
 #ifndef LOADCELLS_PROBED
 #define LOADCELLS_PROBED 4
 #endif
 #ifndef LOADCELL_DETECT_MS
-#define LOADCELL_DETECT_MS 450u
+#define LOADCELL_DETECT_MS 120u
 #endif
 #define LOADCELL_SILENT_MS 200u
 /* The MPU-6050 answers 100 ms after power-up at the latest (datasheet: start-up time). */

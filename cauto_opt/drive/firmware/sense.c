@@ -35,8 +35,8 @@ void sense_init(void)
 {
     hx711_init();
     twi_init();
-    uint8_t seen = 0;
 #if LOADCELLS_PROBED > 0
+    uint8_t seen = 0;
     {
         uint32_t t0 = clock_us();
         while ((uint32_t)(clock_us() - t0) < LOADCELL_DETECT_MS * 1000UL && seen != (uint8_t)((1u << LOADCELLS_PROBED) - 1u)) {
@@ -51,8 +51,10 @@ void sense_init(void)
         }
     }
 #endif
+#if LOADCELLS_PROBED > 0
     while (n_cells < LOADCELLS_PROBED && (seen & (1u << n_cells)))
         n_cells++;
+#endif
     while (clock_us() < IMU_STARTUP_MS * 1000UL)
         ;
     have_imu = mpu6050_init();
