@@ -172,3 +172,45 @@ def test_pulse_timing_unchanged_while_sensing(sim, tmp_path):
     res = check_pulses(log)
     assert res["frames"] >= 45 and res["max_error_us"] <= 1.0
     assert not log.faults
+
+
+def test_golden_sensing_transcript(sim):
+    """The firmware writes exactly the golden transcript of protocol 3 with sensors (lockstep,
+    so deterministic), and every board line in it is accepted by the host's parser."""
+    from tests.firmware_harness import sensing_transcript as st
+
+    text = st.PATH.read_text()
+    assert st.replay(sim, text) == text, "regenerate: python -m tests.firmware_harness.sensing_transcript"
+    sensors = None
+    counters = []
+    for raw in text.splitlines():
+        if raw.startswith("< "):
+            r = protocol.parse_board_line((raw[2:] + "\n").encode())
+            if raw.startswith("< A 0 3 "):
+                sensors = protocol.parse_handshake_ack(r).sensors
+        elif raw.startswith("<D "):
+            counters.append(protocol.parse_board_line((raw[3:] + "\n").encode(), sensors=sensors).counter)
+    assert sensors == protocol.SensorSet(True, True, 2)
+    assert counters == list(range(len(counters))) and len(counters) >= 10
+
+
+def test_cosim_pipe_protocol_as_documented(sim, tmp_path):
+    """The harness's --cosim mode spoken raw, as docs/protocol.md ('Co-simulation harness') gives it."""
+    import subprocess
+
+    from cauto_opt.drive.firmware.simulator import SimDevices as D
+
+    args = [str(sim.harness), str(sim.hex_path), str(tmp_path / "raw.log"), "--cosim", *D(imu=True).args()]
+    cmds = ["STEP 200000", "RX " + protocol.encode_handshake(0, 4, 50).decode().strip(), "STEP 5000",
+            "SET IMU 1 2 3 4 5 6", "STEP 20000", "BOGUS", "QUIT"]  # fmt: skip
+    out = subprocess.run(args, input="\n".join(cmds) + "\n", capture_output=True, text=True, timeout=60).stdout.splitlines()
+    assert out[0] == "READY 0" and out[1] == f"DONE {200_000 * 16 + 1}"  # 16 cycles per us (+ the last instruction)
+    kinds = [line.split()[0] for line in out]
+    assert kinds.count("DONE") == 3 and kinds[-1] == "END" and "ERROR" in kinds
+    tx = [line.split(" ", 2)[2] for line in out if line.startswith("TX ")]
+    assert tx[0] == "A 0 3 4 imu" + "*" + protocol.checksum("A 0 3 4 imu")
+    assert protocol.parse_board_line((tx[-1] + "\n").encode()).imu_raw == (1, 2, 3, 4, 5, 6)
+    pins = [line.split() for line in out if line.startswith("PIN ")]
+    assert ["D13", "1"] in [p[2:] for p in pins]  # the LED: session open
+    cycles = [int(line.split()[1]) for line in out if line.split()[0] in ("PIN", "TX", "DONE")]
+    assert cycles == sorted(cycles)  # events in time order
