@@ -37,7 +37,7 @@ from cauto_opt.model.backbone import (
 if TYPE_CHECKING:
     from cauto_opt.model.design import Design
 
-__all__ = ["BoundModel", "as_bound", "bind_model", "design_of"]
+__all__ = ["BoundModel", "as_bound", "bending_angle_and_direction", "bind_model", "design_of"]
 
 #: Attribute under which a design instance keeps its bound model (not a dataclass field: it takes
 #: no part in equality, hashing, ``replace`` or the design's files).
@@ -68,6 +68,18 @@ class BoundModel:
         params = np.asarray(model.parameter_vector(design), dtype=float).copy()
         params.setflags(write=False)
         return cls(design=design, model=model, params=params)
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled without the CasADi functions: they are megabytes for the vertebra chain (a
+        design sent to a worker process carries its bound model) and the receiving process builds
+        them on first use from its own cache (:func:`~cauto_opt.model.backbone.model_functions`)."""
+        return {k: v for k, v in self.__dict__.items() if k != "functions"}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        for key in ("params", "stiffness_scale"):
+            if key in state:
+                state[key].setflags(write=False)  # unpickled arrays come back writeable
 
     # Description --------------------------------------------------------------------------------
     @property
@@ -146,6 +158,20 @@ class BoundModel:
         """The coordinates the tendons do not set directly, shape (..., nq) -> (..., nq - 2)."""
         return np.asarray(q, dtype=float)[..., self.layout.passive]
 
+    def symbolic_coordinates(self, bending: Any, passive: Any) -> Any:
+        """A CasADi column of the model's coordinates from the bending vector (2 entries) and the
+        passive coordinates (nq - 2 entries, :attr:`CoordinateLayout.passive`), in the layout's order."""
+        import casadi as ca
+
+        entries: list[Any] = [None] * self.nq
+        index = range(self.nq)
+        for rows, part in ((index[self.layout.bending], bending), (index[self.layout.passive], passive)):
+            if len(rows) != part.shape[0]:
+                raise ValueError(f"{len(rows)} entries expected, got {part.shape[0]}")
+            for k, j in enumerate(rows):
+                entries[j] = part[k]
+        return ca.vertcat(*entries)
+
     # Evaluations ----------------------------------------------------------------------------------
     def forward_kinematics(self, q: Any) -> tuple[np.ndarray, np.ndarray]:
         """Pose of {S} (..., 4, 4) [m] and tendon lengths (..., n) [m] at the model's coordinates
@@ -185,3 +211,15 @@ as_bound = bind_model
 def design_of(design: Design | BoundModel) -> Design:
     """The design of a design or a bound model."""
     return design.design if isinstance(design, BoundModel) else design
+
+
+def bending_angle_and_direction(u: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Bending angle theta >= 0 and direction phi in [0, 2 pi) [rad] of bending vectors ``(u_x, u_y)``,
+    shape (..., 2) -> (...), (...) (as :func:`~cauto_opt.model.kinematics.configuration_from_bending_coordinates`)."""
+    from cauto_opt.model.kinematics import configuration_from_bending_coordinates
+
+    u = np.asarray(u, dtype=float)
+    b = np.zeros(u.shape[:-1] + (CoordinateLayout.bending_coordinates.stop,))
+    b[..., CoordinateLayout.bending] = u
+    c = configuration_from_bending_coordinates(b)
+    return c[..., 0], c[..., 1]
