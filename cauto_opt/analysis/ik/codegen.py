@@ -32,6 +32,7 @@ from cauto_opt.analysis.ik.problem import NlpLayout, Objective, TargetKind, layo
 from cauto_opt.errors import CompileError
 from cauto_opt.model.backbone import BackboneModel
 from cauto_opt.model.compile_cache import CACHE_ENV, CompiledLibrary, compile_functions, find_compiler, write_c_code
+from cauto_opt.model.tolerances import STATIONARITY_TOL, VIOLATION_TOL
 
 __all__ = ["CACHE_ENV", "CompiledIK", "c_compiler", "compile_shared", "driver_source", "generate_c_code"]
 
@@ -114,8 +115,6 @@ def _newton(kind: TargetKind, objective: Objective, model: BackboneModel) -> boo
 
 def _sources(kind: TargetKind, objective: Objective, model: BackboneModel) -> tuple[list[ca.Function], str, str]:
     """The CasADi functions, the appended C code and the C symbol that solves (``_fast`` or the SQP)."""
-    from cauto_opt.analysis.ik.solver import STATIONARITY_TOL, VIOLATION_TOL
-
     name = function_name(kind, objective, model)
     functions = [solve_function(kind, objective, model, Method.SQP)]
     extra = ""

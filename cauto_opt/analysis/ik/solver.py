@@ -49,15 +49,14 @@ from cauto_opt.model.servo import (
     servo_angles_from_tendon_lengths,
 )
 from cauto_opt.model.statics import LOAD_SIZE, Load
+from cauto_opt.model.tolerances import STATIONARITY_TOL, VIOLATION_TOL
 
 __all__ = ["IKBatchResult", "IKResult", "IKSolver", "IKStatus", "ik_solver", "inverse_statics"]
 
 _LOG = logging.getLogger(__name__)
 _LOAD_CACHE_SIZE = 64
-#: Largest Lagrangian-gradient norm accepted as a KKT point [N] (objective gradients are in N).
-STATIONARITY_TOL = 1e-7
-#: Largest bound/constraint violation accepted (constraints scaled to rad, m) [rad or m].
-VIOLATION_TOL = 1e-10
+# A KKT point is accepted by STATIONARITY_TOL and VIOLATION_TOL, shared with the structured path
+# and the generated C (:mod:`cauto_opt.model.tolerances`).
 #: Stationarity accepted from the interior-point reference (it stops at its own tolerance) [N].
 REFERENCE_STATIONARITY_TOL = 1e-5
 #: Distance to a bound below which an inequality is reported as active (relative to its range).

@@ -36,6 +36,7 @@ from cauto_opt.errors import CompileError
 from cauto_opt.model.backbone import BackboneModel
 from cauto_opt.model.design import Design
 from cauto_opt.model.statics import LOAD_SIZE, compiled_statics
+from cauto_opt.model.tolerances import STATIONARITY_TOL, VIOLATION_TOL
 
 __all__ = ["NEWTON_MAX_ITER", "NEWTON_TOL", "StructuredIK", "supports"]
 
@@ -73,7 +74,7 @@ class StructuredIK:
     def __init__(self, design: Design, kind: TargetKind, objective: Objective, model: BackboneModel) -> None:
         if not supports(kind, objective, model):
             raise ValueError(f"StructuredIK does not handle {kind.name} / {objective.name} for {model.spec}")
-        from cauto_opt.analysis.ik.solver import STATIONARITY_TOL, VIOLATION_TOL, ik_solver
+        from cauto_opt.analysis.ik.solver import ik_solver  # the arc's solver: the reference below
 
         self.design = design
         self.model = model

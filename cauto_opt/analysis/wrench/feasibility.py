@@ -115,6 +115,16 @@ from cauto_opt.model.backbone import backbone_model_for
 from cauto_opt.model.design import Design
 from cauto_opt.model.kinematics import bending_coordinates_from_configuration
 from cauto_opt.model.statics import Load, stiffness_scale
+from cauto_opt.model.tolerances import (
+    CLARABEL_FIXED_POINT_TOL_N,
+    EXACT_QP_FIXED_POINT_TOL_N,
+    FIXED_POINT_MAX_ITER,
+    FIXED_POINT_TOL_N,
+    LENGTH_TOL_M,
+    NOT_HOLDABLE_ITER,
+    QP_BOUND_RELAX_N,
+    SOURCE_SWITCH_FIXED_POINT_TOL_N,
+)
 
 __all__ = [
     "WrenchFeasibility",
@@ -124,33 +134,13 @@ __all__ = [
     "wrench_feasibility_batch",
 ]
 
-#: Outer fixed-point iterations (deflections -> linearised structure -> optimal tensions) and the
-#: tolerance on the change of the tensions [N] between iterations.
-FIXED_POINT_MAX_ITER = 25
-FIXED_POINT_TOL_N = 1e-9
-#: Where the tensions come from the Clarabel QP (a length limit binds) they are only accurate to the
-#: interior-point tolerance (changes of 1e-9 to 1e-7 N from one solve to the next at the same
-#: pose, measured on the larmbot preset), so FIXED_POINT_TOL_N is never reached: those poses stop
-#: when the change is below this solver-accuracy level [N] instead of running FIXED_POINT_MAX_ITER.
-CLARABEL_FIXED_POINT_TOL_N = 1e-6
-#: The same for the exact enumeration QP (:mod:`.exact_lp`): its bounds are relaxed by
-#: QP_BOUND_RELAX_N, so successive passes move by round-off of that order [N].
-EXACT_QP_FIXED_POINT_TOL_N = 1e-8
-#: Tensions that alternate between the closed form and the enumeration QP (an optimum within the
-#: QP's bound relaxation of a length limit) are converged when they move by less than this [N].
-SOURCE_SWITCH_FIXED_POINT_TOL_N = 1e-6
-#: Where the nominal load cannot be held the tensions are clipped to the limits and the deflections
-#: follow them; those poses stop after this many iterations.
-NOT_HOLDABLE_ITER = 3
-#: The tension QP is solved with the limits widened by this much [N] (robust at the boundary);
-#: its solution is then clipped into the limits. Same relaxation of the length rows [N of compression].
-QP_BOUND_RELAX_N = 1e-7
+# The fixed point's iteration limits and stopping rules (FIXED_POINT_MAX_ITER, FIXED_POINT_TOL_N,
+# the per-source tolerances, NOT_HOLDABLE_ITER), QP_BOUND_RELAX_N and LENGTH_TOL_M are shared with
+# the compiled loop (:mod:`.kernel`): :mod:`cauto_opt.model.tolerances` defines them.
 #: A tension within this much of a limit [N], a tendon length within this much of a limit [m],
 #: is reported as active.
 ACTIVE_TOL_N = 1e-7
 ACTIVE_TOL_M = 1e-9
-#: Tolerance of the closed-form tendon-length checks [m].
-LENGTH_TOL_M = 1e-12
 #: A length-row shortfall must exceed this [N of compression] to certify infeasibility; vertex
 #: tensions may exceed the limits by this much (round-off of the 2 x 2 solves).
 SHORTFALL_TOL_N = 1e-9
