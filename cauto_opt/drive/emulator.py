@@ -307,6 +307,7 @@ class BoardEmulator(threading.Thread):
         self.outputs: list[tuple[int, ...]] = []
         self.watchdog_fired = 0
         self.samples_sent = 0
+        self.advance_wall_s = 0.0  # wall time spent running board time (plant, devices, sample lines)
         self.clock_us = 0  # board time
         self._next_frame_us = 0
         self._next_sample_us = 0
@@ -318,6 +319,7 @@ class BoardEmulator(threading.Thread):
         self.device = os.ttyname(self._slave)
         self._halt = threading.Event()
         self._lock = threading.Lock()
+        self._out: list[bytes] = []
 
     # hook for fault injection (tests): return None to reply normally, "" to stay silent, else the
     # exact text to send (seal(body) for a well-formed reply; anything else tests the host's parser)
@@ -330,7 +332,14 @@ class BoardEmulator(threading.Thread):
 
     def send(self, text: str) -> None:
         self.replies.append(text)
-        os.write(self._master, (text + "\n").encode("ascii"))
+        self._out.append((text + "\n").encode("ascii"))
+
+    def flush(self) -> None:
+        """Write what :meth:`send` queued, in one write (a period's samples and its acknowledgement
+        wake the host once)."""
+        if self._out:
+            data, self._out = b"".join(self._out), []
+            os.write(self._master, data)
 
     # ------------------------------------------------------------------ board time
     def _state_at(self, t_us: int) -> Any:
@@ -343,6 +352,13 @@ class BoardEmulator(threading.Thread):
     def advance(self, t_end_us: int) -> None:
         """Run board time to ``t_end_us``: PWM frames latch the last accepted pulses, each sample instant
         feeds the plant's state to the devices and (session open) sends a ``D`` line."""
+        wall0 = time.perf_counter()
+        try:
+            self._advance(t_end_us)
+        finally:
+            self.advance_wall_s += time.perf_counter() - wall0
+
+    def _advance(self, t_end_us: int) -> None:
         while True:
             t = min(self._next_frame_us, self._next_sample_us)
             if t > t_end_us:
@@ -381,9 +397,9 @@ class BoardEmulator(threading.Thread):
                     if self.lockstep_us is not None:
                         self.advance(self.clock_us + self.lockstep_us)
             override = self.override_reply(line, reply, accepted)
-            if override == "":
-                return
-            self.send(override if override is not None else reply)
+            if override != "":
+                self.send(override if override is not None else reply)
+            self.flush()
 
     def run(self) -> None:
         buf = b""
@@ -408,6 +424,7 @@ class BoardEmulator(threading.Thread):
                 try:
                     with self._lock:
                         self.advance(int((time.monotonic() - self._wall0) * 1e6))
+                        self.flush()
                 except OSError:
                     return
             if self.link_timeout_s is not None and time.monotonic() - self._last_valid > self.link_timeout_s:

@@ -355,6 +355,7 @@ class ServoLink:
         self.sensors: SensorSet | None = None
         self.sample_stats = SampleStats()
         self.pulses_sent: tuple[int, ...] | None = None
+        self.last_sample: SensorSample | None = None
 
     @classmethod
     def open(cls, device: str, limits: CommandLimits, settings: LinkSettings | None = None) -> ServoLink:
@@ -409,6 +410,7 @@ class ServoLink:
         if not isinstance(sample, SensorSample):  # pragma: no cover - a D line parses as a sample or fails
             return
         self.sample_stats.count(sample)
+        self.last_sample = sample
         if self.on_sample is not None:
             self.on_sample(sample, time.monotonic(), self.pulses_sent)
 
