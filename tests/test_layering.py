@@ -41,8 +41,10 @@ def test_no_upward_imports(path):
 
 #: Packages of one layer that must not import each other: (importer, imported). The bench measures
 #: the library, not the command line (a bench entry that ran the CLI would time argument parsing
-#: and printing too, and tie the two packages in a cycle).
-SIBLINGS_APART = [("bench", "cli")]
+#: and printing too, and tie the two packages in a cycle). The study computes and stores; the report
+#: reads what it stored (its store, evaluations and artifact types), and the CLI builds the report
+#: after the run: the study never imports the report.
+SIBLINGS_APART = [("bench", "cli"), ("study", "report")]
 
 
 @pytest.mark.parametrize("importer,imported", SIBLINGS_APART)
@@ -54,3 +56,164 @@ def test_siblings_do_not_import_each_other(importer, imported):
         if m == f"cauto_opt.{imported}" or m.startswith(f"cauto_opt.{imported}.")
     ]
     assert not bad, bad
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(PKG.parent).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _runtime_imports(path: Path):
+    """(module, names) of every import the code runs (at module level or in a function), without
+    those under ``if TYPE_CHECKING:`` (never run)."""
+    tree = ast.parse(path.read_text())
+    typing_only = {
+        id(x)
+        for n in ast.walk(tree)
+        if isinstance(n, ast.If) and getattr(n.test, "id", getattr(n.test, "attr", None)) == "TYPE_CHECKING"
+        for b in n.body
+        for x in ast.walk(b)
+    }
+    for node in ast.walk(tree):
+        if id(node) in typing_only:
+            continue
+        if isinstance(node, ast.Import):
+            yield from ((a.name, ()) for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            yield node.module, tuple(a.name for a in node.names)
+
+
+def import_graph() -> dict[str, dict[str, set[str]]]:
+    """cauto_opt's files as modules: importer -> {imported module: the names taken from it}
+    (``from package import module`` is an arrow to that module)."""
+    modules = {_module_name(p): p for p in FILES}
+    graph: dict[str, dict[str, set[str]]] = {m: {} for m in modules}
+    for m, path in modules.items():
+        for target, names in _runtime_imports(path):
+            for name in names or ("",):
+                to = f"{target}.{name}" if f"{target}.{name}" in modules else target
+                if to in modules and to != m:
+                    graph[m].setdefault(to, set()).add(name)
+    return graph
+
+
+def import_circles(graph: dict[str, dict[str, set[str]]]) -> list[set[str]]:
+    """The strongly connected components of more than one module (Tarjan's algorithm)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    out: list[set[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = set()
+            while (w := stack.pop()) != v:
+                comp.add(w)
+            comp.add(v)
+            if len(comp) > 1:
+                out.append(comp)
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_import_circles_are_found():
+    """The scan itself: a made-up loop a -> b -> c -> a and a tail d -> a give one circle {a, b, c}
+    (Tarjan's components, checked by hand)."""
+    graph = {"a": {"b": set()}, "b": {"c": set()}, "c": {"a": set()}, "d": {"a": set()}}
+    assert import_circles(graph) == [{"a", "b", "c"}]
+
+
+#: Files that once imported each other for a shared tolerance; the tolerances now live in
+#: cauto_opt.model.tolerances, and these pairs must stay out of any import circle.
+APART_BY_TOLERANCES = [
+    ("cauto_opt.analysis.wrench.feasibility", "cauto_opt.analysis.wrench.kernel"),
+    ("cauto_opt.analysis.ik.codegen", "cauto_opt.analysis.ik.solver"),
+]
+
+
+@pytest.mark.parametrize("a,b", APART_BY_TOLERANCES)
+def test_tolerances_hold_no_files_in_a_circle(a, b):
+    circles = import_circles(import_graph())
+    assert not [c for c in circles if {a, b} <= c], f"{a} and {b} import each other again"
+
+
+def test_no_import_circle_is_held_by_a_tolerance():
+    """No arrow of an import circle takes a tolerance or an iteration limit (a *_TOL*, *_ITER or
+    *_RELAX* name): those live in cauto_opt.model.tolerances, which imports nothing."""
+    import re
+
+    graph = import_graph()
+    numeric = re.compile(r"(^|_)(TOL|ITER|RELAX)(_|$)")
+    bad = [f"{m} -> {to}: {sorted(n for n in names if numeric.search(n))}"
+           for c in import_circles(graph) for m in c for to, names in graph[m].items()
+           if to in c and any(numeric.search(n) for n in names)]  # fmt: skip
+    assert not bad, bad
+    assert not graph["cauto_opt.model.tolerances"]
+
+
+#: Calls that rebuild a design's model outside cauto_opt/model/: the bound model
+#: (cauto_opt.model.bound.bind_model) is the door instead.
+MODEL_DOOR_CALLS = ("backbone_model_for", "parameter_vector")
+#: Files outside cauto_opt/model/ that still call them, each with the calls it still makes (being
+#: reworked elsewhere). The list only shrinks: an entry whose file no longer makes the call fails.
+MODEL_DOOR_ALLOWED = {
+    "analysis/ik/solver.py": {"backbone_model_for"},
+    "analysis/ik/structured.py": {"parameter_vector"},
+    "analysis/wrench/feasibility.py": {"backbone_model_for", "parameter_vector"},
+    "bench/bench_ik.py": {"backbone_model_for"},
+    "bench/bench_model.py": {"backbone_model_for"},
+    "bench/bench_wrench.py": {"backbone_model_for"},
+    "cli/cmd_study.py": {"backbone_model_for"},
+}
+
+
+def model_door_calls(source: str) -> set[str]:
+    """Which of :data:`MODEL_DOOR_CALLS` the source calls: ``backbone_model_for(...)`` under any
+    name path, ``<anything>.parameter_vector(...)`` as a method (the IK's own module-level
+    ``parameter_vector`` function, called by its bare name, is not the model's)."""
+    found = set()
+    for node in ast.walk(ast.parse(source)):
+        if not isinstance(node, ast.Call):
+            continue
+        f = node.func
+        if isinstance(f, ast.Name) and f.id == "backbone_model_for":
+            found.add("backbone_model_for")
+        elif isinstance(f, ast.Attribute) and f.attr in MODEL_DOOR_CALLS:
+            found.add(f.attr)
+    return found
+
+
+def test_model_door_scan_finds_calls():
+    """The scan itself, on made-up sources (hand-checked): a bare and a dotted call of each are
+    found; a bare ``parameter_vector(...)``, a mention and an import are not."""
+    assert model_door_calls("m = backbone_model_for(d)\np = m.parameter_vector(d)") == {"backbone_model_for", "parameter_vector"}
+    assert model_door_calls("from x import backbone_model_for\nb = backbone.backbone_model_for(d)") == {"backbone_model_for"}
+    assert model_door_calls("p = parameter_vector(d, load, t)\nf = backbone_model_for\n# m.parameter_vector(d)") == set()
+
+
+def test_only_the_bound_model_reaches_the_model():
+    """No module outside cauto_opt/model/ looks a design's model up or rebuilds its parameter
+    vector, except the allowed files; and each allowed file still makes the calls it is allowed."""
+    found = {}
+    for path in sorted(PKG.rglob("*.py")):
+        rel = path.relative_to(PKG).as_posix()
+        if rel.startswith("model/"):
+            continue
+        calls = model_door_calls(path.read_text())
+        if calls:
+            found[rel] = calls
+    unexpected = {f: sorted(c - MODEL_DOOR_ALLOWED.get(f, set())) for f, c in found.items() if c - MODEL_DOOR_ALLOWED.get(f, set())}
+    assert not unexpected, f"use cauto_opt.model.bound.bind_model(design) (.model, .params, .functions) instead: {unexpected}"
+    stale = {f: sorted(c - found.get(f, set())) for f, c in MODEL_DOOR_ALLOWED.items() if c - found.get(f, set())}
+    assert not stale, f"no longer called there: remove from MODEL_DOOR_ALLOWED: {stale}"
