@@ -94,6 +94,7 @@ __all__ = [
     "manifest_path",
     "register_memo",
     "remove_stale_temporaries",
+    "thread_count",
     "verify_library",
     "write_c_code",
 ]
@@ -123,6 +124,36 @@ _TEMP_SUFFIX = ".tmp"
 _TEMP_RE = re.compile(r"^\.(?P<stem>.+)\.(?P<host>[A-Za-z0-9-]+)\.(?P<pid>\d+)\.[A-Za-z0-9_]+\.tmp\.(?:c|so|json)$")
 #: Temporary names of older versions (``tempfile.mkstemp``: ``.<stem>.<8 random>.<ext>``): by age only.
 _LEGACY_TEMP_RE = re.compile(r"^\.(?P<stem>.+)\.[a-z0-9_]{8}\.(?:c|so)$")
+
+
+#: Environment variable: threads of the compiled batch loops (default: the usable CPUs).
+THREADS_ENV = "CAUTO_OPT_THREADS"
+#: Most threads a compiled batch loop splits into.
+MAX_THREADS = 8
+
+
+def thread_count() -> int:
+    """Threads for the compiled loops: ``$CAUTO_OPT_THREADS``, else the usable CPUs (at most MAX_THREADS).
+
+    Raises
+    ------
+    InputError
+        ``$CAUTO_OPT_THREADS`` is not a whole number >= 1.
+    """
+    raw = os.environ.get(THREADS_ENV)
+    if raw:
+        try:
+            n = int(raw)
+        except ValueError:
+            n = 0
+        if n < 1:
+            raise InputError(THREADS_ENV, raw, "a whole number of threads >= 1")
+        return n
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cpus = os.cpu_count() or 1
+    return max(1, min(cpus, MAX_THREADS))
 
 
 def find_compiler() -> str | None:

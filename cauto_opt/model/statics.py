@@ -19,8 +19,11 @@ reaction), and ``F_z = -sum F_i`` compresses the backbone (``dl = -sum F_i / k_c
 
 from __future__ import annotations
 
+import ctypes
 import functools
+import logging
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -37,7 +40,7 @@ from cauto_opt.model.backbone import (
 )
 from cauto_opt.model.backend import CASADI
 from cauto_opt.model.bound import BoundModel, bind_model
-from cauto_opt.model.compile_cache import compiled_batch, register_memo
+from cauto_opt.model.compile_cache import compile_functions, compiled_batch, find_compiler, register_memo, thread_count
 from cauto_opt.model.design import STANDARD_GRAVITY_M_S2, Design
 from cauto_opt.model.kinematics import Evaluator, configuration_from_bending_coordinates
 
@@ -60,6 +63,8 @@ __all__ = [
     "statics_expressions",
     "statics_jacobian",
 ]
+
+_LOG = logging.getLogger(__name__)
 
 #: Number of load parameters: mass, centre of mass (3), gravity vector (3), wrench (6).
 LOAD_SIZE = 13
@@ -346,6 +351,216 @@ def _joint_space_jacobian(model: Any, q: Any, params: Any, tensions: Any, load: 
     return t_sx.T @ jac_theta @ t_sx + ca.hessian(u_elastic, q)[0]
 
 
+def _has_chain_structure(model: BackboneModel) -> bool:
+    """Whether the model is a serial chain of N four-valued joints with values ``theta = T q``, T
+    square (``joint_matrix``, ``kinematics_of_joints`` and ``joint_elastic_energy``)."""
+    return all(hasattr(model, a) for a in ("joint_matrix", "kinematics_of_joints", "joint_elastic_energy")) and (
+        model.nq == 4 * model.vertebra_count
+    )
+
+
+@functools.lru_cache(maxsize=32)
+def _chain_joint_function(model: BackboneModel) -> ca.Function:
+    """One joint of a chain model, local to its joint values ``theta_k = (v_x, v_y, s, tau)``.
+
+    ``(theta_k (4,), params, tensions) -> (A (3, 4), dA (12, 4), d2A (48, 4), omega (3, 4), v (3, 4),
+    g (4,), H (4, 4))``: the joint's transform ``A_k`` (top three rows of the homogeneous matrix,
+    column-major), its first and second derivatives in ``theta_k``, the joint twists of the four
+    joint values in the lower disk's frame (``dA A^-1 = [omega^, v]``), and the gradient and Hessian
+    of ``sum_i F_i chord_i(theta_k)``: every tendon chord depends on this joint only.
+    """
+    th = ca.SX.sym("th", 4)
+    p = ca.SX.sym("p", model.n_params)
+    f = ca.SX.sym("f", model.n_tendons)
+    kin = model.kinematics_of_joints([tuple(th[c] for c in range(4))], [p[i] for i in range(model.n_params)], CASADI)
+    rot = ca.vertcat(*[ca.horzcat(*kin.rotation[3 * i : 3 * i + 3]) for i in range(3)])
+    trans = ca.vertcat(*kin.translation)
+    a = ca.horzcat(rot, trans)
+    da = ca.jacobian(ca.vec(a), th)
+    d2a = ca.jacobian(da, th)
+    omega, vel = [], []
+    for c in range(4):
+        dr = ca.reshape(da[:9, c], 3, 3)
+        w = dr @ rot.T
+        om = ca.vertcat(w[2, 1], w[0, 2], w[1, 0])
+        omega.append(om)
+        vel.append(da[9:12, c] - ca.cross(om, trans))
+    # chord i = A (o_i, 1) - o_i with o_i the hole offset in the disk plane (the chain's
+    # kinematics_of_joints): its derivatives are those of A, so the gradient and Hessian of
+    # sum F_i |chord_i| follow from dA and d2A without differentiating the lengths again
+    par = model.split_parameters([p[i] for i in range(model.n_params)])
+    grad = ca.SX.zeros(4)
+    hess = ca.SX.zeros(4, 4)
+    for i, alpha in enumerate(par["angles"]):
+        ox, oy = par["radius"] * ca.cos(alpha), par["radius"] * ca.sin(alpha)
+        hole = ca.vertcat(ox, oy, 0.0, 1.0)
+        d = a @ hole - ca.vertcat(ox, oy, 0.0)
+        length = ca.norm_2(d)
+        u = d / length
+        jd = ca.horzcat(*[ca.reshape(da[:, c], 3, 4) @ hole for c in range(4)])  # (3, 4)
+        gl = jd.T @ u
+        grad = grad + f[i] * gl
+        curv = ca.SX.zeros(4, 4)
+        for c in range(4):
+            for c2 in range(c, 4):
+                v = ca.dot(u, ca.reshape(d2a[12 * c2 : 12 * c2 + 12, c], 3, 4) @ hole)
+                curv[c, c2] = v
+                curv[c2, c] = v
+        hess = hess + f[i] * ((jd.T @ jd - gl @ gl.T) / length + curv)
+    return ca.Function(
+        f"chain_joint_{model.key}", [th, p, f], [a, da, d2a, ca.horzcat(*omega), ca.horzcat(*vel), grad, hess],
+        ["theta", "params", "tensions"], ["A", "dA", "d2A", "omega", "v", "g", "H"],
+    )  # fmt: skip
+
+
+def _homogeneous(a: Any) -> Any:
+    return ca.vertcat(a, ca.horzcat(0, 0, 0, 1))
+
+
+def chain_joint_statics(model: BackboneModel, theta: Any, params: Any, tensions: Any, load: Any, locs: Any = None) -> tuple[Any, Any]:
+    """Residual and Jacobian of a chain model in its joint values ``theta``, by sweeps along the chain.
+
+    ``locs``: the outputs of :func:`_chain_joint_function` for each joint (default: evaluated here,
+    inlined); symbols stand for them when the sweeps are a function of their own (:func:`joint_statics_function`).
+
+    The same quantities as :func:`statics_expressions` and :func:`statics_jacobian` (an exact
+    rewriting, equal to round-off), built from the chain's structure instead of differentiating the
+    whole expanded chain. With the joint values ``theta = T q`` (``joint_matrix``), the chain's
+    transforms ``T_e = A_1 ... A_e`` and the load written as ``sum_e <G_e, T_e>`` (the end
+    ``G_N = -[C, P]`` with ``C = w c^T + M R`` held fixed as in :func:`statics_jacobian`, every
+    disk ``G_e = -[0, m_v g]``):
+
+    * gradient of joint k's values: ``<Gamma_k, dA_k>``, ``Gamma_k = P_(k-1)^T Lambda_k`` with the
+      prefix ``P_(k-1)`` and the backward sweep ``Lambda_k = G_k + Lambda_(k+1) A_(k+1)^T``;
+    * second derivatives within joint k: ``<Gamma_k, d2A_k>``; between joints i < j:
+      ``<Q_j, S_a^ S_b^>`` with the spatial twists ``S`` of the joint values and
+      ``Q_j = sum_(e >= j) G_e T_e^T`` (a backward sweep), i.e.
+      ``omega_a . ((Q1^T - tr Q1) omega_b + v_b x q2)``;
+    * the external moment's term ``-<dR/da, M dR/db> = -tr(omega_a^ ^T M omega_b^)``;
+    * the tendon chords: local to each joint (block diagonal);
+
+    then ``r_q = T^T r_theta + dU/dq`` and ``J_q = T^T J_theta T + d^2U/dq^2`` (chain rule of the
+    linear map).
+    """
+    n_j = model.vertebra_count
+    mass, com, grav, wrench = load[0], load[1:4], load[4:7], load[7:13]
+    m = ca.SX.zeros(3, 3)
+    m[2, 1] = wrench[3]
+    m[0, 2] = wrench[4]
+    m[1, 0] = wrench[5]
+    weight = mass * grav
+    force = wrench[0:3] + weight
+    joint = _chain_joint_function(model)
+    if locs is None:
+        locs = [joint.call([theta[4 * k : 4 * k + 4], params, tensions]) for k in range(n_j)]
+    a_mats = [_homogeneous(loc[0]) for loc in locs]
+    prefix = [ca.SX.eye(4)]
+    for a in a_mats:
+        prefix.append(prefix[-1] @ a)
+    rot = prefix[-1][:3, :3]
+    c_fixed = weight @ com.T + m @ rot
+    g_disk = -params[model.n_params - 1] * grav if model.disk_weights else None
+
+    def g_of(e: int) -> Any:  # G_e (4x4, bottom row zero) of the frame after joint e (1-based)
+        g = ca.SX.zeros(4, 4)
+        if e == n_j:
+            g[:3, :3] = -c_fixed
+            g[:3, 3] = -force
+        if g_disk is not None:
+            g[:3, 3] = g[:3, 3] + g_disk
+        return g
+
+    lam = [None] * (n_j + 1)  # lam[k], k = 1..N
+    qmat = [None] * (n_j + 2)
+    lam[n_j] = g_of(n_j)
+    qmat[n_j] = g_of(n_j) @ prefix[n_j].T
+    for k in range(n_j - 1, 0, -1):
+        lam[k] = g_of(k) + lam[k + 1] @ a_mats[k].T  # a_mats[k] is A_(k+1)
+        qmat[k] = qmat[k + 1] + g_of(k) @ prefix[k].T
+    n_th = 4 * n_j
+    grad = [None] * n_th
+    hess = ca.SX.zeros(n_th, n_th)
+    omegas, vels = [], []
+    for k in range(1, n_j + 1):
+        _, da, d2a, om_loc, v_loc, g_t, h_t = locs[k - 1]
+        gam = (prefix[k - 1].T @ lam[k])[:3, :]
+        gam_v = ca.vec(gam)
+        rp, pp = prefix[k - 1][:3, :3], prefix[k - 1][:3, 3]
+        for c in range(4):
+            grad[4 * (k - 1) + c] = ca.dot(gam_v, da[:, c]) + g_t[c]
+            om = rp @ om_loc[:, c]
+            omegas.append(om)
+            vels.append(rp @ v_loc[:, c] + ca.cross(pp, om))
+        blk = ca.SX.zeros(4, 4)
+        for c in range(4):
+            for c2 in range(c, 4):
+                v = ca.dot(gam_v, d2a[12 * c2 : 12 * c2 + 12, c]) + h_t[c, c2]
+                blk[c, c2] = v
+                blk[c2, c] = v
+        hess[4 * (k - 1) : 4 * k, 4 * (k - 1) : 4 * k] = blk
+    for j in range(2, n_j + 1):
+        q1, q2 = qmat[j][:3, :3], qmat[j][:3, 3]
+        b1 = q1.T - ca.trace(q1) * ca.SX.eye(3)
+        for cb in range(4):
+            b = 4 * (j - 1) + cb
+            y = b1 @ omegas[b] + ca.cross(vels[b], q2)
+            for a in range(4 * (j - 1)):
+                h = ca.dot(omegas[a], y)
+                hess[a, b] = h
+                hess[b, a] = h
+    hats = [ca.DM([[0, -e[2], e[1]], [e[2], 0, -e[0]], [-e[1], e[0], 0]]) for e in ([1, 0, 0], [0, 1, 0], [0, 0, 1])]
+    kmom = ca.SX.zeros(3, 3)
+    for i in range(3):
+        for j in range(3):
+            kmom[i, j] = ca.trace(hats[i].T @ m @ hats[j])
+    om_mat = ca.horzcat(*omegas)
+    jac_theta = hess - om_mat.T @ (kmom @ om_mat)
+    par = [params[i] for i in range(model.n_params)]
+    th = ca.SX.sym("theta", n_th)  # the elastic energy is differentiated in a symbol, then evaluated at theta
+    u_elastic = model.joint_elastic_energy([tuple(th[4 * k + c] for c in range(4)) for k in range(n_j)], par, CASADI)
+    el_hess, el_grad = ca.substitute(ca.hessian(u_elastic, th), [th], [theta])
+    return ca.vertcat(*grad) + el_grad, jac_theta + el_hess
+
+
+def chain_statics_expressions(model: BackboneModel, q: Any, params: Any, tensions: Any, load: Any) -> tuple[Any, Any]:
+    """Residual (nq,) and ``d residual / d q`` (nq, nq) of a chain model (:func:`chain_joint_statics`
+    mapped to the coordinates: ``r_q = T^T r_theta``, ``J_q = T^T J_theta T`` with ``theta = T q``)."""
+    t_sx = ca.SX(ca.sparsify(ca.DM(model.joint_matrix())))
+    r_theta, j_theta = chain_joint_statics(model, t_sx @ q, params, tensions, load)
+    return t_sx.T @ r_theta, t_sx.T @ j_theta @ t_sx
+
+
+
+
+@functools.lru_cache(maxsize=32)
+def joint_statics_function(model: BackboneModel) -> ca.Function:
+    """``(x = [q, tensions, load], params) -> (r_theta (4N,), J_theta (4N * 4N,) column-major)`` of a chain model.
+
+    The residual and its Jacobian in the joint values ``theta = T q`` (:func:`chain_joint_statics`;
+    ``r_q = T^T r_theta``, ``J_q = T^T J_theta T``), as a function that calls the one-joint function
+    N times and the sweeps once instead of inlining N copies: its C code is a few times smaller,
+    so it compiles in seconds.
+    """
+    nq, n = model.nq, model.n_tendons
+    joint = _chain_joint_function(model)
+    n_j = model.vertebra_count
+    # the sweeps as an SX function of the joint functions' outputs (symbols of their sparsity)
+    th_s = ca.SX.sym("theta", 4 * n_j)
+    p_s = ca.SX.sym("params", model.n_params)
+    f_s = ca.SX.sym("tensions", n)
+    w_s = ca.SX.sym("load", LOAD_SIZE)
+    loc_syms = [[ca.SX.sym(f"j{k}_{joint.name_out(i)}", joint.sparsity_out(i)) for i in range(joint.n_out())] for k in range(n_j)]
+    r_s, j_s = chain_joint_statics(model, th_s, p_s, f_s, w_s, loc_syms)
+    sweep = ca.Function(f"chain_sweeps_{model.key}", [th_s, p_s, f_s, w_s, *[x for loc in loc_syms for x in loc]], [r_s, ca.densify(ca.vec(j_s))])
+    x = ca.MX.sym("x", nq + n + LOAD_SIZE)
+    p = ca.MX.sym("params", model.n_params)
+    q, f, w = x[:nq], x[nq : nq + n], x[nq + n :]
+    theta = ca.MX(ca.sparsify(ca.DM(model.joint_matrix()))) @ q
+    locs = [joint.call([theta[4 * k : 4 * k + 4], p, f]) for k in range(n_j)]
+    r, jac = sweep.call([theta, p, f, w, *[x for loc in locs for x in loc]])
+    return ca.Function(f"joint_statics_{model.key}", [x, p], [r, jac], ["x", "params"], ["r_theta", "J_theta"])
+
+
 @functools.lru_cache(maxsize=32)
 def casadi_statics(model: BackboneModel) -> ca.Function:
     """``(q, params, tensions, load) -> (residual (nq,), d residual / d q (nq, nq), energy)`` of a model."""
@@ -357,12 +572,16 @@ def casadi_statics(model: BackboneModel) -> ca.Function:
     # d residual / dq: the Hessian of the potential energy (exact for every conservative load:
     # tensions, forces, the carried mass's and the disks' weights) minus the derivative of the
     # external moment's generalised force, the one non-conservative term (statics_jacobian): the
-    # same matrix as ca.jacobian(residual, q) with fewer instructions
-    jac = statics_jacobian(q, w, e, model, p, f)
+    # same matrix as ca.jacobian(residual, q) with fewer instructions; a chain model's by sweeps
+    # along the chain (chain_statics_expressions, the same numbers with far fewer instructions)
+    if _has_chain_structure(model):
+        residual, jac = chain_statics_expressions(model, q, p, f, w)
+    else:
+        residual, jac = e["residual"], statics_jacobian(q, w, e, model, p, f)
     return ca.Function(
         "torso_statics",
         [q, p, f, w],
-        [e["residual"], jac, e["energy"]],
+        [residual, jac, e["energy"]],
         ["q", "params", "tensions", "load"],
         ["residual", "jacobian", "energy"],
     )
@@ -549,7 +768,11 @@ def _packed_statics(model: BackboneModel) -> ca.Function:
     p = ca.SX.sym("params", model.n_params)
     q, f, w = x[: model.nq], x[model.nq : model.nq + model.n_tendons], x[model.nq + model.n_tendons :]
     e = statics_expressions(model, q, p, f, w)
-    outs = [e["residual"], ca.vec(statics_jacobian(q, w, e, model, p, f)), ca.vec(ca.jacobian(e["l"], q)), e["l"]]
+    if _has_chain_structure(model):
+        residual, jac = chain_statics_expressions(model, q, p, f, w)
+    else:
+        residual, jac = e["residual"], statics_jacobian(q, w, e, model, p, f)
+    outs = [residual, ca.vec(jac), ca.vec(ca.jacobian(e["l"], q)), e["l"]]
     return ca.Function(f"statics_{model.key}", [x, p], [ca.densify(o) for o in outs], ["x", "params"], ["residual", "jacobian", "J_l", "l"])
 
 
@@ -582,6 +805,308 @@ def compiled_statics(model: BackboneModel) -> Any:
     return known
 
 
+#: C driver of the chain's Newton iteration, compiled with :func:`joint_statics_function` (per pose:
+#: the same steps as :func:`forward_statics`' batched numpy loop, the LU solve with partial
+#: pivoting as LAPACK's, and the smallest eigenvalue of the scaled symmetric Jacobian by
+#: Householder tridiagonalisation and Sturm bisection).
+_CHAIN_NEWTON_C = r"""
+#include <math.h>
+#include <float.h>
+#include <string.h>
+#define CN_NQ %(nq)d
+#define CN_NX %(nx)d
+
+/* Solve a x = b in place (a row-major n x n, destroyed; partial pivoting). 1 if a pivot is zero. */
+static int cn_lu_solve(double *a, double *b) {
+  int i, j, k, piv;
+  double t, big;
+  for (k = 0; k < CN_NQ; ++k) {
+    piv = k;
+    big = fabs(a[k * CN_NQ + k]);
+    for (i = k + 1; i < CN_NQ; ++i)
+      if (fabs(a[i * CN_NQ + k]) > big) { big = fabs(a[i * CN_NQ + k]); piv = i; }
+    if (a[piv * CN_NQ + k] == 0.0) return 1;
+    if (piv != k) {
+      for (j = 0; j < CN_NQ; ++j) { t = a[k * CN_NQ + j]; a[k * CN_NQ + j] = a[piv * CN_NQ + j]; a[piv * CN_NQ + j] = t; }
+      t = b[k]; b[k] = b[piv]; b[piv] = t;
+    }
+    for (i = k + 1; i < CN_NQ; ++i) {
+      double l = a[i * CN_NQ + k] / a[k * CN_NQ + k];
+      if (l == 0.0) continue;
+      for (j = k + 1; j < CN_NQ; ++j) a[i * CN_NQ + j] -= l * a[k * CN_NQ + j];
+      b[i] -= l * b[k];
+    }
+  }
+  for (i = CN_NQ - 1; i >= 0; --i) {
+    t = b[i];
+    for (j = i + 1; j < CN_NQ; ++j) t -= a[i * CN_NQ + j] * b[j];
+    b[i] = t / a[i * CN_NQ + i];
+  }
+  return 0;
+}
+
+static int cn_sturm(const double *d, const double *e2, double x, double pivmin) {
+  int i, count = 0;
+  double q = d[0] - x;
+  if (fabs(q) < pivmin) q = -pivmin;
+  if (q < 0.0) ++count;
+  for (i = 1; i < CN_NQ; ++i) {
+    q = d[i] - x - e2[i - 1] / q;
+    if (fabs(q) < pivmin) q = -pivmin;
+    if (q < 0.0) ++count;
+  }
+  return count;
+}
+
+/* Smallest eigenvalue of the symmetric a (row-major, destroyed). */
+static double cn_smallest_eig(double *a) {
+  double d[CN_NQ], e[CN_NQ], e2[CN_NQ], v[CN_NQ], p[CN_NQ];
+  int i, j, k, m;
+  for (k = 0; k < CN_NQ - 2; ++k) {
+    double xn = 0.0, alpha, vn, beta, vp, kk;
+    m = CN_NQ - k - 1;
+    for (i = 0; i < m; ++i) { v[i] = a[(k + 1 + i) * CN_NQ + k]; xn += v[i] * v[i]; }
+    if (xn == 0.0) { e[k] = 0.0; continue; }
+    alpha = v[0] > 0.0 ? -sqrt(xn) : sqrt(xn);
+    v[0] -= alpha;
+    vn = 0.0;
+    for (i = 0; i < m; ++i) vn += v[i] * v[i];
+    e[k] = alpha;
+    if (vn == 0.0) continue;
+    beta = 2.0 / vn;
+    vp = 0.0;
+    for (i = 0; i < m; ++i) {
+      double s = 0.0;
+      for (j = 0; j < m; ++j) s += a[(k + 1 + i) * CN_NQ + k + 1 + j] * v[j];
+      p[i] = beta * s;
+      vp += v[i] * p[i];
+    }
+    kk = 0.5 * beta * vp;
+    for (i = 0; i < m; ++i) p[i] -= kk * v[i];
+    for (i = 0; i < m; ++i)
+      for (j = 0; j < m; ++j) a[(k + 1 + i) * CN_NQ + k + 1 + j] -= v[i] * p[j] + p[i] * v[j];
+  }
+  e[CN_NQ - 2] = a[(CN_NQ - 1) * CN_NQ + CN_NQ - 2];
+  for (i = 0; i < CN_NQ; ++i) d[i] = a[i * CN_NQ + i];
+  {
+    double lo = d[0], hi = d[0], norm = 0.0, pivmin, mid;
+    int it;
+    for (i = 0; i < CN_NQ; ++i) {
+      double r = (i > 0 ? fabs(e[i - 1]) : 0.0) + (i < CN_NQ - 1 ? fabs(e[i]) : 0.0);
+      if (d[i] - r < lo) lo = d[i] - r;
+      if (d[i] + r > hi) hi = d[i] + r;
+      if (i < CN_NQ - 1) e2[i] = e[i] * e[i];
+    }
+    norm = fabs(lo) > fabs(hi) ? fabs(lo) : fabs(hi);
+    pivmin = DBL_MIN * (norm > 1.0 ? norm : 1.0);
+    lo -= 2.0 * DBL_EPSILON * norm + pivmin;
+    hi += 2.0 * DBL_EPSILON * norm + pivmin;
+    for (it = 0; it < 200; ++it) {
+      mid = 0.5 * (lo + hi);
+      if (hi - lo <= 2.0 * DBL_EPSILON * (fabs(lo) > fabs(hi) ? fabs(lo) : fabs(hi)) + pivmin || mid == lo || mid == hi) break;
+      if (cn_sturm(d, e2, mid, pivmin) >= 1) hi = mid; else lo = mid;
+    }
+    return 0.5 * (lo + hi);
+  }
+}
+
+/* Newton on rows [i0, i1): x rows [q, tensions, load] (updated in place: q), T and T^-T row-major,
+   the residual scale, s (the joint stiffness's inverse square roots, for the relative stiffness).
+   Outputs per row: the residual norm, the Jacobian J_theta (row-major) at the returned point, the
+   relative stiffness and the number of evaluations. Returns 1 if a pivot was zero. */
+CASADI_SYMBOL_EXPORT int %(name)s_newton(double *x, const double *p, const double *tmat, const double *tinvt,
+    const double *scale, const double *s, long i0, long i1, int max_iter, double tol,
+    double *res_norm, double *jac, double *rel, int *evals) {
+  const casadi_real* arg[%(n_arg)d];
+  casadi_real* res[%(n_res)d];
+  casadi_int iw[%(n_iw)d + 1];
+  casadi_real w[%(n_w)d + 1];
+  double r[CN_NQ], jcm[CN_NQ * CN_NQ], a[CN_NQ * CN_NQ];
+  long row;
+  int i, j, n_eval;
+  for (j = 0; j < %(n_arg)d; ++j) arg[j] = 0;
+  for (j = 0; j < %(n_res)d; ++j) res[j] = 0;
+  for (row = i0; row < i1; ++row) {
+    double *xr = x + (long)CN_NX * row;
+    double norm = 0.0;
+    n_eval = 0;
+    for (;;) {
+      ++n_eval;
+      arg[0] = xr; arg[1] = p; res[0] = r; res[1] = jcm;
+      if (%(name)s(arg, res, iw, w, 0)) return 2;
+      norm = 0.0;
+      for (j = 0; j < CN_NQ; ++j) {
+        double rq = 0.0, v;
+        for (i = 0; i < CN_NQ; ++i) rq += r[i] * tmat[i * CN_NQ + j];
+        v = fabs(rq) / scale[j];
+        if (isnan(v)) { norm = v; } else if (!(isnan(norm)) && v > norm) norm = v;
+      }
+      if (n_eval > max_iter || !(norm > tol)) break;
+      for (i = 0; i < CN_NQ; ++i)
+        for (j = 0; j < CN_NQ; ++j) a[i * CN_NQ + j] = jcm[j * CN_NQ + i];
+      for (i = 0; i < CN_NQ; ++i) r[i] = -r[i];
+      if (cn_lu_solve(a, r)) return 1;
+      for (j = 0; j < CN_NQ; ++j) {
+        double dq = 0.0;
+        for (i = 0; i < CN_NQ; ++i) dq += r[i] * tinvt[i * CN_NQ + j];
+        xr[j] += dq;
+      }
+    }
+    res_norm[row] = norm;
+    evals[row] = n_eval;
+    for (i = 0; i < CN_NQ; ++i)
+      for (j = 0; j < CN_NQ; ++j) {
+        jac[(long)CN_NQ * CN_NQ * row + i * CN_NQ + j] = jcm[j * CN_NQ + i];
+        a[i * CN_NQ + j] = 0.5 * (jcm[j * CN_NQ + i] + jcm[i * CN_NQ + j]) * s[i] * s[j];
+      }
+    rel[row] = cn_smallest_eig(a);
+  }
+  return 0;
+}
+"""
+
+
+#: Optimisation level of the chain's joint-space statics: -O2 compiles its generated code in about
+#: two thirds of -O3's time and runs it as fast.
+_JOINT_OPT_LEVEL = 2
+#: Most joints of a chain whose statics ``Evaluator.AUTO`` compiles (the generated sweeps grow as
+#: the square of the joints; longer chains run in the virtual machine unless ``COMPILED`` is asked).
+AUTO_COMPILE_MAX_JOINTS = 16
+#: Rows per thread below which the chain's Newton loop runs on the calling thread only.
+_MIN_ROWS_PER_THREAD = 32
+
+
+@dataclass(frozen=True, eq=False)
+class ChainNewton:
+    """The compiled Newton loop of a chain model's forward statics (:func:`compiled_joint_statics`)."""
+
+    model: BackboneModel
+    library: Any
+    fn: Any
+
+    def __call__(self, x: np.ndarray, params: np.ndarray, scale: np.ndarray, stiffness_isqrt: np.ndarray, max_iter: int,
+                 tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+        """Run Newton on every row of ``x`` (k, nq + n + 13), updating its coordinates in place.
+
+        Returns the residual norms (k,), ``J_theta`` at the returned points (k, nq, nq), the
+        relative stiffness (k,) and the evaluations per row (k,).
+
+        Raises
+        ------
+        numpy.linalg.LinAlgError
+            A Jacobian was singular (as ``numpy.linalg.solve`` would raise).
+        """
+        nq = self.model.nq
+        k = x.shape[0]
+        t_map, t_inv_t = _joint_maps(self.model)
+        res, jac, rel = np.empty(k), np.empty((k, nq, nq)), np.empty(k)
+        evals = np.zeros(k, dtype=np.intc)
+        consts = [np.ascontiguousarray(a, dtype=np.float64) for a in (params, t_map, t_inv_t, scale, stiffness_isqrt)]
+        ptr = ctypes.c_void_p
+        status = []
+
+        def call(i0: int, i1: int) -> None:
+            status.append(self.fn(ptr(x.ctypes.data), *(ptr(a.ctypes.data) for a in consts), ctypes.c_long(i0), ctypes.c_long(i1),
+                                  ctypes.c_int(max_iter), ctypes.c_double(tol), ptr(res.ctypes.data), ptr(jac.ctypes.data),
+                                  ptr(rel.ctypes.data), ptr(evals.ctypes.data)))  # fmt: skip
+
+        threads = min(thread_count(), max(1, k // _MIN_ROWS_PER_THREAD))
+        if threads <= 1:
+            call(0, k)
+        else:
+            edges = np.linspace(0, k, threads + 1).astype(int)
+            with ThreadPoolExecutor(max_workers=threads) as pool:
+                list(pool.map(lambda j: call(int(edges[j]), int(edges[j + 1])), range(threads)))
+        if any(st == 1 for st in status):
+            raise np.linalg.LinAlgError("Singular matrix")
+        if any(st for st in status):
+            raise RuntimeError(f"compiled chain statics of {self.model.spec} failed")
+        return res, jac, rel, evals
+
+
+#: Per chain model: the compiled Newton loop or the reason it cannot be built.
+_JOINT_MEMO: dict[BackboneModel, Any] = register_memo({})
+
+
+def compiled_joint_statics(model: BackboneModel) -> ChainNewton:
+    """The compiled Newton loop of a chain model's forward statics (built on first use, cached on disk).
+
+    :func:`joint_statics_function` and the C driver :data:`_CHAIN_NEWTON_C` in one library.
+
+    Raises
+    ------
+    CompileError
+        The library cannot be built (remembered for the process).
+    """
+    known = _JOINT_MEMO.get(model)
+    if known is None:
+        try:
+            fn = joint_statics_function(model)
+            name = fn.name()
+            driver = _CHAIN_NEWTON_C % {"nq": model.nq, "nx": model.nq + model.n_tendons + LOAD_SIZE, "name": name, "n_arg": fn.sz_arg(),
+                                        "n_res": fn.sz_res(), "n_iw": fn.sz_iw(), "n_w": fn.sz_w()}  # fmt: skip
+            lib = compile_functions([fn], driver, name, opt_level=_JOINT_OPT_LEVEL)
+            newton = lib.symbol(f"{name}_newton")
+            newton.restype = ctypes.c_int
+            known = ChainNewton(model, lib, newton)
+        except CompileError as exc:
+            known = exc
+        _JOINT_MEMO[model] = known
+    if isinstance(known, CompileError):
+        raise CompileError(known.reason, known.command)
+    return known
+
+
+@functools.lru_cache(maxsize=32)
+def _joint_maps(model: BackboneModel) -> tuple[np.ndarray, np.ndarray]:
+    """``T`` (``theta = T q``) and ``T^-T`` of a chain model (row-vector forms: ``r_q = r_theta @ T``,
+    ``dq = dtheta @ T^-T``)."""
+    t = model.joint_matrix()
+    return t, np.linalg.inv(t).T
+
+
+@functools.lru_cache(maxsize=32)
+def _joint_elastic_hessian_function(model: BackboneModel) -> ca.Function:
+    th = ca.SX.sym("theta", 4 * model.vertebra_count)
+    p = ca.SX.sym("p", model.n_params)
+    u = model.joint_elastic_energy([tuple(th[4 * k + c] for c in range(4)) for k in range(model.vertebra_count)],
+                                   [p[i] for i in range(model.n_params)], CASADI)  # fmt: skip
+    return ca.Function("joint_elastic_hessian", [th, p], [ca.hessian(u, th)[0]])
+
+
+def _joint_relative_stiffness(model: BackboneModel, params: np.ndarray, jac_theta: np.ndarray) -> np.ndarray:
+    """:func:`relative_stiffness` from ``J_theta``: the generalised eigenvalues of ``(sym J_q, K_0)``
+    are those of ``(sym J_theta, K_theta)`` (a congruence by ``T``), ``K_theta`` the bare chain's
+    joint stiffness, diagonal for the chain (then the scaling is elementwise)."""
+    k0 = np.asarray(_joint_elastic_hessian_function(model)(np.zeros(4 * model.vertebra_count), params))
+    sym = 0.5 * (jac_theta + np.swapaxes(jac_theta, -1, -2))
+    d = np.diag(k0)
+    if np.count_nonzero(k0 - np.diag(d)) == 0 and np.all(d > 0.0):
+        s = 1.0 / np.sqrt(d)
+        return np.linalg.eigvalsh(sym * s[:, None] * s[None, :])[..., 0]
+    l_inv = np.linalg.inv(np.linalg.cholesky(k0))
+    return np.linalg.eigvalsh(l_inv @ sym @ l_inv.T)[..., 0]
+
+
+def _use_joint_statics(model: BackboneModel, evaluator: Evaluator) -> bool:
+    """Whether forward statics run in the chain's joint values, compiled: ``COMPILED`` for a chain
+    model, or ``AUTO`` when its library can be built (else the virtual machine)."""
+    if not _has_chain_structure(model) or evaluator is Evaluator.NUMPY:
+        return False
+    if evaluator is Evaluator.COMPILED:
+        compiled_joint_statics(model)  # raises without a compiler
+        return True
+    if model.vertebra_count > AUTO_COMPILE_MAX_JOINTS:
+        return False
+    try:
+        compiled_joint_statics(model)
+    except CompileError as exc:
+        level = logging.WARNING if find_compiler() is not None else logging.INFO
+        _LOG.log(level, "compiled chain statics unavailable, CasADi's virtual machine is used: %s", exc.reason)
+        return False
+    return True
+
+
 def _statics_evaluator(model: BackboneModel, evaluator: Evaluator) -> Any:
     """``(q (k, nq), params, tensions (k, n), load (13,)) -> (residual (k, nq), jacobian (k, nq, nq))``."""
     nq, n = model.nq, model.n_tendons
@@ -610,7 +1135,7 @@ def forward_statics(
     design: Design | BoundModel,
     tensions: Any,
     load: Load | None = None,
-    evaluator: Evaluator = Evaluator.NUMPY,
+    evaluator: Evaluator = Evaluator.AUTO,
     initial: Any = None,
 ) -> StaticsResult:
     """Equilibrium configuration for given tendon tensions and load (Newton's method, batched).
@@ -624,11 +1149,14 @@ def forward_statics(
     load : Load, optional
         Gravity of a carried mass and an external wrench; default none.
     evaluator : Evaluator
-        How the residual and its Jacobian are evaluated: ``NUMPY`` (default) in CasADi's virtual
-        machine (nothing to compile); ``COMPILED`` as C code of the same expressions, compiled once
-        and cached on disk (:mod:`cauto_opt.model.compile_cache`; raises
-        :class:`~cauto_opt.errors.CompileError` without a working compiler): worth it for the
-        vertebra chain's large batches; ``AUTO`` is ``NUMPY`` (no call compiles by surprise).
+        How the residual and its Jacobian are evaluated: ``NUMPY`` in CasADi's virtual machine
+        (nothing to compile); ``COMPILED`` as C code of the same expressions, compiled once and
+        cached on disk (:mod:`cauto_opt.model.compile_cache`; raises
+        :class:`~cauto_opt.errors.CompileError` without a working compiler); ``AUTO`` (default):
+        a chain model (the vertebra chain) of at most :data:`AUTO_COMPILE_MAX_JOINTS` joints
+        compiled when a C compiler works, in its joint values (:func:`joint_statics_function` and
+        a C Newton loop, a library that compiles in seconds), else the virtual machine; every other
+        model in the virtual machine (nothing compiles).
     initial : array_like, shape (..., nq), optional
         Starting coordinates of Newton's method (default: the straight pose). The same equilibrium
         is found from any start in its basin; a close start saves iterations.
@@ -652,7 +1180,9 @@ def forward_statics(
     lead = tensions.shape[:-1]
     f = tensions.reshape(-1, n)
     m = f.shape[0]
-    evaluate = _statics_evaluator(model, evaluator)
+    joint_space = _use_joint_statics(model, evaluator)
+    if not joint_space:
+        evaluate = _statics_evaluator(model, Evaluator.NUMPY if evaluator is Evaluator.AUTO else evaluator)
     params = bm.params
     lv = load.vector()
     scale = bm.stiffness_scale
@@ -662,6 +1192,8 @@ def forward_statics(
         q = np.array(np.broadcast_to(np.asarray(initial, dtype=float), lead + (nq,)), dtype=float).reshape(m, nq)
         if not np.all(np.isfinite(q)):
             raise InputError("initial", q.tolist(), f"finite coordinates, shape (..., {nq})")
+    if joint_space:  # Newton in the joint values theta = T q, in C: the same iterates (T is invertible)
+        return _joint_forward_statics(bm, q, f, lv, scale, lead)
     res_norm = np.full(m, np.inf)
     jac = np.empty((m, nq, nq))
     active = np.arange(m)
@@ -669,6 +1201,7 @@ def forward_statics(
     while active.size:  # at most _NEWTON_MAX_ITER steps, each point evaluated after its last one
         evaluations += 1
         r, j = evaluate(q[active], params, f[active], lv)
+        # r_q = T^T r_theta in joint space: the residual in the coordinates decides convergence
         res_norm[active] = np.max(np.abs(r) / scale, axis=1)
         jac[active] = j  # the Jacobian at the returned point: kept for the stability measure
         if evaluations > _NEWTON_MAX_ITER:
@@ -695,6 +1228,43 @@ def forward_statics(
         converged=converged.reshape(lead),
         iterations=iterations,
         relative_stiffness=rel_stiffness.reshape(lead),
+        joint_profile=model.joint_profile(q),
+        model=model.spec,
+    )
+
+
+def _joint_forward_statics(bm: BoundModel, q: np.ndarray, f: np.ndarray, lv: np.ndarray, scale: np.ndarray, lead: tuple[int, ...]) -> StaticsResult:
+    """:func:`forward_statics` of a chain model by its compiled Newton loop (:class:`ChainNewton`)."""
+    model, params = bm.model, bm.params
+    nq, n, m = model.nq, model.n_tendons, q.shape[0]
+    newton = compiled_joint_statics(model)
+    k0 = np.asarray(_joint_elastic_hessian_function(model)(np.zeros(nq), params))
+    d = np.diag(k0).copy()
+    diagonal = np.count_nonzero(k0 - np.diag(d)) == 0 and bool(np.all(d > 0.0))
+    x = np.ascontiguousarray(np.concatenate([q, f, np.broadcast_to(lv, (m, LOAD_SIZE))], axis=1))
+    res_norm, jac, rel, evals = newton(x, params, scale, 1.0 / np.sqrt(d) if diagonal else np.ones(nq), _NEWTON_MAX_ITER, _NEWTON_TOL)
+    if not diagonal:
+        rel = _joint_relative_stiffness(model, params, jac)
+    q = x[:, :nq].reshape(lead + (nq,))
+    fk = _compiled_fk(model)  # compiled already where the statics are
+    if fk is not None:
+        flat = np.ascontiguousarray(q.reshape(-1, nq))
+        transform, lengths = np.empty((m, 4, 4)), np.empty((m, n))
+        fk(flat, params, transform, lengths)
+    else:
+        t_flat, l_flat = model_functions(model).fk_flat(q.reshape(-1, nq).T, params)
+        transform, lengths = np.asarray(t_flat).T, np.asarray(l_flat).T
+    b = model.bending_coordinates_from_coordinates(q)
+    return StaticsResult(
+        configuration=configuration_from_bending_coordinates(b),
+        bending_coordinates=b,
+        coordinates=q,
+        transform=transform.reshape(lead + (4, 4)),
+        tendon_lengths=lengths.reshape(lead + (n,)),
+        residual_norm=res_norm.reshape(lead),
+        converged=(res_norm <= 1e3 * _NEWTON_TOL).reshape(lead),
+        iterations=int(min(int(evals.max()) if m else 0, _NEWTON_MAX_ITER)),
+        relative_stiffness=rel.reshape(lead),
         joint_profile=model.joint_profile(q),
         model=model.spec,
     )

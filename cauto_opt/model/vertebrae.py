@@ -155,10 +155,14 @@ class Vertebrae(BackboneModel):
         return Kinematics(rotation=rot, translation=pos, tendon_lengths=tuple(lengths), disk_positions=tuple(disks))
 
     def elastic_energy(self, q: Sequence[Any], p: Any, ops: Ops = NUMPY) -> Any:
+        return self.joint_elastic_energy(self.joints(q), p, ops)
+
+    def joint_elastic_energy(self, joints: Sequence[tuple[Any, Any, Any, Any]], p: Any, ops: Ops = NUMPY) -> Any:
+        """:meth:`elastic_energy` from the joint values ``(v_x, v_y, s, tau)`` of joints 1..N."""
         par = self.split_parameters(p, self.n_tendons)
         n = self.vertebra_count
         energy = 0.0
-        for vx, vy, s, tau in self.joints(q):
+        for vx, vy, s, tau in joints:
             energy = energy + par["kb"] * (vx * vx + vy * vy) + par["kc"] * s * s + par["kt"] * tau * tau
         return 0.5 * n * energy
 

@@ -26,7 +26,6 @@ from __future__ import annotations
 import ctypes
 import functools
 import logging
-import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,9 +33,9 @@ from pathlib import Path
 import numpy as np
 
 from cauto_opt.analysis.wrench import certificate, exact_lp, structure
-from cauto_opt.errors import CompileError, InputError
+from cauto_opt.errors import CompileError
 from cauto_opt.model.backbone import BackboneModel
-from cauto_opt.model.compile_cache import CompiledLibrary, compile_functions
+from cauto_opt.model.compile_cache import MAX_THREADS, THREADS_ENV, CompiledLibrary, compile_functions, thread_count  # noqa: F401 (the thread settings live there)
 from cauto_opt.model.statics import LOAD_SIZE, casadi_statics
 
 __all__ = ["FLAG_CLOSURE", "FLAG_CONVERGED", "FLAG_FALLBACK", "FLAG_NEEDS_LP", "FLAG_NOT_HELD", "SOURCES", "Kernel", "kernel_for", "thread_count"]
@@ -53,8 +52,6 @@ FLAG_NOT_HELD = 16
 #: Tension sources of the nominal loop, by code (fixed_point.c: SRC_*).
 SOURCES = ("closed_form", "exact_qp", "none")
 
-THREADS_ENV = "CAUTO_OPT_THREADS"
-MAX_THREADS = 8
 #: Rows per thread below which a batch runs on the calling thread only.
 MIN_ROWS_PER_THREAD = 256
 
@@ -66,24 +63,6 @@ _VERTEX_OUT = ("a", "m0", "rows", "low", "high", "rho", "t", "fpred", "qpred", "
 def _ptr(a: np.ndarray) -> ctypes.c_void_p:
     """The address of a C-contiguous array's data (``ndarray.ctypes.data_as`` costs ~10 us a call)."""
     return ctypes.c_void_p(a.ctypes.data)
-
-
-def thread_count() -> int:
-    """Threads for the compiled loops: ``$CAUTO_OPT_THREADS``, else the usable CPUs (at most MAX_THREADS)."""
-    raw = os.environ.get(THREADS_ENV)
-    if raw:
-        try:
-            n = int(raw)
-        except ValueError:
-            n = 0
-        if n < 1:
-            raise InputError(THREADS_ENV, raw, "a whole number of threads >= 1")
-        return n
-    try:
-        cpus = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        cpus = os.cpu_count() or 1
-    return max(1, min(cpus, MAX_THREADS))
 
 
 def _defines(model: BackboneModel, names: tuple[str, str, str], work: tuple[int, int, int, int]) -> str:

@@ -1,0 +1,80 @@
+"""The vertebra chain's statics by sweeps along the chain and its compiled Newton loop.
+
+Reference: the expanded statics (:func:`statics_expressions` residual, :func:`statics_jacobian`),
+which differentiate the whole chain by automatic differentiation; the structured forms must give
+the same numbers to round-off. Seeded random poses, tensions and loads; each case prints its input.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from cauto_opt.model.backbone import backbone_model_for
+from cauto_opt.model.compile_cache import find_compiler
+from cauto_opt.model.design import PRESETS
+from cauto_opt.model.kinematics import Evaluator
+from cauto_opt.model.statics import (
+    LOAD_SIZE,
+    Load,
+    chain_statics_expressions,
+    forward_statics,
+    statics_expressions,
+    statics_jacobian,
+)
+
+
+def _expanded_and_structured(model):
+    q = ca.SX.sym("q", model.nq)
+    p = ca.SX.sym("p", model.n_params)
+    f = ca.SX.sym("f", model.n_tendons)
+    w = ca.SX.sym("w", LOAD_SIZE)
+    e = statics_expressions(model, q, p, f, w)
+    ref = ca.Function("ref", [q, p, f, w], [e["residual"], statics_jacobian(q, w, e, model, p, f)])
+    r, j = chain_statics_expressions(model, q, p, f, w)
+    return ref, ca.Function("chain", [q, p, f, w], [r, j])
+
+
+@pytest.mark.parametrize(("count", "mass"), [(1, 0.01), (3, 0.0), (8, 0.02)])
+def test_chain_sweeps_equal_the_expanded_statics(count: int, mass: float) -> None:
+    design = PRESETS["larmbot"].replace(backbone_model="vertebrae", vertebra_count=count, vertebra_mass_kg=mass)
+    model = backbone_model_for(design)
+    ref, chain = _expanded_and_structured(model)
+    rng = np.random.default_rng(4100 + count)
+    p = model.parameter_vector(design)
+    for _ in range(4):
+        q = rng.normal(0.0, 0.08, model.nq)
+        f = rng.uniform(0.0, 12.0, model.n_tendons)
+        w = np.concatenate([[rng.uniform(0, 2)], rng.normal(0, 0.03, 3), rng.normal(0, 6, 3), rng.normal(0, 2, 3), rng.normal(0, 0.3, 3)])
+        print("q", q.tolist(), "f", f.tolist(), "load", w.tolist())
+        r0, j0 = (np.asarray(x) for x in ref(q, p, f, w))
+        r1, j1 = (np.asarray(x) for x in chain(q, p, f, w))
+        np.testing.assert_allclose(r1, r0, rtol=0.0, atol=1e-12 * np.abs(r0).max())
+        np.testing.assert_allclose(j1, j0, rtol=0.0, atol=1e-12 * np.abs(j0).max())
+
+
+@pytest.mark.skipif(find_compiler() is None, reason="no C compiler on this machine")
+def test_compiled_chain_newton_equals_the_virtual_machine() -> None:
+    """Default forward statics of the chain (compiled Newton in the joint values) against the
+    batched numpy Newton loop in CasADi's virtual machine: same iterations, coordinates, poses,
+    tendon lengths and relative stiffness (its eigenvalue by tridiagonalisation and bisection
+    against numpy's eigvalsh)."""
+    design = PRESETS["larmbot"].replace(backbone_model="vertebrae", vertebra_count=4)
+    rng = np.random.default_rng(4207)
+    tensions = rng.uniform(design.tension_min_N, 12.0, (70, design.n_tendons))
+    wrench = rng.normal(0.0, 1.0, 6) * [2, 2, 2, 0.2, 0.2, 0.1]
+    print("tensions", tensions[:3].tolist(), "wrench", wrench.tolist())
+    load = Load.from_design(design, payload_kg=0.4, wrench=wrench)
+    fast = forward_statics(design, tensions, load)
+    ref = forward_statics(design, tensions, load, Evaluator.NUMPY)
+    assert np.all(ref.converged) and np.all(fast.converged)
+    assert fast.iterations == ref.iterations
+    np.testing.assert_allclose(fast.coordinates, ref.coordinates, rtol=0.0, atol=1e-13)
+    np.testing.assert_allclose(fast.transform, ref.transform, rtol=0.0, atol=1e-14)
+    np.testing.assert_allclose(fast.tendon_lengths, ref.tendon_lengths, rtol=0.0, atol=1e-14)
+    np.testing.assert_allclose(fast.relative_stiffness, ref.relative_stiffness, rtol=0.0, atol=1e-12)
+    np.testing.assert_allclose(fast.residual_norm, ref.residual_norm, rtol=0.0, atol=1e-13)
+    one = forward_statics(design, tensions[5], load)
+    np.testing.assert_allclose(one.coordinates, fast.coordinates[5], rtol=0.0, atol=1e-15)
+    assert forward_statics(design, tensions[:0], load).coordinates.shape == (0, design.vertebra_count * 4)
