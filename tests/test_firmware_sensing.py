@@ -214,3 +214,24 @@ def test_cosim_pipe_protocol_as_documented(sim, tmp_path):
     assert ["D13", "1"] in [p[2:] for p in pins]  # the LED: session open
     cycles = [int(line.split()[1]) for line in out if line.split()[0] in ("PIN", "TX", "DONE")]
     assert cycles == sorted(cycles)  # events in time order
+
+
+def test_pty_board_with_devices_streams_samples(sim, tmp_path):
+    """The real-time harness (the pty `stream --port sim` talks to) attaches the same devices:
+    the handshake names them and D lines with their registers arrive between the replies."""
+    import time
+
+    from tests.firmware_harness.hil import Host
+
+    dev = SimDevices(imu=True, ina=True, imu_raw=IMU, ina_raw=INA)
+    with simulator.SimulatedBoard(sim.harness, sim.hex_path, tmp_path / "pty.log", devices=dev) as board:
+        host = Host(board.pty, timeout_s=10.0)
+        try:
+            host.handshake(LIMITS, sensors="imu+ina")
+            time.sleep(0.3)
+            assert host.pulses([1500, 1500, 1500, 1500]).startswith("A 5*")
+        finally:
+            host.close()
+        board.terminate()
+    samples = [protocol.parse_board_line(raw) for raw in host.samples]
+    assert samples and all(s.imu_raw == IMU and s.ina_raw == INA for s in samples)
