@@ -387,3 +387,26 @@ def test_calibrate_reads_a_recording_and_carries_its_provenance(calibration_reco
     assert "firmware cauto-fw 3.0 (test)" in d.sources["calibration_inputs"]
     for name, truth in HIDDEN.items():
         assert getattr(d, name) == pytest.approx(truth, rel=0.10), name
+
+
+def test_header_notes_name_the_design_and_the_plant(design, tmp_path):
+    from cauto_opt.drive.record import design_sha256
+
+    t = np.arange(0.0, 2.0, 1.0 / RATE_HZ)
+    ours = design_sha256(design)
+    same = [*HEADER[:1], f"# design_sha256: {ours}", *HEADER[2:], f"# plant_design_sha256: {ours}"]
+    res = analyse_recording(design, write_recording(tmp_path / "same.csv", t, _closed_form(t, 5.0, 0.0), header=same), model=False, twin=False)
+    assert res.notes == ("co-simulated recording, the plant is the design the predictions use",)
+    other = [*HEADER[:1], "# design_sha256: 99aa", *HEADER[2:], "# plant_design_sha256: 77bb"]
+    res = analyse_recording(design, write_recording(tmp_path / "other.csv", t, _closed_form(t, 5.0, 0.0), header=other), model=False, twin=False)
+    assert any("host planned with design 99aa" in n for n in res.notes)
+    assert any("plant was another design (77bb" in n for n in res.notes)
+
+
+def test_tilt_at_rest_is_noted(design, tmp_path):
+    """An IMU that reads 2 deg of pitch before the motion (mounting or accelerometer bias) is named."""
+    t = np.arange(0.0, 3.0, 1.0 / RATE_HZ)
+    sig = _closed_form(t, 0.0, 0.0)
+    sig["pitch_deg"] = sig["pitch_deg"] + 2.0
+    res = analyse_recording(design, write_recording(tmp_path / "tilt.csv", t, sig), model=False, twin=False)
+    assert any("theta = 2 deg at rest before the motion" in n for n in res.notes)

@@ -282,13 +282,17 @@ def _endpoint_mm(design: Design, bend: np.ndarray) -> np.ndarray:
     return 1e3 * np.asarray(position_from_configuration(design, q))
 
 
-def _dphi_reference(t: np.ndarray, dphi: np.ndarray, gyro: np.ndarray) -> float:
-    """Delta-phi at rest before the motion: the median over the first samples while the gyro stays below
-    :data:`REST_GYRO_RAD_S` (at most :data:`DPHI_REFERENCE_S`); the first sample when it moves at once."""
+def _rest_end(t: np.ndarray, gyro: np.ndarray) -> int:
+    """Samples at rest before the motion: while the gyro stays below :data:`REST_GYRO_RAD_S`, at most
+    :data:`DPHI_REFERENCE_S` (0 when it moves at once)."""
     moving = np.flatnonzero(np.linalg.norm(gyro, axis=1) > REST_GYRO_RAD_S)
     end = int(moving[0]) if moving.size else t.size
-    end = min(end, int(np.searchsorted(t, t[0] + DPHI_REFERENCE_S, side="right")))
-    return float(np.median(dphi[: max(end, 1)]))
+    return min(end, int(np.searchsorted(t, t[0] + DPHI_REFERENCE_S, side="right")))
+
+
+def _dphi_reference(t: np.ndarray, dphi: np.ndarray, gyro: np.ndarray) -> float:
+    """Delta-phi at rest before the motion (:func:`_rest_end`); the first sample when it moves at once."""
+    return float(np.median(dphi[: max(_rest_end(t, gyro), 1)]))
 
 
 def _series(label: str, design: Design, t: np.ndarray, rot: np.ndarray, gyro: np.ndarray, flt: DerivativeFilter,
@@ -420,14 +424,37 @@ def _twin_power(design: Design, res: Any, t: np.ndarray) -> np.ndarray:
 
 
 def _design_notes(design: Design, log: CalibrationLog) -> list[str]:
+    """Caveats of the header: a plain log, a recording made with another design, the plant of a co-simulation."""
+    from cauto_opt.drive.record import design_sha256
+
     notes = []
     prov = log.provenance_dict()
     if not log.is_recording:
         notes.append("the file has no '# cauto-opt recording' header: a plain calibration log, no provenance")
-    if prov.get("plant_design_sha256"):
-        notes.append("co-simulated recording: the plant was the design of hash "
-                     f"{prov['plant_design_sha256'].strip()[:12]}..., which the predictions do not know")  # fmt: skip
+    ours = design_sha256(design)
+    host = prov.get("design_sha256", "").strip()
+    if host and host != ours:
+        notes.append(f"the recording's host planned with design {host[:12]}..., the predictions use {design.name} "
+                     f"({ours[:12]}...)")  # fmt: skip
+    plant = prov.get("plant_design_sha256", "").strip()
+    if plant:
+        notes.append("co-simulated recording, the plant is the design the predictions use" if plant == ours else
+                     f"co-simulated recording: the plant was another design ({plant[:12]}...) than the predictions' "
+                     f"{design.name} ({ours[:12]}...)")  # fmt: skip
     return notes
+
+
+def _rest_notes(log: CalibrationLog) -> list[str]:
+    """The bending the IMU reads at rest before the motion (IMU mounting or accelerometer bias), when above 0.5 deg."""
+    t, _ = _clock(log)
+    end = _rest_end(t, log.gyro_rad_s)
+    if end < 2:
+        return []
+    theta0 = float(np.degrees(np.median(bending_from_rotations(rotations_zyx(log.imu_rad[:end]))[:, 0])))
+    if theta0 <= 0.5:
+        return []
+    return [f"the IMU reads theta = {theta0:.3g} deg at rest before the motion (the model and the twin start at their "
+            "own rest pose): IMU mounting, or accelerometer bias taken as tilt by the host's fusion"]  # fmt: skip
 
 
 def analyse_log(design: Design, log: CalibrationLog, flt: DerivativeFilter | None = None, model: bool = True,
@@ -443,7 +470,7 @@ def analyse_log(design: Design, log: CalibrationLog, flt: DerivativeFilter | Non
     dt = float(t[1] - t[0])
     mod = model_series(design, log, t, t_raw, flt) if model else None
     tw = twin_series(design, log, t, t_raw, flt) if twin else None
-    notes = _design_notes(design, log)
+    notes = _design_notes(design, log) + _rest_notes(log)
     if rec.power_W is None:
         notes.append("no power in the recording (no power_W, bus_V or current_A values): Fig. 12 is empty")
     sens = []
