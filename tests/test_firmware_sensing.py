@@ -235,3 +235,20 @@ def test_pty_board_with_devices_streams_samples(sim, tmp_path):
         board.terminate()
     samples = [protocol.parse_board_line(raw) for raw in host.samples]
     assert samples and all(s.imu_raw == IMU and s.ina_raw == INA for s in samples)
+
+
+def _scl_low_pulses(log) -> int:
+    return sum(1 for _, v in log.edges["SCL"] if v == 0)
+
+
+def test_bus_clear_clocks_scl_nine_times_on_a_stuck_bus_only(sim, tmp_path):
+    """At boot the firmware clears the bus (I2C bus clear: up to nine SCL pulses while SDA is
+    low, then a STOP); with SDA released (pulled up) it sends no clock pulse, with SDA held low
+    nine, once per clear (at boot, then once per timed-out probe: WHO_AM_I, the INA219's write)."""
+    for stuck, name in ((False, "free.log"), (True, "stuck.log")):
+        host = _host(sim, tmp_path, SimDevices(imu=True, ina=True, stuck_bus=stuck), name)
+        host.board.close()
+        log = parse_log(tmp_path / name)
+        pulses = _scl_low_pulses(log)
+        # the STOP of each clear pulls SDA, not SCL: SCL pulses only while SDA is low
+        assert pulses == (3 * 9 if stuck else 0), pulses

@@ -49,7 +49,7 @@ class Line:
 
 @dataclass
 class Log:
-    edges: dict[str, list[tuple[int, int]]] = field(default_factory=lambda: {p: [] for p in (*SERVO_PINS, LED_PIN)})
+    edges: dict[str, list[tuple[int, int]]] = field(default_factory=lambda: {p: [] for p in (*SERVO_PINS, LED_PIN, "SCL")})
     rx: list[Line] = field(default_factory=list)
     tx: list[Line] = field(default_factory=list)
     resets: list[int] = field(default_factory=list)

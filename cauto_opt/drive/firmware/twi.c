@@ -1,7 +1,8 @@
 /* I2C master, polled. The main loop calls it; the servo timer's interrupt (and the UART's) keep
  * running during a transfer, so a transfer never delays a servo edge. Every wait for TWINT (and
- * for the stop condition) ends after TWI_TIMEOUT_US: then the TWI is switched off and on again
- * (which releases SDA and SCL) and the transfer reports TWI_TIMEOUT.
+ * for the stop condition) ends after TWI_TIMEOUT_US: then the TWI is switched off (which releases
+ * SDA and SCL), the bus is cleared (clear_bus) and the TWI switched on again, and the transfer
+ * reports TWI_TIMEOUT.
  *
  * Status codes per the ATmega328P datasheet (22.7). After SLA+W the hardware answers 0x18 / 0x20;
  * simavr 1.6 answers 0x28 / 0x30 there, which are accepted as the same (they cannot occur on the
@@ -32,9 +33,37 @@
 
 uint8_t twi_timeouts;
 
+#define SDA (1 << PC4)
+#define SCL (1 << PC5)
+
+/* With the TWI off: a device left in the middle of a read (the board was reset during a transfer)
+ * holds SDA low until it has clocked out its byte. Up to nine SCL pulses (open drain: pulled low
+ * or released to the pull-up, 5 us each phase) let it finish, then a STOP frees the bus (the
+ * usual I2C bus clear; at most about 100 us). */
+static void clear_bus(void)
+{
+    TWCR = 0;
+    DDRC &= (uint8_t)~(SDA | SCL);
+    PORTC |= SDA | SCL;
+    for (uint8_t i = 0; i < 9 && !(PINC & SDA); i++) {
+        PORTC &= (uint8_t)~SCL;
+        DDRC |= SCL;
+        clock_wait_us(5);
+        DDRC &= (uint8_t)~SCL;
+        PORTC |= SCL;
+        clock_wait_us(5);
+    }
+    PORTC &= (uint8_t)~SDA; /* STOP: SDA low, then released while SCL is high */
+    DDRC |= SDA;
+    clock_wait_us(5);
+    DDRC &= (uint8_t)~SDA;
+    PORTC |= SDA;
+    clock_wait_us(5);
+}
+
 void twi_init(void)
 {
-    PORTC |= (1 << PC4) | (1 << PC5); /* internal pull-ups in addition to the modules' */
+    clear_bus();                      /* leaves the internal pull-ups on, besides the modules' */
     TWSR = 0;                         /* prescaler 1 */
     TWBR = (uint8_t)TWBR_VALUE;
     TWCR = (1 << TWEN);
@@ -42,7 +71,7 @@ void twi_init(void)
 
 static uint8_t reset_bus(void)
 {
-    TWCR = 0; /* releases SDA and SCL */
+    clear_bus(); /* the TWI off releases SDA and SCL; then the bus clear */
     TWCR = (1 << TWEN);
     twi_timeouts++;
     return TWI_TIMEOUT;

@@ -26,7 +26,8 @@
  * an Arduino); SIGTERM or SIGINT ends the run.
  *
  * LOG has one event per line, times in CPU cycles at 16 MHz since the start (resets included):
- *   <cycle> PIN <D4|D5|D6|D7|D13> <0|1>   output level of a servo pin or the LED
+ *   <cycle> PIN <D4|D5|D6|D7|D13|SCL> <0|1> output level of a servo pin, the LED or SCL (A5, as
+ *                                          GPIO: the firmware's I2C bus clear)
  *   <cycle> RX <first_cycle> <text>        host line pushed into the UART (cycle of its newline);
  *                                          bytes outside printable ASCII and backslash as \xHH
  *   <cycle> TX <first_cycle> <text>        line written by the firmware (cycle of its newline)
@@ -72,9 +73,11 @@ struct pin {
     int bit;
     const char *name;
     int level;
+    int log_only; /* not among the co-simulation's PIN events */
 };
 static struct pin pins[] = {
-    {'D', 4, "D4", 0}, {'D', 5, "D5", 0}, {'D', 6, "D6", 0}, {'D', 7, "D7", 0}, {'B', 5, "D13", 0},
+    {'D', 4, "D4", 0, 0}, {'D', 5, "D5", 0, 0}, {'D', 6, "D6", 0, 0}, {'D', 7, "D7", 0, 0}, {'B', 5, "D13", 0, 0},
+    {'C', 5, "SCL", 1, 1}, /* driven low by the firmware's bus clear (the TWI itself is not modelled at pin level) */
 };
 #define NPINS (sizeof pins / sizeof pins[0])
 
@@ -229,6 +232,26 @@ static avr_cycle_count_t unraise_twint(avr_t *a, avr_cycle_count_t when, void *p
     return 0;
 }
 
+/* Port C inputs driven from outside (HX711 DOUT on PC0..3, SDA/SCL on PC4/5): registered as
+ * simavr's "external" pin values, so that they win over the internal pull-ups whenever the
+ * firmware writes PORTC or DDRC (simavr re-raises an input pin with its pull-up then). */
+static uint8_t ext_c_value;
+
+static void drive_c(int bit, int level)
+{
+    ext_c_value = (uint8_t)(level ? ext_c_value | (1u << bit) : ext_c_value & ~(1u << bit));
+    avr_ioport_external_t e = {.name = 'C', .mask = 0x3F, .value = ext_c_value};
+    avr_ioctl(avr, AVR_IOCTL_IOPORT_SET_EXTERNAL('C'), &e);
+    avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('C'), bit), level ? 1 : 0);
+}
+
+/* The bus lines as the firmware's GPIO reads them: pulled up, SDA low while stuck. */
+static void bus_lines(void)
+{
+    drive_c(4, !stuck_bus);
+    drive_c(5, 1);
+}
+
 static void twi_status(struct avr_irq_t *irq, uint32_t value, void *param)
 {
     (void)irq;
@@ -250,13 +273,12 @@ struct hx711 {
     uint32_t data;
     int sck;
     uint64_t sck_rise;
-    avr_irq_t *dout;
 };
 static struct hx711 cells[NLC_MAX];
 
 static void lc_dout(struct hx711 *c, int level)
 {
-    avr_raise_irq(c->dout, level);
+    drive_c(c->index, level);
 }
 
 static avr_cycle_count_t lc_convert(avr_t *a, avr_cycle_count_t when, void *param)
@@ -323,7 +345,6 @@ static void devices_attach(void)
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_STATUS), twi_status, NULL);
     for (int i = 0; i < NLC_MAX; i++) {
         cells[i].index = i;
-        cells[i].dout = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('C'), i);
         if (i < n_lc)
             avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('B'), i), lc_sck, &cells[i]);
     }
@@ -333,6 +354,7 @@ static void devices_attach(void)
  * devices' view of the bus, not their registers; a power cycle is not modelled). */
 static void devices_power_up(int registers)
 {
+    bus_lines();
     if (registers) {
         mpu_reset();
         ina_reset();
@@ -400,7 +422,7 @@ static void pin_changed(struct avr_irq_t *irq, uint32_t value, void *param)
         return;
     p->level = v;
     fprintf(logf, "%llu PIN %s %d\n", (unsigned long long)now_cycle(), p->name, v);
-    if (cosim)
+    if (cosim && !p->log_only)
         printf("PIN %llu %s %d\n", (unsigned long long)now_cycle(), p->name, v);
 }
 
@@ -482,7 +504,7 @@ static void do_reset(void)
     uint64_t c = now_cycle();
     fprintf(logf, "%llu RESET\n", (unsigned long long)c);
     for (size_t i = 0; i < NPINS; i++) {
-        if (pins[i].level) { /* pins become inputs: the pulse ends */
+        if (pins[i].level && !pins[i].log_only) { /* pins become inputs: the pulse ends */
             pins[i].level = 0;
             fprintf(logf, "%llu PIN %s 0\n", (unsigned long long)c, pins[i].name);
         }
@@ -743,6 +765,7 @@ static int run_cosim(avr_irq_t *uart_in)
                 lc_raw[i] = (int32_t)v[i];
         } else if (!strcmp(buf, "SET STUCK 1") || !strcmp(buf, "SET STUCK 0")) {
             stuck_bus = buf[10] == '1';
+            bus_lines();
         } else if (!strcmp(buf, "RESET")) {
             do_reset();
             avr_cycle_timer_register(avr, SLICE, slice_timer, NULL);
