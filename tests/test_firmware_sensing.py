@@ -252,3 +252,41 @@ def test_bus_clear_clocks_scl_nine_times_on_a_stuck_bus_only(sim, tmp_path):
         pulses = _scl_low_pulses(log)
         # the STOP of each clear pulls SDA, not SCL: SCL pulses only while SDA is low
         assert pulses == (3 * 9 if stuck else 0), pulses
+
+
+def test_silent_loadcell_sends_dashes_after_200_ms(sim, tmp_path):
+    """A load cell that stops converting keeps its last value for LOADCELL_SILENT_MS (200 ms,
+    config.h), then the board sends '-' for it; the other fields go on."""
+    host = _host(sim, tmp_path, SimDevices(imu=True, loadcells=2, imu_raw=IMU, loadcell_raw=(11, 22)))
+    try:
+        ack = host.handshake(LIMITS)
+        host.run(50_000)
+        host.board.set_loadcell_rate(0)
+        n = len(host.samples)
+        host.run(300_000)
+        host.board.set_loadcell_rate(80)
+        host.run(50_000)
+    finally:
+        host.board.close()
+    samples = host.parsed_samples(ack.sensors)
+    silent = [s.loadcell_raw for s in samples[n:n + 30]]
+    held = [r for r in silent if r == (11, 22)]
+    assert 17 <= len(held) <= 21 and silent[len(held):] == [(None, None)] * (30 - len(held))  # 200 ms at 100 Hz
+    assert all(s.imu_raw == IMU for s in samples) and samples[-1].loadcell_raw == (11, 22)
+
+
+def test_reset_ends_the_samples_and_a_new_session_counts_from_0(sim, tmp_path):
+    host = _host(sim, tmp_path, SimDevices(ina=True, ina_raw=INA))
+    try:
+        host.handshake(LIMITS)
+        host.run(50_000)
+        before = len(host.samples)
+        host.board.reset()
+        host.run(BOOT_US)
+        assert len(host.samples) == before  # a fresh board: no session, no samples
+        ack = host.handshake(LIMITS)
+        host.run(30_000)
+    finally:
+        host.board.close()
+    assert ack.sensors.token() == "ina"
+    assert [s.counter for s in host.parsed_samples()[before:]][:3] == [0, 1, 2]

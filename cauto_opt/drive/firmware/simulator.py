@@ -325,6 +325,10 @@ class CosimBoard:
         """The load cells' next conversions (signed 24-bit counts)."""
         self._send("SET LC " + " ".join(str(int(v)) for v in raw))
 
+    def set_loadcell_rate(self, sps: float) -> None:
+        """The load cells' conversion rate from now on [1/s] (0: silent, no more conversions)."""
+        self._send(f"SET LCSPS {float(sps):g}")
+
     def set_stuck_bus(self, stuck: bool) -> None:
         """Hold SDA low from now on (True: no START completes) or release it."""
         self._send(f"SET STUCK {1 if stuck else 0}")

@@ -16,7 +16,8 @@
  *
  * --cosim: no pty and no pacing; the simulation runs in lockstep with commands on stdin and its
  * events on stdout (docs/protocol.md, "Co-simulation harness"):
- *   in:  SET IMU ax ay az gx gy gz | SET INA bus cur pwr | SET LC c1 .. cN | SET STUCK 0|1 |
+ *   in:  SET IMU ax ay az gx gy gz | SET INA bus cur pwr | SET LC c1 .. cN | SET LCSPS r |
+ *        SET STUCK 0|1 |
  *        RX <text> | STEP <us> | RESET | QUIT
  *   out: READY <cycle> once; per STEP: PIN <cycle> <name> <0|1>, TX <cycle> <text>, then DONE <cycle>
  *
@@ -237,12 +238,18 @@ static avr_cycle_count_t unraise_twint(avr_t *a, avr_cycle_count_t when, void *p
  * firmware writes PORTC or DDRC (simavr re-raises an input pin with its pull-up then). */
 static uint8_t ext_c_value;
 
+static int forcing; /* pin_changed: take the level without logging an edge */
+
 static void drive_c(int bit, int level)
 {
     ext_c_value = (uint8_t)(level ? ext_c_value | (1u << bit) : ext_c_value & ~(1u << bit));
     avr_ioport_external_t e = {.name = 'C', .mask = 0x3F, .value = ext_c_value};
     avr_ioctl(avr, AVR_IOCTL_IOPORT_SET_EXTERNAL('C'), &e);
-    avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('C'), bit), level ? 1 : 0);
+    avr_irq_t *irq = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('C'), bit);
+    if (forcing) /* after a reset the PIN register is cleared but the irq keeps its old value: an
+                    irq raised to the value it has does not notify, so go through the other one */
+        avr_raise_irq(irq, level ? 0 : 1);
+    avr_raise_irq(irq, level ? 1 : 0);
 }
 
 /* The bus lines as the firmware's GPIO reads them: pulled up, SDA low while stuck. */
@@ -285,6 +292,8 @@ static avr_cycle_count_t lc_convert(avr_t *a, avr_cycle_count_t when, void *para
 {
     (void)a;
     struct hx711 *c = param;
+    if (lc_sps <= 0) /* silent (SET LCSPS 0): no conversion, look again in 1 ms */
+        return when + FREQ / 1000;
     if (c->bits == 0) { /* not being read: the new conversion replaces the old one */
         c->data = (uint32_t)lc_raw[c->index] & 0xFFFFFFu;
         c->ready = 1;
@@ -292,6 +301,7 @@ static avr_cycle_count_t lc_convert(avr_t *a, avr_cycle_count_t when, void *para
     }
     return when + (avr_cycle_count_t)(FREQ / lc_sps);
 }
+
 
 static void lc_sck(struct avr_irq_t *irq, uint32_t value, void *param)
 {
@@ -354,6 +364,7 @@ static void devices_attach(void)
  * devices' view of the bus, not their registers; a power cycle is not modelled). */
 static void devices_power_up(int registers)
 {
+    forcing = 1;
     bus_lines();
     if (registers) {
         mpu_reset();
@@ -365,8 +376,9 @@ static void devices_power_up(int registers)
         c->ready = c->bits = c->sck = 0;
         lc_dout(c, 1); /* converting (fitted) or the pull-up of an open input (absent) */
         if (i < n_lc)
-            avr_cycle_timer_register(avr, (avr_cycle_count_t)(FREQ / lc_sps), lc_convert, c);
+            avr_cycle_timer_register(avr, (avr_cycle_count_t)(FREQ / (lc_sps > 0 ? lc_sps : 80.0)), lc_convert, c);
     }
+    forcing = 0;
 }
 
 static int parse_ints(const char *s, long *out, int n)
@@ -418,8 +430,10 @@ static void pin_changed(struct avr_irq_t *irq, uint32_t value, void *param)
     (void)irq;
     struct pin *p = param;
     int v = value ? 1 : 0;
-    if (v == p->level)
+    if (v == p->level || (forcing && p->log_only)) {
+        p->level = v;
         return;
+    }
     p->level = v;
     fprintf(logf, "%llu PIN %s %d\n", (unsigned long long)now_cycle(), p->name, v);
     if (cosim && !p->log_only)
@@ -763,6 +777,8 @@ static int run_cosim(avr_irq_t *uart_in)
             int k = parse_ints(buf + 7, v, NLC_MAX);
             for (int i = 0; i < k; i++)
                 lc_raw[i] = (int32_t)v[i];
+        } else if (!strncmp(buf, "SET LCSPS ", 10) && atof(buf + 10) >= 0) {
+            lc_sps = atof(buf + 10);
         } else if (!strcmp(buf, "SET STUCK 1") || !strcmp(buf, "SET STUCK 0")) {
             stuck_bus = buf[10] == '1';
             bus_lines();
