@@ -78,3 +78,63 @@ def test_compiled_chain_newton_equals_the_virtual_machine() -> None:
     one = forward_statics(design, tensions[5], load)
     np.testing.assert_allclose(one.coordinates, fast.coordinates[5], rtol=0.0, atol=1e-15)
     assert forward_statics(design, tensions[:0], load).coordinates.shape == (0, design.vertebra_count * 4)
+
+
+@pytest.mark.parametrize("count", [2, 5])
+def test_chain_structure_equals_the_expanded_structure(count: int) -> None:
+    """The wrench analysis's structure of the chain (A_full, J_pose, elastic and load forces, the
+    Jacobian, the lengths) from the sweeps against the expanded expressions of statics_expressions."""
+    from cauto_opt.model.backbone import moment_generalised_force
+    from cauto_opt.model.statics import chain_structure_expressions
+
+    design = PRESETS["larmbot"].replace(backbone_model="vertebrae", vertebra_count=count, vertebra_mass_kg=0.03)
+    model = backbone_model_for(design)
+    q = ca.SX.sym("q", model.nq)
+    p = ca.SX.sym("p", model.n_params)
+    f = ca.SX.sym("f", model.n_tendons)
+    w = ca.SX.sym("w", LOAD_SIZE)
+    e = statics_expressions(model, q, p, f, w, jacobians=True)
+    hess = ca.hessian(e["energy"], q)[0] - ca.jacobian(moment_generalised_force(e["R"], q, w[LOAD_SIZE - 3 :]), q)
+    ref = ca.Function("ref", [q, p, f, w], [ca.jacobian(e["tendon_force"], f), e["J_pose"], e["elastic_force"], e["load_force"], hess, e["l"]])
+    c = chain_structure_expressions(model, q, p, f, w)
+    chain = ca.Function("chain", [q, p, f, w], [c[k] for k in ("A_full", "J_pose", "elastic", "load_force", "jacobian", "lengths")])
+    rng = np.random.default_rng(4300 + count)
+    pv = model.parameter_vector(design)
+    for _ in range(3):
+        qv = rng.normal(0.0, 0.08, model.nq)
+        fv = rng.uniform(0.0, 12.0, model.n_tendons)
+        wv = np.concatenate([[rng.uniform(0, 2)], rng.normal(0, 0.03, 3), rng.normal(0, 6, 3), rng.normal(0, 2, 3), rng.normal(0, 0.3, 3)])
+        print("q", qv.tolist(), "f", fv.tolist(), "load", wv.tolist())
+        for name, a, b in zip(("A_full", "J_pose", "elastic", "load_force", "jacobian", "lengths"), chain(qv, pv, fv, wv), ref(qv, pv, fv, wv), strict=True):
+            a, b = np.asarray(a), np.asarray(b)
+            np.testing.assert_allclose(a, b, rtol=0.0, atol=1e-12 * max(np.abs(b).max(), 1e-300), err_msg=name)
+
+
+@pytest.mark.skipif(find_compiler() is None, reason="no C compiler on this machine")
+def test_compiled_wrench_loop_of_the_chain_equals_the_numpy_path() -> None:
+    """The exact wrench analysis's compiled fixed point with the chain's many passive coordinates
+    (LU solves, Cholesky closure test) against the numpy path on the same poses and load."""
+    import sys
+
+    from cauto_opt.analysis.wrench import LoadCase, wrench_feasibility_batch
+    from cauto_opt.analysis.wrench import feasibility as feas
+    from cauto_opt.analysis.wrench.kernel import kernel_for
+
+    sys.path.insert(0, __file__.rsplit("/", 1)[0])
+    from test_wrench_kernel import _assert_same, _poses
+
+    design = PRESETS["larmbot"].replace(backbone_model="vertebrae", vertebra_count=3, bending_angle_max_deg=30.0)
+    assert kernel_for(backbone_model_for(design)) is not None
+    th, ph = _poses(design, seed=17, k=40)
+    load = LoadCase(payload_kg=2.0, wrench_box=(2.0, 2.0, 2.0, 0.2, 0.2, 0.1))
+    print("seed 17, 40 poses, vertebrae:3, 2 kg + box")
+    old = feas.USE_KERNEL
+    try:
+        feas.USE_KERNEL = False
+        ref = wrench_feasibility_batch(design, th, ph, load)
+        feas.USE_KERNEL = True
+        ours = wrench_feasibility_batch(design, th, ph, load)
+    finally:
+        feas.USE_KERNEL = old
+    assert 0 < np.sum(ref.feasible) < th.size
+    _assert_same(ref, ours, "vertebrae:3")

@@ -147,7 +147,79 @@ def bench_vertebrae_statics_compiled(quick: bool) -> BenchResult:
     return BenchResult(ours, base, agree, n, "forward_statics in CasADi's virtual machine (default), vertebrae:8; ours: Evaluator.COMPILED")
 
 
+def bench_vertebrae_statics_vs_cc(quick: bool) -> BenchResult:
+    """Default forward statics per pose, side by side: the vertebra chain (N = 8, ours) and the
+    constant-curvature arc (baseline) on the same tensions and load (libraries built outside the timing)."""
+    cc = PRESETS["larmbot"]
+    chain = _vertebrae_design()
+    n = 200 if quick else 2_000
+    rng = np.random.default_rng(_SEED)
+    tensions = rng.uniform(cc.tension_min_N, 10.0, (n, cc.n_tendons))
+    load = Load.from_design(cc, payload_kg=0.2)
+    forward_statics(chain, tensions[:1], load)
+    forward_statics(cc, tensions[:1], load)
+    holder = {}
+
+    def ours_run() -> None:
+        holder["v"] = forward_statics(chain, tensions, load)
+
+    ours = time_per_item(ours_run, n, repeat=3 if quick else 5)
+    base = time_per_item(lambda: forward_statics(cc, tensions, load), n, repeat=3 if quick else 5)
+    ref = forward_statics(chain, tensions[:50], load, Evaluator.NUMPY)
+    agree = bool(np.all(holder["v"].converged) and np.allclose(holder["v"].coordinates[:50], ref.coordinates, rtol=0.0, atol=1e-12))
+    return BenchResult(ours, base, agree, n, "forward_statics default of the constant-curvature arc, same tensions and load; "
+                       "ours: the vertebra chain (N = 8) default (compiled Newton in the joint values); agree: converged "
+                       "and equal to CasADi's virtual machine within 1e-12")  # fmt: skip
+
+
+_COLD_SCRIPT = """
+import resource, sys, time
+import numpy as np
+from cauto_opt.analysis.wrench import wrench_feasibility
+from cauto_opt.analysis.ik import BendingTarget, Objective, TargetKind, ik_solver
+from cauto_opt.model.design import PRESETS
+from cauto_opt.model.statics import Load, forward_statics
+design = PRESETS["larmbot"] if sys.argv[1] == "cc" else PRESETS["larmbot"].replace(backbone_model="vertebrae", vertebra_count=8)
+design = design.replace(bending_angle_max_deg=30.0)
+t0 = time.perf_counter()
+forward_statics(design, np.full((1, design.n_tendons), 3.0), Load.from_design(design))
+wrench_feasibility(design, 0.1, 0.0)
+ik_solver(design, TargetKind.BENDING, Objective.MIN_SUM_SQUARES).solve(BendingTarget(0.1, 0.3), Load.from_design(design))
+ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+print(time.perf_counter() - t0, ru.ru_utime + ru.ru_stime)
+"""
+
+
+def _cold_first_use(model: str) -> tuple[float, float]:
+    """Wall time and compiler CPU time [s] of a fresh process's first forward statics, wrench verdict
+    and IK solve on an empty compile cache."""
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        env = {**os.environ, "CAUTO_OPT_CACHE": tmp, "CAUTO_OPT_PROGRESS": "0"}
+        out = subprocess.run([sys.executable, "-c", _COLD_SCRIPT, model], capture_output=True, text=True, env=env, check=True)
+    wall, cpu = (float(x) for x in out.stdout.split()[-2:])
+    return wall, cpu
+
+
+def bench_vertebrae_cold_compile(quick: bool) -> BenchResult:
+    """First use on an empty compile cache, side by side: a fresh process's first forward statics,
+    wrench verdict and IK solve with the vertebra chain (N = 8, ours) and with the arc (baseline);
+    ``ours_us``/``baseline_us`` are the compiler's CPU time [us] (the wall time is in the label)."""
+    v_wall, v_cpu = _cold_first_use("vertebrae")
+    c_wall, c_cpu = _cold_first_use("cc")
+    return BenchResult(v_cpu * 1e6, c_cpu * 1e6, True, 1,
+                       f"the constant-curvature arc's first use ({c_cpu:.1f} s of compiling, {c_wall:.1f} s wall); ours: the "
+                       f"vertebra chain (N = 8) {v_cpu:.1f} s of compiling, {v_wall:.1f} s wall (target: <= 30 s of compiling); "
+                       "figures are the C compiler's CPU time")  # fmt: skip
+
+
 BENCHMARKS = {
+    "model_vertebrae_statics_vs_cc": bench_vertebrae_statics_vs_cc,
+    "model_vertebrae_cold_compile_vs_cc": bench_vertebrae_cold_compile,
     "model_vertebrae_statics_compiled": bench_vertebrae_statics_compiled,
     "model_vertebrae_fk_compiled_vs_numpy": bench_vertebrae_fk_compiled_vs_numpy,
     "model_vertebrae_statics": bench_vertebrae_statics,

@@ -315,7 +315,31 @@ def bench_feas_conic_direct(quick: bool) -> BenchResult:
     )  # fmt: skip
 
 
+def bench_feas_map_exact_vertebrae_vs_cc(quick: bool) -> BenchResult:
+    """The exact map per pose side by side: the vertebra chain (N = 8, ours) and the arc (baseline),
+    the same poses and load case (5 kg + 6-D wrench box, 64 vertices each at its own equilibrium);
+    libraries built outside the timing. Target: the chain within 3x the arc."""
+    design, load, th, ph = _exact_load()
+    chain = design.replace(backbone_model="vertebrae", vertebra_count=8)
+    step = 8 if quick else 2
+    th, ph = th[::step], ph[::step]
+    for d in (chain, design):
+        wrench_feasibility_batch(d, th[:8], ph[:8], load)
+    holder = {}
+
+    def ours_run() -> None:
+        holder["v"] = wrench_feasibility_batch(chain, th, ph, load)
+
+    ours = time_per_item(ours_run, th.size, repeat=1)
+    base = time_per_item(lambda: wrench_feasibility_batch(design, th, ph, load), th.size, repeat=1 if quick else 3)
+    r = holder["v"]
+    return BenchResult(ours, base, bool(np.all(np.isfinite(r.tension_margin_N))), int(th.size),
+                       f"the constant-curvature arc's exact map, the same {th.size} poses and load case (compiled fixed point); "
+                       f"ours: the vertebra chain (N = 8), exact verdicts ({int(np.sum(r.feasible))} feasible)")  # fmt: skip
+
+
 BENCHMARKS = {
+    "feas_map_exact_vertebrae_vs_cc": bench_feas_map_exact_vertebrae_vs_cc,
     "feas_map_exact": bench_feas_map_exact,
     "feas_conic_direct": bench_feas_conic_direct,
     "feas_map": bench_feas_map,

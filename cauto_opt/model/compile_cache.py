@@ -83,6 +83,7 @@ __all__ = [
     "CompiledLibrary",
     "MANIFEST_FORMAT",
     "STALE_TEMP_AGE_S",
+    "batch_opt_level",
     "cache_dir",
     "check_trusted",
     "c_source",
@@ -661,14 +662,33 @@ class CompiledBatch:
             raise RuntimeError(f"compiled batch evaluation of {self.name} failed")
 
 
-def compiled_batch(function: ca.Function, *, opt_level: int = DEFAULT_OPT_LEVEL) -> CompiledBatch:
+#: Functions of more instructions than this compile at :data:`LARGE_FUNCTION_OPT_LEVEL` unless a
+#: level is asked for: the C compiler's -O2/-O3 passes grow much faster than linearly on a very long
+#: straight-line function (minutes for the vertebra chain's expanded statics), -O1 takes seconds
+#: and runs it almost as fast. Every constant-curvature batch function is far below it.
+LARGE_FUNCTION_INSTRUCTIONS = 20_000
+LARGE_FUNCTION_OPT_LEVEL = 1
+
+
+def batch_opt_level(function: ca.Function) -> int:
+    """The optimisation level :func:`compiled_batch` uses for ``function`` by default: -O3, or
+    :data:`LARGE_FUNCTION_OPT_LEVEL` above :data:`LARGE_FUNCTION_INSTRUCTIONS` instructions."""
+    try:
+        n = function.n_instructions()
+    except RuntimeError:  # an MX function: its size is its calls', which compile separately
+        return DEFAULT_OPT_LEVEL
+    return LARGE_FUNCTION_OPT_LEVEL if n > LARGE_FUNCTION_INSTRUCTIONS else DEFAULT_OPT_LEVEL
+
+
+def compiled_batch(function: ca.Function, *, opt_level: int | None = None) -> CompiledBatch:
     """Compile the C batch loop of ``function(x (nx,), p (np,)) -> (y_0, ...)`` (see :class:`CompiledBatch`).
 
     The function must have exactly two dense vector inputs, at least one dense vector output and
     need no memory object (an SX function, or an MX function without solver calls). Any sizes
     work, so each backbone model passes its own ``fk(q, params) -> (T (16,) row-major, l (n,))``.
     Build it once and keep it: code generation costs milliseconds (the compiled library itself is
-    cached on disk and in memory). ``opt_level`` as :func:`compile_source`.
+    cached on disk and in memory). ``opt_level`` as :func:`compile_source`; default
+    :func:`batch_opt_level` (-O3, -O1 for a very large function).
 
     Raises
     ------
@@ -693,7 +713,7 @@ def compiled_batch(function: ca.Function, *, opt_level: int = DEFAULT_OPT_LEVEL)
         "n_iw": function.sz_iw(),
         "n_w": function.sz_w(),
     }
-    library = compile_functions([function], driver, name, opt_level=opt_level)
+    library = compile_functions([function], driver, name, opt_level=batch_opt_level(function) if opt_level is None else opt_level)
     fn = library.symbol(f"{name}_batch")
     fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.POINTER(ctypes.c_void_p), ctypes.c_long]
     fn.restype = ctypes.c_int

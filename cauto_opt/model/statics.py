@@ -364,10 +364,11 @@ def _chain_joint_function(model: BackboneModel) -> ca.Function:
     """One joint of a chain model, local to its joint values ``theta_k = (v_x, v_y, s, tau)``.
 
     ``(theta_k (4,), params, tensions) -> (A (3, 4), dA (12, 4), d2A (48, 4), omega (3, 4), v (3, 4),
-    g (4,), H (4, 4))``: the joint's transform ``A_k`` (top three rows of the homogeneous matrix,
+    g (4,), H (4, 4), G_l (4, n), l (n,))``: the joint's transform ``A_k`` (top three rows of the homogeneous matrix,
     column-major), its first and second derivatives in ``theta_k``, the joint twists of the four
     joint values in the lower disk's frame (``dA A^-1 = [omega^, v]``), and the gradient and Hessian
-    of ``sum_i F_i chord_i(theta_k)``: every tendon chord depends on this joint only.
+    of ``sum_i F_i chord_i(theta_k)``, each chord's gradient and length: every tendon chord depends
+    on this joint only.
     """
     th = ca.SX.sym("th", 4)
     p = ca.SX.sym("p", model.n_params)
@@ -391,6 +392,7 @@ def _chain_joint_function(model: BackboneModel) -> ca.Function:
     par = model.split_parameters([p[i] for i in range(model.n_params)])
     grad = ca.SX.zeros(4)
     hess = ca.SX.zeros(4, 4)
+    chord_grads, chord_lengths = [], []
     for i, alpha in enumerate(par["angles"]):
         ox, oy = par["radius"] * ca.cos(alpha), par["radius"] * ca.sin(alpha)
         hole = ca.vertcat(ox, oy, 0.0, 1.0)
@@ -399,6 +401,8 @@ def _chain_joint_function(model: BackboneModel) -> ca.Function:
         u = d / length
         jd = ca.horzcat(*[ca.reshape(da[:, c], 3, 4) @ hole for c in range(4)])  # (3, 4)
         gl = jd.T @ u
+        chord_grads.append(gl)
+        chord_lengths.append(length)
         grad = grad + f[i] * gl
         curv = ca.SX.zeros(4, 4)
         for c in range(4):
@@ -408,8 +412,9 @@ def _chain_joint_function(model: BackboneModel) -> ca.Function:
                 curv[c2, c] = v
         hess = hess + f[i] * ((jd.T @ jd - gl @ gl.T) / length + curv)
     return ca.Function(
-        f"chain_joint_{model.key}", [th, p, f], [a, da, d2a, ca.horzcat(*omega), ca.horzcat(*vel), grad, hess],
-        ["theta", "params", "tensions"], ["A", "dA", "d2A", "omega", "v", "g", "H"],
+        f"chain_joint_{model.key}", [th, p, f],
+        [a, da, d2a, ca.horzcat(*omega), ca.horzcat(*vel), grad, hess, ca.horzcat(*chord_grads), ca.vertcat(*chord_lengths)],
+        ["theta", "params", "tensions"], ["A", "dA", "d2A", "omega", "v", "g", "H", "G_l", "l"],
     )  # fmt: skip
 
 
@@ -417,11 +422,15 @@ def _homogeneous(a: Any) -> Any:
     return ca.vertcat(a, ca.horzcat(0, 0, 0, 1))
 
 
-def chain_joint_statics(model: BackboneModel, theta: Any, params: Any, tensions: Any, load: Any, locs: Any = None) -> tuple[Any, Any]:
+def chain_joint_statics(model: BackboneModel, theta: Any, params: Any, tensions: Any, load: Any, locs: Any = None,
+                        parts: dict[str, Any] | None = None) -> tuple[Any, Any]:
     """Residual and Jacobian of a chain model in its joint values ``theta``, by sweeps along the chain.
 
     ``locs``: the outputs of :func:`_chain_joint_function` for each joint (default: evaluated here,
     inlined); symbols stand for them when the sweeps are a function of their own (:func:`joint_statics_function`).
+    ``parts``: if given, filled with the pieces in the joint values (``tendon`` ``J_l^T F``, ``load``
+    the load's generalised force with the sign of ``load_force``, ``elastic``, ``J_l`` (n, 4N),
+    ``J_pose`` (6, 4N), ``l`` (n,)).
 
     The same quantities as :func:`statics_expressions` and :func:`statics_jacobian` (an exact
     rewriting, equal to round-off), built from the chain's structure instead of differentiating the
@@ -482,7 +491,7 @@ def chain_joint_statics(model: BackboneModel, theta: Any, params: Any, tensions:
     hess = ca.SX.zeros(n_th, n_th)
     omegas, vels = [], []
     for k in range(1, n_j + 1):
-        _, da, d2a, om_loc, v_loc, g_t, h_t = locs[k - 1]
+        _, da, d2a, om_loc, v_loc, g_t, h_t = locs[k - 1][:7]
         gam = (prefix[k - 1].T @ lam[k])[:3, :]
         gam_v = ca.vec(gam)
         rp, pp = prefix[k - 1][:3, :3], prefix[k - 1][:3, 3]
@@ -519,6 +528,15 @@ def chain_joint_statics(model: BackboneModel, theta: Any, params: Any, tensions:
     th = ca.SX.sym("theta", n_th)  # the elastic energy is differentiated in a symbol, then evaluated at theta
     u_elastic = model.joint_elastic_energy([tuple(th[4 * k + c] for c in range(4)) for k in range(n_j)], par, CASADI)
     el_hess, el_grad = ca.substitute(ca.hessian(u_elastic, th), [th], [theta])
+    if parts is not None:
+        tendon = ca.vertcat(*[locs[k][5] for k in range(n_j)])
+        pos = prefix[-1][:3, 3]
+        parts["tendon"] = tendon
+        parts["load"] = tendon - ca.vertcat(*grad)  # -(gradient of the load's potential, C held fixed)
+        parts["elastic"] = el_grad
+        parts["J_l"] = ca.vertcat(*[locs[k][7] for k in range(n_j)]).T
+        parts["J_pose"] = ca.vertcat(ca.horzcat(*[vels[a] + ca.cross(omegas[a], pos) for a in range(n_th)]), om_mat)
+        parts["l"] = sum(locs[k][8] for k in range(n_j))
     return ca.vertcat(*grad) + el_grad, jac_theta + el_hess
 
 
@@ -530,6 +548,24 @@ def chain_statics_expressions(model: BackboneModel, q: Any, params: Any, tension
     return t_sx.T @ r_theta, t_sx.T @ j_theta @ t_sx
 
 
+
+
+def chain_structure_expressions(model: BackboneModel, q: Any, params: Any, tensions: Any, load: Any) -> dict[str, Any]:
+    """The wrench analysis's structure of a chain model in its coordinates, from the sweeps
+    (:func:`chain_joint_statics`): ``A_full`` (nq, n) ``= -J_l^T``, ``J_pose`` (6, nq),
+    ``elastic`` ``dU/dq``, ``load_force``, ``jacobian`` ``d residual / d q`` and ``lengths``; the
+    same quantities as from :func:`statics_expressions` (equal to round-off)."""
+    t_sx = ca.SX(ca.sparsify(ca.DM(model.joint_matrix())))
+    parts: dict[str, Any] = {}
+    _, j_theta = chain_joint_statics(model, t_sx @ q, params, tensions, load, parts=parts)
+    return {
+        "A_full": -(t_sx.T @ parts["J_l"].T),
+        "J_pose": parts["J_pose"] @ t_sx,
+        "elastic": t_sx.T @ parts["elastic"],
+        "load_force": t_sx.T @ parts["load"],
+        "jacobian": t_sx.T @ j_theta @ t_sx,
+        "lengths": parts["l"],
+    }
 
 
 @functools.lru_cache(maxsize=32)

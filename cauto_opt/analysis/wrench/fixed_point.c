@@ -17,13 +17,14 @@
      NQ, NT, NP (passive coordinates), B0, P0 (first bending and passive index),
      SZ_ARG, SZ_RES, SZ_IW, SZ_W (CasADi work sizes, the largest of the three functions),
      and the tolerances of the numpy path (same names, one source: the Python constants).
-   Only NP == 2 is supported (the constant-curvature model: dl, dphi). */
+   Any NP: two passive coordinates (the constant-curvature model: dl, dphi) use Cramer's rule as
+   structure._solve_small, more (the vertebra chain) an LU solve with partial pivoting as LAPACK's. */
 
 #include <math.h>
 #include <string.h>
 
-#if NP != 2
-#error "the compiled wrench fixed point supports two passive coordinates only"
+#if NP < 1
+#error "the compiled wrench fixed point needs at least one passive coordinate"
 #endif
 
 #define NX (NQ + NT + LOAD_SIZE)
@@ -57,11 +58,39 @@ static int call_fn(int (*fn)(const casadi_real **, casadi_real **, casadi_int *,
   return fn(arg, res, iw, w, 0);
 }
 
-/* k^-1 r for a 2 x 2 k (row-major) and r (2): Cramer's rule as structure._solve_small */
+/* k^-1 r for an NP x NP k (row-major) and r (NP), as structure._solve_small: Cramer's rule for
+   NP == 2, else Gaussian elimination with partial pivoting (LAPACK's dgesv) */
 static void solve_small(const double *k, const double *r, double *out) {
+#if NP == 2
   double det = k[0] * k[3] - k[1] * k[2];
   out[0] = (k[3] * r[0] - k[1] * r[1]) / det;
   out[1] = (k[0] * r[1] - k[2] * r[0]) / det;
+#else
+  double a[NP * NP], t;
+  int i, j, c, piv;
+  memcpy(a, k, sizeof a);
+  for (i = 0; i < NP; ++i) out[i] = r[i];
+  for (c = 0; c < NP; ++c) {
+    double big = fabs(a[c * NP + c]);
+    piv = c;
+    for (i = c + 1; i < NP; ++i)
+      if (fabs(a[i * NP + c]) > big) { big = fabs(a[i * NP + c]); piv = i; }
+    if (piv != c) {
+      for (j = 0; j < NP; ++j) { t = a[c * NP + j]; a[c * NP + j] = a[piv * NP + j]; a[piv * NP + j] = t; }
+      t = out[c]; out[c] = out[piv]; out[piv] = t;
+    }
+    for (i = c + 1; i < NP; ++i) {
+      double l = a[i * NP + c] / a[c * NP + c];
+      for (j = c + 1; j < NP; ++j) a[i * NP + j] -= l * a[c * NP + j];
+      out[i] -= l * out[c];
+    }
+  }
+  for (i = NP - 1; i >= 0; --i) {
+    t = out[i];
+    for (j = i + 1; j < NP; ++j) t -= a[i * NP + j] * out[j];
+    out[i] = t / a[i * NP + i];
+  }
+#endif
 }
 
 static double clip(double x, double lo, double hi) { return x < lo ? lo : (x > hi ? hi : x); }
@@ -82,9 +111,9 @@ static double nan_to_num(double x) {
 /* Passive equilibrium at fixed bending and tensions (axial_torsional_equilibrium).            */
 
 static void newton_passive(double *x, const double *p, const double *scale) {
-  double r[NQ], jac[NQ * NQ], kq[4], rp[2], d[2];
+  double r[NQ], jac[NQ * NQ], kq[NP * NP], rp[NP], d[NP];
   double *outs[2];
-  int it, i;
+  int it, i, j;
   outs[0] = r;
   outs[1] = jac;
   for (it = 0; it < NEWTON_MAX_ITER + 1; ++it) {
@@ -95,20 +124,17 @@ static void newton_passive(double *x, const double *p, const double *scale) {
     }
     if (!(res > NEWTON_TOL)) return;
     /* jac is column-major: J(r, c) = jac[c * NQ + r] */
-    kq[0] = jac[P0 * NQ + P0];
-    kq[1] = jac[(P0 + 1) * NQ + P0];
-    kq[2] = jac[P0 * NQ + P0 + 1];
-    kq[3] = jac[(P0 + 1) * NQ + P0 + 1];
-    rp[0] = r[P0];
-    rp[1] = r[P0 + 1];
+    for (i = 0; i < NP; ++i) {
+      for (j = 0; j < NP; ++j) kq[i * NP + j] = jac[(P0 + j) * NQ + P0 + i];
+      rp[i] = r[P0 + i];
+    }
     solve_small(kq, rp, d);
-    x[P0] -= d[0];
-    x[P0 + 1] -= d[1];
+    for (i = 0; i < NP; ++i) x[P0 + i] -= d[i];
   }
 }
 
 static void passive_equilibrium(double *x, const double *guess, const double *p, const double *scale) {
-  double r[NQ], rp[2], d[2];
+  double r[NQ], rp[NP], d[NP];
   double *outs[1];
   int it, i;
   outs[0] = r;
@@ -119,11 +145,9 @@ static void passive_equilibrium(double *x, const double *guess, const double *p,
       res = nanmax(res, fabs(r[P0 + i]) / scale[i]);
     }
     if (!(res > NEWTON_TOL)) return;
-    rp[0] = r[P0];
-    rp[1] = r[P0 + 1];
+    for (i = 0; i < NP; ++i) rp[i] = r[P0 + i];
     solve_small(guess, rp, d);
-    x[P0] -= d[0];
-    x[P0 + 1] -= d[1];
+    for (i = 0; i < NP; ++i) x[P0 + i] -= d[i];
   }
   newton_passive(x, p, scale);
 }
@@ -147,7 +171,7 @@ typedef struct {
 static void structure_at(const double *x, const double *p, Structure *s) {
   double afull_cm[NQ * NT], jpose[6 * NQ], elastic[NQ], load_force[NQ], hess[NQ * NQ], lengths[NT];
   double *outs[6];
-  double c[2 * NP], jtq[NP * 6], aq[NP * NT], cdqdf[2 * NT], col[2], sol[2];
+  double c[2 * NP], jtq[NP * 6], aq[NP * NT], cdqdf[2 * NT], col[NP], sol[NP];
   const double *f0 = x + NQ;
   int i, j, d, w, q;
   outs[0] = afull_cm;
@@ -170,18 +194,14 @@ static void structure_at(const double *x, const double *p, Structure *s) {
     for (w = 0; w < 6; ++w) jtq[q * 6 + w] = jpose[(P0 + q) * 6 + w];
   }
   for (i = 0; i < NT; ++i) {
-    col[0] = aq[i];
-    col[1] = aq[NT + i];
+    for (q = 0; q < NP; ++q) col[q] = aq[q * NT + i];
     solve_small(s->kq, col, sol);
-    s->dqdf[i] = sol[0];
-    s->dqdf[NT + i] = sol[1];
+    for (q = 0; q < NP; ++q) s->dqdf[q * NT + i] = sol[q];
   }
   for (w = 0; w < 6; ++w) {
-    col[0] = jtq[w];
-    col[1] = jtq[6 + w];
+    for (q = 0; q < NP; ++q) col[q] = jtq[q * 6 + w];
     solve_small(s->kq, col, sol);
-    s->dqdw[w] = sol[0];
-    s->dqdw[6 + w] = sol[1];
+    for (q = 0; q < NP; ++q) s->dqdw[q * 6 + w] = sol[q];
   }
   for (d = 0; d < 2; ++d) {
     double acc = 0.0;
@@ -905,10 +925,30 @@ static int closure(const double *a, const double *kq) {
     if (g > gap) gap = g;
   }
   if (!(gap < PI_ - SPAN_GAP_TOL_RAD)) return 0;
+#if NP == 2
   sym01 = 0.5 * (kq[1] + kq[2]);
   half = 0.5 * (kq[0] - kq[3]);
   mineig = 0.5 * (kq[0] + kq[3]) - sqrt(half * half + sym01 * sym01);
   return mineig > 0.0;
+#else
+  { /* positive definite symmetric part: a Cholesky factorisation with positive pivots */
+    double l[NP * NP];
+    int r, c2, k2;
+    (void)sym01; (void)half; (void)mineig;
+    for (r = 0; r < NP; ++r)
+      for (c2 = 0; c2 <= r; ++c2) {
+        double v = 0.5 * (kq[r * NP + c2] + kq[c2 * NP + r]);
+        for (k2 = 0; k2 < c2; ++k2) v -= l[r * NP + k2] * l[c2 * NP + k2];
+        if (r == c2) {
+          if (!(v > 0.0)) return 0;
+          l[r * NP + r] = sqrt(v);
+        } else {
+          l[r * NP + c2] = v / l[c2 * NP + c2];
+        }
+      }
+    return 1;
+  }
+#endif
 }
 
 static Limits limits_of(const double *lim) {

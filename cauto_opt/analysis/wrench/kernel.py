@@ -15,8 +15,10 @@ row binds the optimal tensions, the load cannot be held, or the margin needs the
 the problem is *flagged* and the caller runs the numpy path on it. Agreement with the numpy path is
 tested on seeded poses (``tests/test_wrench_kernel.py``); the answers are not an approximation.
 
-Only models with two passive coordinates (the constant-curvature model) are compiled; others, and
-machines without a C compiler, use the numpy path. The rows of a batch are split over threads
+Every model whose first two coordinates are the bending vector is compiled, with any number of
+passive coordinates (two for the constant-curvature model, 4 N - 2 for the vertebra chain);
+machines without a C compiler use the numpy path. A model's generated functions above
+:data:`~cauto_opt.model.compile_cache.LARGE_FUNCTION_INSTRUCTIONS` compile at -O1. The rows of a batch are split over threads
 (the C loop runs without the GIL): ``CAUTO_OPT_THREADS`` sets their number (default: the CPUs this
 process may use, at most :data:`MAX_THREADS`).
 """
@@ -35,7 +37,14 @@ import numpy as np
 from cauto_opt.analysis.wrench import certificate, exact_lp, structure
 from cauto_opt.errors import CompileError
 from cauto_opt.model.backbone import BackboneModel
-from cauto_opt.model.compile_cache import MAX_THREADS, THREADS_ENV, CompiledLibrary, compile_functions, thread_count  # noqa: F401 (the thread settings live there)
+from cauto_opt.model.compile_cache import (  # noqa: F401 (the thread settings live there)
+    MAX_THREADS,
+    THREADS_ENV,
+    CompiledLibrary,
+    batch_opt_level,
+    compile_functions,
+    thread_count,
+)
 from cauto_opt.model.statics import LOAD_SIZE, casadi_statics
 
 __all__ = ["FLAG_CLOSURE", "FLAG_CONVERGED", "FLAG_FALLBACK", "FLAG_NEEDS_LP", "FLAG_NOT_HELD", "SOURCES", "Kernel", "kernel_for", "thread_count"]
@@ -239,8 +248,8 @@ class Kernel:
 
 @functools.lru_cache(maxsize=16)
 def kernel_for(model: BackboneModel) -> Kernel | None:
-    """The compiled loops of ``model``, or None (not two passive coordinates, or no working compiler)."""
-    if model.nq - model.layout.passive.start != 2 or model.layout.bending.start != 0 or model.layout.bending.stop != 2:
+    """The compiled loops of ``model``, or None (no passive coordinate, the bending vector not first, or no working compiler)."""
+    if model.nq - model.layout.passive.start < 1 or model.layout.bending.start != 0 or model.layout.bending.stop != 2:
         return None
     statics = casadi_statics(model)
     import casadi as ca
@@ -254,7 +263,8 @@ def kernel_for(model: BackboneModel) -> Kernel | None:
     fn_names = tuple(f.name() for f in packed)
     extra = "\n" + _defines(model, fn_names, work) + _SOURCE.read_text(encoding="utf-8")
     try:
-        lib = compile_functions(packed, extra, name=f"wfp_{model.key}")
+        level = min(batch_opt_level(f) for f in packed)  # -O1 when one function is very large
+        lib = compile_functions(packed, extra, name=f"wfp_{model.key}", opt_level=level)
     except CompileError as exc:  # logged; the numpy path is the fallback
         _LOG.info("compiled wrench fixed point unavailable: %s", exc)
         return None

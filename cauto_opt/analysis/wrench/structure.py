@@ -35,8 +35,10 @@ from cauto_opt.model.design import Design
 from cauto_opt.model.statics import (
     LOAD_SIZE,
     Load,
+    _has_chain_structure,
     backbone_stiffness_matrix,
     casadi_statics,
+    chain_structure_expressions,
     statics_expressions,
     stiffness_scale,
 )
@@ -79,6 +81,11 @@ def structure_function(model: BackboneModel) -> ca.Function:
     p = ca.SX.sym("params", model.n_params)
     f = ca.SX.sym("tensions", model.n_tendons)
     w = ca.SX.sym("load", LOAD_SIZE)
+    if _has_chain_structure(model):  # the chain's sweeps: the same quantities, far fewer instructions
+        c = chain_structure_expressions(model, b, p, f, w)
+        outs = [ca.vec(c["A_full"]), ca.vec(c["J_pose"]), c["elastic"], c["load_force"], ca.vec(c["jacobian"]), c["lengths"]]
+        return ca.Function("wrench_structure", [b, p, f, w], outs, ["b", "params", "tensions", "load"],
+                           ["A_full", "J_pose", "elastic", "load_force", "jacobian", "lengths"])  # fmt: skip
     e = statics_expressions(model, b, p, f, w, jacobians=True)
     a_full = ca.jacobian(e["tendon_force"], f)
     # d residual / dq as the Hessian of the potential energy (exact for every conservative load:
