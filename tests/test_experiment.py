@@ -51,7 +51,8 @@ def _closed_form(t: np.ndarray, bend_deg: float, twist_deg: float) -> dict[str, 
 
 
 def write_recording(path: Path, t: np.ndarray, signals: dict[str, np.ndarray], header: list[str] = HEADER,
-                    drop: tuple[str, ...] = (), t0_us: int = 0, gap_at: int | None = None) -> Path:  # fmt: skip
+                    drop: tuple[str, ...] = (), t0_us: int = 0, gap_at: int | None = None,
+                    columns: list[str] = COLUMNS) -> Path:  # fmt: skip
     """A recording in the contract's format: the board clock starts at ``t0_us`` (mod 2^32); a counter gap at ``gap_at``."""
     n = t.size
     cols = {c: np.full(n, 90.0) for c in ("cmd1_deg", "cmd2_deg", "cmd3_deg", "cmd4_deg")}
@@ -61,7 +62,7 @@ def write_recording(path: Path, t: np.ndarray, signals: dict[str, np.ndarray], h
     cols |= {"board_time_us": (t0_us + np.round(t * 1e6)).astype(np.int64) % 2**32}
     counter = np.arange(n) + (np.arange(n) >= gap_at) * 3 if gap_at is not None else np.arange(n)
     cols |= {"sample": counter % 65536, "time_s": t, **signals}
-    names = [c for c in COLUMNS if c not in drop]
+    names = [c for c in columns if c not in drop]
     with path.open("w", encoding="utf-8", newline="") as f:
         f.write("\n".join(header) + ("\n" if header else ""))
         f.write(",".join(names) + "\n")
@@ -410,3 +411,18 @@ def test_tilt_at_rest_is_noted(design, tmp_path):
     sig["pitch_deg"] = sig["pitch_deg"] + 2.0
     res = analyse_recording(design, write_recording(tmp_path / "tilt.csv", t, sig), model=False, twin=False)
     assert any("theta = 2 deg at rest before the motion" in n for n in res.notes)
+
+
+def test_slack_load_cell_readings_slightly_below_zero_are_kept(design, tmp_path):
+    """A load cell's noise and zero offset read a slack tendon a little below 0 N: kept as measured; -1 N is refused."""
+    t = np.arange(0.0, 2.0, 1.0 / RATE_HZ)
+    sig = _closed_form(t, 5.0, 0.0) | {f"tension{i + 1}_N": np.full(t.size, 2.0) for i in range(4)}
+    sig["tension3_N"] = np.where(np.arange(t.size) == 50, -0.003, 2.0)
+    cols = [*COLUMNS, "tension1_N", "tension2_N", "tension3_N", "tension4_N"]
+    p = write_recording(tmp_path / "lc.csv", t, sig, columns=cols)
+    sig["tension3_N"] = np.where(np.arange(t.size) == 50, -1.0, 2.0)
+    bad = write_recording(tmp_path / "lc_bad.csv", t, sig, columns=cols)
+    lg = read_log(design, p)
+    assert lg.tensions_N[50, 2] == -0.003
+    with pytest.raises(InputError, match=r"line 59 .*tension >= -0.5 N"):
+        read_log(design, bad)

@@ -10,10 +10,12 @@ column                             meaning                                      
 ``cmd1_deg`` .. ``cmdN_deg``       commanded servo angle (what was sent, after pulse          yes
                                    quantisation) [deg]; or ``cmd1_us`` .. ``cmdN_us`` pulse
                                    widths [us] instead
-``roll_deg, pitch_deg, yaw_deg``   IMU orientation, Z-Y-X (``R = Rz(yaw) Ry(pitch) Rx(roll)``)  yes
-                                   of the IMU in the base frame [deg]
+``roll_deg, pitch_deg, yaw_deg``   IMU orientation, Z-Y-X                                    yes
+                                   (``R = Rz(yaw) Ry(pitch) Rx(roll)``) of the IMU in the
+                                   base frame [deg]
 ``gyro_x/y/z_rad_s``               IMU angular velocity [rad/s] (hold detection, dynamics)    yes
-``tension1_N`` .. ``tensionN_N``   tendon tensions from load cells [N]                        no
+``tension1_N`` .. ``tensionN_N``   tendon tensions from load cells [N] (>= -0.5: a slack      no
+                                   tendon's reading may be slightly negative)
 ``hold``                           1 on samples of a held pose, 0 otherwise (overrides the    no
                                    automatic hold detection)
 ``acc_x/y/z_m_s2``                 IMU specific force (accelerometer, +g up at rest), IMU     no
@@ -21,7 +23,8 @@ column                             meaning                                      
 ``bus_V``, ``current_A``,          servo supply: bus voltage [V], current [A], power [W]      no
 ``power_W``                        (an INA219-class monitor); each on its own
 ``board_time_us``                  board clock [us] (modulo 2^32: it wraps)                   no
-``sample``                         board sample counter (modulo 65536: gaps are lost samples)  no
+``sample``                         board sample counter (modulo 65536: gaps are samples      no
+                                   lost)
 =================================  ========================================================  ========
 
 The optional columns of a recording (``acc_*``, ``bus_V``, ``current_A``, ``power_W``,
@@ -56,6 +59,10 @@ from cauto_opt.model.servo import servo_angles_from_pulse_widths
 __all__ = ["CalibrationLog", "read_log"]
 
 _TIME_TOL_S = 1e-9
+#: Lowest tension reading accepted [N]: a load cell's noise and zero offset read a slack tendon around
+#: 0, a little below it too (kept as measured: clipping would bias the fit); below this it is a sign
+#: or wiring error.
+TENSION_READING_FLOOR_N = 0.5
 _IMU = ("roll_deg", "pitch_deg", "yaw_deg")
 _GYRO = ("gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s")
 _ACC = ("acc_x_m_s2", "acc_y_m_s2", "acc_z_m_s2")
@@ -268,8 +275,10 @@ def read_log(design: Design, path: str | Path) -> CalibrationLog:
         imu = vals[1 + n : 4 + n]
         if any(abs(v) > 180.0 + 1e-9 for v in imu):
             raise InputError(f"{src}: line {lineno}", max(imu, key=abs), "an IMU angle in [-180, 180] deg")
-        if has_t and any(v < -1e-9 for v in vals[7 + n : 7 + 2 * n]):
-            raise InputError(f"{src}: line {lineno}", min(vals[7 + n : 7 + 2 * n]), "a tension >= 0 N")
+        if has_t and any(v < -TENSION_READING_FLOOR_N for v in vals[7 + n : 7 + 2 * n]):
+            raise InputError(f"{src}: line {lineno}", min(vals[7 + n : 7 + 2 * n]),
+                             f"a tension >= -{TENSION_READING_FLOOR_N:g} N (tendons only pull; a load cell's noise "
+                             "and zero offset may read a slack tendon slightly below 0)")  # fmt: skip
         if has_hold and vals[-1] not in (0.0, 1.0):
             raise InputError(f"{src}: line {lineno}", vals[-1], "hold = 0 or 1")
         if optional:
