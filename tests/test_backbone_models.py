@@ -227,9 +227,10 @@ def test_compare_models_cli_reports_the_difference():
     import json
 
     doc = json.loads(out.stdout)
-    (key, diff), = doc["differences"].items()
-    pa, pb = (np.array(m["position_mm"]) for m in doc["models"].values())
-    assert diff["distance_mm"] == pytest.approx(float(np.linalg.norm(pa - pb)), rel=1e-9)
+    assert len(doc["differences"]) == len(MODEL_REGISTRY) - 1
+    for key, diff in doc["differences"].items():
+        pa, pb = (np.array(doc["models"][spec]["position_mm"]) for spec in key.split(" - "))
+        assert diff["distance_mm"] == pytest.approx(float(np.linalg.norm(pa - pb)), rel=1e-9)
     assert len(doc["models"]["vertebrae:8"]["joint_bending_deg"]) == 8
 
 

@@ -282,7 +282,7 @@ def test_every_public_design_function_is_checked():
 def test_models_are_registered_and_distinct():
     """The registry names parse, and the checks below see two different models (the chain is not the arc)."""
     assert len(MODEL_NAMES) >= 2 and all(parse_model_spec(n)[0] == n for n in MODEL_NAMES)
-    q = np.array([[THETA_30, 0.4, 0.0, 0.0]])
+    q = np.array([[THETA_30, 0.4, 0.0, 0.1]])  # twisted: untwisted, the rod's uniform shape is the arc
     tips = [_reference(DESIGNS[n], q)[0][0, :3, 3] for n in MODEL_NAMES]
     assert min(np.linalg.norm(a - b) for k, a in enumerate(tips) for b in tips[k + 1 :]) > 1e-5
 

@@ -14,6 +14,7 @@ __all__ = ["MODEL_REGISTRY", "model_names"]
 MODEL_REGISTRY: dict[str, str] = {
     "constant_curvature": "cauto_opt.model.constant_curvature:ConstantCurvature",
     "vertebrae": "cauto_opt.model.vertebrae:Vertebrae",
+    "cosserat": "cauto_opt.model.cosserat:Cosserat",
 }
 
 
