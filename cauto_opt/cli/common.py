@@ -16,6 +16,7 @@ import numpy as np
 from cauto_opt.errors import InputError
 from cauto_opt.model.backbone import parse_model_spec
 from cauto_opt.model.design import PAYLOAD_KG_MAX, Design, load_design
+from cauto_opt.model.registry import model_names
 
 __all__ = [
     "PAYLOAD_ZERO_HELP",
@@ -65,7 +66,7 @@ def add_model_argument(parser: argparse.ArgumentParser) -> None:
         "--model",
         default=None,
         metavar="MODEL[:N]",
-        help="backbone model: constant_curvature or vertebrae[:N] (N vertebrae); default: the design's backbone_model",
+        help=f"backbone model: {', '.join(model_names())}, optionally :N (N vertebra disks); default: the design's backbone_model",
     )
 
 
