@@ -59,7 +59,7 @@ class CoSimulation:
     def speed(self, stream_wall_s: float | None = None) -> dict[str, Any]:
         """Simulated time, the wall time the simulation took, and their ratio (``realtime_factor``);
         with ``stream_wall_s`` also the whole stream's (host included)."""
-        sim_s = self.board.clock_us / 1e6
+        sim_s = (self.board.clock_us - getattr(self.board, "start_us", 0)) / 1e6
         wall = self.board.advance_wall_s
         out = {"simulated_s": sim_s, "simulation_wall_s": wall, "realtime_factor": sim_s / wall if wall > 0 else None,
                "plant_steps": self.plant.steps, "plant_wall_s": self.plant.wall_s}  # fmt: skip

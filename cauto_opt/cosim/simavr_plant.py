@@ -2,16 +2,19 @@
 (``sim_board --cosim``, docs/protocol.md "Co-simulation harness"; :class:`cauto_opt.drive.firmware.simulator.CosimBoard`).
 
 The host talks to a pseudo-terminal as to any board. Each host line goes into the simulated UART
-(``RX``) and simulated time then advances in steps of :data:`STEP_US` (2 ms): one host control period
+(``RX``) and simulated time then advances in steps of at most :data:`STEP_US` (10 ms): one host control period
 after a ``P`` line (lockstep, as the Python emulator does), and after any other line until the
-firmware has answered it (the boot included). Before each step the plant (the twin) is advanced to
-that instant with the pulses the firmware's pins have been giving (``PIN`` edges: the time from a
-servo pin's rise to its fall, D4..D7 = servos 1..4), and the devices' registers are set from the
-plant's state through the same models as the Python emulator's (:mod:`cauto_opt.drive.sensors`:
-``SET IMU``, ``SET INA``, ``SET LC``). What the firmware writes in the interval (replies and ``D``
-lines, ``TX``) goes to the host in one write after the interval. The devices' registers are thus
-at most one step (2 ms) older than the instant the firmware reads them (the twin itself steps at
-1 ms); a 1 ms step would halve that at twice the pipe round trips. Before serving the host the
+firmware has answered it. Before each step the devices' registers are set from the plant's state
+at the step's start through the same models as the Python emulator's (:mod:`cauto_opt.drive.sensors`:
+``SET IMU``, ``SET INA``, ``SET LC``, one write); after it the plant (the twin, 1 ms steps) is
+advanced over the same interval with the pulses the firmware's pins gave (``PIN`` edges: the time
+from a servo pin's rise to its fall, D4..D7 = servos 1..4), each switching at the instant its pin
+fell. Steps end :data:`SAMPLE_LEAD_US` before the firmware's next sample instant (its phase from the
+first ``D`` line's board time, ``SAMPLE_HZ`` after): the registers the firmware reads are the
+plant's state 50 us before the sample, not a step older. What the firmware writes in the interval
+(replies and ``D`` lines, ``TX``) goes to the host in one write after the interval. A control period
+ends just before a sample instant too (the nearest within half a period: lockstep periods of the
+board's own length, one harness round trip per period at 100 Hz). Before serving the host the
 firmware boots for :data:`BOOT_US` of simulated time (its load-cell search and I2C probes), as a
 real board has booted before its port is opened.
 """
@@ -20,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import math
 import os
 import select
 import threading
@@ -29,7 +33,10 @@ from typing import Any
 
 __all__ = ["SimavrBoard", "harness_problem", "start"]
 
-STEP_US = 2000
+STEP_US = 10_000
+#: A step ends this long before the firmware's next sample instant, so the registers it reads are the plant's of that instant [us].
+SAMPLE_LEAD_US = 50
+MIN_STEP_US = 20
 #: Simulated time the firmware boots before the host is served [us] (load-cell search 120 ms, I2C probes).
 BOOT_US = 200_000
 #: Longest simulated wait for the firmware's answer to a line other than P (boot included) [us].
@@ -75,7 +82,13 @@ class SimavrBoard(threading.Thread):
         self.channels = channels
         self.clock_us = cosim_board.cycle / (_CPU_HZ / 1e6)
         self.advance_wall_s = 0.0
+        self.start_us = self.clock_us
         self.pulses: list[float | None] = [None] * channels
+        self._plant_started = False
+        self._sample_phase_us: float | None = None
+        from cauto_opt.drive.protocol import SAMPLE_HZ
+
+        self._sample_hz = float(SAMPLE_HZ)
         self._rise: dict[str, int] = {}
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)
@@ -88,19 +101,77 @@ class SimavrBoard(threading.Thread):
             return None
         return tuple(int(round(p)) for p in self.pulses)  # type: ignore[arg-type]
 
-    def _step(self) -> list[str]:
-        """One step: plant to now, devices set, the firmware run; its lines."""
-        state = self.plant(self.clock_us / 1e6, self._pulses())
+    def _set_devices(self) -> list[str]:
+        """The harness commands that set the devices' registers from the plant's state now."""
         s = self.sensors
-        s.update(state)
+        s.update(self.plant.state() if self._plant_started else self.plant(self.clock_us / 1e6, None))
         raw = s.raw()
+        cmds = []
         if raw["imu"] is not None:
-            self.sim.set_imu(raw["imu"])
+            cmds.append("SET IMU " + " ".join(str(int(v)) for v in raw["imu"]))
         if raw["ina"] is not None:
-            self.sim.set_ina([v & 0xFFFF for v in raw["ina"]])
+            cmds.append("SET INA " + " ".join(str(int(v) & 0xFFFF) for v in raw["ina"]))
         if raw["lc"] is not None:
-            self.sim.set_loadcells(raw["lc"])
-        out = self.sim.step(STEP_US)
+            cmds.append("SET LC " + " ".join(str(int(v)) for v in raw["lc"]))
+        return cmds
+
+    def _run_step(self, cmds: list[str], us: float) -> Any:
+        """The ``SET`` lines and the ``STEP`` in one write (the pipe is line-buffered: one flush, one
+        wake-up of the harness), then its output as :meth:`CosimBoard.step` reads it."""
+        from cauto_opt.drive.firmware import BuildError
+        from cauto_opt.drive.firmware.simulator import CosimStep
+
+        sim = self.sim
+        sim._send("\n".join([*cmds, f"STEP {us:.3f}"]))
+        sim.proc.stdin.flush()
+        out = CosimStep(end_cycle=sim.cycle)
+        while True:
+            line = sim._readline()
+            kind, _, rest = line.partition(" ")
+            if kind == "DONE":
+                out.end_cycle = sim.cycle = int(rest)
+                return out
+            if kind == "PIN":
+                c, name, v = rest.split()
+                out.edges.append((int(c), name, int(v)))
+            elif kind == "TX":
+                c, _, text = rest.partition(" ")
+                out.lines.append((int(c), text))
+            else:
+                raise BuildError(f"simavr harness: {line}")
+
+    def _period_end_us(self, start_us: float) -> float:
+        """Where one control period after ``start_us`` ends: ``start + period``, moved to the nearest
+        instant just before a sample (within half a period) once the sample phase is known, so a period
+        at the sample rate is one harness step."""
+        target = start_us + self.period_us
+        if self._sample_phase_us is None:
+            return target
+        period = 1e6 / self._sample_hz
+        k = round((target + SAMPLE_LEAD_US - self._sample_phase_us) / period)
+        snapped = self._sample_phase_us + k * period - SAMPLE_LEAD_US
+        return snapped if abs(snapped - target) <= self.period_us / 2 and snapped > start_us + MIN_STEP_US else target
+
+    def _next_step_us(self, limit_us: float) -> float:
+        """Length of the next step: to just before the firmware's next sample instant (its D lines'
+        board times give the phase), at most :data:`STEP_US`, and not past ``limit_us``."""
+        now = self.clock_us
+        end = now + STEP_US
+        if self._sample_phase_us is not None:
+            period = 1e6 / self._sample_hz
+            k = math.floor((now + SAMPLE_LEAD_US - self._sample_phase_us) / period) + 1
+            before = self._sample_phase_us + k * period - SAMPLE_LEAD_US
+            if now + MIN_STEP_US <= before < end:
+                end = before
+        return max(MIN_STEP_US, min(end, limit_us) - now)
+
+    def _step(self, limit_us: float) -> list[str]:
+        """One step: the devices set from the plant now, the firmware run, then the plant advanced over
+        the same interval with each servo's pulse switching at the instant its pin fell."""
+        cmds = self._set_devices()
+        t0 = self.clock_us
+        out = self._run_step(cmds, self._next_step_us(limit_us))
+        us_per_cycle = 1e6 / _CPU_HZ
         for cycle, pin, level in out.edges:
             if pin not in _SERVO_PINS:
                 continue
@@ -109,23 +180,37 @@ class SimavrBoard(threading.Thread):
             elif pin in self._rise:
                 ch = _SERVO_PINS.index(pin)
                 if ch < self.channels:
-                    self.pulses[ch] = (cycle - self._rise.pop(pin)) / (_CPU_HZ / 1e6)
-        self.clock_us = out.end_cycle / (_CPU_HZ / 1e6)
-        return [text for _, text in out.lines]
+                    t_edge = cycle * us_per_cycle
+                    if t_edge > t0 and self._pulses() is not None:
+                        self.plant(t_edge / 1e6, self._pulses())  # the old pulses until this one ended
+                    self.pulses[ch] = (cycle - self._rise.pop(pin)) * us_per_cycle
+        self.clock_us = out.end_cycle * us_per_cycle
+        pulses = self._pulses()
+        if pulses is not None:
+            self.plant(self.clock_us / 1e6, pulses)
+            self._plant_started = True
+        texts = [text for _, text in out.lines]
+        for text in texts:
+            if text.startswith("D ") and self._sample_phase_us is None:
+                try:
+                    self._sample_phase_us = float(int(text.split(" ")[2], 16))
+                except (IndexError, ValueError):
+                    pass
+        return texts
 
     def handle(self, line: bytes) -> None:
         """A host line: into the UART, then simulated time until it is answered (P: one period)."""
         wall0 = time.perf_counter()
         self.sim.write_line(line)
         lines: list[str] = []
+        start = self.clock_us
         if line[:1] == b"P":
-            for _ in range(max(1, self.period_us // STEP_US)):
-                lines += self._step()
+            end = self._period_end_us(start)
+            while self.clock_us < end - 0.5:
+                lines += self._step(end)
         else:
-            waited = 0
-            while waited < ANSWER_WITHIN_US and not any(t[:1] in ("A", "E") for t in lines):
-                lines += self._step()
-                waited += STEP_US
+            while self.clock_us - start < ANSWER_WITHIN_US and not any(t[:1] in ("A", "E") for t in lines):
+                lines += self._step(math.inf)
         self.advance_wall_s += time.perf_counter() - wall0
         if lines:
             os.write(self._master, "".join(t + "\n" for t in lines).encode("ascii", "replace"))
