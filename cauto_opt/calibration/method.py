@@ -79,7 +79,7 @@ def fit(
     scale: np.ndarray | None = None,
     prior_weight: float = 0.0,
     robust: bool = True,
-    max_iter: int = 300,
+    max_iter: int = 1000,
 ) -> FitResult:
     """Solve the NLP for the parameters in ``free`` (others held at ``d0``), from equilibria ``y0`` (ny, H)."""
     ps = problem.pset

@@ -334,9 +334,9 @@ def replay(
     t_end = float(t_cmd[-1]) + float(settle_s)
     n_steps = int(math.floor(t_end / dt + 1e-9))
     adr = {k: twin._sensor[k][0] for k in ("imu_quat", "imu_gyro", "imu_acc", "top_pos", "servo1_force")}
-    # the command in force during step s (from t_(s-1) to t_s) is the last one with time <= t_(s-1)
+    # the command in force at t_r = r dt (and during the step from t_r to t_(r+1)) is the last one
+    # with time <= t_r
     step_cmd = np.searchsorted(t_cmd, np.arange(n_steps + 1) * dt + _TIME_TOL_S, side="right") - 1
-    cmd_index = np.concatenate([[0], step_cmd[:-1]])
     step_ctrl = ctrl_all[step_cmd[:-1]]
     if slew and n_steps:
         step_ctrl = slew_limited(step_ctrl, ctrl_all[0], design.servo_max_velocity_rad_s * design.spool_radius_m * dt)
@@ -367,17 +367,27 @@ def replay(
         at = f"t = {expected[bad[0]]:.4f} s" if bad.size else "some step"
         why = f" ({messages[0].strip()})" if messages else ""
         raise SimulationError(f"MuJoCo blew up at {at} of the replay{why}; it resets the state, so nothing after it is valid")
-    sens = np.vstack([sens0[None, :], sens_run])
+    # rollout's sensor values of a step are those of the state it starts from (t_r, with the step's
+    # control); the state after the last step is evaluated here, so row r of every sensor is the
+    # state at t_r = r dt under the set point held from t_r on
+    if n_steps:
+        mujoco.mj_setState(m, d, states[-1], spec)
+        d.ctrl[:] = step_ctrl[-1]
+        mujoco.mj_forward(m, d)
+        sens = np.vstack([sens_run, np.array(d.sensordata)[None, :]])
+    else:
+        sens = sens0[None, :]
     force = sens[:, adr["servo1_force"] : adr["servo1_force"] + n]
 
     tension_steps = np.maximum(-force, 0.0) + 0.0
     rows = np.arange(0, n_steps + 1, log_every)
     quat = sens[rows, adr["imu_quat"] : adr["imu_quat"] + 4]
     rot = _rotations_from_quaternions(quat)
-    setpoint = np.vstack([ctrl_all[:1], step_ctrl])  # tendon length the servo holds during each step
+    # tendon length the servo holds from each instant on (the last instant keeps the last one)
+    setpoint = np.vstack([step_ctrl, step_ctrl[-1:]]) if n_steps else ctrl_all[:1]
     shaft = servo_angles_from_tendon_lengths(design, setpoint[rows] + tension_steps[rows] / k_lin)
     log = np.column_stack([
-        rows * dt, np.degrees(ang[cmd_index[rows]]), np.degrees(shaft), np.degrees(euler_zyx_from_matrix(rot)),
+        rows * dt, np.degrees(ang[step_cmd[rows]]), np.degrees(shaft), np.degrees(euler_zyx_from_matrix(rot)),
         sens[rows, adr["imu_gyro"] : adr["imu_gyro"] + 3], sens[rows, adr["imu_acc"] : adr["imu_acc"] + 3],
         tension_steps[rows], 1e3 * sens[rows, adr["top_pos"] : adr["top_pos"] + 3],
     ])  # fmt: skip
