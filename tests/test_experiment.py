@@ -7,7 +7,9 @@ References:
 * independent computations: theta = arccos(cos(roll) cos(pitch)) (the z-z entry of Rz Ry Rx) and the
   largest power with numpy on the file's own columns;
 * the twin: a recording made by replaying commands in the twin must match the twin's prediction of
-  the same commands (the same simulation, run again from the recorded commands).
+  the same commands (the same simulation, run again from the recorded commands);
+* the round trip: the hidden plant's own parameters (k_b 1.9 N m/rad, tendons 1.5e4 N/m), which the
+  host never sees, recovered by calibrate from the co-simulated recording.
 """
 
 from __future__ import annotations
@@ -327,67 +329,7 @@ def test_twin_prediction_of_a_twin_recording_matches_it(design, twin_recording, 
     assert sec.table_rows[0][3] == f"{row['theta_deg'].recording:.4g}"
 
 
-# ------------------------------------------------------------------------------------------ calibration from a recording
-
-#: The hidden plant of the round trip: k_b and the tendon stiffness the host does not know.
-HIDDEN = {"bending_stiffness_Nm_per_rad": 1.9, "tendon_stiffness_N_per_m": 1.5e4}
-
-
-@pytest.fixture(scope="module")
-def calibration_recording(tmp_path_factory):
-    """The ``calibrate plan --with-tensions`` excitation replayed in the twin of the hidden plant (a 2-disk chain,
-    as tests/test_calibration.py, so the fit measures the method), written as a recording with its header and
-    the sensing columns (accelerometer, supply, board clock, counter)."""
-    pytest.importorskip("mujoco")
-    from cauto_opt.calibration.plan import PlanSettings, excitation_plan
-    from cauto_opt.twin.replay import ServoCommands, log_header, replay
-
-    prior = load_design("larmbot").replace(backbone_model="vertebrae", vertebra_count=2)
-    plant = prior.replace(**HIDDEN)
-    plan = excitation_plan(prior, PlanSettings(directions=4, window_s=0.6))
-    res = replay(plant, ServoCommands(plan.time_s, plan.servo_angles_rad), log_every=10, settle_s=0.3, plan_max_samples=2)
-    hdr = log_header(4)
-    keep = [c for c in hdr if not c.startswith(("servo", "tip"))]
-    rng = np.random.default_rng(5)
-    d = tmp_path_factory.mktemp("calrec")
-    path = d / "recording.csv"
-    with path.open("w") as f:
-        f.write("\n".join([*HEADER[:-1], "# orientation: fused on host (test: the twin's exact orientation)",
-                           "# plant_design_sha256: feedbeef"]) + "\n")  # fmt: skip
-        f.write(",".join([*keep, "bus_V", "current_A", "power_W", "board_time_us", "sample"]) + "\n")
-        for k, row in enumerate(res.log):
-            cells = [row[hdr.index(c)] for c in keep]
-            i_roll = keep.index("roll_deg")
-            cells[i_roll : i_roll + 3] = [v + rng.normal(0.0, 0.05) for v in cells[i_roll : i_roll + 3]]
-            cur = 0.4 + 0.01 * (k % 3)
-            f.write(",".join(f"{v:.10g}" for v in cells) + f",6.0,{cur:.6g},{6.0 * cur:.6g},{int(row[0] * 1e6)},{k}\n")
-    design_file = d / "prior.json"
-    from cauto_opt.model.design import design_to_dict
-
-    design_file.write_text(json.dumps(design_to_dict(prior)))
-    return {"recording": path, "prior": design_file}
-
-
-@pytest.mark.slow
-def test_calibrate_reads_a_recording_and_carries_its_provenance(calibration_recording, tmp_path, capsys):
-    """calibrate RECORDING.csv: the extra columns and the header do not disturb the fit, the provenance is in
-    the report and the calibrated design, and the hidden plant's k_b and tendon stiffness come back within 10 %."""
-    from cauto_opt.model.design import design_from_file
-
-    out = tmp_path / "cal.json"
-    rc = main(["calibrate", str(calibration_recording["recording"]), "--design", str(calibration_recording["prior"]),
-               "--model", "vertebrae:2", "--out", str(out), "--plot", "none", "--no-dynamics", "--json"])  # fmt: skip
-    assert rc == 0, capsys.readouterr().err
-    data = json.loads(capsys.readouterr().out)
-    (inp,) = data["inputs"]
-    assert inp["recording"] and inp["provenance"]["firmware"] == "cauto-fw 3.0 (test)"
-    assert inp["provenance"]["plant_design_sha256"] == "feedbeef"
-    report = json.loads((tmp_path / "cal.report.json").read_text())
-    assert report["inputs"][0]["provenance"]["port"] == "sim"
-    d = design_from_file(out)
-    assert "firmware cauto-fw 3.0 (test)" in d.sources["calibration_inputs"]
-    for name, truth in HIDDEN.items():
-        assert getattr(d, name) == pytest.approx(truth, rel=0.10), name
+# ------------------------------------------------------------------------------------------ header notes, load cells
 
 
 def test_header_notes_name_the_design_and_the_plant(design, tmp_path):
@@ -426,3 +368,58 @@ def test_slack_load_cell_readings_slightly_below_zero_are_kept(design, tmp_path)
     assert lg.tensions_N[50, 2] == -0.003
     with pytest.raises(InputError, match=r"line 59 .*tension >= -0.5 N"):
         read_log(design, bad)
+
+
+# ------------------------------------------------------------------------------------------ co-simulated round trip
+
+#: The hidden plant of the round trip: k_b and the tendon stiffness the host does not know.
+HIDDEN = {"bending_stiffness_Nm_per_rad": 1.9, "tendon_stiffness_N_per_m": 1.5e4}
+
+
+@pytest.fixture(scope="module")
+def cosim_recording(tmp_path_factory):
+    """``calibrate plan --with-tensions`` streamed by ``stream --port sim`` to a board whose plant is the twin of
+    the hidden design (the host plans with the prior), load cells fitted, recorded. 2-disk chains on both sides,
+    as tests/test_calibration.py, so the fit measures the chain, not the arc-vs-chain model error."""
+    pytest.importorskip("mujoco")
+    from cauto_opt.model.design import design_to_dict
+
+    d = tmp_path_factory.mktemp("cosim")
+    prior = load_design("larmbot").replace(vertebra_count=2)
+    (d / "prior.json").write_text(json.dumps(design_to_dict(prior)))
+    (d / "plant.json").write_text(json.dumps(design_to_dict(prior.replace(name="hidden-plant", **HIDDEN))))
+    assert main(["calibrate", "plan", "--design", str(d / "prior.json"), "--out", str(d / "plan.csv"), "--directions", "4",
+                 "--window-s", "0.6", "--with-tensions"]) == 0  # fmt: skip
+    assert main(["stream", "--port", "sim", "--sim", "python", "--design", str(d / "prior.json"), "--plan", str(d / "plan.csv"),
+                 "--plant-design", str(d / "plant.json"), "--sim-sensors", "imu+ina+lc4", "--record", str(d / "rec.csv"),
+                 "--no-realtime", "--ack-timeout", "10"]) == 0  # fmt: skip (a loaded machine delays the emulator)
+    return d
+
+
+def _calibrate(d: Path, recording: Path, capsys) -> dict:
+    from cauto_opt.model.design import design_from_file
+
+    capsys.readouterr()
+    out = d / f"{recording.stem}.cal.json"
+    rc = main(["calibrate", str(recording), "--design", str(d / "prior.json"), "--model", "vertebrae:2", "--out", str(out),
+               "--plot", "none", "--no-dynamics", "--json"])  # fmt: skip
+    assert rc == 0, capsys.readouterr().err
+    report = json.loads(capsys.readouterr().out)
+    return {"design": design_from_file(out), "report": report}
+
+
+@pytest.mark.slow
+def test_cosim_recording_calibrates_back_the_hidden_plant(cosim_recording, capsys):
+    """The round trip: hidden plant (k_b 1.9 N m/rad, tendons 1.5e4 N/m), the calibrate-plan excitation streamed to
+    the co-simulated board (Python emulator, the twin of the plant as its plant, load cells) and recorded, calibrated
+    back within 10 %; the report and the calibrated design carry the recording's provenance (the plant's hash)."""
+    from cauto_opt.drive.record import design_sha256
+    from cauto_opt.model.design import design_from_file
+
+    res = _calibrate(cosim_recording, cosim_recording / "rec.csv", capsys)
+    for name, truth in HIDDEN.items():
+        assert getattr(res["design"], name) == pytest.approx(truth, rel=0.10), name
+    prov = res["report"]["inputs"][0]["provenance"]
+    assert prov["plant_design_sha256"] == design_sha256(design_from_file(cosim_recording / "plant.json"))
+    assert prov["design_sha256"] == design_sha256(design_from_file(cosim_recording / "prior.json"))
+    assert "plant_design_sha256" in res["design"].sources["calibration_inputs"]
