@@ -178,3 +178,17 @@ def test_symbolic_coordinates_follow_the_layout():
     np.testing.assert_array_equal(q, expected)
     with pytest.raises(ValueError):
         bm.symbolic_coordinates(ca.DM([1.0, 2.0]), ca.DM(passive[:-1]))
+
+
+def test_configuration_parts_are_in_the_converters_order(rng):
+    """Reference: bending_coordinates_from_configuration's own formula, (theta cos phi, theta sin phi, dl, dphi)."""
+    from cauto_opt.model.bound import configuration_parts
+
+    c = _random_configurations(rng, 20).reshape(4, 5, 4)
+    theta, phi, dl, dphi = configuration_parts(c)
+    assert theta.shape == (4, 5)
+    b = km.bending_coordinates_from_configuration(c)
+    np.testing.assert_array_equal(np.stack([theta * np.cos(phi), theta * np.sin(phi), dl, dphi], -1), b)
+    assert float(configuration_parts(c[0, 0])[0]) == c[0, 0, 0]
+    with pytest.raises(ValueError):
+        configuration_parts(np.zeros(3))

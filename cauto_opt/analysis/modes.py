@@ -43,8 +43,9 @@ import scipy.linalg
 
 from cauto_opt.errors import InputError
 from cauto_opt.model.arc import pose_components
-from cauto_opt.model.backbone import backbone_model_for, symbolic_kinematics
+from cauto_opt.model.backbone import symbolic_kinematics
 from cauto_opt.model.backend import CASADI
+from cauto_opt.model.bound import BoundModel, bind_model, design_of
 from cauto_opt.model.design import STANDARD_GRAVITY_M_S2, Design, design_with_scaled_stiffness
 from cauto_opt.model.servo import held_tendon_compliance_m_per_N, tendon_lengths_from_servo_angles
 from cauto_opt.model.statics import LOAD_SIZE, Load
@@ -147,8 +148,9 @@ class ModelModes:
         return out
 
 
-def chain_design(design: Design) -> Design:
+def chain_design(design: Design | BoundModel) -> Design:
     """The design with the vertebra-chain backbone model (same keys otherwise)."""
+    design = design_of(design)
     return design if design.backbone_model == "vertebrae" else design.replace(backbone_model="vertebrae")
 
 
@@ -214,8 +216,9 @@ def _functions(model: Vertebrae) -> ca.Function:
     return ca.Function("chain_modes", [q, p, f, w, md], [mass_mat, hess, jl, k_bb, ca.mmax(gap)])
 
 
-def _matrices(design: Design, q: np.ndarray, tensions: np.ndarray, load: Load) -> tuple[np.ndarray, ...]:
-    model = backbone_model_for(design)
+def _matrices(design: Design | BoundModel, q: np.ndarray, tensions: np.ndarray, load: Load) -> tuple[np.ndarray, ...]:
+    bm = bind_model(design)
+    design, model = bm.design, bm.model
     assert isinstance(model, Vertebrae)
     m_disk = design.vertebra_mass_kg
     r_disk = DISK_RADIUS_FACTOR * design.tendon_radius_m
@@ -223,7 +226,7 @@ def _matrices(design: Design, q: np.ndarray, tensions: np.ndarray, load: Load) -
     if design.carried_mass_kg > 0.0 and load.mass_kg != design.carried_mass_kg:
         inertia_c = inertia_c * load.mass_kg / design.carried_mass_kg
     md = np.concatenate([[m_disk], _disk_inertia(m_disk, r_disk), [load.mass_kg], inertia_c])
-    out = _functions(model)(q, model.parameter_vector(design), tensions, load.vector(), md)
+    out = _functions(model)(q, bm.params, tensions, load.vector(), md)
     m_mat, hess, jl, k_bb, gap = (np.asarray(x) for x in out)
     gap = float(gap.ravel()[0])
     if gap > 1e-12:
@@ -265,8 +268,9 @@ def damped_modes(m_mat: np.ndarray, k_mat: np.ndarray, c_mat: np.ndarray) -> tup
     return out, over
 
 
-def _modes(m_mat: np.ndarray, k_mat: np.ndarray, c_mat: np.ndarray, design: Design) -> tuple[list[ModelMode], int]:
-    model = backbone_model_for(design)
+def _modes(m_mat: np.ndarray, k_mat: np.ndarray, c_mat: np.ndarray, design: Design | BoundModel) -> tuple[list[ModelMode], int]:
+    bm = bind_model(design)
+    design, model = bm.design, bm.model
     n = m_mat.shape[0]
     found, over = damped_modes(m_mat, k_mat, c_mat)
     # joint values are linear in q: joint_profile of the unit vectors gives the map
@@ -296,10 +300,10 @@ def _beta_cached(key: tuple) -> float:
     zeta = design.structural_damping_ratio
     if zeta == 0.0:
         return 0.0
-    d = chain_design(design)
-    model = backbone_model_for(d)
+    bm = bind_model(chain_design(design))
+    d, model = bm.design, bm.model
     load = Load(mass_kg=d.carried_mass_kg, com_m=tuple(d.carried_com_m), gravity_m_s2=(0.0, 0.0, -STANDARD_GRAVITY_M_S2))
-    m_mat, hess, _, k_bb = _matrices(d, np.zeros(model.nq), np.zeros(d.n_tendons), load)
+    m_mat, hess, _, k_bb = _matrices(bm, np.zeros(model.nq), np.zeros(d.n_tendons), load)
     w2, phi = scipy.linalg.eigh(0.5 * (hess + hess.T), 0.5 * (m_mat + m_mat.T))
     if w2[0] <= 0.0:
         w2, phi = scipy.linalg.eigh(0.5 * (k_bb + k_bb.T), 0.5 * (m_mat + m_mat.T))
@@ -314,18 +318,19 @@ def _beta_cached(key: tuple) -> float:
     raise RuntimeError("no bending mode of the upright torso")
 
 
-def damping_beta(design: Design) -> float:
+def damping_beta(design: Design | BoundModel) -> float:
     """Stiffness-proportional damping coefficient beta [s] (see the module docstring)."""
-    return _beta_cached((design,))
+    return _beta_cached((design_of(design),))
 
 
-def _scaled_chain(design: Design, stiffness_scale: float) -> Design:
-    """The vertebra-chain design with every stiffness (backbone, tendons, servo loop) times ``stiffness_scale``."""
-    return design_with_scaled_stiffness(chain_design(design), stiffness_scale)
+def _scaled_chain(design: Design | BoundModel, stiffness_scale: float) -> BoundModel:
+    """The vertebra-chain design with every stiffness (backbone, tendons, servo loop) times
+    ``stiffness_scale``, bound (the design's own bound model when it is the chain unscaled)."""
+    return bind_model(design_with_scaled_stiffness(chain_design(design), stiffness_scale))
 
 
 def modes_at_servo_angles(
-    design: Design, servo_angles_rad: Any, load: Load | None = None, damping_scale: float = 1.0, stiffness_scale: float = 1.0
+    design: Design | BoundModel, servo_angles_rad: Any, load: Load | None = None, damping_scale: float = 1.0, stiffness_scale: float = 1.0
 ) -> ModelModes:
     """Modes of the chain held by the servos at ``servo_angles_rad`` under ``load`` (default: the design's).
 
@@ -334,10 +339,11 @@ def modes_at_servo_angles(
     """
     from cauto_opt.analysis.ik import forward_statics_from_servo_angles
 
-    d = _scaled_chain(design, stiffness_scale)
+    bm = _scaled_chain(design, stiffness_scale)
+    d = bm.design
     load = load or Load.from_design(d)
     angles = np.asarray(servo_angles_rad, float).reshape(d.n_tendons)
-    st = forward_statics_from_servo_angles(d, angles, load)
+    st = forward_statics_from_servo_angles(bm, angles, load)
     q = np.asarray(st.coordinates, float).reshape(-1)
     tensions = np.asarray(st.tensions_N, float).reshape(-1)
     if not bool(np.all(st.converged)):
@@ -346,7 +352,7 @@ def modes_at_servo_angles(
     if compliance == 0.0:
         raise InputError("design", "rigid tendons and servos", "elastic servo-held tendons (finite stiffness) for modes")
     k_h = 1.0 / compliance
-    m_mat, hess, jl, k_bb = _matrices(d, q, tensions, load)
+    m_mat, hess, jl, k_bb = _matrices(bm, q, tensions, load)
     commanded = tendon_lengths_from_servo_angles(d, angles)
     lengths = np.asarray(st.tendon_lengths_m, float).reshape(-1)
     taut = lengths - commanded > _SLACK_GAP_M
@@ -354,13 +360,13 @@ def modes_at_servo_angles(
     k_mat = hess + k_t
     beta = damping_beta(design) * damping_scale
     c_mat = beta * (k_bb + k_t)
-    modes, over = _modes(m_mat, k_mat, c_mat, d)
+    modes, over = _modes(m_mat, k_mat, c_mat, bm)
     return ModelModes(modes=modes, overdamped=over, coordinates=q, tensions_N=tensions, taut=taut, servo_angles_rad=angles, mass=m_mat,
                       stiffness=k_mat, damping=c_mat)  # fmt: skip
 
 
 def modes_at_pose(
-    design: Design, bending_vector: Any = (0.0, 0.0), payload_kg: float | None = None, pretension_N: float | None = None,
+    design: Design | BoundModel, bending_vector: Any = (0.0, 0.0), payload_kg: float | None = None, pretension_N: float | None = None,
     **kwargs: Any,
 ) -> ModelModes:
     """Modes where the trajectory commands hold the torso: servo angles of the inverse statics of the
@@ -376,7 +382,7 @@ def modes_at_pose(
     return modes_at_servo_angles(design, ex.servo_angles_rad[0], load, **kwargs)
 
 
-def first_bending_mode(design: Design, bending_vector: Any = (0.0, 0.0), payload_kg: float | None = None,
+def first_bending_mode(design: Design | BoundModel, bending_vector: Any = (0.0, 0.0), payload_kg: float | None = None,
                        pretension_N: float | None = None) -> ModelMode:  # fmt: skip
     """The lowest bending mode at a pose (see :func:`modes_at_pose`)."""
     return modes_at_pose(design, bending_vector, payload_kg, pretension_N).first("bending")
@@ -498,7 +504,7 @@ class TendonDynamics:
 
 
 def tendon_dynamics(
-    design: Design, servo_angles_rad: Any, load: Load | None = None, stiffness_scale: float = 1.0, damping_scale: float = 1.0
+    design: Design | BoundModel, servo_angles_rad: Any, load: Load | None = None, stiffness_scale: float = 1.0, damping_scale: float = 1.0
 ) -> TendonDynamics:
     """:class:`TendonDynamics` of the chain held by the servos at ``servo_angles_rad`` under ``load``
     (``stiffness_scale`` and ``damping_scale`` as in :func:`modes_at_servo_angles`: a torso stiffer or
@@ -509,12 +515,13 @@ def tendon_dynamics(
     InputError
         A tendon is slack at that equilibrium (the linear model needs every tendon taut).
     """
-    d = _scaled_chain(design, stiffness_scale)
+    bm = _scaled_chain(design, stiffness_scale)
+    d = bm.design
     load = load or Load.from_design(d)
     mm = modes_at_servo_angles(design, servo_angles_rad, load, damping_scale=damping_scale, stiffness_scale=stiffness_scale)
     if not bool(np.all(mm.taut)):
         raise InputError("servo_angles", np.asarray(servo_angles_rad).tolist(), "servo angles that hold every tendon taut")
-    _, _, jl, _ = _matrices(d, mm.coordinates, mm.tensions_N, load)
+    _, _, jl, _ = _matrices(bm, mm.coordinates, mm.tensions_N, load)
     return TendonDynamics(
         modes=mm, length_jacobian=np.asarray(jl, float), held_stiffness_N_per_m=1.0 / held_tendon_compliance_m_per_N(d),
         beta_s=damping_beta(design) * damping_scale, commanded_lengths_m=tendon_lengths_from_servo_angles(d, mm.servo_angles_rad),

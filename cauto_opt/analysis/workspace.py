@@ -32,9 +32,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from cauto_opt.errors import InputError
-from cauto_opt.model.backbone import Capability, backbone_model_for
+from cauto_opt.model.backbone import Capability
+from cauto_opt.model.bound import BoundModel, bind_model
 from cauto_opt.model.design import Design
-from cauto_opt.model.kinematics import bending_coordinates_from_configuration
 from cauto_opt.model.statics import batch_forward_kinematics
 
 __all__ = ["Limit", "Workspace", "empty_workspace_reason", "geometric_workspace", "theta_max_per_direction", "uniform_forward_kinematics"]
@@ -59,25 +59,25 @@ class Limit(enum.Enum):
 _BISECTION_ITER = 52
 
 
-def uniform_forward_kinematics(design: Design, configuration: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def uniform_forward_kinematics(design: Design | BoundModel, configuration: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pose of {S} and tendon lengths at configurations ``(theta, phi, dl, dphi)`` (..., 4) with the
     model's uniform shape: ``T`` (..., 4, 4), ``l`` (..., n)."""
-    model = backbone_model_for(design)
-    q = model.coordinates_from_bending_coordinates(bending_coordinates_from_configuration(np.asarray(configuration, dtype=float)))
-    return batch_forward_kinematics(design, q)
+    bm = bind_model(design)
+    return batch_forward_kinematics(bm, bm.coordinates_from_configuration(np.asarray(configuration, dtype=float)))
 
 
-def _tendon_lengths(design: Design, configuration: np.ndarray) -> np.ndarray:
+def _tendon_lengths(design: BoundModel, configuration: np.ndarray) -> np.ndarray:
     return uniform_forward_kinematics(design, configuration)[1]
 
 
-def _limits_by_bisection(design: Design, phi: np.ndarray, dl: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _limits_by_bisection(bm: BoundModel, phi: np.ndarray, dl: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Largest theta per direction with every tendon length within its limits (monotone along a ray)."""
+    design = bm.design
     zeros = np.zeros_like(phi)
     lmin, lmax = design.tendon_length_min_m, design.tendon_length_max_m
 
     def lengths(theta: np.ndarray) -> np.ndarray:
-        return _tendon_lengths(design, np.stack([theta, phi, zeros + dl, zeros], -1))
+        return _tendon_lengths(bm, np.stack([theta, phi, zeros + dl, zeros], -1))
 
     base = lengths(zeros)
     straight_ok = np.all((base >= lmin) & (base <= lmax), axis=-1)
@@ -100,13 +100,15 @@ def _limits_by_bisection(design: Design, phi: np.ndarray, dl: float) -> tuple[np
     return theta, kind, base
 
 
-def _limits_per_direction(design: Design, phi: np.ndarray, dl: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _limits_per_direction(design: Design | BoundModel, phi: np.ndarray, dl: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    bm = bind_model(design)
+    design = bm.design
     phi = np.asarray(phi, dtype=float)
-    if not backbone_model_for(design).has(Capability.AFFINE_TENDON_LENGTHS):
-        return _limits_by_bisection(design, phi, dl)
+    if not bm.has(Capability.AFFINE_TENDON_LENGTHS):
+        return _limits_by_bisection(bm, phi, dl)
     zeros = np.zeros_like(phi)
-    base = _tendon_lengths(design, np.stack([zeros, phi, zeros + dl, zeros], -1))
-    slope = _tendon_lengths(design, np.stack([zeros + 1.0, phi, zeros + dl, zeros], -1)) - base
+    base = _tendon_lengths(bm, np.stack([zeros, phi, zeros + dl, zeros], -1))
+    slope = _tendon_lengths(bm, np.stack([zeros + 1.0, phi, zeros + dl, zeros], -1)) - base
     with np.errstate(divide="ignore", invalid="ignore"):
         up = np.where(slope > 0, (design.tendon_length_max_m - base) / slope, np.inf)
         down = np.where(slope < 0, (design.tendon_length_min_m - base) / slope, np.inf)
@@ -121,7 +123,7 @@ def _limits_per_direction(design: Design, phi: np.ndarray, dl: float) -> tuple[n
     return theta, kind, base
 
 
-def theta_max_per_direction(design: Design, phi: np.ndarray, dl: float = 0.0) -> np.ndarray:
+def theta_max_per_direction(design: Design | BoundModel, phi: np.ndarray, dl: float = 0.0) -> np.ndarray:
     """Largest admissible bending angle in each direction.
 
     Parameters
@@ -236,7 +238,7 @@ def _triangulated_area(p: np.ndarray) -> float:
     return float(np.sum(t1) + np.sum(t2))
 
 
-def empty_workspace_reason(design: Design, dl: float) -> str:
+def empty_workspace_reason(design: Design | BoundModel, dl: float) -> str:
     """Why no pose is admissible at elongation ``dl`` [m], or "" when the straight pose is.
 
     The straight pose is the one every direction shares; when its tendons are outside
@@ -244,12 +246,14 @@ def empty_workspace_reason(design: Design, dl: float) -> str:
     straight length, the limit it breaks and the elongations whose straight tendons are within the
     limits (straight tendons are ``l_0 + dl`` long, ``l_0`` their length at ``dl = 0``).
     """
+    bm = bind_model(design)
+    design = bm.design
     zero = np.zeros((1, 4))
-    straight = _tendon_lengths(design, zero + [0.0, 0.0, dl, 0.0])[0]
+    straight = _tendon_lengths(bm, zero + [0.0, 0.0, dl, 0.0])[0]
     lmin, lmax = design.tendon_length_min_m, design.tendon_length_max_m
     if np.all((straight >= lmin) & (straight <= lmax)):
         return ""
-    l0 = _tendon_lengths(design, zero)[0]
+    l0 = _tendon_lengths(bm, zero)[0]
     dl_lo, dl_hi = 1e3 * (lmin - float(np.min(l0))), 1e3 * (lmax - float(np.max(l0)))
     if np.any(straight > lmax):
         what = f"{1e3 * float(np.max(straight)):g} mm long, above the design's tendon_length_max {1e3 * lmax:g} mm"
@@ -261,7 +265,7 @@ def empty_workspace_reason(design: Design, dl: float) -> str:
 
 
 def geometric_workspace(
-    design: Design, n_theta: int = DEFAULT_N_THETA, n_phi: int = DEFAULT_N_PHI, dl: float = 0.0
+    design: Design | BoundModel, n_theta: int = DEFAULT_N_THETA, n_phi: int = DEFAULT_N_PHI, dl: float = 0.0
 ) -> Workspace:
     """Reachable workspace of the endpoint within the bending and tendon-length limits.
 
@@ -281,13 +285,14 @@ def geometric_workspace(
     for name, v in (("n_theta", n_theta), ("n_phi", n_phi)):
         if int(v) != v or v < _MIN_GRID:
             raise InputError(name, v, f"an integer >= {_MIN_GRID}")
+    bm = bind_model(design)
     phi = np.linspace(0.0, 2.0 * np.pi, int(n_phi))
-    theta_max, kind, _ = _limits_per_direction(design, phi, dl)
-    reason = empty_workspace_reason(design, dl)
+    theta_max, kind, _ = _limits_per_direction(bm, phi, dl)
+    reason = empty_workspace_reason(bm, dl)
     frac = np.linspace(0.0, 1.0, int(n_theta))[:, None]
     theta = frac * theta_max[None, :]
     q = np.stack([theta, np.broadcast_to(phi, theta.shape), np.full(theta.shape, dl), np.zeros(theta.shape)], -1)
-    transform, lengths = uniform_forward_kinematics(design, q)
+    transform, lengths = uniform_forward_kinematics(bm, q)
     pos = transform[..., :3, 3]
     border_rot = transform[-1, :, :3, :3]
     tilt = np.degrees(np.arccos(np.clip(border_rot[:, 2, 2], -1.0, 1.0)))

@@ -37,7 +37,7 @@ from cauto_opt.model.backbone import (
 if TYPE_CHECKING:
     from cauto_opt.model.design import Design
 
-__all__ = ["BoundModel", "as_bound", "bending_angle_and_direction", "bind_model", "design_of"]
+__all__ = ["BoundModel", "as_bound", "bending_angle_and_direction", "bind_model", "configuration_parts", "design_of"]
 
 #: Attribute under which a design instance keeps its bound model (not a dataclass field: it takes
 #: no part in equality, hashing, ``replace`` or the design's files).
@@ -211,6 +211,15 @@ as_bound = bind_model
 def design_of(design: Design | BoundModel) -> Design:
     """The design of a design or a bound model."""
     return design.design if isinstance(design, BoundModel) else design
+
+
+def configuration_parts(c: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(theta, phi, dl, dphi)`` of configurations [rad, rad, m, rad], shape (..., 4) -> four of shape (...)
+    (the order of :func:`~cauto_opt.model.kinematics.bending_coordinates_from_configuration`)."""
+    c = np.asarray(c, dtype=float)
+    if c.ndim == 0 or c.shape[-1] != 4:
+        raise ValueError(f"configurations must have shape (..., 4), got {c.shape}")
+    return c[..., 0], c[..., 1], c[..., 2], c[..., 3]
 
 
 def bending_angle_and_direction(u: Any) -> tuple[np.ndarray, np.ndarray]:

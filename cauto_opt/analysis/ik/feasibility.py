@@ -28,7 +28,8 @@ from cauto_opt.analysis.ik.problem import (
     constraint_names,
     ik_nlp,
 )
-from cauto_opt.model.backbone import BackboneModel, backbone_model_for
+from cauto_opt.model.backbone import BackboneModel
+from cauto_opt.model.bound import BoundModel, bind_model
 from cauto_opt.model.design import Design
 
 __all__ = ["Diagnosis", "REACHABLE_SET", "diagnose", "nearest_feasible"]
@@ -101,7 +102,7 @@ def _elastic_solver(kind: TargetKind, model: BackboneModel) -> tuple[ca.Function
     return solver, lay
 
 
-def diagnose(design: Design, kind: TargetKind, p: np.ndarray, x0: np.ndarray) -> Diagnosis:
+def diagnose(design: Design | BoundModel, kind: TargetKind, p: np.ndarray, x0: np.ndarray) -> Diagnosis:
     """Solve the elastic problem for NLP parameters ``p`` (see :func:`problem.parameter_vector`).
 
     Parameters
@@ -110,8 +111,10 @@ def diagnose(design: Design, kind: TargetKind, p: np.ndarray, x0: np.ndarray) ->
     x0 : ndarray, shape (>= nq + n,)
         Initial guess of ``[q, F]``.
     """
+    bm = bind_model(design)
+    design = bm.design
     n = design.n_tendons
-    solver, lay = _elastic_solver(kind, backbone_model_for(design))
+    solver, lay = _elastic_solver(kind, bm.model)
     m = 4 * n + 1
     inf = np.inf
     eq = lay.equality_rows
@@ -149,7 +152,7 @@ def _nearest_solver(kind: TargetKind, objective: Objective, model: BackboneModel
 
 
 def nearest_feasible(
-    design: Design,
+    design: Design | BoundModel,
     kind: TargetKind,
     objective: Objective,
     p: np.ndarray,
@@ -165,7 +168,9 @@ def nearest_feasible(
     ok : bool
         Whether IPOPT converged.
     """
-    solver, lay = _nearest_solver(kind, objective, backbone_model_for(design))
+    bm = bind_model(design)
+    design = bm.design
+    solver, lay = _nearest_solver(kind, objective, bm.model)
     lbx, ubx, lbg, ubg = bounds
     keep = list(range(lay.nq)) + list(range(lay.equality_rows, lay.ng))
     sol = solver(x0=x0, p=np.concatenate([p, [design.tension_max_N]]), lbx=lbx, ubx=ubx, lbg=lbg[keep], ubg=ubg[keep])

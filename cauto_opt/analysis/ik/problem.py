@@ -35,8 +35,9 @@ import numpy as np
 
 from cauto_opt.errors import InputError
 from cauto_opt.model.arc import pose_components
-from cauto_opt.model.backbone import BackboneModel, backbone_model_for
+from cauto_opt.model.backbone import BackboneModel
 from cauto_opt.model.backend import CASADI
+from cauto_opt.model.bound import BoundModel, bind_model
 from cauto_opt.model.design import Design
 from cauto_opt.model.kinematics import bending_coordinates_from_configuration, transform_from_bending_coordinates
 from cauto_opt.model.statics import LOAD_SIZE, Load, base_rotation_from_roll_pitch, statics_expressions
@@ -226,10 +227,9 @@ class PositionTarget:
 Target = BendingTarget | OrientationTarget | ImuTiltTarget | PositionTarget
 
 
-def parameter_vector(design: Design, load: Load, target_vector: Any, pretension_N: float = 0.0) -> np.ndarray:
-    """NLP parameters ``[model (6 + n), load (13), target (3), pretension (1)]``, shape (23 + n,)."""
-    model = backbone_model_for(design)
-    return np.concatenate([model.parameter_vector(design), load.vector(), np.asarray(target_vector, float), [pretension_N]])
+def parameter_vector(design: Design | BoundModel, load: Load, target_vector: Any, pretension_N: float = 0.0) -> np.ndarray:
+    """NLP parameters ``[model (n_params), load (13), target (3), pretension (1)]``, shape (n_params + 17,)."""
+    return np.concatenate([bind_model(design).params, load.vector(), np.asarray(target_vector, float), [pretension_N]])
 
 
 @dataclass(frozen=True)

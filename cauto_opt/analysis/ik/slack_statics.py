@@ -45,7 +45,8 @@ import numpy as np
 
 from cauto_opt.analysis.ik.problem import tendon_label
 from cauto_opt.errors import InputError
-from cauto_opt.model.backbone import BackboneModel, backbone_model_for
+from cauto_opt.model.backbone import BackboneModel
+from cauto_opt.model.bound import BoundModel, bind_model
 from cauto_opt.model.design import Design
 from cauto_opt.model.kinematics import (
     bending_coordinates_from_configuration,
@@ -280,7 +281,7 @@ def _compliance(design: Design) -> float:
 
 
 def forward_statics_slack(
-    design: Design, lengths_m: Any, load: Load | None = None, initial_configuration: Any = None
+    design: Design | BoundModel, lengths_m: Any, load: Load | None = None, initial_configuration: Any = None
 ) -> SlackStaticsResult:
     """Equilibrium of the torso when the servos hold the tendons at lengths ``lengths_m``.
 
@@ -300,6 +301,8 @@ def forward_statics_slack(
     -------
     SlackStaticsResult
     """
+    bm = bind_model(design)
+    design = bm.design
     n = design.n_tendons
     cmd = np.asarray(lengths_m, dtype=float)
     if cmd.ndim == 0 or cmd.shape[-1] != n or not np.all(np.isfinite(cmd)):
@@ -316,14 +319,14 @@ def forward_statics_slack(
     flat = cmd.reshape(-1, n)
     if flat.shape[0] == 0:
         raise InputError("commanded lengths", list(cmd.shape), f"at least one command of {n} lengths")
-    model = backbone_model_for(design)
+    model = bm.model
     nq = model.nq
     if initial_configuration is None:
-        b0 = bending_coordinates_from_configuration(configuration_from_tendon_lengths(design, flat).configuration)
+        b0 = bending_coordinates_from_configuration(configuration_from_tendon_lengths(bm, flat).configuration)
     else:
         b0 = bending_coordinates_from_configuration(np.broadcast_to(np.asarray(initial_configuration, float), (*lead, 4)).reshape(-1, 4))
     b0 = model.coordinates_from_bending_coordinates(b0)
-    z, phi, lengths, hess, jl, it = _newton(design, b0, flat, load)
+    z, phi, lengths, hess, jl, it = _newton(bm, b0, flat, load)
     stable = _stability(design, z, hess, jl)
     if initial_configuration is None:
         # An unstable equilibrium (e.g. upright with every tendon slack under a destabilising load)
@@ -335,7 +338,7 @@ def forward_statics_slack(
             theta0 = _RESTART_THETA_FRACTION * design.bending_angle_max_rad
             b_start = b0[retry].copy()
             b_start[:, model.layout.bending] = theta0 * np.array([np.cos(alpha), np.sin(alpha)])
-            z_r, phi_r, l_r, h_r, jl_r, it_r = _newton(design, b_start, flat[retry], load)
+            z_r, phi_r, l_r, h_r, jl_r, it_r = _newton(bm, b_start, flat[retry], load)
             st_r = _stability(design, z_r, h_r, jl_r)
             good = (np.max(np.abs(phi_r), axis=1) <= 1e3 * _TOL) & st_r
             sel = retry[good]
@@ -352,7 +355,7 @@ def forward_statics_slack(
     f_hi = tensions > design.tension_max_N * (1.0 + LIMIT_REL_TOL)
     l_lo = lengths < design.tendon_length_min_m * (1.0 - LIMIT_REL_TOL)
     l_hi = lengths > design.tendon_length_max_m * (1.0 + LIMIT_REL_TOL)
-    th_hi = np.hypot(b[:, 0], b[:, 1]) > design.bending_angle_max_rad * (1.0 + LIMIT_REL_TOL)
+    th_hi = np.linalg.norm(bm.bending_vector(coords), axis=-1) > design.bending_angle_max_rad * (1.0 + LIMIT_REL_TOL)
     violated = np.any(f_hi | l_lo | l_hi, axis=1) | th_hi
     status = np.empty(flat.shape[0], dtype=object)
     status[:] = ForwardStatus.OK
@@ -399,15 +402,15 @@ def _stability(design: Design, z: np.ndarray, hess: np.ndarray, jl: np.ndarray) 
     return out
 
 
-def _newton(design: Design, b0: np.ndarray, flat: np.ndarray, load: Load):
+def _newton(bm: BoundModel, b0: np.ndarray, flat: np.ndarray, load: Load):
+    design, model = bm.design, bm.model
     n = design.n_tendons
     m = flat.shape[0]
     f_ref = design.tension_max_N
     z = np.concatenate([b0, np.full((m, n), _INITIAL_TENSION_FRACTION * f_ref)], axis=1)
-    model = backbone_model_for(design)
     fun = _system(model)
     comp = _compiled_system(model)
-    params = np.concatenate([model.parameter_vector(design), [_compliance(design)]])
+    params = np.concatenate([bm.params, [_compliance(design)]])
     lv = load.vector()
     phi, jac, lengths, hess, jl = _evaluate(fun, z, params, lv, flat, f_ref, comp)
     merit = 0.5 * np.sum(phi * phi, axis=1)
@@ -502,16 +505,18 @@ def commanded_length_limits_m(design: Design) -> tuple[np.ndarray, np.ndarray]:
 
 
 def forward_statics_from_servo_angles(
-    design: Design, servo_angles_rad: Any, load: Load | None = None, initial_configuration: Any = None
+    design: Design | BoundModel, servo_angles_rad: Any, load: Load | None = None, initial_configuration: Any = None
 ) -> SlackStaticsResult:
     """:func:`forward_statics_slack` for servo angles [rad], shape (..., n) (via :mod:`cauto_opt.model.servo`).
 
     Angles outside the servo range ``[0, servo_range]`` are an :class:`~cauto_opt.errors.InputError`.
     """
+    bm = bind_model(design)
+    design = bm.design
     angles = np.asarray(servo_angles_rad, dtype=float)
     if angles.ndim == 0 or angles.shape[-1] != design.n_tendons or not np.all(np.isfinite(angles)):
         raise InputError("servo_angles", np.asarray(servo_angles_rad).tolist(), f"finite angles of shape (..., {design.n_tendons}), rad")
     lo, hi = servo_angle_limits_rad(design)
     if np.any(angles < lo - COMMAND_TOL_RAD) or np.any(angles > hi + COMMAND_TOL_RAD):
         raise InputError("servo_angles", angles.tolist(), f"angles in the servo range [{lo:.6g}, {hi:.6g}] rad")
-    return forward_statics_slack(design, tendon_lengths_from_servo_angles(design, angles), load, initial_configuration)
+    return forward_statics_slack(bm, tendon_lengths_from_servo_angles(design, angles), load, initial_configuration)

@@ -18,7 +18,6 @@ from cauto_opt.analysis.trajectory.closed_loop import ClosedLoopCheck, ClosedLoo
 from cauto_opt.analysis.trajectory.model_maps import jacobians
 from cauto_opt.analysis.trajectory.results import SampledTrajectory, TensionCheck, TrajectoryChecks, TrajectoryStatus
 from cauto_opt.analysis.wrench import LoadCase, wrench_feasibility_batch
-from cauto_opt.model.backbone import backbone_model_for
 from cauto_opt.model.servo import held_tendon_compliance_m_per_N, servo_angle_limits_rad
 from cauto_opt.model.statics import batch_forward_kinematics
 
@@ -44,7 +43,7 @@ def _planned_tendon_lengths(tr: SampledTrajectory) -> np.ndarray:
     """
     if held_tendon_compliance_m_per_N(tr.space.design) == 0.0:
         return tr.tendon_lengths_m
-    _, lengths = batch_forward_kinematics(tr.space.design, tr.space.coordinates(tr.position))
+    _, lengths = batch_forward_kinematics(tr.space.bound, tr.space.coordinates(tr.position))
     return lengths
 
 
@@ -56,8 +55,9 @@ def _angular_acceleration(tr: SampledTrajectory) -> float:
     """Largest |d omega / dt| of {S} [rad/s^2]: omega = J_omega(b) db/dt from the model's Jacobian."""
     if tr.time_s.size < 2:
         return 0.0
-    jac, _ = jacobians(tr.space.design, tr.space.coordinates(tr.position))  # (N, 6, nq)
-    bending = backbone_model_for(tr.space.design).layout.bending
+    bm = tr.space.bound
+    jac, _ = jacobians(bm, tr.space.coordinates(tr.position))  # (N, 6, nq)
+    bending = bm.layout.bending
     omega = np.einsum("kij,kj->ki", jac[:, 3:, bending], tr.velocity)
     return float(np.max(np.linalg.norm(np.diff(omega, axis=0), axis=1)) * tr.rate_hz)
 

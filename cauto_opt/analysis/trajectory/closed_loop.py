@@ -32,7 +32,7 @@ from scipy.optimize import linprog
 from cauto_opt.analysis.ik import forward_statics_from_servo_angles
 from cauto_opt.analysis.trajectory.model_maps import jacobians, rotations
 from cauto_opt.analysis.trajectory.results import SampledTrajectory
-from cauto_opt.model.backbone import backbone_model_for
+from cauto_opt.model.bound import BoundModel, bending_angle_and_direction, configuration_parts
 from cauto_opt.model.servo import held_tendon_compliance_m_per_N
 
 __all__ = [
@@ -170,7 +170,7 @@ def _null_spaces(jl: np.ndarray) -> np.ndarray:
     return np.swapaxes(vt[:, rank:n, :], -1, -2)
 
 
-def _rotation_error_rad(design, q_plan: np.ndarray, q_eq: np.ndarray) -> np.ndarray:
+def _rotation_error_rad(design: BoundModel, q_plan: np.ndarray, q_eq: np.ndarray) -> np.ndarray:
     r1 = rotations(design, q_plan)
     r2 = rotations(design, q_eq)
     frob = np.linalg.norm(r1 - r2, axis=(-2, -1))
@@ -191,7 +191,8 @@ def closed_loop_check(tr: SampledTrajectory, max_samples: int = CLOSED_LOOP_MAX_
     ClosedLoopCheck
     """
     space = tr.space
-    d = space.design
+    bm = space.bound
+    d = bm.design
     n_all = tr.time_s.size
     stride = max(1, math.ceil(n_all / max_samples))
     idx = np.unique(np.r_[np.arange(0, n_all, stride), n_all - 1])
@@ -202,7 +203,7 @@ def closed_loop_check(tr: SampledTrajectory, max_samples: int = CLOSED_LOOP_MAX_
     commanded = tr.tendon_lengths_m[idx]
     # identical commands (rests) have identical equilibria: solve each distinct command once
     uniq, inverse = np.unique(ang, axis=0, return_inverse=True)
-    fu = forward_statics_from_servo_angles(d, uniq, space.commands.load)
+    fu = forward_statics_from_servo_angles(bm, uniq, space.commands.load)
     inverse = inverse.reshape(-1)
     fs = dataclasses.replace(
         fu, **{f: getattr(fu, f)[inverse] for f in _PER_SAMPLE_FIELDS}
@@ -213,18 +214,18 @@ def closed_loop_check(tr: SampledTrajectory, max_samples: int = CLOSED_LOOP_MAX_
     gap = commanded + compliance * fs.tensions_N - fs.tendon_lengths_m
     if compliance == 0.0:
         # inextensible tendons cannot tell the co-contraction: best distribution along J_l^T's null space
-        _, jl = jacobians(d, fs.coordinates)
+        _, jl = jacobians(bm, fs.coordinates)
         best = max_min_tension(fs.tensions_N, _null_spaces(jl))
     else:
         best = np.min(fs.tensions_N, axis=-1)  # elastic tendons: the stretch fixes every tension
     # planned: the equilibrium's shape with the planned bending vector and zero torsion (the
     # elongation and the internal shape are not planned: they are whatever the statics gives)
-    lay = backbone_model_for(d).layout
+    lay = bm.layout
     q_plan = np.array(fs.coordinates, dtype=float, copy=True)
     q_plan[:, lay.bending] = tr.position[idx]
     q_plan[:, lay.twist] = 0.0
-    err = np.degrees(_rotation_error_rad(d, q_plan, fs.coordinates))
-    theta = fs.configuration[:, 0]
+    err = np.degrees(_rotation_error_rad(bm, q_plan, fs.coordinates))
+    theta = configuration_parts(fs.configuration)[0]
     lengths = fs.tendon_lengths_m
     bad_stable = ~(fs.converged & fs.stable)
     checks = [
@@ -245,10 +246,11 @@ def closed_loop_check(tr: SampledTrajectory, max_samples: int = CLOSED_LOOP_MAX_
             j = int(np.argmax(mask))
             k = int(idx[j])
             tendon = int(np.argmax(gap[j])) + 1
+            theta_k, phi_k = bending_angle_and_direction(tr.position[k])
             violations.append(
                 f"closed loop: {what} at {int(np.sum(mask))} of {idx.size} samples; first t = {tr.time_s[k]:.3f} s "
-                f"(planned theta = {math.degrees(math.hypot(*tr.position[k])):.4f} deg, phi = "
-                f"{math.degrees(math.atan2(tr.position[k, 1], tr.position[k, 0])) % 360.0:.2f} deg; equilibrium theta = "
+                f"(planned theta = {math.degrees(theta_k):.4f} deg, phi = "
+                f"{math.degrees(phi_k):.2f} deg; equilibrium theta = "
                 f"{math.degrees(theta[j]):.4f} deg, min tension {best[j]:.4g} N, largest gap {1e6 * gap[j, tendon - 1]:.3g} um "
                 f"at tendon {tendon}, orientation error {err[j]:.3g} deg)"
             )

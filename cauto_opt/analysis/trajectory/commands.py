@@ -42,6 +42,7 @@ from cauto_opt.analysis.ik.problem import BendingTarget, TargetKind
 from cauto_opt.analysis.trajectory.errors import PlanningError
 from cauto_opt.analysis.trajectory.model_maps import affine_tendon_model, bending_vector, is_affine, radial_limit_affine
 from cauto_opt.errors import InputError
+from cauto_opt.model.bound import BoundModel, bending_angle_and_direction, bind_model, configuration_parts, design_of
 from cauto_opt.model.design import Design
 from cauto_opt.model.statics import Load
 
@@ -99,8 +100,10 @@ class StaticsSettings:
         if self.method is not None and not isinstance(self.method, Method):
             raise InputError("method", self.method, f"a Method: {[m.name for m in Method]}")
 
-    def resolved(self, design: Design) -> tuple[Load, float, Method]:
+    def resolved(self, design: Design | BoundModel) -> tuple[Load, float, Method]:
         """``(load, pretension [N], method)`` for a design (pretension checked against its range)."""
+        bm = bind_model(design)
+        design = bm.design
         load = Load.from_design(design, self.payload_kg) if self.payload_kg is not None else Load.from_design(design)
         pre = (
             min(DEFAULT_PRETENSION_PER_MIN * design.tension_min_N, design.tension_max_N)
@@ -111,7 +114,7 @@ class StaticsSettings:
             raise InputError("pretension_N", pre, f"a tension in [{design.tension_min_N:g}, {design.tension_max_N:g}] N")
         if self.method is not None:
             method = self.method
-        elif c_compiler() is not None and is_affine(design):
+        elif c_compiler() is not None and is_affine(bm):
             method = Method.COMPILED
         else:
             # the generated C of a model with internal shape (vertebrae: 4 N coordinates) takes
@@ -287,8 +290,7 @@ class FastServoMap:
 
 def _solve(design: Design, load: Load, pretension: float, method: Method, u: np.ndarray) -> ExactCommands:
     solver = ik_solver(design, TargetKind.BENDING, Objective.PRETENSION, method)
-    theta = np.hypot(u[:, 0], u[:, 1])
-    phi = np.arctan2(u[:, 1], u[:, 0])
+    theta, phi = bending_angle_and_direction(u)
     targets = [BendingTarget(float(t), float(p)) for t, p in zip(theta, phi, strict=True)]
     r = solver.solve_batch(targets, load, pretension)
     ok = np.asarray(r.ok, bool) & np.all(np.isfinite(r.servo_angles_rad), axis=-1)
@@ -298,18 +300,20 @@ def _solve(design: Design, load: Load, pretension: float, method: Method, u: np.
     )  # fmt: skip
 
 
-def exact_commands(design: Design, statics: StaticsSettings, u: Any) -> ExactCommands:
+def exact_commands(design: Design | BoundModel, statics: StaticsSettings, u: Any) -> ExactCommands:
     """IK servo commands of bending vectors ``u`` (N, 2) [rad] under ``statics`` (its pretension as
     given, or the default level; no doubling)."""
+    design = design_of(design)
     load, pre, method = statics.resolved(design)
     return _solve(design, load, pre, method, np.asarray(u, float).reshape(-1, 2))
 
 
-def _polar(design: Design, dl: float, n_dir: int, fractions: tuple[float, ...], offset: float) -> np.ndarray:
+def _polar(design: Design | BoundModel, dl: float, n_dir: int, fractions: tuple[float, ...], offset: float) -> np.ndarray:
     """Bending vectors on a polar grid: ``fractions`` of the affine border at elongation ``dl``."""
     phi = offset + np.linspace(0.0, 2.0 * np.pi, n_dir, endpoint=False)
-    l0, l_u, _ = affine_tendon_model(design, dl)
-    rad = radial_limit_affine(design, l0, l_u, phi)
+    bm = bind_model(design)
+    l0, l_u, _ = affine_tendon_model(bm, dl)
+    rad = radial_limit_affine(bm, l0, l_u, phi)
     pts = [np.zeros((1, 2))] if 0.0 in fractions else []
     for f in fractions:
         if f > 0.0:
@@ -317,8 +321,7 @@ def _polar(design: Design, dl: float, n_dir: int, fractions: tuple[float, ...], 
     return np.concatenate(pts)
 
 
-@functools.lru_cache(maxsize=16)
-def servo_command_map(design: Design, statics: StaticsSettings | None = None) -> ServoCommandMap:
+def servo_command_map(design: Design | BoundModel, statics: StaticsSettings | None = None) -> ServoCommandMap:
     """Fit and verify the servo command map of a design under a load (cached).
 
     Without an explicit pretension, the default ``DEFAULT_PRETENSION_PER_MIN * tension_min_N`` is
@@ -333,6 +336,11 @@ def servo_command_map(design: Design, statics: StaticsSettings | None = None) ->
         The fitted map is off the IK by more than :data:`FIT_TOL_RAD` (e.g. a pretension so low
         that tension bounds become active).
     """
+    return _servo_command_map(design_of(design), statics)
+
+
+@functools.lru_cache(maxsize=16)
+def _servo_command_map(design: Design, statics: StaticsSettings | None) -> ServoCommandMap:
     statics = statics or StaticsSettings()
     load, pre, method = statics.resolved(design)
     if statics.pretension_N is not None:
@@ -359,7 +367,7 @@ def _fit_map(design: Design, load: Load, pre: float, method: Method) -> ServoCom
         raise InputError(
             "design", design.name, f"a design whose straight pose is statically achievable under the load (pretension {pre:g} N)"
         )
-    dl = float(zero.configuration[0, 2])
+    dl = float(configuration_parts(zero.configuration)[2][0])
     l0, l_u, _ = affine_tendon_model(design, dl)
     # servo angle = z + s (ell - l) / rho (cauto_opt.model.servo): d angle / d u = -s / rho d l / d u
     matrix = -np.asarray(design.servo_directions, float)[:, None] * l_u / design.spool_radius_m

@@ -22,7 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from cauto_opt.model.backbone import BackboneModel, Capability, backbone_model_for, model_functions
+from cauto_opt.model.backbone import Capability
+from cauto_opt.model.bound import BoundModel, bind_model, design_of
 from cauto_opt.model.design import Design
 from cauto_opt.model.statics import batch_forward_kinematics
 
@@ -37,9 +38,9 @@ __all__ = [
 ]
 
 
-def is_affine(design: Design) -> bool:
+def is_affine(design: Design | BoundModel) -> bool:
     """Whether the design's model has tendon lengths affine in the bending vector (closed forms hold)."""
-    return backbone_model_for(design).has(Capability.AFFINE_TENDON_LENGTHS)
+    return bind_model(design).has(Capability.AFFINE_TENDON_LENGTHS)
 
 
 def bending_vector(theta: Any, phi: Any) -> np.ndarray:
@@ -48,7 +49,7 @@ def bending_vector(theta: Any, phi: Any) -> np.ndarray:
     return np.stack([theta * np.cos(phi), theta * np.sin(phi)], axis=-1)
 
 
-def coordinates(design: Design, u: Any, dl: Any = 0.0, twist: Any = 0.0) -> np.ndarray:
+def coordinates(design: Design | BoundModel, u: Any, dl: Any = 0.0, twist: Any = 0.0) -> np.ndarray:
     """Model coordinates of bending vectors at elongation ``dl`` and torsion ``twist``, uniform shape.
 
     Parameters
@@ -60,18 +61,18 @@ def coordinates(design: Design, u: Any, dl: Any = 0.0, twist: Any = 0.0) -> np.n
     -------
     ndarray, shape (..., nq)
     """
-    model = backbone_model_for(design)
+    bm = bind_model(design)
     u = np.asarray(u, float)
     lead = u.shape[:-1]
-    lay = model.layout
+    lay = bm.layout
     b = np.zeros(lead + (4,))
     b[..., lay.bending] = u
     b[..., lay.elongation] = np.broadcast_to(np.asarray(dl, float), lead)
     b[..., lay.twist] = np.broadcast_to(np.asarray(twist, float), lead)
-    return model.coordinates_from_bending_coordinates(b)
+    return bm.coordinates_from_bending_coordinates(b)
 
 
-def jacobians(design: Design, q: Any) -> tuple[np.ndarray, np.ndarray]:
+def jacobians(design: Design | BoundModel, q: Any) -> tuple[np.ndarray, np.ndarray]:
     """Pose and tendon-length Jacobians of the design's model at coordinates ``q``.
 
     Parameters
@@ -84,22 +85,22 @@ def jacobians(design: Design, q: Any) -> tuple[np.ndarray, np.ndarray]:
         Spatial twist of {S} (origin velocity, angular velocity) per coordinate rate.
     J_l : ndarray, shape (N, n, nq)
     """
-    model = backbone_model_for(design)
+    bm = bind_model(design)
     q = np.atleast_2d(np.asarray(q, float))
-    m, nq, n = q.shape[0], model.nq, model.n_tendons
-    jp, jl = model_functions(model).jacobians(q.T, model.parameter_vector(design))
+    m, nq, n = q.shape[0], bm.nq, bm.n_tendons
+    jp, jl = bm.functions.jacobians(q.T, bm.params)
     jp = np.asarray(jp).T.reshape(m, nq, 6).transpose(0, 2, 1)
     jl = np.asarray(jl).T.reshape(m, nq, n).transpose(0, 2, 1)
     return jp, jl
 
 
-def rotations(design: Design, q: Any) -> np.ndarray:
+def rotations(design: Design | BoundModel, q: Any) -> np.ndarray:
     """Rotation of {S} in {S0} at coordinates ``q`` (..., nq) -> (..., 3, 3)."""
     t, _ = batch_forward_kinematics(design, q)
     return t[..., :3, :3]
 
 
-def affine_tendon_model(design: Design, dl: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def affine_tendon_model(design: Design | BoundModel, dl: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Linearised tendon lengths at the straight pose with elongation ``dl``.
 
     Returns
@@ -111,16 +112,16 @@ def affine_tendon_model(design: Design, dl: float) -> tuple[np.ndarray, np.ndarr
     l_dl : ndarray, shape (n,)
         ``d l / d dl`` (1 for both shipped models) [m/m].
     """
-    model: BackboneModel = backbone_model_for(design)
-    q0 = coordinates(design, np.zeros((1, 2)), dl)
-    _, lengths = batch_forward_kinematics(design, q0)
-    _, jl = jacobians(design, q0)
-    lay = model.layout
+    bm = bind_model(design)
+    q0 = coordinates(bm, np.zeros((1, 2)), dl)
+    _, lengths = batch_forward_kinematics(bm, q0)
+    _, jl = jacobians(bm, q0)
+    lay = bm.layout
     return lengths[0], jl[0][:, lay.bending], jl[0][:, lay.elongation]
 
 
 def radial_limit_affine(
-    design: Design, l0: np.ndarray, l_u: np.ndarray, phi: Any, shift_lo_m: Any = 0.0, shift_hi_m: Any = 0.0
+    design: Design | BoundModel, l0: np.ndarray, l_u: np.ndarray, phi: Any, shift_lo_m: Any = 0.0, shift_hi_m: Any = 0.0
 ) -> np.ndarray:
     """Largest bending angle in each direction that keeps the affine tendon lengths in range.
 
@@ -134,6 +135,7 @@ def radial_limit_affine(
     ndarray, shape (...)
         [rad]; 0 where the straight pose already violates a limit.
     """
+    design = design_of(design)
     phi = np.asarray(phi, float)
     slope = np.stack([np.cos(phi), np.sin(phi)], axis=-1) @ np.asarray(l_u, float).T  # (..., n)
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -63,6 +63,7 @@ from cauto_opt.analysis.trajectory.model_maps import (
     radial_limit_affine,
 )
 from cauto_opt.errors import InputError
+from cauto_opt.model.bound import BoundModel, bending_angle_and_direction, bind_model, design_of
 from cauto_opt.model.design import Design
 from cauto_opt.model.servo import servo_angle_limits_rad
 
@@ -159,19 +160,22 @@ class PlanningSpace:
     def bending_coordinates(self, u: Any) -> np.ndarray:
         """Model bending coordinates (u_x, u_y, dl, 0), shape (..., 2) -> (..., 4)."""
         q = self.coordinates(u)
-        return self.model.bending_coordinates_from_coordinates(q)
+        return self.bound.bending_coordinates_from_coordinates(q)
 
     def coordinates(self, u: Any) -> np.ndarray:
         """Coordinates of the design's model at ``u``, elongation :attr:`dl_m`, zero torsion and a
         uniform shape, shape (..., 2) -> (..., nq)."""
-        return coordinates(self.design, u, self.dl_m)
+        return coordinates(self.bound, u, self.dl_m)
+
+    @property
+    def bound(self) -> BoundModel:
+        """The design's bound model."""
+        return bind_model(self.design)
 
     @property
     def model(self):
         """The design's backbone model."""
-        from cauto_opt.model.backbone import backbone_model_for
-
-        return backbone_model_for(self.design)
+        return self.bound.model
 
     # ---------------------------------------------------------------- admissible set
     def violation(self, u: Any) -> np.ndarray:
@@ -335,13 +339,12 @@ def border_points(space: PlanningSpace, n: int = BORDER_CHECK_DIRECTIONS) -> np.
     return bending_vector(space.radial_limit(phi), phi)
 
 
-@functools.lru_cache(maxsize=16)
-def planning_space(design: Design, statics: StaticsSettings | None = None) -> PlanningSpace:
+def planning_space(design: Design | BoundModel, statics: StaticsSettings | None = None) -> PlanningSpace:
     """Build the bending-vector planning space of a design under a load (cached).
 
     Parameters
     ----------
-    design : Design
+    design : Design or BoundModel
     statics : StaticsSettings, optional
         Payload, pretension and IK method of the commanded servo angles (default: the design's
         carried mass, ``DEFAULT_PRETENSION_PER_MIN * tension_min_N``).
@@ -354,6 +357,11 @@ def planning_space(design: Design, statics: StaticsSettings | None = None) -> Pl
         If the statics map cannot be fitted, or the border is not statically achievable even with
         the largest margin.
     """
+    return _planning_space(design_of(design), statics)
+
+
+@functools.lru_cache(maxsize=16)
+def _planning_space(design: Design, statics: StaticsSettings | None) -> PlanningSpace:
     cmap = servo_command_map(design, statics)
     smin, smax = servo_angle_limits_rad(design)
     margin = LENGTH_MARGIN_M
@@ -368,8 +376,7 @@ def planning_space(design: Design, statics: StaticsSettings | None = None) -> Pl
             return space
         margin *= 2.0
     bad = int(np.argmin(exact.ok))
-    th = math.degrees(math.hypot(*border[bad]))
-    ph = math.degrees(math.atan2(border[bad, 1], border[bad, 0])) % 360.0
+    th, ph = (math.degrees(float(a)) for a in bending_angle_and_direction(border[bad]))
     raise PlanningError(
         f"workspace border not statically achievable at theta = {th:.4f} deg, phi = {ph:.2f} deg "
         f"even with a {1e6 * margin / 2.0:g} um length margin"

@@ -29,7 +29,8 @@ import casadi as ca
 import numpy as np
 
 from cauto_opt.errors import CompileError
-from cauto_opt.model.backbone import BackboneModel, backbone_model_for, moment_generalised_force
+from cauto_opt.model.backbone import BackboneModel, moment_generalised_force
+from cauto_opt.model.bound import BoundModel, bind_model
 from cauto_opt.model.compile_cache import compiled_batch
 from cauto_opt.model.design import Design
 from cauto_opt.model.statics import (
@@ -40,7 +41,6 @@ from cauto_opt.model.statics import (
     casadi_statics,
     chain_structure_expressions,
     statics_expressions,
-    stiffness_scale,
 )
 
 __all__ = [
@@ -253,7 +253,7 @@ def _solve_small(k: np.ndarray, r: np.ndarray) -> np.ndarray:
     return out
 
 
-def pose_structure(design: Design, q: np.ndarray, tensions: np.ndarray, load: Load | np.ndarray) -> PoseStructure:
+def pose_structure(design: Design | BoundModel, q: np.ndarray, tensions: np.ndarray, load: Load | np.ndarray) -> PoseStructure:
     """Reduced structure matrix, required bending force, load map and tendon-length sensitivities.
 
     Parameters
@@ -273,15 +273,16 @@ def pose_structure(design: Design, q: np.ndarray, tensions: np.ndarray, load: Lo
     -------
     PoseStructure
     """
-    model = backbone_model_for(design)
+    bm = bind_model(design)
+    model = bm.model
     q = np.atleast_2d(np.asarray(q, dtype=float))
-    n, nq = design.n_tendons, model.nq
+    n, nq = bm.n_tendons, model.nq
     if q.shape[1] != nq:
         raise ValueError(f"coordinates must have shape (k, {nq}) for the {model.spec} model, got {q.shape}")
     bend, passive = model.layout.bending, model.layout.passive
     k = q.shape[0]
     f0 = np.ascontiguousarray(np.broadcast_to(np.asarray(tensions, dtype=float), (k, n)))
-    out = _evaluators(model)[1](q, model.parameter_vector(design), f0, load_vectors(load, k).T)
+    out = _evaluators(model)[1](q, bm.params, f0, load_vectors(load, k).T)
     a_full = out[0].reshape(k, n, nq).transpose(0, 2, 1)
     jt = out[1].reshape(k, nq, 6)  # J_pose^T, (k, nq, 6)
     elastic, load_force = out[2], out[3]
@@ -311,14 +312,15 @@ def pose_structure(design: Design, q: np.ndarray, tensions: np.ndarray, load: Lo
     )
 
 
-def elastic_passive_stiffness(design: Design) -> np.ndarray:
+def elastic_passive_stiffness(design: Design | BoundModel) -> np.ndarray:
     """The bare backbone's stiffness on the passive coordinates at the straight pose, shape (p, p)."""
-    passive = backbone_model_for(design).layout.passive
-    return backbone_stiffness_matrix(design)[passive, passive]
+    bm = bind_model(design)
+    passive = bm.layout.passive
+    return backbone_stiffness_matrix(bm)[passive, passive]
 
 
 def axial_torsional_equilibrium(
-    design: Design,
+    design: Design | BoundModel,
     bending: np.ndarray,
     tensions: np.ndarray,
     load: Load | np.ndarray,
@@ -361,18 +363,19 @@ def axial_torsional_equilibrium(
         ``stiffness_guess`` (the residual-only iteration does not form it;
         :attr:`PoseStructure.passive_stiffness` at the solution has it).
     """
-    model = backbone_model_for(design)
+    bm = bind_model(design)
+    model = bm.model
     nq = model.nq
-    bend, passive = model.layout.bending, model.layout.passive
+    bend, passive = bm.layout.bending, bm.layout.passive
     statics = _evaluators(model)[0]
     k = bending.shape[0]
     q = np.zeros((k, nq))
     q[:, bend] = bending
     if start is not None:
         q[:, passive] = start
-    scale = stiffness_scale(design)[passive]
-    params, lv = model.parameter_vector(design), load_vectors(load, k).T
-    f = np.ascontiguousarray(np.broadcast_to(np.asarray(tensions, dtype=float), (k, design.n_tendons)))
+    scale = bm.stiffness_scale[passive]
+    params, lv = bm.params, load_vectors(load, k).T
+    f = np.ascontiguousarray(np.broadcast_to(np.asarray(tensions, dtype=float), (k, bm.n_tendons)))
     per_pose = lv.shape[0] == k and k > 1
     res = np.full(k, np.inf)
     n_p = nq - passive.start
@@ -391,7 +394,7 @@ def axial_torsional_equilibrium(
             rows, r = rows[active], r[active]
             q[rows, passive] -= _solve_small(guess[rows], r[..., None])[..., 0]
         # the rest by Newton's method from where the chord left them
-        sub_q, sub_res, _ = axial_torsional_equilibrium(design, bending[rows], f[rows], lv[rows] if per_pose else load, q[rows, passive])
+        sub_q, sub_res, _ = axial_torsional_equilibrium(bm, bending[rows], f[rows], lv[rows] if per_pose else load, q[rows, passive])
         q[rows, passive], res[rows] = sub_q, sub_res
         return q[:, passive], res, None
     jac = np.zeros((k, n_p, n_p))
