@@ -27,6 +27,7 @@ from cauto_opt.cli.common import (
     parse_floats,
 )
 from cauto_opt.errors import InputError
+from cauto_opt.model.bound import configuration_parts
 
 __all__ = ["APPROXIMATION_NOTE", "add_load_arguments", "load_cases_from_args", "parse_finite", "register", "settings_from_args"]
 
@@ -183,6 +184,7 @@ def run(args: argparse.Namespace) -> int:
     (case,) = load_cases_from_args(args)
     settings = settings_from_args(args)
     r = wrench_feasibility(design, math.radians(theta), math.radians(phi or 0.0), case, settings)
+    _, _, dl, dphi = configuration_parts(r.configuration)
     lo, hi, _ = settings.limits(design)
     approx = settings.vertex_model is not VertexModel.EXACT
     # An approximation never prints under the names the README defines (tension_margin_N, capacity_margin).
@@ -206,8 +208,8 @@ def run(args: argparse.Namespace) -> int:
         "configuration": {
             "theta_deg": theta,
             "phi_deg": phi,
-            "dl_mm": _MM * r.configuration[2],
-            "dphi_deg": math.degrees(r.configuration[3]),
+            "dl_mm": _MM * dl,
+            "dphi_deg": math.degrees(dphi),
         },
         "load": {"payload_kg": case.mass_kg(design), "gravity": case.nominal_load(design).gravity_loads(design),
                  "wrench_box": list(case.wrench_box), "tension_limits_N": [lo, hi],

@@ -24,9 +24,7 @@ from cauto_opt.cli.common import (
     tip_tilt_deg,
 )
 from cauto_opt.errors import InputError
-from cauto_opt.model.backbone import backbone_model_for
-from cauto_opt.model.kinematics import bending_coordinates_from_configuration
-from cauto_opt.model.statics import batch_forward_kinematics
+from cauto_opt.model.bound import bind_model
 
 _MM = 1e3
 #: The model covers bending angles in [0, 180] deg (theta < 0 is the same pose as phi + 180 deg).
@@ -53,22 +51,24 @@ def run(args: argparse.Namespace) -> int:
     if not _THETA_RANGE_DEG[0] <= args.theta <= _THETA_RANGE_DEG[1]:
         raise InputError("--theta", args.theta, f"a bending angle in [{_THETA_RANGE_DEG[0]:g}, {_THETA_RANGE_DEG[1]:g}] deg")
     check_elongation_mm(design, "--dl", args.dl)
-    q = np.array([math.radians(args.theta), math.radians(args.phi), args.dl / _MM, math.radians(args.dphi)])
-    model = backbone_model_for(design)
-    coords = model.coordinates_from_bending_coordinates(bending_coordinates_from_configuration(q))  # uniform shape
-    t, lengths = batch_forward_kinematics(design, coords)
+    theta = math.radians(args.theta)
+    q = np.array([theta, math.radians(args.phi), args.dl / _MM, math.radians(args.dphi)])
+    bm = bind_model(design)
+    coords = bm.coordinates_from_configuration(q)  # uniform shape
+    t, lengths = bm.forward_kinematics(coords)
+    profile = bm.model.joint_profile(coords)
     data = {
-        "model": model.spec,
+        "model": bm.spec,
         "configuration": {"theta_deg": args.theta, "phi_deg": args.phi, "dl_mm": args.dl, "dphi_deg": args.dphi},
         "tip": tip_tilt_deg(t[:3, :3]),
-        "joint_profile": joint_profile_table(model.joint_profile(coords)),
+        "joint_profile": joint_profile_table(profile),
         "tendon_lengths_mm": _MM * lengths,
         "position_mm": _MM * t[:3, 3],
         "rotation": t[:3, :3],
-        "violations": limit_violations(design, q[0], lengths),
+        "violations": limit_violations(design, theta, lengths),
     }
     rows = [
-        *profile_rows(model.spec, model.joint_profile(coords)),
+        *profile_rows(bm.spec, profile),
         ("tendon_lengths_mm", _MM * lengths),
         ("position_mm", _MM * t[:3, 3]),
         *[(f"rotation[{i}]", t[i, :3]) for i in range(3)],

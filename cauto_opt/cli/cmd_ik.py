@@ -105,13 +105,15 @@ def _target(args: argparse.Namespace) -> Any:
 
 def result_to_dict(result: Any) -> dict[str, Any]:
     """The JSON document of an :class:`~cauto_opt.analysis.ik.IKResult` (mm and deg where named)."""
-    q = result.configuration
+    from cauto_opt.model.bound import configuration_parts
+
+    theta, phi, dl, dphi = configuration_parts(result.configuration)
     return {
         "configuration": {
-            "theta_deg": math.degrees(q[0]),
-            "phi_deg": math.degrees(q[1]),
-            "dl_mm": q[2] * _MM,
-            "dphi_deg": math.degrees(q[3]),
+            "theta_deg": math.degrees(theta),
+            "phi_deg": math.degrees(phi),
+            "dl_mm": dl * _MM,
+            "dphi_deg": math.degrees(dphi),
         },
         "tensions_N": result.tensions_N,
         "tendon_lengths_mm": result.tendon_lengths_m * _MM,
@@ -124,11 +126,9 @@ def result_to_dict(result: Any) -> dict[str, Any]:
     }
 
 
-def _profile(design: Any, coordinates: np.ndarray) -> tuple[str, np.ndarray]:
-    from cauto_opt.model.backbone import backbone_model_for
-
-    model = backbone_model_for(design)
-    return model.spec, model.joint_profile(coordinates)
+def _profile(bm: Any, coordinates: np.ndarray) -> tuple[str, np.ndarray]:
+    """The model's ``--model`` text and joint profile at coordinates (``bm`` a bound model)."""
+    return bm.spec, bm.model.joint_profile(coordinates)
 
 
 def _check_forward_command(args: argparse.Namespace, design: Any) -> tuple[str, np.ndarray]:
@@ -155,22 +155,24 @@ def _check_forward_command(args: argparse.Namespace, design: Any) -> tuple[str, 
     return "lengths", values / _MM
 
 
-def _run_forward(args: argparse.Namespace, design: Any, load: Any) -> int:
+def _run_forward(args: argparse.Namespace, bm: Any, load: Any) -> int:
     from cauto_opt.analysis.ik.slack_statics import forward_statics_from_servo_angles, forward_statics_slack
+    from cauto_opt.model.bound import configuration_parts
 
+    design = bm.design
     if args.forward_servo_deg is not None and args.forward_lengths_mm is not None:
         raise InputError("--forward-servo-deg/--forward-lengths-mm", None, "only one of them")
     if any(v is not None for v in (args.theta, args.phi, args.imu_deg, args.position_mm)):
         raise InputError("target", "given with a forward command", "either a target or a forward command, not both")
     kind, command = _check_forward_command(args, design)
     if kind == "servo":
-        res = forward_statics_from_servo_angles(design, command, load)
+        res = forward_statics_from_servo_angles(bm, command, load)
     else:
-        res = forward_statics_slack(design, command, load)
-    q = res.configuration
+        res = forward_statics_slack(bm, command, load)
+    theta, phi, dl, dphi = configuration_parts(res.configuration)
     data = {
-        "configuration": {"theta_deg": math.degrees(q[0]), "phi_deg": math.degrees(q[1]), "dl_mm": q[2] * _MM,
-                          "dphi_deg": math.degrees(q[3])},
+        "configuration": {"theta_deg": math.degrees(theta), "phi_deg": math.degrees(phi), "dl_mm": dl * _MM,
+                          "dphi_deg": math.degrees(dphi)},
         "tensions_N": res.tensions_N,
         "tendon_lengths_mm": res.tendon_lengths_m * _MM,
         "slack": res.slack,
@@ -179,7 +181,7 @@ def _run_forward(args: argparse.Namespace, design: Any, load: Any) -> int:
         "stable": bool(res.stable),
         "gravity": load.gravity_loads(design),
     }  # fmt: skip
-    spec, profile = _profile(design, res.coordinates)
+    spec, profile = _profile(bm, res.coordinates)
     data["model"] = spec
     data["joint_profile"] = joint_profile_table(profile)
     conf = data["configuration"]
@@ -201,9 +203,11 @@ def _run_forward(args: argparse.Namespace, design: Any, load: Any) -> int:
 
 def run(args: argparse.Namespace) -> int:
     from cauto_opt.analysis.ik import Method, Objective, ik_solver
+    from cauto_opt.model.bound import bind_model
     from cauto_opt.model.statics import Load
 
     design = design_from_args(args)
+    bm = bind_model(design)  # built once: the forward statics and the joint profile share it
     objective = _enum(Objective, args.objective, "--objective")
     method = None if args.method is None else _enum(Method, args.method, "--method")  # None: default_method
     roll, pitch = parse_floats(args.base_tilt_deg, 2, "--base-tilt-deg", "deg")
@@ -219,13 +223,13 @@ def run(args: argparse.Namespace) -> int:
     if args.pretension is not None:
         check_load_bounds(design, "--pretension", args.pretension, [design.n_tendons * args.pretension])
     if args.forward_servo_deg is not None or args.forward_lengths_mm is not None:
-        return _run_forward(args, design, load)
+        return _run_forward(args, bm, load)
     target = _target(args)
     solver = ik_solver(design, target.kind, objective, method)
     result = solver.solve(target, load, pretension_N=args.pretension, nearest=args.nearest)
     data = result_to_dict(result)
     data["gravity"] = load.gravity_loads(design)
-    spec, profile = _profile(design, result.coordinates)
+    spec, profile = _profile(bm, result.coordinates)
     data["model"] = spec
     data["joint_profile"] = joint_profile_table(profile)
     conf = data["configuration"]

@@ -27,6 +27,7 @@ from cauto_opt.cli.common import (
 )
 from cauto_opt.errors import InputError
 from cauto_opt.model.backbone import MODEL_REGISTRY
+from cauto_opt.model.bound import bind_model, configuration_parts
 from cauto_opt.model.statics import Load, StaticsResult, forward_statics
 
 _MM = 1e3
@@ -77,16 +78,16 @@ def run(args: argparse.Namespace) -> int:
     load.check_representable(design)
     if args.compare_models:
         return _compare(args, design, np.array(tensions), load)
-    res = forward_statics(design, np.array(tensions), load)
-    q = res.configuration
+    res = forward_statics(bind_model(design), np.array(tensions), load)
+    theta, phi, dl, dphi = configuration_parts(res.configuration)
     _check_model_validity(args, res)
     data = {
         "model": res.model,
         "configuration": {
-            "theta_deg": float(np.degrees(q[0])),
-            "phi_deg": float(np.degrees(q[1])),
-            "dl_mm": float(_MM * q[2]),
-            "dphi_deg": float(np.degrees(q[3])),
+            "theta_deg": float(np.degrees(theta)),
+            "phi_deg": float(np.degrees(phi)),
+            "dl_mm": float(_MM * dl),
+            "dphi_deg": float(np.degrees(dphi)),
         },
         "position_mm": _MM * res.position,
         "tendon_lengths_mm": _MM * res.tendon_lengths,
@@ -96,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
         "relative_stiffness": float(res.relative_stiffness),
         "payload_kg": load.mass_kg,
         "gravity": load.gravity_loads(design),
-        "violations": limit_violations(design, float(q[0]), res.tendon_lengths, tensions),
+        "violations": limit_violations(design, float(theta), res.tendon_lengths, tensions),
         "tip": tip_tilt_deg(res.transform[:3, :3]),
         "joint_profile": joint_profile_table(res.joint_profile),
     }
@@ -117,7 +118,7 @@ def _check_model_validity(args: argparse.Namespace, res: StaticsResult) -> None:
     tendon or backbone of length <= 0, or non-finite numbers. Such a load is outside the model's
     validity; printing the numbers with ``converged: true`` would be a wrong answer."""
     q = np.asarray(res.configuration, dtype=float)
-    theta_deg = float(np.degrees(abs(q[0])))
+    theta_deg = float(np.degrees(abs(configuration_parts(q)[0])))
     reasons = []
     if not np.all(np.isfinite(q)) or not np.all(np.isfinite(res.tendon_lengths)):
         reasons.append("the equilibrium is not finite")

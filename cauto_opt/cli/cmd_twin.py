@@ -12,6 +12,7 @@ import numpy as np
 from cauto_opt.cli.common import add_common_arguments, emit, finite_float, parse_floats, to_jsonable
 from cauto_opt.errors import InputError
 from cauto_opt.model.backbone import parse_model_spec
+from cauto_opt.model.bound import configuration_parts
 from cauto_opt.model.design import PAYLOAD_KG_MAX, Design, load_design
 
 _MM = 1e3
@@ -189,11 +190,11 @@ def run_statics(args: argparse.Namespace) -> int:
     st = twin_statics(design, tensions=tensions, servo_angles_rad=servo, payload_kg=args.payload_kg, gravity_m_s2=gravity, wrench=wrench)
     load = project_load(design, args.payload_kg, gravity, wrench)
     models = compare_with_models(design, st, load)
-    conf = st.configuration
+    theta, phi, dl, dphi = configuration_parts(st.configuration)
     data = {
         "vertebrae": design.vertebra_count,
-        "configuration": {"theta_deg": math.degrees(conf[0]), "phi_deg": math.degrees(conf[1]),
-                          "dl_mm": _MM * conf[2], "dphi_deg": math.degrees(conf[3])},  # fmt: skip
+        "configuration": {"theta_deg": math.degrees(theta), "phi_deg": math.degrees(phi),
+                          "dl_mm": _MM * dl, "dphi_deg": math.degrees(dphi)},  # fmt: skip
         "position_mm": _MM * st.position,
         "tensions_N": st.tensions,
         "tendon_lengths_mm": _MM * st.tendon_lengths,

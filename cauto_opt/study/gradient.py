@@ -11,7 +11,7 @@ Problem (for the objective ``theta_all_directions_rad``)::
 plus the design validator's own conditions (straight pose within the tendon range, positive
 tendon lengths) and, when the study constrains ``servo_range_excess_rad <= 0``, servo angles within
 the servo range at every border pose. The tendon lengths are the model's symbolic expressions
-(``model_functions(model).fk`` of the design's backbone model, called with a symbolic parameter vector
+(``BoundModel.functions.fk`` of the design's bound model, called with a symbolic parameter vector
 ``[ell, r, alphas]``); the servo map is
 read off :mod:`cauto_opt.model.servo` (it is affine in the tendon length and in ell).
 
@@ -35,10 +35,10 @@ import casadi as ca
 import numpy as np
 
 from cauto_opt.errors import InputError
-from cauto_opt.model.backbone import backbone_model_for, model_functions
+from cauto_opt.model.bound import BoundModel, bind_model
 from cauto_opt.model.design import Design, design_keys
 from cauto_opt.model.servo import servo_angle_limits_rad, servo_angles_from_tendon_lengths
-from cauto_opt.model.statics import Load, casadi_statics, stiffness_scale
+from cauto_opt.model.statics import Load, casadi_statics
 from cauto_opt.study.metrics import Metric
 
 __all__ = ["GRADIENT_OBJECTIVES", "check_gradient_problem", "optimise_from"]
@@ -111,36 +111,36 @@ def _servo_affine(design: Design) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return c0, cl, ce
 
 
-def _model_parameters(base: Design, value: Any) -> Any:
+def _model_parameters(bm: BoundModel, value: Any) -> Any:
     """The model's parameter vector with the study's symbolic variables substituted (CasADi).
 
     The layout is the model's own (:meth:`BackboneModel.parameter_names`): entries named by a design
     key take ``value(key)`` (symbolic when the key is a study variable), the tendon angles come from
     the base design (they are not study variables).
     """
-    model = backbone_model_for(base)
-    numeric = model.parameter_vector(base)
     keys = set(design_keys())
-    return ca.vertcat(*[value(name) if name in keys else float(numeric[i]) for i, name in enumerate(model.parameter_names())])
+    return ca.vertcat(*[value(name) if name in keys else float(x) for name, x in zip(bm.parameter_names, bm.params, strict=True)])
 
 
 def _add_statics(opti: Any, study: Any, value: Any, geom: Any, theta: Any, phis: list[float]) -> None:
     """Per border direction and load case: tensions within limits and deflections in equilibrium."""
     base: Design = study.base
     n = base.n_tendons
-    model = backbone_model_for(base)
-    params = _model_parameters(base, value)
-    statics = casadi_statics(model)
+    bm = bind_model(base)
+    lay = bm.layout
+    params = _model_parameters(bm, value)
+    statics = casadi_statics(bm.model)
     f_min, f_max = value("tension_min_N"), value("tension_max_N")
-    scale = ca.DM(stiffness_scale(base))
-    passive = model.nq - 2
+    scale = ca.DM(bm.stiffness_scale)
+    # each passive coordinate (dl, dphi, shape) scaled by its stiffness relative to bending to order 1
+    rest_scale = ca.sqrt(ca.DM(bm.stiffness_scale[lay.passive] / bm.stiffness_scale[lay.bending][0]))
+    passive = bm.nq - lay.passive.start
     for lc in study.load_cases:
         load = Load.from_design(base, lc.payload_kg, tuple(lc.base_roll_pitch_rad), lc.wrench).vector()
         for phi in phis:
             f = _TENSION_SCALE_N * opti.variable(n)
-            # passive coordinates (dl, dphi, shape), each scaled by its stiffness to order 1
-            rest = opti.variable(passive) / ca.sqrt(scale[2:] / scale[0])
-            b = ca.vertcat(theta * math.cos(phi), theta * math.sin(phi), rest)
+            rest = opti.variable(passive) / rest_scale
+            b = bm.symbolic_coordinates(ca.vertcat(theta * math.cos(phi), theta * math.sin(phi)), rest)
             residual = statics(b, params, f, load)[0]
             opti.subject_to(residual / scale == 0)
             opti.subject_to(opti.bounded(f_min, f, f_max))
@@ -188,15 +188,16 @@ def optimise_from(study: Any, start: Mapping[str, float]) -> tuple[dict[str, flo
     servo_constrained = any(c.metric is Metric.SERVO_RANGE_EXCESS for c in study.constraints)
     c0, cl, ce = _servo_affine(base) if servo_constrained else (None, None, None)
     lo_servo, hi_servo = servo_angle_limits_rad(base)
-    model = backbone_model_for(base)
-    fk = model_functions(model).fk  # parameters are an input, so geometry can be symbolic
-    params = _model_parameters(base, value)
+    bm = bind_model(base)
+    lay = bm.layout
+    fk = bm.functions.fk  # parameters are an input, so geometry can be symbolic
+    params = _model_parameters(bm, value)
     k_dirs = study.gradient.directions
     phis = [2.0 * math.pi * k / k_dirs for k in range(k_dirs)]
     if study.objectives[0].metric is Metric.WRENCH_THETA_ALL_DIRECTIONS:
         _add_statics(opti, study, value, geom, theta, phis)
     for phi in phis:
-        b = ca.vertcat(theta * math.cos(phi), theta * math.sin(phi), ca.DM.zeros(model.nq - 2))
+        b = bm.symbolic_coordinates(ca.vertcat(theta * math.cos(phi), theta * math.sin(phi)), ca.DM.zeros(bm.nq - lay.passive.start))
         lengths = fk(b, params)[2]
         opti.subject_to((lengths - lmin) / _LENGTH_SCALE_M >= 0)
         opti.subject_to((lmax - lengths) / _LENGTH_SCALE_M >= 0)

@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from cauto_opt.errors import InputError
+from cauto_opt.model.bound import BoundModel, bind_model, configuration_parts, design_of
 from cauto_opt.model.design import Design
 from cauto_opt.model.statics import forward_statics
 from cauto_opt.twin.compare import MODEL_NAMES, project_load
@@ -170,7 +171,7 @@ def _grid(design: Design, theta_step_deg: float, phi_step_deg: float) -> tuple[n
 
 
 def error_map(
-    design: Design,
+    design: Design | BoundModel,
     payloads_kg: Any = None,
     theta_step_deg: float = DEFAULT_THETA_STEP_DEG,
     phi_step_deg: float = DEFAULT_PHI_STEP_DEG,
@@ -195,6 +196,7 @@ def error_map(
     """
     from cauto_opt.analysis.ik import BendingTarget, ik_solver
 
+    design = design_of(design)
     theta, phi = _grid(design, float(theta_step_deg), float(phi_step_deg))
     if payloads_kg is None:
         payloads = sorted({0.0, float(design.carried_mass_kg)})
@@ -223,6 +225,7 @@ def error_map(
     conv = {m: np.zeros(shape, bool) for m in models}
 
     solver = ik_solver(design)
+    compared = {m: bind_model(design.replace(backbone_model=m)) for m in models}  # each model bound once
     targets = [BendingTarget(math.radians(t), math.radians(f)) for t in theta for f in phi]
     for p, mass in enumerate(payloads):
         load = project_load(design, mass, gravity_m_s2, None)
@@ -240,11 +243,11 @@ def error_map(
         twin = Twin(design, twin_spec(design, payload_kg=mass, gravity_m_s2=gravity_m_s2))
         sts = [twin_statics(design, tensions=f, twin=twin) for f in f_ok]
         twin_pos[p][ok] = [1e3 * st.position for st in sts]
-        twin_conf[p][ok] = [np.degrees(st.configuration[:2]) for st in sts]
+        twin_conf[p][ok] = [np.degrees(configuration_parts(st.configuration)[:2]) for st in sts]
         twin_stable[p][ok] = [st.stable for st in sts]
         twin_conv[p][ok] = [st.converged for st in sts]
         for m in models:
-            res = forward_statics(design.replace(backbone_model=m), f_ok, load)
+            res = forward_statics(compared[m], f_ok, load)
             tr = np.asarray(res.transform).reshape(-1, 4, 4)
             tip[m][p][ok] = [1e3 * float(np.linalg.norm(tr[j, :3, 3] - st.position)) for j, st in enumerate(sts)]
             ori[m][p][ok] = [math.degrees(rotation_angle_between(tr[j], st.transform)) for j, st in enumerate(sts)]

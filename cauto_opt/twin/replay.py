@@ -58,6 +58,7 @@ from typing import Any
 import numpy as np
 
 from cauto_opt.errors import InputError
+from cauto_opt.model.bound import bind_model
 from cauto_opt.model.design import Design
 from cauto_opt.model.servo import (
     pulse_widths_from_servo_angles,
@@ -416,13 +417,12 @@ def _plan_positions(design: Design, angles: np.ndarray, payload_kg: float | None
     from cauto_opt.model.kinematics import transform_from_bending_coordinates
     from cauto_opt.model.statics import Load
 
-    cc = design.replace(backbone_model="constant_curvature")
+    cc = bind_model(design.replace(backbone_model="constant_curvature"))
     # each distinct command once (a held command repeats its row): the same equilibria, fewer solves
     distinct, inverse = np.unique(np.asarray(angles, float), axis=0, return_inverse=True)
     inverse = inverse.reshape(-1)
-    res = forward_statics_from_servo_angles(cc, distinct, Load.from_design(cc, payload_kg=payload_kg))
-    b = np.asarray(res.bending_coordinates)[..., :4]
-    return transform_from_bending_coordinates(cc, b)[..., :3, 3][inverse], np.asarray(res.converged)[inverse]
+    res = forward_statics_from_servo_angles(cc, distinct, Load.from_design(cc.design, payload_kg=payload_kg))
+    return transform_from_bending_coordinates(cc, res.bending_coordinates)[..., :3, 3][inverse], np.asarray(res.converged)[inverse]
 
 
 def _summary(design, twin, commands, log, tension_steps, setpoint, dt, log_every, t_end, min_stop_s, payload_kg, st0,
