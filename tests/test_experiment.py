@@ -423,3 +423,21 @@ def test_cosim_recording_calibrates_back_the_hidden_plant(cosim_recording, capsy
     assert prov["plant_design_sha256"] == design_sha256(design_from_file(cosim_recording / "plant.json"))
     assert prov["design_sha256"] == design_sha256(design_from_file(cosim_recording / "prior.json"))
     assert "plant_design_sha256" in res["design"].sources["calibration_inputs"]
+
+
+@pytest.mark.slow
+def test_experiment_of_the_cosim_recording_matches_the_twin_of_its_plant(cosim_recording, tmp_path):
+    """Predicting with the plant's own design, the twin's gyro-derived accelerations and its servo-power-model power
+    agree with the co-simulated board's (the same twin and power model, seen through the emulated MPU-6050 and
+    INA219 with their noise and bias)."""
+    from cauto_opt.model.design import design_from_file
+
+    plant = design_from_file(cosim_recording / "plant.json")
+    res = analyse_recording(plant, cosim_recording / "rec.csv")
+    row = {r.key: r for r in res.table}
+    assert np.mean(res.recording.power_W) == pytest.approx(np.mean(res.twin.power_W), rel=0.05)
+    for key in ("alpha_theta_rad_s2", "alpha_z_rad_s2"):
+        assert row[key].recording == pytest.approx(row[key].twin, rel=0.10), key
+    assert "co-simulated recording, the plant is the design the predictions use" in res.notes
+    assert res.lost_samples == 0 and res.clock == "board_time_us"
+    assert len(write_outputs(res, tmp_path / "out")["figures"]) == 5
