@@ -569,6 +569,59 @@ def chain_structure_expressions(model: BackboneModel, q: Any, params: Any, tensi
 
 
 @functools.lru_cache(maxsize=32)
+def chain_functions(model: BackboneModel) -> dict[str, ca.Function]:
+    """A chain model's statics as functions that call the one-joint function N times and the sweeps
+    once (instead of inlining N copies of the joint's expressions): their C code is a few times
+    smaller and compiles in seconds. All take ``(q, params, tensions, load)``:
+
+    * ``residual``: the residual (nq,) of :func:`casadi_statics`;
+    * ``statics``: the residual and ``d residual / d q`` (nq, nq);
+    * ``structure``: ``A_full`` (nq, n), ``J_pose`` (6, nq), ``elastic``, ``load_force``,
+      ``jacobian`` (nq, nq), ``lengths`` (n,), as :func:`chain_structure_expressions`.
+
+    The same expressions as :func:`chain_statics_expressions` (the numbers agree to round-off).
+    """
+    joint = _chain_joint_function(model)
+    n_j, nq, n = model.vertebra_count, model.nq, model.n_tendons
+    th_s = ca.SX.sym("theta", 4 * n_j)
+    p_s = ca.SX.sym("params", model.n_params)
+    f_s = ca.SX.sym("tensions", n)
+    w_s = ca.SX.sym("load", LOAD_SIZE)
+    loc_syms = [[ca.SX.sym(f"j{k}_{joint.name_out(i)}", joint.sparsity_out(i)) for i in range(joint.n_out())] for k in range(n_j)]
+    parts: dict[str, Any] = {}
+    r_s, j_s = chain_joint_statics(model, th_s, p_s, f_s, w_s, loc_syms, parts)
+    first = (0, 1, 5)  # A, dA, g: all the residual needs of a joint
+    joint_r = ca.Function(f"{joint.name()}_r", joint.sx_in(), [joint.call(joint.sx_in())[i] for i in first])
+    base = [th_s, p_s, f_s, w_s]
+    sweep_r = ca.Function(f"chain_sweep_r_{model.key}", base + [loc[i] for loc in loc_syms for i in first], [r_s])
+    sweep_rj = ca.Function(f"chain_sweep_rj_{model.key}", base + [x for loc in loc_syms for x in loc], [r_s, ca.densify(j_s)])
+    sweep_st = ca.Function(f"chain_sweep_st_{model.key}", base + [x for loc in loc_syms for x in loc],
+                           [ca.densify(parts[k]) for k in ("J_l", "J_pose", "elastic", "load")] + [ca.densify(j_s), parts["l"]])  # fmt: skip
+    q = ca.MX.sym("q", nq)
+    p = ca.MX.sym("params", model.n_params)
+    f = ca.MX.sym("tensions", n)
+    w = ca.MX.sym("load", LOAD_SIZE)
+    t_mx = ca.MX(ca.sparsify(ca.DM(model.joint_matrix())))
+    theta = t_mx @ q
+    ins, names = [q, p, f, w], ["q", "params", "tensions", "load"]
+    locs_r = [joint_r.call([theta[4 * k : 4 * k + 4], p, f]) for k in range(n_j)]
+    (r_theta,) = sweep_r.call([theta, p, f, w] + [x for loc in locs_r for x in loc])
+    locs = [joint.call([theta[4 * k : 4 * k + 4], p, f]) for k in range(n_j)]
+    r2, j2 = sweep_rj.call([theta, p, f, w] + [x for loc in locs for x in loc])
+    j_l, j_pose, elastic, load_t, j3, lengths = sweep_st.call([theta, p, f, w] + [x for loc in locs for x in loc])
+    jac = t_mx.T @ j2 @ t_mx
+    return {
+        "residual": ca.Function(f"chain_residual_{model.key}", ins, [t_mx.T @ r_theta], names, ["residual"]),
+        "statics": ca.Function(f"chain_statics_{model.key}", ins, [t_mx.T @ r2, jac], names, ["residual", "jacobian"]),
+        "structure": ca.Function(
+            f"chain_structure_{model.key}", ins,
+            [-(t_mx.T @ j_l.T), j_pose @ t_mx, t_mx.T @ elastic, t_mx.T @ load_t, t_mx.T @ j3 @ t_mx, lengths], names,
+            ["A_full", "J_pose", "elastic", "load_force", "jacobian", "lengths"],
+        ),
+    }  # fmt: skip
+
+
+@functools.lru_cache(maxsize=32)
 def joint_statics_function(model: BackboneModel) -> ca.Function:
     """``(x = [q, tensions, load], params) -> (r_theta (4N,), J_theta (4N * 4N,) column-major)`` of a chain model.
 
@@ -1002,9 +1055,11 @@ CASADI_SYMBOL_EXPORT int %(name)s_newton(double *x, const double *p, const doubl
 """
 
 
-#: Optimisation level of the chain's joint-space statics: -O2 compiles its generated code in about
-#: two thirds of -O3's time and runs it as fast.
-_JOINT_OPT_LEVEL = 2
+#: Optimisation level of the chain's functions that call its one-joint function (the joint-space
+#: statics, :func:`chain_functions`): -O2 compiles their generated code in about two thirds of
+#: -O3's time and runs it about as fast.
+CHAIN_OPT_LEVEL = 2
+_JOINT_OPT_LEVEL = CHAIN_OPT_LEVEL
 #: Most joints of a chain whose statics ``Evaluator.AUTO`` compiles (the generated sweeps grow as
 #: the square of the joints; longer chains run in the virtual machine unless ``COMPILED`` is asked).
 AUTO_COMPILE_MAX_JOINTS = 16

@@ -45,7 +45,7 @@ from cauto_opt.model.compile_cache import (  # noqa: F401 (the thread settings l
     compile_functions,
     thread_count,
 )
-from cauto_opt.model.statics import LOAD_SIZE, casadi_statics
+from cauto_opt.model.statics import CHAIN_OPT_LEVEL, LOAD_SIZE, _has_chain_structure, casadi_statics, chain_functions
 
 __all__ = ["FLAG_CLOSURE", "FLAG_CONVERGED", "FLAG_FALLBACK", "FLAG_NEEDS_LP", "FLAG_NOT_HELD", "SOURCES", "Kernel", "kernel_for", "thread_count"]
 
@@ -246,24 +246,42 @@ class Kernel:
         return f, found.astype(bool)
 
 
+def _packed_mx(function, model: BackboneModel, name: str):
+    """An MX ``function(q, params, tensions, load)`` as ``f(x = [q, tensions, load], params)`` with
+    dense vector outputs (structure._packed for functions that call other functions)."""
+    import casadi as ca
+
+    x = ca.MX.sym("x", model.nq + model.n_tendons + LOAD_SIZE)
+    p = ca.MX.sym("params", model.n_params)
+    q, f, w = x[: model.nq], x[model.nq : model.nq + model.n_tendons], x[model.nq + model.n_tendons :]
+    outs = function.call([q, p, f, w])
+    return ca.Function(f"{name}_{model.key}", [x, p], [ca.densify(ca.vec(o)) for o in outs])
+
+
 @functools.lru_cache(maxsize=16)
 def kernel_for(model: BackboneModel) -> Kernel | None:
     """The compiled loops of ``model``, or None (no passive coordinate, the bending vector not first, or no working compiler)."""
     if model.nq - model.layout.passive.start < 1 or model.layout.bending.start != 0 or model.layout.bending.stop != 2:
         return None
-    statics = casadi_statics(model)
     import casadi as ca
 
-    args = statics.sx_in()
-    names = ["q", "params", "tensions", "load"]
-    res = ca.Function("wfp_residual", args, statics.call(args)[:1], names, ["residual"])
-    rj = ca.Function("wfp_statics", args, statics.call(args)[:2], names, ["residual", "jacobian"])
-    packed = [structure._packed(fn, model, nm) for fn, nm in ((res, "wfp_res"), (rj, "wfp_rj"), (structure.structure_function(model), "wfp_st"))]
+    if _has_chain_structure(model):  # the chain's functions call its one-joint function: small C code
+        chain = chain_functions(model)
+        packed = [_packed_mx(fn, model, nm) for fn, nm in ((chain["residual"], "wfp_res"), (chain["statics"], "wfp_rj"),
+                                                          (chain["structure"], "wfp_st"))]  # fmt: skip
+        level = CHAIN_OPT_LEVEL
+    else:
+        statics = casadi_statics(model)
+        args = statics.sx_in()
+        names = ["q", "params", "tensions", "load"]
+        res = ca.Function("wfp_residual", args, statics.call(args)[:1], names, ["residual"])
+        rj = ca.Function("wfp_statics", args, statics.call(args)[:2], names, ["residual", "jacobian"])
+        packed = [structure._packed(fn, model, nm) for fn, nm in ((res, "wfp_res"), (rj, "wfp_rj"), (structure.structure_function(model), "wfp_st"))]
+        level = min(batch_opt_level(f) for f in packed)  # -O1 when one function is very large
     work = tuple(max(getattr(f, attr)() for f in packed) for attr in ("sz_arg", "sz_res", "sz_iw", "sz_w"))
     fn_names = tuple(f.name() for f in packed)
     extra = "\n" + _defines(model, fn_names, work) + _SOURCE.read_text(encoding="utf-8")
     try:
-        level = min(batch_opt_level(f) for f in packed)  # -O1 when one function is very large
         lib = compile_functions(packed, extra, name=f"wfp_{model.key}", opt_level=level)
     except CompileError as exc:  # logged; the numpy path is the fallback
         _LOG.info("compiled wrench fixed point unavailable: %s", exc)
