@@ -84,10 +84,11 @@ def _simavr_problem() -> str | None:
 
 
 def start_cosimulation(host_design: Design, plant_design: Design | None, rate_hz: float, stack: contextlib.ExitStack, seed: int = 0, sensors: str = DEFAULT_SENSORS,
-                       backend: str = "auto", noise_scale: float = 1.0, bias_scale: float = 1.0) -> CoSimulation:  # fmt: skip
-    """Build the plant (the twin of ``plant_design``, default the host's) and the board around it; closed
-    by ``stack``. Put the plant at rest under the host's first command with :meth:`CoSimulation.prepare`
-    before streaming (else it comes to rest under the first pulses the board outputs).
+                       backend: str = "auto", noise_scale: float = 1.0, bias_scale: float = 1.0,
+                       plant: TwinPlant | None = None) -> CoSimulation:  # fmt: skip
+    """Build the plant (the twin of ``plant_design``, default the host's; or ``plant`` as given, e.g. a
+    twin with another payload or a tilted base) and the board around it; closed by ``stack``. Put the
+    plant at rest under the host's first command with :meth:`CoSimulation.prepare` before streaming (else it comes to rest under the first pulses the board outputs).
 
     Raises
     ------
@@ -113,7 +114,7 @@ def start_cosimulation(host_design: Design, plant_design: Design | None, rate_hz
         raise InputError("--sim", "simavr", f"a simavr harness with the co-simulation mode ({why}); or --sim python")
     suite = SensorSuite(seed=int(seed), imu=sset.imu, ina=sset.ina, load_cells=sset.loadcells,
                         noise_scale=noise_scale, bias_scale=bias_scale)  # fmt: skip
-    plant = TwinPlant(plant_design)
+    plant = TwinPlant(plant_design) if plant is None else plant
     period = 1.0 / float(rate_hz)
     provenance = {"plant_design_sha256": design_sha256(plant_design), "sensor_seed": int(seed)}
     described = {"plant_design": plant_design.name, "plant_design_sha256": provenance["plant_design_sha256"],
