@@ -42,7 +42,11 @@ chain's number of coordinates (4 N) and cost. A finer rod is a larger N; with we
 (``vertebra_mass_kg > 0``) that also adds disks, so refine a rod whose disks weigh by lowering
 ``vertebra_mass_kg`` in proportion (same total disk mass). The rod converges to the continuum as
 ``O(1/M^2)`` in the tip pose (the piecewise-constant strain is the midpoint rule of the continuum's
-strain integral), as the vertebra chain does in N; ``tests/test_cosserat.py`` measures the rate.
+strain integral). The vertebra chain converges to the rod as ``O(1/N^2)`` as well
+(``tests/test_cosserat.py`` measures both rates, the chain's on an axially stiff backbone; with
+the design's axial stiffness the chain's tip also carries a small term of lower order, of the
+opposite sign, that shows from N ~ 64 on: probably its axial slide, which sits above each joint
+instead of along the segment).
 
 Not modelled: shear. A shear-deformable (Timoshenko / full Cosserat) variant needs a shear stiffness
 the design does not have and two more coordinates per element; at the slenderness of a torso
