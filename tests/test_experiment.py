@@ -441,3 +441,15 @@ def test_experiment_of_the_cosim_recording_matches_the_twin_of_its_plant(cosim_r
     assert "co-simulated recording, the plant is the design the predictions use" in res.notes
     assert res.lost_samples == 0 and res.clock == "board_time_us"
     assert len(write_outputs(res, tmp_path / "out")["figures"]) == 5
+
+
+def test_a_board_without_imu_is_named(design, tmp_path):
+    """nan orientation from a board whose handshake announced no IMU: the error names the column and the sensors."""
+    t = np.arange(0.0, 1.0, 1.0 / RATE_HZ)
+    sig = _closed_form(t, 0.0, 0.0) | {c: np.full(t.size, np.nan) for c in ("roll_deg", "pitch_deg", "yaw_deg")}
+    p = write_recording(tmp_path / "noimu.csv", t, sig, header=[*HEADER, "# sensors: ina"])
+    with pytest.raises(InputError, match=r"line 10, column roll_deg.*no IMU \(# sensors: ina\)"):
+        read_log(design, p)
+    p = write_recording(tmp_path / "nanimu.csv", t, sig)
+    with pytest.raises(InputError, match=r"line 9, column roll_deg.*a finite number"):
+        read_log(design, p)

@@ -259,7 +259,12 @@ def read_log(design: Design, path: str | Path) -> CalibrationLog:
         except ValueError:
             raise InputError(f"{src}: line {lineno}", line.strip()[:60], "numbers") from None
         if not all(math.isfinite(v) for v in vals):
-            raise InputError(f"{src}: line {lineno}", line.strip()[:60], "finite numbers")
+            bad_col = want[next(i for i, v in enumerate(vals) if not math.isfinite(v))]
+            sensors = dict(provenance).get("sensors")
+            if bad_col in (*_IMU, *_GYRO) and sensors is not None and "imu" not in sensors.split("+"):
+                raise InputError(f"{src}: line {lineno}, column {bad_col}", row[idx[bad_col]],
+                                 f"IMU values; the recording's board has no IMU (# sensors: {sensors}): record with an IMU fitted")  # fmt: skip
+            raise InputError(f"{src}: line {lineno}, column {bad_col}", row[idx[bad_col]], "a finite number")
         if values and vals[0] <= values[-1][0] + _TIME_TOL_S:
             raise InputError(f"{src}: line {lineno}", row[cols[0]], f"a time_s > {values[-1][0]:.9g} (strictly increasing)")
         cmds = vals[1 : 1 + n]
