@@ -43,6 +43,7 @@ from cauto_opt.calibration.method import (
 )
 from cauto_opt.calibration.parameters import CalibrationParameter
 from cauto_opt.calibration.problem import CalibrationProblem, NoiseModel
+from cauto_opt.model.bound import BoundModel, bind_model
 from cauto_opt.model.design import Design
 
 __all__ = ["Assessment", "PlanJacobian", "advise", "assess", "plan_jacobian"]
@@ -92,12 +93,12 @@ class PlanJacobian:
         return math.sqrt(max(int(samples_per_hold), 1)) * j.reshape(-1, j.shape[-1])
 
 
-def plan_jacobian(design: Design, hold_commands_rad: np.ndarray, noise: NoiseModel, wrenches: np.ndarray | None = None) -> PlanJacobian:
+def plan_jacobian(design: Design | BoundModel, hold_commands_rad: np.ndarray, noise: NoiseModel, wrenches: np.ndarray | None = None) -> PlanJacobian:
     """The :class:`PlanJacobian` of held commands (H, n), optionally each under a known wrench (6, H)."""
-    from cauto_opt.model.backbone import model_functions
     from cauto_opt.twin.engine import euler_zyx_from_matrix
 
-    n = design.n_tendons
+    bm = bind_model(design)
+    n = bm.n_tendons
     cmds = np.atleast_2d(np.asarray(hold_commands_rad, float))
 
     def hold(c: np.ndarray, imu: np.ndarray, ten: np.ndarray) -> Hold:
@@ -105,13 +106,13 @@ def plan_jacobian(design: Design, hold_commands_rad: np.ndarray, noise: NoiseMod
                     tensions_N=ten, tensions_sd_N=None, samples=1)  # fmt: skip
 
     dummy = [hold(c, np.zeros(3), np.zeros(n)) for c in cmds]
-    problem = CalibrationProblem(design, dummy, noise, True, wrenches)
+    problem = CalibrationProblem(bm, dummy, noise, True, wrenches)
     y = problem.initial_equilibria()
-    fk = model_functions(problem.model).fk
-    p = problem.model.parameter_vector(design)
-    nq = problem.model.nq
+    fk = bm.functions.fk
+    p = bm.params
+    nq = bm.nq
     holds = [hold(c, euler_zyx_from_matrix(np.asarray(fk(y[:nq, h], p)[0])), y[nq:, h]) for h, c in enumerate(cmds)]
-    problem = CalibrationProblem(design, holds, noise, True, wrenches)
+    problem = CalibrationProblem(bm, holds, noise, True, wrenches)
     jac = problem.evaluate(np.zeros(len(problem.pset)), y)["J"].reshape(len(holds), problem.ne, -1)
     return PlanJacobian(parameters=problem.pset.parameters, imu=jac[:, :3], tension=jac[:, 3:], equilibria=y)
 

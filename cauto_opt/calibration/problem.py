@@ -30,7 +30,7 @@ import numpy as np
 from cauto_opt.calibration.holds import Hold
 from cauto_opt.calibration.parameters import ParameterSet, parameter_set
 from cauto_opt.errors import InputError
-from cauto_opt.model.backbone import BackboneModel, backbone_model_for
+from cauto_opt.model.bound import BoundModel, bind_model
 from cauto_opt.model.design import STANDARD_GRAVITY_M_S2, Design
 from cauto_opt.model.servo import held_tendon_compliance_m_per_N
 from cauto_opt.model.statics import statics_expressions
@@ -61,9 +61,11 @@ def rotation_zyx_casadi(roll, pitch, yaw):
 
 
 @functools.lru_cache(maxsize=8)
-def _hold_functions(design: Design, model: BackboneModel, pset: ParameterSet) -> tuple[ca.Function, ...]:
+def _hold_functions(design: Design, pset: ParameterSet) -> tuple[ca.Function, ...]:
     """``G(y, d, cmd, w) -> constraints (ny,)`` (``w`` a known external wrench on the top, (6,)) and
     ``E(y, d, Rm, Fm) -> (e_imu (3,), e_F (n,))``: with their Jacobians (sensitivities) and without (the NLP)."""
+    bm = bind_model(design)
+    model = bm.model
     n, nq = model.n_tendons, model.nq
     y = ca.SX.sym("y", nq + n)
     d = ca.SX.sym("d", len(pset))
@@ -86,11 +88,16 @@ def _hold_functions(design: Design, model: BackboneModel, pset: ParameterSet) ->
     h = get("carried_com_m[3]", design.carried_com_m[2])
     z = ca.vertcat(*[get(f"servo_zero_offsets_deg[{i + 1}]", design.servo_zero_offsets_deg[i]) for i in range(n)]) * (math.pi / 180)
     mount = [get(f"imu_mount_{a}_deg", 0.0) * (math.pi / 180) for a in ("roll", "pitch", "yaw")]
-    geom = design.geometry_vector()
-    params = ca.vertcat(*[float(x) for x in geom], kb, kc, kt, design.vertebra_mass_kg)
+    # the model's parameter vector with the fitted stiffnesses symbolic (the rest as the design's)
+    fitted = {"bending_stiffness_Nm_per_rad": kb, "axial_stiffness_N_per_m": kc, "torsional_stiffness_Nm_per_rad": kt}
+    names = bm.parameter_names
+    missing = [k for k in fitted if k in v and k not in names]
+    if missing:
+        raise InputError("calibration parameters", missing, f"parameters of the {bm.spec} model: {list(names)}")
+    params = ca.vertcat(*[fitted.get(name, float(x)) for name, x in zip(names, bm.params, strict=True)])
     load = ca.vertcat(mass, design.carried_com_m[0], design.carried_com_m[1], h, 0.0, 0.0, -STANDARD_GRAVITY_M_S2, wr)
     ex = statics_expressions(model, q, params, f, load)
-    scale0 = np.asarray(model.stiffness_scale(list(model.parameter_vector(design))), float)
+    scale0 = np.asarray(bm.stiffness_scale, float)
     res = ex["residual"] / ca.DM(scale0)
     s = ca.DM(np.asarray(design.servo_directions, float))
     ell = design.backbone_length_m
@@ -124,8 +131,8 @@ class CalibrationProblem:
 
     Parameters
     ----------
-    design : Design
-        The prior design; its ``backbone_model`` selects the model.
+    design : Design or BoundModel
+        The prior design (or its bound model); its ``backbone_model`` selects the model.
     holds : list of Hold
     noise : NoiseModel
     use_tensions : bool
@@ -136,16 +143,17 @@ class CalibrationProblem:
         evaluate holds under an applied load).
     """
 
-    def __init__(self, design: Design, holds: list[Hold], noise: NoiseModel | None = None, use_tensions: bool | None = None,
+    def __init__(self, design: Design | BoundModel, holds: list[Hold], noise: NoiseModel | None = None, use_tensions: bool | None = None,
                  wrenches: np.ndarray | None = None) -> None:  # fmt: skip
-        self.design = design
-        self.model = backbone_model_for(design)
+        self.bound = bind_model(design)
+        self.design = design = self.bound.design
+        self.model = self.bound.model
         self.pset = parameter_set(design)
         self.holds = list(holds)
         self.noise = noise or NoiseModel()
         have = all(h.tensions_N is not None for h in self.holds)
         self.use_tensions = have if use_tensions is None else bool(use_tensions and have)
-        self.g_fun, self.e_fun, self.g_expr, self.e_expr = _hold_functions(design, self.model, self.pset)
+        self.g_fun, self.e_fun, self.g_expr, self.e_expr = _hold_functions(design, self.pset)
         n = self.model.n_tendons
         self.ny = self.model.nq + n
         self.ne = 3 + (n if self.use_tensions else 0)
@@ -179,12 +187,13 @@ class CalibrationProblem:
         from cauto_opt.analysis.ik import forward_statics_from_servo_angles
         from cauto_opt.model.statics import Load
 
-        design = self.design if d is None else self.design_for(d, np.ones(len(self.pset), bool))
+        bm = self.bound if d is None else bind_model(self.design_for(d, np.ones(len(self.pset), bool)))
+        design = bm.design
         cmds = np.clip(self.commands.T, 0.0, math.radians(design.servo_range_deg))
         y = np.empty((self.ny, self.n_holds))
         for w in np.unique(self.wrenches.T, axis=0):  # one batch per distinct applied wrench
             cols = np.flatnonzero(np.all(self.wrenches.T == w, axis=1))
-            res = forward_statics_from_servo_angles(design, cmds[cols], Load.from_design(design, wrench=w))
+            res = forward_statics_from_servo_angles(bm, cmds[cols], Load.from_design(design, wrench=w))
             y[:, cols] = np.hstack([np.asarray(res.coordinates).reshape(cols.size, -1), np.asarray(res.tensions_N).reshape(cols.size, -1)]).T
         return y
 
