@@ -54,3 +54,18 @@ def test_plan_streams_to_the_board(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert rc == 0 and out["plan"]["source"] == "plan" and out["frames_acknowledged"] == t.size
     assert out["sensors"] == "none"  # no plant asked for: the servo-only board as before
+
+
+def test_recording_a_board_without_sensors_says_so(tmp_path, capsys):
+    """A servo-only board (handshake 'none') records nothing: exit 1 and the summary says why."""
+    from cauto_opt.drive.emulator import BoardEmulator
+
+    p = tmp_path / "plan.csv"
+    t = np.arange(0.0, 0.2, 0.02)
+    _write(p, t, np.full((t.size, 4), 97.38))
+    with BoardEmulator() as emu:
+        rc = main(["stream", "--port", emu.device, "--plan", str(p), "--record", str(tmp_path / "r.csv"), "--no-realtime",
+                   "--still-s", "0", "--report-json"])  # fmt: skip
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 1 and out["link_status"] == "completed"
+    assert out["record"]["rows"] == 0 and "found no sensors" in out["record"]["failure"]

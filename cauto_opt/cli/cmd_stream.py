@@ -509,6 +509,10 @@ def _plan_and_stream(args, design, settings, port, sticks, live, stick_filter, d
     }
     if recorder is not None:
         summary["record"] = recorder.summary()
+        if recorder.rows_written == 0 and recorder.failure is None:
+            why = ("the board found no sensors (its handshake: none)" if link.sensors is not None and not link.sensors.any
+                   else "no sample line arrived after the first command")  # fmt: skip
+            summary["record"]["failure"] = f"nothing recorded: {why}"
     if cosim is not None:
         summary["cosim"] = cosim.speed(wall)
     if checks is not None:
