@@ -453,3 +453,19 @@ def test_a_board_without_imu_is_named(design, tmp_path):
     p = write_recording(tmp_path / "nanimu.csv", t, sig)
     with pytest.raises(InputError, match=r"line 9, column roll_deg.*a finite number"):
         read_log(design, p)
+
+
+def test_model_statics_that_do_not_converge_are_noted(design, bending_recording, monkeypatch):
+    import dataclasses
+
+    import cauto_opt.analysis.ik as ik
+
+    real = ik.forward_statics_from_servo_angles
+
+    def failing(*a, **k):
+        r = real(*a, **k)
+        return dataclasses.replace(r, converged=np.zeros_like(np.asarray(r.converged), bool))
+
+    monkeypatch.setattr(ik, "forward_statics_from_servo_angles", failing)
+    res = analyse_recording(design, bending_recording, model=True, twin=False)
+    assert "the model's statics did not converge for 1 of the 1 distinct commands solved" in " ".join(res.notes)

@@ -352,8 +352,10 @@ def _commands_on(t_new: np.ndarray, log: CalibrationLog, t_raw: np.ndarray) -> n
     return _hold(t_new, _command_times(t_raw), log.commands_rad)
 
 
-def model_series(design: Design, log: CalibrationLog, t: np.ndarray, t_raw: np.ndarray, flt: DerivativeFilter) -> ExperimentSeries:
-    """The quasi-static model's series of the recorded commands (see the module docstring)."""
+def model_series(design: Design, log: CalibrationLog, t: np.ndarray, t_raw: np.ndarray,
+                 flt: DerivativeFilter) -> tuple[ExperimentSeries, int, int]:  # fmt: skip
+    """The quasi-static model's series of the recorded commands (see the module docstring), the number of
+    distinct commands solved and of those whose statics did not converge."""
     from cauto_opt.analysis.ik import forward_statics_from_servo_angles
     from cauto_opt.model.kinematics import transform_from_bending_coordinates
     from cauto_opt.model.statics import Load
@@ -373,7 +375,8 @@ def model_series(design: Design, log: CalibrationLog, t: np.ndarray, t_raw: np.n
         b = _interp(t, t[idx], b_idx)
     rot = np.asarray(transform_from_bending_coordinates(design, b))[..., :3, :3]
     gyro = angular_velocity_from_rotations(rot, float(t[1] - t[0]))
-    return _series("model (quasi-static)", design, t, rot, gyro, flt)
+    failed = int(np.count_nonzero(~np.asarray(res.converged, bool)))
+    return _series("model (quasi-static)", design, t, rot, gyro, flt), int(distinct.shape[0]), failed
 
 
 def twin_series(design: Design, log: CalibrationLog, t: np.ndarray, t_raw: np.ndarray, flt: DerivativeFilter) -> ExperimentSeries:
@@ -468,9 +471,12 @@ def analyse_log(design: Design, log: CalibrationLog, flt: DerivativeFilter | Non
     t_raw, _ = _clock(log)
     t = uniform_clock(t_raw)
     dt = float(t[1] - t[0])
-    mod = model_series(design, log, t, t_raw, flt) if model else None
+    mod, solved, failed = model_series(design, log, t, t_raw, flt) if model else (None, 0, 0)
     tw = twin_series(design, log, t, t_raw, flt) if twin else None
     notes = _design_notes(design, log) + _rest_notes(log)
+    if failed:
+        notes.append(f"the model's statics did not converge for {failed} of the {solved} distinct commands solved "
+                     "(their poses are the solver's last iterate)")  # fmt: skip
     if rec.power_W is None:
         notes.append("no power in the recording (no power_W, bus_V or current_A values): Fig. 12 is empty")
     sens = []
