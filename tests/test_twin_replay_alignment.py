@@ -22,7 +22,7 @@ def case():
     """A piece of the planner's full-speed move 0 -> 10 deg toward tendon 1 (tendons taut, moving)."""
     from cauto_opt.analysis.trajectory import PlannerSettings, planning_space
     from cauto_opt.analysis.trajectory.planning import PassThrough, WaypointPath, plan_waypoints
-    
+
     design = PRESETS["larmbot"]
     path = WaypointPath(np.radians([[0.0, 0.0], [10.0, 0.0]]))
     settings = PlannerSettings(rate_hz=100.0, pass_through=PassThrough.STOP, speed_fraction=1.0, check_tensions=False)
