@@ -93,6 +93,45 @@ static void solve_small(const double *k, const double *r, double *out) {
 #endif
 }
 
+#if NP != 2
+/* LU factors with partial pivoting of k (row-major NP x NP) into lu and perm: solve_small's
+   elimination done once for many right-hand sides (solve_factored gives the same numbers). */
+static void factor_small(const double *k, double *lu, int *perm) {
+  double t;
+  int i, j, c, piv;
+  memcpy(lu, k, sizeof(double) * NP * NP);
+  for (c = 0; c < NP; ++c) {
+    double big = fabs(lu[c * NP + c]);
+    piv = c;
+    for (i = c + 1; i < NP; ++i)
+      if (fabs(lu[i * NP + c]) > big) { big = fabs(lu[i * NP + c]); piv = i; }
+    perm[c] = piv;
+    if (piv != c)
+      for (j = 0; j < NP; ++j) { t = lu[c * NP + j]; lu[c * NP + j] = lu[piv * NP + j]; lu[piv * NP + j] = t; }
+    for (i = c + 1; i < NP; ++i) {
+      double l = lu[i * NP + c] / lu[c * NP + c];
+      lu[i * NP + c] = l;
+      for (j = c + 1; j < NP; ++j) lu[i * NP + j] -= l * lu[c * NP + j];
+    }
+  }
+}
+
+static void solve_factored(const double *lu, const int *perm, const double *r, double *out) {
+  double t;
+  int i, j, c;
+  for (i = 0; i < NP; ++i) out[i] = r[i];
+  for (c = 0; c < NP; ++c) {
+    if (perm[c] != c) { t = out[c]; out[c] = out[perm[c]]; out[perm[c]] = t; }
+    for (i = c + 1; i < NP; ++i) out[i] -= lu[i * NP + c] * out[c];
+  }
+  for (i = NP - 1; i >= 0; --i) {
+    t = out[i];
+    for (j = i + 1; j < NP; ++j) t -= lu[i * NP + j] * out[j];
+    out[i] = t / lu[i * NP + i];
+  }
+}
+#endif
+
 static double clip(double x, double lo, double hi) { return x < lo ? lo : (x > hi ? hi : x); }
 
 /* the larger of two values, NaN if either is NaN (as np.max) */
@@ -193,16 +232,25 @@ static void structure_at(const double *x, const double *p, Structure *s) {
     for (i = 0; i < NT; ++i) aq[q * NT + i] = s->afull[(P0 + q) * NT + i];
     for (w = 0; w < 6; ++w) jtq[q * 6 + w] = jpose[(P0 + q) * 6 + w];
   }
+#if NP == 2
+#define SOLVE_KQ(col, sol) solve_small(s->kq, col, sol)
+#else
+  double lu[NP * NP];
+  int perm[NP];
+  factor_small(s->kq, lu, perm);
+#define SOLVE_KQ(col, sol) solve_factored(lu, perm, col, sol)
+#endif
   for (i = 0; i < NT; ++i) {
     for (q = 0; q < NP; ++q) col[q] = aq[q * NT + i];
-    solve_small(s->kq, col, sol);
+    SOLVE_KQ(col, sol);
     for (q = 0; q < NP; ++q) s->dqdf[q * NT + i] = sol[q];
   }
   for (w = 0; w < 6; ++w) {
     for (q = 0; q < NP; ++q) col[q] = jtq[q * 6 + w];
-    solve_small(s->kq, col, sol);
+    SOLVE_KQ(col, sol);
     for (q = 0; q < NP; ++q) s->dqdw[q * 6 + w] = sol[q];
   }
+#undef SOLVE_KQ
   for (d = 0; d < 2; ++d) {
     double acc = 0.0;
     for (i = 0; i < NT; ++i) {
