@@ -207,8 +207,9 @@ def test_chain_converges_to_the_fine_rod_as_one_over_n_squared():
     """``vertebrae:N`` for N = 4, 8, 16, 32 against the rod with M = 64 elements under gravity on the
     carried mass and tendon pulls, axially stiff backbone (see below): the tip difference falls
     monotonically with a fitted slope of -2 (the chain's joints are the midpoint rule of the rod's
-    strain integral, O(1/N^2)). With an axially soft backbone the chain also carries an O(eps/N)
-    term (its slide sits above the joint, not spread over the segment) that shows at large N."""
+    strain integral, O(1/N^2)). Axially stiff so that the chain's axial slide (above each joint, not
+    along the segment) stays out of the comparison: with the design's axial stiffness a small term of
+    lower order shows in the chain's tip from N ~ 64 on."""
     d = BARE.replace(axial_stiffness_N_per_m=1000.0 * BARE.axial_stiffness_N_per_m)
     load = Load.from_design(d)
     fine = forward_statics(rod(64, d), GRAVITY_TENSIONS, load)
@@ -280,6 +281,7 @@ def test_model_option_names_the_rod():
     assert out.returncode == 2 and "cosserat" in out.stderr and "Traceback" not in out.stderr
 
 
+@pytest.mark.slow
 def test_cli_trajectory_plans_and_checks_with_the_rod(tmp_path):
     """The planner's closed loop (forward statics of its commands with the rod) lands on every waypoint."""
     wp = tmp_path / "wp.csv"
@@ -330,3 +332,36 @@ def test_cli_study_run_with_the_rod(tmp_path):
     stores = list((tmp_path / "res").glob("*/study.sqlite"))
     assert len(stores) == 1 and "cosserat-3" in stores[0].parent.name
     print(out.stdout[-2000:])
+
+
+@pytest.mark.slow
+def test_cli_feasible_and_map_with_the_rod(tmp_path):
+    """feasible: the tensions it reports hold the pose in the rod's forward statics (an independent
+    path); map: every pose of a coarse grid is answered and the straight pose holds (compiles the
+    rod's wrench functions on first use)."""
+    out = cli("feasible", "--theta", "8", "--phi", "30", "--model", "cosserat:3", "--json")
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)
+    assert doc["feasible"] is True
+    design = rod(3, PRESETS["larmbot"])
+    r = forward_statics(design, doc["tensions_N"], Load.from_design(design))
+    assert math.degrees(r.configuration[0]) == pytest.approx(8.0, abs=1e-6)
+    assert math.degrees(r.configuration[1]) == pytest.approx(30.0, abs=1e-5)
+    out = cli("map", "--model", "cosserat:3", "--theta-step", "5", "--phi-step", "90", "--no-plots", "--out", str(tmp_path / "m"), "--json")
+    assert out.returncode == 0, out.stderr
+    rows = (tmp_path / "m" / "wrench_map.csv").read_text().splitlines()
+    assert len(rows) > 5
+    assert (tmp_path / "m" / "wrench_summary.json").exists()
+
+
+def test_twin_statics_compares_with_the_rod():
+    """``twin statics`` reports every registered model's error against the MuJoCo chain; the rod's
+    entry is the rod's own forward statics at the same load (reference: forward_statics)."""
+    pytest.importorskip("mujoco")
+    out = cli("twin", "statics", "--tensions", "3,0.5,1.5,0.5", "--vertebrae", "4", "--json")
+    assert out.returncode == 0, out.stderr
+    entry = json.loads(out.stdout)["models"]["cosserat"]
+    assert entry["converged"] and entry["stable"]
+    design = rod(4, PRESETS["larmbot"])
+    r = forward_statics(design, [3.0, 0.5, 1.5, 0.5], Load.from_design(design))
+    np.testing.assert_allclose(entry["position_mm"], 1e3 * r.position, atol=1e-9)
