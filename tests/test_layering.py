@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "cauto_opt"
-LAYERS = {"errors": 0, "inputs": 0, "progress": 0, "model": 0, "analysis": 1, "drive": 2, "twin": 2, "calibration": 3, "cosim": 3, "experiment": 3, "study": 3, "report": 3, "cli": 4, "bench": 4, "__main__": 5, "__init__": 5}
+LAYERS = {"errors": 0, "inputs": 0, "progress": 0, "model": 0, "analysis": 1, "drive": 2, "twin": 2, "control": 2, "calibration": 3, "cosim": 3, "experiment": 3, "study": 3, "report": 3, "cli": 4, "bench": 4, "__main__": 5, "__init__": 5}
 
 
 def layer_of(module: str) -> int | None:

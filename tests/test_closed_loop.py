@@ -1,0 +1,146 @@
+"""Closed-loop tilt control (cauto_opt.control.tilt) and its proof in the co-simulation against open loop
+on the same commands (cauto_opt.cosim.closed_loop): plant with 1.2 kg carried instead of 0.8 kg, k_b
+20 % below the host's design, the base rolled 5 deg. Seeded; the Python emulator as board in the fast
+tests (the firmware under simavr in the slow ones)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cauto_opt.errors import InputError
+
+RATE = 100.0
+
+
+@pytest.fixture(scope="module")
+def host():
+    from cauto_opt.analysis.trajectory import planning_space
+    from cauto_opt.model.design import load_design
+
+    d = load_design("larmbot")
+    return d, planning_space(d)
+
+
+@pytest.fixture(scope="module")
+def plant_design(host):
+    d, _ = host
+    return d.replace(bending_stiffness_Nm_per_rad=0.8 * d.bending_stiffness_Nm_per_rad, carried_mass_kg=1.2)
+
+
+@pytest.fixture(scope="module")
+def settings():
+    from cauto_opt.analysis.modes import first_bending_mode
+    from cauto_opt.control.tilt import tuning_rule
+    from cauto_opt.model.design import load_design
+
+    m = first_bending_mode(load_design("larmbot"))
+    return tuning_rule(m.frequency_Hz, m.damping_ratio, RATE)
+
+
+# ---------------------------------------------------------------------------------------- units
+def test_settings_refuse_bad_values_naming_the_field():
+    from cauto_opt.control.tilt import ControllerSettings
+
+    with pytest.raises(InputError, match="ki_per_s"):
+        ControllerSettings(ki_per_s=-1.0)
+    with pytest.raises(InputError, match="still_s"):
+        ControllerSettings(still_s=0.0)
+    with pytest.raises(InputError, match="acc_offset_m_s2"):
+        ControllerSettings(acc_offset_m_s2=(0.0, math.nan, 0.0))
+
+
+def test_loop_response_at_the_mode_is_the_closed_form():
+    """Without latency |L(j w1)| = K_i / w1 / (2 zeta) (integrator times the resonance peak)."""
+    from cauto_opt.control.tilt import _loop_response
+
+    w1 = 2 * math.pi * 5.0
+    val = abs(_loop_response(np.array([w1]), 3.0, 0.0, 5.0, 0.1, 0.0)[0])
+    assert val == pytest.approx(3.0 / w1 / 0.2, rel=1e-12)
+
+
+def test_tuning_rule_keeps_the_margin_targets(settings):
+    from cauto_opt.control.tilt import GAIN_MARGIN_TARGET, PHASE_MARGIN_TARGET_DEG, loop_margins
+
+    m = loop_margins(settings.ki_per_s, settings.mode_hz, settings.damping_ratio, settings.latency_s)
+    assert m["gain_margin"] >= GAIN_MARGIN_TARGET and m["phase_margin_deg"] >= PHASE_MARGIN_TARGET_DEG
+    # the largest such gain: 5 % more breaks a target
+    m2 = loop_margins(1.05 * settings.ki_per_s, settings.mode_hz, settings.damping_ratio, settings.latency_s)
+    assert m2["gain_margin"] < GAIN_MARGIN_TARGET or m2["phase_margin_deg"] < PHASE_MARGIN_TARGET_DEG
+    assert settings.kp == 0.0
+
+
+def test_estimator_follows_the_twin_with_its_own_gyro(host):
+    """Gyro propagation alone (no accelerometer pull) against the twin's IMU site orientation, on a
+    tilted base while the command ramps: the reference is MuJoCo's site frame itself."""
+    from cauto_opt.control.tilt import TiltEstimator
+    from cauto_opt.cosim.closed_loop import DisturbedPlant
+    from cauto_opt.model.servo import pulse_widths_from_servo_angles
+
+    d, space = host
+    pl = DisturbedPlant(d, base_roll_deg=5.0)
+    pl.prepare(pulse_widths_from_servo_angles(d, space.servo_angles(np.zeros(2)), quantise=False))
+    est = TiltEstimator(0.0)
+    est.reset(pl.state().specific_force_m_s2)
+    dt = 0.001
+    worst = 0.0
+    for k in range(1, 800):
+        u = (0.0, min(0.06 * k * dt, 0.04))
+        st = pl(k * dt, pulse_widths_from_servo_angles(d, space.servo_angles(np.array(u)), quantise=False))
+        est.update(st.angular_velocity_rad_s, st.specific_force_m_s2, dt)
+        worst = max(worst, float(np.linalg.norm(np.array(est.bending_vector()) - np.array(pl.truth[-1][1:3]))))
+    assert math.degrees(worst) < 0.01
+    assert math.degrees(abs(pl.truth[-1][2])) > 2.0  # it did move (from -5 deg toward -2.7)
+
+
+# ---------------------------------------------------------------------------------------- co-simulation
+def _case(host, plant_design, settings, closed, targets, duration, **kw):
+    from cauto_opt.cosim.closed_loop import DisturbedPlant, run_case
+
+    d, space = host
+    plant_kw = {k: kw.pop(k) for k in ("step_time_s", "step_kg") if k in kw}
+    pl = DisturbedPlant(plant_design, base_roll_deg=5.0, **plant_kw)
+    return run_case(d, pl, targets, duration, closed, settings, space=space, seed=3, noise_scale=1.0, bias_scale=0.0, **kw)
+
+
+@pytest.fixture(scope="module")
+def held_move(host, plant_design, settings):
+    targets = [(0.0, 0.0, 0.0), (1.5, 0.08, 0.0)]
+    return {c: _case(host, plant_design, settings, c, targets, 6.0, speed_fraction=0.5) for c in (False, True)}
+
+
+def test_steady_state_tilt_error_closed_against_open_loop(held_move):
+    """Moved at half speed to u = (0.08, 0) and held: closed loop <= 0.2 deg over the last 0.5 s of
+    6 s; open loop keeps the base's 5 deg (plus the payload's and the stiffness's share)."""
+    err = {c: r.tilt_error_deg()[r.window(5.5, 6.0)] for c, r in held_move.items()}
+    print("tilt error [deg] (max, mean) open/closed:", {c: (float(e.max()), float(e.mean())) for c, e in err.items()})
+    assert float(err[False].mean()) > 4.5
+    assert float(err[True].max()) <= 0.2
+
+
+@pytest.mark.xfail(strict=True, reason="at the design's 8 N pretension a tendon of the heavier, softer plant goes "
+                   "slack for ~25 ms during the move, open and closed loop alike (the pretension is not yet "
+                   "chosen from the worst motion the planner admits)")
+def test_no_slack_tendon_and_no_limit_violation(held_move):
+    for r in held_move.values():
+        print("min tension [N]:", r.min_tension_N(), r.limit_violations())
+        assert r.limit_violations() == [], r.limit_violations()
+
+
+def test_sensor_loss_falls_back_to_open_loop_without_a_jump(host, plant_design, settings):
+    """IMU samples stop for 0.5 s, then go bad (NaN) for 0.5 s: the loop says so, holds its correction
+    (the command moves by no more than in the cycles around it), then closes again."""
+    targets = [(0.0, 0.0, 0.0)]
+    for kind in ("stop", "bad"):
+        r = _case(host, plant_design, settings, True, targets, 4.5, sensor_fault=(2.5, 3.0, kind))
+        t = r.time_s
+        lost = np.array([s == "sensor_lost" for s in r.status])
+        assert lost[(t > 2.6) & (t < 3.0)].all(), kind
+        assert not lost[t > 3.5].any(), kind
+        du = np.degrees(np.linalg.norm(np.diff(r.u_cmd, axis=0), axis=1))
+        assert float(du[(t[1:] > 2.45) & (t[1:] < 3.3)].max()) < 0.05, kind
+        held = r.integrator[(t > 2.6) & (t < 3.0)]
+        assert np.ptp(held, axis=0).max() == 0.0, kind
+        assert r.limit_violations() == []
