@@ -77,7 +77,8 @@ def test_element_pose_is_the_se3_exponential(strain):
 
 def test_tendon_length_is_the_arc_length_of_its_helix():
     """One element: each tendon's length is the length of the curve its channel traces (polyline of
-    20001 points of expm poses at radius r and angle alpha_i; chord error ~ 1e-11 relative)."""
+    20001 points at radius r and angle alpha_i, the poses powers of the expm of 1/20000 of the
+    element's twist; chord error ~ 1e-11 relative)."""
     d = rod(1)
     m = backbone_model_for(d)
     p = m.parameter_vector(d)
@@ -85,8 +86,11 @@ def test_tendon_length_is_the_arc_length_of_its_helix():
     angles = p[2 : 2 + d.n_tendons]
     strain = (0.5, -0.35, -2e-3, 0.6)
     kin = evaluate_numpy(m, np.array(strain), p)
-    sigma = np.linspace(0.0, 1.0, 20001)
-    poses = np.array([_exp_pose(*(c * np.array(strain)), c * ell) for c in sigma])
+    step = _exp_pose(*(np.array(strain) / 20000), ell / 20000)  # the pose advances by one step's exponential
+    poses = [np.eye(4)]
+    for _ in range(20000):
+        poses.append(poses[-1] @ step)
+    poses = np.array(poses)
     for i, a in enumerate(angles):
         pts = poses[:, :3, 3] + poses[:, :3, :3] @ np.array([r * math.cos(a), r * math.sin(a), 0.0])
         length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
