@@ -1,7 +1,7 @@
 """``cauto-opt statics``: equilibrium under given tendon tensions and an optional external wrench.
 
-``--compare-models`` solves the same load with both backbone models (the arc and the vertebra
-chain with the design's, or ``--model``'s, vertebra count) and prints where their tips differ.
+``--compare-models`` solves the same load with every registered backbone model (at the design's,
+or ``--model``'s, vertebra count) and prints where their tips differ, pair by pair.
 """
 
 from __future__ import annotations
