@@ -64,7 +64,9 @@ def test_shaped_figure_log_ticks_are_plain_text_with_mathtext_off(monkeypatch, t
     t = np.linspace(0.0, 2.0, 50)
     series = {k: {"sway_time_s": t, "sway_mm": np.logspace(1, -3, 50) * f, "time_s": t, "min_tension_N": np.full(50, 3.0)}
               for k, f in (("none", 1.0), ("auto", 0.1))}  # fmt: skip
-    sh = {"shaper": {"kind": "zvd"}, "series": series, "rows": {"none": {"stop_s": 0.5}, "auto": {"stop_s": 0.6}}, "tension_min_N": 0.5}
+    shaper = {"kind": "zvd", "mode_Hz": 2.0, "design_frequency_Hz": 2.0, "damping_ratio": 0.05, "duration_s": 0.5, "mode_period_s": 0.5}
+    sh = {"design": "d", "shaper": shaper, "series": series, "rows": {"none": {"stop_s": 0.5, "sway_mm": 10.0}, "auto": {"stop_s": 0.6, "sway_mm": 1.0}},
+          "tension_min_N": 0.5}  # fmt: skip
     with matplotlib.rc_context():
         plain_matplotlib_text()
         figs = _figures_drawn(monkeypatch)

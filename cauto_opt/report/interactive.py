@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from cauto_opt.report.labels import key_label, metric_heading, metric_label, metric_unit
+from cauto_opt.study.artifacts import TendonRange, TwinReplay, WrenchMapArtifact
 from cauto_opt.study.evaluate import Evaluation, Status, TaskKind
 from cauto_opt.study.methods import StudyResults
 from cauto_opt.study.metrics import METRICS
@@ -104,7 +105,6 @@ def view_html(view: InteractiveView, open_: bool = True) -> str:
 def interactive_views(study: Study, res: StudyResults, artifacts: Mapping[str, Any]) -> list[InteractiveView]:
     """Every view the stored data allows, in report order (workspace, wrench maps, twin chain, Pareto)."""
     from cauto_opt.report.figures import is_load_sweep, role_name
-    from cauto_opt.study.extras import WRENCH_MAP_ARTIFACTS
 
     views = []
     fig = workspace_figure(study, res, artifacts)
@@ -112,17 +112,17 @@ def interactive_views(study: Study, res: StudyResults, artifacts: Mapping[str, A
         views.append(InteractiveView("workspace", "drag to rotate the reachable positions of the top disk {S} [mm]; "
                                      "hover for the bending angle θ and direction φ", fig))  # fmt: skip
     evs = {e.task.key: e for e in res.evaluations}
-    maps = {label: artifacts[name] for label, name in WRENCH_MAP_ARTIFACTS.items() if artifacts.get(name) is not None}
+    maps = WrenchMapArtifact.by_role(artifacts)
     for label, art in maps.items():
         role = role_name(study, label)
-        if label == "best" and "baseline" in maps and maps["baseline"].get("key") == art.get("key"):
+        if label == "best" and "baseline" in maps and maps["baseline"].key == art.key:
             continue  # one design in both roles: one map
-        if label == "baseline" and "best" in maps and maps["best"].get("key") == art.get("key"):
+        if label == "baseline" and "best" in maps and maps["best"].key == art.key:
             role += " = " + role_name(study, "best")
-        fig = wrench_map_figure(study, art, evs.get(art.get("key")), role)
+        fig = wrench_map_figure(study, art, evs.get(art.key or ""), role)
         views.append(InteractiveView(f"wrench_{label}", f"tension-feasibility map of the {role}: hover a cell "
                                      "for its margins and the limit that stops its direction", fig))  # fmt: skip
-    fig = chain_figure(artifacts.get("twin"))
+    fig = chain_figure(TwinReplay.stored(artifacts))
     if fig is not None:
         views.append(InteractiveView("twin_chain", "the twin replay's vertebra chain in 3D: play, or drag the time slider; "
                                      "drag the scene to rotate", fig))  # fmt: skip
@@ -231,20 +231,21 @@ def workspace_figure(study: Study, res: StudyResults, artifacts: Mapping[str, An
 
     go = _go()
     traces = []
-    tr = artifacts.get("tendon_range")
+    from cauto_opt.study.extras import workspace_from_dict
+
+    tr = TendonRange.stored(artifacts)
+    surface = workspace_from_dict(tr.surface) if tr is not None and tr.surface is not None else None
     base_key = res.baseline.task.key if res.baseline is not None else None
-    if tr is not None and "surface" in tr:
-        s = tr["surface"]
-        pos = 1e3 * np.asarray(s["positions"], float)
-        traces.append(_surface_trace(pos, np.asarray(s["theta"], float), np.asarray(s["phi"], float),
-                                     f"baseline ({tr.get('design', study.base.name)})", "Oranges", True))  # fmt: skip
+    if surface is not None:
+        traces.append(_surface_trace(1e3 * surface.positions, surface.theta, surface.phi,
+                                     f"baseline ({tr.design if tr is not None else study.base.name})", "Oranges", True))  # fmt: skip
     best = res.best
     if best is not None and best.task.key != base_key and best.result.status is Status.OK:
         p = best.result.profiles
         phi, theta = np.asarray(p.get("phi_rad", []), float), np.asarray(p.get("theta_max_rad", []), float)
         if phi.size >= 2 and phi.size == theta.size:
             design = study.base.replace(**dict(best.values))
-            n_theta = np.asarray(tr["surface"]["theta"]).shape[0] if tr is not None and "surface" in tr else 21
+            n_theta = surface.theta.shape[0] if surface is not None else 21
             pos = border_surface_mm(design, phi, theta, n_theta)
             frac = np.linspace(0.0, 1.0, n_theta)[:, None]
             traces.append(_surface_trace(pos, frac * theta[None, :], phi, role_name(study, "best"), "Blues", not traces))
@@ -282,7 +283,7 @@ def _direction_binding(ev: Evaluation | None, phi_rad: np.ndarray) -> tuple[list
     return [binding_label(labels[i]) for i in k], bth[k]
 
 
-def wrench_map_figure(study: Study, art: Mapping[str, Any], ev: Evaluation | None, role: str) -> Any:
+def wrench_map_figure(study: Study, art: WrenchMapArtifact | Mapping[str, Any], ev: Evaluation | None, role: str) -> Any:
     """One stored tension-feasibility map (a ``wrench_map_*`` artifact) as a polar chart: a cell per
     grid pose (radius θ [deg], angle φ [deg]) coloured by its capacity margin [N m], cells beyond the
     bending limit grey; the hover shows feasibility, capacity and tension margin, tension extremes
@@ -293,19 +294,20 @@ def wrench_map_figure(study: Study, art: Mapping[str, Any], ev: Evaluation | Non
     from cauto_opt.report.labels import values_text
 
     go = _go()
-    m = art["workspace"]["map"]
-    theta = np.asarray(m["theta_rad"], float)
-    phi = np.asarray(m["phi_rad"], float)
+    art = WrenchMapArtifact.coerce(art)
+    m = art.workspace.map
+    theta = np.asarray(m.theta_rad, float)
+    phi = np.asarray(m.phi_rad, float)
     shape = (theta.size, phi.size)
 
-    def arr(k: str) -> np.ndarray:
-        return np.asarray(m[k], dtype=float).reshape(shape)
+    def arr(values: list[Any]) -> np.ndarray:
+        return np.asarray(values, dtype=float).reshape(shape)
 
-    cap, ten_m, tmax, tmin = arr("capacity_margin"), arr("tension_margin_N"), arr("tension_max_N"), arr("tension_min_N")
-    inside = np.asarray(m["in_workspace"], bool).reshape(shape)
-    feasible = np.asarray(m["feasible"], bool).reshape(shape)
+    cap, ten_m, tmax, tmin = arr(m.capacity_margin), arr(m.tension_margin_N), arr(m.tension_max_N), arr(m.tension_min_N)
+    inside = np.asarray(m.in_workspace, bool).reshape(shape)
+    feasible = np.asarray(m.feasible, bool).reshape(shape)
     dir_label, dir_theta = _direction_binding(ev, phi)
-    pose_binding = np.asarray(m["binding"], dtype=object).reshape(shape) if "binding" in m else None
+    pose_binding = np.asarray(m.binding, dtype=object).reshape(shape) if m.binding is not None else None
     # cells: from halfway to the previous grid angle to halfway to the next one
     th_deg = np.degrees(theta)
     edges = np.concatenate([[0.0], 0.5 * (th_deg[1:] + th_deg[:-1]), [th_deg[-1] + 0.5 * (th_deg[-1] - th_deg[-2]) if th_deg.size > 1 else 1.0]])
@@ -355,7 +357,7 @@ def wrench_map_figure(study: Study, art: Mapping[str, Any], ev: Evaluation | Non
     fig = go.Figure(traces)
     loads = load_case_text([lc.name for lc in study.load_cases])
     fig.update_layout(
-        title={"text": html.escape(f"Tension-feasibility map of the {role} ({values_text(art.get('values', {}))})") + "<br>"
+        title={"text": html.escape(f"Tension-feasibility map of the {role} ({values_text(art.values)})") + "<br>"
                        + html.escape(f"{loads}; radius θ [deg], angle φ [deg]"), "font": {"size": 13}},
         height=560, margin={"l": 30, "r": 30, "t": 80, "b": 30}, legend={"x": 0.0, "y": -0.05, "orientation": "h"},
         polar={"radialaxis": {"title": {"text": "θ [deg]"}, "range": [0, float(edges[-1])]},
@@ -367,15 +369,19 @@ def wrench_map_figure(study: Study, art: Mapping[str, Any], ev: Evaluation | Non
 # --------------------------------------------------------------------------- twin chain
 
 
-def chain_figure(twin: Mapping[str, Any] | None) -> Any:
-    """The stored twin replay's chain (``twin["chain"]``: ``time_s`` (F,), ``disks_mm`` (F, N+1, 3),
-    disk 0 the base) as a 3D animation: one frame per stored instant, a slider over time and play /
-    pause buttons; the path of the top disk {S} drawn faintly behind. None without a stored chain."""
-    if not twin or not isinstance(twin.get("chain"), Mapping):
+def chain_figure(twin: TwinReplay | Mapping[str, Any] | None) -> Any:
+    """The stored twin replay's chain (:class:`~cauto_opt.study.artifacts.ChainFrames`: ``time_s``
+    (F,), ``disks_mm`` (F, N+1, 3), disk 0 the base) as a 3D animation: one frame per stored instant,
+    a slider over time and play / pause buttons; the path of the top disk {S} drawn faintly behind.
+    None without a stored chain. ``twin``: the artifact, or its stored JSON."""
+    if isinstance(twin, Mapping):  # as stored: the chain alone is read
+        design, chain = str(twin.get("design", "the baseline")), TwinReplay.chain_of(twin)
+    else:
+        design, chain = ("", None) if twin is None else (twin.design, twin.chain)
+    if chain is None:
         return None
-    chain = twin["chain"]
-    t = np.asarray(chain["time_s"], float)
-    pos = np.asarray(chain["disks_mm"], float)
+    t = np.asarray(chain.time_s, float)
+    pos = np.asarray(chain.disks_mm, float)
     if t.size < 1 or pos.ndim != 3 or pos.shape[0] != t.size:
         return None
     go = _go()
@@ -401,7 +407,7 @@ def chain_figure(twin: Mapping[str, Any] | None) -> Any:
     dt_ms = 1e3 * float(np.median(np.diff(t))) if t.size > 1 else 100.0
     fig = go.Figure(data=[disks(0), path], frames=frames)
     fig.update_layout(
-        title=f"Twin replay of {html.escape(str(twin.get('design', 'the baseline')))}: the vertebra chain over time "
+        title=f"Twin replay of {html.escape(design)}: the vertebra chain over time "
               f"({t.size} stored instants, {t[-1] - t[0]:.2f} s)",
         height=620, margin={"l": 0, "r": 0, "t": 40, "b": 0},
         scene={"xaxis": {"range": ranges[0], "title": "x [mm]"}, "yaxis": {"range": ranges[1], "title": "y [mm]"},

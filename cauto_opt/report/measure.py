@@ -38,6 +38,14 @@ from typing import Any
 
 from cauto_opt.errors import CautoOptError, InputError
 from cauto_opt.progress import SILENT, Progress
+from cauto_opt.study.artifacts import (
+    ExperimentTrajectory,
+    PlannedTrajectory,
+    ShapedTrajectories,
+    TendonRange,
+    TwinReplay,
+    to_json,
+)
 
 __all__ = [
     "BENCH_FILE",
@@ -254,9 +262,8 @@ def _without(d: Mapping[str, Any] | None, *keys: str) -> Any:
     return None if d is None else {k: v for k, v in d.items() if k not in keys}
 
 
-def _plan_figures(p: Mapping[str, Any]) -> dict[str, Any]:
-    return {"command": p.get("command"), "shaping": p.get("shaping"), "pretension_N": p.get("pretension_N"),
-            "summary": p.get("summary")}  # fmt: skip
+def _plan_figures(p: PlannedTrajectory) -> dict[str, Any]:
+    return {"command": p.command, "shaping": p.shaping, "pretension_N": p.pretension_N, "summary": p.summary}
 
 
 def measure_main_job(ctx: Context) -> dict[str, Any]:
@@ -265,23 +272,26 @@ def measure_main_job(ctx: Context) -> dict[str, Any]:
     summary, arts, r = _run_study(ctx, _study_file(ctx, "larmbot_paper"))
     out: dict[str, Any] = {"command": "cauto-opt study run studies/larmbot_paper.toml", "wall_s": r.wall_s, "cpu_s": r.cpu_s,
                            "study": _study_figures(summary)}  # fmt: skip
-    tr = arts.get("tendon_range")
+    tr = TendonRange.stored(arts)
     if tr:
-        out["tendon_range"] = {"workspace": tr["workspace"], "per_tendon": tr["per_tendon"], "paper_tendon_range_mm": tr["paper_tendon_range_mm"]}
-    et = arts.get("experiment_trajectory")
+        out["tendon_range"] = {"workspace": to_json(tr.workspace), "per_tendon": to_json(tr.per_tendon),
+                               "paper_tendon_range_mm": to_json(tr.paper_tendon_range_mm)}  # fmt: skip
+    et = ExperimentTrajectory.stored(arts)
     if et:
-        out["experiment_trajectory"] = {**_plan_figures(et), "default_error": et.get("default_error"),
-                                        "unshaped": _plan_figures(et["unshaped"]) if et.get("unshaped") else None}  # fmt: skip
-    tw = arts.get("twin")
+        out["experiment_trajectory"] = {**_plan_figures(et), "default_error": et.default_error,
+                                        "unshaped": _plan_figures(et.unshaped) if et.unshaped else None}  # fmt: skip
+    tw = TwinReplay.stored(arts)
     if tw:
+        em = tw.error_maps
         out["twin"] = {
-            "command": tw.get("command"), "pretension_N": tw.get("pretension_N"), "vertebrae": tw.get("vertebrae"),
-            "summary": tw["summary"], "plan_replay": tw["plan_replay"], "unshaped": tw.get("unshaped"),
-            "modes": tw.get("modes"), "error_maps": _without(tw.get("error_maps"), "map"), "timings": tw.get("timings"),
+            "command": tw.command, "pretension_N": tw.pretension_N, "vertebrae": tw.vertebrae,
+            "summary": to_json(tw.summary), "plan_replay": to_json(tw.plan_replay), "unshaped": to_json(tw.unshaped),
+            "modes": to_json(tw.modes), "timings": tw.timings,
+            "error_maps": None if em is None else {"grid": to_json(em.grid), "summary": to_json(em.summary)},  # the map itself left out
         }  # fmt: skip
-    sh = arts.get("shaped_trajectories")
+    sh = ShapedTrajectories.stored(arts)
     if sh:
-        out["shaped_trajectories"] = _without(sh, "series")
+        out["shaped_trajectories"] = {k: v for k, v in sh.to_json().items() if k != "series"}
     return out
 
 

@@ -20,9 +20,10 @@ from pathlib import Path
 from typing import Any
 
 from cauto_opt.report.labels import key_label, metric_heading, metric_label, metric_value_text, values_text
+from cauto_opt.study.artifacts import UncertaintyBox, to_json
 from cauto_opt.study.methods import StudyResults
 from cauto_opt.study.schema import Sense, Study
-from cauto_opt.study.uncertainty import UNCERTAINTY_ARTIFACT, sensitivity_table
+from cauto_opt.study.uncertainty import sensitivity_table
 
 __all__ = ["CORNERS_NOTE", "plot_uncertainty", "uncertainty_html", "uncertainty_summary"]
 
@@ -68,14 +69,14 @@ def uncertainty_summary(study: Study, res: StudyResults, artifacts: Mapping[str,
     u = study.uncertainty
     if u is None:
         return None
-    art = artifacts.get(UNCERTAINTY_ARTIFACT) or {}
+    art = UncertaintyBox.stored(artifacts)
     current = {"best": None if res.best is None else res.best.task.key,
                "baseline": None if res.baseline is None else res.baseline.task.key}  # fmt: skip
-    fresh = bool(art) and all(art.get("keys", {}).get(r) == k for r, k in current.items())
+    fresh = art is not None and all(art.keys.get(r) == k for r, k in current.items())
     box = {}
-    for role, b in (art.get("box") or {}).items() if fresh else ():
-        points = [_point_verdict(study, p) for p in b["points"]]
-        box[role] = {"key": b["key"], "values": b["values"], "points": points, "worst": _worst(study, points)}
+    for role, b in art.box.items() if art is not None and fresh else ():
+        points = [_point_verdict(study, to_json(p)) for p in b.points]
+        box[role] = {"key": b.key, "values": b.values, "points": points, "worst": _worst(study, points)}
     n_corners = 1 << len(u.parameters)
     return {
         "parameters": [{"field": p.field, "nominal": float(getattr(study.base, p.field)), "low": p.bounds(study.base)[0],
@@ -88,7 +89,7 @@ def uncertainty_summary(study: Study, res: StudyResults, artifacts: Mapping[str,
         "objectives": [{"metric": o.metric.value, "sense": o.sense.value} for o in study.objectives],
         "sensitivity": sensitivity_table(study, res),
         "box": box,
-        "border": (art.get("border") or {}) if fresh else {},
+        "border": to_json(art.border) if art is not None and fresh else {},
         "artifact_current": fresh,
     }
 

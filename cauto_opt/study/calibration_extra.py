@@ -20,6 +20,14 @@ from typing import Any
 
 import numpy as np
 
+from cauto_opt.study.artifacts import (
+    CalibratedKey,
+    CalibrationBorder,
+    CalibrationBorders,
+    CalibrationComparison,
+    CalibrationRow,
+)
+
 __all__ = ["assumed_design", "calibrated_keys", "calibration_comparison", "standard_error_text"]
 
 _SE = re.compile(r"\(±\s*([^)]+)\)")
@@ -60,7 +68,7 @@ def assumed_design(study: Any) -> Any:
     return None
 
 
-def _border(design: Any, study: Any) -> dict[str, Any] | None:
+def _border(design: Any, study: Any) -> CalibrationBorder | None:
     from cauto_opt.study.metrics import Provider, provider_available
 
     if not study.load_cases or not provider_available(Provider.WRENCH):
@@ -69,15 +77,15 @@ def _border(design: Any, study: Any) -> dict[str, Any] | None:
 
     ws = wrench_workspace(design, study.load_cases, study.evaluation.n_theta, study.evaluation.n_phi)
     m = ws.map
-    return {
-        "phi_rad": np.asarray(m.phi_rad, float).ravel().tolist(),
-        "theta_feasible_per_direction_rad": np.asarray(ws.theta_feasible_per_direction_rad, float).tolist(),
-        "geometric_theta_max_rad": np.asarray(m.geometric_theta_max_rad, float).ravel().tolist(),
-        "feasible_fraction": float(ws.feasible_fraction),
-        "theta_max_all_directions_rad": float(ws.theta_max_all_directions_rad),
-        "peak_tension_N": float(np.nanmax(np.where(np.asarray(m.feasible), np.asarray(m.tension_max_N, float), np.nan)))
+    return CalibrationBorder(
+        phi_rad=np.asarray(m.phi_rad, float).ravel().tolist(),
+        theta_feasible_per_direction_rad=np.asarray(ws.theta_feasible_per_direction_rad, float).tolist(),
+        geometric_theta_max_rad=np.asarray(m.geometric_theta_max_rad, float).ravel().tolist(),
+        feasible_fraction=float(ws.feasible_fraction),
+        theta_max_all_directions_rad=float(ws.theta_max_all_directions_rad),
+        peak_tension_N=float(np.nanmax(np.where(np.asarray(m.feasible), np.asarray(m.tension_max_N, float), np.nan)))
         if np.any(m.feasible) else None,
-    }  # fmt: skip
+    )  # fmt: skip
 
 
 def _fmt_value(v: Any) -> Any:
@@ -89,30 +97,33 @@ def _fmt_value(v: Any) -> Any:
 
 
 def calibration_comparison(study: Any) -> dict[str, Any]:
-    """The ``calibration`` extra of ``study`` (JSON-ready; see the module docstring)."""
+    """The ``calibration`` extra of ``study`` (JSON-ready, the stored
+    :class:`~cauto_opt.study.artifacts.CalibrationComparison`; see the module docstring)."""
     cal = study.base
     keys = calibrated_keys(cal)
     if not keys:
-        return {"calibrated": False, "note": "No calibrated design is involved: the baseline's sources label no key "
-                "'calibrated' (run the study with --design calibrated.json from cauto-opt calibrate)."}  # fmt: skip
+        return CalibrationComparison(calibrated=False, note="No calibrated design is involved: the baseline's sources label no key "
+                                     "'calibrated' (run the study with --design calibrated.json from cauto-opt calibrate).").to_json()  # fmt: skip
     assumed = assumed_design(study)
     if assumed is None:
-        return {"calibrated": True, "design": cal.name, "keys": [{"key": k, "source": s} for k, s in keys.items()],
-                "assumed": None, "note": "The assumed design is unknown (neither the study file's [base] nor a preset "
-                f"named {cal.name.removesuffix('-calibrated')!r} differs from the calibrated design)."}  # fmt: skip
+        return CalibrationComparison(
+            calibrated=True, design=cal.name, keys=tuple(CalibratedKey(key=k, source=s) for k, s in keys.items()),
+            note="The assumed design is unknown (neither the study file's [base] nor a preset "
+            f"named {cal.name.removesuffix('-calibrated')!r} differs from the calibrated design).",
+        ).to_json()  # fmt: skip
     va, vc = _values(assumed), _values(cal)
     rows = []
     for k in vc:
         if k in keys or va.get(k) != vc[k]:
             src = keys.get(k, str(dict(cal.sources).get(k, "")))
-            rows.append({"key": k, "assumed": _fmt_value(va.get(k)), "calibrated": _fmt_value(vc[k]),
-                         "standard_error": standard_error_text(src) if k in keys else "-",
-                         "labelled_calibrated": k in keys, "source": src})  # fmt: skip
-    return {
-        "calibrated": True,
-        "design": cal.name,
-        "assumed_design": assumed.name,
-        "rows": rows,
-        "border": {"assumed": _border(assumed, study), "calibrated": _border(cal, study)},
-        "load_cases": [lc.name for lc in study.load_cases],
-    }
+            rows.append(CalibrationRow(key=k, assumed=_fmt_value(va.get(k)), calibrated=_fmt_value(vc[k]),
+                                       standard_error=standard_error_text(src) if k in keys else "-",
+                                       labelled_calibrated=k in keys, source=src))  # fmt: skip
+    return CalibrationComparison(
+        calibrated=True,
+        design=cal.name,
+        assumed_design=assumed.name,
+        rows=tuple(rows),
+        border=CalibrationBorders(assumed=_border(assumed, study), calibrated=_border(cal, study)),
+        load_cases=tuple(lc.name for lc in study.load_cases),
+    ).to_json()

@@ -16,6 +16,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 from collections.abc import Mapping
 from typing import Any
@@ -24,6 +25,16 @@ import numpy as np
 
 from cauto_opt.model.servo import servo_angles_from_tendon_lengths
 from cauto_opt.progress import NO_PHASES, Phases
+from cauto_opt.study.artifacts import (
+    TendonRange,
+    TendonSpan,
+    WorkspaceSummary,
+    WrenchGrid,
+    WrenchMapArtifact,
+    WrenchWorkspaceData,
+    from_json,
+    to_json,
+)
 from cauto_opt.study.schema import Extra, Study
 
 __all__ = [
@@ -83,7 +94,8 @@ def workspace_from_dict(data: Mapping[str, Any]) -> Any:
 
 
 def tendon_range(study: Study) -> dict[str, Any]:
-    """Workspace and tendon range of the baseline design (JSON-ready, mm and deg as named)."""
+    """Workspace and tendon range of the baseline design (JSON-ready, mm and deg as named): the
+    stored :class:`~cauto_opt.study.artifacts.TendonRange`."""
     from cauto_opt.analysis.workspace import geometric_workspace, uniform_forward_kinematics
 
     design = study.base
@@ -91,25 +103,25 @@ def tendon_range(study: Study) -> dict[str, Any]:
     q = np.stack([ws.theta, np.broadcast_to(ws.phi, ws.theta.shape), np.zeros(ws.theta.shape), np.zeros(ws.theta.shape)], -1)
     lengths = uniform_forward_kinematics(design, q)[1].reshape(-1, design.n_tendons)
     servo = np.degrees(servo_angles_from_tendon_lengths(design, lengths))
-    per_tendon = [
-        {
-            "tendon": i + 1,
-            "length_min_mm": float(1e3 * lengths[:, i].min()),
-            "length_max_mm": float(1e3 * lengths[:, i].max()),
-            "servo_min_deg": float(servo[:, i].min()),
-            "servo_max_deg": float(servo[:, i].max()),
-        }
+    per_tendon = tuple(
+        TendonSpan(
+            tendon=i + 1,
+            length_min_mm=float(1e3 * lengths[:, i].min()),
+            length_max_mm=float(1e3 * lengths[:, i].max()),
+            servo_min_deg=float(servo[:, i].min()),
+            servo_max_deg=float(servo[:, i].max()),
+        )
         for i in range(design.n_tendons)
-    ]
+    )
     surf = geometric_workspace(design, n_theta=_SURFACE_N_THETA, n_phi=_SURFACE_N_PHI)
-    return {
-        "design": design.name,
-        "workspace": ws.metrics(),
-        "surface": workspace_to_dict(surf),
-        "per_tendon": per_tendon,
-        "paper_tendon_range_mm": list(PAPER_TENDON_RANGE_MM),
-        "paper_source": "paper Table 2 (tendon length l_i)",
-    }
+    return TendonRange(
+        design=design.name,
+        workspace=WorkspaceSummary.of(ws.metrics()),
+        surface=workspace_to_dict(surf),
+        per_tendon=per_tendon,
+        paper_tendon_range_mm=PAPER_TENDON_RANGE_MM,
+        paper_source="paper Table 2 (tendon length l_i)",
+    ).to_json()
 
 
 def trajectory_available() -> bool:
@@ -120,42 +132,47 @@ def trajectory_available() -> bool:
         return False
 
 
-#: Artifact names of the stored tension-feasibility maps.
-WRENCH_MAP_ARTIFACTS = {"baseline": "wrench_map_baseline", "best": "wrench_map_best"}
-_MAP_ARRAYS = ("theta_rad", "phi_rad", "geometric_theta_max_rad", "in_workspace", "feasible", "wrench_closure",
-               "capacity_margin", "tension_margin_N", "tension_max_N", "tension_min_N", "boundary_capacity_margin")  # fmt: skip
+#: Artifact names of the stored tension-feasibility maps (:class:`~cauto_opt.study.artifacts.WrenchMapArtifact`).
+WRENCH_MAP_ARTIFACTS = WrenchMapArtifact.NAMES
+_MAP_ARRAYS = tuple(f.name for f in dataclasses.fields(WrenchGrid) if f.name != "binding")
+
+
+def wrench_workspace_data(ws: Any) -> WrenchWorkspaceData:
+    """A :class:`~cauto_opt.analysis.wrench.WrenchWorkspace` as stored (load cases omitted)."""
+    m = ws.map
+    return WrenchWorkspaceData(
+        feasible_fraction=ws.feasible_fraction,
+        theta_max_all_directions_rad=ws.theta_max_all_directions_rad,
+        theta_feasible_per_direction_rad=np.asarray(ws.theta_feasible_per_direction_rad).tolist(),
+        center_feasible=bool(ws.center_feasible),
+        map=WrenchGrid(
+            **{k: np.asarray(getattr(m, k)).tolist() for k in _MAP_ARRAYS},
+            # the limits that set each pose's tension margin (the report shows them on hover)
+            binding=np.asarray(m.binding).astype(str).tolist() if m.binding is not None else None,
+        ),
+    )
 
 
 def wrench_workspace_to_dict(ws: Any) -> dict[str, Any]:
     """A :class:`~cauto_opt.analysis.wrench.WrenchWorkspace` as JSON-ready data (load cases omitted)."""
-    m = ws.map
-    return {
-        "feasible_fraction": ws.feasible_fraction,
-        "theta_max_all_directions_rad": ws.theta_max_all_directions_rad,
-        "theta_feasible_per_direction_rad": np.asarray(ws.theta_feasible_per_direction_rad).tolist(),
-        "center_feasible": bool(ws.center_feasible),
-        "map": {
-            **{k: np.asarray(getattr(m, k)).tolist() for k in _MAP_ARRAYS},
-            # the limits that set each pose's tension margin (the report shows them on hover)
-            **({"binding": np.asarray(m.binding).astype(str).tolist()} if m.binding is not None else {}),
-        },
-    }
+    return to_json(wrench_workspace_data(ws))
 
 
-def wrench_workspace_from_dict(data: Mapping[str, Any], study: Study) -> Any:
-    """Rebuild a stored :class:`~cauto_opt.analysis.wrench.WrenchWorkspace` (no recomputation)."""
+def wrench_workspace_from_dict(data: Mapping[str, Any] | WrenchWorkspaceData, study: Study) -> Any:
+    """Rebuild a stored :class:`~cauto_opt.analysis.wrench.WrenchWorkspace` (no recomputation)
+    from its JSON or its :class:`~cauto_opt.study.artifacts.WrenchWorkspaceData`."""
     from cauto_opt.analysis.wrench import WrenchMap, WrenchWorkspace
     from cauto_opt.study.wrench_metrics import wrench_load_case
 
-    arrays = {k: np.asarray(v, dtype=bool if k in ("in_workspace", "feasible", "wrench_closure") else float)
-              for k, v in data["map"].items() if k != "binding"}  # fmt: skip
-    binding = np.asarray(data["map"]["binding"], dtype=str) if "binding" in data["map"] else None  # absent in older stores
+    d = data if isinstance(data, WrenchWorkspaceData) else from_json(WrenchWorkspaceData, data)
+    arrays = {k: np.asarray(getattr(d.map, k), dtype=bool if k in WrenchGrid.BOOLEAN else float) for k in _MAP_ARRAYS}
+    binding = np.asarray(d.map.binding, dtype=str) if d.map.binding is not None else None  # absent in older stores
     wmap = WrenchMap(**arrays, load_cases=tuple(wrench_load_case(lc) for lc in study.load_cases), binding=binding)
     return WrenchWorkspace(
-        feasible_fraction=float(data["feasible_fraction"]),
-        theta_max_all_directions_rad=float(data["theta_max_all_directions_rad"]),
-        theta_feasible_per_direction_rad=np.asarray(data["theta_feasible_per_direction_rad"], float),
-        center_feasible=bool(data["center_feasible"]),
+        feasible_fraction=float(d.feasible_fraction),
+        theta_max_all_directions_rad=float(d.theta_max_all_directions_rad),
+        theta_feasible_per_direction_rad=np.asarray(d.theta_feasible_per_direction_rad, float),
+        center_feasible=bool(d.center_feasible),
         map=wmap,
     )
 
@@ -180,12 +197,13 @@ def wrench_maps(study: Study, chosen: Mapping[str, Any], have: Mapping[str, Any]
         name = WRENCH_MAP_ARTIFACTS[label]
         if ev is None or ev.result.status.value != "ok":
             continue
-        if have.get(name, {}).get("key") == ev.task.key:
+        stored = WrenchMapArtifact.stored(have, name)
+        if stored is not None and stored.key == ev.task.key:
             continue
         design = study.base.replace(**dict(ev.values))
         with phases.phase(label, f"{label} design"):
             ws = wrench_workspace(design, study.load_cases, study.evaluation.n_theta, study.evaluation.n_phi)
-        out[name] = {"key": ev.task.key, "values": dict(ev.values), "workspace": wrench_workspace_to_dict(ws)}
+        out[name] = WrenchMapArtifact(key=ev.task.key, values=dict(ev.values), workspace=wrench_workspace_data(ws)).to_json()
     return out
 
 

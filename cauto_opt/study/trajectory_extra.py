@@ -18,6 +18,7 @@ import numpy as np
 
 from cauto_opt.analysis.trajectory import PlanningError
 from cauto_opt.analysis.trajectory_request import DEFAULT_REQUEST, RequestedPlan, plan_request
+from cauto_opt.study.artifacts import BendingBorder, ExperimentTrajectory, PlannedTrajectory, TrajectorySamples
 
 __all__ = ["TRAJECTORY_STORED_RATE_HZ", "ExperimentPlans", "experiment_plans", "experiment_trajectory"]
 
@@ -74,27 +75,27 @@ def experiment_plans(design: Any) -> ExperimentPlans:
     return ExperimentPlans(default=default, unshaped=unshaped, error=error)
 
 
-def _plan_dict(plan: RequestedPlan) -> dict[str, Any]:
+def _stored_plan(plan: RequestedPlan) -> PlannedTrajectory:
     tr = plan.result.trajectory
     step = max(1, int(round(tr.rate_hz / TRAJECTORY_STORED_RATE_HZ)))
     sl = slice(None, None, step)
     phi = np.linspace(0.0, 2.0 * np.pi, _BORDER_SAMPLES)
     rad = np.asarray(plan.space.radial_limit(phi), float)
-    return {
-        "command": command_line(plan),
-        "shaping": plan.request.shaping,
-        "pretension_N": plan.pretension_N,
-        "summary": plan.summary(),
-        "samples": {
-            "time_s": tr.time_s[sl].tolist(),
-            "ux_rad": tr.position[sl, 0].tolist(),
-            "uy_rad": tr.position[sl, 1].tolist(),
-            "theta_rad": tr.theta_rad[sl].tolist(),
-            "phi_rad": tr.phi_rad[sl].tolist(),
-            "servo_angles_rad": tr.servo_angles_rad[sl].tolist(),
-        },
-        "border": {"ux_rad": (rad * np.cos(phi)).tolist(), "uy_rad": (rad * np.sin(phi)).tolist()},
-    }
+    return PlannedTrajectory(
+        command=command_line(plan),
+        shaping=plan.request.shaping,
+        pretension_N=plan.pretension_N,
+        summary=plan.summary(),
+        samples=TrajectorySamples(
+            time_s=tr.time_s[sl].tolist(),
+            ux_rad=tr.position[sl, 0].tolist(),
+            uy_rad=tr.position[sl, 1].tolist(),
+            theta_rad=tr.theta_rad[sl].tolist(),
+            phi_rad=tr.phi_rad[sl].tolist(),
+            servo_angles_rad=tr.servo_angles_rad[sl].tolist(),
+        ),
+        border=BendingBorder(ux_rad=(rad * np.cos(phi)).tolist(), uy_rad=(rad * np.sin(phi)).tolist()),
+    )
 
 
 def experiment_trajectory(study: Any, plans: ExperimentPlans | None = None) -> dict[str, Any]:
@@ -105,7 +106,7 @@ def experiment_trajectory(study: Any, plans: ExperimentPlans | None = None) -> d
     Returns
     -------
     dict
-        The plan shown (the default; the unshaped one if the default failed): ``command`` (what
+        The stored :class:`~cauto_opt.study.artifacts.ExperimentTrajectory`: the plan shown (the default; the unshaped one if the default failed): ``command`` (what
         makes it), ``shaping``, ``pretension_N``, ``summary`` (what ``--report-json`` prints: the
         planner's scalar results, paper Table 3 comparisons, ``tension_forecast``), ``samples``
         (``time_s``, ``ux_rad``, ``uy_rad``, ``theta_rad``, ``phi_rad``, ``servo_angles_rad`` at
@@ -114,9 +115,10 @@ def experiment_trajectory(study: Any, plans: ExperimentPlans | None = None) -> d
         the one shown); ``unshaped``: the same keys for the unshaped plan, when the default is shown.
     """
     plans = plans if plans is not None else experiment_plans(study.base)
-    out = _plan_dict(plans.shown)
-    out["default_command"] = DEFAULT_REQUEST.command_line(EXPERIMENT_PATH)
-    out["default_error"] = plans.error
-    if plans.default is not None:
-        out["unshaped"] = _plan_dict(plans.unshaped)
-    return out
+    shown = _stored_plan(plans.shown)
+    return ExperimentTrajectory(
+        **{f.name: getattr(shown, f.name) for f in dataclasses.fields(shown)},
+        default_command=DEFAULT_REQUEST.command_line(EXPERIMENT_PATH),
+        default_error=plans.error,
+        unshaped=_stored_plan(plans.unshaped) if plans.default is not None else None,
+    ).to_json()

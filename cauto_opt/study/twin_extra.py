@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from cauto_opt.progress import NO_PHASES, Phases
+from cauto_opt.study.artifacts import ShapedTrajectories, TwinReplay
 
 __all__ = [
     "CHAIN_MAX_FRAMES",
@@ -341,4 +342,7 @@ def twin_extras(study: Any, want_twin: bool, want_shaped: bool, animate: bool = 
             "tension_min_N": design.tension_min_N,
             "elapsed_s": timings["plan_and_replay_s"],
         }
+    for kind in (TwinReplay, ShapedTrajectories):  # as their artifact kinds: a misspelt or missing key fails here
+        if kind.NAME in out:
+            out[kind.NAME] = kind.checked(out[kind.NAME]).to_json()
     return out

@@ -37,6 +37,16 @@ from typing import Any
 
 import numpy as np
 
+from cauto_opt.study.artifacts import (
+    BorderCase,
+    BorderLimits,
+    BoxPoint,
+    DesignBox,
+    UncertainParameter,
+    UncertaintyBox,
+    from_json,
+    to_json,
+)
 from cauto_opt.study.evaluate import DesignResult, Evaluation, Status, TaskKind, evaluate_design
 from cauto_opt.study.methods import StudyResults, analyse, objective_value, scores, violation
 from cauto_opt.study.schema import Study, box_max_key, box_min_key
@@ -55,7 +65,7 @@ __all__ = [
 #: Profile-name prefix of a metric's values at the nominal and every corner (worst-case studies).
 BOX_POINTS_PREFIX = "box_points:"
 #: Artifact name of :func:`uncertainty_artifact`.
-UNCERTAINTY_ARTIFACT = "uncertainty"
+UNCERTAINTY_ARTIFACT = UncertaintyBox.NAME
 
 
 def box_point_labels(study: Study) -> list[str]:
@@ -223,38 +233,38 @@ def border_limits(study: Study, ev: Evaluation) -> dict[str, Any] | None:
         for li, si in zip(l0, slope, strict=True):
             a, b = (design.tendon_length_min_m - li) / si, (design.tendon_length_max_m - li) / si
             lo, hi = max(lo, min(a, b)), min(hi, max(a, b))
-        cases.append({
-            "load_case": lc.name, "feasible": r.feasible, "tension_margin_N": r.tension_margin_N,
-            "binding": list(r.binding), "active": list(r.active), "dl_mm": 1e3 * dl, "dphi_deg": math.degrees(dphi),
-            "axial_load_N": -design.axial_stiffness_N_per_m * dl, "tension_sum_N": float(np.nansum(r.tensions_N)),
-            "tensions_N": list(r.tensions_N), "tendon_lengths_mm": [1e3 * x for x in r.tendon_lengths_m],
-            "dl_window_mm": [1e3 * lo, 1e3 * hi], "dl_window_width_mm": 1e3 * (hi - lo),
-        })  # fmt: skip
-    worst = min(range(len(cases)), key=lambda i: cases[i]["tension_margin_N"])
+        cases.append(BorderCase(
+            load_case=lc.name, feasible=r.feasible, tension_margin_N=r.tension_margin_N,
+            binding=tuple(r.binding), active=tuple(r.active), dl_mm=1e3 * dl, dphi_deg=math.degrees(dphi),
+            axial_load_N=-design.axial_stiffness_N_per_m * dl, tension_sum_N=float(np.nansum(r.tensions_N)),
+            tensions_N=tuple(r.tensions_N), tendon_lengths_mm=tuple(1e3 * x for x in r.tendon_lengths_m),
+            dl_window_mm=(1e3 * lo, 1e3 * hi), dl_window_width_mm=1e3 * (hi - lo),
+        ))  # fmt: skip
+    worst = min(cases, key=lambda c: c.tension_margin_N)
     stops = p.get("wrench_binding")
-    return {
-        "key": ev.task.key, "values": {v.field: ev.values.get(v.field) for v in study.variables},
-        "theta_deg": math.degrees(th), "phi_deg": math.degrees(ph),
-        "bending_limit_deg": float(design.bending_angle_max_deg),
-        "binding_beyond": str(stops[k]) if stops is not None and k < len(stops) else None,
-        "tendon_length_limits_mm": [1e3 * design.tendon_length_min_m, 1e3 * design.tendon_length_max_m],
-        "backbone_length_mm": 1e3 * design.backbone_length_m,
-        "axial_stiffness_N_per_m": design.axial_stiffness_N_per_m,
-        "load_cases": cases, "worst_load_case": cases[worst]["load_case"],
-    }  # fmt: skip
+    return to_json(BorderLimits(
+        key=ev.task.key, values={v.field: ev.values.get(v.field) for v in study.variables},
+        theta_deg=math.degrees(th), phi_deg=math.degrees(ph),
+        bending_limit_deg=float(design.bending_angle_max_deg),
+        binding_beyond=str(stops[k]) if stops is not None and k < len(stops) else None,
+        tendon_length_limits_mm=(1e3 * design.tendon_length_min_m, 1e3 * design.tendon_length_max_m),
+        backbone_length_mm=1e3 * design.backbone_length_m,
+        axial_stiffness_N_per_m=design.axial_stiffness_N_per_m,
+        load_cases=tuple(cases), worst_load_case=worst.load_case,
+    ))  # fmt: skip
 
 
-def _box_of(study: Study, ev: Evaluation) -> dict[str, Any]:
+def _box_of(study: Study, ev: Evaluation) -> DesignBox:
     """The design ``ev`` at the nominal (stored) and at every corner of the box (evaluated here)."""
     needed = [m.value for m in study.metrics_needed]
-    points = [{"label": "nominal", "status": ev.result.status.value, "message": ev.result.message,
-               "metrics": {m: ev.result.metrics.get(m) for m in needed}}]  # fmt: skip
+    points = [BoxPoint(label="nominal", status=ev.result.status.value, message=ev.result.message,
+                       metrics={m: ev.result.metrics.get(m) for m in needed})]  # fmt: skip
     labels = box_point_labels(study)
     for j, corner in enumerate(study.uncertainty.corners(study.base)):  # type: ignore[union-attr]
         r = evaluate_design(study, {**dict(ev.values), **corner})
-        points.append({"label": labels[j + 1], "parameters": corner, "status": r.status.value, "message": r.message,
-                       "metrics": {m: r.metrics.get(m) for m in needed}})  # fmt: skip
-    return {"key": ev.task.key, "values": {v.field: ev.values.get(v.field) for v in study.variables}, "points": points}
+        points.append(BoxPoint(label=labels[j + 1], parameters=corner, status=r.status.value, message=r.message,
+                               metrics={m: r.metrics.get(m) for m in needed}))  # fmt: skip
+    return DesignBox(key=ev.task.key, values={v.field: ev.values.get(v.field) for v in study.variables}, points=tuple(points))
 
 
 def uncertainty_artifact(study: Study, res: StudyResults, have: Mapping[str, Any]) -> dict[str, Any]:
@@ -268,17 +278,19 @@ def uncertainty_artifact(study: Study, res: StudyResults, have: Mapping[str, Any
     if study.worst_case:
         roles["nominal_optimum"] = analyse(study, res.evaluations, worst_case=False).best
     keys = {r: (None if ev is None else ev.task.key) for r, ev in roles.items()}
-    if have.get(UNCERTAINTY_ARTIFACT, {}).get("keys") == keys:
+    stored = UncertaintyBox.stored(have)
+    if stored is not None and stored.keys == keys:
         return {}
-    boxes: dict[str, Any] = {}
+    boxes: dict[str, DesignBox] = {}
     for r, ev in roles.items():
         if ev is None or ev.result.status is not Status.OK:
             continue
         same = next((boxes[q] for q, e in roles.items() if q in boxes and e is not None and e.task.key == ev.task.key), None)
         boxes[r] = same if same is not None else _box_of(study, ev)
     u = study.uncertainty
-    params = [{"field": p.field, "nominal": float(getattr(study.base, p.field)), "low": p.bounds(study.base)[0],
-               "high": p.bounds(study.base)[1], "relative": p.relative} for p in u.parameters]  # fmt: skip
+    params = tuple(UncertainParameter(field=p.field, nominal=float(getattr(study.base, p.field)), low=p.bounds(study.base)[0],
+                                      high=p.bounds(study.base)[1], relative=p.relative) for p in u.parameters)  # fmt: skip
     border = {r: border_limits(study, ev) for r, ev in (("best", res.best), ("baseline", res.baseline)) if ev is not None}
-    return {UNCERTAINTY_ARTIFACT: {"keys": keys, "parameters": params, "robust": u.robust.value, "box": boxes,
-                                   "border": {r: b for r, b in border.items() if b is not None}}}  # fmt: skip
+    art = UncertaintyBox(keys=keys, parameters=params, robust=u.robust.value, box=boxes,
+                         border={r: from_json(BorderLimits, b) for r, b in border.items() if b is not None})  # fmt: skip
+    return {UNCERTAINTY_ARTIFACT: art.to_json()}
