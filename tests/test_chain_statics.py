@@ -138,3 +138,34 @@ def test_compiled_wrench_loop_of_the_chain_equals_the_numpy_path() -> None:
         feas.USE_KERNEL = old
     assert 0 < np.sum(ref.feasible) < th.size
     _assert_same(ref, ours, "vertebrae:3")
+
+
+@pytest.mark.skipif(find_compiler() is None, reason="no C compiler on this machine")
+def test_compiled_chain_statics_equal_the_expanded_statics() -> None:
+    """compiled_statics of the chain (the inverse statics' residual, Jacobian, tendon-length
+    Jacobian and lengths) against the expanded expressions on seeded inputs."""
+    from cauto_opt.model.statics import compiled_statics
+
+    design = PRESETS["larmbot"].replace(backbone_model="vertebrae", vertebra_count=3, vertebra_mass_kg=0.02)
+    model = backbone_model_for(design)
+    ref, _ = _expanded_and_structured(model)
+    q, p, f, w = (ca.SX.sym(k, s) for k, s in (("q", model.nq), ("p", model.n_params), ("f", model.n_tendons), ("w", LOAD_SIZE)))
+    e = statics_expressions(model, q, p, f, w)
+    lengths = ca.Function("l", [q, p], [ca.jacobian(e["l"], q), e["l"]])
+    rng = np.random.default_rng(4411)
+    k = 5
+    x = np.concatenate([rng.normal(0, 0.08, (k, model.nq)), rng.uniform(0, 12, (k, model.n_tendons)),
+                        np.tile(np.r_[[0.6], rng.normal(0, 0.03, 3), [0.0, 0.0, -9.81], rng.normal(0, 1, 6)], (k, 1))], axis=1)  # fmt: skip
+    print("x", x.tolist())
+    pv = model.parameter_vector(design)
+    fast = compiled_statics(model)
+    outs = [np.empty((k, s)) for s in fast.out_sizes]
+    fast(np.ascontiguousarray(x), pv, *outs)
+    nq, n = model.nq, model.n_tendons
+    for i in range(k):
+        r0, j0 = (np.asarray(a) for a in ref(x[i, :nq], pv, x[i, nq : nq + n], x[i, nq + n :]))
+        jl0, l0 = (np.asarray(a) for a in lengths(x[i, :nq], pv))
+        np.testing.assert_allclose(outs[0][i], r0.ravel(), rtol=0.0, atol=1e-12 * np.abs(r0).max())
+        np.testing.assert_allclose(outs[1][i].reshape(nq, nq).T, j0, rtol=0.0, atol=1e-12 * np.abs(j0).max())
+        np.testing.assert_allclose(outs[2][i].reshape(nq, n).T, jl0, rtol=0.0, atol=1e-14)
+        np.testing.assert_allclose(outs[3][i], l0.ravel(), rtol=0.0, atol=1e-15)

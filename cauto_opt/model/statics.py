@@ -865,6 +865,19 @@ def _packed_statics(model: BackboneModel) -> ca.Function:
     return ca.Function(f"statics_{model.key}", [x, p], [ca.densify(o) for o in outs], ["x", "params"], ["residual", "jacobian", "J_l", "l"])
 
 
+def _packed_chain_statics(model: BackboneModel) -> ca.Function:
+    """:func:`_packed_statics` of a chain model from :func:`chain_functions` (the same outputs)."""
+    chain = chain_functions(model)
+    x = ca.MX.sym("x", model.nq + model.n_tendons + LOAD_SIZE)
+    p = ca.MX.sym("params", model.n_params)
+    q, f, w = x[: model.nq], x[model.nq : model.nq + model.n_tendons], x[model.nq + model.n_tendons :]
+    (residual,) = chain["residual"].call([q, p, f, w])
+    a_full, _, _, _, jac, lengths = chain["structure"].call([q, p, f, w])
+    outs = [residual, ca.vec(jac), ca.vec(-a_full.T), lengths]
+    return ca.Function(f"chain_packed_statics_{model.key}", [x, p], [ca.densify(o) for o in outs], ["x", "params"],
+                       ["residual", "jacobian", "J_l", "l"])  # fmt: skip
+
+
 #: Per model: the compiled statics or the reason it cannot be built (emptied by compile_cache.clear_memo).
 _STATICS_MEMO: dict[BackboneModel, Any] = register_memo({})
 
@@ -885,7 +898,10 @@ def compiled_statics(model: BackboneModel) -> Any:
     known = _STATICS_MEMO.get(model)
     if known is None:
         try:
-            known = compiled_batch(_packed_statics(model))
+            if _has_chain_structure(model):  # calls the chain's one-joint function: small C code, seconds to compile
+                known = compiled_batch(_packed_chain_statics(model), opt_level=CHAIN_OPT_LEVEL)
+            else:
+                known = compiled_batch(_packed_statics(model))
         except CompileError as exc:
             known = exc
         _STATICS_MEMO[model] = known
