@@ -144,6 +144,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--ack-timeout", type=finite_float("--ack-timeout"), default=0.2, help="acknowledgement timeout [s]")
     p.add_argument("--baud", type=int, default=115200, help="baud rate (default 115200)")
     p.add_argument("--no-realtime", action="store_true", help="send as fast as acknowledgements allow (testing)")
+    p.add_argument("--closed-loop", action="store_true",
+                   help="close the tilt loop on the board's IMU on the host at the stream rate (cauto_opt.control; "
+                        "docs/control.md): the planner's reference plus an integral correction; the first --still-s "
+                        "held open (gyro bias, initial tilt); refused on a board that announces no IMU")
     add_statics_arguments(p)
     add_shaping_arguments(p)
     p.add_argument("--json", "--report-json", dest="report_json", action="store_true", help="print the summary as JSON")
@@ -254,6 +258,10 @@ def _check_options(args: argparse.Namespace) -> None:
     sim = isinstance(args.port, SimPort)
     if args.plan is not None and args.joystick is not None:
         raise InputError("--plan", args.plan, "either --plan or --joystick, not both")
+    if args.closed_loop and args.plan is not None:
+        raise InputError("--plan", args.plan, "a joystick with --closed-loop (the loop corrects the planner's reference)")
+    if args.closed_loop and not (args.still_s > 0):
+        raise InputError("--still-s", args.still_s, "a still phase > 0 s with --closed-loop (the gyro bias and the initial tilt)")
     if not sim:
         for opt, val in (("--plant-design", args.plant_design), ("--plant", None if args.plant == "auto" else args.plant)):
             if val is not None:
@@ -276,7 +284,7 @@ def _check_options(args: argparse.Namespace) -> None:
 def _cosim_wanted(args: argparse.Namespace) -> bool:
     if not isinstance(args.port, SimPort) or args.plant == "none":
         return False
-    return args.plant == "twin" or args.record is not None or args.plant_design is not None
+    return args.plant == "twin" or args.record is not None or args.plant_design is not None or args.closed_loop
 
 
 def _read_plan(path: str, design, rate_hz: float | None):
@@ -390,8 +398,9 @@ class _Cycles:
     """The commands as streamed: the first one held ``still`` extra cycles (recording), the stream
     ended early when the recording fails, a status line on a terminal."""
 
-    def __init__(self, commands, still: int, recorder, link, status: bool, rate_hz: float) -> None:
+    def __init__(self, commands, still: int, recorder, link, status: bool, rate_hz: float, loop=None) -> None:
         self.commands, self.still, self.recorder, self.link = commands, still, recorder, link
+        self.loop = loop  # a TiltController (--closed-loop): its state in the status line
         self.status, self.rate_hz = status, rate_hz
         self.sent = 0
         self.stopped: str | None = None
@@ -440,7 +449,8 @@ class _Cycles:
             theta = math.degrees(math.acos(max(-1.0, min(1.0, a[2] / norm)))) if norm > 0 else math.nan
             power = self.link.last_sample.power_W
         sys.stderr.write(f"\rstreaming {rate:6.1f} Hz  ack {max(0, self.sent - 1):6d}  refused {st.garbled:3d}  "
-                         f"samples {st.received:6d}  theta {theta:6.2f} deg  power {power:6.2f} W ")  # fmt: skip
+                         f"samples {st.received:6d}  theta {theta:6.2f} deg  power {power:6.2f} W "
+                         + (f" {self.loop.status_text()} " if self.loop is not None else ""))  # fmt: skip
         sys.stderr.flush()
 
 
@@ -466,6 +476,13 @@ def _plan_and_stream(args, design, settings, port, sticks, live, stick_filter, d
         source.planner.set_shaper(shaper)
         first = source.planner.pulse_widths()
         commands = source
+    loop = None
+    if args.closed_loop:
+        from cauto_opt.control.stream import ClosedLoopCommands, controller_settings
+        from cauto_opt.control.tilt import TiltController
+
+        ctl = TiltController(space, controller_settings(design, settings.rate_hz, args.still_s), closed=True)
+        commands = loop = ClosedLoopCommands(source, ctl)
     else:
         commands = plan[0].tolist()
         first = commands[0]
@@ -474,15 +491,21 @@ def _plan_and_stream(args, design, settings, port, sticks, live, stick_filter, d
         from cauto_opt.drive.record import Recorder
 
         prov = dict(cosim.provenance) if cosim is not None else {"firmware": "board (protocol 3)", "port": str(args.port)}
-        recorder = Recorder(args.record, design, prov, simulated_clock=cosim is not None, still_s=args.still_s,
-                            host_start=time.monotonic())  # fmt: skip
+        recorder = (Recorder if loop is None else loop.recording)(args.record, design, prov, simulated_clock=cosim is not None, still_s=args.still_s,
+                            host_start=time.monotonic(),
+                            truth=getattr(cosim.plant, "true_orientation_at", None) if cosim is not None else None)  # fmt: skip
     link = ServoLink(port, CommandLimits.from_space(space, period), link_settings,
-                     on_sample=recorder.on_sample if recorder is not None else None)  # fmt: skip
+                     on_sample=loop.on_link_sample(recorder) if loop is not None else
+                     recorder.on_sample if recorder is not None else None)  # fmt: skip
+    if loop is not None:
+        loop.link = link  # its handshake must announce an IMU
     if cosim is not None:
         with phases.phase("plant", "the plant at rest under the first command"):
             cosim.prepare(first)
-    still = int(round(args.still_s * settings.rate_hz)) if recorder is not None else 0
-    cycles = _Cycles(commands, still, recorder, link, status=sys.stderr.isatty() and not args.report_json, rate_hz=settings.rate_hz)
+    # with --closed-loop the loop holds the first reference itself (its still phase)
+    still = int(round(args.still_s * settings.rate_hz)) if recorder is not None and loop is None else 0
+    cycles = _Cycles(commands, still, recorder, link, status=sys.stderr.isatty() and not args.report_json, rate_hz=settings.rate_hz,
+                     loop=loop.controller if loop is not None else None)  # fmt: skip
     wall0 = time.perf_counter()
     # not shown: no redrawing thread beside the real-time loop
     with _stop_on_sigint(live), phases.phase("streaming", show=False):
@@ -515,6 +538,8 @@ def _plan_and_stream(args, design, settings, port, sticks, live, stick_filter, d
             summary["record"]["failure"] = f"nothing recorded: {why}"
     if cosim is not None:
         summary["cosim"] = cosim.speed(wall)
+    if loop is not None:
+        summary["loop"] = loop.controller.summary()
     if checks is not None:
         summary.update({
             "trajectory_status": checks.status.value,

@@ -16,10 +16,17 @@ the tendon tensions (``-`` actuator force, 0 when slack); each servo's output to
 shaft speed ``-d(l_set + F / k_servo)/dt / rho`` (positive winding against the tension: the spool's
 paid-out length is the set point plus the servo loop's deflection), which the power model
 (:class:`cauto_opt.drive.sensors.ServoPowerModel`) turns into bus current and power.
+
+The true orientation (diagnostics, not a device's input): each :meth:`TwinPlant.state` also notes the
+``imu_quat`` sensor (the framequat of the ``imu`` site in {S0}, of the same instant as the gyro and
+accelerometer readings) with its time; :meth:`TwinPlant.true_orientation_at` gives the last one at
+or before a time, which a co-simulated recording writes beside the host's fused orientation
+(``true_*`` columns, :mod:`cauto_opt.drive.record`) so the fusion can be checked against the twin.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 import time
 from typing import Any
@@ -34,6 +41,9 @@ from cauto_opt.twin.mjcf import servo_linear_stiffness_N_per_m, twin_spec
 from cauto_opt.twin.replay import start_at_rest
 
 __all__ = ["TwinPlant"]
+
+#: States whose true orientation is kept (the recording reads them a control period or two later).
+_TRUTH_KEPT = 20_000
 
 
 class TwinPlant:
@@ -73,6 +83,9 @@ class TwinPlant:
         self._acc = slice(s["imu_acc"][0], s["imu_acc"][0] + 3)
         self._gyro = slice(s["imu_gyro"][0], s["imu_gyro"][0] + 3)
         self._force = slice(s["servo1_force"][0], s["servo1_force"][0] + self.n)
+        self._quat = slice(s["imu_quat"][0], s["imu_quat"][0] + 4)
+        self._truth_t: list[float] = []
+        self._truth_q: list[tuple[float, float, float, float]] = []
         self.time_s = 0.0
         self.steps = 0
         self.wall_s = 0.0
@@ -104,10 +117,24 @@ class TwinPlant:
         """What the devices read now."""
         sd = self.data.sensordata
         ten = self._tensions()
+        q = tuple(float(x) for x in sd[self._quat])
+        if self._truth_t and self._truth_t[-1] >= self.time_s - 1e-12:
+            self._truth_q[-1] = q  # type: ignore[assignment]
+        else:
+            self._truth_t.append(self.time_s)
+            self._truth_q.append(q)  # type: ignore[arg-type]
+            if len(self._truth_t) > _TRUTH_KEPT:
+                del self._truth_t[: _TRUTH_KEPT // 2], self._truth_q[: _TRUTH_KEPT // 2]
         return PlantState(time_s=self.time_s, specific_force_m_s2=tuple(float(x) for x in sd[self._acc]),
                           angular_velocity_rad_s=tuple(float(x) for x in sd[self._gyro]),
                           tensions_N=tuple(ten.tolist()), servo_torques_Nm=tuple((ten * self.rho).tolist()),
                           servo_speeds_rad_s=tuple((self._speed / self.rho).tolist()))  # fmt: skip
+
+    def true_orientation_at(self, t_s: float) -> tuple[float, float, float, float] | None:
+        """The imu site's true orientation (w, x, y, z) in {S0} at the last :meth:`state` at or before
+        ``t_s`` [s] (None before the first, or older than the kept history)."""
+        k = bisect.bisect_right(self._truth_t, float(t_s) + 1e-9) - 1
+        return self._truth_q[k] if k >= 0 else None
 
     def __call__(self, t_s: float, pulses_us: Any) -> PlantState:
         """Step to simulated time ``t_s`` with the servos commanded ``pulses_us`` (None: limp, the twin

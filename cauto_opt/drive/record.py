@@ -22,6 +22,7 @@ column                             meaning
 ``hold``                           1 on samples of a held pose (below), else 0
 ``board_time_us``                  the sample's board time [us] (mod 2**32, as sent)
 ``sample``                         the board's sample counter (mod 65536; gaps are samples lost)
+``true_roll/pitch/yaw/theta_deg``  co-simulation only: the twin's true IMU orientation (below)
 =================================  ===================================================================
 
 A value the board could not read is ``nan``.
@@ -44,12 +45,28 @@ Orientation
 -----------
 Fused on the host by a Mahony complementary filter (Mahony, Hamel, Pflimlin 2008) on the IMU's
 gyro and accelerometer: ``e = a_hat x (R^T z)``, ``omega_c = omega - b + Kp e + Ki int e dt``,
-``q <- q exp(omega_c dt / 2)`` with ``Kp`` :data:`MAHONY_KP` and ``Ki`` :data:`MAHONY_KI` (a
-crossover near ``Kp / 2 pi`` = 0.16 Hz: the accelerometer sets the tilt of held poses, the gyro
-the motion in between; yaw is the gyro's integral, unobservable without a magnetometer). The
-recording starts with ``still_s`` of the first command held (the torso at rest): the mean gyro over
-those samples is the gyro bias ``b``, the mean accelerometer the initial tilt (yaw 0); those rows
-are written once the still phase is over.
+``q <- q exp(omega_c dt / 2)`` with ``Kp`` :data:`MAHONY_KP` and ``Ki`` :data:`MAHONY_KI`; yaw is
+the gyro's integral (unobservable without a magnetometer). The accelerometer measures gravity only
+while the IMU does not accelerate: on a moving torso its specific force also carries the top's
+centripetal and tangential acceleration (a loop around the rim tilts it by several degrees, for
+seconds), which an always-on correction turns into a tilt error of that order. So the correction
+acts only while the gyro is quiet (``|omega - b|`` below :data:`HOLD_GYRO_QUIET_RAD_S`, the torso
+still: held poses and the rest at the centre); in motion the gyro alone carries the attitude.
+
+The recording starts with ``still_s`` of the first command held (the torso at rest): the mean gyro
+over those samples is the gyro bias ``b``, the mean accelerometer the initial tilt (yaw 0); those
+rows are written once the still phase is over. Levelling: when the first command is symmetric
+(every servo at the same angle: the torso upright by symmetry, the base level), the IMU's z axis is
+the base's there, so the mean specific force's x and y components are the accelerometer's zero-g
+offset across gravity (an MPU-6050's 15 mg per axis tilts the reading by about a degree); they are
+subtracted from every accelerometer sample the filter uses (the ``acc_*`` columns stay as
+measured) and the header's ``orientation`` line names them. Otherwise nothing is trimmed and the
+initial tilt is the accelerometer's, offset included.
+
+In a co-simulation the recording also carries the twin's true orientation of the IMU site at each
+sample (``true_roll_deg, true_pitch_deg, true_yaw_deg``, same convention; ``true_theta_deg`` its
+angle from the base's z axis), the reference the fused orientation is checked against; a board
+recording has no such columns.
 
 Hold flag
 ---------
@@ -71,7 +88,7 @@ import datetime as _dt
 import hashlib
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import IO, Any
 
@@ -90,6 +107,8 @@ __all__ = [
     "MAHONY_KP",
     "MahonyFilter",
     "Recorder",
+    "SYMMETRIC_COMMAND_RAD",
+    "TRUE_COLUMNS",
     "design_sha256",
     "record_columns",
 ]
@@ -111,14 +130,21 @@ def design_sha256(design: Design) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
-def record_columns(n: int, sensors: SensorSet) -> list[str]:
-    """Column names of a recording of ``n`` servos from a board with ``sensors``."""
+#: The co-simulation's extra columns: the twin's true orientation of the IMU site.
+TRUE_COLUMNS = ("true_roll_deg", "true_pitch_deg", "true_yaw_deg", "true_theta_deg")
+#: A first command whose servo angles differ by less than this is symmetric (levelling) [rad].
+SYMMETRIC_COMMAND_RAD = 1e-4
+
+
+def record_columns(n: int, sensors: SensorSet, truth: bool = False) -> list[str]:
+    """Column names of a recording of ``n`` servos from a board with ``sensors`` (``truth``: a
+    co-simulation's :data:`TRUE_COLUMNS` at the end)."""
     cols = ["time_s", *[f"cmd{i + 1}_deg" for i in range(n)], "roll_deg", "pitch_deg", "yaw_deg",
             "gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s", "acc_x_m_s2", "acc_y_m_s2", "acc_z_m_s2"]  # fmt: skip
     k = sensors.loadcells
     if k:
         cols += [f"tension{i + 1}_N" for i in range(k)] if k == n else [f"loadcell{i + 1}_N" for i in range(k)]
-    return cols + ["bus_V", "current_A", "power_W", "hold", "board_time_us", "sample"]
+    return cols + ["bus_V", "current_A", "power_W", "hold", "board_time_us", "sample", *(TRUE_COLUMNS if truth else ())]
 
 
 def _rotation(q: Sequence[float]) -> tuple[tuple[float, float, float], ...]:
@@ -129,6 +155,16 @@ def _rotation(q: Sequence[float]) -> tuple[tuple[float, float, float], ...]:
             (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))  # fmt: skip
 
 
+def _euler_zyx(q: Sequence[float]) -> tuple[float, float, float]:
+    r = _rotation(q)
+    return (math.atan2(r[2][1], r[2][2]), -math.asin(max(-1.0, min(1.0, r[2][0]))), math.atan2(r[1][0], r[0][0]))
+
+
+def _tilt(q: Sequence[float]) -> float:
+    w, x, y, z = q
+    return math.acos(max(-1.0, min(1.0, 1 - 2 * (x * x + y * y))))
+
+
 class MahonyFilter:
     """Attitude of the IMU in the base frame from gyro and accelerometer (module docstring); plain
     floats (a sample costs microseconds, not the tens a small-array library would).
@@ -137,10 +173,13 @@ class MahonyFilter:
     ----------
     kp, ki : float
         Proportional [1/s] and integral [1/s^2] gains.
+    quiet_rad_s : float
+        The accelerometer corrects only while the gyro's rate is below this [rad/s] (inf: always).
     """
 
-    def __init__(self, kp: float = MAHONY_KP, ki: float = MAHONY_KI) -> None:
+    def __init__(self, kp: float = MAHONY_KP, ki: float = MAHONY_KI, quiet_rad_s: float = HOLD_GYRO_QUIET_RAD_S) -> None:
         self.kp, self.ki = float(kp), float(ki)
+        self.quiet_rad_s = float(quiet_rad_s)
         self.q = (1.0, 0.0, 0.0, 0.0)
         self.integral = [0.0, 0.0, 0.0]
 
@@ -160,7 +199,8 @@ class MahonyFilter:
             return
         w, x, y, z = self.q
         norm = math.sqrt(ax * ax + ay * ay + az * az)
-        if math.isfinite(norm) and norm > 1e-6:
+        quiet = gx * gx + gy * gy + gz * gz < self.quiet_rad_s * self.quiet_rad_s
+        if quiet and math.isfinite(norm) and norm > 1e-6:
             ax, ay, az = ax / norm, ay / norm, az / norm
             vx, vy, vz = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)  # R^T z: estimated up
             ex, ey, ez = ay * vz - az * vy, az * vx - ax * vz, ax * vy - ay * vx
@@ -181,13 +221,11 @@ class MahonyFilter:
 
     def euler_zyx(self) -> tuple[float, float, float]:
         """(roll, pitch, yaw) [rad] of ``R = Rz(yaw) Ry(pitch) Rx(roll)``."""
-        r = _rotation(self.q)
-        return (math.atan2(r[2][1], r[2][2]), -math.asin(max(-1.0, min(1.0, r[2][0]))), math.atan2(r[1][0], r[0][0]))
+        return _euler_zyx(self.q)
 
     def bending_angle(self) -> float:
         """Angle between the IMU's z axis and the base's z axis [rad] (the torso's theta)."""
-        w, x, y, z = self.q
-        return math.acos(max(-1.0, min(1.0, 1 - 2 * (x * x + y * y))))
+        return _tilt(self.q)
 
 
 def _fmt(v: float, f: str) -> str:
@@ -211,10 +249,15 @@ class Recorder:
         Length of the still phase at the start [s] (gyro bias, initial tilt).
     start_utc : str, optional
         The start time written in the header (default: now).
+    truth : callable, optional
+        Co-simulation: ``truth(t_s)`` the twin's true IMU orientation (w, x, y, z) at board time
+        ``t_s`` or None (:meth:`cauto_opt.cosim.plant.TwinPlant.true_orientation_at`); written as
+        :data:`TRUE_COLUMNS`.
     """
 
     def __init__(self, out: str | Path | IO[str], design: Design, provenance: dict[str, Any], simulated_clock: bool = False,
-                 still_s: float = DEFAULT_STILL_S, start_utc: str | None = None, host_start: float = 0.0) -> None:  # fmt: skip
+                 still_s: float = DEFAULT_STILL_S, start_utc: str | None = None, host_start: float = 0.0,
+                 truth: Callable[[float], Sequence[float] | None] | None = None) -> None:  # fmt: skip
         if not (math.isfinite(still_s) and still_s >= 0):
             raise InputError("--still-s", still_s, "a duration >= 0 s")
         self.design = design
@@ -232,6 +275,10 @@ class Recorder:
         self.failure: str | None = None
         self.filter = MahonyFilter()
         self.gyro_bias = [0.0, 0.0, 0.0]
+        self.acc_offset = [0.0, 0.0, 0.0]
+        self.levelled: bool | None = None  # decided at the end of the still phase
+        self.truth = truth
+        self._header_written = False
         self._cmd_deg: list[str] = []
         self.columns: list[str] | None = None
         self.sensors: SensorSet | None = None
@@ -251,8 +298,14 @@ class Recorder:
     # ------------------------------------------------------------------ header
     def header_lines(self, sensors: SensorSet) -> list[str]:
         p = self.provenance
-        orientation = (f"fused on host (Mahony filter, Kp {self.filter.kp:g} 1/s, Ki {self.filter.ki:g} 1/s^2, gyro bias and "
-                       f"initial tilt from the first {self.still_s:g} s held still; Z-Y-X roll/pitch/yaw of the IMU in the base frame)")  # fmt: skip
+        if self.levelled:
+            level = f"the accelerometer levelled there (offset {self.acc_offset[0]:+.5f} {self.acc_offset[1]:+.5f} m/s^2 on x y)"
+        else:
+            level = "the accelerometer not levelled (" + ("the first command is not symmetric" if self.levelled is False else "no still phase") + ")"
+        orientation = (f"fused on host (Mahony filter, Kp {self.filter.kp:g} 1/s, Ki {self.filter.ki:g} 1/s^2, the accelerometer "
+                       f"correcting only while the gyro is below {self.filter.quiet_rad_s:g} rad/s; gyro bias and "
+                       f"initial tilt from the first {self.still_s:g} s held still, {level}; "
+                       "Z-Y-X roll/pitch/yaw of the IMU in the base frame)")  # fmt: skip
         lines = ["cauto-opt recording", f"design_sha256: {design_sha256(self.design)}", f"firmware: {p.get('firmware', '-')}",
                  f"protocol: {PROTOCOL_VERSION}", f"port: {p.get('port', '-')}", f"start_utc: {self.start_utc}",
                  f"orientation: {orientation}"]  # fmt: skip
@@ -279,10 +332,17 @@ class Recorder:
         return True
 
     def begin(self, sensors: SensorSet) -> None:
-        """Write the header (after the handshake told the sensors)."""
+        """Start (after the handshake told the sensors): the header is written now, or with a still
+        phase once it is over (its orientation line says whether the accelerometer was levelled)."""
         self.sensors = sensors
-        self.columns = record_columns(self.n, sensors)
-        self._write("\n".join(self.header_lines(sensors)) + "\n" + ",".join(self.columns) + "\n")
+        self.columns = record_columns(self.n, sensors, truth=self.truth is not None)
+        self._header_written = False
+        if self._still_done:
+            self._write_header()
+
+    def _write_header(self) -> None:
+        if not self._header_written and self.sensors is not None and self.columns is not None:
+            self._header_written = self._write("\n".join(self.header_lines(self.sensors)) + "\n" + ",".join(self.columns) + "\n")
 
     # ------------------------------------------------------------------ rows
     def on_sample(self, sample: SensorSample, host_time_s: float, pulses: tuple[int, ...] | None) -> None:
@@ -305,7 +365,7 @@ class Recorder:
             return
         dt = 0.0 if self._prev_t is None else t - self._prev_t
         self._prev_t = t
-        item = (t, dt, sample, pulses)
+        item = (t, dt, sample, pulses, t_board / 1e6)
         if not self._still_done:
             self._still.append(item)
             if t - self._still[0][0] < self.still_s - 1e-9:
@@ -316,21 +376,29 @@ class Recorder:
 
     def _end_still(self) -> None:
         self._still_done = True
-        gyros = np.array([s.gyro_rad_s for _, _, s, _ in self._still], float)
-        accs = np.array([s.acc_m_s2 for _, _, s, _ in self._still], float)
+        gyros = np.array([s.gyro_rad_s for _, _, s, _, _ in self._still], float)
+        accs = np.array([s.acc_m_s2 for _, _, s, _, _ in self._still], float)
         if gyros.size and np.any(np.isfinite(gyros)):
             self.gyro_bias = np.nan_to_num(np.nanmean(gyros, axis=0)).tolist()
+        angles = servo_angles_from_pulse_widths(self.design, np.asarray(self._still[0][3], float)) if self._still else np.zeros(1)
+        self.levelled = False
         if accs.size and np.any(np.isfinite(accs)):
-            self.filter.reset_from_accelerometer(np.nanmean(accs, axis=0))
+            mean = np.nan_to_num(np.nanmean(accs, axis=0))
+            if float(np.ptp(angles)) < SYMMETRIC_COMMAND_RAD and mean[2] > 0:  # upright: up is the IMU's z
+                self.acc_offset = [float(mean[0]), float(mean[1]), 0.0]
+                self.levelled = True
+                mean = mean - np.asarray(self.acc_offset)
+            self.filter.reset_from_accelerometer(mean)
+        self._write_header()
         items, self._still = self._still, []
         for i, item in enumerate(items):
             self._row(*item, first=i == 0)
 
-    def _row(self, t: float, dt: float, s: SensorSample, pulses: tuple[int, ...], first: bool = False) -> None:
-        b = self.gyro_bias
+    def _row(self, t: float, dt: float, s: SensorSample, pulses: tuple[int, ...], t_board_s: float, first: bool = False) -> None:
+        b, o = self.gyro_bias, self.acc_offset
         gyro = [s.gyro_rad_s[0] - b[0], s.gyro_rad_s[1] - b[1], s.gyro_rad_s[2] - b[2]]
         if not first:
-            self.filter.update(gyro, s.acc_m_s2, dt)
+            self.filter.update(gyro, (s.acc_m_s2[0] - o[0], s.acc_m_s2[1] - o[1], s.acc_m_s2[2] - o[2]), dt)
         roll, pitch, yaw = (math.degrees(a) for a in self.filter.euler_zyx())
         # hold flag (causal)
         if pulses != self._cmd_prev:
@@ -353,6 +421,10 @@ class Recorder:
             vals += [_fmt(v, f["N"]) for v in s.tensions_N]
         vals += [_fmt(s.bus_V, f["V"]), _fmt(s.current_A, f["A"]), _fmt(s.power_W, f["W"]), "1" if self._hold else "0",
                  str(s.board_time_us), str(s.counter)]  # fmt: skip
+        if self.truth is not None:
+            q = self.truth(t_board_s)
+            true = (*_euler_zyx(q), _tilt(q)) if q is not None else (math.nan,) * 4
+            vals += [_fmt(math.degrees(a), f["deg"]) for a in true]
         self.last = {"time_s": t, "theta_deg": math.degrees(self.filter.bending_angle()), "power_W": s.power_W}
         if self._write(",".join(vals) + "\n"):
             self.rows_written += 1
@@ -361,6 +433,7 @@ class Recorder:
         """Write what the still phase holds back (a stream shorter than it) and close a file this recorder opened."""
         if not self._still_done and self._still:
             self._end_still()
+        self._write_header()
         if self._own and self._f is not None:
             try:
                 self._f.close()
