@@ -116,7 +116,7 @@ def _twin_section(design: Any, space: Any, tr: Any, pr: Any, eq: np.ndarray) -> 
     t = res.column("time_s")[rows]
     u_twin = _bending_vector_from_log(res)[rows]
     u_plan = _plan_at(tr, t)
-    plan_tip = batch_forward_kinematics(space.bound, space.coordinates(u_plan))[0][..., :3, 3]  # the design's model, the plan's shape
+    plan_tip = batch_forward_kinematics(design, space.coordinates(u_plan))[0][..., :3, 3]  # the design's model, the plan's shape
     tip = _tip_m(res)[rows]
     tensions = np.column_stack([res.column(f"tension{i + 1}_N")[rows] for i in range(n)])
     return {
