@@ -122,7 +122,7 @@ def interactive_views(study: Study, res: StudyResults, artifacts: Mapping[str, A
         fig = wrench_map_figure(study, art, evs.get(art.key or ""), role)
         views.append(InteractiveView(f"wrench_{label}", f"tension-feasibility map of the {role}: hover a cell "
                                      "for its margins and the limit that stops its direction", fig))  # fmt: skip
-    fig = chain_figure(TwinReplay.stored(artifacts))
+    fig = chain_figure(artifacts.get(TwinReplay.NAME))  # the chain alone is read (chain_figure)
     if fig is not None:
         views.append(InteractiveView("twin_chain", "the twin replay's vertebra chain in 3D: play, or drag the time slider; "
                                      "drag the scene to rotate", fig))  # fmt: skip

@@ -28,6 +28,7 @@ from cauto_opt.study.artifacts import (  # noqa: E402
     ReplaySummary,
     ShapedTrajectories,
     TwinReplay,
+    from_json,
 )
 from cauto_opt.study.schema import Extra  # noqa: E402
 
@@ -199,9 +200,10 @@ def section_figures(artifacts: Mapping[str, Any], fig_dir: Path) -> dict[str, Fi
 # ---------------------------------------------------------------------------------------- HTML
 
 
-def _slack_rows(s: ReplaySummary) -> list[list[str]]:
+def _slack_rows(s: ReplaySummary | Mapping[str, Any]) -> list[list[str]]:
     """Slack fractions of the replay summary, the move and the settling apart (a summary stored
     before they were split has only the whole-run figure, shown as such)."""
+    s = s if isinstance(s, ReplaySummary) else from_json(ReplaySummary, s)
     if s.slack_fraction_moving is None:
         return [["slack fraction per tendon over the whole run, settling included (tension < tension_min)", _num(s.slack_fraction, ".3f")]]
     return [
