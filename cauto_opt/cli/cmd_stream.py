@@ -459,11 +459,21 @@ def _plan_and_stream(args, design, settings, port, sticks, live, stick_filter, d
 
     from cauto_opt.analysis.trajectory import JoystickMapping, check_trajectory, planning_space
     from cauto_opt.drive.live import JoystickStream
-    from cauto_opt.drive.serial_link import CommandLimits, LinkSettings, LinkStatus, ServoLink, stream_commands
+    from cauto_opt.drive.serial_link import (
+        LOCKSTEP_STALL_S,
+        CommandLimits,
+        LinkSettings,
+        LinkStatus,
+        ServoLink,
+        stream_commands,
+    )
 
     with phases.phase("commands", "servo command map (inverse statics fit)"):
         space = planning_space(design, statics_from_args(args))  # fits and verifies the statics map (start-up)
-    link_settings = LinkSettings(baudrate=args.baud, ack_timeout_s=args.ack_timeout)
+    # a co-simulated board runs in lockstep on simulated time: it meets the acknowledgement timeout in its own time
+    # by construction, the wall clock only says how fast this machine simulates (LinkSettings.lockstep_stall_s)
+    link_settings = LinkSettings(baudrate=args.baud, ack_timeout_s=args.ack_timeout,
+                                 lockstep_stall_s=LOCKSTEP_STALL_S if cosim is not None else None)  # fmt: skip
     period = 1.0 / settings.rate_hz
     shaper = source = None
     if plan is None:

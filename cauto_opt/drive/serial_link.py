@@ -78,6 +78,7 @@ __all__ = [
     "StreamReport",
     "VersionMismatch",
     "stream_commands",
+    "LOCKSTEP_STALL_S",
 ]
 
 DEFAULT_BAUDRATE = 115200
@@ -89,6 +90,9 @@ DEFAULT_ACK_TIMEOUT_S = 0.2
 #: ``H`` every ``DEFAULT_HANDSHAKE_RETRY_S`` until the firmware answers or this much time has passed.
 DEFAULT_HANDSHAKE_TIMEOUT_S = 3.0
 DEFAULT_HANDSHAKE_RETRY_S = 0.25
+#: Lockstep co-simulation: the longest wall-clock wait for an acknowledgement [s] (a stalled simulator),
+#: in place of the acknowledgement timeout (:class:`LinkSettings`).
+LOCKSTEP_STALL_S = 60.0
 #: Extra allowance of the step check, in pulse quanta (rounding of both ends).
 _STEP_QUANTA = 2
 
@@ -171,6 +175,14 @@ class LinkSettings:
     handshake_retry_s : float
         ``H`` is sent again after this long without an answer, or after an answer that is boot-time
         noise (an unreadable line, or the firmware refusing a fragment: CHECKSUM, PARSE, SEQ) [s].
+    lockstep_stall_s : float or None
+        A board in lockstep on simulated time (the co-simulation: its time advances only with the
+        host's lines, and it acknowledges a ``P`` line after simulating its control period): the
+        acknowledgement timeout bounds the board's answer in the board's time, which lockstep meets
+        by construction (one control period, whatever the wall clock does), while the wall-clock
+        wait is only how fast this machine simulates a period (a loaded machine, a slow plant). The
+        host then waits up to this long on the wall clock (default None: not in lockstep, the
+        timeout is ``ack_timeout_s`` on the wall clock); a stalled simulator is still caught.
     """
 
     baudrate: int = DEFAULT_BAUDRATE
@@ -178,12 +190,19 @@ class LinkSettings:
     ack_timeout_s: float = DEFAULT_ACK_TIMEOUT_S
     handshake_timeout_s: float = DEFAULT_HANDSHAKE_TIMEOUT_S
     handshake_retry_s: float = DEFAULT_HANDSHAKE_RETRY_S
+    lockstep_stall_s: float | None = None
 
     def __post_init__(self) -> None:
-        for name in ("ack_timeout_s", "handshake_timeout_s", "handshake_retry_s"):
+        for name in ("ack_timeout_s", "handshake_timeout_s", "handshake_retry_s", "lockstep_stall_s"):
             v = getattr(self, name)
+            if name == "lockstep_stall_s" and v is None:
+                continue
             if not (math.isfinite(v) and v > 0):
                 raise InputError(name, v, "a positive time [s]")
+
+    def ack_wait_s(self, timeout_s: float) -> float:
+        """The wall-clock wait for an acknowledgement due within ``timeout_s`` (lockstep: the stall limit)."""
+        return timeout_s if self.lockstep_stall_s is None else max(timeout_s, self.lockstep_stall_s)
         if self.baudrate <= 0 or self.pwm_hz <= 0:
             raise InputError("baudrate/pwm_hz", (self.baudrate, self.pwm_hz), "positive integers")
 
@@ -368,7 +387,9 @@ class ServoLink:
         return cls(port, limits, settings)
 
     # ------------------------------------------------------------------ low level
-    def _transact(self, line: bytes, timeout_s: float) -> Reply:
+    def _transact(self, line: bytes, timeout_s: float, lockstep: bool = True) -> Reply:
+        """Write ``line``, read to its acknowledgement (samples on the way handed on); ``lockstep``:
+        the wait is :meth:`LinkSettings.ack_wait_s` (False: ``timeout_s`` as is, the handshake's retries)."""
         if self.closed:
             raise LinkLost("link is closed")
         seq = self._seq
@@ -377,11 +398,15 @@ class ServoLink:
             self.port.write(line)
             self.sent_lines.append(line)
             self._seq = (self._seq + 1) % SEQ_MODULUS
-            deadline = time.monotonic() + timeout_s
+            wait = self.settings.ack_wait_s(timeout_s) if lockstep else timeout_s
+            deadline = time.monotonic() + wait
             while True:
                 raw = None  # a line too long to read names no stale reply
                 raw = self._read_line(deadline)
                 if raw is None:
+                    if wait != timeout_s:
+                        raise AckTimeout(f"no acknowledgement of line {seq} within {wait:g} s of wall time: the lockstep "
+                                         "co-simulation stalled (it answers after simulating the control period)")  # fmt: skip
                     raise AckTimeout(f"no acknowledgement of line {seq} within {timeout_s:g} s")
                 if raw[:1] == b"D":
                     self._sample(raw)
@@ -524,7 +549,7 @@ class ServoLink:
             self._seq = 0  # every H carries 0 (a stale acknowledgement of an earlier attempt is as good)
             wait = max(min(settings.handshake_retry_s, deadline - started), 1e-3)
             try:
-                reply = self._transact(encode_handshake(0, n, settings.pwm_hz), wait)
+                reply = self._transact(encode_handshake(0, n, settings.pwm_hz), wait, lockstep=False)
                 break
             except PeerError as e:
                 if e.reply.error_code is ErrorCode.VERSION:
