@@ -25,13 +25,21 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from cauto_opt.errors import CompileError
 from cauto_opt.model.backbone import (
     BackboneModel,
     Capability,
     CoordinateLayout,
     ModelFunctions,
     backbone_model_for,
+    evaluate_numpy,
     model_functions,
+)
+from cauto_opt.model.compile_cache import compiled_batch
+from cauto_opt.model.configuration import (
+    Evaluator,
+    bending_coordinates_from_configuration,
+    configuration_from_bending_coordinates,
 )
 
 if TYPE_CHECKING:
@@ -140,14 +148,10 @@ class BoundModel:
     def coordinates_from_configuration(self, c: Any) -> np.ndarray:
         """The model's coordinates at its uniform shape from configurations (theta, phi, dl, dphi),
         shape (..., 4) -> (..., nq)."""
-        from cauto_opt.model.kinematics import bending_coordinates_from_configuration
-
         return self.coordinates_from_bending_coordinates(bending_coordinates_from_configuration(c))
 
     def configuration_from_coordinates(self, q: Any) -> np.ndarray:
         """Configurations (theta, phi, dl, dphi) of the model's coordinates, shape (..., nq) -> (..., 4)."""
-        from cauto_opt.model.kinematics import configuration_from_bending_coordinates
-
         return configuration_from_bending_coordinates(self.bending_coordinates_from_coordinates(q))
 
     def bending_vector(self, q: Any) -> np.ndarray:
@@ -173,12 +177,46 @@ class BoundModel:
         return ca.vertcat(*entries)
 
     # Evaluations ----------------------------------------------------------------------------------
-    def forward_kinematics(self, q: Any) -> tuple[np.ndarray, np.ndarray]:
-        """Pose of {S} (..., 4, 4) [m] and tendon lengths (..., n) [m] at the model's coordinates
-        q, shape (..., nq), in any shape (:func:`cauto_opt.model.statics.batch_forward_kinematics`)."""
-        from cauto_opt.model.statics import batch_forward_kinematics
+    def forward_kinematics(self, q: Any, evaluator: Evaluator = Evaluator.AUTO) -> tuple[np.ndarray, np.ndarray]:
+        """Pose of {S} and tendon lengths at the model's coordinates, in any shape.
 
-        return batch_forward_kinematics(self, q)
+        Parameters
+        ----------
+        q : array_like, shape (..., nq)
+            Coordinates of the model.
+        evaluator : Evaluator
+            ``AUTO``: compiled C code of the model's CasADi expressions when a compiler works, else
+            numpy; ``COMPILED`` raises :class:`~cauto_opt.errors.CompileError` without one; ``NUMPY``.
+
+        Returns
+        -------
+        T : ndarray, shape (..., 4, 4)
+            Pose of {S} in {S0} [m].
+        l : ndarray, shape (..., n)
+            Tendon lengths [m].
+        """
+        model = self.model
+        q = np.asarray(q, dtype=float)
+        if q.ndim == 0 or q.shape[-1] != model.nq:
+            raise ValueError(f"coordinates must have shape (..., {model.nq}), got {q.shape}")
+        lead = q.shape[:-1]
+        if evaluator is not Evaluator.NUMPY:
+            fast = compiled_batch(self.functions.fk_flat) if evaluator is Evaluator.COMPILED else compiled_model_fk(model)
+            if fast is not None:
+                flat = np.ascontiguousarray(q.reshape(-1, model.nq))
+                t = np.empty((flat.shape[0], 4, 4))
+                lengths = np.empty((flat.shape[0], model.n_tendons))
+                fast(flat, self.params, t, lengths)
+                return t.reshape(lead + (4, 4)), lengths.reshape(lead + (model.n_tendons,))
+        kin = evaluate_numpy(model, q, self.params)
+        t = np.zeros(lead + (4, 4))
+        for k in range(9):
+            t[..., k // 3, k % 3] = kin.rotation[k]
+        for k in range(3):
+            t[..., k, 3] = kin.translation[k]
+        t[..., 3, 3] = 1.0
+        lengths = np.stack([np.broadcast_to(x, lead) for x in kin.tendon_lengths], axis=-1)
+        return t, lengths
 
     def elastic_energy(self, q: Any) -> np.ndarray:
         """Elastic energy of the backbone [J] at coordinates q, shape (..., nq) -> (...)."""
@@ -186,6 +224,15 @@ class BoundModel:
 
         q = np.asarray(q, dtype=float)
         return np.asarray(self.model.elastic_energy([q[..., i] for i in range(self.nq)], [float(x) for x in self.params], NUMPY))
+
+
+@functools.lru_cache(maxsize=32)
+def compiled_model_fk(model: BackboneModel) -> Any:
+    """The compiled batch FK of a model, or None when no library can be built (logged by the cache)."""
+    try:
+        return compiled_batch(model_functions(model).fk_flat)
+    except CompileError:
+        return None
 
 
 def bind_model(design: Design | BoundModel) -> BoundModel:
@@ -225,8 +272,6 @@ def configuration_parts(c: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
 def bending_angle_and_direction(u: Any) -> tuple[np.ndarray, np.ndarray]:
     """Bending angle theta >= 0 and direction phi in [0, 2 pi) [rad] of bending vectors ``(u_x, u_y)``,
     shape (..., 2) -> (...), (...) (as :func:`~cauto_opt.model.kinematics.configuration_from_bending_coordinates`)."""
-    from cauto_opt.model.kinematics import configuration_from_bending_coordinates
-
     u = np.asarray(u, dtype=float)
     b = np.zeros(u.shape[:-1] + (CoordinateLayout.bending_coordinates.stop,))
     b[..., CoordinateLayout.bending] = u

@@ -30,7 +30,6 @@ equilibria under load :func:`cauto_opt.model.statics.forward_statics`.
 
 from __future__ import annotations
 
-import enum
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -38,6 +37,12 @@ import numpy as np
 
 from cauto_opt.model.backbone import Capability
 from cauto_opt.model.bound import BoundModel, bind_model
+from cauto_opt.model.configuration import (
+    Evaluator,
+    bending_coordinates_from_configuration,
+    check_last,
+    configuration_from_bending_coordinates,
+)
 
 if TYPE_CHECKING:
     from cauto_opt.model.design import Design
@@ -61,50 +66,6 @@ __all__ = [
 
 
 # --------------------------------------------------------------------------------------------------
-# Coordinate changes
-# --------------------------------------------------------------------------------------------------
-def bending_coordinates_from_configuration(q: Any) -> np.ndarray:
-    """Configuration (theta, phi, dl, dphi) -> bending coordinates (u_x, u_y, dl, dphi).
-
-    Parameters
-    ----------
-    q : array_like, shape (..., 4)
-        Configuration [rad, rad, m, rad].
-
-    Returns
-    -------
-    b : ndarray, shape (..., 4)
-    """
-    q = np.asarray(q, dtype=float)
-    _check_last(q, 4, "configuration")
-    th, ph = q[..., 0], q[..., 1]
-    return np.stack([th * np.cos(ph), th * np.sin(ph), q[..., 2], q[..., 3]], axis=-1)
-
-
-def configuration_from_bending_coordinates(b: Any) -> np.ndarray:
-    """Bending coordinates -> configuration, with theta >= 0 and phi in [0, 2 pi) (phi = 0 at theta = 0).
-
-    Parameters
-    ----------
-    b : array_like, shape (..., 4)
-
-    Returns
-    -------
-    q : ndarray, shape (..., 4)
-    """
-    b = np.asarray(b, dtype=float)
-    _check_last(b, 4, "bending coordinates")
-    th = np.hypot(b[..., 0], b[..., 1])
-    ph = np.mod(np.arctan2(b[..., 1], b[..., 0]), 2.0 * np.pi)
-    return np.stack([th, ph, b[..., 2], b[..., 3]], axis=-1)
-
-
-def _check_last(a: np.ndarray, k: int, what: str) -> None:
-    if a.ndim == 0 or a.shape[-1] != k:
-        raise ValueError(f"{what} must have shape (..., {k}), got {a.shape}")
-
-
-# --------------------------------------------------------------------------------------------------
 # numpy batch API
 # --------------------------------------------------------------------------------------------------
 def transform_from_bending_coordinates(design: Design | BoundModel, b: Any) -> np.ndarray:
@@ -123,7 +84,7 @@ def transform_from_bending_coordinates(design: Design | BoundModel, b: Any) -> n
     """
     bm = bind_model(design)
     b = np.asarray(b, dtype=float)
-    _check_last(b, 4, "bending coordinates")
+    check_last(b, 4, "bending coordinates")
     if not bm.has(Capability.ARC_KINEMATICS):
         return _model_forward(bm, b)[0]
     rot, trans = bm.model.closed_form_pose(b[..., 0], b[..., 1], b[..., 2], b[..., 3], bm.params)
@@ -140,22 +101,9 @@ def transform_from_bending_coordinates(design: Design | BoundModel, b: Any) -> n
 _CHUNK = 8192
 
 
-class Evaluator(enum.Enum):
-    """How :func:`forward_kinematics_from_configuration` evaluates the model."""
-
-    #: Compiled CasADi C code of the model when a C compiler is available, else numpy.
-    AUTO = "auto"
-    #: Cache-blocked numpy evaluation of the backend-generic formulas.
-    NUMPY = "numpy"
-    #: Compiled CasADi C code (raises if no C compiler is available).
-    COMPILED = "compiled"
-
-
 def _model_forward(bm: BoundModel, b: np.ndarray, evaluator: Evaluator = Evaluator.NUMPY) -> tuple[np.ndarray, np.ndarray]:
     """Pose (..., 4, 4) and tendon lengths (..., n) of the bound model at bending coordinates b (..., 4), uniform shape."""
-    from cauto_opt.model.statics import batch_forward_kinematics  # lazy: statics imports this module
-
-    return batch_forward_kinematics(bm, bm.coordinates_from_bending_coordinates(b), evaluator)
+    return bm.forward_kinematics(bm.coordinates_from_bending_coordinates(b), evaluator)
 
 
 def forward_kinematics_from_configuration(
@@ -189,7 +137,7 @@ def forward_kinematics_from_configuration(
     """
     bm = bind_model(design)
     q = np.asarray(q, dtype=float)
-    _check_last(q, 4, "configuration")
+    check_last(q, 4, "configuration")
     lead = q.shape[:-1]
     flat = q.reshape(-1, 4)
     m = flat.shape[0]
@@ -263,7 +211,7 @@ def tendon_lengths_from_bending_coordinates(design: Design | BoundModel, b: Any)
     """Tendon lengths [m] from bending coordinates, shape (..., 4) -> (..., n) (the design's model, module docstring)."""
     bm = bind_model(design)
     b = np.asarray(b, dtype=float)
-    _check_last(b, 4, "bending coordinates")
+    check_last(b, 4, "bending coordinates")
     if not bm.has(Capability.ARC_KINEMATICS):
         return _model_forward(bm, b)[1]
     return np.stack(bm.model.closed_form_tendon_lengths(b[..., 0], b[..., 1], b[..., 2], b[..., 3], bm.params), axis=-1)
@@ -332,7 +280,7 @@ def configuration_from_tendon_lengths(
     """
     design = bind_model(design)
     lengths = np.asarray(lengths, dtype=float)
-    _check_last(lengths, design.n_tendons, "tendon lengths")
+    check_last(lengths, design.n_tendons, "tendon lengths")
     dphi = np.broadcast_to(np.asarray(dphi, dtype=float), lengths.shape[:-1])
     if not design.has(Capability.AFFINE_TENDON_LENGTHS):
         b = _gauss_newton_inverse(design, lengths, dphi)
@@ -393,7 +341,7 @@ def _gauss_newton_inverse(design: BoundModel, lengths: np.ndarray, dphi: np.ndar
 def _batched_jacobians(design: Design | BoundModel, b: Any) -> tuple[np.ndarray, np.ndarray]:
     bm = bind_model(design)
     b = np.asarray(b, dtype=float)
-    _check_last(b, 4, "bending coordinates")
+    check_last(b, 4, "bending coordinates")
     n = bm.n_tendons
     lead = b.shape[:-1]
     flat = b.reshape(-1, 4)

@@ -33,13 +33,12 @@ import numpy as np
 from cauto_opt.errors import CompileError, InputError
 from cauto_opt.model.backbone import (
     BackboneModel,
-    evaluate_numpy,
     model_functions,
     moment_generalised_force,
     symbolic_kinematics,
 )
 from cauto_opt.model.backend import CASADI
-from cauto_opt.model.bound import BoundModel, bind_model
+from cauto_opt.model.bound import BoundModel, bind_model, compiled_model_fk
 from cauto_opt.model.compile_cache import compile_functions, compiled_batch, find_compiler, register_memo, thread_count
 from cauto_opt.model.design import STANDARD_GRAVITY_M_S2, Design
 from cauto_opt.model.kinematics import Evaluator, configuration_from_bending_coordinates
@@ -797,15 +796,6 @@ class StaticsResult:
         return self.transform[..., :3, 3]
 
 
-@functools.lru_cache(maxsize=32)
-def _compiled_fk(model: BackboneModel) -> Any:
-    """The compiled batch FK of a model, or None when no library can be built (logged by the cache)."""
-    try:
-        return compiled_batch(model_functions(model).fk_flat)
-    except CompileError:
-        return None
-
-
 def batch_forward_kinematics(design: Design | BoundModel, q: Any, evaluator: Evaluator = Evaluator.AUTO) -> tuple[np.ndarray, np.ndarray]:
     """Pose of {S} and tendon lengths of the design's backbone model at coordinates q.
 
@@ -822,30 +812,7 @@ def batch_forward_kinematics(design: Design | BoundModel, q: Any, evaluator: Eva
     T : ndarray, shape (..., 4, 4)
     l : ndarray, shape (..., n)
     """
-    bm = bind_model(design)
-    model = bm.model
-    q = np.asarray(q, dtype=float)
-    if q.ndim == 0 or q.shape[-1] != model.nq:
-        raise ValueError(f"coordinates must have shape (..., {model.nq}), got {q.shape}")
-    lead = q.shape[:-1]
-    p = bm.params
-    if evaluator is not Evaluator.NUMPY:
-        fast = compiled_batch(model_functions(model).fk_flat) if evaluator is Evaluator.COMPILED else _compiled_fk(model)
-        if fast is not None:
-            flat = np.ascontiguousarray(q.reshape(-1, model.nq))
-            t = np.empty((flat.shape[0], 4, 4))
-            lengths = np.empty((flat.shape[0], model.n_tendons))
-            fast(flat, p, t, lengths)
-            return t.reshape(lead + (4, 4)), lengths.reshape(lead + (model.n_tendons,))
-    kin = evaluate_numpy(model, q, p)
-    t = np.zeros(lead + (4, 4))
-    for k in range(9):
-        t[..., k // 3, k % 3] = kin.rotation[k]
-    for k in range(3):
-        t[..., k, 3] = kin.translation[k]
-    t[..., 3, 3] = 1.0
-    lengths = np.stack([np.broadcast_to(x, lead) for x in kin.tendon_lengths], axis=-1)
-    return t, lengths
+    return bind_model(design).forward_kinematics(q, evaluator)
 
 
 @functools.lru_cache(maxsize=32)
@@ -1353,7 +1320,7 @@ def _joint_forward_statics(bm: BoundModel, q: np.ndarray, f: np.ndarray, lv: np.
     if not diagonal:
         rel = _joint_relative_stiffness(model, params, jac)
     q = x[:, :nq].reshape(lead + (nq,))
-    fk = _compiled_fk(model)  # compiled already where the statics are
+    fk = compiled_model_fk(model)  # compiled already where the statics are
     if fk is not None:
         flat = np.ascontiguousarray(q.reshape(-1, nq))
         transform, lengths = np.empty((m, 4, 4)), np.empty((m, n))
