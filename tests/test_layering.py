@@ -167,15 +167,7 @@ def test_no_import_circle_is_held_by_a_tolerance():
 MODEL_DOOR_CALLS = ("backbone_model_for", "parameter_vector")
 #: Files outside cauto_opt/model/ that still call them, each with the calls it still makes (being
 #: reworked elsewhere). The list only shrinks: an entry whose file no longer makes the call fails.
-MODEL_DOOR_ALLOWED = {
-    "analysis/ik/solver.py": {"backbone_model_for"},
-    "analysis/ik/structured.py": {"parameter_vector"},
-    "analysis/wrench/feasibility.py": {"backbone_model_for", "parameter_vector"},
-    "bench/bench_ik.py": {"backbone_model_for"},
-    "bench/bench_model.py": {"backbone_model_for"},
-    "bench/bench_wrench.py": {"backbone_model_for"},
-    "cli/cmd_study.py": {"backbone_model_for"},
-}
+MODEL_DOOR_ALLOWED: dict[str, set[str]] = {}
 
 
 def model_door_calls(source: str) -> set[str]:

@@ -48,7 +48,7 @@ from cauto_opt.analysis.ik.codegen import c_compiler
 from cauto_opt.analysis.ik.method import IPOPT_OPTIONS
 from cauto_opt.analysis.ik.problem import bounds, ik_nlp
 from cauto_opt.bench import BenchResult, time_per_item
-from cauto_opt.model.backbone import backbone_model_for
+from cauto_opt.model.bound import bind_model
 from cauto_opt.model.design import PRESETS, Design
 from cauto_opt.model.kinematics import tendon_lengths_from_bending_coordinates
 from cauto_opt.model.statics import Load, equilibrium_residual, stiffness_scale
@@ -109,7 +109,7 @@ def _ours_single(quick: bool) -> tuple[float, list[BendingTarget], Load, list[tu
 
 def _fresh_ipopt(design: Design, target: BendingTarget, load: Load) -> tuple[np.ndarray, np.ndarray]:
     """What a user writes first: build the NLP and an IPOPT solver for this target, solve."""
-    nlp, lay = ik_nlp(TargetKind.BENDING, Objective.MIN_SUM_SQUARES, backbone_model_for(design))
+    nlp, lay = ik_nlp(TargetKind.BENDING, Objective.MIN_SUM_SQUARES, bind_model(design).model)
     solver = ca.nlpsol("fresh", "ipopt", {k: nlp[k] for k in ("x", "p", "f", "g")}, IPOPT_OPTIONS)
     lbx, ubx, lbg, ubg = bounds(design, lay)
     sv = ik_solver(design)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from cauto_opt.bench import BenchResult, time_per_item
-from cauto_opt.model.backbone import backbone_model_for
+from cauto_opt.model.bound import bind_model
 from cauto_opt.model.design import PRESETS
 from cauto_opt.model.kinematics import (
     Evaluator,
@@ -91,7 +91,7 @@ def _vertebrae_design():
 def bench_vertebrae_fk_compiled_vs_numpy(quick: bool) -> BenchResult:
     """Vertebra chain (N = 8, 32 coordinates): compiled batch FK vs numpy evaluation of the same formulas."""
     design = _vertebrae_design()
-    model = backbone_model_for(design)
+    model = bind_model(design).model
     n = _FK_N_QUICK if quick else _FK_N
     rng = np.random.default_rng(_SEED)
     q = model.coordinates_from_bending_coordinates(_workspace_configurations(n, design.bending_angle_max_rad)[:, :4] * [1, 0, 1, 1])

@@ -198,11 +198,11 @@ def per_pose_cvxpy_exact_margin(design: Design, theta: float, phi: float, load: 
     one cannot, its margin is that of the last linearisation, which depends on how the tensions
     were clipped: only the sign is comparable).
     """
-    from cauto_opt.model.backbone import backbone_model_for
+    from cauto_opt.model.bound import bind_model
     from cauto_opt.model.kinematics import bending_coordinates_from_configuration
     from cauto_opt.model.statics import Load
 
-    model = backbone_model_for(design)
+    model = bind_model(design).model
     lo, hi, kc = design.tension_min_N, design.tension_max_N, design.axial_stiffness_N_per_m
     q0 = model.coordinates_from_bending_coordinates(bending_coordinates_from_configuration(np.array([[theta, phi, 0.0, 0.0]])))
     bend, passive = model.layout.bending, model.layout.passive

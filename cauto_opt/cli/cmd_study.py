@@ -13,7 +13,8 @@ from typing import Any
 
 from cauto_opt.cli.common import add_model_argument, apply_model_option, emit, format_value
 from cauto_opt.errors import InputError
-from cauto_opt.model.backbone import backbone_model_for, parse_model_spec
+from cauto_opt.model.backbone import parse_model_spec
+from cauto_opt.model.bound import bind_model
 from cauto_opt.model.design import design_to_dict, load_design
 
 _STUDY_SUFFIX = ".toml"
@@ -253,8 +254,8 @@ def check_cmd(args: argparse.Namespace) -> int:
                {"trials": study.optuna.n_trials, "fixed_tasks": len(tasks), "sampler": study.optuna.sampler.value}),
             "poses_per_design": study.evaluation.n_poses,
             "objectives": [o.metric.value for o in study.objectives],
-            "backbone_model": ("varied by the study's variables (baseline " + backbone_model_for(study.base).spec + ")"
-                               if any(v.field in _MODEL_KEYS for v in study.variables) else backbone_model_for(study.base).spec),
+            "backbone_model": ("varied by the study's variables (baseline " + bind_model(study.base).spec + ")"
+                               if any(v.field in _MODEL_KEYS for v in study.variables) else bind_model(study.base).spec),
         },
     )
     return 0

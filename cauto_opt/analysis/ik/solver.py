@@ -40,7 +40,8 @@ from cauto_opt.analysis.ik.problem import (
     tendon_label,
 )
 from cauto_opt.errors import CompileError, InputError
-from cauto_opt.model.backbone import BackboneModel, backbone_model_for
+from cauto_opt.model.backbone import BackboneModel
+from cauto_opt.model.bound import bind_model
 from cauto_opt.model.design import Design
 from cauto_opt.model.servo import (
     commanded_lengths_from_tensions,
@@ -202,7 +203,8 @@ class IKSolver:
         self.kind = kind
         self.objective = objective
         n = design.n_tendons
-        self.model = model = backbone_model_for(design)
+        self.bound = bind_model(design)
+        self.model = model = self.bound.model
         self.layout = layout(kind, objective, model)
         self.bounds = bounds(design, self.layout)
         explicit = method is not None

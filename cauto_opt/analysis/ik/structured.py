@@ -34,6 +34,7 @@ from cauto_opt.analysis.ik.method import Method, solve_function
 from cauto_opt.analysis.ik.problem import TARGET_SIZE, Objective, TargetKind, layout
 from cauto_opt.errors import CompileError
 from cauto_opt.model.backbone import BackboneModel
+from cauto_opt.model.bound import bind_model
 from cauto_opt.model.design import Design
 from cauto_opt.model.statics import LOAD_SIZE, compiled_statics
 from cauto_opt.model.tolerances import STATIONARITY_TOL, VIOLATION_TOL
@@ -91,7 +92,7 @@ class StructuredIK:
         self._violation_tol = VIOLATION_TOL
         self._stationarity_tol = STATIONARITY_TOL
         self._bend = model.layout.bending  # (a model's layout is rebuilt on each access)
-        self._design_params = model.parameter_vector(design)
+        self._design_params = np.array(bind_model(design).params)
         self._design_scale = self._row_scale(self._design_params)
         nq, n = lay.nq, lay.n
         self._npar = model.n_params

@@ -111,10 +111,10 @@ from cauto_opt.analysis.wrench.structure import (
     pose_structure,
     wrench_closure,
 )
-from cauto_opt.model.backbone import backbone_model_for
+from cauto_opt.model.bound import bind_model
 from cauto_opt.model.design import Design
 from cauto_opt.model.kinematics import bending_coordinates_from_configuration
-from cauto_opt.model.statics import Load, stiffness_scale
+from cauto_opt.model.statics import Load
 from cauto_opt.model.tolerances import (
     CLARABEL_FIXED_POINT_TOL_N,
     EXACT_QP_FIXED_POINT_TOL_N,
@@ -378,7 +378,7 @@ def _length_rows(s: PoseStructure, lim: _Limits, wrench_low: np.ndarray | None =
 
 def _coordinates(design: Design, bending: np.ndarray, passive: np.ndarray) -> np.ndarray:
     """Model coordinates (k, nq) from the bending vector (k, 2) and the passive coordinates (k, p)."""
-    layout = backbone_model_for(design).layout
+    layout = bind_model(design).layout
     q = np.empty((bending.shape[0], layout.nq))
     q[:, layout.bending], q[:, layout.passive] = bending, passive
     return q
@@ -721,15 +721,15 @@ USE_KERNEL = True
 def _kernel_of(design: Design, settings: FeasibilitySettings) -> Kernel | None:
     if not USE_KERNEL or settings.method is FeasibilityMethod.CLARABEL:
         return None
-    return kernel_for(backbone_model_for(design))
+    return kernel_for(bind_model(design).model)
 
 
 @functools.lru_cache(maxsize=64)
 def _kernel_constants(design: Design) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per design (cached: studies call the analysis many times per design): the model's parameter
     vector, the bare backbone's passive stiffness and the residual scale of the passive rows."""
-    model = backbone_model_for(design)
-    return model.parameter_vector(design), elastic_passive_stiffness(design), stiffness_scale(design)[model.layout.passive]
+    bm = bind_model(design)
+    return np.array(bm.params), elastic_passive_stiffness(bm), np.array(bm.stiffness_scale)[bm.layout.passive]
 
 
 def _kernel_limits(lim: _Limits) -> np.ndarray:
@@ -849,7 +849,7 @@ def wrench_feasibility_batch(
     th, ph = th.reshape(-1), ph.reshape(-1)
     k = th.size
     zeros = np.zeros(k)
-    model = backbone_model_for(design)
+    model = bind_model(design).model
     bend, passive = model.layout.bending, model.layout.passive
     # the uniform straight shape of the model at these bending vectors: its passive part starts the fixed point
     q_start = model.coordinates_from_bending_coordinates(bending_coordinates_from_configuration(np.stack([th, ph, zeros, zeros], axis=-1)))
