@@ -797,21 +797,8 @@ class StaticsResult:
 
 
 def batch_forward_kinematics(design: Design | BoundModel, q: Any, evaluator: Evaluator = Evaluator.AUTO) -> tuple[np.ndarray, np.ndarray]:
-    """Pose of {S} and tendon lengths of the design's backbone model at coordinates q.
-
-    Parameters
-    ----------
-    q : array_like, shape (..., nq)
-        Coordinates of the design's model.
-    evaluator : Evaluator
-        ``AUTO``: compiled C code of the model's CasADi expressions when a compiler works, else
-        numpy; ``COMPILED`` raises :class:`~cauto_opt.errors.CompileError` without one; ``NUMPY``.
-
-    Returns
-    -------
-    T : ndarray, shape (..., 4, 4)
-    l : ndarray, shape (..., n)
-    """
+    """Pose of {S} (..., 4, 4) and tendon lengths (..., n) of the design's backbone model at its
+    coordinates q (..., nq): :meth:`cauto_opt.model.bound.BoundModel.forward_kinematics`."""
     return bind_model(design).forward_kinematics(q, evaluator)
 
 
