@@ -120,13 +120,34 @@ def test_steady_state_tilt_error_closed_against_open_loop(held_move):
     assert float(err[True].max()) <= 0.2
 
 
-@pytest.mark.xfail(strict=True, reason="at the design's 8 N pretension a tendon of the heavier, softer plant goes "
-                   "slack for ~25 ms during the move, open and closed loop alike (the pretension is not yet "
-                   "chosen from the worst motion the planner admits)")
-def test_no_slack_tendon_and_no_limit_violation(held_move):
+def test_the_design_pretension_goes_slack_during_the_unshaped_move(held_move):
+    """The failure the stream's pretension choice removes: at the design's 8 N a tendon of the heavier,
+    softer plant goes slack during the unshaped move, open and closed loop alike (the host's own
+    tension forecast of this move at 8 N is below zero too: tests/test_stream_pretension.py)."""
     for r in held_move.values():
-        print("min tension [N]:", r.min_tension_N(), r.limit_violations())
+        assert r.min_tension_N() <= 0.0
+
+
+@pytest.fixture(scope="module")
+def taut_space(host):
+    from cauto_opt.analysis.trajectory.stick_pretension import stream_pretension
+
+    d, _ = host
+    return stream_pretension(d, RATE, 0.5).space  # unshaped, as the cases stream
+
+
+def test_no_slack_tendon_and_no_limit_violation(host, plant_design, settings, taut_space):
+    """The same move at the pretension of the worst stick motion at half speed (the stream's choice):
+    every tendon taut, no limit violated, open and closed loop; the closed loop still holds the tilt."""
+    targets = [(0.0, 0.0, 0.0), (1.5, 0.08, 0.0)]
+    d, _ = host
+    for closed in (False, True):
+        r = _case((d, taut_space), plant_design, settings, closed, targets, 6.0, speed_fraction=0.5)
+        print("pretension", taut_space.commands.pretension_N, "min/max tension [N]:", r.min_tension_N(), r.max_tension_N())
         assert r.limit_violations() == [], r.limit_violations()
+        assert r.min_tension_N() > d.tension_min_N
+        if closed:
+            assert float(r.tilt_error_deg()[r.window(5.5, 6.0)].max()) <= 0.2
 
 
 def test_sensor_loss_falls_back_to_open_loop_without_a_jump(host, plant_design, settings):

@@ -32,9 +32,14 @@ def _rows(path):
 def test_closed_loop_stream_records_the_loop_state(stick, tmp_path, capsys):
     rec = tmp_path / "rec.csv"
     rc = main(["stream", "--port", "sim", "--sim", "python", "--joystick", stick, "--closed-loop", "--no-realtime",
-               "--still-s", "0.5", "--record", str(rec), "--report-json"])  # fmt: skip
+               "--still-s", "0.5", "--speed-fraction", "0.5", "--record", str(rec), "--report-json"])  # fmt: skip
     out = json.loads(capsys.readouterr().out)
     assert rc == 0, out
+    # the pretension of the worst stick motion at this speed (the tension forecast holds its floor)
+    pre = out["pretension"]
+    assert pre["pretension_choice"].startswith("worst stick motion at speed fraction 0.5")
+    assert pre["forecast_min_N"] >= pre["floor_N"] and pre["forecast_max_N"] <= pre["tension_max_N"]
+    assert out["statics"]["pretension_N"] == pytest.approx(pre["pretension_N"])
     assert out["link_status"] == "completed" and out["sensors"] == "imu+ina"
     loop = out["loop"]
     assert loop["closed"] and loop["settings"]["still_s"] == 0.5 and loop["settings"]["rate_hz"] == 100.0
@@ -57,8 +62,9 @@ def test_closed_loop_stream_records_the_loop_state(stick, tmp_path, capsys):
 
 
 def test_closed_loop_refused_on_a_board_without_an_imu(stick, tmp_path, capsys):
-    """The plain emulator (--plant none) announces no sensors: exit 2 after the handshake, before any
-    command, the message naming the option and the board's sensors; no recording left behind."""
+    """A simulated board without an IMU (the plain emulator, --plant none; or --sim-sensors ina) is
+    refused before anything starts; a real board whose handshake announces none, before its first
+    command: exit 2, the message naming the option and the board's sensors; no recording left behind."""
     rc = main(["stream", "--port", "sim", "--sim", "python", "--plant", "none", "--joystick", stick, "--closed-loop",
                "--no-realtime"])  # fmt: skip
     err = capsys.readouterr().err
@@ -69,6 +75,17 @@ def test_closed_loop_refused_on_a_board_without_an_imu(stick, tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 2 and "board sensors: ina" in err and "Traceback" not in err
     assert not (tmp_path / "r.csv").exists()
+
+
+def test_closed_loop_commands_refuse_a_handshake_without_an_imu():
+    from cauto_opt.control.stream import ClosedLoopCommands, NoImu
+    from cauto_opt.drive.protocol import SensorSet
+
+    ctl = SimpleNamespace(settings=SimpleNamespace(still_s=1.0, rate_hz=100.0))
+    for sensors in (SensorSet(ina=True), None):
+        cmds = ClosedLoopCommands(SimpleNamespace(planner=None), ctl, link=SimpleNamespace(sensors=sensors))
+        with pytest.raises(NoImu, match="--closed-loop"):
+            next(iter(cmds))
 
 
 def test_closed_loop_options_refused_before_anything_starts(stick, tmp_path, capsys):

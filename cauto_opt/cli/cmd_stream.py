@@ -260,6 +260,16 @@ def _check_options(args: argparse.Namespace) -> None:
         raise InputError("--plan", args.plan, "either --plan or --joystick, not both")
     if args.closed_loop and args.plan is not None:
         raise InputError("--plan", args.plan, "a joystick with --closed-loop (the loop corrects the planner's reference)")
+    if args.closed_loop and sim:  # a simulated board's sensors are known now (a real board's from its handshake)
+        from cauto_opt.drive.protocol import ProtocolError, SensorSet
+
+        try:
+            imu = args.plant != "none" and SensorSet.parse(args.sim_sensors).imu
+        except ProtocolError:
+            imu = True  # the co-simulation names the bad token
+        if not imu:
+            raise InputError("--closed-loop", f"board sensors: {'none' if args.plant == 'none' else args.sim_sensors}",
+                             "a board whose handshake announces an IMU (imu)")  # fmt: skip
     if args.closed_loop and not (args.still_s > 0):
         raise InputError("--still-s", args.still_s, "a still phase > 0 s with --closed-loop (the gyro bias and the initial tilt)")
     if not sim:
@@ -468,8 +478,21 @@ def _plan_and_stream(args, design, settings, port, sticks, live, stick_filter, d
         stream_commands,
     )
 
-    with phases.phase("commands", "servo command map (inverse statics fit)"):
-        space = planning_space(design, statics_from_args(args))  # fits and verifies the statics map (start-up)
+    pretension = None
+    if plan is None and args.pretension_n is None and (live is not None or args.closed_loop):
+        # a live stick's motion is not known ahead: the pretension of the worst motion the planner admits
+        from cauto_opt.analysis.trajectory.stick_pretension import stream_pretension
+
+        with phases.phase("pretension_search", "pretension from the worst stick motion (tension forecast)"):
+            taut = stream_pretension(design, settings.rate_hz, settings.speed_fraction, statics_from_args(args),
+                                     shaper_for=lambda s: shaper_from_args(args, s, (0.0, 0.0), settings.rate_hz),
+                                     phases=phases)  # fmt: skip
+        space = taut.space
+        pretension = {**taut.summary(),
+                      "pretension_choice": f"worst stick motion at speed fraction {settings.speed_fraction:g} (tension forecast)"}  # fmt: skip
+    else:
+        with phases.phase("commands", "servo command map (inverse statics fit)"):
+            space = planning_space(design, statics_from_args(args))  # fits and verifies the statics map (start-up)
     # a co-simulated board runs in lockstep on simulated time: it meets the acknowledgement timeout in its own time
     # by construction, the wall clock only says how fast this machine simulates (LinkSettings.lockstep_stall_s)
     link_settings = LinkSettings(baudrate=args.baud, ack_timeout_s=args.ack_timeout,
@@ -550,6 +573,8 @@ def _plan_and_stream(args, design, settings, port, sticks, live, stick_filter, d
         summary["cosim"] = cosim.speed(wall)
     if loop is not None:
         summary["loop"] = loop.controller.summary()
+    if pretension is not None:
+        summary["pretension"] = pretension
     if checks is not None:
         summary.update({
             "trajectory_status": checks.status.value,
