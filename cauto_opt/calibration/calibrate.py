@@ -9,6 +9,12 @@
    (:func:`.method.identifiability`): undetermined parameters are fixed at their prior value.
 4. Final robust fit of the determined parameters without the prior; standard errors and
    correlations from the Jacobian at the optimum; residual RMS before (prior design) and after.
+5. Systematic sensor errors the logs state (a recording's ``# sensor_errors:`` line: accelerometer
+   sensitivity per axis, load-cell gain and zero; :class:`~cauto_opt.calibration.problem.NoiseModel`)
+   are the same on every sample, so more holds do not average them away: their effect on the
+   estimate is added to the covariance as that of consider parameters,
+   ``A J_s diag(sd_s^2) J_s^T A^T`` (``A`` the weighted least-squares map of step 4, ``J_s`` the
+   residuals' sensitivity to each error, by differences of the measured rotations and tensions).
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from cauto_opt.calibration.holds import Hold, HoldSettings, find_holds
+from cauto_opt.calibration.holds import Hold, HoldSettings, find_holds, rotation_zyx
 from cauto_opt.calibration.log import CalibrationLog, read_log
 from cauto_opt.calibration.method import (
     CONSIDER_FRACTION,
@@ -31,7 +37,7 @@ from cauto_opt.calibration.method import (
     irls_weights,
     robust_scale,
 )
-from cauto_opt.calibration.problem import CalibrationProblem, NoiseModel
+from cauto_opt.calibration.problem import CalibrationProblem, NoiseModel, sensor_errors_from_provenance
 from cauto_opt.errors import CautoOptError, InputError
 from cauto_opt.model.design import Design
 
@@ -94,6 +100,77 @@ def _residual_summary(problem: CalibrationProblem, e: np.ndarray) -> dict[str, A
     if problem.use_tensions:
         out["tension_N"] = _rms(e[3:])
     return out
+
+
+#: Step of the measurement differences for the sensor-error sensitivity (relative scale, or N for a zero).
+_SENSOR_STEP = 1e-5
+
+
+def _scaled_tilt(r_row_major: np.ndarray, axis: int, eps: float) -> np.ndarray:
+    """A measured rotation (row-major 9) whose tilt the accelerometer would have read with sensitivity
+    ``1 + eps`` on ``axis``: up in IMU axes ``u = R^T z`` scaled, roll/pitch from it, yaw kept."""
+    r = r_row_major.reshape(3, 3)
+    u = r[2, :].copy()
+    u[axis] *= 1.0 + eps
+    roll, pitch = math.atan2(u[1], u[2]), math.atan2(-u[0], math.hypot(u[1], u[2]))
+    return rotation_zyx(roll, pitch, math.atan2(r[1, 0], r[0, 0])).reshape(-1)
+
+
+def _sensor_error_sensitivity(problem: CalibrationProblem, d: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Whitened residual sensitivity (H*ne, m) to each stated systematic sensor error, their sds (m,) and names."""
+    noise, H, ne = problem.noise, problem.n_holds, problem.ne
+    e_of = problem.e_expr.map(H)
+    dm = np.repeat(np.asarray(d, float)[:, None], H, axis=1)
+
+    def residual(rm: np.ndarray, fm: np.ndarray) -> np.ndarray:
+        return np.asarray(e_of(y, dm, rm, fm))[:ne]
+
+    base = residual(problem.r_meas, problem.f_meas)
+    cols, sds, names = [], [], []
+
+    def add(e_new: np.ndarray, step: float, sd: float, name: str) -> None:
+        cols.append(((e_new - base) / step / problem.sigma).T.ravel())
+        sds.append(sd)
+        names.append(name)
+
+    for axis, sd in enumerate(noise.acc_scale_sd):
+        if sd > 0:
+            rm = np.column_stack([_scaled_tilt(problem.r_meas[:, h], axis, _SENSOR_STEP) for h in range(H)])
+            add(residual(rm, problem.f_meas), _SENSOR_STEP, sd, f"accelerometer {'xyz'[axis]} sensitivity sd {sd:g}")
+    if problem.use_tensions:
+        for i in range(problem.f_meas.shape[0]):
+            if noise.loadcell_gain_sd > 0:
+                fm = problem.f_meas.copy()
+                fm[i] *= 1.0 + _SENSOR_STEP
+                add(residual(problem.r_meas, fm), _SENSOR_STEP, noise.loadcell_gain_sd, f"load cell {i + 1} gain sd {noise.loadcell_gain_sd:g}")
+            if noise.loadcell_zero_sd_N > 0:
+                fm = problem.f_meas.copy()
+                fm[i] += _SENSOR_STEP
+                add(residual(problem.r_meas, fm), _SENSOR_STEP, noise.loadcell_zero_sd_N, f"load cell {i + 1} zero sd {noise.loadcell_zero_sd_N:g} N")
+    if not cols:
+        return np.zeros((H * ne, 0)), np.zeros(0), []
+    return np.column_stack(cols), np.asarray(sds), names
+
+
+def _stated_sensor_errors(logs: list[CalibrationLog], noise: NoiseModel) -> NoiseModel:
+    """``noise`` with the systematic sensor errors the logs state (the largest over the logs), unless it
+    states its own."""
+    import dataclasses
+
+    if noise.has_systematic:
+        return noise
+    stated: dict[str, float] = {}
+    for lg in logs:
+        value = lg.provenance_dict().get("sensor_errors")
+        if value is None:
+            continue
+        for k, v in sensor_errors_from_provenance(value, f"{lg.source}: # sensor_errors").items():
+            stated[k] = max(stated.get(k, 0.0), v)
+    if not stated:
+        return noise
+    acc = tuple(stated.get(f"acc_{a}_scale", 0.0) for a in "xyz")
+    return dataclasses.replace(noise, acc_scale_sd=acc, loadcell_gain_sd=stated.get("loadcell_gain", 0.0),
+                               loadcell_zero_sd_N=stated.get("loadcell_zero_N", 0.0))  # fmt: skip
 
 
 def calibrate(
@@ -171,6 +248,16 @@ def calibrate(
         free = free & ~bad
         d_start = np.where(free, r3.d, 0.0)
         y_start = problem.initial_equilibria(d_start)
+    sensor_terms: list[str] = []
+    se_random_d = se_d.copy()
+    if problem.noise.has_systematic and np.any(free):
+        js, sd_s, sensor_terms = _sensor_error_sensitivity(problem, r3.d, r3.y)
+        sw = np.sqrt(w3)[:, None]
+        jf = ev3["J"][:, free] * sw
+        s_map = np.linalg.pinv(jf.T @ jf, rcond=1e-14) @ (jf.T @ (js * sw * sd_s[None, :]))
+        cov = cov + s_map @ s_map.T
+        se_d[free] = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    se_random = se_d.copy() if not sensor_terms else se_random_d
     sd = np.sqrt(np.maximum(np.diag(cov), 1e-300))
     corr = cov / np.outer(sd, sd)
     dropped = {x["name"]: x for x in ident.dropped}
@@ -180,6 +267,8 @@ def calibrate(
         if free[k]:
             entry["value"] = float(p.value(r3.d[k]))
             entry["standard_error"] = p.standard_error(r3.d[k], se_d[k])
+            if sensor_terms:
+                entry["standard_error_without_sensor_errors"] = p.standard_error(r3.d[k], se_random[k])
         else:
             entry["value"] = None
             entry["standard_error"] = None
@@ -215,7 +304,10 @@ def calibrate(
         "noise": {"imu_deg": problem.noise.imu_deg, "tension_N": problem.noise.tension_N},
         "variance_factor": phi,
         "standard_errors_include": "noise scaled by the variance factor, plus the prior spread of every undetermined "
-        "parameter held at its prior value (consider covariance)",
+        "parameter held at its prior value (consider covariance)"
+        + (f", plus the systematic sensor errors the logs state ({', '.join(sensor_terms)})" if sensor_terms else ""),
+        "sensor_errors": {"acc_scale_sd": list(problem.noise.acc_scale_sd), "loadcell_gain_sd": problem.noise.loadcell_gain_sd,
+                          "loadcell_zero_sd_N": problem.noise.loadcell_zero_sd_N, "propagated": bool(sensor_terms)},
         "parameters": params,
         "correlations": {"names": free_names, "matrix": corr.tolist()},
         "identifiability": {
@@ -290,6 +382,7 @@ def calibrate_logs(
     holds: list[Hold] = []
     for lg in logs:
         holds.extend(find_holds(lg, hold_settings))
+    noise = _stated_sensor_errors(logs, noise or NoiseModel())
     res = calibrate(design, holds, [str(p) for p in paths], noise, use_tensions, fix)
     res.extras["logs"] = logs
     return res

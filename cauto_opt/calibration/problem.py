@@ -45,10 +45,45 @@ FB_EPS = 1e-4
 
 @dataclass(frozen=True)
 class NoiseModel:
-    """Stated noise of one log sample: IMU angles [deg] RMS per axis, tensions [N] RMS."""
+    """Stated noise of one log sample: IMU angles [deg] RMS per axis, tensions [N] RMS; and the sensors'
+    systematic errors, the same on every sample and so not averaged away by more holds (0: none stated):
+    ``acc_scale_sd`` the accelerometer's sensitivity error per axis x, y, z (a zero-g offset along z
+    acts on the tilt as a z sensitivity error of ``offset / g``), ``loadcell_gain_sd`` each load
+    cell's sensitivity error, ``loadcell_zero_sd_N`` its residual zero [N]. A recording states them
+    (``# sensor_errors:``, :func:`sensor_errors_from_provenance`); the calibration propagates them into
+    the standard errors (:func:`cauto_opt.calibration.calibrate.calibrate`)."""
 
     imu_deg: float = 0.1
     tension_N: float = 0.05
+    acc_scale_sd: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    loadcell_gain_sd: float = 0.0
+    loadcell_zero_sd_N: float = 0.0
+
+    @property
+    def has_systematic(self) -> bool:
+        return any(v > 0 for v in (*self.acc_scale_sd, self.loadcell_gain_sd, self.loadcell_zero_sd_N))
+
+
+#: The keys of a recording's ``# sensor_errors:`` line and the NoiseModel fields they set.
+SENSOR_ERROR_KEYS = ("acc_x_scale", "acc_y_scale", "acc_z_scale", "loadcell_gain", "loadcell_zero_N")
+
+
+def sensor_errors_from_provenance(value: str, where: str = "# sensor_errors") -> dict[str, float]:
+    """The ``key sd`` pairs of a ``# sensor_errors:`` header line (``acc_x_scale 0.01 ...``; text in
+    parentheses ignored) as a dict; :class:`InputError` naming the line for anything else."""
+    body = value.split("(", 1)[0].split()
+    if len(body) % 2:
+        raise InputError(where, value, f"pairs 'key sd' with keys {', '.join(SENSOR_ERROR_KEYS)}")
+    out: dict[str, float] = {}
+    for k, v in zip(body[::2], body[1::2], strict=True):
+        try:
+            x = float(v)
+        except ValueError:
+            x = math.nan
+        if k not in SENSOR_ERROR_KEYS or not (math.isfinite(x) and x >= 0):
+            raise InputError(where, f"{k} {v}", f"one of {', '.join(SENSOR_ERROR_KEYS)} followed by a standard deviation >= 0")
+        out[k] = x
+    return out
 
 
 def rotation_zyx_casadi(roll, pitch, yaw):

@@ -30,8 +30,10 @@ A value the board could not read is ``nan``.
 Header lines, in this order: ``# cauto-opt recording``, ``# design_sha256: <hex>`` (of the design the
 host plans with, :func:`design_sha256`), ``# firmware: ...``, ``# protocol: 3``, ``# port: ...``,
 ``# start_utc: <ISO 8601>``, ``# orientation: fused on host (...)``, ``# plant_design_sha256: <hex>``
-(co-simulation only), then ``# sensors: <the handshake's>``, ``# time: ...`` (the time base) and, in a
-co-simulation, ``# sensor_seed: <int>``.
+(co-simulation only), then ``# sensors: <the handshake's>``, ``# sensor_errors: ...`` (the devices'
+systematic errors as standard deviations, :func:`sensor_errors_line`; read by the calibration), ``# time:
+...`` (the time base) and, in a co-simulation, ``# sensor_seed: <int>``. With a still phase the header is
+written when it ends (its orientation line says whether the accelerometer was levelled).
 
 Time
 ----
@@ -111,6 +113,7 @@ __all__ = [
     "TRUE_COLUMNS",
     "design_sha256",
     "record_columns",
+    "sensor_errors_line",
 ]
 
 MAHONY_KP = 1.0  # [1/s]
@@ -134,6 +137,25 @@ def design_sha256(design: Design) -> str:
 TRUE_COLUMNS = ("true_roll_deg", "true_pitch_deg", "true_yaw_deg", "true_theta_deg")
 #: A first command whose servo angles differ by less than this is symmetric (levelling) [rad].
 SYMMETRIC_COMMAND_RAD = 1e-4
+
+
+def sensor_errors_line(sensors: SensorSet, bias_scale: float = 1.0) -> str:
+    """The ``# sensor_errors:`` value: the fitted devices' systematic errors as standard deviations
+    (:mod:`cauto_opt.drive.sensors`: the MPU-6050's sensitivity error per axis, on z together with its
+    zero-g offset along gravity, which levelling cannot see and which scales the tilt like a z
+    sensitivity error; each load cell's gain and residual zero [N]), times ``bias_scale`` (a
+    co-simulation's device bias scale); empty without such devices."""
+    from cauto_opt.drive import sensors as dev
+
+    parts = []
+    if sensors.imu:
+        xy, z = bias_scale * dev.IMU_SENSITIVITY_SD, bias_scale * math.hypot(dev.IMU_SENSITIVITY_SD, dev.ACC_BIAS_SD_G)
+        parts.append(f"acc_x_scale {xy:.4g} acc_y_scale {xy:.4g} acc_z_scale {z:.4g}")
+    if sensors.loadcells:
+        parts.append(f"loadcell_gain {bias_scale * dev.LOADCELL_GAIN_SD:.4g} loadcell_zero_N {bias_scale * dev.LOADCELL_ZERO_SD_N:.4g}")
+    if not parts:
+        return ""
+    return " ".join(parts) + " (systematic: the same on every sample; calibrate propagates them into its standard errors)"
 
 
 def record_columns(n: int, sensors: SensorSet, truth: bool = False) -> list[str]:
@@ -312,6 +334,9 @@ class Recorder:
         if p.get("plant_design_sha256"):
             lines.append(f"plant_design_sha256: {p['plant_design_sha256']}")
         lines.append(f"sensors: {sensors.token()}")
+        errors = sensor_errors_line(sensors, float(p.get("sensor_bias_scale", 1.0)))
+        if errors:
+            lines.append(f"sensor_errors: {errors}")
         lines.append("time: simulated clock (co-simulation: host and board share it)" if self.simulated_clock else
                      "time: board clock (unwrapped), anchored at the host's receipt of the first sample")  # fmt: skip
         if p.get("sensor_seed") is not None:
