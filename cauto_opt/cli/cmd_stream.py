@@ -516,7 +516,7 @@ def _plan_and_stream(args, design, settings, port, sticks, live, stick_filter, d
 
         ctl = TiltController(space, controller_settings(design, settings.rate_hz, args.still_s), closed=True)
         commands = loop = ClosedLoopCommands(source, ctl)
-    else:
+    elif plan is not None:
         commands = plan[0].tolist()
         first = commands[0]
     recorder = None
