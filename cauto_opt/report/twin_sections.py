@@ -24,6 +24,7 @@ from cauto_opt.report.figures import save_figure  # noqa: E402
 from cauto_opt.report.text import UnicodeLogFormatter, mpl_text  # noqa: E402
 from cauto_opt.study.artifacts import (  # noqa: E402
     CalibrationComparison,
+    ExperimentRecording,
     PlanReplayRow,
     ReplaySummary,
     ShapedTrajectories,
@@ -34,7 +35,7 @@ from cauto_opt.study.schema import Extra  # noqa: E402
 
 __all__ = ["SECTIONS", "section_figure_steps", "section_figures", "sections_html"]
 
-SECTIONS = (Extra.TWIN.value, Extra.SHAPED_TRAJECTORIES.value, Extra.CALIBRATION.value)
+SECTIONS = (Extra.TWIN.value, Extra.EXPERIMENT_RECORDING.value, Extra.SHAPED_TRAJECTORIES.value, Extra.CALIBRATION.value)
 Figures = list[tuple[str, Path]]
 
 
@@ -177,6 +178,12 @@ def section_figure_steps(artifacts: Mapping[str, Any], fig_dir: Path) -> list[tu
     tw = TwinReplay.stored(artifacts)
     if tw is not None:
         steps.append(("twin", lambda: (Extra.TWIN.value, _twin_figures(tw, fig_dir))))
+    ex = ExperimentRecording.stored(artifacts)
+    if ex is not None:  # drawn by the extra (experiment/ of the results directory): only located here
+        from cauto_opt.report.experiment_section import experiment_figures
+
+        steps.append(("experiment recording", lambda: (Extra.EXPERIMENT_RECORDING.value,
+                                                       [f for f in experiment_figures(ex, fig_dir.parent) if f[1].is_file()])))  # fmt: skip
     sh = ShapedTrajectories.stored(artifacts)
     if sh is not None and sh.series is not None:
         steps.append(("shaped trajectories", lambda: (Extra.SHAPED_TRAJECTORIES.value, [(
@@ -351,11 +358,22 @@ def _calibration_html(cal: CalibrationComparison | Mapping[str, Any], figs: Figu
     return "\n".join(parts)
 
 
+def _located(ex: ExperimentRecording, found: Figures) -> Figures:
+    """The experiment section's figures in stored order: where the report found them, else the stored
+    path (shown as missing)."""
+    where = {c: p for c, p in found}
+    return [(f.caption, where.get(f.caption, Path(f.file))) for f in ex.figures]
+
+
 def sections_html(artifacts: Mapping[str, Any], figures: Mapping[str, Figures], figure: Callable[[str, Path], str]) -> str:
     """HTML of the sections present in ``artifacts``; ``figure(caption, png)`` embeds one figure."""
     parts = []
     if (tw := TwinReplay.stored(artifacts)) is not None:
         parts.append(_twin_html(tw, figures.get(Extra.TWIN.value, []), figure))
+    if (ex := ExperimentRecording.stored(artifacts)) is not None:
+        from cauto_opt.report.experiment_section import experiment_html
+
+        parts.append(experiment_html(ex, _located(ex, figures.get(Extra.EXPERIMENT_RECORDING.value, []))))
     if (sh := ShapedTrajectories.stored(artifacts)) is not None:
         parts.append(_shaped_html(sh, figures.get(Extra.SHAPED_TRAJECTORIES.value, []), figure))
     if (cal := CalibrationComparison.stored(artifacts)) is not None:

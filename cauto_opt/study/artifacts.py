@@ -10,7 +10,8 @@ Kinds, by the name they are stored under: :class:`TendonRange` (``tendon_range``
 :class:`WrenchMapArtifact` (``wrench_map_baseline``, ``wrench_map_best``),
 :class:`ExperimentTrajectory` (``experiment_trajectory``), :class:`TwinReplay` (``twin``),
 :class:`ShapedTrajectories` (``shaped_trajectories``), :class:`CalibrationComparison`
-(``calibration``) and :class:`UncertaintyBox` (``uncertainty``). A writer that assembles the JSON
+(``calibration``), :class:`UncertaintyBox` (``uncertainty``) and :class:`ExperimentRecording`
+(``experiment_recording``). A writer that assembles the JSON
 itself checks it with :meth:`Artifact.checked` (a key no field names is a ``TypeError``). Parts
 another package writes (the twin's replay summary, say) are open records: the fields the report
 reads are named, the rest is kept in ``more`` and written back. The conversion is generic
@@ -44,6 +45,8 @@ __all__ = [
     "ErrorMapGrid",
     "ErrorMapSummary",
     "ErrorMaps",
+    "ExperimentFigure",
+    "ExperimentRecording",
     "ExperimentTrajectory",
     "ModelError",
     "PayloadErrors",
@@ -747,3 +750,36 @@ class UncertaintyBox(Artifact):
     robust: str
     box: dict[str, DesignBox]
     border: dict[str, BorderLimits] = dataclasses.field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------- experiment_recording
+
+
+@dataclasses.dataclass(frozen=True)
+class ExperimentFigure:
+    """One figure of the experiment section: its PNG (path relative to the results directory) and caption."""
+
+    file: str
+    caption: str
+
+
+@dataclasses.dataclass(frozen=True)
+class ExperimentRecording(Artifact):
+    """The paper's experiment from a simulated recording (:func:`cauto_opt.study.experiment_extra.experiment_recording`):
+    the section's text and Table 3 (cells as text, "" = not available), its figures, the files written
+    (paths relative to the results directory), the analysis' summary
+    (:attr:`cauto_opt.experiment.ExperimentSection.summary`), which board ran (``board``, and the
+    stream's summary in ``stream``) and the cost of the two steps (``timings`` [s])."""
+
+    NAME: ClassVar[str] = "experiment_recording"
+    title: str
+    board: str
+    paragraphs: tuple[str, ...]
+    table_header: tuple[str, ...]
+    table_rows: tuple[tuple[str, ...], ...]
+    figures: tuple[ExperimentFigure, ...]
+    files: dict[str, str]
+    summary: dict[str, Any]
+    stream: dict[str, Any] = dataclasses.field(default_factory=dict)
+    repetitions: int = 4
+    timings: dict[str, float] | None = optional()

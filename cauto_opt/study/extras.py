@@ -12,6 +12,10 @@
     (:mod:`cauto_opt.study.twin_extra`).
 ``calibration``
     A calibrated baseline against the assumed design (:mod:`cauto_opt.study.calibration_extra`).
+``experiment_recording``
+    The paper's experiment from a recording of the scripted experiment on a co-simulated board (the
+    twin of the baseline as plant; :mod:`cauto_opt.study.experiment_extra`), its files in the
+    results directory's ``experiment/``.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -207,13 +212,16 @@ def wrench_maps(study: Study, chosen: Mapping[str, Any], have: Mapping[str, Any]
     return out
 
 
-def compute_extras(study: Study, have: Mapping[str, Any], phases: Phases = NO_PHASES) -> dict[str, Any]:
-    """Extras of ``study`` not yet in ``have`` (name -> JSON-ready value).
+def compute_extras(study: Study, have: Mapping[str, Any], phases: Phases = NO_PHASES, directory: str | Path | None = None) -> dict[str, Any]:
+    """Extras of ``study`` not yet in ``have`` (name -> JSON-ready value); ``directory``: the results
+    directory (where ``experiment_recording`` writes its recording and figures; without it that extra
+    is skipped).
 
     Each step is a phase of ``phases`` (timed, and shown while it runs): ``tendon_range``,
     ``experiment_plans`` (the experiment path planned once for the trajectory and twin extras),
     ``experiment_trajectory``, ``twin`` (with its own phases, :func:`cauto_opt.study.twin_extra.twin_extras`)
-    and ``calibration``.
+    ``calibration`` and ``experiment_recording`` (its phases ``experiment_recording_stream`` and
+    ``experiment_recording_section``, :func:`cauto_opt.study.experiment_extra.experiment_recording`).
     """
     out: dict[str, Any] = {}
     if Extra.TENDON_RANGE in study.extras and Extra.TENDON_RANGE.value not in have:
@@ -243,6 +251,12 @@ def compute_extras(study: Study, have: Mapping[str, Any], phases: Phases = NO_PH
 
         with phases.phase("calibration", "calibrated baseline against the assumed design"):
             out[Extra.CALIBRATION.value] = calibration_comparison(study)
+    want_recording = Extra.EXPERIMENT_RECORDING in study.extras and Extra.EXPERIMENT_RECORDING.value not in have
+    if want_recording and directory is not None and trajectory_available() and twin_available():
+        from cauto_opt.study.experiment_extra import experiment_recording
+
+        with phases.phase("experiment_recording", "the paper's experiment from a co-simulated recording", show=False):
+            out[Extra.EXPERIMENT_RECORDING.value] = experiment_recording(study.base, directory, phases=phases)
     return out
 
 

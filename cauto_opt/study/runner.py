@@ -322,7 +322,7 @@ def _run_locked(study: Study, options: RunOptions, directory: Path, phases: Phas
                 progress.advance()
         have = store.artifacts()
         with phases.phase("extras", "report extras", show=False):
-            for name, value in compute_extras(study, have, phases).items():
+            for name, value in compute_extras(study, have, phases, directory=directory).items():
                 store.put_artifact(name, value)
         with phases.phase("analysis", "analysing the designs"):
             res = analyse(study, store.evaluations())

@@ -140,6 +140,7 @@ class Extra(enum.Enum):
     TWIN = "twin"
     SHAPED_TRAJECTORIES = "shaped_trajectories"
     CALIBRATION = "calibration"
+    EXPERIMENT_RECORDING = "experiment_recording"
 
 
 @dataclass(frozen=True)
