@@ -19,7 +19,8 @@ allowed ones)::
                                  n_startup_trials (tpe, cmaes), population_size (nsga2)
     [twin]                       the standard excitation of the twin_* metrics: theta_deg, phi_deg,
                                  speed_fraction, shaping, rate_hz, settle_s, payload_kg, model_error_poses_deg
-    [report]                     extras = ["tendon_range", "experiment_trajectory", "twin", "shaped_trajectories", "calibration"]
+    [report]                     extras = ["tendon_range", "experiment_trajectory", "twin", "shaped_trajectories", "calibration",
+                                 "experiment_recording"]
     [uncertainty]                parameters = [{field, relative} or {field, lower, upper}, ...] (a box of uncertain
                                  scalar design keys around the base's values), robust = "nominal" | "worst_case",
                                  sensitivity = true | false (grid and Pareto methods)
