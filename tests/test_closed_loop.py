@@ -95,6 +95,42 @@ def test_estimator_follows_the_twin_with_its_own_gyro(host):
     assert math.degrees(abs(pl.truth[-1][2])) > 2.0  # it did move (from -5 deg toward -2.7)
 
 
+def test_integrator_holds_while_the_reference_moves_fast(host, settings):
+    """Conditional integration, against the closed form of one cycle: the accelerometer reads 2 deg of
+    tilt, so the error is clipped to 1 deg and each integrating cycle adds K_i dt 1 deg; a reference
+    moving at twice integrate_max_rate_rad_s adds nothing, at half of it the full amount."""
+    from cauto_opt.control.tilt import MOVING_LAG_DEG, TiltController
+
+    _, space = host
+    w1 = 2 * math.pi * settings.mode_hz
+    assert settings.integrate_max_rate_rad_s == pytest.approx(math.radians(MOVING_LAG_DEG) * w1 / (2 * settings.damping_ratio))
+    ctl = TiltController(space, settings)
+    g, a = 9.80665, math.radians(2.0)
+    acc, gyro = (g * math.sin(a), 0.0, g * math.cos(a)), (0.0, 0.0, 0.0)
+    us = 0
+    ref = [0.0, 0.0]
+
+    def step():
+        nonlocal us
+        us += 10000
+        ctl.on_sample(acc, gyro, us)
+        ctl.cycle(tuple(ref))
+        return math.hypot(*ctl.state.integrator)
+
+    for _ in range(int(settings.still_s * RATE) + 1):
+        step()
+    per_cycle = settings.ki_per_s / RATE * math.radians(1.0)
+    c0 = step()
+    assert step() - c0 == pytest.approx(per_cycle, rel=1e-6)
+    for fraction, expected in ((2.0, 0.0), (0.5, per_cycle)):
+        v = fraction * settings.integrate_max_rate_rad_s
+        ref[1] += v / RATE
+        before = step()  # the first moving cycle
+        ref[1] += v / RATE
+        assert step() - before == pytest.approx(expected, abs=1e-12 if expected == 0 else 0.1 * per_cycle), fraction
+        assert ctl.state.status.value == "closed"
+
+
 # ---------------------------------------------------------------------------------------- co-simulation
 def _case(host, plant_design, settings, closed, targets, duration, **kw):
     from cauto_opt.cosim.closed_loop import DisturbedPlant, run_case

@@ -102,7 +102,7 @@ def random_runs(host):
 def test_random_stick_keeps_every_tendon_taut_at_the_chosen_pretension(host, random_runs):
     """Full speed, seeded random stick, the twin of the host's design as plant: at the design's 8 N a
     tendon goes slack; at the pretension of the worst motion none does, and every tension stays within
-    [tension_min_N, tension_max_N], open and closed loop."""
+    [tension_min_N, tension_max_N], open and closed loop, no limit violated."""
     d, _ = host
     taut, runs = random_runs
     for key, r in runs.items():
@@ -114,4 +114,6 @@ def test_random_stick_keeps_every_tendon_taut_at_the_chosen_pretension(host, ran
         r = runs["chosen", closed]
         assert r.link == "completed"
         assert d.tension_min_N < r.min_tension_N() and r.max_tension_N() < d.tension_max_N, closed
-    assert runs["chosen", False].limit_violations() == []
+    # and no other limit: the closed loop's integrator holds during the fast moves (it pushed the
+    # bending past the border when it integrated the mode's lag)
+    assert runs["chosen", False].limit_violations() == [] and runs["chosen", True].limit_violations() == []

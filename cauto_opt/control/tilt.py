@@ -24,7 +24,11 @@ Control law (per control cycle, at the stream rate)
 * error ``e = u_ref - u_meas`` (the last fused estimate),
 * integral ``c <- c + K_i dt sat(e, e_max)`` (the error clipped to :attr:`ControllerSettings.
   error_clip_rad` bounds the correction's rate at ``K_i e_max``: a large error never becomes a
-  velocity step that would ring the first mode), plus an optional proportional term ``K_p e``,
+  velocity step that would ring the first mode), plus an optional proportional term ``K_p e``;
+  **conditional integration**: the integrator holds while the reference moves faster than
+  :attr:`ControllerSettings.integrate_max_rate_rad_s` (during a fast move the measured tilt carries
+  the mode's lag and sway, not the model's error the correction is for: integrated, it added an
+  unshaped correction that pushed a full-speed stick's bending past the border),
 * command ``u_cmd = u_ref + c + K_p e``; its servo angles are the **inverse statics** of the host's
   design at its pretension (the planning space's fitted map of
   :func:`cauto_opt.analysis.ik`'s solutions): the feed-forward is exact for the model and the loop
@@ -91,6 +95,7 @@ __all__ = [
     "ControllerSettings",
     "LoopState",
     "LoopStatus",
+    "MOVING_LAG_DEG",
     "TiltController",
     "TiltEstimator",
     "default_latency_s",
@@ -107,6 +112,8 @@ PHASE_MARGIN_TARGET_DEG = 60.0
 ACC_FULL_SCALE_M_S2 = 2.0 * STANDARD_GRAVITY
 GYRO_FULL_SCALE_RAD_S = math.radians(250.0)
 _FULL_SCALE_FRACTION = 0.98
+#: Lag of the first mode behind a moving reference above which the integrator holds [deg] (tuning rule).
+MOVING_LAG_DEG = 0.1
 #: The board's PWM frame rate [Hz] (a command acts from the next frame and holds for one).
 PWM_HZ = 50.0
 #: The IMU's digital low-pass (DLPF setting 3, 44 Hz): its delay ~ 1 / (2 pi f) [s].
@@ -159,6 +166,10 @@ class ControllerSettings:
     acc_offset_m_s2 : tuple of float
         Calibrated accelerometer offset subtracted from every sample [m/s^2] (an offset ``b`` reads
         as a tilt of ``b / g`` rad that no loop on this sensor can see).
+    integrate_max_rate_rad_s : float
+        The integrator holds while the reference moves faster than this [rad/s] (inf: always
+        integrates); :func:`tuning_rule`: the speed at which the first mode's lag behind a ramp,
+        ``2 zeta / omega_1`` times the speed, is :data:`MOVING_LAG_DEG`.
     latency_s : float
         Latency the gains were chosen for [s] (informative).
     mode_hz, damping_ratio : float
@@ -177,6 +188,7 @@ class ControllerSettings:
     acc_norm_tolerance: float = 0.5
     innovation_max_deg: float = 20.0
     acc_offset_m_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    integrate_max_rate_rad_s: float = math.inf
     latency_s: float = float("nan")
     mode_hz: float = float("nan")
     damping_ratio: float = float("nan")
@@ -185,6 +197,8 @@ class ControllerSettings:
         for name in ("rate_hz", "ki_per_s", "fusion_gain_per_s", "error_clip_rad", "correction_max_rad", "sensor_timeout_s",
                      "recover_s", "acc_norm_tolerance", "innovation_max_deg"):  # fmt: skip
             _positive(name, getattr(self, name))
+        if not (isinstance(self.integrate_max_rate_rad_s, int | float) and self.integrate_max_rate_rad_s > 0):
+            raise InputError("integrate_max_rate_rad_s", self.integrate_max_rate_rad_s, "a speed > 0 rad/s (inf: always integrate)")
         if not (math.isfinite(self.kp) and self.kp >= 0):
             raise InputError("kp", self.kp, "a finite gain >= 0")
         if not (math.isfinite(self.still_s) and self.still_s > 0):
@@ -260,7 +274,9 @@ def tuning_rule(mode_hz: float, damping_ratio: float, rate_hz: float = 100.0, la
     for _ in range(60):
         mid = math.sqrt(lo * hi)
         lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    w1 = 2.0 * math.pi * mode_hz
     settings = ControllerSettings(rate_hz=float(rate_hz), ki_per_s=lo, kp=0.0, fusion_gain_per_s=0.5 * lo,
+                                  integrate_max_rate_rad_s=math.radians(MOVING_LAG_DEG) * w1 / (2.0 * damping_ratio),
                                   latency_s=tau, mode_hz=float(mode_hz), damping_ratio=float(damping_ratio))  # fmt: skip
     return replace(settings, **overrides) if overrides else settings
 
@@ -377,6 +393,7 @@ class TiltController:
         self._lost = False
         self._prev_board_us: int | None = None
         self._prev_cmd: tuple[float, float] | None = None
+        self._prev_ref: tuple[float, float] | None = None
         self._c = (0.0, 0.0)
 
     # ------------------------------------------------------------------ samples
@@ -437,7 +454,9 @@ class TiltController:
         if status is LoopStatus.CLOSED:
             ex, ey = st.error
             e = math.hypot(ex, ey)
-            k = s.ki_per_s * self.dt * (min(1.0, s.error_clip_rad / e) if e > 0 else 0.0)
+            pr = self._prev_ref
+            moving = pr is not None and math.hypot(rx - pr[0], ry - pr[1]) > s.integrate_max_rate_rad_s * self.dt
+            k = 0.0 if moving else s.ki_per_s * self.dt * (min(1.0, s.error_clip_rad / e) if e > 0 else 0.0)
             cx, cy = cx + k * ex, cy + k * ey
             px, py = s.kp * ex, s.kp * ey
             cn = math.hypot(cx, cy)
@@ -469,6 +488,7 @@ class TiltController:
         st.status = status
         st.counts[status.value] += 1
         self._prev_cmd = (ux, uy)
+        self._prev_ref = (rx, ry)
         self.time_s += self.dt
         return self._map.servo_angles(ux, uy)
 
