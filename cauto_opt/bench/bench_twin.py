@@ -131,8 +131,10 @@ def bench_replay_realtime(quick: bool) -> BenchResult:
     adr = {k: twin._sensor[k][0] for k in ("top_pos", "servo1_force")}
     nt = design.n_tendons
     hdr = log_header(nt)
-    tip_log = res.log[1:, [hdr.index(c) for c in ("tip_x_mm", "tip_y_mm", "tip_z_mm")]]
-    ten_log = res.log[1:, [hdr.index(f"tension{i + 1}_N") for i in range(nt)]]
+    # mj_step evaluates the sensors before it integrates: the loop's row k is the state at t_k, the
+    # replay log's row k (its last row, the state after the last step, has no loop row)
+    tip_log = res.log[:-1, [hdr.index(c) for c in ("tip_x_mm", "tip_y_mm", "tip_z_mm")]]
+    ten_log = res.log[:-1, [hdr.index(f"tension{i + 1}_N") for i in range(nt)]]
     tip_loop = 1e3 * loop[:, adr["top_pos"] : adr["top_pos"] + 3]
     ten_loop = np.maximum(-loop[:, adr["servo1_force"] : adr["servo1_force"] + nt], 0.0)
     agree = bool(
