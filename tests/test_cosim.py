@@ -227,3 +227,24 @@ def test_simavr_board_as_the_cosimulated_board(tmp_path, capsys):
     assert log.time_s.size >= 50
     bus = np.array([float(r[cols.index("bus_V")]) for r in rows])
     assert np.all((bus > 5.5) & (bus < 6.1))
+
+
+@pytest.mark.slow
+def test_simavr_cosimulated_recording_is_deterministic_for_a_seed(tmp_path, capsys):
+    """The firmware under simavr in lockstep: the same plan and sensor seed give the same recording,
+    byte for byte but its start time (the harness runs on simulated cycles only)."""
+    from cauto_opt.drive.firmware import simulator
+
+    why = simulator.simulator_problem()
+    if why:
+        pytest.skip(f"simavr co-simulation SKIPPED: {why}")
+    plan = _plan_csv(tmp_path, 0.6)
+    texts = []
+    for name in ("a", "b"):
+        rec = tmp_path / f"{name}.csv"
+        rc, out, err = _stream(capsys, "--port", "sim", "--sim", "simavr", "--plan", plan, "--record", str(rec), "--sensor-seed", "5",
+                               "--no-realtime", "--still-s", "0.2", "--sim-sensors", "imu+ina")  # fmt: skip
+        assert rc == 0, (out, err)
+        assert out["sim"]["backend"] == "simavr" and out["record"]["rows"] > 50
+        texts.append([ln for ln in rec.read_text().splitlines() if not ln.startswith("# start_utc:")])
+    assert texts[0] == texts[1]
