@@ -124,10 +124,16 @@ def test_stick_filter_is_a_first_order_lag():
         StickFilter(60.0, rate)  # above Nyquist
 
 
-def _fifo_writer(path: str, chunks: list[tuple[float, bytes]]) -> tuple[int, threading.Thread]:
+def _fifo_writer(path: str, chunks: list[tuple[float, bytes]], start_when=None) -> tuple[int, threading.Thread]:
+    """A thread writing ``chunks`` (delay [s], bytes) into the FIFO; with ``start_when``, only once it
+    returns true (a stick moved while the stream still plans is stale by the time it streams: the
+    stream starts from the stick's current state, as with a real device)."""
     fd = os.open(path, os.O_RDWR)  # does not block; the reader then never sees a premature EOF
 
     def run():
+        deadline = time.monotonic() + 300.0
+        while start_when is not None and not start_when() and time.monotonic() < deadline:
+            time.sleep(0.05)
         time.sleep(0.2)
         for delay, data in chunks:
             time.sleep(delay)
@@ -215,7 +221,9 @@ def test_cli_live_device_stream_ends_at_the_centre(tmp_path, capsys, board):
     away the torso is brought back to the centre and the stream stops normally."""
     path = str(tmp_path / "event-fifo")
     os.mkfifo(path)
-    _, writer = _fifo_writer(path, [(0.0, _frame(0.0, 0, -32768)), (0.8, _frame(0.8, 0, 0))])
+    # the stick is pushed once the board receives pulses (the stream plans first: its pretension
+    # comes from the worst stick motion)
+    _, writer = _fifo_writer(path, [(0.0, _frame(0.0, 0, -32768)), (0.8, _frame(0.8, 0, 0))], start_when=lambda: bool(board.outputs))
     writer.start()
     out = _stream(board.device, path, capsys, "--joystick-range", "-32768,32767")
     time.sleep(0.05)

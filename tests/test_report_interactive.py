@@ -194,9 +194,9 @@ def test_chain_animation_has_a_frame_per_stored_instant_a_slider_and_play():
 
 
 def test_chain_frames_are_the_replays_disks():
-    """The stored chain replays the twin as ``replay`` does: its top disk is the logged {S} (the log's
-    row at time t lists the sensors MuJoCo read at the start of the step that ends there, so it is one
-    1 ms step behind), the first frame the twin's equilibrium under the first command."""
+    """The stored chain replays the twin as ``replay`` does: its top disk is the logged {S} at the
+    same instant (the log's row at time t is the state at t), the first frame the twin's equilibrium
+    under the first command."""
     pytest.importorskip("mujoco")
     from cauto_opt.analysis.workspace import uniform_forward_kinematics
     from cauto_opt.model.design import PRESETS
@@ -215,8 +215,8 @@ def test_chain_frames_are_the_replays_disks():
     t, disks = np.asarray(ch["time_s"]), np.asarray(ch["disks_mm"])
     assert t.size == 40 and disks.shape == (40, d.vertebra_count + 1, 3) and math.isclose(t[-1], 0.55)
     tip = np.column_stack([log.column(c) for c in ("tip_x_mm", "tip_y_mm", "tip_z_mm")])
-    k = np.round(t / 1e-3).astype(int)[:-1]
-    assert np.allclose(disks[:-1, -1], tip[k + 1], atol=1e-9)
+    k = np.round(t / 1e-3).astype(int)
+    assert np.allclose(disks[:, -1], tip[k], atol=1e-9)
     assert np.ptp(disks[:, -1, 0]) > 5.0  # it moved
     assert np.allclose(disks[0, -1], 1e3 * twin_statics(d, servo_angles_rad=cmds.angles_rad[0]).position, atol=1e-6)
     assert np.allclose(disks[:, 0], 0.0)  # the base stays put

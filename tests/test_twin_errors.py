@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from cauto_opt.cli.main import main
+from cauto_opt.model.registry import MODEL_REGISTRY
 from cauto_opt.twin.error_maps import error_map, error_map_columns, write_error_map_csv
 
 NO_G = (0.0, 0.0, 0.0)
@@ -16,8 +17,8 @@ COLUMNS = [
     "payload_kg", "theta_deg", "phi_deg", "held", "binding",
     "tension1_N", "tension2_N", "tension3_N", "tension4_N",
     "twin_x_mm", "twin_y_mm", "twin_z_mm", "twin_theta_deg", "twin_phi_deg", "twin_stable", "twin_converged",
-    "constant_curvature_tip_error_mm", "constant_curvature_orientation_error_deg", "constant_curvature_converged",
-    "vertebrae_tip_error_mm", "vertebrae_orientation_error_deg", "vertebrae_converged",
+    # then three columns per registered model, in the registry's order (every model is compared)
+    *[f"{m}_{c}" for m in MODEL_REGISTRY for c in ("tip_error_mm", "orientation_error_deg", "converged")],
 ]  # fmt: skip
 
 

@@ -129,6 +129,7 @@ def test_servo_angle_actuators_move_the_torso_like_the_replay(design, exported):
     for i in range(tip.shape[0] - 1):
         d.ctrl[:] = (bend if i * dt >= 0.05 - 1e-9 else neutral) - neutral
         mujoco.mj_step(m, d)
+        mujoco.mj_kinematics(m, d)  # mj_step leaves the positions of the step's start: those of the new state
         ours.append(np.array(d.site_xpos[site]))
     ours = np.array(ours)
     moved_mm = 1e3 * np.max(np.linalg.norm(tip - tip[0], axis=1))
