@@ -116,29 +116,8 @@ class SimavrBoard(threading.Thread):
         return cmds
 
     def _run_step(self, cmds: list[str], us: float) -> Any:
-        """The ``SET`` lines and the ``STEP`` in one write (the pipe is line-buffered: one flush, one
-        wake-up of the harness), then its output as :meth:`CosimBoard.step` reads it."""
-        from cauto_opt.drive.firmware import BuildError
-        from cauto_opt.drive.firmware.simulator import CosimStep
-
-        sim = self.sim
-        sim._send("\n".join([*cmds, f"STEP {us:.3f}"]))
-        sim.proc.stdin.flush()
-        out = CosimStep(end_cycle=sim.cycle)
-        while True:
-            line = sim._readline()
-            kind, _, rest = line.partition(" ")
-            if kind == "DONE":
-                out.end_cycle = sim.cycle = int(rest)
-                return out
-            if kind == "PIN":
-                c, name, v = rest.split()
-                out.edges.append((int(c), name, int(v)))
-            elif kind == "TX":
-                c, _, text = rest.partition(" ")
-                out.lines.append((int(c), text))
-            else:
-                raise BuildError(f"simavr harness: {line}")
+        """The ``SET`` lines and the ``STEP`` in one write, then its output (:meth:`CosimBoard.step`)."""
+        return self.sim.step(us, cmds)
 
     def _period_end_us(self, start_us: float) -> float:
         """Where one control period after ``start_us`` ends: ``start + period``, moved to the nearest

@@ -255,26 +255,8 @@ def parse_reply(raw: bytes) -> Reply:
     """
     shown = raw[:MAX_LINE_BYTES]
     name = f"reply {shown!r}" + ("..." if len(raw) > MAX_LINE_BYTES else "")
-    if len(raw) > MAX_LINE_BYTES:
-        raise ProtocolError(f"{name}: longer than {MAX_LINE_BYTES} bytes")
-    if raw.endswith(b"\r\n"):
-        line = raw[:-2]
-    elif raw.endswith(b"\n"):
-        line = raw[:-1]
-    else:
-        raise ProtocolError(f"{name}: no line end")
-    if b"\n" in line or b"\r" in line:
-        raise ProtocolError(f"{name}: a line end inside the line")
-    body, star, digits = line.rpartition(CHECKSUM_MARK.encode())
-    if not star or len(digits) != _CHECKSUM_DIGITS:
-        raise ProtocolError(f"{name}: no checksum (a reply ends in '*HH', protocol version {PROTOCOL_VERSION})")
-    if _CHECKSUM_RE.fullmatch(digits) is None:
-        raise ProtocolError(f"{name}: malformed checksum {digits!r} (two upper-case hex digits)")
-    x = 0
-    for b in body:
-        x ^= b
-    if int(digits, 16) != x:
-        raise ProtocolError(f"{name}: wrong checksum {digits.decode()} (the XOR of the bytes before '*' is {x:02X})")
+    line = _checked_line(raw, name)
+    body = line.rpartition(CHECKSUM_MARK.encode())[0]
     m = _BODY_RE.fullmatch(body)
     if m is None:
         raise ProtocolError(f"{name}: malformed (expected 'A <seq>[ <payload>]*HH' or 'E <seq> <code> <text>*HH')")
@@ -616,7 +598,7 @@ def _checked_line(raw: bytes, name: str) -> bytes:
         raise ProtocolError(f"{name}: a line end inside the line")
     body, star, digits = line.rpartition(CHECKSUM_MARK.encode())
     if not star or len(digits) != _CHECKSUM_DIGITS:
-        raise ProtocolError(f"{name}: no checksum (a line ends in '*HH', protocol version {PROTOCOL_VERSION})")
+        raise ProtocolError(f"{name}: no checksum (every line ends in '*HH', protocol version {PROTOCOL_VERSION})")
     if _CHECKSUM_RE.fullmatch(digits) is None:
         raise ProtocolError(f"{name}: malformed checksum {digits!r} (two upper-case hex digits)")
     x = 0

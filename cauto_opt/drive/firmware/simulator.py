@@ -340,9 +340,12 @@ class CosimBoard:
             raise ValueError("one line at a time")
         self._send("RX " + text)
 
-    def step(self, us: float) -> CosimStep:
-        """Run ``us`` microseconds of simulated time; the pin edges and lines of that interval."""
-        self._send(f"STEP {us:.3f}")
+    def step(self, us: float, commands: Sequence[str] = ()) -> CosimStep:
+        """Run ``us`` microseconds of simulated time; the pin edges and lines of that interval.
+
+        ``commands`` (``SET ...`` lines) go to the harness in the same write as the ``STEP`` (the pipe
+        is line-buffered: one flush, one wake-up of the harness)."""
+        self._send("\n".join([*commands, f"STEP {us:.3f}"]))
         assert self.proc.stdin is not None
         self.proc.stdin.flush()
         out = CosimStep(end_cycle=self.cycle)
