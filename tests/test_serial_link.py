@@ -457,3 +457,27 @@ def test_well_formed_wrong_handshake_reply_fails_at_once(space, peer_factory):
     _finish(peer)
     assert time.monotonic() - t0 < 1.0
     assert sum(ln.startswith(b"H") for ln in peer.lines) == 1
+
+
+def test_emulator_link_watchdog_counts_board_time_in_lockstep():
+    """In lockstep board time advances only with the host's P lines, as the firmware's does under the
+    simavr harness: a host silent for longer than the link timeout on the wall clock (a loaded
+    machine) keeps its session; the watchdog is a board-time timeout, like the firmware's frame count."""
+    import serial
+
+    with BoardEmulator(link_timeout_ms=100, lockstep_period_s=0.01) as emu:
+        port = serial.Serial(emu.device, 115200, timeout=2.0)
+
+        def send(line: bytes) -> str:
+            port.write(line)
+            return port.readline().decode().rstrip("\n")
+
+        assert send(protocol.encode_handshake(0, 4, 50)) == "A 0 3 4 none*7C"
+        for ch in range(1, 5):
+            assert send(protocol.encode_limits(ch, ch, 900, 2100)) == seal(f"A {ch}")
+        assert send(protocol.encode_pulses(5, [1500] * 4)) == seal("A 5")
+        time.sleep(0.3)  # three link timeouts of wall time, no board time
+        assert emu.watchdog_fired == 0
+        assert send(protocol.encode_pulses(6, [1510] * 4)) == seal("A 6")
+        assert emu.clock_us == 20_000  # two lockstep periods
+        port.close()

@@ -11,9 +11,12 @@ simavr, so the two boards answer alike.
 
 What it does not emulate: the PWM timer (it records the pulses a frame would output, at the
 moment a ``P`` line is accepted, not the pin waveform), the status LED, the AVR watchdog reset and
-serial timing. The link watchdog is emulated (wall clock): a session with no accepted line for
-``link_timeout_ms`` is stopped as the firmware does (last pulses held, ``P`` refused with
-``STATE`` until a new handshake).
+serial timing. The link watchdog is emulated: a session with no accepted line for
+``link_timeout_ms`` of board time is stopped as the firmware does (last pulses held, ``P`` refused
+with ``STATE`` until a new handshake). Like the firmware it counts board time, checked at every PWM
+frame: on the wall clock that is the wall clock; in lockstep (below) board time stands still while
+the host is silent, as the firmware's does under the simavr harness, so a host stalled by a loaded
+machine does not lose a co-simulated session.
 
 Sensing (protocol version 3): with a :class:`cauto_opt.drive.sensors.SensorSuite` the board
 announces its devices in the handshake acknowledgement (``A 0 3 <channels> imu+ina+lc<k>``;
@@ -301,7 +304,7 @@ class BoardEmulator(threading.Thread):
         if lockstep_period_s is not None and not lockstep_period_s > 0:
             raise ValueError(f"lockstep_period_s: {lockstep_period_s!r}; allowed a positive period [s]")
         self.lockstep_us = None if lockstep_period_s is None else int(round(lockstep_period_s * 1e6))
-        self.link_timeout_s = None if link_timeout_ms is None else link_timeout_ms / 1000.0
+        self.link_timeout_us = None if link_timeout_ms is None else int(link_timeout_ms) * 1000
         self.lines: list[bytes] = []
         self.replies: list[str] = []
         self.outputs: list[tuple[int, ...]] = []
@@ -314,6 +317,7 @@ class BoardEmulator(threading.Thread):
         self._counter = 0
         self._frame_pulses: tuple[int, ...] | None = None  # what the PWM outputs in the current frame
         self._wall0 = time.monotonic()
+        self._last_valid_us = 0  # board time of the last accepted line (the link watchdog)
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)  # no echo, no newline translation: a serial line
         self.device = os.ttyname(self._slave)
@@ -368,6 +372,8 @@ class BoardEmulator(threading.Thread):
             if t == self._next_frame_us:
                 self._frame_pulses = self.board.pulses
                 self._next_frame_us += FRAME_US
+                if self.link_timeout_us is not None and t - self._last_valid_us > self.link_timeout_us and self.board.timeout():
+                    self.watchdog_fired += 1
             if sample:
                 self._next_sample_us += SAMPLE_US
                 if self.sensors is not None:
@@ -391,7 +397,8 @@ class BoardEmulator(threading.Thread):
             self.lines.append(line)
             reply, accepted = self.board.too_long() if overflow else self.board.line(line)
             if accepted:
-                self._last_valid = time.monotonic()
+                wall_us = int((time.monotonic() - self._wall0) * 1e6)
+                self._last_valid_us = self.clock_us if self.lockstep_us is not None else max(self.clock_us, wall_us)
                 if line.startswith(b"P"):
                     self.outputs.append(self.board.pulses)  # type: ignore[arg-type]
                     if self.lockstep_us is not None:
@@ -404,8 +411,8 @@ class BoardEmulator(threading.Thread):
     def run(self) -> None:
         buf = b""
         overflow = False
-        self._last_valid = time.monotonic()
-        wall_sampling = self.sensors is not None and self.lockstep_us is None
+        wall_clock = self.lockstep_us is None
+        wall_sampling = self.sensors is not None and wall_clock
         while not self._halt.is_set():
             try:
                 r, _, _ = select.select([self._master], [], [], 0.005 if wall_sampling else 0.02)
@@ -420,17 +427,13 @@ class BoardEmulator(threading.Thread):
                     buf += bytes((c,))
                 else:
                     overflow = True
-            if wall_sampling:
+            if wall_clock:  # board time follows the wall clock (PWM frames, the link watchdog, samples)
                 try:
                     with self._lock:
                         self.advance(int((time.monotonic() - self._wall0) * 1e6))
                         self.flush()
                 except OSError:
                     return
-            if self.link_timeout_s is not None and time.monotonic() - self._last_valid > self.link_timeout_s:
-                with self._lock:
-                    if self.board.timeout():
-                        self.watchdog_fired += 1
 
     def close(self) -> None:
         """Stop the thread and close both ends of the pty (idempotent)."""
