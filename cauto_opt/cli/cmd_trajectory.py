@@ -45,12 +45,12 @@ def add_shaping_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def shaper_from_args(args: argparse.Namespace, space, pose, rate_hz: float):  # -> Shaper (lazy import)
-    """The shaper the options ask for, designed at ``pose`` (bending vector where the plan stops)."""
-    from cauto_opt.analysis.trajectory.shaping import shaper_for
+    """The shaper the options ask for, designed at ``pose`` (bending vector where the plan stops); the
+    library's :class:`~cauto_opt.analysis.trajectory_request.TrajectoryRequest` checks the values."""
+    from cauto_opt.analysis.trajectory_request import TrajectoryRequest
 
-    if args.mode_hz is not None and not args.mode_hz > 0.0:
-        raise InputError("--mode-hz", args.mode_hz, "a frequency > 0 Hz")
-    return shaper_for(space, args.shaping, pose, args.mode_hz, args.mode_damping, rate_hz)
+    request = TrajectoryRequest(rate_hz=rate_hz, shaping=args.shaping, mode_hz=args.mode_hz, mode_damping=args.mode_damping)
+    return request.shaper(space, pose)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -97,21 +97,16 @@ def request_from_args(args: argparse.Namespace):  # -> TrajectoryRequest
     """The :class:`~cauto_opt.analysis.trajectory_request.TrajectoryRequest` of the options."""
     from cauto_opt.analysis.trajectory_request import TrajectoryRequest
 
-    if args.mode_hz is not None and not args.mode_hz > 0.0:
-        raise InputError("--mode-hz", args.mode_hz, "a frequency > 0 Hz")
     request = TrajectoryRequest(
         rate_hz=args.rate, speed_fraction=args.speed_fraction, stop_at_waypoints=args.stop_at_waypoints,
         shaping=args.shaping, mode_hz=args.mode_hz, mode_damping=args.mode_damping,
         payload_kg=args.payload_kg, pretension_N=args.pretension_n,
         waypoint_miss=args.waypoint_miss, waypoint_tol_deg=args.waypoint_tol_deg, dwell_s=args.dwell_s,
     )
-    try:  # the planner's settings check the values; name the options
-        request.planner_settings()
-    except InputError as e:
-        option = {"waypoint_tol_deg": "--waypoint-tol-deg", "dwell_s": "--dwell-s"}.get(e.field)
-        if option is None:
-            raise
-        raise InputError(option, e.value, e.allowed) from None
+    # the planner's and the statics' settings check their values before any planning (the CLI's
+    # error handler names the option of each field)
+    request.planner_settings()
+    request.statics()
     return request
 
 

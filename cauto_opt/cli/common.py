@@ -324,9 +324,6 @@ OUTPUT_OPTIONS: dict[tuple[str, str], str] = {
 SIZE_BOUNDS: dict[tuple[str, str], tuple[float, float, str, str]] = {
     ("map", "theta_step"): (0.01, 15.0, "deg", "a theta step in [0.01, 15] deg (finer grids exceed memory)"),
     ("map", "phi_step"): (0.05, 90.0, "deg", "a phi step in [0.05, 90] deg (finer grids exceed memory)"),
-    ("trajectory", "speed_fraction"): (1e-3, 1.0, "", "a fraction of the servo limits in [0.001, 1]"),
-    ("stream", "speed_fraction"): (1e-3, 1.0, "", "a fraction of the servo limits in [0.001, 1]"),
-    ("trajectory", "rate"): (1.0, 10000.0, "Hz", "a sampling rate in [1, 10000] Hz"),
     ("stream", "rate"): (1.0, 1000.0, "Hz", "a control rate in [1, 1000] Hz"),
     ("stream", "ack_timeout"): (1e-3, 60.0, "s", "an acknowledgement timeout in [0.001, 60] s"),
     ("study", "scheduler_timeout"): (0.1, 600.0, "s", "a number of seconds in [0.1, 600]"),

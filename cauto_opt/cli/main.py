@@ -157,14 +157,72 @@ def _error(args: argparse.Namespace, text: str) -> None:
     print(f"{prefix}: error: {' '.join(str(text).split())}", file=sys.stderr)
 
 
-#: Parameter names that the layers below the CLI put in their errors -> the option that carries the
-#: value on the command line (the message names the option when the command has it).
-_OPTION_OF_PARAMETER = {"design": "--design", "payload_kg": "--payload-kg", "method": "--method"}
+#: Library parameter names that differ from the ``dest`` of the option carrying them (most are equal:
+#: ``speed_fraction`` is ``--speed-fraction``'s dest; a different case, ``pretension_N`` for
+#: ``--pretension-n``, is matched without this table). Applied only when the command has that dest.
+_DEST_OF_PARAMETER = {
+    "rate_hz": "rate",
+    "servo_angles": "servo_deg",
+    "servo_angles_deg": "servo_deg",
+    "tensions_N": "tensions",
+    "vertebra_count": "vertebrae",
+    "damping_ratio": "mode_damping",
+}
+#: A field name and an optional index: ``tensions``, ``tensions[2]`` (a dotted ``study.name`` is a
+#: file's key, not an option).
+_FIELD_HEAD = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)(\[[^\]]*\])?", re.DOTALL)
 
 
-def _as_option(e: InputError, args: argparse.Namespace) -> InputError:
-    option = _OPTION_OF_PARAMETER.get(e.field)
-    if option is None or not hasattr(args, option[2:].replace("-", "_")):
+def _options_of(parser: argparse.ArgumentParser, args: argparse.Namespace) -> dict[str, str]:
+    """``dest`` -> the option as typed (``--speed-fraction``; a positional: its metavar or ``DEST``)
+    of the command that ``args`` ran, from its argparse definitions (a subcommand's own options
+    override its parent's)."""
+    out: dict[str, str] = {}
+    pending = [parser]
+    while pending:
+        p = pending.pop(0)
+        own: dict[str, str] = {}
+        for a in p._actions:
+            if isinstance(a, argparse._SubParsersAction):
+                chosen = getattr(args, a.dest, None) if a.dest != argparse.SUPPRESS else None
+                if chosen in a.choices:
+                    pending.append(a.choices[chosen])
+            elif a.dest == argparse.SUPPRESS or a.dest in own:
+                continue
+            elif a.option_strings:
+                longs = [o for o in a.option_strings if o.startswith("--")]
+                own[a.dest] = (longs or a.option_strings)[0]
+            else:
+                own[a.dest] = a.metavar if isinstance(a.metavar, str) else a.dest.upper()
+        out.update(own)
+    return out
+
+
+def option_of_field(field: str, options: dict[str, str]) -> str | None:
+    """The option of a library field name (``speed_fraction`` -> ``--speed-fraction``, ``tensions[2]``
+    -> ``--tensions[2]``), or None when the command has no option for it."""
+    m = _FIELD_HEAD.fullmatch(field)
+    if m is None:
+        return None
+    head, rest = m.group(1), m.group(2) or ""
+    by_lower = {d.lower(): o for d, o in options.items()}
+    for dest in (head, _DEST_OF_PARAMETER.get(head)):
+        if dest is None:
+            continue
+        if dest in options:
+            return options[dest] + rest
+        if dest.lower() in by_lower:
+            return by_lower[dest.lower()] + rest
+    return None
+
+
+def _as_option(e: InputError, args: argparse.Namespace, parser: argparse.ArgumentParser | None = None) -> InputError:
+    """``e`` naming the option the user typed instead of the library's field name. A field of a
+    file (``e.source`` set) or one already named as an option is left as it is."""
+    if e.source is not None or e.field.startswith("-") or parser is None:
+        return e
+    option = option_of_field(e.field, _options_of(parser, args))
+    if option is None or option == e.field:
         return e
     return InputError(option, e.value, e.allowed, e.source)
 
@@ -184,7 +242,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             plain_matplotlib_text()  # user names (design, load case) in figures are shown as typed
         return int(args.func(args) or 0)
     except InputError as e:
-        _error(args, str(_as_option(e, args)))
+        _error(args, str(_as_option(e, args, parser)))
         return EXIT_USAGE
     except BrokenPipeError:  # output piped into e.g. `head`
         sys.stderr.close()

@@ -67,6 +67,8 @@ __all__ = [
 DEFAULT_RATE_HZ = 100.0
 #: Allowed sampling rates [Hz].
 RATE_RANGE_HZ = (1.0, 10000.0)
+#: Smallest fraction of the servo limits a plan may use (below it a plan lasts too long to sample).
+SPEED_FRACTION_MIN = 1e-3
 #: Paper's experiment: repetitions and default border resolution.
 EXPERIMENT_REPETITIONS = 4
 EXPERIMENT_BORDER_POINTS = 36
@@ -160,8 +162,9 @@ class PlannerSettings:
         if not isinstance(self.pass_through, PassThrough):
             raise InputError("pass_through", self.pass_through, f"one of {[p.value for p in PassThrough]}")
         f = self.speed_fraction
-        if not (isinstance(f, (int, float)) and math.isfinite(f) and 0.0 < f <= 1.0):
-            raise InputError("speed_fraction", f, "a fraction in (0, 1] of the servo limits")
+        if not (isinstance(f, (int, float)) and math.isfinite(f) and SPEED_FRACTION_MIN <= f <= 1.0):
+            raise InputError("speed_fraction", f, f"a fraction in [{SPEED_FRACTION_MIN:g}, 1] of the servo limits "
+                             "(a smaller one makes a plan too long to sample)")
         if not isinstance(self.waypoint_miss, WaypointMiss):
             raise InputError("waypoint_miss", self.waypoint_miss, f"one of {[w.value for w in WaypointMiss]}")
         tol = self.waypoint_tol_deg

@@ -1,0 +1,135 @@
+"""Values are checked once, in the library; the CLI names the option the user typed.
+
+Each command case gives one bad value that only the library checks now (the CLI's own copy of the
+check is gone) and asserts what a user must see: exit status 2, one line on stderr naming the
+option as typed (``--speed-fraction``, not the library's ``speed_fraction``), the value and what
+is allowed, and no traceback. The reference for "what is allowed" is the library's own bound
+(imported, not retyped), so a test fails if the CLI stops translating or the library stops checking.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import pytest
+
+from cauto_opt.cli.main import _as_option, _options_of, build_parser, main, option_of_field
+from cauto_opt.errors import InputError
+
+
+def run_cli(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    try:
+        code = main(argv)
+    except SystemExit as e:  # argparse errors
+        code = int(e.code or 0)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def assert_refused(code: int, err: str, *needles: str) -> str:
+    assert code == 2, err
+    assert "Traceback" not in err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1, err
+    for n in needles:
+        assert n in lines[0], (n, lines[0])
+    return lines[0]
+
+
+# --------------------------------------------------------------------------------------------------
+# The translation: library field -> option, from the argparse definitions
+
+
+def _parsed(argv: list[str]) -> tuple[argparse.ArgumentParser, argparse.Namespace]:
+    parser = build_parser()
+    return parser, parser.parse_args(argv)
+
+
+def test_options_come_from_the_subcommand_definitions() -> None:
+    parser, args = _parsed(["trajectory", "--path", "experiment"])
+    options = _options_of(parser, args)
+    assert options["speed_fraction"] == "--speed-fraction"
+    assert options["pretension_n"] == "--pretension-n"
+    assert options["design"] == "--design"
+    assert "tensions" not in options  # an option of statics, not of trajectory
+
+
+def test_nested_subcommand_options_are_found() -> None:
+    parser, args = _parsed(["twin", "statics", "--tensions", "1,1,1,1"])
+    assert _options_of(parser, args)["tensions"] == "--tensions"
+
+
+@pytest.mark.parametrize(
+    ("field", "option"),
+    [
+        ("speed_fraction", "--speed-fraction"),  # dest equal to the parameter name
+        ("pretension_N", "--pretension-n"),  # the same name in another case
+        ("rate_hz", "--rate"),  # the explicit table
+        ("waypoint_tol_deg", "--waypoint-tol-deg"),
+        ("mode_hz", "--mode-hz"),
+    ],
+)
+def test_field_to_option(field: str, option: str) -> None:
+    parser, args = _parsed(["trajectory", "--path", "experiment"])
+    assert option_of_field(field, _options_of(parser, args)) == option
+
+
+def test_indexed_field_keeps_its_index() -> None:
+    parser, args = _parsed(["statics", "--tensions", "1,1,1,1"])
+    assert option_of_field("tensions[2]", _options_of(parser, args)) == "--tensions[2]"
+
+
+def test_fields_without_an_option_or_from_a_file_are_left_alone() -> None:
+    parser, args = _parsed(["trajectory", "--path", "experiment"])
+    options = _options_of(parser, args)
+    assert option_of_field("tensions", options) is None
+    assert option_of_field("study.name", options) is None  # a file's dotted key
+    e = InputError("speed_fraction", 2.0, "a fraction", source="plan.toml")
+    assert _as_option(e, args, parser) is e  # a key of that file, not the option
+    e = InputError("--rate", 0.0, "a rate")
+    assert _as_option(e, args, parser) is e
+
+
+# --------------------------------------------------------------------------------------------------
+# Commands: one bad value each, checked by the library only
+
+
+def test_trajectory_speed_fraction(capsys: pytest.CaptureFixture[str]) -> None:
+    from cauto_opt.analysis.trajectory.planning import SPEED_FRACTION_MIN
+
+    code, _out, err = run_cli(["trajectory", "--path", "experiment", "--speed-fraction", "1.5"], capsys)
+    line = assert_refused(code, err, "--speed-fraction", "1.5", f"[{SPEED_FRACTION_MIN:g}, 1]")
+    assert "speed_fraction" not in line
+
+
+def test_trajectory_rate(capsys: pytest.CaptureFixture[str]) -> None:
+    from cauto_opt.analysis.trajectory.planning import RATE_RANGE_HZ
+
+    code, _out, err = run_cli(["trajectory", "--path", "experiment", "--rate", "0.5"], capsys)
+    line = assert_refused(code, err, "--rate", "0.5", f"[{RATE_RANGE_HZ[0]:g}, {RATE_RANGE_HZ[1]:g}] Hz")
+    assert "rate_hz" not in line
+
+
+def test_trajectory_mode_hz(capsys: pytest.CaptureFixture[str]) -> None:
+    code, _out, err = run_cli(["trajectory", "--path", "experiment", "--mode-hz", "-3"], capsys)
+    assert_refused(code, err, "--mode-hz", "-3", "> 0 Hz")
+
+
+def test_trajectory_pretension(capsys: pytest.CaptureFixture[str]) -> None:
+    code, _out, err = run_cli(["trajectory", "--path", "experiment", "--pretension-n", "-1"], capsys)
+    line = assert_refused(code, err, "--pretension-n", "-1", "> 0 N")
+    assert "pretension_N" not in line
+
+
+def test_trajectory_payload(capsys: pytest.CaptureFixture[str]) -> None:
+    code, _out, err = run_cli(["trajectory", "--path", "experiment", "--payload-kg", "-2"], capsys)
+    assert_refused(code, err, "--payload-kg", "-2", ">= 0 kg")
+
+
+def test_library_speed_fraction_bound_is_the_clis() -> None:
+    """The library refuses what the CLI refused before (a plan below 0.001 of the limits lasts too long)."""
+    from cauto_opt.analysis.trajectory import PlannerSettings
+
+    with pytest.raises(InputError, match=r"speed_fraction = 0\.0005"):
+        PlannerSettings(speed_fraction=5e-4)
+    assert PlannerSettings(speed_fraction=1e-3).speed_fraction == 1e-3
