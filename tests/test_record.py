@@ -221,7 +221,14 @@ def test_garbled_sample_lines_are_counted_and_named(tmp_path, capsys, monkeypatc
 
 
 def test_lost_link_keeps_every_row_written(tmp_path, capsys, monkeypatch):
-    from cauto_opt.drive import emulator
+    """The board falls silent after 60 pulse lines: the link is lost, every row received is in the file.
+
+    The co-simulated board runs in lockstep, so the host notices the silence after the wall-clock
+    stall limit (LinkSettings.lockstep_stall_s, 60 s by default); the test injects a short limit
+    (a simulated control period takes milliseconds), the loss and the file are the same."""
+    from cauto_opt.drive import emulator, serial_link
+
+    monkeypatch.setattr(serial_link, "LOCKSTEP_STALL_S", 2.0)  # read by the stream command when it starts
 
     def silent_after(self, line, reply, accepted):
         return "" if line.startswith(b"P") and len(self.outputs) > 60 else None
