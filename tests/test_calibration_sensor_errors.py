@@ -126,3 +126,25 @@ def test_the_devices_actual_errors_account_for_the_offset(cosim_calibration):
     rho = {q["name"]: q for q in res.report["parameters"]}["spool_radius_m"]
     assert abs(rho["value"] - 0.01) > abs(corrected - 0.01)
     assert abs(corrected - 0.01) < 2 * rho["standard_error_without_sensor_errors"]
+
+
+def test_ideal_co_simulated_devices_state_no_systematic_error(tmp_path, capsys):
+    """``--sensor-noise 0`` (ideal devices): the recording states zero systematic errors and its scales,
+    so a calibration from it does not widen its standard errors by errors the devices did not have."""
+    pytest.importorskip("mujoco")
+    from cauto_opt.calibration.log import read_log
+    from cauto_opt.cli.main import main
+    from cauto_opt.model.design import load_design
+
+    plan = tmp_path / "plan.csv"
+    assert main(["calibrate", "plan", "--design", "larmbot", "--out", str(plan), "--directions", "2", "--window-s", "0.3"]) == 0
+    for scale in ("0", "1"):
+        rec = tmp_path / f"rec{scale}.csv"
+        assert main(["stream", "--port", "sim", "--sim", "python", "--design", "larmbot", "--plan", str(plan), "--sim-sensors", "imu",
+                     "--sensor-noise", scale, "--record", str(rec), "--no-realtime"]) == 0  # fmt: skip
+        prov = read_log(load_design("larmbot"), rec).provenance_dict()
+        stated = sensor_errors_from_provenance(prov["sensor_errors"])
+        expected = sensor_errors_from_provenance(sensor_errors_line(SensorSet.parse("imu"), float(scale)))
+        assert stated == expected and prov["sensor_scales"].startswith(f"noise {scale} bias {scale}")
+        assert (max(stated.values()) == 0.0) == (scale == "0")
+    capsys.readouterr()

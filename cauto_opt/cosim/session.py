@@ -116,7 +116,8 @@ def start_cosimulation(host_design: Design, plant_design: Design | None, rate_hz
                         noise_scale=noise_scale, bias_scale=bias_scale)  # fmt: skip
     plant = TwinPlant(plant_design) if plant is None else plant
     period = 1.0 / float(rate_hz)
-    provenance = {"plant_design_sha256": design_sha256(plant_design), "sensor_seed": int(seed)}
+    provenance = {"plant_design_sha256": design_sha256(plant_design), "sensor_seed": int(seed),
+                  "sensor_noise_scale": float(noise_scale), "sensor_bias_scale": float(bias_scale)}
     described = {"plant_design": plant_design.name, "plant_design_sha256": provenance["plant_design_sha256"],
                  "sensors": sset.token(), "sensor_seed": int(seed), "lockstep_period_s": period}  # fmt: skip
     if why is None:

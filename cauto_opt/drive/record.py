@@ -32,7 +32,8 @@ host plans with, :func:`design_sha256`), ``# firmware: ...``, ``# protocol: 3``,
 ``# start_utc: <ISO 8601>``, ``# orientation: fused on host (...)``, ``# plant_design_sha256: <hex>``
 (co-simulation only), then ``# sensors: <the handshake's>``, ``# sensor_errors: ...`` (the devices'
 systematic errors as standard deviations, :func:`sensor_errors_line`; read by the calibration), ``# time:
-...`` (the time base) and, in a co-simulation, ``# sensor_seed: <int>``. With a still phase the header is
+...`` (the time base) and, in a co-simulation, ``# sensor_seed: <int>`` and ``# sensor_scales: noise <x> bias
+<y> ...`` (the devices' noise and bias relative to the datasheet's; the stated errors scale with the bias). With a still phase the header is
 written when it ends (its orientation line says whether the accelerometer was levelled).
 
 Time
@@ -264,7 +265,8 @@ class Recorder:
     design : Design
         The host's design (commands -> angles, header hash).
     provenance : dict
-        ``firmware``, ``port`` and optionally ``plant_design_sha256``, ``sensor_seed``.
+        ``firmware``, ``port`` and optionally ``plant_design_sha256``, ``sensor_seed``,
+        ``sensor_noise_scale`` and ``sensor_bias_scale`` (the co-simulated devices' scales).
     simulated_clock : bool
         Co-simulation: ``time_s`` is the board's (simulated) clock itself.
     still_s : float
@@ -341,6 +343,9 @@ class Recorder:
                      "time: board clock (unwrapped), anchored at the host's receipt of the first sample")  # fmt: skip
         if p.get("sensor_seed") is not None:
             lines.append(f"sensor_seed: {p['sensor_seed']}")
+        if p.get("sensor_noise_scale") is not None:
+            lines.append(f"sensor_scales: noise {float(p['sensor_noise_scale']):g} bias {float(p.get('sensor_bias_scale', 1.0)):g} "
+                         "(times the datasheet's; 0: ideal devices)")
         return ["# " + s for s in lines]
 
     def _write(self, text: str) -> bool:
