@@ -201,3 +201,33 @@ def test_sensor_loss_falls_back_to_open_loop_without_a_jump(host, plant_design, 
         held = r.integrator[(t > 2.6) & (t < 3.0)]
         assert np.ptp(held, axis=0).max() == 0.0, kind
         assert r.limit_violations() == []
+
+
+def test_payload_step_rejected_within_one_second(host, plant_design, settings, taut_space):
+    """+0.3 kg added to the carried 1.2 kg mid-run (at 5 s, the pose held since the move's end), the
+    same commands open and closed loop. The pose (0, -0.2) rad bends the top toward the base's roll, so
+    the gravity torque and with it the step's sag are large: open loop the step shifts the held tilt by
+    more than 0.1 deg (the size of the disturbance, measured on the same plant); closed loop the error
+    is at most 0.2 deg from 1 s after the step to the end of the run (2 s after it), and every tendon
+    stays taut within the limits (the pretension of the worst half-speed stick motion)."""
+    targets = [(0.0, 0.0, 0.0), (1.5, 0.0, -0.2)]
+    d, _ = host
+    t_step = 5.0
+    res = {c: _case((d, taut_space), plant_design, settings, c, targets, 7.0, speed_fraction=0.5, step_time_s=t_step, step_kg=0.3)
+           for c in (False, True)}  # fmt: skip
+    e = {c: r.tilt_error_deg() for c, r in res.items()}
+    before = {c: r.window(t_step - 0.5, t_step - 0.01) for c, r in res.items()}
+    after = {c: r.window(t_step + 1.0, 7.0) for c, r in res.items()}
+    shift = float(e[False][after[False]].mean() - e[False][before[False]].mean())
+    closed = res[True]
+    peak = float(e[True][closed.window(t_step, t_step + 1.0)].max())
+    settle = closed.truth_time[(closed.truth_time >= t_step) & (e[True] > 0.2)]
+    print(f"payload step: open-loop shift {shift:.3f} deg; closed loop before {e[True][before[True]].max():.3f}, "
+          f"peak {peak:.3f}, from 1 s after {e[True][after[True]].max():.3f} deg, last above 0.2 deg at "
+          f"{(float(settle[-1]) - t_step) if settle.size else None} s after the step")  # fmt: skip
+    assert shift > 0.1  # the step is a disturbance the goal can see
+    assert peak > float(e[True][before[True]].max())  # and the closed loop sees it
+    assert float(e[True][after[True]].max()) <= 0.2
+    for r in res.values():
+        assert r.limit_violations() == [], r.limit_violations()
+        assert r.min_tension_N() > d.tension_min_N
