@@ -133,3 +133,54 @@ def test_library_speed_fraction_bound_is_the_clis() -> None:
     with pytest.raises(InputError, match=r"speed_fraction = 0\.0005"):
         PlannerSettings(speed_fraction=5e-4)
     assert PlannerSettings(speed_fraction=1e-3).speed_fraction == 1e-3
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["statics", "--tensions", "4,0.5,0.5,0.5", "--payload-kg", "-1"],
+        ["ik", "--theta", "5", "--phi", "0", "--payload-kg", "-1"],
+        ["twin", "statics", "--tensions", "1,1,1,1", "--payload-kg", "-1"],
+        ["twin", "modes", "--payload-kg", "-1"],
+    ],
+    ids=["statics", "ik", "twin-statics", "twin-modes"],
+)
+def test_negative_payload_is_refused_by_the_load(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    """The load (model.statics.Load, the twin's model) refuses a negative mass; the message names the option."""
+    code, _out, err = run_cli(argv, capsys)
+    line = assert_refused(code, err, "--payload-kg", "-1", ">= 0 kg")
+    assert "payload_kg =" not in line
+
+
+@pytest.mark.parametrize("sub", ["statics", "modes"])
+def test_twin_negative_tension(sub: str, capsys: pytest.CaptureFixture[str]) -> None:
+    code, _out, err = run_cli(["twin", sub, "--tensions", "-1,1,1,1"], capsys)
+    assert_refused(code, err, "--tensions", "-1.0", ">= 0 N")
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["twin", "statics", "--tensions", "1,1,1,1", "--vertebrae", "0"],
+     ["twin", "errors", "--vertebrae", "201", "--out", "{d}/e"]],  # fmt: skip
+    ids=["statics", "errors"],
+)
+def test_twin_vertebra_count(argv: list[str], tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The design refuses the count (model.design.VERTEBRA_COUNT_MAX); the message names --vertebrae."""
+    from cauto_opt.model.design import VERTEBRA_COUNT_MAX
+
+    argv = [a.replace("{d}", str(tmp_path)) for a in argv]
+    code, _out, err = run_cli(argv, capsys)
+    line = assert_refused(code, err, "--vertebrae", f"[1, {VERTEBRA_COUNT_MAX}]")
+    assert "vertebra_count" not in line
+
+
+def test_twin_errors_step(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, _out, err = run_cli(["twin", "errors", "--phi-step", "400", "--out", str(tmp_path / "e")], capsys)
+    assert_refused(code, err, "--phi-step", "400", "(0, 360] deg")
+
+
+def test_twin_replay_log_every(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    csv = tmp_path / "c.csv"
+    csv.write_text("time_s,servo1_deg,servo2_deg,servo3_deg,servo4_deg\n0,10,10,10,10\n0.1,10,10,10,10\n")
+    code, _out, err = run_cli(["twin", "replay", str(csv), "--out", str(tmp_path / "r"), "--log-every", "0"], capsys)
+    assert_refused(code, err, "--log-every", "0", ">= 1")

@@ -212,8 +212,6 @@ def run(args: argparse.Namespace) -> int:
     method = None if args.method is None else _enum(Method, args.method, "--method")  # None: default_method
     roll, pitch = parse_floats(args.base_tilt_deg, 2, "--base-tilt-deg", "deg")
     wrench = None if args.wrench is None else parse_floats(args.wrench, 6, "--wrench", "N, N m")
-    if args.payload_kg is not None and args.payload_kg < 0.0:
-        raise InputError("--payload-kg", args.payload_kg, "a mass >= 0 kg")
     if wrench is not None:
         check_load_bounds(design, "--wrench", args.wrench, wrench[:3], wrench[3:])
     if args.no_gravity and args.imu_deg is not None:

@@ -67,8 +67,6 @@ def run(args: argparse.Namespace) -> int:
     if min(tensions) < 0.0:
         raise InputError("--tensions", args.tensions, "tensions >= 0 N (tendons can only pull)")
     wrench = parse_floats(args.wrench, 6, "--wrench", "N and N m") if args.wrench is not None else None
-    if args.payload_kg is not None and args.payload_kg < 0.0:
-        raise InputError("--payload-kg", args.payload_kg, "a mass >= 0 kg")
     roll, pitch = parse_floats(args.base_tilt_deg, 2, "--base-tilt-deg", "deg")
     check_load_bounds(design, "--tensions", args.tensions, tensions)
     if wrench is not None:

@@ -38,13 +38,10 @@ def _with_model(design: Design, args: argparse.Namespace) -> Design:
 
 
 def _design(args: argparse.Namespace) -> Design:
+    # the design checks the vertebra count, the twin's model the payload (the error names the option)
     design = _with_model(load_design(args.design), args)
     if args.vertebrae is not None:
-        if args.vertebrae < 1:
-            raise InputError("--vertebrae", args.vertebrae, "an integer >= 1")
         design = design.replace(vertebra_count=int(args.vertebrae))
-    if args.payload_kg is not None and not args.payload_kg >= 0.0:
-        raise InputError("--payload-kg", args.payload_kg, "a mass >= 0 kg")
     return design
 
 
@@ -178,9 +175,7 @@ def run_statics(args: argparse.Namespace) -> int:
     n = design.n_tendons
     tensions = servo = None
     if args.tensions is not None:
-        tensions = np.array(parse_floats(args.tensions, n, "--tensions", "N"))
-        if np.any(tensions < 0.0):
-            raise InputError("--tensions", args.tensions, "tensions >= 0 N (tendons can only pull)")
+        tensions = np.array(parse_floats(args.tensions, n, "--tensions", "N"))  # >= 0: the twin checks
     else:
         servo = np.radians(parse_floats(args.servo_deg, n, "--servo-deg", "deg"))
         if np.any(servo < 0.0) or np.any(servo > math.radians(design.servo_range_deg)):
@@ -234,9 +229,7 @@ def run_modes(args: argparse.Namespace) -> int:
         if np.any(servo < 0.0) or np.any(servo > math.radians(design.servo_range_deg)):
             raise InputError("--servo-deg", args.servo_deg, f"angles in [0, {design.servo_range_deg:g}] deg")
     if args.tensions is not None:
-        tensions = np.array(parse_floats(args.tensions, n, "--tensions", "N"))
-        if np.any(tensions < 0.0):
-            raise InputError("--tensions", args.tensions, "tensions >= 0 N")
+        tensions = np.array(parse_floats(args.tensions, n, "--tensions", "N"))  # >= 0: the twin checks
     if args.pretension_n is not None and not 0.0 <= args.pretension_n <= design.tension_max_N:
         raise InputError("--pretension-n", args.pretension_n, f"a tension in [0, tension_max_N = {design.tension_max_N:g}] N")
     res = twin_modes(design, servo_angles_rad=servo, tensions=tensions, pretension_N=args.pretension_n, payload_kg=args.payload_kg)
@@ -271,11 +264,7 @@ def run_replay(args: argparse.Namespace) -> int:
     from cauto_opt.twin.replay import PLAN_MAX_SAMPLES, SETTLE_S, plot_replay, read_servo_csv, replay, write_log_csv
 
     design = _design(args)
-    if args.log_every < 1:
-        raise InputError("--log-every", args.log_every, "an integer >= 1")
-    plan_samples = PLAN_MAX_SAMPLES if args.plan_samples is None else args.plan_samples
-    if plan_samples < 2:
-        raise InputError("--plan-samples", plan_samples, "an integer >= 2")
+    plan_samples = PLAN_MAX_SAMPLES if args.plan_samples is None else args.plan_samples  # replay checks both
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError("--out", str(out), "a directory (created if missing), not a file")
@@ -330,9 +319,7 @@ def run_errors(args: argparse.Namespace) -> int:
     )
 
     design = _with_model(load_design(args.design), args)
-    if args.vertebrae is not None:
-        if not 1 <= args.vertebrae <= 200:
-            raise InputError("--vertebrae", args.vertebrae, "an integer in [1, 200]")
+    if args.vertebrae is not None:  # the design checks the count
         design = design.replace(vertebra_count=int(args.vertebrae))
     if args.payloads_kg is not None:
         bad = [m for m in args.payloads_kg if not 0.0 <= m <= PAYLOAD_KG_MAX]
@@ -340,11 +327,7 @@ def run_errors(args: argparse.Namespace) -> int:
             raise InputError("--payload-kg", bad[0], f"carried masses in [0, {PAYLOAD_KG_MAX:g}] kg")
     theta_step = DEFAULT_THETA_STEP_DEG if args.theta_step is None else args.theta_step
     phi_step = DEFAULT_PHI_STEP_DEG if args.phi_step is None else args.phi_step
-    theta_max = design.bending_angle_max_deg
-    if not 0.0 < theta_step <= theta_max:
-        raise InputError("--theta-step", theta_step, f"a step in (0, bending_angle_max_deg = {theta_max:g}] deg")
-    if not 0.0 < phi_step <= 360.0:
-        raise InputError("--phi-step", phi_step, "a step in (0, 360] deg")
+    # error_map checks the steps (and the grid's size) before computing
     out = check_output_path("--out", args.out_dir, "dir")
     emap = error_map(design, payloads_kg=args.payloads_kg, theta_step_deg=theta_step, phi_step_deg=phi_step, gravity_m_s2=_gravity(args))
     files = {"csv": str(write_error_map_csv(out / "error_map.csv", emap))}
