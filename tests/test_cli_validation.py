@@ -184,3 +184,32 @@ def test_twin_replay_log_every(tmp_path, capsys: pytest.CaptureFixture[str]) -> 
     csv.write_text("time_s,servo1_deg,servo2_deg,servo3_deg,servo4_deg\n0,10,10,10,10\n0.1,10,10,10,10\n")
     code, _out, err = run_cli(["twin", "replay", str(csv), "--out", str(tmp_path / "r"), "--log-every", "0"], capsys)
     assert_refused(code, err, "--log-every", "0", ">= 1")
+
+
+STUDY = str(__import__("pathlib").Path(__file__).resolve().parents[1] / "studies" / "radius_sweep.toml")
+
+
+@pytest.mark.parametrize(
+    ("argv", "needles"),
+    [
+        (["--workers", "0"], ["--workers", "0", ">= 1"]),
+        (["--scheduler-timeout", "0.01"], ["--scheduler-timeout", "0.01", "[0.1, 600]"]),
+        (["--scheduler-timeout", "1000"], ["--scheduler-timeout", "1000", "[0.1, 600]"]),
+    ],
+)
+def test_study_run_options(argv: list[str], needles: list[str], tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    """study.runner.RunOptions checks the worker count and the scheduler timeout, before any task runs."""
+    code, _out, err = run_cli(["study", "run", STUDY, "--results", str(tmp_path), *argv], capsys)
+    line = assert_refused(code, err, *needles)
+    assert "scheduler_timeout_s" not in line
+    assert not any(tmp_path.iterdir())  # nothing computed or stored
+
+
+def test_run_options_refuse_for_library_callers() -> None:
+    from cauto_opt.study.runner import SCHEDULER_TIMEOUT_RANGE_S, RunOptions
+
+    with pytest.raises(InputError, match="workers"):
+        RunOptions(workers=0)
+    with pytest.raises(InputError, match="scheduler_timeout_s"):
+        RunOptions(scheduler_timeout_s=SCHEDULER_TIMEOUT_RANGE_S[1] * 2)
+    assert RunOptions(workers=1, scheduler_timeout_s=SCHEDULER_TIMEOUT_RANGE_S[0]).workers == 1

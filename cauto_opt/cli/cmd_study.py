@@ -160,13 +160,9 @@ def run_cmd(args: argparse.Namespace) -> int:
     from cauto_opt.study.runner import ProgressMode, RunOptions, run_study
 
     study = _load(args.file, args.design, args.model)
-    if args.workers is not None and args.workers < 1:
-        raise InputError("--workers", args.workers, "an integer >= 1")
-    if not args.scheduler_timeout > 0.0:
-        raise InputError("--scheduler-timeout", args.scheduler_timeout, "a number of seconds > 0")
     if args.scheduler is not None:
         check_scheduler_address(args.scheduler)
-    options = RunOptions(
+    options = RunOptions(  # checks the worker count and the scheduler timeout
         results_dir=Path(args.results),
         scheduler=args.scheduler,
         workers=args.workers,

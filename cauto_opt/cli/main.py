@@ -162,11 +162,9 @@ def _error(args: argparse.Namespace, text: str) -> None:
 #: ``--pretension-n``, is matched without this table). Applied only when the command has that dest.
 _DEST_OF_PARAMETER = {
     "rate_hz": "rate",
-    "servo_angles": "servo_deg",
-    "servo_angles_deg": "servo_deg",
-    "tensions_N": "tensions",
     "vertebra_count": "vertebrae",
     "damping_ratio": "mode_damping",
+    "scheduler_timeout_s": "scheduler_timeout",
 }
 #: A field name and an optional index: ``tensions``, ``tensions[2]`` (a dotted ``study.name`` is a
 #: file's key, not an option).

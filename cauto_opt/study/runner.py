@@ -21,6 +21,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import enum
 import json
+import math
 import multiprocessing
 import os
 import sys
@@ -44,6 +45,8 @@ __all__ = ["DEFAULT_RESULTS_DIR", "ProgressMode", "RunOptions", "RunSummary", "r
 DEFAULT_RESULTS_DIR = Path("results")
 #: Default wait for a Dask scheduler to answer [s].
 DASK_CONNECT_TIMEOUT_S = 20.0
+#: Allowed waits for the Dask scheduler to answer [s].
+SCHEDULER_TIMEOUT_RANGE_S = (0.1, 600.0)
 #: Least time between two progress lines when stderr is not a terminal (ProgressMode.ALWAYS) [s].
 _NON_TTY_INTERVAL_S = 10.0
 
@@ -86,6 +89,15 @@ class RunOptions:
     progress: ProgressMode = ProgressMode.AUTO
     report: bool = True
     scheduler_timeout_s: float = DASK_CONNECT_TIMEOUT_S
+
+    def __post_init__(self) -> None:
+        w = self.workers
+        if w is not None and (isinstance(w, bool) or not isinstance(w, int) or w < 1):
+            raise InputError("workers", w, "an integer >= 1 (or None: one per CPU)")
+        lo, hi = SCHEDULER_TIMEOUT_RANGE_S
+        t = self.scheduler_timeout_s
+        if not (isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t) and lo <= t <= hi):
+            raise InputError("scheduler_timeout_s", t, f"a number of seconds in [{lo:g}, {hi:g}]")
 
 
 @dataclass(frozen=True)
