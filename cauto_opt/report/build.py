@@ -307,6 +307,11 @@ def build_report(directory: str | Path, progress: Progress = SILENT, timing: tup
         steps.append((note, lambda draw=draw: figures.extend(draw())))
     for note, draw in section_figure_steps(artifacts, fig_dir):
         steps.append((note, lambda draw=draw: sections.__setitem__(*draw())))
+    closed_loop = _closed_loop_artifact(artifacts)
+    if closed_loop is not None:  # drawn here from the series the extra wrote (closed_loop/ of the results directory)
+        from cauto_opt.report.closed_loop_section import closed_loop_figures
+
+        steps.append(("closed loop", lambda: sections.__setitem__(CLOSED_LOOP_SECTION, closed_loop_figures(closed_loop, directory, fig_dir))))
     if progress is not SILENT:
         progress.total = len(steps) + 2  # + tables, + HTML
     for note, step in steps:
@@ -351,11 +356,37 @@ def build_report(directory: str | Path, progress: Progress = SILENT, timing: tup
     views = anchored_html(interactive_html(study, fig_res, artifacts), FIGURES_DIR)  # plotly views, each above its figure
     html = render_html(study, res, summary, figures, tables, artifacts, directory, section_figures=sections,
                        binding_html=binding_section, uncertainty_html=uncertainty_section, interactive=views)  # fmt: skip
+    if closed_loop is not None:
+        html = _with_closed_loop(html, closed_loop, sections.get(CLOSED_LOOP_SECTION, []), directory)
     out = directory / REPORT_NAME
     _write_atomic(out, html)
     progress.advance(note="report.html")
     progress.close()
     return out
+
+
+#: Key of the closed-loop section's figures among the sections' figures.
+CLOSED_LOOP_SECTION = "closed_loop"
+
+
+def _closed_loop_artifact(artifacts: Any) -> Any:
+    from cauto_opt.study.artifacts import ClosedLoopComparison
+
+    return ClosedLoopComparison.stored(artifacts)
+
+
+def _with_closed_loop(page: str, art: Any, figs: list[tuple[str, Path]], directory: Path) -> str:
+    """``page`` with the closed-loop section after the experiment recording's section (the extras'
+    last one present otherwise: before the interactive views or the tables)."""
+    from cauto_opt.report.closed_loop_section import closed_loop_html
+    from cauto_opt.report.html import figure_html
+
+    sec = closed_loop_html(art, figs, lambda c, p: figure_html(c, p, directory)) + "\n"
+    start = page.find('<h2 id="experiment-recording">')
+    at = page.find("<h2", start + 1) if start >= 0 else -1
+    if at < 0:
+        at = min((i for i in (page.find("<h2>Interactive views</h2>"), page.find("<h2>Tables</h2>")) if i >= 0), default=len(page))
+    return page[:at] + sec + page[at:]
 
 
 def _sweep_figure(study: Study, res: StudyResults, fig_dir: Path) -> tuple[str, Path] | None:

@@ -10,8 +10,8 @@ Kinds, by the name they are stored under: :class:`TendonRange` (``tendon_range``
 :class:`WrenchMapArtifact` (``wrench_map_baseline``, ``wrench_map_best``),
 :class:`ExperimentTrajectory` (``experiment_trajectory``), :class:`TwinReplay` (``twin``),
 :class:`ShapedTrajectories` (``shaped_trajectories``), :class:`CalibrationComparison`
-(``calibration``), :class:`UncertaintyBox` (``uncertainty``) and :class:`ExperimentRecording`
-(``experiment_recording``). A writer that assembles the JSON
+(``calibration``), :class:`UncertaintyBox` (``uncertainty``), :class:`ExperimentRecording`
+(``experiment_recording``) and :class:`ClosedLoopComparison` (``closed_loop``). A writer that assembles the JSON
 itself checks it with :meth:`Artifact.checked` (a key no field names is a ``TypeError``). Parts
 another package writes (the twin's replay summary, say) are open records: the fields the report
 reads are named, the rest is kept in ``more`` and written back. The conversion is generic
@@ -41,6 +41,9 @@ __all__ = [
     "CalibrationComparison",
     "CalibrationRow",
     "ChainFrames",
+    "ClosedLoopCase",
+    "ClosedLoopComparison",
+    "ClosedLoopRun",
     "DesignBox",
     "ErrorMapGrid",
     "ErrorMapSummary",
@@ -782,4 +785,80 @@ class ExperimentRecording(Artifact):
     summary: dict[str, Any]
     stream: dict[str, Any] = dataclasses.field(default_factory=dict)
     repetitions: int = 4
+    timings: dict[str, float] | None = optional()
+
+
+# --------------------------------------------------------------------------- closed_loop
+
+
+@dataclasses.dataclass(frozen=True)
+class ClosedLoopRun:
+    """One run of a closed-loop case, closed or open loop (:mod:`cauto_opt.study.closed_loop_extra`):
+    the tilt error against the reference in force over the steady window (max, mean [deg]); after the
+    payload step (None without one) its largest error [deg], the mean error over the half second
+    before it [deg] and the time from the step after which
+    the error stays within the goal (None: not back within it); the tendon tensions' extremes [N];
+    the limits violated (as :meth:`cauto_opt.cosim.closed_loop.CaseResult.limit_violations` says
+    them); the residual sway in the second after the reference stops [mm]; the loop's cycles by
+    status and the link's outcome. Also, for the path: the error while the stick goes round the rim
+    (mean, max [deg]; the integrator holds while the reference moves fast), and after the reference
+    stops (up to the step) its largest error [deg] and the time after which it stays within the goal
+    (None: not within it before the step or the end)."""
+
+    steady_error_max_deg: float
+    steady_error_mean_deg: float
+    min_tension_N: float
+    max_tension_N: float
+    limit_violations: tuple[str, ...] = ()
+    rim_error_mean_deg: float | None = None
+    rim_error_max_deg: float | None = None
+    max_error_after_path_deg: float | None = None
+    settle_after_path_s: float | None = None
+    max_error_after_step_deg: float | None = None
+    error_before_step_deg: float | None = None
+    recovery_s: float | None = None
+    residual_sway_mm: float | None = None
+    reference_stop_s: float | None = None
+    cycles_by_status: dict[str, int] = dataclasses.field(default_factory=dict)
+    link: str = "completed"
+
+
+@dataclasses.dataclass(frozen=True)
+class ClosedLoopCase:
+    """One case: its plant (carried mass, bending stiffness and its factor, base roll), the payload
+    step (time [s], mass [kg]), the sensor's loss window [s], both runs, the case whose open run it
+    shares (the sensor's loss changes nothing open loop) and the loop's fallback over the loss."""
+
+    name: str
+    label: str
+    plant: dict[str, float]
+    closed_loop: ClosedLoopRun
+    open_loop: ClosedLoopRun
+    step_time_s: float | None = None
+    step_kg: float = 0.0
+    sensor_loss_s: tuple[float, float] | None = None
+    open_shared_with: str | None = None
+    fallback: dict[str, Any] | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class ClosedLoopComparison(Artifact):
+    """Closed against open loop on the experiment path (:func:`cauto_opt.study.closed_loop_extra.closed_loop_comparison`):
+    which board ran (``board``, ``backend``), the sensor seed, the control rate, the path, its timeline
+    [s], the goals (tilt [deg], step recovery [s], the design's tension limits [N]), the pretension and
+    what chose it, the controller's settings and linear-loop margins, the cases, the per-case series
+    file (relative to the results directory) and the cost of each step (``timings`` [s])."""
+
+    NAME: ClassVar[str] = "closed_loop"
+    board: str
+    backend: str
+    seed: int
+    rate_hz: float
+    path: str
+    timeline: dict[str, float]
+    goals: dict[str, float]
+    pretension: dict[str, Any]
+    controller: dict[str, Any]
+    cases: tuple[ClosedLoopCase, ...]
+    series: str
     timings: dict[str, float] | None = optional()

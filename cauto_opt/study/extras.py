@@ -16,6 +16,10 @@
     The paper's experiment from a recording of the scripted experiment on a co-simulated board (the
     twin of the baseline as plant; :mod:`cauto_opt.study.experiment_extra`), its files in the
     results directory's ``experiment/``.
+``closed_loop``
+    Closed against open loop on the experiment path on the co-simulated board, on the nominal and
+    disturbed plants (payload, base roll, softer backbone, all three, a payload step, a sensor loss;
+    :mod:`cauto_opt.study.closed_loop_extra`), its series in the results directory's ``closed_loop/``.
 """
 
 from __future__ import annotations
@@ -221,7 +225,9 @@ def compute_extras(study: Study, have: Mapping[str, Any], phases: Phases = NO_PH
     ``experiment_plans`` (the experiment path planned once for the trajectory and twin extras),
     ``experiment_trajectory``, ``twin`` (with its own phases, :func:`cauto_opt.study.twin_extra.twin_extras`)
     ``calibration`` and ``experiment_recording`` (its phases ``experiment_recording_stream`` and
-    ``experiment_recording_section``, :func:`cauto_opt.study.experiment_extra.experiment_recording`).
+    ``experiment_recording_section``, :func:`cauto_opt.study.experiment_extra.experiment_recording`)
+    and ``closed_loop`` (its phases ``closed_loop_space`` and one per case,
+    :func:`cauto_opt.study.closed_loop_extra.closed_loop_comparison`; skipped without ``directory``).
     """
     out: dict[str, Any] = {}
     if Extra.TENDON_RANGE in study.extras and Extra.TENDON_RANGE.value not in have:
@@ -257,6 +263,12 @@ def compute_extras(study: Study, have: Mapping[str, Any], phases: Phases = NO_PH
 
         with phases.phase("experiment_recording", "the paper's experiment from a co-simulated recording", show=False):
             out[Extra.EXPERIMENT_RECORDING.value] = experiment_recording(study.base, directory, phases=phases)
+    want_closed = Extra.CLOSED_LOOP in study.extras and Extra.CLOSED_LOOP.value not in have
+    if want_closed and directory is not None and trajectory_available() and twin_available():
+        from cauto_opt.study.closed_loop_extra import closed_loop_comparison
+
+        with phases.phase("closed_loop", "closed against open loop on the experiment path, with disturbances", show=False):
+            out[Extra.CLOSED_LOOP.value] = closed_loop_comparison(study.base, directory, phases=phases)
     return out
 
 

@@ -20,7 +20,7 @@ allowed ones)::
     [twin]                       the standard excitation of the twin_* metrics: theta_deg, phi_deg,
                                  speed_fraction, shaping, rate_hz, settle_s, payload_kg, model_error_poses_deg
     [report]                     extras = ["tendon_range", "experiment_trajectory", "twin", "shaped_trajectories", "calibration",
-                                 "experiment_recording"]
+                                 "experiment_recording", "closed_loop"]
     [uncertainty]                parameters = [{field, relative} or {field, lower, upper}, ...] (a box of uncertain
                                  scalar design keys around the base's values), robust = "nominal" | "worst_case",
                                  sensitivity = true | false (grid and Pareto methods)
@@ -142,6 +142,7 @@ class Extra(enum.Enum):
     SHAPED_TRAJECTORIES = "shaped_trajectories"
     CALIBRATION = "calibration"
     EXPERIMENT_RECORDING = "experiment_recording"
+    CLOSED_LOOP = "closed_loop"
 
 
 @dataclass(frozen=True)
