@@ -125,6 +125,7 @@ class LoopStatus(enum.Enum):
 
     OPEN = "open"  #: closed loop not requested: feed-forward only (the open-loop baseline)
     STARTING = "starting"  #: the still phase: gyro bias and initial tilt, open loop meanwhile
+    CALIBRATING = "calibrating"  #: the start-up poses of the accelerometer offset calibration, open loop
     CLOSED = "closed"  #: tracking, no limit active
     SATURATED = "saturated"  #: a limit clipped the command (border, correction bound, servo speed)
     SENSOR_LOST = "sensor_lost"  #: no good IMU sample for the timeout: open loop, correction held
@@ -395,6 +396,23 @@ class TiltController:
         self._prev_cmd: tuple[float, float] | None = None
         self._prev_ref: tuple[float, float] | None = None
         self._c = (0.0, 0.0)
+        self._calibrating = False
+
+    # ------------------------------------------------------------------ offset calibration
+    def begin_calibration(self) -> None:
+        """From the next cycle on the loop stays open (:attr:`LoopStatus.CALIBRATING`): the start-up
+        poses of :class:`cauto_opt.control.imu_calibration.OffsetCalibration` are commanded as they are."""
+        self._calibrating = True
+
+    def end_calibration(self, offset_m_s2: Sequence[float] | None = None, acc_now_m_s2: Sequence[float] | None = None) -> None:
+        """Close the loop again; with ``offset_m_s2`` it becomes the settings' accelerometer offset, and
+        the tilt estimate restarts from ``acc_now_m_s2`` (the held pose's mean reading) less it."""
+        self._calibrating = False
+        if offset_m_s2 is not None:
+            off = tuple(float(v) for v in offset_m_s2)
+            self.settings = replace(self.settings, acc_offset_m_s2=off)  # type: ignore[arg-type]
+            if acc_now_m_s2 is not None:
+                self.estimator.reset([float(a) - o for a, o in zip(acc_now_m_s2, off, strict=True)])
 
     # ------------------------------------------------------------------ samples
     def on_sample(self, acc: Sequence[float], gyro: Sequence[float], board_time_us: int | None = None) -> None:
@@ -448,6 +466,8 @@ class TiltController:
             st.error = (rx - mx, ry - my) if not self._lost else (math.nan, math.nan)
             if self._lost and self.closed:
                 status = LoopStatus.SENSOR_LOST
+            elif self._calibrating and self.closed:
+                status = LoopStatus.CALIBRATING
         cx, cy = self._c
         px = py = 0.0
         limit = ""

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from cauto_opt.control.imu_calibration import OffsetCalibration, OffsetCalibrationSettings
 from cauto_opt.control.tilt import ControllerSettings, TiltController
 from cauto_opt.cosim.plant import TwinPlant
 from cauto_opt.cosim.session import start_cosimulation
@@ -200,12 +201,20 @@ class CaseResult:
 def run_case(host_design: Design, plant: DisturbedPlant, targets: Sequence[tuple[float, float, float]], duration_s: float,
              closed: bool, settings: ControllerSettings, space: Any = None, shaper: Any = None, backend: str = "python",
              seed: int = 0, noise_scale: float = 1.0, bias_scale: float = 0.0, latency_cycles: int = 0,
-             sensor_fault: tuple[float, float, str] | None = None, speed_fraction: float = 1.0) -> CaseResult:  # fmt: skip
+             sensor_fault: tuple[float, float, str] | None = None, speed_fraction: float = 1.0,
+             calibration: OffsetCalibrationSettings | None = None) -> CaseResult:  # fmt: skip
     """Stream ``targets`` (rows ``(time_s, u_x, u_y)``: from that time on the planner's target) for
     ``duration_s`` through the co-simulation with the controller ``closed`` or open (module docstring).
 
     ``sensor_fault``: ``(t0, t1, kind)``, the samples the controller sees between t0 and t1 are dropped
     (``"stop"``) or replaced by garbage (``"bad"``: NaN, as a board that cannot read its IMU sends).
+
+    ``calibration``: the accelerometer offset calibration's start-up routine
+    (:class:`cauto_opt.control.imu_calibration.OffsetCalibration`) runs after the controller's still
+    phase, open and closed loop alike (the same commands), and the estimate becomes the controller's
+    offset; the schedule (and ``duration_s``, ``sensor_fault``) resume after it: their times are the
+    schedule's, the result's times the co-simulation's, later by ``extra["schedule_offset_s"]``
+    (the routine's length; 0 without it). ``extra["calibration"]`` is the routine's summary.
     """
     from cauto_opt.analysis.trajectory import StreamingPlanner, planning_space
     from cauto_opt.drive.serial_link import CommandLimits, LinkSettings, ServoLink, stream_commands
@@ -226,33 +235,49 @@ def run_case(host_design: Design, plant: DisturbedPlant, targets: Sequence[tuple
         pending.append((sample, len(series["t"])))
         samples.append((sample.board_time_us / 1e6, *sample.acc_m_s2, *sample.gyro_rad_s))
 
+    routine = OffsetCalibration(calibration, rate) if calibration is not None else None
+    still_cycles = int(round(settings.still_s * rate)) if routine is not None else k_cycles
+
+    def cycle(k: int, t: float, target: Sequence[float]):
+        """One cycle: the samples the controller sees by now, then its command toward ``target``."""
+        n = len(series["t"])
+        while pending and pending[0][1] <= n - latency_cycles:
+            s, _ = pending.popleft()
+            if sensor_fault is not None and sensor_fault[0] <= t < sensor_fault[1]:
+                if sensor_fault[2] == "stop":
+                    continue
+                ctl.on_sample((math.nan,) * 3, (math.nan,) * 3, s.board_time_us)
+                continue
+            ctl.on_sample(s.acc_m_s2, s.gyro_rad_s, s.board_time_us)
+            if routine is not None and not routine.done:
+                routine.on_sample(s.acc_m_s2, s.gyro_rad_s, s.board_time_us)
+        planner.step(*target)
+        pulses = ctl.pulse_widths(planner.position)
+        st = ctl.state
+        series["t"].append(plant.time_s)  # the board time the command acts from (lockstep)
+        series["ref"].append(st.u_ref)
+        series["cmd"].append(st.u_cmd)
+        series["meas"].append(st.u_meas)
+        series["int"].append(st.integrator)
+        series["status"].append(st.status.value)
+        series["sat"].append(st.saturated)
+        return pulses
+
     def commands():
         target = (0.0, 0.0)
         j = 0
         for k in range(k_cycles):
             t = k * period
+            if k == still_cycles and routine is not None:  # the start-up routine, the schedule's clock held
+                ctl.begin_calibration()
+                for cal_target in routine.targets(planner.position):
+                    yield cycle(k, math.nan, cal_target)
+                est = routine.finish()
+                ctl.end_calibration(est.offset_m_s2 if est is not None else None, routine.last_acc_m_s2)
             while j < len(schedule) and schedule[j][0] <= t + 1e-9:
                 target = schedule[j][1:]
                 j += 1
-            while pending and pending[0][1] <= k - latency_cycles:
-                s, _ = pending.popleft()
-                if sensor_fault is not None and sensor_fault[0] <= t < sensor_fault[1]:
-                    if sensor_fault[2] == "stop":
-                        continue
-                    ctl.on_sample((math.nan,) * 3, (math.nan,) * 3, s.board_time_us)
-                    continue
-                ctl.on_sample(s.acc_m_s2, s.gyro_rad_s, s.board_time_us)
-            planner.step(*target)
-            pulses = ctl.pulse_widths(planner.position)
-            st = ctl.state
-            series["t"].append(plant.time_s)  # the board time the command acts from (lockstep)
-            series["ref"].append(st.u_ref)
-            series["cmd"].append(st.u_cmd)
-            series["meas"].append(st.u_meas)
-            series["int"].append(st.integrator)
-            series["status"].append(st.status.value)
-            series["sat"].append(st.saturated)
-            yield pulses
+            yield cycle(k, t, target)
 
     with contextlib.ExitStack() as stack:
         cosim = start_cosimulation(host_design, plant.design, rate, stack, seed=seed, sensors="imu+ina", backend=backend,
@@ -269,5 +294,7 @@ def run_case(host_design: Design, plant: DisturbedPlant, targets: Sequence[tuple
                       u_meas=np.array(series["meas"]), integrator=np.array(series["int"]), status=series["status"],
                       saturated=np.array(series["sat"], bool), truth=np.array(plant.truth), link=report.status.value,
                       message=report.message, backend=backend_used, controller=ctl.summary(), n=host_design.n_tendons,
-                      design=host_design, extra={"samples": np.array(samples)})  # fmt: skip
+                      design=host_design, extra={"samples": np.array(samples),
+                                                 "schedule_offset_s": calibration.duration_s() if calibration is not None else 0.0,
+                                                 "calibration": routine.summary() if routine is not None else None})  # fmt: skip
 
