@@ -209,3 +209,45 @@ def test_only_the_bound_model_reaches_the_model():
     assert not unexpected, f"use cauto_opt.model.bound.bind_model(design) (.model, .params, .functions) instead: {unexpected}"
     stale = {f: sorted(c - found.get(f, set())) for f, c in MODEL_DOOR_ALLOWED.items() if c - found.get(f, set())}
     assert not stale, f"no longer called there: remove from MODEL_DOOR_ALLOWED: {stale}"
+
+
+#: Modules that read a bending vector's angle and direction: they use the model's conversion
+#: (cauto_opt.model.bound.bending_angle_and_direction, built on cauto_opt.model.configuration)
+#: instead of computing atan2/hypot of the coordinates themselves.
+BENDING_VECTOR_READERS = (
+    "analysis/trajectory/planning.py",
+    "analysis/trajectory/reach.py",
+    "analysis/trajectory/results.py",
+)
+
+
+def angle_calls(source: str) -> list[int]:
+    """Lines of the calls of atan2/arctan2 in ``source`` (code only: a docstring's mention is none)."""
+    return sorted(n.lineno for n in ast.walk(ast.parse(source)) if isinstance(n, ast.Call)
+                  and getattr(n.func, "attr", getattr(n.func, "id", None)) in ("atan2", "arctan2"))  # fmt: skip
+
+
+def test_angle_scan_finds_calls():
+    """The scan itself: a call found (as an attribute and as a name), a docstring's mention not."""
+    assert angle_calls('"""phi = atan2(y, x)"""\nimport math\nphi = math.atan2(1, 2)\nq = arctan2(1, 2)\n') == [3, 4]
+
+
+@pytest.mark.parametrize("rel", BENDING_VECTOR_READERS)
+def test_bending_angle_and_direction_come_from_the_model(rel):
+    assert not angle_calls((PKG / rel).read_text()), f"{rel}: use cauto_opt.model.bound.bending_angle_and_direction"
+
+
+def test_trajectory_angles_match_the_model_conversion():
+    """SampledTrajectory.theta_rad/phi_rad at positions with known polar form (3, 4) -> (5, atan(4/3)),
+    (0, -2) -> (2, 3 pi / 2), (0, 0) -> (0, 0): the closed form."""
+    import math
+
+    import numpy as np
+
+    from cauto_opt.analysis.trajectory.results import SampledTrajectory
+
+    pos = np.array([[3.0, 4.0], [0.0, -2.0], [0.0, 0.0]])
+    z = np.zeros_like(pos)
+    traj = SampledTrajectory(space=None, time_s=np.arange(3.0), position=pos, velocity=z, acceleration=z, rate_hz=1.0)
+    np.testing.assert_allclose(traj.theta_rad, [5.0, 2.0, 0.0])
+    np.testing.assert_allclose(traj.phi_rad, [math.atan2(4.0, 3.0), 1.5 * math.pi, 0.0])

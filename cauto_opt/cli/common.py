@@ -96,19 +96,20 @@ def tip_tilt_deg(rotation: Any) -> dict[str, float]:
 
 def joint_profile_table(profile: Any) -> list[dict[str, float]]:
     """Per-joint deflection (``(N, 4)``: bending vector x, y [rad], slide [m], twist [rad]) in deg/mm."""
-    out = []
-    for k, (vx, vy, s, tau) in enumerate(np.asarray(profile, dtype=float), start=1):
-        bend = math.hypot(vx, vy)
-        out.append(
-            {
-                "joint": k,
-                "bending_deg": math.degrees(bend),
-                "direction_deg": math.degrees(math.atan2(vy, vx)) % 360.0 if bend > 0.0 else 0.0,
-                "slide_mm": 1e3 * s,
-                "twist_deg": math.degrees(tau),
-            }
-        )
-    return out
+    from cauto_opt.model.bound import bending_angle_and_direction  # the model's conversion
+
+    p = np.asarray(profile, dtype=float).reshape(-1, 4)
+    bend, direction = bending_angle_and_direction(p[:, :2])
+    return [
+        {
+            "joint": k,
+            "bending_deg": math.degrees(float(bend[k - 1])),
+            "direction_deg": math.degrees(float(direction[k - 1])),
+            "slide_mm": 1e3 * float(s),
+            "twist_deg": math.degrees(float(tau)),
+        }
+        for k, (_vx, _vy, s, tau) in enumerate(p, start=1)
+    ]
 
 
 def profile_rows(model_spec: str, profile: Any) -> list[tuple[str, Any]]:

@@ -45,6 +45,7 @@ from cauto_opt.analysis.trajectory.results import SampledTrajectory, TrajectoryR
 from cauto_opt.analysis.trajectory.space import DEFAULT_TOL_RAD, PLANNING_DOFS, PlanningSpace
 from cauto_opt.analysis.trajectory.timescale import node_velocities, sample_path, time_scale, with_dwells
 from cauto_opt.errors import InputError
+from cauto_opt.model.bound import bending_angle_and_direction
 from cauto_opt.model.kinematics import bending_coordinates_from_configuration
 from cauto_opt.progress import NO_PHASES, Phases
 
@@ -209,8 +210,7 @@ class WaypointPath:
         bad = np.nonzero(viol > _TOL_RAD)[0]
         if bad.size:
             i = int(bad[0])
-            th = math.degrees(float(np.hypot(*self.points[i])))
-            ph = math.degrees(math.atan2(self.points[i, 1], self.points[i, 0])) % 360.0
+            th, ph = (math.degrees(float(x)) for x in bending_angle_and_direction(self.points[i]))
             lim = math.degrees(float(space.radial_limit(math.radians(ph))))
             raise InputError(
                 f"waypoint[{i}]",
@@ -436,8 +436,7 @@ def _missed_error(geom: Any, pts: np.ndarray, reach: Any, missed: list[int], sha
     k = missed[0]
     row = int(np.flatnonzero(geom.node_index == k)[0])
     (th, ph), (rth, rph) = (
-        (math.degrees(float(np.hypot(*u))), math.degrees(math.atan2(float(u[1]), float(u[0]))) % 360.0)
-        for u in (pts[row], reach[1][k])
+        tuple(math.degrees(float(x)) for x in bending_angle_and_direction(u)) for u in (pts[row], reach[1][k])
     )
     msg = (f"waypoint[{row}] (theta={th:.4g} deg, phi={ph:.4g} deg): the {shaper.kind.upper()}-shaped command comes "
            f"closest at theta={rth:.4g} deg, phi={rph:.4g} deg, {math.degrees(float(reach[2][k])):.3g} deg away "

@@ -36,6 +36,7 @@ import numpy as np
 from cauto_opt.analysis.trajectory.geometry import BezierPath, NodeMotion
 from cauto_opt.analysis.trajectory.results import SampledTrajectory
 from cauto_opt.analysis.trajectory.timescale import TimedRun, evaluate_path, node_times
+from cauto_opt.model.bound import bending_angle_and_direction
 
 __all__ = ["WAYPOINT_TOL_DEG", "WaypointReach", "node_reach", "reference_position", "waypoint_reach"]
 
@@ -84,7 +85,9 @@ class WaypointReach:
 
 
 def _theta_phi_deg(u: np.ndarray) -> tuple[float, float]:
-    return math.degrees(float(np.hypot(u[0], u[1]))), math.degrees(math.atan2(float(u[1]), float(u[0]))) % 360.0
+    """Bending angle and direction [deg] of the bending vector ``u`` (the model's conversion)."""
+    theta, phi = bending_angle_and_direction(u)
+    return math.degrees(float(theta)), math.degrees(float(phi))
 
 
 def reference_position(path: BezierPath, runs: list[TimedRun], shaper: Any, t: Any) -> np.ndarray:

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from cauto_opt.analysis.trajectory.space import PlanningSpace
+from cauto_opt.model.bound import bending_angle_and_direction
 from cauto_opt.model.servo import tendon_lengths_from_servo_angles
 
 __all__ = ["SampledTrajectory", "TensionCheck", "TrajectoryChecks", "TrajectoryResult", "TrajectoryStatus"]
@@ -68,12 +69,12 @@ class SampledTrajectory:
     @property
     def theta_rad(self) -> np.ndarray:
         """Bending angle [rad], shape (N,)."""
-        return np.hypot(self.position[:, 0], self.position[:, 1])
+        return bending_angle_and_direction(self.position)[0]
 
     @property
     def phi_rad(self) -> np.ndarray:
         """Bending direction in [0, 2 pi) [rad], shape (N,) (0 at the straight pose)."""
-        return np.mod(np.arctan2(self.position[:, 1], self.position[:, 0]), 2.0 * np.pi)
+        return bending_angle_and_direction(self.position)[1]
 
     @property
     def servo_angles_rad(self) -> np.ndarray:
