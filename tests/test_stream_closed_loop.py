@@ -32,9 +32,11 @@ def _rows(path):
 def test_closed_loop_stream_records_the_loop_state(stick, tmp_path, capsys):
     rec = tmp_path / "rec.csv"
     rc = main(["stream", "--port", "sim", "--sim", "python", "--joystick", stick, "--closed-loop", "--no-realtime",
-               "--still-s", "0.5", "--speed-fraction", "0.5", "--record", str(rec), "--report-json"])  # fmt: skip
+               "--still-s", "0.5", "--speed-fraction", "0.5", "--record", str(rec), "--report-json", "--no-acc-calibration"])  # fmt: skip
     out = json.loads(capsys.readouterr().out)
     assert rc == 0, out
+    assert out["loop"]["acc_calibration"] is None and out["loop"]["cycles_by_status"]["calibrating"] == 0
+    assert not any(line.startswith("# acc_offset_calibration") for line in rec.read_text().splitlines())
     # the pretension of the worst stick motion at this speed (the tension forecast holds its floor)
     pre = out["pretension"]
     assert pre["pretension_choice"].startswith("worst stick motion at speed fraction 0.5")
@@ -113,3 +115,52 @@ def test_status_line_shows_the_loop_state(capsys):
         list(_Cycles([[1500] * 4] * 3, still=0, recorder=None, link=link, status=True, rate_hz=100.0, loop=ctl))
         line = capsys.readouterr().err.split("\r")[-1]
         assert shown in line and "err  0.57 deg" in line, line
+
+
+def test_closed_loop_stream_calibrates_the_accelerometer_offset_first(stick, tmp_path, capsys):
+    """By default --closed-loop starts with the offset calibration's poses (open loop, status
+    'calibrating'), on a base-level twin with the seed's sensor offset (--sensor-seed 3): the summary
+    and the record header state the estimate with its standard deviations, the controller holds the
+    estimated offset, and it matches the offset the seeded sensor model drew (cauto_opt.drive.sensors,
+    same seed) within two of its stated standard deviations per axis."""
+    import numpy as np
+
+    from cauto_opt.control.imu_calibration import OffsetCalibrationSettings
+    from cauto_opt.drive.sensors import SensorSuite
+
+    rec = tmp_path / "rec.csv"
+    rc = main(["stream", "--port", "sim", "--sim", "python", "--joystick", stick, "--closed-loop", "--no-realtime",
+               "--still-s", "1", "--speed-fraction", "0.5", "--record", str(rec), "--report-json", "--sensor-seed", "3"])  # fmt: skip
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0, out
+    cal = out["loop"]["acc_calibration"]
+    assert cal["done"] and cal["error"] is None, cal
+    est, sd = np.array(cal["estimate"]["offset_m_s2"]), np.array(cal["estimate"]["sd_m_s2"])
+    b = SensorSuite(seed=3, imu=True, ina=True, noise_scale=1.0, bias_scale=1.0).mpu.acc_bias_m_s2
+    print("offset drawn", b, "estimated", est, "sd", sd)
+    assert np.all(np.abs(est - b) <= 2.0 * sd)
+    assert out["loop"]["settings"]["acc_offset_m_s2"] == pytest.approx(est.tolist())
+    counts = out["loop"]["cycles_by_status"]
+    assert counts["calibrating"] == round(OffsetCalibrationSettings().duration_s() * 100)
+    header = [line for line in rec.read_text().splitlines() if line.startswith("#")]
+    line = [h for h in header if h.startswith("# acc_offset_calibration: acc offset x ")]
+    assert len(line) == 1 and "+-" in line[0] and "m/s^2" in line[0], header
+    assert header[-1] == line[0]  # the last header line, before the columns
+    rows = _rows(rec)
+    assert {r["loop_status"] for r in rows} >= {"starting", "calibrating", "closed"}
+
+
+def test_no_acc_calibration_needs_closed_loop(stick, capsys):
+    assert main(["stream", "--port", "sim", "--joystick", stick, "--no-acc-calibration"]) == 2
+    err = capsys.readouterr().err
+    assert "--no-acc-calibration" in err and "--closed-loop" in err and "Traceback" not in err
+
+
+def test_status_line_shows_the_calibration_result():
+    from cauto_opt.control.tilt import LoopState, LoopStatus, TiltController
+
+    for status in (LoopStatus.CALIBRATING, LoopStatus.CLOSED):
+        note = "acc offset x +0.0678+-0.0201 y +0.0094+-0.0200 z +0.0924+-0.1368 m/s^2 (6 poses, weakest turn 14.6 deg)"
+        ctl = SimpleNamespace(state=LoopState(status=status, error=(0.0, 0.0)), note=note if status is LoopStatus.CLOSED else "")
+        text = TiltController.status_text(ctl)
+        assert f"loop {status.value}" in text and ((note in text) == (status is LoopStatus.CLOSED)), text

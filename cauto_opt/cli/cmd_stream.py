@@ -147,7 +147,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--closed-loop", action="store_true",
                    help="close the tilt loop on the board's IMU on the host at the stream rate (cauto_opt.control; "
                         "docs/control.md): the planner's reference plus an integral correction; the first --still-s "
-                        "held open (gyro bias, initial tilt); refused on a board that announces no IMU")
+                        "held open (gyro bias, initial tilt), then the accelerometer offset calibration's poses "
+                        "(cauto_opt.control.imu_calibration; unless --no-acc-calibration); refused on a board that "
+                        "announces no IMU")
+    p.add_argument("--no-acc-calibration", action="store_true",
+                   help="with --closed-loop: skip the start-up calibration of the accelerometer's zero-g offset (the "
+                        "torso bent 10 deg four ways and back, open loop, about 12 s); an uncalibrated offset is held as tilt")
     add_statics_arguments(p)
     add_shaping_arguments(p)
     p.add_argument("--json", "--report-json", dest="report_json", action="store_true", help="print the summary as JSON")
@@ -270,6 +275,8 @@ def _check_options(args: argparse.Namespace) -> None:
         if not imu:
             raise InputError("--closed-loop", f"board sensors: {'none' if args.plant == 'none' else args.sim_sensors}",
                              "a board whose handshake announces an IMU (imu)")  # fmt: skip
+    if args.no_acc_calibration and not args.closed_loop:
+        raise InputError("--no-acc-calibration", True, "an option of --closed-loop (the calibration is the loop's start-up)")
     if args.closed_loop and not (args.still_s > 0):
         raise InputError("--still-s", args.still_s, "a still phase > 0 s with --closed-loop (the gyro bias and the initial tilt)")
     if not sim:
@@ -515,7 +522,12 @@ def _plan_and_stream(args, design, settings, port, sticks, live, stick_filter, d
         from cauto_opt.control.tilt import TiltController
 
         ctl = TiltController(space, controller_settings(design, settings.rate_hz, args.still_s), closed=True)
-        commands = loop = ClosedLoopCommands(source, ctl)
+        routine = None
+        if not args.no_acc_calibration:
+            from cauto_opt.control.imu_calibration import OffsetCalibration, OffsetCalibrationSettings
+
+            routine = OffsetCalibration(OffsetCalibrationSettings(), settings.rate_hz)
+        commands = loop = ClosedLoopCommands(source, ctl, calibration=routine)
     elif plan is not None:
         commands = plan[0].tolist()
         first = commands[0]
@@ -572,7 +584,7 @@ def _plan_and_stream(args, design, settings, port, sticks, live, stick_filter, d
     if cosim is not None:
         summary["cosim"] = cosim.speed(wall)
     if loop is not None:
-        summary["loop"] = loop.controller.summary()
+        summary["loop"] = loop.summary()
     if pretension is not None:
         summary["pretension"] = pretension
     if checks is not None:

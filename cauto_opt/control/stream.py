@@ -6,11 +6,16 @@ and every IMU sample the link hands on (:class:`~cauto_opt.drive.serial_link.Ser
 ``on_sample``) goes to :meth:`TiltController.on_sample` as it arrives.
 
 * :class:`ClosedLoopCommands`: the commands; the first reference held ``still_s`` (the controller's
-  gyro bias and initial tilt, loop open meanwhile), then the planner's cycles; before the first
-  command it refuses a board whose handshake announced no IMU (:class:`NoImu`).
+  gyro bias and initial tilt, loop open meanwhile), then, unless opted out, the accelerometer offset
+  calibration's start-up poses (:class:`cauto_opt.control.imu_calibration.OffsetCalibration`, open
+  loop; the estimate becomes the controller's offset; a failed one leaves it uncalibrated and says
+  why), then the planner's cycles; before the first command it refuses a board whose handshake
+  announced no IMU (:class:`NoImu`).
 * :class:`LoopRecording`: a recorder (:class:`cauto_opt.drive.record.Recorder`) with the loop's
   columns appended to every row (:data:`LOOP_COLUMNS`): the state of the cycle in force when the
-  sample arrived, matched to its row by the sample's board time and counter.
+  sample arrived, matched to its row by the sample's board time and counter. With the calibration
+  its header gets a line ``# acc_offset_calibration: ...`` (what was estimated, with its standard
+  deviations, or why not): the file is held back until the routine is over.
 * :func:`controller_settings`: the tuning rule (:func:`cauto_opt.control.tilt.tuning_rule`) at the
   design's first bending mode and the stream rate.
 """
@@ -60,16 +65,29 @@ class ClosedLoopCommands:
         Checked before the first command: its handshake must have announced an IMU.
     """
 
-    def __init__(self, source: Any, controller: TiltController, link: Any = None) -> None:
+    def __init__(self, source: Any, controller: TiltController, link: Any = None, calibration: Any = None) -> None:
         self.source, self.controller, self.link = source, controller, link
         self.still_cycles = int(round(controller.settings.still_s * controller.settings.rate_hz))
+        #: the start-up routine (:class:`~cauto_opt.control.imu_calibration.OffsetCalibration`) or None
+        self.calibration = calibration
+        self._recordings: list[LoopRecording] = []
 
     def on_sample(self, sample: Any) -> None:
         self.controller.on_sample(sample.acc_m_s2, sample.gyro_rad_s, sample.board_time_us)
+        if self.calibration is not None and not self.calibration.done:
+            self.calibration.on_sample(sample.acc_m_s2, sample.gyro_rad_s, sample.board_time_us)
 
     def recording(self, path: str | Path, *args: Any, **kwargs: Any) -> LoopRecording:
         """``Recorder(path, *args, **kwargs)`` with the loop's columns (:class:`LoopRecording`)."""
-        return LoopRecording(self.controller, path, *args, **kwargs)
+        rec = LoopRecording(self.controller, path, *args, calibration=self.calibration, **kwargs)
+        self._recordings.append(rec)
+        return rec
+
+    def summary(self) -> dict[str, Any]:
+        """The controller's summary with the calibration's (``acc_calibration``: None when opted out)."""
+        out = self.controller.summary()
+        out["acc_calibration"] = self.calibration.summary() if self.calibration is not None else None
+        return out
 
     def on_link_sample(self, recorder: Any = None) -> Any:
         """The link's ``on_sample`` callback: the sample to the controller, then to ``recorder``."""
@@ -93,6 +111,17 @@ class ClosedLoopCommands:
         ctl, p = self.controller, self.source.planner
         for _ in range(self.still_cycles):
             yield ctl.pulse_widths(p.position)
+        cal = self.calibration
+        if cal is not None:
+            ctl.begin_calibration()
+            for target in cal.targets(p.position):
+                p.step(*target)
+                yield ctl.pulse_widths(p.position)
+            est = cal.finish()
+            ctl.end_calibration(est.offset_m_s2 if est is not None else None, cal.last_acc_m_s2)
+            ctl.note = cal.describe()
+            for rec in self._recordings:
+                rec.release(cal.describe())
         for _ in self.source:
             yield ctl.pulse_widths(p.position)
 
@@ -121,8 +150,9 @@ class _LazyFile:
 class _LoopColumns:
     """The file a recorder writes: its column line and rows extended by the loop's columns."""
 
-    def __init__(self, out: Any, snapshots: dict[tuple[int, int], str]) -> None:
+    def __init__(self, out: Any, snapshots: dict[tuple[int, int], str], hold: bool = False) -> None:
         self.out, self.snapshots = out, snapshots
+        self._held: list[str] | None = [] if hold else None
         self._buf = ""
         self._cols: list[str] | None = None
         self._keys: tuple[int, int] | None = None
@@ -142,12 +172,25 @@ class _LoopColumns:
                 f = line.split(",")
                 key = (int(f[self._keys[0]]), int(f[self._keys[1]])) if self._keys else None
                 out.append(line + "," + self.snapshots.pop(key, _EMPTY))
-        if out:
+        if out and self._held is not None:
+            self._held.extend(out)
+        elif out:
             self.out.write("\n".join(out) + "\n")
         return len(text)
 
-    def flush(self) -> None:
+    def release(self, header_line: str) -> None:
+        """Write what was held back, ``# header_line`` last among the header's comment lines."""
+        if self._held is None:
+            return
+        held, self._held = self._held, None
+        at = next((i for i, line in enumerate(held) if line and not line.startswith("#")), len(held))
+        held.insert(at, "# " + header_line)
+        self.out.write("\n".join(held) + "\n")
         self.out.flush()
+
+    def flush(self) -> None:
+        if self._held is None:
+            self.out.flush()
 
 
 _EMPTY = ",".join([""] + ["nan"] * (len(LOOP_COLUMNS) - 1))
@@ -161,14 +204,24 @@ class LoopRecording:
     """A :class:`~cauto_opt.drive.record.Recorder` (``Recorder(path, *args, **kwargs)``) whose rows
     get :data:`LOOP_COLUMNS` appended (module docstring). Everything else is the recorder's."""
 
-    def __init__(self, controller: TiltController, path: str | Path, *args: Any, **kwargs: Any) -> None:
+    def __init__(self, controller: TiltController, path: str | Path, *args: Any, calibration: Any = None, **kwargs: Any) -> None:
         from cauto_opt.drive.record import Recorder
 
         self.controller = controller
         self.path = Path(path)
+        self.calibration = calibration
         self._file = _LazyFile(self.path)
         self._snapshots: dict[tuple[int, int], str] = {}
-        self.recorder = Recorder(_LoopColumns(self._file, self._snapshots), *args, **kwargs)
+        self._columns = _LoopColumns(self._file, self._snapshots, hold=calibration is not None)
+        self.recorder = Recorder(self._columns, *args, **kwargs)
+
+    def release(self, calibration_text: str) -> None:
+        """The calibration is over: the header's ``# acc_offset_calibration:`` line, then everything held."""
+        try:
+            self._columns.release(f"acc_offset_calibration: {calibration_text}")
+        except OSError as e:
+            if self.recorder.failure is None:
+                self.recorder.failure = f"writing {self.path} failed: {e.strerror or e}"
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.recorder, name)
@@ -185,6 +238,8 @@ class LoopRecording:
 
     def finish(self) -> None:
         self.recorder.finish()
+        if self.calibration is not None:
+            self.release(self.calibration.describe())  # a stream stopped during the routine: says so
         try:
             self._file.close()
         except OSError as e:

@@ -397,6 +397,8 @@ class TiltController:
         self._prev_ref: tuple[float, float] | None = None
         self._c = (0.0, 0.0)
         self._calibrating = False
+        #: a note the status line shows (the offset calibration's result)
+        self.note = ""
 
     # ------------------------------------------------------------------ offset calibration
     def begin_calibration(self) -> None:
@@ -558,7 +560,8 @@ class TiltController:
         err = st.error_deg
         ci = math.degrees(math.hypot(*st.integrator))
         text = f"loop {st.status.value}  err {err:5.2f} deg  int {ci:5.2f} deg"
-        return text + (f"  SATURATED ({st.limit})" if st.saturated else "")
+        text += f"  SATURATED ({st.limit})" if st.saturated else ""
+        return text + (f"  {self.note}" if getattr(self, "note", "") else "")
 
 
 def _us_per_rad(design: Any) -> float:
