@@ -46,7 +46,7 @@ from cauto_opt.calibration.problem import CalibrationProblem, NoiseModel
 from cauto_opt.model.bound import BoundModel, bind_model
 from cauto_opt.model.design import Design
 
-__all__ = ["Assessment", "PlanJacobian", "advise", "assess", "plan_jacobian"]
+__all__ = ["UNDETERMINED_HINTS", "Assessment", "PlanJacobian", "advise", "assess", "plan_jacobian"]
 
 #: Quiet windows tried: the plan's window times these factors.
 WINDOW_FACTORS = (1, 2, 4, 8, 16, 32, 64)
@@ -57,6 +57,21 @@ _KT = "torsional_stiffness_Nm_per_rad"
 _NEGLIGIBLE = 1e-6
 #: Coordinate index of the total torsion in every backbone model (the bending coordinates' layout).
 _TORSION_COORD = 3
+
+
+#: Why a parameter is often undetermined, in words: the report's reason (calibrate) and the plan's
+#: advice (why_not) add it to the identifiability test's own.
+UNDETERMINED_HINTS = {
+    "axial_stiffness_N_per_m": "backbone compression shortens every tendon path alike and does not tilt the IMU; "
+    "without load cells only its tiny effect on the pretension is seen",
+    "torsional_stiffness_Nm_per_rad": "tendons on a symmetric pattern apply almost no torsion, so the logged yaw barely depends on it",
+    "carried_mass_kg": "on an upright base the carried mass enters the statics almost only through the gravity softening "
+    "m g (h + ...) of the bending stiffness, which k_b sets as well",
+    "carried_com_m[3]": "on an upright base its height enters almost only through the gravity softening m g (h + ...), "
+    "which k_b and the carried mass set as well",
+    "tendon_stiffness_N_per_m": "without load cells its effect on the pose against the command is the same as a small change "
+    "of the spool radius",
+}
 
 
 @dataclass(frozen=True)
@@ -160,8 +175,6 @@ def assess(pj: PlanJacobian, samples_per_hold: int, with_tensions: bool) -> Asse
 
 def why_not(name: str, a: Assessment) -> str:
     """The identifiability test's reason a plan does not determine ``name``, in words."""
-    from cauto_opt.calibration.calibrate import _HINTS
-
     info = next((x for x in a.identifiability.dropped if x["name"] == name), {})
     k = list(a.standard_errors).index(name)
     partners = ", ".join(info.get("confounded_with", []))
@@ -190,8 +203,8 @@ def why_not(name: str, a: Assessment) -> str:
         txt = f"its standard error from the plan would be {info.get('relative_error', math.nan):.3g} of its prior spread (determined at <= {DETERMINED_FRACTION:g})"
         if partners:
             txt += f"; confounded with {partners}"
-    if name in _HINTS:
-        txt += f" ({_HINTS[name]})"
+    if name in UNDETERMINED_HINTS:
+        txt += f" ({UNDETERMINED_HINTS[name]})"
     return txt
 
 

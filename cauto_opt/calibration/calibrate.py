@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from cauto_opt.calibration.advice import UNDETERMINED_HINTS
 from cauto_opt.calibration.holds import Hold, HoldSettings, find_holds, rotation_zyx
 from cauto_opt.calibration.log import CalibrationLog, read_log
 from cauto_opt.calibration.method import (
@@ -47,17 +48,6 @@ __all__ = ["CalibrationError", "CalibrationResult", "calibrate", "calibrate_logs
 EXPLORATORY_PRIOR_WEIGHT = 1.0
 
 #: Why a parameter tends to be undetermined, shown next to the numerical verdict.
-_HINTS = {
-    "axial_stiffness_N_per_m": "backbone compression shortens every tendon path alike and does not tilt the IMU; "
-    "without load cells only its tiny effect on the pretension is seen",
-    "torsional_stiffness_Nm_per_rad": "tendons on a symmetric pattern apply almost no torsion, so the logged yaw barely depends on it",
-    "carried_mass_kg": "on an upright base the carried mass enters the statics almost only through the gravity softening "
-    "m g (h + ...) of the bending stiffness, which k_b sets as well",
-    "carried_com_m[3]": "on an upright base its height enters almost only through the gravity softening m g (h + ...), "
-    "which k_b and the carried mass set as well",
-    "tendon_stiffness_N_per_m": "without load cells its effect on the pose against the command is the same as a small change "
-    "of the spool radius",
-}
 
 
 class CalibrationError(CautoOptError):
@@ -290,8 +280,8 @@ def calibrate(
                     why = f"the log does not determine it: its standard error from the data would be {rel:.3g} of its prior spread"
                 if info.get("confounded_with"):
                     why += f"; confounded with {', '.join(info['confounded_with'])}"
-                if p.name in _HINTS:
-                    why += f" ({_HINTS[p.name]})"
+                if p.name in UNDETERMINED_HINTS:
+                    why += f" ({UNDETERMINED_HINTS[p.name]})"
                 entry["why_not"] = why + "; prior value kept"
         params.append(entry)
     free_names = [names[k] for k in np.flatnonzero(free)]
