@@ -119,11 +119,13 @@ static void factor_small(const double *k, double *lu, int *perm) {
 static void solve_factored(const double *lu, const int *perm, const double *r, double *out) {
   double t;
   int i, j, c;
+  /* the row interchanges first (factor_small stores L with its rows interchanged too, as LAPACK's
+     dgetrf; applying them one column at a time between the eliminations mixes the orders) */
   for (i = 0; i < NP; ++i) out[i] = r[i];
-  for (c = 0; c < NP; ++c) {
+  for (c = 0; c < NP; ++c)
     if (perm[c] != c) { t = out[c]; out[c] = out[perm[c]]; out[perm[c]] = t; }
+  for (c = 0; c < NP; ++c)
     for (i = c + 1; i < NP; ++i) out[i] -= lu[i * NP + c] * out[c];
-  }
   for (i = NP - 1; i >= 0; --i) {
     t = out[i];
     for (j = i + 1; j < NP; ++j) t -= lu[i * NP + j] * out[j];
@@ -172,7 +174,13 @@ static void newton_passive(double *x, const double *p, const double *scale) {
   }
 }
 
+/* The chord iterations with the stiffness guess; with more than two passive coordinates the guess
+   comes factored (lu, perm: factor_small of it, the same numbers as solve_small with the guess). */
+#if NP == 2
 static void passive_equilibrium(double *x, const double *guess, const double *p, const double *scale) {
+#else
+static void passive_equilibrium(double *x, const double *lu, const int *perm, const double *p, const double *scale) {
+#endif
   double r[NQ], rp[NP], d[NP];
   double *outs[1];
   int it, i;
@@ -185,7 +193,11 @@ static void passive_equilibrium(double *x, const double *guess, const double *p,
     }
     if (!(res > NEWTON_TOL)) return;
     for (i = 0; i < NP; ++i) rp[i] = r[P0 + i];
+#if NP == 2
     solve_small(guess, rp, d);
+#else
+    solve_factored(lu, perm, rp, d);
+#endif
     for (i = 0; i < NP; ++i) x[P0 + i] -= d[i];
   }
   newton_passive(x, p, scale);
@@ -205,6 +217,10 @@ typedef struct {
   double kq[NP * NP];      /* passive stiffness (NP, NP) */
   double dqdf[NP * NT];    /* (NP, NT) */
   double dqdw[NP * 6];     /* (NP, 6) */
+#if NP != 2
+  double lu[NP * NP];      /* LU factors of kq (factor_small), reused by the next pass's chord iterations */
+  int perm[NP];
+#endif
 } Structure;
 
 static void structure_at(const double *x, const double *p, Structure *s) {
@@ -235,10 +251,8 @@ static void structure_at(const double *x, const double *p, Structure *s) {
 #if NP == 2
 #define SOLVE_KQ(col, sol) solve_small(s->kq, col, sol)
 #else
-  double lu[NP * NP];
-  int perm[NP];
-  factor_small(s->kq, lu, perm);
-#define SOLVE_KQ(col, sol) solve_factored(lu, perm, col, sol)
+  factor_small(s->kq, s->lu, s->perm);
+#define SOLVE_KQ(col, sol) solve_factored(s->lu, s->perm, col, sol)
 #endif
   for (i = 0; i < NT; ++i) {
     for (q = 0; q < NP; ++q) col[q] = aq[q * NT + i];
@@ -909,7 +923,13 @@ static int exact_source(int src) { return src == SRC_CLOSED_FORM || src == SRC_E
 static void fixed_point(const double *bend, const double *q_passive, const double *lv, const double *f_start,
                         const double *mu_start, const double *guess_start, const double *p, const Limits *lim,
                         const double *scale, FixedPoint *out) {
-  double x[NX], guess[NP * NP], fnew[NT];
+  double x[NX], fnew[NT];
+#if NP == 2
+  double guess[NP * NP];
+#else
+  double guess_lu[NP * NP];
+  int guess_perm[NP];
+#endif
   int it, i, prev = SRC_NONE;
   memset(x, 0, sizeof x);
   x[B0] = bend[0];
@@ -917,7 +937,11 @@ static void fixed_point(const double *bend, const double *q_passive, const doubl
   for (i = 0; i < NP; ++i) x[P0 + i] = q_passive[i];
   for (i = 0; i < NT; ++i) x[NQ + i] = clip(f_start[i], lim->lo, lim->hi);
   for (i = 0; i < LOAD_SIZE; ++i) x[NQ + NT + i] = lv[i];
+#if NP == 2
   memcpy(guess, guess_start, sizeof guess);
+#else
+  factor_small(guess_start, guess_lu, guess_perm); /* once: every chord step of the first pass solves with it */
+#endif
   out->mu[0] = mu_start[0];
   out->mu[1] = mu_start[1];
   out->converged = 0;
@@ -925,9 +949,14 @@ static void fixed_point(const double *bend, const double *q_passive, const doubl
   for (it = 0; it < FIXED_POINT_MAX_ITER; ++it) {
     double change = 0.0, tol;
     int src, done;
+#if NP == 2
     passive_equilibrium(x, guess, p, scale);
     structure_at(x, p, &out->s);
     memcpy(guess, out->s.kq, sizeof guess);
+#else
+    passive_equilibrium(x, it == 0 ? guess_lu : out->s.lu, it == 0 ? guess_perm : out->s.perm, p, scale);
+    structure_at(x, p, &out->s); /* its factors of kq are the next pass's guess */
+#endif
     memcpy(out->flin, x + NQ, sizeof out->flin);
     memcpy(out->q, x, sizeof out->q);
     length_rows(&out->s, out->flin, lim, out->rows, out->low, out->high);
@@ -1162,3 +1191,24 @@ CASADI_SYMBOL_EXPORT int wfp_min_norm_qp(long k, const double *a, const double *
   return 0;
 }
 #endif
+
+/* The passive solves on their own: k problems k^-1 r (kq (k, NP, NP) row-major, r (k, NP)) by
+   solve_small into x_direct and, with more than two passive coordinates, by factor_small +
+   solve_factored into x_factored (tests compare both with LAPACK on matrices that need pivoting). */
+CASADI_SYMBOL_EXPORT int wfp_passive_solve(long k, const double *kq, const double *r, double *x_direct, double *x_factored) {
+  long i;
+  for (i = 0; i < k; ++i) {
+    solve_small(kq + NP * NP * i, r + NP * i, x_direct + NP * i);
+#if NP == 2
+    solve_small(kq + NP * NP * i, r + NP * i, x_factored + NP * i);
+#else
+    {
+      double lu[NP * NP];
+      int perm[NP];
+      factor_small(kq + NP * NP * i, lu, perm);
+      solve_factored(lu, perm, r + NP * i, x_factored + NP * i);
+    }
+#endif
+  }
+  return 0;
+}

@@ -235,6 +235,15 @@ class Kernel:
         self.library.symbol("wfp_margin_lp")(ctypes.c_long(k), *(_ptr(x) for x in ins), _ptr(t), _ptr(binding))
         return t, binding.astype(bool)
 
+    def passive_solve(self, kq: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``kq^-1 r`` of k problems (kq (k, p, p), r (k, p)) by the loop's two passive solves: the
+        one-off elimination and the factors reused over right-hand sides (tests only)."""
+        k, p = r.shape
+        direct, factored = np.full((k, p), np.nan), np.full((k, p), np.nan)
+        ins = [self._c(kq), self._c(r)]
+        self.library.symbol("wfp_passive_solve")(ctypes.c_long(k), *(_ptr(x) for x in ins), _ptr(direct), _ptr(factored))
+        return direct, factored
+
     def min_norm_qp(self, a: np.ndarray, m: np.ndarray, ref: float, lo: float, hi: float, rows: np.ndarray, low: np.ndarray,
                     high: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
         """The C enumeration QP alone (:func:`~.exact_lp.min_norm_qp`'s contract; four tendons only)."""
