@@ -182,7 +182,12 @@ def _plot_tensions(art: ClosedLoopComparison, case: ClosedLoopCase, s: dict[str,
         ax.grid(True, alpha=0.3)
     axes[0].set_ylabel("tendon tension [N]")
     axes[0].set_ylim(-1.0, max(1.15 * top, 2.0) if g["tension_max_N"] > 1.3 * top else 1.05 * g["tension_max_N"])
-    axes[1].legend(fontsize=8, loc="upper right", ncol=2)
+    import matplotlib.patches as mpatches
+
+    handles, labels = axes[1].get_legend_handles_labels()
+    handles += [mpatches.Patch(color="0.85"), mpatches.Patch(color="#cfe8cf")]
+    labels += ["still phase", "steady window"]
+    axes[1].legend(handles, labels, fontsize=8, loc="upper right", ncol=2)
     fig.tight_layout()
     return save_figure(fig, fig_dir, "closed_loop_tensions")
 
@@ -298,6 +303,16 @@ def _goals_text(art: ClosedLoopComparison, v: dict[str, dict[str, Verdict]]) -> 
         out.append(f"While the stick goes round the rim the error is the motion's: closed loop {min(a for a, _ in rim):.2f} .. "
                    f"{max(a for a, _ in rim):.2f} deg on average, open loop {min(b for _, b in rim):.2f} .. {max(b for _, b in rim):.2f} "
                    f"deg{why}; the goals are for held poses.")  # fmt: skip
+    level = [c.label for c in art.cases if v[c.name]["open"].steady and not c.plant.get("base_roll_deg")]
+    if level:
+        out.append(f"Open loop holds the straight pose within the goal on a level base ({', '.join(level)}): at the centre the "
+                   "payload and the stiffness do not tilt the top; the path's held pose is the centre.")  # fmt: skip
+    worse = [c.label for c in art.cases if None not in (c.closed_loop.max_error_after_path_deg, c.open_loop.max_error_after_path_deg)
+             and c.closed_loop.max_error_after_path_deg > c.open_loop.max_error_after_path_deg + art.goals["tilt_deg"]]  # fmt: skip
+    if worse:
+        out.append(f"After the path the closed loop's error is larger than the open loop's by more than the goal in {len(worse)} "
+                   f"case{'s' if len(worse) != 1 else ''} ({', '.join(worse)}): once the reference stops the closed loop "
+                   "moves the top off it before it settles within the goal (the times in the table, the per-case figure).")  # fmt: skip
     for c in art.cases:
         vc = v[c.name]["closed"]
         r = c.closed_loop
