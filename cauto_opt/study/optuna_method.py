@@ -66,6 +66,7 @@ from cauto_opt.errors import InputError
 from cauto_opt.study.evaluate import Evaluation, Status, Task, TaskKind, run_task
 from cauto_opt.study.methods import objective_value, perturbed_tasks, task_key, tasks_for
 from cauto_opt.study.schema import OptunaSampler, Sense, Study, box_max_key, box_min_key
+from cauto_opt.study.workers import init_worker, kernel_threads_per_worker, run_worker_task
 
 if TYPE_CHECKING:
     from cauto_opt.progress import Progress
@@ -223,11 +224,9 @@ class _Executor:
             [self._shared] = self._client.scatter([self.study], broadcast=True)
             self.workers = max(1, sum(self._client.nthreads().values()))
         elif self.workers > 1:
-            from cauto_opt.study.runner import _init_worker, _kernel_threads_per_worker
-
             ctx = multiprocessing.get_context("spawn")
-            init = (self.study, _kernel_threads_per_worker(self.workers))
-            self._pool = cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx, initializer=_init_worker, initargs=init)
+            init = (self.study, kernel_threads_per_worker(self.workers))
+            self._pool = cf.ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx, initializer=init_worker, initargs=init)
         return self.workers
 
     def run(self, tasks: Sequence[Task]) -> Iterator[Evaluation]:
@@ -240,9 +239,7 @@ class _Executor:
             for fut in as_completed(futures, loop=self._client.loop):
                 yield fut.result()
         elif self._pool is not None:
-            from cauto_opt.study.runner import _run_worker_task
-
-            futs = [self._pool.submit(_run_worker_task, t) for t in tasks]
+            futs = [self._pool.submit(run_worker_task, t) for t in tasks]
             try:
                 for fut in cf.as_completed(futs):
                     yield fut.result()

@@ -35,6 +35,7 @@ from cauto_opt.model.design import design_to_dict
 from cauto_opt.progress import Phases, Progress, split_total_s
 from cauto_opt.study.evaluate import Evaluation, Task, run_task
 from cauto_opt.study.storage import DATABASE_NAME, RunLock, StudyStore
+from cauto_opt.study.workers import init_worker, kernel_threads_per_worker, run_worker_task
 
 if TYPE_CHECKING:
     from cauto_opt.study.schema import Study
@@ -154,19 +155,6 @@ def study_directory(name: str, results_dir: Path = DEFAULT_RESULTS_DIR) -> Path:
     return directory
 
 
-def _die_with_parent() -> None:
-    """Worker initialiser: on Linux, ask for SIGKILL when the parent dies (``kill -9`` of the run)."""
-    import ctypes
-    import signal
-
-    try:
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        pr_set_pdeathsig = 1
-        libc.prctl(pr_set_pdeathsig, signal.SIGKILL, 0, 0, 0)
-    except (OSError, AttributeError):  # not Linux: the pool's own shutdown applies
-        pass
-
-
 def _shown(mode: ProgressMode) -> bool | None:
     """``enabled`` of :mod:`cauto_opt.progress` for ``mode`` (None, AUTO: on a terminal, not in CI)."""
     return {ProgressMode.ALWAYS: True, ProgressMode.NEVER: False}.get(mode)
@@ -177,40 +165,6 @@ def _progress(total: int, label: str, mode: ProgressMode, stream: TextIO) -> Pro
     return Progress(label, total, enabled=_shown(mode), stream=stream, interval_s=_NON_TTY_INTERVAL_S)
 
 
-#: The study of a local worker process, set once by :func:`_init_worker`.
-_WORKER_STUDY: Study | None = None
-
-
-#: Environment variable of the compiled wrench loops' thread count (:mod:`cauto_opt.analysis.wrench.kernel`).
-_KERNEL_THREADS_ENV = "CAUTO_OPT_THREADS"
-
-
-def _init_worker(study: Study, kernel_threads: int) -> None:
-    """Local worker initialiser: die with the parent, keep the study for every task of the run, and
-    give the compiled analysis loops ``kernel_threads`` threads unless the user chose a number."""
-    global _WORKER_STUDY
-    _die_with_parent()
-    os.environ.setdefault(_KERNEL_THREADS_ENV, str(kernel_threads))
-    _WORKER_STUDY = study
-
-
-def _kernel_threads_per_worker(workers: int) -> int:
-    """The CPUs this process may use shared among ``workers`` processes (at least one each): the
-    workers already run designs in parallel, so threads beyond that only compete for the cores."""
-    try:
-        cpus = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        cpus = os.cpu_count() or 1
-    return max(1, cpus // workers)
-
-
-def _run_worker_task(task: Task) -> Evaluation:
-    """Evaluate ``task`` with the study the worker was started with."""
-    if _WORKER_STUDY is None:  # pragma: no cover - only reachable if the initialiser did not run
-        raise RuntimeError("study worker started without its study")
-    return run_task(_WORKER_STUDY, task)
-
-
 def _run_in_process(study: Study, tasks: Sequence[Task]) -> Iterator[Evaluation]:
     for t in tasks:
         yield run_task(study, t)
@@ -218,9 +172,9 @@ def _run_in_process(study: Study, tasks: Sequence[Task]) -> Iterator[Evaluation]
 
 def _run_local_pool(study: Study, tasks: Sequence[Task], workers: int) -> Iterator[Evaluation]:
     ctx = multiprocessing.get_context("spawn")
-    init = (study, _kernel_threads_per_worker(workers))
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=init) as pool:
-        futures = [pool.submit(_run_worker_task, t) for t in tasks]
+    init = (study, kernel_threads_per_worker(workers))
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=init_worker, initargs=init) as pool:
+        futures = [pool.submit(run_worker_task, t) for t in tasks]
         try:
             for fut in cf.as_completed(futures):
                 yield fut.result()
