@@ -32,3 +32,70 @@ def preset():
 def rng():
     """Seeded generator: failures are reproducible."""
     return np.random.default_rng(20261212)
+
+
+# ------------------------------------------------------------------------------ run order (xdist)
+#: Seconds on an empty compile cache (CI, two workers) of the longest tests, by node id (without
+#: the parameters: each case), and of the costly module fixtures, by module path. They only order
+#: the run: the modules that take longest start first, so that the last tests of a run are short
+#: ones and neither worker idles while the other finishes a long test. A stale figure costs time,
+#: never a result. A first compile is paid by whichever test needs its library first.
+EXPECTED_S: dict[str, float] = {
+    "tests/test_wrench_exact.py::test_exact_verdicts_equal_an_independent_lp_near_the_border_thousands": 140,
+    "tests/test_wrench_exact.py::test_exact_verdicts_equal_an_independent_lp_near_the_border": 50,
+    "tests/test_wrench_exact.py::test_issue_poses_equal_an_independent_nonlinear_margin": 35,
+    "tests/test_wrench.py::test_vertebra_verdicts_hold_at_an_independent_equilibrium": 30,
+    "tests/test_wrench.py::test_models_agree_under_tendon_dominated_loads": 30,
+    "tests/test_public_api_models.py::test_public_function_answers_for_the_design_model[wrench_feasibility-vertebrae]": 30,
+    "tests/test_twin_errors.py::test_vertebrae_within_0p01_mm_at_every_grid_point_at_n16": 30,
+    "tests/test_report_sections.py": 65,  # the twin_report fixture
+    "tests/test_report.py": 40,  # the built fixture
+    "tests/test_docs_site.py": 45,  # the site fixture (Sphinx)
+    "tests/test_trajectory.py::test_tension_feasibility_check": 48,
+    "tests/test_trajectory.py::test_three_tendon_design_limits_hold_with_the_conservative_bound": 30,
+    "tests/test_cosserat.py::test_cli_trajectory_plans_and_checks_with_the_rod": 50,
+    "tests/test_cosserat.py::test_chain_converges_to_the_fine_rod_as_one_over_n_squared": 50,
+    "tests/test_backbone_models.py::test_chain_converges_to_the_arc_as_one_over_n_squared_under_tendon_loads": 50,
+    "tests/test_ik_cli.py::test_other_targets_and_objectives": 45,
+    "tests/test_ik_cli.py::test_json_document_matches_the_library": 45,
+    "tests/test_fuzz.py::test_cli_parsing_never_a_traceback": 40,
+    "tests/test_shaping_twin.py::test_experiment_shaped_in_twin_no_slack_and_robust": 35,
+    "tests/test_study_run.py::test_sigkill_then_resume_computes_only_the_missing": 30,
+    "tests/test_firmware_hil.py::test_stream_experiment_every_pulse_as_commanded": 30,
+    "tests/test_firmware_hil.py::test_reset_mid_stream_is_recovered": 30,
+    "tests/test_trajectory_io.py::test_cli_trajectory_experiment": 28,
+}
+
+#: Module fixtures that take long, by module: the tests that use one run on the same worker (an
+#: xdist group, ``--dist loadgroup`` in pyproject.toml), so the fixture is built once in the run
+#: instead of once per worker.
+SHARED_MODULE_FIXTURES: dict[str, tuple[str, ...]] = {
+    "tests/test_report_sections.py": ("twin_report",),
+    "tests/test_report.py": ("built",),
+    "tests/test_docs_site.py": ("site",),
+}
+
+
+def _expected_s(item: pytest.Item) -> float:
+    return EXPECTED_S.get(item.nodeid, EXPECTED_S.get(item.nodeid.split("[", 1)[0], 0.0))
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Modules longest first (each module's tests keep their order and stay together, so a module
+    fixture is built once per worker), tests sharing a costly module fixture grouped."""
+    module_s: dict[str, float] = {}
+    for item in items:
+        path = item.nodeid.split("::", 1)[0]
+        module_s[path] = module_s.get(path, EXPECTED_S.get(path, 0.0)) + _expected_s(item)
+        shared = SHARED_MODULE_FIXTURES.get(path, ())
+        if any(name in item.fixturenames for name in shared):
+            item.add_marker(pytest.mark.xdist_group(f"{path}::{'+'.join(shared)}"))
+    # sorted() is stable: modules of equal cost (the unlisted ones) keep the collection order
+    items[:] = sorted(items, key=lambda it: -module_s[it.nodeid.split("::", 1)[0]])
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    # --dist loadgroup hands out the work in the order above (by default it puts the groups with the
+    # most tests first, whatever they cost)
+    if hasattr(config.option, "loadscopereorder"):
+        config.option.loadscopereorder = False
