@@ -875,41 +875,75 @@ _CHAIN_NEWTON_C = r"""
 #define CN_NQ %(nq)d
 #define CN_NX %(nx)d
 
-/* Solve a x = b in place (a row-major n x n, destroyed; partial pivoting). 1 if a pivot is zero. */
-static int cn_lu_solve(double *a, double *b) {
+/* y[j0..j1) -= c x[j0..j1): elementwise, two lanes at a time where the compiler has vector types
+   (the same operation on each entry as the scalar loop, so the same results) */
+#if defined(__GNUC__) || defined(__clang__)
+typedef double cn_v2 __attribute__((vector_size(16)));
+static inline void cn_axpy(double *y, const double *x, double c, int j0, int j1) {
+  cn_v2 cv = {c, c}, a, b, a2, b2;
+  int j = j0;
+  for (; j + 4 <= j1; j += 4) {
+    memcpy(&a, y + j, sizeof a); memcpy(&a2, y + j + 2, sizeof a2);
+    memcpy(&b, x + j, sizeof b); memcpy(&b2, x + j + 2, sizeof b2);
+    a -= cv * b; a2 -= cv * b2;
+    memcpy(y + j, &a, sizeof a); memcpy(y + j + 2, &a2, sizeof a2);
+  }
+  for (; j < j1; ++j) y[j] -= c * x[j];
+}
+#else
+static void cn_axpy(double *y, const double *x, double c, int j0, int j1) {
+  int j;
+  for (j = j0; j < j1; ++j) y[j] -= c * x[j];
+}
+#endif
+
+/* Solve a z = b in place (a n x n column-major, destroyed; partial pivoting): 1 if a pivot is zero. */
+static int cn_lu_solve(double *a, double *b, int n) {
   int i, j, k, piv;
   double t, big;
-  for (k = 0; k < CN_NQ; ++k) {
+  for (k = 0; k < n; ++k) {
+    double *ck = a + (long)k * n;
+    double pk, bk;
     piv = k;
-    big = fabs(a[k * CN_NQ + k]);
-    for (i = k + 1; i < CN_NQ; ++i)
-      if (fabs(a[i * CN_NQ + k]) > big) { big = fabs(a[i * CN_NQ + k]); piv = i; }
-    if (a[piv * CN_NQ + k] == 0.0) return 1;
+    big = fabs(ck[k]);
+    for (i = k + 1; i < n; ++i)
+      if (fabs(ck[i]) > big) { big = fabs(ck[i]); piv = i; }
+    if (ck[piv] == 0.0) return 1;
     if (piv != k) {
-      for (j = 0; j < CN_NQ; ++j) { t = a[k * CN_NQ + j]; a[k * CN_NQ + j] = a[piv * CN_NQ + j]; a[piv * CN_NQ + j] = t; }
+      for (j = k; j < n; ++j) { t = a[(long)j * n + k]; a[(long)j * n + k] = a[(long)j * n + piv]; a[(long)j * n + piv] = t; }
       t = b[k]; b[k] = b[piv]; b[piv] = t;
     }
-    for (i = k + 1; i < CN_NQ; ++i) {
-      double l = a[i * CN_NQ + k] / a[k * CN_NQ + k];
-      if (l == 0.0) continue;
-      for (j = k + 1; j < CN_NQ; ++j) a[i * CN_NQ + j] -= l * a[k * CN_NQ + j];
-      b[i] -= l * b[k];
+    pk = ck[k];
+    bk = b[k];
+    for (i = k + 1; i < n; ++i) { ck[i] = ck[i] / pk; b[i] -= ck[i] * bk; }
+    for (j = k + 1; j < n; ++j) {
+      double c = a[(long)j * n + k];
+      if (c != 0.0) cn_axpy(a + (long)j * n, ck, c, k + 1, n);
     }
   }
-  for (i = CN_NQ - 1; i >= 0; --i) {
-    t = b[i];
-    for (j = i + 1; j < CN_NQ; ++j) t -= a[i * CN_NQ + j] * b[j];
-    b[i] = t / a[i * CN_NQ + i];
+  for (j = n - 1; j >= 0; --j) {
+    b[j] = b[j] / a[(long)j * n + j];
+    cn_axpy(b, a + (long)j * n, b[j], 0, j);
   }
   return 0;
 }
 
-static int cn_sturm(const double *d, const double *e2, double x, double pivmin) {
+/* y = x M for a sparse M in compressed columns (ptr, idx, val): y_j = sum_i x_i M_ij. */
+static void cn_vecmat(const int *ptr, const int *idx, const double *val, const double *x, double *y, int n) {
+  int j, k;
+  for (j = 0; j < n; ++j) {
+    double s = 0.0;
+    for (k = ptr[j]; k < ptr[j + 1]; ++k) s += x[idx[k]] * val[k];
+    y[j] = s;
+  }
+}
+
+static int cn_sturm(const double *d, const double *e2, double x, double pivmin, int n) {
   int i, count = 0;
   double q = d[0] - x;
   if (fabs(q) < pivmin) q = -pivmin;
   if (q < 0.0) ++count;
-  for (i = 1; i < CN_NQ; ++i) {
+  for (i = 1; i < n; ++i) {
     q = d[i] - x - e2[i - 1] / q;
     if (fabs(q) < pivmin) q = -pivmin;
     if (q < 0.0) ++count;
@@ -917,70 +951,107 @@ static int cn_sturm(const double *d, const double *e2, double x, double pivmin) 
   return count;
 }
 
-/* Smallest eigenvalue of the symmetric a (row-major, destroyed). */
+/* Smallest eigenvalue of the tridiagonal (d, e off-diagonal; e2 scratch) to relative precision:
+   bisection on Sturm counts from the Gershgorin interval until the bracket [lo, hi] (no eigenvalue
+   below lo, at least one up to hi) is narrow, then Newton's method on the characteristic
+   polynomial from lo (from the left of the smallest root it never passes it; a step that would,
+   or no convergence, goes back to bisection). */
+#define CN_NEWTON_WIDTH 1e-3
+#define CN_NEWTON_MAX 12
+static double cn_smallest_tridiagonal(const double *d, const double *e, double *e2, int n) {
+  double lo = d[0], hi = d[0], norm, pivmin, mid;
+  int i, it;
+  for (i = 0; i < n; ++i) {
+    double r = (i > 0 ? fabs(e[i - 1]) : 0.0) + (i < n - 1 ? fabs(e[i]) : 0.0);
+    if (d[i] - r < lo) lo = d[i] - r;
+    if (d[i] + r > hi) hi = d[i] + r;
+    if (i < n - 1) e2[i] = e[i] * e[i];
+  }
+  norm = fabs(lo) > fabs(hi) ? fabs(lo) : fabs(hi);
+  pivmin = DBL_MIN * (norm > 1.0 ? norm : 1.0);
+  lo -= 2.0 * DBL_EPSILON * norm + pivmin;
+  hi += 2.0 * DBL_EPSILON * norm + pivmin;
+  for (it = 0; it < 200; ++it) {
+    double big = fabs(lo) > fabs(hi) ? fabs(lo) : fabs(hi);
+    mid = 0.5 * (lo + hi);
+    if (hi - lo <= 2.0 * DBL_EPSILON * big + pivmin || mid == lo || mid == hi) break;
+    if (hi - lo <= CN_NEWTON_WIDTH * norm) {
+      double x = lo, step;
+      int nt;
+      for (nt = 0; nt < CN_NEWTON_MAX; ++nt) {
+        /* pivots q_i of T - x I and their derivatives: p'/p = sum q_i'/q_i */
+        double q = d[0] - x, dq = -1.0, s;
+        if (!(q > 0.0)) break;
+        s = dq / q;
+        for (i = 1; i < n; ++i) {
+          double r = e2[i - 1] / q;
+          dq = -1.0 + r * dq / q;
+          q = d[i] - x - r;
+          if (!(q > 0.0)) break;
+          s += dq / q;
+        }
+        if (i < n || !(s < 0.0)) break;
+        step = -1.0 / s;
+        if (!(x + step < hi)) break;
+        x += step;
+        if (step <= 2.0 * DBL_EPSILON * fabs(x) + pivmin) return x;
+      }
+      if (x > lo && cn_sturm(d, e2, x, pivmin, n) == 0) lo = x;
+      mid = 0.5 * (lo + hi);
+      if (hi - lo <= 2.0 * DBL_EPSILON * big + pivmin || mid == lo || mid == hi) break;
+    }
+    if (cn_sturm(d, e2, mid, pivmin, n) >= 1) hi = mid; else lo = mid;
+  }
+  return 0.5 * (lo + hi);
+}
+
+/* Smallest eigenvalue of the symmetric a (CN_NQ x CN_NQ, full storage, destroyed): Householder
+   tridiagonalisation (the symmetric product and the rank-2 update as row operations), then
+   cn_smallest_tridiagonal. */
 static double cn_smallest_eig(double *a) {
   double d[CN_NQ], e[CN_NQ], e2[CN_NQ], v[CN_NQ], p[CN_NQ];
-  int i, j, k, m;
+  int i, k;
   for (k = 0; k < CN_NQ - 2; ++k) {
-    double xn = 0.0, alpha, vn, beta, vp, kk;
-    m = CN_NQ - k - 1;
-    for (i = 0; i < m; ++i) { v[i] = a[(k + 1 + i) * CN_NQ + k]; xn += v[i] * v[i]; }
+    double xn = 0.0, alpha, vn, beta, vp;
+    const int o = k + 1;
+    for (i = o; i < CN_NQ; ++i) { v[i] = a[k * CN_NQ + i]; xn += v[i] * v[i]; }
     if (xn == 0.0) { e[k] = 0.0; continue; }
-    alpha = v[0] > 0.0 ? -sqrt(xn) : sqrt(xn);
-    v[0] -= alpha;
+    alpha = v[o] > 0.0 ? -sqrt(xn) : sqrt(xn);
+    v[o] -= alpha;
     vn = 0.0;
-    for (i = 0; i < m; ++i) vn += v[i] * v[i];
+    for (i = o; i < CN_NQ; ++i) vn += v[i] * v[i];
     e[k] = alpha;
     if (vn == 0.0) continue;
     beta = 2.0 / vn;
+    for (i = o; i < CN_NQ; ++i) p[i] = 0.0;
+    for (i = o; i < CN_NQ; ++i) cn_axpy(p, a + i * CN_NQ, -beta * v[i], o, CN_NQ);  /* p = beta A22 v (A22 symmetric) */
     vp = 0.0;
-    for (i = 0; i < m; ++i) {
-      double s = 0.0;
-      for (j = 0; j < m; ++j) s += a[(k + 1 + i) * CN_NQ + k + 1 + j] * v[j];
-      p[i] = beta * s;
-      vp += v[i] * p[i];
+    for (i = o; i < CN_NQ; ++i) vp += v[i] * p[i];
+    cn_axpy(p, v, 0.5 * beta * vp, o, CN_NQ);
+    for (i = o; i < CN_NQ; ++i) {  /* A22 -= v p^T + p v^T */
+      cn_axpy(a + i * CN_NQ, p, v[i], o, CN_NQ);
+      cn_axpy(a + i * CN_NQ, v, p[i], o, CN_NQ);
     }
-    kk = 0.5 * beta * vp;
-    for (i = 0; i < m; ++i) p[i] -= kk * v[i];
-    for (i = 0; i < m; ++i)
-      for (j = 0; j < m; ++j) a[(k + 1 + i) * CN_NQ + k + 1 + j] -= v[i] * p[j] + p[i] * v[j];
   }
-  e[CN_NQ - 2] = a[(CN_NQ - 1) * CN_NQ + CN_NQ - 2];
+  e[CN_NQ - 2] = a[(CN_NQ - 2) * CN_NQ + CN_NQ - 1];
   for (i = 0; i < CN_NQ; ++i) d[i] = a[i * CN_NQ + i];
-  {
-    double lo = d[0], hi = d[0], norm = 0.0, pivmin, mid;
-    int it;
-    for (i = 0; i < CN_NQ; ++i) {
-      double r = (i > 0 ? fabs(e[i - 1]) : 0.0) + (i < CN_NQ - 1 ? fabs(e[i]) : 0.0);
-      if (d[i] - r < lo) lo = d[i] - r;
-      if (d[i] + r > hi) hi = d[i] + r;
-      if (i < CN_NQ - 1) e2[i] = e[i] * e[i];
-    }
-    norm = fabs(lo) > fabs(hi) ? fabs(lo) : fabs(hi);
-    pivmin = DBL_MIN * (norm > 1.0 ? norm : 1.0);
-    lo -= 2.0 * DBL_EPSILON * norm + pivmin;
-    hi += 2.0 * DBL_EPSILON * norm + pivmin;
-    for (it = 0; it < 200; ++it) {
-      mid = 0.5 * (lo + hi);
-      if (hi - lo <= 2.0 * DBL_EPSILON * (fabs(lo) > fabs(hi) ? fabs(lo) : fabs(hi)) + pivmin || mid == lo || mid == hi) break;
-      if (cn_sturm(d, e2, mid, pivmin) >= 1) hi = mid; else lo = mid;
-    }
-    return 0.5 * (lo + hi);
-  }
+  return cn_smallest_tridiagonal(d, e, e2, CN_NQ);
 }
 
-/* Newton on rows [i0, i1): x rows [q, tensions, load] (updated in place: q), T and T^-T row-major,
-   the residual scale, s (the joint stiffness's inverse square roots, for the relative stiffness).
-   Outputs per row: the residual norm, the Jacobian J_theta (row-major) at the returned point, the
-   relative stiffness and the number of evaluations. Returns 1 if a pivot was zero. */
-CASADI_SYMBOL_EXPORT int %(name)s_newton(double *x, const double *p, const double *tmat, const double *tinvt,
-    const double *scale, const double *s, long i0, long i1, int max_iter, double tol,
-    double *res_norm, double *jac, double *rel, int *evals) {
+/* Newton on rows [i0, i1): x rows [q, tensions, load] (updated in place: q); T (theta = T q) and
+   T^-T as sparse compressed columns (t_*, u_*), the residual scale, s (the joint stiffness's
+   inverse square roots, for the relative stiffness). Each step solves J_theta dtheta = -r_theta
+   and takes dq = T^-1 dtheta; convergence is judged on r_q = T^T r_theta. Outputs per row: the
+   residual norm, the Jacobian J_theta (row-major) at the returned point, the relative stiffness
+   and the number of evaluations. Returns 1 if a pivot was zero. */
+CASADI_SYMBOL_EXPORT int %(name)s_newton(double *x, const double *p, const int *t_ptr, const int *t_idx, const double *t_val,
+    const int *u_ptr, const int *u_idx, const double *u_val, const double *scale, const double *s, long i0, long i1,
+    int max_iter, double tol, double *res_norm, double *jac, double *rel, int *evals) {
   const casadi_real* arg[%(n_arg)d];
   casadi_real* res[%(n_res)d];
   casadi_int iw[%(n_iw)d + 1];
   casadi_real w[%(n_w)d + 1];
-  double r[CN_NQ], jcm[CN_NQ * CN_NQ], a[CN_NQ * CN_NQ];
+  double r[CN_NQ], rq[CN_NQ], dq[CN_NQ], jcm[CN_NQ * CN_NQ], a[CN_NQ * CN_NQ];
   long row;
   int i, j, n_eval;
   for (j = 0; j < %(n_arg)d; ++j) arg[j] = 0;
@@ -993,23 +1064,17 @@ CASADI_SYMBOL_EXPORT int %(name)s_newton(double *x, const double *p, const doubl
       ++n_eval;
       arg[0] = xr; arg[1] = p; res[0] = r; res[1] = jcm;
       if (%(name)s(arg, res, iw, w, 0)) return 2;
+      cn_vecmat(t_ptr, t_idx, t_val, r, rq, CN_NQ);
       norm = 0.0;
       for (j = 0; j < CN_NQ; ++j) {
-        double rq = 0.0, v;
-        for (i = 0; i < CN_NQ; ++i) rq += r[i] * tmat[i * CN_NQ + j];
-        v = fabs(rq) / scale[j];
+        double v = fabs(rq[j]) / scale[j];
         if (isnan(v)) { norm = v; } else if (!(isnan(norm)) && v > norm) norm = v;
       }
       if (n_eval > max_iter || !(norm > tol)) break;
-      for (i = 0; i < CN_NQ; ++i)
-        for (j = 0; j < CN_NQ; ++j) a[i * CN_NQ + j] = jcm[j * CN_NQ + i];
       for (i = 0; i < CN_NQ; ++i) r[i] = -r[i];
-      if (cn_lu_solve(a, r)) return 1;
-      for (j = 0; j < CN_NQ; ++j) {
-        double dq = 0.0;
-        for (i = 0; i < CN_NQ; ++i) dq += r[i] * tinvt[i * CN_NQ + j];
-        xr[j] += dq;
-      }
+      if (cn_lu_solve(jcm, r, CN_NQ)) return 1;  /* jcm is J_theta column-major */
+      cn_vecmat(u_ptr, u_idx, u_val, r, dq, CN_NQ);
+      for (j = 0; j < CN_NQ; ++j) xr[j] += dq[j];
     }
     res_norm[row] = norm;
     evals[row] = n_eval;
@@ -1059,10 +1124,11 @@ class ChainNewton:
         """
         nq = self.model.nq
         k = x.shape[0]
-        t_map, t_inv_t = _joint_maps(self.model)
         res, jac, rel = np.empty(k), np.empty((k, nq, nq)), np.empty(k)
         evals = np.zeros(k, dtype=np.intc)
-        consts = [np.ascontiguousarray(a, dtype=np.float64) for a in (params, t_map, t_inv_t, scale, stiffness_isqrt)]
+        t_cols, u_cols = _joint_map_columns(self.model)
+        consts = [np.ascontiguousarray(params, dtype=np.float64), *t_cols, *u_cols,
+                  *(np.ascontiguousarray(a, dtype=np.float64) for a in (scale, stiffness_isqrt))]  # fmt: skip
         ptr = ctypes.c_void_p
         status = []
 
@@ -1124,6 +1190,27 @@ def _joint_maps(model: BackboneModel) -> tuple[np.ndarray, np.ndarray]:
     ``dq = dtheta @ T^-T``)."""
     t = model.joint_matrix()
     return t, np.linalg.inv(t).T
+
+
+def sparse_columns(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Compressed columns ``(ptr (ncol + 1,) int32, idx int32, val float64)`` of a dense matrix's
+    nonzeros, rows ascending within each column: the form the C drivers multiply by."""
+    m = np.asarray(m, dtype=float)
+    ptr, idx, val = [0], [], []
+    for j in range(m.shape[1]):
+        rows = np.flatnonzero(m[:, j])
+        idx.extend(rows.tolist())
+        val.extend(m[rows, j].tolist())
+        ptr.append(len(idx))
+    return np.array(ptr, dtype=np.intc), np.array(idx, dtype=np.intc), np.array(val, dtype=np.float64)
+
+
+@functools.lru_cache(maxsize=32)
+def _joint_map_columns(model: BackboneModel) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+    """``T`` and ``T^-T`` of :func:`_joint_maps` as :func:`sparse_columns` (``r_q = r_theta T``,
+    ``dq = dtheta T^-T`` as row vectors)."""
+    t, u = _joint_maps(model)
+    return sparse_columns(t), sparse_columns(u)
 
 
 @functools.lru_cache(maxsize=32)
