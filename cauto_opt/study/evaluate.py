@@ -31,7 +31,6 @@ __all__ = [
     "TaskKind",
     "evaluate_design",
     "geometric_metrics",
-    "run_task",
 ]
 
 
@@ -247,23 +246,3 @@ def _evaluate(study: Any, values: Mapping[str, float], parts: dict[str, float], 
 
 def _worker_name() -> str:
     return f"{os.uname().nodename}:{os.getpid()}"
-
-
-def run_task(study: Any, task: Task) -> Evaluation:
-    """Run one task (in any process: local pool or Dask worker) and return its evaluation."""
-    t0 = time.perf_counter()
-    if task.kind is TaskKind.START:
-        from cauto_opt.study.gradient import optimise_from
-
-        values, objective, message = optimise_from(study, task.inputs)
-        result = evaluate_design(study, values)
-        profiles = {**result.profiles, NLP_OBJECTIVE_PROFILE: [objective]}
-        result = DesignResult(result.status, result.metrics, profiles, (result.message + " " + message).strip())
-    else:
-        values = dict(task.inputs)
-        result = evaluate_design(study, values)
-        if task.kind in (TaskKind.BASELINE, TaskKind.SAMPLE) and getattr(study, "worst_case", False):
-            from cauto_opt.study.uncertainty import worst_case_result
-
-            result = worst_case_result(study, values, result)
-    return Evaluation(task=task, values=dict(values), result=result, elapsed_s=time.perf_counter() - t0, worker=_worker_name())

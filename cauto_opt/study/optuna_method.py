@@ -7,7 +7,7 @@ A study with ``method = "optuna"`` and an ``[optuna]`` table (``n_trials``, ``sa
 - Variables: a continuous variable is ``suggest_float`` over ``[lower, upper]`` (its ``points`` is
   not used: the sampler picks any value of the range); a variable with ``values = [...]`` is
   ``suggest_categorical`` over its choices.
-- Every trial's design is evaluated by :func:`~cauto_opt.study.evaluate.run_task` as a grid sample
+- Every trial's design is evaluated by :func:`~cauto_opt.study.workers.run_task` as a grid sample
   (:attr:`~cauto_opt.study.evaluate.TaskKind.SAMPLE`, key :func:`~cauto_opt.study.methods.task_key`
   of its variable values) and stored in ``study.sqlite`` like every other task, so ``study
   report``, ``study list`` and the report's best design, Pareto front and sensitivity work on
@@ -63,10 +63,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from cauto_opt.errors import InputError
-from cauto_opt.study.evaluate import Evaluation, Status, Task, TaskKind, run_task
+from cauto_opt.study.evaluate import Evaluation, Status, Task, TaskKind
 from cauto_opt.study.methods import objective_value, perturbed_tasks, task_key, tasks_for
 from cauto_opt.study.schema import OptunaSampler, Sense, Study, box_max_key, box_min_key
-from cauto_opt.study.workers import init_worker, kernel_threads_per_worker, run_worker_task
+from cauto_opt.study.workers import init_worker, kernel_threads_per_worker, run_task, run_worker_task
 
 if TYPE_CHECKING:
     from cauto_opt.progress import Progress

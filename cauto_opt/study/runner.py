@@ -33,9 +33,9 @@ from typing import TYPE_CHECKING, Any, TextIO
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import design_to_dict
 from cauto_opt.progress import Phases, Progress, split_total_s
-from cauto_opt.study.evaluate import Evaluation, Task, run_task
+from cauto_opt.study.evaluate import Evaluation, Task
 from cauto_opt.study.storage import DATABASE_NAME, RunLock, StudyStore
-from cauto_opt.study.workers import init_worker, kernel_threads_per_worker, run_worker_task
+from cauto_opt.study.workers import init_worker, kernel_threads_per_worker, run_task, run_worker_task
 
 if TYPE_CHECKING:
     from cauto_opt.study.schema import Study

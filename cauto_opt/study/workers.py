@@ -1,21 +1,53 @@
-"""The local worker processes of a study run: what each is started with and how it runs a task.
+"""How a study's task is run: :func:`run_task` in any process (this one, a local worker, a Dask
+worker), and the local worker processes' start-up (:func:`init_worker`) and task (:func:`run_worker_task`).
 
 The runner (:mod:`cauto_opt.study.runner`) and the Optuna method's executors
-(:mod:`cauto_opt.study.optuna_method`) start their process pools with :func:`init_worker` and
-submit :func:`run_worker_task`; both sit above this module.
+(:mod:`cauto_opt.study.optuna_method`) both use them and sit above this module; so do the task's
+steps beyond one design's evaluation (:mod:`cauto_opt.study.evaluate`): the worst case over the
+uncertainty box (:mod:`cauto_opt.study.uncertainty`) and the gradient start
+(:mod:`cauto_opt.study.gradient`).
 """
 
 from __future__ import annotations
 
 import os
-from typing import TYPE_CHECKING
+import time
+from typing import TYPE_CHECKING, Any
 
-from cauto_opt.study.evaluate import Evaluation, Task, run_task
+from cauto_opt.study.evaluate import (
+    NLP_OBJECTIVE_PROFILE,
+    DesignResult,
+    Evaluation,
+    Task,
+    TaskKind,
+    _worker_name,
+    evaluate_design,
+)
 
 if TYPE_CHECKING:
     from cauto_opt.study.schema import Study
 
-__all__ = ["init_worker", "kernel_threads_per_worker", "run_worker_task"]
+__all__ = ["init_worker", "kernel_threads_per_worker", "run_task", "run_worker_task"]
+
+
+def run_task(study: Any, task: Task) -> Evaluation:
+    """Run one task (in any process: local pool or Dask worker) and return its evaluation."""
+    t0 = time.perf_counter()
+    if task.kind is TaskKind.START:
+        from cauto_opt.study.gradient import optimise_from
+
+        values, objective, message = optimise_from(study, task.inputs)
+        result = evaluate_design(study, values)
+        profiles = {**result.profiles, NLP_OBJECTIVE_PROFILE: [objective]}
+        result = DesignResult(result.status, result.metrics, profiles, (result.message + " " + message).strip())
+    else:
+        values = dict(task.inputs)
+        result = evaluate_design(study, values)
+        if task.kind in (TaskKind.BASELINE, TaskKind.SAMPLE) and getattr(study, "worst_case", False):
+            from cauto_opt.study.uncertainty import worst_case_result
+
+            result = worst_case_result(study, values, result)
+    return Evaluation(task=task, values=dict(values), result=result, elapsed_s=time.perf_counter() - t0, worker=_worker_name())
 
 
 def _die_with_parent() -> None:
