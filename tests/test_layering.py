@@ -134,6 +134,21 @@ def test_import_circles_are_found():
     assert import_circles(graph) == [{"a", "b", "c"}]
 
 
+#: Import circles still allowed, each exactly as it is (being broken elsewhere). Any other circle
+#: of cauto_opt's modules fails, function-level imports included: the twin's engine and MJCF, the
+#: study's evaluation, methods and uncertainty, its Optuna method and runner, and the calibration's
+#: advice and fit were such circles and are gone.
+ALLOWED_CIRCLES: list[set[str]] = [
+    {"cauto_opt.analysis.ik.solver", "cauto_opt.analysis.ik.structured"},
+]
+
+
+def test_no_import_circles():
+    circles = import_circles(import_graph())
+    new = [sorted(c) for c in circles if c not in ALLOWED_CIRCLES]
+    assert not new, f"modules that import each other (move the shared piece down or pass it in): {new}"
+
+
 #: Files that once imported each other for a shared tolerance; the tolerances now live in
 #: cauto_opt.model.tolerances, and these pairs must stay out of any import circle.
 APART_BY_TOLERANCES = [
