@@ -53,15 +53,39 @@ def _case(host, space, plant_design, settings, closed=True, speed_fraction=0.5, 
 
 
 def _steady(r) -> np.ndarray:
-    return r.tilt_error_deg()[r.window(5.5, 6.0)]
+    off = r.extra.get("schedule_offset_s", 0.0)  # after the offset calibration's start-up routine
+    return r.tilt_error_deg()[r.window(5.5 + off, 6.0 + off)]
+
+
+#: The table's rows: extra latency (cycles at 100 Hz), IMU noise scale, the accelerometer bias (the
+#: seed's, uncalibrated or calibrated by the start-up routine) or none.
+TABLE = {
+    "nominal": {},
+    "latency +20 ms": {"latency_cycles": 2},
+    "latency +40 ms": {"latency_cycles": 4},
+    "noise x3": {"noise_scale": 3.0},
+    "bias": {"bias_scale": 1.0},
+    "bias calibrated": {"bias_scale": 1.0, "calibration": {}},
+    "bias calibrated, +40 ms": {"bias_scale": 1.0, "latency_cycles": 4, "calibration": {}},
+    "bias calibrated, noise x3": {"bias_scale": 1.0, "noise_scale": 3.0, "calibration": {}},
+    "bias calibrated, noise x3, +40 ms": {"bias_scale": 1.0, "noise_scale": 3.0, "latency_cycles": 4, "calibration": {}},
+    "bias cal. 3 s holds, noise x3, +40 ms": {"bias_scale": 1.0, "noise_scale": 3.0, "latency_cycles": 4,
+                                              "calibration": {"hold_s": 3.0}},
+}
 
 
 @pytest.fixture(scope="module")
 def cases(host, plant_design, settings):
+    from cauto_opt.control.imu_calibration import OffsetCalibrationSettings
+
     _, space = host
-    kws = {"nominal": {}, "latency +20 ms": {"latency_cycles": 2}, "noise x3": {"noise_scale": 3.0},
-           "bias": {"bias_scale": 1.0}}  # fmt: skip
-    return {k: _case(host, space, plant_design, settings, **kw) for k, kw in kws.items()}
+    out = {}
+    for k, kw in TABLE.items():
+        kw = dict(kw)
+        if "calibration" in kw:
+            kw["calibration"] = OffsetCalibrationSettings(**kw["calibration"])
+        out[k] = _case(host, space, plant_design, settings, **kw)
+    return out
 
 
 def test_the_linear_loop_keeps_its_margins_with_20_ms_more_latency(settings, plant_design):
@@ -141,3 +165,55 @@ def test_residual_sway_after_a_full_speed_move(host, plant_design, settings):
     print("residual sway [mm] open, closed:", sway[False] * 1e3, sway[True] * 1e3)
     assert sway[True] <= 1e-3
     assert sway[True] <= 1.2 * sway[False]  # closing the loop does not bring the sway back
+
+
+def _tilt_eq_deg(xy) -> float:
+    return math.degrees(math.atan2(math.hypot(xy[0], xy[1]), 9.80665))
+
+
+@pytest.mark.slow
+def test_margins_table(cases, settings, plant_design):
+    """The measured table (printed by -s): per row of TABLE the steady tilt error (max, mean, its
+    peak-to-peak: an oscillating loop shows there) over the last 0.5 s of the held move; the linear
+    loop's margins (loop_margins) at the tuned latency plus the row's extra latency, on the plant's
+    own first mode; with the offset calibration the tilt equivalent of its stated x/y standard
+    deviation and of its actual x/y error (against the offset the seeded sensor drew).
+
+    Asserted: no row oscillates or violates a limit, the linear loop stays stable; every row without
+    a bias, or with it calibrated at the datasheet noise, keeps the 0.2 deg goal; the uncalibrated
+    bias is held as tilt (its own test). With three times the noise the calibration's error is of the
+    order of the goal (the routine's holds average the noise down by the square root of their length
+    only; 3 s holds instead of 1 s narrow it, not below the goal with 40 ms more latency): such a row
+    is held to the goal plus twice the calibration's stated standard deviation, what it says it
+    knows; the gap is the table's to show."""
+    from cauto_opt.analysis.modes import first_bending_mode
+    from cauto_opt.control.tilt import loop_margins
+    from cauto_opt.drive.sensors import SensorSuite
+
+    b = SensorSuite(seed=3, imu=True, ina=True, noise_scale=1.0, bias_scale=1.0).mpu.acc_bias_m_s2
+    mp = first_bending_mode(plant_design)
+    rows = {}
+    lines = [f"{'case':40s} {'max':>6s} {'mean':>6s} {'ptp':>6s}  {'GM':>5s} {'PM':>5s} {'DM':>6s}  {'cal sd':>6s} {'cal err':>7s}",
+             f"{'':40s} {'[deg]':>6s} {'[deg]':>6s} {'[deg]':>6s}  {'[-]':>5s} {'[deg]':>5s} {'[s]':>6s}  {'[deg]':>6s} {'[deg]':>7s}"]  # fmt: skip
+    for key, kw in TABLE.items():
+        r = cases[key]
+        e = _steady(r)
+        m = loop_margins(settings.ki_per_s, mp.frequency_Hz, mp.damping_ratio, settings.latency_s + kw.get("latency_cycles", 0) / RATE)
+        cal = (r.extra.get("calibration") or {}).get("estimate")
+        sd = err = math.nan
+        if cal is not None:
+            sd = _tilt_eq_deg(cal["sd_m_s2"][:2])
+            err = _tilt_eq_deg(np.array(cal["offset_m_s2"][:2]) - b[:2])
+        lines.append(f"{key:40s} {e.max():6.3f} {e.mean():6.3f} {np.ptp(e):6.3f}  {m['gain_margin']:5.2f} "
+                     f"{m['phase_margin_deg']:5.1f} {m['delay_margin_s']:6.3f}  {sd:6.3f} {err:7.3f}")  # fmt: skip
+        rows[key] = (r, e, m, sd, kw)
+    print("\nclosed tilt loop (1.2 kg, k_b -20 %, base rolled 5 deg), steady tilt error, linear margins on the plant's "
+          "mode, offset calibration:\n" + "\n".join(lines))  # fmt: skip
+    for key, (r, e, m, sd, kw) in rows.items():
+        assert r.limit_violations() == [], (key, r.limit_violations())
+        assert float(np.ptp(e)) < 0.1, key
+        assert m["gain_margin"] > 1.0 and m["phase_margin_deg"] > 0, key  # the linear loop stays stable
+        if key == "bias":
+            continue
+        noisy = "calibration" in kw and kw.get("noise_scale", 1.0) > 1.0
+        assert float(e.max()) <= (0.2 + 2.0 * sd if noisy else 0.2), key
