@@ -453,6 +453,15 @@ def _nominal_tensions(s: PoseStructure, lim: _Limits, rows: LengthRows, mu_start
     return used, reported, source, mu
 
 
+def _predict_passive(s: PoseStructure, q: np.ndarray, f_new: np.ndarray) -> np.ndarray:
+    """The next pass's start: the passive coordinates ``q`` (k, p) of the equilibrium at the
+    linearisation's tensions moved by their first-order response to the new tensions,
+    ``q + dq/dF (F_new - F_0)`` (unchanged where that is not finite). The converged point is the
+    same; the chord iterations start within the second-order error of the tension change."""
+    dq = np.einsum("kpi,ki->kp", s.passive_tension_sensitivity, f_new - s.linearisation_tensions)
+    return np.where(np.all(np.isfinite(dq), axis=1, keepdims=True), q + dq, q)
+
+
 @dataclass(frozen=True)
 class _Equilibrium:
     structure: PoseStructure
@@ -490,7 +499,8 @@ def _fixed_point(design: Design, bending: np.ndarray, start: np.ndarray, load: L
     mu = np.full((k, 2), np.nan) if mu_start is None else np.array(mu_start, dtype=float)
     active = np.arange(k)
     # The passive equilibrium runs residual-only (chord) iterations with the tangent stiffness of
-    # the previous linearisation (first pass: the bare backbone's), one Jacobian per pass.
+    # the previous linearisation (first pass: the bare backbone's), one Jacobian per pass, from the
+    # previous equilibrium moved by its first-order response to the new tensions (_predict_passive).
     guess = np.broadcast_to(elastic_passive_stiffness(design) if stiffness_start is None else stiffness_start, (k, n_passive, n_passive))
     prev_source = np.full(k, TensionSource.NONE, dtype=object)
     for it in range(FIXED_POINT_MAX_ITER):
@@ -512,6 +522,7 @@ def _fixed_point(design: Design, bending: np.ndarray, start: np.ndarray, load: L
             parts[fld.name][active] = val
         reported_all[active], source_all[active], kblock[active] = reported, source, kb
         change = np.max(np.abs(used - f[active]), axis=1)
+        q[active] = _predict_passive(sub, q_new, used)
         f[active] = used
         tol = np.where(source == TensionSource.CLARABEL, CLARABEL_FIXED_POINT_TOL_N,
                        np.where(source == TensionSource.EXACT_QP, EXACT_QP_FIXED_POINT_TOL_N, FIXED_POINT_TOL_N))  # fmt: skip

@@ -918,6 +918,20 @@ typedef struct {
   int fallback;
 } FixedPoint;
 
+/* The next pass's start (feasibility._predict_passive): the passive coordinates moved by their
+   first-order response to the change of the tensions, dq = dq/dF (F_new - F_0), where it is finite. */
+static void predict_passive(const Structure *s, const double *f_new, double *x) {
+  double dq[NP];
+  int i, j;
+  for (j = 0; j < NP; ++j) {
+    double v = 0.0;
+    for (i = 0; i < NT; ++i) v += s->dqdf[j * NT + i] * (f_new[i] - x[NQ + i]);
+    if (!isfinite(v)) return;
+    dq[j] = v;
+  }
+  for (j = 0; j < NP; ++j) x[P0 + j] += dq[j];
+}
+
 static int exact_source(int src) { return src == SRC_CLOSED_FORM || src == SRC_EXACT_QP; }
 
 static void fixed_point(const double *bend, const double *q_passive, const double *lv, const double *f_start,
@@ -970,8 +984,9 @@ static void fixed_point(const double *bend, const double *q_passive, const doubl
       change = nanmax(change, fabs(u - x[NQ + i]));
       out->used[i] = u;
       out->reported[i] = src == SRC_NONE ? NAN : u;
-      x[NQ + i] = u;
     }
+    predict_passive(&out->s, out->used, x);
+    for (i = 0; i < NT; ++i) x[NQ + i] = out->used[i];
     out->source = src;
     tol = src == SRC_EXACT_QP ? EXACT_QP_FIXED_POINT_TOL_N : FIXED_POINT_TOL_N;
     if (exact_source(src) && exact_source(prev) && src != prev) tol = SOURCE_SWITCH_FIXED_POINT_TOL_N;
