@@ -241,3 +241,26 @@ def test_missing_series_and_store_without_the_artifact_render(run_dir, tmp_path)
     with StudyStore.open_existing(copy / DATABASE_NAME) as store:
         store._con.execute("DELETE FROM artifacts WHERE name = ?", (Extra.CLOSED_LOOP.value,))
     assert f'id="{SECTION_ID}"' not in build_report(copy).read_text(encoding="utf-8")
+
+
+def test_open_runs_are_shared_only_where_the_commands_and_the_plant_are_the_same():
+    """Open loop the sensor's loss and offset change nothing (the loop adds no correction): those cases
+    reuse the all-three case's open run; a payload step (another plant) or the calibration routine
+    (other commands) do not."""
+    by = {c.name: c for c in closed_module.CASES}
+    assert closed_module._shared(by["sensor_loss"], ["nominal", "combined"]) == "combined"
+    assert closed_module._shared(by["bias"], ["combined", "sensor_loss"]) == "combined"
+    assert closed_module._shared(by["bias"], ["nominal", "combined_step"]) is None
+    assert closed_module._shared(by["bias_calibrated"], ["combined"]) is None
+    assert closed_module._shared(by["combined_step"], ["combined"]) is None
+
+
+def test_schedule_view_drops_the_routine_and_shifts_what_follows():
+    """Made-up times: still phase to 1 s, a 9.2 s routine after it; the schedule's 1.5 s is the run's 10.7 s."""
+    from cauto_opt.report.closed_loop_section import _schedule_view
+
+    t = np.array([0.0, 0.5, 0.99, 1.0, 5.0, 10.19, 10.2, 10.7])
+    ts, keep = _schedule_view(t, 9.2, 1.0)
+    assert keep.tolist() == [True, True, True, False, False, False, True, True]
+    assert ts == pytest.approx([0.0, 0.5, 0.99, 1.0, 1.5])
+    assert _schedule_view(t, 0.0, 1.0)[0] is t

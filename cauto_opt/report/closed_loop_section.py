@@ -93,14 +93,35 @@ def _series(art: ClosedLoopComparison, directory: Path) -> dict[str, np.ndarray]
         return {k: z[k] for k in z.files}
 
 
-def _marks(ax: Any, art: ClosedLoopComparison, case: ClosedLoopCase) -> None:
+#: Shade of the offset calibration's routine.
+_ROUTINE = "#d9d2f0"
+
+
+def _offset(case: ClosedLoopCase) -> float:
+    """How much later than the schedule the case's run is after its still phase (the routine) [s]."""
+    return float(case.sensor.get("calibration_s") or 0.0)
+
+
+def _schedule_view(t: np.ndarray, off: float, still_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The run's times on the schedule's clock without the routine (which ran after the still
+    phase): (times, which samples are kept)."""
+    if not off:
+        return t, np.ones(t.shape, bool)
+    keep = (t < still_s - 1e-9) | (t >= still_s + off - 1e-9)
+    return np.where(t[keep] < still_s, t[keep], t[keep] - off), keep
+
+
+def _marks(ax: Any, art: ClosedLoopComparison, case: ClosedLoopCase, off: float = 0.0) -> None:
+    """Still phase, steady window, step, sensor loss; ``off``: on the run's clock, the routine shaded."""
     tl = art.timeline
     ax.axvspan(0.0, tl["still_s"], color="0.85", lw=0)
-    ax.axvspan(tl["steady_from_s"], tl["steady_to_s"], color="#cfe8cf", lw=0)
+    if off:
+        ax.axvspan(tl["still_s"], tl["still_s"] + off, color=_ROUTINE, lw=0)
+    ax.axvspan(tl["steady_from_s"] + off, tl["steady_to_s"] + off, color="#cfe8cf", lw=0)
     if case.step_time_s is not None:
-        ax.axvline(case.step_time_s, color="tab:red", lw=1.0, ls=":")
+        ax.axvline(case.step_time_s + off, color="tab:red", lw=1.0, ls=":")
     if case.sensor_loss_s is not None:
-        ax.axvspan(*case.sensor_loss_s, color="#f4c7c3", lw=0)
+        ax.axvspan(case.sensor_loss_s[0] + off, case.sensor_loss_s[1] + off, color="#f4c7c3", lw=0)
 
 
 def _plot_errors(art: ClosedLoopComparison, s: dict[str, np.ndarray], fig_dir: Path) -> Path:
@@ -123,7 +144,8 @@ def _plot_errors(art: ClosedLoopComparison, s: dict[str, np.ndarray], fig_dir: P
             t = s.get(f"{c.name}__{side}__t")
             if t is None:
                 continue
-            err = np.maximum(s[f"{c.name}__{side}__tilt_error_deg"], _ERROR_FLOOR_DEG)
+            t, keep = _schedule_view(t, _offset(c), art.timeline["still_s"])
+            err = np.maximum(s[f"{c.name}__{side}__tilt_error_deg"][keep], _ERROR_FLOOR_DEG)
             ax.plot(t, err, color=colour, lw=1.1, label=label)
         ax.axhline(goal, color="k", ls="--", lw=0.9)
         ax.set_yscale("log")
@@ -167,7 +189,7 @@ def _plot_tensions(art: ClosedLoopComparison, case: ClosedLoopCase, s: dict[str,
     top = max(float(np.max(s[f"{case.name}__{side}__tension_N"])) for side in ("closed", "open"))
     for ax, side in zip(axes, ("closed", "open"), strict=True):
         t, tens = s[f"{case.name}__{side}__t"], s[f"{case.name}__{side}__tension_N"]
-        _marks(ax, art, case)
+        _marks(ax, art, case, _offset(case))
         for i in range(tens.shape[1]):
             ax.plot(t, tens[:, i], lw=1.0, label=f"tendon {i + 1}")
         ax.axhline(0.0, color="k", lw=1.3, label="slack (0 N)")
@@ -178,7 +200,7 @@ def _plot_tensions(art: ClosedLoopComparison, case: ClosedLoopCase, s: dict[str,
             ax.plot([], [], " ", label=f"tension_max_N {g['tension_max_N']:g} N: above the plot")
         run = case.closed_loop if side == "closed" else case.open_loop
         ax.set_title(f"{side} loop: {run.min_tension_N:.2f} .. {run.max_tension_N:.2f} N", fontsize=10, loc="left")
-        ax.set_xlabel("time [s]")
+        ax.set_xlabel("time [s]" + (" (the run's clock, the routine included)" if _offset(case) else ""))
         ax.grid(True, alpha=0.3)
     axes[0].set_ylabel("tendon tension [N]")
     axes[0].set_ylim(-1.0, max(1.15 * top, 2.0) if g["tension_max_N"] > 1.3 * top else 1.05 * g["tension_max_N"])
@@ -187,6 +209,9 @@ def _plot_tensions(art: ClosedLoopComparison, case: ClosedLoopCase, s: dict[str,
     handles, labels = axes[1].get_legend_handles_labels()
     handles += [mpatches.Patch(color="0.85"), mpatches.Patch(color="#cfe8cf")]
     labels += ["still phase", "steady window"]
+    if _offset(case):
+        handles.append(mpatches.Patch(color=_ROUTINE))
+        labels.append("offset calibration routine")
     axes[1].legend(handles, labels, fontsize=8, loc="upper right", ncol=2)
     fig.tight_layout()
     return save_figure(fig, fig_dir, "closed_loop_tensions")
@@ -291,9 +316,10 @@ def _goals_text(art: ClosedLoopComparison, v: dict[str, dict[str, Verdict]]) -> 
     names = [c.name for c in art.cases]
     closed_ok = [c.label for c in art.cases if v[c.name]["closed"].goals_met]
     open_ok = [c.label for c in art.cases if v[c.name]["open"].goals_met]
+    missed = [f"{c.label} ({', '.join(v[c.name]['closed'].failed())})" for c in art.cases if not v[c.name]["closed"].goals_met]
     out.append(f"Closed loop meets every goal in {len(closed_ok)} of {len(names)} cases"
-               + (f" ({', '.join(closed_ok)})" if closed_ok and len(closed_ok) < len(names) else "")
-               + f"; open loop in {len(open_ok)}" + (f" ({', '.join(open_ok)})" if open_ok else "") + ".")  # fmt: skip
+               + (f"; it misses in {'; '.join(missed)}" if missed else "")
+               + f". Open loop meets them in {len(open_ok)}" + (f" ({', '.join(open_ok)})" if open_ok else "") + ".")  # fmt: skip
     rim = [(c.closed_loop.rim_error_mean_deg, c.open_loop.rim_error_mean_deg) for c in art.cases
            if c.closed_loop.rim_error_mean_deg is not None and c.open_loop.rim_error_mean_deg is not None]
     if rim:
@@ -342,6 +368,37 @@ def _goals_text(art: ClosedLoopComparison, v: dict[str, dict[str, Verdict]]) -> 
     return out
 
 
+def _offset_text(art: ClosedLoopComparison) -> str:
+    """What the cases say about the accelerometer's zero-g offset (the loop holds an offset as tilt)."""
+    biased = [c for c in art.cases if c.sensor.get("bias_scale")]
+    if not biased:
+        return ("The accelerometer's zero-g offset is not among these cases: the sensors are seeded without it (the loop holds "
+                "an offset b as a tilt of atan(|b_xy|/g); it must be calibrated away for the loop to hold 0.2 deg).")
+    b = biased[0].sensor.get("offset_m_s2") or [math.nan] * 3
+    tilt = math.degrees(math.atan2(math.hypot(b[0], b[1]), 9.80665))
+    out = (f"The offset cases give the seeded sensor its drawn zero-g offset (x, y {b[0]:+.3f}, {b[1]:+.3f} m/s^2: read as "
+           f"a tilt of atan(|b_xy|/g) = {tilt:.3f} deg that the loop cannot see).")
+    for c in biased:
+        cal = c.sensor.get("calibration")
+        if not cal:
+            continue
+        est = cal.get("estimate")
+        if est:
+            e, sd = est["offset_m_s2"], est["sd_m_s2"]
+            out += (f" In the case \u201c{c.label}\u201d the stream's start-up routine (the torso bent four ways and back, open loop, "
+                    f"{c.sensor.get('calibration_s', math.nan):.1f} s long after the still phase, open and closed loop alike; the "
+                    f"tilt figure leaves it out and shows the schedule's times) estimated x {e[0]:+.4f} +- {sd[0]:.4f}, y {e[1]:+.4f} +- "
+                    f"{sd[1]:.4f} m/s^2, which the loop subtracts.")  # fmt: skip
+        cmin = (c.sensor.get("calibration_min_tension_N") or {}).get("closed")
+        amin = (c.sensor.get("min_tension_after_calibration_N") or {}).get("closed")
+        if cmin is not None and amin is not None:
+            out += (f" The smallest tension during the routine {cmin:.2f} N" + (" (a tendon went slack in it)" if cmin <= 0 else "")
+                    + f", after it {amin:.2f} N (closed loop).")  # fmt: skip
+        else:
+            out += f" In the case \u201c{c.label}\u201d the start-up routine gave no estimate ({cal.get('error')})."
+    return out
+
+
 def closed_loop_html(art: ClosedLoopComparison, figures: Sequence[tuple[str, Path]], figure: Callable[[str, Path], str]) -> str:
     """The section: what ran, the goals and each case's verdict (computed), the case table (open and
     closed loop), the controller's settings and margins, the figures (``figure(caption, png)`` embeds
@@ -354,8 +411,7 @@ def closed_loop_html(art: ClosedLoopComparison, figures: Sequence[tuple[str, Pat
              f"{tl['duration_s']:g} s. Ran on {_e(art.board)}, sensor seed {art.seed}, {art.rate_hz:g} Hz, in lockstep on "
              "simulated time. The plant is the twin of the disturbed design; the host plans and feeds forward with the "
              "nominal design.</p>",
-             "<p>The accelerometer's offset is not among the cases: the sensors are seeded without it (the loop holds an "
-             "offset as tilt, atan(|b_xy|/g); it is calibrated away before the loop can hold 0.2 deg).</p>"]  # fmt: skip
+             f"<p>{_e(_offset_text(art))}</p>"]  # fmt: skip
     parts += [f"<p>{_e(p)}</p>" for p in _goals_text(art, v)]
     parts.append("<p>The tilt error against the reference in force, per case and loop (the held tilt: over the steady "
                  "window at the end; on the rim: while the stick goes round it; after the path: from the reference's stop "

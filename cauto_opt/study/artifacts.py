@@ -827,7 +827,9 @@ class ClosedLoopRun:
 class ClosedLoopCase:
     """One case: its plant (carried mass, bending stiffness and its factor, base roll), the payload
     step (time [s], mass [kg]), the sensor's loss window [s], both runs, the case whose open run it
-    shares (the sensor's loss changes nothing open loop) and the loop's fallback over the loss."""
+    shares (the sensor's loss and offset change nothing open loop), the loop's fallback over the loss
+    and the sensor's offset (``bias_scale``, the seeded sensor's drawn ``offset_m_s2``, and where the
+    start-up routine calibrated it its summary ``calibration`` and length ``calibration_s``)."""
 
     name: str
     label: str
@@ -839,6 +841,7 @@ class ClosedLoopCase:
     sensor_loss_s: tuple[float, float] | None = None
     open_shared_with: str | None = None
     fallback: dict[str, Any] | None = None
+    sensor: dict[str, Any] = dataclasses.field(default_factory=dict)
 
 
 @dataclasses.dataclass(frozen=True)

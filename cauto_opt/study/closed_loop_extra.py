@@ -19,11 +19,14 @@ on a base rolled :data:`BASE_ROLL_DEG`; with the bending stiffness :data:`STIFFN
 the host's; all three; all three with :data:`STEP_KG` added to the carried body
 :data:`STEP_AFTER_S` into the final hold; all three with the IMU's samples lost for
 :data:`SENSOR_LOSS_S` halfway round the rim (the loop falls back to open loop, holds its
-correction and closes again). Open loop the sensor's loss changes nothing, so that case's open
-run is the all-three case's (run once).
+correction and closes again); all three with the seeded accelerometer's zero-g offset
+(:data:`BIAS_SCALE` times the drawn one), uncalibrated, and calibrated by the stream's start-up
+routine (:class:`cauto_opt.control.imu_calibration.OffsetCalibration`, after the still phase, open
+and closed loop alike). Open loop the sensor's loss and offset change nothing, so those cases' open
+runs are the all-three case's (run once).
 
-Written: ``<results directory>/closed_loop/series.npz`` (per case and loop, the plant's steps:
-time, tilt error against the reference in force, tendon tensions; float32) and the typed
+Written: ``<results directory>/closed_loop/series.npz`` (per case and loop, the plant's steps on
+the run's clock, later than the schedule by the offset calibration's routine where it ran: time, tilt error against the reference in force, tendon tensions; float32) and the typed
 :class:`~cauto_opt.study.artifacts.ClosedLoopComparison` with each case's figures.
 """
 
@@ -61,6 +64,8 @@ STIFFNESS_FACTOR = 0.8
 #: Payload step [kg], this long after the path's end (into the final hold) [s].
 STEP_KG = 0.3
 STEP_AFTER_S = 3.0
+#: The accelerometer offset of the offset cases: the seeded sensor's drawn zero-g offset times this.
+BIAS_SCALE = 1.0
 #: Sensor loss: samples dropped for this long [s], from this far into the rim loop [s].
 SENSOR_LOSS_S = 0.5
 SENSOR_LOSS_AFTER_S = 1.5
@@ -83,6 +88,8 @@ class CaseSpec:
     soft: bool = False
     step: bool = False
     sensor_loss: bool = False
+    bias: bool = False
+    calibrated: bool = False
 
     def plant_design(self, design: Design) -> Design:
         kw: dict[str, float] = {}
@@ -108,6 +115,9 @@ CASES = (
     CaseSpec("combined", "all three", payload=True, base_roll=True, soft=True),
     CaseSpec("combined_step", f"all three, +{STEP_KG:g} kg step", payload=True, base_roll=True, soft=True, step=True),
     CaseSpec("sensor_loss", f"all three, IMU lost {SENSOR_LOSS_S:g} s", payload=True, base_roll=True, soft=True, sensor_loss=True),
+    CaseSpec("bias", "all three, accelerometer offset", payload=True, base_roll=True, soft=True, bias=True),
+    CaseSpec("bias_calibrated", "all three, offset calibrated at start-up", payload=True, base_roll=True, soft=True, bias=True,
+             calibrated=True),
 )
 #: The names the study runs (a test may run fewer).
 CASE_NAMES = tuple(c.name for c in CASES)
@@ -148,14 +158,19 @@ def _recovery_s(t: np.ndarray, err: np.ndarray, t_from: float, goal: float) -> f
     return None if last + 1 >= ts.size else float(ts[last + 1] - t_from)
 
 
-def _run_summary(r: Any, steady: tuple[float, float], step_time: float | None, mode_hz: float, on_rim: Any) -> ClosedLoopRun:
+def _run_summary(r: Any, steady: tuple[float, float], step_time: float | None, mode_hz: float, on_rim: Any,
+                 off: float = 0.0) -> ClosedLoopRun:  # fmt: skip
+    """The run's figures; ``off``: how much later than the schedule the run's times are after its
+    still phase (the offset calibration's routine ran there)."""
     t = r.truth_time
     err = r.tilt_error_deg()
+    steady = (steady[0] + off, steady[1] + off)
+    step_time = None if step_time is None else step_time + off
     w = r.window(*steady)
     ref_moves = np.nonzero(np.any(np.abs(np.diff(r.u_ref, axis=0)) > 0.0, axis=1))[0]
     t_stop = float(r.time_s[ref_moves[-1] + 1]) if ref_moves.size else 0.0
     sway = r.sway_after_m(t_stop, mode_hz, SWAY_WINDOW_S)
-    rim = on_rim(t)
+    rim = on_rim(t - off)
     # after the path: from the reference's stop to the step (or the end)
     upto = t < step_time if step_time is not None else np.ones(t.shape, bool)
     settle = _recovery_s(t[upto], err[upto], t_stop, TILT_GOAL_DEG)
@@ -185,6 +200,16 @@ def _run_summary(r: Any, steady: tuple[float, float], step_time: float | None, m
         cycles_by_status={k: int(v) for k, v in counts.items() if v},
         link=r.link,
     )
+
+
+def _shared(spec: CaseSpec, before: Sequence[str]) -> str | None:
+    """The case run before whose open run this case's is (same plant, same commands)."""
+    if spec.step or spec.calibrated:
+        return None
+    by_name = {c.name: c for c in CASES}
+    key = (spec.payload, spec.base_roll, spec.soft)
+    return next((n for n in before if not by_name[n].step and not by_name[n].calibrated
+                 and (by_name[n].payload, by_name[n].base_roll, by_name[n].soft) == key), None)  # fmt: skip
 
 
 def _fallback(r: Any, window: tuple[float, float], recover_s: float) -> dict[str, Any]:
@@ -281,27 +306,46 @@ def closed_loop_comparison(design: Design, directory: str | Path, seed: int | No
         roll = BASE_ROLL_DEG if spec.base_roll else 0.0
         st = step_time if spec.step else None
         fallback = None
+        sensor: dict[str, Any] = {"bias_scale": BIAS_SCALE if spec.bias else 0.0}
+        if spec.bias:  # the offset the seeded sensor draws (the same seed: the same device)
+            from cauto_opt.drive.sensors import SensorSuite
+
+            sensor["offset_m_s2"] = [float(v) for v in SensorSuite(seed=seed, imu=True, ina=True, bias_scale=BIAS_SCALE).mpu.acc_bias_m_s2]
         t0 = time.perf_counter()
         with phases.phase(f"closed_loop_{name}", f"closed loop: {spec.label}, closed and open"):
             runs: dict[str, ClosedLoopRun] = {}
             for closed in (True, False):
                 key = (spec.payload, spec.base_roll, spec.soft)
                 side = "closed" if closed else "open"
-                if not closed and not spec.step and key in open_runs:  # open loop the sensor's loss changes nothing
+                if not closed and not spec.step and not spec.calibrated and key in open_runs:  # open loop the sensor's loss changes nothing
                     runs[side], tt, ee, tens = open_runs[key]
                 else:
                     plant = DisturbedPlant(plant_d, base_roll_deg=roll, step_time_s=st, step_kg=STEP_KG if spec.step else 0.0)
+                    extra_kw: dict[str, Any] = {}
+                    if spec.calibrated:  # the stream's start-up routine (stream --closed-loop runs it by default)
+                        from cauto_opt.control.imu_calibration import OffsetCalibrationSettings
+
+                        extra_kw["calibration"] = OffsetCalibrationSettings()
                     r = run_case(host_design=design, plant=plant, targets=targets, duration_s=duration, closed=closed,
                                  settings=settings, space=space, shaper=shaper, backend=backend, seed=seed,
-                                 sensor_fault=(*loss, "stop") if spec.sensor_loss and closed else None)  # fmt: skip
+                                 bias_scale=BIAS_SCALE if spec.bias else 0.0,
+                                 sensor_fault=(*loss, "stop") if spec.sensor_loss and closed else None, **extra_kw)  # fmt: skip
                     if r.link != "completed":
                         raise InputError("closed_loop", f"case {name} ({side} loop): link {r.link}", f"a run that completes ({r.message})")
                     backend_used = r.backend
                     if closed and not controller:
                         controller = {"settings": r.controller.get("settings"), "margins": r.controller.get("margins")}
-                    runs[side] = _run_summary(r, steady, st, settings.mode_hz, on_rim)
+                    off = float(r.extra.get("schedule_offset_s") or 0.0)
+                    runs[side] = _run_summary(r, steady, st, settings.mode_hz, on_rim, off)
                     tt, ee, tens = r.truth_time, r.tilt_error_deg(), r.tensions()
-                    if not closed and not spec.step:
+                    if spec.calibrated:  # the routine runs after the still phase: its own tensions
+                        inside = (tt >= STILL_S - 1e-9) & (tt < STILL_S + off - 1e-9)
+                        sensor.setdefault("calibration_min_tension_N", {})[side] = float(tens[inside].min()) if inside.any() else None
+                        sensor.setdefault("min_tension_after_calibration_N", {})[side] = float(tens[~inside].min())
+                        sensor["calibration_s"] = off
+                        if closed:
+                            sensor["calibration"] = r.extra.get("calibration")
+                    if not closed and not spec.step and not spec.calibrated:
                         open_runs[key] = (runs[side], tt, ee, tens)
                     if closed and spec.sensor_loss:
                         fallback = _fallback(r, loss, settings.recover_s)
@@ -313,7 +357,7 @@ def closed_loop_comparison(design: Design, directory: str | Path, seed: int | No
                                       step_time_s=st, step_kg=STEP_KG if spec.step else 0.0,
                                       sensor_loss_s=loss if spec.sensor_loss else None,
                                       closed_loop=runs["closed"], open_loop=runs["open"],
-                                      open_shared_with="combined" if spec.sensor_loss and "combined" in names[:names.index(name)] else None,
+                                      open_shared_with=_shared(spec, names[:names.index(name)]), sensor=sensor,
                                       fallback=fallback))  # fmt: skip
     path = out_dir / SERIES_NAME
     np.savez_compressed(path, **series)
