@@ -26,8 +26,9 @@ and closed loop alike). Open loop the sensor's loss and offset change nothing, s
 runs are the all-three case's (run once).
 
 Written: ``<results directory>/closed_loop/series.npz`` (per case and loop, the plant's steps on
-the run's clock, later than the schedule by the offset calibration's routine where it ran: time, tilt error against the reference in force, tendon tensions; float32) and the typed
-:class:`~cauto_opt.study.artifacts.ClosedLoopComparison` with each case's figures.
+the run's clock, later than the schedule by the offset calibration's routine where it ran: the
+time, and as float32 the tilt error against the reference in force and the tendon tensions) and
+the typed :class:`~cauto_opt.study.artifacts.ClosedLoopComparison` with each case's figures.
 """
 
 from __future__ import annotations
