@@ -37,9 +37,11 @@ def rng():
 # ------------------------------------------------------------------------------ run order (xdist)
 #: Seconds on an empty compile cache (CI, two workers) of the longest tests, by node id (without
 #: the parameters: each case), and of the costly module fixtures, by module path. They only order
-#: the run: the modules that take longest start first, so that the last tests of a run are short
-#: ones and neither worker idles while the other finishes a long test. A stale figure costs time,
-#: never a result. A first compile is paid by whichever test needs its library first.
+#: the run (``--dist loadgroup``, pyproject.toml: the work is handed out one unit at a time in this
+#: order): the modules that take longest first, then the other modules with a module fixture, then
+#: the rest, so that the last tests of a run are short ones and neither worker idles while the
+#: other finishes a long test. A stale figure costs time, never a result. A first compile is paid
+#: by whichever test needs its library first.
 EXPECTED_S: dict[str, float] = {
     "tests/test_wrench_exact.py::test_exact_verdicts_equal_an_independent_lp_near_the_border_thousands": 140,
     "tests/test_wrench_exact.py::test_exact_verdicts_equal_an_independent_lp_near_the_border": 50,
@@ -66,36 +68,43 @@ EXPECTED_S: dict[str, float] = {
     "tests/test_trajectory_io.py::test_cli_trajectory_experiment": 28,
 }
 
-#: Module fixtures that take long, by module: the tests that use one run on the same worker (an
-#: xdist group, ``--dist loadgroup`` in pyproject.toml), so the fixture is built once in the run
-#: instead of once per worker.
-SHARED_MODULE_FIXTURES: dict[str, tuple[str, ...]] = {
-    "tests/test_report_sections.py": ("twin_report",),
-    "tests/test_report.py": ("built",),
-    "tests/test_docs_site.py": ("site",),
-}
-
 
 def _expected_s(item: pytest.Item) -> float:
     return EXPECTED_S.get(item.nodeid, EXPECTED_S.get(item.nodeid.split("[", 1)[0], 0.0))
 
 
+def _uses_a_module_fixture(item: pytest.Item, path: str) -> bool:
+    """Whether the test uses a module (or wider) scoped fixture defined in its own module."""
+    info = getattr(item, "_fixtureinfo", None)
+    for defs in getattr(info, "name2fixturedefs", {}).values():
+        if defs and defs[-1].scope in ("module", "package", "session") and defs[-1].baseid == path:
+            return True
+    return False
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Modules longest first (each module's tests keep their order and stay together, so a module
-    fixture is built once per worker), tests sharing a costly module fixture grouped."""
+    """Modules longest first, each module's tests in their order. The tests of a module that use
+    one of its module fixtures are one xdist group: they run on one worker, one after the other,
+    so the fixture is built once in the run (not once per worker, nor again after another module)."""
     module_s: dict[str, float] = {}
+    grouped: set[str] = set()
     for item in items:
         path = item.nodeid.split("::", 1)[0]
         module_s[path] = module_s.get(path, EXPECTED_S.get(path, 0.0)) + _expected_s(item)
-        shared = SHARED_MODULE_FIXTURES.get(path, ())
-        if any(name in item.fixturenames for name in shared):
-            item.add_marker(pytest.mark.xdist_group(f"{path}::{'+'.join(shared)}"))
-    # sorted() is stable: modules of equal cost (the unlisted ones) keep the collection order
-    items[:] = sorted(items, key=lambda it: -module_s[it.nodeid.split("::", 1)[0]])
+        if _uses_a_module_fixture(item, path):
+            item.add_marker(pytest.mark.xdist_group(path))
+            grouped.add(path)
+
+    def key(item: pytest.Item) -> tuple[float, bool]:
+        path = item.nodeid.split("::", 1)[0]
+        return -module_s[path], path not in grouped
+
+    # sorted() is stable: modules of equal rank (the unlisted ones) keep the collection order
+    items[:] = sorted(items, key=key)
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    # --dist loadgroup hands out the work in the order above (by default it puts the groups with the
+    # --dist loadgroup hands the work out in the order above (by default it puts the groups with the
     # most tests first, whatever they cost)
     if hasattr(config.option, "loadscopereorder"):
         config.option.loadscopereorder = False

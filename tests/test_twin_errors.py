@@ -92,13 +92,14 @@ def test_vertebrae_within_0p01_mm_at_every_grid_point_at_n16(design, monkeypatch
     The inverse statics only picks the grid's tensions (the same SQP, run in CasADi's virtual
     machine instead of compiled: the compiled solver of a 16-vertebra design is a very large C
     source that takes minutes to compile, and test_ik covers the compiled path); the comparison,
-    the twin and the model under test are the same as by default."""
+    the twin and the model under test are the same as by default, the other models are left out."""
     import cauto_opt.analysis.ik as ik
     from cauto_opt.analysis.ik import Method
 
     default_solver = ik.ik_solver
     monkeypatch.setattr(ik, "ik_solver", lambda d, *a, **k: default_solver(d, *a, **{**k, "method": Method.SQP}))
-    fine = error_map(design.replace(vertebra_count=16), theta_step_deg=5.0, phi_step_deg=30.0)
+    # only the vertebrae model is compared (each model is compared on its own, after the twin)
+    fine = error_map(design.replace(vertebra_count=16), theta_step_deg=5.0, phi_step_deg=30.0, models=("vertebrae",))
     assert fine.held.sum() > 0.8 * fine.held.size  # the grid is held (all but about 15 deg straight toward a tendon)
     v = fine.tip_error_mm["vertebrae"]
     assert np.all(np.isfinite(v[fine.held]))
