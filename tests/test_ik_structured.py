@@ -13,6 +13,7 @@ import pytest
 from cauto_opt.analysis.ik import BendingTarget, Method, Objective, TargetKind, ik_solver
 from cauto_opt.analysis.ik.codegen import c_compiler
 from cauto_opt.analysis.ik.structured import StructuredIK, supports
+from cauto_opt.errors import InputError
 from cauto_opt.model.backbone import backbone_model_for
 from cauto_opt.model.design import PRESETS
 from cauto_opt.model.statics import Load
@@ -44,6 +45,12 @@ def test_supports_only_shape_models_and_bending_targets(chain):
     assert not supports(TargetKind.POSITION, Objective.MIN_SUM_SQUARES, model)
     assert not supports(TargetKind.BENDING, Objective.MIN_MAX_TENSION, model)
     assert not supports(TargetKind.BENDING, Objective.MIN_SUM_SQUARES, backbone_model_for(PRESETS["larmbot"]))
+    # the Cosserat rod's tendons are not chords between disk holes: its statics do not run in the
+    # chain's joint values, so an explicit Method.COMPILED is refused by name (the SQP solves it)
+    rod = chain.replace(backbone_model="cosserat")
+    assert not supports(TargetKind.BENDING, Objective.MIN_SUM_SQUARES, backbone_model_for(rod))
+    with pytest.raises(InputError, match="vertebra chain"):
+        ik_solver(rod, method=Method.COMPILED)
 
 
 def test_compiled_matches_sqp_on_seeded_targets(chain, rng):

@@ -136,11 +136,10 @@ def test_import_circles_are_found():
 
 #: Import circles still allowed, each exactly as it is (being broken elsewhere). Any other circle
 #: of cauto_opt's modules fails, function-level imports included: the twin's engine and MJCF, the
-#: study's evaluation, methods and uncertainty, its Optuna method and runner, and the calibration's
-#: advice and fit were such circles and are gone.
-ALLOWED_CIRCLES: list[set[str]] = [
-    {"cauto_opt.analysis.ik.solver", "cauto_opt.analysis.ik.structured"},
-]
+#: study's evaluation, methods and uncertainty, its Optuna method and runner, the calibration's
+#: advice and fit, and the IK solver and its structured path (which now gets the arc's solver passed
+#: in) were such circles and are gone.
+ALLOWED_CIRCLES: list[set[str]] = []
 
 
 def test_no_import_circles():

@@ -54,9 +54,13 @@ __all__ = [
     "stiffness_scale",
     "casadi_statics",
     "check_representable_load",
+    "compiled_joint_statics",
     "compiled_statics",
     "equilibrium_residual",
     "forward_statics",
+    "has_chain_structure",
+    "joint_map_columns",
+    "joint_statics_function",
     "potential_energy",
     "representable_force_N",
     "statics_expressions",
@@ -350,12 +354,17 @@ def _joint_space_jacobian(model: Any, q: Any, params: Any, tensions: Any, load: 
     return t_sx.T @ jac_theta @ t_sx + ca.hessian(u_elastic, q)[0]
 
 
-def _has_chain_structure(model: BackboneModel) -> bool:
+def has_chain_structure(model: BackboneModel) -> bool:
     """Whether the model is a serial chain of N four-valued joints with values ``theta = T q``, T
-    square (``joint_matrix``, ``kinematics_of_joints`` and ``joint_elastic_energy``)."""
+    square (``joint_matrix``, ``kinematics_of_joints`` and ``joint_elastic_energy``), whose
+    tendons run as straight chords between holes of its disks (the vertebra chain): the models
+    whose statics run in the joint values (:func:`joint_statics_function`)."""
     return all(hasattr(model, a) for a in ("joint_matrix", "kinematics_of_joints", "joint_elastic_energy")) and (
         model.nq == 4 * model.vertebra_count
     )
+
+
+_has_chain_structure = has_chain_structure
 
 
 @functools.lru_cache(maxsize=32)
@@ -622,7 +631,10 @@ def chain_functions(model: BackboneModel) -> dict[str, ca.Function]:
 
 @functools.lru_cache(maxsize=32)
 def joint_statics_function(model: BackboneModel) -> ca.Function:
-    """``(x = [q, tensions, load], params) -> (r_theta (4N,), J_theta (4N * 4N,) column-major)`` of a chain model.
+    """``(x = [q, tensions, load], params) -> (r_theta (4N,), J_theta (4N * 4N,) column-major, G_theta
+    (4N, n), l (n,))`` of a chain model: ``G_theta = d r_theta / d tensions`` (the tendon-length
+    Jacobian in the joint values, transposed) and the tendon lengths are what the inverse statics
+    add (:mod:`cauto_opt.analysis.ik.structured`); the forward statics' C driver leaves them unwritten.
 
     The residual and its Jacobian in the joint values ``theta = T q`` (:func:`chain_joint_statics`;
     ``r_q = T^T r_theta``, ``J_q = T^T J_theta T``), as a function that calls the one-joint function
@@ -646,7 +658,11 @@ def joint_statics_function(model: BackboneModel) -> ca.Function:
     theta = ca.MX(ca.sparsify(ca.DM(model.joint_matrix()))) @ q
     locs = [joint.call([theta[4 * k : 4 * k + 4], p, f]) for k in range(n_j)]
     r, jac = sweep.call([theta, p, f, w, *[x for loc in locs for x in loc]])
-    return ca.Function(f"joint_statics_{model.key}", [x, p], [r, jac], ["x", "params"], ["r_theta", "J_theta"])
+    # d r_theta / d tensions: each tendon's chord gradients, joint by joint (the chords are local)
+    g_f = ca.densify(ca.vertcat(*[loc[7] for loc in locs]))
+    lengths = sum(loc[8] for loc in locs)
+    return ca.Function(f"joint_statics_{model.key}", [x, p], [r, jac, g_f, ca.densify(lengths)], ["x", "params"],
+                       ["r_theta", "J_theta", "G_theta", "l"])  # fmt: skip
 
 
 @functools.lru_cache(maxsize=32)
@@ -1126,7 +1142,7 @@ class ChainNewton:
         k = x.shape[0]
         res, jac, rel = np.empty(k), np.empty((k, nq, nq)), np.empty(k)
         evals = np.zeros(k, dtype=np.intc)
-        t_cols, u_cols = _joint_map_columns(self.model)
+        t_cols, u_cols = joint_map_columns(self.model)
         consts = [np.ascontiguousarray(params, dtype=np.float64), *t_cols, *u_cols,
                   *(np.ascontiguousarray(a, dtype=np.float64) for a in (scale, stiffness_isqrt))]  # fmt: skip
         ptr = ctypes.c_void_p
@@ -1206,7 +1222,7 @@ def sparse_columns(m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 @functools.lru_cache(maxsize=32)
-def _joint_map_columns(model: BackboneModel) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+def joint_map_columns(model: BackboneModel) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
     """``T`` and ``T^-T`` of :func:`_joint_maps` as :func:`sparse_columns` (``r_q = r_theta T``,
     ``dq = dtheta T^-T`` as row vectors)."""
     t, u = _joint_maps(model)

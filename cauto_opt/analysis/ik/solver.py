@@ -25,7 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from cauto_opt.analysis.ik import feasibility
+from cauto_opt.analysis.ik import feasibility, structured
+from cauto_opt.analysis.ik.codegen import CompiledIK
 from cauto_opt.analysis.ik.method import Method, default_method, solve_function
 from cauto_opt.analysis.ik.problem import (
     BENDING_LIMIT_TOL_RAD,
@@ -237,9 +238,6 @@ class IKSolver:
 
     def _build_compiled(self, design: Design, kind: TargetKind, objective: Objective, model: BackboneModel) -> None:
         """Set up :attr:`Method.COMPILED` (raises :class:`CompileError` when it cannot be built)."""
-        from cauto_opt.analysis.ik import structured
-        from cauto_opt.analysis.ik.codegen import CompiledIK
-
         # a model with shape coordinates: the SQP's C code is too large to compile; Newton on
         # the KKT conditions with compiled statics, the SQP as its fallback
         use_structured = structured.supports(kind, objective, model)
@@ -247,8 +245,14 @@ class IKSolver:
             # the SQP's C code for a chain does not compile in reasonable time or memory (> 11 min, 9 GB)
             raise InputError("method", Method.COMPILED.value, "sqp or ipopt for this target and objective on a model with shape "
                              f"coordinates ({model.name}); compiled covers bending targets with the "
-                             "min_sum_squares or pretension objective")  # fmt: skip
-        self._compiled = structured.StructuredIK(design, kind, objective, model) if use_structured else CompiledIK(kind, objective, model)
+                             "min_sum_squares or pretension objective on the vertebra chain")  # fmt: skip
+        if use_structured:
+            # the reference for the active set and the starting pose: the constant-curvature
+            # counterpart's compiled solver (a compiler works: the chain's statics need one too)
+            arc = ik_solver(design.replace(backbone_model="constant_curvature"), kind, objective, Method.COMPILED)
+            self._compiled = structured.StructuredIK(design, kind, objective, model, arc)
+        else:
+            self._compiled = CompiledIK(kind, objective, model)
         self._compiled.set_bounds(*self.bounds)
         compiled = self._compiled
         self._fn = lambda x0, p, lbx, ubx, lbg, ubg, lx0, lg0: compiled.solve_fixed_bounds(x0, p, lx0, lg0)
