@@ -213,3 +213,29 @@ def test_run_options_refuse_for_library_callers() -> None:
     with pytest.raises(InputError, match="scheduler_timeout_s"):
         RunOptions(scheduler_timeout_s=SCHEDULER_TIMEOUT_RANGE_S[1] * 2)
     assert RunOptions(workers=1, scheduler_timeout_s=SCHEDULER_TIMEOUT_RANGE_S[0]).workers == 1
+
+
+@pytest.mark.parametrize(
+    ("argv", "needles"),
+    [
+        (["--imu-noise-deg", "0"], ["--imu-noise-deg", "0", "> 0 deg"]),
+        (["--tension-noise-n", "-0.1"], ["--tension-noise-n", "-0.1", "> 0 N"]),
+        (["--imu-rate-hz", "-5"], ["--imu-rate-hz", "-5", "> 0 Hz"]),
+    ],
+)
+def test_calibrate_plan_noise_and_rate(argv: list[str], needles: list[str], tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    """calibration.advice checks the noise levels (check_noise) and the IMU rate (advise); no plan file is written."""
+    out = tmp_path / "plan.csv"
+    code, _out, err = run_cli(["calibrate", "plan", "--out", str(out), *argv], capsys)
+    line = assert_refused(code, err, *needles)
+    assert "tension_noise_N" not in line and "imu_rate_hz" not in line
+    assert not out.exists()
+
+
+def test_library_calibration_refuses_a_zero_noise() -> None:
+    from cauto_opt.calibration.calibrate import calibrate
+    from cauto_opt.calibration.problem import NoiseModel
+    from cauto_opt.model.design import load_design
+
+    with pytest.raises(InputError, match="imu_noise_deg = 0.0"):
+        calibrate(load_design("larmbot"), [], [], NoiseModel(imu_deg=0.0))

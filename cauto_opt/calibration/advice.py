@@ -43,10 +43,11 @@ from cauto_opt.calibration.method import (
 )
 from cauto_opt.calibration.parameters import CalibrationParameter
 from cauto_opt.calibration.problem import CalibrationProblem, NoiseModel
+from cauto_opt.errors import InputError
 from cauto_opt.model.bound import BoundModel, bind_model
 from cauto_opt.model.design import Design
 
-__all__ = ["UNDETERMINED_HINTS", "Assessment", "PlanJacobian", "advise", "assess", "plan_jacobian"]
+__all__ = ["UNDETERMINED_HINTS", "Assessment", "PlanJacobian", "advise", "assess", "check_noise", "plan_jacobian"]
 
 #: Quiet windows tried: the plan's window times these factors.
 WINDOW_FACTORS = (1, 2, 4, 8, 16, 32, 64)
@@ -108,10 +109,20 @@ class PlanJacobian:
         return math.sqrt(max(int(samples_per_hold), 1)) * j.reshape(-1, j.shape[-1])
 
 
+def check_noise(noise: NoiseModel) -> NoiseModel:
+    """``noise`` if its stated noise levels can weight measurements (finite and > 0), else an
+    :class:`InputError` naming the level (the fit and the plan's expected errors divide by them)."""
+    for field, v, unit in (("imu_noise_deg", noise.imu_deg, "deg RMS"), ("tension_noise_N", noise.tension_N, "N RMS")):
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0.0):
+            raise InputError(field, v, f"a noise > 0 {unit} (one sample's)")
+    return noise
+
+
 def plan_jacobian(design: Design | BoundModel, hold_commands_rad: np.ndarray, noise: NoiseModel, wrenches: np.ndarray | None = None) -> PlanJacobian:
     """The :class:`PlanJacobian` of held commands (H, n), optionally each under a known wrench (6, H)."""
     from cauto_opt.twin.engine import euler_zyx_from_matrix
 
+    check_noise(noise)
     bm = bind_model(design)
     n = bm.n_tendons
     cmds = np.atleast_2d(np.asarray(hold_commands_rad, float))
@@ -239,6 +250,8 @@ def advise(design: Design, settings: Any, plan: Any, samples_per_hold: int, imu_
 
     from cauto_opt.calibration.plan import excitation_plan
 
+    if not (isinstance(imu_rate_hz, (int, float)) and math.isfinite(imu_rate_hz) and imu_rate_hz > 0.0):
+        raise InputError("imu_rate_hz", imu_rate_hz, "an IMU sample rate > 0 Hz")
     pj0 = base or plan_jacobian(design, plan.hold_commands_rad, noise)
     a0 = assess(pj0, samples_per_hold, with_tensions)
     names = pj0.names

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from cauto_opt.calibration.advice import UNDETERMINED_HINTS
+from cauto_opt.calibration.advice import UNDETERMINED_HINTS, check_noise
 from cauto_opt.calibration.holds import Hold, HoldSettings, find_holds, rotation_zyx
 from cauto_opt.calibration.log import CalibrationLog, read_log
 from cauto_opt.calibration.method import (
@@ -46,9 +46,6 @@ __all__ = ["CalibrationError", "CalibrationResult", "calibrate", "calibrate_logs
 
 #: Weight of the prior in the exploratory fit (1 = the prior spreads as Gaussian standard deviations).
 EXPLORATORY_PRIOR_WEIGHT = 1.0
-
-#: Why a parameter tends to be undetermined, shown next to the numerical verdict.
-
 
 class CalibrationError(CautoOptError):
     """The fit failed (the solver did not converge)."""
@@ -181,10 +178,12 @@ def calibrate(
     Raises
     ------
     InputError
-        Too few holds, or an unknown name in ``fix``.
+        Too few holds, an unknown name in ``fix``, or a noise level that is not > 0.
     CalibrationError
         The solver failed.
     """
+    if noise is not None:
+        check_noise(noise)
     problem = CalibrationProblem(design, holds, noise, use_tensions)
     ps = problem.pset
     names = ps.names

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -171,9 +170,6 @@ def run(args: argparse.Namespace) -> int:
         _check_mode(args, is_plan=True)
         return run_plan(args)
     _check_mode(args, is_plan=False)
-    for v, name in ((args.imu_noise_deg, "--imu-noise-deg"), (args.tension_noise_n, "--tension-noise-n")):
-        if not v > 0:
-            raise InputError(name, v, "a noise > 0")
     design = design_from_args(args)
     out = check_output_file("--out", args.out, (".json",))
     report_path = check_output_file("--report", _side_path(out, args.report, ".report.json"), (".json",))
@@ -247,24 +243,19 @@ def run_plan(args: argparse.Namespace) -> int:
 
     design = design_from_args(args)
     out = check_output_file("--out", args.out, (".csv",))
-    if not args.imu_noise_deg > 0:
-        raise InputError("--imu-noise-deg", args.imu_noise_deg, "a noise > 0")
-    if not (math.isfinite(args.imu_rate_hz) and args.imu_rate_hz > 0):
-        raise InputError("--imu-rate-hz", args.imu_rate_hz, "a rate > 0 Hz")
+    from cauto_opt.calibration.advice import advise, check_noise
     from cauto_opt.calibration.calibrate import expected_errors
     from cauto_opt.calibration.plan import PlanSettings, excitation_plan, write_plan_csv
     from cauto_opt.calibration.problem import NoiseModel
 
+    noise = check_noise(NoiseModel(args.imu_noise_deg, args.tension_noise_n))  # before any planning
     settings = PlanSettings(directions=args.directions, radius_fraction=args.radius_fraction, window_s=args.window_s,
                             hold_s=args.hold_s, rate_hz=args.rate)  # fmt: skip
     plan = excitation_plan(design, settings)
-    write_plan_csv(out, design, plan)
     samples = max(1, int(round((plan.hold_s - plan.settle_s) * args.imu_rate_hz)))
-    noise = NoiseModel(args.imu_noise_deg, args.tension_noise_n)
     exp = expected_errors(design, plan.hold_commands_rad, samples, noise, args.with_tensions)
-    from cauto_opt.calibration.advice import advise
-
-    det = advise(design, settings, plan, samples, args.imu_rate_hz, noise, args.with_tensions)
+    det = advise(design, settings, plan, samples, args.imu_rate_hz, noise, args.with_tensions)  # checks the IMU rate
+    write_plan_csv(out, design, plan)  # once every value is checked
     data = {"file": str(out), "duration_s": float(plan.time_s[-1]), "holds": int(plan.hold_commands_rad.shape[0]),
             "hold_s": plan.hold_s, "settle_s": plan.settle_s, "first_mode": plan.first_mode, "expected": exp,
             "determination": det}  # fmt: skip
