@@ -55,6 +55,12 @@ reference still moves in open loop) and the integrator stops. After
 :attr:`ControllerSettings.recover_s` of good samples the estimate restarts from their mean
 accelerometer and the loop closes again from the held correction.
 
+Between the still phase and closing, a start-up routine may hold the loop open
+(:meth:`TiltController.begin_calibration`, :attr:`LoopStatus.CALIBRATING`): the accelerometer offset
+calibration's poses (:mod:`cauto_opt.control.imu_calibration`) are commanded as they are, and
+:meth:`TiltController.end_calibration` takes the estimate as :attr:`ControllerSettings.acc_offset_m_s2`
+and restarts the tilt estimate from the held pose's corrected reading.
+
 Tuning rule (:func:`tuning_rule`)
 ---------------------------------
 The plant from ``u_cmd`` to ``u_meas`` has unit static gain (the feed-forward is the inverse statics)
