@@ -239,3 +239,12 @@ def test_library_calibration_refuses_a_zero_noise() -> None:
 
     with pytest.raises(InputError, match="imu_noise_deg = 0.0"):
         calibrate(load_design("larmbot"), [], [], NoiseModel(imu_deg=0.0))
+
+
+def test_stream_speed_fraction(capsys: pytest.CaptureFixture[str]) -> None:
+    """stream's planner settings (PlannerSettings) refuse the fraction before anything is opened."""
+    from cauto_opt.analysis.trajectory.planning import SPEED_FRACTION_MIN
+
+    code, _out, err = run_cli(["stream", "--port", "sim", "--joystick", "experiment", "--speed-fraction", "0.0005"], capsys)
+    line = assert_refused(code, err, "--speed-fraction", "0.0005", f"[{SPEED_FRACTION_MIN:g}, 1]")
+    assert "speed_fraction =" not in line
