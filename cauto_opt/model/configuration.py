@@ -10,11 +10,18 @@ bound model and the kinematics, which both use them.
 from __future__ import annotations
 
 import enum
+import math
 from typing import Any
 
 import numpy as np
 
-__all__ = ["Evaluator", "bending_coordinates_from_configuration", "check_last", "configuration_from_bending_coordinates"]
+__all__ = [
+    "Evaluator",
+    "bending_coordinates_from_configuration",
+    "bending_vector_of",
+    "check_last",
+    "configuration_from_bending_coordinates",
+]
 
 
 class Evaluator(enum.Enum):
@@ -44,6 +51,13 @@ def bending_coordinates_from_configuration(q: Any) -> np.ndarray:
     check_last(q, 4, "configuration")
     th, ph = q[..., 0], q[..., 1]
     return np.stack([th * np.cos(ph), th * np.sin(ph), q[..., 2], q[..., 3]], axis=-1)
+
+
+def bending_vector_of(theta: float, phi: float) -> tuple[float, float]:
+    """The bending vector ``(u_x, u_y) = theta (cos phi, sin phi)`` [rad] of one bending angle and
+    direction, as plain floats: :func:`bending_coordinates_from_configuration` for a single pose
+    without the array round trip (a solver's per-target parameters)."""
+    return theta * math.cos(phi), theta * math.sin(phi)
 
 
 def configuration_from_bending_coordinates(b: Any) -> np.ndarray:

@@ -38,6 +38,7 @@ from cauto_opt.model.arc import pose_components
 from cauto_opt.model.backbone import BackboneModel
 from cauto_opt.model.backend import CASADI
 from cauto_opt.model.bound import BoundModel, bind_model
+from cauto_opt.model.configuration import bending_vector_of
 from cauto_opt.model.design import Design
 from cauto_opt.model.kinematics import bending_coordinates_from_configuration, transform_from_bending_coordinates
 from cauto_opt.model.statics import LOAD_SIZE, Load, base_rotation_from_roll_pitch, statics_expressions
@@ -131,7 +132,8 @@ class BendingTarget:
 
     def vector(self, design: Design, load: Load) -> np.ndarray:
         """Target parameters ``(u_x, u_y, 0)``, shape (3,)."""
-        return np.array([self.theta_rad * math.cos(self.phi_rad), self.theta_rad * math.sin(self.phi_rad), 0.0])
+        ux, uy = bending_vector_of(self.theta_rad, self.phi_rad)
+        return np.array([ux, uy, 0.0])
 
 
 @dataclass(frozen=True)
