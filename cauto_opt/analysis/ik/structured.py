@@ -86,11 +86,27 @@ _CHAIN_IK_C = r"""
 /* CasADi's calling convention of the chain's joint-space statics (casadi_int is long long). */
 typedef int (*cik_eval)(const double **arg, double **res, long long *iw, double *w, int mem);
 
-/* y[j0..j1) -= c x[j0..j1) */
+/* y[j0..j1) -= c x[j0..j1): elementwise, two lanes at a time where the compiler has vector types
+   (the same operation on each entry as the scalar loop, so the same results) */
+#if defined(__GNUC__) || defined(__clang__)
+typedef double cik_v2 __attribute__((vector_size(16)));
+static inline void cik_axpy(double *y, const double *x, double c, int j0, int j1) {
+  cik_v2 cv = {c, c}, a, b, a2, b2;
+  int j = j0;
+  for (; j + 4 <= j1; j += 4) {
+    memcpy(&a, y + j, sizeof a); memcpy(&a2, y + j + 2, sizeof a2);
+    memcpy(&b, x + j, sizeof b); memcpy(&b2, x + j + 2, sizeof b2);
+    a -= cv * b; a2 -= cv * b2;
+    memcpy(y + j, &a, sizeof a); memcpy(y + j + 2, &a2, sizeof a2);
+  }
+  for (; j < j1; ++j) y[j] -= c * x[j];
+}
+#else
 static void cik_axpy(double *y, const double *x, double c, int j0, int j1) {
   int j;
   for (j = j0; j < j1; ++j) y[j] -= c * x[j];
 }
+#endif
 
 /* Solve a z = b in place (a n x n column-major, destroyed; partial pivoting): 1 if a pivot is zero. */
 static int cik_lu_solve(double *a, double *b, int n) {
