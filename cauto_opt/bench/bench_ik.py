@@ -24,9 +24,11 @@ every target.
 ``ik_sqp_vs_ipopt``
     Ours: the in-process :attr:`Method.SQP`; baseline: the prebuilt :attr:`Method.IPOPT` reference.
 ``ik_vertebrae_compiled_vs_sqp``
-    The vertebra chain (N = 8): ours :attr:`Method.COMPILED` (Newton on the KKT conditions with
-    compiled statics), baseline the default :attr:`Method.SQP` on the same model; the label counts
-    the targets handed to the SQP.
+    The vertebra chain (N = 8): ours :attr:`Method.COMPILED` (Newton on the KKT conditions, the
+    multipliers and the KKT measures in one C call on the forward statics' compiled joint-space
+    function, started from the arc's compiled solution), baseline the default :attr:`Method.SQP`
+    on the same model; the label counts the targets handed to the SQP and gives the arc's compiled
+    solve of the same run (``ik_compiled_vs_sqp`` measures it against its SQP).
 ``ik_vertebrae_sqp_vs_ipopt``
     The vertebra chain: the default SQP against the IPOPT reference.
 """
@@ -278,9 +280,11 @@ def bench_vertebrae_compiled_vs_sqp(quick: bool) -> BenchResult:
         and np.max(np.abs(x.tendon_lengths_m - y.tendon_lengths_m)) <= _AGREE_TOL
         for x, y in zip(a[:k], b, strict=True)
     )  # fmt: skip
+    arc_us, _ = _per_solve(ours, targets, load)  # the arc's compiled solve, same targets, same run
     label = (f"vertebrae:8 default Method.SQP per solve (median over {k}, cold start); ours: Method.{ours.name} "
-             f"(Newton on the KKT conditions, compiled statics), median over {len(targets)} targets, "
-             f"{fallbacks} handed to the SQP; agree: tensions and lengths within {_AGREE_TOL:g}")  # fmt: skip
+             f"(Newton on the KKT conditions in one C call on the compiled joint-space statics), median over "
+             f"{len(targets)} targets, {fallbacks} handed to the SQP (the arc's Method.{ours.name}: {arc_us:.0f} us per "
+             f"solve in this run); agree: tensions and lengths within {_AGREE_TOL:g}")  # fmt: skip
     return BenchResult(ours_us=ours_us, baseline_us=base_us, agree=agree, n=len(targets), baseline=label)
 
 

@@ -123,28 +123,33 @@ def bench_vertebrae_statics(quick: bool) -> BenchResult:
 
 
 def bench_vertebrae_statics_compiled(quick: bool) -> BenchResult:
-    """Forward statics of the vertebra chain (N = 8): the compiled residual and Jacobian
-    (``Evaluator.COMPILED``, compiled once outside the timing) vs CasADi's virtual machine (default)."""
+    """Forward statics of the vertebra chain (N = 8): the default (``Evaluator.AUTO``: the compiled
+    Newton loop in the joint values, built once outside the timing) vs the same Newton iteration
+    with the residual and Jacobian evaluated in CasADi's virtual machine (``Evaluator.NUMPY``,
+    nothing to compile), on fewer poses (it is slow)."""
     design = _vertebrae_design()
     n = 100 if quick else 400
     rng = np.random.default_rng(_SEED)
     tensions = rng.uniform(design.tension_min_N, 10.0, (n, design.n_tendons))
     load = Load.from_design(design)
-    forward_statics(design, tensions[:1], load, Evaluator.COMPILED)
+    base_f = tensions[: max(10, n // 20)]
     forward_statics(design, tensions[:1], load)
     holder = {}
 
     def ours_run() -> None:
-        holder["c"] = forward_statics(design, tensions, load, Evaluator.COMPILED)
+        holder["c"] = forward_statics(design, tensions, load)
 
     def base_run() -> None:
-        holder["v"] = forward_statics(design, tensions, load)
+        holder["v"] = forward_statics(design, base_f, load, Evaluator.NUMPY)
 
     ours = time_per_item(ours_run, n, repeat=3)
-    base = time_per_item(base_run, n, repeat=3)
+    base = time_per_item(base_run, len(base_f), repeat=3)
     c, v = holder["c"], holder["v"]
-    agree = bool(np.all(c.converged) and np.allclose(c.coordinates, v.coordinates, atol=1e-12, rtol=0.0))
-    return BenchResult(ours, base, agree, n, "forward_statics in CasADi's virtual machine (default), vertebrae:8; ours: Evaluator.COMPILED")
+    k = len(base_f)
+    agree = bool(np.all(c.converged) and np.allclose(c.coordinates[:k], v.coordinates, atol=1e-12, rtol=0.0))
+    return BenchResult(ours, base, agree, n, f"the same Newton iteration in CasADi's virtual machine (Evaluator.NUMPY, {k} "
+                       "poses), vertebrae:8; ours: forward_statics default (compiled Newton loop in the joint values); "
+                       "agree: converged and the same coordinates within 1e-12")  # fmt: skip
 
 
 def bench_vertebrae_statics_vs_cc(quick: bool) -> BenchResult:
