@@ -101,3 +101,44 @@ def test_simavr_agrees_with_the_python_emulator(cases):
     assert d_open <= 0.01
     assert d_closed <= 0.05
     assert d_tilt <= TILT_TOL_DEG
+
+
+@pytest.mark.slow
+def test_calibrated_offset_under_simavr_meets_the_goal():
+    """The seed's accelerometer bias (bias_scale 1) with the firmware under simavr: the start-up offset
+    calibration (run_case's calibration, the stream's routine) estimates the offset the seeded sensor
+    drew (cauto_opt.drive.sensors, same seed) within two stated standard deviations per axis, and the
+    closed loop then holds the move within 0.2 deg (uncalibrated this seed holds about twice that:
+    tests/test_closed_loop_margins.py); nothing violated."""
+    from cauto_opt.drive.firmware import simulator
+
+    why = simulator.simulator_problem()
+    if why:
+        pytest.skip(f"simavr closed-loop co-simulation SKIPPED: {why}")
+    from cauto_opt.analysis.modes import first_bending_mode
+    from cauto_opt.analysis.trajectory.stick_pretension import stream_pretension
+    from cauto_opt.control.imu_calibration import OffsetCalibrationSettings
+    from cauto_opt.control.tilt import tuning_rule
+    from cauto_opt.cosim.closed_loop import DisturbedPlant, run_case
+    from cauto_opt.drive.sensors import SensorSuite
+    from cauto_opt.model.design import load_design
+
+    d = load_design("larmbot")
+    m = first_bending_mode(d)
+    settings = tuning_rule(m.frequency_Hz, m.damping_ratio, RATE)
+    plant = d.replace(bending_stiffness_Nm_per_rad=0.8 * d.bending_stiffness_Nm_per_rad, carried_mass_kg=1.2)
+    space = stream_pretension(d, RATE, 0.5).space
+    r = run_case(d, DisturbedPlant(plant, base_roll_deg=5.0), MOVE, DURATION, True, settings, space=space, seed=3,
+                 speed_fraction=0.5, backend="simavr", bias_scale=1.0, calibration=OffsetCalibrationSettings())  # fmt: skip
+    assert r.backend == "simavr"
+    b = SensorSuite(seed=3, imu=True, ina=True, noise_scale=1.0, bias_scale=1.0).mpu.acc_bias_m_s2
+    cal = r.extra["calibration"]
+    assert cal["error"] is None, cal["error"]
+    est, sd = np.array(cal["estimate"]["offset_m_s2"]), np.array(cal["estimate"]["sd_m_s2"])
+    off = r.extra["schedule_offset_s"]
+    t0 = _at(r, STEADY[0] + off)  # the schedule resumes after the routine
+    e = r.tilt_error_deg()[r.window(t0, t0 + STEADY[1] - STEADY[0])]
+    print("simavr, calibrated: offset drawn", b, "estimated", est, "sd", sd, "steady tilt error [deg] max", float(e.max()))
+    assert np.all(np.abs(est - b) <= 2.0 * sd)
+    assert float(e.max()) <= 0.2
+    assert r.limit_violations() == [], r.limit_violations()
