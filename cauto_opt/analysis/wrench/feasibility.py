@@ -471,6 +471,7 @@ class _Equilibrium:
     backbone_stiffness: np.ndarray
     converged: np.ndarray
     multipliers: np.ndarray  # (k, 2) of the last tension QP (warm starts)
+    closure: np.ndarray | None = None  # (k,) wrench closure where the compiled loop decided it
 
 
 def _fixed_point(design: Design, bending: np.ndarray, start: np.ndarray, load: Load | np.ndarray, lim: _Limits,
@@ -764,6 +765,7 @@ def _kernel_fixed_point(kern: Kernel, design: Design, bending: np.ndarray, start
     used, mu, kblock, reported = outs["used"], outs["mu"], outs["kq"], outs["reported"]
     source = np.array([TensionSource(name) for name in SOURCES], dtype=object)[np.minimum(codes, len(SOURCES) - 1)]
     converged = (flags & FLAG_CONVERGED) != 0
+    closure = (flags & FLAG_CLOSURE) != 0
     fb = np.flatnonzero(flags & FLAG_FALLBACK)
     if fb.size:
         sub = _fixed_point(design, bending[fb], start[fb], load, lim)
@@ -771,8 +773,9 @@ def _kernel_fixed_point(kern: Kernel, design: Design, bending: np.ndarray, start
             parts[name][fb] = getattr(sub.structure, name)
         used[fb], reported[fb], source[fb], kblock[fb], converged[fb], mu[fb] = (
             sub.used, sub.reported, sub.source, sub.backbone_stiffness, sub.converged, sub.multipliers)
+        closure[fb] = wrench_closure(sub.structure, sub.backbone_stiffness)
     bc = model.bending_coordinates_from_coordinates(q)
-    return _Equilibrium(PoseStructure(bending_coordinates=bc, **parts), used, reported, source, kblock, converged, mu)
+    return _Equilibrium(PoseStructure(bending_coordinates=bc, **parts), used, reported, source, kblock, converged, mu, closure)
 
 
 def _kernel_single_verdict(kern: Kernel, a: np.ndarray, m0: np.ndarray, rows: LengthRows, lim: _Limits) -> _Verdict:
@@ -874,7 +877,7 @@ def wrench_feasibility_batch(
     s, b = eq.structure, eq.structure.bending_coordinates
     dev_w = loads.deviations  # (v, 6)
     dev = np.einsum("kdw,vw->kdv", s.load_map, dev_w)
-    closure = wrench_closure(s, eq.backbone_stiffness)
+    closure = wrench_closure(s, eq.backbone_stiffness) if eq.closure is None else eq.closure
     converged = eq.converged
     held = eq.source != TensionSource.NONE  # the nominal load can be held (then its margin is exact)
     n = design.n_tendons

@@ -132,6 +132,28 @@ static void solve_factored(const double *lu, const int *perm, const double *r, d
     out[i] = t / lu[i * NP + i];
   }
 }
+
+/* solve_factored for the m right-hand sides of b (NP x m, row-major) in place: the same operations
+   on each column in the same order (the same numbers), the inner loops over the columns. */
+static void solve_factored_many(const double *lu, const int *perm, double *b, int m) {
+  double t;
+  int i, j, c, col;
+  for (c = 0; c < NP; ++c)
+    if (perm[c] != c)
+      for (col = 0; col < m; ++col) { t = b[c * m + col]; b[c * m + col] = b[perm[c] * m + col]; b[perm[c] * m + col] = t; }
+  for (c = 0; c < NP; ++c)
+    for (i = c + 1; i < NP; ++i) {
+      double l = lu[i * NP + c];
+      for (col = 0; col < m; ++col) b[i * m + col] -= l * b[c * m + col];
+    }
+  for (i = NP - 1; i >= 0; --i) {
+    for (j = i + 1; j < NP; ++j) {
+      double u = lu[i * NP + j];
+      for (col = 0; col < m; ++col) b[i * m + col] -= u * b[j * m + col];
+    }
+    for (col = 0; col < m; ++col) b[i * m + col] /= lu[i * NP + i];
+  }
+}
 #endif
 
 static double clip(double x, double lo, double hi) { return x < lo ? lo : (x > hi ? hi : x); }
@@ -249,22 +271,32 @@ static void structure_at(const double *x, const double *p, Structure *s) {
     for (w = 0; w < 6; ++w) jtq[q * 6 + w] = jpose[(P0 + q) * 6 + w];
   }
 #if NP == 2
-#define SOLVE_KQ(col, sol) solve_small(s->kq, col, sol)
-#else
-  factor_small(s->kq, s->lu, s->perm);
-#define SOLVE_KQ(col, sol) solve_factored(s->lu, s->perm, col, sol)
-#endif
   for (i = 0; i < NT; ++i) {
     for (q = 0; q < NP; ++q) col[q] = aq[q * NT + i];
-    SOLVE_KQ(col, sol);
+    solve_small(s->kq, col, sol);
     for (q = 0; q < NP; ++q) s->dqdf[q * NT + i] = sol[q];
   }
   for (w = 0; w < 6; ++w) {
     for (q = 0; q < NP; ++q) col[q] = jtq[q * 6 + w];
-    SOLVE_KQ(col, sol);
+    solve_small(s->kq, col, sol);
     for (q = 0; q < NP; ++q) s->dqdw[q * 6 + w] = sol[q];
   }
-#undef SOLVE_KQ
+#else
+  { /* K_q^-1 [A_q, (J_pose^T)_q]: one factorisation, all NT + 6 right-hand sides at once */
+    double rhs[NP * (NT + 6)];
+    factor_small(s->kq, s->lu, s->perm);
+    for (q = 0; q < NP; ++q) {
+      for (i = 0; i < NT; ++i) rhs[q * (NT + 6) + i] = aq[q * NT + i];
+      for (w = 0; w < 6; ++w) rhs[q * (NT + 6) + NT + w] = jtq[q * 6 + w];
+    }
+    solve_factored_many(s->lu, s->perm, rhs, NT + 6);
+    for (q = 0; q < NP; ++q) {
+      for (i = 0; i < NT; ++i) s->dqdf[q * NT + i] = rhs[q * (NT + 6) + i];
+      for (w = 0; w < 6; ++w) s->dqdw[q * 6 + w] = rhs[q * (NT + 6) + NT + w];
+    }
+    (void)col; (void)sol;
+  }
+#endif
   for (d = 0; d < 2; ++d) {
     double acc = 0.0;
     for (i = 0; i < NT; ++i) {
@@ -1093,6 +1125,7 @@ CASADI_SYMBOL_EXPORT int wfp_nominal(long i0, long i1, const double *bend, const
     memcpy(out[N_HIGH] + NT * r, fp.high, sizeof fp.high);
     memcpy(out[N_REPORTED] + NT * r, fp.reported, sizeof fp.reported);
     source[r] = fp.source;
+    if (closure(fp.s.a, fp.s.kq)) flags[r] |= FLAG_CLOSURE;
   }
   return 0;
 }
@@ -1209,7 +1242,7 @@ CASADI_SYMBOL_EXPORT int wfp_min_norm_qp(long k, const double *a, const double *
 
 /* The passive solves on their own: k problems k^-1 r (kq (k, NP, NP) row-major, r (k, NP)) by
    solve_small into x_direct and, with more than two passive coordinates, by factor_small +
-   solve_factored into x_factored (tests compare both with LAPACK on matrices that need pivoting). */
+   solve_factored (odd rows: solve_factored_many) into x_factored (tests compare both with LAPACK on matrices that need pivoting). */
 CASADI_SYMBOL_EXPORT int wfp_passive_solve(long k, const double *kq, const double *r, double *x_direct, double *x_factored) {
   long i;
   for (i = 0; i < k; ++i) {
@@ -1221,7 +1254,12 @@ CASADI_SYMBOL_EXPORT int wfp_passive_solve(long k, const double *kq, const doubl
       double lu[NP * NP];
       int perm[NP];
       factor_small(kq + NP * NP * i, lu, perm);
-      solve_factored(lu, perm, r + NP * i, x_factored + NP * i);
+      if (i % 2 == 0) {
+        solve_factored(lu, perm, r + NP * i, x_factored + NP * i);
+      } else { /* the many-right-hand-sides form, one column */
+        memcpy(x_factored + NP * i, r + NP * i, sizeof(double) * NP);
+        solve_factored_many(lu, perm, x_factored + NP * i, 1);
+      }
     }
 #endif
   }

@@ -150,7 +150,8 @@ class Kernel:
                 mu_start: np.ndarray, guess: np.ndarray, params: np.ndarray, lim: np.ndarray, scale: np.ndarray
                 ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:  # fmt: skip
         """Fixed points of k problems. ``load_vectors`` (13,) shared or (k, 13); returns the outputs
-        (name -> (k, ...) arrays, ``_NOMINAL_OUT``), the flags (k,) and the tension sources (k,)
+        (name -> (k, ...) arrays, ``_NOMINAL_OUT``), the flags (k,; with ``FLAG_CLOSURE`` the wrench
+        closure at the equilibrium) and the tension sources (k,)
         (``SOURCES``; meaningless where flagged)."""
         model = self.model
         k, nq, n = bending.shape[0], model.nq, model.n_tendons
