@@ -225,6 +225,16 @@ def _ry(a):
     return out
 
 
+def _rz_ry_rz(a, b, c):
+    """``Rz(a) Ry(b) Rz(c)`` (m, 3, 3), the product written out (the same matrix as ``_rz(a) @ _ry(b) @ _rz(c)``)."""
+    ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
+    out = np.empty(a.shape + (3, 3))
+    out[..., 0, 0], out[..., 0, 1], out[..., 0, 2] = ca * cb * cc - sa * sc, -ca * cb * sc - sa * cc, ca * sb
+    out[..., 1, 0], out[..., 1, 1], out[..., 1, 2] = sa * cb * cc + ca * sc, -sa * cb * sc + ca * cc, sa * sb
+    out[..., 2, 0], out[..., 2, 1], out[..., 2, 2] = -sb * cc, sb * sc, cb
+    return out
+
+
 class _ArcVec:
     """Constant-curvature statics (paper Eq. 1-5) in plain numpy, vectorised over rows: q (m, 4) =
     (u_x, u_y, dl, dphi); pose of {S} (position, rotation R = Rz(phi) Ry(theta) Rz(dphi - phi));
@@ -246,7 +256,7 @@ class _ArcVec:
         ts = np.where(small, 1.0, th)
         s = big_l * np.where(small, 1.0 - th**2 / 6.0, np.sin(ts) / ts)
         c = big_l * np.where(small, th / 2.0, (1.0 - np.cos(ts)) / ts)
-        return np.stack([c * np.cos(ph), c * np.sin(ph), s], -1), _rz(ph) @ _ry(th) @ _rz(q[:, 3] - ph)
+        return np.stack([c * np.cos(ph), c * np.sin(ph), s], -1), _rz_ry_rz(ph, th, q[:, 3] - ph)
 
     def length_jacobian(self, q):
         """d l / d q, shape (m, n, 4), and the lengths (m, n)."""
@@ -268,9 +278,13 @@ class _ArcVec:
             tp, rp = self.pose(q + e)
             tm, rm = self.pose(q - e)
             dt = (tp - tm) / (2 * h)
-            dr = (rp - rm) / (2 * h) @ np.swapaxes(r0, 1, 2)  # skew(omega) = dR R^T
-            omega = np.stack([dr[:, 2, 1] - dr[:, 1, 2], dr[:, 0, 2] - dr[:, 2, 0], dr[:, 1, 0] - dr[:, 0, 1]], -1) / 2.0
-            dcom_z = dt[:, 2] + ((rp - rm) / (2 * h) @ self.com)[:, 2]
+            drdq = (rp - rm) / (2 * h)
+
+            def dr(i, j, drdq=drdq):  # (dR R^T)[i, j]; skew(omega) = dR R^T
+                return np.sum(drdq[:, i, :] * r0[:, j, :], axis=1)
+
+            omega = np.stack([dr(2, 1) - dr(1, 2), dr(0, 2) - dr(2, 0), dr(1, 0) - dr(0, 1)], -1) / 2.0
+            dcom_z = dt[:, 2] + drdq[:, 2, :] @ self.com
             out[:, j] = np.sum(w[:, :3] * dt, 1) + np.sum(w[:, 3:] * omega, 1) - mass * G_STD * dcom_z
         return out
 
@@ -323,7 +337,8 @@ def _lp_over_vertices(d, jl, l0, r0, dq, n):
     b_ub = np.stack([np.full((v, n), hi), np.full((v, n), -lo), d.tendon_length_max_m - l0, l0 - d.tendon_length_min_m], axis=2).ravel()
     c_obj = np.zeros(nx)
     c_obj[-1] = -1.0
-    res = linprog(c_obj, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=-r0.reshape(-1), bounds=[(None, None)] * nx, method="highs")
+    res = linprog(c_obj, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=-r0.reshape(-1), bounds=[(None, None)] * nx, method="highs",
+                  options={"presolve": False})  # fmt: skip  (these small LPs solve faster without it; same optimum)
     assert res.status == 0, res.message
     return -res.fun, res.x[:-1].reshape(v, nv)
 
@@ -373,6 +388,12 @@ def _independent_margins(arc, d, u, mass, vertices, max_iter=10, precise=False):
             break
     assert todo.size == 0, ("not settled", todo)
     return t
+
+
+def test_written_out_rotation_equals_the_product_of_the_elementary_ones():
+    rng = np.random.default_rng(2)
+    a, b, c = rng.uniform(-np.pi, np.pi, (3, 50))
+    assert np.max(np.abs(_rz_ry_rz(a, b, c) - _rz(a) @ _ry(b) @ _rz(c))) < 1e-15
 
 
 def _border_poses(d, load, n_dir, seed, spread_deg=0.25):
