@@ -887,6 +887,7 @@ def compiled_statics(model: BackboneModel) -> Any:
 _CHAIN_NEWTON_C = r"""
 #include <math.h>
 #include <float.h>
+#include <stdlib.h>
 #include <string.h>
 #define CN_NQ %(nq)d
 #define CN_NX %(nx)d
@@ -1054,32 +1055,67 @@ static double cn_smallest_eig(double *a) {
   return cn_smallest_tridiagonal(d, e, e2, CN_NQ);
 }
 
+#define CN_NT (CN_NX - CN_NQ - 13)
+#define CN_NQ2 (CN_NQ * CN_NQ)
+
 /* Newton on rows [i0, i1): x rows [q, tensions, load] (updated in place: q); T (theta = T q) and
    T^-T as sparse compressed columns (t_*, u_*), the residual scale, s (the joint stiffness's
    inverse square roots, for the relative stiffness). Each step solves J_theta dtheta = -r_theta
-   and takes dq = T^-1 dtheta; convergence is judged on r_q = T^T r_theta. Outputs per row: the
-   residual norm, the Jacobian J_theta (row-major) at the returned point, the relative stiffness
-   and the number of evaluations. Returns 1 if a pivot was zero. */
+   and takes dq = T^-1 dtheta; convergence is judged on r_q = T^T r_theta. zero_start: every row
+   starts at q = 0 under the same load; there the residual and its Jacobian are affine in the
+   tensions (r = r_0 + G F, J = J_0 + sum_i F_i H_i), so the first evaluation of each row is
+   assembled from n + 1 evaluations per call instead of evaluated. Outputs per row: the residual
+   norm, the Jacobian J_theta (row-major) at the returned point, the relative stiffness and the
+   number of evaluations. Returns 1 if a pivot was zero. */
 CASADI_SYMBOL_EXPORT int %(name)s_newton(double *x, const double *p, const int *t_ptr, const int *t_idx, const double *t_val,
     const int *u_ptr, const int *u_idx, const double *u_val, const double *scale, const double *s, long i0, long i1,
-    int max_iter, double tol, double *res_norm, double *jac, double *rel, int *evals) {
+    int max_iter, double tol, int zero_start, double *res_norm, double *jac, double *rel, int *evals) {
   const casadi_real* arg[%(n_arg)d];
   casadi_real* res[%(n_res)d];
   casadi_int iw[%(n_iw)d + 1];
   casadi_real w[%(n_w)d + 1];
-  double r[CN_NQ], rq[CN_NQ], dq[CN_NQ], jcm[CN_NQ * CN_NQ], a[CN_NQ * CN_NQ];
+  double r[CN_NQ], rq[CN_NQ], dq[CN_NQ], jcm[CN_NQ2], a[CN_NQ2];
+  double *start = 0;  /* r_0 (nq), G (n columns of nq), J_0 (nq^2), H_i (n of nq^2) */
   long row;
   int i, j, n_eval;
   for (j = 0; j < %(n_arg)d; ++j) arg[j] = 0;
   for (j = 0; j < %(n_res)d; ++j) res[j] = 0;
+  if (zero_start && i1 - i0 > CN_NT + 1)
+    start = (double *)malloc(sizeof(double) * ((long)CN_NQ * (CN_NT + 1) + (long)CN_NQ2 * (CN_NT + 1)));
+  if (start) {
+    double xz[CN_NX], *r0 = start, *gf = start + CN_NQ, *j0 = gf + CN_NQ * CN_NT, *hf = j0 + CN_NQ2;
+    int t;
+    memcpy(xz, x + (long)CN_NX * i0, sizeof xz);
+    for (j = 0; j < CN_NQ + CN_NT; ++j) xz[j] = 0.0;
+    arg[0] = xz; arg[1] = p; res[0] = r0; res[1] = j0;
+    if (%(name)s(arg, res, iw, w, 0)) { free(start); return 2; }
+    for (t = 0; t < CN_NT; ++t) {
+      xz[CN_NQ + t] = 1.0;
+      res[0] = gf + CN_NQ * t; res[1] = hf + (long)CN_NQ2 * t;
+      if (%(name)s(arg, res, iw, w, 0)) { free(start); return 2; }
+      xz[CN_NQ + t] = 0.0;
+      cn_axpy(gf + CN_NQ * t, r0, 1.0, 0, CN_NQ);
+      cn_axpy(hf + (long)CN_NQ2 * t, j0, 1.0, 0, CN_NQ2);
+    }
+  }
   for (row = i0; row < i1; ++row) {
     double *xr = x + (long)CN_NX * row;
     double norm = 0.0;
     n_eval = 0;
     for (;;) {
       ++n_eval;
-      arg[0] = xr; arg[1] = p; res[0] = r; res[1] = jcm;
-      if (%(name)s(arg, res, iw, w, 0)) return 2;
+      if (start && n_eval == 1) {
+        int t;
+        memcpy(r, start, sizeof r);
+        memcpy(jcm, start + CN_NQ * (CN_NT + 1), sizeof jcm);
+        for (t = 0; t < CN_NT; ++t) {
+          cn_axpy(r, start + CN_NQ * (t + 1), -xr[CN_NQ + t], 0, CN_NQ);
+          cn_axpy(jcm, start + CN_NQ * (CN_NT + 1) + (long)CN_NQ2 * (t + 1), -xr[CN_NQ + t], 0, CN_NQ2);
+        }
+      } else {
+        arg[0] = xr; arg[1] = p; res[0] = r; res[1] = jcm;
+        if (%(name)s(arg, res, iw, w, 0)) { free(start); return 2; }
+      }
       cn_vecmat(t_ptr, t_idx, t_val, r, rq, CN_NQ);
       norm = 0.0;
       for (j = 0; j < CN_NQ; ++j) {
@@ -1088,7 +1124,7 @@ CASADI_SYMBOL_EXPORT int %(name)s_newton(double *x, const double *p, const int *
       }
       if (n_eval > max_iter || !(norm > tol)) break;
       for (i = 0; i < CN_NQ; ++i) r[i] = -r[i];
-      if (cn_lu_solve(jcm, r, CN_NQ)) return 1;  /* jcm is J_theta column-major */
+      if (cn_lu_solve(jcm, r, CN_NQ)) { free(start); return 1; }  /* jcm is J_theta column-major */
       cn_vecmat(u_ptr, u_idx, u_val, r, dq, CN_NQ);
       for (j = 0; j < CN_NQ; ++j) xr[j] += dq[j];
     }
@@ -1101,6 +1137,7 @@ CASADI_SYMBOL_EXPORT int %(name)s_newton(double *x, const double *p, const int *
       }
     rel[row] = cn_smallest_eig(a);
   }
+  free(start);
   return 0;
 }
 """
@@ -1127,8 +1164,10 @@ class ChainNewton:
     fn: Any
 
     def __call__(self, x: np.ndarray, params: np.ndarray, scale: np.ndarray, stiffness_isqrt: np.ndarray, max_iter: int,
-                 tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+                 tol: float, zero_start: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
         """Run Newton on every row of ``x`` (k, nq + n + 13), updating its coordinates in place.
+        ``zero_start``: every row starts at q = 0 under the same load (the first evaluations are
+        then assembled from their affine dependence on the tensions).
 
         Returns the residual norms (k,), ``J_theta`` at the returned points (k, nq, nq), the
         relative stiffness (k,) and the evaluations per row (k,).
@@ -1150,7 +1189,8 @@ class ChainNewton:
 
         def call(i0: int, i1: int) -> None:
             status.append(self.fn(ptr(x.ctypes.data), *(ptr(a.ctypes.data) for a in consts), ctypes.c_long(i0), ctypes.c_long(i1),
-                                  ctypes.c_int(max_iter), ctypes.c_double(tol), ptr(res.ctypes.data), ptr(jac.ctypes.data),
+                                  ctypes.c_int(max_iter), ctypes.c_double(tol), ctypes.c_int(int(zero_start)),
+                                  ptr(res.ctypes.data), ptr(jac.ctypes.data),
                                   ptr(rel.ctypes.data), ptr(evals.ctypes.data)))  # fmt: skip
 
         threads = min(thread_count(), max(1, k // _MIN_ROWS_PER_THREAD))
@@ -1357,7 +1397,7 @@ def forward_statics(
         if not np.all(np.isfinite(q)):
             raise InputError("initial", q.tolist(), f"finite coordinates, shape (..., {nq})")
     if joint_space:  # Newton in the joint values theta = T q, in C: the same iterates (T is invertible)
-        return _joint_forward_statics(bm, q, f, lv, scale, lead)
+        return _joint_forward_statics(bm, q, f, lv, scale, lead, zero_start=initial is None)
     res_norm = np.full(m, np.inf)
     jac = np.empty((m, nq, nq))
     active = np.arange(m)
@@ -1397,7 +1437,8 @@ def forward_statics(
     )
 
 
-def _joint_forward_statics(bm: BoundModel, q: np.ndarray, f: np.ndarray, lv: np.ndarray, scale: np.ndarray, lead: tuple[int, ...]) -> StaticsResult:
+def _joint_forward_statics(bm: BoundModel, q: np.ndarray, f: np.ndarray, lv: np.ndarray, scale: np.ndarray, lead: tuple[int, ...],
+                           zero_start: bool = False) -> StaticsResult:  # fmt: skip
     """:func:`forward_statics` of a chain model by its compiled Newton loop (:class:`ChainNewton`)."""
     model, params = bm.model, bm.params
     nq, n, m = model.nq, model.n_tendons, q.shape[0]
@@ -1406,7 +1447,8 @@ def _joint_forward_statics(bm: BoundModel, q: np.ndarray, f: np.ndarray, lv: np.
     d = np.diag(k0).copy()
     diagonal = np.count_nonzero(k0 - np.diag(d)) == 0 and bool(np.all(d > 0.0))
     x = np.ascontiguousarray(np.concatenate([q, f, np.broadcast_to(lv, (m, LOAD_SIZE))], axis=1))
-    res_norm, jac, rel, evals = newton(x, params, scale, 1.0 / np.sqrt(d) if diagonal else np.ones(nq), _NEWTON_MAX_ITER, _NEWTON_TOL)
+    res_norm, jac, rel, evals = newton(x, params, scale, 1.0 / np.sqrt(d) if diagonal else np.ones(nq), _NEWTON_MAX_ITER, _NEWTON_TOL,
+                                       zero_start)  # fmt: skip
     if not diagonal:
         rel = _joint_relative_stiffness(model, params, jac)
     q = x[:, :nq].reshape(lead + (nq,))
