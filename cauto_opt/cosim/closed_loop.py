@@ -238,7 +238,7 @@ def run_case(host_design: Design, plant: DisturbedPlant, targets: Sequence[tuple
     routine = OffsetCalibration(calibration, rate) if calibration is not None else None
     still_cycles = int(round(settings.still_s * rate)) if routine is not None else k_cycles
 
-    def cycle(k: int, t: float, target: Sequence[float]):
+    def cycle(t: float, target: Sequence[float]):
         """One cycle: the samples the controller sees by now, then its command toward ``target``."""
         n = len(series["t"])
         while pending and pending[0][1] <= n - latency_cycles:
@@ -271,13 +271,13 @@ def run_case(host_design: Design, plant: DisturbedPlant, targets: Sequence[tuple
             if k == still_cycles and routine is not None:  # the start-up routine, the schedule's clock held
                 ctl.begin_calibration()
                 for cal_target in routine.targets(planner.position):
-                    yield cycle(k, math.nan, cal_target)
+                    yield cycle(math.nan, cal_target)
                 est = routine.finish()
                 ctl.end_calibration(est.offset_m_s2 if est is not None else None, routine.last_acc_m_s2)
             while j < len(schedule) and schedule[j][0] <= t + 1e-9:
                 target = schedule[j][1:]
                 j += 1
-            yield cycle(k, t, target)
+            yield cycle(t, target)
 
     with contextlib.ExitStack() as stack:
         cosim = start_cosimulation(host_design, plant.design, rate, stack, seed=seed, sensors="imu+ina", backend=backend,
