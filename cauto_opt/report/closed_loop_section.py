@@ -151,14 +151,20 @@ def _plot_errors(art: ClosedLoopComparison, s: dict[str, np.ndarray], fig_dir: P
         ax.set_yscale("log")
         ok = v[c.name]["closed"]
         verdict = "closed loop meets the goals" if ok.goals_met else "closed loop misses: " + ", ".join(ok.failed())
+        if _offset(c):
+            verdict += f" (its {_offset(c):.1f} s routine left out)"
         ax.set_title(f"{c.label}: {verdict}", fontsize=9.5, loc="left")
         ax.grid(True, which="major", alpha=0.3)
     for ax in axes[:, 0]:
         ax.set_ylabel("tilt error [deg]")
     for ax in axes[-1, :]:
         ax.set_xlabel("time [s]")
+    from matplotlib.ticker import LogLocator, NullLocator
+
     ax0 = axes.flat[0]
     ax0.set_ylim(_ERROR_FLOOR_DEG, None)
+    ax0.yaxis.set_major_locator(LogLocator(base=10.0, numticks=8))  # decades only: a log axis' minor ticks cost seconds
+    ax0.yaxis.set_minor_locator(NullLocator())
     spare = list(axes.flat)[len(cases):]
     handles = [plt.Line2D([], [], color="tab:orange", lw=1.5), plt.Line2D([], [], color="tab:blue", lw=1.5),
                plt.Line2D([], [], color="k", ls="--", lw=0.9), plt.Rectangle((0, 0), 1, 1, color="0.85"),
