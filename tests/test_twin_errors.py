@@ -153,7 +153,7 @@ def test_cli_errors_writes_map(tmp_path, capsys):
 def test_bad_options_exit_2_naming_them(tmp_path, capsys, argv, needle):
     assert _rc(["twin", "errors", "--out", str(tmp_path / "o"), *argv]) == 2
     assert needle in capsys.readouterr().err
-    assert not (tmp_path / "o" / "error_map.csv").exists()
+    assert not (tmp_path / "o").exists()  # refused before anything is created
 
 
 def test_out_must_be_a_directory(tmp_path, capsys):

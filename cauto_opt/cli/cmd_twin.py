@@ -314,6 +314,7 @@ def run_errors(args: argparse.Namespace) -> int:
         DEFAULT_PHI_STEP_DEG,
         DEFAULT_THETA_STEP_DEG,
         error_map,
+        error_map_grid,
         plot_error_map,
         write_error_map_csv,
     )
@@ -327,7 +328,7 @@ def run_errors(args: argparse.Namespace) -> int:
             raise InputError("--payload-kg", bad[0], f"carried masses in [0, {PAYLOAD_KG_MAX:g}] kg")
     theta_step = DEFAULT_THETA_STEP_DEG if args.theta_step is None else args.theta_step
     phi_step = DEFAULT_PHI_STEP_DEG if args.phi_step is None else args.phi_step
-    # error_map checks the steps (and the grid's size) before computing
+    error_map_grid(design, args.payloads_kg, theta_step, phi_step)  # the steps and the grid's size, before --out is created
     out = check_output_path("--out", args.out_dir, "dir")
     emap = error_map(design, payloads_kg=args.payloads_kg, theta_step_deg=theta_step, phi_step_deg=phi_step, gravity_m_s2=_gravity(args))
     files = {"csv": str(write_error_map_csv(out / "error_map.csv", emap))}

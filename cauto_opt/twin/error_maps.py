@@ -60,6 +60,7 @@ __all__ = [
     "MAX_GRID_POINTS",
     "ErrorMap",
     "error_map",
+    "error_map_grid",
     "error_map_columns",
     "error_map_figures",
     "plot_error_map",
@@ -170,6 +171,37 @@ def _grid(design: Design, theta_step_deg: float, phi_step_deg: float) -> tuple[n
     return theta_step_deg * np.arange(1, n_t + 1), phi_step_deg * np.arange(n_f)
 
 
+def error_map_grid(design: Design | BoundModel, payloads_kg: Any = None, theta_step_deg: float = DEFAULT_THETA_STEP_DEG,
+                   phi_step_deg: float = DEFAULT_PHI_STEP_DEG, models: tuple[str, ...] = MODEL_NAMES,
+                   ) -> tuple[np.ndarray, np.ndarray, list[float]]:  # fmt: skip
+    """Check :func:`error_map`'s inputs and return its grid: the bending angles [deg] (shape (T,)), the
+    directions [deg] (shape (F,)) and the carried masses [kg] (default as :func:`error_map`'s).
+
+    Cheap, computes nothing: a caller checks its inputs with it before preparing its outputs.
+
+    Raises
+    ------
+    InputError
+        A step outside its range, a negative or non-finite mass, an unknown model, or a grid larger
+        than :data:`MAX_GRID_POINTS`.
+    """
+    design = design_of(design)
+    theta, phi = _grid(design, float(theta_step_deg), float(phi_step_deg))
+    if payloads_kg is None:
+        payloads = sorted({0.0, float(design.carried_mass_kg)})
+    else:
+        payloads = [float(m) for m in np.atleast_1d(np.asarray(payloads_kg, float))]
+    if not payloads or not all(math.isfinite(m) and m >= 0.0 for m in payloads):
+        raise InputError("--payload-kg", payloads, "one or more masses >= 0 kg")
+    for m in models:
+        if m not in MODEL_NAMES:
+            raise InputError("models", m, f"backbone models among {', '.join(MODEL_NAMES)}")
+    n_points = len(payloads) * theta.size * phi.size
+    if n_points > MAX_GRID_POINTS:
+        raise InputError("--theta-step", theta_step_deg, f"steps giving at most {MAX_GRID_POINTS} grid points (these give {n_points})")
+    return theta, phi, payloads
+
+
 def error_map(
     design: Design | BoundModel,
     payloads_kg: Any = None,
@@ -197,19 +229,7 @@ def error_map(
     from cauto_opt.analysis.ik import BendingTarget, ik_solver
 
     design = design_of(design)
-    theta, phi = _grid(design, float(theta_step_deg), float(phi_step_deg))
-    if payloads_kg is None:
-        payloads = sorted({0.0, float(design.carried_mass_kg)})
-    else:
-        payloads = [float(m) for m in np.atleast_1d(np.asarray(payloads_kg, float))]
-    if not payloads or not all(math.isfinite(m) and m >= 0.0 for m in payloads):
-        raise InputError("--payload-kg", payloads, "one or more masses >= 0 kg")
-    for m in models:
-        if m not in MODEL_NAMES:
-            raise InputError("models", m, f"backbone models among {', '.join(MODEL_NAMES)}")
-    n_points = len(payloads) * theta.size * phi.size
-    if n_points > MAX_GRID_POINTS:
-        raise InputError("--theta-step", theta_step_deg, f"steps giving at most {MAX_GRID_POINTS} grid points (these give {n_points})")
+    theta, phi, payloads = error_map_grid(design, payloads_kg, theta_step_deg, phi_step_deg, models)
 
     n = design.n_tendons
     shape = (len(payloads), theta.size, phi.size)
