@@ -60,6 +60,8 @@ _CONIC_N, _CONIC_N_QUICK = 256, 64  # poses of ours on the conic path
 _BASE_TOL_N, _BASE_MAX_ITER = 1e-6, 25
 _BATCH_N, _BATCH_N_QUICK = 1024, 256
 _MARGIN_TOL_N = 1e-5  # agreement of tension margins [N]
+_CHAIN_CHECK_N, _CHAIN_CHECK_N_QUICK = 12, 4  # chain poses compared with the numpy path
+_CHAIN_MARGIN_TOL_N = 1e-9  # the compiled loop and the numpy path: the same algorithm, round-off apart
 _AMBIGUOUS_N = 1e-7  # verdicts closer than this to the boundary are not compared
 
 
@@ -318,7 +320,8 @@ def bench_feas_conic_direct(quick: bool) -> BenchResult:
 def bench_feas_map_exact_vertebrae_vs_cc(quick: bool) -> BenchResult:
     """The exact map per pose side by side: the vertebra chain (N = 8, ours) and the arc (baseline),
     the same poses and load case (5 kg + 6-D wrench box, 64 vertices each at its own equilibrium);
-    libraries built outside the timing. Target: the chain within 3x the arc."""
+    libraries built outside the timing. Target: the chain within 3x the arc. ``agree``: on sampled
+    poses the chain's compiled loop gives the numpy path's verdicts and margins (to 1e-9 N)."""
     design, load, th, ph = _exact_load()
     chain = design.replace(backbone_model="vertebrae", vertebra_count=8)
     step = 8 if quick else 2
@@ -333,9 +336,29 @@ def bench_feas_map_exact_vertebrae_vs_cc(quick: bool) -> BenchResult:
     ours = time_per_item(ours_run, th.size, repeat=1)
     base = time_per_item(lambda: wrench_feasibility_batch(design, th, ph, load), th.size, repeat=1 if quick else 3)
     r = holder["v"]
-    return BenchResult(ours, base, bool(np.all(np.isfinite(r.tension_margin_N))), int(th.size),
+    # the two models' answers differ (different backbones); what must agree is the chain's compiled
+    # loop with the numpy path of the same algorithm, on sampled poses (verdicts, margins to round-off)
+    idx = _stratified(r.feasible, _CHAIN_CHECK_N_QUICK if quick else _CHAIN_CHECK_N)
+    ref = _numpy_path(chain, th[idx], ph[idx], load)
+    diff = np.abs(ref.tension_margin_N - r.tension_margin_N[idx])
+    agree = (bool(np.all(np.isfinite(r.tension_margin_N))) and np.array_equal(ref.feasible, r.feasible[idx])
+             and bool(np.all(diff <= _CHAIN_MARGIN_TOL_N)))  # fmt: skip
+    return BenchResult(ours, base, agree, int(th.size),
                        f"the constant-curvature arc's exact map, the same {th.size} poses and load case (compiled fixed point); "
-                       f"ours: the vertebra chain (N = 8), exact verdicts ({int(np.sum(r.feasible))} feasible)")  # fmt: skip
+                       f"ours: the vertebra chain (N = 8), exact verdicts ({int(np.sum(r.feasible))} feasible); agree: on {idx.size} "
+                       f"sampled poses the chain's verdicts equal the numpy path's and its margins are within {_CHAIN_MARGIN_TOL_N} N")  # fmt: skip
+
+
+def _numpy_path(design: Design, th: np.ndarray, ph: np.ndarray, load: LoadCase) -> WrenchFeasibilityBatch:
+    """The same exact analysis by the numpy path (the compiled loop's reference)."""
+    from cauto_opt.analysis.wrench import feasibility
+
+    old = feasibility.USE_KERNEL
+    try:
+        feasibility.USE_KERNEL = False
+        return wrench_feasibility_batch(design, th, ph, load)
+    finally:
+        feasibility.USE_KERNEL = old
 
 
 BENCHMARKS = {
