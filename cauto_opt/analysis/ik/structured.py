@@ -336,13 +336,15 @@ class StructuredIK:
         self._sl_target = slice(npar + LOAD_SIZE, npar + LOAD_SIZE + TARGET_SIZE)
         self._sl_load = slice(npar, npar + LOAD_SIZE)
         self._arc_coordinates = model.layout.bending_coordinates
+        self._arc_coordinate_slice, self._arc_tension_slice = reference.layout.coordinate_slice, reference.layout.tension_slice
         # the driver's arrays, allocated once: their addresses are bound into its argument list
         t_cols, u_cols = joint_map_columns(model)
         t_inv = np.linalg.inv(model.joint_matrix())
         self._consts = (*t_cols, *u_cols, np.ascontiguousarray(t_inv[self._bend, :]))  # q[bend] = T^-1[bend] theta
         self._xs = np.zeros(nq + n + LOAD_SIZE)  # [q, tensions, load]
         self._q, self._f, self._load = self._xs[:nq], self._xs[nq : nq + n], self._xs[nq + n :]
-        self._par, self._scale, self._target = np.zeros(npar), np.zeros(nq), np.zeros(2)
+        self._par, self._scale, self._target = self._design_params.copy(), self._design_scale.copy(), np.zeros(2)
+        self._par_list = self._par.tolist()  # the parameters the scale in self._scale belongs to
         self._side = np.zeros(n, dtype=np.intc)
         self._outs = (np.empty(lay.nx), np.empty(lay.ng), np.empty(lay.nx), np.empty(lay.ng), np.empty(1), np.empty(1))
         self._bounds: tuple[np.ndarray, ...] = ()
@@ -356,7 +358,7 @@ class StructuredIK:
         """The NLP's bounds (:func:`~cauto_opt.analysis.ik.problem.bounds`)."""
         self._bounds = tuple(np.ascontiguousarray(b, dtype=float) for b in (lbx, ubx, lbg, ubg))
         lay = self.layout
-        self._f_bounds = (self._bounds[0][lay.tension_slice], self._bounds[1][lay.tension_slice])
+        self._f_lists = (self._bounds[0][lay.tension_slice].tolist(), self._bounds[1][lay.tension_slice].tolist())
         vp = ctypes.c_void_p
 
         def ptr(a: np.ndarray) -> ctypes.c_void_p:
@@ -375,25 +377,27 @@ class StructuredIK:
     # ------------------------------------------------------------------------------------------
     def _start(self, x0: np.ndarray, p: np.ndarray, lam_x0: np.ndarray) -> bool:
         """Starting coordinates and tensions into the driver's input row, and the active-bound sign
-        per tendon (-1 lower, +1 upper, 0 free) into its side array; False without a start."""
+        per tendon (-1 lower, +1 upper, 0 free) into its side array; False without a start.
+        (Plain floats over the n tendons: each small numpy call costs more than this work.)"""
         lay = self.layout
-        lbx, ubx = self._f_bounds
-        lam_f = lam_x0[lay.tension_slice]
+        lo, hi = self._f_lists
+        lam_f = lam_x0[lay.tension_slice].tolist()
         q = self._q
-        if np.any(lam_f != 0.0):  # a warm start: its pose, tensions and active set
+        if any(v != 0.0 for v in lam_f):  # a warm start: its pose, tensions and active set
             q[:] = x0[lay.coordinate_slice]
-            f = x0[lay.tension_slice]
-            side = np.where((lam_f < 0.0) & (f - lbx <= _ACTIVE_TOL_N), -1, np.where((lam_f > 0.0) & (ubx - f <= _ACTIVE_TOL_N), 1, 0))
+            f = x0[lay.tension_slice].tolist()
+            side = [-1 if (lf < 0.0 and fi - a <= _ACTIVE_TOL_N) else 1 if (lf > 0.0 and b - fi <= _ACTIVE_TOL_N) else 0
+                    for lf, fi, a, b in zip(lam_f, f, lo, hi, strict=True)]  # fmt: skip
         else:
             arc = self._arc  # its raw solve function: only the solution is needed here
             xa, _, _, _, stat, viol = arc._fn(arc.initial_guess(p), p, *arc.bounds, arc._zeros_x, arc._zeros_g)
             if not (float(stat[0]) <= self._stationarity_tol and float(viol[0]) <= self._violation_tol):
                 return False
             q[:] = 0.0  # the uniform shape of the arc's bending coordinates
-            q[self._arc_coordinates] = xa[arc.layout.coordinate_slice]
-            f = xa[arc.layout.tension_slice]
-            side = np.where(f - lbx <= _ACTIVE_TOL_N, -1, np.where(ubx - f <= _ACTIVE_TOL_N, 1, 0))
-        self._f[:] = np.where(side < 0, lbx, np.where(side > 0, ubx, f))
+            q[self._arc_coordinates] = xa[self._arc_coordinate_slice]
+            f = xa[self._arc_tension_slice].tolist()
+            side = [-1 if fi - a <= _ACTIVE_TOL_N else 1 if b - fi <= _ACTIVE_TOL_N else 0 for fi, a, b in zip(f, lo, hi, strict=True)]
+        self._f[:] = [a if sd < 0 else b if sd > 0 else fi for sd, fi, a, b in zip(side, f, lo, hi, strict=True)]
         self._side[:] = side
         q[self._bend] = p[self._sl_target][0:2]
         return True
@@ -411,15 +415,16 @@ class StructuredIK:
         if not self._start(x0, p, lam_x0):
             self.last_reason = 3
             return None
-        if np.count_nonzero(self._side == 0) != self.layout.target_rows:  # not a square system: another active set (the SQP decides)
+        if self._side.tolist().count(0) != self.layout.target_rows:  # not a square system: another active set (the SQP decides)
             self.last_reason = 2
             return None
         self._target[:] = p[self._sl_target][0:2]
         self._load[:] = p[self._sl_load]
         par = p[: self._npar]
-        self._par[:] = par
-        # the NLP's row scaling at this parameter vector (the design's unless raw parameters say otherwise)
-        self._scale[:] = self._design_scale if np.array_equal(par, self._design_params) else self._row_scale(par)
+        if par.tolist() != self._par_list:  # the NLP's row scaling at this parameter vector
+            self._par[:] = par
+            self._par_list = par.tolist()
+            self._scale[:] = self._row_scale(par)
         pre = ctypes.c_double(float(p[-1]) if self.objective is Objective.PRETENSION else 0.0)
         status = self._driver(*self._args_before, pre, *self._args_after)
         self.last_reason = int(status)
