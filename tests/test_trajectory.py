@@ -9,6 +9,7 @@ if the trajectory is.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -36,7 +37,12 @@ from cauto_opt.model.kinematics import tendon_lengths_from_configuration
 from cauto_opt.model.servo import held_tendon_compliance_m_per_N, tendon_lengths_from_servo_angles
 
 DESIGN = PRESETS["larmbot"]
-SPACE = planning_space(DESIGN)
+
+
+@functools.cache
+def lazy_space():
+    """The design's planning space, built on first use (not while the test modules are collected: it compiles)."""
+    return planning_space(DESIGN)
 NO_TENSION = PlannerSettings(check_tensions=False)
 REL = 1e-6
 N_RANDOM_PAIRS = 2000
@@ -44,11 +50,11 @@ N_RANDOM_PAIRS = 2000
 
 def _random_points(rng: np.random.Generator, k: int) -> np.ndarray:
     phi = rng.uniform(0.0, 2.0 * np.pi, k)
-    th = SPACE.radial_limit(phi) * np.sqrt(rng.uniform(0.0, 1.0, k))
+    th = lazy_space().radial_limit(phi) * np.sqrt(rng.uniform(0.0, 1.0, k))
     # a few points exactly on the border and at the centre
     th[rng.uniform(size=k) < 0.1] = 0.0
     on = rng.uniform(size=k) < 0.1
-    th[on] = SPACE.radial_limit(phi[on])
+    th[on] = lazy_space().radial_limit(phi[on])
     return np.stack([th * np.cos(phi), th * np.sin(phi)], -1)
 
 
@@ -81,16 +87,16 @@ def test_space_maps_agree_with_inverse_statics_batch_and_scalar():
     """Commanded angles = one inverse_statics call per point (SQP, a second method and code path)."""
     rng = np.random.default_rng(1)
     u = _random_points(rng, 40)
-    cm = SPACE.commands
-    got = SPACE.servo_angles(u)
+    cm = lazy_space().commands
+    got = lazy_space().servo_angles(u)
     for k in range(u.shape[0]):
         th, ph = float(np.hypot(*u[k])), float(np.arctan2(u[k, 1], u[k, 0]))
         ref = inverse_statics(DESIGN, BendingTarget(th, ph), cm.load, Objective.PRETENSION, Method.SQP, cm.pretension_N)
         assert ref.ok, f"failing input #{k}: u={u[k].tolist()}"
         np.testing.assert_allclose(got[k], ref.servo_angles_rad, atol=1e-9, err_msg=f"u={u[k].tolist()}")
-        np.testing.assert_allclose(SPACE.servo_angles(u[k]), got[k], atol=1e-15)
-    q = np.stack([np.hypot(u[:, 0], u[:, 1]), np.arctan2(u[:, 1], u[:, 0]), np.full(40, SPACE.dl_m), np.zeros(40)], -1)
-    np.testing.assert_allclose(SPACE.tendon_lengths(u), tendon_lengths_from_configuration(DESIGN, q), atol=1e-15)
+        np.testing.assert_allclose(lazy_space().servo_angles(u[k]), got[k], atol=1e-15)
+    q = np.stack([np.hypot(u[:, 0], u[:, 1]), np.arctan2(u[:, 1], u[:, 0]), np.full(40, lazy_space().dl_m), np.zeros(40)], -1)
+    np.testing.assert_allclose(lazy_space().tendon_lengths(u), tendon_lengths_from_configuration(DESIGN, q), atol=1e-15)
 
 
 def test_servo_limits_map_exactly_for_the_90_degree_pattern():
@@ -101,26 +107,26 @@ def test_servo_limits_map_exactly_for_the_90_degree_pattern():
     carried mass and the disks' weight (L = ell + dl). Hence |d angle / d u_x| = (r + c k_eff / (2 r)) / rho,
     one axis per servo; with rigid tendons r / rho."""
     g, r, rho = 9.80665, DESIGN.tendon_radius_m, DESIGN.spool_radius_m
-    length, n = DESIGN.backbone_length_m + SPACE.dl_m, DESIGN.vertebra_count
+    length, n = DESIGN.backbone_length_m + lazy_space().dl_m, DESIGN.vertebra_count
     k_eff = (
         DESIGN.bending_stiffness_Nm_per_rad
         - DESIGN.carried_mass_kg * g * (DESIGN.carried_com_m[2] + length / 3)
         - DESIGN.vertebra_mass_kg * g * length * sum((k / n) ** 3 for k in range(1, n + 1)) / 3
     )
     slope = (r + held_tendon_compliance_m_per_N(DESIGN) * k_eff / (2 * r)) / rho
-    np.testing.assert_allclose(np.abs(SPACE.servo_matrix[[0, 2], 0]), slope, rtol=1e-4)
-    np.testing.assert_allclose(np.abs(SPACE.servo_matrix[[1, 3], 1]), slope, rtol=1e-4)
-    assert np.all(SPACE.servo_matrix[[0, 2], 1] == 0.0) and np.all(SPACE.servo_matrix[[1, 3], 0] == 0.0)
+    np.testing.assert_allclose(np.abs(lazy_space().servo_matrix[[0, 2], 0]), slope, rtol=1e-4)
+    np.testing.assert_allclose(np.abs(lazy_space().servo_matrix[[1, 3], 1]), slope, rtol=1e-4)
+    assert np.all(lazy_space().servo_matrix[[0, 2], 1] == 0.0) and np.all(lazy_space().servo_matrix[[1, 3], 0] == 0.0)
     # the planner uses KINEMATIC_MARGIN less the measured drift of the slope over the workspace
-    assert 1.0 - KINEMATIC_MARGIN - 0.01 < SPACE.limit_fraction <= 1.0 - KINEMATIC_MARGIN
-    expected = SPACE.limit_fraction * DESIGN.servo_max_velocity_rad_s / slope
-    np.testing.assert_allclose(SPACE.max_velocity, [expected] * 2, rtol=1e-4)
+    assert 1.0 - KINEMATIC_MARGIN - 0.01 < lazy_space().limit_fraction <= 1.0 - KINEMATIC_MARGIN
+    expected = lazy_space().limit_fraction * DESIGN.servo_max_velocity_rad_s / slope
+    np.testing.assert_allclose(lazy_space().max_velocity, [expected] * 2, rtol=1e-4)
 
 
 def _closed_form_radial_limit(phi: np.ndarray) -> np.ndarray:
     """90-degree pattern: l_i = ell + dl - theta r cos(phi - alpha_i) (paper Eq. 4), shortest and
     longest tendon at the planning space's border elongations, and the bending limit."""
-    lo, hi = SPACE.dl_border_m
+    lo, hi = lazy_space().dl_border_m
     ell, r = DESIGN.backbone_length_m, DESIGN.tendon_radius_m
     out = np.full(phi.shape, DESIGN.bending_angle_max_rad)
     for a in np.radians(DESIGN.tendon_angles_deg):
@@ -133,20 +139,20 @@ def _closed_form_radial_limit(phi: np.ndarray) -> np.ndarray:
 
 def test_radial_limit_matches_closed_form_and_fast_checker():
     phi = np.linspace(0.0, 2.0 * np.pi, 721)
-    np.testing.assert_allclose(SPACE.radial_limit(phi), _closed_form_radial_limit(phi), atol=1e-12)
-    chk = SPACE.fast_checker(tol=0.0)
+    np.testing.assert_allclose(lazy_space().radial_limit(phi), _closed_form_radial_limit(phi), atol=1e-12)
+    chk = lazy_space().fast_checker(tol=0.0)
     fast = np.array([chk.radial_limit(math.cos(p), math.sin(p)) for p in phi])
-    np.testing.assert_allclose(fast, SPACE.radial_limit(phi), atol=1e-12)
+    np.testing.assert_allclose(fast, lazy_space().radial_limit(phi), atol=1e-12)
     # compression under load: the inner tendon binds before 15 deg toward a tendon
-    assert math.degrees(SPACE.radial_limit(0.0)) < 14.8
+    assert math.degrees(lazy_space().radial_limit(0.0)) < 14.8
 
 
 def test_fast_checker_matches_vectorised_violation():
     rng = np.random.default_rng(2)
     u = rng.uniform(-0.3, 0.3, (5000, 2))
-    chk = SPACE.fast_checker(tol=0.0)
+    chk = lazy_space().fast_checker(tol=0.0)
     fast = np.array([chk.inside(float(x), float(y)) for x, y in u])
-    np.testing.assert_array_equal(fast, SPACE.violation(u) <= 0.0)
+    np.testing.assert_array_equal(fast, lazy_space().violation(u) <= 0.0)
 
 
 # ------------------------------------------------------------------------------ point to point
@@ -155,7 +161,7 @@ def test_random_point_to_point_invariants():
     starts, targets = _random_points(rng, N_RANDOM_PAIRS), _random_points(rng, N_RANDOM_PAIRS)
     for i in range(N_RANDOM_PAIRS):
         s, t = starts[i], targets[i]
-        res = plan_point_to_point(SPACE, s, t, NO_TENSION)
+        res = plan_point_to_point(lazy_space(), s, t, NO_TENSION)
         tr = res.trajectory
         ctx = f"failing input #{i}: start={s.tolist()} target={t.tolist()}"
         assert np.all(np.isfinite(tr.position)) and np.all(np.isfinite(tr.velocity)), ctx
@@ -198,7 +204,7 @@ def test_random_waypoint_paths(mode):
     settings = PlannerSettings(pass_through=mode, check_tensions=False)
     for i in range(150):
         pts = _random_points(rng, int(rng.integers(3, 7)))
-        res = plan_waypoints(SPACE, WaypointPath(pts), settings)
+        res = plan_waypoints(lazy_space(), WaypointPath(pts), settings)
         tr = res.trajectory
         ctx = f"failing input #{i}: waypoints={pts.tolist()}"
         assert res.checks.ok, (ctx, res.checks.violations)
@@ -212,20 +218,20 @@ def test_random_waypoint_paths(mode):
 
 def test_blend_does_not_stop_on_a_straight_path_and_is_faster():
     pts = np.array([[0.0, 0.0], [0.05, 0.0], [0.10, 0.0], [0.15, 0.0]])
-    blend = plan_waypoints(SPACE, WaypointPath(pts), NO_TENSION)
-    stop = plan_waypoints(SPACE, WaypointPath(pts), PlannerSettings(pass_through=PassThrough.STOP, check_tensions=False))
+    blend = plan_waypoints(lazy_space(), WaypointPath(pts), NO_TENSION)
+    stop = plan_waypoints(lazy_space(), WaypointPath(pts), PlannerSettings(pass_through=PassThrough.STOP, check_tensions=False))
     assert np.all(np.linalg.norm(blend.pass_velocities[1:-1], axis=1) > 0.0)
     speed = np.linalg.norm(blend.trajectory.velocity, axis=1)
     assert speed[1:-1].min() > 0.0  # never at rest in between
     assert blend.trajectory.duration_s < stop.trajectory.duration_s
     # a reversal must stop
-    rev = plan_waypoints(SPACE, WaypointPath(np.array([[0.0, 0.0], [0.1, 0.0], [0.0, 0.0]])), NO_TENSION)
+    rev = plan_waypoints(lazy_space(), WaypointPath(np.array([[0.0, 0.0], [0.1, 0.0], [0.0, 0.0]])), NO_TENSION)
     np.testing.assert_array_equal(rev.pass_velocities[1], [0.0, 0.0])
 
 
 def test_experiment_path_returns_to_start_and_reaches_the_border():
-    path = experiment_path(SPACE)
-    res = plan_waypoints(SPACE, path, NO_TENSION)
+    path = experiment_path(lazy_space())
+    res = plan_waypoints(lazy_space(), path, NO_TENSION)
     tr = res.trajectory
     assert res.checks.ok, res.checks.violations
     assert _independent_limit_check(tr) == []
@@ -234,7 +240,7 @@ def test_experiment_path_returns_to_start_and_reaches_the_border():
     np.testing.assert_allclose(tr.velocity[-1], [0.0, 0.0], atol=1e-8)
     # four loops: the path leaves and comes back to the centre four times
     # (near the centre: within the distance covered in one sample period at the acceleration limit)
-    near = math.sqrt(2.0) * SPACE.max_acceleration[0] / tr.rate_hz**2
+    near = math.sqrt(2.0) * lazy_space().max_acceleration[0] / tr.rate_hz**2
     returns, out = 0, False
     for th in tr.theta_rad:
         if th > 0.5 * DESIGN.bending_angle_max_rad:
@@ -244,8 +250,8 @@ def test_experiment_path_returns_to_start_and_reaches_the_border():
     assert returns == 4
     # each loop goes once around: the unwrapped direction far from the centre spans 2 pi per loop
     # the loop circle sits at 0.98 of the largest circle inside the statically achievable border
-    border = inscribed_radius(SPACE)
-    assert border == pytest.approx(float(SPACE.radial_limit(0.0)), rel=1e-9)  # binds toward tendon 1
+    border = inscribed_radius(lazy_space())
+    assert border == pytest.approx(float(lazy_space().radial_limit(0.0)), rel=1e-9)  # binds toward tendon 1
     far = tr.theta_rad > 0.9 * border
     assert tr.theta_rad.max() >= 0.97 * border
     turn = np.sum(np.abs(np.diff(np.unwrap(tr.phi_rad[far]))) * (np.diff(np.nonzero(far)[0]) == 1))
@@ -261,12 +267,12 @@ def test_checks_detect_violations():
     t = np.arange(n) / 100.0
     pos = np.zeros((n, 2))
     pos[25:, 0] = 0.3  # a jump of 0.3 rad in one step, beyond theta_max = 0.2618 rad
-    tr = SampledTrajectory(SPACE, t, pos, np.zeros_like(pos), np.zeros_like(pos), 100.0)
+    tr = SampledTrajectory(lazy_space(), t, pos, np.zeros_like(pos), np.zeros_like(pos), 100.0)
     c = check_trajectory(tr, check_tensions=False)
     assert c.status is TrajectoryStatus.LIMITS_VIOLATED
     text = " ".join(c.violations)
     assert "velocity" in text and "bending angle" in text and "tendon length" in text
-    nan = SampledTrajectory(SPACE, t, np.full_like(pos, np.nan), pos, pos, 100.0)
+    nan = SampledTrajectory(lazy_space(), t, np.full_like(pos, np.nan), pos, pos, 100.0)
     assert not check_trajectory(nan, check_tensions=False).ok
 
 
@@ -274,18 +280,18 @@ def test_checks_detect_violations():
 def test_waypoint_outside_workspace_is_a_clear_error():
     path = WaypointPath.from_configurations_deg([0.0, 16.0], [0.0, 45.0])
     with pytest.raises(InputError, match=r"waypoint\[1\].*theta <= 15"):
-        plan_waypoints(SPACE, path, NO_TENSION)
+        plan_waypoints(lazy_space(), path, NO_TENSION)
     # 14.9 deg toward tendon 1 is within the bending limit but not statically achievable: tendon 1
     # reaches l_min first, at theta = (ell + dl - l_min) / r with the straight pose compressed by the
     # pretension and the weights, k_c dl = -(n F_pre + g (m + m_v sum_k k/N)) (a few um of margin less)
     g, n = 9.80665, DESIGN.vertebra_count
     weight = g * (DESIGN.carried_mass_kg + DESIGN.vertebra_mass_kg * sum(k / n for k in range(1, n + 1)))
-    dl = -(4 * SPACE.commands.pretension_N + weight) / DESIGN.axial_stiffness_N_per_m
+    dl = -(4 * lazy_space().commands.pretension_N + weight) / DESIGN.axial_stiffness_N_per_m
     border_deg = math.degrees((DESIGN.backbone_length_m + dl - DESIGN.tendon_length_min_m) / DESIGN.tendon_radius_m)
     assert border_deg < 14.9
     path = WaypointPath.from_configurations_deg([0.0, 14.9], [0.0, 0.0])
     with pytest.raises(InputError, match=r"waypoint\[1\].*theta <= ") as err:
-        plan_waypoints(SPACE, path, NO_TENSION)
+        plan_waypoints(lazy_space(), path, NO_TENSION)
     stated = float(str(err.value).split("theta <= ")[1].split(" deg")[0])
     assert border_deg - 0.02 <= stated <= border_deg + 0.005, (stated, border_deg)
 
@@ -313,7 +319,7 @@ def test_tension_feasibility_check():
     from cauto_opt.analysis.trajectory import TensionCheck
 
     path = WaypointPath.from_configurations_deg([0.0, 12.0, 0.0], [0.0, 30.0, 0.0])
-    ok = plan_waypoints(SPACE, path)
+    ok = plan_waypoints(lazy_space(), path)
     assert ok.checks.tension is TensionCheck.FEASIBLE, ok.checks.tension_note
     assert ok.checks.ok, ok.checks.violations
     # A design whose tendons may carry at most 0.6 N cannot hold 0.8 kg at 80 mm away from upright:
@@ -322,7 +328,7 @@ def test_tension_feasibility_check():
     with pytest.raises(CautoOptError):
         planning_space(weak)
     # ... and the check flags the trajectory when the same commands are checked against it.
-    weak_space = dataclasses.replace(SPACE, design=weak)
+    weak_space = dataclasses.replace(lazy_space(), design=weak)
     tr = dataclasses.replace(ok.trajectory, space=weak_space)
     bad = dataclasses.replace(ok, checks=check_trajectory(tr))
     assert bad.checks.tension is TensionCheck.INFEASIBLE
@@ -353,7 +359,7 @@ def test_three_tendon_design_limits_hold_with_the_conservative_bound():
 def test_degenerate_paths(theta, phi):
     """Repeated waypoints, a path that does not move, and a diameter of the border."""
     path = WaypointPath.from_configurations_deg(theta, phi)
-    res = plan_waypoints(SPACE, path, NO_TENSION)
+    res = plan_waypoints(lazy_space(), path, NO_TENSION)
     assert res.checks.ok, res.checks.violations
     np.testing.assert_allclose(res.trajectory.position[-1], path.points[-1], atol=1e-8)
     assert np.all(np.isfinite(res.trajectory.position))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import functools
 import json
 
 import numpy as np
@@ -17,7 +18,12 @@ from cauto_opt.model.design import PRESETS
 from cauto_opt.model.servo import pulse_widths_from_servo_angles
 
 DESIGN = PRESETS["larmbot"]
-SPACE = planning_space(DESIGN)
+
+
+@functools.cache
+def lazy_space():
+    """The design's planning space, built on first use (not while the test modules are collected: it compiles)."""
+    return planning_space(DESIGN)
 
 
 def _write(tmp_path, name, text):
@@ -73,7 +79,7 @@ def test_joystick_file_sample_and_hold(tmp_path):
 @pytest.fixture(scope="module")
 def result():
     path = WaypointPath.from_configurations_deg([0, 10, 13, 0], [0, 45, 270, 0])  # 13 deg: inside the loaded border
-    res = plan_waypoints(SPACE, path, PlannerSettings(check_tensions=False))
+    res = plan_waypoints(lazy_space(), path, PlannerSettings(check_tensions=False))
     assert res.checks.ok
     return res
 

@@ -9,6 +9,7 @@ functions (test_trajectory._independent_limit_check), not through the planner's 
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -28,7 +29,12 @@ from cauto_opt.model.design import PRESETS
 from tests.test_trajectory import _independent_limit_check
 
 DESIGN = PRESETS["larmbot"]
-SPACE = planning_space(DESIGN)
+
+
+@functools.cache
+def lazy_space():
+    """The design's planning space, built on first use (not while the test modules are collected: it compiles)."""
+    return planning_space(DESIGN)
 NO_TENSION = PlannerSettings(check_tensions=False)
 #: Jerk values below this fraction of the limit count as zero when counting sign reversals.
 DEADBAND_FRACTION = 0.01
@@ -61,14 +67,14 @@ def _loops(tr, radius: float) -> list[slice]:
 
 @pytest.fixture(scope="module")
 def experiment():
-    return plan_waypoints(SPACE, experiment_path(SPACE), PlannerSettings(rate_hz=200.0, check_tensions=False))
+    return plan_waypoints(lazy_space(), experiment_path(lazy_space()), PlannerSettings(rate_hz=200.0, check_tensions=False))
 
 
 def test_experiment_loop_is_smooth_and_on_the_circle(experiment):
     tr = experiment.trajectory
     # the loop is a circle inside the statically achievable border (below 15 deg toward the tendons)
-    radius = EXPERIMENT_BORDER_FRACTION * inscribed_radius(SPACE)
-    assert radius == pytest.approx(EXPERIMENT_BORDER_FRACTION * float(SPACE.radial_limit(0.0)), rel=1e-9)
+    radius = EXPERIMENT_BORDER_FRACTION * inscribed_radius(lazy_space())
+    assert radius == pytest.approx(EXPERIMENT_BORDER_FRACTION * float(lazy_space().radial_limit(0.0)), rel=1e-9)
     loops = _loops(tr, radius)
     assert len(loops) == 4
     v_u = DESIGN.servo_max_velocity_rad_s * DESIGN.spool_radius_m / DESIGN.tendon_radius_m
@@ -99,7 +105,7 @@ def test_experiment_loop_does_not_stop_and_rests_only_at_centre_and_border(exper
     pts = experiment.waypoints
     theta = np.hypot(pts[:, 0], pts[:, 1])
     # per loop: centre, first border point (stop: 95 degree turn), 35 pass-through, last border point
-    per_loop = experiment_path(SPACE, repetitions=1).points.shape[0] - 1
+    per_loop = experiment_path(lazy_space(), repetitions=1).points.shape[0] - 1
     for r in range(4):
         loop = slice(r * per_loop, (r + 1) * per_loop)
         moving = pv[loop] > 0.0
@@ -122,7 +128,7 @@ def _random_curve_points(rng: np.random.Generator) -> np.ndarray:
     centre = rng.uniform(-0.08, 0.08, 2)
     # inside the inscribed circle of the planning space (the border toward the tendons is below
     # theta_max: the inner tendon reaches l_min first under the compression)
-    room = float(np.min(SPACE.radial_limit(np.linspace(0.0, 2.0 * np.pi, 3600)))) - float(np.hypot(*centre))
+    room = float(np.min(lazy_space().radial_limit(np.linspace(0.0, 2.0 * np.pi, 3600)))) - float(np.hypot(*centre))
     a, b = rng.uniform(0.2, 1.0, 2) * room
     rot = rng.uniform(0, np.pi)
     span = rng.uniform(0.5, 2.0) * np.pi
@@ -136,7 +142,7 @@ def test_random_curved_paths_limits_smoothness_and_waypoints():
     rng = np.random.default_rng(20261212)
     for i in range(40):
         pts = _random_curve_points(rng)
-        res = plan_waypoints(SPACE, WaypointPath(pts), NO_TENSION)
+        res = plan_waypoints(lazy_space(), WaypointPath(pts), NO_TENSION)
         tr = res.trajectory
         ctx = f"failing input #{i}: waypoints={pts.tolist()}"
         assert res.checks.ok, (ctx, res.checks.violations)
@@ -157,7 +163,7 @@ def test_path_is_c2_at_pass_through_waypoints_and_interpolates():
     rng = np.random.default_rng(5)
     for _ in range(20):
         pts = _random_curve_points(rng)
-        geom = build_path(SPACE, pts, pass_through=True)
+        geom = build_path(lazy_space(), pts, pass_through=True)
         m = geom.n_pieces
         ones, zeros = np.ones(m), np.zeros(m)
         u0, d0, dd0 = geom.evaluate(np.arange(m), zeros)
@@ -169,15 +175,15 @@ def test_path_is_c2_at_pass_through_waypoints_and_interpolates():
                 np.testing.assert_allclose(d1[k - 1], d0[k], atol=1e-9)
                 np.testing.assert_allclose(dd1[k - 1], dd0[k], atol=1e-6)
         # convex-hull admissibility: every control point inside the workspace
-        assert np.all(SPACE.violation(geom.control_points.reshape(-1, 2)) <= 1e-8)
+        assert np.all(lazy_space().violation(geom.control_points.reshape(-1, 2)) <= 1e-8)
 
 
 def test_derivative_bounds_are_rigorous_and_tight():
     """Hodograph bounds >= sampled derivatives (rigour) and within 10 % of them (8 subdivisions)."""
     rng = np.random.default_rng(6)
     pts = _random_curve_points(rng)
-    geom = build_path(SPACE, pts, pass_through=True)
-    bounds = geom.derivative_bounds(SPACE.servo_matrix)  # (3, m, n)
+    geom = build_path(lazy_space(), pts, pass_through=True)
+    bounds = geom.derivative_bounds(lazy_space().servo_matrix)  # (3, m, n)
     sigma = np.linspace(0.0, 1.0, 401)
     for p in range(geom.n_pieces):
         piece = np.full(sigma.size, p)
@@ -186,7 +192,7 @@ def test_derivative_bounds_are_rigorous_and_tight():
         h = sigma[1] * geom.lengths[p]
         dddu = np.diff(ddu, axis=0) / h
         for k, d in ((0, du), (1, ddu), (2, dddu)):
-            sampled = np.max(np.abs(d @ SPACE.servo_matrix.T), axis=0)
+            sampled = np.max(np.abs(d @ lazy_space().servo_matrix.T), axis=0)
             assert np.all(sampled <= bounds[k, p] * (1 + 1e-9) + 1e-12), (p, k)
             assert np.all(bounds[k, p] <= 1.1 * sampled + 1e-6 * max(1.0, float(bounds[k, p].max()))), (p, k)
 
@@ -234,7 +240,7 @@ def test_jerk_reversal_figure_of_the_checks_on_a_sinusoid():
     pos = np.stack([amp * np.sin(w * t), 0 * t], -1)
     vel = np.stack([amp * w * np.cos(w * t), 0 * t], -1)
     acc = np.stack([-amp * w * w * np.sin(w * t), 0 * t], -1)
-    tr = SampledTrajectory(SPACE, t, pos, vel, acc, rate)
+    tr = SampledTrajectory(lazy_space(), t, pos, vel, acc, rate)
     got = check_trajectory(tr, check_tensions=False).jerk_sign_reversals_per_s
     expected = 2 * freq  # zeros of cos at odd multiples of 1/(4 f): 2 f dur of them in dur seconds
     np.testing.assert_allclose(got[[0, 2]], expected, rtol=1e-12)

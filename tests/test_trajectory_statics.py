@@ -10,6 +10,7 @@ about two of four tendons went slack (reproduced in ``test_old_kinematic_command
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -42,22 +43,27 @@ from cauto_opt.model.servo import servo_angles_from_tendon_lengths
 from cauto_opt.model.statics import Load
 
 DESIGN = PRESETS["larmbot"]
-SPACE = planning_space(DESIGN)
+
+
+@functools.cache
+def lazy_space():
+    """The design's planning space, built on first use (not while the test modules are collected: it compiles)."""
+    return planning_space(DESIGN)
 RATE = 100.0
 
 
 def _random_points(rng: np.random.Generator, k: int) -> np.ndarray:
     phi = rng.uniform(0.0, 2.0 * np.pi, k)
-    th = SPACE.radial_limit(phi) * np.sqrt(rng.uniform(0.0, 1.0, k))
+    th = lazy_space().radial_limit(phi) * np.sqrt(rng.uniform(0.0, 1.0, k))
     th[rng.uniform(size=k) < 0.15] = 0.0
     on = rng.uniform(size=k) < 0.15
-    th[on] = SPACE.radial_limit(phi[on])
+    th[on] = lazy_space().radial_limit(phi[on])
     return np.stack([th * np.cos(phi), th * np.sin(phi)], -1)
 
 
 @pytest.fixture(scope="module")
 def experiment():
-    return plan_waypoints(SPACE, experiment_path(SPACE), PlannerSettings(rate_hz=RATE))
+    return plan_waypoints(lazy_space(), experiment_path(lazy_space()), PlannerSettings(rate_hz=RATE))
 
 
 # ------------------------------------------------------------------------------------ closed loop
@@ -73,7 +79,7 @@ def test_closed_loop_holds_for_the_experiment(experiment):
     lo, hi = loop.tendon_length_range_m
     assert DESIGN.tendon_length_min_m <= lo and hi <= DESIGN.tendon_length_max_m
     # independently of the check: forward statics of the commands, no tendon slack at any sample
-    fs = forward_statics_from_servo_angles(DESIGN, experiment.trajectory.servo_angles_rad[::7], SPACE.commands.load)
+    fs = forward_statics_from_servo_angles(DESIGN, experiment.trajectory.servo_angles_rad[::7], lazy_space().commands.load)
     bad = np.flatnonzero(~(fs.converged & fs.stable))
     assert bad.size == 0, f"unstable/non-converged at samples {(7 * bad).tolist()[:5]}"
     planned = experiment.trajectory.theta_rad[::7]
@@ -85,7 +91,7 @@ def test_closed_loop_holds_for_random_paths():
     rng = np.random.default_rng(20261212)
     for i in range(6):
         pts = _random_points(rng, int(rng.integers(3, 6)))
-        res = plan_waypoints(SPACE, WaypointPath(pts), PlannerSettings(rate_hz=RATE))
+        res = plan_waypoints(lazy_space(), WaypointPath(pts), PlannerSettings(rate_hz=RATE))
         ctx = f"failing input #{i}: waypoints={pts.tolist()}"
         assert res.checks.ok, (ctx, res.checks.violations)
         assert res.checks.closed_loop.status is ClosedLoopStatus.OK, (ctx, res.checks.closed_loop.violations)
@@ -106,8 +112,8 @@ def test_old_kinematic_commands_fail(experiment):
 def test_commands_hold_only_the_payload_they_were_computed_for(experiment):
     """Servo-held lengths fix the pose; a heavier payload unloads the tendons (the backbone force
     k_c dl = -(sum F + m g) is fixed) until they go slack: 2 kg instead of 0.8 kg is caught."""
-    heavy_cmds = dataclasses.replace(SPACE.commands, load=Load.from_design(DESIGN, 2.0))
-    tr = dataclasses.replace(experiment.trajectory, space=dataclasses.replace(SPACE, commands=heavy_cmds))
+    heavy_cmds = dataclasses.replace(lazy_space().commands, load=Load.from_design(DESIGN, 2.0))
+    tr = dataclasses.replace(experiment.trajectory, space=dataclasses.replace(lazy_space(), commands=heavy_cmds))
     loop = closed_loop_check(tr)
     assert loop.status is ClosedLoopStatus.VIOLATED
     text = " ".join(loop.violations)
@@ -121,7 +127,7 @@ def test_commands_hold_only_the_payload_they_were_computed_for(experiment):
 
 def test_streamed_experiment_closed_loop():
     sticks = experiment_stick_script(RATE, repetitions=1)
-    res, _ = stream_targets(SPACE, JoystickMapping(SPACE).targets(sticks), RATE)
+    res, _ = stream_targets(lazy_space(), JoystickMapping(lazy_space()).targets(sticks), RATE)
     assert res.checks.ok, res.checks.violations
     assert res.checks.closed_loop.status is ClosedLoopStatus.OK, res.checks.closed_loop.violations
     assert res.checks.closed_loop.min_tension_N >= DESIGN.tension_min_N
@@ -131,7 +137,7 @@ def test_streamed_experiment_closed_loop():
 def test_fitted_map_matches_exact_ik_and_its_derivatives():
     rng = np.random.default_rng(5)
     u = _random_points(rng, 200)
-    cm = SPACE.commands
+    cm = lazy_space().commands
     exact = cm.exact(u)
     assert np.all(exact.ok), u[~exact.ok].tolist()[:3]
     err = np.abs(cm.servo_angles(u) - exact.servo_angles_rad)
@@ -142,7 +148,7 @@ def test_fitted_map_matches_exact_ik_and_its_derivatives():
     np.testing.assert_allclose([fast.servo_angles(float(x), float(y)) for x, y in u], cm.servo_angles(u), atol=1e-14)
     # derivatives against central differences of the exact IK (h = 1e-4 rad)
     h = 1e-4
-    inner = u[np.hypot(u[:, 0], u[:, 1]) < 0.9 * SPACE.radial_limit(np.arctan2(u[:, 1], u[:, 0]))][:20]
+    inner = u[np.hypot(u[:, 0], u[:, 1]) < 0.9 * lazy_space().radial_limit(np.arctan2(u[:, 1], u[:, 0]))][:20]
     jac = cm.jacobian(inner)
     for j in range(2):
         e = np.zeros(2)
@@ -162,15 +168,15 @@ def test_border_is_statically_achievable_and_tight():
     beyond it toward a tendon no tensions at all reach the pose. (Between the two the IK can still
     lower the inner tensions to tension_min to ease the compression: the commanded distribution keeps
     a margin above tension_min instead, which costs ~0.14 deg of border toward the tendons.)"""
-    border = border_points(SPACE, 72)
-    cm = SPACE.commands
+    border = border_points(lazy_space(), 72)
+    cm = lazy_space().commands
     for k, (x, y) in enumerate(border):
         th, ph = math.hypot(x, y), math.atan2(y, x)
         r = inverse_statics(DESIGN, BendingTarget(th, ph), cm.load, Objective.PRETENSION, Method.SQP, cm.pretension_N)
         ctx = f"border point #{k}: theta={math.degrees(th):.5f} deg phi={math.degrees(ph):.2f} deg {r.binding}"
         assert r.ok and np.min(r.tensions_N) > DESIGN.tension_min_N, ctx
     edge = _stroke_edge_toward_a_tendon(cm.load)
-    assert float(np.max(SPACE.radial_limit(np.radians(DESIGN.tendon_angles_deg)))) <= edge
+    assert float(np.max(lazy_space().radial_limit(np.radians(DESIGN.tendon_angles_deg)))) <= edge
     for ph in np.radians(DESIGN.tendon_angles_deg):
         r = inverse_statics(DESIGN, BendingTarget(1.002 * edge, float(ph)), cm.load, Objective.PRETENSION, Method.SQP, cm.pretension_N)
         assert not r.ok and any(b.startswith("tendon_length_min") for b in r.binding), (math.degrees(ph), r.binding)

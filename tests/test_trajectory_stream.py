@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -14,17 +15,22 @@ from cauto_opt.model.design import PRESETS
 from tests.test_trajectory import _independent_limit_check
 
 DESIGN = PRESETS["larmbot"]
-SPACE = planning_space(DESIGN)
+
+
+@functools.cache
+def lazy_space():
+    """The design's planning space, built on first use (not while the test modules are collected: it compiles)."""
+    return planning_space(DESIGN)
 RATE = 100.0
 
 
 def test_joystick_mapping_linear_dead_zone_and_border():
-    jm = JoystickMapping(SPACE, dead_zone=0.1)
+    jm = JoystickMapping(lazy_space(), dead_zone=0.1)
     assert jm.target(0.0, 0.0) == (0.0, 0.0)
     assert jm.target(0.05, -0.05) == (0.0, 0.0)  # inside the dead zone
     assert jm.target(float("nan"), 0.3) == (0.0, 0.0)
     for phi in np.linspace(0.0, 2 * np.pi, 13):
-        border = float(SPACE.radial_limit(phi))  # statically achievable border
+        border = float(lazy_space().radial_limit(phi))  # statically achievable border
         ux, uy = jm.target(math.cos(phi), math.sin(phi))
         assert math.hypot(ux, uy) == pytest.approx(border, rel=1e-12)
         assert ux * math.sin(phi) - uy * math.cos(phi) == pytest.approx(0.0, abs=1e-12)  # same direction
@@ -35,7 +41,7 @@ def test_joystick_mapping_linear_dead_zone_and_border():
         ux, uy = jm.target(2.0 * math.cos(phi), 2.0 * math.sin(phi))  # saturates
         assert math.hypot(ux, uy) == pytest.approx(border, rel=1e-12)
     with pytest.raises(InputError):
-        JoystickMapping(SPACE, dead_zone=0.95)
+        JoystickMapping(lazy_space(), dead_zone=0.95)
 
 
 def _random_stick(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -56,11 +62,11 @@ def _random_stick(rng: np.random.Generator, n: int) -> np.ndarray:
 
 def test_streaming_random_sticks_hold_limits_and_settle():
     rng = np.random.default_rng(99)
-    jm = JoystickMapping(SPACE)
+    jm = JoystickMapping(lazy_space())
     for i in range(30):
         sticks = _random_stick(rng, 300)
         targets = jm.targets(sticks)
-        res, stats = stream_targets(SPACE, targets, RATE, check_tensions=False)
+        res, stats = stream_targets(lazy_space(), targets, RATE, check_tensions=False)
         ctx = f"failing input: seed 99 case {i}, first sticks {sticks[:3].tolist()}"
         assert res.checks.ok, (ctx, res.checks.violations)
         assert _independent_limit_check(res.trajectory) == [], ctx
@@ -69,30 +75,30 @@ def test_streaming_random_sticks_hold_limits_and_settle():
 
 
 def test_streaming_projects_outside_targets_and_rejects_unsafe_retargets():
-    planner = StreamingPlanner(SPACE, RATE)
+    planner = StreamingPlanner(lazy_space(), RATE)
     far = (1.0, 1.0)  # far outside the workspace
     for _ in range(200):
         planner.step(*far)
     st = planner.stats()
     assert st.projected == 200
     th = math.hypot(*planner.position)
-    assert th == pytest.approx(float(SPACE.radial_limit(np.array(math.pi / 4))), rel=1e-6)
+    assert th == pytest.approx(float(lazy_space().radial_limit(np.array(math.pi / 4))), rel=1e-6)
 
 
 def test_release_returns_to_centre_smoothly():
     """Spring-centred stick: full deflection then release -> the torso comes back to the centre at rest."""
-    jm = JoystickMapping(SPACE)
+    jm = JoystickMapping(lazy_space())
     sticks = np.concatenate([np.tile([[0.0, 1.0]], (60, 1)), np.zeros((80, 2))])
-    res, _ = stream_targets(SPACE, jm.targets(sticks), RATE, check_tensions=False)
+    res, _ = stream_targets(lazy_space(), jm.targets(sticks), RATE, check_tensions=False)
     assert res.checks.ok
     np.testing.assert_allclose(res.trajectory.position[-1], [0.0, 0.0], atol=1e-8)
     np.testing.assert_allclose(res.trajectory.velocity[-1], [0.0, 0.0], atol=1e-8)
 
 
 def test_streamed_experiment_script_goes_around_the_border():
-    jm = JoystickMapping(SPACE)
+    jm = JoystickMapping(lazy_space())
     sticks = experiment_stick_script(RATE, repetitions=2)
-    res, stats = stream_targets(SPACE, jm.targets(sticks), RATE, check_tensions=False)
+    res, stats = stream_targets(lazy_space(), jm.targets(sticks), RATE, check_tensions=False)
     assert res.checks.ok, res.checks.violations
     assert res.checks.max_bending_angle_deg == pytest.approx(DESIGN.bending_angle_max_deg, abs=0.05)
     np.testing.assert_allclose(res.trajectory.position[-1], [0.0, 0.0], atol=1e-8)
@@ -100,11 +106,11 @@ def test_streamed_experiment_script_goes_around_the_border():
 
 def test_streaming_rejects_bad_setup():
     with pytest.raises(InputError):
-        StreamingPlanner(SPACE, rate_hz=0.0)
+        StreamingPlanner(lazy_space(), rate_hz=0.0)
     with pytest.raises(InputError):
-        StreamingPlanner(SPACE, start=(0.5, 0.0))
+        StreamingPlanner(lazy_space(), start=(0.5, 0.0))
     with pytest.raises(InputError):
-        stream_targets(SPACE, np.zeros((3, 3)))
+        stream_targets(lazy_space(), np.zeros((3, 3)))
 
 
 def test_plain_float_pulse_widths_equal_the_numpy_conversion():
@@ -113,8 +119,8 @@ def test_plain_float_pulse_widths_equal_the_numpy_conversion():
     from cauto_opt.model.servo import pulse_widths_from_servo_angles
 
     rng = np.random.default_rng(7)
-    jm = JoystickMapping(SPACE)
-    planner = StreamingPlanner(SPACE, RATE)
+    jm = JoystickMapping(lazy_space())
+    planner = StreamingPlanner(lazy_space(), RATE)
     for k, (x, y) in enumerate(_random_stick(rng, 400).tolist()):
         planner.step(*jm.target(x, y))
         ref = pulse_widths_from_servo_angles(DESIGN, planner.servo_angles()).tolist()
@@ -127,19 +133,19 @@ def test_future_check_with_margin_skips_agrees_with_dense_sampling():
     import ruckig
 
     rng = np.random.default_rng(11)
-    planner = StreamingPlanner(SPACE, RATE)
-    check = SPACE.fast_checker()
+    planner = StreamingPlanner(lazy_space(), RATE)
+    check = lazy_space().fast_checker()
     otg, traj = ruckig.Ruckig(2), ruckig.Trajectory(2)
     inp = ruckig.InputParameter(2)
-    inp.max_velocity, inp.max_acceleration, inp.max_jerk = (SPACE.max_velocity.tolist(), SPACE.max_acceleration.tolist(),
-                                                            SPACE.max_jerk.tolist())  # fmt: skip
-    lim = SPACE.theta_max_rad
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = (lazy_space().max_velocity.tolist(), lazy_space().max_acceleration.tolist(),
+                                                            lazy_space().max_jerk.tolist())  # fmt: skip
+    lim = lazy_space().theta_max_rad
     outside = 0
     for i in range(400):
         p0 = rng.uniform(-lim, lim, 2)
         while not check.inside(*p0):
             p0 = rng.uniform(-lim, lim, 2)
-        v0 = rng.uniform(-1, 1, 2) * SPACE.max_velocity
+        v0 = rng.uniform(-1, 1, 2) * lazy_space().max_velocity
         tgt = rng.uniform(-lim, lim, 2)
         inp.current_position, inp.current_velocity, inp.current_acceleration = p0.tolist(), v0.tolist(), [0.0, 0.0]
         inp.target_position = tgt.tolist()
@@ -155,7 +161,7 @@ def test_future_check_with_margin_skips_agrees_with_dense_sampling():
 
 def test_warm_up_leaves_the_planner_at_rest_where_it_started():
     start = (0.05, -0.03)
-    planner = StreamingPlanner(SPACE, RATE, start=start)
+    planner = StreamingPlanner(lazy_space(), RATE, start=start)
     assert planner.position == list(start) and planner.velocity == [0.0, 0.0] and planner.finished
     assert planner.stats().summary() == {"cycles": 0, "replans": 0, "rejected": 0, "projected": 0}
     planner.step(*start)
@@ -169,12 +175,12 @@ def test_future_check_does_not_trust_ruckig_position_extrema():
     import ruckig
 
     otg, traj, inp = ruckig.Ruckig(2), ruckig.Trajectory(2), ruckig.InputParameter(2)
-    inp.max_velocity, inp.max_acceleration, inp.max_jerk = (SPACE.max_velocity.tolist(), SPACE.max_acceleration.tolist(),
-                                                            SPACE.max_jerk.tolist())  # fmt: skip
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = (lazy_space().max_velocity.tolist(), lazy_space().max_acceleration.tolist(),
+                                                            lazy_space().max_jerk.tolist())  # fmt: skip
     inp.current_position, inp.current_velocity = [0.2096388983149436, -0.03374964530903676], [1.1199936520491705, -1.5995551958928307]
     inp.current_acceleration, inp.target_position = [0.0, 0.0], [-0.23116638466224065, 0.04265446286206198]
     assert otg.calculate(inp, traj) in (ruckig.Result.Working, ruckig.Result.Finished)
-    check = SPACE.fast_checker()
+    check = lazy_space().fast_checker()
     samples = [traj.at_time(min(k / RATE, traj.duration))[0] for k in range(1, int(math.ceil(traj.duration * RATE)) + 1)]
     assert not all(check.inside(*p) for p in samples)  # premise: the trajectory does leave the workspace
-    assert StreamingPlanner(SPACE, RATE)._future_inside(traj) is False
+    assert StreamingPlanner(lazy_space(), RATE)._future_inside(traj) is False
