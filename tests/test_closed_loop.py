@@ -99,10 +99,13 @@ def test_integrator_holds_while_the_reference_moves_fast(host, settings):
     """Conditional integration, against the closed form of one cycle: the accelerometer reads 2 deg of
     tilt, so the error is clipped to 1 deg and each integrating cycle adds K_i dt 1 deg; a reference
     moving at twice integrate_max_rate_rad_s adds nothing, at half of it the full amount."""
+    from dataclasses import replace
+
     from cauto_opt.control.tilt import MOVING_LAG_DEG, TiltController
 
     _, space = host
     w1 = 2 * math.pi * settings.mode_hz
+    settings = replace(settings, settle_s=0.0)  # the hold after the move: tests/test_closed_loop_after_move.py
     assert settings.integrate_max_rate_rad_s == pytest.approx(math.radians(MOVING_LAG_DEG) * w1 / (2 * settings.damping_ratio))
     ctl = TiltController(space, settings)
     g, a = 9.80665, math.radians(2.0)

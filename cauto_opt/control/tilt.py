@@ -25,10 +25,20 @@ Control law (per control cycle, at the stream rate)
 * integral ``c <- c + K_i dt sat(e, e_max)`` (the error clipped to :attr:`ControllerSettings.
   error_clip_rad` bounds the correction's rate at ``K_i e_max``: a large error never becomes a
   velocity step that would ring the first mode), plus an optional proportional term ``K_p e``;
-  **conditional integration**: the integrator holds while the reference moves faster than
-  :attr:`ControllerSettings.integrate_max_rate_rad_s` (during a fast move the measured tilt carries
-  the mode's lag and sway, not the model's error the correction is for: integrated, it added an
-  unshaped correction that pushed a full-speed stick's bending past the border),
+  **motion hold** (conditional integration): while the reference moves faster than
+  :attr:`ControllerSettings.integrate_max_rate_rad_s` and for :attr:`ControllerSettings.settle_s`
+  after (the first mode's decay time ``1 / (zeta omega_1)``) the integrator holds **and the tilt
+  estimate runs on the gyro alone** (no pull toward the accelerometer). During a fast move the
+  measured tilt carries the mode's lag and sway, not the model's error the correction is for
+  (integrated, it added an unshaped correction that pushed a full-speed stick's bending past the
+  border); and the accelerometer reads the top's acceleration with gravity: on the experiment path
+  its direction is several degrees off the true tilt for the whole move, and a filter pulled toward
+  it ended the move with an estimate ~2 deg off, which decays only at the fusion gain (about
+  ``K_i / 2``, slower than the integrator). Resumed at once, the integrator turned that estimation
+  error into a wrong correction of more than a degree that the tilt then followed for over a second
+  (the open loop stayed within a quarter degree). The gyro alone, bias-corrected, follows the move
+  to a few hundredths of a degree; the accelerometer's pull resumes once the sway has decayed,
+  where its reading is gravity again, and the integrator with it,
 * command ``u_cmd = u_ref + c + K_p e``; its servo angles are the **inverse statics** of the host's
   design at its pretension (the planning space's fitted map of
   :func:`cauto_opt.analysis.ik`'s solutions): the feed-forward is exact for the model and the loop
@@ -48,7 +58,9 @@ give the gyro bias (their mean) and the initial up direction (the mean accelerom
 open meanwhile (:attr:`LoopStatus.STARTING`). A sample is bad when a value is missing (NaN), the
 accelerometer's norm is off ``g`` by more than :attr:`ControllerSettings.acc_norm_tolerance`, a channel
 is at its full scale, or the accelerometer disagrees with the fused ``v`` by more than
-:attr:`ControllerSettings.innovation_max_deg`. Without a good sample for
+:attr:`ControllerSettings.innovation_max_deg` (such a sample's gyro still turns the estimate: the
+servos' frame-rate steps shake the top's accelerometer by several m/s^2 during a fast move, and a
+dropped sample's turn would be lost for good while the estimate runs on the gyro alone). Without a good sample for
 :attr:`ControllerSettings.sensor_timeout_s` the loop falls back to open loop
 (:attr:`LoopStatus.SENSOR_LOST`): the correction ``c`` is held (the pose holds, nothing jumps; the
 reference still moves in open loop) and the integrator stops. After
@@ -174,9 +186,13 @@ class ControllerSettings:
         Calibrated accelerometer offset subtracted from every sample [m/s^2] (an offset ``b`` reads
         as a tilt of ``b / g`` rad that no loop on this sensor can see).
     integrate_max_rate_rad_s : float
-        The integrator holds while the reference moves faster than this [rad/s] (inf: always
-        integrates); :func:`tuning_rule`: the speed at which the first mode's lag behind a ramp,
-        ``2 zeta / omega_1`` times the speed, is :data:`MOVING_LAG_DEG`.
+        The reference *moves* while it is faster than this [rad/s] (inf: never); :func:`tuning_rule`:
+        the speed at which the first mode's lag behind a ramp, ``2 zeta / omega_1`` times the speed, is
+        :data:`MOVING_LAG_DEG`. While it moves and :attr:`settle_s` after, the integrator holds and the
+        tilt estimate runs on the gyro alone (module docstring, *motion hold*).
+    settle_s : float
+        The motion hold's length after the reference stops moving [s] (0: none); :func:`tuning_rule`:
+        the first mode's decay time ``1 / (zeta omega_1)``.
     latency_s : float
         Latency the gains were chosen for [s] (informative).
     mode_hz, damping_ratio : float
@@ -196,6 +212,7 @@ class ControllerSettings:
     innovation_max_deg: float = 20.0
     acc_offset_m_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
     integrate_max_rate_rad_s: float = math.inf
+    settle_s: float = 0.0
     latency_s: float = float("nan")
     mode_hz: float = float("nan")
     damping_ratio: float = float("nan")
@@ -206,6 +223,8 @@ class ControllerSettings:
             _positive(name, getattr(self, name))
         if not (isinstance(self.integrate_max_rate_rad_s, int | float) and self.integrate_max_rate_rad_s > 0):
             raise InputError("integrate_max_rate_rad_s", self.integrate_max_rate_rad_s, "a speed > 0 rad/s (inf: always integrate)")
+        if not (isinstance(self.settle_s, int | float) and math.isfinite(self.settle_s) and self.settle_s >= 0):
+            raise InputError("settle_s", self.settle_s, "a finite hold >= 0 s after the reference stops moving")
         if not (math.isfinite(self.kp) and self.kp >= 0):
             raise InputError("kp", self.kp, "a finite gain >= 0")
         if not (math.isfinite(self.still_s) and self.still_s > 0):
@@ -284,6 +303,7 @@ def tuning_rule(mode_hz: float, damping_ratio: float, rate_hz: float = 100.0, la
     w1 = 2.0 * math.pi * mode_hz
     settings = ControllerSettings(rate_hz=float(rate_hz), ki_per_s=lo, kp=0.0, fusion_gain_per_s=0.5 * lo,
                                   integrate_max_rate_rad_s=math.radians(MOVING_LAG_DEG) * w1 / (2.0 * damping_ratio),
+                                  settle_s=1.0 / (damping_ratio * w1),
                                   latency_s=tau, mode_hz=float(mode_hz), damping_ratio=float(damping_ratio))  # fmt: skip
     return replace(settings, **overrides) if overrides else settings
 
@@ -322,13 +342,14 @@ class TiltEstimator:
         c = (acc[0] * self.v[0] + acc[1] * self.v[1] + acc[2] * self.v[2]) / n
         return math.acos(max(-1.0, min(1.0, c)))
 
-    def update(self, gyro: Sequence[float], acc: Sequence[float], dt: float) -> None:
+    def update(self, gyro: Sequence[float], acc: Sequence[float], dt: float, fuse: bool = True) -> None:
+        """One sample: the gyro's turn, then (``fuse``) the pull toward the accelerometer's direction."""
         wx, wy, wz = gyro[0] - self.bias[0], gyro[1] - self.bias[1], gyro[2] - self.bias[2]
         vx, vy, vz = self.v
         # a vector fixed in the world, seen in the rotating body frame: dv/dt = v x omega
         vx, vy, vz = vx + dt * (vy * wz - vz * wy), vy + dt * (vz * wx - vx * wz), vz + dt * (vx * wy - vy * wx)
         n = math.sqrt(acc[0] ** 2 + acc[1] ** 2 + acc[2] ** 2)
-        g = min(1.0, self.k * dt)
+        g = min(1.0, self.k * dt) if fuse else 0.0
         vx, vy, vz = vx + g * (acc[0] / n - vx), vy + g * (acc[1] / n - vy), vz + g * (acc[2] / n - vz)
         m = math.sqrt(vx * vx + vy * vy + vz * vz)
         self.v = (vx / m, vy / m, vz / m)
@@ -402,6 +423,8 @@ class TiltController:
         self._prev_cmd: tuple[float, float] | None = None
         self._prev_ref: tuple[float, float] | None = None
         self._c = (0.0, 0.0)
+        #: the time the reference last moved (the motion hold runs until settle_s after it)
+        self._moved_s = -math.inf
         self._calibrating = False
         #: a note the status line shows (the offset calibration's result)
         self.note = ""
@@ -441,6 +464,8 @@ class TiltController:
             return
         if why is None and not self._lost and self.estimator.innovation_rad(acc) > math.radians(s.innovation_max_deg):
             why = "accelerometer far from the fused tilt"
+            if 0.0 < dt < 0.5:  # the gyro is good: its turn still counts (the estimate must not lose it)
+                self.estimator.update(gyro, acc, dt, fuse=False)
         if why is not None:
             self.state.samples_bad += 1
             self.state.last_problem = why
@@ -454,7 +479,7 @@ class TiltController:
             self._last_good = self.time_s
             return
         if 0.0 < dt < 0.5:
-            self.estimator.update(gyro, acc, dt)
+            self.estimator.update(gyro, acc, dt, fuse=not self._motion_hold(self.time_s - self.dt))
         self._last_good = self.time_s
 
     # ------------------------------------------------------------------ the cycle
@@ -479,12 +504,13 @@ class TiltController:
         cx, cy = self._c
         px = py = 0.0
         limit = ""
+        pr = self._prev_ref
+        if pr is not None and math.hypot(rx - pr[0], ry - pr[1]) > s.integrate_max_rate_rad_s * self.dt:
+            self._moved_s = self.time_s
         if status is LoopStatus.CLOSED:
             ex, ey = st.error
             e = math.hypot(ex, ey)
-            pr = self._prev_ref
-            moving = pr is not None and math.hypot(rx - pr[0], ry - pr[1]) > s.integrate_max_rate_rad_s * self.dt
-            k = 0.0 if moving else s.ki_per_s * self.dt * (min(1.0, s.error_clip_rad / e) if e > 0 else 0.0)
+            k = 0.0 if self._motion_hold(self.time_s) else s.ki_per_s * self.dt * (min(1.0, s.error_clip_rad / e) if e > 0 else 0.0)
             cx, cy = cx + k * ex, cy + k * ey
             px, py = s.kp * ex, s.kp * ey
             cn = math.hypot(cx, cy)
@@ -519,6 +545,11 @@ class TiltController:
         self._prev_ref = (rx, ry)
         self.time_s += self.dt
         return self._map.servo_angles(ux, uy)
+
+    def _motion_hold(self, at_s: float) -> bool:
+        """Whether the cycle at ``at_s`` is within the motion hold: the reference moved in it or within
+        :attr:`ControllerSettings.settle_s` before it (a sample arriving after a cycle belongs to it)."""
+        return at_s - self._moved_s <= self.settings.settle_s + 1e-9
 
     def pulse_widths(self, u_ref: Sequence[float]) -> list[float]:
         """:meth:`cycle` as quantised pulse widths [us] (the planner's rounding)."""
