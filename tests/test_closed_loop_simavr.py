@@ -14,7 +14,7 @@ RATE = 100.0
 MOVE = [(0.0, 0.0, 0.0), (1.5, 0.08, 0.0)]  # held from 1.5 s at u = (0.08, 0) rad, reached at half speed
 DURATION = 5.0
 STEADY = (4.5, 5.0)  # of the schedule
-TILT_TOL_DEG = 1.5
+TILT_TOL_DEG = 0.3
 
 
 @pytest.fixture(scope="module")

@@ -28,7 +28,14 @@ formatter (fixed-width upper-case hex, ``-`` for a device not fitted), not by
 :func:`cauto_opt.drive.protocol.encode_sample_line`. The plant is a callable ``plant(t_s,
 pulses_us) -> PlantState``: advance to board time ``t_s`` with the pulses the board has been
 outputting (None before the first) and return the physical state there. The board latches an
-accepted ``P`` at the next 50 Hz PWM frame (frames start at multiples of 20 ms of board time).
+accepted ``P`` at the next 50 Hz PWM frame (frames start at multiples of 20 ms of board time, at a
+sample instant, the sample read before the frame starts). A frame outputs the servos' pulses one
+after the other (servo 1's, then servo 2's, ...: the firmware's ``pwm.c`` slots), and a servo takes
+its new pulse when the pulse ends, as the simavr co-simulation's plant does at each pin's falling
+edge: the plant runs servo ``i``'s old pulse until the frame's start plus the widths of servos 1..i.
+The samples' phase within the frame is then the firmware's (its frames start about 0.1 ms after a
+sample tick), and so is the 50 Hz ripple the servos' steps put into the IMU's readings, which the
+100 Hz samples alias.
 
 Board time runs on one of two clocks: the wall clock (from the emulator's start), or, with
 ``lockstep_period_s``, the co-simulation's clock: board time advances by exactly that period
@@ -315,7 +322,9 @@ class BoardEmulator(threading.Thread):
         self._next_frame_us = 0
         self._next_sample_us = 0
         self._counter = 0
-        self._frame_pulses: tuple[int, ...] | None = None  # what the PWM outputs in the current frame
+        self._frame_pulses: tuple[int, ...] | None = None  # the pulses the servos have taken (None: not all yet)
+        self._servo: list[int | None] = []  # each servo's last pulse (None: none yet)
+        self._edges: list[tuple[int, int, int]] = []  # pulse ends to come: (board time [us], channel, width [us])
         self._wall0 = time.monotonic()
         self._last_valid_us = 0  # board time of the last accepted line (the link watchdog)
         self._master, self._slave = os.openpty()
@@ -365,12 +374,24 @@ class BoardEmulator(threading.Thread):
     def _advance(self, t_end_us: int) -> None:
         while True:
             t = min(self._next_frame_us, self._next_sample_us)
+            if self._edges and self._edges[0][0] <= t:
+                t_edge, ch, width = self._edges[0]
+                if t_edge > t_end_us:
+                    break
+                # a servo takes its pulse when the pulse ends: the plant runs the old one until then
+                if self.plant is not None and self._frame_pulses is not None:
+                    self.plant(t_edge / 1e6, self._frame_pulses)
+                self._edges.pop(0)
+                self._servo[ch] = width
+                if all(w is not None for w in self._servo):
+                    self._frame_pulses = tuple(self._servo)  # type: ignore[arg-type]
+                continue
             if t > t_end_us:
                 break
             sample = t == self._next_sample_us
             state = self._state_at(t) if (sample or self.plant is not None) else None  # the plant steps to t first
             if t == self._next_frame_us:
-                self._frame_pulses = self.board.pulses
+                self._latch_frame(t)
                 self._next_frame_us += FRAME_US
                 if self.link_timeout_us is not None and t - self._last_valid_us > self.link_timeout_us and self.board.timeout():
                     self.watchdog_fired += 1
@@ -381,6 +402,20 @@ class BoardEmulator(threading.Thread):
                     if self.board.session_open:
                         self._send_sample(t)
         self.clock_us = t_end_us
+
+    def _latch_frame(self, t_us: int) -> None:
+        """A PWM frame starts at ``t_us`` with the last accepted pulses: its slots are servo 1's pulse,
+        then servo 2's, ... (firmware pwm.c), so servo ``i``'s pulse ends, and the servo takes it, at
+        the frame's start plus the widths of servos 1..i."""
+        pulses = self.board.pulses
+        if pulses is None:
+            return
+        if len(self._servo) != len(pulses):
+            self._servo = [None] * len(pulses)
+        edge = t_us
+        for ch, width in enumerate(pulses):
+            edge += int(width)
+            self._edges.append((edge, ch, int(width)))
 
     def _send_sample(self, t_us: int) -> None:
         counter = self._counter
