@@ -248,3 +248,28 @@ def test_stream_speed_fraction(capsys: pytest.CaptureFixture[str]) -> None:
     code, _out, err = run_cli(["stream", "--port", "sim", "--joystick", "experiment", "--speed-fraction", "0.0005"], capsys)
     line = assert_refused(code, err, "--speed-fraction", "0.0005", f"[{SPEED_FRACTION_MIN:g}, 1]")
     assert "speed_fraction =" not in line
+
+
+@pytest.mark.parametrize(("option", "value", "bound"), [("--n-theta", "1", "N_THETA_RANGE"), ("--n-phi", "2", "N_PHI_RANGE"),
+                                                        ("--n-phi", "4000", "N_PHI_RANGE")])  # fmt: skip
+def test_workspace_grid_size(option: str, value: str, bound: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """analysis.workspace.geometric_workspace checks the grid size (the CLI's copy is gone)."""
+    from cauto_opt.analysis import workspace
+
+    lo, hi = getattr(workspace, bound)
+    code, _out, err = run_cli(["workspace", option, value], capsys)
+    line = assert_refused(code, err, option, value, f"[{lo}, {hi}]")
+    assert "n_theta =" not in line and "n_phi =" not in line
+
+
+def test_library_workspace_grid_size() -> None:
+    """Two directions of linspace(0, 2 pi) are the same direction: no surface (reference: the grid's definition)."""
+    from cauto_opt.analysis.workspace import N_PHI_RANGE, N_THETA_RANGE, geometric_workspace
+    from cauto_opt.model.design import load_design
+
+    design = load_design("larmbot")
+    with pytest.raises(InputError, match=r"n_phi = 2 "):
+        geometric_workspace(design, n_theta=3, n_phi=2)
+    with pytest.raises(InputError, match=r"n_theta = 2001 "):
+        geometric_workspace(design, n_theta=N_THETA_RANGE[1] + 1, n_phi=5)
+    assert geometric_workspace(design, n_theta=N_THETA_RANGE[0], n_phi=N_PHI_RANGE[0]).theta.shape == (2, 3)

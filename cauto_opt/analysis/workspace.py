@@ -42,7 +42,11 @@ __all__ = ["Limit", "Workspace", "empty_workspace_reason", "geometric_workspace"
 #: Default grid of the workspace surface.
 DEFAULT_N_THETA = 61
 DEFAULT_N_PHI = 361
-_MIN_GRID = 2
+#: Allowed grid sizes [low, high]: two radial points (centre and border) and three directions are the
+#: least that span a surface; the upper ends bound the grid's arrays (a study evaluates up to 3600
+#: directions plus the closing one, see :mod:`cauto_opt.study.schema`).
+N_THETA_RANGE = (2, 2000)
+N_PHI_RANGE = (3, 3601)
 #: Stride of the per-direction table in :meth:`Workspace.metrics` (every 10 deg on the default grid).
 _REPORT_EVERY = 10
 
@@ -273,7 +277,7 @@ def geometric_workspace(
     ----------
     design : Design
     n_theta, n_phi : int
-        Grid size in the radial and angular directions (>= 2).
+        Grid size in the radial and angular directions (:data:`N_THETA_RANGE`, :data:`N_PHI_RANGE`).
     dl : float
         Elongation [m].
 
@@ -282,9 +286,9 @@ def geometric_workspace(
     Workspace
         ``empty`` (with ``empty_reason``) where the straight pose breaks a tendon-length limit.
     """
-    for name, v in (("n_theta", n_theta), ("n_phi", n_phi)):
-        if int(v) != v or v < _MIN_GRID:
-            raise InputError(name, v, f"an integer >= {_MIN_GRID}")
+    for name, v, (lo, hi) in (("n_theta", n_theta, N_THETA_RANGE), ("n_phi", n_phi, N_PHI_RANGE)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not lo <= v <= hi:
+            raise InputError(name, v, f"an integer in [{lo}, {hi}]")
     bm = bind_model(design)
     phi = np.linspace(0.0, 2.0 * np.pi, int(n_phi))
     theta_max, kind, _ = _limits_per_direction(bm, phi, dl)

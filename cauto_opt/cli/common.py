@@ -327,8 +327,6 @@ SIZE_BOUNDS: dict[tuple[str, str], tuple[float, float, str, str]] = {
     ("map", "phi_step"): (0.05, 90.0, "deg", "a phi step in [0.05, 90] deg (finer grids exceed memory)"),
     ("stream", "rate"): (1.0, 1000.0, "Hz", "a control rate in [1, 1000] Hz"),
     ("stream", "ack_timeout"): (1e-3, 60.0, "s", "an acknowledgement timeout in [0.001, 60] s"),
-    ("workspace", "n_theta"): (2, 2000, "", "an integer in [2, 2000]"),
-    ("workspace", "n_phi"): (3, 2000, "", "an integer in [3, 2000]"),
 }
 
 #: Physical-quantity options bounded for every command (the model represents nothing beyond).
