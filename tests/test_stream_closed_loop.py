@@ -125,7 +125,6 @@ def test_closed_loop_stream_calibrates_the_accelerometer_offset_first(stick, tmp
     same seed) within two of its stated standard deviations per axis."""
     import numpy as np
 
-    from cauto_opt.control.imu_calibration import OffsetCalibrationSettings
     from cauto_opt.drive.sensors import SensorSuite
 
     rec = tmp_path / "rec.csv"
@@ -141,7 +140,7 @@ def test_closed_loop_stream_calibrates_the_accelerometer_offset_first(stick, tmp
     assert np.all(np.abs(est - b) <= 2.0 * sd)
     assert out["loop"]["settings"]["acc_offset_m_s2"] == pytest.approx(est.tolist())
     counts = out["loop"]["cycles_by_status"]
-    assert counts["calibrating"] == round(OffsetCalibrationSettings().duration_s() * 100)
+    assert counts["calibrating"] == round(cal["length_s"] * 100)  # the routine's quasi-static moves at its own speed
     header = [line for line in rec.read_text().splitlines() if line.startswith("#")]
     line = [h for h in header if h.startswith("# acc_offset_calibration: acc offset x ")]
     assert len(line) == 1 and "+-" in line[0] and "m/s^2" in line[0], header

@@ -37,8 +37,23 @@ held :attr:`OffsetCalibrationSettings.settle_s` (not used: the mode's sway and t
 :attr:`OffsetCalibrationSettings.hold_s` (averaged). The gyro, less its bias (the start pose's mean
 rate), is integrated exactly (Rodrigues, per sample, the board's sample times) from the end of the
 start pose; a pose's rotation is the average of the integrated rotations over its window, projected
-back onto SO(3). The torso moves open loop meanwhile (the stream's planner, shaped and
-jerk-limited); the loop closes once the offset is known.
+back onto SO(3). The torso moves open loop meanwhile; the loop closes once the offset is known.
+
+Quasi-static moves
+------------------
+The routine has no reason to be fast, and its moves must not slacken a tendon of a plant that is off
+the host's model. :meth:`OffsetCalibration.positions` plays them on the routine's own streaming
+planner (the stream's space and shaper), each pose reached at rest, at the largest speed
+fraction of 1, 1/2, 1/4 (:meth:`OffsetCalibration.speed_fraction`; the slowest if none is) whose tension forecast
+(:func:`cauto_opt.analysis.trajectory.tensions.forecast_tensions`) keeps the dynamic swing within
+:data:`DYNAMIC_SHARE` of the routine's static margin (its smallest static tension less
+``tension_min_N``). At the stream's own speed the moves emptied a tendon of a plant 50 % heavier
+on a rolled base, though the host model's forecast held: the share leaves room for such a plant.
+The poses are not visited through the start pose: the moves through it are forecast like the others,
+and every extra move lengthens the gyro integration the poses' rotations rest on (its drift and its
+scale error grow with the time and the turn).
+(:meth:`OffsetCalibration.targets`, the poses as targets with :attr:`OffsetCalibrationSettings.move_s`
+per move for a caller's planner, remains for scripted tests.)
 """
 
 from __future__ import annotations
@@ -55,6 +70,15 @@ from cauto_opt.errors import InputError
 __all__ = ["AccOffsetEstimate", "OffsetCalibration", "OffsetCalibrationSettings", "PoseReading", "estimate_acc_offset"]
 
 STANDARD_GRAVITY = 9.80665
+#: The routine's moves keep the forecast's dynamic tension swing within this share of the routine's
+#: static tension margin (module docstring, *quasi-static moves*).
+DYNAMIC_SHARE = 0.5
+#: The slowest speed fraction the routine's choice goes down to: slower moves lengthen the gyro
+#: integration the poses' rotations rest on, and in the co-simulation the z offset's error then grows
+#: past its stated uncertainty (about 1.1, 1.7 and 2.3 stated sd at 1/2, 1/4 and 1/8 of the speed).
+MIN_SPEED_FRACTION = 0.25
+#: Longest one move of the routine may take to come to rest [s] (a guard).
+_MOVE_MAX_S = 20.0
 
 
 @dataclass(frozen=True)
@@ -283,6 +307,90 @@ class OffsetCalibration:
         self.error: str | None = None
         self.last_acc_m_s2: np.ndarray | None = None  # the last pose's mean reading (the start pose again)
         self.done = False
+        #: the length of the routine :meth:`positions` played [s] (None before)
+        self.length_s: float | None = None
+        #: the speed fractions :meth:`speed_fraction` tried, with their forecasts
+        self.forecasts: list[dict[str, float]] = []
+        self._fraction: tuple[Any, float] | None = None
+
+    def positions(self, planner: Any) -> Iterator[tuple[float, float]]:
+        """The bending vector to command per cycle after the still phase (module docstring, *quasi-static
+        moves*): the routine's own streaming planner from ``planner``'s position (at rest), in its space,
+        at its rate and with its shaper, at :meth:`speed_fraction`'s speed, each pose reached at rest and held :attr:`OffsetCalibrationSettings.settle_s` plus
+        :attr:`OffsetCalibrationSettings.hold_s` (averaged) once at rest. Ends at rest at the start pose,
+        so ``planner`` (not stepped meanwhile) goes on from where it is. :attr:`length_s` is its length."""
+        start = (float(planner.position[0]), float(planner.position[1]))
+        shaper = getattr(planner, "shaper", None)
+        fraction = self.speed_fraction(planner.space, start, shaper)
+        rows = self._play(planner.space, start, shaper, fraction)[0]
+        self.length_s = len(rows) / self.rate_hz
+        self._begin_rotation()
+        for x, y, window in rows:
+            self._window = window
+            yield (x, y)
+        self._window = None
+
+    def _play(self, space: Any, start: tuple[float, float], shaper: Any, fraction: float) -> tuple[list, np.ndarray]:
+        """The routine's cycles ``(x, y, window)`` at ``fraction`` and its (position, velocity,
+        acceleration) per cycle, shape (K, 6)."""
+        from cauto_opt.analysis.trajectory import StreamingPlanner
+
+        s = self.settings
+        p = StreamingPlanner(space, self.rate_hz, fraction, start=start, shaper=shaper)
+        n_settle, n_hold = (int(round(v * self.rate_hz)) for v in (s.settle_s, s.hold_s))
+        cap = int(round(_MOVE_MAX_S * self.rate_hz))
+        rows: list[tuple[float, float, int | None]] = []
+        states: list[tuple[float, ...]] = []
+
+        def cycle(target: tuple[float, float], window: int | None) -> None:
+            p.step(*target)
+            rows.append((p.position[0], p.position[1], window))
+            states.append((*p.position, *p.velocity, *p.acceleration))
+
+        def go(target: tuple[float, float]) -> None:
+            for _ in range(cap):
+                cycle(target, None)
+                if p.finished and math.hypot(p.target[0] - target[0], p.target[1] - target[1]) < 1e-12:
+                    return
+            raise InputError("acc calibration move", f"to {target} not at rest after {_MOVE_MAX_S} s", "a move the planner completes")
+
+        for i, (dx, dy) in enumerate(s.offsets_rad()[1:], start=1):
+            target = (start[0] + dx, start[1] + dy)
+            go(target)
+            for _ in range(n_settle):
+                cycle(target, None)
+            for _ in range(n_hold):
+                cycle(target, i)
+        return rows, np.array(states)
+
+    def speed_fraction(self, space: Any, start: Sequence[float] = (0.0, 0.0), shaper: Any = None) -> float:
+        """The routine's speed fraction (module docstring, *quasi-static moves*): the largest of 1, 1/2,
+        1/4 (:data:`MIN_SPEED_FRACTION`, taken if none is) whose tension forecast's dynamic swing is at most
+        :data:`DYNAMIC_SHARE` of the routine's static margin (its smallest static tension less the
+        design's ``tension_min_N``). Computed once per space and start."""
+        key = (id(space), float(start[0]), float(start[1]), id(shaper))
+        if self._fraction is not None and self._fraction[0] == key:
+            return self._fraction[1]
+        from cauto_opt.analysis.trajectory.results import SampledTrajectory
+        from cauto_opt.analysis.trajectory.tensions import forecast_tensions
+
+        st = (float(start[0]), float(start[1]))
+        f = 1.0
+        self.forecasts = []
+        while True:
+            _, states = self._play(space, st, shaper, f)
+            n = states.shape[0]
+            tr = SampledTrajectory(space=space, time_s=np.arange(n) / self.rate_hz, position=states[:, :2], velocity=states[:, 2:4],
+                                   acceleration=states[:, 4:6], rate_hz=self.rate_hz)  # fmt: skip
+            fc = forecast_tensions(tr)
+            static_min = float(np.min(space.commands.exact(states[:, :2]).tensions_N))
+            margin = static_min - float(space.design.tension_min_N)
+            self.forecasts.append({"speed_fraction": f, "swing_N": fc.swing_N, "forecast_min_N": fc.min_N, "static_min_N": static_min})
+            if fc.swing_N <= DYNAMIC_SHARE * margin or f / 2.0 < MIN_SPEED_FRACTION - 1e-12:
+                break
+            f /= 2.0
+        self._fraction = (key, f)
+        return f
 
     def targets(self, start: Sequence[float]) -> Iterator[tuple[float, float]]:
         """The target per cycle after the still phase, the last pose (the start again) included."""
@@ -350,7 +458,9 @@ class OffsetCalibration:
         return "acc offset calibration not finished"
 
     def summary(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"settings": dict(self.settings.__dict__), "done": self.done, "error": self.error}
+        out: dict[str, Any] = {"settings": dict(self.settings.__dict__), "done": self.done, "error": self.error,
+                               "length_s": self.length_s, "speed_fraction": self._fraction[1] if self._fraction else None,
+                               "speed_forecasts": list(self.forecasts)}  # fmt: skip
         if self.estimate is not None:
             out["estimate"] = self.estimate.summary()
         return out

@@ -8,7 +8,7 @@ and every IMU sample the link hands on (:class:`~cauto_opt.drive.serial_link.Ser
 * :class:`ClosedLoopCommands`: the commands; the first reference held ``still_s`` (the controller's
   gyro bias and initial tilt, loop open meanwhile), then, unless opted out, the accelerometer offset
   calibration's start-up poses (:class:`cauto_opt.control.imu_calibration.OffsetCalibration`, open
-  loop; the estimate becomes the controller's offset; a failed one leaves it uncalibrated and says
+  loop, on the routine's own planner at the speed its tension forecast allows; the estimate becomes the controller's offset; a failed one leaves it uncalibrated and says
   why), then the planner's cycles; before the first command it refuses a board whose handshake
   announced no IMU (:class:`NoImu`).
 * :class:`LoopRecording`: a recorder (:class:`cauto_opt.drive.record.Recorder`) with the loop's
@@ -114,9 +114,8 @@ class ClosedLoopCommands:
         cal = self.calibration
         if cal is not None:
             ctl.begin_calibration()
-            for target in cal.targets(p.position):
-                p.step(*target)
-                yield ctl.pulse_widths(p.position)
+            for position in cal.positions(p):  # the routine's own quasi-static planner; the stream's waits at rest
+                yield ctl.pulse_widths(position)
             est = cal.finish()
             ctl.end_calibration(est.offset_m_s2 if est is not None else None, cal.last_acc_m_s2)
             ctl.note = cal.describe()

@@ -214,7 +214,9 @@ def run_case(host_design: Design, plant: DisturbedPlant, targets: Sequence[tuple
     phase, open and closed loop alike (the same commands), and the estimate becomes the controller's
     offset; the schedule (and ``duration_s``, ``sensor_fault``) resume after it: their times are the
     schedule's, the result's times the co-simulation's, later by ``extra["schedule_offset_s"]``
-    (the routine's length; 0 without it). ``extra["calibration"]`` is the routine's summary.
+    (the routine's length, :attr:`OffsetCalibration.length_s`: its quasi-static moves run on its own
+    planner, the schedule's planner waits at rest; 0 without it). ``extra["calibration"]`` is the
+    routine's summary (its speed fraction and the forecasts that chose it included).
     """
     from cauto_opt.analysis.trajectory import StreamingPlanner, planning_space
     from cauto_opt.drive.serial_link import CommandLimits, LinkSettings, ServoLink, stream_commands
@@ -238,8 +240,9 @@ def run_case(host_design: Design, plant: DisturbedPlant, targets: Sequence[tuple
     routine = OffsetCalibration(calibration, rate) if calibration is not None else None
     still_cycles = int(round(settings.still_s * rate)) if routine is not None else k_cycles
 
-    def cycle(t: float, target: Sequence[float]):
-        """One cycle: the samples the controller sees by now, then its command toward ``target``."""
+    def cycle(t: float, target: Sequence[float] | None, position: Sequence[float] | None = None):
+        """One cycle: the samples the controller sees by now, then its command toward ``target`` (the
+        planner stepped toward it) or at ``position`` (the planner not stepped)."""
         n = len(series["t"])
         while pending and pending[0][1] <= n - latency_cycles:
             s, _ = pending.popleft()
@@ -251,8 +254,9 @@ def run_case(host_design: Design, plant: DisturbedPlant, targets: Sequence[tuple
             ctl.on_sample(s.acc_m_s2, s.gyro_rad_s, s.board_time_us)
             if routine is not None and not routine.done:
                 routine.on_sample(s.acc_m_s2, s.gyro_rad_s, s.board_time_us)
-        planner.step(*target)
-        pulses = ctl.pulse_widths(planner.position)
+        if target is not None:
+            planner.step(*target)
+        pulses = ctl.pulse_widths(planner.position if position is None else position)
         st = ctl.state
         series["t"].append(plant.time_s)  # the board time the command acts from (lockstep)
         series["ref"].append(st.u_ref)
@@ -270,8 +274,8 @@ def run_case(host_design: Design, plant: DisturbedPlant, targets: Sequence[tuple
             t = k * period
             if k == still_cycles and routine is not None:  # the start-up routine, the schedule's clock held
                 ctl.begin_calibration()
-                for cal_target in routine.targets(planner.position):
-                    yield cycle(math.nan, cal_target)
+                for cal_position in routine.positions(planner):  # its own quasi-static planner; ours stays at rest
+                    yield cycle(math.nan, None, cal_position)
                 est = routine.finish()
                 ctl.end_calibration(est.offset_m_s2 if est is not None else None, routine.last_acc_m_s2)
             while j < len(schedule) and schedule[j][0] <= t + 1e-9:
@@ -295,6 +299,6 @@ def run_case(host_design: Design, plant: DisturbedPlant, targets: Sequence[tuple
                       saturated=np.array(series["sat"], bool), truth=np.array(plant.truth), link=report.status.value,
                       message=report.message, backend=backend_used, controller=ctl.summary(), n=host_design.n_tendons,
                       design=host_design, extra={"samples": np.array(samples),
-                                                 "schedule_offset_s": calibration.duration_s() if calibration is not None else 0.0,
+                                                 "schedule_offset_s": (routine.length_s or 0.0) if routine is not None else 0.0,
                                                  "calibration": routine.summary() if routine is not None else None})  # fmt: skip
 
