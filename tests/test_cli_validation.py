@@ -273,3 +273,30 @@ def test_library_workspace_grid_size() -> None:
     with pytest.raises(InputError, match=r"n_theta = 2001 "):
         geometric_workspace(design, n_theta=N_THETA_RANGE[1] + 1, n_phi=5)
     assert geometric_workspace(design, n_theta=N_THETA_RANGE[0], n_phi=N_PHI_RANGE[0]).theta.shape == (2, 3)
+
+
+@pytest.mark.parametrize("baud", ["0", "3000000"])
+@pytest.mark.parametrize("dry", [True, False], ids=["dry-run", "flash"])
+def test_firmware_baud(baud: str, dry: bool, tmp_path, monkeypatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """drive.firmware.flash_command checks the baud rate (BAUD_RANGE); a real flash refuses it before any build."""
+    from cauto_opt.drive.firmware import BAUD_RANGE
+
+    monkeypatch.setenv("PATH", str(tmp_path))  # no toolchain, no avrdude: the baud is refused first
+    monkeypatch.chdir(tmp_path)
+    argv = ["firmware", "flash", "--baud", baud, "--out", str(tmp_path / "fw")]
+    argv += ["--dry-run"] if dry else ["--port", "/dev/ttyACM0"]
+    code, out, err = run_cli(argv, capsys)
+    line = assert_refused(code, err, "--baud", baud, f"[{BAUD_RANGE[0]}, {BAUD_RANGE[1]}]")
+    assert " baud =" not in line and out == ""
+    assert not list((tmp_path / "fw").glob("*.hex"))  # nothing built (a real flash checked avrdude first before)
+
+
+def test_library_flash_command_refuses_a_bad_baud() -> None:
+    """A baud of 0 is no rate at all (avrdude would be given '-b 0')."""
+    from pathlib import Path
+
+    from cauto_opt.drive.firmware import flash_command
+
+    with pytest.raises(InputError, match=r"baud = 0 "):
+        flash_command(Path("x.hex"), "/dev/ttyACM0", baud=0)
+    assert "57600" in flash_command(Path("x.hex"), "/dev/ttyACM0", baud=57600)

@@ -99,12 +99,13 @@ _TOOLCHAIN_PACKAGES = "apt-get install gcc-avr avr-libc binutils-avr make"
 
 
 def run_flash(args: argparse.Namespace) -> int:
-    from cauto_opt.drive.firmware import flash_command
+    from cauto_opt.drive.firmware import check_baud, flash_command
 
     if args.dry_run:
         return _dry_run_flash(args)
     if args.port is None:
         raise InputError("--port", None, "the serial device of the board, e.g. /dev/ttyACM0 (only --dry-run goes without)")
+    check_baud(args.baud)  # the library's check of flash_command, before any build
     avrdude = shutil.which("avrdude")
     if avrdude is None:
         raise InputError("avrdude", "not found on PATH", "avrdude installed (Debian: apt-get install avrdude)")
@@ -115,7 +116,6 @@ def run_flash(args: argparse.Namespace) -> int:
         if res is None:
             return 1
         hex_path = res.hex_path
-    _check_baud(args.baud)
     cmd = flash_command(hex_path, args.port, programmer=args.programmer, baud=args.baud, avrdude=avrdude)
     print(" ".join(cmd), flush=True)
     return subprocess.run(cmd).returncode
@@ -127,11 +127,6 @@ def _existing_hex(path: Path) -> Path:
     return path
 
 
-def _check_baud(baud: int) -> None:
-    if baud <= 0:
-        raise InputError("--baud", baud, "a positive baud rate")
-
-
 def _dry_run_flash(args: argparse.Namespace) -> int:
     """Print the build and avrdude command lines ``flash`` would run (shell-quoted, one a line; notes
     start with '#'). Compiles and flashes nothing; needs neither the toolchain, avrdude nor the board."""
@@ -139,23 +134,25 @@ def _dry_run_flash(args: argparse.Namespace) -> int:
 
     from cauto_opt.drive.firmware import build_command, flash_command, header_is_current, toolchain_missing
 
-    _check_baud(args.baud)
     hex_path = None if args.hex is None else _existing_hex(args.hex)
     build = build_command(args.out, args.link_timeout_ms) if hex_path is None else None  # checks --link-timeout-ms
+    if build is not None:
+        hex_path = build[1]
+    avrdude = shutil.which("avrdude")
+    port = args.port if args.port is not None else "PORT"
+    # built before anything is printed: flash_command checks --baud
+    flash = flash_command(hex_path, port, programmer=args.programmer, baud=args.baud, avrdude=avrdude or "avrdude")
     print("# dry run: the commands 'cauto-opt firmware flash' would run; nothing is compiled or flashed")
     missing = []
     if build is not None:
-        cmd, hex_path = build
-        print(shlex.join(cmd))
+        print(shlex.join(build[0]))
         missing = [f"{', '.join(toolchain_missing())} (to build: {_TOOLCHAIN_PACKAGES})"] if toolchain_missing() else []
         if not header_is_current():
             print("# the build would stop: the shipped protocol header differs from protocol.py "
                   "(cauto-opt firmware header --write)")  # fmt: skip
-    avrdude = shutil.which("avrdude")
     if avrdude is None:
         missing.append("avrdude (to flash: apt-get install avrdude)")
-    port = args.port if args.port is not None else "PORT"
-    print(shlex.join(flash_command(hex_path, port, programmer=args.programmer, baud=args.baud, avrdude=avrdude or "avrdude")))
+    print(shlex.join(flash))
     if args.port is None:
         print("# PORT: the board's serial device, e.g. --port /dev/ttyACM0")
     if missing:

@@ -29,8 +29,10 @@ __all__ = [
     "HEADER_NAME",
     "BuildError",
     "BuildResult",
+    "BAUD_RANGE",
     "build",
     "build_command",
+    "check_baud",
     "default_build_dir",
     "flash_command",
     "generate_header",
@@ -47,6 +49,9 @@ DEFAULT_LINK_TIMEOUT_MS = 500
 #: The link timeout the Makefile accepts [ms] (below a few PWM frames the host cannot keep up).
 LINK_TIMEOUT_RANGE_MS = (60, 60000)
 MCU = "atmega328p"
+#: Bootloader baud rates ``flash_command`` accepts: the lowest standard rate up to the ATmega328P's
+#: fastest UART rate at 16 MHz (F_CPU / 8 with double speed, 2 Mbaud).
+BAUD_RANGE = (300, 2_000_000)
 FLASH_BYTES = 32768
 #: Flash left to the application by the Uno's Optiboot bootloader (512 bytes at the top).
 FLASH_BYTES_WITH_BOOTLOADER = 32256
@@ -241,7 +246,17 @@ def build(out_dir: Path | None = None, link_timeout_ms: int = DEFAULT_LINK_TIMEO
     return BuildResult(hexf.resolve(), elf.resolve(), flash, ram, link_timeout_ms)
 
 
+def check_baud(baud: int) -> int:
+    """``baud`` if it is an integer in :data:`BAUD_RANGE`, else :class:`InputError` naming ``baud``."""
+    lo, hi = BAUD_RANGE
+    if isinstance(baud, bool) or not isinstance(baud, int) or not lo <= baud <= hi:
+        raise InputError("baud", baud, f"an integer baud rate in [{lo}, {hi}] (Uno 115200, old Nano 57600)")
+    return baud
+
+
 def flash_command(hex_path: Path, port: str, programmer: str = "arduino", baud: int = 115200, avrdude: str = "avrdude") -> list[str]:
     """The ``avrdude`` command writing ``hex_path`` through the board's bootloader on ``port``
-    (Uno/Optiboot: ``arduino`` at 115200 baud; old Nano bootloader: 57600)."""
+    (Uno/Optiboot: ``arduino`` at 115200 baud; old Nano bootloader: 57600). ``baud`` is checked
+    (:func:`check_baud`)."""
+    check_baud(baud)
     return [avrdude, "-p", MCU, "-c", programmer, "-P", port, "-b", str(baud), "-D", "-U", f"flash:w:{hex_path}:i"]
