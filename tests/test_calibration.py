@@ -16,11 +16,11 @@ import pytest
 
 from cauto_opt.calibration import calibrate_logs, read_log
 from cauto_opt.calibration.dynamics import fit_free_decay, identify_first_mode
-from cauto_opt.calibration.holds import rotation_zyx
 from cauto_opt.calibration.plan import PlanSettings, excitation_plan, write_plan_csv
 from cauto_opt.cli.main import main
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import design_from_file, load_design
+from cauto_opt.model.orientation import rotation_from_euler_zyx
 
 pytest.importorskip("mujoco")
 
@@ -55,7 +55,7 @@ def prior():
 
 @pytest.fixture(scope="module")
 def logs(prior, tmp_path_factory):
-    from cauto_opt.twin.engine import euler_zyx_from_matrix
+    from cauto_opt.model.orientation import euler_zyx_from_rotation
     from cauto_opt.twin.replay import ReplayResult, ServoCommands, log_header, replay, write_log_csv
 
     d = tmp_path_factory.mktemp("calib")
@@ -66,9 +66,9 @@ def logs(prior, tmp_path_factory):
     log = res.log.copy()
     rng = np.random.default_rng(12)
     ir = [hdr.index(c) for c in ("roll_deg", "pitch_deg", "yaw_deg")]
-    mount = rotation_zyx(*np.radians(MOUNT_DEG))
+    mount = rotation_from_euler_zyx(np.radians(MOUNT_DEG))
     for k in range(log.shape[0]):
-        log[k, ir] = np.degrees(euler_zyx_from_matrix(rotation_zyx(*np.radians(log[k, ir])) @ mount))
+        log[k, ir] = np.degrees(euler_zyx_from_rotation(rotation_from_euler_zyx(np.radians(log[k, ir])) @ mount))
     log[:, ir] += rng.normal(0.0, 0.1, (log.shape[0], 3))
     spikes = rng.choice(log.shape[0], 8, replace=False)
     log[spikes, ir[0]] += 5.0

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from cauto_opt.cli.main import main
+from cauto_opt.model.orientation import euler_zyx_from_rotation
 from cauto_opt.model.statics import Load, forward_statics
-from cauto_opt.twin.engine import Twin, euler_zyx_from_matrix
+from cauto_opt.twin.engine import Twin
 from cauto_opt.twin.mjcf import build_mjcf, compile_model, tendon_servo_stiffness_N_per_m, twin_spec
 from cauto_opt.twin.statics import servo_held_angles, twin_statics
 
@@ -208,7 +209,7 @@ def test_imu_euler_matches_scipy(rng):
     for _ in range(20):
         rpy = rng.uniform([-1, -1.2, -3], [1, 1.2, 3])
         mat = Rotation.from_euler("ZYX", rpy[::-1]).as_matrix()
-        np.testing.assert_allclose(euler_zyx_from_matrix(mat), rpy, atol=1e-12)
+        np.testing.assert_allclose(euler_zyx_from_rotation(mat), rpy, atol=1e-12)
 
 
 def test_cli_statics_json(capsys):

@@ -120,7 +120,7 @@ def check_noise(noise: NoiseModel) -> NoiseModel:
 
 def plan_jacobian(design: Design | BoundModel, hold_commands_rad: np.ndarray, noise: NoiseModel, wrenches: np.ndarray | None = None) -> PlanJacobian:
     """The :class:`PlanJacobian` of held commands (H, n), optionally each under a known wrench (6, H)."""
-    from cauto_opt.twin.engine import euler_zyx_from_matrix
+    from cauto_opt.model.orientation import euler_zyx_from_rotation
 
     check_noise(noise)
     bm = bind_model(design)
@@ -137,7 +137,7 @@ def plan_jacobian(design: Design | BoundModel, hold_commands_rad: np.ndarray, no
     fk = bm.functions.fk
     p = bm.params
     nq = bm.nq
-    holds = [hold(c, euler_zyx_from_matrix(np.asarray(fk(y[:nq, h], p)[0])), y[nq:, h]) for h, c in enumerate(cmds)]
+    holds = [hold(c, euler_zyx_from_rotation(np.asarray(fk(y[:nq, h], p)[0])), y[nq:, h]) for h, c in enumerate(cmds)]
     problem = CalibrationProblem(bm, holds, noise, True, wrenches)
     jac = problem.evaluate(np.zeros(len(problem.pset)), y)["J"].reshape(len(holds), problem.ne, -1)
     return PlanJacobian(parameters=problem.pset.parameters, imu=jac[:, :3], tension=jac[:, 3:], equilibria=y)

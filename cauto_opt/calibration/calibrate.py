@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from cauto_opt.calibration.advice import UNDETERMINED_HINTS, check_noise
-from cauto_opt.calibration.holds import Hold, HoldSettings, find_holds, rotation_zyx
+from cauto_opt.calibration.holds import Hold, HoldSettings, find_holds
 from cauto_opt.calibration.log import CalibrationLog, read_log
 from cauto_opt.calibration.method import (
     CONSIDER_FRACTION,
@@ -41,6 +41,7 @@ from cauto_opt.calibration.method import (
 from cauto_opt.calibration.problem import CalibrationProblem, NoiseModel, sensor_errors_from_provenance
 from cauto_opt.errors import CautoOptError, InputError
 from cauto_opt.model.design import Design
+from cauto_opt.model.orientation import rotation_from_euler_zyx
 
 __all__ = ["CalibrationError", "CalibrationResult", "calibrate", "calibrate_logs", "expected_errors"]
 
@@ -100,7 +101,7 @@ def _scaled_tilt(r_row_major: np.ndarray, axis: int, eps: float) -> np.ndarray:
     u = r[2, :].copy()
     u[axis] *= 1.0 + eps
     roll, pitch = math.atan2(u[1], u[2]), math.atan2(-u[0], math.hypot(u[1], u[2]))
-    return rotation_zyx(roll, pitch, math.atan2(r[1, 0], r[0, 0])).reshape(-1)
+    return rotation_from_euler_zyx((roll, pitch, math.atan2(r[1, 0], r[0, 0]))).reshape(-1)
 
 
 def _sensor_error_sensitivity(problem: CalibrationProblem, d: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[str]]:

@@ -17,7 +17,7 @@ import numpy as np
 
 from cauto_opt.calibration.log import CalibrationLog
 
-__all__ = ["Hold", "HoldSettings", "find_holds", "huber_location", "rotation_zyx"]
+__all__ = ["Hold", "HoldSettings", "find_holds", "huber_location"]
 
 _CMD_TOL_RAD = 1e-9
 _HUBER_K = 1.5
@@ -77,15 +77,6 @@ def huber_location(x: np.ndarray, iterations: int = 20) -> tuple[np.ndarray, np.
         w = np.minimum(1.0, _HUBER_K / np.maximum(np.abs(r), 1e-300))
         mu = np.sum(w * x, axis=0) / np.sum(w, axis=0)
     return mu, s
-
-
-def rotation_zyx(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """``Rz(yaw) Ry(pitch) Rx(roll)``, shape (3, 3)."""
-    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
-    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    return rz @ ry @ rx
 
 
 def _runs(mask_change: np.ndarray) -> list[tuple[int, int]]:

@@ -27,6 +27,7 @@ import numpy as np
 from cauto_opt.analysis.ik import BendingTarget, Method, Objective, TargetKind, ik_solver
 from cauto_opt.drive.formats import csv_header
 from cauto_opt.errors import InputError
+from cauto_opt.model.bound import bending_angle_and_direction
 from cauto_opt.model.design import Design
 from cauto_opt.model.servo import pulse_widths_from_servo_angles, servo_angles_from_pulse_widths
 from cauto_opt.model.statics import Load
@@ -119,7 +120,7 @@ def excitation_plan(design: Design, settings: PlanSettings | None = None) -> Exc
     solver = ik_solver(design, TargetKind.BENDING, Objective.PRETENSION, Method.SQP)
     pre0 = s.pretension_N if s.pretension_N is not None else 4.0 * design.tension_min_N
     u = _hold_poses(design, s)
-    targets = [BendingTarget(float(np.hypot(*p)), float(np.arctan2(p[1], p[0]))) for p in u]
+    targets = [BendingTarget(float(t), float(f)) for t, f in zip(*bending_angle_and_direction(u), strict=True)]
     cmds = []
     for pre in (pre0, min(HIGH_PRETENSION_FACTOR * pre0, 0.5 * design.tension_max_N)):
         r = solver.solve_batch(targets, load, pre)

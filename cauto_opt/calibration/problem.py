@@ -199,9 +199,9 @@ class CalibrationProblem:
             if w.shape != self.wrenches.shape or not np.all(np.isfinite(w)):
                 raise InputError("wrenches", w.tolist(), f"finite wrenches of shape (6, {len(self.holds)}) [N, N m]")
             self.wrenches = w
-        from cauto_opt.calibration.holds import rotation_zyx
+        from cauto_opt.model.orientation import rotation_from_euler_zyx
 
-        self.r_meas = np.array([rotation_zyx(*h.imu_rad).reshape(-1) for h in self.holds]).T  # (9, H)
+        self.r_meas = np.array([rotation_from_euler_zyx(h.imu_rad).reshape(-1) for h in self.holds]).T  # (9, H)
         self.f_meas = np.array([h.tensions_N if h.tensions_N is not None else np.zeros(n) for h in self.holds]).T
         samples = np.array([max(h.samples, 1) for h in self.holds], float)
         sig = [np.full((3, len(self.holds)), math.radians(self.noise.imu_deg)) / np.sqrt(samples)]

@@ -45,11 +45,10 @@ from cauto_opt.experiment.signals import (
     DerivativeFilter,
     angular_accelerations,
     angular_velocity_from_rotations,
-    bending_from_rotations,
-    rotations_zyx,
     uniform_clock,
 )
 from cauto_opt.model.design import Design
+from cauto_opt.model.orientation import bending_from_rotation, rotation_from_euler_zyx
 
 __all__ = ["DPHI_REFERENCE_S", "PAPER_TABLE3", "SENSITIVITY_WINDOWS_S", "ExperimentResult", "ExperimentSeries",
            "Table3Row", "analyse_log", "analyse_recording", "recording_series"]
@@ -299,7 +298,7 @@ def _series(label: str, design: Design, t: np.ndarray, rot: np.ndarray, gyro: np
             power: np.ndarray | None = None, power_kind: str = "") -> ExperimentSeries:  # fmt: skip
     """A series from uniformly sampled rotations and gyro (IMU axes)."""
     dt = float(t[1] - t[0])
-    bend = bending_from_rotations(rot)
+    bend = bending_from_rotation(rot)
     theta, phi, dphi = bend[:, 0], bend[:, 1], bend[:, 2]
     dphi = np.angle(np.exp(1j * (dphi - _dphi_reference(t, dphi, gyro))))
     a_theta, a_z = angular_accelerations(rot, gyro, dt, flt)
@@ -330,7 +329,7 @@ def recording_series(design: Design, log: CalibrationLog, flt: DerivativeFilter,
     _check_rate(log, t_raw)
     t = uniform_clock(t_raw)
     rpy = np.column_stack([log.imu_rad[:, 0], log.imu_rad[:, 1], np.unwrap(log.imu_rad[:, 2])])
-    rot = rotations_zyx(_interp(t, t_raw, rpy))
+    rot = rotation_from_euler_zyx(_interp(t, t_raw, rpy))
     gyro = _interp(t, t_raw, log.gyro_rad_s)
     power, kind = _power(log)
     if power is not None:
@@ -393,7 +392,7 @@ def twin_series(design: Design, log: CalibrationLog, t: np.ndarray, t_raw: np.nd
     rpy = np.radians(np.column_stack([res.column(c) for c in ("roll_deg", "pitch_deg", "yaw_deg")]))
     rpy[:, 2] = np.unwrap(rpy[:, 2])
     tu = t - t[0]
-    rot = rotations_zyx(_interp(tu, tt, rpy))
+    rot = rotation_from_euler_zyx(_interp(tu, tt, rpy))
     # the gyro averaged over each sample interval of the recording (the replay steps at 1 ms)
     gyro_1ms = np.column_stack([res.column(c) for c in ("gyro_x_rad_s", "gyro_y_rad_s", "gyro_z_rad_s")])
     gyro = _interp(tu, tt, gyro_1ms)
@@ -453,7 +452,7 @@ def _rest_notes(log: CalibrationLog) -> list[str]:
     end = _rest_end(t, log.gyro_rad_s)
     if end < 2:
         return []
-    theta0 = float(np.degrees(np.median(bending_from_rotations(rotations_zyx(log.imu_rad[:end]))[:, 0])))
+    theta0 = float(np.degrees(np.median(bending_from_rotation(rotation_from_euler_zyx(log.imu_rad[:end]))[:, 0])))
     if theta0 <= 0.5:
         return []
     return [f"the IMU reads theta = {theta0:.3g} deg at rest before the motion (the model and the twin start at their "

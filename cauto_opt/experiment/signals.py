@@ -5,8 +5,7 @@ Conventions (those of the calibration log, :mod:`cauto_opt.calibration.log`):
 * Orientation: roll, pitch, yaw (Z-Y-X, ``R = Rz(yaw) Ry(pitch) Rx(roll)``) of the IMU in the base
   frame {S0}; the IMU sits on the last vertebra, its axes those of {S}.
 * Bending angle theta, direction phi and torsion delta-phi: the constant-curvature decomposition
-  ``R = Rz(phi) Ry(theta) Rz(-phi) Rz(dphi)`` (:func:`cauto_opt.twin.engine.configuration_from_transform`,
-  here vectorised): theta is the angle of z_S from z_0, phi the direction of its horizontal part,
+  ``R = Rz(phi) Ry(theta) Rz(-phi) Rz(dphi)`` (:func:`cauto_opt.model.orientation.bending_from_rotation`): theta is the angle of z_S from z_0, phi the direction of its horizontal part,
   dphi the remaining rotation about z_S.
 * Bending about x and y (the paper's Fig. 8): the components of the rotation vector of the pure
   bending ``Rz(phi) Ry(theta) Rz(-phi)``, i.e. ``beta_x = -theta sin(phi)``, ``beta_y = theta cos(phi)``
@@ -28,9 +27,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from cauto_opt.errors import InputError
+from cauto_opt.model.orientation import bending_from_rotation
 
 __all__ = ["BENDING_AXIS_MIN_DEG", "DerivativeFilter", "angular_accelerations", "angular_velocity_from_rotations",
-           "bending_from_rotations", "differentiate", "rotations_zyx", "uniform_clock"]
+           "differentiate", "uniform_clock"]
 
 #: Below this bending angle the bending axis (and phi) is undefined [deg].
 BENDING_AXIS_MIN_DEG = 0.5
@@ -71,37 +71,6 @@ class DerivativeFilter:
     def describe(self, dt: float) -> str:
         return (f"Savitzky-Golay derivative, polynomial order {self.order}, window {self.window_s * 1e3:.4g} ms "
                 f"({self.samples(dt)} samples at {1.0 / dt:.4g} Hz), on the gyro resampled to a uniform clock")  # fmt: skip
-
-
-def rotations_zyx(rpy_rad: np.ndarray) -> np.ndarray:
-    """``Rz(yaw) Ry(pitch) Rx(roll)`` of rows (roll, pitch, yaw) [rad], shape (K, 3) -> (K, 3, 3)."""
-    roll, pitch, yaw = (np.asarray(rpy_rad, float)[..., i] for i in range(3))
-    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
-    return np.stack([
-        np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
-        np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
-        np.stack([-sp, cp * sr, cp * cr], -1),
-    ], -2)  # fmt: skip
-
-
-def bending_from_rotations(rot: np.ndarray) -> np.ndarray:
-    """``(theta, phi, dphi)`` [rad] of rotations, shape (K, 3, 3) -> (K, 3) (see the module docstring).
-
-    phi is 0 where theta is below 1e-12 rad (undefined there)."""
-    rot = np.asarray(rot, float)
-    z = rot[..., :, 2]
-    theta = np.arccos(np.clip(z[..., 2], -1.0, 1.0))
-    phi = np.where(theta > 1e-12, np.arctan2(z[..., 1], z[..., 0]), 0.0)
-    c, s, ct, st = np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta)
-    # R_b = Rz(phi) Ry(theta) Rz(-phi); R_t = R_b^T R; dphi = atan2(R_t[1,0], R_t[0,0])
-    rz = np.zeros(rot.shape)
-    rz[..., 0, 0], rz[..., 0, 1], rz[..., 1, 0], rz[..., 1, 1], rz[..., 2, 2] = c, -s, s, c, 1.0
-    ry = np.zeros(rot.shape)
-    ry[..., 0, 0], ry[..., 0, 2], ry[..., 1, 1], ry[..., 2, 0], ry[..., 2, 2] = ct, st, 1.0, -st, ct
-    rb = rz @ ry @ np.swapaxes(rz, -1, -2)
-    rt = np.swapaxes(rb, -1, -2) @ rot
-    dphi = np.arctan2(rt[..., 1, 0], rt[..., 0, 0])
-    return np.stack([theta, phi, dphi], -1)
 
 
 def uniform_clock(t: np.ndarray) -> np.ndarray:
@@ -165,7 +134,7 @@ def angular_accelerations(rot: np.ndarray, gyro_rad_s: np.ndarray, dt: float, fl
     alpha_s[:m] = np.nan
     alpha_s[alpha_s.shape[0] - m :] = np.nan
     alpha_0 = np.einsum("kij,kj->ki", rot, alpha_s)
-    bend = bending_from_rotations(rot)
+    bend = bending_from_rotation(rot)
     theta, phi = bend[:, 0], bend[:, 1]
     axis = np.stack([-np.sin(phi), np.cos(phi)], -1)
     projected = np.sum(axis * alpha_0[:, :2], axis=1)

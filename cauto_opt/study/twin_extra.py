@@ -33,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from cauto_opt.model.configuration import bending_coordinates_from_configuration
+from cauto_opt.model.orientation import bending_from_rotation, rotation_from_euler_zyx
 from cauto_opt.progress import NO_PHASES, Phases
 from cauto_opt.study.artifacts import ShapedTrajectories, TwinReplay
 
@@ -57,23 +59,11 @@ SWAY_WINDOW_BEFORE_S = 0.3
 CHAIN_MAX_FRAMES = 200
 
 
-def _rotation_zyx(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
-    """``R = Rz(yaw) Ry(pitch) Rx(roll)``, shape (..., 3, 3) (the replay log's IMU convention)."""
-    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
-    return np.stack([
-        np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
-        np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
-        np.stack([-sp, cp * sr, cp * cr], -1),
-    ], -2)  # fmt: skip
-
-
 def _bending_vector_from_log(res: Any) -> np.ndarray:
     """Bending vector u = theta (cos phi, sin phi) of {S} from the logged IMU orientation [rad], (S, 2)."""
-    rot = _rotation_zyx(*(np.radians(res.column(c)) for c in ("roll_deg", "pitch_deg", "yaw_deg")))
-    z = rot[..., :, 2]
-    theta = np.arccos(np.clip(z[:, 2], -1.0, 1.0))
-    phi = np.arctan2(z[:, 1], z[:, 0])
-    return np.stack([theta * np.cos(phi), theta * np.sin(phi)], -1)
+    rpy = np.radians(np.stack([res.column(c) for c in ("roll_deg", "pitch_deg", "yaw_deg")], -1))
+    theta, phi, dphi = np.moveaxis(bending_from_rotation(rotation_from_euler_zyx(rpy)), -1, 0)
+    return bending_coordinates_from_configuration(np.stack([theta, phi, np.zeros_like(theta), dphi], -1))[:, :2]
 
 
 def _plan_at(tr: Any, t: np.ndarray) -> np.ndarray:

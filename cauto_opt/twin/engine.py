@@ -24,40 +24,19 @@ import numpy as np
 
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import Design
+from cauto_opt.model.orientation import bending_from_rotation
 
 # the compiled twin lives beside the MJCF it compiles: the default damping of twin_spec is measured
 # on a Twin, and a Twin's default spec is twin_spec (one module, no import circle)
 from cauto_opt.twin.mjcf import SimulationError, Twin
 
-__all__ = ["SimulationError", "Twin", "check_tensions", "configuration_from_transform", "euler_zyx_from_matrix"]
-
-
-def euler_zyx_from_matrix(rot: np.ndarray) -> np.ndarray:
-    """Roll, pitch, yaw [rad] of ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (IMU convention), shape (..., 3)."""
-    rot = np.asarray(rot, float)
-    yaw = np.arctan2(rot[..., 1, 0], rot[..., 0, 0])
-    pitch = -np.arcsin(np.clip(rot[..., 2, 0], -1.0, 1.0))
-    roll = np.arctan2(rot[..., 2, 1], rot[..., 2, 2])
-    return np.stack([roll, pitch, yaw], axis=-1)
+__all__ = ["SimulationError", "Twin", "check_tensions", "configuration_from_transform"]
 
 
 def configuration_from_transform(transform: np.ndarray) -> np.ndarray:
-    """``(theta, phi, dl_equiv, dphi)`` of a pose in the constant-curvature convention (dl not defined: NaN).
-
-    ``R = Rz(phi) Ry(theta) Rz(-phi) Rz(dphi)``: theta is the angle between z_S and z_0, phi the
-    direction of z_S's horizontal part, dphi the remaining rotation about z_S.
-    """
-    rot = np.asarray(transform, float)[:3, :3]
-    z = rot[:, 2]
-    theta = math.acos(max(-1.0, min(1.0, z[2])))
-    phi = math.atan2(z[1], z[0]) if theta > 1e-12 else 0.0
-    c, s = math.cos(phi), math.sin(phi)
-    rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-    ct, st = math.cos(theta), math.sin(theta)
-    ry = np.array([[ct, 0, st], [0, 1, 0], [-st, 0, ct]])
-    rb = rz @ ry @ rz.T
-    rt = rb.T @ rot
-    dphi = math.atan2(rt[1, 0], rt[0, 0])
+    """``(theta, phi, dl_equiv, dphi)`` of a pose's rotation (:func:`cauto_opt.model.orientation.bending_from_rotation`;
+    dl is not defined by a rotation: NaN), shape (4, 4) or (3, 3) -> (4,)."""
+    theta, phi, dphi = bending_from_rotation(np.asarray(transform, float)[:3, :3])
     return np.array([theta, phi, math.nan, dphi])
 
 

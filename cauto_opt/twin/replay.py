@@ -60,13 +60,14 @@ import numpy as np
 from cauto_opt.errors import InputError
 from cauto_opt.model.bound import bind_model
 from cauto_opt.model.design import Design
+from cauto_opt.model.orientation import euler_zyx_from_rotation
 from cauto_opt.model.servo import (
     pulse_widths_from_servo_angles,
     servo_angles_from_pulse_widths,
     servo_angles_from_tendon_lengths,
     tendon_lengths_from_servo_angles,
 )
-from cauto_opt.twin.engine import SimulationError, Twin, euler_zyx_from_matrix
+from cauto_opt.twin.engine import SimulationError, Twin
 from cauto_opt.twin.mjcf import servo_linear_stiffness_N_per_m, twin_spec
 from cauto_opt.twin.statics import servo_held_equilibria, twin_statics
 
@@ -388,7 +389,7 @@ def replay(
     setpoint = np.vstack([step_ctrl, step_ctrl[-1:]]) if n_steps else ctrl_all[:1]
     shaft = servo_angles_from_tendon_lengths(design, setpoint[rows] + tension_steps[rows] / k_lin)
     log = np.column_stack([
-        rows * dt, np.degrees(ang[step_cmd[rows]]), np.degrees(shaft), np.degrees(euler_zyx_from_matrix(rot)),
+        rows * dt, np.degrees(ang[step_cmd[rows]]), np.degrees(shaft), np.degrees(euler_zyx_from_rotation(rot)),
         sens[rows, adr["imu_gyro"] : adr["imu_gyro"] + 3], sens[rows, adr["imu_acc"] : adr["imu_acc"] + 3],
         tension_steps[rows], 1e3 * sens[rows, adr["top_pos"] : adr["top_pos"] + 3],
     ])  # fmt: skip
