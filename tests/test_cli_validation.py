@@ -15,6 +15,7 @@ import pytest
 
 from cauto_opt.cli.main import _as_option, _options_of, build_parser, main, option_of_field
 from cauto_opt.errors import InputError
+from cauto_opt.model.design import PAYLOAD_KG_MAX
 
 
 def run_cli(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
@@ -123,7 +124,7 @@ def test_trajectory_pretension(capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_trajectory_payload(capsys: pytest.CaptureFixture[str]) -> None:
     code, _out, err = run_cli(["trajectory", "--path", "experiment", "--payload-kg", "-2"], capsys)
-    assert_refused(code, err, "--payload-kg", "-2", ">= 0 kg")
+    assert_refused(code, err, "--payload-kg", "-2", f"[0, {PAYLOAD_KG_MAX:g}] kg")
 
 
 def test_library_speed_fraction_bound_is_the_clis() -> None:
@@ -148,7 +149,7 @@ def test_library_speed_fraction_bound_is_the_clis() -> None:
 def test_negative_payload_is_refused_by_the_load(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
     """The load (model.statics.Load, the twin's model) refuses a negative mass; the message names the option."""
     code, _out, err = run_cli(argv, capsys)
-    line = assert_refused(code, err, "--payload-kg", "-1", ">= 0 kg")
+    line = assert_refused(code, err, "--payload-kg", "-1", f"[0, {PAYLOAD_KG_MAX:g}] kg")
     assert "payload_kg =" not in line
 
 
@@ -300,3 +301,46 @@ def test_library_flash_command_refuses_a_bad_baud() -> None:
     with pytest.raises(InputError, match=r"baud = 0 "):
         flash_command(Path("x.hex"), "/dev/ttyACM0", baud=0)
     assert "57600" in flash_command(Path("x.hex"), "/dev/ttyACM0", baud=57600)
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["statics", "--tensions", "4,0.5,0.5,0.5", "--payload-kg", "20000"],
+        ["ik", "--theta", "5", "--phi", "0", "--payload-kg", "20000"],
+        ["feasible", "--theta", "5", "--phi", "0", "--payload-kg", "20000"],
+        ["map", "--payload-kg", "1", "20000", "--out", "{d}/m"],
+        ["trajectory", "--path", "experiment", "--payload-kg", "20000"],
+        ["twin", "statics", "--tensions", "1,1,1,1", "--payload-kg", "20000"],
+        ["twin", "modes", "--payload-kg", "20000"],
+        ["twin", "errors", "--payload-kg", "0", "20000", "--out", "{d}/e"],
+    ],
+    ids=["statics", "ik", "feasible", "map", "trajectory", "twin-statics", "twin-modes", "twin-errors"],
+)
+def test_payload_upper_bound_is_the_models(argv: list[str], tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The model (model.statics.check_payload_kg, PAYLOAD_KG_MAX) refuses a mass above its bound for
+    every command that carries one (the CLI's own table of the bound is gone)."""
+    argv = [a.replace("{d}", str(tmp_path)) for a in argv]
+    code, _out, err = run_cli(argv, capsys)
+    line = assert_refused(code, err, "--payload-kg", "20000", f"[0, {PAYLOAD_KG_MAX:g}] kg")
+    assert "payload_kg =" not in line and "payloads_kg" not in line
+
+
+def test_library_load_refuses_a_mass_above_the_bound() -> None:
+    """Load, LoadCase, the twin's model and a plan request refuse what the CLI refused before."""
+    from cauto_opt.analysis.trajectory.commands import StaticsSettings
+    from cauto_opt.analysis.wrench.problem import LoadCase
+    from cauto_opt.model.design import load_design
+    from cauto_opt.model.statics import Load
+    from cauto_opt.twin.mjcf import twin_spec
+
+    too_much = 2.0 * PAYLOAD_KG_MAX
+    with pytest.raises(InputError, match=r"payload_kg = 20000\.0 "):
+        Load(mass_kg=too_much)
+    with pytest.raises(InputError, match=r"payload_kg = 20000\.0 "):
+        LoadCase(payload_kg=too_much)
+    with pytest.raises(InputError, match=r"payload_kg = 20000\.0 "):
+        StaticsSettings(payload_kg=too_much)
+    with pytest.raises(InputError, match=r"payload_kg = 20000\.0 "):
+        twin_spec(load_design("larmbot"), payload_kg=too_much)
+    assert Load(mass_kg=PAYLOAD_KG_MAX).mass_kg == PAYLOAD_KG_MAX

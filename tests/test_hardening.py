@@ -74,7 +74,7 @@ CASES = [
     (["statics", "--tensions", "1000,0,0,0", "--json"], ["--tensions", "1000,0,0,0", "180 deg"]),
     (["statics", "--tensions", "4,0.5,0.5,0.5", "--wrench", "1e300,0,0,0,0,0"], ["--wrench", "1e300", "below"]),
     (["ik", "--theta", "5", "--phi", "0", "--payload-kg", "1e308"], ["--payload-kg", "1e+308", "10000] kg"]),
-    (["feasible", "--theta", "5", "--phi", "0", "--payload-kg", "1e308"], ["--payload-kg", "1e308", "10000] kg"]),
+    (["feasible", "--theta", "5", "--phi", "0", "--payload-kg", "1e308"], ["--payload-kg", "1e+308", "10000] kg"]),
     (["fk", "--theta=--", "--phi", "0"], ["--theta", "'--'", "expected a value"]),
     (["fk", "--theta", "5", "--phi", "0", "--dl", "-200"], ["--dl", "-200", "(-129, 129) mm"]),
     (["ik", "--theta", "5", "--phi", "0", "--objective", "fast"], ["--objective", "fast", "min_max_tension"]),

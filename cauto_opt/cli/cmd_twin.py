@@ -13,7 +13,7 @@ from cauto_opt.cli.common import add_common_arguments, emit, finite_float, parse
 from cauto_opt.errors import InputError
 from cauto_opt.model.backbone import parse_model_spec
 from cauto_opt.model.bound import configuration_parts
-from cauto_opt.model.design import PAYLOAD_KG_MAX, Design, load_design
+from cauto_opt.model.design import Design, load_design
 
 _MM = 1e3
 
@@ -322,10 +322,6 @@ def run_errors(args: argparse.Namespace) -> int:
     design = _with_model(load_design(args.design), args)
     if args.vertebrae is not None:  # the design checks the count
         design = design.replace(vertebra_count=int(args.vertebrae))
-    if args.payloads_kg is not None:
-        bad = [m for m in args.payloads_kg if not 0.0 <= m <= PAYLOAD_KG_MAX]
-        if bad:
-            raise InputError("--payload-kg", bad[0], f"carried masses in [0, {PAYLOAD_KG_MAX:g}] kg")
     theta_step = DEFAULT_THETA_STEP_DEG if args.theta_step is None else args.theta_step
     phi_step = DEFAULT_PHI_STEP_DEG if args.phi_step is None else args.phi_step
     error_map_grid(design, args.payloads_kg, theta_step, phi_step)  # the steps and the grid's size, before --out is created

@@ -15,7 +15,7 @@ import numpy as np
 
 from cauto_opt.errors import InputError
 from cauto_opt.model.backbone import parse_model_spec
-from cauto_opt.model.design import PAYLOAD_KG_MAX, Design, load_design
+from cauto_opt.model.design import Design, load_design
 from cauto_opt.model.registry import model_names
 
 __all__ = [
@@ -329,11 +329,6 @@ SIZE_BOUNDS: dict[tuple[str, str], tuple[float, float, str, str]] = {
     ("stream", "ack_timeout"): (1e-3, 60.0, "s", "an acknowledgement timeout in [0.001, 60] s"),
 }
 
-#: Physical-quantity options bounded for every command (the model represents nothing beyond).
-VALUE_BOUNDS: dict[str, tuple[float, float, str]] = {
-    "payload_kg": (0.0, PAYLOAD_KG_MAX, f"a carried mass in [0, {PAYLOAD_KG_MAX:g}] kg"),
-}
-
 
 def option_name(dest: str) -> str:
     """``speed_fraction`` -> ``--speed-fraction``."""
@@ -443,7 +438,7 @@ def precheck_args(args: argparse.Namespace) -> None:
 
     Refuses empty option values (``--wrench=``), unwritable output paths (see
     :func:`check_output_path`), sizes and rates that make a computation degenerate
-    (:data:`SIZE_BOUNDS`) and physical values beyond what the model represents (:data:`VALUE_BOUNDS`).
+    (:data:`SIZE_BOUNDS`); a carried mass is checked by the model's load (``model.statics.check_payload_kg``).
     """
     command = getattr(args, "command", "")
     for dest, value in sorted(vars(args).items()):
@@ -466,13 +461,6 @@ def precheck_args(args: argparse.Namespace) -> None:
             if v is not None and not lo <= v <= hi:
                 raise InputError(option, value, allowed)
             continue
-        vb = VALUE_BOUNDS.get(dest)
-        if vb is not None and not isinstance(value, bool):
-            _lo, hi, allowed = vb  # below the low end: each command's own message
-            for v in value if isinstance(value, list) else [value]:
-                fv = _as_float(option, v, allowed)
-                if fv is not None and fv > hi:
-                    raise InputError(option, v, allowed)
 
 
 def check_load_bounds(design: Design, option: str, text: Any, forces_n: Sequence[float] = (),

@@ -40,7 +40,7 @@ from cauto_opt.model.backbone import (
 from cauto_opt.model.backend import CASADI
 from cauto_opt.model.bound import BoundModel, bind_model, compiled_model_fk
 from cauto_opt.model.compile_cache import compile_functions, compiled_batch, find_compiler, register_memo, thread_count
-from cauto_opt.model.design import STANDARD_GRAVITY_M_S2, Design
+from cauto_opt.model.design import PAYLOAD_KG_MAX, STANDARD_GRAVITY_M_S2, Design
 from cauto_opt.model.kinematics import Evaluator, configuration_from_bending_coordinates
 
 __all__ = [
@@ -53,6 +53,7 @@ __all__ = [
     "relative_stiffness",
     "stiffness_scale",
     "casadi_statics",
+    "check_payload_kg",
     "check_representable_load",
     "compiled_joint_statics",
     "compiled_statics",
@@ -133,6 +134,20 @@ def check_representable_load(
         raise InputError(field, value, f"moments below {m_max:.4g} N m in magnitude (what the model represents){note}")
 
 
+def check_payload_kg(value: Any, field: str = "payload_kg") -> float:
+    """``value`` as a float if it is a carried mass the model represents, in
+    ``[0, PAYLOAD_KG_MAX]`` kg (:data:`cauto_opt.model.design.PAYLOAD_KG_MAX`), else
+    :class:`InputError` naming ``field``. The one check of every carried mass given to a load, a
+    twin or a plan."""
+    allowed = f"a finite carried mass in [0, {PAYLOAD_KG_MAX:g}] kg"
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise InputError(field, value, allowed)
+    v = float(value)
+    if not (math.isfinite(v) and 0.0 <= v <= PAYLOAD_KG_MAX):
+        raise InputError(field, value, allowed)
+    return v
+
+
 @dataclass(frozen=True)
 class Load:
     """External load on the upper torso.
@@ -144,7 +159,8 @@ class Load:
     Attributes
     ----------
     mass_kg : float
-        Mass carried above {S} [kg]; 0 means no carried mass (the disks still weigh).
+        Mass carried above {S} [kg], in ``[0, PAYLOAD_KG_MAX]`` (:func:`check_payload_kg`); 0 means
+        no carried mass (the disks still weigh).
     com_m : tuple of float, shape (3,)
         Its centre of mass in {S} [m].
     gravity_m_s2 : tuple of float, shape (3,)
@@ -159,8 +175,7 @@ class Load:
     wrench: tuple[float, ...] = field(default=(0.0,) * 6)
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.mass_kg) and self.mass_kg >= 0.0):
-            raise InputError("payload_kg", self.mass_kg, "a finite mass >= 0 kg")
+        check_payload_kg(self.mass_kg)
         for name, v, k in (("com_m", self.com_m, 3), ("gravity_m_s2", self.gravity_m_s2, 3), ("wrench", self.wrench, 6)):
             if len(v) != k or not all(math.isfinite(float(x)) for x in v):
                 raise InputError(name, list(v), f"{k} finite numbers")

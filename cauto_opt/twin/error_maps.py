@@ -48,7 +48,7 @@ import numpy as np
 from cauto_opt.errors import InputError
 from cauto_opt.model.bound import BoundModel, bind_model, configuration_parts, design_of
 from cauto_opt.model.design import Design
-from cauto_opt.model.statics import forward_statics
+from cauto_opt.model.statics import check_payload_kg, forward_statics
 from cauto_opt.twin.compare import MODEL_NAMES, project_load
 from cauto_opt.twin.engine import Twin, rotation_angle_between
 from cauto_opt.twin.mjcf import twin_spec
@@ -191,8 +191,9 @@ def error_map_grid(design: Design | BoundModel, payloads_kg: Any = None, theta_s
         payloads = sorted({0.0, float(design.carried_mass_kg)})
     else:
         payloads = [float(m) for m in np.atleast_1d(np.asarray(payloads_kg, float))]
-    if not payloads or not all(math.isfinite(m) and m >= 0.0 for m in payloads):
-        raise InputError("--payload-kg", payloads, "one or more masses >= 0 kg")
+    if not payloads:
+        raise InputError("payloads_kg", payloads, "one or more carried masses")
+    payloads = [check_payload_kg(m, "payloads_kg") for m in payloads]
     for m in models:
         if m not in MODEL_NAMES:
             raise InputError("models", m, f"backbone models among {', '.join(MODEL_NAMES)}")

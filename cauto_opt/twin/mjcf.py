@@ -79,6 +79,7 @@ import numpy as np
 from cauto_opt.errors import CautoOptError, InputError
 from cauto_opt.model.design import STANDARD_GRAVITY_M_S2, Design
 from cauto_opt.model.servo import servo_angle_limits_rad, tendon_lengths_from_servo_angles
+from cauto_opt.model.statics import check_payload_kg
 
 __all__ = [
     "DISK_RADIUS_FACTOR",
@@ -364,9 +365,7 @@ def twin_spec(
     twins of one design with other payloads share the same damping matrix (a physical property of
     the backbone, not of the load).
     """
-    payload = design.carried_mass_kg if payload_kg is None else float(payload_kg)
-    if not (math.isfinite(payload) and payload >= 0.0):
-        raise InputError("payload_kg", payload_kg, "a finite mass >= 0 kg")
+    payload = design.carried_mass_kg if payload_kg is None else check_payload_kg(payload_kg)
     g = _gravity_of(gravity_m_s2)
     if damping_beta_s is None:
         damping_beta_s = damping_beta(design)

@@ -44,7 +44,7 @@ from cauto_opt.analysis.trajectory.model_maps import affine_tendon_model, bendin
 from cauto_opt.errors import InputError
 from cauto_opt.model.bound import BoundModel, bending_angle_and_direction, bind_model, configuration_parts, design_of
 from cauto_opt.model.design import Design
-from cauto_opt.model.statics import Load
+from cauto_opt.model.statics import Load, check_payload_kg
 
 __all__ = [
     "DEFAULT_PRETENSION_PER_MIN",
@@ -93,8 +93,8 @@ class StaticsSettings:
     method: Method | None = None
 
     def __post_init__(self) -> None:
-        if self.payload_kg is not None and not (math.isfinite(self.payload_kg) and self.payload_kg >= 0.0):
-            raise InputError("payload_kg", self.payload_kg, "a finite mass >= 0 kg")
+        if self.payload_kg is not None:
+            check_payload_kg(self.payload_kg)
         if self.pretension_N is not None and not (math.isfinite(self.pretension_N) and self.pretension_N > 0.0):
             raise InputError("pretension_N", self.pretension_N, "a finite tension > 0 N")
         if self.method is not None and not isinstance(self.method, Method):

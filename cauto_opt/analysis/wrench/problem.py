@@ -19,7 +19,7 @@ import numpy as np
 
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import Design
-from cauto_opt.model.statics import Load, check_representable_load
+from cauto_opt.model.statics import Load, check_payload_kg, check_representable_load
 
 #: Default grid steps of the feasibility maps [rad] (here, not in :mod:`.maps`, so that the CLI can
 #: show them without loading the solvers).
@@ -156,9 +156,7 @@ class LoadCase:
 
     def __post_init__(self) -> None:
         if self.payload_kg is not None:
-            p = self.payload_kg
-            if isinstance(p, bool) or not isinstance(p, (int, float, np.floating, np.integer)) or not math.isfinite(p) or p < 0:
-                raise InputError("--payload-kg", p, "a finite mass >= 0 kg")
+            check_payload_kg(self.payload_kg)
         if not isinstance(self.gravity, (bool, np.bool_)):
             raise InputError("gravity", self.gravity, "True or False (False: no gravity, nothing weighs)")
         box = _finite_vector(_BOX_OPTION, self.wrench_box, WRENCH_SIZE, _BOX_ALLOWED)
