@@ -344,3 +344,25 @@ def test_library_load_refuses_a_mass_above_the_bound() -> None:
     with pytest.raises(InputError, match=r"payload_kg = 20000\.0 "):
         twin_spec(load_design("larmbot"), payload_kg=too_much)
     assert Load(mass_kg=PAYLOAD_KG_MAX).mass_kg == PAYLOAD_KG_MAX
+
+
+@pytest.mark.parametrize("command", [["workspace"], ["fk", "--theta", "5", "--phi", "0"]], ids=["workspace", "fk"])
+def test_elongation_bound_is_the_models(command: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    """model.statics.check_elongation states the bound (the backbone length L) in the option's mm."""
+    from cauto_opt.model.design import load_design
+
+    length_mm = 1e3 * load_design("larmbot").backbone_length_m
+    code, _out, err = run_cli([*command, "--dl", "-200"], capsys)
+    assert_refused(code, err, "--dl = -200", f"(-{length_mm:g}, {length_mm:g}) mm")
+
+
+def test_library_workspace_refuses_an_elongation_beyond_the_backbone() -> None:
+    """An elongation of -L or less is a backbone of length <= 0 (reference: the backbone's definition)."""
+    from cauto_opt.analysis.workspace import geometric_workspace
+    from cauto_opt.model.design import load_design
+
+    design = load_design("larmbot")
+    length_m = design.backbone_length_m
+    with pytest.raises(InputError, match=rf"dl = -{length_m:g} .*\(-{length_m:g}, {length_m:g}\) m "):
+        geometric_workspace(design, n_theta=3, n_phi=5, dl=-length_m)
+    assert geometric_workspace(design, n_theta=3, n_phi=5, dl=-1e-3).theta.shape == (3, 5)

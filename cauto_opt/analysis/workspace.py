@@ -35,7 +35,7 @@ from cauto_opt.errors import InputError
 from cauto_opt.model.backbone import Capability
 from cauto_opt.model.bound import BoundModel, bind_model
 from cauto_opt.model.design import Design
-from cauto_opt.model.statics import batch_forward_kinematics
+from cauto_opt.model.statics import batch_forward_kinematics, check_elongation
 
 __all__ = ["Limit", "Workspace", "empty_workspace_reason", "geometric_workspace", "theta_max_per_direction", "uniform_forward_kinematics"]
 
@@ -279,7 +279,7 @@ def geometric_workspace(
     n_theta, n_phi : int
         Grid size in the radial and angular directions (:data:`N_THETA_RANGE`, :data:`N_PHI_RANGE`).
     dl : float
-        Elongation [m].
+        Elongation [m], within the backbone length (:func:`cauto_opt.model.statics.check_elongation`).
 
     Returns
     -------
@@ -290,6 +290,7 @@ def geometric_workspace(
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not lo <= v <= hi:
             raise InputError(name, v, f"an integer in [{lo}, {hi}]")
     bm = bind_model(design)
+    dl = check_elongation(bm.design, dl, "dl", "m")
     phi = np.linspace(0.0, 2.0 * np.pi, int(n_phi))
     theta_max, kind, _ = _limits_per_direction(bm, phi, dl)
     reason = empty_workspace_reason(bm, dl)

@@ -481,8 +481,8 @@ def mathtext_safe(text: Any) -> str:
 
 
 def check_elongation_mm(design: Design, option: str, dl_mm: float) -> None:
-    """Refuse a backbone elongation outside (-L, +L): a backbone of length <= 0 (or doubled) is
-    outside what the model represents (larmbot: L = 129 mm)."""
-    length_mm = 1e3 * float(design.backbone_length_m)
-    if not -length_mm < float(dl_mm) < length_mm:
-        raise InputError(option, dl_mm, f"an elongation in (-{length_mm:g}, {length_mm:g}) mm (the backbone length L)")
+    """Refuse a backbone elongation outside (-L, +L), stated in mm: the model's one rule,
+    :func:`cauto_opt.model.statics.check_elongation` (the library states it in m)."""
+    from cauto_opt.model.statics import check_elongation
+
+    check_elongation(design, dl_mm, option, "mm")

@@ -53,6 +53,7 @@ __all__ = [
     "relative_stiffness",
     "stiffness_scale",
     "casadi_statics",
+    "check_elongation",
     "check_payload_kg",
     "check_representable_load",
     "compiled_joint_statics",
@@ -132,6 +133,26 @@ def check_representable_load(
         )  # fmt: skip
     if any(not math.isfinite(float(m)) or abs(float(m)) >= m_max for m in moments_nm):
         raise InputError(field, value, f"moments below {m_max:.4g} N m in magnitude (what the model represents){note}")
+
+
+#: Units :func:`check_elongation` states an elongation in, as factors from metres.
+_LENGTH_UNITS = {"m": 1.0, "mm": 1e3}
+
+
+def check_elongation(design: Design, value: Any, field: str = "dl", unit: str = "m") -> float:
+    """``value`` (a backbone elongation in ``unit``, "m" or "mm") if it is within ``(-L, +L)``, L the
+    design's backbone length: a backbone of length <= 0 (or doubled) is outside what the model
+    represents. Else :class:`InputError` naming ``field``, the value and the bound in ``unit``.
+    Returns the elongation in metres."""
+    scale = _LENGTH_UNITS[unit]
+    length = scale * float(design.backbone_length_m)
+    allowed = f"an elongation in (-{length:g}, {length:g}) {unit} (the backbone length L)"
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise InputError(field, value, allowed)
+    v = float(value)
+    if not -length < v < length:  # nan too
+        raise InputError(field, value, allowed)
+    return v / scale
 
 
 def check_payload_kg(value: Any, field: str = "payload_kg") -> float:
