@@ -77,10 +77,11 @@ def test_simavr_agrees_with_the_python_emulator(cases):
     steady error within 0.05 deg of each other (the boards' IMU sample timing differs: the firmware's
     sampling under simavr against the emulator's, so the noise the loop sees differs), both within the
     goal, and the top's tilt relative to gravity cycle by cycle (each board's time of the cycle)
-    within TILT_TOL_DEG of each other from the end of the move (2.5 s of the schedule) on. That
-    tolerance is wide: while the correction ramps, the fused estimate on the emulator's samples lags
-    the truth more than on the firmware's (printed by -s), so the two integrators take different
-    paths to the same correction; what the goal measures, the steady error, agrees closely."""
+    within TILT_TOL_DEG of each other from the end of the move (2.5 s of the schedule) on. Both boards
+    switch each servo at its own pulse's end within the PWM frame (tests/test_board_sample_timing.py);
+    what is left between them is the samples' age (the emulator's is taken at the end of the period
+    it acknowledges, the firmware's at its start), so the two integrators take slightly different
+    paths to the same correction."""
     opn = {b: cases[b, False] for b in ("simavr", "python")}
     np.testing.assert_array_equal(opn["simavr"].u_cmd, opn["python"].u_cmd)
     d_open = abs(float(_steady(opn["simavr"]).mean() - _steady(opn["python"]).mean()))
