@@ -74,22 +74,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-import numpy as np
-
-from cauto_opt.model.backbone import (
-    N_BENDING_COORDINATES,
-    TENDON_BACKBONE_PARAMETERS,
-    BackboneModel,
-    Capability,
-    CoordinateLayout,
-    Kinematics,
-    ParameterLayout,
-)
+from cauto_opt.model.backbone import TENDON_BACKBONE_PARAMETERS, Capability, Kinematics, ParameterLayout
 from cauto_opt.model.backend import NUMPY, Ops
+from cauto_opt.model.segmented import Segment, SegmentedBackbone, apply3, matmul3
 
 __all__ = ["Cosserat", "element_pose"]
-
-_COMPONENTS = ("ux", "uy", "dl", "dphi")
 
 #: |w|^2 [rad^2] below which A and B use their Taylor series (as the arc's; error below 3e-18).
 _SERIES_SQ_AB = 1.0e-2
@@ -162,75 +151,27 @@ def element_pose(vx: Any, vy: Any, s: Any, tau: Any, h: Any, ops: Ops = NUMPY) -
     return rot, trans
 
 
-def _matmul(a: tuple[Any, ...], b: tuple[Any, ...]) -> tuple[Any, ...]:
-    return tuple(sum(a[3 * i + k] * b[3 * k + j] for k in range(3)) for i in range(3) for j in range(3))
-
-
-def _apply(a: tuple[Any, ...], v: tuple[Any, Any, Any]) -> tuple[Any, Any, Any]:
-    return tuple(a[3 * i] * v[0] + a[3 * i + 1] * v[1] + a[3 * i + 2] * v[2] for i in range(3))
-
-
 @dataclass(frozen=True)
-class Cosserat(BackboneModel):
-    """Kirchhoff rod of M = N piecewise-constant-strain elements (see the module docstring)."""
+class Cosserat(SegmentedBackbone):
+    """Kirchhoff rod of M = N piecewise-constant-strain elements (see the module docstring).
+
+    The coordinates, the element strains (:meth:`joints`, :meth:`joint_matrix`, a segment being an
+    element), the uniform shape and the element energy are the segmented backbone's
+    (:class:`~cauto_opt.model.segmented.SegmentedBackbone`); the rod's own are its kinematics: each
+    element a helical segment, each tendon's length over it in closed form.
+    """
 
     name: ClassVar[str] = "cosserat"
     parameters: ClassVar[ParameterLayout] = TENDON_BACKBONE_PARAMETERS
     capabilities: ClassVar[frozenset[Capability]] = frozenset()
+    deviation_prefix: ClassVar[str] = "e"
 
     @property
     def element_count(self) -> int:
         """Number M of rod elements: one per disk spacing (the design's ``vertebra_count``)."""
         return self.vertebra_count
 
-    @property
-    def layout(self) -> CoordinateLayout:
-        names = ["u_x", "u_y", "dl", "dphi"]
-        units = ["rad", "rad", "m", "rad"]
-        for k in range(1, self.element_count):
-            names += [f"e{k}_{c}" for c in _COMPONENTS]
-            units += units[:4]
-        return CoordinateLayout(names=tuple(names), units=tuple(units))
-
-    @property
-    def spec(self) -> str:
-        return f"{self.name}:{self.vertebra_count}"
-
-    # Element strains: linear in the coordinates ------------------------------------------------
-    def joints(self, q: Sequence[Any]) -> list[tuple[Any, Any, Any, Any]]:
-        """Strains ``(v_x, v_y, s, tau)`` of elements 1..M from coordinates (backend values)."""
-        m = self.element_count
-        totals = q[:N_BENDING_COORDINATES]
-        dev = [q[N_BENDING_COORDINATES + 4 * k : N_BENDING_COORDINATES + 4 * k + 4] for k in range(m - 1)]
-        out = [tuple(totals[c] / m + dev[k][c] for c in range(4)) for k in range(m - 1)]
-        last = []
-        for c in range(4):
-            v = totals[c] / m
-            for k in range(m - 1):
-                v = v - dev[k][c]
-            last.append(v)
-        out.append(tuple(last))
-        return out
-
-    def joint_matrix(self) -> np.ndarray:
-        """``T`` (4 M, nq) with ``vec(element strains) = T q`` (the statics differentiate the
-        tendon lengths in the element strains, where each element's length is local to it)."""
-        m = self.element_count
-        t = np.zeros((4 * m, self.nq))
-        for k in range(m):
-            for c in range(N_BENDING_COORDINATES):
-                t[4 * k + c, c] = 1.0 / m
-                if k < m - 1:
-                    t[4 * k + c, N_BENDING_COORDINATES + 4 * k + c] = 1.0
-                else:
-                    t[4 * k + c, N_BENDING_COORDINATES + c :: 4] = -1.0
-        return t
-
-    # The model ---------------------------------------------------------------------------------
-    def kinematics(self, q: Sequence[Any], p: Any, ops: Ops = NUMPY) -> Kinematics:
-        return self.kinematics_of_joints(self.joints(q), p, ops)
-
-    def kinematics_of_joints(self, joints: Sequence[tuple[Any, Any, Any, Any]], p: Any, ops: Ops = NUMPY) -> Kinematics:
+    def kinematics_of_joints(self, joints: Sequence[Segment], p: Any, ops: Ops = NUMPY) -> Kinematics:
         """:meth:`kinematics` from the element strains ``(v_x, v_y, s, tau)`` of elements 1..M."""
         n_t = self.n_tendons
         par = self.split_parameters(p, n_t)
@@ -248,35 +189,8 @@ class Cosserat(BackboneModel):
             for i, (ox, oy) in enumerate(offsets):
                 along = axial - (vx * ox + vy * oy)
                 lengths[i] = lengths[i] + ops.sqrt(twist_sq + along * along)
-            step = _apply(rot, el_trans)
+            step = apply3(rot, el_trans)
             pos = tuple(pos[i] + step[i] for i in range(3))
-            rot = _matmul(rot, el_rot)
+            rot = matmul3(rot, el_rot)
             disks.append(pos)
         return Kinematics(rotation=rot, translation=pos, tendon_lengths=tuple(lengths), disk_positions=tuple(disks))
-
-    def elastic_energy(self, q: Sequence[Any], p: Any, ops: Ops = NUMPY) -> Any:
-        par = self.split_parameters(p, self.n_tendons)
-        energy = 0.0
-        for vx, vy, s, tau in self.joints(q):
-            energy = energy + par["kb"] * (vx * vx + vy * vy) + par["kc"] * s * s + par["kt"] * tau * tau
-        return 0.5 * self.element_count * energy
-
-    def stiffness_scale(self, p: Any) -> list[Any]:
-        par = self.split_parameters(p, self.n_tendons)
-        m = self.element_count
-        totals = [par["kb"], par["kb"], par["kc"], par["kt"]]
-        return totals + [2.0 * m * k for k in totals] * (m - 1)
-
-    def coordinates_from_bending_coordinates(self, b: Any) -> np.ndarray:
-        b = np.asarray(b, dtype=float)
-        if b.ndim == 0 or b.shape[-1] != N_BENDING_COORDINATES:
-            raise ValueError(f"bending coordinates must have shape (..., 4), got {b.shape}")
-        out = np.zeros(b.shape[:-1] + (self.nq,))
-        out[..., :N_BENDING_COORDINATES] = b
-        return out
-
-    def joint_profile(self, q: Any) -> np.ndarray:
-        """Per element: its strain over its length (bending vector x, y [rad], extension [m], twist [rad])."""
-        q = np.asarray(q, dtype=float)
-        elements = self.joints([q[..., i] for i in range(self.nq)])
-        return np.stack([np.stack(np.broadcast_arrays(*e), axis=-1) for e in elements], axis=-2)
