@@ -366,3 +366,37 @@ def test_library_workspace_refuses_an_elongation_beyond_the_backbone() -> None:
     with pytest.raises(InputError, match=rf"dl = -{length_m:g} .*\(-{length_m:g}, {length_m:g}\) m "):
         geometric_workspace(design, n_theta=3, n_phi=5, dl=-length_m)
     assert geometric_workspace(design, n_theta=3, n_phi=5, dl=-1e-3).theta.shape == (3, 5)
+
+
+@pytest.mark.parametrize(("option", "value"), [("--theta-step", "0"), ("--theta-step", "16"), ("--phi-step", "0.01"),
+                                               ("--phi-step", "100")])  # fmt: skip
+def test_map_steps(option: str, value: str, tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    """analysis.wrench.problem.check_map_steps bounds the steps; the CLI has it state them in deg."""
+    import math
+
+    from cauto_opt.analysis.wrench.problem import PHI_STEP_RANGE_RAD, THETA_STEPS_MAX
+    from cauto_opt.model.design import load_design
+
+    extent = math.degrees(load_design("larmbot").bending_angle_max_rad)
+    lo, hi = (extent / THETA_STEPS_MAX, extent) if option == "--theta-step" else map(math.degrees, PHI_STEP_RANGE_RAD)
+    code, _out, err = run_cli(["map", option, value, "--out", str(tmp_path / "m")], capsys)
+    line = assert_refused(code, err, f"{option} = {float(value)!r}", f"[{lo:.6g}, {hi:.6g}] deg")
+    assert "_step =" not in line and "rad" not in line
+    assert not list((tmp_path / "m").iterdir())  # nothing computed
+
+
+def test_library_map_steps_are_bounded_in_rad() -> None:
+    """A direct call refuses a step finer than the bound (theta: THETA_STEPS_MAX steps across the
+    bending range) naming the field, in rad; the bounds themselves pass."""
+    from cauto_opt.analysis.wrench.maps import wrench_feasibility_map
+    from cauto_opt.analysis.wrench.problem import PHI_STEP_RANGE_RAD, THETA_STEPS_MAX, LoadCase, check_map_steps
+    from cauto_opt.model.design import load_design
+
+    design = load_design("larmbot")
+    extent = design.bending_angle_max_rad
+    with pytest.raises(InputError, match=r"theta_step_rad = 1e-06 .* rad"):
+        wrench_feasibility_map(design, LoadCase(), 1e-6, PHI_STEP_RANGE_RAD[1])
+    with pytest.raises(InputError, match=r"phi_step_rad = 0\.0001 .* rad"):
+        wrench_feasibility_map(design, LoadCase(), extent, 1e-4)
+    assert check_map_steps(design, extent / THETA_STEPS_MAX, PHI_STEP_RANGE_RAD[0]) == (extent / THETA_STEPS_MAX,
+                                                                                          PHI_STEP_RANGE_RAD[0])  # fmt: skip

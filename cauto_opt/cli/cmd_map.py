@@ -12,7 +12,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from cauto_opt.analysis.wrench.problem import DEFAULT_PHI_STEP_RAD, DEFAULT_THETA_STEP_RAD
+from cauto_opt.analysis.wrench.problem import DEFAULT_PHI_STEP_RAD, DEFAULT_THETA_STEP_RAD, check_map_steps
 from cauto_opt.cli.cmd_feasible import add_load_arguments, load_cases_from_args, parse_finite, settings_from_args
 from cauto_opt.cli.common import add_common_arguments, design_from_args, emit, gravity_text, to_jsonable
 from cauto_opt.errors import InputError
@@ -67,9 +67,11 @@ def run(args: argparse.Namespace) -> int:
     settings.limits(design)  # validate before any work
     theta_step = parse_finite(args.theta_step, "--theta-step", "deg")
     phi_step = parse_finite(args.phi_step, "--phi-step", "deg")
+    # the library's bounds of the steps, stated in the options' deg (the analysis states them in rad)
+    theta_step_rad, phi_step_rad = check_map_steps(design, theta_step, phi_step, "deg", ("theta_step", "phi_step"))
     out = _writable_directory(args.out)
     t0 = time.perf_counter()
-    ws = wrench_feasible_workspace(design, cases, math.radians(theta_step), math.radians(phi_step), settings,
+    ws = wrench_feasible_workspace(design, cases, theta_step_rad, phi_step_rad, settings,
                                    progress=Progress("map", 0))  # fmt: skip
     elapsed = time.perf_counter() - t0
     files = [str(p) for p in write_map_csv(ws, out)]

@@ -323,8 +323,6 @@ OUTPUT_OPTIONS: dict[tuple[str, str], str] = {
 
 #: Sizes and rates that would make a computation degenerate: (command, dest) -> (low, high, unit, why).
 SIZE_BOUNDS: dict[tuple[str, str], tuple[float, float, str, str]] = {
-    ("map", "theta_step"): (0.01, 15.0, "deg", "a theta step in [0.01, 15] deg (finer grids exceed memory)"),
-    ("map", "phi_step"): (0.05, 90.0, "deg", "a phi step in [0.05, 90] deg (finer grids exceed memory)"),
     ("stream", "rate"): (1.0, 1000.0, "Hz", "a control rate in [1, 1000] Hz"),
     ("stream", "ack_timeout"): (1e-3, 60.0, "s", "an acknowledgement timeout in [0.001, 60] s"),
 }

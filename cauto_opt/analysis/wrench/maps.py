@@ -50,6 +50,7 @@ from cauto_opt.analysis.wrench.problem import (
     FeasibilitySettings,
     LoadCase,
     VertexModel,
+    check_map_steps,
 )
 from cauto_opt.errors import InputError
 from cauto_opt.model.design import Design
@@ -199,14 +200,6 @@ def _as_load_cases(loads: LoadCase | Sequence[LoadCase] | None) -> tuple[LoadCas
     return cases
 
 
-def _check_step(name: str, value: float, largest: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) or not math.isfinite(value):
-        raise InputError(name, value, "a finite angle step in rad")
-    if not 0.0 < value <= largest:
-        raise InputError(name, value, f"a step in (0, {largest:.6g}] rad")
-    return float(value)
-
-
 def _grid(design: Design, theta_step: float, phi_step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     n_phi = max(1, math.ceil(_FULL_TURN / phi_step - 1e-12))
     phi = np.arange(n_phi) * (_FULL_TURN / n_phi)
@@ -281,7 +274,7 @@ def wrench_feasibility_map(
     loads : LoadCase or sequence of LoadCase, optional
         Load cases (all must be held); default the design's carried mass.
     theta_step_rad, phi_step_rad : float
-        Largest grid steps [rad]; the grid uses the largest step not above them that divides the
+        Largest grid steps [rad] (bounds: :func:`~cauto_opt.analysis.wrench.problem.check_map_steps`); the grid uses the largest step not above them that divides the
         range evenly.
     settings : FeasibilitySettings, optional
     progress : Progress, optional
@@ -296,8 +289,7 @@ def wrench_feasibility_map(
     for c in cases:  # every case before any work (the model's one rule for loads)
         c.check_representable(design)
     settings = FeasibilitySettings() if settings is None else settings
-    theta_step = _check_step("theta_step_rad", theta_step_rad, design.bending_angle_max_rad)
-    phi_step = _check_step("phi_step_rad", phi_step_rad, math.pi / 2.0)
+    theta_step, phi_step = check_map_steps(design, theta_step_rad, phi_step_rad)
     theta, phi, geo = _grid(design, theta_step, phi_step)
     n_t, n_p = theta.size, phi.size
     tt, pp = np.meshgrid(theta, phi, indexing="ij")
@@ -415,8 +407,7 @@ def wrench_feasible_workspace(
     WrenchWorkspace
     """
     if progress is not SILENT:
-        theta_step = _check_step("theta_step_rad", theta_step_rad, design.bending_angle_max_rad)
-        phi_step = _check_step("phi_step_rad", phi_step_rad, math.pi / 2.0)
+        theta_step, phi_step = check_map_steps(design, theta_step_rad, phi_step_rad)
         theta, phi, _ = _grid(design, theta_step, phi_step)
         progress.total = len(_as_load_cases(loads)) * _n_chunks(theta.size * phi.size + phi.size) + BOUNDARY_BISECTIONS
     m = wrench_feasibility_map(design, loads, theta_step_rad, phi_step_rad, settings, progress)

@@ -25,6 +25,36 @@ from cauto_opt.model.statics import Load, check_payload_kg, check_representable_
 #: show them without loading the solvers).
 DEFAULT_THETA_STEP_RAD = math.radians(0.5)
 DEFAULT_PHI_STEP_RAD = math.radians(2.0)
+#: Bounds of the map's grid steps (:func:`check_map_steps`): at most this many theta steps across the
+#: design's bending range, and phi steps in [PHI_STEP_RANGE_RAD] (at least four directions); finer
+#: grids exceed memory.
+THETA_STEPS_MAX = 1500
+PHI_STEP_RANGE_RAD = (math.radians(0.05), math.pi / 2.0)
+_ANGLE_UNITS = {"rad": 1.0, "deg": 180.0 / math.pi}
+
+
+def check_map_steps(design: Design, theta_step: object, phi_step: object, unit: str = "rad",
+                    fields: tuple[str, str] = ("theta_step_rad", "phi_step_rad")) -> tuple[float, float]:  # fmt: skip
+    """The map's largest grid steps in ``unit`` ("rad" or "deg") checked, returned in rad.
+
+    theta: in ``[extent / THETA_STEPS_MAX, extent]``, extent the design's bending limit; phi: in
+    :data:`PHI_STEP_RANGE_RAD`. Else :class:`InputError` naming ``fields`` and the range in ``unit``.
+    """
+    scale = _ANGLE_UNITS[unit]
+    extent = float(design.bending_angle_max_rad)
+    out = []
+    for name, value, (lo, hi), what in (
+        (fields[0], theta_step, (extent / THETA_STEPS_MAX, extent), "a theta step"),
+        (fields[1], phi_step, PHI_STEP_RANGE_RAD, "a phi step"),
+    ):
+        allowed = f"{what} in [{scale * lo:.6g}, {scale * hi:.6g}] {unit} (finer grids exceed memory)"
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+            raise InputError(name, value, allowed)
+        v = float(value) / scale
+        if not lo * (1.0 - 1e-12) <= v <= hi * (1.0 + 1e-12):  # nan too; round-off of the unit's conversion
+            raise InputError(name, value, allowed)
+        out.append(min(max(v, lo), hi))
+    return out[0], out[1]
 
 __all__ = [
     "FeasibilityMethod",
@@ -35,9 +65,12 @@ __all__ = [
     "TensionSource",
     "VertexModel",
     "MIN_SUM_SQUARES_REFERENCE_N",
+    "PHI_STEP_RANGE_RAD",
     "THETA_INPUT_LIMIT_RAD",
+    "THETA_STEPS_MAX",
     "WRENCH_SIZE",
     "check_angles",
+    "check_map_steps",
 ]
 
 #: Reference tension of the default distribution: minimise sum F_i^2 [N].
