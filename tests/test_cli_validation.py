@@ -400,3 +400,23 @@ def test_library_map_steps_are_bounded_in_rad() -> None:
         wrench_feasibility_map(design, LoadCase(), extent, 1e-4)
     assert check_map_steps(design, extent / THETA_STEPS_MAX, PHI_STEP_RANGE_RAD[0]) == (extent / THETA_STEPS_MAX,
                                                                                           PHI_STEP_RANGE_RAD[0])  # fmt: skip
+
+
+def test_theta_options_keep_their_deg_check(capsys: pytest.CaptureFixture[str]) -> None:
+    """ik, feasible (and twin --servo-deg) keep a CLI check of the angle: the library checks the same
+    bound in rad and its message would show the value in rad, not the degrees the user typed. The
+    CLI's bound is the library's constant in deg (not a retyped number)."""
+    import math
+
+    from cauto_opt.analysis.ik import BendingTarget
+    from cauto_opt.analysis.ik.problem import THETA_INPUT_MAX_RAD
+    from cauto_opt.analysis.wrench.problem import THETA_INPUT_LIMIT_RAD, check_angles
+
+    with pytest.raises(InputError, match=r"theta = 1\.65.* rad"):  # 95 deg, stated in rad by the library
+        BendingTarget(math.radians(95.0), 0.0)
+    with pytest.raises(InputError, match=r"theta_rad = 3\.22.* rad"):
+        check_angles(math.radians(185.0), 0.0)
+    code, _out, err = run_cli(["ik", "--theta", "95", "--phi", "0"], capsys)
+    assert_refused(code, err, "--theta = 95.0", f"[0, {math.degrees(THETA_INPUT_MAX_RAD):g}] deg")
+    code, _out, err = run_cli(["feasible", "--theta", "185", "--phi", "0"], capsys)
+    assert_refused(code, err, "--theta = '185'", f"[0, {math.degrees(THETA_INPUT_LIMIT_RAD):g}) deg")

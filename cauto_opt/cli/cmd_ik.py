@@ -98,8 +98,11 @@ def _target(args: argparse.Namespace) -> Any:
         return PositionTarget(np.array(parse_floats(args.position_mm, 3, "--position-mm", "mm")) / _MM)
     if args.theta is None or args.phi is None:
         raise InputError("--theta/--phi", [args.theta, args.phi], "both --theta and --phi (deg)")
-    if not 0.0 <= args.theta <= 90.0:
-        raise InputError("--theta", args.theta, "a bending angle in [0, 90] deg")
+    # BendingTarget checks the same bound in rad (its message would give the value in rad): said here in deg
+    from cauto_opt.analysis.ik.problem import THETA_INPUT_MAX_RAD
+
+    if not 0.0 <= args.theta <= math.degrees(THETA_INPUT_MAX_RAD):
+        raise InputError("--theta", args.theta, f"a bending angle in [0, {math.degrees(THETA_INPUT_MAX_RAD):g}] deg")
     return BendingTarget(math.radians(args.theta), math.radians(args.phi))
 
 
