@@ -163,11 +163,8 @@ def test_residual_sway_after_a_full_speed_move(host, plant_design, settings):
         sway[closed] = r.sway_after_m(t_end, mode, 1.0)
         assert r.limit_violations() == [], r.limit_violations()
     print("residual sway [mm] open, closed:", sway[False] * 1e3, sway[True] * 1e3)
+    assert sway[True] <= 1e-3
     assert sway[True] <= 1.2 * sway[False]  # closing the loop does not bring the sway back
-    if sway[True] > 1e-3:
-        # the goal is not met: open loop sways as much, so the shaping (not the loop) falls short once the
-        # board switches each servo at its own pulse's end (the firmware under simavr: about 1.3 mm)
-        pytest.xfail(f"residual sway goal 1 mm not met: {sway[True] * 1e3:.2f} mm closed, {sway[False] * 1e3:.2f} mm open")
 
 
 def _tilt_eq_deg(xy) -> float:

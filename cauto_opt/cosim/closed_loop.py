@@ -98,13 +98,21 @@ class DisturbedPlant(TwinPlant):
 def residual_sway_m(t: np.ndarray, pos: np.ndarray, mode_hz: float, t_from: float, window_s: float = 1.0) -> float:
     """Residual sway of the top after ``t_from`` [m]: the largest distance of its position from its
     moving average over one period of the mode (the oscillation about the slowly moving pose), over
-    ``window_s``."""
+    ``window_s``.
+
+    The plant's steps need not be evenly spaced (the board's servos switch at their own pulse ends
+    within a PWM frame): the positions are first interpolated onto a uniform grid at the finest
+    step, so the average spans one period of time, not a number of samples."""
     period = 1.0 / mode_hz
     sel = (t >= t_from - period) & (t <= t_from + window_s + period)
     ts, ps = t[sel], pos[sel]
     if ts.size < 3:
         return math.nan
-    dt = float(np.median(np.diff(ts)))
+    steps = np.diff(ts)
+    dt = float(np.min(steps[steps > 0]))
+    grid = ts[0] + dt * np.arange(int(math.floor((ts[-1] - ts[0]) / dt + 1e-9)) + 1)
+    ps = np.stack([np.interp(grid, ts, ps[:, i]) for i in range(3)], axis=1)
+    ts = grid
     k = max(1, int(round(period / dt)))
     kern = np.ones(k) / k
     avg = np.stack([np.convolve(ps[:, i], kern, mode="same") for i in range(3)], axis=1)
