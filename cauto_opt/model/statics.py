@@ -39,6 +39,7 @@ from cauto_opt.model.backbone import (
 )
 from cauto_opt.model.backend import CASADI
 from cauto_opt.model.bound import BoundModel, bind_model, compiled_model_fk
+from cauto_opt.model.c_linalg import DENSE_LINALG_C
 from cauto_opt.model.compile_cache import compile_functions, compiled_batch, find_compiler, register_memo, thread_count
 from cauto_opt.model.design import PAYLOAD_KG_MAX, STANDARD_GRAVITY_M_S2, Design
 from cauto_opt.model.kinematics import Evaluator, configuration_from_bending_coordinates
@@ -928,69 +929,7 @@ _CHAIN_NEWTON_C = r"""
 #define CN_NQ %(nq)d
 #define CN_NX %(nx)d
 
-/* y[j0..j1) -= c x[j0..j1): elementwise, two lanes at a time where the compiler has vector types
-   (the same operation on each entry as the scalar loop, so the same results) */
-#if defined(__GNUC__) || defined(__clang__)
-typedef double cn_v2 __attribute__((vector_size(16)));
-static inline void cn_axpy(double *y, const double *x, double c, int j0, int j1) {
-  cn_v2 cv = {c, c}, a, b, a2, b2;
-  int j = j0;
-  for (; j + 4 <= j1; j += 4) {
-    memcpy(&a, y + j, sizeof a); memcpy(&a2, y + j + 2, sizeof a2);
-    memcpy(&b, x + j, sizeof b); memcpy(&b2, x + j + 2, sizeof b2);
-    a -= cv * b; a2 -= cv * b2;
-    memcpy(y + j, &a, sizeof a); memcpy(y + j + 2, &a2, sizeof a2);
-  }
-  for (; j < j1; ++j) y[j] -= c * x[j];
-}
-#else
-static void cn_axpy(double *y, const double *x, double c, int j0, int j1) {
-  int j;
-  for (j = j0; j < j1; ++j) y[j] -= c * x[j];
-}
-#endif
-
-/* Solve a z = b in place (a n x n column-major, destroyed; partial pivoting): 1 if a pivot is zero. */
-static int cn_lu_solve(double *a, double *b, int n) {
-  int i, j, k, piv;
-  double t, big;
-  for (k = 0; k < n; ++k) {
-    double *ck = a + (long)k * n;
-    double pk, bk;
-    piv = k;
-    big = fabs(ck[k]);
-    for (i = k + 1; i < n; ++i)
-      if (fabs(ck[i]) > big) { big = fabs(ck[i]); piv = i; }
-    if (ck[piv] == 0.0) return 1;
-    if (piv != k) {
-      for (j = k; j < n; ++j) { t = a[(long)j * n + k]; a[(long)j * n + k] = a[(long)j * n + piv]; a[(long)j * n + piv] = t; }
-      t = b[k]; b[k] = b[piv]; b[piv] = t;
-    }
-    pk = ck[k];
-    bk = b[k];
-    for (i = k + 1; i < n; ++i) { ck[i] = ck[i] / pk; b[i] -= ck[i] * bk; }
-    for (j = k + 1; j < n; ++j) {
-      double c = a[(long)j * n + k];
-      if (c != 0.0) cn_axpy(a + (long)j * n, ck, c, k + 1, n);
-    }
-  }
-  for (j = n - 1; j >= 0; --j) {
-    b[j] = b[j] / a[(long)j * n + j];
-    cn_axpy(b, a + (long)j * n, b[j], 0, j);
-  }
-  return 0;
-}
-
-/* y = x M for a sparse M in compressed columns (ptr, idx, val): y_j = sum_i x_i M_ij. */
-static void cn_vecmat(const int *ptr, const int *idx, const double *val, const double *x, double *y, int n) {
-  int j, k;
-  for (j = 0; j < n; ++j) {
-    double s = 0.0;
-    for (k = ptr[j]; k < ptr[j + 1]; ++k) s += x[idx[k]] * val[k];
-    y[j] = s;
-  }
-}
-
+%(dense_linalg)s
 static int cn_sturm(const double *d, const double *e2, double x, double pivmin, int n) {
   int i, count = 0;
   double q = d[0] - x;
@@ -1077,13 +1016,13 @@ static double cn_smallest_eig(double *a) {
     if (vn == 0.0) continue;
     beta = 2.0 / vn;
     for (i = o; i < CN_NQ; ++i) p[i] = 0.0;
-    for (i = o; i < CN_NQ; ++i) cn_axpy(p, a + i * CN_NQ, -beta * v[i], o, CN_NQ);  /* p = beta A22 v (A22 symmetric) */
+    for (i = o; i < CN_NQ; ++i) cl_axpy(p, a + i * CN_NQ, -beta * v[i], o, CN_NQ);  /* p = beta A22 v (A22 symmetric) */
     vp = 0.0;
     for (i = o; i < CN_NQ; ++i) vp += v[i] * p[i];
-    cn_axpy(p, v, 0.5 * beta * vp, o, CN_NQ);
+    cl_axpy(p, v, 0.5 * beta * vp, o, CN_NQ);
     for (i = o; i < CN_NQ; ++i) {  /* A22 -= v p^T + p v^T */
-      cn_axpy(a + i * CN_NQ, p, v[i], o, CN_NQ);
-      cn_axpy(a + i * CN_NQ, v, p[i], o, CN_NQ);
+      cl_axpy(a + i * CN_NQ, p, v[i], o, CN_NQ);
+      cl_axpy(a + i * CN_NQ, v, p[i], o, CN_NQ);
     }
   }
   e[CN_NQ - 2] = a[(CN_NQ - 2) * CN_NQ + CN_NQ - 1];
@@ -1130,8 +1069,8 @@ CASADI_SYMBOL_EXPORT int %(name)s_newton(double *x, const double *p, const int *
       res[0] = gf + CN_NQ * t; res[1] = hf + (long)CN_NQ2 * t;
       if (%(name)s(arg, res, iw, w, 0)) { free(start); return 2; }
       xz[CN_NQ + t] = 0.0;
-      cn_axpy(gf + CN_NQ * t, r0, 1.0, 0, CN_NQ);
-      cn_axpy(hf + (long)CN_NQ2 * t, j0, 1.0, 0, CN_NQ2);
+      cl_axpy(gf + CN_NQ * t, r0, 1.0, 0, CN_NQ);
+      cl_axpy(hf + (long)CN_NQ2 * t, j0, 1.0, 0, CN_NQ2);
     }
   }
   for (row = i0; row < i1; ++row) {
@@ -1145,14 +1084,14 @@ CASADI_SYMBOL_EXPORT int %(name)s_newton(double *x, const double *p, const int *
         memcpy(r, start, sizeof r);
         memcpy(jcm, start + CN_NQ * (CN_NT + 1), sizeof jcm);
         for (t = 0; t < CN_NT; ++t) {
-          cn_axpy(r, start + CN_NQ * (t + 1), -xr[CN_NQ + t], 0, CN_NQ);
-          cn_axpy(jcm, start + CN_NQ * (CN_NT + 1) + (long)CN_NQ2 * (t + 1), -xr[CN_NQ + t], 0, CN_NQ2);
+          cl_axpy(r, start + CN_NQ * (t + 1), -xr[CN_NQ + t], 0, CN_NQ);
+          cl_axpy(jcm, start + CN_NQ * (CN_NT + 1) + (long)CN_NQ2 * (t + 1), -xr[CN_NQ + t], 0, CN_NQ2);
         }
       } else {
         arg[0] = xr; arg[1] = p; res[0] = r; res[1] = jcm;
         if (%(name)s(arg, res, iw, w, 0)) { free(start); return 2; }
       }
-      cn_vecmat(t_ptr, t_idx, t_val, r, rq, CN_NQ);
+      cl_vecmat(t_ptr, t_idx, t_val, r, rq, CN_NQ);
       norm = 0.0;
       for (j = 0; j < CN_NQ; ++j) {
         double v = fabs(rq[j]) / scale[j];
@@ -1160,8 +1099,8 @@ CASADI_SYMBOL_EXPORT int %(name)s_newton(double *x, const double *p, const int *
       }
       if (n_eval > max_iter || !(norm > tol)) break;
       for (i = 0; i < CN_NQ; ++i) r[i] = -r[i];
-      if (cn_lu_solve(jcm, r, CN_NQ)) { free(start); return 1; }  /* jcm is J_theta column-major */
-      cn_vecmat(u_ptr, u_idx, u_val, r, dq, CN_NQ);
+      if (cl_lu_solve(jcm, r, CN_NQ)) { free(start); return 1; }  /* jcm is J_theta column-major */
+      cl_vecmat(u_ptr, u_idx, u_val, r, dq, CN_NQ);
       for (j = 0; j < CN_NQ; ++j) xr[j] += dq[j];
     }
     res_norm[row] = norm;
@@ -1262,7 +1201,7 @@ def compiled_joint_statics(model: BackboneModel) -> ChainNewton:
         try:
             fn = joint_statics_function(model)
             name = fn.name()
-            driver = _CHAIN_NEWTON_C % {"nq": model.nq, "nx": model.nq + model.n_tendons + LOAD_SIZE, "name": name, "n_arg": fn.sz_arg(),
+            driver = _CHAIN_NEWTON_C % {"dense_linalg": DENSE_LINALG_C, "nq": model.nq, "nx": model.nq + model.n_tendons + LOAD_SIZE, "name": name, "n_arg": fn.sz_arg(),
                                         "n_res": fn.sz_res(), "n_iw": fn.sz_iw(), "n_w": fn.sz_w()}  # fmt: skip
             lib = compile_functions([fn], driver, name, opt_level=_JOINT_OPT_LEVEL)
             newton = lib.symbol(f"{name}_newton")

@@ -41,6 +41,7 @@ from cauto_opt.analysis.ik.problem import TARGET_SIZE, Objective, TargetKind, la
 from cauto_opt.errors import CompileError
 from cauto_opt.model.backbone import BackboneModel
 from cauto_opt.model.bound import bind_model
+from cauto_opt.model.c_linalg import DENSE_LINALG_C
 from cauto_opt.model.compile_cache import compile_source
 from cauto_opt.model.design import Design
 from cauto_opt.model.statics import (
@@ -86,69 +87,7 @@ _CHAIN_IK_C = r"""
 /* CasADi's calling convention of the chain's joint-space statics (casadi_int is long long). */
 typedef int (*cik_eval)(const double **arg, double **res, long long *iw, double *w, int mem);
 
-/* y[j0..j1) -= c x[j0..j1): elementwise, two lanes at a time where the compiler has vector types
-   (the same operation on each entry as the scalar loop, so the same results) */
-#if defined(__GNUC__) || defined(__clang__)
-typedef double cik_v2 __attribute__((vector_size(16)));
-static inline void cik_axpy(double *y, const double *x, double c, int j0, int j1) {
-  cik_v2 cv = {c, c}, a, b, a2, b2;
-  int j = j0;
-  for (; j + 4 <= j1; j += 4) {
-    memcpy(&a, y + j, sizeof a); memcpy(&a2, y + j + 2, sizeof a2);
-    memcpy(&b, x + j, sizeof b); memcpy(&b2, x + j + 2, sizeof b2);
-    a -= cv * b; a2 -= cv * b2;
-    memcpy(y + j, &a, sizeof a); memcpy(y + j + 2, &a2, sizeof a2);
-  }
-  for (; j < j1; ++j) y[j] -= c * x[j];
-}
-#else
-static void cik_axpy(double *y, const double *x, double c, int j0, int j1) {
-  int j;
-  for (j = j0; j < j1; ++j) y[j] -= c * x[j];
-}
-#endif
-
-/* Solve a z = b in place (a n x n column-major, destroyed; partial pivoting): 1 if a pivot is zero. */
-static int cik_lu_solve(double *a, double *b, int n) {
-  int i, j, k, piv;
-  double t, big;
-  for (k = 0; k < n; ++k) {
-    double *ck = a + (long)k * n;
-    double pk, bk;
-    piv = k;
-    big = fabs(ck[k]);
-    for (i = k + 1; i < n; ++i)
-      if (fabs(ck[i]) > big) { big = fabs(ck[i]); piv = i; }
-    if (ck[piv] == 0.0) return 1;
-    if (piv != k) {
-      for (j = k; j < n; ++j) { t = a[(long)j * n + k]; a[(long)j * n + k] = a[(long)j * n + piv]; a[(long)j * n + piv] = t; }
-      t = b[k]; b[k] = b[piv]; b[piv] = t;
-    }
-    pk = ck[k];
-    bk = b[k];
-    for (i = k + 1; i < n; ++i) { ck[i] = ck[i] / pk; b[i] -= ck[i] * bk; }
-    for (j = k + 1; j < n; ++j) {
-      double c = a[(long)j * n + k];
-      if (c != 0.0) cik_axpy(a + (long)j * n, ck, c, k + 1, n);
-    }
-  }
-  for (j = n - 1; j >= 0; --j) {
-    b[j] = b[j] / a[(long)j * n + j];
-    cik_axpy(b, a + (long)j * n, b[j], 0, j);
-  }
-  return 0;
-}
-
-/* y = x M for a sparse M in compressed columns: y_j = sum_i x_i M_ij */
-static void cik_vecmat(const int *ptr, const int *idx, const double *val, const double *x, double *y, int n) {
-  int j, k;
-  for (j = 0; j < n; ++j) {
-    double s = 0.0;
-    for (k = ptr[j]; k < ptr[j + 1]; ++k) s += x[idx[k]] * val[k];
-    y[j] = s;
-  }
-}
-
+""" + DENSE_LINALG_C + r"""
 /* Newton on the KKT conditions of the inverse statics with the active set fixed (see
    cauto_opt.analysis.ik.structured): unknowns the coordinates q (nq) and the k free tensions,
    rows the equilibrium r_q = T^T r_theta = 0 and the bending rows q[bend] = target, solved in the
@@ -196,7 +135,7 @@ CASADI_SYMBOL_EXPORT int chain_ik_newton(cik_eval fn, int sz_arg, int sz_res, in
     arg[0] = xs; arg[1] = par; res[0] = r; res[1] = jac; res[2] = gm; res[3] = len;
     if (fn(arg, res, iw, w, 0)) { status = 1; goto done; }
     for (i = 0; i < nq; ++i) if (!isfinite(r[i])) { status = 1; goto done; }
-    cik_vecmat(t_ptr, t_idx, t_val, r, rq, nq);
+    cl_vecmat(t_ptr, t_idx, t_val, r, rq, nq);
     for (j = 0; j < nq; ++j) { double v = fabs(rq[j]) / scale[j]; if (v > norm) norm = v; }
     if (norm <= tol) { converged = 1; break; }
     if (it == max_iter) break;
@@ -211,8 +150,8 @@ CASADI_SYMBOL_EXPORT int chain_ik_newton(cik_eval fn, int sz_arg, int sz_res, in
     }
     for (i = 0; i < nq; ++i) rhs[i] = -r[i];
     for (c = 0; c < k; ++c) rhs[nq + c] = target[c] - q[bend + c];
-    if (cik_lu_solve(mat, rhs, nm)) { status = 2; goto done; }
-    cik_vecmat(u_ptr, u_idx, u_val, rhs, dq, nq);
+    if (cl_lu_solve(mat, rhs, nm)) { status = 2; goto done; }
+    cl_vecmat(u_ptr, u_idx, u_val, rhs, dq, nq);
     for (j = 0; j < nq; ++j) q[j] += dq[j];
     for (c = 0; c < k; ++c) f[free_idx[c]] += rhs[nq + c];
   }
@@ -231,8 +170,8 @@ CASADI_SYMBOL_EXPORT int chain_ik_newton(cik_eval fn, int sz_arg, int sz_res, in
     }
     for (i = 0; i < nq; ++i) rhs[i] = 0.0;
     for (c = 0; c < k; ++c) rhs[nq + c] = -(f[free_idx[c]] - pre);
-    if (cik_lu_solve(mat, rhs, nm)) { status = 2; goto done; }
-    cik_vecmat(u_ptr, u_idx, u_val, nu, mu, nq);
+    if (cl_lu_solve(mat, rhs, nm)) { status = 2; goto done; }
+    cl_vecmat(u_ptr, u_idx, u_val, nu, mu, nq);
     for (i = 0; i < nx; ++i) lam_x[i] = 0.0;
     for (i = 0; i < ng; ++i) lam_g[i] = 0.0;
     for (i = 0; i < nq; ++i) lam_g[i] = scale[i] * mu[i];
@@ -250,7 +189,7 @@ CASADI_SYMBOL_EXPORT int chain_ik_newton(cik_eval fn, int sz_arg, int sz_res, in
       for (i = 0; i < nq; ++i) s += jac[(size_t)j * nq + i] * nu[i];
       r[j] = s;
     }
-    cik_vecmat(t_ptr, t_idx, t_val, r, grad, nq);
+    cl_vecmat(t_ptr, t_idx, t_val, r, grad, nq);
     for (c = 0; c < k; ++c) grad[bend + c] += nu[nq + c];
     *stat = 0.0;
     for (i = 0; i < nx; ++i) { double v = fabs(grad[i] + lam_x[i]); if (!(v <= *stat)) *stat = v; }
