@@ -295,14 +295,20 @@ def measure_main_job(ctx: Context) -> dict[str, Any]:
     return out
 
 
+def study_text_without_extras(text: str, where: str = "study file") -> str:
+    """A study file's text with its report's ``extras = [...]`` list emptied (the list may span lines)."""
+    out, n = re.subn(r"(?ms)^extras\s*=\s*\[.*?\]", "extras = []", text)
+    if n != 1:
+        raise CautoOptError(f"{where}: expected one 'extras = [...]' list in [report] to leave the extras out")
+    return out
+
+
 def measure_models(ctx: Context) -> dict[str, Any]:
     """The backbone models compared: the main job's designs on the 8-disk chain (report extras
     left out: the comparison is of the study's metrics), and ``cauto-opt statics`` of the preset on
     the single arc and the chain (tendon moments alone for N = 4..32; with the carried mass)."""
     src = _study_file(ctx, "larmbot_paper")
-    text, n = re.subn(r"(?m)^extras\s*=.*$", "extras = []", src.read_text())
-    if n != 1:
-        raise CautoOptError(f"{src}: expected one 'extras = [...]' line in [report] to leave the extras out")
+    text = study_text_without_extras(src.read_text(), str(src))
     f = ctx.work / "larmbot_paper.toml"
     f.write_text(text)
     summary, _, r = _run_study(ctx, f, "--model", "vertebrae:8")
