@@ -170,13 +170,13 @@ def test_numbers_cells_are_the_artifacts_values(run_dir):
 
 def test_verdicts_follow_from_the_stored_figures(run_dir):
     """Each row's goals cell against the goals applied here to the stored figures: held tilt within
-    0.2 deg, a step back within it in 1 s, every tension above 0 N."""
+    0.2 deg, a step back within it in 1 s, every tension above 0 N, no limit violated."""
     art = ClosedLoopComparison.from_json(_stored(run_dir))
     rows = _rows(_section((run_dir / "report.html").read_text(encoding="utf-8")), "closed-loop-cases")
     goals = {(r[0], r[1]): r[-1] for r in rows[1:]}
     for c in art.cases:
         for side, run in (("closed", c.closed_loop), ("open", c.open_loop)):
-            ok = run.steady_error_max_deg <= 0.2 and run.min_tension_N > 0.0
+            ok = run.steady_error_max_deg <= 0.2 and run.min_tension_N > 0.0 and not run.limit_violations
             if c.step_time_s is not None:
                 ok = ok and run.recovery_s is not None and run.recovery_s <= 1.0
             assert (goals[(c.label, side)] == "met") == ok, (c.name, side)
@@ -193,7 +193,7 @@ def _run(steady, min_t=1.0, max_t=10.0, recovery=None):
 def test_verdicts_and_hardest_case_on_a_made_up_artifact():
     """Without simulation: the goals applied to given figures, and the hardest case is the one nearest
     a tension limit (here 0.1 N above tension_min_N against 40 N below tension_max_N)."""
-    from cauto_opt.study.artifacts import ClosedLoopCase
+    from cauto_opt.study.artifacts import ClosedLoopCase, ClosedLoopRun
 
     goals = {"tilt_deg": 0.2, "step_s": 1.0, "tension_min_N": 0.5, "tension_max_N": 50.0}
     cases = (ClosedLoopCase("a", "a", {}, closed_loop=_run(0.1, min_t=0.6), open_loop=_run(5.0)),
@@ -205,6 +205,11 @@ def test_verdicts_and_hardest_case_on_a_made_up_artifact():
     assert v["a"]["closed"].goals_met and v["a"]["open"].failed() == ["held tilt"]
     assert v["b"]["closed"].failed() == ["step rejection"]  # back after 1.2 s, not within 1 s
     assert v["b"]["open"].failed() == ["held tilt", "step rejection", "no slack"]
+    bent = ClosedLoopCase("c", "c", {}, closed_loop=ClosedLoopRun(steady_error_max_deg=0.1, steady_error_mean_deg=0.1, min_tension_N=1.0,
+                                                                  max_tension_N=10.0, limit_violations=("bending 15.45 deg above 15 deg",)),
+                          open_loop=_run(5.0))  # fmt: skip
+    v = verdicts(ClosedLoopComparison(**{**art.__dict__, "cases": (*cases, bent)}))
+    assert v["c"]["closed"].failed() == ["limits"] and not v["c"]["closed"].goals_met  # a limit violated misses the goals
     assert hardest_case(art).name == "a"
 
 

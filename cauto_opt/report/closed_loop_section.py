@@ -35,7 +35,8 @@ def _e(x: object) -> str:
 
 @dataclass(frozen=True)
 class Verdict:
-    """The goals of one run: held tilt, step rejection (None: no step), no slack; and the limits."""
+    """The goals of one run: held tilt, step rejection (None: no step), no slack tendon and no limit
+    violated (tension range, bending relative to the base, servo range and speed, the link)."""
 
     steady: bool
     step: bool | None
@@ -44,7 +45,7 @@ class Verdict:
 
     @property
     def goals_met(self) -> bool:
-        return self.steady and self.taut and self.step is not False
+        return self.steady and self.taut and self.limits and self.step is not False
 
     def failed(self) -> list[str]:
         out = []
@@ -54,6 +55,8 @@ class Verdict:
             out.append("step rejection")
         if not self.taut:
             out.append("no slack")
+        if not self.limits:
+            out.append("limits")
         return out
 
 
@@ -315,10 +318,10 @@ def _goals_text(art: ClosedLoopComparison, v: dict[str, dict[str, Verdict]]) -> 
     g, tl = art.goals, art.timeline
     out = [f"The goals of the loop: the held tilt within {g['tilt_deg']:g} deg of the reference (the largest error over the "
            f"last {tl['steady_to_s'] - tl['steady_from_s']:g} s of the final hold at the centre), a payload step rejected "
-           f"within {g['step_s']:g} s (the error back within {g['tilt_deg']:g} deg and staying there), and no slack tendon "
-           f"(every tension above 0 N). The design's limits (tensions between {g['tension_min_N']:g} and "
-           f"{g['tension_max_N']:g} N as the planner keeps them, the bending limit, the servo range) are listed as violated "
-           "where a run left them."]  # fmt: skip
+           f"within {g['step_s']:g} s (the error back within {g['tilt_deg']:g} deg and staying there), no slack tendon "
+           f"(every tension above 0 N) and no limit violated (tensions up to {g['tension_max_N']:g} N, the bending limit "
+           f"relative to the base, the servo range and speed; the planner keeps the tensions above {g['tension_min_N']:g} N "
+           "on the host's model). The limits a run left are listed with it."]  # fmt: skip
     names = [c.name for c in art.cases]
     closed_ok = [c.label for c in art.cases if v[c.name]["closed"].goals_met]
     open_ok = [c.label for c in art.cases if v[c.name]["open"].goals_met]
