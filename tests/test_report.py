@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 import cauto_opt.study.evaluate as evaluate_module
+import cauto_opt.study.workers as workers_module
 import cauto_opt.study.wrench_metrics as wrench_module
 from cauto_opt.cli.main import main
 from cauto_opt.errors import InputError
@@ -113,7 +114,7 @@ def test_report_rebuild_does_not_evaluate(built, monkeypatch, capsys):
         raise AssertionError("the report must not evaluate designs")
 
     monkeypatch.setattr(evaluate_module, "evaluate_design", boom)
-    monkeypatch.setattr(evaluate_module, "run_task", boom)
+    monkeypatch.setattr(workers_module, "run_task", boom)
     monkeypatch.setattr(evaluate_module, "geometric_metrics", boom)
     monkeypatch.setattr(wrench_module, "wrench_metrics", boom)
     before = json.loads((built / "summary.json").read_text())
